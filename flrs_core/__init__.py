@@ -1,0 +1,32 @@
+"""flrs_core: contact forces for a multi-fingered grasp (Hunter 1996, FLRS), no ROS inside.
+
+>>> import flrs_core
+>>> g = flrs_core.SEED_GRASPS[3]
+>>> r = flrs_core.solve(g, [1.0, 0, 0, 0, 0, 0])
+>>> r.converged
+True
+"""
+
+from .errors import FLRSInputError
+from .grasp import (
+    SEED_GRASPS,
+    SEED_SPHERE_ANGLES,
+    Grasp,
+    contact_frame,
+    cross_product_matrix,
+    grasp_matrix,
+    internal_force_directions,
+    sphere_grasp,
+    sphere_positions,
+)
+from .result import SolveResult, Status, certify, friction_margin, wrench_residual
+from .api import METHODS, solve, solve_batch, warmup
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FLRSInputError", "Grasp", "SEED_GRASPS", "SEED_SPHERE_ANGLES", "SolveResult", "Status",
+    "METHODS", "certify", "contact_frame", "cross_product_matrix", "friction_margin",
+    "grasp_matrix", "internal_force_directions", "solve", "solve_batch", "sphere_grasp",
+    "sphere_positions", "warmup", "wrench_residual", "__version__",
+]

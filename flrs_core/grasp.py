@@ -1,0 +1,312 @@
+"""Grasp geometry: contact frames, the grasp matrix and its pseudoinverse.
+
+Everything here is computed once per grasp (seed section 2.2, appendix B ``cf_ini.m``
+and ``gf_ini.m``) and then shared by every solve.
+
+Conventions
+-----------
+* Object frame: contact positions ``p_i`` [m] and inward unit normals ``n_i``.
+* Contact force ``f_i`` [N] in the object frame; ``F`` stacks them (3m,), eq. (2.11).
+* Wrench ``Q = (force [N], moment [N m])`` at the object-frame origin, eq. (2.10).
+* Contact frame ``T_i`` (3x3): columns ``(n_i, t1_i, t2_i)``, so that
+  ``f_object = T_i @ f_local`` and ``f_local = T_i.T @ f_object`` (the transpose the
+  seed's MATLAB omits; see ``docs`` in the README).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _validation as v
+from .errors import FLRSInputError
+
+__all__ = [
+    "Grasp",
+    "cross_product_matrix",
+    "grasp_matrix",
+    "contact_frame",
+    "internal_force_directions",
+    "sphere_positions",
+    "sphere_grasp",
+    "SEED_GRASPS",
+    "SEED_SPHERE_ANGLES",
+]
+
+#: Coincidence tolerance for contact positions, relative to the grasp's size.
+COINCIDENT_TOLERANCE = 1e-9
+
+
+def cross_product_matrix(p: np.ndarray) -> np.ndarray:
+    """Skew matrix ``P`` with ``P @ f == np.cross(p, f)``, eq. (2.14).
+
+    Parameters
+    ----------
+    p : (3,) array, position [m].
+
+    Returns
+    -------
+    (3, 3) array [m].
+
+    >>> cross_product_matrix(np.array([1.0, 0, 0])) @ np.array([0, 1.0, 0])
+    array([0., 0., 1.])
+    """
+    return np.array(
+        [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]], dtype=np.float64
+    )
+
+
+def grasp_matrix(positions: np.ndarray) -> np.ndarray:
+    """Grasp matrix ``W = [E3 ... E3; P_1 ... P_m]`` (6, 3m), eqs. (2.13)-(2.15).
+
+    ``W @ F`` is the wrench (force [N], moment [N m] about the object origin) that the
+    stacked contact forces ``F`` (3m,) [N, object frame] exert on the object.
+
+    >>> grasp_matrix(np.array([[1.0, 0, 0], [-1.0, 0, 0]])).shape
+    (6, 6)
+    """
+    m = positions.shape[0]
+    W = np.zeros((6, 3 * m))
+    for i in range(m):
+        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        W[3:, 3 * i : 3 * i + 3] = cross_product_matrix(positions[i])
+    return W
+
+
+def contact_frame(normal: np.ndarray) -> np.ndarray:
+    """Contact frame ``T_i = [n_i t1_i t2_i]`` (3, 3), as ``cf_ini.m`` builds it.
+
+    ``t1`` is the normalized cross product of the unit normal with the object axis
+    (x, y or z) that gives the largest norm (the last one on ties, as MATLAB's
+    ``max(find(...))``); ``t2 = t1 x n``.  FLRS results depend only on the normals,
+    not on this tangent choice.
+
+    Parameters
+    ----------
+    normal : (3,) unit vector, inward normal in the object frame.
+
+    Returns
+    -------
+    (3, 3) orthonormal matrix whose columns are ``n, t1, t2`` (object frame).
+    """
+    candidates = np.cross(normal[None, :], np.eye(3))
+    norms = np.linalg.norm(candidates, axis=1)
+    best = np.flatnonzero(norms >= norms.max() - 1e-15)[-1]
+    t1 = candidates[best] / norms[best]
+    t2 = np.cross(t1, normal)
+    t2 /= np.linalg.norm(t2)
+    return np.column_stack((normal, t1, t2))
+
+
+def internal_force_directions(positions: np.ndarray) -> np.ndarray:
+    """Unit vectors ``e_ij`` from contact i towards contact j (m, m, 3), ``gf_ini.m``.
+
+    An internal force pair ``(+w e_ij at i, -w e_ij at j)`` exerts zero net force and
+    zero moment (both act on the line through p_i and p_j), so it lies in the null
+    space of ``W`` (eqs. 2.27-2.29).  The diagonal ``e_ii`` is zero.
+    """
+    diff = positions[None, :, :] - positions[:, None, :]
+    dist = np.linalg.norm(diff, axis=2)
+    np.fill_diagonal(dist, 1.0)
+    e = diff / dist[:, :, None]
+    for i in range(positions.shape[0]):
+        e[i, i] = 0.0
+    return e
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64) if a.dtype != np.bool_ else np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+class Grasp:
+    """m frictional point contacts on a rigid object, in the object frame.
+
+    Parameters
+    ----------
+    positions : (m, 3) array_like [m]
+        Contact points in the object frame, m >= 2, pairwise distinct.
+    normals : (m, 3) array_like
+        Inward surface normals (pointing into the object); normalized here.
+    friction : float or (m,) array_like, default 0.4
+        Coulomb friction coefficient mu > 0 per contact (seed default 0.4).
+    engagement : (m,) array_like in [0, 1], optional
+        Appendix A.1 transition state s_i; 1 = fully engaged (default), 0 = carries no
+        force.
+    bidirectional : (m,) array_like of bool, optional
+        Appendix A.3: True for a contact that can push and pull (no friction
+        constraint).  Default all False.
+
+    Attributes
+    ----------
+    positions, normals, friction, engagement, bidirectional : read-only arrays
+    m : int, number of contacts
+    frames : (m, 3, 3) contact frames, columns ``(n_i, t1_i, t2_i)``
+    grasp_matrix : (6, 3m) W, eq. (2.13)
+    pinv : (3m, 6) W#, Moore-Penrose pseudoinverse of W, eq. (2.25)
+    weighted_grasp_matrix : (6, 3m) ``W diag(s_i I3)`` (appendix A.1, ``main_fnl``'s Wt_W)
+    weighted_pinv : (3m, 6) pseudoinverse of the weighted grasp matrix
+    rank : int, rank of W (6 for a grasp that can in principle resist any wrench
+        direction; 5 for two contacts)
+    internal_directions : (m, m, 3) unit vectors e_ij, p_i towards p_j
+    scale : float [m], largest distance of a contact from the centroid (for tolerances)
+
+    Examples
+    --------
+    >>> g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
+    >>> g.m, g.rank
+    (2, 5)
+    """
+
+    __slots__ = (
+        "_positions", "_normals", "_friction", "_engagement", "_bidirectional",
+        "_frames", "_W", "_pinv", "_Ws", "_pinv_s", "_rank", "_e", "_scale", "_m",
+        "__weakref__",
+    )
+
+    def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
+        P = v.real_array(positions, "positions", ndim=2)
+        if P.shape[1:] != (3,):
+            raise FLRSInputError("positions", f"expected shape (m, 3), got {P.shape}")
+        m = P.shape[0]
+        if m < 2:
+            raise FLRSInputError("positions", f"a grasp needs at least 2 contacts, got {m}")
+        N = v.real_array(normals, "normals", ndim=2)
+        if N.shape != (m, 3):
+            raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
+        lengths = np.linalg.norm(N, axis=1)
+        if np.any(~np.isfinite(lengths)):
+            raise FLRSInputError("normals", "normal lengths overflow; give unit or moderate normals")
+        tiny = lengths <= 1e-12 * max(1.0, float(np.max(np.abs(N))))
+        if np.any(tiny) or np.any(lengths == 0.0):
+            i = int(np.flatnonzero(tiny | (lengths == 0.0))[0])
+            raise FLRSInputError("normals", f"normal of contact {i} has zero length; expected a nonzero inward normal")
+        N = N / lengths[:, None]
+
+        if np.ndim(friction) == 0 and not isinstance(friction, (str, bytes)):
+            mu_val = v.real_scalar(friction if np.isscalar(friction) else np.asarray(friction).item(),
+                                   "friction", low=0.0, low_inclusive=False)
+            mu = np.full(m, mu_val)
+        else:
+            mu = v.real_array(friction, "friction", shape=(m,))
+            if np.any(mu <= 0.0):
+                i = int(np.flatnonzero(mu <= 0.0)[0])
+                raise FLRSInputError("friction", f"must be > 0 for every contact; contact {i} has {mu[i]}")
+
+        if engagement is None:
+            s = np.ones(m)
+        else:
+            s = v.real_array(engagement, "engagement", shape=(m,))
+            if np.any((s < 0.0) | (s > 1.0)):
+                i = int(np.flatnonzero((s < 0.0) | (s > 1.0))[0])
+                raise FLRSInputError("engagement", f"must lie in [0, 1]; contact {i} has {s[i]}")
+        if bidirectional is None:
+            b = np.zeros(m, dtype=bool)
+        else:
+            b_in = np.asarray(bidirectional)
+            if b_in.shape != (m,):
+                raise FLRSInputError("bidirectional", f"expected shape ({m},), got {b_in.shape}")
+            if b_in.dtype == np.bool_:
+                b = b_in.copy()
+            elif b_in.dtype.kind in "iu" and np.all((b_in == 0) | (b_in == 1)):
+                b = b_in.astype(bool)
+            else:
+                raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b_in.dtype} values {b_in!r}")
+
+        centroid = P.mean(axis=0)
+        scale = float(np.max(np.linalg.norm(P - centroid, axis=1)))
+        if not np.isfinite(scale):
+            raise FLRSInputError("positions", "coordinates too large: distances overflow")
+        if scale == 0.0:
+            raise FLRSInputError("positions", "all contacts coincide; expected distinct contact points")
+        dist = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+        np.fill_diagonal(dist, np.inf)
+        if np.min(dist) <= COINCIDENT_TOLERANCE * scale:
+            i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+            raise FLRSInputError(
+                "positions",
+                f"contacts {min(i, j)} and {max(i, j)} coincide (distance {dist[i, j]:.3g} m); "
+                "expected distinct contact points",
+            )
+
+        W = grasp_matrix(P)
+        Ws = W * np.repeat(s, 3)[None, :]
+        self._m = m
+        self._positions = _readonly(P)
+        self._normals = _readonly(N)
+        self._friction = _readonly(mu.astype(np.float64))
+        self._engagement = _readonly(s)
+        self._bidirectional = _readonly(b)
+        self._frames = _readonly(np.stack([contact_frame(N[i]) for i in range(m)]))
+        self._W = _readonly(W)
+        self._pinv = _readonly(np.linalg.pinv(W))
+        self._Ws = _readonly(Ws)
+        self._pinv_s = _readonly(np.linalg.pinv(Ws))
+        self._rank = int(np.linalg.matrix_rank(W))
+        self._e = _readonly(internal_force_directions(P))
+        self._scale = scale
+
+    # read-only views ---------------------------------------------------------------
+    positions = property(lambda self: self._positions, doc="(m, 3) contact points [m], object frame")
+    normals = property(lambda self: self._normals, doc="(m, 3) inward unit normals, object frame")
+    friction = property(lambda self: self._friction, doc="(m,) Coulomb friction coefficients")
+    engagement = property(lambda self: self._engagement, doc="(m,) engagement s_i in [0, 1] (A.1)")
+    bidirectional = property(lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)")
+    frames = property(lambda self: self._frames, doc="(m, 3, 3) contact frames, columns (n, t1, t2)")
+    grasp_matrix = property(lambda self: self._W, doc="(6, 3m) grasp matrix W, eq. (2.13)")
+    pinv = property(lambda self: self._pinv, doc="(3m, 6) pseudoinverse W#, eq. (2.25)")
+    weighted_grasp_matrix = property(lambda self: self._Ws, doc="(6, 3m) W diag(s_i), appendix A.1")
+    weighted_pinv = property(lambda self: self._pinv_s, doc="(3m, 6) pseudoinverse of the weighted W")
+    rank = property(lambda self: self._rank, doc="rank of W")
+    internal_directions = property(lambda self: self._e, doc="(m, m, 3) unit vectors e_ij")
+    scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
+    m = property(lambda self: self._m, doc="number of contacts")
+
+    def with_engagement(self, engagement) -> "Grasp":
+        """The same contacts with another engagement vector (appendix A.1)."""
+        return Grasp(self._positions, self._normals, self._friction,
+                     engagement=engagement, bidirectional=self._bidirectional)
+
+    def __repr__(self) -> str:
+        return (f"Grasp(m={self._m}, rank={self._rank}, friction={np.array2string(self._friction, precision=3)}, "
+                f"engagement={np.array2string(self._engagement, precision=3)}, "
+                f"bidirectional={np.array2string(self._bidirectional)})")
+
+
+def sphere_positions(azimuth_deg, elevation_deg, radius=1.0) -> np.ndarray:
+    """Points on a sphere from azimuth/elevation in degrees, as in eq. (7.1) and ``cf_ini.m``.
+
+    ``p = radius * (sin az cos el, sin el, cos az cos el)``: azimuth measured from the
+    z axis in the z-x plane, elevation towards +y.  Returns (m, 3) [m].
+    """
+    az = np.deg2rad(v.real_array(azimuth_deg, "azimuth_deg", ndim=1))
+    el = np.deg2rad(v.real_array(elevation_deg, "elevation_deg", ndim=1))
+    if az.shape != el.shape:
+        raise FLRSInputError("elevation_deg", f"expected shape {az.shape} to match azimuth_deg, got {el.shape}")
+    r = v.real_scalar(radius, "radius", low=0.0, low_inclusive=False)
+    return r * np.column_stack((np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)))
+
+
+def sphere_grasp(azimuth_deg, elevation_deg, radius=1.0, friction=0.4, **kwargs) -> Grasp:
+    """A grasp on a sphere centred at the object origin with inward normals ``-p/|p|``.
+
+    >>> sphere_grasp([90, 0, -90], [0, -90, 0]).m
+    3
+    """
+    P = sphere_positions(azimuth_deg, elevation_deg, radius)
+    N = -P / np.linalg.norm(P, axis=1)[:, None]
+    return Grasp(P, N, friction, **kwargs)
+
+
+#: The seed's sphere contact angles (azimuth, elevation) [deg], eq. (7.1); 3, 4 and 5
+#: contacts use the first 3, 4 and 5.
+SEED_SPHERE_ANGLES = ((90.0, 0.0), (0.0, -90.0), (-90.0, 0.0), (0.0, 45.0), (180.0, 45.0))
+
+
+def _seed_grasp(m: int) -> Grasp:
+    az, el = zip(*SEED_SPHERE_ANGLES[:m])
+    return sphere_grasp(az, el)
+
+
+#: The seed's 3-, 4- and 5-contact unit-sphere grasps (eq. 7.1), friction 0.4.
+SEED_GRASPS = {m: _seed_grasp(m) for m in (3, 4, 5)}

@@ -1,0 +1,159 @@
+"""The result of a solve, and the one validity test every solver's answer passes.
+
+No solver in flrs_core reports ``Status.CONVERGED`` unless :func:`certify` accepted its
+forces: ``W F = Q`` to a relative tolerance and every engaged, uni-directional contact
+inside its Coulomb cone.  That is the project's promise to a robot: a result marked
+converged never makes the object slip.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+__all__ = [
+    "Status",
+    "SolveResult",
+    "friction_margin",
+    "wrench_residual",
+    "certify",
+    "WRENCH_RTOL",
+    "CONE_ATOL",
+]
+
+#: Relative tolerance on ||W F - Q|| / max(||Q||, ||F||, tiny) for a valid result.
+WRENCH_RTOL = 1e-9
+#: Tolerance on the friction margin, relative to ||F|| (a margin of -1e-12 |F| is
+#: rounding, not slip).
+CONE_ATOL = 1e-9
+
+
+class Status(str, enum.Enum):
+    """What a solve achieved.  Only ``CONVERGED`` means the forces may be applied."""
+
+    CONVERGED = "converged"
+    """Forces satisfy W F = Q and every friction cone (checked by :func:`certify`)."""
+    NOT_CONVERGED = "not_converged"
+    """The solver stopped (iteration cap, stall) without valid forces; ``forces`` is its
+    last iterate, which satisfies W F = Q but violates some cone."""
+    INFEASIBLE = "infeasible"
+    """No admissible forces exist for this grasp and wrench; ``certificate`` proves it."""
+    FAILED = "failed"
+    """Numerical failure of the solver (the message says which)."""
+
+    def __str__(self) -> str:  # "converged", not "Status.CONVERGED"
+        return self.value
+
+
+def friction_margin(grasp, forces: np.ndarray) -> np.ndarray:
+    """Per-contact friction margin ``mu_i (n_i . f_i) - ||f_i - (n_i . f_i) n_i||`` [N].
+
+    Non-negative inside the Coulomb cone of eq. (2.32) (``e_N . f >= beta ||f||`` with
+    ``beta = 1/sqrt(1 + mu^2)`` is the same set).  ``+inf`` for bi-directional contacts
+    (appendix A.3), which carry no friction constraint.
+
+    Parameters
+    ----------
+    grasp : Grasp
+    forces : (m, 3) contact forces [N], object frame.
+
+    Returns
+    -------
+    (m,) array [N].
+    """
+    fn = np.einsum("ij,ij->i", forces, grasp.normals)
+    ft = forces - fn[:, None] * grasp.normals
+    margin = grasp.friction * fn - np.linalg.norm(ft, axis=1)
+    return np.where(grasp.bidirectional, np.inf, margin)
+
+
+def wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
+    """``||W F - Q||`` over force [N] and moment [N m] components, eq. (2.10)."""
+    return float(np.linalg.norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench))
+
+
+def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
+    """Check forces against the wrench and the cones.
+
+    Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid.
+    A contact with engagement 0 must carry no force.
+    """
+    forces = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    if not np.all(np.isfinite(forces)):
+        return False, float("inf"), np.full(grasp.m, -np.inf), "forces are not finite"
+    residual = wrench_residual(grasp, forces, wrench)
+    margins = friction_margin(grasp, forces)
+    fnorm = float(np.linalg.norm(forces))
+    qnorm = float(np.linalg.norm(wrench))
+    scale = max(fnorm, qnorm, np.finfo(float).tiny)
+    if residual > WRENCH_RTOL * scale:
+        return False, residual, margins, f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative"
+    bad = np.flatnonzero(margins < -CONE_ATOL * scale)
+    if bad.size:
+        i = int(bad[0])
+        return False, residual, margins, f"contact {i} outside its friction cone by {-margins[i]:.3g} N"
+    off = np.flatnonzero((grasp.engagement == 0.0) & (np.linalg.norm(forces, axis=1) > CONE_ATOL * scale))
+    if off.size:
+        return False, residual, margins, f"disengaged contact {int(off[0])} carries force"
+    return True, residual, margins, ""
+
+
+class SolveResult(NamedTuple):
+    """Outcome of :func:`flrs_core.solve`, in the spirit of ``scipy.optimize.OptimizeResult``.
+
+    Immutable (a named tuple, so that building one costs well under a microsecond in the
+    1 kHz loop); solvers hand it freshly made arrays and mark them read-only.
+
+    Attributes
+    ----------
+    forces : (m, 3) contact forces [N], object frame (read-only).
+    status : Status
+    message : str, why it ended.
+    method : str, the solver that produced ``forces`` ("flrs", "optimal", "clarabel").
+    iterations : int, FLRS internal-force updates (the seed counts one more, its
+        pseudoinverse start) or the exact solver's iterations.
+    residual : float, ||W F - Q||.
+    friction_margin : (m,) [N], see :func:`friction_margin`.
+    requested_method : str, what the caller asked for (e.g. "auto").
+    certificate : (6,) or None; for ``INFEASIBLE``, a direction d with d.Q > 0 and
+        W_i^T d in the polar of every cone (no admissible F can produce Q).
+    c_max : float or None, the seed's convergence bound C_max (eq. 5.52), FLRS only.
+    fallbacks : int, how many times a further solver had to be called.
+    history : dict of arrays or None (``forces``: (k+1, m, 3), ``errors``: (k+1, m, 3),
+        ``controlling``: (k,)), when asked for with ``history=True``.
+    """
+
+    forces: np.ndarray
+    status: Status
+    message: str
+    method: str
+    iterations: int
+    residual: float
+    friction_margin: np.ndarray
+    requested_method: str = ""
+    certificate: Optional[np.ndarray] = None
+    c_max: Optional[float] = None
+    fallbacks: int = 0
+    history: Optional[dict] = None
+
+    @property
+    def converged(self) -> bool:
+        """True iff the forces are valid (status CONVERGED)."""
+        return self.status is Status.CONVERGED
+
+    @property
+    def success(self) -> bool:
+        """Alias of :attr:`converged`."""
+        return self.status is Status.CONVERGED
+
+    @property
+    def force_norm(self) -> float:
+        """||F|| over all contacts [N]."""
+        return float(np.linalg.norm(self.forces))
+
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status.value}, method={self.method!r}, "
+                f"iterations={self.iterations}, residual={self.residual:.3g}, "
+                f"force_norm={self.force_norm:.6g}, message={self.message!r})")

@@ -1,0 +1,131 @@
+"""Grasp geometry (seed section 2.2, cf_ini.m, gf_ini.m, eq. 7.1) and its input checks."""
+
+import numpy as np
+import pytest
+
+from flrs_core import FLRSInputError, Grasp, SEED_GRASPS, sphere_grasp
+from flrs_core.grasp import contact_frame, cross_product_matrix, grasp_matrix, internal_force_directions
+
+TWO = dict(positions=[[1.0, 0, 0], [-1.0, 0, 0]], normals=[[-1.0, 0, 0], [1.0, 0, 0]])
+
+
+def test_cross_product_matrix_is_the_cross_product():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        p, f = rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(cross_product_matrix(p) @ f, np.cross(p, f), atol=1e-14)
+
+
+def test_grasp_matrix_maps_forces_to_force_and_moment_about_origin():
+    rng = np.random.default_rng(2)
+    P = rng.normal(size=(4, 3))
+    F = rng.normal(size=(4, 3))
+    W = grasp_matrix(P)
+    wrench = W @ F.reshape(-1)
+    np.testing.assert_allclose(wrench[:3], F.sum(axis=0), atol=1e-13)
+    np.testing.assert_allclose(wrench[3:], np.cross(P, F).sum(axis=0), atol=1e-13)
+
+
+def test_seed_sphere_positions_match_eq_7_1():
+    pos = np.array([[1, 0, 0], [0, -1, 0], [-1, 0, 0], [0, 0.7071, 0.7071], [0, 0.7071, -0.7071]])
+    np.testing.assert_allclose(SEED_GRASPS[5].positions, pos, atol=1e-4)
+    for m in (3, 4):
+        np.testing.assert_allclose(SEED_GRASPS[m].positions, pos[:m], atol=1e-4)
+    np.testing.assert_allclose(SEED_GRASPS[5].normals, -pos / np.linalg.norm(pos, axis=1)[:, None], atol=1e-4)
+
+
+def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first():
+    g = SEED_GRASPS[5]
+    for i in range(g.m):
+        T = g.frames[i]
+        np.testing.assert_allclose(T.T @ T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(T[:, 0], g.normals[i], atol=1e-15)
+        # t2 = t1 x n, as cf_ini.m builds it
+        np.testing.assert_allclose(np.cross(T[:, 1], T[:, 0]), T[:, 2], atol=1e-12)
+
+
+def test_contact_frame_tangent_follows_cf_ini_axis_choice():
+    # n = -x: cross(n, y) and cross(n, z) tie in norm; MATLAB takes the last (z).
+    T = contact_frame(np.array([-1.0, 0, 0]))
+    np.testing.assert_allclose(T[:, 1], np.cross([-1.0, 0, 0], [0, 0, 1.0]), atol=1e-15)
+
+
+def test_pseudoinverse_reproduces_reachable_wrenches():
+    for m, g in SEED_GRASPS.items():
+        assert g.rank == 6
+        Q = np.array([0.3, -0.2, 0.5, 0.1, 0.05, -0.2])
+        np.testing.assert_allclose(g.grasp_matrix @ (g.pinv @ Q), Q, atol=1e-12)
+
+
+def test_two_contacts_have_rank_five():
+    assert Grasp(**TWO).rank == 5
+
+
+def test_internal_force_pairs_are_in_the_null_space_of_W():
+    g = SEED_GRASPS[5]
+    e = internal_force_directions(g.positions)
+    for i in range(g.m):
+        for j in range(g.m):
+            if i == j:
+                continue
+            F = np.zeros((g.m, 3))
+            F[i] += e[i, j]
+            F[j] -= e[i, j]
+            np.testing.assert_allclose(g.grasp_matrix @ F.reshape(-1), 0, atol=1e-14)
+            np.testing.assert_allclose(np.linalg.norm(e[i, j]), 1.0)
+            np.testing.assert_allclose(e[i, j], -e[j, i])
+
+
+def test_normals_are_normalized_and_inputs_are_read_only():
+    g = Grasp(TWO["positions"], [[-3.0, 0, 0], [0.5, 0, 0]], friction=[0.3, 0.6])
+    np.testing.assert_allclose(np.linalg.norm(g.normals, axis=1), 1.0)
+    np.testing.assert_array_equal(g.friction, [0.3, 0.6])
+    for name in ("positions", "normals", "friction", "engagement", "bidirectional", "grasp_matrix", "pinv"):
+        with pytest.raises(ValueError):
+            getattr(g, name)[0] = 0
+        with pytest.raises(AttributeError):
+            setattr(g, name, None)
+
+
+def test_weighted_grasp_matrix_scales_each_contact_block_by_its_engagement():
+    g = SEED_GRASPS[5].with_engagement([1, 0.5, 1, 0, 1])
+    W, Ws = g.grasp_matrix, g.weighted_grasp_matrix
+    np.testing.assert_allclose(Ws[:, 3:6], 0.5 * W[:, 3:6])
+    np.testing.assert_allclose(Ws[:, 9:12], 0.0)
+    np.testing.assert_allclose(Ws[:, :3], W[:, :3])
+
+
+@pytest.mark.parametrize(
+    "kwargs, argument, fragment",
+    [
+        (dict(positions=[[0, 0, 0]], normals=[[1, 0, 0]]), "positions", "at least 2"),
+        (dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]), "positions", "coincide"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3), "positions", "contacts 1 and 2 coincide"),
+        (dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "finite"),
+        (dict(positions=[[0, 0], [1, 0]], normals=[[1, 0, 0]] * 2), "positions", "(m, 3)"),
+        (dict(positions="abc", normals=[[1, 0, 0]] * 2), "positions", "string"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]), "normals", "zero length"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]]), "normals", "(2, 3)"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]), "normals", "finite"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=0.0), "friction", "> 0"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]), "friction", "contact 1"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4]), "friction", "shape"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]), "engagement", "[0, 1]"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1]), "engagement", "shape"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[1, 2]), "bidirectional", "booleans"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[True]), "bidirectional", "shape"),
+    ],
+)
+def test_bad_grasps_raise_errors_naming_the_argument(kwargs, argument, fragment):
+    with pytest.raises(FLRSInputError) as info:
+        Grasp(**kwargs)
+    assert info.value.argument == argument
+    assert fragment in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_sphere_grasp_checks_its_angles():
+    with pytest.raises(FLRSInputError, match="elevation_deg"):
+        sphere_grasp([0, 90], [0])
+    with pytest.raises(FLRSInputError, match="radius"):
+        sphere_grasp([0, 90], [0, 0], radius=0)
