@@ -1,0 +1,165 @@
+"""FLRS speed on the seed's studies, against a Clarabel SOCP of the same problems.
+
+For the seed's 3-, 4- and 5-contact spheres (eq. 7.1) and the 72 planar wrenches
+``Q = (cos t, sin t, 0, 0, 0, 0)``, ``t = i pi / 36``, i = 1..72, prints per grasp:
+
+* median and p99 time of one ``flrs_core.solve(grasp, Q, method="flrs")`` call
+  (Python call, validation and result object included);
+* the same for a Clarabel min-norm SOCP solve of the same problem
+  (``flrs_core.exact.solve_clarabel`` when that module imports, else a plain SOCP built
+  here), and the ratio;
+* ``solve_batch`` throughput (solves/s) in calls of 72 wrenches and of 72 x 100.
+
+Floors (requirements): median FLRS <= 10 us, <= 1/10 of Clarabel, batch >= 200,000/s.
+Run: ``python benchmarks/bench_flrs.py`` (about 20-40 s).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import flrs_core  # noqa: E402
+from flrs_core import SEED_GRASPS, solve, solve_batch  # noqa: E402
+
+FLRS_REPEATS = 1000      # x 72 wrenches per grasp
+CLARABEL_REPEATS = 20    # x 72 wrenches per grasp
+BATCH_CALLS = 400        # calls of 72 wrenches
+BIG_BATCH = 100          # 72 x 100 wrenches in one call
+FLOOR_MEDIAN_US = 10.0
+FLOOR_RATIO = 10.0
+FLOOR_BATCH = 200_000.0
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def pin_one_core() -> str:
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {cpus[-1]})
+        return f"pinned to cpu {cpus[-1]}"
+    except (AttributeError, OSError) as exc:
+        return f"not pinned ({exc})"
+
+
+def planar_wrenches() -> np.ndarray:
+    return np.array([[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)])
+
+
+def clarabel_solver():
+    """The Clarabel solve to compare with: exact.solve_clarabel, else a plain SOCP."""
+    try:
+        from flrs_core import exact
+
+        exact.solve_clarabel(SEED_GRASPS[3], planar_wrenches()[0])
+        return "flrs_core.exact.solve_clarabel", exact.solve_clarabel
+    except Exception:  # noqa: BLE001 - the other module may be missing or broken
+        pass
+    import clarabel
+    import scipy.sparse as sp
+
+    def socp(grasp, Q):
+        m = grasp.m
+        n = 3 * m
+        P = sp.identity(n, format="csc")
+        q = np.zeros(n)
+        rows = [grasp.grasp_matrix]
+        for i in range(m):
+            T = grasp.frames[i]
+            block = np.zeros((3, n))
+            block[0, 3 * i:3 * i + 3] = -grasp.friction[i] * T[:, 0]
+            block[1, 3 * i:3 * i + 3] = -T[:, 1]
+            block[2, 3 * i:3 * i + 3] = -T[:, 2]
+            rows.append(block)
+        A = sp.csc_matrix(np.vstack(rows))
+        b = np.concatenate([Q, np.zeros(3 * m)])
+        cones = [clarabel.ZeroConeT(6)] + [clarabel.SecondOrderConeT(3) for _ in range(m)]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        sol = clarabel.DefaultSolver(P, q, A, b, cones, settings).solve()
+        return np.asarray(sol.x).reshape(m, 3)
+
+    return "Clarabel SOCP built in this script", socp
+
+
+def time_calls(fn, grasp, wrenches, repeats) -> np.ndarray:
+    out = np.empty(repeats * len(wrenches))
+    k = 0
+    clock = time.perf_counter_ns
+    for _ in range(repeats):
+        for Q in wrenches:
+            t0 = clock()
+            fn(grasp, Q)
+            out[k] = clock() - t0
+            k += 1
+    return out / 1e3  # us
+
+
+def main() -> int:
+    t_start = time.perf_counter()
+    pin = pin_one_core()
+    t0 = time.perf_counter()
+    warm = flrs_core.warmup()
+    print(f"machine : {platform.platform()}, Python {platform.python_version()}")
+    print(f"cpu     : {cpu_model()} ({os.cpu_count()} logical), {pin}")
+    print(f"numba   : warmup() {warm * 1e3:.0f} ms (compile on first run, disk cache afterwards)")
+    name, clarabel_fn = clarabel_solver()
+    print(f"compare : {name}")
+    wrenches = planar_wrenches()
+    big = np.tile(wrenches, (BIG_BATCH, 1))
+
+    header = (f"{'grasp':>5} | {'FLRS med us':>11} {'p99 us':>8} | {'Clarabel med us':>15} {'p99 us':>8} | "
+              f"{'ratio':>6} | {'batch72 /s':>11} {'batch7200 /s':>12} | {'conv':>5} {'max it':>6}")
+    print()
+    print(header)
+    print("-" * len(header))
+    ok = True
+    flrs_fn = lambda g, Q: solve(g, Q, method="flrs")  # noqa: E731
+    for m in (3, 4, 5):
+        g = SEED_GRASPS[m]
+        for Q in wrenches:  # warm-up, and check the answers
+            solve(g, Q)
+            clarabel_fn(g, Q)
+        res = solve_batch(g, wrenches)
+        flrs_t = time_calls(flrs_fn, g, wrenches, FLRS_REPEATS)
+        cl_t = time_calls(clarabel_fn, g, wrenches, CLARABEL_REPEATS)
+        t = time.perf_counter_ns()
+        for _ in range(BATCH_CALLS):
+            solve_batch(g, wrenches)
+        batch72 = BATCH_CALLS * len(wrenches) / ((time.perf_counter_ns() - t) / 1e9)
+        t = time.perf_counter_ns()
+        for _ in range(3):
+            solve_batch(g, big)
+        batch_big = 3 * big.shape[0] / ((time.perf_counter_ns() - t) / 1e9)
+        f_med, f_p99 = np.median(flrs_t), np.percentile(flrs_t, 99)
+        c_med, c_p99 = np.median(cl_t), np.percentile(cl_t, 99)
+        ratio = c_med / f_med
+        print(f"{m:>5} | {f_med:11.2f} {f_p99:8.2f} | {c_med:15.1f} {c_p99:8.1f} | {ratio:6.1f} | "
+              f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}")
+        ok &= f_med <= FLOOR_MEDIAN_US and ratio >= FLOOR_RATIO and min(batch72, batch_big) >= FLOOR_BATCH
+        ok &= bool(res.converged.all())
+    print()
+    print(f"floors  : median FLRS <= {FLOOR_MEDIAN_US:g} us, Clarabel/FLRS >= {FLOOR_RATIO:g}, "
+          f"batch >= {FLOOR_BATCH:,.0f} solves/s, all 72 converge: {'MET' if ok else 'NOT MET'}")
+    print(f"total   : {time.perf_counter() - t_start:.1f} s")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

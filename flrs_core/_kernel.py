@@ -1,0 +1,432 @@
+"""The one compiled FLRS kernel (numba): the whole iteration of :mod:`flrs_core.flrs`.
+
+Readability is traded for speed here only.  Every block names the function of
+:mod:`flrs_core.flrs` that defines it; the tests run both on several grasps and compare
+the histories step by step.  All scratch arrays are allocated once per call (once per
+batch in :func:`flrs_batch`), never inside the iteration loop.
+
+Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
+-------------------------------------------------------------------------------
+``geo`` (m, GEO_E + 3m) float64, one row per contact:
+    ``[0:3]`` position p_i [m], ``[3:6]`` inward normal n_i, ``[6:15]`` frame T_i
+    row-major (columns n, t1, t2), ``[15]`` mu_i, ``[16]`` engagement s_i,
+    ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of ``W_s#``
+    (3 x 6 row-major; the start is ``s_i (W_s# Q)_i``,
+    :func:`~flrs_core.flrs.transitional_start_forces`), ``[36 + 3j : 39 + 3j]`` e_ij.
+``fpar`` float64: ``[0]`` dX [N], ``[1]`` f_c [N], ``[2:9]`` input centres,
+    ``[9:16]`` output singletons, ``[16:23]`` output areas, ``[23:72]`` rule base
+    (1..7, row-major, as floats).
+``ipar`` int64: ``[0]`` max iterations, ``[1]`` extrapolate, ``[2]`` weighting
+    (0 fuzzy, 1 analytic), ``[3]`` analytic exponent, ``[4]`` apply C_max,
+    ``[5]`` record history.
+
+Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
+:func:`flrs_core.result.friction_margin`), ``info`` (INFO_SIZE,):
+``[status code, iterations, residual, last C_max, certified (0/1)]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# layout of geo rows
+GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 3, 6, 15, 16, 17, 18, 36
+# layout of fpar
+FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
+# layout of ipar
+IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_SIZE = 0, 1, 2, 3, 4, 5, 6
+INFO_SIZE = 5
+# history step columns
+HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
+
+# status codes
+CONVERGED = 0
+MAX_ITERATIONS = 1
+NO_ERROR_REDUCTION = 2       # every er_dot is zero while a contact is outside
+NO_CONTROLLING_CONTACT = 3   # no contact with dF_i . er_i > 0
+WRENCH_NOT_IN_RANGE = 4      # W W# Q != Q: no forces can produce Q
+NON_FINITE = 5               # the iteration overflowed
+NOT_CERTIFIED = 6            # stop test passed but the certify() criteria did not
+BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
+
+#: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
+WRENCH_RTOL = 1e-9
+CONE_ATOL = 1e-9
+TINY = np.finfo(np.float64).tiny
+#: flrs.WEIGHT_NOISE and flrs.ER_DOT_NOISE (a test checks they agree)
+WEIGHT_NOISE = 1e-12
+ER_DOT_NOISE = 1e-12
+
+
+@njit(cache=True, inline="always")
+def _membership(x, fpar):
+    """triangular_membership (mem_edci.m): returns (set_a, set_b, grade_a, grade_b)."""
+    k = -1
+    for idx in range(7):
+        if x >= fpar[FP_CENTERS + idx]:
+            k = idx
+    if k < 0:
+        return 0, 1, 1.0, 0.0
+    if k == 6:
+        return 5, 6, 0.0, 1.0
+    c0 = fpar[FP_CENTERS + k]
+    c1 = fpar[FP_CENTERS + k + 1]
+    width = c1 - c0
+    return k, k + 1, (c1 - x) / width, (x - c0) / width
+
+
+@njit(cache=True, inline="always")
+def _sugeno(a, b, fpar, strength):
+    """sugeno_weight: four rules, strengths summed per singleton, weighted average."""
+    for r in range(7):
+        strength[r] = 0.0
+    sa0, sa1, ga0, ga1 = _membership(a, fpar)
+    sb0, sb1, gb0, gb1 = _membership(b, fpar)
+    strength[int(fpar[FP_RULES + 7 * sa0 + sb0]) - 1] += min(ga0, gb0)
+    strength[int(fpar[FP_RULES + 7 * sa0 + sb1]) - 1] += min(ga0, gb1)
+    strength[int(fpar[FP_RULES + 7 * sa1 + sb0]) - 1] += min(ga1, gb0)
+    strength[int(fpar[FP_RULES + 7 * sa1 + sb1]) - 1] += min(ga1, gb1)
+    num = 0.0
+    den = 0.0
+    for r in range(7):
+        area = fpar[FP_AREAS + r]
+        num += area * fpar[FP_SINGLETONS + r] * strength[r]
+        den += area * strength[r]
+    return num / den
+
+
+@njit(cache=True)
+def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS):
+    """Run FLRS for one wrench Q (6,) into F (m, 3), margin (m,), info (INFO_SIZE,)."""
+    m = geo.shape[0]
+    dX = fpar[FP_DX]
+    fc = fpar[FP_FC]
+    max_it = ipar[IP_MAXIT]
+    extrapolate = ipar[IP_EXTRAP] != 0
+    analytic = ipar[IP_WEIGHTING] != 0
+    exponent = ipar[IP_EXPONENT]
+    apply_cmax = ipar[IP_CMAX] != 0
+    record = ipar[IP_HISTORY] != 0
+
+    # the wrench must be finite (checked here so that the fast path pays nothing)
+    for c in range(6):
+        if not math.isfinite(Q[c]):
+            info[0] = BAD_WRENCH
+            info[1] = 0
+            info[2] = math.inf
+            info[3] = math.nan
+            info[4] = 0.0
+            for i in range(m):
+                margin[i] = -math.inf
+                for r in range(3):
+                    F[i, r] = math.nan
+            return
+
+    # C_max factor: smallest (1 + mu^2)^3 / (2 mu^2)   (convergence_bound)
+    factor = math.inf
+    for i in range(m):
+        mu = geo[i, GEO_MU]
+        a = 1.0 + mu * mu
+        v = a * a * a / (2.0 * mu * mu)
+        if v < factor:
+            factor = v
+
+    # step 1: f_i = s_i (W_s# Q)_i   (transitional_start_forces, eq. 5.2, A.1)
+    for i in range(m):
+        for r in range(3):
+            acc = 0.0
+            for c in range(6):
+                acc += geo[i, GEO_START + 6 * r + c] * Q[c]
+            F[i, r] = acc * geo[i, GEO_S]
+
+    qn = 0.0
+    for c in range(6):
+        qn += Q[c] * Q[c]
+    qn = math.sqrt(qn)
+
+    status = -1
+    cmax = math.nan
+    t = 0
+    prev1 = -1
+    prev2 = -1
+
+    # is Q in the range of W at all?  (increments are internal forces: W F never changes)
+    res0 = _residual(Q, geo, F)
+    fn0 = _norm_forces(F)
+    if res0 > WRENCH_RTOL * max(fn0, qn, TINY):
+        status = WRENCH_NOT_IN_RANGE
+
+    while status < 0:
+        # steps 2-3: outside test and errors   (contact_errors)
+        any_out = False
+        emax = 0.0
+        for i in range(m):
+            err[i, 0] = 0.0
+            err[i, 1] = 0.0
+            err[i, 2] = 0.0
+            s = geo[i, GEO_S]
+            if geo[i, GEO_BIDIR] != 0.0 or s == 0.0:
+                continue
+            mu = geo[i, GEO_MU]
+            nx = geo[i, GEO_NORMAL]
+            ny = geo[i, GEO_NORMAL + 1]
+            nz = geo[i, GEO_NORMAL + 2]
+            off = s * fc
+            gx = F[i, 0] - off * nx
+            gy = F[i, 1] - off * ny
+            gz = F[i, 2] - off * nz
+            eta = 1.0 / math.sqrt(1.0 + mu * mu)
+            check = -(nx * gx + ny * gy + nz * gz) + eta * math.sqrt(gx * gx + gy * gy + gz * gz)
+            if check > 0.0:                                   # cone_violation > 0
+                any_out = True
+                # to_local: f_local = T.T f
+                fx = geo[i, GEO_FRAME + 0] * F[i, 0] + geo[i, GEO_FRAME + 3] * F[i, 1] + geo[i, GEO_FRAME + 6] * F[i, 2]
+                fy = geo[i, GEO_FRAME + 1] * F[i, 0] + geo[i, GEO_FRAME + 4] * F[i, 1] + geo[i, GEO_FRAME + 7] * F[i, 2]
+                fz = geo[i, GEO_FRAME + 2] * F[i, 0] + geo[i, GEO_FRAME + 5] * F[i, 1] + geo[i, GEO_FRAME + 8] * F[i, 2]
+                # convergence_cone_error_local (eqs. 4.1-4.3, 6.1-6.5)
+                cdx = s * (dX + fc)
+                rho = math.sqrt(fy * fy + fz * fz)
+                if rho > 0.0:   # cos, sin of theta = atan2(fz, fy), eq. 4.3
+                    ct = fy / rho
+                    st = fz / rho
+                else:
+                    ct = 1.0
+                    st = 0.0
+                dx = (fx + mu * rho + mu * mu * cdx) / (1.0 + mu * mu)
+                if not dx >= cdx:
+                    dx = cdx
+                ex = dx - fx
+                ey = (dx - cdx) * mu * ct - fy
+                ez = (dx - cdx) * mu * st - fz
+                # to_object: T @ e_local
+                for r in range(3):
+                    err[i, r] = geo[i, GEO_FRAME + 3 * r] * ex + geo[i, GEO_FRAME + 3 * r + 1] * ey + geo[i, GEO_FRAME + 3 * r + 2] * ez
+                en = math.sqrt(err[i, 0] * err[i, 0] + err[i, 1] * err[i, 1] + err[i, 2] * err[i, 2])
+                if en > emax:
+                    emax = en
+        if record:
+            for i in range(m):
+                for r in range(3):
+                    hF[t, i, r] = F[i, r]
+                    hE[t, i, r] = err[i, r]
+        if not any_out:
+            status = CONVERGED
+            break
+        if t >= max_it:
+            status = MAX_ITERATIONS
+            break
+
+        # step 4: er_dot and normalization   (error_dot_products, normalize_error_dots)
+        cdot = 0.0
+        for i in range(m):
+            for j in range(m):
+                v = (geo[i, GEO_E + 3 * j] * err[i, 0] + geo[i, GEO_E + 3 * j + 1] * err[i, 1]
+                     + geo[i, GEO_E + 3 * j + 2] * err[i, 2]) * geo[j, GEO_S]
+                erd[i, j] = v
+                if abs(v) > cdot:
+                    cdot = abs(v)
+        if not cdot > ER_DOT_NOISE * emax:
+            status = NO_ERROR_REDUCTION
+            break
+        for i in range(m):
+            for j in range(m):
+                erd[i, j] = erd[i, j] / cdot
+
+        # step 5: pair weights (fuzzy_pair_weights / analytic_pair_weights), times s_i s_j
+        for i in range(m):
+            w[i, i] = 0.0
+            for j in range(i + 1, m):
+                if analytic:
+                    x = (erd[i, j] + erd[j, i]) * 0.5
+                    val = x
+                    for _ in range(exponent - 1):
+                        val *= x
+                else:
+                    val = _sugeno(erd[i, j], erd[j, i], fpar, strength)
+                if abs(val) <= WEIGHT_NOISE:
+                    val = 0.0
+                val = val * geo[i, GEO_S] * geo[j, GEO_S]
+                w[i, j] = val
+                w[j, i] = val
+
+        # step 6: internal force increment   (internal_force_increment, eq. 4.5, A.4)
+        for i in range(m):
+            dF[i, 0] = 0.0
+            dF[i, 1] = 0.0
+            dF[i, 2] = 0.0
+        for i in range(m):
+            for j in range(i + 1, m):
+                val = w[i, j]
+                for r in range(3):
+                    dF[i, r] += val * geo[i, GEO_E + 3 * j + r]
+                    dF[j, r] += val * geo[j, GEO_E + 3 * i + r]
+
+        # step 7: controlling contact and step   (controlling_contact, eqs. 5.54, 6.7)
+        best = 0.0
+        L = -1
+        for i in range(m):
+            v = dF[i, 0] * err[i, 0] + dF[i, 1] * err[i, 1] + dF[i, 2] * err[i, 2]
+            if v > best:
+                best = v
+                L = i
+        if L < 0:
+            status = NO_CONTROLLING_CONTACT
+            break
+        extr = extrapolate and (t + 1) >= 4 and L == prev1 and L == prev2
+        dfe = dF[L, 0] * err[L, 0] + dF[L, 1] * err[L, 1] + dF[L, 2] * err[L, 2]
+        if extr:
+            ee = err[L, 0] * err[L, 0] + err[L, 1] * err[L, 1] + err[L, 2] * err[L, 2]
+            k = ee / dfe
+        else:
+            dd = dF[L, 0] * dF[L, 0] + dF[L, 1] * dF[L, 1] + dF[L, 2] * dF[L, 2]
+            k = dfe / dd
+
+        # C_max, eq. 5.52 as f_sol.m (times C_dot)   (convergence_bound)
+        num = 0.0
+        for i in range(m):
+            for j in range(i + 1, m):
+                num += w[i, j] * erd[i, j] + w[j, i] * erd[j, i]
+        den = 0.0
+        for i in range(m):
+            row = 0.0
+            for j in range(m):
+                row += w[i, j]
+            den += row * row
+        if den == 0.0:
+            cmax = math.inf
+        else:
+            cmax = cdot * factor * num / den
+        if apply_cmax and cmax > 0.0 and k > cmax:
+            k = cmax
+
+        # F += k dF
+        finite = math.isfinite(k)
+        for i in range(m):
+            for r in range(3):
+                F[i, r] += k * dF[i, r]
+                if not math.isfinite(F[i, r]):
+                    finite = False
+        if record:
+            for i in range(m):
+                for j in range(m):
+                    hW[t, i, j] = w[i, j]
+            hS[t, HS_L] = L
+            hS[t, HS_K] = k
+            hS[t, HS_CMAX] = cmax
+            hS[t, HS_EXTRAP] = 1.0 if extr else 0.0
+        prev2 = prev1
+        prev1 = L
+        t += 1
+        if not finite:
+            status = NON_FINITE
+            break
+
+    # certify() criteria, evaluated here for speed (equivalent to result.certify)
+    residual = _residual(Q, geo, F)
+    fnorm = _norm_forces(F)
+    scale = max(fnorm, qn, TINY)
+    valid = math.isfinite(residual) and residual <= WRENCH_RTOL * scale
+    for i in range(m):
+        nx = geo[i, GEO_NORMAL]
+        ny = geo[i, GEO_NORMAL + 1]
+        nz = geo[i, GEO_NORMAL + 2]
+        fn = F[i, 0] * nx + F[i, 1] * ny + F[i, 2] * nz
+        tx = F[i, 0] - fn * nx
+        ty = F[i, 1] - fn * ny
+        tz = F[i, 2] - fn * nz
+        if geo[i, GEO_BIDIR] != 0.0:
+            margin[i] = math.inf
+        else:
+            margin[i] = geo[i, GEO_MU] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
+        if not margin[i] >= -CONE_ATOL * scale:
+            valid = False
+        if geo[i, GEO_S] == 0.0:
+            if math.sqrt(F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]) > CONE_ATOL * scale:
+                valid = False
+    if status == CONVERGED and not valid:
+        status = NOT_CERTIFIED
+    info[0] = status
+    info[1] = t
+    info[2] = residual
+    info[3] = cmax
+    info[4] = 1.0 if valid else 0.0
+
+
+@njit(cache=True, inline="always")
+def _residual(Q, geo, F):
+    """||W F - Q|| with W F = (sum f_i, sum p_i x f_i)   (result.wrench_residual)."""
+    m = geo.shape[0]
+    r0 = -Q[0]
+    r1 = -Q[1]
+    r2 = -Q[2]
+    r3 = -Q[3]
+    r4 = -Q[4]
+    r5 = -Q[5]
+    for i in range(m):
+        px = geo[i, GEO_POS]
+        py = geo[i, GEO_POS + 1]
+        pz = geo[i, GEO_POS + 2]
+        fx = F[i, 0]
+        fy = F[i, 1]
+        fz = F[i, 2]
+        r0 += fx
+        r1 += fy
+        r2 += fz
+        r3 += py * fz - pz * fy
+        r4 += pz * fx - px * fz
+        r5 += px * fy - py * fx
+    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 + r4 * r4 + r5 * r5)
+
+
+@njit(cache=True, inline="always")
+def _norm_forces(F):
+    acc = 0.0
+    for i in range(F.shape[0]):
+        for r in range(3):
+            acc += F[i, r] * F[i, r]
+    return math.sqrt(acc)
+
+
+@njit(cache=True)
+def flrs_solve(Q, geo, fpar, ipar, hF, hE, hW, hS):
+    """One wrench: returns (forces (m, 3), margins (m,), info (INFO_SIZE,)).
+
+    ``hF``, ``hE`` (K+1, m, 3), ``hW`` (K, m, m), ``hS`` (K, 4) receive the history when
+    ``ipar[IP_HISTORY]`` is set (K = max iterations); otherwise they are untouched.
+    """
+    m = geo.shape[0]
+    F = np.empty((m, 3))
+    err = np.empty((m, 3))
+    dF = np.empty((m, 3))
+    erd = np.empty((m, m))
+    w = np.empty((m, m))
+    strength = np.empty(7)
+    margin = np.empty(m)
+    info = np.empty(INFO_SIZE)
+    _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS)
+    return F, margin, info
+
+
+@njit(cache=True)
+def flrs_batch(Qs, geo, fpar, ipar, hF, hE, hW, hS):
+    """k wrenches Qs (k, 6) through the same kernel; scratch allocated once.
+
+    Returns (forces (k, m, 3), margins (k, m), info (k, INFO_SIZE)).  ``ipar`` must not
+    ask for history (the caller refuses it).
+    """
+    k = Qs.shape[0]
+    m = geo.shape[0]
+    Fs = np.empty((k, m, 3))
+    margins = np.empty((k, m))
+    infos = np.empty((k, INFO_SIZE))
+    err = np.empty((m, 3))
+    dF = np.empty((m, 3))
+    erd = np.empty((m, m))
+    w = np.empty((m, m))
+    strength = np.empty(7)
+    for b in range(k):
+        _flrs_core(Qs[b], geo, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE, hW, hS)
+    return Fs, margins, infos

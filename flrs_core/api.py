@@ -1,0 +1,612 @@
+"""Public entry points: :func:`solve`, :func:`solve_batch`, :func:`warmup`.
+
+``method`` chooses the solver:
+
+``"flrs"`` (default)
+    Hunter's Fuzzy Logic Resolution Solver (:mod:`flrs_core.flrs`, compiled in
+    :mod:`flrs_core._kernel`).  A heuristic: fast, usually converges, not the minimum
+    norm, and may stop without valid forces (``Status.NOT_CONVERGED``, never a false
+    ``CONVERGED``).
+``"optimal"``, ``"clarabel"``
+    The exact solvers of :mod:`flrs_core.exact` (imported on first use); their options
+    are theirs.
+``"auto"``
+    FLRS with the FLRS options; if it does not converge, :func:`exact.solve_optimal`
+    answers (``method`` says which solver did, ``fallbacks == 1``, the message says why).
+
+FLRS options (seed defaults)
+----------------------------
+convergence_offset : float >= 0, default 0.05 [N]
+    dX, the convergence cone offset (section 6.1, ``del_X``).
+stability_offset : float >= 0, default 0.0 [N]
+    f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
+    :func:`flrs_core.flrs.stability_offset_from_disturbance` for eq. (A.6).  The stop
+    test then uses the stability cone and the convergence cone sits dX further in.
+max_iterations : int >= 0, default 30
+    Internal-force updates before giving up (``n_max``; the seed counts one more).
+extrapolate : bool, default True
+    Use the extrapolated step (6.7) once the same contact controlled three updates in a
+    row from the fourth update on.
+weighting : "fuzzy" (default) or "analytic"
+    Sugeno inference (section 4.3) or eq. (A.7).
+analytic_exponent : odd int >= 1, default 3
+rule_base : (7, 7) ints in 1..7, default ``RB_ef`` of ``main_fnl``
+input_centers : (7,) strictly increasing, default (-1, -0.6, -0.2, 0, 0.2, 0.6, 1)
+output_singletons : (7,), default MATLAB ``cfd_wt`` (-1, -0.75, -0.35, 0, 0.35, 0.75, 1);
+    the C code's set is :data:`flrs_core.flrs.OUTPUT_SINGLETONS_C`.
+output_areas : (7,) > 0, default ones
+apply_c_max : bool, default False
+    Clip the step k to C_max (eq. 5.52) when it exceeds a positive C_max.  C_max of the
+    last update is reported in ``result.c_max`` either way.
+history : bool, default False
+    Return the iterates in ``result.history`` (``forces``, ``errors`` (k+1, m, 3),
+    ``controlling``, ``steps``, ``c_max``, ``extrapolated`` (k,), ``weights`` (k, m, m)).
+fallback_options : dict, ``"auto"`` only
+    Keyword arguments for ``exact.solve_optimal`` when it is called.
+
+Degenerate cases
+----------------
+* Zero wrench: the pseudoinverse start is F = 0, which lies on every cone (margin 0),
+  so the result is CONVERGED after 0 iterations (unless a stability offset asks for a
+  margin, in which case FLRS squeezes the object to reach it).
+* A wrench outside the range of W (e.g. a moment about the axis of a two-contact
+  grasp): no forces can produce it; FLRS returns ``Status.INFEASIBLE`` with the
+  certificate ``d = Q - W W_s# Q`` (``W_i^T d = 0`` for every engaged contact,
+  ``d . Q > 0``).
+
+Speed
+-----
+Per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with it); the
+default options are packed once; a float64 (6,) C-contiguous wrench takes a fast path
+whose finiteness check happens inside the kernel.  Numba caches the compiled kernel on
+disk (``cache=True``); :func:`warmup` compiles it, or loads it from the cache, ahead of
+the first real solve.  Import does not warm up (a compile takes seconds; a cache load
+tens of milliseconds), a node calls :func:`warmup` at start-up.
+"""
+
+from __future__ import annotations
+
+import importlib
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _kernel as K
+from . import _validation as v
+from . import flrs as _flrs
+from .errors import FLRSInputError
+from .grasp import Grasp
+from .result import SolveResult, Status
+
+__all__ = ["METHODS", "FLRS_OPTIONS", "solve", "solve_batch", "warmup", "BatchResult"]
+
+METHODS = ("flrs", "optimal", "clarabel", "auto")
+
+#: FLRS options and their seed defaults.
+FLRS_OPTIONS = {
+    "convergence_offset": _flrs.CONVERGENCE_OFFSET,
+    "stability_offset": 0.0,
+    "max_iterations": _flrs.MAX_ITERATIONS,
+    "extrapolate": True,
+    "weighting": "fuzzy",
+    "analytic_exponent": 3,
+    "rule_base": _flrs.RULE_BASE,
+    "input_centers": _flrs.INPUT_CENTERS,
+    "output_singletons": _flrs.OUTPUT_SINGLETONS,
+    "output_areas": _flrs.OUTPUT_AREAS,
+    "apply_c_max": False,
+    "history": False,
+}
+_AUTO_ONLY = ("fallback_options",)
+
+_STATUS_OF_CODE = {
+    K.CONVERGED: Status.CONVERGED,
+    K.MAX_ITERATIONS: Status.NOT_CONVERGED,
+    K.NO_ERROR_REDUCTION: Status.NOT_CONVERGED,
+    K.NO_CONTROLLING_CONTACT: Status.NOT_CONVERGED,
+    K.WRENCH_NOT_IN_RANGE: Status.INFEASIBLE,
+    K.NON_FINITE: Status.FAILED,
+    K.NOT_CERTIFIED: Status.NOT_CONVERGED,
+}
+_STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
+
+
+# --------------------------------------------------------------------------------------
+# per-grasp cache
+# --------------------------------------------------------------------------------------
+class _Prepared:
+    __slots__ = ("geo", "m", "dummies", "ref")
+
+    def __init__(self, grasp: Grasp, ref):
+        m = grasp.m
+        geo = np.zeros((m, K.GEO_E + 3 * m))
+        start = grasp.weighted_pinv  # f_i = s_i (W_s# Q)_i, scaled in the kernel
+        for i in range(m):
+            geo[i, K.GEO_POS:K.GEO_POS + 3] = grasp.positions[i]
+            geo[i, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals[i]
+            geo[i, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames[i].reshape(9)
+            geo[i, K.GEO_MU] = grasp.friction[i]
+            geo[i, K.GEO_S] = grasp.engagement[i]
+            geo[i, K.GEO_BIDIR] = 1.0 if grasp.bidirectional[i] else 0.0
+            geo[i, K.GEO_START:K.GEO_START + 18] = start[3 * i:3 * i + 3].reshape(18)
+            geo[i, K.GEO_E:] = grasp.internal_directions[i].reshape(3 * m)
+        geo.setflags(write=False)
+        self.geo = geo
+        self.m = m
+        self.dummies = (np.zeros((1, m, 3)), np.zeros((1, m, 3)), np.zeros((1, m, m)), np.zeros((1, 4)))
+        self.ref = ref
+
+
+_PREPARED: dict = {}
+
+
+def _prepared(grasp) -> _Prepared:
+    p = _PREPARED.get(id(grasp))
+    if p is not None and p.ref() is grasp:
+        return p
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    key = id(grasp)
+    ref = weakref.ref(grasp, lambda _r, key=key: _drop(key, _r))
+    p = _Prepared(grasp, ref)
+    _PREPARED[key] = p
+    return p
+
+
+def _drop(key, r):
+    p = _PREPARED.get(key)
+    if p is not None and p.ref is r:
+        del _PREPARED[key]
+
+
+# --------------------------------------------------------------------------------------
+# options
+# --------------------------------------------------------------------------------------
+class _Params(NamedTuple):
+    fpar: np.ndarray
+    ipar: np.ndarray
+    history: bool
+    max_iterations: int
+
+
+def _pack(opts) -> _Params:
+    fpar = np.empty(K.FP_SIZE)
+    fpar[K.FP_DX] = opts["convergence_offset"]
+    fpar[K.FP_FC] = opts["stability_offset"]
+    fpar[K.FP_CENTERS:K.FP_CENTERS + 7] = opts["input_centers"]
+    fpar[K.FP_SINGLETONS:K.FP_SINGLETONS + 7] = opts["output_singletons"]
+    fpar[K.FP_AREAS:K.FP_AREAS + 7] = opts["output_areas"]
+    fpar[K.FP_RULES:K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
+    ipar = np.empty(K.IP_SIZE, dtype=np.int64)
+    ipar[K.IP_MAXIT] = opts["max_iterations"]
+    ipar[K.IP_EXTRAP] = int(opts["extrapolate"])
+    ipar[K.IP_WEIGHTING] = 0 if opts["weighting"] == "fuzzy" else 1
+    ipar[K.IP_EXPONENT] = opts["analytic_exponent"]
+    ipar[K.IP_CMAX] = int(opts["apply_c_max"])
+    ipar[K.IP_HISTORY] = int(opts["history"])
+    fpar.setflags(write=False)
+    ipar.setflags(write=False)
+    return _Params(fpar, ipar, bool(opts["history"]), int(opts["max_iterations"]))
+
+
+def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
+    opts = dict(FLRS_OPTIONS)
+    for name, value in options.items():
+        if name not in FLRS_OPTIONS:
+            if name in allowed_extra:
+                continue
+            valid = ", ".join(list(FLRS_OPTIONS) + list(allowed_extra))
+            raise FLRSInputError(name, f"unknown option for method 'flrs'; valid options: {valid}")
+        if name in ("convergence_offset", "stability_offset"):
+            value = v.real_scalar(value, name, low=0.0)
+        elif name == "max_iterations":
+            value = v.integer(value, name, low=0, high=1_000_000)
+        elif name in ("extrapolate", "apply_c_max", "history"):
+            value = v.boolean(value, name)
+        elif name == "weighting":
+            if not isinstance(value, str) or value not in ("fuzzy", "analytic"):
+                raise FLRSInputError(name, f"expected 'fuzzy' or 'analytic', got {value!r}")
+        elif name == "analytic_exponent":
+            value = v.integer(value, name, low=1, high=99)
+            if value % 2 == 0:
+                raise FLRSInputError(name, f"must be a positive odd integer (eq. A.7), got {value}")
+        elif name == "rule_base":
+            arr = v.real_array(value, name, shape=(7, 7))
+            if np.any(arr != np.round(arr)) or np.any((arr < 1) | (arr > 7)):
+                raise FLRSInputError(name, "expected integers 1..7 (output set numbers)")
+            value = arr.astype(np.int64)
+        elif name == "input_centers":
+            arr = v.real_array(value, name, shape=(7,))
+            if np.any(np.diff(arr) <= 0.0):
+                raise FLRSInputError(name, f"must be strictly increasing, got {arr}")
+            value = arr
+        elif name == "output_singletons":
+            value = v.real_array(value, name, shape=(7,))
+        elif name == "output_areas":
+            arr = v.real_array(value, name, shape=(7,))
+            if np.any(arr <= 0.0):
+                raise FLRSInputError(name, f"must be > 0, got {arr}")
+            value = arr
+        opts[name] = value
+    return opts
+
+
+_DEFAULT_PARAMS = _pack(FLRS_OPTIONS)
+_PARAMS_CACHE: dict = {}
+_PARAMS_CACHE_SIZE = 64
+
+
+def _params(options: dict) -> _Params:
+    if not options:
+        return _DEFAULT_PARAMS
+    try:
+        key = tuple(sorted((k, type(x), x) for k, x in options.items()))
+        hash(key)
+    except TypeError:
+        key = None
+    if key is not None:
+        p = _PARAMS_CACHE.get(key)
+        if p is not None:
+            return p
+    p = _pack(_validate_flrs_options(options))
+    if key is not None:
+        if len(_PARAMS_CACHE) >= _PARAMS_CACHE_SIZE:
+            _PARAMS_CACHE.clear()
+        _PARAMS_CACHE[key] = p
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# wrench
+# --------------------------------------------------------------------------------------
+def _wrench(wrench) -> np.ndarray:
+    if type(wrench) is np.ndarray and wrench.dtype == np.float64 and wrench.shape == (6,) \
+            and wrench.flags.c_contiguous:
+        return wrench  # finiteness is checked by the kernel
+    return v.real_array(wrench, "wrench", shape=(6,))
+
+
+def _wrenches(wrenches) -> np.ndarray:
+    arr = v.real_array(wrenches, "wrenches", ndim=2)
+    if arr.shape[1] != 6:
+        raise FLRSInputError("wrenches", f"expected shape (k, 6), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def _bad_wrench(Q, name="wrench"):
+    bad = np.argwhere(~np.isfinite(Q))
+    return FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+
+
+# --------------------------------------------------------------------------------------
+# messages
+# --------------------------------------------------------------------------------------
+def _message(code: int, it: int, margins: np.ndarray, residual: float) -> str:
+    if code == K.CONVERGED:
+        return f"converged after {it} iterations"
+    worst = int(np.argmin(margins))
+    if code == K.MAX_ITERATIONS:
+        return (f"not converged: iteration limit ({it}) reached; contact {worst} outside its "
+                f"cone by {-margins[worst]:.3g} N" if margins[worst] < 0 else
+                f"not converged: iteration limit ({it}) reached before the stop test passed")
+    if code == K.NO_ERROR_REDUCTION:
+        return (f"not converged: stalled at iteration {it}, no internal force can reduce any contact "
+                f"error (all er_dot are zero)")
+    if code == K.NO_CONTROLLING_CONTACT:
+        return (f"not converged: stalled at iteration {it}, no contact's error is reduced by the "
+                f"internal force increment (no positive dF . error)")
+    if code == K.WRENCH_NOT_IN_RANGE:
+        return (f"infeasible: the wrench is outside the range of the grasp matrix "
+                f"(||W W# Q - Q|| = {residual:.3g}); no contact forces can produce it")
+    if code == K.NON_FINITE:
+        return f"failed: the FLRS iteration overflowed at iteration {it}"
+    return (f"not converged: stop test passed after {it} iterations but the forces fail the "
+            f"certification (residual {residual:.3g}, worst margin {margins[worst]:.3g} N)")
+
+
+def _readonly(a):
+    a.setflags(write=False)
+    return a
+
+
+def _certificate(grasp, Q, F):
+    d = Q - grasp.grasp_matrix @ F.reshape(-1)
+    return _readonly(d)
+
+
+# --------------------------------------------------------------------------------------
+# FLRS
+# --------------------------------------------------------------------------------------
+def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
+    prep = _prepared(grasp)
+    if params.history:
+        n = params.max_iterations
+        m = prep.m
+        hF = np.zeros((n + 1, m, 3))
+        hE = np.zeros((n + 1, m, 3))
+        hW = np.zeros((max(n, 1), m, m))
+        hS = np.zeros((max(n, 1), 4))
+    else:
+        hF, hE, hW, hS = prep.dummies
+    F, margin, info = K.flrs_solve(Q, prep.geo, params.fpar, params.ipar, hF, hE, hW, hS)
+    code = int(info[0])
+    if code == K.BAD_WRENCH:
+        raise _bad_wrench(Q)
+    it = int(info[1])
+    residual = float(info[2])
+    cmax = float(info[3])
+    history = None
+    if params.history:
+        history = {
+            "forces": _readonly(hF[:it + 1].copy()),
+            "errors": _readonly(hE[:it + 1].copy()),
+            "controlling": _readonly(hS[:it, K.HS_L].astype(np.int64)),
+            "steps": _readonly(hS[:it, K.HS_K].copy()),
+            "c_max": _readonly(hS[:it, K.HS_CMAX].copy()),
+            "extrapolated": _readonly(hS[:it, K.HS_EXTRAP] != 0.0),
+            "weights": _readonly(hW[:it].copy()),
+        }
+    F.setflags(write=False)
+    margin.setflags(write=False)
+    if code == K.CONVERGED:
+        msg = f"converged after {it} iterations"
+    else:
+        msg = _message(code, it, margin, residual)
+    return SolveResult(F, _STATUS_LIST[code], msg, "flrs", it, residual, margin, requested,
+                       _certificate(grasp, Q, F) if code == K.WRENCH_NOT_IN_RANGE else None,
+                       None if cmax != cmax else cmax, 0, history)
+
+
+def _exact():
+    try:
+        return importlib.import_module("flrs_core.exact")
+    except ModuleNotFoundError as exc:  # pragma: no cover - depends on the other module
+        if exc.name != "flrs_core.exact":
+            raise
+        raise NotImplementedError("flrs_core.exact is not available; methods 'optimal', 'clarabel' "
+                                  "and the 'auto' fallback need it") from None
+
+
+def _check_method(method):
+    if not isinstance(method, str) or method not in METHODS:
+        raise FLRSInputError("method", f"unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+
+
+def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> SolveResult:
+    exact = _exact()
+    r = exact.solve_optimal(grasp, Q, **fallback_options)
+    why = flrs_result.message
+    return r._replace(requested_method="auto", fallbacks=1,
+                      message=f"FLRS {why}; answered by {r.method}: {r.message}")
+
+
+def _split_auto(options):
+    fb = options.get("fallback_options", None)
+    flrs_opts = {k: x for k, x in options.items() if k != "fallback_options"}
+    if fb is None:
+        fb = {}
+    elif not isinstance(fb, dict):
+        raise FLRSInputError("fallback_options", f"expected a dict of options for exact.solve_optimal, got {fb!r}")
+    return flrs_opts, fb
+
+
+def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
+    """Contact forces for ``grasp`` that produce ``wrench``.
+
+    Parameters
+    ----------
+    grasp : Grasp
+    wrench : (6,) array_like, ``(force [N], moment [N m])`` at the object origin.
+    method : one of :data:`METHODS`, default ``"flrs"``.
+    **options : see the module docstring (FLRS options) or :mod:`flrs_core.exact`.
+
+    Returns
+    -------
+    SolveResult; ``converged`` only if ``W F = Q`` to 1e-9 relative and every cone holds
+    (the :func:`flrs_core.result.certify` criteria, evaluated in the kernel).
+
+    Raises
+    ------
+    FLRSInputError naming the bad argument (wrench, method, an option).
+
+    Examples
+    --------
+    >>> import flrs_core
+    >>> g = flrs_core.Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], 0.4)
+    >>> r = flrs_core.solve(g, [1, 1, 0, 0, 0, 0])
+    >>> r.iterations, r.forces.round(3).ravel().tolist()
+    (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
+    """
+    if method == "flrs":
+        return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
+    _check_method(method)
+    if method == "auto":
+        flrs_opts, fb = _split_auto(options)
+        r = _solve_flrs(grasp, _wrench(wrench), _params(flrs_opts), "auto")
+        if r.status is Status.CONVERGED:
+            return r
+        return _fallback(grasp, _wrench(wrench), r, fb)
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    Q = _wrench(wrench)
+    if not np.all(np.isfinite(Q)):
+        raise _bad_wrench(Q)
+    exact = _exact()
+    fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
+    r = fn(grasp, Q, **options)
+    return r if r.requested_method else r._replace(requested_method=method)
+
+
+# --------------------------------------------------------------------------------------
+# batch
+# --------------------------------------------------------------------------------------
+class BatchResult(NamedTuple):
+    """Results of :func:`solve_batch` for k wrenches (immutable; arrays read-only).
+
+    Attributes
+    ----------
+    forces : (k, m, 3) [N], object frame.
+    status : (k,) str, ``Status`` values ("converged", "not_converged", ...).
+    converged : (k,) bool.
+    iterations : (k,) int.
+    residual : (k,) ||W F - Q||.
+    friction_margin : (k, m) [N].
+    method : (k,) str, the solver that answered each row.
+    messages : tuple of k str.
+    c_max : (k,) float, FLRS's last C_max (nan where none).
+    fallbacks : (k,) int.
+    requested_method : str.
+    """
+
+    forces: np.ndarray
+    status: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    friction_margin: np.ndarray
+    method: np.ndarray
+    messages: tuple
+    c_max: np.ndarray
+    fallbacks: np.ndarray
+    requested_method: str
+
+    def __len__(self) -> int:
+        return self.forces.shape[0]
+
+
+_STATUS_STRINGS = np.array([s.value for s in _STATUS_LIST])
+
+
+def _batch_flrs(grasp, Qs, params: _Params):
+    if params.history:
+        raise FLRSInputError("history", "history=True is not supported by solve_batch; use solve")
+    prep = _prepared(grasp)
+    hF, hE, hW, hS = prep.dummies
+    Fs, margins, infos = K.flrs_batch(Qs, prep.geo, params.fpar, params.ipar, hF, hE, hW, hS)
+    codes = infos[:, 0].astype(np.int64)
+    if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
+        raise _bad_wrench(Qs, "wrenches")
+    its = infos[:, 1].astype(np.int64)
+    messages = tuple(f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res)
+                     for c, it, mg, res in zip(codes.tolist(), its.tolist(), margins, infos[:, 2].tolist()))
+    return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
+
+
+def _batch_from_results(results, requested) -> BatchResult:
+    k = len(results)
+    forces = np.array([r.forces for r in results]).reshape(k, -1, 3)
+    return BatchResult(
+        _readonly(forces),
+        _readonly(np.array([r.status.value for r in results], dtype=_STATUS_STRINGS.dtype)),
+        _readonly(np.array([r.status is Status.CONVERGED for r in results], dtype=bool)),
+        _readonly(np.array([r.iterations for r in results], dtype=np.int64)),
+        _readonly(np.array([r.residual for r in results], dtype=float)),
+        _readonly(np.array([r.friction_margin for r in results]).reshape(k, -1)),
+        _readonly(np.array([r.method for r in results], dtype="<U16")),
+        tuple(r.message for r in results),
+        _readonly(np.array([np.nan if r.c_max is None else r.c_max for r in results], dtype=float)),
+        _readonly(np.array([r.fallbacks for r in results], dtype=np.int64)),
+        requested,
+    )
+
+
+def _batch_from_exact(out, requested) -> BatchResult:
+    """Convert ``exact.solve_optimal_batch``'s own batch result (fields ``margins``,
+    ``methods``, ``status`` as Status) into :class:`BatchResult`.  Its rows carry no
+    messages; a short ``"<method>: <status>"`` stands in."""
+    status = [Status(s) for s in out.status]
+    methods = [str(x) for x in out.methods]
+    k = len(status)
+    return BatchResult(
+        _readonly(np.array(out.forces, dtype=float)),
+        _readonly(np.array([s.value for s in status], dtype=_STATUS_STRINGS.dtype)),
+        _readonly(np.array([s is Status.CONVERGED for s in status], dtype=bool)),
+        _readonly(np.array(out.iterations, dtype=np.int64)),
+        _readonly(np.array(out.residual, dtype=float)),
+        _readonly(np.array(out.margins, dtype=float)),
+        _readonly(np.array(methods, dtype="<U16")),
+        tuple(f"{mth}: {s.value}" for mth, s in zip(methods, status)),
+        _readonly(np.full(k, np.nan)),
+        _readonly(np.array([0 if mth == requested else 1 for mth in methods], dtype=np.int64)),
+        requested,
+    )
+
+
+def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
+    """Solve for k wrenches (k, 6); row b equals ``solve(grasp, wrenches[b], method, ...)``.
+
+    For ``"flrs"`` (and the FLRS part of ``"auto"``) one compiled call runs the same
+    kernel as :func:`solve` over all rows.  ``history`` is refused.
+
+    Returns
+    -------
+    BatchResult
+    """
+    _check_method(method)
+    Qs = _wrenches(wrenches)
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    k = Qs.shape[0]
+    if method in ("flrs", "auto"):
+        if method == "auto":
+            flrs_opts, fb = _split_auto(options)
+        else:
+            flrs_opts, fb = options, None
+        params = _params(flrs_opts)
+        Fs, codes, its, res, margins, messages, cmax = _batch_flrs(grasp, Qs, params)
+        methods = np.full(k, "flrs", dtype="<U16")
+        fallbacks = np.zeros(k, dtype=np.int64)
+        status = _STATUS_STRINGS[codes]
+        converged = codes == K.CONVERGED
+        if method == "auto" and not converged.all():
+            exact = _exact()
+            messages = list(messages)
+            Fs, its, res, margins, cmax = Fs.copy(), its.copy(), res.copy(), margins.copy(), cmax.copy()
+            status = status.copy()
+            for b in np.flatnonzero(~converged):
+                r = exact.solve_optimal(grasp, Qs[b], **fb)
+                Fs[b] = r.forces
+                status[b] = r.status.value
+                its[b] = r.iterations
+                res[b] = r.residual
+                margins[b] = r.friction_margin
+                methods[b] = r.method
+                fallbacks[b] = 1
+                cmax[b] = np.nan if r.c_max is None else r.c_max
+                messages[b] = f"FLRS {messages[b]}; answered by {r.method}: {r.message}"
+                converged[b] = r.status is Status.CONVERGED
+            messages = tuple(messages)
+        return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
+                           _readonly(res), _readonly(margins), _readonly(methods), messages,
+                           _readonly(cmax), _readonly(fallbacks), method)
+    if not np.all(np.isfinite(Qs)):
+        raise _bad_wrench(Qs, "wrenches")
+    exact = _exact()
+    if method == "optimal" and hasattr(exact, "solve_optimal_batch"):
+        out = exact.solve_optimal_batch(grasp, Qs, **options)
+        if isinstance(out, BatchResult):
+            return out
+        if hasattr(out, "forces") and hasattr(out, "margins") and hasattr(out, "methods"):
+            return _batch_from_exact(out, method)
+        return _batch_from_results(list(out), method)
+    fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
+    return _batch_from_results([fn(grasp, Qs[b], **options) for b in range(k)], method)
+
+
+def warmup() -> float:
+    """Compile (first run) or load from numba's disk cache every FLRS kernel.
+
+    Returns the time taken [s].  Call it once at start-up, before the control loop:
+    the first compile takes several seconds, a later process loads the cached machine
+    code in a fraction of a second.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    g = Grasp([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]], [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]], 0.4)
+    Q = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    solve(g, Q)
+    solve(g, Q, history=True)
+    solve_batch(g, Q[None, :])
+    return time.perf_counter() - t0

@@ -1,0 +1,629 @@
+"""The FLRS iteration of Hunter (1996), one readable function per equation.
+
+This module is the *definition* of the Fuzzy Logic Resolution Solver (chapters IV-VI
+and appendix A of the seed).  The compiled kernel in :mod:`flrs_core._kernel` runs the
+same arithmetic in one loop for speed; the tests compare the two step by step.
+Nothing here is fast, nothing here is validated: the public boundary is
+:func:`flrs_core.solve`.
+
+Frames and units
+----------------
+* Forces ``f_i`` [N] are in the object frame unless a name says ``local``.
+* The contact frame ``T_i`` (3, 3) has columns ``(n_i, t1_i, t2_i)`` (local x = inward
+  normal), so ``f_local = T_i.T @ f`` and ``f = T_i @ f_local``.  The seed's MATLAB
+  ``f_sol.m`` writes ``T_i * F`` for the first conversion, which is only right for its
+  symmetric frames; we use the transpose.
+* Offsets (convergence offset ``dX``, stability offset ``f_c``) are forces [N] along the
+  local x axis.
+
+MATLAB semantics and where we depart (documented choices)
+---------------------------------------------------------
+* Steps 1-8 of ``docs/flrs-notes.md`` follow ``f_sol.m``: error to the *convergence*
+  cone, stop test on the true (or, with a stability offset, the stability) cone, pair
+  weights from the ``RB_ef`` Sugeno rule base with MATLAB's ``cfd_wt`` singletons, the
+  controlling contact L with the largest positive ``dF_i . er_i``, step (5.54), and the
+  extrapolated step (6.7) once the same L has controlled three updates in a row from the
+  fourth update on (MATLAB's ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
+* Iterations count internal-force updates; the seed counts its pseudoinverse start as
+  one more.
+* Stall: MATLAB keeps the old L when no ``dF_i . er_i`` is positive (and crashes on the
+  first iteration); we stop with "not converged" instead (:func:`controlling_contact`
+  returns -1).
+* Stability offset (A.2, C code ``fc_x``): the stop test uses the contact-stability cone
+  (friction cone moved inward by ``f_c``), as the text and ``cfa.c`` do; the convergence
+  cone sits ``dX`` further in (``dX + f_c``, as ``main_fnl``).  MATLAB's stop test
+  ignores ``fc_x`` (it is zero there).
+* Transitional contacts (A.1): see :func:`transitional_start_forces` and
+  :func:`internal_force_increment`.  We work in *physical* forces
+  ``f_i = s_i x_i`` where ``x = W_s# Q`` are the seed's weighted forces, so that
+  ``W F = Q`` holds at every step, a contact with ``s_i = 0`` carries exactly zero force
+  and the start varies continuously with ``s``.  Each internal pair is used with weight
+  ``s_i s_j w_ij`` (A.4's factor ``s_i`` applied to both ends, which keeps the pair in
+  the null space of ``W``); MATLAB's scaling of ``er_dot_ij`` by ``CT(j)`` is kept; the
+  offsets are ``s_i dX`` and ``s_i f_c`` in physical force.
+* Bi-directional contacts (A.3): zero error and ``er_dot_ij = 0`` for a bi-directional
+  *i*, as the text says.  ``f_sol.m`` multiplies ``er_dot_ij`` by ``BC(j)`` (the
+  partner), which would forbid any internal force through a bi-directional contact; we
+  follow the text.
+* Rounding-noise floors (not in the seed): pair weights with ``|w| <= 1e-12`` and
+  er_dot below ``1e-12 max ||er_i||`` count as zero.  Without them, a weight of 1e-16
+  (a membership grade of 1e-16) is blown up by the scale-invariant step (5.54) into a
+  full step, and a genuinely stalled problem oscillates up to the iteration cap instead
+  of being reported as stalled.
+* ``cos theta``, ``sin theta`` of eq. (4.3) are evaluated as ``f_y / rho``, ``f_z / rho``
+  (the same numbers without trigonometry; on the axis the tangential target is zero).
+* C_max (5.52): computed as ``f_sol.m`` does (zone-B1 bound, denominator
+  ``sum_i (sum_j w_ij)^2``, factor ``(1+mu^2)^3 / (2 mu^2)``) but multiplied by the
+  normalization ``C_dot`` that eq. (5.37)/(5.52) carry and MATLAB dropped (without it
+  the bound is not in the units of k).  Reported always, applied only on request.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "RULE_BASE",
+    "INPUT_CENTERS",
+    "OUTPUT_SINGLETONS",
+    "OUTPUT_SINGLETONS_C",
+    "OUTPUT_AREAS",
+    "CONVERGENCE_OFFSET",
+    "MAX_ITERATIONS",
+    "to_local",
+    "to_object",
+    "cone_violation",
+    "is_outside",
+    "convergence_cone_error_local",
+    "contact_errors",
+    "error_dot_products",
+    "normalize_error_dots",
+    "WEIGHT_NOISE",
+    "ER_DOT_NOISE",
+    "odd_power",
+    "triangular_membership",
+    "sugeno_weight",
+    "fuzzy_pair_weights",
+    "analytic_pair_weights",
+    "internal_force_increment",
+    "controlling_contact",
+    "scale_factor",
+    "extrapolated_scale_factor",
+    "use_extrapolated_step",
+    "convergence_bound",
+    "stability_offset_from_disturbance",
+    "transitional_start_forces",
+    "reference_iteration",
+]
+
+#: ``RB_ef`` of ``main_fnl`` (1-based output set numbers): row = fuzzy set of
+#: ``er_dot_ij``, column = fuzzy set of ``er_dot_ji``; sets ordered NL, NM, NS, Z, PS,
+#: PM, PL.  Symmetric (Figure 4.4).
+RULE_BASE = np.array(
+    [[1, 1, 1, 2, 2, 3, 4],
+     [1, 2, 2, 3, 3, 4, 5],
+     [1, 2, 4, 4, 4, 5, 6],
+     [2, 3, 4, 4, 4, 5, 6],
+     [2, 3, 4, 4, 4, 6, 7],
+     [3, 4, 5, 5, 6, 6, 7],
+     [4, 5, 6, 6, 7, 7, 7]], dtype=np.int64)
+RULE_BASE.setflags(write=False)
+#: Centres of the 7 triangular input sets, ``c_dot`` of ``gf_ini.m`` (Figure 4.5).
+INPUT_CENTERS = np.array([-1.0, -0.6, -0.2, 0.0, 0.2, 0.6, 1.0])
+INPUT_CENTERS.setflags(write=False)
+#: Sugeno output singletons of ``gf_ini.m`` (``cfd_wt``), the MATLAB default.
+OUTPUT_SINGLETONS = np.array([-1.0, -0.75, -0.35, 0.0, 0.35, 0.75, 1.0])
+OUTPUT_SINGLETONS.setflags(write=False)
+#: The singletons of the real-time C code ``cfaload.c`` (an option).
+OUTPUT_SINGLETONS_C = np.array([-1.0, -0.5, -0.2, 0.0, 0.2, 0.5, 1.0])
+OUTPUT_SINGLETONS_C.setflags(write=False)
+#: ``afd_wt``: areas of the output sets, all one in MATLAB.
+OUTPUT_AREAS = np.ones(7)
+OUTPUT_AREAS.setflags(write=False)
+#: Convergence cone offset dX [N] of ``main_fnl`` (section 6.1).
+CONVERGENCE_OFFSET = 0.05
+#: ``n_max`` of ``f_sol.m``: internal-force updates before giving up.
+MAX_ITERATIONS = 30
+
+
+#: Rounding-noise floor for pair weights: ``|w_ij| <= WEIGHT_NOISE`` counts as zero.
+#: Not in the seed: a membership grade of 1e-16 (er_dot = -1 + eps) gives a weight of
+#: 1e-16, which the scale-invariant step (5.54) would blow up into a full step.
+WEIGHT_NOISE = 1e-12
+#: Rounding-noise floor for er_dot: if ``max |er_dot| <= ER_DOT_NOISE * max ||er_i||``
+#: every er_dot counts as zero (errors orthogonal to all internal force directions).
+ER_DOT_NOISE = 1e-12
+
+
+def _dot(a, b) -> float:
+    """``a . b`` summed left to right, the order of the compiled kernel (so that both
+    break exact ties - symmetric grasps - the same way)."""
+    acc = 0.0
+    for k in range(len(a)):
+        acc += a[k] * b[k]
+    return acc
+
+
+# --------------------------------------------------------------------------------------
+# frames and cones
+# --------------------------------------------------------------------------------------
+def to_local(frame: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """Object-frame vector into the contact frame: ``T_i.T @ v``.
+
+    Parameters
+    ----------
+    frame : (3, 3) contact frame, columns ``(n, t1, t2)`` in the object frame.
+    vector : (3,) [N], object frame.
+
+    Returns
+    -------
+    (3,) [N], local frame ``(normal, t1, t2)``.
+
+    >>> T = np.array([[-1.0, 0, 0], [0, 0, 1], [0, 1, 0]]).T  # n=-x, t1=z, t2=y
+    >>> to_local(T, np.array([1.0, 2.0, 3.0]))
+    array([-1.,  3.,  2.])
+    """
+    return np.array([_dot(frame[:, c], vector) for c in range(3)])
+
+
+def to_object(frame: np.ndarray, vector_local: np.ndarray) -> np.ndarray:
+    """Contact-frame vector back into the object frame: ``T_i @ v_local``."""
+    return np.array([_dot(frame[r], vector_local) for r in range(3)])
+
+
+def cone_violation(force: np.ndarray, normal: np.ndarray, mu: float, offset: float = 0.0) -> float:
+    """``fc_check`` of ``f_sol.m`` (eq. 2.32), for the cone moved inward by ``offset``.
+
+    ``g = f - offset n``; the value ``-n . g + eta ||g||``, ``eta = 1 / sqrt(1 + mu^2)``, is positive iff
+    ``g`` lies outside the Coulomb cone ``n . g >= ||g|| / sqrt(1 + mu^2)``.  With
+    ``offset = f_c`` (eq. A.6) this is the contact-stability cone of appendix A.2.
+
+    Parameters
+    ----------
+    force : (3,) [N], object frame.  normal : (3,) inward unit normal.
+    mu : friction coefficient.  offset : [N] along the normal.
+
+    Returns
+    -------
+    float [N]; > 0 means outside.
+    """
+    g = force - offset * normal
+    eta = 1.0 / math.sqrt(1.0 + mu * mu)
+    return float(-_dot(normal, g) + eta * math.sqrt(_dot(g, g)))
+
+
+def is_outside(force, normal, mu, offset=0.0) -> bool:
+    """Step 2: True iff the contact force violates its (stability) cone."""
+    return cone_violation(force, normal, mu, offset) > 0.0
+
+
+def convergence_cone_error_local(force_local: np.ndarray, mu: float, offset: float) -> np.ndarray:
+    """Vector from ``f`` to the closest point of the convergence cone, local frame.
+
+    Eqs. (4.1)-(4.3) with the convergence cone of section 6.1 (eqs. 6.1-6.5): the
+    friction cone moved inward along the normal by ``offset`` (``dX``, plus ``f_c`` for
+    A.2):
+
+    ``theta = atan2(f_z, f_y)``, ``rho = sqrt(f_y^2 + f_z^2)``,
+    ``dx = max((f_x + mu rho + mu^2 dX) / (1 + mu^2), dX)``,
+    ``error = (dx, (dx - dX) mu cos theta, (dx - dX) mu sin theta) - f_local``.
+
+    The ``max`` is region C of Figure 5.2 (eq. 6.5): the closest point is the apex.
+
+    Parameters
+    ----------
+    force_local : (3,) [N], local frame (x = inward normal).
+    mu : friction coefficient.  offset : dX [N].
+
+    Returns
+    -------
+    (3,) [N], local frame.
+
+    >>> convergence_cone_error_local(np.array([0.5, 0.5, 0.0]), 0.4, 0.05).round(4)
+    array([ 0.1103, -0.2759,  0.    ])
+    """
+    fx, fy, fz = force_local
+    rho = math.sqrt(fy * fy + fz * fz)
+    if rho > 0.0:  # cos and sin of theta = atan2(f_z, f_y), eq. (4.3), without the trigonometry
+        ct, st = fy / rho, fz / rho
+    else:          # on the axis: the closest point is the apex, theta does not matter
+        ct, st = 1.0, 0.0
+    dx = (fx + mu * rho + mu * mu * offset) / (1.0 + mu * mu)
+    if not dx >= offset:
+        dx = offset
+    target = np.array([dx, (dx - offset) * mu * ct, (dx - offset) * mu * st])
+    return target - force_local
+
+
+def contact_errors(grasp, forces: np.ndarray, convergence_offset: float = CONVERGENCE_OFFSET,
+                   stability_offset: float = 0.0):
+    """Contact force errors ``er_f_i`` of all contacts (steps 2-3), object frame.
+
+    A contact has an error only if it is outside its cone (stability cone with offset
+    ``s_i f_c``, A.2); the error then points to the convergence cone with offset
+    ``s_i (dX + f_c)`` (eqs. 4.1-4.3, 6.1-6.5, A.1, A.2).  Bi-directional contacts
+    (A.3) and disengaged ones (``s_i = 0``) have zero error and never count as outside.
+
+    Parameters
+    ----------
+    grasp : Grasp.  forces : (m, 3) [N], object frame.
+    convergence_offset : dX [N].  stability_offset : f_c [N] (eq. A.6).
+
+    Returns
+    -------
+    errors : (m, 3) [N], object frame.
+    outside : (m,) bool.
+    """
+    m = grasp.m
+    errors = np.zeros((m, 3))
+    outside = np.zeros(m, dtype=bool)
+    for i in range(m):
+        s = grasp.engagement[i]
+        if grasp.bidirectional[i] or s == 0.0:
+            continue
+        mu = grasp.friction[i]
+        if is_outside(forces[i], grasp.normals[i], mu, s * stability_offset):
+            outside[i] = True
+            T = grasp.frames[i]
+            local = to_local(T, forces[i])
+            errors[i] = to_object(T, convergence_cone_error_local(local, mu, s * (convergence_offset + stability_offset)))
+    return errors, outside
+
+
+# --------------------------------------------------------------------------------------
+# fuzzy inference
+# --------------------------------------------------------------------------------------
+def error_dot_products(grasp, errors: np.ndarray) -> np.ndarray:
+    """``er_dot_ij = (e_ij . er_f_i) s_j`` (Figure 4.3; ``s_j`` is MATLAB's ``CT(j)``).
+
+    Parameters
+    ----------
+    grasp : Grasp (uses ``internal_directions`` e_ij, p_i towards p_j, and engagement).
+    errors : (m, 3) [N], object frame.
+
+    Returns
+    -------
+    (m, m) [N]; the diagonal is zero.
+    """
+    e = grasp.internal_directions
+    m = grasp.m
+    d = np.zeros((m, m))
+    for i in range(m):
+        for j in range(m):
+            d[i, j] = _dot(e[i, j], errors[i]) * grasp.engagement[j]
+    return d
+
+
+def normalize_error_dots(er_dot: np.ndarray, error_scale: float = 0.0, noise: float = ER_DOT_NOISE):
+    """``ER_dot / max |ER_dot|`` (section 4.2, eqs. 5.9-5.10); divide by 1 if all zero.
+
+    Parameters
+    ----------
+    er_dot : (m, m) [N].
+    error_scale : largest contact error norm ``max_i ||er_f_i||`` [N].
+    noise : if ``max |er_dot| <= noise * error_scale`` the er_dot are rounding noise and
+        all count as zero (:data:`ER_DOT_NOISE`; not in the seed).
+
+    Returns
+    -------
+    normalized : (m, m) in [-1, 1].
+    c_dot : float [N], the divisor ``C_dot``.
+    """
+    c = float(np.max(np.abs(er_dot)))
+    if not c > noise * error_scale:
+        return np.zeros_like(er_dot), 1.0
+    return er_dot / c, c
+
+
+def triangular_membership(x: float, centers: np.ndarray = INPUT_CENTERS):
+    """``mem_edci.m``: the two neighbouring triangular sets of ``x`` and its grades.
+
+    ``k`` = the last centre with ``x >= c_k``; grades ``((c_{k+1} - x), (x - c_k)) /
+    (c_{k+1} - c_k)`` for sets ``(k, k+1)``.  Beyond the first centre: sets (0, 1),
+    grades (1, 0); at or beyond the last: sets (5, 6), grades (0, 1).
+
+    Returns
+    -------
+    sets : (int, int), 0-based set numbers.  grades : (float, float) in [0, 1].
+
+    >>> triangular_membership(0.1)
+    ((3, 4), (0.5, 0.5))
+    """
+    n = len(centers)
+    k = -1
+    for idx in range(n):
+        if x >= centers[idx]:
+            k = idx
+    if k < 0:
+        return (0, 1), (1.0, 0.0)
+    if k == n - 1:
+        return (n - 2, n - 1), (0.0, 1.0)
+    width = centers[k + 1] - centers[k]
+    return (k, k + 1), (float((centers[k + 1] - x) / width), float((x - centers[k]) / width))
+
+
+def sugeno_weight(er_dot_ij: float, er_dot_ji: float, rule_base: np.ndarray = RULE_BASE,
+                  centers: np.ndarray = INPUT_CENTERS, singletons: np.ndarray = OUTPUT_SINGLETONS,
+                  areas: np.ndarray = OUTPUT_AREAS) -> float:
+    """Weight ``w_ij`` of one internal pair by Sugeno inference (section 4.3, ``f_sol.m``).
+
+    Four rules fire (two sets for each input); the strength of a rule is
+    ``min(grade_a, grade_b)``, its consequent ``rule_base[set_a, set_b]`` (1-based).
+    Strengths of the same consequent add up; the weight is
+    ``sum(a_k c_k S_k) / sum(a_k S_k)`` over singletons ``c_k`` with areas ``a_k``.
+
+    Parameters
+    ----------
+    er_dot_ij, er_dot_ji : normalized inputs in [-1, 1].
+    rule_base : (7, 7) ints 1..7.  centers, singletons, areas : (7,).
+
+    Returns
+    -------
+    float in [min(singletons), max(singletons)].
+
+    >>> round(sugeno_weight(1.0, 1.0), 6)
+    1.0
+    """
+    strength = np.zeros(len(singletons))
+    sa, ga = triangular_membership(er_dot_ij, centers)
+    sb, gb = triangular_membership(er_dot_ji, centers)
+    for la in range(2):
+        for lb in range(2):
+            strength[rule_base[sa[la], sb[lb]] - 1] += min(ga[la], gb[lb])
+    num = den = 0.0
+    for r in range(len(singletons)):
+        num += areas[r] * singletons[r] * strength[r]
+        den += areas[r] * strength[r]
+    return float(num / den)
+
+
+def _denoise(w: float, noise: float) -> float:
+    return 0.0 if abs(w) <= noise else w
+
+
+def fuzzy_pair_weights(er_dot_normalized: np.ndarray, rule_base=RULE_BASE, centers=INPUT_CENTERS,
+                       singletons=OUTPUT_SINGLETONS, areas=OUTPUT_AREAS, noise: float = WEIGHT_NOISE) -> np.ndarray:
+    """Symmetric matrix of pair weights ``w_ij = w_ji`` by :func:`sugeno_weight` (step 5).
+
+    Weights with ``|w| <= noise`` (:data:`WEIGHT_NOISE`) are set to zero.
+
+    Returns
+    -------
+    (m, m), zero diagonal.
+    """
+    m = er_dot_normalized.shape[0]
+    w = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1, m):
+            w[i, j] = w[j, i] = _denoise(sugeno_weight(er_dot_normalized[i, j], er_dot_normalized[j, i],
+                                                       rule_base, centers, singletons, areas), noise)
+    return w
+
+
+def odd_power(x: float, n: int) -> float:
+    """``x^n`` by repeated multiplication (the kernel's order), n >= 1."""
+    r = x
+    for _ in range(n - 1):
+        r *= x
+    return r
+
+
+def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 3, noise: float = WEIGHT_NOISE) -> np.ndarray:
+    """Analytic weighting of appendix A.4, eq. (A.7): ``w_ij = ((er_ij + er_ji) / 2)^n``.
+
+    ``n`` a positive odd integer, so that ``w`` is increasing and passes through zero
+    (the convergence requirement after eq. 5.8).
+
+    Weights with ``|w| <= noise`` are set to zero.
+
+    Returns
+    -------
+    (m, m) symmetric, zero diagonal, entries in [-1, 1].
+    """
+    m = er_dot_normalized.shape[0]
+    w = np.zeros((m, m))
+    for i in range(m):
+        for j in range(i + 1, m):
+            x = (er_dot_normalized[i, j] + er_dot_normalized[j, i]) * 0.5
+            w[i, j] = w[j, i] = _denoise(odd_power(x, exponent), noise)
+    return w
+
+
+# --------------------------------------------------------------------------------------
+# the update
+# --------------------------------------------------------------------------------------
+def internal_force_increment(grasp, weights: np.ndarray) -> np.ndarray:
+    """``dF_i = sum_j s_i s_j w_ij e_ij`` (eqs. 4.5, 5.7, A.4), object frame [N].
+
+    Each pair adds ``+s_i s_j w_ij e_ij`` at i and the opposite at j: equal and
+    opposite along the line p_i p_j, hence in the null space of W, so ``W F = Q`` is
+    kept by every step.  With all ``s = 1`` this is eq. (4.5).
+
+    Returns
+    -------
+    (m, 3) [N per unit weight].
+    """
+    m = grasp.m
+    e = grasp.internal_directions
+    s = grasp.engagement
+    dF = np.zeros((m, 3))
+    for i in range(m):
+        for j in range(i + 1, m):
+            w = weights[i, j] * s[i] * s[j]
+            dF[i] += w * e[i, j]
+            dF[j] += w * e[j, i]
+    return dF
+
+
+def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
+    """Step 7: the contact L with the largest positive ``dF_i . er_f_i``; -1 if none.
+
+    Ties go to the first such contact (``f_sol.m`` uses a strict ``>``).
+    """
+    best, L = 0.0, -1
+    for i in range(errors.shape[0]):
+        v = _dot(increment[i], errors[i])
+        if v > best:
+            best, L = v, i
+    return L
+
+
+def scale_factor(increment_L: np.ndarray, error_L: np.ndarray) -> float:
+    """Eq. (5.54): ``k = (dF_L . er_L) / ||dF_L||^2``, the least-squares step for L."""
+    return _dot(increment_L, error_L) / _dot(increment_L, increment_L)
+
+
+def extrapolated_scale_factor(increment_L: np.ndarray, error_L: np.ndarray) -> float:
+    """Eq. (6.7): ``k_bar = ||er_L||^2 / (dF_L . er_L)``, extrapolating L's progress."""
+    return _dot(error_L, error_L) / _dot(increment_L, error_L)
+
+
+def use_extrapolated_step(update: int, controlling_history) -> bool:
+    """Section 6.2 / ``f_sol.m``: extrapolate on update ``update`` (1-based) iff
+    ``update >= 4`` and the same contact controlled this and the two previous updates.
+
+    ``controlling_history`` lists L of updates 1..update.
+    """
+    if update < 4:
+        return False
+    a, b, c = controlling_history[update - 1], controlling_history[update - 2], controlling_history[update - 3]
+    return a == b == c
+
+
+def convergence_bound(weights: np.ndarray, er_dot_normalized: np.ndarray, c_dot: float, mu) -> float:
+    """C_max, the seed's upper bound on the step k, as ``f_sol.m`` evaluates eq. (5.52).
+
+    ``C_max = C_dot (1+mu^2)^3 / (2 mu^2) * sum_{i<j} w_ij (er_ij + er_ji)
+    / sum_i (sum_j w_ij)^2`` - the zone-B1 bound with the worst-case geometry of eqs.
+    (5.34)-(5.37).  ``mu`` may be per contact; the smallest ``(1+mu^2)^3 / (2 mu^2)``
+    (the conservative one) is used.  Returns ``inf`` when all weights vanish.
+
+    Parameters
+    ----------
+    weights : (m, m) effective pair weights.  er_dot_normalized : (m, m).
+    c_dot : the normalization of :func:`normalize_error_dots` [N].  mu : float or (m,).
+    """
+    factor = math.inf
+    for mu_i in np.atleast_1d(np.asarray(mu, dtype=float)).tolist():
+        a = 1.0 + mu_i * mu_i
+        factor = min(factor, a * a * a / (2.0 * mu_i * mu_i))
+    m = weights.shape[0]
+    num = 0.0
+    for i in range(m):
+        for j in range(i + 1, m):
+            num += weights[i, j] * er_dot_normalized[i, j] + weights[j, i] * er_dot_normalized[j, i]
+    den = 0.0
+    for i in range(m):
+        row = 0.0
+        for j in range(m):
+            row += weights[i, j]
+        den += row * row
+    if den == 0.0:
+        return math.inf
+    return c_dot * factor * num / den
+
+
+def stability_offset_from_disturbance(disturbance: float, mu: float) -> float:
+    """Eq. (A.6): stability cone offset ``||f_c|| = sqrt(mu^2 + 1) / mu * a_c`` [N].
+
+    Parameters
+    ----------
+    disturbance : a_c [N], bound on the contact disturbance force (eq. A.5).
+    mu : friction coefficient (use the smallest of the grasp).
+
+    >>> round(stability_offset_from_disturbance(0.1, 0.4), 6)
+    0.269258
+    """
+    return math.sqrt(mu * mu + 1.0) / mu * disturbance
+
+
+def transitional_start_forces(grasp, wrench: np.ndarray) -> np.ndarray:
+    """Step 1 with transitional contacts (eq. 5.2, appendix A.1): physical start forces.
+
+    ``x = W_s# Q`` is the minimum-norm solution in the seed's weighted variables
+    (``W_s = W diag(s_i I3)``, eq. A.3); the physical force of contact i is
+    ``f_i = s_i x_i``, so ``W F = W_s x = Q``, ``f_i = 0`` exactly for ``s_i = 0`` and F
+    is continuous in s.  With all ``s_i = 1`` this is ``W# Q``.
+
+    Returns
+    -------
+    (m, 3) [N], object frame.
+    """
+    P = grasp.weighted_pinv
+    x = np.array([_dot(P[r], wrench) for r in range(3 * grasp.m)]).reshape(grasp.m, 3)
+    return x * grasp.engagement[:, None]
+
+
+def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET, stability_offset=0.0,
+                        max_iterations=MAX_ITERATIONS, extrapolate=True, weighting="fuzzy",
+                        analytic_exponent=3, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
+                        output_singletons=OUTPUT_SINGLETONS, output_areas=OUTPUT_AREAS,
+                        apply_c_max=False):
+    """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
+
+    Slow and unvalidated: the readable definition against which the compiled kernel is
+    tested.  Returns a dict with ``forces`` (k+1, m, 3), ``errors`` (k+1, m, 3),
+    ``controlling`` (k,), ``steps`` (k,), ``c_max`` (k,), ``extrapolated`` (k,),
+    ``weights`` (k, m, m) (effective, including ``s_i s_j``) and ``reason``: one of
+    ``"converged"``, ``"max_iterations"``, ``"no_error_reduction"`` (all er_dot zero),
+    ``"no_controlling_contact"`` (no positive dF . er).
+    """
+    wrench = np.asarray(wrench, dtype=float)
+    F = transitional_start_forces(grasp, wrench)
+    hist = {k: [] for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")}
+    s = grasp.engagement
+    Ls = []
+    reason = "max_iterations"
+    t = 0
+    while True:
+        errors, outside = contact_errors(grasp, F, convergence_offset, stability_offset)
+        hist["forces"].append(F.copy())
+        hist["errors"].append(errors)
+        if not outside.any():
+            reason = "converged"
+            break
+        if t >= max_iterations:
+            break
+        scale = max(math.sqrt(_dot(e, e)) for e in errors)
+        er_dot, c_dot = normalize_error_dots(error_dot_products(grasp, errors), scale)
+        if not np.any(er_dot != 0.0):
+            reason = "no_error_reduction"
+            break
+        if weighting == "fuzzy":
+            w = fuzzy_pair_weights(er_dot, rule_base, input_centers, output_singletons, output_areas)
+        else:
+            w = analytic_pair_weights(er_dot, analytic_exponent)
+        w_eff = w * s[:, None] * s[None, :]
+        dF = internal_force_increment(grasp, w)
+        L = controlling_contact(dF, errors)
+        if L < 0:
+            reason = "no_controlling_contact"
+            break
+        Ls.append(L)
+        extr = extrapolate and use_extrapolated_step(t + 1, Ls)
+        k = extrapolated_scale_factor(dF[L], errors[L]) if extr else scale_factor(dF[L], errors[L])
+        cmax = convergence_bound(w_eff, er_dot, c_dot, grasp.friction)
+        if apply_c_max and cmax > 0.0 and k > cmax:
+            k = cmax
+        F = F + k * dF
+        t += 1
+        hist["controlling"].append(L)
+        hist["steps"].append(k)
+        hist["c_max"].append(cmax)
+        hist["extrapolated"].append(extr)
+        hist["weights"].append(w_eff)
+    m = grasp.m
+    out = {
+        "forces": np.array(hist["forces"]).reshape(-1, m, 3),
+        "errors": np.array(hist["errors"]).reshape(-1, m, 3),
+        "controlling": np.array(hist["controlling"], dtype=np.int64),
+        "steps": np.array(hist["steps"], dtype=float),
+        "c_max": np.array(hist["c_max"], dtype=float),
+        "extrapolated": np.array(hist["extrapolated"], dtype=bool),
+        "weights": np.array(hist["weights"]).reshape(-1, m, m),
+        "reason": reason,
+        "iterations": t,
+    }
+    return out

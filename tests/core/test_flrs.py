@@ -1,0 +1,533 @@
+"""FLRS: the seed's numbers, the per-equation functions, and kernel == readable definition."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import flrs_core
+from flrs_core import SEED_GRASPS, Grasp, Status, certify, friction_margin, solve
+from flrs_core import flrs as F
+from flrs_core.grasp import contact_frame, sphere_grasp
+
+PLANAR = [np.array([math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0]) for i in range(1, 73)]
+
+
+def two_contact(**kw):
+    return Grasp([[1.0, 0, 0], [-1.0, 0, 0]], [[-1.0, 0, 0], [1.0, 0, 0]], 0.4, **kw)
+
+
+Q2 = np.array([1.0, 1.0, 0, 0, 0, 0])
+
+
+def assert_valid(grasp, Q, r):
+    assert r.status is Status.CONVERGED, r.message
+    ok, residual, margins, reason = certify(grasp, Q, r.forces)
+    assert ok, reason
+    assert residual <= 1e-9 * max(np.linalg.norm(Q), np.linalg.norm(r.forces))
+    assert np.all(margins >= -1e-9 * np.linalg.norm(r.forces))
+
+
+# --------------------------------------------------------------------------------------
+# the seed's published numbers
+# --------------------------------------------------------------------------------------
+def test_two_contact_with_extrapolation_matches_seed():
+    r = solve(two_contact(), Q2)
+    assert r.iterations == 4  # the seed's "five iterations" counts the pseudoinverse start
+    np.testing.assert_allclose(r.forces.ravel(), [-1.3, 0.5, 0, 2.3, 0.5, 0], atol=1e-3)
+    assert_valid(two_contact(), Q2, r)
+
+
+def test_two_contact_without_extrapolation_matches_seed():
+    r = solve(two_contact(), Q2, extrapolate=False)
+    assert r.iterations == 23  # the seed's "24 iterations"
+    np.testing.assert_allclose(r.forces.ravel(), [-1.252, 0.5, 0, 2.252, 0.5, 0], atol=1e-3)
+    assert_valid(two_contact(), Q2, r)
+
+
+def test_two_contact_extrapolation_kicks_in_on_fourth_update():
+    h = solve(two_contact(), Q2, history=True).history
+    assert h["controlling"].tolist() == [0, 0, 0, 0]
+    assert h["extrapolated"].tolist() == [False, False, False, True]
+
+
+def test_two_contact_start_is_pseudoinverse():
+    h = solve(two_contact(), Q2, history=True).history
+    np.testing.assert_allclose(h["forces"][0].ravel(), [0.5, 0.5, 0, 0.5, 0.5, 0], atol=1e-15)
+
+
+@pytest.mark.parametrize("m", [3, 4, 5])
+def test_seed_planar_wrenches_converge(m):
+    g = SEED_GRASPS[m]
+    for Q in PLANAR:
+        assert_valid(g, Q, solve(g, Q))
+
+
+def test_seed_random_spatial_wrenches_converge_on_five_contacts():
+    g = SEED_GRASPS[5]
+    rng = np.random.default_rng(1996)
+    for Q in rng.uniform(-1.0, 1.0, size=(72, 6)):
+        assert_valid(g, Q, solve(g, Q))
+
+
+@pytest.mark.parametrize("m", [3, 4, 5])
+def test_analytic_weighting_converges_on_seed_examples(m):
+    g = SEED_GRASPS[m]
+    for Q in PLANAR:
+        r = solve(g, Q, weighting="analytic", analytic_exponent=3)
+        assert_valid(g, Q, r)
+    # and it really is a different rule: the iterates differ from the fuzzy ones
+    a = solve(g, PLANAR[10], weighting="analytic").forces
+    b = solve(g, PLANAR[10]).forces
+    assert not np.allclose(a, b)
+
+
+def test_flrs_is_not_the_minimum_norm():
+    # Nakamura's optimum is (-1.25, .5, 2.25, .5) (eq. 6.6); FLRS stops at (-1.3, ...)
+    r = solve(two_contact(), Q2)
+    assert r.force_norm > np.linalg.norm([-1.25, 0.5, 2.25, 0.5]) + 0.01
+
+
+# --------------------------------------------------------------------------------------
+# per-equation functions
+# --------------------------------------------------------------------------------------
+def _closest_on_cone_bruteforce(f_local, mu, dX):
+    """Closest point of {x >= dX, ||(y, z)|| <= mu (x - dX)} by projection formula."""
+    x, y, z = f_local
+    rho = math.hypot(y, z)
+    u = np.array([y, z]) / rho if rho > 0 else np.array([1.0, 0.0])
+    # 2-D problem in the (x, rho) half plane: cone with half-angle atan(mu), apex (dX, 0)
+    a = np.array([x - dX, rho])
+    g = np.array([1.0, mu]) / math.hypot(1.0, mu)  # generator
+    if mu * a[0] >= a[1]:
+        p = a  # inside
+    else:
+        t = max(a @ g, 0.0)
+        p = t * g
+    return np.array([p[0] + dX, p[1] * u[0], p[1] * u[1]])
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.floats(0.1, 1.5), st.floats(0.0, 0.3))
+def test_convergence_cone_error_is_the_shortest_path(fx, fy, fz, mu, dX):
+    f = np.array([fx, fy, fz])
+    if mu * (fx - dX) >= math.hypot(fy, fz):
+        return  # only outside points get an error
+    e = F.convergence_cone_error_local(f, mu, dX)
+    target = f + e
+    # on the convergence cone (eqs. 6.1-6.5)
+    assert target[0] >= dX - 1e-12
+    assert math.hypot(target[1], target[2]) == pytest.approx(mu * (target[0] - dX), abs=1e-9)
+    # and the closest such point
+    np.testing.assert_allclose(target, _closest_on_cone_bruteforce(f, mu, dX), atol=1e-9)
+
+
+def test_cone_error_uses_transpose_for_nonsymmetric_frames():
+    # a normal whose cf_ini frame is not symmetric: MATLAB's T*F would be wrong here
+    n = np.array([0.0, -math.sqrt(0.5), -math.sqrt(0.5)])
+    T = contact_frame(n)
+    assert not np.allclose(T, T.T)
+    g = Grasp([[0, 0.7, 0.7], [0, -0.7, -0.7]], [n, -n], 0.4)
+    f = np.array([[0.3, 0.2, 0.1], [0.0, 0.0, 0.0]])
+    errors, outside = F.contact_errors(g, f, 0.05)
+    assert outside[0]
+    # frame-free reference: decompose along n and the tangential direction of f
+    fn = f[0] @ n
+    ft = f[0] - fn * n
+    local = np.array([fn, np.linalg.norm(ft), 0.0])
+    e_local = F.convergence_cone_error_local(local, 0.4, 0.05)
+    expected = e_local[0] * n + e_local[1] * ft / np.linalg.norm(ft)
+    np.testing.assert_allclose(errors[0], expected, atol=1e-12)
+    wrong = T @ F.convergence_cone_error_local(T @ f[0], 0.4, 0.05)  # f_sol.m's T_i * F
+    assert not np.allclose(wrong, expected, atol=1e-3)
+
+
+def test_cone_violation_matches_friction_margin_sign():
+    rng = np.random.default_rng(3)
+    n = np.array([0.0, 0.0, 1.0])
+    for _ in range(200):
+        f = rng.normal(size=3)
+        margin = 0.4 * (f @ n) - np.linalg.norm(f - (f @ n) * n)
+        if abs(margin) > 1e-9:
+            assert F.is_outside(f, n, 0.4) == (margin < 0)
+
+
+def test_stability_offset_moves_the_cone():
+    n = np.array([1.0, 0, 0])
+    f = np.array([1.0, 0.39, 0])  # inside the friction cone (mu = 0.4)...
+    assert not F.is_outside(f, n, 0.4)
+    assert F.is_outside(f, n, 0.4, offset=0.1)  # ...but not inside the stability cone
+
+
+def test_stability_offset_from_disturbance_eq_a6():
+    assert F.stability_offset_from_disturbance(0.2, 0.4) == pytest.approx(math.sqrt(1.16) / 0.4 * 0.2)
+    # the offset cone tolerates any disturbance of norm a_c
+    mu, a_c = 0.4, 0.2
+    fc = F.stability_offset_from_disturbance(a_c, mu)
+    n = np.array([1.0, 0, 0])
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        f = np.array([fc, 0, 0]) + rng.uniform(0, 3) * np.array([1.0, mu * math.cos(t := rng.uniform(0, 6.3)), mu * math.sin(t)])
+        d = rng.normal(size=3)
+        d *= a_c / np.linalg.norm(d)
+        assert not F.is_outside(f + d, n, mu, 0.0) or abs(F.cone_violation(f + d, n, mu)) < 1e-12
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-1.5, 1.5))
+def test_triangular_membership_partition_of_unity(x):
+    (a, b), (ga, gb) = F.triangular_membership(x)
+    assert b == a + 1
+    assert ga + gb == pytest.approx(1.0)
+    assert 0.0 <= ga <= 1.0 and 0.0 <= gb <= 1.0
+    c = F.INPUT_CENTERS
+    if -1.0 <= x <= 1.0:
+        assert ga * c[a] + gb * c[b] == pytest.approx(x)
+
+
+def test_triangular_membership_ends_as_mem_edci():
+    assert F.triangular_membership(-2.0) == ((0, 1), (1.0, 0.0))
+    assert F.triangular_membership(1.0) == ((5, 6), (0.0, 1.0))
+    assert F.triangular_membership(0.0) == ((3, 4), (1.0, 0.0))
+    assert F.triangular_membership(0.4) == ((4, 5), pytest.approx((0.5, 0.5)))
+
+
+def test_sugeno_weight_rule_base_corners():
+    assert F.sugeno_weight(1.0, 1.0) == pytest.approx(1.0)
+    assert F.sugeno_weight(-1.0, -1.0) == pytest.approx(-1.0)
+    assert F.sugeno_weight(0.0, 0.0) == pytest.approx(0.0)
+    assert F.sugeno_weight(1.0, -1.0) == pytest.approx(0.0)  # RB_ef(7,1) = 4
+    assert F.sugeno_weight(0.6, 0.6) == pytest.approx(0.75)  # RB_ef(6,6) = 6
+    assert F.sugeno_weight(0.6, 0.6, singletons=F.OUTPUT_SINGLETONS_C) == pytest.approx(0.5)
+    # mid-way between PM and PL: rules (PM,PM)->6, (PM,PL), (PL,PM), (PL,PL)->7 fire at 0.5
+    assert F.sugeno_weight(0.8, 0.8) == pytest.approx((0.75 * 0.5 + 1.0 * 1.5) / 2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-1, 1), st.floats(-1, 1))
+def test_sugeno_weight_symmetric_and_bounded(a, b):
+    w = F.sugeno_weight(a, b)
+    assert w == pytest.approx(F.sugeno_weight(b, a), abs=1e-12)
+    assert -1.0 <= w <= 1.0
+
+
+def test_analytic_weights_eq_a7():
+    d = np.array([[0.0, 0.6], [0.2, 0.0]])
+    w = F.analytic_pair_weights(d, 3)
+    assert w[0, 1] == w[1, 0] == pytest.approx(0.4 ** 3)
+    assert F.analytic_pair_weights(-d, 5)[0, 1] == pytest.approx(-(0.4 ** 5))
+
+
+def test_normalize_error_dots():
+    d, c = F.normalize_error_dots(np.array([[0.0, -4.0], [2.0, 0.0]]))
+    assert c == 4.0 and d.min() == -1.0
+    d, c = F.normalize_error_dots(np.zeros((2, 2)))
+    assert c == 1.0 and not d.any()
+
+
+@pytest.mark.parametrize("m", [3, 4, 5])
+def test_internal_force_increment_is_in_null_space(m):
+    rng = np.random.default_rng(m)
+    s = rng.uniform(0, 1, m)
+    s[0] = 0.0
+    g = SEED_GRASPS[m].with_engagement(s)
+    w = rng.uniform(-1, 1, (m, m))
+    w = w + w.T
+    dF = F.internal_force_increment(g, w)
+    np.testing.assert_allclose(g.grasp_matrix @ dF.ravel(), 0, atol=1e-12)
+    assert not dF[0].any()  # disengaged: no internal force at all
+    assert np.abs(dF).max() > 1e-3
+
+
+def test_scale_factors_eq_5_54_and_6_7():
+    dF = np.array([1.0, 2.0, 0.0])
+    er = np.array([2.0, 1.0, 1.0])
+    k = F.scale_factor(dF, er)
+    ks = np.linspace(k - 1, k + 1, 2001)
+    assert abs(ks[np.argmin([np.linalg.norm(x * dF - er) for x in ks])] - k) < 1e-3
+    assert F.extrapolated_scale_factor(dF, er) == pytest.approx(6.0 / 4.0)
+
+
+def test_controlling_contact_and_extrapolation_rule():
+    dF = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
+    er = np.array([[0.5, 0, 0], [0, 2.0, 0], [0, 0, -3.0]])
+    assert F.controlling_contact(dF, er) == 1
+    assert F.controlling_contact(dF, -np.abs(er)) == -1
+    assert not F.use_extrapolated_step(3, [2, 2, 2])
+    assert F.use_extrapolated_step(4, [1, 2, 2, 2])
+    assert not F.use_extrapolated_step(4, [2, 1, 2, 2])
+
+
+def test_transitional_start_forces():
+    g = SEED_GRASPS[5].with_engagement([1, 0.5, 1, 0, 0.25])
+    Q = np.array([-0.707, -0.707, 0.1, 0, 0.1, 0])
+    f = F.transitional_start_forces(g, Q)
+    np.testing.assert_allclose(g.grasp_matrix @ f.ravel(), Q, atol=1e-12)
+    assert not f[3].any()
+    np.testing.assert_allclose(F.transitional_start_forces(SEED_GRASPS[5], Q).ravel(), SEED_GRASPS[5].pinv @ Q)
+
+
+# --------------------------------------------------------------------------------------
+# kernel == readable definition, step by step
+# --------------------------------------------------------------------------------------
+def _compare(grasp, Q, **opts):
+    ref = F.reference_iteration(grasp, Q, **opts)
+    r = solve(grasp, Q, history=True, **opts)
+    h = r.history
+    assert r.iterations == ref["iterations"]
+    assert h["controlling"].tolist() == ref["controlling"].tolist()
+    assert h["extrapolated"].tolist() == ref["extrapolated"].tolist()
+    scale = max(1.0, np.abs(ref["forces"]).max())
+    np.testing.assert_allclose(h["forces"], ref["forces"], rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(h["errors"], ref["errors"], rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(h["weights"], ref["weights"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(h["steps"], ref["steps"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h["c_max"], ref["c_max"], rtol=1e-9, atol=1e-12)
+    expected_status = {
+        "converged": Status.CONVERGED, "max_iterations": Status.NOT_CONVERGED,
+        "no_error_reduction": Status.NOT_CONVERGED, "no_controlling_contact": Status.NOT_CONVERGED,
+    }[ref["reason"]]
+    assert r.status is expected_status, (r.message, ref["reason"])
+    np.testing.assert_allclose(r.forces, ref["forces"][-1], atol=1e-10 * scale)
+    return r, ref
+
+
+OPTION_SETS = [
+    {},
+    {"extrapolate": False},
+    {"weighting": "analytic"},
+    {"weighting": "analytic", "analytic_exponent": 1},
+    {"stability_offset": 0.1},
+    {"convergence_offset": 0.2},
+    {"apply_c_max": True},
+    {"output_singletons": F.OUTPUT_SINGLETONS_C},
+    {"max_iterations": 3},
+]
+
+
+@pytest.mark.parametrize("opts", OPTION_SETS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "default")
+def test_kernel_matches_reference_on_seed_grasps(opts):
+    rng = np.random.default_rng(7)
+    cases = [(two_contact(), Q2)]
+    for m in (3, 4, 5):
+        cases += [(SEED_GRASPS[m], PLANAR[i]) for i in (0, 17, 35, 50, 71)]
+        cases += [(SEED_GRASPS[m], rng.uniform(-1, 1, 6)) for _ in range(3)]
+    n_iter = 0
+    for g, Q in cases:
+        r, _ = _compare(g, Q, **opts)
+        n_iter += r.iterations
+    assert n_iter > 20  # the comparison covered real iterations
+
+
+def test_kernel_matches_reference_with_appendix_a_features():
+    g5 = SEED_GRASPS[5]
+    Q = np.array([-0.707, -0.707, 0, 0, 0, 0])
+    for s in ([1, 0, 1, 0, 0], [1, 0.3, 1, 0, 0], [1, 1, 1, 0.6, 0], [1, 1, 1, 1, 0.2]):
+        _compare(g5.with_engagement(s), Q)
+    gb = Grasp(g5.positions, g5.normals, 0.4, bidirectional=[False, True, False, False, False])
+    for Q in PLANAR[::9]:
+        _compare(gb, Q)
+    gmu = Grasp(g5.positions, g5.normals, [0.3, 0.5, 0.4, 0.6, 0.35])
+    for Q in PLANAR[::9]:
+        _compare(gmu, Q, stability_offset=0.05)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(3, 6))
+def test_kernel_matches_reference_on_random_grasps(seed, m):
+    rng = np.random.default_rng(seed)
+    az = rng.uniform(-180, 180, m)
+    el = rng.uniform(-80, 80, m)
+    try:
+        g = sphere_grasp(az, el, radius=rng.uniform(0.05, 2.0), friction=rng.uniform(0.2, 1.0))
+    except flrs_core.FLRSInputError:
+        return
+    Q = rng.uniform(-1, 1, 6)
+    _compare(g, Q, max_iterations=12)
+
+
+# --------------------------------------------------------------------------------------
+# appendix A
+# --------------------------------------------------------------------------------------
+def test_transitional_contacts_example_a11():
+    """Contacts 2, 4, 5 (1-based) engaged in turn, 10 steps each (appendix A.1.1)."""
+    g5 = SEED_GRASPS[5]
+    Q = np.array([-0.707, -0.707, 0, 0, 0, 0])
+    s = np.array([1.0, 0, 1.0, 0, 0])
+    prev = solve(g5.with_engagement(s), Q)
+    assert_valid(g5.with_engagement(s), Q, prev)
+    for c in (1, 3, 4):
+        for step in range(1, 11):
+            s[c] = step / 10
+            g = g5.with_engagement(s)
+            r = solve(g, Q)
+            assert_valid(g, Q, r)
+            np.testing.assert_allclose(g.grasp_matrix @ r.forces.ravel(), Q, atol=1e-12)
+            off = s == 0.0
+            assert not r.forces[off].any()  # exactly zero force when disengaged
+            assert np.abs(r.forces - prev.forces).max() < 0.25 * np.linalg.norm(Q)  # no jumps
+            prev = r
+    # continuous at the moment of engagement: s -> 0+ gives the s = 0 forces
+    f0 = solve(g5.with_engagement([1, 0, 1, 0, 0]), Q).forces
+    for eps in (1e-9, 1e-6):
+        fe = solve(g5.with_engagement([1, eps, 1, 0, 0]), Q).forces
+        assert np.abs(fe - f0).max() < 100 * eps
+        assert np.linalg.norm(fe[1]) < 10 * eps
+
+
+def test_transitional_start_is_continuous_in_s():
+    g5 = SEED_GRASPS[5]
+    Q = np.array([-0.707, -0.707, 0.2, 0.1, 0, 0])
+    base = np.array([1.0, 1.0, 1.0, 0.5, 0.5])
+    f = F.transitional_start_forces(g5.with_engagement(base), Q)
+    for ds in (1e-4, 1e-6):
+        b = base.copy()
+        b[3] += ds
+        assert np.abs(F.transitional_start_forces(g5.with_engagement(b), Q) - f).max() < 10 * ds
+
+
+@pytest.mark.parametrize("m", [3, 5])
+def test_stability_offset_margins_grow(m):
+    g = SEED_GRASPS[m]
+    mu = 0.4
+    previous = None
+    for fc in (0.0, 0.1, 0.3):
+        margins = []
+        for Q in PLANAR[::6]:
+            r = solve(g, Q, stability_offset=fc)
+            assert_valid(g, Q, r)
+            # inside the stability cone: mu (n.f - f_c) >= ||f_t||  ->  margin >= mu f_c
+            assert r.friction_margin.min() >= mu * fc - 1e-9
+            margins.append(r.friction_margin.min())
+        mean = float(np.mean(margins))
+        if previous is not None:
+            assert mean > previous
+        previous = mean
+
+
+def test_stability_offset_zero_wrench_squeezes():
+    g = SEED_GRASPS[3]
+    r = solve(g, np.zeros(6), stability_offset=0.1)
+    assert r.converged and r.iterations > 0
+    assert r.friction_margin.min() >= 0.04 - 1e-9
+
+
+def test_bidirectional_contact_may_leave_its_cone():
+    g = two_contact(bidirectional=[True, False])
+    r = solve(g, Q2)
+    assert_valid(g, Q2, r)
+    raw = friction_margin(two_contact(), r.forces)
+    assert raw[0] < -0.1  # outside what would be its cone
+    assert np.isinf(r.friction_margin[0])
+    # it needed less internal force than the all-unidirectional grasp
+    assert r.force_norm < solve(two_contact(), Q2).force_norm - 0.5
+    # both bidirectional: the pseudoinverse answer, no iteration at all
+    both = solve(two_contact(bidirectional=[True, True]), Q2)
+    assert both.converged and both.iterations == 0
+    assert solve(two_contact(), Q2).iterations == 4
+
+
+def test_bidirectional_error_is_zero():
+    g = two_contact(bidirectional=[True, False])
+    errors, outside = F.contact_errors(g, np.array([[0.5, 0.5, 0], [0.5, 0.5, 0]]))
+    assert not errors[0].any() and not outside[0]
+    assert outside[1] and errors[1].any()
+
+
+def test_c_max_reported_and_applied():
+    r = solve(two_contact(), Q2, history=True)
+    h = r.history
+    assert r.c_max == pytest.approx(h["c_max"][-1]) and np.isfinite(r.c_max) and r.c_max > 0
+    assert np.any(h["steps"] > h["c_max"])  # the seed's C_max is exceeded, but not applied
+    ra = solve(two_contact(), Q2, history=True, apply_c_max=True)
+    ha = ra.history
+    assert ra.converged
+    assert np.all(ha["steps"] <= ha["c_max"] * (1 + 1e-12))
+    assert ra.iterations != r.iterations
+    for m in (3, 4, 5):
+        for Q in PLANAR[::4]:
+            assert_valid(SEED_GRASPS[m], Q, solve(SEED_GRASPS[m], Q, apply_c_max=True))
+
+
+def test_c_max_formula():
+    w = np.array([[0.0, 0.5], [0.5, 0.0]])
+    d = np.array([[0.0, 1.0], [0.6, 0.0]])
+    mu = 0.4
+    expect = 2.0 * (1 + mu ** 2) ** 3 / (2 * mu ** 2) * (0.5 * 1.0 + 0.5 * 0.6) / (0.25 + 0.25)
+    assert F.convergence_bound(w, d, 2.0, mu) == pytest.approx(expect)
+    assert F.convergence_bound(np.zeros((2, 2)), d, 1.0, mu) == math.inf
+
+
+# --------------------------------------------------------------------------------------
+# stop conditions and degenerate cases
+# --------------------------------------------------------------------------------------
+def test_zero_wrench_converges_with_zero_iterations():
+    for m in (3, 4, 5):
+        r = solve(SEED_GRASPS[m], np.zeros(6))
+        assert r.converged and r.iterations == 0
+        assert not r.forces.any()
+        np.testing.assert_array_equal(r.friction_margin, 0.0)
+
+
+def test_iteration_cap_reports_not_converged_with_last_iterate():
+    r = solve(two_contact(), Q2, max_iterations=2)
+    assert r.status is Status.NOT_CONVERGED and not r.converged
+    assert r.iterations == 2
+    assert "iteration limit" in r.message
+    np.testing.assert_allclose(two_contact().grasp_matrix @ r.forces.ravel(), Q2, atol=1e-12)
+    assert not certify(two_contact(), Q2, r.forces)[0]
+    r0 = solve(two_contact(), Q2, max_iterations=0)
+    assert r0.iterations == 0 and r0.status is Status.NOT_CONVERGED
+    np.testing.assert_allclose(r0.forces.ravel(), two_contact().pinv @ Q2)
+
+
+def test_stall_no_controlling_contact():
+    # both normals along -x: the squeeze helps one contact exactly as it hurts the other
+    g = Grasp([[1.0, 0, 0], [-1.0, 0, 0]], [[-1.0, 0, 0], [-1.0, 0, 0]], 0.4)
+    r = solve(g, np.array([0, 0, 1.0, 0, 0, 0]))
+    assert r.status is Status.NOT_CONVERGED
+    assert r.iterations == 0 and "stalled" in r.message and "dF" in r.message
+
+
+def test_stall_all_error_dots_zero():
+    # errors perpendicular to the only internal force direction
+    g = Grasp([[1.0, 0, 0], [-1.0, 0, 0]], [[0, 1.0, 0], [0, 1.0, 0]], 0.4)
+    r = solve(g, np.array([0, 0, 1.0, 0, 0, 0]))
+    assert r.status is Status.NOT_CONVERGED
+    assert r.iterations == 0 and "er_dot" in r.message
+
+
+def test_wrench_outside_range_is_infeasible_with_certificate():
+    g = two_contact()
+    Q = np.array([0, 0, 0, 1.0, 0, 0])  # moment about the line through both contacts
+    r = solve(g, Q)
+    assert r.status is Status.INFEASIBLE and r.iterations == 0
+    d = r.certificate
+    assert d @ Q > 0.5
+    np.testing.assert_allclose(g.grasp_matrix.T @ d, 0, atol=1e-12)
+
+
+def test_disengaged_contacts_cannot_make_the_wrench():
+    g = SEED_GRASPS[5].with_engagement([1, 0, 1, 0, 0])
+    Q = np.array([0, 0, 0, 1.0, 0, 0])
+    r = solve(g, Q)
+    assert r.status is Status.INFEASIBLE
+
+
+def test_noise_floors_agree_between_kernel_and_definition():
+    from flrs_core import _kernel, result
+
+    assert _kernel.WEIGHT_NOISE == F.WEIGHT_NOISE
+    assert _kernel.ER_DOT_NOISE == F.ER_DOT_NOISE
+    assert _kernel.WRENCH_RTOL == result.WRENCH_RTOL
+    assert _kernel.CONE_ATOL == result.CONE_ATOL
+
+
+def test_weight_noise_is_dropped():
+    d = np.array([[0.0, 1.0], [-1.0 + 2.0 ** -52, 0.0]])
+    raw = F.sugeno_weight(d[0, 1], d[1, 0])
+    assert 0.0 < abs(raw) < 1e-12  # the inference leaks rounding noise...
+    assert F.fuzzy_pair_weights(d)[0, 1] == 0.0  # ...which is not used as a weight
