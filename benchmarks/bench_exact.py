@@ -1,0 +1,240 @@
+"""Per-call time of the exact solvers: flrs_core.exact vs Clarabel and QOCO.
+
+For m = 3..10 contacts, ~200 feasible random grasp instances each
+(:mod:`flrs_core.random_grasps`), pinned to one core (the least busy one unless
+``--cpu`` is given):
+
+* ``optimal``  -- :func:`flrs_core.exact.solve_optimal`, cold start, Python call included.
+* ``clarabel`` -- :func:`flrs_core.exact.solve_clarabel` (the reference wrapper: polish,
+  certify, result).
+* ``clar raw`` -- Clarabel alone on prebuilt matrices: a solver built once per instance,
+  then ``update(b=...)`` + ``solve()`` per call (default settings; the most favourable
+  way to call it).
+* ``qoco raw`` -- QOCO alone likewise (``update_vector_data`` + ``solve``).
+* ratio = min(clar raw, qoco raw) / optimal (medians).
+* ``warm`` -- solve_optimal warm-started from the previous dual along a wrench that
+  rotates 1 mrad per step, 2000 steps (median).
+
+Prints the CPU model and checks the project's floors.  Run:
+``python benchmarks/bench_exact.py [--cpu N] [--count 200]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from flrs_core import exact  # noqa: E402
+from flrs_core.random_grasps import random_instances  # noqa: E402
+from flrs_core.result import Status  # noqa: E402
+
+FLOOR_COLD_SMALL = 10.0   # us, median, m <= 5
+FLOOR_COLD_10 = 30.0      # us, median, m = 10
+FLOOR_P99 = 100.0         # us, every m <= 10
+FLOOR_WARM = 3.0          # us, median
+FLOOR_RATIO = 5.0
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def least_busy_cpu() -> int:
+    """The allowed CPU with the smallest busy fraction over 0.3 s (/proc/stat)."""
+    allowed = sorted(os.sched_getaffinity(0))
+
+    def snap():
+        out = {}
+        for line in Path("/proc/stat").read_text().splitlines():
+            if line.startswith("cpu") and line[3:4].isdigit():
+                f = line.split()
+                vals = list(map(int, f[1:]))
+                out[int(f[0][3:])] = (sum(vals), vals[3] + vals[4])
+        return out
+
+    try:
+        a = snap()
+        time.sleep(0.3)
+        b = snap()
+    except OSError:
+        return allowed[0]
+    busy = {c: 1.0 - (b[c][1] - a[c][1]) / max(1, b[c][0] - a[c][0]) for c in allowed if c in a and c in b}
+    return min(busy, key=busy.get) if busy else allowed[0]
+
+
+def per_call(fn, repeats):
+    """Per-call times [us] of ``fn()`` (each call timed on its own)."""
+    pc = time.perf_counter_ns
+    out = np.empty(repeats)
+    for k in range(repeats):
+        t0 = pc()
+        fn()
+        out[k] = pc() - t0
+    return out / 1e3
+
+
+def feasible_instances(m, count, seed=2024):
+    out = []
+    batch = 0
+    while len(out) < count and batch < 20:
+        for inst in random_instances(seed + batch, m, 2 * count):
+            if exact.solve_optimal(inst.grasp, inst.wrench).status is Status.CONVERGED:
+                out.append(inst)
+                if len(out) == count:
+                    break
+        batch += 1
+    return out
+
+
+def clarabel_raw(inst):
+    """A Clarabel solver on prebuilt matrices, default settings; returns a per-call closure."""
+    import clarabel
+
+    prob = exact.clarabel_problem(inst.grasp)
+    b = exact._clarabel_b(prob, inst.grasp, inst.wrench, 0.0)
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(prob.P, np.zeros(prob.n), prob.A, b, prob.cones, settings)
+
+    def call():
+        solver.update(b=b)
+        return solver.solve()
+    return call
+
+
+def qoco_raw(inst):
+    """A QOCO solver on prebuilt matrices (default settings); returns a per-call closure."""
+    import qoco
+    import scipy.sparse as sp
+
+    prob = exact.clarabel_problem(inst.grasp)
+    b = exact._clarabel_b(prob, inst.grasp, inst.wrench, 0.0)
+    A = prob.A.tocsr()
+    r = prob.r
+    Aeq, G = sp.csc_matrix(A[:r]), sp.csc_matrix(A[r:])
+    beq, h = b[:r], b[r:]
+    ncone = prob.cone_index.size
+    solver = qoco.QOCO()
+    solver.setup(prob.n, G.shape[0], r, sp.csc_matrix(prob.P), np.zeros(prob.n), Aeq, beq, G, h,
+                 0, ncone, np.full(ncone, 3, dtype=np.int32), verbose=False)
+
+    def call():
+        solver.update_vector_data(b=beq)
+        return solver.solve()
+    return call
+
+
+def rotating_wrenches(Q0, steps, rng):
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    out = np.empty((steps, 6))
+    for k in range(steps):
+        a = 1e-3 * k
+        R = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+        out[k, :3] = R @ Q0[:3]
+        out[k, 3:] = R @ Q0[3:]
+    return out
+
+
+def warm_run(inst, steps=2000):
+    """Median per-call time [us] and mean iterations of warm-started solves (1 mrad/step)."""
+    Qs = rotating_wrenches(inst.wrench, steps, np.random.default_rng(1))
+    pc = time.perf_counter_ns
+    r = exact.solve_optimal(inst.grasp, Qs[0])
+    times = np.empty(steps)
+    its = np.empty(steps)
+    ok = 0
+    g = inst.grasp
+    for k in range(steps):
+        Q = Qs[k]
+        l0 = r.dual
+        t0 = pc()
+        r = exact.solve_optimal(g, Q, warm_start=l0)
+        times[k] = pc() - t0
+        its[k] = r.iterations
+        ok += r.status is Status.CONVERGED
+        if r.dual is None:  # answered by the fallback: restart cold next time
+            r = exact.solve_optimal(g, Q)
+    return np.median(times) / 1e3, float(its.mean()), ok
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cpu", type=int, default=None, help="core to pin to (default: least busy)")
+    ap.add_argument("--count", type=int, default=200, help="feasible instances per m")
+    ap.add_argument("--repeats", type=int, default=5, help="timed calls per instance (ours)")
+    args = ap.parse_args(argv)
+
+    cpu = least_busy_cpu() if args.cpu is None else args.cpu
+    os.sched_setaffinity(0, {cpu})
+    t_start = time.perf_counter()
+    t0 = time.perf_counter()
+    g0 = random_instances(0, 4, 1)[0]
+    exact.solve_optimal(g0.grasp, g0.wrench)  # compile or load the numba cache
+    r = exact.solve_optimal(g0.grasp, g0.wrench)
+    exact.solve_optimal(g0.grasp, g0.wrench, warm_start=r.dual)
+    load = time.perf_counter() - t0
+    import clarabel
+    import numba
+    import qoco  # noqa: F401
+
+    print(f"CPU: {cpu_model()} (pinned to core {cpu} of {os.cpu_count()}); python "
+          f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
+          f"clarabel {clarabel.__version__}")
+    print(f"kernel compile/cache load + first solves: {load:.2f} s")
+    print("per-call times in us (median / p99); ratio = min(clar raw, qoco raw) / optimal")
+    head = (f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
+            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.it':>5}")
+    print(head)
+    print("-" * len(head))
+    rows = []
+    for m in range(3, 11):
+        insts = feasible_instances(m, args.count)
+        ours = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench),
+                                        args.repeats) for i in insts])
+        ref = np.concatenate([per_call(lambda i=i: exact.solve_clarabel(i.grasp, i.wrench), 1)
+                              for i in insts])
+        craw = np.concatenate([per_call(clarabel_raw(i), 2) for i in insts])
+        qraw = np.concatenate([per_call(qoco_raw(i), 2) for i in insts])
+        warm, wit, _ = warm_run(insts[0])
+        med = {k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
+        p99 = {k: float(np.percentile(x, 99)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
+        ratio = min(med["cr"], med["q"]) / med["o"]
+        rows.append((m, med["o"], p99["o"], ratio, warm))
+        print(f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
+              f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
+              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wit:>5.2f}")
+
+    print()
+    checks = [
+        ("cold median <= 10 us for m <= 5", all(o <= FLOOR_COLD_SMALL for m, o, _, _, _ in rows if m <= 5)),
+        ("cold median <= 30 us for m = 10", all(o <= FLOOR_COLD_10 for m, o, _, _, _ in rows if m == 10)),
+        ("p99 <= 100 us for every m", all(p <= FLOOR_P99 for _, _, p, _, _ in rows)),
+        ("warm median <= 3 us (every m)", all(w <= FLOOR_WARM for *_, w in rows)),
+        (">= 5x faster than min(Clarabel, QOCO) at every m", all(r >= FLOOR_RATIO for _, _, _, r, _ in rows)),
+    ]
+    for text, ok in checks:
+        print(f"  [{'met' if ok else 'NOT MET'}] {text}")
+    bad_warm = [m for m, *_, w in rows if w > FLOOR_WARM]
+    if bad_warm:
+        print(f"  warm median above {FLOOR_WARM} us for m = {bad_warm}")
+    print(f"total {time.perf_counter() - t_start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,834 @@
+"""The compiled kernel of the exact solver: semismooth Newton on the Lagrange dual.
+
+This is the one place in :mod:`flrs_core.exact` that gives up readability for speed
+(house style).  Every helper below states the mathematics it implements.  The entry
+points are :func:`dual_newton` (one wrench) and :func:`dual_newton_batch` (k wrenches);
+both are thin loops over the same :func:`_solve_one`, so a batch row is bit-for-bit
+the single call.
+
+Problem (Nakamura's optimum, seed eqs. 2.30-2.32, with weights and shifted cones)
+----------------------------------------------------------------------------------
+::
+
+    minimize    1/2 sum_i w_i ||f_i||^2
+    subject to  sum_i W_i f_i = Q,        W_i = [I3; P_i]  (6 x 3), eq. (2.13)
+                f_i in C_i = c_i n_i + K_i,  K_i = {f : ||f - (n_i.f) n_i|| <= mu_i n_i.f}
+
+``c_i >= 0`` moves the cone apex inward along the normal (the seed's convergence
+offset); a bi-directional contact has ``C_i = R^3`` (appendix A.3); a disengaged one
+``C_i = {0}`` (appendix A.1).
+
+Dual (Boyd & Wegbreit, IEEE T-RO 23(6), 2007)
+----------------------------------------------
+For a multiplier ``l`` (6,), with ``y_i = W_i^T l = l_f + l_m x p_i``::
+
+    f_i(l) = argmin_{f in C_i} 1/2 w_i ||f||^2 - y_i.f = c_i n_i + Pi_K(y_i / w_i - c_i n_i)
+    g(l)   = l.Q + sum_i (1/2 w_i ||f_i(l)||^2 - y_i.f_i(l))          (concave, C^1)
+    grad g = Q - W F(l)
+
+so ``max g`` gives the optimum ``F(l*)`` with ``W F(l*) = Q``.  The generalized
+Hessian of ``-g`` is ``H = sum_i (1/w_i) W_i J_i W_i^T``, ``J_i`` the Jacobian of the
+cone projection.  Newton step ``(H + rho I) dl = grad g`` (Levenberg ``rho`` keeps it
+defined where ``H`` is singular), Armijo line search on ``g``.
+
+Infeasibility
+-------------
+If no admissible ``F`` exists, ``g`` is unbounded above.  The least residual
+``r* = Q - W F`` over admissible F (the projection of Q onto the polar of
+``sum_i W_i C_i``) is a Farkas certificate: ``W_i^T r*`` lies in the polar cone of
+every cone contact, is 0 for bi-directional ones, and
+``r*.Q - sum_i c_i n_i.W_i^T r* = ||r*||^2 > 0``.  The kernel reaches it along the
+Tikhonov path ``l(rho_T) = argmax g(l) - rho_T/2 ||l||^2``: ``rho_T l(rho_T) -> r*``
+with error O(rho_T), and the filtered candidate ``(H + rho_T I)^-1 l`` with error
+O(rho_T^2).  Candidates are tested by :func:`certificate_quality`; a proof is only
+reported when one passes.
+
+Memory layout (speed)
+---------------------
+Calls between compiled functions pay for every array argument (reference counting),
+so the kernel works on three arrays: the flat per-grasp ``model`` (:func:`pack_model`,
+read through the ``O_*`` offsets), a scratch matrix ``S`` (``WORK_ROWS`` x 6) whose rows
+``R_*`` hold the vectors and 6 x 6 matrices of the iteration, and the outputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
+    "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
+    "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
+    "pack_model", "dual_newton", "dual_newton_batch",
+]
+
+#: Contact kinds (column 7 of the geometry table).
+CONTACT_CONE = 0   # Coulomb cone (possibly shifted)
+CONTACT_FREE = 1   # bi-directional: no friction constraint, appendix A.3
+CONTACT_OFF = 2    # engagement 0: carries no force, appendix A.1
+
+#: Kernel exit codes (mapped to :class:`flrs_core.result.Status` by the caller).
+CODE_CONVERGED = 0
+CODE_NOT_CONVERGED = 1
+CODE_INFEASIBLE = 2
+CODE_FAILED = 3
+CODE_BAD_INPUT = 4
+
+#: Geometry table per contact: p (3) [m], n (3), mu, kind, engagement s.
+GEO_COLUMNS = 9
+
+#: Levenberg parameter of plain Newton: rho = hs * clip(LM_COEF ||grad|| / fscale).
+LM_COEF = 1e-4
+LM_MIN = 1e-14
+LM_MAX = 1e-3
+#: Plain Newton iterations before the Tikhonov continuation starts.
+PLAIN_ITERATIONS = 15
+#: Continuation: rho_T = hs * TIKHONOV_FACTOR**j, j = 1..TIKHONOV_STAGES.
+TIKHONOV_FACTOR = 1e-3
+TIKHONOV_STAGES = 4
+STAGE_ITERATIONS = 8
+#: A stage ends when ||grad phi|| <= STAGE_TOL * fscale.
+STAGE_TOL = 1e-9
+#: A residual counts as stalled (infeasibility suspected) unless it shrank by this.
+STALL_RATIO = 0.25
+#: Relative size above which a wrench component outside range(W) is not rounding.
+NULL_TOL = 1e-10
+
+#: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
+#: winv (m).  See :func:`pack_model`.
+O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS = 0, 1, 2, 3, 4, 5
+O_PNULL = 8
+O_M0 = O_PNULL + 36
+O_B0 = O_M0 + 36
+O_GEO = O_B0 + 6
+
+#: Rows of the scratch matrix S (WORK_ROWS x 6).
+R_Q, R_QR, R_L, R_LTRY, R_DL, R_GPHI, R_TMP, R_CERT, R_G1, R_G2 = range(10)
+R_H1 = 10   # rows 10..15: H (lower triangle)
+R_H2 = 16   # rows 16..21: H at the trial point
+R_A = 22    # rows 22..27: Cholesky factor
+WORK_ROWS = 28
+
+
+@njit(cache=True, error_model="numpy")
+def _norm6(S, r):
+    return math.sqrt(S[r, 0] * S[r, 0] + S[r, 1] * S[r, 1] + S[r, 2] * S[r, 2]
+                     + S[r, 3] * S[r, 3] + S[r, 4] * S[r, 4] + S[r, 5] * S[r, 5])
+
+
+@njit(cache=True, error_model="numpy")
+def _dot6(S, r, q):
+    return (S[r, 0] * S[q, 0] + S[r, 1] * S[q, 1] + S[r, 2] * S[q, 2]
+            + S[r, 3] * S[q, 3] + S[r, 4] * S[q, 4] + S[r, 5] * S[q, 5])
+
+
+@njit(cache=True, error_model="numpy")
+def cone_projection(mu, nx, ny, nz, zx, zy, zz):
+    """Euclidean projection of ``z`` onto ``K = {f : ||f_t|| <= mu f_n}`` (closed form).
+
+    With ``s = n.z``, ``v = z - s n``, ``r = ||v||``::
+
+        r <= mu s       ->  z                                  (inside, J = I)
+        mu r <= -s      ->  0                                  (polar cone, J = 0)
+        otherwise       ->  (s + mu r)/(1 + mu^2) (n + mu v/r)  (boundary)
+
+    On the boundary ``J = (u u^T + mu (s + mu r)/r e e^T) / (1 + mu^2)`` with
+    ``u = n + mu v/r`` and ``e = n x v/r``.
+
+    Returns ``(hx, hy, hz, case, s, r, vx, vy, vz)``, case 0 inside, 1 polar,
+    2 boundary, ``v`` the tangential part of ``z`` (object frame).
+    """
+    s = nx * zx + ny * zy + nz * zz
+    vx = zx - s * nx
+    vy = zy - s * ny
+    vz = zz - s * nz
+    r = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if r <= mu * s:
+        return zx, zy, zz, 0, s, r, vx, vy, vz
+    if mu * r <= -s:
+        return 0.0, 0.0, 0.0, 1, s, r, vx, vy, vz
+    a = (s + mu * r) / (1.0 + mu * mu)
+    b = a * mu / r
+    return a * nx + b * vx, a * ny + b * vy, a * nz + b * vz, 2, s, r, vx, vy, vz
+
+
+@njit(cache=True, error_model="numpy")
+def _evaluate(model, shift, S, rq, rl, F, rg, rh):
+    """Dual value, primal forces, gradient and generalized Hessian at ``l = S[rl]``.
+
+    Returns ``(g(l), ||F||^2)``; writes ``F(l)`` (m, 3), ``S[rg] = Q - W F(l)`` (Q =
+    ``S[rq]``) and the lower triangle of ``H = sum_i (1/w_i) W_i J_i W_i^T`` to rows
+    ``rh..rh+5``, accumulated in registers: ``W_i J W_i^T = [[J, J P^T], [P J, P J P^T]]``
+    with ``P = [p x]``.
+    """
+    m = int(model[O_M])
+    ow = O_GEO + 9 * m
+    l0 = S[rl, 0]
+    l1 = S[rl, 1]
+    l2 = S[rl, 2]
+    l3 = S[rl, 3]
+    l4 = S[rl, 4]
+    l5 = S[rl, 5]
+    e0 = S[rq, 0]
+    e1 = S[rq, 1]
+    e2 = S[rq, 2]
+    e3 = S[rq, 3]
+    e4 = S[rq, 4]
+    e5 = S[rq, 5]
+    g = l0 * e0 + l1 * e1 + l2 * e2 + l3 * e3 + l4 * e4 + l5 * e5
+    ff = 0.0
+    # H blocks: top-left J (lower), bottom-left B = P J, bottom-right C = P J P^T (lower)
+    h00 = h10 = h11 = h20 = h21 = h22 = 0.0
+    b00 = b01 = b02 = b10 = b11 = b12 = b20 = b21 = b22 = 0.0
+    c00 = c10 = c11 = c20 = c21 = c22 = 0.0
+    for i in range(m):
+        o = O_GEO + 9 * i
+        kind = model[o + 7]
+        if kind == CONTACT_OFF:
+            F[i, 0] = 0.0
+            F[i, 1] = 0.0
+            F[i, 2] = 0.0
+            continue
+        px = model[o]
+        py = model[o + 1]
+        pz = model[o + 2]
+        # y = W_i^T l = l_f + l_m x p
+        yx = l0 + l4 * pz - l5 * py
+        yy = l1 + l5 * px - l3 * pz
+        yz = l2 + l3 * py - l4 * px
+        w = model[ow + i]
+        case = 0
+        nx = ny = nz = mu = s = r = vx = vy = vz = 0.0
+        if kind == CONTACT_FREE:
+            fx = w * yx
+            fy = w * yy
+            fz = w * yz
+        else:
+            nx = model[o + 3]
+            ny = model[o + 4]
+            nz = model[o + 5]
+            mu = model[o + 6]
+            c = shift * model[o + 8]
+            hx, hy, hz, case, s, r, vx, vy, vz = cone_projection(
+                mu, nx, ny, nz, w * yx - c * nx, w * yy - c * ny, w * yz - c * nz)
+            fx = c * nx + hx
+            fy = c * ny + hy
+            fz = c * nz + hz
+        F[i, 0] = fx
+        F[i, 1] = fy
+        F[i, 2] = fz
+        f2 = fx * fx + fy * fy + fz * fz
+        ff += f2
+        g += 0.5 * f2 / w - (yx * fx + yy * fy + yz * fz)
+        e0 -= fx
+        e1 -= fy
+        e2 -= fz
+        e3 -= py * fz - pz * fy
+        e4 -= pz * fx - px * fz
+        e5 -= px * fy - py * fx
+        if case == 0:
+            # J = w I: B = w P, C = w (|p|^2 I - p p^T)
+            h00 += w
+            h11 += w
+            h22 += w
+            b01 -= w * pz
+            b02 += w * py
+            b10 += w * pz
+            b12 -= w * px
+            b20 -= w * py
+            b21 += w * px
+            pp = px * px + py * py + pz * pz
+            c00 += w * (pp - px * px)
+            c10 -= w * py * px
+            c11 += w * (pp - py * py)
+            c20 -= w * pz * px
+            c21 -= w * pz * py
+            c22 += w * (pp - pz * pz)
+        elif case == 2:
+            tx = vx / r
+            ty = vy / r
+            tz = vz / r
+            al = w / (1.0 + mu * mu)
+            be = al * mu * (s + mu * r) / r
+            ux = nx + mu * tx
+            uy = ny + mu * ty
+            uz = nz + mu * tz
+            ex = ny * tz - nz * ty
+            ey = nz * tx - nx * tz
+            ez = nx * ty - ny * tx
+            j00 = al * ux * ux + be * ex * ex
+            j10 = al * uy * ux + be * ey * ex
+            j11 = al * uy * uy + be * ey * ey
+            j20 = al * uz * ux + be * ez * ex
+            j21 = al * uz * uy + be * ez * ey
+            j22 = al * uz * uz + be * ez * ez
+            h00 += j00
+            h10 += j10
+            h11 += j11
+            h20 += j20
+            h21 += j21
+            h22 += j22
+            # B = P J, rows of P: (0, -pz, py), (pz, 0, -px), (-py, px, 0)
+            q00 = -pz * j10 + py * j20
+            q01 = -pz * j11 + py * j21
+            q02 = -pz * j21 + py * j22
+            q10 = pz * j00 - px * j20
+            q11 = pz * j10 - px * j21
+            q12 = pz * j20 - px * j22
+            q20 = -py * j00 + px * j10
+            q21 = -py * j10 + px * j11
+            q22 = -py * j20 + px * j21
+            b00 += q00
+            b01 += q01
+            b02 += q02
+            b10 += q10
+            b11 += q11
+            b12 += q12
+            b20 += q20
+            b21 += q21
+            b22 += q22
+            # C = B P^T: C[a][0] = -pz B[a][1] + py B[a][2], C[a][1] = pz B[a][0] - px B[a][2],
+            # C[a][2] = -py B[a][0] + px B[a][1]
+            c00 += -pz * q01 + py * q02
+            c10 += -pz * q11 + py * q12
+            c11 += pz * q10 - px * q12
+            c20 += -pz * q21 + py * q22
+            c21 += pz * q20 - px * q22
+            c22 += -py * q20 + px * q21
+    S[rg, 0] = e0
+    S[rg, 1] = e1
+    S[rg, 2] = e2
+    S[rg, 3] = e3
+    S[rg, 4] = e4
+    S[rg, 5] = e5
+    S[rh, 0] = h00
+    S[rh + 1, 0] = h10
+    S[rh + 1, 1] = h11
+    S[rh + 2, 0] = h20
+    S[rh + 2, 1] = h21
+    S[rh + 2, 2] = h22
+    S[rh + 3, 0] = b00
+    S[rh + 3, 1] = b01
+    S[rh + 3, 2] = b02
+    S[rh + 4, 0] = b10
+    S[rh + 4, 1] = b11
+    S[rh + 4, 2] = b12
+    S[rh + 5, 0] = b20
+    S[rh + 5, 1] = b21
+    S[rh + 5, 2] = b22
+    S[rh + 3, 3] = c00
+    S[rh + 4, 3] = c10
+    S[rh + 4, 4] = c11
+    S[rh + 5, 3] = c20
+    S[rh + 5, 4] = c21
+    S[rh + 5, 5] = c22
+    return g, ff
+
+
+@njit(cache=True, error_model="numpy")
+def _factor(S, rh, rho):
+    """Cholesky factor (lower, rows ``R_A``) of ``H + rho I``, H the lower triangle at ``rh``.
+
+    Returns False when a pivot is not positive (the caller raises ``rho``).
+    """
+    for i in range(6):
+        for j in range(i + 1):
+            S[R_A + i, j] = S[rh + i, j]
+        S[R_A + i, i] += rho
+    for j in range(6):
+        d = S[R_A + j, j]
+        for k in range(j):
+            d -= S[R_A + j, k] * S[R_A + j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        S[R_A + j, j] = d
+        for i in range(j + 1, 6):
+            t = S[R_A + i, j]
+            for k in range(j):
+                t -= S[R_A + i, k] * S[R_A + j, k]
+            S[R_A + i, j] = t / d
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_factored(S, rb, rx):
+    """``S[rx] = (L L^T)^-1 S[rb]`` with the factor L of :func:`_factor`."""
+    for i in range(6):
+        t = S[rb, i]
+        for k in range(i):
+            t -= S[R_A + i, k] * S[rx, k]
+        S[rx, i] = t / S[R_A + i, i]
+    for i in range(5, -1, -1):
+        t = S[rx, i]
+        for k in range(i + 1, 6):
+            t -= S[R_A + k, i] * S[rx, k]
+        S[rx, i] = t / S[R_A + i, i]
+
+
+@njit(cache=True, error_model="numpy")
+def _remove_null(model, S, r):
+    """``S[r] <- S[r] - N N^T S[r]``: drop the part that no contact force can produce."""
+    for a in range(6):
+        t = 0.0
+        for b in range(6):
+            t += model[O_PNULL + 6 * a + b] * S[r, b]
+        S[R_TMP, a] = t
+    for a in range(6):
+        S[r, a] -= S[R_TMP, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _certificate_quality(model, shift, S, rq, rd):
+    """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``; see :func:`certificate_quality`."""
+    m = int(model[O_M])
+    d0 = S[rd, 0]
+    d1 = S[rd, 1]
+    d2 = S[rd, 2]
+    d3 = S[rd, 3]
+    d4 = S[rd, 4]
+    d5 = S[rd, 5]
+    gamma = _dot6(S, rq, rd)
+    v2 = 0.0
+    for i in range(m):
+        o = O_GEO + 9 * i
+        kind = model[o + 7]
+        if kind == CONTACT_OFF:
+            continue
+        px = model[o]
+        py = model[o + 1]
+        pz = model[o + 2]
+        yx = d0 + d4 * pz - d5 * py
+        yy = d1 + d5 * px - d3 * pz
+        yz = d2 + d3 * py - d4 * px
+        if kind == CONTACT_FREE:
+            v2 += yx * yx + yy * yy + yz * yz
+            continue
+        hx, hy, hz, case, s, r, vx, vy, vz = cone_projection(
+            model[o + 6], model[o + 3], model[o + 4], model[o + 5], yx, yy, yz)
+        v2 += hx * hx + hy * hy + hz * hz
+        gamma -= shift * model[o + 8] * s
+    return gamma, math.sqrt(v2)
+
+
+@njit(cache=True, error_model="numpy")
+def certificate_quality(model, shift, Q, d):
+    """How well ``d`` (6,) proves that no admissible forces produce ``Q`` (6,).
+
+    Returns ``(gamma, v)``: ``gamma = d.Q - sum_i c_i n_i.y_i`` with ``y_i = W_i^T d``,
+    ``c_i = shift s_i``, and ``v = sqrt(sum_i dist(y_i, polar(C_i))^2)``, the distance
+    being ``||Pi_K(y_i)||`` for a cone contact, ``||y_i||`` for a bi-directional one and
+    0 for a disengaged one.  For every admissible F,
+    ``d.Q = sum_i y_i.f_i <= sum_i c_i n_i.y_i + v ||F - C||`` (C the apex forces), so
+    ``gamma > 0`` proves ``||F - C|| >= gamma / v`` for every admissible F (and that no
+    admissible F exists when ``v = 0``: an exact Farkas certificate).
+    """
+    S = np.empty((2, 6))
+    for k in range(6):
+        S[0, k] = Q[k]
+        S[1, k] = d[k]
+    return _certificate_quality(model, shift, S, 0, 1)
+
+
+@njit(cache=True, error_model="numpy")
+def _is_certificate(model, shift, S, rd, fscale):
+    """Accept ``d = S[rd]`` when ``gamma > 0`` and ``v fscale <= cert_tol gamma``.
+
+    On success writes ``d / ||d||`` to ``S[R_CERT]``.
+    """
+    gamma, v = _certificate_quality(model, shift, S, R_Q, rd)
+    if gamma > 0.0 and v * fscale <= model[O_CERT_TOL] * gamma:
+        dn = _norm6(S, rd)
+        if dn > 0.0:
+            for k in range(6):
+                S[R_CERT, k] = S[rd, k] / dn
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _final_check(model, S, F, margins):
+    """The criteria of :func:`flrs_core.result.certify`; returns ``(valid, residual)``.
+
+    Writes the friction margins ``mu n.f - ||f - (n.f) n||`` [N] (``inf`` for
+    bi-directional contacts).  Disengaged contacts carry exactly zero force here.
+    """
+    m = int(model[O_M])
+    e0 = S[R_Q, 0]
+    e1 = S[R_Q, 1]
+    e2 = S[R_Q, 2]
+    e3 = S[R_Q, 3]
+    e4 = S[R_Q, 4]
+    e5 = S[R_Q, 5]
+    ff = 0.0
+    for i in range(m):
+        o = O_GEO + 9 * i
+        px = model[o]
+        py = model[o + 1]
+        pz = model[o + 2]
+        fx = F[i, 0]
+        fy = F[i, 1]
+        fz = F[i, 2]
+        e0 -= fx
+        e1 -= fy
+        e2 -= fz
+        e3 -= py * fz - pz * fy
+        e4 -= pz * fx - px * fz
+        e5 -= px * fy - py * fx
+        ff += fx * fx + fy * fy + fz * fz
+    res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
+    scale = max(math.sqrt(ff), _norm6(S, R_Q), 2.2250738585072014e-308)
+    valid = res <= model[O_WRENCH_RTOL] * scale
+    atol = model[O_CONE_ATOL] * scale
+    for i in range(m):
+        o = O_GEO + 9 * i
+        if model[o + 7] == CONTACT_FREE:
+            margins[i] = math.inf
+            continue
+        nx = model[o + 3]
+        ny = model[o + 4]
+        nz = model[o + 5]
+        fx = F[i, 0]
+        fy = F[i, 1]
+        fz = F[i, 2]
+        fn = fx * nx + fy * ny + fz * nz
+        tx = fx - fn * nx
+        ty = fy - fn * ny
+        tz = fz - fn * nz
+        mg = model[o + 6] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
+        margins[i] = mg
+        if not mg >= -atol:
+            valid = False
+    return valid, res
+
+
+@njit(cache=True, error_model="numpy")
+def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
+    """Semismooth Newton ascent on ``phi(l) = g(l) - rho_t/2 ||l||^2`` from ``l = S[R_L]``.
+
+    ``plain`` (``rho_t = 0``): Levenberg-regularized Newton on g itself.  Otherwise one
+    stage of the Tikhonov continuation, ending when ``||grad phi|| <= STAGE_TOL``
+    (relative).  While the residual stalls, ``Q - W F``, ``(H + rho I)^-1 l`` and the
+    Newton step are tried as infeasibility certificates.  Returns ``(code, iterations)``;
+    ``CODE_NOT_CONVERGED``: budget or stage ended without an answer.  ``F`` belongs to
+    the final ``l``.
+    """
+    rank_deficient = model[O_RANKDEF] != 0.0
+    hs = model[O_HS]
+    rg = R_G1
+    rgt = R_G2
+    rh = R_H1
+    rht = R_H2
+    g, ff = _evaluate(model, shift, S, R_QR, R_L, F, rg, rh)
+    it = 0
+    gn_prev = math.inf
+    rho_a = 0.0
+    while True:
+        phi = g
+        pn2 = 0.0
+        for k in range(6):
+            lk = S[R_L, k]
+            e = S[rg, k] - rho_t * lk
+            S[R_GPHI, k] = e
+            pn2 += e * e
+            phi -= 0.5 * rho_t * lk * lk
+        pn = math.sqrt(pn2)
+        gn = _norm6(S, rg)
+        fscale = max(qn, math.sqrt(ff), 1e-300)
+        if not (math.isfinite(gn) and math.isfinite(phi)):
+            return CODE_FAILED, it
+        if gn <= tol * fscale:
+            return CODE_CONVERGED, it
+        stalled = gn > STALL_RATIO * gn_prev
+        gn_prev = gn
+        if stalled and it > 0 and _is_certificate(model, shift, S, rg, fscale0):
+            return CODE_INFEASIBLE, it
+        if not plain and pn <= STAGE_TOL * fscale:
+            return CODE_NOT_CONVERGED, it
+        if it >= max_it:
+            return CODE_NOT_CONVERGED, it
+        it += 1
+        if plain:
+            rho = hs * max(LM_MIN, min(LM_MAX, LM_COEF * gn / fscale)) + rho_a
+        else:
+            rho = rho_t + hs * LM_MIN + rho_a
+        while not _factor(S, rh, rho):
+            rho *= 100.0
+        _solve_factored(S, R_GPHI, R_DL)
+        if rank_deficient:
+            _remove_null(model, S, R_DL)
+        # Infeasibility candidates.  (H + rho I)^-1 l keeps the part of l that moves no
+        # active contact force: for l = r*/rho_T + a + O(rho_T) it is the first-order
+        # extrapolation of rho_T l to rho_T -> 0.  The Newton step is the same filter
+        # applied to the residual.
+        if stalled and it > 1:
+            _solve_factored(S, R_L, R_LTRY)
+            if rank_deficient:
+                _remove_null(model, S, R_LTRY)
+            if _is_certificate(model, shift, S, R_LTRY, fscale0):
+                return CODE_INFEASIBLE, it
+            if _is_certificate(model, shift, S, R_DL, fscale0):
+                return CODE_INFEASIBLE, it
+        slope = _dot6(S, R_GPHI, R_DL)
+        # Armijo line search on phi (concave).  A rejected step t is shortened to the
+        # secant zero of phi'(t) = grad phi(l + t dl).dl between 0 and t, safeguarded
+        # to [0.01 t, 0.9 t].  Where phi's change is below rounding, a decrease of
+        # ||grad phi|| is accepted instead.
+        t = 1.0
+        accepted = False
+        gt = 0.0
+        fft = 0.0
+        for _ in range(40):
+            for k in range(6):
+                S[R_LTRY, k] = S[R_L, k] + t * S[R_DL, k]
+            gt, fft = _evaluate(model, shift, S, R_QR, R_LTRY, F, rgt, rht)
+            phit = gt
+            dphi = 0.0
+            s2 = 0.0
+            for k in range(6):
+                lk = S[R_LTRY, k]
+                phit -= 0.5 * rho_t * lk * lk
+                e = S[rgt, k] - rho_t * lk
+                dphi += e * S[R_DL, k]
+                s2 += e * e
+            if phit >= phi + 1e-4 * t * slope:
+                accepted = True
+            elif abs(phit - phi) <= 1e-13 * (abs(phi) + 1e-300):
+                accepted = math.sqrt(s2) < pn
+            if accepted:
+                break
+            if dphi < 0.0:
+                t = min(max(t * slope / (slope - dphi), 0.01 * t), 0.9 * t)
+            else:
+                t *= 0.5
+        if not accepted:
+            _evaluate(model, shift, S, R_QR, R_L, F, rg, rh)
+            return CODE_NOT_CONVERGED, it
+        # Adaptive Levenberg term: a short step means that H (the curvature of the
+        # current piece) underestimates the curvature along dl, typically where a
+        # contact in its polar cone (J = 0) becomes active; the next rho ~ rho / t
+        # shortens the step where H is flat.  Full steps relax it again.
+        if t < 0.5:
+            rho_a = rho / t
+        elif t == 1.0:
+            rho_a *= 0.1
+        for k in range(6):
+            S[R_L, k] = S[R_LTRY, k]
+        rg, rgt = rgt, rg
+        rh, rht = rht, rh
+        g = gt
+        ff = fft
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
+    """One exact solve of ``Q = S[R_Q]``.  Returns ``(code, iterations, ||W F - Q||)``.
+
+    0. Cold start (unless ``warm``, then ``S[R_L]`` holds the start): the dual of the
+       unconstrained optimum, ``l = M0 (Q - shift b0)`` (``M0 = (W D^-1 W^T)^+``,
+       ``b0 = sum_i s_i W_i n_i``).
+    1. Plain Levenberg-regularized Newton on g: a few iterations on most instances.
+    2. If unfinished: Tikhonov continuation, maximizing ``g(l) - rho_T/2 ||l||^2`` for
+       ``rho_T`` shrinking by ``TIKHONOV_FACTOR`` per stage.  Feasible: ``l -> l*``;
+       infeasible: the direction of ``l`` (and the filtered candidate) becomes a
+       certificate, tested after every stage.
+    3. Plain Newton again from the end of the continuation.
+
+    A wrench with a component outside range(W) (rank-deficient W, e.g. two contacts)
+    is infeasible with the exact certificate ``d = N N^T Q`` (``W_i^T d = 0``); the
+    reachable part is still solved, so that the forces returned are meaningful.
+    The inputs come in through ``S`` so that their array types (read-only or not)
+    never cause another compilation of this function.
+    """
+    m = int(model[O_M])
+    for k in range(6):
+        S[R_CERT, k] = 0.0
+    qmax = 0.0
+    for k in range(6):
+        qmax = max(qmax, abs(S[R_Q, k]))
+    if not (qmax < math.inf and math.isfinite(_norm6(S, R_L))):
+        for i in range(m):
+            F[i, 0] = 0.0
+            F[i, 1] = 0.0
+            F[i, 2] = 0.0
+            margins[i] = 0.0
+        for k in range(6):
+            dual[k] = 0.0
+        return CODE_BAD_INPUT, 0, math.nan
+    n_cone = 0
+    for i in range(m):
+        if model[O_GEO + 9 * i + 7] == CONTACT_CONE:
+            n_cone += 1
+    # The problem is homogeneous: (Q, shift) -> sigma (Q, shift) scales F and l by sigma.
+    # Solve it for a force scale of order 1 (no overflow or underflow of squared norms
+    # for tiny or huge wrenches) and scale the answer back at the end.
+    sigma = max(qmax, shift)
+    if not sigma > 0.0:
+        sigma = 1.0
+    for k in range(6):
+        S[R_Q, k] /= sigma
+        S[R_QR, k] = S[R_Q, k]
+        S[R_L, k] /= sigma
+    shift = shift / sigma
+    qn = _norm6(S, R_Q)
+    fscale0 = max(qn, shift * math.sqrt(n_cone), 1e-300)
+    rank_deficient = model[O_RANKDEF] != 0.0
+
+    null_cert = False
+    if rank_deficient:
+        _remove_null(model, S, R_QR)
+        for k in range(6):
+            S[R_DL, k] = S[R_Q, k] - S[R_QR, k]
+        if _norm6(S, R_DL) > NULL_TOL * fscale0:
+            null_cert = _is_certificate(model, shift, S, R_DL, fscale0)
+
+    if not warm:
+        for k in range(6):
+            S[R_TMP, k] = S[R_QR, k] - shift * model[O_B0 + k]
+        for a in range(6):
+            t = 0.0
+            for b in range(6):
+                t += model[O_M0 + 6 * a + b] * S[R_TMP, b]
+            S[R_L, a] = t
+    if rank_deficient:
+        _remove_null(model, S, R_L)
+
+    budget = max_iter
+    code, it = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS), tol,
+                         qn, fscale0)
+    budget -= it
+    if code == CODE_NOT_CONVERGED and budget > 0:
+        rho_t = model[O_HS]
+        for _ in range(TIKHONOV_STAGES):
+            rho_t *= TIKHONOV_FACTOR
+            code, its = _maximize(model, shift, S, F, rho_t, False,
+                                  min(budget, STAGE_ITERATIONS), tol, qn, fscale0)
+            it += its
+            budget -= its
+            if code != CODE_NOT_CONVERGED or budget <= 0:
+                break
+            if _is_certificate(model, shift, S, R_L, fscale0):
+                code = CODE_INFEASIBLE
+                break
+        if code == CODE_NOT_CONVERGED and budget > 0:
+            code, its = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0)
+            it += its
+
+    for k in range(6):
+        dual[k] = S[R_L, k] * sigma
+    if null_cert:
+        # the null-space certificate is exact; report it even if a cone certificate
+        # was found for the reachable part
+        for k in range(6):
+            S[R_CERT, k] = S[R_Q, k] - S[R_QR, k]
+        dn = _norm6(S, R_CERT)
+        for k in range(6):
+            S[R_CERT, k] /= dn
+    valid, res = _final_check(model, S, F, margins)  # scale-invariant criteria
+    for i in range(m):
+        F[i, 0] *= sigma
+        F[i, 1] *= sigma
+        F[i, 2] *= sigma
+        margins[i] *= sigma
+    res *= sigma
+    if code == CODE_INFEASIBLE or null_cert:
+        return CODE_INFEASIBLE, it, res
+    if code == CODE_CONVERGED and not valid:
+        code = CODE_FAILED
+    return code, it, res
+
+
+def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
+    """Pack the per-grasp kernel inputs into one flat float64 array.
+
+    Parameters
+    ----------
+    geo : (m, 9) per contact ``p`` [m] (object frame), unit inward ``n``, ``mu``, kind
+        (``CONTACT_*``), engagement ``s``.
+    winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
+    pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
+    cert_tol, wrench_rtol, cone_atol : certificate acceptance and
+        :func:`flrs_core.result.certify`'s tolerances.
+
+    The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
+    as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
+    ``hs = trace(W D^-1 W^T) / 6`` are computed here.
+    """
+    geo = np.ascontiguousarray(geo, dtype=np.float64)
+    winv = np.ascontiguousarray(winv, dtype=np.float64)
+    m = geo.shape[0]
+    H0 = np.zeros((6, 6))
+    b0 = np.zeros(6)
+    for i in range(m):
+        if geo[i, 7] == CONTACT_OFF:
+            continue
+        p = geo[i, 0:3]
+        Wi = np.zeros((6, 3))
+        Wi[:3] = np.eye(3)
+        Wi[3:] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+        H0 += winv[i] * (Wi @ Wi.T)
+        if geo[i, 7] == CONTACT_CONE:
+            b0 += geo[i, 8] * (Wi @ geo[i, 3:6])
+    M0 = np.linalg.pinv(H0, rcond=1e-12, hermitian=True) if np.any(H0) else np.zeros((6, 6))
+    out = np.zeros(O_GEO + 10 * m)
+    out[O_M] = m
+    out[O_RANKDEF] = 1.0 if np.any(pnull) else 0.0
+    out[O_CERT_TOL] = cert_tol
+    out[O_WRENCH_RTOL] = wrench_rtol
+    out[O_CONE_ATOL] = cone_atol
+    out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
+    out[O_PNULL:O_M0] = np.asarray(pnull, dtype=np.float64).reshape(36)
+    out[O_M0:O_B0] = M0.reshape(36)
+    out[O_B0:O_GEO] = b0
+    out[O_GEO:O_GEO + 9 * m] = geo.reshape(9 * m)
+    out[O_GEO + 9 * m:] = winv
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def dual_newton(model, Q, l0, warm, shift, max_iter, tol, F, margins, dual, S):
+    """One exact solve for the wrench ``Q`` (6,); returns ``(code, iterations, residual)``.
+
+    Parameters
+    ----------
+    model : packed per-grasp inputs, :func:`pack_model`.
+    Q : (6,) wrench (force [N], moment [N m]) at the object origin.
+    l0 : (6,) warm-start dual, used when ``warm`` (else ignored).
+    shift : float [N], cone apex shift ``c``; contact i uses ``c s_i``.
+    max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
+    S : (WORK_ROWS, 6) scratch; the kernel holds the GIL, so one buffer can serve every
+        caller.
+
+    Outputs (written): ``F`` (m, 3) [N], ``margins`` (m,) [N], ``dual`` (6,), and the
+    unit certificate (or zeros) in ``S[R_CERT]``.  ``CODE_BAD_INPUT``: Q or the warm
+    start is not finite.
+    """
+    for k in range(6):
+        S[R_Q, k] = Q[k]
+        S[R_L, k] = l0[k] if warm else 0.0
+    return _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S)
+
+
+@njit(cache=True, error_model="numpy")
+def dual_newton_batch(model, Q, l0, warm, shift, max_iter, tol, F, margins, duals, certs,
+                      info, S):
+    """:func:`dual_newton` for ``k`` wrenches ``Q`` (k, 6), each from the same start ``l0``.
+
+    Outputs ``F`` (k, m, 3), ``margins`` (k, m), ``duals`` (k, 6), ``certs`` (k, 6),
+    ``info`` (k, 3) = (code, iterations, residual); row j is exactly what
+    :func:`dual_newton` returns for ``Q[j]`` (same code path).
+    """
+    for j in range(Q.shape[0]):
+        for k in range(6):
+            S[R_Q, k] = Q[j, k]
+            S[R_L, k] = l0[k] if warm else 0.0
+        code, it, res = _solve_one(model, shift, warm, max_iter, tol, F[j], margins[j],
+                                   duals[j], S)
+        for a in range(6):
+            certs[j, a] = S[R_CERT, a]
+        info[j, 0] = code
+        info[j, 1] = it
+        info[j, 2] = res

@@ -1,0 +1,656 @@
+"""Exact contact forces: Nakamura's minimum-norm optimum (seed eqs. 2.30-2.32).
+
+Two solvers of the same problem::
+
+    minimize    1/2 sum_i w_i ||f_i||^2                           (eq. 2.30, weighted)
+    subject to  W F = Q                                          (eq. 2.31)
+                f_i - c_i n_i in K_i = {f : ||f_t|| <= mu_i f_n}  (eq. 2.32, shifted apex)
+
+* :func:`solve_optimal` -- semismooth Newton on the 6-dimensional Lagrange dual
+  (:mod:`flrs_core._dual_kernel`), a few microseconds per solve, warm-startable; it
+  falls back to :func:`solve_clarabel` only when the kernel fails.
+* :func:`solve_clarabel` -- the reference: the same problem as a second-order cone
+  program handed to Clarabel (interior point), then polished and certified.
+
+Conventions and choices
+-----------------------
+* Forces [N] and positions [m] in the object frame, wrench ``Q = (force [N], moment
+  [N m])`` at the object origin.
+* ``cone_shift = c`` [N] moves each cone apex inward along the normal: ``f_i - c s_i n_i``
+  must lie in the friction cone (the seed's "practical Nakamura" uses the convergence
+  offset ``dX = 0.05``).  Forces stay inside the true friction cone with a margin.
+* Engagement ``s_i`` (appendix A.1) acts as a weight: the norm weight of contact i is
+  ``w_i = weights_i / s_i^2`` (only ratios matter; they are normalized so that tiny
+  engagements do not underflow) and its apex shift ``c s_i`` (the seed's ``s_i dX``).
+  As ``s_i -> 0`` the contact's force goes smoothly to zero; ``s_i = 0`` removes the
+  contact (``f_i = 0``).  W F = Q holds with the physical forces at every ``s``.
+* Bi-directional contacts (appendix A.3) have no cone: ``f_i`` is free.
+* ``Status.CONVERGED`` only for forces passing :func:`flrs_core.result.certify`'s criteria
+  (checked inside the kernel, in the same way).  ``Status.INFEASIBLE`` only with a
+  certificate ``d`` (6,) that :func:`certificate_quality` accepts: ``d.Q - sum_i c_i
+  n_i.W_i^T d > 0`` and ``W_i^T d`` in the polar cone of every contact, up to a relative
+  ``CERTIFICATE_TOL`` (the message states the force norm below which the certificate
+  rules out every admissible assignment; infinite for an exact certificate).
+
+Warm start: every result of :func:`solve_optimal` answered by the kernel carries its
+dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
+``warm_start`` of the next solve.  (``SolveResult._replace`` drops it: ``dual`` is an
+attribute of the :class:`OptimalResult` subclass, not a field.)
+
+Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
+it); a float64 (6,) C-contiguous wrench takes a fast path whose finiteness check is
+done in the kernel.  The first call compiles the kernel (about 10 s) or loads numba's
+disk cache (about 0.2 s).
+
+>>> import numpy as np
+>>> from flrs_core.grasp import Grasp
+>>> g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
+>>> r = solve_optimal(g, np.array([1.0, 1.0, 0, 0, 0, 0]))
+>>> np.round(r.forces, 6).tolist()
+[[-1.25, 0.5, 0.0], [2.25, 0.5, 0.0]]
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import _dual_kernel as kern
+from . import _validation as v
+from .errors import FLRSInputError
+from .grasp import Grasp
+from .result import CONE_ATOL, WRENCH_RTOL, SolveResult, Status, certify
+
+__all__ = [
+    "OptimalResult", "BatchResult", "solve_optimal", "solve_optimal_batch", "solve_clarabel",
+    "certificate_quality", "kernel_inputs", "clarabel_problem",
+    "DEFAULT_TOL", "CERTIFICATE_TOL", "SEED_CONE_SHIFT",
+]
+
+#: Relative dual-gradient target ``||W F - Q|| <= tol max(||Q||, ||F||)`` of the kernel.
+DEFAULT_TOL = 1e-12
+#: A certificate d is accepted when ``v * force_scale <= CERTIFICATE_TOL * gamma``
+#: (see :func:`certificate_quality`): any admissible assignment would need forces
+#: above ``force_scale / CERTIFICATE_TOL``.
+CERTIFICATE_TOL = 1e-9
+#: The seed's convergence offset dX [N] ("practical Nakamura").
+SEED_CONE_SHIFT = 0.05
+#: Relative tolerance below which a wrench component outside range(W) is rounding.
+NULL_TOL = 1e-10
+
+_F64 = np.dtype(np.float64)
+_ZERO6 = np.zeros(6)
+_ZERO6.setflags(write=False)
+_SHAPE6 = (6,)
+_INF = math.inf
+_ndarray = np.ndarray
+_empty = np.empty
+_tuple_new = tuple.__new__
+_CONVERGED = Status.CONVERGED
+_dual_newton = kern.dual_newton
+_STATUS = (Status.CONVERGED, Status.NOT_CONVERGED, Status.INFEASIBLE, Status.FAILED)
+_MSG_CONVERGED = "minimum-norm forces found (semismooth Newton on the dual); certified"
+_MSG_INFEASIBLE = "no admissible forces produce this wrench; certificate verified"
+
+
+class OptimalResult(SolveResult):
+    """A :class:`~flrs_core.result.SolveResult` that also carries the dual multiplier.
+
+    ``dual`` : (6,) or None, the Lagrange multiplier ``l`` of ``W F = Q`` (kernel
+    answers only): pass it as ``warm_start`` to the next :func:`solve_optimal`.
+    """
+
+    dual = None
+
+
+class BatchResult(NamedTuple):
+    """Outcome of :func:`solve_optimal_batch` for k wrenches (row j = one :func:`solve_optimal`).
+
+    Attributes
+    ----------
+    forces : (k, m, 3) [N], object frame.
+    status : tuple of k :class:`Status`.
+    converged : (k,) bool.
+    iterations : (k,) int.
+    residual : (k,) ||W F - Q||.
+    margins : (k, m) friction margins [N] (``inf`` for bi-directional contacts).
+    duals : (k, 6) dual multipliers (NaN where a fallback answered).
+    certificates : (k, 6) unit certificates for INFEASIBLE rows, zero elsewhere.
+    methods : tuple of k str, the solver that answered each row.
+    fallbacks : int, rows answered by Clarabel.
+    """
+
+    forces: np.ndarray
+    status: tuple
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    margins: np.ndarray
+    duals: np.ndarray
+    certificates: np.ndarray
+    methods: tuple
+    fallbacks: int
+
+
+# ----------------------------------------------------------------------------------
+# Per-grasp data, computed once and cached (weakly: it dies with the grasp).
+# ----------------------------------------------------------------------------------
+class _GraspData:
+    __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
+                 "engaged", "model", "weighted", "shape", "clarabel", "__weakref__")
+
+
+_CACHE: dict = {}
+#: Scratch space of the kernel.  The kernel holds the GIL, so one buffer serves every
+#: thread; the certificate it leaves there is copied right after the call.
+_WORK = np.zeros((kern.WORK_ROWS, 6))
+
+
+def _forget(key, cache=_CACHE):
+    def callback(_ref):
+        cache.pop(key, None)
+    return callback
+
+
+def kernel_inputs(grasp: Grasp):
+    """Per-grasp inputs of the kernel, cached per grasp object.
+
+    Returns an object with ``geo`` (m, 9) (``p`` [m], unit inward ``n``, ``mu``, kind,
+    engagement ``s``), ``winv`` (m,) default inverse weights ``(s_i / max s)^2``, ``pnull`` (6, 6)
+    projector onto wrenches that the engaged contacts cannot produce
+    (``I - W_e W_e^+``), ``rank_deficient`` and ``range_basis`` (6, r), an orthonormal
+    basis of range(W_e).
+    """
+    key = id(grasp)
+    data = _CACHE.get(key)
+    if data is not None and data.ref() is grasp:
+        return data
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    m = grasp.m
+    s = np.asarray(grasp.engagement, dtype=np.float64)
+    kind = np.where(s == 0.0, kern.CONTACT_OFF,
+                    np.where(grasp.bidirectional, kern.CONTACT_FREE, kern.CONTACT_CONE))
+    geo = np.empty((m, kern.GEO_COLUMNS))
+    geo[:, 0:3] = grasp.positions
+    geo[:, 3:6] = grasp.normals
+    geo[:, 6] = grasp.friction
+    geo[:, 7] = kind
+    geo[:, 8] = s
+    engaged = kind != kern.CONTACT_OFF
+    W = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, engaged, :].reshape(6, -1)
+    if W.shape[1]:
+        U, sv, _ = np.linalg.svd(W, full_matrices=True)
+        rank = int(np.sum(sv > 1e-10 * sv[0])) if sv.size and sv[0] > 0 else 0
+    else:
+        U, rank = np.eye(6), 0
+    basis = np.ascontiguousarray(U[:, :rank])
+    null = U[:, rank:]
+    data = _GraspData()
+    data.ref = weakref.ref(grasp, _forget(key))
+    data.m = m
+    data.shape = (m, 3)
+    data.geo = geo
+    data.winv = _normalized_inverse_weights(s, np.ones(m), kind)
+    data.pnull = np.ascontiguousarray(null @ null.T)
+    data.rank_deficient = rank < 6
+    data.range_basis = basis
+    data.engaged = engaged
+    data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
+                                 CONE_ATOL)
+    data.weighted = (None, None)
+    data.clarabel = None
+    for a in (data.geo, data.winv, data.pnull, data.range_basis):
+        a.setflags(write=False)
+    _CACHE[key] = data
+    return data
+
+
+# ----------------------------------------------------------------------------------
+# Boundary checks (slow paths; the fast path accepts float64 C-contiguous arrays).
+# ----------------------------------------------------------------------------------
+def _check_wrench(wrench, name="wrench"):
+    return v.real_array(wrench, name, shape=(6,))
+
+
+def _check_shift(cone_shift):
+    return v.real_scalar(cone_shift, "cone_shift", low=0.0)
+
+
+def _normalized_inverse_weights(s, weights, kind):
+    """``1/w_i`` proportional to ``s_i^2 / weights_i``, scaled so that the largest is 1.
+
+    Only the ratios of the weights matter for the optimum; the scaling keeps tiny
+    engagements (s ~ 1e-300) from underflowing.  An engaged contact whose ratio still
+    underflows gets the smallest normal double (an astronomically heavy weight: it stays
+    a cone contact, carrying next to no force).  Disengaged contacts get 0 (unused).
+    """
+    on = kind != kern.CONTACT_OFF
+    winv = np.zeros(s.shape)
+    if np.any(on):
+        smax = np.max(s[on])
+        r = (s[on] / smax) ** 2 / (weights[on] / np.min(weights[on]))
+        winv[on] = np.maximum(r / np.max(r), np.finfo(float).tiny)
+    return np.ascontiguousarray(winv)
+
+
+def _inverse_weights(data, weights):
+    """Kernel inverse weights for ``weights`` (m,) positive (None: all 1)."""
+    if weights is None:
+        return data.winv
+    wt = v.real_array(weights, "weights", shape=(data.m,))
+    if np.any(wt <= 0.0):
+        i = int(np.flatnonzero(wt <= 0.0)[0])
+        raise FLRSInputError("weights", f"must be > 0 for every contact; contact {i} has {wt[i]}")
+    return _normalized_inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
+
+
+def _model(data, weights):
+    """The packed kernel model, for ``weights`` if given (the last weighted one is cached)."""
+    if weights is None:
+        return data.model
+    winv = _inverse_weights(data, weights)
+    key = winv.tobytes()
+    if data.weighted[0] != key:
+        data.weighted = (key, kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL,
+                                              WRENCH_RTOL, CONE_ATOL))
+    return data.weighted[1]
+
+
+def _check_warm(warm_start):
+    """``(l0, warm)`` from a (6,) dual or a result carrying ``.dual`` (None: cold start)."""
+    if warm_start is None:
+        return _ZERO6, False
+    dual = warm_start if isinstance(warm_start, np.ndarray) else getattr(warm_start, "dual", warm_start)
+    if dual is None:  # a result without a dual (e.g. answered by Clarabel): cold start
+        return _ZERO6, False
+    return v.real_array(dual, "warm_start", shape=(6,)), True
+
+
+def _check_limits(max_iterations, tol):
+    it = v.integer(max_iterations, "max_iterations", low=0)
+    t = v.real_scalar(tol, "tol", low=0.0, high=1e-3, low_inclusive=False)
+    return it, t
+
+
+def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0.0):
+    """Check a Farkas certificate of infeasibility.
+
+    ``d`` proves that no forces ``f_i in C_i`` (shifted cones; ``R^3`` for bi-directional
+    contacts, ``{0}`` for disengaged ones) produce ``Q`` when ``y_i = W_i^T d`` lies in
+    the polar of every cone and ``gamma = d.Q - sum_i c s_i n_i.y_i > 0``.
+
+    Parameters
+    ----------
+    grasp : Grasp
+    wrench : (6,) Q [N, N m]
+    certificate : (6,) d
+    cone_shift : float [N]
+
+    Returns
+    -------
+    valid : bool, ``gamma > 0`` and ``v * force_scale <= CERTIFICATE_TOL * gamma``.
+    gamma : float
+    v : float, ``sqrt(sum_i dist(y_i, polar_i)^2)`` (0 for an exact certificate).
+    bound : float [N], every admissible assignment has ``||F - C|| >= gamma / v``, C
+        the apex forces ``c s_i n_i`` (``inf`` when ``v = 0``).
+    """
+    data = kernel_inputs(grasp)
+    Q = _check_wrench(wrench)
+    d = v.real_array(certificate, "certificate", shape=(6,))
+    c = _check_shift(cone_shift)
+    gamma, viol = kern.certificate_quality(data.model, c, Q, d)
+    n_cone = int(np.sum(data.geo[:, 7] == kern.CONTACT_CONE))
+    fscale = max(float(np.linalg.norm(Q)), c * math.sqrt(n_cone), 1e-300)
+    valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
+    bound = math.inf if viol == 0.0 else gamma / viol
+    return bool(valid), float(gamma), float(viol), float(bound)
+
+
+def _readonly(a):
+    a.setflags(write=False)
+    return a
+
+
+# ----------------------------------------------------------------------------------
+# The fast exact solver.
+# ----------------------------------------------------------------------------------
+def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None,
+                  warm_start=None, max_iterations: int = 50, tol: float = DEFAULT_TOL):
+    """Minimum-norm admissible contact forces, eqs. (2.30)-(2.32), by dual semismooth Newton.
+
+    Parameters
+    ----------
+    grasp : Grasp
+    wrench : (6,) array_like, Q = (force [N], moment [N m]) at the object origin.
+    cone_shift : float >= 0 [N], inward apex shift c (contact i: ``f_i - c s_i n_i`` in
+        its cone); the seed's practical value is ``SEED_CONE_SHIFT = 0.05``.
+    weights : (m,) positive, optional, norm weights (objective ``1/2 sum w_i ||f_i||^2``
+        with ``w_i = weights_i / s_i^2``); default all 1.
+    warm_start : (6,) dual multiplier or a previous :class:`OptimalResult`, optional.
+    max_iterations : int, Newton iterations before falling back to Clarabel.
+    tol : float, relative ``||W F - Q||`` target of the Newton iteration.
+
+    Returns
+    -------
+    OptimalResult
+        ``method`` "optimal" (or "clarabel" when the fallback answered, ``fallbacks`` 1),
+        ``forces`` (m, 3) [N] object frame, ``dual`` (6,), ``certificate`` (6,) when
+        infeasible.  For INFEASIBLE results ``forces`` is the kernel's last admissible
+        iterate, which does not produce Q.
+
+    Raises
+    ------
+    FLRSInputError
+        naming the argument (grasp, wrench, cone_shift, weights, warm_start,
+        max_iterations, tol) that is malformed or not finite.
+
+    Examples
+    --------
+    >>> from flrs_core.grasp import SEED_GRASPS
+    >>> r = solve_optimal(SEED_GRASPS[3], np.array([0.0, -1.0, 0, 0, 0, 0]))
+    >>> r.status.value, r.method
+    ('converged', 'optimal')
+    """
+    data = _CACHE.get(id(grasp))
+    if data is None or data.ref() is not grasp:
+        data = kernel_inputs(grasp)
+    if type(wrench) is not _ndarray or wrench.dtype is not _F64 or wrench.shape != _SHAPE6 \
+            or not wrench.flags.c_contiguous:
+        wrench = _check_wrench(wrench)  # the fast path's finiteness is checked in the kernel
+    if type(cone_shift) is not float or not 0.0 <= cone_shift < _INF:
+        cone_shift = _check_shift(cone_shift)
+    model = data.model if weights is None else _model(data, weights)
+    if warm_start is None:
+        l0, warm = _ZERO6, False
+    elif type(warm_start) is _ndarray and warm_start.dtype is _F64 and warm_start.shape == _SHAPE6:
+        l0, warm = warm_start, True  # finiteness checked in the kernel
+    else:
+        l0, warm = _check_warm(warm_start)
+    if type(max_iterations) is not int or type(tol) is not float or max_iterations < 0 \
+            or not 0.0 < tol <= 1e-3:
+        max_iterations, tol = _check_limits(max_iterations, tol)
+
+    F = _empty(data.shape)
+    margins = _empty(data.m)
+    dual = _empty(6)
+    code, it, res = _dual_newton(model, wrench, l0, warm, cone_shift, max_iterations, tol,
+                                 F, margins, dual, _WORK)
+    if code == 0:  # kern.CODE_CONVERGED
+        F.setflags(False)
+        margins.setflags(False)
+        dual.setflags(False)
+        r = _tuple_new(OptimalResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res, margins,
+                                       "optimal", None, None, 0, None))
+        r.dual = dual
+        return r
+    return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
+                        dual, _WORK[kern.R_CERT].copy(), it, res)
+
+
+def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual,
+                 cert, it, res):
+    """Infeasible answers, and the Clarabel fallback for kernel failures."""
+    if code == kern.CODE_BAD_INPUT:
+        _check_wrench(wrench)  # raises, naming the argument
+        if warm_start is not None:
+            _check_warm(warm_start)
+        raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")
+    if code == kern.CODE_INFEASIBLE:
+        valid, gamma, viol, bound = certificate_quality(grasp, wrench, cert, cone_shift)
+        if valid:  # the kernel checked it; this is the same test on the public path
+            msg = (f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
+                   f"admissible assignment with ||F - C|| < {bound:.3g} N)")
+            r = OptimalResult(_readonly(F), Status.INFEASIBLE, msg, "optimal", it, res,
+                              _readonly(margins), "optimal", _readonly(cert))
+            r.dual = _readonly(dual)
+            return r
+        why = "its infeasibility certificate did not verify"
+    elif code == kern.CODE_NOT_CONVERGED:
+        why = f"no convergence in {it} iterations (residual {res:.3g})"
+    else:
+        why = f"numerical failure after {it} iterations"
+    fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
+    return OptimalResult(fb.forces, fb.status,
+                         f"optimal kernel: {why}; answered by clarabel: {fb.message}",
+                         "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
+                         fb.certificate, None, 1)
+
+
+def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weights=None,
+                        warm_start=None, max_iterations: int = 50, tol: float = DEFAULT_TOL):
+    """:func:`solve_optimal` for k wrenches (k, 6) in one kernel call; row j equals the single call.
+
+    Every row starts from the same ``warm_start`` (or cold).  Rows the kernel cannot
+    finish are answered by :func:`solve_clarabel` (counted in ``fallbacks``).
+
+    Returns
+    -------
+    BatchResult
+    """
+    data = kernel_inputs(grasp)
+    Q = v.real_array(wrenches, "wrenches", ndim=2)
+    if Q.shape[1:] != (6,):
+        raise FLRSInputError("wrenches", f"expected shape (k, 6), got {Q.shape}")
+    Q = np.ascontiguousarray(Q)
+    c = _check_shift(cone_shift)
+    l0, warm = _check_warm(warm_start)
+    max_iterations, tol = _check_limits(max_iterations, tol)
+    k, m = Q.shape[0], data.m
+    F = np.empty((k, m, 3))
+    margins = np.empty((k, m))
+    duals = np.empty((k, 6))
+    certs = np.empty((k, 6))
+    info = np.empty((k, 3))
+    kern.dual_newton_batch(_model(data, weights), Q, l0, warm, c, max_iterations, tol,
+                           F, margins, duals, certs, info, _WORK)
+    codes = info[:, 0].astype(int)
+    status = [_STATUS[cd] for cd in codes]
+    methods = ["optimal"] * k
+    iterations = info[:, 1].astype(int)
+    residual = info[:, 2].copy()
+    fallbacks = 0
+    for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
+        r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, int(codes[j]), F[j].copy(),
+                         margins[j].copy(), duals[j].copy(), certs[j].copy(),
+                         int(iterations[j]), float(residual[j]))
+        F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status, r.method
+        iterations[j], residual[j] = r.iterations, r.residual
+        certs[j] = 0.0 if r.certificate is None else r.certificate
+        if r.fallbacks:
+            fallbacks += 1
+            duals[j] = np.nan
+    converged = np.array([s is Status.CONVERGED for s in status], dtype=bool)
+    for a in (F, margins, duals, certs, converged, iterations, residual):
+        a.setflags(write=False)
+    return BatchResult(F, tuple(status), converged, iterations, residual, margins, duals, certs,
+                       tuple(methods), fallbacks)
+
+
+# ----------------------------------------------------------------------------------
+# The reference: Clarabel.
+# ----------------------------------------------------------------------------------
+class _ClarabelProblem:
+    __slots__ = ("A", "P", "cones", "n", "r", "cone_rows", "cone_index", "engaged_index",
+                 "settings", "solver", "basis", "Wpinv")
+
+
+def _clarabel_settings():
+    import clarabel
+
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.max_iter = 200
+    s.tol_feas = 1e-10
+    s.tol_gap_abs = 1e-10
+    s.tol_gap_rel = 1e-10
+    s.tol_infeas_abs = 1e-10
+    s.tol_infeas_rel = 1e-10
+    s.presolve_enable = False
+    s.chordal_decomposition_enable = False
+    return s
+
+
+def clarabel_problem(grasp: Grasp):
+    """The cached SOCP data of ``grasp`` for Clarabel (``min 1/2 x'Px s.t. Ax + s = b, s in K``).
+
+    Variables ``x``: stacked forces of the engaged contacts (object frame, N).  Rows:
+    ``r = rank W_e`` equalities ``B^T W_e x = B^T Q`` (B an orthonormal basis of
+    range(W_e), so the rows are independent), then per cone contact the second-order
+    cone ``(mu (n.f - c s), t1.f, t2.f)``.  ``b = (B^T Q, -mu c s, 0, 0, ...)``.
+    """
+    import clarabel
+
+    data = kernel_inputs(grasp)
+    if data.clarabel is not None:
+        return data.clarabel
+    m = data.m
+    kind = data.geo[:, 7]
+    engaged_index = np.flatnonzero(kind != kern.CONTACT_OFF)
+    cone_index = np.flatnonzero(kind == kern.CONTACT_CONE)
+    n = 3 * engaged_index.size
+    W = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
+    B = data.range_basis
+    r = B.shape[1]
+    rows = [B.T @ W]
+    for i in cone_index:
+        T = grasp.frames[i]
+        mu = grasp.friction[i]
+        block = np.zeros((3, n))
+        col = 3 * int(np.flatnonzero(engaged_index == i)[0])
+        block[0, col:col + 3] = -mu * T[:, 0]
+        block[1, col:col + 3] = -T[:, 1]
+        block[2, col:col + 3] = -T[:, 2]
+        rows.append(block)
+    A = sp.csc_matrix(np.vstack(rows))
+    prob = _ClarabelProblem()
+    prob.A = A
+    prob.P = sp.identity(n, format="csc")
+    prob.cones = ([clarabel.ZeroConeT(r)] if r else []) + \
+                 [clarabel.SecondOrderConeT(3) for _ in cone_index]
+    prob.n, prob.r = n, r
+    prob.cone_rows = r + 3 * np.arange(cone_index.size)
+    prob.cone_index = cone_index
+    prob.engaged_index = engaged_index
+    prob.settings = _clarabel_settings()
+    prob.solver = None
+    prob.basis = B
+    prob.Wpinv = np.linalg.pinv(W) if n else np.zeros((0, 6))
+    data.clarabel = prob
+    return prob
+
+
+def _clarabel_b(prob, grasp, Q, c):
+    b = np.zeros(prob.A.shape[0])
+    b[:prob.r] = prob.basis.T @ Q
+    if c:
+        s = grasp.engagement[prob.cone_index]
+        b[prob.cone_rows] = -grasp.friction[prob.cone_index] * c * s
+    return b
+
+
+def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
+    """The reference minimum-norm solve, eqs. (2.30)-(2.32), by Clarabel (interior point).
+
+    The SOCP of :func:`clarabel_problem`, scaled to a unit force scale, is solved with
+    tolerances 1e-10; the answer
+    is then polished (the least-norm correction ``W_e^+ (Q - W F)`` restores ``W F = Q``
+    to rounding) and must pass :func:`flrs_core.result.certify` to be CONVERGED.  A
+    wrench with a component outside range(W) is INFEASIBLE with that component as
+    certificate; otherwise Clarabel's dual ray ``z`` gives ``d = -B z_eq``, verified by
+    :func:`certificate_quality`.
+
+    Parameters and raises as :func:`solve_optimal` (no warm start: interior point).
+
+    Returns
+    -------
+    OptimalResult with ``method`` "clarabel" and ``dual`` None.
+    """
+    import clarabel
+
+    data = kernel_inputs(grasp)
+    Q = _check_wrench(wrench)
+    c = _check_shift(cone_shift)
+    winv = _inverse_weights(data, weights)
+    prob = clarabel_problem(grasp)
+    m = data.m
+    qn = float(np.linalg.norm(Q))
+    n_cone = prob.cone_index.size
+    fscale0 = max(qn, c * math.sqrt(n_cone), 1e-300)
+    zero = np.zeros((m, 3))
+
+    def result(F, status, msg, it, cert=None):
+        F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
+        _, res, marg, _ = certify(grasp, Q, F)
+        return OptimalResult(_readonly(F), status, msg, "clarabel", it, float(res),
+                             _readonly(np.asarray(marg, dtype=np.float64)), "clarabel",
+                             None if cert is None else _readonly(cert))
+
+    null = Q - prob.basis @ (prob.basis.T @ Q)
+    nn = float(np.linalg.norm(null))
+    if nn > NULL_TOL * fscale0:
+        d = null / nn
+        ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
+        if ok:
+            return result(zero, Status.INFEASIBLE,
+                          f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
+                          "range of the grasp matrix", 0, d)
+    if prob.n == 0:
+        return result(zero, Status.CONVERGED if qn == 0.0 else Status.FAILED,
+                      "no engaged contacts", 0)
+
+    # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
+    # absolute tolerances mean the same at every wrench size; scale the forces back.
+    sigma = max(float(np.max(np.abs(Q))), c)
+    sigma = sigma if sigma > 0.0 else 1.0
+    b = _clarabel_b(prob, grasp, Q / sigma, c / sigma)
+    eng = prob.engaged_index
+    if weights is None and np.all(winv[eng] == 1.0):
+        if prob.solver is None:
+            prob.solver = clarabel.DefaultSolver(prob.P, np.zeros(prob.n), prob.A, b,
+                                                 prob.cones, prob.settings)
+        else:
+            prob.solver.update(b=b)
+        solver = prob.solver
+    else:
+        P = sp.diags(np.repeat(1.0 / winv[eng], 3), format="csc")
+        solver = clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, b, prob.cones,
+                                        prob.settings)
+    sol = solver.solve()
+    status = str(sol.status)
+    it = int(sol.iterations)
+    if status in ("Solved", "AlmostSolved"):
+        x = sigma * np.asarray(sol.x)
+        F = np.zeros((m, 3))
+        Fe = x.reshape(-1, 3)
+        We = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, eng, :].reshape(6, -1)
+        corr = prob.Wpinv @ (Q - We @ x)  # least-norm polish of W F = Q
+        F[eng] = Fe + corr.reshape(-1, 3)
+        valid, _, _, reason = certify(grasp, Q, F)
+        if valid:
+            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
+        # The polish may push a contact on the cone boundary out by rounding: try raw.
+        F[eng] = Fe
+        valid, _, _, reason2 = certify(grasp, Q, F)
+        if valid:
+            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
+        return result(F, Status.NOT_CONVERGED,
+                      f"clarabel: {status}, but the forces fail certification ({reason})", it)
+    if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
+        z = np.asarray(sol.z)
+        d = -(prob.basis @ z[:prob.r])
+        dn = float(np.linalg.norm(d))
+        if dn > 0.0:
+            d = d / dn
+            ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
+            if ok:
+                return result(zero, Status.INFEASIBLE,
+                              f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
+                              f"admissible assignment with ||F - C|| < {bound:.3g} N)", it, d)
+        return result(zero, Status.FAILED,
+                      f"clarabel: {status}, but its certificate does not verify", it)
+    return result(zero, Status.FAILED, f"clarabel: {status}", it)

@@ -1,0 +1,362 @@
+"""Tests of the exact minimum-norm solvers (flrs_core.exact, flrs_core._dual_kernel).
+
+The reference is Clarabel (interior point) on the same SOCP.  Certificates of
+infeasibility are checked here independently, from the definition of the polar cone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flrs_core import exact
+from flrs_core import _dual_kernel as kern
+from flrs_core.errors import FLRSInputError
+from flrs_core.grasp import SEED_GRASPS, Grasp
+from flrs_core.random_grasps import random_instances
+from flrs_core.result import Status, certify
+
+MS = range(2, 11)
+PER_M = 30
+
+
+def _wrench_of(grasp, F):
+    return grasp.grasp_matrix @ np.asarray(F).reshape(-1)
+
+
+def _cone_violation(grasp, F, shift=0.0):
+    """Largest ``||f_t|| - mu (f_n - c s)`` over uni-directional engaged contacts [N]."""
+    worst = 0.0
+    for i in range(grasp.m):
+        if grasp.bidirectional[i] or grasp.engagement[i] == 0.0:
+            continue
+        n = grasp.normals[i]
+        f = F[i] - shift * grasp.engagement[i] * n
+        fn = f @ n
+        worst = max(worst, np.linalg.norm(f - fn * n) - grasp.friction[i] * fn)
+    return worst
+
+
+def _verify_certificate(grasp, Q, d, shift=0.0, rtol=1e-8):
+    """Independent check of a Farkas certificate ``d`` (6,).
+
+    For K = {f: ||f_t|| <= mu f_n} the polar is {y: mu ||y_t|| <= -y_n}.  With the apex
+    shifted to c s_i n_i, ``d`` proves infeasibility when every ``y_i = W_i^T d`` is in
+    the polar (``y_i = 0`` for bi-directional contacts, anything for disengaged ones) and
+    ``d.Q > sum_i c s_i n_i.y_i``.
+    """
+    d = np.asarray(d, dtype=float)
+    assert d.shape == (6,) and np.isclose(np.linalg.norm(d), 1.0)
+    W = grasp.grasp_matrix
+    gamma = d @ Q
+    violations = []
+    for i in range(grasp.m):
+        if grasp.engagement[i] == 0.0:
+            continue
+        y = W[:, 3 * i:3 * i + 3].T @ d
+        if grasp.bidirectional[i]:
+            violations.append(np.linalg.norm(y))
+            continue
+        n = grasp.normals[i]
+        yn = y @ n
+        violations.append(max(0.0, grasp.friction[i] * np.linalg.norm(y - yn * n) + yn))
+        gamma -= shift * grasp.engagement[i] * yn
+    assert gamma > 0.0, f"d.Q - shift terms = {gamma} is not positive"
+    scale = max(np.linalg.norm(Q), shift * np.sqrt(grasp.m))
+    assert max(violations, default=0.0) <= rtol * gamma / scale, (violations, gamma)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    """(m, instance, optimal result, clarabel result) for a few hundred random instances."""
+    out = []
+    for m in MS:
+        for inst in random_instances(seed=11, m=m, count=PER_M):
+            r = exact.solve_optimal(inst.grasp, inst.wrench)
+            rc = exact.solve_clarabel(inst.grasp, inst.wrench)
+            out.append((m, inst, r, rc))
+    return out
+
+
+def test_random_instances_cover_feasible_and_infeasible(solved):
+    status = [r.status for _, _, r, _ in solved]
+    assert len(solved) == len(MS) * PER_M
+    assert status.count(Status.CONVERGED) > 100
+    assert status.count(Status.INFEASIBLE) > 50
+    assert set(status) <= {Status.CONVERGED, Status.INFEASIBLE}
+
+
+def test_agrees_with_clarabel_on_feasible_instances(solved):
+    compared = 0
+    for m, inst, r, rc in solved:
+        if rc.status is not Status.CONVERGED:
+            continue
+        compared += 1
+        g, Q = inst.grasp, inst.wrench
+        assert r.status is Status.CONVERGED, (m, r.message)
+        scale = max(np.linalg.norm(Q), r.force_norm)
+        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm, (m, r.force_norm, rc.force_norm)
+        assert np.linalg.norm(_wrench_of(g, r.forces) - Q) <= 1e-9 * scale
+        assert _cone_violation(g, r.forces) <= 1e-9 * scale
+        # the minimum-norm force is unique (strictly convex objective)
+        assert np.allclose(r.forces, rc.forces, atol=1e-5 * scale)
+    assert compared > 100
+
+
+def test_every_converged_result_passes_certify(solved):
+    for _, inst, r, _ in solved:
+        if r.status is Status.CONVERGED:
+            valid, residual, margins, reason = certify(inst.grasp, inst.wrench, r.forces)
+            assert valid, reason
+            assert np.allclose(margins, r.friction_margin)
+            assert r.forces.flags.writeable is False
+
+
+def test_infeasible_instances_have_verified_certificates(solved):
+    seen = 0
+    for m, inst, r, rc in solved:
+        if rc.status is Status.INFEASIBLE:
+            assert r.status is Status.INFEASIBLE, (m, r.message)
+        if r.status is Status.INFEASIBLE:
+            seen += 1
+            assert rc.status is not Status.CONVERGED, (m, rc.message)
+            _verify_certificate(inst.grasp, inst.wrench, r.certificate)
+        if rc.status is Status.INFEASIBLE:
+            _verify_certificate(inst.grasp, inst.wrench, rc.certificate)
+    assert seen > 50
+
+
+def test_kernel_answers_almost_everything_itself(solved):
+    fallbacks = sum(r.fallbacks for _, _, r, _ in solved)
+    assert fallbacks <= 0.02 * len(solved)
+    for _, _, r, _ in solved:
+        assert (r.method == "optimal") == (r.fallbacks == 0)
+
+
+def test_seed_two_contact_example():
+    g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
+    Q = np.array([1.0, 1.0, 0, 0, 0, 0])
+    r = exact.solve_optimal(g, Q)
+    assert r.status is Status.CONVERGED and r.method == "optimal"
+    np.testing.assert_allclose(r.forces, [[-1.25, 0.5, 0.0], [2.25, 0.5, 0.0]], atol=1e-10)
+    rc = exact.solve_clarabel(g, Q)
+    np.testing.assert_allclose(rc.forces, r.forces, atol=1e-7)
+
+
+def test_two_contacts_moment_about_their_axis_is_infeasible():
+    g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
+    assert g.rank == 5
+    Q = np.array([0.0, 0.0, 1.0, 0.3, 0.0, 0.0])  # m_x: about the contact axis
+    r = exact.solve_optimal(g, Q)
+    assert r.status is Status.INFEASIBLE
+    np.testing.assert_allclose(np.abs(r.certificate), [0, 0, 0, 1, 0, 0], atol=1e-12)
+    _verify_certificate(g, Q, r.certificate)
+    # the reachable part is still solved: F produces Q without its m_x
+    np.testing.assert_allclose(_wrench_of(g, r.forces), [0, 0, 1, 0, 0, 0], atol=1e-9)
+    rc = exact.solve_clarabel(g, Q)
+    assert rc.status is Status.INFEASIBLE
+    # without the axial moment the same grasp is feasible
+    assert exact.solve_optimal(g, np.array([0.0, 0.0, 1.0, 0.0, 0.3, 0.0])).converged
+
+
+def test_warm_start_same_answer_fewer_iterations():
+    g = SEED_GRASPS[5]
+    Q0 = np.array([0.3, -1.0, 0.2, 0.05, 0.1, -0.02])
+    r = exact.solve_optimal(g, Q0)
+    assert r.converged and r.dual is not None
+    cold_its, warm_its = [], []
+    for k in range(1, 40):
+        a = 1e-3 * k
+        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+        Q = np.concatenate([R @ Q0[:3], R @ Q0[3:]])
+        cold = exact.solve_optimal(g, Q)
+        warm = exact.solve_optimal(g, Q, warm_start=r.dual)
+        assert cold.converged and warm.converged
+        np.testing.assert_allclose(warm.forces, cold.forces, atol=1e-9)
+        cold_its.append(cold.iterations)
+        warm_its.append(warm.iterations)
+        r = warm
+    assert np.mean(warm_its) < np.mean(cold_its)
+    assert max(warm_its) <= 3
+    # a result works as warm start too, and so does a plain list
+    assert exact.solve_optimal(g, Q0, warm_start=r).converged
+    assert exact.solve_optimal(g, Q0, warm_start=list(r.dual)).converged
+
+
+def test_batch_is_identical_to_single_calls():
+    # two contacts: rows without a moment about the contact axis are feasible
+    g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
+    Q = np.random.default_rng(4).uniform(-1, 1, size=(24, 6))
+    Q[::2, 3] = 0.0
+    b = exact.solve_optimal_batch(g, Q)
+    assert b.forces.shape == (24, 2, 3)
+    for j in range(24):
+        r = exact.solve_optimal(g, Q[j])
+        assert b.status[j] is r.status
+        assert b.converged[j] == r.converged
+        assert b.iterations[j] == r.iterations
+        np.testing.assert_array_equal(b.forces[j], r.forces)
+        np.testing.assert_array_equal(b.margins[j], r.friction_margin)
+        if r.status is Status.INFEASIBLE:
+            np.testing.assert_array_equal(b.certificates[j], r.certificate)
+    assert not b.converged.all() and b.converged.any()
+
+
+def test_weights_match_clarabel_and_shift_load():
+    g = SEED_GRASPS[4]
+    Q = np.array([0.2, -1.0, 0.1, 0.0, 0.05, 0.0])
+    base = exact.solve_optimal(g, Q)
+    w = np.ones(4)
+    j = int(np.argmax(np.linalg.norm(base.forces, axis=1)))
+    w[j] = 10.0
+    r = exact.solve_optimal(g, Q, weights=w)
+    rc = exact.solve_clarabel(g, Q, weights=w)
+    assert r.converged and rc.converged
+    np.testing.assert_allclose(r.forces, rc.forces, atol=1e-5)
+    assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+    assert np.linalg.norm(r.forces[j]) < np.linalg.norm(base.forces[j])
+    objective = lambda F: float(np.sum(w * np.sum(F**2, axis=1)))
+    assert objective(r.forces) <= objective(base.forces) + 1e-12
+
+
+def test_cone_shift_keeps_forces_inside_the_shifted_cone():
+    shift = exact.SEED_CONE_SHIFT
+    checked = infeasible = 0
+    for inst in random_instances(seed=5, m=4, count=40):
+        r = exact.solve_optimal(inst.grasp, inst.wrench, cone_shift=shift)
+        rc = exact.solve_clarabel(inst.grasp, inst.wrench, cone_shift=shift)
+        if rc.status is Status.CONVERGED:
+            assert r.converged
+            scale = max(np.linalg.norm(inst.wrench), r.force_norm)
+            assert _cone_violation(inst.grasp, r.forces, shift) <= 1e-9 * scale
+            assert np.all(r.friction_margin >= inst.grasp.friction * shift - 1e-9 * scale)
+            assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+            checked += 1
+        if rc.status is Status.INFEASIBLE:
+            assert r.status is Status.INFEASIBLE
+        if r.status is Status.INFEASIBLE:
+            _verify_certificate(inst.grasp, inst.wrench, r.certificate, shift)
+            infeasible += 1
+    assert checked > 5 and infeasible > 5
+    # the seed's practical Nakamura: squeezing makes a zero wrench need nonzero forces
+    g = SEED_GRASPS[3]
+    r = exact.solve_optimal(g, np.zeros(6), cone_shift=shift)
+    assert r.converged and r.force_norm > 0
+    assert np.all(r.friction_margin >= g.friction * shift - 1e-12)
+
+
+def test_bidirectional_contact_is_unconstrained():
+    # three contacts under a plate, pushing up (+z): pulling down is impossible ...
+    P = [[1.0, 0, -1], [-1.0, 1, -1], [-1.0, -1, -1]]
+    N = [[0, 0, 1.0]] * 3
+    down = np.array([0.0, 0.0, -1.0, 0.1, 0.0, 0.0])
+    uni = Grasp(P, N, 0.5)
+    r = exact.solve_optimal(uni, down)
+    assert r.status is Status.INFEASIBLE
+    _verify_certificate(uni, down, r.certificate)
+    # ... unless the contacts can pull: all bi-directional -> the pseudoinverse solution
+    free = Grasp(P, N, 0.5, bidirectional=[True, True, True])
+    r = exact.solve_optimal(free, down)
+    assert r.converged and np.all(r.friction_margin == np.inf)
+    np.testing.assert_allclose(r.forces.reshape(-1), free.pinv @ down, atol=1e-12)
+    # one bi-directional contact: agrees with Clarabel
+    one = Grasp(P, N, 0.5, bidirectional=[True, False, False])
+    r = exact.solve_optimal(one, down)
+    rc = exact.solve_clarabel(one, down)
+    assert r.status is rc.status
+    if r.converged:
+        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+        assert r.forces[0] @ one.normals[0] < 0  # pulling
+    else:
+        _verify_certificate(one, down, r.certificate)
+
+
+def test_engagement_weights_and_disengaged_contacts():
+    g = SEED_GRASPS[5]
+    Q = np.array([0.0, -1.0, 0.0, 0.0, 0.0, 0.0])
+    r_off = exact.solve_optimal(g.with_engagement([1, 1, 1, 1, 0.0]), Q)
+    assert r_off.converged
+    np.testing.assert_array_equal(r_off.forces[4], 0.0)
+    assert certify(g.with_engagement([1, 1, 1, 1, 0.0]), Q, r_off.forces)[0]
+    # forces vary smoothly as the engagement goes to zero
+    prev = None
+    for s in (0.2, 0.1, 0.05, 0.01):
+        gs = g.with_engagement([1, 1, 1, 1, s])
+        r = exact.solve_optimal(gs, Q)
+        rc = exact.solve_clarabel(gs, Q)
+        assert r.converged
+        np.testing.assert_allclose(r.forces, rc.forces, atol=1e-5)
+        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+        if prev is not None:
+            assert np.linalg.norm(r.forces[4]) <= np.linalg.norm(prev.forces[4]) + 1e-12
+        prev = r
+    assert np.linalg.norm(prev.forces - r_off.forces) < 0.05
+
+
+def test_generalized_hessian_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    inst = random_instances(seed=2, m=5, count=1)[0]
+    model = exact.kernel_inputs(inst.grasp).model
+    S = np.zeros((kern.WORK_ROWS, 6))
+    F = np.zeros((5, 3))
+    S[kern.R_QR] = inst.wrench
+    for _ in range(5):
+        S[kern.R_L] = rng.normal(size=6)
+        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G1, kern.R_H1)
+        H = np.tril(S[kern.R_H1:kern.R_H1 + 6])
+        H = H + np.tril(H, -1).T
+        l0, g0 = S[kern.R_L].copy(), S[kern.R_G1].copy()
+        J = np.zeros((6, 6))
+        for k in range(6):
+            S[kern.R_L] = l0
+            S[kern.R_L, k] += 1e-7
+            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G2, kern.R_H2)
+            J[:, k] = -(S[kern.R_G2] - g0) / 1e-7
+        np.testing.assert_allclose(J, H, atol=1e-5)
+
+
+@pytest.mark.parametrize("kwargs, argument", [
+    (dict(wrench=[1.0, 2.0]), "wrench"),
+    (dict(wrench="force"), "wrench"),
+    (dict(wrench=np.array([np.nan, 0, 0, 0, 0, 0])), "wrench"),
+    (dict(wrench=np.array([np.inf, 0, 0, 0, 0, 0]), warm_start=np.zeros(6)), "wrench"),
+    (dict(cone_shift=-0.1), "cone_shift"),
+    (dict(cone_shift="x"), "cone_shift"),
+    (dict(weights=[1.0, 1.0]), "weights"),
+    (dict(weights=[1.0, -1.0, 1.0]), "weights"),
+    (dict(warm_start=np.zeros(5)), "warm_start"),
+    (dict(warm_start=np.array([0, 0, 0, 0, 0, np.nan])), "warm_start"),
+    (dict(max_iterations=-1), "max_iterations"),
+    (dict(max_iterations=2.5), "max_iterations"),
+    (dict(tol=0.0), "tol"),
+    (dict(grasp="not a grasp"), "grasp"),
+])
+@pytest.mark.parametrize("solver", ["optimal", "clarabel", "batch"])
+def test_bad_input_names_the_argument(kwargs, argument, solver):
+    args = dict(grasp=SEED_GRASPS[3], wrench=np.array([0.0, -1.0, 0, 0, 0, 0]))
+    args.update(kwargs)
+    if solver == "clarabel":
+        if {"warm_start", "max_iterations", "tol"} & set(kwargs):
+            pytest.skip("no such option")
+        fn = exact.solve_clarabel
+    elif solver == "batch":
+        argument = "wrenches" if argument == "wrench" else argument
+        w = args.pop("wrench")
+        args["wrenches"] = w if isinstance(w, str) else np.atleast_2d(w)
+        fn = exact.solve_optimal_batch
+    else:
+        fn = exact.solve_optimal
+    with pytest.raises(FLRSInputError) as err:
+        fn(**args)
+    assert err.value.argument == argument
+
+
+def test_iteration_cap_falls_back_to_clarabel():
+    inst = next(i for i in random_instances(seed=11, m=6, count=30)
+                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    r = exact.solve_optimal(inst.grasp, inst.wrench, max_iterations=0)
+    assert r.fallbacks == 1 and r.method == "clarabel"
+    assert "answered by clarabel" in r.message
+    assert r.converged
+    np.testing.assert_allclose(r.forces, exact.solve_optimal(inst.grasp, inst.wrench).forces,
+                               atol=1e-6)
