@@ -1,0 +1,377 @@
+"""Conversions between ROS messages and flrs_core types.
+
+This is the only module of the project that knows both worlds: the nodes never build a
+:class:`flrs_core.Grasp` or read a :class:`flrs_core.SolveResult` field by field
+themselves, and flrs_core never sees a message.
+
+Data flow::
+
+    ContactGeometry --geometry_to_grasp--> Grasp --.
+    WrenchStamped  --wrench_to_array----> (6,) --+--> flrs_core.solve --> SolveResult
+    SolveResult    --result_to_forces----> ContactForces
+    SolveResult    --result_to_markers---> MarkerArray
+
+Every conversion of an incoming message checks it and raises :class:`ConversionError`
+(a ``ValueError``) whose message names the offending field, what was received and what
+was expected.  Frames are not transformed here (no tf2): callers compare frame ids.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Vector3, Wrench
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+import flrs_core
+from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
+
+__all__ = [
+    "ConversionError",
+    "STATUS_CODES",
+    "status_code",
+    "status_name",
+    "geometry_to_grasp",
+    "grasp_to_geometry",
+    "geometry_from_lists",
+    "wrench_to_array",
+    "array_to_wrench",
+    "result_to_forces",
+    "status_forces",
+    "forces_to_array",
+    "result_to_markers",
+    "time_to_ns",
+    "ns_to_time",
+]
+
+#: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
+#: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
+STATUS_CODES = {
+    flrs_core.Status.CONVERGED: ContactForces.STATUS_CONVERGED,
+    flrs_core.Status.NOT_CONVERGED: ContactForces.STATUS_NOT_CONVERGED,
+    flrs_core.Status.INFEASIBLE: ContactForces.STATUS_INFEASIBLE,
+    flrs_core.Status.FAILED: ContactForces.STATUS_SOLVER_ERROR,
+}
+
+_STATUS_NAMES = {
+    ContactForces.STATUS_UNSET: "unset",
+    ContactForces.STATUS_CONVERGED: "converged",
+    ContactForces.STATUS_NOT_CONVERGED: "not_converged",
+    ContactForces.STATUS_INFEASIBLE: "infeasible",
+    ContactForces.STATUS_INVALID_INPUT: "invalid_input",
+    ContactForces.STATUS_NO_GEOMETRY: "no_geometry",
+    ContactForces.STATUS_NO_COMMAND: "no_command",
+    ContactForces.STATUS_STALE_COMMAND: "stale_command",
+    ContactForces.STATUS_SOLVER_ERROR: "solver_error",
+}
+
+
+class ConversionError(ValueError):
+    """A message that cannot be converted (NaN, wrong sizes, bad contact, ...).
+
+    Attributes
+    ----------
+    field : str
+        The offending field, e.g. ``"wrench.force"`` or ``"geometry.normals"``.
+    """
+
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+def status_code(status) -> int:
+    """ContactForces.STATUS_* for a :class:`flrs_core.Status` (or its string value)."""
+    try:
+        return STATUS_CODES[flrs_core.Status(status)]
+    except (ValueError, KeyError):
+        return ContactForces.STATUS_SOLVER_ERROR
+
+
+def status_name(code: int) -> str:
+    """Lower-case name of a ContactForces.STATUS_* constant ("converged", ...)."""
+    return _STATUS_NAMES.get(int(code), f"unknown({int(code)})")
+
+
+def time_to_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_time(ns: int) -> Time:
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+# --------------------------------------------------------------------------------------
+# Geometry
+# --------------------------------------------------------------------------------------
+
+def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) -> flrs_core.Grasp:
+    """Check a ContactGeometry message and build the :class:`flrs_core.Grasp`.
+
+    Parameters
+    ----------
+    msg : flrs_interfaces/ContactGeometry, contacts in the frame ``msg.header.frame_id``.
+    max_contacts : int, optional
+        Refuse geometries with more contacts (checked before any array is built).
+
+    Raises
+    ------
+    ConversionError
+        Empty or too many contacts, non-finite numbers, zero normals, friction <= 0,
+        engagement outside [0, 1], coincident contacts.
+    """
+    contacts = msg.contacts
+    m = len(contacts)
+    if m == 0:
+        raise ConversionError("geometry.contacts", "is empty; expected at least 2 contacts")
+    if max_contacts is not None and m > max_contacts:
+        raise ConversionError(
+            "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}")
+    positions = np.array([(c.position.x, c.position.y, c.position.z) for c in contacts])
+    normals = np.array([(c.normal.x, c.normal.y, c.normal.z) for c in contacts])
+    friction = np.array([c.friction for c in contacts])
+    engagement = np.array([c.engagement for c in contacts])
+    bidirectional = np.array([bool(c.bidirectional) for c in contacts], dtype=bool)
+    for name, arr in (("position", positions), ("normal", normals), ("friction", friction),
+                      ("engagement", engagement)):
+        bad = ~np.isfinite(arr)
+        if np.any(bad):
+            i = int(np.argwhere(bad)[0][0])
+            raise ConversionError(f"geometry.contacts[{i}].{name}", "must be finite, got "
+                                  f"{np.array2string(np.atleast_1d(arr[i]))}")
+    try:
+        return flrs_core.Grasp(positions, normals, friction,
+                               engagement=engagement, bidirectional=bidirectional)
+    except flrs_core.FLRSInputError as exc:
+        raise ConversionError(f"geometry.{exc.argument}", str(exc).split(": ", 1)[-1]) from None
+
+
+def geometry_from_lists(positions, normals, friction, *, engagement=(), bidirectional=(),
+                        frame_id: str = "") -> ContactGeometry:
+    """ContactGeometry from flat parameter lists (as in ``config/solver_node.yaml``).
+
+    ``positions`` and ``normals`` are flat ``[x0, y0, z0, x1, ...]`` lists; ``friction``
+    holds one value for every contact or one per contact; ``engagement`` is empty (all
+    1) or one per contact; ``bidirectional`` is empty (all False) or one per contact.
+    Raises :class:`ConversionError` on inconsistent lengths (the values themselves are
+    checked by :func:`geometry_to_grasp`).
+    """
+    positions = list(positions)
+    normals = list(normals)
+    friction = list(friction)
+    engagement = list(engagement)
+    bidirectional = list(bidirectional)
+    if len(positions) % 3:
+        raise ConversionError("geometry.positions",
+                              f"needs 3 numbers per contact, got {len(positions)} numbers")
+    m = len(positions) // 3
+    if len(normals) != 3 * m:
+        raise ConversionError("geometry.normals",
+                              f"needs {3 * m} numbers for {m} contacts, got {len(normals)}")
+    if len(friction) == 1:
+        friction = friction * m
+    if len(friction) != m:
+        raise ConversionError("geometry.friction",
+                              f"needs 1 or {m} values for {m} contacts, got {len(friction)}")
+    if not engagement:
+        engagement = [1.0] * m
+    if len(engagement) != m:
+        raise ConversionError("geometry.engagement",
+                              f"needs 0 or {m} values for {m} contacts, got {len(engagement)}")
+    if not bidirectional:
+        bidirectional = [False] * m
+    if len(bidirectional) != m:
+        raise ConversionError("geometry.bidirectional",
+                              f"needs 0 or {m} values for {m} contacts, got {len(bidirectional)}")
+    msg = ContactGeometry()
+    msg.header.frame_id = frame_id
+    msg.contacts = [
+        Contact(position=Point(x=float(positions[3 * i]), y=float(positions[3 * i + 1]),
+                               z=float(positions[3 * i + 2])),
+                normal=Vector3(x=float(normals[3 * i]), y=float(normals[3 * i + 1]),
+                               z=float(normals[3 * i + 2])),
+                friction=float(friction[i]), engagement=float(engagement[i]),
+                bidirectional=bool(bidirectional[i]))
+        for i in range(m)
+    ]
+    return msg
+
+
+def grasp_to_geometry(grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | None = None
+                      ) -> ContactGeometry:
+    """ContactGeometry message describing ``grasp`` in the frame ``frame_id``."""
+    msg = ContactGeometry()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.contacts = [
+        Contact(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
+                friction=float(mu), engagement=float(s), bidirectional=bool(b))
+        for p, n, mu, s, b in zip(grasp.positions, grasp.normals, grasp.friction,
+                                  grasp.engagement, grasp.bidirectional)
+    ]
+    return msg
+
+
+# --------------------------------------------------------------------------------------
+# Wrenches
+# --------------------------------------------------------------------------------------
+
+def wrench_to_array(msg) -> np.ndarray:
+    """geometry_msgs/Wrench or WrenchStamped -> Q = (force [N], torque [N m]) (6,).
+
+    Raises :class:`ConversionError` if a component is not finite.
+    """
+    w = msg.wrench if hasattr(msg, "wrench") else msg
+    q = np.array((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+    if not np.all(np.isfinite(q)):
+        i = int(np.flatnonzero(~np.isfinite(q))[0])
+        field = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")[i]
+        raise ConversionError(f"wrench.{field}", f"must be finite, got {q[i]}")
+    return q
+
+
+def array_to_wrench(q) -> Wrench:
+    """(6,) (force [N], torque [N m]) -> geometry_msgs/Wrench."""
+    q = np.asarray(q, dtype=np.float64).reshape(6)
+    w = Wrench()
+    w.force.x, w.force.y, w.force.z = float(q[0]), float(q[1]), float(q[2])
+    w.torque.x, w.torque.y, w.torque.z = float(q[3]), float(q[4]), float(q[5])
+    return w
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+def result_to_forces(result, *, stamp: Time, frame_id: str, command_stamp: Time | None = None,
+                     solve_time: float = 0.0) -> ContactForces:
+    """ContactForces message from a :class:`flrs_core.SolveResult`.
+
+    ``converged`` is true only when the status is ``CONVERGED``.  Forces are in the
+    object frame ``frame_id``, in the order of the geometry's contacts.
+    """
+    msg = ContactForces()
+    msg.header = Header(stamp=stamp, frame_id=frame_id)
+    if command_stamp is not None:
+        msg.command_stamp = command_stamp
+    forces = np.asarray(result.forces, dtype=np.float64)
+    msg.forces = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2])) for f in forces]
+    msg.friction_margin = [float(x) for x in np.asarray(result.friction_margin, dtype=np.float64)]
+    msg.status = status_code(result.status)
+    msg.converged = msg.status == ContactForces.STATUS_CONVERGED
+    msg.message = str(result.message)
+    msg.method = str(result.method)
+    msg.iterations = max(0, min(int(result.iterations), 2**32 - 1))
+    msg.solve_time = float(solve_time)
+    msg.residual = float(result.residual) if math.isfinite(result.residual) else float("inf")
+    msg.force_norm = float(np.linalg.norm(forces)) if forces.size else 0.0
+    return msg
+
+
+def status_forces(status: int, message: str, *, stamp: Time, frame_id: str = "",
+                  command_stamp: Time | None = None, method: str = "") -> ContactForces:
+    """ContactForces without forces, for NO_COMMAND, STALE_COMMAND, INVALID_INPUT, ..."""
+    msg = ContactForces()
+    msg.header = Header(stamp=stamp, frame_id=frame_id)
+    if command_stamp is not None:
+        msg.command_stamp = command_stamp
+    msg.status = int(status)
+    msg.converged = False
+    msg.message = message
+    msg.method = method
+    return msg
+
+
+def forces_to_array(msg: ContactForces) -> np.ndarray:
+    """ContactForces.forces -> (m, 3) array [N]."""
+    return np.array([(f.x, f.y, f.z) for f in msg.forces], dtype=np.float64).reshape(-1, 3)
+
+
+# --------------------------------------------------------------------------------------
+# Markers
+# --------------------------------------------------------------------------------------
+
+FORCE_NS = "contact_forces"
+CONE_NS = "friction_cones"
+
+_GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
+_RED = ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0)
+_CONE = ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.6)
+
+
+def _point(v) -> Point:
+    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def _cone_lines(apex, frame, mu, length, segments) -> list:
+    """LINE_LIST points of a friction cone: generators from the apex and the rim circle.
+
+    The cone opens along the inward normal ``frame[:, 0]`` with half-angle atan(mu);
+    its axis has length ``length``.
+    """
+    n, t1, t2 = frame[:, 0], frame[:, 1], frame[:, 2]
+    radius = mu * length
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    rim = [apex + length * n + radius * (math.cos(a) * t1 + math.sin(a) * t2) for a in angles]
+    pts = []
+    for k in range(segments):
+        pts += [_point(apex), _point(rim[k])]
+        pts += [_point(rim[k]), _point(rim[(k + 1) % segments])]
+    return pts
+
+
+def result_to_markers(grasp: flrs_core.Grasp, forces, converged: bool, *, frame_id: str,
+                      stamp: Time, force_scale: float = 0.25, cone_length: float | None = None,
+                      cone_segments: int = 16, previous_count: int = 0) -> MarkerArray:
+    """An arrow per contact force and a LINE_LIST friction cone per contact.
+
+    Namespaces ``contact_forces`` and ``friction_cones``, id = contact index (stable, so a
+    viewer replaces markers in place).  Arrows run from the contact point to
+    ``p + force_scale * f`` (``force_scale`` in m/N), green when ``converged``, red
+    otherwise; ``forces=None`` draws no arrows.  Bi-directional contacts get no cone.
+    Ids ``m .. previous_count-1`` left over from a larger earlier grasp are deleted.
+    """
+    m = grasp.m
+    size = grasp.scale if grasp.scale > 0 else 1.0
+    length = 0.3 * size if cone_length is None else cone_length
+    header = Header(stamp=stamp, frame_id=frame_id)
+    markers = []
+    forces = None if forces is None else np.asarray(forces, dtype=np.float64).reshape(-1, 3)
+    for i in range(m):
+        p = grasp.positions[i]
+        arrow = Marker(header=header, ns=FORCE_NS, id=i)
+        if forces is None or forces.shape[0] != m:
+            arrow.action = Marker.DELETE
+        else:
+            arrow.type = Marker.ARROW
+            arrow.action = Marker.ADD
+            arrow.points = [_point(p), _point(p + force_scale * forces[i])]
+            arrow.scale = Vector3(x=0.02 * size, y=0.04 * size, z=0.06 * size)
+            arrow.color = _GREEN if converged else _RED
+            arrow.pose.orientation.w = 1.0
+        markers.append(arrow)
+        cone = Marker(header=header, ns=CONE_NS, id=i)
+        if grasp.bidirectional[i]:
+            cone.action = Marker.DELETE
+        else:
+            cone.type = Marker.LINE_LIST
+            cone.action = Marker.ADD
+            cone.points = _cone_lines(p, grasp.frames[i], float(grasp.friction[i]), length,
+                                      cone_segments)
+            cone.scale.x = 0.005 * size
+            cone.color = _CONE
+            cone.pose.orientation.w = 1.0
+        markers.append(cone)
+    for i in range(m, previous_count):
+        markers.append(Marker(header=header, ns=FORCE_NS, id=i, action=Marker.DELETE))
+        markers.append(Marker(header=header, ns=CONE_NS, id=i, action=Marker.DELETE))
+    return MarkerArray(markers=markers)

@@ -1,0 +1,513 @@
+"""load_generator_node: send a wrench sequence to the solver and report every answer.
+
+Replaces the seed's ``cfaload``.  Sequences (parameter ``sequence``):
+
+* ``planar`` (default) -- the seed's 72 planar wrenches ``Q = (cos t, sin t, 0, 0, 0, 0)``,
+  ``t = i pi / 36``, ``i = 1..72``;
+* ``random`` -- ``count`` spatial wrenches, each element uniform in [-1, 1] (``seed``);
+* ``csv`` -- one wrench ``fx, fy, fz, tx, ty, tz`` per row of ``csv_path``.
+
+``mode: topic`` publishes ``wrench`` (WrenchStamped) at ``rate`` Hz and matches each
+``contact_forces`` answer to its command by ``command_stamp`` (stamps are unique);
+``mode: service`` calls ``solve`` at ``rate`` Hz.  A command that was never answered
+is *superseded* when a later command was answered (the solver's timer answers only the
+latest command) and *lost* otherwise.
+
+When done (sequence x ``repeat`` sent, or ``duration`` s elapsed, then up to
+``answer_timeout`` s for trailing answers) it writes a CSV (``output``, default
+``results/load_<time>.csv`` in the working directory), prints a summary table and exits:
+0 if the solver answered, 1 if it never answered, 2 if no solver was found or the
+parameters were bad.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from geometry_msgs.msg import WrenchStamped
+
+from flrs_interfaces.msg import ContactForces
+from flrs_interfaces.srv import SolveGrasp
+
+from . import conversions as conv
+from .params import describe, packaged_defaults
+
+__all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "read_wrench_csv",
+           "summarize", "percentile"]
+
+EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
+
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+ANSWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+# --------------------------------------------------------------------------------------
+# Wrench sequences (plain numpy)
+# --------------------------------------------------------------------------------------
+
+def planar_wrenches(n: int = 72) -> np.ndarray:
+    """The seed's planar sequence ``(cos t, sin t, 0, 0, 0, 0)``, ``t = i 2 pi / n``, i=1..n.
+
+    With the default n = 72 this is ``t = i pi / 36`` [N, N m], shape (n, 6).
+    """
+    t = np.arange(1, n + 1) * (2.0 * np.pi / n)
+    q = np.zeros((n, 6))
+    q[:, 0] = np.cos(t)
+    q[:, 1] = np.sin(t)
+    return q
+
+
+def random_wrenches(count: int, seed: int = 0) -> np.ndarray:
+    """``count`` spatial wrenches, each element uniform in [-1, 1], reproducible by seed."""
+    return np.random.default_rng(seed).uniform(-1.0, 1.0, size=(count, 6))
+
+
+def read_wrench_csv(path) -> np.ndarray:
+    """Wrenches from a CSV file, one ``fx, fy, fz, tx, ty, tz`` row each.
+
+    Blank lines, ``#`` comments and one leading header row are skipped.  Raises
+    ``ValueError`` naming the file and line for anything else.
+    """
+    rows = []
+    with open(path, newline="", encoding="utf-8") as fh:
+        for lineno, row in enumerate(csv.reader(fh), start=1):
+            cells = [c.strip() for c in row]
+            if not cells or not any(cells) or cells[0].startswith("#"):
+                continue
+            try:
+                values = [float(c) for c in cells if c != ""]
+            except ValueError:
+                if not rows and lineno == 1:
+                    continue  # header row
+                raise ValueError(f"{path}:{lineno}: expected 6 numbers, got {row!r}") from None
+            if len(values) != 6 or not all(math.isfinite(v) for v in values):
+                raise ValueError(f"{path}:{lineno}: expected 6 finite numbers, got {row!r}")
+            rows.append(values)
+    if not rows:
+        raise ValueError(f"{path}: no wrenches found")
+    return np.array(rows, dtype=np.float64)
+
+
+def percentile(values, q: float) -> float:
+    """``np.percentile`` that returns NaN for no values."""
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+# --------------------------------------------------------------------------------------
+# Records and summary
+# --------------------------------------------------------------------------------------
+
+class _Record:
+    __slots__ = ("index", "seq_index", "wrench", "stamp_ns", "sent", "received", "status",
+                 "converged", "method", "iterations", "solve_time", "residual", "force_norm",
+                 "forces", "message", "outcome")
+
+    def __init__(self, index, seq_index, wrench, stamp_ns, sent):
+        self.index = index
+        self.seq_index = seq_index
+        self.wrench = wrench
+        self.stamp_ns = stamp_ns
+        self.sent = sent
+        self.received = None
+        self.status = None
+        self.converged = False
+        self.method = ""
+        self.iterations = 0
+        self.solve_time = float("nan")
+        self.residual = float("nan")
+        self.force_norm = float("nan")
+        self.forces = None
+        self.message = ""
+        self.outcome = "lost"
+
+    def fill(self, msg: ContactForces, received: float) -> None:
+        self.received = received
+        self.status = int(msg.status)
+        self.converged = bool(msg.converged)
+        self.method = msg.method
+        self.iterations = int(msg.iterations)
+        self.solve_time = float(msg.solve_time)
+        self.residual = float(msg.residual)
+        self.force_norm = float(msg.force_norm)
+        self.forces = conv.forces_to_array(msg)
+        self.message = msg.message
+        self.outcome = "answered"
+
+    @property
+    def latency(self) -> float:
+        return float("nan") if self.received is None else self.received - self.sent
+
+
+def classify(records) -> None:
+    """Mark each unanswered record ``superseded`` (a later one was answered) or ``lost``."""
+    later_answered = False
+    for r in reversed(records):
+        if r.received is not None:
+            later_answered = True
+        else:
+            r.outcome = "superseded" if later_answered else "lost"
+
+
+def summarize(records) -> dict:
+    """Summary figures of a run (see the module docstring)."""
+    answered = [r for r in records if r.received is not None]
+    lat = np.array([r.latency for r in answered]) * 1e3
+    iters = np.array([r.iterations for r in answered])
+    norms = np.array([r.force_norm for r in answered if r.converged])
+    return {
+        "sent": len(records),
+        "answered": len(answered),
+        "unanswered": len(records) - len(answered),
+        "superseded": sum(r.outcome == "superseded" for r in records),
+        "lost": sum(r.outcome == "lost" for r in records),
+        "converged": sum(r.converged for r in answered),
+        "iterations_mean": float(iters.mean()) if iters.size else float("nan"),
+        "iterations_max": int(iters.max()) if iters.size else 0,
+        "force_norm_mean": float(norms.mean()) if norms.size else float("nan"),
+        "solve_time_mean_ms": float(np.mean([r.solve_time for r in answered]) * 1e3)
+        if answered else float("nan"),
+        "latency_p50_ms": percentile(lat, 50),
+        "latency_p99_ms": percentile(lat, 99),
+        "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
+    }
+
+
+def format_summary(s: dict, *, title: str, csv_path) -> str:
+    rows = [
+        ("sent", f"{s['sent']}"),
+        ("answered", f"{s['answered']}"),
+        ("unanswered", f"{s['unanswered']}"),
+        ("  superseded", f"{s['superseded']}"),
+        ("  lost", f"{s['lost']}"),
+        ("converged", f"{s['converged']}"),
+        ("iterations", f"mean {s['iterations_mean']:.2f}  max {s['iterations_max']}"),
+        ("norm of F", f"mean {s['force_norm_mean']:.6g} N (converged answers)"),
+        ("solver time", f"mean {s['solve_time_mean_ms']:.4f} ms"),
+        ("latency", f"p50 {s['latency_p50_ms']:.3f} ms  p99 {s['latency_p99_ms']:.3f} ms  "
+                    f"max {s['latency_max_ms']:.3f} ms"),
+        ("csv", str(csv_path)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join([title, "-" * len(title)] + [f"{k:<{width}}  {v}" for k, v in rows])
+
+
+def write_csv(path: Path, records) -> None:
+    m = max((r.forces.shape[0] for r in records if r.forces is not None), default=0)
+    head = ["index", "sequence_index", "stamp_ns", "fx", "fy", "fz", "tx", "ty", "tz",
+            "outcome", "status", "status_name", "converged", "method", "iterations",
+            "solve_time_s", "latency_s", "force_norm", "residual", "message"]
+    head += [f"f{j}_{a}" for j in range(m) for a in "xyz"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        out = csv.writer(fh)
+        out.writerow(head)
+        for r in records:
+            row = [r.index, r.seq_index, r.stamp_ns, *(f"{x:.17g}" for x in r.wrench),
+                   r.outcome, "" if r.status is None else r.status,
+                   "" if r.status is None else conv.status_name(r.status), int(r.converged),
+                   r.method, r.iterations, f"{r.solve_time:.9g}", f"{r.latency:.9g}",
+                   f"{r.force_norm:.17g}", f"{r.residual:.6g}", r.message]
+            f = r.forces.ravel() if r.forces is not None else np.zeros(0)
+            row += [f"{x:.17g}" for x in f] + [""] * (3 * m - f.size)
+            out.writerow(row)
+
+
+# --------------------------------------------------------------------------------------
+# Node
+# --------------------------------------------------------------------------------------
+
+DEFAULTS = {
+    "rate": 100.0,
+    "sequence": "planar",
+    "count": 72,
+    "seed": 0,
+    "csv_path": "",
+    "mode": "topic",
+    "repeat": 1,
+    "duration": 0.0,
+    "output": "",
+    "frame_id": "",
+    "method": "",
+    "discovery_timeout": 20.0,
+    "answer_timeout": 2.0,
+    "start_delay": 0.2,
+}
+
+_DESCRIPTORS = {
+    "rate": describe("Command rate [Hz]", read_only=True, floating=(0.1, 100000.0)),
+    "sequence": describe("planar (seed's 72), random or csv", read_only=True,
+                         constraints="one of: planar, random, csv"),
+    "count": describe("Number of random wrenches", read_only=True, integer=(1, 100000000)),
+    "seed": describe("Random seed", read_only=True, integer=(0, 2**31 - 1)),
+    "csv_path": describe("CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)",
+                         read_only=True),
+    "mode": describe("topic (publish wrench, read contact_forces) or service (call solve)",
+                     read_only=True, constraints="one of: topic, service"),
+    "repeat": describe("Send the sequence this many times", read_only=True,
+                       integer=(1, 1000000)),
+    "duration": describe("If > 0: cycle the sequence for this long [s] (overrides repeat)",
+                         read_only=True, floating=(0.0, 86400.0)),
+    "output": describe("Result CSV path; empty: results/load_<time>.csv in the cwd",
+                       read_only=True),
+    "frame_id": describe("frame_id of the wrench commands (empty: the geometry frame)",
+                         read_only=True),
+    "method": describe("Service mode: solver method (empty: the solver's parameter)",
+                       read_only=True),
+    "discovery_timeout": describe("Give up if no solver is found within this time [s]",
+                                  read_only=True, floating=(0.1, 3600.0)),
+    "answer_timeout": describe("Wait this long for trailing answers after the last command [s]",
+                               read_only=True, floating=(0.0, 3600.0)),
+    "start_delay": describe("Pause between discovery and the first command [s]",
+                            read_only=True, floating=(0.0, 60.0)),
+}
+
+
+class LoadGeneratorNode(Node):
+    """Sends wrench commands, records answers; ``done`` and ``exit_code`` when finished."""
+
+    def __init__(self, node_name: str = "load_generator_node", **kwargs):
+        super().__init__(node_name, **kwargs)
+        defaults = dict(DEFAULTS)
+        defaults.update({k: v for k, v in packaged_defaults("load_generator_node").items()
+                         if k in DEFAULTS})
+        for name, value in defaults.items():
+            self.declare_parameter(name, value, _DESCRIPTORS[name])
+        p = {name: self.get_parameter(name).value for name in DEFAULTS}
+        self.p = p
+        self.done = False
+        self.exit_code = EXIT_OK
+        self.summary = None
+        self.records = []
+        self.output_path = None
+        self.duplicates = 0
+        self._pending = {}
+        self._futures = {}
+        self._last_stamp_ns = 0
+
+        if p["mode"] not in ("topic", "service"):
+            raise ValueError(f"mode '{p['mode']}' is not one of topic, service")
+        if p["sequence"] == "planar":
+            self.wrenches = planar_wrenches()
+        elif p["sequence"] == "random":
+            self.wrenches = random_wrenches(p["count"], p["seed"])
+        elif p["sequence"] == "csv":
+            if not p["csv_path"]:
+                raise ValueError("sequence 'csv' needs the csv_path parameter")
+            self.wrenches = read_wrench_csv(p["csv_path"])
+        else:
+            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv")
+        self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
+        out = p["output"] or os.path.join(
+            "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime()))
+        self.output_path = Path(out).resolve()
+
+        if p["mode"] == "topic":
+            self._pub = self.create_publisher(WrenchStamped, "wrench", COMMAND_QOS)
+            self._sub = self.create_subscription(ContactForces, "contact_forces",
+                                                 self._on_answer, ANSWER_QOS)
+            self._client = None
+        else:
+            self._pub = self._sub = None
+            self._client = self.create_client(SolveGrasp, "solve")
+
+        self._t_created = time.perf_counter()
+        self._t_start = None
+        self._t_last_send = None
+        self._sent = 0
+        self._send_timer = None
+        self._discovery_timer = self.create_timer(0.05, self._on_discovery)
+        self.get_logger().info(
+            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']} s)")
+
+    # discovery ---------------------------------------------------------------------------
+
+    def _solver_present(self) -> bool:
+        if self._client is not None:
+            return self._client.service_is_ready()
+        return self._pub.get_subscription_count() > 0 and self._sub.get_publisher_count() > 0
+
+    def _on_discovery(self) -> None:
+        waited = time.perf_counter() - self._t_created
+        if self._t_start is None and self._solver_present():
+            self._t_start = time.perf_counter() + self.p["start_delay"]
+            self.get_logger().info(f"solver found after {waited:.2f} s")
+        if self._t_start is not None:
+            if time.perf_counter() >= self._t_start:
+                self._discovery_timer.cancel()
+                self._t_start = time.perf_counter()
+                period = 1.0 / self.p["rate"]
+                self._send_timer = self.create_timer(period, self._on_send)
+                self._on_send()
+            return
+        if waited > self.p["discovery_timeout"]:
+            what = ("service 'solve'" if self._client is not None
+                    else "a subscriber on 'wrench' and a publisher on 'contact_forces'")
+            self.get_logger().error(
+                f"no solver found within {self.p['discovery_timeout']} s: expected {what} "
+                f"(namespace '{self.get_namespace()}'). Is solver_node running with the same "
+                "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE?")
+            self._discovery_timer.cancel()
+            self.exit_code = EXIT_SETUP
+            self.done = True
+
+    # sending -----------------------------------------------------------------------------
+
+    def _finished_sending(self, now: float) -> bool:
+        if self.total is not None:
+            return self._sent >= self.total
+        return now - self._t_start >= self.p["duration"]
+
+    def _on_send(self) -> None:
+        now = time.perf_counter()
+        if self._t_last_send is not None and self._finished_sending(now):
+            self._drain(now)
+            return
+        # Catch up with the schedule (timer jitter), at most a few commands per tick.
+        due = int((now - self._t_start) * self.p["rate"]) + 1
+        for _ in range(min(max(due - self._sent, 0), 10)):
+            if self._finished_sending(time.perf_counter()):
+                break
+            self._send_one()
+
+    def _unique_stamp_ns(self) -> int:
+        ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        self._last_stamp_ns = ns
+        return ns
+
+    def _send_one(self) -> None:
+        i = self._sent
+        k = i % len(self.wrenches)
+        q = self.wrenches[k]
+        stamp_ns = self._unique_stamp_ns()
+        if self._client is None:
+            msg = WrenchStamped()
+            msg.header.stamp = conv.ns_to_time(stamp_ns)
+            msg.header.frame_id = self.p["frame_id"]
+            msg.wrench = conv.array_to_wrench(q)
+            rec = _Record(i, k, q, stamp_ns, time.perf_counter())
+            self._pending[stamp_ns] = rec
+            self.records.append(rec)
+            self._pub.publish(msg)
+        else:
+            req = SolveGrasp.Request()
+            req.wrench = conv.array_to_wrench(q)
+            req.geometry.header.frame_id = self.p["frame_id"]
+            req.method = self.p["method"]
+            rec = _Record(i, k, q, stamp_ns, time.perf_counter())
+            self.records.append(rec)
+            future = self._client.call_async(req)
+            self._futures[i] = future
+            future.add_done_callback(lambda f, r=rec: self._on_response(r, f))
+        self._sent += 1
+        self._t_last_send = time.perf_counter()
+
+    # answers -----------------------------------------------------------------------------
+
+    def _on_answer(self, msg: ContactForces) -> None:
+        now = time.perf_counter()
+        key = conv.time_to_ns(msg.command_stamp)
+        if key == 0:
+            return  # NO_COMMAND and similar status messages
+        rec = self._pending.pop(key, None)
+        if rec is None:
+            self.duplicates += 1  # the timer republishes the latest answer
+            return
+        rec.fill(msg, now)
+        if self.done is False and self._t_last_send is not None and \
+                self._finished_sending(now) and rec is self.records[-1]:
+            self._finish()
+
+    def _on_response(self, rec: _Record, future) -> None:
+        now = time.perf_counter()
+        self._futures.pop(rec.index, None)
+        try:
+            response = future.result()
+        except Exception as exc:  # noqa: BLE001 -- reported as a lost command
+            rec.message = f"service call failed: {exc!r}"
+            return
+        if response is not None:
+            rec.fill(response.result, now)
+
+    def _all_answered(self) -> bool:
+        if self._client is not None:
+            return not self._futures
+        return bool(self.records) and self.records[-1].received is not None
+
+    def _drain(self, now: float) -> None:
+        if self._all_answered() or now - self._t_last_send >= self.p["answer_timeout"]:
+            self._finish()
+
+    # finishing ---------------------------------------------------------------------------
+
+    def _finish(self) -> None:
+        if self.done:
+            return
+        if self._send_timer is not None:
+            self._send_timer.cancel()
+        classify(self.records)
+        self.summary = summarize(self.records)
+        try:
+            write_csv(self.output_path, self.records)
+            where = self.output_path
+        except OSError as exc:
+            self.get_logger().error(f"cannot write {self.output_path}: {exc}")
+            where = f"(not written: {exc})"
+        title = (f"load_generator_node: {self.p['mode']} mode, sequence {self.p['sequence']}, "
+                 f"{self.p['rate']:g} Hz")
+        print(format_summary(self.summary, title=title, csv_path=where), flush=True)
+        self.exit_code = EXIT_OK if self.summary["answered"] > 0 else EXIT_NO_ANSWER
+        if self.exit_code != EXIT_OK:
+            self.get_logger().error("the solver never answered")
+        self.done = True
+
+    def finish(self) -> None:
+        """Stop early (e.g. on Ctrl-C): classify, write the CSV and print the summary."""
+        self._finish()
+
+
+def main(args=None) -> int:
+    """Console entry point ``load_generator_node [--ros-args -p rate:=1000.0 ...]``."""
+    rclpy.init(args=args)
+    node = None
+    code = EXIT_OK
+    try:
+        node = LoadGeneratorNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.done:
+            executor.spin_once(timeout_sec=0.1)
+        code = node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        if node is not None and node.records:
+            node.finish()
+            code = node.exit_code
+        else:
+            code = EXIT_NO_ANSWER
+    except (ValueError, OSError) as exc:
+        print(f"load_generator_node: {exc}", file=sys.stderr, flush=True)
+        code = EXIT_SETUP
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,693 @@
+"""solver_node: contact forces for the latest wrench command, at a fixed rate.
+
+Topics (relative names, so that a namespace per hand just works):
+
+* ``wrench`` (geometry_msgs/WrenchStamped, in; reliable, depth 10) -- the commanded
+  object wrench at the origin of the geometry frame.  A non-empty ``frame_id`` must equal
+  the geometry's ``frame_id`` (no tf2 here: the caller transforms); empty = geometry frame.
+* ``contact_geometry`` (flrs_interfaces/ContactGeometry, in; transient local, depth 1).
+  Until one arrives the node uses the geometry of its ``geometry.*`` parameters.
+* ``contact_forces`` (flrs_interfaces/ContactForces, out) at ``publish_rate``; solved
+  only when the command, the geometry or a parameter changed.  With
+  ``answer_every_command`` each command is also answered as it arrives.
+* ``contact_markers`` (visualization_msgs/MarkerArray, out; at most ``marker_rate``).
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out; ``diagnostics_rate``).
+
+Service ``solve`` (flrs_interfaces/SolveGrasp), independent of the stream.
+
+Bad inputs are rejected with a throttled warning and counted in the diagnostics; the
+node keeps its last valid inputs.  No exception escapes a callback.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import sys
+import time
+
+import numpy as np
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rcl_interfaces.msg import SetParametersResult
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from visualization_msgs.msg import MarkerArray
+
+import flrs_core
+from flrs_interfaces.msg import ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
+
+from . import conversions as conv
+from .params import describe, packaged_defaults
+
+__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
+
+#: Commands: reliable, small depth (the node answers the latest).
+WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+#: Geometry changes rarely: latched like a static transform.
+GEOMETRY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+FORCES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+WEIGHTINGS = ("fuzzy", "analytic")
+THROTTLE_S = 1.0
+
+# The seed's three-contact unit sphere (used if config/solver_node.yaml is not found).
+_SEED = flrs_core.SEED_GRASPS[3]
+
+#: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
+#: both.
+DEFAULTS = {
+    "method": "auto",
+    "flrs.convergence_offset": 0.05,
+    "flrs.stability_offset": 0.0,
+    "flrs.max_iterations": 30,
+    "flrs.extrapolate": True,
+    "flrs.weighting": "fuzzy",
+    "flrs.analytic_exponent": 3,
+    "exact.cone_shift": 0.0,
+    "exact.weights": [0.0],
+    "exact.warm_start": True,
+    "exact.max_iterations": 50,
+    "publish_rate": 100.0,
+    "marker_rate": 10.0,
+    "diagnostics_rate": 1.0,
+    "command_timeout": 0.5,
+    "answer_every_command": False,
+    "command_queue_depth": 10,
+    "max_contacts": 64,
+    "marker_force_scale": 0.25,
+    "geometry.frame_id": "object",
+    "geometry.positions": [float(x) for x in np.round(_SEED.positions, 12).ravel()],
+    "geometry.normals": [float(x) for x in np.round(_SEED.normals, 12).ravel()],
+    "geometry.friction": [0.4],
+    "geometry.engagement": [1.0, 1.0, 1.0],
+    "geometry.bidirectional": [False, False, False],
+}
+
+_DESCRIPTORS = {
+    "method": describe("Solver: " + ", ".join(getattr(flrs_core, "METHODS", ())) +
+                       " ('auto': FLRS, then an exact solver if FLRS does not converge)"),
+    "flrs.convergence_offset": describe(
+        "FLRS convergence cone offset dX [N] (seed default 0.05)", floating=(0.0, 1.0e6)),
+    "flrs.stability_offset": describe(
+        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)", floating=(0.0, 1.0e6)),
+    "flrs.max_iterations": describe("FLRS internal-force updates before giving up",
+                                    integer=(0, 100000)),
+    "flrs.extrapolate": describe("FLRS: extrapolate the internal-force update"),
+    "flrs.weighting": describe("FLRS pair weighting: fuzzy or analytic",
+                               constraints="one of: fuzzy, analytic"),
+    "flrs.analytic_exponent": describe("FLRS analytic weighting exponent (odd)",
+                                       integer=(1, 51), constraints="odd"),
+    "exact.cone_shift": describe(
+        "Exact solvers: inward cone apex shift c [N] (a safety margin)", floating=(0.0, 1.0e6)),
+    "exact.weights": describe(
+        "Exact solvers: per-contact weights of the force norm; [0.0] = solver default",
+        constraints="[0.0] (default) or one positive value per contact"),
+    "exact.warm_start": describe(
+        "optimal: warm-start each solve from the previous solution's dual multiplier"),
+    "exact.max_iterations": describe("optimal: Newton iteration cap", integer=(1, 10000)),
+    "publish_rate": describe("contact_forces publish rate [Hz]", read_only=True,
+                             floating=(0.1, 10000.0)),
+    "marker_rate": describe("Maximum contact_markers rate [Hz]", read_only=True,
+                            floating=(0.1, 100.0)),
+    "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True,
+                                 floating=(0.1, 100.0)),
+    "command_timeout": describe(
+        "A command older than this [s] is answered with STATUS_STALE_COMMAND; 0 = never",
+        floating=(0.0, 3600.0)),
+    "answer_every_command": describe(
+        "Also answer every wrench command as it arrives, so none is superseded unanswered"),
+    "command_queue_depth": describe(
+        "Depth of the reliable wrench subscription queue (commands waiting to be taken)",
+        read_only=True, integer=(1, 10000)),
+    "max_contacts": describe("Geometries with more contacts are rejected",
+                             integer=(2, 100000)),
+    "marker_force_scale": describe("Arrow length per newton in contact_markers [m/N]",
+                                   floating=(0.0, 1000.0)),
+    "geometry.frame_id": describe("Object frame of the default geometry"),
+    "geometry.positions": describe("Default geometry: contact points, flat x0 y0 z0 x1 ... [m]"),
+    "geometry.normals": describe("Default geometry: inward normals, flat, same order"),
+    "geometry.friction": describe("Default geometry: friction mu > 0, one value or one per contact"),
+    "geometry.engagement": describe("Default geometry: engagement in [0, 1] per contact"),
+    "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
+}
+
+_GEOMETRY_KEYS = ("geometry.positions", "geometry.normals", "geometry.friction",
+                  "geometry.engagement", "geometry.bidirectional", "geometry.frame_id")
+
+
+def _plain(value):
+    """Parameter value as plain Python (array.array and tuples become lists)."""
+    if value is None:
+        return []
+    if isinstance(value, (str, bool, int, float)):
+        return value
+    return list(value)
+
+
+def _guarded(kind: str):
+    """Wrap a callback so that no exception escapes into the executor; count it."""
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(self, *args):
+            try:
+                return fn(self, *args)
+            except Exception as exc:  # noqa: BLE001 -- a callback must never raise
+                self._callback_errors += 1
+                self.get_logger().error(f"{kind} callback failed: {exc!r}",
+                                        throttle_duration_sec=THROTTLE_S)
+                return None
+        return wrapper
+    return decorate
+
+
+class _Command:
+    __slots__ = ("wrench", "stamp", "frame_id", "received_ns")
+
+    def __init__(self, wrench, stamp, frame_id, received_ns):
+        self.wrench = wrench
+        self.stamp = stamp
+        self.frame_id = frame_id
+        self.received_ns = received_ns
+
+
+class _Window:
+    """Solver statistics between two diagnostics reports."""
+
+    __slots__ = ("solves", "converged", "iterations_sum", "iterations_max", "time_sum",
+                 "time_max", "fallbacks", "rejected", "errors")
+
+    def __init__(self):
+        self.solves = self.converged = self.iterations_sum = self.iterations_max = 0
+        self.time_sum = self.time_max = 0.0
+        self.fallbacks = self.rejected = self.errors = 0
+
+
+class SolverNode(Node):
+    """Contact-force solver node (see the module docstring)."""
+
+    def __init__(self, node_name: str = "solver_node", **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._callback_errors = 0
+        self._solver_errors = 0
+        self._rejected = {"wrench": 0, "geometry": 0, "request": 0, "parameter": 0}
+        self._solves = 0
+        self._fallbacks = 0
+        self._window = _Window()
+
+        defaults = dict(DEFAULTS)
+        defaults.update({k: v for k, v in packaged_defaults("solver_node").items()
+                         if k in DEFAULTS})
+        for name, value in defaults.items():
+            self.declare_parameter(name, value, _DESCRIPTORS[name])
+
+        values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+        reason = self._check_values(values)
+        if reason:
+            raise ValueError(f"invalid parameters: {reason}")
+        self._values = values
+        self._options = self._solver_options(values)
+        self._grasp = None
+        self._frame_id = ""
+        self._geometry_ns = None
+        grasp, frame = self._grasp_from_values(values)
+        self._set_geometry(grasp, frame)
+        self._pending_grasp = None
+        self._warm_dual = {}
+
+        self._command = None
+        self._dirty = True
+        self._output = None
+        self._last_result = None
+        self._marker_dirty = True
+        self._marker_count = 0
+
+        self._warm_up()
+
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self._forces_pub = self.create_publisher(ContactForces, "contact_forces", FORCES_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, "contact_markers", MARKER_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        wrench_qos = QoSProfile(history=WRENCH_QOS.history, depth=values["command_queue_depth"],
+                                reliability=WRENCH_QOS.reliability,
+                                durability=WRENCH_QOS.durability)
+        self._wrench_sub = self.create_subscription(WrenchStamped, "wrench", self._on_wrench,
+                                                    wrench_qos)
+        self._geometry_sub = self.create_subscription(ContactGeometry, "contact_geometry",
+                                                      self._on_geometry, GEOMETRY_QOS)
+        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve)
+        self._publish_timer = self.create_timer(1.0 / values["publish_rate"], self._on_publish)
+        self._marker_timer = self.create_timer(1.0 / values["marker_rate"], self._on_markers)
+        self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"],
+                                             self._on_diagnostics)
+        self.get_logger().info(
+            f"ready: method={values['method']}, {self._grasp.m} contacts in frame "
+            f"'{self._frame_id}', publish_rate={values['publish_rate']} Hz, "
+            f"answer_every_command={values['answer_every_command']} "
+            f"(warm-up {self._warmup_s:.2f} s)")
+
+    # ----------------------------------------------------------------------------------
+    # Parameters
+    # ----------------------------------------------------------------------------------
+
+    def _check_values(self, values: dict) -> str:
+        """Reason why a full set of parameter values is invalid, or ``""``."""
+        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
+        if values["method"] not in methods:
+            return f"method '{values['method']}' is not one of {', '.join(methods)}"
+        if values["flrs.analytic_exponent"] % 2 != 1:
+            return f"flrs.analytic_exponent must be odd, got {values['flrs.analytic_exponent']}"
+        if values["flrs.weighting"] not in WEIGHTINGS:
+            return f"flrs.weighting '{values['flrs.weighting']}' is not one of fuzzy, analytic"
+        weights = list(values["exact.weights"])
+        if weights and not (len(weights) == 1 and weights[0] == 0.0):
+            if not all(math.isfinite(w) and w > 0.0 for w in weights):
+                return "exact.weights must be [0.0] (default) or positive finite values"
+            m = getattr(getattr(self, "_grasp", None), "m", None)
+            if m is not None and len(weights) != m:
+                return f"exact.weights needs one value per contact ({m}), got {len(weights)}"
+        try:
+            self._grasp_from_values(values)
+        except conv.ConversionError as exc:
+            return f"default geometry: {exc}"
+        return ""
+
+    def _grasp_from_values(self, values: dict):
+        msg = conv.geometry_from_lists(
+            values["geometry.positions"], values["geometry.normals"],
+            values["geometry.friction"], engagement=values["geometry.engagement"],
+            bidirectional=values["geometry.bidirectional"],
+            frame_id=values["geometry.frame_id"])
+        return conv.geometry_to_grasp(msg, max_contacts=values["max_contacts"]), \
+            values["geometry.frame_id"]
+
+    @staticmethod
+    def _solver_options(values: dict) -> dict:
+        """flrs_core.solve keyword arguments per method family."""
+        flrs = {
+            "convergence_offset": values["flrs.convergence_offset"],
+            "stability_offset": values["flrs.stability_offset"],
+            "max_iterations": values["flrs.max_iterations"],
+            "extrapolate": values["flrs.extrapolate"],
+            "weighting": values["flrs.weighting"],
+            "analytic_exponent": values["flrs.analytic_exponent"],
+        }
+        weights = list(values["exact.weights"])
+        exact = {"cone_shift": values["exact.cone_shift"]}
+        optimal = {"max_iterations": values["exact.max_iterations"]}
+        if weights and not (len(weights) == 1 and weights[0] == 0.0):
+            exact["weights"] = np.asarray(weights, dtype=np.float64)
+        return {"flrs": flrs, "exact": exact, "optimal": optimal,
+                "warm_start": values["exact.warm_start"]}
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        try:
+            values = dict(self._values)
+            for p in parameters:
+                if p.name not in values:
+                    continue
+                values[p.name] = _plain(p.value)
+            reason = self._check_values(values)
+            if reason:
+                self._rejected["parameter"] += 1
+                return SetParametersResult(successful=False, reason=reason)
+            if any(p.name in _GEOMETRY_KEYS or p.name == "max_contacts" for p in parameters):
+                self._pending_grasp = self._grasp_from_values(values)
+            return SetParametersResult(successful=True)
+        except Exception as exc:  # noqa: BLE001
+            self._callback_errors += 1
+            return SetParametersResult(successful=False, reason=f"could not check: {exc!r}")
+
+    def _after_set_parameters(self, parameters) -> None:
+        try:
+            for p in parameters:
+                if p.name in self._values:
+                    self._values[p.name] = _plain(p.value)
+            self._options = self._solver_options(self._values)
+            if self._pending_grasp is not None:
+                grasp, frame = self._pending_grasp
+                self._pending_grasp = None
+                self._set_geometry(grasp, frame)
+            self._dirty = True
+        except Exception as exc:  # noqa: BLE001
+            self._callback_errors += 1
+            self.get_logger().error(f"applying parameters failed: {exc!r}")
+
+    # ----------------------------------------------------------------------------------
+    # Solving
+    # ----------------------------------------------------------------------------------
+
+    def _warm_up(self) -> None:
+        t0 = time.perf_counter()
+        warmup = getattr(flrs_core, "warmup", None)
+        if warmup is not None:
+            warmup()
+        q = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
+        for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
+            try:
+                flrs_core.solve(self._grasp, q, method=method,
+                                **self._options_for(method, self._grasp))
+            except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
+                self.get_logger().warn(f"warm-up solve with method={method} failed: {exc!r}")
+        self._warmup_s = time.perf_counter() - t0
+
+    def _options_for(self, method: str, grasp) -> dict:
+        """Keyword arguments of flrs_core.solve for ``method`` (``auto``: FLRS options plus
+        the exact solver's as ``fallback_options``)."""
+        if method == "flrs":
+            return self._options["flrs"]
+        exact = dict(self._options["exact"])
+        w = exact.get("weights")
+        if w is not None and w.shape[0] != grasp.m:
+            exact.pop("weights")  # weights for another number of contacts: defaults
+            self.get_logger().warn(
+                f"exact.weights has {w.shape[0]} values but the grasp {grasp.m} contacts; "
+                "using default weights", throttle_duration_sec=THROTTLE_S)
+        if method == "clarabel":
+            return exact
+        exact.update(self._options["optimal"])
+        if self._options["warm_start"]:
+            dual = self._warm_dual.get(id(grasp)) if grasp is self._grasp else None
+            if dual is not None:
+                exact["warm_start"] = dual
+        if method == "auto":
+            return dict(self._options["flrs"], fallback_options=exact)
+        return exact
+
+    def _solve(self, grasp, frame_id: str, wrench: np.ndarray, method: str, command_stamp):
+        """Solve and build the ContactForces message; never raises."""
+        now = self.get_clock().now().to_msg()
+        t0 = time.perf_counter()
+        try:
+            result = flrs_core.solve(grasp, wrench, method=method,
+                                     **self._options_for(method, grasp))
+        except flrs_core.FLRSInputError as exc:
+            self._window.rejected += 1
+            return conv.status_forces(ContactForces.STATUS_INVALID_INPUT, str(exc), stamp=now,
+                                      frame_id=frame_id, command_stamp=command_stamp,
+                                      method=method), None
+        except Exception as exc:  # noqa: BLE001 -- a solver bug must not stop the node
+            self._solver_errors += 1
+            self._window.errors += 1
+            self.get_logger().error(f"solver raised {exc!r}", throttle_duration_sec=THROTTLE_S)
+            return conv.status_forces(ContactForces.STATUS_SOLVER_ERROR,
+                                      f"solver raised {type(exc).__name__}: {exc}", stamp=now,
+                                      frame_id=frame_id, command_stamp=command_stamp,
+                                      method=method), None
+        dt = time.perf_counter() - t0
+        dual = getattr(result, "dual", None)
+        if dual is not None and self._options["warm_start"] and grasp is self._grasp:
+            self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
+        w = self._window
+        w.solves += 1
+        w.converged += bool(result.converged)
+        w.iterations_sum += int(result.iterations)
+        w.iterations_max = max(w.iterations_max, int(result.iterations))
+        w.time_sum += dt
+        w.time_max = max(w.time_max, dt)
+        w.fallbacks += int(result.fallbacks)
+        self._solves += 1
+        self._fallbacks += int(result.fallbacks)
+        if result.status is flrs_core.Status.FAILED:
+            self._solver_errors += 1
+            w.errors += 1
+        msg = conv.result_to_forces(result, stamp=now, frame_id=frame_id,
+                                    command_stamp=command_stamp, solve_time=dt)
+        return msg, result
+
+    def _current_output(self) -> ContactForces:
+        """The message for this instant: cached, freshly solved, or a status."""
+        clock_now = self.get_clock().now()
+        cmd = self._command
+        if self._grasp is None:
+            return conv.status_forces(ContactForces.STATUS_NO_GEOMETRY, "no contact geometry yet",
+                                      stamp=clock_now.to_msg())
+        if cmd is None:
+            return conv.status_forces(ContactForces.STATUS_NO_COMMAND, "no wrench command yet",
+                                      stamp=clock_now.to_msg(), frame_id=self._frame_id)
+        timeout = self._values["command_timeout"]
+        age = (clock_now.nanoseconds - cmd.received_ns) * 1e-9
+        if timeout > 0.0 and age > timeout:
+            return conv.status_forces(
+                ContactForces.STATUS_STALE_COMMAND,
+                f"latest command is {age:.3f} s old (command_timeout {timeout} s)",
+                stamp=clock_now.to_msg(), frame_id=self._frame_id, command_stamp=cmd.stamp)
+        if self._dirty or self._output is None:
+            self._dirty = False
+            if cmd.frame_id and cmd.frame_id != self._frame_id:
+                self._output = conv.status_forces(
+                    ContactForces.STATUS_INVALID_INPUT,
+                    f"command frame '{cmd.frame_id}' differs from geometry frame "
+                    f"'{self._frame_id}'", stamp=clock_now.to_msg(), frame_id=self._frame_id,
+                    command_stamp=cmd.stamp)
+                self._last_result = None
+            else:
+                self._output, self._last_result = self._solve(
+                    self._grasp, self._frame_id, cmd.wrench, self._values["method"], cmd.stamp)
+            self._marker_dirty = True
+        return self._output
+
+    def _set_geometry(self, grasp, frame_id: str) -> None:
+        self._grasp = grasp
+        self._frame_id = frame_id
+        self._geometry_ns = self.get_clock().now().nanoseconds
+        self._warm_dual = {}
+        self._dirty = True
+        self._marker_dirty = True
+        self._last_result = None
+
+    def _reject(self, kind: str, reason: str) -> None:
+        self._rejected[kind] += 1
+        self._window.rejected += 1
+        self.get_logger().warn(f"rejected {kind}: {reason}", throttle_duration_sec=THROTTLE_S)
+
+    # ----------------------------------------------------------------------------------
+    # Callbacks
+    # ----------------------------------------------------------------------------------
+
+    @_guarded("wrench")
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        try:
+            q = conv.wrench_to_array(msg)
+        except conv.ConversionError as exc:
+            self._reject("wrench", str(exc))
+            return
+        frame = msg.header.frame_id
+        if frame and frame != self._frame_id:
+            self._reject("wrench", f"wrench frame '{frame}' differs from the geometry frame "
+                                   f"'{self._frame_id}'; transform the wrench first")
+            return
+        self._command = _Command(q, msg.header.stamp, frame, self.get_clock().now().nanoseconds)
+        self._dirty = True
+        if self._values["answer_every_command"]:
+            self._forces_pub.publish(self._current_output())
+
+    @_guarded("contact_geometry")
+    def _on_geometry(self, msg: ContactGeometry) -> None:
+        try:
+            grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
+        except conv.ConversionError as exc:
+            self._reject("geometry", str(exc))
+            return
+        self._set_geometry(grasp, msg.header.frame_id)
+
+    @_guarded("publish timer")
+    def _on_publish(self) -> None:
+        self._forces_pub.publish(self._current_output())
+
+    @_guarded("marker timer")
+    def _on_markers(self) -> None:
+        if not self._marker_dirty or self._grasp is None:
+            return
+        self._marker_dirty = False
+        result = self._last_result
+        forces = None if result is None else result.forces
+        converged = bool(result is not None and result.converged)
+        markers = conv.result_to_markers(
+            self._grasp, forces, converged, frame_id=self._frame_id,
+            stamp=self.get_clock().now().to_msg(),
+            force_scale=self._values["marker_force_scale"], previous_count=self._marker_count)
+        self._marker_count = self._grasp.m
+        self._marker_pub.publish(markers)
+
+    def _on_solve(self, request: SolveGrasp.Request, response: SolveGrasp.Response):
+        try:
+            return self._serve(request, response)
+        except Exception as exc:  # noqa: BLE001
+            self._callback_errors += 1
+            self.get_logger().error(f"solve service failed: {exc!r}",
+                                    throttle_duration_sec=THROTTLE_S)
+            response.success = False
+            response.message = f"internal error: {exc!r}"
+            response.result.status = ContactForces.STATUS_SOLVER_ERROR
+            response.result.message = response.message
+            return response
+
+    def _serve(self, request, response):
+        now = self.get_clock().now().to_msg()
+
+        def refuse(status, reason):
+            self._rejected["request"] += 1
+            self._window.rejected += 1
+            response.result = conv.status_forces(status, reason, stamp=now,
+                                                 frame_id=request.geometry.header.frame_id)
+            response.success = False
+            response.message = reason
+            return response
+
+        method = request.method or self._values["method"]
+        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
+        if method not in methods:
+            return refuse(ContactForces.STATUS_INVALID_INPUT,
+                          f"method '{method}' is not one of {', '.join(methods)}")
+        if request.geometry.contacts:
+            try:
+                grasp = conv.geometry_to_grasp(request.geometry,
+                                               max_contacts=self._values["max_contacts"])
+            except conv.ConversionError as exc:
+                return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
+            frame = request.geometry.header.frame_id
+        elif self._grasp is None:
+            return refuse(ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current")
+        else:
+            grasp, frame = self._grasp, self._frame_id
+        try:
+            q = conv.wrench_to_array(request.wrench)
+        except conv.ConversionError as exc:
+            return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
+        msg, _ = self._solve(grasp, frame, q, method, None)
+        response.result = msg
+        response.success = msg.status == ContactForces.STATUS_CONVERGED
+        response.message = msg.message
+        return response
+
+    @_guarded("diagnostics timer")
+    def _on_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        w, self._window = self._window, _Window()
+        cmd = self._command
+        timeout = self._values["command_timeout"]
+        cmd_age = None if cmd is None else (now.nanoseconds - cmd.received_ns) * 1e-9
+        geo_age = None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
+        last = self._output
+        share = w.converged / w.solves if w.solves else None
+
+        if w.errors or self._grasp is None or (
+                last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR):
+            level, text = DiagnosticStatus.ERROR, (
+                "no geometry" if self._grasp is None else f"{w.errors} solver errors")
+        elif cmd is None:
+            level, text = DiagnosticStatus.STALE, "no wrench command yet"
+        elif timeout > 0.0 and cmd_age > timeout:
+            level, text = DiagnosticStatus.STALE, f"command {cmd_age:.2f} s old"
+        elif (share is not None and share < 1.0) or w.rejected or (
+                last is not None and not last.converged):
+            parts = []
+            if share is not None and share < 1.0:
+                parts.append(f"converged {share:.0%} of {w.solves} solves")
+            elif last is not None and not last.converged:
+                parts.append(f"last result {conv.status_name(last.status)}")
+            if w.rejected:
+                parts.append(f"{w.rejected} inputs rejected")
+            level, text = DiagnosticStatus.WARN, "; ".join(parts)
+        else:
+            level, text = DiagnosticStatus.OK, f"{w.solves} solves, all converged"
+
+        def fmt(x, spec=".6g"):
+            return "n/a" if x is None else format(x, spec)
+
+        values = [
+            ("method", self._values["method"]),
+            ("contacts", "0" if self._grasp is None else str(self._grasp.m)),
+            ("frame_id", self._frame_id),
+            ("solves", str(w.solves)),
+            ("converged_share", fmt(share, ".4f")),
+            ("iterations_mean", fmt(w.iterations_sum / w.solves if w.solves else None, ".3g")),
+            ("iterations_max", str(w.iterations_max)),
+            ("solve_time_mean_ms", fmt(w.time_sum / w.solves * 1e3 if w.solves else None, ".4g")),
+            ("solve_time_max_ms", fmt(w.time_max * 1e3 if w.solves else None, ".4g")),
+            ("fallbacks", str(w.fallbacks)),
+            ("fallbacks_total", str(self._fallbacks)),
+            ("solves_total", str(self._solves)),
+            ("rejected_wrench", str(self._rejected["wrench"])),
+            ("rejected_geometry", str(self._rejected["geometry"])),
+            ("rejected_request", str(self._rejected["request"])),
+            ("rejected_parameter", str(self._rejected["parameter"])),
+            ("rejected_inputs", str(sum(self._rejected.values()))),
+            ("solver_errors", str(self._solver_errors)),
+            ("callback_errors", str(self._callback_errors)),
+            ("command_age_s", fmt(cmd_age, ".4f")),
+            ("geometry_age_s", fmt(geo_age, ".4f")),
+            ("last_status", "none" if last is None else conv.status_name(last.status)),
+        ]
+        status = DiagnosticStatus(
+            level=level, name=f"{self.get_name()}: contact force solver", message=text,
+            hardware_id=self.get_fully_qualified_name(),
+            values=[KeyValue(key=k, value=v) for k, v in values])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = now.to_msg()
+        self._diag_pub.publish(array)
+
+    # ----------------------------------------------------------------------------------
+    # Introspection (tests, benchmarks)
+    # ----------------------------------------------------------------------------------
+
+    @property
+    def grasp(self):
+        """The current flrs_core.Grasp (None if none)."""
+        return self._grasp
+
+    @property
+    def rejected(self) -> dict:
+        """Rejected-input counts by kind (a copy)."""
+        return dict(self._rejected)
+
+
+def main(args=None) -> int:
+    """Console entry point ``solver_node [--ros-args ...]``.
+
+    Spins a SingleThreadedExecutor.  (rclpy's experimental EventsExecutor answers an
+    in-process service call about 2.5x faster, but with the Kilted wheels it does not
+    return from ``spin()`` on SIGINT/SIGTERM and spins at 100 % CPU, so it is not used.)
+    SIGINT and SIGTERM shut the context down (rclpy's signal handlers), ``spin`` raises
+    ExternalShutdownException, and the node is destroyed cleanly.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SolverNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f"solver_node: {exc}", file=sys.stderr, flush=True)
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

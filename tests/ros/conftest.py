@@ -1,0 +1,221 @@
+"""Fixtures for the rclpy node tests: one fresh Context per test, no launch.
+
+The environment is made safe *before* rclpy is imported: DDS discovery stays in this
+process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF) unless the runner chose otherwise, a random
+ROS_DOMAIN_ID, and log files in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import tempfile
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-ros-logs-"))
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("flrs_interfaces.msg")
+
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+from flrs_interfaces.msg import ContactForces, ContactGeometry  # noqa: E402
+from flrs_interfaces.srv import SolveGrasp  # noqa: E402
+
+KEEP_ALL_RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# --------------------------------------------------------------------------------------
+# Independent checks (plain numpy: no flrs_core helpers)
+# --------------------------------------------------------------------------------------
+
+def wrench_of(positions, forces) -> np.ndarray:
+    """Net wrench (force, moment about the origin) of point forces: sum f, sum p x f."""
+    positions = np.asarray(positions, dtype=float)
+    forces = np.asarray(forces, dtype=float)
+    return np.concatenate([forces.sum(axis=0), np.cross(positions, forces).sum(axis=0)])
+
+
+def cone_margins(normals, friction, forces) -> np.ndarray:
+    """mu (n.f) - |f - (n.f) n| per contact with unit normals (>= 0 inside the cone)."""
+    n = np.asarray(normals, dtype=float)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    f = np.asarray(forces, dtype=float)
+    fn = np.sum(n * f, axis=1)
+    ft = f - fn[:, None] * n
+    return np.asarray(friction, dtype=float) * fn - np.linalg.norm(ft, axis=1)
+
+
+def assert_balances(positions, normals, friction, forces, q, *, rtol=1e-7):
+    """W F = Q and every force inside its friction cone."""
+    forces = np.asarray(forces, dtype=float)
+    scale = max(np.linalg.norm(q), np.linalg.norm(forces), 1e-12)
+    np.testing.assert_allclose(wrench_of(positions, forces), q, atol=rtol * scale)
+    assert np.all(cone_margins(normals, friction, forces) >= -1e-9 * scale)
+
+
+def forces_array(msg: ContactForces) -> np.ndarray:
+    return np.array([(f.x, f.y, f.z) for f in msg.forces]).reshape(-1, 3)
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def diag_values(array: DiagnosticArray) -> dict:
+    return {kv.key: kv.value for kv in array.status[0].values}
+
+
+# --------------------------------------------------------------------------------------
+# Probe node: the "rest of the robot"
+# --------------------------------------------------------------------------------------
+
+class Probe(Node):
+    """Publishes commands and geometry, records every output of the solver."""
+
+    def __init__(self, context, namespace: str = ""):
+        super().__init__("probe", namespace=namespace, context=context)
+        self.wrench_pub = self.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
+        self.geometry_pub = self.create_publisher(ContactGeometry, "contact_geometry", LATCHED)
+        self.forces = []
+        self.forces_times = []
+        self.markers = []
+        self.diagnostics = []
+        self.create_subscription(ContactForces, "contact_forces", self._on_forces,
+                                 KEEP_ALL_RELIABLE)
+        self.create_subscription(MarkerArray, "contact_markers", self.markers.append, LATCHED)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
+                                 KEEP_ALL_RELIABLE)
+        self.client = self.create_client(SolveGrasp, "solve")
+        self._last_stamp = 0
+
+    def _on_forces(self, msg):
+        self.forces.append(msg)
+        self.forces_times.append(time.monotonic())
+
+    def send(self, q, frame_id: str = "") -> int:
+        """Publish a WrenchStamped with a unique stamp; returns the stamp [ns]."""
+        ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
+        self._last_stamp = ns
+        msg = WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        msg.header.frame_id = frame_id
+        q = [float(x) for x in q]
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = q[:3]
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = q[3:]
+        self.wrench_pub.publish(msg)
+        return ns
+
+    def answers_to(self, ns: int):
+        return [m for m in self.forces if stamp_ns(m.command_stamp) == ns]
+
+
+class Harness:
+    """A Context, the node under test, a probe and one executor."""
+
+    def __init__(self, context, executor, node, probe):
+        self.context = context
+        self.executor = executor
+        self.node = node
+        self.probe = probe
+
+    def spin_until(self, predicate, timeout: float = 5.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return bool(predicate())
+
+    def spin_for(self, duration: float) -> None:
+        deadline = time.monotonic() + duration
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_connected(self, timeout: float = 5.0) -> None:
+        p = self.probe
+        ok = self.spin_until(lambda: p.wrench_pub.get_subscription_count() > 0
+                             and p.count_publishers("contact_forces") > 0
+                             and p.client.service_is_ready(), timeout)
+        assert ok, "probe did not discover the solver in time"
+
+    def answer(self, ns: int, timeout: float = 5.0) -> ContactForces:
+        assert self.spin_until(lambda: self.probe.answers_to(ns), timeout), \
+            f"no answer to command {ns} within {timeout} s"
+        return self.probe.answers_to(ns)[0]
+
+    def call(self, request, timeout: float = 5.0):
+        future = self.probe.client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done(), "service call timed out"
+        return future.result()
+
+    def latest_diagnostics(self, after: float | None = None, timeout: float = 5.0) -> dict:
+        """Values of the first DiagnosticArray received after now."""
+        start = len(self.probe.diagnostics)
+        assert self.spin_until(lambda: len(self.probe.diagnostics) > start, timeout)
+        arr = self.probe.diagnostics[-1]
+        return arr
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh, initialized rclpy Context; shut down afterwards."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def solver_harness(ros_context):
+    """Factory: ``solver_harness(**parameters)`` -> connected Harness with a SolverNode."""
+    from flrs_ros.solver_node import SolverNode
+
+    made = []
+
+    def make(namespace: str = "", cli_args=None, **parameters):
+        overrides = [Parameter(name.replace("__", "."), value=value)
+                     for name, value in parameters.items()]
+        node = SolverNode(context=ros_context, namespace=namespace,
+                          parameter_overrides=overrides, cli_args=cli_args)
+        probe = Probe(ros_context, namespace=namespace)
+        executor = SingleThreadedExecutor(context=ros_context)
+        executor.add_node(node)
+        executor.add_node(probe)
+        harness = Harness(ros_context, executor, node, probe)
+        made.append(harness)
+        harness.wait_connected()
+        return harness
+
+    yield make
+    for h in made:
+        h.executor.shutdown()
+        h.probe.destroy_node()
+        h.node.destroy_node()
+
+
+#: The seed's three-contact sphere as the solver's default geometry uses it.
+SEED_POSITIONS = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+SEED_NORMALS = -SEED_POSITIONS
+SEED_FRICTION = np.full(3, 0.4)

@@ -1,0 +1,557 @@
+"""In-process tests of solver_node: one Context per test, a probe node, one executor."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from conftest import (SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, assert_balances,
+                      diag_values, forces_array, stamp_ns)
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point, Vector3
+from rclpy.parameter import Parameter
+from visualization_msgs.msg import Marker
+
+from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
+
+from flrs_ros import conversions as conv
+from flrs_ros.params import find_config, packaged_defaults
+
+pytestmark = pytest.mark.timeout(60)
+
+Q1 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+Q2 = np.array([0.3, -0.8, 0.2, 0.05, 0.0, 0.1])
+
+# A four-contact grasp (seed's sphere angles, first four) in another frame.
+_ANG = np.deg2rad([(90, 0), (0, -90), (-90, 0), (0, 45)])
+FOUR_POSITIONS = 0.05 * np.column_stack([np.sin(_ANG[:, 0]) * np.cos(_ANG[:, 1]),
+                                         np.sin(_ANG[:, 1]),
+                                         np.cos(_ANG[:, 0]) * np.cos(_ANG[:, 1])])
+FOUR_NORMALS = -FOUR_POSITIONS / 0.05
+FOUR_FRICTION = np.array([0.5, 0.5, 0.6, 0.7])
+
+
+def geometry(positions, normals, friction, frame_id="cup"):
+    msg = ContactGeometry()
+    msg.header.frame_id = frame_id
+    msg.contacts = [Contact(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                            normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
+                            friction=float(mu))
+                    for p, n, mu in zip(positions, normals, friction)]
+    return msg
+
+
+def last_stamp(probe):
+    return stamp_ns(probe.forces[-1].command_stamp) if probe.forces else None
+
+
+# --------------------------------------------------------------------------------------
+# The stream
+# --------------------------------------------------------------------------------------
+
+def test_no_command_before_first_wrench(solver_harness):
+    h = solver_harness()
+    assert h.spin_until(lambda: len(h.probe.forces) >= 3)
+    for msg in h.probe.forces:
+        assert msg.status == ContactForces.STATUS_NO_COMMAND
+        assert not msg.converged
+        assert len(msg.forces) == 0
+
+
+@pytest.mark.timeout(60)
+def test_default_geometry_answers_at_publish_rate(solver_harness):
+    h = solver_harness(publish_rate=50.0, command_timeout=0.0)
+    ns = h.probe.send(Q1)
+    msg = h.answer(ns)
+    assert msg.status == ContactForces.STATUS_CONVERGED and msg.converged
+    assert msg.header.frame_id == "object"
+    assert len(msg.forces) == 3 and len(msg.friction_margin) == 3
+    F = forces_array(msg)
+    assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, F, Q1)
+    assert math.isclose(msg.force_norm, np.linalg.norm(F), rel_tol=1e-12)
+    assert msg.solve_time > 0.0 and msg.method in ("flrs", "optimal", "clarabel")
+
+    # The latest answer is repeated at publish_rate, solved once (same header stamp).
+    start = len(h.probe.forces)
+    t0 = time.monotonic()
+    h.spin_for(1.0)
+    window = h.probe.forces[start:]
+    rate = len(window) / (time.monotonic() - t0)
+    assert 35.0 <= rate <= 65.0, rate
+    assert all(stamp_ns(m.command_stamp) == ns for m in window)
+    assert len({stamp_ns(m.header.stamp) for m in window}) == 1
+
+
+def test_new_command_is_solved(solver_harness):
+    h = solver_harness()
+    h.answer(h.probe.send(Q1))
+    msg = h.answer(h.probe.send(Q2))
+    assert msg.converged
+    assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, forces_array(msg), Q2)
+
+
+def test_geometry_topic_replaces_default(solver_harness):
+    h = solver_harness()
+    h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
+    assert h.spin_until(lambda: h.node.grasp.m == 4)
+    msg = h.answer(h.probe.send(Q2, frame_id="cup"))
+    assert msg.converged and msg.header.frame_id == "cup"
+    assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q2)
+    # An empty frame_id means the geometry frame.
+    msg = h.answer(h.probe.send(Q1))
+    assert msg.converged
+    assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q1)
+
+
+def test_geometry_published_before_solver_starts_is_received(ros_context, solver_harness):
+    """TRANSIENT_LOCAL: a geometry latched before the solver exists still arrives."""
+    from conftest import Probe
+
+    early = Probe(ros_context)
+    early.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
+    h = solver_harness()
+    h.executor.add_node(early)
+    assert h.spin_until(lambda: h.node.grasp.m == 4)
+    h.executor.remove_node(early)
+    early.destroy_node()
+
+
+def test_namespace_per_hand(solver_harness):
+    h = solver_harness(namespace="left_hand")
+    names = dict(h.node.get_topic_names_and_types())
+    assert "/left_hand/contact_forces" in names and "/left_hand/wrench" in names
+    assert any(n == "/left_hand/solve" for n, _ in h.node.get_service_names_and_types())
+    assert h.answer(h.probe.send(Q1)).converged
+
+
+# --------------------------------------------------------------------------------------
+# Bad input: rejected, counted, output unchanged, node alive
+# --------------------------------------------------------------------------------------
+
+def _rejected_in_diagnostics(h, key):
+    start = len(h.probe.diagnostics)
+    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
+    return int(diag_values(h.probe.diagnostics[-1])[key])
+
+
+@pytest.mark.parametrize("bad", [
+    [float("nan"), 0, 0, 0, 0, 0],
+    [0, 0, float("inf"), 0, 0, 0],
+    [0, 0, 0, 0, -float("inf"), 0],
+])
+def test_non_finite_wrench_rejected(solver_harness, bad):
+    h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
+    good = h.probe.send(Q1)
+    before = h.answer(good)
+    h.probe.send(bad)
+    h.spin_until(lambda: h.node.rejected["wrench"] == 1, 2.0)
+    assert h.node.rejected["wrench"] == 1
+    start = len(h.probe.forces)
+    h.spin_for(0.2)
+    after = h.probe.forces[start:]
+    assert after and all(stamp_ns(m.command_stamp) == good for m in after)
+    assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
+    assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
+    assert h.answer(h.probe.send(Q2)).converged  # still alive
+
+
+def test_wrench_in_other_frame_rejected(solver_harness, caplog):
+    h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
+    good = h.probe.send(Q1, frame_id="object")  # same frame as the geometry: fine
+    assert h.answer(good).converged
+    h.probe.send(Q2, frame_id="world")
+    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1, 2.0)
+    h.spin_for(0.1)
+    assert last_stamp(h.probe) == good
+    assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
+
+
+def _seed_with(**change):
+    pos, nrm, mu = SEED_POSITIONS.copy(), SEED_NORMALS.copy(), SEED_FRICTION.copy()
+    if "normal" in change:
+        nrm[1] = change["normal"]
+    if "position" in change:
+        pos[2] = change["position"]
+    if "friction" in change:
+        mu[0] = change["friction"]
+    return geometry(pos, nrm, mu, "object")
+
+
+def _many(n):
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pos = np.column_stack([np.cos(ang), np.sin(ang), np.zeros(n)])
+    return geometry(pos, -pos, np.full(n, 0.5), "object")
+
+
+@pytest.mark.parametrize("bad, reason", [
+    (ContactGeometry(), "empty"),
+    (_seed_with(normal=[0.0, 0.0, 0.0]), "zero length"),
+    (_seed_with(friction=0.0), "friction"),
+    (_seed_with(friction=-0.3), "friction"),
+    (_seed_with(position=[float("nan"), 0.0, 0.0]), "finite"),
+    (_seed_with(normal=[0.0, float("inf"), 0.0]), "finite"),
+    (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
+    (_many(2000), "max_contacts"),
+])
+def test_bad_geometry_rejected(solver_harness, bad, reason, caplog):
+    h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0, max_contacts=32)
+    good = h.probe.send(Q1)
+    before = h.answer(good)
+    grasp_before = h.node.grasp
+    h.probe.geometry_pub.publish(bad)
+    assert h.spin_until(lambda: h.node.rejected["geometry"] == 1, 3.0)
+    assert h.node.grasp is grasp_before
+    start = len(h.probe.forces)
+    h.spin_for(0.2)
+    after = h.probe.forces[start:]
+    assert after and all(stamp_ns(m.command_stamp) == good for m in after)
+    assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
+    assert _rejected_in_diagnostics(h, "rejected_geometry") == 1
+    with pytest.raises(conv.ConversionError, match=reason):
+        conv.geometry_to_grasp(bad, max_contacts=32)
+    assert h.answer(h.probe.send(Q2)).converged
+
+
+def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
+    import flrs_core
+
+    h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("kernel exploded")
+
+    monkeypatch.setattr(flrs_core, "solve", broken)
+    msg = h.answer(h.probe.send(Q1))
+    assert msg.status == ContactForces.STATUS_SOLVER_ERROR and not msg.converged
+    assert "kernel exploded" in msg.message
+    start = len(h.probe.diagnostics)
+    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
+    status = h.probe.diagnostics[-1].status[0]
+    assert status.level == DiagnosticStatus.ERROR
+    assert int(diag_values(h.probe.diagnostics[-1])["solver_errors"]) == 1
+    monkeypatch.undo()
+    assert h.answer(h.probe.send(Q2)).converged
+
+
+# --------------------------------------------------------------------------------------
+# Timeout and answer_every_command
+# --------------------------------------------------------------------------------------
+
+def test_stale_command_after_timeout(solver_harness):
+    h = solver_harness(command_timeout=0.3)
+    ns = h.probe.send(Q1)
+    assert h.answer(ns).converged
+    t0 = time.monotonic()
+    assert h.spin_until(
+        lambda: h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND, 3.0)
+    assert time.monotonic() - t0 >= 0.2
+    stale = h.probe.forces[-1]
+    assert stamp_ns(stale.command_stamp) == ns
+    assert not stale.converged and len(stale.forces) == 0
+    assert "old" in stale.message
+    # A fresh command is answered again.
+    assert h.answer(h.probe.send(Q2)).converged
+
+
+def test_answer_every_command_answers_a_whole_burst(solver_harness):
+    h = solver_harness(answer_every_command=True, publish_rate=2.0, command_queue_depth=200,
+                       command_timeout=0.0)
+    rng = np.random.default_rng(3)
+    burst = [h.probe.send(q) for q in rng.uniform(-1, 1, size=(100, 6))]
+    assert h.spin_until(lambda: all(h.probe.answers_to(ns) for ns in burst), 10.0)
+    answered = {stamp_ns(m.command_stamp) for m in h.probe.forces}
+    assert set(burst) <= answered
+
+
+def test_timer_mode_supersedes_a_burst(solver_harness):
+    """Without answer_every_command only the latest command of a burst is answered."""
+    h = solver_harness(publish_rate=5.0, command_queue_depth=200, command_timeout=0.0)
+    burst = [h.probe.send(q) for q in np.random.default_rng(4).uniform(-1, 1, (50, 6))]
+    assert h.spin_until(lambda: h.probe.answers_to(burst[-1]), 5.0)
+    answered = {stamp_ns(m.command_stamp) for m in h.probe.forces} & set(burst)
+    assert burst[-1] in answered and len(answered) < len(burst)
+
+
+# --------------------------------------------------------------------------------------
+# Service
+# --------------------------------------------------------------------------------------
+
+def _request(q, geometry_msg=None, method=""):
+    req = SolveGrasp.Request()
+    req.wrench = conv.array_to_wrench(q)
+    if geometry_msg is not None:
+        req.geometry = geometry_msg
+    req.method = method
+    return req
+
+
+def test_service_uses_current_geometry(solver_harness):
+    h = solver_harness()
+    res = h.call(_request(Q2))
+    assert res.success and res.result.converged
+    assert res.result.status == ContactForces.STATUS_CONVERGED
+    assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, forces_array(res.result), Q2)
+    # The stream is independent of the service: still no command.
+    h.spin_for(0.1)
+    assert h.probe.forces[-1].status == ContactForces.STATUS_NO_COMMAND
+
+
+@pytest.mark.parametrize("method", ["flrs", "optimal", "clarabel", "auto"])
+def test_service_with_given_geometry_and_method(solver_harness, method):
+    if method in ("optimal", "clarabel"):
+        pytest.importorskip("flrs_core.exact")
+    if method == "clarabel":
+        pytest.importorskip("clarabel")
+    h = solver_harness()
+    res = h.call(_request(Q1, geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION), method))
+    assert res.success, res.message
+    assert res.result.header.frame_id == "cup"
+    assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(res.result), Q1)
+    if method != "auto":
+        assert res.result.method == method
+    assert h.node.grasp.m == 3  # the node's own geometry is unchanged
+
+
+@pytest.mark.parametrize("req, reason", [
+    (_request([float("nan"), 0, 0, 0, 0, 0]), "finite"),
+    (_request(Q1, method="simplex"), "simplex"),
+    (_request(Q1, _seed_with(friction=0.0)), "friction"),
+    (_request(Q1, _many(100)), "max_contacts"),
+])
+def test_service_refuses_bad_requests(solver_harness, req, reason):
+    h = solver_harness()
+    res = h.call(req)
+    assert not res.success
+    assert reason in res.message
+    assert res.result.status == ContactForces.STATUS_INVALID_INPUT
+    assert h.node.rejected["request"] == 1
+    assert h.call(_request(Q1)).success  # still serving
+
+
+# --------------------------------------------------------------------------------------
+# Parameters
+# --------------------------------------------------------------------------------------
+
+def test_valid_parameter_change_is_used(solver_harness):
+    h = solver_harness(method="flrs", command_timeout=0.0)
+    msg = h.answer(h.probe.send(Q2))
+    assert msg.method == "flrs" and msg.iterations > 1
+    (res,) = h.node.set_parameters([Parameter("flrs.max_iterations", value=1)])
+    assert res.successful, res.reason
+    # The parameter change re-solves the current command with the new option.
+    start = len(h.probe.forces)
+    assert h.spin_until(lambda: any(m.iterations <= 1 for m in h.probe.forces[start:]), 3.0)
+    latest = h.probe.forces[-1]
+    assert latest.iterations <= 1
+    if latest.status != ContactForces.STATUS_CONVERGED:
+        assert not latest.converged
+
+
+def test_exact_options_reach_the_solver(solver_harness):
+    """method optimal with weights and a cone shift; the warm start is kept per grasp."""
+    pytest.importorskip("flrs_core.exact")
+    h = solver_harness(method="optimal", command_timeout=0.0)
+    plain = h.answer(h.probe.send(Q2))
+    assert plain.method == "optimal" and plain.converged
+    assert h.node._warm_dual, "the dual of an optimal solve is kept as the next warm start"
+    res = h.node.set_parameters([Parameter("exact.cone_shift", value=0.05),
+                                 Parameter("exact.weights", value=[1.0, 4.0, 1.0])])
+    assert all(r.successful for r in res), [r.reason for r in res]
+    shifted = h.answer(h.probe.send(Q2))
+    assert shifted.converged
+    F0, F1 = forces_array(plain), forces_array(shifted)
+    assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, F1, Q2)
+    assert not np.allclose(F0, F1)
+    # The cone shift keeps every force at least 0.05 N "inside" along its normal.
+    assert np.all(np.sum(F1 * SEED_NORMALS, axis=1) >= 0.05 - 1e-9)
+
+
+def test_default_geometry_parameters_can_change_atomically(solver_harness):
+    h = solver_harness(command_timeout=0.0)
+    res = h.node.set_parameters_atomically([
+        Parameter("geometry.positions", value=[float(x) for x in FOUR_POSITIONS.ravel()]),
+        Parameter("geometry.normals", value=[float(x) for x in FOUR_NORMALS.ravel()]),
+        Parameter("geometry.friction", value=[float(x) for x in FOUR_FRICTION]),
+        Parameter("geometry.engagement", value=[1.0] * 4),
+        Parameter("geometry.bidirectional", value=[False] * 4),
+        Parameter("geometry.frame_id", value="cup"),
+    ])
+    assert res.successful, res.reason
+    assert h.node.grasp.m == 4
+    msg = h.answer(h.probe.send(Q1, frame_id="cup"))
+    assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q1)
+
+
+@pytest.mark.parametrize("param, reason", [
+    (Parameter("method", value="simplex"), "simplex"),
+    (Parameter("flrs.weighting", value="neural"), "neural"),
+    (Parameter("flrs.max_iterations", value=-1), ""),
+    (Parameter("flrs.analytic_exponent", value=4), "odd"),
+    (Parameter("flrs.convergence_offset", value=-1.0), ""),
+    (Parameter("command_timeout", value=-2.0), ""),
+    (Parameter("publish_rate", value=5.0), "read-only"),
+    (Parameter("geometry.positions", value=[1.0, 0.0]), "positions"),
+    (Parameter("geometry.friction", value=[0.0]), "friction"),
+    (Parameter("exact.weights", value=[-1.0, 2.0, 1.0]), "weights"),
+    (Parameter("exact.weights", value=[1.0, 2.0]), "one value per contact"),
+])
+def test_invalid_parameter_refused_with_reason(solver_harness, param, reason):
+    h = solver_harness(command_timeout=0.0)
+    before = h.node.get_parameter(param.name).value
+    (res,) = h.node.set_parameters([param])
+    assert not res.successful
+    assert res.reason and reason.lower() in res.reason.lower()
+    assert h.node.get_parameter(param.name).value == before
+    assert h.answer(h.probe.send(Q1)).converged
+
+
+def test_parameter_service_refuses_with_reason(solver_harness):
+    """Through the ROS parameter service, as `ros2 param set` would do it."""
+    from rcl_interfaces.srv import SetParameters
+
+    h = solver_harness()
+    client = h.probe.create_client(SetParameters, "/solver_node/set_parameters")
+    assert client.wait_for_service(timeout_sec=5.0)
+    req = SetParameters.Request(parameters=[Parameter("method", value="bogus").to_parameter_msg(),
+                                            Parameter("method", value="flrs").to_parameter_msg()])
+    future = client.call_async(req)
+    h.executor.spin_until_future_complete(future, timeout_sec=5.0)
+    bad, good = future.result().results
+    assert not bad.successful and "bogus" in bad.reason
+    assert good.successful
+    assert h.node.get_parameter("method").value == "flrs"
+
+
+def test_descriptors_have_ranges_and_read_only():
+    from flrs_ros.solver_node import _DESCRIPTORS
+
+    assert all(d.description for d in _DESCRIPTORS.values())
+    for name in ("publish_rate", "marker_rate", "diagnostics_rate", "command_queue_depth"):
+        assert _DESCRIPTORS[name].read_only
+    for name in ("publish_rate", "command_timeout", "flrs.convergence_offset"):
+        assert _DESCRIPTORS[name].floating_point_range
+    for name in ("max_contacts", "flrs.max_iterations"):
+        assert _DESCRIPTORS[name].integer_range
+
+
+def test_config_file_is_found_and_loaded(solver_harness):
+    path = find_config("solver_node.yaml")
+    assert path is not None and path.name == "solver_node.yaml"
+    defaults = packaged_defaults("solver_node")
+    assert len(defaults["geometry.positions"]) == 9
+    h = solver_harness(cli_args=["--ros-args", "--params-file", str(path)])
+    assert h.node.get_parameter("publish_rate").value == defaults["publish_rate"]
+    np.testing.assert_allclose(h.node.grasp.positions, SEED_POSITIONS, atol=1e-12)
+
+
+# --------------------------------------------------------------------------------------
+# Markers and diagnostics
+# --------------------------------------------------------------------------------------
+
+def test_markers_show_forces_and_cones(solver_harness):
+    h = solver_harness(marker_force_scale=0.5)
+    msg = h.answer(h.probe.send(Q1))
+    F = forces_array(msg)
+
+    def arrows_match():
+        if not h.probe.markers:
+            return False
+        arrows = [m for m in h.probe.markers[-1].markers if m.ns == "contact_forces"]
+        return bool(arrows) and all(m.action == Marker.ADD for m in arrows)
+
+    assert h.spin_until(arrows_match, 3.0)
+    markers = h.probe.markers[-1].markers
+    arrows = sorted((m for m in markers if m.ns == "contact_forces"), key=lambda m: m.id)
+    cones = sorted((m for m in markers if m.ns == "friction_cones"), key=lambda m: m.id)
+    assert [m.id for m in arrows] == [0, 1, 2] and [m.id for m in cones] == [0, 1, 2]
+    assert all(m.header.frame_id == "object" for m in markers)
+    for i, m in enumerate(arrows):
+        assert m.type == Marker.ARROW
+        start, end = [np.array([p.x, p.y, p.z]) for p in m.points]
+        np.testing.assert_allclose(start, SEED_POSITIONS[i], atol=1e-12)
+        np.testing.assert_allclose(end - start, 0.5 * F[i], atol=1e-9)
+    for i, m in enumerate(cones):
+        assert m.type == Marker.LINE_LIST and len(m.points) % 2 == 0 and m.points
+        pts = np.array([[p.x, p.y, p.z] for p in m.points])
+        # Every rim point lies on the cone of half-angle atan(mu) about the inward normal.
+        rel = pts - SEED_POSITIONS[i]
+        axial = rel @ SEED_NORMALS[i]
+        radial = np.linalg.norm(rel - axial[:, None] * SEED_NORMALS[i], axis=1)
+        rim = axial > 1e-9
+        np.testing.assert_allclose(radial[rim], 0.4 * axial[rim], rtol=1e-9)
+
+
+def test_markers_are_throttled(solver_harness):
+    h = solver_harness(marker_rate=5.0, answer_every_command=True, command_timeout=0.0)
+    start = len(h.probe.markers)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 1.0:
+        h.probe.send(np.random.default_rng().uniform(-1, 1, 6))
+        h.executor.spin_once(timeout_sec=0.005)
+    assert len(h.probe.markers) - start <= 7
+
+
+def test_diagnostics_levels_and_values(solver_harness):
+    h = solver_harness(diagnostics_rate=10.0, command_timeout=0.5)
+    start = len(h.probe.diagnostics)
+    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
+    first = h.probe.diagnostics[-1].status[0]
+    assert first.level == DiagnosticStatus.STALE  # no command yet
+    ns = h.probe.send(Q1)
+    h.answer(ns)
+
+    def ok_report():
+        return any(a.status[0].level == DiagnosticStatus.OK and
+                   int(diag_values(a)["solves"]) >= 1 for a in h.probe.diagnostics[start:])
+
+    assert h.spin_until(ok_report, 3.0)
+    values = diag_values(h.probe.diagnostics[-1])
+    for key in ("converged_share", "iterations_mean", "iterations_max", "solve_time_mean_ms",
+                "fallbacks", "rejected_inputs", "command_age_s", "geometry_age_s",
+                "solver_errors"):
+        assert key in values
+    h.probe.send([float("nan")] * 6)
+    assert h.spin_until(lambda: h.probe.diagnostics[-1].status[0].level == DiagnosticStatus.WARN
+                        and diag_values(h.probe.diagnostics[-1])["rejected_wrench"] == "1", 3.0)
+    # After command_timeout the report goes STALE.
+    assert h.spin_until(lambda: h.probe.diagnostics[-1].status[0].level ==
+                        DiagnosticStatus.STALE, 3.0)
+
+
+# --------------------------------------------------------------------------------------
+# Conversions (pure functions; no executor needed)
+# --------------------------------------------------------------------------------------
+
+def test_status_mapping_covers_every_core_status():
+    import flrs_core
+
+    assert conv.status_code(flrs_core.Status.CONVERGED) == ContactForces.STATUS_CONVERGED
+    assert conv.status_code(flrs_core.Status.NOT_CONVERGED) == ContactForces.STATUS_NOT_CONVERGED
+    assert conv.status_code(flrs_core.Status.INFEASIBLE) == ContactForces.STATUS_INFEASIBLE
+    assert conv.status_code(flrs_core.Status.FAILED) == ContactForces.STATUS_SOLVER_ERROR
+    assert conv.status_code("converged") == ContactForces.STATUS_CONVERGED
+    assert conv.status_name(ContactForces.STATUS_STALE_COMMAND) == "stale_command"
+
+
+def test_geometry_round_trip():
+    import flrs_core
+
+    g = flrs_core.Grasp(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION,
+                        engagement=[1, 0.5, 1, 1], bidirectional=[False, False, True, False])
+    back = conv.geometry_to_grasp(conv.grasp_to_geometry(g, "cup"))
+    for name in ("positions", "normals", "friction", "engagement", "bidirectional"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(g, name))
+
+
+def test_wrench_round_trip_and_check():
+    q = np.arange(1.0, 7.0)
+    np.testing.assert_array_equal(conv.wrench_to_array(conv.array_to_wrench(q)), q)
+    w = conv.array_to_wrench(q)
+    w.torque.y = float("nan")
+    with pytest.raises(conv.ConversionError, match="torque.y"):
+        conv.wrench_to_array(w)
