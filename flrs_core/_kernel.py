@@ -5,6 +5,12 @@ Readability is traded for speed here only.  Every block names the function of
 the histories step by step.  All scratch arrays are allocated once per call (once per
 batch in :func:`flrs_batch`), never inside the iteration loop.
 
+Every function is compiled with ``error_model="numpy"``: a division by zero (a friction
+coefficient whose square underflows, an increment whose squared norm underflows) gives
+inf/nan like numpy instead of raising ``ZeroDivisionError`` from inside the kernel; the
+iteration then ends as ``NON_FINITE`` (or fails the final certification), never as a
+false ``CONVERGED``.
+
 Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
 -------------------------------------------------------------------------------
 ``geo`` (m, GEO_E + 3m) float64, one row per contact:
@@ -18,7 +24,7 @@ Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
     (1..7, row-major, as floats).
 ``ipar`` int64: ``[0]`` max iterations, ``[1]`` extrapolate, ``[2]`` weighting
     (0 fuzzy, 1 analytic), ``[3]`` analytic exponent, ``[4]`` apply C_max,
-    ``[5]`` record history.
+    ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q||).
 
 Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
 :func:`flrs_core.result.friction_margin`), ``info`` (INFO_SIZE,):
@@ -37,7 +43,7 @@ GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 
 # layout of fpar
 FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
 # layout of ipar
-IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_SIZE = 0, 1, 2, 3, 4, 5, 6
+IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_SIZE = 0, 1, 2, 3, 4, 5, 6, 7
 INFO_SIZE = 5
 # history step columns
 HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
@@ -55,13 +61,37 @@ BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
 #: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
 WRENCH_RTOL = 1e-9
 CONE_ATOL = 1e-9
+#: _validation.MAGNITUDE_LIMIT: largest |Q_c| accepted (a test checks they agree)
+WRENCH_LIMIT = 1e50
 TINY = np.finfo(np.float64).tiny
 #: flrs.WEIGHT_NOISE and flrs.ER_DOT_NOISE (a test checks they agree)
 WEIGHT_NOISE = 1e-12
 ER_DOT_NOISE = 1e-12
 
 
-@njit(cache=True, inline="always")
+#: Sums of squares inside (SQ_LOW, SQ_HIGH) are exact enough for sqrt; outside, norms are
+#: rescaled by the largest component so that 1e-300 N forces are measured as well as 1 N
+#: (a squared 1e-200 underflows to 0 and would hide a tangential force).
+SQ_LOW = 1e-290
+SQ_HIGH = 1e290
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _norm3(x, y, z):
+    """``sqrt(x^2 + y^2 + z^2)`` without underflow or overflow (plain formula in range)."""
+    s = x * x + y * y + z * z
+    if s > SQ_LOW and s < SQ_HIGH:
+        return math.sqrt(s)
+    a = max(abs(x), abs(y), abs(z))
+    if not (a > 0.0 and a < math.inf):  # zero, inf or nan
+        return math.sqrt(s)
+    x = x / a
+    y = y / a
+    z = z / a
+    return a * math.sqrt(x * x + y * y + z * z)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _membership(x, fpar):
     """triangular_membership (mem_edci.m): returns (set_a, set_b, grade_a, grade_b)."""
     k = -1
@@ -78,7 +108,7 @@ def _membership(x, fpar):
     return k, k + 1, (c1 - x) / width, (x - c0) / width
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _sugeno(a, b, fpar, strength):
     """sugeno_weight: four rules, strengths summed per singleton, weighted average."""
     for r in range(7):
@@ -98,7 +128,7 @@ def _sugeno(a, b, fpar, strength):
     return num / den
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS):
     """Run FLRS for one wrench Q (6,) into F (m, 3), margin (m,), info (INFO_SIZE,)."""
     m = geo.shape[0]
@@ -110,10 +140,12 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
     exponent = ipar[IP_EXPONENT]
     apply_cmax = ipar[IP_CMAX] != 0
     record = ipar[IP_HISTORY] != 0
+    relative = ipar[IP_RELATIVE] != 0
 
-    # the wrench must be finite (checked here so that the fast path pays nothing)
+    # the wrench must be finite and below the magnitude limit (checked here so that the
+    # fast path pays nothing)
     for c in range(6):
-        if not math.isfinite(Q[c]):
+        if not abs(Q[c]) <= WRENCH_LIMIT:
             info[0] = BAD_WRENCH
             info[1] = 0
             info[2] = math.inf
@@ -142,10 +174,9 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
                 acc += geo[i, GEO_START + 6 * r + c] * Q[c]
             F[i, r] = acc * geo[i, GEO_S]
 
-    qn = 0.0
-    for c in range(6):
-        qn += Q[c] * Q[c]
-    qn = math.sqrt(qn)
+    qn = _norm6(Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
+    if relative:  # relative_offset=True: dX [N per N of ||Q||], see api
+        dX = dX * qn
 
     status = -1
     cmax = math.nan
@@ -179,7 +210,7 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
             gy = F[i, 1] - off * ny
             gz = F[i, 2] - off * nz
             eta = 1.0 / math.sqrt(1.0 + mu * mu)
-            check = -(nx * gx + ny * gy + nz * gz) + eta * math.sqrt(gx * gx + gy * gy + gz * gz)
+            check = -(nx * gx + ny * gy + nz * gz) + eta * _norm3(gx, gy, gz)
             if check > 0.0:                                   # cone_violation > 0
                 any_out = True
                 # to_local: f_local = T.T f
@@ -188,7 +219,7 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
                 fz = geo[i, GEO_FRAME + 2] * F[i, 0] + geo[i, GEO_FRAME + 5] * F[i, 1] + geo[i, GEO_FRAME + 8] * F[i, 2]
                 # convergence_cone_error_local (eqs. 4.1-4.3, 6.1-6.5)
                 cdx = s * (dX + fc)
-                rho = math.sqrt(fy * fy + fz * fz)
+                rho = _norm3(fy, fz, 0.0)
                 if rho > 0.0:   # cos, sin of theta = atan2(fz, fy), eq. 4.3
                     ct = fy / rho
                     st = fz / rho
@@ -204,7 +235,7 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
                 # to_object: T @ e_local
                 for r in range(3):
                     err[i, r] = geo[i, GEO_FRAME + 3 * r] * ex + geo[i, GEO_FRAME + 3 * r + 1] * ey + geo[i, GEO_FRAME + 3 * r + 2] * ez
-                en = math.sqrt(err[i, 0] * err[i, 0] + err[i, 1] * err[i, 1] + err[i, 2] * err[i, 2])
+                en = _norm3(err[i, 0], err[i, 1], err[i, 2])
                 if en > emax:
                     emax = en
         if record:
@@ -340,11 +371,11 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
         if geo[i, GEO_BIDIR] != 0.0:
             margin[i] = math.inf
         else:
-            margin[i] = geo[i, GEO_MU] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
+            margin[i] = geo[i, GEO_MU] * fn - _norm3(tx, ty, tz)
         if not margin[i] >= -CONE_ATOL * scale:
             valid = False
         if geo[i, GEO_S] == 0.0:
-            if math.sqrt(F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1] + F[i, 2] * F[i, 2]) > CONE_ATOL * scale:
+            if _norm3(F[i, 0], F[i, 1], F[i, 2]) > CONE_ATOL * scale:
                 valid = False
     if status == CONVERGED and not valid:
         status = NOT_CERTIFIED
@@ -355,7 +386,7 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
     info[4] = 1.0 if valid else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def _residual(Q, geo, F):
     """||W F - Q|| with W F = (sum f_i, sum p_i x f_i)   (result.wrench_residual)."""
     m = geo.shape[0]
@@ -378,19 +409,44 @@ def _residual(Q, geo, F):
         r3 += py * fz - pz * fy
         r4 += pz * fx - px * fz
         r5 += px * fy - py * fx
-    return math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 + r4 * r4 + r5 * r5)
+    return _norm6(r0, r1, r2, r3, r4, r5)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
+def _norm6(r0, r1, r2, r3, r4, r5):
+    """Euclidean norm of 6 numbers without underflow or overflow (see :func:`_norm3`)."""
+    s = r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3 + r4 * r4 + r5 * r5
+    if s > SQ_LOW and s < SQ_HIGH:
+        return math.sqrt(s)
+    a = max(max(abs(r0), abs(r1)), max(max(abs(r2), abs(r3)), max(abs(r4), abs(r5))))
+    if not (a > 0.0 and a < math.inf):
+        return math.sqrt(s)
+    return a * math.sqrt((r0 / a) ** 2 + (r1 / a) ** 2 + (r2 / a) ** 2 + (r3 / a) ** 2
+                         + (r4 / a) ** 2 + (r5 / a) ** 2)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _norm_forces(F):
     acc = 0.0
     for i in range(F.shape[0]):
         for r in range(3):
             acc += F[i, r] * F[i, r]
-    return math.sqrt(acc)
+    if acc > SQ_LOW and acc < SQ_HIGH:
+        return math.sqrt(acc)
+    a = 0.0
+    for i in range(F.shape[0]):
+        for r in range(3):
+            a = max(a, abs(F[i, r]))
+    if not (a > 0.0 and a < math.inf):
+        return math.sqrt(acc)
+    acc = 0.0
+    for i in range(F.shape[0]):
+        for r in range(3):
+            acc += (F[i, r] / a) ** 2
+    return a * math.sqrt(acc)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flrs_solve(Q, geo, fpar, ipar, hF, hE, hW, hS):
     """One wrench: returns (forces (m, 3), margins (m,), info (INFO_SIZE,)).
 
@@ -410,7 +466,7 @@ def flrs_solve(Q, geo, fpar, ipar, hF, hE, hW, hS):
     return F, margin, info
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flrs_batch(Qs, geo, fpar, ipar, hF, hE, hW, hS):
     """k wrenches Qs (k, 6) through the same kernel; scratch allocated once.
 

@@ -8,17 +8,24 @@ import numpy as np
 
 from .errors import FLRSInputError
 
+#: Largest magnitude accepted for coordinates [m], wrench components [N, N m] and
+#: friction coefficients.  Far beyond anything physical; it keeps squared norms and
+#: cross products (about LIMIT**2 * 1e30 at worst) finite, so that no solver overflows.
+MAGNITUDE_LIMIT = 1e50
+
 
 def _describe(value) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
 
 
-def real_array(value, name: str, *, shape=None, ndim=None) -> np.ndarray:
+def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=True) -> np.ndarray:
     """Return ``value`` as a finite float64 array, or raise FLRSInputError naming ``name``.
 
     ``shape`` may contain ``None`` for a free dimension.  Booleans, complex numbers,
-    strings and objects are refused rather than silently converted.
+    strings and objects are refused rather than silently converted.  With ``limit``,
+    values of magnitude above it are refused too.  ``finite=False`` lets NaN and inf
+    through (for :func:`flrs_core.certify`, which reports them as invalid forces).
     """
     if isinstance(value, (str, bytes)):
         raise FLRSInputError(name, f"expected an array of real numbers, got the string {_describe(value)}")
@@ -37,12 +44,22 @@ def real_array(value, name: str, *, shape=None, ndim=None) -> np.ndarray:
         raise FLRSInputError(name, f"expected a {ndim}-D array, got shape {arr.shape}")
     if shape is not None:
         if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-            want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+            want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
             raise FLRSInputError(name, f"expected shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))
-        raise FLRSInputError(name, f"must be finite; non-finite value at index {tuple(bad[0])}")
+        raise FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+    if limit is not None:
+        check_limit(arr, name, limit)
     return arr
+
+
+def check_limit(arr: np.ndarray, name: str, limit: float = MAGNITUDE_LIMIT) -> None:
+    """Raise FLRSInputError unless every ``|arr| <= limit`` (arr finite float64)."""
+    if arr.size and float(np.max(np.abs(arr))) > limit:
+        i = tuple(int(b) for b in np.unravel_index(int(np.argmax(np.abs(arr))), arr.shape))
+        raise FLRSInputError(name, f"magnitude {float(np.abs(arr[i])):.3g} at index {i} exceeds the "
+                             f"supported {limit:g} (squared norms would overflow)")
 
 
 def real_scalar(value, name: str, *, low=None, high=None, low_inclusive=True, high_inclusive=True) -> float:

@@ -17,7 +17,18 @@
 FLRS options (seed defaults)
 ----------------------------
 convergence_offset : float >= 0, default 0.05 [N]
-    dX, the convergence cone offset (section 6.1, ``del_X``).
+    dX, the convergence cone offset (section 6.1, ``del_X``).  An absolute force by
+    default: the seed's 0.05 N is tuned for wrenches of about unit size.  For a small
+    wrench (||Q|| of a few mN) it dominates the answer (every engaged contact is
+    squeezed to about dX), for a large one it is negligible; pass a smaller offset, or
+    ``relative_offset=True``.
+relative_offset : bool, default False
+    If True, ``convergence_offset`` is a fraction of ``||Q||`` (the 6-vector norm, as
+    the seed's unit random wrenches): the offset used is ``convergence_offset * ||Q||``
+    [N].  FLRS is then scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces
+    of ``solve(g, Q)`` (exactly for powers of two, to rounding otherwise) when
+    ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
+    disturbance bound, eq. A.6).
 stability_offset : float >= 0, default 0.0 [N]
     f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
     :func:`flrs_core.flrs.stability_offset_from_disturbance` for eq. (A.6).  The stop
@@ -67,6 +78,7 @@ tens of milliseconds), a node calls :func:`warmup` at start-up.
 from __future__ import annotations
 
 import importlib
+import inspect
 import weakref
 from typing import NamedTuple
 
@@ -86,6 +98,7 @@ METHODS = ("flrs", "optimal", "clarabel", "auto")
 #: FLRS options and their seed defaults.
 FLRS_OPTIONS = {
     "convergence_offset": _flrs.CONVERGENCE_OFFSET,
+    "relative_offset": False,
     "stability_offset": 0.0,
     "max_iterations": _flrs.MAX_ITERATIONS,
     "extrapolate": True,
@@ -185,6 +198,7 @@ def _pack(opts) -> _Params:
     ipar[K.IP_EXPONENT] = opts["analytic_exponent"]
     ipar[K.IP_CMAX] = int(opts["apply_c_max"])
     ipar[K.IP_HISTORY] = int(opts["history"])
+    ipar[K.IP_RELATIVE] = int(opts["relative_offset"])
     fpar.setflags(write=False)
     ipar.setflags(write=False)
     return _Params(fpar, ipar, bool(opts["history"]), int(opts["max_iterations"]))
@@ -202,7 +216,7 @@ def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
             value = v.real_scalar(value, name, low=0.0)
         elif name == "max_iterations":
             value = v.integer(value, name, low=0, high=1_000_000)
-        elif name in ("extrapolate", "apply_c_max", "history"):
+        elif name in ("extrapolate", "apply_c_max", "history", "relative_offset"):
             value = v.boolean(value, name)
         elif name == "weighting":
             if not isinstance(value, str) or value not in ("fuzzy", "analytic"):
@@ -263,12 +277,12 @@ def _params(options: dict) -> _Params:
 def _wrench(wrench) -> np.ndarray:
     if type(wrench) is np.ndarray and wrench.dtype == np.float64 and wrench.shape == (6,) \
             and wrench.flags.c_contiguous:
-        return wrench  # finiteness is checked by the kernel
-    return v.real_array(wrench, "wrench", shape=(6,))
+        return wrench  # finiteness and magnitude are checked by the kernel
+    return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
 
 
 def _wrenches(wrenches) -> np.ndarray:
-    arr = v.real_array(wrenches, "wrenches", ndim=2)
+    arr = v.real_array(wrenches, "wrenches", ndim=2, limit=v.MAGNITUDE_LIMIT)
     if arr.shape[1] != 6:
         raise FLRSInputError("wrenches", f"expected shape (k, 6), got {arr.shape}")
     return np.ascontiguousarray(arr)
@@ -276,7 +290,17 @@ def _wrenches(wrenches) -> np.ndarray:
 
 def _bad_wrench(Q, name="wrench"):
     bad = np.argwhere(~np.isfinite(Q))
-    return FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+    if bad.size:
+        return FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+    try:
+        v.check_limit(Q, name)
+    except FLRSInputError as exc:
+        return exc
+    return FLRSInputError(name, "rejected by the solver kernel")  # pragma: no cover
+
+
+def _good_wrench(Q) -> bool:
+    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))  # False for NaN too
 
 
 # --------------------------------------------------------------------------------------
@@ -368,6 +392,28 @@ def _exact():
                                   "and the 'auto' fallback need it") from None
 
 
+_KEYWORDS: dict = {}
+
+
+def _check_exact_options(fn, options, method, argument=None):
+    """Refuse option names that the exact solver ``fn`` does not take (instead of the
+    ``TypeError`` Python would raise inside the call).  Values are checked by ``fn``."""
+    if fn not in _KEYWORDS:
+        params = inspect.signature(fn).parameters.values()
+        if any(p.kind is p.VAR_KEYWORD for p in params):
+            _KEYWORDS[fn] = None  # takes anything: it checks its own options
+        else:
+            _KEYWORDS[fn] = tuple(p.name for p in params if p.kind is p.KEYWORD_ONLY)
+    names = _KEYWORDS[fn]
+    if names is None:
+        return
+    for name in options:
+        if not isinstance(name, str) or name not in names:
+            raise FLRSInputError(argument or str(name),
+                                 f"unknown option {name!r} for method {method!r}; valid options: "
+                                 f"{', '.join(names)}")
+
+
 def _check_method(method):
     if not isinstance(method, str) or method not in METHODS:
         raise FLRSInputError("method", f"unknown method {method!r}; valid methods: {', '.join(METHODS)}")
@@ -388,6 +434,8 @@ def _split_auto(options):
         fb = {}
     elif not isinstance(fb, dict):
         raise FLRSInputError("fallback_options", f"expected a dict of options for exact.solve_optimal, got {fb!r}")
+    elif fb:
+        _check_exact_options(_exact().solve_optimal, fb, "optimal", "fallback_options")
     return flrs_opts, fb
 
 
@@ -397,7 +445,8 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     Parameters
     ----------
     grasp : Grasp
-    wrench : (6,) array_like, ``(force [N], moment [N m])`` at the object origin.
+    wrench : (6,) array_like, ``(force [N], moment [N m])`` at the object origin,
+        components finite and of magnitude <= 1e50 (``_validation.MAGNITUDE_LIMIT``).
     method : one of :data:`METHODS`, default ``"flrs"``.
     **options : see the module docstring (FLRS options) or :mod:`flrs_core.exact`.
 
@@ -418,7 +467,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     >>> r.iterations, r.forces.round(3).ravel().tolist()
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
-    if method == "flrs":
+    if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
     if method == "auto":
@@ -430,10 +479,11 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     Q = _wrench(wrench)
-    if not np.all(np.isfinite(Q)):
+    if not _good_wrench(Q):
         raise _bad_wrench(Q)
     exact = _exact()
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
+    _check_exact_options(fn, options, method)
     r = fn(grasp, Q, **options)
     return r if r.requested_method else r._replace(requested_method=method)
 
@@ -493,16 +543,16 @@ def _batch_flrs(grasp, Qs, params: _Params):
     return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
-def _batch_from_results(results, requested) -> BatchResult:
+def _batch_from_results(results, requested, m) -> BatchResult:
     k = len(results)
-    forces = np.array([r.forces for r in results]).reshape(k, -1, 3)
+    forces = np.array([r.forces for r in results]).reshape(k, m, 3)
     return BatchResult(
         _readonly(forces),
         _readonly(np.array([r.status.value for r in results], dtype=_STATUS_STRINGS.dtype)),
         _readonly(np.array([r.status is Status.CONVERGED for r in results], dtype=bool)),
         _readonly(np.array([r.iterations for r in results], dtype=np.int64)),
         _readonly(np.array([r.residual for r in results], dtype=float)),
-        _readonly(np.array([r.friction_margin for r in results]).reshape(k, -1)),
+        _readonly(np.array([r.friction_margin for r in results]).reshape(k, m)),
         _readonly(np.array([r.method for r in results], dtype="<U16")),
         tuple(r.message for r in results),
         _readonly(np.array([np.nan if r.c_max is None else r.c_max for r in results], dtype=float)),
@@ -580,18 +630,20 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,
                            _readonly(cmax), _readonly(fallbacks), method)
-    if not np.all(np.isfinite(Qs)):
+    if not _good_wrench(Qs):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     exact = _exact()
     if method == "optimal" and hasattr(exact, "solve_optimal_batch"):
+        _check_exact_options(exact.solve_optimal_batch, options, method)
         out = exact.solve_optimal_batch(grasp, Qs, **options)
         if isinstance(out, BatchResult):
             return out
         if hasattr(out, "forces") and hasattr(out, "margins") and hasattr(out, "methods"):
             return _batch_from_exact(out, method)
-        return _batch_from_results(list(out), method)
+        return _batch_from_results(list(out), method, grasp.m)
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
-    return _batch_from_results([fn(grasp, Qs[b], **options) for b in range(k)], method)
+    _check_exact_options(fn, options, method)
+    return _batch_from_results([fn(grasp, Qs[b], **options) for b in range(k)], method, grasp.m)
 
 
 def warmup() -> float:

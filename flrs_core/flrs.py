@@ -560,8 +560,11 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
                         max_iterations=MAX_ITERATIONS, extrapolate=True, weighting="fuzzy",
                         analytic_exponent=3, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
                         output_singletons=OUTPUT_SINGLETONS, output_areas=OUTPUT_AREAS,
-                        apply_c_max=False):
+                        apply_c_max=False, relative_offset=False):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
+
+    ``relative_offset=True`` uses ``convergence_offset * ||Q||`` as dX (not in the seed;
+    makes FLRS scale invariant, see :mod:`flrs_core.api`).
 
     Slow and unvalidated: the readable definition against which the compiled kernel is
     tested.  Returns a dict with ``forces`` (k+1, m, 3), ``errors`` (k+1, m, 3),
@@ -571,6 +574,8 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     ``"no_controlling_contact"`` (no positive dF . er).
     """
     wrench = np.asarray(wrench, dtype=float)
+    if relative_offset:
+        convergence_offset = convergence_offset * math.sqrt(_dot(wrench, wrench))
     F = transitional_start_forces(grasp, wrench)
     hist = {k: [] for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")}
     s = grasp.engagement

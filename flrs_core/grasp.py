@@ -36,7 +36,13 @@ __all__ = [
 COINCIDENT_TOLERANCE = 1e-9
 
 
-def cross_product_matrix(p: np.ndarray) -> np.ndarray:
+def _cross_product_matrix(p: np.ndarray) -> np.ndarray:
+    return np.array(
+        [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]], dtype=np.float64
+    )
+
+
+def cross_product_matrix(p) -> np.ndarray:
     """Skew matrix ``P`` with ``P @ f == np.cross(p, f)``, eq. (2.14).
 
     Parameters
@@ -50,12 +56,19 @@ def cross_product_matrix(p: np.ndarray) -> np.ndarray:
     >>> cross_product_matrix(np.array([1.0, 0, 0])) @ np.array([0, 1.0, 0])
     array([0., 0., 1.])
     """
-    return np.array(
-        [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]], dtype=np.float64
-    )
+    return _cross_product_matrix(v.real_array(p, "p", shape=(3,)))
 
 
-def grasp_matrix(positions: np.ndarray) -> np.ndarray:
+def _grasp_matrix(positions: np.ndarray) -> np.ndarray:
+    m = positions.shape[0]
+    W = np.zeros((6, 3 * m))
+    for i in range(m):
+        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        W[3:, 3 * i : 3 * i + 3] = _cross_product_matrix(positions[i])
+    return W
+
+
+def grasp_matrix(positions) -> np.ndarray:
     """Grasp matrix ``W = [E3 ... E3; P_1 ... P_m]`` (6, 3m), eqs. (2.13)-(2.15).
 
     ``W @ F`` is the wrench (force [N], moment [N m] about the object origin) that the
@@ -64,30 +77,26 @@ def grasp_matrix(positions: np.ndarray) -> np.ndarray:
     >>> grasp_matrix(np.array([[1.0, 0, 0], [-1.0, 0, 0]])).shape
     (6, 6)
     """
-    m = positions.shape[0]
-    W = np.zeros((6, 3 * m))
-    for i in range(m):
-        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
-        W[3:, 3 * i : 3 * i + 3] = cross_product_matrix(positions[i])
-    return W
+    return _grasp_matrix(v.real_array(positions, "positions", shape=(None, 3), limit=v.MAGNITUDE_LIMIT))
 
 
-def contact_frame(normal: np.ndarray) -> np.ndarray:
-    """Contact frame ``T_i = [n_i t1_i t2_i]`` (3, 3), as ``cf_ini.m`` builds it.
+def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
+    """Rows of N (k, 3) scaled to unit length without overflow or underflow; a row
+    shorter than ``1e-12 max(1, max |N|)`` is refused as zero (FLRSInputError)."""
+    big = np.max(np.abs(N), axis=1)
+    bad = big == 0.0
+    safe = np.where(bad, 1.0, big)
+    U = N / safe[:, None]
+    lengths = np.where(bad, 1.0, np.sqrt(np.einsum("ij,ij->i", U, U)))  # in [1, sqrt 3]
+    floor = 1e-12 * max(1.0, float(np.max(big))) if big.size else 0.0
+    tiny = bad | (safe <= floor / lengths)
+    if np.any(tiny):
+        i = int(np.flatnonzero(tiny)[0])
+        raise FLRSInputError(name, f"normal of contact {i} has zero length; expected a nonzero inward normal")
+    return U / lengths[:, None]
 
-    ``t1`` is the normalized cross product of the unit normal with the object axis
-    (x, y or z) that gives the largest norm (the last one on ties, as MATLAB's
-    ``max(find(...))``); ``t2 = t1 x n``.  FLRS results depend only on the normals,
-    not on this tangent choice.
 
-    Parameters
-    ----------
-    normal : (3,) unit vector, inward normal in the object frame.
-
-    Returns
-    -------
-    (3, 3) orthonormal matrix whose columns are ``n, t1, t2`` (object frame).
-    """
+def _contact_frame(normal: np.ndarray) -> np.ndarray:
     candidates = np.cross(normal[None, :], np.eye(3))
     norms = np.linalg.norm(candidates, axis=1)
     best = np.flatnonzero(norms >= norms.max() - 1e-15)[-1]
@@ -97,13 +106,27 @@ def contact_frame(normal: np.ndarray) -> np.ndarray:
     return np.column_stack((normal, t1, t2))
 
 
-def internal_force_directions(positions: np.ndarray) -> np.ndarray:
-    """Unit vectors ``e_ij`` from contact i towards contact j (m, m, 3), ``gf_ini.m``.
+def contact_frame(normal) -> np.ndarray:
+    """Contact frame ``T_i = [n_i t1_i t2_i]`` (3, 3), as ``cf_ini.m`` builds it.
 
-    An internal force pair ``(+w e_ij at i, -w e_ij at j)`` exerts zero net force and
-    zero moment (both act on the line through p_i and p_j), so it lies in the null
-    space of ``W`` (eqs. 2.27-2.29).  The diagonal ``e_ii`` is zero.
+    ``t1`` is the normalized cross product of the unit normal with the object axis
+    (x, y or z) that gives the largest norm (the last one on ties, as MATLAB's
+    ``max(find(...))``); ``t2 = t1 x n``.  FLRS results depend only on the normals,
+    not on this tangent choice.
+
+    Parameters
+    ----------
+    normal : (3,) nonzero vector, inward normal in the object frame (normalized here).
+
+    Returns
+    -------
+    (3, 3) orthonormal matrix whose columns are ``n, t1, t2`` (object frame).
     """
+    n = _unit_rows(v.real_array(normal, "normal", shape=(3,))[None, :], "normal")[0]
+    return _contact_frame(n)
+
+
+def _internal_force_directions(positions: np.ndarray) -> np.ndarray:
     diff = positions[None, :, :] - positions[:, None, :]
     dist = np.linalg.norm(diff, axis=2)
     np.fill_diagonal(dist, 1.0)
@@ -111,6 +134,23 @@ def internal_force_directions(positions: np.ndarray) -> np.ndarray:
     for i in range(positions.shape[0]):
         e[i, i] = 0.0
     return e
+
+
+def internal_force_directions(positions) -> np.ndarray:
+    """Unit vectors ``e_ij`` from contact i towards contact j (m, m, 3), ``gf_ini.m``.
+
+    An internal force pair ``(+w e_ij at i, -w e_ij at j)`` exerts zero net force and
+    zero moment (both act on the line through p_i and p_j), so it lies in the null
+    space of ``W`` (eqs. 2.27-2.29).  The diagonal ``e_ii`` is zero.  ``positions``
+    (m, 3) must be pairwise distinct.
+    """
+    P = v.real_array(positions, "positions", shape=(None, 3), limit=v.MAGNITUDE_LIMIT)
+    dist = np.linalg.norm(P[None, :, :] - P[:, None, :], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    if P.shape[0] > 1 and np.min(dist) == 0.0:
+        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        raise FLRSInputError("positions", f"contacts {min(i, j)} and {max(i, j)} coincide; expected distinct points")
+    return _internal_force_directions(P)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -125,11 +165,12 @@ class Grasp:
     Parameters
     ----------
     positions : (m, 3) array_like [m]
-        Contact points in the object frame, m >= 2, pairwise distinct.
+        Contact points in the object frame, m >= 2, pairwise distinct, coordinates of
+        magnitude at most ``MAGNITUDE_LIMIT`` (1e50, so that no squared norm overflows).
     normals : (m, 3) array_like
         Inward surface normals (pointing into the object); normalized here.
     friction : float or (m,) array_like, default 0.4
-        Coulomb friction coefficient mu > 0 per contact (seed default 0.4).
+        Coulomb friction coefficient 0 < mu <= 1e50 per contact (seed default 0.4).
     engagement : (m,) array_like in [0, 1], optional
         Appendix A.1 transition state s_i; 1 = fully engaged (default), 0 = carries no
         force.
@@ -165,7 +206,7 @@ class Grasp:
     )
 
     def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
-        P = v.real_array(positions, "positions", ndim=2)
+        P = v.real_array(positions, "positions", ndim=2, limit=v.MAGNITUDE_LIMIT)
         if P.shape[1:] != (3,):
             raise FLRSInputError("positions", f"expected shape (m, 3), got {P.shape}")
         m = P.shape[0]
@@ -174,21 +215,18 @@ class Grasp:
         N = v.real_array(normals, "normals", ndim=2)
         if N.shape != (m, 3):
             raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
-        lengths = np.linalg.norm(N, axis=1)
-        if np.any(~np.isfinite(lengths)):
-            raise FLRSInputError("normals", "normal lengths overflow; give unit or moderate normals")
-        tiny = lengths <= 1e-12 * max(1.0, float(np.max(np.abs(N))))
-        if np.any(tiny) or np.any(lengths == 0.0):
-            i = int(np.flatnonzero(tiny | (lengths == 0.0))[0])
-            raise FLRSInputError("normals", f"normal of contact {i} has zero length; expected a nonzero inward normal")
-        N = N / lengths[:, None]
+        N = _unit_rows(N, "normals")
 
-        if np.ndim(friction) == 0 and not isinstance(friction, (str, bytes)):
+        try:
+            scalar_friction = np.ndim(friction) == 0 and not isinstance(friction, (str, bytes))
+        except Exception as exc:  # ragged lists, objects that refuse conversion
+            raise FLRSInputError("friction", f"could not be read as real numbers ({exc})") from None
+        if scalar_friction:
             mu_val = v.real_scalar(friction if np.isscalar(friction) else np.asarray(friction).item(),
-                                   "friction", low=0.0, low_inclusive=False)
+                                   "friction", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
             mu = np.full(m, mu_val)
         else:
-            mu = v.real_array(friction, "friction", shape=(m,))
+            mu = v.real_array(friction, "friction", shape=(m,), limit=v.MAGNITUDE_LIMIT)
             if np.any(mu <= 0.0):
                 i = int(np.flatnonzero(mu <= 0.0)[0])
                 raise FLRSInputError("friction", f"must be > 0 for every contact; contact {i} has {mu[i]}")
@@ -203,7 +241,10 @@ class Grasp:
         if bidirectional is None:
             b = np.zeros(m, dtype=bool)
         else:
-            b_in = np.asarray(bidirectional)
+            try:
+                b_in = np.asarray(bidirectional)
+            except Exception as exc:  # ragged lists and the like
+                raise FLRSInputError("bidirectional", f"could not be read as an array of booleans ({exc})") from None
             if b_in.shape != (m,):
                 raise FLRSInputError("bidirectional", f"expected shape ({m},), got {b_in.shape}")
             if b_in.dtype == np.bool_:
@@ -229,7 +270,7 @@ class Grasp:
                 "expected distinct contact points",
             )
 
-        W = grasp_matrix(P)
+        W = _grasp_matrix(P)
         Ws = W * np.repeat(s, 3)[None, :]
         self._m = m
         self._positions = _readonly(P)
@@ -237,13 +278,13 @@ class Grasp:
         self._friction = _readonly(mu.astype(np.float64))
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
-        self._frames = _readonly(np.stack([contact_frame(N[i]) for i in range(m)]))
+        self._frames = _readonly(np.stack([_contact_frame(N[i]) for i in range(m)]))
         self._W = _readonly(W)
         self._pinv = _readonly(np.linalg.pinv(W))
         self._Ws = _readonly(Ws)
         self._pinv_s = _readonly(np.linalg.pinv(Ws))
         self._rank = int(np.linalg.matrix_rank(W))
-        self._e = _readonly(internal_force_directions(P))
+        self._e = _readonly(_internal_force_directions(P))
         self._scale = scale
 
     # read-only views ---------------------------------------------------------------
@@ -283,7 +324,7 @@ def sphere_positions(azimuth_deg, elevation_deg, radius=1.0) -> np.ndarray:
     el = np.deg2rad(v.real_array(elevation_deg, "elevation_deg", ndim=1))
     if az.shape != el.shape:
         raise FLRSInputError("elevation_deg", f"expected shape {az.shape} to match azimuth_deg, got {el.shape}")
-    r = v.real_scalar(radius, "radius", low=0.0, low_inclusive=False)
+    r = v.real_scalar(radius, "radius", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
     return r * np.column_stack((np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)))
 
 
@@ -293,9 +334,9 @@ def sphere_grasp(azimuth_deg, elevation_deg, radius=1.0, friction=0.4, **kwargs)
     >>> sphere_grasp([90, 0, -90], [0, -90, 0]).m
     3
     """
-    P = sphere_positions(azimuth_deg, elevation_deg, radius)
-    N = -P / np.linalg.norm(P, axis=1)[:, None]
-    return Grasp(P, N, friction, **kwargs)
+    U = sphere_positions(azimuth_deg, elevation_deg, 1.0)
+    r = v.real_scalar(radius, "radius", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
+    return Grasp(r * U, -U, friction, **kwargs)
 
 
 #: The seed's sphere contact angles (azimuth, elevation) [deg], eq. (7.1); 3, 4 and 5

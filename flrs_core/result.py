@@ -13,6 +13,10 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from . import _validation as v
+from .errors import FLRSInputError
+from .grasp import Grasp
+
 __all__ = [
     "Status",
     "SolveResult",
@@ -47,7 +51,38 @@ class Status(str, enum.Enum):
         return self.value
 
 
-def friction_margin(grasp, forces: np.ndarray) -> np.ndarray:
+def _norms(X: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of X (k, n), without underflow or overflow.
+
+    ``np.linalg.norm`` squares first: a 1e-200 N tangential force squares to 0 and the
+    cone test would pass it.  Rows are rescaled by their largest magnitude instead.
+    """
+    a = np.max(np.abs(X), axis=1) if X.shape[1] else np.zeros(X.shape[0])
+    ok = (a > 0.0) & np.isfinite(a)
+    safe = np.where(ok, a, 1.0)
+    return np.where(ok, a * np.sqrt(np.sum((X / safe[:, None]) ** 2, axis=1)), a)
+
+
+def _norm(x: np.ndarray) -> float:
+    return float(_norms(np.reshape(x, (1, -1)))[0])
+
+
+def _grasp(grasp) -> Grasp:
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    return grasp
+
+
+def _forces(grasp, forces, finite=True) -> np.ndarray:
+    """(m, 3) or (3m,) real forces as an (m, 3) float64 array, or FLRSInputError."""
+    F = v.real_array(forces, "forces", finite=finite)
+    if F.shape not in ((grasp.m, 3), (3 * grasp.m,)):
+        raise FLRSInputError("forces", f"expected shape ({grasp.m}, 3) or ({3 * grasp.m},) for "
+                             f"{grasp.m} contacts, got {F.shape}")
+    return F.reshape(grasp.m, 3)
+
+
+def friction_margin(grasp, forces) -> np.ndarray:
     """Per-contact friction margin ``mu_i (n_i . f_i) - ||f_i - (n_i . f_i) n_i||`` [N].
 
     Non-negative inside the Coulomb cone of eq. (2.32) (``e_N . f >= beta ||f||`` with
@@ -57,36 +92,57 @@ def friction_margin(grasp, forces: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     grasp : Grasp
-    forces : (m, 3) contact forces [N], object frame.
+    forces : (m, 3) (or (3m,)) contact forces [N], object frame.
 
     Returns
     -------
     (m,) array [N].
+
+    Raises
+    ------
+    FLRSInputError for a non-Grasp, or forces of the wrong shape, dtype or not finite.
     """
+    forces = _forces(_grasp(grasp), forces)
+    return _friction_margin(grasp, forces)
+
+
+def _friction_margin(grasp, forces: np.ndarray) -> np.ndarray:
     fn = np.einsum("ij,ij->i", forces, grasp.normals)
     ft = forces - fn[:, None] * grasp.normals
-    margin = grasp.friction * fn - np.linalg.norm(ft, axis=1)
+    margin = grasp.friction * fn - _norms(ft)
     return np.where(grasp.bidirectional, np.inf, margin)
 
 
-def wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
-    """``||W F - Q||`` over force [N] and moment [N m] components, eq. (2.10)."""
-    return float(np.linalg.norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench))
+def wrench_residual(grasp, forces, wrench) -> float:
+    """``||W F - Q||`` over force [N] and moment [N m] components, eq. (2.10).
+
+    ``forces`` (m, 3) or (3m,) [N], ``wrench`` (6,); FLRSInputError when malformed.
+    """
+    forces = _forces(_grasp(grasp), forces)
+    wrench = v.real_array(wrench, "wrench", shape=(6,))
+    return _wrench_residual(grasp, forces, wrench)
+
+
+def _wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
+    return _norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench)
 
 
 def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     """Check forces against the wrench and the cones.
 
     Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid.
-    A contact with engagement 0 must carry no force.
+    A contact with engagement 0 must carry no force.  Forces (m, 3) or (3m,) that are
+    not finite are reported as invalid (a solver's bad answer); a malformed grasp,
+    wrench (shape, dtype, not finite) or forces array raises FLRSInputError.
     """
-    forces = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    forces = _forces(_grasp(grasp), forces, finite=False)
+    wrench = v.real_array(wrench, "wrench", shape=(6,))
     if not np.all(np.isfinite(forces)):
         return False, float("inf"), np.full(grasp.m, -np.inf), "forces are not finite"
-    residual = wrench_residual(grasp, forces, wrench)
-    margins = friction_margin(grasp, forces)
-    fnorm = float(np.linalg.norm(forces))
-    qnorm = float(np.linalg.norm(wrench))
+    residual = _wrench_residual(grasp, forces, wrench)
+    margins = _friction_margin(grasp, forces)
+    fnorm = _norm(forces)
+    qnorm = _norm(wrench)
     scale = max(fnorm, qnorm, np.finfo(float).tiny)
     if residual > WRENCH_RTOL * scale:
         return False, residual, margins, f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative"
@@ -94,7 +150,7 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     if bad.size:
         i = int(bad[0])
         return False, residual, margins, f"contact {i} outside its friction cone by {-margins[i]:.3g} N"
-    off = np.flatnonzero((grasp.engagement == 0.0) & (np.linalg.norm(forces, axis=1) > CONE_ATOL * scale))
+    off = np.flatnonzero((grasp.engagement == 0.0) & (_norms(forces) > CONE_ATOL * scale))
     if off.size:
         return False, residual, margins, f"disengaged contact {int(off[0])} carries force"
     return True, residual, margins, ""
