@@ -74,6 +74,7 @@ setup(
         "console_scripts": [
             "solver_node = flrs_ros.solver_node:main",
             "load_generator_node = flrs_ros.load_generator_node:main",
+            "flrs-study = flrs_core.studies.cli:main",
         ],
     },
 )
