@@ -14,6 +14,8 @@ For m = 3..10 contacts, ~200 feasible random grasp instances each
 * ratio = min(clar raw, qoco raw) / optimal (medians).
 * ``warm`` -- solve_optimal warm-started from the previous dual along a wrench that
   rotates 1 mrad per step, 2000 steps (median).
+* ``fallbacks`` -- kernel failures answered by Clarabel among the random instances
+  (feasible and infeasible) solved to pick the feasible ones.
 
 Prints the CPU model and checks the project's floors.  Run:
 ``python benchmarks/bench_exact.py [--cpu N] [--count 200]``.
@@ -88,16 +90,22 @@ def per_call(fn, repeats):
 
 
 def feasible_instances(m, count, seed=2024):
+    """``count`` feasible instances, and ``(scanned, fallbacks)``: how many random
+    instances (feasible or not) were solved to find them, and how many of those the
+    kernel handed to Clarabel."""
     out = []
-    batch = 0
+    batch = scanned = fallbacks = 0
     while len(out) < count and batch < 20:
         for inst in random_instances(seed + batch, m, 2 * count):
-            if exact.solve_optimal(inst.grasp, inst.wrench).status is Status.CONVERGED:
+            r = exact.solve_optimal(inst.grasp, inst.wrench)
+            scanned += 1
+            fallbacks += r.fallbacks
+            if r.status is Status.CONVERGED:
                 out.append(inst)
                 if len(out) == count:
                     break
         batch += 1
-    return out
+    return out, (scanned, fallbacks)
 
 
 def clarabel_raw(inst):
@@ -199,12 +207,15 @@ def main(argv=None):
     print(f"kernel compile/cache load + first solves: {load:.2f} s")
     print("per-call times in us (median / p99); ratio = min(clar raw, qoco raw) / optimal")
     head = (f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
-            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.it':>5}")
+            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.it':>5} {'fallbacks':>10}")
     print(head)
     print("-" * len(head))
     rows = []
+    scanned_all = fallbacks_all = 0
     for m in range(3, 11):
-        insts = feasible_instances(m, args.count)
+        insts, (scanned, fallbacks) = feasible_instances(m, args.count)
+        scanned_all += scanned
+        fallbacks_all += fallbacks
         ours = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench),
                                         args.repeats) for i in insts])
         ref = np.concatenate([per_call(lambda i=i: exact.solve_clarabel(i.grasp, i.wrench), 1)
@@ -218,8 +229,11 @@ def main(argv=None):
         rows.append((m, med["o"], p99["o"], ratio, warm))
         print(f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
               f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
-              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wit:>5.2f}")
+              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wit:>5.2f} "
+              f"{fallbacks:>4}/{scanned:<5}")
 
+    print(f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
+          f"(feasible and infeasible) solved to pick the timed ones")
     print()
     checks = [
         ("cold median <= 10 us for m <= 5", all(o <= FLOOR_COLD_SMALL for m, o, _, _, _ in rows if m <= 5)),

@@ -86,9 +86,12 @@ LM_MIN = 1e-14
 LM_MAX = 1e-3
 #: Plain Newton iterations before the Tikhonov continuation starts.
 PLAIN_ITERATIONS = 15
-#: Continuation: rho_T = hs * TIKHONOV_FACTOR**j, j = 1..TIKHONOV_STAGES.
+#: Continuation: rho_T = rho_1 * TIKHONOV_FACTOR**(j - 1), j = 1..TIKHONOV_STAGES, with
+#: rho_1 = min(hs * TIKHONOV_FACTOR, TIKHONOV_START * ||grad g(l)|| / ||l||) at the end of
+#: the plain phase (see :func:`_solve_one`).
 TIKHONOV_FACTOR = 1e-3
 TIKHONOV_STAGES = 4
+TIKHONOV_START = 0.03
 STAGE_ITERATIONS = 8
 #: A stage ends when ||grad phi|| <= STAGE_TOL * fscale.
 STAGE_TOL = 1e-9
@@ -96,9 +99,13 @@ STAGE_TOL = 1e-9
 STALL_RATIO = 0.25
 #: Relative size above which a wrench component outside range(W) is not rounding.
 NULL_TOL = 1e-10
+#: Rounding floor of the dual gradient: ||grad g|| <= ROUNDING_FLOOR * eps * hs * ||l||
+#: counts as converged (see :func:`_maximize`).
+ROUNDING_FLOOR = 4.0
+EPS = 2.220446049250313e-16
 
 #: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
-#: winv (m).  See :func:`pack_model`.
+#: winv (m), kappa = 1 / (1 + mu^2) (m).  See :func:`pack_model`.
 O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS = 0, 1, 2, 3, 4, 5
 O_PNULL = 8
 O_M0 = O_PNULL + 36
@@ -113,13 +120,13 @@ R_A = 22    # rows 22..27: Cholesky factor
 WORK_ROWS = 28
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _norm6(S, r):
     return math.sqrt(S[r, 0] * S[r, 0] + S[r, 1] * S[r, 1] + S[r, 2] * S[r, 2]
                      + S[r, 3] * S[r, 3] + S[r, 4] * S[r, 4] + S[r, 5] * S[r, 5])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _dot6(S, r, q):
     return (S[r, 0] * S[q, 0] + S[r, 1] * S[q, 1] + S[r, 2] * S[q, 2]
             + S[r, 3] * S[q, 3] + S[r, 4] * S[q, 4] + S[r, 5] * S[q, 5])
@@ -166,6 +173,7 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
     """
     m = int(model[O_M])
     ow = O_GEO + 9 * m
+    ok = ow + m
     l0 = S[rl, 0]
     l1 = S[rl, 1]
     l2 = S[rl, 2]
@@ -201,22 +209,45 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
         yz = l2 + l3 * py - l4 * px
         w = model[ow + i]
         case = 0
-        nx = ny = nz = mu = s = r = vx = vy = vz = 0.0
+        nx = ny = nz = mu = s = r = vx = vy = vz = ri = kap = 0.0
         if kind == CONTACT_FREE:
             fx = w * yx
             fy = w * yy
             fz = w * yz
         else:
+            # cone_projection(mu, n, w y - c n) + c n, written out so that the boundary
+            # case costs one division (1/r; kappa = 1/(1 + mu^2) is precomputed)
             nx = model[o + 3]
             ny = model[o + 4]
             nz = model[o + 5]
             mu = model[o + 6]
             c = shift * model[o + 8]
-            hx, hy, hz, case, s, r, vx, vy, vz = cone_projection(
-                mu, nx, ny, nz, w * yx - c * nx, w * yy - c * ny, w * yz - c * nz)
-            fx = c * nx + hx
-            fy = c * ny + hy
-            fz = c * nz + hz
+            zx = w * yx - c * nx
+            zy = w * yy - c * ny
+            zz = w * yz - c * nz
+            s = nx * zx + ny * zy + nz * zz
+            vx = zx - s * nx
+            vy = zy - s * ny
+            vz = zz - s * nz
+            r = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if r <= mu * s:
+                fx = c * nx + zx
+                fy = c * ny + zy
+                fz = c * nz + zz
+            elif mu * r <= -s:
+                case = 1
+                fx = c * nx
+                fy = c * ny
+                fz = c * nz
+            else:
+                case = 2
+                ri = 1.0 / r
+                kap = model[ok + i]
+                a = (s + mu * r) * kap
+                b = a * mu * ri
+                fx = (c + a) * nx + b * vx
+                fy = (c + a) * ny + b * vy
+                fz = (c + a) * nz + b * vz
         F[i, 0] = fx
         F[i, 1] = fy
         F[i, 2] = fz
@@ -248,11 +279,11 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
             c21 -= w * pz * py
             c22 += w * (pp - pz * pz)
         elif case == 2:
-            tx = vx / r
-            ty = vy / r
-            tz = vz / r
-            al = w / (1.0 + mu * mu)
-            be = al * mu * (s + mu * r) / r
+            tx = vx * ri
+            ty = vy * ri
+            tz = vz * ri
+            al = w * kap
+            be = al * mu * (s + mu * r) * ri
             ux = nx + mu * tx
             uy = ny + mu * ty
             uz = nz + mu * tz
@@ -515,6 +546,17 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
     Newton step are tried as infeasibility certificates.  Returns ``(code, iterations)``;
     ``CODE_NOT_CONVERGED``: budget or stage ended without an answer.  ``F`` belongs to
     the final ``l``.
+
+    Convergence: ``||grad g|| <= tol fscale``, or ``||grad g|| <= ROUNDING_FLOOR eps hs
+    ||l||`` together with the certify residual ``||grad g|| <= wrench_rtol fscale``.  The
+    floor is the rounding floor of the computed gradient: a change of ``l`` by its
+    rounding ``eps ||l||`` moves ``grad g = Q - W F(l)`` by up to ``||H|| eps ||l||``
+    (``||H|| <= trace H = 6 hs``), so no iteration can resolve it better.  It only
+    matters for near-degenerate grasps whose optimum needs a huge dual (forces 10^3 to
+    10^4 times the wrench); the kernel's :func:`_final_check` (the certify criteria)
+    still decides whether the answer is CONVERGED.
+
+    Returns ``(code, iterations, ||grad g||)`` (the gradient norm at the final ``l``).
     """
     rank_deficient = model[O_RANKDEF] != 0.0
     hs = model[O_HS]
@@ -539,17 +581,18 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
         gn = _norm6(S, rg)
         fscale = max(qn, math.sqrt(ff), 1e-300)
         if not (math.isfinite(gn) and math.isfinite(phi)):
-            return CODE_FAILED, it
-        if gn <= tol * fscale:
-            return CODE_CONVERGED, it
+            return CODE_FAILED, it, gn
+        if gn <= tol * fscale or (gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L)
+                                  and gn <= model[O_WRENCH_RTOL] * fscale):
+            return CODE_CONVERGED, it, gn
         stalled = gn > STALL_RATIO * gn_prev
         gn_prev = gn
         if stalled and it > 0 and _is_certificate(model, shift, S, rg, fscale0):
-            return CODE_INFEASIBLE, it
+            return CODE_INFEASIBLE, it, gn
         if not plain and pn <= STAGE_TOL * fscale:
-            return CODE_NOT_CONVERGED, it
+            return CODE_NOT_CONVERGED, it, gn
         if it >= max_it:
-            return CODE_NOT_CONVERGED, it
+            return CODE_NOT_CONVERGED, it, gn
         it += 1
         if plain:
             rho = hs * max(LM_MIN, min(LM_MAX, LM_COEF * gn / fscale)) + rho_a
@@ -569,9 +612,9 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
             if rank_deficient:
                 _remove_null(model, S, R_LTRY)
             if _is_certificate(model, shift, S, R_LTRY, fscale0):
-                return CODE_INFEASIBLE, it
+                return CODE_INFEASIBLE, it, gn
             if _is_certificate(model, shift, S, R_DL, fscale0):
-                return CODE_INFEASIBLE, it
+                return CODE_INFEASIBLE, it, gn
         slope = _dot6(S, R_GPHI, R_DL)
         # Armijo line search on phi (concave).  A rejected step t is shortened to the
         # secant zero of phi'(t) = grad phi(l + t dl).dl between 0 and t, safeguarded
@@ -606,7 +649,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
                 t *= 0.5
         if not accepted:
             _evaluate(model, shift, S, R_QR, R_L, F, rg, rh)
-            return CODE_NOT_CONVERGED, it
+            return CODE_NOT_CONVERGED, it, gn
         # Adaptive Levenberg term: a short step means that H (the curvature of the
         # current piece) underestimates the curvature along dl, typically where a
         # contact in its polar cone (J = 0) becomes active; the next rho ~ rho / t
@@ -632,7 +675,9 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
        ``b0 = sum_i s_i W_i n_i``).
     1. Plain Levenberg-regularized Newton on g: a few iterations on most instances.
     2. If unfinished: Tikhonov continuation, maximizing ``g(l) - rho_T/2 ||l||^2`` for
-       ``rho_T`` shrinking by ``TIKHONOV_FACTOR`` per stage.  Feasible: ``l -> l*``;
+       ``rho_T`` shrinking by ``TIKHONOV_FACTOR`` per stage, starting at
+       ``min(hs TIKHONOV_FACTOR, TIKHONOV_START ||grad g|| / ||l||)`` (where the plain
+       phase stopped, rather than back at the origin).  Feasible: ``l -> l*``;
        infeasible: the direction of ``l`` (and the filtered candidate) becomes a
        certificate, tested after every stage.
     3. Plain Newton again from the end of the continuation.
@@ -697,15 +742,23 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
         _remove_null(model, S, R_L)
 
     budget = max_iter
-    code, it = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS), tol,
-                         qn, fscale0)
+    code, it, gn = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS),
+                             tol, qn, fscale0)
     budget -= it
     if code == CODE_NOT_CONVERGED and budget > 0:
-        rho_t = model[O_HS]
+        # First stage: rho_T ||l|| a small fraction of ||grad g||, so that the regularized
+        # optimum l(rho_T) is about as far out as the current l.  A fixed hs * 1e-3 would
+        # pull l back to ||l|| ~ ||grad g|| / (hs 1e-3) and throw away the plain phase's
+        # progress on near-degenerate grasps, whose optimal dual is large.
+        rho_t = model[O_HS] * TIKHONOV_FACTOR
+        ln = _norm6(S, R_L)
+        if ln > 0.0:
+            rho_t = min(rho_t, TIKHONOV_START * gn / ln)
+        rho_t /= TIKHONOV_FACTOR
         for _ in range(TIKHONOV_STAGES):
             rho_t *= TIKHONOV_FACTOR
-            code, its = _maximize(model, shift, S, F, rho_t, False,
-                                  min(budget, STAGE_ITERATIONS), tol, qn, fscale0)
+            code, its, gn = _maximize(model, shift, S, F, rho_t, False,
+                                      min(budget, STAGE_ITERATIONS), tol, qn, fscale0)
             it += its
             budget -= its
             if code != CODE_NOT_CONVERGED or budget <= 0:
@@ -714,7 +767,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
                 code = CODE_INFEASIBLE
                 break
         if code == CODE_NOT_CONVERGED and budget > 0:
-            code, its = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0)
+            code, its, gn = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0)
             it += its
 
     for k in range(6):
@@ -773,7 +826,7 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
         if geo[i, 7] == CONTACT_CONE:
             b0 += geo[i, 8] * (Wi @ geo[i, 3:6])
     M0 = np.linalg.pinv(H0, rcond=1e-12, hermitian=True) if np.any(H0) else np.zeros((6, 6))
-    out = np.zeros(O_GEO + 10 * m)
+    out = np.zeros(O_GEO + 11 * m)
     out[O_M] = m
     out[O_RANKDEF] = 1.0 if np.any(pnull) else 0.0
     out[O_CERT_TOL] = cert_tol
@@ -784,7 +837,8 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
     out[O_M0:O_B0] = M0.reshape(36)
     out[O_B0:O_GEO] = b0
     out[O_GEO:O_GEO + 9 * m] = geo.reshape(9 * m)
-    out[O_GEO + 9 * m:] = winv
+    out[O_GEO + 9 * m:O_GEO + 10 * m] = winv
+    out[O_GEO + 10 * m:] = 1.0 / (1.0 + geo[:, 6] ** 2)
     return out
 
 

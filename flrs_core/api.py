@@ -89,7 +89,7 @@ from . import _validation as v
 from . import flrs as _flrs
 from .errors import FLRSInputError
 from .grasp import Grasp
-from .result import SolveResult, Status
+from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status
 
 __all__ = ["METHODS", "FLRS_OPTIONS", "solve", "solve_batch", "warmup", "BatchResult"]
 
@@ -491,41 +491,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
 # --------------------------------------------------------------------------------------
 # batch
 # --------------------------------------------------------------------------------------
-class BatchResult(NamedTuple):
-    """Results of :func:`solve_batch` for k wrenches (immutable; arrays read-only).
-
-    Attributes
-    ----------
-    forces : (k, m, 3) [N], object frame.
-    status : (k,) str, ``Status`` values ("converged", "not_converged", ...).
-    converged : (k,) bool.
-    iterations : (k,) int.
-    residual : (k,) ||W F - Q||.
-    friction_margin : (k, m) [N].
-    method : (k,) str, the solver that answered each row.
-    messages : tuple of k str.
-    c_max : (k,) float, FLRS's last C_max (nan where none).
-    fallbacks : (k,) int.
-    requested_method : str.
-    """
-
-    forces: np.ndarray
-    status: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
-    residual: np.ndarray
-    friction_margin: np.ndarray
-    method: np.ndarray
-    messages: tuple
-    c_max: np.ndarray
-    fallbacks: np.ndarray
-    requested_method: str
-
-    def __len__(self) -> int:
-        return self.forces.shape[0]
-
-
-_STATUS_STRINGS = np.array([s.value for s in _STATUS_LIST])
+_STATUS_STRINGS = np.array([s.value for s in _STATUS_LIST], dtype=STATUS_DTYPE)
 
 
 def _batch_flrs(grasp, Qs, params: _Params):
@@ -543,43 +509,33 @@ def _batch_flrs(grasp, Qs, params: _Params):
     return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
+def _rows6(results, attribute, fill):
+    """(k, 6) of each result's ``attribute`` (a (6,) array or None -> ``fill``)."""
+    out = np.full((len(results), 6), fill)
+    for b, r in enumerate(results):
+        x = getattr(r, attribute, None)
+        if x is not None:
+            out[b] = x
+    return _readonly(out)
+
+
 def _batch_from_results(results, requested, m) -> BatchResult:
     k = len(results)
     forces = np.array([r.forces for r in results]).reshape(k, m, 3)
     return BatchResult(
         _readonly(forces),
-        _readonly(np.array([r.status.value for r in results], dtype=_STATUS_STRINGS.dtype)),
+        _readonly(np.array([r.status.value for r in results], dtype=STATUS_DTYPE)),
         _readonly(np.array([r.status is Status.CONVERGED for r in results], dtype=bool)),
         _readonly(np.array([r.iterations for r in results], dtype=np.int64)),
         _readonly(np.array([r.residual for r in results], dtype=float)),
         _readonly(np.array([r.friction_margin for r in results]).reshape(k, m)),
-        _readonly(np.array([r.method for r in results], dtype="<U16")),
+        _readonly(np.array([r.method for r in results], dtype=METHOD_DTYPE)),
         tuple(r.message for r in results),
         _readonly(np.array([np.nan if r.c_max is None else r.c_max for r in results], dtype=float)),
         _readonly(np.array([r.fallbacks for r in results], dtype=np.int64)),
         requested,
-    )
-
-
-def _batch_from_exact(out, requested) -> BatchResult:
-    """Convert ``exact.solve_optimal_batch``'s own batch result (fields ``margins``,
-    ``methods``, ``status`` as Status) into :class:`BatchResult`.  Its rows carry no
-    messages; a short ``"<method>: <status>"`` stands in."""
-    status = [Status(s) for s in out.status]
-    methods = [str(x) for x in out.methods]
-    k = len(status)
-    return BatchResult(
-        _readonly(np.array(out.forces, dtype=float)),
-        _readonly(np.array([s.value for s in status], dtype=_STATUS_STRINGS.dtype)),
-        _readonly(np.array([s is Status.CONVERGED for s in status], dtype=bool)),
-        _readonly(np.array(out.iterations, dtype=np.int64)),
-        _readonly(np.array(out.residual, dtype=float)),
-        _readonly(np.array(out.margins, dtype=float)),
-        _readonly(np.array(methods, dtype="<U16")),
-        tuple(f"{mth}: {s.value}" for mth, s in zip(methods, status)),
-        _readonly(np.full(k, np.nan)),
-        _readonly(np.array([0 if mth == requested else 1 for mth in methods], dtype=np.int64)),
-        requested,
+        _rows6(results, "certificate", 0.0),
+        _rows6(results, "dual", np.nan),
     )
 
 
@@ -605,10 +561,14 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
             flrs_opts, fb = options, None
         params = _params(flrs_opts)
         Fs, codes, its, res, margins, messages, cmax = _batch_flrs(grasp, Qs, params)
-        methods = np.full(k, "flrs", dtype="<U16")
+        methods = np.full(k, "flrs", dtype=METHOD_DTYPE)
         fallbacks = np.zeros(k, dtype=np.int64)
         status = _STATUS_STRINGS[codes]
         converged = codes == K.CONVERGED
+        certs = np.zeros((k, 6))
+        for b in np.flatnonzero(codes == K.WRENCH_NOT_IN_RANGE):
+            certs[b] = _certificate(grasp, Qs[b], Fs[b])  # as _solve_flrs
+        duals = np.full((k, 6), np.nan)
         if method == "auto" and not converged.all():
             exact = _exact()
             messages = list(messages)
@@ -626,10 +586,12 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
                 cmax[b] = np.nan if r.c_max is None else r.c_max
                 messages[b] = f"FLRS {messages[b]}; answered by {r.method}: {r.message}"
                 converged[b] = r.status is Status.CONVERGED
+                certs[b] = 0.0 if r.certificate is None else r.certificate
             messages = tuple(messages)
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,
-                           _readonly(cmax), _readonly(fallbacks), method)
+                           _readonly(cmax), _readonly(fallbacks), method, _readonly(certs),
+                           _readonly(duals))
     if not _good_wrench(Qs):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     exact = _exact()
@@ -638,8 +600,6 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         out = exact.solve_optimal_batch(grasp, Qs, **options)
         if isinstance(out, BatchResult):
             return out
-        if hasattr(out, "forces") and hasattr(out, "margins") and hasattr(out, "methods"):
-            return _batch_from_exact(out, method)
         return _batch_from_results(list(out), method, grasp.m)
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
     _check_exact_options(fn, options, method)

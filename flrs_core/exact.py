@@ -54,8 +54,6 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import NamedTuple
-
 import numpy as np
 import scipy.sparse as sp
 
@@ -63,7 +61,8 @@ from . import _dual_kernel as kern
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import Grasp
-from .result import CONE_ATOL, WRENCH_RTOL, SolveResult, Status, certify
+from .result import (CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, BatchResult, SolveResult,
+                     Status, certify)
 
 __all__ = [
     "OptimalResult", "BatchResult", "solve_optimal", "solve_optimal_batch", "solve_clarabel",
@@ -81,6 +80,11 @@ CERTIFICATE_TOL = 1e-9
 SEED_CONE_SHIFT = 0.05
 #: Relative tolerance below which a wrench component outside range(W) is rounding.
 NULL_TOL = 1e-10
+#: Default Newton iteration budget of :func:`solve_optimal`.
+MAX_ITERATIONS = 50
+#: Default cone shift [N] (the object itself is the default: an identity test spares the
+#: range check on the fast path).
+_NO_SHIFT = 0.0
 
 _F64 = np.dtype(np.float64)
 _ZERO6 = np.zeros(6)
@@ -95,6 +99,7 @@ _dual_newton = kern.dual_newton
 _STATUS = (Status.CONVERGED, Status.NOT_CONVERGED, Status.INFEASIBLE, Status.FAILED)
 _MSG_CONVERGED = "minimum-norm forces found (semismooth Newton on the dual); certified"
 _MSG_INFEASIBLE = "no admissible forces produce this wrench; certificate verified"
+_STATUS_VALUES = np.array([st.value for st in _STATUS], dtype=STATUS_DTYPE)
 
 
 class OptimalResult(SolveResult):
@@ -107,41 +112,12 @@ class OptimalResult(SolveResult):
     dual = None
 
 
-class BatchResult(NamedTuple):
-    """Outcome of :func:`solve_optimal_batch` for k wrenches (row j = one :func:`solve_optimal`).
-
-    Attributes
-    ----------
-    forces : (k, m, 3) [N], object frame.
-    status : tuple of k :class:`Status`.
-    converged : (k,) bool.
-    iterations : (k,) int.
-    residual : (k,) ||W F - Q||.
-    margins : (k, m) friction margins [N] (``inf`` for bi-directional contacts).
-    duals : (k, 6) dual multipliers (NaN where a fallback answered).
-    certificates : (k, 6) unit certificates for INFEASIBLE rows, zero elsewhere.
-    methods : tuple of k str, the solver that answered each row.
-    fallbacks : int, rows answered by Clarabel.
-    """
-
-    forces: np.ndarray
-    status: tuple
-    converged: np.ndarray
-    iterations: np.ndarray
-    residual: np.ndarray
-    margins: np.ndarray
-    duals: np.ndarray
-    certificates: np.ndarray
-    methods: tuple
-    fallbacks: int
-
-
 # ----------------------------------------------------------------------------------
 # Per-grasp data, computed once and cached (weakly: it dies with the grasp).
 # ----------------------------------------------------------------------------------
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
-                 "engaged", "model", "weighted", "shape", "clarabel", "__weakref__")
+                 "engaged", "free_off", "model", "weighted", "shape", "clarabel", "__weakref__")
 
 
 _CACHE: dict = {}
@@ -197,6 +173,9 @@ def kernel_inputs(grasp: Grasp):
     data.geo = geo
     data.winv = _normalized_inverse_weights(s, np.ones(m), kind)
     data.pnull = np.ascontiguousarray(null @ null.T)
+    # Disengaged bi-directional contacts are CONTACT_OFF in the kernel (no force), which
+    # writes margin 0 for them; like friction_margin() they report +inf (no cone, A.3).
+    data.free_off = np.flatnonzero((s == 0.0) & np.asarray(grasp.bidirectional))
     data.rank_deficient = rank < 6
     data.range_basis = basis
     data.engaged = engaged
@@ -319,8 +298,8 @@ def _readonly(a):
 # ----------------------------------------------------------------------------------
 # The fast exact solver.
 # ----------------------------------------------------------------------------------
-def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None,
-                  warm_start=None, max_iterations: int = 50, tol: float = DEFAULT_TOL):
+def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weights=None,
+                  warm_start=None, max_iterations: int = MAX_ITERATIONS, tol: float = DEFAULT_TOL):
     """Minimum-norm admissible contact forces, eqs. (2.30)-(2.32), by dual semismooth Newton.
 
     Parameters
@@ -356,23 +335,28 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None
     >>> r.status.value, r.method
     ('converged', 'optimal')
     """
+    # Fast path: every test below is an identity or type test on the common case (cached
+    # grasp, float64 (6,) arrays, default options); anything else takes the full checks.
+    # The wrench's and warm start's finiteness is checked in the kernel (CODE_BAD_INPUT).
     data = _CACHE.get(id(grasp))
     if data is None or data.ref() is not grasp:
         data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray or wrench.dtype is not _F64 or wrench.shape != _SHAPE6 \
             or not wrench.flags.c_contiguous:
-        wrench = _check_wrench(wrench)  # the fast path's finiteness is checked in the kernel
-    if type(cone_shift) is not float or not 0.0 <= cone_shift < _INF:
+        wrench = _check_wrench(wrench)
+    if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
+                                        or not 0.0 <= cone_shift < _INF):
         cone_shift = _check_shift(cone_shift)
     model = data.model if weights is None else _model(data, weights)
     if warm_start is None:
         l0, warm = _ZERO6, False
     elif type(warm_start) is _ndarray and warm_start.dtype is _F64 and warm_start.shape == _SHAPE6:
-        l0, warm = warm_start, True  # finiteness checked in the kernel
+        l0, warm = warm_start, True
     else:
         l0, warm = _check_warm(warm_start)
-    if type(max_iterations) is not int or type(tol) is not float or max_iterations < 0 \
-            or not 0.0 < tol <= 1e-3:
+    if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
+            type(max_iterations) is not int or type(tol) is not float or max_iterations < 0
+            or not 0.0 < tol <= 1e-3):
         max_iterations, tol = _check_limits(max_iterations, tol)
 
     F = _empty(data.shape)
@@ -380,6 +364,8 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None
     dual = _empty(6)
     code, it, res = _dual_newton(model, wrench, l0, warm, cone_shift, max_iterations, tol,
                                  F, margins, dual, _WORK)
+    if data.free_off.size:
+        margins[data.free_off] = _INF
     if code == 0:  # kern.CODE_CONVERGED
         F.setflags(False)
         margins.setflags(False)
@@ -422,15 +408,20 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
 
 
 def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weights=None,
-                        warm_start=None, max_iterations: int = 50, tol: float = DEFAULT_TOL):
+                        warm_start=None, max_iterations: int = MAX_ITERATIONS,
+                        tol: float = DEFAULT_TOL):
     """:func:`solve_optimal` for k wrenches (k, 6) in one kernel call; row j equals the single call.
 
     Every row starts from the same ``warm_start`` (or cold).  Rows the kernel cannot
-    finish are answered by :func:`solve_clarabel` (counted in ``fallbacks``).
+    finish are answered by :func:`solve_clarabel` (``fallbacks[j] == 1``, ``method[j]``
+    "clarabel", the message says why).
 
     Returns
     -------
-    BatchResult
+    flrs_core.result.BatchResult
+        with ``requested_method`` "optimal", the rows' messages, ``certificates`` (k, 6)
+        (zeros where a row has none) and ``duals`` (k, 6) (nan where the fallback
+        answered).
     """
     data = kernel_inputs(grasp)
     Q = v.real_array(wrenches, "wrenches", ndim=2)
@@ -448,27 +439,31 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     info = np.empty((k, 3))
     kern.dual_newton_batch(_model(data, weights), Q, l0, warm, c, max_iterations, tol,
                            F, margins, duals, certs, info, _WORK)
-    codes = info[:, 0].astype(int)
-    status = [_STATUS[cd] for cd in codes]
-    methods = ["optimal"] * k
-    iterations = info[:, 1].astype(int)
+    if data.free_off.size:
+        margins[:, data.free_off] = _INF
+    codes = info[:, 0].astype(np.int64)
+    status = _STATUS_VALUES[codes]
+    methods = np.full(k, "optimal", dtype=METHOD_DTYPE)
+    messages = [_MSG_CONVERGED] * k
+    iterations = info[:, 1].astype(np.int64)
     residual = info[:, 2].copy()
-    fallbacks = 0
+    fallbacks = np.zeros(k, dtype=np.int64)
     for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
         r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, int(codes[j]), F[j].copy(),
                          margins[j].copy(), duals[j].copy(), certs[j].copy(),
                          int(iterations[j]), float(residual[j]))
-        F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status, r.method
-        iterations[j], residual[j] = r.iterations, r.residual
+        F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status.value, r.method
+        iterations[j], residual[j], messages[j], fallbacks[j] = r.iterations, r.residual, r.message, r.fallbacks
         certs[j] = 0.0 if r.certificate is None else r.certificate
-        if r.fallbacks:
-            fallbacks += 1
+        if r.dual is None:
             duals[j] = np.nan
-    converged = np.array([s is Status.CONVERGED for s in status], dtype=bool)
-    for a in (F, margins, duals, certs, converged, iterations, residual):
+    converged = codes == kern.CODE_CONVERGED
+    converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
+    arrays = (F, status, converged, iterations, residual, margins, methods)
+    for a in arrays + (fallbacks, certs, duals):
         a.setflags(write=False)
-    return BatchResult(F, tuple(status), converged, iterations, residual, margins, duals, certs,
-                       tuple(methods), fallbacks)
+    return BatchResult(*arrays, tuple(messages), _readonly(np.full(k, np.nan)), fallbacks,
+                       "optimal", certs, duals)
 
 
 # ----------------------------------------------------------------------------------

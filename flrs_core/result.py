@@ -20,6 +20,7 @@ from .grasp import Grasp
 __all__ = [
     "Status",
     "SolveResult",
+    "BatchResult",
     "friction_margin",
     "wrench_residual",
     "certify",
@@ -213,3 +214,52 @@ class SolveResult(NamedTuple):
         return (f"SolveResult(status={self.status.value}, method={self.method!r}, "
                 f"iterations={self.iterations}, residual={self.residual:.3g}, "
                 f"force_norm={self.force_norm:.6g}, message={self.message!r})")
+
+
+#: dtypes of the per-row string columns of :class:`BatchResult`.
+STATUS_DTYPE = np.dtype("<U13")
+METHOD_DTYPE = np.dtype("<U16")
+
+
+class BatchResult(NamedTuple):
+    """Results for k wrenches, one row per wrench (immutable; arrays read-only).
+
+    The one batch type of flrs_core: :func:`flrs_core.solve_batch` returns it for every
+    method, and so does :func:`flrs_core.exact.solve_optimal_batch`.  Row b holds what
+    the single solve of ``wrenches[b]`` returns.
+
+    Attributes
+    ----------
+    forces : (k, m, 3) [N], object frame.
+    status : (k,) str, ``Status`` values ("converged", "not_converged", ...).
+    converged : (k,) bool.
+    iterations : (k,) int.
+    residual : (k,) ||W F - Q||.
+    friction_margin : (k, m) [N].
+    method : (k,) str, the solver that answered each row.
+    messages : tuple of k str, each row's ``SolveResult.message``.
+    c_max : (k,) float, FLRS's last C_max (nan where none).
+    fallbacks : (k,) int, 1 where a further solver answered the row.
+    requested_method : str.
+    certificates : (k, 6) or None; row b is the row's ``certificate`` (zeros where it
+        has none).
+    duals : (k, 6) or None; row b is the exact kernel's dual multiplier (usable as a
+        ``warm_start``), nan where the row has none (FLRS, Clarabel).
+    """
+
+    forces: np.ndarray
+    status: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    friction_margin: np.ndarray
+    method: np.ndarray
+    messages: tuple
+    c_max: np.ndarray
+    fallbacks: np.ndarray
+    requested_method: str
+    certificates: Optional[np.ndarray] = None
+    duals: Optional[np.ndarray] = None
+
+    def __len__(self) -> int:
+        return self.forces.shape[0]

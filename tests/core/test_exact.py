@@ -14,7 +14,8 @@ from flrs_core import _dual_kernel as kern
 from flrs_core.errors import FLRSInputError
 from flrs_core.grasp import SEED_GRASPS, Grasp
 from flrs_core.random_grasps import random_instances
-from flrs_core.result import Status, certify
+from flrs_core.api import solve, solve_batch
+from flrs_core.result import BatchResult, Status, certify
 
 MS = range(2, 11)
 PER_M = 30
@@ -98,8 +99,11 @@ def test_agrees_with_clarabel_on_feasible_instances(solved):
         assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm, (m, r.force_norm, rc.force_norm)
         assert np.linalg.norm(_wrench_of(g, r.forces) - Q) <= 1e-9 * scale
         assert _cone_violation(g, r.forces) <= 1e-9 * scale
-        # the minimum-norm force is unique (strictly convex objective)
-        assert np.allclose(r.forces, rc.forces, atol=1e-5 * scale)
+        # The minimum-norm force is unique (strictly convex objective).  When Clarabel
+        # only reached "AlmostSolved" its forces are accurate to its reduced tolerance:
+        # ||F - F*||^2 <= ||F||^2 - ||F*||^2 turns a ~1e-7 norm error into ~1e-3 here.
+        atol = (1e-3 if "AlmostSolved" in rc.message else 1e-5) * scale
+        assert np.allclose(r.forces, rc.forces, atol=atol), (m, rc.message)
     assert compared > 100
 
 
@@ -189,17 +193,81 @@ def test_batch_is_identical_to_single_calls():
     Q = np.random.default_rng(4).uniform(-1, 1, size=(24, 6))
     Q[::2, 3] = 0.0
     b = exact.solve_optimal_batch(g, Q)
+    assert isinstance(b, BatchResult) and b.requested_method == "optimal"
     assert b.forces.shape == (24, 2, 3)
     for j in range(24):
         r = exact.solve_optimal(g, Q[j])
-        assert b.status[j] is r.status
+        assert b.status[j] == r.status.value
         assert b.converged[j] == r.converged
         assert b.iterations[j] == r.iterations
+        assert b.messages[j] == r.message
+        assert b.method[j] == r.method and b.fallbacks[j] == r.fallbacks
         np.testing.assert_array_equal(b.forces[j], r.forces)
-        np.testing.assert_array_equal(b.margins[j], r.friction_margin)
+        np.testing.assert_array_equal(b.friction_margin[j], r.friction_margin)
+        np.testing.assert_array_equal(b.duals[j], r.dual)
         if r.status is Status.INFEASIBLE:
             np.testing.assert_array_equal(b.certificates[j], r.certificate)
+        else:
+            assert not b.certificates[j].any()
     assert not b.converged.all() and b.converged.any()
+
+
+@pytest.mark.parametrize("method", ["optimal", "auto", "flrs"])
+def test_solve_batch_rows_equal_single_solves(method):
+    """One batch type for every method; row b is ``solve(grasp, Q[b], method)``."""
+    insts = random_instances(seed=3, m=5, count=12)
+    g = insts[0].grasp
+    Q = np.array([i.wrench for i in insts])
+    b = solve_batch(g, Q, method=method)
+    assert isinstance(b, BatchResult) and b.requested_method == method and len(b) == 12
+    for j in range(12):
+        r = solve(g, Q[j], method=method)
+        assert b.status[j] == r.status.value and b.converged[j] == r.converged
+        assert b.method[j] == r.method and b.fallbacks[j] == r.fallbacks
+        assert b.iterations[j] == r.iterations and b.messages[j] == r.message
+        np.testing.assert_array_equal(b.forces[j], r.forces)
+        np.testing.assert_array_equal(b.friction_margin[j], r.friction_margin)
+        cert = np.zeros(6) if r.certificate is None else r.certificate
+        np.testing.assert_array_equal(b.certificates[j], cert)
+        dual = getattr(r, "dual", None)
+        np.testing.assert_array_equal(b.duals[j], np.full(6, np.nan) if dual is None else dual)
+    for a in (b.forces, b.status, b.certificates, b.duals, b.fallbacks):
+        assert not a.flags.writeable
+
+
+def test_batch_fallback_rows_are_counted_and_explained():
+    insts = [i for i in random_instances(seed=11, m=6, count=10)]
+    g = insts[0].grasp
+    Q = np.array([i.wrench for i in insts])
+    b = exact.solve_optimal_batch(g, Q, max_iterations=0)
+    for j in range(len(Q)):
+        r = exact.solve_optimal(g, Q[j], max_iterations=0)
+        assert b.fallbacks[j] == r.fallbacks and b.method[j] == r.method
+        assert b.messages[j] == r.message and b.status[j] == r.status.value
+        if r.fallbacks:
+            assert "answered by clarabel" in b.messages[j] and np.isnan(b.duals[j]).all()
+    assert b.fallbacks.sum() >= 1 and (b.method == "clarabel").sum() == b.fallbacks.sum()
+
+
+#: Near-degenerate instances (optimal forces 10 to 10^4 times the wrench, optimal dual
+#: up to ~1e9) on which the kernel used to run out of iterations and fall back.
+HARD = [(2024, 3, 30), (2024, 6, 75), (2025, 3, 66), (2025, 5, 162), (2025, 6, 126),
+        (2025, 7, 85), (2025, 10, 6), (2025, 10, 172), (2026, 9, 55), (1, 6, 34), (3, 10, 40),
+        (4, 5, 92), (4, 10, 96)]
+
+
+@pytest.mark.parametrize("seed, m, j", HARD)
+def test_hard_instances_stay_in_the_kernel(seed, m, j):
+    inst = random_instances(seed, m, j + 1)[j]
+    r = exact.solve_optimal(inst.grasp, inst.wrench)
+    rc = exact.solve_clarabel(inst.grasp, inst.wrench)
+    assert r.method == "optimal" and r.fallbacks == 0, r.message
+    assert r.status is rc.status
+    if r.converged:
+        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+        assert certify(inst.grasp, inst.wrench, r.forces)[0]
+    else:
+        _verify_certificate(inst.grasp, inst.wrench, r.certificate)
 
 
 def test_weights_match_clarabel_and_shift_load():

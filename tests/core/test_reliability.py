@@ -44,8 +44,6 @@ def check_result(g, Q, r, method):
     assert r.forces.shape == (g.m, 3)
     if r.status is Status.CONVERGED:
         reported = np.array(r.friction_margin, dtype=float)
-        if r.method == "optimal":  # known: reports 0, not inf, for bi-directional contacts
-            reported[np.asarray(g.bidirectional)] = np.inf    # (test_optimal_bidirectional_margin)
         problems = H.validity_problems(g, Q, r.forces, reported)
         assert not problems, (method, r, problems)
     else:
@@ -275,14 +273,16 @@ def test_exact_tiny_wrench(method):
                      if method == "auto" else solve(g, c * Q, method=method), method)
 
 
-@pytest.mark.xfail(strict=True, reason="exact.solve_optimal reports friction_margin 0.0 for "
-                   "bi-directional contacts; friction_margin() and every other solver report +inf")
 def test_optimal_bidirectional_margin():
+    """Bi-directional contacts report +inf margin (no cone); the others agree with
+    friction_margin() to rounding."""
     P = [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
     g = Grasp(P, -np.array(P), 0.5, bidirectional=[False, True, False, True])
     r = solve(g, [0.1, 0.2, 0.3, 0, 0, 0], method="optimal")
     assert r.converged
-    np.testing.assert_array_equal(r.friction_margin, flrs_core.friction_margin(g, r.forces))
+    expected = flrs_core.friction_margin(g, r.forces)
+    assert np.all(np.isposinf(r.friction_margin[[1, 3]]))
+    np.testing.assert_allclose(r.friction_margin, expected, rtol=1e-12, atol=1e-12 * r.force_norm)
 
 
 def test_clarabel_large_wrench():
