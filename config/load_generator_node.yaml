@@ -17,3 +17,5 @@ load_generator_node:
     discovery_timeout: 20.0   # [s] give up if no solver appears
     answer_timeout: 2.0       # [s] wait for trailing answers after the last command
     start_delay: 0.2          # [s] between discovery and the first command
+    qos_depth: 1000           # history depth of the wrench publisher and answer subscription
+    gap_timeout: 0.5          # [s] answered commands further apart = a gap (commands lost)

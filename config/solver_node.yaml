@@ -27,8 +27,9 @@ solver_node:
     command_timeout: 0.5
     # Also answer every wrench as it arrives (no command superseded unanswered).
     answer_every_command: false
-    # Depth of the reliable wrench queue; read only.
-    command_queue_depth: 10
+    # Depth of the reliable wrench queue; read only.  100 = 100 ms of commands at 1 kHz, so
+    # that answer_every_command answers every command across a brief stall of the node.
+    command_queue_depth: 100
     # Geometries with more contacts are rejected.
     max_contacts: 64
     # Arrow length per newton for contact_markers [m/N].

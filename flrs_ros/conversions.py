@@ -19,6 +19,7 @@ was expected.  Frames are not transformed here (no tf2): callers compare frame i
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
@@ -41,12 +42,20 @@ __all__ = [
     "wrench_to_array",
     "array_to_wrench",
     "result_to_forces",
+    "fill_forces",
     "status_forces",
     "forces_to_array",
     "result_to_markers",
     "time_to_ns",
     "ns_to_time",
+    "set_time",
+    "WRENCH_LIMIT",
 ]
+
+#: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
+#: 1e50, keeps every squared norm finite); larger values are rejected here, at the
+#: boundary, like NaN.
+WRENCH_LIMIT = 1e50
 
 #: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
 #: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
@@ -106,6 +115,15 @@ def ns_to_time(ns: int) -> Time:
     """Integer nanoseconds -> builtin_interfaces/Time."""
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return Time(sec=sec, nanosec=nanosec)
+
+
+def set_time(stamp: Time, ns: int) -> Time:
+    """Write integer nanoseconds into an existing builtin_interfaces/Time; returns it.
+
+    Cheaper than building a new Time in a 1 kHz loop.
+    """
+    stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+    return stamp
 
 
 # --------------------------------------------------------------------------------------
@@ -226,17 +244,27 @@ def grasp_to_geometry(grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | 
 # --------------------------------------------------------------------------------------
 
 def wrench_to_array(msg) -> np.ndarray:
-    """geometry_msgs/Wrench or WrenchStamped -> Q = (force [N], torque [N m]) (6,).
+    """geometry_msgs/Wrench or WrenchStamped -> Q = (force [N], torque [N m]) (6,) float64.
 
-    Raises :class:`ConversionError` if a component is not finite.
+    Raises :class:`ConversionError` if a component is not finite or larger in magnitude
+    than :data:`WRENCH_LIMIT`.
     """
     w = msg.wrench if hasattr(msg, "wrench") else msg
-    q = np.array((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z))
-    if not np.all(np.isfinite(q)):
-        i = int(np.flatnonzero(~np.isfinite(q))[0])
-        field = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")[i]
-        raise ConversionError(f"wrench.{field}", f"must be finite, got {q[i]}")
-    return q
+    f, t = w.force, w.torque
+    fx, fy, fz, tx, ty, tz = values = (f.x, f.y, f.z, t.x, t.y, t.z)
+    lim = WRENCH_LIMIT
+    # A NaN fails every comparison, so it takes the slow path below as well.
+    if (-lim <= fx <= lim and -lim <= fy <= lim and -lim <= fz <= lim
+            and -lim <= tx <= lim and -lim <= ty <= lim and -lim <= tz <= lim):
+        return np.array(values, dtype=np.float64)
+    names = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
+    for name, x in zip(names, values):
+        if not math.isfinite(x):
+            raise ConversionError(f"wrench.{name}", f"must be finite, got {x}")
+        if abs(x) > WRENCH_LIMIT:
+            raise ConversionError(f"wrench.{name}",
+                                  f"magnitude {abs(x):.3g} exceeds the limit {WRENCH_LIMIT:g}")
+    raise ConversionError("wrench", f"must be finite, got {values}")  # pragma: no cover
 
 
 def array_to_wrench(q) -> Wrench:
@@ -260,20 +288,50 @@ def result_to_forces(result, *, stamp: Time, frame_id: str, command_stamp: Time 
     object frame ``frame_id``, in the order of the geometry's contacts.
     """
     msg = ContactForces()
-    msg.header = Header(stamp=stamp, frame_id=frame_id)
+    msg.header.stamp = stamp
     if command_stamp is not None:
         msg.command_stamp = command_stamp
-    forces = np.asarray(result.forces, dtype=np.float64)
-    msg.forces = [Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2])) for f in forces]
-    msg.friction_margin = [float(x) for x in np.asarray(result.friction_margin, dtype=np.float64)]
-    msg.status = status_code(result.status)
+    return fill_forces(msg, result, frame_id=frame_id, solve_time=solve_time)
+
+
+def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | None = None,
+                command_stamp: Time | None = None, solve_time: float = 0.0) -> ContactForces:
+    """Write a :class:`flrs_core.SolveResult` into an existing ContactForces; returns it.
+
+    The streaming node reuses one message (and its Vector3 objects) for every solve:
+    building a fresh ContactForces with m Vector3 costs several times the solve itself
+    in Python.  ``stamp_ns`` (when given) becomes ``header.stamp``; ``command_stamp``
+    (when given) is copied field by field.  Same content as :func:`result_to_forces`.
+    """
+    if stamp_ns is not None:
+        set_time(msg.header.stamp, stamp_ns)
+    msg.header.frame_id = frame_id
+    if command_stamp is not None:
+        cs = msg.command_stamp
+        cs.sec = command_stamp.sec
+        cs.nanosec = command_stamp.nanosec
+    flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
+    m = len(flat) // 3
+    vectors = msg.forces
+    if len(vectors) != m:
+        vectors = [Vector3() for _ in range(m)]
+        msg.forces = vectors
+    for i, v in enumerate(vectors):
+        v.x = flat[3 * i]
+        v.y = flat[3 * i + 1]
+        v.z = flat[3 * i + 2]
+    msg.friction_margin = array("d", np.asarray(result.friction_margin,
+                                                dtype=np.float64).reshape(-1).tolist())
+    status = STATUS_CODES.get(result.status)
+    msg.status = status if status is not None else status_code(result.status)
     msg.converged = msg.status == ContactForces.STATUS_CONVERGED
     msg.message = str(result.message)
     msg.method = str(result.method)
     msg.iterations = max(0, min(int(result.iterations), 2**32 - 1))
     msg.solve_time = float(solve_time)
-    msg.residual = float(result.residual) if math.isfinite(result.residual) else float("inf")
-    msg.force_norm = float(np.linalg.norm(forces)) if forces.size else 0.0
+    residual = float(result.residual)
+    msg.residual = residual if math.isfinite(residual) else float("inf")
+    msg.force_norm = math.hypot(*flat) if flat else 0.0
     return msg
 
 

@@ -11,7 +11,9 @@ Replaces the seed's ``cfaload``.  Sequences (parameter ``sequence``):
 ``contact_forces`` answer to its command by ``command_stamp`` (stamps are unique);
 ``mode: service`` calls ``solve`` at ``rate`` Hz.  A command that was never answered
 is *superseded* when a later command was answered (the solver's timer answers only the
-latest command) and *lost* otherwise.
+latest command) and *lost* otherwise, or when it falls in a *gap*: answered commands
+more than ``gap_timeout`` s apart with unanswered ones between (the solver was stopped
+or restarted).  The summary reports the gaps and whether answers resumed.
 
 When done (sequence x ``repeat`` sent, or ``duration`` s elapsed, then up to
 ``answer_timeout`` s for trailing answers) it writes a CSV (``output``, default
@@ -32,7 +34,9 @@ from pathlib import Path
 import numpy as np
 
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.task import Future
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -49,10 +53,15 @@ __all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "r
 
 EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
 
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: Commands and answers: reliable, and deep enough that neither the writer's nor the
+#: reader's history overflows at 1 kHz while the other side is briefly descheduled (with a
+#: depth of 10 a 10 ms stall of either process drops samples, and a reliable Fast DDS
+#: writer whose history is full of unacknowledged samples delays the next publish).
+#: ``qos_depth`` overrides the depth of both.
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-ANSWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+ANSWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 
@@ -116,7 +125,7 @@ def percentile(values, q: float) -> float:
 class _Record:
     __slots__ = ("index", "seq_index", "wrench", "stamp_ns", "sent", "received", "status",
                  "converged", "method", "iterations", "solve_time", "residual", "force_norm",
-                 "forces", "message", "outcome")
+                 "_flat", "message", "outcome", "solved_ns")
 
     def __init__(self, index, seq_index, wrench, stamp_ns, sent):
         self.index = index
@@ -132,9 +141,18 @@ class _Record:
         self.solve_time = float("nan")
         self.residual = float("nan")
         self.force_norm = float("nan")
-        self.forces = None
+        self._flat = None
         self.message = ""
         self.outcome = "lost"
+        self.solved_ns = 0
+
+    @property
+    def forces(self):
+        """(m, 3) contact forces of the answer [N], or None (built on demand: the 1 kHz
+        answer callback only keeps the numbers)."""
+        if self._flat is None:
+            return None
+        return np.array(self._flat, dtype=np.float64).reshape(-1, 3)
 
     def fill(self, msg: ContactForces, received: float) -> None:
         self.received = received
@@ -145,7 +163,9 @@ class _Record:
         self.solve_time = float(msg.solve_time)
         self.residual = float(msg.residual)
         self.force_norm = float(msg.force_norm)
-        self.forces = conv.forces_to_array(msg)
+        self._flat = [c for f in msg.forces for c in (f.x, f.y, f.z)]
+        st = msg.header.stamp
+        self.solved_ns = st.sec * 1_000_000_000 + st.nanosec
         self.message = msg.message
         self.outcome = "answered"
 
@@ -154,19 +174,40 @@ class _Record:
         return float("nan") if self.received is None else self.received - self.sent
 
 
-def classify(records) -> None:
-    """Mark each unanswered record ``superseded`` (a later one was answered) or ``lost``."""
+def classify(records, gap_s: float | None = None) -> list:
+    """Mark each unanswered record ``superseded`` or ``lost``; return the gaps.
+
+    An unanswered command is *superseded* when a later command was answered soon enough
+    (the solver's timer answers only the latest command), and *lost* when no later
+    command was answered, or when it falls in a *gap*: a stretch of unanswered commands
+    between two answered ones sent more than ``gap_s`` apart (the solver was away, e.g.
+    restarted).  Returns the gaps as ``(first_index, last_index, seconds)``, in order.
+    """
     later_answered = False
     for r in reversed(records):
         if r.received is not None:
             later_answered = True
         else:
             r.outcome = "superseded" if later_answered else "lost"
+    gaps = []
+    if gap_s is None or not records:
+        return gaps
+    prev_i, prev_t = -1, records[0].sent
+    for i, r in enumerate(records):
+        if r.received is None:
+            continue
+        if i > prev_i + 1 and r.sent - prev_t > gap_s:
+            for k in range(prev_i + 1, i):
+                records[k].outcome = "lost"
+            gaps.append((prev_i + 1, i - 1, r.sent - prev_t))
+        prev_i, prev_t = i, r.sent
+    return gaps
 
 
-def summarize(records) -> dict:
-    """Summary figures of a run (see the module docstring)."""
+def summarize(records, gaps=()) -> dict:
+    """Summary figures of a run (see the module docstring); ``gaps`` from :func:`classify`."""
     answered = [r for r in records if r.received is not None]
+    last_gap_end = gaps[-1][1] if gaps else -1
     lat = np.array([r.latency for r in answered]) * 1e3
     iters = np.array([r.iterations for r in answered])
     norms = np.array([r.force_norm for r in answered if r.converged])
@@ -185,6 +226,11 @@ def summarize(records) -> dict:
         "latency_p50_ms": percentile(lat, 50),
         "latency_p99_ms": percentile(lat, 99),
         "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
+        "gaps": len(gaps),
+        "longest_gap_s": max((g[2] for g in gaps), default=0.0),
+        "gap_commands": sum(g[1] - g[0] + 1 for g in gaps),
+        "recovered": bool(gaps) and any(r.received is not None
+                                        for r in records[last_gap_end + 1:]),
     }
 
 
@@ -201,6 +247,9 @@ def format_summary(s: dict, *, title: str, csv_path) -> str:
         ("solver time", f"mean {s['solve_time_mean_ms']:.4f} ms"),
         ("latency", f"p50 {s['latency_p50_ms']:.3f} ms  p99 {s['latency_p99_ms']:.3f} ms  "
                     f"max {s['latency_max_ms']:.3f} ms"),
+        ("gaps", "none" if not s.get("gaps") else
+         f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, {s['gap_commands']} commands lost "
+         f"in gaps; answers {'resumed' if s['recovered'] else 'did not resume'})"),
         ("csv", str(csv_path)),
     ]
     width = max(len(k) for k, _ in rows)
@@ -208,10 +257,10 @@ def format_summary(s: dict, *, title: str, csv_path) -> str:
 
 
 def write_csv(path: Path, records) -> None:
-    m = max((r.forces.shape[0] for r in records if r.forces is not None), default=0)
+    m = max((len(r._flat) // 3 for r in records if r._flat is not None), default=0)
     head = ["index", "sequence_index", "stamp_ns", "fx", "fy", "fz", "tx", "ty", "tz",
             "outcome", "status", "status_name", "converged", "method", "iterations",
-            "solve_time_s", "latency_s", "force_norm", "residual", "message"]
+            "solve_time_s", "latency_s", "solved_ns", "force_norm", "residual", "message"]
     head += [f"f{j}_{a}" for j in range(m) for a in "xyz"]
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as fh:
@@ -221,10 +270,10 @@ def write_csv(path: Path, records) -> None:
             row = [r.index, r.seq_index, r.stamp_ns, *(f"{x:.17g}" for x in r.wrench),
                    r.outcome, "" if r.status is None else r.status,
                    "" if r.status is None else conv.status_name(r.status), int(r.converged),
-                   r.method, r.iterations, f"{r.solve_time:.9g}", f"{r.latency:.9g}",
+                   r.method, r.iterations, f"{r.solve_time:.9g}", f"{r.latency:.9g}", r.solved_ns,
                    f"{r.force_norm:.17g}", f"{r.residual:.6g}", r.message]
-            f = r.forces.ravel() if r.forces is not None else np.zeros(0)
-            row += [f"{x:.17g}" for x in f] + [""] * (3 * m - f.size)
+            f = r._flat or ()
+            row += [f"{x:.17g}" for x in f] + [""] * (3 * m - len(f))
             out.writerow(row)
 
 
@@ -247,6 +296,8 @@ DEFAULTS = {
     "discovery_timeout": 20.0,
     "answer_timeout": 2.0,
     "start_delay": 0.2,
+    "qos_depth": 1000,
+    "gap_timeout": 0.5,
 }
 
 _DESCRIPTORS = {
@@ -275,11 +326,29 @@ _DESCRIPTORS = {
                                read_only=True, floating=(0.0, 3600.0)),
     "start_delay": describe("Pause between discovery and the first command [s]",
                             read_only=True, floating=(0.0, 60.0)),
+    "qos_depth": describe("History depth of the reliable wrench publisher and the "
+                          "contact_forces subscription", read_only=True,
+                          integer=(1, 100000)),
+    "gap_timeout": describe(
+        "Unanswered commands between two answered ones sent more than this apart [s] are "
+        "lost in a gap (solver away), not superseded; keep it above the solver's publish "
+        "period", read_only=True, floating=(0.001, 3600.0)),
 }
+
+
+def _with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
+    return QoSProfile(history=qos.history, depth=int(depth), reliability=qos.reliability,
+                      durability=qos.durability)
 
 
 class LoadGeneratorNode(Node):
     """Sends wrench commands, records answers; ``done`` and ``exit_code`` when finished."""
+
+    def create_publisher(self, *args, **kwargs):
+        """``Node.create_publisher`` without QoS event handlers unless given (this also
+        covers the ``/parameter_events`` publisher that ``Node.__init__`` makes)."""
+        kwargs.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(*args, **kwargs)
 
     def __init__(self, node_name: str = "load_generator_node", **kwargs):
         super().__init__(node_name, **kwargs)
@@ -296,6 +365,7 @@ class LoadGeneratorNode(Node):
         self.records = []
         self.output_path = None
         self.duplicates = 0
+        self.gaps = []
         self._pending = {}
         self._futures = {}
         self._last_stamp_ns = 0
@@ -313,14 +383,25 @@ class LoadGeneratorNode(Node):
         else:
             raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv")
         self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
+        self._rows = self.wrenches.tolist()  # Python floats for the 1 kHz send path
+        self._msg = WrenchStamped()  # reused: publish() serializes it at once
+        self._msg.header.frame_id = p["frame_id"]
+        self._clock = self.get_clock()
+        self.finished = Future()
         out = p["output"] or os.path.join(
             "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime()))
         self.output_path = Path(out).resolve()
 
         if p["mode"] == "topic":
-            self._pub = self.create_publisher(WrenchStamped, "wrench", COMMAND_QOS)
-            self._sub = self.create_subscription(ContactForces, "contact_forces",
-                                                 self._on_answer, ANSWER_QOS)
+            # No QoS event handlers: rclpy's executor visits each one on every wake-up,
+            # which costs more than a command at 1 kHz (see solver_node._quiet_pub).
+            self._pub = self.create_publisher(
+                WrenchStamped, "wrench", _with_depth(COMMAND_QOS, p["qos_depth"]),
+                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+            self._sub = self.create_subscription(
+                ContactForces, "contact_forces", self._on_answer,
+                _with_depth(ANSWER_QOS, p["qos_depth"]),
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             self._client = None
         else:
             self._pub = self._sub = None
@@ -365,6 +446,7 @@ class LoadGeneratorNode(Node):
             self._discovery_timer.cancel()
             self.exit_code = EXIT_SETUP
             self.done = True
+            self.finished.set_result(self.exit_code)
 
     # sending -----------------------------------------------------------------------------
 
@@ -386,7 +468,7 @@ class LoadGeneratorNode(Node):
             self._send_one()
 
     def _unique_stamp_ns(self) -> int:
-        ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        ns = max(self._clock.now().nanoseconds, self._last_stamp_ns + 1)
         self._last_stamp_ns = ns
         return ns
 
@@ -396,10 +478,10 @@ class LoadGeneratorNode(Node):
         q = self.wrenches[k]
         stamp_ns = self._unique_stamp_ns()
         if self._client is None:
-            msg = WrenchStamped()
-            msg.header.stamp = conv.ns_to_time(stamp_ns)
-            msg.header.frame_id = self.p["frame_id"]
-            msg.wrench = conv.array_to_wrench(q)
+            msg = self._msg
+            conv.set_time(msg.header.stamp, stamp_ns)
+            f, t = msg.wrench.force, msg.wrench.torque
+            f.x, f.y, f.z, t.x, t.y, t.z = self._rows[k]
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self._pending[stamp_ns] = rec
             self.records.append(rec)
@@ -460,8 +542,8 @@ class LoadGeneratorNode(Node):
             return
         if self._send_timer is not None:
             self._send_timer.cancel()
-        classify(self.records)
-        self.summary = summarize(self.records)
+        self.gaps = classify(self.records, self.p["gap_timeout"])
+        self.summary = summarize(self.records, self.gaps)
         try:
             write_csv(self.output_path, self.records)
             where = self.output_path
@@ -475,6 +557,8 @@ class LoadGeneratorNode(Node):
         if self.exit_code != EXIT_OK:
             self.get_logger().error("the solver never answered")
         self.done = True
+        if not self.finished.done():
+            self.finished.set_result(self.exit_code)
 
     def finish(self) -> None:
         """Stop early (e.g. on Ctrl-C): classify, write the CSV and print the summary."""
@@ -490,8 +574,9 @@ def main(args=None) -> int:
         node = LoadGeneratorNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
+        # Spin until the node is done (no timeout timer per spin: that costs more than a
+        # command at 1 kHz).
+        executor.spin_until_future_complete(node.finished)
         code = node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         if node is not None and node.records:

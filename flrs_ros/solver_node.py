@@ -2,9 +2,10 @@
 
 Topics (relative names, so that a namespace per hand just works):
 
-* ``wrench`` (geometry_msgs/WrenchStamped, in; reliable, depth 10) -- the commanded
-  object wrench at the origin of the geometry frame.  A non-empty ``frame_id`` must equal
-  the geometry's ``frame_id`` (no tf2 here: the caller transforms); empty = geometry frame.
+* ``wrench`` (geometry_msgs/WrenchStamped, in; reliable, depth ``command_queue_depth``)
+  -- the commanded object wrench at the origin of the geometry frame.  A non-empty
+  ``frame_id`` must equal the geometry's ``frame_id`` (no tf2 here: the caller
+  transforms); empty = geometry frame.
 * ``contact_geometry`` (flrs_interfaces/ContactGeometry, in; transient local, depth 1).
   Until one arrives the node uses the geometry of its ``geometry.*`` parameters.
 * ``contact_forces`` (flrs_interfaces/ContactForces, out) at ``publish_rate``; solved
@@ -29,6 +30,7 @@ import time
 import numpy as np
 
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -47,15 +49,19 @@ from .params import describe, packaged_defaults
 
 __all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
 
-#: Commands: reliable, small depth (the node answers the latest).
-WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: Commands: reliable; the depth is the ``command_queue_depth`` parameter (default 100:
+#: the timer answers the latest command, answer_every_command needs every one taken).
+WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 #: Geometry changes rarely: latched like a static transform.
 GEOMETRY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                           reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-FORCES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+#: Outputs: reliable, 100 deep.  At a 1 kHz stream a depth of 10 covers only 10 ms: a
+#: subscriber descheduled for longer loses answers (a reliable KEEP_LAST writer drops its
+#: oldest unacknowledged samples) and each publish waits longer for acknowledgements.
+FORCES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -63,10 +69,13 @@ MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 WEIGHTINGS = ("fuzzy", "analytic")
+#: Timer periods a late contact_forces tick makes up, at most (see _on_publish).
+MAX_CATCH_UP = 4
 THROTTLE_S = 1.0
 
 # The seed's three-contact unit sphere (used if config/solver_node.yaml is not found).
 _SEED = flrs_core.SEED_GRASPS[3]
+_CONVERGED = flrs_core.Status.CONVERGED
 
 #: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
 #: both.
@@ -87,7 +96,7 @@ DEFAULTS = {
     "diagnostics_rate": 1.0,
     "command_timeout": 0.5,
     "answer_every_command": False,
-    "command_queue_depth": 10,
+    "command_queue_depth": 100,
     "max_contacts": 64,
     "marker_force_scale": 0.25,
     "geometry.frame_id": "object",
@@ -146,6 +155,11 @@ _DESCRIPTORS = {
     "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
 }
 
+#: flrs_core's FLRS option defaults (options equal to them are not passed per call).
+_FLRS_DEFAULTS = dict(getattr(flrs_core, "FLRS_OPTIONS", None)
+                      or getattr(getattr(flrs_core, "api", None), "FLRS_OPTIONS", {}))
+_NO_DEFAULT = object()
+
 _GEOMETRY_KEYS = ("geometry.positions", "geometry.normals", "geometry.friction",
                   "geometry.engagement", "geometry.bidirectional", "geometry.frame_id")
 
@@ -167,12 +181,27 @@ def _guarded(kind: str):
             try:
                 return fn(self, *args)
             except Exception as exc:  # noqa: BLE001 -- a callback must never raise
+                if not self.context.ok():
+                    return None  # shutting down (SIGINT/SIGTERM): publishing may fail
                 self._callback_errors += 1
                 self.get_logger().error(f"{kind} callback failed: {exc!r}",
                                         throttle_duration_sec=THROTTLE_S)
                 return None
         return wrapper
     return decorate
+
+
+def _quiet_pub() -> PublisherEventCallbacks:
+    """No QoS event handlers.  rclpy's default handlers (a warning on incompatible QoS or
+    type) are waitables that its Python executor visits on every wake-up: measured in one
+    process, they added about 40 % to the CPU time of a command round trip.  The
+    diagnostics report unmatched peers instead (``_unmatched``)."""
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def _quiet_sub() -> SubscriptionEventCallbacks:
+    """See :func:`_quiet_pub`."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 class _Command:
@@ -200,6 +229,12 @@ class _Window:
 class SolverNode(Node):
     """Contact-force solver node (see the module docstring)."""
 
+    def create_publisher(self, *args, **kwargs):
+        """``Node.create_publisher`` without QoS event handlers unless given (this also
+        covers the ``/parameter_events`` publisher that ``Node.__init__`` makes)."""
+        kwargs.setdefault("event_callbacks", _quiet_pub())
+        return super().create_publisher(*args, **kwargs)
+
     def __init__(self, node_name: str = "solver_node", **kwargs):
         super().__init__(node_name, **kwargs)
         self._callback_errors = 0
@@ -220,7 +255,11 @@ class SolverNode(Node):
         if reason:
             raise ValueError(f"invalid parameters: {reason}")
         self._values = values
+        self._answer_every = bool(values["answer_every_command"])
+        self._ros_clock = self.get_clock()  # the same object every call; now() per callback
+        self._stream_msg = ContactForces()  # reused by the stream (see conv.fill_forces)
         self._options = self._solver_options(values)
+        self._kwargs = {}
         self._grasp = None
         self._frame_id = ""
         self._geometry_ns = None
@@ -241,17 +280,28 @@ class SolverNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self._forces_pub = self.create_publisher(ContactForces, "contact_forces", FORCES_QOS)
-        self._marker_pub = self.create_publisher(MarkerArray, "contact_markers", MARKER_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # No QoS event handlers on these (see _quiet_pub): the diagnostics report peers whose
+        # QoS or type does not match instead.
+        self._forces_pub = self.create_publisher(ContactForces, "contact_forces", FORCES_QOS,
+                                                 event_callbacks=_quiet_pub())
+        self._marker_pub = self.create_publisher(MarkerArray, "contact_markers", MARKER_QOS,
+                                                 event_callbacks=_quiet_pub())
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
+                                               event_callbacks=_quiet_pub())
         wrench_qos = QoSProfile(history=WRENCH_QOS.history, depth=values["command_queue_depth"],
                                 reliability=WRENCH_QOS.reliability,
                                 durability=WRENCH_QOS.durability)
         self._wrench_sub = self.create_subscription(WrenchStamped, "wrench", self._on_wrench,
-                                                    wrench_qos)
+                                                    wrench_qos, event_callbacks=_quiet_sub())
         self._geometry_sub = self.create_subscription(ContactGeometry, "contact_geometry",
-                                                      self._on_geometry, GEOMETRY_QOS)
+                                                      self._on_geometry, GEOMETRY_QOS,
+                                                      event_callbacks=_quiet_sub())
+        self._unmatched_seen = {}
         self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve)
+        self._period_ns = int(round(1e9 / values["publish_rate"]))
+        self._ticks = 0  # contact_forces messages published by the timer
+        self._ticks_made_up = 0
+        self._tick0_ns = self._ros_clock.now().nanoseconds
         self._publish_timer = self.create_timer(1.0 / values["publish_rate"], self._on_publish)
         self._marker_timer = self.create_timer(1.0 / values["marker_rate"], self._on_markers)
         self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"],
@@ -299,15 +349,18 @@ class SolverNode(Node):
 
     @staticmethod
     def _solver_options(values: dict) -> dict:
-        """flrs_core.solve keyword arguments per method family."""
-        flrs = {
-            "convergence_offset": values["flrs.convergence_offset"],
-            "stability_offset": values["flrs.stability_offset"],
-            "max_iterations": values["flrs.max_iterations"],
-            "extrapolate": values["flrs.extrapolate"],
-            "weighting": values["flrs.weighting"],
-            "analytic_exponent": values["flrs.analytic_exponent"],
-        }
+        """flrs_core.solve keyword arguments per method family.
+
+        FLRS options equal to flrs_core's defaults are left out: a call without options
+        takes flrs_core's pre-packed defaults instead of looking the options up per call.
+        """
+        flrs = {}
+        for name in ("convergence_offset", "stability_offset", "max_iterations",
+                     "extrapolate", "weighting", "analytic_exponent"):
+            value = values[f"flrs.{name}"]
+            default = _FLRS_DEFAULTS.get(name, _NO_DEFAULT)
+            if type(value) is not type(default) or value != default:
+                flrs[name] = value
         weights = list(values["exact.weights"])
         exact = {"cone_shift": values["exact.cone_shift"]}
         optimal = {"max_iterations": values["exact.max_iterations"]}
@@ -340,6 +393,8 @@ class SolverNode(Node):
                 if p.name in self._values:
                     self._values[p.name] = _plain(p.value)
             self._options = self._solver_options(self._values)
+            self._answer_every = bool(self._values["answer_every_command"])
+            self._kwargs = {}
             if self._pending_grasp is not None:
                 grasp, frame = self._pending_grasp
                 self._pending_grasp = None
@@ -365,102 +420,132 @@ class SolverNode(Node):
                 flrs_core.solve(self._grasp, q, method=method,
                                 **self._options_for(method, self._grasp))
             except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
-                self.get_logger().warn(f"warm-up solve with method={method} failed: {exc!r}")
+                self.get_logger().warning(f"warm-up solve with method={method} failed: {exc!r}")
         self._warmup_s = time.perf_counter() - t0
 
     def _options_for(self, method: str, grasp) -> dict:
         """Keyword arguments of flrs_core.solve for ``method`` (``auto``: FLRS options plus
-        the exact solver's as ``fallback_options``)."""
+        the exact solver's as ``fallback_options``).
+
+        Cached per method for the current grasp (the cache is emptied when a parameter or
+        the geometry changes); only a warm start, which changes with every exact solve,
+        makes a fresh dict.
+        """
+        current = grasp is self._grasp
+        kwargs = self._kwargs.get(method) if current else None
+        if kwargs is None:
+            kwargs = self._build_options(method, grasp)
+            if current:
+                self._kwargs[method] = kwargs
+        if method != "flrs" and method != "clarabel" and self._options["warm_start"] \
+                and current and self._warm_dual:
+            dual = self._warm_dual.get(id(grasp))
+            if dual is not None:
+                if method == "auto":
+                    fallback = dict(kwargs["fallback_options"], warm_start=dual)
+                    return dict(kwargs, fallback_options=fallback)
+                return dict(kwargs, warm_start=dual)
+        return kwargs
+
+    def _build_options(self, method: str, grasp) -> dict:
         if method == "flrs":
             return self._options["flrs"]
         exact = dict(self._options["exact"])
         w = exact.get("weights")
         if w is not None and w.shape[0] != grasp.m:
             exact.pop("weights")  # weights for another number of contacts: defaults
-            self.get_logger().warn(
+            self.get_logger().warning(
                 f"exact.weights has {w.shape[0]} values but the grasp {grasp.m} contacts; "
                 "using default weights", throttle_duration_sec=THROTTLE_S)
         if method == "clarabel":
             return exact
         exact.update(self._options["optimal"])
-        if self._options["warm_start"]:
-            dual = self._warm_dual.get(id(grasp)) if grasp is self._grasp else None
-            if dual is not None:
-                exact["warm_start"] = dual
         if method == "auto":
             return dict(self._options["flrs"], fallback_options=exact)
         return exact
 
-    def _solve(self, grasp, frame_id: str, wrench: np.ndarray, method: str, command_stamp):
-        """Solve and build the ContactForces message; never raises."""
-        now = self.get_clock().now().to_msg()
+    def _solve(self, grasp, frame_id: str, wrench: np.ndarray, method: str, command_stamp,
+               now_ns: int, out: ContactForces | None = None):
+        """Solve and write the ContactForces message (into ``out`` if given, which the
+        stream reuses); never raises.  Returns ``(message, result or None)``."""
         t0 = time.perf_counter()
         try:
             result = flrs_core.solve(grasp, wrench, method=method,
                                      **self._options_for(method, grasp))
         except flrs_core.FLRSInputError as exc:
             self._window.rejected += 1
-            return conv.status_forces(ContactForces.STATUS_INVALID_INPUT, str(exc), stamp=now,
-                                      frame_id=frame_id, command_stamp=command_stamp,
-                                      method=method), None
+            return conv.status_forces(ContactForces.STATUS_INVALID_INPUT, str(exc),
+                                      stamp=conv.ns_to_time(now_ns), frame_id=frame_id,
+                                      command_stamp=command_stamp, method=method), None
         except Exception as exc:  # noqa: BLE001 -- a solver bug must not stop the node
             self._solver_errors += 1
             self._window.errors += 1
             self.get_logger().error(f"solver raised {exc!r}", throttle_duration_sec=THROTTLE_S)
             return conv.status_forces(ContactForces.STATUS_SOLVER_ERROR,
-                                      f"solver raised {type(exc).__name__}: {exc}", stamp=now,
-                                      frame_id=frame_id, command_stamp=command_stamp,
-                                      method=method), None
+                                      f"solver raised {type(exc).__name__}: {exc}",
+                                      stamp=conv.ns_to_time(now_ns), frame_id=frame_id,
+                                      command_stamp=command_stamp, method=method), None
         dt = time.perf_counter() - t0
-        dual = getattr(result, "dual", None)
+        dual = result.dual if hasattr(result, "dual") else None
         if dual is not None and self._options["warm_start"] and grasp is self._grasp:
             self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
         w = self._window
+        iterations = int(result.iterations)
         w.solves += 1
-        w.converged += bool(result.converged)
-        w.iterations_sum += int(result.iterations)
-        w.iterations_max = max(w.iterations_max, int(result.iterations))
+        if result.status is _CONVERGED:
+            w.converged += 1
+        w.iterations_sum += iterations
+        if iterations > w.iterations_max:
+            w.iterations_max = iterations
         w.time_sum += dt
-        w.time_max = max(w.time_max, dt)
-        w.fallbacks += int(result.fallbacks)
+        if dt > w.time_max:
+            w.time_max = dt
         self._solves += 1
-        self._fallbacks += int(result.fallbacks)
+        if result.fallbacks:
+            w.fallbacks += int(result.fallbacks)
+            self._fallbacks += int(result.fallbacks)
         if result.status is flrs_core.Status.FAILED:
             self._solver_errors += 1
             w.errors += 1
-        msg = conv.result_to_forces(result, stamp=now, frame_id=frame_id,
-                                    command_stamp=command_stamp, solve_time=dt)
+        if out is None:
+            out = ContactForces()
+        msg = conv.fill_forces(out, result, frame_id=frame_id, stamp_ns=now_ns,
+                               command_stamp=command_stamp, solve_time=dt)
         return msg, result
 
-    def _current_output(self) -> ContactForces:
+    def _current_output(self, now_ns: int | None = None) -> ContactForces:
         """The message for this instant: cached, freshly solved, or a status."""
-        clock_now = self.get_clock().now()
+        if now_ns is None:
+            now_ns = self._ros_clock.now().nanoseconds
         cmd = self._command
         if self._grasp is None:
             return conv.status_forces(ContactForces.STATUS_NO_GEOMETRY, "no contact geometry yet",
-                                      stamp=clock_now.to_msg())
+                                      stamp=conv.ns_to_time(now_ns))
         if cmd is None:
             return conv.status_forces(ContactForces.STATUS_NO_COMMAND, "no wrench command yet",
-                                      stamp=clock_now.to_msg(), frame_id=self._frame_id)
+                                      stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id)
         timeout = self._values["command_timeout"]
-        age = (clock_now.nanoseconds - cmd.received_ns) * 1e-9
-        if timeout > 0.0 and age > timeout:
-            return conv.status_forces(
-                ContactForces.STATUS_STALE_COMMAND,
-                f"latest command is {age:.3f} s old (command_timeout {timeout} s)",
-                stamp=clock_now.to_msg(), frame_id=self._frame_id, command_stamp=cmd.stamp)
+        if timeout > 0.0:
+            age = (now_ns - cmd.received_ns) * 1e-9
+            if age > timeout:
+                return conv.status_forces(
+                    ContactForces.STATUS_STALE_COMMAND,
+                    f"latest command is {age:.3f} s old (command_timeout {timeout} s)",
+                    stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id,
+                    command_stamp=cmd.stamp)
         if self._dirty or self._output is None:
             self._dirty = False
             if cmd.frame_id and cmd.frame_id != self._frame_id:
                 self._output = conv.status_forces(
                     ContactForces.STATUS_INVALID_INPUT,
                     f"command frame '{cmd.frame_id}' differs from geometry frame "
-                    f"'{self._frame_id}'", stamp=clock_now.to_msg(), frame_id=self._frame_id,
-                    command_stamp=cmd.stamp)
+                    f"'{self._frame_id}'", stamp=conv.ns_to_time(now_ns),
+                    frame_id=self._frame_id, command_stamp=cmd.stamp)
                 self._last_result = None
             else:
                 self._output, self._last_result = self._solve(
-                    self._grasp, self._frame_id, cmd.wrench, self._values["method"], cmd.stamp)
+                    self._grasp, self._frame_id, cmd.wrench, self._values["method"], cmd.stamp,
+                    now_ns, self._stream_msg)
             self._marker_dirty = True
         return self._output
 
@@ -469,6 +554,7 @@ class SolverNode(Node):
         self._frame_id = frame_id
         self._geometry_ns = self.get_clock().now().nanoseconds
         self._warm_dual = {}
+        self._kwargs = {}
         self._dirty = True
         self._marker_dirty = True
         self._last_result = None
@@ -476,7 +562,7 @@ class SolverNode(Node):
     def _reject(self, kind: str, reason: str) -> None:
         self._rejected[kind] += 1
         self._window.rejected += 1
-        self.get_logger().warn(f"rejected {kind}: {reason}", throttle_duration_sec=THROTTLE_S)
+        self.get_logger().warning(f"rejected {kind}: {reason}", throttle_duration_sec=THROTTLE_S)
 
     # ----------------------------------------------------------------------------------
     # Callbacks
@@ -494,10 +580,11 @@ class SolverNode(Node):
             self._reject("wrench", f"wrench frame '{frame}' differs from the geometry frame "
                                    f"'{self._frame_id}'; transform the wrench first")
             return
-        self._command = _Command(q, msg.header.stamp, frame, self.get_clock().now().nanoseconds)
+        now_ns = self._ros_clock.now().nanoseconds
+        self._command = _Command(q, msg.header.stamp, frame, now_ns)
         self._dirty = True
-        if self._values["answer_every_command"]:
-            self._forces_pub.publish(self._current_output())
+        if self._answer_every:
+            self._forces_pub.publish(self._current_output(now_ns))
 
     @_guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
@@ -510,7 +597,28 @@ class SolverNode(Node):
 
     @_guarded("publish timer")
     def _on_publish(self) -> None:
-        self._forces_pub.publish(self._current_output())
+        """One message per tick, and the ticks a late executor missed.
+
+        rcl skips timer periods that passed while the executor was busy, so at 1 kHz on a
+        loaded machine a plain timer publishes well below ``publish_rate``.  Each tick
+        therefore publishes as many messages as periods have passed since the previous
+        one (the current output, which is the same for all of them), at most
+        ``MAX_CATCH_UP`` extra; a longer gap is not made up.
+        """
+        now_ns = self._ros_clock.now().nanoseconds
+        due = (now_ns - self._tick0_ns) // self._period_ns
+        behind = due - self._ticks
+        if behind > MAX_CATCH_UP + 1:
+            self._ticks = due - (MAX_CATCH_UP + 1)  # too far behind: drop the rest
+            behind = MAX_CATCH_UP + 1
+        msg = self._current_output(now_ns)
+        publish = self._forces_pub.publish
+        publish(msg)
+        for _ in range(behind - 1):
+            publish(msg)
+        if behind > 1:
+            self._ticks_made_up += behind - 1
+        self._ticks += max(behind, 1)
 
     @_guarded("marker timer")
     def _on_markers(self) -> None:
@@ -541,7 +649,8 @@ class SolverNode(Node):
             return response
 
     def _serve(self, request, response):
-        now = self.get_clock().now().to_msg()
+        now_ns = self._ros_clock.now().nanoseconds
+        now = conv.ns_to_time(now_ns)
 
         def refuse(status, reason):
             self._rejected["request"] += 1
@@ -572,7 +681,7 @@ class SolverNode(Node):
             q = conv.wrench_to_array(request.wrench)
         except conv.ConversionError as exc:
             return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
-        msg, _ = self._solve(grasp, frame, q, method, None)
+        msg, _ = self._solve(grasp, frame, q, method, None, now_ns, response.result)
         response.result = msg
         response.success = msg.status == ContactForces.STATUS_CONVERGED
         response.message = msg.message
@@ -610,6 +719,13 @@ class SolverNode(Node):
         else:
             level, text = DiagnosticStatus.OK, f"{w.solves} solves, all converged"
 
+        unmatched = self._unmatched()
+        if unmatched and level == DiagnosticStatus.OK:
+            level = DiagnosticStatus.WARN
+        if unmatched:
+            text = "; ".join([text] + [f"{n} {what} not matched (incompatible QoS or type?)"
+                                       for what, n in unmatched.items()])
+
         def fmt(x, spec=".6g"):
             return "n/a" if x is None else format(x, spec)
 
@@ -632,10 +748,14 @@ class SolverNode(Node):
             ("rejected_parameter", str(self._rejected["parameter"])),
             ("rejected_inputs", str(sum(self._rejected.values()))),
             ("solver_errors", str(self._solver_errors)),
+            ("stream_ticks_made_up", str(self._ticks_made_up)),
             ("callback_errors", str(self._callback_errors)),
             ("command_age_s", fmt(cmd_age, ".4f")),
             ("geometry_age_s", fmt(geo_age, ".4f")),
             ("last_status", "none" if last is None else conv.status_name(last.status)),
+            ("unmatched_wrench_publishers", str(unmatched.get("wrench publishers", 0))),
+            ("unmatched_forces_subscribers",
+             str(unmatched.get("contact_forces subscribers", 0))),
         ]
         status = DiagnosticStatus(
             level=level, name=f"{self.get_name()}: contact force solver", message=text,
@@ -644,6 +764,31 @@ class SolverNode(Node):
         array = DiagnosticArray(status=[status])
         array.header.stamp = now.to_msg()
         self._diag_pub.publish(array)
+
+    def _unmatched(self) -> dict:
+        """Peers on the graph that DDS did not match with this node (QoS or type mismatch).
+
+        Replaces rclpy's per-entity QoS event handlers (see :func:`_quiet_pub`): compares
+        the graph's publisher/subscriber counts with the matched counts, and reports a
+        difference only when two reports in a row see it (discovery is not atomic), with a
+        throttled warning.
+        """
+        counts = {
+            "wrench publishers": self.count_publishers("wrench")
+            - self._wrench_sub.get_publisher_count(),
+            "contact_forces subscribers": self.count_subscribers("contact_forces")
+            - self._forces_pub.get_subscription_count(),
+        }
+        out = {}
+        for what, n in counts.items():
+            if n > 0 and self._unmatched_seen.get(what, 0) > 0:
+                out[what] = n
+                self.get_logger().warning(
+                    f"{n} {what} on the graph are not matched with this node: incompatible "
+                    "QoS (e.g. best effort vs reliable) or message type",
+                    throttle_duration_sec=10.0)
+            self._unmatched_seen[what] = n
+        return out
 
     # ----------------------------------------------------------------------------------
     # Introspection (tests, benchmarks)
@@ -663,11 +808,15 @@ class SolverNode(Node):
 def main(args=None) -> int:
     """Console entry point ``solver_node [--ros-args ...]``.
 
-    Spins a SingleThreadedExecutor.  (rclpy's experimental EventsExecutor answers an
-    in-process service call about 2.5x faster, but with the Kilted wheels it does not
-    return from ``spin()`` on SIGINT/SIGTERM and spins at 100 % CPU, so it is not used.)
-    SIGINT and SIGTERM shut the context down (rclpy's signal handlers), ``spin`` raises
-    ExternalShutdownException, and the node is destroyed cleanly.
+    Spins a SingleThreadedExecutor with ``spin()`` (a ``spin_once(timeout_sec=...)`` loop
+    creates a timeout timer per call: measured 30 to 70 us more per command).  rclpy's
+    experimental EventsExecutor answers an in-process service call about 2.5x faster,
+    but with the Kilted wheels its ``spin()`` holds the GIL while it polls (about 90 % of
+    a core when idle), so neither rclpy's signal handling nor a Python handler that would
+    call ``executor.shutdown()`` from another thread ever runs: SIGINT and SIGTERM do not
+    stop it.  It is not used.  SIGINT and SIGTERM shut the context down (rclpy's signal
+    handlers), ``spin`` raises ExternalShutdownException, and the node is destroyed
+    cleanly (exit code 0).
     """
     rclpy.init(args=args)
     node = None

@@ -1,0 +1,591 @@
+"""solver_node under malformed input, faults and load (issue: node reliability).
+
+In one process (fixtures of conftest.py): a fuzz run of malformed wrenches, geometries
+and service requests with valid traffic in between; a geometry change in the middle of
+a command stream; a command publisher that goes away.  Across processes (discovery on
+loopback only, children stopped by their own PID: SIGINT, then SIGTERM): a restart of
+solver_node under load, clean exits on SIGINT and SIGTERM without leftover shared-memory
+files, and a command burst plus concurrent service clients against a solver process
+whose RSS is read before and after.
+
+Forces are checked independently of flrs_core: W F = Q and every friction cone with
+plain numpy (conftest.assert_balances).
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import (KEEP_ALL_RELIABLE, SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS,
+                      assert_balances, diag_values, forces_array, stamp_ns)
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from geometry_msgs.msg import WrenchStamped
+from flrs_interfaces.msg import ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
+
+from flrs_ros import conversions as conv
+
+REPO = Path(__file__).resolve().parents[2]
+NAN, INF = float("nan"), float("inf")
+RNG_SEED = 20240611
+
+#: A four-contact grasp for geometry changes: contacts on the unit sphere, inward normals.
+G4_POSITIONS = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
+                         [0.0, 0.0, -1.0]])
+G4_NORMALS = -G4_POSITIONS
+G4_FRICTION = np.full(4, 0.5)
+
+
+def _geometry(positions, normals, friction, engagement=None, frame_id="object"):
+    """ContactGeometry from arrays, without the checks of the conversion module."""
+    m = len(positions)
+    return conv.geometry_from_lists(
+        np.asarray(positions, dtype=float).ravel().tolist(),
+        np.asarray(normals, dtype=float).ravel().tolist(),
+        np.broadcast_to(np.asarray(friction, dtype=float), (m,)).tolist(),
+        engagement=[] if engagement is None else list(engagement), frame_id=frame_id)
+
+
+def _seed_geometry(**changes):
+    """The seed geometry with one field of one contact replaced: ``changes`` maps
+    ``"position"/"normal"/"friction"/"engagement"`` to ``(contact, value)``."""
+    p, n = SEED_POSITIONS.copy(), SEED_NORMALS.copy()
+    mu, s = SEED_FRICTION.copy(), np.ones(3)
+    for field, (i, value) in changes.items():
+        {"position": p, "normal": n, "friction": mu, "engagement": s}[field][i] = value
+    return _geometry(p, n, mu, s)
+
+
+def bad_wrenches():
+    """(label, wrench, frame_id): every one must be rejected by solver_node."""
+    cases = []
+    good = np.array([0.3, -0.2, 0.5, 0.05, 0.02, -0.04])
+    names = ("fx", "fy", "fz", "tx", "ty", "tz")
+    for k, name in enumerate(names):
+        for value in (NAN, INF, -INF, 1e300, -1e300):
+            q = good.copy()
+            q[k] = value
+            cases.append((f"{name}={value:g}", q, ""))
+    cases.append(("all NaN", np.full(6, NAN), ""))
+    cases.append(("frame mismatch", good, "some_other_frame"))
+    cases.append(("frame mismatch, NaN", np.full(6, NAN), "world"))
+    return cases
+
+
+def bad_geometries():
+    """(label, ContactGeometry): every one must be rejected by solver_node."""
+    cases = [("empty contacts", ContactGeometry())]
+    many = 5000
+    ang = np.linspace(0.0, 2.0 * np.pi, many, endpoint=False)
+    ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(many)], axis=1)
+    cases.append((f"{many} contacts", _geometry(ring, -ring, 0.4)))
+    cases.append(("one contact", _geometry(SEED_POSITIONS[:1], SEED_NORMALS[:1], 0.4)))
+    cases.append(("coincident contacts",
+                  _geometry(SEED_POSITIONS[[0, 0, 2]], SEED_NORMALS[[0, 0, 2]], 0.4)))
+    cases.append(("zero normal", _seed_geometry(normal=(1, np.zeros(3)))))
+    for value in (0.0, -0.4, NAN, INF, 1e300):
+        cases.append((f"friction={value:g}", _seed_geometry(friction=(1, value))))
+    for value in (-0.5, 1.5, NAN, INF):
+        cases.append((f"engagement={value:g}", _seed_geometry(engagement=(2, value))))
+    for axis in range(3):
+        for value in (NAN, INF, 1e300):
+            p = np.zeros(3)
+            p[axis] = value
+            cases.append((f"position[{axis}]={value:g}",
+                          _seed_geometry(position=(0, SEED_POSITIONS[0] + p))))
+    for value in (NAN, INF):
+        cases.append((f"normal={value:g}",
+                      _seed_geometry(normal=(2, np.array([value, 0.0, 0.0])))))
+    return cases
+
+
+def bad_requests():
+    """(label, SolveGrasp.Request): every one must be refused by the solve service."""
+    cases = []
+
+    def request(q=(0.2, 0.1, 0.3, 0.0, 0.0, 0.0), geometry=None, method=""):
+        req = SolveGrasp.Request()
+        req.wrench = conv.array_to_wrench(np.zeros(6))
+        w = req.wrench
+        w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z = map(float, q)
+        if geometry is not None:
+            req.geometry = geometry
+        req.method = method
+        return req
+
+    cases.append(("unknown method", request(method="simplex")))
+    for value in (NAN, INF, -1e300):
+        cases.append((f"wrench torque.z={value:g}", request(q=(0, 0, 1, 0, 0, value))))
+    for label, geometry in bad_geometries()[1:6]:
+        cases.append((f"geometry: {label}", request(geometry=geometry)))
+    return cases
+
+
+def _random_wrenches(n, seed=RNG_SEED, scale=1.0):
+    return np.random.default_rng(seed).uniform(-scale, scale, size=(n, 6))
+
+
+def _check_valid(msg, q, positions=SEED_POSITIONS, normals=SEED_NORMALS,
+                 friction=SEED_FRICTION):
+    assert msg.status == ContactForces.STATUS_CONVERGED, (msg.status, msg.message)
+    assert msg.converged
+    F = forces_array(msg)
+    assert F.shape == (len(positions), 3)
+    assert_balances(positions, normals, friction, F, q)
+
+
+# --------------------------------------------------------------------------------------
+# In one process
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.timeout(60)
+def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_harness):
+    h = solver_harness(answer_every_command=True, command_timeout=0.0, max_contacts=32,
+                       diagnostics_rate=10.0)
+    node, probe = h.node, h.probe
+    valid = iter(_random_wrenches(1000))
+    checked = 0
+
+    def valid_round_trip():
+        nonlocal checked
+        q = next(valid)
+        _check_valid(h.answer(probe.send(q)), q)
+        checked += 1
+
+    wrenches = bad_wrenches()
+    for label, q, frame in wrenches:
+        before = node.rejected["wrench"]
+        ns = probe.send(q, frame_id=frame)
+        valid_round_trip()  # in order from one publisher: the bad one was taken first
+        assert node.rejected["wrench"] == before + 1, label
+        assert not probe.answers_to(ns), f"{label}: a rejected command was answered"
+
+    geometries = bad_geometries()
+    for label, geometry in geometries:
+        before = node.rejected["geometry"]
+        probe.geometry_pub.publish(geometry)
+        assert h.spin_until(lambda: node.rejected["geometry"] == before + 1, 5.0), label
+        assert node.grasp.m == 3, f"{label}: the last valid geometry must stay"
+        valid_round_trip()
+
+    requests = bad_requests()
+    for label, request in requests:
+        response = h.call(request)
+        assert not response.success, label
+        assert response.result.status in (ContactForces.STATUS_INVALID_INPUT,), label
+        assert len(response.result.forces) == 0, label
+        good = SolveGrasp.Request()
+        q = next(valid)
+        good.wrench = conv.array_to_wrench(q)
+        ok = h.call(good)
+        assert ok.success, ok.message
+        _check_valid(ok.result, q)
+        checked += 1
+
+    tried = len(wrenches) + len(geometries) + len(requests)
+    print(f"\nfuzz: {tried} malformed inputs tried ({len(wrenches)} wrenches, "
+          f"{len(geometries)} geometries, {len(requests)} service requests); "
+          f"{checked} valid answers checked in between")
+    # The diagnostics count exactly the rejects.
+    start = len(probe.diagnostics)
+    assert h.spin_until(lambda: len(probe.diagnostics) > start, 3.0)
+    values = diag_values(probe.diagnostics[-1])
+    assert int(values["rejected_wrench"]) == len(wrenches)
+    assert int(values["rejected_geometry"]) == len(geometries)
+    assert int(values["rejected_request"]) == len(requests)
+    assert int(values["rejected_inputs"]) == tried
+    assert int(values["callback_errors"]) == 0
+    assert int(values["solver_errors"]) == 0
+    assert values["contacts"] == "3"
+
+
+@pytest.mark.timeout(60)
+def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
+    h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=200.0)
+    probe = h.probe
+    qs = _random_wrenches(300, seed=7, scale=0.5)
+    sent = []
+    for k, q in enumerate(qs):
+        if k == 150:
+            probe.geometry_pub.publish(_geometry(G4_POSITIONS, G4_NORMALS, G4_FRICTION))
+        sent.append(probe.send(q))
+        h.spin_for(0.001)
+    assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 10.0)
+    assert h.node.grasp.m == 4
+    first_new = None
+    for k, (ns, q) in enumerate(zip(sent, qs)):
+        msg = probe.answers_to(ns)[0]
+        m = len(msg.forces)
+        assert m in (3, 4), f"command {k}: {m} forces"
+        if m == 4:
+            first_new = k if first_new is None else first_new
+            _check_valid(msg, q, G4_POSITIONS, G4_NORMALS, G4_FRICTION)
+        else:
+            assert first_new is None, f"command {k} solved for the old geometry after " \
+                                      f"command {first_new} used the new one"
+            _check_valid(msg, q)
+    assert first_new is not None and first_new >= 150
+    # Every message received after the switch (stream ticks too) uses the new geometry.
+    order = [len(m.forces) for m in probe.forces if m.status == ContactForces.STATUS_CONVERGED]
+    switch = order.index(4)
+    assert all(m == 4 for m in order[switch:])
+    # The next stream output after another geometry change uses it, too.
+    probe.geometry_pub.publish(_geometry(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION))
+    start = len(probe.forces)
+    assert h.spin_until(lambda: any(len(m.forces) == 3 for m in probe.forces[start:]), 3.0)
+    last = next(m for m in probe.forces[start:] if len(m.forces) == 3)
+    _check_valid(last, qs[-1])
+    assert stamp_ns(last.command_stamp) == sent[-1]
+
+
+@pytest.mark.timeout(30)
+def test_command_publisher_disappears_then_stale(solver_harness):
+    timeout = 0.3
+    h = solver_harness(command_timeout=timeout, publish_rate=50.0)
+    commander = Node("commander", context=h.context)
+    pub = commander.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
+    h.executor.add_node(commander)
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    msg = WrenchStamped()
+    msg.header.stamp = conv.ns_to_time(time.time_ns())
+    msg.wrench = conv.array_to_wrench([0.2, 0.1, 0.0, 0.0, 0.0, 0.0])
+    pub.publish(msg)
+    ns = stamp_ns(msg.header.stamp)
+    fresh = h.answer(ns)
+    assert fresh.converged
+    h.executor.remove_node(commander)
+    commander.destroy_node()
+    gone = time.monotonic()
+    assert h.spin_until(lambda: h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND,
+                        3.0)
+    assert time.monotonic() - gone >= timeout - 0.1
+    stale = h.probe.forces[-1]
+    assert stamp_ns(stale.command_stamp) == ns and not stale.converged
+    assert len(stale.forces) == 0
+    # It stays stale while no command comes.
+    h.spin_for(0.2)
+    assert h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND
+
+
+# --------------------------------------------------------------------------------------
+# Across processes
+# --------------------------------------------------------------------------------------
+
+def _command(script: str, module: str) -> list:
+    for folder in (Path(sys.executable).parent, Path(sys.prefix) / "lib" / "flrs_ros"):
+        exe = folder / script
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    if importlib.util.find_spec("flrs_ros") is None:
+        pytest.skip(f"{script} is not installed and flrs_ros is not importable")
+    return [sys.executable, "-m", module]
+
+
+@pytest.fixture
+def child_env(tmp_path):
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(random.randint(101, 200))
+    env.setdefault("ROS_LOG_DIR", str(tmp_path / "ros-logs"))
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in
+                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def _rss_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def _own_shm(pid: int) -> set:
+    """/dev/shm/fastdds_* files a running process has mapped or open."""
+    names = set()
+    try:
+        for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+            path = line.split()[-1] if line.split() else ""
+            if path.startswith("/dev/shm/fastdds_"):
+                names.add(Path(path).name)
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith("/dev/shm/fastdds_"):
+                names.add(Path(target).name)
+    except OSError:
+        pass
+    return names
+
+
+def _used_by_anyone(name: str) -> bool:
+    target = f"/dev/shm/{name}"
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if target in (proc / "maps").read_text():
+                return True
+        except OSError:
+            continue
+    return False
+
+
+class Proc:
+    """A child process with its output in a log file; stopped by its own PID."""
+
+    def __init__(self, cmd, env, log: Path):
+        self.log = log
+        self._fh = open(log, "w")
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     cwd=log.parent)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def text(self) -> str:
+        return self.log.read_text()
+
+    def wait_for(self, needle: str, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if needle in self.text():
+                return True
+            if self.proc.poll() is not None:
+                return needle in self.text()
+            time.sleep(0.05)  # polling another process's log
+        return False
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 15.0):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None  # hung: close() terminates it and the caller's assert fails
+        finally:
+            self.close()
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if not self._fh.closed:
+            self._fh.close()
+
+
+def _solver(env, log, *params) -> Proc:
+    args = _command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    child = Proc(args, env, log)
+    if not child.wait_for("ready", 90.0):
+        child.close()
+        pytest.fail(f"solver_node did not start:\n{child.text()}")
+    return child
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, child_env):
+    duration = 12.0
+    first = _solver(child_env, tmp_path / "solver1.log", "answer_every_command:=true",
+                    "command_timeout:=0.0")
+    out = tmp_path / "restart.csv"
+    load_cmd = _command("load_generator_node", "flrs_ros.load_generator_node")
+    load = Proc(load_cmd + ["--ros-args", "-p", "rate:=200.0", "-p", f"duration:={duration}",
+                            "-p", "sequence:=random", "-p", "count:=5000",
+                            "-p", "answer_timeout:=2.0", "-p", "discovery_timeout:=30.0",
+                            "-p", "gap_timeout:=0.3", "-p", f"output:={out}"],
+                child_env, tmp_path / "load.log")
+    second = None
+    try:
+        assert load.wait_for("solver found", 30.0), load.text()
+        t_found = time.monotonic()
+        while time.monotonic() - t_found < 2.5:  # let answers flow before the fault
+            assert load.proc.poll() is None, load.text()
+            time.sleep(0.1)
+        code = first.stop(signal.SIGINT)
+        assert code == 0, first.text()
+        assert "Traceback" not in first.text()
+        stopped = time.monotonic()
+        while time.monotonic() - stopped < 0.5:  # a gap the generator must see
+            time.sleep(0.1)
+        second = _solver(child_env, tmp_path / "solver2.log", "answer_every_command:=true",
+                         "command_timeout:=0.0")
+        restarted = time.monotonic()
+        assert restarted - t_found < duration - 3.0, "the restart took too long to test"
+        load.proc.wait(timeout=duration + 30.0)
+    finally:
+        load.close()
+        code2 = second.stop(signal.SIGINT) if second is not None else None
+    summary = load.text()
+    assert load.proc.returncode == 0, summary
+    assert code2 == 0, second.text()
+    with open(out, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    outcomes = [r["outcome"] for r in rows]
+    assert "answers resumed" in summary, summary
+    first_lost = outcomes.index("lost")
+    resumed = next(i for i in range(first_lost, len(rows)) if outcomes[i] == "answered")
+    assert outcomes[:first_lost].count("answered") > 200  # answered before the fault
+    assert outcomes[resumed:].count("answered") > 200     # and again after the restart
+    gap_ms = (int(rows[resumed]["stamp_ns"]) - int(rows[first_lost]["stamp_ns"])) / 1e6
+    assert gap_ms > 300.0
+    # Every answer after the restart is valid for the seed geometry.
+    for r in rows[resumed:]:
+        if r["outcome"] != "answered":
+            continue
+        q = [float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")]
+        F = np.array([[float(r[f"f{j}_{a}"]) for a in "xyz"] for j in range(3)])
+        assert r["converged"] == "1"
+        assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, F, q)
+    print(f"\nrestart: {len(rows)} commands, gap {gap_ms:.0f} ms "
+          f"({outcomes.count('lost')} lost in it), answers resumed at command {resumed}")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
+                         ids=["sigint", "sigterm"])
+def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, stop_signal):
+    solver = _solver(child_env, tmp_path / "solver.log")
+    try:
+        deadline = time.monotonic() + 5.0
+        own = _own_shm(solver.pid)
+        while not own and time.monotonic() < deadline:  # the transport maps lazily
+            time.sleep(0.1)
+            own = _own_shm(solver.pid)
+        code = solver.stop(stop_signal)
+    finally:
+        solver.close()
+    log = solver.text()
+    assert code == 0, log
+    assert "Traceback" not in log, log
+    # Its own segments are gone; port files shared with other participants may stay
+    # while another process still uses them.
+    left = {name for name in own if (Path("/dev/shm") / name).exists()
+            and not _used_by_anyone(name)}
+    assert not left, f"shared-memory files left behind by pid {solver.pid}: {sorted(left)}"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(90)
+def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
+        monkeypatch.setenv(key, child_env[key])
+    solver = _solver(child_env, tmp_path / "solver.log", "publish_rate:=100.0",
+                     "command_timeout:=0.0")
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = Node("burst_probe", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    answers = []
+    pub = node.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
+    node.create_subscription(ContactForces, "contact_forces", answers.append,
+                             KEEP_ALL_RELIABLE)
+    clients = [node.create_client(SolveGrasp, "solve") for _ in range(4)]
+
+    def spin_until(predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not predicate():
+            executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def serve(calls_each, wrenches):
+        """Four clients, each with one call in flight at a time; returns the answers."""
+        results = {}
+        pending = {}
+
+        def launch(c, k):
+            req = SolveGrasp.Request()
+            req.wrench = conv.array_to_wrench(wrenches[k])
+            pending[c] = (k, clients[c].call_async(req))
+
+        for c in range(4):
+            launch(c, c * calls_each)
+
+        def step():
+            for c, (k, fut) in list(pending.items()):
+                if fut.done():
+                    results[k] = fut.result()
+                    del pending[c]
+                    if k + 1 < (c + 1) * calls_each:
+                        launch(c, k + 1)
+            return not pending
+
+        assert spin_until(step, 60.0), f"{len(results)} of {4 * calls_each} answered"
+        return results
+
+    try:
+        assert spin_until(lambda: pub.get_subscription_count() > 0
+                          and all(c.service_is_ready() for c in clients)
+                          and node.count_publishers("contact_forces") > 0, 30.0)
+        serve(10, _random_wrenches(40, seed=1))  # warm the service path before measuring
+        rss_before = _rss_kb(solver.pid)
+
+        # Burst: as fast as this process can publish (aimed at 20 kHz), for 2 s.
+        msg = WrenchStamped()
+        qs = _random_wrenches(1000, seed=2).tolist()
+        n, t0 = 0, time.perf_counter()
+        last_ns = 0
+        while n < 40000 and time.perf_counter() - t0 < 2.0:
+            last_ns = max(time.time_ns(), last_ns + 1)
+            conv.set_time(msg.header.stamp, last_ns)
+            f, t = msg.wrench.force, msg.wrench.torque
+            f.x, f.y, f.z, t.x, t.y, t.z = qs[n % 1000]
+            pub.publish(msg)
+            n += 1
+        burst_s = time.perf_counter() - t0
+        last_q = qs[(n - 1) % 1000]
+        # The stream answers the latest command of the burst.
+        assert spin_until(lambda: any(stamp_ns(m.command_stamp) == last_ns for m in answers),
+                          10.0), "the last command of the burst was not answered"
+        latest = next(m for m in answers if stamp_ns(m.command_stamp) == last_ns)
+        _check_valid(latest, np.array(last_q))
+
+        # Concurrent service clients: 4 x 200 calls, every one answered and valid.
+        wrenches = _random_wrenches(800, seed=3)
+        results = serve(200, wrenches)
+        assert sorted(results) == list(range(800))
+        for k, response in results.items():
+            assert response.success, response.message
+            _check_valid(response.result, wrenches[k])
+        assert solver.proc.poll() is None, solver.text()
+        rss_after = _rss_kb(solver.pid)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        code = solver.stop(signal.SIGINT)
+    growth_mb = (rss_after - rss_before) / 1024.0
+    print(f"\nburst: {n} commands in {burst_s:.2f} s ({n / burst_s:.0f} Hz); 800 service "
+          f"calls answered; solver RSS {rss_before / 1024:.1f} -> {rss_after / 1024:.1f} MB")
+    assert growth_mb < 30.0, f"solver RSS grew by {growth_mb:.1f} MB"
+    assert code == 0, solver.text()
+    assert "Traceback" not in solver.text()
