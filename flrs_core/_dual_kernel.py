@@ -2,9 +2,10 @@
 
 This is the one place in :mod:`flrs_core.exact` that gives up readability for speed
 (house style).  Every helper below states the mathematics it implements.  The entry
-points are :func:`dual_newton` (one wrench) and :func:`dual_newton_batch` (k wrenches);
-both are thin loops over the same :func:`_solve_one`, so a batch row is bit-for-bit
-the single call.
+points are :func:`dual_newton` (one wrench; returns the function compiled for a single
+signature) and :func:`dual_newton_batch` (k wrenches); both are thin loops over the same
+:func:`_solve_one`, so a batch row is bit-for-bit the single call (except where a
+single warm-started call reuses the previous solve's evaluation, see :func:`_solve_one`).
 
 Problem (Nakamura's optimum, seed eqs. 2.30-2.32, with weights and shifted cones)
 ----------------------------------------------------------------------------------
@@ -46,9 +47,14 @@ reported when one passes.
 Memory layout (speed)
 ---------------------
 Calls between compiled functions pay for every array argument (reference counting),
-so the kernel works on three arrays: the flat per-grasp ``model`` (:func:`pack_model`,
-read through the ``O_*`` offsets), a scratch matrix ``S`` (``WORK_ROWS`` x 6) whose rows
-``R_*`` hold the vectors and 6 x 6 matrices of the iteration, and the outputs.
+and so does the call from Python (numba's dispatcher: about 50 ns per array), so the
+kernel works on few arrays: the flat per-grasp ``model`` (:func:`pack_model`, read
+through the ``O_*`` offsets), which ends with the scratch matrix ``S`` (``WORK_ROWS`` x
+6, :func:`work`) whose rows ``R_*`` hold the vectors and 6 x 6 matrices of the
+iteration, and the outputs.  The warm-start loop of a controller (about 2 Newton steps
+per tick) costs: one full evaluation (F, gradient, Hessian), one gradient-only
+evaluation (the point expected to be the last, :data:`GRAD_ONLY`), two 6 x 6 Cholesky
+solves and the final check; the first evaluation is reused from the previous tick.
 """
 
 from __future__ import annotations
@@ -57,12 +63,13 @@ import math
 
 import numpy as np
 from numba import njit
+from numba import types as nb_types
 
 __all__ = [
     "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
     "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
-    "pack_model", "dual_newton", "dual_newton_batch",
+    "pack_model", "model_size", "work", "dual_newton", "dual_newton_batch",
 ]
 
 #: Contact kinds (column 7 of the geometry table).
@@ -99,14 +106,18 @@ STAGE_TOL = 1e-9
 STALL_RATIO = 0.25
 #: Relative size above which a wrench component outside range(W) is not rounding.
 NULL_TOL = 1e-10
+#: A trial point is evaluated without the Hessian when ||grad g|| <= GRAD_ONLY fscale at
+#: the current point (plain Newton): quadratic convergence makes it the last one.
+GRAD_ONLY = 1e-6
 #: Rounding floor of the dual gradient: ||grad g|| <= ROUNDING_FLOOR * eps * hs * ||l||
 #: counts as converged (see :func:`_maximize`).
 ROUNDING_FLOOR = 4.0
 EPS = 2.220446049250313e-16
 
 #: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
-#: winv (m), kappa = 1 / (1 + mu^2) (m).  See :func:`pack_model`.
-O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS = 0, 1, 2, 3, 4, 5
+#: winv (m), kappa = 1 / (1 + mu^2) (m), bi-directional flag (m), then the kernel's
+#: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.
+O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE = 0, 1, 2, 3, 4, 5, 6
 O_PNULL = 8
 O_M0 = O_PNULL + 36
 O_B0 = O_M0 + 36
@@ -117,7 +128,13 @@ R_Q, R_QR, R_L, R_LTRY, R_DL, R_GPHI, R_TMP, R_CERT, R_G1, R_G2 = range(10)
 R_H1 = 10   # rows 10..15: H (lower triangle)
 R_H2 = 16   # rows 16..21: H at the trial point
 R_A = 22    # rows 22..27: Cholesky factor
-WORK_ROWS = 28
+#: ``W F(l)`` of the evaluation whose gradient is in row ``rg`` is in row ``rg + R_WOFF``.
+R_WOFF = 20
+R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
+#: The last solve's final point (scaled l), and (valid, sigma, scaled shift, sum term of
+#: g, ||F||^2, gradient row), (Hessian rows, ...): see :func:`_solve_one`.
+R_CL, R_C1, R_C2 = 30, 31, 32
+WORK_ROWS = 33
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -163,13 +180,15 @@ def cone_projection(mu, nx, ny, nz, zx, zy, zz):
 
 
 @njit(cache=True, error_model="numpy")
-def _evaluate(model, shift, S, rq, rl, F, rg, rh):
+def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
     """Dual value, primal forces, gradient and generalized Hessian at ``l = S[rl]``.
 
-    Returns ``(g(l), ||F||^2)``; writes ``F(l)`` (m, 3), ``S[rg] = Q - W F(l)`` (Q =
-    ``S[rq]``) and the lower triangle of ``H = sum_i (1/w_i) W_i J_i W_i^T`` to rows
-    ``rh..rh+5``, accumulated in registers: ``W_i J W_i^T = [[J, J P^T], [P J, P J P^T]]``
-    with ``P = [p x]``.
+    Returns ``(g(l), ||F||^2, g(l) - l.Q)``; writes ``F(l)`` (m, 3), ``S[rg] = Q - W F(l)``
+    (Q = ``S[rq]``), ``S[rg + R_WOFF] = W F(l)`` and, if ``hess``, the lower triangle of
+    ``H = sum_i (1/w_i) W_i J_i W_i^T``
+    to rows ``rh..rh+5``, accumulated in registers: ``W_i J W_i^T = [[J, J P^T], [P J,
+    P J P^T]]`` with ``P = [p x]``.  (Without ``hess`` it costs about half: the Newton
+    iteration skips H where it expects the point to be the last one.)
     """
     m = int(model[O_M])
     ow = O_GEO + 9 * m
@@ -180,13 +199,10 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
     l3 = S[rl, 3]
     l4 = S[rl, 4]
     l5 = S[rl, 5]
-    e0 = S[rq, 0]
-    e1 = S[rq, 1]
-    e2 = S[rq, 2]
-    e3 = S[rq, 3]
-    e4 = S[rq, 4]
-    e5 = S[rq, 5]
-    g = l0 * e0 + l1 * e1 + l2 * e2 + l3 * e3 + l4 * e4 + l5 * e5
+    # e accumulates W F, gs the sum term of g: both independent of Q, so that a stored
+    # evaluation serves another wrench (see _solve_one)
+    e0 = e1 = e2 = e3 = e4 = e5 = 0.0
+    gs = 0.0
     ff = 0.0
     # H blocks: top-left J (lower), bottom-left B = P J, bottom-right C = P J P^T (lower)
     h00 = h10 = h11 = h20 = h21 = h22 = 0.0
@@ -253,13 +269,15 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
         F[i, 2] = fz
         f2 = fx * fx + fy * fy + fz * fz
         ff += f2
-        g += 0.5 * f2 / w - (yx * fx + yy * fy + yz * fz)
-        e0 -= fx
-        e1 -= fy
-        e2 -= fz
-        e3 -= py * fz - pz * fy
-        e4 -= pz * fx - px * fz
-        e5 -= px * fy - py * fx
+        gs += 0.5 * f2 / w - (yx * fx + yy * fy + yz * fz)
+        e0 += fx
+        e1 += fy
+        e2 += fz
+        e3 += py * fz - pz * fy
+        e4 += pz * fx - px * fz
+        e5 += px * fy - py * fx
+        if not hess:
+            continue
         if case == 0:
             # J = w I: B = w P, C = w (|p|^2 I - p p^T)
             h00 += w
@@ -329,12 +347,18 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
             c20 += -pz * q21 + py * q22
             c21 += pz * q20 - px * q22
             c22 += -py * q20 + px * q21
-    S[rg, 0] = e0
-    S[rg, 1] = e1
-    S[rg, 2] = e2
-    S[rg, 3] = e3
-    S[rg, 4] = e4
-    S[rg, 5] = e5
+    rw = rg + R_WOFF
+    S[rw, 0] = e0
+    S[rw, 1] = e1
+    S[rw, 2] = e2
+    S[rw, 3] = e3
+    S[rw, 4] = e4
+    S[rw, 5] = e5
+    g = _dot6(S, rl, rq) + gs
+    for k in range(6):
+        S[rg, k] = S[rq, k] - S[rw, k]
+    if not hess:
+        return g, ff, gs
     S[rh, 0] = h00
     S[rh + 1, 0] = h10
     S[rh + 1, 1] = h11
@@ -356,13 +380,14 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh):
     S[rh + 5, 3] = c20
     S[rh + 5, 4] = c21
     S[rh + 5, 5] = c22
-    return g, ff
+    return g, ff, gs
 
 
 @njit(cache=True, error_model="numpy")
 def _factor(S, rh, rho):
     """Cholesky factor (lower, rows ``R_A``) of ``H + rho I``, H the lower triangle at ``rh``.
 
+    The diagonal holds the reciprocals ``1 / L_jj`` (the solves multiply by them).
     Returns False when a pivot is not positive (the caller raises ``rho``).
     """
     for i in range(6):
@@ -375,13 +400,13 @@ def _factor(S, rh, rho):
             d -= S[R_A + j, k] * S[R_A + j, k]
         if not d > 0.0:
             return False
-        d = math.sqrt(d)
+        d = 1.0 / math.sqrt(d)
         S[R_A + j, j] = d
         for i in range(j + 1, 6):
             t = S[R_A + i, j]
             for k in range(j):
                 t -= S[R_A + i, k] * S[R_A + j, k]
-            S[R_A + i, j] = t / d
+            S[R_A + i, j] = t * d
     return True
 
 
@@ -392,12 +417,12 @@ def _solve_factored(S, rb, rx):
         t = S[rb, i]
         for k in range(i):
             t -= S[R_A + i, k] * S[rx, k]
-        S[rx, i] = t / S[R_A + i, i]
+        S[rx, i] = t * S[R_A + i, i]
     for i in range(5, -1, -1):
         t = S[rx, i]
         for k in range(i + 1, 6):
             t -= S[R_A + k, i] * S[rx, k]
-        S[rx, i] = t / S[R_A + i, i]
+        S[rx, i] = t * S[R_A + i, i]
 
 
 @njit(cache=True, error_model="numpy")
@@ -484,10 +509,14 @@ def _is_certificate(model, shift, S, rd, fscale):
 def _final_check(model, S, F, margins):
     """The criteria of :func:`flrs_core.result.certify`; returns ``(valid, residual)``.
 
-    Writes the friction margins ``mu n.f - ||f - (n.f) n||`` [N] (``inf`` for
-    bi-directional contacts).  Disengaged contacts carry exactly zero force here.
+    ``||W F - Q|| <= wrench_rtol scale`` and every margin ``>= -cone_atol scale``, with
+    ``scale = max(||F||, ||Q||)``, recomputed from ``F`` alone (one pass).  Writes the
+    friction margins ``mu n.f - ||f - (n.f) n||`` [N] (``inf`` for bi-directional
+    contacts, engaged or not, as :func:`flrs_core.result.friction_margin`).  Disengaged
+    contacts carry exactly zero force here.
     """
     m = int(model[O_M])
+    obd = O_GEO + 11 * m
     e0 = S[R_Q, 0]
     e1 = S[R_Q, 1]
     e2 = S[R_Q, 2]
@@ -495,6 +524,7 @@ def _final_check(model, S, F, margins):
     e4 = S[R_Q, 4]
     e5 = S[R_Q, 5]
     ff = 0.0
+    worst = math.inf  # smallest margin
     for i in range(m):
         o = O_GEO + 9 * i
         px = model[o]
@@ -510,34 +540,28 @@ def _final_check(model, S, F, margins):
         e4 -= pz * fx - px * fz
         e5 -= px * fy - py * fx
         ff += fx * fx + fy * fy + fz * fz
-    res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
-    scale = max(math.sqrt(ff), _norm6(S, R_Q), 2.2250738585072014e-308)
-    valid = res <= model[O_WRENCH_RTOL] * scale
-    atol = model[O_CONE_ATOL] * scale
-    for i in range(m):
-        o = O_GEO + 9 * i
-        if model[o + 7] == CONTACT_FREE:
-            margins[i] = math.inf
+        if model[obd + i] != 0.0 or model[o + 7] == CONTACT_FREE:
+            margins[i] = math.inf  # bi-directional, engaged or not: no cone (A.3)
             continue
         nx = model[o + 3]
         ny = model[o + 4]
         nz = model[o + 5]
-        fx = F[i, 0]
-        fy = F[i, 1]
-        fz = F[i, 2]
         fn = fx * nx + fy * ny + fz * nz
         tx = fx - fn * nx
         ty = fy - fn * ny
         tz = fz - fn * nz
         mg = model[o + 6] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
         margins[i] = mg
-        if not mg >= -atol:
-            valid = False
+        if worst == worst and not mg >= worst:  # a NaN margin stays the worst
+            worst = mg
+    res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
+    scale = max(math.sqrt(ff), _norm6(S, R_Q), 2.2250738585072014e-308)
+    valid = res <= model[O_WRENCH_RTOL] * scale and (worst >= -model[O_CONE_ATOL] * scale)
     return valid, res
 
 
 @njit(cache=True, error_model="numpy")
-def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
+def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse):
     """Semismooth Newton ascent on ``phi(l) = g(l) - rho_t/2 ||l||^2`` from ``l = S[R_L]``.
 
     ``plain`` (``rho_t = 0``): Levenberg-regularized Newton on g itself.  Otherwise one
@@ -556,15 +580,34 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
     10^4 times the wrench); the kernel's :func:`_final_check` (the certify criteria)
     still decides whether the answer is CONVERGED.
 
-    Returns ``(code, iterations, ||grad g||)`` (the gradient norm at the final ``l``).
+    ``reuse``: ``l`` is the final point of the previous solve (:func:`_solve_one`), whose
+    evaluation is still in ``S``: ``W F(l)`` and the sum term of g are exact (they do not
+    depend on Q), and the Hessian of its last full evaluation (a nearby iterate) serves
+    for the first step; ``F(l)`` is written again only if no step is taken.
+
+    Returns ``(code, iterations, ||grad g||)`` (the gradient norm at the final ``l``).  On
+    convergence of the plain iteration, row ``R_C1`` / ``R_C2`` receive the sum term of
+    g, ``||F||^2`` and the rows of the final gradient and of the last Hessian.
     """
     rank_deficient = model[O_RANKDEF] != 0.0
     hs = model[O_HS]
-    rg = R_G1
-    rgt = R_G2
-    rh = R_H1
-    rht = R_H2
-    g, ff = _evaluate(model, shift, S, R_QR, R_L, F, rg, rh)
+    if reuse:
+        rg = int(S[R_C1, 5])
+        rh = int(S[R_C2, 0])
+        gs = S[R_C1, 3]
+        ff = S[R_C1, 4]
+        rw = rg + R_WOFF
+        for k in range(6):
+            S[rg, k] = S[R_QR, k] - S[rw, k]
+        g = _dot6(S, R_L, R_QR) + gs  # as _evaluate computes it
+    else:
+        rg = R_G1
+        rh = R_H1
+        g, ff, gs = _evaluate(model, shift, S, R_QR, R_L, F, rg, rh, True)
+    rgt = R_G1 + R_G2 - rg
+    rht = R_H1 + R_H2 - rh
+    have_h = True   # S[rh] holds H at l (or, reusing, at a nearby point)
+    stale = reuse   # F not yet written for l
     it = 0
     gn_prev = math.inf
     rho_a = 0.0
@@ -580,24 +623,38 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
         pn = math.sqrt(pn2)
         gn = _norm6(S, rg)
         fscale = max(qn, math.sqrt(ff), 1e-300)
-        if not (math.isfinite(gn) and math.isfinite(phi)):
-            return CODE_FAILED, it, gn
-        if gn <= tol * fscale or (gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L)
-                                  and gn <= model[O_WRENCH_RTOL] * fscale):
-            return CODE_CONVERGED, it, gn
+        code = -1
         stalled = gn > STALL_RATIO * gn_prev
+        if not (math.isfinite(gn) and math.isfinite(phi)):
+            code = CODE_FAILED
+        elif gn <= tol * fscale or (gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L)
+                                    and gn <= model[O_WRENCH_RTOL] * fscale):
+            code = CODE_CONVERGED
+            if plain:
+                S[R_C1, 0] = -1.0  # written by this solve; _solve_one validates it
+                S[R_C1, 3] = gs
+                S[R_C1, 4] = ff
+                S[R_C1, 5] = rg
+                S[R_C2, 0] = rh
+        elif stalled and it > 0 and _is_certificate(model, shift, S, rg, fscale0):
+            code = CODE_INFEASIBLE
+        elif (not plain and pn <= STAGE_TOL * fscale) or it >= max_it:
+            code = CODE_NOT_CONVERGED
+        if code >= 0:
+            if stale:
+                _evaluate(model, shift, S, R_QR, R_L, F, rg, rht, False)
+            return code, it, gn
         gn_prev = gn
-        if stalled and it > 0 and _is_certificate(model, shift, S, rg, fscale0):
-            return CODE_INFEASIBLE, it, gn
-        if not plain and pn <= STAGE_TOL * fscale:
-            return CODE_NOT_CONVERGED, it, gn
-        if it >= max_it:
-            return CODE_NOT_CONVERGED, it, gn
         it += 1
+        if not have_h:
+            _evaluate(model, shift, S, R_QR, R_L, F, rg, rh, True)
         if plain:
             rho = hs * max(LM_MIN, min(LM_MAX, LM_COEF * gn / fscale)) + rho_a
         else:
             rho = rho_t + hs * LM_MIN + rho_a
+        # Near the optimum (quadratic convergence) the trial point is expected to be the
+        # last one: evaluate it without H, which is computed above only if it was not.
+        hess_t = not plain or gn > GRAD_ONLY * fscale
         while not _factor(S, rh, rho):
             rho *= 100.0
         _solve_factored(S, R_GPHI, R_DL)
@@ -624,10 +681,11 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
         accepted = False
         gt = 0.0
         fft = 0.0
+        gst = 0.0
         for _ in range(40):
             for k in range(6):
                 S[R_LTRY, k] = S[R_L, k] + t * S[R_DL, k]
-            gt, fft = _evaluate(model, shift, S, R_QR, R_LTRY, F, rgt, rht)
+            gt, fft, gst = _evaluate(model, shift, S, R_QR, R_LTRY, F, rgt, rht, hess_t)
             phit = gt
             dphi = 0.0
             s2 = 0.0
@@ -648,7 +706,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
             else:
                 t *= 0.5
         if not accepted:
-            _evaluate(model, shift, S, R_QR, R_L, F, rg, rh)
+            _evaluate(model, shift, S, R_QR, R_L, F, rg, rht, False)
             return CODE_NOT_CONVERGED, it, gn
         # Adaptive Levenberg term: a short step means that H (the curvature of the
         # current piece) underestimates the curvature along dl, typically where a
@@ -661,13 +719,17 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0):
         for k in range(6):
             S[R_L, k] = S[R_LTRY, k]
         rg, rgt = rgt, rg
-        rh, rht = rht, rh
+        if hess_t:  # rh keeps the last Hessian computed
+            rh, rht = rht, rh
+        have_h = hess_t
+        stale = False
         g = gt
         ff = fft
+        gs = gst
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
+def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok):
     """One exact solve of ``Q = S[R_Q]``.  Returns ``(code, iterations, ||W F - Q||)``.
 
     0. Cold start (unless ``warm``, then ``S[R_L]`` holds the start): the dual of the
@@ -685,8 +747,16 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
     A wrench with a component outside range(W) (rank-deficient W, e.g. two contacts)
     is infeasible with the exact certificate ``d = N N^T Q`` (``W_i^T d = 0``); the
     reachable part is still solved, so that the forces returned are meaningful.
-    The inputs come in through ``S`` so that their array types (read-only or not)
-    never cause another compilation of this function.
+    The inputs come in through ``S`` (the model's scratch rows, :func:`_work`) so that
+    their array types (read-only or not) never cause another compilation of this
+    function.
+
+    Reuse (``reuse_ok``; the single-wrench entry): a converged solve leaves its final
+    scaled point, scale and evaluation in ``S`` (rows ``R_CL``, ``R_C1``, ``R_C2``).  A
+    warm start with the dual it returned gives back exactly that point when the scale
+    (a power of two, so that scaling is exact) and the shift are the same, as they are
+    from one control tick to the next; the first evaluation is then skipped (see
+    :func:`_maximize`).  The answer meets the same criteria either way.
     """
     m = int(model[O_M])
     for k in range(6):
@@ -703,16 +773,13 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
         for k in range(6):
             dual[k] = 0.0
         return CODE_BAD_INPUT, 0, math.nan
-    n_cone = 0
-    for i in range(m):
-        if model[O_GEO + 9 * i + 7] == CONTACT_CONE:
-            n_cone += 1
+    n_cone = model[O_NCONE]
     # The problem is homogeneous: (Q, shift) -> sigma (Q, shift) scales F and l by sigma.
     # Solve it for a force scale of order 1 (no overflow or underflow of squared norms
     # for tiny or huge wrenches) and scale the answer back at the end.
-    sigma = max(qmax, shift)
-    if not sigma > 0.0:
-        sigma = 1.0
+    # sigma: the power of two just above max(|Q|, shift), so that scaling is exact
+    smax = max(qmax, shift)
+    sigma = math.ldexp(1.0, min(math.frexp(smax)[1], 1023)) if smax > 0.0 else 1.0
     for k in range(6):
         S[R_Q, k] /= sigma
         S[R_QR, k] = S[R_Q, k]
@@ -741,9 +808,14 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
     if rank_deficient:
         _remove_null(model, S, R_L)
 
+    reuse = (reuse_ok and S[R_C1, 0] == 1.0 and S[R_C1, 1] == sigma and S[R_C1, 2] == shift
+             and S[R_L, 0] == S[R_CL, 0] and S[R_L, 1] == S[R_CL, 1]
+             and S[R_L, 2] == S[R_CL, 2] and S[R_L, 3] == S[R_CL, 3]
+             and S[R_L, 4] == S[R_CL, 4] and S[R_L, 5] == S[R_CL, 5])
+    S[R_C1, 0] = 0.0  # the rows are about to be overwritten
     budget = max_iter
     code, it, gn = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS),
-                             tol, qn, fscale0)
+                             tol, qn, fscale0, reuse)
     budget -= it
     if code == CODE_NOT_CONVERGED and budget > 0:
         # First stage: rho_T ||l|| a small fraction of ||grad g||, so that the regularized
@@ -758,7 +830,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
         for _ in range(TIKHONOV_STAGES):
             rho_t *= TIKHONOV_FACTOR
             code, its, gn = _maximize(model, shift, S, F, rho_t, False,
-                                      min(budget, STAGE_ITERATIONS), tol, qn, fscale0)
+                                      min(budget, STAGE_ITERATIONS), tol, qn, fscale0, False)
             it += its
             budget -= its
             if code != CODE_NOT_CONVERGED or budget <= 0:
@@ -767,7 +839,8 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
                 code = CODE_INFEASIBLE
                 break
         if code == CODE_NOT_CONVERGED and budget > 0:
-            code, its, gn = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0)
+            code, its, gn = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0,
+                                      False)
             it += its
 
     for k in range(6):
@@ -791,10 +864,23 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S):
         return CODE_INFEASIBLE, it, res
     if code == CODE_CONVERGED and not valid:
         code = CODE_FAILED
+    if code == CODE_CONVERGED and reuse_ok and S[R_C1, 0] == -1.0:
+        for k in range(6):
+            S[R_CL, k] = S[R_L, k]
+        S[R_C1, 1] = sigma
+        S[R_C1, 2] = shift
+        S[R_C1, 0] = 1.0
+    else:
+        S[R_C1, 0] = 0.0
     return code, it, res
 
 
-def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
+def model_size(m):
+    """Length of the packed model of ``m`` contacts (:func:`pack_model`)."""
+    return O_GEO + 12 * m + 6 * WORK_ROWS
+
+
+def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None):
     """Pack the per-grasp kernel inputs into one flat float64 array.
 
     Parameters
@@ -805,14 +891,20 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
     pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
     cert_tol, wrench_rtol, cone_atol : certificate acceptance and
         :func:`flrs_core.result.certify`'s tolerances.
+    bidirectional : (m,) bool, optional; such contacts report margin ``inf`` even when
+        disengaged (kind ``CONTACT_OFF``).  Default: the ``CONTACT_FREE`` ones.
 
     The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
     as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
-    ``hs = trace(W D^-1 W^T) / 6`` are computed here.
+    ``hs = trace(W D^-1 W^T) / 6`` are computed here.  The array ends with the kernel's
+    scratch rows (:func:`work`): the kernel holds the GIL, so one model serves every
+    thread, and the scratch costs no extra argument per call.
     """
     geo = np.ascontiguousarray(geo, dtype=np.float64)
     winv = np.ascontiguousarray(winv, dtype=np.float64)
     m = geo.shape[0]
+    if bidirectional is None:
+        bidirectional = geo[:, 7] == CONTACT_FREE
     H0 = np.zeros((6, 6))
     b0 = np.zeros(6)
     for i in range(m):
@@ -826,61 +918,108 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol):
         if geo[i, 7] == CONTACT_CONE:
             b0 += geo[i, 8] * (Wi @ geo[i, 3:6])
     M0 = np.linalg.pinv(H0, rcond=1e-12, hermitian=True) if np.any(H0) else np.zeros((6, 6))
-    out = np.zeros(O_GEO + 11 * m)
+    out = np.zeros(model_size(m))
     out[O_M] = m
     out[O_RANKDEF] = 1.0 if np.any(pnull) else 0.0
     out[O_CERT_TOL] = cert_tol
     out[O_WRENCH_RTOL] = wrench_rtol
     out[O_CONE_ATOL] = cone_atol
     out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
+    out[O_NCONE] = np.count_nonzero(geo[:, 7] == CONTACT_CONE)
     out[O_PNULL:O_M0] = np.asarray(pnull, dtype=np.float64).reshape(36)
     out[O_M0:O_B0] = M0.reshape(36)
     out[O_B0:O_GEO] = b0
     out[O_GEO:O_GEO + 9 * m] = geo.reshape(9 * m)
     out[O_GEO + 9 * m:O_GEO + 10 * m] = winv
-    out[O_GEO + 10 * m:] = 1.0 / (1.0 + geo[:, 6] ** 2)
+    out[O_GEO + 10 * m:O_GEO + 11 * m] = 1.0 / (1.0 + geo[:, 6] ** 2)
+    out[O_GEO + 11 * m:O_GEO + 12 * m] = np.asarray(bidirectional, dtype=bool)
     return out
 
 
-@njit(cache=True, error_model="numpy")
-def dual_newton(model, Q, l0, warm, shift, max_iter, tol, F, margins, dual, S):
+def work(model):
+    """The scratch matrix S (``WORK_ROWS`` x 6) at the end of a packed model (a view)."""
+    m = int(model[O_M])
+    return model[O_GEO + 12 * m:].reshape(WORK_ROWS, 6)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _work(model):
+    m = int(model[O_M])
+    o = O_GEO + 12 * m
+    return model[o:o + 6 * WORK_ROWS].reshape((WORK_ROWS, 6))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _start(model, S, Q, l0):
+    """Copy ``Q`` and the start ``l0`` to ``S``; returns ``warm`` (False for an empty ``l0``).
+
+    A wrench or start of the wrong length is written as NaN (CODE_BAD_INPUT).
+    """
+    ok = Q.shape[0] == 6
+    warm = l0.shape[0] != 0
+    okl = l0.shape[0] == 6 or not warm
+    for k in range(6):
+        S[R_Q, k] = Q[k] if ok else math.nan
+        S[R_L, k] = (l0[k] if warm else 0.0) if okl else math.nan
+    return warm
+
+
+def _dual_newton(model, Q, l0, shift, max_iter, tol, F, margins, dual):
     """One exact solve for the wrench ``Q`` (6,); returns ``(code, iterations, residual)``.
 
     Parameters
     ----------
-    model : packed per-grasp inputs, :func:`pack_model`.
+    model : packed per-grasp inputs and scratch, :func:`pack_model`.
     Q : (6,) wrench (force [N], moment [N m]) at the object origin.
-    l0 : (6,) warm-start dual, used when ``warm`` (else ignored).
+    l0 : (6,) warm-start dual, or an empty array for a cold start.
     shift : float [N], cone apex shift ``c``; contact i uses ``c s_i``.
     max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
-    S : (WORK_ROWS, 6) scratch; the kernel holds the GIL, so one buffer can serve every
-        caller.
 
     Outputs (written): ``F`` (m, 3) [N], ``margins`` (m,) [N], ``dual`` (6,), and the
-    unit certificate (or zeros) in ``S[R_CERT]``.  ``CODE_BAD_INPUT``: Q or the warm
-    start is not finite.
+    unit certificate (or zeros) in ``work(model)[R_CERT]``.  ``CODE_BAD_INPUT``: Q or
+    the warm start is not finite or not of length 6.
     """
-    for k in range(6):
-        S[R_Q, k] = Q[k]
-        S[R_L, k] = l0[k] if warm else 0.0
-    return _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S)
+    S = _work(model)
+    warm = _start(model, S, Q, l0)
+    return _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
+
+
+def _signature():
+    """The one signature of :func:`dual_newton`.  Inputs of any layout, read-only or not,
+    convert to it, so that no call compiles another version; a wrong dtype or ndim
+    raises TypeError at once (the caller then checks the input)."""
+    f1 = nb_types.Array(nb_types.float64, 1, "C")
+    anyf1 = nb_types.Array(nb_types.float64, 1, "A", readonly=True)
+    f2 = nb_types.Array(nb_types.float64, 2, "C")
+    ret = nb_types.Tuple((nb_types.int64, nb_types.int64, nb_types.float64))
+    return ret(f1, anyf1, anyf1, nb_types.float64, nb_types.int64, nb_types.float64, f2, f1, f1)
+
+
+_COMPILED = []
+
+
+def dual_newton():
+    """:func:`_dual_newton` compiled for :func:`_signature` (or loaded from numba's disk
+    cache) on the first call of this function, which returns it."""
+    if not _COMPILED:
+        _COMPILED.append(njit(_signature(), cache=True, error_model="numpy")(_dual_newton))
+    return _COMPILED[0]
 
 
 @njit(cache=True, error_model="numpy")
-def dual_newton_batch(model, Q, l0, warm, shift, max_iter, tol, F, margins, duals, certs,
-                      info, S):
-    """:func:`dual_newton` for ``k`` wrenches ``Q`` (k, 6), each from the same start ``l0``.
+def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, certs, info):
+    """:func:`_dual_newton` for ``k`` wrenches ``Q`` (k, 6), each from the same start ``l0``
+    (empty: cold).
 
     Outputs ``F`` (k, m, 3), ``margins`` (k, m), ``duals`` (k, 6), ``certs`` (k, 6),
     ``info`` (k, 3) = (code, iterations, residual); row j is exactly what
     :func:`dual_newton` returns for ``Q[j]`` (same code path).
     """
+    S = _work(model)
     for j in range(Q.shape[0]):
-        for k in range(6):
-            S[R_Q, k] = Q[j, k]
-            S[R_L, k] = l0[k] if warm else 0.0
+        warm = _start(model, S, Q[j], l0)
         code, it, res = _solve_one(model, shift, warm, max_iter, tol, F[j], margins[j],
-                                   duals[j], S)
+                                   duals[j], S, False)
         for a in range(6):
             certs[j, a] = S[R_CERT, a]
         info[j, 0] = code

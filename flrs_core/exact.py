@@ -38,9 +38,13 @@ dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
 attribute of the :class:`OptimalResult` subclass, not a field.)
 
 Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
-it); a float64 (6,) C-contiguous wrench takes a fast path whose finiteness check is
-done in the kernel.  The first call compiles the kernel (about 10 s) or loads numba's
-disk cache (about 0.2 s).
+it); ndarray inputs go straight to the kernel, compiled for one signature (float64 1-d
+arrays of any layout, read-only or not), which checks their length and finiteness;
+anything else is checked and converted first.  A warm start equal to the dual of the
+previous solve on the same grasp (the control-loop case) reuses that solve's last
+evaluation, saving one pass over the contacts; the answer meets the same criteria.
+The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
+0.2 s).
 
 >>> import numpy as np
 >>> from flrs_core.grasp import Grasp
@@ -86,16 +90,13 @@ MAX_ITERATIONS = 50
 #: range check on the fast path).
 _NO_SHIFT = 0.0
 
-_F64 = np.dtype(np.float64)
-_ZERO6 = np.zeros(6)
-_ZERO6.setflags(write=False)
-_SHAPE6 = (6,)
 _INF = math.inf
 _ndarray = np.ndarray
 _empty = np.empty
 _tuple_new = tuple.__new__
 _CONVERGED = Status.CONVERGED
-_dual_newton = kern.dual_newton
+_COLD = np.empty(0)  # the kernel's "no warm start"
+_COLD.setflags(write=False)
 _STATUS = (Status.CONVERGED, Status.NOT_CONVERGED, Status.INFEASIBLE, Status.FAILED)
 _MSG_CONVERGED = "minimum-norm forces found (semismooth Newton on the dual); certified"
 _MSG_INFEASIBLE = "no admissible forces produce this wrench; certificate verified"
@@ -117,13 +118,18 @@ class OptimalResult(SolveResult):
 # ----------------------------------------------------------------------------------
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
-                 "engaged", "free_off", "model", "weighted", "shape", "clarabel", "__weakref__")
+                 "engaged", "bidirectional", "model", "weighted", "shape", "clarabel",
+                 "__weakref__")
 
 
 _CACHE: dict = {}
-#: Scratch space of the kernel.  The kernel holds the GIL, so one buffer serves every
-#: thread; the certificate it leaves there is copied right after the call.
-_WORK = np.zeros((kern.WORK_ROWS, 6))
+
+
+def _dual_newton(*args):
+    """First call: load (or compile) the kernel, then let it answer every later call."""
+    global _dual_newton
+    _dual_newton = kern.dual_newton()
+    return _dual_newton(*args)
 
 
 def _forget(key, cache=_CACHE):
@@ -173,14 +179,14 @@ def kernel_inputs(grasp: Grasp):
     data.geo = geo
     data.winv = _normalized_inverse_weights(s, np.ones(m), kind)
     data.pnull = np.ascontiguousarray(null @ null.T)
-    # Disengaged bi-directional contacts are CONTACT_OFF in the kernel (no force), which
-    # writes margin 0 for them; like friction_margin() they report +inf (no cone, A.3).
-    data.free_off = np.flatnonzero((s == 0.0) & np.asarray(grasp.bidirectional))
+    # Disengaged bi-directional contacts are CONTACT_OFF in the kernel (no force); like
+    # friction_margin() they report +inf (no cone, A.3): the model flags them.
+    data.bidirectional = np.asarray(grasp.bidirectional, dtype=bool)
     data.rank_deficient = rank < 6
     data.range_basis = basis
     data.engaged = engaged
     data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                 CONE_ATOL)
+                                 CONE_ATOL, data.bidirectional)
     data.weighted = (None, None)
     data.clarabel = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis):
@@ -236,18 +242,19 @@ def _model(data, weights):
     key = winv.tobytes()
     if data.weighted[0] != key:
         data.weighted = (key, kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL,
-                                              WRENCH_RTOL, CONE_ATOL))
+                                              WRENCH_RTOL, CONE_ATOL, data.bidirectional))
     return data.weighted[1]
 
 
 def _check_warm(warm_start):
-    """``(l0, warm)`` from a (6,) dual or a result carrying ``.dual`` (None: cold start)."""
+    """The kernel's start: a (6,) dual, from an array or a result carrying ``.dual``, or
+    the empty ``_COLD`` (None, or a result without a dual, e.g. answered by Clarabel)."""
     if warm_start is None:
-        return _ZERO6, False
+        return _COLD
     dual = warm_start if isinstance(warm_start, np.ndarray) else getattr(warm_start, "dual", warm_start)
-    if dual is None:  # a result without a dual (e.g. answered by Clarabel): cold start
-        return _ZERO6, False
-    return v.real_array(dual, "warm_start", shape=(6,)), True
+    if dual is None:
+        return _COLD
+    return v.real_array(dual, "warm_start", shape=(6,))
 
 
 def _check_limits(max_iterations, tol):
@@ -336,24 +343,25 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     ('converged', 'optimal')
     """
     # Fast path: every test below is an identity or type test on the common case (cached
-    # grasp, float64 (6,) arrays, default options); anything else takes the full checks.
-    # The wrench's and warm start's finiteness is checked in the kernel (CODE_BAD_INPUT).
+    # grasp, ndarray inputs, default options); anything else takes the full checks.  The
+    # kernel has one signature (any float64 1-d arrays): it checks the wrench's and warm
+    # start's length and finiteness (CODE_BAD_INPUT), and the dispatcher raises
+    # TypeError for another dtype or ndim, which sends the inputs through the checks.
     data = _CACHE.get(id(grasp))
     if data is None or data.ref() is not grasp:
         data = kernel_inputs(grasp)
-    if type(wrench) is not _ndarray or wrench.dtype is not _F64 or wrench.shape != _SHAPE6 \
-            or not wrench.flags.c_contiguous:
+    if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
                                         or not 0.0 <= cone_shift < _INF):
         cone_shift = _check_shift(cone_shift)
     model = data.model if weights is None else _model(data, weights)
     if warm_start is None:
-        l0, warm = _ZERO6, False
-    elif type(warm_start) is _ndarray and warm_start.dtype is _F64 and warm_start.shape == _SHAPE6:
-        l0, warm = warm_start, True
+        l0 = _COLD
+    elif type(warm_start) is _ndarray and warm_start.size:
+        l0 = warm_start
     else:
-        l0, warm = _check_warm(warm_start)
+        l0 = _check_warm(warm_start)
     if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
             type(max_iterations) is not int or type(tol) is not float or max_iterations < 0
             or not 0.0 < tol <= 1e-3):
@@ -362,10 +370,14 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     F = _empty(data.shape)
     margins = _empty(data.m)
     dual = _empty(6)
-    code, it, res = _dual_newton(model, wrench, l0, warm, cone_shift, max_iterations, tol,
-                                 F, margins, dual, _WORK)
-    if data.free_off.size:
-        margins[data.free_off] = _INF
+    try:
+        code, it, res = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol, F,
+                                     margins, dual)
+    except TypeError:  # another dtype or ndim
+        wrench = _check_wrench(wrench)
+        l0 = _check_warm(warm_start)
+        code, it, res = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol, F,
+                                     margins, dual)
     if code == 0:  # kern.CODE_CONVERGED
         F.setflags(False)
         margins.setflags(False)
@@ -375,7 +387,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
         r.dual = dual
         return r
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
-                        dual, _WORK[kern.R_CERT].copy(), it, res)
+                        dual, kern.work(model)[kern.R_CERT].copy(), it, res)
 
 
 def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual,
@@ -429,7 +441,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
         raise FLRSInputError("wrenches", f"expected shape (k, 6), got {Q.shape}")
     Q = np.ascontiguousarray(Q)
     c = _check_shift(cone_shift)
-    l0, warm = _check_warm(warm_start)
+    l0 = _check_warm(warm_start)
     max_iterations, tol = _check_limits(max_iterations, tol)
     k, m = Q.shape[0], data.m
     F = np.empty((k, m, 3))
@@ -437,10 +449,8 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     duals = np.empty((k, 6))
     certs = np.empty((k, 6))
     info = np.empty((k, 3))
-    kern.dual_newton_batch(_model(data, weights), Q, l0, warm, c, max_iterations, tol,
-                           F, margins, duals, certs, info, _WORK)
-    if data.free_off.size:
-        margins[:, data.free_off] = _INF
+    kern.dual_newton_batch(_model(data, weights), Q, l0, c, max_iterations, tol,
+                           F, margins, duals, certs, info)
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
     methods = np.full(k, "optimal", dtype=METHOD_DTYPE)

@@ -187,6 +187,62 @@ def test_warm_start_same_answer_fewer_iterations():
     assert exact.solve_optimal(g, Q0, warm_start=list(r.dual)).converged
 
 
+def test_warm_chain_reuses_the_last_evaluation_and_matches_fresh_solves():
+    """A warm start equal to the previous dual reuses that solve's evaluation (kernel
+    scratch); the answers must meet the same criteria as a fresh warm solve."""
+    inst = next(i for i in random_instances(seed=5, m=7, count=30)
+                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    g, Q0 = inst.grasp, inst.wrench
+    S = kern.work(exact.kernel_inputs(g).model)
+    r = exact.solve_optimal(g, Q0)
+    for k in range(1, 30):
+        a = 1e-3 * k
+        R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+        Q = np.concatenate([R @ Q0[:3], R @ Q0[3:]])
+        assert S[kern.R_C1, 0] == 1.0  # the previous converged solve left its evaluation
+        l0 = r.dual
+        r = exact.solve_optimal(g, Q, warm_start=l0)  # reuses it
+        assert r.converged and certify(g, Q, r.forces)[0]
+        S[kern.R_C1, 0] = 0.0  # forget it: the same solve, evaluated afresh
+        fresh = exact.solve_optimal(g, Q, warm_start=l0)
+        assert fresh.converged
+        np.testing.assert_allclose(r.forces, fresh.forces, atol=1e-9 * np.abs(Q).max())
+        np.testing.assert_allclose(r.friction_margin, fresh.friction_margin, atol=1e-9)
+        r = exact.solve_optimal(g, Q, warm_start=l0)  # leave the chain's state as it was
+
+
+def test_kernel_accepts_any_float_layout_and_converts_other_inputs():
+    g = SEED_GRASPS[3]
+    Q = np.array([0.0, -1.0, 0, 0, 0, 0])
+    ref = exact.solve_optimal(g, Q)
+    strided = np.zeros(12)
+    strided[::2] = Q
+    ro = Q.copy()
+    ro.setflags(write=False)
+    for w in (strided[::2], ro, Q.astype(np.int64), Q.astype(np.float32), list(Q)):
+        r = exact.solve_optimal(g, w, warm_start=ref.dual[::-1][::-1])
+        assert r.converged
+        np.testing.assert_allclose(r.forces, ref.forces, atol=1e-9)
+    with pytest.raises(FLRSInputError) as err:
+        exact.solve_optimal(g, Q.reshape(6, 1))
+    assert err.value.argument == "wrench"
+    with pytest.raises(FLRSInputError) as err:
+        exact.solve_optimal(g, Q, warm_start=np.zeros(0))
+    assert err.value.argument == "warm_start"
+    with pytest.raises(FLRSInputError) as err:
+        exact.solve_optimal(g, Q, warm_start=np.zeros(6, dtype=np.int64).reshape(2, 3))
+    assert err.value.argument == "warm_start"
+
+
+def test_disengaged_bidirectional_contact_reports_infinite_margin():
+    g = Grasp([[1, 0, 0], [-1, 0, 0], [0, 1, 0]], [[-1, 0, 0], [1, 0, 0], [0, -1, 0]],
+              friction=0.5, engagement=[1.0, 1.0, 0.0], bidirectional=[False, False, True])
+    Q = np.array([0.0, 0.0, 1.0, 0, 0, 0])
+    for r in (exact.solve_optimal(g, Q), exact.solve_optimal_batch(g, Q[None]) ):
+        margins = np.asarray(r.friction_margin).reshape(-1)
+        assert np.isinf(margins[2]) and np.all(np.isfinite(margins[:2]))
+
+
 def test_batch_is_identical_to_single_calls():
     # two contacts: rows without a moment about the contact axis are feasible
     g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
@@ -370,7 +426,7 @@ def test_generalized_hessian_matches_finite_differences():
     S[kern.R_QR] = inst.wrench
     for _ in range(5):
         S[kern.R_L] = rng.normal(size=6)
-        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G1, kern.R_H1)
+        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G1, kern.R_H1, True)
         H = np.tril(S[kern.R_H1:kern.R_H1 + 6])
         H = H + np.tril(H, -1).T
         l0, g0 = S[kern.R_L].copy(), S[kern.R_G1].copy()
@@ -378,7 +434,7 @@ def test_generalized_hessian_matches_finite_differences():
         for k in range(6):
             S[kern.R_L] = l0
             S[kern.R_L, k] += 1e-7
-            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G2, kern.R_H2)
+            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G2, kern.R_H2, True)
             J[:, k] = -(S[kern.R_G2] - g0) / 1e-7
         np.testing.assert_allclose(J, H, atol=1e-5)
 
