@@ -16,19 +16,25 @@ Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
 ``geo`` (m, GEO_E + 3m) float64, one row per contact:
     ``[0:3]`` position p_i [m], ``[3:6]`` inward normal n_i, ``[6:15]`` frame T_i
     row-major (columns n, t1, t2), ``[15]`` mu_i, ``[16]`` engagement s_i,
-    ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of ``W_s#``
-    (3 x 6 row-major; the start is ``s_i (W_s# Q)_i``,
-    :func:`~flrs_core.flrs.transitional_start_forces`), ``[36 + 3j : 39 + 3j]`` e_ij.
+    ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of the start map
+    ``M = S (A W_s)# A`` (3 x 6 row-major, :func:`~flrs_core.flrs.transitional_start_map`;
+    zero for a disengaged contact), ``[36 + 3j : 39 + 3j]`` e_ij.
+``rng`` float64 (RG_SIZE,), the range test of
+    :func:`~flrs_core.flrs.range_certificate`: ``[0]`` k = 6 - rank(W_e),
+    ``[1:37]`` A (6 x 6 row-major), ``[37:37 + 6k]`` the k rows of C.
 ``fpar`` float64: ``[0]`` dX [N], ``[1]`` f_c [N], ``[2:9]`` input centres,
-    ``[9:16]`` output singletons, ``[16:23]`` output areas, ``[23:72]`` rule base
-    (1..7, row-major, as floats).
+    ``[9:16]`` output singletons, ``[16:23]`` output areas, ``[23:72]`` the rule base
+    as floats 1..7, row-major: ``fpar[23 + 7 a + b]`` is ``rule_base[a, b]``, the
+    output set for (set a of er_dot_ij, set b of er_dot_ji), i < j - ``f_sol.m``'s
+    ``RB_ef(mf_ERd(jj, l), mf_ERd(ii, k))`` with ``jj`` indexing ``er_dot_ij``.
 ``ipar`` int64: ``[0]`` max iterations, ``[1]`` extrapolate, ``[2]`` weighting
     (0 fuzzy, 1 analytic), ``[3]`` analytic exponent, ``[4]`` apply C_max,
     ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q||).
 
 Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
 :func:`flrs_core.result.friction_margin`), ``info`` (INFO_SIZE,):
-``[status code, iterations, residual, last C_max, certified (0/1)]``.
+``[status code, iterations, residual, last C_max, certified (0/1), fraction of the
+wrench outside range(W_e)]``.
 """
 
 from __future__ import annotations
@@ -44,7 +50,9 @@ GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 
 FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
 # layout of ipar
 IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_SIZE = 0, 1, 2, 3, 4, 5, 6, 7
-INFO_SIZE = 5
+# layout of rng
+RG_K, RG_A, RG_C, RG_SIZE = 0, 1, 37, 73
+INFO_SIZE = 6
 # history step columns
 HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
 
@@ -53,7 +61,7 @@ CONVERGED = 0
 MAX_ITERATIONS = 1
 NO_ERROR_REDUCTION = 2       # every er_dot is zero while a contact is outside
 NO_CONTROLLING_CONTACT = 3   # no contact with dF_i . er_i > 0
-WRENCH_NOT_IN_RANGE = 4      # W W# Q != Q: no forces can produce Q
+WRENCH_NOT_IN_RANGE = 4      # Q outside range(W_e): no forces can produce Q
 NON_FINITE = 5               # the iteration overflowed
 NOT_CERTIFIED = 6            # stop test passed but the certify() criteria did not
 BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
@@ -61,9 +69,12 @@ BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
 #: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
 WRENCH_RTOL = 1e-9
 CONE_ATOL = 1e-9
+#: flrs.RANGE_RTOL (a test checks they agree)
+RANGE_RTOL = 1e-9
 #: _validation.MAGNITUDE_LIMIT: largest |Q_c| accepted (a test checks they agree)
 WRENCH_LIMIT = 1e50
 TINY = np.finfo(np.float64).tiny
+EPS = np.finfo(np.float64).eps
 #: flrs.WEIGHT_NOISE and flrs.ER_DOT_NOISE (a test checks they agree)
 WEIGHT_NOISE = 1e-12
 ER_DOT_NOISE = 1e-12
@@ -129,7 +140,7 @@ def _sugeno(a, b, fpar, strength):
 
 
 @njit(cache=True, error_model="numpy")
-def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS):
+def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS):
     """Run FLRS for one wrench Q (6,) into F (m, 3), margin (m,), info (INFO_SIZE,)."""
     m = geo.shape[0]
     dX = fpar[FP_DX]
@@ -151,6 +162,7 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
             info[2] = math.inf
             info[3] = math.nan
             info[4] = 0.0
+            info[5] = math.nan
             for i in range(m):
                 margin[i] = -math.inf
                 for r in range(3):
@@ -166,13 +178,38 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
         if v < factor:
             factor = v
 
-    # step 1: f_i = s_i (W_s# Q)_i   (transitional_start_forces, eq. 5.2, A.1)
+    # step 1: F = M Q, then one refinement step F += M (Q - W F)
+    # (transitional_start_forces, eq. 5.2, A.1)
     for i in range(m):
         for r in range(3):
             acc = 0.0
             for c in range(6):
                 acc += geo[i, GEO_START + 6 * r + c] * Q[c]
-            F[i, r] = acc * geo[i, GEO_S]
+            F[i, r] = acc
+    r0 = Q[0]
+    r1 = Q[1]
+    r2 = Q[2]
+    r3 = Q[3]
+    r4 = Q[4]
+    r5 = Q[5]
+    for i in range(m):
+        fx = F[i, 0]
+        fy = F[i, 1]
+        fz = F[i, 2]
+        px = geo[i, GEO_POS]
+        py = geo[i, GEO_POS + 1]
+        pz = geo[i, GEO_POS + 2]
+        r0 -= fx
+        r1 -= fy
+        r2 -= fz
+        r3 -= py * fz - pz * fy
+        r4 -= pz * fx - px * fz
+        r5 -= px * fy - py * fx
+    for i in range(m):
+        for r in range(3):
+            b = GEO_START + 6 * r
+            F[i, r] = F[i, r] + (geo[i, b] * r0 + geo[i, b + 1] * r1 + geo[i, b + 2] * r2
+                                 + geo[i, b + 3] * r3 + geo[i, b + 4] * r4 + geo[i, b + 5] * r5)
 
     qn = _norm6(Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
     if relative:  # relative_offset=True: dX [N per N of ||Q||], see api
@@ -184,11 +221,16 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
     prev1 = -1
     prev2 = -1
 
-    # is Q in the range of W at all?  (increments are internal forces: W F never changes)
-    res0 = _residual(Q, geo, F)
-    fn0 = _norm_forces(F)
-    if res0 > WRENCH_RTOL * max(fn0, qn, TINY):
+    # is Q in the range of W_e at all?  (increments are internal forces: W F never
+    # changes, so a wrench outside the range can never be reached)   (range_certificate)
+    outside = _outside_fraction(Q, rng)
+    if outside > RANGE_RTOL:
         status = WRENCH_NOT_IN_RANGE
+        if record:
+            for i in range(m):
+                for r in range(3):
+                    hF[0, i, r] = F[i, r]
+                    hE[0, i, r] = 0.0
 
     while status < 0:
         # steps 2-3: outside test and errors   (contact_errors)
@@ -355,11 +397,41 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
             status = NON_FINITE
             break
 
-    # certify() criteria, evaluated here for speed (equivalent to result.certify)
     residual = _residual(Q, geo, F)
+    valid = _certify(Q, geo, F, qn, residual, margin)
+    if status == CONVERGED and not valid:
+        status = NOT_CERTIFIED
+    info[0] = status
+    info[1] = t
+    info[2] = residual
+    info[3] = cmax
+    info[4] = 1.0 if valid else 0.0
+    info[5] = outside
+
+
+@njit(cache=True, error_model="numpy")
+def _certify(Q, geo, F, qn, residual, margin):
+    """result.certify's criteria, for speed: fills ``margin`` (m,), returns validity.
+
+    ``scale = max(||F||, ||Q||, tiny)``; valid iff scale and residual are finite,
+    ``residual + bound <= WRENCH_RTOL scale`` (``bound`` the rounding bound of
+    :func:`flrs_core.result.residual_rounding_bound`), every margin ``>= -CONE_ATOL scale`` (NaN fails)
+    and every disengaged contact carries at most ``CONE_ATOL scale``.  A scale that
+    overflows (``||F|| > 1.8e308``) is refused: with ``scale = inf`` every comparison
+    would pass.
+    """
+    m = geo.shape[0]
     fnorm = _norm_forces(F)
     scale = max(fnorm, qn, TINY)
-    valid = math.isfinite(residual) and residual <= WRENCH_RTOL * scale
+    # rounding bound of the computed residual (residual_rounding_bound): moments of
+    # contacts far from the origin cancel, and a residual computed as 0 may be 1e3
+    bound = abs(Q[0]) + abs(Q[1]) + abs(Q[2]) + abs(Q[3]) + abs(Q[4]) + abs(Q[5])
+    for i in range(m):
+        pinf = max(abs(geo[i, GEO_POS]), max(abs(geo[i, GEO_POS + 1]), abs(geo[i, GEO_POS + 2])))
+        bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pinf)
+    bound *= (2 * m + 4) * EPS
+    valid = (math.isfinite(scale) and math.isfinite(residual) and math.isfinite(bound)
+             and residual + bound <= WRENCH_RTOL * scale)
     for i in range(m):
         nx = geo[i, GEO_NORMAL]
         ny = geo[i, GEO_NORMAL + 1]
@@ -375,16 +447,56 @@ def _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, h
         if not margin[i] >= -CONE_ATOL * scale:
             valid = False
         if geo[i, GEO_S] == 0.0:
-            if _norm3(F[i, 0], F[i, 1], F[i, 2]) > CONE_ATOL * scale:
+            if not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= CONE_ATOL * scale:
                 valid = False
-    if status == CONVERGED and not valid:
-        status = NOT_CERTIFIED
-    info[0] = status
-    info[1] = t
-    info[2] = residual
-    info[3] = cmax
-    info[4] = 1.0 if valid else 0.0
+    return valid
 
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _outside_fraction(Q, rng):
+    """``||C A Q|| / ||A Q||``: the fraction of Q outside range(W_e) (range_certificate)."""
+    k = int(rng[RG_K])
+    if k == 0:
+        return 0.0
+    q0 = 0.0
+    q1 = 0.0
+    q2 = 0.0
+    q3 = 0.0
+    q4 = 0.0
+    q5 = 0.0
+    for c in range(6):
+        q0 += rng[RG_A + c] * Q[c]
+        q1 += rng[RG_A + 6 + c] * Q[c]
+        q2 += rng[RG_A + 12 + c] * Q[c]
+        q3 += rng[RG_A + 18 + c] * Q[c]
+        q4 += rng[RG_A + 24 + c] * Q[c]
+        q5 += rng[RG_A + 30 + c] * Q[c]
+    qn = _norm6(q0, q1, q2, q3, q4, q5)
+    if not qn > 0.0:
+        return 0.0
+    z0 = 0.0
+    z1 = 0.0
+    z2 = 0.0
+    z3 = 0.0
+    z4 = 0.0
+    z5 = 0.0
+    for j in range(k):
+        b = RG_C + 6 * j
+        val = (rng[b] * q0 + rng[b + 1] * q1 + rng[b + 2] * q2 + rng[b + 3] * q3
+               + rng[b + 4] * q4 + rng[b + 5] * q5)
+        if j == 0:
+            z0 = val
+        elif j == 1:
+            z1 = val
+        elif j == 2:
+            z2 = val
+        elif j == 3:
+            z3 = val
+        elif j == 4:
+            z4 = val
+        else:
+            z5 = val
+    return _norm6(z0, z1, z2, z3, z4, z5) / qn
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _residual(Q, geo, F):
@@ -447,7 +559,7 @@ def _norm_forces(F):
 
 
 @njit(cache=True, error_model="numpy")
-def flrs_solve(Q, geo, fpar, ipar, hF, hE, hW, hS):
+def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
     """One wrench: returns (forces (m, 3), margins (m,), info (INFO_SIZE,)).
 
     ``hF``, ``hE`` (K+1, m, 3), ``hW`` (K, m, m), ``hS`` (K, 4) receive the history when
@@ -462,12 +574,12 @@ def flrs_solve(Q, geo, fpar, ipar, hF, hE, hW, hS):
     strength = np.empty(7)
     margin = np.empty(m)
     info = np.empty(INFO_SIZE)
-    _flrs_core(Q, geo, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS)
+    _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS)
     return F, margin, info
 
 
 @njit(cache=True, error_model="numpy")
-def flrs_batch(Qs, geo, fpar, ipar, hF, hE, hW, hS):
+def flrs_batch(Qs, geo, rng, fpar, ipar, hF, hE, hW, hS):
     """k wrenches Qs (k, 6) through the same kernel; scratch allocated once.
 
     Returns (forces (k, m, 3), margins (k, m), info (k, INFO_SIZE)).  ``ipar`` must not
@@ -484,5 +596,5 @@ def flrs_batch(Qs, geo, fpar, ipar, hF, hE, hW, hS):
     w = np.empty((m, m))
     strength = np.empty(7)
     for b in range(k):
-        _flrs_core(Qs[b], geo, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE, hW, hS)
+        _flrs_core(Qs[b], geo, rng, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE, hW, hS)
     return Fs, margins, infos

@@ -42,6 +42,14 @@ weighting : "fuzzy" (default) or "analytic"
     Sugeno inference (section 4.3) or eq. (A.7).
 analytic_exponent : odd int >= 1, default 3
 rule_base : (7, 7) ints in 1..7, default ``RB_ef`` of ``main_fnl``
+    ``rule_base[a, b]`` (0-based) is the 1-based output set of the rule "er_dot_ij in
+    input set a and er_dot_ji in input set b" for the pair i < j - the orientation of
+    ``f_sol.m``'s ``RB_ef(mf_ERd(jj, l), mf_ERd(ii, k))``, ``jj = (i-1) n + j`` indexing
+    ``er_dot_ij = e_ij . er_i``.  ``RB_ef`` is symmetric; a custom base need not be.
+    It reaches the kernel through the float array ``fpar`` (``_kernel`` docs): entry
+    ``fpar[FP_RULES + 7 a + b] = rule_base[a, b]`` as a float, with the input centres,
+    singletons and areas beside it; option sets are validated and packed once and the
+    packed arrays cached (``_params``).
 input_centers : (7,) strictly increasing, default (-1, -0.6, -0.2, 0, 0.2, 0.6, 1)
 output_singletons : (7,), default MATLAB ``cfd_wt`` (-1, -0.75, -0.35, 0, 0.35, 0.75, 1);
     the C code's set is :data:`flrs_core.flrs.OUTPUT_SINGLETONS_C`.
@@ -53,17 +61,34 @@ history : bool, default False
     Return the iterates in ``result.history`` (``forces``, ``errors`` (k+1, m, 3),
     ``controlling``, ``steps``, ``c_max``, ``extrapolated`` (k,), ``weights`` (k, m, m)).
 fallback_options : dict, ``"auto"`` only
-    Keyword arguments for ``exact.solve_optimal`` when it is called.
+    Keyword arguments for ``exact.solve_optimal`` when it is called.  Names and values
+    are checked on every call, before FLRS runs (by a dry run of ``solve_optimal`` on
+    the zero wrench, remembered per option set), so that a bad value raises at once
+    and not the first time FLRS fails.
 
 Degenerate cases
 ----------------
 * Zero wrench: the pseudoinverse start is F = 0, which lies on every cone (margin 0),
   so the result is CONVERGED after 0 iterations (unless a stability offset asks for a
   margin, in which case FLRS squeezes the object to reach it).
-* A wrench outside the range of W (e.g. a moment about the axis of a two-contact
-  grasp): no forces can produce it; FLRS returns ``Status.INFEASIBLE`` with the
-  certificate ``d = Q - W W_s# Q`` (``W_i^T d = 0`` for every engaged contact,
-  ``d . Q > 0``).
+* A wrench outside the range of ``W_e``, the grasp matrix of the contacts with
+  ``s_i > 0`` (e.g. a moment about the axis of a two-contact grasp, or any wrench
+  when no contact is engaged): no forces can produce it; FLRS returns
+  ``Status.INFEASIBLE`` with a certificate d (``W_i^T d = 0`` for every engaged
+  contact, ``d . Q > 0``).  Range membership is decided once per grasp from the SVD
+  of ``W_e`` in normalized wrench coordinates (moments about the engaged contacts'
+  centroid, divided by their size), with its own rank tolerance; the wrench is
+  outside when more than ``flrs.RANGE_RTOL`` (1e-9) of it (normalized) lies outside
+  the range, and d is that component mapped back
+  (:func:`flrs_core.flrs.range_certificate`).  It does not depend on ``s_i`` beyond
+  ``s_i > 0``, nor on where the object origin is: a small engagement (1e-8) or
+  contacts 1e12 m from the origin change the conditioning of the start, never the
+  verdict.  FLRS makes no other infeasibility claim: a wrench in the range that no
+  admissible forces produce (cones too narrow) ends as ``NOT_CONVERGED``.
+* The start is ``F = M Q`` plus one step of iterative refinement
+  ``F += M (Q - W F)`` (:func:`flrs_core.flrs.transitional_start_forces`), so that
+  ``W F = Q`` holds to rounding even when ``cond(W_s) ~ 1 / min s_i`` is large; every
+  later step adds internal forces only.  Disengaged contacts carry exactly zero force.
 
 Speed
 -----
@@ -79,6 +104,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import math
 import weakref
 from typing import NamedTuple
 
@@ -129,12 +155,12 @@ _STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
 # per-grasp cache
 # --------------------------------------------------------------------------------------
 class _Prepared:
-    __slots__ = ("geo", "m", "dummies", "ref")
+    __slots__ = ("geo", "rng", "space", "m", "dummies", "ref")
 
     def __init__(self, grasp: Grasp, ref):
         m = grasp.m
         geo = np.zeros((m, K.GEO_E + 3 * m))
-        start = grasp.weighted_pinv  # f_i = s_i (W_s# Q)_i, scaled in the kernel
+        start = _flrs.transitional_start_map(grasp)  # F0 = M Q, rows of s = 0 are zero
         for i in range(m):
             geo[i, K.GEO_POS:K.GEO_POS + 3] = grasp.positions[i]
             geo[i, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals[i]
@@ -145,7 +171,14 @@ class _Prepared:
             geo[i, K.GEO_START:K.GEO_START + 18] = start[3 * i:3 * i + 3].reshape(18)
             geo[i, K.GEO_E:] = grasp.internal_directions[i].reshape(3 * m)
         geo.setflags(write=False)
+        A, C = self.space = _flrs.engaged_wrench_space(grasp)
+        rng = np.zeros(K.RG_SIZE)
+        rng[K.RG_K] = C.shape[0]
+        rng[K.RG_A:K.RG_A + 36] = A.reshape(36)
+        rng[K.RG_C:K.RG_C + C.size] = C.reshape(-1)
+        rng.setflags(write=False)
         self.geo = geo
+        self.rng = rng
         self.m = m
         self.dummies = (np.zeros((1, m, 3)), np.zeros((1, m, 3)), np.zeros((1, m, m)), np.zeros((1, 4)))
         self.ref = ref
@@ -306,7 +339,7 @@ def _good_wrench(Q) -> bool:
 # --------------------------------------------------------------------------------------
 # messages
 # --------------------------------------------------------------------------------------
-def _message(code: int, it: int, margins: np.ndarray, residual: float) -> str:
+def _message(code: int, it: int, margins: np.ndarray, residual: float, outside: float = 0.0) -> str:
     if code == K.CONVERGED:
         return f"converged after {it} iterations"
     worst = int(np.argmin(margins))
@@ -321,8 +354,8 @@ def _message(code: int, it: int, margins: np.ndarray, residual: float) -> str:
         return (f"not converged: stalled at iteration {it}, no contact's error is reduced by the "
                 f"internal force increment (no positive dF . error)")
     if code == K.WRENCH_NOT_IN_RANGE:
-        return (f"infeasible: the wrench is outside the range of the grasp matrix "
-                f"(||W W# Q - Q|| = {residual:.3g}); no contact forces can produce it")
+        return (f"infeasible: the wrench is outside the range of the engaged contacts' grasp "
+                f"matrix ({outside:.3g} of it, normalized); no contact forces can produce it")
     if code == K.NON_FINITE:
         return f"failed: the FLRS iteration overflowed at iteration {it}"
     return (f"not converged: stop test passed after {it} iterations but the forces fail the "
@@ -334,8 +367,13 @@ def _readonly(a):
     return a
 
 
-def _certificate(grasp, Q, F):
-    d = Q - grasp.grasp_matrix @ F.reshape(-1)
+def _certificate(prep, grasp, Q):
+    """d of :func:`flrs_core.flrs.range_certificate` (the kernel decided that Q is outside
+    range(W_e) with the same A and C, so d is not None)."""
+    d, _ = _flrs.range_certificate(grasp, Q, prep.space)
+    if d is None:  # pragma: no cover - rounding at exactly the threshold
+        A, C = prep.space
+        d = A.T @ (C.T @ (C @ (A @ Q)))
     return _readonly(d)
 
 
@@ -353,7 +391,7 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
         hS = np.zeros((max(n, 1), 4))
     else:
         hF, hE, hW, hS = prep.dummies
-    F, margin, info = K.flrs_solve(Q, prep.geo, params.fpar, params.ipar, hF, hE, hW, hS)
+    F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS)
     code = int(info[0])
     if code == K.BAD_WRENCH:
         raise _bad_wrench(Q)
@@ -376,9 +414,9 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     if code == K.CONVERGED:
         msg = f"converged after {it} iterations"
     else:
-        msg = _message(code, it, margin, residual)
+        msg = _message(code, it, margin, residual, float(info[5]))
     return SolveResult(F, _STATUS_LIST[code], msg, "flrs", it, residual, margin, requested,
-                       _certificate(grasp, Q, F) if code == K.WRENCH_NOT_IN_RANGE else None,
+                       _certificate(prep, grasp, Q) if code == K.WRENCH_NOT_IN_RANGE else None,
                        None if cmax != cmax else cmax, 0, history)
 
 
@@ -427,7 +465,56 @@ def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> Sol
                       message=f"FLRS {why}; answered by {r.method}: {r.message}")
 
 
-def _split_auto(options):
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
+_FALLBACK_CHECKED: dict = {}
+_FALLBACK_CHECKED_SIZE = 256
+_ZERO_WRENCH = np.zeros(6)
+_ZERO_WRENCH.setflags(write=False)
+
+
+def _frozen(name, value):
+    """A hashable stand-in for one fallback option value (None: not cacheable)."""
+    if value is None or type(value) in (bool, int, float, str):
+        return (name, type(value), value)
+    if isinstance(value, np.ndarray):
+        if (name == "warm_start" and value.dtype is _F64 and value.shape == _SHAPE6
+                and all(map(math.isfinite, value.tolist()))):
+            return (name, "finite (6,) dual")  # a new dual every tick: do not key on it
+        return (name, value.dtype.str, value.shape, value.tobytes())
+    if isinstance(value, np.generic):
+        return (name, type(value), value.item())
+    return None
+
+
+def _check_fallback_values(grasp, fb: dict) -> None:
+    """Validate the VALUES of ``fallback_options`` now, not when FLRS first fails.
+
+    The exact solver checks its own options; we let it, once, on a dry run with the
+    zero wrench (a few microseconds) and remember the option set that passed, keyed by
+    the solver function, the number of contacts (``weights`` is (m,)) and the option values (arrays by their
+    bytes; a finite float64 (6,) ``warm_start``, new every control tick, only by its
+    type).  A bad value raises FLRSInputError from this call.
+    """
+    parts = []
+    for name in sorted(fb):
+        f = _frozen(name, fb[name])
+        if f is None:
+            parts = None
+            break
+        parts.append(f)
+    fn = _exact().solve_optimal
+    key = None if parts is None else (fn, grasp.m, tuple(parts))
+    if key is not None and key in _FALLBACK_CHECKED:
+        return
+    fn(grasp, _ZERO_WRENCH, **fb)
+    if key is not None:
+        if len(_FALLBACK_CHECKED) >= _FALLBACK_CHECKED_SIZE:
+            _FALLBACK_CHECKED.clear()
+        _FALLBACK_CHECKED[key] = True
+
+
+def _split_auto(grasp, options):
     fb = options.get("fallback_options", None)
     flrs_opts = {k: x for k, x in options.items() if k != "fallback_options"}
     if fb is None:
@@ -436,6 +523,9 @@ def _split_auto(options):
         raise FLRSInputError("fallback_options", f"expected a dict of options for exact.solve_optimal, got {fb!r}")
     elif fb:
         _check_exact_options(_exact().solve_optimal, fb, "optimal", "fallback_options")
+        if not isinstance(grasp, Grasp):
+            raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+        _check_fallback_values(grasp, fb)
     return flrs_opts, fb
 
 
@@ -452,8 +542,11 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
 
     Returns
     -------
-    SolveResult; ``converged`` only if ``W F = Q`` to 1e-9 relative and every cone holds
-    (the :func:`flrs_core.result.certify` criteria, evaluated in the kernel).
+    SolveResult; ``converged`` only if ``||W F - Q|| <= 1e-9 max(||F||, ||Q||)`` (relative
+    to the larger of the force and wrench norms, not to ``||Q||`` alone: a hard squeeze
+    with ``||F|| >> ||Q||`` may leave a residual above 1e-9 ``||Q||``), every engaged
+    cone holds to ``1e-9 max(||F||, ||Q||)`` and disengaged contacts carry no force -
+    the :func:`flrs_core.result.certify` criteria, evaluated in the kernel.
 
     Raises
     ------
@@ -471,7 +564,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
     if method == "auto":
-        flrs_opts, fb = _split_auto(options)
+        flrs_opts, fb = _split_auto(grasp, options)
         r = _solve_flrs(grasp, _wrench(wrench), _params(flrs_opts), "auto")
         if r.status is Status.CONVERGED:
             return r
@@ -499,14 +592,15 @@ def _batch_flrs(grasp, Qs, params: _Params):
         raise FLRSInputError("history", "history=True is not supported by solve_batch; use solve")
     prep = _prepared(grasp)
     hF, hE, hW, hS = prep.dummies
-    Fs, margins, infos = K.flrs_batch(Qs, prep.geo, params.fpar, params.ipar, hF, hE, hW, hS)
+    Fs, margins, infos = K.flrs_batch(Qs, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS)
     codes = infos[:, 0].astype(np.int64)
     if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     its = infos[:, 1].astype(np.int64)
-    messages = tuple(f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res)
-                     for c, it, mg, res in zip(codes.tolist(), its.tolist(), margins, infos[:, 2].tolist()))
-    return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
+    messages = tuple(f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
+                     for c, it, mg, res, out in zip(codes.tolist(), its.tolist(), margins,
+                                                    infos[:, 2].tolist(), infos[:, 5].tolist()))
+    return prep, Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
 def _rows6(results, attribute, fill):
@@ -556,18 +650,18 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     k = Qs.shape[0]
     if method in ("flrs", "auto"):
         if method == "auto":
-            flrs_opts, fb = _split_auto(options)
+            flrs_opts, fb = _split_auto(grasp, options)
         else:
             flrs_opts, fb = options, None
         params = _params(flrs_opts)
-        Fs, codes, its, res, margins, messages, cmax = _batch_flrs(grasp, Qs, params)
+        prep, Fs, codes, its, res, margins, messages, cmax = _batch_flrs(grasp, Qs, params)
         methods = np.full(k, "flrs", dtype=METHOD_DTYPE)
         fallbacks = np.zeros(k, dtype=np.int64)
         status = _STATUS_STRINGS[codes]
         converged = codes == K.CONVERGED
         certs = np.zeros((k, 6))
         for b in np.flatnonzero(codes == K.WRENCH_NOT_IN_RANGE):
-            certs[b] = _certificate(grasp, Qs[b], Fs[b])  # as _solve_flrs
+            certs[b] = _certificate(prep, grasp, Qs[b])  # as _solve_flrs
         duals = np.full((k, 6), np.nan)
         if method == "auto" and not converged.all():
             exact = _exact()

@@ -26,9 +26,23 @@ MATLAB semantics and where we depart (documented choices)
   fourth update on (MATLAB's ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
 * Iterations count internal-force updates; the seed counts its pseudoinverse start as
   one more.
-* Stall: MATLAB keeps the old L when no ``dF_i . er_i`` is positive (and crashes on the
-  first iteration); we stop with "not converged" instead (:func:`controlling_contact`
-  returns -1).
+* Stall - a documented departure from MATLAB.  When no ``dF_i . er_i`` is positive,
+  ``f_sol.m`` leaves ``iq(1)`` (L) as it was - on the first update it is still 0 and
+  MATLAB stops with an index error - and takes ``k = dF_L . er_L / ||dF_L||^2 <= 0``
+  for the old L.  We stop with "not converged" instead (:func:`controlling_contact`
+  returns -1), for three reasons.  (a) The seed's argument for the step (eq. 5.54 and
+  the convergence discussion of chapter V) needs ``dF_L . er_L > 0``; with
+  ``dF_L . er_L = 0`` MATLAB's k is 0, F does not change, the same L is kept, and the
+  run ends at the iteration cap (or, once the extrapolated step (6.7) divides by that
+  zero, with an infinite step) - not converged either way, only later.  (b) With
+  ``dF_L . er_L < 0`` a negative k reverses the internal force that the rule base chose;
+  nothing in the seed analyses that step, and after three such updates the
+  extrapolated step (6.7) turns negative as well.  (c) The answer is honest in both
+  cases, and ``method="auto"`` hands the wrench to the exact solver at once instead of
+  after 30 useless updates.  The case is rare: none of 4,500 random grasp/wrench pairs
+  (2 to 6 contacts, random normals and friction; the review of this choice) stopped
+  this way.  The seed's published examples never reach it, so MATLAB's behaviour here
+  produced none of its results.
 * Stability offset (A.2, C code ``fc_x``): the stop test uses the contact-stability cone
   (friction cone moved inward by ``f_c``), as the text and ``cfa.c`` do; the convergence
   cone sits ``dX`` further in (``dX + f_c``, as ``main_fnl``).  MATLAB's stop test
@@ -94,6 +108,10 @@ __all__ = [
     "use_extrapolated_step",
     "convergence_bound",
     "stability_offset_from_disturbance",
+    "engaged_wrench_space",
+    "RANGE_RTOL",
+    "range_certificate",
+    "transitional_start_map",
     "transitional_start_forces",
     "reference_iteration",
 ]
@@ -441,9 +459,28 @@ def internal_force_increment(grasp, weights: np.ndarray) -> np.ndarray:
     opposite along the line p_i p_j, hence in the null space of W, so ``W F = Q`` is
     kept by every step.  With all ``s = 1`` this is eq. (4.5).
 
+    Parameters
+    ----------
+    grasp : Grasp
+        Uses ``internal_directions`` (e_ij, unit vectors from p_i towards p_j, object
+        frame) and ``engagement`` (s_i in [0, 1]).
+    weights : (m, m) array
+        Symmetric pair weights ``w_ij`` (dimensionless, from :func:`fuzzy_pair_weights`
+        or :func:`analytic_pair_weights`); only the upper triangle ``i < j`` is read.
+
     Returns
     -------
-    (m, 3) [N per unit weight].
+    (m, 3) array [N per unit step k], object frame: the increment of every contact
+    force; the whole iteration adds ``k dF`` with the step k [N] of
+    :func:`scale_factor` or :func:`extrapolated_scale_factor`.
+
+    Examples
+    --------
+    >>> from flrs_core import Grasp
+    >>> g = Grasp([[1.0, 0, 0], [-1.0, 0, 0]], [[-1.0, 0, 0], [1.0, 0, 0]])
+    >>> internal_force_increment(g, np.array([[0.0, 0.5], [0.5, 0.0]]))
+    array([[-0.5,  0. ,  0. ],
+           [ 0.5,  0. ,  0. ]])
     """
     m = grasp.m
     e = grasp.internal_directions
@@ -460,7 +497,26 @@ def internal_force_increment(grasp, weights: np.ndarray) -> np.ndarray:
 def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
     """Step 7: the contact L with the largest positive ``dF_i . er_f_i``; -1 if none.
 
-    Ties go to the first such contact (``f_sol.m`` uses a strict ``>``).
+    Ties go to the first such contact (``f_sol.m`` uses a strict ``>``).  For -1 (a
+    stall) see "Stall" in the module docs: MATLAB keeps the previous L, we stop.
+
+    Parameters
+    ----------
+    increment : (m, 3) array [N per unit step], object frame
+        ``dF`` of :func:`internal_force_increment`.
+    errors : (m, 3) array [N], object frame
+        Contact errors ``er_f_i`` of :func:`contact_errors` (zero for inside contacts).
+
+    Returns
+    -------
+    int
+        0-based index L of the controlling contact, or -1 when no ``dF_i . er_f_i`` is
+        positive.
+
+    Examples
+    --------
+    >>> controlling_contact(np.array([[1.0, 0, 0], [0, 1.0, 0]]), np.array([[0.5, 0, 0], [0, 2.0, 0]]))
+    1
     """
     best, L = 0.0, -1
     for i in range(errors.shape[0]):
@@ -484,7 +540,28 @@ def use_extrapolated_step(update: int, controlling_history) -> bool:
     """Section 6.2 / ``f_sol.m``: extrapolate on update ``update`` (1-based) iff
     ``update >= 4`` and the same contact controlled this and the two previous updates.
 
-    ``controlling_history`` lists L of updates 1..update.
+    MATLAB's test is ``numit > 3 & iq == [iq(1) iq(1) iq(1)]'``; ``numit`` is 1 at the
+    pseudoinverse start and is incremented after each step, so it equals ``update``
+    when the test runs (the two-contact example's "five iterations" have their
+    extrapolated step at update 4).
+
+    Parameters
+    ----------
+    update : int >= 1
+        The internal-force update being computed (1 for the first after the start).
+    controlling_history : sequence of int
+        L (0-based contact index) of updates 1..update, this update's L last; at
+        least ``update`` entries.
+
+    Returns
+    -------
+    bool
+        True: use eq. (6.7), ``k = ||er_L||^2 / (dF_L . er_L)`` [N]; False: eq. (5.54).
+
+    Examples
+    --------
+    >>> use_extrapolated_step(4, [1, 2, 2, 2]), use_extrapolated_step(3, [2, 2, 2])
+    (True, False)
     """
     if update < 4:
         return False
@@ -539,7 +616,123 @@ def stability_offset_from_disturbance(disturbance: float, mu: float) -> float:
     return math.sqrt(mu * mu + 1.0) / mu * disturbance
 
 
-def transitional_start_forces(grasp, wrench: np.ndarray) -> np.ndarray:
+def engaged_wrench_space(grasp):
+    """Normalized wrench coordinates and the wrenches the engaged contacts cannot make.
+
+    Range membership is decided from ``W_e``, the grasp matrix of the contacts with
+    ``s_i > 0`` at unit weight (an engaged contact may carry any force in its cone,
+    however small ``s_i``; see :func:`range_certificate`).  To make the rank decision
+    independent of where the object origin is and of the grasp's size, wrenches are
+    taken about the engaged contacts' centroid ``c`` with the moment divided by their
+    size ``L`` (largest ``||p_i - c||``, 1 m for a single contact):
+    ``Q'' = A Q = (Q_f, (Q_m - c x Q_f) / L)``; then ``A W_e`` is the grasp matrix of
+    the points ``(p_i - c) / L``, whose entries are of order one.  Its SVD gives the
+    rank (singular values above ``sigma_max max(6, 3 m_e) eps``, numpy's
+    ``matrix_rank`` rule) and the orthonormal basis of the complement of its range.
+
+    Parameters
+    ----------
+    grasp : Grasp
+
+    Returns
+    -------
+    A : (6, 6) the map ``Q -> Q''`` (force [N], moment / L [N]).
+    complement : (k, 6) orthonormal rows spanning the complement of ``range(A W_e)``;
+        ``k = 6 - rank(W_e)`` (0 for a grasp that can make every wrench direction, 6
+        when no contact is engaged).
+    """
+    on = np.asarray(grasp.engagement) > 0.0
+    if not on.any():
+        return np.eye(6), np.eye(6)
+    P = np.asarray(grasp.positions)[on]
+    c = P.mean(axis=0)
+    L = float(np.max(np.linalg.norm(P - c, axis=1)))
+    if not L > 0.0:
+        L = 1.0
+    A = np.eye(6)
+    A[3:, :3] = -np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]]) / L
+    A[3:, 3:] /= L
+    U, sv, _ = np.linalg.svd(_normalized_grasp_matrix(P, c, L), full_matrices=True)
+    rank = int(np.sum(sv > sv[0] * max(6, 3 * int(on.sum())) * np.finfo(np.float64).eps))
+    return A, np.ascontiguousarray(U[:, rank:].T)
+
+
+def _normalized_grasp_matrix(P, c, L):
+    """``A W`` for contacts P (k, 3): the grasp matrix of the points ``(p_i - c) / L``."""
+    X = (P - c) / L
+    Wn = np.zeros((6, 3 * P.shape[0]))
+    for i in range(P.shape[0]):
+        x, y, z = X[i]
+        Wn[:3, 3 * i:3 * i + 3] = np.eye(3)
+        Wn[3:, 3 * i:3 * i + 3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+    return Wn
+
+
+#: A wrench is outside the range of the engaged contacts' grasp matrix when its
+#: component outside that range exceeds RANGE_RTOL of it, both in the normalized
+#: coordinates of :func:`engaged_wrench_space` (the kernel's ``_kernel.RANGE_RTOL``).
+RANGE_RTOL = 1e-9
+
+
+def range_certificate(grasp, wrench: np.ndarray, space=None):
+    """Is ``Q`` outside ``range(W_e)``?  Returns ``(d, fraction)``.
+
+    ``z = C A Q`` (``A``, ``C`` of :func:`engaged_wrench_space`) is the component of
+    ``Q'' = A Q`` outside ``range(A W_e)``; ``fraction = ||z|| / ||Q''||`` (0 for
+    ``Q = 0``).  When ``fraction > RANGE_RTOL``, no forces of the engaged contacts make
+    ``Q`` - whatever the cones - and ``d = A^T C^T z`` proves it: ``W_i^T d =
+    (A W_i)^T C^T z = 0`` for every engaged contact i (the rows of C are orthogonal to
+    ``range(A W_e)``), so ``d . (W F) = 0`` for every admissible F, while
+    ``d . Q = ||z||^2 > 0``.  Otherwise ``d`` is None.
+
+    FLRS claims infeasibility only in this case: internal forces never change
+    ``W F``, so a wrench outside the range can never be reached, and one inside it
+    is left to the iteration and the final certification.
+    """
+    A, C = engaged_wrench_space(grasp) if space is None else space
+    q = A @ np.asarray(wrench, dtype=np.float64)
+    if C.shape[0] == 0:
+        return None, 0.0
+    z = C @ q
+    qn = _robust_norm(q)
+    fraction = _robust_norm(z) / qn if qn > 0.0 else 0.0
+    if not fraction > RANGE_RTOL:
+        return None, fraction
+    return A.T @ (C.T @ z), fraction
+
+
+def _robust_norm(x) -> float:
+    a = float(np.max(np.abs(x))) if np.size(x) else 0.0
+    return a * float(np.linalg.norm(np.asarray(x) / a)) if 0.0 < a < math.inf else a
+
+
+def transitional_start_map(grasp) -> np.ndarray:
+    """The (3m, 6) matrix ``M = S (A W_s)# A`` of the FLRS start ``F = M Q`` (A.1).
+
+    ``S = diag(s_i I3)``, ``W_s = W S`` (eq. A.3), ``A`` the normalized wrench
+    coordinates of :func:`engaged_wrench_space`.  For a wrench in the range of W this
+    is the seed's ``S W_s# Q`` (the same minimum-norm weighted solution, in coordinates
+    where ``W`` is well scaled: 1e12 m from the origin works as well as 1 m).  Rows of
+    a disengaged contact are exactly zero; the entries of an engaged contact's rows are
+    of the order of its physical force, however small ``s_i``.
+    """
+    on = np.asarray(grasp.engagement) > 0.0
+    M = np.zeros((3 * grasp.m, 6))
+    if not on.any():
+        return M
+    A, _ = engaged_wrench_space(grasp)
+    P = np.asarray(grasp.positions)
+    c = P[on].mean(axis=0)
+    L = float(np.max(np.linalg.norm(P[on] - c, axis=1)))
+    if not L > 0.0:
+        L = 1.0
+    s3 = np.repeat(np.asarray(grasp.engagement, dtype=np.float64), 3)
+    M[:] = s3[:, None] * (np.linalg.pinv(_normalized_grasp_matrix(P, c, L) * s3[None, :]) @ A)
+    M[s3 == 0.0] = 0.0
+    return M
+
+
+def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.ndarray:
     """Step 1 with transitional contacts (eq. 5.2, appendix A.1): physical start forces.
 
     ``x = W_s# Q`` is the minimum-norm solution in the seed's weighted variables
@@ -547,13 +740,43 @@ def transitional_start_forces(grasp, wrench: np.ndarray) -> np.ndarray:
     ``f_i = s_i x_i``, so ``W F = W_s x = Q``, ``f_i = 0`` exactly for ``s_i = 0`` and F
     is continuous in s.  With all ``s_i = 1`` this is ``W# Q``.
 
+    Computed as ``F0 = M Q`` (:func:`transitional_start_map`) followed by one step of
+    iterative refinement, ``F = F0 + M (Q - W F0)``: ``cond(W_s)`` grows like
+    ``1 / min s_i``, and without the refinement ``||W F0 - Q||`` is ``eps cond(W_s)``
+    relative (1e-8 for ``s_i = 1e-8``), far above the 1e-9 of the certification.  The
+    refinement brings it back to rounding, relative to ``||F||``, for engagements down
+    to about 1e-12.  What the refinement cannot restore is the *minimum-norm* property:
+    the pseudoinverse of the graded ``W_s`` is accurate only to about
+    ``eps / min(s)^2`` relative, so below ``s ~ 1e-8`` the start may carry large
+    spurious internal forces (``||F|| ~ 1e6`` N for ``s = 1e-12`` on a unit wrench);
+    the iteration and the certification then say how far that gets.  A disengaged
+    contact's force is exactly zero whatever ``s`` the others have.
+
+    Parameters
+    ----------
+    grasp : Grasp.  wrench : (6,) [N, N m].
+    start_map : (3m, 6), optional, :func:`transitional_start_map` (computed if None).
+
     Returns
     -------
     (m, 3) [N], object frame.
     """
-    P = grasp.weighted_pinv
-    x = np.array([_dot(P[r], wrench) for r in range(3 * grasp.m)]).reshape(grasp.m, 3)
-    return x * grasp.engagement[:, None]
+    M = transitional_start_map(grasp) if start_map is None else start_map
+    Q = np.asarray(wrench, dtype=np.float64)
+    F = np.array([_dot(M[r], Q) for r in range(3 * grasp.m)])
+    P = np.asarray(grasp.positions)
+    res = Q.copy()
+    for i in range(grasp.m):  # Q - W F in the kernel's order
+        fx, fy, fz = F[3 * i:3 * i + 3]
+        px, py, pz = P[i]
+        res[0] -= fx
+        res[1] -= fy
+        res[2] -= fz
+        res[3] -= py * fz - pz * fy
+        res[4] -= pz * fx - px * fz
+        res[5] -= px * fy - py * fx
+    F = F + np.array([_dot(M[r], res) for r in range(3 * grasp.m)])
+    return F.reshape(grasp.m, 3)
 
 
 def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET, stability_offset=0.0,
@@ -571,7 +794,9 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     ``controlling`` (k,), ``steps`` (k,), ``c_max`` (k,), ``extrapolated`` (k,),
     ``weights`` (k, m, m) (effective, including ``s_i s_j``) and ``reason``: one of
     ``"converged"``, ``"max_iterations"``, ``"no_error_reduction"`` (all er_dot zero),
-    ``"no_controlling_contact"`` (no positive dF . er).
+    ``"no_controlling_contact"`` (no positive dF . er), ``"not_in_range"`` (the wrench is
+    outside the range of the engaged contacts' grasp matrix, :func:`range_certificate`;
+    no iteration).
     """
     wrench = np.asarray(wrench, dtype=float)
     if relative_offset:
@@ -582,7 +807,8 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     Ls = []
     reason = "max_iterations"
     t = 0
-    while True:
+    outside_range = range_certificate(grasp, wrench)[0] is not None
+    while not outside_range:
         errors, outside = contact_errors(grasp, F, convergence_offset, stability_offset)
         hist["forces"].append(F.copy())
         hist["errors"].append(errors)
@@ -620,6 +846,10 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
         hist["extrapolated"].append(extr)
         hist["weights"].append(w_eff)
     m = grasp.m
+    if outside_range:
+        reason = "not_in_range"
+        hist["forces"].append(F.copy())
+        hist["errors"].append(np.zeros((m, 3)))
     out = {
         "forces": np.array(hist["forces"]).reshape(-1, m, 3),
         "errors": np.array(hist["errors"]).reshape(-1, m, 3),

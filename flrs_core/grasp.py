@@ -9,8 +9,12 @@ Conventions
 * Contact force ``f_i`` [N] in the object frame; ``F`` stacks them (3m,), eq. (2.11).
 * Wrench ``Q = (force [N], moment [N m])`` at the object-frame origin, eq. (2.10).
 * Contact frame ``T_i`` (3x3): columns ``(n_i, t1_i, t2_i)``, so that
-  ``f_object = T_i @ f_local`` and ``f_local = T_i.T @ f_object`` (the transpose the
-  seed's MATLAB omits; see ``docs`` in the README).
+  ``f_object = T_i @ f_local`` and ``f_local = T_i.T @ f_object``.  The frames are built
+  as the seed's ``cf_ini.m`` builds them (appendix B; see :func:`contact_frame`), but
+  ``f_sol.m`` converts to the local frame with ``T_i * F`` - no transpose, right only
+  because ``T_i`` happens to be symmetric for its contacts 1-3.  We use the transpose
+  (the C code ``cfa.c`` does too); the first trap listed in ``docs/flrs-notes.md``
+  ("Known traps").
 """
 
 from __future__ import annotations

@@ -24,14 +24,17 @@ __all__ = [
     "friction_margin",
     "wrench_residual",
     "certify",
+    "residual_rounding_bound",
     "WRENCH_RTOL",
     "CONE_ATOL",
 ]
 
-#: Relative tolerance on ||W F - Q|| / max(||Q||, ||F||, tiny) for a valid result.
+#: Tolerance on ``||W F - Q||``, relative to ``max(||F||, ||Q||, tiny)`` (not to ||Q||
+#: alone: forces that squeeze hard may leave a residual of 1e-9 of ||F||, which can be
+#: more than 1e-9 of ||Q||).
 WRENCH_RTOL = 1e-9
-#: Tolerance on the friction margin, relative to ||F|| (a margin of -1e-12 |F| is
-#: rounding, not slip).
+#: Tolerance on the friction margin, relative to ``max(||F||, ||Q||, tiny)`` (a margin of
+#: -1e-12 ||F|| is rounding, not slip).
 CONE_ATOL = 1e-9
 
 
@@ -128,30 +131,69 @@ def _wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
     return _norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench)
 
 
+def residual_rounding_bound(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
+    """Bound on the rounding error of the computed ``||W F - Q||`` [N, N m].
+
+    ``(2m + 4) eps (||Q||_1 + sum_i ||f_i||_1 (1 + 2 ||p_i||_inf))``: each component of
+    ``W F - Q`` sums at most 2m + 1 products and differences, each exact to ``eps``
+    relative.  For contacts a metre from the origin this is about 1e-15 ||F||; for
+    contacts 1e20 m away, moments of 1e20 ||F|| cancel and a residual computed as 0
+    may truly be 1e3: :func:`certify` then refuses to certify.
+    """
+    F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    P = np.asarray(grasp.positions)
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = float(np.sum(np.abs(wrench))) + float(
+            np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1))))
+        return (2 * grasp.m + 4) * float(np.finfo(np.float64).eps) * total
+
+
 def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     """Check forces against the wrench and the cones.
 
+    With ``scale = max(||F||, ||Q||, tiny)`` (``||.||`` the Euclidean norm over all
+    components, N and N m together), the forces are valid iff
+
+    * ``||W F - Q|| + bound <= WRENCH_RTOL * scale`` - that is, ``W F = Q`` to 1e-9
+      relative to ``max(||F||, ||Q||)``, not to ``||Q||`` alone; ``bound`` is the
+      rounding bound of :func:`residual_rounding_bound` (negligible unless contacts are
+      very far from the origin, where a computed residual cannot be trusted);
+    * every uni-directional engaged contact has margin
+      ``mu_i (n_i . f_i) - ||f_i,t|| >= -CONE_ATOL * scale`` (bi-directional ones have
+      ``+inf``);
+    * every contact with engagement 0 carries ``||f_i|| <= CONE_ATOL * scale``;
+    * ``scale``, the residual and the margins are finite and not NaN.  Forces whose norm
+      overflows (above about 1.8e308 N) are refused: they cannot be measured, and with an
+      infinite scale every test above would pass.
+
     Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid.
-    A contact with engagement 0 must carry no force.  Forces (m, 3) or (3m,) that are
-    not finite are reported as invalid (a solver's bad answer); a malformed grasp,
-    wrench (shape, dtype, not finite) or forces array raises FLRSInputError.
+    Forces (m, 3) or (3m,) that are not finite are reported as invalid (a solver's bad
+    answer); a malformed grasp, wrench (shape, dtype, not finite) or forces array raises
+    FLRSInputError.
     """
     forces = _forces(_grasp(grasp), forces, finite=False)
     wrench = v.real_array(wrench, "wrench", shape=(6,))
     if not np.all(np.isfinite(forces)):
         return False, float("inf"), np.full(grasp.m, -np.inf), "forces are not finite"
-    residual = _wrench_residual(grasp, forces, wrench)
-    margins = _friction_margin(grasp, forces)
-    fnorm = _norm(forces)
-    qnorm = _norm(wrench)
+    with np.errstate(over="ignore", invalid="ignore"):
+        residual = _wrench_residual(grasp, forces, wrench)
+        margins = _friction_margin(grasp, forces)
+        fnorm = _norm(forces)
+        qnorm = _norm(wrench)
     scale = max(fnorm, qnorm, np.finfo(float).tiny)
-    if residual > WRENCH_RTOL * scale:
+    if not np.isfinite(scale):
+        return False, residual, margins, "the force norm overflows; forces this large cannot be certified"
+    if not residual <= WRENCH_RTOL * scale:  # NaN and inf fail
         return False, residual, margins, f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative"
-    bad = np.flatnonzero(margins < -CONE_ATOL * scale)
+    bound = residual_rounding_bound(grasp, forces, wrench)
+    if not residual + bound <= WRENCH_RTOL * scale:
+        return False, residual, margins, (f"wrench residual {residual:.3g} cannot be certified: its "
+                                          f"rounding bound is {bound:.3g} (contacts far from the origin)")
+    bad = np.flatnonzero(~(margins >= -CONE_ATOL * scale))  # NaN fails
     if bad.size:
         i = int(bad[0])
         return False, residual, margins, f"contact {i} outside its friction cone by {-margins[i]:.3g} N"
-    off = np.flatnonzero((grasp.engagement == 0.0) & (_norms(forces) > CONE_ATOL * scale))
+    off = np.flatnonzero((grasp.engagement == 0.0) & ~(_norms(forces) <= CONE_ATOL * scale))
     if off.size:
         return False, residual, margins, f"disengaged contact {int(off[0])} carries force"
     return True, residual, margins, ""
@@ -171,11 +213,16 @@ class SolveResult(NamedTuple):
     method : str, the solver that produced ``forces`` ("flrs", "optimal", "clarabel").
     iterations : int, FLRS internal-force updates (the seed counts one more, its
         pseudoinverse start) or the exact solver's iterations.
-    residual : float, ||W F - Q||.
+    residual : float, ||W F - Q|| (force [N] and moment [N m] components together).  A
+        ``CONVERGED`` result has ``residual <= 1e-9 max(||F||, ||Q||)`` - relative to the
+        larger of the force and wrench norms, not to ||Q|| alone (:func:`certify`).
     friction_margin : (m,) [N], see :func:`friction_margin`.
     requested_method : str, what the caller asked for (e.g. "auto").
     certificate : (6,) or None; for ``INFEASIBLE``, a direction d with d.Q > 0 and
-        W_i^T d in the polar of every cone (no admissible F can produce Q).
+        W_i^T d in the polar of every engaged contact's cone (no admissible F can
+        produce Q).  FLRS claims infeasibility only for a wrench outside the range of
+        the engaged contacts' grasp matrix; its d then has ``W_i^T d = 0`` for every
+        engaged contact (:func:`flrs_core.flrs.range_certificate`).
     c_max : float or None, the seed's convergence bound C_max (eq. 5.52), FLRS only.
     fallbacks : int, how many times a further solver had to be called.
     history : dict of arrays or None (``forces``: (k+1, m, 3), ``errors``: (k+1, m, 3),

@@ -234,3 +234,42 @@ def make_grasp(grasp_cls, seed, m, kind="sphere", *, engagement=False, bidirecti
 def make_wrench(seed, scale=1.0):
     rng = np.random.default_rng([seed, 7])
     return rng.uniform(-1.0, 1.0, size=6) * scale
+
+
+def range_certificate_problems(grasp, wrench, d, tol=1e-9):
+    """Check FLRS's infeasibility certificate: a wrench outside the range of the engaged
+    contacts' grasp matrix.  ``W_i^T d = d_f + d_m x p_i`` must vanish for every engaged
+    contact (to ``tol`` relative to ``|d_f| + |d_m| |p_i|``), and ``d . Q > 0``.  Stronger
+    than :func:`certificate_problems` (which accepts any d in the polar cones)."""
+    d = np.asarray(d, dtype=np.float64).reshape(6)
+    Q = np.asarray(wrench, dtype=np.float64).reshape(6)
+    if not np.all(np.isfinite(d)) or not np.any(d):
+        return [f"certificate {d} is zero or not finite"]
+    out = []
+    P = np.asarray(grasp.positions)
+    for i in range(grasp.m):
+        if grasp.engagement[i] == 0.0:
+            continue
+        y = d[:3] + np.cross(d[3:], P[i])
+        size = np.linalg.norm(d[:3]) + np.linalg.norm(d[3:]) * np.linalg.norm(P[i])
+        if not np.linalg.norm(y) <= tol * size:
+            out.append(f"engaged contact {i}: |W_i^T d| = {np.linalg.norm(y):.3g} of {size:.3g}")
+    if not float(d @ Q) > 0.0:
+        out.append(f"d . Q = {float(d @ Q):.3g} is not positive")
+    return out
+
+
+def in_engaged_range(grasp, wrench, rtol=1e-9):
+    """True when least squares on the engaged contacts' grasp matrix reproduces Q to
+    ``rtol`` (numpy lstsq, independent of flrs_core's range test)."""
+    on = np.asarray(grasp.engagement) > 0.0
+    Q = np.asarray(wrench, dtype=np.float64)
+    if not on.any():
+        return not np.any(Q)
+    P = np.asarray(grasp.positions)[on]
+    W = np.zeros((6, 3 * P.shape[0]))
+    for i, p in enumerate(P):
+        W[:3, 3 * i:3 * i + 3] = np.eye(3)
+        W[3:, 3 * i:3 * i + 3] = [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]]
+    x = np.linalg.lstsq(W, Q, rcond=None)[0]
+    return bool(np.linalg.norm(W @ x - Q) <= rtol * max(np.linalg.norm(Q), 1e-300))

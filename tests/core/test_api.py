@@ -192,7 +192,7 @@ def test_history_shapes():
 def _kernel_info(grasp, Q, **opts):
     prep = api._prepared(grasp)
     p = api._params(opts)
-    _, _, info = K.flrs_solve(np.asarray(Q, float), prep.geo, p.fpar, p.ipar, *prep.dummies)
+    _, _, info = K.flrs_solve(np.asarray(Q, float), prep.geo, prep.rng, p.fpar, p.ipar, *prep.dummies)
     return info
 
 
@@ -328,7 +328,10 @@ def test_auto_falls_back_when_flrs_fails(fake_exact):
     r = solve(G3, Q, method="auto", max_iterations=0, fallback_options={"cone_shift": 0.2})
     assert r.method == "optimal" and r.requested_method == "auto" and r.fallbacks == 1
     assert "FLRS" in r.message and "iteration limit" in r.message and "exact answer" in r.message
-    assert fake_exact == [("optimal", {"cone_shift": 0.2})]
+    # one dry run on the zero wrench validates the fallback options up front, then the fallback
+    assert fake_exact == [("optimal", {"cone_shift": 0.2})] * 2
+    solve(G3, Q, method="auto", max_iterations=0, fallback_options={"cone_shift": 0.2})
+    assert len(fake_exact) == 3  # the validated option set is remembered
     b = solve_batch(G3, PLANAR[:6], method="auto", max_iterations=1)
     flrs_rows = solve_batch(G3, PLANAR[:6], max_iterations=1)
     for i in range(6):
@@ -393,3 +396,77 @@ def test_real_exact_dispatch_and_auto():
         np.testing.assert_allclose(b.forces[i], exact.solve_optimal(SEED_GRASPS[3], PLANAR[i]).forces, atol=1e-12)
     c = solve(g, q, method="clarabel")
     assert c.converged and c.method == "clarabel"
+
+
+def test_bad_fallback_values_are_refused_before_flrs_fails():
+    """Values of fallback_options were checked only when the fallback ran: {"tol": "abc"}
+    passed while FLRS converged and raised the first time it did not."""
+    _real_exact()
+    assert solve(G3, Q).converged
+    for name, bad in (("tol", "abc"), ("max_iterations", -1), ("cone_shift", -0.1),
+                      ("weights", np.ones(2)), ("warm_start", np.full(6, np.nan))):
+        with pytest.raises(FLRSInputError) as info:
+            solve(G3, Q, method="auto", fallback_options={name: bad})
+        assert info.value.argument == name
+        with pytest.raises(FLRSInputError):
+            solve_batch(G3, Q[None], method="auto", fallback_options={name: bad})
+    # good values pass, and the auto path stays the FLRS answer
+    good = {"tol": 1e-10, "cone_shift": 0.01, "warm_start": np.zeros(6)}
+    r = solve(G3, Q, method="auto", fallback_options=good)
+    assert r.converged and r.method == "flrs"
+    np.testing.assert_array_equal(r.forces, solve(G3, Q).forces)
+
+
+# --------------------------------------------------------------------------------------
+# certification at the overflow edge
+# --------------------------------------------------------------------------------------
+def test_certify_refuses_forces_whose_norm_overflows():
+    """||F|| = inf made scale = inf and every test pass: wrong forces were certified."""
+    g = Grasp([[1, 0, 0], [-1, 0, 0], [0, 1, 0]], [[-1, 0, 0], [1, 0, 0], [0, -1, 0]], 0.4)
+    wrong = np.array([[0, 1.5e308, 0], [0, -1.5e308, 0], [1e308, 0, 0]])
+    ok, residual, margins, reason = certify(g, np.zeros(6), wrong)
+    assert not ok and "overflow" in reason
+    assert not certify(g, np.array([1.0, 0, 0, 0, 0, 0]), [[1e308] * 3, [0] * 3, [0] * 3])[0]
+    # just below the edge: a pure squeeze of 1e307 N is valid and certified
+    squeeze = np.array([[-1e307, 0, 0], [1e307, 0, 0], [0, 0, 0]])
+    assert certify(g, np.zeros(6), squeeze)[0]
+    assert not certify(g, np.zeros(6), squeeze * 17.0)[0]  # 1.7e308 each: ||F|| overflows
+
+
+def _kernel_certify(g, Q, F):
+    prep = api._prepared(g)
+    F = np.ascontiguousarray(F, dtype=np.float64)
+    Q = np.asarray(Q, dtype=np.float64)
+    margin = np.empty(g.m)
+    residual = K._residual(Q, prep.geo, F)
+    return K._certify(Q, prep.geo, F, float(np.linalg.norm(Q)), residual, margin), margin
+
+
+def test_kernel_certification_refuses_overflow_and_nan():
+    g = Grasp([[1, 0, 0], [-1, 0, 0], [0, 1, 0]], [[-1, 0, 0], [1, 0, 0], [0, -1, 0]], 0.4)
+    wrong = np.array([[0, 1.5e308, 0], [0, -1.5e308, 0], [1e308, 0, 0]])
+    assert not _kernel_certify(g, np.zeros(6), wrong)[0]
+    squeeze = np.array([[-1e307, 0, 0], [1e307, 0, 0], [0, 0, 0]])
+    assert _kernel_certify(g, np.zeros(6), squeeze)[0]
+    assert not _kernel_certify(g, np.zeros(6), squeeze * 17.0)[0]
+    nan = squeeze / 1e307
+    nan[2, 1] = np.nan
+    valid, margin = _kernel_certify(g, np.zeros(6), nan)
+    assert not valid and np.isnan(margin[2])
+
+
+def test_certification_refuses_residuals_lost_to_rounding():
+    """Contacts 1e20 m from the origin: the moments cancel and the computed residual
+    (1e-13) hid a true one of 347 N m; certify and the kernel now refuse."""
+    g0 = SEED_GRASPS[3]
+    g = Grasp(g0.positions * 1e20, g0.normals)
+    q = PLANAR[5]
+    r = solve(g, q)
+    assert not r.converged
+    F = np.asarray(r.forces)
+    assert not certify(g, q, F)[0]
+    assert not _kernel_certify(g, q, F)[0]
+    assert flrs_core.result.residual_rounding_bound(g, F, q) > 1e-9 * np.linalg.norm(F)
+    # and near the origin the bound is negligible
+    r1 = solve(g0, q)
+    assert flrs_core.result.residual_rounding_bound(g0, r1.forces, q) < 1e-13 * np.linalg.norm(r1.forces)

@@ -13,6 +13,8 @@ from flrs_core import SEED_GRASPS, Grasp, Status, certify, friction_margin, solv
 from flrs_core import flrs as F
 from flrs_core.grasp import contact_frame, sphere_grasp
 
+import _reliability_helpers as H
+
 PLANAR = [np.array([math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0]) for i in range(1, 73)]
 
 
@@ -335,6 +337,64 @@ def test_kernel_matches_reference_with_appendix_a_features():
         _compare(gmu, Q, stability_offset=0.05)
 
 
+#: An asymmetric rule base: RB_ef with the upper triangle moved one set up (so that
+#: rule_base[a, b] != rule_base[b, a]), with custom centres, singletons and areas.
+ASYMMETRIC = dict(
+    rule_base=np.tril(F.RULE_BASE) + np.triu(np.clip(F.RULE_BASE + 1, 1, 7), 1),
+    input_centers=np.array([-1.0, -0.7, -0.3, 0.0, 0.1, 0.5, 1.0]),
+    output_singletons=np.array([-1.0, -0.6, -0.3, 0.0, 0.25, 0.8, 1.0]),
+    output_areas=np.array([1.0, 2.0, 1.0, 0.5, 1.0, 3.0, 1.0]),
+)
+
+
+def test_asymmetric_rule_base_orientation_by_hand():
+    """rule_base[a, b]: a = set of er_dot_ij (row), b = set of er_dot_ji (column), as
+    f_sol.m's RB_ef(mf_ERd(jj, l), mf_ERd(ii, k)) with jj = (i-1) n + j indexing
+    ER_dot(jj) = e_I(:, jj) . ER_f(:, i) = er_dot_ij (seed appendix B)."""
+    rb = np.full((7, 7), 4)
+    rb[6, 3] = 7  # er_dot_ij PL, er_dot_ji Z -> PL (+1)
+    rb[3, 6] = 1  # er_dot_ij Z, er_dot_ji PL -> NL (-1)
+    assert F.sugeno_weight(1.0, 0.0, rule_base=rb) == 1.0
+    assert F.sugeno_weight(0.0, 1.0, rule_base=rb) == -1.0
+    # half way: er_dot_ij = 0.8 is 0.5 PM + 0.5 PL, er_dot_ji = 0 is Z: the rules
+    # (PM, Z) -> 4 (0.0) and (PL, Z) -> 7 (1.0) fire at 0.5 each: weight 0.5
+    assert F.sugeno_weight(0.8, 0.0, rule_base=rb) == pytest.approx(0.5)
+    # fuzzy_pair_weights reads er_dot[i, j] as the row input for the pair i < j
+    d = np.array([[0.0, 1.0], [0.0, 0.0]])
+    assert F.fuzzy_pair_weights(d, rule_base=rb)[0, 1] == 1.0
+    assert F.fuzzy_pair_weights(d.T, rule_base=rb)[0, 1] == -1.0
+    # and so does the kernel, by hand on the two-contact example's first update: the
+    # start f = (0.5, 0.5, 0) at both contacts gives er_0 = (-0.55, -0.5, 0) (region C:
+    # the apex) and er_1 = (0.708 / 1.16 - 0.5, ...); e_01 = -x, e_10 = +x, so
+    # er_dot_01 = 0.55 -> 1 and er_dot_10 = 0.1103 / 0.55 = 0.2006 after normalization.
+    # A rule base whose output is the row's set gives w = singleton at er_dot_01 = 1.0;
+    # its transpose (output = the column's set) interpolates at er_dot_10 in [0.2, 0.6].
+    row = np.repeat(np.arange(1, 8)[:, None], 7, axis=1)
+    x = (0.708 / 1.16 - 0.5) / 0.55
+    expected_t = ((0.6 - x) * 0.35 + (x - 0.2) * 0.75) / 0.4
+    w = solve(two_contact(), Q2, history=True, rule_base=row).history["weights"][0]
+    wt = solve(two_contact(), Q2, history=True, rule_base=row.T).history["weights"][0]
+    assert w[0, 1] == pytest.approx(1.0, abs=1e-12)
+    assert wt[0, 1] == pytest.approx(expected_t, abs=1e-12)
+    assert F.sugeno_weight(1.0, x, rule_base=row) == pytest.approx(1.0)
+    assert F.sugeno_weight(1.0, x, rule_base=row.T) == pytest.approx(expected_t)
+
+
+def test_kernel_matches_reference_with_asymmetric_rule_base():
+    rb = ASYMMETRIC["rule_base"]
+    assert np.any(rb != rb.T)
+    n_iter = 0
+    differs = False
+    for m in (3, 4, 5):
+        for Q in PLANAR[::7]:
+            r, _ = _compare(SEED_GRASPS[m], Q, **ASYMMETRIC)
+            n_iter += r.iterations
+            sym = solve(SEED_GRASPS[m], Q, **dict(ASYMMETRIC, rule_base=np.tril(rb) + np.tril(rb, -1).T))
+            differs |= not np.array_equal(r.forces, sym.forces)
+    assert n_iter > 50
+    assert differs  # the orientation mattered on these cases
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(3, 6))
 def test_kernel_matches_reference_on_random_grasps(seed, m):
@@ -370,6 +430,18 @@ def test_transitional_contacts_example_a11():
             assert not r.forces[off].any()  # exactly zero force when disengaged
             assert np.abs(r.forces - prev.forces).max() < 0.25 * np.linalg.norm(Q)  # no jumps
             prev = r
+    # seed grasp 3 with its first contact barely engaged (the review's case): W_e has full
+    # rank, so this is never "infeasible"; the start makes W F = Q to rounding
+    Q3 = np.array([0.3, -0.5, 0.2, 0.1, -0.2, 0.3])
+    for s0 in (1e-2, 1e-5, 1e-8, 1e-12):
+        g3 = SEED_GRASPS[3].with_engagement([s0, 1, 1])
+        for Qc in [Q3] + PLANAR[::12]:
+            r = solve(g3, Qc, history=True)
+            assert r.status is not Status.INFEASIBLE, (s0, r.message)
+            if r.converged:
+                assert not H.validity_problems(g3, Qc, r.forces, r.friction_margin)
+            F0 = r.history["forces"][0]
+            assert np.linalg.norm(g3.grasp_matrix @ F0.ravel() - Qc) <= 1e-13 * max(np.linalg.norm(F0), 1.0)
     # continuous at the moment of engagement: s -> 0+ gives the s = 0 forces
     f0 = solve(g5.with_engagement([1, 0, 1, 0, 0]), Q).forces
     for eps in (1e-9, 1e-6):
@@ -508,6 +580,7 @@ def test_wrench_outside_range_is_infeasible_with_certificate():
     d = r.certificate
     assert d @ Q > 0.5
     np.testing.assert_allclose(g.grasp_matrix.T @ d, 0, atol=1e-12)
+    assert not H.range_certificate_problems(g, Q, d)
 
 
 def test_disengaged_contacts_cannot_make_the_wrench():
@@ -515,6 +588,78 @@ def test_disengaged_contacts_cannot_make_the_wrench():
     Q = np.array([0, 0, 0, 1.0, 0, 0])
     r = solve(g, Q)
     assert r.status is Status.INFEASIBLE
+    assert not H.range_certificate_problems(g, Q, r.certificate)
+    assert not H.certificate_problems(g, Q, r.certificate)
+    assert not r.forces[[1, 3, 4]].any()
+    b = flrs_core.solve_batch(g, Q[None])
+    np.testing.assert_array_equal(b.certificates[0], r.certificate)
+
+
+def test_small_engagement_is_never_called_infeasible():
+    """The range test ran on F0 = S W_s# Q, whose residual is pinv rounding of
+    cond(W_s) ~ 1/s: 1e-8 relative for s = 1e-8, and FLRS said INFEASIBLE with a
+    certificate that proved nothing (max |W_i^T d| / |d| = 0.85)."""
+    g = SEED_GRASPS[3].with_engagement([1e-8, 1, 1])
+    Q = np.array([0.3, -0.5, 0.2, 0.1, -0.2, 0.3])
+    assert solve(g, Q).status is not Status.INFEASIBLE
+    rng = np.random.default_rng(2)
+    claims = 0
+    for _ in range(400):
+        m = int(rng.integers(2, 7))
+        P = rng.normal(size=(m, 3)) * 10 ** rng.uniform(-3, 3)
+        N = -P / np.linalg.norm(P, axis=1)[:, None] + 0.5 * rng.normal(size=(m, 3))
+        s = np.where(rng.random(m) < 0.4, rng.choice([0.0, 1e-12, 1e-8, 1e-5, 0.5], size=m), 1.0)
+        try:
+            g = Grasp(P, N, 0.5, engagement=s)
+        except flrs_core.FLRSInputError:
+            continue
+        Q = rng.uniform(-1, 1, 6)
+        r = solve(g, Q)
+        if r.status is Status.INFEASIBLE:
+            claims += 1
+            assert not H.in_engaged_range(g, Q), (s, r.message)
+            assert not H.range_certificate_problems(g, Q, r.certificate), (s, r.message)
+            assert not H.certificate_problems(g, Q, r.certificate)
+        elif not H.in_engaged_range(g, Q, rtol=1e-6):
+            raise AssertionError(f"outside the range but {r.status}: {r.message}")
+    assert claims > 20  # real range deficiencies (two contacts, disengaged ones) were met
+
+
+@pytest.mark.parametrize("scale", [1e3, 1e12, 1e16, 1e20])
+def test_contacts_far_from_the_origin_are_not_infeasible(scale):
+    """||W F0 - Q|| grows with |p| (moments of 1e12 m): the old range test called a
+    pure force on seed grasp 3 scaled by 1e12 infeasible."""
+    g0 = SEED_GRASPS[3]
+    grasps = [Grasp(g0.positions * scale, g0.normals)]
+    if scale <= 1e12:  # beyond, an offset makes the unit-sphere contacts coincide
+        grasps.append(Grasp(g0.positions + [scale, 0, 0], g0.normals))
+    for g in grasps:
+        for Q in (np.array([1.0, 0, 0, 0, 0, 0]), PLANAR[5]):
+            r = solve(g, Q)
+            assert r.status is not Status.INFEASIBLE, r.message
+            if r.converged:
+                assert not H.validity_problems(g, Q, r.forces, r.friction_margin)
+    # and a genuinely unreachable wrench far away is still infeasible, with a certificate
+    g2 = Grasp(two_contact().positions * scale, two_contact().normals)
+    Q = np.array([0, 0, 0, 1.0, 0, 0])  # moment about the (shifted) contact axis...
+    Q[:3] = 0.0
+    r = solve(g2, Q)
+    # ...about the origin it is the same free moment: outside range(W) at any offset
+    assert r.status is Status.INFEASIBLE, r.message
+    assert not H.range_certificate_problems(g2, Q, r.certificate)
+
+
+def test_start_satisfies_the_wrench_for_small_engagement():
+    """One refinement step F0 += M (Q - W F0): W F0 = Q to rounding although
+    cond(W_s) ~ 1/s; disengaged contacts stay exactly zero."""
+    Q = np.array([0.3, -0.5, 0.2, 0.1, -0.2, 0.3])
+    for s0 in (1e-5, 1e-8, 1e-10, 1e-12):
+        g = SEED_GRASPS[5].with_engagement([s0, 1, 3 * s0, 1, 0])
+        F0 = F.transitional_start_forces(g, Q)
+        assert np.linalg.norm(g.grasp_matrix @ F0.ravel() - Q) <= 1e-14 * max(np.linalg.norm(F0), 1.0)
+        assert not F0[4].any()
+        h = solve(g, Q, history=True, max_iterations=0).history
+        np.testing.assert_allclose(h["forces"][0], F0, rtol=0, atol=1e-12 * np.abs(F0).max())
 
 
 def test_noise_floors_agree_between_kernel_and_definition():
@@ -524,6 +669,7 @@ def test_noise_floors_agree_between_kernel_and_definition():
     assert _kernel.ER_DOT_NOISE == F.ER_DOT_NOISE
     assert _kernel.WRENCH_RTOL == result.WRENCH_RTOL
     assert _kernel.CONE_ATOL == result.CONE_ATOL
+    assert _kernel.RANGE_RTOL == F.RANGE_RTOL
 
 
 def test_weight_noise_is_dropped():

@@ -263,6 +263,14 @@ def fuzz_solvers(f: Fuzz):
                 f.expect_refused(f"auto fallback {name} #{i}", "fallback_options" if name == "bogus" else name,
                                  solve, G, Q + np.array([0, 0, 0, 0, 0, 2.0]), method="auto", max_iterations=0,
                                  fallback_options={name: bad})
+                # ...and up front, while FLRS still converges (not first in the control loop's
+                # worst moment), for solve and solve_batch
+                f.expect_refused(f"auto fallback up front {name} #{i}",
+                                 "fallback_options" if name == "bogus" else name,
+                                 solve, G, Q, method="auto", fallback_options={name: bad})
+                f.expect_refused(f"auto batch fallback up front {name} #{i}",
+                                 "fallback_options" if name == "bogus" else name,
+                                 solve_batch, G, Q[None], method="auto", fallback_options={name: bad})
     for bad in ([("tol", 1)], "tol", 1, {1: 2}, {"zzz": 1}, {"convergence_offset": 0.1}):
         f.expect_refused(f"auto fallback_options {bad!r}", "fallback_options", solve, G, Q, method="auto",
                          fallback_options=bad)

@@ -50,6 +50,11 @@ def check_result(g, Q, r, method):
         assert r.status in NOT_VALID
     if r.status is Status.INFEASIBLE and r.certificate is not None:
         assert not H.certificate_problems(g, Q, r.certificate), (method, r)
+    if r.status is Status.INFEASIBLE and r.method == "flrs":
+        # FLRS claims infeasibility only for a wrench outside range(W_e): W_i^T d = 0
+        assert r.certificate is not None, r
+        assert not H.range_certificate_problems(g, Q, r.certificate), (method, r)
+        assert not H.in_engaged_range(g, Q), (method, r)
     if r.method == "flrs":
         assert 0 <= r.iterations <= flrs_core.api.FLRS_OPTIONS["max_iterations"]
 
