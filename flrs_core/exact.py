@@ -24,6 +24,25 @@ Conventions and choices
   engagements do not underflow) and its apex shift ``c s_i`` (the seed's ``s_i dX``).
   As ``s_i -> 0`` the contact's force goes smoothly to zero; ``s_i = 0`` removes the
   contact (``f_i = 0``).  W F = Q holds with the physical forces at every ``s``.
+* Nearly disengaged contacts (``s_i / max s`` from ~1e-3 down to 1e-12, weight ratios up
+  to 1e24).  A contact that must still carry load (the others cannot produce Q alone)
+  keeps an O(1) force, and the optimal dual grows like ``1 / s_i^2``: the cheap
+  contacts then sit at the edge of their polar cones, so the dual Hessian is
+  ill-conditioned through the cone geometry itself (rescaling the dual, e.g. by the
+  change of variables ``g_i = f_i / s_i``, leaves it unchanged: it is the same dual).
+  The kernel solves many such instances; where it cannot, an infeasibility proof is
+  first sought with uniform weights (feasibility does not depend on the weights, nor,
+  without cone shift, on s; the certificate is re-verified with the true shifts), and
+  otherwise :func:`solve_clarabel` answers, with its objective scaled to entries <= 1
+  (the interior point, a primal-dual method, stays well scaled).  Tested: CONVERGED
+  (certified) or INFEASIBLE (verified certificate), never FAILED, for s in [1e-12, 1]
+  on random grasps; spot checks down to 1e-300 behave alike (weights whose ratio
+  underflows are clamped to the smallest normal double).  Below s ratios of ~1e-8
+  (weight ratios beyond 1/eps) the weighted optimum is numerically the lexicographic
+  one (first the nearly disengaged contacts' norm, then the others'), and the forces
+  of the well-engaged contacts are only as minimal as Clarabel's tolerance on an
+  objective dominated by ``||f_i||^2 / s_i^2`` allows; every answer is still
+  certified or verified, never silently wrong.
 * Bi-directional contacts (appendix A.3) have no cone: ``f_i`` is free.
 * ``Status.CONVERGED`` only for forces passing :func:`flrs_core.result.certify`'s criteria
   (checked inside the kernel, in the same way).  ``Status.INFEASIBLE`` only with a
@@ -84,6 +103,9 @@ CERTIFICATE_TOL = 1e-9
 SEED_CONE_SHIFT = 0.05
 #: Relative tolerance below which a wrench component outside range(W) is rounding.
 NULL_TOL = 1e-10
+#: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
+#: objective to entries >= 1 (beyond: entries <= 1, see there).
+CLARABEL_WEIGHT_SPAN = 1e4
 #: Default Newton iteration budget of :func:`solve_optimal`.
 MAX_ITERATIONS = 50
 #: Default cone shift [N] (the object itself is the default: an identity test spares the
@@ -119,7 +141,7 @@ class OptimalResult(SolveResult):
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
                  "engaged", "bidirectional", "model", "weighted", "shape", "clarabel",
-                 "__weakref__")
+                 "uniform", "__weakref__")
 
 
 _CACHE: dict = {}
@@ -189,6 +211,7 @@ def kernel_inputs(grasp: Grasp):
                                  CONE_ATOL, data.bidirectional)
     data.weighted = (None, None)
     data.clarabel = None
+    data.uniform = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis):
         a.setflags(write=False)
     _CACHE[key] = data
@@ -412,11 +435,52 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
         why = f"no convergence in {it} iterations (residual {res:.3g})"
     else:
         why = f"numerical failure after {it} iterations"
+    r = _uniform_certificate(grasp, data, wrench, cone_shift, weights)
+    if r is not None:
+        return r
     fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
     return OptimalResult(fb.forces, fb.status,
                          f"optimal kernel: {why}; answered by clarabel: {fb.message}",
                          "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
                          fb.certificate, None, 1)
+
+
+def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
+    """An infeasibility proof from the same grasp with uniform weights, or None.
+
+    Very uneven engagements or weights (ratios ``s_i / s_j`` below ~1e-3) can make the
+    dual optimum grow like ``1 / s_min^2`` (a nearly disengaged contact that must carry
+    load), beyond what the dual iteration resolves.  Feasibility does not depend on the
+    weights (and with ``cone_shift`` 0 not on the engagements either), so a certificate
+    found with every engaged weight 1, a well-conditioned dual, also proves this problem
+    infeasible once :func:`certificate_quality` accepts it with the true apex shifts.
+    """
+    on = data.engaged
+    if not np.any(on) or (weights is None and np.all(data.winv[on] == 1.0)):
+        return None
+    if data.uniform is None:
+        data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
+                                       CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
+                                       data.bidirectional)
+    F = _empty(data.shape)
+    margins = _empty(data.m)
+    dual = _empty(6)
+    Q = np.ascontiguousarray(wrench, dtype=np.float64)
+    code, it, res = _dual_newton(data.uniform, Q, _COLD, float(cone_shift), MAX_ITERATIONS,
+                                 DEFAULT_TOL, F, margins, dual)
+    if code != kern.CODE_INFEASIBLE:
+        return None
+    cert = kern.work(data.uniform)[kern.R_CERT].copy()
+    valid, gamma, viol, bound = certificate_quality(grasp, Q, cert, cone_shift)
+    if not valid:
+        return None
+    msg = (f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
+           f"unchanged; d.Q - shift terms = {gamma:.3g}; rules out every admissible "
+           f"assignment with ||F - C|| < {bound:.3g} N)")
+    Fz = np.zeros(data.shape)
+    _, _, marg, _ = certify(grasp, Q, Fz)
+    return OptimalResult(_readonly(Fz), Status.INFEASIBLE, msg, "optimal", it, float(np.linalg.norm(Q)),
+                         _readonly(np.asarray(marg, dtype=np.float64)), "optimal", _readonly(cert))
 
 
 def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weights=None,
@@ -561,8 +625,9 @@ def _clarabel_b(prob, grasp, Q, c):
 def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
     """The reference minimum-norm solve, eqs. (2.30)-(2.32), by Clarabel (interior point).
 
-    The SOCP of :func:`clarabel_problem`, scaled to a unit force scale, is solved with
-    tolerances 1e-10; the answer
+    The SOCP of :func:`clarabel_problem`, scaled to a unit force scale (and its
+    objective to entries >= 1, or <= 1 for weights spanning more than
+    ``CLARABEL_WEIGHT_SPAN``), is solved with tolerances 1e-10; the answer
     is then polished (the least-norm correction ``W_e^+ (Q - W F)`` restores ``W F = Q``
     to rounding) and must pass :func:`flrs_core.result.certify` to be CONVERGED.  A
     wrench with a component outside range(W) is INFEASIBLE with that component as
@@ -622,7 +687,16 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
             prob.solver.update(b=b)
         solver = prob.solver
     else:
-        P = sp.diags(np.repeat(1.0 / winv[eng], 3), format="csc")
+        # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
+        # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
+        # 1e24) P = diag(w_i) / max_i w_i, entries in (0, 1]: the heaviest contact sets the
+        # scale and the cheap ones get weights next to 0, rather than the heavy ones
+        # weights of up to 1e24, which stall the interior point (its KKT system and the
+        # multiplier of W F = Q grow with the largest entry of P).
+        pw = 1.0 / winv[eng]
+        span = float(np.max(pw) / np.min(pw))
+        pw = pw / (np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+        P = sp.diags(np.repeat(pw, 3), format="csc")
         solver = clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, b, prob.cones,
                                         prob.settings)
     sol = solver.solve()

@@ -484,3 +484,135 @@ def test_iteration_cap_falls_back_to_clarabel():
     assert r.converged
     np.testing.assert_allclose(r.forces, exact.solve_optimal(inst.grasp, inst.wrench).forces,
                                atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------
+# Nearly disengaged contacts: engagements s_i down to 1e-12 (weights up to 1e24).
+# ----------------------------------------------------------------------------------
+def _pyramid_feasible(grasp, Q, edges=8):
+    """Independent feasibility check: scipy linprog on friction pyramids inscribed in the
+    cones (shift 0).  True proves that admissible forces exist (for every engagement
+    s_i > 0: without an apex shift the feasible set does not depend on s)."""
+    from scipy.optimize import linprog
+
+    cols = []
+    W = grasp.grasp_matrix
+    for i in range(grasp.m):
+        if grasp.engagement[i] == 0.0:
+            continue
+        Wi = W[:, 3 * i:3 * i + 3]
+        if grasp.bidirectional[i]:
+            cols += [Wi, -Wi]
+            continue
+        n, t1, t2 = grasp.frames[i][:, 0], grasp.frames[i][:, 1], grasp.frames[i][:, 2]
+        mu = grasp.friction[i] * np.cos(np.pi / edges)
+        th = 2 * np.pi * np.arange(edges) / edges
+        E = n[:, None] + mu * (np.cos(th) * t1[:, None] + np.sin(th) * t2[:, None])
+        cols.append(Wi @ E)
+    A = np.hstack(cols)
+    res = linprog(np.zeros(A.shape[1]), A_eq=A, b_eq=Q, bounds=(0, None), method="highs")
+    return res.status == 0
+
+
+def _check_valid(grasp, Q, r, shift=0.0):
+    """CONVERGED: W F = Q and the (shifted) cones to 1e-9 of max(|F|, |Q|), recomputed
+    here; INFEASIBLE: the certificate verified from the definition of the polar cone."""
+    if r.status is Status.CONVERGED:
+        scale = max(np.linalg.norm(Q), np.linalg.norm(r.forces))
+        assert np.linalg.norm(_wrench_of(grasp, r.forces) - Q) <= 1e-9 * scale, r.message
+        assert _cone_violation(grasp, r.forces, shift) <= 1e-9 * scale, r.message
+        assert np.all(r.forces[grasp.engagement == 0.0] == 0.0)
+    else:
+        assert r.status is Status.INFEASIBLE, r.message
+        _verify_certificate(grasp, Q, r.certificate, shift)
+
+
+REPRO_Q = np.array([0.3, -0.5, 0.2, 0.1, -0.2, 0.3])
+
+
+@pytest.mark.parametrize("s0", [1e-3, 1e-5, 1e-9, 1e-12])
+def test_nearly_disengaged_contact_that_must_carry_load(s0):
+    # Reviewer's reproducer (s0 = 1e-5): contact 0 is needed (contacts 1, 2 alone cannot
+    # produce Q), so its force stays O(1) while its weight grows like 1/s0^2 and the
+    # optimal dual like 1/s0^2.  This used to end FAILED (kernel and Clarabel).
+    g = SEED_GRASPS[3].with_engagement([s0, 1, 1])
+    r = exact.solve_optimal(g, REPRO_Q)
+    assert r.status is Status.CONVERGED, r.message
+    _check_valid(g, REPRO_Q, r)
+    assert certify(g, REPRO_Q, r.forces)[0]
+    rc = exact.solve_clarabel(g, REPRO_Q)
+    assert rc.status is Status.CONVERGED, rc.message
+    assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
+    # the optimum is continuous in s0: close to the kernel's own answer at s0 = 1e-2
+    ref = exact.solve_optimal(SEED_GRASPS[3].with_engagement([1e-2, 1, 1]), REPRO_Q)
+    assert ref.method == "optimal" and abs(r.force_norm - ref.force_norm) <= 1e-4 * ref.force_norm
+    assert np.linalg.norm(r.forces[0]) > 0.5  # contact 0 still carries its share
+    for method in ("auto", "optimal"):
+        ra = solve(g, REPRO_Q, method=method)
+        assert ra.status is Status.CONVERGED, ra.message
+
+
+def test_tiny_engagement_agrees_with_weights():
+    # engagement s acts as the weight 1/s^2: the same problem both ways, and Clarabel's
+    # scaled formulation answers both alike
+    g = SEED_GRASPS[3]
+    s0 = 1e-5
+    r_s = exact.solve_optimal(g.with_engagement([s0, 1, 1]), REPRO_Q)
+    r_w = exact.solve_optimal(g, REPRO_Q, weights=[1 / s0 ** 2, 1, 1])
+    assert r_s.status is Status.CONVERGED and r_w.status is Status.CONVERGED
+    assert abs(r_s.force_norm - r_w.force_norm) <= 1e-6 * r_s.force_norm
+    np.testing.assert_allclose(r_s.forces, r_w.forces, atol=1e-5)
+
+
+S_SWEEP = (1e-12, 1e-9, 1e-6, 1e-3, 0.1)
+
+
+@pytest.fixture(scope="module")
+def sweep_instances():
+    """Random grasps (m = 3..8) with their pyramid feasibility (independent of s)."""
+    out = []
+    for m in range(3, 9):
+        for inst in random_instances(seed=23, m=m, count=10):
+            out.append((inst, _pyramid_feasible(inst.grasp, inst.wrench)))
+    return out
+
+
+@pytest.mark.parametrize("s", S_SWEEP)
+@pytest.mark.parametrize("pattern", ["one", "half"])
+def test_engagement_sweep_never_fails(sweep_instances, s, pattern):
+    counts = {Status.CONVERGED: 0, Status.INFEASIBLE: 0}
+    for inst, feasible in sweep_instances:
+        m = inst.grasp.m
+        e = np.ones(m)
+        if pattern == "one":
+            e[0] = s
+        else:
+            e[::2] = s
+        g = inst.grasp.with_engagement(e)
+        r = exact.solve_optimal(g, inst.wrench)
+        assert r.status in counts, (m, s, r.message)
+        counts[r.status] += 1
+        _check_valid(g, inst.wrench, r)
+        if feasible:  # linprog proved admissible forces exist
+            assert r.status is Status.CONVERGED, (m, s, r.message)
+    assert counts[Status.CONVERGED] > 15 and counts[Status.INFEASIBLE] > 5, counts
+
+
+@pytest.mark.parametrize("s", [1e-9, 1e-3])
+def test_engagement_sweep_with_cone_shift(sweep_instances, s):
+    c = exact.SEED_CONE_SHIFT
+    for inst, _ in sweep_instances[::3]:
+        e = np.ones(inst.grasp.m)
+        e[0] = s
+        g = inst.grasp.with_engagement(e)
+        r = exact.solve_optimal(g, inst.wrench, cone_shift=c)
+        _check_valid(g, inst.wrench, r, c)
+
+
+def test_clarabel_is_well_scaled_for_tiny_engagements():
+    # the reference itself (no kernel involved) answers the reproducer at every s0
+    for s0 in (1e-3, 1e-6, 1e-9, 1e-12):
+        g = SEED_GRASPS[3].with_engagement([s0, 1, 1])
+        rc = exact.solve_clarabel(g, REPRO_Q)
+        assert rc.status is Status.CONVERGED, (s0, rc.message)
+        _check_valid(g, REPRO_Q, rc)
