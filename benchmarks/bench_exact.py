@@ -45,14 +45,7 @@ FLOOR_WARM = 3.0          # us, median
 FLOOR_RATIO = 5.0
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
 
 
 def least_busy_cpu() -> int:

@@ -38,15 +38,7 @@ FLOOR_RATIO = 10.0
 FLOOR_BATCH = 200_000.0
 
 
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
 
 
 def pin_one_core() -> str:

@@ -64,14 +64,7 @@ def _cmd(script, module):
     return [str(exe)] if exe.is_file() else [sys.executable, "-m", module]
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} x {os.cpu_count()}"
-    except OSError:
-        pass
-    return f"unknown x {os.cpu_count()}"
+from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
 
 
 def _status(pid: int) -> dict:
