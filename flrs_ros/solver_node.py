@@ -263,6 +263,10 @@ class SolverNode(Node):
         self._grasp = None
         self._frame_id = ""
         self._geometry_ns = None
+        #: True once a ContactGeometry message has replaced the default geometry; from
+        #: then on the geometry.* parameters only change the default, never the grasp
+        #: in use (the topic is latched: a controller would not resend it).
+        self._geometry_from_topic = False
         grasp, frame = self._grasp_from_values(values)
         self._set_geometry(grasp, frame)
         self._pending_grasp = None
@@ -332,6 +336,10 @@ class SolverNode(Node):
             m = getattr(getattr(self, "_grasp", None), "m", None)
             if m is not None and len(weights) != m:
                 return f"exact.weights needs one value per contact ({m}), got {len(weights)}"
+        current = getattr(self, "_grasp", None)
+        if current is not None and current.m > values["max_contacts"]:
+            return (f"max_contacts {values['max_contacts']} is below the {current.m} contacts "
+                    "of the geometry in use")
         try:
             self._grasp_from_values(values)
         except conv.ConversionError as exc:
@@ -380,7 +388,7 @@ class SolverNode(Node):
             if reason:
                 self._rejected["parameter"] += 1
                 return SetParametersResult(successful=False, reason=reason)
-            if any(p.name in _GEOMETRY_KEYS or p.name == "max_contacts" for p in parameters):
+            if any(p.name in _GEOMETRY_KEYS for p in parameters) and not self._geometry_from_topic:
                 self._pending_grasp = self._grasp_from_values(values)
             return SetParametersResult(successful=True)
         except Exception as exc:  # noqa: BLE001
@@ -399,6 +407,10 @@ class SolverNode(Node):
                 grasp, frame = self._pending_grasp
                 self._pending_grasp = None
                 self._set_geometry(grasp, frame)
+            elif self._geometry_from_topic and any(p.name in _GEOMETRY_KEYS for p in parameters):
+                self.get_logger().info(
+                    "default geometry parameters changed; the geometry received on "
+                    "contact_geometry stays in use")
             self._dirty = True
         except Exception as exc:  # noqa: BLE001
             self._callback_errors += 1
@@ -528,6 +540,11 @@ class SolverNode(Node):
         if timeout > 0.0:
             age = (now_ns - cmd.received_ns) * 1e-9
             if age > timeout:
+                if self._last_result is not None:
+                    # markers must not keep showing forces that are no longer commanded
+                    self._last_result = None
+                    self._marker_dirty = True
+                    self._dirty = True  # a fresh command re-solves
                 return conv.status_forces(
                     ContactForces.STATUS_STALE_COMMAND,
                     f"latest command is {age:.3f} s old (command_timeout {timeout} s)",
@@ -593,6 +610,11 @@ class SolverNode(Node):
         except conv.ConversionError as exc:
             self._reject("geometry", str(exc))
             return
+        if not msg.header.frame_id:
+            self._reject("geometry", "header.frame_id is empty; name the object frame the "
+                                     "contacts are given in")
+            return
+        self._geometry_from_topic = True
         self._set_geometry(grasp, msg.header.frame_id)
 
     @_guarded("publish timer")

@@ -108,6 +108,32 @@ def test_geometry_topic_replaces_default(solver_harness):
     assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q1)
 
 
+def test_parameter_change_keeps_the_geometry_received_on_the_topic(solver_harness):
+    """Review finding: setting max_contacts or a geometry.* parameter used to put the
+    default geometry back in place of the latched one from contact_geometry."""
+    h = solver_harness(command_timeout=0.0)
+    h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
+    assert h.spin_until(lambda: h.node.grasp.m == 4)
+    for change in ([Parameter("max_contacts", value=10)],
+                   [Parameter("geometry.frame_id", value="palm")]):
+        (res,) = h.node.set_parameters(change)
+        assert res.successful, res.reason
+        msg = h.answer(h.probe.send(Q2, frame_id="cup"))
+        assert msg.converged and msg.header.frame_id == "cup" and len(msg.forces) == 4
+        assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q2)
+    # A contact limit below the geometry in use is refused, with the reason.
+    (res,) = h.node.set_parameters([Parameter("max_contacts", value=3)])
+    assert not res.successful and "geometry in use" in res.reason
+    assert h.node.grasp.m == 4
+
+
+def test_geometry_without_frame_id_is_rejected(solver_harness):
+    h = solver_harness()
+    h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, ""))
+    assert h.spin_until(lambda: h.node._rejected["geometry"] >= 1, 3.0)
+    assert h.node.grasp.m == 3 and h.node._frame_id == "object"
+
+
 def test_geometry_published_before_solver_starts_is_received(ros_context, solver_harness):
     """TRANSIENT_LOCAL: a geometry latched before the solver exists still arrives."""
     from conftest import Probe
@@ -254,6 +280,13 @@ def test_stale_command_after_timeout(solver_harness):
     assert stamp_ns(stale.command_stamp) == ns
     assert not stale.converged and len(stale.forces) == 0
     assert "old" in stale.message
+    # The markers stop showing the forces of the stale command.
+    def arrows_deleted():
+        if not h.probe.markers:
+            return False
+        arrows = [m for m in h.probe.markers[-1].markers if m.ns == "contact_forces"]
+        return bool(arrows) and all(m.action == Marker.DELETE for m in arrows)
+    assert h.spin_until(arrows_deleted, 3.0)
     # A fresh command is answered again.
     assert h.answer(h.probe.send(Q2)).converged
 
