@@ -460,8 +460,15 @@ def test_bad_input_names_the_argument(kwargs, argument, solver):
     args = dict(grasp=SEED_GRASPS[3], wrench=np.array([0.0, -1.0, 0, 0, 0, 0]))
     args.update(kwargs)
     if solver == "clarabel":
-        if {"warm_start", "max_iterations", "tol"} & set(kwargs):
-            pytest.skip("no such option")
+        unknown = {"warm_start", "max_iterations", "tol"} & set(kwargs)
+        if unknown:
+            # Clarabel has no such option: through the public API that is refused by name.
+            from flrs_core import solve
+            g, q = args.pop("grasp"), args.pop("wrench")
+            with pytest.raises(FLRSInputError) as err:
+                solve(g, q, method="clarabel", **args)
+            assert err.value.argument in unknown | {"wrench", "grasp"}
+            return
         fn = exact.solve_clarabel
     elif solver == "batch":
         argument = "wrenches" if argument == "wrench" else argument
