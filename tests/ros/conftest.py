@@ -11,6 +11,7 @@ import os
 import random
 import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
@@ -219,3 +220,17 @@ def solver_harness(ros_context):
 SEED_POSITIONS = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
 SEED_NORMALS = -SEED_POSITIONS
 SEED_FRICTION = np.full(3, 0.4)
+
+
+@pytest.fixture
+def child_env(tmp_path):
+    """Environment for node processes: loopback discovery, a fresh random domain."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
+    env.setdefault("ROS_LOG_DIR", str(tmp_path / "ros-logs"))
+    repo = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([repo] + [p for p in
+                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONUNBUFFERED"] = "1"
+    return env

@@ -15,13 +15,7 @@ plain numpy (conftest.assert_balances).
 from __future__ import annotations
 
 import csv
-import importlib.util
-import math
-import os
-import random
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -41,8 +35,8 @@ from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
+from procs import ChildProcess, node_command, own_shm, rss_kb, shm_in_use  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[2]
 NAN, INF = float("nan"), float("inf")
 RNG_SEED = 20240611
 
@@ -288,121 +282,11 @@ def test_command_publisher_disappears_then_stale(solver_harness):
 # Across processes
 # --------------------------------------------------------------------------------------
 
-def _command(script: str, module: str) -> list:
-    for folder in (Path(sys.executable).parent, Path(sys.prefix) / "lib" / "flrs_ros"):
-        exe = folder / script
-        if exe.is_file() and os.access(exe, os.X_OK):
-            return [str(exe)]
-    if importlib.util.find_spec("flrs_ros") is None:
-        pytest.skip(f"{script} is not installed and flrs_ros is not importable")
-    return [sys.executable, "-m", module]
-
-
-@pytest.fixture
-def child_env(tmp_path):
-    env = dict(os.environ)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = str(random.randint(101, 200))
-    env.setdefault("ROS_LOG_DIR", str(tmp_path / "ros-logs"))
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in
-                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def _rss_kb(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise AssertionError("no VmRSS")
-
-
-def _own_shm(pid: int) -> set:
-    """/dev/shm/fastdds_* files a running process has mapped or open."""
-    names = set()
-    try:
-        for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
-            path = line.split()[-1] if line.split() else ""
-            if path.startswith("/dev/shm/fastdds_"):
-                names.add(Path(path).name)
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            try:
-                target = os.readlink(fd)
-            except OSError:
-                continue
-            if target.startswith("/dev/shm/fastdds_"):
-                names.add(Path(target).name)
-    except OSError:
-        pass
-    return names
-
-
-def _used_by_anyone(name: str) -> bool:
-    target = f"/dev/shm/{name}"
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            if target in (proc / "maps").read_text():
-                return True
-        except OSError:
-            continue
-    return False
-
-
-class Proc:
-    """A child process with its output in a log file; stopped by its own PID."""
-
-    def __init__(self, cmd, env, log: Path):
-        self.log = log
-        self._fh = open(log, "w")
-        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
-                                     cwd=log.parent)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def text(self) -> str:
-        return self.log.read_text()
-
-    def wait_for(self, needle: str, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if needle in self.text():
-                return True
-            if self.proc.poll() is not None:
-                return needle in self.text()
-            time.sleep(0.05)  # polling another process's log
-        return False
-
-    def stop(self, sig=signal.SIGINT, timeout: float = 15.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None  # hung: close() terminates it and the caller's assert fails
-        finally:
-            self.close()
-
-    def close(self):
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        if not self._fh.closed:
-            self._fh.close()
-
-
-def _solver(env, log, *params) -> Proc:
-    args = _command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
+def _solver(env, log, *params) -> ChildProcess:
+    args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
     for p in params:
         args += ["-p", p]
-    child = Proc(args, env, log)
+    child = ChildProcess(args, env, log)
     if not child.wait_for("ready", 90.0):
         child.close()
         pytest.fail(f"solver_node did not start:\n{child.text()}")
@@ -416,8 +300,8 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, chi
     first = _solver(child_env, tmp_path / "solver1.log", "answer_every_command:=true",
                     "command_timeout:=0.0")
     out = tmp_path / "restart.csv"
-    load_cmd = _command("load_generator_node", "flrs_ros.load_generator_node")
-    load = Proc(load_cmd + ["--ros-args", "-p", "rate:=200.0", "-p", f"duration:={duration}",
+    load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
+    load = ChildProcess(load_cmd + ["--ros-args", "-p", "rate:=200.0", "-p", f"duration:={duration}",
                             "-p", "sequence:=random", "-p", "count:=5000",
                             "-p", "answer_timeout:=2.0", "-p", "discovery_timeout:=30.0",
                             "-p", "gap_timeout:=0.3", "-p", f"output:={out}"],
@@ -476,10 +360,10 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
     solver = _solver(child_env, tmp_path / "solver.log")
     try:
         deadline = time.monotonic() + 5.0
-        own = _own_shm(solver.pid)
+        own = own_shm(solver.pid)
         while not own and time.monotonic() < deadline:  # the transport maps lazily
             time.sleep(0.1)
-            own = _own_shm(solver.pid)
+            own = own_shm(solver.pid)
         code = solver.stop(stop_signal)
     finally:
         solver.close()
@@ -489,7 +373,7 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
     # Its own segments are gone; port files shared with other participants may stay
     # while another process still uses them.
     left = {name for name in own if (Path("/dev/shm") / name).exists()
-            and not _used_by_anyone(name)}
+            and not shm_in_use(name)}
     assert not left, f"shared-memory files left behind by pid {solver.pid}: {sorted(left)}"
 
 
@@ -547,7 +431,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
                           and all(c.service_is_ready() for c in clients)
                           and node.count_publishers("contact_forces") > 0, 30.0)
         serve(10, _random_wrenches(40, seed=1))  # warm the service path before measuring
-        rss_before = _rss_kb(solver.pid)
+        rss_before = rss_kb(solver.pid)
 
         # Burst: as fast as this process can publish (aimed at 20 kHz), for 2 s.
         msg = WrenchStamped()
@@ -577,7 +461,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
             assert response.success, response.message
             _check_valid(response.result, wrenches[k])
         assert solver.proc.poll() is None, solver.text()
-        rss_after = _rss_kb(solver.pid)
+        rss_after = rss_kb(solver.pid)
     finally:
         executor.shutdown()
         node.destroy_node()
