@@ -145,6 +145,13 @@ class _GraspData:
 
 
 _CACHE: dict = {}
+#: The last grasp's data (a one-entry cache in front of ``_CACHE`` for the control loop;
+#: ``_forget`` resets it to ``_NO_DATA``, whose ``ref()`` is never a grasp).
+_NO_DATA = _GraspData()
+_NO_DATA.ref = object
+_last = _NO_DATA
+#: The dual of the last fast-path answer: the control loop passes it back as warm start.
+_last_dual = object()  # (never a caller's warm start)
 
 
 def _dual_newton(*args):
@@ -156,7 +163,10 @@ def _dual_newton(*args):
 
 def _forget(key, cache=_CACHE):
     def callback(_ref):
+        global _last
         cache.pop(key, None)
+        if getattr(_last, "ref", None) is _ref:  # (module globals are None at exit)
+            _last = _NO_DATA
     return callback
 
 
@@ -370,19 +380,23 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     # kernel has one signature (any float64 1-d arrays): it checks the wrench's and warm
     # start's length and finiteness (CODE_BAD_INPUT), and the dispatcher raises
     # TypeError for another dtype or ndim, which sends the inputs through the checks.
-    data = _CACHE.get(id(grasp))
-    if data is None or data.ref() is not grasp:
-        data = kernel_inputs(grasp)
+    global _last, _last_dual
+    data = _last
+    if data.ref() is not grasp:
+        data = _CACHE.get(id(grasp))
+        if data is None or data.ref() is not grasp:
+            data = kernel_inputs(grasp)
+        _last = data
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
                                         or not 0.0 <= cone_shift < _INF):
         cone_shift = _check_shift(cone_shift)
     model = data.model if weights is None else _model(data, weights)
-    if warm_start is None:
-        l0 = _COLD
-    elif type(warm_start) is _ndarray and warm_start.size:
+    if warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
         l0 = warm_start
+    elif warm_start is None:
+        l0 = _COLD
     else:
         l0 = _check_warm(warm_start)
     if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
@@ -407,7 +421,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
         dual.setflags(False)
         r = _tuple_new(OptimalResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res, margins,
                                        "optimal", None, None, 0, None))
-        r.dual = dual
+        r.dual = _last_dual = dual
         return r
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
                         dual, kern.work(model)[kern.R_CERT].copy(), it, res)
