@@ -152,6 +152,10 @@ def rotating_wrenches(Q0, steps, rng):
     return out
 
 
+#: Repetitions of the warm-start run (see main()).
+WARM_REPEATS = 7
+
+
 def warm_run(inst, steps=2000):
     """Median per-call time [us] and mean iterations of warm-started solves (1 mrad/step)."""
     Qs = rotating_wrenches(inst.wrench, steps, np.random.default_rng(1))
@@ -215,7 +219,12 @@ def main(argv=None):
                               for i in insts])
         craw = np.concatenate([per_call(clarabel_raw(i), 2) for i in insts])
         qraw = np.concatenate([per_call(qoco_raw(i), 2) for i in insts])
-        warm, wit, _ = warm_run(insts[0])
+        # The 2000-step warm run lasts ~6 ms, short enough for one burst of work on the
+        # other (hyper-threaded) core of this shared machine to move its median by ~2x:
+        # repeat it and take the median of the runs' medians.
+        warm_runs = [warm_run(insts[0]) for _ in range(WARM_REPEATS)]
+        warm = float(np.median([w for w, _, _ in warm_runs]))
+        wit = warm_runs[0][1]
         med = {k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
         p99 = {k: float(np.percentile(x, 99)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
         ratio = min(med["cr"], med["q"]) / med["o"]
