@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -30,9 +29,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
-os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-bench-logs-"))
+from node_procs import child_env, keep_dds_on_loopback, node_command  # noqa: E402
+
+keep_dds_on_loopback("flrs-bench-logs-")
 
 import numpy as np  # noqa: E402
 
@@ -49,19 +48,6 @@ FLOORS = {
 }
 
 SOLVER_EVERY = ["answer_every_command:=true", "command_timeout:=0.0"]
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in
-                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def _cmd(script, module):
-    exe = Path(sys.executable).parent / script
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", module]
 
 
 from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
@@ -84,7 +70,7 @@ def _cpu_s(pid: int) -> float:
 
 def _start(args, log, needle="ready"):
     fh = open(log, "w")
-    proc = subprocess.Popen(args, env=_env(), stdout=fh, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(args, env=child_env(), stdout=fh, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60
     while needle not in Path(log).read_text():
         if proc.poll() is not None or time.monotonic() > deadline:
@@ -96,7 +82,7 @@ def _start(args, log, needle="ready"):
 
 
 def _start_solver(params, log):
-    args = _cmd("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
+    args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
     for p in params:
         args += ["-p", p]
     return _start(args, log)
@@ -125,10 +111,10 @@ def _stop(proc, fh):
 
 
 def _load(params, out):
-    args = _cmd("load_generator_node", "flrs_ros.load_generator_node") + ["--ros-args"]
+    args = node_command("load_generator_node", "flrs_ros.load_generator_node") + ["--ros-args"]
     for p in params + [f"output:={out}"]:
         args += ["-p", p]
-    return subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    return subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -36,9 +35,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
-os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-soak-logs-"))
+from node_procs import child_env, keep_dds_on_loopback, node_command, shm_in_use  # noqa: E402
+
+keep_dds_on_loopback("flrs-soak-logs-")
 
 import numpy as np  # noqa: E402
 
@@ -49,19 +48,6 @@ NAN, INF = float("nan"), float("inf")
 SEED_P = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
 G4_P = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 GEOMETRIES = {3: (SEED_P, -SEED_P, np.full(3, 0.4)), 4: (G4_P, -G4_P, np.full(4, 0.5))}
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in
-                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def _cmd(script, module):
-    exe = Path(sys.executable).parent / script
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", module]
 
 
 def balances(m: int, forces, q, rtol=1e-7) -> bool:
@@ -84,10 +70,10 @@ class Solver:
     def __init__(self, log: Path, params):
         self.log = log
         self.fh = open(log, "w")
-        args = _cmd("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
+        args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
         for p in params:
             args += ["-p", p]
-        self.proc = subprocess.Popen(args, env=_env(), stdout=self.fh,
+        self.proc = subprocess.Popen(args, env=child_env(), stdout=self.fh,
                                      stderr=subprocess.STDOUT)
         self.shm = set()
 
@@ -123,20 +109,8 @@ class Solver:
             code = f"hung ({code})"
         self.fh.close()
         left = sorted(n for n in self.shm if (Path("/dev/shm") / n).exists()
-                      and not _mapped_by_anyone(n))
+                      and not shm_in_use(n))
         return code, left, "Traceback" in self.log.read_text()
-
-
-def _mapped_by_anyone(name):
-    target = f"/dev/shm/{name}"
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                if target in (proc / "maps").read_text():
-                    return True
-            except OSError:
-                continue
-    return False
 
 
 def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
@@ -261,12 +235,12 @@ def main(argv=None) -> int:
     load_csv = tmp / "load.csv"
     load_duration = opts.seconds - 6.0
     load = subprocess.Popen(
-        _cmd("load_generator_node", "flrs_ros.load_generator_node") + [
+        node_command("load_generator_node", "flrs_ros.load_generator_node") + [
             "--ros-args", "-p", f"rate:={opts.rate}", "-p", f"duration:={load_duration}",
             "-p", "sequence:=random", "-p", "count:=100000", "-p", "answer_timeout:=3.0",
             "-p", "gap_timeout:=0.3", "-p", f"output:={load_csv}",
             "-p", "discovery_timeout:=30.0"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     rng = np.random.default_rng(0)
     pending = {}  # client index -> (future, wrench, m at call time, started)
