@@ -13,6 +13,7 @@ printed; ``flrs-study all`` ends with the list of files written.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from pathlib import Path
@@ -20,56 +21,22 @@ from pathlib import Path
 __all__ = ["STUDIES", "run_study", "main"]
 
 
-def _planar(out, quick):
-    from .planar import run_planar
-    return run_planar(out, quick)
-
-
-def _random(out, quick):
-    from .planar import run_random
-    return run_random(out, quick)
-
-
-def _offset(out, quick):
-    from .sensitivity import run_offset
-    return run_offset(out, quick)
-
-
-def _friction(out, quick):
-    from .sensitivity import run_friction
-    return run_friction(out, quick)
-
-
-def _two_contact(out, quick):
-    from .convergence import run_two_contact
-    return run_two_contact(out, quick)
-
-
-def _transitions(out, quick):
-    from .transitions import run_transitions
-    return run_transitions(out, quick)
-
-
-def _general(out, quick):
-    from .general import run_general
-    return run_general(out, quick)
-
-
-def _peers(out, quick):
-    from .peers import run_peers
-    return run_peers(out, quick)
-
-
-#: Subcommand -> (runner, one-line description with the seed's figures).
+#: Subcommand -> (module of this package, its runner, one-line description with the seed's
+#: figures).  Modules are imported only when their study runs (matplotlib is heavy).
 STUDIES = {
-    "planar": (_planar, "72 planar wrenches on the 3/4/5-contact spheres (Figures 7.2-7.8)"),
-    "random": (_random, "72 random spatial wrenches, 5 contacts (Figures 7.9, 7.10)"),
-    "offset": (_offset, "convergence offset sensitivity, 3 contacts (Figures 7.11, 7.12)"),
-    "friction": (_friction, "friction sensitivity mu = 0.4/0.5/0.6 (Figures 7.13, 7.14)"),
-    "two-contact": (_two_contact, "two-contact convergence and per-contact cone pictures (Figures 6.2-6.4)"),
-    "transitions": (_transitions, "contact transitions 2, 4, 5 (Figures A.1-A.6)"),
-    "general": (_general, "random grasps m = 2..10: FLRS success, iterations, norm gap, auto"),
-    "peers": (_peers, "time per solve vs Clarabel, SLSQP, QOCO, DAQP pyramids, m = 3..10"),
+    "planar": ("planar", "run_planar",
+               "72 planar wrenches on the 3/4/5-contact spheres (Figures 7.2-7.8)"),
+    "random": ("planar", "run_random", "72 random spatial wrenches, 5 contacts (Figures 7.9, 7.10)"),
+    "offset": ("sensitivity", "run_offset",
+               "convergence offset sensitivity, 3 contacts (Figures 7.11, 7.12)"),
+    "friction": ("sensitivity", "run_friction",
+                 "friction sensitivity mu = 0.4/0.5/0.6 (Figures 7.13, 7.14)"),
+    "two-contact": ("convergence", "run_two_contact",
+                    "two-contact convergence and per-contact cone pictures (Figures 6.2-6.4)"),
+    "transitions": ("transitions", "run_transitions", "contact transitions 2, 4, 5 (Figures A.1-A.6)"),
+    "general": ("general", "run_general",
+                "random grasps m = 2..10: FLRS success, iterations, norm gap, auto"),
+    "peers": ("peers", "run_peers", "time per solve vs Clarabel, SLSQP, QOCO, DAQP pyramids, m = 3..10"),
 }
 
 
@@ -82,14 +49,16 @@ def run_study(name: str, out, quick: bool = False):
     warmup()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    return STUDIES[name][0](out, quick)
+    module, runner, _ = STUDIES[name]
+    return getattr(importlib.import_module(f".{module}", __package__), runner)(out, quick)
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flrs-study", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="study", required=True, metavar="STUDY")
-    for name, (_, text) in [("all", (None, "every study below, in order"))] + list(STUDIES.items()):
+    for name, text in [("all", "every study below, in order")] + [
+            (n, text) for n, (_, _, text) in STUDIES.items()]:
         s = sub.add_parser(name, help=text, description=text)
         s.add_argument("--out", required=True, type=Path, help="output directory (created)")
         s.add_argument("--quick", action="store_true", help="reduced version (seconds, for tests)")
@@ -106,7 +75,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         rep = run_study(name, args.out, args.quick)
         files += rep.files
-        print(f"== {name}: {STUDIES[name][1]} [{time.perf_counter() - t0:.1f} s]")
+        print(f"== {name}: {STUDIES[name][2]} [{time.perf_counter() - t0:.1f} s]")
         for line in rep.lines:
             print("   " + line)
         sys.stdout.flush()
