@@ -13,7 +13,8 @@ For m = 3..10 contacts, ~200 feasible random grasp instances each
 * ``qoco raw`` -- QOCO alone likewise (``update_vector_data`` + ``solve``).
 * ratio = min(clar raw, qoco raw) / optimal (medians).
 * ``warm`` -- solve_optimal warm-started from the previous dual along a wrench that
-  rotates 1 mrad per step, 2000 steps (median).
+  rotates 1 mrad per step, 2000 steps (median, and ``w.p99``); the median of
+  ``WARM_ROUNDS`` runs per m, taken in rounds over every m after the cold figures.
 * ``fallbacks`` -- kernel failures answered by Clarabel among the random instances
   (feasible and infeasible) solved to pick the feasible ones.
 
@@ -152,12 +153,13 @@ def rotating_wrenches(Q0, steps, rng):
     return out
 
 
-#: Repetitions of the warm-start run (see main()).
-WARM_REPEATS = 7
+#: Rounds of warm-start runs (see main()).
+WARM_ROUNDS = 7
 
 
 def warm_run(inst, steps=2000):
-    """Median per-call time [us] and mean iterations of warm-started solves (1 mrad/step)."""
+    """Per-call times [us], mean iterations and converged count of warm-started solves
+    (1 mrad/step)."""
     Qs = rotating_wrenches(inst.wrench, steps, np.random.default_rng(1))
     pc = time.perf_counter_ns
     r = exact.solve_optimal(inst.grasp, Qs[0])
@@ -175,7 +177,7 @@ def warm_run(inst, steps=2000):
         ok += r.status is Status.CONVERGED
         if r.dual is None:  # answered by the fallback: restart cold next time
             r = exact.solve_optimal(g, Q)
-    return np.median(times) / 1e3, float(its.mean()), ok
+    return times / 1e3, float(its.mean()), ok
 
 
 def main(argv=None):
@@ -204,10 +206,9 @@ def main(argv=None):
     print(f"kernel compile/cache load + first solves: {load:.2f} s")
     print("per-call times in us (median / p99); ratio = min(clar raw, qoco raw) / optimal")
     head = (f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
-            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.it':>5} {'fallbacks':>10}")
-    print(head)
-    print("-" * len(head))
+            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.p99':>6} {'w.it':>5} {'fallbacks':>10}")
     rows = []
+    cold = {}
     scanned_all = fallbacks_all = 0
     for m in range(3, 11):
         insts, (scanned, fallbacks) = feasible_instances(m, args.count)
@@ -219,20 +220,31 @@ def main(argv=None):
                               for i in insts])
         craw = np.concatenate([per_call(clarabel_raw(i), 2) for i in insts])
         qraw = np.concatenate([per_call(qoco_raw(i), 2) for i in insts])
-        # The 2000-step warm run lasts ~6 ms, short enough for one burst of work on the
-        # other (hyper-threaded) core of this shared machine to move its median by ~2x:
-        # repeat it and take the median of the runs' medians.
-        warm_runs = [warm_run(insts[0]) for _ in range(WARM_REPEATS)]
-        warm = float(np.median([w for w, _, _ in warm_runs]))
-        wit = warm_runs[0][1]
         med = {k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
         p99 = {k: float(np.percentile(x, 99)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
+        cold[m] = (insts, med, p99, scanned, fallbacks)
+    # A 2000-step warm run lasts ~5 ms: one burst of work elsewhere on this shared
+    # machine (the other core may be a hyper-thread of this one) moves its median by up
+    # to ~1.6x for tens of milliseconds.  So each m's run is repeated in WARM_ROUNDS
+    # rounds over every m, spread across the whole benchmark's tail, and the median of
+    # its runs' medians is reported (p99 over all its calls).
+    warm_runs = {m: [] for m in cold}
+    for _ in range(WARM_ROUNDS):
+        for m, (insts, *_) in cold.items():
+            warm_runs[m].append(warm_run(insts[0]))
+    print(head)
+    print("-" * len(head))
+    for m, (insts, med, p99, scanned, fallbacks) in cold.items():
+        runs = warm_runs[m]
+        warm = float(np.median([np.median(t) for t, _, _ in runs]))
+        wp99 = float(np.percentile(np.concatenate([t for t, _, _ in runs]), 99))
+        wit = runs[0][1]
         ratio = min(med["cr"], med["q"]) / med["o"]
         rows.append((m, med["o"], p99["o"], ratio, warm))
         print(f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
               f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
-              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wit:>5.2f} "
-              f"{fallbacks:>4}/{scanned:<5}")
+              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wp99:>6.1f} "
+              f"{wit:>5.2f} {fallbacks:>4}/{scanned:<5}")
 
     print(f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
           f"(feasible and infeasible) solved to pick the timed ones")

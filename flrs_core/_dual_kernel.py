@@ -51,7 +51,10 @@ and so does the call from Python (numba's dispatcher: about 50 ns per array), so
 kernel works on few arrays: the flat per-grasp ``model`` (:func:`pack_model`, read
 through the ``O_*`` offsets), which ends with the scratch matrix ``S`` (``WORK_ROWS`` x
 6, :func:`work`) whose rows ``R_*`` hold the vectors and 6 x 6 matrices of the
-iteration, and the outputs.  The warm-start loop of a controller (about 2 Newton steps
+iteration.  The single-wrench entry's model also carries a page of result slots
+(:func:`paged`): each solve writes its forces, margins and dual into a slot of its own,
+which the caller hands out as read-only views, so a solve allocates nothing and passes
+no output arrays.  The warm-start loop of a controller (about 2 Newton steps
 per tick) costs: one full evaluation (F, gradient, Hessian), one gradient-only
 evaluation (the point expected to be the last, :data:`GRAD_ONLY`), two 6 x 6 Cholesky
 solves and the final check; the first evaluation is reused from the previous tick.
@@ -70,6 +73,7 @@ __all__ = [
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
     "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
     "pack_model", "model_size", "work", "dual_newton", "dual_newton_batch",
+    "paged", "page_slots", "slot_views", "NO_SLOT", "PAGE_HEADER",
 ]
 
 #: Contact kinds (column 7 of the geometry table).
@@ -135,6 +139,11 @@ R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
 #: g, ||F||^2, gradient row), (Hessian rows, ...): see :func:`_solve_one`.
 R_CL, R_C1, R_C2 = 30, 31, 32
 WORK_ROWS = 33
+#: A paged model (:func:`paged`) continues after the scratch with (next free slot, number
+#: of slots), then the slots' forces (K x m x 3), margins (K x m) and duals (K x 6).
+PAGE_HEADER = 2
+#: The slot :func:`dual_newton` reports when the page is full (nothing was solved).
+NO_SLOT = -1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -937,9 +946,10 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
 
 
 def work(model):
-    """The scratch matrix S (``WORK_ROWS`` x 6) at the end of a packed model (a view)."""
+    """The scratch matrix S (``WORK_ROWS`` x 6) of a packed model, paged or not (a view)."""
     m = int(model[O_M])
-    return model[O_GEO + 12 * m:].reshape(WORK_ROWS, 6)
+    o = O_GEO + 12 * m
+    return model[o:o + 6 * WORK_ROWS].reshape(WORK_ROWS, 6)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -964,24 +974,42 @@ def _start(model, S, Q, l0):
     return warm
 
 
-def _dual_newton(model, Q, l0, shift, max_iter, tol, F, margins, dual):
-    """One exact solve for the wrench ``Q`` (6,); returns ``(code, iterations, residual)``.
+def _dual_newton(model, Q, l0, shift, max_iter, tol):
+    """One exact solve for the wrench ``Q`` (6,) into the next free result slot of a paged
+    model (:func:`paged`); returns ``(code, iterations, residual, slot)``.
 
     Parameters
     ----------
-    model : packed per-grasp inputs and scratch, :func:`pack_model`.
+    model : paged per-grasp inputs, scratch and result slots, :func:`paged`.
     Q : (6,) wrench (force [N], moment [N m]) at the object origin.
     l0 : (6,) warm-start dual, or an empty array for a cold start.
     shift : float [N], cone apex shift ``c``; contact i uses ``c s_i``.
     max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
 
-    Outputs (written): ``F`` (m, 3) [N], ``margins`` (m,) [N], ``dual`` (6,), and the
-    unit certificate (or zeros) in ``work(model)[R_CERT]``.  ``CODE_BAD_INPUT``: Q or
-    the warm start is not finite or not of length 6.
+    Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
+    ``margins`` (m,) [N], ``dual`` (6,), and the unit certificate (or zeros) in
+    ``work(model)[R_CERT]``.  ``CODE_BAD_INPUT``: Q or the warm start is not finite or
+    not of length 6.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot
+    of the page is taken.  The slot is claimed here, while the kernel holds the GIL, so
+    that no two calls, from any threads, ever write to the same one.
     """
+    m = int(model[O_M])
+    o = O_GEO + 12 * m + 6 * WORK_ROWS
+    k = int(model[o])
+    n_slots = int(model[o + 1])
+    if not 0 <= k < n_slots:
+        return CODE_NOT_CONVERGED, 0, math.nan, NO_SLOT
+    model[o] = k + 1
+    of = o + PAGE_HEADER + 3 * m * k
+    om = o + PAGE_HEADER + 3 * m * n_slots + m * k
+    od = o + PAGE_HEADER + 4 * m * n_slots + 6 * k
+    F = model[of:of + 3 * m].reshape((m, 3))
+    margins = model[om:om + m]
+    dual = model[od:od + 6]
     S = _work(model)
     warm = _start(model, S, Q, l0)
-    return _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
+    code, it, res = _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
+    return code, it, res, k
 
 
 def _signature():
@@ -990,9 +1018,8 @@ def _signature():
     raises TypeError at once (the caller then checks the input)."""
     f1 = nb_types.Array(nb_types.float64, 1, "C")
     anyf1 = nb_types.Array(nb_types.float64, 1, "A", readonly=True)
-    f2 = nb_types.Array(nb_types.float64, 2, "C")
-    ret = nb_types.Tuple((nb_types.int64, nb_types.int64, nb_types.float64))
-    return ret(f1, anyf1, anyf1, nb_types.float64, nb_types.int64, nb_types.float64, f2, f1, f1)
+    ret = nb_types.Tuple((nb_types.int64, nb_types.int64, nb_types.float64, nb_types.int64))
+    return ret(f1, anyf1, anyf1, nb_types.float64, nb_types.int64, nb_types.float64)
 
 
 _COMPILED = []
@@ -1004,6 +1031,59 @@ def dual_newton():
     if not _COMPILED:
         _COMPILED.append(njit(_signature(), cache=True, error_model="numpy")(_dual_newton))
     return _COMPILED[0]
+
+
+def dual_newton_unchecked():
+    """The compiled entry of :func:`dual_newton` itself, without numba's type dispatch
+    (about 150 ns less per call: the dispatcher types every argument before it finds the
+    one signature).  Unchecked: the caller must pass exactly :func:`_signature`'s types -
+    a C-contiguous float64 model, float64 1-d ``Q`` and ``l0`` (native byte order, any
+    strides), a float, an int and a float - because the entry only checks an array's
+    item size.  :func:`flrs_core.exact.solve_optimal` calls it only after identity tests
+    on the dtype and ndim, and the dispatcher otherwise.
+    """
+    d = dual_newton()
+    (cres,) = d.overloads.values()
+    return cres.entry_point
+
+
+def page_slots(m):
+    """Result slots per page for ``m`` contacts: about 64 KB of results, at least 16."""
+    return max(16, 8192 // (4 * m + 6))
+
+
+def paged(model, n_slots):
+    """A copy of the packed ``model`` (with or without a page) followed by a fresh page of
+    ``n_slots`` result slots, each ``F`` (m, 3), ``margins`` (m,), ``dual`` (6,).
+
+    The single-wrench entry :func:`dual_newton` writes each solve into the next free slot,
+    so that the caller can hand out views of it as results (no allocation per solve);
+    a full page is replaced by a new one (:func:`paged` of the old), which keeps the
+    scratch but not its reuse record (a copy made while another thread's kernel runs
+    could mix two solves' rows).
+    """
+    m = int(model[O_M])
+    head = model_size(m)
+    out = np.empty(head + PAGE_HEADER + n_slots * (4 * m + 6))
+    out[:head] = model[:head]
+    out[head] = 0.0
+    out[head + 1] = n_slots
+    out[O_GEO + 12 * m + 6 * R_C1] = 0.0  # no reuse record (see above)
+    return out
+
+
+def slot_views(model):
+    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6))`` of a page's slots."""
+    m = int(model[O_M])
+    o = model_size(m)
+    n = int(model[o + 1])
+    b = o + PAGE_HEADER
+    views = (model[b:b + 3 * m * n].reshape(n, m, 3),
+             model[b + 3 * m * n:b + 4 * m * n].reshape(n, m),
+             model[b + 4 * m * n:b + (4 * m + 6) * n].reshape(n, 6))
+    for a in views:
+        a.setflags(write=False)
+    return views
 
 
 @njit(cache=True, error_model="numpy")

@@ -681,6 +681,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
                 messages[b] = f"FLRS {messages[b]}; answered by {r.method}: {r.message}"
                 converged[b] = r.status is Status.CONVERGED
                 certs[b] = 0.0 if r.certificate is None else r.certificate
+                if r.dual is not None:
+                    duals[b] = r.dual
             messages = tuple(messages)
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,

@@ -53,8 +53,7 @@ Conventions and choices
 
 Warm start: every result of :func:`solve_optimal` answered by the kernel carries its
 dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
-``warm_start`` of the next solve.  (``SolveResult._replace`` drops it: ``dual`` is an
-attribute of the :class:`OptimalResult` subclass, not a field.)
+``warm_start`` of the next solve.
 
 Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
 it); ndarray inputs go straight to the kernel, compiled for one signature (float64 1-d
@@ -62,6 +61,10 @@ arrays of any layout, read-only or not), which checks their length and finitenes
 anything else is checked and converted first.  A warm start equal to the dual of the
 previous solve on the same grasp (the control-loop case) reuses that solve's last
 evaluation, saving one pass over the contacts; the answer meets the same criteria.
+The kernel writes each answer into a result slot of its own in a per-grasp page
+(:func:`flrs_core._dual_kernel.paged`, about 64 KB), and the result's arrays are
+read-only views of that slot: no allocation per solve.  A slot is never written again,
+so results stay valid for as long as they are kept; a kept result keeps its page alive.
 The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
 0.2 s).
 
@@ -114,7 +117,9 @@ _NO_SHIFT = 0.0
 
 _INF = math.inf
 _ndarray = np.ndarray
-_empty = np.empty
+_F64 = np.dtype(np.float64)
+#: Largest ``max_iterations`` (the kernel's counter is an int64).
+_IT_MAX = 2**62
 _tuple_new = tuple.__new__
 _CONVERGED = Status.CONVERGED
 _COLD = np.empty(0)  # the kernel's "no warm start"
@@ -125,14 +130,10 @@ _MSG_INFEASIBLE = "no admissible forces produce this wrench; certificate verifie
 _STATUS_VALUES = np.array([st.value for st in _STATUS], dtype=STATUS_DTYPE)
 
 
-class OptimalResult(SolveResult):
-    """A :class:`~flrs_core.result.SolveResult` that also carries the dual multiplier.
-
-    ``dual`` : (6,) or None, the Lagrange multiplier ``l`` of ``W F = Q`` (kernel
-    answers only): pass it as ``warm_start`` to the next :func:`solve_optimal`.
-    """
-
-    dual = None
+#: The exact solvers' result type: a :class:`~flrs_core.result.SolveResult`, whose
+#: ``dual`` (6,) is the Lagrange multiplier ``l`` of ``W F = Q`` for kernel answers
+#: (None when Clarabel answered): pass it as ``warm_start`` to the next solve.
+OptimalResult = SolveResult
 
 
 # ----------------------------------------------------------------------------------
@@ -140,8 +141,8 @@ class OptimalResult(SolveResult):
 # ----------------------------------------------------------------------------------
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
-                 "engaged", "bidirectional", "model", "weighted", "shape", "clarabel",
-                 "uniform", "__weakref__")
+                 "engaged", "bidirectional", "model", "page", "weighted", "shape", "clarabel",
+                 "uniform", "upage", "__weakref__")
 
 
 _CACHE: dict = {}
@@ -159,6 +160,14 @@ def _dual_newton(*args):
     global _dual_newton
     _dual_newton = kern.dual_newton()
     return _dual_newton(*args)
+
+
+def _dual_newton_unchecked(*args):
+    """The same kernel without numba's type dispatch (:func:`kern.dual_newton_unchecked`):
+    only for arguments of exactly the kernel's types (see :func:`solve_optimal`)."""
+    global _dual_newton_unchecked
+    _dual_newton_unchecked = kern.dual_newton_unchecked()
+    return _dual_newton_unchecked(*args)
 
 
 def _forget(key, cache=_CACHE):
@@ -219,9 +228,11 @@ def kernel_inputs(grasp: Grasp):
     data.engaged = engaged
     data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
                                  CONE_ATOL, data.bidirectional)
-    data.weighted = (None, None)
+    data.page = _new_page(data.model)
+    data.weighted = (None, None, None)
     data.clarabel = None
     data.uniform = None
+    data.upage = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis):
         a.setflags(write=False)
     _CACHE[key] = data
@@ -267,16 +278,48 @@ def _inverse_weights(data, weights):
     return _normalized_inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
 
 
-def _model(data, weights):
-    """The packed kernel model, for ``weights`` if given (the last weighted one is cached)."""
-    if weights is None:
-        return data.model
+def _weighted(data, weights):
+    """``(key, model, page)`` for ``weights`` (m,) (the last weighted one is cached)."""
     winv = _inverse_weights(data, weights)
     key = winv.tobytes()
     if data.weighted[0] != key:
-        data.weighted = (key, kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL,
-                                              WRENCH_RTOL, CONE_ATOL, data.bidirectional))
-    return data.weighted[1]
+        model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
+                                CONE_ATOL, data.bidirectional)
+        data.weighted = (key, model, _new_page(model))
+    return data.weighted
+
+
+def _model(data, weights):
+    """The packed kernel model (no result page: the batch kernel), for ``weights`` if given."""
+    return data.model if weights is None else _weighted(data, weights)[1]
+
+
+def _new_page(model):
+    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6))``: a copy of ``model``
+    with a fresh page of K result slots and read-only views of them."""
+    pm = kern.paged(model, kern.page_slots(int(model[0])))
+    return (pm,) + kern.slot_views(pm)
+
+
+def _renew(data, page):
+    """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
+    new = _new_page(page[0])
+    if data.page is page:
+        data.page = new
+    elif data.weighted[2] is page:
+        data.weighted = data.weighted[:2] + (new,)
+    elif data.upage is page:
+        data.upage = new
+    return new
+
+
+def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol):
+    """The kernel on ``page`` (renewed when full): ``(page, code, it, res, slot)``."""
+    code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
+    if k < 0:
+        page = _renew(data, page)
+        code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
+    return page, code, it, res, k
 
 
 def _check_warm(warm_start):
@@ -291,7 +334,7 @@ def _check_warm(warm_start):
 
 
 def _check_limits(max_iterations, tol):
-    it = v.integer(max_iterations, "max_iterations", low=0)
+    it = v.integer(max_iterations, "max_iterations", low=0, high=_IT_MAX)
     t = v.real_scalar(tol, "tol", low=0.0, high=1e-3, low_inclusive=False)
     return it, t
 
@@ -378,8 +421,10 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     # Fast path: every test below is an identity or type test on the common case (cached
     # grasp, ndarray inputs, default options); anything else takes the full checks.  The
     # kernel has one signature (any float64 1-d arrays): it checks the wrench's and warm
-    # start's length and finiteness (CODE_BAD_INPUT), and the dispatcher raises
-    # TypeError for another dtype or ndim, which sends the inputs through the checks.
+    # start's length and finiteness (CODE_BAD_INPUT).  Arrays whose dtype is float64 (by
+    # identity) and ndim 1 go to the kernel's entry without numba's dispatcher; others
+    # to the dispatcher, which raises TypeError for another dtype or ndim, which sends
+    # the inputs through the checks.
     global _last, _last_dual
     data = _last
     if data.ref() is not grasp:
@@ -392,7 +437,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
                                         or not 0.0 <= cone_shift < _INF):
         cone_shift = _check_shift(cone_shift)
-    model = data.model if weights is None else _model(data, weights)
+    page = data.page if weights is None else _weighted(data, weights)[2]
     if warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
         l0 = warm_start
     elif warm_start is None:
@@ -400,31 +445,35 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     else:
         l0 = _check_warm(warm_start)
     if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
-            type(max_iterations) is not int or type(tol) is not float or max_iterations < 0
-            or not 0.0 < tol <= 1e-3):
+            type(max_iterations) is not int or type(tol) is not float
+            or not 0 <= max_iterations <= _IT_MAX or not 0.0 < tol <= 1e-3):
         max_iterations, tol = _check_limits(max_iterations, tol)
 
-    F = _empty(data.shape)
-    margins = _empty(data.m)
-    dual = _empty(6)
-    try:
-        code, it, res = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol, F,
-                                     margins, dual)
-    except TypeError:  # another dtype or ndim
-        wrench = _check_wrench(wrench)
-        l0 = _check_warm(warm_start)
-        code, it, res = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol, F,
-                                     margins, dual)
+    if wrench.dtype is _F64 and wrench.ndim == 1 and (
+            l0 is _last_dual or l0 is _COLD or (l0.dtype is _F64 and l0.ndim == 1)):
+        code, it, res, k = _dual_newton_unchecked(page[0], wrench, l0, cone_shift,
+                                                  max_iterations, tol)
+    else:
+        try:
+            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations,
+                                            tol)
+        except TypeError:  # another dtype or ndim
+            wrench = _check_wrench(wrench)
+            l0 = _check_warm(warm_start)
+            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations,
+                                            tol)
+    if k < 0:  # the page is full
+        page, code, it, res, k = _solve_paged(data, page, wrench, l0, cone_shift,
+                                              max_iterations, tol)
+    F = page[1][k]
+    margins = page[2][k]
+    dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
-        F.setflags(False)
-        margins.setflags(False)
-        dual.setflags(False)
-        r = _tuple_new(OptimalResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res, margins,
-                                       "optimal", None, None, 0, None))
-        r.dual = _last_dual = dual
-        return r
+        _last_dual = dual
+        return _tuple_new(SolveResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res,
+                                        margins, "optimal", None, None, 0, None, dual))
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
-                        dual, kern.work(model)[kern.R_CERT].copy(), it, res)
+                        dual, kern.work(page[0])[kern.R_CERT].copy(), it, res)
 
 
 def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual,
@@ -440,10 +489,8 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
         if valid:  # the kernel checked it; this is the same test on the public path
             msg = (f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
                    f"admissible assignment with ||F - C|| < {bound:.3g} N)")
-            r = OptimalResult(_readonly(F), Status.INFEASIBLE, msg, "optimal", it, res,
-                              _readonly(margins), "optimal", _readonly(cert))
-            r.dual = _readonly(dual)
-            return r
+            return SolveResult(_readonly(F), Status.INFEASIBLE, msg, "optimal", it, res,
+                               _readonly(margins), "optimal", _readonly(cert), dual=_readonly(dual))
         why = "its infeasibility certificate did not verify"
     elif code == kern.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
@@ -453,7 +500,7 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
     if r is not None:
         return r
     fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
-    return OptimalResult(fb.forces, fb.status,
+    return SolveResult(fb.forces, fb.status,
                          f"optimal kernel: {why}; answered by clarabel: {fb.message}",
                          "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
                          fb.certificate, None, 1)
@@ -476,15 +523,14 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
                                        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
                                        data.bidirectional)
-    F = _empty(data.shape)
-    margins = _empty(data.m)
-    dual = _empty(6)
+    if data.upage is None:
+        data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
-    code, it, res = _dual_newton(data.uniform, Q, _COLD, float(cone_shift), MAX_ITERATIONS,
-                                 DEFAULT_TOL, F, margins, dual)
+    page, code, it, res, _ = _solve_paged(data, data.upage, Q, _COLD, float(cone_shift),
+                                          MAX_ITERATIONS, DEFAULT_TOL)
     if code != kern.CODE_INFEASIBLE:
         return None
-    cert = kern.work(data.uniform)[kern.R_CERT].copy()
+    cert = kern.work(page[0])[kern.R_CERT].copy()
     valid, gamma, viol, bound = certificate_quality(grasp, Q, cert, cone_shift)
     if not valid:
         return None
@@ -493,7 +539,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
            f"assignment with ||F - C|| < {bound:.3g} N)")
     Fz = np.zeros(data.shape)
     _, _, marg, _ = certify(grasp, Q, Fz)
-    return OptimalResult(_readonly(Fz), Status.INFEASIBLE, msg, "optimal", it, float(np.linalg.norm(Q)),
+    return SolveResult(_readonly(Fz), Status.INFEASIBLE, msg, "optimal", it, float(np.linalg.norm(Q)),
                          _readonly(np.asarray(marg, dtype=np.float64)), "optimal", _readonly(cert))
 
 

@@ -203,7 +203,8 @@ class SolveResult(NamedTuple):
     """Outcome of :func:`flrs_core.solve`, in the spirit of ``scipy.optimize.OptimizeResult``.
 
     Immutable (a named tuple, so that building one costs well under a microsecond in the
-    1 kHz loop); solvers hand it freshly made arrays and mark them read-only.
+    1 kHz loop); its arrays are read-only and no later solve writes to them (the exact
+    kernel's are views of a result slot of their own, see :mod:`flrs_core.exact`).
 
     Attributes
     ----------
@@ -227,6 +228,9 @@ class SolveResult(NamedTuple):
     fallbacks : int, how many times a further solver had to be called.
     history : dict of arrays or None (``forces``: (k+1, m, 3), ``errors``: (k+1, m, 3),
         ``controlling``: (k,)), when asked for with ``history=True``.
+    dual : (6,) or None, the exact kernel's Lagrange multiplier ``l`` of ``W F = Q``
+        (method "optimal"); pass it, or the result, as ``warm_start`` of the next exact
+        solve.  None for FLRS and Clarabel answers.
     """
 
     forces: np.ndarray
@@ -241,6 +245,7 @@ class SolveResult(NamedTuple):
     c_max: Optional[float] = None
     fallbacks: int = 0
     history: Optional[dict] = None
+    dual: Optional[np.ndarray] = None
 
     @property
     def converged(self) -> bool:

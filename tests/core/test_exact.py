@@ -193,12 +193,12 @@ def test_warm_chain_reuses_the_last_evaluation_and_matches_fresh_solves():
     inst = next(i for i in random_instances(seed=5, m=7, count=30)
                 if exact.solve_optimal(i.grasp, i.wrench).converged)
     g, Q0 = inst.grasp, inst.wrench
-    S = kern.work(exact.kernel_inputs(g).model)
     r = exact.solve_optimal(g, Q0)
     for k in range(1, 30):
         a = 1e-3 * k
         R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
         Q = np.concatenate([R @ Q0[:3], R @ Q0[3:]])
+        S = kern.work(exact.kernel_inputs(g).page[0])  # (the page in use: it is renewed)
         assert S[kern.R_C1, 0] == 1.0  # the previous converged solve left its evaluation
         l0 = r.dual
         r = exact.solve_optimal(g, Q, warm_start=l0)  # reuses it
@@ -209,6 +209,102 @@ def test_warm_chain_reuses_the_last_evaluation_and_matches_fresh_solves():
         np.testing.assert_allclose(r.forces, fresh.forces, atol=1e-9 * np.abs(Q).max())
         np.testing.assert_allclose(r.friction_margin, fresh.friction_margin, atol=1e-9)
         r = exact.solve_optimal(g, Q, warm_start=l0)  # leave the chain's state as it was
+
+
+def _rotated(Q0, a):
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+    return np.concatenate([R @ Q0[:3], R @ Q0[3:]])
+
+
+def test_results_outlive_their_page_and_are_never_overwritten():
+    """Every solve writes into a result slot of its own: results kept across several
+    page renewals still hold their own answer, read-only, and a warm chain across a
+    renewal stays exact."""
+    inst = next(i for i in random_instances(seed=5, m=4, count=30)
+                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    g, Q0 = inst.grasp, inst.wrench
+    n_slots = kern.page_slots(g.m)
+    steps = 2 * n_slots + 7
+    Qs = [_rotated(Q0, 1e-3 * k) for k in range(steps)]
+    kept, pages = [], set()
+    r = exact.solve_optimal(g, Qs[0])
+    for Q in Qs:
+        r = exact.solve_optimal(g, Q, warm_start=r.dual)
+        kept.append(r)
+        pages.add(id(exact.kernel_inputs(g).page[0]))
+    assert len(pages) >= 3  # the chain crossed at least two renewals
+    fresh = exact.solve_optimal_batch(g, np.array(Qs))  # separate arrays, no slots
+    for j, (Q, r) in enumerate(zip(Qs, kept)):
+        assert r.converged and certify(g, Q, r.forces)[0], j
+        np.testing.assert_allclose(r.forces, fresh.forces[j], atol=1e-8 * np.abs(Q).max())
+        for a in (r.forces, r.friction_margin, r.dual):
+            assert not a.flags.writeable
+            with pytest.raises(ValueError):
+                a[0] = 1.0
+    # distinct results never share memory
+    assert not any(np.shares_memory(kept[j].forces, kept[j + 1].forces) for j in range(steps - 1))
+
+
+def test_threads_solving_one_grasp_never_share_a_result_slot():
+    import threading
+    inst = next(i for i in random_instances(seed=6, m=5, count=30)
+                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    g, Q0 = inst.grasp, inst.wrench
+    out = {}
+
+    def work(t):
+        rows = []
+        r = exact.solve_optimal(g, Q0)
+        for k in range(300):
+            Q = _rotated(Q0, 1e-3 * (k + 1000 * t))
+            r = exact.solve_optimal(g, Q, warm_start=r.dual)
+            rows.append((Q, r))
+        out[t] = rows
+
+    threads = [threading.Thread(target=work, args=(t,)) for t in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for t in range(4):
+        for Q, r in out[t]:
+            assert r.converged and certify(g, Q, r.forces)[0]
+            np.testing.assert_allclose(g.grasp_matrix @ r.forces.reshape(-1), Q,
+                                       atol=1e-9 * max(np.abs(Q).max(), 1.0))
+
+
+@pytest.mark.parametrize("make", [
+    lambda Q: Q.astype(">f8"),              # float64 values, other byte order
+    lambda Q: Q.astype(np.int64),           # same item size as float64
+    lambda Q: Q.astype(np.complex64),       # same item size as float64
+    lambda Q: Q.view(np.int64),             # float64 bits read as integers
+    lambda Q: Q.reshape(1, 6),              # ndim 2
+    lambda Q: np.asarray(Q[0]),             # ndim 0
+    lambda Q: np.tile(Q, (2, 1))[:, :6][0],  # a row view: fine as it is
+])
+@pytest.mark.parametrize("where", ["wrench", "warm_start"])
+def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
+    """Arrays whose dtype is not float64 or whose ndim is not 1 must take the checked
+    path: converted when their values are a valid input, refused otherwise - never
+    read as raw float64 memory (the unchecked entry only compares item sizes)."""
+    g = SEED_GRASPS[3]
+    Q = np.array([0.0, -1.0, 0.2, 0.01, 0.0, 0.02])
+    ref = exact.solve_optimal(g, Q)
+    arr = make(Q if where == "wrench" else np.array(ref.dual))
+    kwargs = {"warm_start": arr} if where == "warm_start" else {}
+    wrench = arr if where == "wrench" else Q
+    try:
+        r = exact.solve_optimal(g, wrench, **kwargs)
+    except FLRSInputError as err:
+        assert err.argument == where
+        return
+    # accepted: the answer is the one for the values the array holds (for a warm
+    # start, any start gives the same optimum), not for its bytes read as float64
+    values = np.real(np.asarray(wrench)).astype(np.float64).reshape(6)
+    expect = exact.solve_optimal(g, values)
+    assert r.status is expect.status
+    np.testing.assert_allclose(r.forces, expect.forces, rtol=0,
+                               atol=1e-8 * max(1.0, np.abs(values).max()))
 
 
 def test_kernel_accepts_any_float_layout_and_converts_other_inputs():
