@@ -56,7 +56,7 @@ iteration.  The single-wrench entry's model also carries a page of result slots
 which the caller hands out as read-only views, so a solve allocates nothing and passes
 no output arrays.  The warm-start loop of a controller (about 2 Newton steps
 per tick) costs: one full evaluation (F, gradient, Hessian), one gradient-only
-evaluation (the point expected to be the last, :data:`GRAD_ONLY`), two 6 x 6 Cholesky
+evaluation (the point expected to be the last, :data:`GRAD_ONLY`), two 6 x 6 L D L^T
 solves and the final check; the first evaluation is reused from the previous tick.
 """
 
@@ -65,8 +65,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, njit
 from numba import types as nb_types
+from numba.extending import intrinsic
 
 __all__ = [
     "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
@@ -131,7 +132,7 @@ O_GEO = O_B0 + 6
 R_Q, R_QR, R_L, R_LTRY, R_DL, R_GPHI, R_TMP, R_CERT, R_G1, R_G2 = range(10)
 R_H1 = 10   # rows 10..15: H (lower triangle)
 R_H2 = 16   # rows 16..21: H at the trial point
-R_A = 22    # rows 22..27: Cholesky factor
+R_A = 22    # rows 22..27: L D L^T factor
 #: ``W F(l)`` of the evaluation whose gradient is in row ``rg`` is in row ``rg + R_WOFF``.
 R_WOFF = 20
 R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
@@ -144,6 +145,32 @@ WORK_ROWS = 33
 PAGE_HEADER = 2
 #: The slot :func:`dual_newton` reports when the page is full (nothing was solved).
 NO_SLOT = -1
+
+
+@intrinsic
+def _f64_pointer(typingctx, address):
+    """``(float64 *) address``."""
+    sig = nb_types.CPointer(nb_types.float64)(nb_types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+    return sig, codegen
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _borrowed(model):
+    """``model`` (1-d, C-contiguous) as an array without a reference count.
+
+    Every array passed to a compiled helper is reference counted with atomic
+    instructions on entry and exit, about 170 ns per warm-started solve at m = 10; the
+    views of a borrowed array (the scratch S, the result slot) have no count, so the
+    helpers skip that.  Valid only while the caller holds ``model`` - the entry points
+    do, it is their argument - and never returned or stored.  (A non-contiguous array
+    is returned as it is.)
+    """
+    if not model.flags.c_contiguous:
+        return model
+    return carray(_f64_pointer(model.ctypes.data), model.shape[0])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -394,10 +421,13 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
 
 @njit(cache=True, error_model="numpy")
 def _factor(S, rh, rho):
-    """Cholesky factor (lower, rows ``R_A``) of ``H + rho I``, H the lower triangle at ``rh``.
+    """``L D L^T`` factor of ``H + rho I``, H the lower triangle at ``rh``: rows ``R_A``
+    hold the unit lower triangle L below the diagonal and D on it.
 
-    The diagonal holds the reciprocals ``1 / L_jj`` (the solves multiply by them).
-    Returns False when a pivot is not positive (the caller raises ``rho``).
+    Square-root free (a Cholesky factor would put six square roots and six divisions
+    on the critical path; this has six divisions); row ``R_TMP`` is scratch.  Returns
+    False when a pivot is not positive (H + rho I not numerically positive definite;
+    the caller raises ``rho``).
     """
     for i in range(6):
         for j in range(i + 1):
@@ -406,32 +436,36 @@ def _factor(S, rh, rho):
     for j in range(6):
         d = S[R_A + j, j]
         for k in range(j):
-            d -= S[R_A + j, k] * S[R_A + j, k]
+            w = S[R_A + j, k] * S[R_A + k, k]  # L_jk d_k
+            S[R_TMP, k] = w
+            d -= S[R_A + j, k] * w
         if not d > 0.0:
             return False
-        d = 1.0 / math.sqrt(d)
         S[R_A + j, j] = d
+        r = 1.0 / d
         for i in range(j + 1, 6):
             t = S[R_A + i, j]
             for k in range(j):
-                t -= S[R_A + i, k] * S[R_A + j, k]
-            S[R_A + i, j] = t * d
+                t -= S[R_A + i, k] * S[R_TMP, k]
+            S[R_A + i, j] = t * r
     return True
 
 
 @njit(cache=True, error_model="numpy")
 def _solve_factored(S, rb, rx):
-    """``S[rx] = (L L^T)^-1 S[rb]`` with the factor L of :func:`_factor`."""
+    """``S[rx] = (L D L^T)^-1 S[rb]`` with the factor of :func:`_factor` (``rx != rb``)."""
     for i in range(6):
         t = S[rb, i]
         for k in range(i):
             t -= S[R_A + i, k] * S[rx, k]
-        S[rx, i] = t * S[R_A + i, i]
+        S[rx, i] = t
+    for i in range(6):
+        S[rx, i] /= S[R_A + i, i]
     for i in range(5, -1, -1):
         t = S[rx, i]
         for k in range(i + 1, 6):
             t -= S[R_A + k, i] * S[rx, k]
-        S[rx, i] = t * S[R_A + i, i]
+        S[rx, i] = t
 
 
 @njit(cache=True, error_model="numpy")
@@ -993,6 +1027,7 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     of the page is taken.  The slot is claimed here, while the kernel holds the GIL, so
     that no two calls, from any threads, ever write to the same one.
     """
+    model = _borrowed(model)
     m = int(model[O_M])
     o = O_GEO + 12 * m + 6 * WORK_ROWS
     k = int(model[o])
@@ -1095,6 +1130,7 @@ def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, cer
     ``info`` (k, 3) = (code, iterations, residual); row j is exactly what
     :func:`dual_newton` returns for ``Q[j]`` (same code path).
     """
+    model = _borrowed(model)
     S = _work(model)
     for j in range(Q.shape[0]):
         warm = _start(model, S, Q[j], l0)
