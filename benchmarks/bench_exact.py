@@ -13,8 +13,10 @@ For m = 3..10 contacts, ~200 feasible random grasp instances each
 * ``qoco raw`` -- QOCO alone likewise (``update_vector_data`` + ``solve``).
 * ratio = min(clar raw, qoco raw) / optimal (medians).
 * ``warm`` -- solve_optimal warm-started from the previous dual along a wrench that
-  rotates 1 mrad per step, 2000 steps (median, and ``w.p99``); the median of
-  ``WARM_ROUNDS`` runs per m, taken in rounds over every m after the cold figures.
+  rotates 1 mrad per step, 2000 steps: the median over one run per round of the runs'
+  medians (``w.max``: the slowest run's median; ``w.p99`` over every call).  A round
+  runs every m once and follows each m's cold measurement, so the runs of one m are
+  spread over the whole benchmark.
 * ``fallbacks`` -- kernel failures answered by Clarabel among the random instances
   (feasible and infeasible) solved to pick the feasible ones.
 
@@ -153,8 +155,6 @@ def rotating_wrenches(Q0, steps, rng):
     return out
 
 
-#: Rounds of warm-start runs (see main()).
-WARM_ROUNDS = 7
 
 
 def warm_run(inst, steps=2000):
@@ -206,12 +206,19 @@ def main(argv=None):
     print(f"kernel compile/cache load + first solves: {load:.2f} s")
     print("per-call times in us (median / p99); ratio = min(clar raw, qoco raw) / optimal")
     head = (f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
-            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.p99':>6} {'w.it':>5} {'fallbacks':>10}")
+            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.max':>6} {'w.p99':>6} {'w.it':>5} "
+            f"{'fallbacks':>10}")
     rows = []
+    picked = {m: feasible_instances(m, args.count) for m in range(3, 11)}
     cold = {}
+    # A 2000-step warm run lasts ~4 ms; a burst of work elsewhere on this shared machine
+    # (the other core may be a hyper-thread of this one) slows everything by up to
+    # ~1.6x for tens of milliseconds to tens of seconds.  So every m's warm run is
+    # repeated once per round, a round after each m's cold figures (8 rounds spread over
+    # the whole benchmark), and the median of its runs' medians is reported.
+    warm_runs = {m: [] for m in picked}
     scanned_all = fallbacks_all = 0
-    for m in range(3, 11):
-        insts, (scanned, fallbacks) = feasible_instances(m, args.count)
+    for m, (insts, (scanned, fallbacks)) in picked.items():
         scanned_all += scanned
         fallbacks_all += fallbacks
         ours = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench),
@@ -223,31 +230,29 @@ def main(argv=None):
         med = {k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
         p99 = {k: float(np.percentile(x, 99)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
         cold[m] = (insts, med, p99, scanned, fallbacks)
-    # A 2000-step warm run lasts ~5 ms: one burst of work elsewhere on this shared
-    # machine (the other core may be a hyper-thread of this one) moves its median by up
-    # to ~1.6x for tens of milliseconds.  So each m's run is repeated in WARM_ROUNDS
-    # rounds over every m, spread across the whole benchmark's tail, and the median of
-    # its runs' medians is reported (p99 over all its calls).
-    warm_runs = {m: [] for m in cold}
-    for _ in range(WARM_ROUNDS):
-        for m, (insts, *_) in cold.items():
-            warm_runs[m].append(warm_run(insts[0]))
+        for mw, (insts_w, _) in picked.items():
+            warm_runs[mw].append(warm_run(insts_w[0]))
     print(head)
     print("-" * len(head))
     for m, (insts, med, p99, scanned, fallbacks) in cold.items():
         runs = warm_runs[m]
         warm = float(np.median([np.median(t) for t, _, _ in runs]))
+        wmax = float(max(np.median(t) for t, _, _ in runs))
         wp99 = float(np.percentile(np.concatenate([t for t, _, _ in runs]), 99))
         wit = runs[0][1]
         ratio = min(med["cr"], med["q"]) / med["o"]
         rows.append((m, med["o"], p99["o"], ratio, warm))
         print(f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
               f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
-              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wp99:>6.1f} "
+              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wmax:>6.2f} {wp99:>6.1f} "
               f"{wit:>5.2f} {fallbacks:>4}/{scanned:<5}")
 
     print(f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
           f"(feasible and infeasible) solved to pick the timed ones")
+    partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
+    if partial:
+        print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "
+              "others answered infeasible, which w.p99 includes): " + ", ".join(partial))
     print()
     checks = [
         ("cold median <= 10 us for m <= 5", all(o <= FLOOR_COLD_SMALL for m, o, _, _, _ in rows if m <= 5)),
