@@ -74,7 +74,8 @@ __all__ = [
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
     "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
     "pack_model", "model_size", "work", "dual_newton", "dual_newton_batch",
-    "paged", "page_slots", "slot_views", "NO_SLOT", "PAGE_HEADER",
+    "paged", "page_slots", "next_page_slots", "slot_views", "NO_SLOT", "PAGE_HEADER",
+    "FIRST_PAGE_SLOTS",
 ]
 
 #: Contact kinds (column 7 of the geometry table).
@@ -1082,9 +1083,21 @@ def dual_newton_unchecked():
     return cres.entry_point
 
 
+#: Slots of a grasp's first page; each renewal doubles them up to :func:`page_slots`.
+FIRST_PAGE_SLOTS = 16
+
+
 def page_slots(m):
-    """Result slots per page for ``m`` contacts: about 64 KB of results, at least 16."""
+    """Most result slots per page for ``m`` contacts: about 64 KB of results, at least 16."""
     return max(16, 8192 // (4 * m + 6))
+
+
+def next_page_slots(model):
+    """Slots of the page that replaces the (paged) ``model``'s: twice as many, at most
+    :func:`page_slots` - a grasp solved a few times keeps a small page, a control loop's
+    grows to the largest in a few renewals."""
+    m = int(model[O_M])
+    return min(2 * int(model[model_size(m) + 1]), page_slots(m))
 
 
 def paged(model, n_slots):

@@ -62,9 +62,11 @@ anything else is checked and converted first.  A warm start equal to the dual of
 previous solve on the same grasp (the control-loop case) reuses that solve's last
 evaluation, saving one pass over the contacts; the answer meets the same criteria.
 The kernel writes each answer into a result slot of its own in a per-grasp page
-(:func:`flrs_core._dual_kernel.paged`, about 64 KB), and the result's arrays are
-read-only views of that slot: no allocation per solve.  A slot is never written again,
-so results stay valid for as long as they are kept; a kept result keeps its page alive.
+(:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with each new page up
+to about 64 KB, so that a grasp solved a few times stays small), and the result's
+arrays are read-only views of that slot: no allocation per solve (but one per page).  A
+slot is never written again, so results stay valid for as long as they are kept; a
+kept result keeps its page alive.
 The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
 0.2 s).
 
@@ -294,16 +296,16 @@ def _model(data, weights):
     return data.model if weights is None else _weighted(data, weights)[1]
 
 
-def _new_page(model):
+def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
     """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6))``: a copy of ``model``
-    with a fresh page of K result slots and read-only views of them."""
-    pm = kern.paged(model, kern.page_slots(int(model[0])))
+    with a fresh page of K = ``n_slots`` result slots and read-only views of them."""
+    pm = kern.paged(model, n_slots)
     return (pm,) + kern.slot_views(pm)
 
 
 def _renew(data, page):
     """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
-    new = _new_page(page[0])
+    new = _new_page(page[0], kern.next_page_slots(page[0]))
     if data.page is page:
         data.page = new
     elif data.weighted[2] is page:

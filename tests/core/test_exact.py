@@ -223,8 +223,7 @@ def test_results_outlive_their_page_and_are_never_overwritten():
     inst = next(i for i in random_instances(seed=5, m=4, count=30)
                 if exact.solve_optimal(i.grasp, i.wrench).converged)
     g, Q0 = inst.grasp, inst.wrench
-    n_slots = kern.page_slots(g.m)
-    steps = 2 * n_slots + 7
+    steps = 4 * kern.page_slots(g.m) + 7
     Qs = [_rotated(Q0, 1e-3 * k) for k in range(steps)]
     kept, pages = [], set()
     r = exact.solve_optimal(g, Qs[0])
@@ -233,6 +232,9 @@ def test_results_outlive_their_page_and_are_never_overwritten():
         kept.append(r)
         pages.add(id(exact.kernel_inputs(g).page[0]))
     assert len(pages) >= 3  # the chain crossed at least two renewals
+    # pages grow from FIRST_PAGE_SLOTS to page_slots(m) and then stay there
+    page = exact.kernel_inputs(g).page
+    assert page[1].shape[0] == kern.page_slots(g.m) and page[1].shape[1:] == (g.m, 3)
     fresh = exact.solve_optimal_batch(g, np.array(Qs))  # separate arrays, no slots
     for j, (Q, r) in enumerate(zip(Qs, kept)):
         assert r.converged and certify(g, Q, r.forces)[0], j
@@ -243,6 +245,18 @@ def test_results_outlive_their_page_and_are_never_overwritten():
                 a[0] = 1.0
     # distinct results never share memory
     assert not any(np.shares_memory(kept[j].forces, kept[j + 1].forces) for j in range(steps - 1))
+
+
+def test_a_grasp_solved_once_costs_a_small_page():
+    """Many grasps solved a few times each must not cost a full page apiece."""
+    insts = random_instances(seed=8, m=6, count=50)
+    for i in insts:
+        exact.solve_optimal(i.grasp, i.wrench)
+    for i in insts:
+        page = exact.kernel_inputs(i.grasp).page
+        assert page[1].shape[0] == kern.FIRST_PAGE_SLOTS
+        size = kern.model_size(6) + kern.PAGE_HEADER + kern.FIRST_PAGE_SLOTS * (4 * 6 + 6)
+        assert page[0].nbytes == 8 * size < 64 * 1024 / 4
 
 
 def test_threads_solving_one_grasp_never_share_a_result_slot():
