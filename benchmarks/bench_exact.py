@@ -85,10 +85,11 @@ def per_call(fn, repeats):
     return out / 1e3
 
 
-def feasible_instances(m, count, seed=2024):
+def feasible_instances(m, count, seed=2024, infeasible=None):
     """``count`` feasible instances, and ``(scanned, fallbacks)``: how many random
     instances (feasible or not) were solved to find them, and how many of those the
-    kernel handed to Clarabel."""
+    kernel handed to Clarabel.  The infeasible ones met on the way (answered INFEASIBLE
+    with a verified certificate) are appended to the list ``infeasible`` if given."""
     out = []
     batch = scanned = fallbacks = 0
     while len(out) < count and batch < 20:
@@ -100,6 +101,8 @@ def feasible_instances(m, count, seed=2024):
                 out.append(inst)
                 if len(out) == count:
                     break
+            elif r.status is Status.INFEASIBLE and infeasible is not None:
+                infeasible.append(inst)
         batch += 1
     return out, (scanned, fallbacks)
 
@@ -209,7 +212,8 @@ def main(argv=None):
             f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.max':>6} {'w.p99':>6} {'w.it':>5} "
             f"{'fallbacks':>10}")
     rows = []
-    picked = {m: feasible_instances(m, args.count) for m in range(3, 11)}
+    infeasible = {m: [] for m in range(3, 11)}
+    picked = {m: feasible_instances(m, args.count, infeasible=infeasible[m]) for m in range(3, 11)}
     cold = {}
     # A 2000-step warm run lasts ~4 ms; a burst of work elsewhere on this shared machine
     # (the other core may be a hyper-thread of this one) slows everything by up to
@@ -249,6 +253,17 @@ def main(argv=None):
 
     print(f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
           f"(feasible and infeasible) solved to pick the timed ones")
+    # Infeasible instances: the answer is INFEASIBLE with a verified certificate.
+    inf_line = []
+    for m, insts in infeasible.items():
+        if not insts:
+            inf_line.append(f"m={m}: none met")
+            continue
+        t = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench), 3)
+                            for i in insts])
+        inf_line.append(f"m={m} ({len(insts)}): {np.median(t):.1f} / {np.percentile(t, 99):.0f}")
+    print("infeasible instances of the scan, cold, proved with a verified certificate, median / "
+          "p99 us: " + ", ".join(inf_line))
     partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
     if partial:
         print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "

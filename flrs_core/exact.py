@@ -142,7 +142,7 @@ OptimalResult = SolveResult
 # Per-grasp data, computed once and cached (weakly: it dies with the grasp).
 # ----------------------------------------------------------------------------------
 class _GraspData:
-    __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis",
+    __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis", "sqrt_ncone",
                  "engaged", "bidirectional", "model", "page", "weighted", "shape", "clarabel",
                  "uniform", "upage", "__weakref__")
 
@@ -226,6 +226,7 @@ def kernel_inputs(grasp: Grasp):
     # friction_margin() they report +inf (no cone, A.3): the model flags them.
     data.bidirectional = np.asarray(grasp.bidirectional, dtype=bool)
     data.rank_deficient = rank < 6
+    data.sqrt_ncone = math.sqrt(int(np.count_nonzero(kind == kern.CONTACT_CONE)))
     data.range_basis = basis
     data.engaged = engaged
     data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
@@ -367,9 +368,13 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
     Q = _check_wrench(wrench)
     d = v.real_array(certificate, "certificate", shape=(6,))
     c = _check_shift(cone_shift)
+    return _certificate_verdict(data, Q, d, c)
+
+
+def _certificate_verdict(data, Q, d, c):
+    """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
     gamma, viol = kern.certificate_quality(data.model, c, Q, d)
-    n_cone = int(np.sum(data.geo[:, 7] == kern.CONTACT_CONE))
-    fscale = max(float(np.linalg.norm(Q)), c * math.sqrt(n_cone), 1e-300)
+    fscale = max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
     valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
@@ -487,12 +492,16 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
             _check_warm(warm_start)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")
     if code == kern.CODE_INFEASIBLE:
-        valid, gamma, viol, bound = certificate_quality(grasp, wrench, cert, cone_shift)
-        if valid:  # the kernel checked it; this is the same test on the public path
+        # The kernel accepted the certificate; the same test again, from the certificate
+        # alone, on the default model (weights do not change feasibility).  The inputs
+        # are the kernel's own: float64 (6,) wrench and certificate, float shift.
+        valid, gamma, viol, bound = _certificate_verdict(data, wrench, cert, cone_shift)
+        if valid:
             msg = (f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
                    f"admissible assignment with ||F - C|| < {bound:.3g} N)")
-            return SolveResult(_readonly(F), Status.INFEASIBLE, msg, "optimal", it, res,
-                               _readonly(margins), "optimal", _readonly(cert), dual=_readonly(dual))
+            return _tuple_new(SolveResult, (
+                _readonly(F), Status.INFEASIBLE, msg, "optimal", it, res, _readonly(margins),
+                "optimal", _readonly(cert), None, 0, None, _readonly(dual)))
         why = "its infeasibility certificate did not verify"
     elif code == kern.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
