@@ -74,7 +74,8 @@ __all__ = [
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
     "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
     "pack_model", "model_size", "work", "dual_newton", "dual_newton_batch",
-    "paged", "page_slots", "next_page_slots", "slot_views", "NO_SLOT", "PAGE_HEADER",
+    "paged", "page_slots", "next_page_slots", "slot_views", "NO_SLOT", "BAD_PAGE",
+    "PAGE_HEADER", "SLOT_EXTRA",
     "FIRST_PAGE_SLOTS",
 ]
 
@@ -142,10 +143,14 @@ R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
 R_CL, R_C1, R_C2 = 30, 31, 32
 WORK_ROWS = 33
 #: A paged model (:func:`paged`) continues after the scratch with (next free slot, number
-#: of slots), then the slots' forces (K x m x 3), margins (K x m) and duals (K x 6).
+#: of slots), then the slots' forces (K x m x 3), margins (K x m), duals (K x 6) and
+#: certificates (K x 6): ``SLOT_EXTRA + 4 m`` doubles per slot.
 PAGE_HEADER = 2
+SLOT_EXTRA = 12
 #: The slot :func:`dual_newton` reports when the page is full (nothing was solved).
 NO_SLOT = -1
+#: The slot it reports for a model without a valid page (nothing was solved).
+BAD_PAGE = -2
 
 
 @intrinsic
@@ -806,9 +811,11 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     for k in range(6):
         S[R_CERT, k] = 0.0
     qmax = 0.0
+    finite = True
     for k in range(6):
         qmax = max(qmax, abs(S[R_Q, k]))
-    if not (qmax < math.inf and math.isfinite(_norm6(S, R_L))):
+        finite = finite and math.isfinite(S[R_Q, k]) and math.isfinite(S[R_L, k])
+    if not finite:
         for i in range(m):
             F[i, 0] = 0.0
             F[i, 1] = 0.0
@@ -1022,29 +1029,39 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
 
     Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
-    ``margins`` (m,) [N], ``dual`` (6,), and the unit certificate (or zeros) in
-    ``work(model)[R_CERT]``.  ``CODE_BAD_INPUT``: Q or the warm start is not finite or
-    not of length 6.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot
-    of the page is taken.  The slot is claimed here, while the kernel holds the GIL, so
-    that no two calls, from any threads, ever write to the same one.
+    ``margins`` (m,) [N], ``dual`` (6,) and the unit certificate (6,) (zeros unless
+    infeasible).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
+    6.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot of the page is
+    taken, ``BAD_PAGE`` when the model's length does not match its page header.  The slot
+    is claimed here, while the kernel holds the GIL, so that no two calls, from any
+    threads, ever write to the same one.
     """
     model = _borrowed(model)
-    m = int(model[O_M])
+    n = model.shape[0]
+    m = int(model[O_M]) if n > O_M else 0
     o = O_GEO + 12 * m + 6 * WORK_ROWS
+    if not (m >= 1 and o + PAGE_HEADER <= n):
+        return CODE_FAILED, 0, math.nan, BAD_PAGE
     k = int(model[o])
     n_slots = int(model[o + 1])
-    if not 0 <= k < n_slots:
+    if n != o + PAGE_HEADER + n_slots * (4 * m + SLOT_EXTRA) or k < 0:
+        return CODE_FAILED, 0, math.nan, BAD_PAGE
+    if k >= n_slots:
         return CODE_NOT_CONVERGED, 0, math.nan, NO_SLOT
     model[o] = k + 1
-    of = o + PAGE_HEADER + 3 * m * k
-    om = o + PAGE_HEADER + 3 * m * n_slots + m * k
-    od = o + PAGE_HEADER + 4 * m * n_slots + 6 * k
+    b = o + PAGE_HEADER
+    of = b + 3 * m * k
+    om = b + 3 * m * n_slots + m * k
+    od = b + 4 * m * n_slots + 6 * k
+    oc = b + (4 * m + 6) * n_slots + 6 * k
     F = model[of:of + 3 * m].reshape((m, 3))
     margins = model[om:om + m]
     dual = model[od:od + 6]
     S = _work(model)
     warm = _start(model, S, Q, l0)
     code, it, res = _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
+    for a in range(6):
+        model[oc + a] = S[R_CERT, a]
     return code, it, res, k
 
 
@@ -1072,10 +1089,11 @@ def dual_newton():
 def dual_newton_unchecked():
     """The compiled entry of :func:`dual_newton` itself, without numba's type dispatch
     (about 150 ns less per call: the dispatcher types every argument before it finds the
-    one signature).  Unchecked: the caller must pass exactly :func:`_signature`'s types -
-    a C-contiguous float64 model, float64 1-d ``Q`` and ``l0`` (native byte order, any
-    strides), a float, an int and a float - because the entry only checks an array's
-    item size.  :func:`flrs_core.exact.solve_optimal` calls it only after identity tests
+    one signature).  Unchecked, and a memory hazard otherwise: the caller must pass
+    exactly :func:`_signature`'s types - a C-contiguous float64 model, float64 1-d ``Q``
+    and ``l0`` (native byte order, any strides), a float, an int and a float - because
+    the entry only compares an array's item size: an int64 array is read as float64
+    bits, and an array of another ndim is accepted with its own shape and strides.  :func:`flrs_core.exact.solve_optimal` calls it only after identity tests
     on the dtype and ndim, and the dispatcher otherwise.
     """
     d = dual_newton()
@@ -1089,7 +1107,7 @@ FIRST_PAGE_SLOTS = 16
 
 def page_slots(m):
     """Most result slots per page for ``m`` contacts: about 64 KB of results, at least 16."""
-    return max(16, 8192 // (4 * m + 6))
+    return max(16, 8192 // (4 * m + SLOT_EXTRA))
 
 
 def next_page_slots(model):
@@ -1102,33 +1120,34 @@ def next_page_slots(model):
 
 def paged(model, n_slots):
     """A copy of the packed ``model`` (with or without a page) followed by a fresh page of
-    ``n_slots`` result slots, each ``F`` (m, 3), ``margins`` (m,), ``dual`` (6,).
+    ``n_slots`` result slots, each ``F`` (m, 3), ``margins`` (m,), ``dual`` (6,) and
+    ``certificate`` (6,).
 
     The single-wrench entry :func:`dual_newton` writes each solve into the next free slot,
     so that the caller can hand out views of it as results (no allocation per solve);
-    a full page is replaced by a new one (:func:`paged` of the old), which keeps the
-    scratch but not its reuse record (a copy made while another thread's kernel runs
-    could mix two solves' rows).
+    a full page is replaced by a new one (:func:`paged` of the old).  The scratch, with
+    the last solve's reuse record, is copied as it is: no kernel writes to a full page.
     """
     m = int(model[O_M])
     head = model_size(m)
-    out = np.empty(head + PAGE_HEADER + n_slots * (4 * m + 6))
+    out = np.empty(head + PAGE_HEADER + n_slots * (4 * m + SLOT_EXTRA))
     out[:head] = model[:head]
     out[head] = 0.0
     out[head + 1] = n_slots
-    out[O_GEO + 12 * m + 6 * R_C1] = 0.0  # no reuse record (see above)
     return out
 
 
 def slot_views(model):
-    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6))`` of a page's slots."""
+    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``
+    of a page's slots."""
     m = int(model[O_M])
     o = model_size(m)
     n = int(model[o + 1])
     b = o + PAGE_HEADER
     views = (model[b:b + 3 * m * n].reshape(n, m, 3),
              model[b + 3 * m * n:b + 4 * m * n].reshape(n, m),
-             model[b + 4 * m * n:b + (4 * m + 6) * n].reshape(n, 6))
+             model[b + 4 * m * n:b + (4 * m + 6) * n].reshape(n, 6),
+             model[b + (4 * m + 6) * n:b + (4 * m + 12) * n].reshape(n, 6))
     for a in views:
         a.setflags(write=False)
     return views

@@ -154,7 +154,9 @@ _NO_DATA = _GraspData()
 _NO_DATA.ref = object
 _last = _NO_DATA
 #: The dual of the last fast-path answer: the control loop passes it back as warm start.
-_last_dual = object()  # (never a caller's warm start)
+_last_dual = np.zeros(6)  # (a valid start, until the first answer replaces it)
+_last_dual.setflags(write=False)
+_NO_DUAL = _last_dual
 
 
 def _dual_newton(*args):
@@ -174,10 +176,11 @@ def _dual_newton_unchecked(*args):
 
 def _forget(key, cache=_CACHE):
     def callback(_ref):
-        global _last
+        global _last, _last_dual
         cache.pop(key, None)
         if getattr(_last, "ref", None) is _ref:  # (module globals are None at exit)
             _last = _NO_DATA
+        _last_dual = _NO_DUAL  # (it may hold the dead grasp's last page)
     return callback
 
 
@@ -285,11 +288,12 @@ def _weighted(data, weights):
     """``(key, model, page)`` for ``weights`` (m,) (the last weighted one is cached)."""
     winv = _inverse_weights(data, weights)
     key = winv.tobytes()
-    if data.weighted[0] != key:
+    w = data.weighted  # read once: another thread may replace it
+    if w[0] != key:
         model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
                                 CONE_ATOL, data.bidirectional)
-        data.weighted = (key, model, _new_page(model))
-    return data.weighted
+        w = data.weighted = (key, model, _new_page(model))
+    return w
 
 
 def _model(data, weights):
@@ -298,8 +302,9 @@ def _model(data, weights):
 
 
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
-    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6))``: a copy of ``model``
-    with a fresh page of K = ``n_slots`` result slots and read-only views of them."""
+    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``:
+    a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
+    views of them."""
     pm = kern.paged(model, n_slots)
     return (pm,) + kern.slot_views(pm)
 
@@ -307,21 +312,26 @@ def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
 def _renew(data, page):
     """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
     new = _new_page(page[0], kern.next_page_slots(page[0]))
+    w = data.weighted  # read once: another thread may replace it
     if data.page is page:
         data.page = new
-    elif data.weighted[2] is page:
-        data.weighted = data.weighted[:2] + (new,)
+    elif w[2] is page:
+        data.weighted = (w[0], w[1], new)
     elif data.upage is page:
         data.upage = new
     return new
 
 
-def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol):
-    """The kernel on ``page`` (renewed when full): ``(page, code, it, res, slot)``."""
-    code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
-    if k < 0:
+def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol, k=kern.NO_SLOT):
+    """The kernel on ``page``, renewed when full (``k == NO_SLOT``: the caller found it
+    full already): ``(page, code, it, res, slot)``."""
+    if k != kern.NO_SLOT:
+        code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
+    if k == kern.NO_SLOT:
         page = _renew(data, page)
         code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
+    if k < 0:  # pragma: no cover - a fresh page always has a slot
+        raise RuntimeError(f"flrs_core.exact: the kernel found no result slot (code {k})")
     return page, code, it, res, k
 
 
@@ -373,7 +383,9 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
 def _certificate_verdict(data, Q, d, c):
     """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
-    gamma, viol = kern.certificate_quality(data.model, c, Q, d)
+    # fresh C-contiguous copies: one compiled version of the test serves every layout
+    Q = np.array(Q, dtype=np.float64)
+    gamma, viol = kern.certificate_quality(data.model, c, Q, np.array(d, dtype=np.float64))
     fscale = max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
     valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
@@ -471,7 +483,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
                                             tol)
     if k < 0:  # the page is full
         page, code, it, res, k = _solve_paged(data, page, wrench, l0, cone_shift,
-                                              max_iterations, tol)
+                                              max_iterations, tol, k)
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
@@ -480,17 +492,16 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
         return _tuple_new(SolveResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res,
                                         margins, "optimal", None, None, 0, None, dual))
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
-                        dual, kern.work(page[0])[kern.R_CERT].copy(), it, res)
+                        dual, page[4][k].copy(), it, res)
 
 
 def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual,
                  cert, it, res):
     """Infeasible answers, and the Clarabel fallback for kernel failures."""
     if code == kern.CODE_BAD_INPUT:
-        _check_wrench(wrench)  # raises, naming the argument
-        if warm_start is not None:
-            _check_warm(warm_start)
-        raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")
+        _check_wrench(wrench)  # raise, naming the argument that is not finite
+        _check_warm(warm_start)
+        raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
     if code == kern.CODE_INFEASIBLE:
         # The kernel accepted the certificate; the same test again, from the certificate
         # alone, on the default model (weights do not change feasibility).  The inputs
@@ -537,11 +548,11 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
-    page, code, it, res, _ = _solve_paged(data, data.upage, Q, _COLD, float(cone_shift),
-                                          MAX_ITERATIONS, DEFAULT_TOL)
+    page, code, it, res, k = _solve_paged(data, data.upage, Q, _COLD, float(cone_shift),
+                                          MAX_ITERATIONS, DEFAULT_TOL, 0)
     if code != kern.CODE_INFEASIBLE:
         return None
-    cert = kern.work(page[0])[kern.R_CERT].copy()
+    cert = page[4][k].copy()
     valid, gamma, viol, bound = certificate_quality(grasp, Q, cert, cone_shift)
     if not valid:
         return None

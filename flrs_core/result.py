@@ -204,7 +204,9 @@ class SolveResult(NamedTuple):
 
     Immutable (a named tuple, so that building one costs well under a microsecond in the
     1 kHz loop); its arrays are read-only and no later solve writes to them (the exact
-    kernel's are views of a result slot of their own, see :mod:`flrs_core.exact`).
+    kernel's are views of a result slot of their own, see :mod:`flrs_core.exact`: a kept
+    result keeps that slot's page, up to 64 KB, alive - copy the arrays of results that
+    are stored for long).
 
     Attributes
     ----------

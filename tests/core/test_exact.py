@@ -255,8 +255,75 @@ def test_a_grasp_solved_once_costs_a_small_page():
     for i in insts:
         page = exact.kernel_inputs(i.grasp).page
         assert page[1].shape[0] == kern.FIRST_PAGE_SLOTS
-        size = kern.model_size(6) + kern.PAGE_HEADER + kern.FIRST_PAGE_SLOTS * (4 * 6 + 6)
+        size = (kern.model_size(6) + kern.PAGE_HEADER
+                + kern.FIRST_PAGE_SLOTS * (4 * 6 + kern.SLOT_EXTRA))
         assert page[0].nbytes == 8 * size < 64 * 1024 / 4
+
+
+def test_threads_never_see_each_others_certificates():
+    """The certificate is part of the result slot: a thread proving infeasibility while
+    another solves feasible wrenches on the same grasp gets its own proof every time."""
+    import sys
+    import threading
+    insts = random_instances(seed=9, m=5, count=60)
+    bad = next(i for i in insts if exact.solve_optimal(i.grasp, i.wrench).status is Status.INFEASIBLE)
+    g = bad.grasp
+    good = next(i.wrench for i in insts if exact.solve_optimal(g, i.wrench).converged)
+    ref = exact.solve_optimal(g, bad.wrench)
+    out = {"bad": [], "good": []}
+
+    def work(name, Q, n):
+        for _ in range(n):
+            out[name].append(exact.solve_optimal(g, Q))
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=work, args=("bad", bad.wrench, 300)),
+                   threading.Thread(target=work, args=("good", good, 300))]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    finally:
+        sys.setswitchinterval(old)
+    for r in out["bad"]:
+        assert r.status is Status.INFEASIBLE and r.method == "optimal" and r.fallbacks == 0
+        np.testing.assert_array_equal(r.certificate, ref.certificate)
+        assert exact.certificate_quality(g, bad.wrench, r.certificate)[0]
+    assert all(r.converged and r.method == "optimal" for r in out["good"])
+
+
+def test_kernel_refuses_a_model_without_a_valid_page():
+    g = SEED_GRASPS[3]
+    Q = np.array([0.0, -1.0, 0, 0, 0, 0])
+    exact.solve_optimal(g, Q)
+    data = exact.kernel_inputs(g)
+    dn = kern.dual_newton()
+    code, _, _, slot = dn(data.model, Q, exact._COLD, 0.0, 50, 1e-12)  # no page at all
+    assert slot == kern.BAD_PAGE and code == kern.CODE_FAILED
+    bad = data.page[0].copy()
+    bad[kern.model_size(g.m) + 1] *= 1000  # a header claiming more slots than exist
+    code, _, _, slot = dn(bad, Q, exact._COLD, 0.0, 50, 1e-12)
+    assert slot == kern.BAD_PAGE
+    assert exact.solve_optimal(g, Q).converged  # and the real page still works
+
+
+def test_huge_wrench_warm_started_from_its_own_dual():
+    """A dual of 1e160 is finite; its squared norm is not.  It must still serve as a warm
+    start (the kernel checks finiteness entry by entry, then scales)."""
+    g = SEED_GRASPS[3]
+    Q = 1e160 * np.array([0.0, -1.0, 0.2, 0.0, 0.0, 0.0])
+    r = exact.solve_optimal(g, Q)
+    assert r.converged
+    r2 = exact.solve_optimal(g, Q * (1 + 1e-9), warm_start=r.dual)
+    assert r2.converged and certify(g, Q * (1 + 1e-9), r2.forces)[0]
+    with pytest.raises(FLRSInputError) as err:
+        exact.solve_optimal(g, Q, warm_start=np.array([np.nan, 0, 0, 0, 0, 0]))
+    assert err.value.argument == "warm_start"
+    with pytest.raises(FLRSInputError) as err:
+        exact.solve_optimal(g, np.array([np.inf, 0, 0, 0, 0, 0]), warm_start=r.dual)
+    assert err.value.argument == "wrench"
 
 
 def test_threads_solving_one_grasp_never_share_a_result_slot():
