@@ -37,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import flrs_core  # noqa: E402
 from flrs_core import exact  # noqa: E402
 from flrs_core.random_grasps import random_instances  # noqa: E402
 from flrs_core.result import Status  # noqa: E402
@@ -158,11 +159,10 @@ def rotating_wrenches(Q0, steps, rng):
     return out
 
 
-
-
-def warm_run(inst, steps=2000):
+def warm_run(inst, steps=2000, front_door=False):
     """Per-call times [us], mean iterations and converged count of warm-started solves
-    (1 mrad/step)."""
+    (1 mrad/step): ``exact.solve_optimal(g, Q, warm_start=previous dual)``, or with
+    ``front_door`` ``flrs_core.solve(g, Q, method="optimal", warm_start=previous result)``."""
     Qs = rotating_wrenches(inst.wrench, steps, np.random.default_rng(1))
     pc = time.perf_counter_ns
     r = exact.solve_optimal(inst.grasp, Qs[0])
@@ -173,8 +173,12 @@ def warm_run(inst, steps=2000):
     for k in range(steps):
         Q = Qs[k]
         l0 = r.dual
-        t0 = pc()
-        r = exact.solve_optimal(g, Q, warm_start=l0)
+        if front_door:
+            t0 = pc()
+            r = flrs_core.solve(g, Q, method="optimal", warm_start=r)
+        else:
+            t0 = pc()
+            r = exact.solve_optimal(g, Q, warm_start=l0)
         times[k] = pc() - t0
         its[k] = r.iterations
         ok += r.status is Status.CONVERGED
@@ -264,6 +268,12 @@ def main(argv=None):
         inf_line.append(f"m={m} ({len(insts)}): {np.median(t):.1f} / {np.percentile(t, 99):.0f}")
     print("infeasible instances of the scan, cold, proved with a verified certificate, median / "
           "p99 us: " + ", ".join(inf_line))
+    front = []
+    for m in (3, 10):
+        runs = [warm_run(picked[m][0][0], front_door=True) for _ in range(3)]
+        front.append(f"m={m}: {np.median([np.median(t) for t, _, _ in runs]):.2f}")
+    print("the warm run through flrs_core.solve(g, Q, method='optimal', warm_start=previous "
+          "result), median us: " + ", ".join(front) + " (option checks and the 1e50 wrench limit)")
     partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
     if partial:
         print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "

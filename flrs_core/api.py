@@ -105,6 +105,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import math
+import sys
 import weakref
 from typing import NamedTuple
 
@@ -116,6 +117,9 @@ from . import flrs as _flrs
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status
+
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
 
 __all__ = ["METHODS", "FLRS_OPTIONS", "solve", "solve_batch", "warmup", "BatchResult"]
 
@@ -308,7 +312,7 @@ def _params(options: dict) -> _Params:
 # wrench
 # --------------------------------------------------------------------------------------
 def _wrench(wrench) -> np.ndarray:
-    if type(wrench) is np.ndarray and wrench.dtype == np.float64 and wrench.shape == (6,) \
+    if type(wrench) is np.ndarray and wrench.dtype is _F64 and wrench.shape == _SHAPE6 \
             and wrench.flags.c_contiguous:
         return wrench  # finiteness and magnitude are checked by the kernel
     return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
@@ -333,7 +337,13 @@ def _bad_wrench(Q, name="wrench"):
 
 
 def _good_wrench(Q) -> bool:
-    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))  # False for NaN too
+    """Every component finite and of magnitude <= MAGNITUDE_LIMIT (False for NaN too)."""
+    if Q.ndim == 1:  # one wrench: builtins over six floats beat numpy's reductions
+        q = Q.tolist()
+        if math.hypot(*q) <= v.MAGNITUDE_LIMIT:  # bounds every component (NaN: False)
+            return True
+        return all(-v.MAGNITUDE_LIMIT <= x <= v.MAGNITUDE_LIMIT for x in q)
+    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))
 
 
 # --------------------------------------------------------------------------------------
@@ -421,13 +431,17 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
 
 
 def _exact():
+    mod = sys.modules.get("flrs_core.exact")  # (a dict lookup; importlib costs ~0.5 us)
+    if mod is not None:
+        return mod
     try:
-        return importlib.import_module("flrs_core.exact")
+        mod = importlib.import_module("flrs_core.exact")
     except ModuleNotFoundError as exc:  # pragma: no cover - depends on the other module
         if exc.name != "flrs_core.exact":
             raise
         raise NotImplementedError("flrs_core.exact is not available; methods 'optimal', 'clarabel' "
                                   "and the 'auto' fallback need it") from None
+    return mod
 
 
 _KEYWORDS: dict = {}
@@ -465,8 +479,6 @@ def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> Sol
                       message=f"FLRS {why}; answered by {r.method}: {r.message}")
 
 
-_F64 = np.dtype(np.float64)
-_SHAPE6 = (6,)
 _FALLBACK_CHECKED: dict = {}
 _FALLBACK_CHECKED_SIZE = 256
 _ZERO_WRENCH = np.zeros(6)
@@ -477,6 +489,10 @@ def _frozen(name, value):
     """A hashable stand-in for one fallback option value (None: not cacheable)."""
     if value is None or type(value) in (bool, int, float, str):
         return (name, type(value), value)
+    if name == "warm_start" and isinstance(value, SolveResult):
+        value = value.dual  # a previous result: its dual is the start
+        if value is None:
+            return (name, "result without a dual")
     if isinstance(value, np.ndarray):
         if (name == "warm_start" and value.dtype is _F64 and value.shape == _SHAPE6
                 and all(map(math.isfinite, value.tolist()))):
@@ -562,6 +578,15 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     """
     if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
+    if type(method) is str and method == "optimal" and type(grasp) is Grasp:  # control loops
+        Q = _wrench(wrench)
+        if not _good_wrench(Q):
+            raise _bad_wrench(Q)
+        fn = _exact().solve_optimal
+        if options:
+            _check_exact_options(fn, options, method)
+        r = fn(grasp, Q, **options)
+        return r if r.requested_method else r._replace(requested_method=method)
     _check_method(method)
     if method == "auto":
         flrs_opts, fb = _split_auto(grasp, options)

@@ -457,7 +457,13 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
                                         or not 0.0 <= cone_shift < _INF):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
-    if warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
+    if type(warm_start) is SolveResult:  # a previous result: start from its dual
+        l0 = warm_start.dual
+        if l0 is None:
+            l0 = _COLD
+        elif l0 is not _last_dual and not (type(l0) is _ndarray and l0.size):
+            l0 = _check_warm(l0)
+    elif warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
         l0 = warm_start
     elif warm_start is None:
         l0 = _COLD

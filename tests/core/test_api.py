@@ -346,6 +346,18 @@ def test_auto_falls_back_when_flrs_fails(fake_exact):
     assert b.fallbacks.sum() > 0 and b.requested_method == "auto"
 
 
+def test_auto_fallback_warm_started_from_results_is_validated_once(fake_exact):
+    """A control loop passes last tick's result as the fallback's warm start: a new
+    object every tick, which must not cost a dry-run validation every tick."""
+    F = (G3.pinv @ Q).reshape(G3.m, 3)
+    results = [SolveResult(F, Status.CONVERGED, "x", "optimal", 1, 0.0, friction_margin(G3, F),
+                           dual=np.full(6, 0.1 * k)) for k in range(1, 4)]
+    for r in results:
+        solve(G3, Q, method="auto", max_iterations=0, fallback_options={"warm_start": r})
+    assert len(fake_exact) == 1 + 3  # one dry run, then the three fallbacks
+    assert [c[1]["warm_start"] for c in fake_exact[1:]] == results
+
+
 # --------------------------------------------------------------------------------------
 # caching and warm-up
 # --------------------------------------------------------------------------------------

@@ -363,7 +363,7 @@ def test_threads_solving_one_grasp_never_share_a_result_slot():
     lambda Q: np.asarray(Q[0]),             # ndim 0
     lambda Q: np.tile(Q, (2, 1))[:, :6][0],  # a row view: fine as it is
 ])
-@pytest.mark.parametrize("where", ["wrench", "warm_start"])
+@pytest.mark.parametrize("where", ["wrench", "warm_start", "result.dual"])
 def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
     """Arrays whose dtype is not float64 or whose ndim is not 1 must take the checked
     path: converted when their values are a valid input, refused otherwise - never
@@ -373,11 +373,13 @@ def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
     ref = exact.solve_optimal(g, Q)
     arr = make(Q if where == "wrench" else np.array(ref.dual))
     kwargs = {"warm_start": arr} if where == "warm_start" else {}
+    if where == "result.dual":  # a result (say, hand-made) whose dual is that array
+        kwargs = {"warm_start": ref._replace(dual=arr)}
     wrench = arr if where == "wrench" else Q
     try:
         r = exact.solve_optimal(g, wrench, **kwargs)
     except FLRSInputError as err:
-        assert err.argument == where
+        assert err.argument == ("warm_start" if where == "result.dual" else where)
         return
     # accepted: the answer is the one for the values the array holds (for a warm
     # start, any start gives the same optimum), not for its bytes read as float64
@@ -386,6 +388,25 @@ def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
     assert r.status is expect.status
     np.testing.assert_allclose(r.forces, expect.forces, rtol=0,
                                atol=1e-8 * max(1.0, np.abs(values).max()))
+
+
+def test_a_result_is_a_warm_start_even_through_solve():
+    """``warm_start=result`` (the README's spelling) starts from ``result.dual``; a
+    result without one (Clarabel's) starts cold; both through ``solve`` as well."""
+    inst = next(i for i in random_instances(seed=5, m=6, count=30)
+                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    g, Q = inst.grasp, inst.wrench
+    cold = exact.solve_optimal(g, Q)
+    Q2 = Q * (1 + 1e-4)
+    for fn in (lambda **k: exact.solve_optimal(g, Q2, **k),
+               lambda **k: solve(g, Q2, method="optimal", **k)):
+        by_result = fn(warm_start=cold)
+        by_dual = fn(warm_start=np.array(cold.dual))
+        assert by_result.converged and by_result.iterations == by_dual.iterations
+        np.testing.assert_allclose(by_result.forces, by_dual.forces, atol=1e-12)
+        assert by_result.iterations < exact.solve_optimal(g, Q2).iterations
+        r = fn(warm_start=exact.solve_clarabel(g, Q))  # dual None: a cold start
+        assert r.converged and r.iterations == exact.solve_optimal(g, Q2).iterations
 
 
 def test_kernel_accepts_any_float_layout_and_converts_other_inputs():

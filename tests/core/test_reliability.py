@@ -258,7 +258,8 @@ def test_wrench_above_the_magnitude_limit_is_refused_by_every_method():
     g = flrs_core.SEED_GRASPS[4]
     assert K.WRENCH_LIMIT == V.MAGNITUDE_LIMIT
     for method in METHODS:
-        for Q in (np.array([1e51, 0, 0, 0, 0, 0]), [0, 0, 0, 0, 0, -2e50]):
+        for Q in (np.array([1e51, 0, 0, 0, 0, 0]), [0, 0, 0, 0, 0, -2e50],
+                  np.array([1e50, 0, 0, 0, 0, -1.0000001e50])):
             with pytest.raises(FLRSInputError, match="wrench") as info:
                 solve(g, Q, method=method)
             assert info.value.argument == "wrench"
@@ -266,6 +267,8 @@ def test_wrench_above_the_magnitude_limit_is_refused_by_every_method():
                 solve_batch(g, np.array([Q, Q], dtype=float), method=method)
             assert info.value.argument == "wrenches"
         assert solve(g, np.array([1e50, 0, 0, 0, 0, 0]), method=method).status in Status
+        # every component at the limit: accepted (its norm is above the limit)
+        assert solve(g, np.full(6, 1e50) * [1, -1, 1, -1, 1, -1], method=method).status in Status
 
 
 @pytest.mark.parametrize("method", ["optimal", "auto"])
