@@ -29,6 +29,9 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     """
     if isinstance(value, (str, bytes)):
         raise FLRSInputError(name, f"expected an array of real numbers, got the string {_describe(value)}")
+    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
+                             "(for example value.filled(...))")
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
@@ -58,7 +61,7 @@ def check_limit(arr: np.ndarray, name: str, limit: float = MAGNITUDE_LIMIT) -> N
     """Raise FLRSInputError unless every ``|arr| <= limit`` (arr finite float64)."""
     if arr.size and float(np.max(np.abs(arr))) > limit:
         i = tuple(int(b) for b in np.unravel_index(int(np.argmax(np.abs(arr))), arr.shape))
-        raise FLRSInputError(name, f"magnitude {float(np.abs(arr[i])):.3g} at index {i} exceeds the "
+        raise FLRSInputError(name, f"magnitude {float(np.abs(arr[i]))!r} at index {i} exceeds the "
                              f"supported {limit:g} (squared norms would overflow)")
 
 

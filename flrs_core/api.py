@@ -312,8 +312,8 @@ def _params(options: dict) -> _Params:
 # wrench
 # --------------------------------------------------------------------------------------
 def _wrench(wrench) -> np.ndarray:
-    if type(wrench) is np.ndarray and wrench.dtype is _F64 and wrench.shape == _SHAPE6 \
-            and wrench.flags.c_contiguous:
+    if type(wrench) is np.ndarray and (wrench.dtype is _F64 or wrench.dtype == _F64) \
+            and wrench.shape == _SHAPE6 and wrench.flags.c_contiguous:
         return wrench  # finiteness and magnitude are checked by the kernel
     return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
 
@@ -493,8 +493,8 @@ def _frozen(name, value):
         value = value.dual  # a previous result: its dual is the start
         if value is None:
             return (name, "result without a dual")
-    if isinstance(value, np.ndarray):
-        if (name == "warm_start" and value.dtype is _F64 and value.shape == _SHAPE6
+    if type(value) is np.ndarray:  # (subclasses, masked arrays: validated every time)
+        if (name == "warm_start" and value.dtype == _F64 and value.shape == _SHAPE6
                 and all(map(math.isfinite, value.tolist()))):
             return (name, "finite (6,) dual")  # a new dual every tick: do not key on it
         return (name, value.dtype.str, value.shape, value.tobytes())

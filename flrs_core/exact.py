@@ -440,8 +440,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     # Fast path: every test below is an identity or type test on the common case (cached
     # grasp, ndarray inputs, default options); anything else takes the full checks.  The
     # kernel has one signature (any float64 1-d arrays): it checks the wrench's and warm
-    # start's length and finiteness (CODE_BAD_INPUT).  Arrays whose dtype is float64 (by
-    # identity) and ndim 1 go to the kernel's entry without numba's dispatcher; others
+    # start's length and finiteness (CODE_BAD_INPUT).  Arrays whose dtype is float64 in
+    # native byte order (by identity, else equality: an unpickled array has its own
+    # dtype object) and ndim 1 go to the kernel's entry without numba's dispatcher; others
     # to the dispatcher, which raises TypeError for another dtype or ndim, which sends
     # the inputs through the checks.
     global _last, _last_dual
@@ -462,7 +463,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
         if l0 is None:
             l0 = _COLD
         elif l0 is not _last_dual and not (type(l0) is _ndarray and l0.size):
-            l0 = _check_warm(l0)
+            l0 = v.real_array(l0, "warm_start", shape=(6,))
     elif warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
         l0 = warm_start
     elif warm_start is None:
@@ -474,8 +475,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
             or not 0 <= max_iterations <= _IT_MAX or not 0.0 < tol <= 1e-3):
         max_iterations, tol = _check_limits(max_iterations, tol)
 
-    if wrench.dtype is _F64 and wrench.ndim == 1 and (
-            l0 is _last_dual or l0 is _COLD or (l0.dtype is _F64 and l0.ndim == 1)):
+    if (wrench.dtype is _F64 or wrench.dtype == _F64) and wrench.ndim == 1 and (
+            l0 is _last_dual or l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64
+                                                                   or l0.dtype == _F64))):
         code, it, res, k = _dual_newton_unchecked(page[0], wrench, l0, cone_shift,
                                                   max_iterations, tol)
     else:

@@ -6,6 +6,8 @@ infeasibility are checked here independently, from the definition of the polar c
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -362,12 +364,25 @@ def test_threads_solving_one_grasp_never_share_a_result_slot():
     lambda Q: Q.reshape(1, 6),              # ndim 2
     lambda Q: np.asarray(Q[0]),             # ndim 0
     lambda Q: np.tile(Q, (2, 1))[:, :6][0],  # a row view: fine as it is
+    lambda Q: np.ma.array(Q, mask=[1, 0, 0, 0, 0, 0]),  # a masked entry: refused
+    lambda Q: pickle.loads(pickle.dumps(Q)),  # its own float64 dtype object: fine
 ])
 @pytest.mark.parametrize("where", ["wrench", "warm_start", "result.dual"])
-def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
+def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where, monkeypatch):
     """Arrays whose dtype is not float64 or whose ndim is not 1 must take the checked
     path: converted when their values are a valid input, refused otherwise - never
     read as raw float64 memory (the unchecked entry only compares item sizes)."""
+    entry = kern.dual_newton_unchecked()
+    seen = []
+
+    def recording_entry(model, Q, l0, *rest):
+        for a in (model, Q, l0):
+            assert type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == 1, a
+            assert a.dtype.isnative
+        seen.append(1)
+        return entry(model, Q, l0, *rest)
+
+    monkeypatch.setattr(exact, "_dual_newton_unchecked", recording_entry)
     g = SEED_GRASPS[3]
     Q = np.array([0.0, -1.0, 0.2, 0.01, 0.0, 0.02])
     ref = exact.solve_optimal(g, Q)
@@ -385,6 +400,7 @@ def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where):
     # start, any start gives the same optimum), not for its bytes read as float64
     values = np.real(np.asarray(wrench)).astype(np.float64).reshape(6)
     expect = exact.solve_optimal(g, values)
+    assert seen  # the plain calls did use the unchecked entry
     assert r.status is expect.status
     np.testing.assert_allclose(r.forces, expect.forces, rtol=0,
                                atol=1e-8 * max(1.0, np.abs(values).max()))
@@ -407,6 +423,13 @@ def test_a_result_is_a_warm_start_even_through_solve():
         assert by_result.iterations < exact.solve_optimal(g, Q2).iterations
         r = fn(warm_start=exact.solve_clarabel(g, Q))  # dual None: a cold start
         assert r.converged and r.iterations == exact.solve_optimal(g, Q2).iterations
+        with pytest.raises(FLRSInputError) as err:  # a result is not a dual
+            fn(warm_start=cold._replace(dual=cold))
+        assert err.value.argument == "warm_start"
+    masked = cold._replace(dual=np.ma.array(np.array(cold.dual), mask=[1, 0, 0, 0, 0, 0]))
+    with pytest.raises(FLRSInputError) as err:
+        solve(g, Q2, method="auto", max_iterations=0, fallback_options={"warm_start": masked})
+    assert err.value.argument == "warm_start"
 
 
 def test_kernel_accepts_any_float_layout_and_converts_other_inputs():
