@@ -10,6 +10,11 @@ For the seed's 3-, 4- and 5-contact spheres (eq. 7.1) and the 72 planar wrenches
   here), and the ratio;
 * ``solve_batch`` throughput (solves/s) in calls of 72 wrenches and of 72 x 100.
 
+Every figure is measured in ``ROUNDS`` rounds, each over all three grasps, so that a busy
+spell of this shared machine (everything runs up to ~1.6x slower for seconds) hits one
+round, not one grasp: the medians are medians of the rounds' medians (p99 over every
+call), the throughputs the median round's; the slowest round's figures are printed too.
+
 Floors (requirements): median FLRS <= 10 us, <= 1/10 of Clarabel, batch >= 200,000/s.
 Run: ``python benchmarks/bench_flrs.py`` (about 20-40 s).
 """
@@ -29,10 +34,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import flrs_core  # noqa: E402
 from flrs_core import SEED_GRASPS, solve, solve_batch  # noqa: E402
 
-FLRS_REPEATS = 1000      # x 72 wrenches per grasp
-CLARABEL_REPEATS = 20    # x 72 wrenches per grasp
-BATCH_CALLS = 400        # calls of 72 wrenches
-BIG_BATCH = 100          # 72 x 100 wrenches in one call
+ROUNDS = 5
+FLRS_REPEATS = 200       # x 72 wrenches per grasp and round
+CLARABEL_REPEATS = 4     # x 72 wrenches per grasp and round
+BATCH_CALLS = 80         # calls of 72 wrenches per grasp and round
+BIG_BATCH = 100          # 72 x 100 wrenches in one call, once per grasp and round
 FLOOR_MEDIAN_US = 10.0
 FLOOR_RATIO = 10.0
 FLOOR_BATCH = 200_000.0
@@ -123,29 +129,43 @@ def main() -> int:
     print("-" * len(header))
     ok = True
     flrs_fn = lambda g, Q: solve(g, Q, method="flrs")  # noqa: E731
-    for m in (3, 4, 5):
+    grasps = (3, 4, 5)
+    checked = {}
+    for m in grasps:
         g = SEED_GRASPS[m]
         for Q in wrenches:  # warm-up, and check the answers
             solve(g, Q)
             clarabel_fn(g, Q)
-        res = solve_batch(g, wrenches)
-        flrs_t = time_calls(flrs_fn, g, wrenches, FLRS_REPEATS)
-        cl_t = time_calls(clarabel_fn, g, wrenches, CLARABEL_REPEATS)
-        t = time.perf_counter_ns()
-        for _ in range(BATCH_CALLS):
-            solve_batch(g, wrenches)
-        batch72 = BATCH_CALLS * len(wrenches) / ((time.perf_counter_ns() - t) / 1e9)
-        t = time.perf_counter_ns()
-        for _ in range(3):
+        checked[m] = solve_batch(g, wrenches)
+    runs = {m: {"flrs": [], "clarabel": [], "batch72": [], "batch_big": []} for m in grasps}
+    for _ in range(ROUNDS):
+        for m in grasps:
+            g, r = SEED_GRASPS[m], runs[m]
+            r["flrs"].append(time_calls(flrs_fn, g, wrenches, FLRS_REPEATS))
+            r["clarabel"].append(time_calls(clarabel_fn, g, wrenches, CLARABEL_REPEATS))
+            t = time.perf_counter_ns()
+            for _ in range(BATCH_CALLS):
+                solve_batch(g, wrenches)
+            r["batch72"].append(BATCH_CALLS * len(wrenches) / ((time.perf_counter_ns() - t) / 1e9))
+            t = time.perf_counter_ns()
             solve_batch(g, big)
-        batch_big = 3 * big.shape[0] / ((time.perf_counter_ns() - t) / 1e9)
-        f_med, f_p99 = np.median(flrs_t), np.percentile(flrs_t, 99)
-        c_med, c_p99 = np.median(cl_t), np.percentile(cl_t, 99)
+            r["batch_big"].append(big.shape[0] / ((time.perf_counter_ns() - t) / 1e9))
+    slowest = []
+    for m in grasps:
+        r, res = runs[m], checked[m]
+        f_med = float(np.median([np.median(x) for x in r["flrs"]]))
+        f_p99 = float(np.percentile(np.concatenate(r["flrs"]), 99))
+        c_med = float(np.median([np.median(x) for x in r["clarabel"]]))
+        c_p99 = float(np.percentile(np.concatenate(r["clarabel"]), 99))
+        batch72, batch_big = float(np.median(r["batch72"])), float(np.median(r["batch_big"]))
         ratio = c_med / f_med
         print(f"{m:>5} | {f_med:11.2f} {f_p99:8.2f} | {c_med:15.1f} {c_p99:8.1f} | {ratio:6.1f} | "
               f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}")
+        slowest.append(f"{m} contacts: FLRS {max(np.median(x) for x in r['flrs']):.2f} us, "
+                       f"batch72 {min(r['batch72']):,.0f} /s")
         ok &= f_med <= FLOOR_MEDIAN_US and ratio >= FLOOR_RATIO and min(batch72, batch_big) >= FLOOR_BATCH
         ok &= bool(res.converged.all())
+    print(f"slowest of {ROUNDS} rounds: " + "; ".join(slowest))
     print()
     print(f"floors  : median FLRS <= {FLOOR_MEDIAN_US:g} us, Clarabel/FLRS >= {FLOOR_RATIO:g}, "
           f"batch >= {FLOOR_BATCH:,.0f} solves/s, all 72 converge: {'MET' if ok else 'NOT MET'}")
