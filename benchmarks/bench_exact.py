@@ -273,7 +273,7 @@ def main(argv=None):
         runs = [warm_run(picked[m][0][0], front_door=True) for _ in range(3)]
         front.append(f"m={m}: {np.median([np.median(t) for t, _, _ in runs]):.2f}")
     print("the warm run through flrs_core.solve(g, Q, method='optimal', warm_start=previous "
-          "result), median us: " + ", ".join(front) + " (option checks and the 1e50 wrench limit)")
+          "result), median us: " + ", ".join(front) + " (solve()'s option dispatch included)")
     partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
     if partial:
         print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "

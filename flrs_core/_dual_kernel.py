@@ -124,7 +124,7 @@ EPS = 2.220446049250313e-16
 #: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
 #: winv (m), kappa = 1 / (1 + mu^2) (m), bi-directional flag (m), then the kernel's
 #: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.
-O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE = 0, 1, 2, 3, 4, 5, 6
+O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE, O_QLIMIT = range(8)
 O_PNULL = 8
 O_M0 = O_PNULL + 36
 O_B0 = O_M0 + 36
@@ -815,7 +815,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     for k in range(6):
         qmax = max(qmax, abs(S[R_Q, k]))
         finite = finite and math.isfinite(S[R_Q, k]) and math.isfinite(S[R_L, k])
-    if not finite:
+    if not (finite and qmax <= model[O_QLIMIT]):
         for i in range(m):
             F[i, 0] = 0.0
             F[i, 1] = 0.0
@@ -931,7 +931,8 @@ def model_size(m):
     return O_GEO + 12 * m + 6 * WORK_ROWS
 
 
-def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None):
+def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None,
+               wrench_limit=math.inf):
     """Pack the per-grasp kernel inputs into one flat float64 array.
 
     Parameters
@@ -944,6 +945,7 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
         :func:`flrs_core.result.certify`'s tolerances.
     bidirectional : (m,) bool, optional; such contacts report margin ``inf`` even when
         disengaged (kind ``CONTACT_OFF``).  Default: the ``CONTACT_FREE`` ones.
+    wrench_limit : float, largest ``|Q_k|`` the kernel accepts (above: ``CODE_BAD_INPUT``).
 
     The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
     as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
@@ -977,6 +979,7 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     out[O_CONE_ATOL] = cone_atol
     out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
     out[O_NCONE] = np.count_nonzero(geo[:, 7] == CONTACT_CONE)
+    out[O_QLIMIT] = wrench_limit
     out[O_PNULL:O_M0] = np.asarray(pnull, dtype=np.float64).reshape(36)
     out[O_M0:O_B0] = M0.reshape(36)
     out[O_B0:O_GEO] = b0
@@ -1031,7 +1034,7 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
     ``margins`` (m,) [N], ``dual`` (6,) and the unit certificate (6,) (zeros unless
     infeasible).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
-    6.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot of the page is
+    6, or a component of Q exceeds the model's wrench limit.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot of the page is
     taken, ``BAD_PAGE`` when the model's length does not match its page header.  The slot
     is claimed here, while the kernel holds the GIL, so that no two calls, from any
     threads, ever write to the same one.

@@ -579,13 +579,14 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     if type(method) is str and method == "optimal" and type(grasp) is Grasp:  # control loops
-        Q = _wrench(wrench)
-        if not _good_wrench(Q):
-            raise _bad_wrench(Q)
+        # (exact.solve_optimal checks the wrench, its 1e50 limit included, in the kernel)
         fn = _exact().solve_optimal
-        if options:
-            _check_exact_options(fn, options, method)
-        r = fn(grasp, Q, **options)
+        if len(options) == 1 and "warm_start" in options:
+            r = fn(grasp, wrench, warm_start=options["warm_start"])
+        else:
+            if options:
+                _check_exact_options(fn, options, method)
+            r = fn(grasp, wrench, **options)
         return r if r.requested_method else r._replace(requested_method=method)
     _check_method(method)
     if method == "auto":

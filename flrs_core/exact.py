@@ -233,7 +233,7 @@ def kernel_inputs(grasp: Grasp):
     data.range_basis = basis
     data.engaged = engaged
     data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                 CONE_ATOL, data.bidirectional)
+                                 CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT)
     data.page = _new_page(data.model)
     data.weighted = (None, None, None)
     data.clarabel = None
@@ -249,7 +249,7 @@ def kernel_inputs(grasp: Grasp):
 # Boundary checks (slow paths; the fast path accepts float64 C-contiguous arrays).
 # ----------------------------------------------------------------------------------
 def _check_wrench(wrench, name="wrench"):
-    return v.real_array(wrench, name, shape=(6,))
+    return v.real_array(wrench, name, shape=(6,), limit=v.MAGNITUDE_LIMIT)
 
 
 def _check_shift(cone_shift):
@@ -291,7 +291,7 @@ def _weighted(data, weights):
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
         model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                CONE_ATOL, data.bidirectional)
+                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT)
         w = data.weighted = (key, model, _new_page(model))
     return w
 
@@ -407,7 +407,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     Parameters
     ----------
     grasp : Grasp
-    wrench : (6,) array_like, Q = (force [N], moment [N m]) at the object origin.
+    wrench : (6,) array_like, Q = (force [N], moment [N m]) at the object origin, every
+        component finite and of magnitude <= 1e50 (``_validation.MAGNITUDE_LIMIT``, as
+        :func:`flrs_core.solve`; the kernel checks it).
     cone_shift : float >= 0 [N], inward apex shift c (contact i: ``f_i - c s_i n_i`` in
         its cone); the seed's practical value is ``SEED_CONE_SHIFT = 0.05``.
     weights : (m,) positive, optional, norm weights (objective ``1/2 sum w_i ||f_i||^2``
@@ -507,7 +509,7 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
                  cert, it, res):
     """Infeasible answers, and the Clarabel fallback for kernel failures."""
     if code == kern.CODE_BAD_INPUT:
-        _check_wrench(wrench)  # raise, naming the argument that is not finite
+        _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
     if code == kern.CODE_INFEASIBLE:
@@ -552,7 +554,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if data.uniform is None:
         data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
                                        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
-                                       data.bidirectional)
+                                       data.bidirectional, v.MAGNITUDE_LIMIT)
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
@@ -590,7 +592,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
         answered).
     """
     data = kernel_inputs(grasp)
-    Q = v.real_array(wrenches, "wrenches", ndim=2)
+    Q = v.real_array(wrenches, "wrenches", ndim=2, limit=v.MAGNITUDE_LIMIT)
     if Q.shape[1:] != (6,):
         raise FLRSInputError("wrenches", f"expected shape (k, 6), got {Q.shape}")
     Q = np.ascontiguousarray(Q)

@@ -311,21 +311,27 @@ def test_kernel_refuses_a_model_without_a_valid_page():
     assert exact.solve_optimal(g, Q).converged  # and the real page still works
 
 
-def test_huge_wrench_warm_started_from_its_own_dual():
-    """A dual of 1e160 is finite; its squared norm is not.  It must still serve as a warm
-    start (the kernel checks finiteness entry by entry, then scales)."""
+def test_warm_start_of_any_finite_size_and_the_wrench_limit():
+    """A warm start is checked entry by entry (a dual of 1e200 is finite, its squared
+    norm is not): the solve still answers, certified.  Wrenches obey solve()'s limit
+    (1e50 per component) in the kernel itself."""
     g = SEED_GRASPS[3]
-    Q = 1e160 * np.array([0.0, -1.0, 0.2, 0.0, 0.0, 0.0])
+    Q = 1e45 * np.array([0.0, -1.0, 0.2, 0.0, 0.0, 0.0])
     r = exact.solve_optimal(g, Q)
     assert r.converged
     r2 = exact.solve_optimal(g, Q * (1 + 1e-9), warm_start=r.dual)
     assert r2.converged and certify(g, Q * (1 + 1e-9), r2.forces)[0]
+    r3 = exact.solve_optimal(g, Q / 1e45, warm_start=1e200 * np.array(r.dual))
+    assert r3.status is Status.CONVERGED and certify(g, Q / 1e45, r3.forces)[0]
     with pytest.raises(FLRSInputError) as err:
         exact.solve_optimal(g, Q, warm_start=np.array([np.nan, 0, 0, 0, 0, 0]))
     assert err.value.argument == "warm_start"
-    with pytest.raises(FLRSInputError) as err:
-        exact.solve_optimal(g, np.array([np.inf, 0, 0, 0, 0, 0]), warm_start=r.dual)
-    assert err.value.argument == "wrench"
+    for bad in ([np.inf, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, -1.0000001e50]):
+        for fn in (exact.solve_optimal, lambda g, Q, **k: solve(g, Q, method="optimal", **k)):
+            with pytest.raises(FLRSInputError) as err:
+                fn(g, np.array(bad), warm_start=r.dual)
+            assert err.value.argument == "wrench"
+    assert exact.solve_optimal(g, np.full(6, 1e50)).status in Status
 
 
 def test_threads_solving_one_grasp_never_share_a_result_slot():
