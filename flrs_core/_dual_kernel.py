@@ -958,19 +958,27 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     m = geo.shape[0]
     if bidirectional is None:
         bidirectional = geo[:, 7] == CONTACT_FREE
-    H0 = np.zeros((6, 6))
-    b0 = np.zeros(6)
-    for i in range(m):
-        if geo[i, 7] == CONTACT_OFF:
-            continue
-        p = geo[i, 0:3]
-        Wi = np.zeros((6, 3))
-        Wi[:3] = np.eye(3)
-        Wi[3:] = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-        H0 += winv[i] * (Wi @ Wi.T)
-        if geo[i, 7] == CONTACT_CONE:
-            b0 += geo[i, 8] * (Wi @ geo[i, 3:6])
-    M0 = np.linalg.pinv(H0, rcond=1e-12, hermitian=True) if np.any(H0) else np.zeros((6, 6))
+    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts, with W_i = [I; [p_i]x] (eq.
+    # 2.13): blocks [[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]];
+    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
+    P = geo[:, 0:3]
+    w = np.where(geo[:, 7] != CONTACT_OFF, winv, 0.0)
+    sp = w @ P
+    cross_sp = np.array([[0.0, -sp[2], sp[1]], [sp[2], 0.0, -sp[0]], [-sp[1], sp[0], 0.0]])
+    H0 = np.empty((6, 6))
+    H0[:3, :3] = np.sum(w) * np.eye(3)
+    H0[3:, :3] = cross_sp
+    H0[:3, 3:] = -cross_sp
+    H0[3:, 3:] = (w @ np.sum(P * P, axis=1)) * np.eye(3) - (P.T * w) @ P
+    sc = np.where(geo[:, 7] == CONTACT_CONE, geo[:, 8], 0.0)
+    N = geo[:, 3:6]
+    pxn = np.stack([P[:, 1] * N[:, 2] - P[:, 2] * N[:, 1], P[:, 2] * N[:, 0] - P[:, 0] * N[:, 2],
+                    P[:, 0] * N[:, 1] - P[:, 1] * N[:, 0]], axis=1)  # p_i x n_i
+    b0 = np.concatenate([sc @ N, sc @ pxn])
+    # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
+    lam, V = np.linalg.eigh(H0)
+    keep = np.abs(lam) > 1e-12 * np.max(np.abs(lam))
+    M0 = (V * np.divide(1.0, lam, out=np.zeros(6), where=keep)) @ V.T
     out = np.zeros(model_size(m))
     out[O_M] = m
     out[O_RANKDEF] = 1.0 if np.any(pnull) else 0.0

@@ -65,11 +65,13 @@ def cross_product_matrix(p) -> np.ndarray:
 
 def _grasp_matrix(positions: np.ndarray) -> np.ndarray:
     m = positions.shape[0]
-    W = np.zeros((6, 3 * m))
-    for i in range(m):
-        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
-        W[3:, 3 * i : 3 * i + 3] = _cross_product_matrix(positions[i])
-    return W
+    W = np.zeros((6, m, 3))  # W[:, i, :] is the (6, 3) block of contact i
+    W[0, :, 0] = W[1, :, 1] = W[2, :, 2] = 1.0
+    px, py, pz = positions[:, 0], positions[:, 1], positions[:, 2]
+    W[3, :, 1], W[3, :, 2] = -pz, py  # rows 3..5: the cross-product matrix [p_i]x
+    W[4, :, 0], W[4, :, 2] = pz, -px
+    W[5, :, 0], W[5, :, 1] = -py, px
+    return W.reshape(6, 3 * m)
 
 
 def grasp_matrix(positions) -> np.ndarray:
@@ -100,14 +102,27 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     return U / lengths[:, None]
 
 
+def _contact_frames(N: np.ndarray) -> np.ndarray:
+    """Frames (k, 3, 3) of the unit normals N (k, 3), all at once (see :func:`contact_frame`)."""
+    k = N.shape[0]
+    nx, ny, nz = N[:, 0], N[:, 1], N[:, 2]
+    zero = np.zeros(k)
+    # candidates[i, a] = n_i x e_a for the object axes a = x, y, z
+    candidates = np.stack([np.stack([zero, nz, -ny], axis=1), np.stack([-nz, zero, nx], axis=1),
+                           np.stack([ny, -nx, zero], axis=1)], axis=1)
+    norms = np.sqrt(np.sum(candidates * candidates, axis=2))
+    near_max = norms >= norms.max(axis=1, keepdims=True) - 1e-15
+    best = 2 - np.argmax(near_max[:, ::-1], axis=1)  # the last axis on ties
+    rows = np.arange(k)
+    t1 = candidates[rows, best] / norms[rows, best][:, None]
+    t2 = np.stack([t1[:, 1] * nz - t1[:, 2] * ny, t1[:, 2] * nx - t1[:, 0] * nz,
+                   t1[:, 0] * ny - t1[:, 1] * nx], axis=1)  # t1 x n
+    t2 /= np.sqrt(np.sum(t2 * t2, axis=1))[:, None]
+    return np.stack([N, t1, t2], axis=2)
+
+
 def _contact_frame(normal: np.ndarray) -> np.ndarray:
-    candidates = np.cross(normal[None, :], np.eye(3))
-    norms = np.linalg.norm(candidates, axis=1)
-    best = np.flatnonzero(norms >= norms.max() - 1e-15)[-1]
-    t1 = candidates[best] / norms[best]
-    t2 = np.cross(t1, normal)
-    t2 /= np.linalg.norm(t2)
-    return np.column_stack((normal, t1, t2))
+    return _contact_frames(normal[None, :])[0]
 
 
 def contact_frame(normal) -> np.ndarray:
@@ -282,11 +297,12 @@ class Grasp:
         self._friction = _readonly(mu.astype(np.float64))
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
-        self._frames = _readonly(np.stack([_contact_frame(N[i]) for i in range(m)]))
+        self._frames = _readonly(_contact_frames(N))
         self._W = _readonly(W)
         self._pinv = _readonly(np.linalg.pinv(W))
         self._Ws = _readonly(Ws)
-        self._pinv_s = _readonly(np.linalg.pinv(Ws))
+        # (Ws is W itself, bit for bit, when every engagement is 1: the common case)
+        self._pinv_s = self._pinv if np.all(s == 1.0) else _readonly(np.linalg.pinv(Ws))
         self._rank = int(np.linalg.matrix_rank(W))
         self._e = _readonly(_internal_force_directions(P))
         self._scale = scale

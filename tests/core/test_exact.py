@@ -644,6 +644,24 @@ def test_engagement_weights_and_disengaged_contacts():
     assert np.linalg.norm(prev.forces - r_off.forces) < 0.05
 
 
+def test_packed_cold_start_data_match_their_definitions():
+    """pack_model's closed forms against the definitions: H0 = sum_i w_i^-1 W_i W_i^T
+    (engaged contacts), M0 = H0^+, b0 = sum_i s_i W_i n_i (cone contacts), hs = tr H0 / 6."""
+    for m in (2, 3, 7):
+        for inst in random_instances(seed=21, m=m, count=8):
+            d = exact.kernel_inputs(inst.grasp)
+            W = np.asarray(inst.grasp.grasp_matrix).reshape(6, m, 3)
+            kind, s = d.geo[:, 7], d.geo[:, 8]
+            H0 = sum(d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != kern.CONTACT_OFF)
+            b0 = sum(s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == kern.CONTACT_CONE)
+            model = d.model
+            M0 = model[kern.O_M0:kern.O_B0].reshape(6, 6)
+            np.testing.assert_allclose(M0, np.linalg.pinv(H0, rcond=1e-12, hermitian=True),
+                                       atol=1e-10 * np.abs(M0).max())
+            np.testing.assert_allclose(model[kern.O_B0:kern.O_GEO], b0, atol=1e-13)
+            assert model[kern.O_HS] == pytest.approx(np.trace(H0) / 6, rel=1e-14)
+
+
 def test_generalized_hessian_matches_finite_differences():
     rng = np.random.default_rng(0)
     inst = random_instances(seed=2, m=5, count=1)[0]

@@ -50,6 +50,24 @@ def test_contact_frame_tangent_follows_cf_ini_axis_choice():
     np.testing.assert_allclose(T[:, 1], np.cross([-1.0, 0, 0], [0, 0, 1.0]), atol=1e-15)
 
 
+def test_grasp_frames_follow_the_axis_choice_for_every_contact_at_once():
+    """The Grasp builds all frames in one vectorized pass: each must be what
+    contact_frame gives for that normal (ties included) and what cf_ini.m's rule gives:
+    t1 = n x e_a / |n x e_a| for the last axis a of largest norm, t2 = t1 x n."""
+    normals = np.array([[-1.0, 0, 0], [0, 1, 0], [0, 0, -1], [1, 1, 0], [0, 1, 1], [1, 1, 1],
+                        [0.3, -0.5, 0.8], [-0.9, 0.1, 0.2]])
+    positions = np.array([[np.cos(a), np.sin(a), 0.1 * k] for k, a in enumerate(np.linspace(0, 6, 8))])
+    g = Grasp(positions, normals, friction=0.5)
+    for i, n in enumerate(g.normals):
+        cands = [np.cross(n, e) for e in np.eye(3)]
+        norms = [np.linalg.norm(c) for c in cands]
+        a = max(k for k in range(3) if norms[k] >= max(norms) - 1e-15)
+        t1 = cands[a] / norms[a]
+        t2 = np.cross(t1, n) / np.linalg.norm(np.cross(t1, n))
+        np.testing.assert_allclose(g.frames[i], np.column_stack((n, t1, t2)), atol=1e-15)
+        np.testing.assert_allclose(g.frames[i], contact_frame(n), atol=1e-15)  # (n renormalized)
+
+
 def test_pseudoinverse_reproduces_reachable_wrenches():
     for m, g in SEED_GRASPS.items():
         assert g.rank == 6
