@@ -1108,8 +1108,11 @@ def dual_newton_unchecked():
     on the dtype and ndim, and the dispatcher otherwise.
     """
     d = dual_newton()
-    (cres,) = d.overloads.values()
-    return cres.entry_point
+    try:  # (numba's compile result of the one signature; not a documented interface)
+        (cres,) = d.overloads.values()
+        return cres.entry_point
+    except (AttributeError, ValueError):  # pragma: no cover - another numba: the dispatcher
+        return d
 
 
 #: Slots of a grasp's first page; each renewal doubles them up to :func:`page_slots`.
