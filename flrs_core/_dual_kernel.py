@@ -69,6 +69,8 @@ from numba import carray, njit
 from numba import types as nb_types
 from numba.extending import intrinsic
 
+from .grasp import _cross_product_matrix, _cross_rows
+
 __all__ = [
     "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
@@ -964,7 +966,7 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     P = geo[:, 0:3]
     w = np.where(geo[:, 7] != CONTACT_OFF, winv, 0.0)
     sp = w @ P
-    cross_sp = np.array([[0.0, -sp[2], sp[1]], [sp[2], 0.0, -sp[0]], [-sp[1], sp[0], 0.0]])
+    cross_sp = _cross_product_matrix(sp)
     H0 = np.empty((6, 6))
     H0[:3, :3] = np.sum(w) * np.eye(3)
     H0[3:, :3] = cross_sp
@@ -972,9 +974,7 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     H0[3:, 3:] = (w @ np.sum(P * P, axis=1)) * np.eye(3) - (P.T * w) @ P
     sc = np.where(geo[:, 7] == CONTACT_CONE, geo[:, 8], 0.0)
     N = geo[:, 3:6]
-    pxn = np.stack([P[:, 1] * N[:, 2] - P[:, 2] * N[:, 1], P[:, 2] * N[:, 0] - P[:, 0] * N[:, 2],
-                    P[:, 0] * N[:, 1] - P[:, 1] * N[:, 0]], axis=1)  # p_i x n_i
-    b0 = np.concatenate([sc @ N, sc @ pxn])
+    b0 = np.concatenate([sc @ N, sc @ _cross_rows(P, N)])
     # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
     lam, V = np.linalg.eigh(H0)
     keep = np.abs(lam) > 1e-12 * np.max(np.abs(lam))
@@ -1027,6 +1027,20 @@ def _start(model, S, Q, l0):
     return warm
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _page_layout(m, n_slots):
+    """Where a paged model of ``m`` contacts and ``n_slots`` slots keeps its page:
+    ``(header, forces, margins, duals, certificates, length)``.  Slot k's forces start
+    at ``forces + 3 m k``, its margins at ``margins + m k``, its dual and certificate at
+    ``duals + 6 k`` and ``certificates + 6 k``; ``length`` is the whole array's."""
+    o = O_GEO + 12 * m + 6 * WORK_ROWS  # = model_size(m)
+    forces = o + PAGE_HEADER
+    margins = forces + 3 * m * n_slots
+    duals = margins + m * n_slots
+    certificates = duals + 6 * n_slots
+    return o, forces, margins, duals, certificates, certificates + 6 * n_slots
+
+
 def _dual_newton(model, Q, l0, shift, max_iter, tol):
     """One exact solve for the wrench ``Q`` (6,) into the next free result slot of a paged
     model (:func:`paged`); returns ``(code, iterations, residual, slot)``.
@@ -1050,21 +1064,21 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     model = _borrowed(model)
     n = model.shape[0]
     m = int(model[O_M]) if n > O_M else 0
-    o = O_GEO + 12 * m + 6 * WORK_ROWS
+    o = _page_layout(m, 0)[0]
     if not (m >= 1 and o + PAGE_HEADER <= n):
         return CODE_FAILED, 0, math.nan, BAD_PAGE
     k = int(model[o])
     n_slots = int(model[o + 1])
-    if n != o + PAGE_HEADER + n_slots * (4 * m + SLOT_EXTRA) or k < 0:
+    o, of, om, od, oc, total = _page_layout(m, n_slots)
+    if n != total or k < 0:
         return CODE_FAILED, 0, math.nan, BAD_PAGE
     if k >= n_slots:
         return CODE_NOT_CONVERGED, 0, math.nan, NO_SLOT
     model[o] = k + 1
-    b = o + PAGE_HEADER
-    of = b + 3 * m * k
-    om = b + 3 * m * n_slots + m * k
-    od = b + 4 * m * n_slots + 6 * k
-    oc = b + (4 * m + 6) * n_slots + 6 * k
+    of += 3 * m * k
+    om += m * k
+    od += 6 * k
+    oc += 6 * k
     F = model[of:of + 3 * m].reshape((m, 3))
     margins = model[om:om + m]
     dual = model[od:od + 6]
@@ -1143,8 +1157,8 @@ def paged(model, n_slots):
     the last solve's reuse record, is copied as it is: no kernel writes to a full page.
     """
     m = int(model[O_M])
-    head = model_size(m)
-    out = np.empty(head + PAGE_HEADER + n_slots * (4 * m + SLOT_EXTRA))
+    head, *_, length = _page_layout(m, n_slots)
+    out = np.empty(length)
     out[:head] = model[:head]
     out[head] = 0.0
     out[head + 1] = n_slots
@@ -1155,13 +1169,10 @@ def slot_views(model):
     """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``
     of a page's slots."""
     m = int(model[O_M])
-    o = model_size(m)
-    n = int(model[o + 1])
-    b = o + PAGE_HEADER
-    views = (model[b:b + 3 * m * n].reshape(n, m, 3),
-             model[b + 3 * m * n:b + 4 * m * n].reshape(n, m),
-             model[b + 4 * m * n:b + (4 * m + 6) * n].reshape(n, 6),
-             model[b + (4 * m + 6) * n:b + (4 * m + 12) * n].reshape(n, 6))
+    n = int(model[model_size(m) + 1])
+    _, f, g, d, c, end = _page_layout(m, n)
+    views = (model[f:g].reshape(n, m, 3), model[g:d].reshape(n, m), model[d:c].reshape(n, 6),
+             model[c:end].reshape(n, 6))
     for a in views:
         a.setflags(write=False)
     return views

@@ -106,8 +106,9 @@ DEFAULT_TOL = 1e-12
 CERTIFICATE_TOL = 1e-9
 #: The seed's convergence offset dX [N] ("practical Nakamura").
 SEED_CONE_SHIFT = 0.05
-#: Relative tolerance below which a wrench component outside range(W) is rounding.
-NULL_TOL = 1e-10
+#: Relative tolerance below which a wrench component outside range(W) is rounding (the
+#: kernel's).
+NULL_TOL = kern.NULL_TOL
 #: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
 #: objective to entries >= 1 (beyond: entries <= 1, see there).
 CLARABEL_WEIGHT_SPAN = 1e4
@@ -322,11 +323,9 @@ def _renew(data, page):
     return new
 
 
-def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol, k=kern.NO_SLOT):
-    """The kernel on ``page``, renewed when full (``k == NO_SLOT``: the caller found it
-    full already): ``(page, code, it, res, slot)``."""
-    if k != kern.NO_SLOT:
-        code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
+def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol):
+    """The kernel on ``page``, renewed when full: ``(page, code, it, res, slot)``."""
+    code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
     if k == kern.NO_SLOT:
         page = _renew(data, page)
         code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
@@ -381,12 +380,18 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
     return _certificate_verdict(data, Q, d, c)
 
 
+def _force_scale(data, Q, c):
+    """``max(||Q||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
+    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) and shift c."""
+    return max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
+
+
 def _certificate_verdict(data, Q, d, c):
     """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
     # fresh C-contiguous copies: one compiled version of the test serves every layout
     Q = np.array(Q, dtype=np.float64)
     gamma, viol = kern.certificate_quality(data.model, c, Q, np.array(d, dtype=np.float64))
-    fscale = max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
+    fscale = _force_scale(data, Q, c)
     valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
@@ -491,9 +496,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
             l0 = _check_warm(warm_start)
             code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations,
                                             tol)
-    if k < 0:  # the page is full
+    if k < 0:  # the page is full: once per page, the checked call renews it
         page, code, it, res, k = _solve_paged(data, page, wrench, l0, cone_shift,
-                                              max_iterations, tol, k)
+                                              max_iterations, tol)
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
@@ -533,9 +538,9 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
         return r
     fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
     return SolveResult(fb.forces, fb.status,
-                         f"optimal kernel: {why}; answered by clarabel: {fb.message}",
-                         "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
-                         fb.certificate, None, 1)
+                       f"optimal kernel: {why}; answered by clarabel: {fb.message}",
+                       "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
+                       fb.certificate, None, 1)
 
 
 def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
@@ -559,11 +564,11 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
     page, code, it, res, k = _solve_paged(data, data.upage, Q, _COLD, float(cone_shift),
-                                          MAX_ITERATIONS, DEFAULT_TOL, 0)
+                                          MAX_ITERATIONS, DEFAULT_TOL)
     if code != kern.CODE_INFEASIBLE:
         return None
     cert = page[4][k].copy()
-    valid, gamma, viol, bound = certificate_quality(grasp, Q, cert, cone_shift)
+    valid, gamma, viol, bound = _certificate_verdict(data, Q, cert, float(cone_shift))
     if not valid:
         return None
     msg = (f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
@@ -572,7 +577,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     Fz = np.zeros(data.shape)
     _, _, marg, _ = certify(grasp, Q, Fz)
     return SolveResult(_readonly(Fz), Status.INFEASIBLE, msg, "optimal", it, float(np.linalg.norm(Q)),
-                         _readonly(np.asarray(marg, dtype=np.float64)), "optimal", _readonly(cert))
+                       _readonly(np.asarray(marg, dtype=np.float64)), "optimal", _readonly(cert))
 
 
 def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weights=None,
@@ -740,9 +745,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     winv = _inverse_weights(data, weights)
     prob = clarabel_problem(grasp)
     m = data.m
-    qn = float(np.linalg.norm(Q))
-    n_cone = prob.cone_index.size
-    fscale0 = max(qn, c * math.sqrt(n_cone), 1e-300)
+    fscale0 = _force_scale(data, Q, c)
     zero = np.zeros((m, 3))
 
     def result(F, status, msg, it, cert=None):
@@ -762,7 +765,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
                           f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
                           "range of the grasp matrix", 0, d)
     if prob.n == 0:
-        return result(zero, Status.CONVERGED if qn == 0.0 else Status.FAILED,
+        return result(zero, Status.CONVERGED if not np.any(Q) else Status.FAILED,
                       "no engaged contacts", 0)
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's

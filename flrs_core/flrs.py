@@ -78,6 +78,8 @@ import math
 
 import numpy as np
 
+from .grasp import _cross_product_matrix, _grasp_matrix
+
 __all__ = [
     "RULE_BASE",
     "INPUT_CENTERS",
@@ -650,7 +652,7 @@ def engaged_wrench_space(grasp):
     if not L > 0.0:
         L = 1.0
     A = np.eye(6)
-    A[3:, :3] = -np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]]) / L
+    A[3:, :3] = -_cross_product_matrix(c) / L
     A[3:, 3:] /= L
     U, sv, _ = np.linalg.svd(_normalized_grasp_matrix(P, c, L), full_matrices=True)
     rank = int(np.sum(sv > sv[0] * max(6, 3 * int(on.sum())) * np.finfo(np.float64).eps))
@@ -659,13 +661,7 @@ def engaged_wrench_space(grasp):
 
 def _normalized_grasp_matrix(P, c, L):
     """``A W`` for contacts P (k, 3): the grasp matrix of the points ``(p_i - c) / L``."""
-    X = (P - c) / L
-    Wn = np.zeros((6, 3 * P.shape[0]))
-    for i in range(P.shape[0]):
-        x, y, z = X[i]
-        Wn[:3, 3 * i:3 * i + 3] = np.eye(3)
-        Wn[3:, 3 * i:3 * i + 3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
-    return Wn
+    return _grasp_matrix((P - c) / L)
 
 
 #: A wrench is outside the range of the engaged contacts' grasp matrix when its

@@ -102,6 +102,12 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     return U / lengths[:, None]
 
 
+def _cross_rows(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Row-wise cross products ``a_i x b_i`` of (k, 3) arrays (np.cross costs ~15 us a call)."""
+    return np.stack([A[:, 1] * B[:, 2] - A[:, 2] * B[:, 1], A[:, 2] * B[:, 0] - A[:, 0] * B[:, 2],
+                     A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]], axis=1)
+
+
 def _contact_frames(N: np.ndarray) -> np.ndarray:
     """Frames (k, 3, 3) of the unit normals N (k, 3), all at once (see :func:`contact_frame`)."""
     k = N.shape[0]
@@ -115,14 +121,9 @@ def _contact_frames(N: np.ndarray) -> np.ndarray:
     best = 2 - np.argmax(near_max[:, ::-1], axis=1)  # the last axis on ties
     rows = np.arange(k)
     t1 = candidates[rows, best] / norms[rows, best][:, None]
-    t2 = np.stack([t1[:, 1] * nz - t1[:, 2] * ny, t1[:, 2] * nx - t1[:, 0] * nz,
-                   t1[:, 0] * ny - t1[:, 1] * nx], axis=1)  # t1 x n
+    t2 = _cross_rows(t1, N)
     t2 /= np.sqrt(np.sum(t2 * t2, axis=1))[:, None]
     return np.stack([N, t1, t2], axis=2)
-
-
-def _contact_frame(normal: np.ndarray) -> np.ndarray:
-    return _contact_frames(normal[None, :])[0]
 
 
 def contact_frame(normal) -> np.ndarray:
@@ -142,7 +143,7 @@ def contact_frame(normal) -> np.ndarray:
     (3, 3) orthonormal matrix whose columns are ``n, t1, t2`` (object frame).
     """
     n = _unit_rows(v.real_array(normal, "normal", shape=(3,))[None, :], "normal")[0]
-    return _contact_frame(n)
+    return _contact_frames(n[None, :])[0]
 
 
 def _internal_force_directions(positions: np.ndarray) -> np.ndarray:
