@@ -337,13 +337,7 @@ def _bad_wrench(Q, name="wrench"):
 
 
 def _good_wrench(Q) -> bool:
-    """Every component finite and of magnitude <= MAGNITUDE_LIMIT (False for NaN too)."""
-    if Q.ndim == 1:  # one wrench: builtins over six floats beat numpy's reductions
-        q = Q.tolist()
-        if math.hypot(*q) <= v.MAGNITUDE_LIMIT:  # bounds every component (NaN: False)
-            return True
-        return all(-v.MAGNITUDE_LIMIT <= x <= v.MAGNITUDE_LIMIT for x in q)
-    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))
+    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))  # False for NaN too
 
 
 # --------------------------------------------------------------------------------------
@@ -578,32 +572,24 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     """
     if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
-    if type(method) is str and method == "optimal" and type(grasp) is Grasp:  # control loops
-        # (exact.solve_optimal checks the wrench, its 1e50 limit included, in the kernel)
-        fn = _exact().solve_optimal
-        if len(options) == 1 and "warm_start" in options:
-            r = fn(grasp, wrench, warm_start=options["warm_start"])
-        else:
-            if options:
-                _check_exact_options(fn, options, method)
-            r = fn(grasp, wrench, **options)
-        return r if r.requested_method else r._replace(requested_method=method)
     _check_method(method)
     if method == "auto":
         flrs_opts, fb = _split_auto(grasp, options)
-        r = _solve_flrs(grasp, _wrench(wrench), _params(flrs_opts), "auto")
+        Q = _wrench(wrench)
+        r = _solve_flrs(grasp, Q, _params(flrs_opts), "auto")
         if r.status is Status.CONVERGED:
             return r
-        return _fallback(grasp, _wrench(wrench), r, fb)
+        return _fallback(grasp, Q, r, fb)
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    Q = _wrench(wrench)
-    if not _good_wrench(Q):
-        raise _bad_wrench(Q)
+    # The exact solvers check the wrench themselves (shape, finite, the 1e50 limit).
     exact = _exact()
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
-    _check_exact_options(fn, options, method)
-    r = fn(grasp, Q, **options)
+    if method == "optimal" and len(options) == 1 and "warm_start" in options:
+        r = fn(grasp, wrench, warm_start=options["warm_start"])  # a control loop's call
+    else:
+        _check_exact_options(fn, options, method)
+        r = fn(grasp, wrench, **options)
     return r if r.requested_method else r._replace(requested_method=method)
 
 
