@@ -7,8 +7,9 @@
 * :mod:`flrs_ros.load_generator_node` -- ``load_generator_node``: sends a wrench
   sequence, matches the answers and writes a CSV report.
 * :mod:`flrs_ros.params` -- parameter descriptors and the packaged YAML defaults.
+* :mod:`flrs_ros.qos` -- the topics' quality-of-service profiles.
 
 Importing this package does not import rclpy; the submodules do.
 """
 
-__all__ = ["conversions", "params", "solver_node", "load_generator_node"]
+__all__ = ["conversions", "params", "qos", "solver_node", "load_generator_node"]

@@ -38,7 +38,6 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from geometry_msgs.msg import WrenchStamped
 
@@ -46,6 +45,7 @@ from flrs_interfaces.msg import ContactForces
 from flrs_interfaces.srv import SolveGrasp
 
 from . import conversions as conv
+from . import qos
 from .params import describe, packaged_defaults
 
 __all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "read_wrench_csv",
@@ -58,12 +58,8 @@ EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
 #: depth of 10 a 10 ms stall of either process drops samples, and a reliable Fast DDS
 #: writer whose history is full of unacknowledged samples delays the next publish).
 #: ``qos_depth`` overrides the depth of both.
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-ANSWER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = qos.reliable(1000)
+ANSWER_QOS = qos.reliable(1000)
 
 
 # --------------------------------------------------------------------------------------
@@ -336,11 +332,6 @@ _DESCRIPTORS = {
 }
 
 
-def _with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
-    return QoSProfile(history=qos.history, depth=int(depth), reliability=qos.reliability,
-                      durability=qos.durability)
-
-
 class LoadGeneratorNode(Node):
     """Sends wrench commands, records answers; ``done`` and ``exit_code`` when finished."""
 
@@ -396,11 +387,11 @@ class LoadGeneratorNode(Node):
             # No QoS event handlers: rclpy's executor visits each one on every wake-up,
             # which costs more than a command at 1 kHz (see solver_node._quiet_pub).
             self._pub = self.create_publisher(
-                WrenchStamped, "wrench", _with_depth(COMMAND_QOS, p["qos_depth"]),
+                WrenchStamped, "wrench", qos.with_depth(COMMAND_QOS, p["qos_depth"]),
                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
             self._sub = self.create_subscription(
                 ContactForces, "contact_forces", self._on_answer,
-                _with_depth(ANSWER_QOS, p["qos_depth"]),
+                qos.with_depth(ANSWER_QOS, p["qos_depth"]),
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
             self._client = None
         else:

@@ -33,7 +33,6 @@ import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rcl_interfaces.msg import SetParametersResult
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -45,28 +44,21 @@ from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
 from . import conversions as conv
+from . import qos
 from .params import describe, packaged_defaults
 
 __all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
 
 #: Commands: reliable; the depth is the ``command_queue_depth`` parameter (default 100:
 #: the timer answers the latest command, answer_every_command needs every one taken).
-WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+WRENCH_QOS = qos.reliable(100)
 #: Geometry changes rarely: latched like a static transform.
-GEOMETRY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+GEOMETRY_QOS = qos.reliable(1, latched=True)
 #: Outputs: reliable, 100 deep.  At a 1 kHz stream a depth of 10 covers only 10 ms: a
 #: subscriber descheduled for longer loses answers (a reliable KEEP_LAST writer drops its
 #: oldest unacknowledged samples) and each publish waits longer for acknowledgements.
-FORCES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-MARKER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+FORCES_QOS = qos.reliable(100)
+MARKER_QOS = qos.reliable(1, latched=True)
 
 WEIGHTINGS = ("fuzzy", "analytic")
 #: Timer periods a late contact_forces tick makes up, at most (see _on_publish).
@@ -292,9 +284,7 @@ class SolverNode(Node):
                                                  event_callbacks=_quiet_pub())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
                                                event_callbacks=_quiet_pub())
-        wrench_qos = QoSProfile(history=WRENCH_QOS.history, depth=values["command_queue_depth"],
-                                reliability=WRENCH_QOS.reliability,
-                                durability=WRENCH_QOS.durability)
+        wrench_qos = qos.with_depth(WRENCH_QOS, values["command_queue_depth"])
         self._wrench_sub = self.create_subscription(WrenchStamped, "wrench", self._on_wrench,
                                                     wrench_qos, event_callbacks=_quiet_sub())
         self._geometry_sub = self.create_subscription(ContactGeometry, "contact_geometry",

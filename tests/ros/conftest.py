@@ -27,7 +27,6 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
@@ -35,13 +34,10 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from flrs_interfaces.msg import ContactForces, ContactGeometry  # noqa: E402
 from flrs_interfaces.srv import SolveGrasp  # noqa: E402
+from flrs_ros import qos  # noqa: E402
 
-KEEP_ALL_RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
-LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                     reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+KEEP_ALL_RELIABLE = qos.reliable(5000)
+LATCHED = qos.reliable(1, latched=True)
 
 
 # --------------------------------------------------------------------------------------
