@@ -35,7 +35,7 @@ import numpy as np
 
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
 
@@ -47,6 +47,7 @@ from flrs_interfaces.srv import SolveGrasp
 from . import conversions as conv
 from . import qos
 from .params import describe, packaged_defaults
+from .spin import spin_until_stopped
 
 __all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "read_wrench_csv",
            "summarize", "percentile"]
@@ -556,6 +557,14 @@ class LoadGeneratorNode(Node):
         self._finish()
 
 
+def _finish_early(node) -> int:
+    """Stopped from outside: summarize what was recorded, or say nothing was answered."""
+    if node is not None and node.records:
+        node.finish()
+        return node.exit_code
+    return EXIT_NO_ANSWER
+
+
 def main(args=None) -> int:
     """Console entry point ``load_generator_node [--ros-args -p rate:=1000.0 ...]``."""
     rclpy.init(args=args)
@@ -567,14 +576,13 @@ def main(args=None) -> int:
         executor.add_node(node)
         # Spin until the node is done (no timeout timer per spin: that costs more than a
         # command at 1 kHz).
-        executor.spin_until_future_complete(node.finished)
-        code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None and node.records:
-            node.finish()
-            code = node.exit_code
+        stopped = spin_until_stopped(executor, node.finished)
+        if stopped and not node.done:
+            code = _finish_early(node)
         else:
-            code = EXIT_NO_ANSWER
+            code = node.exit_code
+    except KeyboardInterrupt:  # Ctrl-C during start-up
+        code = _finish_early(node)
     except (ValueError, OSError) as exc:
         print(f"load_generator_node: {exc}", file=sys.stderr, flush=True)
         code = EXIT_SETUP

@@ -31,7 +31,7 @@ import numpy as np
 
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 
@@ -46,6 +46,7 @@ from flrs_interfaces.srv import SolveGrasp
 from . import conversions as conv
 from . import qos
 from .params import describe, packaged_defaults
+from .spin import spin_until_stopped
 
 __all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
 
@@ -827,8 +828,8 @@ def main(args=None) -> int:
     a core when idle), so neither rclpy's signal handling nor a Python handler that would
     call ``executor.shutdown()`` from another thread ever runs: SIGINT and SIGTERM do not
     stop it.  It is not used.  SIGINT and SIGTERM shut the context down (rclpy's signal
-    handlers), ``spin`` raises ExternalShutdownException, and the node is destroyed
-    cleanly (exit code 0).
+    handlers), ``spin`` stops (see ``flrs_ros.spin``: also when the signal lands in the
+    middle of an rcl call), and the node is destroyed cleanly (exit code 0).
     """
     rclpy.init(args=args)
     node = None
@@ -837,8 +838,8 @@ def main(args=None) -> int:
         node = SolverNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        spin_until_stopped(executor)
+    except KeyboardInterrupt:  # Ctrl-C during start-up
         pass
     except ValueError as exc:
         print(f"solver_node: {exc}", file=sys.stderr, flush=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import signal
 import subprocess
+import time
 
 import pytest
 
@@ -64,3 +65,36 @@ def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
                           timeout=60)
     assert load.returncode == 2
     assert "no solver found" in load.stdout + load.stderr
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
+                         ids=["sigint", "sigterm"])
+def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, stop_signal):
+    """Stopped mid-run, the load generator writes what it recorded and exits 0."""
+    solver = ChildProcess(node_command("solver_node", "flrs_ros.solver_node")
+                          + ["--ros-args", "-p", "answer_every_command:=true"],
+                          child_env, tmp_path / "solver.log")
+    try:
+        assert solver.wait_for("ready", 60.0), solver.text()
+        out = tmp_path / "answers.csv"
+        load = ChildProcess(node_command("load_generator_node", "flrs_ros.load_generator_node")
+                            + ["--ros-args", "-p", f"output:={out}", "-p", "rate:=100.0",
+                               "-p", "duration:=60.0", "-p", "discovery_timeout:=30.0"],
+                            child_env, tmp_path / "load.log")
+        try:
+            assert load.wait_for("solver found", 45.0), load.text()
+            time.sleep(2.0)  # about 200 commands at 100 Hz, a minute before its end
+            code = load.stop(stop_signal)
+        finally:
+            load.close()
+    finally:
+        solver.stop(signal.SIGINT)
+        solver.close()
+    text = load.text()
+    assert code == 0, text
+    assert "Traceback" not in text, text
+    assert "answered" in text and str(out) in text, text
+    with open(out, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows and all(float(r["latency_s"]) > 0 for r in rows if r["outcome"] == "answered")
+    assert sum(r["outcome"] == "answered" for r in rows) >= 50, len(rows)  # ~200 sent

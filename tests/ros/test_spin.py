@@ -1,0 +1,107 @@
+"""flrs_ros.spin: a shutdown that lands in the middle of an rcl call is a stop, not a crash.
+
+CI once caught the solver exiting 1 on SIGTERM: the signal shut the context down between
+the executor's check and its ``WaitSet`` construction, which raised ``RCLError``.  These
+tests put the shutdown inside a callback, just before an rcl call (a publish, as the
+solver's timer does), deterministically, with a real rclpy context.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+
+from std_msgs.msg import Empty
+
+from flrs_ros.spin import spin_until_stopped
+
+
+class _ShutdownThenPublish(Node):
+    """A timer that shuts the context down and then publishes: rcl refuses the publish."""
+
+    def __init__(self, context):
+        super().__init__("shutdown_then_publish", context=context)
+        self.pub = self.create_publisher(Empty, "spin_test", 1)
+        self.timer = self.create_timer(0.001, self._tick)
+        self.context_ = context
+
+    def _tick(self):
+        self.context_.try_shutdown()
+        self.pub.publish(Empty())  # raises: the publisher was destroyed with the context
+
+
+def _executor_with(node_cls, context):
+    executor = SingleThreadedExecutor(context=context)
+    node = node_cls(context)
+    executor.add_node(node)
+    return executor, node
+
+
+def test_without_the_helper_the_error_escapes(ros_context):
+    """The scenario is real: rclpy raises (InvalidHandle, a RuntimeError) out of spin."""
+    executor, node = _executor_with(_ShutdownThenPublish, ros_context)
+    try:
+        with pytest.raises(RuntimeError):
+            executor.spin_once(timeout_sec=2.0)
+        assert not ros_context.ok()
+    finally:
+        node.destroy_node()
+
+
+def test_rcl_error_after_shutdown_is_a_stop_through_the_helper():
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    executor, node = _executor_with(_ShutdownThenPublish, context)
+    try:
+        assert spin_until_stopped(executor) is True
+        assert not context.ok()
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_future_variant_reports_a_stop_and_a_completion(ros_context):
+    executor, node = _executor_with(_ShutdownThenPublish, ros_context)
+    try:
+        assert spin_until_stopped(executor, Future()) is True
+    finally:
+        node.destroy_node()
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        done = Future()
+        n = Node("completes", context=context)
+        n.create_timer(0.001, lambda: done.set_result(7))
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(n)
+        assert spin_until_stopped(executor, done) is False
+        assert done.result() == 7
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+class _Fails(Node):
+    """A callback failing with a RuntimeError while the context is valid."""
+
+    def __init__(self, context):
+        super().__init__("fails", context=context)
+        self.timer = self.create_timer(0.001, self._tick)
+
+    def _tick(self):
+        raise RuntimeError("a genuine failure")
+
+
+def test_runtime_error_with_a_valid_context_is_raised(ros_context):
+    executor, node = _executor_with(_Fails, ros_context)
+    try:
+        with pytest.raises(RuntimeError, match="genuine"):
+            spin_until_stopped(executor)
+        assert ros_context.ok()
+    finally:
+        node.destroy_node()
