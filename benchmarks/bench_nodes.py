@@ -29,7 +29,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_procs import child_env, keep_dds_on_loopback, node_command  # noqa: E402
+from node_procs import (ChildProcess, child_env, cpu_seconds, keep_dds_on_loopback,  # noqa: E402
+                        memory_mb, node_command, ros_args)  # noqa: E402
 
 keep_dds_on_loopback("flrs-bench-logs-")
 
@@ -53,67 +54,31 @@ SOLVER_EVERY = ["answer_every_command:=true", "command_timeout:=0.0"]
 from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
 
 
-def _status(pid: int) -> dict:
-    out = {}
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        key, _, rest = line.partition(":")
-        if key in ("VmRSS", "RssAnon"):
-            out[key] = int(rest.split()[0]) / 1024.0
-    return out
+def _start(args, log, needle="ready") -> ChildProcess:
+    child = ChildProcess(args, child_env(), log, cwd=Path.cwd())
+    if not child.wait_for(needle, 60.0):
+        child.close()
+        raise RuntimeError(f"{args[0]} did not start:\n{child.text()}")
+    return child
 
 
-def _cpu_s(pid: int) -> float:
-    """User + system CPU time of a process (all its threads) [s]."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+def _start_solver(params, log) -> ChildProcess:
+    return _start(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params), log)
 
 
-def _start(args, log, needle="ready"):
-    fh = open(log, "w")
-    proc = subprocess.Popen(args, env=child_env(), stdout=fh, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + 60
-    while needle not in Path(log).read_text():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            fh.close()
-            _stop(proc, None)
-            raise RuntimeError(f"{args[0]} did not start:\n{Path(log).read_text()}")
-        time.sleep(0.05)
-    return proc, fh
-
-
-def _start_solver(params, log):
-    args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    return _start(args, log)
-
-
-def _start_echo(log):
+def _start_echo(log) -> ChildProcess:
     return _start([sys.executable, str(Path(__file__).resolve()), "--echo-node"], log)
 
 
-def _stop(proc, fh):
-    code = proc.poll()
-    if code is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            code = proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                code = proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                code = proc.wait()
-    if fh is not None:
-        fh.close()
-    return code
+def _stop(child: ChildProcess):
+    """SIGINT by its PID; the exit code, or "hung" (then terminated)."""
+    code = child.stop(signal.SIGINT)
+    return "hung" if code is None else code
 
 
 def _load(params, out):
-    args = node_command("load_generator_node", "flrs_ros.load_generator_node") + ["--ros-args"]
-    for p in params + [f"output:={out}"]:
-        args += ["-p", p]
+    args = ros_args(node_command("load_generator_node", "flrs_ros.load_generator_node"),
+                    params + [f"output:={out}"])
     return subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
 
@@ -124,7 +89,7 @@ def _rows(path):
 
 
 def _drive(server, duration, rate, out, extra=()):
-    """Run the load generator against ``server`` (a Popen); sample CPU and RSS."""
+    """Run the load generator against ``server`` (a ChildProcess); sample CPU and RSS."""
     load = _load([f"rate:={rate}", f"duration:={duration}", "sequence:=random",
                   "count:=100000", "answer_timeout:=3.0", *extra], out)
     # CPU over the middle of the run (after discovery, before the drain).
@@ -133,12 +98,17 @@ def _drive(server, duration, rate, out, extra=()):
     while load.poll() is None:
         now = time.monotonic()
         try:
-            samples.append((now, _cpu_s(server.pid), _cpu_s(load.pid), _status(server.pid)))
+            samples.append((now, cpu_seconds(server.pid), cpu_seconds(load.pid),
+                            memory_mb(server.pid)))
         except (OSError, IndexError):
             pass
         time.sleep(0.5)
-        if now - t_start > duration + 90:
-            _stop(load, None)
+        if now - t_start > duration + 90:  # overdue: stop it by its PID
+            load.send_signal(signal.SIGINT)
+            try:
+                load.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                load.kill()
     text = load.stdout.read()
     mid = [s for s in samples if t_start + 3.0 <= s[0] <= t_start + duration]
     if len(mid) >= 2:
@@ -167,12 +137,12 @@ def _latency_figures(rows, duration):
 
 
 def bench_answer_every(duration, rate, tmp, tag):
-    proc, fh = _start_solver(SOLVER_EVERY, tmp / f"solver-{tag}.log")
+    proc = _start_solver(SOLVER_EVERY, tmp / f"solver-{tag}.log")
     try:
         out = tmp / f"every-{tag}.csv"
         text, cpu, load_cpu, rss, anon = _drive(proc, duration, rate, out)
     finally:
-        code = _stop(proc, fh)
+        code = _stop(proc)
     r = _latency_figures(_rows(out), duration)
     r.update(solver_cpu_pct=cpu, load_cpu_pct=load_cpu, solver_rss_mb=rss,
              solver_rss_anon_mb=anon, solver_exit=code, summary=text)
@@ -180,12 +150,12 @@ def bench_answer_every(duration, rate, tmp, tag):
 
 
 def bench_echo(duration, rate, tmp, tag):
-    proc, fh = _start_echo(tmp / f"echo-{tag}.log")
+    proc = _start_echo(tmp / f"echo-{tag}.log")
     try:
         out = tmp / f"echo-{tag}.csv"
         _, cpu, load_cpu, rss, _ = _drive(proc, duration, rate, out)
     finally:
-        code = _stop(proc, fh)
+        code = _stop(proc)
     r = _latency_figures(_rows(out), duration)
     r.update(echo_cpu_pct=cpu, load_cpu_pct=load_cpu, echo_rss_mb=rss, echo_exit=code)
     return r
@@ -198,8 +168,8 @@ def bench_timer_output(duration, tmp, tag):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from flrs_interfaces.msg import ContactForces
 
-    proc, fh = _start_solver(["publish_rate:=1000.0", "command_timeout:=0.0"],
-                             tmp / f"solver-timer-{tag}.log")
+    proc = _start_solver(["publish_rate:=1000.0", "command_timeout:=0.0"],
+                         tmp / f"solver-timer-{tag}.log")
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("bench_counter", context=ctx)
@@ -222,7 +192,7 @@ def bench_timer_output(duration, tmp, tag):
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        code = _stop(proc, fh)
+        code = _stop(proc)
     t = np.array(times)
     # Steady state: the middle of the command run.
     lo, hi = t[0] + 0.25 * (t[-1] - t[0]), t[0] + 0.75 * (t[-1] - t[0])

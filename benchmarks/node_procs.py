@@ -1,16 +1,25 @@
-"""What the node benchmarks share: loopback-only DDS, the child environment, the node
-command line and the shared-memory leak check.  Imported by bench_nodes.py and
-soak_nodes.py (run as scripts, so this folder is on sys.path)."""
+"""Running the nodes as child processes, for the node benchmarks, soaks and tests.
+
+Loopback-only DDS, the child environment, the node command line, a child process with
+its output in a log file (stopped by its own PID only), and the Fast DDS shared-memory
+checks that tell a leaked segment from one still in use.  Plain Python, no pytest:
+bench_nodes.py and soak_nodes.py import it as scripts (this folder is on sys.path), and
+tests/ros/procs.py puts this folder on sys.path to import it.
+"""
 
 from __future__ import annotations
 
 import os
 import random
+import signal
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+SHM_PREFIX = "fastdds_"
 
 
 def keep_dds_on_loopback(log_prefix: str) -> None:
@@ -29,20 +38,163 @@ def child_env() -> dict:
     return env
 
 
+def installed_script(script: str) -> str | None:
+    """The path of an installed console script: next to the interpreter, or in
+    ``<prefix>/lib/flrs_ros`` where setup.cfg puts them for ``ros2 run``; else None."""
+    for folder in (Path(sys.executable).parent, Path(sys.prefix) / "lib" / "flrs_ros"):
+        exe = folder / script
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return str(exe)
+    return None
+
+
 def node_command(script: str, module: str) -> list:
-    """The venv's console script, or ``python -m module`` when it is not installed."""
-    exe = Path(sys.executable).parent / script
-    return [str(exe)] if exe.is_file() else [sys.executable, "-m", module]
+    """The installed console script, or ``python -m module`` when it is not installed."""
+    exe = installed_script(script)
+    return [exe] if exe is not None else [sys.executable, "-m", module]
+
+
+def ros_args(command: list, params=()) -> list:
+    """``command --ros-args -p p1 -p p2 ...`` for parameters written ``name:=value``."""
+    out = list(command) + ["--ros-args"]
+    for p in params:
+        out += ["-p", p]
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Fast DDS shared memory
+# --------------------------------------------------------------------------------------
+
+def fastdds_shm() -> set:
+    """Names of the Fast DDS files in /dev/shm now."""
+    try:
+        return {p.name for p in Path("/dev/shm").iterdir() if SHM_PREFIX in p.name}
+    except OSError:
+        return set()
 
 
 def shm_in_use(name: str) -> bool:
-    """Is /dev/shm/<name> still mapped by some process (i.e. not leaked)?"""
+    """Is /dev/shm/<name> still mapped by any process (i.e. not leaked)?"""
     target = f"/dev/shm/{name}"
     for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if target in (proc / "maps").read_text():
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def own_shm(pid: int) -> set:
+    """/dev/shm/fastdds_* files a running process has mapped or open."""
+    names = set()
+    try:
+        for line in Path(f"/proc/{pid}/maps").read_text().splitlines():
+            parts = line.split()
+            if parts and parts[-1].startswith("/dev/shm/" + SHM_PREFIX):
+                names.add(Path(parts[-1]).name)
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
             try:
-                if target in (proc / "maps").read_text():
-                    return True
+                target = os.readlink(fd)
             except OSError:
                 continue
-    return False
+            if target.startswith("/dev/shm/" + SHM_PREFIX):
+                names.add(Path(target).name)
+    except OSError:
+        pass
+    return names
+
+
+def leaked_shm(names) -> list:
+    """Those of ``names`` that still exist in /dev/shm with no process mapping them."""
+    return sorted(n for n in names if (Path("/dev/shm") / n).exists() and not shm_in_use(n))
+
+
+# --------------------------------------------------------------------------------------
+# /proc figures
+# --------------------------------------------------------------------------------------
+
+def memory_mb(pid: int) -> dict:
+    """``{"VmRSS": MB, "RssAnon": MB}`` of a running process."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, rest = line.partition(":")
+        if key in ("VmRSS", "RssAnon"):
+            out[key] = int(rest.split()[0]) / 1024.0
+    return out
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (all its threads) [s]."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+# --------------------------------------------------------------------------------------
+# A child process
+# --------------------------------------------------------------------------------------
+
+class ChildProcess:
+    """A child process with its output in a log file; stopped by its own PID only.
+
+    ``stop(sig)`` sends ``sig`` and waits; a child that does not exit is terminated
+    (SIGTERM, then SIGKILL, by its PID) and ``stop`` returns None: a hang is a failure.
+    ``seen_shm`` gathers the Fast DDS segments the child had mapped (noted before stop).
+    """
+
+    def __init__(self, cmd, env, log: Path, *, cwd=None):
+        self.log = Path(log)
+        self._fh = open(self.log, "w")
+        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
+                                     cwd=self.log.parent if cwd is None else cwd)
+        self.seen_shm = set()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def text(self) -> str:
+        return self.log.read_text()
+
+    def wait_for(self, needle: str, timeout: float) -> bool:
+        """True once ``needle`` is in the log; False on timeout or if the child exited."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if needle in self.text():
+                return True
+            if self.proc.poll() is not None:
+                return needle in self.text()
+            time.sleep(0.05)  # polling another process's log
+        return False
+
+    def note_shm(self) -> set:
+        """Add the segments the child has mapped now to ``seen_shm``; return them."""
+        if self.proc.poll() is None:
+            self.seen_shm |= own_shm(self.proc.pid)
+        return self.seen_shm
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 15.0):
+        """Send ``sig`` and return the exit code, or None if it hung (then terminated)."""
+        self.note_shm()
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:  # a hung child: SIGTERM, then SIGKILL, by its PID
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if not self._fh.closed:
+            self._fh.close()

@@ -35,7 +35,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_procs import child_env, keep_dds_on_loopback, node_command, shm_in_use  # noqa: E402
+from node_procs import (ChildProcess, child_env, keep_dds_on_loopback, leaked_shm,  # noqa: E402
+                        node_command, ros_args)  # noqa: E402
 
 keep_dds_on_loopback("flrs-soak-logs-")
 
@@ -64,53 +65,21 @@ def balances(m: int, forces, q, rtol=1e-7) -> bool:
     return bool(np.all(mu * fn - ft >= -1e-9 * scale))
 
 
-class Solver:
-    """One solver_node process; stopped by its PID."""
+def start_solver(log: Path, params) -> ChildProcess:
+    """One solver_node process, ready; stopped by its PID (``stop_solver``)."""
+    child = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
+                         child_env(), log, cwd=Path.cwd())
+    if not child.wait_for("ready", 90.0):
+        child.close()
+        raise RuntimeError(f"solver_node did not start:\n{child.text()}")
+    return child
 
-    def __init__(self, log: Path, params):
-        self.log = log
-        self.fh = open(log, "w")
-        args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
-        for p in params:
-            args += ["-p", p]
-        self.proc = subprocess.Popen(args, env=child_env(), stdout=self.fh,
-                                     stderr=subprocess.STDOUT)
-        self.shm = set()
 
-    def wait_ready(self, timeout=90.0):
-        deadline = time.monotonic() + timeout
-        while "ready" not in self.log.read_text():
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"solver_node did not start:\n{self.log.read_text()}")
-            time.sleep(0.05)
-
-    def note_shm(self):
-        try:
-            for line in Path(f"/proc/{self.proc.pid}/maps").read_text().splitlines():
-                parts = line.split()
-                if parts and parts[-1].startswith("/dev/shm/fastdds_"):
-                    self.shm.add(Path(parts[-1]).name)
-        except OSError:
-            pass
-
-    def stop(self, sig):
-        self.note_shm()
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            code = self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.terminate()
-            try:
-                code = self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                code = self.proc.wait()
-            code = f"hung ({code})"
-        self.fh.close()
-        left = sorted(n for n in self.shm if (Path("/dev/shm") / n).exists()
-                      and not shm_in_use(n))
-        return code, left, "Traceback" in self.log.read_text()
+def stop_solver(child: ChildProcess, sig):
+    """Stop by ``sig``: (exit code or "hung", leaked shm segments, traceback in log?)."""
+    code = child.stop(sig)
+    return ("hung" if code is None else code), leaked_shm(child.seen_shm), \
+        "Traceback" in child.text()
 
 
 def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
@@ -191,8 +160,7 @@ def main(argv=None) -> int:
               "max_contacts:=64"]
     wrenches, geometries, requests = bad_inputs(conv, ContactGeometry, SolveGrasp,
                                                 WrenchStamped)
-    solvers = [Solver(tmp / "solver0.log", params)]
-    solvers[0].wait_ready()
+    solvers = [start_solver(tmp / "solver0.log", params)]
 
     ctx = Context()
     rclpy.init(context=ctx)
@@ -235,11 +203,10 @@ def main(argv=None) -> int:
     load_csv = tmp / "load.csv"
     load_duration = opts.seconds - 6.0
     load = subprocess.Popen(
-        node_command("load_generator_node", "flrs_ros.load_generator_node") + [
-            "--ros-args", "-p", f"rate:={opts.rate}", "-p", f"duration:={load_duration}",
-            "-p", "sequence:=random", "-p", "count:=100000", "-p", "answer_timeout:=3.0",
-            "-p", "gap_timeout:=0.3", "-p", f"output:={load_csv}",
-            "-p", "discovery_timeout:=30.0"],
+        ros_args(node_command("load_generator_node", "flrs_ros.load_generator_node"),
+                 [f"rate:={opts.rate}", f"duration:={load_duration}", "sequence:=random",
+                  "count:=100000", "answer_timeout:=3.0", "gap_timeout:=0.3",
+                  f"output:={load_csv}", "discovery_timeout:=30.0"]),
         env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     rng = np.random.default_rng(0)
@@ -361,7 +328,7 @@ def main(argv=None) -> int:
                     stats["service_answers"] += 1
                 else:
                     stats["service_in_fault"] += 1
-            code, left, traceback = solvers[-1].stop(sig)
+            code, left, traceback = stop_solver(solvers[-1], sig)
             stats["unclean_exits"] += int(code != 0 or traceback)
             stats["shm_left"] += len(left)
             print(f"soak: solver stopped by {signal.Signals(sig).name}: exit {code}, "
@@ -369,8 +336,7 @@ def main(argv=None) -> int:
             stamp = time.monotonic()
             while time.monotonic() - stamp < 0.5:
                 executor.spin_once(timeout_sec=0.01)
-            solvers.append(Solver(tmp / f"solver{len(solvers)}.log", params))
-            solvers[-1].wait_ready()
+            solvers.append(start_solver(tmp / f"solver{len(solvers)}.log", params))
             sent_bad = {"wrench": 0, "geometry": 0, "request": 0}
             stats["restarts"] += 1
             spin_until(connected, 30.0)
@@ -382,7 +348,7 @@ def main(argv=None) -> int:
         else:
             stats["service_unanswered"] += 1
     check_rejects()
-    code, left, traceback = solvers[-1].stop(signal.SIGINT)
+    code, left, traceback = stop_solver(solvers[-1], signal.SIGINT)
     stats["unclean_exits"] += int(code != 0 or traceback)
     stats["shm_left"] += len(left)
     executor.shutdown()

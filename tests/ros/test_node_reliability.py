@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import signal
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,7 +34,7 @@ from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
-from procs import ChildProcess, node_command, own_shm, rss_kb, shm_in_use  # noqa: E402
+from procs import ChildProcess, leaked_shm, memory_mb, node_command, own_shm, ros_args  # noqa: E402
 
 NAN, INF = float("nan"), float("inf")
 RNG_SEED = 20240611
@@ -283,10 +282,8 @@ def test_command_publisher_disappears_then_stale(solver_harness):
 # --------------------------------------------------------------------------------------
 
 def _solver(env, log, *params) -> ChildProcess:
-    args = node_command("solver_node", "flrs_ros.solver_node") + ["--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    child = ChildProcess(args, env, log)
+    child = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
+                         env, log)
     if not child.wait_for("ready", 90.0):
         child.close()
         pytest.fail(f"solver_node did not start:\n{child.text()}")
@@ -301,11 +298,11 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, chi
                     "command_timeout:=0.0")
     out = tmp_path / "restart.csv"
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    load = ChildProcess(load_cmd + ["--ros-args", "-p", "rate:=200.0", "-p", f"duration:={duration}",
-                            "-p", "sequence:=random", "-p", "count:=5000",
-                            "-p", "answer_timeout:=2.0", "-p", "discovery_timeout:=30.0",
-                            "-p", "gap_timeout:=0.3", "-p", f"output:={out}"],
-                child_env, tmp_path / "load.log")
+    load = ChildProcess(ros_args(load_cmd, ["rate:=200.0", f"duration:={duration}",
+                                            "sequence:=random", "count:=5000",
+                                            "answer_timeout:=2.0", "discovery_timeout:=30.0",
+                                            "gap_timeout:=0.3", f"output:={out}"]),
+                        child_env, tmp_path / "load.log")
     second = None
     try:
         assert load.wait_for("solver found", 30.0), load.text()
@@ -372,9 +369,8 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
     assert "Traceback" not in log, log
     # Its own segments are gone; port files shared with other participants may stay
     # while another process still uses them.
-    left = {name for name in own if (Path("/dev/shm") / name).exists()
-            and not shm_in_use(name)}
-    assert not left, f"shared-memory files left behind by pid {solver.pid}: {sorted(left)}"
+    left = leaked_shm(own)
+    assert not left, f"shared-memory files left behind by pid {solver.pid}: {left}"
 
 
 @pytest.mark.slow
@@ -431,7 +427,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
                           and all(c.service_is_ready() for c in clients)
                           and node.count_publishers("contact_forces") > 0, 30.0)
         serve(10, _random_wrenches(40, seed=1))  # warm the service path before measuring
-        rss_before = rss_kb(solver.pid)
+        rss_before = memory_mb(solver.pid)["VmRSS"]
 
         # Burst: as fast as this process can publish (aimed at 20 kHz), for 2 s.
         msg = WrenchStamped()
@@ -461,15 +457,15 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
             assert response.success, response.message
             _check_valid(response.result, wrenches[k])
         assert solver.proc.poll() is None, solver.text()
-        rss_after = rss_kb(solver.pid)
+        rss_after = memory_mb(solver.pid)["VmRSS"]
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         code = solver.stop(signal.SIGINT)
-    growth_mb = (rss_after - rss_before) / 1024.0
+    growth_mb = rss_after - rss_before
     print(f"\nburst: {n} commands in {burst_s:.2f} s ({n / burst_s:.0f} Hz); 800 service "
-          f"calls answered; solver RSS {rss_before / 1024:.1f} -> {rss_after / 1024:.1f} MB")
+          f"calls answered; solver RSS {rss_before:.1f} -> {rss_after:.1f} MB")
     assert growth_mb < 30.0, f"solver RSS grew by {growth_mb:.1f} MB"
     assert code == 0, solver.text()
     assert "Traceback" not in solver.text()

@@ -18,7 +18,7 @@ import pytest
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
-from procs import ChildProcess, fastdds_shm, node_command, shm_in_use  # noqa: E402
+from procs import ChildProcess, fastdds_shm, node_command, ros_args, shm_in_use  # noqa: E402
 
 
 
@@ -28,15 +28,14 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     shm_before = fastdds_shm()
     solver_cmd = node_command("solver_node", "flrs_ros.solver_node")
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    solver = ChildProcess(solver_cmd + ["--ros-args", "-p", "answer_every_command:=true",
-                                 "-p", "command_timeout:=0.0"], child_env,
-                   tmp_path / "solver.log")
+    solver = ChildProcess(ros_args(solver_cmd, ["answer_every_command:=true",
+                                                "command_timeout:=0.0"]),
+                          child_env, tmp_path / "solver.log")
     try:
         assert solver.wait_for("ready", 60.0), solver.text()
         out = tmp_path / "answers.csv"
         load = subprocess.run(
-            load_cmd + ["--ros-args", "-p", f"output:={out}", "-p", "rate:=100.0",
-                        "-p", "discovery_timeout:=30.0"],
+            ros_args(load_cmd, [f"output:={out}", "rate:=100.0", "discovery_timeout:=30.0"]),
             env=child_env, cwd=tmp_path, capture_output=True, text=True, timeout=90)
         assert load.returncode == 0, load.stdout + load.stderr
         summary = load.stdout
@@ -59,8 +58,8 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
 
 def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    load = subprocess.run(load_cmd + ["--ros-args", "-p", "discovery_timeout:=1.0",
-                                      "-p", f"output:={tmp_path / 'none.csv'}"],
+    load = subprocess.run(ros_args(load_cmd, ["discovery_timeout:=1.0",
+                                              f"output:={tmp_path / 'none.csv'}"]),
                           env=child_env, cwd=tmp_path, capture_output=True, text=True,
                           timeout=60)
     assert load.returncode == 2
@@ -71,15 +70,16 @@ def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
                          ids=["sigint", "sigterm"])
 def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, stop_signal):
     """Stopped mid-run, the load generator writes what it recorded and exits 0."""
-    solver = ChildProcess(node_command("solver_node", "flrs_ros.solver_node")
-                          + ["--ros-args", "-p", "answer_every_command:=true"],
+    solver = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"),
+                                   ["answer_every_command:=true"]),
                           child_env, tmp_path / "solver.log")
     try:
         assert solver.wait_for("ready", 60.0), solver.text()
         out = tmp_path / "answers.csv"
-        load = ChildProcess(node_command("load_generator_node", "flrs_ros.load_generator_node")
-                            + ["--ros-args", "-p", f"output:={out}", "-p", "rate:=100.0",
-                               "-p", "duration:=60.0", "-p", "discovery_timeout:=30.0"],
+        load = ChildProcess(ros_args(node_command("load_generator_node",
+                                                  "flrs_ros.load_generator_node"),
+                                     [f"output:={out}", "rate:=100.0", "duration:=60.0",
+                                      "discovery_timeout:=30.0"]),
                             child_env, tmp_path / "load.log")
         try:
             assert load.wait_for("solver found", 45.0), load.text()
