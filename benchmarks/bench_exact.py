@@ -19,6 +19,10 @@ For m = 3..10 contacts, ~200 feasible random grasp instances each
   spread over the whole benchmark.
 * ``fallbacks`` -- kernel failures answered by Clarabel among the random instances
   (feasible and infeasible) solved to pick the feasible ones.
+* contacts that move every tick (m = 3, 5, 10; 60 instances): ours is
+  ``flrs_core.solve(Grasp(P, N, mu), Q, method="optimal")`` from plain arrays, a new
+  grasp each call; the peers set their solver up from prebuilt matrices and solve, each
+  call (building their matrices is not timed: the comparison favours them).
 
 Prints the CPU model and checks the project's floors.  Run:
 ``python benchmarks/bench_exact.py [--cpu N] [--count 200]``.
@@ -108,15 +112,24 @@ def feasible_instances(m, count, seed=2024, infeasible=None):
     return out, (scanned, fallbacks)
 
 
-def clarabel_raw(inst):
-    """A Clarabel solver on prebuilt matrices, default settings; returns a per-call closure."""
+def _clarabel_data(inst):
+    """Clarabel's matrices for ``inst`` (built beforehand, not timed) and its settings."""
     import clarabel
 
     prob = exact.clarabel_problem(inst.grasp)
     b = exact._clarabel_b(prob, inst.grasp, inst.wrench, 0.0)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    solver = clarabel.DefaultSolver(prob.P, np.zeros(prob.n), prob.A, b, prob.cones, settings)
+    return (prob.P, np.zeros(prob.n), prob.A, b, prob.cones, settings)
+
+
+def clarabel_raw(inst):
+    """A Clarabel solver on prebuilt matrices, default settings; returns a per-call closure."""
+    import clarabel
+
+    data = _clarabel_data(inst)
+    solver = clarabel.DefaultSolver(*data)
+    b = data[3]
 
     def call():
         solver.update(b=b)
@@ -124,25 +137,68 @@ def clarabel_raw(inst):
     return call
 
 
-def qoco_raw(inst):
-    """A QOCO solver on prebuilt matrices (default settings); returns a per-call closure."""
-    import qoco
+def clarabel_setup(inst):
+    """Clarabel set up from prebuilt matrices and solved, each call (contacts that move)."""
+    import clarabel
+
+    data = _clarabel_data(inst)
+
+    def call():
+        return clarabel.DefaultSolver(*data).solve()
+    return call
+
+
+def _qoco_data(inst):
+    """QOCO's ``setup`` arguments for ``inst`` (built beforehand, not timed)."""
     import scipy.sparse as sp
 
     prob = exact.clarabel_problem(inst.grasp)
     b = exact._clarabel_b(prob, inst.grasp, inst.wrench, 0.0)
     A = prob.A.tocsr()
     r = prob.r
-    Aeq, G = sp.csc_matrix(A[:r]), sp.csc_matrix(A[r:])
-    beq, h = b[:r], b[r:]
+    G = sp.csc_matrix(A[r:])
     ncone = prob.cone_index.size
+    return (prob.n, G.shape[0], r, sp.csc_matrix(prob.P), np.zeros(prob.n),
+            sp.csc_matrix(A[:r]), b[:r], G, b[r:], 0, ncone, np.full(ncone, 3, dtype=np.int32))
+
+
+def qoco_raw(inst):
+    """A QOCO solver on prebuilt matrices (default settings); returns a per-call closure."""
+    import qoco
+
+    data = _qoco_data(inst)
+    beq = data[6]
     solver = qoco.QOCO()
-    solver.setup(prob.n, G.shape[0], r, sp.csc_matrix(prob.P), np.zeros(prob.n), Aeq, beq, G, h,
-                 0, ncone, np.full(ncone, 3, dtype=np.int32), verbose=False)
+    solver.setup(*data, verbose=False)
 
     def call():
         solver.update_vector_data(b=beq)
         return solver.solve()
+    return call
+
+
+def qoco_setup(inst):
+    """QOCO set up from prebuilt matrices and solved, each call (contacts that move)."""
+    import qoco
+
+    data = _qoco_data(inst)
+
+    def call():
+        solver = qoco.QOCO()
+        solver.setup(*data, verbose=False)
+        return solver.solve()
+    return call
+
+
+def new_grasp_solve(inst):
+    """Ours when the contacts move: a new Grasp from plain arrays, then the exact solve."""
+    g = inst.grasp
+    P, N, mu, Q = (np.array(g.positions), np.array(g.normals), np.array(g.friction),
+                   np.array(inst.wrench))
+    Grasp, solve = flrs_core.Grasp, flrs_core.solve
+
+    def call():
+        return solve(Grasp(P, N, mu), Q, method="optimal")
     return call
 
 
@@ -274,6 +330,22 @@ def main(argv=None):
         front.append(f"m={m}: {np.median([np.median(t) for t, _, _ in runs]):.2f}")
     print("the warm run through flrs_core.solve(g, Q, method='optimal', warm_start=previous "
           "result), median us: " + ", ".join(front) + " (solve()'s option dispatch included)")
+    # Contacts that move every tick: every solve is a new grasp.  Ours: Grasp(P, N, mu)
+    # from plain arrays + solve (validation, W, the kernel's tables, the cold solve).  The
+    # peers: solver set-up + solve on matrices built beforehand (their build not timed).
+    print("contacts that move every tick (a new grasp per solve), median / p99 us: ours = "
+          "flrs_core.solve(Grasp(P, N, mu), Q, method='optimal'); peers = set-up + solve "
+          "on prebuilt matrices")
+    for m in (3, 5, 10):
+        insts = picked[m][0][:60]
+        t = {name: np.concatenate([per_call(make(i), 3) for i in insts])
+             for name, make in (("ours", new_grasp_solve), ("clarabel", clarabel_setup),
+                                ("qoco", qoco_setup))}
+        med = {k: float(np.median(x)) for k, x in t.items()}
+        p99 = {k: float(np.percentile(x, 99)) for k, x in t.items()}
+        print(f"  m={m:>2}: ours {med['ours']:6.1f} / {p99['ours']:6.1f}   clarabel "
+              f"{med['clarabel']:6.1f} / {p99['clarabel']:6.1f}   qoco {med['qoco']:6.1f} / "
+              f"{p99['qoco']:6.1f}   ratio {min(med['clarabel'], med['qoco']) / med['ours']:5.1f}")
     partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
     if partial:
         print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "

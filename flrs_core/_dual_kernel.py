@@ -69,13 +69,12 @@ from numba import carray, njit
 from numba import types as nb_types
 from numba.extending import intrinsic
 
-from .grasp import _cross_product_matrix, _cross_rows
 
 __all__ = [
     "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
     "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
     "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
-    "pack_model", "model_size", "work", "dual_newton", "dual_newton_batch",
+    "pack_model", "accept_grasp", "grasp_tables", "inverse_weights", "model_size", "work", "dual_newton", "dual_newton_batch",
     "paged", "page_slots", "next_page_slots", "slot_views", "NO_SLOT", "BAD_PAGE",
     "PAGE_HEADER", "SLOT_EXTRA",
     "FIRST_PAGE_SLOTS",
@@ -933,14 +932,262 @@ def model_size(m):
     return O_GEO + 12 * m + 6 * WORK_ROWS
 
 
+#: The smallest normal double.
+TINY = float(np.finfo(np.float64).tiny)
+#: Relative singular value below which a direction of W counts as unreachable.
+RANK_RTOL = 1e-10
+
+
+@njit(cache=True, error_model="numpy")
+def inverse_weights(s, weights, kind):
+    """Kernel inverse weights ``1/w_i`` (m,), proportional to ``s_i^2 / weights_i``.
+
+    ``s`` engagement (A.1), ``weights`` (m,) positive norm weights, ``kind`` the
+    ``CONTACT_*`` codes.  Only the ratios of the weights matter for the optimum; the
+    largest is scaled to 1, so that tiny engagements (s ~ 1e-300) do not underflow.  An
+    engaged contact whose ratio still underflows gets the smallest normal double (an
+    astronomically heavy weight: it stays a cone contact, carrying next to no force).
+    Disengaged contacts get 0 (unused).
+    """
+    m = s.shape[0]
+    winv = np.zeros(m)
+    smax = 0.0
+    wmin = math.inf
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            smax = max(smax, s[i])
+            wmin = min(wmin, weights[i])
+    if smax == 0.0:
+        return winv
+    rmax = 0.0
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = (s[i] / smax) ** 2 / (weights[i] / wmin)
+            rmax = max(rmax, winv[i])
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = max(winv[i] / rmax, TINY)
+    return winv
+
+
+#: accept_grasp is stricter than Grasp's checks by this relative margin on its two
+#: tolerance tests, so that rounding can never make it accept what they refuse.
+ACCEPT_MARGIN = 1e-6
+
+
+@njit(cache=True, error_model="numpy")
+def accept_grasp(P, N, mu, s, limit, coincident_tol):
+    """Fast acceptance of a grasp's numbers: ``(ok, unit normals (m, 3), scale [m])``.
+
+    ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), ``mu`` (m,) friction,
+    ``s`` (m,) engagement, all float64, object frame.  ``ok`` is True only when every
+    numeric check of :class:`flrs_core.Grasp` passes (finite values, ``|p| <= limit``,
+    nonzero normals, ``0 < mu <= limit``, ``0 <= s <= 1``, a finite nonzero size, no two
+    contacts within ``coincident_tol`` times the size), with ``ACCEPT_MARGIN`` to spare
+    on the two relative tests.  When it is False the caller runs the full checks, which
+    name the problem; so this function decides nothing on its own.  The unit normals
+    are computed as :func:`flrs_core.grasp._unit_rows` computes them.
+    """
+    m = P.shape[0]
+    U = np.empty((m, 3))
+    if m < 2:
+        return False, U, 0.0
+    big = np.empty(m)  # max |n_i| per row
+    big_all = 0.0
+    cx = cy = cz = 0.0
+    for i in range(m):
+        big[i] = 0.0
+        for k in range(3):
+            if not (abs(P[i, k]) <= limit and math.isfinite(N[i, k])):  # (False for NaN)
+                return False, U, 0.0
+            big[i] = max(big[i], abs(N[i, k]))
+        if not (0.0 < mu[i] <= limit and 0.0 <= s[i] <= 1.0) or big[i] == 0.0:
+            return False, U, 0.0
+        big_all = max(big_all, big[i])
+        cx += P[i, 0]
+        cy += P[i, 1]
+        cz += P[i, 2]
+    # _unit_rows: rows scaled by their largest entry, then by their length; a row with
+    # max |n_i| <= 1e-12 max(1, max_i |n_i|) / length counts as zero
+    floor = 1e-12 * max(1.0, big_all) * (1.0 + ACCEPT_MARGIN)
+    for i in range(m):
+        ux, uy, uz = N[i, 0] / big[i], N[i, 1] / big[i], N[i, 2] / big[i]
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if big[i] <= floor / length:
+            return False, U, 0.0
+        U[i, 0], U[i, 1], U[i, 2] = ux / length, uy / length, uz / length
+    cx /= m
+    cy /= m
+    cz /= m
+    scale = 0.0
+    for i in range(m):
+        dx, dy, dz = P[i, 0] - cx, P[i, 1] - cy, P[i, 2] - cz
+        scale = max(scale, math.sqrt(dx * dx + dy * dy + dz * dz))
+    if not (0.0 < scale < math.inf):
+        return False, U, 0.0
+    dmin = coincident_tol * scale * (1.0 + ACCEPT_MARGIN)
+    for i in range(m):
+        for j in range(i + 1, m):
+            dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
+            if not (math.sqrt(dx * dx + dy * dy + dz * dz) > dmin):
+                return False, U, 0.0
+    return True, U, scale
+
+
+@njit(cache=True, error_model="numpy")
+def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit):
+    """Geometry table, default inverse weights, the range split of W and the packed model
+    of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
+
+    Parameters: ``P`` (m, 3) positions [m] and ``N`` (m, 3) unit inward normals (object
+    frame), ``mu`` (m,) friction, ``s`` (m,) engagement, ``bidirectional`` (m,) bool;
+    the tolerances and wrench limit of :func:`pack_model`.
+
+    Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
+    ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
+    else ``CONTACT_CONE``; ``winv`` (m,) = :func:`inverse_weights` with unit weights;
+    ``U`` (6, 6) the left singular vectors of the engaged contacts' grasp matrix ``W_e``
+    (eq. 2.13), ``rank`` the number of singular values above ``RANK_RTOL`` times the
+    largest, and ``pnull = U_n U_n^T`` (6, 6) the projector onto the wrenches no force
+    can produce (``U_n`` the last ``6 - rank`` columns); ``model`` =
+    :func:`pack_model` of them.
+    """
+    m = P.shape[0]
+    geo = np.empty((m, GEO_COLUMNS))
+    kind = np.empty(m)
+    n = 0
+    for i in range(m):
+        for k in range(3):
+            geo[i, k] = P[i, k]
+            geo[i, 3 + k] = N[i, k]
+        geo[i, 6] = mu[i]
+        kind[i] = CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i]
+                                                   else CONTACT_CONE)
+        geo[i, 7] = kind[i]
+        geo[i, 8] = s[i]
+        n += kind[i] != CONTACT_OFF
+    winv = inverse_weights(s, np.ones(m), kind)
+    rank = 0
+    U = np.eye(6)
+    if n > 0:
+        We = np.zeros((6, 3 * n))  # W_e = [I3 ...; [p_i]x ...], eq. (2.13)
+        j = 0
+        for i in range(m):
+            if kind[i] == CONTACT_OFF:
+                continue
+            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+            c = 3 * j
+            We[0, c] = We[1, c + 1] = We[2, c + 2] = 1.0
+            We[3, c + 1], We[3, c + 2] = -pz, py
+            We[4, c], We[4, c + 2] = pz, -px
+            We[5, c], We[5, c + 1] = -py, px
+            j += 1
+        # U (6, 6) is all that is needed: the thin SVD skips the 3n x 3n right factor,
+        # except for one contact (3n = 3 < 6), where the full one gives U's complement
+        U, sv, _ = np.linalg.svd(We, full_matrices=n < 2)
+        if sv[0] > 0.0:
+            for k in range(sv.shape[0]):
+                rank += sv[k] > RANK_RTOL * sv[0]
+    pnull = np.zeros((6, 6))
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(rank, 6):
+                acc += U[a, k] * U[b, k]
+            pnull[a, b] = acc
+    model = _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
+                        wrench_limit)
+    return geo, winv, pnull, U, rank, model
+
+
+@njit(cache=True, error_model="numpy")
+def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
+                wrench_limit):
+    m = geo.shape[0]
+    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts, with W_i = [I; [p_i]x] (eq.
+    # 2.13): blocks [[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]];
+    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
+    H0 = np.zeros((6, 6))
+    b0 = np.zeros(6)
+    sw = spx = spy = spz = spp = 0.0
+    ncone = 0
+    for i in range(m):
+        kind = geo[i, 7]
+        if kind == CONTACT_OFF:
+            continue
+        w = winv[i]
+        px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
+        sw += w
+        spx += w * px
+        spy += w * py
+        spz += w * pz
+        spp += w * (px * px + py * py + pz * pz)
+        for a in range(3):
+            for b in range(3):
+                H0[3 + a, 3 + b] -= w * geo[i, a] * geo[i, b]
+        if kind == CONTACT_CONE:
+            ncone += 1
+            c = geo[i, 8]
+            nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
+            b0[0] += c * nx
+            b0[1] += c * ny
+            b0[2] += c * nz
+            b0[3] += c * (py * nz - pz * ny)
+            b0[4] += c * (pz * nx - px * nz)
+            b0[5] += c * (px * ny - py * nx)
+    for a in range(3):
+        H0[a, a] = sw
+        H0[3 + a, 3 + a] += spp
+    # [sum w p]x in the bottom-left block, its transpose (= -[.]x) top-right
+    H0[3, 1], H0[3, 2], H0[4, 0], H0[4, 2], H0[5, 0], H0[5, 1] = -spz, spy, spz, -spx, -spy, spx
+    for a in range(3):
+        for b in range(3):
+            H0[a, 3 + b] = H0[3 + b, a]
+    # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
+    lam, V = np.linalg.eigh(H0)
+    lmax = 0.0
+    for k in range(6):
+        lmax = max(lmax, abs(lam[k]))
+    out = np.zeros(O_GEO + 12 * m + 6 * WORK_ROWS)  # model_size(m)
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(6):
+                if abs(lam[k]) > 1e-12 * lmax:
+                    acc += V[a, k] * V[b, k] / lam[k]
+            out[O_M0 + 6 * a + b] = acc
+            out[O_PNULL + 6 * a + b] = pnull[a, b]
+    rankdef = False
+    for a in range(6):
+        for b in range(6):
+            rankdef = rankdef or pnull[a, b] != 0.0
+    out[O_M] = m
+    out[O_RANKDEF] = 1.0 if rankdef else 0.0
+    out[O_CERT_TOL] = cert_tol
+    out[O_WRENCH_RTOL] = wrench_rtol
+    out[O_CONE_ATOL] = cone_atol
+    out[O_HS] = max((3.0 * sw + 2.0 * spp) / 6.0, 1e-300)  # trace(H0) / 6
+    out[O_NCONE] = ncone
+    out[O_QLIMIT] = wrench_limit
+    for k in range(6):
+        out[O_B0 + k] = b0[k]
+    for i in range(m):
+        for k in range(GEO_COLUMNS):
+            out[O_GEO + GEO_COLUMNS * i + k] = geo[i, k]
+        out[O_GEO + 9 * m + i] = winv[i]
+        out[O_GEO + 10 * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
+        out[O_GEO + 11 * m + i] = 1.0 if bidirectional[i] else 0.0
+    return out
+
+
 def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None,
                wrench_limit=math.inf):
-    """Pack the per-grasp kernel inputs into one flat float64 array.
+    """Pack the per-grasp kernel inputs into one flat float64 array (compiled).
 
     Parameters
     ----------
     geo : (m, 9) per contact ``p`` [m] (object frame), unit inward ``n``, ``mu``, kind
-        (``CONTACT_*``), engagement ``s``.
+        (``CONTACT_*``), engagement ``s`` (as :func:`grasp_tables` builds it).
     winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
     pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
     cert_tol, wrench_rtol, cone_atol : certificate acceptance and
@@ -956,46 +1203,12 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     thread, and the scratch costs no extra argument per call.
     """
     geo = np.ascontiguousarray(geo, dtype=np.float64)
-    winv = np.ascontiguousarray(winv, dtype=np.float64)
-    m = geo.shape[0]
     if bidirectional is None:
         bidirectional = geo[:, 7] == CONTACT_FREE
-    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts, with W_i = [I; [p_i]x] (eq.
-    # 2.13): blocks [[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]];
-    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
-    P = geo[:, 0:3]
-    w = np.where(geo[:, 7] != CONTACT_OFF, winv, 0.0)
-    sp = w @ P
-    cross_sp = _cross_product_matrix(sp)
-    H0 = np.empty((6, 6))
-    H0[:3, :3] = np.sum(w) * np.eye(3)
-    H0[3:, :3] = cross_sp
-    H0[:3, 3:] = -cross_sp
-    H0[3:, 3:] = (w @ np.sum(P * P, axis=1)) * np.eye(3) - (P.T * w) @ P
-    sc = np.where(geo[:, 7] == CONTACT_CONE, geo[:, 8], 0.0)
-    N = geo[:, 3:6]
-    b0 = np.concatenate([sc @ N, sc @ _cross_rows(P, N)])
-    # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
-    lam, V = np.linalg.eigh(H0)
-    keep = np.abs(lam) > 1e-12 * np.max(np.abs(lam))
-    M0 = (V * np.divide(1.0, lam, out=np.zeros(6), where=keep)) @ V.T
-    out = np.zeros(model_size(m))
-    out[O_M] = m
-    out[O_RANKDEF] = 1.0 if np.any(pnull) else 0.0
-    out[O_CERT_TOL] = cert_tol
-    out[O_WRENCH_RTOL] = wrench_rtol
-    out[O_CONE_ATOL] = cone_atol
-    out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
-    out[O_NCONE] = np.count_nonzero(geo[:, 7] == CONTACT_CONE)
-    out[O_QLIMIT] = wrench_limit
-    out[O_PNULL:O_M0] = np.asarray(pnull, dtype=np.float64).reshape(36)
-    out[O_M0:O_B0] = M0.reshape(36)
-    out[O_B0:O_GEO] = b0
-    out[O_GEO:O_GEO + 9 * m] = geo.reshape(9 * m)
-    out[O_GEO + 9 * m:O_GEO + 10 * m] = winv
-    out[O_GEO + 10 * m:O_GEO + 11 * m] = 1.0 / (1.0 + geo[:, 6] ** 2)
-    out[O_GEO + 11 * m:O_GEO + 12 * m] = np.asarray(bidirectional, dtype=bool)
-    return out
+    return _pack_model(geo, np.ascontiguousarray(winv, dtype=np.float64),
+                       np.ascontiguousarray(pnull, dtype=np.float64), float(cert_tol),
+                       float(wrench_rtol), float(cone_atol),
+                       np.ascontiguousarray(bidirectional, dtype=np.bool_), float(wrench_limit))
 
 
 def work(model):

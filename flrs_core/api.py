@@ -715,7 +715,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
 
 
 def warmup() -> float:
-    """Compile (first run) or load from numba's disk cache every FLRS kernel.
+    """Compile (first run) or load from numba's disk cache every kernel: FLRS, the exact
+    solver's and the grasp preparation's.
 
     Returns the time taken [s].  Call it once at start-up, before the control loop:
     the first compile takes several seconds, a later process loads the cached machine
@@ -729,4 +730,6 @@ def warmup() -> float:
     solve(g, Q)
     solve(g, Q, history=True)
     solve_batch(g, Q[None, :])
+    solve(g, Q, method="optimal")
+    solve_batch(g, Q[None, :], method="optimal")
     return time.perf_counter() - t0

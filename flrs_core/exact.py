@@ -200,41 +200,25 @@ def kernel_inputs(grasp: Grasp):
         return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    geo, winv, pnull, U, rank, model = kern.grasp_tables(
+        grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional,
+        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT)
     m = grasp.m
-    s = np.asarray(grasp.engagement, dtype=np.float64)
-    kind = np.where(s == 0.0, kern.CONTACT_OFF,
-                    np.where(grasp.bidirectional, kern.CONTACT_FREE, kern.CONTACT_CONE))
-    geo = np.empty((m, kern.GEO_COLUMNS))
-    geo[:, 0:3] = grasp.positions
-    geo[:, 3:6] = grasp.normals
-    geo[:, 6] = grasp.friction
-    geo[:, 7] = kind
-    geo[:, 8] = s
-    engaged = kind != kern.CONTACT_OFF
-    W = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, engaged, :].reshape(6, -1)
-    if W.shape[1]:
-        U, sv, _ = np.linalg.svd(W, full_matrices=True)
-        rank = int(np.sum(sv > 1e-10 * sv[0])) if sv.size and sv[0] > 0 else 0
-    else:
-        U, rank = np.eye(6), 0
-    basis = np.ascontiguousarray(U[:, :rank])
-    null = U[:, rank:]
     data = _GraspData()
     data.ref = weakref.ref(grasp, _forget(key))
     data.m = m
     data.shape = (m, 3)
     data.geo = geo
-    data.winv = _normalized_inverse_weights(s, np.ones(m), kind)
-    data.pnull = np.ascontiguousarray(null @ null.T)
+    data.winv = winv
+    data.pnull = pnull
     # Disengaged bi-directional contacts are CONTACT_OFF in the kernel (no force); like
     # friction_margin() they report +inf (no cone, A.3): the model flags them.
-    data.bidirectional = np.asarray(grasp.bidirectional, dtype=bool)
+    data.bidirectional = grasp.bidirectional  # (read-only bool)
     data.rank_deficient = rank < 6
-    data.sqrt_ncone = math.sqrt(int(np.count_nonzero(kind == kern.CONTACT_CONE)))
-    data.range_basis = basis
-    data.engaged = engaged
-    data.model = kern.pack_model(geo, data.winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                 CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT)
+    data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
+    data.range_basis = np.ascontiguousarray(U[:, :rank])
+    data.engaged = geo[:, 7] != kern.CONTACT_OFF
+    data.model = model
     data.page = _new_page(data.model)
     data.weighted = (None, None, None)
     data.clarabel = None
@@ -257,23 +241,6 @@ def _check_shift(cone_shift):
     return v.real_scalar(cone_shift, "cone_shift", low=0.0)
 
 
-def _normalized_inverse_weights(s, weights, kind):
-    """``1/w_i`` proportional to ``s_i^2 / weights_i``, scaled so that the largest is 1.
-
-    Only the ratios of the weights matter for the optimum; the scaling keeps tiny
-    engagements (s ~ 1e-300) from underflowing.  An engaged contact whose ratio still
-    underflows gets the smallest normal double (an astronomically heavy weight: it stays
-    a cone contact, carrying next to no force).  Disengaged contacts get 0 (unused).
-    """
-    on = kind != kern.CONTACT_OFF
-    winv = np.zeros(s.shape)
-    if np.any(on):
-        smax = np.max(s[on])
-        r = (s[on] / smax) ** 2 / (weights[on] / np.min(weights[on]))
-        winv[on] = np.maximum(r / np.max(r), np.finfo(float).tiny)
-    return np.ascontiguousarray(winv)
-
-
 def _inverse_weights(data, weights):
     """Kernel inverse weights for ``weights`` (m,) positive (None: all 1)."""
     if weights is None:
@@ -282,7 +249,7 @@ def _inverse_weights(data, weights):
     if np.any(wt <= 0.0):
         i = int(np.flatnonzero(wt <= 0.0)[0])
         raise FLRSInputError("weights", f"must be > 0 for every contact; contact {i} has {wt[i]}")
-    return _normalized_inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
+    return kern.inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
 
 
 def _weighted(data, weights):

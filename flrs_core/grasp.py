@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _validation as v
+from ._dual_kernel import accept_grasp as _accept_grasp
 from .errors import FLRSInputError
 
 __all__ = [
@@ -179,6 +180,122 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _checked_inputs(positions, normals, friction, engagement, bidirectional):
+    """Every check of :class:`Grasp` on any input: ``(P, unit N, mu, s, b, scale)`` as
+    new float64 arrays (b bool), or FLRSInputError naming the argument and the problem."""
+    P = v.real_array(positions, "positions", ndim=2, limit=v.MAGNITUDE_LIMIT)
+    if P.shape[1:] != (3,):
+        raise FLRSInputError("positions", f"expected shape (m, 3), got {P.shape}")
+    m = P.shape[0]
+    if m < 2:
+        raise FLRSInputError("positions", f"a grasp needs at least 2 contacts, got {m}")
+    N = v.real_array(normals, "normals", ndim=2)
+    if N.shape != (m, 3):
+        raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
+    N = _unit_rows(N, "normals")
+
+    try:
+        scalar_friction = np.ndim(friction) == 0 and not isinstance(friction, (str, bytes))
+    except Exception as exc:  # ragged lists, objects that refuse conversion
+        raise FLRSInputError("friction", f"could not be read as real numbers ({exc})") from None
+    if scalar_friction:
+        mu_val = v.real_scalar(friction if np.isscalar(friction) else np.asarray(friction).item(),
+                               "friction", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
+        mu = np.full(m, mu_val)
+    else:
+        mu = v.real_array(friction, "friction", shape=(m,), limit=v.MAGNITUDE_LIMIT)
+        if np.any(mu <= 0.0):
+            i = int(np.flatnonzero(mu <= 0.0)[0])
+            raise FLRSInputError("friction", f"must be > 0 for every contact; contact {i} has {mu[i]}")
+
+    if engagement is None:
+        s = np.ones(m)
+    else:
+        s = v.real_array(engagement, "engagement", shape=(m,))
+        if np.any((s < 0.0) | (s > 1.0)):
+            i = int(np.flatnonzero((s < 0.0) | (s > 1.0))[0])
+            raise FLRSInputError("engagement", f"must lie in [0, 1]; contact {i} has {s[i]}")
+    if bidirectional is None:
+        b = np.zeros(m, dtype=bool)
+    else:
+        try:
+            b_in = np.asarray(bidirectional)
+        except Exception as exc:  # ragged lists and the like
+            raise FLRSInputError("bidirectional", f"could not be read as an array of booleans ({exc})") from None
+        if b_in.shape != (m,):
+            raise FLRSInputError("bidirectional", f"expected shape ({m},), got {b_in.shape}")
+        if b_in.dtype == np.bool_:
+            b = b_in.copy()
+        elif b_in.dtype.kind in "iu" and np.all((b_in == 0) | (b_in == 1)):
+            b = b_in.astype(bool)
+        else:
+            raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b_in.dtype} values {b_in!r}")
+
+    centroid = P.mean(axis=0)
+    scale = float(np.max(np.linalg.norm(P - centroid, axis=1)))
+    if not np.isfinite(scale):
+        raise FLRSInputError("positions", "coordinates too large: distances overflow")
+    if scale == 0.0:
+        raise FLRSInputError("positions", "all contacts coincide; expected distinct contact points")
+    dist = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    if np.min(dist) <= COINCIDENT_TOLERANCE * scale:
+        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        raise FLRSInputError(
+            "positions",
+            f"contacts {min(i, j)} and {max(i, j)} coincide (distance {dist[i, j]:.3g} m); "
+            "expected distinct contact points",
+        )
+
+    return P, N, mu.astype(np.float64), s, b, scale
+
+
+def _float64_array(x, shape):
+    """A C-contiguous float64 copy of ``x`` if it is a plain ndarray of float64 with this
+    ``shape`` (``None`` entries free), else None (the caller takes the full checks)."""
+    if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != len(shape):
+        return None
+    if any(w is not None and w != a for w, a in zip(shape, x.shape)):
+        return None
+    return np.array(x, dtype=np.float64, order="C")
+
+
+def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
+    """The common case, checked by one compiled pass (``_dual_kernel.accept_grasp``):
+    float64 ndarrays, friction a float or a float64 array, engagement and bidirectional
+    omitted or arrays of the right types.  ``(P, unit N, mu, s, b, scale)``, or None
+    whenever anything is unusual or fails, so that :func:`_checked_inputs` decides and
+    names the problem."""
+    P = _float64_array(positions, (None, 3))
+    if P is None:
+        return None
+    m = P.shape[0]
+    N = _float64_array(normals, (m, 3))
+    if N is None:
+        return None
+    if type(friction) is float or type(friction) is np.float64:
+        mu = np.full(m, float(friction))
+    else:
+        mu = _float64_array(friction, (m,))
+        if mu is None:
+            return None
+    if engagement is None:
+        s = np.ones(m)
+    else:
+        s = _float64_array(engagement, (m,))
+        if s is None:
+            return None
+    if bidirectional is None:
+        b = np.zeros(m, dtype=bool)
+    elif type(bidirectional) is np.ndarray and bidirectional.dtype == np.bool_ \
+            and bidirectional.shape == (m,):
+        b = bidirectional.copy()
+    else:
+        return None
+    ok, U, scale = _accept_grasp(P, N, mu, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE)
+    return (P, U, mu, s, b, scale) if ok else None
+
+
 class Grasp:
     """m frictional point contacts on a rigid object, in the object frame.
 
@@ -212,6 +329,10 @@ class Grasp:
     internal_directions : (m, m, 3) unit vectors e_ij, p_i towards p_j
     scale : float [m], largest distance of a contact from the centroid (for tolerances)
 
+    The inputs are checked and W is built at construction; frames, pinv, the weighted
+    matrices, rank and internal directions are computed on first use, so that a loop
+    whose contacts move every tick and solves with the exact method pays for none.
+
     Examples
     --------
     >>> g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
@@ -226,87 +347,22 @@ class Grasp:
     )
 
     def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
-        P = v.real_array(positions, "positions", ndim=2, limit=v.MAGNITUDE_LIMIT)
-        if P.shape[1:] != (3,):
-            raise FLRSInputError("positions", f"expected shape (m, 3), got {P.shape}")
+        checked = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
+        if checked is None:
+            checked = _checked_inputs(positions, normals, friction, engagement, bidirectional)
+        P, N, mu, s, b, scale = checked
         m = P.shape[0]
-        if m < 2:
-            raise FLRSInputError("positions", f"a grasp needs at least 2 contacts, got {m}")
-        N = v.real_array(normals, "normals", ndim=2)
-        if N.shape != (m, 3):
-            raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
-        N = _unit_rows(N, "normals")
-
-        try:
-            scalar_friction = np.ndim(friction) == 0 and not isinstance(friction, (str, bytes))
-        except Exception as exc:  # ragged lists, objects that refuse conversion
-            raise FLRSInputError("friction", f"could not be read as real numbers ({exc})") from None
-        if scalar_friction:
-            mu_val = v.real_scalar(friction if np.isscalar(friction) else np.asarray(friction).item(),
-                                   "friction", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
-            mu = np.full(m, mu_val)
-        else:
-            mu = v.real_array(friction, "friction", shape=(m,), limit=v.MAGNITUDE_LIMIT)
-            if np.any(mu <= 0.0):
-                i = int(np.flatnonzero(mu <= 0.0)[0])
-                raise FLRSInputError("friction", f"must be > 0 for every contact; contact {i} has {mu[i]}")
-
-        if engagement is None:
-            s = np.ones(m)
-        else:
-            s = v.real_array(engagement, "engagement", shape=(m,))
-            if np.any((s < 0.0) | (s > 1.0)):
-                i = int(np.flatnonzero((s < 0.0) | (s > 1.0))[0])
-                raise FLRSInputError("engagement", f"must lie in [0, 1]; contact {i} has {s[i]}")
-        if bidirectional is None:
-            b = np.zeros(m, dtype=bool)
-        else:
-            try:
-                b_in = np.asarray(bidirectional)
-            except Exception as exc:  # ragged lists and the like
-                raise FLRSInputError("bidirectional", f"could not be read as an array of booleans ({exc})") from None
-            if b_in.shape != (m,):
-                raise FLRSInputError("bidirectional", f"expected shape ({m},), got {b_in.shape}")
-            if b_in.dtype == np.bool_:
-                b = b_in.copy()
-            elif b_in.dtype.kind in "iu" and np.all((b_in == 0) | (b_in == 1)):
-                b = b_in.astype(bool)
-            else:
-                raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b_in.dtype} values {b_in!r}")
-
-        centroid = P.mean(axis=0)
-        scale = float(np.max(np.linalg.norm(P - centroid, axis=1)))
-        if not np.isfinite(scale):
-            raise FLRSInputError("positions", "coordinates too large: distances overflow")
-        if scale == 0.0:
-            raise FLRSInputError("positions", "all contacts coincide; expected distinct contact points")
-        dist = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
-        np.fill_diagonal(dist, np.inf)
-        if np.min(dist) <= COINCIDENT_TOLERANCE * scale:
-            i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
-            raise FLRSInputError(
-                "positions",
-                f"contacts {min(i, j)} and {max(i, j)} coincide (distance {dist[i, j]:.3g} m); "
-                "expected distinct contact points",
-            )
-
-        W = _grasp_matrix(P)
-        Ws = W * np.repeat(s, 3)[None, :]
         self._m = m
         self._positions = _readonly(P)
         self._normals = _readonly(N)
-        self._friction = _readonly(mu.astype(np.float64))
+        self._friction = _readonly(mu)
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
-        self._frames = _readonly(_contact_frames(N))
-        self._W = _readonly(W)
-        self._pinv = _readonly(np.linalg.pinv(W))
-        self._Ws = _readonly(Ws)
-        # (Ws is W itself, bit for bit, when every engagement is 1: the common case)
-        self._pinv_s = self._pinv if np.all(s == 1.0) else _readonly(np.linalg.pinv(Ws))
-        self._rank = int(np.linalg.matrix_rank(W))
-        self._e = _readonly(_internal_force_directions(P))
+        self._W = _readonly(_grasp_matrix(P))
         self._scale = scale
+        # Computed on first use (a loop whose contacts move every tick and solves with
+        # the exact method needs none of them): see the properties below.
+        self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
 
     # read-only views ---------------------------------------------------------------
     positions = property(lambda self: self._positions, doc="(m, 3) contact points [m], object frame")
@@ -314,15 +370,55 @@ class Grasp:
     friction = property(lambda self: self._friction, doc="(m,) Coulomb friction coefficients")
     engagement = property(lambda self: self._engagement, doc="(m,) engagement s_i in [0, 1] (A.1)")
     bidirectional = property(lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)")
-    frames = property(lambda self: self._frames, doc="(m, 3, 3) contact frames, columns (n, t1, t2)")
     grasp_matrix = property(lambda self: self._W, doc="(6, 3m) grasp matrix W, eq. (2.13)")
-    pinv = property(lambda self: self._pinv, doc="(3m, 6) pseudoinverse W#, eq. (2.25)")
-    weighted_grasp_matrix = property(lambda self: self._Ws, doc="(6, 3m) W diag(s_i), appendix A.1")
-    weighted_pinv = property(lambda self: self._pinv_s, doc="(3m, 6) pseudoinverse of the weighted W")
-    rank = property(lambda self: self._rank, doc="rank of W")
-    internal_directions = property(lambda self: self._e, doc="(m, m, 3) unit vectors e_ij")
     scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
     m = property(lambda self: self._m, doc="number of contacts")
+
+    # derived on first use (idempotent: two threads may both compute, either result stands)
+    @property
+    def frames(self) -> np.ndarray:
+        """(m, 3, 3) contact frames, columns (n, t1, t2) (``cf_ini.m``)."""
+        if self._frames is None:
+            self._frames = _readonly(_contact_frames(self._normals))
+        return self._frames
+
+    @property
+    def pinv(self) -> np.ndarray:
+        """(3m, 6) pseudoinverse W#, eq. (2.25)."""
+        if self._pinv is None:
+            self._pinv = _readonly(np.linalg.pinv(self._W))
+        return self._pinv
+
+    @property
+    def weighted_grasp_matrix(self) -> np.ndarray:
+        """(6, 3m) W diag(s_i I3), appendix A.1."""
+        if self._Ws is None:
+            self._Ws = _readonly(self._W * np.repeat(self._engagement, 3)[None, :])
+        return self._Ws
+
+    @property
+    def weighted_pinv(self) -> np.ndarray:
+        """(3m, 6) pseudoinverse of the weighted W (A.1)."""
+        if self._pinv_s is None:
+            # (the weighted W is W itself, bit for bit, when every engagement is 1)
+            self._pinv_s = (self.pinv if np.all(self._engagement == 1.0)
+                            else _readonly(np.linalg.pinv(self.weighted_grasp_matrix)))
+        return self._pinv_s
+
+    @property
+    def rank(self) -> int:
+        """Rank of W (6 for a grasp that can resist every wrench direction, 5 for two
+        contacts)."""
+        if self._rank is None:
+            self._rank = int(np.linalg.matrix_rank(self._W))
+        return self._rank
+
+    @property
+    def internal_directions(self) -> np.ndarray:
+        """(m, m, 3) unit vectors e_ij from p_i towards p_j (``gf_ini.m``)."""
+        if self._e is None:
+            self._e = _readonly(_internal_force_directions(self._positions))
+        return self._e
 
     def with_engagement(self, engagement) -> "Grasp":
         """The same contacts with another engagement vector (appendix A.1)."""
@@ -330,7 +426,7 @@ class Grasp:
                      engagement=engagement, bidirectional=self._bidirectional)
 
     def __repr__(self) -> str:
-        return (f"Grasp(m={self._m}, rank={self._rank}, friction={np.array2string(self._friction, precision=3)}, "
+        return (f"Grasp(m={self._m}, rank={self.rank}, friction={np.array2string(self._friction, precision=3)}, "
                 f"engagement={np.array2string(self._engagement, precision=3)}, "
                 f"bidirectional={np.array2string(self._bidirectional)})")
 

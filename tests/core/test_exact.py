@@ -662,6 +662,81 @@ def test_packed_cold_start_data_match_their_definitions():
             assert model[kern.O_HS] == pytest.approx(np.trace(H0) / 6, rel=1e-14)
 
 
+def _tables_by_definition(grasp):
+    """kind, default inverse weights, rank and null projector, by numpy from the definitions."""
+    s, b = grasp.engagement, grasp.bidirectional
+    kind = np.where(s == 0, kern.CONTACT_OFF, np.where(b, kern.CONTACT_FREE, kern.CONTACT_CONE))
+    on = kind != kern.CONTACT_OFF
+    winv = np.zeros(grasp.m)
+    if on.any():
+        winv[on] = (s[on] / s[on].max()) ** 2
+    W = np.asarray(grasp.grasp_matrix).reshape(6, grasp.m, 3)[:, on, :].reshape(6, -1)
+    if W.shape[1]:
+        U, sv, _ = np.linalg.svd(W, full_matrices=True)
+        rank = int(np.sum(sv > 1e-10 * sv[0]))
+    else:
+        U, rank = np.eye(6), 0
+    return kind, winv, rank, U[:, rank:] @ U[:, rank:].T
+
+
+@pytest.mark.parametrize("case", ["random", "collinear", "one engaged", "none engaged",
+                                  "tiny engagement"])
+def test_grasp_tables_match_their_definitions(case):
+    """The compiled per-grasp tables (geometry, weights, range split of W) against numpy."""
+    rng = np.random.default_rng(3)
+    for trial in range(12):
+        m = int(rng.integers(2, 9))
+        P = rng.normal(size=(m, 3))
+        N = rng.normal(size=(m, 3))
+        s = np.where(rng.random(m) < 0.2, 0.0, rng.uniform(0.1, 1.0, size=m))
+        b = rng.random(m) < 0.25
+        if case == "collinear":
+            P = np.outer(rng.normal(size=m), rng.normal(size=3)) + rng.normal(size=3)
+            s = rng.uniform(0.1, 1.0, size=m)
+        elif case == "one engaged":
+            s = np.zeros(m)
+            s[int(rng.integers(m))] = 0.7
+        elif case == "none engaged":
+            s = np.zeros(m)
+        elif case == "tiny engagement":
+            s[0] = 1e-300
+        g = Grasp(P, N, rng.uniform(0.2, 1.0, size=m), engagement=s, bidirectional=b)
+        geo, winv, pnull, U, rank, model = kern.grasp_tables(
+            g.positions, g.normals, g.friction, g.engagement, g.bidirectional,
+            exact.CERTIFICATE_TOL, exact.WRENCH_RTOL, exact.CONE_ATOL, 1e50)
+        np.testing.assert_array_equal(model, kern.pack_model(geo, winv, pnull,
+                                      exact.CERTIFICATE_TOL, exact.WRENCH_RTOL,
+                                      exact.CONE_ATOL, g.bidirectional, 1e50))
+        kind, winv_ref, rank_ref, pnull_ref = _tables_by_definition(g)
+        np.testing.assert_array_equal(geo[:, 0:3], g.positions)
+        np.testing.assert_array_equal(geo[:, 3:6], g.normals)
+        np.testing.assert_array_equal(geo[:, 6], g.friction)
+        np.testing.assert_array_equal(geo[:, 7], kind)
+        np.testing.assert_array_equal(geo[:, 8], g.engagement)
+        np.testing.assert_allclose(winv, np.maximum(winv_ref, np.where(kind != kern.CONTACT_OFF,
+                                   np.finfo(float).tiny, 0.0)), rtol=1e-15)
+        assert rank == rank_ref
+        np.testing.assert_allclose(pnull, pnull_ref, atol=1e-12)
+        if rank == 6:
+            assert not pnull.any()  # exactly zero: the kernel's rank-deficient flag reads it
+        np.testing.assert_allclose(U[:, :rank] @ U[:, :rank].T + pnull, np.eye(6), atol=1e-12)
+        expected_rank = {"collinear": 5, "one engaged": 3, "none engaged": 0}.get(case)
+        if expected_rank is not None:
+            assert rank == expected_rank
+
+
+def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
+    s = np.array([1.0, 0.5, 0.0, 0.25, 1e-200])
+    weights = np.array([2.0, 1.0, 3.0, 4.0, 1.0])
+    kind = np.array([kern.CONTACT_CONE, kern.CONTACT_FREE, kern.CONTACT_OFF,
+                     kern.CONTACT_CONE, kern.CONTACT_CONE], dtype=float)
+    winv = kern.inverse_weights(s, weights, kind)
+    r = np.array([1.0 / 2.0, 0.25 / 1.0, 0.0, 0.0625 / 4.0, 0.0])
+    np.testing.assert_allclose(winv[:4], r[:4] / r.max(), rtol=1e-15)
+    assert winv[2] == 0.0
+    assert winv[4] == np.finfo(float).tiny  # underflowed: the smallest normal double
+
+
 def test_generalized_hessian_matches_finite_differences():
     rng = np.random.default_rng(0)
     inst = random_instances(seed=2, m=5, count=1)[0]

@@ -147,3 +147,150 @@ def test_sphere_grasp_checks_its_angles():
         sphere_grasp([0, 90], [0])
     with pytest.raises(FLRSInputError, match="radius"):
         sphere_grasp([0, 90], [0, 0], radius=0)
+
+
+# --------------------------------------------------------------------------------------
+# The compiled acceptance pass (grasp._accepted_inputs) against the full checks
+# --------------------------------------------------------------------------------------
+from flrs_core import grasp as grasp_module  # noqa: E402
+from flrs_core.grasp import COINCIDENT_TOLERANCE  # noqa: E402
+
+
+def _as_float64_arrays(kwargs):
+    """The same inputs as float64 ndarrays where they convert (the fast path's types)."""
+    out = {}
+    for k, x in kwargs.items():
+        try:
+            a = np.asarray(x)
+        except Exception:
+            a = None
+        out[k] = a.astype(np.float64) if a is not None and a.dtype.kind in "iuf" and k != "bidirectional" else x
+    return out
+
+
+@pytest.mark.parametrize(
+    "kwargs, argument, fragment",
+    [
+        (dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]), "positions", "coincide"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3), "positions", "contacts 1 and 2 coincide"),
+        (dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "finite"),
+        (dict(positions=[[0, 0, 2e50], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "exceeds"),
+        (dict(positions=[[0, 0, 0]], normals=[[1, 0, 0]]), "positions", "at least 2"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]), "normals", "zero length"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1e-13, 0, 0], [1, 0, 0]]), "normals", "zero length"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]), "normals", "finite"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=np.float64(0.0)), "friction", "> 0"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=float("nan")), "friction", "finite"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]), "friction", "contact 1"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, 2e50]), "friction", "exceeds"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]), "engagement", "[0, 1]"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[-0.0001, 1]), "engagement", "[0, 1]"),
+        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[np.nan, 1]), "engagement", "finite"),
+    ],
+)
+def test_bad_float64_grasps_fall_through_to_the_full_checks(kwargs, argument, fragment):
+    """As float64 arrays (the compiled pass's types), bad inputs are refused by that pass
+    and then named exactly as the full checks name them."""
+    kw = _as_float64_arrays(kwargs)
+    assert grasp_module._accepted_inputs(kw["positions"], kw["normals"], kw.get("friction", 0.4),
+                                         kw.get("engagement"), kw.get("bidirectional")) is None
+    with pytest.raises(FLRSInputError) as info:
+        Grasp(**kw)
+    assert info.value.argument == argument
+    assert fragment in str(info.value)
+
+
+def _both(P, N, mu=0.4, s=None, b=None):
+    fast = grasp_module._accepted_inputs(P, N, mu, s, b)
+    try:
+        full = grasp_module._checked_inputs(P, N, mu, s, b)
+    except FLRSInputError:
+        full = None
+    return fast, full
+
+
+def test_accepted_inputs_equal_the_full_checks_on_random_grasps():
+    rng = np.random.default_rng(11)
+    accepted = 0
+    for trial in range(400):
+        m = int(rng.integers(2, 12))
+        P = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-6, 6)
+        N = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-10, 100)  # (floor: 1e-12)
+        mu = rng.uniform(0.05, 2.0, size=m)
+        s = rng.uniform(0, 1, size=m) if trial % 3 == 0 else None
+        b = rng.random(m) < 0.3 if trial % 4 == 0 else None
+        fast, full = _both(P, N, mu, s, b)
+        assert full is not None
+        assert fast is not None, (P, N)
+        accepted += 1
+        for a, c in zip(fast, full):  # the same formulas: equal to an ulp or two
+            np.testing.assert_allclose(a, c, rtol=4.5e-16, atol=0)
+    assert accepted == 400
+
+
+def test_accepted_inputs_never_accept_what_the_full_checks_refuse_at_the_boundaries():
+    """Near-coincident contacts and near-zero normals, within rounding of the tolerances:
+    the compiled pass may refuse what is fine (the full checks then accept it), never the
+    other way round."""
+    rng = np.random.default_rng(5)
+    outcomes = {"both accept": 0, "both refuse": 0, "full only": 0}
+    for _ in range(600):
+        m = int(rng.integers(2, 6))
+        P = rng.normal(size=(m, 3))
+        N = rng.normal(size=(m, 3))
+        kind = rng.integers(0, 2)
+        if kind == 0:  # contact 1 placed at COINCIDENT_TOLERANCE * scale from contact 0
+            for _ in range(3):  # (scale moves a little with P[1]: iterate to the boundary)
+                scale = np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))
+                d = rng.normal(size=3)
+                P[1] = P[0] + d / np.linalg.norm(d) * COINCIDENT_TOLERANCE * scale * (
+                    1.0 + rng.uniform(-3e-6, 3e-6))
+        else:  # a normal at the zero-length floor 1e-12 max(1, max |n|)
+            N[0] = rng.normal(size=3)
+            N[0] *= 1e-12 * max(1.0, np.max(np.abs(N))) / np.max(np.abs(N[0])) * (
+                1.0 + rng.uniform(-3e-6, 3e-6)) * np.linalg.norm(N[0] / np.max(np.abs(N[0])))
+        fast, full = _both(P, N)
+        assert not (fast is not None and full is None), (P, N)
+        if fast is not None:
+            outcomes["both accept"] += 1
+        elif full is None:
+            outcomes["both refuse"] += 1
+        else:
+            outcomes["full only"] += 1
+    # the scan reaches both sides of each boundary
+    assert min(outcomes.values()) > 0, outcomes
+
+
+def test_unusual_input_types_take_the_full_checks_and_give_the_same_grasp():
+    P = [[1.0, 0, 0], [0, 1, 0], [-1, 0, 0]]
+    N = [[-1.0, 0, 0], [0, -1, 0], [1, 0, 0]]
+    reference = Grasp(np.array(P), np.array(N), 0.5)
+    for args in ((P, N, 0.5), (np.array(P, dtype=np.float32), N, 0.5), (np.array(P), N, np.array([1, 1, 1]) / 2),
+                 (np.asfortranarray(np.array(P)), np.array(N)[:, :], np.float64(0.5)),
+                 (np.array(P), np.array(N), np.array([0.5, 0.5, 0.5]))):
+        g = Grasp(*args)
+        np.testing.assert_array_equal(g.positions, reference.positions)
+        np.testing.assert_array_equal(g.normals, reference.normals)
+        np.testing.assert_array_equal(g.friction, reference.friction)
+        assert g.scale == reference.scale
+
+
+def test_derived_attributes_are_computed_once_on_first_use_and_match_their_definitions():
+    g = SEED_GRASPS[5].with_engagement([1, 0.5, 1, 0, 1])
+    W = g.grasp_matrix
+    assert g._pinv is None and g._frames is None and g._rank is None and g._e is None
+    np.testing.assert_allclose(g.pinv, np.linalg.pinv(W), atol=1e-14)
+    Ws = W * np.repeat(g.engagement, 3)[None, :]
+    np.testing.assert_array_equal(g.weighted_grasp_matrix, Ws)
+    np.testing.assert_allclose(g.weighted_pinv, np.linalg.pinv(Ws), atol=1e-14)
+    assert g.rank == np.linalg.matrix_rank(W) == 6
+    for name in ("pinv", "weighted_grasp_matrix", "weighted_pinv", "frames", "internal_directions"):
+        first = getattr(g, name)
+        assert getattr(g, name) is first
+        assert not first.flags.writeable
+    np.testing.assert_array_equal(g.frames[2], contact_frame(g.normals[2]))
+    e = g.internal_directions
+    np.testing.assert_allclose(e[0, 1], (g.positions[1] - g.positions[0])
+                               / np.linalg.norm(g.positions[1] - g.positions[0]))
+    full = Grasp(g.positions, g.normals, g.friction)
+    assert full.weighted_pinv is full.pinv  # all engaged: the same matrix
