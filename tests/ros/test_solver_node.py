@@ -404,6 +404,47 @@ def test_exact_options_reach_the_solver(solver_harness):
     assert np.all(np.sum(F1 * SEED_NORMALS, axis=1) >= 0.05 - 1e-9)
 
 
+def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
+    """A geometry update that moves the same contacts a little keeps the previous dual as
+    the warm start (fewer Newton iterations than a cold start on the moved grasp); a
+    jump, another contact count or another frame starts cold."""
+    import flrs_core
+    from flrs_ros import solver_node as sn
+
+    h = solver_harness(method="optimal", command_timeout=0.0)
+    h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
+    assert h.spin_until(lambda: h.node.grasp.m == 4)
+    q = np.array([0.3, -0.8, 0.2, 0.005, 0.0, 0.01])
+    assert h.answer(h.probe.send(q, frame_id="cup")).converged
+    rng = np.random.default_rng(4)
+    P, N = FOUR_POSITIONS.copy(), FOUR_NORMALS.copy()
+    warm_its, cold_its = [], []
+    for step in range(8):  # each step moves every contact 1 % of the size, turns 0.01 rad
+        P = P + rng.normal(size=P.shape) * 0.01 * 0.05 / np.sqrt(3)
+        N = N + rng.normal(size=N.shape) * 0.01 / np.sqrt(3)
+        N = N / np.linalg.norm(N, axis=1, keepdims=True)
+        old = h.node.grasp
+        h.probe.geometry_pub.publish(geometry(P, N, FOUR_FRICTION, "cup"))
+        assert h.spin_until(lambda: h.node.grasp is not old)
+        assert h.node._warm_dual, "a small move keeps the warm start"
+        msg = h.answer(h.probe.send(q, frame_id="cup"))
+        assert msg.converged
+        assert_balances(P, N, FOUR_FRICTION, forces_array(msg), q)
+        cold = flrs_core.solve(flrs_core.Grasp(P, N, FOUR_FRICTION), q, method="optimal")
+        assert abs(msg.force_norm - cold.force_norm) <= 1e-6 * cold.force_norm
+        warm_its.append(msg.iterations)
+        cold_its.append(cold.iterations)
+    assert sum(warm_its) < sum(cold_its), (warm_its, cold_its)
+
+    for P2, frame in ((P + 0.2 * 0.05, "cup"), (P, "other")):  # a jump; another frame
+        old = h.node.grasp
+        h.probe.geometry_pub.publish(geometry(P2, N, FOUR_FRICTION, frame))
+        assert h.spin_until(lambda: h.node.grasp is not old)
+        assert not h.node._warm_dual
+        assert h.answer(h.probe.send(q, frame_id=frame)).converged
+    assert not sn._nearby(h.node.grasp, flrs_core.Grasp(P[:3], N[:3], FOUR_FRICTION[:3]))
+
+
 def test_default_geometry_parameters_can_change_atomically(solver_harness):
     h = solver_harness(command_timeout=0.0)
     res = h.node.set_parameters_atomically([
