@@ -163,19 +163,19 @@ class _Prepared:
 
     def __init__(self, grasp: Grasp, ref):
         m = grasp.m
-        geo = np.zeros((m, K.GEO_E + 3 * m))
-        start = _flrs.transitional_start_map(grasp)  # F0 = M Q, rows of s = 0 are zero
-        for i in range(m):
-            geo[i, K.GEO_POS:K.GEO_POS + 3] = grasp.positions[i]
-            geo[i, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals[i]
-            geo[i, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames[i].reshape(9)
-            geo[i, K.GEO_MU] = grasp.friction[i]
-            geo[i, K.GEO_S] = grasp.engagement[i]
-            geo[i, K.GEO_BIDIR] = 1.0 if grasp.bidirectional[i] else 0.0
-            geo[i, K.GEO_START:K.GEO_START + 18] = start[3 * i:3 * i + 3].reshape(18)
-            geo[i, K.GEO_E:] = grasp.internal_directions[i].reshape(3 * m)
-        geo.setflags(write=False)
         A, C = self.space = _flrs.engaged_wrench_space(grasp)
+        # F0 = M Q, rows of s = 0 are zero
+        start = _flrs.transitional_start_map(grasp, space=self.space)
+        geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
+        geo[:, K.GEO_POS:K.GEO_POS + 3] = grasp.positions
+        geo[:, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals
+        geo[:, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
+        geo[:, K.GEO_MU] = grasp.friction
+        geo[:, K.GEO_S] = grasp.engagement
+        geo[:, K.GEO_BIDIR] = grasp.bidirectional
+        geo[:, K.GEO_START:K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_E:] = grasp.internal_directions.reshape(m, 3 * m)
+        geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
         rng[K.RG_K] = C.shape[0]
         rng[K.RG_A:K.RG_A + 36] = A.reshape(36)

@@ -702,11 +702,11 @@ def _robust_norm(x) -> float:
     return a * float(np.linalg.norm(np.asarray(x) / a)) if 0.0 < a < math.inf else a
 
 
-def transitional_start_map(grasp) -> np.ndarray:
+def transitional_start_map(grasp, space=None) -> np.ndarray:
     """The (3m, 6) matrix ``M = S (A W_s)# A`` of the FLRS start ``F = M Q`` (A.1).
 
     ``S = diag(s_i I3)``, ``W_s = W S`` (eq. A.3), ``A`` the normalized wrench
-    coordinates of :func:`engaged_wrench_space`.  For a wrench in the range of W this
+    coordinates of :func:`engaged_wrench_space` (``space``: its result, if at hand).  For a wrench in the range of W this
     is the seed's ``S W_s# Q`` (the same minimum-norm weighted solution, in coordinates
     where ``W`` is well scaled: 1e12 m from the origin works as well as 1 m).  Rows of
     a disengaged contact are exactly zero; the entries of an engaged contact's rows are
@@ -716,7 +716,7 @@ def transitional_start_map(grasp) -> np.ndarray:
     M = np.zeros((3 * grasp.m, 6))
     if not on.any():
         return M
-    A, _ = engaged_wrench_space(grasp)
+    A, _ = engaged_wrench_space(grasp) if space is None else space
     P = np.asarray(grasp.positions)
     c = P[on].mean(axis=0)
     L = float(np.max(np.linalg.norm(P[on] - c, axis=1)))
