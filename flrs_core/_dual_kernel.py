@@ -1,7 +1,10 @@
 """The compiled kernel of the exact solver: semismooth Newton on the Lagrange dual.
 
 This is the one place in :mod:`flrs_core.exact` that gives up readability for speed
-(house style).  Every helper below states the mathematics it implements.  The entry
+(house style).  Every helper below states the mathematics it implements.  It also holds
+the compiled per-grasp preparation (:func:`accept_grasp`, the fast acceptance pass of
+:class:`flrs_core.Grasp`; :func:`grasp_tables` and :func:`pack_model`, the solver's
+tables), so that contacts that move every tick cost tens of microseconds, not hundreds.  The entry
 points are :func:`dual_newton` (one wrench; returns the function compiled for a single
 signature) and :func:`dual_newton_batch` (k wrenches); both are thin loops over the same
 :func:`_solve_one`, so a batch row is bit-for-bit the single call (except where a
