@@ -1037,6 +1037,47 @@ def accept_grasp(P, N, mu, s, limit, coincident_tol):
     return True, U, scale
 
 
+#: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue
+#: of ``W_e W_e^T`` exceeds this fraction of the largest (sigma_min / sigma_max > 1e-4).
+GRAM_FULL_RANK = 1e-8
+
+
+@njit(cache=True, error_model="numpy")
+def _full_rank_by_gram(P, kind):
+    """True when ``W_e`` (eq. 2.13, engaged contacts) certainly has rank 6.
+
+    ``G = W_e W_e^T = [[n I, -[c]x], [[c]x, sum_i (|p_i|^2 I - p_i p_i^T)]]`` with
+    ``c = sum_i p_i``.  Its eigenvalues are the squared singular values of ``W_e``,
+    computed to about ``eps lambda_max``, so ``lambda_min > GRAM_FULL_RANK lambda_max``
+    proves ``sigma_min > 1e-4 sigma_max``, far above the SVD's ``RANK_RTOL``; the SVD
+    then has nothing to decide.  False means "not proved" (the caller runs the SVD).
+    """
+    G = np.zeros((6, 6))
+    n = 0.0
+    cx = cy = cz = spp = 0.0
+    for i in range(P.shape[0]):
+        if kind[i] == CONTACT_OFF:
+            continue
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        n += 1.0
+        cx += px
+        cy += py
+        cz += pz
+        spp += px * px + py * py + pz * pz
+        for a in range(3):
+            for b in range(3):
+                G[3 + a, 3 + b] -= P[i, a] * P[i, b]
+    for a in range(3):
+        G[a, a] = n
+        G[3 + a, 3 + a] += spp
+    G[3, 1], G[3, 2], G[4, 0], G[4, 2], G[5, 0], G[5, 1] = -cz, cy, cz, -cx, -cy, cx
+    for a in range(3):
+        for b in range(3):
+            G[a, 3 + b] = G[3 + b, a]
+    lam = np.linalg.eigvalsh(G)
+    return lam[0] > GRAM_FULL_RANK * lam[5]
+
+
 @njit(cache=True, error_model="numpy")
 def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit):
     """Geometry table, default inverse weights, the range split of W and the packed model
@@ -1050,7 +1091,8 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
     ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
     else ``CONTACT_CONE``; ``winv`` (m,) = :func:`inverse_weights` with unit weights;
     ``U`` (6, 6) the left singular vectors of the engaged contacts' grasp matrix ``W_e``
-    (eq. 2.13), ``rank`` the number of singular values above ``RANK_RTOL`` times the
+    (eq. 2.13), or the identity when :func:`_full_rank_by_gram` proves rank 6 without
+    the SVD; ``rank`` the number of singular values above ``RANK_RTOL`` times the
     largest, and ``pnull = U_n U_n^T`` (6, 6) the projector onto the wrenches no force
     can produce (``U_n`` the last ``6 - rank`` columns); ``model`` =
     :func:`pack_model` of them.
@@ -1072,7 +1114,9 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
     winv = inverse_weights(s, np.ones(m), kind)
     rank = 0
     U = np.eye(6)
-    if n > 0:
+    if n > 0 and _full_rank_by_gram(P, kind):
+        rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
+    elif n > 0:
         We = np.zeros((6, 3 * n))  # W_e = [I3 ...; [p_i]x ...], eq. (2.13)
         j = 0
         for i in range(m):

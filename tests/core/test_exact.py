@@ -725,6 +725,32 @@ def test_grasp_tables_match_their_definitions(case):
             assert rank == expected_rank
 
 
+def test_gram_test_only_claims_full_rank_where_the_svd_finds_it():
+    """_full_rank_by_gram skips the SVD only when W_e certainly has rank 6: on random and
+    nearly collinear grasps (deviation 1e-1 .. 1e-13 of the length) it never claims full
+    rank where the SVD's rule finds less, and it does claim it for ordinary grasps."""
+    rng = np.random.default_rng(8)
+    claimed = 0
+    for trial in range(600):
+        m = int(rng.integers(2, 9))
+        if trial % 2:
+            d = rng.normal(size=3)
+            P = np.outer(rng.normal(size=m), d) + rng.normal(size=3) * 10.0 ** rng.uniform(-3, 3)
+            P += rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-13, -1) * np.linalg.norm(d)
+        else:
+            P = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-3, 3)
+        kind = np.where(rng.random(m) < 0.15, kern.CONTACT_OFF, kern.CONTACT_CONE).astype(float)
+        on = kind != kern.CONTACT_OFF
+        W = np.asarray(Grasp(P, -P + 1e-3, 0.5).grasp_matrix).reshape(6, m, 3)[:, on, :]
+        W = W.reshape(6, -1)
+        sv = np.linalg.svd(W, compute_uv=False) if W.shape[1] else np.zeros(1)
+        svd_rank = int(np.sum(sv > 1e-10 * sv[0])) if sv[0] > 0 else 0
+        if on.any() and kern._full_rank_by_gram(np.ascontiguousarray(P), kind):
+            claimed += 1
+            assert svd_rank == 6, (P, sv)
+    assert claimed > 200
+
+
 def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
     s = np.array([1.0, 0.5, 0.0, 0.25, 1e-200])
     weights = np.array([2.0, 1.0, 3.0, 4.0, 1.0])
