@@ -75,7 +75,11 @@ def fastdds_shm() -> set:
 
 
 def shm_in_use(name: str) -> bool:
-    """Is /dev/shm/<name> still mapped by any process (i.e. not leaked)?"""
+    """Is /dev/shm/<name> still mapped or held open by any process (i.e. not leaked)?
+
+    Fast DDS maps its segments but only holds its ``*_el`` lock files open, so both the
+    memory maps and the open files of every process are looked at.
+    """
     target = f"/dev/shm/{name}"
     for proc in Path("/proc").iterdir():
         if not proc.name.isdigit():
@@ -83,6 +87,12 @@ def shm_in_use(name: str) -> bool:
         try:
             if target in (proc / "maps").read_text():
                 return True
+            for fd in (proc / "fd").iterdir():
+                try:
+                    if os.readlink(fd) == target:
+                        return True
+                except OSError:
+                    continue
         except OSError:
             continue
     return False
@@ -108,9 +118,15 @@ def own_shm(pid: int) -> set:
     return names
 
 
-def leaked_shm(names) -> list:
-    """Those of ``names`` that still exist in /dev/shm with no process mapping them."""
-    return sorted(n for n in names if (Path("/dev/shm") / n).exists() and not shm_in_use(n))
+def leaked_shm(names, settle: float = 2.0) -> list:
+    """Those of ``names`` that still exist in /dev/shm with no process mapping or holding
+    them, after up to ``settle`` seconds for whoever is still cleaning up."""
+    deadline = time.monotonic() + settle
+    while True:
+        left = sorted(n for n in names if (Path("/dev/shm") / n).exists() and not shm_in_use(n))
+        if not left or time.monotonic() >= deadline:
+            return left
+        time.sleep(0.2)
 
 
 # --------------------------------------------------------------------------------------

@@ -571,8 +571,8 @@ def main(args=None) -> int:
     node = None
     code = EXIT_OK
     try:
+        executor = SingleThreadedExecutor()  # first: see solver_node.main
         node = LoadGeneratorNode()
-        executor = SingleThreadedExecutor()
         executor.add_node(node)
         # Spin until the node is done (no timeout timer per spin: that costs more than a
         # command at 1 kHz).
@@ -586,6 +586,10 @@ def main(args=None) -> int:
     except (ValueError, OSError) as exc:
         print(f"load_generator_node: {exc}", file=sys.stderr, flush=True)
         code = EXIT_SETUP
+    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
+        if rclpy.ok():
+            raise
+        code = _finish_early(node)
     finally:
         if node is not None:
             node.destroy_node()

@@ -857,8 +857,10 @@ def main(args=None) -> int:
     node = None
     code = 0
     try:
-        node = SolverNode()
+        # The executor first: a signal that lands while the node starts (after "ready"
+        # is logged, say) then finds every rcl object in place to be shut down.
         executor = SingleThreadedExecutor()
+        node = SolverNode()
         executor.add_node(node)
         spin_until_stopped(executor)
     except KeyboardInterrupt:  # Ctrl-C during start-up
@@ -866,6 +868,9 @@ def main(args=None) -> int:
     except ValueError as exc:
         print(f"solver_node: {exc}", file=sys.stderr, flush=True)
         code = 1
+    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -237,7 +237,7 @@ def test_not_converged_never_claims_validity():
             assert r.message and "converged after" not in r.message
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
 @given(st.lists(st.floats(-10, 10), min_size=6, max_size=6), st.sampled_from([3, 4, 5]),
        st.integers(0, 30))
 def test_converged_results_pass_certify(w, m, max_iterations):

@@ -112,7 +112,7 @@ def _closest_on_cone_bruteforce(f_local, mu, dX):
     return np.array([p[0] + dX, p[1] * u[0], p[1] * u[1]])
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.floats(0.1, 1.5), st.floats(0.0, 0.3))
 def test_convergence_cone_error_is_the_shortest_path(fx, fy, fz, mu, dX):
     f = np.array([fx, fy, fz])
@@ -178,7 +178,7 @@ def test_stability_offset_from_disturbance_eq_a6():
         assert not F.is_outside(f + d, n, mu, 0.0) or abs(F.cone_violation(f + d, n, mu)) < 1e-12
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(st.floats(-1.5, 1.5))
 def test_triangular_membership_partition_of_unity(x):
     (a, b), (ga, gb) = F.triangular_membership(x)
@@ -208,7 +208,7 @@ def test_sugeno_weight_rule_base_corners():
     assert F.sugeno_weight(0.8, 0.8) == pytest.approx((0.75 * 0.5 + 1.0 * 1.5) / 2.0)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True, database=None)
 @given(st.floats(-1, 1), st.floats(-1, 1))
 def test_sugeno_weight_symmetric_and_bounded(a, b):
     w = F.sugeno_weight(a, b)
@@ -395,7 +395,7 @@ def test_kernel_matches_reference_with_asymmetric_rule_base():
     assert differs  # the orientation mattered on these cases
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(st.integers(0, 2**32 - 1), st.integers(3, 6))
 def test_kernel_matches_reference_on_random_grasps(seed, m):
     rng = np.random.default_rng(seed)

@@ -1,7 +1,7 @@
 """Fixtures for the rclpy node tests: one fresh Context per test, no launch.
 
 The environment is made safe *before* rclpy is imported: DDS discovery stays in this
-process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF) unless the runner chose otherwise, a random
+process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF, whatever the runner chose), a random
 ROS_DOMAIN_ID, and log files in a temporary folder.
 """
 
@@ -13,7 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+# OFF even when the runner exported LOCALHOST (scripts/dev.sh does, for the nodes it
+# starts): in-process tests must not hear another job's nodes on this machine.  Tests
+# that talk to child processes set LOCALHOST for themselves (child_env, monkeypatch).
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-ros-logs-"))
 
@@ -171,6 +174,16 @@ class Harness:
         assert self.spin_until(lambda: len(self.probe.diagnostics) > start, timeout)
         arr = self.probe.diagnostics[-1]
         return arr
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _kernels_loaded():
+    """Compile (or load) every numba kernel once, before any node starts: a node started
+    on an empty cache would otherwise compile for tens of seconds inside a test's
+    start-up deadline (and its children share the cache: NUMBA_CACHE_DIR)."""
+    import flrs_core
+
+    flrs_core.warmup()
 
 
 @pytest.fixture

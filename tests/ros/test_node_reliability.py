@@ -209,7 +209,7 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
     assert values["contacts"] == "3"
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)
 def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=200.0)
     probe = h.probe
@@ -217,10 +217,15 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     sent = []
     for k, q in enumerate(qs):
         if k == 150:
+            # Two topics have no order between them: commands still queued when the
+            # geometry arrives may be taken after it.  Drain first, so that "first_new
+            # >= 150" below tests the node, not the queues.
+            assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 30.0)
             probe.geometry_pub.publish(_geometry(G4_POSITIONS, G4_NORMALS, G4_FRICTION))
         sent.append(probe.send(q))
         h.spin_for(0.001)
-    assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 10.0)
+    # (reliable retransmission of a dropped sample can take seconds on a loaded machine)
+    assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 30.0)
     assert h.node.grasp.m == 4
     first_new = None
     for k, (ns, q) in enumerate(zip(sent, qs)):

@@ -18,7 +18,7 @@ import pytest
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(120)]
 
-from procs import ChildProcess, fastdds_shm, node_command, ros_args, shm_in_use  # noqa: E402
+from procs import ChildProcess, fastdds_shm, leaked_shm, node_command, ros_args  # noqa: E402
 
 
 
@@ -31,14 +31,21 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     solver = ChildProcess(ros_args(solver_cmd, ["answer_every_command:=true",
                                                 "command_timeout:=0.0"]),
                           child_env, tmp_path / "solver.log")
+    load = None
     try:
         assert solver.wait_for("ready", 60.0), solver.text()
         out = tmp_path / "answers.csv"
-        load = subprocess.run(
-            ros_args(load_cmd, [f"output:={out}", "rate:=100.0", "discovery_timeout:=30.0"]),
-            env=child_env, cwd=tmp_path, capture_output=True, text=True, timeout=90)
-        assert load.returncode == 0, load.stdout + load.stderr
-        summary = load.stdout
+        load = ChildProcess(ros_args(load_cmd, [f"output:={out}", "rate:=100.0",
+                                                "discovery_timeout:=30.0"]),
+                            child_env, tmp_path / "load.log")
+        deadline = time.monotonic() + 90.0
+        while load.proc.poll() is None and time.monotonic() < deadline:
+            load.note_shm()  # the segments each child maps (the leak check below)
+            solver.note_shm()
+            time.sleep(0.1)
+        code_load = load.stop(signal.SIGINT)  # (already exited, unless it hung)
+        summary = load.text()
+        assert code_load == 0, summary
         for line in ("sent          72", "answered      72", "unanswered    0"):
             assert line in summary, summary
         assert str(out) in summary
@@ -49,10 +56,16 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
         assert all(float(r["latency_s"]) > 0 for r in rows)
     finally:
         code = solver.stop(stop_signal)
+        if load is not None:
+            load.close()
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
-    leaked = {n for n in fastdds_shm() - shm_before if not shm_in_use(n)}
+    # What the two children mapped and nobody maps any more.  Only theirs: other Fast DDS
+    # users on this machine (and files leaked before the test) are not this test's.
+    mapped = solver.seen_shm | (load.seen_shm if load is not None else set())
+    assert mapped, "the children mapped no Fast DDS segment: the check would prove nothing"
+    leaked = set(leaked_shm(mapped)) - shm_before
     assert not leaked, f"shared-memory files left behind: {sorted(leaked)}"
 
 

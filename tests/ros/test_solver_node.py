@@ -178,7 +178,7 @@ def test_non_finite_wrench_rejected(solver_harness, bad):
     h.spin_until(lambda: h.node.rejected["wrench"] == 1, 2.0)
     assert h.node.rejected["wrench"] == 1
     start = len(h.probe.forces)
-    h.spin_for(0.2)
+    h.spin_until(lambda: len(h.probe.forces) > start + 3, 5.0)  # a few stream ticks
     after = h.probe.forces[start:]
     assert after and all(stamp_ns(m.command_stamp) == good for m in after)
     assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
@@ -233,7 +233,7 @@ def test_bad_geometry_rejected(solver_harness, bad, reason, caplog):
     assert h.spin_until(lambda: h.node.rejected["geometry"] == 1, 3.0)
     assert h.node.grasp is grasp_before
     start = len(h.probe.forces)
-    h.spin_for(0.2)
+    h.spin_until(lambda: len(h.probe.forces) > start + 3, 5.0)  # a few stream ticks
     after = h.probe.forces[start:]
     assert after and all(stamp_ns(m.command_stamp) == good for m in after)
     assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
