@@ -967,9 +967,22 @@ def inverse_weights(s, weights, kind):
         if kind[i] != CONTACT_OFF:
             winv[i] = (s[i] / smax) ** 2 / (weights[i] / wmin)
             rmax = max(rmax, winv[i])
+    if rmax >= TINY:
+        for i in range(m):
+            if kind[i] != CONTACT_OFF:
+                winv[i] = max(winv[i] / rmax, TINY)
+        return winv
+    # Every ratio underflowed (engagements ~1e-200 with weights spanning 1e300): the
+    # same ratios from their logarithms, the largest again scaled to 1.
+    lmax = -math.inf
     for i in range(m):
         if kind[i] != CONTACT_OFF:
-            winv[i] = max(winv[i] / rmax, TINY)
+            winv[i] = 2.0 * (math.log(s[i]) - math.log(smax)) - (math.log(weights[i])
+                                                                  - math.log(wmin))
+            lmax = max(lmax, winv[i])
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = max(math.exp(winv[i] - lmax), TINY)
     return winv
 
 

@@ -94,7 +94,10 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     bad = big == 0.0
     safe = np.where(bad, 1.0, big)
     U = N / safe[:, None]
-    lengths = np.where(bad, 1.0, np.sqrt(np.einsum("ij,ij->i", U, U)))  # in [1, sqrt 3]
+    # |u|^2 summed x, y, z in this order (as _dual_kernel.accept_grasp does: the same
+    # grasp from lists or from arrays gets the same normals, bit for bit)
+    lengths = np.where(bad, 1.0, np.sqrt(U[:, 0] * U[:, 0] + U[:, 1] * U[:, 1]
+                                         + U[:, 2] * U[:, 2]))  # in [1, sqrt 3]
     floor = 1e-12 * max(1.0, float(np.max(big))) if big.size else 0.0
     tiny = bad | (safe <= floor / lengths)
     if np.any(tiny):
@@ -420,6 +423,12 @@ class Grasp:
             self._e = _readonly(_internal_force_directions(self._positions))
         return self._e
 
+    def __reduce__(self):
+        # Rebuilt read-only and bit for bit (no second normalization); the derived
+        # arrays are computed again on first use, from the same numbers.
+        return _restore_grasp, (self._positions, self._normals, self._friction,
+                                self._engagement, self._bidirectional, self._scale)
+
     def with_engagement(self, engagement) -> "Grasp":
         """The same contacts with another engagement vector (appendix A.1)."""
         return Grasp(self._positions, self._normals, self._friction,
@@ -429,6 +438,18 @@ class Grasp:
         return (f"Grasp(m={self._m}, rank={self.rank}, friction={np.array2string(self._friction, precision=3)}, "
                 f"engagement={np.array2string(self._engagement, precision=3)}, "
                 f"bidirectional={np.array2string(self._bidirectional)})")
+
+
+def _restore_grasp(P, N, mu, s, b, scale) -> Grasp:
+    """Unpickle a Grasp: its checked arrays (copied, read-only) and size, W rebuilt."""
+    g = Grasp.__new__(Grasp)
+    g._m = P.shape[0]
+    g._positions, g._normals, g._friction, g._engagement, g._bidirectional = (
+        _readonly(np.array(a)) for a in (P, N, mu, s, b))
+    g._W = _readonly(_grasp_matrix(g._positions))
+    g._scale = float(scale)
+    g._frames = g._pinv = g._Ws = g._pinv_s = g._rank = g._e = None
+    return g
 
 
 def sphere_positions(azimuth_deg, elevation_deg, radius=1.0) -> np.ndarray:

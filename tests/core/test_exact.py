@@ -761,6 +761,12 @@ def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
     np.testing.assert_allclose(winv[:4], r[:4] / r.max(), rtol=1e-15)
     assert winv[2] == 0.0
     assert winv[4] == np.finfo(float).tiny  # underflowed: the smallest normal double
+    # every ratio underflows (s ~ 1e-200, weights spanning 1e310): the ratios still hold
+    s = np.array([1.0, 1e-200, 1e-200])
+    weights = np.array([1e300, 1e-10, 1e-10])
+    winv = kern.inverse_weights(s, weights, np.zeros(3))
+    assert np.all(np.isfinite(winv))
+    np.testing.assert_allclose(winv, [1.0, 1e-90, 1e-90], rtol=1e-12)
 
 
 def test_generalized_hessian_matches_finite_differences():

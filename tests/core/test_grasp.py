@@ -223,8 +223,8 @@ def test_accepted_inputs_equal_the_full_checks_on_random_grasps():
         assert full is not None
         assert fast is not None, (P, N)
         accepted += 1
-        for a, c in zip(fast, full):  # the same formulas: equal to an ulp or two
-            np.testing.assert_allclose(a, c, rtol=4.5e-16, atol=0)
+        for a, c in zip(fast, full):  # the same formulas, in the same order
+            np.testing.assert_array_equal(a, c)
     assert accepted == 400
 
 
@@ -294,3 +294,18 @@ def test_derived_attributes_are_computed_once_on_first_use_and_match_their_defin
                                / np.linalg.norm(g.positions[1] - g.positions[0]))
     full = Grasp(g.positions, g.normals, g.friction)
     assert full.weighted_pinv is full.pinv  # all engaged: the same matrix
+
+
+def test_pickled_grasp_comes_back_read_only_and_bit_for_bit():
+    import pickle
+
+    g = SEED_GRASPS[4].with_engagement([1, 0.5, 1, 0])
+    _ = g.pinv  # a derived array computed before pickling
+    h = pickle.loads(pickle.dumps(g))
+    for name in ("positions", "normals", "friction", "engagement", "bidirectional",
+                 "grasp_matrix", "pinv", "frames", "internal_directions"):
+        a, b = getattr(g, name), getattr(h, name)
+        np.testing.assert_array_equal(a, b)
+        with pytest.raises(ValueError):
+            b[0] = 0  # read-only again: derived arrays stay consistent with W
+    assert (h.m, h.rank, h.scale) == (g.m, g.rank, g.scale)
