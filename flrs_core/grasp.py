@@ -353,16 +353,19 @@ class Grasp:
         checked = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
         if checked is None:
             checked = _checked_inputs(positions, normals, friction, engagement, bidirectional)
-        P, N, mu, s, b, scale = checked
-        m = P.shape[0]
-        self._m = m
+        self._hold(*checked)
+
+    def _hold(self, P, N, mu, s, b, scale) -> None:
+        """Keep checked arrays (made read-only here: they must be the grasp's own) and the
+        size; build W.  Used by ``__init__`` and by unpickling."""
+        self._m = P.shape[0]
         self._positions = _readonly(P)
         self._normals = _readonly(N)
         self._friction = _readonly(mu)
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
         self._W = _readonly(_grasp_matrix(P))
-        self._scale = scale
+        self._scale = float(scale)
         # Computed on first use (a loop whose contacts move every tick and solves with
         # the exact method needs none of them): see the properties below.
         self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
@@ -441,14 +444,9 @@ class Grasp:
 
 
 def _restore_grasp(P, N, mu, s, b, scale) -> Grasp:
-    """Unpickle a Grasp: its checked arrays (copied, read-only) and size, W rebuilt."""
+    """Unpickle a Grasp: copies of its checked arrays and its size (no check again)."""
     g = Grasp.__new__(Grasp)
-    g._m = P.shape[0]
-    g._positions, g._normals, g._friction, g._engagement, g._bidirectional = (
-        _readonly(np.array(a)) for a in (P, N, mu, s, b))
-    g._W = _readonly(_grasp_matrix(g._positions))
-    g._scale = float(scale)
-    g._frames = g._pinv = g._Ws = g._pinv_s = g._rank = g._e = None
+    g._hold(*(np.array(a) for a in (P, N, mu, s, b)), scale)
     return g
 
 
