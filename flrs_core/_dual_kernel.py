@@ -1056,38 +1056,47 @@ GRAM_FULL_RANK = 1e-8
 
 
 @njit(cache=True, error_model="numpy")
-def _full_rank_by_gram(P, kind):
-    """True when ``W_e`` (eq. 2.13, engaged contacts) certainly has rank 6.
-
-    ``G = W_e W_e^T = [[n I, -[c]x], [[c]x, sum_i (|p_i|^2 I - p_i p_i^T)]]`` with
-    ``c = sum_i p_i``.  Its eigenvalues are the squared singular values of ``W_e``,
-    computed to about ``eps lambda_max``, so ``lambda_min > GRAM_FULL_RANK lambda_max``
-    proves ``sigma_min > 1e-4 sigma_max``, far above the SVD's ``RANK_RTOL``; the SVD
-    then has nothing to decide.  False means "not proved" (the caller runs the SVD).
-    """
-    G = np.zeros((6, 6))
-    n = 0.0
-    cx = cy = cz = spp = 0.0
-    for i in range(P.shape[0]):
-        if kind[i] == CONTACT_OFF:
+def _weighted_gram(geo, w):
+    """``H = sum_i w_i W_i W_i^T`` (6, 6) over the engaged contacts of ``geo`` (kind not
+    ``CONTACT_OFF``), with ``W_i = [I; [p_i]x]`` (eq. 2.13): the blocks
+    ``[[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]]``.  ``w`` (m,)."""
+    H = np.zeros((6, 6))
+    sw = spx = spy = spz = spp = 0.0
+    for i in range(geo.shape[0]):
+        if geo[i, 7] == CONTACT_OFF:
             continue
-        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
-        n += 1.0
-        cx += px
-        cy += py
-        cz += pz
-        spp += px * px + py * py + pz * pz
+        wi = w[i]
+        px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
+        sw += wi
+        spx += wi * px
+        spy += wi * py
+        spz += wi * pz
+        spp += wi * (px * px + py * py + pz * pz)
         for a in range(3):
             for b in range(3):
-                G[3 + a, 3 + b] -= P[i, a] * P[i, b]
+                H[3 + a, 3 + b] -= wi * geo[i, a] * geo[i, b]
     for a in range(3):
-        G[a, a] = n
-        G[3 + a, 3 + a] += spp
-    G[3, 1], G[3, 2], G[4, 0], G[4, 2], G[5, 0], G[5, 1] = -cz, cy, cz, -cx, -cy, cx
+        H[a, a] = sw
+        H[3 + a, 3 + a] += spp
+    # [sum w p]x in the bottom-left block, its transpose (= -[.]x) top-right
+    H[3, 1], H[3, 2], H[4, 0], H[4, 2], H[5, 0], H[5, 1] = -spz, spy, spz, -spx, -spy, spx
     for a in range(3):
         for b in range(3):
-            G[a, 3 + b] = G[3 + b, a]
-    lam = np.linalg.eigvalsh(G)
+            H[a, 3 + b] = H[3 + b, a]
+    return H
+
+
+@njit(cache=True, error_model="numpy")
+def _full_rank_by_gram(geo):
+    """True when ``W_e`` (eq. 2.13, the engaged contacts of ``geo``) certainly has rank 6.
+
+    The eigenvalues of ``G = W_e W_e^T`` (:func:`_weighted_gram` at unit weights) are
+    the squared singular values of ``W_e``, computed to about ``eps lambda_max``, so
+    ``lambda_min > GRAM_FULL_RANK lambda_max`` proves ``sigma_min > 1e-4 sigma_max``, far
+    above the SVD's ``RANK_RTOL``; the SVD then has nothing to decide.  False means "not
+    proved" (the caller runs the SVD).
+    """
+    lam = np.linalg.eigvalsh(_weighted_gram(geo, np.ones(geo.shape[0])))
     return lam[0] > GRAM_FULL_RANK * lam[5]
 
 
@@ -1127,7 +1136,7 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
     winv = inverse_weights(s, np.ones(m), kind)
     rank = 0
     U = np.eye(6)
-    if n > 0 and _full_rank_by_gram(P, kind):
+    if n > 0 and _full_rank_by_gram(geo):
         rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
     elif n > 0:
         We = np.zeros((6, 3 * n))  # W_e = [I3 ...; [p_i]x ...], eq. (2.13)
@@ -1164,45 +1173,24 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
 def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
                 wrench_limit):
     m = geo.shape[0]
-    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts, with W_i = [I; [p_i]x] (eq.
-    # 2.13): blocks [[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]];
+    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts (eq. 2.13);
     # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
-    H0 = np.zeros((6, 6))
+    H0 = _weighted_gram(geo, winv)
     b0 = np.zeros(6)
-    sw = spx = spy = spz = spp = 0.0
     ncone = 0
     for i in range(m):
-        kind = geo[i, 7]
-        if kind == CONTACT_OFF:
+        if geo[i, 7] != CONTACT_CONE:
             continue
-        w = winv[i]
+        ncone += 1
+        c = geo[i, 8]
         px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
-        sw += w
-        spx += w * px
-        spy += w * py
-        spz += w * pz
-        spp += w * (px * px + py * py + pz * pz)
-        for a in range(3):
-            for b in range(3):
-                H0[3 + a, 3 + b] -= w * geo[i, a] * geo[i, b]
-        if kind == CONTACT_CONE:
-            ncone += 1
-            c = geo[i, 8]
-            nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
-            b0[0] += c * nx
-            b0[1] += c * ny
-            b0[2] += c * nz
-            b0[3] += c * (py * nz - pz * ny)
-            b0[4] += c * (pz * nx - px * nz)
-            b0[5] += c * (px * ny - py * nx)
-    for a in range(3):
-        H0[a, a] = sw
-        H0[3 + a, 3 + a] += spp
-    # [sum w p]x in the bottom-left block, its transpose (= -[.]x) top-right
-    H0[3, 1], H0[3, 2], H0[4, 0], H0[4, 2], H0[5, 0], H0[5, 1] = -spz, spy, spz, -spx, -spy, spx
-    for a in range(3):
-        for b in range(3):
-            H0[a, 3 + b] = H0[3 + b, a]
+        nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
+        b0[0] += c * nx
+        b0[1] += c * ny
+        b0[2] += c * nz
+        b0[3] += c * (py * nz - pz * ny)
+        b0[4] += c * (pz * nx - px * nz)
+        b0[5] += c * (px * ny - py * nx)
     # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
     lam, V = np.linalg.eigh(H0)
     lmax = 0.0
@@ -1226,7 +1214,7 @@ def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectiona
     out[O_CERT_TOL] = cert_tol
     out[O_WRENCH_RTOL] = wrench_rtol
     out[O_CONE_ATOL] = cone_atol
-    out[O_HS] = max((3.0 * sw + 2.0 * spp) / 6.0, 1e-300)  # trace(H0) / 6
+    out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
     out[O_NCONE] = ncone
     out[O_QLIMIT] = wrench_limit
     for k in range(6):

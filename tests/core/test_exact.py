@@ -745,7 +745,9 @@ def test_gram_test_only_claims_full_rank_where_the_svd_finds_it():
         W = W.reshape(6, -1)
         sv = np.linalg.svd(W, compute_uv=False) if W.shape[1] else np.zeros(1)
         svd_rank = int(np.sum(sv > 1e-10 * sv[0])) if sv[0] > 0 else 0
-        if on.any() and kern._full_rank_by_gram(np.ascontiguousarray(P), kind):
+        geo = np.zeros((m, kern.GEO_COLUMNS))
+        geo[:, 0:3], geo[:, 7] = P, kind
+        if on.any() and kern._full_rank_by_gram(geo):
             claimed += 1
             assert svd_rank == 6, (P, sv)
     assert claimed > 200
