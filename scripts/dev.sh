@@ -45,8 +45,11 @@ setup_env() {
   fi
   export PATH="$VENV/bin:$PATH"
   export VIRTUAL_ENV="$VENV"
-  # DDS stays on loopback; a random domain keeps parallel runs apart.
-  export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+  # DDS stays on loopback (OFF is kept if asked for; anything wider, e.g. an inherited
+  # SUBNET, becomes LOCALHOST); a random domain keeps parallel runs apart.
+  if [ "${ROS_AUTOMATIC_DISCOVERY_RANGE:-}" != "OFF" ]; then
+    export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+  fi
   export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}"
   export ROS_LOG_DIR="${ROS_LOG_DIR:-$ROOT/log/ros}"
   export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$ROOT/.venv/numba-cache}"

@@ -3,10 +3,13 @@ metadata agrees with setup.py, and the console scripts are where `ros2 run` look
 
 import ast
 import configparser
+import os
 import pathlib
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
+
+import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -144,3 +147,16 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
         assert f"flrs_ros.{script}" in path.read_text() or "load_entry_point" in path.read_text()
     assert (ws / "install" / "share" / "flrs_ros" / "config" / "solver_node.yaml").exists()
     assert list((ws / "install").rglob("flrs_interfaces/msg/_contact_forces.py"))
+
+
+@pytest.mark.parametrize("inherited, expected", [(None, "LOCALHOST"), ("SUBNET", "LOCALHOST"),
+                                                 ("SYSTEM_DEFAULT", "LOCALHOST"), ("OFF", "OFF")])
+def test_dev_sh_keeps_dds_on_loopback_whatever_the_caller_exported(inherited, expected):
+    env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
+    if inherited is not None:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = inherited
+    out = subprocess.run(["bash", str(ROOT / "scripts" / "dev.sh"), "run", "python", "-c",
+                          "import os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"],
+                         env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == expected
