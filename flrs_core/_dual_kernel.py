@@ -72,6 +72,8 @@ from numba import carray, njit
 from numba import types as nb_types
 from numba.extending import intrinsic
 
+from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
+
 
 __all__ = [
     "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",

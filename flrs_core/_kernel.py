@@ -44,6 +44,8 @@ import math
 import numpy as np
 from numba import njit
 
+from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
+
 # layout of geo rows
 GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 3, 6, 15, 16, 17, 18, 36
 # layout of fpar

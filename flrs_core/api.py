@@ -313,7 +313,7 @@ def _params(options: dict) -> _Params:
 # --------------------------------------------------------------------------------------
 def _wrench(wrench) -> np.ndarray:
     if type(wrench) is np.ndarray and (wrench.dtype is _F64 or wrench.dtype == _F64) \
-            and wrench.shape == _SHAPE6 and wrench.flags.c_contiguous:
+            and wrench.shape == _SHAPE6 and wrench.flags.c_contiguous and wrench.flags.writeable:
         return wrench  # finiteness and magnitude are checked by the kernel
     return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
 
@@ -714,22 +714,43 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     return _batch_from_results([fn(grasp, Qs[b], **options) for b in range(k)], method, grasp.m)
 
 
-def warmup() -> float:
-    """Compile (first run) or load from numba's disk cache every kernel: FLRS, the exact
-    solver's and the grasp preparation's.
+def warmup(progress=None) -> float:
+    """Compile (first run of this source version) or load from the disk cache every kernel
+    a solve can reach: FLRS, the exact solver's and the grasp preparation's.
 
-    Returns the time taken [s].  Call it once at start-up, before the control loop:
-    the first compile takes several seconds, a later process loads the cached machine
-    code in a fraction of a second.
+    ``progress``, if given, is called with one line of text before the work starts.
+    Returns the time taken [s].  Call it once at start-up, before the control loop: a
+    first compile takes about a minute on two cores (longer on a busy machine), a later
+    process loads the cached machine code in about a second.  The cache folder is
+    :func:`flrs_core.kernel_cache_dir`; ``python -m flrs_core.compile`` fills it ahead
+    of time.  After this returns, no call of the public API compiles or loads a kernel,
+    whatever the layout of its array arguments (read-only, strided, float32, int).
     """
     import time
 
+    from . import _numba_cache
+
+    if progress is not None:
+        where = _numba_cache.cache_dir()
+        if _numba_cache.cached_index_count() == 0:
+            progress(f"compiling the numba kernels into {where} (the first start of this "
+                     "version: about a minute on two cores, longer when they are busy)")
+        else:
+            progress(f"loading the compiled numba kernels from {where}")
     t0 = time.perf_counter()
-    g = Grasp([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]], [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]], 0.4)
+    # Every kernel signature a public call can reach (tests/core/test_warmup.py checks
+    # that none is added later): a Grasp from lists and from float64 arrays, each solver
+    # with and without its options that change the kernel's argument types.
+    positions = [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]]
+    normals = [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]]
+    Grasp(positions, normals, 0.4)
+    g = Grasp(np.array(positions), np.array(normals), np.array([0.4, 0.4, 0.4]))
     Q = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
     solve(g, Q)
     solve(g, Q, history=True)
     solve_batch(g, Q[None, :])
-    solve(g, Q, method="optimal")
+    r = solve(g, Q, method="optimal")
+    solve(g, Q, method="optimal", warm_start=r)
+    solve(g, Q, method="optimal", weights=[1.0, 2.0, 3.0])
     solve_batch(g, Q[None, :], method="optimal")
     return time.perf_counter() - t0

@@ -19,6 +19,8 @@ Conventions
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from . import _validation as v
@@ -486,4 +488,26 @@ def _seed_grasp(m: int) -> Grasp:
 
 
 #: The seed's 3-, 4- and 5-contact unit-sphere grasps (eq. 7.1), friction 0.4.
-SEED_GRASPS = {m: _seed_grasp(m) for m in (3, 4, 5)}
+class _SeedGrasps(Mapping):
+    """``{3: Grasp, 4: Grasp, 5: Grasp}``, built on first use: building a Grasp runs a
+    compiled check, and importing flrs_core must not compile (see docs/design.md)."""
+
+    _grasps: dict = {}
+
+    def __getitem__(self, m):
+        if not self._grasps:
+            self._grasps.update((k, _seed_grasp(k)) for k in (3, 4, 5))
+        return self._grasps[m]
+
+    def __iter__(self):
+        return iter((3, 4, 5))
+
+    def __len__(self):
+        return 3
+
+    def __repr__(self):
+        return "SEED_GRASPS{3, 4, 5}"
+
+
+#: The seed's 3-, 4- and 5-contact unit spheres (eq. 7.1), mu = 0.4.
+SEED_GRASPS = _SeedGrasps()
