@@ -1,7 +1,7 @@
 # Parameters of flrs_ros load_generator_node (the seed's cfaload).
 # The node reads this file as its defaults; command-line values override them, e.g.
 #   load_generator_node --ros-args -p rate:=1000.0 -p sequence:=random -p count:=30000
-load_generator_node:
+/**:
   ros__parameters:
     rate: 100.0               # commands per second [Hz]
     sequence: planar          # planar (seed's 72) | random | csv
@@ -14,7 +14,7 @@ load_generator_node:
     output: ""                # result CSV; empty: results/load_<time>.csv in the cwd
     frame_id: ""              # wrench frame_id; empty = the solver's geometry frame
     method: ""                # service mode: solver method; empty = solver's parameter
-    discovery_timeout: 20.0   # [s] give up if no solver appears
+    discovery_timeout: 600.0  # [s] give up if no solver appears (a first start compiles)
     answer_timeout: 2.0       # [s] wait for trailing answers after the last command
     start_delay: 0.2          # [s] between discovery and the first command
     qos_depth: 1000           # history depth of the wrench publisher and answer subscription

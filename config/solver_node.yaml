@@ -1,7 +1,7 @@
 # Parameters of flrs_ros solver_node (see `solver_node --ros-args --params-file ...`).
 # The node reads this file as its defaults; values given on the command line or in
 # another params file override them.
-solver_node:
+/**:
   ros__parameters:
     # Solver: "flrs", "optimal", "clarabel" or "auto" (FLRS, then an exact fallback).
     method: auto
@@ -25,8 +25,9 @@ solver_node:
     diagnostics_rate: 1.0
     # A command older than this [s] is answered with STATUS_STALE_COMMAND (0 = never).
     command_timeout: 0.5
-    # Also answer every wrench as it arrives (no command superseded unanswered).
-    answer_every_command: false
+    # Answer every wrench as it arrives (no command superseded unanswered); false = only
+    # the timer answers, at publish_rate, the latest command.
+    answer_every_command: true
     # Depth of the reliable wrench queue; read only.  100 = 100 ms of commands at 1 kHz, so
     # that answer_every_command answers every command across a brief stall of the node.
     command_queue_depth: 100

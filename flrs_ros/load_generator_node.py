@@ -290,12 +290,15 @@ DEFAULTS = {
     "output": "",
     "frame_id": "",
     "method": "",
-    "discovery_timeout": 20.0,
+    "discovery_timeout": 600.0,
     "answer_timeout": 2.0,
     "start_delay": 0.2,
     "qos_depth": 1000,
     "gap_timeout": 0.5,
 }
+
+#: Seconds between the "still waiting for the solver" lines.
+PROGRESS_EVERY = 5.0
 
 _DESCRIPTORS = {
     "rate": describe("Command rate [Hz]", read_only=True, floating=(0.1, 100000.0)),
@@ -404,9 +407,10 @@ class LoadGeneratorNode(Node):
         self._t_last_send = None
         self._sent = 0
         self._send_timer = None
+        self._next_note = self._t_created + PROGRESS_EVERY
         self._discovery_timer = self.create_timer(0.05, self._on_discovery)
         self.get_logger().info(
-            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']} s)")
+            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)")
 
     # discovery ---------------------------------------------------------------------------
 
@@ -428,11 +432,19 @@ class LoadGeneratorNode(Node):
                 self._send_timer = self.create_timer(period, self._on_send)
                 self._on_send()
             return
+        now = time.perf_counter()
+        if now >= self._next_note and waited <= self.p["discovery_timeout"]:
+            self._next_note = now + PROGRESS_EVERY
+            self.get_logger().info(
+                f"still waiting for the solver ({waited:.0f} s of up to "
+                f"{self.p['discovery_timeout']:g} s; the first start after an install "
+                "compiles its kernels, about a minute on two cores)")
         if waited > self.p["discovery_timeout"]:
             what = ("service 'solve'" if self._client is not None
                     else "a subscriber on 'wrench' and a publisher on 'contact_forces'")
             self.get_logger().error(
-                f"no solver found within {self.p['discovery_timeout']} s: expected {what} "
+                f"giving up: no solver found within {self.p['discovery_timeout']:g} s "
+                f"(parameter discovery_timeout): expected {what} "
                 f"(namespace '{self.get_namespace()}'). Is solver_node running with the same "
                 "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE?")
             self._discovery_timer.cancel()

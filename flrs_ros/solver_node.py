@@ -46,7 +46,7 @@ from flrs_interfaces.srv import SolveGrasp
 from . import conversions as conv
 from . import qos
 from .params import describe, packaged_defaults
-from .spin import spin_until_stopped
+from .spin import exit_now, prepare_kernels, spin_until_stopped
 
 __all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
 
@@ -74,8 +74,9 @@ THROTTLE_S = 1.0
 WARM_KEEP_MOVE = 0.05
 WARM_KEEP_ANGLE = 0.05
 
-# The seed's three-contact unit sphere (used if config/solver_node.yaml is not found).
-_SEED = flrs_core.SEED_GRASPS[3]
+# The seed's three-contact unit sphere (used if config/solver_node.yaml is not found);
+# positions only, since building a Grasp at import would run a compiled check.
+_SEED_POSITIONS = flrs_core.sphere_positions(*zip(*flrs_core.SEED_SPHERE_ANGLES[:3]))
 _CONVERGED = flrs_core.Status.CONVERGED
 
 #: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
@@ -96,13 +97,13 @@ DEFAULTS = {
     "marker_rate": 10.0,
     "diagnostics_rate": 1.0,
     "command_timeout": 0.5,
-    "answer_every_command": False,
+    "answer_every_command": True,
     "command_queue_depth": 100,
     "max_contacts": 64,
     "marker_force_scale": 0.25,
     "geometry.frame_id": "object",
-    "geometry.positions": [float(x) for x in np.round(_SEED.positions, 12).ravel()],
-    "geometry.normals": [float(x) for x in np.round(_SEED.normals, 12).ravel()],
+    "geometry.positions": [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
+    "geometry.normals": [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
     "geometry.friction": [0.4],
     "geometry.engagement": [1.0, 1.0, 1.0],
     "geometry.bidirectional": [False, False, False],
@@ -853,6 +854,10 @@ def main(args=None) -> int:
     handlers), ``spin`` stops (see ``flrs_ros.spin``: also when the signal lands in the
     middle of an rcl call), and the node is destroyed cleanly (exit code 0).
     """
+    # The kernels before rclpy: a first start compiles for about a minute, and says so;
+    # a signal meanwhile stops the process at once (exit 0) instead of after the compile.
+    if not prepare_kernels("solver_node"):
+        exit_now(0)
     rclpy.init(args=args)
     node = None
     code = 0

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ["spin_until_stopped"]
+__all__ = ["exit_now", "prepare_kernels", "spin_until_stopped"]
 
 
 def spin_until_stopped(executor, future=None) -> bool:
@@ -35,3 +35,86 @@ def spin_until_stopped(executor, future=None) -> bool:
             raise
         return True
     return future is None or not future.done()
+
+
+def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None) -> bool:
+    """Load or compile flrs_core's kernels before rclpy starts, saying so on ``stream``
+    (stderr): one line before, one every ``progress_every`` s while it lasts, one after.
+
+    The work runs in a daemon thread and this (main) thread waits, so that SIGINT and
+    SIGTERM are handled within a fraction of a second even while LLVM compiles: the
+    function then returns False at once, and the caller must leave with ``os._exit``
+    (see :func:`exit_now`), since the compiling thread cannot be stopped.  numba writes
+    each cache file whole (to a temporary name, then renamed), so an interrupted compile
+    leaves no broken entry.  Afterwards SIGINT and SIGTERM raise ``KeyboardInterrupt``
+    until rclpy installs its own handlers.  Returns True when the kernels are ready; an
+    error of the warm-up itself is raised.
+    """
+    import signal
+    import sys
+    import threading
+    import time
+
+    import flrs_core
+    from flrs_core import _numba_cache
+
+    out = stream if stream is not None else sys.stderr
+
+    def say(text):
+        print(f"[INFO] [{node_name}]: {text}", file=out, flush=True)
+
+    stop = threading.Event()
+    done = threading.Event()
+    failure = []
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    def work():
+        try:
+            flrs_core.warmup(progress=say)
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+            failure.append(exc)
+        finally:
+            done.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.perf_counter()
+    next_note = t0 + progress_every
+    threading.Thread(target=work, name="flrs-kernels", daemon=True).start()
+    while not done.wait(0.05):
+        if stop.is_set():
+            say("stopped while the kernels were being prepared")
+            return False
+        now = time.perf_counter()
+        if now >= next_note:
+            say(f"still preparing the kernels ({now - t0:.0f} s so far)")
+            next_note = now + progress_every
+    if stop.is_set():
+        return False
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    for s in previous:
+        signal.signal(s, interrupt)
+    if failure:
+        raise failure[0]
+    _, loaded, compiled = _numba_cache.kernel_counts()
+    say(f"kernels ready in {time.perf_counter() - t0:.1f} s "
+        f"({compiled} compiled, {loaded} loaded from the cache)")
+    return True
+
+
+def exit_now(code: int = 0) -> None:
+    """Leave the process at once with ``code`` (streams flushed), skipping interpreter
+    finalization: for a stop while a kernel compiles in another thread."""
+    import os
+    import sys
+
+    for s in (sys.stdout, sys.stderr):
+        try:
+            s.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)

@@ -303,7 +303,8 @@ def test_answer_every_command_answers_a_whole_burst(solver_harness):
 
 def test_timer_mode_supersedes_a_burst(solver_harness):
     """Without answer_every_command only the latest command of a burst is answered."""
-    h = solver_harness(publish_rate=5.0, command_queue_depth=200, command_timeout=0.0)
+    h = solver_harness(answer_every_command=False, publish_rate=5.0, command_queue_depth=200,
+                       command_timeout=0.0)
     burst = [h.probe.send(q) for q in np.random.default_rng(4).uniform(-1, 1, (50, 6))]
     assert h.spin_until(lambda: h.probe.answers_to(burst[-1]), 5.0)
     answered = {stamp_ns(m.command_stamp) for m in h.probe.forces} & set(burst)

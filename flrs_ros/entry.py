@@ -1,0 +1,35 @@
+"""Console entry points (``solver_node``, ``load_generator_node``; ``ros2 run`` finds them).
+
+Each one imports its node module first (numba, scipy and rclpy: one to a few seconds on a
+busy machine) and then calls the module's ``main``.  A SIGINT or SIGTERM that arrives
+while the imports load ends the process with exit code 0 and no traceback, as one that
+arrives later does.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+
+__all__ = ["load_generator_node", "solver_node"]
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _run(module: str) -> int:
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        main = importlib.import_module(module).main
+    except KeyboardInterrupt:
+        return 0
+    return main()
+
+
+def solver_node() -> int:
+    return _run("flrs_ros.solver_node")
+
+
+def load_generator_node() -> int:
+    return _run("flrs_ros.load_generator_node")
