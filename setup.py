@@ -6,9 +6,34 @@
   ``ros2 run flrs_ros solver_node`` works (setup.cfg sends scripts to lib/flrs_ros).
 """
 
+import os
+import subprocess
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.install import install
+
+PACKAGE_ROOT = os.path.dirname(os.path.abspath(__file__))
+
+
+class InstallAndCompile(install):
+    """``install`` (colcon's ament_python build runs it), then the numba kernels compiled
+    into the cache that every install of this source shares, so that the first
+    ``ros2 run flrs_ros solver_node`` loads them instead of compiling (about 1.5 min on
+    two cores, once per source version).  Skipped when staging into a build root (a
+    wheel: compiled code is machine-specific) or with ``FLRS_SKIP_COMPILE=1``; a failure
+    only warns (the first start then compiles, and says so)."""
+
+    def run(self):
+        super().run()
+        if self.root is not None or os.environ.get("FLRS_SKIP_COMPILE") == "1":
+            return
+        print("flrs_ros: compiling the numba kernels (python -m flrs_core.compile)", flush=True)
+        done = subprocess.run([sys.executable, "-m", "flrs_core.compile"], cwd=PACKAGE_ROOT,
+                              check=False)
+        if done.returncode != 0:
+            self.warn("compiling the kernels failed; the first solver start will compile them")
 
 PACKAGE = "flrs_ros"
 
@@ -68,13 +93,15 @@ setup(
         "studies": ["matplotlib>=3.7", "qoco>=0.1", "daqp>=0.5"],
     },
     zip_safe=True,
+    cmdclass={"install": InstallAndCompile},
     maintainer="FLRS maintainers",
     maintainer_email="flrs@example.com",
     entry_points={
         "console_scripts": [
-            "solver_node = flrs_ros.solver_node:main",
-            "load_generator_node = flrs_ros.load_generator_node:main",
+            "solver_node = flrs_ros.entry:solver_node",
+            "load_generator_node = flrs_ros.entry:load_generator_node",
             "flrs-study = flrs_core.studies.cli:main",
+            "flrs-compile = flrs_core.compile:main",
         ],
     },
 )

@@ -98,8 +98,9 @@ def test_console_scripts_are_installed_and_point_at_main():
     from importlib.metadata import entry_points
 
     eps = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
-    assert eps.get("solver_node") == "flrs_ros.solver_node:main"
-    assert eps.get("load_generator_node") == "flrs_ros.load_generator_node:main"
+    assert eps.get("solver_node") == "flrs_ros.entry:solver_node"
+    assert eps.get("load_generator_node") == "flrs_ros.entry:load_generator_node"
+    assert eps.get("flrs-compile") == "flrs_core.compile:main"
     bindir = pathlib.Path(sys.executable).parent
     assert (bindir / "solver_node").exists() or (bindir.parent / "lib" / "flrs_ros" / "solver_node").exists()
 
@@ -144,9 +145,53 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
     for script in ("solver_node", "load_generator_node"):
         path = ws / "install" / "lib" / "flrs_ros" / script
         assert path.exists(), script
-        assert f"flrs_ros.{script}" in path.read_text() or "load_entry_point" in path.read_text()
+        assert "flrs_ros.entry" in path.read_text() or "load_entry_point" in path.read_text()
     assert (ws / "install" / "share" / "flrs_ros" / "config" / "solver_node.yaml").exists()
     assert list((ws / "install").rglob("flrs_interfaces/msg/_contact_forces.py"))
+    build_log = "".join(p.read_text(errors="replace")
+                        for p in (ws / "log").rglob("flrs_ros/stdout*.log"))
+    assert "flrs-compile: kernels ready in" in build_log, build_log[-3000:]
+    _installed_solver_starts_without_compiling(ws, env)
+
+
+def _installed_solver_starts_without_compiling(ws, env):
+    """The colcon-installed solver_node (a copy of the source at a new path) loads the
+    kernels this checkout compiled instead of compiling them again."""
+    import signal
+    import time
+
+    import flrs_core
+
+    flrs_core.warmup()  # the shared cache holds this source's kernels from here on
+    env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF", PYTHONUNBUFFERED="1")
+    where = subprocess.run(["bash", "-c", f"source {ws}/install/setup.bash && exec {sys.executable} "
+                            "-c 'import flrs_core; print(flrs_core.__file__)'"],
+                           env=env, cwd=ws.parent, capture_output=True, text=True, timeout=120)
+    assert where.stdout.strip().startswith(str(ws / "install")), where.stdout + where.stderr
+    script = ws / "install" / "lib" / "flrs_ros" / "solver_node"
+    proc = subprocess.Popen(["bash", "-c", f"source {ws}/install/setup.bash && exec {script}"],
+                            env=env, cwd=ws.parent, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 180.0
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "ready:" in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+        lines.append(rest)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    log = "".join(lines)
+    assert proc.returncode == 0, log
+    assert "ready:" in log and "(0 compiled," in log, log
 
 
 @pytest.mark.parametrize("inherited, expected", [(None, "LOCALHOST"), ("SUBNET", "LOCALHOST"),
