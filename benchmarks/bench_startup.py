@@ -106,8 +106,10 @@ def main(argv=None) -> int:
             elif path == "pip":
                 prefix = tmp / "pip-prefix"
                 t0 = time.perf_counter()
+                # --ignore-installed: a plain --prefix install would uninstall this
+                # checkout's editable install of the same distribution first.
                 subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                                "--no-build-isolation", "--prefix", str(prefix), str(REPO)],
+                                "--ignore-installed", "--prefix", str(prefix), str(REPO)],
                                env=env, check=True, capture_output=True)
                 prep = f"{time.perf_counter() - t0:.1f}"
                 site = next(prefix.glob("lib/python*/site-packages"))

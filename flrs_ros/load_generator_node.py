@@ -234,11 +234,11 @@ def summarize(records, gaps=()) -> dict:
 def format_summary(s: dict, *, title: str, csv_path) -> str:
     rows = [
         ("sent", f"{s['sent']}"),
-        ("answered", f"{s['answered']}"),
+        ("answered", f"{s['answered']} of {s['sent']}"),
         ("unanswered", f"{s['unanswered']}"),
         ("  superseded", f"{s['superseded']}"),
         ("  lost", f"{s['lost']}"),
-        ("converged", f"{s['converged']}"),
+        ("converged", f"{s['converged']} of {s['sent']}"),
         ("iterations", f"mean {s['iterations_mean']:.2f}  max {s['iterations_max']}"),
         ("norm of F", f"mean {s['force_norm_mean']:.6g} N (converged answers)"),
         ("solver time", f"mean {s['solve_time_mean_ms']:.4f} ms"),

@@ -422,9 +422,10 @@ class SolverNode(Node):
 
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
-        warmup = getattr(flrs_core, "warmup", None)
-        if warmup is not None:
-            warmup()
+        # A node built in a process that has not prepared the kernels (main() does, before
+        # rclpy) says whether it compiles or loads them.
+        fresh = flrs_core.kernel_counts()[0] == 0
+        flrs_core.warmup(progress=self.get_logger().info if fresh else None)
         q = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):

@@ -56,7 +56,6 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
     import time
 
     import flrs_core
-    from flrs_core import _numba_cache
 
     out = stream if stream is not None else sys.stderr
 
@@ -100,7 +99,7 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
         signal.signal(s, interrupt)
     if failure:
         raise failure[0]
-    _, loaded, compiled = _numba_cache.kernel_counts()
+    _, loaded, compiled = flrs_core.kernel_counts()
     say(f"kernels ready in {time.perf_counter() - t0:.1f} s "
         f"({compiled} compiled, {loaded} loaded from the cache)")
     return True

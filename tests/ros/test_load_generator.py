@@ -135,7 +135,7 @@ def test_planar_run_topic_answer_every_command(ros_context, solver, tmp_path, ca
 
 
 def test_timer_mode_reports_superseded_not_lost(ros_context, solver, tmp_path):
-    s = solver(publish_rate=20.0, command_timeout=0.0)
+    s = solver(answer_every_command=False, publish_rate=20.0, command_timeout=0.0)
     gen = _generator(ros_context, tmp_path, rate=400.0, repeat=2)
     _run(ros_context, [s, gen], gen)
     summary = gen.summary
