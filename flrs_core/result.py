@@ -275,7 +275,25 @@ STATUS_DTYPE = np.dtype("<U13")
 METHOD_DTYPE = np.dtype("<U16")
 
 
-class BatchResult(NamedTuple):
+class _BatchFields(NamedTuple):
+    """The fields of :class:`BatchResult` (see there)."""
+
+    forces: np.ndarray
+    status: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    friction_margin: np.ndarray
+    method: np.ndarray
+    messages: tuple
+    c_max: np.ndarray
+    fallbacks: np.ndarray
+    requested_method: str
+    certificates: Optional[np.ndarray] = None
+    duals: Optional[np.ndarray] = None
+
+
+class BatchResult(_BatchFields):
     """Results for k wrenches, one row per wrench (immutable; arrays read-only).
 
     The one batch type of flrs_core: :func:`flrs_core.solve_batch` returns it for every
@@ -299,21 +317,23 @@ class BatchResult(NamedTuple):
         has none).
     duals : (k, 6) or None; row b is the exact kernel's dual multiplier (usable as a
         ``warm_start``), nan where the row has none (FLRS, Clarabel).
+
+    ``len(batch)`` is k, the number of wrenches (not the number of fields, as for a
+    plain named tuple); ``batch._replace(...)`` works as for any named tuple.
     """
 
-    forces: np.ndarray
-    status: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
-    residual: np.ndarray
-    friction_margin: np.ndarray
-    method: np.ndarray
-    messages: tuple
-    c_max: np.ndarray
-    fallbacks: np.ndarray
-    requested_method: str
-    certificates: Optional[np.ndarray] = None
-    duals: Optional[np.ndarray] = None
+    __slots__ = ()
 
     def __len__(self) -> int:
         return self.forces.shape[0]
+
+    @classmethod
+    def _make(cls, iterable):
+        # The named tuple's own _make (which _replace calls) checks the field count with
+        # len(), which here is the number of wrenches; count the tuple's items instead.
+        # (typing.NamedTuple forbids overriding _make in the class that declares the
+        # fields, hence the _BatchFields base.)
+        result = tuple.__new__(cls, iterable)
+        if tuple.__len__(result) != len(cls._fields):
+            raise TypeError(f"Expected {len(cls._fields)} arguments, got {tuple.__len__(result)}")
+        return result
