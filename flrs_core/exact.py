@@ -74,7 +74,7 @@ The first call compiles the kernel (about 10 s) or loads numba's disk cache (abo
 >>> from flrs_core.grasp import Grasp
 >>> g = Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], friction=0.4)
 >>> r = solve_optimal(g, np.array([1.0, 1.0, 0, 0, 0, 0]))
->>> np.round(r.forces, 6).tolist()
+>>> (np.round(r.forces, 6) + 0.0).tolist()  # + 0.0: a rounded -1e-17 prints as 0.0, not -0.0
 [[-1.25, 0.5, 0.0], [2.25, 0.5, 0.0]]
 """
 
