@@ -18,12 +18,13 @@ Frames and units
 
 MATLAB semantics and where we depart (documented choices)
 ---------------------------------------------------------
-* Steps 1-8 of ``docs/flrs-notes.md`` follow ``f_sol.m``: error to the *convergence*
-  cone, stop test on the true (or, with a stability offset, the stability) cone, pair
-  weights from the ``RB_ef`` Sugeno rule base with MATLAB's ``cfd_wt`` singletons, the
-  controlling contact L with the largest positive ``dF_i . er_i``, step (5.54), and the
-  extrapolated step (6.7) once the same L has controlled three updates in a row from the
-  fourth update on (MATLAB's ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
+* Steps 1-8 of ``docs/design.md`` ("Steps of one solve") follow ``f_sol.m``: error to
+  the *convergence* cone, stop test on the true (or, with a stability offset, the
+  stability) cone, pair weights from the ``RB_ef`` Sugeno rule base with MATLAB's
+  ``cfd_wt`` singletons, the controlling contact L with the largest positive
+  ``dF_i . er_i``, step (5.54), and the extrapolated step (6.7) once the same L has
+  controlled three updates in a row from the fourth update on (MATLAB's
+  ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
 * Iterations count internal-force updates; the seed counts its pseudoinverse start as
   one more.
 * Stall - a documented departure from MATLAB.  When no ``dF_i . er_i`` is positive,

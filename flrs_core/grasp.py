@@ -13,8 +13,8 @@ Conventions
   as the seed's ``cf_ini.m`` builds them (appendix B; see :func:`contact_frame`), but
   ``f_sol.m`` converts to the local frame with ``T_i * F`` - no transpose, right only
   because ``T_i`` happens to be symmetric for its contacts 1-3.  We use the transpose
-  (the C code ``cfa.c`` does too); the first trap listed in ``docs/flrs-notes.md``
-  ("Known traps").
+  (the C code ``cfa.c`` does too); see ``docs/design.md``, "Contact frames: local =
+  T_i^T f".
 """
 
 from __future__ import annotations
