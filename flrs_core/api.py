@@ -3,7 +3,7 @@
 ``method`` chooses the solver:
 
 ``"flrs"`` (default)
-    Hunter's Fuzzy Logic Resolution Solver (:mod:`flrs_core.flrs`, compiled in
+    Hunter's Fuzzy Logic Reactive System (:mod:`flrs_core.flrs`, compiled in
     :mod:`flrs_core._kernel`).  A heuristic: fast, usually converges, not the minimum
     norm, and may stop without valid forces (``Status.NOT_CONVERGED``, never a false
     ``CONVERGED``).

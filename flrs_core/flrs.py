@@ -1,6 +1,6 @@
 """The FLRS iteration of Hunter (1996), one readable function per equation.
 
-This module is the *definition* of the Fuzzy Logic Resolution Solver (chapters IV-VI
+This module is the *definition* of the Fuzzy Logic Reactive System (chapters IV-VI
 and appendix A of the seed).  The compiled kernel in :mod:`flrs_core._kernel` runs the
 same arithmetic in one loop for speed; the tests compare the two step by step.
 Nothing here is fast, nothing here is validated: the public boundary is
