@@ -385,12 +385,10 @@ def test_methods_constant():
 
 
 def _real_exact():
-    try:
-        import importlib
+    """flrs_core.exact itself: an import error fails the test, it never skips it."""
+    import flrs_core.exact
 
-        return importlib.import_module("flrs_core.exact")
-    except Exception as exc:  # the other engineer's module may not be there yet
-        pytest.skip(f"flrs_core.exact not importable: {exc}")
+    return flrs_core.exact
 
 
 def test_real_exact_dispatch_and_auto():

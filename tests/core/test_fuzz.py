@@ -287,8 +287,6 @@ def fuzz_solvers(f: Fuzz):
     for gi, g in enumerate(odd_grasps):
         for wi, w in enumerate(odd_wrenches):
             for method in METHODS:
-                if method != "flrs" and (w is odd_wrenches[2] or w is odd_wrenches[3] or gi == 4):
-                    continue  # known exact-solver bugs: see test_reliability xfails
                 f.refused_or_honest(f"odd g{gi} w{wi} {method}", "wrench", g, w, solve, g, w, method=method)
             for opts in ({"convergence_offset": 0.0}, {"convergence_offset": 1e-300},
                          {"convergence_offset": 1e40, "stability_offset": 1e40}, {"relative_offset": True},
