@@ -45,7 +45,7 @@ setup(
     long_description=open("README.md", encoding="utf-8").read(),
     long_description_content_type="text/markdown",
     license="Apache-2.0",
-    python_requires=">=3.10",
+    python_requires=">=3.11",
     packages=find_packages(include=["flrs_core", "flrs_core.*", "flrs_ros", "flrs_ros.*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
@@ -60,7 +60,8 @@ setup(
         "setuptools",
     ],
     extras_require={
-        "ros": ROS_WHEELS,
+        # PyYAML: flrs_ros.params reads the packaged config/*.yaml defaults.
+        "ros": ROS_WHEELS + ["PyYAML>=5.4"],
         "test": ["pytest>=7", "pytest-timeout>=2.1", "hypothesis>=6"],
         # colcon and the ROS build tools, for `colcon build` in a venv without an apt ROS
         # (the packaging test builds the workspace this way, as a ROS user would).

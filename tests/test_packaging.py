@@ -67,8 +67,27 @@ def test_package_xml_is_format_3_ament_python_named_flrs_ros():
 def test_package_xml_declares_every_runtime_dependency():
     deps = {e.text for e in _package_xml().findall("exec_depend")}
     for needed in ("rclpy", "geometry_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
-                   "flrs_interfaces", "python3-numpy", "python3-scipy", "python3-numba"):
+                   "flrs_interfaces", "python3-numpy", "python3-scipy", "python3-numba",
+                   "python3-yaml"):  # python3-yaml: flrs_ros.params reads config/*.yaml
         assert needed in deps, needed
+
+
+def test_ros_extra_declares_pyyaml():
+    # flrs_ros.params imports yaml; a venv install must not rely on rclpy pulling it in.
+    from importlib.metadata import requires
+
+    reqs = [r.replace(" ", "").lower() for r in requires("flrs_ros") or []]
+    assert any(r.startswith("pyyaml") and 'extra=="ros"' in r for r in reqs), reqs
+
+
+def test_python_requires_is_the_interface_packages():
+    import tomllib
+
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    declared = [kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                for kw in node.keywords if kw.arg == "python_requires"]
+    pyproject = tomllib.loads((ROOT / "flrs_interfaces_py" / "pyproject.toml").read_text())
+    assert declared == [">=3.11"] == [pyproject["project"]["requires-python"]]
 
 
 def test_interface_package_is_an_ament_cmake_package_named_flrs_interfaces():
