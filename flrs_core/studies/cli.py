@@ -7,7 +7,9 @@ Usage::
 
 ``--quick`` is a reduced version (fewer timing repeats, fewer random instances, a shorter
 offset sweep) for tests; the figures and files are the same.  A short text summary is
-printed; ``flrs-study all`` ends with the list of files written.
+printed; ``flrs-study all`` ends with the list of files written.  Without the
+``studies`` extra (matplotlib, qoco, daqp) a study stops with a one-line error naming
+the install command and exit status 2.
 """
 
 from __future__ import annotations
@@ -19,6 +21,11 @@ import time
 from pathlib import Path
 
 __all__ = ["STUDIES", "run_study", "main"]
+
+#: Modules of the ``studies`` extra of setup.py (imported lazily by the studies), and the
+#: command that installs them.
+EXTRA_MODULES = ("matplotlib", "qoco", "daqp")
+EXTRA_HINT = "pip install 'flrs_ros[studies]'"
 
 
 #: Subcommand -> (module of this package, its runner, one-line description with the seed's
@@ -73,7 +80,15 @@ def main(argv=None) -> int:
     files = []
     for name in names:
         t0 = time.perf_counter()
-        rep = run_study(name, args.out, args.quick)
+        try:
+            rep = run_study(name, args.out, args.quick)
+        except ModuleNotFoundError as exc:
+            missing = (exc.name or "").split(".")[0]
+            if missing not in EXTRA_MODULES:
+                raise  # not the optional extra: a real bug, keep the traceback
+            print(f"flrs-study: error: study {name!r} needs {missing}, which is not installed; "
+                  f"install the studies extra: {EXTRA_HINT}", file=sys.stderr)
+            return 2
         files += rep.files
         print(f"== {name}: {STUDIES[name][2]} [{time.perf_counter() - t0:.1f} s]")
         for line in rep.lines:
