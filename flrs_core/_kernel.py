@@ -78,6 +78,14 @@ EPS = np.finfo(np.float64).eps
 #: flrs.WEIGHT_NOISE and flrs.ER_DOT_NOISE (a test checks they agree)
 WEIGHT_NOISE = 1e-12
 ER_DOT_NOISE = 1e-12
+#: Tie tolerance of the controlling contact (step 7): a contact replaces the best so far
+#: only if its ``dF_i . er_i`` exceeds the best's by more than TIE_RTOL relative, so that
+#: mirror contacts of a symmetric grasp, whose products tie up to rounding, go to the
+#: first index (``f_sol.m``'s strict ``>`` in exact arithmetic) whatever the order of the
+#: floating-point operations.  The one definition: :mod:`flrs_core.flrs` imports it
+#: (defined here, not there, because numba freezes globals into the cached machine code
+#: and re-validates its disk cache against this file only).
+TIE_RTOL = 1e-12
 
 
 #: Sums of squares inside (SQ_LOW, SQ_HIGH) are exact enough for sqrt; outside, norms are
@@ -342,7 +350,7 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
         L = -1
         for i in range(m):
             v = dF[i, 0] * err[i, 0] + dF[i, 1] * err[i, 1] + dF[i, 2] * err[i, 2]
-            if v > best:
+            if v > best + TIE_RTOL * best:   # best >= 0; ties go to the first index
                 best = v
                 L = i
         if L < 0:

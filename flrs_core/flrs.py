@@ -65,6 +65,9 @@ MATLAB semantics and where we depart (documented choices)
   (a membership grade of 1e-16) is blown up by the scale-invariant step (5.54) into a
   full step, and a genuinely stalled problem oscillates up to the iteration cap instead
   of being reported as stalled.
+* Ties for the controlling contact go to the first index to a relative
+  :data:`TIE_RTOL` (1e-12), MATLAB's rule in exact arithmetic, so that rounding does not
+  choose between mirror contacts (:func:`controlling_contact`).
 * ``cos theta``, ``sin theta`` of eq. (4.3) are evaluated as ``f_y / rho``, ``f_z / rho``
   (the same numbers without trigonometry; on the axis the tangential target is zero).
 * C_max (5.52): computed as ``f_sol.m`` does (zone-B1 bound, denominator
@@ -79,6 +82,7 @@ import math
 
 import numpy as np
 
+from ._kernel import TIE_RTOL
 from .grasp import _cross_product_matrix, _grasp_matrix
 
 __all__ = [
@@ -106,6 +110,7 @@ __all__ = [
     "analytic_pair_weights",
     "internal_force_increment",
     "controlling_contact",
+    "TIE_RTOL",
     "scale_factor",
     "extrapolated_scale_factor",
     "use_extrapolated_step",
@@ -500,8 +505,13 @@ def internal_force_increment(grasp, weights: np.ndarray) -> np.ndarray:
 def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
     """Step 7: the contact L with the largest positive ``dF_i . er_f_i``; -1 if none.
 
-    Ties go to the first such contact (``f_sol.m`` uses a strict ``>``).  For -1 (a
-    stall) see "Stall" in the module docs: MATLAB keeps the previous L, we stop.
+    Ties go to the first such contact, as ``f_sol.m``'s strict ``>`` does in exact
+    arithmetic: a later contact replaces the best so far only if its product exceeds
+    the best's by more than :data:`TIE_RTOL` (1e-12) relative.  Mirror contacts of a
+    symmetric grasp (the seed's spheres at 90 and 270 degrees) tie up to rounding, and
+    without the tolerance the order of the floating-point operations would pick L.
+    For -1 (a stall) see "Stall" in the module docs: MATLAB keeps the previous L, we
+    stop.
 
     Parameters
     ----------
@@ -524,7 +534,7 @@ def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
     best, L = 0.0, -1
     for i in range(errors.shape[0]):
         v = _dot(increment[i], errors[i])
-        if v > best:
+        if v > best + TIE_RTOL * best:  # best >= 0
             best, L = v, i
     return L
 
