@@ -44,3 +44,12 @@ def test_soak_core_finds_nothing_claimed_valid_that_is_not():
     for line in ("invalid but claimed valid: 0", "auto not converged on feasible: 0",
                  "iteration cap exceeded: 0", "exceptions: 0"):
         assert line in text
+
+
+@pytest.mark.timeout(300)
+def test_analytic_exponent_prints_its_table():
+    text = _run("analytic_exponent.py", "--count", "5")
+    for name in ("fuzzy", "analytic n=1", "analytic n=3", "analytic n=5"):
+        assert sum(line.startswith(name + " ") for line in text.splitlines()) == 6, name
+    # the seed's examples converge for every weighting
+    assert text.count("72/72    100.0%") == 4 * 4
