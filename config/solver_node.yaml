@@ -12,7 +12,7 @@ solver_node:
       max_iterations: 30
       extrapolate: true
       weighting: fuzzy          # fuzzy | analytic
-      analytic_exponent: 3
+      analytic_exponent: 1      # odd; n of eq. (A.7), 1 as f_sol.m's trial code
     # Exact solvers ("optimal", "clarabel").
     exact:
       cone_shift: 0.0           # [N] inward cone apex shift

@@ -40,7 +40,13 @@ extrapolate : bool, default True
     row from the fourth update on.
 weighting : "fuzzy" (default) or "analytic"
     Sugeno inference (section 4.3) or eq. (A.7).
-analytic_exponent : odd int >= 1, default 3
+analytic_exponent : odd int >= 1, default 1
+    n of eq. (A.7), ``w_ij = ((er_dot_ij + er_dot_ji) / 2)^n``.  Appendix A.4 asks only
+    for a positive odd n; the trial branch of the seed's ``f_sol.m`` amounts to n = 1.
+    1 is also what measures best (``benchmarks/analytic_exponent.py``): on the
+    ``flrs-study general`` grasps it solves 76 % of the feasible instances against 69 %
+    for n = 3 and 61 % for n = 5, in fewer updates, at a median norm gap of 18 % instead
+    of 14 % and 13 %; all three solve every seed example.
 rule_base : (7, 7) ints in 1..7, default ``RB_ef`` of ``main_fnl``
     ``rule_base[a, b]`` (0-based) is the 1-based output set of the rule "er_dot_ij in
     input set a and er_dot_ji in input set b" for the pair i < j - the orientation of
@@ -133,7 +139,7 @@ FLRS_OPTIONS = {
     "max_iterations": _flrs.MAX_ITERATIONS,
     "extrapolate": True,
     "weighting": "fuzzy",
-    "analytic_exponent": 3,
+    "analytic_exponent": 1,
     "rule_base": _flrs.RULE_BASE,
     "input_centers": _flrs.INPUT_CENTERS,
     "output_singletons": _flrs.OUTPUT_SINGLETONS,

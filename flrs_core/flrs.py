@@ -436,11 +436,14 @@ def odd_power(x: float, n: int) -> float:
     return r
 
 
-def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 3, noise: float = WEIGHT_NOISE) -> np.ndarray:
+def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 1, noise: float = WEIGHT_NOISE) -> np.ndarray:
     """Analytic weighting of appendix A.4, eq. (A.7): ``w_ij = ((er_ij + er_ji) / 2)^n``.
 
     ``n`` a positive odd integer, so that ``w`` is increasing and passes through zero
-    (the convergence requirement after eq. 5.8).
+    (the convergence requirement after eq. 5.8).  The seed leaves n open; the trial
+    branch of ``f_sol.m`` (``tst_flag``, ``kk = 0``) computes ``d_er / 2``, i.e. n = 1,
+    the default here, chosen by measurement (``benchmarks/analytic_exponent.py``:
+    n = 1 converges most often on general grasps; n = 3, 5 give smaller norms).
 
     Weights with ``|w| <= noise`` are set to zero.
 
@@ -788,7 +791,7 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
 
 def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET, stability_offset=0.0,
                         max_iterations=MAX_ITERATIONS, extrapolate=True, weighting="fuzzy",
-                        analytic_exponent=3, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
+                        analytic_exponent=1, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
                         output_singletons=OUTPUT_SINGLETONS, output_areas=OUTPUT_AREAS,
                         apply_c_max=False, relative_offset=False):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.

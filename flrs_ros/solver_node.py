@@ -87,7 +87,7 @@ DEFAULTS = {
     "flrs.max_iterations": 30,
     "flrs.extrapolate": True,
     "flrs.weighting": "fuzzy",
-    "flrs.analytic_exponent": 3,
+    "flrs.analytic_exponent": 1,
     "exact.cone_shift": 0.0,
     "exact.weights": [0.0],
     "exact.warm_start": True,

@@ -301,7 +301,7 @@ OPTION_SETS = [
     {},
     {"extrapolate": False},
     {"weighting": "analytic"},
-    {"weighting": "analytic", "analytic_exponent": 1},
+    {"weighting": "analytic", "analytic_exponent": 3},
     {"stability_offset": 0.1},
     {"convergence_offset": 0.2},
     {"apply_c_max": True},
