@@ -31,7 +31,7 @@ def test_default_exponent_is_one_in_solve_and_in_the_definition():
 def test_node_defaults_agree_with_the_api():
     n = api.FLRS_OPTIONS["analytic_exponent"]
     cfg = yaml.safe_load((ROOT / "config" / "solver_node.yaml").read_text())
-    assert cfg["solver_node"]["ros__parameters"]["flrs"]["analytic_exponent"] == n
+    assert cfg["/**"]["ros__parameters"]["flrs"]["analytic_exponent"] == n
     # solver_node imports rclpy, which tests/core does not: read its DEFAULTS literal
     tree = ast.parse((ROOT / "flrs_ros" / "solver_node.py").read_text())
     found = [v.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
