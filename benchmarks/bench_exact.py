@@ -24,8 +24,11 @@ For m = 3..10 contacts, ~200 feasible random grasp instances each
   grasp each call; the peers set their solver up from prebuilt matrices and solve, each
   call (building their matrices is not timed: the comparison favours them).
 
-Prints the CPU model and checks the project's floors.  Run:
-``python benchmarks/bench_exact.py [--cpu N] [--count 200]``.
+Prints the CPU model and the project's floors, each as ``floor ...: met`` or
+``floor ...: NOT met``.  A floor missed on a busy machine is a measurement, not an
+error: the exit status is 0 either way, unless ``--strict`` is given (then 1 when a floor
+is missed).  Run:
+``python benchmarks/bench_exact.py [--cpu N] [--count 200] [--strict]``.
 """
 
 from __future__ import annotations
@@ -248,6 +251,8 @@ def main(argv=None):
     ap.add_argument("--cpu", type=int, default=None, help="core to pin to (default: least busy)")
     ap.add_argument("--count", type=int, default=200, help="feasible instances per m")
     ap.add_argument("--repeats", type=int, default=5, help="timed calls per instance (ours)")
+    ap.add_argument("--strict", action="store_true",
+                    help="exit 1 when a floor is not met (default: report it, exit 0)")
     args = ap.parse_args(argv)
 
     cpu = least_busy_cpu() if args.cpu is None else args.cpu
@@ -359,12 +364,13 @@ def main(argv=None):
         (">= 5x faster than min(Clarabel, QOCO) at every m", all(r >= FLOOR_RATIO for _, _, _, r, _ in rows)),
     ]
     for text, ok in checks:
-        print(f"  [{'met' if ok else 'NOT MET'}] {text}")
+        print(f"floor {text}: {'met' if ok else 'NOT met'}")
     bad_warm = [m for m, *_, w in rows if w > FLOOR_WARM]
     if bad_warm:
         print(f"  warm median above {FLOOR_WARM} us for m = {bad_warm}")
     print(f"total {time.perf_counter() - t_start:.1f} s")
+    return 1 if args.strict and not all(ok for _, ok in checks) else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

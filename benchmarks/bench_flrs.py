@@ -16,11 +16,18 @@ round, not one grasp: the medians are medians of the rounds' medians (p99 over e
 call), the throughputs the median round's; the slowest round's figures are printed too.
 
 Floors (requirements): median FLRS <= 10 us, <= 1/10 of Clarabel, batch >= 200,000/s.
-Run: ``python benchmarks/bench_flrs.py`` (about 20-40 s).
+Each is printed as ``floor ...: met`` or ``floor ...: NOT met``; a floor missed on a busy
+machine is a measurement, not an error, so the exit status is 0 either way unless
+``--strict`` is given (then 1 when a floor is missed).  Wrong answers are an error: the
+exit status is 1 when any of the 72 wrenches does not converge, with or without
+``--strict``.
+
+Run: ``python benchmarks/bench_flrs.py [--strict] [--rounds N]`` (about 20-40 s).
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import platform
@@ -109,7 +116,14 @@ def time_calls(fn, grasp, wrenches, repeats) -> np.ndarray:
     return out / 1e3  # us
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strict", action="store_true",
+                    help="exit 1 when a floor is not met (default: report it, exit 0)")
+    ap.add_argument("--rounds", type=int, default=ROUNDS,
+                    help=f"measurement rounds over all grasps (default {ROUNDS})")
+    args = ap.parse_args(argv)
+    rounds = max(1, args.rounds)
     t_start = time.perf_counter()
     pin = pin_one_core()
     t0 = time.perf_counter()
@@ -127,7 +141,6 @@ def main() -> int:
     print()
     print(header)
     print("-" * len(header))
-    ok = True
     flrs_fn = lambda g, Q: solve(g, Q, method="flrs")  # noqa: E731
     grasps = (3, 4, 5)
     checked = {}
@@ -138,7 +151,7 @@ def main() -> int:
             clarabel_fn(g, Q)
         checked[m] = solve_batch(g, wrenches)
     runs = {m: {"flrs": [], "clarabel": [], "batch72": [], "batch_big": []} for m in grasps}
-    for _ in range(ROUNDS):
+    for _ in range(rounds):
         for m in grasps:
             g, r = SEED_GRASPS[m], runs[m]
             r["flrs"].append(time_calls(flrs_fn, g, wrenches, FLRS_REPEATS))
@@ -151,6 +164,7 @@ def main() -> int:
             solve_batch(g, big)
             r["batch_big"].append(big.shape[0] / ((time.perf_counter_ns() - t) / 1e9))
     slowest = []
+    medians, ratios, batches, converged = [], [], [], True
     for m in grasps:
         r, res = runs[m], checked[m]
         f_med = float(np.median([np.median(x) for x in r["flrs"]]))
@@ -163,14 +177,29 @@ def main() -> int:
               f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}")
         slowest.append(f"{m} contacts: FLRS {max(np.median(x) for x in r['flrs']):.2f} us, "
                        f"batch72 {min(r['batch72']):,.0f} /s")
-        ok &= f_med <= FLOOR_MEDIAN_US and ratio >= FLOOR_RATIO and min(batch72, batch_big) >= FLOOR_BATCH
-        ok &= bool(res.converged.all())
-    print(f"slowest of {ROUNDS} rounds: " + "; ".join(slowest))
+        medians.append(f_med)
+        ratios.append(ratio)
+        batches.append(min(batch72, batch_big))
+        converged &= bool(res.converged.all())
+    print(f"slowest of {rounds} rounds: " + "; ".join(slowest))
     print()
-    print(f"floors  : median FLRS <= {FLOOR_MEDIAN_US:g} us, Clarabel/FLRS >= {FLOOR_RATIO:g}, "
-          f"batch >= {FLOOR_BATCH:,.0f} solves/s, all 72 converge: {'MET' if ok else 'NOT MET'}")
+    floors = [
+        (f"median FLRS <= {FLOOR_MEDIAN_US:g} us", max(medians) <= FLOOR_MEDIAN_US,
+         f"slowest grasp {max(medians):.2f} us"),
+        (f"Clarabel/FLRS >= {FLOOR_RATIO:g}", min(ratios) >= FLOOR_RATIO,
+         f"lowest {min(ratios):.1f}"),
+        (f"batch >= {FLOOR_BATCH:,.0f} solves/s", min(batches) >= FLOOR_BATCH,
+         f"lowest {min(batches):,.0f} /s"),
+    ]
+    for text, met, figure in floors:
+        print(f"floor   : {text} at every grasp: {'met' if met else 'NOT met'} ({figure})")
+    print(f"answers : all 72 wrenches converge at every grasp: {'yes' if converged else 'NO'}")
     print(f"total   : {time.perf_counter() - t_start:.1f} s")
-    return 0 if ok else 1
+    if not converged:
+        return 1  # a wrong answer is an error, however fast
+    if args.strict and not all(met for _, met, _ in floors):
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

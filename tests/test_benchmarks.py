@@ -1,45 +1,122 @@
 """The benchmark and soak scripts still run and print their tables (smoke test).
 
-They are measurements, not tests of speed: nothing here asserts a floor. What would
-break: an API change that leaves a script behind, or a soak that finds an invalid result
-claimed valid (soak_core exits 1 then).
+They are measurements, not tests of speed: nothing here asserts a floor, and a floor
+missed on a busy machine does not fail a script (it prints ``floor ...: NOT met`` and
+exits 0; ``--strict`` makes it exit 1).  What would break: an API change that leaves a
+script behind, a table that loses a row or a column, a floor no longer reported, or a
+soak that finds an invalid result claimed valid (soak_core exits 1 then).
 """
 
 import pathlib
+import re
 import subprocess
 import sys
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+NUMBER = re.compile(r"-?\d[\d,]*(?:\.\d+)?")
 
 
-def _run(script, *args, timeout=240):
+def _run(script, *args, timeout=240, check=True):
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=ROOT,
                          capture_output=True, text=True, timeout=timeout)
-    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    return out.stdout
+    if check:
+        assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    return out
+
+
+def _floor_verdicts(text):
+    """``{floor text: met}`` for every ``floor ...: met`` / ``floor ...: NOT met`` line."""
+    verdicts = {}
+    for line in text.splitlines():
+        m = re.match(r"^floor\b\s*:?\s*(.+?): (met|NOT met)\b", line.strip())
+        if m:
+            verdicts[m.group(1)] = m.group(2) == "met"
+    return verdicts
+
+
+def _flrs_table(text):
+    """The rows of bench_flrs's table by grasp: ``{m: [numbers]}``."""
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) == 6 and cells[0].isdigit():
+            rows[int(cells[0])] = NUMBER.findall("|".join(cells[1:]))
+    return rows
+
+
+BENCH_FLRS_FLOORS = ("median FLRS", "Clarabel/FLRS", "batch")
+
+
+def _check_flrs_output(text):
+    assert "FLRS med us" in text and "Clarabel med us" in text, text
+    rows = _flrs_table(text)
+    assert sorted(rows) == [3, 4, 5], text
+    for m, numbers in rows.items():
+        # FLRS med/p99, Clarabel med/p99, ratio, batch72, batch7200, converged, 72, max it
+        assert len(numbers) == 10, (m, numbers)
+        assert numbers[7:9] == ["72", "72"], f"{m} contacts: not all 72 converged\n{text}"
+    verdicts = _floor_verdicts(text)
+    for name in BENCH_FLRS_FLOORS:
+        assert [k for k in verdicts if k.startswith(name)], f"floor '{name}' not printed\n{text}"
+    assert "answers : all 72 wrenches converge at every grasp: yes" in text, text
+    return verdicts
 
 
 @pytest.mark.timeout(300)
 def test_bench_flrs_prints_its_table():
-    text = _run("bench_flrs.py")
-    assert "FLRS med us" in text and "floors" in text
-    for m in ("3", "4", "5"):
-        assert any(line.strip().startswith(m + " |") for line in text.splitlines())
+    """It runs as documented, exits 0 whatever the machine's speed, prints every row."""
+    _check_flrs_output(_run("bench_flrs.py").stdout)
+
+
+@pytest.mark.timeout(300)
+def test_bench_flrs_strict_exits_1_exactly_when_a_floor_is_missed():
+    out = _run("bench_flrs.py", "--strict", "--rounds", "1", check=False)
+    verdicts = _check_flrs_output(out.stdout)
+    assert out.returncode == (0 if all(verdicts.values()) else 1), out.stdout + out.stderr
+
+
+EXACT_FLOORS = ("cold median <= 10 us for m <= 5", "cold median <= 30 us for m = 10",
+                "p99 <= 100 us for every m", "warm median <= 3 us (every m)",
+                ">= 5x faster than min(Clarabel, QOCO) at every m")
+
+
+def _check_exact_output(text):
+    for word in ("optimal", "clarabel", "clar raw", "qoco raw", "ratio", "warm", "fallbacks"):
+        assert word in text, f"column '{word}' missing\n{text}"
+    rows = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if parts and parts[0].isdigit() and "/" in line:
+            rows[int(parts[0])] = NUMBER.findall(line)
+    assert sorted(rows) == list(range(3, 11)), text
+    for m, numbers in rows.items():
+        # m, n, 4 x (median, p99), ratio, warm, w.max, w.p99, w.it, fallbacks of scanned
+        assert len(numbers) == 17, (m, numbers)
+    for m in (3, 5, 10):
+        assert re.search(rf"m={m:>2}: ours .* clarabel .* qoco .* ratio", text), text
+    assert "infeasible instances of the scan" in text and "the warm run through" in text
+    verdicts = _floor_verdicts(text)
+    assert sorted(verdicts) == sorted(EXACT_FLOORS), text
+    return verdicts
 
 
 @pytest.mark.timeout(300)
 def test_bench_exact_prints_its_table():
-    text = _run("bench_exact.py", "--count", "5", "--repeats", "1")
-    assert "optimal" in text and "qoco raw" in text and "warm median" in text
-    rows = [line.split() for line in text.splitlines() if line.strip()[:2].strip().isdigit()]
-    assert {int(r[0]) for r in rows if r and r[0].isdigit()} >= set(range(3, 11))
+    _check_exact_output(_run("bench_exact.py", "--count", "5", "--repeats", "1").stdout)
+
+
+@pytest.mark.timeout(300)
+def test_bench_exact_strict_exits_1_exactly_when_a_floor_is_missed():
+    out = _run("bench_exact.py", "--count", "5", "--repeats", "1", "--strict", check=False)
+    verdicts = _check_exact_output(out.stdout)
+    assert out.returncode == (0 if all(verdicts.values()) else 1), out.stdout + out.stderr
 
 
 @pytest.mark.timeout(300)
 def test_soak_core_finds_nothing_claimed_valid_that_is_not():
-    text = _run("soak_core.py", "--seconds", "5")
+    text = _run("soak_core.py", "--seconds", "5").stdout
     # soak_core exits 1 when any of these is not zero; the lines must also be there.
     for line in ("invalid but claimed valid: 0", "auto not converged on feasible: 0",
                  "iteration cap exceeded: 0", "exceptions: 0"):
