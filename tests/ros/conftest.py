@@ -42,6 +42,13 @@ from flrs_ros import qos  # noqa: E402
 KEEP_ALL_RELIABLE = qos.reliable(5000)
 LATCHED = qos.reliable(1, latched=True)
 
+#: Deadline [s] of a wait for something that takes well under a second on a quiet
+#: machine (an answer, a stream tick, a report, a service reply).  It is there to end a
+#: hang with a clear message, not to measure speed: a busy machine (load 4-5 on 2 cores)
+#: or a reliable sample repaired after a lost packet (Fast DDS heartbeats every 3 s)
+#: takes seconds, and that is still a pass.
+WAIT_S = 60.0
+
 
 # --------------------------------------------------------------------------------------
 # Independent checks (plain numpy: no flrs_core helpers)
@@ -96,7 +103,7 @@ class Probe(Node):
         self.wrench_pub = self.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
         self.geometry_pub = self.create_publisher(ContactGeometry, "contact_geometry", LATCHED)
         self.forces = []
-        self.forces_times = []
+        self.answers = {}  # command stamp [ns] -> the ContactForces answering it, in order
         self.markers = []
         self.diagnostics = []
         self.create_subscription(ContactForces, "contact_forces", self._on_forces,
@@ -109,7 +116,7 @@ class Probe(Node):
 
     def _on_forces(self, msg):
         self.forces.append(msg)
-        self.forces_times.append(time.monotonic())
+        self.answers.setdefault(stamp_ns(msg.command_stamp), []).append(msg)
 
     def send(self, q, frame_id: str = "") -> int:
         """Publish a WrenchStamped with a unique stamp; returns the stamp [ns]."""
@@ -124,8 +131,14 @@ class Probe(Node):
         self.wrench_pub.publish(msg)
         return ns
 
-    def answers_to(self, ns: int):
-        return [m for m in self.forces if stamp_ns(m.command_stamp) == ns]
+    def answers_to(self, ns: int) -> list:
+        """The ContactForces received for the command stamped ``ns``, in arrival order.
+
+        A lookup, not a scan: the tests call it in the predicates of their wait loops,
+        and a scan of every output for every command made those loops quadratic; on a
+        busy machine they then starved the executor they were waiting on.
+        """
+        return self.answers.get(ns, [])
 
 
 class Harness:
@@ -137,7 +150,8 @@ class Harness:
         self.node = node
         self.probe = probe
 
-    def spin_until(self, predicate, timeout: float = 5.0) -> bool:
+    def spin_until(self, predicate, timeout: float = WAIT_S) -> bool:
+        """Spin until ``predicate()`` holds; False if it still does not after ``timeout``."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -150,30 +164,48 @@ class Harness:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.005)
 
-    def wait_connected(self, timeout: float = 5.0) -> None:
+    def wait_connected(self, timeout: float = WAIT_S) -> None:
         p = self.probe
         ok = self.spin_until(lambda: p.wrench_pub.get_subscription_count() > 0
                              and p.count_publishers("contact_forces") > 0
                              and p.client.service_is_ready(), timeout)
         assert ok, "probe did not discover the solver in time"
 
-    def answer(self, ns: int, timeout: float = 5.0) -> ContactForces:
+    def answer(self, ns: int, timeout: float = WAIT_S) -> ContactForces:
         assert self.spin_until(lambda: self.probe.answers_to(ns), timeout), \
             f"no answer to command {ns} within {timeout} s"
         return self.probe.answers_to(ns)[0]
 
-    def call(self, request, timeout: float = 5.0):
+    def more_forces(self, count: int, timeout: float = WAIT_S) -> list:
+        """The next ``count`` contact_forces messages received from now on (stream ticks
+        and answers alike)."""
+        start = len(self.probe.forces)
+        assert self.spin_until(lambda: len(self.probe.forces) >= start + count, timeout), \
+            f"fewer than {count} contact_forces messages within {timeout} s"
+        return self.probe.forces[start:start + count]
+
+    def call(self, request, timeout: float = WAIT_S):
         future = self.probe.client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=timeout)
         assert future.done(), "service call timed out"
         return future.result()
 
-    def latest_diagnostics(self, after: float | None = None, timeout: float = 5.0) -> dict:
-        """Values of the first DiagnosticArray received after now."""
-        start = len(self.probe.diagnostics)
-        assert self.spin_until(lambda: len(self.probe.diagnostics) > start, timeout)
-        arr = self.probe.diagnostics[-1]
-        return arr
+    def next_diagnostics(self, timeout: float = WAIT_S) -> DiagnosticArray:
+        """The first diagnostics report the node makes from now on.
+
+        Chosen by its stamp, not by its arrival: a report made before this call but still
+        queued to the probe would show counts from before whatever the test just did.
+        """
+        now_ns = self.node.get_clock().now().nanoseconds
+        diagnostics, start = self.probe.diagnostics, len(self.probe.diagnostics)
+
+        def made_since():
+            return next((a for a in diagnostics[start:] if stamp_ns(a.header.stamp) >= now_ns),
+                        None)
+
+        assert self.spin_until(lambda: made_since() is not None, timeout), \
+            f"no diagnostics report within {timeout} s"
+        return made_since()
 
 
 @pytest.fixture(scope="session", autouse=True)
