@@ -1,4 +1,11 @@
-"""In-process tests of solver_node: one Context per test, a probe node, one executor."""
+"""In-process tests of solver_node: one Context per test, a probe node, one executor.
+
+Waits are conditions with the harness's deadline (conftest.WAIT_S), sized for a busy
+machine; no test bounds how soon something happens.  Where a command must still be fresh
+when its answer is checked, command_timeout is 0 (never stale) or the answer is the
+immediate one of answer_every_command: on a busy machine the next stream tick can come
+after a short timeout.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import (SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, assert_balances,
+from conftest import (SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S, assert_balances,
                       diag_values, forces_array, stamp_ns)
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -21,8 +28,10 @@ from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
 from flrs_ros.params import find_config, packaged_defaults
+from flrs_ros.solver_node import THROTTLE_S
 
-pytestmark = pytest.mark.timeout(60)
+#: One wait may run into its deadline and fail with its own message before this ends it.
+pytestmark = pytest.mark.timeout(3 * WAIT_S)
 
 Q1 = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 Q2 = np.array([0.3, -0.8, 0.2, 0.05, 0.0, 0.1])
@@ -46,8 +55,12 @@ def geometry(positions, normals, friction, frame_id="cup"):
     return msg
 
 
-def last_stamp(probe):
-    return stamp_ns(probe.forces[-1].command_stamp) if probe.forces else None
+def warnings_in(capfd, needle: str) -> list:
+    """The WARN lines of the node's console log (rcutils writes it to this process's
+    stderr, which pytest's caplog does not see) that contain ``needle``, since the last
+    call."""
+    out, err = capfd.readouterr()
+    return [line for line in (out + err).splitlines() if "[WARN]" in line and needle in line]
 
 
 # --------------------------------------------------------------------------------------
@@ -63,8 +76,7 @@ def test_no_command_before_first_wrench(solver_harness):
         assert len(msg.forces) == 0
 
 
-@pytest.mark.timeout(60)
-def test_default_geometry_answers_at_publish_rate(solver_harness):
+def test_default_geometry_answer_is_repeated_by_the_stream(solver_harness):
     h = solver_harness(publish_rate=50.0, command_timeout=0.0)
     ns = h.probe.send(Q1)
     msg = h.answer(ns)
@@ -76,19 +88,17 @@ def test_default_geometry_answers_at_publish_rate(solver_harness):
     assert math.isclose(msg.force_norm, np.linalg.norm(F), rel_tol=1e-12)
     assert msg.solve_time > 0.0 and msg.method in ("flrs", "optimal", "clarabel")
 
-    # The latest answer is repeated at publish_rate, solved once (same header stamp).
-    start = len(h.probe.forces)
-    t0 = time.monotonic()
-    h.spin_for(1.0)
-    window = h.probe.forces[start:]
-    rate = len(window) / (time.monotonic() - t0)
-    assert 35.0 <= rate <= 65.0, rate
+    # The stream repeats the latest answer, solved once: the same command, the same
+    # header stamp (the solve's), the same forces.  (How often it publishes is a
+    # measurement: benchmarks/bench_nodes.py.)
+    window = h.more_forces(10)
     assert all(stamp_ns(m.command_stamp) == ns for m in window)
-    assert len({stamp_ns(m.header.stamp) for m in window}) == 1
+    assert {stamp_ns(m.header.stamp) for m in window} == {stamp_ns(msg.header.stamp)}
+    assert all(forces_array(m).tolist() == F.tolist() for m in window)
 
 
 def test_new_command_is_solved(solver_harness):
-    h = solver_harness()
+    h = solver_harness(command_timeout=0.0)
     h.answer(h.probe.send(Q1))
     msg = h.answer(h.probe.send(Q2))
     assert msg.converged
@@ -96,7 +106,7 @@ def test_new_command_is_solved(solver_harness):
 
 
 def test_geometry_topic_replaces_default(solver_harness):
-    h = solver_harness()
+    h = solver_harness(command_timeout=0.0)
     h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
     assert h.spin_until(lambda: h.node.grasp.m == 4)
     msg = h.answer(h.probe.send(Q2, frame_id="cup"))
@@ -130,7 +140,7 @@ def test_parameter_change_keeps_the_geometry_received_on_the_topic(solver_harnes
 def test_geometry_without_frame_id_is_rejected(solver_harness):
     h = solver_harness()
     h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, ""))
-    assert h.spin_until(lambda: h.node._rejected["geometry"] >= 1, 3.0)
+    assert h.spin_until(lambda: h.node._rejected["geometry"] >= 1)
     assert h.node.grasp.m == 3 and h.node._frame_id == "object"
 
 
@@ -148,7 +158,7 @@ def test_geometry_published_before_solver_starts_is_received(ros_context, solver
 
 
 def test_namespace_per_hand(solver_harness):
-    h = solver_harness(namespace="left_hand")
+    h = solver_harness(namespace="left_hand", command_timeout=0.0)
     names = dict(h.node.get_topic_names_and_types())
     assert "/left_hand/contact_forces" in names and "/left_hand/wrench" in names
     assert any(n == "/left_hand/solve" for n, _ in h.node.get_service_names_and_types())
@@ -160,9 +170,7 @@ def test_namespace_per_hand(solver_harness):
 # --------------------------------------------------------------------------------------
 
 def _rejected_in_diagnostics(h, key):
-    start = len(h.probe.diagnostics)
-    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
-    return int(diag_values(h.probe.diagnostics[-1])[key])
+    return int(diag_values(h.next_diagnostics())[key])
 
 
 @pytest.mark.parametrize("bad", [
@@ -175,25 +183,24 @@ def test_non_finite_wrench_rejected(solver_harness, bad):
     good = h.probe.send(Q1)
     before = h.answer(good)
     h.probe.send(bad)
-    h.spin_until(lambda: h.node.rejected["wrench"] == 1, 2.0)
-    assert h.node.rejected["wrench"] == 1
-    start = len(h.probe.forces)
-    h.spin_until(lambda: len(h.probe.forces) > start + 3, 5.0)  # a few stream ticks
-    after = h.probe.forces[start:]
-    assert after and all(stamp_ns(m.command_stamp) == good for m in after)
+    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1)
+    after = h.more_forces(4)  # a few stream ticks: still the good command's answer
+    assert all(stamp_ns(m.command_stamp) == good for m in after)
     assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
     assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
     assert h.answer(h.probe.send(Q2)).converged  # still alive
 
 
-def test_wrench_in_other_frame_rejected(solver_harness, caplog):
+def test_wrench_in_other_frame_rejected(solver_harness, capfd):
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
     good = h.probe.send(Q1, frame_id="object")  # same frame as the geometry: fine
     assert h.answer(good).converged
+    warnings_in(capfd, "")  # forget the start-up output
     h.probe.send(Q2, frame_id="world")
-    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1, 2.0)
-    h.spin_for(0.1)
-    assert last_stamp(h.probe) == good
+    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1)
+    (warning,) = warnings_in(capfd, "rejected wrench")
+    assert "'world'" in warning and "'object'" in warning, warning
+    assert all(stamp_ns(m.command_stamp) == good for m in h.more_forces(4))
     assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
 
 
@@ -224,23 +231,68 @@ def _many(n):
     (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
     (_many(2000), "max_contacts"),
 ])
-def test_bad_geometry_rejected(solver_harness, bad, reason, caplog):
+def test_bad_geometry_rejected(solver_harness, bad, reason, capfd):
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0, max_contacts=32)
     good = h.probe.send(Q1)
     before = h.answer(good)
     grasp_before = h.node.grasp
+    warnings_in(capfd, "")  # forget the start-up output
     h.probe.geometry_pub.publish(bad)
-    assert h.spin_until(lambda: h.node.rejected["geometry"] == 1, 3.0)
+    assert h.spin_until(lambda: h.node.rejected["geometry"] == 1)
     assert h.node.grasp is grasp_before
-    start = len(h.probe.forces)
-    h.spin_until(lambda: len(h.probe.forces) > start + 3, 5.0)  # a few stream ticks
-    after = h.probe.forces[start:]
-    assert after and all(stamp_ns(m.command_stamp) == good for m in after)
+    (warning,) = warnings_in(capfd, "rejected geometry")  # with the reason
+    assert reason in warning, warning
+    after = h.more_forces(4)  # a few stream ticks: still the good command's answer
+    assert all(stamp_ns(m.command_stamp) == good for m in after)
     assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
     assert _rejected_in_diagnostics(h, "rejected_geometry") == 1
     with pytest.raises(conv.ConversionError, match=reason):
         conv.geometry_to_grasp(bad, max_contacts=32)
     assert h.answer(h.probe.send(Q2)).converged
+
+
+@pytest.mark.parametrize("kind", ["wrench", "geometry"])
+def test_rejections_are_warned_throttled(solver_harness, capfd, monkeypatch, kind):
+    """Two bad inputs in quick succession: both rejected and counted, one warning.  Once
+    the throttle interval has passed, the next bad input is warned about again."""
+    h = solver_harness(command_timeout=0.0)
+    bad = {"wrench": [lambda: h.probe.send([float("nan")] * 6),
+                      lambda: h.probe.send(Q1, frame_id="world"),
+                      lambda: h.probe.send([0.0, float("inf"), 0.0, 0.0, 0.0, 0.0])],
+           "geometry": [lambda: h.probe.geometry_pub.publish(_seed_with(friction=0.0)),
+                        lambda: h.probe.geometry_pub.publish(_seed_with(normal=[0.0] * 3)),
+                        lambda: h.probe.geometry_pub.publish(ContactGeometry())]}[kind]
+    spans = []  # (before, after) each rejection [monotonic s]: the log call is in between
+    reject = h.node._reject
+
+    def timed_reject(*args):
+        t = time.monotonic()
+        reject(*args)
+        spans.append((t, time.monotonic()))
+
+    monkeypatch.setattr(h.node, "_reject", timed_reject)
+    warnings_in(capfd, "")  # forget the start-up output
+
+    def rejected(n):
+        assert h.spin_until(lambda: h.node.rejected[kind] == n)
+
+    bad[0]()
+    if kind == "geometry":
+        rejected(1)  # the geometry subscription keeps one sample: one at a time
+    bad[1]()
+    rejected(2)
+    if spans[1][1] - spans[0][0] >= THROTTLE_S:
+        pytest.skip("the machine stalled for longer than the throttle interval between "
+                    "two callbacks: no quick succession to test in this run")
+    (warning,) = warnings_in(capfd, f"rejected {kind}")
+    assert ("finite" if kind == "wrench" else "friction") in warning, warning
+    # After the interval (by this test's clock, which ticks with the logger's), the next
+    # bad input is warned about again.
+    assert h.spin_until(lambda: time.monotonic() > spans[0][1] + THROTTLE_S)
+    bad[2]()
+    rejected(3)
+    (warning,) = warnings_in(capfd, f"rejected {kind}")
+    assert ("finite" if kind == "wrench" else "empty") in warning, warning
 
 
 def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
@@ -255,11 +307,9 @@ def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
     msg = h.answer(h.probe.send(Q1))
     assert msg.status == ContactForces.STATUS_SOLVER_ERROR and not msg.converged
     assert "kernel exploded" in msg.message
-    start = len(h.probe.diagnostics)
-    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
-    status = h.probe.diagnostics[-1].status[0]
-    assert status.level == DiagnosticStatus.ERROR
-    assert int(diag_values(h.probe.diagnostics[-1])["solver_errors"]) == 1
+    report = h.next_diagnostics()
+    assert report.status[0].level == DiagnosticStatus.ERROR
+    assert int(diag_values(report)["solver_errors"]) == 1
     monkeypatch.undo()
     assert h.answer(h.probe.send(Q2)).converged
 
@@ -268,25 +318,45 @@ def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
 # Timeout and answer_every_command
 # --------------------------------------------------------------------------------------
 
-def test_stale_command_after_timeout(solver_harness):
-    h = solver_harness(command_timeout=0.3)
-    ns = h.probe.send(Q1)
-    assert h.answer(ns).converged
-    t0 = time.monotonic()
-    assert h.spin_until(
-        lambda: h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND, 3.0)
-    assert time.monotonic() - t0 >= 0.2
-    stale = h.probe.forces[-1]
+def stale_after(h, fresh, timeout: float) -> ContactForces:
+    """Wait for the first STALE_COMMAND output after the answer ``fresh``; check that
+    nothing else came between them and that the node called the command stale only
+    when it was older than ``timeout`` by the node's own clock (its stamps)."""
+    forces, ns = h.probe.forces, stamp_ns(fresh.command_stamp)
+    k = next(i for i, m in enumerate(forces) if m is fresh)
+
+    def first_stale():
+        return next((i for i in range(k, len(forces))
+                     if forces[i].status == ContactForces.STATUS_STALE_COMMAND), None)
+
+    assert h.spin_until(lambda: first_stale() is not None), "the command never went stale"
+    i = first_stale()
+    stale = forces[i]
+    assert all(m.converged and stamp_ns(m.command_stamp) == ns for m in forces[k:i])
     assert stamp_ns(stale.command_stamp) == ns
+    assert stamp_ns(stale.header.stamp) - stamp_ns(stale.command_stamp) >= timeout * 1e9
     assert not stale.converged and len(stale.forces) == 0
+    return stale
+
+
+def test_stale_command_after_timeout(solver_harness):
+    timeout = 0.3
+    # answer_every_command: the answer checked as fresh is the one made on arrival.
+    h = solver_harness(command_timeout=timeout, answer_every_command=True)
+    ns = h.probe.send(Q1)
+    fresh = h.answer(ns)
+    assert fresh.converged
+    stale = stale_after(h, fresh, timeout)
     assert "old" in stale.message
+    # It stays stale while no command comes.
+    assert all(m.status == ContactForces.STATUS_STALE_COMMAND for m in h.more_forces(5))
     # The markers stop showing the forces of the stale command.
     def arrows_deleted():
         if not h.probe.markers:
             return False
         arrows = [m for m in h.probe.markers[-1].markers if m.ns == "contact_forces"]
         return bool(arrows) and all(m.action == Marker.DELETE for m in arrows)
-    assert h.spin_until(arrows_deleted, 3.0)
+    assert h.spin_until(arrows_deleted)
     # A fresh command is answered again.
     assert h.answer(h.probe.send(Q2)).converged
 
@@ -296,7 +366,7 @@ def test_answer_every_command_answers_a_whole_burst(solver_harness):
                        command_timeout=0.0)
     rng = np.random.default_rng(3)
     burst = [h.probe.send(q) for q in rng.uniform(-1, 1, size=(100, 6))]
-    assert h.spin_until(lambda: all(h.probe.answers_to(ns) for ns in burst), 10.0)
+    assert h.spin_until(lambda: all(h.probe.answers_to(ns) for ns in burst))
     answered = {stamp_ns(m.command_stamp) for m in h.probe.forces}
     assert set(burst) <= answered
 
@@ -305,7 +375,7 @@ def test_timer_mode_supersedes_a_burst(solver_harness):
     """Without answer_every_command only the latest command of a burst is answered."""
     h = solver_harness(publish_rate=5.0, command_queue_depth=200, command_timeout=0.0)
     burst = [h.probe.send(q) for q in np.random.default_rng(4).uniform(-1, 1, (50, 6))]
-    assert h.spin_until(lambda: h.probe.answers_to(burst[-1]), 5.0)
+    assert h.spin_until(lambda: h.probe.answers_to(burst[-1]))
     answered = {stamp_ns(m.command_stamp) for m in h.probe.forces} & set(burst)
     assert burst[-1] in answered and len(answered) < len(burst)
 
@@ -330,8 +400,7 @@ def test_service_uses_current_geometry(solver_harness):
     assert res.result.status == ContactForces.STATUS_CONVERGED
     assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, forces_array(res.result), Q2)
     # The stream is independent of the service: still no command.
-    h.spin_for(0.1)
-    assert h.probe.forces[-1].status == ContactForces.STATUS_NO_COMMAND
+    assert all(m.status == ContactForces.STATUS_NO_COMMAND for m in h.more_forces(3))
 
 
 @pytest.mark.parametrize("method", ["flrs", "optimal", "clarabel", "auto"])
@@ -378,7 +447,7 @@ def test_valid_parameter_change_is_used(solver_harness):
     assert res.successful, res.reason
     # The parameter change re-solves the current command with the new option.
     start = len(h.probe.forces)
-    assert h.spin_until(lambda: any(m.iterations <= 1 for m in h.probe.forces[start:]), 3.0)
+    assert h.spin_until(lambda: any(m.iterations <= 1 for m in h.probe.forces[start:]))
     latest = h.probe.forces[-1]
     assert latest.iterations <= 1
     if latest.status != ContactForces.STATUS_CONVERGED:
@@ -490,11 +559,12 @@ def test_parameter_service_refuses_with_reason(solver_harness):
 
     h = solver_harness()
     client = h.probe.create_client(SetParameters, "/solver_node/set_parameters")
-    assert client.wait_for_service(timeout_sec=5.0)
+    assert client.wait_for_service(timeout_sec=WAIT_S)
     req = SetParameters.Request(parameters=[Parameter("method", value="bogus").to_parameter_msg(),
                                             Parameter("method", value="flrs").to_parameter_msg()])
     future = client.call_async(req)
-    h.executor.spin_until_future_complete(future, timeout_sec=5.0)
+    h.executor.spin_until_future_complete(future, timeout_sec=WAIT_S)
+    assert future.done(), "parameter service call timed out"
     bad, good = future.result().results
     assert not bad.successful and "bogus" in bad.reason
     assert good.successful
@@ -528,7 +598,7 @@ def test_config_file_is_found_and_loaded(solver_harness):
 # --------------------------------------------------------------------------------------
 
 def test_markers_show_forces_and_cones(solver_harness):
-    h = solver_harness(marker_force_scale=0.5)
+    h = solver_harness(marker_force_scale=0.5, command_timeout=0.0)
     msg = h.answer(h.probe.send(Q1))
     F = forces_array(msg)
 
@@ -538,7 +608,7 @@ def test_markers_show_forces_and_cones(solver_harness):
         arrows = [m for m in h.probe.markers[-1].markers if m.ns == "contact_forces"]
         return bool(arrows) and all(m.action == Marker.ADD for m in arrows)
 
-    assert h.spin_until(arrows_match, 3.0)
+    assert h.spin_until(arrows_match)
     markers = h.probe.markers[-1].markers
     arrows = sorted((m for m in markers if m.ns == "contact_forces"), key=lambda m: m.id)
     cones = sorted((m for m in markers if m.ns == "friction_cones"), key=lambda m: m.id)
@@ -561,40 +631,69 @@ def test_markers_show_forces_and_cones(solver_harness):
 
 
 def test_markers_are_throttled(solver_harness):
-    h = solver_harness(marker_rate=5.0, answer_every_command=True, command_timeout=0.0)
-    start = len(h.probe.markers)
+    """Every command is answered, but markers come from a timer at marker_rate.
+
+    An upper bound only, over the window the test itself spun for: the marker timer
+    fires at most once per period (rcl skips periods it missed), and a busy machine only
+    makes the count smaller.
+    """
+    marker_rate = 5.0
+    h = solver_harness(marker_rate=marker_rate, answer_every_command=True, command_timeout=0.0)
+    rng = np.random.default_rng(5)
+    start, answered = len(h.probe.markers), len(h.probe.forces)
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 1.0:
-        h.probe.send(np.random.default_rng().uniform(-1, 1, 6))
+    # At least 1 s, and at least 50 answered commands, each of which changed the forces.
+    while time.monotonic() - t0 < 1.0 or len(h.probe.forces) - answered < 50:
+        assert time.monotonic() - t0 < WAIT_S, "commands were not answered"
+        h.probe.send(rng.uniform(-1, 1, 6))
         h.executor.spin_once(timeout_sec=0.005)
-    assert len(h.probe.markers) - start <= 7
+    elapsed = time.monotonic() - t0
+    made = len(h.probe.markers) - start
+    # + 2: a marker array made just before the window, and the first tick's
+    assert made <= int(elapsed * marker_rate) + 2, (made, elapsed)
+    assert h.spin_until(lambda: len(h.probe.markers) > start)  # throttled, not silent
 
 
 def test_diagnostics_levels_and_values(solver_harness):
-    h = solver_harness(diagnostics_rate=10.0, command_timeout=0.5)
-    start = len(h.probe.diagnostics)
-    assert h.spin_until(lambda: len(h.probe.diagnostics) > start, 3.0)
-    first = h.probe.diagnostics[-1].status[0]
+    # command_timeout 0 at first: the OK and WARN reports below must not depend on how
+    # soon they come after the command (on a busy machine that can be more than 0.5 s).
+    h = solver_harness(diagnostics_rate=10.0, command_timeout=0.0)
+    first = h.next_diagnostics().status[0]
     assert first.level == DiagnosticStatus.STALE  # no command yet
     ns = h.probe.send(Q1)
     h.answer(ns)
+    start = len(h.probe.diagnostics)
 
-    def ok_report():
-        return any(a.status[0].level == DiagnosticStatus.OK and
-                   int(diag_values(a)["solves"]) >= 1 for a in h.probe.diagnostics[start:])
+    def report_since(start, condition):
+        return next((a for a in h.probe.diagnostics[start:] if condition(a)), None)
 
-    assert h.spin_until(ok_report, 3.0)
-    values = diag_values(h.probe.diagnostics[-1])
+    def ok(a):
+        return a.status[0].level == DiagnosticStatus.OK and int(diag_values(a)["solves"]) >= 1
+
+    assert h.spin_until(lambda: report_since(start, ok) is not None)
+    values = diag_values(report_since(start, ok))
     for key in ("converged_share", "iterations_mean", "iterations_max", "solve_time_mean_ms",
                 "fallbacks", "rejected_inputs", "command_age_s", "geometry_age_s",
                 "solver_errors"):
         assert key in values
+    start = len(h.probe.diagnostics)
     h.probe.send([float("nan")] * 6)
-    assert h.spin_until(lambda: h.probe.diagnostics[-1].status[0].level == DiagnosticStatus.WARN
-                        and diag_values(h.probe.diagnostics[-1])["rejected_wrench"] == "1", 3.0)
-    # After command_timeout the report goes STALE.
-    assert h.spin_until(lambda: h.probe.diagnostics[-1].status[0].level ==
-                        DiagnosticStatus.STALE, 3.0)
+
+    def warn(a):
+        return a.status[0].level == DiagnosticStatus.WARN \
+            and diag_values(a)["rejected_wrench"] == "1"
+
+    assert h.spin_until(lambda: report_since(start, warn) is not None)
+    # With a command_timeout the report goes STALE (now, or once the command is 0.2 s old).
+    (res,) = h.node.set_parameters([Parameter("command_timeout", value=0.2)])
+    assert res.successful, res.reason
+    start = len(h.probe.diagnostics)
+
+    def stale(a):
+        return a.status[0].level == DiagnosticStatus.STALE
+
+    assert h.spin_until(lambda: report_since(start, stale) is not None)
+    assert float(diag_values(report_since(start, stale))["command_age_s"]) > 0.2
 
 
 # --------------------------------------------------------------------------------------
