@@ -159,11 +159,6 @@ class Harness:
             self.executor.spin_once(timeout_sec=0.01)
         return bool(predicate())
 
-    def spin_for(self, duration: float) -> None:
-        deadline = time.monotonic() + duration
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.005)
-
     def wait_connected(self, timeout: float = WAIT_S) -> None:
         p = self.probe
         ok = self.spin_until(lambda: p.wrench_pub.get_subscription_count() > 0
@@ -183,6 +178,29 @@ class Harness:
         assert self.spin_until(lambda: len(self.probe.forces) >= start + count, timeout), \
             f"fewer than {count} contact_forces messages within {timeout} s"
         return self.probe.forces[start:start + count]
+
+    def stale_after(self, fresh: ContactForces, timeout: float) -> ContactForces:
+        """The first STALE_COMMAND output after the answer ``fresh``.
+
+        Checks that nothing but ``fresh`` repeated came between them, and that the node
+        called the command stale only once it was older than ``timeout`` by the node's
+        own clock (its stamps), which does not depend on how soon this test looks.
+        """
+        forces, ns = self.probe.forces, stamp_ns(fresh.command_stamp)
+        k = next(i for i, m in enumerate(forces) if m is fresh)
+
+        def first_stale():
+            return next((i for i in range(k, len(forces))
+                         if forces[i].status == ContactForces.STATUS_STALE_COMMAND), None)
+
+        assert self.spin_until(lambda: first_stale() is not None), "the command never went stale"
+        i = first_stale()
+        stale = forces[i]
+        assert all(m.converged and stamp_ns(m.command_stamp) == ns for m in forces[k:i])
+        assert stamp_ns(stale.command_stamp) == ns
+        assert stamp_ns(stale.header.stamp) - ns >= timeout * 1e9
+        assert not stale.converged and len(stale.forces) == 0
+        return stale
 
     def call(self, request, timeout: float = WAIT_S):
         future = self.probe.client.call_async(request)

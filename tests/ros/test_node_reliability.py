@@ -10,6 +10,11 @@ whose RSS is read before and after.
 
 Forces are checked independently of flrs_core: W F = Q and every friction cone with
 plain numpy (conftest.assert_balances).
+
+Every wait is for a condition (answers seen, a log line, a process exit) with a deadline
+sized for a busy machine (conftest.WAIT_S, procs.START_S, procs.STOP_S); a test's
+timeout is above the sum of its deadlines, so that a hang is reported by the wait that
+hung.  No test bounds how soon something happens.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import (KEEP_ALL_RELIABLE, SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS,
+from conftest import (KEEP_ALL_RELIABLE, SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S,
                       assert_balances, diag_values, forces_array, stamp_ns)
 
 import rclpy
@@ -34,7 +39,8 @@ from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
-from procs import ChildProcess, leaked_shm, memory_mb, node_command, own_shm, ros_args  # noqa: E402
+from procs import (START_S, STOP_S, ChildProcess, LoopbackProbe, leaked_shm,  # noqa: E402
+                   memory_mb, node_command, own_shm, ros_args)
 
 NAN, INF = float("nan"), float("inf")
 RNG_SEED = 20240611
@@ -148,7 +154,7 @@ def _check_valid(msg, q, positions=SEED_POSITIONS, normals=SEED_NORMALS,
 # In one process
 # --------------------------------------------------------------------------------------
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(3 * WAIT_S)  # ~120 round trips; one may run into its deadline
 def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_harness):
     h = solver_harness(answer_every_command=True, command_timeout=0.0, max_contacts=32,
                        diagnostics_rate=10.0)
@@ -174,7 +180,7 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
     for label, geometry in geometries:
         before = node.rejected["geometry"]
         probe.geometry_pub.publish(geometry)
-        assert h.spin_until(lambda: node.rejected["geometry"] == before + 1, 5.0), label
+        assert h.spin_until(lambda: node.rejected["geometry"] == before + 1), label
         assert node.grasp.m == 3, f"{label}: the last valid geometry must stay"
         valid_round_trip()
 
@@ -197,9 +203,7 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
           f"{len(geometries)} geometries, {len(requests)} service requests); "
           f"{checked} valid answers checked in between")
     # The diagnostics count exactly the rejects.
-    start = len(probe.diagnostics)
-    assert h.spin_until(lambda: len(probe.diagnostics) > start, 3.0)
-    values = diag_values(probe.diagnostics[-1])
+    values = diag_values(h.next_diagnostics())
     assert int(values["rejected_wrench"]) == len(wrenches)
     assert int(values["rejected_geometry"]) == len(geometries)
     assert int(values["rejected_request"]) == len(requests)
@@ -209,58 +213,102 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
     assert values["contacts"] == "3"
 
 
-@pytest.mark.timeout(120)
+#: Commands in flight at most in the stream tests: far below the node's command queue
+#: (command_queue_depth, 100), so that no command is dropped from a full queue however
+#: slowly this machine serves the executor.
+IN_FLIGHT = 10
+
+
+# Deadlines: connect, three phases of WAIT_S each (old geometry, the switch, the switch
+# back), and the harness's set-up.
+@pytest.mark.timeout(5 * WAIT_S)
 def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
+    """Commands keep flowing (up to IN_FLIGHT unanswered) while a new geometry arrives:
+    every answer is valid for the geometry it reports, no answer for the old geometry
+    comes after one for the new, and the stream switches with the answers."""
     h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=200.0)
-    probe = h.probe
-    qs = _random_wrenches(300, seed=7, scale=0.5)
+    probe, node = h.probe, h.node
+    qs = _random_wrenches(3000, seed=7, scale=0.5)
     sent = []
-    for k, q in enumerate(qs):
-        if k == 150:
-            # Two topics have no order between them: commands still queued when the
-            # geometry arrives may be taken after it.  Drain first, so that "first_new
-            # >= 150" below tests the node, not the queues.
-            assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 30.0)
-            probe.geometry_pub.publish(_geometry(G4_POSITIONS, G4_NORMALS, G4_FRICTION))
-        sent.append(probe.send(q))
-        h.spin_for(0.001)
-    # (reliable retransmission of a dropped sample can take seconds on a loaded machine)
-    assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent), 30.0)
-    assert h.node.grasp.m == 4
+
+    def send_paced(deadline):
+        # The node answers in order: once the command IN_FLIGHT back is answered, fewer
+        # than IN_FLIGHT are in flight.  A command that is never answered ends the
+        # phase at its deadline.
+        assert time.monotonic() < deadline, f"{len(sent)} commands sent: past the deadline"
+        if len(sent) >= IN_FLIGHT:
+            ns = sent[-IN_FLIGHT]
+            assert h.spin_until(lambda: probe.answers_to(ns), deadline - time.monotonic()), \
+                f"command {sent.index(ns)} was never answered"
+        assert len(sent) < len(qs), "ran out of wrenches before the node took the geometry"
+        sent.append(probe.send(qs[len(sent)]))
+
+    def drain(deadline):
+        assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent),
+                            deadline - time.monotonic()), \
+            f"{sum(not probe.answers_to(ns) for ns in sent)} of {len(sent)} commands unanswered"
+
+    # Phase 1: 150 commands for the seed geometry, all answered before the switch (two
+    # topics have no order between them: "first_new >= 150" below then tests the node,
+    # not the queues).
+    deadline = time.monotonic() + WAIT_S
+    while len(sent) < 150:
+        send_paced(deadline)
+    drain(deadline)
+    # Phase 2: the new geometry, with commands still flowing until the node has taken it
+    # and 150 more after that.
+    deadline = time.monotonic() + WAIT_S
+    probe.geometry_pub.publish(_geometry(G4_POSITIONS, G4_NORMALS, G4_FRICTION))
+    taken_at = None
+    while taken_at is None or len(sent) < max(300, taken_at + 150):
+        send_paced(deadline)
+        if taken_at is None and node.grasp.m == 4:
+            taken_at = len(sent)
+    drain(deadline)
+    assert node.grasp.m == 4
     first_new = None
-    for k, (ns, q) in enumerate(zip(sent, qs)):
+    for k, ns in enumerate(sent):
         msg = probe.answers_to(ns)[0]
         m = len(msg.forces)
         assert m in (3, 4), f"command {k}: {m} forces"
         if m == 4:
             first_new = k if first_new is None else first_new
-            _check_valid(msg, q, G4_POSITIONS, G4_NORMALS, G4_FRICTION)
+            _check_valid(msg, qs[k], G4_POSITIONS, G4_NORMALS, G4_FRICTION)
         else:
             assert first_new is None, f"command {k} solved for the old geometry after " \
                                       f"command {first_new} used the new one"
-            _check_valid(msg, q)
+            _check_valid(msg, qs[k])
     assert first_new is not None and first_new >= 150
     # Every message received after the switch (stream ticks too) uses the new geometry.
     order = [len(m.forces) for m in probe.forces if m.status == ContactForces.STATUS_CONVERGED]
     switch = order.index(4)
     assert all(m == 4 for m in order[switch:])
-    # The next stream output after another geometry change uses it, too.
-    probe.geometry_pub.publish(_geometry(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION))
+    # Phase 3: after another geometry change, the stream answers the last command for it.
+    deadline = time.monotonic() + WAIT_S
     start = len(probe.forces)
-    assert h.spin_until(lambda: any(len(m.forces) == 3 for m in probe.forces[start:]), 3.0)
-    last = next(m for m in probe.forces[start:] if len(m.forces) == 3)
-    _check_valid(last, qs[-1])
+    probe.geometry_pub.publish(_geometry(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION))
+
+    def first_for_seed():
+        return next((m for m in probe.forces[start:] if len(m.forces) == 3), None)
+
+    assert h.spin_until(lambda: first_for_seed() is not None, deadline - time.monotonic())
+    last = first_for_seed()
+    _check_valid(last, qs[len(sent) - 1])
     assert stamp_ns(last.command_stamp) == sent[-1]
+    print(f"\ngeometry change: {len(sent)} commands, the node took the new geometry while "
+          f"command {taken_at} was in flight; first answer for it: command {first_new}")
 
 
-@pytest.mark.timeout(30)
+@pytest.mark.timeout(3 * WAIT_S)
 def test_command_publisher_disappears_then_stale(solver_harness):
     timeout = 0.3
-    h = solver_harness(command_timeout=timeout, publish_rate=50.0)
+    # answer_every_command: the answer checked as fresh is the one made on arrival (on a
+    # busy machine the next stream tick may come after 0.3 s).
+    h = solver_harness(command_timeout=timeout, publish_rate=50.0, answer_every_command=True)
     commander = Node("commander", context=h.context)
     pub = commander.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
     h.executor.add_node(commander)
-    assert h.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0)
     msg = WrenchStamped()
     msg.header.stamp = conv.ns_to_time(time.time_ns())
     msg.wrench = conv.array_to_wrench([0.2, 0.1, 0.0, 0.0, 0.0, 0.0])
@@ -270,103 +318,130 @@ def test_command_publisher_disappears_then_stale(solver_harness):
     assert fresh.converged
     h.executor.remove_node(commander)
     commander.destroy_node()
-    gone = time.monotonic()
-    assert h.spin_until(lambda: h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND,
-                        3.0)
-    assert time.monotonic() - gone >= timeout - 0.1
-    stale = h.probe.forces[-1]
-    assert stamp_ns(stale.command_stamp) == ns and not stale.converged
-    assert len(stale.forces) == 0
-    # It stays stale while no command comes.
-    h.spin_for(0.2)
-    assert h.probe.forces[-1].status == ContactForces.STATUS_STALE_COMMAND
+    # Stale by the node's own clock, after nothing but the fresh answer, and it stays so.
+    stale = h.stale_after(fresh, timeout)
+    assert stamp_ns(stale.command_stamp) == ns
+    assert all(m.status == ContactForces.STATUS_STALE_COMMAND for m in h.more_forces(5))
 
 
 # --------------------------------------------------------------------------------------
 # Across processes
 # --------------------------------------------------------------------------------------
 
-def _solver(env, log, *params) -> ChildProcess:
+def _solver(env, log, *params, probe: LoopbackProbe | None = None) -> ChildProcess:
+    """A solver_node child that has said "ready" (the probe, if given, spins meanwhile)."""
     child = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
                          env, log)
-    if not child.wait_for("ready", 90.0):
+    ready = (probe.wait_for_log(child, "ready", START_S) if probe is not None
+             else child.wait_for("ready", START_S))
+    if not ready:
         child.close()
-        pytest.fail(f"solver_node did not start:\n{child.text()}")
+        pytest.fail(f"solver_node did not start within {START_S} s:\n{child.text()}")
     return child
 
 
+#: Commands sent into the gap before the second solver starts: at 200 Hz at least
+#: 0.5 s of the generator's schedule, longer than its gap_timeout (0.3 s).
+GAP_COMMANDS = 100
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(120)
-def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, child_env):
-    duration = 12.0
-    first = _solver(child_env, tmp_path / "solver1.log", "answer_every_command:=true",
-                    "command_timeout:=0.0")
+# Deadlines: two solver starts and the generator's discovery (START_S each), answers
+# before and after the restart and the commands in the gap (WAIT_S each), three stops.
+@pytest.mark.timeout(3 * START_S + 3 * WAIT_S + 3 * STOP_S + 60)
+def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, child_env,
+                                                                   monkeypatch):
+    """The load generator streams at 200 Hz while solver_node is stopped and a new one
+    started.  The commands sent while no solver ran are reported lost in a gap, the
+    generator says answers resumed, and every answer after the restart is valid.
+
+    Each step waits for what it needs (answers seen, commands sent into the gap, "ready")
+    instead of for a time, so a slow start on a busy machine only makes the gap longer.
+    A probe in this process watches the commands and answers (loopback, same domain).
+    """
+    params = ("answer_every_command:=true", "command_timeout:=0.0")
+    probe = LoopbackProbe(child_env, monkeypatch)
+    first = second = load = None
     out = tmp_path / "restart.csv"
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    load = ChildProcess(ros_args(load_cmd, ["rate:=200.0", f"duration:={duration}",
-                                            "sequence:=random", "count:=5000",
-                                            "answer_timeout:=2.0", "discovery_timeout:=30.0",
-                                            "gap_timeout:=0.3", f"output:={out}"]),
-                        child_env, tmp_path / "load.log")
-    second = None
     try:
-        assert load.wait_for("solver found", 30.0), load.text()
-        t_found = time.monotonic()
-        while time.monotonic() - t_found < 2.5:  # let answers flow before the fault
-            assert load.proc.poll() is None, load.text()
-            time.sleep(0.1)
-        code = first.stop(signal.SIGINT)
+        first = _solver(child_env, tmp_path / "solver1.log", *params, probe=probe)
+        # duration: an upper bound only (the test stops it with SIGINT when done).
+        load = ChildProcess(ros_args(load_cmd, ["rate:=200.0", "duration:=600.0",
+                                                "sequence:=random", "count:=5000",
+                                                "answer_timeout:=2.0",
+                                                f"discovery_timeout:={START_S}",
+                                                "gap_timeout:=0.3", f"output:={out}"]),
+                            child_env, tmp_path / "load.log")
+        assert probe.wait_for_log(load, "solver found", START_S), load.text()
+        # Answers flow before the fault.
+        assert probe.spin_until(lambda: len(probe.answered) >= 300, WAIT_S), \
+            f"{len(probe.answered)} commands answered before the fault\n{load.text()}"
+        code = first.stop(signal.SIGINT, timeout=STOP_S)
         assert code == 0, first.text()
         assert "Traceback" not in first.text()
-        stopped = time.monotonic()
-        while time.monotonic() - stopped < 0.5:  # a gap the generator must see
-            time.sleep(0.1)
-        second = _solver(child_env, tmp_path / "solver2.log", "answer_every_command:=true",
-                         "command_timeout:=0.0")
-        restarted = time.monotonic()
-        assert restarted - t_found < duration - 3.0, "the restart took too long to test"
-        load.proc.wait(timeout=duration + 30.0)
+        stopped_ns = time.time_ns()  # no solver runs from here ...
+        assert load.proc.poll() is None, load.text()
+        assert probe.spin_until(lambda: probe.commands_after(stopped_ns) >= GAP_COMMANDS,
+                                WAIT_S), "the load generator stopped sending"
+        restart_ns = time.time_ns()  # ... to here (a new solver gets no older command)
+        second = _solver(child_env, tmp_path / "solver2.log", *params, probe=probe)
+        # Answers resume.
+        assert probe.spin_until(lambda: probe.answered_after(restart_ns) >= 300, WAIT_S), \
+            f"{probe.answered_after(restart_ns)} commands answered after the restart"
+        code_load = load.stop(signal.SIGINT, timeout=STOP_S)
+        code2 = second.stop(signal.SIGINT, timeout=STOP_S)
     finally:
-        load.close()
-        code2 = second.stop(signal.SIGINT) if second is not None else None
+        for child in (load, first, second):
+            if child is not None:
+                child.close()
+        probe.close()
     summary = load.text()
-    assert load.proc.returncode == 0, summary
+    assert code_load == 0, summary
     assert code2 == 0, second.text()
+    assert "Traceback" not in second.text()
+    assert "answers resumed" in summary, summary
     with open(out, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    outcomes = [r["outcome"] for r in rows]
-    assert "answers resumed" in summary, summary
-    first_lost = outcomes.index("lost")
-    resumed = next(i for i in range(first_lost, len(rows)) if outcomes[i] == "answered")
-    assert outcomes[:first_lost].count("answered") > 200  # answered before the fault
-    assert outcomes[resumed:].count("answered") > 200     # and again after the restart
-    gap_ms = (int(rows[resumed]["stamp_ns"]) - int(rows[first_lost]["stamp_ns"])) / 1e6
-    assert gap_ms > 300.0
+    stamps = [int(r["stamp_ns"]) for r in rows]
+    before = [r for r, ns in zip(rows, stamps) if ns < stopped_ns]
+    gap = [r for r, ns in zip(rows, stamps) if stopped_ns < ns < restart_ns]
+    after = [r for r, ns in zip(rows, stamps) if ns > restart_ns]
+    assert sum(r["outcome"] == "answered" for r in before) > 200  # answered before the fault
+    # Sent while no solver ran: none answered, all reported lost (in a gap), not superseded.
+    assert len(gap) >= GAP_COMMANDS
+    assert all(r["outcome"] == "lost" for r in gap), {r["outcome"] for r in gap}
+    answered_after = [r for r in after if r["outcome"] == "answered"]
+    assert len(answered_after) > 200                           # and again after the restart
     # Every answer after the restart is valid for the seed geometry.
-    for r in rows[resumed:]:
-        if r["outcome"] != "answered":
-            continue
+    for r in answered_after:
         q = [float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")]
         F = np.array([[float(r[f"f{j}_{a}"]) for a in "xyz"] for j in range(3)])
         assert r["converged"] == "1"
         assert_balances(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, F, q)
-    print(f"\nrestart: {len(rows)} commands, gap {gap_ms:.0f} ms "
-          f"({outcomes.count('lost')} lost in it), answers resumed at command {resumed}")
+    outcomes = [r["outcome"] for r in rows]
+    first_lost = outcomes.index("lost")
+    resumed = next(i for i in range(first_lost, len(rows)) if outcomes[i] == "answered")
+    gap_ms = (stamps[resumed] - stamps[first_lost]) / 1e6
+    print(f"\nrestart: {len(rows)} commands, {len(gap)} sent with no solver running; gap "
+          f"{gap_ms:.0f} ms ({outcomes.count('lost')} lost), answers resumed at command "
+          f"{resumed}")
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(START_S + WAIT_S + STOP_S + 60)
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
                          ids=["sigint", "sigterm"])
 def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, stop_signal):
     solver = _solver(child_env, tmp_path / "solver.log")
     try:
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + WAIT_S
         own = own_shm(solver.pid)
         while not own and time.monotonic() < deadline:  # the transport maps lazily
-            time.sleep(0.1)
+            time.sleep(0.1)  # polling another process's /proc entries
             own = own_shm(solver.pid)
-        code = solver.stop(stop_signal)
+        assert own, "the solver mapped no Fast DDS segment: the check would prove nothing"
+        code = solver.stop(stop_signal, timeout=STOP_S)
     finally:
         solver.close()
     log = solver.text()
@@ -379,7 +454,9 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(90)
+# Deadlines: the solver's start, discovery, two service rounds, the burst's last answer,
+# the stop.
+@pytest.mark.timeout(START_S + 4 * WAIT_S + STOP_S + 60)
 def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
         monkeypatch.setenv(key, child_env[key])
@@ -424,13 +501,13 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
                         launch(c, k + 1)
             return not pending
 
-        assert spin_until(step, 60.0), f"{len(results)} of {4 * calls_each} answered"
+        assert spin_until(step, WAIT_S), f"{len(results)} of {4 * calls_each} answered"
         return results
 
     try:
         assert spin_until(lambda: pub.get_subscription_count() > 0
                           and all(c.service_is_ready() for c in clients)
-                          and node.count_publishers("contact_forces") > 0, 30.0)
+                          and node.count_publishers("contact_forces") > 0, WAIT_S)
         serve(10, _random_wrenches(40, seed=1))  # warm the service path before measuring
         rss_before = memory_mb(solver.pid)["VmRSS"]
 
@@ -450,7 +527,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
         last_q = qs[(n - 1) % 1000]
         # The stream answers the latest command of the burst.
         assert spin_until(lambda: any(stamp_ns(m.command_stamp) == last_ns for m in answers),
-                          10.0), "the last command of the burst was not answered"
+                          WAIT_S), "the last command of the burst was not answered"
         latest = next(m for m in answers if stamp_ns(m.command_stamp) == last_ns)
         _check_valid(latest, np.array(last_q))
 
@@ -467,7 +544,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        code = solver.stop(signal.SIGINT)
+        code = solver.stop(signal.SIGINT, timeout=STOP_S)
     growth_mb = rss_after - rss_before
     print(f"\nburst: {n} commands in {burst_s:.2f} s ({n / burst_s:.0f} Hz); 800 service "
           f"calls answered; solver RSS {rss_before:.1f} -> {rss_after:.1f} MB")

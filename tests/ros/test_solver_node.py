@@ -318,27 +318,6 @@ def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
 # Timeout and answer_every_command
 # --------------------------------------------------------------------------------------
 
-def stale_after(h, fresh, timeout: float) -> ContactForces:
-    """Wait for the first STALE_COMMAND output after the answer ``fresh``; check that
-    nothing else came between them and that the node called the command stale only
-    when it was older than ``timeout`` by the node's own clock (its stamps)."""
-    forces, ns = h.probe.forces, stamp_ns(fresh.command_stamp)
-    k = next(i for i, m in enumerate(forces) if m is fresh)
-
-    def first_stale():
-        return next((i for i in range(k, len(forces))
-                     if forces[i].status == ContactForces.STATUS_STALE_COMMAND), None)
-
-    assert h.spin_until(lambda: first_stale() is not None), "the command never went stale"
-    i = first_stale()
-    stale = forces[i]
-    assert all(m.converged and stamp_ns(m.command_stamp) == ns for m in forces[k:i])
-    assert stamp_ns(stale.command_stamp) == ns
-    assert stamp_ns(stale.header.stamp) - stamp_ns(stale.command_stamp) >= timeout * 1e9
-    assert not stale.converged and len(stale.forces) == 0
-    return stale
-
-
 def test_stale_command_after_timeout(solver_harness):
     timeout = 0.3
     # answer_every_command: the answer checked as fresh is the one made on arrival.
@@ -346,7 +325,7 @@ def test_stale_command_after_timeout(solver_harness):
     ns = h.probe.send(Q1)
     fresh = h.answer(ns)
     assert fresh.converged
-    stale = stale_after(h, fresh, timeout)
+    stale = h.stale_after(fresh, timeout)
     assert "old" in stale.message
     # It stays stale while no command comes.
     assert all(m.status == ContactForces.STATUS_STALE_COMMAND for m in h.more_forces(5))
