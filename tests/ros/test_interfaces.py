@@ -24,7 +24,8 @@ ContactForces = flrs_msg.ContactForces
 ContactGeometry = flrs_msg.ContactGeometry
 SolveGrasp = flrs_srv.SolveGrasp
 
-TIMEOUT_S = 10.0
+#: Deadline [s] of a wait (a message, a reply): for hangs, sized for a busy machine.
+TIMEOUT_S = 60.0
 
 STATUS_NAMES = (
     "STATUS_UNSET",

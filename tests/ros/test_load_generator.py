@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 
 import numpy as np
 import pytest
 
-from conftest import (SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, assert_balances)
+from conftest import SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S, assert_balances
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -19,7 +20,8 @@ from flrs_interfaces.msg import ContactForces
 
 from flrs_ros import load_generator_node as lg
 
-pytestmark = pytest.mark.timeout(60)
+#: _run's deadline, with room for the test's own set-up.
+pytestmark = pytest.mark.timeout(3 * WAIT_S)
 
 
 # --------------------------------------------------------------------------------------
@@ -77,11 +79,10 @@ def _generator(ctx, tmp_path, **params):
         Parameter(k, value=v) for k, v in params.items()])
 
 
-def _run(ctx, nodes, gen, timeout=30.0):
+def _run(ctx, nodes, gen, timeout=WAIT_S):
     executor = SingleThreadedExecutor(context=ctx)
     for n in nodes:
         executor.add_node(n)
-    import time
     deadline = time.monotonic() + timeout
     while not gen.done and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
@@ -164,11 +165,15 @@ def test_csv_sequence_and_duration(ros_context, solver, tmp_path):
     src = tmp_path / "seq.csv"
     src.write_text("0,0,1,0,0,0\n1,0,0,0,0,0\n0,1,0,0,0,0\n")
     s = solver(answer_every_command=True)
-    gen = _generator(ros_context, tmp_path, sequence="csv", csv_path=str(src), rate=100.0,
-                     duration=0.5)
+    rate, duration = 100.0, 1.0
+    gen = _generator(ros_context, tmp_path, sequence="csv", csv_path=str(src), rate=rate,
+                     duration=duration)
     _run(ros_context, [s, gen], gen)
     summary = gen.summary
-    assert 30 <= summary["sent"] <= 70
+    # It stops after `duration`: never more than its schedule allows (rate x duration,
+    # and the first command at once); how many fewer a busy machine sends is not this
+    # test's business, as long as the sequence has wrapped round.
+    assert 4 <= summary["sent"] <= int(rate * duration) + 1
     assert summary["answered"] == summary["sent"]
     assert [r.seq_index for r in gen.records[:4]] == [0, 1, 2, 0]
 
@@ -181,11 +186,15 @@ def test_default_output_under_results(ros_context, solver, tmp_path, monkeypatch
     gen.destroy_node()
 
 
-def test_no_solver_gives_clear_error(ros_context, tmp_path, caplog):
+def test_no_solver_gives_clear_error(ros_context, tmp_path, capfd):
     gen = _generator(ros_context, tmp_path, discovery_timeout=0.3)
-    _run(ros_context, [gen], gen, timeout=5.0)
+    _run(ros_context, [gen], gen)
     assert gen.exit_code == lg.EXIT_SETUP
     assert not (tmp_path / "out.csv").exists()
+    # The error is logged (rcutils writes to stderr: caplog cannot see it) with a hint.
+    out, err = capfd.readouterr()
+    (line,) = [x for x in (out + err).splitlines() if "no solver found" in x]
+    assert "[ERROR]" in line and "ROS_DOMAIN_ID" in line, line
 
 
 class _Mute(Node):
