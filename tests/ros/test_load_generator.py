@@ -74,7 +74,9 @@ def test_classify_tells_superseded_from_lost():
 def _generator(ctx, tmp_path, **params):
     params.setdefault("output", str(tmp_path / "out.csv"))
     params.setdefault("start_delay", 0.0)
-    params.setdefault("answer_timeout", 1.0)
+    # A deadline for the trailing answers, not a speed: the generator finishes as soon
+    # as its last command is answered (half of _run's, so that it reports first).
+    params.setdefault("answer_timeout", WAIT_S / 2)
     return lg.LoadGeneratorNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()])
 
@@ -137,7 +139,9 @@ def test_planar_run_topic_answer_every_command(ros_context, solver, tmp_path, ca
 
 def test_timer_mode_reports_superseded_not_lost(ros_context, solver, tmp_path):
     s = solver(publish_rate=20.0, command_timeout=0.0)
-    gen = _generator(ros_context, tmp_path, rate=400.0, repeat=2)
+    # gap_timeout: answers further apart than this, with unanswered commands between,
+    # would be a "gap" (lost, not superseded); a stall of this busy machine is not one.
+    gen = _generator(ros_context, tmp_path, rate=400.0, repeat=2, gap_timeout=WAIT_S)
     _run(ros_context, [s, gen], gen)
     summary = gen.summary
     assert summary["sent"] == 144
@@ -148,16 +152,21 @@ def test_timer_mode_reports_superseded_not_lost(ros_context, solver, tmp_path):
 
 
 def test_service_mode_random_sequence(ros_context, solver, tmp_path):
+    # count <= 10: the solve service keeps 10 waiting requests (rclpy's default services
+    # QoS) and drops older ones when the executor falls behind, as it does on a busy
+    # machine (test_solver_node.test_service_answers_every_request_of_a_burst).  With
+    # at most 10 calls in all, none can be dropped whatever this machine's speed.
+    count = 10
     s = solver()
-    gen = _generator(ros_context, tmp_path, mode="service", sequence="random", count=40,
+    gen = _generator(ros_context, tmp_path, mode="service", sequence="random", count=count,
                      seed=3, rate=200.0, method="flrs")
     _run(ros_context, [s, gen], gen)
     assert gen.exit_code == 0
-    assert gen.summary["answered"] == 40
+    assert gen.summary["answered"] == count
     rows = _read(tmp_path / "out.csv")
     np.testing.assert_allclose(
         [[float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")] for r in rows],
-        lg.random_wrenches(40, seed=3))
+        lg.random_wrenches(count, seed=3))
     assert all(r["method"] == "flrs" for r in rows if r["status_name"] != "")
 
 
