@@ -400,7 +400,8 @@ class LoadGeneratorNode(Node):
             self._client = None
         else:
             self._pub = self._sub = None
-            self._client = self.create_client(SolveGrasp, "solve")
+            self._client = self.create_client(SolveGrasp, "solve",
+                                              qos_profile=qos.SOLVE_SERVICE)
 
         self._t_created = time.perf_counter()
         self._t_start = None

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["reliable", "with_depth"]
+__all__ = ["reliable", "with_depth", "SOLVE_SERVICE"]
 
 
 def reliable(depth: int, *, latched: bool = False) -> QoSProfile:
@@ -24,3 +24,9 @@ def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
     """``qos`` with another history depth."""
     return QoSProfile(history=qos.history, depth=int(depth), reliability=qos.reliability,
                       durability=qos.durability)
+
+
+#: The solve service, both ends: 100 requests (and answers) may wait for an executor;
+#: rclpy's default keeps 10 and drops older requests unanswered when a busy machine
+#: delays the node.
+SOLVE_SERVICE = reliable(100)

@@ -14,7 +14,8 @@ Topics (relative names, so that a namespace per hand just works):
 * ``contact_markers`` (visualization_msgs/MarkerArray, out; at most ``marker_rate``).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out; ``diagnostics_rate``).
 
-Service ``solve`` (flrs_interfaces/SolveGrasp), independent of the stream.
+Service ``solve`` (flrs_interfaces/SolveGrasp; reliable, 100 waiting requests),
+independent of the stream.
 
 Bad inputs are rejected with a throttled warning and counted in the diagnostics; the
 node keeps its last valid inputs.  No exception escapes a callback.
@@ -48,7 +49,8 @@ from . import qos
 from .params import describe, packaged_defaults
 from .spin import exit_now, prepare_kernels, spin_until_stopped
 
-__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
+__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS",
+           "SERVICE_QOS"]
 
 #: Commands: reliable; the depth is the ``command_queue_depth`` parameter (default 100:
 #: the timer answers the latest command, answer_every_command needs every one taken).
@@ -60,6 +62,7 @@ GEOMETRY_QOS = qos.reliable(1, latched=True)
 #: oldest unacknowledged samples) and each publish waits longer for acknowledgements.
 FORCES_QOS = qos.reliable(100)
 MARKER_QOS = qos.reliable(1, latched=True)
+SERVICE_QOS = qos.SOLVE_SERVICE
 
 WEIGHTINGS = ("fuzzy", "analytic")
 #: Timer periods a late contact_forces tick makes up, at most (see _on_publish).
@@ -301,7 +304,8 @@ class SolverNode(Node):
                                                       self._on_geometry, GEOMETRY_QOS,
                                                       event_callbacks=_quiet_sub())
         self._unmatched_seen = {}
-        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve)
+        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve,
+                                              qos_profile=SERVICE_QOS)
         self._period_ns = int(round(1e9 / values["publish_rate"]))
         self._ticks = 0  # contact_forces messages published by the timer
         self._ticks_made_up = 0

@@ -111,7 +111,7 @@ class Probe(Node):
         self.create_subscription(MarkerArray, "contact_markers", self.markers.append, LATCHED)
         self.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
                                  KEEP_ALL_RELIABLE)
-        self.client = self.create_client(SolveGrasp, "solve")
+        self.client = self.create_client(SolveGrasp, "solve", qos_profile=qos.SOLVE_SERVICE)
         self._last_stamp = 0
 
     def _on_forces(self, msg):

@@ -152,11 +152,7 @@ def test_timer_mode_reports_superseded_not_lost(ros_context, solver, tmp_path):
 
 
 def test_service_mode_random_sequence(ros_context, solver, tmp_path):
-    # count <= 10: the solve service keeps 10 waiting requests (rclpy's default services
-    # QoS) and drops older ones when the executor falls behind, as it does on a busy
-    # machine (test_solver_node.test_service_answers_every_request_of_a_burst).  With
-    # at most 10 calls in all, none can be dropped whatever this machine's speed.
-    count = 10
+    count = 40  # more than rclpy's default 10 waiting requests: see qos.SOLVE_SERVICE
     s = solver()
     gen = _generator(ros_context, tmp_path, mode="service", sequence="random", count=count,
                      seed=3, rate=200.0, method="flrs")

@@ -415,14 +415,9 @@ def test_service_refuses_bad_requests(solver_harness, req, reason):
     assert h.call(_request(Q1)).success  # still serving
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "solver_node creates its solve service with rclpy's default services QoS (KEEP_LAST, "
-    "depth 10): requests beyond 10 waiting for the executor are dropped without an answer "
-    "(a busy machine does this to load_generator_node's service mode at 200 Hz)"))
 def test_service_answers_every_request_of_a_burst(solver_harness):
-    """25 requests issued before the node gets to run: every one must be answered.
-    Today the oldest 15 are dropped from the request queue and their calls never return;
-    remove the xfail marker once the service has a deeper queue."""
+    """25 requests issued before the node gets to run: every one is answered (rclpy's
+    default services QoS would drop the oldest 15 unanswered)."""
     h = solver_harness(command_timeout=0.0)
     wrenches = np.random.default_rng(6).uniform(-1, 1, (25, 6))
     futures = [h.probe.client.call_async(_request(q)) for q in wrenches]
