@@ -47,6 +47,8 @@ ROS_WHEELS = [
     "ros-geometry-msgs~=5.5.1",
     "ros-visualization-msgs~=5.5.1",
     "ros-diagnostic-msgs~=5.5.1",
+    # sensor_msgs/Joy: the joystick mode of wrench_teleop_node.
+    "ros-sensor-msgs~=5.5.1",
 ]
 
 COLCON_FROM_PYPI = [
@@ -92,6 +94,10 @@ setup(
         # (the packaging test builds the workspace this way, as a ROS user would).
         "colcon": COLCON_FROM_PYPI,
         "studies": ["matplotlib>=3.7", "qoco>=0.1", "daqp>=0.5"],
+        # rosbag2 replay and recording in load_generator_node (sqlite3 and MCAP, no ROS
+        # install needed); matplotlib, when present, draws the run's PNG.
+        "bags": ["rosbags>=0.10,<0.12"],
+        "plots": ["matplotlib>=3.7"],
     },
     zip_safe=True,
     cmdclass={"install": InstallAndCompile},
@@ -101,6 +107,7 @@ setup(
         "console_scripts": [
             "solver_node = flrs_ros.entry:solver_node",
             "load_generator_node = flrs_ros.entry:load_generator_node",
+            "wrench_teleop_node = flrs_ros.entry:wrench_teleop_node",
             "flrs-study = flrs_core.studies.cli:main",
             "flrs-compile = flrs_core.compile:main",
         ],

@@ -1,4 +1,5 @@
-"""Console entry points (``solver_node``, ``load_generator_node``; ``ros2 run`` finds them).
+"""Console entry points (``solver_node``, ``load_generator_node``, ``wrench_teleop_node``;
+``ros2 run`` finds them).
 
 Each one imports its node module first (numba, scipy and rclpy: one to a few seconds on a
 busy machine) and then calls the module's ``main``.  A SIGINT or SIGTERM that arrives
@@ -11,7 +12,7 @@ from __future__ import annotations
 import importlib
 import signal
 
-__all__ = ["load_generator_node", "solver_node"]
+__all__ = ["load_generator_node", "solver_node", "wrench_teleop_node"]
 
 
 def _interrupt(signum, frame):
@@ -33,3 +34,7 @@ def solver_node() -> int:
 
 def load_generator_node() -> int:
     return _run("flrs_ros.load_generator_node")
+
+
+def wrench_teleop_node() -> int:
+    return _run("flrs_ros.wrench_teleop_node")

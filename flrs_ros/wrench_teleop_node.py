@@ -1,0 +1,448 @@
+"""wrench_teleop_node: drive the solver by hand, from a keyboard or a joystick.
+
+Publishes ``wrench`` (geometry_msgs/WrenchStamped; reliable, depth 10) at a fixed
+``rate`` [Hz], stamped with the node's clock, with ``header.frame_id = frame_id`` (empty:
+the solver's geometry frame).  Every value it puts into a message is a Python float
+(with the Kilted wheels an int in a float64 field is serialized with the wrong bits).
+
+``mode: keyboard`` (default) reads single keys from the terminal on stdin (no echo, no
+Enter; restored on exit, however the node ends)::
+
+    force  [N]     q/a  +x/-x    w/s  +y/-y    e/d  +z/-z
+    torque [N m]   u/j  +x/-x    i/k  +y/-y    o/l  +z/-z
+    +/-  step x step_factor, / step_factor     space or 0  zero     x or Ctrl-C  quit
+
+Each key moves one axis by ``force_step`` [N] or ``torque_step`` [N m], clamped to
+``max_force`` / ``max_torque`` per axis; the current wrench is printed after every key.
+``x`` publishes a zero wrench before the node leaves.
+
+``mode: joy`` subscribes to ``joy`` (sensor_msgs/Joy).  While button
+``joy.deadman_button`` is held, wrench component ``i`` is ``joy.scales[i] *
+axes[joy.axes[i]]`` (``joy.axes[i] = -1``: not mapped, 0); released, the wrench is zero
+from the next Joy message, and so it is when no Joy message came for ``joy.timeout`` s
+(a joystick unplugged, a driver stopped).  Before the first Joy message: zero.
+
+Bad parameters are refused with the reason: at start (the node exits with code 2) and at
+run time (``ros2 param set`` gets the reason).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+from rcl_interfaces.msg import SetParametersResult
+
+from geometry_msgs.msg import WrenchStamped
+
+from . import conversions as conv
+from . import qos
+from .params import describe, packaged_defaults
+from .spin import spin_until_stopped
+
+__all__ = ["WrenchTeleopNode", "KeyboardTeleop", "joy_wrench", "check_parameters", "main",
+           "DEFAULTS", "KEYS", "EXIT_OK", "EXIT_SETUP"]
+
+EXIT_OK, EXIT_SETUP = 0, 2
+
+WRENCH_QOS = qos.reliable(10)
+JOY_QOS = qos.reliable(10)
+#: How often keyboard mode looks at stdin [s] (independent of ``rate``).
+KEY_POLL_S = 0.02
+
+AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+#: key -> (component index, sign)
+KEYS = {
+    "q": (0, +1.0), "a": (0, -1.0),
+    "w": (1, +1.0), "s": (1, -1.0),
+    "e": (2, +1.0), "d": (2, -1.0),
+    "u": (3, +1.0), "j": (3, -1.0),
+    "i": (4, +1.0), "k": (4, -1.0),
+    "o": (5, +1.0), "l": (5, -1.0),
+}
+STEP_UP, STEP_DOWN = ("+", "="), ("-", "_")
+ZERO = (" ", "0")
+QUIT = ("x", "X", "\x04")  # x, or Ctrl-D
+
+HELP = """\
+wrench_teleop_node: keyboard mode, publishing WrenchStamped on '{topic}' at {rate:g} Hz
+  force  [N]     q/a  +x/-x    w/s  +y/-y    e/d  +z/-z
+  torque [N m]   u/j  +x/-x    i/k  +y/-y    o/l  +z/-z
+  + / -          step x {factor:g} / {factor:g}
+  space or 0     zero wrench
+  x or Ctrl-C    quit"""
+
+DEFAULTS = {
+    "mode": "keyboard",
+    "rate": 50.0,
+    "frame_id": "",
+    "force_step": 0.1,
+    "torque_step": 0.01,
+    "step_factor": 2.0,
+    "max_force": 10.0,
+    "max_torque": 1.0,
+    "joy.axes": [1, 0, 4, -1, -1, 3],
+    "joy.scales": [5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
+    "joy.deadman_button": 4,
+    "joy.timeout": 0.5,
+}
+
+_DESCRIPTORS = {
+    "mode": describe("keyboard (keys in this terminal) or joy (sensor_msgs/Joy on 'joy')",
+                     read_only=True, constraints="one of: keyboard, joy"),
+    "rate": describe("WrenchStamped publish rate [Hz]", read_only=True,
+                     floating=(0.1, 1000.0)),
+    "frame_id": describe("header.frame_id of the wrench (empty: the solver's geometry frame)",
+                         read_only=True),
+    "force_step": describe("Keyboard: force change per key [N]", floating=(0.0, 1.0e6),
+                           constraints="> 0"),
+    "torque_step": describe("Keyboard: torque change per key [N m]", floating=(0.0, 1.0e6),
+                            constraints="> 0"),
+    "step_factor": describe("Keyboard: '+' multiplies both steps by this, '-' divides",
+                            floating=(1.0, 100.0), constraints="> 1"),
+    "max_force": describe("Limit of each force component [N]", floating=(0.0, 1.0e6),
+                          constraints="> 0"),
+    "max_torque": describe("Limit of each torque component [N m]", floating=(0.0, 1.0e6),
+                           constraints="> 0"),
+    "joy.axes": describe("Joy: axis index for fx, fy, fz, tx, ty, tz (-1: not mapped)",
+                         constraints="6 integers >= -1"),
+    "joy.scales": describe("Joy: full deflection of each mapped axis, fx..tz [N, N m]",
+                           constraints="6 finite numbers"),
+    "joy.deadman_button": describe("Joy: button that must be held for a non-zero wrench",
+                                   integer=(0, 255)),
+    "joy.timeout": describe("Joy: zero wrench when no Joy message came for this long [s]",
+                            floating=(0.001, 3600.0)),
+}
+
+
+# --------------------------------------------------------------------------------------
+# The logic, without ROS
+# --------------------------------------------------------------------------------------
+
+def check_parameters(p: dict) -> str | None:
+    """The reason why the parameter values ``p`` are refused, or None if they are fine.
+
+    Checks what a descriptor range cannot (strictly positive steps and limits, array
+    lengths, finiteness); rclpy checks the ranges and types itself.
+    """
+    if p["mode"] not in ("keyboard", "joy"):
+        return f"mode '{p['mode']}' is not one of keyboard, joy"
+    for name in ("rate", "force_step", "torque_step", "max_force", "max_torque", "joy.timeout"):
+        v = p[name]
+        if not (math.isfinite(v) and v > 0.0):
+            return f"{name} must be a finite number > 0, got {v!r}"
+    if not (math.isfinite(p["step_factor"]) and p["step_factor"] > 1.0):
+        return f"step_factor must be > 1, got {p['step_factor']!r}"
+    axes, scales = list(p["joy.axes"]), list(p["joy.scales"])
+    if len(axes) != 6 or any(int(a) < -1 for a in axes):
+        return (f"joy.axes must be 6 axis indices (fx, fy, fz, tx, ty, tz; -1 = not mapped), "
+                f"got {axes!r}")
+    if len(scales) != 6 or not all(math.isfinite(s) for s in scales):
+        return f"joy.scales must be 6 finite numbers (fx..tz), got {scales!r}"
+    if p["joy.deadman_button"] < 0:
+        return f"joy.deadman_button must be >= 0, got {p['joy.deadman_button']!r}"
+    return None
+
+
+def joy_wrench(axes, buttons, mapping, scales, deadman: int) -> tuple[list, str | None]:
+    """Wrench (6 floats) from one Joy message's ``axes`` and ``buttons``.
+
+    Zero unless ``buttons[deadman]`` is pressed.  A mapped axis that the message does not
+    have counts as 0.  Returns ``(wrench, problem)`` where ``problem`` names a missing
+    deadman button or axis (for a throttled warning), else None.
+    """
+    zero = [0.0] * 6
+    if deadman >= len(buttons):
+        return zero, f"Joy has {len(buttons)} buttons, no deadman button {deadman}"
+    if not buttons[deadman]:
+        return zero, None
+    out, problem = [], None
+    for index, scale in zip(mapping, scales):
+        index = int(index)
+        if index < 0:
+            out.append(0.0)
+        elif index >= len(axes):
+            out.append(0.0)
+            problem = f"Joy has {len(axes)} axes, no axis {index}"
+        else:
+            value = float(axes[index])
+            out.append(float(scale) * value if math.isfinite(value) else 0.0)
+    return out, problem
+
+
+class KeyboardTeleop:
+    """Keyboard state: the wrench, the steps and what each key does (no terminal I/O)."""
+
+    def __init__(self, force_step, torque_step, step_factor, max_force, max_torque):
+        self.wrench = [0.0] * 6
+        self.force_step = float(force_step)
+        self.torque_step = float(torque_step)
+        self.step_factor = float(step_factor)
+        self.max_force = float(max_force)
+        self.max_torque = float(max_torque)
+        self.quit = False
+
+    def press(self, key: str) -> bool:
+        """Apply one key; True if it was one of the keys (the state may have changed)."""
+        k = key.lower() if key in KEYS or key.lower() in KEYS else key
+        if k in KEYS:
+            i, sign = KEYS[k]
+            step, limit = ((self.force_step, self.max_force) if i < 3
+                           else (self.torque_step, self.max_torque))
+            value = self.wrench[i] + sign * step
+            value = min(max(value, -limit), limit)
+            self.wrench[i] = 0.0 if abs(value) < 1e-9 * step else float(value)
+        elif key in STEP_UP:
+            self.force_step *= self.step_factor
+            self.torque_step *= self.step_factor
+        elif key in STEP_DOWN:
+            self.force_step /= self.step_factor
+            self.torque_step /= self.step_factor
+        elif key in ZERO:
+            self.wrench = [0.0] * 6
+        elif key in QUIT:
+            self.wrench = [0.0] * 6
+            self.quit = True
+        else:
+            return False
+        return True
+
+    def line(self) -> str:
+        """One line: the current wrench and steps."""
+        f = " ".join(f"{v:+8.3f}" for v in self.wrench[:3])
+        t = " ".join(f"{v:+8.4f}" for v in self.wrench[3:])
+        return (f"force [N] {f}   torque [N m] {t}   "
+                f"step {self.force_step:.4g} N, {self.torque_step:.4g} N m")
+
+
+class _Terminal:
+    """stdin in cbreak mode (keys without Enter, no echo; Ctrl-C still a signal).
+
+    ``restore`` puts the saved attributes back; it runs once, from ``close`` of the node,
+    from ``atexit``, whichever comes first.
+    """
+
+    def __init__(self, fd: int):
+        import atexit
+        import termios
+        import tty
+
+        if not os.isatty(fd):
+            raise ValueError("keyboard mode needs a terminal on stdin (run it in a terminal, "
+                             "or use -p mode:=joy)")
+        self.fd = fd
+        self._termios = termios
+        self.saved = termios.tcgetattr(fd)
+        tty.setcbreak(fd, termios.TCSANOW)
+        self._restored = False
+        atexit.register(self.restore)
+
+    def read(self) -> str | None:
+        """Keys typed so far ('' if none); None when stdin was closed."""
+        ready, _, _ = select.select([self.fd], [], [], 0.0)
+        if not ready:
+            return ""
+        data = os.read(self.fd, 256)
+        if not data:
+            return None
+        return data.decode("utf-8", errors="replace")
+
+    def restore(self) -> None:
+        if self._restored:
+            return
+        self._restored = True
+        try:
+            self._termios.tcsetattr(self.fd, self._termios.TCSADRAIN, self.saved)
+        except Exception:  # noqa: BLE001 -- the terminal may be gone already
+            pass
+
+
+# --------------------------------------------------------------------------------------
+# Node
+# --------------------------------------------------------------------------------------
+
+class WrenchTeleopNode(Node):
+    """Publishes the keyboard's or the joystick's wrench at ``rate``; ``finished`` is
+    done when the user quits (keyboard)."""
+
+    def __init__(self, node_name: str = "wrench_teleop_node", *, stdin_fd: int | None = None,
+                 stdout=None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        defaults = dict(DEFAULTS)
+        defaults.update({k: v for k, v in packaged_defaults("wrench_teleop_node").items()
+                         if k in DEFAULTS})
+        for name, value in defaults.items():
+            self.declare_parameter(name, value, _DESCRIPTORS[name])
+        p = {name: self._value(name) for name in DEFAULTS}
+        reason = check_parameters(p)
+        if reason is not None:
+            raise ValueError(reason)
+        self.p = p
+        self.finished = Future()
+        self.published = 0
+        self._out = stdout if stdout is not None else sys.stdout
+        self._wrench = [0.0] * 6
+        self._pub = self.create_publisher(WrenchStamped, "wrench", WRENCH_QOS)
+        self._terminal = None
+        self._keyboard = None
+        self._joy_sub = None
+        self._last_joy = None  # monotonic time of the last Joy message
+        self._silent = True
+        if p["mode"] == "keyboard":
+            self._keyboard = KeyboardTeleop(p["force_step"], p["torque_step"],
+                                            p["step_factor"], p["max_force"], p["max_torque"])
+            self._terminal = _Terminal(sys.stdin.fileno() if stdin_fd is None else stdin_fd)
+            self._say(HELP.format(topic=self._pub.topic_name, rate=p["rate"],
+                                  factor=p["step_factor"]))
+            self._say(self._keyboard.line())
+            self._key_timer = self.create_timer(KEY_POLL_S, self._on_keys)
+        else:
+            from sensor_msgs.msg import Joy
+
+            self._joy_sub = self.create_subscription(Joy, "joy", self._on_joy, JOY_QOS)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._timer = self.create_timer(1.0 / p["rate"], self._on_publish)
+        self.get_logger().info(
+            f"{p['mode']} mode: publishing {self._pub.topic_name} at {p['rate']:g} Hz, "
+            f"frame '{p['frame_id']}'" + (
+                f"; Joy on {self._joy_sub.topic_name}, deadman button "
+                f"{p['joy.deadman_button']}, timeout {p['joy.timeout']:g} s"
+                if self._joy_sub is not None else ""))
+
+    def _value(self, name):
+        v = self.get_parameter(name).value
+        return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
+
+    @property
+    def wrench(self) -> list:
+        """The wrench that the next tick publishes (fx, fy, fz, tx, ty, tz)."""
+        return list(self._wrench)
+
+    # parameters --------------------------------------------------------------------------
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = dict(self.p)
+        for param in params:
+            if param.name in values:
+                v = param.value
+                values[param.name] = list(v) if hasattr(v, "__len__") and \
+                    not isinstance(v, str) else v
+        reason = check_parameters(values)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        self.p = values
+        if self._keyboard is not None:
+            kb = self._keyboard
+            kb.force_step, kb.torque_step = values["force_step"], values["torque_step"]
+            kb.step_factor = values["step_factor"]
+            kb.max_force, kb.max_torque = values["max_force"], values["max_torque"]
+        return SetParametersResult(successful=True)
+
+    # keyboard ----------------------------------------------------------------------------
+
+    def _say(self, text: str) -> None:
+        print(text, file=self._out, flush=True)
+
+    def _on_keys(self) -> None:
+        keys = self._terminal.read()
+        if keys is None:  # stdin closed: as if the user quit
+            keys = "x"
+        changed = False
+        for key in keys:
+            changed |= self._keyboard.press(key)
+            if self._keyboard.quit:
+                break
+        self._wrench = list(self._keyboard.wrench)
+        if changed:
+            self._say(self._keyboard.line())
+        if self._keyboard.quit:
+            self._on_publish()  # the zero wrench, before leaving
+            self._say("quit")
+            self._key_timer.cancel()
+            self._timer.cancel()
+            if not self.finished.done():
+                self.finished.set_result(EXIT_OK)
+
+    # joystick ----------------------------------------------------------------------------
+
+    def _on_joy(self, msg) -> None:
+        self._last_joy = time.monotonic()
+        wrench, problem = joy_wrench(msg.axes, msg.buttons, self.p["joy.axes"],
+                                     self.p["joy.scales"], self.p["joy.deadman_button"])
+        if problem is not None:
+            self.get_logger().warning(f"{problem}: check the joy.* parameters",
+                                      throttle_duration_sec=5.0)
+        if self._silent:
+            self._silent = False
+            self.get_logger().info("joystick heard")
+        self._wrench = wrench
+
+    def _check_silence(self) -> None:
+        if self._last_joy is None or self._silent:
+            self._wrench = [0.0] * 6
+            return
+        if time.monotonic() - self._last_joy > self.p["joy.timeout"]:
+            self._wrench = [0.0] * 6
+            self._silent = True
+            self.get_logger().warning(
+                f"no Joy message for {self.p['joy.timeout']:g} s: zero wrench until the "
+                "joystick is heard again")
+
+    # publishing --------------------------------------------------------------------------
+
+    def _on_publish(self) -> None:
+        if self._joy_sub is not None:
+            self._check_silence()
+        msg = WrenchStamped()
+        conv.set_time(msg.header.stamp, self.get_clock().now().nanoseconds)
+        msg.header.frame_id = self.p["frame_id"]
+        w = [float(v) for v in self._wrench]
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = w
+        self._pub.publish(msg)
+        self.published += 1
+
+    def close(self) -> None:
+        """Give the terminal back (keyboard mode); safe to call more than once."""
+        if self._terminal is not None:
+            self._terminal.restore()
+
+
+def main(args=None) -> int:
+    """Console entry point ``wrench_teleop_node [--ros-args -p mode:=joy ...]``."""
+    from rclpy.exceptions import ParameterException
+
+    rclpy.init(args=args)
+    node = None
+    code = EXIT_OK
+    try:
+        executor = SingleThreadedExecutor()
+        node = WrenchTeleopNode()
+        executor.add_node(node)
+        spin_until_stopped(executor, node.finished)
+    except KeyboardInterrupt:
+        pass
+    except (ValueError, ParameterException) as exc:
+        print(f"wrench_teleop_node: {exc}", file=sys.stderr, flush=True)
+        code = EXIT_SETUP
+    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
