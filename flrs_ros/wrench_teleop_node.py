@@ -157,25 +157,27 @@ def joy_wrench(axes, buttons, mapping, scales, deadman: int) -> tuple[list, str 
 
     Zero unless ``buttons[deadman]`` is pressed.  A mapped axis that the message does not
     have counts as 0.  Returns ``(wrench, problem)`` where ``problem`` names a missing
-    deadman button or axis (for a throttled warning), else None.
+    deadman button or the missing axes (for a throttled warning), else None.
     """
     zero = [0.0] * 6
     if deadman >= len(buttons):
         return zero, f"Joy has {len(buttons)} buttons, no deadman button {deadman}"
     if not buttons[deadman]:
         return zero, None
-    out, problem = [], None
+    out, missing = [], []
     for index, scale in zip(mapping, scales):
         index = int(index)
         if index < 0:
             out.append(0.0)
         elif index >= len(axes):
             out.append(0.0)
-            problem = f"Joy has {len(axes)} axes, no axis {index}"
+            missing.append(str(index))
         else:
             value = float(axes[index])
             out.append(float(scale) * value if math.isfinite(value) else 0.0)
-    return out, problem
+    if missing:
+        return out, f"Joy has {len(axes)} axes, no axis {', '.join(missing)}"
+    return out, None
 
 
 class KeyboardTeleop:
