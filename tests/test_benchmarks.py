@@ -130,3 +130,24 @@ def test_analytic_exponent_prints_its_table():
         assert sum(line.startswith(name + " ") for line in text.splitlines()) == 6, name
     # the seed's examples converge for every weighting
     assert text.count("72/72    100.0%") == 4 * 4
+
+
+TELEOP_FLOORS = ("rate received over", "rate by stamps", "deadman release")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_bench_teleop_prints_its_floors():
+    """A short run (2 s window, 2 releases): every floor printed, the child stopped
+    cleanly.  Not whether the floors were met: that is the machine's load."""
+    pytest.importorskip("rclpy")
+    pytest.importorskip("sensor_msgs.msg")
+    out = _run("bench_teleop.py", "--duration", "2", "--releases", "2", "--strict",
+               check=False)
+    text = out.stdout
+    verdicts = _floor_verdicts(text)
+    for name in TELEOP_FLOORS:
+        assert [k for k in verdicts if k.startswith(name)], f"floor '{name}' not printed\n{text}"
+    assert "teleop exit code after SIGINT: 0" in text, text + out.stderr
+    assert "missing 0" in text, text
+    assert out.returncode == (0 if all(verdicts.values()) else 1), text + out.stderr
