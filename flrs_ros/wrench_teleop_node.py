@@ -18,9 +18,11 @@ Each key moves one axis by ``force_step`` [N] or ``torque_step`` [N m], clamped 
 
 ``mode: joy`` subscribes to ``joy`` (sensor_msgs/Joy).  While button
 ``joy.deadman_button`` is held, wrench component ``i`` is ``joy.scales[i] *
-axes[joy.axes[i]]`` (``joy.axes[i] = -1``: not mapped, 0); released, the wrench is zero
-from the next Joy message, and so it is when no Joy message came for ``joy.timeout`` s
-(a joystick unplugged, a driver stopped).  Before the first Joy message: zero.
+axes[joy.axes[i]]`` (``joy.axes[i] = -1``: not mapped, 0).  Released, the wrench is
+zero: that zero is published as soon as the Joy message that says so arrives, and the
+fixed-rate stream goes on one period after it.  The wrench is also zero when no Joy
+message came for ``joy.timeout`` s (a joystick unplugged, a driver stopped), and before
+the first Joy message.
 
 Bad parameters are refused with the reason: at start (the node exits with code 2) and at
 run time (``ros2 param set`` gets the reason).
@@ -298,6 +300,7 @@ class WrenchTeleopNode(Node):
         self._joy_sub = None
         self._last_joy = None  # monotonic time of the last Joy message
         self._silent = True
+        self._held = False  # the deadman button, as of the last Joy message
         if p["mode"] == "keyboard":
             self._keyboard = KeyboardTeleop(p["force_step"], p["torque_step"],
                                             p["step_factor"], p["max_force"], p["max_torque"])
@@ -386,6 +389,14 @@ class WrenchTeleopNode(Node):
             self._silent = False
             self.get_logger().info("joystick heard")
         self._wrench = wrench
+        deadman = self.p["joy.deadman_button"]
+        held = deadman < len(msg.buttons) and bool(msg.buttons[deadman])
+        if self._held and not held:
+            # Released: the zero goes out now, not at the next tick, and the fixed-rate
+            # stream goes on one period after it.
+            self._on_publish()
+            self._timer.reset()
+        self._held = held
 
     def _check_silence(self) -> None:
         if self._last_joy is None or self._silent:
@@ -394,6 +405,7 @@ class WrenchTeleopNode(Node):
         if time.monotonic() - self._last_joy > self.p["joy.timeout"]:
             self._wrench = [0.0] * 6
             self._silent = True
+            self._held = False
             self.get_logger().warning(
                 f"no Joy message for {self.p['joy.timeout']:g} s: zero wrench until the "
                 "joystick is heard again")

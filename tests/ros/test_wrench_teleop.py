@@ -196,6 +196,21 @@ def test_joy_mode_deadman_release_and_silence_give_zero(teleop):
     assert spin_until(latest_is([0.0, 0.0, 0.0, 0.0, 0.0, 0.5]))
 
 
+def test_joy_mode_publishes_the_release_at_once_not_at_the_next_tick(teleop):
+    period = 10.0  # rate 0.1 Hz: the first tick is 10 s after the node was made
+    made_ns = time.time_ns()  # before the node and its timer (ROS time is system time)
+    node, probe, spin_until = teleop(mode="joy", rate=1.0 / period, joy__deadman_button=0,
+                                     joy__axes=[0, -1, -1, -1, -1, -1])
+    assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
+    probe.joy([1.0], [1])
+    assert spin_until(lambda: node.wrench[0] != 0.0), "the held Joy was not taken"
+    probe.joy([1.0], [0])
+    assert spin_until(lambda: bool(probe.wrenches)), "nothing published on release"
+    first = probe.wrenches[0]
+    assert _components(first) == [0.0] * 6
+    assert stamp_ns(first.header.stamp) < made_ns + period * 1e9, "published at a tick"
+
+
 def test_runtime_parameters_are_checked_with_a_reason(teleop):
     node, _, _ = teleop(mode="joy")
     result = node.set_parameters([Parameter("joy.scales", value=[1.0] * 5)])[0]
