@@ -5,7 +5,22 @@ Replaces the seed's ``cfaload``.  Sequences (parameter ``sequence``):
 * ``planar`` (default) -- the seed's 72 planar wrenches ``Q = (cos t, sin t, 0, 0, 0, 0)``,
   ``t = i pi / 36``, ``i = 1..72``;
 * ``random`` -- ``count`` spatial wrenches, each element uniform in [-1, 1] (``seed``);
-* ``csv`` -- one wrench ``fx, fy, fz, tx, ty, tz`` per row of ``csv_path``.
+* ``csv`` -- one wrench ``fx, fy, fz, tx, ty, tz`` per row of ``csv_path``;
+* ``bag`` -- the WrenchStamped messages of a rosbag2 folder (``bag_path``; sqlite3 or
+  MCAP) in their recorded order, and its ContactGeometry messages, each published on
+  ``contact_geometry`` (latched) before the first wrench that followed it in the bag.
+  Topics: ``bag_wrench_topic`` / ``bag_geometry_topic``, empty for the bag's only topic
+  of that type.  Commands go out at ``rate`` with new unique stamps and ``frame_id``
+  (answers are matched by stamp); the bag's own stamps and timing are not kept.  The
+  geometries before the first wrench go out before the first command; a geometry change
+  later in the bag is published just before its wrench, and the solver may still answer
+  that one wrench with the previous geometry (two topics, no ordering between them).
+
+``record`` names a new rosbag2 folder (``record_storage``: mcap or sqlite3) that gets
+every command sent (``wrench``), every geometry replayed and every ``contact_forces``
+message received, stamped with the time they were sent or received; in service mode the
+requests and results are recorded under the same two topic names, so a recording replays
+in either mode.  Bags need the ``rosbags`` package (``pip install 'flrs_ros[bags]'``).
 
 ``mode: topic`` publishes ``wrench`` (WrenchStamped) at ``rate`` Hz and matches each
 ``contact_forces`` answer to its command by ``command_stamp`` (stamps are unique);
@@ -37,20 +52,23 @@ import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.task import Future
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 
 from geometry_msgs.msg import WrenchStamped
 
-from flrs_interfaces.msg import ContactForces
+from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
+from . import bags
 from . import conversions as conv
 from . import qos
 from .params import describe, packaged_defaults
 from .spin import spin_until_stopped
 
 __all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "read_wrench_csv",
-           "summarize", "percentile"]
+           "replay_sequence", "summarize", "percentile"]
 
 EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
 
@@ -61,6 +79,8 @@ EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
 #: ``qos_depth`` overrides the depth of both.
 COMMAND_QOS = qos.reliable(1000)
 ANSWER_QOS = qos.reliable(1000)
+#: Replayed geometry: latched depth 1, as the solver subscribes to it.
+GEOMETRY_QOS = qos.reliable(1, latched=True)
 
 
 # --------------------------------------------------------------------------------------
@@ -108,6 +128,38 @@ def read_wrench_csv(path) -> np.ndarray:
     if not rows:
         raise ValueError(f"{path}: no wrenches found")
     return np.array(rows, dtype=np.float64)
+
+
+def replay_sequence(items, path="bag") -> tuple:
+    """``(wrenches (n, 6), {k: [ContactGeometry, ...]})`` from :func:`bags.read_replay`
+    items: the wrenches in bag order, and the geometries that came before wrench ``k``
+    (geometries after the last wrench are not replayed).  Raises ``ValueError`` for a bag
+    without wrenches or with a non-finite one."""
+    rows, before, waiting = [], {}, []
+    for item in items:
+        if item.kind == "geometry":
+            waiting.append(item.msg)
+            continue
+        f, t = item.msg.wrench.force, item.msg.wrench.torque
+        q = np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=np.float64)
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{path}: wrench {len(rows)} (at {item.timestamp} ns) is not "
+                             f"finite: {q.tolist()}")
+        if waiting:
+            before[len(rows)] = waiting
+            waiting = []
+        rows.append(q)
+    if not rows:
+        raise ValueError(f"{path}: no wrenches to replay")
+    return np.array(rows, dtype=np.float64), before
+
+
+def _stamped(wrench, stamp_ns: int, frame_id: str) -> WrenchStamped:
+    msg = WrenchStamped()
+    conv.set_time(msg.header.stamp, stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.wrench = wrench
+    return msg
 
 
 def percentile(values, q: float) -> float:
@@ -231,7 +283,7 @@ def summarize(records, gaps=()) -> dict:
     }
 
 
-def format_summary(s: dict, *, title: str, csv_path) -> str:
+def format_summary(s: dict, *, title: str, csv_path, extra=()) -> str:
     rows = [
         ("sent", f"{s['sent']}"),
         ("answered", f"{s['answered']} of {s['sent']}"),
@@ -248,6 +300,7 @@ def format_summary(s: dict, *, title: str, csv_path) -> str:
          f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, {s['gap_commands']} commands lost "
          f"in gaps; answers {'resumed' if s['recovered'] else 'did not resume'})"),
         ("csv", str(csv_path)),
+        *extra,
     ]
     width = max(len(k) for k, _ in rows)
     return "\n".join([title, "-" * len(title)] + [f"{k:<{width}}  {v}" for k, v in rows])
@@ -295,6 +348,11 @@ DEFAULTS = {
     "start_delay": 0.2,
     "qos_depth": 1000,
     "gap_timeout": 0.5,
+    "bag_path": "",
+    "bag_wrench_topic": "",
+    "bag_geometry_topic": "",
+    "record": "",
+    "record_storage": "mcap",
 }
 
 #: Seconds between the "still waiting for the solver" lines.
@@ -302,8 +360,8 @@ PROGRESS_EVERY = 5.0
 
 _DESCRIPTORS = {
     "rate": describe("Command rate [Hz]", read_only=True, floating=(0.1, 100000.0)),
-    "sequence": describe("planar (seed's 72), random or csv", read_only=True,
-                         constraints="one of: planar, random, csv"),
+    "sequence": describe("planar (seed's 72), random, csv or bag", read_only=True,
+                         constraints="one of: planar, random, csv, bag"),
     "count": describe("Number of random wrenches", read_only=True, integer=(1, 100000000)),
     "seed": describe("Random seed", read_only=True, integer=(0, 2**31 - 1)),
     "csv_path": describe("CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)",
@@ -333,6 +391,16 @@ _DESCRIPTORS = {
         "Unanswered commands between two answered ones sent more than this apart [s] are "
         "lost in a gap (solver away), not superseded; keep it above the solver's publish "
         "period", read_only=True, floating=(0.001, 3600.0)),
+    "bag_path": describe("rosbag2 folder to replay (sequence: bag; sqlite3 or MCAP)",
+                         read_only=True),
+    "bag_wrench_topic": describe("WrenchStamped topic of the bag to replay (empty: its "
+                                 "only one)", read_only=True),
+    "bag_geometry_topic": describe("ContactGeometry topic of the bag to replay (empty: its "
+                                   "only one, if any)", read_only=True),
+    "record": describe("New rosbag2 folder for the commands, geometries and answers "
+                       "(empty: no recording)", read_only=True),
+    "record_storage": describe("Storage of the recording", read_only=True,
+                               constraints="one of: " + ", ".join(bags.STORAGES)),
 }
 
 
@@ -364,6 +432,9 @@ class LoadGeneratorNode(Node):
         self._pending = {}
         self._futures = {}
         self._last_stamp_ns = 0
+        self._geometry_before = {}  # sequence index -> ContactGeometry messages (bag)
+        self.geometries_sent = 0
+        self.recorder = None
 
         if p["mode"] not in ("topic", "service"):
             raise ValueError(f"mode '{p['mode']}' is not one of topic, service")
@@ -375,8 +446,18 @@ class LoadGeneratorNode(Node):
             if not p["csv_path"]:
                 raise ValueError("sequence 'csv' needs the csv_path parameter")
             self.wrenches = read_wrench_csv(p["csv_path"])
+        elif p["sequence"] == "bag":
+            if not p["bag_path"]:
+                raise ValueError("sequence 'bag' needs the bag_path parameter")
+            self.wrenches, self._geometry_before = replay_sequence(
+                bags.read_replay(p["bag_path"], wrench_topic=p["bag_wrench_topic"],
+                                 geometry_topic=p["bag_geometry_topic"]), p["bag_path"])
         else:
-            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv")
+            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv, "
+                             "bag")
+        if p["record_storage"] not in bags.STORAGES:
+            raise ValueError(f"record_storage '{p['record_storage']}' is not one of "
+                             + ", ".join(bags.STORAGES))
         self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
         self._rows = self.wrenches.tolist()  # Python floats for the 1 kHz send path
         self._msg = WrenchStamped()  # reused: publish() serializes it at once
@@ -402,6 +483,18 @@ class LoadGeneratorNode(Node):
             self._pub = self._sub = None
             self._client = self.create_client(SolveGrasp, "solve",
                                               qos_profile=qos.SOLVE_SERVICE)
+        self._geometry_pub = None
+        self._first_geometry_sent = False
+        self._geometry_now = None  # the latest geometry replayed (service requests)
+        if self._geometry_before and self._client is None:
+            self._geometry_pub = self.create_publisher(ContactGeometry, "contact_geometry",
+                                                       GEOMETRY_QOS)
+        self._geometry_topic = self.resolve_topic_name("contact_geometry")
+        if p["record"]:
+            # Last: a bad parameter above must not leave an empty bag behind.
+            self.recorder = bags.BagRecorder(p["record"], p["record_storage"])
+            self._wrench_topic = self.resolve_topic_name("wrench")
+            self._forces_topic = self.resolve_topic_name("contact_forces")
 
         self._t_created = time.perf_counter()
         self._t_start = None
@@ -416,13 +509,39 @@ class LoadGeneratorNode(Node):
     # discovery ---------------------------------------------------------------------------
 
     def _solver_present(self) -> bool:
+        if self._geometry_pub is not None and self._geometry_pub.get_subscription_count() == 0:
+            return False
         if self._client is not None:
             return self._client.service_is_ready()
         return self._pub.get_subscription_count() > 0 and self._sub.get_publisher_count() > 0
 
+    def _geometry_taken(self, waited: float) -> bool:
+        """Topic mode with a replayed geometry: publish the first one once, then True when
+        every subscriber has acknowledged it (it is then in the solver's queue; start_delay
+        follows).  True at once when there is none."""
+        if self._geometry_pub is None:
+            return True
+        if not self._first_geometry_sent:
+            self._first_geometry_sent = True
+            self._send_geometry(0)
+            self.get_logger().info(f"solver found after {waited:.2f} s; geometry sent")
+        return self._geometry_pub.wait_for_all_acked(Duration(nanoseconds=0))
+
+    def _send_geometry(self, k: int) -> None:
+        """The bag's geometries that came before wrench ``k``, stamped now: published in
+        topic mode (service mode puts them in the requests), and recorded."""
+        for msg in self._geometry_before.get(k, ()):
+            conv.set_time(msg.header.stamp, self._clock.now().nanoseconds)
+            if self._geometry_pub is not None:
+                self._geometry_pub.publish(msg)
+            self.geometries_sent += 1
+            self._geometry_now = msg
+            if self.recorder is not None:
+                self.recorder.write(self._geometry_topic, msg, self._clock.now().nanoseconds)
+
     def _on_discovery(self) -> None:
         waited = time.perf_counter() - self._t_created
-        if self._t_start is None and self._solver_present():
+        if self._t_start is None and self._solver_present() and self._geometry_taken(waited):
             self._t_start = time.perf_counter() + self.p["start_delay"]
             self.get_logger().info(f"solver found after {waited:.2f} s")
         if self._t_start is not None:
@@ -481,6 +600,8 @@ class LoadGeneratorNode(Node):
         i = self._sent
         k = i % len(self.wrenches)
         q = self.wrenches[k]
+        if k in self._geometry_before and (k or i or self._client is not None):
+            self._send_geometry(k)  # (k = 0 of the first round went out at discovery)
         stamp_ns = self._unique_stamp_ns()
         if self._client is None:
             msg = self._msg
@@ -490,14 +611,26 @@ class LoadGeneratorNode(Node):
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self._pending[stamp_ns] = rec
             self.records.append(rec)
-            self._pub.publish(msg)
+            if self.recorder is None:
+                self._pub.publish(msg)
+            else:  # serialized once: published and recorded as the same bytes
+                data = serialize_message(msg)
+                self._pub.publish(data)
+                self.recorder.write_serialized(self._wrench_topic, bags.WRENCH_TYPE, data,
+                                               stamp_ns)
         else:
             req = SolveGrasp.Request()
             req.wrench = conv.array_to_wrench(q)
-            req.geometry.header.frame_id = self.p["frame_id"]
+            if self._geometry_now is not None:
+                req.geometry = self._geometry_now
+            else:
+                req.geometry.header.frame_id = self.p["frame_id"]
             req.method = self.p["method"]
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self.records.append(rec)
+            if self.recorder is not None:
+                self.recorder.write(self._wrench_topic, _stamped(req.wrench, stamp_ns,
+                                                                 self.p["frame_id"]), stamp_ns)
             future = self._client.call_async(req)
             self._futures[i] = future
             future.add_done_callback(lambda f, r=rec: self._on_response(r, f))
@@ -508,6 +641,8 @@ class LoadGeneratorNode(Node):
 
     def _on_answer(self, msg: ContactForces) -> None:
         now = time.perf_counter()
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.write(self._forces_topic, msg, self._clock.now().nanoseconds)
         key = conv.time_to_ns(msg.command_stamp)
         if key == 0:
             return  # NO_COMMAND and similar status messages
@@ -530,6 +665,9 @@ class LoadGeneratorNode(Node):
             return
         if response is not None:
             rec.fill(response.result, now)
+            if self.recorder is not None and not self.recorder.closed:
+                self.recorder.write(self._forces_topic, response.result,
+                                    self._clock.now().nanoseconds)
 
     def _all_answered(self) -> bool:
         if self._client is not None:
@@ -549,6 +687,7 @@ class LoadGeneratorNode(Node):
             self._send_timer.cancel()
         self.gaps = classify(self.records, self.p["gap_timeout"])
         self.summary = summarize(self.records, self.gaps)
+        bag_note = self._close_recording()
         try:
             write_csv(self.output_path, self.records)
             where = self.output_path
@@ -557,7 +696,14 @@ class LoadGeneratorNode(Node):
             where = f"(not written: {exc})"
         title = (f"load_generator_node: {self.p['mode']} mode, sequence {self.p['sequence']}, "
                  f"{self.p['rate']:g} Hz")
-        print(format_summary(self.summary, title=title, csv_path=where), flush=True)
+        extra = []
+        if self.p["sequence"] == "bag":
+            extra.append(("replayed", f"{self.p['bag_path']}: {len(self.wrenches)} wrenches, "
+                                      f"{self.geometries_sent} geometries sent"))
+        if bag_note is not None:
+            extra.append(("recorded", bag_note))
+        print(format_summary(self.summary, title=title, csv_path=where, extra=extra),
+              flush=True)
         self.exit_code = EXIT_OK if self.summary["answered"] > 0 else EXIT_NO_ANSWER
         if self.exit_code != EXIT_OK:
             self.get_logger().error("the solver never answered")
@@ -568,6 +714,23 @@ class LoadGeneratorNode(Node):
     def finish(self) -> None:
         """Stop early (e.g. on Ctrl-C): classify, write the CSV and print the summary."""
         self._finish()
+
+    def _close_recording(self) -> str | None:
+        """Close the bag (readable from then on); what to say about it, or None."""
+        if self.recorder is None:
+            return None
+        try:
+            self.recorder.close()
+        except Exception as exc:  # noqa: BLE001 -- reported; the CSV is still written
+            self.get_logger().error(f"cannot finish the bag {self.recorder.path}: {exc}")
+            return f"{self.recorder.path} (not finished: {exc})"
+        counts = ", ".join(f"{n} on {t}" for t, n in sorted(self.recorder.counts.items()))
+        return f"{self.recorder.path} ({self.p['record_storage']}; {counts or 'nothing'})"
+
+    def destroy_node(self):
+        if self.recorder is not None and not self.recorder.closed:
+            self._close_recording()  # a bag left open cannot be read
+        return super().destroy_node()
 
 
 def _finish_early(node) -> int:
