@@ -32,7 +32,10 @@ or restarted).  The summary reports the gaps and whether answers resumed.
 
 When done (sequence x ``repeat`` sent, or ``duration`` s elapsed, then up to
 ``answer_timeout`` s for trailing answers) it writes a CSV (``output``, default
-``results/load_<time>.csv`` in the working directory), prints a summary table and exits:
+``results/load_<time>.csv`` in the working directory) and, when matplotlib is installed
+and ``plot`` is true, a PNG of the same name beside it (latency histogram, force of each
+contact and status of each command over time), prints a summary table that says where
+both went, and exits:
 0 if the solver answered, 1 if it never answered, 2 if no solver was found or the
 parameters were bad.
 """
@@ -353,6 +356,7 @@ DEFAULTS = {
     "bag_geometry_topic": "",
     "record": "",
     "record_storage": "mcap",
+    "plot": True,
 }
 
 #: Seconds between the "still waiting for the solver" lines.
@@ -401,6 +405,8 @@ _DESCRIPTORS = {
                        "(empty: no recording)", read_only=True),
     "record_storage": describe("Storage of the recording", read_only=True,
                                constraints="one of: " + ", ".join(bags.STORAGES)),
+    "plot": describe("Also write a PNG beside the CSV (latency histogram, forces and status "
+                     "over time) when matplotlib is installed", read_only=True),
 }
 
 
@@ -694,6 +700,8 @@ class LoadGeneratorNode(Node):
         except OSError as exc:
             self.get_logger().error(f"cannot write {self.output_path}: {exc}")
             where = f"(not written: {exc})"
+        png_note = self._write_png(title=f"{self.p['mode']} mode, sequence "
+                                         f"{self.p['sequence']}, {self.p['rate']:g} Hz")
         title = (f"load_generator_node: {self.p['mode']} mode, sequence {self.p['sequence']}, "
                  f"{self.p['rate']:g} Hz")
         extra = []
@@ -702,6 +710,8 @@ class LoadGeneratorNode(Node):
                                       f"{self.geometries_sent} geometries sent"))
         if bag_note is not None:
             extra.append(("recorded", bag_note))
+        if png_note is not None:
+            extra.append(("png", png_note))
         print(format_summary(self.summary, title=title, csv_path=where, extra=extra),
               flush=True)
         self.exit_code = EXIT_OK if self.summary["answered"] > 0 else EXIT_NO_ANSWER
@@ -714,6 +724,31 @@ class LoadGeneratorNode(Node):
     def finish(self) -> None:
         """Stop early (e.g. on Ctrl-C): classify, write the CSV and print the summary."""
         self._finish()
+
+    def _write_png(self, title: str) -> str | None:
+        """The run's picture beside the CSV; what to say about it (None: not asked for)."""
+        if not self.p["plot"]:
+            return None
+        from . import run_plot
+
+        reason = run_plot.missing_matplotlib()
+        if reason is not None:
+            return f"(not drawn: {reason})"
+        path = self.output_path.with_suffix(".png")
+        t0 = self.records[0].sent if self.records else 0.0
+        try:
+            run_plot.write_run_png(
+                path, sent_s=[r.sent - t0 for r in self.records],
+                latency_ms=[r.latency * 1e3 for r in self.records],
+                status=[-1 if r.status is None else r.status for r in self.records],
+                forces=[r.forces for r in self.records],
+                status_names={r.status: conv.status_name(r.status) for r in self.records
+                              if r.status is not None},
+                title=f"load_generator_node: {title}")
+        except Exception as exc:  # noqa: BLE001 -- a picture must not fail the run
+            self.get_logger().error(f"cannot draw {path}: {exc!r}")
+            return f"(not drawn: {exc!r})"
+        return str(path)
 
     def _close_recording(self) -> str | None:
         """Close the bag (readable from then on); what to say about it, or None."""
