@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>
     Grasp contact forces at control rate: the Fuzzy Logic Reactive System (Hunter 1996)
-    and an exact minimum-norm solver, as ROS 2 nodes (solver_node, load_generator_node)
+    and an exact minimum-norm solver, as ROS 2 nodes (solver_node, load_generator_node,
+    wrench_teleop_node)
     over the pure library flrs_core.
   </description>
   <maintainer email="flrs@example.com">FLRS maintainers</maintainer>
