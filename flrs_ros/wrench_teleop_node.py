@@ -1,7 +1,8 @@
 """wrench_teleop_node: drive the solver by hand, from a keyboard or a joystick.
 
 Publishes ``wrench`` (geometry_msgs/WrenchStamped; reliable, depth 10) at a fixed
-``rate`` [Hz], stamped with the node's clock, with ``header.frame_id = frame_id`` (empty:
+``rate`` [Hz] (a late tick also publishes the periods it missed, at most
+``MAX_CATCH_UP``), stamped with the node's clock (strictly increasing), with ``header.frame_id = frame_id`` (empty:
 the solver's geometry frame).  Every value it puts into a message is a Python float
 (with the Kilted wheels an int in a float64 field is serialized with the wrong bits).
 
@@ -58,6 +59,10 @@ WRENCH_QOS = qos.reliable(10)
 JOY_QOS = qos.reliable(10)
 #: How often keyboard mode looks at stdin [s] (independent of ``rate``).
 KEY_POLL_S = 0.02
+#: Periods a late tick makes up, at most (see _on_tick): rcl skips the timer periods
+#: that passed while the process was descheduled, and on a loaded 2-core machine that
+#: cost 1.6 % of a 50 Hz stream over 30 s.  Longer stalls are not made up.
+MAX_CATCH_UP = 4
 
 AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 
@@ -314,7 +319,12 @@ class WrenchTeleopNode(Node):
 
             self._joy_sub = self.create_subscription(Joy, "joy", self._on_joy, JOY_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._timer = self.create_timer(1.0 / p["rate"], self._on_publish)
+        self._period_ns = int(round(1e9 / p["rate"]))
+        self._tick0_ns = time.monotonic_ns()
+        self._ticks = 0
+        self.ticks_made_up = 0
+        self._last_stamp_ns = 0
+        self._timer = self.create_timer(1.0 / p["rate"], self._on_tick)
         self.get_logger().info(
             f"{p['mode']} mode: publishing {self._pub.topic_name} at {p['rate']:g} Hz, "
             f"frame '{p['frame_id']}'" + (
@@ -396,6 +406,7 @@ class WrenchTeleopNode(Node):
             # stream goes on one period after it.
             self._on_publish()
             self._timer.reset()
+            self._tick0_ns, self._ticks = time.monotonic_ns(), 0
         self._held = held
 
     def _check_silence(self) -> None:
@@ -412,11 +423,27 @@ class WrenchTeleopNode(Node):
 
     # publishing --------------------------------------------------------------------------
 
+    def _on_tick(self) -> None:
+        """One message per period, and the periods a late tick missed (at most
+        MAX_CATCH_UP more), so that the stream keeps its rate on a busy machine."""
+        due = (time.monotonic_ns() - self._tick0_ns) // self._period_ns
+        behind = due - self._ticks
+        if behind > MAX_CATCH_UP + 1:
+            self._ticks = due - (MAX_CATCH_UP + 1)
+            behind = MAX_CATCH_UP + 1
+        for _ in range(max(behind, 1)):
+            self._on_publish()
+        self.ticks_made_up += max(behind - 1, 0)
+        self._ticks += max(behind, 1)
+
     def _on_publish(self) -> None:
         if self._joy_sub is not None:
             self._check_silence()
         msg = WrenchStamped()
-        conv.set_time(msg.header.stamp, self.get_clock().now().nanoseconds)
+        # Strictly increasing stamps, also for the messages of one catch-up.
+        ns = max(self.get_clock().now().nanoseconds, self._last_stamp_ns + 1)
+        self._last_stamp_ns = ns
+        conv.set_time(msg.header.stamp, ns)
         msg.header.frame_id = self.p["frame_id"]
         w = [float(v) for v in self._wrench]
         f, t = msg.wrench.force, msg.wrench.torque

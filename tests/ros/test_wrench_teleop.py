@@ -211,6 +211,28 @@ def test_joy_mode_publishes_the_release_at_once_not_at_the_next_tick(teleop):
     assert stamp_ns(first.header.stamp) < made_ns + period * 1e9, "published at a tick"
 
 
+def test_a_late_tick_makes_up_the_missed_periods(teleop, monkeypatch):
+    node, probe, spin_until = teleop(mode="joy", rate=50.0)
+    node._timer.cancel()  # ticks by hand, on a clock of the test's own
+    assert spin_until(lambda: node._pub.get_subscription_count() > 0)
+    now = [node._tick0_ns]
+    monkeypatch.setattr(wt.time, "monotonic_ns", lambda: now[0])
+    period = node._period_ns
+    count = node.published
+    now[0] += int(3.5 * period)  # three periods due, one tick came
+    node._on_tick()
+    assert node.published == count + 3 and node.ticks_made_up == 2
+    now[0] += int(0.6 * period)  # the fourth period
+    node._on_tick()
+    assert node.published == count + 4
+    now[0] += 100 * period  # a long stall: at most MAX_CATCH_UP more, the rest dropped
+    node._on_tick()
+    assert node.published == count + 4 + 1 + wt.MAX_CATCH_UP
+    assert spin_until(lambda: len(probe.wrenches) >= node.published)
+    stamps = [stamp_ns(m.header.stamp) for m in probe.wrenches]
+    assert all(b > a for a, b in zip(stamps, stamps[1:])), "stamps not strictly increasing"
+
+
 def test_runtime_parameters_are_checked_with_a_reason(teleop):
     node, _, _ = teleop(mode="joy")
     result = node.set_parameters([Parameter("joy.scales", value=[1.0] * 5)])[0]
