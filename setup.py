@@ -47,6 +47,10 @@ ROS_WHEELS = [
     "ros-geometry-msgs~=5.5.1",
     "ros-visualization-msgs~=5.5.1",
     "ros-diagnostic-msgs~=5.5.1",
+    # rclpy.lifecycle (solver_node is a managed node): the C state machine and its
+    # messages/services (lifecycle_msgs/ChangeState, GetState, ...).
+    "ros-rcl-lifecycle~=10.1.3",
+    "ros-lifecycle-msgs~=2.3.0",
 ]
 
 COLCON_FROM_PYPI = [
