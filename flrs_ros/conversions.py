@@ -50,12 +50,26 @@ __all__ = [
     "ns_to_time",
     "set_time",
     "WRENCH_LIMIT",
+    "SUBNORMAL_BELOW",
+    "FLOAT_MAX",
 ]
 
 #: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
 #: 1e50, keeps every squared norm finite); larger values are rejected here, at the
 #: boundary, like NaN.
 WRENCH_LIMIT = 1e50
+
+#: Smallest normal float64.  A nonzero number below it in magnitude (a subnormal) in an
+#: incoming message is almost always a Python int assigned to a float64 field by a
+#: sender whose rclpy does not check fields: the Kilted wheels then serialize the int's
+#: bits, so 1 arrives as 5e-324.  Such values are rejected with that explanation.
+SUBNORMAL_BELOW = 2.2250738585072014e-308
+#: What a message carries instead of +inf (friction_margin of a bi-directional contact,
+#: an unbounded residual): messages never hold NaN or inf.
+FLOAT_MAX = 1.7976931348623157e308
+
+_INT_TRAP = ("is subnormal (a Python int assigned to a float64 field arrives like this "
+             "from rclpy without field checks: assign floats, e.g. 1.0 not 1)")
 
 #: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
 #: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
@@ -164,6 +178,11 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
             i = int(np.argwhere(bad)[0][0])
             raise ConversionError(f"geometry.contacts[{i}].{name}", "must be finite, got "
                                   f"{np.array2string(np.atleast_1d(arr[i]))}")
+        tiny = (arr != 0.0) & (np.abs(arr) < SUBNORMAL_BELOW)
+        if np.any(tiny):
+            i = int(np.argwhere(tiny)[0][0])
+            raise ConversionError(f"geometry.contacts[{i}].{name}",
+                                  f"{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}")
     try:
         return flrs_core.Grasp(positions, normals, friction,
                                engagement=engagement, bidirectional=bidirectional)
@@ -253,9 +272,12 @@ def wrench_to_array(msg) -> np.ndarray:
     f, t = w.force, w.torque
     fx, fy, fz, tx, ty, tz = values = (f.x, f.y, f.z, t.x, t.y, t.z)
     lim = WRENCH_LIMIT
+    tiny = SUBNORMAL_BELOW
     # A NaN fails every comparison, so it takes the slow path below as well.
     if (-lim <= fx <= lim and -lim <= fy <= lim and -lim <= fz <= lim
-            and -lim <= tx <= lim and -lim <= ty <= lim and -lim <= tz <= lim):
+            and -lim <= tx <= lim and -lim <= ty <= lim and -lim <= tz <= lim) and not (
+            0.0 < abs(fx) < tiny or 0.0 < abs(fy) < tiny or 0.0 < abs(fz) < tiny
+            or 0.0 < abs(tx) < tiny or 0.0 < abs(ty) < tiny or 0.0 < abs(tz) < tiny):
         return np.array(values, dtype=np.float64)
     names = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
     for name, x in zip(names, values):
@@ -264,6 +286,8 @@ def wrench_to_array(msg) -> np.ndarray:
         if abs(x) > WRENCH_LIMIT:
             raise ConversionError(f"wrench.{name}",
                                   f"magnitude {abs(x):.3g} exceeds the limit {WRENCH_LIMIT:g}")
+        if 0.0 < abs(x) < tiny:
+            raise ConversionError(f"wrench.{name}", f"{x!r} {_INT_TRAP}")
     raise ConversionError("wrench", f"must be finite, got {values}")  # pragma: no cover
 
 
@@ -310,7 +334,21 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
         cs = msg.command_stamp
         cs.sec = command_stamp.sec
         cs.nanosec = command_stamp.nanosec
-    flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
+    forces = np.asarray(result.forces, dtype=np.float64).reshape(-1)
+    margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1)
+    if not (np.isfinite(forces).all() and not np.isnan(margin).any()):
+        # Never published: NaN or inf forces (or a NaN margin) are a solver failure.
+        cs = command_stamp if command_stamp is not None else msg.command_stamp
+        bad = status_forces(
+            ContactForces.STATUS_SOLVER_ERROR,
+            f"the solver returned non-finite forces (its status: "
+            f"{getattr(result.status, 'value', result.status)}, {result.message}); none "
+            "are published", stamp=ns_to_time(time_to_ns(msg.header.stamp)),
+            frame_id=frame_id, command_stamp=ns_to_time(time_to_ns(cs)),
+            method=str(result.method))
+        bad.solve_time = float(solve_time)
+        return bad
+    flat = forces.tolist()
     m = len(flat) // 3
     vectors = msg.forces
     if len(vectors) != m:
@@ -320,8 +358,7 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
         v.x = flat[3 * i]
         v.y = flat[3 * i + 1]
         v.z = flat[3 * i + 2]
-    msg.friction_margin = array("d", np.asarray(result.friction_margin,
-                                                dtype=np.float64).reshape(-1).tolist())
+    msg.friction_margin = array("d", np.clip(margin, -FLOAT_MAX, FLOAT_MAX).tolist())
     status = STATUS_CODES.get(result.status)
     msg.status = status if status is not None else status_code(result.status)
     msg.converged = msg.status == ContactForces.STATUS_CONVERGED
@@ -330,8 +367,9 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
     msg.iterations = max(0, min(int(result.iterations), 2**32 - 1))
     msg.solve_time = float(solve_time)
     residual = float(result.residual)
-    msg.residual = residual if math.isfinite(residual) else float("inf")
-    msg.force_norm = math.hypot(*flat) if flat else 0.0
+    msg.residual = residual if math.isfinite(residual) else FLOAT_MAX
+    norm = math.hypot(*flat) if flat else 0.0
+    msg.force_norm = norm if norm <= FLOAT_MAX else FLOAT_MAX
     return msg
 
 

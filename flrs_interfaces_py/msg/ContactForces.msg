@@ -32,7 +32,8 @@ builtin_interfaces/Time command_stamp
 geometry_msgs/Vector3[] forces
 
 # Per contact mu * f_n - |f_t| [N]; >= 0 inside the friction cone;
-# +inf for bidirectional contacts. Same order as forces.
+# 1.7976931348623157e308 (the largest float64) for bidirectional contacts, which
+# have no cone. Same order as forces. No field of this message is ever NaN or inf.
 float64[] friction_margin
 
 # True iff status == STATUS_CONVERGED.
@@ -41,7 +42,8 @@ bool converged
 # One of the STATUS_* constants above.
 uint8 status
 
-# Human-readable reason for the status.
+# Human-readable reason for the status; for STATUS_INVALID_INPUT, why the command
+# (command_stamp) or the geometry was rejected.
 string message
 
 # Solver that produced the forces ("flrs", "optimal", "clarabel", ...).
