@@ -23,8 +23,15 @@
     publish_rate: 100.0
     marker_rate: 10.0
     diagnostics_rate: 1.0
-    # A command older than this [s] is answered with STATUS_STALE_COMMAND (0 = never).
+    # Configure and activate at start, as an unmanaged node; false = stay unconfigured
+    # until a lifecycle manager calls change_state (configure, activate); read only.
+    autostart: true
+    # A command older than this [s] by its header.stamp (a zero stamp: since it was
+    # received) is answered with STATUS_STALE_COMMAND (0 = never).
     command_timeout: 0.5
+    # A stamp more than this [s] ahead of the node's clock means the clocks disagree: such
+    # a command is timed from its receipt (and the diagnostics say so).
+    clock_tolerance: 0.1
     # Answer every wrench as it arrives (no command superseded unanswered); false = only
     # the timer answers, at publish_rate, the latest command.
     answer_every_command: true
@@ -44,3 +51,9 @@
       friction: [0.4]
       engagement: [1.0, 1.0, 1.0]
       bidirectional: [false, false, false]
+    # QoS overrides (read only; fully qualified topic names, namespace included), e.g. to
+    # match a best-effort teleop:
+    # qos_overrides:
+    #   /wrench:
+    #     subscription:
+    #       reliability: best_effort

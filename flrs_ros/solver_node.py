@@ -33,7 +33,9 @@ import numpy as np
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import QoSPolicyKind
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from rcl_interfaces.msg import SetParametersResult
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -68,6 +70,13 @@ WEIGHTINGS = ("fuzzy", "analytic")
 #: Timer periods a late contact_forces tick makes up, at most (see _on_publish).
 MAX_CATCH_UP = 4
 THROTTLE_S = 1.0
+#: A command stamped more than this [s] behind the node's clock was stamped by another
+#: clock (sim time against system time, a sender that never set its clock), not sent
+#: that long ago: it is timed from its receipt.  A day is far beyond any real delay and
+#: far below the 1.7e9 s between the two epochs.
+CLOCK_EPOCH_GAP = 86400.0
+#: Kinds of rejected input; each has its own warning throttle and last reason.
+REJECT_KINDS = ("wrench", "geometry", "request", "parameter")
 #: A new geometry keeps the previous exact solve's dual as its warm start when it has the
 #: same contacts (count, engagement pattern, bi-directional flags) in the same frame,
 #: each moved by at most this fraction of the grasp's size and each normal turned by at
@@ -100,6 +109,7 @@ DEFAULTS = {
     "marker_rate": 10.0,
     "diagnostics_rate": 1.0,
     "command_timeout": 0.5,
+    "clock_tolerance": 0.1,
     "answer_every_command": True,
     "command_queue_depth": 100,
     "max_contacts": 64,
@@ -110,6 +120,7 @@ DEFAULTS = {
     "geometry.friction": [0.4],
     "geometry.engagement": [1.0, 1.0, 1.0],
     "geometry.bidirectional": [False, False, False],
+    "autostart": True,
 }
 
 _DESCRIPTORS = {
@@ -141,7 +152,12 @@ _DESCRIPTORS = {
     "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True,
                                  floating=(0.1, 100.0)),
     "command_timeout": describe(
-        "A command older than this [s] is answered with STATUS_STALE_COMMAND; 0 = never",
+        "A command older than this [s] by its header.stamp (a zero stamp: since it was "
+        "received) is answered with STATUS_STALE_COMMAND; 0 = never",
+        floating=(0.0, 3600.0)),
+    "clock_tolerance": describe(
+        "A command stamped more than this [s] ahead of the node's clock (clocks that "
+        "disagree) is timed from its receipt instead, and the diagnostics say so",
         floating=(0.0, 3600.0)),
     "answer_every_command": describe(
         "Also answer every wrench command as it arrives, so none is superseded unanswered"),
@@ -158,6 +174,9 @@ _DESCRIPTORS = {
     "geometry.friction": describe("Default geometry: friction mu > 0, one value or one per contact"),
     "geometry.engagement": describe("Default geometry: engagement in [0, 1] per contact"),
     "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
+    "autostart": describe(
+        "Configure and activate at start (an unmanaged node, as `ros2 run` starts it); "
+        "false = wait in 'unconfigured' for a lifecycle manager", read_only=True),
 }
 
 #: flrs_core's FLRS option defaults (options equal to them are not passed per call).
@@ -196,6 +215,14 @@ def _guarded(kind: str):
     return decorate
 
 
+def _qos_overrides() -> QoSOverridingOptions:
+    """QoS parameter overrides (``qos_overrides./<topic>.<publisher|subscription>.<policy>``,
+    read only, set at start with ``-p`` or a params file): e.g. a best-effort teleop is
+    matched with ``qos_overrides./wrench.subscription.reliability: best_effort``."""
+    return QoSOverridingOptions([QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
+                                 QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY])
+
+
 def _quiet_pub() -> PublisherEventCallbacks:
     """No QoS event handlers.  rclpy's default handlers (a warning on incompatible QoS or
     type) are waitables that its Python executor visits on every wake-up: measured in one
@@ -210,13 +237,20 @@ def _quiet_sub() -> SubscriptionEventCallbacks:
 
 
 class _Command:
-    __slots__ = ("wrench", "stamp", "frame_id", "received_ns")
+    """The latest wrench command.  ``origin_ns`` is the instant its age counts from (its
+    header.stamp, or its receipt for a zero or future stamp); ``rejected`` is the reason
+    it was refused, or "" (a rejected command is still the latest: it ends the validity
+    of the one before)."""
 
-    def __init__(self, wrench, stamp, frame_id, received_ns):
+    __slots__ = ("wrench", "stamp", "frame_id", "received_ns", "origin_ns", "rejected")
+
+    def __init__(self, wrench, stamp, frame_id, received_ns, origin_ns, rejected=""):
         self.wrench = wrench
         self.stamp = stamp
         self.frame_id = frame_id
         self.received_ns = received_ns
+        self.origin_ns = origin_ns
+        self.rejected = rejected
 
 
 class _Window:
@@ -231,7 +265,7 @@ class _Window:
         self.fallbacks = self.rejected = self.errors = 0
 
 
-class SolverNode(Node):
+class SolverNode(LifecycleNode):
     """Contact-force solver node (see the module docstring)."""
 
     def create_publisher(self, *args, **kwargs):
@@ -244,26 +278,52 @@ class SolverNode(Node):
         super().__init__(node_name, **kwargs)
         self._callback_errors = 0
         self._solver_errors = 0
-        self._rejected = {"wrench": 0, "geometry": 0, "request": 0, "parameter": 0}
+        self._rejected = {kind: 0 for kind in REJECT_KINDS}
+        #: The last reason per kind of rejected input, and when it was last logged
+        #: (per kind: a bad geometry right after a bad wrench is still warned about).
+        self._last_reason = {kind: "" for kind in REJECT_KINDS}
+        self._warned_at = {kind: -math.inf for kind in REJECT_KINDS}
+        self._unwarned = {kind: 0 for kind in REJECT_KINDS}
+        self._clock_notes = {"zero_stamp": 0, "future_stamp": 0, "past_stamp": 0}
+        self._last_clock_note = ""
         self._solves = 0
         self._fallbacks = 0
         self._window = _Window()
+        self._active = False
+        self._configured = False
+        self._transition_error = ""
+        self._entities = []
+        self._timers = []
+        self._reset_state()
 
         defaults = dict(DEFAULTS)
         defaults.update({k: v for k, v in packaged_defaults("solver_node").items()
                          if k in DEFAULTS})
         for name, value in defaults.items():
             self.declare_parameter(name, value, _DESCRIPTORS[name])
-
-        values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
-        reason = self._check_values(values)
-        if reason:
-            raise ValueError(f"invalid parameters: {reason}")
-        self._values = values
-        self._answer_every = bool(values["answer_every_command"])
+        # Parameters are declared (and can be set) in every lifecycle state; they are
+        # checked and put to use by on_configure.
+        self._values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+        self._answer_every = bool(self._values["answer_every_command"])
         self._ros_clock = self.get_clock()  # the same object every call; now() per callback
+
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        if self._values["autostart"]:
+            # What `ros2 run flrs_ros solver_node` always did: configure and activate now.
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise ValueError(self._transition_error or "configure failed")
+            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                raise RuntimeError(self._transition_error or "activate failed")
+        else:
+            self.get_logger().info("unconfigured; waiting for a lifecycle manager "
+                                   "(change_state: configure, then activate)")
+
+    def _reset_state(self) -> None:
+        """The solver's state as before on_configure (also after cleanup)."""
         self._stream_msg = ContactForces()  # reused by the stream (see conv.fill_forces)
-        self._options = self._solver_options(values)
+        self._options = {}
         self._kwargs = {}
         self._grasp = None
         self._frame_id = ""
@@ -272,53 +332,159 @@ class SolverNode(Node):
         #: then on the geometry.* parameters only change the default, never the grasp
         #: in use (the topic is latched: a controller would not resend it).
         self._geometry_from_topic = False
-        grasp, frame = self._grasp_from_values(values)
-        self._set_geometry(grasp, frame)
         self._pending_grasp = None
         self._warm_dual = {}
-
         self._command = None
         self._dirty = True
         self._output = None
         self._last_result = None
         self._marker_dirty = True
         self._marker_count = 0
+        self._unmatched_seen = {}
+        self._ticks = 0
+        self._ticks_made_up = 0
+        self._tick0_ns = 0
+        self._warmup_s = 0.0
 
-        self._warm_up()
+    # ----------------------------------------------------------------------------------
+    # Lifecycle (rclpy.lifecycle): unconfigured -> inactive -> active and back
+    # ----------------------------------------------------------------------------------
 
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
+    def _failed(self, transition: str, reason: str) -> TransitionCallbackReturn:
+        self._transition_error = f"{transition} failed: {reason}"
+        self.get_logger().error(self._transition_error)
+        return TransitionCallbackReturn.FAILURE
 
-        # No QoS event handlers on these (see _quiet_pub): the diagnostics report peers whose
-        # QoS or type does not match instead.
-        self._forces_pub = self.create_publisher(ContactForces, "contact_forces", FORCES_QOS,
-                                                 event_callbacks=_quiet_pub())
-        self._marker_pub = self.create_publisher(MarkerArray, "contact_markers", MARKER_QOS,
-                                                 event_callbacks=_quiet_pub())
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Check the parameters, build the solver and the default geometry, load or
+        compile the kernels (flrs_core.warmup) and create the topics, the service and the
+        timers.  Publishers stay disabled until on_activate."""
+        t0 = time.perf_counter()
+        try:
+            values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+            self._reset_state()
+            reason = self._check_values(values)
+            if reason:
+                return self._failed("configure", f"invalid parameters: {reason}")
+            self._values = values
+            self._answer_every = bool(values["answer_every_command"])
+            self._options = self._solver_options(values)
+            grasp, frame = self._grasp_from_values(values)
+            self._set_geometry(grasp, frame)
+            self._warm_up()
+            self._create_entities(values)
+        except Exception as exc:  # noqa: BLE001 -- reported, the node stays unconfigured
+            self._release()
+            return self._failed("configure", repr(exc))
+        self._configured = True
+        self.get_logger().info(
+            f"configured in {time.perf_counter() - t0:.2f} s: method={values['method']}, "
+            f"{self._grasp.m} contacts in frame '{self._frame_id}', publish_rate="
+            f"{values['publish_rate']} Hz, answer_every_command="
+            f"{values['answer_every_command']} (warm-up {self._warmup_s:.2f} s)")
+        return super().on_configure(state)
+
+    def _create_entities(self, values: dict) -> None:
+        # No QoS event handlers on these (see _quiet_pub): the diagnostics report peers
+        # whose QoS or type does not match instead.  contact_forces and contact_markers
+        # are lifecycle publishers: they publish only while the node is active.
+        self._forces_pub = self.create_lifecycle_publisher(
+            ContactForces, "contact_forces", FORCES_QOS, event_callbacks=_quiet_pub(),
+            qos_overriding_options=_qos_overrides())
+        self._marker_pub = self.create_lifecycle_publisher(
+            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=_quiet_pub())
+        # Diagnostics also report an inactive node.
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
                                                event_callbacks=_quiet_pub())
         wrench_qos = qos.with_depth(WRENCH_QOS, values["command_queue_depth"])
-        self._wrench_sub = self.create_subscription(WrenchStamped, "wrench", self._on_wrench,
-                                                    wrench_qos, event_callbacks=_quiet_sub())
-        self._geometry_sub = self.create_subscription(ContactGeometry, "contact_geometry",
-                                                      self._on_geometry, GEOMETRY_QOS,
-                                                      event_callbacks=_quiet_sub())
-        self._unmatched_seen = {}
+        self._wrench_sub = self.create_subscription(
+            WrenchStamped, "wrench", self._on_wrench, wrench_qos,
+            event_callbacks=_quiet_sub(), qos_overriding_options=_qos_overrides())
+        self._geometry_sub = self.create_subscription(
+            ContactGeometry, "contact_geometry", self._on_geometry, GEOMETRY_QOS,
+            event_callbacks=_quiet_sub(), qos_overriding_options=_qos_overrides())
         self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve,
                                               qos_profile=SERVICE_QOS)
+        self._entities = [("lifecycle_publisher", self._forces_pub),
+                          ("lifecycle_publisher", self._marker_pub),
+                          ("publisher", self._diag_pub),
+                          ("subscription", self._wrench_sub),
+                          ("subscription", self._geometry_sub),
+                          ("service", self._solve_srv)]
         self._period_ns = int(round(1e9 / values["publish_rate"]))
-        self._ticks = 0  # contact_forces messages published by the timer
-        self._ticks_made_up = 0
-        self._tick0_ns = self._ros_clock.now().nanoseconds
         self._publish_timer = self.create_timer(1.0 / values["publish_rate"], self._on_publish)
         self._marker_timer = self.create_timer(1.0 / values["marker_rate"], self._on_markers)
+        self._publish_timer.cancel()  # started by on_activate
+        self._marker_timer.cancel()
         self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"],
                                              self._on_diagnostics)
+        self._timers = [self._publish_timer, self._marker_timer, self._diag_timer]
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Enable the publishers and start the stream: the latest command (one taken
+        while inactive included) is answered at the next tick."""
+        ret = super().on_activate(state)
+        if ret != TransitionCallbackReturn.SUCCESS:
+            return ret
+        self._ticks = 0
+        self._tick0_ns = self._ros_clock.now().nanoseconds
+        self._dirty = True
+        self._marker_dirty = True
+        self._active = True
+        self._publish_timer.reset()
+        self._marker_timer.reset()
+        # "ready:" is what scripts and tests wait for (as before the lifecycle).
         self.get_logger().info(
-            f"ready: method={values['method']}, {self._grasp.m} contacts in frame "
-            f"'{self._frame_id}', publish_rate={values['publish_rate']} Hz, "
-            f"answer_every_command={values['answer_every_command']} "
-            f"(warm-up {self._warmup_s:.2f} s)")
+            f"ready: active, answering commands (method={self._values['method']}, "
+            f"{self._grasp.m} contacts in frame '{self._frame_id}')")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop publishing forces and markers; keep the geometry, the latest command, the
+        warm start and the counters.  Commands and geometries still arrive and are
+        checked; the service refuses."""
+        self._active = False
+        self._publish_timer.cancel()
+        self._marker_timer.cancel()
+        self.get_logger().info("inactive: not publishing contact forces")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the topics, the service, the timers and the solver state."""
+        self._release()
+        self.get_logger().info("cleaned up: unconfigured")
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return super().on_shutdown(state)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        return TransitionCallbackReturn.SUCCESS  # back to unconfigured
+
+    def _release(self) -> None:
+        self._active = False
+        self._configured = False
+        for timer in self._timers:
+            self.destroy_timer(timer)
+        self._timers = []
+        for kind, entity in self._entities:
+            if kind == "lifecycle_publisher":
+                self.destroy_lifecycle_publisher(entity)
+            elif kind == "publisher":
+                self.destroy_publisher(entity)
+            elif kind == "subscription":
+                self.destroy_subscription(entity)
+            else:
+                self.destroy_service(entity)
+        self._entities = []
+        self._reset_state()
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The current lifecycle state's label ("unconfigured", "inactive", "active")."""
+        return self._state_machine.current_state[1]
 
     # ----------------------------------------------------------------------------------
     # Parameters
@@ -390,9 +556,10 @@ class SolverNode(Node):
                 values[p.name] = _plain(p.value)
             reason = self._check_values(values)
             if reason:
-                self._rejected["parameter"] += 1
+                self._reject("parameter", reason)
                 return SetParametersResult(successful=False, reason=reason)
-            if any(p.name in _GEOMETRY_KEYS for p in parameters) and not self._geometry_from_topic:
+            if any(p.name in _GEOMETRY_KEYS for p in parameters) and self._configured \
+                    and not self._geometry_from_topic:
                 self._pending_grasp = self._grasp_from_values(values)
             return SetParametersResult(successful=True)
         except Exception as exc:  # noqa: BLE001
@@ -528,6 +695,12 @@ class SolverNode(Node):
             out = ContactForces()
         msg = conv.fill_forces(out, result, frame_id=frame_id, stamp_ns=now_ns,
                                command_stamp=command_stamp, solve_time=dt)
+        if msg is not out:  # non-finite forces: withheld, reported as a solver error
+            if result.status is not flrs_core.Status.FAILED:
+                self._solver_errors += 1
+                w.errors += 1
+            self.get_logger().error(msg.message, throttle_duration_sec=THROTTLE_S)
+            return msg, None
         return msg, result
 
     def _current_output(self, now_ns: int | None = None) -> ContactForces:
@@ -543,26 +716,30 @@ class SolverNode(Node):
                                       stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id)
         timeout = self._values["command_timeout"]
         if timeout > 0.0:
-            age = (now_ns - cmd.received_ns) * 1e-9
+            age = (now_ns - cmd.origin_ns) * 1e-9
             if age > timeout:
                 if self._last_result is not None:
                     # markers must not keep showing forces that are no longer commanded
                     self._last_result = None
                     self._marker_dirty = True
                     self._dirty = True  # a fresh command re-solves
+                since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
                 return conv.status_forces(
                     ContactForces.STATUS_STALE_COMMAND,
-                    f"latest command is {age:.3f} s old (command_timeout {timeout} s)",
+                    f"latest command is {age:.3f} s old, {since} (command_timeout "
+                    f"{timeout} s)",
                     stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id,
                     command_stamp=cmd.stamp)
         if self._dirty or self._output is None:
             self._dirty = False
-            if cmd.frame_id and cmd.frame_id != self._frame_id:
-                self._output = conv.status_forces(
-                    ContactForces.STATUS_INVALID_INPUT,
+            if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
+                reason = cmd.rejected or (
                     f"command frame '{cmd.frame_id}' differs from geometry frame "
-                    f"'{self._frame_id}'", stamp=conv.ns_to_time(now_ns),
-                    frame_id=self._frame_id, command_stamp=cmd.stamp)
+                    f"'{self._frame_id}'")
+                self._output = conv.status_forces(
+                    ContactForces.STATUS_INVALID_INPUT, f"command rejected: {reason}",
+                    stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id,
+                    command_stamp=cmd.stamp)
                 self._last_result = None
             else:
                 self._output, self._last_result = self._solve(
@@ -585,9 +762,47 @@ class SolverNode(Node):
         self._last_result = None
 
     def _reject(self, kind: str, reason: str) -> None:
+        """Count a rejected input, keep its reason, warn (throttled per kind)."""
         self._rejected[kind] += 1
         self._window.rejected += 1
-        self.get_logger().warning(f"rejected {kind}: {reason}", throttle_duration_sec=THROTTLE_S)
+        self._last_reason[kind] = reason
+        t = time.monotonic()
+        if t - self._warned_at[kind] >= THROTTLE_S:
+            more = self._unwarned[kind]
+            self._warned_at[kind] = t
+            self._unwarned[kind] = 0
+            self.get_logger().warning(
+                f"rejected {kind}: {reason}"
+                + (f" ({more} more rejected since the last warning)" if more else ""))
+        else:
+            self._unwarned[kind] += 1
+
+    def _command_origin(self, stamp, received_ns: int) -> int:
+        """When a command's age starts: its header.stamp; its receipt when the stamp is
+        zero, or when the stamp shows that the sender's clock is not this node's:
+        ahead of it by more than ``clock_tolerance``, or behind it by more than
+        ``CLOCK_EPOCH_GAP`` (sim time against system time, an unset clock)."""
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        if stamp_ns == 0:
+            self._clock_notes["zero_stamp"] += 1
+            return received_ns
+        ahead = stamp_ns - received_ns
+        if ahead > self._values["clock_tolerance"] * 1e9:
+            self._clock_notes["future_stamp"] += 1
+            self._clock_note(f"a command stamped {ahead * 1e-9:.3f} s ahead of this node's "
+                             "clock (clocks disagree?) is timed from its receipt")
+            return received_ns
+        if -ahead > CLOCK_EPOCH_GAP * 1e9:
+            self._clock_notes["past_stamp"] += 1
+            self._clock_note(f"a command stamped {-ahead * 1e-9:.6g} s behind this node's "
+                             "clock (another clock: sim time? use_sim_time must agree) is "
+                             "timed from its receipt")
+            return received_ns
+        return stamp_ns
+
+    def _clock_note(self, note: str) -> None:
+        self._last_clock_note = note
+        self.get_logger().warning(note, throttle_duration_sec=10.0)
 
     # ----------------------------------------------------------------------------------
     # Callbacks
@@ -595,32 +810,44 @@ class SolverNode(Node):
 
     @_guarded("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
+        now_ns = self._ros_clock.now().nanoseconds
+        stamp = msg.header.stamp
+        frame = msg.header.frame_id
+        reason = ""
+        q = None
         try:
             q = conv.wrench_to_array(msg)
         except conv.ConversionError as exc:
-            self._reject("wrench", str(exc))
-            return
-        frame = msg.header.frame_id
-        if frame and frame != self._frame_id:
-            self._reject("wrench", f"wrench frame '{frame}' differs from the geometry frame "
-                                   f"'{self._frame_id}'; transform the wrench first")
-            return
-        now_ns = self._ros_clock.now().nanoseconds
-        self._command = _Command(q, msg.header.stamp, frame, now_ns)
+            reason = str(exc)
+        if not reason and frame and frame != self._frame_id:
+            reason = (f"wrench frame '{frame}' differs from the geometry frame "
+                      f"'{self._frame_id}'; transform the wrench first")
+        self._command = _Command(q, stamp, frame, now_ns, self._command_origin(stamp, now_ns),
+                                 reason)
         self._dirty = True
-        if self._answer_every:
+        if reason:
+            self._reject("wrench", reason)
+        if self._answer_every and self._active:
             self._forces_pub.publish(self._current_output(now_ns))
 
     @_guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
         try:
             grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
+            if not msg.header.frame_id:
+                raise conv.ConversionError(
+                    "geometry.header.frame_id", "is empty; name the object frame the "
+                    "contacts are given in")
         except conv.ConversionError as exc:
+            # Answered once, with the geometry's stamp (as command_stamp) and the reason;
+            # the last valid geometry stays in force.
+            reason = f"contact_geometry rejected, the previous geometry stays in force: {exc}"
             self._reject("geometry", str(exc))
-            return
-        if not msg.header.frame_id:
-            self._reject("geometry", "header.frame_id is empty; name the object frame the "
-                                     "contacts are given in")
+            if self._active:
+                self._forces_pub.publish(conv.status_forces(
+                    ContactForces.STATUS_INVALID_INPUT, reason,
+                    stamp=conv.ns_to_time(self._ros_clock.now().nanoseconds),
+                    frame_id=msg.header.frame_id, command_stamp=msg.header.stamp))
             return
         self._geometry_from_topic = True
         self._set_geometry(grasp, msg.header.frame_id)
@@ -635,6 +862,8 @@ class SolverNode(Node):
         one (the current output, which is the same for all of them), at most
         ``MAX_CATCH_UP`` extra; a longer gap is not made up.
         """
+        if not self._active:
+            return
         now_ns = self._ros_clock.now().nanoseconds
         due = (now_ns - self._tick0_ns) // self._period_ns
         behind = due - self._ticks
@@ -652,7 +881,7 @@ class SolverNode(Node):
 
     @_guarded("marker timer")
     def _on_markers(self) -> None:
-        if not self._marker_dirty or self._grasp is None:
+        if not self._active or not self._marker_dirty or self._grasp is None:
             return
         self._marker_dirty = False
         result = self._last_result
@@ -683,14 +912,17 @@ class SolverNode(Node):
         now = conv.ns_to_time(now_ns)
 
         def refuse(status, reason):
-            self._rejected["request"] += 1
-            self._window.rejected += 1
+            self._reject("request", reason)
             response.result = conv.status_forces(status, reason, stamp=now,
                                                  frame_id=request.geometry.header.frame_id)
             response.success = False
             response.message = reason
             return response
 
+        if not self._active:
+            return refuse(ContactForces.STATUS_UNSET,
+                          f"solver_node is {self.lifecycle_state}, not active: activate it "
+                          "(lifecycle change_state) first")
         method = request.method or self._values["method"]
         methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
         if method not in methods:
@@ -723,7 +955,7 @@ class SolverNode(Node):
         w, self._window = self._window, _Window()
         cmd = self._command
         timeout = self._values["command_timeout"]
-        cmd_age = None if cmd is None else (now.nanoseconds - cmd.received_ns) * 1e-9
+        cmd_age = None if cmd is None else (now.nanoseconds - cmd.origin_ns) * 1e-9
         geo_age = None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
         last = self._output
         share = w.converged / w.solves if w.solves else None
@@ -732,11 +964,15 @@ class SolverNode(Node):
                 last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR):
             level, text = DiagnosticStatus.ERROR, (
                 "no geometry" if self._grasp is None else f"{w.errors} solver errors")
+        elif not self._active:
+            level, text = DiagnosticStatus.OK, (
+                f"{self.lifecycle_state}: not publishing contact forces")
         elif cmd is None:
-            level, text = DiagnosticStatus.STALE, "no wrench command yet"
+            # Idle, not stale: a hand that has not been commanded yet is fine.
+            level, text = DiagnosticStatus.OK, "idle: no wrench command yet"
         elif timeout > 0.0 and cmd_age > timeout:
             level, text = DiagnosticStatus.STALE, f"command {cmd_age:.2f} s old"
-        elif (share is not None and share < 1.0) or w.rejected or (
+        elif (share is not None and share < 1.0) or w.rejected or cmd.rejected or (
                 last is not None and not last.converged):
             parts = []
             if share is not None and share < 1.0:
@@ -745,6 +981,8 @@ class SolverNode(Node):
                 parts.append(f"last result {conv.status_name(last.status)}")
             if w.rejected:
                 parts.append(f"{w.rejected} inputs rejected")
+            if cmd is not None and cmd.rejected:
+                parts.append("latest command rejected")
             level, text = DiagnosticStatus.WARN, "; ".join(parts)
         else:
             level, text = DiagnosticStatus.OK, f"{w.solves} solves, all converged"
@@ -777,6 +1015,17 @@ class SolverNode(Node):
             ("rejected_request", str(self._rejected["request"])),
             ("rejected_parameter", str(self._rejected["parameter"])),
             ("rejected_inputs", str(sum(self._rejected.values()))),
+            ("last_rejected_wrench", self._last_reason["wrench"]),
+            ("last_rejected_geometry", self._last_reason["geometry"]),
+            ("last_rejected_request", self._last_reason["request"]),
+            ("last_rejected_parameter", self._last_reason["parameter"]),
+            ("lifecycle_state", self.lifecycle_state),
+            ("command_age_from", "none" if cmd is None else
+             ("receipt" if cmd.origin_ns == cmd.received_ns else "header.stamp")),
+            ("commands_with_zero_stamp", str(self._clock_notes["zero_stamp"])),
+            ("commands_stamped_in_future", str(self._clock_notes["future_stamp"])),
+            ("commands_stamped_by_another_clock", str(self._clock_notes["past_stamp"])),
+            ("clock_note", self._last_clock_note),
             ("solver_errors", str(self._solver_errors)),
             ("stream_ticks_made_up", str(self._ticks_made_up)),
             ("callback_errors", str(self._callback_errors)),
@@ -788,7 +1037,8 @@ class SolverNode(Node):
              str(unmatched.get("contact_forces subscribers", 0))),
         ]
         status = DiagnosticStatus(
-            level=level, name=f"{self.get_name()}: contact force solver", message=text,
+            level=level, name=f"{self.get_fully_qualified_name()}: contact force solver",
+            message=text,
             hardware_id=self.get_fully_qualified_name(),
             values=[KeyValue(key=k, value=v) for k, v in values])
         array = DiagnosticArray(status=[status])
