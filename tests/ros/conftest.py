@@ -2,7 +2,8 @@
 
 The environment is made safe *before* rclpy is imported: DDS discovery stays in this
 process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF, whatever the runner chose), a random
-ROS_DOMAIN_ID, and log files in a temporary folder.
+ROS_DOMAIN_ID, log files in a temporary folder, and message field checks on
+(ROS_PYTHON_CHECK_FIELDS=1).
 """
 
 from __future__ import annotations
@@ -19,6 +20,11 @@ from pathlib import Path
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-ros-logs-"))
+# Every generated message class checks its fields (read when the class is imported, so
+# before any message import; node processes started by tests inherit it): a Python int
+# assigned to a float64 field then raises instead of going out with the wrong bits (the
+# Kilted wheels serialize it as a subnormal: 1 arrives as 5e-324).
+os.environ["ROS_PYTHON_CHECK_FIELDS"] = "1"
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
