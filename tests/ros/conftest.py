@@ -8,6 +8,7 @@ ROS_DOMAIN_ID, log files in a temporary folder, and message field checks on
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import tempfile
@@ -124,10 +125,14 @@ class Probe(Node):
         self.forces.append(msg)
         self.answers.setdefault(stamp_ns(msg.command_stamp), []).append(msg)
 
-    def send(self, q, frame_id: str = "") -> int:
-        """Publish a WrenchStamped with a unique stamp; returns the stamp [ns]."""
-        ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
-        self._last_stamp = ns
+    def send(self, q, frame_id: str = "", stamp: int | None = None) -> int:
+        """Publish a WrenchStamped with a unique stamp (or ``stamp`` [ns] as given);
+        returns the stamp [ns]."""
+        if stamp is None:
+            ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
+            self._last_stamp = ns
+        else:
+            ns = stamp
         msg = WrenchStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.header.frame_id = frame_id
@@ -279,6 +284,35 @@ def solver_harness(ros_context):
         h.executor.shutdown()
         h.probe.destroy_node()
         h.node.destroy_node()
+    for h in made:  # whatever the test did, nothing non-finite was published
+        assert_finite_outputs(h.probe.forces, h.probe.markers)
+
+
+def non_finite_fields(msg, path: str = "") -> list:
+    """Paths of the float fields of a message (recursively) that are NaN or inf."""
+    bad = []
+    for name in msg.get_fields_and_field_types():
+        value = getattr(msg, name)
+        where = f"{path}.{name}" if path else name
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                bad.append(where)
+        elif hasattr(value, "get_fields_and_field_types"):
+            bad.extend(non_finite_fields(value, where))
+        elif isinstance(value, (list, tuple)) or hasattr(value, "typecode"):
+            for i, item in enumerate(value):
+                if isinstance(item, float):
+                    if not math.isfinite(item):
+                        bad.append(f"{where}[{i}]")
+                elif hasattr(item, "get_fields_and_field_types"):
+                    bad.extend(non_finite_fields(item, f"{where}[{i}]"))
+    return bad
+
+
+def assert_finite_outputs(forces, markers=()) -> None:
+    for msg in list(forces) + list(markers):
+        bad = non_finite_fields(msg)
+        assert not bad, f"non-finite {bad} in a published {type(msg).__name__}: {msg}"
 
 
 #: The seed's three-contact sphere as the solver's default geometry uses it.

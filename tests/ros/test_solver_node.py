@@ -173,21 +173,37 @@ def _rejected_in_diagnostics(h, key):
     return int(diag_values(h.next_diagnostics())[key])
 
 
-@pytest.mark.parametrize("bad", [
-    [float("nan"), 0, 0, 0, 0, 0],
-    [0, 0, float("inf"), 0, 0, 0],
-    [0, 0, 0, 0, -float("inf"), 0],
+def _rejected_answer(h, ns: int, *needles) -> ContactForces:
+    """The answer to the rejected command ``ns``: INVALID_INPUT with its stamp and the
+    reason; from it on, the stream answers that command only (the older one is no longer
+    valid)."""
+    answer = h.answer(ns)
+    assert answer.status == ContactForces.STATUS_INVALID_INPUT, answer
+    assert not answer.converged and len(answer.forces) == 0
+    for needle in needles:
+        assert needle in answer.message, answer.message
+    later = h.more_forces(4)
+    assert all(stamp_ns(m.command_stamp) == ns
+               and m.status == ContactForces.STATUS_INVALID_INPUT for m in later), \
+        [(m.status, stamp_ns(m.command_stamp)) for m in later]
+    return answer
+
+
+@pytest.mark.parametrize("bad, reason", [
+    ([float("nan"), 0, 0, 0, 0, 0], "finite"),
+    ([0, 0, float("inf"), 0, 0, 0], "finite"),
+    ([0, 0, 0, 0, -float("inf"), 0], "finite"),
+    ([5e-324, 0, 0, 0, 0, 0], "Python int"),  # an int 1 sent without field checks
+    ([0, 0, 0, 1e51, 0, 0], "limit"),
 ])
-def test_non_finite_wrench_rejected(solver_harness, bad):
+def test_rejected_wrench_is_answered_and_ends_the_older_command(solver_harness, bad, reason):
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
     good = h.probe.send(Q1)
-    before = h.answer(good)
-    h.probe.send(bad)
-    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1)
-    after = h.more_forces(4)  # a few stream ticks: still the good command's answer
-    assert all(stamp_ns(m.command_stamp) == good for m in after)
-    assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
-    assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
+    assert h.answer(good).converged
+    _rejected_answer(h, h.probe.send(bad), reason, "rejected")
+    values = diag_values(h.next_diagnostics())
+    assert values["rejected_wrench"] == "1"
+    assert reason in values["last_rejected_wrench"], values
     assert h.answer(h.probe.send(Q2)).converged  # still alive
 
 
@@ -196,11 +212,10 @@ def test_wrench_in_other_frame_rejected(solver_harness, capfd):
     good = h.probe.send(Q1, frame_id="object")  # same frame as the geometry: fine
     assert h.answer(good).converged
     warnings_in(capfd, "")  # forget the start-up output
-    h.probe.send(Q2, frame_id="world")
-    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1)
+    bad = h.probe.send(Q2, frame_id="world")
+    _rejected_answer(h, bad, "'world'", "'object'")
     (warning,) = warnings_in(capfd, "rejected wrench")
     assert "'world'" in warning and "'object'" in warning, warning
-    assert all(stamp_ns(m.command_stamp) == good for m in h.more_forces(4))
     assert _rejected_in_diagnostics(h, "rejected_wrench") == 1
 
 
@@ -212,7 +227,10 @@ def _seed_with(**change):
         pos[2] = change["position"]
     if "friction" in change:
         mu[0] = change["friction"]
-    return geometry(pos, nrm, mu, "object")
+    msg = geometry(pos, nrm, mu, "object")
+    if "engagement" in change:
+        msg.contacts[0].engagement = change["engagement"]
+    return msg
 
 
 def _many(n):
@@ -230,22 +248,30 @@ def _many(n):
     (_seed_with(normal=[0.0, float("inf"), 0.0]), "finite"),
     (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
     (_many(2000), "max_contacts"),
+    (_seed_with(engagement=5e-324), "Python int"),  # engagement=1 sent without checks
 ])
 def test_bad_geometry_rejected(solver_harness, bad, reason, capfd):
+    """Answered once with the geometry's stamp and the reason; the previous geometry
+    stays in force, and so do the answers to the current command."""
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0, max_contacts=32)
     good = h.probe.send(Q1)
     before = h.answer(good)
     grasp_before = h.node.grasp
     warnings_in(capfd, "")  # forget the start-up output
+    geo_ns = good + 12345  # a stamp no command has
+    bad.header.stamp = conv.ns_to_time(geo_ns)
     h.probe.geometry_pub.publish(bad)
-    assert h.spin_until(lambda: h.node.rejected["geometry"] == 1)
+    answer = h.answer(geo_ns)
+    assert answer.status == ContactForces.STATUS_INVALID_INPUT and len(answer.forces) == 0
+    assert "contact_geometry rejected" in answer.message and reason in answer.message
     assert h.node.grasp is grasp_before
     (warning,) = warnings_in(capfd, "rejected geometry")  # with the reason
     assert reason in warning, warning
-    after = h.more_forces(4)  # a few stream ticks: still the good command's answer
-    assert all(stamp_ns(m.command_stamp) == good for m in after)
+    after = [m for m in h.more_forces(6) if stamp_ns(m.command_stamp) != geo_ns]
+    assert after and all(stamp_ns(m.command_stamp) == good and m.converged for m in after)
     assert forces_array(after[-1]).tolist() == forces_array(before).tolist()
-    assert _rejected_in_diagnostics(h, "rejected_geometry") == 1
+    values = diag_values(h.next_diagnostics())
+    assert values["rejected_geometry"] == "1" and reason in values["last_rejected_geometry"]
     with pytest.raises(conv.ConversionError, match=reason):
         conv.geometry_to_grasp(bad, max_contacts=32)
     assert h.answer(h.probe.send(Q2)).converged
@@ -653,7 +679,8 @@ def test_diagnostics_levels_and_values(solver_harness):
     # soon they come after the command (on a busy machine that can be more than 0.5 s).
     h = solver_harness(diagnostics_rate=10.0, command_timeout=0.0)
     first = h.next_diagnostics().status[0]
-    assert first.level == DiagnosticStatus.STALE  # no command yet
+    # No command yet: an idle hand is fine, not stale.
+    assert first.level == DiagnosticStatus.OK and "idle" in first.message, first.message
     ns = h.probe.send(Q1)
     h.answer(ns)
     start = len(h.probe.diagnostics)
@@ -722,3 +749,194 @@ def test_wrench_round_trip_and_check():
     w.torque.y = float("nan")
     with pytest.raises(conv.ConversionError, match="torque.y"):
         conv.wrench_to_array(w)
+
+
+# --------------------------------------------------------------------------------------
+# Honest streams: reasons per kind, no NaN, floats only
+# --------------------------------------------------------------------------------------
+
+def test_a_bad_geometry_right_after_a_bad_wrench_is_warned_too(solver_harness, capfd):
+    """The warning throttle is per kind of input: one kind's warning does not silence
+    another's."""
+    h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
+    warnings_in(capfd, "")
+    t0 = time.monotonic()
+    h.probe.send([float("nan")] * 6)
+    h.probe.geometry_pub.publish(_seed_with(friction=0.0))
+    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1
+                        and h.node.rejected["geometry"] == 1)
+    if time.monotonic() - t0 >= THROTTLE_S:
+        pytest.skip("the machine stalled for longer than the throttle interval")
+    lines = warnings_in(capfd, "rejected")
+    assert any("rejected wrench" in w and "finite" in w for w in lines), lines
+    assert any("rejected geometry" in w and "friction" in w for w in lines), lines
+    values = diag_values(h.next_diagnostics())
+    assert "finite" in values["last_rejected_wrench"]
+    assert "friction" in values["last_rejected_geometry"]
+    assert values["last_rejected_request"] == "" and values["last_rejected_parameter"] == ""
+
+
+def test_field_checks_are_on_in_these_tests():
+    """The node tests run with ROS_PYTHON_CHECK_FIELDS=1 (conftest): an int put into a
+    float64 field raises here instead of going out as 5e-324."""
+    with pytest.raises(AssertionError):
+        Point(x=1)
+    with pytest.raises(AssertionError):
+        Contact().engagement = 1
+
+
+def test_non_finite_solver_output_is_never_published(solver_harness, monkeypatch):
+    import flrs_core
+
+    h = solver_harness(command_timeout=0.0, method="flrs", diagnostics_rate=5.0)
+    real = flrs_core.solve
+
+    def nan_forces(*args, **kwargs):
+        result = real(*args, **kwargs)
+        return result._replace(forces=np.full_like(result.forces, np.nan),
+                               status=flrs_core.Status.NOT_CONVERGED)
+
+    monkeypatch.setattr(flrs_core, "solve", nan_forces)
+    msg = h.answer(h.probe.send(Q1))
+    assert msg.status == ContactForces.STATUS_SOLVER_ERROR and len(msg.forces) == 0
+    assert "non-finite" in msg.message
+    res = h.call(SolveGrasp.Request(wrench=conv.array_to_wrench(Q2)))
+    assert not res.success and len(res.result.forces) == 0
+    assert int(diag_values(h.next_diagnostics())["solver_errors"]) >= 1
+    monkeypatch.undo()
+    assert h.answer(h.probe.send(Q2)).converged
+    # (the fixture checks every published float of the test for NaN and inf)
+
+
+def test_bidirectional_margin_is_the_largest_float_not_inf():
+    import flrs_core
+
+    grasp = flrs_core.Grasp(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION,
+                            bidirectional=[True, False, False])
+    result = flrs_core.solve(grasp, Q1, method="optimal")
+    msg = conv.result_to_forces(result, stamp=conv.ns_to_time(1), frame_id="object")
+    assert msg.friction_margin[0] == conv.FLOAT_MAX
+    assert all(math.isfinite(x) for x in msg.friction_margin)
+
+
+# --------------------------------------------------------------------------------------
+# command_timeout from header.stamp
+# --------------------------------------------------------------------------------------
+
+def test_a_command_stamped_long_ago_is_stale_on_arrival(solver_harness):
+    """Timed from its stamp: a command that spent longer than command_timeout on its way
+    is never answered CONVERGED."""
+    h = solver_harness(command_timeout=0.5)
+    now = h.node.get_clock().now().nanoseconds
+    old = h.probe.send(Q1, stamp=now - 2_000_000_000)
+    answer = h.answer(old)
+    assert answer.status == ContactForces.STATUS_STALE_COMMAND, answer
+    assert "stamped" in answer.message
+    assert not any(m.converged for m in h.probe.answers_to(old))
+
+
+def _answers_to_zero_stamp(h):
+    return [m for m in h.probe.answers_to(0) if m.status != ContactForces.STATUS_NO_COMMAND]
+
+
+def test_a_zero_stamp_is_timed_from_receipt(solver_harness):
+    h = solver_harness(command_timeout=30.0, diagnostics_rate=5.0)
+    h.probe.send(Q1, stamp=0)
+    assert h.spin_until(lambda: _answers_to_zero_stamp(h))
+    assert _answers_to_zero_stamp(h)[0].converged  # not 1.7e9 s old
+    values = diag_values(h.next_diagnostics())
+    assert values["command_age_from"] == "receipt" and values["commands_with_zero_stamp"] == "1"
+
+
+@pytest.mark.parametrize("offset_s, key", [
+    (1000.0, "commands_stamped_in_future"),          # a sender clock far ahead
+    (-1.7e9, "commands_stamped_by_another_clock"),   # sim time against system time
+])
+def test_a_stamp_from_a_clock_that_disagrees_is_timed_from_receipt(solver_harness,
+                                                                   offset_s, key):
+    h = solver_harness(command_timeout=0.5, diagnostics_rate=5.0)
+    now = h.node.get_clock().now().nanoseconds
+    ns = h.probe.send(Q1, stamp=now + int(offset_s * 1e9))
+    answer = h.answer(ns)
+    assert answer.converged, answer  # not stale at once (past), nor for 1000 s (future)
+    # ... and it does go stale, command_timeout after its receipt.
+    assert h.spin_until(lambda: h.probe.answers_to(ns)[-1].status
+                        == ContactForces.STATUS_STALE_COMMAND)
+    values = diag_values(h.next_diagnostics())
+    assert values[key] == "1" and "receipt" in values["clock_note"], values
+
+
+# --------------------------------------------------------------------------------------
+# QoS overrides, namespaces, diagnostics names
+# --------------------------------------------------------------------------------------
+
+def test_qos_overrides_match_a_best_effort_teleop(solver_harness):
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    h = solver_harness(command_timeout=0.0, **{
+        "qos_overrides./wrench.subscription.reliability": "best_effort",
+        "qos_overrides./contact_forces.publisher.depth": 7,
+        "qos_overrides./contact_geometry.subscription.depth": 3})
+    assert h.node._wrench_sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert h.node._forces_pub.qos_profile.depth == 7
+    assert h.node._geometry_sub.qos_profile.depth == 3
+    teleop = h.probe.create_publisher(
+        WrenchStamped, "wrench", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    assert h.spin_until(lambda: teleop.get_subscription_count() > 0)
+    msg = WrenchStamped()
+    msg.header.stamp = h.node.get_clock().now().to_msg()
+    msg.wrench = conv.array_to_wrench(Q1)
+    ns = stamp_ns(msg.header.stamp)
+    # Best effort: a sample may be lost; send again until answered.
+    assert h.spin_until(lambda: h.probe.answers_to(ns) or teleop.publish(msg))
+    assert h.probe.answers_to(ns)[0].converged
+
+
+def test_qos_overrides_are_read_only(solver_harness):
+    h = solver_harness()
+    (res,) = h.node.set_parameters([Parameter(
+        "qos_overrides./wrench.subscription.reliability", value="best_effort")])
+    assert not res.successful
+
+
+def test_two_hands_in_two_namespaces_from_one_params_file(ros_context, tmp_path):
+    """The README's example: one file keyed /** serves both hands; diagnostics names
+    tell them apart."""
+    from conftest import Harness, Probe
+    from rclpy.executors import SingleThreadedExecutor
+    from flrs_ros.solver_node import SolverNode
+
+    params = tmp_path / "hands.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    method: optimal\n"
+                      "    command_timeout: 0.0\n    diagnostics_rate: 5.0\n")
+    executor = SingleThreadedExecutor(context=ros_context)
+    hands = {}
+    try:
+        for ns in ("left_hand", "right_hand"):
+            node = SolverNode(context=ros_context, namespace=ns,
+                              cli_args=["--ros-args", "--params-file", str(params)])
+            probe = Probe(ros_context, namespace=ns)
+            executor.add_node(node)
+            executor.add_node(probe)
+            hands[ns] = Harness(ros_context, executor, node, probe)
+        for ns, h in hands.items():
+            assert h.node.get_parameter("method").value == "optimal"
+            h.wait_connected()
+        left = hands["left_hand"].answer(hands["left_hand"].probe.send(Q1))
+        assert left.converged and left.method == "optimal"
+        assert not hands["right_hand"].probe.answers_to(stamp_ns(left.command_stamp))
+        names = set()
+        for ns, h in hands.items():
+            report = h.next_diagnostics()
+            mine = [s for s in (a.status[0] for a in h.probe.diagnostics)
+                    if s.name.startswith(f"/{ns}/solver_node")]
+            assert mine, [a.status[0].name for a in h.probe.diagnostics]
+            names.add(mine[0].name)
+            assert report is not None
+        assert len(names) == 2
+    finally:
+        executor.shutdown()
+        for h in hands.values():
+            h.probe.destroy_node()
+            h.node.destroy_node()
