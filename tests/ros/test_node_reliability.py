@@ -174,7 +174,11 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
         ns = probe.send(q, frame_id=frame)
         valid_round_trip()  # in order from one publisher: the bad one was taken first
         assert node.rejected["wrench"] == before + 1, label
-        assert not probe.answers_to(ns), f"{label}: a rejected command was answered"
+        # Answered, honestly: INVALID_INPUT without forces, never valid.
+        answers = probe.answers_to(ns)
+        assert answers, f"{label}: a rejected command was not answered"
+        assert all(m.status == ContactForces.STATUS_INVALID_INPUT and not m.converged
+                   and len(m.forces) == 0 for m in answers), label
 
     geometries = bad_geometries()
     for label, geometry in geometries:
