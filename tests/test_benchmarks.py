@@ -130,3 +130,14 @@ def test_analytic_exponent_prints_its_table():
         assert sum(line.startswith(name + " ") for line in text.splitlines()) == 6, name
     # the seed's examples converge for every weighting
     assert text.count("72/72    100.0%") == 4 * 4
+
+
+@pytest.mark.timeout(400)
+def test_bench_lifecycle_prints_its_table_and_floor():
+    pytest.importorskip("rclpy")
+    text = _run("bench_lifecycle.py", "--cycles", "2", timeout=360).stdout
+    assert "configure-to-active s | activate-to-first-answer ms" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s+\d+ \|", line)]
+    assert len(rows) == 2, text
+    assert "process start with autostart until 'ready:'" in text, text
+    assert [k for k in _floor_verdicts(text) if k.startswith("configure-to-active")], text
