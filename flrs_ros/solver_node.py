@@ -17,8 +17,19 @@ Topics (relative names, so that a namespace per hand just works):
 Service ``solve`` (flrs_interfaces/SolveGrasp; reliable, 100 waiting requests),
 independent of the stream.
 
-Bad inputs are rejected with a throttled warning and counted in the diagnostics; the
-node keeps its last valid inputs.  No exception escapes a callback.
+A managed lifecycle node (``rclpy.lifecycle``; services ``~/change_state``,
+``~/get_state``, ...): configure checks the parameters, builds the solver and creates
+the endpoints, activate starts answering, deactivate stops publishing forces and keeps
+the state, cleanup and shutdown destroy the endpoints.  ``autostart`` (default true)
+configures and activates at start.  QoS of ``wrench``, ``contact_geometry`` and
+``contact_forces`` can be overridden (``qos_overrides./<topic>.<endpoint>.<policy>``).
+
+A rejected wrench is answered with STATUS_INVALID_INPUT, its stamp and the reason, and
+is the latest command from then on; a rejected geometry is answered once the same way
+and the previous geometry stays.  Warnings are throttled per kind of input and the
+diagnostics keep the last reason per kind.  No published message holds NaN or inf.
+Command age counts from ``header.stamp`` (see ``_command_origin``).  No exception
+escapes a callback.
 """
 
 from __future__ import annotations
