@@ -334,21 +334,28 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
         cs = msg.command_stamp
         cs.sec = command_stamp.sec
         cs.nanosec = command_stamp.nanosec
-    forces = np.asarray(result.forces, dtype=np.float64).reshape(-1)
-    margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1)
-    if not (np.isfinite(forces).all() and not np.isnan(margin).any()):
+    flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
+    margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1).tolist()
+    # hypot is NaN or inf iff some force is (or the norm overflows), and the sum of the
+    # margins is finite unless one is inf (a bi-directional contact) or NaN: two checks
+    # in pure Python (numpy's isfinite/clip on arrays this small cost ~10 us a message).
+    norm = math.hypot(*flat) if flat else 0.0
+    bad = not norm <= FLOAT_MAX
+    if not bad and not -FLOAT_MAX <= sum(margin) <= FLOAT_MAX:
+        bad = any(x != x for x in margin)
+        margin = [min(max(x, -FLOAT_MAX), FLOAT_MAX) for x in margin]
+    if bad:
         # Never published: NaN or inf forces (or a NaN margin) are a solver failure.
         cs = command_stamp if command_stamp is not None else msg.command_stamp
-        bad = status_forces(
+        out = status_forces(
             ContactForces.STATUS_SOLVER_ERROR,
-            f"the solver returned non-finite forces (its status: "
+            f"the solver returned non-finite forces or margins (its status: "
             f"{getattr(result.status, 'value', result.status)}, {result.message}); none "
             "are published", stamp=ns_to_time(time_to_ns(msg.header.stamp)),
             frame_id=frame_id, command_stamp=ns_to_time(time_to_ns(cs)),
             method=str(result.method))
-        bad.solve_time = float(solve_time)
-        return bad
-    flat = forces.tolist()
+        out.solve_time = float(solve_time)
+        return out
     m = len(flat) // 3
     vectors = msg.forces
     if len(vectors) != m:
@@ -358,7 +365,7 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
         v.x = flat[3 * i]
         v.y = flat[3 * i + 1]
         v.z = flat[3 * i + 2]
-    msg.friction_margin = array("d", np.clip(margin, -FLOAT_MAX, FLOAT_MAX).tolist())
+    msg.friction_margin = array("d", margin)
     status = STATUS_CODES.get(result.status)
     msg.status = status if status is not None else status_code(result.status)
     msg.converged = msg.status == ContactForces.STATUS_CONVERGED
@@ -368,8 +375,7 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
     msg.solve_time = float(solve_time)
     residual = float(result.residual)
     msg.residual = residual if math.isfinite(residual) else FLOAT_MAX
-    norm = math.hypot(*flat) if flat else 0.0
-    msg.force_norm = norm if norm <= FLOAT_MAX else FLOAT_MAX
+    msg.force_norm = norm
     return msg
 
 
