@@ -123,3 +123,65 @@ def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, monkey
     assert len(rows) == sent  # every command it sent is in the CSV
     answered = [r for r in rows if r["outcome"] == "answered"]
     assert answered and all(float(r["latency_s"]) > 0 for r in answered), len(rows)
+
+
+def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
+        tmp_path, child_env, monkeypatch):
+    """``solver_node -p autostart:=false`` as a process, configured, activated,
+    deactivated and cleaned up from a node in this process, as a lifecycle manager
+    would; answered only while active; stopped cleanly by SIGINT."""
+    from geometry_msgs.msg import WrenchStamped
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+    from flrs_ros import qos
+
+    probe = LoopbackProbe(child_env, monkeypatch, commands=False)
+    node = probe.node
+    change = node.create_client(ChangeState, "/solver_node/change_state")
+    get = node.create_client(GetState, "/solver_node/get_state")
+    wrench = node.create_publisher(WrenchStamped, "wrench", qos.reliable(10))
+    solver = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"),
+                                   ["autostart:=false", "command_timeout:=0.0"]),
+                          child_env, tmp_path / "solver.log")
+
+    def call(client, request):
+        assert probe.spin_until(client.service_is_ready, WAIT_S), solver.text()
+        future = client.call_async(request)
+        probe.executor.spin_until_future_complete(future, timeout_sec=WAIT_S)
+        assert future.done(), f"{client.srv_name} did not answer"
+        return future.result()
+
+    def transition(tid) -> bool:
+        req = ChangeState.Request()
+        req.transition.id = tid
+        return call(change, req).success
+
+    def state() -> str:
+        return call(get, GetState.Request()).current_state.label
+
+    def send() -> int:
+        msg = WrenchStamped()
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.wrench.force.x = 1.0
+        wrench.publish(msg)
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    try:
+        assert probe.wait_for_log(solver, "unconfigured", START_S), solver.text()
+        assert state() == "unconfigured"
+        assert transition(Transition.TRANSITION_CONFIGURE) and state() == "inactive"
+        assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
+        assert probe.spin_until(lambda: wrench.get_subscription_count() > 0, WAIT_S)
+        ns = send()
+        assert probe.spin_until(lambda: ns in probe.answered, WAIT_S), solver.text()
+        assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+        quiet = send()
+        assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
+        assert quiet not in probe.answered
+        code = solver.stop(signal.SIGINT, timeout=STOP_S)
+    finally:
+        solver.close()
+        probe.close()
+    log = solver.text()
+    assert code == 0, log
+    assert "Traceback" not in log, log
