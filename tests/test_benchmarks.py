@@ -151,3 +151,14 @@ def test_bench_teleop_prints_its_floors():
     assert "teleop exit code after SIGINT: 0" in text, text + out.stderr
     assert "missing 0" in text, text
     assert out.returncode == (0 if all(verdicts.values()) else 1), text + out.stderr
+
+
+@pytest.mark.timeout(400)
+def test_bench_lifecycle_prints_its_table_and_floor():
+    pytest.importorskip("rclpy")
+    text = _run("bench_lifecycle.py", "--cycles", "2", timeout=360).stdout
+    assert "configure-to-active s | activate-to-first-answer ms" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s+\d+ \|", line)]
+    assert len(rows) == 2, text
+    assert "process start with autostart until 'ready:'" in text, text
+    assert [k for k in _floor_verdicts(text) if k.startswith("configure-to-active")], text

@@ -2,11 +2,13 @@
 
 The environment is made safe *before* rclpy is imported: DDS discovery stays in this
 process (ROS_AUTOMATIC_DISCOVERY_RANGE=OFF, whatever the runner chose), a random
-ROS_DOMAIN_ID, and log files in a temporary folder.
+ROS_DOMAIN_ID, log files in a temporary folder, and message field checks on
+(ROS_PYTHON_CHECK_FIELDS=1).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import tempfile
@@ -19,6 +21,11 @@ from pathlib import Path
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-ros-logs-"))
+# Every generated message class checks its fields (read when the class is imported, so
+# before any message import; node processes started by tests inherit it): a Python int
+# assigned to a float64 field then raises instead of going out with the wrong bits (the
+# Kilted wheels serialize it as a subnormal: 1 arrives as 5e-324).
+os.environ["ROS_PYTHON_CHECK_FIELDS"] = "1"
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -118,10 +125,14 @@ class Probe(Node):
         self.forces.append(msg)
         self.answers.setdefault(stamp_ns(msg.command_stamp), []).append(msg)
 
-    def send(self, q, frame_id: str = "") -> int:
-        """Publish a WrenchStamped with a unique stamp; returns the stamp [ns]."""
-        ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
-        self._last_stamp = ns
+    def send(self, q, frame_id: str = "", stamp: int | None = None) -> int:
+        """Publish a WrenchStamped with a unique stamp (or ``stamp`` [ns] as given);
+        returns the stamp [ns]."""
+        if stamp is None:
+            ns = max(self.get_clock().now().nanoseconds, self._last_stamp + 1)
+            self._last_stamp = ns
+        else:
+            ns = stamp
         msg = WrenchStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
         msg.header.frame_id = frame_id
@@ -273,6 +284,35 @@ def solver_harness(ros_context):
         h.executor.shutdown()
         h.probe.destroy_node()
         h.node.destroy_node()
+    for h in made:  # whatever the test did, nothing non-finite was published
+        assert_finite_outputs(h.probe.forces, h.probe.markers)
+
+
+def non_finite_fields(msg, path: str = "") -> list:
+    """Paths of the float fields of a message (recursively) that are NaN or inf."""
+    bad = []
+    for name in msg.get_fields_and_field_types():
+        value = getattr(msg, name)
+        where = f"{path}.{name}" if path else name
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                bad.append(where)
+        elif hasattr(value, "get_fields_and_field_types"):
+            bad.extend(non_finite_fields(value, where))
+        elif isinstance(value, (list, tuple)) or hasattr(value, "typecode"):
+            for i, item in enumerate(value):
+                if isinstance(item, float):
+                    if not math.isfinite(item):
+                        bad.append(f"{where}[{i}]")
+                elif hasattr(item, "get_fields_and_field_types"):
+                    bad.extend(non_finite_fields(item, f"{where}[{i}]"))
+    return bad
+
+
+def assert_finite_outputs(forces, markers=()) -> None:
+    for msg in list(forces) + list(markers):
+        bad = non_finite_fields(msg)
+        assert not bad, f"non-finite {bad} in a published {type(msg).__name__}: {msg}"
 
 
 #: The seed's three-contact sphere as the solver's default geometry uses it.
