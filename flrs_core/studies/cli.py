@@ -4,6 +4,7 @@ Usage::
 
     flrs-study all --out DIR [--quick]
     flrs-study planar|random|offset|friction|two-contact|transitions|general|peers --out DIR [--quick]
+    flrs-study tune --out DIR [--quick] [--resume] [--workers N] [--seed S] [--algorithm ga|de] ...
 
 ``--quick`` is a reduced version (fewer timing repeats, fewer random instances, a shorter
 offset sweep) for tests; the figures and files are the same.  A short text summary is
@@ -60,6 +61,24 @@ def run_study(name: str, out, quick: bool = False):
     return getattr(importlib.import_module(f".{module}", __package__), runner)(out, quick)
 
 
+def _add_tune_parser(sub) -> None:
+    """``tune``: the rule-base search (:mod:`.tune`); not part of ``all`` (it is a search)."""
+    text = "evolutionary search over the 7 x 7 rule base (seed section 8.2); writes tuned_rule_base.json"
+    s = sub.add_parser("tune", help=text, description=text)
+    s.add_argument("--out", required=True, type=Path, help="output directory (created); holds the checkpoint")
+    s.add_argument("--quick", action="store_true", help="tiny search (seconds, for CI)")
+    s.add_argument("--resume", action="store_true", help="continue from OUT/tune_checkpoint.json")
+    s.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
+    s.add_argument("--seed", type=int, default=1, help="seed of the search (default 1)")
+    s.add_argument("--algorithm", choices=("ga", "de"), default="ga",
+                   help="genetic algorithm (default) or differential evolution")
+    s.add_argument("--population", type=int, default=None, help="population size")
+    s.add_argument("--generations", type=int, default=None, help="generations")
+    s.add_argument("--train-count", type=int, default=None, help="random instances per m (before feasibility)")
+    s.add_argument("--sets", action="store_true", help="search the inner input centres and singletons too")
+    s.add_argument("--time-limit", type=float, default=None, help="stop after this many seconds of search")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flrs-study", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -69,12 +88,19 @@ def _parser() -> argparse.ArgumentParser:
         s = sub.add_parser(name, help=text, description=text)
         s.add_argument("--out", required=True, type=Path, help="output directory (created)")
         s.add_argument("--quick", action="store_true", help="reduced version (seconds, for tests)")
+    _add_tune_parser(sub)
     return p
 
 
 def main(argv=None) -> int:
     """Console entry point ``flrs-study``; returns the exit status (0 on success)."""
     args = _parser().parse_args(argv)
+    if args.study == "tune":
+        from .. import warmup
+        from .tune import main_tune
+
+        warmup()
+        return main_tune(args)
     names = list(STUDIES) if args.study == "all" else [args.study]
     t_all = time.perf_counter()
     files = []
