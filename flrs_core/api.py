@@ -16,7 +16,10 @@
 
 FLRS options (seed defaults)
 ----------------------------
-convergence_offset : float >= 0, default 0.05 [N]
+convergence_offset : float >= 0 or "auto", default 0.05 [N]
+    ``"auto"``: dX from the grasp's mean friction by the law of ``flrs-study
+    offset-friction`` for the rule base in use (relative to ``||Q||`` with
+    ``relative_offset=True``); :func:`flrs_core.rule_bases.auto_convergence_offset`.
     dX, the convergence cone offset (section 6.1, ``del_X``).  An absolute force by
     default: the seed's 0.05 N is tuned for wrenches of about unit size.  For a small
     wrench (||Q|| of a few mN) it dominates the answer (every engaged contact is
@@ -47,7 +50,10 @@ analytic_exponent : odd int >= 1, default 1
     ``flrs-study general`` grasps it solves 76 % of the feasible instances against 69 %
     for n = 3 and 61 % for n = 5, in fewer updates, at a median norm gap of 18 % instead
     of 14 % and 13 %; all three solve every seed example.
-rule_base : (7, 7) ints in 1..7, default ``RB_ef`` of ``main_fnl``
+rule_base : (7, 7) ints in 1..7 or a preset name, default ``RB_ef`` of ``main_fnl``
+    ``"seed"`` (``RB_ef``) or ``"tuned"`` (``flrs-study tune``; its provenance is in
+    :mod:`flrs_core.rule_bases`).  A preset also sets ``input_centers`` and
+    ``output_singletons`` unless they are given.
     ``rule_base[a, b]`` (0-based) is the 1-based output set of the rule "er_dot_ij in
     input set a and er_dot_ji in input set b" for the pair i < j - the orientation of
     ``f_sol.m``'s ``RB_ef(mf_ERd(jj, l), mf_ERd(ii, k))``, ``jj = (i-1) n + j`` indexing
@@ -249,12 +255,21 @@ def _pack(opts) -> _Params:
 
 def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
     opts = dict(FLRS_OPTIONS)
+    preset = options.get("rule_base")
+    if isinstance(preset, str):  # a named preset (rule_bases): its sets unless given explicitly
+        from .rule_bases import preset as _preset
+
+        p = _preset(preset)
+        options = {"input_centers": p.input_centers, "output_singletons": p.output_singletons,
+                   **options, "rule_base": p.rule_base}
     for name, value in options.items():
         if name not in FLRS_OPTIONS:
             if name in allowed_extra:
                 continue
             valid = ", ".join(list(FLRS_OPTIONS) + list(allowed_extra))
             raise FLRSInputError(name, f"unknown option for method 'flrs'; valid options: {valid}")
+        if name == "convergence_offset" and isinstance(value, str):
+            raise FLRSInputError(name, f"expected a float >= 0 or 'auto', got {value!r}")
         if name in ("convergence_offset", "stability_offset"):
             value = v.real_scalar(value, name, low=0.0)
         elif name == "max_iterations":
@@ -545,6 +560,21 @@ def _split_auto(grasp, options):
     return flrs_opts, fb
 
 
+def _auto_offset(grasp, options: dict) -> dict:
+    """``convergence_offset="auto"``: dX from the grasp's friction by the law fitted in
+    ``flrs-study offset-friction`` (:func:`flrs_core.rule_bases.auto_convergence_offset`)."""
+    if options["convergence_offset"] != "auto":
+        raise FLRSInputError("convergence_offset",
+                             f"expected a float >= 0 or 'auto', got {options['convergence_offset']!r}")
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    from .rule_bases import auto_convergence_offset
+
+    relative = v.boolean(options.get("relative_offset", False), "relative_offset")
+    dx = auto_convergence_offset(grasp, options.get("rule_base", "seed"), relative)
+    return {**options, "convergence_offset": dx}
+
+
 def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     """Contact forces for ``grasp`` that produce ``wrench``.
 
@@ -576,6 +606,8 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     >>> r.iterations, r.forces.round(3).ravel().tolist()
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
+    if options and type(options.get("convergence_offset")) is str:
+        options = _auto_offset(grasp, options)
     if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
@@ -665,6 +697,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     Qs = _wrenches(wrenches)
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    if options and type(options.get("convergence_offset")) is str:
+        options = _auto_offset(grasp, options)
     k = Qs.shape[0]
     if method in ("flrs", "auto"):
         if method == "auto":

@@ -76,6 +76,8 @@ def _add_tune_parser(sub) -> None:
     s.add_argument("--generations", type=int, default=None, help="generations")
     s.add_argument("--train-count", type=int, default=None, help="random instances per m (before feasibility)")
     s.add_argument("--sets", action="store_true", help="search the inner input centres and singletons too")
+    s.add_argument("--gap-weight", type=float, default=None,
+                   help="weight of the mean norm gap in the fitness (default tune.GAP_WEIGHT)")
     s.add_argument("--time-limit", type=float, default=None, help="stop after this many seconds of search")
 
 

@@ -14,11 +14,14 @@ examples:
   all converge (216 solves; each failure costs 1 in the fitness, more than everything
   else together);
 * fitness (lower is better; :func:`fitness`):
-  ``J = seed_failures + (1 - share) + GAP_WEIGHT mean_gap + ITERATION_WEIGHT mean_its``
-  with ``share`` the converged share within 30 updates, ``mean_gap`` the mean relative
+  ``J = seed_failures + (1 - share) + GAP_WEIGHT mean_gap + ITERATION_WEIGHT mean_its
+  + penalties`` with ``share`` the converged share within 30 updates, ``mean_gap`` the mean relative
   norm gap to the optimum and ``mean_its`` the mean updates, both over the converged
   instances.  The weights make it lexicographic in practice: one instance of ~1,200
-  (0.08 %) outweighs a 0.8 % change of the mean gap or 1.7 mean updates.
+  (0.08 %) outweighs a 0.8 % change of the mean gap or 1.7 mean updates.  Two stiff
+  penalties keep the median gap, and the mean updates on the instances both converge
+  on, no higher than the seed base's: the tuned base must buy convergence, not pay for
+  it in force (an unconstrained search reaches 84 % at a 41 % median gap; docs/studies.md).
 
 Genome (:class:`Genome`): the 28 upper-triangle entries of a symmetric 7 x 7 base (ints
 1..7, :func:`flrs_core.rule_bases.symmetric_rule_base`), optionally (``--sets``) two
@@ -67,6 +70,8 @@ TRAIN_COUNT = 150
 QUICK_COUNT = 20
 GAP_WEIGHT = 0.1
 ITERATION_WEIGHT = 0.0005
+GAP_PENALTY = 5.0
+ITERATION_PENALTY = 0.05
 #: The seed's iteration cap (n_max), under which convergence is counted.
 CAP = _flrs.MAX_ITERATIONS
 
@@ -86,6 +91,10 @@ class TrainingSet:
     m: list = field(default_factory=list)
     optimal_norm: list = field(default_factory=list)
     drawn: int = 0
+    #: The seed rule base's updates per instance (-1 where it does not converge) and its
+    #: median norm gap: the references of the constraints (see :func:`evaluate`).
+    seed_updates: np.ndarray = None
+    seed_median_gap: float = math.nan
 
     def describe(self) -> dict:
         return {"generator": "flrs_core.random_grasps.random_instances", "seed": self.seed,
@@ -111,6 +120,14 @@ def build_training_set(seed: int = TRAIN_SEED, count: int = TRAIN_COUNT, counts=
             ts.wrenches.append(np.ascontiguousarray(inst.wrench, dtype=np.float64))
             ts.m.append(m)
             ts.optimal_norm.append(o.force_norm)
+    ups, gaps = [], []
+    for g, Q, no in zip(ts.grasps, ts.wrenches, ts.optimal_norm):
+        r = solve(g, Q)
+        ups.append(r.iterations if r.converged else -1)
+        if r.converged:
+            gaps.append((r.force_norm - no) / max(no, 1e-12))
+    ts.seed_updates = np.array(ups, dtype=np.int64)
+    ts.seed_median_gap = float(np.median(gaps)) if gaps else math.nan
     return ts
 
 
@@ -125,18 +142,32 @@ class Score(NamedTuple):
     mean_iterations: float
     seed_failures: int
     fitness: float
+    #: mean updates on the instances both this candidate and the seed's base converge on,
+    #: and the seed's on the same instances
+    both_iterations: float = math.nan
+    seed_both_iterations: float = math.nan
 
     def line(self) -> str:
         return (f"J={self.fitness:.5f} share {self.share:6.2%} ({self.converged}/{self.instances}) "
                 f"gap mean/med {self.mean_gap:6.2%}/{self.median_gap:6.2%} it {self.mean_iterations:5.2f} "
-                f"seed-fail {self.seed_failures}")
+                f"seed-fail {self.seed_failures} | both-conv it {self.both_iterations:5.2f} "
+                f"(seed {self.seed_both_iterations:5.2f})")
 
 
-def fitness(share: float, mean_gap: float, mean_iterations: float, seed_failures: int) -> float:
-    """``J = seed_failures + (1 - share) + GAP_WEIGHT mean_gap + ITERATION_WEIGHT mean_its``."""
+def fitness(share: float, mean_gap: float, mean_iterations: float, seed_failures: int,
+            gap_weight: float = GAP_WEIGHT, gap_excess: float = 0.0, iteration_excess: float = 0.0) -> float:
+    """``J = seed_failures + (1 - share) + gap_weight mean_gap + ITERATION_WEIGHT mean_its
+    + GAP_PENALTY gap_excess + ITERATION_PENALTY iteration_excess``.
+
+    ``gap_excess`` = how far the median gap exceeds the seed base's (>= 0),
+    ``iteration_excess`` = how far the mean updates on the instances both converge on
+    exceed the seed base's (>= 0): the constraints "no more force, no more updates than
+    the seed" as stiff penalties (1 % of median gap over costs 5 % of share).
+    """
     if not math.isfinite(mean_gap):
         mean_gap, mean_iterations = 10.0, float(CAP)
-    return seed_failures + (1.0 - share) + GAP_WEIGHT * mean_gap + ITERATION_WEIGHT * mean_iterations
+    return (seed_failures + (1.0 - share) + gap_weight * mean_gap + ITERATION_WEIGHT * mean_iterations
+            + GAP_PENALTY * max(0.0, gap_excess) + ITERATION_PENALTY * max(0.0, iteration_excess))
 
 
 def seed_failures(options: dict) -> int:
@@ -145,22 +176,34 @@ def seed_failures(options: dict) -> int:
     return int(sum(72 - int(solve_batch(SEED_GRASPS[m], Q, **options).converged.sum()) for m in (3, 4, 5)))
 
 
-def evaluate(options: dict, ts: TrainingSet) -> Score:
-    """Score FLRS with ``options`` (keyword options of ``solve``) on ``ts``."""
-    gaps, its = [], []
-    for g, Q, no in zip(ts.grasps, ts.wrenches, ts.optimal_norm):
+def evaluate(options: dict, ts: TrainingSet, gap_weight: float = GAP_WEIGHT,
+             constrained: bool = True) -> Score:
+    """Score FLRS with ``options`` (keyword options of ``solve``) on ``ts``.
+
+    ``constrained``: add the penalties of :func:`fitness` for a median gap above the
+    seed base's and for more updates than the seed base's where both converge.
+    """
+    gaps, its, both, seed_both = [], [], [], []
+    for g, Q, no, su in zip(ts.grasps, ts.wrenches, ts.optimal_norm, ts.seed_updates):
         r = solve(g, Q, **options)
         if r.converged:
             gaps.append((r.force_norm - no) / max(no, 1e-12))
             its.append(r.iterations)
+            if su >= 0:
+                both.append(r.iterations)
+                seed_both.append(su)
     n = len(ts.grasps)
     share = len(gaps) / n if n else 0.0
     mean_gap = float(np.mean(gaps)) if gaps else math.inf
     med_gap = float(np.median(gaps)) if gaps else math.inf
     mean_it = float(np.mean(its)) if its else math.inf
+    b_it = float(np.mean(both)) if both else math.nan
+    s_it = float(np.mean(seed_both)) if both else math.nan
     fails = seed_failures(options)
+    gap_excess = med_gap - ts.seed_median_gap if constrained else 0.0
+    it_excess = (b_it - s_it) if (constrained and both) else 0.0
     return Score(n, len(gaps), share, mean_gap, med_gap, mean_it, fails,
-                 fitness(share, mean_gap, mean_it, fails))
+                 fitness(share, mean_gap, mean_it, fails, gap_weight, gap_excess, it_excess), b_it, s_it)
 
 
 # --------------------------------------------------------------------------------------
@@ -220,11 +263,12 @@ class Genome:
 _WORKER: dict = {}
 
 
-def _init_worker(spec, sets):
+def _init_worker(spec, sets, gap_weight=GAP_WEIGHT):
     if _WORKER.get("spec") != spec:  # fork inherits the parent's set; spawn rebuilds it
         _WORKER["ts"] = build_training_set(*spec)
         _WORKER["spec"] = spec
     _WORKER["genome"] = Genome(sets)
+    _WORKER["gap_weight"] = gap_weight
 
 
 def _eval_vector(x) -> tuple:
@@ -233,7 +277,7 @@ def _eval_vector(x) -> tuple:
     if not _WORKER.get("warm"):
         warmup()
         _WORKER["warm"] = True
-    return tuple(evaluate(_WORKER["genome"].options(x), _WORKER["ts"]))
+    return tuple(evaluate(_WORKER["genome"].options(x), _WORKER["ts"], _WORKER["gap_weight"]))
 
 
 # --------------------------------------------------------------------------------------
@@ -248,6 +292,7 @@ class SearchConfig:
     sets: bool = False
     train_seed: int = TRAIN_SEED
     train_count: int = TRAIN_COUNT
+    gap_weight: float = GAP_WEIGHT
     elite: int = 2
     tournament: int = 3
     crossover: float = 0.9
@@ -370,7 +415,7 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
         rng = np.random.default_rng(cfg.seed)
     t_build = time.perf_counter()
     spec = (cfg.train_seed, cfg.train_count)
-    _init_worker(spec, cfg.sets)  # built once here; forked workers inherit it
+    _init_worker(spec, cfg.sets, cfg.gap_weight)  # built once here; forked workers inherit it
     ts = _WORKER["ts"]
     t_build = time.perf_counter() - t_build
     progress(f"tune: training set seed {cfg.train_seed}, {cfg.train_count} per m for m = 3..10: "
@@ -378,7 +423,7 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
              f"population {cfg.population}, {cfg.generations} generations, "
              f"genes {'rules + sets' if cfg.sets else 'rules'}, {workers} worker(s)")
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec, cfg.sets)) if workers > 1 else None
+    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec, cfg.sets, cfg.gap_weight)) if workers > 1 else None
     t0 = time.perf_counter()
     try:
         ev = _Evaluator(pool, genome)
@@ -467,8 +512,12 @@ def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts
                        "workers": workers},
             "training_set": ts.describe(),
             "fitness": {"formula": "seed_failures + (1 - share) + GAP_WEIGHT mean_gap + "
-                                   "ITERATION_WEIGHT mean_iterations",
-                        "GAP_WEIGHT": GAP_WEIGHT, "ITERATION_WEIGHT": ITERATION_WEIGHT, "cap": CAP},
+                                   "ITERATION_WEIGHT mean_iterations + GAP_PENALTY max(0, median_gap - "
+                                   "seed_median_gap) + ITERATION_PENALTY max(0, both_iterations - "
+                                   "seed_both_iterations)",
+                        "GAP_WEIGHT": cfg.gap_weight, "ITERATION_WEIGHT": ITERATION_WEIGHT,
+                        "GAP_PENALTY": GAP_PENALTY, "ITERATION_PENALTY": ITERATION_PENALTY, "cap": CAP,
+                        "seed_median_gap": ts.seed_median_gap},
             "score": b._asdict(),
             "seed_rule_base_score": s0._asdict(),
             "machine": f"{cpu_model()} ({os.cpu_count()} logical), Python {platform.python_version()}",
@@ -513,7 +562,8 @@ def main_tune(args) -> int:
     cfg = SearchConfig(algorithm=args.algorithm, seed=args.seed,
                        population=args.population or (8 if quick else 32),
                        generations=args.generations if args.generations is not None else (3 if quick else 40),
-                       sets=args.sets, train_count=args.train_count or (QUICK_COUNT if quick else TRAIN_COUNT))
+                       sets=args.sets, gap_weight=GAP_WEIGHT if args.gap_weight is None else args.gap_weight,
+                       train_count=args.train_count or (QUICK_COUNT if quick else TRAIN_COUNT))
     t0 = time.perf_counter()
     state = run_search(cfg, args.out, workers=args.workers, resume=args.resume, time_limit=args.time_limit,
                        progress=lambda s: print(s, flush=True))
