@@ -3,7 +3,8 @@
 Usage::
 
     flrs-study all --out DIR [--quick]
-    flrs-study planar|random|offset|friction|two-contact|transitions|general|peers --out DIR [--quick]
+    flrs-study planar|random|offset|friction|two-contact|transitions|general|peers|offset-friction|tuned
+               --out DIR [--quick]
     flrs-study tune --out DIR [--quick] [--resume] [--workers N] [--seed S] [--algorithm ga|de] ...
 
 ``--quick`` is a reduced version (fewer timing repeats, fewer random instances, a shorter
@@ -45,6 +46,10 @@ STUDIES = {
     "general": ("general", "run_general",
                 "random grasps m = 2..10: FLRS success, iterations, norm gap, auto"),
     "peers": ("peers", "run_peers", "time per solve vs Clarabel, SLSQP, QOCO, DAQP pyramids, m = 3..10"),
+    "offset-friction": ("offset_friction", "run_offset_friction",
+                        "convergence offset dX against friction mu = 0.1..1.5, the 'auto' law (seed 8.2)"),
+    "tuned": ("heldout", "run_heldout",
+              "seed vs tuned rule base, with and without offset 'auto', held-out grasps m = 3..10"),
 }
 
 

@@ -66,7 +66,7 @@ __all__ = ["TRAIN_SEED", "CONTACT_COUNTS", "TRAIN_COUNT", "QUICK_COUNT", "GAP_WE
 TRAIN_SEED = 17
 CONTACT_COUNTS = tuple(range(3, 11))
 #: Random instances per m (before the infeasible ones are dropped): full and --quick.
-TRAIN_COUNT = 150
+TRAIN_COUNT = 300
 QUICK_COUNT = 20
 GAP_WEIGHT = 0.1
 ITERATION_WEIGHT = 0.0005
@@ -287,16 +287,16 @@ def _eval_vector(x) -> tuple:
 class SearchConfig:
     algorithm: str = "ga"
     seed: int = 1
-    population: int = 32
-    generations: int = 40
+    population: int = 64
+    generations: int = 60
     sets: bool = False
     train_seed: int = TRAIN_SEED
     train_count: int = TRAIN_COUNT
     gap_weight: float = GAP_WEIGHT
     elite: int = 2
-    tournament: int = 3
+    tournament: int = 2
     crossover: float = 0.9
-    mutation: float = 2.0 / 28.0
+    mutation: float = 3.0 / 28.0
     reset: float = 0.2
     set_sigma: float = 0.05
     de_f: float = 0.6
@@ -560,8 +560,8 @@ def main_tune(args) -> int:
     """``flrs-study tune`` (argparse namespace of :mod:`.cli`)."""
     quick = args.quick
     cfg = SearchConfig(algorithm=args.algorithm, seed=args.seed,
-                       population=args.population or (8 if quick else 32),
-                       generations=args.generations if args.generations is not None else (3 if quick else 40),
+                       population=args.population or (8 if quick else SearchConfig.population),
+                       generations=args.generations if args.generations is not None else (3 if quick else SearchConfig.generations),
                        sets=args.sets, gap_weight=GAP_WEIGHT if args.gap_weight is None else args.gap_weight,
                        train_count=args.train_count or (QUICK_COUNT if quick else TRAIN_COUNT))
     t0 = time.perf_counter()
