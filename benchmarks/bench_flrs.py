@@ -15,7 +15,11 @@ spell of this shared machine (everything runs up to ~1.6x slower for seconds) hi
 round, not one grasp: the medians are medians of the rounds' medians (p99 over every
 call), the throughputs the median round's; the slowest round's figures are printed too.
 
-Floors (requirements): median FLRS <= 10 us, <= 1/10 of Clarabel, batch >= 200,000/s.
+Then the cost per internal-force update of ``rule_base="tuned"`` against ``"seed"``
+(same run, alternating), see :func:`preset_cost`.
+
+Floors (requirements): median FLRS <= 10 us, <= 1/10 of Clarabel, batch >= 200,000/s,
+tuned/seed time per update <= 1.05.
 Each is printed as ``floor ...: met`` or ``floor ...: NOT met``; a floor missed on a busy
 machine is a measurement, not an error, so the exit status is 0 either way unless
 ``--strict`` is given (then 1 when a floor is missed).  Wrong answers are an error: the
@@ -49,6 +53,8 @@ BIG_BATCH = 100          # 72 x 100 wrenches in one call, once per grasp and rou
 FLOOR_MEDIAN_US = 10.0
 FLOOR_RATIO = 10.0
 FLOOR_BATCH = 200_000.0
+#: rule_base="tuned" may cost no more per update than "seed" (5 % for timing noise)
+FLOOR_PRESET = 1.05
 
 
 from flrs_core.studies.common import cpu_model  # noqa: E402  (one definition)
@@ -114,6 +120,39 @@ def time_calls(fn, grasp, wrenches, repeats) -> np.ndarray:
             out[k] = clock() - t0
             k += 1
     return out / 1e3  # us
+
+
+PRESET_REPEATS = 60      # x 72 wrenches per grasp, preset and round
+
+
+def preset_cost(wrenches, rounds) -> float:
+    """Cost per internal-force update, rule_base="seed" against "tuned", same run.
+
+    Both presets run the same compiled kernel (the rule base is data); what differs is
+    the number of updates.  Per grasp and preset: median time of one solve over the 72
+    planar wrenches, divided by the mean (updates + 1) - the pseudoinverse start costs
+    about one update.  Seed and tuned alternate within every round.  Returns the largest
+    tuned/seed ratio of the per-update times.
+    """
+    print(f"{'preset':>7} | {'grasp':>5} | {'med us':>7} | {'updates':>7} | {'us/update':>9} | {'tuned/seed':>10}")
+    worst = 0.0
+    for m in (3, 4, 5):
+        g = SEED_GRASPS[m]
+        times = {"seed": [], "tuned": []}
+        ups = {}
+        for name in times:
+            ups[name] = float(np.mean(solve_batch(g, wrenches, rule_base=name).iterations)) + 1.0
+        for _ in range(rounds):
+            for name in times:
+                fn = lambda g, Q, name=name: solve(g, Q, rule_base=name)  # noqa: E731
+                times[name].append(np.median(time_calls(fn, g, wrenches, PRESET_REPEATS)))
+        per = {name: float(np.median(times[name])) / ups[name] for name in times}
+        ratio = per["tuned"] / per["seed"]
+        worst = max(worst, ratio)
+        for name in times:
+            print(f"{name:>7} | m={m:<3} | {float(np.median(times[name])):7.2f} | {ups[name] - 1:7.2f} | "
+                  f"{per[name]:9.3f} | {ratio if name == 'tuned' else 1.0:10.2f}")
+    return worst
 
 
 def main(argv=None) -> int:
@@ -183,6 +222,8 @@ def main(argv=None) -> int:
         converged &= bool(res.converged.all())
     print(f"slowest of {rounds} rounds: " + "; ".join(slowest))
     print()
+    per_update = preset_cost(wrenches, rounds)
+    print()
     floors = [
         (f"median FLRS <= {FLOOR_MEDIAN_US:g} us", max(medians) <= FLOOR_MEDIAN_US,
          f"slowest grasp {max(medians):.2f} us"),
@@ -190,6 +231,8 @@ def main(argv=None) -> int:
          f"lowest {min(ratios):.1f}"),
         (f"batch >= {FLOOR_BATCH:,.0f} solves/s", min(batches) >= FLOOR_BATCH,
          f"lowest {min(batches):,.0f} /s"),
+        (f"tuned/seed time per update <= {FLOOR_PRESET:g}", per_update <= FLOOR_PRESET,
+         f"largest {per_update:.2f}"),
     ]
     for text, met, figure in floors:
         print(f"floor   : {text} at every grasp: {'met' if met else 'NOT met'} ({figure})")

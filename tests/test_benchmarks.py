@@ -46,7 +46,7 @@ def _flrs_table(text):
     return rows
 
 
-BENCH_FLRS_FLOORS = ("median FLRS", "Clarabel/FLRS", "batch")
+BENCH_FLRS_FLOORS = ("median FLRS", "Clarabel/FLRS", "batch", "tuned/seed time per update")
 
 
 def _check_flrs_output(text):

@@ -178,6 +178,13 @@ def _plot_failures(out, rep, feat, conv):
     fig.suptitle("Where the tuned rule base still fails (held-out, dX = 0.05)", fontsize=10)
     rep.add(save_figure(fig, out / "tuned_failures.png"))
     lo, hi = share[0], share[-1]
+
+    def mean(x):
+        return float(x.mean()) if x.size else float("nan")
+
     rep.say(f"tuned failures: {fail.sum()} of {fail.size}; failure share {lo:.0%} in the lowest octile of "
-            f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided {fail[fam == 'one-sided'].mean():.0%} vs spread "
-            f"{fail[fam == 'spread'].mean():.0%}; {np.sum(fail & t300)} of them converge within 300 updates")
+            f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided {mean(fail[fam == 'one-sided']):.0%} vs "
+            f"spread {mean(fail[fam == 'spread']):.0%}; {np.sum(fail & t300)} of them converge within 300 updates")
+    rep.data["failures"] = {"octile_share": share.tolist(), "octile_edges": edges.tolist(),
+                            "one_sided": mean(fail[fam == "one-sided"]), "spread": mean(fail[fam == "spread"]),
+                            "count": int(fail.sum()), "of": int(fail.size), "by_300": int(np.sum(fail & t300))}

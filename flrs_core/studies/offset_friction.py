@@ -151,35 +151,48 @@ def run_offset_friction(out, quick=False, count=None, rule_bases=None) -> Report
     return rep
 
 
+def _pooled_cost(r):
+    n = r["spheres"][0] + r["random"][0]
+    return (r["spheres"][2] * r["spheres"][0] + r["random"][2] * r["random"][0]) / max(1, n)
+
+
 def _plot(out, rep, data, frictions, offsets, laws):
+    """``offset_friction.png``: the cost against dX per mu (the data), one panel per rule
+    base and mode; ``offset_friction_law.png``: dX*(mu) with the fitted laws."""
     plt = pyplot()
     keys = list(data)
-    fig, axes = plt.subplots(2, len(keys) // 2 if len(keys) > 1 else 1, figsize=(5.2 * max(1, len(keys) // 2), 8.4),
-                             squeeze=False)
+    cols = max(1, len(keys) // 2)
+    fig, axes = plt.subplots(2, cols, figsize=(5.5 * cols, 8.0), squeeze=False)
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(frictions)))
-    mus = np.linspace(min(frictions), max(frictions), 100)
     for k, (rb, mode) in enumerate(keys):
         table, best = data[(rb, mode)]
         ax = axes[k % 2][k // 2]
-        for c, mu in zip(colors, frictions):
-            cost = [(table[(mu, dx)]["spheres"][2] * table[(mu, dx)]["spheres"][0]
-                     + table[(mu, dx)]["random"][2] * table[(mu, dx)]["random"][0])
-                    / max(1, table[(mu, dx)]["spheres"][0] + table[(mu, dx)]["random"][0]) for dx in offsets]
-            ax.plot(offsets, cost, "-", color=c, lw=1, label=f"mu={mu:g}" if len(frictions) <= 5 or
-                    mu in frictions[::3] else None)
+        for c, mu, dstar in zip(colors, frictions, best):
+            cost = [_pooled_cost(table[(mu, dx)]) for dx in offsets]
+            ax.plot(offsets, cost, "-", color=c, lw=1, label=f"mu={mu:g}")
+            ax.plot([dstar], [_pooled_cost(table[(mu, dstar)])], "o", color=c, ms=4)
         ax.set_xscale("log")
         ax.set_xlabel("dX [N]" if mode == "absolute" else "dX / ||Q|| [-]")
-        ax.set_ylabel(f"cost: mean updates (failure = {CAP + 1})")
-        ax.set_title(f"rule base '{rb}', {mode} offset", fontsize=9)
+        ax.set_ylabel(f"mean updates (failure = {CAP + 1})")
+        ax.set_title(f"rule base '{rb}', {mode} offset (dots: dX* under the gap bound)", fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=6, ncol=3)
+    rep.add(save_figure(fig, out / "offset_friction.png"))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), squeeze=False)
+    mus = np.linspace(min(frictions), max(frictions), 100)
+    styles = {"seed": ("r", "o"), "tuned": ("b", "s")}
+    for (rb, mode), (table, best) in data.items():
+        ax = axes[0][0 if mode == "absolute" else 1]
+        col, mk = styles.get(rb, ("k", "^"))
+        law = laws[rb][mode]
+        ax.plot(frictions, best, mk, color=col, ms=5, label=f"dX* '{rb}'")
+        ax.plot(mus, np.clip(law["a"] * mus ** law["b"], law["low"], law["high"]), "-", color=col,
+                label=f"fit '{rb}': {law['a']:.3g} mu^{law['b']:.2f}")
+        ax.set_yscale("log")
+        ax.set_xlabel("friction mu (every contact)")
+        ax.set_ylabel("dX* [N]" if mode == "absolute" else "dX* / ||Q|| [-]")
+        ax.set_title(f"{mode} offset: fewest updates with median gap <= gap(dX->0) + {GAP_BOUND:.0%}",
+                     fontsize=9)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-        law = laws[rb][mode]
-        ins = ax.inset_axes([0.55, 0.55, 0.42, 0.4])
-        ins.plot(frictions, best, "ko", ms=3, label="dX* (grid)")
-        ins.plot(mus, np.clip(law["a"] * mus ** law["b"], law["low"], law["high"]), "r-",
-                 label=f"{law['a']:.3g} mu^{law['b']:.2f}")
-        ins.set_yscale("log")
-        ins.set_xlabel("mu", fontsize=7)
-        ins.tick_params(labelsize=6)
-        ins.legend(fontsize=6)
-    rep.add(save_figure(fig, out / "offset_friction.png"))
+    rep.add(save_figure(fig, out / "offset_friction_law.png"))

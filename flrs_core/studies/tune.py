@@ -390,7 +390,7 @@ def _save(path: Path, state: dict) -> None:
 
 
 def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resume: bool = False,
-               time_limit: float | None = None, progress=print) -> dict:
+               time_limit: float | None = None, progress=print, plot: bool = True) -> dict:
     """Run (or continue) the search; returns the final state (see the checkpoint file).
 
     Writes into ``out``: ``tune_checkpoint.json`` after every generation,
@@ -486,11 +486,12 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
         if pool is not None:
             pool.close()
             pool.join()
-    _write_outputs(out, state, cfg, genome, ts, workers)
+    _write_outputs(out, state, cfg, genome, ts, workers, plot)
     return state
 
 
-def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts: TrainingSet, workers):
+def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts: TrainingSet, workers,
+                   plot: bool = True):
     header = ["generation", "best_fitness", "best_share", "best_mean_gap", "best_median_gap",
               "best_mean_iterations", "best_seed_failures", "mean_fitness", "median_fitness",
               "evaluations", "elapsed_s"]
@@ -525,7 +526,8 @@ def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts
         },
     }
     (out / "tuned_rule_base.json").write_text(json.dumps(doc, indent=1) + "\n")
-    _plot_history(out, state)
+    if plot:
+        _plot_history(out, state)
 
 
 def _plot_history(out: Path, state: dict):

@@ -81,7 +81,7 @@ def test_auto_offset_is_the_fitted_law_at_the_mean_friction():
         assert np.array_equal(batch.forces[0], solve(g, Q, convergence_offset="auto", rule_base="tuned").forces)
 
 
-def test_auto_offset_law_grows_with_friction_as_fitted():
+def test_auto_offset_law_is_the_packaged_fit():
     doc = json.loads((RB.resources.files("flrs_core") / "data" / "convergence_offset_law.json").read_text())
     for rb in ("seed", "tuned"):
         law = RB.offset_law(rb)
@@ -138,17 +138,17 @@ def _cfg(**kw):
 
 def test_search_resumes_bit_identically(tmp_path):
     lines = []
-    whole = T.run_search(_cfg(), tmp_path / "a", workers=1, progress=lines.append)
+    whole = T.run_search(_cfg(), tmp_path / "a", workers=1, progress=lines.append, plot=False)
     assert sum(line.startswith("gen ") for line in lines) == 3  # generations 0, 1, 2
     T.run_search(T.SearchConfig(**{**_cfg().key(), "generations": 1}), tmp_path / "b", workers=1,
-                 progress=lambda s: None)
+                 progress=lambda s: None, plot=False)
     ck = json.loads((tmp_path / "b" / "tune_checkpoint.json").read_text())
     ck["config"]["generations"] = 2
     (tmp_path / "b" / "tune_checkpoint.json").write_text(json.dumps(ck))
-    resumed = T.run_search(_cfg(), tmp_path / "b", workers=1, resume=True, progress=lambda s: None)
+    resumed = T.run_search(_cfg(), tmp_path / "b", workers=1, resume=True, progress=lambda s: None, plot=False)
     assert resumed["population"] == whole["population"] and resumed["best_score"] == whole["best_score"]
     with pytest.raises(ValueError, match="another configuration"):
-        T.run_search(_cfg(seed=2), tmp_path / "b", workers=1, resume=True, progress=lambda s: None)
+        T.run_search(_cfg(seed=2), tmp_path / "b", workers=1, resume=True, progress=lambda s: None, plot=False)
 
 
 def test_cli_quick_in_parallel_matches_one_worker(tmp_path, capsys):

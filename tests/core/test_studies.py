@@ -31,6 +31,9 @@ EXPECTED = {
     "transitions.csv": 31, "transitions_forces.png": None, "transitions_norm.png": None,
     "general.csv": 9, "general_instances.csv": 9 * 20, "general.png": None,
     "peers.csv": 3 * 7, "peers.png": None,
+    "offset_friction.csv": 2 * 2 * 3 * 4, "offset_friction.png": None, "offset_friction_law.png": None,
+    "tuned_heldout.csv": 8, "tuned_instances.csv": 8 * 10, "tuned_heldout.png": None,
+    "tuned_failures.png": None,
 }
 
 
