@@ -72,6 +72,8 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.11",
     packages=find_packages(include=["flrs_core", "flrs_core.*", "flrs_ros", "flrs_ros.*"]),
+    # the rule-base presets and the offset law with their provenance (flrs_core.rule_bases)
+    package_data={"flrs_core": ["data/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
