@@ -64,7 +64,7 @@ def test_all_quick_writes_every_file(quick_run, capsys):
 
 def test_every_study_has_a_subcommand():
     assert set(STUDIES) == {"planar", "random", "offset", "friction", "two-contact", "transitions",
-                            "general", "peers"}
+                            "general", "peers", "offset-friction", "tuned"}
     with pytest.raises(SystemExit):
         cli.main(["nonsense", "--out", "x"])
 
