@@ -60,6 +60,8 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
 from geometry_msgs.msg import WrenchStamped
+from lifecycle_msgs.msg import State
+from lifecycle_msgs.srv import GetState
 
 from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
@@ -508,6 +510,9 @@ class LoadGeneratorNode(Node):
         self._sent = 0
         self._send_timer = None
         self._next_note = self._t_created + PROGRESS_EVERY
+        self._lifecycle_clients = {}   # get_state service name -> client
+        self._lifecycle_pending = None  # (service name, future) of the query in flight
+        self._lifecycle_said = {}      # get_state service name -> last state label logged
         self._discovery_timer = self.create_timer(0.05, self._on_discovery)
         self.get_logger().info(
             f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)")
@@ -520,6 +525,62 @@ class LoadGeneratorNode(Node):
         if self._client is not None:
             return self._client.service_is_ready()
         return self._pub.get_subscription_count() > 0 and self._sub.get_publisher_count() > 0
+
+    def _solver_nodes(self) -> list:
+        """(namespace, name) of the nodes that would answer this run: the publishers of
+        ``contact_forces`` (topic mode), or the nodes offering ``solve`` (service mode)."""
+        if self._client is None:
+            infos = self.get_publishers_info_by_topic(self.resolve_topic_name("contact_forces"))
+            return sorted({(i.node_namespace, i.node_name) for i in infos})
+        wanted = self.resolve_service_name("solve")
+        found = []
+        for name, namespace in self.get_node_names_and_namespaces():
+            try:
+                services = self.get_service_names_and_types_by_node(name, namespace)
+            except Exception:  # the node left the graph meanwhile
+                continue
+            if any(service == wanted for service, _ in services):
+                found.append((namespace, name))
+        return found
+
+    def _solver_active(self) -> bool:
+        """True when every solver found is a lifecycle node in the active state, or not a
+        lifecycle node at all (no ``get_state`` service).  A configured but inactive
+        ``solver_node`` (``autostart:=false``) already has its topics and service, and
+        would leave every command unanswered: wait for its activation, and say so."""
+        if self._lifecycle_pending is not None:
+            service, future = self._lifecycle_pending
+            if not future.done():
+                return False
+            self._lifecycle_pending = None
+            state = future.result().current_state if future.result() is not None else None
+            if state is not None and state.id == State.PRIMARY_STATE_ACTIVE:
+                self._lifecycle_said[service] = "active"
+                return self._solver_active()  # the next solver, if there are several
+            label = state.label if state is not None else "unknown"
+            if self._lifecycle_said.get(service) != label:
+                self._lifecycle_said[service] = label
+                node = service[: -len("/get_state")]
+                self.get_logger().info(
+                    f"solver '{node}' is {label}: waiting for its activation (by a "
+                    f"lifecycle manager, or `ros2 lifecycle set {node} activate`)")
+            return False
+        services = {name for name, _ in self.get_service_names_and_types()}
+        for namespace, name in self._solver_nodes():
+            service = f"{namespace.rstrip('/')}/{name}/get_state"
+            if service not in services:
+                continue  # not a managed node: it answers once its endpoints exist
+            if self._lifecycle_said.get(service) == "active":
+                continue
+            client = self._lifecycle_clients.get(service)
+            if client is None:
+                client = self._lifecycle_clients[service] = self.create_client(
+                    GetState, service)
+            if not client.service_is_ready():
+                return False
+            self._lifecycle_pending = (service, client.call_async(GetState.Request()))
+            return False
+        return True
 
     def _geometry_taken(self, waited: float) -> bool:
         """Topic mode with a replayed geometry: publish the first one once, then True when
@@ -547,7 +608,8 @@ class LoadGeneratorNode(Node):
 
     def _on_discovery(self) -> None:
         waited = time.perf_counter() - self._t_created
-        if self._t_start is None and self._solver_present() and self._geometry_taken(waited):
+        if (self._t_start is None and self._solver_present() and self._solver_active()
+                and self._geometry_taken(waited)):
             self._t_start = time.perf_counter() + self.p["start_delay"]
             self.get_logger().info(f"solver found after {waited:.2f} s")
         if self._t_start is not None:

@@ -191,6 +191,32 @@ def test_default_output_under_results(ros_context, solver, tmp_path, monkeypatch
     gen.destroy_node()
 
 
+@pytest.mark.parametrize("mode", ["topic", "service"])
+def test_waits_for_a_configured_solver_to_be_activated(ros_context, solver, tmp_path, mode):
+    """A lifecycle solver that is configured but inactive has its topics and service
+    already: the generator must not start on it (every command would go unanswered),
+    but ask its state, wait, and start once a manager activates it."""
+    s = solver(autostart=False, answer_every_command=True, command_timeout=0.0)
+    gen = _generator(ros_context, tmp_path, rate=200.0, mode=mode)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(s)
+    executor.add_node(gen)
+    s.trigger_configure()
+    deadline = time.monotonic() + WAIT_S
+    while "inactive" not in gen._lifecycle_said.values() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    assert "inactive" in gen._lifecycle_said.values(), "the generator never asked the state"
+    for _ in range(10):  # a few more discovery ticks: still nothing sent
+        executor.spin_once(timeout_sec=0.05)
+    assert gen._sent == 0 and not gen.done
+    s.trigger_activate()
+    while not gen.done and time.monotonic() < deadline + WAIT_S:
+        executor.spin_once(timeout_sec=0.05)
+    executor.shutdown()
+    assert gen.done and gen.exit_code == 0
+    assert gen.summary["answered"] == 72 and gen.summary["converged"] == 72
+
+
 def test_no_solver_gives_clear_error(ros_context, tmp_path, capfd):
     gen = _generator(ros_context, tmp_path, discovery_timeout=0.3)
     _run(ros_context, [gen], gen)
