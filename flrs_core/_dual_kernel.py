@@ -914,7 +914,11 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
         F[i, 1] *= sigma
         F[i, 2] *= sigma
         margins[i] *= sigma
+        # the criteria hold for the scaled problem; the answer must also be measurable
+        # (finite forces and margins) once scaled back, or it is no answer
+        valid = valid and math.isfinite(F[i, 0] + F[i, 1] + F[i, 2]) and not math.isnan(margins[i])
     res *= sigma
+    valid = valid and math.isfinite(res)
     if code == CODE_INFEASIBLE or null_cert:
         return CODE_INFEASIBLE, it, res
     if code == CODE_CONVERGED and not valid:

@@ -16,7 +16,7 @@
 
 FLRS options (seed defaults)
 ----------------------------
-convergence_offset : float >= 0, default 0.05 [N]
+convergence_offset : float in [0, 1e50], default 0.05 [N]
     dX, the convergence cone offset (section 6.1, ``del_X``).  An absolute force by
     default: the seed's 0.05 N is tuned for wrenches of about unit size.  For a small
     wrench (||Q|| of a few mN) it dominates the answer (every engaged contact is
@@ -29,7 +29,7 @@ relative_offset : bool, default False
     of ``solve(g, Q)`` (exactly for powers of two, to rounding otherwise) when
     ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
     disturbance bound, eq. A.6).
-stability_offset : float >= 0, default 0.0 [N]
+stability_offset : float in [0, 1e50], default 0.0 [N]
     f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
     :func:`flrs_core.flrs.stability_offset_from_disturbance` for eq. (A.6).  The stop
     test then uses the stability cone and the convergence cone sits dX further in.
@@ -60,6 +60,9 @@ apply_c_max : bool, default False
 history : bool, default False
     Return the iterates in ``result.history`` (``forces``, ``errors`` (k+1, m, 3),
     ``controlling``, ``steps``, ``c_max``, ``extrapolated`` (k,), ``weights`` (k, m, m)).
+    Refused (FLRSInputError naming ``history``) when those arrays would take more than
+    ``_validation.HISTORY_BYTES_LIMIT`` (256 MiB, about ``8 (6 m + m^2)`` bytes per
+    iteration: m = 100 allows about 3,000 iterations).
 fallback_options : dict, ``"auto"`` only
     Keyword arguments for ``exact.solve_optimal`` when it is called.  Names and values
     are checked on every call, before FLRS runs (by a dry run of ``solve_optimal`` on
@@ -250,7 +253,7 @@ def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
             valid = ", ".join(list(FLRS_OPTIONS) + list(allowed_extra))
             raise FLRSInputError(name, f"unknown option for method 'flrs'; valid options: {valid}")
         if name in ("convergence_offset", "stability_offset"):
-            value = v.real_scalar(value, name, low=0.0)
+            value = v.real_scalar(value, name, low=0.0, high=v.MAGNITUDE_LIMIT)
         elif name == "max_iterations":
             value = v.integer(value, name, low=0, high=1_000_000)
         elif name in ("extrapolate", "apply_c_max", "history", "relative_offset"):
@@ -384,11 +387,22 @@ def _certificate(prep, grasp, Q):
 # --------------------------------------------------------------------------------------
 # FLRS
 # --------------------------------------------------------------------------------------
+def _history_bytes(n: int, m: int) -> int:
+    """Memory [bytes] of the history arrays of n iterations at m contacts."""
+    return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
+
+
 def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     prep = _prepared(grasp)
     if params.history:
         n = params.max_iterations
         m = prep.m
+        need = _history_bytes(n, m)
+        if need > v.HISTORY_BYTES_LIMIT:
+            raise FLRSInputError(
+                "history", f"history=True with max_iterations={n} at {m} contacts needs "
+                f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
+                f"limit; lower max_iterations or drop history")
         hF = np.zeros((n + 1, m, 3))
         hE = np.zeros((n + 1, m, 3))
         hW = np.zeros((max(n, 1), m, m))

@@ -119,6 +119,8 @@ MAX_ITERATIONS = 50
 _NO_SHIFT = 0.0
 
 _INF = math.inf
+#: Largest ``cone_shift`` [N] accepted (``_validation.MAGNITUDE_LIMIT``, as the wrench).
+SHIFT_LIMIT = v.MAGNITUDE_LIMIT
 _ndarray = np.ndarray
 _F64 = np.dtype(np.float64)
 #: Largest ``max_iterations`` (the kernel's counter is an int64).
@@ -238,7 +240,9 @@ def _check_wrench(wrench, name="wrench"):
 
 
 def _check_shift(cone_shift):
-    return v.real_scalar(cone_shift, "cone_shift", low=0.0)
+    """``cone_shift`` [N]: finite, in ``[0, SHIFT_LIMIT]`` (a larger apex shift would make
+    the forces themselves overflow)."""
+    return v.real_scalar(cone_shift, "cone_shift", low=0.0, high=SHIFT_LIMIT)
 
 
 def _inverse_weights(data, weights):
@@ -382,8 +386,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     wrench : (6,) array_like, Q = (force [N], moment [N m]) at the object origin, every
         component finite and of magnitude <= 1e50 (``_validation.MAGNITUDE_LIMIT``, as
         :func:`flrs_core.solve`; the kernel checks it).
-    cone_shift : float >= 0 [N], inward apex shift c (contact i: ``f_i - c s_i n_i`` in
-        its cone); the seed's practical value is ``SEED_CONE_SHIFT = 0.05``.
+    cone_shift : float in [0, 1e50] [N] (``SHIFT_LIMIT``), inward apex shift c (contact i:
+        ``f_i - c s_i n_i`` in its cone); the seed's practical value is
+        ``SEED_CONE_SHIFT = 0.05``.
     weights : (m,) positive, optional, norm weights (objective ``1/2 sum w_i ||f_i||^2``
         with ``w_i = weights_i / s_i^2``); default all 1.
     warm_start : (6,) dual multiplier or a previous :class:`OptimalResult`, optional.
@@ -429,7 +434,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
-                                        or not 0.0 <= cone_shift < _INF):
+                                        or not 0.0 <= cone_shift <= SHIFT_LIMIT):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
     if type(warm_start) is SolveResult:  # a previous result: start from its dual

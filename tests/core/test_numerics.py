@@ -1,0 +1,92 @@
+"""Issue #12: answers that do not depend on the origin, the grasp's size or the path.
+
+The reproducers of the issue's findings, one test (or a few) each, and the limits that
+close them.  The frame-invariance property tests and the independent checker live in
+``test_grasp_frame.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flrs_core
+from flrs_core import FLRSInputError, Grasp, SEED_GRASPS, certify, solve, solve_batch
+from flrs_core import _validation as v
+from flrs_core import exact
+
+Q1 = np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
+
+
+def _ring(m, radius=1.0, mu=0.5):
+    ang = np.linspace(0.0, 2.0 * np.pi, m, endpoint=False)
+    P = radius * np.column_stack([np.cos(ang), np.sin(ang), 0.3 * np.sin(3.0 * ang)])
+    return Grasp(P, -P, mu)
+
+
+# --------------------------------------------------------------------------------------
+# 1. an invalid `converged`: cone_shift without an upper bound
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("call", [
+    lambda g, q, c: solve(g, q, method="optimal", cone_shift=c),
+    lambda g, q, c: solve(g, q, method="clarabel", cone_shift=c),
+    lambda g, q, c: solve_batch(g, q[None, :], method="optimal", cone_shift=c),
+    lambda g, q, c: solve(g, q, method="auto", max_iterations=0, fallback_options={"cone_shift": c}),
+    lambda g, q, c: solve_batch(g, q[None, :], method="auto", max_iterations=0,
+                                fallback_options={"cone_shift": c}),
+    lambda g, q, c: exact.certificate_quality(g, q, np.ones(6), c),
+])
+@pytest.mark.parametrize("shift", [1e308, 1.0001e50, float("inf")])
+def test_cone_shift_beyond_its_limit_is_refused_on_every_path(call, shift):
+    with pytest.raises(FLRSInputError, match="cone_shift"):
+        call(SEED_GRASPS[3], Q1, shift)
+
+
+@pytest.mark.parametrize("name", ["convergence_offset", "stability_offset"])
+def test_flrs_offsets_beyond_their_limit_are_refused(name):
+    with pytest.raises(FLRSInputError, match=name):
+        solve(SEED_GRASPS[3], Q1, **{name: 1e308})
+    r = solve(SEED_GRASPS[3], Q1, **{name: v.MAGNITUDE_LIMIT})  # at the limit: answered
+    assert not r.converged or certify(SEED_GRASPS[3], Q1, r.forces)[0]
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.05, 1.0, 1e20, v.MAGNITUDE_LIMIT])
+def test_every_converged_answer_passes_certify_up_to_the_shift_limit(shift):
+    g = SEED_GRASPS[3]
+    for r in (solve(g, Q1, method="optimal", cone_shift=shift),
+              solve(g, Q1, method="clarabel", cone_shift=shift),
+              solve(g, Q1, method="auto", max_iterations=0, fallback_options={"cone_shift": shift})):
+        assert np.all(np.isfinite(r.forces))
+        if r.converged:
+            assert certify(g, Q1, r.forces)[0], r.message
+    Qs = np.vstack([Q1, -Q1, np.zeros(6)])
+    b = solve_batch(g, Qs, method="optimal", cone_shift=shift)
+    for j in np.flatnonzero(b.converged):
+        assert certify(g, Qs[j], b.forces[j])[0]
+
+
+def test_kernel_never_reports_forces_that_overflow_as_converged():
+    """Past the Python checks (the kernel called directly with a 1e308 shift): the
+    scaled problem is solved, but forces that overflow when scaled back are no answer."""
+    from flrs_core import _dual_kernel as kern
+
+    g = SEED_GRASPS[3]
+    data = exact.kernel_inputs(g)
+    page = exact._new_page(data.model)
+    code, it, res, k = kern.dual_newton()(page[0], Q1.copy(), np.empty(0), 1e308, 50, 1e-12)
+    assert code != kern.CODE_CONVERGED
+
+
+# --------------------------------------------------------------------------------------
+# 2. history memory
+# --------------------------------------------------------------------------------------
+def test_history_memory_is_bounded_with_a_clear_error():
+    g = _ring(100)
+    with pytest.raises(FLRSInputError, match="history.*MiB"):
+        solve(g, Q1, history=True, max_iterations=10**6)
+    with pytest.raises(FLRSInputError, match="history"):
+        solve(g, Q1, method="auto", history=True, max_iterations=10**6)
+    r = solve(g, Q1, history=True, max_iterations=100)  # 100 iterations: a few MB, fine
+    assert r.history["forces"].shape[1:] == (100, 3)
+    r = solve(SEED_GRASPS[3], Q1, history=True, max_iterations=10**5)  # small m: allowed
+    assert r.converged and r.history["forces"].shape[0] == r.iterations + 1
