@@ -34,9 +34,7 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     """
     if isinstance(value, (str, bytes)):
         raise FLRSInputError(name, f"expected an array of real numbers, got the string {_describe(value)}")
-    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
-        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
-                             "(for example value.filled(...))")
+    refuse_masked(value, name)
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
@@ -60,6 +58,14 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     if limit is not None:
         check_limit(arr, name, limit)
     return arr
+
+
+def refuse_masked(value, name: str) -> None:
+    """Raise FLRSInputError if ``value`` is a masked array with masked entries: their
+    hidden values would be used, so every argument of flrs_core refuses them."""
+    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
+                             "(for example value.filled(...))")
 
 
 def check_limit(arr: np.ndarray, name: str, limit: float = MAGNITUDE_LIMIT) -> None:

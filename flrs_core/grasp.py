@@ -197,6 +197,7 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
     N = _unit_rows(N, "normals")
 
+    v.refuse_masked(friction, "friction")
     try:
         scalar_friction = np.ndim(friction) == 0 and not isinstance(friction, (str, bytes))
     except Exception as exc:  # ragged lists, objects that refuse conversion
@@ -221,6 +222,7 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
     if bidirectional is None:
         b = np.zeros(m, dtype=bool)
     else:
+        v.refuse_masked(bidirectional, "bidirectional")
         try:
             b_in = np.asarray(bidirectional)
         except Exception as exc:  # ragged lists and the like

@@ -90,3 +90,44 @@ def test_history_memory_is_bounded_with_a_clear_error():
     assert r.history["forces"].shape[1:] == (100, 3)
     r = solve(SEED_GRASPS[3], Q1, history=True, max_iterations=10**5)  # small m: allowed
     assert r.converged and r.history["forces"].shape[0] == r.iterations + 1
+
+
+# --------------------------------------------------------------------------------------
+# 8. masked arrays refused for every argument
+# --------------------------------------------------------------------------------------
+def test_masked_arrays_are_refused_for_every_grasp_argument():
+    g = SEED_GRASPS[3]
+    P, N, mu = np.array(g.positions), np.array(g.normals), np.array(g.friction)
+
+    def masked(a):  # the first entry masked
+        return np.ma.masked_array(a, mask=np.arange(np.size(a)).reshape(np.shape(a)) == 0)
+
+    with pytest.raises(FLRSInputError, match="bidirectional.*masked"):
+        Grasp(P, N, mu, bidirectional=masked(np.array([False, True, False])))
+    with pytest.raises(FLRSInputError, match="friction.*masked"):
+        Grasp(P, N, np.ma.masked_array(0.4, mask=True))
+    for name, value in (("positions", masked(P)), ("normals", masked(N)), ("friction", masked(mu))):
+        args = {"positions": P, "normals": N, "friction": mu, name: value}
+        with pytest.raises(FLRSInputError, match=f"{name}.*masked"):
+            Grasp(args["positions"], args["normals"], args["friction"])
+    with pytest.raises(FLRSInputError, match="engagement.*masked"):
+        Grasp(P, N, mu, engagement=masked(np.ones(3)))
+    # a masked array without masked entries is just its values
+    ok = Grasp(P, N, mu, bidirectional=np.ma.masked_array([False, True, False], mask=False))
+    assert ok.bidirectional.tolist() == [False, True, False]
+
+
+def test_masked_arrays_are_refused_for_wrenches_and_options():
+    g = SEED_GRASPS[3]
+    mq = np.ma.masked_array(Q1, mask=[1, 0, 0, 0, 0, 0])
+    for method in flrs_core.METHODS:
+        with pytest.raises(FLRSInputError, match="wrench.*masked"):
+            solve(g, mq, method=method)
+        with pytest.raises(FLRSInputError, match="wrenches.*masked"):
+            solve_batch(g, mq[None, :], method=method)
+    with pytest.raises(FLRSInputError, match="weights.*masked"):
+        solve(g, Q1, method="optimal", weights=np.ma.masked_array(np.ones(3), mask=[0, 1, 0]))
+    with pytest.raises(FLRSInputError, match="warm_start.*masked"):
+        solve(g, Q1, method="optimal", warm_start=np.ma.masked_array(np.zeros(6), mask=[1] + [0] * 5))
+    with pytest.raises(FLRSInputError, match="input_centers.*masked"):
+        solve(g, Q1, input_centers=np.ma.masked_array(flrs_core.flrs.INPUT_CENTERS, mask=[1] + [0] * 6))
