@@ -50,12 +50,18 @@ __all__ = [
     "ns_to_time",
     "set_time",
     "WRENCH_LIMIT",
+    "POSITION_LIMIT",
 ]
 
 #: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
 #: 1e50, keeps every squared norm finite); larger values are rejected here, at the
 #: boundary, like NaN.
 WRENCH_LIMIT = 1e50
+
+#: Largest contact coordinate magnitude [m] a geometry may have.  Far beyond any hand, and
+#: inside the range where flrs_core's answers are certified to 1e-9 (see the README's
+#: limits); a geometry beyond it is refused as invalid input, naming this limit.
+POSITION_LIMIT = 1e6
 
 #: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
 #: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
@@ -142,8 +148,9 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
     Raises
     ------
     ConversionError
-        Empty or too many contacts, non-finite numbers, zero normals, friction <= 0,
-        engagement outside [0, 1], coincident contacts.
+        Empty or too many contacts, non-finite numbers, a coordinate beyond
+        :data:`POSITION_LIMIT` (1e6 m), zero normals, friction <= 0, engagement outside
+        [0, 1], coincident contacts.
     """
     contacts = msg.contacts
     m = len(contacts)
@@ -164,6 +171,12 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
             i = int(np.argwhere(bad)[0][0])
             raise ConversionError(f"geometry.contacts[{i}].{name}", "must be finite, got "
                                   f"{np.array2string(np.atleast_1d(arr[i]))}")
+    far = np.max(np.abs(positions), axis=1) > POSITION_LIMIT
+    if np.any(far):
+        i = int(np.flatnonzero(far)[0])
+        raise ConversionError(f"geometry.contacts[{i}].position",
+                              f"coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g} m "
+                              f"exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m")
     try:
         return flrs_core.Grasp(positions, normals, friction,
                                engagement=engagement, bidirectional=bidirectional)

@@ -697,6 +697,10 @@ class SolverNode(Node):
             except conv.ConversionError as exc:
                 return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
             frame = request.geometry.header.frame_id
+            if not frame:  # as the contact_geometry topic: a geometry names its frame
+                return refuse(ContactForces.STATUS_INVALID_INPUT,
+                              "geometry.header.frame_id is empty; name the object frame the "
+                              "contacts are given in")
         elif self._grasp is None:
             return refuse(ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current")
         else:

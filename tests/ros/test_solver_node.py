@@ -223,6 +223,8 @@ def _many(n):
     (_seed_with(normal=[0.0, float("inf"), 0.0]), "finite"),
     (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
     (_many(2000), "max_contacts"),
+    # issue #12: a geometry of 1e45 m was a SOLVER_ERROR; now the documented limit
+    (geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION, "object"), "POSITION_LIMIT"),
 ])
 def test_bad_geometry_rejected(solver_harness, bad, reason, caplog):
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0, max_contacts=32)
@@ -355,6 +357,9 @@ def test_service_with_given_geometry_and_method(solver_harness, method):
     (_request(Q1, method="simplex"), "simplex"),
     (_request(Q1, _seed_with(friction=0.0)), "friction"),
     (_request(Q1, _many(100)), "max_contacts"),
+    # issue #12: the same rules as the contact_geometry topic
+    (_request(Q1, geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "")), "frame_id"),
+    (_request(Q1, geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION)), "POSITION_LIMIT"),
 ])
 def test_service_refuses_bad_requests(solver_harness, req, reason):
     h = solver_harness()
