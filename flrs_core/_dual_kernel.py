@@ -7,8 +7,7 @@ the compiled per-grasp preparation (:func:`accept_grasp`, the fast acceptance pa
 tables), so that contacts that move every tick cost tens of microseconds, not hundreds.  The entry
 points are :func:`dual_newton` (one wrench; returns the function compiled for a single
 signature) and :func:`dual_newton_batch` (k wrenches); both are thin loops over the same
-:func:`_solve_one`, so a batch row is bit-for-bit the single call (except where a
-single warm-started call reuses the previous solve's evaluation, see :func:`_solve_one`).
+:func:`_solve_one` on the same scratch, so a batch row is bit-for-bit the single call.
 
 Problem (Nakamura's optimum, seed eqs. 2.30-2.32, with weights and shifted cones)
 ----------------------------------------------------------------------------------
@@ -1450,14 +1449,16 @@ def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, cer
 
     Outputs ``F`` (k, m, 3), ``margins`` (k, m), ``duals`` (k, 6), ``certs`` (k, 6),
     ``info`` (k, 3) = (code, iterations, residual); row j is exactly what
-    :func:`dual_newton` returns for ``Q[j]`` (same code path).
+    :func:`dual_newton` returns for ``Q[j]`` when called k times in a row on the same
+    model: same code path, and the same reuse of the previous solve's evaluation
+    (:func:`_solve_one`), through the model's scratch, which the two entries share.
     """
     model = _borrowed(model)
     S = _work(model)
     for j in range(Q.shape[0]):
         warm = _start(model, S, Q[j], l0)
         code, it, res = _solve_one(model, shift, warm, max_iter, tol, F[j], margins[j],
-                                   duals[j], S, False)
+                                   duals[j], S, True)
         for a in range(6):
             certs[j, a] = S[R_CERT, a]
         info[j, 0] = code

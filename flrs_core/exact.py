@@ -268,11 +268,6 @@ def _weighted(data, weights):
     return w
 
 
-def _model(data, weights):
-    """The packed kernel model (no result page: the batch kernel), for ``weights`` if given."""
-    return data.model if weights is None else _weighted(data, weights)[1]
-
-
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
     """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``:
     a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
@@ -582,7 +577,10 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     duals = np.empty((k, 6))
     certs = np.empty((k, 6))
     info = np.empty((k, 3))
-    kern.dual_newton_batch(_model(data, weights), Q, l0, c, max_iterations, tol,
+    # the single calls' model (its scratch carries their reuse record, see
+    # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
+    page = data.page if weights is None else _weighted(data, weights)[2]
+    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol,
                            F, margins, duals, certs, info)
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
@@ -682,6 +680,22 @@ def clarabel_problem(grasp: Grasp):
     return prob
 
 
+def _clarabel_solver(P, prob):
+    """A Clarabel solver for objective ``P`` and the constraints of ``prob``, built with
+    ``b = 0``: the caller sets ``b`` with ``update(b=...)`` before every solve.
+
+    Clarabel's answer for a given ``b`` differs (by up to ~1e-8 relative) between a
+    solver built with that ``b`` and one updated to it, while updates give the same
+    answer whatever was solved before.  Always updating makes each solve depend on its
+    own data only: a cached solver, a fresh one, ``solve`` and ``solve_batch`` agree bit
+    for bit.
+    """
+    import clarabel
+
+    return clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, np.zeros(prob.A.shape[0]),
+                                  prob.cones, prob.settings)
+
+
 def _clarabel_b(prob, grasp, Q, c):
     b = np.zeros(prob.A.shape[0])
     b[:prob.r] = prob.basis.T @ Q
@@ -748,11 +762,9 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     eng = prob.engaged_index
     if weights is None and np.all(winv[eng] == 1.0):
         if prob.solver is None:
-            prob.solver = clarabel.DefaultSolver(prob.P, np.zeros(prob.n), prob.A, b,
-                                                 prob.cones, prob.settings)
-        else:
-            prob.solver.update(b=b)
+            prob.solver = _clarabel_solver(prob.P, prob)
         solver = prob.solver
+        solver.update(b=b)
     else:
         # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
         # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
@@ -764,8 +776,8 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         span = float(np.max(pw) / np.min(pw))
         pw = pw / (np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
         P = sp.diags(np.repeat(pw, 3), format="csc")
-        solver = clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, b, prob.cones,
-                                        prob.settings)
+        solver = _clarabel_solver(P, prob)
+        solver.update(b=b)
     sol = solver.solve()
     status = str(sol.status)
     it = int(sol.iterations)

@@ -131,3 +131,64 @@ def test_masked_arrays_are_refused_for_wrenches_and_options():
         solve(g, Q1, method="optimal", warm_start=np.ma.masked_array(np.zeros(6), mask=[1] + [0] * 5))
     with pytest.raises(FLRSInputError, match="input_centers.*masked"):
         solve(g, Q1, input_centers=np.ma.masked_array(flrs_core.flrs.INPUT_CENTERS, mask=[1] + [0] * 6))
+
+
+# --------------------------------------------------------------------------------------
+# 7. solve_batch identical to looped solve, every method and path
+# --------------------------------------------------------------------------------------
+def _twins(grasp):
+    """Two new grasps with the same numbers (each has its own caches and solver state)."""
+    make = lambda: Grasp(grasp.positions, grasp.normals, grasp.friction,  # noqa: E731
+                         engagement=grasp.engagement, bidirectional=grasp.bidirectional)
+    return make(), make()
+
+
+def _assert_rows_equal(b, results):
+    for j, r in enumerate(results):
+        np.testing.assert_array_equal(b.forces[j], r.forces)
+        np.testing.assert_array_equal(b.friction_margin[j], r.friction_margin)
+        assert b.status[j] == r.status.value and b.method[j] == r.method
+        assert b.messages[j] == r.message and b.iterations[j] == r.iterations
+        assert b.residual[j] == r.residual and b.fallbacks[j] == r.fallbacks
+        np.testing.assert_array_equal(b.certificates[j], 0.0 if r.certificate is None else r.certificate)
+        if r.dual is None:
+            assert np.isnan(b.duals[j]).all()
+        else:
+            np.testing.assert_array_equal(b.duals[j], r.dual)
+
+
+@pytest.mark.parametrize("method, opts", [
+    ("flrs", {}),
+    ("optimal", {}),
+    ("optimal", {"max_iterations": 0}),           # every row answered by the fallback
+    ("optimal", {"max_iterations": 2, "cone_shift": 0.05}),
+    ("optimal", {"weights": np.array([1.0, 2.0, 0.5, 1.5])}),
+    ("optimal", {"warm_start": "previous"}),       # the control loop's warm start
+    ("clarabel", {}),
+    ("auto", {}),
+    ("auto", {"max_iterations": 0, "fallback_options": {"max_iterations": 0}}),
+])
+def test_batch_rows_equal_looped_solves(method, opts):
+    from flrs_core.random_grasps import random_instances
+
+    rng = np.random.default_rng(7)
+    for inst in random_instances(seed=12, m=4, count=6):
+        gA, gB = _twins(inst.grasp)
+        Qs = np.vstack([inst.wrench, -inst.wrench, rng.uniform(-1, 1, (3, 6)), np.zeros(6)])
+        o = dict(opts)
+        if o.get("warm_start") == "previous":
+            # both twins solved the same wrench just before: the warm start is the
+            # previous answer, whose evaluation the kernel may reuse
+            rA = solve(gA, inst.wrench, method="optimal")
+            rB = solve(gB, inst.wrench, method="optimal")
+            b = solve_batch(gA, Qs, method=method, **dict(o, warm_start=rA))
+            loop = [solve(gB, q, method=method, **dict(o, warm_start=rB)) for q in Qs]
+        else:
+            b = solve_batch(gA, Qs, method=method, **o)
+            loop = [solve(gB, q, method=method, **o) for q in Qs]
+        _assert_rows_equal(b, loop)
+        # and on the same grasp object, batch after loop (solver state carried over)
+        _assert_rows_equal(solve_batch(gB, Qs, method=method, **{k: x for k, x in o.items()
+                                                                   if k != "warm_start"}),
+                           [solve(gA, q, method=method, **{k: x for k, x in o.items()
+                                                           if k != "warm_start"}) for q in Qs])
