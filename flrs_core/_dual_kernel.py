@@ -126,9 +126,12 @@ EPS = 2.220446049250313e-16
 
 #: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
 #: winv (m), kappa = 1 / (1 + mu^2) (m), bi-directional flag (m), then the kernel's
-#: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.
-O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE, O_QLIMIT = range(8)
-O_PNULL = 8
+#: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.  The header ends with the
+#: grasp's frame: centre c (3) [m], length L [m] and 1 / L (:mod:`flrs_core.frame`);
+#: everything after it is in that frame.
+(O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE, O_QLIMIT,
+ O_CX, O_CY, O_CZ, O_L, O_LINV) = range(13)
+O_PNULL = 13
 O_M0 = O_PNULL + 36
 O_B0 = O_M0 + 36
 O_GEO = O_B0 + 6
@@ -144,7 +147,10 @@ R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
 #: The last solve's final point (scaled l), and (valid, sigma, scaled shift, sum term of
 #: g, ||F||^2, gradient row), (Hessian rows, ...): see :func:`_solve_one`.
 R_CL, R_C1, R_C2 = 30, 31, 32
-WORK_ROWS = 33
+#: The dual that solve returned (object frame, unscaled): a warm start equal to it
+#: restarts from ``S[R_CL]``.
+R_CD = 33
+WORK_ROWS = 34
 #: A paged model (:func:`paged`) continues after the scratch with (next free slot, number
 #: of slots), then the slots' forces (K x m x 3), margins (K x m), duals (K x 6) and
 #: certificates (K x 6): ``SLOT_EXTRA + 4 m`` doubles per slot.
@@ -192,6 +198,154 @@ def _norm6(S, r):
 def _dot6(S, r, q):
     return (S[r, 0] * S[q, 0] + S[r, 1] * S[q, 1] + S[r, 2] * S[q, 2]
             + S[r, 3] * S[q, 3] + S[r, 4] * S[q, 4] + S[r, 5] * S[q, 5])
+
+
+#: Veltkamp's splitting constant 2^27 + 1 (Dekker's exact product).
+SPLIT = 134217729.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _two_product(a, b):
+    """``(p, e)`` with ``p = fl(a b)`` and ``a b = p + e`` exactly (Dekker)."""
+    p = a * b
+    t = SPLIT * a
+    ah = t - (t - a)
+    al = a - ah
+    t = SPLIT * b
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _two_sum(a, b):
+    """``(s, e)`` with ``s = fl(a + b)`` and ``a + b = s + e`` exactly (Knuth)."""
+    t = a + b
+    bb = t - a
+    return t, (a - (t - bb)) + (b - bb)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sub_products(a, u, v, w, z):
+    """``a - u v + w z`` to about one rounding of the result, however much cancels."""
+    p1, e1 = _two_product(u, v)
+    p2, e2 = _two_product(w, z)
+    s1, t1 = _two_sum(a, -p1)
+    s2, t2 = _two_sum(s1, p2)
+    return s2 + ((t1 + t2) + (e2 - e1))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2):
+    """``a - c x b`` (3 components), compensated: the moment of ``b`` about a point ``c``
+    far from the origin cancels most of ``a``, and plain arithmetic would leave an error
+    of ``eps |c| |b|``; this one leaves about ``eps |result| + eps^2 |c| |b|``.  Exact
+    (``a`` itself) when ``c = 0``."""
+    return (_sub_products(a0, cy, b2, cz, b1), _sub_products(a1, cz, b0, cx, b2),
+            _sub_products(a2, cx, b1, cy, b0))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def frame_wrench(cx, cy, cz, linv, q0, q1, q2, q3, q4, q5):
+    """The wrench ``Q`` (object frame) in the grasp's frame (:mod:`flrs_core.frame`):
+    ``(Q_f, (Q_m - c x Q_f) / L)``, and a bound on its rounding error (1-norm).
+
+    ``linv = 1 / L`` is a power of two, so the division is exact."""
+    m0, m1, m2 = minus_cross(cx, cy, cz, q3, q4, q5, q0, q1, q2)
+    m0 *= linv
+    m1 *= linv
+    m2 *= linv
+    bound = EPS * (abs(m0) + abs(m1) + abs(m2)) + 4.0 * EPS * EPS * linv * (
+        abs(q3) + abs(q4) + abs(q5)
+        + max(abs(cx), max(abs(cy), abs(cz))) * 2.0 * (abs(q0) + abs(q1) + abs(q2)))
+    return q0, q1, q2, m0, m1, m2, bound
+
+
+@njit(cache=True, error_model="numpy")
+def to_frame(center, length, Q):
+    """:func:`frame_wrench` for arrays: ``(Q'' (6,), rounding bound)`` for ``Q`` (6,) and
+    the frame ``center`` (3,) [m], ``length`` [m] (a power of two)."""
+    out = np.empty(6)
+    out[0], out[1], out[2], out[3], out[4], out[5], bound = frame_wrench(
+        center[0], center[1], center[2], 1.0 / length, Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
+    return out, bound
+
+
+@njit(cache=True, error_model="numpy")
+def dual_from_frame(center, length, d):
+    """A multiplier or certificate ``d''`` (6,) of the grasp's frame in the object frame:
+    ``d = (d''_f + c x d_m, d_m)`` with ``d_m = d''_m / L``, so that ``d . Q = d'' . Q''``
+    and ``W_i^T d`` is the same force for every contact."""
+    out = np.empty(6)
+    linv = 1.0 / length
+    out[3] = d[3] * linv
+    out[4] = d[4] * linv
+    out[5] = d[5] * linv
+    out[0], out[1], out[2] = minus_cross(center[0], center[1], center[2], d[0], d[1], d[2],
+                                         -out[3], -out[4], -out[5])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def dual_to_frame(center, length, d):
+    """The inverse of :func:`dual_from_frame`: ``d'' = (d_f - c x d_m, L d_m)``."""
+    out = np.empty(6)
+    out[0], out[1], out[2] = minus_cross(center[0], center[1], center[2], d[0], d[1], d[2],
+                                         d[3], d[4], d[5])
+    out[3] = d[3] * length
+    out[4] = d[4] * length
+    out[5] = d[5] * length
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def frame_tables(P, s, size):
+    """The grasp's frame of contacts ``P`` (m, 3) [m] with engagements ``s`` (m,):
+    ``(center (3,), length, positions (m, 3))`` (:mod:`flrs_core.frame`).
+
+    ``center`` is the centroid of the engaged contacts (of all, if none is engaged),
+    ``length`` the power of two ``L <= d < 2 L``, ``d`` their largest distance from it
+    (``size``, the whole grasp's, when that is 0: one engaged contact), and
+    ``positions = (P - center) / L``: each subtraction rounds once (relative to the
+    result), the division is exact.
+    """
+    m = P.shape[0]
+    n = 0
+    cx = cy = cz = 0.0
+    for i in range(m):
+        if s[i] > 0.0:
+            n += 1
+            cx += P[i, 0]
+            cy += P[i, 1]
+            cz += P[i, 2]
+    if n == 0:
+        for i in range(m):
+            cx += P[i, 0]
+            cy += P[i, 1]
+            cz += P[i, 2]
+        n = m
+    cx /= n
+    cy /= n
+    cz /= n
+    d = 0.0
+    for i in range(m):
+        if s[i] > 0.0 or n == m:
+            dx, dy, dz = P[i, 0] - cx, P[i, 1] - cy, P[i, 2] - cz
+            d = max(d, math.sqrt(dx * dx + dy * dy + dz * dz))
+    if not d > 0.0:
+        d = size if size > 0.0 else 1.0
+    length = math.ldexp(1.0, math.frexp(d)[1] - 1)
+    linv = 1.0 / length
+    Q = np.empty((m, 3))
+    for i in range(m):
+        Q[i, 0] = (P[i, 0] - cx) * linv
+        Q[i, 1] = (P[i, 1] - cy) * linv
+        Q[i, 2] = (P[i, 2] - cz) * linv
+    center = np.empty(3)
+    center[0] = cx
+    center[1] = cy
+    center[2] = cz
+    return center, length, Q
 
 
 @njit(cache=True, error_model="numpy")
@@ -524,7 +678,10 @@ def _certificate_quality(model, shift, S, rq, rd):
 
 @njit(cache=True, error_model="numpy")
 def certificate_quality(model, shift, Q, d):
-    """How well ``d`` (6,) proves that no admissible forces produce ``Q`` (6,).
+    """How well ``d`` (6,) proves that no admissible forces produce ``Q`` (6,), both in
+    the object frame (evaluated in the grasp's frame of ``model``, see
+    :func:`frame_wrench` and :func:`dual_to_frame`: ``gamma`` and ``y_i`` are the same
+    numbers there, computed without the cancellation of far-away moments).
 
     Returns ``(gamma, v)``: ``gamma = d.Q - sum_i c_i n_i.y_i`` with ``y_i = W_i^T d``,
     ``c_i = shift s_i``, and ``v = sqrt(sum_i dist(y_i, polar(C_i))^2)``, the distance
@@ -535,9 +692,12 @@ def certificate_quality(model, shift, Q, d):
     admissible F exists when ``v = 0``: an exact Farkas certificate).
     """
     S = np.empty((2, 6))
+    c = model[O_CX:O_CX + 3]
+    S[0, 0], S[0, 1], S[0, 2], S[0, 3], S[0, 4], S[0, 5], _ = frame_wrench(
+        c[0], c[1], c[2], model[O_LINV], Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
+    dn = dual_to_frame(c, model[O_L], d)
     for k in range(6):
-        S[0, k] = Q[k]
-        S[1, k] = d[k]
+        S[1, k] = dn[k]
     return _certificate_quality(model, shift, S, 0, 1)
 
 
@@ -558,11 +718,14 @@ def _is_certificate(model, shift, S, rd, fscale):
 
 
 @njit(cache=True, error_model="numpy")
-def _final_check(model, S, F, margins):
+def _final_check(model, S, F, margins, qbound):
     """The criteria of :func:`flrs_core.result.certify`; returns ``(valid, residual)``.
 
-    ``||W F - Q|| <= wrench_rtol scale`` and every margin ``>= -cone_atol scale``, with
-    ``scale = max(||F||, ||Q||)``, recomputed from ``F`` alone (one pass).  Writes the
+    In the grasp's frame (``Q = S[R_Q]`` and the model's positions are there):
+    ``||W F - Q|| + bound <= wrench_rtol scale`` and every margin ``>= -cone_atol
+    scale``, with ``scale = max(||F||, ||Q||)``, recomputed from ``F`` alone (one pass);
+    ``bound`` is the rounding bound of :func:`flrs_core.result.residual_rounding_bound`
+    plus ``qbound``, that of Q's transformation (:func:`frame_wrench`).  Writes the
     friction margins ``mu n.f - ||f - (n.f) n||`` [N] (``inf`` for bi-directional
     contacts, engaged or not, as :func:`flrs_core.result.friction_margin`).  Disengaged
     contacts carry exactly zero force here.
@@ -577,6 +740,7 @@ def _final_check(model, S, F, margins):
     e5 = S[R_Q, 5]
     ff = 0.0
     worst = math.inf  # smallest margin
+    bound = abs(e0) + abs(e1) + abs(e2) + abs(e3) + abs(e4) + abs(e5)
     for i in range(m):
         o = O_GEO + 9 * i
         px = model[o]
@@ -585,6 +749,7 @@ def _final_check(model, S, F, margins):
         fx = F[i, 0]
         fy = F[i, 1]
         fz = F[i, 2]
+        bound += (abs(fx) + abs(fy) + abs(fz)) * (1.0 + 2.0 * max(abs(px), max(abs(py), abs(pz))))
         e0 -= fx
         e1 -= fy
         e2 -= fz
@@ -608,7 +773,9 @@ def _final_check(model, S, F, margins):
             worst = mg
     res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
     scale = max(math.sqrt(ff), _norm6(S, R_Q), 2.2250738585072014e-308)
-    valid = res <= model[O_WRENCH_RTOL] * scale and (worst >= -model[O_CONE_ATOL] * scale)
+    bound = (2 * m + 4) * EPS * bound + qbound
+    valid = (math.isfinite(scale) and res + bound <= model[O_WRENCH_RTOL] * scale
+             and (worst >= -model[O_CONE_ATOL] * scale))
     return valid, res
 
 
@@ -828,17 +995,47 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
             dual[k] = 0.0
         return CODE_BAD_INPUT, 0, math.nan
     n_cone = model[O_NCONE]
+    # The grasp's frame (flrs_core.frame): moments about the engaged contacts' centre c,
+    # lengths in units of the grasp's size L; the model's geometry is already there.
+    cx = model[O_CX]
+    cy = model[O_CY]
+    cz = model[O_CZ]
+    L = model[O_L]
+    linv = model[O_LINV]
+    S[R_Q, 0], S[R_Q, 1], S[R_Q, 2], S[R_Q, 3], S[R_Q, 4], S[R_Q, 5], qbound = frame_wrench(
+        cx, cy, cz, linv, S[R_Q, 0], S[R_Q, 1], S[R_Q, 2], S[R_Q, 3], S[R_Q, 4], S[R_Q, 5])
+    qmax = 0.0
+    for k in range(6):
+        qmax = max(qmax, abs(S[R_Q, k]))
     # The problem is homogeneous: (Q, shift) -> sigma (Q, shift) scales F and l by sigma.
     # Solve it for a force scale of order 1 (no overflow or underflow of squared norms
     # for tiny or huge wrenches) and scale the answer back at the end.
-    # sigma: the power of two just above max(|Q|, shift), so that scaling is exact
+    # sigma: the power of two just above max(|Q''|, shift), so that scaling is exact
     smax = max(qmax, shift)
     sigma = math.ldexp(1.0, min(math.frexp(smax)[1], 1023)) if smax > 0.0 else 1.0
+    # a warm start equal to the dual the last recorded solve returned restarts from that
+    # solve's final point (see "Reuse" above); any other is taken to the grasp's frame
+    reuse = (reuse_ok and warm and S[R_C1, 0] == 1.0 and S[R_C1, 1] == sigma
+             and S[R_C1, 2] == shift / sigma
+             and S[R_L, 0] == S[R_CD, 0] and S[R_L, 1] == S[R_CD, 1]
+             and S[R_L, 2] == S[R_CD, 2] and S[R_L, 3] == S[R_CD, 3]
+             and S[R_L, 4] == S[R_CD, 4] and S[R_L, 5] == S[R_CD, 5])
+    if warm and not reuse:
+        lm0 = S[R_L, 3] * L
+        lm1 = S[R_L, 4] * L
+        lm2 = S[R_L, 5] * L
+        S[R_L, 0], S[R_L, 1], S[R_L, 2] = minus_cross(cx, cy, cz, S[R_L, 0], S[R_L, 1],
+                                                      S[R_L, 2], S[R_L, 3], S[R_L, 4],
+                                                      S[R_L, 5])
+        S[R_L, 3] = lm0
+        S[R_L, 4] = lm1
+        S[R_L, 5] = lm2
     for k in range(6):
         S[R_Q, k] /= sigma
         S[R_QR, k] = S[R_Q, k]
-        S[R_L, k] /= sigma
+        S[R_L, k] = S[R_CL, k] if reuse else S[R_L, k] / sigma
     shift = shift / sigma
+    qbound /= sigma
     qn = _norm6(S, R_Q)
     fscale0 = max(qn, shift * math.sqrt(n_cone), 1e-300)
     rank_deficient = model[O_RANKDEF] != 0.0
@@ -859,13 +1056,9 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
             for b in range(6):
                 t += model[O_M0 + 6 * a + b] * S[R_TMP, b]
             S[R_L, a] = t
-    if rank_deficient:
+    if rank_deficient and not reuse:
         _remove_null(model, S, R_L)
 
-    reuse = (reuse_ok and S[R_C1, 0] == 1.0 and S[R_C1, 1] == sigma and S[R_C1, 2] == shift
-             and S[R_L, 0] == S[R_CL, 0] and S[R_L, 1] == S[R_CL, 1]
-             and S[R_L, 2] == S[R_CL, 2] and S[R_L, 3] == S[R_CL, 3]
-             and S[R_L, 4] == S[R_CL, 4] and S[R_L, 5] == S[R_CL, 5])
     S[R_C1, 0] = 0.0  # the rows are about to be overwritten
     budget = max_iter
     code, it, gn = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS),
@@ -897,17 +1090,34 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
                                       False)
             it += its
 
-    for k in range(6):
-        dual[k] = S[R_L, k] * sigma
+    # the dual in the object frame: l_m = l''_m / L, l_f = l''_f + c x l_m
+    dual[3] = S[R_L, 3] * sigma * linv
+    dual[4] = S[R_L, 4] * sigma * linv
+    dual[5] = S[R_L, 5] * sigma * linv
+    dual[0], dual[1], dual[2] = minus_cross(cx, cy, cz, S[R_L, 0] * sigma, S[R_L, 1] * sigma,
+                                            S[R_L, 2] * sigma, -dual[3], -dual[4], -dual[5])
     if null_cert:
         # the null-space certificate is exact; report it even if a cone certificate
         # was found for the reachable part
         for k in range(6):
             S[R_CERT, k] = S[R_Q, k] - S[R_QR, k]
+    if code == CODE_INFEASIBLE or null_cert:
+        # the certificate in the object frame (same transformation as the dual), unit
         dn = _norm6(S, R_CERT)
         for k in range(6):
             S[R_CERT, k] /= dn
-    valid, res = _final_check(model, S, F, margins)  # scale-invariant criteria
+        d3 = S[R_CERT, 3] * linv
+        d4 = S[R_CERT, 4] * linv
+        d5 = S[R_CERT, 5] * linv
+        S[R_CERT, 0], S[R_CERT, 1], S[R_CERT, 2] = minus_cross(
+            cx, cy, cz, S[R_CERT, 0], S[R_CERT, 1], S[R_CERT, 2], -d3, -d4, -d5)
+        S[R_CERT, 3] = d3
+        S[R_CERT, 4] = d4
+        S[R_CERT, 5] = d5
+        dn = _norm6(S, R_CERT)
+        for k in range(6):
+            S[R_CERT, k] /= dn
+    valid, res = _final_check(model, S, F, margins, qbound)  # scale-invariant criteria
     for i in range(m):
         F[i, 0] *= sigma
         F[i, 1] *= sigma
@@ -925,6 +1135,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     if code == CODE_CONVERGED and reuse_ok and S[R_C1, 0] == -1.0:
         for k in range(6):
             S[R_CL, k] = S[R_L, k]
+            S[R_CD, k] = dual[k]
         S[R_C1, 1] = sigma
         S[R_C1, 2] = shift
         S[R_C1, 0] = 1.0
@@ -1104,13 +1315,16 @@ def _full_rank_by_gram(geo):
 
 
 @njit(cache=True, error_model="numpy")
-def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit):
+def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit,
+                 size):
     """Geometry table, default inverse weights, the range split of W and the packed model
     of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
 
     Parameters: ``P`` (m, 3) positions [m] and ``N`` (m, 3) unit inward normals (object
     frame), ``mu`` (m,) friction, ``s`` (m,) engagement, ``bidirectional`` (m,) bool;
-    the tolerances and wrench limit of :func:`pack_model`.
+    the tolerances and wrench limit of :func:`pack_model`; ``size`` the grasp's size
+    [m].  Everything is computed in the grasp's frame of :func:`frame_tables`: ``geo``
+    holds the positions ``(p_i - c) / L``, the model the frame.
 
     Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
     ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
@@ -1123,12 +1337,13 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
     :func:`pack_model` of them.
     """
     m = P.shape[0]
+    center, length, Pn = frame_tables(P, s, size)
     geo = np.empty((m, GEO_COLUMNS))
     kind = np.empty(m)
     n = 0
     for i in range(m):
         for k in range(3):
-            geo[i, k] = P[i, k]
+            geo[i, k] = Pn[i, k]
             geo[i, 3 + k] = N[i, k]
         geo[i, 6] = mu[i]
         kind[i] = CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i]
@@ -1147,7 +1362,7 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
         for i in range(m):
             if kind[i] == CONTACT_OFF:
                 continue
-            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+            px, py, pz = Pn[i, 0], Pn[i, 1], Pn[i, 2]
             c = 3 * j
             We[0, c] = We[1, c + 1] = We[2, c + 2] = 1.0
             We[3, c + 1], We[3, c + 2] = -pz, py
@@ -1168,13 +1383,13 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
                 acc += U[a, k] * U[b, k]
             pnull[a, b] = acc
     model = _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
-                        wrench_limit)
+                        wrench_limit, center, length)
     return geo, winv, pnull, U, rank, model
 
 
 @njit(cache=True, error_model="numpy")
 def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
-                wrench_limit):
+                wrench_limit, center, length):
     m = geo.shape[0]
     # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts (eq. 2.13);
     # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
@@ -1220,6 +1435,11 @@ def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectiona
     out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
     out[O_NCONE] = ncone
     out[O_QLIMIT] = wrench_limit
+    out[O_CX] = center[0]
+    out[O_CY] = center[1]
+    out[O_CZ] = center[2]
+    out[O_L] = length
+    out[O_LINV] = 1.0 / length
     for k in range(6):
         out[O_B0 + k] = b0[k]
     for i in range(m):
@@ -1232,13 +1452,14 @@ def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectiona
 
 
 def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None,
-               wrench_limit=math.inf):
+               wrench_limit=math.inf, center=(0.0, 0.0, 0.0), length=1.0):
     """Pack the per-grasp kernel inputs into one flat float64 array (compiled).
 
     Parameters
     ----------
-    geo : (m, 9) per contact ``p`` [m] (object frame), unit inward ``n``, ``mu``, kind
-        (``CONTACT_*``), engagement ``s`` (as :func:`grasp_tables` builds it).
+    geo : (m, 9) per contact ``p`` (the grasp's frame, see ``center``), unit inward
+        ``n``, ``mu``, kind (``CONTACT_*``), engagement ``s`` (as :func:`grasp_tables`
+        builds it).
     winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
     pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
     cert_tol, wrench_rtol, cone_atol : certificate acceptance and
@@ -1246,6 +1467,9 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     bidirectional : (m,) bool, optional; such contacts report margin ``inf`` even when
         disengaged (kind ``CONTACT_OFF``).  Default: the ``CONTACT_FREE`` ones.
     wrench_limit : float, largest ``|Q_k|`` the kernel accepts (above: ``CODE_BAD_INPUT``).
+    center, length : the grasp's frame (:mod:`flrs_core.frame`) in which ``geo``'s
+        positions are given: c (3,) [m] and L [m], a power of two.  Wrenches, warm starts,
+        duals and certificates cross the kernel's boundary in the object frame.
 
     The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
     as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
@@ -1259,7 +1483,8 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     return _pack_model(geo, np.ascontiguousarray(winv, dtype=np.float64),
                        np.ascontiguousarray(pnull, dtype=np.float64), float(cert_tol),
                        float(wrench_rtol), float(cone_atol),
-                       np.ascontiguousarray(bidirectional, dtype=np.bool_), float(wrench_limit))
+                       np.ascontiguousarray(bidirectional, dtype=np.bool_), float(wrench_limit),
+                       np.ascontiguousarray(center, dtype=np.float64), float(length))
 
 
 def work(model):

@@ -13,15 +13,23 @@ false ``CONVERGED``.
 
 Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
 -------------------------------------------------------------------------------
+Positions and wrenches are those of the grasp's own frame (:mod:`flrs_core.frame`):
+the kernel takes the wrench in the object frame and moves it there first (moments about
+the engaged contacts' centroid c, lengths in units of the grasp's size L); forces are
+the same in both frames.
+
 ``geo`` (m, GEO_E + 3m) float64, one row per contact:
-    ``[0:3]`` position p_i [m], ``[3:6]`` inward normal n_i, ``[6:15]`` frame T_i
-    row-major (columns n, t1, t2), ``[15]`` mu_i, ``[16]`` engagement s_i,
-    ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of the start map
-    ``M = S (A W_s)# A`` (3 x 6 row-major, :func:`~flrs_core.flrs.transitional_start_map`;
-    zero for a disengaged contact), ``[36 + 3j : 39 + 3j]`` e_ij.
-``rng`` float64 (RG_SIZE,), the range test of
-    :func:`~flrs_core.flrs.range_certificate`: ``[0]`` k = 6 - rank(W_e),
-    ``[1:37]`` A (6 x 6 row-major), ``[37:37 + 6k]`` the k rows of C.
+    ``[0:3]`` position ``(p_i - c) / L`` (the grasp's frame), ``[3:6]`` inward normal
+    n_i, ``[6:15]`` frame T_i row-major (columns n, t1, t2), ``[15]`` mu_i, ``[16]``
+    engagement s_i, ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of the
+    start map ``M = S (W''_s)#`` (3 x 6 row-major,
+    :func:`~flrs_core.flrs.transitional_start_map`; zero for a disengaged contact),
+    ``[36 + 3j : 39 + 3j]`` e_ij.
+``rng`` float64 (RG_SIZE,), the frame and the range test of
+    :func:`~flrs_core.flrs.range_certificate`: ``[0]`` 1.0 if W_e has rank < 6,
+    ``[1:4]`` c [m], ``[4]`` L [m], ``[5]`` 1 / L, ``[6:42]`` the projector onto the
+    complement of range(W''_e) (6 x 6 row-major; the exact solver's, so that both make
+    one range decision).
 ``fpar`` float64: ``[0]`` dX [N], ``[1]`` f_c [N], ``[2:9]`` input centres,
     ``[9:16]`` output singletons, ``[16:23]`` output areas, ``[23:72]`` the rule base
     as floats 1..7, row-major: ``fpar[23 + 7 a + b]`` is ``rule_base[a, b]``, the
@@ -29,12 +37,13 @@ Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
     ``RB_ef(mf_ERd(jj, l), mf_ERd(ii, k))`` with ``jj`` indexing ``er_dot_ij``.
 ``ipar`` int64: ``[0]`` max iterations, ``[1]`` extrapolate, ``[2]`` weighting
     (0 fuzzy, 1 analytic), ``[3]`` analytic exponent, ``[4]`` apply C_max,
-    ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q||).
+    ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q''||),
+    ``[7]`` skip the range test (the caller found the wrench's certificate wanting).
 
 Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
 :func:`flrs_core.result.friction_margin`), ``info`` (INFO_SIZE,):
-``[status code, iterations, residual, last C_max, certified (0/1), fraction of the
-wrench outside range(W_e)]``.
+``[status code, iterations, residual (the grasp's frame), last C_max, certified (0/1),
+fraction of the wrench outside range(W_e)]``.
 """
 
 from __future__ import annotations
@@ -44,14 +53,16 @@ import math
 import numpy as np
 from numba import njit
 
+from ._dual_kernel import frame_wrench
+
 # layout of geo rows
 GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 3, 6, 15, 16, 17, 18, 36
 # layout of fpar
 FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
 # layout of ipar
-IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_SIZE = 0, 1, 2, 3, 4, 5, 6, 7
+IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_NO_RANGE, IP_SIZE = range(9)
 # layout of rng
-RG_K, RG_A, RG_C, RG_SIZE = 0, 1, 37, 73
+RG_K, RG_CENTER, RG_L, RG_LINV, RG_PNULL, RG_SIZE = 0, 1, 4, 5, 6, 42
 INFO_SIZE = 6
 # history step columns
 HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
@@ -69,8 +80,8 @@ BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
 #: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
 WRENCH_RTOL = 1e-9
 CONE_ATOL = 1e-9
-#: flrs.RANGE_RTOL (a test checks they agree)
-RANGE_RTOL = 1e-9
+#: flrs.RANGE_RTOL and the exact solver's NULL_TOL (a test checks they agree)
+RANGE_RTOL = 1e-10
 #: _validation.MAGNITUDE_LIMIT: largest |Q_c| accepted (a test checks they agree)
 WRENCH_LIMIT = 1e50
 TINY = np.finfo(np.float64).tiny
@@ -140,8 +151,10 @@ def _sugeno(a, b, fpar, strength):
 
 
 @njit(cache=True, error_model="numpy")
-def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS):
-    """Run FLRS for one wrench Q (6,) into F (m, 3), margin (m,), info (INFO_SIZE,)."""
+def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW,
+               hS, Q):
+    """Run FLRS for one wrench Qo (6,) (object frame) into F (m, 3), margin (m,), info
+    (INFO_SIZE,); ``Q`` (6,) is scratch that receives the wrench in the grasp's frame."""
     m = geo.shape[0]
     dX = fpar[FP_DX]
     fc = fpar[FP_FC]
@@ -156,7 +169,7 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
     # the wrench must be finite and below the magnitude limit (checked here so that the
     # fast path pays nothing)
     for c in range(6):
-        if not abs(Q[c]) <= WRENCH_LIMIT:
+        if not abs(Qo[c]) <= WRENCH_LIMIT:
             info[0] = BAD_WRENCH
             info[1] = 0
             info[2] = math.inf
@@ -168,6 +181,11 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
                 for r in range(3):
                     F[i, r] = math.nan
             return
+
+    # the wrench in the grasp's frame (flrs_core.frame): (Q_f, (Q_m - c x Q_f) / L)
+    Q[0], Q[1], Q[2], Q[3], Q[4], Q[5], qbound = frame_wrench(
+        rng[RG_CENTER], rng[RG_CENTER + 1], rng[RG_CENTER + 2], rng[RG_LINV],
+        Qo[0], Qo[1], Qo[2], Qo[3], Qo[4], Qo[5])
 
     # C_max factor: smallest (1 + mu^2)^3 / (2 mu^2)   (convergence_bound)
     factor = math.inf
@@ -224,7 +242,7 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
     # is Q in the range of W_e at all?  (increments are internal forces: W F never
     # changes, so a wrench outside the range can never be reached)   (range_certificate)
     outside = _outside_fraction(Q, rng)
-    if outside > RANGE_RTOL:
+    if outside > RANGE_RTOL and ipar[IP_NO_RANGE] == 0:
         status = WRENCH_NOT_IN_RANGE
         if record:
             for i in range(m):
@@ -398,7 +416,7 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
             break
 
     residual = _residual(Q, geo, F)
-    valid = _certify(Q, geo, F, qn, residual, margin)
+    valid = _certify(Q, geo, F, qn, residual, margin, qbound)
     if status == CONVERGED and not valid:
         status = NOT_CERTIFIED
     info[0] = status
@@ -410,12 +428,14 @@ def _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, in
 
 
 @njit(cache=True, error_model="numpy")
-def _certify(Q, geo, F, qn, residual, margin):
+def _certify(Q, geo, F, qn, residual, margin, qbound):
     """result.certify's criteria, for speed: fills ``margin`` (m,), returns validity.
 
+    In the grasp's frame (``Q`` and ``geo``'s positions are there, ``qn = ||Q||``):
     ``scale = max(||F||, ||Q||, tiny)``; valid iff scale and residual are finite,
     ``residual + bound <= WRENCH_RTOL scale`` (``bound`` the rounding bound of
-    :func:`flrs_core.result.residual_rounding_bound`), every margin ``>= -CONE_ATOL scale`` (NaN fails)
+    :func:`flrs_core.result.residual_rounding_bound`, ``qbound`` that of Q's
+    transformation included), every margin ``>= -CONE_ATOL scale`` (NaN fails)
     and every disengaged contact carries at most ``CONE_ATOL scale``.  A scale that
     overflows (``||F|| > 1.8e308``) is refused: with ``scale = inf`` every comparison
     would pass.
@@ -423,13 +443,12 @@ def _certify(Q, geo, F, qn, residual, margin):
     m = geo.shape[0]
     fnorm = _norm_forces(F)
     scale = max(fnorm, qn, TINY)
-    # rounding bound of the computed residual (residual_rounding_bound): moments of
-    # contacts far from the origin cancel, and a residual computed as 0 may be 1e3
+    # rounding bound of the computed residual (residual_rounding_bound)
     bound = abs(Q[0]) + abs(Q[1]) + abs(Q[2]) + abs(Q[3]) + abs(Q[4]) + abs(Q[5])
     for i in range(m):
         pinf = max(abs(geo[i, GEO_POS]), max(abs(geo[i, GEO_POS + 1]), abs(geo[i, GEO_POS + 2])))
         bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pinf)
-    bound *= (2 * m + 4) * EPS
+    bound = bound * ((2 * m + 4) * EPS) + qbound
     valid = (math.isfinite(scale) and math.isfinite(residual) and math.isfinite(bound)
              and residual + bound <= WRENCH_RTOL * scale)
     for i in range(m):
@@ -454,24 +473,11 @@ def _certify(Q, geo, F, qn, residual, margin):
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _outside_fraction(Q, rng):
-    """``||C A Q|| / ||A Q||``: the fraction of Q outside range(W_e) (range_certificate)."""
-    k = int(rng[RG_K])
-    if k == 0:
+    """``||N Q|| / ||Q||`` (Q in the grasp's frame, N the projector of ``rng``): the
+    fraction of Q outside range(W''_e) (range_certificate)."""
+    if rng[RG_K] == 0.0:
         return 0.0
-    q0 = 0.0
-    q1 = 0.0
-    q2 = 0.0
-    q3 = 0.0
-    q4 = 0.0
-    q5 = 0.0
-    for c in range(6):
-        q0 += rng[RG_A + c] * Q[c]
-        q1 += rng[RG_A + 6 + c] * Q[c]
-        q2 += rng[RG_A + 12 + c] * Q[c]
-        q3 += rng[RG_A + 18 + c] * Q[c]
-        q4 += rng[RG_A + 24 + c] * Q[c]
-        q5 += rng[RG_A + 30 + c] * Q[c]
-    qn = _norm6(q0, q1, q2, q3, q4, q5)
+    qn = _norm6(Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
     if not qn > 0.0:
         return 0.0
     z0 = 0.0
@@ -480,23 +486,15 @@ def _outside_fraction(Q, rng):
     z3 = 0.0
     z4 = 0.0
     z5 = 0.0
-    for j in range(k):
-        b = RG_C + 6 * j
-        val = (rng[b] * q0 + rng[b + 1] * q1 + rng[b + 2] * q2 + rng[b + 3] * q3
-               + rng[b + 4] * q4 + rng[b + 5] * q5)
-        if j == 0:
-            z0 = val
-        elif j == 1:
-            z1 = val
-        elif j == 2:
-            z2 = val
-        elif j == 3:
-            z3 = val
-        elif j == 4:
-            z4 = val
-        else:
-            z5 = val
+    for c in range(6):
+        z0 += rng[RG_PNULL + c] * Q[c]
+        z1 += rng[RG_PNULL + 6 + c] * Q[c]
+        z2 += rng[RG_PNULL + 12 + c] * Q[c]
+        z3 += rng[RG_PNULL + 18 + c] * Q[c]
+        z4 += rng[RG_PNULL + 24 + c] * Q[c]
+        z5 += rng[RG_PNULL + 30 + c] * Q[c]
     return _norm6(z0, z1, z2, z3, z4, z5) / qn
+
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _residual(Q, geo, F):
@@ -574,7 +572,8 @@ def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
     strength = np.empty(7)
     margin = np.empty(m)
     info = np.empty(INFO_SIZE)
-    _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS)
+    _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS,
+               np.empty(6))
     return F, margin, info
 
 
@@ -595,6 +594,8 @@ def flrs_batch(Qs, geo, rng, fpar, ipar, hF, hE, hW, hS):
     erd = np.empty((m, m))
     w = np.empty((m, m))
     strength = np.empty(7)
+    Qn = np.empty(6)
     for b in range(k):
-        _flrs_core(Qs[b], geo, rng, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE, hW, hS)
+        _flrs_core(Qs[b], geo, rng, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE,
+                   hW, hS, Qn)
     return Fs, margins, infos

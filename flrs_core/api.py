@@ -23,9 +23,11 @@ convergence_offset : float in [0, 1e50], default 0.05 [N]
     squeezed to about dX), for a large one it is negligible; pass a smaller offset, or
     ``relative_offset=True``.
 relative_offset : bool, default False
-    If True, ``convergence_offset`` is a fraction of ``||Q||`` (the 6-vector norm, as
-    the seed's unit random wrenches): the offset used is ``convergence_offset * ||Q||``
-    [N].  FLRS is then scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces
+    If True, ``convergence_offset`` is a fraction of ``||Q''||`` (the 6-vector norm of
+    the wrench in the grasp's frame, :mod:`flrs_core.frame`: force and moment about the
+    engaged contacts' centroid over the grasp's size, so that the offset does not change
+    when the origin moves): the offset used is ``convergence_offset * ||Q''||`` [N].
+    FLRS is then scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces
     of ``solve(g, Q)`` (exactly for powers of two, to rounding otherwise) when
     ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
     disturbance bound, eq. A.6).
@@ -78,18 +80,21 @@ Degenerate cases
   ``s_i > 0`` (e.g. a moment about the axis of a two-contact grasp, or any wrench
   when no contact is engaged): no forces can produce it; FLRS returns
   ``Status.INFEASIBLE`` with a certificate d (``W_i^T d = 0`` for every engaged
-  contact, ``d . Q > 0``).  Range membership is decided once per grasp from the SVD
-  of ``W_e`` in normalized wrench coordinates (moments about the engaged contacts'
-  centroid, divided by their size), with its own rank tolerance; the wrench is
-  outside when more than ``flrs.RANGE_RTOL`` (1e-9) of it (normalized) lies outside
-  the range, and d is that component mapped back
-  (:func:`flrs_core.flrs.range_certificate`).  It does not depend on ``s_i`` beyond
-  ``s_i > 0``, nor on where the object origin is: a small engagement (1e-8) or
-  contacts 1e12 m from the origin change the conditioning of the start, never the
-  verdict.  FLRS makes no other infeasibility claim: a wrench in the range that no
+  contact, ``d . Q > 0``).  There is one range test for every method: the exact
+  solver's, in the grasp's frame (:mod:`flrs_core.frame`: moments about the engaged
+  contacts' centroid, lengths in units of their size), with its rank rule and its
+  projector onto the wrenches no engaged contact can make.  When more than
+  ``flrs.RANGE_RTOL`` (1e-10) of the wrench lies outside the range, the kernel stops
+  and the exact solver decides (:func:`_range_verdict`): INFEASIBLE with its verified
+  certificate (the same standard as its own), or, when no certificate passes (the
+  wrench is within rounding of the range), FLRS iterates and certifies as usual.  So
+  FLRS never calls infeasible what ``optimal`` solves.  The test does not depend on
+  ``s_i`` beyond ``s_i > 0``, nor on where the object origin is or on the grasp's
+  size.  FLRS makes no other infeasibility claim: a wrench in the range that no
   admissible forces produce (cones too narrow) ends as ``NOT_CONVERGED``.
-* The start is ``F = M Q`` plus one step of iterative refinement
-  ``F += M (Q - W F)`` (:func:`flrs_core.flrs.transitional_start_forces`), so that
+* The start is ``F = M Q''`` plus one step of iterative refinement
+  ``F += M (Q'' - W'' F)`` in the grasp's frame
+  (:func:`flrs_core.flrs.transitional_start_forces`), so that
   ``W F = Q`` holds to rounding even when ``cond(W_s) ~ 1 / min s_i`` is large; every
   later step adds internal forces only.  Disengaged contacts carry exactly zero force.
 
@@ -162,15 +167,15 @@ _STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
 # per-grasp cache
 # --------------------------------------------------------------------------------------
 class _Prepared:
-    __slots__ = ("geo", "rng", "space", "m", "dummies", "ref")
+    __slots__ = ("geo", "rng", "m", "dummies", "ref", "no_range")
 
     def __init__(self, grasp: Grasp, ref):
         m = grasp.m
-        A, C = self.space = _flrs.engaged_wrench_space(grasp)
-        # F0 = M Q, rows of s = 0 are zero
-        start = _flrs.transitional_start_map(grasp, space=self.space)
+        fr = grasp.frame
+        # F0 = M Q'', rows of s = 0 are zero
+        start = _flrs.transitional_start_map(grasp)
         geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
-        geo[:, K.GEO_POS:K.GEO_POS + 3] = grasp.positions
+        geo[:, K.GEO_POS:K.GEO_POS + 3] = fr.positions  # the grasp's frame
         geo[:, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals
         geo[:, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
         geo[:, K.GEO_MU] = grasp.friction
@@ -180,15 +185,20 @@ class _Prepared:
         geo[:, K.GEO_E:] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
-        rng[K.RG_K] = C.shape[0]
-        rng[K.RG_A:K.RG_A + 36] = A.reshape(36)
-        rng[K.RG_C:K.RG_C + C.size] = C.reshape(-1)
+        rng[K.RG_CENTER:K.RG_CENTER + 3] = fr.center
+        rng[K.RG_L] = fr.length
+        rng[K.RG_LINV] = 1.0 / fr.length
+        # the range test: the exact solver's projector, so that both make one decision
+        pnull = _exact().kernel_inputs(grasp).pnull
+        rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0
+        rng[K.RG_PNULL:K.RG_PNULL + 36] = pnull.reshape(36)
         rng.setflags(write=False)
         self.geo = geo
         self.rng = rng
         self.m = m
         self.dummies = (np.zeros((1, m, 3)), np.zeros((1, m, 3)), np.zeros((1, m, m)), np.zeros((1, 4)))
         self.ref = ref
+        self.no_range = {}  # ipar (by bytes) -> the same with the range test off
 
 
 _PREPARED: dict = {}
@@ -374,14 +384,27 @@ def _readonly(a):
     return a
 
 
-def _certificate(prep, grasp, Q):
-    """d of :func:`flrs_core.flrs.range_certificate` (the kernel decided that Q is outside
-    range(W_e) with the same A and C, so d is not None)."""
-    d, _ = _flrs.range_certificate(grasp, Q, prep.space)
-    if d is None:  # pragma: no cover - rounding at exactly the threshold
-        A, C = prep.space
-        d = A.T @ (C.T @ (C @ (A @ Q)))
-    return _readonly(d)
+def _range_verdict(grasp, Q):
+    """The one feasibility decision for a wrench the FLRS kernel found outside the range
+    of the engaged contacts' grasp matrix: the exact solver's, on the same range test
+    (its projector, in the grasp's frame) and the same certificate standard
+    (:func:`flrs_core.exact.certificate_quality`).  Returns its certificate (6,) when it
+    proves the wrench infeasible, else None (the wrench is within rounding of the range,
+    or no certificate passes: FLRS then iterates and certifies as usual, and never calls
+    infeasible what the exact solver solves)."""
+    r = _exact().solve_optimal(grasp, Q)
+    return r.certificate if r.status is Status.INFEASIBLE else None
+
+
+def _without_range_test(prep, params: _Params) -> _Params:
+    key = params.ipar.tobytes()
+    p = prep.no_range.get(key)
+    if p is None:
+        ipar = params.ipar.copy()
+        ipar[K.IP_NO_RANGE] = 1
+        ipar.setflags(write=False)
+        p = prep.no_range[key] = params._replace(ipar=ipar)
+    return p
 
 
 # --------------------------------------------------------------------------------------
@@ -413,6 +436,14 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     code = int(info[0])
     if code == K.BAD_WRENCH:
         raise _bad_wrench(Q)
+    cert = None
+    if code == K.WRENCH_NOT_IN_RANGE:
+        cert = _range_verdict(grasp, Q)
+        if cert is None:  # not proved infeasible: iterate after all
+            params = _without_range_test(prep, params)
+            F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar,
+                                           hF, hE, hW, hS)
+            code = int(info[0])
     it = int(info[1])
     residual = float(info[2])
     cmax = float(info[3])
@@ -434,7 +465,7 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
     return SolveResult(F, _STATUS_LIST[code], msg, "flrs", it, residual, margin, requested,
-                       _certificate(prep, grasp, Q) if code == K.WRENCH_NOT_IN_RANGE else None,
+                       cert if code == K.WRENCH_NOT_IN_RANGE else None,
                        None if cmax != cmax else cmax, 0, history)
 
 
@@ -659,6 +690,31 @@ def _batch_from_results(results, requested, m) -> BatchResult:
     )
 
 
+def _set_row(rows, b, r: SolveResult) -> None:
+    """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
+    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals = rows
+    Fs[b] = r.forces
+    status[b] = r.status.value
+    converged[b] = r.status is Status.CONVERGED
+    its[b] = r.iterations
+    res[b] = r.residual
+    margins[b] = r.friction_margin
+    methods[b] = r.method
+    messages[b] = r.message
+    cmax[b] = np.nan if r.c_max is None else r.c_max
+    fallbacks[b] = r.fallbacks
+    certs[b] = 0.0 if r.certificate is None else r.certificate
+    duals[b] = np.nan if r.dual is None else r.dual
+
+
+def _row_result(rows, b, requested) -> SolveResult:
+    """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
+    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals = rows
+    return SolveResult(Fs[b], Status(str(status[b])), messages[b], str(methods[b]), int(its[b]),
+                       float(res[b]), margins[b], requested, None,
+                       None if cmax[b] != cmax[b] else float(cmax[b]), int(fallbacks[b]))
+
+
 def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     """Solve for k wrenches (k, 6); row b equals ``solve(grasp, wrenches[b], method, ...)``.
 
@@ -686,29 +742,26 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         status = _STATUS_STRINGS[codes]
         converged = codes == K.CONVERGED
         certs = np.zeros((k, 6))
-        for b in np.flatnonzero(codes == K.WRENCH_NOT_IN_RANGE):
-            certs[b] = _certificate(prep, grasp, Qs[b])  # as _solve_flrs
         duals = np.full((k, 6), np.nan)
-        if method == "auto" and not converged.all():
-            exact = _exact()
+        # Rows that need more than the kernel (a range verdict, the auto fallback) are
+        # finished one by one, in order, by the calls solve makes: row b is then what
+        # solve(grasp, wrenches[b]) returns, call for call.
+        todo = np.flatnonzero((codes == K.WRENCH_NOT_IN_RANGE)
+                              | (~converged if method == "auto" else False))
+        if todo.size:
             messages = list(messages)
-            Fs, its, res, margins, cmax = Fs.copy(), its.copy(), res.copy(), margins.copy(), cmax.copy()
             status = status.copy()
-            for b in np.flatnonzero(~converged):
-                r = exact.solve_optimal(grasp, Qs[b], **fb)
-                Fs[b] = r.forces
-                status[b] = r.status.value
-                its[b] = r.iterations
-                res[b] = r.residual
-                margins[b] = r.friction_margin
-                methods[b] = r.method
-                fallbacks[b] = 1
-                cmax[b] = np.nan if r.c_max is None else r.c_max
-                messages[b] = f"FLRS {messages[b]}; answered by {r.method}: {r.message}"
-                converged[b] = r.status is Status.CONVERGED
-                certs[b] = 0.0 if r.certificate is None else r.certificate
-                if r.dual is not None:
-                    duals[b] = r.dual
+            rows = (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks,
+                    certs, duals)
+            for b in todo.tolist():
+                r = None
+                if codes[b] == K.WRENCH_NOT_IN_RANGE:
+                    r = _solve_flrs(grasp, Qs[b], params, method)
+                    _set_row(rows, b, r)
+                if method == "auto" and not converged[b]:
+                    if r is None:
+                        r = _row_result(rows, b, method)
+                    _set_row(rows, b, _fallback(grasp, Qs[b], r, fb))
             messages = tuple(messages)
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,

@@ -88,7 +88,7 @@ import scipy.sparse as sp
 from . import _dual_kernel as kern
 from . import _validation as v
 from .errors import FLRSInputError
-from .grasp import Grasp
+from .grasp import Grasp, _grasp_matrix as grasp_matrix
 from .result import (CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, BatchResult, SolveResult,
                      Status, certify)
 
@@ -147,7 +147,7 @@ OptimalResult = SolveResult
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis", "sqrt_ncone",
                  "engaged", "bidirectional", "model", "page", "weighted", "shape", "clarabel",
-                 "uniform", "upage", "__weakref__")
+                 "uniform", "upage", "center", "length", "__weakref__")
 
 
 _CACHE: dict = {}
@@ -190,11 +190,12 @@ def _forget(key, cache=_CACHE):
 def kernel_inputs(grasp: Grasp):
     """Per-grasp inputs of the kernel, cached per grasp object.
 
-    Returns an object with ``geo`` (m, 9) (``p`` [m], unit inward ``n``, ``mu``, kind,
-    engagement ``s``), ``winv`` (m,) default inverse weights ``(s_i / max s)^2``, ``pnull`` (6, 6)
-    projector onto wrenches that the engaged contacts cannot produce
-    (``I - W_e W_e^+``), ``rank_deficient`` and ``range_basis`` (6, r), an orthonormal
-    basis of range(W_e).
+    Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
+    ``n``, ``mu``, kind, engagement ``s``), ``winv`` (m,) default inverse weights
+    ``(s_i / max s)^2``, ``pnull`` (6, 6) projector onto wrenches that the engaged
+    contacts cannot produce (``I - W_e W_e^+``), ``rank_deficient`` and ``range_basis``
+    (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
+    ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
     key = id(grasp)
     data = _CACHE.get(key)
@@ -204,7 +205,7 @@ def kernel_inputs(grasp: Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     geo, winv, pnull, U, rank, model = kern.grasp_tables(
         grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional,
-        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT)
+        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT, grasp.scale)
     m = grasp.m
     data = _GraspData()
     data.ref = weakref.ref(grasp, _forget(key))
@@ -221,12 +222,14 @@ def kernel_inputs(grasp: Grasp):
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
+    data.center = model[kern.O_CX:kern.O_CX + 3]
+    data.length = float(model[kern.O_L])
     data.page = _new_page(data.model)
     data.weighted = (None, None, None)
     data.clarabel = None
     data.uniform = None
     data.upage = None
-    for a in (data.geo, data.winv, data.pnull, data.range_basis):
+    for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
     _CACHE[key] = data
     return data
@@ -263,7 +266,8 @@ def _weighted(data, weights):
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
         model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT)
+                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
+                                data.length)
         w = data.weighted = (key, model, _new_page(model))
     return w
 
@@ -346,10 +350,16 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
     return _certificate_verdict(data, Q, d, c)
 
 
+def _in_frame(data, Q):
+    """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
+    return kern.to_frame(data.center, data.length, np.ascontiguousarray(Q, dtype=np.float64))[0]
+
+
 def _force_scale(data, Q, c):
-    """``max(||Q||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
-    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) and shift c."""
-    return max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
+    """``max(||Q''||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
+    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object frame
+    (``Q''`` in the grasp's) and shift c."""
+    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, 1e-300)
 
 
 def _certificate_verdict(data, Q, d, c):
@@ -526,7 +536,8 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if data.uniform is None:
         data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
                                        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
-                                       data.bidirectional, v.MAGNITUDE_LIMIT)
+                                       data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
+                                       data.length)
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
@@ -612,7 +623,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
 # ----------------------------------------------------------------------------------
 class _ClarabelProblem:
     __slots__ = ("A", "P", "cones", "n", "r", "cone_rows", "cone_index", "engaged_index",
-                 "settings", "solver", "basis", "Wpinv")
+                 "settings", "solver", "basis", "W", "Wpinv")
 
 
 def _clarabel_settings():
@@ -638,6 +649,7 @@ def clarabel_problem(grasp: Grasp):
     ``r = rank W_e`` equalities ``B^T W_e x = B^T Q`` (B an orthonormal basis of
     range(W_e), so the rows are independent), then per cone contact the second-order
     cone ``(mu (n.f - c s), t1.f, t2.f)``.  ``b = (B^T Q, -mu c s, 0, 0, ...)``.
+    ``W_e`` and ``Q`` are those of the grasp's frame (:mod:`flrs_core.frame`).
     """
     import clarabel
 
@@ -649,7 +661,8 @@ def clarabel_problem(grasp: Grasp):
     engaged_index = np.flatnonzero(kind != kern.CONTACT_OFF)
     cone_index = np.flatnonzero(kind == kern.CONTACT_CONE)
     n = 3 * engaged_index.size
-    W = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
+    # the grasp matrix in the grasp's frame (the kernel's positions)
+    W = grasp_matrix(data.geo[:, :3]).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
     B = data.range_basis
     r = B.shape[1]
     rows = [B.T @ W]
@@ -675,6 +688,7 @@ def clarabel_problem(grasp: Grasp):
     prob.settings = _clarabel_settings()
     prob.solver = None
     prob.basis = B
+    prob.W = W
     prob.Wpinv = np.linalg.pinv(W) if n else np.zeros((0, 6))
     data.clarabel = prob
     return prob
@@ -741,10 +755,12 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
                              _readonly(np.asarray(marg, dtype=np.float64)), "clarabel",
                              None if cert is None else _readonly(cert))
 
-    null = Q - prob.basis @ (prob.basis.T @ Q)
+    Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
+    null = Qn - prob.basis @ (prob.basis.T @ Qn)
     nn = float(np.linalg.norm(null))
     if nn > NULL_TOL * fscale0:
-        d = null / nn
+        d = kern.dual_from_frame(data.center, data.length, null / nn)
+        d /= np.linalg.norm(d)
         ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
         if ok:
             return result(zero, Status.INFEASIBLE,
@@ -756,9 +772,9 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
-    sigma = max(float(np.max(np.abs(Q))), c)
+    sigma = max(float(np.max(np.abs(Qn))), c)
     sigma = sigma if sigma > 0.0 else 1.0
-    b = _clarabel_b(prob, grasp, Q / sigma, c / sigma)
+    b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
     eng = prob.engaged_index
     if weights is None and np.all(winv[eng] == 1.0):
         if prob.solver is None:
@@ -785,8 +801,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         x = sigma * np.asarray(sol.x)
         F = np.zeros((m, 3))
         Fe = x.reshape(-1, 3)
-        We = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, eng, :].reshape(6, -1)
-        corr = prob.Wpinv @ (Q - We @ x)  # least-norm polish of W F = Q
+        corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
         F[eng] = Fe + corr.reshape(-1, 3)
         valid, _, _, reason = certify(grasp, Q, F)
         if valid:
@@ -800,7 +815,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
                       f"clarabel: {status}, but the forces fail certification ({reason})", it)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         z = np.asarray(sol.z)
-        d = -(prob.basis @ z[:prob.r])
+        d = kern.dual_from_frame(data.center, data.length, -(prob.basis @ z[:prob.r]))
         dn = float(np.linalg.norm(d))
         if dn > 0.0:
             d = d / dn

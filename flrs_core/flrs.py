@@ -78,7 +78,8 @@ import math
 
 import numpy as np
 
-from .grasp import _cross_product_matrix, _grasp_matrix
+from .frame import dual_from_frame, to_frame
+from .grasp import _grasp_matrix
 
 __all__ = [
     "RULE_BASE",
@@ -112,6 +113,7 @@ __all__ = [
     "stability_offset_from_disturbance",
     "engaged_wrench_space",
     "RANGE_RTOL",
+    "RANK_RTOL",
     "range_certificate",
     "transitional_start_map",
     "transitional_start_forces",
@@ -619,18 +621,18 @@ def stability_offset_from_disturbance(disturbance: float, mu: float) -> float:
 
 
 def engaged_wrench_space(grasp):
-    """Normalized wrench coordinates and the wrenches the engaged contacts cannot make.
+    """The grasp's frame and the wrenches the engaged contacts cannot make.
 
     Range membership is decided from ``W_e``, the grasp matrix of the contacts with
     ``s_i > 0`` at unit weight (an engaged contact may carry any force in its cone,
-    however small ``s_i``; see :func:`range_certificate`).  To make the rank decision
-    independent of where the object origin is and of the grasp's size, wrenches are
-    taken about the engaged contacts' centroid ``c`` with the moment divided by their
-    size ``L`` (largest ``||p_i - c||``, 1 m for a single contact):
-    ``Q'' = A Q = (Q_f, (Q_m - c x Q_f) / L)``; then ``A W_e`` is the grasp matrix of
-    the points ``(p_i - c) / L``, whose entries are of order one.  Its SVD gives the
-    rank (singular values above ``sigma_max max(6, 3 m_e) eps``, numpy's
-    ``matrix_rank`` rule) and the orthonormal basis of the complement of its range.
+    however small ``s_i``; see :func:`range_certificate`), in the grasp's own frame
+    (:mod:`flrs_core.frame`): moments about the engaged contacts' centroid ``c``,
+    lengths in units of their size ``L``, ``Q'' = (Q_f, (Q_m - c x Q_f) / L)``; there
+    ``W''_e`` is the grasp matrix of the points ``(p_i - c) / L``, whose entries are of
+    order one, so the decision does not depend on where the object origin is or on
+    the grasp's size.  Its SVD gives the rank (singular values above ``RANK_RTOL``
+    times the largest, the exact solver's rule: :mod:`flrs_core._dual_kernel`) and the
+    projector onto the complement of its range.
 
     Parameters
     ----------
@@ -638,63 +640,59 @@ def engaged_wrench_space(grasp):
 
     Returns
     -------
-    A : (6, 6) the map ``Q -> Q''`` (force [N], moment / L [N]).
-    complement : (k, 6) orthonormal rows spanning the complement of ``range(A W_e)``;
-        ``k = 6 - rank(W_e)`` (0 for a grasp that can make every wrench direction, 6
-        when no contact is engaged).
+    frame : :class:`flrs_core.frame.GraspFrame`
+    pnull : (6, 6) orthogonal projector onto the complement of ``range(W''_e)`` (zero for
+        a grasp that can make every wrench direction, the identity when no contact is
+        engaged).
     """
+    fr = grasp.frame
     on = np.asarray(grasp.engagement) > 0.0
     if not on.any():
-        return np.eye(6), np.eye(6)
-    P = np.asarray(grasp.positions)[on]
-    c = P.mean(axis=0)
-    L = float(np.max(np.linalg.norm(P - c, axis=1)))
-    if not L > 0.0:
-        L = 1.0
-    A = np.eye(6)
-    A[3:, :3] = -_cross_product_matrix(c) / L
-    A[3:, 3:] /= L
-    U, sv, _ = np.linalg.svd(_normalized_grasp_matrix(P, c, L), full_matrices=True)
-    rank = int(np.sum(sv > sv[0] * max(6, 3 * int(on.sum())) * np.finfo(np.float64).eps))
-    return A, np.ascontiguousarray(U[:, rank:].T)
+        return fr, np.eye(6)
+    U, sv, _ = np.linalg.svd(_grasp_matrix(np.asarray(fr.positions)[on]), full_matrices=True)
+    rank = int(np.sum(sv > RANK_RTOL * sv[0])) if sv[0] > 0.0 else 0
+    Un = U[:, rank:]
+    return fr, Un @ Un.T
 
 
-def _normalized_grasp_matrix(P, c, L):
-    """``A W`` for contacts P (k, 3): the grasp matrix of the points ``(p_i - c) / L``."""
-    return _grasp_matrix((P - c) / L)
-
-
+#: Relative singular value below which a wrench direction counts as unreachable (the
+#: exact solver's ``_dual_kernel.RANK_RTOL``; a test checks they agree).
+RANK_RTOL = 1e-10
 #: A wrench is outside the range of the engaged contacts' grasp matrix when its
-#: component outside that range exceeds RANGE_RTOL of it, both in the normalized
-#: coordinates of :func:`engaged_wrench_space` (the kernel's ``_kernel.RANGE_RTOL``).
-RANGE_RTOL = 1e-9
+#: component outside that range exceeds RANGE_RTOL of it, both in the grasp's frame (the
+#: kernel's ``_kernel.RANGE_RTOL``, and the exact solver's ``NULL_TOL``: one range test).
+RANGE_RTOL = 1e-10
 
 
 def range_certificate(grasp, wrench: np.ndarray, space=None):
     """Is ``Q`` outside ``range(W_e)``?  Returns ``(d, fraction)``.
 
-    ``z = C A Q`` (``A``, ``C`` of :func:`engaged_wrench_space`) is the component of
-    ``Q'' = A Q`` outside ``range(A W_e)``; ``fraction = ||z|| / ||Q''||`` (0 for
-    ``Q = 0``).  When ``fraction > RANGE_RTOL``, no forces of the engaged contacts make
-    ``Q`` - whatever the cones - and ``d = A^T C^T z`` proves it: ``W_i^T d =
-    (A W_i)^T C^T z = 0`` for every engaged contact i (the rows of C are orthogonal to
-    ``range(A W_e)``), so ``d . (W F) = 0`` for every admissible F, while
-    ``d . Q = ||z||^2 > 0``.  Otherwise ``d`` is None.
+    ``z = N Q''`` (``N`` the projector of :func:`engaged_wrench_space`, ``Q''`` the
+    wrench in the grasp's frame) is the component of ``Q''`` outside ``range(W''_e)``;
+    ``fraction = ||z|| / ||Q''||`` (0 for ``Q = 0``).  When ``fraction > RANGE_RTOL``, no
+    forces of the engaged contacts make ``Q`` - whatever the cones - and ``z`` (in the
+    object frame, :func:`flrs_core.frame.dual_from_frame`, unit length) proves it:
+    ``W_i^T d = W''_i^T z = 0`` for every engaged contact i, so ``d . (W F) = 0`` for
+    every admissible F, while ``d . Q = z . Q'' = ||z||^2 > 0`` (up to the unit scaling).
+    Otherwise ``d`` is None.
 
-    FLRS claims infeasibility only in this case: internal forces never change
-    ``W F``, so a wrench outside the range can never be reached, and one inside it
-    is left to the iteration and the final certification.
+    FLRS claims infeasibility only in this case, and only when the exact solver's test
+    of the same certificate agrees (:func:`flrs_core.exact.certificate_quality`; see
+    :mod:`flrs_core.api`): internal forces never change ``W F``, so a wrench outside
+    the range can never be reached, and one inside it is left to the iteration and
+    the final certification.
     """
-    A, C = engaged_wrench_space(grasp) if space is None else space
-    q = A @ np.asarray(wrench, dtype=np.float64)
-    if C.shape[0] == 0:
+    fr, N = engaged_wrench_space(grasp) if space is None else space
+    q = to_frame(fr, wrench)
+    if not np.any(N):
         return None, 0.0
-    z = C @ q
+    z = N @ q
     qn = _robust_norm(q)
     fraction = _robust_norm(z) / qn if qn > 0.0 else 0.0
     if not fraction > RANGE_RTOL:
         return None, fraction
-    return A.T @ (C.T @ z), fraction
+    d = dual_from_frame(fr, z)
+    return d / _robust_norm(d), fraction
 
 
 def _robust_norm(x) -> float:
@@ -703,27 +701,23 @@ def _robust_norm(x) -> float:
 
 
 def transitional_start_map(grasp, space=None) -> np.ndarray:
-    """The (3m, 6) matrix ``M = S (A W_s)# A`` of the FLRS start ``F = M Q`` (A.1).
+    """The (3m, 6) matrix ``M = S (W''_s)#`` of the FLRS start ``F = M Q''`` (A.1).
 
-    ``S = diag(s_i I3)``, ``W_s = W S`` (eq. A.3), ``A`` the normalized wrench
-    coordinates of :func:`engaged_wrench_space` (``space``: its result, if at hand).  For a wrench in the range of W this
-    is the seed's ``S W_s# Q`` (the same minimum-norm weighted solution, in coordinates
-    where ``W`` is well scaled: 1e12 m from the origin works as well as 1 m).  Rows of
-    a disengaged contact are exactly zero; the entries of an engaged contact's rows are
+    ``S = diag(s_i I3)``, ``W''_s = W'' S`` (eq. A.3) with ``W''`` the grasp matrix in the
+    grasp's frame and ``Q''`` the wrench there (:mod:`flrs_core.frame`; ``space`` is
+    accepted for compatibility and unused).  For a wrench in the range of W this is the
+    seed's ``S W_s# Q`` (the same minimum-norm weighted solution, in coordinates where
+    ``W`` is well scaled: 1e12 m from the origin works as well as 1 m).  Rows of a
+    disengaged contact are exactly zero; the entries of an engaged contact's rows are
     of the order of its physical force, however small ``s_i``.
     """
     on = np.asarray(grasp.engagement) > 0.0
     M = np.zeros((3 * grasp.m, 6))
     if not on.any():
         return M
-    A, _ = engaged_wrench_space(grasp) if space is None else space
-    P = np.asarray(grasp.positions)
-    c = P[on].mean(axis=0)
-    L = float(np.max(np.linalg.norm(P[on] - c, axis=1)))
-    if not L > 0.0:
-        L = 1.0
     s3 = np.repeat(np.asarray(grasp.engagement, dtype=np.float64), 3)
-    M[:] = s3[:, None] * (np.linalg.pinv(_normalized_grasp_matrix(P, c, L) * s3[None, :]) @ A)
+    Wn = _grasp_matrix(np.asarray(grasp.frame.positions))
+    M[:] = s3[:, None] * np.linalg.pinv(Wn * s3[None, :])
     M[s3 == 0.0] = 0.0
     return M
 
@@ -736,21 +730,21 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
     ``f_i = s_i x_i``, so ``W F = W_s x = Q``, ``f_i = 0`` exactly for ``s_i = 0`` and F
     is continuous in s.  With all ``s_i = 1`` this is ``W# Q``.
 
-    Computed as ``F0 = M Q`` (:func:`transitional_start_map`) followed by one step of
-    iterative refinement, ``F = F0 + M (Q - W F0)``: ``cond(W_s)`` grows like
-    ``1 / min s_i``, and without the refinement ``||W F0 - Q||`` is ``eps cond(W_s)``
-    relative (1e-8 for ``s_i = 1e-8``), far above the 1e-9 of the certification.  The
-    refinement brings it back to rounding, relative to ``||F||``, for engagements down
-    to about 1e-12.  What the refinement cannot restore is the *minimum-norm* property:
-    the pseudoinverse of the graded ``W_s`` is accurate only to about
-    ``eps / min(s)^2`` relative, so below ``s ~ 1e-8`` the start may carry large
-    spurious internal forces (``||F|| ~ 1e6`` N for ``s = 1e-12`` on a unit wrench);
-    the iteration and the certification then say how far that gets.  A disengaged
-    contact's force is exactly zero whatever ``s`` the others have.
+    Computed in the grasp's frame as ``F0 = M Q''`` (:func:`transitional_start_map`)
+    followed by one step of iterative refinement, ``F = F0 + M (Q'' - W'' F0)``:
+    ``cond(W_s)`` grows like ``1 / min s_i``, and without the refinement
+    ``||W F0 - Q||`` is ``eps cond(W_s)`` relative (1e-8 for ``s_i = 1e-8``), far above the
+    1e-9 of the certification.  The refinement brings it back to rounding, relative to
+    ``||F||``, for engagements down to about 1e-12.  What the refinement cannot restore
+    is the *minimum-norm* property: the pseudoinverse of the graded ``W_s`` is accurate
+    only to about ``eps / min(s)^2`` relative, so below ``s ~ 1e-8`` the start may carry
+    large spurious internal forces (``||F|| ~ 1e6`` N for ``s = 1e-12`` on a unit
+    wrench); the iteration and the certification then say how far that gets.  A
+    disengaged contact's force is exactly zero whatever ``s`` the others have.
 
     Parameters
     ----------
-    grasp : Grasp.  wrench : (6,) [N, N m].
+    grasp : Grasp.  wrench : (6,) [N, N m], object frame.
     start_map : (3m, 6), optional, :func:`transitional_start_map` (computed if None).
 
     Returns
@@ -758,11 +752,11 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
     (m, 3) [N], object frame.
     """
     M = transitional_start_map(grasp) if start_map is None else start_map
-    Q = np.asarray(wrench, dtype=np.float64)
+    Q = to_frame(grasp.frame, wrench)
     F = np.array([_dot(M[r], Q) for r in range(3 * grasp.m)])
-    P = np.asarray(grasp.positions)
+    P = np.asarray(grasp.frame.positions)
     res = Q.copy()
-    for i in range(grasp.m):  # Q - W F in the kernel's order
+    for i in range(grasp.m):  # Q'' - W'' F in the kernel's order
         fx, fy, fz = F[3 * i:3 * i + 3]
         px, py, pz = P[i]
         res[0] -= fx
@@ -782,7 +776,8 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
                         apply_c_max=False, relative_offset=False):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
 
-    ``relative_offset=True`` uses ``convergence_offset * ||Q||`` as dX (not in the seed;
+    ``relative_offset=True`` uses ``convergence_offset * ||Q''||`` as dX (``Q''`` the
+    wrench in the grasp's frame, :mod:`flrs_core.frame`; not in the seed;
     makes FLRS scale invariant, see :mod:`flrs_core.api`).
 
     Slow and unvalidated: the readable definition against which the compiled kernel is
@@ -796,7 +791,8 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     """
     wrench = np.asarray(wrench, dtype=float)
     if relative_offset:
-        convergence_offset = convergence_offset * math.sqrt(_dot(wrench, wrench))
+        qn = to_frame(grasp.frame, wrench)
+        convergence_offset = convergence_offset * math.sqrt(_dot(qn, qn))
     F = transitional_start_forces(grasp, wrench)
     hist = {k: [] for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")}
     s = grasp.engagement

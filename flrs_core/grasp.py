@@ -23,6 +23,7 @@ import numpy as np
 
 from . import _validation as v
 from ._dual_kernel import accept_grasp as _accept_grasp
+from .frame import GraspFrame, make_frame
 from .errors import FLRSInputError
 
 __all__ = [
@@ -333,6 +334,7 @@ class Grasp:
         direction; 5 for two contacts)
     internal_directions : (m, m, 3) unit vectors e_ij, p_i towards p_j
     scale : float [m], largest distance of a contact from the centroid (for tolerances)
+    frame : :class:`flrs_core.frame.GraspFrame`, the grasp's own frame
 
     The inputs are checked and W is built at construction; frames, pinv, the weighted
     matrices, rank and internal directions are computed on first use, so that a loop
@@ -348,7 +350,7 @@ class Grasp:
     __slots__ = (
         "_positions", "_normals", "_friction", "_engagement", "_bidirectional",
         "_frames", "_W", "_pinv", "_Ws", "_pinv_s", "_rank", "_e", "_scale", "_m",
-        "__weakref__",
+        "_frame", "__weakref__",
     )
 
     def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
@@ -371,6 +373,7 @@ class Grasp:
         # Computed on first use (a loop whose contacts move every tick and solves with
         # the exact method needs none of them): see the properties below.
         self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
+        self._frame = None
 
     # read-only views ---------------------------------------------------------------
     positions = property(lambda self: self._positions, doc="(m, 3) contact points [m], object frame")
@@ -420,6 +423,14 @@ class Grasp:
         if self._rank is None:
             self._rank = int(np.linalg.matrix_rank(self._W))
         return self._rank
+
+    @property
+    def frame(self) -> GraspFrame:
+        """The grasp's own frame (:mod:`flrs_core.frame`): centre [m], length [m] and
+        the contact positions there, in which every solver and :func:`certify` work."""
+        if self._frame is None:
+            self._frame = make_frame(self._positions, self._engagement, self._scale)
+        return self._frame
 
     @property
     def internal_directions(self) -> np.ndarray:

@@ -13,6 +13,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
+from . import _dual_kernel as _kern
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import Grasp
@@ -25,6 +26,7 @@ __all__ = [
     "wrench_residual",
     "certify",
     "residual_rounding_bound",
+    "frame_residual",
     "WRENCH_RTOL",
     "CONE_ATOL",
 ]
@@ -131,33 +133,60 @@ def _wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
     return _norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench)
 
 
-def residual_rounding_bound(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
-    """Bound on the rounding error of the computed ``||W F - Q||`` [N, N m].
+def frame_residual(grasp, forces, wrench):
+    """``(r, bound, Q'')``: the wrench residual in the grasp's frame, ``r = ||W'' F - Q''||``
+    [N] (force, and moment about the engaged contacts' centroid in units of the grasp's
+    size: :mod:`flrs_core.frame`), the bound of :func:`residual_rounding_bound` and the
+    wrench there (6,).  ``forces`` (m, 3) float64, ``wrench`` (6,) float64, checked."""
+    fr = grasp.frame
+    Qn, qbound = _kern.to_frame(fr.center, fr.length, np.ascontiguousarray(wrench, dtype=np.float64))
+    F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    P = fr.positions
+    with np.errstate(over="ignore", invalid="ignore"):
+        r = np.concatenate([F.sum(axis=0), _cross_sum(P, F)]) - Qn
+        total = float(np.sum(np.abs(Qn))) + float(
+            np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1))))
+        bound = (2 * grasp.m + 4) * float(np.finfo(np.float64).eps) * total + float(qbound)
+    return _norm(r), bound, Qn
 
-    ``(2m + 4) eps (||Q||_1 + sum_i ||f_i||_1 (1 + 2 ||p_i||_inf))``: each component of
-    ``W F - Q`` sums at most 2m + 1 products and differences, each exact to ``eps``
-    relative.  For contacts a metre from the origin this is about 1e-15 ||F||; for
-    contacts 1e20 m away, moments of 1e20 ||F|| cancel and a residual computed as 0
-    may truly be 1e3: :func:`certify` then refuses to certify.
+
+def _cross_sum(P, F):
+    """``sum_i p_i x f_i`` (3,) for (m, 3) arrays."""
+    return np.array([np.sum(P[:, 1] * F[:, 2] - P[:, 2] * F[:, 1]),
+                     np.sum(P[:, 2] * F[:, 0] - P[:, 0] * F[:, 2]),
+                     np.sum(P[:, 0] * F[:, 1] - P[:, 1] * F[:, 0])])
+
+
+def residual_rounding_bound(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
+    """Bound on the rounding error of the residual :func:`certify` computes [N].
+
+    In the grasp's frame (positions ``q_i``, wrench ``Q''``, see :mod:`flrs_core.frame`):
+    ``(2m + 4) eps (||Q''||_1 + sum_i ||f_i||_1 (1 + 2 ||q_i||_inf))`` - each component of
+    ``W'' F - Q''`` sums at most 2m + 1 products and differences, each exact to ``eps``
+    relative, and ``|q_i| <= 1`` or so - plus the rounding of ``Q''`` itself (its
+    moment about the centroid is computed with error-free products: about
+    ``eps ||Q''_m||_1``).  About 1e-15 ||F|| wherever the origin is and whatever the
+    grasp's size: measured in the object frame, moments of contacts 1e20 m from the
+    origin cancel and a residual computed as 0 may truly be 1e3 N m.
     """
     F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
-    P = np.asarray(grasp.positions)
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = float(np.sum(np.abs(wrench))) + float(
-            np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1))))
-        return (2 * grasp.m + 4) * float(np.finfo(np.float64).eps) * total
+    Q = np.asarray(wrench, dtype=np.float64).reshape(6)
+    return frame_residual(grasp, F, Q)[1]
 
 
 def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     """Check forces against the wrench and the cones.
 
-    With ``scale = max(||F||, ||Q||, tiny)`` (``||.||`` the Euclidean norm over all
-    components, N and N m together), the forces are valid iff
+    Everything is measured in the grasp's own frame (:mod:`flrs_core.frame`): the
+    wrench ``Q'' = (Q_f, (Q_m - c x Q_f) / L)`` and the grasp matrix ``W''`` of the
+    positions ``(p_i - c) / L`` (c the engaged contacts' centroid, L the grasp's size),
+    so that the verdict does not depend on where the origin is or on the unit of length.
+    With ``scale = max(||F||, ||Q''||, tiny)`` (``||.||`` the Euclidean norm over all
+    components, all in N), the forces are valid iff
 
-    * ``||W F - Q|| + bound <= WRENCH_RTOL * scale`` - that is, ``W F = Q`` to 1e-9
-      relative to ``max(||F||, ||Q||)``, not to ``||Q||`` alone; ``bound`` is the
-      rounding bound of :func:`residual_rounding_bound` (negligible unless contacts are
-      very far from the origin, where a computed residual cannot be trusted);
+    * ``||W'' F - Q''|| + bound <= WRENCH_RTOL * scale`` - that is, ``W F = Q`` to 1e-9
+      relative to ``max(||F||, ||Q''||)``, not to ``||Q''||`` alone; ``bound`` is the
+      rounding bound of :func:`residual_rounding_bound` (about 1e-15 of the scale);
     * every uni-directional engaged contact has margin
       ``mu_i (n_i . f_i) - ||f_i,t|| >= -CONE_ATOL * scale`` (bi-directional ones have
       ``+inf``);
@@ -166,7 +195,9 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
       overflows (above about 1.8e308 N) are refused: they cannot be measured, and with an
       infinite scale every test above would pass.
 
-    Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid.
+    Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid
+    and ``residual`` is ``||W'' F - Q''||`` [N] (:func:`wrench_residual` gives the object
+    frame's ``||W F - Q||``).
     Forces (m, 3) or (3m,) that are not finite are reported as invalid (a solver's bad
     answer); a malformed grasp, wrench (shape, dtype, not finite) or forces array raises
     FLRSInputError.
@@ -176,19 +207,18 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     if not np.all(np.isfinite(forces)):
         return False, float("inf"), np.full(grasp.m, -np.inf), "forces are not finite"
     with np.errstate(over="ignore", invalid="ignore"):
-        residual = _wrench_residual(grasp, forces, wrench)
+        residual, bound, Qn = frame_residual(grasp, forces, wrench)
         margins = _friction_margin(grasp, forces)
         fnorm = _norm(forces)
-        qnorm = _norm(wrench)
+        qnorm = _norm(Qn)
     scale = max(fnorm, qnorm, np.finfo(float).tiny)
     if not np.isfinite(scale):
         return False, residual, margins, "the force norm overflows; forces this large cannot be certified"
     if not residual <= WRENCH_RTOL * scale:  # NaN and inf fail
         return False, residual, margins, f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative"
-    bound = residual_rounding_bound(grasp, forces, wrench)
     if not residual + bound <= WRENCH_RTOL * scale:
         return False, residual, margins, (f"wrench residual {residual:.3g} cannot be certified: its "
-                                          f"rounding bound is {bound:.3g} (contacts far from the origin)")
+                                          f"rounding bound is {bound:.3g}")
     bad = np.flatnonzero(~(margins >= -CONE_ATOL * scale))  # NaN fails
     if bad.size:
         i = int(bad[0])
@@ -216,9 +246,11 @@ class SolveResult(NamedTuple):
     method : str, the solver that produced ``forces`` ("flrs", "optimal", "clarabel").
     iterations : int, FLRS internal-force updates (the seed counts one more, its
         pseudoinverse start) or the exact solver's iterations.
-    residual : float, ||W F - Q|| (force [N] and moment [N m] components together).  A
-        ``CONVERGED`` result has ``residual <= 1e-9 max(||F||, ||Q||)`` - relative to the
-        larger of the force and wrench norms, not to ||Q|| alone (:func:`certify`).
+    residual : float [N], ``||W F - Q||`` measured in the grasp's frame (force, and
+        moment about the engaged contacts' centroid divided by the grasp's size:
+        :func:`certify`, :mod:`flrs_core.frame`).  A ``CONVERGED`` result has
+        ``residual <= 1e-9 max(||F||, ||Q''||)`` - relative to the larger of the force
+        and wrench norms, not to ||Q''|| alone.
     friction_margin : (m,) [N], see :func:`friction_margin`.
     requested_method : str, what the caller asked for (e.g. "auto").
     certificate : (6,) or None; for ``INFEASIBLE``, a direction d with d.Q > 0 and

@@ -2,7 +2,8 @@
 
 Nothing here trusts a number that flrs_core computed: validity is recomputed from the
 grasp's positions, normals, friction, engagement and bi-directional flags with plain
-numpy, and feasibility is decided by a linear program (scipy HiGHS) on friction
+numpy and exact rational arithmetic (the wrench residual, in the grasp's own frame, as
+issue #12 defines validity), and feasibility is decided by a linear program (scipy HiGHS) on friction
 pyramids, not by any solver of flrs_core.
 
 * A pyramid *inscribed* in every cone (edges on the cone) is a subset of the cone: if
@@ -16,6 +17,7 @@ pyramids, not by any solver of flrs_core.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 from scipy.optimize import linprog
@@ -29,28 +31,68 @@ EDGES = 16
 TINY = float(np.finfo(np.float64).tiny)
 
 
-def recompute(grasp, wrench, forces):
-    """Residual and margins of ``forces`` recomputed with numpy, on scaled data.
+def grasp_frame(grasp):
+    """The grasp's own frame, recomputed here: ``(c, L)`` with c the exact (rational)
+    centroid of the engaged contacts (of all when none is), L the power of two with
+    ``L <= d < 2 L``, d their largest distance from it (the whole grasp's size when that
+    is 0).  The definition of :mod:`flrs_core.frame`, written afresh."""
+    P = np.asarray(grasp.positions, dtype=np.float64)
+    on = np.asarray(grasp.engagement) > 0.0
+    sel = P[on] if on.any() else P
+    c = [sum(Fraction(float(x)) for x in sel[:, k]) / len(sel) for k in range(3)]
+    cf = np.array([float(x) for x in c])
+    d = float(np.max(np.linalg.norm(sel - cf, axis=1)))
+    if not d > 0.0:
+        d = float(np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))) or 1.0
+    return c, math.ldexp(1.0, math.frexp(d)[1] - 1)
 
-    Forces and wrench are divided by their largest magnitude first (both W F - Q and the
-    margins are homogeneous), so 1e-300 N and 1e40 N are checked as well as 1 N.
+
+def exact_frame_residual(grasp, wrench, forces):
+    """``(r, Q'')``: the residual ``W F - Q`` in the grasp's frame, ``(r_f, (r_m - c x r_f)
+    / L)``, computed exactly (rational arithmetic on the doubles given, then rounded
+    once per component), and the wrench there (6,), also exact then rounded."""
+    F = [[Fraction(float(x)) for x in row] for row in np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)]
+    Q = [Fraction(float(x)) for x in np.asarray(wrench, dtype=np.float64).reshape(6)]
+    P = [[Fraction(float(x)) for x in row] for row in np.asarray(grasp.positions, dtype=np.float64)]
+    c, L = grasp_frame(grasp)
+
+    def cross(a, b):
+        return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+    rf = [sum(f[k] for f in F) - Q[k] for k in range(3)]
+    mom = [sum(cross(p, f)[k] for p, f in zip(P, F)) - Q[3 + k] for k in range(3)]
+    Lq = Fraction(L)
+    cr = cross(c, rf)
+    r = rf + [(mom[k] - cr[k]) / Lq for k in range(3)]
+    cq = cross(c, Q[:3])
+    Qn = Q[:3] + [(Q[3 + k] - cq[k]) / Lq for k in range(3)]
+    return np.array([float(x) for x in r]), np.array([float(x) for x in Qn])
+
+
+def recompute(grasp, wrench, forces):
+    """Residual and margins of ``forces`` recomputed independently of flrs_core.
+
+    The residual is exact (:func:`exact_frame_residual`), in the grasp's frame (moments
+    about the engaged contacts' centroid, lengths in units of the grasp's size), relative
+    to ``max(||F||, ||Q''||)``: the criterion of ``flrs_core.certify``, which does not
+    depend on where the origin is or on the unit of length.  Margins are homogeneous:
+    forces are divided by their largest magnitude first, so 1e-300 N and 1e40 N are
+    checked as well as 1 N.
 
     Returns
     -------
-    rel_residual : ||W F - Q|| / max(||F||, ||Q||)
+    rel_residual : ||W'' F - Q''|| / max(||F||, ||Q''||)
     margins : (m,) mu (n.f) - ||f_t|| [N] (unscaled back), +inf for bi-directional
-    rel_margins : (m,) margins / max(||F||, ||Q||)
-    force_norms : (m,) ||f_i|| / max(||F||, ||Q||)
+    rel_margins : (m,) margins / max(||F||, ||Q''||)
+    force_norms : (m,) ||f_i|| / max(||F||, ||Q''||)
     """
     F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
-    Q = np.asarray(wrench, dtype=np.float64).reshape(6)
-    s = max(float(np.max(np.abs(F))), float(np.max(np.abs(Q))), 1e-300)
-    Fs, Qs = F / s, Q / s
-    P = np.asarray(grasp.positions)
+    r, Qn = exact_frame_residual(grasp, wrench, F)
+    s = max(float(np.max(np.abs(F))), float(np.max(np.abs(Qn))), 1e-300)
+    Fs, Qs = F / s, Qn / s
     N = np.asarray(grasp.normals)
-    made = np.concatenate([Fs.sum(axis=0), np.cross(P, Fs).sum(axis=0)])
     scale = max(float(np.linalg.norm(Fs)), float(np.linalg.norm(Qs)), 1e-300)
-    rel_res = float(np.linalg.norm(made - Qs)) / scale
+    rel_res = float(np.linalg.norm(r / s)) / scale
     fn = np.sum(Fs * N, axis=1)
     ft = Fs - fn[:, None] * N
     rel_margin = (np.asarray(grasp.friction) * fn - np.linalg.norm(ft, axis=1)) / scale

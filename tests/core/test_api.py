@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import flrs_core
+import flrs_core.frame
 from flrs_core import SEED_GRASPS, FLRSInputError, Grasp, SolveResult, Status, certify, solve, solve_batch
 from flrs_core import _kernel as K
 from flrs_core import api
@@ -446,12 +447,14 @@ def test_certify_refuses_forces_whose_norm_overflows():
 
 
 def _kernel_certify(g, Q, F):
+    """The FLRS kernel's certification of forces F for the wrench Q (object frame): the
+    kernel works in the grasp's frame, so Q goes there first, as the kernel takes it."""
     prep = api._prepared(g)
     F = np.ascontiguousarray(F, dtype=np.float64)
-    Q = np.asarray(Q, dtype=np.float64)
+    Qn, qbound = flrs_core.frame.to_frame_with_bound(g.frame, np.asarray(Q, dtype=np.float64))
     margin = np.empty(g.m)
-    residual = K._residual(Q, prep.geo, F)
-    return K._certify(Q, prep.geo, F, float(np.linalg.norm(Q)), residual, margin), margin
+    residual = K._residual(Qn, prep.geo, F)
+    return K._certify(Qn, prep.geo, F, float(np.linalg.norm(Qn)), residual, margin, qbound), margin
 
 
 def test_kernel_certification_refuses_overflow_and_nan():
@@ -467,18 +470,26 @@ def test_kernel_certification_refuses_overflow_and_nan():
     assert not valid and np.isnan(margin[2])
 
 
-def test_certification_refuses_residuals_lost_to_rounding():
-    """Contacts 1e20 m from the origin: the moments cancel and the computed residual
-    (1e-13) hid a true one of 347 N m; certify and the kernel now refuse."""
+def test_certification_is_measured_in_the_grasps_frame():
+    """Contacts 1e20 m from the origin (seed grasp 3 scaled by 1e20): measured in the
+    object frame, moments of 1e20 N m cancel and a residual computed as 1e-13 hid a
+    true one of 347 N m, so nothing could be certified.  In the grasp's frame (moments
+    about the centroid, lengths in units of the grasp's size, issue #12) it is the seed
+    grasp again: the same answer, certified, with a negligible rounding bound; and
+    forces that are wrong by 1e-6 of a moment arm are still refused."""
     g0 = SEED_GRASPS[3]
     g = Grasp(g0.positions * 1e20, g0.normals)
     q = PLANAR[5]
-    r = solve(g, q)
-    assert not r.converged
+    r, r0 = solve(g, q), solve(g0, q)
+    assert r.converged and r0.converged and r.iterations == r0.iterations
+    np.testing.assert_allclose(r.forces, r0.forces, rtol=1e-12, atol=1e-12)
     F = np.asarray(r.forces)
-    assert not certify(g, q, F)[0]
-    assert not _kernel_certify(g, q, F)[0]
-    assert flrs_core.result.residual_rounding_bound(g, F, q) > 1e-9 * np.linalg.norm(F)
-    # and near the origin the bound is negligible
-    r1 = solve(g0, q)
-    assert flrs_core.result.residual_rounding_bound(g0, r1.forces, q) < 1e-13 * np.linalg.norm(r1.forces)
+    assert certify(g, q, F)[0] and _kernel_certify(g, q, F)[0]
+    for grasp in (g, g0):
+        assert flrs_core.result.residual_rounding_bound(grasp, F, q) < 1e-13 * np.linalg.norm(F)
+    # a force couple the size of 1e-6 of the grasp's moment arm: refused in both frames
+    bad = F.copy()
+    bad[0, 2] += 1e-6
+    bad[2, 2] -= 1e-6
+    for grasp in (g, g0):
+        assert not certify(grasp, q, bad)[0] and not _kernel_certify(grasp, q, bad)[0]

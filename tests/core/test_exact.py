@@ -6,11 +6,13 @@ infeasibility are checked here independently, from the definition of the polar c
 
 from __future__ import annotations
 
+import math
 import pickle
 
 import numpy as np
 import pytest
 
+import flrs_core
 from flrs_core import exact
 from flrs_core import _dual_kernel as kern
 from flrs_core.errors import FLRSInputError
@@ -650,7 +652,8 @@ def test_packed_cold_start_data_match_their_definitions():
     for m in (2, 3, 7):
         for inst in random_instances(seed=21, m=m, count=8):
             d = exact.kernel_inputs(inst.grasp)
-            W = np.asarray(inst.grasp.grasp_matrix).reshape(6, m, 3)
+            # in the grasp's frame, as the kernel works (flrs_core.frame)
+            W = np.asarray(flrs_core.grasp_matrix(inst.grasp.frame.positions)).reshape(6, m, 3)
             kind, s = d.geo[:, 7], d.geo[:, 8]
             H0 = sum(d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != kern.CONTACT_OFF)
             b0 = sum(s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == kern.CONTACT_CONE)
@@ -670,7 +673,8 @@ def _tables_by_definition(grasp):
     winv = np.zeros(grasp.m)
     if on.any():
         winv[on] = (s[on] / s[on].max()) ** 2
-    W = np.asarray(grasp.grasp_matrix).reshape(6, grasp.m, 3)[:, on, :].reshape(6, -1)
+    W = np.asarray(flrs_core.grasp_matrix(grasp.frame.positions)).reshape(6, grasp.m, 3)
+    W = W[:, on, :].reshape(6, -1)
     if W.shape[1]:
         U, sv, _ = np.linalg.svd(W, full_matrices=True)
         rank = int(np.sum(sv > 1e-10 * sv[0]))
@@ -703,12 +707,20 @@ def test_grasp_tables_match_their_definitions(case):
         g = Grasp(P, N, rng.uniform(0.2, 1.0, size=m), engagement=s, bidirectional=b)
         geo, winv, pnull, U, rank, model = kern.grasp_tables(
             g.positions, g.normals, g.friction, g.engagement, g.bidirectional,
-            exact.CERTIFICATE_TOL, exact.WRENCH_RTOL, exact.CONE_ATOL, 1e50)
+            exact.CERTIFICATE_TOL, exact.WRENCH_RTOL, exact.CONE_ATOL, 1e50, g.scale)
+        fr = g.frame
         np.testing.assert_array_equal(model, kern.pack_model(geo, winv, pnull,
                                       exact.CERTIFICATE_TOL, exact.WRENCH_RTOL,
-                                      exact.CONE_ATOL, g.bidirectional, 1e50))
+                                      exact.CONE_ATOL, g.bidirectional, 1e50, fr.center,
+                                      fr.length))
         kind, winv_ref, rank_ref, pnull_ref = _tables_by_definition(g)
-        np.testing.assert_array_equal(geo[:, 0:3], g.positions)
+        # the grasp's frame: centroid of the engaged contacts, a power-of-two length
+        on = g.engagement > 0
+        sel = g.positions[on] if on.any() else g.positions
+        np.testing.assert_allclose(fr.center, sel.mean(axis=0), rtol=1e-14, atol=1e-15)
+        d = np.max(np.linalg.norm(sel - fr.center, axis=1)) if on.sum() > 1 else g.scale
+        assert fr.length <= d < 2 * fr.length and math.frexp(fr.length)[0] == 0.5
+        np.testing.assert_array_equal(geo[:, 0:3], (g.positions - fr.center) / fr.length)
         np.testing.assert_array_equal(geo[:, 3:6], g.normals)
         np.testing.assert_array_equal(geo[:, 6], g.friction)
         np.testing.assert_array_equal(geo[:, 7], kind)
@@ -746,7 +758,7 @@ def test_gram_test_only_claims_full_rank_where_the_svd_finds_it():
         sv = np.linalg.svd(W, compute_uv=False) if W.shape[1] else np.zeros(1)
         svd_rank = int(np.sum(sv > 1e-10 * sv[0])) if sv[0] > 0 else 0
         geo = np.zeros((m, kern.GEO_COLUMNS))
-        geo[:, 0:3], geo[:, 7] = P, kind
+        geo[:, 0:3], geo[:, 7] = P, kind  # (the test holds in any frame: raw positions)
         if on.any() and kern._full_rank_by_gram(geo):
             claimed += 1
             assert svd_rank == 6, (P, sv)

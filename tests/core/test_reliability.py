@@ -21,6 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import flrs_core
+import flrs_core.frame
 from flrs_core import METHODS, FLRSInputError, Grasp, Status, solve, solve_batch
 from flrs_core import _kernel as K
 from flrs_core import _validation as V
@@ -206,7 +207,9 @@ def test_absolute_offset_is_a_force_small_wrenches_need_a_smaller_one():
     for g, Q in _scale_cases():
         ref = solve(g, Q)  # unit wrench, dX = 0.05
         for c in (1e-3, 0.01, 100.0, 1e4):
-            by_hand = solve(g, c * Q, convergence_offset=0.05 * np.linalg.norm(c * Q))
+            # relative_offset scales dX with the wrench's norm in the grasp's frame
+            qn = np.linalg.norm(flrs_core.frame.to_frame(g.frame, c * Q))
+            by_hand = solve(g, c * Q, convergence_offset=0.05 * qn)
             rel = solve(g, c * Q, relative_offset=True)
             np.testing.assert_allclose(by_hand.forces, rel.forces, rtol=1e-9, atol=1e-12 * c)
             absolute = solve(g, c * Q)
