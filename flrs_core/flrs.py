@@ -1,6 +1,6 @@
 """The FLRS iteration of Hunter (1996), one readable function per equation.
 
-This module is the *definition* of the Fuzzy Logic Resolution Solver (chapters IV-VI
+This module is the *definition* of the Fuzzy Logic Reactive System (chapters IV-VI
 and appendix A of the seed).  The compiled kernel in :mod:`flrs_core._kernel` runs the
 same arithmetic in one loop for speed; the tests compare the two step by step.
 Nothing here is fast, nothing here is validated: the public boundary is
@@ -18,12 +18,13 @@ Frames and units
 
 MATLAB semantics and where we depart (documented choices)
 ---------------------------------------------------------
-* Steps 1-8 of ``docs/flrs-notes.md`` follow ``f_sol.m``: error to the *convergence*
-  cone, stop test on the true (or, with a stability offset, the stability) cone, pair
-  weights from the ``RB_ef`` Sugeno rule base with MATLAB's ``cfd_wt`` singletons, the
-  controlling contact L with the largest positive ``dF_i . er_i``, step (5.54), and the
-  extrapolated step (6.7) once the same L has controlled three updates in a row from the
-  fourth update on (MATLAB's ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
+* Steps 1-8 of ``docs/design.md`` ("Steps of one solve") follow ``f_sol.m``: error to
+  the *convergence* cone, stop test on the true (or, with a stability offset, the
+  stability) cone, pair weights from the ``RB_ef`` Sugeno rule base with MATLAB's
+  ``cfd_wt`` singletons, the controlling contact L with the largest positive
+  ``dF_i . er_i``, step (5.54), and the extrapolated step (6.7) once the same L has
+  controlled three updates in a row from the fourth update on (MATLAB's
+  ``numit > 3 & iq == [iq(1) iq(1) iq(1)]``).
 * Iterations count internal-force updates; the seed counts its pseudoinverse start as
   one more.
 * Stall - a documented departure from MATLAB.  When no ``dF_i . er_i`` is positive,
@@ -64,6 +65,9 @@ MATLAB semantics and where we depart (documented choices)
   (a membership grade of 1e-16) is blown up by the scale-invariant step (5.54) into a
   full step, and a genuinely stalled problem oscillates up to the iteration cap instead
   of being reported as stalled.
+* Ties for the controlling contact go to the first index to a relative
+  :data:`TIE_RTOL` (1e-12), MATLAB's rule in exact arithmetic, so that rounding does not
+  choose between mirror contacts (:func:`controlling_contact`).
 * ``cos theta``, ``sin theta`` of eq. (4.3) are evaluated as ``f_y / rho``, ``f_z / rho``
   (the same numbers without trigonometry; on the axis the tangential target is zero).
 * C_max (5.52): computed as ``f_sol.m`` does (zone-B1 bound, denominator
@@ -78,6 +82,7 @@ import math
 
 import numpy as np
 
+from ._kernel import TIE_RTOL
 from .frame import dual_from_frame, to_frame
 from .grasp import _grasp_matrix
 
@@ -106,6 +111,7 @@ __all__ = [
     "analytic_pair_weights",
     "internal_force_increment",
     "controlling_contact",
+    "TIE_RTOL",
     "scale_factor",
     "extrapolated_scale_factor",
     "use_extrapolated_step",
@@ -432,11 +438,14 @@ def odd_power(x: float, n: int) -> float:
     return r
 
 
-def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 3, noise: float = WEIGHT_NOISE) -> np.ndarray:
+def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 1, noise: float = WEIGHT_NOISE) -> np.ndarray:
     """Analytic weighting of appendix A.4, eq. (A.7): ``w_ij = ((er_ij + er_ji) / 2)^n``.
 
     ``n`` a positive odd integer, so that ``w`` is increasing and passes through zero
-    (the convergence requirement after eq. 5.8).
+    (the convergence requirement after eq. 5.8).  The seed leaves n open; the trial
+    branch of ``f_sol.m`` (``tst_flag``, ``kk = 0``) computes ``d_er / 2``, i.e. n = 1,
+    the default here, chosen by measurement (``benchmarks/analytic_exponent.py``:
+    n = 1 converges most often on general grasps; n = 3, 5 give smaller norms).
 
     Weights with ``|w| <= noise`` are set to zero.
 
@@ -501,8 +510,13 @@ def internal_force_increment(grasp, weights: np.ndarray) -> np.ndarray:
 def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
     """Step 7: the contact L with the largest positive ``dF_i . er_f_i``; -1 if none.
 
-    Ties go to the first such contact (``f_sol.m`` uses a strict ``>``).  For -1 (a
-    stall) see "Stall" in the module docs: MATLAB keeps the previous L, we stop.
+    Ties go to the first such contact, as ``f_sol.m``'s strict ``>`` does in exact
+    arithmetic: a later contact replaces the best so far only if its product exceeds
+    the best's by more than :data:`TIE_RTOL` (1e-12) relative.  Mirror contacts of a
+    symmetric grasp (the seed's spheres at 90 and 270 degrees) tie up to rounding, and
+    without the tolerance the order of the floating-point operations would pick L.
+    For -1 (a stall) see "Stall" in the module docs: MATLAB keeps the previous L, we
+    stop.
 
     Parameters
     ----------
@@ -525,7 +539,7 @@ def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
     best, L = 0.0, -1
     for i in range(errors.shape[0]):
         v = _dot(increment[i], errors[i])
-        if v > best:
+        if v > best + TIE_RTOL * best:  # best >= 0
             best, L = v, i
     return L
 
@@ -771,7 +785,7 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
 
 def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET, stability_offset=0.0,
                         max_iterations=MAX_ITERATIONS, extrapolate=True, weighting="fuzzy",
-                        analytic_exponent=3, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
+                        analytic_exponent=1, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
                         output_singletons=OUTPUT_SINGLETONS, output_areas=OUTPUT_AREAS,
                         apply_c_max=False, relative_offset=False):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.

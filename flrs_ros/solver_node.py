@@ -14,7 +14,8 @@ Topics (relative names, so that a namespace per hand just works):
 * ``contact_markers`` (visualization_msgs/MarkerArray, out; at most ``marker_rate``).
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out; ``diagnostics_rate``).
 
-Service ``solve`` (flrs_interfaces/SolveGrasp), independent of the stream.
+Service ``solve`` (flrs_interfaces/SolveGrasp; reliable, 100 waiting requests),
+independent of the stream.
 
 Bad inputs are rejected with a throttled warning and counted in the diagnostics; the
 node keeps its last valid inputs.  No exception escapes a callback.
@@ -46,9 +47,10 @@ from flrs_interfaces.srv import SolveGrasp
 from . import conversions as conv
 from . import qos
 from .params import describe, packaged_defaults
-from .spin import spin_until_stopped
+from .spin import exit_now, prepare_kernels, spin_until_stopped
 
-__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS"]
+__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS",
+           "SERVICE_QOS"]
 
 #: Commands: reliable; the depth is the ``command_queue_depth`` parameter (default 100:
 #: the timer answers the latest command, answer_every_command needs every one taken).
@@ -60,6 +62,7 @@ GEOMETRY_QOS = qos.reliable(1, latched=True)
 #: oldest unacknowledged samples) and each publish waits longer for acknowledgements.
 FORCES_QOS = qos.reliable(100)
 MARKER_QOS = qos.reliable(1, latched=True)
+SERVICE_QOS = qos.SOLVE_SERVICE
 
 WEIGHTINGS = ("fuzzy", "analytic")
 #: Timer periods a late contact_forces tick makes up, at most (see _on_publish).
@@ -74,8 +77,9 @@ THROTTLE_S = 1.0
 WARM_KEEP_MOVE = 0.05
 WARM_KEEP_ANGLE = 0.05
 
-# The seed's three-contact unit sphere (used if config/solver_node.yaml is not found).
-_SEED = flrs_core.SEED_GRASPS[3]
+# The seed's three-contact unit sphere (used if config/solver_node.yaml is not found);
+# positions only, since building a Grasp at import would run a compiled check.
+_SEED_POSITIONS = flrs_core.sphere_positions(*zip(*flrs_core.SEED_SPHERE_ANGLES[:3]))
 _CONVERGED = flrs_core.Status.CONVERGED
 
 #: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
@@ -87,7 +91,7 @@ DEFAULTS = {
     "flrs.max_iterations": 30,
     "flrs.extrapolate": True,
     "flrs.weighting": "fuzzy",
-    "flrs.analytic_exponent": 3,
+    "flrs.analytic_exponent": 1,
     "exact.cone_shift": 0.0,
     "exact.weights": [0.0],
     "exact.warm_start": True,
@@ -96,13 +100,13 @@ DEFAULTS = {
     "marker_rate": 10.0,
     "diagnostics_rate": 1.0,
     "command_timeout": 0.5,
-    "answer_every_command": False,
+    "answer_every_command": True,
     "command_queue_depth": 100,
     "max_contacts": 64,
     "marker_force_scale": 0.25,
     "geometry.frame_id": "object",
-    "geometry.positions": [float(x) for x in np.round(_SEED.positions, 12).ravel()],
-    "geometry.normals": [float(x) for x in np.round(_SEED.normals, 12).ravel()],
+    "geometry.positions": [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
+    "geometry.normals": [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
     "geometry.friction": [0.4],
     "geometry.engagement": [1.0, 1.0, 1.0],
     "geometry.bidirectional": [False, False, False],
@@ -300,7 +304,8 @@ class SolverNode(Node):
                                                       self._on_geometry, GEOMETRY_QOS,
                                                       event_callbacks=_quiet_sub())
         self._unmatched_seen = {}
-        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve)
+        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve,
+                                              qos_profile=SERVICE_QOS)
         self._period_ns = int(round(1e9 / values["publish_rate"]))
         self._ticks = 0  # contact_forces messages published by the timer
         self._ticks_made_up = 0
@@ -421,9 +426,10 @@ class SolverNode(Node):
 
     def _warm_up(self) -> None:
         t0 = time.perf_counter()
-        warmup = getattr(flrs_core, "warmup", None)
-        if warmup is not None:
-            warmup()
+        # A node built in a process that has not prepared the kernels (main() does, before
+        # rclpy) says whether it compiles or loads them.
+        fresh = flrs_core.kernel_counts()[0] == 0
+        flrs_core.warmup(progress=self.get_logger().info if fresh else None)
         q = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
@@ -857,6 +863,10 @@ def main(args=None) -> int:
     handlers), ``spin`` stops (see ``flrs_ros.spin``: also when the signal lands in the
     middle of an rcl call), and the node is destroyed cleanly (exit code 0).
     """
+    # The kernels before rclpy: a first start compiles for about a minute, and says so;
+    # a signal meanwhile stops the process at once (exit 0) instead of after the compile.
+    if not prepare_kernels("solver_node"):
+        exit_now(0)
     rclpy.init(args=args)
     node = None
     code = 0

@@ -67,8 +67,27 @@ def test_package_xml_is_format_3_ament_python_named_flrs_ros():
 def test_package_xml_declares_every_runtime_dependency():
     deps = {e.text for e in _package_xml().findall("exec_depend")}
     for needed in ("rclpy", "geometry_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
-                   "flrs_interfaces", "python3-numpy", "python3-scipy", "python3-numba"):
+                   "flrs_interfaces", "python3-numpy", "python3-scipy", "python3-numba",
+                   "python3-yaml"):  # python3-yaml: flrs_ros.params reads config/*.yaml
         assert needed in deps, needed
+
+
+def test_ros_extra_declares_pyyaml():
+    # flrs_ros.params imports yaml; a venv install must not rely on rclpy pulling it in.
+    from importlib.metadata import requires
+
+    reqs = [r.replace(" ", "").lower() for r in requires("flrs_ros") or []]
+    assert any(r.startswith("pyyaml") and 'extra=="ros"' in r for r in reqs), reqs
+
+
+def test_python_requires_is_the_interface_packages():
+    import tomllib
+
+    tree = ast.parse((ROOT / "setup.py").read_text())
+    declared = [kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
+                for kw in node.keywords if kw.arg == "python_requires"]
+    pyproject = tomllib.loads((ROOT / "flrs_interfaces_py" / "pyproject.toml").read_text())
+    assert declared == [">=3.11"] == [pyproject["project"]["requires-python"]]
 
 
 def test_interface_package_is_an_ament_cmake_package_named_flrs_interfaces():
@@ -98,8 +117,9 @@ def test_console_scripts_are_installed_and_point_at_main():
     from importlib.metadata import entry_points
 
     eps = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
-    assert eps.get("solver_node") == "flrs_ros.solver_node:main"
-    assert eps.get("load_generator_node") == "flrs_ros.load_generator_node:main"
+    assert eps.get("solver_node") == "flrs_ros.entry:solver_node"
+    assert eps.get("load_generator_node") == "flrs_ros.entry:load_generator_node"
+    assert eps.get("flrs-compile") == "flrs_core.compile:main"
     bindir = pathlib.Path(sys.executable).parent
     assert (bindir / "solver_node").exists() or (bindir.parent / "lib" / "flrs_ros" / "solver_node").exists()
 
@@ -144,9 +164,53 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
     for script in ("solver_node", "load_generator_node"):
         path = ws / "install" / "lib" / "flrs_ros" / script
         assert path.exists(), script
-        assert f"flrs_ros.{script}" in path.read_text() or "load_entry_point" in path.read_text()
+        assert "flrs_ros.entry" in path.read_text() or "load_entry_point" in path.read_text()
     assert (ws / "install" / "share" / "flrs_ros" / "config" / "solver_node.yaml").exists()
     assert list((ws / "install").rglob("flrs_interfaces/msg/_contact_forces.py"))
+    build_log = "".join(p.read_text(errors="replace")
+                        for p in (ws / "log").rglob("flrs_ros/stdout*.log"))
+    assert "flrs-compile: kernels ready in" in build_log, build_log[-3000:]
+    _installed_solver_starts_without_compiling(ws, env)
+
+
+def _installed_solver_starts_without_compiling(ws, env):
+    """The colcon-installed solver_node (a copy of the source at a new path) loads the
+    kernels this checkout compiled instead of compiling them again."""
+    import signal
+    import time
+
+    import flrs_core
+
+    flrs_core.warmup()  # the shared cache holds this source's kernels from here on
+    env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF", PYTHONUNBUFFERED="1")
+    where = subprocess.run(["bash", "-c", f"source {ws}/install/setup.bash && exec {sys.executable} "
+                            "-c 'import flrs_core; print(flrs_core.__file__)'"],
+                           env=env, cwd=ws.parent, capture_output=True, text=True, timeout=120)
+    assert where.stdout.strip().startswith(str(ws / "install")), where.stdout + where.stderr
+    script = ws / "install" / "lib" / "flrs_ros" / "solver_node"
+    proc = subprocess.Popen(["bash", "-c", f"source {ws}/install/setup.bash && exec {script}"],
+                            env=env, cwd=ws.parent, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines = []
+    try:
+        deadline = time.monotonic() + 180.0
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "ready:" in line:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+        lines.append(rest)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    log = "".join(lines)
+    assert proc.returncode == 0, log
+    assert "ready:" in log and "(0 compiled," in log, log
 
 
 @pytest.mark.parametrize("inherited, expected", [(None, "LOCALHOST"), ("SUBNET", "LOCALHOST"),
