@@ -247,7 +247,7 @@ def _pack(opts) -> _Params:
     fpar[K.FP_SINGLETONS:K.FP_SINGLETONS + 7] = opts["output_singletons"]
     fpar[K.FP_AREAS:K.FP_AREAS + 7] = opts["output_areas"]
     fpar[K.FP_RULES:K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
-    ipar = np.empty(K.IP_SIZE, dtype=np.int64)
+    ipar = np.zeros(K.IP_SIZE, dtype=np.int64)  # every slot defined, even a new one
     ipar[K.IP_MAXIT] = opts["max_iterations"]
     ipar[K.IP_EXTRAP] = int(opts["extrapolate"])
     ipar[K.IP_WEIGHTING] = 0 if opts["weighting"] == "fuzzy" else 1
@@ -255,6 +255,7 @@ def _pack(opts) -> _Params:
     ipar[K.IP_CMAX] = int(opts["apply_c_max"])
     ipar[K.IP_HISTORY] = int(opts["history"])
     ipar[K.IP_RELATIVE] = int(opts["relative_offset"])
+    ipar[K.IP_NO_RANGE] = 0  # the range test on (see _without_range_test)
     fpar.setflags(write=False)
     ipar.setflags(write=False)
     return _Params(fpar, ipar, bool(opts["history"]), int(opts["max_iterations"]))

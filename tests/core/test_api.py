@@ -491,3 +491,15 @@ def test_certification_is_measured_in_the_grasps_frame():
     bad[2, 2] -= 1e-6
     for grasp in (g, g0):
         assert not certify(grasp, q, bad)[0] and not _kernel_certify(grasp, q, bad)[0]
+
+
+def test_packed_integer_options_have_no_undefined_slot():
+    """ipar was np.empty: a slot _pack did not set (the range-test switch) held whatever
+    the memory held, and FLRS skipped its range test depending on earlier tests."""
+    junk = np.full(4 * K.IP_SIZE, 7, dtype=np.int64)  # leave non-zero memory behind
+    del junk
+    p = api._pack(api.FLRS_OPTIONS)
+    assert p.ipar[K.IP_NO_RANGE] == 0
+    g = Grasp([[1.0, 0, 0], [-1.0, 0, 0]], [[-1.0, 0, 0], [1.0, 0, 0]], 0.4)
+    r = solve(g, [0, 0, 0, 1.0, 0, 0], max_iterations=7)  # a fresh option set
+    assert r.status is Status.INFEASIBLE and r.iterations == 0
