@@ -827,4 +827,10 @@ def warmup(progress=None) -> float:
     solve(g, Q, method="optimal", warm_start=r)
     solve(g, Q, method="optimal", weights=[1.0, 2.0, 3.0])
     solve_batch(g, Q[None, :], method="optimal")
+    # the grasp's frame (flrs_core.frame), used by certify, the range verdict and Clarabel
+    from . import frame as _frame
+    from .result import certify
+
+    certify(g, Q, r.forces)
+    _frame.dual_to_frame(g.frame, _frame.dual_from_frame(g.frame, Q))
     return time.perf_counter() - t0

@@ -352,7 +352,7 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
 def _in_frame(data, Q):
     """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
-    return kern.to_frame(data.center, data.length, np.ascontiguousarray(Q, dtype=np.float64))[0]
+    return kern.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
 
 
 def _force_scale(data, Q, c):
@@ -759,7 +759,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     null = Qn - prob.basis @ (prob.basis.T @ Qn)
     nn = float(np.linalg.norm(null))
     if nn > NULL_TOL * fscale0:
-        d = kern.dual_from_frame(data.center, data.length, null / nn)
+        d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
         d /= np.linalg.norm(d)
         ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
         if ok:
@@ -815,7 +815,8 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
                       f"clarabel: {status}, but the forces fail certification ({reason})", it)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         z = np.asarray(sol.z)
-        d = kern.dual_from_frame(data.center, data.length, -(prob.basis @ z[:prob.r]))
+        d = kern.dual_from_frame(data.center, data.length,
+                                  np.array(-(prob.basis @ z[:prob.r]), dtype=np.float64))
         dn = float(np.linalg.norm(d))
         if dn > 0.0:
             d = d / dn

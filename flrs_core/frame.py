@@ -76,7 +76,7 @@ def grasp_frame(grasp) -> GraspFrame:
 def to_frame_with_bound(frame: GraspFrame, wrench):
     """``(Q'' (6,), bound)``: the wrench (6,) [N, N m] in the grasp's frame and a bound
     on the rounding error of its moment part (1-norm, [N])."""
-    Q = np.ascontiguousarray(wrench, dtype=np.float64)
+    Q = np.array(wrench, dtype=np.float64)  # a fresh copy: one compiled signature
     return _kern.to_frame(frame.center, frame.length, Q)
 
 
@@ -87,9 +87,9 @@ def to_frame(frame: GraspFrame, wrench) -> np.ndarray:
 
 def dual_from_frame(frame: GraspFrame, d) -> np.ndarray:
     """A multiplier or certificate of the grasp's frame (6,) in the object frame."""
-    return _kern.dual_from_frame(frame.center, frame.length, np.ascontiguousarray(d, dtype=np.float64))
+    return _kern.dual_from_frame(frame.center, frame.length, np.array(d, dtype=np.float64))
 
 
 def dual_to_frame(frame: GraspFrame, d) -> np.ndarray:
     """A multiplier or certificate of the object frame (6,) in the grasp's frame."""
-    return _kern.dual_to_frame(frame.center, frame.length, np.ascontiguousarray(d, dtype=np.float64))
+    return _kern.dual_to_frame(frame.center, frame.length, np.array(d, dtype=np.float64))

@@ -139,7 +139,7 @@ def frame_residual(grasp, forces, wrench):
     size: :mod:`flrs_core.frame`), the bound of :func:`residual_rounding_bound` and the
     wrench there (6,).  ``forces`` (m, 3) float64, ``wrench`` (6,) float64, checked."""
     fr = grasp.frame
-    Qn, qbound = _kern.to_frame(fr.center, fr.length, np.ascontiguousarray(wrench, dtype=np.float64))
+    Qn, qbound = _kern.to_frame(fr.center, fr.length, np.array(wrench, dtype=np.float64))
     F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
     P = fr.positions
     with np.errstate(over="ignore", invalid="ignore"):
