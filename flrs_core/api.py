@@ -694,12 +694,14 @@ def _batch_from_results(results, requested, m) -> BatchResult:
         requested,
         _rows6(results, "certificate", 0.0),
         _rows6(results, "dual", np.nan),
+        _readonly(np.array([bool(r.optimal_verified) for r in results], dtype=bool)),
     )
 
 
 def _set_row(rows, b, r: SolveResult) -> None:
     """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
-    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals = rows
+    (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals,
+     verified) = rows
     Fs[b] = r.forces
     status[b] = r.status.value
     converged[b] = r.status is Status.CONVERGED
@@ -712,11 +714,12 @@ def _set_row(rows, b, r: SolveResult) -> None:
     fallbacks[b] = r.fallbacks
     certs[b] = 0.0 if r.certificate is None else r.certificate
     duals[b] = np.nan if r.dual is None else r.dual
+    verified[b] = r.optimal_verified
 
 
 def _row_result(rows, b, requested) -> SolveResult:
     """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
-    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals = rows
+    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks = rows[:10]
     return SolveResult(Fs[b], Status(str(status[b])), messages[b], str(methods[b]), int(its[b]),
                        float(res[b]), margins[b], requested, None,
                        None if cmax[b] != cmax[b] else float(cmax[b]), int(fallbacks[b]))
@@ -750,6 +753,7 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         converged = codes == K.CONVERGED
         certs = np.zeros((k, 6))
         duals = np.full((k, 6), np.nan)
+        verified = np.zeros(k, dtype=bool)
         # Rows that need more than the kernel (a range verdict, the auto fallback) are
         # finished one by one, in order, by the calls solve makes: row b is then what
         # solve(grasp, wrenches[b]) returns, call for call.
@@ -759,7 +763,7 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
             messages = list(messages)
             status = status.copy()
             rows = (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks,
-                    certs, duals)
+                    certs, duals, verified)
             for b in todo.tolist():
                 r = None
                 if codes[b] == K.WRENCH_NOT_IN_RANGE:
@@ -773,7 +777,7 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,
                            _readonly(cmax), _readonly(fallbacks), method, _readonly(certs),
-                           _readonly(duals))
+                           _readonly(duals), _readonly(verified))
     if not _good_wrench(Qs):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     exact = _exact()

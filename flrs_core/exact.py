@@ -94,7 +94,8 @@ from .result import (CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, BatchRe
 
 __all__ = [
     "OptimalResult", "BatchResult", "solve_optimal", "solve_optimal_batch", "solve_clarabel",
-    "certificate_quality", "kernel_inputs", "clarabel_problem",
+    "certificate_quality", "optimality_gap", "kernel_inputs", "clarabel_problem",
+    "OPTIMALITY_RTOL",
     "DEFAULT_TOL", "CERTIFICATE_TOL", "SEED_CONE_SHIFT",
 ]
 
@@ -350,6 +351,104 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
     return _certificate_verdict(data, Q, d, c)
 
 
+#: An answer is shown optimal when its weighted objective ``p(F) = 1/2 sum_i w_i ||f_i||^2``
+#: exceeds the dual bound ``g(l)`` of its multiplier by at most OPTIMALITY_RTOL of
+#: ``p(F)`` (rounding of the comparison included): every admissible assignment has
+#: ``p >= g(l)`` (weak duality), so the weighted norm is then within OPTIMALITY_RTOL / 2
+#: of the minimum (relative).  See :func:`optimality_gap`.
+OPTIMALITY_RTOL = 1e-8
+
+
+def _dual_forces(data, winv, c, ln):
+    """``(F(l), y)`` (m, 3) each, in the grasp's frame, for a multiplier ``ln`` (6,) there:
+    ``y_i = W_i^T l = l_f + l_m x q_i`` and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i - c s_i n_i)``
+    (``R^3`` for bi-directional contacts, 0 for disengaged ones): the minimizer of the
+    Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual")."""
+    geo = data.geo
+    P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
+    y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
+    z = y * winv[:, None]
+    F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
+    cone = kind == kern.CONTACT_CONE
+    if np.any(cone):
+        apex = (c * s[cone])[:, None] * N[cone]
+        zc = z[cone] - apex
+        zn = np.sum(zc * N[cone], axis=1)
+        zt = zc - zn[:, None] * N[cone]
+        t = np.linalg.norm(zt, axis=1)
+        m_ = mu[cone]
+        inside = t <= m_ * zn
+        polar = m_ * t <= -zn
+        a = (zn + m_ * t) / (1.0 + m_ * m_)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
+        proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
+        F[cone] = apex + proj
+    return F, y
+
+
+def _gap(data, winv, c, Qn, F, ln):
+    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there)."""
+    on = data.engaged
+    w = np.zeros(data.m)
+    w[on] = 1.0 / winv[on]
+    Fl, y = _dual_forces(data, winv, c, ln)
+    pt = 0.5 * w * np.sum(F * F, axis=1)
+    gt = 0.5 * w * np.sum(Fl * Fl, axis=1) - np.sum(y * Fl, axis=1)
+    lq = float(ln @ Qn)
+    p = float(np.sum(pt))
+    g = lq + float(np.sum(gt[on]))
+    terms = abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(
+        np.sum(np.abs(y * Fl)))
+    return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
+
+
+def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, weights=None):
+    """Are ``forces`` shown to be the minimum-norm optimum by the multiplier ``dual``?
+
+    Weak duality: for every multiplier ``l`` (6,) and every admissible F (``W F = Q``,
+    ``f_i`` in the shifted cones), ``p(F) = 1/2 sum_i w_i ||f_i||^2 >= g(l)``, the Lagrange
+    dual function of :mod:`flrs_core._dual_kernel`.  So ``p(F) - g(l)`` bounds how far F
+    is from the optimum: its weighted norm exceeds the minimum by at most
+    ``(p - g) / (2 p)`` relative (and ``||F - F*||_w^2 <= 2 (p - g)`` up to F's own
+    residual).  Evaluated in the grasp's frame (:mod:`flrs_core.frame`).
+
+    Parameters
+    ----------
+    grasp : Grasp.  wrench : (6,) [N, N m].  forces : (m, 3) [N].
+    dual : (6,) multiplier ``l`` of ``W F = Q`` (object frame), e.g. ``result.dual``.
+    cone_shift, weights : as :func:`solve_optimal`.
+
+    Returns
+    -------
+    verified : bool, ``p - g + rounding <= OPTIMALITY_RTOL p`` (or F = 0 and Q = 0).
+    relative_gap : float, ``(p - g) / p`` (0 when p = 0).
+    """
+    data = kernel_inputs(grasp)
+    Q = _check_wrench(wrench)
+    F = v.real_array(forces, "forces", shape=(data.m, 3))
+    d = v.real_array(dual, "dual", shape=(6,))
+    c = _check_shift(cone_shift)
+    return _optimality(data, _inverse_weights(data, weights), c, Q, F, d)
+
+
+def _optimality(data, winv, c, Q, F, dual):
+    """:func:`optimality_gap` for checked inputs; ``dual`` in the object frame (None:
+    nothing is shown)."""
+    if dual is None:
+        return False, math.inf
+    Qn = _in_frame(data, Q)
+    ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
+    with np.errstate(over="ignore", invalid="ignore"):
+        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln)
+    if not (math.isfinite(p) and math.isfinite(g)):
+        return False, math.inf
+    if p == 0.0:
+        return bool(g >= -err), 0.0
+    rel = (p - g) / p
+    return bool(p - g + err <= OPTIMALITY_RTOL * p), float(rel)
+
+
 def _in_frame(data, Q):
     """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
     return kern.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
@@ -482,7 +581,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     if code == 0:  # kern.CODE_CONVERGED
         _last_dual = dual
         return _tuple_new(SolveResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res,
-                                        margins, "optimal", None, None, 0, None, dual))
+                                        margins, "optimal", None, None, 0, None, dual, True))
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
                         dual, page[4][k].copy(), it, res)
 
@@ -504,7 +603,7 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
                    f"admissible assignment with ||F - C|| < {bound:.3g} N)")
             return _tuple_new(SolveResult, (
                 _readonly(F), Status.INFEASIBLE, msg, "optimal", it, res, _readonly(margins),
-                "optimal", _readonly(cert), None, 0, None, _readonly(dual)))
+                "optimal", _readonly(cert), None, 0, None, _readonly(dual), False))
         why = "its infeasibility certificate did not verify"
     elif code == kern.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
@@ -514,10 +613,39 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
     if r is not None:
         return r
     fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
+    if fb.dual is not None and fb.status is not Status.INFEASIBLE:
+        r = _refine(data, wrench, cone_shift, weights, fb, why)
+        if r is not None:
+            return r
     return SolveResult(fb.forces, fb.status,
                        f"optimal kernel: {why}; answered by clarabel: {fb.message}",
                        "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
-                       fb.certificate, None, 1)
+                       fb.certificate, None, 1, None, fb.dual, fb.optimal_verified)
+
+
+#: Newton iterations of the refinement from Clarabel's multiplier (:func:`_refine`).
+REFINE_ITERATIONS = MAX_ITERATIONS
+
+
+def _refine(data, wrench, cone_shift, weights, fb, why):
+    """The dual kernel again, started from Clarabel's multiplier ``fb.dual``: from a point
+    that close to the optimum semismooth Newton converges in a few steps where it could
+    not from its own start, and its answer meets the kernel's criteria (certified, and
+    the dual gradient ``W F(l) - Q`` within ``DEFAULT_TOL``: the KKT conditions, so the
+    minimum norm).  Run on a copy of the model, so that the reuse record of the next
+    solve (:mod:`flrs_core._dual_kernel`, "Reuse") is what it would be without the
+    fallback (``solve_batch`` equals looped ``solve``).  None if it does not converge."""
+    model = data.page[0] if weights is None else _weighted(data, weights)[1]
+    page = _new_page(model, 1)
+    code, it, res, k = _dual_newton(page[0], np.ascontiguousarray(wrench, dtype=np.float64),
+                                    np.array(fb.dual, dtype=np.float64), float(cone_shift),
+                                    REFINE_ITERATIONS, DEFAULT_TOL)
+    if code != kern.CODE_CONVERGED or k < 0:
+        return None
+    msg = (f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
+           f"by the kernel from its multiplier in {it} iterations: minimum-norm forces, certified")
+    return SolveResult(page[1][k], Status.CONVERGED, msg, "clarabel", fb.iterations + it, res,
+                       page[2][k], "optimal", None, None, 1, None, page[3][k], True)
 
 
 def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
@@ -600,6 +728,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     iterations = info[:, 1].astype(np.int64)
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
+    verified = codes == kern.CODE_CONVERGED
     for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
         r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, int(codes[j]), F[j].copy(),
                          margins[j].copy(), duals[j].copy(), certs[j].copy(),
@@ -607,15 +736,15 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
         F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status.value, r.method
         iterations[j], residual[j], messages[j], fallbacks[j] = r.iterations, r.residual, r.message, r.fallbacks
         certs[j] = 0.0 if r.certificate is None else r.certificate
-        if r.dual is None:
-            duals[j] = np.nan
+        duals[j] = np.nan if r.dual is None else r.dual
+        verified[j] = r.optimal_verified
     converged = codes == kern.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
-    for a in arrays + (fallbacks, certs, duals):
+    for a in arrays + (fallbacks, certs, duals, verified):
         a.setflags(write=False)
     return BatchResult(*arrays, tuple(messages), _readonly(np.full(k, np.nan)), fallbacks,
-                       "optimal", certs, duals)
+                       "optimal", certs, duals, verified)
 
 
 # ----------------------------------------------------------------------------------
@@ -719,6 +848,20 @@ def _clarabel_b(prob, grasp, Q, c):
     return b
 
 
+def _clarabel_dual(data, prob, sol, scale):
+    """Clarabel's multiplier of ``W F = Q`` in the dual kernel's convention, object frame.
+
+    Clarabel's KKT conditions ``P x + A^T z = 0`` with the equality rows ``B^T W'' x =
+    B^T Q'' / sigma`` and ``P = diag(w) / alpha`` give ``w F = W''^T l'' + (cone terms)``
+    with ``l'' = -alpha sigma B z_eq`` (``scale = alpha sigma``); mapped to the object
+    frame by :func:`flrs_core.frame.dual_from_frame`."""
+    z = np.asarray(sol.z, dtype=np.float64)
+    ln = -scale * (prob.basis @ z[:prob.r]) if prob.r else np.zeros(6)
+    if not np.all(np.isfinite(ln)):
+        return None
+    return kern.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
+
+
 def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
     """The reference minimum-norm solve, eqs. (2.30)-(2.32), by Clarabel (interior point).
 
@@ -748,12 +891,13 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     fscale0 = _force_scale(data, Q, c)
     zero = np.zeros((m, 3))
 
-    def result(F, status, msg, it, cert=None):
+    def result(F, status, msg, it, cert=None, dual=None, verified=False):
         F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
         _, res, marg, _ = certify(grasp, Q, F)
         return OptimalResult(_readonly(F), status, msg, "clarabel", it, float(res),
                              _readonly(np.asarray(marg, dtype=np.float64)), "clarabel",
-                             None if cert is None else _readonly(cert))
+                             None if cert is None else _readonly(cert), None, 0, None,
+                             None if dual is None else _readonly(dual), bool(verified))
 
     Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
     null = Qn - prob.basis @ (prob.basis.T @ Qn)
@@ -776,6 +920,7 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     sigma = sigma if sigma > 0.0 else 1.0
     b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
     eng = prob.engaged_index
+    alpha = 1.0  # P = diag(w_i) / alpha
     if weights is None and np.all(winv[eng] == 1.0):
         if prob.solver is None:
             prob.solver = _clarabel_solver(prob.P, prob)
@@ -790,7 +935,8 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         # multiplier of W F = Q grow with the largest entry of P).
         pw = 1.0 / winv[eng]
         span = float(np.max(pw) / np.min(pw))
-        pw = pw / (np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+        alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+        pw = pw / alpha
         P = sp.diags(np.repeat(pw, 3), format="csc")
         solver = _clarabel_solver(P, prob)
         solver.update(b=b)
@@ -802,17 +948,23 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         F = np.zeros((m, 3))
         Fe = x.reshape(-1, 3)
         corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
+        dual = _clarabel_dual(data, prob, sol, alpha * sigma)
         F[eng] = Fe + corr.reshape(-1, 3)
         valid, _, _, reason = certify(grasp, Q, F)
-        if valid:
-            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
-        # The polish may push a contact on the cone boundary out by rounding: try raw.
-        F[eng] = Fe
-        valid, _, _, reason2 = certify(grasp, Q, F)
-        if valid:
-            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
-        return result(F, Status.NOT_CONVERGED,
-                      f"clarabel: {status}, but the forces fail certification ({reason})", it)
+        if not valid:
+            # The polish may push a contact on the cone boundary out by rounding: try raw.
+            F[eng] = Fe
+            valid, _, _, _ = certify(grasp, Q, F)
+        if not valid:
+            return result(F, Status.NOT_CONVERGED,
+                          f"clarabel: {status}, but the forces fail certification ({reason})",
+                          it, None, dual)
+        verified, gap = _optimality(data, winv, c, Q, F, dual)
+        msg = (f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+               "(duality gap of its multiplier)" if verified else
+               f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+               f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})")
+        return result(F, Status.CONVERGED, msg, it, None, dual, verified)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         z = np.asarray(sol.z)
         d = kern.dual_from_frame(data.center, data.length,

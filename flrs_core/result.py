@@ -262,9 +262,16 @@ class SolveResult(NamedTuple):
     fallbacks : int, how many times a further solver had to be called.
     history : dict of arrays or None (``forces``: (k+1, m, 3), ``errors``: (k+1, m, 3),
         ``controlling``: (k,)), when asked for with ``history=True``.
-    dual : (6,) or None, the exact kernel's Lagrange multiplier ``l`` of ``W F = Q``
-        (method "optimal"); pass it, or the result, as ``warm_start`` of the next exact
-        solve.  None for FLRS and Clarabel answers.
+    dual : (6,) or None, the Lagrange multiplier ``l`` of ``W F = Q`` (object frame) of
+        an exact answer: the dual kernel's, or Clarabel's equality multiplier mapped to
+        the same convention; pass it, or the result, as ``warm_start`` of the next exact
+        solve.  None for FLRS.
+    optimal_verified : bool, True when the forces are shown to be the (weighted)
+        minimum-norm optimum by ``dual``: the weak-duality gap of
+        :func:`flrs_core.exact.optimality_gap` is below ``OPTIMALITY_RTOL``, so the norm
+        is within 5e-9 of the minimum.  A CONVERGED exact answer with False is valid
+        (it passed :func:`certify`) but not shown optimal; the message says so.  Always
+        False for FLRS (a heuristic) and for answers that are not CONVERGED.
     """
 
     forces: np.ndarray
@@ -280,6 +287,7 @@ class SolveResult(NamedTuple):
     fallbacks: int = 0
     history: Optional[dict] = None
     dual: Optional[np.ndarray] = None
+    optimal_verified: bool = False
 
     @property
     def converged(self) -> bool:
@@ -323,6 +331,7 @@ class _BatchFields(NamedTuple):
     requested_method: str
     certificates: Optional[np.ndarray] = None
     duals: Optional[np.ndarray] = None
+    optimal_verified: Optional[np.ndarray] = None
 
 
 class BatchResult(_BatchFields):
@@ -347,8 +356,9 @@ class BatchResult(_BatchFields):
     requested_method : str.
     certificates : (k, 6) or None; row b is the row's ``certificate`` (zeros where it
         has none).
-    duals : (k, 6) or None; row b is the exact kernel's dual multiplier (usable as a
-        ``warm_start``), nan where the row has none (FLRS, Clarabel).
+    duals : (k, 6) or None; row b is the row's ``dual`` (usable as a ``warm_start``),
+        nan where the row has none (FLRS).
+    optimal_verified : (k,) bool or None; row b is the row's ``optimal_verified``.
 
     ``len(batch)`` is k, the number of wrenches (not the number of fields, as for a
     plain named tuple); ``batch._replace(...)`` works as for any named tuple.

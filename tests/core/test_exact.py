@@ -429,8 +429,9 @@ def test_a_result_is_a_warm_start_even_through_solve():
         assert by_result.converged and by_result.iterations == by_dual.iterations
         np.testing.assert_allclose(by_result.forces, by_dual.forces, atol=1e-12)
         assert by_result.iterations < exact.solve_optimal(g, Q2).iterations
-        r = fn(warm_start=exact.solve_clarabel(g, Q))  # dual None: a cold start
-        assert r.converged and r.iterations == exact.solve_optimal(g, Q2).iterations
+        # Clarabel's result carries its multiplier (issue #12): a warm start too
+        r = fn(warm_start=exact.solve_clarabel(g, Q))
+        assert r.converged and r.iterations < exact.solve_optimal(g, Q2).iterations
         with pytest.raises(FLRSInputError) as err:  # a result is not a dual
             fn(warm_start=cold._replace(dual=cold))
         assert err.value.argument == "warm_start"
@@ -530,7 +531,9 @@ def test_batch_fallback_rows_are_counted_and_explained():
         assert b.fallbacks[j] == r.fallbacks and b.method[j] == r.method
         assert b.messages[j] == r.message and b.status[j] == r.status.value
         if r.fallbacks:
-            assert "answered by clarabel" in b.messages[j] and np.isnan(b.duals[j]).all()
+            # the row's multiplier (Clarabel's, or the refined kernel's), as solve's
+            assert "answered by clarabel" in b.messages[j] and b.optimal_verified[j] == r.optimal_verified
+            np.testing.assert_array_equal(b.duals[j], np.full(6, np.nan) if r.dual is None else r.dual)
     assert b.fallbacks.sum() >= 1 and (b.method == "clarabel").sum() == b.fallbacks.sum()
 
 
