@@ -303,11 +303,12 @@ def dual_to_frame(center, length, d):
 @njit(cache=True, error_model="numpy")
 def frame_tables(P, s, size):
     """The grasp's frame of contacts ``P`` (m, 3) [m] with engagements ``s`` (m,):
-    ``(center (3,), length, positions (m, 3))`` (:mod:`flrs_core.frame`).
+    ``(center (3,), length, positions (m, 3), size)`` (:mod:`flrs_core.frame`).
 
     ``center`` is the centroid of the engaged contacts (of all, if none is engaged),
     ``length`` the power of two ``L <= d < 2 L``, ``d`` their largest distance from it
-    (``size``, the whole grasp's, when that is 0: one engaged contact), and
+    (``size``, the whole grasp's, when that is 0: one engaged contact; returned as the
+    last item), and
     ``positions = (P - center) / L``: each subtraction rounds once (relative to the
     result), the division is exact.
     """
@@ -347,7 +348,7 @@ def frame_tables(P, s, size):
     center[0] = cx
     center[1] = cy
     center[2] = cz
-    return center, length, Q
+    return center, length, Q, d
 
 
 @njit(cache=True, error_model="numpy")
@@ -1339,7 +1340,7 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
     :func:`pack_model` of them.
     """
     m = P.shape[0]
-    center, length, Pn = frame_tables(P, s, size)
+    center, length, Pn, _ = frame_tables(P, s, size)
     geo = np.empty((m, GEO_COLUMNS))
     kind = np.empty(m)
     n = 0

@@ -29,7 +29,8 @@ the same in both frames.
     :func:`~flrs_core.flrs.range_certificate`: ``[0]`` 1.0 if W_e has rank < 6,
     ``[1:4]`` c [m], ``[4]`` L [m], ``[5]`` 1 / L, ``[6:42]`` the projector onto the
     complement of range(W''_e) (6 x 6 row-major; the exact solver's, so that both make
-    one range decision).
+    one range decision), ``[42]`` L / d (d the grasp's size: the relative offset's
+    moments are in units of d, exactly proportional to the grasp).
 ``fpar`` float64: ``[0]`` dX [N], ``[1]`` f_c [N], ``[2:9]`` input centres,
     ``[9:16]`` output singletons, ``[16:23]`` output areas, ``[23:72]`` the rule base
     as floats 1..7, row-major: ``fpar[23 + 7 a + b]`` is ``rule_base[a, b]``, the
@@ -37,7 +38,7 @@ the same in both frames.
     ``RB_ef(mf_ERd(jj, l), mf_ERd(ii, k))`` with ``jj`` indexing ``er_dot_ij``.
 ``ipar`` int64: ``[0]`` max iterations, ``[1]`` extrapolate, ``[2]`` weighting
     (0 fuzzy, 1 analytic), ``[3]`` analytic exponent, ``[4]`` apply C_max,
-    ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q''||),
+    ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q''||, moments over d),
     ``[7]`` skip the range test (the caller found the wrench's certificate wanting).
 
 Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
@@ -63,7 +64,7 @@ FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 
 # layout of ipar
 IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_NO_RANGE, IP_SIZE = range(9)
 # layout of rng
-RG_K, RG_CENTER, RG_L, RG_LINV, RG_PNULL, RG_SIZE = 0, 1, 4, 5, 6, 42
+RG_K, RG_CENTER, RG_L, RG_LINV, RG_PNULL, RG_MSCALE, RG_SIZE = 0, 1, 4, 5, 6, 42, 43
 INFO_SIZE = 6
 # history step columns
 HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
@@ -239,8 +240,9 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
                                  + geo[i, b + 3] * r3 + geo[i, b + 4] * r4 + geo[i, b + 5] * r5)
 
     qn = _norm6(Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
-    if relative:  # relative_offset=True: dX [N per N of ||Q||], see api
-        dX = dX * qn
+    if relative:  # relative_offset=True: dX [N per N of ||Q||], moments over d, see api
+        ms = rng[RG_MSCALE]
+        dX = dX * _norm6(Q[0], Q[1], Q[2], Q[3] * ms, Q[4] * ms, Q[5] * ms)
 
     status = -1
     cmax = math.nan

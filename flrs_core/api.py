@@ -24,12 +24,12 @@ convergence_offset : float in [0, 1e50], default 0.05 [N]
     ``relative_offset=True``.
 relative_offset : bool, default False
     If True, ``convergence_offset`` is a fraction of ``||Q''||`` (the 6-vector norm of
-    the wrench in the grasp's frame, :mod:`flrs_core.frame`: force and moment about the
-    engaged contacts' centroid over the grasp's size, so that the offset does not change
-    when the origin moves): the offset used is ``convergence_offset * ||Q''||`` [N].
-    FLRS is then scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces
-    of ``solve(g, Q)`` (exactly for powers of two, to rounding otherwise) when
-    ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
+    the wrench in the grasp's frame, :func:`flrs_core.frame.wrench_norm`: force and
+    moment about the engaged contacts' centroid over the grasp's size d, so that the
+    offset does not change when the origin moves, the grasp turns or the unit of length
+    changes): the offset used is ``convergence_offset * ||Q''||`` [N].  FLRS is then
+    scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces of ``solve(g, Q)``
+    (exactly for powers of two, to rounding otherwise) when ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
     disturbance bound, eq. A.6).
 stability_offset : float in [0, 1e50], default 0.0 [N]
     f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
@@ -194,6 +194,7 @@ class _Prepared:
         rng[K.RG_CENTER:K.RG_CENTER + 3] = fr.center
         rng[K.RG_L] = fr.length
         rng[K.RG_LINV] = 1.0 / fr.length
+        rng[K.RG_MSCALE] = fr.length / fr.size
         # the range test: the exact solver's projector, so that both make one decision
         pnull = _exact().kernel_inputs(grasp).pnull
         rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0

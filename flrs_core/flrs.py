@@ -83,7 +83,7 @@ import math
 import numpy as np
 
 from ._kernel import TIE_RTOL
-from .frame import dual_from_frame, to_frame
+from .frame import dual_from_frame, to_frame, wrench_norm
 from .grasp import _grasp_matrix
 
 __all__ = [
@@ -791,7 +791,8 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
 
     ``relative_offset=True`` uses ``convergence_offset * ||Q''||`` as dX (``Q''`` the
-    wrench in the grasp's frame, :mod:`flrs_core.frame`; not in the seed;
+    wrench in the grasp's frame with moments over its size,
+    :func:`flrs_core.frame.wrench_norm`; not in the seed;
     makes FLRS scale invariant, see :mod:`flrs_core.api`).
 
     Slow and unvalidated: the readable definition against which the compiled kernel is
@@ -805,8 +806,7 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     """
     wrench = np.asarray(wrench, dtype=float)
     if relative_offset:
-        qn = to_frame(grasp.frame, wrench)
-        convergence_offset = convergence_offset * math.sqrt(_dot(qn, qn))
+        convergence_offset = convergence_offset * wrench_norm(grasp.frame, wrench)
     F = transitional_start_forces(grasp, wrench)
     hist = {k: [] for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")}
     s = grasp.engagement

@@ -39,6 +39,7 @@ the reasoning and the limits.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -46,26 +47,39 @@ import numpy as np
 from . import _dual_kernel as _kern
 
 __all__ = ["GraspFrame", "grasp_frame", "to_frame", "to_frame_with_bound", "dual_from_frame",
-           "dual_to_frame"]
+           "dual_to_frame", "wrench_norm"]
 
 
 class GraspFrame(NamedTuple):
-    """The grasp's frame: ``center`` c (3,) [m], ``length`` L [m] (a power of two) and
-    the contact ``positions`` there, ``(p_i - c) / L`` (m, 3) (read-only)."""
+    """The grasp's frame: ``center`` c (3,) [m], ``length`` L [m] (a power of two), the
+    contact ``positions`` there, ``(p_i - c) / L`` (m, 3) (read-only), and ``size`` d [m],
+    the distance L rounds (``L <= d < 2 L``): where a quantity must scale exactly with
+    the grasp (FLRS's ``relative_offset``), moments are divided by d rather than L."""
 
     center: np.ndarray
     length: float
     positions: np.ndarray
+    size: float
 
 
 def make_frame(positions, engagement, size) -> GraspFrame:
     """The frame of contacts ``positions`` (m, 3) [m] with ``engagement`` (m,); ``size``
     [m] serves as ``d`` when at most one contact is engaged.  (Grasp.frame caches it.)"""
-    c, L, q = _kern.frame_tables(np.ascontiguousarray(positions, dtype=np.float64),
-                                 np.ascontiguousarray(engagement, dtype=np.float64), float(size))
+    c, L, q, d = _kern.frame_tables(np.ascontiguousarray(positions, dtype=np.float64),
+                                    np.ascontiguousarray(engagement, dtype=np.float64),
+                                    float(size))
     c.setflags(write=False)
     q.setflags(write=False)
-    return GraspFrame(c, float(L), q)
+    return GraspFrame(c, float(L), q, float(d))
+
+
+def wrench_norm(frame: GraspFrame, wrench) -> float:
+    """``||(Q_f, (Q_m - c x Q_f) / d)||`` [N]: the wrench's norm in the grasp's frame
+    with moments in units of its size d, so that it is the same number wherever the
+    origin is and whatever the unit of length (FLRS's ``relative_offset``)."""
+    q = to_frame(frame, wrench)
+    q[3:] *= frame.length / frame.size
+    return math.hypot(*q.tolist())
 
 
 def grasp_frame(grasp) -> GraspFrame:

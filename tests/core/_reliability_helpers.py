@@ -315,3 +315,81 @@ def in_engaged_range(grasp, wrench, rtol=1e-9):
         W[3:, 3 * i:3 * i + 3] = [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]]
     x = np.linalg.lstsq(W, Q, rcond=None)[0]
     return bool(np.linalg.norm(W @ x - Q) <= rtol * max(np.linalg.norm(Q), 1e-300))
+
+
+def exact_certificate_problems(grasp, wrench, d, tol=1e-6):
+    """:func:`certificate_problems` without the cancellation of far-away moments:
+    ``y_i = W_i^T d = d_f + d_m x p_i`` and ``d . Q`` are computed exactly (rational
+    arithmetic on the given doubles) and the polar-cone test is relative to ``||d''||``,
+    d in the grasp's frame (:func:`grasp_frame`), so that a certificate of a grasp 1e6 grasp sizes from the origin (where
+    ``d_f`` nearly cancels ``d_m x p_i``) is judged as one near the origin."""
+    d = np.asarray(d, dtype=np.float64).reshape(6)
+    if not np.all(np.isfinite(d)) or not np.any(d):
+        return [f"certificate {d} is zero or not finite"]
+    D = [Fraction(float(x)) for x in d]
+    Q = [Fraction(float(x)) for x in np.asarray(wrench, dtype=np.float64).reshape(6)]
+    ys = []
+    for i in range(grasp.m):
+        if grasp.engagement[i] == 0.0:
+            continue
+        p = [Fraction(float(x)) for x in grasp.positions[i]]
+        y = [D[0] + D[4] * p[2] - D[5] * p[1], D[1] + D[5] * p[0] - D[3] * p[2],
+             D[2] + D[3] * p[1] - D[4] * p[0]]
+        ys.append((i, np.array([float(v) for v in y])))
+    gamma = float(sum(a * b for a, b in zip(D, Q)))
+    out = [] if gamma > 0.0 else [f"d.Q = {gamma:.3g} is not positive"]
+    # d in the grasp's frame, d'' = (d_f + d_m x c, L d_m): y_i = d''_f + d''_m x q_i with
+    # |q_i| <= 2, so ||d''|| is the scale of every y_i
+    c, L = grasp_frame(grasp)
+    dm_c = [D[4] * c[2] - D[5] * c[1], D[5] * c[0] - D[3] * c[2], D[3] * c[1] - D[4] * c[0]]
+    dn = [float(D[k] + dm_c[k]) for k in range(3)] + [float(D[3 + k]) * L for k in range(3)]
+    scale = max(float(np.linalg.norm(dn)), 1e-300)
+    for i, y in ys:
+        y = y / scale
+        if grasp.bidirectional[i]:
+            if np.linalg.norm(y) > tol:
+                out.append(f"bi-directional contact {i}: W_i^T d = {y} (relative)")
+            continue
+        n = grasp.normals[i]
+        yn = float(y @ n)
+        yt = float(np.linalg.norm(y - yn * n))
+        if yn + grasp.friction[i] * yt > tol:
+            out.append(f"contact {i}: W_i^T d not in the polar cone (y_n {yn:.3g}, |y_t| {yt:.3g})")
+    return out
+
+
+def dual_bound_gap(grasp, wrench, forces, dual):
+    """``(p - g) / p`` for weights None and cone shift 0, recomputed here: ``p`` the
+    weighted objective ``1/2 sum_i w_i ||f_i||^2`` of ``forces`` (``w_i = (max s /
+    s_i)^2``), ``g`` the Lagrange dual function at ``dual`` (weak duality: the optimum
+    lies in ``[g, p]``, so the weighted norm of ``forces`` exceeds the minimum by at most
+    half this).  Object frame; for grasps near the origin."""
+    F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    lam = np.asarray(dual, dtype=np.float64).reshape(6)
+    Q = np.asarray(wrench, dtype=np.float64).reshape(6)
+    s = np.asarray(grasp.engagement, dtype=np.float64)
+    on = s > 0.0
+    p = g = 0.0
+    g = float(lam @ Q)
+    for i in np.flatnonzero(on):
+        w = (s.max() / s[i]) ** 2
+        y = lam[:3] + np.cross(lam[3:], grasp.positions[i])
+        z = y / w
+        if grasp.bidirectional[i]:
+            f = z
+        else:  # projection onto the friction cone, from its definition
+            n = grasp.normals[i]
+            mu = grasp.friction[i]
+            zn = float(z @ n)
+            zt = z - zn * n
+            t = float(np.linalg.norm(zt))
+            if t <= mu * zn:
+                f = z
+            elif mu * t <= -zn:
+                f = np.zeros(3)
+            else:
+                a = (zn + mu * t) / (1.0 + mu * mu)
+                f = a * n + (a * mu / t) * zt
+        p += 0.5 * w * float(F[i] @ F[i])
+        g += 0.5 * w * float(f @ f) - float(y @ f)
+    return (p - g) / p if p > 0.0 else 0.0

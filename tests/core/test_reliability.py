@@ -208,7 +208,7 @@ def test_absolute_offset_is_a_force_small_wrenches_need_a_smaller_one():
         ref = solve(g, Q)  # unit wrench, dX = 0.05
         for c in (1e-3, 0.01, 100.0, 1e4):
             # relative_offset scales dX with the wrench's norm in the grasp's frame
-            qn = np.linalg.norm(flrs_core.frame.to_frame(g.frame, c * Q))
+            qn = flrs_core.frame.wrench_norm(g.frame, c * Q)
             by_hand = solve(g, c * Q, convergence_offset=0.05 * qn)
             rel = solve(g, c * Q, relative_offset=True)
             np.testing.assert_allclose(by_hand.forces, rel.forces, rtol=1e-9, atol=1e-12 * c)
