@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from flrs_core import Grasp, Status, exact, solve, solve_batch
+from flrs_core import Grasp, Status, certify, exact, solve, solve_batch
 
 import _reliability_helpers as H
 
@@ -66,6 +66,7 @@ def check_answer(g, Q, r):
     if r.status is Status.CONVERGED:
         problems = H.validity_problems(g, Q, r.forces, r.friction_margin)
         assert not problems, (r, problems)
+        assert certify(g, Q, r.forces)[0], r  # one gate: nothing converged that certify refuses
     if r.status is Status.INFEASIBLE:
         assert r.certificate is not None, r
         assert not H.exact_certificate_problems(g, Q, r.certificate), r
@@ -193,7 +194,6 @@ def test_certify_does_not_depend_on_the_origin_or_the_unit():
     Q0 = H.make_wrench(3)
     r0 = solve(g0, Q0, method="optimal")
     assert r0.converged
-    from flrs_core import certify
     for d, lam in ((1e6, 1.0), (1e6, 1e-6), (1e3, 1e6), (0.0, 1e-6)):
         g, Q, R = moved(g0, Q0, 3, d, lam, 1.0)
         F = np.asarray(r0.forces) @ R.T
