@@ -237,14 +237,34 @@ def _sub_products(a, u, v, w, z):
     return s2 + ((t1 + t2) + (e2 - e1))
 
 
+#: :func:`minus_cross` uses plain arithmetic when ``|c|_inf |b|_inf`` is at most this
+#: many times ``|a - c x b|_inf`` (little cancellation: its error is then below about
+#: 200 eps of the result), error-free products otherwise.
+CANCEL_RATIO = 16.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2):
+    """``(a - c x b, plain)``: :func:`minus_cross` and whether plain arithmetic was used."""
+    r0 = a0 - (cy * b2 - cz * b1)
+    r1 = a1 - (cz * b0 - cx * b2)
+    r2 = a2 - (cx * b1 - cy * b0)
+    cb = max(abs(cx), max(abs(cy), abs(cz))) * max(abs(b0), max(abs(b1), abs(b2)))
+    if cb <= CANCEL_RATIO * max(abs(r0), max(abs(r1), abs(r2))):  # (NaN: compensated)
+        return r0, r1, r2, True
+    return (_sub_products(a0, cy, b2, cz, b1), _sub_products(a1, cz, b0, cx, b2),
+            _sub_products(a2, cx, b1, cy, b0), False)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2):
-    """``a - c x b`` (3 components), compensated: the moment of ``b`` about a point ``c``
-    far from the origin cancels most of ``a``, and plain arithmetic would leave an error
-    of ``eps |c| |b|``; this one leaves about ``eps |result| + eps^2 |c| |b|``.  Exact
-    (``a`` itself) when ``c = 0``."""
-    return (_sub_products(a0, cy, b2, cz, b1), _sub_products(a1, cz, b0, cx, b2),
-            _sub_products(a2, cx, b1, cy, b0))
+    """``a - c x b`` (3 components) to about ``200 eps |result| + eps^2 |c| |b|``: the
+    moment of ``b`` about a point ``c`` far from the origin cancels most of ``a``, and
+    plain arithmetic would leave an error of ``eps |c| |b|``.  So plain arithmetic where
+    little cancels (:data:`CANCEL_RATIO`; the common case, a few flops), error-free
+    products (Dekker, Knuth) where much does.  Exact (``a`` itself) when ``c = 0``."""
+    r0, r1, r2, _ = _minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2)
+    return r0, r1, r2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -253,13 +273,16 @@ def frame_wrench(cx, cy, cz, linv, q0, q1, q2, q3, q4, q5):
     ``(Q_f, (Q_m - c x Q_f) / L)``, and a bound on its rounding error (1-norm).
 
     ``linv = 1 / L`` is a power of two, so the division is exact."""
-    m0, m1, m2 = minus_cross(cx, cy, cz, q3, q4, q5, q0, q1, q2)
+    m0, m1, m2, plain = _minus_cross(cx, cy, cz, q3, q4, q5, q0, q1, q2)
     m0 *= linv
     m1 *= linv
     m2 *= linv
-    bound = EPS * (abs(m0) + abs(m1) + abs(m2)) + 4.0 * EPS * EPS * linv * (
-        abs(q3) + abs(q4) + abs(q5)
-        + max(abs(cx), max(abs(cy), abs(cz))) * 2.0 * (abs(q0) + abs(q1) + abs(q2)))
+    cb = max(abs(cx), max(abs(cy), abs(cz))) * (abs(q0) + abs(q1) + abs(q2))
+    if plain:  # three roundings per component, each of at most |Q_m| + 2 |c| |Q_f|
+        bound = 3.0 * EPS * linv * (abs(q3) + abs(q4) + abs(q5) + 6.0 * cb)
+    else:
+        bound = EPS * (abs(m0) + abs(m1) + abs(m2)) + 4.0 * EPS * EPS * linv * (
+            abs(q3) + abs(q4) + abs(q5) + 2.0 * cb)
     return q0, q1, q2, m0, m1, m2, bound
 
 

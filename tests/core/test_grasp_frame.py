@@ -292,3 +292,31 @@ def test_two_contact_grasp_far_away_one_feasibility_decision():
         if flrs.status is Status.INFEASIBLE:
             assert exact.certificate_quality(g, Q, flrs.certificate)[0]
     assert not disagreements
+
+
+def test_moment_about_the_centroid_is_accurate_near_and_far():
+    """The wrench's moment about the grasp's centre, ``Q_m - c x Q_f``, against exact
+    rational arithmetic: within the bound frame_wrench reports, and that bound is
+    about eps of the result whether the centre is near (plain arithmetic) or 1e12 times
+    the moment arm away (error-free products)."""
+    from fractions import Fraction
+    from flrs_core import _dual_kernel as kern
+
+    rng = np.random.default_rng(4)
+    for k in range(400):
+        far = 10.0 ** rng.uniform(0, 12) if k % 2 else rng.uniform(0.1, 3.0)
+        c = rng.normal(size=3) * far
+        f = rng.normal(size=3) * 10.0 ** rng.uniform(-6, 6)
+        arm = rng.normal(size=3)
+        m = np.cross(c + arm, f)  # a moment about the origin of a force near c
+        L = 2.0 ** int(rng.integers(-20, 20))
+        Qn, bound = kern.to_frame(np.array(c), L, np.concatenate([f, m]))
+        C = [Fraction(x) for x in c]
+        F = [Fraction(x) for x in f]
+        M = [Fraction(x) for x in m]
+        cf = [C[1] * F[2] - C[2] * F[1], C[2] * F[0] - C[0] * F[2], C[0] * F[1] - C[1] * F[0]]
+        exact_m = [(M[j] - cf[j]) / Fraction(L) for j in range(3)]
+        err = sum(abs(Fraction(Qn[3 + j]) - exact_m[j]) for j in range(3))
+        assert err <= Fraction(bound), (k, float(err), bound)
+        size = float(sum(abs(x) for x in exact_m)) + float(np.abs(f).sum())
+        assert bound <= 1e-12 * size, (k, bound, size)
