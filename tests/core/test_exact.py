@@ -21,6 +21,8 @@ from flrs_core.random_grasps import random_instances
 from flrs_core.api import solve, solve_batch
 from flrs_core.result import BatchResult, Status, certify
 
+import _reliability_helpers as H
+
 MS = range(2, 11)
 PER_M = 30
 
@@ -894,8 +896,15 @@ def _check_valid(grasp, Q, r, shift=0.0):
     """CONVERGED: W F = Q and the (shifted) cones to 1e-9 of max(|F|, |Q|), recomputed
     here; INFEASIBLE: the certificate verified from the definition of the polar cone."""
     if r.status is Status.CONVERGED:
-        scale = max(np.linalg.norm(Q), np.linalg.norm(r.forces))
-        assert np.linalg.norm(_wrench_of(grasp, r.forces) - Q) <= 1e-9 * scale, r.message
+        # W F = Q measured in the grasp's own frame (issue #12: moments about the engaged
+        # contacts' centroid, lengths in units of its size), the frame written afresh
+        c, L = H.grasp_frame(grasp)
+        c = np.array([float(x) for x in c])
+        res = _wrench_of(grasp, r.forces) - Q
+        res = np.concatenate([res[:3], (res[3:] - np.cross(c, res[:3])) / L])
+        Qn = np.concatenate([Q[:3], (Q[3:] - np.cross(c, Q[:3])) / L])
+        scale = max(np.linalg.norm(Qn), np.linalg.norm(r.forces))
+        assert np.linalg.norm(res) <= 1e-9 * scale, r.message
         assert _cone_violation(grasp, r.forces, shift) <= 1e-9 * scale, r.message
         assert np.all(r.forces[grasp.engagement == 0.0] == 0.0)
     else:
