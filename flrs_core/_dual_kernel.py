@@ -766,7 +766,6 @@ def _final_check(model, S, F, margins, qbound):
     e5 = S[R_Q, 5]
     ff = 0.0
     worst = math.inf  # smallest margin
-    bound = abs(e0) + abs(e1) + abs(e2) + abs(e3) + abs(e4) + abs(e5)
     for i in range(m):
         o = O_GEO + 9 * i
         px = model[o]
@@ -775,7 +774,6 @@ def _final_check(model, S, F, margins, qbound):
         fx = F[i, 0]
         fy = F[i, 1]
         fz = F[i, 2]
-        bound += (abs(fx) + abs(fy) + abs(fz)) * (1.0 + 2.0 * max(abs(px), max(abs(py), abs(pz))))
         e0 -= fx
         e1 -= fy
         e2 -= fz
@@ -799,8 +797,22 @@ def _final_check(model, S, F, margins, qbound):
             worst = mg
     res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
     scale = max(math.sqrt(ff), _norm6(S, R_Q), 2.2250738585072014e-308)
-    bound = (2 * m + 4) * EPS * bound + qbound
-    valid = (math.isfinite(scale) and res + bound <= model[O_WRENCH_RTOL] * scale
+    tol = model[O_WRENCH_RTOL] * scale
+    # The rounding bound, a priori: every contact that carries force is engaged, and
+    # engaged contacts lie within 2 L of the centre (|q_i| < 2), so the bound below is at
+    # most (2m + 4) eps (sqrt 6 ||Q|| + 5 sqrt(3m) ||F||) - about 1e-13 of the scale.
+    # Only a residual that close to the threshold pays for the exact bound (a second pass).
+    bound = (2 * m + 4) * EPS * (2.45 + 8.67 * math.sqrt(m)) * scale
+    if not res + bound + qbound <= tol:
+        bound = (abs(S[R_Q, 0]) + abs(S[R_Q, 1]) + abs(S[R_Q, 2]) + abs(S[R_Q, 3])
+                 + abs(S[R_Q, 4]) + abs(S[R_Q, 5]))
+        for i in range(m):
+            o = O_GEO + 9 * i
+            pm = max(abs(model[o]), max(abs(model[o + 1]), abs(model[o + 2])))
+            bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pm)
+        bound = (2 * m + 4) * EPS * bound
+    bound += qbound
+    valid = (math.isfinite(scale) and res + bound <= tol
              and (worst >= -model[O_CONE_ATOL] * scale))
     return valid, res
 
