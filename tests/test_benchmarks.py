@@ -125,7 +125,7 @@ def test_soak_core_finds_nothing_claimed_valid_that_is_not():
 
 @pytest.mark.timeout(300)
 def test_analytic_exponent_prints_its_table():
-    text = _run("analytic_exponent.py", "--count", "5")
+    text = _run("analytic_exponent.py", "--count", "5").stdout
     for name in ("fuzzy", "analytic n=1", "analytic n=3", "analytic n=5"):
         assert sum(line.startswith(name + " ") for line in text.splitlines()) == 6, name
     # the seed's examples converge for every weighting
