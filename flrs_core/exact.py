@@ -338,7 +338,10 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
     Returns
     -------
-    valid : bool, ``gamma > 0`` and ``v * force_scale <= CERTIFICATE_TOL * gamma``.
+    valid : bool, ``gamma > 0`` and ``(v - r) * force_scale <= CERTIFICATE_TOL * gamma``,
+        ``r = sqrt(3 m) eps |d_f|_inf`` the rounding of ``d`` itself in the object frame
+        (for a grasp far from the origin ``d_f`` is mostly ``c x d_m``; ``r`` is
+        negligible near it).
     gamma : float
     v : float, ``sqrt(sum_i dist(y_i, polar_i)^2)`` (0 for an exact certificate).
     bound : float [N], every admissible assignment has ``||F - C|| >= gamma / v``, C
@@ -465,9 +468,15 @@ def _certificate_verdict(data, Q, d, c):
     """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
     # fresh C-contiguous copies: one compiled version of the test serves every layout
     Q = np.array(Q, dtype=np.float64)
-    gamma, viol = kern.certificate_quality(data.model, c, Q, np.array(d, dtype=np.float64))
+    d = np.array(d, dtype=np.float64)
+    gamma, viol = kern.certificate_quality(data.model, c, Q, d)
     fscale = _force_scale(data, Q, c)
-    valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
+    # d in the object frame carries the rounding of its force part, d_f = d''_f + c x d_m,
+    # which for a grasp far from the origin is mostly c x d_m: each y_i = W_i^T d is off
+    # by up to sqrt(3) eps |d_f|_inf.  The test accepts d when the certificate it rounds
+    # (the one the kernel verified in the grasp's frame) can pass: violation minus that.
+    rep = math.sqrt(3.0 * data.m) * kern.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
+    valid = gamma > 0.0 and max(viol - rep, 0.0) * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
 

@@ -320,3 +320,20 @@ def test_moment_about_the_centroid_is_accurate_near_and_far():
         assert err <= Fraction(bound), (k, float(err), bound)
         size = float(sum(abs(x) for x in exact_m)) + float(np.abs(f).sum())
         assert bound <= 1e-12 * size, (k, bound, size)
+
+
+def test_infeasible_far_away_keeps_its_certificate():
+    """Found by the property test: a two-contact grasp 1e6 sizes from the origin, the
+    wrench 8.5 % outside its range.  The kernel verified the certificate in the grasp's
+    frame; in the object frame its force part is mostly c x d_m, and its rounding
+    (2e-10 of it) made the re-check refuse it, so Clarabel answered not_converged.  The
+    check now allows for the rounding of d itself."""
+    g0 = H.make_grasp(Grasp, 1801, 2, "coplanar")
+    Q0 = H.make_wrench(1801)
+    assert solve(g0, Q0, method="optimal").status is Status.INFEASIBLE
+    g, Q, _ = moved(g0, Q0, 1801, 1e6, 1.0, 1.0)
+    for method in ("optimal", "auto", "flrs"):
+        r = solve(g, Q, method=method)
+        assert r.status is Status.INFEASIBLE, (method, r)
+        check_answer(g, Q, r)
+        assert exact.certificate_quality(g, Q, r.certificate)[0]
