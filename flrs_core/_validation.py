@@ -8,10 +8,15 @@ import numpy as np
 
 from .errors import FLRSInputError
 
-#: Largest magnitude accepted for coordinates [m], wrench components [N, N m] and
-#: friction coefficients.  Far beyond anything physical; it keeps squared norms and
-#: cross products (about LIMIT**2 * 1e30 at worst) finite, so that no solver overflows.
+#: Largest magnitude accepted for coordinates [m], wrench components [N, N m], friction
+#: coefficients and every option that is a force the solvers add to the answer
+#: (``cone_shift``, ``convergence_offset``, ``stability_offset`` [N]).  Far beyond
+#: anything physical; it keeps squared norms and cross products (about LIMIT**2 * 1e30 at
+#: worst) finite, so that no solver overflows.
 MAGNITUDE_LIMIT = 1e50
+#: Largest memory [bytes] an option may ask for (``history=True`` keeps every iterate:
+#: about ``8 (6 m + m^2)`` bytes per iteration for m contacts).
+HISTORY_BYTES_LIMIT = 256 * 2**20
 
 
 def _describe(value) -> str:
@@ -29,9 +34,7 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     """
     if isinstance(value, (str, bytes)):
         raise FLRSInputError(name, f"expected an array of real numbers, got the string {_describe(value)}")
-    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
-        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
-                             "(for example value.filled(...))")
+    refuse_masked(value, name)
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
@@ -55,6 +58,14 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     if limit is not None:
         check_limit(arr, name, limit)
     return arr
+
+
+def refuse_masked(value, name: str) -> None:
+    """Raise FLRSInputError if ``value`` is a masked array with masked entries: their
+    hidden values would be used, so every argument of flrs_core refuses them."""
+    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
+                             "(for example value.filled(...))")
 
 
 def check_limit(arr: np.ndarray, name: str, limit: float = MAGNITUDE_LIMIT) -> None:

@@ -16,7 +16,7 @@
 
 FLRS options (seed defaults)
 ----------------------------
-convergence_offset : float >= 0 or "auto", default 0.05 [N]
+convergence_offset : float in [0, 1e50] or "auto", default 0.05 [N]
     ``"auto"``: dX from the grasp's mean friction by the law of ``flrs-study
     offset-friction`` for the rule base in use (relative to ``||Q||`` with
     ``relative_offset=True``); :func:`flrs_core.rule_bases.auto_convergence_offset`.
@@ -26,13 +26,15 @@ convergence_offset : float >= 0 or "auto", default 0.05 [N]
     squeezed to about dX), for a large one it is negligible; pass a smaller offset, or
     ``relative_offset=True``.
 relative_offset : bool, default False
-    If True, ``convergence_offset`` is a fraction of ``||Q||`` (the 6-vector norm, as
-    the seed's unit random wrenches): the offset used is ``convergence_offset * ||Q||``
-    [N].  FLRS is then scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces
-    of ``solve(g, Q)`` (exactly for powers of two, to rounding otherwise) when
-    ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
+    If True, ``convergence_offset`` is a fraction of ``||Q''||`` (the 6-vector norm of
+    the wrench in the grasp's frame, :func:`flrs_core.frame.wrench_norm`: force and
+    moment about the engaged contacts' centroid over the grasp's size d, so that the
+    offset does not change when the origin moves, the grasp turns or the unit of length
+    changes): the offset used is ``convergence_offset * ||Q''||`` [N].  FLRS is then
+    scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces of ``solve(g, Q)``
+    (exactly for powers of two, to rounding otherwise) when ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
     disturbance bound, eq. A.6).
-stability_offset : float >= 0, default 0.0 [N]
+stability_offset : float in [0, 1e50], default 0.0 [N]
     f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
     :func:`flrs_core.flrs.stability_offset_from_disturbance` for eq. (A.6).  The stop
     test then uses the stability cone and the convergence cone sits dX further in.
@@ -72,6 +74,9 @@ apply_c_max : bool, default False
 history : bool, default False
     Return the iterates in ``result.history`` (``forces``, ``errors`` (k+1, m, 3),
     ``controlling``, ``steps``, ``c_max``, ``extrapolated`` (k,), ``weights`` (k, m, m)).
+    Refused (FLRSInputError naming ``history``) when those arrays would take more than
+    ``_validation.HISTORY_BYTES_LIMIT`` (256 MiB, about ``8 (6 m + m^2)`` bytes per
+    iteration: m = 100 allows about 3,000 iterations).
 fallback_options : dict, ``"auto"`` only
     Keyword arguments for ``exact.solve_optimal`` when it is called.  Names and values
     are checked on every call, before FLRS runs (by a dry run of ``solve_optimal`` on
@@ -87,18 +92,21 @@ Degenerate cases
   ``s_i > 0`` (e.g. a moment about the axis of a two-contact grasp, or any wrench
   when no contact is engaged): no forces can produce it; FLRS returns
   ``Status.INFEASIBLE`` with a certificate d (``W_i^T d = 0`` for every engaged
-  contact, ``d . Q > 0``).  Range membership is decided once per grasp from the SVD
-  of ``W_e`` in normalized wrench coordinates (moments about the engaged contacts'
-  centroid, divided by their size), with its own rank tolerance; the wrench is
-  outside when more than ``flrs.RANGE_RTOL`` (1e-9) of it (normalized) lies outside
-  the range, and d is that component mapped back
-  (:func:`flrs_core.flrs.range_certificate`).  It does not depend on ``s_i`` beyond
-  ``s_i > 0``, nor on where the object origin is: a small engagement (1e-8) or
-  contacts 1e12 m from the origin change the conditioning of the start, never the
-  verdict.  FLRS makes no other infeasibility claim: a wrench in the range that no
+  contact, ``d . Q > 0``).  There is one range test for every method: the exact
+  solver's, in the grasp's frame (:mod:`flrs_core.frame`: moments about the engaged
+  contacts' centroid, lengths in units of their size), with its rank rule and its
+  projector onto the wrenches no engaged contact can make.  When more than
+  ``flrs.RANGE_RTOL`` (1e-10) of the wrench lies outside the range, the kernel stops
+  and the exact solver decides (:func:`_range_verdict`): INFEASIBLE with its verified
+  certificate (the same standard as its own), or, when no certificate passes (the
+  wrench is within rounding of the range), FLRS iterates and certifies as usual.  So
+  FLRS never calls infeasible what ``optimal`` solves.  The test does not depend on
+  ``s_i`` beyond ``s_i > 0``, nor on where the object origin is or on the grasp's
+  size.  FLRS makes no other infeasibility claim: a wrench in the range that no
   admissible forces produce (cones too narrow) ends as ``NOT_CONVERGED``.
-* The start is ``F = M Q`` plus one step of iterative refinement
-  ``F += M (Q - W F)`` (:func:`flrs_core.flrs.transitional_start_forces`), so that
+* The start is ``F = M Q''`` plus one step of iterative refinement
+  ``F += M (Q'' - W'' F)`` in the grasp's frame
+  (:func:`flrs_core.flrs.transitional_start_forces`), so that
   ``W F = Q`` holds to rounding even when ``cond(W_s) ~ 1 / min s_i`` is large; every
   later step adds internal forces only.  Disengaged contacts carry exactly zero force.
 
@@ -171,15 +179,15 @@ _STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
 # per-grasp cache
 # --------------------------------------------------------------------------------------
 class _Prepared:
-    __slots__ = ("geo", "rng", "space", "m", "dummies", "ref")
+    __slots__ = ("geo", "rng", "m", "dummies", "ref", "no_range")
 
     def __init__(self, grasp: Grasp, ref):
         m = grasp.m
-        A, C = self.space = _flrs.engaged_wrench_space(grasp)
-        # F0 = M Q, rows of s = 0 are zero
-        start = _flrs.transitional_start_map(grasp, space=self.space)
+        fr = grasp.frame
+        # F0 = M Q'', rows of s = 0 are zero
+        start = _flrs.transitional_start_map(grasp)
         geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
-        geo[:, K.GEO_POS:K.GEO_POS + 3] = grasp.positions
+        geo[:, K.GEO_POS:K.GEO_POS + 3] = fr.positions  # the grasp's frame
         geo[:, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals
         geo[:, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
         geo[:, K.GEO_MU] = grasp.friction
@@ -189,15 +197,21 @@ class _Prepared:
         geo[:, K.GEO_E:] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
-        rng[K.RG_K] = C.shape[0]
-        rng[K.RG_A:K.RG_A + 36] = A.reshape(36)
-        rng[K.RG_C:K.RG_C + C.size] = C.reshape(-1)
+        rng[K.RG_CENTER:K.RG_CENTER + 3] = fr.center
+        rng[K.RG_L] = fr.length
+        rng[K.RG_LINV] = 1.0 / fr.length
+        rng[K.RG_MSCALE] = fr.length / fr.size
+        # the range test: the exact solver's projector, so that both make one decision
+        pnull = _exact().kernel_inputs(grasp).pnull
+        rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0
+        rng[K.RG_PNULL:K.RG_PNULL + 36] = pnull.reshape(36)
         rng.setflags(write=False)
         self.geo = geo
         self.rng = rng
         self.m = m
         self.dummies = (np.zeros((1, m, 3)), np.zeros((1, m, 3)), np.zeros((1, m, m)), np.zeros((1, 4)))
         self.ref = ref
+        self.no_range = {}  # ipar (by bytes) -> the same with the range test off
 
 
 _PREPARED: dict = {}
@@ -240,7 +254,7 @@ def _pack(opts) -> _Params:
     fpar[K.FP_SINGLETONS:K.FP_SINGLETONS + 7] = opts["output_singletons"]
     fpar[K.FP_AREAS:K.FP_AREAS + 7] = opts["output_areas"]
     fpar[K.FP_RULES:K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
-    ipar = np.empty(K.IP_SIZE, dtype=np.int64)
+    ipar = np.zeros(K.IP_SIZE, dtype=np.int64)  # every slot defined, even a new one
     ipar[K.IP_MAXIT] = opts["max_iterations"]
     ipar[K.IP_EXTRAP] = int(opts["extrapolate"])
     ipar[K.IP_WEIGHTING] = 0 if opts["weighting"] == "fuzzy" else 1
@@ -248,6 +262,7 @@ def _pack(opts) -> _Params:
     ipar[K.IP_CMAX] = int(opts["apply_c_max"])
     ipar[K.IP_HISTORY] = int(opts["history"])
     ipar[K.IP_RELATIVE] = int(opts["relative_offset"])
+    ipar[K.IP_NO_RANGE] = 0  # the range test on (see _without_range_test)
     fpar.setflags(write=False)
     ipar.setflags(write=False)
     return _Params(fpar, ipar, bool(opts["history"]), int(opts["max_iterations"]))
@@ -271,7 +286,7 @@ def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
         if name == "convergence_offset" and isinstance(value, str):
             raise FLRSInputError(name, f"expected a float >= 0 or 'auto', got {value!r}")
         if name in ("convergence_offset", "stability_offset"):
-            value = v.real_scalar(value, name, low=0.0)
+            value = v.real_scalar(value, name, low=0.0, high=v.MAGNITUDE_LIMIT)
         elif name == "max_iterations":
             value = v.integer(value, name, low=0, high=1_000_000)
         elif name in ("extrapolate", "apply_c_max", "history", "relative_offset"):
@@ -392,24 +407,48 @@ def _readonly(a):
     return a
 
 
-def _certificate(prep, grasp, Q):
-    """d of :func:`flrs_core.flrs.range_certificate` (the kernel decided that Q is outside
-    range(W_e) with the same A and C, so d is not None)."""
-    d, _ = _flrs.range_certificate(grasp, Q, prep.space)
-    if d is None:  # pragma: no cover - rounding at exactly the threshold
-        A, C = prep.space
-        d = A.T @ (C.T @ (C @ (A @ Q)))
-    return _readonly(d)
+def _range_verdict(grasp, Q):
+    """The one feasibility decision for a wrench the FLRS kernel found outside the range
+    of the engaged contacts' grasp matrix: the exact solver's, on the same range test
+    (its projector, in the grasp's frame) and the same certificate standard
+    (:func:`flrs_core.exact.certificate_quality`).  Returns its certificate (6,) when it
+    proves the wrench infeasible, else None (the wrench is within rounding of the range,
+    or no certificate passes: FLRS then iterates and certifies as usual, and never calls
+    infeasible what the exact solver solves)."""
+    r = _exact().solve_optimal(grasp, Q)
+    return r.certificate if r.status is Status.INFEASIBLE else None
+
+
+def _without_range_test(prep, params: _Params) -> _Params:
+    key = params.ipar.tobytes()
+    p = prep.no_range.get(key)
+    if p is None:
+        ipar = params.ipar.copy()
+        ipar[K.IP_NO_RANGE] = 1
+        ipar.setflags(write=False)
+        p = prep.no_range[key] = params._replace(ipar=ipar)
+    return p
 
 
 # --------------------------------------------------------------------------------------
 # FLRS
 # --------------------------------------------------------------------------------------
+def _history_bytes(n: int, m: int) -> int:
+    """Memory [bytes] of the history arrays of n iterations at m contacts."""
+    return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
+
+
 def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     prep = _prepared(grasp)
     if params.history:
         n = params.max_iterations
         m = prep.m
+        need = _history_bytes(n, m)
+        if need > v.HISTORY_BYTES_LIMIT:
+            raise FLRSInputError(
+                "history", f"history=True with max_iterations={n} at {m} contacts needs "
+                f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
+                f"limit; lower max_iterations or drop history")
         hF = np.zeros((n + 1, m, 3))
         hE = np.zeros((n + 1, m, 3))
         hW = np.zeros((max(n, 1), m, m))
@@ -420,6 +459,14 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     code = int(info[0])
     if code == K.BAD_WRENCH:
         raise _bad_wrench(Q)
+    cert = None
+    if code == K.WRENCH_NOT_IN_RANGE:
+        cert = _range_verdict(grasp, Q)
+        if cert is None:  # not proved infeasible: iterate after all
+            params = _without_range_test(prep, params)
+            F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar,
+                                           hF, hE, hW, hS)
+            code = int(info[0])
     it = int(info[1])
     residual = float(info[2])
     cmax = float(info[3])
@@ -441,7 +488,7 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
     return SolveResult(F, _STATUS_LIST[code], msg, "flrs", it, residual, margin, requested,
-                       _certificate(prep, grasp, Q) if code == K.WRENCH_NOT_IN_RANGE else None,
+                       cert if code == K.WRENCH_NOT_IN_RANGE else None,
                        None if cmax != cmax else cmax, 0, history)
 
 
@@ -680,7 +727,35 @@ def _batch_from_results(results, requested, m) -> BatchResult:
         requested,
         _rows6(results, "certificate", 0.0),
         _rows6(results, "dual", np.nan),
+        _readonly(np.array([bool(r.optimal_verified) for r in results], dtype=bool)),
     )
+
+
+def _set_row(rows, b, r: SolveResult) -> None:
+    """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
+    (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals,
+     verified) = rows
+    Fs[b] = r.forces
+    status[b] = r.status.value
+    converged[b] = r.status is Status.CONVERGED
+    its[b] = r.iterations
+    res[b] = r.residual
+    margins[b] = r.friction_margin
+    methods[b] = r.method
+    messages[b] = r.message
+    cmax[b] = np.nan if r.c_max is None else r.c_max
+    fallbacks[b] = r.fallbacks
+    certs[b] = 0.0 if r.certificate is None else r.certificate
+    duals[b] = np.nan if r.dual is None else r.dual
+    verified[b] = r.optimal_verified
+
+
+def _row_result(rows, b, requested) -> SolveResult:
+    """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
+    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks = rows[:10]
+    return SolveResult(Fs[b], Status(str(status[b])), messages[b], str(methods[b]), int(its[b]),
+                       float(res[b]), margins[b], requested, None,
+                       None if cmax[b] != cmax[b] else float(cmax[b]), int(fallbacks[b]))
 
 
 def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
@@ -712,34 +787,32 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         status = _STATUS_STRINGS[codes]
         converged = codes == K.CONVERGED
         certs = np.zeros((k, 6))
-        for b in np.flatnonzero(codes == K.WRENCH_NOT_IN_RANGE):
-            certs[b] = _certificate(prep, grasp, Qs[b])  # as _solve_flrs
         duals = np.full((k, 6), np.nan)
-        if method == "auto" and not converged.all():
-            exact = _exact()
+        verified = np.zeros(k, dtype=bool)
+        # Rows that need more than the kernel (a range verdict, the auto fallback) are
+        # finished one by one, in order, by the calls solve makes: row b is then what
+        # solve(grasp, wrenches[b]) returns, call for call.
+        todo = np.flatnonzero((codes == K.WRENCH_NOT_IN_RANGE)
+                              | (~converged if method == "auto" else False))
+        if todo.size:
             messages = list(messages)
-            Fs, its, res, margins, cmax = Fs.copy(), its.copy(), res.copy(), margins.copy(), cmax.copy()
             status = status.copy()
-            for b in np.flatnonzero(~converged):
-                r = exact.solve_optimal(grasp, Qs[b], **fb)
-                Fs[b] = r.forces
-                status[b] = r.status.value
-                its[b] = r.iterations
-                res[b] = r.residual
-                margins[b] = r.friction_margin
-                methods[b] = r.method
-                fallbacks[b] = 1
-                cmax[b] = np.nan if r.c_max is None else r.c_max
-                messages[b] = f"FLRS {messages[b]}; answered by {r.method}: {r.message}"
-                converged[b] = r.status is Status.CONVERGED
-                certs[b] = 0.0 if r.certificate is None else r.certificate
-                if r.dual is not None:
-                    duals[b] = r.dual
+            rows = (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks,
+                    certs, duals, verified)
+            for b in todo.tolist():
+                r = None
+                if codes[b] == K.WRENCH_NOT_IN_RANGE:
+                    r = _solve_flrs(grasp, Qs[b], params, method)
+                    _set_row(rows, b, r)
+                if method == "auto" and not converged[b]:
+                    if r is None:
+                        r = _row_result(rows, b, method)
+                    _set_row(rows, b, _fallback(grasp, Qs[b], r, fb))
             messages = tuple(messages)
         return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
                            _readonly(res), _readonly(margins), _readonly(methods), messages,
                            _readonly(cmax), _readonly(fallbacks), method, _readonly(certs),
-                           _readonly(duals))
+                           _readonly(duals), _readonly(verified))
     if not _good_wrench(Qs):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     exact = _exact()
@@ -793,4 +866,10 @@ def warmup(progress=None) -> float:
     solve(g, Q, method="optimal", warm_start=r)
     solve(g, Q, method="optimal", weights=[1.0, 2.0, 3.0])
     solve_batch(g, Q[None, :], method="optimal")
+    # the grasp's frame (flrs_core.frame), used by certify, the range verdict and Clarabel
+    from . import frame as _frame
+    from .result import certify
+
+    certify(g, Q, r.forces)
+    _frame.dual_to_frame(g.frame, _frame.dual_from_frame(g.frame, Q))
     return time.perf_counter() - t0

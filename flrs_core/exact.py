@@ -88,13 +88,14 @@ import scipy.sparse as sp
 from . import _dual_kernel as kern
 from . import _validation as v
 from .errors import FLRSInputError
-from .grasp import Grasp
+from .grasp import Grasp, _grasp_matrix as grasp_matrix
 from .result import (CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, BatchResult, SolveResult,
                      Status, certify)
 
 __all__ = [
     "OptimalResult", "BatchResult", "solve_optimal", "solve_optimal_batch", "solve_clarabel",
-    "certificate_quality", "kernel_inputs", "clarabel_problem",
+    "certificate_quality", "optimality_gap", "kernel_inputs", "clarabel_problem",
+    "OPTIMALITY_RTOL",
     "DEFAULT_TOL", "CERTIFICATE_TOL", "SEED_CONE_SHIFT",
 ]
 
@@ -119,6 +120,8 @@ MAX_ITERATIONS = 50
 _NO_SHIFT = 0.0
 
 _INF = math.inf
+#: Largest ``cone_shift`` [N] accepted (``_validation.MAGNITUDE_LIMIT``, as the wrench).
+SHIFT_LIMIT = v.MAGNITUDE_LIMIT
 _ndarray = np.ndarray
 _F64 = np.dtype(np.float64)
 #: Largest ``max_iterations`` (the kernel's counter is an int64).
@@ -145,7 +148,7 @@ OptimalResult = SolveResult
 class _GraspData:
     __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis", "sqrt_ncone",
                  "engaged", "bidirectional", "model", "page", "weighted", "shape", "clarabel",
-                 "uniform", "upage", "__weakref__")
+                 "uniform", "upage", "center", "length", "__weakref__")
 
 
 _CACHE: dict = {}
@@ -188,11 +191,12 @@ def _forget(key, cache=_CACHE):
 def kernel_inputs(grasp: Grasp):
     """Per-grasp inputs of the kernel, cached per grasp object.
 
-    Returns an object with ``geo`` (m, 9) (``p`` [m], unit inward ``n``, ``mu``, kind,
-    engagement ``s``), ``winv`` (m,) default inverse weights ``(s_i / max s)^2``, ``pnull`` (6, 6)
-    projector onto wrenches that the engaged contacts cannot produce
-    (``I - W_e W_e^+``), ``rank_deficient`` and ``range_basis`` (6, r), an orthonormal
-    basis of range(W_e).
+    Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
+    ``n``, ``mu``, kind, engagement ``s``), ``winv`` (m,) default inverse weights
+    ``(s_i / max s)^2``, ``pnull`` (6, 6) projector onto wrenches that the engaged
+    contacts cannot produce (``I - W_e W_e^+``), ``rank_deficient`` and ``range_basis``
+    (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
+    ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
     key = id(grasp)
     data = _CACHE.get(key)
@@ -202,7 +206,7 @@ def kernel_inputs(grasp: Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     geo, winv, pnull, U, rank, model = kern.grasp_tables(
         grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional,
-        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT)
+        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT, grasp.scale)
     m = grasp.m
     data = _GraspData()
     data.ref = weakref.ref(grasp, _forget(key))
@@ -219,12 +223,14 @@ def kernel_inputs(grasp: Grasp):
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
+    data.center = model[kern.O_CX:kern.O_CX + 3]
+    data.length = float(model[kern.O_L])
     data.page = _new_page(data.model)
     data.weighted = (None, None, None)
     data.clarabel = None
     data.uniform = None
     data.upage = None
-    for a in (data.geo, data.winv, data.pnull, data.range_basis):
+    for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
     _CACHE[key] = data
     return data
@@ -238,7 +244,9 @@ def _check_wrench(wrench, name="wrench"):
 
 
 def _check_shift(cone_shift):
-    return v.real_scalar(cone_shift, "cone_shift", low=0.0)
+    """``cone_shift`` [N]: finite, in ``[0, SHIFT_LIMIT]`` (a larger apex shift would make
+    the forces themselves overflow)."""
+    return v.real_scalar(cone_shift, "cone_shift", low=0.0, high=SHIFT_LIMIT)
 
 
 def _inverse_weights(data, weights):
@@ -259,14 +267,10 @@ def _weighted(data, weights):
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
         model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT)
+                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
+                                data.length)
         w = data.weighted = (key, model, _new_page(model))
     return w
-
-
-def _model(data, weights):
-    """The packed kernel model (no result page: the batch kernel), for ``weights`` if given."""
-    return data.model if weights is None else _weighted(data, weights)[1]
 
 
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
@@ -334,7 +338,10 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
     Returns
     -------
-    valid : bool, ``gamma > 0`` and ``v * force_scale <= CERTIFICATE_TOL * gamma``.
+    valid : bool, ``gamma > 0`` and ``(v - r) * force_scale <= CERTIFICATE_TOL * gamma``,
+        ``r = sqrt(3 m) eps |d_f|_inf`` the rounding of ``d`` itself in the object frame
+        (for a grasp far from the origin ``d_f`` is mostly ``c x d_m``; ``r`` is
+        negligible near it).
     gamma : float
     v : float, ``sqrt(sum_i dist(y_i, polar_i)^2)`` (0 for an exact certificate).
     bound : float [N], every admissible assignment has ``||F - C|| >= gamma / v``, C
@@ -347,19 +354,129 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
     return _certificate_verdict(data, Q, d, c)
 
 
+#: An answer is shown optimal when its weighted objective ``p(F) = 1/2 sum_i w_i ||f_i||^2``
+#: exceeds the dual bound ``g(l)`` of its multiplier by at most OPTIMALITY_RTOL of
+#: ``p(F)`` (rounding of the comparison included): every admissible assignment has
+#: ``p >= g(l)`` (weak duality), so the weighted norm is then within OPTIMALITY_RTOL / 2
+#: of the minimum (relative).  See :func:`optimality_gap`.
+OPTIMALITY_RTOL = 1e-8
+
+
+def _dual_forces(data, winv, c, ln):
+    """``(F(l), y)`` (m, 3) each, in the grasp's frame, for a multiplier ``ln`` (6,) there:
+    ``y_i = W_i^T l = l_f + l_m x q_i`` and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i - c s_i n_i)``
+    (``R^3`` for bi-directional contacts, 0 for disengaged ones): the minimizer of the
+    Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual")."""
+    geo = data.geo
+    P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
+    y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
+    z = y * winv[:, None]
+    F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
+    cone = kind == kern.CONTACT_CONE
+    if np.any(cone):
+        apex = (c * s[cone])[:, None] * N[cone]
+        zc = z[cone] - apex
+        zn = np.sum(zc * N[cone], axis=1)
+        zt = zc - zn[:, None] * N[cone]
+        t = np.linalg.norm(zt, axis=1)
+        m_ = mu[cone]
+        inside = t <= m_ * zn
+        polar = m_ * t <= -zn
+        a = (zn + m_ * t) / (1.0 + m_ * m_)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
+        proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
+        F[cone] = apex + proj
+    return F, y
+
+
+def _gap(data, winv, c, Qn, F, ln):
+    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there)."""
+    on = data.engaged
+    w = np.zeros(data.m)
+    w[on] = 1.0 / winv[on]
+    Fl, y = _dual_forces(data, winv, c, ln)
+    pt = 0.5 * w * np.sum(F * F, axis=1)
+    gt = 0.5 * w * np.sum(Fl * Fl, axis=1) - np.sum(y * Fl, axis=1)
+    lq = float(ln @ Qn)
+    p = float(np.sum(pt))
+    g = lq + float(np.sum(gt[on]))
+    terms = abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(
+        np.sum(np.abs(y * Fl)))
+    return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
+
+
+def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, weights=None):
+    """Are ``forces`` shown to be the minimum-norm optimum by the multiplier ``dual``?
+
+    Weak duality: for every multiplier ``l`` (6,) and every admissible F (``W F = Q``,
+    ``f_i`` in the shifted cones), ``p(F) = 1/2 sum_i w_i ||f_i||^2 >= g(l)``, the Lagrange
+    dual function of :mod:`flrs_core._dual_kernel`.  So ``p(F) - g(l)`` bounds how far F
+    is from the optimum: its weighted norm exceeds the minimum by at most
+    ``(p - g) / (2 p)`` relative (and ``||F - F*||_w^2 <= 2 (p - g)`` up to F's own
+    residual).  Evaluated in the grasp's frame (:mod:`flrs_core.frame`).
+
+    Parameters
+    ----------
+    grasp : Grasp.  wrench : (6,) [N, N m].  forces : (m, 3) [N].
+    dual : (6,) multiplier ``l`` of ``W F = Q`` (object frame), e.g. ``result.dual``.
+    cone_shift, weights : as :func:`solve_optimal`.
+
+    Returns
+    -------
+    verified : bool, ``p - g + rounding <= OPTIMALITY_RTOL p`` (or F = 0 and Q = 0).
+    relative_gap : float, ``(p - g) / p`` (0 when p = 0).
+    """
+    data = kernel_inputs(grasp)
+    Q = _check_wrench(wrench)
+    F = v.real_array(forces, "forces", shape=(data.m, 3))
+    d = v.real_array(dual, "dual", shape=(6,))
+    c = _check_shift(cone_shift)
+    return _optimality(data, _inverse_weights(data, weights), c, Q, F, d)
+
+
+def _optimality(data, winv, c, Q, F, dual):
+    """:func:`optimality_gap` for checked inputs; ``dual`` in the object frame (None:
+    nothing is shown)."""
+    if dual is None:
+        return False, math.inf
+    Qn = _in_frame(data, Q)
+    ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
+    with np.errstate(over="ignore", invalid="ignore"):
+        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln)
+    if not (math.isfinite(p) and math.isfinite(g)):
+        return False, math.inf
+    if p == 0.0:
+        return bool(g >= -err), 0.0
+    rel = (p - g) / p
+    return bool(p - g + err <= OPTIMALITY_RTOL * p), float(rel)
+
+
+def _in_frame(data, Q):
+    """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
+    return kern.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
+
+
 def _force_scale(data, Q, c):
-    """``max(||Q||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
-    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) and shift c."""
-    return max(math.hypot(*Q.tolist()), c * data.sqrt_ncone, 1e-300)
+    """``max(||Q''||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
+    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object frame
+    (``Q''`` in the grasp's) and shift c."""
+    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, 1e-300)
 
 
 def _certificate_verdict(data, Q, d, c):
     """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
     # fresh C-contiguous copies: one compiled version of the test serves every layout
     Q = np.array(Q, dtype=np.float64)
-    gamma, viol = kern.certificate_quality(data.model, c, Q, np.array(d, dtype=np.float64))
+    d = np.array(d, dtype=np.float64)
+    gamma, viol = kern.certificate_quality(data.model, c, Q, d)
     fscale = _force_scale(data, Q, c)
-    valid = gamma > 0.0 and viol * fscale <= CERTIFICATE_TOL * gamma
+    # d in the object frame carries the rounding of its force part, d_f = d''_f + c x d_m,
+    # which for a grasp far from the origin is mostly c x d_m: each y_i = W_i^T d is off
+    # by up to sqrt(3) eps |d_f|_inf.  The test accepts d when the certificate it rounds
+    # (the one the kernel verified in the grasp's frame) can pass: violation minus that.
+    rep = math.sqrt(3.0 * data.m) * kern.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
+    valid = gamma > 0.0 and max(viol - rep, 0.0) * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
 
@@ -382,8 +499,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     wrench : (6,) array_like, Q = (force [N], moment [N m]) at the object origin, every
         component finite and of magnitude <= 1e50 (``_validation.MAGNITUDE_LIMIT``, as
         :func:`flrs_core.solve`; the kernel checks it).
-    cone_shift : float >= 0 [N], inward apex shift c (contact i: ``f_i - c s_i n_i`` in
-        its cone); the seed's practical value is ``SEED_CONE_SHIFT = 0.05``.
+    cone_shift : float in [0, 1e50] [N] (``SHIFT_LIMIT``), inward apex shift c (contact i:
+        ``f_i - c s_i n_i`` in its cone); the seed's practical value is
+        ``SEED_CONE_SHIFT = 0.05``.
     weights : (m,) positive, optional, norm weights (objective ``1/2 sum w_i ||f_i||^2``
         with ``w_i = weights_i / s_i^2``); default all 1.
     warm_start : (6,) dual multiplier or a previous :class:`OptimalResult`, optional.
@@ -429,7 +547,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
-                                        or not 0.0 <= cone_shift < _INF):
+                                        or not 0.0 <= cone_shift <= SHIFT_LIMIT):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
     if type(warm_start) is SolveResult:  # a previous result: start from its dual
@@ -472,7 +590,7 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     if code == 0:  # kern.CODE_CONVERGED
         _last_dual = dual
         return _tuple_new(SolveResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res,
-                                        margins, "optimal", None, None, 0, None, dual))
+                                        margins, "optimal", None, None, 0, None, dual, True))
     return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
                         dual, page[4][k].copy(), it, res)
 
@@ -494,7 +612,7 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
                    f"admissible assignment with ||F - C|| < {bound:.3g} N)")
             return _tuple_new(SolveResult, (
                 _readonly(F), Status.INFEASIBLE, msg, "optimal", it, res, _readonly(margins),
-                "optimal", _readonly(cert), None, 0, None, _readonly(dual)))
+                "optimal", _readonly(cert), None, 0, None, _readonly(dual), False))
         why = "its infeasibility certificate did not verify"
     elif code == kern.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
@@ -504,10 +622,39 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
     if r is not None:
         return r
     fb = solve_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
+    if fb.dual is not None and fb.status is not Status.INFEASIBLE:
+        r = _refine(data, wrench, cone_shift, weights, fb, why)
+        if r is not None:
+            return r
     return SolveResult(fb.forces, fb.status,
                        f"optimal kernel: {why}; answered by clarabel: {fb.message}",
                        "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
-                       fb.certificate, None, 1)
+                       fb.certificate, None, 1, None, fb.dual, fb.optimal_verified)
+
+
+#: Newton iterations of the refinement from Clarabel's multiplier (:func:`_refine`).
+REFINE_ITERATIONS = MAX_ITERATIONS
+
+
+def _refine(data, wrench, cone_shift, weights, fb, why):
+    """The dual kernel again, started from Clarabel's multiplier ``fb.dual``: from a point
+    that close to the optimum semismooth Newton converges in a few steps where it could
+    not from its own start, and its answer meets the kernel's criteria (certified, and
+    the dual gradient ``W F(l) - Q`` within ``DEFAULT_TOL``: the KKT conditions, so the
+    minimum norm).  Run on a copy of the model, so that the reuse record of the next
+    solve (:mod:`flrs_core._dual_kernel`, "Reuse") is what it would be without the
+    fallback (``solve_batch`` equals looped ``solve``).  None if it does not converge."""
+    model = data.page[0] if weights is None else _weighted(data, weights)[1]
+    page = _new_page(model, 1)
+    code, it, res, k = _dual_newton(page[0], np.ascontiguousarray(wrench, dtype=np.float64),
+                                    np.array(fb.dual, dtype=np.float64), float(cone_shift),
+                                    REFINE_ITERATIONS, DEFAULT_TOL)
+    if code != kern.CODE_CONVERGED or k < 0:
+        return None
+    msg = (f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
+           f"by the kernel from its multiplier in {it} iterations: minimum-norm forces, certified")
+    return SolveResult(page[1][k], Status.CONVERGED, msg, "clarabel", fb.iterations + it, res,
+                       page[2][k], "optimal", None, None, 1, None, page[3][k], True)
 
 
 def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
@@ -526,7 +673,8 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if data.uniform is None:
         data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
                                        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
-                                       data.bidirectional, v.MAGNITUDE_LIMIT)
+                                       data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
+                                       data.length)
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
@@ -577,7 +725,10 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     duals = np.empty((k, 6))
     certs = np.empty((k, 6))
     info = np.empty((k, 3))
-    kern.dual_newton_batch(_model(data, weights), Q, l0, c, max_iterations, tol,
+    # the single calls' model (its scratch carries their reuse record, see
+    # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
+    page = data.page if weights is None else _weighted(data, weights)[2]
+    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol,
                            F, margins, duals, certs, info)
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
@@ -586,6 +737,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     iterations = info[:, 1].astype(np.int64)
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
+    verified = codes == kern.CODE_CONVERGED
     for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
         r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, int(codes[j]), F[j].copy(),
                          margins[j].copy(), duals[j].copy(), certs[j].copy(),
@@ -593,15 +745,15 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
         F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status.value, r.method
         iterations[j], residual[j], messages[j], fallbacks[j] = r.iterations, r.residual, r.message, r.fallbacks
         certs[j] = 0.0 if r.certificate is None else r.certificate
-        if r.dual is None:
-            duals[j] = np.nan
+        duals[j] = np.nan if r.dual is None else r.dual
+        verified[j] = r.optimal_verified
     converged = codes == kern.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
-    for a in arrays + (fallbacks, certs, duals):
+    for a in arrays + (fallbacks, certs, duals, verified):
         a.setflags(write=False)
     return BatchResult(*arrays, tuple(messages), _readonly(np.full(k, np.nan)), fallbacks,
-                       "optimal", certs, duals)
+                       "optimal", certs, duals, verified)
 
 
 # ----------------------------------------------------------------------------------
@@ -609,7 +761,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
 # ----------------------------------------------------------------------------------
 class _ClarabelProblem:
     __slots__ = ("A", "P", "cones", "n", "r", "cone_rows", "cone_index", "engaged_index",
-                 "settings", "solver", "basis", "Wpinv")
+                 "settings", "solver", "basis", "W", "Wpinv")
 
 
 def _clarabel_settings():
@@ -635,6 +787,7 @@ def clarabel_problem(grasp: Grasp):
     ``r = rank W_e`` equalities ``B^T W_e x = B^T Q`` (B an orthonormal basis of
     range(W_e), so the rows are independent), then per cone contact the second-order
     cone ``(mu (n.f - c s), t1.f, t2.f)``.  ``b = (B^T Q, -mu c s, 0, 0, ...)``.
+    ``W_e`` and ``Q`` are those of the grasp's frame (:mod:`flrs_core.frame`).
     """
     import clarabel
 
@@ -646,7 +799,8 @@ def clarabel_problem(grasp: Grasp):
     engaged_index = np.flatnonzero(kind != kern.CONTACT_OFF)
     cone_index = np.flatnonzero(kind == kern.CONTACT_CONE)
     n = 3 * engaged_index.size
-    W = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
+    # the grasp matrix in the grasp's frame (the kernel's positions)
+    W = grasp_matrix(data.geo[:, :3]).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
     B = data.range_basis
     r = B.shape[1]
     rows = [B.T @ W]
@@ -672,9 +826,26 @@ def clarabel_problem(grasp: Grasp):
     prob.settings = _clarabel_settings()
     prob.solver = None
     prob.basis = B
+    prob.W = W
     prob.Wpinv = np.linalg.pinv(W) if n else np.zeros((0, 6))
     data.clarabel = prob
     return prob
+
+
+def _clarabel_solver(P, prob):
+    """A Clarabel solver for objective ``P`` and the constraints of ``prob``, built with
+    ``b = 0``: the caller sets ``b`` with ``update(b=...)`` before every solve.
+
+    Clarabel's answer for a given ``b`` differs (by up to ~1e-8 relative) between a
+    solver built with that ``b`` and one updated to it, while updates give the same
+    answer whatever was solved before.  Always updating makes each solve depend on its
+    own data only: a cached solver, a fresh one, ``solve`` and ``solve_batch`` agree bit
+    for bit.
+    """
+    import clarabel
+
+    return clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, np.zeros(prob.A.shape[0]),
+                                  prob.cones, prob.settings)
 
 
 def _clarabel_b(prob, grasp, Q, c):
@@ -684,6 +855,20 @@ def _clarabel_b(prob, grasp, Q, c):
         s = grasp.engagement[prob.cone_index]
         b[prob.cone_rows] = -grasp.friction[prob.cone_index] * c * s
     return b
+
+
+def _clarabel_dual(data, prob, sol, scale):
+    """Clarabel's multiplier of ``W F = Q`` in the dual kernel's convention, object frame.
+
+    Clarabel's KKT conditions ``P x + A^T z = 0`` with the equality rows ``B^T W'' x =
+    B^T Q'' / sigma`` and ``P = diag(w) / alpha`` give ``w F = W''^T l'' + (cone terms)``
+    with ``l'' = -alpha sigma B z_eq`` (``scale = alpha sigma``); mapped to the object
+    frame by :func:`flrs_core.frame.dual_from_frame`."""
+    z = np.asarray(sol.z, dtype=np.float64)
+    ln = -scale * (prob.basis @ z[:prob.r]) if prob.r else np.zeros(6)
+    if not np.all(np.isfinite(ln)):
+        return None
+    return kern.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
 
 
 def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
@@ -715,17 +900,20 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     fscale0 = _force_scale(data, Q, c)
     zero = np.zeros((m, 3))
 
-    def result(F, status, msg, it, cert=None):
+    def result(F, status, msg, it, cert=None, dual=None, verified=False):
         F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
         _, res, marg, _ = certify(grasp, Q, F)
         return OptimalResult(_readonly(F), status, msg, "clarabel", it, float(res),
                              _readonly(np.asarray(marg, dtype=np.float64)), "clarabel",
-                             None if cert is None else _readonly(cert))
+                             None if cert is None else _readonly(cert), None, 0, None,
+                             None if dual is None else _readonly(dual), bool(verified))
 
-    null = Q - prob.basis @ (prob.basis.T @ Q)
+    Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
+    null = Qn - prob.basis @ (prob.basis.T @ Qn)
     nn = float(np.linalg.norm(null))
     if nn > NULL_TOL * fscale0:
-        d = null / nn
+        d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+        d /= np.linalg.norm(d)
         ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
         if ok:
             return result(zero, Status.INFEASIBLE,
@@ -737,17 +925,16 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
-    sigma = max(float(np.max(np.abs(Q))), c)
+    sigma = max(float(np.max(np.abs(Qn))), c)
     sigma = sigma if sigma > 0.0 else 1.0
-    b = _clarabel_b(prob, grasp, Q / sigma, c / sigma)
+    b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
     eng = prob.engaged_index
+    alpha = 1.0  # P = diag(w_i) / alpha
     if weights is None and np.all(winv[eng] == 1.0):
         if prob.solver is None:
-            prob.solver = clarabel.DefaultSolver(prob.P, np.zeros(prob.n), prob.A, b,
-                                                 prob.cones, prob.settings)
-        else:
-            prob.solver.update(b=b)
+            prob.solver = _clarabel_solver(prob.P, prob)
         solver = prob.solver
+        solver.update(b=b)
     else:
         # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
         # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
@@ -757,10 +944,11 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         # multiplier of W F = Q grow with the largest entry of P).
         pw = 1.0 / winv[eng]
         span = float(np.max(pw) / np.min(pw))
-        pw = pw / (np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+        alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+        pw = pw / alpha
         P = sp.diags(np.repeat(pw, 3), format="csc")
-        solver = clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, b, prob.cones,
-                                        prob.settings)
+        solver = _clarabel_solver(P, prob)
+        solver.update(b=b)
     sol = solver.solve()
     status = str(sol.status)
     it = int(sol.iterations)
@@ -768,22 +956,28 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         x = sigma * np.asarray(sol.x)
         F = np.zeros((m, 3))
         Fe = x.reshape(-1, 3)
-        We = np.asarray(grasp.grasp_matrix).reshape(6, m, 3)[:, eng, :].reshape(6, -1)
-        corr = prob.Wpinv @ (Q - We @ x)  # least-norm polish of W F = Q
+        corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
+        dual = _clarabel_dual(data, prob, sol, alpha * sigma)
         F[eng] = Fe + corr.reshape(-1, 3)
         valid, _, _, reason = certify(grasp, Q, F)
-        if valid:
-            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
-        # The polish may push a contact on the cone boundary out by rounding: try raw.
-        F[eng] = Fe
-        valid, _, _, reason2 = certify(grasp, Q, F)
-        if valid:
-            return result(F, Status.CONVERGED, f"clarabel: {status}; certified", it)
-        return result(F, Status.NOT_CONVERGED,
-                      f"clarabel: {status}, but the forces fail certification ({reason})", it)
+        if not valid:
+            # The polish may push a contact on the cone boundary out by rounding: try raw.
+            F[eng] = Fe
+            valid, _, _, _ = certify(grasp, Q, F)
+        if not valid:
+            return result(F, Status.NOT_CONVERGED,
+                          f"clarabel: {status}, but the forces fail certification ({reason})",
+                          it, None, dual)
+        verified, gap = _optimality(data, winv, c, Q, F, dual)
+        msg = (f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+               "(duality gap of its multiplier)" if verified else
+               f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+               f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})")
+        return result(F, Status.CONVERGED, msg, it, None, dual, verified)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         z = np.asarray(sol.z)
-        d = -(prob.basis @ z[:prob.r])
+        d = kern.dual_from_frame(data.center, data.length,
+                                  np.array(-(prob.basis @ z[:prob.r]), dtype=np.float64))
         dn = float(np.linalg.norm(d))
         if dn > 0.0:
             d = d / dn

@@ -52,6 +52,7 @@ __all__ = [
     "WRENCH_LIMIT",
     "SUBNORMAL_BELOW",
     "FLOAT_MAX",
+    "POSITION_LIMIT",
 ]
 
 #: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
@@ -70,6 +71,11 @@ FLOAT_MAX = 1.7976931348623157e308
 
 _INT_TRAP = ("is subnormal (a Python int assigned to a float64 field arrives like this "
              "from rclpy without field checks: assign floats, e.g. 1.0 not 1)")
+
+#: Largest contact coordinate magnitude [m] a geometry may have.  Far beyond any hand, and
+#: inside the range where flrs_core's answers are certified to 1e-9 (see the README's
+#: limits); a geometry beyond it is refused as invalid input, naming this limit.
+POSITION_LIMIT = 1e6
 
 #: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
 #: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
@@ -156,8 +162,9 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
     Raises
     ------
     ConversionError
-        Empty or too many contacts, non-finite numbers, zero normals, friction <= 0,
-        engagement outside [0, 1], coincident contacts.
+        Empty or too many contacts, non-finite numbers, a coordinate beyond
+        :data:`POSITION_LIMIT` (1e6 m), zero normals, friction <= 0, engagement outside
+        [0, 1], coincident contacts.
     """
     contacts = msg.contacts
     m = len(contacts)
@@ -183,6 +190,12 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
             i = int(np.argwhere(tiny)[0][0])
             raise ConversionError(f"geometry.contacts[{i}].{name}",
                                   f"{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}")
+    far = np.max(np.abs(positions), axis=1) > POSITION_LIMIT
+    if np.any(far):
+        i = int(np.flatnonzero(far)[0])
+        raise ConversionError(f"geometry.contacts[{i}].position",
+                              f"coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g} m "
+                              f"exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m")
     try:
         return flrs_core.Grasp(positions, normals, friction,
                                engagement=engagement, bidirectional=bidirectional)
