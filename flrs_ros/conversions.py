@@ -46,6 +46,7 @@ __all__ = [
     "status_forces",
     "forces_to_array",
     "result_to_markers",
+    "clear_markers",
     "time_to_ns",
     "ns_to_time",
     "set_time",
@@ -477,3 +478,14 @@ def result_to_markers(grasp: flrs_core.Grasp, forces, converged: bool, *, frame_
         markers.append(Marker(header=header, ns=FORCE_NS, id=i, action=Marker.DELETE))
         markers.append(Marker(header=header, ns=CONE_NS, id=i, action=Marker.DELETE))
     return MarkerArray(markers=markers)
+
+
+def clear_markers(*, frame_id: str, stamp: Time) -> MarkerArray:
+    """One ``DELETEALL`` marker (empty ``ns``: every namespace of this topic).
+
+    Sent when the node stops showing forces (deactivate, shutdown): ``contact_markers``
+    is latched, so without it a viewer, or one that subscribes later, keeps showing the
+    last forces of a node that no longer answers.
+    """
+    return MarkerArray(markers=[Marker(header=Header(stamp=stamp, frame_id=frame_id),
+                                       action=Marker.DELETEALL)])

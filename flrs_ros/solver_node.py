@@ -457,6 +457,7 @@ class SolverNode(LifecycleNode):
         self._active = False
         self._publish_timer.cancel()
         self._marker_timer.cancel()
+        self._clear_markers()  # while the lifecycle publisher is still enabled
         self.get_logger().info("inactive: not publishing contact forces")
         return super().on_deactivate(state)
 
@@ -467,12 +468,25 @@ class SolverNode(LifecycleNode):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._active:  # from active: the viewer must not keep the last forces
+            self._clear_markers()
         self._release()
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured
+
+    def _clear_markers(self) -> None:
+        """Replace the latched markers with a DELETEALL (see conv.clear_markers); the
+        next activation draws them again."""
+        try:
+            self._marker_pub.publish(conv.clear_markers(
+                frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg()))
+        except Exception as exc:  # noqa: BLE001 -- a transition must not fail on it
+            self.get_logger().warning(f"could not clear contact_markers: {exc!r}")
+        self._marker_count = 0
+        self._marker_dirty = True
 
     def _release(self) -> None:
         self._active = False

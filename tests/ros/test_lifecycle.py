@@ -248,3 +248,53 @@ def test_no_forces_message_while_inactive_even_from_the_stream_timer(managed):
     assert h.spin_until(lambda: h.taken(stamps[-1]))
     h.quiet_for_reports(3)
     assert h.probe.forces == []
+
+
+def _arrows(array) -> list:
+    from visualization_msgs.msg import Marker
+
+    return [m for m in array.markers if m.ns == "contact_forces" and m.action == Marker.ADD]
+
+
+def _deletes_all(array) -> bool:
+    from visualization_msgs.msg import Marker
+
+    return any(m.action == Marker.DELETEALL for m in array.markers)
+
+
+def test_deactivate_clears_the_latched_markers(managed, ros_context):
+    """contact_markers is latched: after deactivate a viewer, and one that subscribes
+    only then, must not keep showing the forces of a node that no longer answers."""
+    from visualization_msgs.msg import MarkerArray
+    from conftest import LATCHED
+
+    h = managed(autostart=True, command_timeout=0.0, marker_rate=20.0)
+    h.wait_connected()
+    assert h.answer(h.probe.send(Q1)).converged
+    assert h.spin_until(lambda: h.probe.markers and _arrows(h.probe.markers[-1]))
+
+    assert h.transition(Transition.TRANSITION_DEACTIVATE)
+    assert h.spin_until(lambda: _deletes_all(h.probe.markers[-1])), h.probe.markers[-1]
+    late = []
+    viewer = Node("late_viewer", context=ros_context)
+    viewer.create_subscription(MarkerArray, "contact_markers", late.append, LATCHED)
+    h.executor.add_node(viewer)
+    try:
+        assert h.spin_until(lambda: late), "the latched sample never arrived"
+        assert _deletes_all(late[-1]) and not _arrows(late[-1]), late[-1]
+        # Reactivated, the forces are drawn again.
+        assert h.transition(Transition.TRANSITION_ACTIVATE)
+        assert h.spin_until(lambda: _arrows(late[-1]))
+    finally:
+        h.executor.remove_node(viewer)
+        viewer.destroy_node()
+
+
+def test_shutdown_from_active_clears_the_markers(managed):
+    h = managed(autostart=True, command_timeout=0.0, marker_rate=20.0)
+    h.wait_connected()
+    assert h.answer(h.probe.send(Q1)).converged
+    assert h.spin_until(lambda: h.probe.markers and _arrows(h.probe.markers[-1]))
+    assert h.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    assert h.spin_until(lambda: _deletes_all(h.probe.markers[-1])), h.probe.markers[-1]
+
