@@ -945,9 +945,11 @@ class SolverNode(LifecycleNode):
             return response
 
         if not self._active:
-            return refuse(ContactForces.STATUS_UNSET,
-                          f"solver_node is {self.lifecycle_state}, not active: activate it "
-                          "(lifecycle change_state) first")
+            # Refused, not "unset": a client that checks only the status must see that
+            # nothing was solved and why (ContactForces.msg documents this use).
+            return refuse(ContactForces.STATUS_INVALID_INPUT,
+                          f"request refused: solver_node is {self.lifecycle_state}, not "
+                          "active; activate it (lifecycle change_state) first")
         method = request.method or self._values["method"]
         methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
         if method not in methods:

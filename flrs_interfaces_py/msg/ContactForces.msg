@@ -10,7 +10,9 @@ uint8 STATUS_CONVERGED=1
 uint8 STATUS_NOT_CONVERGED=2
 # No contact forces exist that balance the wrench inside the cones; forces not valid.
 uint8 STATUS_INFEASIBLE=3
-# The geometry or wrench was malformed (NaN, zero normal, friction <= 0, ...); forces not valid.
+# The geometry or wrench was malformed (NaN, zero normal, friction <= 0, ...), or the
+# request was refused (the solve service of a node that is not active); message says
+# which; forces not valid.
 uint8 STATUS_INVALID_INPUT=4
 # No contact geometry has been received yet; forces not valid.
 uint8 STATUS_NO_GEOMETRY=5

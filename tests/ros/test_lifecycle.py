@@ -14,6 +14,7 @@ import pytest
 from conftest import WAIT_S, Harness, Probe, diag_values, stamp_ns
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from flrs_interfaces.msg import ContactForces
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
@@ -131,6 +132,10 @@ def test_configure_then_activate_through_the_services(managed):
     assert diag_values(h.next_diagnostics())["lifecycle_state"] == "inactive"
     res = h.call(_solve_request(Q1))
     assert not res.success and "not active" in res.message, res.message
+    # A clear answer, also for a client that reads only the result's status.
+    assert res.result.status == ContactForces.STATUS_INVALID_INPUT, res.result.status
+    assert not res.result.converged and len(res.result.forces) == 0
+    assert "inactive" in res.result.message, res.result.message
 
     assert h.transition(Transition.TRANSITION_ACTIVATE)
     assert h.state() == "active"
