@@ -303,3 +303,40 @@ def test_shutdown_from_active_clears_the_markers(managed):
     assert h.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
     assert h.spin_until(lambda: _deletes_all(h.probe.markers[-1])), h.probe.markers[-1]
 
+
+def test_transition_event_reports_each_transition(managed):
+    """The README names ``<node>/transition_event``: a lifecycle manager or monitor sees
+    every transition there, the intermediate states included."""
+    from lifecycle_msgs.msg import State, TransitionEvent
+
+    h = managed(command_timeout=0.0)
+    events = []
+    h.manager.create_subscription(TransitionEvent,
+                                  f"{h.node.get_fully_qualified_name()}/transition_event",
+                                  events.append, 10)
+    assert h.spin_until(lambda: h.manager.count_publishers(
+        f"{h.node.get_fully_qualified_name()}/transition_event") > 0)
+
+    def seen(count):
+        assert h.spin_until(lambda: len(events) >= count), [
+            (e.start_state.label, e.goal_state.label) for e in events]
+        return [(e.start_state.id, e.goal_state.id) for e in events[:count]]
+
+    assert h.transition(Transition.TRANSITION_CONFIGURE)
+    assert h.transition(Transition.TRANSITION_ACTIVATE)
+    assert h.transition(Transition.TRANSITION_DEACTIVATE)
+    assert seen(6) == [
+        (State.PRIMARY_STATE_UNCONFIGURED, State.TRANSITION_STATE_CONFIGURING),
+        (State.TRANSITION_STATE_CONFIGURING, State.PRIMARY_STATE_INACTIVE),
+        (State.PRIMARY_STATE_INACTIVE, State.TRANSITION_STATE_ACTIVATING),
+        (State.TRANSITION_STATE_ACTIVATING, State.PRIMARY_STATE_ACTIVE),
+        (State.PRIMARY_STATE_ACTIVE, State.TRANSITION_STATE_DEACTIVATING),
+        (State.TRANSITION_STATE_DEACTIVATING, State.PRIMARY_STATE_INACTIVE),
+    ]
+    # (The events' own ``transition`` field arrives empty, id 0, from rcl_lifecycle of
+    # the Kilted wheels: the start and goal states are what a monitor can rely on.)
+    # Cleanup too (a manager that restarts a node waits for this one).
+    assert h.transition(Transition.TRANSITION_CLEANUP)
+    assert seen(8)[-2:] == [
+        (State.PRIMARY_STATE_INACTIVE, State.TRANSITION_STATE_CLEANINGUP),
+        (State.TRANSITION_STATE_CLEANINGUP, State.PRIMARY_STATE_UNCONFIGURED)]
