@@ -289,6 +289,9 @@ class SolverNode(LifecycleNode):
         super().__init__(node_name, **kwargs)
         self._callback_errors = 0
         self._solver_errors = 0
+        #: Wrench commands taken, in any state (valid or rejected): shows from outside
+        #: that a command arrived at an inactive node, which answers nothing.
+        self._commands_received = 0
         self._rejected = {kind: 0 for kind in REJECT_KINDS}
         #: The last reason per kind of rejected input, and when it was last logged
         #: (per kind: a bad geometry right after a bad wrench is still warned about).
@@ -836,6 +839,7 @@ class SolverNode(LifecycleNode):
     @_guarded("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._ros_clock.now().nanoseconds
+        self._commands_received += 1
         stamp = msg.header.stamp
         frame = msg.header.frame_id
         reason = ""
@@ -1037,6 +1041,7 @@ class SolverNode(LifecycleNode):
             ("fallbacks", str(w.fallbacks)),
             ("fallbacks_total", str(self._fallbacks)),
             ("solves_total", str(self._solves)),
+            ("commands_received", str(self._commands_received)),
             ("rejected_wrench", str(self._rejected["wrench"])),
             ("rejected_geometry", str(self._rejected["geometry"])),
             ("rejected_request", str(self._rejected["request"])),

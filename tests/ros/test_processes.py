@@ -130,6 +130,7 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     """``solver_node -p autostart:=false`` as a process, configured, activated,
     deactivated and cleaned up from a node in this process, as a lifecycle manager
     would; answered only while active; stopped cleanly by SIGINT."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -140,6 +141,11 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     change = node.create_client(ChangeState, "/solver_node/change_state")
     get = node.create_client(GetState, "/solver_node/get_state")
     wrench = node.create_publisher(WrenchStamped, "wrench", qos.reliable(10))
+    reports = []  # the solver's diagnostics, as {key: value}
+    node.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda a: reports.extend({kv.key: kv.value for kv in s.values} for s in a.status
+                                 if s.name.startswith("/solver_node")), qos.reliable(100))
     solver = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"),
                                    ["autostart:=false", "command_timeout:=0.0"]),
                           child_env, tmp_path / "solver.log")
@@ -176,6 +182,16 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
         assert probe.spin_until(lambda: ns in probe.answered, WAIT_S), solver.text()
         assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
         quiet = send()
+        # Proof that the command arrived (the solver counts what it takes, in any state)
+        # before the check that it was not answered; then one more report, so that an
+        # answer published with that report would have had time to arrive too.
+        taken = probe.spin_until(lambda: any(r["commands_received"] == "2"
+                                             and r["lifecycle_state"] == "inactive"
+                                             for r in reports), WAIT_S)
+        assert taken, reports[-1:]
+        seen = len(reports)
+        assert probe.spin_until(lambda: len(reports) > seen, WAIT_S)
+        assert quiet not in probe.answered
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         assert quiet not in probe.answered
         code = solver.stop(signal.SIGINT, timeout=STOP_S)
