@@ -19,7 +19,8 @@ Each key moves one axis by ``force_step`` [N] or ``torque_step`` [N m], clamped 
 
 ``mode: joy`` subscribes to ``joy`` (sensor_msgs/Joy).  While button
 ``joy.deadman_button`` is held, wrench component ``i`` is ``joy.scales[i] *
-axes[joy.axes[i]]`` (``joy.axes[i] = -1``: not mapped, 0).  Released, the wrench is
+axes[joy.axes[i]]`` (``joy.axes[i] = -1``: not mapped, 0), clamped to ``max_force`` /
+``max_torque`` per axis as in keyboard mode.  Released, the wrench is
 zero: that zero is published as soon as the Joy message that says so arrives, and the
 fixed-rate stream goes on one period after it.  The wrench is also zero when no Joy
 message came for ``joy.timeout`` s (a joystick unplugged, a driver stopped), and before
@@ -159,12 +160,16 @@ def check_parameters(p: dict) -> str | None:
     return None
 
 
-def joy_wrench(axes, buttons, mapping, scales, deadman: int) -> tuple[list, str | None]:
+def joy_wrench(axes, buttons, mapping, scales, deadman: int, *, max_force: float = math.inf,
+               max_torque: float = math.inf) -> tuple[list, str | None]:
     """Wrench (6 floats) from one Joy message's ``axes`` and ``buttons``.
 
     Zero unless ``buttons[deadman]`` is pressed.  A mapped axis that the message does not
-    have counts as 0.  Returns ``(wrench, problem)`` where ``problem`` names a missing
-    deadman button or the missing axes (for a throttled warning), else None.
+    have counts as 0, a non-finite one as 0.  Each force component is clamped to
+    ``[-max_force, max_force]``, each torque component to ``max_torque`` (as in keyboard
+    mode; this also bounds a product that overflows).  Returns ``(wrench, problem)`` where
+    ``problem`` names a missing deadman button or the missing axes (for a throttled
+    warning), else None.
     """
     zero = [0.0] * 6
     if deadman >= len(buttons):
@@ -181,7 +186,11 @@ def joy_wrench(axes, buttons, mapping, scales, deadman: int) -> tuple[list, str 
             missing.append(str(index))
         else:
             value = float(axes[index])
-            out.append(float(scale) * value if math.isfinite(value) else 0.0)
+            if not math.isfinite(value):
+                out.append(0.0)
+                continue
+            limit = max_force if len(out) < 3 else max_torque
+            out.append(float(min(max(float(scale) * value, -limit), limit)))
     if missing:
         return out, f"Joy has {len(axes)} axes, no axis {', '.join(missing)}"
     return out, None
@@ -391,7 +400,9 @@ class WrenchTeleopNode(Node):
     def _on_joy(self, msg) -> None:
         self._last_joy = time.monotonic()
         wrench, problem = joy_wrench(msg.axes, msg.buttons, self.p["joy.axes"],
-                                     self.p["joy.scales"], self.p["joy.deadman_button"])
+                                     self.p["joy.scales"], self.p["joy.deadman_button"],
+                                     max_force=self.p["max_force"],
+                                     max_torque=self.p["max_torque"])
         if problem is not None:
             self.get_logger().warning(f"{problem}: check the joy.* parameters",
                                       throttle_duration_sec=5.0)

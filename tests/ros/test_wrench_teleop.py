@@ -60,6 +60,27 @@ def test_joy_wrench_maps_axes_with_scales_only_while_the_deadman_is_held():
     assert w == [0.0] * 6
 
 
+def test_joy_wrench_is_clamped_to_the_limits_as_the_keyboard_is():
+    mapping, scales = [0, 1, 2, 3, 4, 5], [50.0, 5.0, 1e308, 5.0, 0.5, -1e308]
+    axes = [1.0, -1.0, 1e10, -1.0, 0.1, 1e10]  # 1e308 * 1e10 overflows to inf
+    w, _ = wt.joy_wrench(axes, [1], mapping, scales, 0, max_force=10.0, max_torque=1.0)
+    assert w == pytest.approx([10.0, -5.0, 10.0, -1.0, 0.05, -1.0])
+    assert all(type(v) is float and math.isfinite(v) for v in w)
+
+
+def test_joy_mode_publishes_no_more_than_max_force_and_max_torque(teleop):
+    node, probe, spin_until = teleop(mode="joy", rate=50.0, max_force=2.0, max_torque=0.1,
+                                     joy__axes=[0, 1, -1, 2, -1, -1],
+                                     joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
+                                     joy__deadman_button=0)
+    assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
+    probe.joy([1.0, -0.2, -1.0], [1])
+    want = [2.0, -1.0, 0.0, -0.1, 0.0, 0.0]
+    assert spin_until(lambda: bool(probe.wrenches) and
+                      _components(probe.wrenches[-1]) == pytest.approx(want)), \
+        _components(probe.wrenches[-1]) if probe.wrenches else None
+
+
 def test_keyboard_steps_clamps_scales_zeroes_and_quits():
     kb = wt.KeyboardTeleop(force_step=0.5, torque_step=0.1, step_factor=2.0,
                            max_force=1.2, max_torque=1.0)
