@@ -37,7 +37,8 @@ and ``plot`` is true, a PNG of the same name beside it (latency histogram, force
 contact and status of each command over time), prints a summary table that says where
 both went, and exits:
 0 if the solver answered, 1 if it never answered, 2 if no solver was found or the
-parameters were bad.
+parameters were bad.  Stopped by SIGINT or SIGTERM it summarizes what it sent (same exit
+codes); stopped before its first command it exits 0.
 """
 
 from __future__ import annotations
@@ -831,11 +832,15 @@ class LoadGeneratorNode(Node):
 
 
 def _finish_early(node) -> int:
-    """Stopped from outside: summarize what was recorded, or say nothing was answered."""
+    """Stopped from outside (SIGINT, SIGTERM): summarize what was sent (exit code as for
+    a full run).  Stopped before the first command (waiting for the solver, say), there is
+    nothing to report: the user's stop is not a failure, exit 0, and say so."""
     if node is not None and node.records:
         node.finish()
         return node.exit_code
-    return EXIT_NO_ANSWER
+    print("load_generator_node: stopped before any command was sent; nothing to report",
+          flush=True)
+    return EXIT_OK
 
 
 def main(args=None) -> int:

@@ -86,6 +86,27 @@ def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
                          ids=["sigint", "sigterm"])
+def test_load_generator_stopped_while_waiting_for_a_solver_exits_0(tmp_path, child_env,
+                                                                   stop_signal):
+    """Ctrl-C while it waits for a solver is the user's stop, not a failure."""
+    load = ChildProcess(ros_args(node_command("load_generator_node",
+                                              "flrs_ros.load_generator_node"),
+                                 [f"output:={tmp_path / 'none.csv'}",
+                                  f"discovery_timeout:={START_S}"]),
+                        child_env, tmp_path / "load.log")
+    try:
+        assert load.wait_for("waiting for the solver", START_S), load.text()
+        code = load.stop(stop_signal, timeout=STOP_S)
+    finally:
+        load.close()
+    text = load.text()
+    assert code == 0, text
+    assert "Traceback" not in text, text
+    assert "stopped before any command was sent" in text, text
+
+
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
+                         ids=["sigint", "sigterm"])
 def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, monkeypatch,
                                                      stop_signal):
     """Stopped mid-run, the load generator writes what it recorded and exits 0."""
