@@ -289,6 +289,9 @@ class SolverNode(LifecycleNode):
         super().__init__(node_name, **kwargs)
         self._callback_errors = 0
         self._solver_errors = 0
+        #: Wrench commands taken, in any state (valid or rejected): shows from outside
+        #: that a command arrived at an inactive node, which answers nothing.
+        self._commands_received = 0
         self._rejected = {kind: 0 for kind in REJECT_KINDS}
         #: The last reason per kind of rejected input, and when it was last logged
         #: (per kind: a bad geometry right after a bad wrench is still warned about).
@@ -457,6 +460,7 @@ class SolverNode(LifecycleNode):
         self._active = False
         self._publish_timer.cancel()
         self._marker_timer.cancel()
+        self._clear_markers()  # while the lifecycle publisher is still enabled
         self.get_logger().info("inactive: not publishing contact forces")
         return super().on_deactivate(state)
 
@@ -467,12 +471,25 @@ class SolverNode(LifecycleNode):
         return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._active:  # from active: the viewer must not keep the last forces
+            self._clear_markers()
         self._release()
         return super().on_shutdown(state)
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._release()
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured
+
+    def _clear_markers(self) -> None:
+        """Replace the latched markers with a DELETEALL (see conv.clear_markers); the
+        next activation draws them again."""
+        try:
+            self._marker_pub.publish(conv.clear_markers(
+                frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg()))
+        except Exception as exc:  # noqa: BLE001 -- a transition must not fail on it
+            self.get_logger().warning(f"could not clear contact_markers: {exc!r}")
+        self._marker_count = 0
+        self._marker_dirty = True
 
     def _release(self) -> None:
         self._active = False
@@ -822,6 +839,7 @@ class SolverNode(LifecycleNode):
     @_guarded("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._ros_clock.now().nanoseconds
+        self._commands_received += 1
         stamp = msg.header.stamp
         frame = msg.header.frame_id
         reason = ""
@@ -931,9 +949,11 @@ class SolverNode(LifecycleNode):
             return response
 
         if not self._active:
-            return refuse(ContactForces.STATUS_UNSET,
-                          f"solver_node is {self.lifecycle_state}, not active: activate it "
-                          "(lifecycle change_state) first")
+            # Refused, not "unset": a client that checks only the status must see that
+            # nothing was solved and why (ContactForces.msg documents this use).
+            return refuse(ContactForces.STATUS_INVALID_INPUT,
+                          f"request refused: solver_node is {self.lifecycle_state}, not "
+                          "active; activate it (lifecycle change_state) first")
         method = request.method or self._values["method"]
         methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
         if method not in methods:
@@ -1025,6 +1045,7 @@ class SolverNode(LifecycleNode):
             ("fallbacks", str(w.fallbacks)),
             ("fallbacks_total", str(self._fallbacks)),
             ("solves_total", str(self._solves)),
+            ("commands_received", str(self._commands_received)),
             ("rejected_wrench", str(self._rejected["wrench"])),
             ("rejected_geometry", str(self._rejected["geometry"])),
             ("rejected_request", str(self._rejected["request"])),

@@ -14,6 +14,7 @@ import pytest
 from conftest import WAIT_S, Harness, Probe, diag_values, stamp_ns
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from flrs_interfaces.msg import ContactForces
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
@@ -131,6 +132,10 @@ def test_configure_then_activate_through_the_services(managed):
     assert diag_values(h.next_diagnostics())["lifecycle_state"] == "inactive"
     res = h.call(_solve_request(Q1))
     assert not res.success and "not active" in res.message, res.message
+    # A clear answer, also for a client that reads only the result's status.
+    assert res.result.status == ContactForces.STATUS_INVALID_INPUT, res.result.status
+    assert not res.result.converged and len(res.result.forces) == 0
+    assert "inactive" in res.result.message, res.result.message
 
     assert h.transition(Transition.TRANSITION_ACTIVATE)
     assert h.state() == "active"
@@ -248,3 +253,90 @@ def test_no_forces_message_while_inactive_even_from_the_stream_timer(managed):
     assert h.spin_until(lambda: h.taken(stamps[-1]))
     h.quiet_for_reports(3)
     assert h.probe.forces == []
+
+
+def _arrows(array) -> list:
+    from visualization_msgs.msg import Marker
+
+    return [m for m in array.markers if m.ns == "contact_forces" and m.action == Marker.ADD]
+
+
+def _deletes_all(array) -> bool:
+    from visualization_msgs.msg import Marker
+
+    return any(m.action == Marker.DELETEALL for m in array.markers)
+
+
+def test_deactivate_clears_the_latched_markers(managed, ros_context):
+    """contact_markers is latched: after deactivate a viewer, and one that subscribes
+    only then, must not keep showing the forces of a node that no longer answers."""
+    from visualization_msgs.msg import MarkerArray
+    from conftest import LATCHED
+
+    h = managed(autostart=True, command_timeout=0.0, marker_rate=20.0)
+    h.wait_connected()
+    assert h.answer(h.probe.send(Q1)).converged
+    assert h.spin_until(lambda: h.probe.markers and _arrows(h.probe.markers[-1]))
+
+    assert h.transition(Transition.TRANSITION_DEACTIVATE)
+    assert h.spin_until(lambda: _deletes_all(h.probe.markers[-1])), h.probe.markers[-1]
+    late = []
+    viewer = Node("late_viewer", context=ros_context)
+    viewer.create_subscription(MarkerArray, "contact_markers", late.append, LATCHED)
+    h.executor.add_node(viewer)
+    try:
+        assert h.spin_until(lambda: late), "the latched sample never arrived"
+        assert _deletes_all(late[-1]) and not _arrows(late[-1]), late[-1]
+        # Reactivated, the forces are drawn again.
+        assert h.transition(Transition.TRANSITION_ACTIVATE)
+        assert h.spin_until(lambda: _arrows(late[-1]))
+    finally:
+        h.executor.remove_node(viewer)
+        viewer.destroy_node()
+
+
+def test_shutdown_from_active_clears_the_markers(managed):
+    h = managed(autostart=True, command_timeout=0.0, marker_rate=20.0)
+    h.wait_connected()
+    assert h.answer(h.probe.send(Q1)).converged
+    assert h.spin_until(lambda: h.probe.markers and _arrows(h.probe.markers[-1]))
+    assert h.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    assert h.spin_until(lambda: _deletes_all(h.probe.markers[-1])), h.probe.markers[-1]
+
+
+def test_transition_event_reports_each_transition(managed):
+    """The README names ``<node>/transition_event``: a lifecycle manager or monitor sees
+    every transition there, the intermediate states included."""
+    from lifecycle_msgs.msg import State, TransitionEvent
+
+    h = managed(command_timeout=0.0)
+    events = []
+    h.manager.create_subscription(TransitionEvent,
+                                  f"{h.node.get_fully_qualified_name()}/transition_event",
+                                  events.append, 10)
+    assert h.spin_until(lambda: h.manager.count_publishers(
+        f"{h.node.get_fully_qualified_name()}/transition_event") > 0)
+
+    def seen(count):
+        assert h.spin_until(lambda: len(events) >= count), [
+            (e.start_state.label, e.goal_state.label) for e in events]
+        return [(e.start_state.id, e.goal_state.id) for e in events[:count]]
+
+    assert h.transition(Transition.TRANSITION_CONFIGURE)
+    assert h.transition(Transition.TRANSITION_ACTIVATE)
+    assert h.transition(Transition.TRANSITION_DEACTIVATE)
+    assert seen(6) == [
+        (State.PRIMARY_STATE_UNCONFIGURED, State.TRANSITION_STATE_CONFIGURING),
+        (State.TRANSITION_STATE_CONFIGURING, State.PRIMARY_STATE_INACTIVE),
+        (State.PRIMARY_STATE_INACTIVE, State.TRANSITION_STATE_ACTIVATING),
+        (State.TRANSITION_STATE_ACTIVATING, State.PRIMARY_STATE_ACTIVE),
+        (State.PRIMARY_STATE_ACTIVE, State.TRANSITION_STATE_DEACTIVATING),
+        (State.TRANSITION_STATE_DEACTIVATING, State.PRIMARY_STATE_INACTIVE),
+    ]
+    # (The events' own ``transition`` field arrives empty, id 0, from rcl_lifecycle of
+    # the Kilted wheels: the start and goal states are what a monitor can rely on.)
+    # Cleanup too (a manager that restarts a node waits for this one).
+    assert h.transition(Transition.TRANSITION_CLEANUP)
+    assert seen(8)[-2:] == [
+        (State.PRIMARY_STATE_INACTIVE, State.TRANSITION_STATE_CLEANINGUP),
+        (State.TRANSITION_STATE_CLEANINGUP, State.PRIMARY_STATE_UNCONFIGURED)]
