@@ -123,8 +123,9 @@ def read_replay(path, *, wrench_topic: str = "", geometry_topic: str = "") -> li
 
     ``wrench_topic`` / ``geometry_topic`` name the topics; empty: the bag's only topic of
     that type (geometry is optional).  Returns a list of :class:`ReplayItem` with rclpy
-    messages.  Raises ``ValueError`` naming the file for a bag that cannot be read, has
-    no wrench topic, or more than one of a type when none was named.
+    messages.  Raises ``ValueError`` naming the file for a bag that cannot be read (also a
+    corrupt or truncated one, found while reading its messages), has no wrench topic, or
+    more than one of a type when none was named.
     """
     reason = missing_rosbags()
     if reason is not None:
@@ -145,17 +146,36 @@ def read_replay(path, *, wrench_topic: str = "", geometry_topic: str = "") -> li
         wanted = [c for c in conns if (c.topic, c.msgtype) in
                   ((w_topic, WRENCH_TYPE), (g_topic, GEOMETRY_TYPE))]
         items = []
-        for conn, timestamp, raw in reader.messages(connections=wanted):
-            kind = "wrench" if conn.msgtype == WRENCH_TYPE else "geometry"
-            try:
-                msg = deserialize_message(bytes(raw), _python_type(conn.msgtype))
-            except Exception as exc:
-                raise ValueError(f"{path}: message at {timestamp} ns on {conn.topic} "
-                                 f"cannot be read as {conn.msgtype}: {exc}") from exc
-            items.append(ReplayItem(kind, conn.topic, int(timestamp), msg))
+        try:
+            for conn, timestamp, raw in reader.messages(connections=wanted):
+                kind = "wrench" if conn.msgtype == WRENCH_TYPE else "geometry"
+                try:
+                    msg = deserialize_message(bytes(raw), _python_type(conn.msgtype))
+                except Exception as exc:
+                    raise _BadMessage(f"{path}: message at {timestamp} ns on {conn.topic} "
+                                      f"cannot be read as {conn.msgtype}: {exc}") from exc
+                items.append(ReplayItem(kind, conn.topic, int(timestamp), msg))
+        except _BadMessage:
+            raise
+        except Exception as exc:  # noqa: BLE001 -- a corrupt or truncated file: rosbags'
+            # ReaderError, sqlite3.DatabaseError, or whatever its parser hits (OverflowError)
+            raise ValueError(f"cannot read bag {path}: corrupt or truncated after "
+                             f"{len(items)} messages: {exc!r}") from exc
+        expected = sum(c.msgcount for c in wanted)
+        if len(items) != expected:  # e.g. rows whose topic is gone: rosbags skips them
+            raise ValueError(f"cannot read bag {path}: its metadata lists {expected} "
+                             f"messages on {', '.join(sorted({c.topic for c in wanted}))}, "
+                             f"only {len(items)} could be read (corrupt or truncated)")
     finally:
-        reader.close()
+        try:
+            reader.close()
+        except Exception:  # noqa: BLE001 -- the error above (or the items) is what counts
+            pass
     return items
+
+
+class _BadMessage(ValueError):
+    """A message of a readable bag that rclpy cannot deserialize (its own message)."""
 
 
 class BagRecorder:
@@ -163,7 +183,8 @@ class BagRecorder:
 
     ``write(topic, msg, timestamp_ns)`` serializes with rclpy; a topic is added on its
     first message with its type taken from the message.  ``close`` finishes the file
-    (metadata.yaml); a bag that is not closed is not readable.
+    (metadata.yaml); a bag that is not closed is not readable.  A folder that cannot be
+    made (it exists, an unwritable place) raises ``ValueError`` naming it.
     """
 
     def __init__(self, path, storage: str = "mcap"):
@@ -177,11 +198,15 @@ class BagRecorder:
         self.path = Path(path)
         if self.path.exists():
             raise ValueError(f"bag {self.path} exists already (rosbag2 will not overwrite)")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._store = typestore()
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self._writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
-        self._writer.open()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
+                                  storage_plugin=plugin)
+            self._writer.open()
+        except Exception as exc:  # noqa: BLE001 -- rosbags' WriterError, OSError, sqlite3
+            raise ValueError(f"cannot record bag {self.path}: {exc}") from exc
         self._connections = {}
         self.counts = {}
         self.closed = False

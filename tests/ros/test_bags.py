@@ -117,6 +117,81 @@ def test_bag_errors_name_the_problem(tmp_path):
         lg.replay_sequence(bags.read_replay(_make_bag(tmp_path / "nan", "mcap", nan)))
 
 
+def _corrupt(path, storage):
+    """Damage a bag made by _make_bag so that it still opens but its messages do not
+    read: bytes of an MCAP chunk overwritten, a sqlite3 row with a text timestamp and a
+    row whose topic is gone (rosbags skips that one silently)."""
+    if storage == "mcap":
+        (f,) = path.glob("*.mcap")
+        data = bytearray(f.read_bytes())
+        mid = len(data) // 2
+        data[mid - 256: mid + 256] = b"\xa5" * 512
+        f.write_bytes(bytes(data))
+    else:
+        import sqlite3
+
+        (f,) = path.glob("*.db3")
+        con = sqlite3.connect(f)
+        con.execute("UPDATE messages SET timestamp = 'x' WHERE id = 3")
+        con.commit()
+        con.close()
+    return path
+
+
+@pytest.mark.parametrize("storage", bags.STORAGES)
+def test_a_corrupt_bag_is_a_value_error_naming_the_file(tmp_path, storage):
+    many = np.tile(WRENCHES, (40, 1))  # a few chunks' worth
+    path = _corrupt(_make_bag(tmp_path / "bad", storage, many), storage)
+    with pytest.raises(ValueError, match=f"cannot read bag {path}: corrupt or truncated"):
+        bags.read_replay(path)
+
+
+def test_a_bag_with_lost_rows_is_a_value_error(tmp_path):
+    import sqlite3
+
+    path = _make_bag(tmp_path / "lost", "sqlite3")
+    (f,) = path.glob("*.db3")
+    con = sqlite3.connect(f)
+    con.execute("UPDATE messages SET topic_id = 99 WHERE id = 3")
+    con.commit()
+    con.close()
+    with pytest.raises(ValueError, match=r"lists 7 messages .*only 6 could be read"):
+        bags.read_replay(path)
+
+
+def test_a_record_folder_that_cannot_be_made_is_a_value_error(tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    with pytest.raises(ValueError, match=f"cannot record bag {tmp_path / 'file' / 'bag'}"):
+        bags.BagRecorder(tmp_path / "file" / "bag")
+    # Not there for Path.exists (a dangling link), there for rosbags' Writer.
+    (tmp_path / "link").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(ValueError, match=f"cannot record bag {tmp_path / 'link'}"):
+        bags.BagRecorder(tmp_path / "link", "sqlite3")
+
+
+def test_the_console_script_reports_bad_bags_in_one_line_and_exits_2(tmp_path, child_env):
+    import subprocess
+
+    from procs import node_command, ros_args
+
+    cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
+    bad = _corrupt(_make_bag(tmp_path / "bad", "mcap", np.tile(WRENCHES, (40, 1))), "mcap")
+    (tmp_path / "file").write_text("not a folder")
+    cases = [(["sequence:=bag", f"bag_path:={bad}"], f"cannot read bag {bad}"),
+             ([f"record:={tmp_path / 'file' / 'rec'}"],
+              f"cannot record bag {tmp_path / 'file' / 'rec'}")]
+    for params, words in cases:
+        out = subprocess.run(ros_args(cmd, params + [f"output:={tmp_path / 'o.csv'}",
+                                                     "discovery_timeout:=60.0"]),
+                             env=child_env, cwd=tmp_path, capture_output=True, text=True,
+                             timeout=4 * WAIT_S)
+        assert out.returncode == lg.EXIT_SETUP, out.stdout + out.stderr
+        assert "Traceback" not in out.stderr, out.stderr
+        (line,) = [x for x in out.stderr.splitlines() if words in x]
+        assert line.startswith("load_generator_node: "), out.stderr
+        assert not (tmp_path / "o.csv").exists()
+
+
 # --------------------------------------------------------------------------------------
 # Replay and record with a solver in this process
 # --------------------------------------------------------------------------------------
