@@ -37,7 +37,10 @@ and ``plot`` is true, a PNG of the same name beside it (latency histogram, force
 contact and status of each command over time), prints a summary table that says where
 both went, and exits:
 0 if the solver answered, 1 if it never answered, 2 if no solver was found or the
-parameters were bad.  Stopped by SIGINT or SIGTERM it summarizes what it sent (same exit
+parameters were bad.  A recording that fails during the run (disk full) is logged once,
+stopped and closed; the run goes on, and the summary's ``recorded`` row says that it
+failed and why.  Like a CSV that cannot be written, it does not change the exit code,
+which says how the solver answered.  Stopped by SIGINT or SIGTERM it summarizes what it sent (same exit
 codes); stopped before its first command it exits 0.
 """
 
@@ -444,6 +447,8 @@ class LoadGeneratorNode(Node):
         self._geometry_before = {}  # sequence index -> ContactGeometry messages (bag)
         self.geometries_sent = 0
         self.recorder = None
+        self._recording = False  # a recorder that has not failed
+        self.recording_error = None  # why the recording stopped (repr of the error)
 
         if p["mode"] not in ("topic", "service"):
             raise ValueError(f"mode '{p['mode']}' is not one of topic, service")
@@ -502,6 +507,7 @@ class LoadGeneratorNode(Node):
         if p["record"]:
             # Last: a bad parameter above must not leave an empty bag behind.
             self.recorder = bags.BagRecorder(p["record"], p["record_storage"])
+            self._recording = True
             self._wrench_topic = self.resolve_topic_name("wrench")
             self._forces_topic = self.resolve_topic_name("contact_forces")
 
@@ -604,8 +610,8 @@ class LoadGeneratorNode(Node):
                 self._geometry_pub.publish(msg)
             self.geometries_sent += 1
             self._geometry_now = msg
-            if self.recorder is not None:
-                self.recorder.write(self._geometry_topic, msg, self._clock.now().nanoseconds)
+            if self._recording:
+                self._record(self._geometry_topic, msg, self._clock.now().nanoseconds)
 
     def _on_discovery(self) -> None:
         waited = time.perf_counter() - self._t_created
@@ -680,13 +686,12 @@ class LoadGeneratorNode(Node):
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self._pending[stamp_ns] = rec
             self.records.append(rec)
-            if self.recorder is None:
+            if not self._recording:
                 self._pub.publish(msg)
             else:  # serialized once: published and recorded as the same bytes
                 data = serialize_message(msg)
                 self._pub.publish(data)
-                self.recorder.write_serialized(self._wrench_topic, bags.WRENCH_TYPE, data,
-                                               stamp_ns)
+                self._record(self._wrench_topic, None, stamp_ns, data=data)
         else:
             req = SolveGrasp.Request()
             req.wrench = conv.array_to_wrench(q)
@@ -697,21 +702,50 @@ class LoadGeneratorNode(Node):
             req.method = self.p["method"]
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self.records.append(rec)
-            if self.recorder is not None:
-                self.recorder.write(self._wrench_topic, _stamped(req.wrench, stamp_ns,
-                                                                 self.p["frame_id"]), stamp_ns)
+            if self._recording:
+                self._record(self._wrench_topic,
+                             _stamped(req.wrench, stamp_ns, self.p["frame_id"]), stamp_ns)
             future = self._client.call_async(req)
             self._futures[i] = future
             future.add_done_callback(lambda f, r=rec: self._on_response(r, f))
         self._sent += 1
         self._t_last_send = time.perf_counter()
 
+    # recording ---------------------------------------------------------------------------
+
+    def _record(self, topic: str, msg, stamp_ns: int, *, data: bytes | None = None) -> None:
+        """Add one message to the recording (``data``: a command already serialized).  A
+        writer error (disk full, say) ends the recording, not the run: see
+        :meth:`_recording_failed`."""
+        try:
+            if data is None:
+                self.recorder.write(topic, msg, stamp_ns)
+            else:
+                self.recorder.write_serialized(topic, bags.WRENCH_TYPE, data, stamp_ns)
+        except Exception as exc:  # noqa: BLE001 -- reported in the log and the summary
+            self._recording_failed(exc)
+
+    def _recording_failed(self, exc: Exception) -> None:
+        """Stop recording after a writer error: said once in the log, the bag closed as
+        far as it can be, the reason kept for the summary; the run goes on."""
+        self._recording = False
+        self.recording_error = repr(exc)
+        counts = ", ".join(f"{n} on {t}" for t, n in sorted(self.recorder.counts.items()))
+        try:
+            self.recorder.close()
+            closed = "closed"
+        except Exception as close_exc:  # noqa: BLE001 -- the first error is the news
+            closed = f"not finished either: {close_exc!r}"
+        self.get_logger().error(
+            f"recording to {self.recorder.path} failed, stopped recording after "
+            f"{counts or 'nothing'} ({closed}); the run goes on: {exc!r}")
+
     # answers -----------------------------------------------------------------------------
 
     def _on_answer(self, msg: ContactForces) -> None:
         now = time.perf_counter()
-        if self.recorder is not None and not self.recorder.closed:
-            self.recorder.write(self._forces_topic, msg, self._clock.now().nanoseconds)
+        if self._recording:
+            self._record(self._forces_topic, msg, self._clock.now().nanoseconds)
         key = conv.time_to_ns(msg.command_stamp)
         if key == 0:
             return  # NO_COMMAND and similar status messages
@@ -734,9 +768,9 @@ class LoadGeneratorNode(Node):
             return
         if response is not None:
             rec.fill(response.result, now)
-            if self.recorder is not None and not self.recorder.closed:
-                self.recorder.write(self._forces_topic, response.result,
-                                    self._clock.now().nanoseconds)
+            if self._recording:
+                self._record(self._forces_topic, response.result,
+                             self._clock.now().nanoseconds)
 
     def _all_answered(self) -> bool:
         if self._client is not None:
@@ -817,6 +851,10 @@ class LoadGeneratorNode(Node):
         """Close the bag (readable from then on); what to say about it, or None."""
         if self.recorder is None:
             return None
+        if self.recording_error is not None:
+            counts = ", ".join(f"{n} on {t}" for t, n in sorted(self.recorder.counts.items()))
+            return (f"{self.recorder.path} (recording FAILED and stopped after "
+                    f"{counts or 'nothing'}: {self.recording_error})")
         try:
             self.recorder.close()
         except Exception as exc:  # noqa: BLE001 -- reported; the CSV is still written
@@ -827,6 +865,7 @@ class LoadGeneratorNode(Node):
 
     def destroy_node(self):
         if self.recorder is not None and not self.recorder.closed:
+            self._recording = False
             self._close_recording()  # a bag left open cannot be read
         return super().destroy_node()
 

@@ -287,3 +287,37 @@ def test_service_mode_replay_sends_the_geometry_in_each_request(ros_context, sol
     assert [i.kind for i in bags.read_replay(tmp_path / "rec")] == \
         ["geometry"] + ["wrench"] * len(WRENCHES)
     gen.destroy_node()
+
+
+@pytest.mark.parametrize("mode", ["topic", "service"])
+def test_a_recording_that_fails_mid_run_stops_and_the_run_goes_on(ros_context, solver, tmp_path,
+                                                                 capfd, mode):
+    s = solver(answer_every_command=True, command_timeout=0.0)
+    gen = _generator(ros_context, tmp_path, mode=mode, sequence="random", count=12, seed=2,
+                     rate=100.0, record=str(tmp_path / "rec"))
+    writer = gen.recorder._writer
+    real_write, calls = writer.write, []
+
+    def full_disk(*args):
+        calls.append(args)
+        if len(calls) > 3:
+            raise OSError(28, "No space left on device")
+        return real_write(*args)
+
+    writer.write = full_disk
+    _run(ros_context, [s, gen], gen)
+    assert gen.summary["answered"] == 12 and gen.exit_code == lg.EXIT_OK
+    assert len(_read_csv(tmp_path / "out.csv")) == 12
+    assert len(calls) == 4, "the recorder was still written to after it failed"
+    assert gen.recorder.closed and "No space left on device" in gen.recording_error
+    out, err = capfd.readouterr()
+    (row,) = [x for x in out.splitlines() if x.startswith("recorded")]
+    assert "recording FAILED" in row and "No space left on device" in row, row
+    logged = [x for x in (out + err).splitlines() if "failed, stopped recording" in x]
+    assert len(logged) == 1 and "[ERROR]" in logged[0], logged
+    # What was written before the failure is a readable bag.
+    from rosbags.rosbag2 import Reader
+
+    with Reader(tmp_path / "rec") as reader:
+        assert len(list(reader.messages())) == 3
+    gen.destroy_node()
