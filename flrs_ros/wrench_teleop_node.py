@@ -25,6 +25,10 @@ zero: that zero is published as soon as the Joy message that says so arrives, an
 fixed-rate stream goes on one period after it.  The wrench is also zero when no Joy
 message came for ``joy.timeout`` s (a joystick unplugged, a driver stopped), and before
 the first Joy message.
+A Joy message it cannot use (a mapped axis NaN or infinite, no deadman button) also gives
+zero, with a throttled warning; a mapped axis the message lacks counts as 0 (warned).  An
+unexpected error in a callback is logged (throttled) and makes the wrench zero; the
+stream goes on.
 
 Bad parameters are refused with the reason: at start (the node exits with code 2) and at
 run time (``ros2 param set`` gets the reason).
@@ -32,6 +36,7 @@ run time (``ros2 param set`` gets the reason).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import select
@@ -66,6 +71,8 @@ KEY_POLL_S = 0.02
 MAX_CATCH_UP = 4
 
 AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+#: Seconds between two log lines about the same kind of trouble in a callback.
+THROTTLE_S = 5.0
 
 #: key -> (component index, sign)
 KEYS = {
@@ -165,18 +172,19 @@ def joy_wrench(axes, buttons, mapping, scales, deadman: int, *, max_force: float
     """Wrench (6 floats) from one Joy message's ``axes`` and ``buttons``.
 
     Zero unless ``buttons[deadman]`` is pressed.  A mapped axis that the message does not
-    have counts as 0, a non-finite one as 0.  Each force component is clamped to
+    have counts as 0; a non-finite reading of a mapped axis (a driver gone wrong) makes the
+    whole wrench zero, as a message that cannot be used.  Each force component is clamped to
     ``[-max_force, max_force]``, each torque component to ``max_torque`` (as in keyboard
     mode; this also bounds a product that overflows).  Returns ``(wrench, problem)`` where
-    ``problem`` names a missing deadman button or the missing axes (for a throttled
-    warning), else None.
+    ``problem`` names a missing deadman button, the missing axes or the non-finite ones
+    (for a throttled warning), else None.
     """
     zero = [0.0] * 6
     if deadman >= len(buttons):
         return zero, f"Joy has {len(buttons)} buttons, no deadman button {deadman}"
     if not buttons[deadman]:
         return zero, None
-    out, missing = [], []
+    out, missing, bad = [], [], []
     for index, scale in zip(mapping, scales):
         index = int(index)
         if index < 0:
@@ -187,10 +195,13 @@ def joy_wrench(axes, buttons, mapping, scales, deadman: int, *, max_force: float
         else:
             value = float(axes[index])
             if not math.isfinite(value):
+                bad.append(f"{index} ({value!r})")
                 out.append(0.0)
                 continue
             limit = max_force if len(out) < 3 else max_torque
             out.append(float(min(max(float(scale) * value, -limit), limit)))
+    if bad:
+        return zero, f"Joy axis {', '.join(bad)} is not finite: zero wrench"
     if missing:
         return out, f"Joy has {len(axes)} axes, no axis {', '.join(missing)}"
     return out, None
@@ -287,6 +298,30 @@ class _Terminal:
 # Node
 # --------------------------------------------------------------------------------------
 
+def _guarded(kind: str):
+    """Wrap a callback so that no exception escapes into the executor (as solver_node's
+    callbacks are): count it, log it (throttled), and make the wrench zero until a
+    callback succeeds again; the fixed-rate stream goes on."""
+    def decorate(fn):
+        @functools.wraps(fn)
+        def wrapper(self, *args):
+            try:
+                return fn(self, *args)
+            except Exception as exc:  # noqa: BLE001 -- a callback must never raise
+                if not self.context.ok():
+                    return None  # shutting down (SIGINT/SIGTERM): publishing may fail
+                self.callback_errors += 1
+                self._wrench = [0.0] * 6
+                if self._keyboard is not None:
+                    self._keyboard.wrench = [0.0] * 6
+                self.get_logger().error(
+                    f"{kind} callback failed, publishing a zero wrench: {exc!r}",
+                    throttle_duration_sec=THROTTLE_S)
+                return None
+        return wrapper
+    return decorate
+
+
 class WrenchTeleopNode(Node):
     """Publishes the keyboard's or the joystick's wrench at ``rate``; ``finished`` is
     done when the user quits (keyboard)."""
@@ -306,6 +341,7 @@ class WrenchTeleopNode(Node):
         self.p = p
         self.finished = Future()
         self.published = 0
+        self.callback_errors = 0  # exceptions caught by _guarded
         self._out = stdout if stdout is not None else sys.stdout
         self._wrench = [0.0] * 6
         self._pub = self.create_publisher(WrenchStamped, "wrench", WRENCH_QOS)
@@ -315,6 +351,7 @@ class WrenchTeleopNode(Node):
         self._last_joy = None  # monotonic time of the last Joy message
         self._silent = True
         self._held = False  # the deadman button, as of the last Joy message
+        self._joy_warned = {}  # problem -> monotonic time of its last warning
         if p["mode"] == "keyboard":
             self._keyboard = KeyboardTeleop(p["force_step"], p["torque_step"],
                                             p["step_factor"], p["max_force"], p["max_torque"])
@@ -375,6 +412,7 @@ class WrenchTeleopNode(Node):
     def _say(self, text: str) -> None:
         print(text, file=self._out, flush=True)
 
+    @_guarded("keyboard")
     def _on_keys(self) -> None:
         keys = self._terminal.read()
         if keys is None:  # stdin closed: as if the user quit
@@ -397,6 +435,7 @@ class WrenchTeleopNode(Node):
 
     # joystick ----------------------------------------------------------------------------
 
+    @_guarded("joy")
     def _on_joy(self, msg) -> None:
         self._last_joy = time.monotonic()
         wrench, problem = joy_wrench(msg.axes, msg.buttons, self.p["joy.axes"],
@@ -404,8 +443,7 @@ class WrenchTeleopNode(Node):
                                      max_force=self.p["max_force"],
                                      max_torque=self.p["max_torque"])
         if problem is not None:
-            self.get_logger().warning(f"{problem}: check the joy.* parameters",
-                                      throttle_duration_sec=5.0)
+            self._warn_joy(problem)
         if self._silent:
             self._silent = False
             self.get_logger().info("joystick heard")
@@ -419,6 +457,18 @@ class WrenchTeleopNode(Node):
             self._timer.reset()
             self._tick0_ns, self._ticks = time.monotonic_ns(), 0
         self._held = held
+
+    def _warn_joy(self, problem: str) -> None:
+        """A warning per kind of problem, at most every THROTTLE_S (rclpy's throttle is
+        per call site: one problem would hide the next)."""
+        now = time.monotonic()
+        if now - self._joy_warned.get(problem, -math.inf) < THROTTLE_S:
+            return
+        if len(self._joy_warned) > 64:
+            self._joy_warned.clear()
+        self._joy_warned[problem] = now
+        self.get_logger().warning(f"{problem}: check the joy.* parameters and the joystick "
+                                  "driver")
 
     def _check_silence(self) -> None:
         if self._last_joy is None or self._silent:
@@ -434,6 +484,7 @@ class WrenchTeleopNode(Node):
 
     # publishing --------------------------------------------------------------------------
 
+    @_guarded("publish timer")
     def _on_tick(self) -> None:
         """One message per period, and the periods a late tick missed (at most
         MAX_CATCH_UP more), so that the stream keeps its rate on a busy machine."""

@@ -55,9 +55,11 @@ def test_joy_wrench_maps_axes_with_scales_only_while_the_deadman_is_held():
     # A mapped axis the joystick lacks counts as 0, and is named.
     w, problem = wt.joy_wrench(axes[:3], held, mapping, scales, 4)
     assert w == pytest.approx([-5.0, 2.0, 0.0, 0.0, 0.05, 0.0]) and "no axis 4, 3" in problem
-    # A non-finite axis reading never becomes a wrench.
+    # A non-finite axis reading never becomes a wrench: one makes the whole of it zero.
     w, _ = wt.joy_wrench([math.nan] * 5, held, mapping, scales, 4)
     assert w == [0.0] * 6
+    w, problem = wt.joy_wrench([0.5, -1.0, 0.2, math.inf, 1.0], held, mapping, scales, 4)
+    assert w == [0.0] * 6 and "axis 3 (inf) is not finite" in problem
 
 
 def test_joy_wrench_is_clamped_to_the_limits_as_the_keyboard_is():
@@ -215,6 +217,85 @@ def test_joy_mode_deadman_release_and_silence_give_zero(teleop):
     # Heard again: the wrench comes back.
     probe.joy([0.0, 0.0, 0.0, 1.0], held)
     assert spin_until(latest_is([0.0, 0.0, 0.0, 0.0, 0.0, 0.5]))
+
+
+def test_joy_mode_survives_bad_joy_messages_and_errors(teleop, monkeypatch, capfd):
+    node, probe, spin_until = teleop(mode="joy", rate=50.0, joy__deadman_button=1,
+                                     joy__axes=[0, 1, -1, -1, -1, 2],
+                                     joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5])
+    assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
+    good, expected = [0.5, -0.5, 1.0], [2.5, -2.5, 0.0, 0.0, 0.0, 0.5]
+
+    def latest_is(values):
+        return lambda: bool(probe.wrenches) and \
+            _components(probe.wrenches[-1]) == pytest.approx(values)
+
+    def still_publishing():
+        count = len(probe.wrenches)
+        return spin_until(lambda: len(probe.wrenches) > count + 2)
+
+    real = wt.joy_wrench
+
+    def broken(axes, *args, **kwargs):  # an unexpected error on a marked message
+        if len(axes) and axes[0] == 0.125:
+            raise RuntimeError("driver says no")
+        return real(axes, *args, **kwargs)
+
+    monkeypatch.setattr(wt, "joy_wrench", broken)
+    bad = [([math.nan, -0.5, 1.0], [0, 1]),      # NaN on a mapped axis
+           ([0.5, math.inf, 1.0], [0, 1]),       # infinite
+           ([3.0e38, -3.0e38, 3.0e38], [0, 1]),  # huge: clamped, not lost
+           ([0.5], [0, 1]),                      # too few axes
+           (good, [1]),                          # too few buttons: no deadman
+           ([0.125, 0.0, 0.0], [0, 1])]          # an error inside the callback
+    wants = [[0.0] * 6, [0.0] * 6, [10.0, -10.0, 0.0, 0.0, 0.0, 1.0],
+             [2.5, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0] * 6, [0.0] * 6]
+    for (axes, buttons), want in zip(bad, wants):
+        probe.joy(good, [0, 1])
+        assert spin_until(latest_is(expected)), _components(probe.wrenches[-1])
+        probe.joy(axes, buttons)
+        assert spin_until(latest_is(want)), (axes, _components(probe.wrenches[-1]))
+        assert still_publishing(), f"the stream stopped after {axes}, {buttons}"
+    assert node.callback_errors == 1
+    probe.joy(good, [0, 1])  # good messages again: the wrench comes back
+    assert spin_until(latest_is(expected))
+    assert all(math.isfinite(v) for m in probe.wrenches for v in _components(m))
+    out, err = capfd.readouterr()
+    text = out + err
+    assert "joy callback failed, publishing a zero wrench: RuntimeError('driver says no')" \
+        in text, text
+    assert "is not finite: zero wrench" in text and "no axis 1, 2" in text, text
+
+
+def test_keyboard_mode_survives_an_error_reading_the_terminal(teleop, pty_pair, capfd):
+    master, slave = pty_pair
+    node, probe, spin_until = teleop(mode="keyboard", rate=50.0, force_step=0.5,
+                                     stdin_fd=slave)
+
+    def latest_is(values):
+        return lambda: bool(probe.wrenches) and \
+            _components(probe.wrenches[-1]) == pytest.approx(values)
+
+    os.write(master, b"qq")
+    assert spin_until(latest_is([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    real_read, failures = node._terminal.read, []
+
+    def eio():
+        failures.append(1)
+        raise OSError(5, "Input/output error")
+
+    node._terminal.read = eio
+    assert spin_until(lambda: len(failures) >= 3 and latest_is([0.0] * 6)())
+    count = len(probe.wrenches)
+    assert spin_until(lambda: len(probe.wrenches) > count + 2), "the stream stopped"
+    assert not node.finished.done()
+    node._terminal.read = real_read  # the terminal is back: keys work again, from zero
+    os.write(master, b"w")
+    assert spin_until(latest_is([0.0, 0.5, 0.0, 0.0, 0.0, 0.0]))
+    out, err = capfd.readouterr()
+    lines = [x for x in (out + err).splitlines() if "keyboard callback failed" in x]
+    assert lines and len(lines) < len(failures), "not throttled"
+    assert "Input/output error" in lines[0]
 
 
 def test_joy_mode_publishes_the_release_at_once_not_at_the_next_tick(teleop):
