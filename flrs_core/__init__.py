@@ -21,13 +21,15 @@ from .grasp import (
 )
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
 from .api import METHODS, solve, solve_batch, warmup
+from .many import ManyResult, solve_many
 from ._numba_cache import cache_dir as kernel_cache_dir
 from ._numba_cache import kernel_counts
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "FLRSInputError", "Grasp", "SEED_GRASPS", "SEED_SPHERE_ANGLES", "SolveResult", "Status",
+    "FLRSInputError", "Grasp", "ManyResult", "SEED_GRASPS", "SEED_SPHERE_ANGLES", "SolveResult",
+    "Status", "solve_many",
     "METHODS", "certify", "contact_frame", "cross_product_matrix", "friction_margin",
     "grasp_matrix", "internal_force_directions", "kernel_cache_dir", "kernel_counts", "solve", "solve_batch", "sphere_grasp",
     "sphere_positions", "warmup", "wrench_residual", "__version__",

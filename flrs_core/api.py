@@ -872,4 +872,10 @@ def warmup(progress=None) -> float:
 
     certify(g, Q, r.forces)
     _frame.dual_to_frame(g.frame, _frame.dual_from_frame(g.frame, Q))
+    # solve_many's compiled loops (flrs_core.many), an infeasible row included
+    from .many import solve_many
+
+    P = np.array([positions])
+    solve_many(P, np.array([normals]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], Q]]))
+    solve_many(P, np.array([normals]), 0.4, Q, weights=1.0)
     return time.perf_counter() - t0

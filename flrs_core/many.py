@@ -1,0 +1,338 @@
+"""Many grasps in one call: :func:`solve_many`.
+
+For grasp planners and dataset builders, who evaluate millions of candidate grasps,
+each against one wrench or a set of them.  One compiled loop
+(:mod:`flrs_core._many_kernel`) does, per grasp, what
+``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does through Python - the
+grasp's checks, the solver's per-grasp tables and the solve - without the GIL, one block
+of grasps per worker thread.  Row (i, j) of the answer is that call's result, bit for
+bit; rows the compiled loop cannot finish are re-solved by that very call (see
+:func:`solve_many`).
+
+>>> import numpy as np
+>>> P = np.array([[[1.0, 0, 0], [-1, 0, 0], [0, 1, 0]]])
+>>> r = solve_many(P, -P, 0.5, [0.0, -1.0, 0, 0, 0, 0])
+>>> r.status.tolist(), r.forces.shape
+(['converged'], (1, 3, 3))
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _dual_kernel as dk
+from . import _many_kernel as mk
+from . import _validation as v
+from .errors import FLRSInputError
+from .grasp import COINCIDENT_TOLERANCE, Grasp
+from .result import CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, Status
+
+__all__ = ["ManyResult", "solve_many", "MANY_METHODS", "default_workers"]
+
+#: Methods of :func:`solve_many` ("optimal" in one compiled loop; "flrs" grasp by grasp,
+#: see there).
+MANY_METHODS = ("optimal", "flrs")
+#: Fewest grasps per worker thread (below, fewer threads are used).
+MIN_BLOCK = 256
+
+
+class ManyResult(NamedTuple):
+    """Results of :func:`solve_many`: arrays, one row per grasp (and per wrench).
+
+    Shapes are for k grasps of m contacts and wrenches given as (6,) or (k, 6); for
+    wrenches (k, n, 6) every array has an extra axis n after k.
+
+    Attributes
+    ----------
+    forces : (k, m, 3) [N], object frame.
+    status : (k,) str, :class:`~flrs_core.result.Status` values.
+    converged : (k,) bool.
+    iterations : (k,) int.
+    residual : (k,) ``||W F - Q||`` [N, N m].
+    margins : (k, m) [N], friction margins (as ``SolveResult.friction_margin``).
+    method : (k,) str, the solver that answered (``"clarabel"`` where the exact kernel
+        fell back to it).
+    """
+
+    forces: np.ndarray
+    status: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    margins: np.ndarray
+    method: np.ndarray
+
+
+def default_workers() -> int:
+    """Worker threads :func:`solve_many` uses by default: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _first_bad(arr: np.ndarray, bad: np.ndarray, name: str, what: str, second="contact"):
+    """FLRSInputError naming the grasp (and contact or wrench) of the first True of ``bad``."""
+    idx = tuple(int(x) for x in np.argwhere(bad)[0])
+    where = f"grasp {idx[0]}"
+    if len(idx) > 1 and (second == "contact" or arr.shape[1] > 1):
+        where += f", {second} {idx[1]}"
+    return FLRSInputError(name, f"{where}: {what}, got {arr[idx]!r}")
+
+
+def _own(a: np.ndarray) -> np.ndarray:
+    """``a`` as a writable C-contiguous array (a copy unless it is one already): the
+    compiled loop has one signature, and read-only arrays would be another."""
+    if a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, order="C")
+
+
+def _per_contact(value, name, k, m, dtype=np.float64):
+    """``value`` broadcast (numpy rules) to (k, m), C-contiguous, checked finite."""
+    try:
+        arr = np.asarray(value, dtype=dtype)
+        out = _own(np.broadcast_to(arr, (k, m)))
+    except (TypeError, ValueError) as exc:
+        raise FLRSInputError(name, f"expected a scalar or an array broadcastable to "
+                                   f"(k, m) = ({k}, {m}); {exc}") from None
+    if dtype is np.float64:
+        bad = ~np.isfinite(out)
+        if bad.any():
+            raise _first_bad(out, bad, name, "must be finite")
+    return out
+
+
+def _geometry(positions, normals):
+    P = v.real_array(positions, "positions", ndim=3, finite=False)
+    if P.shape[2] != 3 or P.shape[1] < 2:
+        raise FLRSInputError("positions", f"expected shape (k, m, 3) with m >= 2, got {P.shape}")
+    k, m = P.shape[:2]
+    try:
+        N = np.broadcast_to(np.asarray(normals, dtype=np.float64), P.shape)
+    except (TypeError, ValueError) as exc:
+        raise FLRSInputError("normals", f"expected shape {P.shape} like positions; {exc}") from None
+    P = _own(P)
+    N = _own(N)
+    for arr, name in ((P, "positions"), (N, "normals")):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            raise _first_bad(arr, bad, name, "must be finite")
+    return P, N, k, m
+
+
+def _wrench_rows(wrenches, k):
+    Q = v.real_array(wrenches, "wrenches", finite=False)
+    if Q.ndim not in (1, 2, 3) or Q.shape[-1] != 6 or (Q.ndim > 1 and Q.shape[0] not in (1, k)):
+        raise FLRSInputError("wrenches", f"expected shape (6,), ({k}, 6) or ({k}, n, 6), "
+                                         f"got {Q.shape}")
+    squeeze = Q.ndim < 3
+    Q3 = Q.reshape((1, 1, 6)) if Q.ndim == 1 else (Q[:, None, :] if Q.ndim == 2 else Q)
+    Q3 = _own(np.broadcast_to(Q3, (k,) + Q3.shape[1:]))
+    bad = ~(np.abs(Q3) <= v.MAGNITUDE_LIMIT)
+    if bad.any():
+        raise _first_bad(Q3, bad, "wrenches",
+                         f"must be finite and of magnitude <= {v.MAGNITUDE_LIMIT:g}", "wrench")
+    return Q3, squeeze
+
+
+def _blocks(k: int, workers: int):
+    """Contiguous ``(lo, hi)`` blocks of the k grasps, one per thread used."""
+    n = max(1, min(workers, k // MIN_BLOCK))
+    edges = [round(k * b / n) for b in range(n + 1)]
+    return [(edges[b], edges[b + 1]) for b in range(n)]
+
+
+def _run(kernel, k, workers, *args):
+    blocks = _blocks(k, workers)
+    if len(blocks) == 1:
+        kernel(0, k, *args)
+        return
+    with ThreadPoolExecutor(max_workers=len(blocks)) as pool:
+        for f in [pool.submit(kernel, lo, hi, *args) for lo, hi in blocks]:
+            f.result()
+
+
+def _grasp(P, N, mu, s, b, i) -> Grasp:
+    """Grasp i, as the user's own loop would build it; its input errors name the row."""
+    try:
+        return Grasp(P[i], N[i], mu[i], engagement=s[i], bidirectional=b[i])
+    except FLRSInputError as exc:
+        raise FLRSInputError(exc.argument, f"grasp {i}: {exc}") from None
+
+
+def _exact_options(k, m, options):
+    from . import exact
+
+    unknown = set(options) - {"cone_shift", "weights", "max_iterations", "tol"}
+    if unknown:
+        raise FLRSInputError(sorted(unknown)[0], "unknown option for solve_many(method="
+                             "'optimal'); valid: cone_shift, weights, max_iterations, tol")
+    shift = float(exact._check_shift(options.get("cone_shift", 0.0)))
+    it, tol = exact._check_limits(options.get("max_iterations", exact.MAX_ITERATIONS),
+                                  options.get("tol", exact.DEFAULT_TOL))
+    weights = options.get("weights")
+    if weights is None:
+        W = np.ones((k, m))
+    else:
+        W = _per_contact(weights, "weights", k, m)
+        bad = ~(W > 0.0)
+        if bad.any():
+            raise _first_bad(W, bad, "weights", "must be > 0")
+    return shift, it, tol, weights is not None, W
+
+
+def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
+    from . import exact
+    from .api import solve
+
+    k, m = P.shape[:2]
+    n = Q.shape[1]
+    shift, max_it, tol, weighted, W = _exact_options(k, m, options)
+    F = np.zeros((k, n, m, 3))
+    margins = np.zeros((k, n, m))
+    duals = np.zeros((k, n, 6))
+    certs = np.zeros((k, n, 6))
+    info = np.zeros((k, n, mk.INFO_COLUMNS))
+    frames = np.zeros((k, mk.FRAME_COLUMNS))
+    _run(mk.optimal_rows, k, workers, P, N, mu, s, b, W, weighted, Q, shift, max_it, tol,
+         v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE, exact.CERTIFICATE_TOL, WRENCH_RTOL,
+         CONE_ATOL, F, margins, duals, certs, info, frames)
+    frames.setflags(write=False)  # (read-only, as exact's: the same to_frame compiled)
+    code = info[..., 0].astype(np.int64)
+    status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
+    method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
+    python = (code != dk.CODE_CONVERGED) & (code != dk.CODE_INFEASIBLE)
+    # Infeasible rows: the single path's second test of the certificate
+    # (exact._certificate_verdict), from the kernel's gamma and violation.
+    for i, j in np.argwhere(code == dk.CODE_INFEASIBLE).tolist():
+        center, length = frames[i, :3], frames[i, 3]
+        qn = dk.to_frame(center, length, np.array(Q[i, j]))[0]
+        fscale = max(math.hypot(*qn.tolist()), shift * math.sqrt(frames[i, 4]), 1e-300)
+        d = certs[i, j]
+        rep = math.sqrt(3.0 * m) * dk.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
+        gamma, viol = info[i, j, 3], info[i, j, 4]
+        if gamma > 0.0 and max(viol - rep, 0.0) * fscale <= exact.CERTIFICATE_TOL * gamma:
+            status[i, j] = Status.INFEASIBLE.value
+        else:
+            python[i, j] = True
+    # Everything else: the public single-grasp call itself (Grasp checks that name the
+    # problem, the exact solver's fallbacks), so that every row is what it returns.
+    rows = np.argwhere(python)
+    grasp_i, g = -1, None
+    opts = {key: val for key, val in options.items() if key != "weights"}
+    for i, j in rows.tolist():
+        if i != grasp_i:
+            grasp_i, g = i, _grasp(P, N, mu, s, b, i)
+        if weighted:
+            opts["weights"] = W[i]
+        r = solve(g, Q[i, j], method="optimal", **opts)
+        F[i, j] = r.forces
+        margins[i, j] = r.friction_margin
+        status[i, j] = r.status.value
+        method[i, j] = r.method
+        info[i, j, 1] = r.iterations
+        info[i, j, 2] = r.residual
+    return F, status, info[..., 1].astype(np.int64), info[..., 2].copy(), margins, method
+
+
+def _solve_flrs_many(P, N, mu, s, b, Q, options):
+    """FLRS grasp by grasp: ``solve_batch`` (one compiled call over the grasp's wrenches)
+    after the Python per-grasp set-up of :func:`flrs_core.solve`."""
+    from .api import solve_batch
+
+    k, m = P.shape[:2]
+    n = Q.shape[1]
+    F = np.zeros((k, n, m, 3))
+    margins = np.zeros((k, n, m))
+    status = np.empty((k, n), dtype=STATUS_DTYPE)
+    method = np.empty((k, n), dtype=METHOD_DTYPE)
+    its = np.zeros((k, n), dtype=np.int64)
+    res = np.zeros((k, n))
+    for i in range(k):
+        r = solve_batch(_grasp(P, N, mu, s, b, i), Q[i], method="flrs", **options)
+        F[i], margins[i], status[i], method[i] = r.forces, r.friction_margin, r.status, r.method
+        its[i], res[i] = r.iterations, r.residual
+    return F, status, its, res, margins, method
+
+
+def solve_many(positions, normals, friction, wrenches, method="optimal", *, engagement=None,
+               bidirectional=None, workers=None, **options) -> ManyResult:
+    """Contact forces for k grasps at once; row i is ``solve(Grasp(P[i], N[i], mu[i],
+    engagement=s[i], bidirectional=b[i]), Q[i], method=method, **options)``, bit for bit.
+
+    Parameters
+    ----------
+    positions : (k, m, 3) [m], contact points, object frame (each grasp its own).
+    normals : (k, m, 3), inward normals (normalized here), broadcast to positions' shape.
+    friction : per-contact Coulomb coefficients, broadcast (numpy rules) to (k, m): a
+        scalar, (m,), (k, 1) or (k, m).
+    wrenches : (6,) one wrench for every grasp, (k, 6) one per grasp, or (k, n, 6) n per
+        grasp; ``(force [N], moment [N m])`` at the object origin, finite, magnitude <=
+        1e50.
+    method : ``"optimal"`` (the exact minimum-norm solver, cold start), in one compiled
+        loop; or ``"flrs"``, for now grasp by grasp through Python (the per-grasp set-up
+        of FLRS is not compiled yet: about 0.2 ms a grasp; ``workers`` is ignored).
+    engagement : per-contact s in [0, 1], broadcast to (k, m); default 1.  Grasps with
+        fewer contacts than m are padded with contacts of engagement 0 (which carry no
+        force); the padding must still pass :class:`~flrs_core.Grasp`'s checks
+        (distinct points, nonzero normals), as in the single call.
+    bidirectional : per-contact bool, broadcast to (k, m); default False.
+    workers : int >= 1, threads (default :func:`default_workers`, every core).  The
+        results do not depend on it.
+    **options : the method's options.  ``"optimal"``: ``cone_shift`` [N], ``weights``
+        (per contact, broadcast to (k, m)), ``max_iterations``, ``tol``
+        (:func:`exact.solve_optimal`).  ``"flrs"``: those of :func:`flrs_core.solve`.
+
+    Returns
+    -------
+    ManyResult of arrays (see there); with wrenches (k, n, 6) each has an axis n after k.
+
+    Raises
+    ------
+    FLRSInputError naming the argument, and the grasp (and contact or wrench) for a bad
+    value, e.g. ``positions: grasp 7, contact 2: must be finite, got nan``.
+
+    Notes
+    -----
+    The compiled loop answers converged rows and infeasible rows whose certificate
+    passes the single path's second test.  Every other row (a grasp the compiled
+    acceptance pass does not accept outright, no convergence, a numerical failure that
+    sends the single path to Clarabel) is re-solved by ``solve`` itself, in Python -
+    rare on real grasps, but at Python speed.
+    """
+    if not isinstance(method, str) or method not in MANY_METHODS:
+        raise FLRSInputError("method", f"expected one of {MANY_METHODS}, got {method!r}")
+    if workers is None:
+        workers = default_workers()
+    workers = v.integer(workers, "workers", low=1)
+    P, N, k, m = _geometry(positions, normals)
+    mu = _per_contact(friction, "friction", k, m)
+    s = _per_contact(1.0 if engagement is None else engagement, "engagement", k, m)
+    try:
+        b = _own(np.broadcast_to(
+            np.asarray(False if bidirectional is None else bidirectional), (k, m)))
+    except ValueError as exc:
+        raise FLRSInputError("bidirectional", f"expected bools broadcastable to ({k}, {m}); "
+                                              f"{exc}") from None
+    if b.dtype != np.bool_:
+        if b.dtype.kind not in "iu" or not np.all((b == 0) | (b == 1)):
+            raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b.dtype}")
+        b = b.astype(np.bool_)
+    Q, squeeze = _wrench_rows(wrenches, k)
+    if method == "optimal":
+        F, status, its, res, margins, used = _solve_optimal_many(P, N, mu, s, b, Q, workers,
+                                                                 options)
+    else:
+        F, status, its, res, margins, used = _solve_flrs_many(P, N, mu, s, b, Q, options)
+    out = (F, status, status == Status.CONVERGED.value, its, res, margins, used)
+    if squeeze:
+        out = tuple(a[:, 0] for a in out)
+    for a in out:
+        a.setflags(write=False)
+    return ManyResult(*out)

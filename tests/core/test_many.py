@@ -1,0 +1,166 @@
+"""solve_many against the user's own loop of solve(Grasp(...), ...), row for row, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flrs_core
+from flrs_core import FLRSInputError, Grasp, solve, solve_many
+from flrs_core.random_grasps import random_instances
+
+
+def _dataset(k, m, seed, one_sided_fraction=0.3):
+    inst = random_instances(seed, m, k, one_sided_fraction=one_sided_fraction)
+    P = np.array([x.grasp.positions for x in inst])
+    N = np.array([x.grasp.normals for x in inst])
+    mu = np.array([x.grasp.friction for x in inst])
+    Q = np.array([x.wrench for x in inst])
+    return P, N, mu, Q
+
+
+def _looped(P, N, mu, Q, method="optimal", engagement=None, bidirectional=None, **options):
+    """The reference: one Grasp per grasp, one solve per wrench, results stacked."""
+    k, m = P.shape[:2]
+    s = np.ones((k, m)) if engagement is None else np.broadcast_to(engagement, (k, m))
+    b = np.zeros((k, m), bool) if bidirectional is None else np.broadcast_to(bidirectional,
+                                                                             (k, m))
+    mu = np.broadcast_to(mu, (k, m))
+    Q3 = Q[:, None, :] if Q.ndim == 2 else Q
+    weights = options.pop("weights", None)
+    rows = []
+    for i in range(k):
+        g = Grasp(P[i], N[i], np.array(mu[i]), engagement=np.array(s[i]),
+                  bidirectional=np.array(b[i]))
+        opts = dict(options)
+        if weights is not None:
+            opts["weights"] = np.array(np.broadcast_to(weights, (k, m))[i])
+        rows.append([solve(g, Q3[i, j], method=method, **opts) for j in range(Q3.shape[1])])
+    return rows
+
+
+def _assert_same(many, rows, squeeze):
+    for i, row in enumerate(rows):
+        for j, r in enumerate(row):
+            at = (i,) if squeeze else (i, j)
+            where = f"grasp {i} wrench {j}"
+            assert many.status[at] == r.status.value, where
+            assert many.method[at] == r.method, where
+            assert many.iterations[at] == r.iterations, where
+            np.testing.assert_array_equal(many.forces[at], r.forces, err_msg=where)
+            np.testing.assert_array_equal(many.margins[at], r.friction_margin, err_msg=where)
+            np.testing.assert_array_equal(many.residual[at], r.residual, err_msg=where)
+            assert many.converged[at] == (r.status is flrs_core.Status.CONVERGED)
+
+
+@pytest.mark.parametrize("m", [3, 4, 7])
+def test_optimal_matches_looped_solve(m):
+    P, N, mu, Q = _dataset(120, m, seed=11)
+    many = solve_many(P, N, mu, Q)
+    assert many.forces.shape == (120, m, 3) and many.status.shape == (120,)
+    _assert_same(many, _looped(P, N, mu, Q), squeeze=True)
+    # the random set has infeasible rows (one-sided grasps): both kinds are compared
+    assert {"converged", "infeasible"} <= set(many.status.tolist())
+
+
+def test_optimal_many_wrenches_per_grasp_and_one_wrench_for_all():
+    P, N, mu, _ = _dataset(40, 4, seed=3)
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(-1, 1, size=(40, 16, 6))
+    many = solve_many(P, N, mu, Q)
+    assert many.forces.shape == (40, 16, 4, 3) and many.status.shape == (40, 16)
+    _assert_same(many, _looped(P, N, mu, Q), squeeze=False)
+    one = solve_many(P, N, mu, Q[0, 0])
+    _assert_same(one, _looped(P, N, mu, np.broadcast_to(Q[0, 0], (40, 6))), squeeze=True)
+
+
+def test_optimal_padded_contacts_weights_shift_and_bidirectional():
+    P, N, mu, Q = _dataset(60, 6, seed=8)
+    s = np.ones((60, 6))
+    s[::2, 4:] = 0.0  # every other grasp is a 4-contact grasp padded to 6
+    s[1::3, 0] = 0.3
+    b = np.zeros((60, 6), bool)
+    b[::5, 1] = True
+    w = np.linspace(0.5, 2.0, 6)  # broadcast to every grasp
+    opts = dict(cone_shift=0.05, weights=w)
+    many = solve_many(P, N, mu, Q, engagement=s, bidirectional=b, **opts)
+    _assert_same(many, _looped(P, N, mu, Q, engagement=s, bidirectional=b, **opts), True)
+    padded = many.forces[::2, 4:]
+    assert np.all(padded == 0.0)
+
+
+def test_rows_the_kernel_cannot_finish_go_through_solve():
+    # one Newton iteration: most rows do not converge and the single path hands them to
+    # Clarabel; solve_many must give exactly those answers
+    P, N, mu, Q = _dataset(30, 4, seed=2, one_sided_fraction=0.0)
+    many = solve_many(P, N, mu, Q, max_iterations=1)
+    assert "clarabel" in set(many.method.tolist())
+    _assert_same(many, _looped(P, N, mu, Q, max_iterations=1), squeeze=True)
+
+
+def test_workers_do_not_change_the_results():
+    P, N, mu, Q = _dataset(1200, 4, seed=21)
+    one = solve_many(P, N, mu, Q, workers=1)
+    two = solve_many(P, N, mu, Q, workers=2)
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+    assert not one.forces.flags.writeable
+
+
+def test_friction_broadcasts():
+    P, N, _, Q = _dataset(20, 4, seed=4)
+    a = solve_many(P, N, 0.5, Q)
+    b = solve_many(P, N, np.full((20, 4), 0.5), Q)
+    c = solve_many(P, N, np.full((20, 1), 0.5), Q)
+    for x, y, z in zip(a, b, c):
+        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(x, z)
+    _assert_same(a, _looped(P, N, np.full((20, 4), 0.5), Q), squeeze=True)
+
+
+def test_bad_inputs_name_the_row():
+    P, N, mu, Q = _dataset(10, 4, seed=1)
+    P2 = P.copy()
+    P2[7, 2, 1] = np.nan
+    with pytest.raises(FLRSInputError, match=r"positions: grasp 7, contact 2: must be finite"):
+        solve_many(P2, N, mu, Q)
+    P3 = P.copy()
+    P3[4, 1] = P3[4, 0]  # coincident contacts: Grasp's own check, named by row
+    with pytest.raises(FLRSInputError, match=r"grasp 4: .*coincide"):
+        solve_many(P3, N, mu, Q)
+    Q2 = Q.copy()
+    Q2[3, 5] = np.inf
+    with pytest.raises(FLRSInputError, match=r"wrenches: grasp 3: must be finite"):
+        solve_many(P, N, mu, Q2)
+    with pytest.raises(FLRSInputError, match="friction"):
+        solve_many(P, N, np.ones(3), Q)
+    with pytest.raises(FLRSInputError, match="wrenches"):
+        solve_many(P, N, mu, np.zeros((10, 5)))
+    with pytest.raises(FLRSInputError, match="method"):
+        solve_many(P, N, mu, Q, method="nope")
+    with pytest.raises(FLRSInputError, match="warm_start"):
+        solve_many(P, N, mu, Q, warm_start=np.zeros(6))
+
+
+def test_flrs_matches_looped_solve():
+    P, N, mu, _ = _dataset(30, 4, seed=6)
+    rng = np.random.default_rng(9)
+    Q = rng.uniform(-1, 1, size=(30, 3, 6))
+    s = np.ones((30, 4))
+    s[::3, 3] = 0.0
+    many = solve_many(P, N, mu, Q, method="flrs", engagement=s, convergence_offset=0.02)
+    _assert_same(many, _looped(P, N, mu, Q, method="flrs", engagement=s,
+                               convergence_offset=0.02), squeeze=False)
+    assert "converged" in set(many.status.ravel().tolist())
+
+
+def test_no_kernel_compiles_after_warmup():
+    flrs_core.warmup()
+    before = flrs_core.kernel_counts()[0]
+    P, N, mu, Q = _dataset(20, 5, seed=12, one_sided_fraction=0.6)
+    ro = P.copy()
+    ro.setflags(write=False)
+    solve_many(ro, N.astype(np.float32), mu[:, :1], Q[0], engagement=np.ones(5),
+               cone_shift=0.05, weights=np.ones(5))
+    solve_many(P, N, 0.5, np.ones((20, 2, 6)), bidirectional=np.zeros(5, bool), workers=2)
+    assert flrs_core.kernel_counts()[0] == before
