@@ -162,3 +162,24 @@ def test_bench_lifecycle_prints_its_table_and_floor():
     assert len(rows) == 2, text
     assert "process start with autostart until 'ready:'" in text, text
     assert [k for k in _floor_verdicts(text) if k.startswith("configure-to-active")], text
+
+
+BENCH_MANY_FLOORS = ("solve_many m=4 one core", "solve_many m=4 two cores",
+                     "new grasp + exact solve (solve_many)", "new grasp + exact solve >= 10x",
+                     "FLRS on a new grasp")
+
+
+@pytest.mark.timeout(300)
+def test_bench_many_prints_its_table_and_floors():
+    text = _run("bench_many.py", "--quick").stdout
+    assert "grasps/s" in text and "pairs/s" in text, text
+    rows = {}
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) == 6 and cells[0].isdigit():
+            rows[int(cells[0])] = NUMBER.findall("|".join(cells[1:]))
+    assert sorted(rows) == list(range(3, 11)), text
+    assert all(len(numbers) == 5 for numbers in rows.values()), rows
+    verdicts = _floor_verdicts(text)
+    for name in BENCH_MANY_FLOORS:
+        assert any(key.startswith(name) for key in verdicts), (name, verdicts)

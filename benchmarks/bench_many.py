@@ -1,0 +1,123 @@
+"""Many grasps: ``solve_many`` throughput and the cost of a new grasp (issue #15's floors).
+
+Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unless said):
+
+* ``solve_many`` exact, m = 4, one wrench per grasp: grasps/s with 1 and 2 workers;
+* ``solve_many`` exact, m = 4, 16 wrenches per grasp: grasp-wrench pairs/s;
+* a new grasp plus an exact solve, per grasp, m = 3..10: ``solve_many`` (1 worker,
+  amortized), the looped public call ``solve(Grasp(P, N, mu), Q, method="optimal")``,
+  and Clarabel set up afresh per grasp (``exact.solve_clarabel`` on a new Grasp, which
+  builds its problem each time, as in ``benchmarks/bench_peers.py``);
+* FLRS on a new grasp (``solve(Grasp(P, N, mu), Q)``), median per grasp.
+
+Prints each floor as ``floor ...: met`` or ``NOT met``; exits 0 (``--strict``: 1 when a
+floor is not met).  A shared machine (other processes on the cores) lowers every figure.
+
+Run: ``python benchmarks/bench_many.py [--quick] [--strict]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+
+import flrs_core  # noqa: E402
+from flrs_core import Grasp, solve, solve_many  # noqa: E402
+from flrs_core.datasets import synthetic_grasps  # noqa: E402
+from flrs_core.exact import solve_clarabel  # noqa: E402
+
+
+def _best_rate(fn, count, repeats):
+    """Items per second of the best of ``repeats`` runs of ``fn()`` (``count`` items each)."""
+    best = min(_timed(fn) for _ in range(repeats))
+    return count / best
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def _per_call_us(fn, items):
+    """Median time per item [us] of ``fn(item)``."""
+    times = []
+    for item in items:
+        t0 = time.perf_counter()
+        fn(item)
+        times.append(time.perf_counter() - t0)
+    return 1e6 * float(np.median(times))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="small sizes (seconds; for tests)")
+    p.add_argument("--strict", action="store_true", help="exit 1 when a floor is not met")
+    args = p.parse_args(argv)
+    k = 4_000 if args.quick else 100_000
+    reps = 2 if args.quick else 3
+    samples = 60 if args.quick else 400
+    flrs_core.warmup()
+    cores = flrs_core.many.default_workers()
+    print(f"bench_many: {cores} cores available to this process, numpy {np.__version__}")
+    floors = []
+
+    d = synthetic_grasps(k, 4, seed=1)
+    one = _best_rate(lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches,
+                                        workers=1), k, reps)
+    two = _best_rate(lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches,
+                                        workers=2), k, reps)
+    k16 = max(k // 16, 1)
+    Q16 = np.random.default_rng(2).uniform(-1, 1, size=(k16, 16, 6))
+    pairs = _best_rate(lambda: solve_many(d.positions[:k16], d.normals[:k16],
+                                          d.friction[:k16], Q16), 16 * k16, reps)
+    print()
+    print("solve_many, exact, m = 4          | rate")
+    print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
+    print(f"one wrench per grasp, 2 workers   | {two:12,.0f} grasps/s ({two / one:.2f}x)")
+    print(f"16 wrenches per grasp, {cores} workers  | {pairs:12,.0f} pairs/s")
+    floors.append(("solve_many m=4 one core >= 200,000 grasps/s", one >= 200_000))
+    floors.append(("solve_many m=4 two cores >= 1.8x one core", two >= 1.8 * one))
+
+    print()
+    print(" m | solve_many us/grasp | solve(Grasp()) us | Clarabel us | Clarabel/many "
+          "| FLRS new grasp us")
+    worst_many, worst_ratio, worst_flrs = 0.0, np.inf, 0.0
+    for m in range(3, 11):
+        e = synthetic_grasps(max(k // 4, samples), m, seed=m, one_sided_fraction=0.0)
+        kk = e.positions.shape[0]
+        many_us = 1e6 / _best_rate(lambda: solve_many(e.positions, e.normals, e.friction,
+                                                      e.wrenches, workers=1), kk, reps)
+        rows = range(samples)
+        loop_us = _per_call_us(lambda i: solve(Grasp(e.positions[i], e.normals[i],
+                                                     e.friction[i]), e.wrenches[i],
+                                               method="optimal"), rows)
+        clar_us = _per_call_us(lambda i: solve_clarabel(Grasp(e.positions[i], e.normals[i],
+                                                              e.friction[i]), e.wrenches[i]),
+                               range(min(samples, 100)))
+        flrs_us = _per_call_us(lambda i: solve(Grasp(e.positions[i], e.normals[i],
+                                                     e.friction[i]), e.wrenches[i]), rows)
+        print(f"{m:2d} | {many_us:19.2f} | {loop_us:17.1f} | {clar_us:11.1f} | "
+              f"{clar_us / many_us:13.0f} | {flrs_us:17.1f}")
+        worst_many = max(worst_many, many_us)
+        worst_ratio = min(worst_ratio, clar_us / many_us)
+        worst_flrs = max(worst_flrs, flrs_us)
+    print()
+    floors.append(("new grasp + exact solve (solve_many) <= 8 us, m <= 10", worst_many <= 8.0))
+    floors.append(("new grasp + exact solve >= 10x faster than Clarabel", worst_ratio >= 10.0))
+    floors.append(("FLRS on a new grasp (solve) <= 20 us", worst_flrs <= 20.0))
+    missed = 0
+    for text, met in floors:
+        print(f"floor {text}: {'met' if met else 'NOT met'}")
+        missed += not met
+    return 1 if (args.strict and missed) else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
