@@ -104,6 +104,8 @@ setup(
         # install needed); matplotlib, when present, draws the run's PNG.
         "bags": ["rosbags>=0.10,<0.12"],
         "plots": ["matplotlib>=3.7"],
+        # flrs-batch: Parquet datasets (pyarrow); dask.distributed for --scheduler runs.
+        "dataset": ["pyarrow>=14", "dask[distributed]>=2024.1"],
     },
     zip_safe=True,
     cmdclass={"install": InstallAndCompile},
@@ -116,6 +118,7 @@ setup(
             "wrench_teleop_node = flrs_ros.entry:wrench_teleop_node",
             "flrs-study = flrs_core.studies.cli:main",
             "flrs-compile = flrs_core.compile:main",
+            "flrs-batch = flrs_core.batch_cli:main",
         ],
     },
 )

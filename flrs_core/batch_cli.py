@@ -18,6 +18,7 @@ all in the object frame.  Output (Parquet, the same row order)::
 Usage::
 
     flrs-batch solve IN.parquet OUT.parquet [--chunk N] [--method optimal|flrs] [--workers N]
+                     [--scheduler local|ADDRESS [--dask-workers N]]
     flrs-batch generate OUT.parquet --grasps K [--contacts M] [--seed S]
 
 Memory is bounded by the chunk (``--chunk`` rows are read, solved and written at a
@@ -261,10 +262,77 @@ def _output_table(ids, m, out):
 # ----------------------------------------------------------------------------------
 # the command
 # ----------------------------------------------------------------------------------
+def _empty_output():
+    return _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), {
+        "status": np.zeros(0, "<U13"), "converged": np.zeros(0, bool),
+        "iterations": np.zeros(0, np.int64), "residual": np.zeros(0),
+        "force_norm": np.zeros(0), "min_margin": np.zeros(0),
+        "method": np.zeros(0, "<U16"), "forces": np.zeros((0, 3))})
+
+
+def _group_chunks(src, group, first_row, chunk, columns, method, workers, options):
+    """Solve row group ``group`` of ``src`` (its first row is ``first_row`` of the file),
+    ``chunk`` rows at a time; yields ``(output table, status counts, norms of converged
+    rows, solve seconds)`` per chunk.  The single-process run and every Dask task cut
+    the file into the same chunks, so their outputs are the same tables."""
+    _, pq = _pa()
+    f = pq.ParquetFile(str(src))
+    done = first_row
+    for batch in f.iter_batches(batch_size=chunk, row_groups=[group], columns=columns):
+        ids, m, P, N, mu, s, Q = read_chunk(batch, done)
+        t1 = time.perf_counter()
+        out = solve_chunk(ids, m, P, N, mu, s, Q, done, method, workers, **options)
+        dt = time.perf_counter() - t1
+        counts = {str(st): int(c) for st, c in zip(*np.unique(out["status"],
+                                                               return_counts=True))}
+        yield _output_table(ids, m, out), counts, out["force_norm"][out["converged"]], dt
+        done += len(ids)
+
+
+def _solve_group(src, group, first_row, chunk, columns, method, threads, options):
+    """A Dask task: :func:`_group_chunks` of one row group, as a list (``threads``: the
+    ``workers`` of solve_many; Dask's ``map`` keeps the name ``workers`` for itself)."""
+    return list(_group_chunks(src, group, first_row, chunk, columns, method, threads,
+                              options))
+
+
+def _dask_results(client, src, plan, chunk, columns, method, options):
+    """The chunks of every row group, in file order, solved on the Dask ``client`` (one
+    task per row group, ``workers=1`` inside each: the cluster's processes are the
+    parallelism)."""
+    futures = client.map(_solve_group, [str(src)] * len(plan), [g for g, _ in plan],
+                         [r for _, r in plan], chunk=chunk, columns=columns, method=method,
+                         threads=1, options=options, pure=False)
+    try:
+        for fut in futures:
+            for item in fut.result():
+                yield item
+            fut.release()
+    finally:
+        client.cancel(futures)
+
+
+def _client(scheduler, n_workers):
+    """A dask.distributed Client: ``"local"`` starts a LocalCluster of ``n_workers``
+    processes (one thread each); anything else is a scheduler address."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ModuleNotFoundError:  # pragma: no cover - depends on the install
+        raise BatchInputError("--scheduler needs dask.distributed; pip install "
+                              "'flrs[dataset]'") from None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        return Client(cluster), cluster
+    return Client(scheduler), None
+
+
 def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=True,
-              stream=None, **options):
+              stream=None, scheduler=None, dask_workers=2, **options):
     """Solve the dataset ``src`` into ``dst``; returns the summary dict.  Raises
-    BatchInputError (nothing written) for a bad dataset."""
+    BatchInputError (nothing written) for a bad dataset.  ``scheduler``: None (this
+    process, ``workers`` threads), ``"local"`` (a LocalCluster of ``dask_workers``
+    processes) or a Dask scheduler's address; the output is the same table either way."""
     _, pq = _pa()
     src, dst = Path(src), Path(dst)
     f = pq.ParquetFile(str(src))
@@ -275,6 +343,10 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
                               f"{', '.join(REQUIRED)}; optional: engagement)")
     columns = list(REQUIRED) + (["engagement"] if "engagement" in names else [])
     total = f.metadata.num_rows
+    plan, first = [], 0
+    for g in range(f.metadata.num_row_groups):
+        plan.append((g, first))
+        first += f.metadata.row_group(g).num_rows
     tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
     t0 = time.perf_counter()
     solve_time = 0.0
@@ -282,30 +354,30 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     norms = []
     done = 0
     writer = None
+    client = cluster = None
     try:
-        for batch in f.iter_batches(batch_size=chunk, columns=columns):
-            ids, m, P, N, mu, s, Q = read_chunk(batch, done)
-            t1 = time.perf_counter()
-            out = solve_chunk(ids, m, P, N, mu, s, Q, done, method, workers, **options)
-            solve_time += time.perf_counter() - t1
-            table = _output_table(ids, m, out)
+        if scheduler is None:
+            results = (item for g, r in plan for item in _group_chunks(
+                src, g, r, chunk, columns, method, workers, options))
+        else:
+            client, cluster = _client(scheduler, dask_workers)
+            results = _dask_results(client, src, plan, chunk, columns, method, options)
+        for table, chunk_counts, chunk_norms, dt in results:
+            solve_time += dt
             if writer is None:
                 writer = pq.ParquetWriter(str(tmp), table.schema)
             writer.write_table(table)
-            for st, c in zip(*np.unique(out["status"], return_counts=True)):
-                counts[str(st)] = counts.get(str(st), 0) + int(c)
-            norms.append(out["force_norm"][out["converged"]])
-            done += len(ids)
+            for st, c in chunk_counts.items():
+                counts[st] = counts.get(st, 0) + c
+            norms.append(chunk_norms)
+            done += table.num_rows
             if progress:
                 el = time.perf_counter() - t0
-                print(f"\rflrs-batch: {done:,} / {total:,} grasps ({100 * done / max(total, 1):.0f}"
-                      f" %), {el:.1f} s", end="", file=sys.stderr, flush=True)
+                print(f"\rflrs-batch: {done:,} / {total:,} grasps "
+                      f"({100 * done / max(total, 1):.0f} %), {el:.1f} s", end="",
+                      file=sys.stderr, flush=True)
         if writer is None:  # an empty dataset: an empty output with the output schema
-            empty = _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), {
-                "status": np.zeros(0, "<U13"), "converged": np.zeros(0, bool),
-                "iterations": np.zeros(0, np.int64), "residual": np.zeros(0),
-                "force_norm": np.zeros(0), "min_margin": np.zeros(0),
-                "method": np.zeros(0, "<U16"), "forces": np.zeros((0, 3))})
+            empty = _empty_output()
             writer = pq.ParquetWriter(str(tmp), empty.schema)
             writer.write_table(empty)
         writer.close()
@@ -318,6 +390,10 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
             writer.close()
         if tmp.exists():
             tmp.unlink()
+        if client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
     stream = sys.stdout if stream is None else stream
     wall = time.perf_counter() - t0
     allnorms = np.concatenate(norms) if norms else np.zeros(0)
@@ -325,8 +401,9 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
          else [float("nan")] * 3)
     summary = {"grasps": done, "counts": counts, "norm_quantiles": q, "wall_s": wall,
                "solve_s": solve_time}
+    where = "this process" if scheduler is None else f"dask {scheduler}"
     print(f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
-          f"grasps/s; solve_many {solve_time:.2f} s) -> {dst}", file=stream)
+          f"grasps/s; solve_many {solve_time:.2f} s; {where}) -> {dst}", file=stream)
     print("status: " + ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items())),
           file=stream)
     print(f"force norm [N] of converged rows: p5 {q[0]:.4g}, median {q[1]:.4g}, "
@@ -345,6 +422,11 @@ def main(argv=None) -> int:
     ps.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     ps.add_argument("--cone-shift", type=float, default=None, help="exact solver's shift [N]")
     ps.add_argument("--quiet", action="store_true", help="no progress line")
+    ps.add_argument("--scheduler", default=None,
+                    help="run on Dask: 'local' (a LocalCluster of processes) or a "
+                         "scheduler address such as tcp://host:8786")
+    ps.add_argument("--dask-workers", type=int, default=2,
+                    help="processes of the local cluster (default 2)")
     pg = sub.add_parser("generate", help="write a synthetic dataset")
     pg.add_argument("output", type=Path)
     pg.add_argument("--grasps", type=int, required=True)
@@ -364,7 +446,8 @@ def main(argv=None) -> int:
             raise BatchInputError(f"--chunk must be >= 1, got {args.chunk}")
         opts = {} if args.cone_shift is None else {"cone_shift": args.cone_shift}
         run_solve(args.input, args.output, args.chunk, args.method, args.workers,
-                  progress=not args.quiet, **opts)
+                  progress=not args.quiet, scheduler=args.scheduler,
+                  dask_workers=args.dask_workers, **opts)
     except (BatchInputError, FLRSInputError, OSError) as exc:
         print(f"flrs-batch: error: {exc}", file=sys.stderr)
         return 2

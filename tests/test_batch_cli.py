@@ -114,3 +114,32 @@ def test_a_grasp_that_grasp_refuses_is_named_by_row(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "row 42 (grasp_id 42)" in err and "coincide" in err
     assert not dst.exists()
+
+
+@pytest.mark.timeout(300)
+def test_dask_local_cluster_gives_the_single_process_output(tmp_path, capsys):
+    pytest.importorskip("dask.distributed")
+    from flrs_core.datasets import write_synthetic_parquet
+
+    src = tmp_path / "g.parquet"
+    write_synthetic_parquet(src, 900, 4, seed=5, chunk=300)  # 3 row groups: 3 tasks
+    one, dask = tmp_path / "one.parquet", tmp_path / "dask.parquet"
+    assert main(["solve", str(src), str(one), "--chunk", "128", "--quiet"]) == 0
+    assert main(["solve", str(src), str(dask), "--chunk", "128", "--quiet",
+                 "--scheduler", "local", "--dask-workers", "2"]) == 0
+    assert "dask local" in capsys.readouterr().out
+    a, b = pq.read_table(one), pq.read_table(dask)
+    assert a.num_rows == 900 and a.equals(b)
+    assert pq.ParquetFile(one).metadata.num_row_groups == pq.ParquetFile(
+        dask).metadata.num_row_groups
+    # a bad row in a task: the same one-line error, nothing written
+    t = pq.read_table(src)
+    positions = t.column("positions").to_pylist()
+    positions[650][0][2] = float("nan")
+    bad = tmp_path / "bad.parquet"
+    pq.write_table(_with_column(t, "positions", positions), bad, row_group_size=300)
+    out = tmp_path / "bad_out.parquet"
+    assert main(["solve", str(bad), str(out), "--quiet", "--scheduler", "local"]) == 2
+    err = capsys.readouterr().err
+    assert "row 650 (grasp_id 650)" in err and "not finite" in err
+    assert not out.exists()
