@@ -312,6 +312,13 @@ def _dask_results(client, src, plan, chunk, columns, method, options):
         client.cancel(futures)
 
 
+def _peak_rss_mb():
+    """This process's peak resident memory [MB] (run on each Dask worker)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def _client(scheduler, n_workers):
     """A dask.distributed Client: ``"local"`` starts a LocalCluster of ``n_workers``
     processes (one thread each); anything else is a scheduler address."""
@@ -355,6 +362,7 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     done = 0
     writer = None
     client = cluster = None
+    peaks: list = []
     try:
         if scheduler is None:
             results = (item for g, r in plan for item in _group_chunks(
@@ -383,6 +391,8 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
         writer.close()
         writer = None
         os.replace(tmp, dst)
+        if client is not None:
+            peaks = sorted(client.run(_peak_rss_mb).values())
     finally:
         if progress:
             print(file=sys.stderr)
@@ -400,7 +410,7 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     q = (np.quantile(allnorms, [0.05, 0.5, 0.95]).tolist() if allnorms.size
          else [float("nan")] * 3)
     summary = {"grasps": done, "counts": counts, "norm_quantiles": q, "wall_s": wall,
-               "solve_s": solve_time}
+               "solve_s": solve_time, "worker_peak_mb": peaks}
     where = "this process" if scheduler is None else f"dask {scheduler}"
     print(f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
           f"grasps/s; solve_many {solve_time:.2f} s; {where}) -> {dst}", file=stream)
@@ -408,6 +418,9 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
           file=stream)
     print(f"force norm [N] of converged rows: p5 {q[0]:.4g}, median {q[1]:.4g}, "
           f"p95 {q[2]:.4g}", file=stream)
+    if peaks:
+        print("peak memory per Dask worker [MB]: " + ", ".join(f"{p:.0f}" for p in peaks),
+              file=stream)
     return summary
 
 

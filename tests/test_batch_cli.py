@@ -127,7 +127,8 @@ def test_dask_local_cluster_gives_the_single_process_output(tmp_path, capsys):
     assert main(["solve", str(src), str(one), "--chunk", "128", "--quiet"]) == 0
     assert main(["solve", str(src), str(dask), "--chunk", "128", "--quiet",
                  "--scheduler", "local", "--dask-workers", "2"]) == 0
-    assert "dask local" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "dask local" in text and "peak memory per Dask worker" in text
     a, b = pq.read_table(one), pq.read_table(dask)
     assert a.num_rows == 900 and a.equals(b)
     assert pq.ParquetFile(one).metadata.num_row_groups == pq.ParquetFile(
