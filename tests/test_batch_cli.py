@@ -144,3 +144,17 @@ def test_dask_local_cluster_gives_the_single_process_output(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "row 650 (grasp_id 650)" in err and "not finite" in err
     assert not out.exists()
+
+
+def test_console_script_is_installed():
+    import pathlib
+    import subprocess
+    import sys
+    from importlib.metadata import entry_points
+
+    eps = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
+    assert eps.get("flrs-batch") == "flrs_core.batch_cli:main"
+    exe = pathlib.Path(sys.executable).parent / "flrs-batch"
+    out = subprocess.run([str(exe), "solve", "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0 and "--scheduler" in out.stdout and "--chunk" in out.stdout
