@@ -21,15 +21,16 @@ from numba import njit
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._dual_kernel import (CODE_INFEASIBLE, O_CX, O_L, O_NCONE, R_CERT,
                            _pack_model, _solve_one, _start, _work, accept_grasp,
-                           certificate_quality, grasp_tables, inverse_weights)
+                           certificate_quality, grasp_tables, inverse_weights, to_frame)
 
 __all__ = ["CODE_PYTHON", "FRAME_COLUMNS", "INFO_COLUMNS", "optimal_rows"]
 
 #: Row code: the compiled loop did not answer this row; the Python path must.
 CODE_PYTHON = -1
 #: ``info`` columns per row: kernel code, iterations, residual, certificate gamma and
-#: violation (:func:`_dual_kernel.certificate_quality`, for infeasible rows).
-INFO_COLUMNS = 5
+#: violation (:func:`_dual_kernel.certificate_quality`) and the wrench in the grasp's
+#: frame (6, :func:`_dual_kernel.to_frame`), the last two for infeasible rows only.
+INFO_COLUMNS = 11
 #: ``frames`` columns per grasp: the grasp frame's centre (3) [m], length L [m] and
 #: the number of cone contacts (for the certificate's force scale).
 FRAME_COLUMNS = 5
@@ -89,3 +90,6 @@ def optimal_rows(lo, hi, P, N, mu, s, bidir, weights, weighted, Q, shift, max_it
                                                   certs[i, j].copy())
                 info[i, j, 3] = gamma
                 info[i, j, 4] = viol
+                qn = to_frame(model[O_CX:O_CX + 3], model[O_L], Q[i, j].copy())[0]
+                for a in range(6):
+                    info[i, j, 5 + a] = qn[a]

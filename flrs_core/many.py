@@ -203,24 +203,25 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
     _run(mk.optimal_rows, k, workers, P, N, mu, s, b, W, weighted, Q, shift, max_it, tol,
          v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE, exact.CERTIFICATE_TOL, WRENCH_RTOL,
          CONE_ATOL, F, margins, duals, certs, info, frames)
-    frames.setflags(write=False)  # (read-only, as exact's: the same to_frame compiled)
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
     method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
     python = (code != dk.CODE_CONVERGED) & (code != dk.CODE_INFEASIBLE)
     # Infeasible rows: the single path's second test of the certificate
-    # (exact._certificate_verdict), from the kernel's gamma and violation.
-    for i, j in np.argwhere(code == dk.CODE_INFEASIBLE).tolist():
-        center, length = frames[i, :3], frames[i, 3]
-        qn = dk.to_frame(center, length, np.array(Q[i, j]))[0]
-        fscale = max(math.hypot(*qn.tolist()), shift * math.sqrt(frames[i, 4]), 1e-300)
-        d = certs[i, j]
-        rep = math.sqrt(3.0 * m) * dk.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
-        gamma, viol = info[i, j, 3], info[i, j, 4]
-        if gamma > 0.0 and max(viol - rep, 0.0) * fscale <= exact.CERTIFICATE_TOL * gamma:
-            status[i, j] = Status.INFEASIBLE.value
-        else:
-            python[i, j] = True
+    # (exact._certificate_verdict), from the kernel's gamma, violation and wrench in the
+    # grasp's frame; the same operations in the same order, vectorized but for
+    # Python's 6-argument math.hypot (numba has none).
+    ii, jj = np.nonzero(code == dk.CODE_INFEASIBLE)
+    if ii.size:
+        hyp = np.array([math.hypot(*q) for q in info[ii, jj, 5:11].tolist()])
+        fscale = np.maximum(np.maximum(hyp, shift * np.sqrt(frames[ii, 4])), 1e-300)
+        d = np.abs(certs[ii, jj, :3])
+        rep = math.sqrt(3.0 * m) * dk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
+        gamma, viol = info[ii, jj, 3], info[ii, jj, 4]
+        valid = (gamma > 0.0) & (np.maximum(viol - rep, 0.0) * fscale
+                                 <= exact.CERTIFICATE_TOL * gamma)
+        status[ii[valid], jj[valid]] = Status.INFEASIBLE.value
+        python[ii[~valid], jj[~valid]] = True
     # Everything else: the public single-grasp call itself (Grasp checks that name the
     # problem, the exact solver's fallbacks), so that every row is what it returns.
     rows = np.argwhere(python)
