@@ -158,3 +158,18 @@ def test_console_script_is_installed():
     out = subprocess.run([str(exe), "solve", "--help"], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0 and "--scheduler" in out.stdout and "--chunk" in out.stdout
+
+
+def test_method_and_cone_shift_reach_solve_many(tmp_path):
+    d, t = _table(40, 4, seed=7)
+    code, dst = _solve(tmp_path, t, "--method", "flrs")
+    assert code == 0
+    ref = solve_many(d.positions, d.normals, d.friction, d.wrenches, method="flrs")
+    out = pq.read_table(dst)
+    assert out.column("method").to_pylist() == ref.method.tolist() == ["flrs"] * 40
+    np.testing.assert_array_equal(np.array(out.column("forces").to_pylist()), ref.forces)
+    code, dst = _solve(tmp_path, t, "--cone-shift", "0.05")
+    assert code == 0
+    ref = solve_many(d.positions, d.normals, d.friction, d.wrenches, cone_shift=0.05)
+    np.testing.assert_array_equal(np.array(pq.read_table(dst).column("forces").to_pylist()),
+                                  ref.forces)
