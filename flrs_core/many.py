@@ -82,7 +82,7 @@ def _first_bad(arr: np.ndarray, bad: np.ndarray, name: str, what: str, second="c
     where = f"grasp {idx[0]}"
     if len(idx) > 1 and (second == "contact" or arr.shape[1] > 1):
         where += f", {second} {idx[1]}"
-    return FLRSInputError(name, f"{where}: {what}, got {arr[idx]!r}")
+    return FLRSInputError(name, f"{where}: {what}, got {arr[idx].item()!r}")
 
 
 def _own(a: np.ndarray) -> np.ndarray:

@@ -122,7 +122,8 @@ def test_bad_inputs_name_the_row():
     P, N, mu, Q = _dataset(10, 4, seed=1)
     P2 = P.copy()
     P2[7, 2, 1] = np.nan
-    with pytest.raises(FLRSInputError, match=r"positions: grasp 7, contact 2: must be finite"):
+    with pytest.raises(FLRSInputError,
+                       match=r"positions: grasp 7, contact 2: must be finite, got nan$"):
         solve_many(P2, N, mu, Q)
     P3 = P.copy()
     P3[4, 1] = P3[4, 0]  # coincident contacts: Grasp's own check, named by row
