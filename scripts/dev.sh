@@ -41,7 +41,9 @@ inputs_hash() {
   (cd "$ROOT" && cat setup.py setup.cfg package.xml \
       flrs_interfaces_py/package.xml flrs_interfaces_py/CMakeLists.txt \
       flrs_interfaces_py/setup.py flrs_interfaces_py/pyproject.toml \
-      flrs_interfaces_py/msg/*.msg flrs_interfaces_py/srv/*.srv 2>/dev/null) | sha256sum | cut -c1-16
+      flrs_interfaces_py/msg/*.msg flrs_interfaces_py/srv/*.srv 2>/dev/null
+   # pyproject.toml's build table only: a ruff or mypy setting needs no re-install.
+   sed -n '/^\[build-system\]/,/^\[tool/p' pyproject.toml 2>/dev/null) | sha256sum | cut -c1-16
 }
 
 setup_env() {
@@ -57,7 +59,7 @@ setup_env() {
     log "installing flrs_core, flrs_ros and the ROS 2 wheels into .venv (first run: 2-4 min; log: $pip_log)"
     : > "$pip_log"
     pip_quiet install --upgrade pip
-    pip_quiet install -e "$ROOT[ros,test,studies,colcon,bags]"
+    pip_quiet install -e "$ROOT[ros,test,lint,studies,colcon,bags]"
     log "building the flrs_interfaces message package (cmake + rosidl)"
     pip_quiet install --force-reinstall --no-deps "$ROOT/flrs_interfaces_py"
     "$VENV/bin/python" -m pip check --disable-pip-version-check >>"$pip_log" 2>&1 \
