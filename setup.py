@@ -30,10 +30,12 @@ class InstallAndCompile(install):
         if self.root is not None or os.environ.get("FLRS_SKIP_COMPILE") == "1":
             return
         print("flrs_ros: compiling the numba kernels (python -m flrs_core.compile)", flush=True)
-        done = subprocess.run([sys.executable, "-m", "flrs_core.compile"], cwd=PACKAGE_ROOT,
-                              check=False)
+        done = subprocess.run(
+            [sys.executable, "-m", "flrs_core.compile"], cwd=PACKAGE_ROOT, check=False
+        )
         if done.returncode != 0:
             self.warn("compiling the kernels failed; the first solver start will compile them")
+
 
 PACKAGE = "flrs_ros"
 

@@ -37,8 +37,9 @@ from flrs_core.studies.general import GENERAL_SEED  # noqa: E402
 from flrs_core.studies.planar import RANDOM_SEED  # noqa: E402
 
 EXPONENTS = (1, 3, 5)
-VARIANTS = [("fuzzy", {})] + [(f"analytic n={n}", {"weighting": "analytic", "analytic_exponent": n})
-                              for n in EXPONENTS]
+VARIANTS = [("fuzzy", {})] + [
+    (f"analytic n={n}", {"weighting": "analytic", "analytic_exponent": n}) for n in EXPONENTS
+]
 
 
 def measure(cases):
@@ -59,37 +60,61 @@ def measure(cases):
     for name, (solved, its, norms) in out.items():
         gap = norms[every] / opt[every] - 1.0
         s = its[solved]
-        rows.append((name, solved.sum(), len(cases), s.mean() if s.size else np.nan,
-                     np.percentile(s, 90) if s.size else np.nan, s.max() if s.size else np.nan,
-                     np.median(gap) if gap.size else np.nan, np.percentile(gap, 90) if gap.size else np.nan,
-                     every.sum()))
+        rows.append(
+            (
+                name,
+                solved.sum(),
+                len(cases),
+                s.mean() if s.size else np.nan,
+                np.percentile(s, 90) if s.size else np.nan,
+                s.max() if s.size else np.nan,
+                np.median(gap) if gap.size else np.nan,
+                np.percentile(gap, 90) if gap.size else np.nan,
+                every.sum(),
+            )
+        )
     return rows
 
 
 def print_table(title, rows):
     print(f"\n{title}")
-    print(f"{'weighting':<14} | {'solved':^18} | {'updates mean/p90/max':^22} | "
-          f"norm gap median / p90 (instances all solved)")
+    print(
+        f"{'weighting':<14} | {'solved':^18} | {'updates mean/p90/max':^22} | "
+        f"norm gap median / p90 (instances all solved)"
+    )
     for name, ok, total, mean, p90, mx, gmed, gp90, common in rows:
-        print(f"{name:<14} | {ok:5d}/{total:<5d} {ok / total:6.1%} | {mean:8.2f} / {p90:4.0f} / {mx:4.0f} | "
-              f"{gmed:7.2%} / {gp90:7.2%} ({common})")
+        print(
+            f"{name:<14} | {ok:5d}/{total:<5d} {ok / total:6.1%} | {mean:8.2f} / {p90:4.0f} / {mx:4.0f} | "
+            f"{gmed:7.2%} / {gp90:7.2%} ({common})"
+        )
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--count", type=int, default=400, help="random instances per m (default 400, as flrs-study general)")
+    p.add_argument(
+        "--count",
+        type=int,
+        default=400,
+        help="random instances per m (default 400, as flrs-study general)",
+    )
     args = p.parse_args(argv)
     flrs_core.warmup()
-    print(f"machine: {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
-          f"numpy {np.__version__}")
+    print(
+        f"machine: {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
+        f"numpy {np.__version__}"
+    )
     Qs = planar_wrenches()
     for m in (3, 4, 5):
         g = SEED_GRASPS[m]
         cases = [(g, Q, exact.solve_optimal(g, Q).force_norm) for Q in Qs]
         print_table(f"seed planar wrenches, {m}-contact sphere (72 wrenches)", measure(cases))
     g = SEED_GRASPS[5]
-    cases = [(g, Q, exact.solve_optimal(g, Q).force_norm) for Q in random_spatial_wrenches(RANDOM_SEED)]
-    print_table("seed random spatial wrenches, 5-contact sphere (72, as flrs-study random)", measure(cases))
+    cases = [
+        (g, Q, exact.solve_optimal(g, Q).force_norm) for Q in random_spatial_wrenches(RANDOM_SEED)
+    ]
+    print_table(
+        "seed random spatial wrenches, 5-contact sphere (72, as flrs-study random)", measure(cases)
+    )
     cases, per_m = [], {}
     for m in range(3, 11):
         mine = []
@@ -99,8 +124,10 @@ def main(argv=None) -> int:
                 mine.append((inst.grasp, inst.wrench, o.force_norm))
         cases += mine
         per_m[m] = measure(mine)
-    print_table(f"random grasps m = 3..10 ({args.count} per m, seed {GENERAL_SEED}; the feasible ones)",
-                measure(cases))
+    print_table(
+        f"random grasps m = 3..10 ({args.count} per m, seed {GENERAL_SEED}; the feasible ones)",
+        measure(cases),
+    )
     print("\nsolved share of the feasible random instances per m")
     print(f"{'weighting':<14} | " + " ".join(f"{f'm={m}':>6}" for m in per_m))
     for v, (name, _) in enumerate(VARIANTS):

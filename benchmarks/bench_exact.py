@@ -49,10 +49,10 @@ from flrs_core import exact  # noqa: E402
 from flrs_core.random_grasps import random_instances  # noqa: E402
 from flrs_core.result import Status  # noqa: E402
 
-FLOOR_COLD_SMALL = 10.0   # us, median, m <= 5
-FLOOR_COLD_10 = 30.0      # us, median, m = 10
-FLOOR_P99 = 100.0         # us, every m <= 10
-FLOOR_WARM = 3.0          # us, median
+FLOOR_COLD_SMALL = 10.0  # us, median, m <= 5
+FLOOR_COLD_10 = 30.0  # us, median, m = 10
+FLOOR_P99 = 100.0  # us, every m <= 10
+FLOOR_WARM = 3.0  # us, median
 FLOOR_RATIO = 5.0
 
 
@@ -78,7 +78,11 @@ def least_busy_cpu() -> int:
         b = snap()
     except OSError:
         return allowed[0]
-    busy = {c: 1.0 - (b[c][1] - a[c][1]) / max(1, b[c][0] - a[c][0]) for c in allowed if c in a and c in b}
+    busy = {
+        c: 1.0 - (b[c][1] - a[c][1]) / max(1, b[c][0] - a[c][0])
+        for c in allowed
+        if c in a and c in b
+    }
     return min(busy, key=busy.get) if busy else allowed[0]
 
 
@@ -137,6 +141,7 @@ def clarabel_raw(inst):
     def call():
         solver.update(b=b)
         return solver.solve()
+
     return call
 
 
@@ -148,6 +153,7 @@ def clarabel_setup(inst):
 
     def call():
         return clarabel.DefaultSolver(*data).solve()
+
     return call
 
 
@@ -161,8 +167,20 @@ def _qoco_data(inst):
     r = prob.r
     G = sp.csc_matrix(A[r:])
     ncone = prob.cone_index.size
-    return (prob.n, G.shape[0], r, sp.csc_matrix(prob.P), np.zeros(prob.n),
-            sp.csc_matrix(A[:r]), b[:r], G, b[r:], 0, ncone, np.full(ncone, 3, dtype=np.int32))
+    return (
+        prob.n,
+        G.shape[0],
+        r,
+        sp.csc_matrix(prob.P),
+        np.zeros(prob.n),
+        sp.csc_matrix(A[:r]),
+        b[:r],
+        G,
+        b[r:],
+        0,
+        ncone,
+        np.full(ncone, 3, dtype=np.int32),
+    )
 
 
 def qoco_raw(inst):
@@ -177,6 +195,7 @@ def qoco_raw(inst):
     def call():
         solver.update_vector_data(b=beq)
         return solver.solve()
+
     return call
 
 
@@ -190,18 +209,24 @@ def qoco_setup(inst):
         solver = qoco.QOCO()
         solver.setup(*data, verbose=False)
         return solver.solve()
+
     return call
 
 
 def new_grasp_solve(inst):
     """Ours when the contacts move: a new Grasp from plain arrays, then the exact solve."""
     g = inst.grasp
-    P, N, mu, Q = (np.array(g.positions), np.array(g.normals), np.array(g.friction),
-                   np.array(inst.wrench))
+    P, N, mu, Q = (
+        np.array(g.positions),
+        np.array(g.normals),
+        np.array(g.friction),
+        np.array(inst.wrench),
+    )
     Grasp, solve = flrs_core.Grasp, flrs_core.solve
 
     def call():
         return solve(Grasp(P, N, mu), Q, method="optimal")
+
     return call
 
 
@@ -251,8 +276,11 @@ def main(argv=None):
     ap.add_argument("--cpu", type=int, default=None, help="core to pin to (default: least busy)")
     ap.add_argument("--count", type=int, default=200, help="feasible instances per m")
     ap.add_argument("--repeats", type=int, default=5, help="timed calls per instance (ours)")
-    ap.add_argument("--strict", action="store_true",
-                    help="exit 1 when a floor is not met (default: report it, exit 0)")
+    ap.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 when a floor is not met (default: report it, exit 0)",
+    )
     args = ap.parse_args(argv)
 
     cpu = least_busy_cpu() if args.cpu is None else args.cpu
@@ -268,14 +296,18 @@ def main(argv=None):
     import numba
     import qoco  # noqa: F401
 
-    print(f"CPU: {cpu_model()} (pinned to core {cpu} of {os.cpu_count()}); python "
-          f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
-          f"clarabel {clarabel.__version__}")
+    print(
+        f"CPU: {cpu_model()} (pinned to core {cpu} of {os.cpu_count()}); python "
+        f"{platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}, "
+        f"clarabel {clarabel.__version__}"
+    )
     print(f"kernel compile/cache load + first solves: {load:.2f} s")
     print("per-call times in us (median / p99); ratio = min(clar raw, qoco raw) / optimal")
-    head = (f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
-            f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.max':>6} {'w.p99':>6} {'w.it':>5} "
-            f"{'fallbacks':>10}")
+    head = (
+        f"{'m':>3} {'n':>4} {'optimal':>14} {'clarabel':>16} {'clar raw':>16} "
+        f"{'qoco raw':>16} {'ratio':>6} {'warm':>6} {'w.max':>6} {'w.p99':>6} {'w.it':>5} "
+        f"{'fallbacks':>10}"
+    )
     rows = []
     infeasible = {m: [] for m in range(3, 11)}
     picked = {m: feasible_instances(m, args.count, infeasible=infeasible[m]) for m in range(3, 11)}
@@ -290,14 +322,24 @@ def main(argv=None):
     for m, (insts, (scanned, fallbacks)) in picked.items():
         scanned_all += scanned
         fallbacks_all += fallbacks
-        ours = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench),
-                                        args.repeats) for i in insts])
-        ref = np.concatenate([per_call(lambda i=i: exact.solve_clarabel(i.grasp, i.wrench), 1)
-                              for i in insts])
+        ours = np.concatenate(
+            [
+                per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench), args.repeats)
+                for i in insts
+            ]
+        )
+        ref = np.concatenate(
+            [per_call(lambda i=i: exact.solve_clarabel(i.grasp, i.wrench), 1) for i in insts]
+        )
         craw = np.concatenate([per_call(clarabel_raw(i), 2) for i in insts])
         qraw = np.concatenate([per_call(qoco_raw(i), 2) for i in insts])
-        med = {k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
-        p99 = {k: float(np.percentile(x, 99)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))}
+        med = {
+            k: float(np.median(x)) for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))
+        }
+        p99 = {
+            k: float(np.percentile(x, 99))
+            for k, x in (("o", ours), ("c", ref), ("cr", craw), ("q", qraw))
+        }
         cold[m] = (insts, med, p99, scanned, fallbacks)
         for mw, (insts_w, _) in picked.items():
             warm_runs[mw].append(warm_run(insts_w[0]))
@@ -311,57 +353,86 @@ def main(argv=None):
         wit = runs[0][1]
         ratio = min(med["cr"], med["q"]) / med["o"]
         rows.append((m, med["o"], p99["o"], ratio, warm))
-        print(f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
-              f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
-              f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wmax:>6.2f} {wp99:>6.1f} "
-              f"{wit:>5.2f} {fallbacks:>4}/{scanned:<5}")
+        print(
+            f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
+            f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
+            f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wmax:>6.2f} {wp99:>6.1f} "
+            f"{wit:>5.2f} {fallbacks:>4}/{scanned:<5}"
+        )
 
-    print(f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
-          f"(feasible and infeasible) solved to pick the timed ones")
+    print(
+        f"fallbacks to Clarabel: {fallbacks_all} of {scanned_all} random instances "
+        f"(feasible and infeasible) solved to pick the timed ones"
+    )
     # Infeasible instances: the answer is INFEASIBLE with a verified certificate.
     inf_line = []
     for m, insts in infeasible.items():
         if not insts:
             inf_line.append(f"m={m}: none met")
             continue
-        t = np.concatenate([per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench), 3)
-                            for i in insts])
+        t = np.concatenate(
+            [per_call(lambda i=i: exact.solve_optimal(i.grasp, i.wrench), 3) for i in insts]
+        )
         inf_line.append(f"m={m} ({len(insts)}): {np.median(t):.1f} / {np.percentile(t, 99):.0f}")
-    print("infeasible instances of the scan, cold, proved with a verified certificate, median / "
-          "p99 us: " + ", ".join(inf_line))
+    print(
+        "infeasible instances of the scan, cold, proved with a verified certificate, median / "
+        "p99 us: " + ", ".join(inf_line)
+    )
     front = []
     for m in (3, 10):
         runs = [warm_run(picked[m][0][0], front_door=True) for _ in range(3)]
         front.append(f"m={m}: {np.median([np.median(t) for t, _, _ in runs]):.2f}")
-    print("the warm run through flrs_core.solve(g, Q, method='optimal', warm_start=previous "
-          "result), median us: " + ", ".join(front) + " (solve()'s option dispatch included)")
+    print(
+        "the warm run through flrs_core.solve(g, Q, method='optimal', warm_start=previous "
+        "result), median us: " + ", ".join(front) + " (solve()'s option dispatch included)"
+    )
     # Contacts that move every tick: every solve is a new grasp.  Ours: Grasp(P, N, mu)
     # from plain arrays + solve (validation, W, the kernel's tables, the cold solve).  The
     # peers: solver set-up + solve on matrices built beforehand (their build not timed).
-    print("contacts that move every tick (a new grasp per solve), median / p99 us: ours = "
-          "flrs_core.solve(Grasp(P, N, mu), Q, method='optimal'); peers = set-up + solve "
-          "on prebuilt matrices")
+    print(
+        "contacts that move every tick (a new grasp per solve), median / p99 us: ours = "
+        "flrs_core.solve(Grasp(P, N, mu), Q, method='optimal'); peers = set-up + solve "
+        "on prebuilt matrices"
+    )
     for m in (3, 5, 10):
         insts = picked[m][0][:60]
-        t = {name: np.concatenate([per_call(make(i), 3) for i in insts])
-             for name, make in (("ours", new_grasp_solve), ("clarabel", clarabel_setup),
-                                ("qoco", qoco_setup))}
+        t = {
+            name: np.concatenate([per_call(make(i), 3) for i in insts])
+            for name, make in (
+                ("ours", new_grasp_solve),
+                ("clarabel", clarabel_setup),
+                ("qoco", qoco_setup),
+            )
+        }
         med = {k: float(np.median(x)) for k, x in t.items()}
         p99 = {k: float(np.percentile(x, 99)) for k, x in t.items()}
-        print(f"  m={m:>2}: ours {med['ours']:6.1f} / {p99['ours']:6.1f}   clarabel "
-              f"{med['clarabel']:6.1f} / {p99['clarabel']:6.1f}   qoco {med['qoco']:6.1f} / "
-              f"{p99['qoco']:6.1f}   ratio {min(med['clarabel'], med['qoco']) / med['ours']:5.1f}")
+        print(
+            f"  m={m:>2}: ours {med['ours']:6.1f} / {p99['ours']:6.1f}   clarabel "
+            f"{med['clarabel']:6.1f} / {p99['clarabel']:6.1f}   qoco {med['qoco']:6.1f} / "
+            f"{p99['qoco']:6.1f}   ratio {min(med['clarabel'], med['qoco']) / med['ours']:5.1f}"
+        )
     partial = [f"m={m}: {runs[0][2]}/2000" for m, runs in warm_runs.items() if runs[0][2] < 2000]
     if partial:
-        print("warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "
-              "others answered infeasible, which w.p99 includes): " + ", ".join(partial))
+        print(
+            "warm runs whose rotating wrench leaves the grasp's reach (converged ticks; the "
+            "others answered infeasible, which w.p99 includes): " + ", ".join(partial)
+        )
     print()
     checks = [
-        ("cold median <= 10 us for m <= 5", all(o <= FLOOR_COLD_SMALL for m, o, _, _, _ in rows if m <= 5)),
-        ("cold median <= 30 us for m = 10", all(o <= FLOOR_COLD_10 for m, o, _, _, _ in rows if m == 10)),
+        (
+            "cold median <= 10 us for m <= 5",
+            all(o <= FLOOR_COLD_SMALL for m, o, _, _, _ in rows if m <= 5),
+        ),
+        (
+            "cold median <= 30 us for m = 10",
+            all(o <= FLOOR_COLD_10 for m, o, _, _, _ in rows if m == 10),
+        ),
         ("p99 <= 100 us for every m", all(p <= FLOOR_P99 for _, _, p, _, _ in rows)),
         ("warm median <= 3 us (every m)", all(w <= FLOOR_WARM for *_, w in rows)),
-        (">= 5x faster than min(Clarabel, QOCO) at every m", all(r >= FLOOR_RATIO for _, _, _, r, _ in rows)),
+        (
+            ">= 5x faster than min(Clarabel, QOCO) at every m",
+            all(r >= FLOOR_RATIO for _, _, _, r, _ in rows),
+        ),
     ]
     for text, ok in checks:
         print(f"floor {text}: {'met' if ok else 'NOT met'}")

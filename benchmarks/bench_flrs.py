@@ -46,10 +46,10 @@ import flrs_core  # noqa: E402
 from flrs_core import SEED_GRASPS, solve, solve_batch  # noqa: E402
 
 ROUNDS = 5
-FLRS_REPEATS = 200       # x 72 wrenches per grasp and round
-CLARABEL_REPEATS = 4     # x 72 wrenches per grasp and round
-BATCH_CALLS = 80         # calls of 72 wrenches per grasp and round
-BIG_BATCH = 100          # 72 x 100 wrenches in one call, once per grasp and round
+FLRS_REPEATS = 200  # x 72 wrenches per grasp and round
+CLARABEL_REPEATS = 4  # x 72 wrenches per grasp and round
+BATCH_CALLS = 80  # calls of 72 wrenches per grasp and round
+BIG_BATCH = 100  # 72 x 100 wrenches in one call, once per grasp and round
 FLOOR_MEDIAN_US = 10.0
 FLOOR_RATIO = 10.0
 FLOOR_BATCH = 200_000.0
@@ -70,7 +70,9 @@ def pin_one_core() -> str:
 
 
 def planar_wrenches() -> np.ndarray:
-    return np.array([[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)])
+    return np.array(
+        [[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)]
+    )
 
 
 def clarabel_solver():
@@ -94,9 +96,9 @@ def clarabel_solver():
         for i in range(m):
             T = grasp.frames[i]
             block = np.zeros((3, n))
-            block[0, 3 * i:3 * i + 3] = -grasp.friction[i] * T[:, 0]
-            block[1, 3 * i:3 * i + 3] = -T[:, 1]
-            block[2, 3 * i:3 * i + 3] = -T[:, 2]
+            block[0, 3 * i : 3 * i + 3] = -grasp.friction[i] * T[:, 0]
+            block[1, 3 * i : 3 * i + 3] = -T[:, 1]
+            block[2, 3 * i : 3 * i + 3] = -T[:, 2]
             rows.append(block)
         A = sp.csc_matrix(np.vstack(rows))
         b = np.concatenate([Q, np.zeros(3 * m)])
@@ -122,7 +124,7 @@ def time_calls(fn, grasp, wrenches, repeats) -> np.ndarray:
     return out / 1e3  # us
 
 
-PRESET_REPEATS = 60      # x 72 wrenches per grasp, preset and round
+PRESET_REPEATS = 60  # x 72 wrenches per grasp, preset and round
 
 
 def preset_cost(wrenches, rounds) -> float:
@@ -134,7 +136,9 @@ def preset_cost(wrenches, rounds) -> float:
     about one update.  Seed and tuned alternate within every round.  Returns the largest
     tuned/seed ratio of the per-update times.
     """
-    print(f"{'preset':>7} | {'grasp':>5} | {'med us':>7} | {'updates':>7} | {'us/update':>9} | {'tuned/seed':>10}")
+    print(
+        f"{'preset':>7} | {'grasp':>5} | {'med us':>7} | {'updates':>7} | {'us/update':>9} | {'tuned/seed':>10}"
+    )
     worst = 0.0
     for m in (3, 4, 5):
         g = SEED_GRASPS[m]
@@ -150,17 +154,26 @@ def preset_cost(wrenches, rounds) -> float:
         ratio = per["tuned"] / per["seed"]
         worst = max(worst, ratio)
         for name in times:
-            print(f"{name:>7} | m={m:<3} | {float(np.median(times[name])):7.2f} | {ups[name] - 1:7.2f} | "
-                  f"{per[name]:9.3f} | {ratio if name == 'tuned' else 1.0:10.2f}")
+            print(
+                f"{name:>7} | m={m:<3} | {float(np.median(times[name])):7.2f} | {ups[name] - 1:7.2f} | "
+                f"{per[name]:9.3f} | {ratio if name == 'tuned' else 1.0:10.2f}"
+            )
     return worst
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--strict", action="store_true",
-                    help="exit 1 when a floor is not met (default: report it, exit 0)")
-    ap.add_argument("--rounds", type=int, default=ROUNDS,
-                    help=f"measurement rounds over all grasps (default {ROUNDS})")
+    ap.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 1 when a floor is not met (default: report it, exit 0)",
+    )
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=ROUNDS,
+        help=f"measurement rounds over all grasps (default {ROUNDS})",
+    )
     args = ap.parse_args(argv)
     rounds = max(1, args.rounds)
     t_start = time.perf_counter()
@@ -175,8 +188,10 @@ def main(argv=None) -> int:
     wrenches = planar_wrenches()
     big = np.tile(wrenches, (BIG_BATCH, 1))
 
-    header = (f"{'grasp':>5} | {'FLRS med us':>11} {'p99 us':>8} | {'Clarabel med us':>15} {'p99 us':>8} | "
-              f"{'ratio':>6} | {'batch72 /s':>11} {'batch7200 /s':>12} | {'conv':>5} {'max it':>6}")
+    header = (
+        f"{'grasp':>5} | {'FLRS med us':>11} {'p99 us':>8} | {'Clarabel med us':>15} {'p99 us':>8} | "
+        f"{'ratio':>6} | {'batch72 /s':>11} {'batch7200 /s':>12} | {'conv':>5} {'max it':>6}"
+    )
     print()
     print(header)
     print("-" * len(header))
@@ -212,10 +227,14 @@ def main(argv=None) -> int:
         c_p99 = float(np.percentile(np.concatenate(r["clarabel"]), 99))
         batch72, batch_big = float(np.median(r["batch72"])), float(np.median(r["batch_big"]))
         ratio = c_med / f_med
-        print(f"{m:>5} | {f_med:11.2f} {f_p99:8.2f} | {c_med:15.1f} {c_p99:8.1f} | {ratio:6.1f} | "
-              f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}")
-        slowest.append(f"{m} contacts: FLRS {max(np.median(x) for x in r['flrs']):.2f} us, "
-                       f"batch72 {min(r['batch72']):,.0f} /s")
+        print(
+            f"{m:>5} | {f_med:11.2f} {f_p99:8.2f} | {c_med:15.1f} {c_p99:8.1f} | {ratio:6.1f} | "
+            f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}"
+        )
+        slowest.append(
+            f"{m} contacts: FLRS {max(np.median(x) for x in r['flrs']):.2f} us, "
+            f"batch72 {min(r['batch72']):,.0f} /s"
+        )
         medians.append(f_med)
         ratios.append(ratio)
         batches.append(min(batch72, batch_big))
@@ -225,14 +244,26 @@ def main(argv=None) -> int:
     per_update = preset_cost(wrenches, rounds)
     print()
     floors = [
-        (f"median FLRS <= {FLOOR_MEDIAN_US:g} us", max(medians) <= FLOOR_MEDIAN_US,
-         f"slowest grasp {max(medians):.2f} us"),
-        (f"Clarabel/FLRS >= {FLOOR_RATIO:g}", min(ratios) >= FLOOR_RATIO,
-         f"lowest {min(ratios):.1f}"),
-        (f"batch >= {FLOOR_BATCH:,.0f} solves/s", min(batches) >= FLOOR_BATCH,
-         f"lowest {min(batches):,.0f} /s"),
-        (f"tuned/seed time per update <= {FLOOR_PRESET:g}", per_update <= FLOOR_PRESET,
-         f"largest {per_update:.2f}"),
+        (
+            f"median FLRS <= {FLOOR_MEDIAN_US:g} us",
+            max(medians) <= FLOOR_MEDIAN_US,
+            f"slowest grasp {max(medians):.2f} us",
+        ),
+        (
+            f"Clarabel/FLRS >= {FLOOR_RATIO:g}",
+            min(ratios) >= FLOOR_RATIO,
+            f"lowest {min(ratios):.1f}",
+        ),
+        (
+            f"batch >= {FLOOR_BATCH:,.0f} solves/s",
+            min(batches) >= FLOOR_BATCH,
+            f"lowest {min(batches):,.0f} /s",
+        ),
+        (
+            f"tuned/seed time per update <= {FLOOR_PRESET:g}",
+            per_update <= FLOOR_PRESET,
+            f"largest {per_update:.2f}",
+        ),
     ]
     for text, met, figure in floors:
         print(f"floor   : {text} at every grasp: {'met' if met else 'NOT met'} ({figure})")

@@ -43,8 +43,12 @@ WAIT_S = 60.0
 
 
 def _solver(params, log) -> ChildProcess:
-    return ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
-                        child_env(), log, cwd=REPO)
+    return ChildProcess(
+        ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
+        child_env(),
+        log,
+        cwd=REPO,
+    )
 
 
 def main(argv=None) -> int:
@@ -74,9 +78,11 @@ def main(argv=None) -> int:
     wrench_pub = node.create_publisher(WrenchStamped, "/wrench", qos.reliable(10))
     answers = {}
     node.create_subscription(
-        ContactForces, "/contact_forces",
-        lambda m: answers.setdefault(m.command_stamp.sec * 10**9 + m.command_stamp.nanosec,
-                                     m), qos.reliable(100))
+        ContactForces,
+        "/contact_forces",
+        lambda m: answers.setdefault(m.command_stamp.sec * 10**9 + m.command_stamp.nanosec, m),
+        qos.reliable(100),
+    )
 
     def spin_until(predicate, timeout=WAIT_S) -> bool:
         deadline = time.monotonic() + timeout
@@ -154,18 +160,24 @@ def main(argv=None) -> int:
 
     c2a = np.array(configure_to_active)
     fa = np.array(first_answer) * 1e3
-    print(f"solver_node lifecycle over its services, {args.cycles} cycles; state at start: "
-          f"{state}; {cpu_model()}, shared machine")
+    print(
+        f"solver_node lifecycle over its services, {args.cycles} cycles; state at start: "
+        f"{state}; {cpu_model()}, shared machine"
+    )
     print("cycle | configure-to-active s | activate-to-first-answer ms")
     for i, (a, b) in enumerate(zip(c2a, fa), 1):
         print(f"{i:5} | {a:21.3f} | {b:27.1f}")
-    print(f"median configure-to-active: {np.median(c2a):.3f} s (max {c2a.max():.3f} s); "
-          f"first answer median {np.median(fa):.1f} ms (sent once the new endpoints "
-          "matched)")
+    print(
+        f"median configure-to-active: {np.median(c2a):.3f} s (max {c2a.max():.3f} s); "
+        f"first answer median {np.median(fa):.1f} ms (sent once the new endpoints "
+        "matched)"
+    )
     print(f"process start with autostart until 'ready:': {autostart_s:.2f} s")
     met = float(c2a.max()) <= FLOOR_CONFIGURE_TO_ACTIVE_S
-    print(f"floor configure-to-active <= {FLOOR_CONFIGURE_TO_ACTIVE_S:g} s (every cycle): "
-          f"{'met' if met else 'NOT met'}")
+    print(
+        f"floor configure-to-active <= {FLOOR_CONFIGURE_TO_ACTIVE_S:g} s (every cycle): "
+        f"{'met' if met else 'NOT met'}"
+    )
     if args.strict and not met:
         code = 1
     return code

@@ -29,8 +29,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_procs import (ChildProcess, child_env, cpu_seconds, keep_dds_on_loopback,  # noqa: E402
-                        memory_mb, node_command, ros_args)  # noqa: E402
+from node_procs import (
+    ChildProcess,
+    child_env,
+    cpu_seconds,
+    keep_dds_on_loopback,  # noqa: E402
+    memory_mb,
+    node_command,
+    ros_args,
+)  # noqa: E402
 
 keep_dds_on_loopback("flrs-bench-logs-")
 
@@ -41,10 +48,10 @@ sys.path.insert(0, str(REPO))
 
 #: The floors of the performance issue.
 FLOORS = {
-    "answered_share": 1.0,      # every command answered
+    "answered_share": 1.0,  # every command answered
     "latency_p50_ms": 1.0,
     "latency_p99_ms": 5.0,
-    "timer_rate_error": 0.01,   # output rate within 1 % of 1 kHz
+    "timer_rate_error": 0.01,  # output rate within 1 % of 1 kHz
     "service_p50_ms": 0.5,
 }
 
@@ -77,10 +84,13 @@ def _stop(child: ChildProcess):
 
 
 def _load(params, out):
-    args = ros_args(node_command("load_generator_node", "flrs_ros.load_generator_node"),
-                    params + [f"output:={out}"])
-    return subprocess.Popen(args, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    args = ros_args(
+        node_command("load_generator_node", "flrs_ros.load_generator_node"),
+        params + [f"output:={out}"],
+    )
+    return subprocess.Popen(
+        args, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
 
 
 def _rows(path):
@@ -90,16 +100,26 @@ def _rows(path):
 
 def _drive(server, duration, rate, out, extra=()):
     """Run the load generator against ``server`` (a ChildProcess); sample CPU and RSS."""
-    load = _load([f"rate:={rate}", f"duration:={duration}", "sequence:=random",
-                  "count:=100000", "answer_timeout:=3.0", *extra], out)
+    load = _load(
+        [
+            f"rate:={rate}",
+            f"duration:={duration}",
+            "sequence:=random",
+            "count:=100000",
+            "answer_timeout:=3.0",
+            *extra,
+        ],
+        out,
+    )
     # CPU over the middle of the run (after discovery, before the drain).
     t_start = time.monotonic()
     samples = []
     while load.poll() is None:
         now = time.monotonic()
         try:
-            samples.append((now, cpu_seconds(server.pid), cpu_seconds(load.pid),
-                            memory_mb(server.pid)))
+            samples.append(
+                (now, cpu_seconds(server.pid), cpu_seconds(load.pid), memory_mb(server.pid))
+            )
         except (OSError, IndexError):
             pass
         time.sleep(0.5)
@@ -126,7 +146,8 @@ def _latency_figures(rows, duration):
     lat = np.array([float(r["latency_s"]) for r in rows if r["outcome"] == "answered"]) * 1e3
     sent = len(rows)
     return {
-        "sent": sent, "answered": int(lat.size),
+        "sent": sent,
+        "answered": int(lat.size),
         "answered_share": lat.size / sent if sent else 0.0,
         "lost": sum(r["outcome"] == "lost" for r in rows),
         "send_rate_hz": sent / duration,
@@ -144,8 +165,14 @@ def bench_answer_every(duration, rate, tmp, tag):
     finally:
         code = _stop(proc)
     r = _latency_figures(_rows(out), duration)
-    r.update(solver_cpu_pct=cpu, load_cpu_pct=load_cpu, solver_rss_mb=rss,
-             solver_rss_anon_mb=anon, solver_exit=code, summary=text)
+    r.update(
+        solver_cpu_pct=cpu,
+        load_cpu_pct=load_cpu,
+        solver_rss_mb=rss,
+        solver_rss_anon_mb=anon,
+        solver_exit=code,
+        summary=text,
+    )
     return r
 
 
@@ -168,23 +195,35 @@ def bench_timer_output(duration, tmp, tag):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from flrs_interfaces.msg import ContactForces
 
-    proc = _start_solver(["publish_rate:=1000.0", "command_timeout:=0.0"],
-                         tmp / f"solver-timer-{tag}.log")
+    proc = _start_solver(
+        ["publish_rate:=1000.0", "command_timeout:=0.0"], tmp / f"solver-timer-{tag}.log"
+    )
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("bench_counter", context=ctx)
     times = []
-    node.create_subscription(ContactForces, "contact_forces",
-                             lambda m: times.append(time.perf_counter()),
-                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(
+        ContactForces,
+        "contact_forces",
+        lambda m: times.append(time.perf_counter()),
+        QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+    )
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
         deadline = time.monotonic() + 30
         while node.count_publishers("contact_forces") == 0 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
-        load = _load(["rate:=1000.0", f"duration:={duration}", "sequence:=random",
-                      "count:=100000", "answer_timeout:=1.0"], tmp / f"timer-{tag}.csv")
+        load = _load(
+            [
+                "rate:=1000.0",
+                f"duration:={duration}",
+                "sequence:=random",
+                "count:=100000",
+                "answer_timeout:=1.0",
+            ],
+            tmp / f"timer-{tag}.csv",
+        )
         while load.poll() is None:
             ex.spin_once(timeout_sec=0.01)
         load.stdout.read()
@@ -199,10 +238,14 @@ def bench_timer_output(duration, tmp, tag):
     mid = t[(t >= lo) & (t <= hi)]
     rows = _rows(tmp / f"timer-{tag}.csv")
     answered = sum(r["outcome"] == "answered" for r in rows)
-    return {"output_rate_hz": float((mid.size - 1) / (mid[-1] - mid[0])) if mid.size > 1 else 0.0,
-            "commands": len(rows), "answered_share": answered / len(rows),
-            "superseded": sum(r["outcome"] == "superseded" for r in rows),
-            "lost": sum(r["outcome"] == "lost" for r in rows), "solver_exit": code}
+    return {
+        "output_rate_hz": float((mid.size - 1) / (mid[-1] - mid[0])) if mid.size > 1 else 0.0,
+        "commands": len(rows),
+        "answered_share": answered / len(rows),
+        "superseded": sum(r["outcome"] == "superseded" for r in rows),
+        "lost": sum(r["outcome"] == "lost" for r in rows),
+        "solver_exit": code,
+    }
 
 
 def bench_service(n):
@@ -242,9 +285,11 @@ def bench_service(n):
                     dts.append(time.perf_counter() - t0)
                     if not fut.done() or not fut.result().success:
                         raise RuntimeError(f"service call failed ({name})")
-                d = np.array(dts[n // 10:]) * 1e3
-                results[name] = {"p50_ms": float(np.percentile(d, 50)),
-                                 "p99_ms": float(np.percentile(d, 99))}
+                d = np.array(dts[n // 10 :]) * 1e3
+                results[name] = {
+                    "p50_ms": float(np.percentile(d, 50)),
+                    "p99_ms": float(np.percentile(d, 99)),
+                }
             finally:
                 ex.shutdown()
                 client_node.destroy_node()
@@ -305,8 +350,7 @@ def main(argv=None):
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--runs", type=int, default=3, help="repetitions of 1. and 2.")
     ap.add_argument("--service-calls", type=int, default=3000)
-    ap.add_argument("--skip", nargs="*", default=(),
-                    choices=("every", "echo", "timer", "service"))
+    ap.add_argument("--skip", nargs="*", default=(), choices=("every", "echo", "timer", "service"))
     ap.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)
     opts = ap.parse_args(argv)
     if opts.echo_node:
@@ -341,34 +385,48 @@ def main(argv=None):
         share = _median(every, "answered_share")
         p50, p99 = _median(every, "latency_p50_ms"), _median(every, "latency_p99_ms")
         rows += [
-            ("answered share (every command)", f"{share:.4f} (min "
-             f"{min(r['answered_share'] for r in every):.4f})",
-             min(r["answered_share"] for r in every) >= FLOORS["answered_share"]),
+            (
+                "answered share (every command)",
+                f"{share:.4f} (min {min(r['answered_share'] for r in every):.4f})",
+                min(r["answered_share"] for r in every) >= FLOORS["answered_share"],
+            ),
             ("latency p50 [ms]", f"{p50:.3f}", p50 <= FLOORS["latency_p50_ms"]),
             ("latency p99 [ms]", f"{p99:.3f}", p99 <= FLOORS["latency_p99_ms"]),
             ("solver CPU [% of a core]", f"{_median(every, 'solver_cpu_pct'):.1f}", None),
             ("load generator CPU [%]", f"{_median(every, 'load_cpu_pct'):.1f}", None),
-            ("solver RSS [MB]", f"{_median(every, 'solver_rss_mb'):.0f} (anon "
-             f"{_median(every, 'solver_rss_anon_mb'):.0f})", None),
+            (
+                "solver RSS [MB]",
+                f"{_median(every, 'solver_rss_mb'):.0f} (anon "
+                f"{_median(every, 'solver_rss_anon_mb'):.0f})",
+                None,
+            ),
         ]
     if echo:
         rows += [
-            ("echo peer latency p50/p99 [ms]", f"{_median(echo, 'latency_p50_ms'):.3f} / "
-             f"{_median(echo, 'latency_p99_ms'):.3f}", None),
+            (
+                "echo peer latency p50/p99 [ms]",
+                f"{_median(echo, 'latency_p50_ms'):.3f} / {_median(echo, 'latency_p99_ms'):.3f}",
+                None,
+            ),
             ("echo peer CPU [%]", f"{_median(echo, 'echo_cpu_pct'):.1f}", None),
         ]
     if timer:
         rate = _median(timer, "output_rate_hz")
         rows += [
-            ("timer output rate [Hz]", f"{rate:.1f}",
-             abs(rate - 1000.0) <= FLOORS["timer_rate_error"] * 1000.0),
-            ("timer mode lost / superseded", f"{_median(timer, 'lost'):.0f} / "
-             f"{_median(timer, 'superseded'):.0f}", _median(timer, "lost") == 0),
+            (
+                "timer output rate [Hz]",
+                f"{rate:.1f}",
+                abs(rate - 1000.0) <= FLOORS["timer_rate_error"] * 1000.0,
+            ),
+            (
+                "timer mode lost / superseded",
+                f"{_median(timer, 'lost'):.0f} / {_median(timer, 'superseded'):.0f}",
+                _median(timer, "lost") == 0,
+            ),
         ]
     if service:
         p50 = service["single"]["p50_ms"]
-        rows.append(("service round trip p50 [ms]", f"{p50:.3f}",
-                     p50 <= FLOORS["service_p50_ms"]))
+        rows.append(("service round trip p50 [ms]", f"{p50:.3f}", p50 <= FLOORS["service_p50_ms"]))
     width = max((len(r[0]) for r in rows), default=10)
     for name, value, ok in rows:
         verdict = "" if ok is None else ("floor met" if ok else "FLOOR NOT MET")

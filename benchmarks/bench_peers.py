@@ -30,7 +30,9 @@ from flrs_core.studies.peers import run_peers  # noqa: E402
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("bench_peers_out"), help="directory for peers.csv/png")
+    p.add_argument(
+        "--out", type=Path, default=Path("bench_peers_out"), help="directory for peers.csv/png"
+    )
     p.add_argument("--quick", action="store_true", help="m = 3, 5, 7 with 3 instances (seconds)")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)

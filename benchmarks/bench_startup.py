@@ -37,8 +37,9 @@ from node_procs import keep_dds_on_loopback  # noqa: E402
 def start_time(command: list, env: dict, timeout: float = 900.0) -> tuple[float, str]:
     """Seconds from spawn to ``ready:``, and the log; the child is stopped by SIGINT."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = subprocess.Popen(
+        command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     lines, took = [], float("nan")
     try:
         deadline = t0 + timeout
@@ -68,8 +69,13 @@ def compiled_count(log: str) -> str:
 
 
 def copy_checkout(dest: Path) -> None:
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=REPO,
-                           capture_output=True, text=True, check=True).stdout.split()
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     for rel in files:
         src = REPO / rel
         if src.is_file() and not rel.startswith((".venv", "log/", "results/")):
@@ -94,12 +100,17 @@ def main(argv=None) -> int:
                 cmd = [str(bindir / "solver_node")]
                 first, log1 = start_time(cmd, env)
                 second, log2 = start_time(cmd, env)
-                rows.append((path, "none", "", first, compiled_count(log1), second,
-                             compiled_count(log2)))
+                rows.append(
+                    (path, "none", "", first, compiled_count(log1), second, compiled_count(log2))
+                )
                 env = dict(env, FLRS_CACHE_DIR=str(tmp / "cache-editable-2"))
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-m", "flrs_core.compile"], env=env, check=True,
-                               capture_output=True)
+                subprocess.run(
+                    [sys.executable, "-m", "flrs_core.compile"],
+                    env=env,
+                    check=True,
+                    capture_output=True,
+                )
                 prep = f"{time.perf_counter() - t0:.1f}"
                 first, log1 = start_time(cmd, env)
                 rows.append((path, "flrs-compile", prep, first, compiled_count(log1)))
@@ -108,14 +119,31 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 # --ignore-installed: a plain --prefix install would uninstall this
                 # checkout's editable install of the same distribution first.
-                subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-                                "--ignore-installed", "--prefix", str(prefix), str(REPO)],
-                               env=env, check=True, capture_output=True)
+                subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "pip",
+                        "install",
+                        "--quiet",
+                        "--no-deps",
+                        "--ignore-installed",
+                        "--prefix",
+                        str(prefix),
+                        str(REPO),
+                    ],
+                    env=env,
+                    check=True,
+                    capture_output=True,
+                )
                 prep = f"{time.perf_counter() - t0:.1f}"
                 site = next(prefix.glob("lib/python*/site-packages"))
                 env = dict(env, PYTHONPATH=str(site))
-                cmd = [sys.executable, "-c", "from flrs_ros.entry import solver_node; "
-                       "raise SystemExit(solver_node())"]
+                cmd = [
+                    sys.executable,
+                    "-c",
+                    "from flrs_ros.entry import solver_node; raise SystemExit(solver_node())",
+                ]
                 first, log1 = start_time(cmd, env)
                 rows.append((path, "pip install", prep, first, compiled_count(log1)))
             elif path == "colcon":
@@ -123,15 +151,29 @@ def main(argv=None) -> int:
                 copy_checkout(ws)
                 env = dict(env, AMENT_PREFIX_PATH=sys.prefix)
                 t0 = time.perf_counter()
-                out = subprocess.run([str(bindir / "colcon"), "build", "--merge-install",
-                                      "--base-paths", ".", "flrs_interfaces_py"], cwd=ws, env=env,
-                                     capture_output=True, text=True)
+                out = subprocess.run(
+                    [
+                        str(bindir / "colcon"),
+                        "build",
+                        "--merge-install",
+                        "--base-paths",
+                        ".",
+                        "flrs_interfaces_py",
+                    ],
+                    cwd=ws,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                )
                 if out.returncode != 0:
                     print(out.stdout[-3000:], out.stderr[-3000:])
                     return 1
                 prep = f"{time.perf_counter() - t0:.1f}"
-                cmd = ["bash", "-c", f"source {ws}/install/setup.bash && exec "
-                       f"{ws}/install/lib/flrs_ros/solver_node"]
+                cmd = [
+                    "bash",
+                    "-c",
+                    f"source {ws}/install/setup.bash && exec {ws}/install/lib/flrs_ros/solver_node",
+                ]
                 first, log1 = start_time(cmd, env)
                 rows.append((path, "colcon build", prep, first, compiled_count(log1)))
             else:
@@ -140,11 +182,15 @@ def main(argv=None) -> int:
             second, log2 = start_time(cmd, env)
             rows[-1] = rows[-1] + (second, compiled_count(log2))
     print(f"\nsolver_node start-up, kernel cache empty before each path; {cpu_note()}")
-    print("path     | set-up before first start | set-up s | first start s (compiled) | "
-          "second start s (compiled)")
+    print(
+        "path     | set-up before first start | set-up s | first start s (compiled) | "
+        "second start s (compiled)"
+    )
     for path, prep_name, prep, first, c1, second, c2 in rows:
-        print(f"{path:8} | {prep_name:25} | {prep:>8} | {first:13.1f} ({c1:>2}) | "
-              f"{second:14.1f} ({c2:>2})")
+        print(
+            f"{path:8} | {prep_name:25} | {prep:>8} | {first:13.1f} ({c1:>2}) | "
+            f"{second:14.1f} ({c2:>2})"
+        )
     print("floors: first start after a colcon build <= 30 s, second start <= 3 s")
     return 0
 
@@ -153,8 +199,9 @@ def cpu_note() -> str:
     try:
         from flrs_core.studies.common import cpu_model
 
-        return f"{cpu_model()}, {os.cpu_count()} logical cores, load average " \
-               f"{os.getloadavg()[0]:.1f}"
+        return (
+            f"{cpu_model()}, {os.cpu_count()} logical cores, load average {os.getloadavg()[0]:.1f}"
+        )
     except Exception:  # noqa: BLE001 - a note only
         return f"{os.cpu_count()} logical cores"
 

@@ -38,10 +38,10 @@ sys.path.insert(0, str(REPO))
 from flrs_core.studies.common import cpu_model  # noqa: E402
 
 #: The floors of issue #16.
-RATE_ERROR = 0.01       # published rate within 1 % over the window
-DEADMAN_PERIODS = 1.0   # zero wrench within one period of the release
-JOY_PERIOD_S = 0.05     # a joystick driver's autorepeat (joy_node: 20 Hz)
-START_S = 90.0          # child start and discovery: a deadline for hangs
+RATE_ERROR = 0.01  # published rate within 1 % over the window
+DEADMAN_PERIODS = 1.0  # zero wrench within one period of the release
+JOY_PERIOD_S = 0.05  # a joystick driver's autorepeat (joy_node: 20 Hz)
+START_S = 90.0  # child start and discovery: a deadline for hangs
 
 
 def _ns(stamp) -> int:
@@ -70,8 +70,7 @@ class Peer:
         self.executor.add_node(self.node)
         self.joy_pub = self.node.create_publisher(Joy, "joy", qos.reliable(10))
         self.received = []  # (arrival monotonic [s], stamp [ns], is zero)
-        self.node.create_subscription(WrenchStamped, "wrench", self._on_wrench,
-                                      qos.reliable(1000))
+        self.node.create_subscription(WrenchStamped, "wrench", self._on_wrench, qos.reliable(1000))
 
     def _on_wrench(self, msg) -> None:
         f, t = msg.wrench.force, msg.wrench.torque
@@ -116,7 +115,8 @@ def bench_rate(peer: Peer, duration: float) -> dict:
         "window_s": t1 - t0,
         "rate_received_hz": len(window) / (t1 - t0),
         "rate_stamps_hz": (stamps.size - 1) / ((stamps[-1] - stamps[0]) / 1e9)
-        if stamps.size > 1 else float("nan"),
+        if stamps.size > 1
+        else float("nan"),
         "longest_gap_ms": float(np.max(gaps)) * 1e3,
     }
 
@@ -183,11 +183,19 @@ def main(argv=None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="flrs-bench-teleop-"))
     import os
 
-    print(f"machine: {cpu_model()}; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} out={tmp}",
-          flush=True)
-    cmd = ros_args(node_command("wrench_teleop_node", "flrs_ros.wrench_teleop_node"),
-                   ["mode:=joy", f"rate:={opts.rate!r}", "joy.deadman_button:=0",
-                    "joy.axes:=[0, -1, -1, -1, -1, -1]", "joy.timeout:=5.0"])
+    print(
+        f"machine: {cpu_model()}; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} out={tmp}", flush=True
+    )
+    cmd = ros_args(
+        node_command("wrench_teleop_node", "flrs_ros.wrench_teleop_node"),
+        [
+            "mode:=joy",
+            f"rate:={opts.rate!r}",
+            "joy.deadman_button:=0",
+            "joy.axes:=[0, -1, -1, -1, -1, -1]",
+            "joy.timeout:=5.0",
+        ],
+    )
     child = ChildProcess(cmd, child_env(), tmp / "teleop.log", cwd=tmp)
     peer = None
     try:
@@ -195,8 +203,9 @@ def main(argv=None) -> int:
             print(f"wrench_teleop_node did not start:\n{child.text()}")
             return 1
         peer = Peer()
-        if not peer.spin_for(START_S, lambda: len(peer.received) >= 5
-                             and peer.joy_pub.get_subscription_count() > 0):
+        if not peer.spin_for(
+            START_S, lambda: len(peer.received) >= 5 and peer.joy_pub.get_subscription_count() > 0
+        ):
             print("no wrench stream from wrench_teleop_node (discovery)")
             return 1
         rate = bench_rate(peer, opts.duration)
@@ -212,15 +221,23 @@ def main(argv=None) -> int:
     err_rx = abs(rate["rate_received_hz"] - opts.rate) / opts.rate
     err_st = abs(rate["rate_stamps_hz"] - opts.rate) / opts.rate
     floors = [
-        (f"rate received over {rate['window_s']:.0f} s within 1 % of {opts.rate:g} Hz",
-         f"{rate['rate_received_hz']:.3f} Hz ({100 * err_rx:.2f} %)", err_rx <= RATE_ERROR),
-        (f"rate by stamps within 1 % of {opts.rate:g} Hz",
-         f"{rate['rate_stamps_hz']:.3f} Hz ({100 * err_st:.2f} %)", err_st <= RATE_ERROR),
-        (f"deadman release -> zero published within one period ({dead['period_ms']:g} ms)",
-         f"{dead['within_period']} of {dead['releases']}; p50 {dead['published_p50_ms']:.2f} "
-         f"ms, max {dead['published_max_ms']:.2f} ms (arrived: p50 "
-         f"{dead['arrived_p50_ms']:.2f}, max {dead['arrived_max_ms']:.2f} ms)",
-         dead["within_period"] == dead["releases"]),
+        (
+            f"rate received over {rate['window_s']:.0f} s within 1 % of {opts.rate:g} Hz",
+            f"{rate['rate_received_hz']:.3f} Hz ({100 * err_rx:.2f} %)",
+            err_rx <= RATE_ERROR,
+        ),
+        (
+            f"rate by stamps within 1 % of {opts.rate:g} Hz",
+            f"{rate['rate_stamps_hz']:.3f} Hz ({100 * err_st:.2f} %)",
+            err_st <= RATE_ERROR,
+        ),
+        (
+            f"deadman release -> zero published within one period ({dead['period_ms']:g} ms)",
+            f"{dead['within_period']} of {dead['releases']}; p50 {dead['published_p50_ms']:.2f} "
+            f"ms, max {dead['published_max_ms']:.2f} ms (arrived: p50 "
+            f"{dead['arrived_p50_ms']:.2f}, max {dead['arrived_max_ms']:.2f} ms)",
+            dead["within_period"] == dead["releases"],
+        ),
     ]
     print(f"\nwrench_teleop_node ({cpu_model()}):")
     missed = False

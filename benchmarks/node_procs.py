@@ -32,8 +32,9 @@ def keep_dds_on_loopback(log_prefix: str) -> None:
 def child_env() -> dict:
     """This process's environment with the checkout on PYTHONPATH and unbuffered output."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in
-                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONPATH"] = os.pathsep.join(
+        [str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    )
     env["PYTHONUNBUFFERED"] = "1"
     return env
 
@@ -65,6 +66,7 @@ def ros_args(command: list, params=()) -> list:
 # --------------------------------------------------------------------------------------
 # Fast DDS shared memory
 # --------------------------------------------------------------------------------------
+
 
 def fastdds_shm() -> set:
     """Names of the Fast DDS files in /dev/shm now."""
@@ -133,6 +135,7 @@ def leaked_shm(names, settle: float = 2.0) -> list:
 # /proc figures
 # --------------------------------------------------------------------------------------
 
+
 def memory_mb(pid: int) -> dict:
     """``{"VmRSS": MB, "RssAnon": MB}`` of a running process."""
     out = {}
@@ -153,6 +156,7 @@ def cpu_seconds(pid: int) -> float:
 # A child process
 # --------------------------------------------------------------------------------------
 
+
 class ChildProcess:
     """A child process with its output in a log file; stopped by its own PID only.
 
@@ -164,8 +168,13 @@ class ChildProcess:
     def __init__(self, cmd, env, log: Path, *, cwd=None):
         self.log = Path(log)
         self._fh = open(self.log, "w")
-        self.proc = subprocess.Popen(cmd, env=env, stdout=self._fh, stderr=subprocess.STDOUT,
-                                     cwd=self.log.parent if cwd is None else cwd)
+        self.proc = subprocess.Popen(
+            cmd,
+            env=env,
+            stdout=self._fh,
+            stderr=subprocess.STDOUT,
+            cwd=self.log.parent if cwd is None else cwd,
+        )
         self.seen_shm = set()
 
     @property

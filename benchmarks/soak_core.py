@@ -37,8 +37,13 @@ from flrs_core import Grasp, Status, solve  # noqa: E402
 
 import _reliability_helpers as H  # noqa: E402
 
-VARIANTS = [("flrs", {}), ("flrs", {"relative_offset": True}), ("optimal", {}),
-            ("clarabel", {}), ("auto", {})]
+VARIANTS = [
+    ("flrs", {}),
+    ("flrs", {"relative_offset": True}),
+    ("optimal", {}),
+    ("clarabel", {}),
+    ("auto", {}),
+]
 
 
 def label(method, opts):
@@ -49,7 +54,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="time budget [s] (default 60)")
     ap.add_argument("--seed", type=int, default=12345, help="first random seed")
-    ap.add_argument("--lp-every", type=int, default=4, help="decide feasibility by LP every n-th instance")
+    ap.add_argument(
+        "--lp-every", type=int, default=4, help="decide feasibility by LP every n-th instance"
+    )
     args = ap.parse_args(argv)
 
     flrs_core.warmup()
@@ -71,11 +78,17 @@ def main(argv=None) -> int:
         kind = H.KINDS[int(rng.integers(len(H.KINDS)))]
         exponent = float(rng.uniform(-3.0, 4.0))
         try:
-            g = H.make_grasp(Grasp, seed, m, kind, engagement=rng.uniform() < 0.2,
-                             bidirectional=rng.uniform() < 0.1)
+            g = H.make_grasp(
+                Grasp,
+                seed,
+                m,
+                kind,
+                engagement=rng.uniform() < 0.2,
+                bidirectional=rng.uniform() < 0.1,
+            )
         except flrs_core.FLRSInputError:
             continue
-        Q = H.make_wrench(seed, 10.0 ** exponent)
+        Q = H.make_wrench(seed, 10.0**exponent)
         instances += 1
         feas = H.feasibility(g, Q) if instances % args.lp_every == 0 else "unchecked"
         feasible_seen += feas == "feasible"
@@ -107,21 +120,33 @@ def main(argv=None) -> int:
                 auto_missed.append((seed, r.status.value, r.message[:100]))
 
     cases = sum(sum(c.values()) for c in statuses.values())
-    print(f"soak_core: {instances} instances, {cases} solves in {args.seconds:.0f} s "
-          f"(LP-checked: {feasible_seen} robustly feasible, {infeasible_seen} robustly infeasible)")
-    print(f"{'method':<10} {'solves':>7} {'converged':>9} {'not_conv':>8} {'infeas':>7} {'failed':>6}"
-          f" {'median us':>10} {'p99 us':>9} {'worst ms':>9}")
+    print(
+        f"soak_core: {instances} instances, {cases} solves in {args.seconds:.0f} s "
+        f"(LP-checked: {feasible_seen} robustly feasible, {infeasible_seen} robustly infeasible)"
+    )
+    print(
+        f"{'method':<10} {'solves':>7} {'converged':>9} {'not_conv':>8} {'infeas':>7} {'failed':>6}"
+        f" {'median us':>10} {'p99 us':>9} {'worst ms':>9}"
+    )
     for name, c in statuses.items():
         t = np.array(times[name]) if times[name] else np.zeros(1)
-        print(f"{name:<10} {sum(c.values()):>7} {c['converged']:>9} {c['not_converged']:>8} "
-              f"{c['infeasible']:>7} {c['failed']:>6} {np.median(t) * 1e6:>10.1f} "
-              f"{np.percentile(t, 99) * 1e6:>9.1f} {t.max() * 1e3:>9.3f}")
+        print(
+            f"{name:<10} {sum(c.values()):>7} {c['converged']:>9} {c['not_converged']:>8} "
+            f"{c['infeasible']:>7} {c['failed']:>6} {np.median(t) * 1e6:>10.1f} "
+            f"{np.percentile(t, 99) * 1e6:>9.1f} {t.max() * 1e3:>9.3f}"
+        )
     print("worst cases (time, seed, m, kind, log10|Q|, status, iterations):")
     for name, w in worst_case.items():
-        print(f"  {name:<10} {w[0] * 1e3:.3f} ms seed={w[1]} m={w[2]} {w[3]} {w[4]:+.1f} {w[5]} it={w[6]}")
-    bad = {"invalid but claimed valid": invalid, "auto not converged on feasible": auto_missed,
-           "infeasible claimed on robustly feasible": wrong_infeasible,
-           "iteration cap exceeded": cap_exceeded, "exceptions": exceptions}
+        print(
+            f"  {name:<10} {w[0] * 1e3:.3f} ms seed={w[1]} m={w[2]} {w[3]} {w[4]:+.1f} {w[5]} it={w[6]}"
+        )
+    bad = {
+        "invalid but claimed valid": invalid,
+        "auto not converged on feasible": auto_missed,
+        "infeasible claimed on robustly feasible": wrong_infeasible,
+        "iteration cap exceeded": cap_exceeded,
+        "exceptions": exceptions,
+    }
     for what, rows in bad.items():
         print(f"{what}: {len(rows)}")
         for row in rows[:5]:

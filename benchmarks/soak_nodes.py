@@ -35,8 +35,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from node_procs import (ChildProcess, child_env, keep_dds_on_loopback, leaked_shm,  # noqa: E402
-                        node_command, ros_args)  # noqa: E402
+from node_procs import (
+    ChildProcess,
+    child_env,
+    keep_dds_on_loopback,
+    leaked_shm,  # noqa: E402
+    node_command,
+    ros_args,
+)  # noqa: E402
 
 keep_dds_on_loopback("flrs-soak-logs-")
 
@@ -67,8 +73,12 @@ def balances(m: int, forces, q, rtol=1e-7) -> bool:
 
 def start_solver(log: Path, params) -> ChildProcess:
     """One solver_node process, ready; stopped by its PID (``stop_solver``)."""
-    child = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
-                         child_env(), log, cwd=Path.cwd())
+    child = ChildProcess(
+        ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
+        child_env(),
+        log,
+        cwd=Path.cwd(),
+    )
     if not child.wait_for("ready", 90.0):
         child.close()
         raise RuntimeError(f"solver_node did not start:\n{child.text()}")
@@ -78,8 +88,11 @@ def start_solver(log: Path, params) -> ChildProcess:
 def stop_solver(child: ChildProcess, sig):
     """Stop by ``sig``: (exit code or "hung", leaked shm segments, traceback in log?)."""
     code = child.stop(sig)
-    return ("hung" if code is None else code), leaked_shm(child.seen_shm), \
-        "Traceback" in child.text()
+    return (
+        ("hung" if code is None else code),
+        leaked_shm(child.seen_shm),
+        "Traceback" in child.text(),
+    )
 
 
 def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
@@ -95,14 +108,20 @@ def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
 
     def geometry(P, N, mu, s=None):
         m = len(P)
-        return conv.geometry_from_lists(np.ravel(P).tolist(), np.ravel(N).tolist(),
-                                        np.broadcast_to(mu, (m,)).tolist(),
-                                        engagement=[] if s is None else list(s),
-                                        frame_id="object")
+        return conv.geometry_from_lists(
+            np.ravel(P).tolist(),
+            np.ravel(N).tolist(),
+            np.broadcast_to(mu, (m,)).tolist(),
+            engagement=[] if s is None else list(s),
+            frame_id="object",
+        )
 
     P, N = SEED_P, -SEED_P
-    geometries = [ContactGeometry(), geometry(P[:1], N[:1], 0.4),
-                  geometry(P[[0, 0, 2]], N[[0, 0, 2]], 0.4)]
+    geometries = [
+        ContactGeometry(),
+        geometry(P[:1], N[:1], 0.4),
+        geometry(P[[0, 0, 2]], N[[0, 0, 2]], 0.4),
+    ]
     ring = np.stack([np.cos(np.arange(3000)), np.sin(np.arange(3000)), np.zeros(3000)], 1)
     geometries.append(geometry(ring, -ring, 0.4))
     for mu in (0.0, -1.0, NAN, 1e300):
@@ -117,8 +136,11 @@ def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
     geometries.append(geometry(huge, N, 0.4))
 
     requests = []
-    for q, method in (([0, 0, 1, 0, 0, NAN], ""), ([0, 0, 1e300, 0, 0, 0], ""),
-                      ([0, 0, 1, 0, 0, 0], "no_such_method")):
+    for q, method in (
+        ([0, 0, 1, 0, 0, NAN], ""),
+        ([0, 0, 1e300, 0, 0, 0], ""),
+        ([0, 0, 1, 0, 0, 0], "no_such_method"),
+    ):
         req = SolveGrasp.Request()
         req.wrench = conv.array_to_wrench(np.zeros(6))
         w = req.wrench
@@ -137,8 +159,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the soak [s]")
     ap.add_argument("--rate", type=float, default=500.0, help="command rate [Hz]")
-    ap.add_argument("--service-rate", type=float, default=100.0,
-                    help="calls per second of each of the two service clients")
+    ap.add_argument(
+        "--service-rate",
+        type=float,
+        default=100.0,
+        help="calls per second of each of the two service clients",
+    )
     opts = ap.parse_args(argv)
     if not 15.0 <= opts.seconds <= 3600.0:
         ap.error("--seconds must be in [15, 3600]")
@@ -154,20 +180,27 @@ def main(argv=None) -> int:
     from flrs_ros import conversions as conv
 
     tmp = Path(tempfile.mkdtemp(prefix="flrs-soak-"))
-    print(f"soak: {opts.seconds:g} s, {opts.rate:g} Hz commands; "
-          f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; logs in {tmp}", flush=True)
-    params = ["answer_every_command:=true", "command_timeout:=0.5", "diagnostics_rate:=4.0",
-              "max_contacts:=64"]
-    wrenches, geometries, requests = bad_inputs(conv, ContactGeometry, SolveGrasp,
-                                                WrenchStamped)
+    print(
+        f"soak: {opts.seconds:g} s, {opts.rate:g} Hz commands; "
+        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; logs in {tmp}",
+        flush=True,
+    )
+    params = [
+        "answer_every_command:=true",
+        "command_timeout:=0.5",
+        "diagnostics_rate:=4.0",
+        "max_contacts:=64",
+    ]
+    wrenches, geometries, requests = bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped)
     solvers = [start_solver(tmp / "solver0.log", params)]
 
     ctx = Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("soak", context=ctx)
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
     wrench_pub = node.create_publisher(WrenchStamped, "wrench", reliable)
     geometry_pub = node.create_publisher(ContactGeometry, "contact_geometry", latched)
     diags = []
@@ -184,30 +217,61 @@ def main(argv=None) -> int:
 
     def connected():
         return wrench_pub.get_subscription_count() > 0 and all(
-            c.service_is_ready() for c in clients)
+            c.service_is_ready() for c in clients
+        )
 
     if not spin_until(connected, 30.0):
         raise SystemExit("soak: the solver was not discovered")
 
-    stats = {"bad_wrenches": 0, "bad_geometries": 0, "bad_requests": 0,
-             "bad_requests_refused": 0, "geometry_changes": 0, "service_calls": 0,
-             "service_answers": 0, "service_invalid": 0, "service_unanswered": 0,
-             "reject_count_mismatch": 0, "callback_errors": 0, "restarts": 0,
-             "unclean_exits": 0, "shm_left": 0, "service_in_fault": 0}
+    stats = {
+        "bad_wrenches": 0,
+        "bad_geometries": 0,
+        "bad_requests": 0,
+        "bad_requests_refused": 0,
+        "geometry_changes": 0,
+        "service_calls": 0,
+        "service_answers": 0,
+        "service_invalid": 0,
+        "service_unanswered": 0,
+        "reject_count_mismatch": 0,
+        "callback_errors": 0,
+        "restarts": 0,
+        "unclean_exits": 0,
+        "shm_left": 0,
+        "service_in_fault": 0,
+    }
     sent_bad = {"wrench": 0, "geometry": 0, "request": 0}  # to the current instance
     current_m = 3
-    geometry_pub.publish(conv.geometry_from_lists(
-        GEOMETRIES[3][0].ravel().tolist(), GEOMETRIES[3][1].ravel().tolist(), [0.4],
-        frame_id="object"))
+    geometry_pub.publish(
+        conv.geometry_from_lists(
+            GEOMETRIES[3][0].ravel().tolist(),
+            GEOMETRIES[3][1].ravel().tolist(),
+            [0.4],
+            frame_id="object",
+        )
+    )
 
     load_csv = tmp / "load.csv"
     load_duration = opts.seconds - 6.0
     load = subprocess.Popen(
-        ros_args(node_command("load_generator_node", "flrs_ros.load_generator_node"),
-                 [f"rate:={opts.rate}", f"duration:={load_duration}", "sequence:=random",
-                  "count:=100000", "answer_timeout:=3.0", "gap_timeout:=0.3",
-                  f"output:={load_csv}", "discovery_timeout:=30.0"]),
-        env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        ros_args(
+            node_command("load_generator_node", "flrs_ros.load_generator_node"),
+            [
+                f"rate:={opts.rate}",
+                f"duration:={load_duration}",
+                "sequence:=random",
+                "count:=100000",
+                "answer_timeout:=3.0",
+                "gap_timeout:=0.3",
+                f"output:={load_csv}",
+                "discovery_timeout:=30.0",
+            ],
+        ),
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
     rng = np.random.default_rng(0)
     pending = {}  # client index -> (future, wrench, m at call time, started)
@@ -224,9 +288,11 @@ def main(argv=None) -> int:
         def matched():
             for arr in diags[start:]:
                 values = {kv.key: kv.value for kv in arr.status[0].values}
-                if (int(values["rejected_wrench"]) == sent_bad["wrench"]
-                        and int(values["rejected_geometry"]) == sent_bad["geometry"]
-                        and int(values["rejected_request"]) == sent_bad["request"]):
+                if (
+                    int(values["rejected_wrench"]) == sent_bad["wrench"]
+                    and int(values["rejected_geometry"]) == sent_bad["geometry"]
+                    and int(values["rejected_request"]) == sent_bad["request"]
+                ):
                     return values
             return None
 
@@ -234,8 +300,15 @@ def main(argv=None) -> int:
         values = matched()
         if values is None:
             stats["reject_count_mismatch"] += 1
-            last = {} if not diags else {kv.key: kv.value for kv in diags[-1].status[0].values
-                                         if kv.key.startswith("rejected")}
+            last = (
+                {}
+                if not diags
+                else {
+                    kv.key: kv.value
+                    for kv in diags[-1].status[0].values
+                    if kv.key.startswith("rejected")
+                }
+            )
             print(f"soak: reject counts do not match {sent_bad}: {last}", flush=True)
         else:
             stats["callback_errors"] += int(values["callback_errors"])
@@ -253,8 +326,11 @@ def main(argv=None) -> int:
                     response = future.result()
                     stats["service_answers"] += 1
                     n = len(response.result.forces)
-                    if not (response.success and n in GEOMETRIES and balances(
-                            n, [(f.x, f.y, f.z) for f in response.result.forces], q)):
+                    if not (
+                        response.success
+                        and n in GEOMETRIES
+                        and balances(n, [(f.x, f.y, f.z) for f in response.result.forces], q)
+                    ):
                         stats["service_invalid"] += 1
                 elif now - started > 5.0:
                     del pending[c]  # its solver instance went away; counted below
@@ -298,8 +374,11 @@ def main(argv=None) -> int:
 
                 spin_until(taken, 2.0)
                 P, N, mu = GEOMETRIES[current_m]
-                geometry_pub.publish(conv.geometry_from_lists(
-                    P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"))
+                geometry_pub.publish(
+                    conv.geometry_from_lists(
+                        P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"
+                    )
+                )
             else:
                 req = requests[(bad_i // 3) % len(requests)]
                 future = clients[0].call_async(req)
@@ -314,8 +393,11 @@ def main(argv=None) -> int:
             next_geometry = now + 5.0
             current_m = 4 if current_m == 3 else 3
             P, N, mu = GEOMETRIES[current_m]
-            geometry_pub.publish(conv.geometry_from_lists(
-                P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"))
+            geometry_pub.publish(
+                conv.geometry_from_lists(
+                    P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"
+                )
+            )
             stats["geometry_changes"] += 1
         # Faults: stop the solver, restart it.
         if faults and now - t0 >= faults[0][0]:
@@ -331,8 +413,10 @@ def main(argv=None) -> int:
             code, left, traceback = stop_solver(solvers[-1], sig)
             stats["unclean_exits"] += int(code != 0 or traceback)
             stats["shm_left"] += len(left)
-            print(f"soak: solver stopped by {signal.Signals(sig).name}: exit {code}, "
-                  f"shm left {left}", flush=True)
+            print(
+                f"soak: solver stopped by {signal.Signals(sig).name}: exit {code}, shm left {left}",
+                flush=True,
+            )
             stamp = time.monotonic()
             while time.monotonic() - stamp < 0.5:
                 executor.spin_once(timeout_sec=0.01)
@@ -380,16 +464,22 @@ def main(argv=None) -> int:
 
     print("\nsoak summary")
     print("------------")
-    print(f"cases tried      {stats['bad_wrenches']} malformed wrenches, "
-          f"{stats['bad_geometries']} malformed geometries, {stats['bad_requests']} malformed "
-          f"requests ({stats['bad_requests_refused']} refused), "
-          f"{stats['geometry_changes']} geometry changes, {stats['service_calls']} service calls")
-    print(f"load held        {len(rows)} commands at {opts.rate:g} Hz, {answered} answered, "
-          f"{invalid} invalid answers; {stats['service_answers']} service answers, "
-          f"{stats['service_invalid']} invalid")
-    print(f"faults survived  {stats['restarts']} restarts (SIGINT, SIGTERM), "
-          f"{stats['unclean_exits']} unclean exits, {stats['shm_left']} shm files left; "
-          f"{gap_lines[0] if gap_lines else 'gaps: none reported'}")
+    print(
+        f"cases tried      {stats['bad_wrenches']} malformed wrenches, "
+        f"{stats['bad_geometries']} malformed geometries, {stats['bad_requests']} malformed "
+        f"requests ({stats['bad_requests_refused']} refused), "
+        f"{stats['geometry_changes']} geometry changes, {stats['service_calls']} service calls"
+    )
+    print(
+        f"load held        {len(rows)} commands at {opts.rate:g} Hz, {answered} answered, "
+        f"{invalid} invalid answers; {stats['service_answers']} service answers, "
+        f"{stats['service_invalid']} invalid"
+    )
+    print(
+        f"faults survived  {stats['restarts']} restarts (SIGINT, SIGTERM), "
+        f"{stats['unclean_exits']} unclean exits, {stats['shm_left']} shm files left; "
+        f"{gap_lines[0] if gap_lines else 'gaps: none reported'}"
+    )
     lost = {
         "commands lost outside restart gaps": lost_outside,
         "commands superseded (answer_every_command: must be 0)": superseded,
@@ -401,10 +491,14 @@ def main(argv=None) -> int:
         "solver callback errors": stats["callback_errors"],
     }
     bad = {k: v for k, v in lost.items() if v}
-    print("anything lost    " + ("nothing" if not bad else
-                                 "; ".join(f"{k}: {v}" for k, v in bad.items())))
-    print(f"(in restart gaps, by design: {gap_commands} commands, "
-          f"{stats['service_in_fault']} service calls in flight at a stop)")
+    print(
+        "anything lost    "
+        + ("nothing" if not bad else "; ".join(f"{k}: {v}" for k, v in bad.items()))
+    )
+    print(
+        f"(in restart gaps, by design: {gap_commands} commands, "
+        f"{stats['service_in_fault']} service calls in flight at a stop)"
+    )
     ok = not bad and stats["unclean_exits"] == 0 and stats["shm_left"] == 0
     return 0 if ok else 1
 

@@ -75,19 +75,42 @@ from . import _numba_cache  # noqa: F401  (its cache locator, before the first @
 
 
 __all__ = [
-    "CONTACT_CONE", "CONTACT_FREE", "CONTACT_OFF",
-    "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CODE_INFEASIBLE", "CODE_FAILED", "CODE_BAD_INPUT",
-    "GEO_COLUMNS", "WORK_ROWS", "R_CERT", "cone_projection", "certificate_quality",
-    "pack_model", "accept_grasp", "grasp_tables", "inverse_weights", "model_size", "work", "dual_newton", "dual_newton_batch",
-    "paged", "page_slots", "next_page_slots", "slot_views", "NO_SLOT", "BAD_PAGE",
-    "PAGE_HEADER", "SLOT_EXTRA",
+    "CONTACT_CONE",
+    "CONTACT_FREE",
+    "CONTACT_OFF",
+    "CODE_CONVERGED",
+    "CODE_NOT_CONVERGED",
+    "CODE_INFEASIBLE",
+    "CODE_FAILED",
+    "CODE_BAD_INPUT",
+    "GEO_COLUMNS",
+    "WORK_ROWS",
+    "R_CERT",
+    "cone_projection",
+    "certificate_quality",
+    "pack_model",
+    "accept_grasp",
+    "grasp_tables",
+    "inverse_weights",
+    "model_size",
+    "work",
+    "dual_newton",
+    "dual_newton_batch",
+    "paged",
+    "page_slots",
+    "next_page_slots",
+    "slot_views",
+    "NO_SLOT",
+    "BAD_PAGE",
+    "PAGE_HEADER",
+    "SLOT_EXTRA",
     "FIRST_PAGE_SLOTS",
 ]
 
 #: Contact kinds (column 7 of the geometry table).
-CONTACT_CONE = 0   # Coulomb cone (possibly shifted)
-CONTACT_FREE = 1   # bi-directional: no friction constraint, appendix A.3
-CONTACT_OFF = 2    # engagement 0: carries no force, appendix A.1
+CONTACT_CONE = 0  # Coulomb cone (possibly shifted)
+CONTACT_FREE = 1  # bi-directional: no friction constraint, appendix A.3
+CONTACT_OFF = 2  # engagement 0: carries no force, appendix A.1
 
 #: Kernel exit codes (mapped to :class:`flrs_core.result.Status` by the caller).
 CODE_CONVERGED = 0
@@ -131,8 +154,21 @@ EPS = 2.220446049250313e-16
 #: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.  The header ends with the
 #: grasp's frame: centre c (3) [m], length L [m] and 1 / L (:mod:`flrs_core.frame`);
 #: everything after it is in that frame.
-(O_M, O_RANKDEF, O_CERT_TOL, O_WRENCH_RTOL, O_CONE_ATOL, O_HS, O_NCONE, O_QLIMIT,
- O_CX, O_CY, O_CZ, O_L, O_LINV) = range(13)
+(
+    O_M,
+    O_RANKDEF,
+    O_CERT_TOL,
+    O_WRENCH_RTOL,
+    O_CONE_ATOL,
+    O_HS,
+    O_NCONE,
+    O_QLIMIT,
+    O_CX,
+    O_CY,
+    O_CZ,
+    O_L,
+    O_LINV,
+) = range(13)
 O_PNULL = 13
 O_M0 = O_PNULL + 36
 O_B0 = O_M0 + 36
@@ -140,12 +176,12 @@ O_GEO = O_B0 + 6
 
 #: Rows of the scratch matrix S (WORK_ROWS x 6).
 R_Q, R_QR, R_L, R_LTRY, R_DL, R_GPHI, R_TMP, R_CERT, R_G1, R_G2 = range(10)
-R_H1 = 10   # rows 10..15: H (lower triangle)
-R_H2 = 16   # rows 16..21: H at the trial point
-R_A = 22    # rows 22..27: L D L^T factor
+R_H1 = 10  # rows 10..15: H (lower triangle)
+R_H2 = 16  # rows 16..21: H at the trial point
+R_A = 22  # rows 22..27: L D L^T factor
 #: ``W F(l)`` of the evaluation whose gradient is in row ``rg`` is in row ``rg + R_WOFF``.
 R_WOFF = 20
-R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF   # rows 28, 29
+R_W1, R_W2 = R_G1 + R_WOFF, R_G2 + R_WOFF  # rows 28, 29
 #: The last solve's final point (scaled l), and (valid, sigma, scaled shift, sum term of
 #: g, ||F||^2, gradient row), (Hessian rows, ...): see :func:`_solve_one`.
 R_CL, R_C1, R_C2 = 30, 31, 32
@@ -171,6 +207,7 @@ def _f64_pointer(typingctx, address):
 
     def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
     return sig, codegen
 
 
@@ -192,14 +229,26 @@ def _borrowed(model):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _norm6(S, r):
-    return math.sqrt(S[r, 0] * S[r, 0] + S[r, 1] * S[r, 1] + S[r, 2] * S[r, 2]
-                     + S[r, 3] * S[r, 3] + S[r, 4] * S[r, 4] + S[r, 5] * S[r, 5])
+    return math.sqrt(
+        S[r, 0] * S[r, 0]
+        + S[r, 1] * S[r, 1]
+        + S[r, 2] * S[r, 2]
+        + S[r, 3] * S[r, 3]
+        + S[r, 4] * S[r, 4]
+        + S[r, 5] * S[r, 5]
+    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _dot6(S, r, q):
-    return (S[r, 0] * S[q, 0] + S[r, 1] * S[q, 1] + S[r, 2] * S[q, 2]
-            + S[r, 3] * S[q, 3] + S[r, 4] * S[q, 4] + S[r, 5] * S[q, 5])
+    return (
+        S[r, 0] * S[q, 0]
+        + S[r, 1] * S[q, 1]
+        + S[r, 2] * S[q, 2]
+        + S[r, 3] * S[q, 3]
+        + S[r, 4] * S[q, 4]
+        + S[r, 5] * S[q, 5]
+    )
 
 
 #: Veltkamp's splitting constant 2^27 + 1 (Dekker's exact product).
@@ -252,8 +301,12 @@ def _minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2):
     cb = max(abs(cx), max(abs(cy), abs(cz))) * max(abs(b0), max(abs(b1), abs(b2)))
     if cb <= CANCEL_RATIO * max(abs(r0), max(abs(r1), abs(r2))):  # (NaN: compensated)
         return r0, r1, r2, True
-    return (_sub_products(a0, cy, b2, cz, b1), _sub_products(a1, cz, b0, cx, b2),
-            _sub_products(a2, cx, b1, cy, b0), False)
+    return (
+        _sub_products(a0, cy, b2, cz, b1),
+        _sub_products(a1, cz, b0, cx, b2),
+        _sub_products(a2, cx, b1, cy, b0),
+        False,
+    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -282,7 +335,8 @@ def frame_wrench(cx, cy, cz, linv, q0, q1, q2, q3, q4, q5):
         bound = 3.0 * EPS * linv * (abs(q3) + abs(q4) + abs(q5) + 6.0 * cb)
     else:
         bound = EPS * (abs(m0) + abs(m1) + abs(m2)) + 4.0 * EPS * EPS * linv * (
-            abs(q3) + abs(q4) + abs(q5) + 2.0 * cb)
+            abs(q3) + abs(q4) + abs(q5) + 2.0 * cb
+        )
     return q0, q1, q2, m0, m1, m2, bound
 
 
@@ -292,7 +346,8 @@ def to_frame(center, length, Q):
     the frame ``center`` (3,) [m], ``length`` [m] (a power of two)."""
     out = np.empty(6)
     out[0], out[1], out[2], out[3], out[4], out[5], bound = frame_wrench(
-        center[0], center[1], center[2], 1.0 / length, Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
+        center[0], center[1], center[2], 1.0 / length, Q[0], Q[1], Q[2], Q[3], Q[4], Q[5]
+    )
     return out, bound
 
 
@@ -306,8 +361,9 @@ def dual_from_frame(center, length, d):
     out[3] = d[3] * linv
     out[4] = d[4] * linv
     out[5] = d[5] * linv
-    out[0], out[1], out[2] = minus_cross(center[0], center[1], center[2], d[0], d[1], d[2],
-                                         -out[3], -out[4], -out[5])
+    out[0], out[1], out[2] = minus_cross(
+        center[0], center[1], center[2], d[0], d[1], d[2], -out[3], -out[4], -out[5]
+    )
     return out
 
 
@@ -315,8 +371,9 @@ def dual_from_frame(center, length, d):
 def dual_to_frame(center, length, d):
     """The inverse of :func:`dual_from_frame`: ``d'' = (d_f - c x d_m, L d_m)``."""
     out = np.empty(6)
-    out[0], out[1], out[2] = minus_cross(center[0], center[1], center[2], d[0], d[1], d[2],
-                                         d[3], d[4], d[5])
+    out[0], out[1], out[2] = minus_cross(
+        center[0], center[1], center[2], d[0], d[1], d[2], d[3], d[4], d[5]
+    )
     out[3] = d[3] * length
     out[4] = d[4] * length
     out[5] = d[5] * length
@@ -696,7 +753,8 @@ def _certificate_quality(model, shift, S, rq, rd):
             v2 += yx * yx + yy * yy + yz * yz
             continue
         hx, hy, hz, case, s, r, vx, vy, vz = cone_projection(
-            model[o + 6], model[o + 3], model[o + 4], model[o + 5], yx, yy, yz)
+            model[o + 6], model[o + 3], model[o + 4], model[o + 5], yx, yy, yz
+        )
         v2 += hx * hx + hy * hy + hz * hz
         gamma -= shift * model[o + 8] * s
     return gamma, math.sqrt(v2)
@@ -718,9 +776,10 @@ def certificate_quality(model, shift, Q, d):
     admissible F exists when ``v = 0``: an exact Farkas certificate).
     """
     S = np.empty((2, 6))
-    c = model[O_CX:O_CX + 3]
+    c = model[O_CX : O_CX + 3]
     S[0, 0], S[0, 1], S[0, 2], S[0, 3], S[0, 4], S[0, 5], _ = frame_wrench(
-        c[0], c[1], c[2], model[O_LINV], Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
+        c[0], c[1], c[2], model[O_LINV], Q[0], Q[1], Q[2], Q[3], Q[4], Q[5]
+    )
     dn = dual_to_frame(c, model[O_L], d)
     for k in range(6):
         S[1, k] = dn[k]
@@ -804,16 +863,21 @@ def _final_check(model, S, F, margins, qbound):
     # Only a residual that close to the threshold pays for the exact bound (a second pass).
     bound = (2 * m + 4) * EPS * (2.45 + 8.67 * math.sqrt(m)) * scale
     if not res + bound + qbound <= tol:
-        bound = (abs(S[R_Q, 0]) + abs(S[R_Q, 1]) + abs(S[R_Q, 2]) + abs(S[R_Q, 3])
-                 + abs(S[R_Q, 4]) + abs(S[R_Q, 5]))
+        bound = (
+            abs(S[R_Q, 0])
+            + abs(S[R_Q, 1])
+            + abs(S[R_Q, 2])
+            + abs(S[R_Q, 3])
+            + abs(S[R_Q, 4])
+            + abs(S[R_Q, 5])
+        )
         for i in range(m):
             o = O_GEO + 9 * i
             pm = max(abs(model[o]), max(abs(model[o + 1]), abs(model[o + 2])))
             bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pm)
         bound = (2 * m + 4) * EPS * bound
     bound += qbound
-    valid = (math.isfinite(scale) and res + bound <= tol
-             and (worst >= -model[O_CONE_ATOL] * scale))
+    valid = math.isfinite(scale) and res + bound <= tol and (worst >= -model[O_CONE_ATOL] * scale)
     return valid, res
 
 
@@ -863,8 +927,8 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
         g, ff, gs = _evaluate(model, shift, S, R_QR, R_L, F, rg, rh, True)
     rgt = R_G1 + R_G2 - rg
     rht = R_H1 + R_H2 - rh
-    have_h = True   # S[rh] holds H at l (or, reusing, at a nearby point)
-    stale = reuse   # F not yet written for l
+    have_h = True  # S[rh] holds H at l (or, reusing, at a nearby point)
+    stale = reuse  # F not yet written for l
     it = 0
     gn_prev = math.inf
     rho_a = 0.0
@@ -884,8 +948,9 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
         stalled = gn > STALL_RATIO * gn_prev
         if not (math.isfinite(gn) and math.isfinite(phi)):
             code = CODE_FAILED
-        elif gn <= tol * fscale or (gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L)
-                                    and gn <= model[O_WRENCH_RTOL] * fscale):
+        elif gn <= tol * fscale or (
+            gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L) and gn <= model[O_WRENCH_RTOL] * fscale
+        ):
             code = CODE_CONVERGED
             if plain:
                 S[R_C1, 0] = -1.0  # written by this solve; _solve_one validates it
@@ -1041,7 +1106,8 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     L = model[O_L]
     linv = model[O_LINV]
     S[R_Q, 0], S[R_Q, 1], S[R_Q, 2], S[R_Q, 3], S[R_Q, 4], S[R_Q, 5], qbound = frame_wrench(
-        cx, cy, cz, linv, S[R_Q, 0], S[R_Q, 1], S[R_Q, 2], S[R_Q, 3], S[R_Q, 4], S[R_Q, 5])
+        cx, cy, cz, linv, S[R_Q, 0], S[R_Q, 1], S[R_Q, 2], S[R_Q, 3], S[R_Q, 4], S[R_Q, 5]
+    )
     qmax = 0.0
     for k in range(6):
         qmax = max(qmax, abs(S[R_Q, k]))
@@ -1053,18 +1119,26 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     sigma = math.ldexp(1.0, min(math.frexp(smax)[1], 1023)) if smax > 0.0 else 1.0
     # a warm start equal to the dual the last recorded solve returned restarts from that
     # solve's final point (see "Reuse" above); any other is taken to the grasp's frame
-    reuse = (reuse_ok and warm and S[R_C1, 0] == 1.0 and S[R_C1, 1] == sigma
-             and S[R_C1, 2] == shift / sigma
-             and S[R_L, 0] == S[R_CD, 0] and S[R_L, 1] == S[R_CD, 1]
-             and S[R_L, 2] == S[R_CD, 2] and S[R_L, 3] == S[R_CD, 3]
-             and S[R_L, 4] == S[R_CD, 4] and S[R_L, 5] == S[R_CD, 5])
+    reuse = (
+        reuse_ok
+        and warm
+        and S[R_C1, 0] == 1.0
+        and S[R_C1, 1] == sigma
+        and S[R_C1, 2] == shift / sigma
+        and S[R_L, 0] == S[R_CD, 0]
+        and S[R_L, 1] == S[R_CD, 1]
+        and S[R_L, 2] == S[R_CD, 2]
+        and S[R_L, 3] == S[R_CD, 3]
+        and S[R_L, 4] == S[R_CD, 4]
+        and S[R_L, 5] == S[R_CD, 5]
+    )
     if warm and not reuse:
         lm0 = S[R_L, 3] * L
         lm1 = S[R_L, 4] * L
         lm2 = S[R_L, 5] * L
-        S[R_L, 0], S[R_L, 1], S[R_L, 2] = minus_cross(cx, cy, cz, S[R_L, 0], S[R_L, 1],
-                                                      S[R_L, 2], S[R_L, 3], S[R_L, 4],
-                                                      S[R_L, 5])
+        S[R_L, 0], S[R_L, 1], S[R_L, 2] = minus_cross(
+            cx, cy, cz, S[R_L, 0], S[R_L, 1], S[R_L, 2], S[R_L, 3], S[R_L, 4], S[R_L, 5]
+        )
         S[R_L, 3] = lm0
         S[R_L, 4] = lm1
         S[R_L, 5] = lm2
@@ -1099,8 +1173,9 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
 
     S[R_C1, 0] = 0.0  # the rows are about to be overwritten
     budget = max_iter
-    code, it, gn = _maximize(model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS),
-                             tol, qn, fscale0, reuse)
+    code, it, gn = _maximize(
+        model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS), tol, qn, fscale0, reuse
+    )
     budget -= it
     if code == CODE_NOT_CONVERGED and budget > 0:
         # First stage: rho_T ||l|| a small fraction of ||grad g||, so that the regularized
@@ -1114,8 +1189,19 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
         rho_t /= TIKHONOV_FACTOR
         for _ in range(TIKHONOV_STAGES):
             rho_t *= TIKHONOV_FACTOR
-            code, its, gn = _maximize(model, shift, S, F, rho_t, False,
-                                      min(budget, STAGE_ITERATIONS), tol, qn, fscale0, False)
+            code, its, gn = _maximize(
+                model,
+                shift,
+                S,
+                F,
+                rho_t,
+                False,
+                min(budget, STAGE_ITERATIONS),
+                tol,
+                qn,
+                fscale0,
+                False,
+            )
             it += its
             budget -= its
             if code != CODE_NOT_CONVERGED or budget <= 0:
@@ -1124,16 +1210,26 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
                 code = CODE_INFEASIBLE
                 break
         if code == CODE_NOT_CONVERGED and budget > 0:
-            code, its, gn = _maximize(model, shift, S, F, 0.0, True, budget, tol, qn, fscale0,
-                                      False)
+            code, its, gn = _maximize(
+                model, shift, S, F, 0.0, True, budget, tol, qn, fscale0, False
+            )
             it += its
 
     # the dual in the object frame: l_m = l''_m / L, l_f = l''_f + c x l_m
     dual[3] = S[R_L, 3] * sigma * linv
     dual[4] = S[R_L, 4] * sigma * linv
     dual[5] = S[R_L, 5] * sigma * linv
-    dual[0], dual[1], dual[2] = minus_cross(cx, cy, cz, S[R_L, 0] * sigma, S[R_L, 1] * sigma,
-                                            S[R_L, 2] * sigma, -dual[3], -dual[4], -dual[5])
+    dual[0], dual[1], dual[2] = minus_cross(
+        cx,
+        cy,
+        cz,
+        S[R_L, 0] * sigma,
+        S[R_L, 1] * sigma,
+        S[R_L, 2] * sigma,
+        -dual[3],
+        -dual[4],
+        -dual[5],
+    )
     if null_cert:
         # the null-space certificate is exact; report it even if a cone certificate
         # was found for the reachable part
@@ -1148,7 +1244,8 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
         d4 = S[R_CERT, 4] * linv
         d5 = S[R_CERT, 5] * linv
         S[R_CERT, 0], S[R_CERT, 1], S[R_CERT, 2] = minus_cross(
-            cx, cy, cz, S[R_CERT, 0], S[R_CERT, 1], S[R_CERT, 2], -d3, -d4, -d5)
+            cx, cy, cz, S[R_CERT, 0], S[R_CERT, 1], S[R_CERT, 2], -d3, -d4, -d5
+        )
         S[R_CERT, 3] = d3
         S[R_CERT, 4] = d4
         S[R_CERT, 5] = d5
@@ -1229,8 +1326,9 @@ def inverse_weights(s, weights, kind):
     lmax = -math.inf
     for i in range(m):
         if kind[i] != CONTACT_OFF:
-            winv[i] = 2.0 * (math.log(s[i]) - math.log(smax)) - (math.log(weights[i])
-                                                                  - math.log(wmin))
+            winv[i] = 2.0 * (math.log(s[i]) - math.log(smax)) - (
+                math.log(weights[i]) - math.log(wmin)
+            )
             lmax = max(lmax, winv[i])
     for i in range(m):
         if kind[i] != CONTACT_OFF:
@@ -1353,8 +1451,7 @@ def _full_rank_by_gram(geo):
 
 
 @njit(cache=True, error_model="numpy")
-def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit,
-                 size):
+def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit, size):
     """Geometry table, default inverse weights, the range split of W and the packed model
     of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
 
@@ -1384,8 +1481,9 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
             geo[i, k] = Pn[i, k]
             geo[i, 3 + k] = N[i, k]
         geo[i, 6] = mu[i]
-        kind[i] = CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i]
-                                                   else CONTACT_CONE)
+        kind[i] = (
+            CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i] else CONTACT_CONE)
+        )
         geo[i, 7] = kind[i]
         geo[i, 8] = s[i]
         n += kind[i] != CONTACT_OFF
@@ -1420,14 +1518,25 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
             for k in range(rank, 6):
                 acc += U[a, k] * U[b, k]
             pnull[a, b] = acc
-    model = _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
-                        wrench_limit, center, length)
+    model = _pack_model(
+        geo,
+        winv,
+        pnull,
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        bidirectional,
+        wrench_limit,
+        center,
+        length,
+    )
     return geo, winv, pnull, U, rank, model
 
 
 @njit(cache=True, error_model="numpy")
-def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional,
-                wrench_limit, center, length):
+def _pack_model(
+    geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional, wrench_limit, center, length
+):
     m = geo.shape[0]
     # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts (eq. 2.13);
     # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
@@ -1489,8 +1598,18 @@ def _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectiona
     return out
 
 
-def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional=None,
-               wrench_limit=math.inf, center=(0.0, 0.0, 0.0), length=1.0):
+def pack_model(
+    geo,
+    winv,
+    pnull,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    bidirectional=None,
+    wrench_limit=math.inf,
+    center=(0.0, 0.0, 0.0),
+    length=1.0,
+):
     """Pack the per-grasp kernel inputs into one flat float64 array (compiled).
 
     Parameters
@@ -1518,25 +1637,32 @@ def pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional
     geo = np.ascontiguousarray(geo, dtype=np.float64)
     if bidirectional is None:
         bidirectional = geo[:, 7] == CONTACT_FREE
-    return _pack_model(geo, np.ascontiguousarray(winv, dtype=np.float64),
-                       np.ascontiguousarray(pnull, dtype=np.float64), float(cert_tol),
-                       float(wrench_rtol), float(cone_atol),
-                       np.ascontiguousarray(bidirectional, dtype=np.bool_), float(wrench_limit),
-                       np.ascontiguousarray(center, dtype=np.float64), float(length))
+    return _pack_model(
+        geo,
+        np.ascontiguousarray(winv, dtype=np.float64),
+        np.ascontiguousarray(pnull, dtype=np.float64),
+        float(cert_tol),
+        float(wrench_rtol),
+        float(cone_atol),
+        np.ascontiguousarray(bidirectional, dtype=np.bool_),
+        float(wrench_limit),
+        np.ascontiguousarray(center, dtype=np.float64),
+        float(length),
+    )
 
 
 def work(model):
     """The scratch matrix S (``WORK_ROWS`` x 6) of a packed model, paged or not (a view)."""
     m = int(model[O_M])
     o = O_GEO + 12 * m
-    return model[o:o + 6 * WORK_ROWS].reshape(WORK_ROWS, 6)
+    return model[o : o + 6 * WORK_ROWS].reshape(WORK_ROWS, 6)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _work(model):
     m = int(model[O_M])
     o = O_GEO + 12 * m
-    return model[o:o + 6 * WORK_ROWS].reshape((WORK_ROWS, 6))
+    return model[o : o + 6 * WORK_ROWS].reshape((WORK_ROWS, 6))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1606,9 +1732,9 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     om += m * k
     od += 6 * k
     oc += 6 * k
-    F = model[of:of + 3 * m].reshape((m, 3))
-    margins = model[om:om + m]
-    dual = model[od:od + 6]
+    F = model[of : of + 3 * m].reshape((m, 3))
+    margins = model[om : om + m]
+    dual = model[od : od + 6]
     S = _work(model)
     warm = _start(model, S, Q, l0)
     code, it, res = _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
@@ -1698,8 +1824,12 @@ def slot_views(model):
     m = int(model[O_M])
     n = int(model[model_size(m) + 1])
     _, f, g, d, c, end = _page_layout(m, n)
-    views = (model[f:g].reshape(n, m, 3), model[g:d].reshape(n, m), model[d:c].reshape(n, 6),
-             model[c:end].reshape(n, 6))
+    views = (
+        model[f:g].reshape(n, m, 3),
+        model[g:d].reshape(n, m),
+        model[d:c].reshape(n, 6),
+        model[c:end].reshape(n, 6),
+    )
     for a in views:
         a.setflags(write=False)
     return views
@@ -1720,8 +1850,9 @@ def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, cer
     S = _work(model)
     for j in range(Q.shape[0]):
         warm = _start(model, S, Q[j], l0)
-        code, it, res = _solve_one(model, shift, warm, max_iter, tol, F[j], margins[j],
-                                   duals[j], S, True)
+        code, it, res = _solve_one(
+            model, shift, warm, max_iter, tol, F[j], margins[j], duals[j], S, True
+        )
         for a in range(6):
             certs[j, a] = S[R_CERT, a]
         info[j, 0] = code

@@ -58,11 +58,30 @@ from . import _numba_cache  # noqa: F401  (its cache locator, before the first @
 from ._dual_kernel import frame_wrench
 
 # layout of geo rows
-GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = 0, 3, 6, 15, 16, 17, 18, 36
+GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = (
+    0,
+    3,
+    6,
+    15,
+    16,
+    17,
+    18,
+    36,
+)
 # layout of fpar
 FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
 # layout of ipar
-IP_MAXIT, IP_EXTRAP, IP_WEIGHTING, IP_EXPONENT, IP_CMAX, IP_HISTORY, IP_RELATIVE, IP_NO_RANGE, IP_SIZE = range(9)
+(
+    IP_MAXIT,
+    IP_EXTRAP,
+    IP_WEIGHTING,
+    IP_EXPONENT,
+    IP_CMAX,
+    IP_HISTORY,
+    IP_RELATIVE,
+    IP_NO_RANGE,
+    IP_SIZE,
+) = range(9)
 # layout of rng
 RG_K, RG_CENTER, RG_L, RG_LINV, RG_PNULL, RG_MSCALE, RG_SIZE = 0, 1, 4, 5, 6, 42, 43
 INFO_SIZE = 6
@@ -72,12 +91,12 @@ HS_L, HS_K, HS_CMAX, HS_EXTRAP = 0, 1, 2, 3
 # status codes
 CONVERGED = 0
 MAX_ITERATIONS = 1
-NO_ERROR_REDUCTION = 2       # every er_dot is zero while a contact is outside
-NO_CONTROLLING_CONTACT = 3   # no contact with dF_i . er_i > 0
-WRENCH_NOT_IN_RANGE = 4      # Q outside range(W_e): no forces can produce Q
-NON_FINITE = 5               # the iteration overflowed
-NOT_CERTIFIED = 6            # stop test passed but the certify() criteria did not
-BAD_WRENCH = 7               # non-finite wrench (raised as FLRSInputError)
+NO_ERROR_REDUCTION = 2  # every er_dot is zero while a contact is outside
+NO_CONTROLLING_CONTACT = 3  # no contact with dF_i . er_i > 0
+WRENCH_NOT_IN_RANGE = 4  # Q outside range(W_e): no forces can produce Q
+NON_FINITE = 5  # the iteration overflowed
+NOT_CERTIFIED = 6  # stop test passed but the certify() criteria did not
+BAD_WRENCH = 7  # non-finite wrench (raised as FLRSInputError)
 
 #: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
 WRENCH_RTOL = 1e-9
@@ -161,8 +180,9 @@ def _sugeno(a, b, fpar, strength):
 
 
 @njit(cache=True, error_model="numpy")
-def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW,
-               hS, Q):
+def _flrs_core(
+    Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS, Q
+):
     """Run FLRS for one wrench Qo (6,) (object frame) into F (m, 3), margin (m,), info
     (INFO_SIZE,); ``Q`` (6,) is scratch that receives the wrench in the grasp's frame."""
     m = geo.shape[0]
@@ -194,8 +214,17 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
 
     # the wrench in the grasp's frame (flrs_core.frame): (Q_f, (Q_m - c x Q_f) / L)
     Q[0], Q[1], Q[2], Q[3], Q[4], Q[5], qbound = frame_wrench(
-        rng[RG_CENTER], rng[RG_CENTER + 1], rng[RG_CENTER + 2], rng[RG_LINV],
-        Qo[0], Qo[1], Qo[2], Qo[3], Qo[4], Qo[5])
+        rng[RG_CENTER],
+        rng[RG_CENTER + 1],
+        rng[RG_CENTER + 2],
+        rng[RG_LINV],
+        Qo[0],
+        Qo[1],
+        Qo[2],
+        Qo[3],
+        Qo[4],
+        Qo[5],
+    )
 
     # C_max factor: smallest (1 + mu^2)^3 / (2 mu^2)   (convergence_bound)
     factor = math.inf
@@ -236,8 +265,14 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
     for i in range(m):
         for r in range(3):
             b = GEO_START + 6 * r
-            F[i, r] = F[i, r] + (geo[i, b] * r0 + geo[i, b + 1] * r1 + geo[i, b + 2] * r2
-                                 + geo[i, b + 3] * r3 + geo[i, b + 4] * r4 + geo[i, b + 5] * r5)
+            F[i, r] = F[i, r] + (
+                geo[i, b] * r0
+                + geo[i, b + 1] * r1
+                + geo[i, b + 2] * r2
+                + geo[i, b + 3] * r3
+                + geo[i, b + 4] * r4
+                + geo[i, b + 5] * r5
+            )
 
     qn = _norm6(Q[0], Q[1], Q[2], Q[3], Q[4], Q[5])
     if relative:  # relative_offset=True: dX [N per N of ||Q||], moments over d, see api
@@ -282,16 +317,28 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
             gz = F[i, 2] - off * nz
             eta = 1.0 / math.sqrt(1.0 + mu * mu)
             check = -(nx * gx + ny * gy + nz * gz) + eta * _norm3(gx, gy, gz)
-            if check > 0.0:                                   # cone_violation > 0
+            if check > 0.0:  # cone_violation > 0
                 any_out = True
                 # to_local: f_local = T.T f
-                fx = geo[i, GEO_FRAME + 0] * F[i, 0] + geo[i, GEO_FRAME + 3] * F[i, 1] + geo[i, GEO_FRAME + 6] * F[i, 2]
-                fy = geo[i, GEO_FRAME + 1] * F[i, 0] + geo[i, GEO_FRAME + 4] * F[i, 1] + geo[i, GEO_FRAME + 7] * F[i, 2]
-                fz = geo[i, GEO_FRAME + 2] * F[i, 0] + geo[i, GEO_FRAME + 5] * F[i, 1] + geo[i, GEO_FRAME + 8] * F[i, 2]
+                fx = (
+                    geo[i, GEO_FRAME + 0] * F[i, 0]
+                    + geo[i, GEO_FRAME + 3] * F[i, 1]
+                    + geo[i, GEO_FRAME + 6] * F[i, 2]
+                )
+                fy = (
+                    geo[i, GEO_FRAME + 1] * F[i, 0]
+                    + geo[i, GEO_FRAME + 4] * F[i, 1]
+                    + geo[i, GEO_FRAME + 7] * F[i, 2]
+                )
+                fz = (
+                    geo[i, GEO_FRAME + 2] * F[i, 0]
+                    + geo[i, GEO_FRAME + 5] * F[i, 1]
+                    + geo[i, GEO_FRAME + 8] * F[i, 2]
+                )
                 # convergence_cone_error_local (eqs. 4.1-4.3, 6.1-6.5)
                 cdx = s * (dX + fc)
                 rho = _norm3(fy, fz, 0.0)
-                if rho > 0.0:   # cos, sin of theta = atan2(fz, fy), eq. 4.3
+                if rho > 0.0:  # cos, sin of theta = atan2(fz, fy), eq. 4.3
                     ct = fy / rho
                     st = fz / rho
                 else:
@@ -305,7 +352,11 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
                 ez = (dx - cdx) * mu * st - fz
                 # to_object: T @ e_local
                 for r in range(3):
-                    err[i, r] = geo[i, GEO_FRAME + 3 * r] * ex + geo[i, GEO_FRAME + 3 * r + 1] * ey + geo[i, GEO_FRAME + 3 * r + 2] * ez
+                    err[i, r] = (
+                        geo[i, GEO_FRAME + 3 * r] * ex
+                        + geo[i, GEO_FRAME + 3 * r + 1] * ey
+                        + geo[i, GEO_FRAME + 3 * r + 2] * ez
+                    )
                 en = _norm3(err[i, 0], err[i, 1], err[i, 2])
                 if en > emax:
                     emax = en
@@ -325,8 +376,11 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
         cdot = 0.0
         for i in range(m):
             for j in range(m):
-                v = (geo[i, GEO_E + 3 * j] * err[i, 0] + geo[i, GEO_E + 3 * j + 1] * err[i, 1]
-                     + geo[i, GEO_E + 3 * j + 2] * err[i, 2]) * geo[j, GEO_S]
+                v = (
+                    geo[i, GEO_E + 3 * j] * err[i, 0]
+                    + geo[i, GEO_E + 3 * j + 1] * err[i, 1]
+                    + geo[i, GEO_E + 3 * j + 2] * err[i, 2]
+                ) * geo[j, GEO_S]
                 erd[i, j] = v
                 if abs(v) > cdot:
                     cdot = abs(v)
@@ -371,7 +425,7 @@ def _flrs_core(Qo, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, i
         L = -1
         for i in range(m):
             v = dF[i, 0] * err[i, 0] + dF[i, 1] * err[i, 1] + dF[i, 2] * err[i, 2]
-            if v > best + TIE_RTOL * best:   # best >= 0; ties go to the first index
+            if v > best + TIE_RTOL * best:  # best >= 0; ties go to the first index
                 best = v
                 L = i
         if L < 0:
@@ -460,8 +514,12 @@ def _certify(Q, geo, F, qn, residual, margin, qbound):
         pinf = max(abs(geo[i, GEO_POS]), max(abs(geo[i, GEO_POS + 1]), abs(geo[i, GEO_POS + 2])))
         bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pinf)
     bound = bound * ((2 * m + 4) * EPS) + qbound
-    valid = (math.isfinite(scale) and math.isfinite(residual) and math.isfinite(bound)
-             and residual + bound <= WRENCH_RTOL * scale)
+    valid = (
+        math.isfinite(scale)
+        and math.isfinite(residual)
+        and math.isfinite(bound)
+        and residual + bound <= WRENCH_RTOL * scale
+    )
     for i in range(m):
         nx = geo[i, GEO_NORMAL]
         ny = geo[i, GEO_NORMAL + 1]
@@ -542,8 +600,14 @@ def _norm6(r0, r1, r2, r3, r4, r5):
     a = max(max(abs(r0), abs(r1)), max(max(abs(r2), abs(r3)), max(abs(r4), abs(r5))))
     if not (a > 0.0 and a < math.inf):
         return math.sqrt(s)
-    return a * math.sqrt((r0 / a) ** 2 + (r1 / a) ** 2 + (r2 / a) ** 2 + (r3 / a) ** 2
-                         + (r4 / a) ** 2 + (r5 / a) ** 2)
+    return a * math.sqrt(
+        (r0 / a) ** 2
+        + (r1 / a) ** 2
+        + (r2 / a) ** 2
+        + (r3 / a) ** 2
+        + (r4 / a) ** 2
+        + (r5 / a) ** 2
+    )
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -583,8 +647,26 @@ def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
     strength = np.empty(7)
     margin = np.empty(m)
     info = np.empty(INFO_SIZE)
-    _flrs_core(Q, geo, rng, fpar, ipar, F, err, dF, erd, w, strength, margin, info, hF, hE, hW, hS,
-               np.empty(6))
+    _flrs_core(
+        Q,
+        geo,
+        rng,
+        fpar,
+        ipar,
+        F,
+        err,
+        dF,
+        erd,
+        w,
+        strength,
+        margin,
+        info,
+        hF,
+        hE,
+        hW,
+        hS,
+        np.empty(6),
+    )
     return F, margin, info
 
 
@@ -607,6 +689,24 @@ def flrs_batch(Qs, geo, rng, fpar, ipar, hF, hE, hW, hS):
     strength = np.empty(7)
     Qn = np.empty(6)
     for b in range(k):
-        _flrs_core(Qs[b], geo, rng, fpar, ipar, Fs[b], err, dF, erd, w, strength, margins[b], infos[b], hF, hE,
-                   hW, hS, Qn)
+        _flrs_core(
+            Qs[b],
+            geo,
+            rng,
+            fpar,
+            ipar,
+            Fs[b],
+            err,
+            dF,
+            erd,
+            w,
+            strength,
+            margins[b],
+            infos[b],
+            hF,
+            hE,
+            hW,
+            hS,
+            Qn,
+        )
     return Fs, margins, infos

@@ -33,12 +33,16 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     through (for :func:`flrs_core.certify`, which reports them as invalid forces).
     """
     if isinstance(value, (str, bytes)):
-        raise FLRSInputError(name, f"expected an array of real numbers, got the string {_describe(value)}")
+        raise FLRSInputError(
+            name, f"expected an array of real numbers, got the string {_describe(value)}"
+        )
     refuse_masked(value, name)
     try:
         arr = np.asarray(value)
     except Exception as exc:  # ragged lists and the like
-        raise FLRSInputError(name, f"could not be read as an array of real numbers ({exc})") from None
+        raise FLRSInputError(
+            name, f"could not be read as an array of real numbers ({exc})"
+        ) from None
     if arr.dtype == object:
         raise FLRSInputError(name, f"expected an array of real numbers, got {_describe(value)}")
     if arr.dtype.kind == "b":
@@ -49,12 +53,21 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     if ndim is not None and arr.ndim != ndim:
         raise FLRSInputError(name, f"expected a {ndim}-D array, got shape {arr.shape}")
     if shape is not None:
-        if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-            want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+        if arr.ndim != len(shape) or any(
+            s is not None and s != a for s, a in zip(shape, arr.shape)
+        ):
+            want = (
+                "("
+                + ", ".join("n" if s is None else str(s) for s in shape)
+                + ("," if len(shape) == 1 else "")
+                + ")"
+            )
             raise FLRSInputError(name, f"expected shape {want}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))
-        raise FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+        raise FLRSInputError(
+            name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}"
+        )
     if limit is not None:
         check_limit(arr, name, limit)
     return arr
@@ -64,19 +77,27 @@ def refuse_masked(value, name: str) -> None:
     """Raise FLRSInputError if ``value`` is a masked array with masked entries: their
     hidden values would be used, so every argument of flrs_core refuses them."""
     if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
-        raise FLRSInputError(name, "is a masked array with masked entries; pass the values to use "
-                             "(for example value.filled(...))")
+        raise FLRSInputError(
+            name,
+            "is a masked array with masked entries; pass the values to use "
+            "(for example value.filled(...))",
+        )
 
 
 def check_limit(arr: np.ndarray, name: str, limit: float = MAGNITUDE_LIMIT) -> None:
     """Raise FLRSInputError unless every ``|arr| <= limit`` (arr finite float64)."""
     if arr.size and float(np.max(np.abs(arr))) > limit:
         i = tuple(int(b) for b in np.unravel_index(int(np.argmax(np.abs(arr))), arr.shape))
-        raise FLRSInputError(name, f"magnitude {float(np.abs(arr[i]))!r} at index {i} exceeds the "
-                             f"supported {limit:g} (squared norms would overflow)")
+        raise FLRSInputError(
+            name,
+            f"magnitude {float(np.abs(arr[i]))!r} at index {i} exceeds the "
+            f"supported {limit:g} (squared norms would overflow)",
+        )
 
 
-def real_scalar(value, name: str, *, low=None, high=None, low_inclusive=True, high_inclusive=True) -> float:
+def real_scalar(
+    value, name: str, *, low=None, high=None, low_inclusive=True, high_inclusive=True
+) -> float:
     """Return ``value`` as a finite float within the given bounds, or raise."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
         raise FLRSInputError(name, f"expected a real number, got {_describe(value)}")

@@ -187,29 +187,34 @@ class _Prepared:
         # F0 = M Q'', rows of s = 0 are zero
         start = _flrs.transitional_start_map(grasp)
         geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
-        geo[:, K.GEO_POS:K.GEO_POS + 3] = fr.positions  # the grasp's frame
-        geo[:, K.GEO_NORMAL:K.GEO_NORMAL + 3] = grasp.normals
-        geo[:, K.GEO_FRAME:K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
+        geo[:, K.GEO_POS : K.GEO_POS + 3] = fr.positions  # the grasp's frame
+        geo[:, K.GEO_NORMAL : K.GEO_NORMAL + 3] = grasp.normals
+        geo[:, K.GEO_FRAME : K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
         geo[:, K.GEO_MU] = grasp.friction
         geo[:, K.GEO_S] = grasp.engagement
         geo[:, K.GEO_BIDIR] = grasp.bidirectional
-        geo[:, K.GEO_START:K.GEO_START + 18] = start.reshape(m, 18)
-        geo[:, K.GEO_E:] = grasp.internal_directions.reshape(m, 3 * m)
+        geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
-        rng[K.RG_CENTER:K.RG_CENTER + 3] = fr.center
+        rng[K.RG_CENTER : K.RG_CENTER + 3] = fr.center
         rng[K.RG_L] = fr.length
         rng[K.RG_LINV] = 1.0 / fr.length
         rng[K.RG_MSCALE] = fr.length / fr.size
         # the range test: the exact solver's projector, so that both make one decision
         pnull = _exact().kernel_inputs(grasp).pnull
         rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0
-        rng[K.RG_PNULL:K.RG_PNULL + 36] = pnull.reshape(36)
+        rng[K.RG_PNULL : K.RG_PNULL + 36] = pnull.reshape(36)
         rng.setflags(write=False)
         self.geo = geo
         self.rng = rng
         self.m = m
-        self.dummies = (np.zeros((1, m, 3)), np.zeros((1, m, 3)), np.zeros((1, m, m)), np.zeros((1, 4)))
+        self.dummies = (
+            np.zeros((1, m, 3)),
+            np.zeros((1, m, 3)),
+            np.zeros((1, m, m)),
+            np.zeros((1, 4)),
+        )
         self.ref = ref
         self.no_range = {}  # ipar (by bytes) -> the same with the range test off
 
@@ -250,10 +255,10 @@ def _pack(opts) -> _Params:
     fpar = np.empty(K.FP_SIZE)
     fpar[K.FP_DX] = opts["convergence_offset"]
     fpar[K.FP_FC] = opts["stability_offset"]
-    fpar[K.FP_CENTERS:K.FP_CENTERS + 7] = opts["input_centers"]
-    fpar[K.FP_SINGLETONS:K.FP_SINGLETONS + 7] = opts["output_singletons"]
-    fpar[K.FP_AREAS:K.FP_AREAS + 7] = opts["output_areas"]
-    fpar[K.FP_RULES:K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
+    fpar[K.FP_CENTERS : K.FP_CENTERS + 7] = opts["input_centers"]
+    fpar[K.FP_SINGLETONS : K.FP_SINGLETONS + 7] = opts["output_singletons"]
+    fpar[K.FP_AREAS : K.FP_AREAS + 7] = opts["output_areas"]
+    fpar[K.FP_RULES : K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
     ipar = np.zeros(K.IP_SIZE, dtype=np.int64)  # every slot defined, even a new one
     ipar[K.IP_MAXIT] = opts["max_iterations"]
     ipar[K.IP_EXTRAP] = int(opts["extrapolate"])
@@ -275,8 +280,12 @@ def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
         from .rule_bases import preset as _preset
 
         p = _preset(preset)
-        options = {"input_centers": p.input_centers, "output_singletons": p.output_singletons,
-                   **options, "rule_base": p.rule_base}
+        options = {
+            "input_centers": p.input_centers,
+            "output_singletons": p.output_singletons,
+            **options,
+            "rule_base": p.rule_base,
+        }
     for name, value in options.items():
         if name not in FLRS_OPTIONS:
             if name in allowed_extra:
@@ -348,8 +357,13 @@ def _params(options: dict) -> _Params:
 # wrench
 # --------------------------------------------------------------------------------------
 def _wrench(wrench) -> np.ndarray:
-    if type(wrench) is np.ndarray and (wrench.dtype is _F64 or wrench.dtype == _F64) \
-            and wrench.shape == _SHAPE6 and wrench.flags.c_contiguous and wrench.flags.writeable:
+    if (
+        type(wrench) is np.ndarray
+        and (wrench.dtype is _F64 or wrench.dtype == _F64)
+        and wrench.shape == _SHAPE6
+        and wrench.flags.c_contiguous
+        and wrench.flags.writeable
+    ):
         return wrench  # finiteness and magnitude are checked by the kernel
     return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
 
@@ -364,7 +378,9 @@ def _wrenches(wrenches) -> np.ndarray:
 def _bad_wrench(Q, name="wrench"):
     bad = np.argwhere(~np.isfinite(Q))
     if bad.size:
-        return FLRSInputError(name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}")
+        return FLRSInputError(
+            name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}"
+        )
     try:
         v.check_limit(Q, name)
     except FLRSInputError as exc:
@@ -384,22 +400,33 @@ def _message(code: int, it: int, margins: np.ndarray, residual: float, outside: 
         return f"converged after {it} iterations"
     worst = int(np.argmin(margins))
     if code == K.MAX_ITERATIONS:
-        return (f"not converged: iteration limit ({it}) reached; contact {worst} outside its "
-                f"cone by {-margins[worst]:.3g} N" if margins[worst] < 0 else
-                f"not converged: iteration limit ({it}) reached before the stop test passed")
+        return (
+            f"not converged: iteration limit ({it}) reached; contact {worst} outside its "
+            f"cone by {-margins[worst]:.3g} N"
+            if margins[worst] < 0
+            else f"not converged: iteration limit ({it}) reached before the stop test passed"
+        )
     if code == K.NO_ERROR_REDUCTION:
-        return (f"not converged: stalled at iteration {it}, no internal force can reduce any contact "
-                f"error (all er_dot are zero)")
+        return (
+            f"not converged: stalled at iteration {it}, no internal force can reduce any contact "
+            f"error (all er_dot are zero)"
+        )
     if code == K.NO_CONTROLLING_CONTACT:
-        return (f"not converged: stalled at iteration {it}, no contact's error is reduced by the "
-                f"internal force increment (no positive dF . error)")
+        return (
+            f"not converged: stalled at iteration {it}, no contact's error is reduced by the "
+            f"internal force increment (no positive dF . error)"
+        )
     if code == K.WRENCH_NOT_IN_RANGE:
-        return (f"infeasible: the wrench is outside the range of the engaged contacts' grasp "
-                f"matrix ({outside:.3g} of it, normalized); no contact forces can produce it")
+        return (
+            f"infeasible: the wrench is outside the range of the engaged contacts' grasp "
+            f"matrix ({outside:.3g} of it, normalized); no contact forces can produce it"
+        )
     if code == K.NON_FINITE:
         return f"failed: the FLRS iteration overflowed at iteration {it}"
-    return (f"not converged: stop test passed after {it} iterations but the forces fail the "
-            f"certification (residual {residual:.3g}, worst margin {margins[worst]:.3g} N)")
+    return (
+        f"not converged: stop test passed after {it} iterations but the forces fail the "
+        f"certification (residual {residual:.3g}, worst margin {margins[worst]:.3g} N)"
+    )
 
 
 def _readonly(a):
@@ -446,9 +473,11 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
         need = _history_bytes(n, m)
         if need > v.HISTORY_BYTES_LIMIT:
             raise FLRSInputError(
-                "history", f"history=True with max_iterations={n} at {m} contacts needs "
+                "history",
+                f"history=True with max_iterations={n} at {m} contacts needs "
                 f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
-                f"limit; lower max_iterations or drop history")
+                f"limit; lower max_iterations or drop history",
+            )
         hF = np.zeros((n + 1, m, 3))
         hE = np.zeros((n + 1, m, 3))
         hW = np.zeros((max(n, 1), m, m))
@@ -464,8 +493,9 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
         cert = _range_verdict(grasp, Q)
         if cert is None:  # not proved infeasible: iterate after all
             params = _without_range_test(prep, params)
-            F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar,
-                                           hF, hE, hW, hS)
+            F, margin, info = K.flrs_solve(
+                Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS
+            )
             code = int(info[0])
     it = int(info[1])
     residual = float(info[2])
@@ -473,8 +503,8 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     history = None
     if params.history:
         history = {
-            "forces": _readonly(hF[:it + 1].copy()),
-            "errors": _readonly(hE[:it + 1].copy()),
+            "forces": _readonly(hF[: it + 1].copy()),
+            "errors": _readonly(hE[: it + 1].copy()),
             "controlling": _readonly(hS[:it, K.HS_L].astype(np.int64)),
             "steps": _readonly(hS[:it, K.HS_K].copy()),
             "c_max": _readonly(hS[:it, K.HS_CMAX].copy()),
@@ -487,9 +517,20 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
         msg = f"converged after {it} iterations"
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
-    return SolveResult(F, _STATUS_LIST[code], msg, "flrs", it, residual, margin, requested,
-                       cert if code == K.WRENCH_NOT_IN_RANGE else None,
-                       None if cmax != cmax else cmax, 0, history)
+    return SolveResult(
+        F,
+        _STATUS_LIST[code],
+        msg,
+        "flrs",
+        it,
+        residual,
+        margin,
+        requested,
+        cert if code == K.WRENCH_NOT_IN_RANGE else None,
+        None if cmax != cmax else cmax,
+        0,
+        history,
+    )
 
 
 def _exact():
@@ -501,8 +542,10 @@ def _exact():
     except ModuleNotFoundError as exc:  # pragma: no cover - depends on the other module
         if exc.name != "flrs_core.exact":
             raise
-        raise NotImplementedError("flrs_core.exact is not available; methods 'optimal', 'clarabel' "
-                                  "and the 'auto' fallback need it") from None
+        raise NotImplementedError(
+            "flrs_core.exact is not available; methods 'optimal', 'clarabel' "
+            "and the 'auto' fallback need it"
+        ) from None
     return mod
 
 
@@ -523,22 +566,28 @@ def _check_exact_options(fn, options, method, argument=None):
         return
     for name in options:
         if not isinstance(name, str) or name not in names:
-            raise FLRSInputError(argument or str(name),
-                                 f"unknown option {name!r} for method {method!r}; valid options: "
-                                 f"{', '.join(names)}")
+            raise FLRSInputError(
+                argument or str(name),
+                f"unknown option {name!r} for method {method!r}; valid options: {', '.join(names)}",
+            )
 
 
 def _check_method(method):
     if not isinstance(method, str) or method not in METHODS:
-        raise FLRSInputError("method", f"unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+        raise FLRSInputError(
+            "method", f"unknown method {method!r}; valid methods: {', '.join(METHODS)}"
+        )
 
 
 def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> SolveResult:
     exact = _exact()
     r = exact.solve_optimal(grasp, Q, **fallback_options)
     why = flrs_result.message
-    return r._replace(requested_method="auto", fallbacks=1,
-                      message=f"FLRS {why}; answered by {r.method}: {r.message}")
+    return r._replace(
+        requested_method="auto",
+        fallbacks=1,
+        message=f"FLRS {why}; answered by {r.method}: {r.message}",
+    )
 
 
 _FALLBACK_CHECKED: dict = {}
@@ -556,8 +605,12 @@ def _frozen(name, value):
         if value is None:
             return (name, "result without a dual")
     if type(value) is np.ndarray:  # (subclasses, masked arrays: validated every time)
-        if (name == "warm_start" and value.dtype == _F64 and value.shape == _SHAPE6
-                and all(map(math.isfinite, value.tolist()))):
+        if (
+            name == "warm_start"
+            and value.dtype == _F64
+            and value.shape == _SHAPE6
+            and all(map(math.isfinite, value.tolist()))
+        ):
             return (name, "finite (6,) dual")  # a new dual every tick: do not key on it
         return (name, value.dtype.str, value.shape, value.tobytes())
     if isinstance(value, np.generic):
@@ -598,7 +651,9 @@ def _split_auto(grasp, options):
     if fb is None:
         fb = {}
     elif not isinstance(fb, dict):
-        raise FLRSInputError("fallback_options", f"expected a dict of options for exact.solve_optimal, got {fb!r}")
+        raise FLRSInputError(
+            "fallback_options", f"expected a dict of options for exact.solve_optimal, got {fb!r}"
+        )
     elif fb:
         _check_exact_options(_exact().solve_optimal, fb, "optimal", "fallback_options")
         if not isinstance(grasp, Grasp):
@@ -611,8 +666,10 @@ def _auto_offset(grasp, options: dict) -> dict:
     """``convergence_offset="auto"``: dX from the grasp's friction by the law fitted in
     ``flrs-study offset-friction`` (:func:`flrs_core.rule_bases.auto_convergence_offset`)."""
     if options["convergence_offset"] != "auto":
-        raise FLRSInputError("convergence_offset",
-                             f"expected a float >= 0 or 'auto', got {options['convergence_offset']!r}")
+        raise FLRSInputError(
+            "convergence_offset",
+            f"expected a float >= 0 or 'auto', got {options['convergence_offset']!r}",
+        )
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     from .rule_bases import auto_convergence_offset
@@ -689,14 +746,19 @@ def _batch_flrs(grasp, Qs, params: _Params):
         raise FLRSInputError("history", "history=True is not supported by solve_batch; use solve")
     prep = _prepared(grasp)
     hF, hE, hW, hS = prep.dummies
-    Fs, margins, infos = K.flrs_batch(Qs, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS)
+    Fs, margins, infos = K.flrs_batch(
+        Qs, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS
+    )
     codes = infos[:, 0].astype(np.int64)
     if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     its = infos[:, 1].astype(np.int64)
-    messages = tuple(f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
-                     for c, it, mg, res, out in zip(codes.tolist(), its.tolist(), margins,
-                                                    infos[:, 2].tolist(), infos[:, 5].tolist()))
+    messages = tuple(
+        f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
+        for c, it, mg, res, out in zip(
+            codes.tolist(), its.tolist(), margins, infos[:, 2].tolist(), infos[:, 5].tolist()
+        )
+    )
     return prep, Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
@@ -733,8 +795,21 @@ def _batch_from_results(results, requested, m) -> BatchResult:
 
 def _set_row(rows, b, r: SolveResult) -> None:
     """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
-    (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks, certs, duals,
-     verified) = rows
+    (
+        Fs,
+        status,
+        converged,
+        its,
+        res,
+        margins,
+        methods,
+        messages,
+        cmax,
+        fallbacks,
+        certs,
+        duals,
+        verified,
+    ) = rows
     Fs[b] = r.forces
     status[b] = r.status.value
     converged[b] = r.status is Status.CONVERGED
@@ -753,9 +828,19 @@ def _set_row(rows, b, r: SolveResult) -> None:
 def _row_result(rows, b, requested) -> SolveResult:
     """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
     Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks = rows[:10]
-    return SolveResult(Fs[b], Status(str(status[b])), messages[b], str(methods[b]), int(its[b]),
-                       float(res[b]), margins[b], requested, None,
-                       None if cmax[b] != cmax[b] else float(cmax[b]), int(fallbacks[b]))
+    return SolveResult(
+        Fs[b],
+        Status(str(status[b])),
+        messages[b],
+        str(methods[b]),
+        int(its[b]),
+        float(res[b]),
+        margins[b],
+        requested,
+        None,
+        None if cmax[b] != cmax[b] else float(cmax[b]),
+        int(fallbacks[b]),
+    )
 
 
 def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
@@ -792,13 +877,27 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         # Rows that need more than the kernel (a range verdict, the auto fallback) are
         # finished one by one, in order, by the calls solve makes: row b is then what
         # solve(grasp, wrenches[b]) returns, call for call.
-        todo = np.flatnonzero((codes == K.WRENCH_NOT_IN_RANGE)
-                              | (~converged if method == "auto" else False))
+        todo = np.flatnonzero(
+            (codes == K.WRENCH_NOT_IN_RANGE) | (~converged if method == "auto" else False)
+        )
         if todo.size:
             messages = list(messages)
             status = status.copy()
-            rows = (Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks,
-                    certs, duals, verified)
+            rows = (
+                Fs,
+                status,
+                converged,
+                its,
+                res,
+                margins,
+                methods,
+                messages,
+                cmax,
+                fallbacks,
+                certs,
+                duals,
+                verified,
+            )
             for b in todo.tolist():
                 r = None
                 if codes[b] == K.WRENCH_NOT_IN_RANGE:
@@ -809,10 +908,22 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
                         r = _row_result(rows, b, method)
                     _set_row(rows, b, _fallback(grasp, Qs[b], r, fb))
             messages = tuple(messages)
-        return BatchResult(_readonly(Fs), _readonly(status), _readonly(converged), _readonly(its),
-                           _readonly(res), _readonly(margins), _readonly(methods), messages,
-                           _readonly(cmax), _readonly(fallbacks), method, _readonly(certs),
-                           _readonly(duals), _readonly(verified))
+        return BatchResult(
+            _readonly(Fs),
+            _readonly(status),
+            _readonly(converged),
+            _readonly(its),
+            _readonly(res),
+            _readonly(margins),
+            _readonly(methods),
+            messages,
+            _readonly(cmax),
+            _readonly(fallbacks),
+            method,
+            _readonly(certs),
+            _readonly(duals),
+            _readonly(verified),
+        )
     if not _good_wrench(Qs):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     exact = _exact()
@@ -846,8 +957,10 @@ def warmup(progress=None) -> float:
     if progress is not None:
         where = _numba_cache.cache_dir()
         if _numba_cache.cached_index_count() == 0:
-            progress(f"compiling the numba kernels into {where} (the first start of this "
-                     "version: about a minute on two cores, longer when they are busy)")
+            progress(
+                f"compiling the numba kernels into {where} (the first start of this "
+                "version: about a minute on two cores, longer when they are busy)"
+            )
         else:
             progress(f"loading the compiled numba kernels from {where}")
     t0 = time.perf_counter()

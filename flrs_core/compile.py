@@ -23,8 +23,10 @@ def main(argv=None) -> int:
         say(f"failed: {exc!r}")
         return 1
     _, loaded, compiled = _numba_cache.kernel_counts()
-    say(f"kernels ready in {seconds:.1f} s ({compiled} compiled, {loaded} loaded from "
-        f"{_numba_cache.cache_dir()})")
+    say(
+        f"kernels ready in {seconds:.1f} s ({compiled} compiled, {loaded} loaded from "
+        f"{_numba_cache.cache_dir()})"
+    )
     return 0
 
 

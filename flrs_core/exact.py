@@ -89,14 +89,31 @@ from . import _dual_kernel as kern
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import Grasp, _grasp_matrix as grasp_matrix
-from .result import (CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, BatchResult, SolveResult,
-                     Status, certify)
+from .result import (
+    CONE_ATOL,
+    METHOD_DTYPE,
+    STATUS_DTYPE,
+    WRENCH_RTOL,
+    BatchResult,
+    SolveResult,
+    Status,
+    certify,
+)
 
 __all__ = [
-    "OptimalResult", "BatchResult", "solve_optimal", "solve_optimal_batch", "solve_clarabel",
-    "certificate_quality", "optimality_gap", "kernel_inputs", "clarabel_problem",
+    "OptimalResult",
+    "BatchResult",
+    "solve_optimal",
+    "solve_optimal_batch",
+    "solve_clarabel",
+    "certificate_quality",
+    "optimality_gap",
+    "kernel_inputs",
+    "clarabel_problem",
     "OPTIMALITY_RTOL",
-    "DEFAULT_TOL", "CERTIFICATE_TOL", "SEED_CONE_SHIFT",
+    "DEFAULT_TOL",
+    "CERTIFICATE_TOL",
+    "SEED_CONE_SHIFT",
 ]
 
 #: Relative dual-gradient target ``||W F - Q|| <= tol max(||Q||, ||F||)`` of the kernel.
@@ -146,9 +163,28 @@ OptimalResult = SolveResult
 # Per-grasp data, computed once and cached (weakly: it dies with the grasp).
 # ----------------------------------------------------------------------------------
 class _GraspData:
-    __slots__ = ("ref", "m", "geo", "winv", "pnull", "rank_deficient", "range_basis", "sqrt_ncone",
-                 "engaged", "bidirectional", "model", "page", "weighted", "shape", "clarabel",
-                 "uniform", "upage", "center", "length", "__weakref__")
+    __slots__ = (
+        "ref",
+        "m",
+        "geo",
+        "winv",
+        "pnull",
+        "rank_deficient",
+        "range_basis",
+        "sqrt_ncone",
+        "engaged",
+        "bidirectional",
+        "model",
+        "page",
+        "weighted",
+        "shape",
+        "clarabel",
+        "uniform",
+        "upage",
+        "center",
+        "length",
+        "__weakref__",
+    )
 
 
 _CACHE: dict = {}
@@ -185,6 +221,7 @@ def _forget(key, cache=_CACHE):
         if getattr(_last, "ref", None) is _ref:  # (module globals are None at exit)
             _last = _NO_DATA
         _last_dual = _NO_DUAL  # (it may hold the dead grasp's last page)
+
     return callback
 
 
@@ -205,8 +242,17 @@ def kernel_inputs(grasp: Grasp):
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     geo, winv, pnull, U, rank, model = kern.grasp_tables(
-        grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional,
-        CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT, grasp.scale)
+        grasp.positions,
+        grasp.normals,
+        grasp.friction,
+        grasp.engagement,
+        grasp.bidirectional,
+        CERTIFICATE_TOL,
+        WRENCH_RTOL,
+        CONE_ATOL,
+        v.MAGNITUDE_LIMIT,
+        grasp.scale,
+    )
     m = grasp.m
     data = _GraspData()
     data.ref = weakref.ref(grasp, _forget(key))
@@ -223,7 +269,7 @@ def kernel_inputs(grasp: Grasp):
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
-    data.center = model[kern.O_CX:kern.O_CX + 3]
+    data.center = model[kern.O_CX : kern.O_CX + 3]
     data.length = float(model[kern.O_L])
     data.page = _new_page(data.model)
     data.weighted = (None, None, None)
@@ -266,9 +312,18 @@ def _weighted(data, weights):
     key = winv.tobytes()
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
-        model = kern.pack_model(data.geo, winv, data.pnull, CERTIFICATE_TOL, WRENCH_RTOL,
-                                CONE_ATOL, data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
-                                data.length)
+        model = kern.pack_model(
+            data.geo,
+            winv,
+            data.pnull,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            data.bidirectional,
+            v.MAGNITUDE_LIMIT,
+            data.center,
+            data.length,
+        )
         w = data.weighted = (key, model, _new_page(model))
     return w
 
@@ -310,7 +365,11 @@ def _check_warm(warm_start):
     the empty ``_COLD`` (None, or a result without a dual, e.g. answered by Clarabel)."""
     if warm_start is None:
         return _COLD
-    dual = warm_start if isinstance(warm_start, np.ndarray) else getattr(warm_start, "dual", warm_start)
+    dual = (
+        warm_start
+        if isinstance(warm_start, np.ndarray)
+        else getattr(warm_start, "dual", warm_start)
+    )
     if dual is None:
         return _COLD
     return v.real_array(dual, "warm_start", shape=(6,))
@@ -401,8 +460,9 @@ def _gap(data, winv, c, Qn, F, ln):
     lq = float(ln @ Qn)
     p = float(np.sum(pt))
     g = lq + float(np.sum(gt[on]))
-    terms = abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(
-        np.sum(np.abs(y * Fl)))
+    terms = (
+        abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(np.sum(np.abs(y * Fl)))
+    )
     return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
 
 
@@ -489,8 +549,16 @@ def _readonly(a):
 # ----------------------------------------------------------------------------------
 # The fast exact solver.
 # ----------------------------------------------------------------------------------
-def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weights=None,
-                  warm_start=None, max_iterations: int = MAX_ITERATIONS, tol: float = DEFAULT_TOL):
+def solve_optimal(
+    grasp: Grasp,
+    wrench,
+    *,
+    cone_shift: float = _NO_SHIFT,
+    weights=None,
+    warm_start=None,
+    max_iterations: int = MAX_ITERATIONS,
+    tol: float = DEFAULT_TOL,
+):
     """Minimum-norm admissible contact forces, eqs. (2.30)-(2.32), by dual semismooth Newton.
 
     Parameters
@@ -546,8 +614,9 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
         _last = data
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
-    if cone_shift is not _NO_SHIFT and (type(cone_shift) is not float
-                                        or not 0.0 <= cone_shift <= SHIFT_LIMIT):
+    if cone_shift is not _NO_SHIFT and (
+        type(cone_shift) is not float or not 0.0 <= cone_shift <= SHIFT_LIMIT
+    ):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
     if type(warm_start) is SolveResult:  # a previous result: start from its dual
@@ -563,40 +632,80 @@ def solve_optimal(grasp: Grasp, wrench, *, cone_shift: float = _NO_SHIFT, weight
     else:
         l0 = _check_warm(warm_start)
     if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
-            type(max_iterations) is not int or type(tol) is not float
-            or not 0 <= max_iterations <= _IT_MAX or not 0.0 < tol <= 1e-3):
+        type(max_iterations) is not int
+        or type(tol) is not float
+        or not 0 <= max_iterations <= _IT_MAX
+        or not 0.0 < tol <= 1e-3
+    ):
         max_iterations, tol = _check_limits(max_iterations, tol)
 
-    if (wrench.dtype is _F64 or wrench.dtype == _F64) and wrench.ndim == 1 and (
-            l0 is _last_dual or l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64
-                                                                   or l0.dtype == _F64))):
-        code, it, res, k = _dual_newton_unchecked(page[0], wrench, l0, cone_shift,
-                                                  max_iterations, tol)
+    if (
+        (wrench.dtype is _F64 or wrench.dtype == _F64)
+        and wrench.ndim == 1
+        and (
+            l0 is _last_dual
+            or l0 is _COLD
+            or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64))
+        )
+    ):
+        code, it, res, k = _dual_newton_unchecked(
+            page[0], wrench, l0, cone_shift, max_iterations, tol
+        )
     else:
         try:
-            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations,
-                                            tol)
+            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
         except TypeError:  # another dtype or ndim
             wrench = _check_wrench(wrench)
             l0 = _check_warm(warm_start)
-            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations,
-                                            tol)
+            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
     if k < 0:  # the page is full: once per page, the checked call renews it
-        page, code, it, res, k = _solve_paged(data, page, wrench, l0, cone_shift,
-                                              max_iterations, tol)
+        page, code, it, res, k = _solve_paged(
+            data, page, wrench, l0, cone_shift, max_iterations, tol
+        )
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
         _last_dual = dual
-        return _tuple_new(SolveResult, (F, _CONVERGED, _MSG_CONVERGED, "optimal", it, res,
-                                        margins, "optimal", None, None, 0, None, dual, True))
-    return _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins,
-                        dual, page[4][k].copy(), it, res)
+        return _tuple_new(
+            SolveResult,
+            (
+                F,
+                _CONVERGED,
+                _MSG_CONVERGED,
+                "optimal",
+                it,
+                res,
+                margins,
+                "optimal",
+                None,
+                None,
+                0,
+                None,
+                dual,
+                True,
+            ),
+        )
+    return _finish_slow(
+        grasp,
+        data,
+        wrench,
+        cone_shift,
+        weights,
+        warm_start,
+        code,
+        F,
+        margins,
+        dual,
+        page[4][k].copy(),
+        it,
+        res,
+    )
 
 
-def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual,
-                 cert, it, res):
+def _finish_slow(
+    grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual, cert, it, res
+):
     """Infeasible answers, and the Clarabel fallback for kernel failures."""
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
@@ -608,11 +717,29 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
         # are the kernel's own: float64 (6,) wrench and certificate, float shift.
         valid, gamma, viol, bound = _certificate_verdict(data, wrench, cert, cone_shift)
         if valid:
-            msg = (f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
-                   f"admissible assignment with ||F - C|| < {bound:.3g} N)")
-            return _tuple_new(SolveResult, (
-                _readonly(F), Status.INFEASIBLE, msg, "optimal", it, res, _readonly(margins),
-                "optimal", _readonly(cert), None, 0, None, _readonly(dual), False))
+            msg = (
+                f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
+                f"admissible assignment with ||F - C|| < {bound:.3g} N)"
+            )
+            return _tuple_new(
+                SolveResult,
+                (
+                    _readonly(F),
+                    Status.INFEASIBLE,
+                    msg,
+                    "optimal",
+                    it,
+                    res,
+                    _readonly(margins),
+                    "optimal",
+                    _readonly(cert),
+                    None,
+                    0,
+                    None,
+                    _readonly(dual),
+                    False,
+                ),
+            )
         why = "its infeasibility certificate did not verify"
     elif code == kern.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
@@ -626,10 +753,22 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, F, 
         r = _refine(data, wrench, cone_shift, weights, fb, why)
         if r is not None:
             return r
-    return SolveResult(fb.forces, fb.status,
-                       f"optimal kernel: {why}; answered by clarabel: {fb.message}",
-                       "clarabel", fb.iterations, fb.residual, fb.friction_margin, "optimal",
-                       fb.certificate, None, 1, None, fb.dual, fb.optimal_verified)
+    return SolveResult(
+        fb.forces,
+        fb.status,
+        f"optimal kernel: {why}; answered by clarabel: {fb.message}",
+        "clarabel",
+        fb.iterations,
+        fb.residual,
+        fb.friction_margin,
+        "optimal",
+        fb.certificate,
+        None,
+        1,
+        None,
+        fb.dual,
+        fb.optimal_verified,
+    )
 
 
 #: Newton iterations of the refinement from Clarabel's multiplier (:func:`_refine`).
@@ -646,15 +785,36 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
     fallback (``solve_batch`` equals looped ``solve``).  None if it does not converge."""
     model = data.page[0] if weights is None else _weighted(data, weights)[1]
     page = _new_page(model, 1)
-    code, it, res, k = _dual_newton(page[0], np.ascontiguousarray(wrench, dtype=np.float64),
-                                    np.array(fb.dual, dtype=np.float64), float(cone_shift),
-                                    REFINE_ITERATIONS, DEFAULT_TOL)
+    code, it, res, k = _dual_newton(
+        page[0],
+        np.ascontiguousarray(wrench, dtype=np.float64),
+        np.array(fb.dual, dtype=np.float64),
+        float(cone_shift),
+        REFINE_ITERATIONS,
+        DEFAULT_TOL,
+    )
     if code != kern.CODE_CONVERGED or k < 0:
         return None
-    msg = (f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
-           f"by the kernel from its multiplier in {it} iterations: minimum-norm forces, certified")
-    return SolveResult(page[1][k], Status.CONVERGED, msg, "clarabel", fb.iterations + it, res,
-                       page[2][k], "optimal", None, None, 1, None, page[3][k], True)
+    msg = (
+        f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
+        f"by the kernel from its multiplier in {it} iterations: minimum-norm forces, certified"
+    )
+    return SolveResult(
+        page[1][k],
+        Status.CONVERGED,
+        msg,
+        "clarabel",
+        fb.iterations + it,
+        res,
+        page[2][k],
+        "optimal",
+        None,
+        None,
+        1,
+        None,
+        page[3][k],
+        True,
+    )
 
 
 def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
@@ -671,33 +831,60 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if not np.any(on) or (weights is None and np.all(data.winv[on] == 1.0)):
         return None
     if data.uniform is None:
-        data.uniform = kern.pack_model(data.geo, on.astype(np.float64), data.pnull,
-                                       CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL,
-                                       data.bidirectional, v.MAGNITUDE_LIMIT, data.center,
-                                       data.length)
+        data.uniform = kern.pack_model(
+            data.geo,
+            on.astype(np.float64),
+            data.pnull,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            data.bidirectional,
+            v.MAGNITUDE_LIMIT,
+            data.center,
+            data.length,
+        )
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
-    page, code, it, res, k = _solve_paged(data, data.upage, Q, _COLD, float(cone_shift),
-                                          MAX_ITERATIONS, DEFAULT_TOL)
+    page, code, it, res, k = _solve_paged(
+        data, data.upage, Q, _COLD, float(cone_shift), MAX_ITERATIONS, DEFAULT_TOL
+    )
     if code != kern.CODE_INFEASIBLE:
         return None
     cert = page[4][k].copy()
     valid, gamma, viol, bound = _certificate_verdict(data, Q, cert, float(cone_shift))
     if not valid:
         return None
-    msg = (f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
-           f"unchanged; d.Q - shift terms = {gamma:.3g}; rules out every admissible "
-           f"assignment with ||F - C|| < {bound:.3g} N)")
+    msg = (
+        f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
+        f"unchanged; d.Q - shift terms = {gamma:.3g}; rules out every admissible "
+        f"assignment with ||F - C|| < {bound:.3g} N)"
+    )
     Fz = np.zeros(data.shape)
     _, _, marg, _ = certify(grasp, Q, Fz)
-    return SolveResult(_readonly(Fz), Status.INFEASIBLE, msg, "optimal", it, float(np.linalg.norm(Q)),
-                       _readonly(np.asarray(marg, dtype=np.float64)), "optimal", _readonly(cert))
+    return SolveResult(
+        _readonly(Fz),
+        Status.INFEASIBLE,
+        msg,
+        "optimal",
+        it,
+        float(np.linalg.norm(Q)),
+        _readonly(np.asarray(marg, dtype=np.float64)),
+        "optimal",
+        _readonly(cert),
+    )
 
 
-def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weights=None,
-                        warm_start=None, max_iterations: int = MAX_ITERATIONS,
-                        tol: float = DEFAULT_TOL):
+def solve_optimal_batch(
+    grasp: Grasp,
+    wrenches,
+    *,
+    cone_shift: float = 0.0,
+    weights=None,
+    warm_start=None,
+    max_iterations: int = MAX_ITERATIONS,
+    tol: float = DEFAULT_TOL,
+):
     """:func:`solve_optimal` for k wrenches (k, 6) in one kernel call; row j equals the single call.
 
     Every row starts from the same ``warm_start`` (or cold).  Rows the kernel cannot
@@ -728,8 +915,7 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     # the single calls' model (its scratch carries their reuse record, see
     # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
     page = data.page if weights is None else _weighted(data, weights)[2]
-    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol,
-                           F, margins, duals, certs, info)
+    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info)
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
     methods = np.full(k, "optimal", dtype=METHOD_DTYPE)
@@ -739,11 +925,33 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     fallbacks = np.zeros(k, dtype=np.int64)
     verified = codes == kern.CODE_CONVERGED
     for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
-        r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, int(codes[j]), F[j].copy(),
-                         margins[j].copy(), duals[j].copy(), certs[j].copy(),
-                         int(iterations[j]), float(residual[j]))
-        F[j], margins[j], status[j], methods[j] = r.forces, r.friction_margin, r.status.value, r.method
-        iterations[j], residual[j], messages[j], fallbacks[j] = r.iterations, r.residual, r.message, r.fallbacks
+        r = _finish_slow(
+            grasp,
+            data,
+            Q[j],
+            c,
+            weights,
+            warm_start,
+            int(codes[j]),
+            F[j].copy(),
+            margins[j].copy(),
+            duals[j].copy(),
+            certs[j].copy(),
+            int(iterations[j]),
+            float(residual[j]),
+        )
+        F[j], margins[j], status[j], methods[j] = (
+            r.forces,
+            r.friction_margin,
+            r.status.value,
+            r.method,
+        )
+        iterations[j], residual[j], messages[j], fallbacks[j] = (
+            r.iterations,
+            r.residual,
+            r.message,
+            r.fallbacks,
+        )
         certs[j] = 0.0 if r.certificate is None else r.certificate
         duals[j] = np.nan if r.dual is None else r.dual
         verified[j] = r.optimal_verified
@@ -752,16 +960,37 @@ def solve_optimal_batch(grasp: Grasp, wrenches, *, cone_shift: float = 0.0, weig
     arrays = (F, status, converged, iterations, residual, margins, methods)
     for a in arrays + (fallbacks, certs, duals, verified):
         a.setflags(write=False)
-    return BatchResult(*arrays, tuple(messages), _readonly(np.full(k, np.nan)), fallbacks,
-                       "optimal", certs, duals, verified)
+    return BatchResult(
+        *arrays,
+        tuple(messages),
+        _readonly(np.full(k, np.nan)),
+        fallbacks,
+        "optimal",
+        certs,
+        duals,
+        verified,
+    )
 
 
 # ----------------------------------------------------------------------------------
 # The reference: Clarabel.
 # ----------------------------------------------------------------------------------
 class _ClarabelProblem:
-    __slots__ = ("A", "P", "cones", "n", "r", "cone_rows", "cone_index", "engaged_index",
-                 "settings", "solver", "basis", "W", "Wpinv")
+    __slots__ = (
+        "A",
+        "P",
+        "cones",
+        "n",
+        "r",
+        "cone_rows",
+        "cone_index",
+        "engaged_index",
+        "settings",
+        "solver",
+        "basis",
+        "W",
+        "Wpinv",
+    )
 
 
 def _clarabel_settings():
@@ -809,16 +1038,17 @@ def clarabel_problem(grasp: Grasp):
         mu = grasp.friction[i]
         block = np.zeros((3, n))
         col = 3 * int(np.flatnonzero(engaged_index == i)[0])
-        block[0, col:col + 3] = -mu * T[:, 0]
-        block[1, col:col + 3] = -T[:, 1]
-        block[2, col:col + 3] = -T[:, 2]
+        block[0, col : col + 3] = -mu * T[:, 0]
+        block[1, col : col + 3] = -T[:, 1]
+        block[2, col : col + 3] = -T[:, 2]
         rows.append(block)
     A = sp.csc_matrix(np.vstack(rows))
     prob = _ClarabelProblem()
     prob.A = A
     prob.P = sp.identity(n, format="csc")
-    prob.cones = ([clarabel.ZeroConeT(r)] if r else []) + \
-                 [clarabel.SecondOrderConeT(3) for _ in cone_index]
+    prob.cones = ([clarabel.ZeroConeT(r)] if r else []) + [
+        clarabel.SecondOrderConeT(3) for _ in cone_index
+    ]
     prob.n, prob.r = n, r
     prob.cone_rows = r + 3 * np.arange(cone_index.size)
     prob.cone_index = cone_index
@@ -844,13 +1074,14 @@ def _clarabel_solver(P, prob):
     """
     import clarabel
 
-    return clarabel.DefaultSolver(P, np.zeros(prob.n), prob.A, np.zeros(prob.A.shape[0]),
-                                  prob.cones, prob.settings)
+    return clarabel.DefaultSolver(
+        P, np.zeros(prob.n), prob.A, np.zeros(prob.A.shape[0]), prob.cones, prob.settings
+    )
 
 
 def _clarabel_b(prob, grasp, Q, c):
     b = np.zeros(prob.A.shape[0])
-    b[:prob.r] = prob.basis.T @ Q
+    b[: prob.r] = prob.basis.T @ Q
     if c:
         s = grasp.engagement[prob.cone_index]
         b[prob.cone_rows] = -grasp.friction[prob.cone_index] * c * s
@@ -865,7 +1096,7 @@ def _clarabel_dual(data, prob, sol, scale):
     with ``l'' = -alpha sigma B z_eq`` (``scale = alpha sigma``); mapped to the object
     frame by :func:`flrs_core.frame.dual_from_frame`."""
     z = np.asarray(sol.z, dtype=np.float64)
-    ln = -scale * (prob.basis @ z[:prob.r]) if prob.r else np.zeros(6)
+    ln = -scale * (prob.basis @ z[: prob.r]) if prob.r else np.zeros(6)
     if not np.all(np.isfinite(ln)):
         return None
     return kern.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
@@ -903,10 +1134,22 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     def result(F, status, msg, it, cert=None, dual=None, verified=False):
         F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
         _, res, marg, _ = certify(grasp, Q, F)
-        return OptimalResult(_readonly(F), status, msg, "clarabel", it, float(res),
-                             _readonly(np.asarray(marg, dtype=np.float64)), "clarabel",
-                             None if cert is None else _readonly(cert), None, 0, None,
-                             None if dual is None else _readonly(dual), bool(verified))
+        return OptimalResult(
+            _readonly(F),
+            status,
+            msg,
+            "clarabel",
+            it,
+            float(res),
+            _readonly(np.asarray(marg, dtype=np.float64)),
+            "clarabel",
+            None if cert is None else _readonly(cert),
+            None,
+            0,
+            None,
+            None if dual is None else _readonly(dual),
+            bool(verified),
+        )
 
     Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
     null = Qn - prob.basis @ (prob.basis.T @ Qn)
@@ -916,12 +1159,18 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
         d /= np.linalg.norm(d)
         ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
         if ok:
-            return result(zero, Status.INFEASIBLE,
-                          f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
-                          "range of the grasp matrix", 0, d)
+            return result(
+                zero,
+                Status.INFEASIBLE,
+                f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
+                "range of the grasp matrix",
+                0,
+                d,
+            )
     if prob.n == 0:
-        return result(zero, Status.CONVERGED if not np.any(Q) else Status.FAILED,
-                      "no engaged contacts", 0)
+        return result(
+            zero, Status.CONVERGED if not np.any(Q) else Status.FAILED, "no engaged contacts", 0
+        )
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
@@ -965,27 +1214,42 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
             F[eng] = Fe
             valid, _, _, _ = certify(grasp, Q, F)
         if not valid:
-            return result(F, Status.NOT_CONVERGED,
-                          f"clarabel: {status}, but the forces fail certification ({reason})",
-                          it, None, dual)
+            return result(
+                F,
+                Status.NOT_CONVERGED,
+                f"clarabel: {status}, but the forces fail certification ({reason})",
+                it,
+                None,
+                dual,
+            )
         verified, gap = _optimality(data, winv, c, Q, F, dual)
-        msg = (f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
-               "(duality gap of its multiplier)" if verified else
-               f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
-               f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})")
+        msg = (
+            f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+            "(duality gap of its multiplier)"
+            if verified
+            else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+            f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
+        )
         return result(F, Status.CONVERGED, msg, it, None, dual, verified)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
         z = np.asarray(sol.z)
-        d = kern.dual_from_frame(data.center, data.length,
-                                  np.array(-(prob.basis @ z[:prob.r]), dtype=np.float64))
+        d = kern.dual_from_frame(
+            data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
+        )
         dn = float(np.linalg.norm(d))
         if dn > 0.0:
             d = d / dn
             ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
             if ok:
-                return result(zero, Status.INFEASIBLE,
-                              f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
-                              f"admissible assignment with ||F - C|| < {bound:.3g} N)", it, d)
-        return result(zero, Status.FAILED,
-                      f"clarabel: {status}, but its certificate does not verify", it)
+                return result(
+                    zero,
+                    Status.INFEASIBLE,
+                    f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
+                    f"admissible assignment with ||F - C|| < {bound:.3g} N)",
+                    it,
+                    d,
+                )
+        return result(
+            zero, Status.FAILED, f"clarabel: {status}, but its certificate does not verify", it
+        )
     return result(zero, Status.FAILED, f"clarabel: {status}", it)

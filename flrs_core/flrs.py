@@ -130,13 +130,17 @@ __all__ = [
 #: ``er_dot_ij``, column = fuzzy set of ``er_dot_ji``; sets ordered NL, NM, NS, Z, PS,
 #: PM, PL.  Symmetric (Figure 4.4).
 RULE_BASE = np.array(
-    [[1, 1, 1, 2, 2, 3, 4],
-     [1, 2, 2, 3, 3, 4, 5],
-     [1, 2, 4, 4, 4, 5, 6],
-     [2, 3, 4, 4, 4, 5, 6],
-     [2, 3, 4, 4, 4, 6, 7],
-     [3, 4, 5, 5, 6, 6, 7],
-     [4, 5, 6, 6, 7, 7, 7]], dtype=np.int64)
+    [
+        [1, 1, 1, 2, 2, 3, 4],
+        [1, 2, 2, 3, 3, 4, 5],
+        [1, 2, 4, 4, 4, 5, 6],
+        [2, 3, 4, 4, 4, 5, 6],
+        [2, 3, 4, 4, 4, 6, 7],
+        [3, 4, 5, 5, 6, 6, 7],
+        [4, 5, 6, 6, 7, 7, 7],
+    ],
+    dtype=np.int64,
+)
 RULE_BASE.setflags(write=False)
 #: Centres of the 7 triangular input sets, ``c_dot`` of ``gf_ini.m`` (Figure 4.5).
 INPUT_CENTERS = np.array([-1.0, -0.6, -0.2, 0.0, 0.2, 0.6, 1.0])
@@ -256,7 +260,7 @@ def convergence_cone_error_local(force_local: np.ndarray, mu: float, offset: flo
     rho = math.sqrt(fy * fy + fz * fz)
     if rho > 0.0:  # cos and sin of theta = atan2(f_z, f_y), eq. (4.3), without the trigonometry
         ct, st = fy / rho, fz / rho
-    else:          # on the axis: the closest point is the apex, theta does not matter
+    else:  # on the axis: the closest point is the apex, theta does not matter
         ct, st = 1.0, 0.0
     dx = (fx + mu * rho + mu * mu * offset) / (1.0 + mu * mu)
     if not dx >= offset:
@@ -265,8 +269,12 @@ def convergence_cone_error_local(force_local: np.ndarray, mu: float, offset: flo
     return target - force_local
 
 
-def contact_errors(grasp, forces: np.ndarray, convergence_offset: float = CONVERGENCE_OFFSET,
-                   stability_offset: float = 0.0):
+def contact_errors(
+    grasp,
+    forces: np.ndarray,
+    convergence_offset: float = CONVERGENCE_OFFSET,
+    stability_offset: float = 0.0,
+):
     """Contact force errors ``er_f_i`` of all contacts (steps 2-3), object frame.
 
     A contact has an error only if it is outside its cone (stability cone with offset
@@ -296,7 +304,12 @@ def contact_errors(grasp, forces: np.ndarray, convergence_offset: float = CONVER
             outside[i] = True
             T = grasp.frames[i]
             local = to_local(T, forces[i])
-            errors[i] = to_object(T, convergence_cone_error_local(local, mu, s * (convergence_offset + stability_offset)))
+            errors[i] = to_object(
+                T,
+                convergence_cone_error_local(
+                    local, mu, s * (convergence_offset + stability_offset)
+                ),
+            )
     return errors, outside
 
 
@@ -372,9 +385,14 @@ def triangular_membership(x: float, centers: np.ndarray = INPUT_CENTERS):
     return (k, k + 1), (float((centers[k + 1] - x) / width), float((x - centers[k]) / width))
 
 
-def sugeno_weight(er_dot_ij: float, er_dot_ji: float, rule_base: np.ndarray = RULE_BASE,
-                  centers: np.ndarray = INPUT_CENTERS, singletons: np.ndarray = OUTPUT_SINGLETONS,
-                  areas: np.ndarray = OUTPUT_AREAS) -> float:
+def sugeno_weight(
+    er_dot_ij: float,
+    er_dot_ji: float,
+    rule_base: np.ndarray = RULE_BASE,
+    centers: np.ndarray = INPUT_CENTERS,
+    singletons: np.ndarray = OUTPUT_SINGLETONS,
+    areas: np.ndarray = OUTPUT_AREAS,
+) -> float:
     """Weight ``w_ij`` of one internal pair by Sugeno inference (section 4.3, ``f_sol.m``).
 
     Four rules fire (two sets for each input); the strength of a rule is
@@ -411,8 +429,14 @@ def _denoise(w: float, noise: float) -> float:
     return 0.0 if abs(w) <= noise else w
 
 
-def fuzzy_pair_weights(er_dot_normalized: np.ndarray, rule_base=RULE_BASE, centers=INPUT_CENTERS,
-                       singletons=OUTPUT_SINGLETONS, areas=OUTPUT_AREAS, noise: float = WEIGHT_NOISE) -> np.ndarray:
+def fuzzy_pair_weights(
+    er_dot_normalized: np.ndarray,
+    rule_base=RULE_BASE,
+    centers=INPUT_CENTERS,
+    singletons=OUTPUT_SINGLETONS,
+    areas=OUTPUT_AREAS,
+    noise: float = WEIGHT_NOISE,
+) -> np.ndarray:
     """Symmetric matrix of pair weights ``w_ij = w_ji`` by :func:`sugeno_weight` (step 5).
 
     Weights with ``|w| <= noise`` (:data:`WEIGHT_NOISE`) are set to zero.
@@ -425,8 +449,17 @@ def fuzzy_pair_weights(er_dot_normalized: np.ndarray, rule_base=RULE_BASE, cente
     w = np.zeros((m, m))
     for i in range(m):
         for j in range(i + 1, m):
-            w[i, j] = w[j, i] = _denoise(sugeno_weight(er_dot_normalized[i, j], er_dot_normalized[j, i],
-                                                       rule_base, centers, singletons, areas), noise)
+            w[i, j] = w[j, i] = _denoise(
+                sugeno_weight(
+                    er_dot_normalized[i, j],
+                    er_dot_normalized[j, i],
+                    rule_base,
+                    centers,
+                    singletons,
+                    areas,
+                ),
+                noise,
+            )
     return w
 
 
@@ -438,7 +471,9 @@ def odd_power(x: float, n: int) -> float:
     return r
 
 
-def analytic_pair_weights(er_dot_normalized: np.ndarray, exponent: int = 1, noise: float = WEIGHT_NOISE) -> np.ndarray:
+def analytic_pair_weights(
+    er_dot_normalized: np.ndarray, exponent: int = 1, noise: float = WEIGHT_NOISE
+) -> np.ndarray:
     """Analytic weighting of appendix A.4, eq. (A.7): ``w_ij = ((er_ij + er_ji) / 2)^n``.
 
     ``n`` a positive odd integer, so that ``w`` is increasing and passes through zero
@@ -583,11 +618,17 @@ def use_extrapolated_step(update: int, controlling_history) -> bool:
     """
     if update < 4:
         return False
-    a, b, c = controlling_history[update - 1], controlling_history[update - 2], controlling_history[update - 3]
+    a, b, c = (
+        controlling_history[update - 1],
+        controlling_history[update - 2],
+        controlling_history[update - 3],
+    )
     return a == b == c
 
 
-def convergence_bound(weights: np.ndarray, er_dot_normalized: np.ndarray, c_dot: float, mu) -> float:
+def convergence_bound(
+    weights: np.ndarray, er_dot_normalized: np.ndarray, c_dot: float, mu
+) -> float:
     """C_max, the seed's upper bound on the step k, as ``f_sol.m`` evaluates eq. (5.52).
 
     ``C_max = C_dot (1+mu^2)^3 / (2 mu^2) * sum_{i<j} w_ij (er_ij + er_ji)
@@ -771,7 +812,7 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
     P = np.asarray(grasp.frame.positions)
     res = Q.copy()
     for i in range(grasp.m):  # Q'' - W'' F in the kernel's order
-        fx, fy, fz = F[3 * i:3 * i + 3]
+        fx, fy, fz = F[3 * i : 3 * i + 3]
         px, py, pz = P[i]
         res[0] -= fx
         res[1] -= fy
@@ -783,11 +824,23 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
     return F.reshape(grasp.m, 3)
 
 
-def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET, stability_offset=0.0,
-                        max_iterations=MAX_ITERATIONS, extrapolate=True, weighting="fuzzy",
-                        analytic_exponent=1, rule_base=RULE_BASE, input_centers=INPUT_CENTERS,
-                        output_singletons=OUTPUT_SINGLETONS, output_areas=OUTPUT_AREAS,
-                        apply_c_max=False, relative_offset=False):
+def reference_iteration(
+    grasp,
+    wrench,
+    *,
+    convergence_offset=CONVERGENCE_OFFSET,
+    stability_offset=0.0,
+    max_iterations=MAX_ITERATIONS,
+    extrapolate=True,
+    weighting="fuzzy",
+    analytic_exponent=1,
+    rule_base=RULE_BASE,
+    input_centers=INPUT_CENTERS,
+    output_singletons=OUTPUT_SINGLETONS,
+    output_areas=OUTPUT_AREAS,
+    apply_c_max=False,
+    relative_offset=False,
+):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
 
     ``relative_offset=True`` uses ``convergence_offset * ||Q''||`` as dX (``Q''`` the
@@ -808,7 +861,10 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
     if relative_offset:
         convergence_offset = convergence_offset * wrench_norm(grasp.frame, wrench)
     F = transitional_start_forces(grasp, wrench)
-    hist = {k: [] for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")}
+    hist = {
+        k: []
+        for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")
+    }
     s = grasp.engagement
     Ls = []
     reason = "max_iterations"
@@ -829,7 +885,9 @@ def reference_iteration(grasp, wrench, *, convergence_offset=CONVERGENCE_OFFSET,
             reason = "no_error_reduction"
             break
         if weighting == "fuzzy":
-            w = fuzzy_pair_weights(er_dot, rule_base, input_centers, output_singletons, output_areas)
+            w = fuzzy_pair_weights(
+                er_dot, rule_base, input_centers, output_singletons, output_areas
+            )
         else:
             w = analytic_pair_weights(er_dot, analytic_exponent)
         w_eff = w * s[:, None] * s[None, :]

@@ -46,8 +46,15 @@ import numpy as np
 
 from . import _dual_kernel as _kern
 
-__all__ = ["GraspFrame", "grasp_frame", "to_frame", "to_frame_with_bound", "dual_from_frame",
-           "dual_to_frame", "wrench_norm"]
+__all__ = [
+    "GraspFrame",
+    "grasp_frame",
+    "to_frame",
+    "to_frame_with_bound",
+    "dual_from_frame",
+    "dual_to_frame",
+    "wrench_norm",
+]
 
 
 class GraspFrame(NamedTuple):
@@ -65,9 +72,11 @@ class GraspFrame(NamedTuple):
 def make_frame(positions, engagement, size) -> GraspFrame:
     """The frame of contacts ``positions`` (m, 3) [m] with ``engagement`` (m,); ``size``
     [m] serves as ``d`` when at most one contact is engaged.  (Grasp.frame caches it.)"""
-    c, L, q, d = _kern.frame_tables(np.ascontiguousarray(positions, dtype=np.float64),
-                                    np.ascontiguousarray(engagement, dtype=np.float64),
-                                    float(size))
+    c, L, q, d = _kern.frame_tables(
+        np.ascontiguousarray(positions, dtype=np.float64),
+        np.ascontiguousarray(engagement, dtype=np.float64),
+        float(size),
+    )
     c.setflags(write=False)
     q.setflags(write=False)
     return GraspFrame(c, float(L), q, float(d))

@@ -45,9 +45,7 @@ COINCIDENT_TOLERANCE = 1e-9
 
 
 def _cross_product_matrix(p: np.ndarray) -> np.ndarray:
-    return np.array(
-        [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]], dtype=np.float64
-    )
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]], dtype=np.float64)
 
 
 def cross_product_matrix(p) -> np.ndarray:
@@ -87,7 +85,9 @@ def grasp_matrix(positions) -> np.ndarray:
     >>> grasp_matrix(np.array([[1.0, 0, 0], [-1.0, 0, 0]])).shape
     (6, 6)
     """
-    return _grasp_matrix(v.real_array(positions, "positions", shape=(None, 3), limit=v.MAGNITUDE_LIMIT))
+    return _grasp_matrix(
+        v.real_array(positions, "positions", shape=(None, 3), limit=v.MAGNITUDE_LIMIT)
+    )
 
 
 def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
@@ -99,20 +99,29 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     U = N / safe[:, None]
     # |u|^2 summed x, y, z in this order (as _dual_kernel.accept_grasp does: the same
     # grasp from lists or from arrays gets the same normals, bit for bit)
-    lengths = np.where(bad, 1.0, np.sqrt(U[:, 0] * U[:, 0] + U[:, 1] * U[:, 1]
-                                         + U[:, 2] * U[:, 2]))  # in [1, sqrt 3]
+    lengths = np.where(
+        bad, 1.0, np.sqrt(U[:, 0] * U[:, 0] + U[:, 1] * U[:, 1] + U[:, 2] * U[:, 2])
+    )  # in [1, sqrt 3]
     floor = 1e-12 * max(1.0, float(np.max(big))) if big.size else 0.0
     tiny = bad | (safe <= floor / lengths)
     if np.any(tiny):
         i = int(np.flatnonzero(tiny)[0])
-        raise FLRSInputError(name, f"normal of contact {i} has zero length; expected a nonzero inward normal")
+        raise FLRSInputError(
+            name, f"normal of contact {i} has zero length; expected a nonzero inward normal"
+        )
     return U / lengths[:, None]
 
 
 def _cross_rows(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Row-wise cross products ``a_i x b_i`` of (k, 3) arrays (np.cross costs ~15 us a call)."""
-    return np.stack([A[:, 1] * B[:, 2] - A[:, 2] * B[:, 1], A[:, 2] * B[:, 0] - A[:, 0] * B[:, 2],
-                     A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]], axis=1)
+    return np.stack(
+        [
+            A[:, 1] * B[:, 2] - A[:, 2] * B[:, 1],
+            A[:, 2] * B[:, 0] - A[:, 0] * B[:, 2],
+            A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0],
+        ],
+        axis=1,
+    )
 
 
 def _contact_frames(N: np.ndarray) -> np.ndarray:
@@ -121,8 +130,14 @@ def _contact_frames(N: np.ndarray) -> np.ndarray:
     nx, ny, nz = N[:, 0], N[:, 1], N[:, 2]
     zero = np.zeros(k)
     # candidates[i, a] = n_i x e_a for the object axes a = x, y, z
-    candidates = np.stack([np.stack([zero, nz, -ny], axis=1), np.stack([-nz, zero, nx], axis=1),
-                           np.stack([ny, -nx, zero], axis=1)], axis=1)
+    candidates = np.stack(
+        [
+            np.stack([zero, nz, -ny], axis=1),
+            np.stack([-nz, zero, nx], axis=1),
+            np.stack([ny, -nx, zero], axis=1),
+        ],
+        axis=1,
+    )
     norms = np.sqrt(np.sum(candidates * candidates, axis=2))
     near_max = norms >= norms.max(axis=1, keepdims=True) - 1e-15
     best = 2 - np.argmax(near_max[:, ::-1], axis=1)  # the last axis on ties
@@ -176,12 +191,18 @@ def internal_force_directions(positions) -> np.ndarray:
     np.fill_diagonal(dist, np.inf)
     if P.shape[0] > 1 and np.min(dist) == 0.0:
         i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
-        raise FLRSInputError("positions", f"contacts {min(i, j)} and {max(i, j)} coincide; expected distinct points")
+        raise FLRSInputError(
+            "positions", f"contacts {min(i, j)} and {max(i, j)} coincide; expected distinct points"
+        )
     return _internal_force_directions(P)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64) if a.dtype != np.bool_ else np.ascontiguousarray(a)
+    a = (
+        np.ascontiguousarray(a, dtype=np.float64)
+        if a.dtype != np.bool_
+        else np.ascontiguousarray(a)
+    )
     a.setflags(write=False)
     return a
 
@@ -197,7 +218,9 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         raise FLRSInputError("positions", f"a grasp needs at least 2 contacts, got {m}")
     N = v.real_array(normals, "normals", ndim=2)
     if N.shape != (m, 3):
-        raise FLRSInputError("normals", f"expected shape ({m}, 3) to match positions, got {N.shape}")
+        raise FLRSInputError(
+            "normals", f"expected shape ({m}, 3) to match positions, got {N.shape}"
+        )
     N = _unit_rows(N, "normals")
 
     v.refuse_masked(friction, "friction")
@@ -206,14 +229,21 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
     except Exception as exc:  # ragged lists, objects that refuse conversion
         raise FLRSInputError("friction", f"could not be read as real numbers ({exc})") from None
     if scalar_friction:
-        mu_val = v.real_scalar(friction if np.isscalar(friction) else np.asarray(friction).item(),
-                               "friction", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
+        mu_val = v.real_scalar(
+            friction if np.isscalar(friction) else np.asarray(friction).item(),
+            "friction",
+            low=0.0,
+            low_inclusive=False,
+            high=v.MAGNITUDE_LIMIT,
+        )
         mu = np.full(m, mu_val)
     else:
         mu = v.real_array(friction, "friction", shape=(m,), limit=v.MAGNITUDE_LIMIT)
         if np.any(mu <= 0.0):
             i = int(np.flatnonzero(mu <= 0.0)[0])
-            raise FLRSInputError("friction", f"must be > 0 for every contact; contact {i} has {mu[i]}")
+            raise FLRSInputError(
+                "friction", f"must be > 0 for every contact; contact {i} has {mu[i]}"
+            )
 
     if engagement is None:
         s = np.ones(m)
@@ -229,7 +259,9 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         try:
             b_in = np.asarray(bidirectional)
         except Exception as exc:  # ragged lists and the like
-            raise FLRSInputError("bidirectional", f"could not be read as an array of booleans ({exc})") from None
+            raise FLRSInputError(
+                "bidirectional", f"could not be read as an array of booleans ({exc})"
+            ) from None
         if b_in.shape != (m,):
             raise FLRSInputError("bidirectional", f"expected shape ({m},), got {b_in.shape}")
         if b_in.dtype == np.bool_:
@@ -237,7 +269,9 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         elif b_in.dtype.kind in "iu" and np.all((b_in == 0) | (b_in == 1)):
             b = b_in.astype(bool)
         else:
-            raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b_in.dtype} values {b_in!r}")
+            raise FLRSInputError(
+                "bidirectional", f"expected booleans, got dtype {b_in.dtype} values {b_in!r}"
+            )
 
     centroid = P.mean(axis=0)
     scale = float(np.max(np.linalg.norm(P - centroid, axis=1)))
@@ -295,8 +329,11 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
             return None
     if bidirectional is None:
         b = np.zeros(m, dtype=bool)
-    elif type(bidirectional) is np.ndarray and bidirectional.dtype == np.bool_ \
-            and bidirectional.shape == (m,):
+    elif (
+        type(bidirectional) is np.ndarray
+        and bidirectional.dtype == np.bool_
+        and bidirectional.shape == (m,)
+    ):
         b = bidirectional.copy()
     else:
         return None
@@ -350,9 +387,22 @@ class Grasp:
     """
 
     __slots__ = (
-        "_positions", "_normals", "_friction", "_engagement", "_bidirectional",
-        "_frames", "_W", "_pinv", "_Ws", "_pinv_s", "_rank", "_e", "_scale", "_m",
-        "_frame", "__weakref__",
+        "_positions",
+        "_normals",
+        "_friction",
+        "_engagement",
+        "_bidirectional",
+        "_frames",
+        "_W",
+        "_pinv",
+        "_Ws",
+        "_pinv_s",
+        "_rank",
+        "_e",
+        "_scale",
+        "_m",
+        "_frame",
+        "__weakref__",
     )
 
     def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
@@ -378,11 +428,15 @@ class Grasp:
         self._frame = None
 
     # read-only views ---------------------------------------------------------------
-    positions = property(lambda self: self._positions, doc="(m, 3) contact points [m], object frame")
+    positions = property(
+        lambda self: self._positions, doc="(m, 3) contact points [m], object frame"
+    )
     normals = property(lambda self: self._normals, doc="(m, 3) inward unit normals, object frame")
     friction = property(lambda self: self._friction, doc="(m,) Coulomb friction coefficients")
     engagement = property(lambda self: self._engagement, doc="(m,) engagement s_i in [0, 1] (A.1)")
-    bidirectional = property(lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)")
+    bidirectional = property(
+        lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)"
+    )
     grasp_matrix = property(lambda self: self._W, doc="(6, 3m) grasp matrix W, eq. (2.13)")
     scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
     m = property(lambda self: self._m, doc="number of contacts")
@@ -414,8 +468,11 @@ class Grasp:
         """(3m, 6) pseudoinverse of the weighted W (A.1)."""
         if self._pinv_s is None:
             # (the weighted W is W itself, bit for bit, when every engagement is 1)
-            self._pinv_s = (self.pinv if np.all(self._engagement == 1.0)
-                            else _readonly(np.linalg.pinv(self.weighted_grasp_matrix)))
+            self._pinv_s = (
+                self.pinv
+                if np.all(self._engagement == 1.0)
+                else _readonly(np.linalg.pinv(self.weighted_grasp_matrix))
+            )
         return self._pinv_s
 
     @property
@@ -444,18 +501,31 @@ class Grasp:
     def __reduce__(self):
         # Rebuilt read-only and bit for bit (no second normalization); the derived
         # arrays are computed again on first use, from the same numbers.
-        return _restore_grasp, (self._positions, self._normals, self._friction,
-                                self._engagement, self._bidirectional, self._scale)
+        return _restore_grasp, (
+            self._positions,
+            self._normals,
+            self._friction,
+            self._engagement,
+            self._bidirectional,
+            self._scale,
+        )
 
     def with_engagement(self, engagement) -> "Grasp":
         """The same contacts with another engagement vector (appendix A.1)."""
-        return Grasp(self._positions, self._normals, self._friction,
-                     engagement=engagement, bidirectional=self._bidirectional)
+        return Grasp(
+            self._positions,
+            self._normals,
+            self._friction,
+            engagement=engagement,
+            bidirectional=self._bidirectional,
+        )
 
     def __repr__(self) -> str:
-        return (f"Grasp(m={self._m}, rank={self.rank}, friction={np.array2string(self._friction, precision=3)}, "
-                f"engagement={np.array2string(self._engagement, precision=3)}, "
-                f"bidirectional={np.array2string(self._bidirectional)})")
+        return (
+            f"Grasp(m={self._m}, rank={self.rank}, friction={np.array2string(self._friction, precision=3)}, "
+            f"engagement={np.array2string(self._engagement, precision=3)}, "
+            f"bidirectional={np.array2string(self._bidirectional)})"
+        )
 
 
 def _restore_grasp(P, N, mu, s, b, scale) -> Grasp:
@@ -474,7 +544,9 @@ def sphere_positions(azimuth_deg, elevation_deg, radius=1.0) -> np.ndarray:
     az = np.deg2rad(v.real_array(azimuth_deg, "azimuth_deg", ndim=1))
     el = np.deg2rad(v.real_array(elevation_deg, "elevation_deg", ndim=1))
     if az.shape != el.shape:
-        raise FLRSInputError("elevation_deg", f"expected shape {az.shape} to match azimuth_deg, got {el.shape}")
+        raise FLRSInputError(
+            "elevation_deg", f"expected shape {az.shape} to match azimuth_deg, got {el.shape}"
+        )
     r = v.real_scalar(radius, "radius", low=0.0, low_inclusive=False, high=v.MAGNITUDE_LIMIT)
     return r * np.column_stack((np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)))
 

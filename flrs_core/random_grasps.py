@@ -30,8 +30,15 @@ from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import Grasp
 
-__all__ = ["SHAPES", "FAMILIES", "Instance", "surface_points", "random_grasp", "random_wrench",
-           "random_instances"]
+__all__ = [
+    "SHAPES",
+    "FAMILIES",
+    "Instance",
+    "surface_points",
+    "random_grasp",
+    "random_wrench",
+    "random_instances",
+]
 
 #: Object shapes the generator places contacts on.
 SHAPES = ("sphere", "ellipsoid", "box")
@@ -53,8 +60,9 @@ def _unit_vectors(rng: np.random.Generator, k: int) -> np.ndarray:
     return u / np.linalg.norm(u, axis=1)[:, None]
 
 
-def surface_points(rng: np.random.Generator, shape: str, size: np.ndarray, k: int,
-                   one_sided: bool = False):
+def surface_points(
+    rng: np.random.Generator, shape: str, size: np.ndarray, k: int, one_sided: bool = False
+):
     """``k`` points on the surface of ``shape`` with inward unit normals.
 
     Parameters
@@ -104,8 +112,14 @@ def surface_points(rng: np.random.Generator, shape: str, size: np.ndarray, k: in
     raise FLRSInputError("shape", f"expected one of {SHAPES}, got {shape!r}")
 
 
-def random_grasp(rng: np.random.Generator, m: int, shape: str = "sphere",
-                 family: str = "spread", *, min_separation: float = 0.05) -> Grasp:
+def random_grasp(
+    rng: np.random.Generator,
+    m: int,
+    shape: str = "sphere",
+    family: str = "spread",
+    *,
+    min_separation: float = 0.05,
+) -> Grasp:
     """A random ``m``-contact grasp on ``shape`` (size 0.5-1.5 m per axis), friction U(0.2, 1).
 
     Contacts closer than ``min_separation`` times the object size are redrawn.
@@ -128,8 +142,9 @@ def random_wrench(rng: np.random.Generator) -> np.ndarray:
     return rng.uniform(-1.0, 1.0, size=6)
 
 
-def random_instances(seed: int, m: int, count: int = 100, *, shapes=SHAPES,
-                     one_sided_fraction: float = 0.3) -> list:
+def random_instances(
+    seed: int, m: int, count: int = 100, *, shapes=SHAPES, one_sided_fraction: float = 0.3
+) -> list:
     """``count`` random (grasp, wrench) instances with ``m`` contacts, reproducible by ``seed``.
 
     Shapes cycle through ``shapes``; a fraction ``one_sided_fraction`` of the grasps is
@@ -145,7 +160,9 @@ def random_instances(seed: int, m: int, count: int = 100, *, shapes=SHAPES,
     frac = v.real_scalar(one_sided_fraction, "one_sided_fraction", low=0.0, high=1.0)
     shapes = tuple(shapes)
     if not shapes or any(s not in SHAPES for s in shapes):
-        raise FLRSInputError("shapes", f"expected a non-empty selection of {SHAPES}, got {shapes!r}")
+        raise FLRSInputError(
+            "shapes", f"expected a non-empty selection of {SHAPES}, got {shapes!r}"
+        )
     rng = np.random.default_rng([seed, m])
     out = []
     for j in range(count):

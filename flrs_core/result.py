@@ -83,8 +83,11 @@ def _forces(grasp, forces, finite=True) -> np.ndarray:
     """(m, 3) or (3m,) real forces as an (m, 3) float64 array, or FLRSInputError."""
     F = v.real_array(forces, "forces", finite=finite)
     if F.shape not in ((grasp.m, 3), (3 * grasp.m,)):
-        raise FLRSInputError("forces", f"expected shape ({grasp.m}, 3) or ({3 * grasp.m},) for "
-                             f"{grasp.m} contacts, got {F.shape}")
+        raise FLRSInputError(
+            "forces",
+            f"expected shape ({grasp.m}, 3) or ({3 * grasp.m},) for "
+            f"{grasp.m} contacts, got {F.shape}",
+        )
     return F.reshape(grasp.m, 3)
 
 
@@ -145,16 +148,21 @@ def frame_residual(grasp, forces, wrench):
     with np.errstate(over="ignore", invalid="ignore"):
         r = np.concatenate([F.sum(axis=0), _cross_sum(P, F)]) - Qn
         total = float(np.sum(np.abs(Qn))) + float(
-            np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1))))
+            np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1)))
+        )
         bound = (2 * grasp.m + 4) * float(np.finfo(np.float64).eps) * total + float(qbound)
     return _norm(r), bound, Qn
 
 
 def _cross_sum(P, F):
     """``sum_i p_i x f_i`` (3,) for (m, 3) arrays."""
-    return np.array([np.sum(P[:, 1] * F[:, 2] - P[:, 2] * F[:, 1]),
-                     np.sum(P[:, 2] * F[:, 0] - P[:, 0] * F[:, 2]),
-                     np.sum(P[:, 0] * F[:, 1] - P[:, 1] * F[:, 0])])
+    return np.array(
+        [
+            np.sum(P[:, 1] * F[:, 2] - P[:, 2] * F[:, 1]),
+            np.sum(P[:, 2] * F[:, 0] - P[:, 0] * F[:, 2]),
+            np.sum(P[:, 0] * F[:, 1] - P[:, 1] * F[:, 0]),
+        ]
+    )
 
 
 def residual_rounding_bound(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
@@ -213,16 +221,38 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
         qnorm = _norm(Qn)
     scale = max(fnorm, qnorm, np.finfo(float).tiny)
     if not np.isfinite(scale):
-        return False, residual, margins, "the force norm overflows; forces this large cannot be certified"
+        return (
+            False,
+            residual,
+            margins,
+            "the force norm overflows; forces this large cannot be certified",
+        )
     if not residual <= WRENCH_RTOL * scale:  # NaN and inf fail
-        return False, residual, margins, f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative"
+        return (
+            False,
+            residual,
+            margins,
+            f"wrench residual {residual:.3g} exceeds {WRENCH_RTOL:g} relative",
+        )
     if not residual + bound <= WRENCH_RTOL * scale:
-        return False, residual, margins, (f"wrench residual {residual:.3g} cannot be certified: its "
-                                          f"rounding bound is {bound:.3g}")
+        return (
+            False,
+            residual,
+            margins,
+            (
+                f"wrench residual {residual:.3g} cannot be certified: its "
+                f"rounding bound is {bound:.3g}"
+            ),
+        )
     bad = np.flatnonzero(~(margins >= -CONE_ATOL * scale))  # NaN fails
     if bad.size:
         i = int(bad[0])
-        return False, residual, margins, f"contact {i} outside its friction cone by {-margins[i]:.3g} N"
+        return (
+            False,
+            residual,
+            margins,
+            f"contact {i} outside its friction cone by {-margins[i]:.3g} N",
+        )
     off = np.flatnonzero((grasp.engagement == 0.0) & ~(_norms(forces) <= CONE_ATOL * scale))
     if off.size:
         return False, residual, margins, f"disengaged contact {int(off[0])} carries force"
@@ -305,9 +335,11 @@ class SolveResult(NamedTuple):
         return float(np.linalg.norm(self.forces))
 
     def __repr__(self) -> str:
-        return (f"SolveResult(status={self.status.value}, method={self.method!r}, "
-                f"iterations={self.iterations}, residual={self.residual:.3g}, "
-                f"force_norm={self.force_norm:.6g}, message={self.message!r})")
+        return (
+            f"SolveResult(status={self.status.value}, method={self.method!r}, "
+            f"iterations={self.iterations}, residual={self.residual:.3g}, "
+            f"force_norm={self.force_norm:.6g}, message={self.message!r})"
+        )
 
 
 #: dtypes of the per-row string columns of :class:`BatchResult`.

@@ -34,9 +34,18 @@ import numpy as np
 from . import flrs as _flrs
 from .errors import FLRSInputError
 
-__all__ = ["PRESETS", "Preset", "preset", "preset_document", "symmetric_rule_base",
-           "rule_base_genes", "OffsetLaw", "offset_law", "auto_convergence_offset",
-           "effective_friction"]
+__all__ = [
+    "PRESETS",
+    "Preset",
+    "preset",
+    "preset_document",
+    "symmetric_rule_base",
+    "rule_base_genes",
+    "OffsetLaw",
+    "offset_law",
+    "auto_convergence_offset",
+    "effective_friction",
+]
 
 #: Names accepted by ``rule_base=``.
 PRESETS = ("seed", "tuned")
@@ -70,7 +79,9 @@ def _data(filename: str) -> dict:
 def preset_document(name: str) -> dict:
     """The JSON document of a stored preset (rule base, sets, provenance)."""
     if name not in _DATA_FILES:
-        raise FLRSInputError("rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+        raise FLRSInputError(
+            "rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}"
+        )
     return _data(_DATA_FILES[name])
 
 
@@ -82,7 +93,9 @@ def preset(name: str) -> Preset:
     [1, 1, 1, 2, 2, 3, 4]
     """
     if not isinstance(name, str) or name not in PRESETS:
-        raise FLRSInputError("rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+        raise FLRSInputError(
+            "rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}"
+        )
     if name == "seed":
         return Preset("seed", _flrs.RULE_BASE, _flrs.INPUT_CENTERS, _flrs.OUTPUT_SINGLETONS, {})
     doc = preset_document(name)
@@ -133,15 +146,17 @@ class OffsetLaw(NamedTuple):
     high: float
 
     def __call__(self, mu: float) -> float:
-        return min(max(self.a * mu ** self.b, self.low), self.high)
+        return min(max(self.a * mu**self.b, self.low), self.high)
 
 
 @lru_cache(maxsize=None)
 def _offset_laws() -> dict:
     doc = _data(_OFFSET_FILE)
-    return {(rb, rel): OffsetLaw(*(float(law[k]) for k in ("a", "b", "low", "high")))
-            for rb, laws in doc["laws"].items() for rel, law in
-            (("absolute", laws["absolute"]), ("relative", laws["relative"]))}
+    return {
+        (rb, rel): OffsetLaw(*(float(law[k]) for k in ("a", "b", "low", "high")))
+        for rb, laws in doc["laws"].items()
+        for rel, law in (("absolute", laws["absolute"]), ("relative", laws["relative"]))
+    }
 
 
 def offset_law(rule_base: str = "seed", relative: bool = False) -> OffsetLaw:
@@ -149,9 +164,11 @@ def offset_law(rule_base: str = "seed", relative: bool = False) -> OffsetLaw:
     laws = _offset_laws()
     key = (rule_base, "relative" if relative else "absolute")
     if key not in laws:
-        raise FLRSInputError("convergence_offset",
-                             f"no 'auto' law for rule base {rule_base!r}; laws exist for "
-                             f"{sorted({k[0] for k in laws})}")
+        raise FLRSInputError(
+            "convergence_offset",
+            f"no 'auto' law for rule base {rule_base!r}; laws exist for "
+            f"{sorted({k[0] for k in laws})}",
+        )
     return laws[key]
 
 

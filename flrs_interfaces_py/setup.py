@@ -82,7 +82,9 @@ def ros_prefixes():
     prefixes = []
     for prefix in candidates:
         prefix = prefix.resolve()
-        if (prefix / "share" / "ament_index" / "resource_index").is_dir() and prefix not in prefixes:
+        if (
+            prefix / "share" / "ament_index" / "resource_index"
+        ).is_dir() and prefix not in prefixes:
             prefixes.append(prefix)
     return [str(p) for p in prefixes]
 
@@ -125,8 +127,10 @@ def build_and_stage():
     run(
         [
             cmake,
-            "-S", str(HERE),
-            "-B", str(build_dir),
+            "-S",
+            str(HERE),
+            "-B",
+            str(build_dir),
             "-DCMAKE_BUILD_TYPE=Release",
             "-DCMAKE_INSTALL_PREFIX=" + str(stage),
             "-DCMAKE_PREFIX_PATH=" + ";".join(prefixes),

@@ -17,8 +17,17 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["BagRecorder", "ReplayItem", "read_replay", "typestore", "STORAGES",
-           "WRENCH_TYPE", "GEOMETRY_TYPE", "FORCES_TYPE", "missing_rosbags"]
+__all__ = [
+    "BagRecorder",
+    "ReplayItem",
+    "read_replay",
+    "typestore",
+    "STORAGES",
+    "WRENCH_TYPE",
+    "GEOMETRY_TYPE",
+    "FORCES_TYPE",
+    "missing_rosbags",
+]
 
 WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 GEOMETRY_TYPE = "flrs_interfaces/msg/ContactGeometry"
@@ -33,8 +42,10 @@ def missing_rosbags() -> str | None:
     try:
         import rosbags.rosbag2  # noqa: F401
     except ImportError:
-        return ("reading or writing bags needs the 'rosbags' package: "
-                "pip install 'flrs_ros[bags]' (or pip install rosbags)")
+        return (
+            "reading or writing bags needs the 'rosbags' package: "
+            "pip install 'flrs_ros[bags]' (or pip install rosbags)"
+        )
     return None
 
 
@@ -65,11 +76,15 @@ def typestore():
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     store = get_typestore(Stores.ROS2_KILTED)
-    folder = next((d for d in _msg_dirs()
-                   if all((d / f"{n}.msg").is_file() for n in _FLRS_MSGS)), None)
+    folder = next(
+        (d for d in _msg_dirs() if all((d / f"{n}.msg").is_file() for n in _FLRS_MSGS)), None
+    )
     if folder is None:
-        raise ValueError("cannot find flrs_interfaces' .msg files (looked in "
-                         + ", ".join(str(d) for d in _msg_dirs()) + ")")
+        raise ValueError(
+            "cannot find flrs_interfaces' .msg files (looked in "
+            + ", ".join(str(d) for d in _msg_dirs())
+            + ")"
+        )
     types = {}
     for name in _FLRS_MSGS:
         text = (folder / f"{name}.msg").read_text(encoding="utf-8")
@@ -82,12 +97,15 @@ def typestore():
 def _python_type(msgtype: str):
     if msgtype == WRENCH_TYPE:
         from geometry_msgs.msg import WrenchStamped
+
         return WrenchStamped
     if msgtype == GEOMETRY_TYPE:
         from flrs_interfaces.msg import ContactGeometry
+
         return ContactGeometry
     if msgtype == FORCES_TYPE:
         from flrs_interfaces.msg import ContactForces
+
         return ContactForces
     raise ValueError(f"no Python type for {msgtype}")
 
@@ -110,8 +128,9 @@ def _pick(connections, msgtype: str, topic: str, path, *, required: bool):
             raise ValueError(f"{path}: no {msgtype} topic '{topic}' (topics: {have})")
         return topic
     if len(topics) > 1:
-        raise ValueError(f"{path}: several {msgtype} topics ({', '.join(topics)}); "
-                         "name the one to replay")
+        raise ValueError(
+            f"{path}: several {msgtype} topics ({', '.join(topics)}); name the one to replay"
+        )
     if not topics and required:
         have = ", ".join(f"{c.topic} ({c.msgtype})" for c in connections) or "none"
         raise ValueError(f"{path}: no {msgtype} topic to replay (topics: {have})")
@@ -143,8 +162,11 @@ def read_replay(path, *, wrench_topic: str = "", geometry_topic: str = "") -> li
         conns = reader.connections
         w_topic = _pick(conns, WRENCH_TYPE, wrench_topic, path, required=True)
         g_topic = _pick(conns, GEOMETRY_TYPE, geometry_topic, path, required=False)
-        wanted = [c for c in conns if (c.topic, c.msgtype) in
-                  ((w_topic, WRENCH_TYPE), (g_topic, GEOMETRY_TYPE))]
+        wanted = [
+            c
+            for c in conns
+            if (c.topic, c.msgtype) in ((w_topic, WRENCH_TYPE), (g_topic, GEOMETRY_TYPE))
+        ]
         items = []
         try:
             for conn, timestamp, raw in reader.messages(connections=wanted):
@@ -152,20 +174,25 @@ def read_replay(path, *, wrench_topic: str = "", geometry_topic: str = "") -> li
                 try:
                     msg = deserialize_message(bytes(raw), _python_type(conn.msgtype))
                 except Exception as exc:
-                    raise _BadMessage(f"{path}: message at {timestamp} ns on {conn.topic} "
-                                      f"cannot be read as {conn.msgtype}: {exc}") from exc
+                    raise _BadMessage(
+                        f"{path}: message at {timestamp} ns on {conn.topic} "
+                        f"cannot be read as {conn.msgtype}: {exc}"
+                    ) from exc
                 items.append(ReplayItem(kind, conn.topic, int(timestamp), msg))
         except _BadMessage:
             raise
         except Exception as exc:  # noqa: BLE001 -- a corrupt or truncated file: rosbags'
             # ReaderError, sqlite3.DatabaseError, or whatever its parser hits (OverflowError)
-            raise ValueError(f"cannot read bag {path}: corrupt or truncated after "
-                             f"{len(items)} messages: {exc!r}") from exc
+            raise ValueError(
+                f"cannot read bag {path}: corrupt or truncated after {len(items)} messages: {exc!r}"
+            ) from exc
         expected = sum(c.msgcount for c in wanted)
         if len(items) != expected:  # e.g. rows whose topic is gone: rosbags skips them
-            raise ValueError(f"cannot read bag {path}: its metadata lists {expected} "
-                             f"messages on {', '.join(sorted({c.topic for c in wanted}))}, "
-                             f"only {len(items)} could be read (corrupt or truncated)")
+            raise ValueError(
+                f"cannot read bag {path}: its metadata lists {expected} "
+                f"messages on {', '.join(sorted({c.topic for c in wanted}))}, "
+                f"only {len(items)} could be read (corrupt or truncated)"
+            )
     finally:
         try:
             reader.close()
@@ -202,8 +229,7 @@ class BagRecorder:
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
-                                  storage_plugin=plugin)
+            self._writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
             self._writer.open()
         except Exception as exc:  # noqa: BLE001 -- rosbags' WriterError, OSError, sqlite3
             raise ValueError(f"cannot record bag {self.path}: {exc}") from exc
@@ -217,8 +243,7 @@ class BagRecorder:
 
         self.write_serialized(topic, _msgtype(msg), serialize_message(msg), timestamp_ns)
 
-    def write_serialized(self, topic: str, msgtype: str, data: bytes,
-                         timestamp_ns: int) -> None:
+    def write_serialized(self, topic: str, msgtype: str, data: bytes, timestamp_ns: int) -> None:
         """Add a message already serialized (CDR, as ``publish`` of bytes takes it): the
         load generator serializes each command once, publishes and records the bytes."""
         conn = self._connections.get(topic)

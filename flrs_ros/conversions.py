@@ -70,8 +70,10 @@ SUBNORMAL_BELOW = 2.2250738585072014e-308
 #: an unbounded residual): messages never hold NaN or inf.
 FLOAT_MAX = 1.7976931348623157e308
 
-_INT_TRAP = ("is subnormal (a Python int assigned to a float64 field arrives like this "
-             "from rclpy without field checks: assign floats, e.g. 1.0 not 1)")
+_INT_TRAP = (
+    "is subnormal (a Python int assigned to a float64 field arrives like this "
+    "from rclpy without field checks: assign floats, e.g. 1.0 not 1)"
+)
 
 #: Largest contact coordinate magnitude [m] a geometry may have.  Far beyond any hand, and
 #: inside the range where flrs_core's answers are certified to 1e-9 (see the README's
@@ -151,6 +153,7 @@ def set_time(stamp: Time, ns: int) -> Time:
 # Geometry
 # --------------------------------------------------------------------------------------
 
+
 def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) -> flrs_core.Grasp:
     """Check a ContactGeometry message and build the :class:`flrs_core.Grasp`.
 
@@ -173,39 +176,52 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
         raise ConversionError("geometry.contacts", "is empty; expected at least 2 contacts")
     if max_contacts is not None and m > max_contacts:
         raise ConversionError(
-            "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}")
+            "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}"
+        )
     positions = np.array([(c.position.x, c.position.y, c.position.z) for c in contacts])
     normals = np.array([(c.normal.x, c.normal.y, c.normal.z) for c in contacts])
     friction = np.array([c.friction for c in contacts])
     engagement = np.array([c.engagement for c in contacts])
     bidirectional = np.array([bool(c.bidirectional) for c in contacts], dtype=bool)
-    for name, arr in (("position", positions), ("normal", normals), ("friction", friction),
-                      ("engagement", engagement)):
+    for name, arr in (
+        ("position", positions),
+        ("normal", normals),
+        ("friction", friction),
+        ("engagement", engagement),
+    ):
         bad = ~np.isfinite(arr)
         if np.any(bad):
             i = int(np.argwhere(bad)[0][0])
-            raise ConversionError(f"geometry.contacts[{i}].{name}", "must be finite, got "
-                                  f"{np.array2string(np.atleast_1d(arr[i]))}")
+            raise ConversionError(
+                f"geometry.contacts[{i}].{name}",
+                f"must be finite, got {np.array2string(np.atleast_1d(arr[i]))}",
+            )
         tiny = (arr != 0.0) & (np.abs(arr) < SUBNORMAL_BELOW)
         if np.any(tiny):
             i = int(np.argwhere(tiny)[0][0])
-            raise ConversionError(f"geometry.contacts[{i}].{name}",
-                                  f"{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}")
+            raise ConversionError(
+                f"geometry.contacts[{i}].{name}",
+                f"{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}",
+            )
     far = np.max(np.abs(positions), axis=1) > POSITION_LIMIT
     if np.any(far):
         i = int(np.flatnonzero(far)[0])
-        raise ConversionError(f"geometry.contacts[{i}].position",
-                              f"coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g} m "
-                              f"exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m")
+        raise ConversionError(
+            f"geometry.contacts[{i}].position",
+            f"coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g} m "
+            f"exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
+        )
     try:
-        return flrs_core.Grasp(positions, normals, friction,
-                               engagement=engagement, bidirectional=bidirectional)
+        return flrs_core.Grasp(
+            positions, normals, friction, engagement=engagement, bidirectional=bidirectional
+        )
     except flrs_core.FLRSInputError as exc:
         raise ConversionError(f"geometry.{exc.argument}", str(exc).split(": ", 1)[-1]) from None
 
 
-def geometry_from_lists(positions, normals, friction, *, engagement=(), bidirectional=(),
-                        frame_id: str = "") -> ContactGeometry:
+def geometry_from_lists(
+    positions, normals, friction, *, engagement=(), bidirectional=(), frame_id: str = ""
+) -> ContactGeometry:
     """ContactGeometry from flat parameter lists (as in ``config/solver_node.yaml``).
 
     ``positions`` and ``normals`` are flat ``[x0, y0, z0, x1, ...]`` lists; ``friction``
@@ -220,54 +236,73 @@ def geometry_from_lists(positions, normals, friction, *, engagement=(), bidirect
     engagement = list(engagement)
     bidirectional = list(bidirectional)
     if len(positions) % 3:
-        raise ConversionError("geometry.positions",
-                              f"needs 3 numbers per contact, got {len(positions)} numbers")
+        raise ConversionError(
+            "geometry.positions", f"needs 3 numbers per contact, got {len(positions)} numbers"
+        )
     m = len(positions) // 3
     if len(normals) != 3 * m:
-        raise ConversionError("geometry.normals",
-                              f"needs {3 * m} numbers for {m} contacts, got {len(normals)}")
+        raise ConversionError(
+            "geometry.normals", f"needs {3 * m} numbers for {m} contacts, got {len(normals)}"
+        )
     if len(friction) == 1:
         friction = friction * m
     if len(friction) != m:
-        raise ConversionError("geometry.friction",
-                              f"needs 1 or {m} values for {m} contacts, got {len(friction)}")
+        raise ConversionError(
+            "geometry.friction", f"needs 1 or {m} values for {m} contacts, got {len(friction)}"
+        )
     if not engagement:
         engagement = [1.0] * m
     if len(engagement) != m:
-        raise ConversionError("geometry.engagement",
-                              f"needs 0 or {m} values for {m} contacts, got {len(engagement)}")
+        raise ConversionError(
+            "geometry.engagement", f"needs 0 or {m} values for {m} contacts, got {len(engagement)}"
+        )
     if not bidirectional:
         bidirectional = [False] * m
     if len(bidirectional) != m:
-        raise ConversionError("geometry.bidirectional",
-                              f"needs 0 or {m} values for {m} contacts, got {len(bidirectional)}")
+        raise ConversionError(
+            "geometry.bidirectional",
+            f"needs 0 or {m} values for {m} contacts, got {len(bidirectional)}",
+        )
     msg = ContactGeometry()
     msg.header.frame_id = frame_id
     msg.contacts = [
-        Contact(position=Point(x=float(positions[3 * i]), y=float(positions[3 * i + 1]),
-                               z=float(positions[3 * i + 2])),
-                normal=Vector3(x=float(normals[3 * i]), y=float(normals[3 * i + 1]),
-                               z=float(normals[3 * i + 2])),
-                friction=float(friction[i]), engagement=float(engagement[i]),
-                bidirectional=bool(bidirectional[i]))
+        Contact(
+            position=Point(
+                x=float(positions[3 * i]),
+                y=float(positions[3 * i + 1]),
+                z=float(positions[3 * i + 2]),
+            ),
+            normal=Vector3(
+                x=float(normals[3 * i]), y=float(normals[3 * i + 1]), z=float(normals[3 * i + 2])
+            ),
+            friction=float(friction[i]),
+            engagement=float(engagement[i]),
+            bidirectional=bool(bidirectional[i]),
+        )
         for i in range(m)
     ]
     return msg
 
 
-def grasp_to_geometry(grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | None = None
-                      ) -> ContactGeometry:
+def grasp_to_geometry(
+    grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | None = None
+) -> ContactGeometry:
     """ContactGeometry message describing ``grasp`` in the frame ``frame_id``."""
     msg = ContactGeometry()
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
     msg.contacts = [
-        Contact(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
-                friction=float(mu), engagement=float(s), bidirectional=bool(b))
-        for p, n, mu, s, b in zip(grasp.positions, grasp.normals, grasp.friction,
-                                  grasp.engagement, grasp.bidirectional)
+        Contact(
+            position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
+            friction=float(mu),
+            engagement=float(s),
+            bidirectional=bool(b),
+        )
+        for p, n, mu, s, b in zip(
+            grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional
+        )
     ]
     return msg
 
@@ -275,6 +310,7 @@ def grasp_to_geometry(grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | 
 # --------------------------------------------------------------------------------------
 # Wrenches
 # --------------------------------------------------------------------------------------
+
 
 def wrench_to_array(msg) -> np.ndarray:
     """geometry_msgs/Wrench or WrenchStamped -> Q = (force [N], torque [N m]) (6,) float64.
@@ -288,18 +324,30 @@ def wrench_to_array(msg) -> np.ndarray:
     lim = WRENCH_LIMIT
     tiny = SUBNORMAL_BELOW
     # A NaN fails every comparison, so it takes the slow path below as well.
-    if (-lim <= fx <= lim and -lim <= fy <= lim and -lim <= fz <= lim
-            and -lim <= tx <= lim and -lim <= ty <= lim and -lim <= tz <= lim) and not (
-            0.0 < abs(fx) < tiny or 0.0 < abs(fy) < tiny or 0.0 < abs(fz) < tiny
-            or 0.0 < abs(tx) < tiny or 0.0 < abs(ty) < tiny or 0.0 < abs(tz) < tiny):
+    if (
+        -lim <= fx <= lim
+        and -lim <= fy <= lim
+        and -lim <= fz <= lim
+        and -lim <= tx <= lim
+        and -lim <= ty <= lim
+        and -lim <= tz <= lim
+    ) and not (
+        0.0 < abs(fx) < tiny
+        or 0.0 < abs(fy) < tiny
+        or 0.0 < abs(fz) < tiny
+        or 0.0 < abs(tx) < tiny
+        or 0.0 < abs(ty) < tiny
+        or 0.0 < abs(tz) < tiny
+    ):
         return np.array(values, dtype=np.float64)
     names = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
     for name, x in zip(names, values):
         if not math.isfinite(x):
             raise ConversionError(f"wrench.{name}", f"must be finite, got {x}")
         if abs(x) > WRENCH_LIMIT:
-            raise ConversionError(f"wrench.{name}",
-                                  f"magnitude {abs(x):.3g} exceeds the limit {WRENCH_LIMIT:g}")
+            raise ConversionError(
+                f"wrench.{name}", f"magnitude {abs(x):.3g} exceeds the limit {WRENCH_LIMIT:g}"
+            )
         if 0.0 < abs(x) < tiny:
             raise ConversionError(f"wrench.{name}", f"{x!r} {_INT_TRAP}")
     raise ConversionError("wrench", f"must be finite, got {values}")  # pragma: no cover
@@ -318,8 +366,15 @@ def array_to_wrench(q) -> Wrench:
 # Results
 # --------------------------------------------------------------------------------------
 
-def result_to_forces(result, *, stamp: Time, frame_id: str, command_stamp: Time | None = None,
-                     solve_time: float = 0.0) -> ContactForces:
+
+def result_to_forces(
+    result,
+    *,
+    stamp: Time,
+    frame_id: str,
+    command_stamp: Time | None = None,
+    solve_time: float = 0.0,
+) -> ContactForces:
     """ContactForces message from a :class:`flrs_core.SolveResult`.
 
     ``converged`` is true only when the status is ``CONVERGED``.  Forces are in the
@@ -332,8 +387,15 @@ def result_to_forces(result, *, stamp: Time, frame_id: str, command_stamp: Time 
     return fill_forces(msg, result, frame_id=frame_id, solve_time=solve_time)
 
 
-def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | None = None,
-                command_stamp: Time | None = None, solve_time: float = 0.0) -> ContactForces:
+def fill_forces(
+    msg: ContactForces,
+    result,
+    *,
+    frame_id: str,
+    stamp_ns: int | None = None,
+    command_stamp: Time | None = None,
+    solve_time: float = 0.0,
+) -> ContactForces:
     """Write a :class:`flrs_core.SolveResult` into an existing ContactForces; returns it.
 
     The streaming node reuses one message (and its Vector3 objects) for every solve:
@@ -365,9 +427,12 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
             ContactForces.STATUS_SOLVER_ERROR,
             f"the solver returned non-finite forces or margins (its status: "
             f"{getattr(result.status, 'value', result.status)}, {result.message}); none "
-            "are published", stamp=ns_to_time(time_to_ns(msg.header.stamp)),
-            frame_id=frame_id, command_stamp=ns_to_time(time_to_ns(cs)),
-            method=str(result.method))
+            "are published",
+            stamp=ns_to_time(time_to_ns(msg.header.stamp)),
+            frame_id=frame_id,
+            command_stamp=ns_to_time(time_to_ns(cs)),
+            method=str(result.method),
+        )
         out.solve_time = float(solve_time)
         return out
     m = len(flat) // 3
@@ -393,8 +458,15 @@ def fill_forces(msg: ContactForces, result, *, frame_id: str, stamp_ns: int | No
     return msg
 
 
-def status_forces(status: int, message: str, *, stamp: Time, frame_id: str = "",
-                  command_stamp: Time | None = None, method: str = "") -> ContactForces:
+def status_forces(
+    status: int,
+    message: str,
+    *,
+    stamp: Time,
+    frame_id: str = "",
+    command_stamp: Time | None = None,
+    method: str = "",
+) -> ContactForces:
     """ContactForces without forces, for NO_COMMAND, STALE_COMMAND, INVALID_INPUT, ..."""
     msg = ContactForces()
     msg.header = Header(stamp=stamp, frame_id=frame_id)
@@ -445,9 +517,18 @@ def _cone_lines(apex, frame, mu, length, segments) -> list:
     return pts
 
 
-def result_to_markers(grasp: flrs_core.Grasp, forces, converged: bool, *, frame_id: str,
-                      stamp: Time, force_scale: float = 0.25, cone_length: float | None = None,
-                      cone_segments: int = 16, previous_count: int = 0) -> MarkerArray:
+def result_to_markers(
+    grasp: flrs_core.Grasp,
+    forces,
+    converged: bool,
+    *,
+    frame_id: str,
+    stamp: Time,
+    force_scale: float = 0.25,
+    cone_length: float | None = None,
+    cone_segments: int = 16,
+    previous_count: int = 0,
+) -> MarkerArray:
     """An arrow per contact force and a LINE_LIST friction cone per contact.
 
     Namespaces ``contact_forces`` and ``friction_cones``, id = contact index (stable, so a
@@ -481,8 +562,9 @@ def result_to_markers(grasp: flrs_core.Grasp, forces, converged: bool, *, frame_
         else:
             cone.type = Marker.LINE_LIST
             cone.action = Marker.ADD
-            cone.points = _cone_lines(p, grasp.frames[i], float(grasp.friction[i]), length,
-                                      cone_segments)
+            cone.points = _cone_lines(
+                p, grasp.frames[i], float(grasp.friction[i]), length, cone_segments
+            )
             cone.scale.x = 0.005 * size
             cone.color = _CONE
             cone.pose.orientation.w = 1.0
@@ -500,5 +582,6 @@ def clear_markers(*, frame_id: str, stamp: Time) -> MarkerArray:
     is latched, so without it a viewer, or one that subscribes later, keeps showing the
     last forces of a node that no longer answers.
     """
-    return MarkerArray(markers=[Marker(header=Header(stamp=stamp, frame_id=frame_id),
-                                       action=Marker.DELETEALL)])
+    return MarkerArray(
+        markers=[Marker(header=Header(stamp=stamp, frame_id=frame_id), action=Marker.DELETEALL)]
+    )

@@ -76,8 +76,16 @@ from . import qos
 from .params import describe, packaged_defaults
 from .spin import spin_until_stopped
 
-__all__ = ["LoadGeneratorNode", "main", "planar_wrenches", "random_wrenches", "read_wrench_csv",
-           "replay_sequence", "summarize", "percentile"]
+__all__ = [
+    "LoadGeneratorNode",
+    "main",
+    "planar_wrenches",
+    "random_wrenches",
+    "read_wrench_csv",
+    "replay_sequence",
+    "summarize",
+    "percentile",
+]
 
 EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
 
@@ -95,6 +103,7 @@ GEOMETRY_QOS = qos.reliable(1, latched=True)
 # --------------------------------------------------------------------------------------
 # Wrench sequences (plain numpy)
 # --------------------------------------------------------------------------------------
+
 
 def planar_wrenches(n: int = 72) -> np.ndarray:
     """The seed's planar sequence ``(cos t, sin t, 0, 0, 0, 0)``, ``t = i 2 pi / n``, i=1..n.
@@ -152,8 +161,9 @@ def replay_sequence(items, path="bag") -> tuple:
         f, t = item.msg.wrench.force, item.msg.wrench.torque
         q = np.array([f.x, f.y, f.z, t.x, t.y, t.z], dtype=np.float64)
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"{path}: wrench {len(rows)} (at {item.timestamp} ns) is not "
-                             f"finite: {q.tolist()}")
+            raise ValueError(
+                f"{path}: wrench {len(rows)} (at {item.timestamp} ns) is not finite: {q.tolist()}"
+            )
         if waiting:
             before[len(rows)] = waiting
             waiting = []
@@ -180,10 +190,27 @@ def percentile(values, q: float) -> float:
 # Records and summary
 # --------------------------------------------------------------------------------------
 
+
 class _Record:
-    __slots__ = ("index", "seq_index", "wrench", "stamp_ns", "sent", "received", "status",
-                 "converged", "method", "iterations", "solve_time", "residual", "force_norm",
-                 "_flat", "message", "outcome", "solved_ns")
+    __slots__ = (
+        "index",
+        "seq_index",
+        "wrench",
+        "stamp_ns",
+        "sent",
+        "received",
+        "status",
+        "converged",
+        "method",
+        "iterations",
+        "solve_time",
+        "residual",
+        "force_norm",
+        "_flat",
+        "message",
+        "outcome",
+        "solved_ns",
+    )
 
     def __init__(self, index, seq_index, wrench, stamp_ns, sent):
         self.index = index
@@ -280,15 +307,16 @@ def summarize(records, gaps=()) -> dict:
         "iterations_max": int(iters.max()) if iters.size else 0,
         "force_norm_mean": float(norms.mean()) if norms.size else float("nan"),
         "solve_time_mean_ms": float(np.mean([r.solve_time for r in answered]) * 1e3)
-        if answered else float("nan"),
+        if answered
+        else float("nan"),
         "latency_p50_ms": percentile(lat, 50),
         "latency_p99_ms": percentile(lat, 99),
         "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
         "gaps": len(gaps),
         "longest_gap_s": max((g[2] for g in gaps), default=0.0),
         "gap_commands": sum(g[1] - g[0] + 1 for g in gaps),
-        "recovered": bool(gaps) and any(r.received is not None
-                                        for r in records[last_gap_end + 1:]),
+        "recovered": bool(gaps)
+        and any(r.received is not None for r in records[last_gap_end + 1 :]),
     }
 
 
@@ -303,11 +331,18 @@ def format_summary(s: dict, *, title: str, csv_path, extra=()) -> str:
         ("iterations", f"mean {s['iterations_mean']:.2f}  max {s['iterations_max']}"),
         ("norm of F", f"mean {s['force_norm_mean']:.6g} N (converged answers)"),
         ("solver time", f"mean {s['solve_time_mean_ms']:.4f} ms"),
-        ("latency", f"p50 {s['latency_p50_ms']:.3f} ms  p99 {s['latency_p99_ms']:.3f} ms  "
-                    f"max {s['latency_max_ms']:.3f} ms"),
-        ("gaps", "none" if not s.get("gaps") else
-         f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, {s['gap_commands']} commands lost "
-         f"in gaps; answers {'resumed' if s['recovered'] else 'did not resume'})"),
+        (
+            "latency",
+            f"p50 {s['latency_p50_ms']:.3f} ms  p99 {s['latency_p99_ms']:.3f} ms  "
+            f"max {s['latency_max_ms']:.3f} ms",
+        ),
+        (
+            "gaps",
+            "none"
+            if not s.get("gaps")
+            else f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, {s['gap_commands']} commands lost "
+            f"in gaps; answers {'resumed' if s['recovered'] else 'did not resume'})",
+        ),
         ("csv", str(csv_path)),
         *extra,
     ]
@@ -317,20 +352,53 @@ def format_summary(s: dict, *, title: str, csv_path, extra=()) -> str:
 
 def write_csv(path: Path, records) -> None:
     m = max((len(r._flat) // 3 for r in records if r._flat is not None), default=0)
-    head = ["index", "sequence_index", "stamp_ns", "fx", "fy", "fz", "tx", "ty", "tz",
-            "outcome", "status", "status_name", "converged", "method", "iterations",
-            "solve_time_s", "latency_s", "solved_ns", "force_norm", "residual", "message"]
+    head = [
+        "index",
+        "sequence_index",
+        "stamp_ns",
+        "fx",
+        "fy",
+        "fz",
+        "tx",
+        "ty",
+        "tz",
+        "outcome",
+        "status",
+        "status_name",
+        "converged",
+        "method",
+        "iterations",
+        "solve_time_s",
+        "latency_s",
+        "solved_ns",
+        "force_norm",
+        "residual",
+        "message",
+    ]
     head += [f"f{j}_{a}" for j in range(m) for a in "xyz"]
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         out = csv.writer(fh)
         out.writerow(head)
         for r in records:
-            row = [r.index, r.seq_index, r.stamp_ns, *(f"{x:.17g}" for x in r.wrench),
-                   r.outcome, "" if r.status is None else r.status,
-                   "" if r.status is None else conv.status_name(r.status), int(r.converged),
-                   r.method, r.iterations, f"{r.solve_time:.9g}", f"{r.latency:.9g}", r.solved_ns,
-                   f"{r.force_norm:.17g}", f"{r.residual:.6g}", r.message]
+            row = [
+                r.index,
+                r.seq_index,
+                r.stamp_ns,
+                *(f"{x:.17g}" for x in r.wrench),
+                r.outcome,
+                "" if r.status is None else r.status,
+                "" if r.status is None else conv.status_name(r.status),
+                int(r.converged),
+                r.method,
+                r.iterations,
+                f"{r.solve_time:.9g}",
+                f"{r.latency:.9g}",
+                r.solved_ns,
+                f"{r.force_norm:.17g}",
+                f"{r.residual:.6g}",
+                r.message,
+            ]
             f = r._flat or ()
             row += [f"{x:.17g}" for x in f] + [""] * (3 * m - len(f))
             out.writerow(row)
@@ -370,49 +438,82 @@ PROGRESS_EVERY = 5.0
 
 _DESCRIPTORS = {
     "rate": describe("Command rate [Hz]", read_only=True, floating=(0.1, 100000.0)),
-    "sequence": describe("planar (seed's 72), random, csv or bag", read_only=True,
-                         constraints="one of: planar, random, csv, bag"),
+    "sequence": describe(
+        "planar (seed's 72), random, csv or bag",
+        read_only=True,
+        constraints="one of: planar, random, csv, bag",
+    ),
     "count": describe("Number of random wrenches", read_only=True, integer=(1, 100000000)),
     "seed": describe("Random seed", read_only=True, integer=(0, 2**31 - 1)),
-    "csv_path": describe("CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)",
-                         read_only=True),
-    "mode": describe("topic (publish wrench, read contact_forces) or service (call solve)",
-                     read_only=True, constraints="one of: topic, service"),
-    "repeat": describe("Send the sequence this many times", read_only=True,
-                       integer=(1, 1000000)),
-    "duration": describe("If > 0: cycle the sequence for this long [s] (overrides repeat)",
-                         read_only=True, floating=(0.0, 86400.0)),
-    "output": describe("Result CSV path; empty: results/load_<time>.csv in the cwd",
-                       read_only=True),
-    "frame_id": describe("frame_id of the wrench commands (empty: the geometry frame)",
-                         read_only=True),
-    "method": describe("Service mode: solver method (empty: the solver's parameter)",
-                       read_only=True),
-    "discovery_timeout": describe("Give up if no solver is found within this time [s]",
-                                  read_only=True, floating=(0.1, 3600.0)),
-    "answer_timeout": describe("Wait this long for trailing answers after the last command [s]",
-                               read_only=True, floating=(0.0, 3600.0)),
-    "start_delay": describe("Pause between discovery and the first command [s]",
-                            read_only=True, floating=(0.0, 60.0)),
-    "qos_depth": describe("History depth of the reliable wrench publisher and the "
-                          "contact_forces subscription", read_only=True,
-                          integer=(1, 100000)),
+    "csv_path": describe(
+        "CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)", read_only=True
+    ),
+    "mode": describe(
+        "topic (publish wrench, read contact_forces) or service (call solve)",
+        read_only=True,
+        constraints="one of: topic, service",
+    ),
+    "repeat": describe("Send the sequence this many times", read_only=True, integer=(1, 1000000)),
+    "duration": describe(
+        "If > 0: cycle the sequence for this long [s] (overrides repeat)",
+        read_only=True,
+        floating=(0.0, 86400.0),
+    ),
+    "output": describe(
+        "Result CSV path; empty: results/load_<time>.csv in the cwd", read_only=True
+    ),
+    "frame_id": describe(
+        "frame_id of the wrench commands (empty: the geometry frame)", read_only=True
+    ),
+    "method": describe(
+        "Service mode: solver method (empty: the solver's parameter)", read_only=True
+    ),
+    "discovery_timeout": describe(
+        "Give up if no solver is found within this time [s]", read_only=True, floating=(0.1, 3600.0)
+    ),
+    "answer_timeout": describe(
+        "Wait this long for trailing answers after the last command [s]",
+        read_only=True,
+        floating=(0.0, 3600.0),
+    ),
+    "start_delay": describe(
+        "Pause between discovery and the first command [s]", read_only=True, floating=(0.0, 60.0)
+    ),
+    "qos_depth": describe(
+        "History depth of the reliable wrench publisher and the contact_forces subscription",
+        read_only=True,
+        integer=(1, 100000),
+    ),
     "gap_timeout": describe(
         "Unanswered commands between two answered ones sent more than this apart [s] are "
         "lost in a gap (solver away), not superseded; keep it above the solver's publish "
-        "period", read_only=True, floating=(0.001, 3600.0)),
-    "bag_path": describe("rosbag2 folder to replay (sequence: bag; sqlite3 or MCAP)",
-                         read_only=True),
-    "bag_wrench_topic": describe("WrenchStamped topic of the bag to replay (empty: its "
-                                 "only one)", read_only=True),
-    "bag_geometry_topic": describe("ContactGeometry topic of the bag to replay (empty: its "
-                                   "only one, if any)", read_only=True),
-    "record": describe("New rosbag2 folder for the commands, geometries and answers "
-                       "(empty: no recording)", read_only=True),
-    "record_storage": describe("Storage of the recording", read_only=True,
-                               constraints="one of: " + ", ".join(bags.STORAGES)),
-    "plot": describe("Also write a PNG beside the CSV (latency histogram, forces and status "
-                     "over time) when matplotlib is installed", read_only=True),
+        "period",
+        read_only=True,
+        floating=(0.001, 3600.0),
+    ),
+    "bag_path": describe(
+        "rosbag2 folder to replay (sequence: bag; sqlite3 or MCAP)", read_only=True
+    ),
+    "bag_wrench_topic": describe(
+        "WrenchStamped topic of the bag to replay (empty: its only one)", read_only=True
+    ),
+    "bag_geometry_topic": describe(
+        "ContactGeometry topic of the bag to replay (empty: its only one, if any)", read_only=True
+    ),
+    "record": describe(
+        "New rosbag2 folder for the commands, geometries and answers (empty: no recording)",
+        read_only=True,
+    ),
+    "record_storage": describe(
+        "Storage of the recording",
+        read_only=True,
+        constraints="one of: " + ", ".join(bags.STORAGES),
+    ),
+    "plot": describe(
+        "Also write a PNG beside the CSV (latency histogram, forces and status "
+        "over time) when matplotlib is installed",
+        read_only=True,
+    ),
 }
 
 
@@ -428,8 +529,9 @@ class LoadGeneratorNode(Node):
     def __init__(self, node_name: str = "load_generator_node", **kwargs):
         super().__init__(node_name, **kwargs)
         defaults = dict(DEFAULTS)
-        defaults.update({k: v for k, v in packaged_defaults("load_generator_node").items()
-                         if k in DEFAULTS})
+        defaults.update(
+            {k: v for k, v in packaged_defaults("load_generator_node").items() if k in DEFAULTS}
+        )
         for name, value in defaults.items():
             self.declare_parameter(name, value, _DESCRIPTORS[name])
         p = {name: self.get_parameter(name).value for name in DEFAULTS}
@@ -464,14 +566,19 @@ class LoadGeneratorNode(Node):
             if not p["bag_path"]:
                 raise ValueError("sequence 'bag' needs the bag_path parameter")
             self.wrenches, self._geometry_before = replay_sequence(
-                bags.read_replay(p["bag_path"], wrench_topic=p["bag_wrench_topic"],
-                                 geometry_topic=p["bag_geometry_topic"]), p["bag_path"])
+                bags.read_replay(
+                    p["bag_path"],
+                    wrench_topic=p["bag_wrench_topic"],
+                    geometry_topic=p["bag_geometry_topic"],
+                ),
+                p["bag_path"],
+            )
         else:
-            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv, "
-                             "bag")
+            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv, bag")
         if p["record_storage"] not in bags.STORAGES:
-            raise ValueError(f"record_storage '{p['record_storage']}' is not one of "
-                             + ", ".join(bags.STORAGES))
+            raise ValueError(
+                f"record_storage '{p['record_storage']}' is not one of " + ", ".join(bags.STORAGES)
+            )
         self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
         self._rows = self.wrenches.tolist()  # Python floats for the 1 kHz send path
         self._msg = WrenchStamped()  # reused: publish() serializes it at once
@@ -479,30 +586,37 @@ class LoadGeneratorNode(Node):
         self._clock = self.get_clock()
         self.finished = Future()
         out = p["output"] or os.path.join(
-            "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime()))
+            "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime())
+        )
         self.output_path = Path(out).resolve()
 
         if p["mode"] == "topic":
             # No QoS event handlers: rclpy's executor visits each one on every wake-up,
             # which costs more than a command at 1 kHz (see solver_node._quiet_pub).
             self._pub = self.create_publisher(
-                WrenchStamped, "wrench", qos.with_depth(COMMAND_QOS, p["qos_depth"]),
-                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+                WrenchStamped,
+                "wrench",
+                qos.with_depth(COMMAND_QOS, p["qos_depth"]),
+                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False),
+            )
             self._sub = self.create_subscription(
-                ContactForces, "contact_forces", self._on_answer,
+                ContactForces,
+                "contact_forces",
+                self._on_answer,
                 qos.with_depth(ANSWER_QOS, p["qos_depth"]),
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+            )
             self._client = None
         else:
             self._pub = self._sub = None
-            self._client = self.create_client(SolveGrasp, "solve",
-                                              qos_profile=qos.SOLVE_SERVICE)
+            self._client = self.create_client(SolveGrasp, "solve", qos_profile=qos.SOLVE_SERVICE)
         self._geometry_pub = None
         self._first_geometry_sent = False
         self._geometry_now = None  # the latest geometry replayed (service requests)
         if self._geometry_before and self._client is None:
-            self._geometry_pub = self.create_publisher(ContactGeometry, "contact_geometry",
-                                                       GEOMETRY_QOS)
+            self._geometry_pub = self.create_publisher(
+                ContactGeometry, "contact_geometry", GEOMETRY_QOS
+            )
         self._geometry_topic = self.resolve_topic_name("contact_geometry")
         if p["record"]:
             # Last: a bad parameter above must not leave an empty bag behind.
@@ -517,12 +631,13 @@ class LoadGeneratorNode(Node):
         self._sent = 0
         self._send_timer = None
         self._next_note = self._t_created + PROGRESS_EVERY
-        self._lifecycle_clients = {}   # get_state service name -> client
+        self._lifecycle_clients = {}  # get_state service name -> client
         self._lifecycle_pending = None  # (service name, future) of the query in flight
-        self._lifecycle_said = {}      # get_state service name -> last state label logged
+        self._lifecycle_said = {}  # get_state service name -> last state label logged
         self._discovery_timer = self.create_timer(0.05, self._on_discovery)
         self.get_logger().info(
-            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)")
+            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)"
+        )
 
     # discovery ---------------------------------------------------------------------------
 
@@ -570,7 +685,8 @@ class LoadGeneratorNode(Node):
                 node = service[: -len("/get_state")]
                 self.get_logger().info(
                     f"solver '{node}' is {label}: waiting for its activation (by a "
-                    f"lifecycle manager, or `ros2 lifecycle set {node} activate`)")
+                    f"lifecycle manager, or `ros2 lifecycle set {node} activate`)"
+                )
             return False
         services = {name for name, _ in self.get_service_names_and_types()}
         for namespace, name in self._solver_nodes():
@@ -581,8 +697,7 @@ class LoadGeneratorNode(Node):
                 continue
             client = self._lifecycle_clients.get(service)
             if client is None:
-                client = self._lifecycle_clients[service] = self.create_client(
-                    GetState, service)
+                client = self._lifecycle_clients[service] = self.create_client(GetState, service)
             if not client.service_is_ready():
                 return False
             self._lifecycle_pending = (service, client.call_async(GetState.Request()))
@@ -615,8 +730,12 @@ class LoadGeneratorNode(Node):
 
     def _on_discovery(self) -> None:
         waited = time.perf_counter() - self._t_created
-        if (self._t_start is None and self._solver_present() and self._solver_active()
-                and self._geometry_taken(waited)):
+        if (
+            self._t_start is None
+            and self._solver_present()
+            and self._solver_active()
+            and self._geometry_taken(waited)
+        ):
             self._t_start = time.perf_counter() + self.p["start_delay"]
             self.get_logger().info(f"solver found after {waited:.2f} s")
         if self._t_start is not None:
@@ -633,15 +752,20 @@ class LoadGeneratorNode(Node):
             self.get_logger().info(
                 f"still waiting for the solver ({waited:.0f} s of up to "
                 f"{self.p['discovery_timeout']:g} s; the first start after an install "
-                "compiles its kernels, about a minute on two cores)")
+                "compiles its kernels, about a minute on two cores)"
+            )
         if waited > self.p["discovery_timeout"]:
-            what = ("service 'solve'" if self._client is not None
-                    else "a subscriber on 'wrench' and a publisher on 'contact_forces'")
+            what = (
+                "service 'solve'"
+                if self._client is not None
+                else "a subscriber on 'wrench' and a publisher on 'contact_forces'"
+            )
             self.get_logger().error(
                 f"giving up: no solver found within {self.p['discovery_timeout']:g} s "
                 f"(parameter discovery_timeout): expected {what} "
                 f"(namespace '{self.get_namespace()}'). Is solver_node running with the same "
-                "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE?")
+                "ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE?"
+            )
             self._discovery_timer.cancel()
             self.exit_code = EXIT_SETUP
             self.done = True
@@ -703,8 +827,9 @@ class LoadGeneratorNode(Node):
             rec = _Record(i, k, q, stamp_ns, time.perf_counter())
             self.records.append(rec)
             if self._recording:
-                self._record(self._wrench_topic,
-                             _stamped(req.wrench, stamp_ns, self.p["frame_id"]), stamp_ns)
+                self._record(
+                    self._wrench_topic, _stamped(req.wrench, stamp_ns, self.p["frame_id"]), stamp_ns
+                )
             future = self._client.call_async(req)
             self._futures[i] = future
             future.add_done_callback(lambda f, r=rec: self._on_response(r, f))
@@ -738,7 +863,8 @@ class LoadGeneratorNode(Node):
             closed = f"not finished either: {close_exc!r}"
         self.get_logger().error(
             f"recording to {self.recorder.path} failed, stopped recording after "
-            f"{counts or 'nothing'} ({closed}); the run goes on: {exc!r}")
+            f"{counts or 'nothing'} ({closed}); the run goes on: {exc!r}"
+        )
 
     # answers -----------------------------------------------------------------------------
 
@@ -754,8 +880,12 @@ class LoadGeneratorNode(Node):
             self.duplicates += 1  # the timer republishes the latest answer
             return
         rec.fill(msg, now)
-        if self.done is False and self._t_last_send is not None and \
-                self._finished_sending(now) and rec is self.records[-1]:
+        if (
+            self.done is False
+            and self._t_last_send is not None
+            and self._finished_sending(now)
+            and rec is self.records[-1]
+        ):
             self._finish()
 
     def _on_response(self, rec: _Record, future) -> None:
@@ -769,8 +899,7 @@ class LoadGeneratorNode(Node):
         if response is not None:
             rec.fill(response.result, now)
             if self._recording:
-                self._record(self._forces_topic, response.result,
-                             self._clock.now().nanoseconds)
+                self._record(self._forces_topic, response.result, self._clock.now().nanoseconds)
 
     def _all_answered(self) -> bool:
         if self._client is not None:
@@ -797,20 +926,27 @@ class LoadGeneratorNode(Node):
         except OSError as exc:
             self.get_logger().error(f"cannot write {self.output_path}: {exc}")
             where = f"(not written: {exc})"
-        png_note = self._write_png(title=f"{self.p['mode']} mode, sequence "
-                                         f"{self.p['sequence']}, {self.p['rate']:g} Hz")
-        title = (f"load_generator_node: {self.p['mode']} mode, sequence {self.p['sequence']}, "
-                 f"{self.p['rate']:g} Hz")
+        png_note = self._write_png(
+            title=f"{self.p['mode']} mode, sequence {self.p['sequence']}, {self.p['rate']:g} Hz"
+        )
+        title = (
+            f"load_generator_node: {self.p['mode']} mode, sequence {self.p['sequence']}, "
+            f"{self.p['rate']:g} Hz"
+        )
         extra = []
         if self.p["sequence"] == "bag":
-            extra.append(("replayed", f"{self.p['bag_path']}: {len(self.wrenches)} wrenches, "
-                                      f"{self.geometries_sent} geometries sent"))
+            extra.append(
+                (
+                    "replayed",
+                    f"{self.p['bag_path']}: {len(self.wrenches)} wrenches, "
+                    f"{self.geometries_sent} geometries sent",
+                )
+            )
         if bag_note is not None:
             extra.append(("recorded", bag_note))
         if png_note is not None:
             extra.append(("png", png_note))
-        print(format_summary(self.summary, title=title, csv_path=where, extra=extra),
-              flush=True)
+        print(format_summary(self.summary, title=title, csv_path=where, extra=extra), flush=True)
         self.exit_code = EXIT_OK if self.summary["answered"] > 0 else EXIT_NO_ANSWER
         if self.exit_code != EXIT_OK:
             self.get_logger().error("the solver never answered")
@@ -835,13 +971,18 @@ class LoadGeneratorNode(Node):
         t0 = self.records[0].sent if self.records else 0.0
         try:
             run_plot.write_run_png(
-                path, sent_s=[r.sent - t0 for r in self.records],
+                path,
+                sent_s=[r.sent - t0 for r in self.records],
                 latency_ms=[r.latency * 1e3 for r in self.records],
                 status=[-1 if r.status is None else r.status for r in self.records],
                 forces=[r.forces for r in self.records],
-                status_names={r.status: conv.status_name(r.status) for r in self.records
-                              if r.status is not None},
-                title=f"load_generator_node: {title}")
+                status_names={
+                    r.status: conv.status_name(r.status)
+                    for r in self.records
+                    if r.status is not None
+                },
+                title=f"load_generator_node: {title}",
+            )
         except Exception as exc:  # noqa: BLE001 -- a picture must not fail the run
             self.get_logger().error(f"cannot draw {path}: {exc!r}")
             return f"(not drawn: {exc!r})"
@@ -853,8 +994,10 @@ class LoadGeneratorNode(Node):
             return None
         if self.recording_error is not None:
             counts = ", ".join(f"{n} on {t}" for t, n in sorted(self.recorder.counts.items()))
-            return (f"{self.recorder.path} (recording FAILED and stopped after "
-                    f"{counts or 'nothing'}: {self.recording_error})")
+            return (
+                f"{self.recorder.path} (recording FAILED and stopped after "
+                f"{counts or 'nothing'}: {self.recording_error})"
+            )
         try:
             self.recorder.close()
         except Exception as exc:  # noqa: BLE001 -- reported; the CSV is still written
@@ -877,8 +1020,7 @@ def _finish_early(node) -> int:
     if node is not None and node.records:
         node.finish()
         return node.exit_code
-    print("load_generator_node: stopped before any command was sent; nothing to report",
-          flush=True)
+    print("load_generator_node: stopped before any command was sent; nothing to report", flush=True)
     return EXIT_OK
 
 

@@ -40,6 +40,7 @@ def _candidates(filename: str):
     if os.environ.get("AMENT_PREFIX_PATH"):
         try:
             from ament_index_python.packages import get_package_share_directory
+
             yield Path(get_package_share_directory(PACKAGE)) / "config" / filename
         except Exception:  # not installed in the ament index: fine, it is optional
             return
@@ -95,11 +96,13 @@ def int_range(low: int, high: int, step: int = 1) -> list:
     return [IntegerRange(from_value=int(low), to_value=int(high), step=int(step))]
 
 
-def describe(description: str, *, read_only: bool = False, floating=None, integer=None,
-             constraints: str = "") -> ParameterDescriptor:
+def describe(
+    description: str, *, read_only: bool = False, floating=None, integer=None, constraints: str = ""
+) -> ParameterDescriptor:
     """A ParameterDescriptor with description, read_only flag and optional range."""
-    d = ParameterDescriptor(description=description, read_only=read_only,
-                            additional_constraints=constraints)
+    d = ParameterDescriptor(
+        description=description, read_only=read_only, additional_constraints=constraints
+    )
     if floating is not None:
         d.floating_point_range = float_range(*floating)
     if integer is not None:

@@ -14,16 +14,22 @@ __all__ = ["reliable", "with_depth", "SOLVE_SERVICE"]
 
 def reliable(depth: int, *, latched: bool = False) -> QoSProfile:
     """Reliable, KEEP_LAST ``depth``; TRANSIENT_LOCAL when ``latched``, else VOLATILE."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                                  else DurabilityPolicy.VOLATILE))
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(depth),
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE),
+    )
 
 
 def with_depth(qos: QoSProfile, depth: int) -> QoSProfile:
     """``qos`` with another history depth."""
-    return QoSProfile(history=qos.history, depth=int(depth), reliability=qos.reliability,
-                      durability=qos.durability)
+    return QoSProfile(
+        history=qos.history,
+        depth=int(depth),
+        reliability=qos.reliability,
+        durability=qos.durability,
+    )
 
 
 #: The solve service, both ends: 100 requests (and answers) may wait for an executor;

@@ -24,8 +24,9 @@ def missing_matplotlib() -> str | None:
     return None
 
 
-def write_run_png(path, *, sent_s, latency_ms, status, forces, status_names: dict,
-                  title: str = "") -> Path:
+def write_run_png(
+    path, *, sent_s, latency_ms, status, forces, status_names: dict, title: str = ""
+) -> Path:
     """Draw one run into ``path`` (PNG) and return it.
 
     ``sent_s`` (n,) send times [s] from the first command; ``latency_ms`` (n,) NaN for
@@ -55,12 +56,10 @@ def write_run_png(path, *, sent_s, latency_ms, status, forces, status_names: dic
             ax_lat.axvline(v, color="k", linestyle=style, linewidth=1, label=f"p{q} {v:.3g} ms")
         ax_lat.legend(fontsize=8)
     else:
-        ax_lat.text(0.5, 0.5, "no answers", ha="center", va="center",
-                    transform=ax_lat.transAxes)
+        ax_lat.text(0.5, 0.5, "no answers", ha="center", va="center", transform=ax_lat.transAxes)
     ax_lat.set_xlabel("latency, command sent to answer received [ms]")
     ax_lat.set_ylabel("commands")
-    ax_lat.set_title(f"latency ({int(answered.sum())} of {len(latency_ms)} answered)",
-                     fontsize=9)
+    ax_lat.set_title(f"latency ({int(answered.sum())} of {len(latency_ms)} answered)", fontsize=9)
 
     m = max((len(f) for f in forces if f is not None), default=0)
     for j in range(m):
@@ -80,8 +79,9 @@ def write_run_png(path, *, sent_s, latency_ms, status, forces, status_names: dic
     row = {c: i for i, c in enumerate(codes)}
     ax_st.plot(sent_s, [row[c] for c in status], "|", markersize=8)
     ax_st.set_yticks(range(len(codes)))
-    ax_st.set_yticklabels([("unanswered" if c < 0 else status_names.get(c, str(c)))
-                           for c in codes], fontsize=8)
+    ax_st.set_yticklabels(
+        [("unanswered" if c < 0 else status_names.get(c, str(c))) for c in codes], fontsize=8
+    )
     ax_st.set_ylim(-0.5, len(codes) - 0.5)
     ax_st.set_xlabel("command sent [s]")
     ax_st.set_title("status per command", fontsize=9)

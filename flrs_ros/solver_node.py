@@ -62,8 +62,15 @@ from . import qos
 from .params import describe, packaged_defaults
 from .spin import exit_now, prepare_kernels, spin_until_stopped
 
-__all__ = ["SolverNode", "main", "DEFAULTS", "WRENCH_QOS", "GEOMETRY_QOS", "FORCES_QOS",
-           "SERVICE_QOS"]
+__all__ = [
+    "SolverNode",
+    "main",
+    "DEFAULTS",
+    "WRENCH_QOS",
+    "GEOMETRY_QOS",
+    "FORCES_QOS",
+    "SERVICE_QOS",
+]
 
 #: Commands: reliable; the depth is the ``command_queue_depth`` parameter (default 100:
 #: the timer answers the latest command, answer_every_command needs every one taken).
@@ -135,68 +142,97 @@ DEFAULTS = {
 }
 
 _DESCRIPTORS = {
-    "method": describe("Solver: " + ", ".join(getattr(flrs_core, "METHODS", ())) +
-                       " ('auto': FLRS, then an exact solver if FLRS does not converge)"),
+    "method": describe(
+        "Solver: "
+        + ", ".join(getattr(flrs_core, "METHODS", ()))
+        + " ('auto': FLRS, then an exact solver if FLRS does not converge)"
+    ),
     "flrs.convergence_offset": describe(
-        "FLRS convergence cone offset dX [N] (seed default 0.05)", floating=(0.0, 1.0e6)),
+        "FLRS convergence cone offset dX [N] (seed default 0.05)", floating=(0.0, 1.0e6)
+    ),
     "flrs.stability_offset": describe(
-        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)", floating=(0.0, 1.0e6)),
-    "flrs.max_iterations": describe("FLRS internal-force updates before giving up",
-                                    integer=(0, 100000)),
+        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)", floating=(0.0, 1.0e6)
+    ),
+    "flrs.max_iterations": describe(
+        "FLRS internal-force updates before giving up", integer=(0, 100000)
+    ),
     "flrs.extrapolate": describe("FLRS: extrapolate the internal-force update"),
-    "flrs.weighting": describe("FLRS pair weighting: fuzzy or analytic",
-                               constraints="one of: fuzzy, analytic"),
-    "flrs.analytic_exponent": describe("FLRS analytic weighting exponent (odd)",
-                                       integer=(1, 51), constraints="odd"),
+    "flrs.weighting": describe(
+        "FLRS pair weighting: fuzzy or analytic", constraints="one of: fuzzy, analytic"
+    ),
+    "flrs.analytic_exponent": describe(
+        "FLRS analytic weighting exponent (odd)", integer=(1, 51), constraints="odd"
+    ),
     "exact.cone_shift": describe(
-        "Exact solvers: inward cone apex shift c [N] (a safety margin)", floating=(0.0, 1.0e6)),
+        "Exact solvers: inward cone apex shift c [N] (a safety margin)", floating=(0.0, 1.0e6)
+    ),
     "exact.weights": describe(
         "Exact solvers: per-contact weights of the force norm; [0.0] = solver default",
-        constraints="[0.0] (default) or one positive value per contact"),
+        constraints="[0.0] (default) or one positive value per contact",
+    ),
     "exact.warm_start": describe(
-        "optimal: warm-start each solve from the previous solution's dual multiplier"),
+        "optimal: warm-start each solve from the previous solution's dual multiplier"
+    ),
     "exact.max_iterations": describe("optimal: Newton iteration cap", integer=(1, 10000)),
-    "publish_rate": describe("contact_forces publish rate [Hz]", read_only=True,
-                             floating=(0.1, 10000.0)),
-    "marker_rate": describe("Maximum contact_markers rate [Hz]", read_only=True,
-                            floating=(0.1, 100.0)),
-    "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True,
-                                 floating=(0.1, 100.0)),
+    "publish_rate": describe(
+        "contact_forces publish rate [Hz]", read_only=True, floating=(0.1, 10000.0)
+    ),
+    "marker_rate": describe(
+        "Maximum contact_markers rate [Hz]", read_only=True, floating=(0.1, 100.0)
+    ),
+    "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True, floating=(0.1, 100.0)),
     "command_timeout": describe(
         "A command older than this [s] by its header.stamp (a zero stamp: since it was "
         "received) is answered with STATUS_STALE_COMMAND; 0 = never",
-        floating=(0.0, 3600.0)),
+        floating=(0.0, 3600.0),
+    ),
     "clock_tolerance": describe(
         "A command stamped more than this [s] ahead of the node's clock (clocks that "
         "disagree) is timed from its receipt instead, and the diagnostics say so",
-        floating=(0.0, 3600.0)),
+        floating=(0.0, 3600.0),
+    ),
     "answer_every_command": describe(
-        "Also answer every wrench command as it arrives, so none is superseded unanswered"),
+        "Also answer every wrench command as it arrives, so none is superseded unanswered"
+    ),
     "command_queue_depth": describe(
         "Depth of the reliable wrench subscription queue (commands waiting to be taken)",
-        read_only=True, integer=(1, 10000)),
-    "max_contacts": describe("Geometries with more contacts are rejected",
-                             integer=(2, 100000)),
-    "marker_force_scale": describe("Arrow length per newton in contact_markers [m/N]",
-                                   floating=(0.0, 1000.0)),
+        read_only=True,
+        integer=(1, 10000),
+    ),
+    "max_contacts": describe("Geometries with more contacts are rejected", integer=(2, 100000)),
+    "marker_force_scale": describe(
+        "Arrow length per newton in contact_markers [m/N]", floating=(0.0, 1000.0)
+    ),
     "geometry.frame_id": describe("Object frame of the default geometry"),
     "geometry.positions": describe("Default geometry: contact points, flat x0 y0 z0 x1 ... [m]"),
     "geometry.normals": describe("Default geometry: inward normals, flat, same order"),
-    "geometry.friction": describe("Default geometry: friction mu > 0, one value or one per contact"),
+    "geometry.friction": describe(
+        "Default geometry: friction mu > 0, one value or one per contact"
+    ),
     "geometry.engagement": describe("Default geometry: engagement in [0, 1] per contact"),
     "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
     "autostart": describe(
         "Configure and activate at start (an unmanaged node, as `ros2 run` starts it); "
-        "false = wait in 'unconfigured' for a lifecycle manager", read_only=True),
+        "false = wait in 'unconfigured' for a lifecycle manager",
+        read_only=True,
+    ),
 }
 
 #: flrs_core's FLRS option defaults (options equal to them are not passed per call).
-_FLRS_DEFAULTS = dict(getattr(flrs_core, "FLRS_OPTIONS", None)
-                      or getattr(getattr(flrs_core, "api", None), "FLRS_OPTIONS", {}))
+_FLRS_DEFAULTS = dict(
+    getattr(flrs_core, "FLRS_OPTIONS", None)
+    or getattr(getattr(flrs_core, "api", None), "FLRS_OPTIONS", {})
+)
 _NO_DEFAULT = object()
 
-_GEOMETRY_KEYS = ("geometry.positions", "geometry.normals", "geometry.friction",
-                  "geometry.engagement", "geometry.bidirectional", "geometry.frame_id")
+_GEOMETRY_KEYS = (
+    "geometry.positions",
+    "geometry.normals",
+    "geometry.friction",
+    "geometry.engagement",
+    "geometry.bidirectional",
+    "geometry.frame_id",
+)
 
 
 def _plain(value):
@@ -210,6 +246,7 @@ def _plain(value):
 
 def _guarded(kind: str):
     """Wrap a callback so that no exception escapes into the executor; count it."""
+
     def decorate(fn):
         @functools.wraps(fn)
         def wrapper(self, *args):
@@ -219,10 +256,13 @@ def _guarded(kind: str):
                 if not self.context.ok():
                     return None  # shutting down (SIGINT/SIGTERM): publishing may fail
                 self._callback_errors += 1
-                self.get_logger().error(f"{kind} callback failed: {exc!r}",
-                                        throttle_duration_sec=THROTTLE_S)
+                self.get_logger().error(
+                    f"{kind} callback failed: {exc!r}", throttle_duration_sec=THROTTLE_S
+                )
                 return None
+
         return wrapper
+
     return decorate
 
 
@@ -230,8 +270,14 @@ def _qos_overrides() -> QoSOverridingOptions:
     """QoS parameter overrides (``qos_overrides./<topic>.<publisher|subscription>.<policy>``,
     read only, set at start with ``-p`` or a params file): e.g. a best-effort teleop is
     matched with ``qos_overrides./wrench.subscription.reliability: best_effort``."""
-    return QoSOverridingOptions([QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
-                                 QoSPolicyKind.RELIABILITY, QoSPolicyKind.DURABILITY])
+    return QoSOverridingOptions(
+        [
+            QoSPolicyKind.HISTORY,
+            QoSPolicyKind.DEPTH,
+            QoSPolicyKind.RELIABILITY,
+            QoSPolicyKind.DURABILITY,
+        ]
+    )
 
 
 def _quiet_pub() -> PublisherEventCallbacks:
@@ -267,8 +313,17 @@ class _Command:
 class _Window:
     """Solver statistics between two diagnostics reports."""
 
-    __slots__ = ("solves", "converged", "iterations_sum", "iterations_max", "time_sum",
-                 "time_max", "fallbacks", "rejected", "errors")
+    __slots__ = (
+        "solves",
+        "converged",
+        "iterations_sum",
+        "iterations_max",
+        "time_sum",
+        "time_max",
+        "fallbacks",
+        "rejected",
+        "errors",
+    )
 
     def __init__(self):
         self.solves = self.converged = self.iterations_sum = self.iterations_max = 0
@@ -311,8 +366,9 @@ class SolverNode(LifecycleNode):
         self._reset_state()
 
         defaults = dict(DEFAULTS)
-        defaults.update({k: v for k, v in packaged_defaults("solver_node").items()
-                         if k in DEFAULTS})
+        defaults.update(
+            {k: v for k, v in packaged_defaults("solver_node").items() if k in DEFAULTS}
+        )
         for name, value in defaults.items():
             self.declare_parameter(name, value, _DESCRIPTORS[name])
         # Parameters are declared (and can be set) in every lifecycle state; they are
@@ -331,8 +387,10 @@ class SolverNode(LifecycleNode):
             if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
                 raise RuntimeError(self._transition_error or "activate failed")
         else:
-            self.get_logger().info("unconfigured; waiting for a lifecycle manager "
-                                   "(change_state: configure, then activate)")
+            self.get_logger().info(
+                "unconfigured; waiting for a lifecycle manager "
+                "(change_state: configure, then activate)"
+            )
 
     def _reset_state(self) -> None:
         """The solver's state as before on_configure (also after cleanup)."""
@@ -395,7 +453,8 @@ class SolverNode(LifecycleNode):
             f"configured in {time.perf_counter() - t0:.2f} s: method={values['method']}, "
             f"{self._grasp.m} contacts in frame '{self._frame_id}', publish_rate="
             f"{values['publish_rate']} Hz, answer_every_command="
-            f"{values['answer_every_command']} (warm-up {self._warmup_s:.2f} s)")
+            f"{values['answer_every_command']} (warm-up {self._warmup_s:.2f} s)"
+        )
         return super().on_configure(state)
 
     def _create_entities(self, values: dict) -> None:
@@ -403,35 +462,53 @@ class SolverNode(LifecycleNode):
         # whose QoS or type does not match instead.  contact_forces and contact_markers
         # are lifecycle publishers: they publish only while the node is active.
         self._forces_pub = self.create_lifecycle_publisher(
-            ContactForces, "contact_forces", FORCES_QOS, event_callbacks=_quiet_pub(),
-            qos_overriding_options=_qos_overrides())
+            ContactForces,
+            "contact_forces",
+            FORCES_QOS,
+            event_callbacks=_quiet_pub(),
+            qos_overriding_options=_qos_overrides(),
+        )
         self._marker_pub = self.create_lifecycle_publisher(
-            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=_quiet_pub())
+            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=_quiet_pub()
+        )
         # Diagnostics also report an inactive node.
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
-                                               event_callbacks=_quiet_pub())
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, "/diagnostics", 10, event_callbacks=_quiet_pub()
+        )
         wrench_qos = qos.with_depth(WRENCH_QOS, values["command_queue_depth"])
         self._wrench_sub = self.create_subscription(
-            WrenchStamped, "wrench", self._on_wrench, wrench_qos,
-            event_callbacks=_quiet_sub(), qos_overriding_options=_qos_overrides())
+            WrenchStamped,
+            "wrench",
+            self._on_wrench,
+            wrench_qos,
+            event_callbacks=_quiet_sub(),
+            qos_overriding_options=_qos_overrides(),
+        )
         self._geometry_sub = self.create_subscription(
-            ContactGeometry, "contact_geometry", self._on_geometry, GEOMETRY_QOS,
-            event_callbacks=_quiet_sub(), qos_overriding_options=_qos_overrides())
-        self._solve_srv = self.create_service(SolveGrasp, "solve", self._on_solve,
-                                              qos_profile=SERVICE_QOS)
-        self._entities = [("lifecycle_publisher", self._forces_pub),
-                          ("lifecycle_publisher", self._marker_pub),
-                          ("publisher", self._diag_pub),
-                          ("subscription", self._wrench_sub),
-                          ("subscription", self._geometry_sub),
-                          ("service", self._solve_srv)]
+            ContactGeometry,
+            "contact_geometry",
+            self._on_geometry,
+            GEOMETRY_QOS,
+            event_callbacks=_quiet_sub(),
+            qos_overriding_options=_qos_overrides(),
+        )
+        self._solve_srv = self.create_service(
+            SolveGrasp, "solve", self._on_solve, qos_profile=SERVICE_QOS
+        )
+        self._entities = [
+            ("lifecycle_publisher", self._forces_pub),
+            ("lifecycle_publisher", self._marker_pub),
+            ("publisher", self._diag_pub),
+            ("subscription", self._wrench_sub),
+            ("subscription", self._geometry_sub),
+            ("service", self._solve_srv),
+        ]
         self._period_ns = int(round(1e9 / values["publish_rate"]))
         self._publish_timer = self.create_timer(1.0 / values["publish_rate"], self._on_publish)
         self._marker_timer = self.create_timer(1.0 / values["marker_rate"], self._on_markers)
         self._publish_timer.cancel()  # started by on_activate
         self._marker_timer.cancel()
-        self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"],
-                                             self._on_diagnostics)
+        self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"], self._on_diagnostics)
         self._timers = [self._publish_timer, self._marker_timer, self._diag_timer]
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -450,7 +527,8 @@ class SolverNode(LifecycleNode):
         # "ready:" is what scripts and tests wait for (as before the lifecycle).
         self.get_logger().info(
             f"ready: active, answering commands (method={self._values['method']}, "
-            f"{self._grasp.m} contacts in frame '{self._frame_id}')")
+            f"{self._grasp.m} contacts in frame '{self._frame_id}')"
+        )
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -484,8 +562,9 @@ class SolverNode(LifecycleNode):
         """Replace the latched markers with a DELETEALL (see conv.clear_markers); the
         next activation draws them again."""
         try:
-            self._marker_pub.publish(conv.clear_markers(
-                frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg()))
+            self._marker_pub.publish(
+                conv.clear_markers(frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg())
+            )
         except Exception as exc:  # noqa: BLE001 -- a transition must not fail on it
             self.get_logger().warning(f"could not clear contact_markers: {exc!r}")
         self._marker_count = 0
@@ -536,8 +615,10 @@ class SolverNode(LifecycleNode):
                 return f"exact.weights needs one value per contact ({m}), got {len(weights)}"
         current = getattr(self, "_grasp", None)
         if current is not None and current.m > values["max_contacts"]:
-            return (f"max_contacts {values['max_contacts']} is below the {current.m} contacts "
-                    "of the geometry in use")
+            return (
+                f"max_contacts {values['max_contacts']} is below the {current.m} contacts "
+                "of the geometry in use"
+            )
         try:
             self._grasp_from_values(values)
         except conv.ConversionError as exc:
@@ -546,12 +627,16 @@ class SolverNode(LifecycleNode):
 
     def _grasp_from_values(self, values: dict):
         msg = conv.geometry_from_lists(
-            values["geometry.positions"], values["geometry.normals"],
-            values["geometry.friction"], engagement=values["geometry.engagement"],
+            values["geometry.positions"],
+            values["geometry.normals"],
+            values["geometry.friction"],
+            engagement=values["geometry.engagement"],
             bidirectional=values["geometry.bidirectional"],
-            frame_id=values["geometry.frame_id"])
-        return conv.geometry_to_grasp(msg, max_contacts=values["max_contacts"]), \
-            values["geometry.frame_id"]
+            frame_id=values["geometry.frame_id"],
+        )
+        return conv.geometry_to_grasp(msg, max_contacts=values["max_contacts"]), values[
+            "geometry.frame_id"
+        ]
 
     @staticmethod
     def _solver_options(values: dict) -> dict:
@@ -561,8 +646,14 @@ class SolverNode(LifecycleNode):
         takes flrs_core's pre-packed defaults instead of looking the options up per call.
         """
         flrs = {}
-        for name in ("convergence_offset", "stability_offset", "max_iterations",
-                     "extrapolate", "weighting", "analytic_exponent"):
+        for name in (
+            "convergence_offset",
+            "stability_offset",
+            "max_iterations",
+            "extrapolate",
+            "weighting",
+            "analytic_exponent",
+        ):
             value = values[f"flrs.{name}"]
             default = _FLRS_DEFAULTS.get(name, _NO_DEFAULT)
             if type(value) is not type(default) or value != default:
@@ -572,8 +663,12 @@ class SolverNode(LifecycleNode):
         optimal = {"max_iterations": values["exact.max_iterations"]}
         if weights and not (len(weights) == 1 and weights[0] == 0.0):
             exact["weights"] = np.asarray(weights, dtype=np.float64)
-        return {"flrs": flrs, "exact": exact, "optimal": optimal,
-                "warm_start": values["exact.warm_start"]}
+        return {
+            "flrs": flrs,
+            "exact": exact,
+            "optimal": optimal,
+            "warm_start": values["exact.warm_start"],
+        }
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         try:
@@ -586,8 +681,11 @@ class SolverNode(LifecycleNode):
             if reason:
                 self._reject("parameter", reason)
                 return SetParametersResult(successful=False, reason=reason)
-            if any(p.name in _GEOMETRY_KEYS for p in parameters) and self._configured \
-                    and not self._geometry_from_topic:
+            if (
+                any(p.name in _GEOMETRY_KEYS for p in parameters)
+                and self._configured
+                and not self._geometry_from_topic
+            ):
                 self._pending_grasp = self._grasp_from_values(values)
             return SetParametersResult(successful=True)
         except Exception as exc:  # noqa: BLE001
@@ -609,7 +707,8 @@ class SolverNode(LifecycleNode):
             elif self._geometry_from_topic and any(p.name in _GEOMETRY_KEYS for p in parameters):
                 self.get_logger().info(
                     "default geometry parameters changed; the geometry received on "
-                    "contact_geometry stays in use")
+                    "contact_geometry stays in use"
+                )
             self._dirty = True
         except Exception as exc:  # noqa: BLE001
             self._callback_errors += 1
@@ -629,8 +728,9 @@ class SolverNode(LifecycleNode):
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
             try:
-                flrs_core.solve(self._grasp, q, method=method,
-                                **self._options_for(method, self._grasp))
+                flrs_core.solve(
+                    self._grasp, q, method=method, **self._options_for(method, self._grasp)
+                )
             except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
                 self.get_logger().warning(f"warm-up solve with method={method} failed: {exc!r}")
         self._warmup_s = time.perf_counter() - t0
@@ -649,8 +749,13 @@ class SolverNode(LifecycleNode):
             kwargs = self._build_options(method, grasp)
             if current:
                 self._kwargs[method] = kwargs
-        if method != "flrs" and method != "clarabel" and self._options["warm_start"] \
-                and current and self._warm_dual:
+        if (
+            method != "flrs"
+            and method != "clarabel"
+            and self._options["warm_start"]
+            and current
+            and self._warm_dual
+        ):
             dual = self._warm_dual.get(id(grasp))
             if dual is not None:
                 if method == "auto":
@@ -668,7 +773,9 @@ class SolverNode(LifecycleNode):
             exact.pop("weights")  # weights for another number of contacts: defaults
             self.get_logger().warning(
                 f"exact.weights has {w.shape[0]} values but the grasp {grasp.m} contacts; "
-                "using default weights", throttle_duration_sec=THROTTLE_S)
+                "using default weights",
+                throttle_duration_sec=THROTTLE_S,
+            )
         if method == "clarabel":
             return exact
         exact.update(self._options["optimal"])
@@ -676,27 +783,45 @@ class SolverNode(LifecycleNode):
             return dict(self._options["flrs"], fallback_options=exact)
         return exact
 
-    def _solve(self, grasp, frame_id: str, wrench: np.ndarray, method: str, command_stamp,
-               now_ns: int, out: ContactForces | None = None):
+    def _solve(
+        self,
+        grasp,
+        frame_id: str,
+        wrench: np.ndarray,
+        method: str,
+        command_stamp,
+        now_ns: int,
+        out: ContactForces | None = None,
+    ):
         """Solve and write the ContactForces message (into ``out`` if given, which the
         stream reuses); never raises.  Returns ``(message, result or None)``."""
         t0 = time.perf_counter()
         try:
-            result = flrs_core.solve(grasp, wrench, method=method,
-                                     **self._options_for(method, grasp))
+            result = flrs_core.solve(
+                grasp, wrench, method=method, **self._options_for(method, grasp)
+            )
         except flrs_core.FLRSInputError as exc:
             self._window.rejected += 1
-            return conv.status_forces(ContactForces.STATUS_INVALID_INPUT, str(exc),
-                                      stamp=conv.ns_to_time(now_ns), frame_id=frame_id,
-                                      command_stamp=command_stamp, method=method), None
+            return conv.status_forces(
+                ContactForces.STATUS_INVALID_INPUT,
+                str(exc),
+                stamp=conv.ns_to_time(now_ns),
+                frame_id=frame_id,
+                command_stamp=command_stamp,
+                method=method,
+            ), None
         except Exception as exc:  # noqa: BLE001 -- a solver bug must not stop the node
             self._solver_errors += 1
             self._window.errors += 1
             self.get_logger().error(f"solver raised {exc!r}", throttle_duration_sec=THROTTLE_S)
-            return conv.status_forces(ContactForces.STATUS_SOLVER_ERROR,
-                                      f"solver raised {type(exc).__name__}: {exc}",
-                                      stamp=conv.ns_to_time(now_ns), frame_id=frame_id,
-                                      command_stamp=command_stamp, method=method), None
+            return conv.status_forces(
+                ContactForces.STATUS_SOLVER_ERROR,
+                f"solver raised {type(exc).__name__}: {exc}",
+                stamp=conv.ns_to_time(now_ns),
+                frame_id=frame_id,
+                command_stamp=command_stamp,
+                method=method,
+            ), None
         dt = time.perf_counter() - t0
         dual = result.dual if hasattr(result, "dual") else None
         if dual is not None and self._options["warm_start"] and grasp is self._grasp:
@@ -721,8 +846,14 @@ class SolverNode(LifecycleNode):
             w.errors += 1
         if out is None:
             out = ContactForces()
-        msg = conv.fill_forces(out, result, frame_id=frame_id, stamp_ns=now_ns,
-                               command_stamp=command_stamp, solve_time=dt)
+        msg = conv.fill_forces(
+            out,
+            result,
+            frame_id=frame_id,
+            stamp_ns=now_ns,
+            command_stamp=command_stamp,
+            solve_time=dt,
+        )
         if msg is not out:  # non-finite forces: withheld, reported as a solver error
             if result.status is not flrs_core.Status.FAILED:
                 self._solver_errors += 1
@@ -737,11 +868,18 @@ class SolverNode(LifecycleNode):
             now_ns = self._ros_clock.now().nanoseconds
         cmd = self._command
         if self._grasp is None:
-            return conv.status_forces(ContactForces.STATUS_NO_GEOMETRY, "no contact geometry yet",
-                                      stamp=conv.ns_to_time(now_ns))
+            return conv.status_forces(
+                ContactForces.STATUS_NO_GEOMETRY,
+                "no contact geometry yet",
+                stamp=conv.ns_to_time(now_ns),
+            )
         if cmd is None:
-            return conv.status_forces(ContactForces.STATUS_NO_COMMAND, "no wrench command yet",
-                                      stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id)
+            return conv.status_forces(
+                ContactForces.STATUS_NO_COMMAND,
+                "no wrench command yet",
+                stamp=conv.ns_to_time(now_ns),
+                frame_id=self._frame_id,
+            )
         timeout = self._values["command_timeout"]
         if timeout > 0.0:
             age = (now_ns - cmd.origin_ns) * 1e-9
@@ -754,25 +892,35 @@ class SolverNode(LifecycleNode):
                 since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
                 return conv.status_forces(
                     ContactForces.STATUS_STALE_COMMAND,
-                    f"latest command is {age:.3f} s old, {since} (command_timeout "
-                    f"{timeout} s)",
-                    stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id,
-                    command_stamp=cmd.stamp)
+                    f"latest command is {age:.3f} s old, {since} (command_timeout {timeout} s)",
+                    stamp=conv.ns_to_time(now_ns),
+                    frame_id=self._frame_id,
+                    command_stamp=cmd.stamp,
+                )
         if self._dirty or self._output is None:
             self._dirty = False
             if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
                 reason = cmd.rejected or (
-                    f"command frame '{cmd.frame_id}' differs from geometry frame "
-                    f"'{self._frame_id}'")
+                    f"command frame '{cmd.frame_id}' differs from geometry frame '{self._frame_id}'"
+                )
                 self._output = conv.status_forces(
-                    ContactForces.STATUS_INVALID_INPUT, f"command rejected: {reason}",
-                    stamp=conv.ns_to_time(now_ns), frame_id=self._frame_id,
-                    command_stamp=cmd.stamp)
+                    ContactForces.STATUS_INVALID_INPUT,
+                    f"command rejected: {reason}",
+                    stamp=conv.ns_to_time(now_ns),
+                    frame_id=self._frame_id,
+                    command_stamp=cmd.stamp,
+                )
                 self._last_result = None
             else:
                 self._output, self._last_result = self._solve(
-                    self._grasp, self._frame_id, cmd.wrench, self._values["method"], cmd.stamp,
-                    now_ns, self._stream_msg)
+                    self._grasp,
+                    self._frame_id,
+                    cmd.wrench,
+                    self._values["method"],
+                    cmd.stamp,
+                    now_ns,
+                    self._stream_msg,
+                )
             self._marker_dirty = True
         return self._output
 
@@ -801,7 +949,8 @@ class SolverNode(LifecycleNode):
             self._unwarned[kind] = 0
             self.get_logger().warning(
                 f"rejected {kind}: {reason}"
-                + (f" ({more} more rejected since the last warning)" if more else ""))
+                + (f" ({more} more rejected since the last warning)" if more else "")
+            )
         else:
             self._unwarned[kind] += 1
 
@@ -817,14 +966,18 @@ class SolverNode(LifecycleNode):
         ahead = stamp_ns - received_ns
         if ahead > self._values["clock_tolerance"] * 1e9:
             self._clock_notes["future_stamp"] += 1
-            self._clock_note(f"a command stamped {ahead * 1e-9:.3f} s ahead of this node's "
-                             "clock (clocks disagree?) is timed from its receipt")
+            self._clock_note(
+                f"a command stamped {ahead * 1e-9:.3f} s ahead of this node's "
+                "clock (clocks disagree?) is timed from its receipt"
+            )
             return received_ns
         if -ahead > CLOCK_EPOCH_GAP * 1e9:
             self._clock_notes["past_stamp"] += 1
-            self._clock_note(f"a command stamped {-ahead * 1e-9:.6g} s behind this node's "
-                             "clock (another clock: sim time? use_sim_time must agree) is "
-                             "timed from its receipt")
+            self._clock_note(
+                f"a command stamped {-ahead * 1e-9:.6g} s behind this node's "
+                "clock (another clock: sim time? use_sim_time must agree) is "
+                "timed from its receipt"
+            )
             return received_ns
         return stamp_ns
 
@@ -849,10 +1002,13 @@ class SolverNode(LifecycleNode):
         except conv.ConversionError as exc:
             reason = str(exc)
         if not reason and frame and frame != self._frame_id:
-            reason = (f"wrench frame '{frame}' differs from the geometry frame "
-                      f"'{self._frame_id}'; transform the wrench first")
-        self._command = _Command(q, stamp, frame, now_ns, self._command_origin(stamp, now_ns),
-                                 reason)
+            reason = (
+                f"wrench frame '{frame}' differs from the geometry frame "
+                f"'{self._frame_id}'; transform the wrench first"
+            )
+        self._command = _Command(
+            q, stamp, frame, now_ns, self._command_origin(stamp, now_ns), reason
+        )
         self._dirty = True
         if reason:
             self._reject("wrench", reason)
@@ -865,18 +1021,24 @@ class SolverNode(LifecycleNode):
             grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
             if not msg.header.frame_id:
                 raise conv.ConversionError(
-                    "geometry.header.frame_id", "is empty; name the object frame the "
-                    "contacts are given in")
+                    "geometry.header.frame_id",
+                    "is empty; name the object frame the contacts are given in",
+                )
         except conv.ConversionError as exc:
             # Answered once, with the geometry's stamp (as command_stamp) and the reason;
             # the last valid geometry stays in force.
             reason = f"contact_geometry rejected, the previous geometry stays in force: {exc}"
             self._reject("geometry", str(exc))
             if self._active:
-                self._forces_pub.publish(conv.status_forces(
-                    ContactForces.STATUS_INVALID_INPUT, reason,
-                    stamp=conv.ns_to_time(self._ros_clock.now().nanoseconds),
-                    frame_id=msg.header.frame_id, command_stamp=msg.header.stamp))
+                self._forces_pub.publish(
+                    conv.status_forces(
+                        ContactForces.STATUS_INVALID_INPUT,
+                        reason,
+                        stamp=conv.ns_to_time(self._ros_clock.now().nanoseconds),
+                        frame_id=msg.header.frame_id,
+                        command_stamp=msg.header.stamp,
+                    )
+                )
             return
         self._geometry_from_topic = True
         self._set_geometry(grasp, msg.header.frame_id)
@@ -917,9 +1079,14 @@ class SolverNode(LifecycleNode):
         forces = None if result is None else result.forces
         converged = bool(result is not None and result.converged)
         markers = conv.result_to_markers(
-            self._grasp, forces, converged, frame_id=self._frame_id,
+            self._grasp,
+            forces,
+            converged,
+            frame_id=self._frame_id,
             stamp=self.get_clock().now().to_msg(),
-            force_scale=self._values["marker_force_scale"], previous_count=self._marker_count)
+            force_scale=self._values["marker_force_scale"],
+            previous_count=self._marker_count,
+        )
         self._marker_count = self._grasp.m
         self._marker_pub.publish(markers)
 
@@ -928,8 +1095,9 @@ class SolverNode(LifecycleNode):
             return self._serve(request, response)
         except Exception as exc:  # noqa: BLE001
             self._callback_errors += 1
-            self.get_logger().error(f"solve service failed: {exc!r}",
-                                    throttle_duration_sec=THROTTLE_S)
+            self.get_logger().error(
+                f"solve service failed: {exc!r}", throttle_duration_sec=THROTTLE_S
+            )
             response.success = False
             response.message = f"internal error: {exc!r}"
             response.result.status = ContactForces.STATUS_SOLVER_ERROR
@@ -942,8 +1110,9 @@ class SolverNode(LifecycleNode):
 
         def refuse(status, reason):
             self._reject("request", reason)
-            response.result = conv.status_forces(status, reason, stamp=now,
-                                                 frame_id=request.geometry.header.frame_id)
+            response.result = conv.status_forces(
+                status, reason, stamp=now, frame_id=request.geometry.header.frame_id
+            )
             response.success = False
             response.message = reason
             return response
@@ -951,25 +1120,32 @@ class SolverNode(LifecycleNode):
         if not self._active:
             # Refused, not "unset": a client that checks only the status must see that
             # nothing was solved and why (ContactForces.msg documents this use).
-            return refuse(ContactForces.STATUS_INVALID_INPUT,
-                          f"request refused: solver_node is {self.lifecycle_state}, not "
-                          "active; activate it (lifecycle change_state) first")
+            return refuse(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"request refused: solver_node is {self.lifecycle_state}, not "
+                "active; activate it (lifecycle change_state) first",
+            )
         method = request.method or self._values["method"]
         methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
         if method not in methods:
-            return refuse(ContactForces.STATUS_INVALID_INPUT,
-                          f"method '{method}' is not one of {', '.join(methods)}")
+            return refuse(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"method '{method}' is not one of {', '.join(methods)}",
+            )
         if request.geometry.contacts:
             try:
-                grasp = conv.geometry_to_grasp(request.geometry,
-                                               max_contacts=self._values["max_contacts"])
+                grasp = conv.geometry_to_grasp(
+                    request.geometry, max_contacts=self._values["max_contacts"]
+                )
             except conv.ConversionError as exc:
                 return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
             frame = request.geometry.header.frame_id
             if not frame:  # as the contact_geometry topic: a geometry names its frame
-                return refuse(ContactForces.STATUS_INVALID_INPUT,
-                              "geometry.header.frame_id is empty; name the object frame the "
-                              "contacts are given in")
+                return refuse(
+                    ContactForces.STATUS_INVALID_INPUT,
+                    "geometry.header.frame_id is empty; name the object frame the "
+                    "contacts are given in",
+                )
         elif self._grasp is None:
             return refuse(ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current")
         else:
@@ -991,24 +1167,37 @@ class SolverNode(LifecycleNode):
         cmd = self._command
         timeout = self._values["command_timeout"]
         cmd_age = None if cmd is None else (now.nanoseconds - cmd.origin_ns) * 1e-9
-        geo_age = None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
+        geo_age = (
+            None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
+        )
         last = self._output
         share = w.converged / w.solves if w.solves else None
 
-        if w.errors or self._grasp is None or (
-                last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR):
-            level, text = DiagnosticStatus.ERROR, (
-                "no geometry" if self._grasp is None else f"{w.errors} solver errors")
+        if (
+            w.errors
+            or self._grasp is None
+            or (last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR)
+        ):
+            level, text = (
+                DiagnosticStatus.ERROR,
+                ("no geometry" if self._grasp is None else f"{w.errors} solver errors"),
+            )
         elif not self._active:
-            level, text = DiagnosticStatus.OK, (
-                f"{self.lifecycle_state}: not publishing contact forces")
+            level, text = (
+                DiagnosticStatus.OK,
+                (f"{self.lifecycle_state}: not publishing contact forces"),
+            )
         elif cmd is None:
             # Idle, not stale: a hand that has not been commanded yet is fine.
             level, text = DiagnosticStatus.OK, "idle: no wrench command yet"
         elif timeout > 0.0 and cmd_age > timeout:
             level, text = DiagnosticStatus.STALE, f"command {cmd_age:.2f} s old"
-        elif (share is not None and share < 1.0) or w.rejected or cmd.rejected or (
-                last is not None and not last.converged):
+        elif (
+            (share is not None and share < 1.0)
+            or w.rejected
+            or cmd.rejected
+            or (last is not None and not last.converged)
+        ):
             parts = []
             if share is not None and share < 1.0:
                 parts.append(f"converged {share:.0%} of {w.solves} solves")
@@ -1026,8 +1215,13 @@ class SolverNode(LifecycleNode):
         if unmatched and level == DiagnosticStatus.OK:
             level = DiagnosticStatus.WARN
         if unmatched:
-            text = "; ".join([text] + [f"{n} {what} not matched (incompatible QoS or type?)"
-                                       for what, n in unmatched.items()])
+            text = "; ".join(
+                [text]
+                + [
+                    f"{n} {what} not matched (incompatible QoS or type?)"
+                    for what, n in unmatched.items()
+                ]
+            )
 
         def fmt(x, spec=".6g"):
             return "n/a" if x is None else format(x, spec)
@@ -1056,8 +1250,12 @@ class SolverNode(LifecycleNode):
             ("last_rejected_request", self._last_reason["request"]),
             ("last_rejected_parameter", self._last_reason["parameter"]),
             ("lifecycle_state", self.lifecycle_state),
-            ("command_age_from", "none" if cmd is None else
-             ("receipt" if cmd.origin_ns == cmd.received_ns else "header.stamp")),
+            (
+                "command_age_from",
+                "none"
+                if cmd is None
+                else ("receipt" if cmd.origin_ns == cmd.received_ns else "header.stamp"),
+            ),
             ("commands_with_zero_stamp", str(self._clock_notes["zero_stamp"])),
             ("commands_stamped_in_future", str(self._clock_notes["future_stamp"])),
             ("commands_stamped_by_another_clock", str(self._clock_notes["past_stamp"])),
@@ -1069,14 +1267,15 @@ class SolverNode(LifecycleNode):
             ("geometry_age_s", fmt(geo_age, ".4f")),
             ("last_status", "none" if last is None else conv.status_name(last.status)),
             ("unmatched_wrench_publishers", str(unmatched.get("wrench publishers", 0))),
-            ("unmatched_forces_subscribers",
-             str(unmatched.get("contact_forces subscribers", 0))),
+            ("unmatched_forces_subscribers", str(unmatched.get("contact_forces subscribers", 0))),
         ]
         status = DiagnosticStatus(
-            level=level, name=f"{self.get_fully_qualified_name()}: contact force solver",
+            level=level,
+            name=f"{self.get_fully_qualified_name()}: contact force solver",
             message=text,
             hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=v) for k, v in values])
+            values=[KeyValue(key=k, value=v) for k, v in values],
+        )
         array = DiagnosticArray(status=[status])
         array.header.stamp = now.to_msg()
         self._diag_pub.publish(array)
@@ -1102,7 +1301,8 @@ class SolverNode(LifecycleNode):
                 self.get_logger().warning(
                     f"{n} {what} on the graph are not matched with this node: incompatible "
                     "QoS (e.g. best effort vs reliable) or message type",
-                    throttle_duration_sec=10.0)
+                    throttle_duration_sec=10.0,
+                )
             self._unmatched_seen[what] = n
         return out
 
@@ -1123,13 +1323,15 @@ class SolverNode(LifecycleNode):
 
 def _nearby(a, b) -> bool:
     """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
-    if a.m != b.m or not np.array_equal(a.bidirectional, b.bidirectional) \
-            or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0):
+    if (
+        a.m != b.m
+        or not np.array_equal(a.bidirectional, b.bidirectional)
+        or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0)
+    ):
         return False
     moved = float(np.max(np.linalg.norm(a.positions - b.positions, axis=1)))
     cos_turn = float(np.min(np.sum(a.normals * b.normals, axis=1)))
-    return moved <= WARM_KEEP_MOVE * max(a.scale, b.scale) \
-        and cos_turn >= math.cos(WARM_KEEP_ANGLE)
+    return moved <= WARM_KEEP_MOVE * max(a.scale, b.scale) and cos_turn >= math.cos(WARM_KEEP_ANGLE)
 
 
 def main(args=None) -> int:

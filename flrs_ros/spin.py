@@ -100,8 +100,10 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
     if failure:
         raise failure[0]
     _, loaded, compiled = flrs_core.kernel_counts()
-    say(f"kernels ready in {time.perf_counter() - t0:.1f} s "
-        f"({compiled} compiled, {loaded} loaded from the cache)")
+    say(
+        f"kernels ready in {time.perf_counter() - t0:.1f} s "
+        f"({compiled} compiled, {loaded} loaded from the cache)"
+    )
     return True
 
 

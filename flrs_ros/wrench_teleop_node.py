@@ -56,8 +56,17 @@ from . import qos
 from .params import describe, packaged_defaults
 from .spin import spin_until_stopped
 
-__all__ = ["WrenchTeleopNode", "KeyboardTeleop", "joy_wrench", "check_parameters", "main",
-           "DEFAULTS", "KEYS", "EXIT_OK", "EXIT_SETUP"]
+__all__ = [
+    "WrenchTeleopNode",
+    "KeyboardTeleop",
+    "joy_wrench",
+    "check_parameters",
+    "main",
+    "DEFAULTS",
+    "KEYS",
+    "EXIT_OK",
+    "EXIT_SETUP",
+]
 
 EXIT_OK, EXIT_SETUP = 0, 2
 
@@ -76,12 +85,18 @@ THROTTLE_S = 5.0
 
 #: key -> (component index, sign)
 KEYS = {
-    "q": (0, +1.0), "a": (0, -1.0),
-    "w": (1, +1.0), "s": (1, -1.0),
-    "e": (2, +1.0), "d": (2, -1.0),
-    "u": (3, +1.0), "j": (3, -1.0),
-    "i": (4, +1.0), "k": (4, -1.0),
-    "o": (5, +1.0), "l": (5, -1.0),
+    "q": (0, +1.0),
+    "a": (0, -1.0),
+    "w": (1, +1.0),
+    "s": (1, -1.0),
+    "e": (2, +1.0),
+    "d": (2, -1.0),
+    "u": (3, +1.0),
+    "j": (3, -1.0),
+    "i": (4, +1.0),
+    "k": (4, -1.0),
+    "o": (5, +1.0),
+    "l": (5, -1.0),
 }
 STEP_UP, STEP_DOWN = ("+", "="), ("-", "_")
 ZERO = (" ", "0")
@@ -111,36 +126,52 @@ DEFAULTS = {
 }
 
 _DESCRIPTORS = {
-    "mode": describe("keyboard (keys in this terminal) or joy (sensor_msgs/Joy on 'joy')",
-                     read_only=True, constraints="one of: keyboard, joy"),
-    "rate": describe("WrenchStamped publish rate [Hz]", read_only=True,
-                     floating=(0.1, 1000.0)),
-    "frame_id": describe("header.frame_id of the wrench (empty: the solver's geometry frame)",
-                         read_only=True),
-    "force_step": describe("Keyboard: force change per key [N]", floating=(0.0, 1.0e6),
-                           constraints="> 0"),
-    "torque_step": describe("Keyboard: torque change per key [N m]", floating=(0.0, 1.0e6),
-                            constraints="> 0"),
-    "step_factor": describe("Keyboard: '+' multiplies both steps by this, '-' divides",
-                            floating=(1.0, 100.0), constraints="> 1"),
-    "max_force": describe("Limit of each force component [N]", floating=(0.0, 1.0e6),
-                          constraints="> 0"),
-    "max_torque": describe("Limit of each torque component [N m]", floating=(0.0, 1.0e6),
-                           constraints="> 0"),
-    "joy.axes": describe("Joy: axis index for fx, fy, fz, tx, ty, tz (-1: not mapped)",
-                         constraints="6 integers >= -1"),
-    "joy.scales": describe("Joy: full deflection of each mapped axis, fx..tz [N, N m]",
-                           constraints="6 finite numbers"),
-    "joy.deadman_button": describe("Joy: button that must be held for a non-zero wrench",
-                                   integer=(0, 255)),
-    "joy.timeout": describe("Joy: zero wrench when no Joy message came for this long [s]",
-                            floating=(0.001, 3600.0)),
+    "mode": describe(
+        "keyboard (keys in this terminal) or joy (sensor_msgs/Joy on 'joy')",
+        read_only=True,
+        constraints="one of: keyboard, joy",
+    ),
+    "rate": describe("WrenchStamped publish rate [Hz]", read_only=True, floating=(0.1, 1000.0)),
+    "frame_id": describe(
+        "header.frame_id of the wrench (empty: the solver's geometry frame)", read_only=True
+    ),
+    "force_step": describe(
+        "Keyboard: force change per key [N]", floating=(0.0, 1.0e6), constraints="> 0"
+    ),
+    "torque_step": describe(
+        "Keyboard: torque change per key [N m]", floating=(0.0, 1.0e6), constraints="> 0"
+    ),
+    "step_factor": describe(
+        "Keyboard: '+' multiplies both steps by this, '-' divides",
+        floating=(1.0, 100.0),
+        constraints="> 1",
+    ),
+    "max_force": describe(
+        "Limit of each force component [N]", floating=(0.0, 1.0e6), constraints="> 0"
+    ),
+    "max_torque": describe(
+        "Limit of each torque component [N m]", floating=(0.0, 1.0e6), constraints="> 0"
+    ),
+    "joy.axes": describe(
+        "Joy: axis index for fx, fy, fz, tx, ty, tz (-1: not mapped)",
+        constraints="6 integers >= -1",
+    ),
+    "joy.scales": describe(
+        "Joy: full deflection of each mapped axis, fx..tz [N, N m]", constraints="6 finite numbers"
+    ),
+    "joy.deadman_button": describe(
+        "Joy: button that must be held for a non-zero wrench", integer=(0, 255)
+    ),
+    "joy.timeout": describe(
+        "Joy: zero wrench when no Joy message came for this long [s]", floating=(0.001, 3600.0)
+    ),
 }
 
 
 # --------------------------------------------------------------------------------------
 # The logic, without ROS
 # --------------------------------------------------------------------------------------
+
 
 def check_parameters(p: dict) -> str | None:
     """The reason why the parameter values ``p`` are refused, or None if they are fine.
@@ -158,8 +189,10 @@ def check_parameters(p: dict) -> str | None:
         return f"step_factor must be > 1, got {p['step_factor']!r}"
     axes, scales = list(p["joy.axes"]), list(p["joy.scales"])
     if len(axes) != 6 or any(int(a) < -1 for a in axes):
-        return (f"joy.axes must be 6 axis indices (fx, fy, fz, tx, ty, tz; -1 = not mapped), "
-                f"got {axes!r}")
+        return (
+            f"joy.axes must be 6 axis indices (fx, fy, fz, tx, ty, tz; -1 = not mapped), "
+            f"got {axes!r}"
+        )
     if len(scales) != 6 or not all(math.isfinite(s) for s in scales):
         return f"joy.scales must be 6 finite numbers (fx..tz), got {scales!r}"
     if p["joy.deadman_button"] < 0:
@@ -167,8 +200,16 @@ def check_parameters(p: dict) -> str | None:
     return None
 
 
-def joy_wrench(axes, buttons, mapping, scales, deadman: int, *, max_force: float = math.inf,
-               max_torque: float = math.inf) -> tuple[list, str | None]:
+def joy_wrench(
+    axes,
+    buttons,
+    mapping,
+    scales,
+    deadman: int,
+    *,
+    max_force: float = math.inf,
+    max_torque: float = math.inf,
+) -> tuple[list, str | None]:
     """Wrench (6 floats) from one Joy message's ``axes`` and ``buttons``.
 
     Zero unless ``buttons[deadman]`` is pressed.  A mapped axis that the message does not
@@ -224,8 +265,9 @@ class KeyboardTeleop:
         k = key.lower() if key in KEYS or key.lower() in KEYS else key
         if k in KEYS:
             i, sign = KEYS[k]
-            step, limit = ((self.force_step, self.max_force) if i < 3
-                           else (self.torque_step, self.max_torque))
+            step, limit = (
+                (self.force_step, self.max_force) if i < 3 else (self.torque_step, self.max_torque)
+            )
             value = self.wrench[i] + sign * step
             value = min(max(value, -limit), limit)
             self.wrench[i] = 0.0 if abs(value) < 1e-9 * step else float(value)
@@ -248,8 +290,10 @@ class KeyboardTeleop:
         """One line: the current wrench and steps."""
         f = " ".join(f"{v:+8.3f}" for v in self.wrench[:3])
         t = " ".join(f"{v:+8.4f}" for v in self.wrench[3:])
-        return (f"force [N] {f}   torque [N m] {t}   "
-                f"step {self.force_step:.4g} N, {self.torque_step:.4g} N m")
+        return (
+            f"force [N] {f}   torque [N m] {t}   "
+            f"step {self.force_step:.4g} N, {self.torque_step:.4g} N m"
+        )
 
 
 class _Terminal:
@@ -265,8 +309,10 @@ class _Terminal:
         import tty
 
         if not os.isatty(fd):
-            raise ValueError("keyboard mode needs a terminal on stdin (run it in a terminal, "
-                             "or use -p mode:=joy)")
+            raise ValueError(
+                "keyboard mode needs a terminal on stdin (run it in a terminal, "
+                "or use -p mode:=joy)"
+            )
         self.fd = fd
         self._termios = termios
         self.saved = termios.tcgetattr(fd)
@@ -298,10 +344,12 @@ class _Terminal:
 # Node
 # --------------------------------------------------------------------------------------
 
+
 def _guarded(kind: str):
     """Wrap a callback so that no exception escapes into the executor (as solver_node's
     callbacks are): count it, log it (throttled), and make the wrench zero until a
     callback succeeds again; the fixed-rate stream goes on."""
+
     def decorate(fn):
         @functools.wraps(fn)
         def wrapper(self, *args):
@@ -316,9 +364,12 @@ def _guarded(kind: str):
                     self._keyboard.wrench = [0.0] * 6
                 self.get_logger().error(
                     f"{kind} callback failed, publishing a zero wrench: {exc!r}",
-                    throttle_duration_sec=THROTTLE_S)
+                    throttle_duration_sec=THROTTLE_S,
+                )
                 return None
+
         return wrapper
+
     return decorate
 
 
@@ -326,12 +377,19 @@ class WrenchTeleopNode(Node):
     """Publishes the keyboard's or the joystick's wrench at ``rate``; ``finished`` is
     done when the user quits (keyboard)."""
 
-    def __init__(self, node_name: str = "wrench_teleop_node", *, stdin_fd: int | None = None,
-                 stdout=None, **kwargs):
+    def __init__(
+        self,
+        node_name: str = "wrench_teleop_node",
+        *,
+        stdin_fd: int | None = None,
+        stdout=None,
+        **kwargs,
+    ):
         super().__init__(node_name, **kwargs)
         defaults = dict(DEFAULTS)
-        defaults.update({k: v for k, v in packaged_defaults("wrench_teleop_node").items()
-                         if k in DEFAULTS})
+        defaults.update(
+            {k: v for k, v in packaged_defaults("wrench_teleop_node").items() if k in DEFAULTS}
+        )
         for name, value in defaults.items():
             self.declare_parameter(name, value, _DESCRIPTORS[name])
         p = {name: self._value(name) for name in DEFAULTS}
@@ -353,11 +411,13 @@ class WrenchTeleopNode(Node):
         self._held = False  # the deadman button, as of the last Joy message
         self._joy_warned = {}  # problem -> monotonic time of its last warning
         if p["mode"] == "keyboard":
-            self._keyboard = KeyboardTeleop(p["force_step"], p["torque_step"],
-                                            p["step_factor"], p["max_force"], p["max_torque"])
+            self._keyboard = KeyboardTeleop(
+                p["force_step"], p["torque_step"], p["step_factor"], p["max_force"], p["max_torque"]
+            )
             self._terminal = _Terminal(sys.stdin.fileno() if stdin_fd is None else stdin_fd)
-            self._say(HELP.format(topic=self._pub.topic_name, rate=p["rate"],
-                                  factor=p["step_factor"]))
+            self._say(
+                HELP.format(topic=self._pub.topic_name, rate=p["rate"], factor=p["step_factor"])
+            )
             self._say(self._keyboard.line())
             self._key_timer = self.create_timer(KEY_POLL_S, self._on_keys)
         else:
@@ -373,10 +433,14 @@ class WrenchTeleopNode(Node):
         self._timer = self.create_timer(1.0 / p["rate"], self._on_tick)
         self.get_logger().info(
             f"{p['mode']} mode: publishing {self._pub.topic_name} at {p['rate']:g} Hz, "
-            f"frame '{p['frame_id']}'" + (
+            f"frame '{p['frame_id']}'"
+            + (
                 f"; Joy on {self._joy_sub.topic_name}, deadman button "
                 f"{p['joy.deadman_button']}, timeout {p['joy.timeout']:g} s"
-                if self._joy_sub is not None else ""))
+                if self._joy_sub is not None
+                else ""
+            )
+        )
 
     def _value(self, name):
         v = self.get_parameter(name).value
@@ -394,8 +458,9 @@ class WrenchTeleopNode(Node):
         for param in params:
             if param.name in values:
                 v = param.value
-                values[param.name] = list(v) if hasattr(v, "__len__") and \
-                    not isinstance(v, str) else v
+                values[param.name] = (
+                    list(v) if hasattr(v, "__len__") and not isinstance(v, str) else v
+                )
         reason = check_parameters(values)
         if reason is not None:
             return SetParametersResult(successful=False, reason=reason)
@@ -438,10 +503,15 @@ class WrenchTeleopNode(Node):
     @_guarded("joy")
     def _on_joy(self, msg) -> None:
         self._last_joy = time.monotonic()
-        wrench, problem = joy_wrench(msg.axes, msg.buttons, self.p["joy.axes"],
-                                     self.p["joy.scales"], self.p["joy.deadman_button"],
-                                     max_force=self.p["max_force"],
-                                     max_torque=self.p["max_torque"])
+        wrench, problem = joy_wrench(
+            msg.axes,
+            msg.buttons,
+            self.p["joy.axes"],
+            self.p["joy.scales"],
+            self.p["joy.deadman_button"],
+            max_force=self.p["max_force"],
+            max_torque=self.p["max_torque"],
+        )
         if problem is not None:
             self._warn_joy(problem)
         if self._silent:
@@ -467,8 +537,7 @@ class WrenchTeleopNode(Node):
         if len(self._joy_warned) > 64:
             self._joy_warned.clear()
         self._joy_warned[problem] = now
-        self.get_logger().warning(f"{problem}: check the joy.* parameters and the joystick "
-                                  "driver")
+        self.get_logger().warning(f"{problem}: check the joy.* parameters and the joystick driver")
 
     def _check_silence(self) -> None:
         if self._last_joy is None or self._silent:
@@ -480,7 +549,8 @@ class WrenchTeleopNode(Node):
             self._held = False
             self.get_logger().warning(
                 f"no Joy message for {self.p['joy.timeout']:g} s: zero wrench until the "
-                "joystick is heard again")
+                "joystick is heard again"
+            )
 
     # publishing --------------------------------------------------------------------------
 

@@ -19,8 +19,13 @@ NUMBER = re.compile(r"-?\d[\d,]*(?:\.\d+)?")
 
 
 def _run(script, *args, timeout=240, check=True):
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), *args], cwd=ROOT,
-                         capture_output=True, text=True, timeout=timeout)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     if check:
         assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     return out
@@ -77,9 +82,13 @@ def test_bench_flrs_strict_exits_1_exactly_when_a_floor_is_missed():
     assert out.returncode == (0 if all(verdicts.values()) else 1), out.stdout + out.stderr
 
 
-EXACT_FLOORS = ("cold median <= 10 us for m <= 5", "cold median <= 30 us for m = 10",
-                "p99 <= 100 us for every m", "warm median <= 3 us (every m)",
-                ">= 5x faster than min(Clarabel, QOCO) at every m")
+EXACT_FLOORS = (
+    "cold median <= 10 us for m <= 5",
+    "cold median <= 30 us for m = 10",
+    "p99 <= 100 us for every m",
+    "warm median <= 3 us (every m)",
+    ">= 5x faster than min(Clarabel, QOCO) at every m",
+)
 
 
 def _check_exact_output(text):
@@ -118,8 +127,12 @@ def test_bench_exact_strict_exits_1_exactly_when_a_floor_is_missed():
 def test_soak_core_finds_nothing_claimed_valid_that_is_not():
     text = _run("soak_core.py", "--seconds", "5").stdout
     # soak_core exits 1 when any of these is not zero; the lines must also be there.
-    for line in ("invalid but claimed valid: 0", "auto not converged on feasible: 0",
-                 "iteration cap exceeded: 0", "exceptions: 0"):
+    for line in (
+        "invalid but claimed valid: 0",
+        "auto not converged on feasible: 0",
+        "iteration cap exceeded: 0",
+        "exceptions: 0",
+    ):
         assert line in text
 
 
@@ -142,8 +155,7 @@ def test_bench_teleop_prints_its_floors():
     cleanly.  Not whether the floors were met: that is the machine's load."""
     pytest.importorskip("rclpy")
     pytest.importorskip("sensor_msgs.msg")
-    out = _run("bench_teleop.py", "--duration", "2", "--releases", "2", "--strict",
-               check=False)
+    out = _run("bench_teleop.py", "--duration", "2", "--releases", "2", "--strict", check=False)
     text = out.stdout
     verdicts = _floor_verdicts(text)
     for name in TELEOP_FLOORS:

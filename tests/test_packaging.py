@@ -32,7 +32,9 @@ leaked = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
 assert not leaked, leaked
 print("ok")
 """
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=240
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().endswith("ok")
 
@@ -66,9 +68,18 @@ def test_package_xml_is_format_3_ament_python_named_flrs_ros():
 
 def test_package_xml_declares_every_runtime_dependency():
     deps = {e.text for e in _package_xml().findall("exec_depend")}
-    for needed in ("rclpy", "geometry_msgs", "std_msgs", "visualization_msgs", "diagnostic_msgs",
-                   "flrs_interfaces", "python3-numpy", "python3-scipy", "python3-numba",
-                   "python3-yaml"):  # python3-yaml: flrs_ros.params reads config/*.yaml
+    for needed in (
+        "rclpy",
+        "geometry_msgs",
+        "std_msgs",
+        "visualization_msgs",
+        "diagnostic_msgs",
+        "flrs_interfaces",
+        "python3-numpy",
+        "python3-scipy",
+        "python3-numba",
+        "python3-yaml",
+    ):  # python3-yaml: flrs_ros.params reads config/*.yaml
         assert needed in deps, needed
 
 
@@ -84,8 +95,13 @@ def test_python_requires_is_the_interface_packages():
     import tomllib
 
     tree = ast.parse((ROOT / "setup.py").read_text())
-    declared = [kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-                for kw in node.keywords if kw.arg == "python_requires"]
+    declared = [
+        kw.value.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        for kw in node.keywords
+        if kw.arg == "python_requires"
+    ]
     pyproject = tomllib.loads((ROOT / "flrs_interfaces_py" / "pyproject.toml").read_text())
     assert declared == [">=3.11"] == [pyproject["project"]["requires-python"]]
 
@@ -100,8 +116,13 @@ def test_interface_package_is_an_ament_cmake_package_named_flrs_interfaces():
 
 def test_versions_agree():
     tree = ast.parse((ROOT / "setup.py").read_text())
-    versions = [kw.value.value for node in ast.walk(tree) if isinstance(node, ast.Call)
-                for kw in node.keywords if kw.arg == "version"]
+    versions = [
+        kw.value.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        for kw in node.keywords
+        if kw.arg == "version"
+    ]
     assert versions == [_package_xml().findtext("version")]
 
 
@@ -121,15 +142,21 @@ def test_console_scripts_are_installed_and_point_at_main():
     assert eps.get("load_generator_node") == "flrs_ros.entry:load_generator_node"
     assert eps.get("flrs-compile") == "flrs_core.compile:main"
     bindir = pathlib.Path(sys.executable).parent
-    assert (bindir / "solver_node").exists() or (bindir.parent / "lib" / "flrs_ros" / "solver_node").exists()
+    assert (bindir / "solver_node").exists() or (
+        bindir.parent / "lib" / "flrs_ros" / "solver_node"
+    ).exists()
 
 
 def test_readme_opens_with_the_two_commands_ci_runs():
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     blocks = readme.split("```")
     first_code = [b for b in blocks[1::2]][:2]
-    commands = [line.strip() for b in first_code for line in b.splitlines()
-                if line.strip() and not line.strip().startswith("#") and line.strip() not in ("bash", "sh")]
+    commands = [
+        line.strip()
+        for b in first_code
+        for line in b.splitlines()
+        if line.strip() and not line.strip().startswith("#") and line.strip() not in ("bash", "sh")
+    ]
     assert commands[:2] == ["bash scripts/dev.sh demo", "bash scripts/dev.sh test"]
     ci = (ROOT / ".ci" / "run").read_text()
     assert "bash scripts/dev.sh test" in ci
@@ -145,8 +172,13 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
     colcon = shutil.which("colcon") or str(pathlib.Path(sys.executable).parent / "colcon")
     if not os.path.exists(colcon):
         pytest.skip("colcon is not installed in this environment")
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.split()
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     ws = tmp_path / "ws"
     for rel in files:
         if rel.startswith((".venv", "log/", "results/")):
@@ -158,8 +190,14 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
     env = dict(os.environ)
     env["AMENT_PREFIX_PATH"] = sys.prefix
     env["PATH"] = str(pathlib.Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
-    out = subprocess.run([colcon, "build", "--merge-install", "--base-paths", ".", "flrs_interfaces_py"],
-                         cwd=ws, env=env, capture_output=True, text=True, timeout=600)
+    out = subprocess.run(
+        [colcon, "build", "--merge-install", "--base-paths", ".", "flrs_interfaces_py"],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     for script in ("solver_node", "load_generator_node"):
         path = ws / "install" / "lib" / "flrs_ros" / script
@@ -167,8 +205,9 @@ def test_colcon_builds_both_packages_and_puts_the_scripts_where_ros2_run_looks(t
         assert "flrs_ros.entry" in path.read_text() or "load_entry_point" in path.read_text()
     assert (ws / "install" / "share" / "flrs_ros" / "config" / "solver_node.yaml").exists()
     assert list((ws / "install").rglob("flrs_interfaces/msg/_contact_forces.py"))
-    build_log = "".join(p.read_text(errors="replace")
-                        for p in (ws / "log").rglob("flrs_ros/stdout*.log"))
+    build_log = "".join(
+        p.read_text(errors="replace") for p in (ws / "log").rglob("flrs_ros/stdout*.log")
+    )
     assert "flrs-compile: kernels ready in" in build_log, build_log[-3000:]
     _installed_solver_starts_without_compiling(ws, env)
 
@@ -183,14 +222,29 @@ def _installed_solver_starts_without_compiling(ws, env):
 
     flrs_core.warmup()  # the shared cache holds this source's kernels from here on
     env = dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE="OFF", PYTHONUNBUFFERED="1")
-    where = subprocess.run(["bash", "-c", f"source {ws}/install/setup.bash && exec {sys.executable} "
-                            "-c 'import flrs_core; print(flrs_core.__file__)'"],
-                           env=env, cwd=ws.parent, capture_output=True, text=True, timeout=120)
+    where = subprocess.run(
+        [
+            "bash",
+            "-c",
+            f"source {ws}/install/setup.bash && exec {sys.executable} "
+            "-c 'import flrs_core; print(flrs_core.__file__)'",
+        ],
+        env=env,
+        cwd=ws.parent,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert where.stdout.strip().startswith(str(ws / "install")), where.stdout + where.stderr
     script = ws / "install" / "lib" / "flrs_ros" / "solver_node"
-    proc = subprocess.Popen(["bash", "-c", f"source {ws}/install/setup.bash && exec {script}"],
-                            env=env, cwd=ws.parent, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = subprocess.Popen(
+        ["bash", "-c", f"source {ws}/install/setup.bash && exec {script}"],
+        env=env,
+        cwd=ws.parent,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines = []
     try:
         deadline = time.monotonic() + 180.0
@@ -213,14 +267,28 @@ def _installed_solver_starts_without_compiling(ws, env):
     assert "ready:" in log and "(0 compiled," in log, log
 
 
-@pytest.mark.parametrize("inherited, expected", [(None, "LOCALHOST"), ("SUBNET", "LOCALHOST"),
-                                                 ("SYSTEM_DEFAULT", "LOCALHOST"), ("OFF", "OFF")])
+@pytest.mark.parametrize(
+    "inherited, expected",
+    [(None, "LOCALHOST"), ("SUBNET", "LOCALHOST"), ("SYSTEM_DEFAULT", "LOCALHOST"), ("OFF", "OFF")],
+)
 def test_dev_sh_keeps_dds_on_loopback_whatever_the_caller_exported(inherited, expected):
     env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}
     if inherited is not None:
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = inherited
-    out = subprocess.run(["bash", str(ROOT / "scripts" / "dev.sh"), "run", "python", "-c",
-                          "import os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])"],
-                         env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [
+            "bash",
+            str(ROOT / "scripts" / "dev.sh"),
+            "run",
+            "python",
+            "-c",
+            "import os; print(os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'])",
+        ],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip().splitlines()[-1] == expected

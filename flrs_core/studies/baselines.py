@@ -43,10 +43,20 @@ import scipy.sparse as sp
 from ..grasp import Grasp, grasp_matrix
 
 __all__ = [
-    "SQPResult", "NakamuraSQP", "nakamura_sqp", "friction_quadratic_forms",
-    "yoshikawa_grasping_basis", "yoshikawa_manipulating_basis", "yoshikawa_manipulating_forces",
-    "YoshikawaSQP", "yoshikawa_forces", "yoshikawa_two_contact_seed",
-    "yoshikawa_two_contact_consistent", "QocoSolver", "PyramidDAQP", "pyramid_rows",
+    "SQPResult",
+    "NakamuraSQP",
+    "nakamura_sqp",
+    "friction_quadratic_forms",
+    "yoshikawa_grasping_basis",
+    "yoshikawa_manipulating_basis",
+    "yoshikawa_manipulating_forces",
+    "YoshikawaSQP",
+    "yoshikawa_forces",
+    "yoshikawa_two_contact_seed",
+    "yoshikawa_two_contact_consistent",
+    "QocoSolver",
+    "PyramidDAQP",
+    "pyramid_rows",
 ]
 
 
@@ -100,8 +110,17 @@ class _ConeSQP:
     Extra linear constraints ``y >= 0`` when ``nonnegative``.
     """
 
-    def __init__(self, grasp: Grasp, A: np.ndarray, cone_shift: float, nonnegative: bool,
-                 gradients: str, ftol: float, maxiter: int, form: str = "cone"):
+    def __init__(
+        self,
+        grasp: Grasp,
+        A: np.ndarray,
+        cone_shift: float,
+        nonnegative: bool,
+        gradients: str,
+        ftol: float,
+        maxiter: int,
+        form: str = "cone",
+    ):
         if gradients not in ("numeric", "analytic"):
             raise ValueError(f"gradients must be 'numeric' or 'analytic', got {gradients!r}")
         if form not in ("cone", "quadratic"):
@@ -138,8 +157,9 @@ class _ConeSQP:
             u = self.n - (self.beta / nr)[:, None] * G
             return np.einsum("ij,ijb->ib", u, self.Ai)
         BG = np.einsum("ijk,ik->ij", self.B, G)
-        return np.vstack((-2.0 * np.einsum("ij,ijb->ib", BG, self.Ai),
-                          np.einsum("ij,ijb->ib", self.n, self.Ai)))
+        return np.vstack(
+            (-2.0 * np.einsum("ij,ijb->ib", BG, self.Ai), np.einsum("ij,ijb->ib", self.n, self.Ai))
+        )
 
     def _constraints(self, F0):
         def fun(y):
@@ -169,14 +189,26 @@ class _ConeSQP:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             res = scipy.optimize.minimize(
-                h, self.y0 if y0 is None else y0, jac=dh if self.analytic else None,
-                method="SLSQP", constraints=[self._constraints(F0)],
-                options={"ftol": self.ftol, "maxiter": self.maxiter})
+                h,
+                self.y0 if y0 is None else y0,
+                jac=dh if self.analytic else None,
+                method="SLSQP",
+                constraints=[self._constraints(F0)],
+                options={"ftol": self.ftol, "maxiter": self.maxiter},
+            )
         F = self._forces(F0, res.x)
         margins = _true_margins(self.grasp, F)
         mmin = float(margins.min())
-        return SQPResult(F, float(np.linalg.norm(F)), int(res.nit), int(res.nfev), bool(res.success),
-                         bool(mmin >= -1e-9), mmin, str(res.message))
+        return SQPResult(
+            F,
+            float(np.linalg.norm(F)),
+            int(res.nit),
+            int(res.nfev),
+            bool(res.success),
+            bool(mmin >= -1e-9),
+            mmin,
+            str(res.message),
+        )
 
 
 class NakamuraSQP(_ConeSQP):
@@ -200,11 +232,20 @@ class NakamuraSQP(_ConeSQP):
     True
     """
 
-    def __init__(self, grasp: Grasp, cone_shift: float = 0.05, *, gradients: str = "analytic",
-                 ftol: float = 1e-10, maxiter: int = 200, form: str = "cone"):
+    def __init__(
+        self,
+        grasp: Grasp,
+        cone_shift: float = 0.05,
+        *,
+        gradients: str = "analytic",
+        ftol: float = 1e-10,
+        maxiter: int = 200,
+        form: str = "cone",
+    ):
         W = grasp.grasp_matrix
-        super().__init__(grasp, scipy.linalg.null_space(W), cone_shift, False, gradients, ftol,
-                         maxiter, form)
+        super().__init__(
+            grasp, scipy.linalg.null_space(W), cone_shift, False, gradients, ftol, maxiter, form
+        )
         self.pinv = grasp.pinv
 
     def solve(self, wrench, y0=None) -> SQPResult:
@@ -235,8 +276,8 @@ def yoshikawa_grasping_basis(grasp: Grasp) -> np.ndarray:
     e = grasp.internal_directions
     Bg = np.zeros((9, 3))
     for col, (i, j) in enumerate(((1, 2), (0, 2), (0, 1))):
-        Bg[3 * i:3 * i + 3, col] = e[i, j]
-        Bg[3 * j:3 * j + 3, col] = e[j, i]
+        Bg[3 * i : 3 * i + 3, col] = e[i, j]
+        Bg[3 * j : 3 * j + 3, col] = e[j, i]
     return Bg
 
 
@@ -263,7 +304,7 @@ def yoshikawa_manipulating_basis(grasp: Grasp, k) -> np.ndarray:
     Bm[0:3, 1], Bm[6:9, 1] = (1 - k2) * ebar[0, 2], k2 * ebar[2, 0]
     Bm[0:3, 2], Bm[3:6, 2] = k3 * ebar[0, 1], (1 - k3) * ebar[1, 0]
     for i in range(3):
-        Bm[3 * i:3 * i + 3, 3 + i] = eb0[i]
+        Bm[3 * i : 3 * i + 3, 3 + i] = eb0[i]
     return Bm
 
 
@@ -302,10 +343,19 @@ class YoshikawaSQP(_ConeSQP):
     ``CONSTR`` and the same tolerances as its Nakamura runs).
     """
 
-    def __init__(self, grasp: Grasp, cone_shift: float = 0.0, *, gradients: str = "analytic",
-                 ftol: float = 1e-10, maxiter: int = 200, form: str = "cone"):
-        super().__init__(grasp, yoshikawa_grasping_basis(grasp), cone_shift, True, gradients, ftol,
-                         maxiter, form)
+    def __init__(
+        self,
+        grasp: Grasp,
+        cone_shift: float = 0.0,
+        *,
+        gradients: str = "analytic",
+        ftol: float = 1e-10,
+        maxiter: int = 200,
+        form: str = "cone",
+    ):
+        super().__init__(
+            grasp, yoshikawa_grasping_basis(grasp), cone_shift, True, gradients, ftol, maxiter, form
+        )
 
     def solve(self, wrench) -> SQPResult:
         Fm, _, _ = yoshikawa_manipulating_forces(self.grasp, wrench)
@@ -320,15 +370,15 @@ def yoshikawa_forces(grasp: Grasp, wrench, cone_shift: float = 0.0, **kwargs) ->
 def _two_contact_example(mu):
     """Planar data of the seed's two-contact example (eqs. 2.40-2.42, 2.60-2.63)."""
     W = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1], [0, 1, 0, -1]])  # (fx, fy, mz), p = (+-1, 0)
-    Bg = np.array([-1.0, 0, 1, 0])                                 # eq. 2.60
+    Bg = np.array([-1.0, 0, 1, 0])  # eq. 2.60
     e12, e21 = np.array([-1.0, 0]), np.array([1.0, 0])
-    e10, e20 = np.array([0.0, -1]), np.array([0.0, 1])             # eq. 2.61
-    k1 = -1.0                                                      # the seed's choice
+    e10, e20 = np.array([0.0, -1]), np.array([0.0, 1])  # eq. 2.61
+    k1 = -1.0  # the seed's choice
     Bm = np.zeros((4, 3))
-    Bm[0:2, 0], Bm[2:4, 0] = k1 * e12, (1 - k1) * e21              # eq. 2.62
+    Bm[0:2, 0], Bm[2:4, 0] = k1 * e12, (1 - k1) * e21  # eq. 2.62
     Bm[0:2, 1], Bm[2:4, 2] = e10, e20
-    Q = np.array([1.0, 1.0, 0.0])                                  # eq. 2.41
-    hm = np.linalg.solve(W @ Bm, Q)                                # eq. 2.63
+    Q = np.array([1.0, 1.0, 0.0])  # eq. 2.41
+    hm = np.linalg.solve(W @ Bm, Q)  # eq. 2.63
     return W, Bg, Bm, hm, Bm @ hm, 1.0 / (1.0 + mu * mu)
 
 
@@ -386,16 +436,28 @@ class QocoSolver:
         G = np.zeros((n, n))
         for i in range(m):
             T = grasp.frames[i]
-            G[3 * i, 3 * i:3 * i + 3] = -grasp.friction[i] * T[:, 0]
-            G[3 * i + 1, 3 * i:3 * i + 3] = -T[:, 1]
-            G[3 * i + 2, 3 * i:3 * i + 3] = -T[:, 2]
+            G[3 * i, 3 * i : 3 * i + 3] = -grasp.friction[i] * T[:, 0]
+            G[3 * i + 1, 3 * i : 3 * i + 3] = -T[:, 1]
+            G[3 * i + 2, 3 * i : 3 * i + 3] = -T[:, 2]
         opts = {"verbose": 0, "abstol": 1e-9, "reltol": 1e-9}
         opts.update(settings)
         self.m = m
         self.solver = qoco.QOCO()
-        self.solver.setup(n, n, 6, sp.identity(n, format="csc"), np.zeros(n),
-                          sp.csc_matrix(grasp_matrix(grasp.positions)), np.zeros(6),
-                          sp.csc_matrix(G), np.zeros(n), 0, m, np.full(m, 3), **opts)
+        self.solver.setup(
+            n,
+            n,
+            6,
+            sp.identity(n, format="csc"),
+            np.zeros(n),
+            sp.csc_matrix(grasp_matrix(grasp.positions)),
+            np.zeros(6),
+            sp.csc_matrix(G),
+            np.zeros(n),
+            0,
+            m,
+            np.full(m, 3),
+            **opts,
+        )
 
     def solve(self, wrench):
         """Returns ``(forces (m, 3), status str, iterations)``."""
@@ -419,7 +481,7 @@ def pyramid_rows(grasp: Grasp, sides: int) -> np.ndarray:
         for j in range(sides):
             phi = 2.0 * math.pi * (j + 0.5) / sides
             d = math.cos(phi) * T[:, 1] + math.sin(phi) * T[:, 2]
-            rows[i * sides + j, 3 * i:3 * i + 3] = d - grasp.friction[i] * c * T[:, 0]
+            rows[i * sides + j, 3 * i : 3 * i + 3] = d - grasp.friction[i] * c * T[:, 0]
     return rows
 
 

@@ -25,9 +25,21 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "PLANAR_COUNT", "planar_angles", "planar_wrenches", "random_spatial_wrenches",
-    "time_per_call", "time_samples", "timed", "rms", "percentile", "write_csv", "pyplot", "save_figure",
-    "Report", "cpu_model", "seed_iterations",
+    "PLANAR_COUNT",
+    "planar_angles",
+    "planar_wrenches",
+    "random_spatial_wrenches",
+    "time_per_call",
+    "time_samples",
+    "timed",
+    "rms",
+    "percentile",
+    "write_csv",
+    "pyplot",
+    "save_figure",
+    "Report",
+    "cpu_model",
+    "seed_iterations",
 ]
 
 #: Number of planar wrenches of eq. (7.2).

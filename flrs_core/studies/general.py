@@ -86,39 +86,124 @@ def run_general(out, quick=False, count=None, seed=GENERAL_SEED) -> Report:
                 auto_infeasible += 1
             else:
                 auto_other += 1
-            inst_rows.append([m, j, inst.shape, inst.family, o.status.value, o.force_norm if ok else np.nan,
-                              r.status.value, int(seed_iterations(r.iterations)),
-                              r.force_norm if r.converged else np.nan, gap, r.message.split(":")[0],
-                              r300.status.value, int(seed_iterations(r300.iterations)),
-                              a.status.value, a.method, a.fallbacks])
+            inst_rows.append(
+                [
+                    m,
+                    j,
+                    inst.shape,
+                    inst.family,
+                    o.status.value,
+                    o.force_norm if ok else np.nan,
+                    r.status.value,
+                    int(seed_iterations(r.iterations)),
+                    r.force_norm if r.converged else np.nan,
+                    gap,
+                    r.message.split(":")[0],
+                    r300.status.value,
+                    int(seed_iterations(r300.iterations)),
+                    a.status.value,
+                    a.method,
+                    a.fallbacks,
+                ]
+            )
         share = solved / feas if feas else np.nan
         share300 = solved300 / feas if feas else np.nan
         auto_share = (auto_flrs + auto_fallback) / feas if feas else np.nan
-        rows.append([m, count, feas, infeas, other, solved, share, solved300, share300, capped, stalled,
-                     percentile(its, 50), percentile(its, 90), float(np.max(its)) if its else np.nan,
-                     percentile(gaps, 50), percentile(gaps, 90), float(np.max(gaps)) if gaps else np.nan,
-                     percentile(gaps_abs, 50), auto_flrs, auto_fallback, auto_infeasible, auto_other,
-                     auto_invalid, auto_share, false_conv])
+        rows.append(
+            [
+                m,
+                count,
+                feas,
+                infeas,
+                other,
+                solved,
+                share,
+                solved300,
+                share300,
+                capped,
+                stalled,
+                percentile(its, 50),
+                percentile(its, 90),
+                float(np.max(its)) if its else np.nan,
+                percentile(gaps, 50),
+                percentile(gaps, 90),
+                float(np.max(gaps)) if gaps else np.nan,
+                percentile(gaps_abs, 50),
+                auto_flrs,
+                auto_fallback,
+                auto_infeasible,
+                auto_other,
+                auto_invalid,
+                auto_share,
+                false_conv,
+            ]
+        )
         if not feas:
-            rep.say(f"m={m:2d}: feasible 0/{count} (random wrenches are outside the rank-{5 if m == 2 else 6} "
-                    f"grasp's reach); auto: {auto_infeasible} infeasible with certificate, {auto_other} other")
+            rep.say(
+                f"m={m:2d}: feasible 0/{count} (random wrenches are outside the rank-{5 if m == 2 else 6} "
+                f"grasp's reach); auto: {auto_infeasible} infeasible with certificate, {auto_other} other"
+            )
             continue
-        rep.say(f"m={m:2d}: feasible {feas}/{count}, FLRS solves {share:6.1%} (cap 300: {share300:6.1%}; "
-                f"rest: {capped} capped, {stalled} stalled), iterations med/p90/max "
-                f"{percentile(its, 50):.0f}/{percentile(its, 90):.0f}/{(max(its) if its else np.nan):.0f}, "
-                f"norm gap med/p90/max {percentile(gaps, 50):.1%}/{percentile(gaps, 90):.1%}/"
-                f"{(max(gaps) if gaps else np.nan):.1%}; auto: {auto_flrs} FLRS + {auto_fallback} fallback, "
-                f"{auto_infeasible} infeasible, {auto_other} other")
-    header = ["m", "instances", "feasible", "infeasible", "undecided", "flrs_solved", "flrs_share",
-              "flrs300_solved", "flrs300_share", "flrs_capped", "flrs_stalled", "iterations_median",
-              "iterations_p90", "iterations_max", "rel_gap_median", "rel_gap_p90", "rel_gap_max",
-              "abs_gap_median", "auto_by_flrs", "auto_by_fallback", "auto_infeasible", "auto_other",
-              "auto_invalid", "auto_share_of_feasible", "flrs_false_converged"]
+        rep.say(
+            f"m={m:2d}: feasible {feas}/{count}, FLRS solves {share:6.1%} (cap 300: {share300:6.1%}; "
+            f"rest: {capped} capped, {stalled} stalled), iterations med/p90/max "
+            f"{percentile(its, 50):.0f}/{percentile(its, 90):.0f}/{(max(its) if its else np.nan):.0f}, "
+            f"norm gap med/p90/max {percentile(gaps, 50):.1%}/{percentile(gaps, 90):.1%}/"
+            f"{(max(gaps) if gaps else np.nan):.1%}; auto: {auto_flrs} FLRS + {auto_fallback} fallback, "
+            f"{auto_infeasible} infeasible, {auto_other} other"
+        )
+    header = [
+        "m",
+        "instances",
+        "feasible",
+        "infeasible",
+        "undecided",
+        "flrs_solved",
+        "flrs_share",
+        "flrs300_solved",
+        "flrs300_share",
+        "flrs_capped",
+        "flrs_stalled",
+        "iterations_median",
+        "iterations_p90",
+        "iterations_max",
+        "rel_gap_median",
+        "rel_gap_p90",
+        "rel_gap_max",
+        "abs_gap_median",
+        "auto_by_flrs",
+        "auto_by_fallback",
+        "auto_infeasible",
+        "auto_other",
+        "auto_invalid",
+        "auto_share_of_feasible",
+        "flrs_false_converged",
+    ]
     rep.add(write_csv(out / "general.csv", header, rows))
-    rep.add(write_csv(out / "general_instances.csv",
-                      ["m", "instance", "shape", "family", "optimal_status", "norm_optimal", "flrs_status",
-                       "flrs_iterations_seed", "norm_flrs", "rel_gap", "flrs_stop", "flrs300_status",
-                       "flrs300_iterations_seed", "auto_status", "auto_method", "auto_fallbacks"], inst_rows))
+    rep.add(
+        write_csv(
+            out / "general_instances.csv",
+            [
+                "m",
+                "instance",
+                "shape",
+                "family",
+                "optimal_status",
+                "norm_optimal",
+                "flrs_status",
+                "flrs_iterations_seed",
+                "norm_flrs",
+                "rel_gap",
+                "flrs_stop",
+                "flrs300_status",
+                "flrs300_iterations_seed",
+                "auto_status",
+                "auto_method",
+                "auto_fallbacks",
+            ],
+            inst_rows,
+        )
+    )
     A = np.array([[r[0], r[6], r[8], r[23], r[14], r[15], r[16]] for r in rows], dtype=float)
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.3))
@@ -144,6 +229,8 @@ def run_general(out, quick=False, count=None, seed=GENERAL_SEED) -> Report:
     rep.data["rows"] = rows
     tot_false = sum(r[24] for r in rows)
     tot_invalid = sum(r[22] for r in rows)
-    rep.say(f"FLRS reported CONVERGED on an infeasible instance: {tot_false} times; auto returned "
-            f"invalid forces: {tot_invalid} times")
+    rep.say(
+        f"FLRS reported CONVERGED on an infeasible instance: {tot_false} times; auto returned "
+        f"invalid forces: {tot_invalid} times"
+    )
     return rep

@@ -53,7 +53,14 @@ def run_heldout(out, quick=False, count=None, seed=HELDOUT_SEED) -> Report:
             if o.status.value != "converged":
                 continue
             no = o.force_norm
-            line = [m, j, inst.shape, inst.family, float(np.min(g.friction)), no / np.linalg.norm(Q)]
+            line = [
+                m,
+                j,
+                inst.shape,
+                inst.family,
+                float(np.min(g.friction)),
+                no / np.linalg.norm(Q),
+            ]
             for c, opts in CONFIGS.items():
                 r = solve(g, Q, **opts)
                 gap = (r.force_norm - no) / max(no, 1e-12) if r.converged else np.nan
@@ -80,18 +87,31 @@ def run_heldout(out, quick=False, count=None, seed=HELDOUT_SEED) -> Report:
             ib = np.array([x[2] for x in res[b]], float)[both]
             per[a]["its"] += ia.tolist()
             per[b]["its"] += ib.tolist()
-            row += [int(both.sum()), ia.mean() if both.any() else np.nan, ib.mean() if both.any() else np.nan]
+            row += [
+                int(both.sum()),
+                ia.mean() if both.any() else np.nan,
+                ib.mean() if both.any() else np.nan,
+            ]
         rows.append(row)
-        rep.say(f"m={m:2d} ({n} feasible): share " + ", ".join(
-            f"{c} {row[3 + 3 * k]:.1%}" for k, c in enumerate(CONFIGS)) + "; median gap " + ", ".join(
-            f"{c} {row[4 + 3 * k]:.1%}" for k, c in enumerate(CONFIGS)) +
-            f"; updates on both-converged seed/tuned {row[16]:.2f}/{row[17]:.2f}, "
-            f"with auto {row[19]:.2f}/{row[20]:.2f}")
+        rep.say(
+            f"m={m:2d} ({n} feasible): share "
+            + ", ".join(f"{c} {row[3 + 3 * k]:.1%}" for k, c in enumerate(CONFIGS))
+            + "; median gap "
+            + ", ".join(f"{c} {row[4 + 3 * k]:.1%}" for k, c in enumerate(CONFIGS))
+            + f"; updates on both-converged seed/tuned {row[16]:.2f}/{row[17]:.2f}, "
+            f"with auto {row[19]:.2f}/{row[20]:.2f}"
+        )
     header = ["m", "instances", "feasible"]
     for c in CONFIGS:
         header += [f"{c}_share", f"{c}_gap_median", f"{c}_gap_p90"]
-    header += ["both_n", "seed_its_both", "tuned_its_both", "both_auto_n", "seed_auto_its_both",
-               "tuned_auto_its_both"]
+    header += [
+        "both_n",
+        "seed_its_both",
+        "tuned_its_both",
+        "both_auto_n",
+        "seed_auto_its_both",
+        "tuned_auto_its_both",
+    ]
     rep.add(write_csv(out / "tuned_heldout.csv", header, rows))
     ih = ["m", "instance", "shape", "family", "mu_min", "opt_norm_over_Q"]
     for c in CONFIGS:
@@ -99,15 +119,22 @@ def run_heldout(out, quick=False, count=None, seed=HELDOUT_SEED) -> Report:
     rep.add(write_csv(out / "tuned_instances.csv", ih + ["tuned_converged_cap300"], inst_rows))
     summary = {}
     for c in CONFIGS:
-        summary[c] = (float(np.mean(per[c]["conv"])), percentile(per[c]["gap"], 50),
-                      float(np.mean(per[c]["its"])) if per[c]["its"] else np.nan)
-        rep.say(f"all m, {c:10s}: converged {summary[c][0]:.1%}, median gap {summary[c][1]:.1%}, "
-                f"mean updates on both-converged {summary[c][2]:.2f}")
+        summary[c] = (
+            float(np.mean(per[c]["conv"])),
+            percentile(per[c]["gap"], 50),
+            float(np.mean(per[c]["its"])) if per[c]["its"] else np.nan,
+        )
+        rep.say(
+            f"all m, {c:10s}: converged {summary[c][0]:.1%}, median gap {summary[c][1]:.1%}, "
+            f"mean updates on both-converged {summary[c][2]:.2f}"
+        )
     t = summary["tuned"]
-    rep.say(f"floors (tuned, dX 0.05): share >= 95 %: {'met' if t[0] >= 0.95 else 'NOT met'} ({t[0]:.1%}); "
-            f"median gap <= 3 %: {'met' if t[1] <= 0.03 else 'NOT met'} ({t[1]:.1%}); mean updates <= seed's "
-            f"on both-converged: {'met' if t[2] <= summary['seed'][2] else 'NOT met'} "
-            f"({t[2]:.2f} vs {summary['seed'][2]:.2f})")
+    rep.say(
+        f"floors (tuned, dX 0.05): share >= 95 %: {'met' if t[0] >= 0.95 else 'NOT met'} ({t[0]:.1%}); "
+        f"median gap <= 3 %: {'met' if t[1] <= 0.03 else 'NOT met'} ({t[1]:.1%}); mean updates <= seed's "
+        f"on both-converged: {'met' if t[2] <= summary['seed'][2] else 'NOT met'} "
+        f"({t[2]:.2f} vs {summary['seed'][2]:.2f})"
+    )
     rep.data.update(rows=rows, summary=summary)
     _plot(out, rep, np.array(rows, float))
     _plot_failures(out, rep, feat, np.array(per["tuned"]["conv"], bool))
@@ -141,8 +168,9 @@ def _plot(out, rep, A):
 
 def _binned_share(x, fail, edges):
     idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
-    return np.array([fail[idx == k].mean() if np.any(idx == k) else np.nan for k in range(len(edges) - 1)]), \
-        np.array([np.sum(idx == k) for k in range(len(edges) - 1)])
+    return np.array(
+        [fail[idx == k].mean() if np.any(idx == k) else np.nan for k in range(len(edges) - 1)]
+    ), np.array([np.sum(idx == k) for k in range(len(edges) - 1)])
 
 
 def _plot_failures(out, rep, feat, conv):
@@ -164,13 +192,25 @@ def _plot_failures(out, rep, feat, conv):
     ms = np.array(feat["m"])
     fam = np.array(feat["family"])
     for f, st in (("spread", "bo-"), ("one-sided", "rs--")):
-        axes[2].plot(list(range(3, 11)), [100 * fail[(ms == m) & (fam == f)].mean()
-                                          if np.any((ms == m) & (fam == f)) else np.nan for m in range(3, 11)],
-                     st, label=f)
+        axes[2].plot(
+            list(range(3, 11)),
+            [
+                100 * fail[(ms == m) & (fam == f)].mean()
+                if np.any((ms == m) & (fam == f))
+                else np.nan
+                for m in range(3, 11)
+            ],
+            st,
+            label=f,
+        )
     axes[2].set_xlabel("number of contacts m")
     axes[2].legend(fontsize=8)
     t300 = np.array(feat["tuned300"], bool)
-    axes[3].bar(["converge by 300", "not by 300"], [np.sum(fail & t300), np.sum(fail & ~t300)], color=["g", "r"])
+    axes[3].bar(
+        ["converge by 300", "not by 300"],
+        [np.sum(fail & t300), np.sum(fail & ~t300)],
+        color=["g", "r"],
+    )
     axes[3].set_ylabel("tuned failures (count)")
     for ax in axes[:3]:
         ax.set_ylabel("tuned: not converged within 30 [%]")
@@ -182,9 +222,17 @@ def _plot_failures(out, rep, feat, conv):
     def mean(x):
         return float(x.mean()) if x.size else float("nan")
 
-    rep.say(f"tuned failures: {fail.sum()} of {fail.size}; failure share {lo:.0%} in the lowest octile of "
-            f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided {mean(fail[fam == 'one-sided']):.0%} vs "
-            f"spread {mean(fail[fam == 'spread']):.0%}; {np.sum(fail & t300)} of them converge within 300 updates")
-    rep.data["failures"] = {"octile_share": share.tolist(), "octile_edges": edges.tolist(),
-                            "one_sided": mean(fail[fam == "one-sided"]), "spread": mean(fail[fam == "spread"]),
-                            "count": int(fail.sum()), "of": int(fail.size), "by_300": int(np.sum(fail & t300))}
+    rep.say(
+        f"tuned failures: {fail.sum()} of {fail.size}; failure share {lo:.0%} in the lowest octile of "
+        f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided {mean(fail[fam == 'one-sided']):.0%} vs "
+        f"spread {mean(fail[fam == 'spread']):.0%}; {np.sum(fail & t300)} of them converge within 300 updates"
+    )
+    rep.data["failures"] = {
+        "octile_share": share.tolist(),
+        "octile_edges": edges.tolist(),
+        "one_sided": mean(fail[fam == "one-sided"]),
+        "spread": mean(fail[fam == "spread"]),
+        "count": int(fail.sum()),
+        "of": int(fail.size),
+        "by_300": int(np.sum(fail & t300)),
+    }

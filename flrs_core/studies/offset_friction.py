@@ -36,7 +36,14 @@ from .. import exact
 from ..random_grasps import random_instances
 from .common import Report, planar_wrenches, pyplot, save_figure, write_csv
 
-__all__ = ["FRICTIONS", "OFFSETS", "OFFSET_SEED", "GAP_BOUND", "run_offset_friction", "fit_power_law"]
+__all__ = [
+    "FRICTIONS",
+    "OFFSETS",
+    "OFFSET_SEED",
+    "GAP_BOUND",
+    "run_offset_friction",
+    "fit_power_law",
+]
 
 FRICTIONS = tuple(np.round(np.arange(0.1, 1.501, 0.1), 2).tolist())
 OFFSETS = (0.002, 0.005, 0.01, 0.02, 0.03, 0.05, 0.07, 0.1, 0.15, 0.2, 0.3)
@@ -81,8 +88,12 @@ def _measure(cases, options):
             else:
                 its.append(CAP + 1)
         n = len(sub)
-        res[name] = (n, len(gaps) / n if n else math.nan, float(np.mean(its)) if its else math.nan,
-                     float(np.median(gaps)) if gaps else math.nan)
+        res[name] = (
+            n,
+            len(gaps) / n if n else math.nan,
+            float(np.mean(its)) if its else math.nan,
+            float(np.median(gaps)) if gaps else math.nan,
+        )
     return res
 
 
@@ -101,8 +112,9 @@ def _best_offsets(table, frictions, offsets):
         ok = []
         for dx, r in zip(offsets, rows):
             good = all(not (r[s][3] > ref[s] + GAP_BOUND) for s in ("spheres", "random") if r[s][0])
-            cost = sum(r[s][2] * r[s][0] for s in ("spheres", "random") if r[s][0]) / \
-                max(1, sum(r[s][0] for s in ("spheres", "random")))
+            cost = sum(r[s][2] * r[s][0] for s in ("spheres", "random") if r[s][0]) / max(
+                1, sum(r[s][0] for s in ("spheres", "random"))
+            )
             if good:
                 ok.append((cost, dx))
         best.append(min(ok)[1] if ok else offsets[0])
@@ -127,23 +139,59 @@ def run_offset_friction(out, quick=False, count=None, rule_bases=None) -> Report
             table = {}
             for mu in frictions:
                 for dx in offsets:
-                    r = _measure(cases[mu], {"rule_base": rb, "convergence_offset": dx, "relative_offset": relative})
+                    r = _measure(
+                        cases[mu],
+                        {"rule_base": rb, "convergence_offset": dx, "relative_offset": relative},
+                    )
                     table[(mu, dx)] = r
-                    rows.append([rb, mode, mu, dx] + [x for s in ("spheres", "random") for x in r[s]])
+                    rows.append(
+                        [rb, mode, mu, dx] + [x for s in ("spheres", "random") for x in r[s]]
+                    )
             best = _best_offsets(table, frictions, offsets)
             a, b = fit_power_law(frictions, best)
-            laws[rb][mode] = {"a": round(a, 6), "b": round(b, 6), "low": min(offsets), "high": max(offsets)}
+            laws[rb][mode] = {
+                "a": round(a, 6),
+                "b": round(b, 6),
+                "low": min(offsets),
+                "high": max(offsets),
+            }
             data[(rb, mode)] = (table, best)
-            rep.say(f"{rb:5s} {mode:8s}: dX*(mu) = " + ", ".join(f"{mu:g}:{d:g}" for mu, d in zip(frictions, best))
-                    + f"; fit dX = {a:.4g} mu^{b:.3f}")
-    rep.add(write_csv(out / "offset_friction.csv",
-                      ["rule_base", "mode", "mu", "dX", "spheres_n", "spheres_share", "spheres_cost",
-                       "spheres_median_gap", "random_n", "random_share", "random_cost", "random_median_gap"], rows))
-    doc = {"what": "convergence_offset='auto': dX(mu) = clip(a mu^b, low, high) at the grasp's mean friction",
-           "source": "flrs-study offset-friction" + (" --quick" if quick else ""),
-           "gap_bound": GAP_BOUND, "cost": f"mean updates, failures counted as {CAP + 1}",
-           "frictions": list(frictions), "offsets": list(offsets), "random_seed": OFFSET_SEED,
-           "random_count_per_m": count, "laws": laws}
+            rep.say(
+                f"{rb:5s} {mode:8s}: dX*(mu) = "
+                + ", ".join(f"{mu:g}:{d:g}" for mu, d in zip(frictions, best))
+                + f"; fit dX = {a:.4g} mu^{b:.3f}"
+            )
+    rep.add(
+        write_csv(
+            out / "offset_friction.csv",
+            [
+                "rule_base",
+                "mode",
+                "mu",
+                "dX",
+                "spheres_n",
+                "spheres_share",
+                "spheres_cost",
+                "spheres_median_gap",
+                "random_n",
+                "random_share",
+                "random_cost",
+                "random_median_gap",
+            ],
+            rows,
+        )
+    )
+    doc = {
+        "what": "convergence_offset='auto': dX(mu) = clip(a mu^b, low, high) at the grasp's mean friction",
+        "source": "flrs-study offset-friction" + (" --quick" if quick else ""),
+        "gap_bound": GAP_BOUND,
+        "cost": f"mean updates, failures counted as {CAP + 1}",
+        "frictions": list(frictions),
+        "offsets": list(offsets),
+        "random_seed": OFFSET_SEED,
+        "random_count_per_m": count,
+        "laws": laws,
+    }
     (out / "offset_law.json").write_text(json.dumps(doc, indent=1) + "\n")
     rep.add(out / "offset_law.json")
     rep.data["laws"] = laws
@@ -186,13 +234,20 @@ def _plot(out, rep, data, frictions, offsets, laws):
         col, mk = styles.get(rb, ("k", "^"))
         law = laws[rb][mode]
         ax.plot(frictions, best, mk, color=col, ms=5, label=f"dX* '{rb}'")
-        ax.plot(mus, np.clip(law["a"] * mus ** law["b"], law["low"], law["high"]), "-", color=col,
-                label=f"fit '{rb}': {law['a']:.3g} mu^{law['b']:.2f}")
+        ax.plot(
+            mus,
+            np.clip(law["a"] * mus ** law["b"], law["low"], law["high"]),
+            "-",
+            color=col,
+            label=f"fit '{rb}': {law['a']:.3g} mu^{law['b']:.2f}",
+        )
         ax.set_yscale("log")
         ax.set_xlabel("friction mu (every contact)")
         ax.set_ylabel("dX* [N]" if mode == "absolute" else "dX* / ||Q|| [-]")
-        ax.set_title(f"{mode} offset: fewest updates with median gap <= gap(dX->0) + {GAP_BOUND:.0%}",
-                     fontsize=9)
+        ax.set_title(
+            f"{mode} offset: fewest updates with median gap <= gap(dX->0) + {GAP_BOUND:.0%}",
+            fontsize=9,
+        )
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
     rep.add(save_figure(fig, out / "offset_friction_law.png"))

@@ -71,11 +71,13 @@ def _callers(g):
     sqp = NakamuraSQP(g, 0.0)
     qoco = QocoSolver(g)
     d4, d8 = PyramidDAQP(g, 4), PyramidDAQP(g, 8)
+
     # each returns (forces, the solver's own success flag)
     def ours(fn):
         def call(Q):
             r = fn(g, Q)
             return r.forces, r.converged
+
         return call
 
     def sqp_call(Q):
@@ -90,10 +92,18 @@ def _callers(g):
         def call(Q):
             F, flag, _ = model.solve(Q)
             return F, flag == 1
+
         return call
 
-    return {"flrs": ours(solve), "optimal": ours(exact.solve_optimal), "clarabel": ours(exact.solve_clarabel),
-            "slsqp": sqp_call, "qoco": qoco_call, "daqp4": daqp_call(d4), "daqp8": daqp_call(d8)}
+    return {
+        "flrs": ours(solve),
+        "optimal": ours(exact.solve_optimal),
+        "clarabel": ours(exact.solve_clarabel),
+        "slsqp": sqp_call,
+        "qoco": qoco_call,
+        "daqp4": daqp_call(d4),
+        "daqp8": daqp_call(d8),
+    }
 
 
 def run_peers(out, quick=False, counts=None, pin=True) -> Report:
@@ -101,12 +111,21 @@ def run_peers(out, quick=False, counts=None, pin=True) -> Report:
     counts = counts or ((3, 5, 7) if quick else PEER_COUNTS)
     n_inst = 3 if quick else 20
     fast, mid, slow = (20, 3, 1) if quick else (200, 20, 2)
-    reps = {"flrs": fast, "optimal": fast, "daqp4": fast, "daqp8": fast, "clarabel": mid, "qoco": mid,
-            "slsqp": slow}
+    reps = {
+        "flrs": fast,
+        "optimal": fast,
+        "daqp4": fast,
+        "daqp8": fast,
+        "clarabel": mid,
+        "qoco": mid,
+        "slsqp": slow,
+    }
     before = pin_one_core() if pin else None
     try:
         cpu = cpu_model()
-        rep.say(f"machine: {cpu}; pinned to CPU {sorted(os.sched_getaffinity(0)) if pin else 'not pinned'}")
+        rep.say(
+            f"machine: {cpu}; pinned to CPU {sorted(os.sched_getaffinity(0)) if pin else 'not pinned'}"
+        )
         rows = []
         table = {}
         for m in counts:
@@ -134,19 +153,52 @@ def run_peers(out, quick=False, counts=None, pin=True) -> Report:
                 t = np.array(samples[s])
                 med, p99 = float(np.median(t)), float(np.percentile(t, 99))
                 table[m][s] = med
-                rows.append([m, s, med, p99, len(t), len(insts), valid[s], percentile(gaps[s], 50),
-                             float(np.max(gaps[s])) if gaps[s] else np.nan, worst[s], claimed[s]])
-        write = write_csv(out / "peers.csv", ["m", "solver", "median_us", "p99_us", "samples", "instances",
-                                              "valid", "rel_gap_median", "rel_gap_max", "worst_margin_N",
-                                              "solver_success"],
-                          rows)
+                rows.append(
+                    [
+                        m,
+                        s,
+                        med,
+                        p99,
+                        len(t),
+                        len(insts),
+                        valid[s],
+                        percentile(gaps[s], 50),
+                        float(np.max(gaps[s])) if gaps[s] else np.nan,
+                        worst[s],
+                        claimed[s],
+                    ]
+                )
+        write = write_csv(
+            out / "peers.csv",
+            [
+                "m",
+                "solver",
+                "median_us",
+                "p99_us",
+                "samples",
+                "instances",
+                "valid",
+                "rel_gap_median",
+                "rel_gap_max",
+                "worst_margin_N",
+                "solver_success",
+            ],
+            rows,
+        )
         rep.add(write)
         rep.say("median time per solve [us] (ratio to FLRS), p99 in peers.csv:")
         rep.say("  m " + "".join(f"{s:>17s}" for s in SOLVERS))
         for m in counts:
             base = table[m]["flrs"]
-            rep.say(f"{m:3d} " + "".join(f"{table[m][s]:9.1f} (x{table[m][s] / base:5.1f})" if s != "flrs"
-                                         else f"{table[m][s]:17.1f}" for s in SOLVERS))
+            rep.say(
+                f"{m:3d} "
+                + "".join(
+                    f"{table[m][s]:9.1f} (x{table[m][s] / base:5.1f})"
+                    if s != "flrs"
+                    else f"{table[m][s]:17.1f}"
+                    for s in SOLVERS
+                )
+            )
         by = {(r[0], r[1]): r for r in rows}
         for s in SOLVERS:
             vs = sum(by[(m, s)][6] for m in counts)
@@ -155,13 +207,22 @@ def run_peers(out, quick=False, counts=None, pin=True) -> Report:
             gmed = np.nanmedian([by[(m, s)][7] for m in counts])
             wm = min(by[(m, s)][9] for m in counts)
             cl = sum(by[(m, s)][10] for m in counts)
-            rep.say(f"  {s}: solver reports success {cl}/{ns}, certified valid {vs}/{ns} (worst friction "
-                    f"margin {wm:.2g} N); norm gap to the exact "
-                    f"optimum of the valid ones: median over m {gmed:.2%}, max {gm:.2%}")
+            rep.say(
+                f"  {s}: solver reports success {cl}/{ns}, certified valid {vs}/{ns} (worst friction "
+                f"margin {wm:.2g} N); norm gap to the exact "
+                f"optimum of the valid ones: median over m {gmed:.2%}, max {gm:.2%}"
+            )
         plt = pyplot()
         fig, ax = plt.subplots(figsize=(8, 4.8))
-        style = {"flrs": "ro-", "optimal": "ks-", "clarabel": "b^-", "slsqp": "cv-", "qoco": "mD-",
-                 "daqp4": "g<--", "daqp8": "y>--"}
+        style = {
+            "flrs": "ro-",
+            "optimal": "ks-",
+            "clarabel": "b^-",
+            "slsqp": "cv-",
+            "qoco": "mD-",
+            "daqp4": "g<--",
+            "daqp8": "y>--",
+        }
         for s in SOLVERS:
             ax.semilogy(list(counts), [table[m][s] for m in counts], style[s], label=s)
         ax.set_xlabel("number of contacts m [-]")

@@ -37,11 +37,28 @@ import numpy as np
 from .. import SEED_GRASPS, solve
 from .. import exact
 from .baselines import NakamuraSQP, YoshikawaSQP
-from .common import (Report, planar_angles, planar_wrenches, pyplot, random_spatial_wrenches, rms,
-                     save_figure, seed_iterations, time_per_call, timed, write_csv)
+from .common import (
+    Report,
+    planar_angles,
+    planar_wrenches,
+    pyplot,
+    random_spatial_wrenches,
+    rms,
+    save_figure,
+    seed_iterations,
+    time_per_call,
+    timed,
+    write_csv,
+)
 
-__all__ = ["SEED_FLOP_RATIOS", "SEED_RANDOM_FLOP_RATIO", "RANDOM_SEED", "compare_methods",
-           "run_planar", "run_random"]
+__all__ = [
+    "SEED_FLOP_RATIOS",
+    "SEED_RANDOM_FLOP_RATIO",
+    "RANDOM_SEED",
+    "compare_methods",
+    "run_planar",
+    "run_random",
+]
 
 #: The seed's RMS FPO ratios practical Nakamura / FLRS (section 7.3) by number of contacts.
 SEED_FLOP_RATIOS = {3: 4.6, 4: 19.7, 5: 81.3}
@@ -51,11 +68,27 @@ SEED_RANDOM_FLOP_RATIO = 49.8
 RANDOM_SEED = 1996
 
 COLUMNS = [
-    "index", "theta_deg", "norm_flrs", "norm_optimal", "norm_optimal_dx", "norm_sqp",
-    "norm_yoshikawa", "flrs_status", "flrs_iterations_seed", "optimal_iterations",
-    "sqp_iterations", "sqp_evaluations", "sqp_admissible", "sqp_loose_iterations",
-    "sqp_loose_admissible", "t_flrs_us", "t_optimal_us", "t_sqp_us", "t_sqp_loose_us",
-    "t_sqp_numeric_us", "t_yoshikawa_us",
+    "index",
+    "theta_deg",
+    "norm_flrs",
+    "norm_optimal",
+    "norm_optimal_dx",
+    "norm_sqp",
+    "norm_yoshikawa",
+    "flrs_status",
+    "flrs_iterations_seed",
+    "optimal_iterations",
+    "sqp_iterations",
+    "sqp_evaluations",
+    "sqp_admissible",
+    "sqp_loose_iterations",
+    "sqp_loose_admissible",
+    "t_flrs_us",
+    "t_optimal_us",
+    "t_sqp_us",
+    "t_sqp_loose_us",
+    "t_sqp_numeric_us",
+    "t_yoshikawa_us",
 ]
 
 
@@ -63,8 +96,9 @@ def _timings(quick: bool):
     return {"flrs": 30 if quick else 300, "optimal": 30 if quick else 300, "sqp": 1 if quick else 3}
 
 
-def compare_methods(grasp, wrenches, *, quick=False, yoshikawa=False, numeric_gradients=False,
-                    sqp_every=1):
+def compare_methods(
+    grasp, wrenches, *, quick=False, yoshikawa=False, numeric_gradients=False, sqp_every=1
+):
     """Run every method of the planar study on ``wrenches`` (k, 6); returns a dict of arrays.
 
     Keys as :data:`COLUMNS` (without index/theta).  Times are medians of repeated single
@@ -93,7 +127,9 @@ def compare_methods(grasp, wrenches, *, quick=False, yoshikawa=False, numeric_gr
         out["flrs_iterations_seed"][b] = seed_iterations(r.iterations)
         out["optimal_iterations"][b] = o.iterations
         out["t_flrs_us"][b] = 1e6 * time_per_call(lambda: solve(grasp, Q), reps["flrs"])
-        out["t_optimal_us"][b] = 1e6 * time_per_call(lambda: exact.solve_optimal(grasp, Q), reps["optimal"])
+        out["t_optimal_us"][b] = 1e6 * time_per_call(
+            lambda: exact.solve_optimal(grasp, Q), reps["optimal"]
+        )
         if b % sqp_every:
             continue
         s, t_s = timed(lambda: sqp.solve(Q), reps["sqp"])
@@ -117,7 +153,8 @@ def compare_methods(grasp, wrenches, *, quick=False, yoshikawa=False, numeric_gr
 def _rows(index, theta_deg, data):
     for b in range(len(index)):
         yield [int(index[b]), float(theta_deg[b])] + [
-            data[c][b] if c == "flrs_status" else float(data[c][b]) for c in COLUMNS[2:]]
+            data[c][b] if c == "flrs_status" else float(data[c][b]) for c in COLUMNS[2:]
+        ]
 
 
 def _norm_figure(x, data, title, xlabel, path, yoshikawa):
@@ -125,11 +162,15 @@ def _norm_figure(x, data, title, xlabel, path, yoshikawa):
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     ax.plot(x, data["norm_optimal"], "k-", lw=2, label="theoretical Nakamura (exact optimum)")
     ok = np.isfinite(data["norm_sqp"])
-    ax.plot(x[ok], data["norm_sqp"][ok], "b--", lw=1.5, label="practical Nakamura (SLSQP, dX = 0.05)")
+    ax.plot(
+        x[ok], data["norm_sqp"][ok], "b--", lw=1.5, label="practical Nakamura (SLSQP, dX = 0.05)"
+    )
     ax.plot(x, data["norm_flrs"], "r.", ms=6, label="FLRS (dX = 0.05)")
     if yoshikawa:
         ok = np.isfinite(data["norm_yoshikawa"])
-        ax.plot(x[ok], data["norm_yoshikawa"][ok], "g:", lw=2, label="Yoshikawa-Nagai (theoretical)")
+        ax.plot(
+            x[ok], data["norm_yoshikawa"][ok], "g:", lw=2, label="Yoshikawa-Nagai (theoretical)"
+        )
     ax.set_xlabel(xlabel)
     ax.set_ylabel("norm(F) [N]")
     ax.set_title(title)
@@ -143,12 +184,21 @@ def _cost_figure(x, data, title, xlabel, path, yoshikawa):
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     ok = np.isfinite(data["t_sqp_us"])
     a1.semilogy(x[ok], data["t_sqp_us"][ok], "b-", label="practical Nakamura, SLSQP ftol 1e-10")
-    a1.semilogy(x[ok], data["t_sqp_loose_us"][ok], "c-", label="practical Nakamura, SLSQP ftol 1e-4")
+    a1.semilogy(
+        x[ok], data["t_sqp_loose_us"][ok], "c-", label="practical Nakamura, SLSQP ftol 1e-4"
+    )
     if np.any(np.isfinite(data["t_sqp_numeric_us"])):
-        a1.semilogy(x[ok], data["t_sqp_numeric_us"][ok], "b:", lw=1,
-                    label="SLSQP ftol 1e-10, numeric gradients (as the seed)")
+        a1.semilogy(
+            x[ok],
+            data["t_sqp_numeric_us"][ok],
+            "b:",
+            lw=1,
+            label="SLSQP ftol 1e-10, numeric gradients (as the seed)",
+        )
     if yoshikawa:
-        a1.semilogy(x[ok], data["t_yoshikawa_us"][ok], "g:", label="Yoshikawa-Nagai (SLSQP, dX = 0.05)")
+        a1.semilogy(
+            x[ok], data["t_yoshikawa_us"][ok], "g:", label="Yoshikawa-Nagai (SLSQP, dX = 0.05)"
+        )
     a1.semilogy(x, data["t_optimal_us"], "k--", label="exact optimum (solve_optimal)")
     a1.semilogy(x, data["t_flrs_us"], "r.-", label="FLRS")
     a1.set_ylabel("wall time per solve [us]")
@@ -176,43 +226,100 @@ def run_planar(out, quick=False, counts=(3, 4, 5)) -> Report:
     fig_ids = {3: ("7.2", "7.3"), 4: ("7.4", "7.5"), 5: ("7.6", "7.7")}
     for m in counts:
         g = SEED_GRASPS[m]
-        data = compare_methods(g, Q, quick=quick, yoshikawa=(m == 3), numeric_gradients=not quick,
-                               sqp_every=4 if quick else 1)
+        data = compare_methods(
+            g,
+            Q,
+            quick=quick,
+            yoshikawa=(m == 3),
+            numeric_gradients=not quick,
+            sqp_every=4 if quick else 1,
+        )
         rep.data[m] = data
         rep.add(write_csv(out / f"planar_m{m}.csv", COLUMNS, _rows(idx, theta, data)))
         fn, fc = fig_ids[m]
         xl = "wrench angle theta [deg]  (Q = (cos theta, sin theta, 0, 0, 0, 0))"
-        rep.add(_norm_figure(theta, data, f"Figure {fn}: norm(F), {m} contacts, 72 planar wrenches",
-                             xl, out / f"planar_norm_m{m}.png", m == 3))
-        rep.add(_cost_figure(theta, data, f"Figure {fc}: cost per solve, {m} contacts", xl,
-                             out / f"planar_cost_m{m}.png", m == 3))
+        rep.add(
+            _norm_figure(
+                theta,
+                data,
+                f"Figure {fn}: norm(F), {m} contacts, 72 planar wrenches",
+                xl,
+                out / f"planar_norm_m{m}.png",
+                m == 3,
+            )
+        )
+        rep.add(
+            _cost_figure(
+                theta,
+                data,
+                f"Figure {fc}: cost per solve, {m} contacts",
+                xl,
+                out / f"planar_cost_m{m}.png",
+                m == 3,
+            )
+        )
         ratio = rms(data["t_sqp_us"]) / rms(data["t_flrs_us"])
         ratio_loose = rms(data["t_sqp_loose_us"]) / rms(data["t_flrs_us"])
         conv = int(np.sum(data["flrs_status"] == "converged"))
         gap = data["norm_flrs"] - data["norm_optimal"]
-        rms_rows.append([m, rms(data["t_flrs_us"]), rms(data["t_optimal_us"]), rms(data["t_sqp_us"]),
-                         rms(data["t_sqp_loose_us"]), rms(data["t_sqp_numeric_us"]),
-                         rms(data["t_yoshikawa_us"]), ratio, ratio_loose, SEED_FLOP_RATIOS[m],
-                         rms(data["flrs_iterations_seed"]), rms(data["sqp_iterations"]),
-                         rms(data["sqp_loose_iterations"]), conv, float(np.max(gap)), rms(gap),
-                         int(np.sum(data["sqp_admissible"] == 1.0)),
-                         int(np.sum(data["sqp_loose_admissible"] == 1.0)),
-                         int(np.sum(np.isfinite(data["sqp_iterations"])))])
-        rep.say(f"m={m}: FLRS converged {conv}/72, RMS iterations {rms(data['flrs_iterations_seed']):.2f} "
-                f"(seed count), RMS time FLRS {rms(data['t_flrs_us']):.1f} us, exact "
-                f"{rms(data['t_optimal_us']):.1f} us, SLSQP {rms(data['t_sqp_us']):.0f} us "
-                f"(ftol 1e-4: {rms(data['t_sqp_loose_us']):.0f} us)")
+        rms_rows.append(
+            [
+                m,
+                rms(data["t_flrs_us"]),
+                rms(data["t_optimal_us"]),
+                rms(data["t_sqp_us"]),
+                rms(data["t_sqp_loose_us"]),
+                rms(data["t_sqp_numeric_us"]),
+                rms(data["t_yoshikawa_us"]),
+                ratio,
+                ratio_loose,
+                SEED_FLOP_RATIOS[m],
+                rms(data["flrs_iterations_seed"]),
+                rms(data["sqp_iterations"]),
+                rms(data["sqp_loose_iterations"]),
+                conv,
+                float(np.max(gap)),
+                rms(gap),
+                int(np.sum(data["sqp_admissible"] == 1.0)),
+                int(np.sum(data["sqp_loose_admissible"] == 1.0)),
+                int(np.sum(np.isfinite(data["sqp_iterations"]))),
+            ]
+        )
+        rep.say(
+            f"m={m}: FLRS converged {conv}/72, RMS iterations {rms(data['flrs_iterations_seed']):.2f} "
+            f"(seed count), RMS time FLRS {rms(data['t_flrs_us']):.1f} us, exact "
+            f"{rms(data['t_optimal_us']):.1f} us, SLSQP {rms(data['t_sqp_us']):.0f} us "
+            f"(ftol 1e-4: {rms(data['t_sqp_loose_us']):.0f} us)"
+        )
         num = rms(data["t_sqp_numeric_us"]) / rms(data["t_flrs_us"])
         num_txt = f", numeric gradients {num:.0f}" if np.isfinite(num) else ""
-        rep.say(f"      time ratio SLSQP/FLRS {ratio:.0f} (ftol 1e-4: {ratio_loose:.0f}{num_txt}) vs the seed's "
-                f"FPO ratio {SEED_FLOP_RATIOS[m]}; norm gap FLRS - optimum: RMS {rms(gap):.4f} N, "
-                f"max {np.max(gap):.4f} N; SLSQP admissible {rms_rows[-1][16]}/{rms_rows[-1][18]} "
-                f"(ftol 1e-4: {rms_rows[-1][17]}/{rms_rows[-1][18]})")
-    header = ["m", "rms_t_flrs_us", "rms_t_optimal_us", "rms_t_sqp_us", "rms_t_sqp_loose_us",
-              "rms_t_sqp_numeric_us", "rms_t_yoshikawa_us", "ratio_sqp_flrs", "ratio_sqp_loose_flrs",
-              "seed_fpo_ratio", "rms_flrs_iterations_seed", "rms_sqp_iterations",
-              "rms_sqp_loose_iterations", "flrs_converged", "max_norm_gap", "rms_norm_gap",
-              "sqp_admissible", "sqp_loose_admissible", "sqp_runs"]
+        rep.say(
+            f"      time ratio SLSQP/FLRS {ratio:.0f} (ftol 1e-4: {ratio_loose:.0f}{num_txt}) vs the seed's "
+            f"FPO ratio {SEED_FLOP_RATIOS[m]}; norm gap FLRS - optimum: RMS {rms(gap):.4f} N, "
+            f"max {np.max(gap):.4f} N; SLSQP admissible {rms_rows[-1][16]}/{rms_rows[-1][18]} "
+            f"(ftol 1e-4: {rms_rows[-1][17]}/{rms_rows[-1][18]})"
+        )
+    header = [
+        "m",
+        "rms_t_flrs_us",
+        "rms_t_optimal_us",
+        "rms_t_sqp_us",
+        "rms_t_sqp_loose_us",
+        "rms_t_sqp_numeric_us",
+        "rms_t_yoshikawa_us",
+        "ratio_sqp_flrs",
+        "ratio_sqp_loose_flrs",
+        "seed_fpo_ratio",
+        "rms_flrs_iterations_seed",
+        "rms_sqp_iterations",
+        "rms_sqp_loose_iterations",
+        "flrs_converged",
+        "max_norm_gap",
+        "rms_norm_gap",
+        "sqp_admissible",
+        "sqp_loose_admissible",
+        "sqp_runs",
+    ]
     rep.add(write_csv(out / "planar_rms.csv", header, rms_rows))
     rep.add(_rms_figure(rms_rows, out / "planar_rms_cost.png"))
     return rep
@@ -223,8 +330,12 @@ def _rms_figure(rows, path):
     ms = [r[0] for r in rows]
     x = np.arange(len(ms))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    series = [("FLRS", 1, "r"), ("exact optimum", 2, "k"), ("SLSQP ftol 1e-10", 3, "b"),
-              ("SLSQP ftol 1e-4", 4, "c")]
+    series = [
+        ("FLRS", 1, "r"),
+        ("exact optimum", 2, "k"),
+        ("SLSQP ftol 1e-10", 3, "b"),
+        ("SLSQP ftol 1e-4", 4, "c"),
+    ]
     w = 0.2
     for j, (lab, col, c) in enumerate(series):
         a1.bar(x + (j - 1.5) * w, [r[col] for r in rows], w, color=c, label=lab)
@@ -244,8 +355,13 @@ def _rms_figure(rows, path):
     a2.set_ylabel("RMS iterations [-]")
     a2.set_title("RMS iterations; ratios: measured time vs seed FPO")
     for j, r in enumerate(rows):
-        a2.annotate(f"time x{r[7]:.0f}\nseed FPO x{r[9]}", (x[j], max(r[11], r[10])), ha="center",
-                    va="bottom", fontsize=7)
+        a2.annotate(
+            f"time x{r[7]:.0f}\nseed FPO x{r[9]}",
+            (x[j], max(r[11], r[10])),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
     a2.grid(alpha=0.3, axis="y")
     a2.legend(fontsize=8, loc="upper left")
     a2.set_ylim(0, 1.35 * max(max(r[11], r[10]) for r in rows))
@@ -264,22 +380,42 @@ def run_random(out, quick=False, seed=RANDOM_SEED) -> Report:
     header = ["rank", "wrench_index"] + COLUMNS[2:] + ["q1", "q2", "q3", "q4", "q5", "q6"]
     rows = []
     for b in range(len(Q)):
-        rows.append([int(rank[b]), int(order[b] + 1)]
-                    + [data[c][b] if c == "flrs_status" else float(data[c][b]) for c in COLUMNS[2:]]
-                    + [float(v) for v in Q[order[b]]])
+        rows.append(
+            [int(rank[b]), int(order[b] + 1)]
+            + [data[c][b] if c == "flrs_status" else float(data[c][b]) for c in COLUMNS[2:]]
+            + [float(v) for v in Q[order[b]]]
+        )
     rep.add(write_csv(out / "random.csv", header, rows))
     xl = "wrench number, sorted by the optimum's norm [-]"
-    rep.add(_norm_figure(rank, data, "Figure 7.9: norm(F), 5 contacts, 72 random spatial wrenches",
-                         xl, out / "random_norm.png", False))
-    rep.add(_cost_figure(rank, data, "Figure 7.10: cost per solve, 5 contacts, random wrenches", xl,
-                         out / "random_cost.png", False))
+    rep.add(
+        _norm_figure(
+            rank,
+            data,
+            "Figure 7.9: norm(F), 5 contacts, 72 random spatial wrenches",
+            xl,
+            out / "random_norm.png",
+            False,
+        )
+    )
+    rep.add(
+        _cost_figure(
+            rank,
+            data,
+            "Figure 7.10: cost per solve, 5 contacts, random wrenches",
+            xl,
+            out / "random_cost.png",
+            False,
+        )
+    )
     ratio = rms(data["t_sqp_us"]) / rms(data["t_flrs_us"])
     ratio_loose = rms(data["t_sqp_loose_us"]) / rms(data["t_flrs_us"])
     conv = int(np.sum(data["flrs_status"] == "converged"))
     gap = data["norm_flrs"] - data["norm_optimal"]
     rep.data["summary"] = {"ratio": ratio, "converged": conv}
-    rep.say(f"5 contacts, 72 random wrenches (seed {seed}): FLRS converged {conv}/72 (seed: all), "
-            f"RMS iterations {rms(data['flrs_iterations_seed']):.2f}, time ratio SLSQP/FLRS {ratio:.0f} "
-            f"(loose {ratio_loose:.0f}) vs seed FPO ratio {SEED_RANDOM_FLOP_RATIO}; norm gap RMS "
-            f"{rms(gap):.4f} N, max {np.nanmax(gap):.4f} N")
+    rep.say(
+        f"5 contacts, 72 random wrenches (seed {seed}): FLRS converged {conv}/72 (seed: all), "
+        f"RMS iterations {rms(data['flrs_iterations_seed']):.2f}, time ratio SLSQP/FLRS {ratio:.0f} "
+        f"(loose {ratio_loose:.0f}) vs seed FPO ratio {SEED_RANDOM_FLOP_RATIO}; norm gap RMS "
+        f"{rms(gap):.4f} N, max {np.nanmax(gap):.4f} N"
+    )
     return rep

@@ -22,13 +22,38 @@ import numpy as np
 
 from .. import SEED_GRASPS, Grasp, solve
 from .. import exact
-from .common import (Report, planar_angles, planar_wrenches, pyplot, rms, save_figure,
-                     seed_iterations, time_per_call, write_csv)
+from .common import (
+    Report,
+    planar_angles,
+    planar_wrenches,
+    pyplot,
+    rms,
+    save_figure,
+    seed_iterations,
+    time_per_call,
+    write_csv,
+)
 
 __all__ = ["OFFSETS", "OFFSETS_QUICK", "FRICTIONS", "SEED_RMS_FPOS", "run_offset", "run_friction"]
 
 #: Convergence offsets dX [N] of the sweep (Figures 7.11, 7.12).
-OFFSETS = (0.0025, 0.005, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.075, 0.1, 0.125, 0.15, 0.2, 0.25, 0.3)
+OFFSETS = (
+    0.0025,
+    0.005,
+    0.01,
+    0.02,
+    0.03,
+    0.04,
+    0.05,
+    0.06,
+    0.075,
+    0.1,
+    0.125,
+    0.15,
+    0.2,
+    0.25,
+    0.3,
+)
 OFFSETS_QUICK = (0.005, 0.02, 0.05, 0.1, 0.2)
 #: Friction coefficients of Figures 7.13, 7.14.
 FRICTIONS = (0.4, 0.5, 0.6)
@@ -44,7 +69,7 @@ def run_offset(out, quick=False) -> Report:
     opt = np.array([exact.solve_optimal(g, q).force_norm for q in Q])
     reps = 10 if quick else 100
     rows = []
-    for dx in (OFFSETS_QUICK if quick else OFFSETS):
+    for dx in OFFSETS_QUICK if quick else OFFSETS:
         norms, its, times, ok = [], [], [], []
         for q in Q:
             r = solve(g, q, convergence_offset=dx)
@@ -53,10 +78,28 @@ def run_offset(out, quick=False) -> Report:
             its.append(seed_iterations(r.iterations))
             times.append(1e6 * time_per_call(lambda: solve(g, q, convergence_offset=dx), reps))
         err = np.array(norms) - opt
-        rows.append([dx, rms(err), float(np.nanmax(err)) if np.any(np.isfinite(err)) else np.nan,
-                     rms(its), float(np.max(its)), rms(times), int(np.sum(ok)), len(Q)])
-    header = ["dX", "rms_norm_error", "max_norm_error", "rms_iterations_seed", "max_iterations_seed",
-              "rms_time_us", "converged", "wrenches"]
+        rows.append(
+            [
+                dx,
+                rms(err),
+                float(np.nanmax(err)) if np.any(np.isfinite(err)) else np.nan,
+                rms(its),
+                float(np.max(its)),
+                rms(times),
+                int(np.sum(ok)),
+                len(Q),
+            ]
+        )
+    header = [
+        "dX",
+        "rms_norm_error",
+        "max_norm_error",
+        "rms_iterations_seed",
+        "max_iterations_seed",
+        "rms_time_us",
+        "converged",
+        "wrenches",
+    ]
     rep.add(write_csv(out / "offset.csv", header, rows))
     a = np.array([r[:7] for r in rows], dtype=float)
     plt = pyplot()
@@ -83,8 +126,10 @@ def run_offset(out, quick=False) -> Report:
     rep.add(save_figure(fig, out / "offset.png"))
     for r in rows:
         if r[0] in (0.005, 0.05, 0.2):
-            rep.say(f"dX={r[0]:g}: RMS norm error {r[1]:.4f} N, RMS iterations {r[3]:.2f}, "
-                    f"RMS time {r[5]:.1f} us, converged {r[6]}/{r[7]}")
+            rep.say(
+                f"dX={r[0]:g}: RMS norm error {r[1]:.4f} N, RMS iterations {r[3]:.2f}, "
+                f"RMS time {r[5]:.1f} us, converged {r[6]}/{r[7]}"
+            )
     return rep
 
 
@@ -110,17 +155,44 @@ def run_friction(out, quick=False) -> Report:
             d["t"].append(t)
             d["t_opt"].append(t_opt)
             d["ok"].append(r.converged)
-            rows.append([mu, b + 1, float(theta[b]), r.force_norm, o.force_norm, r.status.value,
-                         int(seed_iterations(r.iterations)), t, t_opt])
+            rows.append(
+                [
+                    mu,
+                    b + 1,
+                    float(theta[b]),
+                    r.force_norm,
+                    o.force_norm,
+                    r.status.value,
+                    int(seed_iterations(r.iterations)),
+                    t,
+                    t_opt,
+                ]
+            )
         per_mu[mu] = {k: np.array(v) for k, v in d.items()}
-    rep.add(write_csv(out / "friction.csv", ["mu", "index", "theta_deg", "norm_flrs", "norm_optimal",
-                                             "flrs_status", "flrs_iterations_seed", "t_flrs_us",
-                                             "t_optimal_us"], rows))
+    rep.add(
+        write_csv(
+            out / "friction.csv",
+            [
+                "mu",
+                "index",
+                "theta_deg",
+                "norm_flrs",
+                "norm_optimal",
+                "flrs_status",
+                "flrs_iterations_seed",
+                "t_flrs_us",
+                "t_optimal_us",
+            ],
+            rows,
+        )
+    )
     plt = pyplot()
     colors = {0.4: "r", 0.5: "g", 0.6: "b"}
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for mu, d in per_mu.items():
-        ax.plot(theta, d["norm_opt"], "-", color=colors[mu], lw=1.5, label=f"exact optimum, mu = {mu}")
+        ax.plot(
+            theta, d["norm_opt"], "-", color=colors[mu], lw=1.5, label=f"exact optimum, mu = {mu}"
+        )
         ax.plot(theta, d["norm_flrs"], ".", color=colors[mu], ms=6, label=f"FLRS, mu = {mu}")
     ax.set_xlabel("wrench angle theta [deg]")
     ax.set_ylabel("norm(F) [N]")
@@ -131,7 +203,9 @@ def run_friction(out, quick=False) -> Report:
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     for mu, d in per_mu.items():
         a1.plot(theta, d["it"], ".-", color=colors[mu], label=f"mu = {mu} (RMS {rms(d['it']):.2f})")
-        a2.plot(theta, d["t"], ".-", color=colors[mu], label=f"mu = {mu} (RMS {rms(d['t']):.1f} us)")
+        a2.plot(
+            theta, d["t"], ".-", color=colors[mu], label=f"mu = {mu} (RMS {rms(d['t']):.1f} us)"
+        )
     a1.set_ylabel("FLRS iterations (seed count) [-]")
     a1.set_title("Figure 7.14: FLRS cost per solve vs friction, 3 contacts")
     a1.grid(alpha=0.3)
@@ -144,7 +218,9 @@ def run_friction(out, quick=False) -> Report:
     base_it = rms(per_mu[0.4]["it"])
     base_t = rms(per_mu[0.4]["t"])
     for mu, d in per_mu.items():
-        rep.say(f"mu={mu}: converged {int(d['ok'].sum())}/72, RMS iterations {rms(d['it']):.2f} "
-                f"(x{rms(d['it']) / base_it:.2f}), RMS time {rms(d['t']):.1f} us (x{rms(d['t']) / base_t:.2f}); "
-                f"seed RMS FPOs {SEED_RMS_FPOS[mu]} (x{SEED_RMS_FPOS[mu] / SEED_RMS_FPOS[0.4]:.2f})")
+        rep.say(
+            f"mu={mu}: converged {int(d['ok'].sum())}/72, RMS iterations {rms(d['it']):.2f} "
+            f"(x{rms(d['it']) / base_it:.2f}), RMS time {rms(d['t']):.1f} us (x{rms(d['t']) / base_t:.2f}); "
+            f"seed RMS FPOs {SEED_RMS_FPOS[mu]} (x{SEED_RMS_FPOS[mu] / SEED_RMS_FPOS[0.4]:.2f})"
+        )
     return rep

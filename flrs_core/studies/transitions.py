@@ -24,8 +24,13 @@ from .. import SEED_GRASPS, solve
 from .. import exact
 from .common import Report, pyplot, save_figure, seed_iterations, write_csv
 
-__all__ = ["TRANSITION_WRENCH", "TRANSITION_ORDER", "STEPS_PER_CONTACT", "engagement_schedule",
-           "run_transitions"]
+__all__ = [
+    "TRANSITION_WRENCH",
+    "TRANSITION_ORDER",
+    "STEPS_PER_CONTACT",
+    "engagement_schedule",
+    "run_transitions",
+]
 
 TRANSITION_WRENCH = np.array([-0.707, -0.707, 0.0, 0.0, 0.0, 0.0])
 #: Contacts engaged in turn (0-based indices of contacts 2, 4, 5).
@@ -59,13 +64,26 @@ def run_transitions(out, quick=False) -> Report:
         Ff[t], Fo[t] = r.forces, o.forces
         status.append(r.status.value)
         its.append(int(seed_iterations(r.iterations)))
-        rows.append([t] + [float(v) for v in s] + [r.status.value, its[-1], r.force_norm, o.force_norm,
-                     float(np.min(r.friction_margin))]
-                    + [float(v) for v in r.forces.ravel()] + [float(v) for v in o.forces.ravel()])
-    header = (["step"] + [f"s{i + 1}" for i in range(5)]
-              + ["flrs_status", "flrs_iterations_seed", "norm_flrs", "norm_optimal", "flrs_min_margin"]
-              + [f"flrs_f{i + 1}{a}" for i in range(5) for a in "xyz"]
-              + [f"opt_f{i + 1}{a}" for i in range(5) for a in "xyz"])
+        rows.append(
+            [t]
+            + [float(v) for v in s]
+            + [
+                r.status.value,
+                its[-1],
+                r.force_norm,
+                o.force_norm,
+                float(np.min(r.friction_margin)),
+            ]
+            + [float(v) for v in r.forces.ravel()]
+            + [float(v) for v in o.forces.ravel()]
+        )
+    header = (
+        ["step"]
+        + [f"s{i + 1}" for i in range(5)]
+        + ["flrs_status", "flrs_iterations_seed", "norm_flrs", "norm_optimal", "flrs_min_margin"]
+        + [f"flrs_f{i + 1}{a}" for i in range(5) for a in "xyz"]
+        + [f"opt_f{i + 1}{a}" for i in range(5) for a in "xyz"]
+    )
     rep.add(write_csv(out / "transitions.csv", header, rows))
     plt = pyplot()
     steps = np.arange(k)
@@ -76,7 +94,9 @@ def run_transitions(out, quick=False) -> Report:
         ax = axes[i]
         for a, comp in enumerate("xyz"):
             ax.plot(steps, Ff[:, i, a], ".-", color=colors[comp], label=f"FLRS f{i + 1}{comp}")
-            ax.plot(steps, Fo[:, i, a], ":", color=colors[comp], lw=1.2, label=f"optimum f{i + 1}{comp}")
+            ax.plot(
+                steps, Fo[:, i, a], ":", color=colors[comp], lw=1.2, label=f"optimum f{i + 1}{comp}"
+            )
         for b in (10, 20):
             ax.axvline(b + 0.5, color="gray", lw=0.6)
         ax.set_title(f"Figure A.{i + 1}: contact {i + 1}", fontsize=10)
@@ -94,11 +114,18 @@ def run_transitions(out, quick=False) -> Report:
     ax.grid(alpha=0.3)
     for ax in axes[3:]:
         ax.set_xlabel("transition step (10 per contact: 2, then 4, then 5) [-]")
-    fig.suptitle("Contact transitions, 5-contact sphere, Q = (-0.707, -0.707, 0, 0, 0, 0)", fontsize=11)
+    fig.suptitle(
+        "Contact transitions, 5-contact sphere, Q = (-0.707, -0.707, 0, 0, 0, 0)", fontsize=11
+    )
     rep.add(save_figure(fig, out / "transitions_forces.png"))
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     ax.plot(steps, np.linalg.norm(Ff.reshape(k, -1), axis=1), "r.-", label="FLRS")
-    ax.plot(steps, np.linalg.norm(Fo.reshape(k, -1), axis=1), "k--", label="exact optimum (same engagement)")
+    ax.plot(
+        steps,
+        np.linalg.norm(Fo.reshape(k, -1), axis=1),
+        "k--",
+        label="exact optimum (same engagement)",
+    )
     for b in (10, 20):
         ax.axvline(b + 0.5, color="gray", lw=0.6)
     ax.set_xlabel("transition step (10 per contact: 2, then 4, then 5) [-]")
@@ -109,8 +136,10 @@ def run_transitions(out, quick=False) -> Report:
     rep.add(save_figure(fig, out / "transitions_norm.png"))
     jumps = np.max(np.linalg.norm(np.diff(Ff, axis=0).reshape(k - 1, -1), axis=1))
     conv = sum(s == "converged" for s in status)
-    rep.say(f"{k} states: FLRS converged {conv}/{k}, iterations (seed count) max {max(its)}; "
-            f"norm(F) {np.linalg.norm(Ff[0]):.3f} N -> {np.linalg.norm(Ff[-1]):.3f} N "
-            f"(optimum {np.linalg.norm(Fo[0]):.3f} -> {np.linalg.norm(Fo[-1]):.3f}); largest step change "
-            f"||dF|| {jumps:.3f} N")
+    rep.say(
+        f"{k} states: FLRS converged {conv}/{k}, iterations (seed count) max {max(its)}; "
+        f"norm(F) {np.linalg.norm(Ff[0]):.3f} N -> {np.linalg.norm(Ff[-1]):.3f} N "
+        f"(optimum {np.linalg.norm(Fo[0]):.3f} -> {np.linalg.norm(Fo[-1]):.3f}); largest step change "
+        f"||dF|| {jumps:.3f} N"
+    )
     return rep

@@ -58,9 +58,23 @@ from ..random_grasps import random_instances
 from ..rule_bases import rule_base_genes, symmetric_rule_base
 from .common import cpu_model, planar_wrenches, write_csv
 
-__all__ = ["TRAIN_SEED", "CONTACT_COUNTS", "TRAIN_COUNT", "QUICK_COUNT", "GAP_WEIGHT",
-           "ITERATION_WEIGHT", "TrainingSet", "build_training_set", "Score", "fitness",
-           "evaluate", "Genome", "SearchConfig", "run_search", "main_tune"]
+__all__ = [
+    "TRAIN_SEED",
+    "CONTACT_COUNTS",
+    "TRAIN_COUNT",
+    "QUICK_COUNT",
+    "GAP_WEIGHT",
+    "ITERATION_WEIGHT",
+    "TrainingSet",
+    "build_training_set",
+    "Score",
+    "fitness",
+    "evaluate",
+    "Genome",
+    "SearchConfig",
+    "run_search",
+    "main_tune",
+]
 
 #: Seed of the training set's random grasps (the held-out set uses GENERAL_SEED, 2024).
 TRAIN_SEED = 17
@@ -97,13 +111,20 @@ class TrainingSet:
     seed_median_gap: float = math.nan
 
     def describe(self) -> dict:
-        return {"generator": "flrs_core.random_grasps.random_instances", "seed": self.seed,
-                "count_per_m": self.count, "m": list(self.counts), "drawn": self.drawn,
-                "feasible": len(self.grasps),
-                "constraint": "72 planar wrenches (eq. 7.2) on SEED_GRASPS[3], [4], [5] all converge"}
+        return {
+            "generator": "flrs_core.random_grasps.random_instances",
+            "seed": self.seed,
+            "count_per_m": self.count,
+            "m": list(self.counts),
+            "drawn": self.drawn,
+            "feasible": len(self.grasps),
+            "constraint": "72 planar wrenches (eq. 7.2) on SEED_GRASPS[3], [4], [5] all converge",
+        }
 
 
-def build_training_set(seed: int = TRAIN_SEED, count: int = TRAIN_COUNT, counts=CONTACT_COUNTS) -> TrainingSet:
+def build_training_set(
+    seed: int = TRAIN_SEED, count: int = TRAIN_COUNT, counts=CONTACT_COUNTS
+) -> TrainingSet:
     """The feasible instances of ``random_instances(seed, m, count)`` for m in ``counts``.
 
     Feasibility and the minimum norm come from ``exact.solve_optimal`` (certified
@@ -148,14 +169,23 @@ class Score(NamedTuple):
     seed_both_iterations: float = math.nan
 
     def line(self) -> str:
-        return (f"J={self.fitness:.5f} share {self.share:6.2%} ({self.converged}/{self.instances}) "
-                f"gap mean/med {self.mean_gap:6.2%}/{self.median_gap:6.2%} it {self.mean_iterations:5.2f} "
-                f"seed-fail {self.seed_failures} | both-conv it {self.both_iterations:5.2f} "
-                f"(seed {self.seed_both_iterations:5.2f})")
+        return (
+            f"J={self.fitness:.5f} share {self.share:6.2%} ({self.converged}/{self.instances}) "
+            f"gap mean/med {self.mean_gap:6.2%}/{self.median_gap:6.2%} it {self.mean_iterations:5.2f} "
+            f"seed-fail {self.seed_failures} | both-conv it {self.both_iterations:5.2f} "
+            f"(seed {self.seed_both_iterations:5.2f})"
+        )
 
 
-def fitness(share: float, mean_gap: float, mean_iterations: float, seed_failures: int,
-            gap_weight: float = GAP_WEIGHT, gap_excess: float = 0.0, iteration_excess: float = 0.0) -> float:
+def fitness(
+    share: float,
+    mean_gap: float,
+    mean_iterations: float,
+    seed_failures: int,
+    gap_weight: float = GAP_WEIGHT,
+    gap_excess: float = 0.0,
+    iteration_excess: float = 0.0,
+) -> float:
     """``J = seed_failures + (1 - share) + gap_weight mean_gap + ITERATION_WEIGHT mean_its
     + GAP_PENALTY gap_excess + ITERATION_PENALTY iteration_excess``.
 
@@ -166,18 +196,27 @@ def fitness(share: float, mean_gap: float, mean_iterations: float, seed_failures
     """
     if not math.isfinite(mean_gap):
         mean_gap, mean_iterations = 10.0, float(CAP)
-    return (seed_failures + (1.0 - share) + gap_weight * mean_gap + ITERATION_WEIGHT * mean_iterations
-            + GAP_PENALTY * max(0.0, gap_excess) + ITERATION_PENALTY * max(0.0, iteration_excess))
+    return (
+        seed_failures
+        + (1.0 - share)
+        + gap_weight * mean_gap
+        + ITERATION_WEIGHT * mean_iterations
+        + GAP_PENALTY * max(0.0, gap_excess)
+        + ITERATION_PENALTY * max(0.0, iteration_excess)
+    )
 
 
 def seed_failures(options: dict) -> int:
     """Planar wrenches (of 3 x 72) that FLRS with ``options`` fails on the seed's spheres."""
     Q = planar_wrenches()
-    return int(sum(72 - int(solve_batch(SEED_GRASPS[m], Q, **options).converged.sum()) for m in (3, 4, 5)))
+    return int(
+        sum(72 - int(solve_batch(SEED_GRASPS[m], Q, **options).converged.sum()) for m in (3, 4, 5))
+    )
 
 
-def evaluate(options: dict, ts: TrainingSet, gap_weight: float = GAP_WEIGHT,
-             constrained: bool = True) -> Score:
+def evaluate(
+    options: dict, ts: TrainingSet, gap_weight: float = GAP_WEIGHT, constrained: bool = True
+) -> Score:
     """Score FLRS with ``options`` (keyword options of ``solve``) on ``ts``.
 
     ``constrained``: add the penalties of :func:`fitness` for a median gap above the
@@ -202,8 +241,18 @@ def evaluate(options: dict, ts: TrainingSet, gap_weight: float = GAP_WEIGHT,
     fails = seed_failures(options)
     gap_excess = med_gap - ts.seed_median_gap if constrained else 0.0
     it_excess = (b_it - s_it) if (constrained and both) else 0.0
-    return Score(n, len(gaps), share, mean_gap, med_gap, mean_it, fails,
-                 fitness(share, mean_gap, mean_it, fails, gap_weight, gap_excess, it_excess), b_it, s_it)
+    return Score(
+        n,
+        len(gaps),
+        share,
+        mean_gap,
+        med_gap,
+        mean_it,
+        fails,
+        fitness(share, mean_gap, mean_it, fails, gap_weight, gap_excess, it_excess),
+        b_it,
+        s_it,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -211,8 +260,12 @@ def evaluate(options: dict, ts: TrainingSet, gap_weight: float = GAP_WEIGHT,
 # --------------------------------------------------------------------------------------
 #: Bounds of the optional set genes: inner centres (c1, c2), inner singletons (s1, s2).
 SET_LOW, SET_HIGH, SET_GAP = 0.02, 0.98, 0.02
-SEED_SETS = (float(_flrs.INPUT_CENTERS[4]), float(_flrs.INPUT_CENTERS[5]),
-             float(_flrs.OUTPUT_SINGLETONS[4]), float(_flrs.OUTPUT_SINGLETONS[5]))
+SEED_SETS = (
+    float(_flrs.INPUT_CENTERS[4]),
+    float(_flrs.INPUT_CENTERS[5]),
+    float(_flrs.OUTPUT_SINGLETONS[4]),
+    float(_flrs.OUTPUT_SINGLETONS[5]),
+)
 
 
 class Genome:
@@ -313,7 +366,7 @@ def _tournament(rng, fit, k):
 
 def _ga_children(rng, pop, fit, cfg: SearchConfig, genome: Genome) -> np.ndarray:
     order = np.argsort(fit, kind="stable")
-    kids = [pop[i].copy() for i in order[:cfg.elite]]
+    kids = [pop[i].copy() for i in order[: cfg.elite]]
     while len(kids) < cfg.population:
         a = pop[_tournament(rng, fit, cfg.tournament)]
         b = pop[_tournament(rng, fit, cfg.tournament)]
@@ -375,8 +428,11 @@ class _Evaluator:
         keys = [tuple(self.genome.repair(x).tolist()) for x in vectors]
         todo = sorted({k for k in keys if k not in self.cache})
         if todo:
-            results = self.pool.map(_eval_vector, [np.array(k) for k in todo], chunksize=1) \
-                if self.pool is not None else [_eval_vector(np.array(k)) for k in todo]
+            results = (
+                self.pool.map(_eval_vector, [np.array(k) for k in todo], chunksize=1)
+                if self.pool is not None
+                else [_eval_vector(np.array(k)) for k in todo]
+            )
             for k, s in zip(todo, results):
                 self.cache[k] = Score(*s)
             self.count += len(todo)
@@ -389,8 +445,16 @@ def _save(path: Path, state: dict) -> None:
     os.replace(tmp, path)
 
 
-def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resume: bool = False,
-               time_limit: float | None = None, progress=print, plot: bool = True) -> dict:
+def run_search(
+    cfg: SearchConfig,
+    out: Path,
+    *,
+    workers: int | None = None,
+    resume: bool = False,
+    time_limit: float | None = None,
+    progress=print,
+    plot: bool = True,
+) -> dict:
     """Run (or continue) the search; returns the final state (see the checkpoint file).
 
     Writes into ``out``: ``tune_checkpoint.json`` after every generation,
@@ -405,8 +469,10 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
     if resume and ckpt.exists():
         state = json.loads(ckpt.read_text())
         if state["config"] != cfg.key():
-            raise ValueError(f"checkpoint {ckpt} was made with another configuration: "
-                             f"{state['config']} (asked for {cfg.key()})")
+            raise ValueError(
+                f"checkpoint {ckpt} was made with another configuration: "
+                f"{state['config']} (asked for {cfg.key()})"
+            )
         rng = np.random.default_rng()
         rng.bit_generator.state = state["rng"]
         progress(f"tune: resuming {ckpt} at generation {state['generation']}")
@@ -418,20 +484,32 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
     _init_worker(spec, cfg.sets, cfg.gap_weight)  # built once here; forked workers inherit it
     ts = _WORKER["ts"]
     t_build = time.perf_counter() - t_build
-    progress(f"tune: training set seed {cfg.train_seed}, {cfg.train_count} per m for m = 3..10: "
-             f"{len(ts.grasps)} feasible of {ts.drawn} ({t_build:.1f} s); {cfg.algorithm}, "
-             f"population {cfg.population}, {cfg.generations} generations, "
-             f"genes {'rules + sets' if cfg.sets else 'rules'}, {workers} worker(s)")
+    progress(
+        f"tune: training set seed {cfg.train_seed}, {cfg.train_count} per m for m = 3..10: "
+        f"{len(ts.grasps)} feasible of {ts.drawn} ({t_build:.1f} s); {cfg.algorithm}, "
+        f"population {cfg.population}, {cfg.generations} generations, "
+        f"genes {'rules + sets' if cfg.sets else 'rules'}, {workers} worker(s)"
+    )
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec, cfg.sets, cfg.gap_weight)) if workers > 1 else None
+    pool = (
+        ctx.Pool(workers, initializer=_init_worker, initargs=(spec, cfg.sets, cfg.gap_weight))
+        if workers > 1
+        else None
+    )
     t0 = time.perf_counter()
     try:
         ev = _Evaluator(pool, genome)
         if state is None:
             pop = _initial_population(rng, cfg, genome)
             scores = ev(pop)
-            state = {"version": 1, "config": cfg.key(), "generation": 0, "evaluations": ev.count,
-                     "elapsed": time.perf_counter() - t0, "history": []}
+            state = {
+                "version": 1,
+                "config": cfg.key(),
+                "generation": 0,
+                "evaluations": ev.count,
+                "elapsed": time.perf_counter() - t0,
+                "history": [],
+            }
             ev.count = 0
             state["seed_score"] = list(scores[0])
         else:
@@ -445,23 +523,42 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
         def record():
             best = int(np.argmin(fit))
             b = scores[best]
-            row = [state["generation"], b.fitness, b.share, b.mean_gap, b.median_gap, b.mean_iterations,
-                   b.seed_failures, float(np.mean(fit)), float(np.median(fit)), state["evaluations"],
-                   state["elapsed"]]
+            row = [
+                state["generation"],
+                b.fitness,
+                b.share,
+                b.mean_gap,
+                b.median_gap,
+                b.mean_iterations,
+                b.seed_failures,
+                float(np.mean(fit)),
+                float(np.median(fit)),
+                state["evaluations"],
+                state["elapsed"],
+            ]
             if not state["history"] or state["history"][-1][0] != row[0]:
                 state["history"].append(row)
-            state.update(population=pop.tolist(), scores=[list(s) for s in scores], rng=rng.bit_generator.state,
-                         best=pop[best].tolist(), best_score=list(b))
+            state.update(
+                population=pop.tolist(),
+                scores=[list(s) for s in scores],
+                rng=rng.bit_generator.state,
+                best=pop[best].tolist(),
+                best_score=list(b),
+            )
             _save(ckpt, state)
-            progress(f"gen {state['generation']:3d}/{cfg.generations} best {b.line()} | "
-                     f"median J {np.median(fit):.4f} | evals {state['evaluations']} | "
-                     f"{state['elapsed']:.0f} s")
+            progress(
+                f"gen {state['generation']:3d}/{cfg.generations} best {b.line()} | "
+                f"median J {np.median(fit):.4f} | evals {state['evaluations']} | "
+                f"{state['elapsed']:.0f} s"
+            )
 
         if not state["history"]:
             record()
         while state["generation"] < cfg.generations:
             if time_limit is not None and state["elapsed"] >= time_limit:
-                progress(f"tune: time limit {time_limit:.0f} s reached at generation {state['generation']}")
+                progress(
+                    f"tune: time limit {time_limit:.0f} s reached at generation {state['generation']}"
+                )
                 break
             if cfg.algorithm == "ga":
                 pop = _ga_children(rng, pop, fit, cfg, genome)
@@ -490,11 +587,28 @@ def run_search(cfg: SearchConfig, out: Path, *, workers: int | None = None, resu
     return state
 
 
-def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts: TrainingSet, workers,
-                   plot: bool = True):
-    header = ["generation", "best_fitness", "best_share", "best_mean_gap", "best_median_gap",
-              "best_mean_iterations", "best_seed_failures", "mean_fitness", "median_fitness",
-              "evaluations", "elapsed_s"]
+def _write_outputs(
+    out: Path,
+    state: dict,
+    cfg: SearchConfig,
+    genome: Genome,
+    ts: TrainingSet,
+    workers,
+    plot: bool = True,
+):
+    header = [
+        "generation",
+        "best_fitness",
+        "best_share",
+        "best_mean_gap",
+        "best_median_gap",
+        "best_mean_iterations",
+        "best_seed_failures",
+        "mean_fitness",
+        "median_fitness",
+        "evaluations",
+        "elapsed_s",
+    ]
     write_csv(out / "tune_history.csv", header, state["history"])
     best = np.array(state["best"])
     opts = genome.options(best)
@@ -507,18 +621,29 @@ def _write_outputs(out: Path, state: dict, cfg: SearchConfig, genome: Genome, ts
         "input_centers": list(opts.get("input_centers", _flrs.INPUT_CENTERS.tolist())),
         "output_singletons": list(opts.get("output_singletons", _flrs.OUTPUT_SINGLETONS.tolist())),
         "provenance": {
-            "command": "flrs-study tune " + " ".join(argv[2:]) if len(argv) > 2 else "flrs-study tune",
-            "search": {**cfg.key(), "generations_run": state["generation"],
-                       "evaluations": state["evaluations"], "elapsed_s": round(state["elapsed"], 1),
-                       "workers": workers},
+            "command": "flrs-study tune " + " ".join(argv[2:])
+            if len(argv) > 2
+            else "flrs-study tune",
+            "search": {
+                **cfg.key(),
+                "generations_run": state["generation"],
+                "evaluations": state["evaluations"],
+                "elapsed_s": round(state["elapsed"], 1),
+                "workers": workers,
+            },
             "training_set": ts.describe(),
-            "fitness": {"formula": "seed_failures + (1 - share) + GAP_WEIGHT mean_gap + "
-                                   "ITERATION_WEIGHT mean_iterations + GAP_PENALTY max(0, median_gap - "
-                                   "seed_median_gap) + ITERATION_PENALTY max(0, both_iterations - "
-                                   "seed_both_iterations)",
-                        "GAP_WEIGHT": cfg.gap_weight, "ITERATION_WEIGHT": ITERATION_WEIGHT,
-                        "GAP_PENALTY": GAP_PENALTY, "ITERATION_PENALTY": ITERATION_PENALTY, "cap": CAP,
-                        "seed_median_gap": ts.seed_median_gap},
+            "fitness": {
+                "formula": "seed_failures + (1 - share) + GAP_WEIGHT mean_gap + "
+                "ITERATION_WEIGHT mean_iterations + GAP_PENALTY max(0, median_gap - "
+                "seed_median_gap) + ITERATION_PENALTY max(0, both_iterations - "
+                "seed_both_iterations)",
+                "GAP_WEIGHT": cfg.gap_weight,
+                "ITERATION_WEIGHT": ITERATION_WEIGHT,
+                "GAP_PENALTY": GAP_PENALTY,
+                "ITERATION_PENALTY": ITERATION_PENALTY,
+                "cap": CAP,
+                "seed_median_gap": ts.seed_median_gap,
+            },
             "score": b._asdict(),
             "seed_rule_base_score": s0._asdict(),
             "machine": f"{cpu_model()} ({os.cpu_count()} logical), Python {platform.python_version()}",
@@ -561,18 +686,32 @@ def _plot_history(out: Path, state: dict):
 def main_tune(args) -> int:
     """``flrs-study tune`` (argparse namespace of :mod:`.cli`)."""
     quick = args.quick
-    cfg = SearchConfig(algorithm=args.algorithm, seed=args.seed,
-                       population=args.population or (8 if quick else SearchConfig.population),
-                       generations=args.generations if args.generations is not None else (3 if quick else SearchConfig.generations),
-                       sets=args.sets, gap_weight=GAP_WEIGHT if args.gap_weight is None else args.gap_weight,
-                       train_count=args.train_count or (QUICK_COUNT if quick else TRAIN_COUNT))
+    cfg = SearchConfig(
+        algorithm=args.algorithm,
+        seed=args.seed,
+        population=args.population or (8 if quick else SearchConfig.population),
+        generations=args.generations
+        if args.generations is not None
+        else (3 if quick else SearchConfig.generations),
+        sets=args.sets,
+        gap_weight=GAP_WEIGHT if args.gap_weight is None else args.gap_weight,
+        train_count=args.train_count or (QUICK_COUNT if quick else TRAIN_COUNT),
+    )
     t0 = time.perf_counter()
-    state = run_search(cfg, args.out, workers=args.workers, resume=args.resume, time_limit=args.time_limit,
-                       progress=lambda s: print(s, flush=True))
+    state = run_search(
+        cfg,
+        args.out,
+        workers=args.workers,
+        resume=args.resume,
+        time_limit=args.time_limit,
+        progress=lambda s: print(s, flush=True),
+    )
     b, s0 = Score(*state["best_score"]), Score(*state["seed_score"])
     print(f"== tune: seed rule base {s0.line()}")
     print(f"== tune: best           {b.line()}")
-    print(f"== tune: {state['generation']} generations, {state['evaluations']} evaluations, "
-          f"{state['elapsed']:.1f} s searching, {time.perf_counter() - t0:.1f} s in all; "
-          f"wrote {args.out}/tuned_rule_base.json")
+    print(
+        f"== tune: {state['generation']} generations, {state['evaluations']} evaluations, "
+        f"{state['elapsed']:.1f} s searching, {time.perf_counter() - t0:.1f} s in all; "
+        f"wrote {args.out}/tuned_rule_base.json"
+    )
     return 0

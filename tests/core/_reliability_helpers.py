@@ -51,7 +51,10 @@ def exact_frame_residual(grasp, wrench, forces):
     """``(r, Q'')``: the residual ``W F - Q`` in the grasp's frame, ``(r_f, (r_m - c x r_f)
     / L)``, computed exactly (rational arithmetic on the doubles given, then rounded
     once per component), and the wrench there (6,), also exact then rounded."""
-    F = [[Fraction(float(x)) for x in row] for row in np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)]
+    F = [
+        [Fraction(float(x)) for x in row]
+        for row in np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
+    ]
     Q = [Fraction(float(x)) for x in np.asarray(wrench, dtype=np.float64).reshape(6)]
     P = [[Fraction(float(x)) for x in row] for row in np.asarray(grasp.positions, dtype=np.float64)]
     c, L = grasp_frame(grasp)
@@ -124,7 +127,10 @@ def validity_problems(grasp, wrench, forces, reported_margins=None):
     for i in range(grasp.m):
         if s[i] == 0.0 and fnorm[i] > RTOL:
             out.append(f"disengaged contact {i} carries {fnorm[i]:.3g} (relative)")
-        if not (rel_margin[i] >= -RTOL or (true_scale < TINY and rel_margin[i] * true_scale >= -1e-9 * TINY)):
+        if not (
+            rel_margin[i] >= -RTOL
+            or (true_scale < TINY and rel_margin[i] * true_scale >= -1e-9 * TINY)
+        ):
             out.append(f"contact {i} outside its cone by {-rel_margin[i]:.3g} (relative)")
     if reported_margins is not None:
         rep = np.asarray(reported_margins, dtype=np.float64).reshape(grasp.m)
@@ -132,9 +138,13 @@ def validity_problems(grasp, wrench, forces, reported_margins=None):
         for i in range(grasp.m):
             if np.isinf(margins[i]):
                 if rep[i] != margins[i]:
-                    out.append(f"contact {i}: reported margin {rep[i]} for a bi-directional contact")
+                    out.append(
+                        f"contact {i}: reported margin {rep[i]} for a bi-directional contact"
+                    )
             elif not abs(rep[i] - margins[i]) <= 1e-9 * max(scale, abs(margins[i])):
-                out.append(f"contact {i}: reported margin {rep[i]:.6g}, recomputed {margins[i]:.6g}")
+                out.append(
+                    f"contact {i}: reported margin {rep[i]:.6g}, recomputed {margins[i]:.6g}"
+                )
     return out
 
 
@@ -186,9 +196,13 @@ def feasibility(grasp, wrench):
     r = linprog(np.zeros(B.shape[1]), A_eq=B, b_eq=q, bounds=(0.0, None), method="highs")
     if r.status == 2:
         # and not merely by rounding: the residual of the best nonnegative fit is large
-        fit = linprog(np.concatenate([np.zeros(B.shape[1]), np.ones(12)]),
-                      A_eq=np.hstack([B, np.eye(6), -np.eye(6)]), b_eq=q,
-                      bounds=(0.0, None), method="highs")
+        fit = linprog(
+            np.concatenate([np.zeros(B.shape[1]), np.ones(12)]),
+            A_eq=np.hstack([B, np.eye(6), -np.eye(6)]),
+            b_eq=q,
+            bounds=(0.0, None),
+            method="highs",
+        )
         if fit.status == 0 and fit.fun > 1e-4:
             return "infeasible"
     return "unknown"
@@ -241,7 +255,11 @@ def make_grasp(grasp_cls, seed, m, kind="sphere", *, engagement=False, bidirecti
                 axis = rng.normal(size=3)
                 axis /= np.linalg.norm(axis)
                 u = np.where((u @ axis)[:, None] < 0.2, -u, u)
-            axes = rng.uniform(0.3, 1.5, size=3) if kind == "ellipsoid" else np.ones(3) * rng.uniform(0.05, 2.0)
+            axes = (
+                rng.uniform(0.3, 1.5, size=3)
+                if kind == "ellipsoid"
+                else np.ones(3) * rng.uniform(0.05, 2.0)
+            )
             P = u * axes
             N = -P / axes**2
         elif kind == "box":
@@ -311,8 +329,8 @@ def in_engaged_range(grasp, wrench, rtol=1e-9):
     P = np.asarray(grasp.positions)[on]
     W = np.zeros((6, 3 * P.shape[0]))
     for i, p in enumerate(P):
-        W[:3, 3 * i:3 * i + 3] = np.eye(3)
-        W[3:, 3 * i:3 * i + 3] = [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]]
+        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        W[3:, 3 * i : 3 * i + 3] = [[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]]
     x = np.linalg.lstsq(W, Q, rcond=None)[0]
     return bool(np.linalg.norm(W @ x - Q) <= rtol * max(np.linalg.norm(Q), 1e-300))
 
@@ -333,8 +351,11 @@ def exact_certificate_problems(grasp, wrench, d, tol=1e-6):
         if grasp.engagement[i] == 0.0:
             continue
         p = [Fraction(float(x)) for x in grasp.positions[i]]
-        y = [D[0] + D[4] * p[2] - D[5] * p[1], D[1] + D[5] * p[0] - D[3] * p[2],
-             D[2] + D[3] * p[1] - D[4] * p[0]]
+        y = [
+            D[0] + D[4] * p[2] - D[5] * p[1],
+            D[1] + D[5] * p[0] - D[3] * p[2],
+            D[2] + D[3] * p[1] - D[4] * p[0],
+        ]
         ys.append((i, np.array([float(v) for v in y])))
     gamma = float(sum(a * b for a, b in zip(D, Q)))
     out = [] if gamma > 0.0 else [f"d.Q = {gamma:.3g} is not positive"]

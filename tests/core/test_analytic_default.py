@@ -21,8 +21,12 @@ Q = np.array([math.cos(math.radians(50)), math.sin(math.radians(50)), 0, 0, 0, 0
 def test_default_exponent_is_one_in_solve_and_in_the_definition():
     g = SEED_GRASPS[4]
     default = solve(g, Q, weighting="analytic")
-    np.testing.assert_array_equal(default.forces, solve(g, Q, weighting="analytic", analytic_exponent=1).forces)
-    assert not np.allclose(default.forces, solve(g, Q, weighting="analytic", analytic_exponent=3).forces)
+    np.testing.assert_array_equal(
+        default.forces, solve(g, Q, weighting="analytic", analytic_exponent=1).forces
+    )
+    assert not np.allclose(
+        default.forces, solve(g, Q, weighting="analytic", analytic_exponent=3).forces
+    )
     ref = F.reference_iteration(g, Q, weighting="analytic")
     np.testing.assert_allclose(ref["forces"][-1], default.forces, rtol=0, atol=1e-12)
     assert F.analytic_pair_weights(np.array([[0.0, 0.6], [0.2, 0.0]]))[0, 1] == pytest.approx(0.4)
@@ -34,7 +38,13 @@ def test_node_defaults_agree_with_the_api():
     assert cfg["/**"]["ros__parameters"]["flrs"]["analytic_exponent"] == n
     # solver_node imports rclpy, which tests/core does not: read its DEFAULTS literal
     tree = ast.parse((ROOT / "flrs_ros" / "solver_node.py").read_text())
-    found = [v.value for node in ast.walk(tree) if isinstance(node, ast.Dict)
-             for k, v in zip(node.keys, node.values)
-             if isinstance(k, ast.Constant) and k.value == "flrs.analytic_exponent" and isinstance(v, ast.Constant)]
+    found = [
+        v.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Dict)
+        for k, v in zip(node.keys, node.values)
+        if isinstance(k, ast.Constant)
+        and k.value == "flrs.analytic_exponent"
+        and isinstance(v, ast.Constant)
+    ]
     assert found == [n]

@@ -13,12 +13,23 @@ from hypothesis import given, settings, strategies as st
 
 import flrs_core
 import flrs_core.frame
-from flrs_core import SEED_GRASPS, FLRSInputError, Grasp, SolveResult, Status, certify, solve, solve_batch
+from flrs_core import (
+    SEED_GRASPS,
+    FLRSInputError,
+    Grasp,
+    SolveResult,
+    Status,
+    certify,
+    solve,
+    solve_batch,
+)
 from flrs_core import _kernel as K
 from flrs_core import api
 from flrs_core.result import friction_margin, wrench_residual
 
-PLANAR = np.array([[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)])
+PLANAR = np.array(
+    [[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)]
+)
 G3 = SEED_GRASPS[3]
 Q = np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
 
@@ -30,14 +41,28 @@ def two_contact(**kw):
 # --------------------------------------------------------------------------------------
 # bad input
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("wrench", [
-    [1, 0, 0, 0, 0, float("nan")],
-    np.array([1, 0, 0, np.inf, 0, 0]),
-    np.array([1.0, 0, 0, 0, 0, -np.inf]),
-    np.zeros(5), np.zeros(7), np.zeros((6, 1)), np.zeros((1, 6)), [],
-    "100000", ["a"] * 6, [True] * 6, np.ones(6, dtype=bool), [1, 2, [3], 4, 5, 6],
-    np.ones(6, dtype=complex), None, {"x": 1}, 1.0,
-])
+@pytest.mark.parametrize(
+    "wrench",
+    [
+        [1, 0, 0, 0, 0, float("nan")],
+        np.array([1, 0, 0, np.inf, 0, 0]),
+        np.array([1.0, 0, 0, 0, 0, -np.inf]),
+        np.zeros(5),
+        np.zeros(7),
+        np.zeros((6, 1)),
+        np.zeros((1, 6)),
+        [],
+        "100000",
+        ["a"] * 6,
+        [True] * 6,
+        np.ones(6, dtype=bool),
+        [1, 2, [3], 4, 5, 6],
+        np.ones(6, dtype=complex),
+        None,
+        {"x": 1},
+        1.0,
+    ],
+)
 def test_bad_wrench(wrench):
     with pytest.raises(FLRSInputError) as info:
         solve(G3, wrench)
@@ -59,31 +84,72 @@ def test_nan_in_fast_path_is_caught_by_kernel():
 
 def test_wrench_forms_accepted():
     ref = solve(G3, Q).forces
-    for w in (Q.tolist(), tuple(Q), Q.astype(np.float32), np.array([2, 1, 0, 0, 0, 0]) / 2.0,
-              np.stack([Q, Q], axis=1)[:, 0]):  # non-contiguous view
+    for w in (
+        Q.tolist(),
+        tuple(Q),
+        Q.astype(np.float32),
+        np.array([2, 1, 0, 0, 0, 0]) / 2.0,
+        np.stack([Q, Q], axis=1)[:, 0],
+    ):  # non-contiguous view
         np.testing.assert_allclose(solve(G3, w).forces, ref, rtol=1e-6)
-    np.testing.assert_array_equal(solve(G3, [1, 0, 0, 0, 0, 0]).forces, solve(G3, np.array([1.0, 0, 0, 0, 0, 0])).forces)
+    np.testing.assert_array_equal(
+        solve(G3, [1, 0, 0, 0, 0, 0]).forces, solve(G3, np.array([1.0, 0, 0, 0, 0, 0])).forces
+    )
 
 
 BAD_OPTIONS = [
-    ("convergence_offset", -0.1), ("convergence_offset", np.nan), ("convergence_offset", np.inf),
-    ("convergence_offset", "0.05"), ("convergence_offset", True), ("convergence_offset", [0.05]),
-    ("stability_offset", -1.0), ("stability_offset", np.nan), ("stability_offset", "x"), ("stability_offset", False),
-    ("max_iterations", -1), ("max_iterations", 2.5), ("max_iterations", "30"), ("max_iterations", True),
-    ("max_iterations", np.nan), ("max_iterations", 10 ** 9),
-    ("extrapolate", 1), ("extrapolate", "yes"), ("extrapolate", None), ("extrapolate", np.nan),
-    ("weighting", "Fuzzy"), ("weighting", 1), ("weighting", None), ("weighting", True),
-    ("analytic_exponent", 2), ("analytic_exponent", 0), ("analytic_exponent", -3), ("analytic_exponent", 3.0),
-    ("analytic_exponent", True), ("analytic_exponent", "3"),
-    ("rule_base", np.ones((7, 6))), ("rule_base", np.zeros((7, 7))), ("rule_base", np.full((7, 7), 8)),
-    ("rule_base", np.full((7, 7), 2.5)), ("rule_base", np.full((7, 7), np.nan)), ("rule_base", "RB_ef"),
+    ("convergence_offset", -0.1),
+    ("convergence_offset", np.nan),
+    ("convergence_offset", np.inf),
+    ("convergence_offset", "0.05"),
+    ("convergence_offset", True),
+    ("convergence_offset", [0.05]),
+    ("stability_offset", -1.0),
+    ("stability_offset", np.nan),
+    ("stability_offset", "x"),
+    ("stability_offset", False),
+    ("max_iterations", -1),
+    ("max_iterations", 2.5),
+    ("max_iterations", "30"),
+    ("max_iterations", True),
+    ("max_iterations", np.nan),
+    ("max_iterations", 10**9),
+    ("extrapolate", 1),
+    ("extrapolate", "yes"),
+    ("extrapolate", None),
+    ("extrapolate", np.nan),
+    ("weighting", "Fuzzy"),
+    ("weighting", 1),
+    ("weighting", None),
+    ("weighting", True),
+    ("analytic_exponent", 2),
+    ("analytic_exponent", 0),
+    ("analytic_exponent", -3),
+    ("analytic_exponent", 3.0),
+    ("analytic_exponent", True),
+    ("analytic_exponent", "3"),
+    ("rule_base", np.ones((7, 6))),
+    ("rule_base", np.zeros((7, 7))),
+    ("rule_base", np.full((7, 7), 8)),
+    ("rule_base", np.full((7, 7), 2.5)),
+    ("rule_base", np.full((7, 7), np.nan)),
+    ("rule_base", "RB_ef"),
     ("rule_base", np.ones((7, 7), dtype=bool)),
-    ("input_centers", np.arange(6.0)), ("input_centers", np.zeros(7)), ("input_centers", [1, 0, 2, 3, 4, 5, 6]),
-    ("input_centers", [np.nan] * 7), ("input_centers", "c_dot"),
-    ("output_singletons", np.zeros(6)), ("output_singletons", [np.inf] * 7), ("output_singletons", [True] * 7),
-    ("output_areas", np.zeros(7)), ("output_areas", -np.ones(7)), ("output_areas", np.ones(8)),
-    ("apply_c_max", 0), ("apply_c_max", "False"),
-    ("history", 1), ("history", None),
+    ("input_centers", np.arange(6.0)),
+    ("input_centers", np.zeros(7)),
+    ("input_centers", [1, 0, 2, 3, 4, 5, 6]),
+    ("input_centers", [np.nan] * 7),
+    ("input_centers", "c_dot"),
+    ("output_singletons", np.zeros(6)),
+    ("output_singletons", [np.inf] * 7),
+    ("output_singletons", [True] * 7),
+    ("output_areas", np.zeros(7)),
+    ("output_areas", -np.ones(7)),
+    ("output_areas", np.ones(8)),
+    ("apply_c_max", 0),
+    ("apply_c_max", "False"),
+    ("history", 1),
+    ("history", None),
 ]
 
 
@@ -137,8 +203,18 @@ def test_bad_grasp():
         assert info.value.argument == "grasp"
 
 
-@pytest.mark.parametrize("wrenches", [np.zeros(6), np.zeros((3, 5)), np.zeros((2, 6, 1)), [[np.nan] * 6],
-                                      [["a"] * 6], np.ones((2, 6), dtype=bool), "w"])
+@pytest.mark.parametrize(
+    "wrenches",
+    [
+        np.zeros(6),
+        np.zeros((3, 5)),
+        np.zeros((2, 6, 1)),
+        [[np.nan] * 6],
+        [["a"] * 6],
+        np.ones((2, 6), dtype=bool),
+        "w",
+    ],
+)
 def test_bad_wrenches(wrenches):
     with pytest.raises(FLRSInputError) as info:
         solve_batch(G3, wrenches)
@@ -184,7 +260,11 @@ def test_history_shapes():
     h = r.history
     k = r.iterations
     assert h["forces"].shape == (k + 1, 3, 3) and h["errors"].shape == (k + 1, 3, 3)
-    assert h["controlling"].shape == (k,) and h["steps"].shape == (k,) and h["weights"].shape == (k, 3, 3)
+    assert (
+        h["controlling"].shape == (k,)
+        and h["steps"].shape == (k,)
+        and h["weights"].shape == (k, 3, 3)
+    )
     np.testing.assert_array_equal(h["forces"][-1], r.forces)
     assert not h["errors"][-1].any()  # converged: no contact has an error
     np.testing.assert_array_equal(r.forces, solve(G3, Q).forces)  # history changes nothing
@@ -193,7 +273,9 @@ def test_history_shapes():
 def _kernel_info(grasp, Q, **opts):
     prep = api._prepared(grasp)
     p = api._params(opts)
-    _, _, info = K.flrs_solve(np.asarray(Q, float), prep.geo, prep.rng, p.fpar, p.ipar, *prep.dummies)
+    _, _, info = K.flrs_solve(
+        np.asarray(Q, float), prep.geo, prep.rng, p.fpar, p.ipar, *prep.dummies
+    )
     return info
 
 
@@ -203,13 +285,20 @@ def _cases():
     for m in (3, 4, 5):
         g = SEED_GRASPS[m]
         for q in PLANAR[::7]:
-            for opts in ({}, {"max_iterations": 1}, {"max_iterations": 3}, {"stability_offset": 0.2, "max_iterations": 2}):
+            for opts in (
+                {},
+                {"max_iterations": 1},
+                {"max_iterations": 3},
+                {"stability_offset": 0.2, "max_iterations": 2},
+            ):
                 out.append((g, q, opts))
         for _ in range(5):
             out.append((g, rng.uniform(-1, 1, 6), {"max_iterations": int(rng.integers(0, 6))}))
     out.append((two_contact(), np.array([0, 0, 0, 1.0, 0, 0]), {}))  # outside the range
     out.append((two_contact(bidirectional=[True, False]), np.array([1.0, 1, 0, 0, 0, 0]), {}))
-    out.append((SEED_GRASPS[5].with_engagement([1, 0, 1, 0.5, 0]), np.array([-0.7, -0.7, 0, 0, 0, 0]), {}))
+    out.append(
+        (SEED_GRASPS[5].with_engagement([1, 0, 1, 0.5, 0]), np.array([-0.7, -0.7, 0, 0, 0, 0]), {})
+    )
     return out
 
 
@@ -239,8 +328,11 @@ def test_not_converged_never_claims_validity():
 
 
 @settings(max_examples=100, deadline=None, derandomize=True, database=None)
-@given(st.lists(st.floats(-10, 10), min_size=6, max_size=6), st.sampled_from([3, 4, 5]),
-       st.integers(0, 30))
+@given(
+    st.lists(st.floats(-10, 10), min_size=6, max_size=6),
+    st.sampled_from([3, 4, 5]),
+    st.integers(0, 30),
+)
 def test_converged_results_pass_certify(w, m, max_iterations):
     g = SEED_GRASPS[m]
     q = np.array(w)
@@ -254,12 +346,22 @@ def test_converged_results_pass_certify(w, m, max_iterations):
 # --------------------------------------------------------------------------------------
 # batch == k x solve
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("opts", [{}, {"extrapolate": False}, {"weighting": "analytic"}, {"max_iterations": 3},
-                                  {"stability_offset": 0.1, "apply_c_max": True}])
+@pytest.mark.parametrize(
+    "opts",
+    [
+        {},
+        {"extrapolate": False},
+        {"weighting": "analytic"},
+        {"max_iterations": 3},
+        {"stability_offset": 0.1, "apply_c_max": True},
+    ],
+)
 def test_batch_equals_k_solves(opts):
     rng = np.random.default_rng(5)
     for g in (SEED_GRASPS[3], SEED_GRASPS[4], SEED_GRASPS[5], two_contact()):
-        W = np.vstack([PLANAR, rng.uniform(-1, 1, (20, 6)), np.zeros((1, 6)), [[0, 0, 0, 1.0, 0, 0]]])
+        W = np.vstack(
+            [PLANAR, rng.uniform(-1, 1, (20, 6)), np.zeros((1, 6)), [[0, 0, 0, 1.0, 0, 0]]]
+        )
         b = solve_batch(g, W, **opts)
         assert len(b) == W.shape[0] and b.requested_method == "flrs"
         for i, q in enumerate(W):
@@ -297,7 +399,9 @@ def fake_exact(monkeypatch):
     def _result(grasp, wrench, method, options):
         calls.append((method, dict(options)))
         F = (grasp.pinv @ wrench).reshape(grasp.m, 3)
-        return SolveResult(F, Status.CONVERGED, "exact answer", method, 7, 0.0, friction_margin(grasp, F))
+        return SolveResult(
+            F, Status.CONVERGED, "exact answer", method, 7, 0.0, friction_margin(grasp, F)
+        )
 
     mod = types.ModuleType("flrs_core.exact")
     mod.solve_optimal = lambda g, w, **o: _result(g, w, "optimal", o)
@@ -351,8 +455,19 @@ def test_auto_fallback_warm_started_from_results_is_validated_once(fake_exact):
     """A control loop passes last tick's result as the fallback's warm start: a new
     object every tick, which must not cost a dry-run validation every tick."""
     F = (G3.pinv @ Q).reshape(G3.m, 3)
-    results = [SolveResult(F, Status.CONVERGED, "x", "optimal", 1, 0.0, friction_margin(G3, F),
-                           dual=np.full(6, 0.1 * k)) for k in range(1, 4)]
+    results = [
+        SolveResult(
+            F,
+            Status.CONVERGED,
+            "x",
+            "optimal",
+            1,
+            0.0,
+            friction_margin(G3, F),
+            dual=np.full(6, 0.1 * k),
+        )
+        for k in range(1, 4)
+    ]
     for r in results:
         solve(G3, Q, method="auto", max_iterations=0, fallback_options={"warm_start": r})
     assert len(fake_exact) == 1 + 3  # one dry run, then the three fallbacks
@@ -400,11 +515,15 @@ def test_real_exact_dispatch_and_auto():
     assert r.converged and r.method == "optimal" and r.requested_method == "optimal"
     np.testing.assert_allclose(r.forces.ravel(), [-1.25, 0.5, 0, 2.25, 0.5, 0], atol=1e-6)
     a = solve(g, q, method="auto", max_iterations=1)
-    assert a.converged and a.method == "optimal" and a.fallbacks == 1 and a.requested_method == "auto"
+    assert (
+        a.converged and a.method == "optimal" and a.fallbacks == 1 and a.requested_method == "auto"
+    )
     b = solve_batch(SEED_GRASPS[3], PLANAR[:5], method="optimal")
     assert b.converged.all() and list(b.method) == ["optimal"] * 5
     for i in range(5):
-        np.testing.assert_allclose(b.forces[i], exact.solve_optimal(SEED_GRASPS[3], PLANAR[i]).forces, atol=1e-12)
+        np.testing.assert_allclose(
+            b.forces[i], exact.solve_optimal(SEED_GRASPS[3], PLANAR[i]).forces, atol=1e-12
+        )
     c = solve(g, q, method="clarabel")
     assert c.converged and c.method == "clarabel"
 
@@ -414,8 +533,13 @@ def test_bad_fallback_values_are_refused_before_flrs_fails():
     passed while FLRS converged and raised the first time it did not."""
     _real_exact()
     assert solve(G3, Q).converged
-    for name, bad in (("tol", "abc"), ("max_iterations", -1), ("cone_shift", -0.1),
-                      ("weights", np.ones(2)), ("warm_start", np.full(6, np.nan))):
+    for name, bad in (
+        ("tol", "abc"),
+        ("max_iterations", -1),
+        ("cone_shift", -0.1),
+        ("weights", np.ones(2)),
+        ("warm_start", np.full(6, np.nan)),
+    ):
         with pytest.raises(FLRSInputError) as info:
             solve(G3, Q, method="auto", fallback_options={name: bad})
         assert info.value.argument == name

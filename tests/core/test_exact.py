@@ -60,7 +60,7 @@ def _verify_certificate(grasp, Q, d, shift=0.0, rtol=1e-8):
     for i in range(grasp.m):
         if grasp.engagement[i] == 0.0:
             continue
-        y = W[:, 3 * i:3 * i + 3].T @ d
+        y = W[:, 3 * i : 3 * i + 3].T @ d
         if grasp.bidirectional[i]:
             violations.append(np.linalg.norm(y))
             continue
@@ -102,7 +102,11 @@ def test_agrees_with_clarabel_on_feasible_instances(solved):
         g, Q = inst.grasp, inst.wrench
         assert r.status is Status.CONVERGED, (m, r.message)
         scale = max(np.linalg.norm(Q), r.force_norm)
-        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm, (m, r.force_norm, rc.force_norm)
+        assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm, (
+            m,
+            r.force_norm,
+            rc.force_norm,
+        )
         assert np.linalg.norm(_wrench_of(g, r.forces) - Q) <= 1e-9 * scale
         assert _cone_violation(g, r.forces) <= 1e-9 * scale
         # The minimum-norm force is unique (strictly convex objective).  When Clarabel
@@ -196,8 +200,11 @@ def test_warm_start_same_answer_fewer_iterations():
 def test_warm_chain_reuses_the_last_evaluation_and_matches_fresh_solves():
     """A warm start equal to the previous dual reuses that solve's evaluation (kernel
     scratch); the answers must meet the same criteria as a fresh warm solve."""
-    inst = next(i for i in random_instances(seed=5, m=7, count=30)
-                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    inst = next(
+        i
+        for i in random_instances(seed=5, m=7, count=30)
+        if exact.solve_optimal(i.grasp, i.wrench).converged
+    )
     g, Q0 = inst.grasp, inst.wrench
     r = exact.solve_optimal(g, Q0)
     for k in range(1, 30):
@@ -226,8 +233,11 @@ def test_results_outlive_their_page_and_are_never_overwritten():
     """Every solve writes into a result slot of its own: results kept across several
     page renewals still hold their own answer, read-only, and a warm chain across a
     renewal stays exact."""
-    inst = next(i for i in random_instances(seed=5, m=4, count=30)
-                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    inst = next(
+        i
+        for i in random_instances(seed=5, m=4, count=30)
+        if exact.solve_optimal(i.grasp, i.wrench).converged
+    )
     g, Q0 = inst.grasp, inst.wrench
     steps = 4 * kern.page_slots(g.m) + 7
     Qs = [_rotated(Q0, 1e-3 * k) for k in range(steps)]
@@ -261,8 +271,11 @@ def test_a_grasp_solved_once_costs_a_small_page():
     for i in insts:
         page = exact.kernel_inputs(i.grasp).page
         assert page[1].shape[0] == kern.FIRST_PAGE_SLOTS
-        size = (kern.model_size(6) + kern.PAGE_HEADER
-                + kern.FIRST_PAGE_SLOTS * (4 * 6 + kern.SLOT_EXTRA))
+        size = (
+            kern.model_size(6)
+            + kern.PAGE_HEADER
+            + kern.FIRST_PAGE_SLOTS * (4 * 6 + kern.SLOT_EXTRA)
+        )
         assert page[0].nbytes == 8 * size < 64 * 1024 / 4
 
 
@@ -271,8 +284,11 @@ def test_threads_never_see_each_others_certificates():
     another solves feasible wrenches on the same grasp gets its own proof every time."""
     import sys
     import threading
+
     insts = random_instances(seed=9, m=5, count=60)
-    bad = next(i for i in insts if exact.solve_optimal(i.grasp, i.wrench).status is Status.INFEASIBLE)
+    bad = next(
+        i for i in insts if exact.solve_optimal(i.grasp, i.wrench).status is Status.INFEASIBLE
+    )
     g = bad.grasp
     good = next(i.wrench for i in insts if exact.solve_optimal(g, i.wrench).converged)
     ref = exact.solve_optimal(g, bad.wrench)
@@ -285,8 +301,10 @@ def test_threads_never_see_each_others_certificates():
     old = sys.getswitchinterval()
     sys.setswitchinterval(1e-6)
     try:
-        threads = [threading.Thread(target=work, args=("bad", bad.wrench, 300)),
-                   threading.Thread(target=work, args=("good", good, 300))]
+        threads = [
+            threading.Thread(target=work, args=("bad", bad.wrench, 300)),
+            threading.Thread(target=work, args=("good", good, 300)),
+        ]
         for th in threads:
             th.start()
         for th in threads:
@@ -340,8 +358,12 @@ def test_warm_start_of_any_finite_size_and_the_wrench_limit():
 
 def test_threads_solving_one_grasp_never_share_a_result_slot():
     import threading
-    inst = next(i for i in random_instances(seed=6, m=5, count=30)
-                if exact.solve_optimal(i.grasp, i.wrench).converged)
+
+    inst = next(
+        i
+        for i in random_instances(seed=6, m=5, count=30)
+        if exact.solve_optimal(i.grasp, i.wrench).converged
+    )
     g, Q0 = inst.grasp, inst.wrench
     out = {}
 
@@ -362,21 +384,25 @@ def test_threads_solving_one_grasp_never_share_a_result_slot():
     for t in range(4):
         for Q, r in out[t]:
             assert r.converged and certify(g, Q, r.forces)[0]
-            np.testing.assert_allclose(g.grasp_matrix @ r.forces.reshape(-1), Q,
-                                       atol=1e-9 * max(np.abs(Q).max(), 1.0))
+            np.testing.assert_allclose(
+                g.grasp_matrix @ r.forces.reshape(-1), Q, atol=1e-9 * max(np.abs(Q).max(), 1.0)
+            )
 
 
-@pytest.mark.parametrize("make", [
-    lambda Q: Q.astype(">f8"),              # float64 values, other byte order
-    lambda Q: Q.astype(np.int64),           # same item size as float64
-    lambda Q: Q.astype(np.complex64),       # same item size as float64
-    lambda Q: Q.view(np.int64),             # float64 bits read as integers
-    lambda Q: Q.reshape(1, 6),              # ndim 2
-    lambda Q: np.asarray(Q[0]),             # ndim 0
-    lambda Q: np.tile(Q, (2, 1))[:, :6][0],  # a row view: fine as it is
-    lambda Q: np.ma.array(Q, mask=[1, 0, 0, 0, 0, 0]),  # a masked entry: refused
-    lambda Q: pickle.loads(pickle.dumps(Q)),  # its own float64 dtype object: fine
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda Q: Q.astype(">f8"),  # float64 values, other byte order
+        lambda Q: Q.astype(np.int64),  # same item size as float64
+        lambda Q: Q.astype(np.complex64),  # same item size as float64
+        lambda Q: Q.view(np.int64),  # float64 bits read as integers
+        lambda Q: Q.reshape(1, 6),  # ndim 2
+        lambda Q: np.asarray(Q[0]),  # ndim 0
+        lambda Q: np.tile(Q, (2, 1))[:, :6][0],  # a row view: fine as it is
+        lambda Q: np.ma.array(Q, mask=[1, 0, 0, 0, 0, 0]),  # a masked entry: refused
+        lambda Q: pickle.loads(pickle.dumps(Q)),  # its own float64 dtype object: fine
+    ],
+)
 @pytest.mark.parametrize("where", ["wrench", "warm_start", "result.dual"])
 def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where, monkeypatch):
     """Arrays whose dtype is not float64 or whose ndim is not 1 must take the checked
@@ -412,20 +438,26 @@ def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where, monk
     expect = exact.solve_optimal(g, values)
     assert seen  # the plain calls did use the unchecked entry
     assert r.status is expect.status
-    np.testing.assert_allclose(r.forces, expect.forces, rtol=0,
-                               atol=1e-8 * max(1.0, np.abs(values).max()))
+    np.testing.assert_allclose(
+        r.forces, expect.forces, rtol=0, atol=1e-8 * max(1.0, np.abs(values).max())
+    )
 
 
 def test_a_result_is_a_warm_start_even_through_solve():
     """``warm_start=result`` (the README's spelling) starts from ``result.dual``; a
     result without one (Clarabel's) starts cold; both through ``solve`` as well."""
-    inst = next(i for i in random_instances(seed=5, m=6, count=30)
-                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    inst = next(
+        i
+        for i in random_instances(seed=5, m=6, count=30)
+        if exact.solve_optimal(i.grasp, i.wrench).converged
+    )
     g, Q = inst.grasp, inst.wrench
     cold = exact.solve_optimal(g, Q)
     Q2 = Q * (1 + 1e-4)
-    for fn in (lambda **k: exact.solve_optimal(g, Q2, **k),
-               lambda **k: solve(g, Q2, method="optimal", **k)):
+    for fn in (
+        lambda **k: exact.solve_optimal(g, Q2, **k),
+        lambda **k: solve(g, Q2, method="optimal", **k),
+    ):
         by_result = fn(warm_start=cold)
         by_dual = fn(warm_start=np.array(cold.dual))
         assert by_result.converged and by_result.iterations == by_dual.iterations
@@ -467,10 +499,15 @@ def test_kernel_accepts_any_float_layout_and_converts_other_inputs():
 
 
 def test_disengaged_bidirectional_contact_reports_infinite_margin():
-    g = Grasp([[1, 0, 0], [-1, 0, 0], [0, 1, 0]], [[-1, 0, 0], [1, 0, 0], [0, -1, 0]],
-              friction=0.5, engagement=[1.0, 1.0, 0.0], bidirectional=[False, False, True])
+    g = Grasp(
+        [[1, 0, 0], [-1, 0, 0], [0, 1, 0]],
+        [[-1, 0, 0], [1, 0, 0], [0, -1, 0]],
+        friction=0.5,
+        engagement=[1.0, 1.0, 0.0],
+        bidirectional=[False, False, True],
+    )
     Q = np.array([0.0, 0.0, 1.0, 0, 0, 0])
-    for r in (exact.solve_optimal(g, Q), exact.solve_optimal_batch(g, Q[None]) ):
+    for r in (exact.solve_optimal(g, Q), exact.solve_optimal_batch(g, Q[None])):
         margins = np.asarray(r.friction_margin).reshape(-1)
         assert np.isinf(margins[2]) and np.all(np.isfinite(margins[:2]))
 
@@ -534,16 +571,33 @@ def test_batch_fallback_rows_are_counted_and_explained():
         assert b.messages[j] == r.message and b.status[j] == r.status.value
         if r.fallbacks:
             # the row's multiplier (Clarabel's, or the refined kernel's), as solve's
-            assert "answered by clarabel" in b.messages[j] and b.optimal_verified[j] == r.optimal_verified
-            np.testing.assert_array_equal(b.duals[j], np.full(6, np.nan) if r.dual is None else r.dual)
+            assert (
+                "answered by clarabel" in b.messages[j]
+                and b.optimal_verified[j] == r.optimal_verified
+            )
+            np.testing.assert_array_equal(
+                b.duals[j], np.full(6, np.nan) if r.dual is None else r.dual
+            )
     assert b.fallbacks.sum() >= 1 and (b.method == "clarabel").sum() == b.fallbacks.sum()
 
 
 #: Near-degenerate instances (optimal forces 10 to 10^4 times the wrench, optimal dual
 #: up to ~1e9) on which the kernel used to run out of iterations and fall back.
-HARD = [(2024, 3, 30), (2024, 6, 75), (2025, 3, 66), (2025, 5, 162), (2025, 6, 126),
-        (2025, 7, 85), (2025, 10, 6), (2025, 10, 172), (2026, 9, 55), (1, 6, 34), (3, 10, 40),
-        (4, 5, 92), (4, 10, 96)]
+HARD = [
+    (2024, 3, 30),
+    (2024, 6, 75),
+    (2025, 3, 66),
+    (2025, 5, 162),
+    (2025, 6, 126),
+    (2025, 7, 85),
+    (2025, 10, 6),
+    (2025, 10, 172),
+    (2026, 9, 55),
+    (1, 6, 34),
+    (3, 10, 40),
+    (4, 5, 92),
+    (4, 10, 96),
+]
 
 
 @pytest.mark.parametrize("seed, m, j", HARD)
@@ -660,13 +714,18 @@ def test_packed_cold_start_data_match_their_definitions():
             # in the grasp's frame, as the kernel works (flrs_core.frame)
             W = np.asarray(flrs_core.grasp_matrix(inst.grasp.frame.positions)).reshape(6, m, 3)
             kind, s = d.geo[:, 7], d.geo[:, 8]
-            H0 = sum(d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != kern.CONTACT_OFF)
-            b0 = sum(s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == kern.CONTACT_CONE)
+            H0 = sum(
+                d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != kern.CONTACT_OFF
+            )
+            b0 = sum(
+                s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == kern.CONTACT_CONE
+            )
             model = d.model
-            M0 = model[kern.O_M0:kern.O_B0].reshape(6, 6)
-            np.testing.assert_allclose(M0, np.linalg.pinv(H0, rcond=1e-12, hermitian=True),
-                                       atol=1e-10 * np.abs(M0).max())
-            np.testing.assert_allclose(model[kern.O_B0:kern.O_GEO], b0, atol=1e-13)
+            M0 = model[kern.O_M0 : kern.O_B0].reshape(6, 6)
+            np.testing.assert_allclose(
+                M0, np.linalg.pinv(H0, rcond=1e-12, hermitian=True), atol=1e-10 * np.abs(M0).max()
+            )
+            np.testing.assert_allclose(model[kern.O_B0 : kern.O_GEO], b0, atol=1e-13)
             assert model[kern.O_HS] == pytest.approx(np.trace(H0) / 6, rel=1e-14)
 
 
@@ -688,8 +747,9 @@ def _tables_by_definition(grasp):
     return kind, winv, rank, U[:, rank:] @ U[:, rank:].T
 
 
-@pytest.mark.parametrize("case", ["random", "collinear", "one engaged", "none engaged",
-                                  "tiny engagement"])
+@pytest.mark.parametrize(
+    "case", ["random", "collinear", "one engaged", "none engaged", "tiny engagement"]
+)
 def test_grasp_tables_match_their_definitions(case):
     """The compiled per-grasp tables (geometry, weights, range split of W) against numpy."""
     rng = np.random.default_rng(3)
@@ -711,13 +771,33 @@ def test_grasp_tables_match_their_definitions(case):
             s[0] = 1e-300
         g = Grasp(P, N, rng.uniform(0.2, 1.0, size=m), engagement=s, bidirectional=b)
         geo, winv, pnull, U, rank, model = kern.grasp_tables(
-            g.positions, g.normals, g.friction, g.engagement, g.bidirectional,
-            exact.CERTIFICATE_TOL, exact.WRENCH_RTOL, exact.CONE_ATOL, 1e50, g.scale)
+            g.positions,
+            g.normals,
+            g.friction,
+            g.engagement,
+            g.bidirectional,
+            exact.CERTIFICATE_TOL,
+            exact.WRENCH_RTOL,
+            exact.CONE_ATOL,
+            1e50,
+            g.scale,
+        )
         fr = g.frame
-        np.testing.assert_array_equal(model, kern.pack_model(geo, winv, pnull,
-                                      exact.CERTIFICATE_TOL, exact.WRENCH_RTOL,
-                                      exact.CONE_ATOL, g.bidirectional, 1e50, fr.center,
-                                      fr.length))
+        np.testing.assert_array_equal(
+            model,
+            kern.pack_model(
+                geo,
+                winv,
+                pnull,
+                exact.CERTIFICATE_TOL,
+                exact.WRENCH_RTOL,
+                exact.CONE_ATOL,
+                g.bidirectional,
+                1e50,
+                fr.center,
+                fr.length,
+            ),
+        )
         kind, winv_ref, rank_ref, pnull_ref = _tables_by_definition(g)
         # the grasp's frame: centroid of the engaged contacts, a power-of-two length
         on = g.engagement > 0
@@ -730,8 +810,11 @@ def test_grasp_tables_match_their_definitions(case):
         np.testing.assert_array_equal(geo[:, 6], g.friction)
         np.testing.assert_array_equal(geo[:, 7], kind)
         np.testing.assert_array_equal(geo[:, 8], g.engagement)
-        np.testing.assert_allclose(winv, np.maximum(winv_ref, np.where(kind != kern.CONTACT_OFF,
-                                   np.finfo(float).tiny, 0.0)), rtol=1e-15)
+        np.testing.assert_allclose(
+            winv,
+            np.maximum(winv_ref, np.where(kind != kern.CONTACT_OFF, np.finfo(float).tiny, 0.0)),
+            rtol=1e-15,
+        )
         assert rank == rank_ref
         np.testing.assert_allclose(pnull, pnull_ref, atol=1e-12)
         if rank == 6:
@@ -773,8 +856,16 @@ def test_gram_test_only_claims_full_rank_where_the_svd_finds_it():
 def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
     s = np.array([1.0, 0.5, 0.0, 0.25, 1e-200])
     weights = np.array([2.0, 1.0, 3.0, 4.0, 1.0])
-    kind = np.array([kern.CONTACT_CONE, kern.CONTACT_FREE, kern.CONTACT_OFF,
-                     kern.CONTACT_CONE, kern.CONTACT_CONE], dtype=float)
+    kind = np.array(
+        [
+            kern.CONTACT_CONE,
+            kern.CONTACT_FREE,
+            kern.CONTACT_OFF,
+            kern.CONTACT_CONE,
+            kern.CONTACT_CONE,
+        ],
+        dtype=float,
+    )
     winv = kern.inverse_weights(s, weights, kind)
     r = np.array([1.0 / 2.0, 0.25 / 1.0, 0.0, 0.0625 / 4.0, 0.0])
     np.testing.assert_allclose(winv[:4], r[:4] / r.max(), rtol=1e-15)
@@ -798,7 +889,7 @@ def test_generalized_hessian_matches_finite_differences():
     for _ in range(5):
         S[kern.R_L] = rng.normal(size=6)
         kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G1, kern.R_H1, True)
-        H = np.tril(S[kern.R_H1:kern.R_H1 + 6])
+        H = np.tril(S[kern.R_H1 : kern.R_H1 + 6])
         H = H + np.tril(H, -1).T
         l0, g0 = S[kern.R_L].copy(), S[kern.R_G1].copy()
         J = np.zeros((6, 6))
@@ -810,22 +901,25 @@ def test_generalized_hessian_matches_finite_differences():
         np.testing.assert_allclose(J, H, atol=1e-5)
 
 
-@pytest.mark.parametrize("kwargs, argument", [
-    (dict(wrench=[1.0, 2.0]), "wrench"),
-    (dict(wrench="force"), "wrench"),
-    (dict(wrench=np.array([np.nan, 0, 0, 0, 0, 0])), "wrench"),
-    (dict(wrench=np.array([np.inf, 0, 0, 0, 0, 0]), warm_start=np.zeros(6)), "wrench"),
-    (dict(cone_shift=-0.1), "cone_shift"),
-    (dict(cone_shift="x"), "cone_shift"),
-    (dict(weights=[1.0, 1.0]), "weights"),
-    (dict(weights=[1.0, -1.0, 1.0]), "weights"),
-    (dict(warm_start=np.zeros(5)), "warm_start"),
-    (dict(warm_start=np.array([0, 0, 0, 0, 0, np.nan])), "warm_start"),
-    (dict(max_iterations=-1), "max_iterations"),
-    (dict(max_iterations=2.5), "max_iterations"),
-    (dict(tol=0.0), "tol"),
-    (dict(grasp="not a grasp"), "grasp"),
-])
+@pytest.mark.parametrize(
+    "kwargs, argument",
+    [
+        (dict(wrench=[1.0, 2.0]), "wrench"),
+        (dict(wrench="force"), "wrench"),
+        (dict(wrench=np.array([np.nan, 0, 0, 0, 0, 0])), "wrench"),
+        (dict(wrench=np.array([np.inf, 0, 0, 0, 0, 0]), warm_start=np.zeros(6)), "wrench"),
+        (dict(cone_shift=-0.1), "cone_shift"),
+        (dict(cone_shift="x"), "cone_shift"),
+        (dict(weights=[1.0, 1.0]), "weights"),
+        (dict(weights=[1.0, -1.0, 1.0]), "weights"),
+        (dict(warm_start=np.zeros(5)), "warm_start"),
+        (dict(warm_start=np.array([0, 0, 0, 0, 0, np.nan])), "warm_start"),
+        (dict(max_iterations=-1), "max_iterations"),
+        (dict(max_iterations=2.5), "max_iterations"),
+        (dict(tol=0.0), "tol"),
+        (dict(grasp="not a grasp"), "grasp"),
+    ],
+)
 @pytest.mark.parametrize("solver", ["optimal", "clarabel", "batch"])
 def test_bad_input_names_the_argument(kwargs, argument, solver):
     args = dict(grasp=SEED_GRASPS[3], wrench=np.array([0.0, -1.0, 0, 0, 0, 0]))
@@ -835,6 +929,7 @@ def test_bad_input_names_the_argument(kwargs, argument, solver):
         if unknown:
             # Clarabel has no such option: through the public API that is refused by name.
             from flrs_core import solve
+
             g, q = args.pop("grasp"), args.pop("wrench")
             with pytest.raises(FLRSInputError) as err:
                 solve(g, q, method="clarabel", **args)
@@ -854,14 +949,18 @@ def test_bad_input_names_the_argument(kwargs, argument, solver):
 
 
 def test_iteration_cap_falls_back_to_clarabel():
-    inst = next(i for i in random_instances(seed=11, m=6, count=30)
-                if exact.solve_optimal(i.grasp, i.wrench).converged)
+    inst = next(
+        i
+        for i in random_instances(seed=11, m=6, count=30)
+        if exact.solve_optimal(i.grasp, i.wrench).converged
+    )
     r = exact.solve_optimal(inst.grasp, inst.wrench, max_iterations=0)
     assert r.fallbacks == 1 and r.method == "clarabel"
     assert "answered by clarabel" in r.message
     assert r.converged
-    np.testing.assert_allclose(r.forces, exact.solve_optimal(inst.grasp, inst.wrench).forces,
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        r.forces, exact.solve_optimal(inst.grasp, inst.wrench).forces, atol=1e-6
+    )
 
 
 # ----------------------------------------------------------------------------------
@@ -878,7 +977,7 @@ def _pyramid_feasible(grasp, Q, edges=8):
     for i in range(grasp.m):
         if grasp.engagement[i] == 0.0:
             continue
-        Wi = W[:, 3 * i:3 * i + 3]
+        Wi = W[:, 3 * i : 3 * i + 3]
         if grasp.bidirectional[i]:
             cols += [Wi, -Wi]
             continue
@@ -943,7 +1042,7 @@ def test_tiny_engagement_agrees_with_weights():
     g = SEED_GRASPS[3]
     s0 = 1e-5
     r_s = exact.solve_optimal(g.with_engagement([s0, 1, 1]), REPRO_Q)
-    r_w = exact.solve_optimal(g, REPRO_Q, weights=[1 / s0 ** 2, 1, 1])
+    r_w = exact.solve_optimal(g, REPRO_Q, weights=[1 / s0**2, 1, 1])
     assert r_s.status is Status.CONVERGED and r_w.status is Status.CONVERGED
     assert abs(r_s.force_norm - r_w.force_norm) <= 1e-6 * r_s.force_norm
     np.testing.assert_allclose(r_s.forces, r_w.forces, atol=1e-5)

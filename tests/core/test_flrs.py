@@ -15,7 +15,10 @@ from flrs_core.grasp import contact_frame, sphere_grasp
 
 import _reliability_helpers as H
 
-PLANAR = [np.array([math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0]) for i in range(1, 73)]
+PLANAR = [
+    np.array([math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0])
+    for i in range(1, 73)
+]
 
 
 def two_contact(**kw):
@@ -113,7 +116,9 @@ def _closest_on_cone_bruteforce(f_local, mu, dX):
 
 
 @settings(max_examples=200, deadline=None, derandomize=True, database=None)
-@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.floats(0.1, 1.5), st.floats(0.0, 0.3))
+@given(
+    st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3), st.floats(0.1, 1.5), st.floats(0.0, 0.3)
+)
 def test_convergence_cone_error_is_the_shortest_path(fx, fy, fz, mu, dX):
     f = np.array([fx, fy, fz])
     if mu * (fx - dX) >= math.hypot(fy, fz):
@@ -165,14 +170,18 @@ def test_stability_offset_moves_the_cone():
 
 
 def test_stability_offset_from_disturbance_eq_a6():
-    assert F.stability_offset_from_disturbance(0.2, 0.4) == pytest.approx(math.sqrt(1.16) / 0.4 * 0.2)
+    assert F.stability_offset_from_disturbance(0.2, 0.4) == pytest.approx(
+        math.sqrt(1.16) / 0.4 * 0.2
+    )
     # the offset cone tolerates any disturbance of norm a_c
     mu, a_c = 0.4, 0.2
     fc = F.stability_offset_from_disturbance(a_c, mu)
     n = np.array([1.0, 0, 0])
     rng = np.random.default_rng(0)
     for _ in range(200):
-        f = np.array([fc, 0, 0]) + rng.uniform(0, 3) * np.array([1.0, mu * math.cos(t := rng.uniform(0, 6.3)), mu * math.sin(t)])
+        f = np.array([fc, 0, 0]) + rng.uniform(0, 3) * np.array(
+            [1.0, mu * math.cos(t := rng.uniform(0, 6.3)), mu * math.sin(t)]
+        )
         d = rng.normal(size=3)
         d *= a_c / np.linalg.norm(d)
         assert not F.is_outside(f + d, n, mu, 0.0) or abs(F.cone_violation(f + d, n, mu)) < 1e-12
@@ -219,8 +228,8 @@ def test_sugeno_weight_symmetric_and_bounded(a, b):
 def test_analytic_weights_eq_a7():
     d = np.array([[0.0, 0.6], [0.2, 0.0]])
     w = F.analytic_pair_weights(d, 3)
-    assert w[0, 1] == w[1, 0] == pytest.approx(0.4 ** 3)
-    assert F.analytic_pair_weights(-d, 5)[0, 1] == pytest.approx(-(0.4 ** 5))
+    assert w[0, 1] == w[1, 0] == pytest.approx(0.4**3)
+    assert F.analytic_pair_weights(-d, 5)[0, 1] == pytest.approx(-(0.4**5))
 
 
 def test_normalize_error_dots():
@@ -269,7 +278,9 @@ def test_transitional_start_forces():
     f = F.transitional_start_forces(g, Q)
     np.testing.assert_allclose(g.grasp_matrix @ f.ravel(), Q, atol=1e-12)
     assert not f[3].any()
-    np.testing.assert_allclose(F.transitional_start_forces(SEED_GRASPS[5], Q).ravel(), SEED_GRASPS[5].pinv @ Q)
+    np.testing.assert_allclose(
+        F.transitional_start_forces(SEED_GRASPS[5], Q).ravel(), SEED_GRASPS[5].pinv @ Q
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -289,8 +300,10 @@ def _compare(grasp, Q, **opts):
     np.testing.assert_allclose(h["steps"], ref["steps"], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(h["c_max"], ref["c_max"], rtol=1e-9, atol=1e-12)
     expected_status = {
-        "converged": Status.CONVERGED, "max_iterations": Status.NOT_CONVERGED,
-        "no_error_reduction": Status.NOT_CONVERGED, "no_controlling_contact": Status.NOT_CONVERGED,
+        "converged": Status.CONVERGED,
+        "max_iterations": Status.NOT_CONVERGED,
+        "no_error_reduction": Status.NOT_CONVERGED,
+        "no_controlling_contact": Status.NOT_CONVERGED,
     }[ref["reason"]]
     assert r.status is expected_status, (r.message, ref["reason"])
     np.testing.assert_allclose(r.forces, ref["forces"][-1], atol=1e-10 * scale)
@@ -310,7 +323,9 @@ OPTION_SETS = [
 ]
 
 
-@pytest.mark.parametrize("opts", OPTION_SETS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "default")
+@pytest.mark.parametrize(
+    "opts", OPTION_SETS, ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "default"
+)
 def test_kernel_matches_reference_on_seed_grasps(opts):
     rng = np.random.default_rng(7)
     cases = [(two_contact(), Q2)]
@@ -389,7 +404,9 @@ def test_kernel_matches_reference_with_asymmetric_rule_base():
         for Q in PLANAR[::7]:
             r, _ = _compare(SEED_GRASPS[m], Q, **ASYMMETRIC)
             n_iter += r.iterations
-            sym = solve(SEED_GRASPS[m], Q, **dict(ASYMMETRIC, rule_base=np.tril(rb) + np.tril(rb, -1).T))
+            sym = solve(
+                SEED_GRASPS[m], Q, **dict(ASYMMETRIC, rule_base=np.tril(rb) + np.tril(rb, -1).T)
+            )
             differs |= not np.array_equal(r.forces, sym.forces)
     assert n_iter > 50
     assert differs  # the orientation mattered on these cases
@@ -441,7 +458,9 @@ def test_transitional_contacts_example_a11():
             if r.converged:
                 assert not H.validity_problems(g3, Qc, r.forces, r.friction_margin)
             F0 = r.history["forces"][0]
-            assert np.linalg.norm(g3.grasp_matrix @ F0.ravel() - Qc) <= 1e-13 * max(np.linalg.norm(F0), 1.0)
+            assert np.linalg.norm(g3.grasp_matrix @ F0.ravel() - Qc) <= 1e-13 * max(
+                np.linalg.norm(F0), 1.0
+            )
     # continuous at the moment of engagement: s -> 0+ gives the s = 0 forces
     f0 = solve(g5.with_engagement([1, 0, 1, 0, 0]), Q).forces
     for eps in (1e-9, 1e-6):
@@ -528,7 +547,7 @@ def test_c_max_formula():
     w = np.array([[0.0, 0.5], [0.5, 0.0]])
     d = np.array([[0.0, 1.0], [0.6, 0.0]])
     mu = 0.4
-    expect = 2.0 * (1 + mu ** 2) ** 3 / (2 * mu ** 2) * (0.5 * 1.0 + 0.5 * 0.6) / (0.25 + 0.25)
+    expect = 2.0 * (1 + mu**2) ** 3 / (2 * mu**2) * (0.5 * 1.0 + 0.5 * 0.6) / (0.25 + 0.25)
     assert F.convergence_bound(w, d, 2.0, mu) == pytest.approx(expect)
     assert F.convergence_bound(np.zeros((2, 2)), d, 1.0, mu) == math.inf
 
@@ -656,7 +675,9 @@ def test_start_satisfies_the_wrench_for_small_engagement():
     for s0 in (1e-5, 1e-8, 1e-10, 1e-12):
         g = SEED_GRASPS[5].with_engagement([s0, 1, 3 * s0, 1, 0])
         F0 = F.transitional_start_forces(g, Q)
-        assert np.linalg.norm(g.grasp_matrix @ F0.ravel() - Q) <= 1e-14 * max(np.linalg.norm(F0), 1.0)
+        assert np.linalg.norm(g.grasp_matrix @ F0.ravel() - Q) <= 1e-14 * max(
+            np.linalg.norm(F0), 1.0
+        )
         assert not F0[4].any()
         h = solve(g, Q, history=True, max_iterations=0).history
         np.testing.assert_allclose(h["forces"][0], F0, rtol=0, atol=1e-12 * np.abs(F0).max())
@@ -673,7 +694,7 @@ def test_noise_floors_agree_between_kernel_and_definition():
 
 
 def test_weight_noise_is_dropped():
-    d = np.array([[0.0, 1.0], [-1.0 + 2.0 ** -52, 0.0]])
+    d = np.array([[0.0, 1.0], [-1.0 + 2.0**-52, 0.0]])
     raw = F.sugeno_weight(d[0, 1], d[1, 0])
     assert 0.0 < abs(raw) < 1e-12  # the inference leaks rounding noise...
     assert F.fuzzy_pair_weights(d)[0, 1] == 0.0  # ...which is not used as a weight

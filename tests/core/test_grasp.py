@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 from flrs_core import FLRSInputError, Grasp, SEED_GRASPS, sphere_grasp
-from flrs_core.grasp import contact_frame, cross_product_matrix, grasp_matrix, internal_force_directions
+from flrs_core.grasp import (
+    contact_frame,
+    cross_product_matrix,
+    grasp_matrix,
+    internal_force_directions,
+)
 
 TWO = dict(positions=[[1.0, 0, 0], [-1.0, 0, 0]], normals=[[-1.0, 0, 0], [1.0, 0, 0]])
 
@@ -31,7 +36,9 @@ def test_seed_sphere_positions_match_eq_7_1():
     np.testing.assert_allclose(SEED_GRASPS[5].positions, pos, atol=1e-4)
     for m in (3, 4):
         np.testing.assert_allclose(SEED_GRASPS[m].positions, pos[:m], atol=1e-4)
-    np.testing.assert_allclose(SEED_GRASPS[5].normals, -pos / np.linalg.norm(pos, axis=1)[:, None], atol=1e-4)
+    np.testing.assert_allclose(
+        SEED_GRASPS[5].normals, -pos / np.linalg.norm(pos, axis=1)[:, None], atol=1e-4
+    )
 
 
 def test_contact_frames_are_right_handed_orthonormal_with_the_normal_first():
@@ -54,9 +61,21 @@ def test_grasp_frames_follow_the_axis_choice_for_every_contact_at_once():
     """The Grasp builds all frames in one vectorized pass: each must be what
     contact_frame gives for that normal (ties included) and what cf_ini.m's rule gives:
     t1 = n x e_a / |n x e_a| for the last axis a of largest norm, t2 = t1 x n."""
-    normals = np.array([[-1.0, 0, 0], [0, 1, 0], [0, 0, -1], [1, 1, 0], [0, 1, 1], [1, 1, 1],
-                        [0.3, -0.5, 0.8], [-0.9, 0.1, 0.2]])
-    positions = np.array([[np.cos(a), np.sin(a), 0.1 * k] for k, a in enumerate(np.linspace(0, 6, 8))])
+    normals = np.array(
+        [
+            [-1.0, 0, 0],
+            [0, 1, 0],
+            [0, 0, -1],
+            [1, 1, 0],
+            [0, 1, 1],
+            [1, 1, 1],
+            [0.3, -0.5, 0.8],
+            [-0.9, 0.1, 0.2],
+        ]
+    )
+    positions = np.array(
+        [[np.cos(a), np.sin(a), 0.1 * k] for k, a in enumerate(np.linspace(0, 6, 8))]
+    )
     g = Grasp(positions, normals, friction=0.5)
     for i, n in enumerate(g.normals):
         cands = [np.cross(n, e) for e in np.eye(3)]
@@ -98,7 +117,15 @@ def test_normals_are_normalized_and_inputs_are_read_only():
     g = Grasp(TWO["positions"], [[-3.0, 0, 0], [0.5, 0, 0]], friction=[0.3, 0.6])
     np.testing.assert_allclose(np.linalg.norm(g.normals, axis=1), 1.0)
     np.testing.assert_array_equal(g.friction, [0.3, 0.6])
-    for name in ("positions", "normals", "friction", "engagement", "bidirectional", "grasp_matrix", "pinv"):
+    for name in (
+        "positions",
+        "normals",
+        "friction",
+        "engagement",
+        "bidirectional",
+        "grasp_matrix",
+        "pinv",
+    ):
         with pytest.raises(ValueError):
             getattr(g, name)[0] = 0
         with pytest.raises(AttributeError):
@@ -117,21 +144,69 @@ def test_weighted_grasp_matrix_scales_each_contact_block_by_its_engagement():
     "kwargs, argument, fragment",
     [
         (dict(positions=[[0, 0, 0]], normals=[[1, 0, 0]]), "positions", "at least 2"),
-        (dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]), "positions", "coincide"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3), "positions", "contacts 1 and 2 coincide"),
-        (dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "finite"),
+        (
+            dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]),
+            "positions",
+            "coincide",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3),
+            "positions",
+            "contacts 1 and 2 coincide",
+        ),
+        (
+            dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2),
+            "positions",
+            "finite",
+        ),
         (dict(positions=[[0, 0], [1, 0]], normals=[[1, 0, 0]] * 2), "positions", "(m, 3)"),
         (dict(positions="abc", normals=[[1, 0, 0]] * 2), "positions", "string"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]), "normals", "zero length"),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]),
+            "normals",
+            "zero length",
+        ),
         (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]]), "normals", "(2, 3)"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]), "normals", "finite"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=0.0), "friction", "> 0"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]), "friction", "contact 1"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4]), "friction", "shape"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]), "engagement", "[0, 1]"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1]), "engagement", "shape"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[1, 2]), "bidirectional", "booleans"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[True]), "bidirectional", "shape"),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]),
+            "normals",
+            "finite",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=0.0),
+            "friction",
+            "> 0",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]),
+            "friction",
+            "contact 1",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4]),
+            "friction",
+            "shape",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]),
+            "engagement",
+            "[0, 1]",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1]),
+            "engagement",
+            "shape",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[1, 2]),
+            "bidirectional",
+            "booleans",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, bidirectional=[True]),
+            "bidirectional",
+            "shape",
+        ),
     ],
 )
 def test_bad_grasps_raise_errors_naming_the_argument(kwargs, argument, fragment):
@@ -164,36 +239,108 @@ def _as_float64_arrays(kwargs):
             a = np.asarray(x)
         except Exception:
             a = None
-        out[k] = a.astype(np.float64) if a is not None and a.dtype.kind in "iuf" and k != "bidirectional" else x
+        out[k] = (
+            a.astype(np.float64)
+            if a is not None and a.dtype.kind in "iuf" and k != "bidirectional"
+            else x
+        )
     return out
 
 
 @pytest.mark.parametrize(
     "kwargs, argument, fragment",
     [
-        (dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]), "positions", "coincide"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3), "positions", "contacts 1 and 2 coincide"),
-        (dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "finite"),
-        (dict(positions=[[0, 0, 2e50], [1, 0, 0]], normals=[[1, 0, 0]] * 2), "positions", "exceeds"),
+        (
+            dict(positions=[[0, 0, 0], [0, 0, 0]], normals=[[1, 0, 0], [1, 0, 0]]),
+            "positions",
+            "coincide",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 3),
+            "positions",
+            "contacts 1 and 2 coincide",
+        ),
+        (
+            dict(positions=[[0, 0, np.nan], [1, 0, 0]], normals=[[1, 0, 0]] * 2),
+            "positions",
+            "finite",
+        ),
+        (
+            dict(positions=[[0, 0, 2e50], [1, 0, 0]], normals=[[1, 0, 0]] * 2),
+            "positions",
+            "exceeds",
+        ),
         (dict(positions=[[0, 0, 0]], normals=[[1, 0, 0]]), "positions", "at least 2"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]), "normals", "zero length"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1e-13, 0, 0], [1, 0, 0]]), "normals", "zero length"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]), "normals", "finite"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=np.float64(0.0)), "friction", "> 0"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=float("nan")), "friction", "finite"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]), "friction", "contact 1"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, 2e50]), "friction", "exceeds"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]), "engagement", "[0, 1]"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[-0.0001, 1]), "engagement", "[0, 1]"),
-        (dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[np.nan, 1]), "engagement", "finite"),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[0, 0, 0], [1, 0, 0]]),
+            "normals",
+            "zero length",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1e-13, 0, 0], [1, 0, 0]]),
+            "normals",
+            "zero length",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[np.inf, 0, 0], [1, 0, 0]]),
+            "normals",
+            "finite",
+        ),
+        (
+            dict(
+                positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=np.float64(0.0)
+            ),
+            "friction",
+            "> 0",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=float("nan")),
+            "friction",
+            "finite",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, -1]),
+            "friction",
+            "contact 1",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, friction=[0.4, 2e50]),
+            "friction",
+            "exceeds",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[1, 1.5]),
+            "engagement",
+            "[0, 1]",
+        ),
+        (
+            dict(
+                positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[-0.0001, 1]
+            ),
+            "engagement",
+            "[0, 1]",
+        ),
+        (
+            dict(positions=[[0, 0, 0], [1, 0, 0]], normals=[[1, 0, 0]] * 2, engagement=[np.nan, 1]),
+            "engagement",
+            "finite",
+        ),
     ],
 )
 def test_bad_float64_grasps_fall_through_to_the_full_checks(kwargs, argument, fragment):
     """As float64 arrays (the compiled pass's types), bad inputs are refused by that pass
     and then named exactly as the full checks name them."""
     kw = _as_float64_arrays(kwargs)
-    assert grasp_module._accepted_inputs(kw["positions"], kw["normals"], kw.get("friction", 0.4),
-                                         kw.get("engagement"), kw.get("bidirectional")) is None
+    assert (
+        grasp_module._accepted_inputs(
+            kw["positions"],
+            kw["normals"],
+            kw.get("friction", 0.4),
+            kw.get("engagement"),
+            kw.get("bidirectional"),
+        )
+        is None
+    )
     with pytest.raises(FLRSInputError) as info:
         Grasp(**kw)
     assert info.value.argument == argument
@@ -244,11 +391,17 @@ def test_accepted_inputs_never_accept_what_the_full_checks_refuse_at_the_boundar
                 scale = np.max(np.linalg.norm(P - P.mean(axis=0), axis=1))
                 d = rng.normal(size=3)
                 P[1] = P[0] + d / np.linalg.norm(d) * COINCIDENT_TOLERANCE * scale * (
-                    1.0 + rng.uniform(-3e-6, 3e-6))
+                    1.0 + rng.uniform(-3e-6, 3e-6)
+                )
         else:  # a normal at the zero-length floor 1e-12 max(1, max |n|)
             N[0] = rng.normal(size=3)
-            N[0] *= 1e-12 * max(1.0, np.max(np.abs(N))) / np.max(np.abs(N[0])) * (
-                1.0 + rng.uniform(-3e-6, 3e-6)) * np.linalg.norm(N[0] / np.max(np.abs(N[0])))
+            N[0] *= (
+                1e-12
+                * max(1.0, np.max(np.abs(N)))
+                / np.max(np.abs(N[0]))
+                * (1.0 + rng.uniform(-3e-6, 3e-6))
+                * np.linalg.norm(N[0] / np.max(np.abs(N[0])))
+            )
         fast, full = _both(P, N)
         assert not (fast is not None and full is None), (P, N)
         if fast is not None:
@@ -265,9 +418,13 @@ def test_unusual_input_types_take_the_full_checks_and_give_the_same_grasp():
     P = [[1.0, 0, 0], [0, 1, 0], [-1, 0, 0]]
     N = [[-1.0, 0, 0], [0, -1, 0], [1, 0, 0]]
     reference = Grasp(np.array(P), np.array(N), 0.5)
-    for args in ((P, N, 0.5), (np.array(P, dtype=np.float32), N, 0.5), (np.array(P), N, np.array([1, 1, 1]) / 2),
-                 (np.asfortranarray(np.array(P)), np.array(N)[:, :], np.float64(0.5)),
-                 (np.array(P), np.array(N), np.array([0.5, 0.5, 0.5]))):
+    for args in (
+        (P, N, 0.5),
+        (np.array(P, dtype=np.float32), N, 0.5),
+        (np.array(P), N, np.array([1, 1, 1]) / 2),
+        (np.asfortranarray(np.array(P)), np.array(N)[:, :], np.float64(0.5)),
+        (np.array(P), np.array(N), np.array([0.5, 0.5, 0.5])),
+    ):
         g = Grasp(*args)
         np.testing.assert_array_equal(g.positions, reference.positions)
         np.testing.assert_array_equal(g.normals, reference.normals)
@@ -290,8 +447,9 @@ def test_derived_attributes_are_computed_once_on_first_use_and_match_their_defin
         assert not first.flags.writeable
     np.testing.assert_array_equal(g.frames[2], contact_frame(g.normals[2]))
     e = g.internal_directions
-    np.testing.assert_allclose(e[0, 1], (g.positions[1] - g.positions[0])
-                               / np.linalg.norm(g.positions[1] - g.positions[0]))
+    np.testing.assert_allclose(
+        e[0, 1], (g.positions[1] - g.positions[0]) / np.linalg.norm(g.positions[1] - g.positions[0])
+    )
     full = Grasp(g.positions, g.normals, g.friction)
     assert full.weighted_pinv is full.pinv  # all engaged: the same matrix
 
@@ -302,8 +460,17 @@ def test_pickled_grasp_comes_back_read_only_and_bit_for_bit():
     g = SEED_GRASPS[4].with_engagement([1, 0.5, 1, 0])
     _ = g.pinv  # a derived array computed before pickling
     h = pickle.loads(pickle.dumps(g))
-    for name in ("positions", "normals", "friction", "engagement", "bidirectional",
-                 "grasp_matrix", "pinv", "frames", "internal_directions"):
+    for name in (
+        "positions",
+        "normals",
+        "friction",
+        "engagement",
+        "bidirectional",
+        "grasp_matrix",
+        "pinv",
+        "frames",
+        "internal_directions",
+    ):
         a, b = getattr(g, name), getattr(h, name)
         np.testing.assert_array_equal(a, b)
         with pytest.raises(ValueError):

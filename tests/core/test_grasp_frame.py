@@ -31,8 +31,12 @@ from flrs_core import Grasp, Status, certify, exact, solve, solve_batch
 
 import _reliability_helpers as H
 
-PROFILE = dict(derandomize=True, database=None, deadline=None,
-               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+PROFILE = dict(
+    derandomize=True,
+    database=None,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 #: the floor of issue #12: optimal's norm within 1e-6 of the hidden problem's optimum
 NORM_RTOL = 1e-6
 
@@ -41,9 +45,13 @@ def rotation(rng):
     """A uniformly random rotation matrix (from a unit quaternion)."""
     q = rng.normal(size=4)
     a, b, c, d = q / np.linalg.norm(q)
-    return np.array([[a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
-                     [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
-                     [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d]])
+    return np.array(
+        [
+            [a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
+            [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
+            [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d],
+        ]
+    )
 
 
 def moved(g0, Q0, seed, distance, lam, kappa):
@@ -75,19 +83,20 @@ def check_answer(g, Q, r):
 def exponent(low, high):
     """A log10 in [low, high]: a whole decade (spread evenly by hypothesis) plus a
     fraction of one."""
-    return st.builds(lambda e, f: min(e + f, float(high)), st.integers(low, high),
-                     st.floats(0.0, 1.0))
+    return st.builds(
+        lambda e, f: min(e + f, float(high)), st.integers(low, high), st.floats(0.0, 1.0)
+    )
 
 
 problems = st.tuples(
-    st.integers(0, 2**31 - 1),                 # seed of the hidden grasp and the motion
-    st.integers(2, 7),                         # contacts
+    st.integers(0, 2**31 - 1),  # seed of the hidden grasp and the motion
+    st.integers(2, 7),  # contacts
     st.sampled_from(H.KINDS),
-    st.booleans(),                             # random engagement
-    st.booleans(),                             # some bi-directional contacts
-    st.one_of(st.just(0.0), exponent(0, 6)),   # log10 of the distance in grasp sizes
-    exponent(-6, 6),                           # log10 of the length scale
-    exponent(-9, 9),                           # log10 of the wrench scale
+    st.booleans(),  # random engagement
+    st.booleans(),  # some bi-directional contacts
+    st.one_of(st.just(0.0), exponent(0, 6)),  # log10 of the distance in grasp sizes
+    exponent(-6, 6),  # log10 of the length scale
+    exponent(-9, 9),  # log10 of the wrench scale
 )
 
 
@@ -97,8 +106,8 @@ def test_moving_turning_or_rescaling_a_problem_moves_its_answer(case):
     seed, m, kind, eng, bidir, log_d, log_l, log_k = case
     g0 = H.make_grasp(Grasp, seed, m, kind, engagement=eng, bidirectional=bidir)
     Q0 = H.make_wrench(seed)
-    distance = 0.0 if log_d == 0.0 else 10.0 ** log_d
-    lam, kappa = 10.0 ** log_l, 10.0 ** log_k
+    distance = 0.0 if log_d == 0.0 else 10.0**log_d
+    lam, kappa = 10.0**log_l, 10.0**log_k
     g, Q, R = moved(g0, Q0, seed, distance, lam, kappa)
     hidden = solve(g0, Q0, method="optimal")
     feas = H.feasibility(g0, Q0)  # independent of flrs_core, on the hidden problem
@@ -115,9 +124,17 @@ def test_moving_turning_or_rescaling_a_problem_moves_its_answer(case):
     assert opt.status is hidden.status, (case, opt, hidden)
     if hidden.converged:
         n0 = hidden.force_norm
-        assert abs(opt.force_norm / kappa - n0) <= NORM_RTOL * n0, (case, opt.force_norm / kappa, n0)
-        np.testing.assert_allclose(np.asarray(opt.forces) / kappa, np.asarray(hidden.forces) @ R.T,
-                                   rtol=0, atol=NORM_RTOL * max(n0, 1e-300))
+        assert abs(opt.force_norm / kappa - n0) <= NORM_RTOL * n0, (
+            case,
+            opt.force_norm / kappa,
+            n0,
+        )
+        np.testing.assert_allclose(
+            np.asarray(opt.forces) / kappa,
+            np.asarray(hidden.forces) @ R.T,
+            rtol=0,
+            atol=NORM_RTOL * max(n0, 1e-300),
+        )
     # one feasibility decision: FLRS never calls infeasible what optimal solves
     if opt.converged:
         assert results["flrs"].status is not Status.INFEASIBLE, (case, results["flrs"])
@@ -131,17 +148,22 @@ def test_flrs_answer_moves_with_the_problem(case):
     seed, m, kind, eng, bidir, log_d, log_l, log_k = case
     g0 = H.make_grasp(Grasp, seed, m, kind, engagement=eng, bidirectional=bidir)
     Q0 = H.make_wrench(seed)
-    g, Q, R = moved(g0, Q0, seed, 0.0 if log_d == 0.0 else 10.0 ** min(log_d, 4.0),
-                    10.0 ** log_l, 10.0 ** log_k)
+    g, Q, R = moved(
+        g0, Q0, seed, 0.0 if log_d == 0.0 else 10.0 ** min(log_d, 4.0), 10.0**log_l, 10.0**log_k
+    )
     r0 = solve(g0, Q0, relative_offset=True)
     r = solve(g, Q, relative_offset=True)
     check_answer(g, Q, r)
     if r0.converged and r0.iterations <= 10:
         # a short iteration is not chaotic: the same path, the same forces to rounding
         assert r.converged and r.iterations == r0.iterations, (case, r, r0)
-        kappa = 10.0 ** log_k
-        np.testing.assert_allclose(np.asarray(r.forces) / kappa, np.asarray(r0.forces) @ R.T,
-                                   rtol=0, atol=1e-6 * r0.force_norm)
+        kappa = 10.0**log_k
+        np.testing.assert_allclose(
+            np.asarray(r.forces) / kappa,
+            np.asarray(r0.forces) @ R.T,
+            rtol=0,
+            atol=1e-6 * r0.force_norm,
+        )
 
 
 # --------------------------------------------------------------------------------------
@@ -171,8 +193,9 @@ def test_far_origin_small_wrenches_are_answered_optimally():
     """Item 3: 13 of 600 feasible instances with contacts 95-1,500 grasp sizes from the
     origin and small wrenches were not converged by optimal or auto.  Item 6: origins
     10-10,000 grasp sizes away changed the optimum's norm by up to 1e-3."""
-    cases = (far_origin_study(60, (95.0, 1500.0), (1e-4, 1e-2), 1000)
-             + far_origin_study(60, (10.0, 1e4), (1e-3, 1e3), 5000))
+    cases = far_origin_study(60, (95.0, 1500.0), (1e-4, 1e-2), 1000) + far_origin_study(
+        60, (10.0, 1e4), (1e-3, 1e3), 5000
+    )
     for seed, g0, Q0, g, Q, kappa in cases:
         hidden = solve(g0, Q0, method="optimal")
         assert hidden.converged, seed
@@ -212,7 +235,9 @@ def test_batch_of_moved_problems_equals_looped_solves(method):
     Qs0 = np.array([H.make_wrench(s) for s in range(8)])
     g, _, R = moved(g0, Qs0[0], 8, 3e3, 1e-3, 1.0)
     t = np.asarray(g.positions).mean(axis=0) - 1e-3 * (np.asarray(g0.positions) @ R.T).mean(axis=0)
-    Qs = np.array([np.concatenate([R @ q[:3], 1e-3 * (R @ q[3:]) + np.cross(t, R @ q[:3])]) for q in Qs0])
+    Qs = np.array(
+        [np.concatenate([R @ q[:3], 1e-3 * (R @ q[3:]) + np.cross(t, R @ q[:3])]) for q in Qs0]
+    )
     b = solve_batch(g, Qs, method=method)
     for j in range(len(Qs)):
         r = solve(g, Qs[j], method=method)
@@ -279,8 +304,16 @@ def test_two_contact_grasp_far_away_one_feasibility_decision():
     rng = np.random.default_rng(12)
     disagreements = []
     for k in range(60):
-        inside = np.array([rng.uniform(-1, 1), rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3),
-                           0.0, rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2)])
+        inside = np.array(
+            [
+                rng.uniform(-1, 1),
+                rng.uniform(-0.3, 0.3),
+                rng.uniform(-0.3, 0.3),
+                0.0,
+                rng.uniform(-0.2, 0.2),
+                rng.uniform(-0.2, 0.2),
+            ]
+        )
         Q0 = inside + np.array([0, 0, 0, 10.0 ** rng.uniform(-12, -6), 0, 0])
         g, Q, _ = moved(g0, Q0, k, 1e4, 10.0 ** rng.uniform(-3, 3), 1.0)
         flrs = solve(g, Q)

@@ -24,9 +24,14 @@ PACKAGE = pathlib.Path(flrs_core.__file__).resolve().parent
 
 
 def _child(code: str, *, cwd=None, env=None, timeout=600) -> dict:
-    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=cwd,
-                         env={**os.environ, **(env or {})}, capture_output=True, text=True,
-                         timeout=timeout)
+    out = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        cwd=cwd,
+        env={**os.environ, **(env or {})},
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -129,16 +134,22 @@ def test_import_compiles_nothing():
 def test_a_copy_of_the_package_elsewhere_loads_the_same_compiled_kernels(tmp_path):
     """The cache folder depends on the source, not on where it is installed (a colcon
     or pip install is a copy at another path)."""
-    shutil.copytree(PACKAGE, tmp_path / "flrs_core",
-                    ignore=shutil.ignore_patterns("__pycache__", "studies"))
-    out = _child("""
+    shutil.copytree(
+        PACKAGE, tmp_path / "flrs_core", ignore=shutil.ignore_patterns("__pycache__", "studies")
+    )
+    out = _child(
+        """
         import json
         import flrs_core
         from flrs_core import _numba_cache as c
         assert flrs_core.__file__.startswith(%r), flrs_core.__file__
         flrs_core.warmup()
         print(json.dumps({"dir": str(flrs_core.kernel_cache_dir()), "counts": c.kernel_counts()}))
-        """ % str(tmp_path), cwd=tmp_path, env={"PYTHONPATH": str(tmp_path)})
+        """
+        % str(tmp_path),
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(tmp_path)},
+    )
     assert out["dir"] == str(_numba_cache.cache_dir())
     _, loaded, compiled = out["counts"]
     assert compiled == 0 and loaded > 0
@@ -152,9 +163,14 @@ def test_a_changed_source_file_gets_a_cache_folder_of_its_own(tmp_path):
     assert _numba_cache.source_hash(tmp_path / "pkg") == _numba_cache.SOURCE_HASH
     (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 1.0\n", encoding="utf-8")
     kernel = tmp_path / "pkg" / "_kernel.py"
-    kernel.write_text(kernel.read_text(encoding="utf-8").replace(
-        "from numba import njit\n", "from numba import njit\nfrom ._tolerances import LIMIT\n", 1),
-        encoding="utf-8")
+    kernel.write_text(
+        kernel.read_text(encoding="utf-8").replace(
+            "from numba import njit\n",
+            "from numba import njit\nfrom ._tolerances import LIMIT\n",
+            1,
+        ),
+        encoding="utf-8",
+    )
     assert tmp_path / "pkg" / "_tolerances.py" in _numba_cache.kernel_sources(tmp_path / "pkg")
     changed = _numba_cache.source_hash(tmp_path / "pkg")
     assert changed != _numba_cache.SOURCE_HASH
@@ -177,7 +193,8 @@ def test_cache_root_follows_the_documented_order(monkeypatch, tmp_path):
 
 
 def test_flrs_compile_says_what_it_did():
-    out = subprocess.run([sys.executable, "-m", "flrs_core.compile"], capture_output=True,
-                         text=True, timeout=600)
+    out = subprocess.run(
+        [sys.executable, "-m", "flrs_core.compile"], capture_output=True, text=True, timeout=600
+    )
     assert out.returncode == 0, out.stderr
     assert "kernels ready in" in out.stdout and str(_numba_cache.cache_dir()) in out.stdout

@@ -27,15 +27,21 @@ def _ring(m, radius=1.0, mu=0.5):
 # --------------------------------------------------------------------------------------
 # 1. an invalid `converged`: cone_shift without an upper bound
 # --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("call", [
-    lambda g, q, c: solve(g, q, method="optimal", cone_shift=c),
-    lambda g, q, c: solve(g, q, method="clarabel", cone_shift=c),
-    lambda g, q, c: solve_batch(g, q[None, :], method="optimal", cone_shift=c),
-    lambda g, q, c: solve(g, q, method="auto", max_iterations=0, fallback_options={"cone_shift": c}),
-    lambda g, q, c: solve_batch(g, q[None, :], method="auto", max_iterations=0,
-                                fallback_options={"cone_shift": c}),
-    lambda g, q, c: exact.certificate_quality(g, q, np.ones(6), c),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda g, q, c: solve(g, q, method="optimal", cone_shift=c),
+        lambda g, q, c: solve(g, q, method="clarabel", cone_shift=c),
+        lambda g, q, c: solve_batch(g, q[None, :], method="optimal", cone_shift=c),
+        lambda g, q, c: solve(
+            g, q, method="auto", max_iterations=0, fallback_options={"cone_shift": c}
+        ),
+        lambda g, q, c: solve_batch(
+            g, q[None, :], method="auto", max_iterations=0, fallback_options={"cone_shift": c}
+        ),
+        lambda g, q, c: exact.certificate_quality(g, q, np.ones(6), c),
+    ],
+)
 @pytest.mark.parametrize("shift", [1e308, 1.0001e50, float("inf")])
 def test_cone_shift_beyond_its_limit_is_refused_on_every_path(call, shift):
     with pytest.raises(FLRSInputError, match="cone_shift"):
@@ -53,9 +59,11 @@ def test_flrs_offsets_beyond_their_limit_are_refused(name):
 @pytest.mark.parametrize("shift", [0.0, 0.05, 1.0, 1e20, v.MAGNITUDE_LIMIT])
 def test_every_converged_answer_passes_certify_up_to_the_shift_limit(shift):
     g = SEED_GRASPS[3]
-    for r in (solve(g, Q1, method="optimal", cone_shift=shift),
-              solve(g, Q1, method="clarabel", cone_shift=shift),
-              solve(g, Q1, method="auto", max_iterations=0, fallback_options={"cone_shift": shift})):
+    for r in (
+        solve(g, Q1, method="optimal", cone_shift=shift),
+        solve(g, Q1, method="clarabel", cone_shift=shift),
+        solve(g, Q1, method="auto", max_iterations=0, fallback_options={"cone_shift": shift}),
+    ):
         assert np.all(np.isfinite(r.forces))
         if r.converged:
             assert certify(g, Q1, r.forces)[0], r.message
@@ -128,9 +136,15 @@ def test_masked_arrays_are_refused_for_wrenches_and_options():
     with pytest.raises(FLRSInputError, match="weights.*masked"):
         solve(g, Q1, method="optimal", weights=np.ma.masked_array(np.ones(3), mask=[0, 1, 0]))
     with pytest.raises(FLRSInputError, match="warm_start.*masked"):
-        solve(g, Q1, method="optimal", warm_start=np.ma.masked_array(np.zeros(6), mask=[1] + [0] * 5))
+        solve(
+            g, Q1, method="optimal", warm_start=np.ma.masked_array(np.zeros(6), mask=[1] + [0] * 5)
+        )
     with pytest.raises(FLRSInputError, match="input_centers.*masked"):
-        solve(g, Q1, input_centers=np.ma.masked_array(flrs_core.flrs.INPUT_CENTERS, mask=[1] + [0] * 6))
+        solve(
+            g,
+            Q1,
+            input_centers=np.ma.masked_array(flrs_core.flrs.INPUT_CENTERS, mask=[1] + [0] * 6),
+        )
 
 
 # --------------------------------------------------------------------------------------
@@ -138,8 +152,13 @@ def test_masked_arrays_are_refused_for_wrenches_and_options():
 # --------------------------------------------------------------------------------------
 def _twins(grasp):
     """Two new grasps with the same numbers (each has its own caches and solver state)."""
-    make = lambda: Grasp(grasp.positions, grasp.normals, grasp.friction,  # noqa: E731
-                         engagement=grasp.engagement, bidirectional=grasp.bidirectional)
+    make = lambda: Grasp(
+        grasp.positions,
+        grasp.normals,
+        grasp.friction,  # noqa: E731
+        engagement=grasp.engagement,
+        bidirectional=grasp.bidirectional,
+    )
     return make(), make()
 
 
@@ -150,24 +169,29 @@ def _assert_rows_equal(b, results):
         assert b.status[j] == r.status.value and b.method[j] == r.method
         assert b.messages[j] == r.message and b.iterations[j] == r.iterations
         assert b.residual[j] == r.residual and b.fallbacks[j] == r.fallbacks
-        np.testing.assert_array_equal(b.certificates[j], 0.0 if r.certificate is None else r.certificate)
+        np.testing.assert_array_equal(
+            b.certificates[j], 0.0 if r.certificate is None else r.certificate
+        )
         if r.dual is None:
             assert np.isnan(b.duals[j]).all()
         else:
             np.testing.assert_array_equal(b.duals[j], r.dual)
 
 
-@pytest.mark.parametrize("method, opts", [
-    ("flrs", {}),
-    ("optimal", {}),
-    ("optimal", {"max_iterations": 0}),           # every row answered by the fallback
-    ("optimal", {"max_iterations": 2, "cone_shift": 0.05}),
-    ("optimal", {"weights": np.array([1.0, 2.0, 0.5, 1.5])}),
-    ("optimal", {"warm_start": "previous"}),       # the control loop's warm start
-    ("clarabel", {}),
-    ("auto", {}),
-    ("auto", {"max_iterations": 0, "fallback_options": {"max_iterations": 0}}),
-])
+@pytest.mark.parametrize(
+    "method, opts",
+    [
+        ("flrs", {}),
+        ("optimal", {}),
+        ("optimal", {"max_iterations": 0}),  # every row answered by the fallback
+        ("optimal", {"max_iterations": 2, "cone_shift": 0.05}),
+        ("optimal", {"weights": np.array([1.0, 2.0, 0.5, 1.5])}),
+        ("optimal", {"warm_start": "previous"}),  # the control loop's warm start
+        ("clarabel", {}),
+        ("auto", {}),
+        ("auto", {"max_iterations": 0, "fallback_options": {"max_iterations": 0}}),
+    ],
+)
 def test_batch_rows_equal_looped_solves(method, opts):
     from flrs_core.random_grasps import random_instances
 
@@ -188,7 +212,10 @@ def test_batch_rows_equal_looped_solves(method, opts):
             loop = [solve(gB, q, method=method, **o) for q in Qs]
         _assert_rows_equal(b, loop)
         # and on the same grasp object, batch after loop (solver state carried over)
-        _assert_rows_equal(solve_batch(gB, Qs, method=method, **{k: x for k, x in o.items()
-                                                                   if k != "warm_start"}),
-                           [solve(gA, q, method=method, **{k: x for k, x in o.items()
-                                                           if k != "warm_start"}) for q in Qs])
+        _assert_rows_equal(
+            solve_batch(gB, Qs, method=method, **{k: x for k, x in o.items() if k != "warm_start"}),
+            [
+                solve(gA, q, method=method, **{k: x for k, x in o.items() if k != "warm_start"})
+                for q in Qs
+            ],
+        )

@@ -28,14 +28,18 @@ from flrs_core import _validation as V
 
 import _reliability_helpers as H
 
-PROFILE = dict(derandomize=True, database=None, deadline=None,
-               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+PROFILE = dict(
+    derandomize=True,
+    database=None,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 NOT_VALID = (Status.NOT_CONVERGED, Status.INFEASIBLE, Status.FAILED)
 
 
 def instance(seed, m, kind, exponent, engagement=False, bidirectional=False):
     g = H.make_grasp(Grasp, seed, m, kind, engagement=engagement, bidirectional=bidirectional)
-    return g, H.make_wrench(seed, 10.0 ** exponent)
+    return g, H.make_wrench(seed, 10.0**exponent)
 
 
 def check_result(g, Q, r, method):
@@ -61,12 +65,12 @@ def check_result(g, Q, r, method):
 
 
 grasps = st.tuples(
-    st.integers(0, 2**31 - 1),            # seed
-    st.integers(2, 6),                    # contacts
+    st.integers(0, 2**31 - 1),  # seed
+    st.integers(2, 6),  # contacts
     st.sampled_from(H.KINDS),
-    st.sampled_from([-3, -2, -1, 0, 0, 1, 2, 3, 4]),   # wrench scale 1e-3 .. 1e4
-    st.booleans(),                        # random engagement
-    st.booleans(),                        # some bi-directional contacts
+    st.sampled_from([-3, -2, -1, 0, 0, 1, 2, 3, 4]),  # wrench scale 1e-3 .. 1e4
+    st.booleans(),  # random engagement
+    st.booleans(),  # some bi-directional contacts
 )
 
 
@@ -94,17 +98,37 @@ def test_every_result_is_valid_or_says_it_is_not(case):
 
 
 @settings(max_examples=150, **PROFILE)
-@given(grasps, st.sampled_from([0.0, 0.05, 0.3]), st.sampled_from([0.0, 0.02]), st.booleans(),
-       st.sampled_from(["fuzzy", "analytic"]))
+@given(
+    grasps,
+    st.sampled_from([0.0, 0.05, 0.3]),
+    st.sampled_from([0.0, 0.02]),
+    st.booleans(),
+    st.sampled_from(["fuzzy", "analytic"]),
+)
 def test_flrs_options_never_give_an_invalid_converged(case, dX, fc, extrapolate, weighting):
     seed, m, kind, exponent, eng, bidir = case
     g, Q = instance(seed, m, kind, exponent, eng, bidir)
     for rel in (False, True):
-        r = solve(g, Q, convergence_offset=dX, stability_offset=fc, extrapolate=extrapolate,
-                  weighting=weighting, relative_offset=rel)
+        r = solve(
+            g,
+            Q,
+            convergence_offset=dX,
+            stability_offset=fc,
+            extrapolate=extrapolate,
+            weighting=weighting,
+            relative_offset=rel,
+        )
         check_result(g, Q, r, "flrs")
-        a = solve(g, Q, method="auto", convergence_offset=dX, stability_offset=fc,
-                  extrapolate=extrapolate, weighting=weighting, relative_offset=rel)
+        a = solve(
+            g,
+            Q,
+            method="auto",
+            convergence_offset=dX,
+            stability_offset=fc,
+            extrapolate=extrapolate,
+            weighting=weighting,
+            relative_offset=rel,
+        )
         check_result(g, Q, a, "auto")
 
 
@@ -136,7 +160,7 @@ def test_auto_is_valid_on_every_feasible_instance_of_a_fixed_study():
 def test_solve_and_solve_batch_agree(case, k):
     seed, m, kind, exponent, eng, bidir = case
     g = H.make_grasp(Grasp, seed, m, kind, engagement=eng, bidirectional=bidir)
-    Qs = np.array([H.make_wrench(seed + b, 10.0 ** exponent) for b in range(k)])
+    Qs = np.array([H.make_wrench(seed + b, 10.0**exponent) for b in range(k)])
     Qs[0] = 0.0 if k > 2 else Qs[0]
     for method in METHODS:
         batch = solve_batch(g, Qs, method=method)
@@ -157,8 +181,13 @@ def test_solve_and_solve_batch_agree(case, k):
                 # clarabel's absolute 1e-10 tolerances (test_clarabel_is_scale_invariant):
                 # two solves of a 1e-2 N wrench agree to ~1e-5 relative only
                 tol = 1e-4 if r.method == "clarabel" else 1e-7
-                np.testing.assert_allclose(batch.forces[b], r.forces, rtol=0,
-                                           atol=tol * max(r.force_norm, 1e-300), err_msg=method)
+                np.testing.assert_allclose(
+                    batch.forces[b],
+                    r.forces,
+                    rtol=0,
+                    atol=tol * max(r.force_norm, 1e-300),
+                    err_msg=method,
+                )
             if batch.converged[b]:
                 assert not H.validity_problems(g, Qs[b], batch.forces[b], batch.friction_margin[b])
 
@@ -193,8 +222,12 @@ def test_relative_offset_makes_flrs_scale_invariant():
             assert r.status is ref.status, (c, r, ref)
             assert r.iterations == ref.iterations
             exact = math.frexp(c)[0] == 0.5  # a power of two: every operation scales exactly
-            np.testing.assert_allclose(r.forces, c * ref.forces, rtol=0 if exact else 1e-8,
-                                       atol=0 if exact else 1e-10 * c * max(1.0, ref.force_norm))
+            np.testing.assert_allclose(
+                r.forces,
+                c * ref.forces,
+                rtol=0 if exact else 1e-8,
+                atol=0 if exact else 1e-10 * c * max(1.0, ref.force_norm),
+            )
             check_result(g, c * Q, r, "flrs")
     assert n_iterating >= 6  # the comparison is not only of pseudoinverse starts
 
@@ -240,8 +273,9 @@ def _exact_scale_invariance(c, method):
             r = solve(g, c * Q, method=method)
             assert r.status is ref.status, (method, c, r, ref)
             if ref.converged:
-                np.testing.assert_allclose(r.forces, c * ref.forces, rtol=1e-5,
-                                           atol=1e-7 * c * ref.force_norm)
+                np.testing.assert_allclose(
+                    r.forces, c * ref.forces, rtol=1e-5, atol=1e-7 * c * ref.force_norm
+                )
             check_result(g, c * Q, r, method)
 
 
@@ -251,7 +285,7 @@ def test_extreme_wrench_magnitudes_are_valid_or_honest(c):
     cones: the squared tangential force underflowed to 0 in the kernel and in certify."""
     for g, Q in _scale_cases()[:4]:
         for method in METHODS:
-            for rel in ((False, True) if method in ("flrs", "auto") else (None,)):
+            for rel in (False, True) if method in ("flrs", "auto") else (None,):
                 opts = {} if rel is None else {"relative_offset": rel}
                 r = solve(g, c * Q, method=method, **opts)
                 check_result(g, c * Q, r, method)
@@ -261,8 +295,11 @@ def test_wrench_above_the_magnitude_limit_is_refused_by_every_method():
     g = flrs_core.SEED_GRASPS[4]
     assert K.WRENCH_LIMIT == V.MAGNITUDE_LIMIT
     for method in METHODS:
-        for Q in (np.array([1e51, 0, 0, 0, 0, 0]), [0, 0, 0, 0, 0, -2e50],
-                  np.array([1e50, 0, 0, 0, 0, -1.0000001e50])):
+        for Q in (
+            np.array([1e51, 0, 0, 0, 0, 0]),
+            [0, 0, 0, 0, 0, -2e50],
+            np.array([1e50, 0, 0, 0, 0, -1.0000001e50]),
+        ):
             with pytest.raises(FLRSInputError, match="wrench") as info:
                 solve(g, Q, method=method)
             assert info.value.argument == "wrench"
@@ -280,8 +317,14 @@ def test_exact_tiny_wrench(method):
     norms underflowing); passes since the robust norms of result.certify / exact.py."""
     g, Q = _scale_cases()[0]
     for c in (1e-300, 1e-200):
-        check_result(g, c * Q, solve(g, c * Q, method=method, max_iterations=0)
-                     if method == "auto" else solve(g, c * Q, method=method), method)
+        check_result(
+            g,
+            c * Q,
+            solve(g, c * Q, method=method, max_iterations=0)
+            if method == "auto"
+            else solve(g, c * Q, method=method),
+            method,
+        )
 
 
 def test_optimal_bidirectional_margin():
@@ -319,7 +362,9 @@ def test_two_contacts_moment_about_their_axis_is_infeasible(method):
     for Q in ([0, 0, 0, 1.0, 0, 0], [0.2, 0.1, 0, -0.5, 0, 0], [0, 0, 1, 1e-3, 0, 0]):
         r = solve(g, Q, method=method)
         assert r.status is Status.INFEASIBLE, r
-        assert r.certificate is not None and "infeasible" in r.message or "no admissible" in r.message
+        assert (
+            r.certificate is not None and "infeasible" in r.message or "no admissible" in r.message
+        )
         assert not H.certificate_problems(g, Q, r.certificate)
         check_result(g, Q, r, method)
 
@@ -327,7 +372,12 @@ def test_two_contacts_moment_about_their_axis_is_infeasible(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_two_contacts_solvable_wrenches(method):
     g = two_contacts()
-    for Q in ([1.0, 1.0, 0, 0, 0, 0], [0, 0, 0, 0, 0.3, 0], [0, 0.2, 0.3, 0, 0, -0.1], [0, 0, 0, 0, 0, 0]):
+    for Q in (
+        [1.0, 1.0, 0, 0, 0, 0],
+        [0, 0, 0, 0, 0.3, 0],
+        [0, 0.2, 0.3, 0, 0, -0.1],
+        [0, 0, 0, 0, 0, 0],
+    ):
         r = solve(g, Q, method=method)
         check_result(g, Q, r, method)
         if method != "flrs":
@@ -336,8 +386,11 @@ def test_two_contacts_solvable_wrenches(method):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_collinear_contacts(method):
-    g = Grasp([[-1.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0]],
-              [[1.0, 0.2, 0], [0, 1.0, 0], [-1.0, 0.1, 0.3]], 0.5)
+    g = Grasp(
+        [[-1.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0]],
+        [[1.0, 0.2, 0], [0, 1.0, 0], [-1.0, 0.1, 0.3]],
+        0.5,
+    )
     assert g.rank == 5
     for Q in ([0, 0, 0, 1, 0, 0], [0, 0.5, 0, 0, 0, 0.1], [0, 1, 0, 0, 0, 0]):
         r = solve(g, Q, method=method)

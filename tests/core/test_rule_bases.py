@@ -57,9 +57,21 @@ def test_explicit_sets_override_the_preset_sets():
     p = RB.preset("tuned")
     g, Q = SEED_GRASPS[5], planar_wrenches()[7]
     a = solve(g, Q, rule_base="tuned")
-    b = solve(g, Q, rule_base=p.rule_base, input_centers=p.input_centers, output_singletons=p.output_singletons)
+    b = solve(
+        g,
+        Q,
+        rule_base=p.rule_base,
+        input_centers=p.input_centers,
+        output_singletons=p.output_singletons,
+    )
     assert np.array_equal(a.forces, b.forces)
-    c = solve(g, Q, rule_base="tuned", input_centers=F.INPUT_CENTERS, output_singletons=F.OUTPUT_SINGLETONS)
+    c = solve(
+        g,
+        Q,
+        rule_base="tuned",
+        input_centers=F.INPUT_CENTERS,
+        output_singletons=F.OUTPUT_SINGLETONS,
+    )
     d = solve(g, Q, rule_base=p.rule_base)
     assert np.array_equal(c.forces, d.forces)
 
@@ -78,14 +90,20 @@ def test_auto_offset_is_the_fitted_law_at_the_mean_friction():
                 b = solve(g, Q, rule_base=rb, convergence_offset=dx, relative_offset=rel)
                 assert a.iterations == b.iterations and np.array_equal(a.forces, b.forces)
         batch = solve_batch(g, Q[None, :], convergence_offset="auto", rule_base="tuned")
-        assert np.array_equal(batch.forces[0], solve(g, Q, convergence_offset="auto", rule_base="tuned").forces)
+        assert np.array_equal(
+            batch.forces[0], solve(g, Q, convergence_offset="auto", rule_base="tuned").forces
+        )
 
 
 def test_auto_offset_law_is_the_packaged_fit():
-    doc = json.loads((RB.resources.files("flrs_core") / "data" / "convergence_offset_law.json").read_text())
+    doc = json.loads(
+        (RB.resources.files("flrs_core") / "data" / "convergence_offset_law.json").read_text()
+    )
     for rb in ("seed", "tuned"):
         law = RB.offset_law(rb)
-        assert law.a == doc["laws"][rb]["absolute"]["a"] and law.b == doc["laws"][rb]["absolute"]["b"]
+        assert (
+            law.a == doc["laws"][rb]["absolute"]["a"] and law.b == doc["laws"][rb]["absolute"]["b"]
+        )
 
 
 @pytest.fixture(scope="module")
@@ -115,9 +133,17 @@ def test_a_wrong_preset_would_not_regenerate_the_score(training_set):
     for a, b in ((0, 0), (3, 3), (2, 4)):
         rb = p.rule_base.copy()
         rb[a, b] = rb[b, a] = 1 + (rb[a, b] % 7)
-        s = T.evaluate({"rule_base": rb, "input_centers": p.input_centers,
-                        "output_singletons": p.output_singletons}, training_set)
-        changed += s.converged != want["converged"] or s.mean_iterations != pytest.approx(want["mean_iterations"])
+        s = T.evaluate(
+            {
+                "rule_base": rb,
+                "input_centers": p.input_centers,
+                "output_singletons": p.output_singletons,
+            },
+            training_set,
+        )
+        changed += s.converged != want["converged"] or s.mean_iterations != pytest.approx(
+            want["mean_iterations"]
+        )
     assert changed >= 2
 
 
@@ -140,19 +166,46 @@ def test_search_resumes_bit_identically(tmp_path):
     lines = []
     whole = T.run_search(_cfg(), tmp_path / "a", workers=1, progress=lines.append, plot=False)
     assert sum(line.startswith("gen ") for line in lines) == 3  # generations 0, 1, 2
-    T.run_search(T.SearchConfig(**{**_cfg().key(), "generations": 1}), tmp_path / "b", workers=1,
-                 progress=lambda s: None, plot=False)
+    T.run_search(
+        T.SearchConfig(**{**_cfg().key(), "generations": 1}),
+        tmp_path / "b",
+        workers=1,
+        progress=lambda s: None,
+        plot=False,
+    )
     ck = json.loads((tmp_path / "b" / "tune_checkpoint.json").read_text())
     ck["config"]["generations"] = 2
     (tmp_path / "b" / "tune_checkpoint.json").write_text(json.dumps(ck))
-    resumed = T.run_search(_cfg(), tmp_path / "b", workers=1, resume=True, progress=lambda s: None, plot=False)
-    assert resumed["population"] == whole["population"] and resumed["best_score"] == whole["best_score"]
+    resumed = T.run_search(
+        _cfg(), tmp_path / "b", workers=1, resume=True, progress=lambda s: None, plot=False
+    )
+    assert (
+        resumed["population"] == whole["population"]
+        and resumed["best_score"] == whole["best_score"]
+    )
     with pytest.raises(ValueError, match="another configuration"):
-        T.run_search(_cfg(seed=2), tmp_path / "b", workers=1, resume=True, progress=lambda s: None, plot=False)
+        T.run_search(
+            _cfg(seed=2),
+            tmp_path / "b",
+            workers=1,
+            resume=True,
+            progress=lambda s: None,
+            plot=False,
+        )
 
 
 def test_cli_quick_in_parallel_matches_one_worker(tmp_path, capsys):
-    args = ["tune", "--quick", "--population", "6", "--generations", "2", "--train-count", "3", "--sets"]
+    args = [
+        "tune",
+        "--quick",
+        "--population",
+        "6",
+        "--generations",
+        "2",
+        "--train-count",
+        "3",
+        "--sets",
+    ]
     assert cli.main(args + ["--out", str(tmp_path / "p"), "--workers", "2"]) == 0
     out = capsys.readouterr().out
     assert out.count("\ngen ") + out.startswith("gen ") >= 3 and "== tune: best" in out

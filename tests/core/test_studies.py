@@ -17,22 +17,47 @@ from flrs_core.studies.common import planar_wrenches
 
 #: file -> minimum number of CSV data rows (PNG: None).
 EXPECTED = {
-    "planar_m3.csv": 72, "planar_m4.csv": 72, "planar_m5.csv": 72, "planar_rms.csv": 3,
-    "planar_norm_m3.png": None, "planar_norm_m4.png": None, "planar_norm_m5.png": None,
-    "planar_cost_m3.png": None, "planar_cost_m4.png": None, "planar_cost_m5.png": None,
+    "planar_m3.csv": 72,
+    "planar_m4.csv": 72,
+    "planar_m5.csv": 72,
+    "planar_rms.csv": 3,
+    "planar_norm_m3.png": None,
+    "planar_norm_m4.png": None,
+    "planar_norm_m5.png": None,
+    "planar_cost_m3.png": None,
+    "planar_cost_m4.png": None,
+    "planar_cost_m5.png": None,
     "planar_rms_cost.png": None,
-    "random.csv": 72, "random_norm.png": None, "random_cost.png": None,
-    "offset.csv": 5, "offset.png": None,
-    "friction.csv": 3 * 72, "friction_norm.png": None, "friction_cost.png": None,
-    "two_contact.csv": 30 + 24 + 5, "two_contact_fig6_2.png": None, "two_contact_fig6_3.png": None,
-    "two_contact_fig6_4.png": None, "convergence_cones_two_contact.png": None,
-    "convergence_cones_m3.png": None, "convergence_paths_two_contact.csv": 2 * 5,
+    "random.csv": 72,
+    "random_norm.png": None,
+    "random_cost.png": None,
+    "offset.csv": 5,
+    "offset.png": None,
+    "friction.csv": 3 * 72,
+    "friction_norm.png": None,
+    "friction_cost.png": None,
+    "two_contact.csv": 30 + 24 + 5,
+    "two_contact_fig6_2.png": None,
+    "two_contact_fig6_3.png": None,
+    "two_contact_fig6_4.png": None,
+    "convergence_cones_two_contact.png": None,
+    "convergence_cones_m3.png": None,
+    "convergence_paths_two_contact.csv": 2 * 5,
     "convergence_paths_m3.csv": 3 * 2,
-    "transitions.csv": 31, "transitions_forces.png": None, "transitions_norm.png": None,
-    "general.csv": 9, "general_instances.csv": 9 * 20, "general.png": None,
-    "peers.csv": 3 * 7, "peers.png": None,
-    "offset_friction.csv": 2 * 2 * 3 * 4, "offset_friction.png": None, "offset_friction_law.png": None,
-    "tuned_heldout.csv": 8, "tuned_instances.csv": 8 * 10, "tuned_heldout.png": None,
+    "transitions.csv": 31,
+    "transitions_forces.png": None,
+    "transitions_norm.png": None,
+    "general.csv": 9,
+    "general_instances.csv": 9 * 20,
+    "general.png": None,
+    "peers.csv": 3 * 7,
+    "peers.png": None,
+    "offset_friction.csv": 2 * 2 * 3 * 4,
+    "offset_friction.png": None,
+    "offset_friction_law.png": None,
+    "tuned_heldout.csv": 8,
+    "tuned_instances.csv": 8 * 10,
+    "tuned_heldout.png": None,
     "tuned_failures.png": None,
 }
 
@@ -63,8 +88,18 @@ def test_all_quick_writes_every_file(quick_run, capsys):
 
 
 def test_every_study_has_a_subcommand():
-    assert set(STUDIES) == {"planar", "random", "offset", "friction", "two-contact", "transitions",
-                            "general", "peers", "offset-friction", "tuned"}
+    assert set(STUDIES) == {
+        "planar",
+        "random",
+        "offset",
+        "friction",
+        "two-contact",
+        "transitions",
+        "general",
+        "peers",
+        "offset-friction",
+        "tuned",
+    }
     with pytest.raises(SystemExit):
         cli.main(["nonsense", "--out", "x"])
 
@@ -80,7 +115,10 @@ def test_planar_flrs_never_below_the_optimum(quick_run):
 
 def test_two_contact_iteration_counts_match_the_seed(quick_run):
     rows = _rows(quick_run / "two_contact.csv")
-    counts = {f: max(int(r["iteration_seed"]) for r in rows if r["figure"] == f) for f in ("6.2", "6.3", "6.4")}
+    counts = {
+        f: max(int(r["iteration_seed"]) for r in rows if r["figure"] == f)
+        for f in ("6.2", "6.3", "6.4")
+    }
     assert counts == {"6.2": 30, "6.3": 24, "6.4": 5}  # seed sections 6.1-6.2
 
 
@@ -93,10 +131,10 @@ def test_general_flrs_never_claims_an_infeasible_instance(quick_run):
 
 def test_yoshikawa_two_contact_reproduces_eq_2_66():
     seed = B.yoshikawa_two_contact_seed()
-    np.testing.assert_allclose(seed["h_m"], [1 / 3, -0.5, 0.5], atol=1e-12)          # eq. 2.63
-    np.testing.assert_allclose(seed["F_m"], [1 / 3, 0.5, 2 / 3, 0.5], atol=1e-12)    # eq. 2.64
-    assert seed["h_g"] == pytest.approx(1.7338, abs=1e-4)                             # eq. 2.65
-    np.testing.assert_allclose(seed["forces"], [-1.4, 0.5, 2.4, 0.5], atol=1e-3)      # eq. 2.66
+    np.testing.assert_allclose(seed["h_m"], [1 / 3, -0.5, 0.5], atol=1e-12)  # eq. 2.63
+    np.testing.assert_allclose(seed["F_m"], [1 / 3, 0.5, 2 / 3, 0.5], atol=1e-12)  # eq. 2.64
+    assert seed["h_g"] == pytest.approx(1.7338, abs=1e-4)  # eq. 2.65
+    np.testing.assert_allclose(seed["forces"], [-1.4, 0.5, 2.4, 0.5], atol=1e-3)  # eq. 2.66
     # The constraint solved exactly gives Nakamura's optimum (eq. 2.52) instead.
     cons = B.yoshikawa_two_contact_consistent()
     np.testing.assert_allclose(cons["forces"], [-1.25, 0.5, 2.25, 0.5], atol=1e-12)
@@ -118,7 +156,7 @@ def test_yoshikawa_three_contacts_is_admissible_and_not_below_nakamura():
     assert worse >= 1  # near theta = 90 deg it deviates (seed section 7.3)
     Fm, hm, k = B.yoshikawa_manipulating_forces(g, Q[10])
     assert np.all(hm[:3] >= -1e-12)
-    np.testing.assert_allclose(g.grasp_matrix @ Fm, Q[10], atol=1e-12)       # eq. 2.59
+    np.testing.assert_allclose(g.grasp_matrix @ Fm, Q[10], atol=1e-12)  # eq. 2.59
     np.testing.assert_allclose(g.grasp_matrix @ B.yoshikawa_grasping_basis(g), 0, atol=1e-12)
 
 

@@ -10,8 +10,9 @@ import pytest
 from flrs_core.studies import cli
 
 
-@pytest.mark.parametrize("study, module", [("two-contact", "matplotlib"), ("peers", "qoco"),
-                                           ("peers", "daqp")])
+@pytest.mark.parametrize(
+    "study, module", [("two-contact", "matplotlib"), ("peers", "qoco"), ("peers", "daqp")]
+)
 def test_missing_extra_is_one_line_and_status_2(study, module, monkeypatch, tmp_path, capsys):
     for name in list(sys.modules):
         if name == module or name.startswith(module + "."):
@@ -33,9 +34,11 @@ def test_other_missing_modules_keep_their_traceback(monkeypatch, tmp_path):
 
 
 def test_console_entry_point_exits_2_without_traceback(tmp_path):
-    code = ("import runpy, sys; sys.modules['matplotlib'] = None; "
-            f"sys.argv = ['flrs-study', 'two-contact', '--quick', '--out', {str(tmp_path)!r}]; "
-            "runpy.run_module('flrs_core.studies', run_name='__main__')")
+    code = (
+        "import runpy, sys; sys.modules['matplotlib'] = None; "
+        f"sys.argv = ['flrs-study', 'two-contact', '--quick', '--out', {str(tmp_path)!r}]; "
+        "runpy.run_module('flrs_core.studies', run_name='__main__')"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
     assert out.returncode == 2, out.stderr
     assert "Traceback" not in out.stderr

@@ -61,6 +61,7 @@ WAIT_S = 60.0
 # Independent checks (plain numpy: no flrs_core helpers)
 # --------------------------------------------------------------------------------------
 
+
 def wrench_of(positions, forces) -> np.ndarray:
     """Net wrench (force, moment about the origin) of point forces: sum f, sum p x f."""
     positions = np.asarray(positions, dtype=float)
@@ -102,6 +103,7 @@ def diag_values(array: DiagnosticArray) -> dict:
 # Probe node: the "rest of the robot"
 # --------------------------------------------------------------------------------------
 
+
 class Probe(Node):
     """Publishes commands and geometry, records every output of the solver."""
 
@@ -113,11 +115,13 @@ class Probe(Node):
         self.answers = {}  # command stamp [ns] -> the ContactForces answering it, in order
         self.markers = []
         self.diagnostics = []
-        self.create_subscription(ContactForces, "contact_forces", self._on_forces,
-                                 KEEP_ALL_RELIABLE)
+        self.create_subscription(
+            ContactForces, "contact_forces", self._on_forces, KEEP_ALL_RELIABLE
+        )
         self.create_subscription(MarkerArray, "contact_markers", self.markers.append, LATCHED)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append,
-                                 KEEP_ALL_RELIABLE)
+        self.create_subscription(
+            DiagnosticArray, "/diagnostics", self.diagnostics.append, KEEP_ALL_RELIABLE
+        )
         self.client = self.create_client(SolveGrasp, "solve", qos_profile=qos.SOLVE_SERVICE)
         self._last_stamp = 0
 
@@ -172,23 +176,30 @@ class Harness:
 
     def wait_connected(self, timeout: float = WAIT_S) -> None:
         p = self.probe
-        ok = self.spin_until(lambda: p.wrench_pub.get_subscription_count() > 0
-                             and p.count_publishers("contact_forces") > 0
-                             and p.client.service_is_ready(), timeout)
+        ok = self.spin_until(
+            lambda: (
+                p.wrench_pub.get_subscription_count() > 0
+                and p.count_publishers("contact_forces") > 0
+                and p.client.service_is_ready()
+            ),
+            timeout,
+        )
         assert ok, "probe did not discover the solver in time"
 
     def answer(self, ns: int, timeout: float = WAIT_S) -> ContactForces:
-        assert self.spin_until(lambda: self.probe.answers_to(ns), timeout), \
+        assert self.spin_until(lambda: self.probe.answers_to(ns), timeout), (
             f"no answer to command {ns} within {timeout} s"
+        )
         return self.probe.answers_to(ns)[0]
 
     def more_forces(self, count: int, timeout: float = WAIT_S) -> list:
         """The next ``count`` contact_forces messages received from now on (stream ticks
         and answers alike)."""
         start = len(self.probe.forces)
-        assert self.spin_until(lambda: len(self.probe.forces) >= start + count, timeout), \
+        assert self.spin_until(lambda: len(self.probe.forces) >= start + count, timeout), (
             f"fewer than {count} contact_forces messages within {timeout} s"
-        return self.probe.forces[start:start + count]
+        )
+        return self.probe.forces[start : start + count]
 
     def stale_after(self, fresh: ContactForces, timeout: float) -> ContactForces:
         """The first STALE_COMMAND output after the answer ``fresh``.
@@ -201,8 +212,14 @@ class Harness:
         k = next(i for i, m in enumerate(forces) if m is fresh)
 
         def first_stale():
-            return next((i for i in range(k, len(forces))
-                         if forces[i].status == ContactForces.STATUS_STALE_COMMAND), None)
+            return next(
+                (
+                    i
+                    for i in range(k, len(forces))
+                    if forces[i].status == ContactForces.STATUS_STALE_COMMAND
+                ),
+                None,
+            )
 
         assert self.spin_until(lambda: first_stale() is not None), "the command never went stale"
         i = first_stale()
@@ -229,11 +246,13 @@ class Harness:
         diagnostics, start = self.probe.diagnostics, len(self.probe.diagnostics)
 
         def made_since():
-            return next((a for a in diagnostics[start:] if stamp_ns(a.header.stamp) >= now_ns),
-                        None)
+            return next(
+                (a for a in diagnostics[start:] if stamp_ns(a.header.stamp) >= now_ns), None
+            )
 
-        assert self.spin_until(lambda: made_since() is not None, timeout), \
+        assert self.spin_until(lambda: made_since() is not None, timeout), (
             f"no diagnostics report within {timeout} s"
+        )
         return made_since()
 
 
@@ -266,10 +285,15 @@ def solver_harness(ros_context):
     made = []
 
     def make(namespace: str = "", cli_args=None, **parameters):
-        overrides = [Parameter(name.replace("__", "."), value=value)
-                     for name, value in parameters.items()]
-        node = SolverNode(context=ros_context, namespace=namespace,
-                          parameter_overrides=overrides, cli_args=cli_args)
+        overrides = [
+            Parameter(name.replace("__", "."), value=value) for name, value in parameters.items()
+        ]
+        node = SolverNode(
+            context=ros_context,
+            namespace=namespace,
+            parameter_overrides=overrides,
+            cli_args=cli_args,
+        )
         probe = Probe(ros_context, namespace=namespace)
         executor = SingleThreadedExecutor(context=ros_context)
         executor.add_node(node)
@@ -329,7 +353,8 @@ def child_env(tmp_path):
     env["ROS_DOMAIN_ID"] = str(random.randint(1, 100))
     env.setdefault("ROS_LOG_DIR", str(tmp_path / "ros-logs"))
     repo = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = os.pathsep.join([repo] + [p for p in
-                                        env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONPATH"] = os.pathsep.join(
+        [repo] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    )
     env["PYTHONUNBUFFERED"] = "1"
     return env

@@ -19,8 +19,16 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-from node_procs import (ChildProcess, fastdds_shm, installed_script, leaked_shm,  # noqa: E402,F401
-                        memory_mb, own_shm, ros_args, shm_in_use)
+from node_procs import (
+    ChildProcess,
+    fastdds_shm,
+    installed_script,
+    leaked_shm,  # noqa: E402,F401
+    memory_mb,
+    own_shm,
+    ros_args,
+    shm_in_use,
+)
 
 #: Deadline [s] for a node process to start and say "ready" (or for the load generator
 #: to find its solver): a Python start with rclpy, the numba cache and DDS discovery,
@@ -107,8 +115,12 @@ class LoopbackProbe:
     def wait_for_log(self, child: ChildProcess, needle: str, timeout: float) -> bool:
         """Like ``child.wait_for``, spinning meanwhile (a probe that is not spun lets
         its queues fill while the children run)."""
-        return self.spin_until(lambda: needle in child.text() or child.proc.poll() is not None,
-                               timeout) and needle in child.text()
+        return (
+            self.spin_until(
+                lambda: needle in child.text() or child.proc.poll() is not None, timeout
+            )
+            and needle in child.text()
+        )
 
     def close(self) -> None:
         self.executor.shutdown()

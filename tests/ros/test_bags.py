@@ -33,13 +33,15 @@ pytestmark = pytest.mark.timeout(4 * WAIT_S)
 POSITIONS = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 NORMALS = -POSITIONS
 FRICTION = np.full(4, 0.5)
-WRENCHES = np.array([[math.cos(t), math.sin(t), 0.0, 0.0, 0.0, 0.0]
-                     for t in np.arange(1, 7) * math.pi / 3.0])
+WRENCHES = np.array(
+    [[math.cos(t), math.sin(t), 0.0, 0.0, 0.0, 0.0] for t in np.arange(1, 7) * math.pi / 3.0]
+)
 
 
 def _geometry():
-    return conv.geometry_from_lists(POSITIONS.ravel().tolist(), NORMALS.ravel().tolist(),
-                                    FRICTION.tolist(), frame_id="object")
+    return conv.geometry_from_lists(
+        POSITIONS.ravel().tolist(), NORMALS.ravel().tolist(), FRICTION.tolist(), frame_id="object"
+    )
 
 
 def _wrench(q) -> WrenchStamped:
@@ -71,6 +73,7 @@ def _read_csv(path):
 # --------------------------------------------------------------------------------------
 # Files only
 # --------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("storage", bags.STORAGES)
 def test_bag_files_round_trip(tmp_path, storage):
@@ -125,7 +128,7 @@ def _corrupt(path, storage):
         (f,) = path.glob("*.mcap")
         data = bytearray(f.read_bytes())
         mid = len(data) // 2
-        data[mid - 256: mid + 256] = b"\xa5" * 512
+        data[mid - 256 : mid + 256] = b"\xa5" * 512
         f.write_bytes(bytes(data))
     else:
         import sqlite3
@@ -177,14 +180,22 @@ def test_the_console_script_reports_bad_bags_in_one_line_and_exits_2(tmp_path, c
     cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
     bad = _corrupt(_make_bag(tmp_path / "bad", "mcap", np.tile(WRENCHES, (40, 1))), "mcap")
     (tmp_path / "file").write_text("not a folder")
-    cases = [(["sequence:=bag", f"bag_path:={bad}"], f"cannot read bag {bad}"),
-             ([f"record:={tmp_path / 'file' / 'rec'}"],
-              f"cannot record bag {tmp_path / 'file' / 'rec'}")]
+    cases = [
+        (["sequence:=bag", f"bag_path:={bad}"], f"cannot read bag {bad}"),
+        (
+            [f"record:={tmp_path / 'file' / 'rec'}"],
+            f"cannot record bag {tmp_path / 'file' / 'rec'}",
+        ),
+    ]
     for params, words in cases:
-        out = subprocess.run(ros_args(cmd, params + [f"output:={tmp_path / 'o.csv'}",
-                                                     "discovery_timeout:=60.0"]),
-                             env=child_env, cwd=tmp_path, capture_output=True, text=True,
-                             timeout=4 * WAIT_S)
+        out = subprocess.run(
+            ros_args(cmd, params + [f"output:={tmp_path / 'o.csv'}", "discovery_timeout:=60.0"]),
+            env=child_env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=4 * WAIT_S,
+        )
         assert out.returncode == lg.EXIT_SETUP, out.stdout + out.stderr
         assert "Traceback" not in out.stderr, out.stderr
         (line,) = [x for x in out.stderr.splitlines() if words in x]
@@ -196,24 +207,34 @@ def test_the_console_script_reports_bad_bags_in_one_line_and_exits_2(tmp_path, c
 # Replay and record with a solver in this process
 # --------------------------------------------------------------------------------------
 
+
 def _check_answers(rows):
     assert len(rows) == len(WRENCHES)
     for r, q in zip(rows, WRENCHES):
         assert r["outcome"] == "answered" and r["converged"] == "1", r
-        np.testing.assert_allclose([float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")],
-                                   q, rtol=0, atol=0)
+        np.testing.assert_allclose(
+            [float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")], q, rtol=0, atol=0
+        )
         F = np.array([[float(r[f"f{j}_{a}"]) for a in "xyz"] for j in range(4)])
         assert_balances(POSITIONS, NORMALS, FRICTION, F, q)
 
 
 @pytest.mark.parametrize("storage,record_storage", [("sqlite3", "mcap"), ("mcap", "sqlite3")])
-def test_replay_record_and_replay_the_recording(ros_context, solver, tmp_path, storage,
-                                                record_storage):
+def test_replay_record_and_replay_the_recording(
+    ros_context, solver, tmp_path, storage, record_storage
+):
     source = _make_bag(tmp_path / "source", storage)
     s = solver(answer_every_command=True, command_timeout=0.0)
-    gen = _generator(ros_context, tmp_path, sequence="bag", bag_path=str(source),
-                     record=str(tmp_path / "recorded"), record_storage=record_storage,
-                     rate=100.0, start_delay=0.2)
+    gen = _generator(
+        ros_context,
+        tmp_path,
+        sequence="bag",
+        bag_path=str(source),
+        record=str(tmp_path / "recorded"),
+        record_storage=record_storage,
+        rate=100.0,
+        start_delay=0.2,
+    )
     _run(ros_context, [s, gen], gen)
     assert gen.exit_code == 0 and gen.summary["answered"] == len(WRENCHES)
     rows = _read_csv(tmp_path / "out.csv")
@@ -235,16 +256,24 @@ def test_replay_record_and_replay_the_recording(ros_context, solver, tmp_path, s
     with Reader(tmp_path / "recorded") as reader:
         conns = [c for c in reader.connections if c.msgtype == bags.FORCES_TYPE]
         assert [c.topic for c in conns] == ["/contact_forces"]
-        answers = [deserialize_message(bytes(raw), ContactForces)
-                   for _, _, raw in reader.messages(connections=conns)]
+        answers = [
+            deserialize_message(bytes(raw), ContactForces)
+            for _, _, raw in reader.messages(connections=conns)
+        ]
     answered = {stamp_ns(a.command_stamp) for a in answers if a.converged}
     assert {int(r["stamp_ns"]) for r in rows} <= answered
     assert all(len(a.forces) == 4 for a in answers if a.converged)
 
     # Round trip: the recording replays as the source did.
-    gen2 = _generator(ros_context, tmp_path, sequence="bag",
-                      bag_path=str(tmp_path / "recorded"),
-                      output=str(tmp_path / "again.csv"), rate=100.0, start_delay=0.2)
+    gen2 = _generator(
+        ros_context,
+        tmp_path,
+        sequence="bag",
+        bag_path=str(tmp_path / "recorded"),
+        output=str(tmp_path / "again.csv"),
+        rate=100.0,
+        start_delay=0.2,
+    )
     _run(ros_context, [s, gen2], gen2)
     assert gen2.exit_code == 0
     _check_answers(_read_csv(tmp_path / "again.csv"))
@@ -254,13 +283,22 @@ def test_replay_record_and_replay_the_recording(ros_context, solver, tmp_path, s
 
 def test_service_mode_records_requests_and_results(ros_context, solver, tmp_path):
     s = solver()
-    gen = _generator(ros_context, tmp_path, mode="service", sequence="random", count=5,
-                     seed=1, rate=100.0, record=str(tmp_path / "svc"))
+    gen = _generator(
+        ros_context,
+        tmp_path,
+        mode="service",
+        sequence="random",
+        count=5,
+        seed=1,
+        rate=100.0,
+        record=str(tmp_path / "svc"),
+    )
     _run(ros_context, [s, gen], gen)
     assert gen.summary["answered"] == 5
     items = bags.read_replay(tmp_path / "svc")
-    np.testing.assert_array_equal([conv.wrench_to_array(i.msg) for i in items],
-                                  lg.random_wrenches(5, seed=1))
+    np.testing.assert_array_equal(
+        [conv.wrench_to_array(i.msg) for i in items], lg.random_wrenches(5, seed=1)
+    )
     assert gen.recorder.counts == {"/wrench": 5, "/contact_forces": 5}
     gen.destroy_node()
 
@@ -279,22 +317,39 @@ def test_bag_parameters_are_checked(ros_context, tmp_path):
 def test_service_mode_replay_sends_the_geometry_in_each_request(ros_context, solver, tmp_path):
     source = _make_bag(tmp_path / "source", "mcap", geometry_at=0)
     s = solver()
-    gen = _generator(ros_context, tmp_path, mode="service", sequence="bag",
-                     bag_path=str(source), rate=100.0, record=str(tmp_path / "rec"))
+    gen = _generator(
+        ros_context,
+        tmp_path,
+        mode="service",
+        sequence="bag",
+        bag_path=str(source),
+        rate=100.0,
+        record=str(tmp_path / "rec"),
+    )
     _run(ros_context, [s, gen], gen)
     assert gen.exit_code == 0
     _check_answers(_read_csv(tmp_path / "out.csv"))
-    assert [i.kind for i in bags.read_replay(tmp_path / "rec")] == \
-        ["geometry"] + ["wrench"] * len(WRENCHES)
+    assert [i.kind for i in bags.read_replay(tmp_path / "rec")] == ["geometry"] + ["wrench"] * len(
+        WRENCHES
+    )
     gen.destroy_node()
 
 
 @pytest.mark.parametrize("mode", ["topic", "service"])
-def test_a_recording_that_fails_mid_run_stops_and_the_run_goes_on(ros_context, solver, tmp_path,
-                                                                 capfd, mode):
+def test_a_recording_that_fails_mid_run_stops_and_the_run_goes_on(
+    ros_context, solver, tmp_path, capfd, mode
+):
     s = solver(answer_every_command=True, command_timeout=0.0)
-    gen = _generator(ros_context, tmp_path, mode=mode, sequence="random", count=12, seed=2,
-                     rate=100.0, record=str(tmp_path / "rec"))
+    gen = _generator(
+        ros_context,
+        tmp_path,
+        mode=mode,
+        sequence="random",
+        count=12,
+        seed=2,
+        rate=100.0,
+        record=str(tmp_path / "rec"),
+    )
     writer = gen.recorder._writer
     real_write, calls = writer.write, []
 

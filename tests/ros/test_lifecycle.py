@@ -61,8 +61,11 @@ class LifecycleHarness(Harness):
     def graph(self) -> tuple:
         """(contact_forces publishers, wrench subscribers, solve services) on the graph."""
         p = self.probe
-        return (p.count_publishers("contact_forces"), p.count_subscribers("wrench"),
-                p.count_services("solve"))
+        return (
+            p.count_publishers("contact_forces"),
+            p.count_subscribers("wrench"),
+            p.count_services("solve"),
+        )
 
     def taken(self, ns: int) -> bool:
         """Has the node taken the command stamped ``ns`` (active or not)?"""
@@ -86,10 +89,10 @@ def managed(ros_context):
 
     def make(namespace: str = "", **parameters):
         parameters.setdefault("autostart", False)
-        overrides = [Parameter(name.replace("__", "."), value=value)
-                     for name, value in parameters.items()]
-        node = SolverNode(context=ros_context, namespace=namespace,
-                          parameter_overrides=overrides)
+        overrides = [
+            Parameter(name.replace("__", "."), value=value) for name, value in parameters.items()
+        ]
+        node = SolverNode(context=ros_context, namespace=namespace, parameter_overrides=overrides)
         probe = Probe(ros_context, namespace=namespace)
         manager = Manager(ros_context, node.get_fully_qualified_name())
         executor = SingleThreadedExecutor(context=ros_context)
@@ -173,8 +176,11 @@ def test_deactivated_node_publishes_no_forces_and_keeps_its_state(managed):
     h.quiet_for_reports(3)
     # Every message is stamped when published: none may be stamped after the transition
     # (what was published before it may still be arriving; that is not checked).
-    late = [(m.status, stamp_ns(m.command_stamp)) for m in h.probe.forces
-            if stamp_ns(m.header.stamp) >= off_ns]
+    late = [
+        (m.status, stamp_ns(m.command_stamp))
+        for m in h.probe.forces
+        if stamp_ns(m.header.stamp) >= off_ns
+    ]
     assert late == []
     assert not h.probe.answers_to(during)
     assert h.node.grasp is grasp  # the geometry received on the topic is kept
@@ -231,8 +237,7 @@ def test_autostart_with_invalid_parameters_raises_as_before(ros_context):
     from flrs_ros.solver_node import SolverNode
 
     with pytest.raises(ValueError, match="bogus"):
-        SolverNode(context=ros_context,
-                   parameter_overrides=[Parameter("method", value="bogus")])
+        SolverNode(context=ros_context, parameter_overrides=[Parameter("method", value="bogus")])
 
 
 def test_transitions_are_refused_where_the_state_machine_has_none(managed):
@@ -311,15 +316,19 @@ def test_transition_event_reports_each_transition(managed):
 
     h = managed(command_timeout=0.0)
     events = []
-    h.manager.create_subscription(TransitionEvent,
-                                  f"{h.node.get_fully_qualified_name()}/transition_event",
-                                  events.append, 10)
-    assert h.spin_until(lambda: h.manager.count_publishers(
-        f"{h.node.get_fully_qualified_name()}/transition_event") > 0)
+    h.manager.create_subscription(
+        TransitionEvent, f"{h.node.get_fully_qualified_name()}/transition_event", events.append, 10
+    )
+    assert h.spin_until(
+        lambda: (
+            h.manager.count_publishers(f"{h.node.get_fully_qualified_name()}/transition_event") > 0
+        )
+    )
 
     def seen(count):
         assert h.spin_until(lambda: len(events) >= count), [
-            (e.start_state.label, e.goal_state.label) for e in events]
+            (e.start_state.label, e.goal_state.label) for e in events
+        ]
         return [(e.start_state.id, e.goal_state.id) for e in events[:count]]
 
     assert h.transition(Transition.TRANSITION_CONFIGURE)
@@ -339,4 +348,5 @@ def test_transition_event_reports_each_transition(managed):
     assert h.transition(Transition.TRANSITION_CLEANUP)
     assert seen(8)[-2:] == [
         (State.PRIMARY_STATE_INACTIVE, State.TRANSITION_STATE_CLEANINGUP),
-        (State.TRANSITION_STATE_CLEANINGUP, State.PRIMARY_STATE_UNCONFIGURED)]
+        (State.TRANSITION_STATE_CLEANINGUP, State.PRIMARY_STATE_UNCONFIGURED),
+    ]

@@ -28,6 +28,7 @@ pytestmark = pytest.mark.timeout(3 * WAIT_S)
 # Pure helpers
 # --------------------------------------------------------------------------------------
 
+
 def test_planar_sequence_is_the_seeds():
     q = lg.planar_wrenches()
     assert q.shape == (72, 6)
@@ -46,8 +47,9 @@ def test_random_sequence_is_seeded_and_bounded():
 def test_read_wrench_csv(tmp_path):
     path = tmp_path / "w.csv"
     path.write_text("fx,fy,fz,tx,ty,tz\n# comment\n1,2,3,4,5,6\n\n0.5, 0, 0, 0, 0, -1\n")
-    np.testing.assert_array_equal(lg.read_wrench_csv(path),
-                                  [[1, 2, 3, 4, 5, 6], [0.5, 0, 0, 0, 0, -1]])
+    np.testing.assert_array_equal(
+        lg.read_wrench_csv(path), [[1, 2, 3, 4, 5, 6], [0.5, 0, 0, 0, 0, -1]]
+    )
     bad = tmp_path / "bad.csv"
     bad.write_text("1,2,3\n")
     with pytest.raises(ValueError, match="bad.csv:1"):
@@ -71,14 +73,16 @@ def test_classify_tells_superseded_from_lost():
 # Runs in one process
 # --------------------------------------------------------------------------------------
 
+
 def _generator(ctx, tmp_path, **params):
     params.setdefault("output", str(tmp_path / "out.csv"))
     params.setdefault("start_delay", 0.0)
     # A deadline for the trailing answers, not a speed: the generator finishes as soon
     # as its last command is answered (half of _run's, so that it reports first).
     params.setdefault("answer_timeout", WAIT_S / 2)
-    return lg.LoadGeneratorNode(context=ctx, parameter_overrides=[
-        Parameter(k, value=v) for k, v in params.items()])
+    return lg.LoadGeneratorNode(
+        context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()]
+    )
 
 
 def _run(ctx, nodes, gen, timeout=WAIT_S):
@@ -104,8 +108,12 @@ def solver(ros_context):
     made = []
 
     def make(**params):
-        node = SolverNode(context=ros_context, parameter_overrides=[
-            Parameter(k.replace("__", "."), value=v) for k, v in params.items()])
+        node = SolverNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter(k.replace("__", "."), value=v) for k, v in params.items()
+            ],
+        )
         made.append(node)
         return node
 
@@ -132,8 +140,17 @@ def test_planar_run_topic_answer_every_command(ros_context, solver, tmp_path, ca
         assert float(r["latency_s"]) > 0.0
     assert len({r["stamp_ns"] for r in rows}) == 72  # unique stamps
     out = capsys.readouterr().out
-    for word in ("sent", "answered", "superseded", "converged", "iterations", "norm of F",
-                 "latency", "p99", str(tmp_path / "out.csv")):
+    for word in (
+        "sent",
+        "answered",
+        "superseded",
+        "converged",
+        "iterations",
+        "norm of F",
+        "latency",
+        "p99",
+        str(tmp_path / "out.csv"),
+    ):
         assert word in out
 
 
@@ -154,15 +171,24 @@ def test_timer_mode_reports_superseded_not_lost(ros_context, solver, tmp_path):
 def test_service_mode_random_sequence(ros_context, solver, tmp_path):
     count = 40  # more than rclpy's default 10 waiting requests: see qos.SOLVE_SERVICE
     s = solver()
-    gen = _generator(ros_context, tmp_path, mode="service", sequence="random", count=count,
-                     seed=3, rate=200.0, method="flrs")
+    gen = _generator(
+        ros_context,
+        tmp_path,
+        mode="service",
+        sequence="random",
+        count=count,
+        seed=3,
+        rate=200.0,
+        method="flrs",
+    )
     _run(ros_context, [s, gen], gen)
     assert gen.exit_code == 0
     assert gen.summary["answered"] == count
     rows = _read(tmp_path / "out.csv")
     np.testing.assert_allclose(
         [[float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")] for r in rows],
-        lg.random_wrenches(count, seed=3))
+        lg.random_wrenches(count, seed=3),
+    )
     assert all(r["method"] == "flrs" for r in rows if r["status_name"] != "")
 
 
@@ -171,8 +197,9 @@ def test_csv_sequence_and_duration(ros_context, solver, tmp_path):
     src.write_text("0,0,1,0,0,0\n1,0,0,0,0,0\n0,1,0,0,0,0\n")
     s = solver(answer_every_command=True)
     rate, duration = 100.0, 1.0
-    gen = _generator(ros_context, tmp_path, sequence="csv", csv_path=str(src), rate=rate,
-                     duration=duration)
+    gen = _generator(
+        ros_context, tmp_path, sequence="csv", csv_path=str(src), rate=rate, duration=duration
+    )
     _run(ros_context, [s, gen], gen)
     summary = gen.summary
     # It stops after `duration`: never more than its schedule allows (rate x duration,

@@ -26,8 +26,17 @@ import time
 import numpy as np
 import pytest
 
-from conftest import (KEEP_ALL_RELIABLE, SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S,
-                      assert_balances, diag_values, forces_array, stamp_ns)
+from conftest import (
+    KEEP_ALL_RELIABLE,
+    SEED_FRICTION,
+    SEED_NORMALS,
+    SEED_POSITIONS,
+    WAIT_S,
+    assert_balances,
+    diag_values,
+    forces_array,
+    stamp_ns,
+)
 
 import rclpy
 from rclpy.context import Context
@@ -39,15 +48,23 @@ from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
-from procs import (START_S, STOP_S, ChildProcess, LoopbackProbe, leaked_shm,  # noqa: E402
-                   memory_mb, node_command, own_shm, ros_args)
+from procs import (
+    START_S,
+    STOP_S,
+    ChildProcess,
+    LoopbackProbe,
+    leaked_shm,  # noqa: E402
+    memory_mb,
+    node_command,
+    own_shm,
+    ros_args,
+)
 
 NAN, INF = float("nan"), float("inf")
 RNG_SEED = 20240611
 
 #: A four-contact grasp for geometry changes: contacts on the unit sphere, inward normals.
-G4_POSITIONS = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
-                         [0.0, 0.0, -1.0]])
+G4_POSITIONS = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 G4_NORMALS = -G4_POSITIONS
 G4_FRICTION = np.full(4, 0.5)
 
@@ -59,7 +76,9 @@ def _geometry(positions, normals, friction, engagement=None, frame_id="object"):
         np.asarray(positions, dtype=float).ravel().tolist(),
         np.asarray(normals, dtype=float).ravel().tolist(),
         np.broadcast_to(np.asarray(friction, dtype=float), (m,)).tolist(),
-        engagement=[] if engagement is None else list(engagement), frame_id=frame_id)
+        engagement=[] if engagement is None else list(engagement),
+        frame_id=frame_id,
+    )
 
 
 def _seed_geometry(**changes):
@@ -96,8 +115,9 @@ def bad_geometries():
     ring = np.stack([np.cos(ang), np.sin(ang), np.zeros(many)], axis=1)
     cases.append((f"{many} contacts", _geometry(ring, -ring, 0.4)))
     cases.append(("one contact", _geometry(SEED_POSITIONS[:1], SEED_NORMALS[:1], 0.4)))
-    cases.append(("coincident contacts",
-                  _geometry(SEED_POSITIONS[[0, 0, 2]], SEED_NORMALS[[0, 0, 2]], 0.4)))
+    cases.append(
+        ("coincident contacts", _geometry(SEED_POSITIONS[[0, 0, 2]], SEED_NORMALS[[0, 0, 2]], 0.4))
+    )
     cases.append(("zero normal", _seed_geometry(normal=(1, np.zeros(3)))))
     for value in (0.0, -0.4, NAN, INF, 1e300):
         cases.append((f"friction={value:g}", _seed_geometry(friction=(1, value))))
@@ -107,11 +127,11 @@ def bad_geometries():
         for value in (NAN, INF, 1e300):
             p = np.zeros(3)
             p[axis] = value
-            cases.append((f"position[{axis}]={value:g}",
-                          _seed_geometry(position=(0, SEED_POSITIONS[0] + p))))
+            cases.append(
+                (f"position[{axis}]={value:g}", _seed_geometry(position=(0, SEED_POSITIONS[0] + p)))
+            )
     for value in (NAN, INF):
-        cases.append((f"normal={value:g}",
-                      _seed_geometry(normal=(2, np.array([value, 0.0, 0.0])))))
+        cases.append((f"normal={value:g}", _seed_geometry(normal=(2, np.array([value, 0.0, 0.0])))))
     return cases
 
 
@@ -141,8 +161,7 @@ def _random_wrenches(n, seed=RNG_SEED, scale=1.0):
     return np.random.default_rng(seed).uniform(-scale, scale, size=(n, 6))
 
 
-def _check_valid(msg, q, positions=SEED_POSITIONS, normals=SEED_NORMALS,
-                 friction=SEED_FRICTION):
+def _check_valid(msg, q, positions=SEED_POSITIONS, normals=SEED_NORMALS, friction=SEED_FRICTION):
     assert msg.status == ContactForces.STATUS_CONVERGED, (msg.status, msg.message)
     assert msg.converged
     F = forces_array(msg)
@@ -154,10 +173,12 @@ def _check_valid(msg, q, positions=SEED_POSITIONS, normals=SEED_NORMALS,
 # In one process
 # --------------------------------------------------------------------------------------
 
+
 @pytest.mark.timeout(3 * WAIT_S)  # ~120 round trips; one may run into its deadline
 def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_harness):
-    h = solver_harness(answer_every_command=True, command_timeout=0.0, max_contacts=32,
-                       diagnostics_rate=10.0)
+    h = solver_harness(
+        answer_every_command=True, command_timeout=0.0, max_contacts=32, diagnostics_rate=10.0
+    )
     node, probe = h.node, h.probe
     valid = iter(_random_wrenches(1000))
     checked = 0
@@ -177,8 +198,12 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
         # Answered, honestly: INVALID_INPUT without forces, never valid.
         answers = probe.answers_to(ns)
         assert answers, f"{label}: a rejected command was not answered"
-        assert all(m.status == ContactForces.STATUS_INVALID_INPUT and not m.converged
-                   and len(m.forces) == 0 for m in answers), label
+        assert all(
+            m.status == ContactForces.STATUS_INVALID_INPUT
+            and not m.converged
+            and len(m.forces) == 0
+            for m in answers
+        ), label
 
     geometries = bad_geometries()
     for label, geometry in geometries:
@@ -203,9 +228,11 @@ def test_fuzz_malformed_inputs_are_counted_and_valid_traffic_is_answered(solver_
         checked += 1
 
     tried = len(wrenches) + len(geometries) + len(requests)
-    print(f"\nfuzz: {tried} malformed inputs tried ({len(wrenches)} wrenches, "
-          f"{len(geometries)} geometries, {len(requests)} service requests); "
-          f"{checked} valid answers checked in between")
+    print(
+        f"\nfuzz: {tried} malformed inputs tried ({len(wrenches)} wrenches, "
+        f"{len(geometries)} geometries, {len(requests)} service requests); "
+        f"{checked} valid answers checked in between"
+    )
     # The diagnostics count exactly the rejects.
     values = diag_values(h.next_diagnostics())
     assert int(values["rejected_wrench"]) == len(wrenches)
@@ -242,15 +269,16 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
         assert time.monotonic() < deadline, f"{len(sent)} commands sent: past the deadline"
         if len(sent) >= IN_FLIGHT:
             ns = sent[-IN_FLIGHT]
-            assert h.spin_until(lambda: probe.answers_to(ns), deadline - time.monotonic()), \
+            assert h.spin_until(lambda: probe.answers_to(ns), deadline - time.monotonic()), (
                 f"command {sent.index(ns)} was never answered"
+            )
         assert len(sent) < len(qs), "ran out of wrenches before the node took the geometry"
         sent.append(probe.send(qs[len(sent)]))
 
     def drain(deadline):
-        assert h.spin_until(lambda: all(probe.answers_to(ns) for ns in sent),
-                            deadline - time.monotonic()), \
-            f"{sum(not probe.answers_to(ns) for ns in sent)} of {len(sent)} commands unanswered"
+        assert h.spin_until(
+            lambda: all(probe.answers_to(ns) for ns in sent), deadline - time.monotonic()
+        ), f"{sum(not probe.answers_to(ns) for ns in sent)} of {len(sent)} commands unanswered"
 
     # Phase 1: 150 commands for the seed geometry, all answered before the switch (two
     # topics have no order between them: "first_new >= 150" below then tests the node,
@@ -279,8 +307,10 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
             first_new = k if first_new is None else first_new
             _check_valid(msg, qs[k], G4_POSITIONS, G4_NORMALS, G4_FRICTION)
         else:
-            assert first_new is None, f"command {k} solved for the old geometry after " \
-                                      f"command {first_new} used the new one"
+            assert first_new is None, (
+                f"command {k} solved for the old geometry after "
+                f"command {first_new} used the new one"
+            )
             _check_valid(msg, qs[k])
     assert first_new is not None and first_new >= 150
     # Every message received after the switch (stream ticks too) uses the new geometry.
@@ -299,8 +329,10 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     last = first_for_seed()
     _check_valid(last, qs[len(sent) - 1])
     assert stamp_ns(last.command_stamp) == sent[-1]
-    print(f"\ngeometry change: {len(sent)} commands, the node took the new geometry while "
-          f"command {taken_at} was in flight; first answer for it: command {first_new}")
+    print(
+        f"\ngeometry change: {len(sent)} commands, the node took the new geometry while "
+        f"command {taken_at} was in flight; first answer for it: command {first_new}"
+    )
 
 
 @pytest.mark.timeout(3 * WAIT_S)
@@ -332,12 +364,17 @@ def test_command_publisher_disappears_then_stale(solver_harness):
 # Across processes
 # --------------------------------------------------------------------------------------
 
+
 def _solver(env, log, *params, probe: LoopbackProbe | None = None) -> ChildProcess:
     """A solver_node child that has said "ready" (the probe, if given, spins meanwhile)."""
-    child = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), params),
-                         env, log)
-    ready = (probe.wait_for_log(child, "ready", START_S) if probe is not None
-             else child.wait_for("ready", START_S))
+    child = ChildProcess(
+        ros_args(node_command("solver_node", "flrs_ros.solver_node"), params), env, log
+    )
+    ready = (
+        probe.wait_for_log(child, "ready", START_S)
+        if probe is not None
+        else child.wait_for("ready", START_S)
+    )
     if not ready:
         child.close()
         pytest.fail(f"solver_node did not start within {START_S} s:\n{child.text()}")
@@ -353,8 +390,9 @@ GAP_COMMANDS = 100
 # Deadlines: two solver starts and the generator's discovery (START_S each), answers
 # before and after the restart and the commands in the gap (WAIT_S each), three stops.
 @pytest.mark.timeout(3 * START_S + 3 * WAIT_S + 3 * STOP_S + 60)
-def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, child_env,
-                                                                   monkeypatch):
+def test_solver_restart_under_load_gap_reported_and_answers_resume(
+    tmp_path, child_env, monkeypatch
+):
     """The load generator streams at 200 Hz while solver_node is stopped and a new one
     started.  The commands sent while no solver ran are reported lost in a gap, the
     generator says answers resumed, and every answer after the restart is valid.
@@ -371,28 +409,42 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, chi
     try:
         first = _solver(child_env, tmp_path / "solver1.log", *params, probe=probe)
         # duration: an upper bound only (the test stops it with SIGINT when done).
-        load = ChildProcess(ros_args(load_cmd, ["rate:=200.0", "duration:=600.0",
-                                                "sequence:=random", "count:=5000",
-                                                "answer_timeout:=2.0",
-                                                f"discovery_timeout:={START_S}",
-                                                "gap_timeout:=0.3", f"output:={out}"]),
-                            child_env, tmp_path / "load.log")
+        load = ChildProcess(
+            ros_args(
+                load_cmd,
+                [
+                    "rate:=200.0",
+                    "duration:=600.0",
+                    "sequence:=random",
+                    "count:=5000",
+                    "answer_timeout:=2.0",
+                    f"discovery_timeout:={START_S}",
+                    "gap_timeout:=0.3",
+                    f"output:={out}",
+                ],
+            ),
+            child_env,
+            tmp_path / "load.log",
+        )
         assert probe.wait_for_log(load, "solver found", START_S), load.text()
         # Answers flow before the fault.
-        assert probe.spin_until(lambda: len(probe.answered) >= 300, WAIT_S), \
+        assert probe.spin_until(lambda: len(probe.answered) >= 300, WAIT_S), (
             f"{len(probe.answered)} commands answered before the fault\n{load.text()}"
+        )
         code = first.stop(signal.SIGINT, timeout=STOP_S)
         assert code == 0, first.text()
         assert "Traceback" not in first.text()
         stopped_ns = time.time_ns()  # no solver runs from here ...
         assert load.proc.poll() is None, load.text()
-        assert probe.spin_until(lambda: probe.commands_after(stopped_ns) >= GAP_COMMANDS,
-                                WAIT_S), "the load generator stopped sending"
+        assert probe.spin_until(lambda: probe.commands_after(stopped_ns) >= GAP_COMMANDS, WAIT_S), (
+            "the load generator stopped sending"
+        )
         restart_ns = time.time_ns()  # ... to here (a new solver gets no older command)
         second = _solver(child_env, tmp_path / "solver2.log", *params, probe=probe)
         # Answers resume.
-        assert probe.spin_until(lambda: probe.answered_after(restart_ns) >= 300, WAIT_S), \
+        assert probe.spin_until(lambda: probe.answered_after(restart_ns) >= 300, WAIT_S), (
             f"{probe.answered_after(restart_ns)} commands answered after the restart"
+        )
         code_load = load.stop(signal.SIGINT, timeout=STOP_S)
         code2 = second.stop(signal.SIGINT, timeout=STOP_S)
     finally:
@@ -416,7 +468,7 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, chi
     assert len(gap) >= GAP_COMMANDS
     assert all(r["outcome"] == "lost" for r in gap), {r["outcome"] for r in gap}
     answered_after = [r for r in after if r["outcome"] == "answered"]
-    assert len(answered_after) > 200                           # and again after the restart
+    assert len(answered_after) > 200  # and again after the restart
     # Every answer after the restart is valid for the seed geometry.
     for r in answered_after:
         q = [float(r[k]) for k in ("fx", "fy", "fz", "tx", "ty", "tz")]
@@ -427,15 +479,16 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(tmp_path, chi
     first_lost = outcomes.index("lost")
     resumed = next(i for i in range(first_lost, len(rows)) if outcomes[i] == "answered")
     gap_ms = (stamps[resumed] - stamps[first_lost]) / 1e6
-    print(f"\nrestart: {len(rows)} commands, {len(gap)} sent with no solver running; gap "
-          f"{gap_ms:.0f} ms ({outcomes.count('lost')} lost), answers resumed at command "
-          f"{resumed}")
+    print(
+        f"\nrestart: {len(rows)} commands, {len(gap)} sent with no solver running; gap "
+        f"{gap_ms:.0f} ms ({outcomes.count('lost')} lost), answers resumed at command "
+        f"{resumed}"
+    )
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(START_S + WAIT_S + STOP_S + 60)
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
-                         ids=["sigint", "sigterm"])
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, stop_signal):
     solver = _solver(child_env, tmp_path / "solver.log")
     try:
@@ -464,8 +517,9 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
 def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
         monkeypatch.setenv(key, child_env[key])
-    solver = _solver(child_env, tmp_path / "solver.log", "publish_rate:=100.0",
-                     "command_timeout:=0.0")
+    solver = _solver(
+        child_env, tmp_path / "solver.log", "publish_rate:=100.0", "command_timeout:=0.0"
+    )
     ctx = Context()
     rclpy.init(context=ctx)
     node = Node("burst_probe", context=ctx)
@@ -473,8 +527,7 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
     executor.add_node(node)
     answers = []
     pub = node.create_publisher(WrenchStamped, "wrench", KEEP_ALL_RELIABLE)
-    node.create_subscription(ContactForces, "contact_forces", answers.append,
-                             KEEP_ALL_RELIABLE)
+    node.create_subscription(ContactForces, "contact_forces", answers.append, KEEP_ALL_RELIABLE)
     clients = [node.create_client(SolveGrasp, "solve") for _ in range(4)]
 
     def spin_until(predicate, timeout):
@@ -509,9 +562,14 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
         return results
 
     try:
-        assert spin_until(lambda: pub.get_subscription_count() > 0
-                          and all(c.service_is_ready() for c in clients)
-                          and node.count_publishers("contact_forces") > 0, WAIT_S)
+        assert spin_until(
+            lambda: (
+                pub.get_subscription_count() > 0
+                and all(c.service_is_ready() for c in clients)
+                and node.count_publishers("contact_forces") > 0
+            ),
+            WAIT_S,
+        )
         serve(10, _random_wrenches(40, seed=1))  # warm the service path before measuring
         rss_before = memory_mb(solver.pid)["VmRSS"]
 
@@ -530,8 +588,9 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
         burst_s = time.perf_counter() - t0
         last_q = qs[(n - 1) % 1000]
         # The stream answers the latest command of the burst.
-        assert spin_until(lambda: any(stamp_ns(m.command_stamp) == last_ns for m in answers),
-                          WAIT_S), "the last command of the burst was not answered"
+        assert spin_until(
+            lambda: any(stamp_ns(m.command_stamp) == last_ns for m in answers), WAIT_S
+        ), "the last command of the burst was not answered"
         latest = next(m for m in answers if stamp_ns(m.command_stamp) == last_ns)
         _check_valid(latest, np.array(last_q))
 
@@ -550,8 +609,10 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
         rclpy.try_shutdown(context=ctx)
         code = solver.stop(signal.SIGINT, timeout=STOP_S)
     growth_mb = rss_after - rss_before
-    print(f"\nburst: {n} commands in {burst_s:.2f} s ({n / burst_s:.0f} Hz); 800 service "
-          f"calls answered; solver RSS {rss_before:.1f} -> {rss_after:.1f} MB")
+    print(
+        f"\nburst: {n} commands in {burst_s:.2f} s ({n / burst_s:.0f} Hz); 800 service "
+        f"calls answered; solver RSS {rss_before:.1f} -> {rss_after:.1f} MB"
+    )
     assert growth_mb < 30.0, f"solver RSS grew by {growth_mb:.1f} MB"
     assert code == 0, solver.text()
     assert "Traceback" not in solver.text()

@@ -19,29 +19,40 @@ import time
 import pytest
 
 from conftest import WAIT_S  # noqa: E402
-from procs import (START_S, STOP_S, ChildProcess, LoopbackProbe, fastdds_shm,  # noqa: E402
-                   leaked_shm, node_command, ros_args)
+from procs import (
+    START_S,
+    STOP_S,
+    ChildProcess,
+    LoopbackProbe,
+    fastdds_shm,  # noqa: E402
+    leaked_shm,
+    node_command,
+    ros_args,
+)
 
 #: The solver's start, the generator's start and discovery, its run, two stops.
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(2 * START_S + WAIT_S + 2 * STOP_S + 60)]
 
 
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
-                         ids=["sigint", "sigterm"])
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     shm_before = fastdds_shm()
     solver_cmd = node_command("solver_node", "flrs_ros.solver_node")
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    solver = ChildProcess(ros_args(solver_cmd, ["answer_every_command:=true",
-                                                "command_timeout:=0.0"]),
-                          child_env, tmp_path / "solver.log")
+    solver = ChildProcess(
+        ros_args(solver_cmd, ["answer_every_command:=true", "command_timeout:=0.0"]),
+        child_env,
+        tmp_path / "solver.log",
+    )
     load = None
     try:
         assert solver.wait_for("ready", START_S), solver.text()
         out = tmp_path / "answers.csv"
-        load = ChildProcess(ros_args(load_cmd, [f"output:={out}", "rate:=100.0",
-                                                f"discovery_timeout:={START_S}"]),
-                            child_env, tmp_path / "load.log")
+        load = ChildProcess(
+            ros_args(load_cmd, [f"output:={out}", "rate:=100.0", f"discovery_timeout:={START_S}"]),
+            child_env,
+            tmp_path / "load.log",
+        )
         # Until it exits by itself: start, discovery, 72 commands and their answers.
         deadline = time.monotonic() + START_S + WAIT_S
         while load.proc.poll() is None and time.monotonic() < deadline:
@@ -76,24 +87,31 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
 
 def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    load = subprocess.run(ros_args(load_cmd, ["discovery_timeout:=1.0",
-                                              f"output:={tmp_path / 'none.csv'}"]),
-                          env=child_env, cwd=tmp_path, capture_output=True, text=True,
-                          timeout=START_S)
+    load = subprocess.run(
+        ros_args(load_cmd, ["discovery_timeout:=1.0", f"output:={tmp_path / 'none.csv'}"]),
+        env=child_env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=START_S,
+    )
     assert load.returncode == 2
     assert "no solver found" in load.stdout + load.stderr
 
 
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
-                         ids=["sigint", "sigterm"])
-def test_load_generator_stopped_while_waiting_for_a_solver_exits_0(tmp_path, child_env,
-                                                                   stop_signal):
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_load_generator_stopped_while_waiting_for_a_solver_exits_0(
+    tmp_path, child_env, stop_signal
+):
     """Ctrl-C while it waits for a solver is the user's stop, not a failure."""
-    load = ChildProcess(ros_args(node_command("load_generator_node",
-                                              "flrs_ros.load_generator_node"),
-                                 [f"output:={tmp_path / 'none.csv'}",
-                                  f"discovery_timeout:={START_S}"]),
-                        child_env, tmp_path / "load.log")
+    load = ChildProcess(
+        ros_args(
+            node_command("load_generator_node", "flrs_ros.load_generator_node"),
+            [f"output:={tmp_path / 'none.csv'}", f"discovery_timeout:={START_S}"],
+        ),
+        child_env,
+        tmp_path / "load.log",
+    )
     try:
         assert load.wait_for("waiting for the solver", START_S), load.text()
         code = load.stop(stop_signal, timeout=STOP_S)
@@ -105,23 +123,33 @@ def test_load_generator_stopped_while_waiting_for_a_solver_exits_0(tmp_path, chi
     assert "stopped before any command was sent" in text, text
 
 
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
-                         ids=["sigint", "sigterm"])
-def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, monkeypatch,
-                                                     stop_signal):
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
+def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, monkeypatch, stop_signal):
     """Stopped mid-run, the load generator writes what it recorded and exits 0."""
     probe = LoopbackProbe(child_env, monkeypatch, commands=False)  # sees the answers
-    solver = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"),
-                                   ["answer_every_command:=true"]),
-                          child_env, tmp_path / "solver.log")
+    solver = ChildProcess(
+        ros_args(
+            node_command("solver_node", "flrs_ros.solver_node"), ["answer_every_command:=true"]
+        ),
+        child_env,
+        tmp_path / "solver.log",
+    )
     try:
         assert probe.wait_for_log(solver, "ready", START_S), solver.text()
         out = tmp_path / "answers.csv"
-        load = ChildProcess(ros_args(node_command("load_generator_node",
-                                                  "flrs_ros.load_generator_node"),
-                                     [f"output:={out}", "rate:=100.0", "duration:=600.0",
-                                      f"discovery_timeout:={START_S}"]),
-                            child_env, tmp_path / "load.log")
+        load = ChildProcess(
+            ros_args(
+                node_command("load_generator_node", "flrs_ros.load_generator_node"),
+                [
+                    f"output:={out}",
+                    "rate:=100.0",
+                    "duration:=600.0",
+                    f"discovery_timeout:={START_S}",
+                ],
+            ),
+            child_env,
+            tmp_path / "load.log",
+        )
         try:
             assert probe.wait_for_log(load, "solver found", START_S), load.text()
             # Mid-run: answers are flowing, and the run has most of its 600 s to go.
@@ -147,7 +175,8 @@ def test_interrupted_load_generator_still_summarizes(tmp_path, child_env, monkey
 
 
 def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
-        tmp_path, child_env, monkeypatch):
+    tmp_path, child_env, monkeypatch
+):
     """``solver_node -p autostart:=false`` as a process, configured, activated,
     deactivated and cleaned up from a node in this process, as a lifecycle manager
     would; answered only while active; stopped cleanly by SIGINT."""
@@ -164,12 +193,23 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     wrench = node.create_publisher(WrenchStamped, "wrench", qos.reliable(10))
     reports = []  # the solver's diagnostics, as {key: value}
     node.create_subscription(
-        DiagnosticArray, "/diagnostics",
-        lambda a: reports.extend({kv.key: kv.value for kv in s.values} for s in a.status
-                                 if s.name.startswith("/solver_node")), qos.reliable(100))
-    solver = ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"),
-                                   ["autostart:=false", "command_timeout:=0.0"]),
-                          child_env, tmp_path / "solver.log")
+        DiagnosticArray,
+        "/diagnostics",
+        lambda a: reports.extend(
+            {kv.key: kv.value for kv in s.values}
+            for s in a.status
+            if s.name.startswith("/solver_node")
+        ),
+        qos.reliable(100),
+    )
+    solver = ChildProcess(
+        ros_args(
+            node_command("solver_node", "flrs_ros.solver_node"),
+            ["autostart:=false", "command_timeout:=0.0"],
+        ),
+        child_env,
+        tmp_path / "solver.log",
+    )
 
     def call(client, request):
         assert probe.spin_until(client.service_is_ready, WAIT_S), solver.text()
@@ -206,9 +246,13 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
         # Proof that the command arrived (the solver counts what it takes, in any state)
         # before the check that it was not answered; then one more report, so that an
         # answer published with that report would have had time to arrive too.
-        taken = probe.spin_until(lambda: any(r["commands_received"] == "2"
-                                             and r["lifecycle_state"] == "inactive"
-                                             for r in reports), WAIT_S)
+        taken = probe.spin_until(
+            lambda: any(
+                r["commands_received"] == "2" and r["lifecycle_state"] == "inactive"
+                for r in reports
+            ),
+            WAIT_S,
+        )
         assert taken, reports[-1:]
         seen = len(reports)
         assert probe.spin_until(lambda: len(reports) > seen, WAIT_S)

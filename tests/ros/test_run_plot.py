@@ -29,16 +29,25 @@ def test_write_run_png_draws_answered_and_unanswered(tmp_path):
     n = 50
     forces = [None if i % 7 == 0 else np.full((3, 3), 0.1 * i) for i in range(n)]
     path = run_plot.write_run_png(
-        tmp_path / "sub" / "run.png", sent_s=np.arange(n) * 0.01,
+        tmp_path / "sub" / "run.png",
+        sent_s=np.arange(n) * 0.01,
         latency_ms=[np.nan if f is None else 1.0 + 0.01 * i for i, f in enumerate(forces)],
-        status=[-1 if f is None else 1 for f in forces], forces=forces,
-        status_names={1: "converged"}, title="synthetic")
+        status=[-1 if f is None else 1 for f in forces],
+        forces=forces,
+        status_names={1: "converged"},
+        title="synthetic",
+    )
     assert path.read_bytes()[:8] == PNG_MAGIC
     assert _png_shape(path)[:2] == (900, 900)
     # No answers at all still gives a picture (a run against a mute solver).
-    empty = run_plot.write_run_png(tmp_path / "empty.png", sent_s=[0.0, 0.1],
-                                   latency_ms=[np.nan, np.nan], status=[-1, -1],
-                                   forces=[None, None], status_names={})
+    empty = run_plot.write_run_png(
+        tmp_path / "empty.png",
+        sent_s=[0.0, 0.1],
+        latency_ms=[np.nan, np.nan],
+        status=[-1, -1],
+        forces=[None, None],
+        status_names={},
+    )
     assert empty.read_bytes()[:8] == PNG_MAGIC
 
 
@@ -54,11 +63,11 @@ def test_run_writes_png_beside_csv_and_says_where(ros_context, solver, tmp_path,
     assert line.split()[-1] == str(png)
 
 
-def test_no_png_without_matplotlib_or_when_not_asked(ros_context, solver, tmp_path, capsys,
-                                                     monkeypatch):
+def test_no_png_without_matplotlib_or_when_not_asked(
+    ros_context, solver, tmp_path, capsys, monkeypatch
+):
     s = solver(answer_every_command=True, command_timeout=0.0)
-    gen = _generator(ros_context, tmp_path, rate=200.0, plot=False,
-                     output=str(tmp_path / "a.csv"))
+    gen = _generator(ros_context, tmp_path, rate=200.0, plot=False, output=str(tmp_path / "a.csv"))
     _run(ros_context, [s, gen], gen)
     assert not (tmp_path / "a.png").exists() and (tmp_path / "a.csv").exists()
     assert not [x for x in capsys.readouterr().out.splitlines() if x.startswith("png ")]

@@ -15,8 +15,16 @@ import time
 import numpy as np
 import pytest
 
-from conftest import (SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S, assert_balances,
-                      diag_values, forces_array, stamp_ns)
+from conftest import (
+    SEED_FRICTION,
+    SEED_NORMALS,
+    SEED_POSITIONS,
+    WAIT_S,
+    assert_balances,
+    diag_values,
+    forces_array,
+    stamp_ns,
+)
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Point, Vector3
@@ -38,9 +46,13 @@ Q2 = np.array([0.3, -0.8, 0.2, 0.05, 0.0, 0.1])
 
 # A four-contact grasp (seed's sphere angles, first four) in another frame.
 _ANG = np.deg2rad([(90, 0), (0, -90), (-90, 0), (0, 45)])
-FOUR_POSITIONS = 0.05 * np.column_stack([np.sin(_ANG[:, 0]) * np.cos(_ANG[:, 1]),
-                                         np.sin(_ANG[:, 1]),
-                                         np.cos(_ANG[:, 0]) * np.cos(_ANG[:, 1])])
+FOUR_POSITIONS = 0.05 * np.column_stack(
+    [
+        np.sin(_ANG[:, 0]) * np.cos(_ANG[:, 1]),
+        np.sin(_ANG[:, 1]),
+        np.cos(_ANG[:, 0]) * np.cos(_ANG[:, 1]),
+    ]
+)
 FOUR_NORMALS = -FOUR_POSITIONS / 0.05
 FOUR_FRICTION = np.array([0.5, 0.5, 0.6, 0.7])
 
@@ -48,10 +60,14 @@ FOUR_FRICTION = np.array([0.5, 0.5, 0.6, 0.7])
 def geometry(positions, normals, friction, frame_id="cup"):
     msg = ContactGeometry()
     msg.header.frame_id = frame_id
-    msg.contacts = [Contact(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                            normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
-                            friction=float(mu))
-                    for p, n, mu in zip(positions, normals, friction)]
+    msg.contacts = [
+        Contact(
+            position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+            normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
+            friction=float(mu),
+        )
+        for p, n, mu in zip(positions, normals, friction)
+    ]
     return msg
 
 
@@ -66,6 +82,7 @@ def warnings_in(capfd, needle: str) -> list:
 # --------------------------------------------------------------------------------------
 # The stream
 # --------------------------------------------------------------------------------------
+
 
 def test_no_command_before_first_wrench(solver_harness):
     h = solver_harness()
@@ -124,8 +141,10 @@ def test_parameter_change_keeps_the_geometry_received_on_the_topic(solver_harnes
     h = solver_harness(command_timeout=0.0)
     h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
     assert h.spin_until(lambda: h.node.grasp.m == 4)
-    for change in ([Parameter("max_contacts", value=10)],
-                   [Parameter("geometry.frame_id", value="palm")]):
+    for change in (
+        [Parameter("max_contacts", value=10)],
+        [Parameter("geometry.frame_id", value="palm")],
+    ):
         (res,) = h.node.set_parameters(change)
         assert res.successful, res.reason
         msg = h.answer(h.probe.send(Q2, frame_id="cup"))
@@ -169,6 +188,7 @@ def test_namespace_per_hand(solver_harness):
 # Bad input: rejected, counted, output unchanged, node alive
 # --------------------------------------------------------------------------------------
 
+
 def _rejected_in_diagnostics(h, key):
     return int(diag_values(h.next_diagnostics())[key])
 
@@ -183,19 +203,23 @@ def _rejected_answer(h, ns: int, *needles) -> ContactForces:
     for needle in needles:
         assert needle in answer.message, answer.message
     later = h.more_forces(4)
-    assert all(stamp_ns(m.command_stamp) == ns
-               and m.status == ContactForces.STATUS_INVALID_INPUT for m in later), \
-        [(m.status, stamp_ns(m.command_stamp)) for m in later]
+    assert all(
+        stamp_ns(m.command_stamp) == ns and m.status == ContactForces.STATUS_INVALID_INPUT
+        for m in later
+    ), [(m.status, stamp_ns(m.command_stamp)) for m in later]
     return answer
 
 
-@pytest.mark.parametrize("bad, reason", [
-    ([float("nan"), 0, 0, 0, 0, 0], "finite"),
-    ([0, 0, float("inf"), 0, 0, 0], "finite"),
-    ([0, 0, 0, 0, -float("inf"), 0], "finite"),
-    ([5e-324, 0, 0, 0, 0, 0], "Python int"),  # an int 1 sent without field checks
-    ([0, 0, 0, 1e51, 0, 0], "limit"),
-])
+@pytest.mark.parametrize(
+    "bad, reason",
+    [
+        ([float("nan"), 0, 0, 0, 0, 0], "finite"),
+        ([0, 0, float("inf"), 0, 0, 0], "finite"),
+        ([0, 0, 0, 0, -float("inf"), 0], "finite"),
+        ([5e-324, 0, 0, 0, 0, 0], "Python int"),  # an int 1 sent without field checks
+        ([0, 0, 0, 1e51, 0, 0], "limit"),
+    ],
+)
 def test_rejected_wrench_is_answered_and_ends_the_older_command(solver_harness, bad, reason):
     h = solver_harness(command_timeout=0.0, diagnostics_rate=5.0)
     good = h.probe.send(Q1)
@@ -239,19 +263,22 @@ def _many(n):
     return geometry(pos, -pos, np.full(n, 0.5), "object")
 
 
-@pytest.mark.parametrize("bad, reason", [
-    (ContactGeometry(), "empty"),
-    (_seed_with(normal=[0.0, 0.0, 0.0]), "zero length"),
-    (_seed_with(friction=0.0), "friction"),
-    (_seed_with(friction=-0.3), "friction"),
-    (_seed_with(position=[float("nan"), 0.0, 0.0]), "finite"),
-    (_seed_with(normal=[0.0, float("inf"), 0.0]), "finite"),
-    (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
-    (_many(2000), "max_contacts"),
-    (_seed_with(engagement=5e-324), "Python int"),  # engagement=1 sent without checks
-    # issue #12: a geometry of 1e45 m was a SOLVER_ERROR; now the documented limit
-    (geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION, "object"), "POSITION_LIMIT"),
-])
+@pytest.mark.parametrize(
+    "bad, reason",
+    [
+        (ContactGeometry(), "empty"),
+        (_seed_with(normal=[0.0, 0.0, 0.0]), "zero length"),
+        (_seed_with(friction=0.0), "friction"),
+        (_seed_with(friction=-0.3), "friction"),
+        (_seed_with(position=[float("nan"), 0.0, 0.0]), "finite"),
+        (_seed_with(normal=[0.0, float("inf"), 0.0]), "finite"),
+        (_seed_with(position=[1.0, 0.0, 0.0]), "coincide"),
+        (_many(2000), "max_contacts"),
+        (_seed_with(engagement=5e-324), "Python int"),  # engagement=1 sent without checks
+        # issue #12: a geometry of 1e45 m was a SOLVER_ERROR; now the documented limit
+        (geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION, "object"), "POSITION_LIMIT"),
+    ],
+)
 def test_bad_geometry_rejected(solver_harness, bad, reason, capfd):
     """Answered once with the geometry's stamp and the reason; the previous geometry
     stays in force, and so do the answers to the current command."""
@@ -284,12 +311,18 @@ def test_rejections_are_warned_throttled(solver_harness, capfd, monkeypatch, kin
     """Two bad inputs in quick succession: both rejected and counted, one warning.  Once
     the throttle interval has passed, the next bad input is warned about again."""
     h = solver_harness(command_timeout=0.0)
-    bad = {"wrench": [lambda: h.probe.send([float("nan")] * 6),
-                      lambda: h.probe.send(Q1, frame_id="world"),
-                      lambda: h.probe.send([0.0, float("inf"), 0.0, 0.0, 0.0, 0.0])],
-           "geometry": [lambda: h.probe.geometry_pub.publish(_seed_with(friction=0.0)),
-                        lambda: h.probe.geometry_pub.publish(_seed_with(normal=[0.0] * 3)),
-                        lambda: h.probe.geometry_pub.publish(ContactGeometry())]}[kind]
+    bad = {
+        "wrench": [
+            lambda: h.probe.send([float("nan")] * 6),
+            lambda: h.probe.send(Q1, frame_id="world"),
+            lambda: h.probe.send([0.0, float("inf"), 0.0, 0.0, 0.0, 0.0]),
+        ],
+        "geometry": [
+            lambda: h.probe.geometry_pub.publish(_seed_with(friction=0.0)),
+            lambda: h.probe.geometry_pub.publish(_seed_with(normal=[0.0] * 3)),
+            lambda: h.probe.geometry_pub.publish(ContactGeometry()),
+        ],
+    }[kind]
     spans = []  # (before, after) each rejection [monotonic s]: the log call is in between
     reject = h.node._reject
 
@@ -310,8 +343,10 @@ def test_rejections_are_warned_throttled(solver_harness, capfd, monkeypatch, kin
     bad[1]()
     rejected(2)
     if spans[1][1] - spans[0][0] >= THROTTLE_S:
-        pytest.skip("the machine stalled for longer than the throttle interval between "
-                    "two callbacks: no quick succession to test in this run")
+        pytest.skip(
+            "the machine stalled for longer than the throttle interval between "
+            "two callbacks: no quick succession to test in this run"
+        )
     (warning,) = warnings_in(capfd, f"rejected {kind}")
     assert ("finite" if kind == "wrench" else "friction") in warning, warning
     # After the interval (by this test's clock, which ticks with the logger's), the next
@@ -346,6 +381,7 @@ def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
 # Timeout and answer_every_command
 # --------------------------------------------------------------------------------------
 
+
 def test_stale_command_after_timeout(solver_harness):
     timeout = 0.3
     # answer_every_command: the answer checked as fresh is the one made on arrival.
@@ -357,20 +393,23 @@ def test_stale_command_after_timeout(solver_harness):
     assert "old" in stale.message
     # It stays stale while no command comes.
     assert all(m.status == ContactForces.STATUS_STALE_COMMAND for m in h.more_forces(5))
+
     # The markers stop showing the forces of the stale command.
     def arrows_deleted():
         if not h.probe.markers:
             return False
         arrows = [m for m in h.probe.markers[-1].markers if m.ns == "contact_forces"]
         return bool(arrows) and all(m.action == Marker.DELETE for m in arrows)
+
     assert h.spin_until(arrows_deleted)
     # A fresh command is answered again.
     assert h.answer(h.probe.send(Q2)).converged
 
 
 def test_answer_every_command_answers_a_whole_burst(solver_harness):
-    h = solver_harness(answer_every_command=True, publish_rate=2.0, command_queue_depth=200,
-                       command_timeout=0.0)
+    h = solver_harness(
+        answer_every_command=True, publish_rate=2.0, command_queue_depth=200, command_timeout=0.0
+    )
     rng = np.random.default_rng(3)
     burst = [h.probe.send(q) for q in rng.uniform(-1, 1, size=(100, 6))]
     assert h.spin_until(lambda: all(h.probe.answers_to(ns) for ns in burst))
@@ -380,8 +419,9 @@ def test_answer_every_command_answers_a_whole_burst(solver_harness):
 
 def test_timer_mode_supersedes_a_burst(solver_harness):
     """Without answer_every_command only the latest command of a burst is answered."""
-    h = solver_harness(answer_every_command=False, publish_rate=5.0, command_queue_depth=200,
-                       command_timeout=0.0)
+    h = solver_harness(
+        answer_every_command=False, publish_rate=5.0, command_queue_depth=200, command_timeout=0.0
+    )
     burst = [h.probe.send(q) for q in np.random.default_rng(4).uniform(-1, 1, (50, 6))]
     assert h.spin_until(lambda: h.probe.answers_to(burst[-1]))
     answered = {stamp_ns(m.command_stamp) for m in h.probe.forces} & set(burst)
@@ -391,6 +431,7 @@ def test_timer_mode_supersedes_a_burst(solver_harness):
 # --------------------------------------------------------------------------------------
 # Service
 # --------------------------------------------------------------------------------------
+
 
 def _request(q, geometry_msg=None, method=""):
     req = SolveGrasp.Request()
@@ -427,15 +468,21 @@ def test_service_with_given_geometry_and_method(solver_harness, method):
     assert h.node.grasp.m == 3  # the node's own geometry is unchanged
 
 
-@pytest.mark.parametrize("req, reason", [
-    (_request([float("nan"), 0, 0, 0, 0, 0]), "finite"),
-    (_request(Q1, method="simplex"), "simplex"),
-    (_request(Q1, _seed_with(friction=0.0)), "friction"),
-    (_request(Q1, _many(100)), "max_contacts"),
-    # issue #12: the same rules as the contact_geometry topic
-    (_request(Q1, geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "")), "frame_id"),
-    (_request(Q1, geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION)), "POSITION_LIMIT"),
-])
+@pytest.mark.parametrize(
+    "req, reason",
+    [
+        (_request([float("nan"), 0, 0, 0, 0, 0]), "finite"),
+        (_request(Q1, method="simplex"), "simplex"),
+        (_request(Q1, _seed_with(friction=0.0)), "friction"),
+        (_request(Q1, _many(100)), "max_contacts"),
+        # issue #12: the same rules as the contact_geometry topic
+        (_request(Q1, geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "")), "frame_id"),
+        (
+            _request(Q1, geometry(SEED_POSITIONS * 1e45, SEED_NORMALS, SEED_FRICTION)),
+            "POSITION_LIMIT",
+        ),
+    ],
+)
 def test_service_refuses_bad_requests(solver_harness, req, reason):
     h = solver_harness()
     res = h.call(req)
@@ -452,8 +499,9 @@ def test_service_answers_every_request_of_a_burst(solver_harness):
     h = solver_harness(command_timeout=0.0)
     wrenches = np.random.default_rng(6).uniform(-1, 1, (25, 6))
     futures = [h.probe.client.call_async(_request(q)) for q in wrenches]
-    assert h.spin_until(lambda: all(f.done() for f in futures)), \
+    assert h.spin_until(lambda: all(f.done() for f in futures)), (
         f"unanswered: {[i for i, f in enumerate(futures) if not f.done()]}"
+    )
     for f, q in zip(futures, wrenches):
         res = f.result()
         assert res.success, res.message
@@ -463,6 +511,7 @@ def test_service_answers_every_request_of_a_burst(solver_harness):
 # --------------------------------------------------------------------------------------
 # Parameters
 # --------------------------------------------------------------------------------------
+
 
 def test_valid_parameter_change_is_used(solver_harness):
     h = solver_harness(method="flrs", command_timeout=0.0)
@@ -486,8 +535,12 @@ def test_exact_options_reach_the_solver(solver_harness):
     plain = h.answer(h.probe.send(Q2))
     assert plain.method == "optimal" and plain.converged
     assert h.node._warm_dual, "the dual of an optimal solve is kept as the next warm start"
-    res = h.node.set_parameters([Parameter("exact.cone_shift", value=0.05),
-                                 Parameter("exact.weights", value=[1.0, 4.0, 1.0])])
+    res = h.node.set_parameters(
+        [
+            Parameter("exact.cone_shift", value=0.05),
+            Parameter("exact.weights", value=[1.0, 4.0, 1.0]),
+        ]
+    )
     assert all(r.successful for r in res), [r.reason for r in res]
     shifted = h.answer(h.probe.send(Q2))
     assert shifted.converged
@@ -541,33 +594,38 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
 
 def test_default_geometry_parameters_can_change_atomically(solver_harness):
     h = solver_harness(command_timeout=0.0)
-    res = h.node.set_parameters_atomically([
-        Parameter("geometry.positions", value=[float(x) for x in FOUR_POSITIONS.ravel()]),
-        Parameter("geometry.normals", value=[float(x) for x in FOUR_NORMALS.ravel()]),
-        Parameter("geometry.friction", value=[float(x) for x in FOUR_FRICTION]),
-        Parameter("geometry.engagement", value=[1.0] * 4),
-        Parameter("geometry.bidirectional", value=[False] * 4),
-        Parameter("geometry.frame_id", value="cup"),
-    ])
+    res = h.node.set_parameters_atomically(
+        [
+            Parameter("geometry.positions", value=[float(x) for x in FOUR_POSITIONS.ravel()]),
+            Parameter("geometry.normals", value=[float(x) for x in FOUR_NORMALS.ravel()]),
+            Parameter("geometry.friction", value=[float(x) for x in FOUR_FRICTION]),
+            Parameter("geometry.engagement", value=[1.0] * 4),
+            Parameter("geometry.bidirectional", value=[False] * 4),
+            Parameter("geometry.frame_id", value="cup"),
+        ]
+    )
     assert res.successful, res.reason
     assert h.node.grasp.m == 4
     msg = h.answer(h.probe.send(Q1, frame_id="cup"))
     assert_balances(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, forces_array(msg), Q1)
 
 
-@pytest.mark.parametrize("param, reason", [
-    (Parameter("method", value="simplex"), "simplex"),
-    (Parameter("flrs.weighting", value="neural"), "neural"),
-    (Parameter("flrs.max_iterations", value=-1), ""),
-    (Parameter("flrs.analytic_exponent", value=4), "odd"),
-    (Parameter("flrs.convergence_offset", value=-1.0), ""),
-    (Parameter("command_timeout", value=-2.0), ""),
-    (Parameter("publish_rate", value=5.0), "read-only"),
-    (Parameter("geometry.positions", value=[1.0, 0.0]), "positions"),
-    (Parameter("geometry.friction", value=[0.0]), "friction"),
-    (Parameter("exact.weights", value=[-1.0, 2.0, 1.0]), "weights"),
-    (Parameter("exact.weights", value=[1.0, 2.0]), "one value per contact"),
-])
+@pytest.mark.parametrize(
+    "param, reason",
+    [
+        (Parameter("method", value="simplex"), "simplex"),
+        (Parameter("flrs.weighting", value="neural"), "neural"),
+        (Parameter("flrs.max_iterations", value=-1), ""),
+        (Parameter("flrs.analytic_exponent", value=4), "odd"),
+        (Parameter("flrs.convergence_offset", value=-1.0), ""),
+        (Parameter("command_timeout", value=-2.0), ""),
+        (Parameter("publish_rate", value=5.0), "read-only"),
+        (Parameter("geometry.positions", value=[1.0, 0.0]), "positions"),
+        (Parameter("geometry.friction", value=[0.0]), "friction"),
+        (Parameter("exact.weights", value=[-1.0, 2.0, 1.0]), "weights"),
+        (Parameter("exact.weights", value=[1.0, 2.0]), "one value per contact"),
+    ],
+)
 def test_invalid_parameter_refused_with_reason(solver_harness, param, reason):
     h = solver_harness(command_timeout=0.0)
     before = h.node.get_parameter(param.name).value
@@ -585,8 +643,12 @@ def test_parameter_service_refuses_with_reason(solver_harness):
     h = solver_harness()
     client = h.probe.create_client(SetParameters, "/solver_node/set_parameters")
     assert client.wait_for_service(timeout_sec=WAIT_S)
-    req = SetParameters.Request(parameters=[Parameter("method", value="bogus").to_parameter_msg(),
-                                            Parameter("method", value="flrs").to_parameter_msg()])
+    req = SetParameters.Request(
+        parameters=[
+            Parameter("method", value="bogus").to_parameter_msg(),
+            Parameter("method", value="flrs").to_parameter_msg(),
+        ]
+    )
     future = client.call_async(req)
     h.executor.spin_until_future_complete(future, timeout_sec=WAIT_S)
     assert future.done(), "parameter service call timed out"
@@ -621,6 +683,7 @@ def test_config_file_is_found_and_loaded(solver_harness):
 # --------------------------------------------------------------------------------------
 # Markers and diagnostics
 # --------------------------------------------------------------------------------------
+
 
 def test_markers_show_forces_and_cones(solver_harness):
     h = solver_harness(marker_force_scale=0.5, command_timeout=0.0)
@@ -698,16 +761,25 @@ def test_diagnostics_levels_and_values(solver_harness):
 
     assert h.spin_until(lambda: report_since(start, ok) is not None)
     values = diag_values(report_since(start, ok))
-    for key in ("converged_share", "iterations_mean", "iterations_max", "solve_time_mean_ms",
-                "fallbacks", "rejected_inputs", "command_age_s", "geometry_age_s",
-                "solver_errors"):
+    for key in (
+        "converged_share",
+        "iterations_mean",
+        "iterations_max",
+        "solve_time_mean_ms",
+        "fallbacks",
+        "rejected_inputs",
+        "command_age_s",
+        "geometry_age_s",
+        "solver_errors",
+    ):
         assert key in values
     start = len(h.probe.diagnostics)
     h.probe.send([float("nan")] * 6)
 
     def warn(a):
-        return a.status[0].level == DiagnosticStatus.WARN \
-            and diag_values(a)["rejected_wrench"] == "1"
+        return (
+            a.status[0].level == DiagnosticStatus.WARN and diag_values(a)["rejected_wrench"] == "1"
+        )
 
     assert h.spin_until(lambda: report_since(start, warn) is not None)
     # With a command_timeout the report goes STALE (now, or once the command is 0.2 s old).
@@ -726,6 +798,7 @@ def test_diagnostics_levels_and_values(solver_harness):
 # Conversions (pure functions; no executor needed)
 # --------------------------------------------------------------------------------------
 
+
 def test_status_mapping_covers_every_core_status():
     import flrs_core
 
@@ -740,8 +813,13 @@ def test_status_mapping_covers_every_core_status():
 def test_geometry_round_trip():
     import flrs_core
 
-    g = flrs_core.Grasp(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION,
-                        engagement=[1, 0.5, 1, 1], bidirectional=[False, False, True, False])
+    g = flrs_core.Grasp(
+        FOUR_POSITIONS,
+        FOUR_NORMALS,
+        FOUR_FRICTION,
+        engagement=[1, 0.5, 1, 1],
+        bidirectional=[False, False, True, False],
+    )
     back = conv.geometry_to_grasp(conv.grasp_to_geometry(g, "cup"))
     for name in ("positions", "normals", "friction", "engagement", "bidirectional"):
         np.testing.assert_array_equal(getattr(back, name), getattr(g, name))
@@ -760,6 +838,7 @@ def test_wrench_round_trip_and_check():
 # Honest streams: reasons per kind, no NaN, floats only
 # --------------------------------------------------------------------------------------
 
+
 def test_a_bad_geometry_right_after_a_bad_wrench_is_warned_too(solver_harness, capfd):
     """The warning throttle is per kind of input: one kind's warning does not silence
     another's."""
@@ -768,8 +847,7 @@ def test_a_bad_geometry_right_after_a_bad_wrench_is_warned_too(solver_harness, c
     t0 = time.monotonic()
     h.probe.send([float("nan")] * 6)
     h.probe.geometry_pub.publish(_seed_with(friction=0.0))
-    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1
-                        and h.node.rejected["geometry"] == 1)
+    assert h.spin_until(lambda: h.node.rejected["wrench"] == 1 and h.node.rejected["geometry"] == 1)
     if time.monotonic() - t0 >= THROTTLE_S:
         pytest.skip("the machine stalled for longer than the throttle interval")
     lines = warnings_in(capfd, "rejected")
@@ -798,8 +876,9 @@ def test_non_finite_solver_output_is_never_published(solver_harness, monkeypatch
 
     def nan_forces(*args, **kwargs):
         result = real(*args, **kwargs)
-        return result._replace(forces=np.full_like(result.forces, np.nan),
-                               status=flrs_core.Status.NOT_CONVERGED)
+        return result._replace(
+            forces=np.full_like(result.forces, np.nan), status=flrs_core.Status.NOT_CONVERGED
+        )
 
     monkeypatch.setattr(flrs_core, "solve", nan_forces)
     msg = h.answer(h.probe.send(Q1))
@@ -816,8 +895,9 @@ def test_non_finite_solver_output_is_never_published(solver_harness, monkeypatch
 def test_bidirectional_margin_is_the_largest_float_not_inf():
     import flrs_core
 
-    grasp = flrs_core.Grasp(SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION,
-                            bidirectional=[True, False, False])
+    grasp = flrs_core.Grasp(
+        SEED_POSITIONS, SEED_NORMALS, SEED_FRICTION, bidirectional=[True, False, False]
+    )
     result = flrs_core.solve(grasp, Q1, method="optimal")
     msg = conv.result_to_forces(result, stamp=conv.ns_to_time(1), frame_id="object")
     assert msg.friction_margin[0] == conv.FLOAT_MAX
@@ -827,6 +907,7 @@ def test_bidirectional_margin_is_the_largest_float_not_inf():
 # --------------------------------------------------------------------------------------
 # command_timeout from header.stamp
 # --------------------------------------------------------------------------------------
+
 
 def test_a_command_stamped_long_ago_is_stale_on_arrival(solver_harness):
     """Timed from its stamp: a command that spent longer than command_timeout on its way
@@ -853,20 +934,23 @@ def test_a_zero_stamp_is_timed_from_receipt(solver_harness):
     assert values["command_age_from"] == "receipt" and values["commands_with_zero_stamp"] == "1"
 
 
-@pytest.mark.parametrize("offset_s, key", [
-    (1000.0, "commands_stamped_in_future"),          # a sender clock far ahead
-    (-1.7e9, "commands_stamped_by_another_clock"),   # sim time against system time
-])
-def test_a_stamp_from_a_clock_that_disagrees_is_timed_from_receipt(solver_harness,
-                                                                   offset_s, key):
+@pytest.mark.parametrize(
+    "offset_s, key",
+    [
+        (1000.0, "commands_stamped_in_future"),  # a sender clock far ahead
+        (-1.7e9, "commands_stamped_by_another_clock"),  # sim time against system time
+    ],
+)
+def test_a_stamp_from_a_clock_that_disagrees_is_timed_from_receipt(solver_harness, offset_s, key):
     h = solver_harness(command_timeout=0.5, diagnostics_rate=5.0)
     now = h.node.get_clock().now().nanoseconds
     ns = h.probe.send(Q1, stamp=now + int(offset_s * 1e9))
     answer = h.answer(ns)
     assert answer.converged, answer  # not stale at once (past), nor for 1000 s (future)
     # ... and it does go stale, command_timeout after its receipt.
-    assert h.spin_until(lambda: h.probe.answers_to(ns)[-1].status
-                        == ContactForces.STATUS_STALE_COMMAND)
+    assert h.spin_until(
+        lambda: h.probe.answers_to(ns)[-1].status == ContactForces.STATUS_STALE_COMMAND
+    )
     values = diag_values(h.next_diagnostics())
     assert values[key] == "1" and "receipt" in values["clock_note"], values
 
@@ -875,19 +959,25 @@ def test_a_stamp_from_a_clock_that_disagrees_is_timed_from_receipt(solver_harnes
 # QoS overrides, namespaces, diagnostics names
 # --------------------------------------------------------------------------------------
 
+
 def test_qos_overrides_match_a_best_effort_teleop(solver_harness):
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    h = solver_harness(command_timeout=0.0, **{
-        "qos_overrides./wrench.subscription.reliability": "best_effort",
-        "qos_overrides./contact_forces.publisher.depth": 7,
-        "qos_overrides./contact_geometry.subscription.depth": 3})
+    h = solver_harness(
+        command_timeout=0.0,
+        **{
+            "qos_overrides./wrench.subscription.reliability": "best_effort",
+            "qos_overrides./contact_forces.publisher.depth": 7,
+            "qos_overrides./contact_geometry.subscription.depth": 3,
+        },
+    )
     assert h.node._wrench_sub.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
     assert h.node._forces_pub.qos_profile.depth == 7
     assert h.node._geometry_sub.qos_profile.depth == 3
     teleop = h.probe.create_publisher(
-        WrenchStamped, "wrench", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+        WrenchStamped, "wrench", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+    )
     assert h.spin_until(lambda: teleop.get_subscription_count() > 0)
     msg = WrenchStamped()
     msg.header.stamp = h.node.get_clock().now().to_msg()
@@ -900,8 +990,9 @@ def test_qos_overrides_match_a_best_effort_teleop(solver_harness):
 
 def test_qos_overrides_are_read_only(solver_harness):
     h = solver_harness()
-    (res,) = h.node.set_parameters([Parameter(
-        "qos_overrides./wrench.subscription.reliability", value="best_effort")])
+    (res,) = h.node.set_parameters(
+        [Parameter("qos_overrides./wrench.subscription.reliability", value="best_effort")]
+    )
     assert not res.successful
 
 
@@ -913,14 +1004,19 @@ def test_two_hands_in_two_namespaces_from_one_params_file(ros_context, tmp_path)
     from flrs_ros.solver_node import SolverNode
 
     params = tmp_path / "hands.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    method: optimal\n"
-                      "    command_timeout: 0.0\n    diagnostics_rate: 5.0\n")
+    params.write_text(
+        "/**:\n  ros__parameters:\n    method: optimal\n"
+        "    command_timeout: 0.0\n    diagnostics_rate: 5.0\n"
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     hands = {}
     try:
         for ns in ("left_hand", "right_hand"):
-            node = SolverNode(context=ros_context, namespace=ns,
-                              cli_args=["--ros-args", "--params-file", str(params)])
+            node = SolverNode(
+                context=ros_context,
+                namespace=ns,
+                cli_args=["--ros-args", "--params-file", str(params)],
+            )
             probe = Probe(ros_context, namespace=ns)
             executor.add_node(node)
             executor.add_node(probe)
@@ -934,8 +1030,11 @@ def test_two_hands_in_two_namespaces_from_one_params_file(ros_context, tmp_path)
         names = set()
         for ns, h in hands.items():
             report = h.next_diagnostics()
-            mine = [s for s in (a.status[0] for a in h.probe.diagnostics)
-                    if s.name.startswith(f"/{ns}/solver_node")]
+            mine = [
+                s
+                for s in (a.status[0] for a in h.probe.diagnostics)
+                if s.name.startswith(f"/{ns}/solver_node")
+            ]
             assert mine, [a.status[0].name for a in h.probe.diagnostics]
             names.add(mine[0].name)
             assert report is not None

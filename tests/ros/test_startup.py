@@ -19,12 +19,10 @@ from procs import ChildProcess, node_command, ros_args  # noqa: E402
 
 
 def _solver(env, log):
-    return ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), []),
-                        env, log)
+    return ChildProcess(ros_args(node_command("solver_node", "flrs_ros.solver_node"), []), env, log)
 
 
-@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM],
-                         ids=["sigint", "sigterm"])
+@pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_a_stop_while_compiling_ends_the_solver_at_once(tmp_path, child_env, stop_signal):
     env = dict(child_env, FLRS_CACHE_DIR=str(tmp_path / "empty-cache"))
     solver = _solver(env, tmp_path / "solver.log")
@@ -65,10 +63,14 @@ def test_the_load_generator_says_it_waits_and_why_it_gives_up(tmp_path, child_en
     import subprocess
 
     load_cmd = node_command("load_generator_node", "flrs_ros.load_generator_node")
-    out = subprocess.run(ros_args(load_cmd, ["discovery_timeout:=6.0",
-                                             f"output:={tmp_path / 'none.csv'}"]),
-                         env=child_env, cwd=tmp_path, capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run(
+        ros_args(load_cmd, ["discovery_timeout:=6.0", f"output:={tmp_path / 'none.csv'}"]),
+        env=child_env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     text = out.stdout + out.stderr
     assert out.returncode == 2, text
     assert "still waiting for the solver (5 s of up to 6 s" in text, text

@@ -40,6 +40,7 @@ def _components(msg: WrenchStamped) -> list:
 # The logic without ROS
 # --------------------------------------------------------------------------------------
 
+
 def test_joy_wrench_maps_axes_with_scales_only_while_the_deadman_is_held():
     mapping, scales = [1, 0, 4, -1, 2, 3], [5.0, 4.0, 3.0, 0.5, 0.25, 0.125]
     axes = [0.5, -1.0, 0.2, 0.8, 1.0]
@@ -71,21 +72,27 @@ def test_joy_wrench_is_clamped_to_the_limits_as_the_keyboard_is():
 
 
 def test_joy_mode_publishes_no_more_than_max_force_and_max_torque(teleop):
-    node, probe, spin_until = teleop(mode="joy", rate=50.0, max_force=2.0, max_torque=0.1,
-                                     joy__axes=[0, 1, -1, 2, -1, -1],
-                                     joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
-                                     joy__deadman_button=0)
+    node, probe, spin_until = teleop(
+        mode="joy",
+        rate=50.0,
+        max_force=2.0,
+        max_torque=0.1,
+        joy__axes=[0, 1, -1, 2, -1, -1],
+        joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
+        joy__deadman_button=0,
+    )
     assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
     probe.joy([1.0, -0.2, -1.0], [1])
     want = [2.0, -1.0, 0.0, -0.1, 0.0, 0.0]
-    assert spin_until(lambda: bool(probe.wrenches) and
-                      _components(probe.wrenches[-1]) == pytest.approx(want)), \
-        _components(probe.wrenches[-1]) if probe.wrenches else None
+    assert spin_until(
+        lambda: bool(probe.wrenches) and _components(probe.wrenches[-1]) == pytest.approx(want)
+    ), _components(probe.wrenches[-1]) if probe.wrenches else None
 
 
 def test_keyboard_steps_clamps_scales_zeroes_and_quits():
-    kb = wt.KeyboardTeleop(force_step=0.5, torque_step=0.1, step_factor=2.0,
-                           max_force=1.2, max_torque=1.0)
+    kb = wt.KeyboardTeleop(
+        force_step=0.5, torque_step=0.1, step_factor=2.0, max_force=1.2, max_torque=1.0
+    )
     for key in "qqwdo":
         assert kb.press(key)
     assert kb.wrench == pytest.approx([1.0, 0.5, -0.5, 0.0, 0.0, 0.1])
@@ -104,12 +111,14 @@ def test_keyboard_steps_clamps_scales_zeroes_and_quits():
 
 def test_check_parameters_names_what_is_wrong():
     assert wt.check_parameters(dict(wt.DEFAULTS)) is None
-    for name, value, words in [("mode", "mouse", "mode 'mouse'"),
-                               ("force_step", 0.0, "force_step"),
-                               ("step_factor", 1.0, "step_factor"),
-                               ("joy.axes", [0, 1, 2], "joy.axes"),
-                               ("joy.axes", [0, 1, 2, 3, 4, -2], "joy.axes"),
-                               ("joy.scales", [1.0] * 5 + [math.inf], "joy.scales")]:
+    for name, value, words in [
+        ("mode", "mouse", "mode 'mouse'"),
+        ("force_step", 0.0, "force_step"),
+        ("step_factor", 1.0, "step_factor"),
+        ("joy.axes", [0, 1, 2], "joy.axes"),
+        ("joy.axes", [0, 1, 2, 3, 4, -2], "joy.axes"),
+        ("joy.scales", [1.0] * 5 + [math.inf], "joy.scales"),
+    ]:
         p = dict(wt.DEFAULTS, **{name: value})
         reason = wt.check_parameters(p)
         assert reason is not None and words in reason, (name, reason)
@@ -119,6 +128,7 @@ def test_check_parameters_names_what_is_wrong():
 # Joystick mode in one process
 # --------------------------------------------------------------------------------------
 
+
 class JoyProbe(Node):
     """The joystick driver and the solver: publishes Joy, records every wrench."""
 
@@ -126,8 +136,7 @@ class JoyProbe(Node):
         super().__init__("joy_probe", context=context)
         self.joy_pub = self.create_publisher(Joy, "joy", qos.reliable(10))
         self.wrenches = []
-        self.create_subscription(WrenchStamped, "wrench", self.wrenches.append,
-                                 qos.reliable(5000))
+        self.create_subscription(WrenchStamped, "wrench", self.wrenches.append, qos.reliable(5000))
 
     def joy(self, axes, buttons) -> int:
         msg = Joy()
@@ -145,10 +154,14 @@ def teleop(ros_context):
     made = []
 
     def make(stdin_fd=None, **params):
-        node = wt.WrenchTeleopNode(context=ros_context, stdin_fd=stdin_fd, stdout=io.StringIO(),
-                                   parameter_overrides=[
-                                       Parameter(k.replace("__", "."), value=v)
-                                       for k, v in params.items()])
+        node = wt.WrenchTeleopNode(
+            context=ros_context,
+            stdin_fd=stdin_fd,
+            stdout=io.StringIO(),
+            parameter_overrides=[
+                Parameter(k.replace("__", "."), value=v) for k, v in params.items()
+            ],
+        )
         probe = JoyProbe(ros_context)
         executor = SingleThreadedExecutor(context=ros_context)
         executor.add_node(node)
@@ -174,12 +187,18 @@ def teleop(ros_context):
 
 
 def test_joy_mode_deadman_release_and_silence_give_zero(teleop):
-    node, probe, spin_until = teleop(mode="joy", rate=50.0, frame_id="palm",
-                                     joy__axes=[1, 0, 2, -1, -1, 3],
-                                     joy__scales=[5.0, 4.0, 3.0, 0.5, 0.5, 0.5],
-                                     joy__deadman_button=2, joy__timeout=0.5)
-    assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0
-                      and len(probe.wrenches) >= 3), "no wrench stream from the teleop"
+    node, probe, spin_until = teleop(
+        mode="joy",
+        rate=50.0,
+        frame_id="palm",
+        joy__axes=[1, 0, 2, -1, -1, 3],
+        joy__scales=[5.0, 4.0, 3.0, 0.5, 0.5, 0.5],
+        joy__deadman_button=2,
+        joy__timeout=0.5,
+    )
+    assert spin_until(
+        lambda: probe.joy_pub.get_subscription_count() > 0 and len(probe.wrenches) >= 3
+    ), "no wrench stream from the teleop"
     # Before any Joy message: zero, stamped, in the frame asked for.
     first = probe.wrenches[0]
     assert _components(first) == [0.0] * 6 and first.header.frame_id == "palm"
@@ -189,8 +208,9 @@ def test_joy_mode_deadman_release_and_silence_give_zero(teleop):
     expected = [-5.0, 1.0, 0.6, 0.0, 0.0, 0.25]
 
     def latest_is(values):
-        return lambda: bool(probe.wrenches) and \
-            _components(probe.wrenches[-1]) == pytest.approx(values)
+        return lambda: (
+            bool(probe.wrenches) and _components(probe.wrenches[-1]) == pytest.approx(values)
+        )
 
     probe.joy([0.25, -1.0, 0.2, 0.5], held)
     assert spin_until(latest_is(expected)), _components(probe.wrenches[-1])
@@ -220,15 +240,20 @@ def test_joy_mode_deadman_release_and_silence_give_zero(teleop):
 
 
 def test_joy_mode_survives_bad_joy_messages_and_errors(teleop, monkeypatch, capfd):
-    node, probe, spin_until = teleop(mode="joy", rate=50.0, joy__deadman_button=1,
-                                     joy__axes=[0, 1, -1, -1, -1, 2],
-                                     joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5])
+    node, probe, spin_until = teleop(
+        mode="joy",
+        rate=50.0,
+        joy__deadman_button=1,
+        joy__axes=[0, 1, -1, -1, -1, 2],
+        joy__scales=[5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
+    )
     assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
     good, expected = [0.5, -0.5, 1.0], [2.5, -2.5, 0.0, 0.0, 0.0, 0.5]
 
     def latest_is(values):
-        return lambda: bool(probe.wrenches) and \
-            _components(probe.wrenches[-1]) == pytest.approx(values)
+        return lambda: (
+            bool(probe.wrenches) and _components(probe.wrenches[-1]) == pytest.approx(values)
+        )
 
     def still_publishing():
         count = len(probe.wrenches)
@@ -242,14 +267,22 @@ def test_joy_mode_survives_bad_joy_messages_and_errors(teleop, monkeypatch, capf
         return real(axes, *args, **kwargs)
 
     monkeypatch.setattr(wt, "joy_wrench", broken)
-    bad = [([math.nan, -0.5, 1.0], [0, 1]),      # NaN on a mapped axis
-           ([0.5, math.inf, 1.0], [0, 1]),       # infinite
-           ([3.0e38, -3.0e38, 3.0e38], [0, 1]),  # huge: clamped, not lost
-           ([0.5], [0, 1]),                      # too few axes
-           (good, [1]),                          # too few buttons: no deadman
-           ([0.125, 0.0, 0.0], [0, 1])]          # an error inside the callback
-    wants = [[0.0] * 6, [0.0] * 6, [10.0, -10.0, 0.0, 0.0, 0.0, 1.0],
-             [2.5, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0] * 6, [0.0] * 6]
+    bad = [
+        ([math.nan, -0.5, 1.0], [0, 1]),  # NaN on a mapped axis
+        ([0.5, math.inf, 1.0], [0, 1]),  # infinite
+        ([3.0e38, -3.0e38, 3.0e38], [0, 1]),  # huge: clamped, not lost
+        ([0.5], [0, 1]),  # too few axes
+        (good, [1]),  # too few buttons: no deadman
+        ([0.125, 0.0, 0.0], [0, 1]),
+    ]  # an error inside the callback
+    wants = [
+        [0.0] * 6,
+        [0.0] * 6,
+        [10.0, -10.0, 0.0, 0.0, 0.0, 1.0],
+        [2.5, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [0.0] * 6,
+        [0.0] * 6,
+    ]
     for (axes, buttons), want in zip(bad, wants):
         probe.joy(good, [0, 1])
         assert spin_until(latest_is(expected)), _components(probe.wrenches[-1])
@@ -262,19 +295,20 @@ def test_joy_mode_survives_bad_joy_messages_and_errors(teleop, monkeypatch, capf
     assert all(math.isfinite(v) for m in probe.wrenches for v in _components(m))
     out, err = capfd.readouterr()
     text = out + err
-    assert "joy callback failed, publishing a zero wrench: RuntimeError('driver says no')" \
-        in text, text
+    assert (
+        "joy callback failed, publishing a zero wrench: RuntimeError('driver says no')" in text
+    ), text
     assert "is not finite: zero wrench" in text and "no axis 1, 2" in text, text
 
 
 def test_keyboard_mode_survives_an_error_reading_the_terminal(teleop, pty_pair, capfd):
     master, slave = pty_pair
-    node, probe, spin_until = teleop(mode="keyboard", rate=50.0, force_step=0.5,
-                                     stdin_fd=slave)
+    node, probe, spin_until = teleop(mode="keyboard", rate=50.0, force_step=0.5, stdin_fd=slave)
 
     def latest_is(values):
-        return lambda: bool(probe.wrenches) and \
-            _components(probe.wrenches[-1]) == pytest.approx(values)
+        return lambda: (
+            bool(probe.wrenches) and _components(probe.wrenches[-1]) == pytest.approx(values)
+        )
 
     os.write(master, b"qq")
     assert spin_until(latest_is([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
@@ -301,8 +335,9 @@ def test_keyboard_mode_survives_an_error_reading_the_terminal(teleop, pty_pair, 
 def test_joy_mode_publishes_the_release_at_once_not_at_the_next_tick(teleop):
     period = 10.0  # rate 0.1 Hz: the first tick is 10 s after the node was made
     made_ns = time.time_ns()  # before the node and its timer (ROS time is system time)
-    node, probe, spin_until = teleop(mode="joy", rate=1.0 / period, joy__deadman_button=0,
-                                     joy__axes=[0, -1, -1, -1, -1, -1])
+    node, probe, spin_until = teleop(
+        mode="joy", rate=1.0 / period, joy__deadman_button=0, joy__axes=[0, -1, -1, -1, -1, -1]
+    )
     assert spin_until(lambda: probe.joy_pub.get_subscription_count() > 0)
     probe.joy([1.0], [1])
     assert spin_until(lambda: node.wrench[0] != 0.0), "the held Joy was not taken"
@@ -347,13 +382,19 @@ def test_runtime_parameters_are_checked_with_a_reason(teleop):
 
 def test_bad_start_parameters_are_refused(ros_context):
     with pytest.raises(ValueError, match="joy.axes"):
-        wt.WrenchTeleopNode(context=ros_context, parameter_overrides=[
-            Parameter("mode", value="joy"), Parameter("joy.axes", value=[0, 1])])
+        wt.WrenchTeleopNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter("mode", value="joy"),
+                Parameter("joy.axes", value=[0, 1]),
+            ],
+        )
 
 
 # --------------------------------------------------------------------------------------
 # Keyboard mode through a pseudo-terminal
 # --------------------------------------------------------------------------------------
+
 
 @pytest.fixture
 def pty_pair():
@@ -370,8 +411,9 @@ def test_keyboard_mode_in_a_pty(teleop, pty_pair):
     master, slave = pty_pair
     before = termios.tcgetattr(slave)
     # The node reads keys from the pty's slave side, as it would from a terminal.
-    node, probe, spin_until = teleop(mode="keyboard", rate=50.0, force_step=0.5,
-                                     torque_step=0.05, stdin_fd=slave)
+    node, probe, spin_until = teleop(
+        mode="keyboard", rate=50.0, force_step=0.5, torque_step=0.05, stdin_fd=slave
+    )
     out = node._out
     assert "q/a" in out.getvalue()  # the help, printed at start
     lflag = termios.tcgetattr(slave)[3]
@@ -379,8 +421,9 @@ def test_keyboard_mode_in_a_pty(teleop, pty_pair):
     assert spin_until(lambda: len(probe.wrenches) >= 1)
 
     def latest_is(values):
-        return lambda: bool(probe.wrenches) and \
-            _components(probe.wrenches[-1]) == pytest.approx(values)
+        return lambda: (
+            bool(probe.wrenches) and _components(probe.wrenches[-1]) == pytest.approx(values)
+        )
 
     os.write(master, b"qqdo")
     assert spin_until(latest_is([1.0, 0.0, -0.5, 0.0, 0.0, 0.05])), out.getvalue()
@@ -435,10 +478,12 @@ def test_console_script_in_a_pty(tmp_path, child_env, pty_pair, how):
     the terminal given back whether the user quits with a key or with Ctrl-C (SIGINT)."""
     master, slave = pty_pair
     before = termios.tcgetattr(slave)
-    cmd = ros_args(node_command("wrench_teleop_node", "flrs_ros.wrench_teleop_node"),
-                   ["force_step:=0.25"])
-    proc = subprocess.Popen(cmd, stdin=slave, stdout=slave, stderr=slave, env=child_env,
-                            cwd=tmp_path)
+    cmd = ros_args(
+        node_command("wrench_teleop_node", "flrs_ros.wrench_teleop_node"), ["force_step:=0.25"]
+    )
+    proc = subprocess.Popen(
+        cmd, stdin=slave, stdout=slave, stderr=slave, env=child_env, cwd=tmp_path
+    )
     text: list = []
     try:
         assert _read_until(master, text, "x or Ctrl-C", START_S), "".join(text)
