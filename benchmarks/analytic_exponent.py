@@ -29,12 +29,12 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import flrs_core  # noqa: E402
-from flrs_core import SEED_GRASPS, exact, solve  # noqa: E402
-from flrs_core.random_grasps import random_instances  # noqa: E402
-from flrs_core.studies.common import cpu_model, planar_wrenches, random_spatial_wrenches  # noqa: E402
-from flrs_core.studies.general import GENERAL_SEED  # noqa: E402
-from flrs_core.studies.planar import RANDOM_SEED  # noqa: E402
+import flrs_core
+from flrs_core import SEED_GRASPS, exact, solve
+from flrs_core.random_grasps import random_instances
+from flrs_core.studies.common import cpu_model, planar_wrenches, random_spatial_wrenches
+from flrs_core.studies.general import GENERAL_SEED
+from flrs_core.studies.planar import RANDOM_SEED
 
 EXPONENTS = (1, 3, 5)
 VARIANTS = [("fuzzy", {})] + [

@@ -44,10 +44,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import flrs_core  # noqa: E402
-from flrs_core import exact  # noqa: E402
-from flrs_core.random_grasps import random_instances  # noqa: E402
-from flrs_core.result import Status  # noqa: E402
+import flrs_core
+from flrs_core import exact
+from flrs_core.random_grasps import random_instances
+from flrs_core.result import Status
 
 FLOOR_COLD_SMALL = 10.0  # us, median, m <= 5
 FLOOR_COLD_10 = 30.0  # us, median, m = 10

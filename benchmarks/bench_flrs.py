@@ -42,8 +42,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import flrs_core  # noqa: E402
-from flrs_core import SEED_GRASPS, solve, solve_batch  # noqa: E402
+import flrs_core
+from flrs_core import SEED_GRASPS, solve, solve_batch
 
 ROUNDS = 5
 FLRS_REPEATS = 200  # x 72 wrenches per grasp and round

@@ -58,14 +58,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
+    from flrs_interfaces.msg import ContactForces
     from geometry_msgs.msg import WrenchStamped
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
 
     from flrs_core.studies.common import cpu_model
-    from flrs_interfaces.msg import ContactForces
     from flrs_ros import qos
 
     tmp = Path(tempfile.mkdtemp(prefix="flrs-bench-lifecycle-"))

@@ -33,11 +33,11 @@ from node_procs import (
     ChildProcess,
     child_env,
     cpu_seconds,
-    keep_dds_on_loopback,  # noqa: E402
+    keep_dds_on_loopback,
     memory_mb,
     node_command,
     ros_args,
-)  # noqa: E402
+)
 
 keep_dds_on_loopback("flrs-bench-logs-")
 
@@ -190,10 +190,10 @@ def bench_echo(duration, rate, tmp, tag):
 
 def bench_timer_output(duration, tmp, tag):
     import rclpy
+    from flrs_interfaces.msg import ContactForces
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from flrs_interfaces.msg import ContactForces
 
     proc = _start_solver(
         ["publish_rate:=1000.0", "command_timeout:=0.0"], tmp / f"solver-timer-{tag}.log"
@@ -250,10 +250,11 @@ def bench_timer_output(duration, tmp, tag):
 
 def bench_service(n):
     import rclpy
+    from flrs_interfaces.srv import SolveGrasp
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
-    from flrs_interfaces.srv import SolveGrasp
+
     from flrs_ros.conversions import array_to_wrench
     from flrs_ros.solver_node import SolverNode
 
@@ -304,10 +305,10 @@ def bench_service(n):
 def echo_node() -> int:
     """The peer baseline: bare rclpy, no solver, the same QoS as solver_node."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from geometry_msgs.msg import WrenchStamped
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from flrs_interfaces.msg import ContactForces
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     # The QoS of solver_node (reliable, 100 deep), without importing flrs_core.
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -24,8 +24,8 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import flrs_core  # noqa: E402
-from flrs_core.studies.peers import run_peers  # noqa: E402
+import flrs_core
+from flrs_core.studies.peers import run_peers
 
 
 def main(argv=None) -> int:

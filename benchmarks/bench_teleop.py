@@ -53,10 +53,10 @@ class Peer:
 
     def __init__(self):
         import rclpy
+        from geometry_msgs.msg import WrenchStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from geometry_msgs.msg import WrenchStamped
         from sensor_msgs.msg import Joy
 
         from flrs_ros import qos

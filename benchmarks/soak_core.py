@@ -32,10 +32,10 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "tests", "core"))
 
+import _reliability_helpers as H  # noqa: E402
+
 import flrs_core  # noqa: E402
 from flrs_core import Grasp, Status, solve  # noqa: E402
-
-import _reliability_helpers as H  # noqa: E402
 
 VARIANTS = [
     ("flrs", {}),

@@ -39,10 +39,10 @@ from node_procs import (
     ChildProcess,
     child_env,
     keep_dds_on_loopback,
-    leaked_shm,  # noqa: E402
+    leaked_shm,
     node_command,
     ros_args,
-)  # noqa: E402
+)
 
 keep_dds_on_loopback("flrs-soak-logs-")
 
@@ -170,13 +170,14 @@ def main(argv=None) -> int:
         ap.error("--seconds must be in [15, 3600]")
 
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from flrs_interfaces.msg import ContactGeometry
+    from flrs_interfaces.srv import SolveGrasp
+    from geometry_msgs.msg import WrenchStamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
-    from flrs_interfaces.msg import ContactGeometry
-    from flrs_interfaces.srv import SolveGrasp
+
     from flrs_ros import conversions as conv
 
     tmp = Path(tempfile.mkdtemp(prefix="flrs-soak-"))

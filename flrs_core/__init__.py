@@ -7,6 +7,9 @@
 True
 """
 
+from ._numba_cache import cache_dir as kernel_cache_dir
+from ._numba_cache import kernel_counts
+from .api import METHODS, solve, solve_batch, warmup
 from .errors import FLRSInputError
 from .grasp import (
     SEED_GRASPS,
@@ -20,9 +23,6 @@ from .grasp import (
     sphere_positions,
 )
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
-from .api import METHODS, solve, solve_batch, warmup
-from ._numba_cache import cache_dir as kernel_cache_dir
-from ._numba_cache import kernel_counts
 
 __version__ = "0.1.0"
 

@@ -73,7 +73,6 @@ from numba.extending import intrinsic
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 
-
 __all__ = [
     "CONTACT_CONE",
     "CONTACT_FREE",

@@ -125,7 +125,7 @@ def install() -> bool:
     ``NUMBA_CACHE_LOCATOR_CLASSES``.  Returns whether it is installed."""
     if getattr(config, "CACHE_LOCATOR_CLASSES", None):
         return False
-    impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl")  # 0.68: public
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # 0.68: public
     classes = impl._locator_classes
     if KernelCacheLocator not in classes:
         classes.insert(0, KernelCacheLocator)

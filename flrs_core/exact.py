@@ -82,13 +82,15 @@ from __future__ import annotations
 
 import math
 import weakref
+
 import numpy as np
 import scipy.sparse as sp
 
 from . import _dual_kernel as kern
 from . import _validation as v
 from .errors import FLRSInputError
-from .grasp import Grasp, _grasp_matrix as grasp_matrix
+from .grasp import Grasp
+from .grasp import _grasp_matrix as grasp_matrix
 from .result import (
     CONE_ATOL,
     METHOD_DTYPE,
@@ -1120,7 +1122,6 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     -------
     OptimalResult with ``method`` "clarabel" and ``dual`` None.
     """
-    import clarabel
 
     data = kernel_inputs(grasp)
     Q = _check_wrench(wrench)

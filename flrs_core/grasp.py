@@ -25,8 +25,8 @@ import numpy as np
 
 from . import _validation as v
 from ._dual_kernel import accept_grasp as _accept_grasp
-from .frame import GraspFrame, make_frame
 from .errors import FLRSInputError
+from .frame import GraspFrame, make_frame
 
 __all__ = [
     "Grasp",
@@ -510,7 +510,7 @@ class Grasp:
             self._scale,
         )
 
-    def with_engagement(self, engagement) -> "Grasp":
+    def with_engagement(self, engagement) -> Grasp:
         """The same contacts with another engagement vector (appendix A.1)."""
         return Grasp(
             self._positions,

@@ -9,7 +9,7 @@ converged never makes the object slip.
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 
@@ -312,11 +312,11 @@ class SolveResult(NamedTuple):
     residual: float
     friction_margin: np.ndarray
     requested_method: str = ""
-    certificate: Optional[np.ndarray] = None
-    c_max: Optional[float] = None
+    certificate: np.ndarray | None = None
+    c_max: float | None = None
     fallbacks: int = 0
-    history: Optional[dict] = None
-    dual: Optional[np.ndarray] = None
+    history: dict | None = None
+    dual: np.ndarray | None = None
     optimal_verified: bool = False
 
     @property
@@ -361,9 +361,9 @@ class _BatchFields(NamedTuple):
     c_max: np.ndarray
     fallbacks: np.ndarray
     requested_method: str
-    certificates: Optional[np.ndarray] = None
-    duals: Optional[np.ndarray] = None
-    optimal_verified: Optional[np.ndarray] = None
+    certificates: np.ndarray | None = None
+    duals: np.ndarray | None = None
+    optimal_verified: np.ndarray | None = None
 
 
 class BatchResult(_BatchFields):

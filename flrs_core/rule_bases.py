@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import NamedTuple
 
@@ -75,7 +75,7 @@ def _data(filename: str) -> dict:
     return json.loads(resources.files("flrs_core").joinpath("data", filename).read_text("utf-8"))
 
 
-@lru_cache(maxsize=None)
+@cache
 def preset_document(name: str) -> dict:
     """The JSON document of a stored preset (rule base, sets, provenance)."""
     if name not in _DATA_FILES:
@@ -85,7 +85,7 @@ def preset_document(name: str) -> dict:
     return _data(_DATA_FILES[name])
 
 
-@lru_cache(maxsize=None)
+@cache
 def preset(name: str) -> Preset:
     """The preset ``name`` (one of :data:`PRESETS`), arrays read-only.
 
@@ -149,7 +149,7 @@ class OffsetLaw(NamedTuple):
         return min(max(self.a * mu**self.b, self.low), self.high)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _offset_laws() -> dict:
     doc = _data(_OFFSET_FILE)
     return {

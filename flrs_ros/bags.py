@@ -181,7 +181,7 @@ def read_replay(path, *, wrench_topic: str = "", geometry_topic: str = "") -> li
                 items.append(ReplayItem(kind, conn.topic, int(timestamp), msg))
         except _BadMessage:
             raise
-        except Exception as exc:  # noqa: BLE001 -- a corrupt or truncated file: rosbags'
+        except Exception as exc:
             # ReaderError, sqlite3.DatabaseError, or whatever its parser hits (OverflowError)
             raise ValueError(
                 f"cannot read bag {path}: corrupt or truncated after {len(items)} messages: {exc!r}"
@@ -231,7 +231,7 @@ class BagRecorder:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = Writer(self.path, version=Writer.VERSION_LATEST, storage_plugin=plugin)
             self._writer.open()
-        except Exception as exc:  # noqa: BLE001 -- rosbags' WriterError, OSError, sqlite3
+        except Exception as exc:
             raise ValueError(f"cannot record bag {self.path}: {exc}") from exc
         self._connections = {}
         self.counts = {}

@@ -22,14 +22,13 @@ import math
 from array import array
 
 import numpy as np
-
 from builtin_interfaces.msg import Time
+from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
 from geometry_msgs.msg import Point, Vector3, Wrench
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 import flrs_core
-from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
 
 __all__ = [
     "ConversionError",

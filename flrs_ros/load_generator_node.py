@@ -54,25 +54,21 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 import rclpy
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.task import Future
-from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.serialization import serialize_message
-
+from flrs_interfaces.msg import ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import WrenchStamped
 from lifecycle_msgs.msg import State
 from lifecycle_msgs.srv import GetState
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from rclpy.task import Future
 
-from flrs_interfaces.msg import ContactForces, ContactGeometry
-from flrs_interfaces.srv import SolveGrasp
-
-from . import bags
+from . import bags, qos
 from . import conversions as conv
-from . import qos
 from .params import describe, packaged_defaults
 from .spin import spin_until_stopped
 

@@ -40,22 +40,20 @@ import sys
 import time
 
 import numpy as np
-
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from flrs_interfaces.msg import ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos_overriding_options import QoSOverridingOptions
-from rcl_interfaces.msg import SetParametersResult
-
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import WrenchStamped
 from visualization_msgs.msg import MarkerArray
 
 import flrs_core
-from flrs_interfaces.msg import ContactForces, ContactGeometry
-from flrs_interfaces.srv import SolveGrasp
 
 from . import conversions as conv
 from . import qos

@@ -44,12 +44,11 @@ import sys
 import time
 
 import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
-from rcl_interfaces.msg import SetParametersResult
-
-from geometry_msgs.msg import WrenchStamped
 
 from . import conversions as conv
 from . import qos

@@ -29,8 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import SEED_GRASPS, Grasp, solve
-from .. import exact
+from .. import SEED_GRASPS, Grasp, exact, solve
 from .common import Report, planar_wrenches, pyplot, save_figure, write_csv
 
 __all__ = ["TWO_CONTACT_RUNS", "two_contact_grasp", "run_two_contact", "cone_picture"]

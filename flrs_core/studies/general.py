@@ -29,8 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import certify, solve
-from .. import exact
+from .. import certify, exact, solve
 from ..random_grasps import random_instances
 from .common import Report, percentile, pyplot, save_figure, seed_iterations, write_csv
 

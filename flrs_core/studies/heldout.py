@@ -22,8 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import solve
-from .. import exact
+from .. import exact, solve
 from ..random_grasps import random_instances
 from .common import Report, percentile, pyplot, save_figure, write_csv
 

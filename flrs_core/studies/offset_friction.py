@@ -31,8 +31,7 @@ import math
 
 import numpy as np
 
-from .. import SEED_GRASPS, Grasp, solve
-from .. import exact
+from .. import SEED_GRASPS, Grasp, exact, solve
 from ..random_grasps import random_instances
 from .common import Report, planar_wrenches, pyplot, save_figure, write_csv
 

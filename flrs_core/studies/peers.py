@@ -34,8 +34,7 @@ import os
 
 import numpy as np
 
-from .. import certify, solve
-from .. import exact
+from .. import certify, exact, solve
 from ..random_grasps import random_instances
 from .baselines import NakamuraSQP, PyramidDAQP, QocoSolver
 from .common import Report, cpu_model, percentile, pyplot, save_figure, time_samples, write_csv

@@ -31,11 +31,9 @@ seeded), sorted by the optimum's norm: ``random_norm.png`` (Figure 7.9) and
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from .. import SEED_GRASPS, solve
-from .. import exact
+from .. import SEED_GRASPS, exact, solve
 from .baselines import NakamuraSQP, YoshikawaSQP
 from .common import (
     Report,

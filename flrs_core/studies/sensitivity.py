@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import SEED_GRASPS, Grasp, solve
-from .. import exact
+from .. import SEED_GRASPS, Grasp, exact, solve
 from .common import (
     Report,
     planar_angles,

@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import SEED_GRASPS, solve
-from .. import exact
+from .. import SEED_GRASPS, exact, solve
 from .common import Report, pyplot, save_figure, seed_iterations, write_csv
 
 __all__ = [

@@ -51,8 +51,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import SEED_GRASPS, solve, solve_batch
-from .. import exact
+from .. import SEED_GRASPS, exact, solve, solve_batch
 from .. import flrs as _flrs
 from ..random_grasps import random_instances
 from ..rule_bases import rule_base_genes, symmetric_rule_base

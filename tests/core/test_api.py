@@ -9,7 +9,8 @@ import types
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import flrs_core
 import flrs_core.frame
@@ -19,12 +20,12 @@ from flrs_core import (
     Grasp,
     SolveResult,
     Status,
+    api,
     certify,
     solve,
     solve_batch,
 )
 from flrs_core import _kernel as K
-from flrs_core import api
 from flrs_core.result import friction_margin, wrench_residual
 
 PLANAR = np.array(

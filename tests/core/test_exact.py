@@ -9,19 +9,18 @@ from __future__ import annotations
 import math
 import pickle
 
+import _reliability_helpers as H
 import numpy as np
 import pytest
 
 import flrs_core
-from flrs_core import exact
 from flrs_core import _dual_kernel as kern
+from flrs_core import exact
+from flrs_core.api import solve, solve_batch
 from flrs_core.errors import FLRSInputError
 from flrs_core.grasp import SEED_GRASPS, Grasp
 from flrs_core.random_grasps import random_instances
-from flrs_core.api import solve, solve_batch
 from flrs_core.result import BatchResult, Status, certify
-
-import _reliability_helpers as H
 
 MS = range(2, 11)
 PER_M = 30

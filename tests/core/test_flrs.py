@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import math
 
+import _reliability_helpers as H
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import flrs_core
 from flrs_core import SEED_GRASPS, Grasp, Status, certify, friction_margin, solve
 from flrs_core import flrs as F
 from flrs_core.grasp import contact_frame, sphere_grasp
-
-import _reliability_helpers as H
 
 PLANAR = [
     np.array([math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0])

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import warnings
 
+import _reliability_helpers as H
 import numpy as np
 
 import flrs_core
 from flrs_core import METHODS, FLRSInputError, Grasp, Status, solve, solve_batch
-
-import _reliability_helpers as H
 
 P4 = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
 N4 = -P4

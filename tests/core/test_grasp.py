@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flrs_core import FLRSInputError, Grasp, SEED_GRASPS, sphere_grasp
+from flrs_core import SEED_GRASPS, FLRSInputError, Grasp, sphere_grasp
 from flrs_core.grasp import (
     contact_frame,
     cross_product_matrix,

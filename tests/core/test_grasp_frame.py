@@ -21,15 +21,13 @@ random engagement and bi-directional contacts.
 
 from __future__ import annotations
 
-import math
-
+import _reliability_helpers as H
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from flrs_core import Grasp, Status, certify, exact, solve, solve_batch
-
-import _reliability_helpers as H
 
 PROFILE = dict(
     derandomize=True,
@@ -333,6 +331,7 @@ def test_moment_about_the_centroid_is_accurate_near_and_far():
     about eps of the result whether the centre is near (plain arithmetic) or 1e12 times
     the moment arm away (error-free products)."""
     from fractions import Fraction
+
     from flrs_core import _dual_kernel as kern
 
     rng = np.random.default_rng(4)

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import flrs_core
-from flrs_core import FLRSInputError, Grasp, SEED_GRASPS, certify, solve, solve_batch
+from flrs_core import SEED_GRASPS, FLRSInputError, Grasp, certify, exact, solve, solve_batch
 from flrs_core import _validation as v
-from flrs_core import exact
 
 Q1 = np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
 
@@ -155,7 +154,7 @@ def _twins(grasp):
     make = lambda: Grasp(
         grasp.positions,
         grasp.normals,
-        grasp.friction,  # noqa: E731
+        grasp.friction,
         engagement=grasp.engagement,
         bidirectional=grasp.bidirectional,
     )

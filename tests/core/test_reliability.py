@@ -16,17 +16,17 @@ from __future__ import annotations
 
 import math
 
+import _reliability_helpers as H
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import flrs_core
 import flrs_core.frame
 from flrs_core import METHODS, FLRSInputError, Grasp, Status, solve, solve_batch
 from flrs_core import _kernel as K
 from flrs_core import _validation as V
-
-import _reliability_helpers as H
 
 PROFILE = dict(
     derandomize=True,

@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from flrs_core import SEED_GRASPS, solve
-from flrs_core import exact
+from flrs_core import SEED_GRASPS, exact, solve
 from flrs_core.studies import STUDIES, cli
 from flrs_core.studies import baselines as B
 from flrs_core.studies.common import planar_wrenches

@@ -27,23 +27,22 @@ os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="flrs-ros-logs-"))
 # Kilted wheels serialize it as a subnormal: 1 arrives as 5e-324).
 os.environ["ROS_PYTHON_CHECK_FIELDS"] = "1"
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("flrs_interfaces.msg")
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from flrs_interfaces.msg import ContactForces, ContactGeometry  # noqa: E402
+from flrs_interfaces.srv import SolveGrasp  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from flrs_interfaces.msg import ContactForces, ContactGeometry  # noqa: E402
-from flrs_interfaces.srv import SolveGrasp  # noqa: E402
 from flrs_ros import qos  # noqa: E402
 
 KEEP_ALL_RELIABLE = qos.reliable(5000)

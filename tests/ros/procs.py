@@ -21,13 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 from node_procs import (
     ChildProcess,
-    fastdds_shm,
     installed_script,
-    leaked_shm,  # noqa: E402,F401
-    memory_mb,
-    own_shm,
-    ros_args,
-    shm_in_use,
+    leaked_shm,  # noqa: F401
 )
 
 #: Deadline [s] for a node process to start and say "ready" (or for the load generator
@@ -60,12 +55,12 @@ class LoopbackProbe:
 
     def __init__(self, env: dict, monkeypatch, *, commands: bool = True):
         import rclpy
+        from flrs_interfaces.msg import ContactForces
+        from geometry_msgs.msg import WrenchStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        from flrs_interfaces.msg import ContactForces
-        from geometry_msgs.msg import WrenchStamped
         from flrs_ros import qos
 
         for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):

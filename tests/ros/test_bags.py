@@ -11,20 +11,17 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import WAIT_S, assert_balances, stamp_ns
 
 pytest.importorskip("rosbags")
 
-from rclpy.parameter import Parameter  # noqa: E402
 
-from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from geometry_msgs.msg import WrenchStamped
+from test_load_generator import _generator, _run, solver  # noqa: F401 (fixture)
 
-from flrs_ros import bags  # noqa: E402
-from flrs_ros import conversions as conv  # noqa: E402
-from flrs_ros import load_generator_node as lg  # noqa: E402
-
-from test_load_generator import _generator, _run, solver  # noqa: E402,F401 (fixture)
+from flrs_ros import bags
+from flrs_ros import conversions as conv
+from flrs_ros import load_generator_node as lg
 
 pytestmark = pytest.mark.timeout(4 * WAIT_S)
 
@@ -249,9 +246,9 @@ def test_replay_record_and_replay_the_recording(
     np.testing.assert_array_equal([conv.wrench_to_array(i.msg) for i in sent], WRENCHES)
     (geo,) = [i for i in items if i.kind == "geometry"]
     assert geo.timestamp < sent[0].timestamp and len(geo.msg.contacts) == 4
-    from rosbags.rosbag2 import Reader
-    from rclpy.serialization import deserialize_message
     from flrs_interfaces.msg import ContactForces
+    from rclpy.serialization import deserialize_message
+    from rosbags.rosbag2 import Reader
 
     with Reader(tmp_path / "recorded") as reader:
         conns = [c for c in reader.connections if c.msgtype == bags.FORCES_TYPE]

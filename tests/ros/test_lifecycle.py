@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import WAIT_S, Harness, Probe, diag_values, stamp_ns
-
 from diagnostic_msgs.msg import DiagnosticStatus
 from flrs_interfaces.msg import ContactForces
 from lifecycle_msgs.msg import Transition
@@ -20,7 +18,6 @@ from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
 from test_solver_node import FOUR_FRICTION, FOUR_NORMALS, FOUR_POSITIONS, geometry
 
 pytestmark = pytest.mark.timeout(4 * WAIT_S)
@@ -151,6 +148,7 @@ def test_configure_then_activate_through_the_services(managed):
 
 def _solve_request(q):
     from flrs_interfaces.srv import SolveGrasp
+
     from flrs_ros import conversions as conv
 
     req = SolveGrasp.Request()
@@ -275,8 +273,8 @@ def _deletes_all(array) -> bool:
 def test_deactivate_clears_the_latched_markers(managed, ros_context):
     """contact_markers is latched: after deactivate a viewer, and one that subscribes
     only then, must not keep showing the forces of a node that no longer answers."""
-    from visualization_msgs.msg import MarkerArray
     from conftest import LATCHED
+    from visualization_msgs.msg import MarkerArray
 
     h = managed(autostart=True, command_timeout=0.0, marker_rate=20.0)
     h.wait_connected()

@@ -8,15 +8,12 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import SEED_FRICTION, SEED_NORMALS, SEED_POSITIONS, WAIT_S, assert_balances
-
+from flrs_interfaces.msg import ContactForces
+from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
-from geometry_msgs.msg import WrenchStamped
-from flrs_interfaces.msg import ContactForces
 
 from flrs_ros import load_generator_node as lg
 

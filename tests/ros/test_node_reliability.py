@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 import pytest
-
+import rclpy
 from conftest import (
     KEEP_ALL_RELIABLE,
     SEED_FRICTION,
@@ -37,28 +37,25 @@ from conftest import (
     forces_array,
     stamp_ns,
 )
-
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-
-from geometry_msgs.msg import WrenchStamped
 from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
-
-from flrs_ros import conversions as conv
+from geometry_msgs.msg import WrenchStamped
 from procs import (
     START_S,
     STOP_S,
     ChildProcess,
     LoopbackProbe,
-    leaked_shm,  # noqa: E402
+    leaked_shm,
     memory_mb,
     node_command,
     own_shm,
     ros_args,
 )
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from flrs_ros import conversions as conv
 
 NAN, INF = float("nan"), float("inf")
 RNG_SEED = 20240611

@@ -17,14 +17,13 @@ import subprocess
 import time
 
 import pytest
-
-from conftest import WAIT_S  # noqa: E402
+from conftest import WAIT_S
 from procs import (
     START_S,
     STOP_S,
     ChildProcess,
     LoopbackProbe,
-    fastdds_shm,  # noqa: E402
+    fastdds_shm,
     leaked_shm,
     node_command,
     ros_args,
@@ -184,6 +183,7 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     from geometry_msgs.msg import WrenchStamped
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
+
     from flrs_ros import qos
 
     probe = LoopbackProbe(child_env, monkeypatch, commands=False)

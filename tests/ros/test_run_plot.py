@@ -6,12 +6,10 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import WAIT_S
+from test_load_generator import _generator, _run, solver  # noqa: F401 (fixture)
 
 from flrs_ros import run_plot
-
-from test_load_generator import _generator, _run, solver  # noqa: F401 (fixture)
 
 pytestmark = pytest.mark.timeout(3 * WAIT_S)
 

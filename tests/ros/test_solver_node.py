@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import (
     SEED_FRICTION,
     SEED_NORMALS,
@@ -25,14 +24,12 @@ from conftest import (
     forces_array,
     stamp_ns,
 )
-
 from diagnostic_msgs.msg import DiagnosticStatus
+from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
+from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import Point, Vector3
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker
-
-from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
-from flrs_interfaces.srv import SolveGrasp
 
 from flrs_ros import conversions as conv
 from flrs_ros.params import find_config, packaged_defaults
@@ -1001,6 +998,7 @@ def test_two_hands_in_two_namespaces_from_one_params_file(ros_context, tmp_path)
     tell them apart."""
     from conftest import Harness, Probe
     from rclpy.executors import SingleThreadedExecutor
+
     from flrs_ros.solver_node import SolverNode
 
     params = tmp_path / "hands.yaml"

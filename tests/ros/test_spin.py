@@ -9,12 +9,10 @@ solver's timer does), deterministically, with a real rclpy context.
 from __future__ import annotations
 
 import pytest
-
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
-
 from std_msgs.msg import Empty
 
 from flrs_ros.spin import spin_until_stopped

@@ -14,15 +14,12 @@ import termios
 import time
 
 import pytest
-
 from conftest import WAIT_S, stamp_ns
+from geometry_msgs.msg import WrenchStamped
 from procs import START_S, STOP_S, node_command, ros_args
-
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
-from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import Joy
 
 from flrs_ros import qos
