@@ -178,7 +178,6 @@ def main(argv=None) -> int:
     rounds = max(1, args.rounds)
     t_start = time.perf_counter()
     pin = pin_one_core()
-    t0 = time.perf_counter()
     warm = flrs_core.warmup()
     print(f"machine : {platform.platform()}, Python {platform.python_version()}")
     print(f"cpu     : {cpu_model()} ({os.cpu_count()} logical), {pin}")

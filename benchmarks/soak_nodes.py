@@ -426,7 +426,7 @@ def main(argv=None) -> int:
             stats["restarts"] += 1
             spin_until(connected, 30.0)
     load_text = load.communicate(timeout=30)[0] if load.poll() is None else load.stdout.read()
-    for c, (future, q, m, started) in pending.items():
+    for future, _q, _m, _started in pending.values():
         spin_until(future.done, 5.0)
         if future.done():
             stats["service_answers"] += 1

@@ -228,7 +228,7 @@ def _plot(out, rep, data, frictions, offsets, laws):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), squeeze=False)
     mus = np.linspace(min(frictions), max(frictions), 100)
     styles = {"seed": ("r", "o"), "tuned": ("b", "s")}
-    for (rb, mode), (table, best) in data.items():
+    for (rb, mode), (_table, best) in data.items():
         ax = axes[0][0 if mode == "absolute" else 1]
         col, mk = styles.get(rb, ("k", "^"))
         law = laws[rb][mode]

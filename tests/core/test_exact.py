@@ -752,7 +752,7 @@ def _tables_by_definition(grasp):
 def test_grasp_tables_match_their_definitions(case):
     """The compiled per-grasp tables (geometry, weights, range split of W) against numpy."""
     rng = np.random.default_rng(3)
-    for trial in range(12):
+    for _ in range(12):
         m = int(rng.integers(2, 9))
         P = rng.normal(size=(m, 3))
         N = rng.normal(size=(m, 3))

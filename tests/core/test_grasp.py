@@ -88,7 +88,7 @@ def test_grasp_frames_follow_the_axis_choice_for_every_contact_at_once():
 
 
 def test_pseudoinverse_reproduces_reachable_wrenches():
-    for m, g in SEED_GRASPS.items():
+    for g in SEED_GRASPS.values():
         assert g.rank == 6
         Q = np.array([0.3, -0.2, 0.5, 0.1, 0.05, -0.2])
         np.testing.assert_allclose(g.grasp_matrix @ (g.pinv @ Q), Q, atol=1e-12)

@@ -172,7 +172,6 @@ def test_solve_and_solve_batch_agree(case, k):
             assert batch.converged[b] == r.converged
             assert batch.method[b] == r.method
             assert batch.fallbacks[b] == r.fallbacks
-            scale = max(1.0, float(np.abs(Qs[b]).max()))
             if method in ("flrs", "auto") and r.method == "flrs":
                 np.testing.assert_array_equal(batch.forces[b], r.forces)
                 assert batch.iterations[b] == r.iterations

@@ -311,6 +311,29 @@ def solver_harness(ros_context):
         assert_finite_outputs(h.probe.forces, h.probe.markers)
 
 
+@pytest.fixture
+def solver(ros_context):
+    """Factory: ``solver(**parameters)`` -> a bare SolverNode (the caller spins it);
+    shared by test_load_generator, test_bags and test_run_plot."""
+    from flrs_ros.solver_node import SolverNode
+
+    made = []
+
+    def make(**params):
+        node = SolverNode(
+            context=ros_context,
+            parameter_overrides=[
+                Parameter(k.replace("__", "."), value=v) for k, v in params.items()
+            ],
+        )
+        made.append(node)
+        return node
+
+    yield make
+    for n in made:
+        n.destroy_node()
+
+
 def non_finite_fields(msg, path: str = "") -> list:
     """Paths of the float fields of a message (recursively) that are NaN or inf."""
     bad = []

@@ -17,7 +17,7 @@ pytest.importorskip("rosbags")
 
 
 from geometry_msgs.msg import WrenchStamped
-from test_load_generator import _generator, _run, solver  # noqa: F401 (fixture)
+from test_load_generator import _generator, _run
 
 from flrs_ros import bags
 from flrs_ros import conversions as conv

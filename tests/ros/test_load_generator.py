@@ -98,27 +98,6 @@ def _read(path):
         return list(csv.DictReader(fh))
 
 
-@pytest.fixture
-def solver(ros_context):
-    from flrs_ros.solver_node import SolverNode
-
-    made = []
-
-    def make(**params):
-        node = SolverNode(
-            context=ros_context,
-            parameter_overrides=[
-                Parameter(k.replace("__", "."), value=v) for k, v in params.items()
-            ],
-        )
-        made.append(node)
-        return node
-
-    yield make
-    for n in made:
-        n.destroy_node()
-
-
 def test_planar_run_topic_answer_every_command(ros_context, solver, tmp_path, capsys):
     s = solver(answer_every_command=True, command_timeout=0.0)
     gen = _generator(ros_context, tmp_path, rate=200.0)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import WAIT_S
-from test_load_generator import _generator, _run, solver  # noqa: F401 (fixture)
+from test_load_generator import _generator, _run
 
 from flrs_ros import run_plot
 

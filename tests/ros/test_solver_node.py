@@ -563,7 +563,7 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
     rng = np.random.default_rng(4)
     P, N = FOUR_POSITIONS.copy(), FOUR_NORMALS.copy()
     warm_its, cold_its = [], []
-    for step in range(8):  # each step moves every contact 1 % of the size, turns 0.01 rad
+    for _ in range(8):  # each step moves every contact 1 % of the size, turns 0.01 rad
         P = P + rng.normal(size=P.shape) * 0.01 * 0.05 / np.sqrt(3)
         N = N + rng.normal(size=N.shape) * 0.01 / np.sqrt(3)
         N = N / np.linalg.norm(N, axis=1, keepdims=True)
@@ -1019,7 +1019,7 @@ def test_two_hands_in_two_namespaces_from_one_params_file(ros_context, tmp_path)
             executor.add_node(node)
             executor.add_node(probe)
             hands[ns] = Harness(ros_context, executor, node, probe)
-        for ns, h in hands.items():
+        for h in hands.values():
             assert h.node.get_parameter("method").value == "optimal"
             h.wait_connected()
         left = hands["left_hand"].answer(hands["left_hand"].probe.send(Q1))
