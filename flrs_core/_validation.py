@@ -39,7 +39,7 @@ def real_array(value, name: str, *, shape=None, ndim=None, limit=None, finite=Tr
     refuse_masked(value, name)
     try:
         arr = np.asarray(value)
-    except Exception as exc:  # ragged lists and the like
+    except Exception as exc:  # noqa: BLE001 (ragged lists and the like)
         raise FLRSInputError(
             name, f"could not be read as an array of real numbers ({exc})"
         ) from None

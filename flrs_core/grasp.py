@@ -226,7 +226,7 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
     v.refuse_masked(friction, "friction")
     try:
         scalar_friction = np.ndim(friction) == 0 and not isinstance(friction, (str, bytes))
-    except Exception as exc:  # ragged lists, objects that refuse conversion
+    except Exception as exc:  # noqa: BLE001 (ragged lists, objects that refuse conversion)
         raise FLRSInputError("friction", f"could not be read as real numbers ({exc})") from None
     if scalar_friction:
         mu_val = v.real_scalar(
@@ -258,7 +258,7 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         v.refuse_masked(bidirectional, "bidirectional")
         try:
             b_in = np.asarray(bidirectional)
-        except Exception as exc:  # ragged lists and the like
+        except Exception as exc:  # noqa: BLE001 (ragged lists and the like)
             raise FLRSInputError(
                 "bidirectional", f"could not be read as an array of booleans ({exc})"
             ) from None

@@ -655,7 +655,7 @@ class LoadGeneratorNode(Node):
         for name, namespace in self.get_node_names_and_namespaces():
             try:
                 services = self.get_service_names_and_types_by_node(name, namespace)
-            except Exception:  # the node left the graph meanwhile
+            except Exception:  # noqa: BLE001 (the node left the graph meanwhile)
                 continue
             if any(service == wanted for service, _ in services):
                 found.append((namespace, name))

@@ -42,7 +42,7 @@ def _candidates(filename: str):
             from ament_index_python.packages import get_package_share_directory
 
             yield Path(get_package_share_directory(PACKAGE)) / "config" / filename
-        except Exception:  # not installed in the ament index: fine, it is optional
+        except Exception:  # noqa: BLE001 (not in the ament index: fine, it is optional)
             return
 
 

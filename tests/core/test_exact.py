@@ -626,7 +626,10 @@ def test_weights_match_clarabel_and_shift_load():
     np.testing.assert_allclose(r.forces, rc.forces, atol=1e-5)
     assert abs(r.force_norm - rc.force_norm) <= 1e-6 * rc.force_norm
     assert np.linalg.norm(r.forces[j]) < np.linalg.norm(base.forces[j])
-    objective = lambda F: float(np.sum(w * np.sum(F**2, axis=1)))
+
+    def objective(F):
+        return float(np.sum(w * np.sum(F**2, axis=1)))
+
     assert objective(r.forces) <= objective(base.forces) + 1e-12
 
 

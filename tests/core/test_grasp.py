@@ -237,7 +237,7 @@ def _as_float64_arrays(kwargs):
     for k, x in kwargs.items():
         try:
             a = np.asarray(x)
-        except Exception:
+        except Exception:  # noqa: BLE001 (whatever numpy refuses, the oracle refuses too)
             a = None
         out[k] = (
             a.astype(np.float64)

@@ -151,13 +151,16 @@ def test_masked_arrays_are_refused_for_wrenches_and_options():
 # --------------------------------------------------------------------------------------
 def _twins(grasp):
     """Two new grasps with the same numbers (each has its own caches and solver state)."""
-    make = lambda: Grasp(
-        grasp.positions,
-        grasp.normals,
-        grasp.friction,
-        engagement=grasp.engagement,
-        bidirectional=grasp.bidirectional,
-    )
+
+    def make():
+        return Grasp(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            engagement=grasp.engagement,
+            bidirectional=grasp.bidirectional,
+        )
+
     return make(), make()
 
 
