@@ -84,7 +84,8 @@ def print_table(title, rows):
     )
     for name, ok, total, mean, p90, mx, gmed, gp90, common in rows:
         print(
-            f"{name:<14} | {ok:5d}/{total:<5d} {ok / total:6.1%} | {mean:8.2f} / {p90:4.0f} / {mx:4.0f} | "
+            f"{name:<14} | {ok:5d}/{total:<5d} {ok / total:6.1%} | {mean:8.2f} / {p90:4.0f} / "
+            f"{mx:4.0f} | "
             f"{gmed:7.2%} / {gp90:7.2%} ({common})"
         )
 
@@ -100,7 +101,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     flrs_core.warmup()
     print(
-        f"machine: {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
+        f"machine: {cpu_model()}, {os.cpu_count()} logical cores; Python "
+        f"{platform.python_version()}, "
         f"numpy {np.__version__}"
     )
     Qs = planar_wrenches()

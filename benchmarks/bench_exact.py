@@ -356,7 +356,8 @@ def main(argv=None):
         print(
             f"{m:>3} {len(insts):>4} {med['o']:>6.2f} /{p99['o']:>6.1f} "
             f"{med['c']:>7.1f} /{p99['c']:>7.1f} {med['cr']:>7.1f} /{p99['cr']:>7.1f} "
-            f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wmax:>6.2f} {wp99:>6.1f} "
+            f"{med['q']:>7.1f} /{p99['q']:>7.1f} {ratio:>6.1f} {warm:>6.2f} {wmax:>6.2f} "
+            f"{wp99:>6.1f} "
             f"{wit:>5.2f} {fallbacks:>4}/{scanned:<5}"
         )
 

@@ -137,7 +137,8 @@ def preset_cost(wrenches, rounds) -> float:
     tuned/seed ratio of the per-update times.
     """
     print(
-        f"{'preset':>7} | {'grasp':>5} | {'med us':>7} | {'updates':>7} | {'us/update':>9} | {'tuned/seed':>10}"
+        f"{'preset':>7} | {'grasp':>5} | {'med us':>7} | {'updates':>7} | {'us/update':>9} | "
+        f"{'tuned/seed':>10}"
     )
     worst = 0.0
     for m in (3, 4, 5):
@@ -155,7 +156,8 @@ def preset_cost(wrenches, rounds) -> float:
         worst = max(worst, ratio)
         for name in times:
             print(
-                f"{name:>7} | m={m:<3} | {float(np.median(times[name])):7.2f} | {ups[name] - 1:7.2f} | "
+                f"{name:>7} | m={m:<3} | {float(np.median(times[name])):7.2f} | "
+                f"{ups[name] - 1:7.2f} | "
                 f"{per[name]:9.3f} | {ratio if name == 'tuned' else 1.0:10.2f}"
             )
     return worst
@@ -188,7 +190,8 @@ def main(argv=None) -> int:
     big = np.tile(wrenches, (BIG_BATCH, 1))
 
     header = (
-        f"{'grasp':>5} | {'FLRS med us':>11} {'p99 us':>8} | {'Clarabel med us':>15} {'p99 us':>8} | "
+        f"{'grasp':>5} | {'FLRS med us':>11} {'p99 us':>8} | {'Clarabel med us':>15} "
+        f"{'p99 us':>8} | "
         f"{'ratio':>6} | {'batch72 /s':>11} {'batch7200 /s':>12} | {'conv':>5} {'max it':>6}"
     )
     print()
@@ -228,7 +231,8 @@ def main(argv=None) -> int:
         ratio = c_med / f_med
         print(
             f"{m:>5} | {f_med:11.2f} {f_p99:8.2f} | {c_med:15.1f} {c_p99:8.1f} | {ratio:6.1f} | "
-            f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 {int(res.iterations.max()):>6}"
+            f"{batch72:11.0f} {batch_big:12.0f} | {int(res.converged.sum()):>2}/72 "
+            f"{int(res.iterations.max()):>6}"
         )
         slowest.append(
             f"{m} contacts: FLRS {max(np.median(x) for x in r['flrs']):.2f} us, "

@@ -138,7 +138,8 @@ def main(argv=None) -> int:
     print("worst cases (time, seed, m, kind, log10|Q|, status, iterations):")
     for name, w in worst_case.items():
         print(
-            f"  {name:<10} {w[0] * 1e3:.3f} ms seed={w[1]} m={w[2]} {w[3]} {w[4]:+.1f} {w[5]} it={w[6]}"
+            f"  {name:<10} {w[0] * 1e3:.3f} ms seed={w[1]} m={w[2]} {w[3]} {w[4]:+.1f} {w[5]} "
+            f"it={w[6]}"
         )
     bad = {
         "invalid but claimed valid": invalid,

@@ -727,7 +727,9 @@ def _remove_null(model, S, r):
 
 @njit(cache=True, error_model="numpy")
 def _certificate_quality(model, shift, S, rq, rd):
-    """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``; see :func:`certificate_quality`."""
+    """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``.
+
+    See :func:`certificate_quality`."""
     m = int(model[O_M])
     d0 = S[rd, 0]
     d1 = S[rd, 1]
@@ -1708,10 +1710,10 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
     ``margins`` (m,) [N], ``dual`` (6,) and the unit certificate (6,) (zeros unless
     infeasible).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
-    6, or a component of Q exceeds the model's wrench limit.  ``slot`` is ``NO_SLOT`` (and nothing is solved) when every slot of the page is
-    taken, ``BAD_PAGE`` when the model's length does not match its page header.  The slot
-    is claimed here, while the kernel holds the GIL, so that no two calls, from any
-    threads, ever write to the same one.
+    6, or a component of Q exceeds the model's wrench limit.  ``slot`` is ``NO_SLOT`` (and nothing
+    is solved) when every slot of the page is taken, ``BAD_PAGE`` when the model's length does not
+    match its page header.  The slot is claimed here, while the kernel holds the GIL, so that no two
+    calls, from any threads, ever write to the same one.
     """
     model = _borrowed(model)
     n = model.shape[0]
@@ -1770,8 +1772,9 @@ def dual_newton_unchecked():
     exactly :func:`_signature`'s types - a C-contiguous float64 model, float64 1-d ``Q``
     and ``l0`` (native byte order, any strides), a float, an int and a float - because
     the entry only compares an array's item size: an int64 array is read as float64
-    bits, and an array of another ndim is accepted with its own shape and strides.  :func:`flrs_core.exact.solve_optimal` calls it only after identity tests
-    on the dtype and ndim, and the dispatcher otherwise.
+    bits, and an array of another ndim is accepted with its own shape and strides.
+    :func:`flrs_core.exact.solve_optimal` calls it only after identity tests on the dtype and ndim,
+    and the dispatcher otherwise.
     """
     d = dual_newton()
     try:  # (numba's compile result of the one signature; not a documented interface)

@@ -32,8 +32,8 @@ relative_offset : bool, default False
     offset does not change when the origin moves, the grasp turns or the unit of length
     changes): the offset used is ``convergence_offset * ||Q''||`` [N].  FLRS is then
     scale invariant: ``solve(g, c Q)`` gives ``c`` times the forces of ``solve(g, Q)``
-    (exactly for powers of two, to rounding otherwise) when ``stability_offset`` is 0.  The stability offset stays absolute (it comes from a
-    disturbance bound, eq. A.6).
+    (exactly for powers of two, to rounding otherwise) when ``stability_offset`` is 0.  The
+    stability offset stays absolute (it comes from a disturbance bound, eq. A.6).
 stability_offset : float in [0, 1e50], default 0.0 [N]
     f_c, the contact-stability cone offset (appendix A.2, ``fc_x``); see
     :func:`flrs_core.flrs.stability_offset_from_disturbance` for eq. (A.6).  The stop
@@ -623,8 +623,8 @@ def _check_fallback_values(grasp, fb: dict) -> None:
 
     The exact solver checks its own options; we let it, once, on a dry run with the
     zero wrench (a few microseconds) and remember the option set that passed, keyed by
-    the solver function, the number of contacts (``weights`` is (m,)) and the option values (arrays by their
-    bytes; a finite float64 (6,) ``warm_start``, new every control tick, only by its
+    the solver function, the number of contacts (``weights`` is (m,)) and the option values (arrays
+    by their bytes; a finite float64 (6,) ``warm_start``, new every control tick, only by its
     type).  A bad value raises FLRSInputError from this call.
     """
     parts = []

@@ -208,8 +208,8 @@ def to_object(frame: np.ndarray, vector_local: np.ndarray) -> np.ndarray:
 def cone_violation(force: np.ndarray, normal: np.ndarray, mu: float, offset: float = 0.0) -> float:
     """``fc_check`` of ``f_sol.m`` (eq. 2.32), for the cone moved inward by ``offset``.
 
-    ``g = f - offset n``; the value ``-n . g + eta ||g||``, ``eta = 1 / sqrt(1 + mu^2)``, is positive iff
-    ``g`` lies outside the Coulomb cone ``n . g >= ||g|| / sqrt(1 + mu^2)``.  With
+    ``g = f - offset n``; the value ``-n . g + eta ||g||``, ``eta = 1 / sqrt(1 + mu^2)``, is
+    positive iff ``g`` lies outside the Coulomb cone ``n . g >= ||g|| / sqrt(1 + mu^2)``.  With
     ``offset = f_c`` (eq. A.6) this is the contact-stability cone of appendix A.2.
 
     Parameters
@@ -568,7 +568,9 @@ def controlling_contact(increment: np.ndarray, errors: np.ndarray) -> int:
 
     Examples
     --------
-    >>> controlling_contact(np.array([[1.0, 0, 0], [0, 1.0, 0]]), np.array([[0.5, 0, 0], [0, 2.0, 0]]))
+    >>> controlling_contact(
+    ...     np.array([[1.0, 0, 0], [0, 1.0, 0]]), np.array([[0.5, 0, 0], [0, 2.0, 0]])
+    ... )
     1
     """
     best, L = 0.0, -1

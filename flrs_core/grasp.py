@@ -522,7 +522,8 @@ class Grasp:
 
     def __repr__(self) -> str:
         return (
-            f"Grasp(m={self._m}, rank={self.rank}, friction={np.array2string(self._friction, precision=3)}, "
+            f"Grasp(m={self._m}, rank={self.rank}, "
+            f"friction={np.array2string(self._friction, precision=3)}, "
             f"engagement={np.array2string(self._engagement, precision=3)}, "
             f"bidirectional={np.array2string(self._bidirectional)})"
         )

@@ -130,7 +130,9 @@ def symmetric_rule_base(genes) -> np.ndarray:
 
 
 def rule_base_genes(rule_base) -> np.ndarray:
-    """The 28 upper-triangle entries of a (7, 7) rule base (inverse of :func:`symmetric_rule_base`)."""
+    """The 28 upper-triangle entries of a (7, 7) rule base.
+
+    The inverse of :func:`symmetric_rule_base`."""
     return np.asarray(rule_base, dtype=np.int64)[_UPPER].copy()
 
 

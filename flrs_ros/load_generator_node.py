@@ -40,8 +40,8 @@ both went, and exits:
 parameters were bad.  A recording that fails during the run (disk full) is logged once,
 stopped and closed; the run goes on, and the summary's ``recorded`` row says that it
 failed and why.  Like a CSV that cannot be written, it does not change the exit code,
-which says how the solver answered.  Stopped by SIGINT or SIGTERM it summarizes what it sent (same exit
-codes); stopped before its first command it exits 0.
+which says how the solver answered.  Stopped by SIGINT or SIGTERM it summarizes what it sent (same
+exit codes); stopped before its first command it exits 0.
 """
 
 from __future__ import annotations
@@ -336,8 +336,9 @@ def format_summary(s: dict, *, title: str, csv_path, extra=()) -> str:
             "gaps",
             "none"
             if not s.get("gaps")
-            else f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, {s['gap_commands']} commands lost "
-            f"in gaps; answers {'resumed' if s['recovered'] else 'did not resume'})",
+            else f"{s['gaps']} (longest {s['longest_gap_s']:.3f} s, "
+            f"{s['gap_commands']} commands lost in gaps; "
+            f"answers {'resumed' if s['recovered'] else 'did not resume'})",
         ),
         ("csv", str(csv_path)),
         *extra,

@@ -2,9 +2,9 @@
 
 Publishes ``wrench`` (geometry_msgs/WrenchStamped; reliable, depth 10) at a fixed
 ``rate`` [Hz] (a late tick also publishes the periods it missed, at most
-``MAX_CATCH_UP``), stamped with the node's clock (strictly increasing), with ``header.frame_id = frame_id`` (empty:
-the solver's geometry frame).  Every value it puts into a message is a Python float
-(with the Kilted wheels an int in a float64 field is serialized with the wrong bits).
+``MAX_CATCH_UP``), stamped with the node's clock (strictly increasing), with ``header.frame_id =
+frame_id`` (empty: the solver's geometry frame).  Every value it puts into a message is a Python
+float (with the Kilted wheels an int in a float64 field is serialized with the wrong bits).
 
 ``mode: keyboard`` (default) reads single keys from the terminal on stdin (no echo, no
 Enter; restored on exit, however the node ends)::

@@ -3,12 +3,13 @@
 Usage::
 
     flrs-study all --out DIR [--quick]
-    flrs-study planar|random|offset|friction|two-contact|transitions|general|peers|offset-friction|tuned
-               --out DIR [--quick]
+    flrs-study STUDY --out DIR [--quick]
     flrs-study tune --out DIR [--quick] [--resume] [--workers N] [--seed S] [--algorithm ga|de] ...
 
-``--quick`` is a reduced version (fewer timing repeats, fewer random instances, a shorter
-offset sweep) for tests; the figures and files are the same.  A short text summary is
+STUDY is one of planar, random, offset, friction, two-contact, transitions, general,
+peers, offset-friction, tuned.  ``--quick`` is a reduced version (fewer timing repeats,
+fewer random instances, a shorter offset sweep) for tests; the figures and files are the
+same.  A short text summary is
 printed; ``flrs-study all`` ends with the list of files written.  Without the
 ``studies`` extra (matplotlib, qoco, daqp) a study stops with a one-line error naming
 the install command and exit status 2.
@@ -101,7 +102,10 @@ def run_study(name: str, out, quick: bool = False):
 
 def _add_tune_parser(sub) -> None:
     """``tune``: the rule-base search (:mod:`.tune`); not part of ``all`` (it is a search)."""
-    text = "evolutionary search over the 7 x 7 rule base (seed section 8.2); writes tuned_rule_base.json"
+    text = (
+        "evolutionary search over the 7 x 7 rule base (seed section 8.2); "
+        "writes tuned_rule_base.json"
+    )
     s = sub.add_parser("tune", help=text, description=text)
     s.add_argument(
         "--out", required=True, type=Path, help="output directory (created); holds the checkpoint"

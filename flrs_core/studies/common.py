@@ -119,7 +119,9 @@ def percentile(x, q) -> float:
 
 
 def write_csv(path: Path, header, rows) -> Path:
-    """Write ``rows`` (iterables) under ``header`` to ``path``; floats with 10 significant digits."""
+    """Write ``rows`` (iterables) under ``header`` to ``path``.
+
+    Floats are written with 10 significant digits."""
     path = Path(path)
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)

@@ -139,16 +139,21 @@ def run_general(out, quick=False, count=None, seed=GENERAL_SEED) -> Report:
         )
         if not feas:
             rep.say(
-                f"m={m:2d}: feasible 0/{count} (random wrenches are outside the rank-{5 if m == 2 else 6} "
-                f"grasp's reach); auto: {auto_infeasible} infeasible with certificate, {auto_other} other"
+                f"m={m:2d}: feasible 0/{count} (random wrenches are outside the "
+                f"rank-{5 if m == 2 else 6} "
+                f"grasp's reach); auto: {auto_infeasible} infeasible with certificate, "
+                f"{auto_other} other"
             )
             continue
         rep.say(
-            f"m={m:2d}: feasible {feas}/{count}, FLRS solves {share:6.1%} (cap 300: {share300:6.1%}; "
+            f"m={m:2d}: feasible {feas}/{count}, FLRS solves {share:6.1%} (cap 300: "
+            f"{share300:6.1%}; "
             f"rest: {capped} capped, {stalled} stalled), iterations med/p90/max "
-            f"{percentile(its, 50):.0f}/{percentile(its, 90):.0f}/{(max(its) if its else np.nan):.0f}, "
+            f"{percentile(its, 50):.0f}/{percentile(its, 90):.0f}/"
+            f"{(max(its) if its else np.nan):.0f}, "
             f"norm gap med/p90/max {percentile(gaps, 50):.1%}/{percentile(gaps, 90):.1%}/"
-            f"{(max(gaps) if gaps else np.nan):.1%}; auto: {auto_flrs} FLRS + {auto_fallback} fallback, "
+            f"{(max(gaps) if gaps else np.nan):.1%}; auto: {auto_flrs} FLRS + {auto_fallback} "
+            "fallback, "
             f"{auto_infeasible} infeasible, {auto_other} other"
         )
     header = [

@@ -129,8 +129,10 @@ def run_heldout(out, quick=False, count=None, seed=HELDOUT_SEED) -> Report:
         )
     t = summary["tuned"]
     rep.say(
-        f"floors (tuned, dX 0.05): share >= 95 %: {'met' if t[0] >= 0.95 else 'NOT met'} ({t[0]:.1%}); "
-        f"median gap <= 3 %: {'met' if t[1] <= 0.03 else 'NOT met'} ({t[1]:.1%}); mean updates <= seed's "
+        f"floors (tuned, dX 0.05): share >= 95 %: {'met' if t[0] >= 0.95 else 'NOT met'} "
+        f"({t[0]:.1%}); "
+        f"median gap <= 3 %: {'met' if t[1] <= 0.03 else 'NOT met'} ({t[1]:.1%}); mean updates <= "
+        "seed's "
         f"on both-converged: {'met' if t[2] <= summary['seed'][2] else 'NOT met'} "
         f"({t[2]:.2f} vs {summary['seed'][2]:.2f})"
     )
@@ -222,9 +224,12 @@ def _plot_failures(out, rep, feat, conv):
         return float(x.mean()) if x.size else float("nan")
 
     rep.say(
-        f"tuned failures: {fail.sum()} of {fail.size}; failure share {lo:.0%} in the lowest octile of "
-        f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided {mean(fail[fam == 'one-sided']):.0%} vs "
-        f"spread {mean(fail[fam == 'spread']):.0%}; {np.sum(fail & t300)} of them converge within 300 updates"
+        f"tuned failures: {fail.sum()} of {fail.size}; failure share {lo:.0%} in the lowest "
+        "octile of "
+        f"||F_opt||/||Q|| and {hi:.0%} in the highest; one-sided "
+        f"{mean(fail[fam == 'one-sided']):.0%} vs "
+        f"spread {mean(fail[fam == 'spread']):.0%}; {np.sum(fail & t300)} of them converge within "
+        "300 updates"
     )
     rep.data["failures"] = {
         "octile_share": share.tolist(),

@@ -181,7 +181,10 @@ def run_offset_friction(out, quick=False, count=None, rule_bases=None) -> Report
         )
     )
     doc = {
-        "what": "convergence_offset='auto': dX(mu) = clip(a mu^b, low, high) at the grasp's mean friction",
+        "what": (
+            "convergence_offset='auto': dX(mu) = clip(a mu^b, low, high) "
+            "at the grasp's mean friction"
+        ),
         "source": "flrs-study offset-friction" + (" --quick" if quick else ""),
         "gap_bound": GAP_BOUND,
         "cost": f"mean updates, failures counted as {CAP + 1}",

@@ -23,9 +23,9 @@ Each solver's answers are checked with :func:`flrs_core.certify` (``valid``: W F
 compared with the exact optimum (relative norm gap).  SLSQP on the unshifted cone ends
 on the cone boundary with violations up to ~1e-4 N, which strict certification rejects
 (the reason the seed shifted the cone for its practical Nakamura); the pyramid QP can be
-infeasible where the cone problem is not (the pyramid is smaller).  Files: ``peers.csv``, ``peers.png``.
-The process is pinned to one core with ``os.sched_setaffinity`` (restored afterwards);
-the CPU model is printed.
+infeasible where the cone problem is not (the pyramid is smaller).  Files: ``peers.csv``,
+``peers.png``. The process is pinned to one core with ``os.sched_setaffinity`` (restored
+afterwards); the CPU model is printed.
 """
 
 from __future__ import annotations
@@ -123,7 +123,8 @@ def run_peers(out, quick=False, counts=None, pin=True) -> Report:
     try:
         cpu = cpu_model()
         rep.say(
-            f"machine: {cpu}; pinned to CPU {sorted(os.sched_getaffinity(0)) if pin else 'not pinned'}"
+            f"machine: {cpu}; pinned to CPU "
+            f"{sorted(os.sched_getaffinity(0)) if pin else 'not pinned'}"
         )
         rows = []
         table = {}
@@ -207,8 +208,8 @@ def run_peers(out, quick=False, counts=None, pin=True) -> Report:
             wm = min(by[(m, s)][9] for m in counts)
             cl = sum(by[(m, s)][10] for m in counts)
             rep.say(
-                f"  {s}: solver reports success {cl}/{ns}, certified valid {vs}/{ns} (worst friction "
-                f"margin {wm:.2g} N); norm gap to the exact "
+                f"  {s}: solver reports success {cl}/{ns}, certified valid {vs}/{ns} (worst "
+                f"friction margin {wm:.2g} N); norm gap to the exact "
                 f"optimum of the valid ones: median over m {gmed:.2%}, max {gm:.2%}"
             )
         plt = pyplot()

@@ -284,7 +284,8 @@ def run_planar(out, quick=False, counts=(3, 4, 5)) -> Report:
             ]
         )
         rep.say(
-            f"m={m}: FLRS converged {conv}/72, RMS iterations {rms(data['flrs_iterations_seed']):.2f} "
+            f"m={m}: FLRS converged {conv}/72, RMS iterations "
+            f"{rms(data['flrs_iterations_seed']):.2f} "
             f"(seed count), RMS time FLRS {rms(data['t_flrs_us']):.1f} us, exact "
             f"{rms(data['t_optimal_us']):.1f} us, SLSQP {rms(data['t_sqp_us']):.0f} us "
             f"(ftol 1e-4: {rms(data['t_sqp_loose_us']):.0f} us)"
@@ -292,7 +293,8 @@ def run_planar(out, quick=False, counts=(3, 4, 5)) -> Report:
         num = rms(data["t_sqp_numeric_us"]) / rms(data["t_flrs_us"])
         num_txt = f", numeric gradients {num:.0f}" if np.isfinite(num) else ""
         rep.say(
-            f"      time ratio SLSQP/FLRS {ratio:.0f} (ftol 1e-4: {ratio_loose:.0f}{num_txt}) vs the seed's "
+            f"      time ratio SLSQP/FLRS {ratio:.0f} (ftol 1e-4: {ratio_loose:.0f}{num_txt}) vs "
+            "the seed's "
             f"FPO ratio {SEED_FLOP_RATIOS[m]}; norm gap FLRS - optimum: RMS {rms(gap):.4f} N, "
             f"max {np.max(gap):.4f} N; SLSQP admissible {rms_rows[-1][16]}/{rms_rows[-1][18]} "
             f"(ftol 1e-4: {rms_rows[-1][17]}/{rms_rows[-1][18]})"
@@ -412,7 +414,8 @@ def run_random(out, quick=False, seed=RANDOM_SEED) -> Report:
     rep.data["summary"] = {"ratio": ratio, "converged": conv}
     rep.say(
         f"5 contacts, 72 random wrenches (seed {seed}): FLRS converged {conv}/72 (seed: all), "
-        f"RMS iterations {rms(data['flrs_iterations_seed']):.2f}, time ratio SLSQP/FLRS {ratio:.0f} "
+        f"RMS iterations {rms(data['flrs_iterations_seed']):.2f}, time ratio SLSQP/FLRS "
+        f"{ratio:.0f} "
         f"(loose {ratio_loose:.0f}) vs seed FPO ratio {SEED_RANDOM_FLOP_RATIO}; norm gap RMS "
         f"{rms(gap):.4f} N, max {np.nanmax(gap):.4f} N"
     )

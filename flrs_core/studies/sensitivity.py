@@ -219,7 +219,8 @@ def run_friction(out, quick=False) -> Report:
     for mu, d in per_mu.items():
         rep.say(
             f"mu={mu}: converged {int(d['ok'].sum())}/72, RMS iterations {rms(d['it']):.2f} "
-            f"(x{rms(d['it']) / base_it:.2f}), RMS time {rms(d['t']):.1f} us (x{rms(d['t']) / base_t:.2f}); "
+            f"(x{rms(d['it']) / base_it:.2f}), RMS time {rms(d['t']):.1f} us "
+            f"(x{rms(d['t']) / base_t:.2f}); "
             f"seed RMS FPOs {SEED_RMS_FPOS[mu]} (x{SEED_RMS_FPOS[mu] / SEED_RMS_FPOS[0.4]:.2f})"
         )
     return rep

@@ -138,7 +138,8 @@ def run_transitions(out, quick=False) -> Report:
     rep.say(
         f"{k} states: FLRS converged {conv}/{k}, iterations (seed count) max {max(its)}; "
         f"norm(F) {np.linalg.norm(Ff[0]):.3f} N -> {np.linalg.norm(Ff[-1]):.3f} N "
-        f"(optimum {np.linalg.norm(Fo[0]):.3f} -> {np.linalg.norm(Fo[-1]):.3f}); largest step change "
+        f"(optimum {np.linalg.norm(Fo[0]):.3f} -> {np.linalg.norm(Fo[-1]):.3f}); largest step "
+        "change "
         f"||dF|| {jumps:.3f} N"
     )
     return rep

@@ -170,7 +170,8 @@ class Score(NamedTuple):
     def line(self) -> str:
         return (
             f"J={self.fitness:.5f} share {self.share:6.2%} ({self.converged}/{self.instances}) "
-            f"gap mean/med {self.mean_gap:6.2%}/{self.median_gap:6.2%} it {self.mean_iterations:5.2f} "
+            f"gap mean/med {self.mean_gap:6.2%}/{self.median_gap:6.2%} it "
+            f"{self.mean_iterations:5.2f} "
             f"seed-fail {self.seed_failures} | both-conv it {self.both_iterations:5.2f} "
             f"(seed {self.seed_both_iterations:5.2f})"
         )
@@ -556,7 +557,8 @@ def run_search(
         while state["generation"] < cfg.generations:
             if time_limit is not None and state["elapsed"] >= time_limit:
                 progress(
-                    f"tune: time limit {time_limit:.0f} s reached at generation {state['generation']}"
+                    f"tune: time limit {time_limit:.0f} s reached at generation "
+                    f"{state['generation']}"
                 )
                 break
             if cfg.algorithm == "ga":
@@ -645,7 +647,9 @@ def _write_outputs(
             },
             "score": b._asdict(),
             "seed_rule_base_score": s0._asdict(),
-            "machine": f"{cpu_model()} ({os.cpu_count()} logical), Python {platform.python_version()}",
+            "machine": (
+                f"{cpu_model()} ({os.cpu_count()} logical), Python {platform.python_version()}"
+            ),
             "date": time.strftime("%Y-%m-%d"),
         },
     }

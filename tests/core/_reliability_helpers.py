@@ -3,8 +3,8 @@
 Nothing here trusts a number that flrs_core computed: validity is recomputed from the
 grasp's positions, normals, friction, engagement and bi-directional flags with plain
 numpy and exact rational arithmetic (the wrench residual, in the grasp's own frame, as
-issue #12 defines validity), and feasibility is decided by a linear program (scipy HiGHS) on friction
-pyramids, not by any solver of flrs_core.
+issue #12 defines validity), and feasibility is decided by a linear program (scipy HiGHS) on
+friction pyramids, not by any solver of flrs_core.
 
 * A pyramid *inscribed* in every cone (edges on the cone) is a subset of the cone: if
   the LP on it is feasible, the cone problem is feasible.  We ask for more (every edge
@@ -339,8 +339,9 @@ def exact_certificate_problems(grasp, wrench, d, tol=1e-6):
     """:func:`certificate_problems` without the cancellation of far-away moments:
     ``y_i = W_i^T d = d_f + d_m x p_i`` and ``d . Q`` are computed exactly (rational
     arithmetic on the given doubles) and the polar-cone test is relative to ``||d''||``,
-    d in the grasp's frame (:func:`grasp_frame`), so that a certificate of a grasp 1e6 grasp sizes from the origin (where
-    ``d_f`` nearly cancels ``d_m x p_i``) is judged as one near the origin."""
+    d in the grasp's frame (:func:`grasp_frame`), so that a certificate of a grasp 1e6 grasp sizes
+    from the origin (where ``d_f`` nearly cancels ``d_m x p_i``) is judged as one near the
+    origin."""
     d = np.asarray(d, dtype=np.float64).reshape(6)
     if not np.all(np.isfinite(d)) or not np.any(d):
         return [f"certificate {d} is zero or not finite"]

@@ -455,7 +455,8 @@ def fuzz_solvers(f: Fuzz):
                     **{name: val},
                 )
             if name not in ("convergence_offset",):
-                # fallback options of auto: refused when the fallback runs (max_iterations=0 forces it)
+                # fallback options of auto: refused when the fallback runs
+                # (max_iterations=0 forces it)
                 f.expect_refused(
                     f"auto fallback {name} #{i}",
                     "fallback_options" if name == "bogus" else name,
