@@ -122,12 +122,13 @@ tens of milliseconds), a node calls :func:`warmup` at start-up.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import math
 import sys
 import weakref
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -216,7 +217,7 @@ class _Prepared:
             np.zeros((1, 4)),
         )
         self.ref = ref
-        self.no_range = {}  # ipar (by bytes) -> the same with the range test off
+        self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
 
 
 _PREPARED: dict = {}
@@ -229,7 +230,7 @@ def _prepared(grasp) -> _Prepared:
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     key = id(grasp)
-    ref = weakref.ref(grasp, lambda _r, key=key: _drop(key, _r))
+    ref = weakref.ref(grasp, functools.partial(_drop, key))
     p = _Prepared(grasp, ref)
     _PREPARED[key] = p
     return p
@@ -627,15 +628,16 @@ def _check_fallback_values(grasp, fb: dict) -> None:
     by their bytes; a finite float64 (6,) ``warm_start``, new every control tick, only by its
     type).  A bad value raises FLRSInputError from this call.
     """
+    fn = _exact().solve_optimal
     parts = []
+    key: tuple | None = None  # None: a value that cannot be frozen, checked every time
     for name in sorted(fb):
         f = _frozen(name, fb[name])
         if f is None:
-            parts = None
             break
         parts.append(f)
-    fn = _exact().solve_optimal
-    key = None if parts is None else (fn, grasp.m, tuple(parts))
+    else:
+        key = (fn, grasp.m, tuple(parts))
     if key is not None and key in _FALLBACK_CHECKED:
         return
     fn(grasp, _ZERO_WRENCH, **fb)

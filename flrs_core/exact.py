@@ -82,6 +82,8 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -187,9 +189,29 @@ class _GraspData:
         "length",
         "__weakref__",
     )
+    # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
+    ref: Callable[[], object]  # weakref to the grasp (``object`` for _NO_DATA)
+    m: int
+    geo: np.ndarray
+    winv: np.ndarray
+    pnull: np.ndarray
+    rank_deficient: bool
+    range_basis: np.ndarray
+    sqrt_ncone: float
+    engaged: np.ndarray
+    bidirectional: np.ndarray
+    model: np.ndarray
+    page: np.ndarray
+    weighted: tuple[Any, Any, Any]  # (weights key, model, page), or three Nones
+    shape: tuple[int, int]
+    clarabel: _ClarabelProblem | None
+    uniform: np.ndarray | None
+    upage: np.ndarray | None
+    center: np.ndarray
+    length: float
 
 
-_CACHE: dict = {}
+_CACHE: dict[int, _GraspData] = {}
 #: The last grasp's data (a one-entry cache in front of ``_CACHE`` for the control loop;
 #: ``_forget`` resets it to ``_NO_DATA``, whose ``ref()`` is never a grasp).
 _NO_DATA = _GraspData()
@@ -227,7 +249,7 @@ def _forget(key, cache=_CACHE):
     return callback
 
 
-def kernel_inputs(grasp: Grasp):
+def kernel_inputs(grasp: Grasp) -> _GraspData:
     """Per-grasp inputs of the kernel, cached per grasp object.
 
     Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
@@ -610,10 +632,10 @@ def solve_optimal(
     global _last, _last_dual
     data = _last
     if data.ref() is not grasp:
-        data = _CACHE.get(id(grasp))
-        if data is None or data.ref() is not grasp:
-            data = kernel_inputs(grasp)
-        _last = data
+        cached = _CACHE.get(id(grasp))
+        if cached is None or cached.ref() is not grasp:
+            cached = kernel_inputs(grasp)
+        _last = data = cached
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (
@@ -993,6 +1015,20 @@ class _ClarabelProblem:
         "W",
         "Wpinv",
     )
+    # Filled in by _clarabel_problem.
+    A: Any  # scipy.sparse.csc_matrix (scipy ships no types)
+    P: Any
+    cones: list[Any]  # clarabel cone objects
+    n: int
+    r: int
+    cone_rows: np.ndarray
+    cone_index: np.ndarray
+    engaged_index: np.ndarray
+    settings: Any  # clarabel.DefaultSettings
+    solver: Any  # clarabel.DefaultSolver, made on first use
+    basis: np.ndarray
+    W: np.ndarray
+    Wpinv: np.ndarray
 
 
 def _clarabel_settings():

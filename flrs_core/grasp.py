@@ -190,7 +190,8 @@ def internal_force_directions(positions) -> np.ndarray:
     dist = np.linalg.norm(P[None, :, :] - P[:, None, :], axis=2)
     np.fill_diagonal(dist, np.inf)
     if P.shape[0] > 1 and np.min(dist) == 0.0:
-        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        ij = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        i, j = int(ij[0]), int(ij[1])
         raise FLRSInputError(
             "positions", f"contacts {min(i, j)} and {max(i, j)} coincide; expected distinct points"
         )
@@ -282,7 +283,8 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
     dist = np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)
     np.fill_diagonal(dist, np.inf)
     if np.min(dist) <= COINCIDENT_TOLERANCE * scale:
-        i, j = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        ij = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        i, j = int(ij[0]), int(ij[1])
         raise FLRSInputError(
             "positions",
             f"contacts {min(i, j)} and {max(i, j)} coincide (distance {dist[i, j]:.3g} m); "
@@ -404,6 +406,14 @@ class Grasp:
         "_frame",
         "__weakref__",
     )
+    # Derived on first use (None until then); declared for the type checker.
+    _frames: np.ndarray | None
+    _pinv: np.ndarray | None
+    _Ws: np.ndarray | None
+    _pinv_s: np.ndarray | None
+    _rank: int | None
+    _e: np.ndarray | None
+    _frame: GraspFrame | None
 
     def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
         checked = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
@@ -532,7 +542,7 @@ class Grasp:
 def _restore_grasp(P, N, mu, s, b, scale) -> Grasp:
     """Unpickle a Grasp: copies of its checked arrays and its size (no check again)."""
     g = Grasp.__new__(Grasp)
-    g._hold(*(np.array(a) for a in (P, N, mu, s, b)), scale)
+    g._hold(np.array(P), np.array(N), np.array(mu), np.array(s), np.array(b), scale)
     return g
 
 

@@ -9,7 +9,8 @@ converged never makes the object slip.
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple
+from collections.abc import Iterable
+from typing import Any, NamedTuple, Self
 
 import numpy as np
 
@@ -401,8 +402,10 @@ class BatchResult(_BatchFields):
     def __len__(self) -> int:
         return self.forces.shape[0]
 
+    # typeshed types NamedTuple._make generically over the class (_NT); a subclass's
+    # override cannot restate that signature, so mypy's override check is silenced here.
     @classmethod
-    def _make(cls, iterable):
+    def _make(cls, iterable: Iterable[Any]) -> Self:  # type: ignore[override]
         # The named tuple's own _make (which _replace calls) checks the field count with
         # len(), which here is the number of wrenches; count the tuple's items instead.
         # (typing.NamedTuple forbids overriding _make in the class that declares the
