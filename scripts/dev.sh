@@ -2,7 +2,8 @@
 # One entry point for a fresh checkout: set up .venv (idempotent) and run something.
 #
 #   bash scripts/dev.sh demo [load_generator args]   solver_node + load_generator_node, 72 seed wrenches
-#   bash scripts/dev.sh test [pytest args]           the whole test suite
+#   bash scripts/dev.sh test [pytest args]           ruff, mypy, then the whole test suite
+#   bash scripts/dev.sh lint                         only ruff check, ruff format --check, mypy
 #   bash scripts/dev.sh setup                        only create/refresh .venv
 #   bash scripts/dev.sh run CMD [ARGS]               run CMD inside the project environment
 #
@@ -78,6 +79,23 @@ setup_env() {
   mkdir -p "$ROS_LOG_DIR"
 }
 
+# ruff (lint and format) and mypy (the public API of flrs_core), as pyproject.toml
+# configures them; a few seconds.  `ruff format .` and `ruff check --fix .` repair most
+# findings.
+static_checks() {
+  local failed=()
+  (cd "$ROOT" && ruff check --quiet .) || failed+=("ruff check (fix: ruff check --fix .)")
+  (cd "$ROOT" && ruff format --check --quiet .) || failed+=("ruff format --check (fix: ruff format .)")
+  (cd "$ROOT" && mypy) || failed+=("mypy")
+  if [ "${#failed[@]}" -gt 0 ]; then
+    local f
+    for f in "${failed[@]}"; do log "FAILED: $f"; done
+    log "static checks failed (above); run them with: bash scripts/dev.sh lint"
+    return 1
+  fi
+  log "ruff check, ruff format --check and mypy passed"
+}
+
 CHILDREN=()
 stop_children() {
   local pid
@@ -114,8 +132,13 @@ case "$cmd" in
     CHILDREN=()
     exit "$status"
     ;;
+  lint)
+    setup_env
+    static_checks
+    ;;
   test)
     setup_env
+    static_checks || exit 1
     compile_kernels
     cd "$ROOT"
     status=0
@@ -128,7 +151,7 @@ case "$cmd" in
     exec "$@"
     ;;
   *)
-    sed -n '2,12p' "${BASH_SOURCE[0]}"
+    sed -n '2,13p' "${BASH_SOURCE[0]}"
     exit 2
     ;;
 esac
