@@ -19,10 +19,16 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-from node_procs import (
+# Re-exported for the test modules (``from procs import ros_args, ...``).
+from node_procs import (  # noqa: F401
     ChildProcess,
+    fastdds_shm,
     installed_script,
-    leaked_shm,  # noqa: F401
+    leaked_shm,
+    memory_mb,
+    own_shm,
+    ros_args,
+    shm_in_use,
 )
 
 #: Deadline [s] for a node process to start and say "ready" (or for the load generator
