@@ -25,12 +25,12 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import flrs_core  # noqa: E402
-from flrs_core import Grasp, solve, solve_many  # noqa: E402
-from flrs_core.datasets import synthetic_grasps  # noqa: E402
-from flrs_core.exact import solve_clarabel  # noqa: E402
+import flrs_core
+from flrs_core import Grasp, solve, solve_many
+from flrs_core.datasets import synthetic_grasps
+from flrs_core.exact import solve_clarabel
 
 
 def _best_rate(fn, count, repeats):
@@ -69,14 +69,19 @@ def main(argv=None) -> int:
     floors = []
 
     d = synthetic_grasps(k, 4, seed=1)
-    one = _best_rate(lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches,
-                                        workers=1), k, reps)
-    two = _best_rate(lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches,
-                                        workers=2), k, reps)
+    one = _best_rate(
+        lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1), k, reps
+    )
+    two = _best_rate(
+        lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=2), k, reps
+    )
     k16 = max(k // 16, 1)
     Q16 = np.random.default_rng(2).uniform(-1, 1, size=(k16, 16, 6))
-    pairs = _best_rate(lambda: solve_many(d.positions[:k16], d.normals[:k16],
-                                          d.friction[:k16], Q16), 16 * k16, reps)
+    pairs = _best_rate(
+        lambda: solve_many(d.positions[:k16], d.normals[:k16], d.friction[:k16], Q16),
+        16 * k16,
+        reps,
+    )
     print()
     print("solve_many, exact, m = 4          | rate")
     print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
@@ -86,25 +91,37 @@ def main(argv=None) -> int:
     floors.append(("solve_many m=4 two cores >= 1.8x one core", two >= 1.8 * one))
 
     print()
-    print(" m | solve_many us/grasp | solve(Grasp()) us | Clarabel us | Clarabel/many "
-          "| FLRS new grasp us")
+    print(
+        " m | solve_many us/grasp | solve(Grasp()) us | Clarabel us | Clarabel/many "
+        "| FLRS new grasp us"
+    )
     worst_many, worst_ratio, worst_flrs = 0.0, np.inf, 0.0
     for m in range(3, 11):
         e = synthetic_grasps(max(k // 4, samples), m, seed=m, one_sided_fraction=0.0)
         kk = e.positions.shape[0]
-        many_us = 1e6 / _best_rate(lambda: solve_many(e.positions, e.normals, e.friction,
-                                                      e.wrenches, workers=1), kk, reps)
+        many_us = 1e6 / _best_rate(
+            lambda: solve_many(e.positions, e.normals, e.friction, e.wrenches, workers=1), kk, reps
+        )
         rows = range(samples)
-        loop_us = _per_call_us(lambda i: solve(Grasp(e.positions[i], e.normals[i],
-                                                     e.friction[i]), e.wrenches[i],
-                                               method="optimal"), rows)
-        clar_us = _per_call_us(lambda i: solve_clarabel(Grasp(e.positions[i], e.normals[i],
-                                                              e.friction[i]), e.wrenches[i]),
-                               range(min(samples, 100)))
-        flrs_us = _per_call_us(lambda i: solve(Grasp(e.positions[i], e.normals[i],
-                                                     e.friction[i]), e.wrenches[i]), rows)
-        print(f"{m:2d} | {many_us:19.2f} | {loop_us:17.1f} | {clar_us:11.1f} | "
-              f"{clar_us / many_us:13.0f} | {flrs_us:17.1f}")
+        loop_us = _per_call_us(
+            lambda i: solve(
+                Grasp(e.positions[i], e.normals[i], e.friction[i]), e.wrenches[i], method="optimal"
+            ),
+            rows,
+        )
+        clar_us = _per_call_us(
+            lambda i: solve_clarabel(
+                Grasp(e.positions[i], e.normals[i], e.friction[i]), e.wrenches[i]
+            ),
+            range(min(samples, 100)),
+        )
+        flrs_us = _per_call_us(
+            lambda i: solve(Grasp(e.positions[i], e.normals[i], e.friction[i]), e.wrenches[i]), rows
+        )
+        print(
+            f"{m:2d} | {many_us:19.2f} | {loop_us:17.1f} | {clar_us:11.1f} | "
+            f"{clar_us / many_us:13.0f} | {flrs_us:17.1f}"
+        )
         worst_many = max(worst_many, many_us)
         worst_ratio = min(worst_ratio, clar_us / many_us)
         worst_flrs = max(worst_flrs, flrs_us)

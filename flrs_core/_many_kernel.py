@@ -19,9 +19,22 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._dual_kernel import (CODE_INFEASIBLE, O_CX, O_L, O_NCONE, R_CERT,
-                           _pack_model, _solve_one, _start, _work, accept_grasp,
-                           certificate_quality, grasp_tables, inverse_weights, to_frame)
+from ._dual_kernel import (
+    CODE_INFEASIBLE,
+    O_CX,
+    O_L,
+    O_NCONE,
+    R_CERT,
+    _pack_model,
+    _solve_one,
+    _start,
+    _work,
+    accept_grasp,
+    certificate_quality,
+    grasp_tables,
+    inverse_weights,
+    to_frame,
+)
 
 __all__ = ["CODE_PYTHON", "FRAME_COLUMNS", "INFO_COLUMNS", "optimal_rows"]
 
@@ -37,9 +50,32 @@ FRAME_COLUMNS = 5
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def optimal_rows(lo, hi, P, N, mu, s, bidir, weights, weighted, Q, shift, max_iter, tol,
-                 limit, coincident_tol, cert_tol, wrench_rtol, cone_atol,
-                 F, margins, duals, certs, info, frames):
+def optimal_rows(
+    lo,
+    hi,
+    P,
+    N,
+    mu,
+    s,
+    bidir,
+    weights,
+    weighted,
+    Q,
+    shift,
+    max_iter,
+    tol,
+    limit,
+    coincident_tol,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    F,
+    margins,
+    duals,
+    certs,
+    info,
+    frames,
+):
     """The exact solver (:func:`flrs_core.exact.solve_optimal`, cold start) for grasps
     ``lo..hi-1``, each against its ``n`` wrenches.
 
@@ -64,21 +100,33 @@ def optimal_rows(lo, hi, P, N, mu, s, bidir, weights, weighted, Q, shift, max_it
             for j in range(n):
                 info[i, j, 0] = CODE_PYTHON
             continue
-        geo, winv, pnull, _, _, model = grasp_tables(P[i], U, mu[i], s[i], bidir[i], cert_tol,
-                                                     wrench_rtol, cone_atol, limit, scale)
+        geo, winv, pnull, _, _, model = grasp_tables(
+            P[i], U, mu[i], s[i], bidir[i], cert_tol, wrench_rtol, cone_atol, limit, scale
+        )
         for a in range(4):
             frames[i, a] = model[O_CX + a] if a < 3 else model[O_L]
         frames[i, 4] = model[O_NCONE]
         solver = model
         if weighted:
             winv = inverse_weights(s[i], weights[i], geo[:, 7])
-            solver = _pack_model(geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidir[i],
-                                 limit, model[O_CX:O_CX + 3], model[O_L])
+            solver = _pack_model(
+                geo,
+                winv,
+                pnull,
+                cert_tol,
+                wrench_rtol,
+                cone_atol,
+                bidir[i],
+                limit,
+                model[O_CX : O_CX + 3],
+                model[O_L],
+            )
         S = _work(solver)
         for j in range(n):
             _start(solver, S, Q[i, j], empty)
-            code, it, res = _solve_one(solver, shift, False, max_iter, tol, F[i, j],
-                                       margins[i, j], duals[i, j], S, True)
+            code, it, res = _solve_one(
+                solver, shift, False, max_iter, tol, F[i, j], margins[i, j], duals[i, j], S, True
+            )
             for a in range(6):
                 certs[i, j, a] = S[R_CERT, a]
             info[i, j, 0] = code
@@ -86,10 +134,9 @@ def optimal_rows(lo, hi, P, N, mu, s, bidir, weights, weighted, Q, shift, max_it
             info[i, j, 2] = res
             if code == CODE_INFEASIBLE:
                 # the single path re-verifies with the default (unweighted) model
-                gamma, viol = certificate_quality(model, shift, Q[i, j].copy(),
-                                                  certs[i, j].copy())
+                gamma, viol = certificate_quality(model, shift, Q[i, j].copy(), certs[i, j].copy())
                 info[i, j, 3] = gamma
                 info[i, j, 4] = viol
-                qn = to_frame(model[O_CX:O_CX + 3], model[O_L], Q[i, j].copy())[0]
+                qn = to_frame(model[O_CX : O_CX + 3], model[O_L], Q[i, j].copy())[0]
                 for a in range(6):
                     info[i, j, 5 + a] = qn[a]

@@ -42,7 +42,8 @@ import numpy as np
 
 from .errors import FLRSInputError
 
-__all__ = ["main", "SCHEMA", "REQUIRED", "table_from_arrays", "BatchInputError"]
+# SCHEMA comes from the module __getattr__ below (pyarrow imported on first use).
+__all__ = ["main", "SCHEMA", "REQUIRED", "table_from_arrays", "BatchInputError"]  # noqa: F822
 
 #: Columns every input must have.
 REQUIRED = ("grasp_id", "positions", "normals", "friction", "wrench")
@@ -60,9 +61,15 @@ def _pa():
 def _schema():
     pa, _ = _pa()
     vec3 = pa.list_(pa.list_(pa.float64(), 3))
-    return pa.schema([("grasp_id", pa.int64()), ("positions", vec3), ("normals", vec3),
-                      ("friction", pa.list_(pa.float64())),
-                      ("wrench", pa.list_(pa.float64(), 6))])
+    return pa.schema(
+        [
+            ("grasp_id", pa.int64()),
+            ("positions", vec3),
+            ("normals", vec3),
+            ("friction", pa.list_(pa.float64())),
+            ("wrench", pa.list_(pa.float64(), 6)),
+        ]
+    )
 
 
 class BatchInputError(ValueError):
@@ -87,10 +94,15 @@ def table_from_arrays(ids, positions, normals, friction, wrenches):
         return pa.ListArray.from_arrays(offsets, inner)
 
     return pa.Table.from_arrays(
-        [pa.array(ids, pa.int64()), contacts(positions), contacts(normals),
-         pa.ListArray.from_arrays(offsets, pa.array(friction.reshape(-1))),
-         pa.FixedSizeListArray.from_arrays(pa.array(wrenches.reshape(-1)), 6)],
-        schema=_schema())
+        [
+            pa.array(ids, pa.int64()),
+            contacts(positions),
+            contacts(normals),
+            pa.ListArray.from_arrays(offsets, pa.array(friction.reshape(-1))),
+            pa.FixedSizeListArray.from_arrays(pa.array(wrenches.reshape(-1)), 6),
+        ],
+        schema=_schema(),
+    )
 
 
 # ----------------------------------------------------------------------------------
@@ -113,8 +125,11 @@ def _lengths(col):
 def _values(col, name, first_row, ids):
     """The flat float64 values of a list column, checked for nulls and NaN / inf."""
     pa, _ = _pa()
-    if not (pa.types.is_list(col.type) or pa.types.is_large_list(col.type)
-            or pa.types.is_fixed_size_list(col.type)):
+    if not (
+        pa.types.is_list(col.type)
+        or pa.types.is_large_list(col.type)
+        or pa.types.is_fixed_size_list(col.type)
+    ):
         raise BatchInputError(f"column {name!r}: expected a list column, got {col.type}")
     if col.null_count:
         r = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
@@ -127,14 +142,16 @@ def _float_values(flat, name, owner, first_row, ids):
     """``flat`` (a float array) as numpy; ``owner`` (n,) maps each value to its row."""
     if flat.null_count:
         i = int(np.flatnonzero(flat.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a "
-                              "null value")
+        raise BatchInputError(
+            f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a null value"
+        )
     x = flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
     bad = ~np.isfinite(x)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise BatchInputError(f"{_row_name(first_row, int(owner[i]), ids)}: {name} is not "
-                              f"finite ({x[i]})")
+        raise BatchInputError(
+            f"{_row_name(first_row, int(owner[i]), ids)}: {name} is not finite ({x[i]})"
+        )
     return x
 
 
@@ -146,20 +163,25 @@ def _contacts(col, name, m, first_row, ids):
     bad = np.flatnonzero(n_len != m)
     if bad.size:
         r = int(bad[0])
-        raise BatchInputError(f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
-                              f"{n_len[r]} contacts, positions has {m[r]}")
+        raise BatchInputError(
+            f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
+            f"{n_len[r]} contacts, positions has {m[r]}"
+        )
     owner = np.repeat(np.arange(len(m)), m)
     inner_len = _lengths(outer) if len(outer) else np.zeros(0, np.int64)
     bad = np.flatnonzero(inner_len != 3)
     if bad.size:
         r = int(owner[bad[0]])
-        raise BatchInputError(f"{_row_name(first_row, r, ids)}: ragged row, {name} of "
-                              f"contact {int(bad[0]) - int(np.sum(m[:r]))} has "
-                              f"{inner_len[bad[0]]} numbers, expected 3")
+        raise BatchInputError(
+            f"{_row_name(first_row, r, ids)}: ragged row, {name} of "
+            f"contact {int(bad[0]) - int(np.sum(m[:r]))} has "
+            f"{inner_len[bad[0]]} numbers, expected 3"
+        )
     if outer.null_count:
         i = int(np.flatnonzero(outer.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a "
-                              "null contact")
+        raise BatchInputError(
+            f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a null contact"
+        )
     x = _float_values(outer.flatten(), name, np.repeat(owner, 3), first_row, ids)
     return x.reshape(-1, 3)
 
@@ -170,8 +192,10 @@ def _per_contact(col, name, m, first_row, ids):
     bad = np.flatnonzero(n_len != m)
     if bad.size:
         r = int(bad[0])
-        raise BatchInputError(f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
-                              f"{n_len[r]} values, positions has {m[r]} contacts")
+        raise BatchInputError(
+            f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
+            f"{n_len[r]} values, positions has {m[r]} contacts"
+        )
     return _float_values(flat, name, np.repeat(np.arange(len(m)), m), first_row, ids)
 
 
@@ -188,18 +212,19 @@ def read_chunk(batch, first_row):
     mu = _per_contact(batch.column(names.index("friction")), "friction", m, first_row, ids)
     s = None
     if "engagement" in names:
-        s = _per_contact(batch.column(names.index("engagement")), "engagement", m,
-                         first_row, ids)
+        s = _per_contact(batch.column(names.index("engagement")), "engagement", m, first_row, ids)
     wcol = batch.column(names.index("wrench"))
     flat = _values(wcol, "wrench", first_row, ids)
     wl = _lengths(wcol)
     bad = np.flatnonzero(wl != 6)
     if bad.size:
         r = int(bad[0])
-        raise BatchInputError(f"{_row_name(first_row, r, ids)}: ragged row, wrench has "
-                              f"{wl[r]} values, expected 6")
-    Q = _float_values(flat, "wrench", np.repeat(np.arange(len(m)), 6), first_row,
-                      ids).reshape(-1, 6)
+        raise BatchInputError(
+            f"{_row_name(first_row, r, ids)}: ragged row, wrench has {wl[r]} values, expected 6"
+        )
+    Q = _float_values(flat, "wrench", np.repeat(np.arange(len(m)), 6), first_row, ids).reshape(
+        -1, 6
+    )
     return ids, m, P, N, mu, s, Q
 
 
@@ -209,31 +234,49 @@ def read_chunk(batch, first_row):
 _GRASP = re.compile(r"\bgrasp (\d+)")
 
 
-def solve_chunk(ids, m, P, N, mu, s, Q, first_row, method="optimal", workers=None,
-                **options):
+def solve_chunk(ids, m, P, N, mu, s, Q, first_row, method="optimal", workers=None, **options):
     """solve_many on one chunk, rows grouped by their number of contacts.  Returns the
     output columns (dict of numpy arrays; ``forces`` flat (c, 3))."""
     from .many import solve_many
 
     n = len(m)
     starts = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
-    out = {"status": np.empty(n, dtype="<U13"), "converged": np.zeros(n, bool),
-           "iterations": np.zeros(n, np.int64), "residual": np.zeros(n),
-           "force_norm": np.zeros(n), "min_margin": np.zeros(n),
-           "method": np.empty(n, dtype="<U16"), "forces": np.zeros((int(m.sum()), 3))}
+    out = {
+        "status": np.empty(n, dtype="<U13"),
+        "converged": np.zeros(n, bool),
+        "iterations": np.zeros(n, np.int64),
+        "residual": np.zeros(n),
+        "force_norm": np.zeros(n),
+        "min_margin": np.zeros(n),
+        "method": np.empty(n, dtype="<U16"),
+        "forces": np.zeros((int(m.sum()), 3)),
+    }
     for mm in np.unique(m).tolist():
         rows = np.flatnonzero(m == mm)
-        idx = (starts[rows][:, None] + np.arange(mm)[None, :])
+        idx = starts[rows][:, None] + np.arange(mm)[None, :]
         eng = None if s is None else s[idx]
         try:
             if mm < 2:
-                raise FLRSInputError("positions", f"grasp 0: a grasp needs at least 2 "
-                                                  f"contacts, got {mm}")
-            r = solve_many(P[idx], N[idx], mu[idx], Q[rows], method=method,
-                           engagement=eng, workers=workers, **options)
+                raise FLRSInputError(
+                    "positions", f"grasp 0: a grasp needs at least 2 contacts, got {mm}"
+                )
+            r = solve_many(
+                P[idx],
+                N[idx],
+                mu[idx],
+                Q[rows],
+                method=method,
+                engagement=eng,
+                workers=workers,
+                **options,
+            )
         except FLRSInputError as exc:
-            text = _GRASP.sub(lambda g: _row_name(first_row, int(rows[int(g.group(1))]),
-                                                  ids), str(exc), count=1)
+            text = _GRASP.sub(
+                # called at once, inside this iteration
+                lambda g: _row_name(first_row, int(rows[int(g.group(1))]), ids),  # noqa: B023
+                str(exc),
+                count=1,
+            )
             raise BatchInputError(text) from None
         out["status"][rows] = r.status
         out["converged"][rows] = r.converged
@@ -250,10 +293,18 @@ def _output_table(ids, m, out):
     pa, _ = _pa()
     offsets = pa.array(np.concatenate([[0], np.cumsum(m)]).astype(np.int32))
     forces = pa.ListArray.from_arrays(
-        offsets, pa.FixedSizeListArray.from_arrays(pa.array(out["forces"].reshape(-1)), 3))
+        offsets, pa.FixedSizeListArray.from_arrays(pa.array(out["forces"].reshape(-1)), 3)
+    )
     cols = {"grasp_id": pa.array(ids, pa.int64())}
-    for name in ("status", "converged", "iterations", "residual", "force_norm",
-                 "min_margin", "method"):
+    for name in (
+        "status",
+        "converged",
+        "iterations",
+        "residual",
+        "force_norm",
+        "min_margin",
+        "method",
+    ):
         cols[name] = pa.array(out[name])
     cols["forces"] = forces
     return pa.table(cols)
@@ -263,11 +314,20 @@ def _output_table(ids, m, out):
 # the command
 # ----------------------------------------------------------------------------------
 def _empty_output():
-    return _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), {
-        "status": np.zeros(0, "<U13"), "converged": np.zeros(0, bool),
-        "iterations": np.zeros(0, np.int64), "residual": np.zeros(0),
-        "force_norm": np.zeros(0), "min_margin": np.zeros(0),
-        "method": np.zeros(0, "<U16"), "forces": np.zeros((0, 3))})
+    return _output_table(
+        np.zeros(0, np.int64),
+        np.zeros(0, np.int64),
+        {
+            "status": np.zeros(0, "<U13"),
+            "converged": np.zeros(0, bool),
+            "iterations": np.zeros(0, np.int64),
+            "residual": np.zeros(0),
+            "force_norm": np.zeros(0),
+            "min_margin": np.zeros(0),
+            "method": np.zeros(0, "<U16"),
+            "forces": np.zeros((0, 3)),
+        },
+    )
 
 
 def _group_chunks(src, group, first_row, chunk, columns, method, workers, options):
@@ -283,8 +343,7 @@ def _group_chunks(src, group, first_row, chunk, columns, method, workers, option
         t1 = time.perf_counter()
         out = solve_chunk(ids, m, P, N, mu, s, Q, done, method, workers, **options)
         dt = time.perf_counter() - t1
-        counts = {str(st): int(c) for st, c in zip(*np.unique(out["status"],
-                                                               return_counts=True))}
+        counts = {str(st): int(c) for st, c in zip(*np.unique(out["status"], return_counts=True))}
         yield _output_table(ids, m, out), counts, out["force_norm"][out["converged"]], dt
         done += len(ids)
 
@@ -292,21 +351,28 @@ def _group_chunks(src, group, first_row, chunk, columns, method, workers, option
 def _solve_group(src, group, first_row, chunk, columns, method, threads, options):
     """A Dask task: :func:`_group_chunks` of one row group, as a list (``threads``: the
     ``workers`` of solve_many; Dask's ``map`` keeps the name ``workers`` for itself)."""
-    return list(_group_chunks(src, group, first_row, chunk, columns, method, threads,
-                              options))
+    return list(_group_chunks(src, group, first_row, chunk, columns, method, threads, options))
 
 
 def _dask_results(client, src, plan, chunk, columns, method, options):
     """The chunks of every row group, in file order, solved on the Dask ``client`` (one
     task per row group, ``workers=1`` inside each: the cluster's processes are the
     parallelism)."""
-    futures = client.map(_solve_group, [str(src)] * len(plan), [g for g, _ in plan],
-                         [r for _, r in plan], chunk=chunk, columns=columns, method=method,
-                         threads=1, options=options, pure=False)
+    futures = client.map(
+        _solve_group,
+        [str(src)] * len(plan),
+        [g for g, _ in plan],
+        [r for _, r in plan],
+        chunk=chunk,
+        columns=columns,
+        method=method,
+        threads=1,
+        options=options,
+        pure=False,
+    )
     try:
         for fut in futures:
-            for item in fut.result():
-                yield item
+            yield from fut.result()
             fut.release()
     finally:
         client.cancel(futures)
@@ -325,17 +391,29 @@ def _client(scheduler, n_workers):
     try:
         from dask.distributed import Client, LocalCluster
     except ModuleNotFoundError:  # pragma: no cover - depends on the install
-        raise BatchInputError("--scheduler needs dask.distributed; pip install "
-                              "'flrs[dataset]'") from None
+        raise BatchInputError(
+            "--scheduler needs dask.distributed; pip install 'flrs[dataset]'"
+        ) from None
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
         return Client(cluster), cluster
     return Client(scheduler), None
 
 
-def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=True,
-              stream=None, scheduler=None, dask_workers=2, **options):
+def run_solve(
+    src,
+    dst,
+    chunk=100_000,
+    method="optimal",
+    workers=None,
+    progress=True,
+    stream=None,
+    scheduler=None,
+    dask_workers=2,
+    **options,
+):
     """Solve the dataset ``src`` into ``dst``; returns the summary dict.  Raises
     BatchInputError (nothing written) for a bad dataset.  ``scheduler``: None (this
     process, ``workers`` threads), ``"local"`` (a LocalCluster of ``dask_workers``
@@ -346,8 +424,10 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     names = f.schema_arrow.names
     missing = [c for c in REQUIRED if c not in names]
     if missing:
-        raise BatchInputError(f"{src}: missing column {missing[0]!r} (expected columns: "
-                              f"{', '.join(REQUIRED)}; optional: engagement)")
+        raise BatchInputError(
+            f"{src}: missing column {missing[0]!r} (expected columns: "
+            f"{', '.join(REQUIRED)}; optional: engagement)"
+        )
     columns = list(REQUIRED) + (["engagement"] if "engagement" in names else [])
     total = f.metadata.num_rows
     plan, first = [], 0
@@ -365,8 +445,11 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     peaks: list = []
     try:
         if scheduler is None:
-            results = (item for g, r in plan for item in _group_chunks(
-                src, g, r, chunk, columns, method, workers, options))
+            results = (
+                item
+                for g, r in plan
+                for item in _group_chunks(src, g, r, chunk, columns, method, workers, options)
+            )
         else:
             client, cluster = _client(scheduler, dask_workers)
             results = _dask_results(client, src, plan, chunk, columns, method, options)
@@ -381,9 +464,13 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
             done += table.num_rows
             if progress:
                 el = time.perf_counter() - t0
-                print(f"\rflrs-batch: {done:,} / {total:,} grasps "
-                      f"({100 * done / max(total, 1):.0f} %), {el:.1f} s", end="",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"\rflrs-batch: {done:,} / {total:,} grasps "
+                    f"({100 * done / max(total, 1):.0f} %), {el:.1f} s",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
         if writer is None:  # an empty dataset: an empty output with the output schema
             empty = _empty_output()
             writer = pq.ParquetWriter(str(tmp), empty.schema)
@@ -407,20 +494,30 @@ def run_solve(src, dst, chunk=100_000, method="optimal", workers=None, progress=
     stream = sys.stdout if stream is None else stream
     wall = time.perf_counter() - t0
     allnorms = np.concatenate(norms) if norms else np.zeros(0)
-    q = (np.quantile(allnorms, [0.05, 0.5, 0.95]).tolist() if allnorms.size
-         else [float("nan")] * 3)
-    summary = {"grasps": done, "counts": counts, "norm_quantiles": q, "wall_s": wall,
-               "solve_s": solve_time, "worker_peak_mb": peaks}
+    q = np.quantile(allnorms, [0.05, 0.5, 0.95]).tolist() if allnorms.size else [float("nan")] * 3
+    summary = {
+        "grasps": done,
+        "counts": counts,
+        "norm_quantiles": q,
+        "wall_s": wall,
+        "solve_s": solve_time,
+        "worker_peak_mb": peaks,
+    }
     where = "this process" if scheduler is None else f"dask {scheduler}"
-    print(f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
-          f"grasps/s; solve_many {solve_time:.2f} s; {where}) -> {dst}", file=stream)
-    print("status: " + ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items())),
-          file=stream)
-    print(f"force norm [N] of converged rows: p5 {q[0]:.4g}, median {q[1]:.4g}, "
-          f"p95 {q[2]:.4g}", file=stream)
+    print(
+        f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
+        f"grasps/s; solve_many {solve_time:.2f} s; {where}) -> {dst}",
+        file=stream,
+    )
+    print("status: " + ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items())), file=stream)
+    print(
+        f"force norm [N] of converged rows: p5 {q[0]:.4g}, median {q[1]:.4g}, p95 {q[2]:.4g}",
+        file=stream,
+    )
     if peaks:
-        print("peak memory per Dask worker [MB]: " + ", ".join(f"{p:.0f}" for p in peaks),
-              file=stream)
+        print(
+            "peak memory per Dask worker [MB]: " + ", ".join(f"{p:.0f}" for p in peaks), file=stream
+        )
     return summary
 
 
@@ -435,11 +532,15 @@ def main(argv=None) -> int:
     ps.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     ps.add_argument("--cone-shift", type=float, default=None, help="exact solver's shift [N]")
     ps.add_argument("--quiet", action="store_true", help="no progress line")
-    ps.add_argument("--scheduler", default=None,
-                    help="run on Dask: 'local' (a LocalCluster of processes) or a "
-                         "scheduler address such as tcp://host:8786")
-    ps.add_argument("--dask-workers", type=int, default=2,
-                    help="processes of the local cluster (default 2)")
+    ps.add_argument(
+        "--scheduler",
+        default=None,
+        help="run on Dask: 'local' (a LocalCluster of processes) or a "
+        "scheduler address such as tcp://host:8786",
+    )
+    ps.add_argument(
+        "--dask-workers", type=int, default=2, help="processes of the local cluster (default 2)"
+    )
     pg = sub.add_parser("generate", help="write a synthetic dataset")
     pg.add_argument("output", type=Path)
     pg.add_argument("--grasps", type=int, required=True)
@@ -452,15 +553,25 @@ def main(argv=None) -> int:
 
             t0 = time.perf_counter()
             n = write_synthetic_parquet(args.output, args.grasps, args.contacts, args.seed)
-            print(f"flrs-batch: wrote {n:,} synthetic grasps of {args.contacts} contacts to "
-                  f"{args.output} in {time.perf_counter() - t0:.1f} s")
+            print(
+                f"flrs-batch: wrote {n:,} synthetic grasps of {args.contacts} contacts to "
+                f"{args.output} in {time.perf_counter() - t0:.1f} s"
+            )
             return 0
         if args.chunk < 1:
             raise BatchInputError(f"--chunk must be >= 1, got {args.chunk}")
         opts = {} if args.cone_shift is None else {"cone_shift": args.cone_shift}
-        run_solve(args.input, args.output, args.chunk, args.method, args.workers,
-                  progress=not args.quiet, scheduler=args.scheduler,
-                  dask_workers=args.dask_workers, **opts)
+        run_solve(
+            args.input,
+            args.output,
+            args.chunk,
+            args.method,
+            args.workers,
+            progress=not args.quiet,
+            scheduler=args.scheduler,
+            dask_workers=args.dask_workers,
+            **opts,
+        )
     except (BatchInputError, FLRSInputError, OSError) as exc:
         print(f"flrs-batch: error: {exc}", file=sys.stderr)
         return 2

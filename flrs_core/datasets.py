@@ -62,8 +62,9 @@ def synthetic_grasps(k: int, m: int, seed: int = 0, *, one_sided_fraction: float
     return SyntheticGrasps(positions, normals, friction, wrenches)
 
 
-def write_synthetic_parquet(path, k: int, m: int, seed: int = 0, *, chunk: int = 200_000,
-                            one_sided_fraction: float = 0.2) -> int:
+def write_synthetic_parquet(
+    path, k: int, m: int, seed: int = 0, *, chunk: int = 200_000, one_sided_fraction: float = 0.2
+) -> int:
     """Write :func:`synthetic_grasps` (k grasps of m contacts) to the Parquet file ``path``
     in the ``flrs-batch`` schema, ``chunk`` grasps per row group (memory bounded by
     the chunk); grasp ``grasp_id`` i of chunk c is drawn with seed ``(seed, c)``.
@@ -78,11 +79,11 @@ def write_synthetic_parquet(path, k: int, m: int, seed: int = 0, *, chunk: int =
     with pq.ParquetWriter(str(path), SCHEMA) as writer:
         for c, lo in enumerate(range(0, k, chunk)):
             n = min(chunk, k - lo)
-            d = synthetic_grasps(n, m, seed * 1_000_003 + c,
-                                 one_sided_fraction=one_sided_fraction)
+            d = synthetic_grasps(n, m, seed * 1_000_003 + c, one_sided_fraction=one_sided_fraction)
             ids = np.arange(lo, lo + n, dtype=np.int64)
-            writer.write_table(table_from_arrays(ids, d.positions, d.normals, d.friction,
-                                                 d.wrenches))
+            writer.write_table(
+                table_from_arrays(ids, d.positions, d.normals, d.friction, d.wrenches)
+            )
         if k == 0:
             writer.write_table(pa.Table.from_pylist([], schema=SCHEMA))
     return k

@@ -99,8 +99,9 @@ def _per_contact(value, name, k, m, dtype=np.float64):
         arr = np.asarray(value, dtype=dtype)
         out = _own(np.broadcast_to(arr, (k, m)))
     except (TypeError, ValueError) as exc:
-        raise FLRSInputError(name, f"expected a scalar or an array broadcastable to "
-                                   f"(k, m) = ({k}, {m}); {exc}") from None
+        raise FLRSInputError(
+            name, f"expected a scalar or an array broadcastable to (k, m) = ({k}, {m}); {exc}"
+        ) from None
     if dtype is np.float64:
         bad = ~np.isfinite(out)
         if bad.any():
@@ -129,15 +130,21 @@ def _geometry(positions, normals):
 def _wrench_rows(wrenches, k):
     Q = v.real_array(wrenches, "wrenches", finite=False)
     if Q.ndim not in (1, 2, 3) or Q.shape[-1] != 6 or (Q.ndim > 1 and Q.shape[0] not in (1, k)):
-        raise FLRSInputError("wrenches", f"expected shape (6,), ({k}, 6) or ({k}, n, 6), "
-                                         f"got {Q.shape}")
+        raise FLRSInputError(
+            "wrenches", f"expected shape (6,), ({k}, 6) or ({k}, n, 6), got {Q.shape}"
+        )
     squeeze = Q.ndim < 3
     Q3 = Q.reshape((1, 1, 6)) if Q.ndim == 1 else (Q[:, None, :] if Q.ndim == 2 else Q)
     Q3 = _own(np.broadcast_to(Q3, (k,) + Q3.shape[1:]))
     bad = ~(np.abs(Q3) <= v.MAGNITUDE_LIMIT)
     if bad.any():
-        raise _first_bad(Q3, bad, "wrenches",
-                         f"must be finite and of magnitude <= {v.MAGNITUDE_LIMIT:g}", "wrench")
+        raise _first_bad(
+            Q3,
+            bad,
+            "wrenches",
+            f"must be finite and of magnitude <= {v.MAGNITUDE_LIMIT:g}",
+            "wrench",
+        )
     return Q3, squeeze
 
 
@@ -171,11 +178,15 @@ def _exact_options(k, m, options):
 
     unknown = set(options) - {"cone_shift", "weights", "max_iterations", "tol"}
     if unknown:
-        raise FLRSInputError(sorted(unknown)[0], "unknown option for solve_many(method="
-                             "'optimal'); valid: cone_shift, weights, max_iterations, tol")
+        raise FLRSInputError(
+            sorted(unknown)[0],
+            "unknown option for solve_many(method="
+            "'optimal'); valid: cone_shift, weights, max_iterations, tol",
+        )
     shift = float(exact._check_shift(options.get("cone_shift", 0.0)))
-    it, tol = exact._check_limits(options.get("max_iterations", exact.MAX_ITERATIONS),
-                                  options.get("tol", exact.DEFAULT_TOL))
+    it, tol = exact._check_limits(
+        options.get("max_iterations", exact.MAX_ITERATIONS), options.get("tol", exact.DEFAULT_TOL)
+    )
     weights = options.get("weights")
     if weights is None:
         W = np.ones((k, m))
@@ -200,9 +211,33 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
     certs = np.zeros((k, n, 6))
     info = np.zeros((k, n, mk.INFO_COLUMNS))
     frames = np.zeros((k, mk.FRAME_COLUMNS))
-    _run(mk.optimal_rows, k, workers, P, N, mu, s, b, W, weighted, Q, shift, max_it, tol,
-         v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE, exact.CERTIFICATE_TOL, WRENCH_RTOL,
-         CONE_ATOL, F, margins, duals, certs, info, frames)
+    _run(
+        mk.optimal_rows,
+        k,
+        workers,
+        P,
+        N,
+        mu,
+        s,
+        b,
+        W,
+        weighted,
+        Q,
+        shift,
+        max_it,
+        tol,
+        v.MAGNITUDE_LIMIT,
+        COINCIDENT_TOLERANCE,
+        exact.CERTIFICATE_TOL,
+        WRENCH_RTOL,
+        CONE_ATOL,
+        F,
+        margins,
+        duals,
+        certs,
+        info,
+        frames,
+    )
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
     method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
@@ -218,8 +253,9 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
         d = np.abs(certs[ii, jj, :3])
         rep = math.sqrt(3.0 * m) * dk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
         gamma, viol = info[ii, jj, 3], info[ii, jj, 4]
-        valid = (gamma > 0.0) & (np.maximum(viol - rep, 0.0) * fscale
-                                 <= exact.CERTIFICATE_TOL * gamma)
+        valid = (gamma > 0.0) & (
+            np.maximum(viol - rep, 0.0) * fscale <= exact.CERTIFICATE_TOL * gamma
+        )
         status[ii[valid], jj[valid]] = Status.INFEASIBLE.value
         python[ii[~valid], jj[~valid]] = True
     # Everything else: the public single-grasp call itself (Grasp checks that name the
@@ -262,8 +298,18 @@ def _solve_flrs_many(P, N, mu, s, b, Q, options):
     return F, status, its, res, margins, method
 
 
-def solve_many(positions, normals, friction, wrenches, method="optimal", *, engagement=None,
-               bidirectional=None, workers=None, **options) -> ManyResult:
+def solve_many(
+    positions,
+    normals,
+    friction,
+    wrenches,
+    method="optimal",
+    *,
+    engagement=None,
+    bidirectional=None,
+    workers=None,
+    **options,
+) -> ManyResult:
     """Contact forces for k grasps at once; row i is ``solve(Grasp(P[i], N[i], mu[i],
     engagement=s[i], bidirectional=b[i]), Q[i], method=method, **options)``, bit for bit.
 
@@ -316,19 +362,22 @@ def solve_many(positions, normals, friction, wrenches, method="optimal", *, enga
     mu = _per_contact(friction, "friction", k, m)
     s = _per_contact(1.0 if engagement is None else engagement, "engagement", k, m)
     try:
-        b = _own(np.broadcast_to(
-            np.asarray(False if bidirectional is None else bidirectional), (k, m)))
+        b = _own(
+            np.broadcast_to(np.asarray(False if bidirectional is None else bidirectional), (k, m))
+        )
     except ValueError as exc:
-        raise FLRSInputError("bidirectional", f"expected bools broadcastable to ({k}, {m}); "
-                                              f"{exc}") from None
+        raise FLRSInputError(
+            "bidirectional", f"expected bools broadcastable to ({k}, {m}); {exc}"
+        ) from None
     if b.dtype != np.bool_:
         if b.dtype.kind not in "iu" or not np.all((b == 0) | (b == 1)):
             raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b.dtype}")
         b = b.astype(np.bool_)
     Q, squeeze = _wrench_rows(wrenches, k)
     if method == "optimal":
-        F, status, its, res, margins, used = _solve_optimal_many(P, N, mu, s, b, Q, workers,
-                                                                 options)
+        F, status, its, res, margins, used = _solve_optimal_many(
+            P, N, mu, s, b, Q, workers, options
+        )
     else:
         F, status, its, res, margins, used = _solve_flrs_many(P, N, mu, s, b, Q, options)
     out = (F, status, status == Status.CONVERGED.value, its, res, margins, used)

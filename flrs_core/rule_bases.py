@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import NamedTuple
 
@@ -34,9 +34,18 @@ import numpy as np
 from . import flrs as _flrs
 from .errors import FLRSInputError
 
-__all__ = ["PRESETS", "Preset", "preset", "preset_document", "symmetric_rule_base",
-           "rule_base_genes", "OffsetLaw", "offset_law", "auto_convergence_offset",
-           "effective_friction"]
+__all__ = [
+    "PRESETS",
+    "Preset",
+    "preset",
+    "preset_document",
+    "symmetric_rule_base",
+    "rule_base_genes",
+    "OffsetLaw",
+    "offset_law",
+    "auto_convergence_offset",
+    "effective_friction",
+]
 
 #: Names accepted by ``rule_base=``.
 PRESETS = ("seed", "tuned")
@@ -66,15 +75,17 @@ def _data(filename: str) -> dict:
     return json.loads(resources.files("flrs_core").joinpath("data", filename).read_text("utf-8"))
 
 
-@lru_cache(maxsize=None)
+@cache
 def preset_document(name: str) -> dict:
     """The JSON document of a stored preset (rule base, sets, provenance)."""
     if name not in _DATA_FILES:
-        raise FLRSInputError("rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+        raise FLRSInputError(
+            "rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}"
+        )
     return _data(_DATA_FILES[name])
 
 
-@lru_cache(maxsize=None)
+@cache
 def preset(name: str) -> Preset:
     """The preset ``name`` (one of :data:`PRESETS`), arrays read-only.
 
@@ -82,7 +93,9 @@ def preset(name: str) -> Preset:
     [1, 1, 1, 2, 2, 3, 4]
     """
     if not isinstance(name, str) or name not in PRESETS:
-        raise FLRSInputError("rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+        raise FLRSInputError(
+            "rule_base", f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}"
+        )
     if name == "seed":
         return Preset("seed", _flrs.RULE_BASE, _flrs.INPUT_CENTERS, _flrs.OUTPUT_SINGLETONS, {})
     doc = preset_document(name)
@@ -117,7 +130,9 @@ def symmetric_rule_base(genes) -> np.ndarray:
 
 
 def rule_base_genes(rule_base) -> np.ndarray:
-    """The 28 upper-triangle entries of a (7, 7) rule base (inverse of :func:`symmetric_rule_base`)."""
+    """The 28 upper-triangle entries of a (7, 7) rule base.
+
+    The inverse of :func:`symmetric_rule_base`."""
     return np.asarray(rule_base, dtype=np.int64)[_UPPER].copy()
 
 
@@ -133,15 +148,17 @@ class OffsetLaw(NamedTuple):
     high: float
 
     def __call__(self, mu: float) -> float:
-        return min(max(self.a * mu ** self.b, self.low), self.high)
+        return min(max(self.a * mu**self.b, self.low), self.high)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _offset_laws() -> dict:
     doc = _data(_OFFSET_FILE)
-    return {(rb, rel): OffsetLaw(*(float(law[k]) for k in ("a", "b", "low", "high")))
-            for rb, laws in doc["laws"].items() for rel, law in
-            (("absolute", laws["absolute"]), ("relative", laws["relative"]))}
+    return {
+        (rb, rel): OffsetLaw(*(float(law[k]) for k in ("a", "b", "low", "high")))
+        for rb, laws in doc["laws"].items()
+        for rel, law in (("absolute", laws["absolute"]), ("relative", laws["relative"]))
+    }
 
 
 def offset_law(rule_base: str = "seed", relative: bool = False) -> OffsetLaw:
@@ -149,9 +166,11 @@ def offset_law(rule_base: str = "seed", relative: bool = False) -> OffsetLaw:
     laws = _offset_laws()
     key = (rule_base, "relative" if relative else "absolute")
     if key not in laws:
-        raise FLRSInputError("convergence_offset",
-                             f"no 'auto' law for rule base {rule_base!r}; laws exist for "
-                             f"{sorted({k[0] for k in laws})}")
+        raise FLRSInputError(
+            "convergence_offset",
+            f"no 'auto' law for rule base {rule_base!r}; laws exist for "
+            f"{sorted({k[0] for k in laws})}",
+        )
     return laws[key]
 
 

@@ -125,14 +125,30 @@ def test_dask_local_cluster_gives_the_single_process_output(tmp_path, capsys):
     write_synthetic_parquet(src, 900, 4, seed=5, chunk=300)  # 3 row groups: 3 tasks
     one, dask = tmp_path / "one.parquet", tmp_path / "dask.parquet"
     assert main(["solve", str(src), str(one), "--chunk", "128", "--quiet"]) == 0
-    assert main(["solve", str(src), str(dask), "--chunk", "128", "--quiet",
-                 "--scheduler", "local", "--dask-workers", "2"]) == 0
+    assert (
+        main(
+            [
+                "solve",
+                str(src),
+                str(dask),
+                "--chunk",
+                "128",
+                "--quiet",
+                "--scheduler",
+                "local",
+                "--dask-workers",
+                "2",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "dask local" in text and "peak memory per Dask worker" in text
     a, b = pq.read_table(one), pq.read_table(dask)
     assert a.num_rows == 900 and a.equals(b)
-    assert pq.ParquetFile(one).metadata.num_row_groups == pq.ParquetFile(
-        dask).metadata.num_row_groups
+    assert (
+        pq.ParquetFile(one).metadata.num_row_groups == pq.ParquetFile(dask).metadata.num_row_groups
+    )
     # a bad row in a task: the same one-line error, nothing written
     t = pq.read_table(src)
     positions = t.column("positions").to_pylist()
@@ -155,8 +171,7 @@ def test_console_script_is_installed():
     eps = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
     assert eps.get("flrs-batch") == "flrs_core.batch_cli:main"
     exe = pathlib.Path(sys.executable).parent / "flrs-batch"
-    out = subprocess.run([str(exe), "solve", "--help"], capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run([str(exe), "solve", "--help"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "--scheduler" in out.stdout and "--chunk" in out.stdout
 
 
@@ -171,5 +186,6 @@ def test_method_and_cone_shift_reach_solve_many(tmp_path):
     code, dst = _solve(tmp_path, t, "--cone-shift", "0.05")
     assert code == 0
     ref = solve_many(d.positions, d.normals, d.friction, d.wrenches, cone_shift=0.05)
-    np.testing.assert_array_equal(np.array(pq.read_table(dst).column("forces").to_pylist()),
-                                  ref.forces)
+    np.testing.assert_array_equal(
+        np.array(pq.read_table(dst).column("forces").to_pylist()), ref.forces
+    )

@@ -23,15 +23,15 @@ def _looped(P, N, mu, Q, method="optimal", engagement=None, bidirectional=None, 
     """The reference: one Grasp per grasp, one solve per wrench, results stacked."""
     k, m = P.shape[:2]
     s = np.ones((k, m)) if engagement is None else np.broadcast_to(engagement, (k, m))
-    b = np.zeros((k, m), bool) if bidirectional is None else np.broadcast_to(bidirectional,
-                                                                             (k, m))
+    b = np.zeros((k, m), bool) if bidirectional is None else np.broadcast_to(bidirectional, (k, m))
     mu = np.broadcast_to(mu, (k, m))
     Q3 = Q[:, None, :] if Q.ndim == 2 else Q
     weights = options.pop("weights", None)
     rows = []
     for i in range(k):
-        g = Grasp(P[i], N[i], np.array(mu[i]), engagement=np.array(s[i]),
-                  bidirectional=np.array(b[i]))
+        g = Grasp(
+            P[i], N[i], np.array(mu[i]), engagement=np.array(s[i]), bidirectional=np.array(b[i])
+        )
         opts = dict(options)
         if weights is not None:
             opts["weights"] = np.array(np.broadcast_to(weights, (k, m))[i])
@@ -122,8 +122,9 @@ def test_bad_inputs_name_the_row():
     P, N, mu, Q = _dataset(10, 4, seed=1)
     P2 = P.copy()
     P2[7, 2, 1] = np.nan
-    with pytest.raises(FLRSInputError,
-                       match=r"positions: grasp 7, contact 2: must be finite, got nan$"):
+    with pytest.raises(
+        FLRSInputError, match=r"positions: grasp 7, contact 2: must be finite, got nan$"
+    ):
         solve_many(P2, N, mu, Q)
     P3 = P.copy()
     P3[4, 1] = P3[4, 0]  # coincident contacts: Grasp's own check, named by row
@@ -150,8 +151,11 @@ def test_flrs_matches_looped_solve():
     s = np.ones((30, 4))
     s[::3, 3] = 0.0
     many = solve_many(P, N, mu, Q, method="flrs", engagement=s, convergence_offset=0.02)
-    _assert_same(many, _looped(P, N, mu, Q, method="flrs", engagement=s,
-                               convergence_offset=0.02), squeeze=False)
+    _assert_same(
+        many,
+        _looped(P, N, mu, Q, method="flrs", engagement=s, convergence_offset=0.02),
+        squeeze=False,
+    )
     assert "converged" in set(many.status.ravel().tolist())
 
 
@@ -161,7 +165,14 @@ def test_no_kernel_compiles_after_warmup():
     P, N, mu, Q = _dataset(20, 5, seed=12, one_sided_fraction=0.6)
     ro = P.copy()
     ro.setflags(write=False)
-    solve_many(ro, N.astype(np.float32), mu[:, :1], Q[0], engagement=np.ones(5),
-               cone_shift=0.05, weights=np.ones(5))
+    solve_many(
+        ro,
+        N.astype(np.float32),
+        mu[:, :1],
+        Q[0],
+        engagement=np.ones(5),
+        cone_shift=0.05,
+        weights=np.ones(5),
+    )
     solve_many(P, N, 0.5, np.ones((20, 2, 6)), bidirectional=np.zeros(5, bool), workers=2)
     assert flrs_core.kernel_counts()[0] == before

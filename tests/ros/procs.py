@@ -19,8 +19,17 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-from node_procs import (ChildProcess, fastdds_shm, installed_script, leaked_shm,  # noqa: E402,F401
-                        memory_mb, own_shm, ros_args, shm_in_use)
+# Re-exported for the test modules (``from procs import ros_args, ...``).
+from node_procs import (  # noqa: F401
+    ChildProcess,
+    fastdds_shm,
+    installed_script,
+    leaked_shm,
+    memory_mb,
+    own_shm,
+    ros_args,
+    shm_in_use,
+)
 
 #: Deadline [s] for a node process to start and say "ready" (or for the load generator
 #: to find its solver): a Python start with rclpy, the numba cache and DDS discovery,
@@ -52,12 +61,12 @@ class LoopbackProbe:
 
     def __init__(self, env: dict, monkeypatch, *, commands: bool = True):
         import rclpy
+        from flrs_interfaces.msg import ContactForces
+        from geometry_msgs.msg import WrenchStamped
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
 
-        from flrs_interfaces.msg import ContactForces
-        from geometry_msgs.msg import WrenchStamped
         from flrs_ros import qos
 
         for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID"):
@@ -107,8 +116,12 @@ class LoopbackProbe:
     def wait_for_log(self, child: ChildProcess, needle: str, timeout: float) -> bool:
         """Like ``child.wait_for``, spinning meanwhile (a probe that is not spun lets
         its queues fill while the children run)."""
-        return self.spin_until(lambda: needle in child.text() or child.proc.poll() is not None,
-                               timeout) and needle in child.text()
+        return (
+            self.spin_until(
+                lambda: needle in child.text() or child.proc.poll() is not None, timeout
+            )
+            and needle in child.text()
+        )
 
     def close(self) -> None:
         self.executor.shutdown()
