@@ -1362,8 +1362,11 @@ def main(args=None) -> int:
     except KeyboardInterrupt:  # Ctrl-C during start-up
         pass
     except ValueError as exc:
-        print(f"solver_node: {exc}", file=sys.stderr, flush=True)
-        code = 1
+        # A configure that failed because a signal shut the context down meanwhile is a
+        # stop (exit 0), not a bad parameter.
+        if rclpy.ok():
+            print(f"solver_node: {exc}", file=sys.stderr, flush=True)
+            code = 1
     except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
         if rclpy.ok():
             raise

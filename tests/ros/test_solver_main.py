@@ -1,0 +1,45 @@
+"""solver_node's console entry point: how it ends when start-up meets a stop signal."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+
+from flrs_ros import solver_node as sn
+
+
+class _StoppedDuringConfigure:
+    """What a SIGINT in the middle of on_configure does: rclpy's handler shuts the
+    context down, an rcl call in on_configure fails, and the constructor's autostart
+    reports a failed configure as ValueError."""
+
+    def __init__(self):
+        rclpy.shutdown()
+        raise ValueError("configure failed: RCLError('the given context is not valid')")
+
+
+class _BadParameters:
+    def __init__(self):
+        raise ValueError("configure failed: invalid parameters: publish_rate must be > 0")
+
+
+def test_a_stop_during_configure_exits_zero(monkeypatch, capsys):
+    monkeypatch.setattr(sn, "prepare_kernels", lambda name: True)
+    monkeypatch.setattr(sn, "SolverNode", _StoppedDuringConfigure)
+    assert sn.main(args=[]) == 0
+    assert "solver_node:" not in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+def test_bad_parameters_still_exit_one_with_the_reason(monkeypatch, capsys):
+    monkeypatch.setattr(sn, "prepare_kernels", lambda name: True)
+    monkeypatch.setattr(sn, "SolverNode", _BadParameters)
+    assert sn.main(args=[]) == 1
+    assert "publish_rate must be > 0" in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+@pytest.fixture(autouse=True)
+def _no_context_left():
+    yield
+    rclpy.try_shutdown()
