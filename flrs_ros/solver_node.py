@@ -1353,27 +1353,34 @@ def main(args=None) -> int:
     node = None
     code = 0
     try:
-        # The executor first: a signal that lands while the node starts (after "ready"
-        # is logged, say) then finds every rcl object in place to be shut down.
-        executor = SingleThreadedExecutor()
-        node = SolverNode()
-        executor.add_node(node)
-        spin_until_stopped(executor)
-    except KeyboardInterrupt:  # Ctrl-C during start-up
-        pass
-    except ValueError as exc:
-        # A configure that failed because a signal shut the context down meanwhile is a
-        # stop (exit 0), not a bad parameter.
-        if rclpy.ok():
-            print(f"solver_node: {exc}", file=sys.stderr, flush=True)
-            code = 1
-    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-        if rclpy.ok():
-            raise
+        try:
+            # The executor first: a signal that lands while the node starts (after
+            # "ready" is logged, say) then finds every rcl object in place to be shut down.
+            executor = SingleThreadedExecutor()
+            node = SolverNode()
+            executor.add_node(node)
+            spin_until_stopped(executor)
+        except ValueError as exc:
+            # A configure that failed because a signal shut the context down meanwhile
+            # is a stop (exit 0), not a bad parameter.
+            if rclpy.ok():
+                print(f"solver_node: {exc}", file=sys.stderr, flush=True)
+                code = 1
+        except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
+            if rclpy.ok():
+                raise
+    except KeyboardInterrupt:
+        # Ctrl-C during start-up, also one that lands while an error above is handled
+        # (rclpy's handler shuts the context down first, so an rcl call fails, then
+        # Python's raises KeyboardInterrupt wherever the handling has got to).
+        code = 0
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        except (KeyboardInterrupt, RuntimeError):  # a second signal, or rcl already gone
+            pass
     return code
 
 

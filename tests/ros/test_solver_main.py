@@ -39,6 +39,32 @@ def test_bad_parameters_still_exit_one_with_the_reason(monkeypatch, capsys):
     assert not rclpy.ok()
 
 
+class _ContextGone:
+    def __init__(self):
+        raise RuntimeError("Failed to create lifecycle state machine: context is invalid")
+
+
+def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(monkeypatch, capsys):
+    """Seen in CI: SIGINT in the LifecycleNode constructor; rclpy's handler shut the
+    context down (RCLError), and Python's KeyboardInterrupt then landed inside the
+    ``except RuntimeError`` clause, which let it out as a traceback (exit -2)."""
+    monkeypatch.setattr(sn, "prepare_kernels", lambda name: True)
+    monkeypatch.setattr(sn, "SolverNode", _ContextGone)
+    real_ok = rclpy.ok
+    calls = []
+
+    def ok_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_ok(*args, **kwargs)
+
+    monkeypatch.setattr(sn.rclpy, "ok", ok_interrupted)
+    assert sn.main(args=[]) == 0
+    assert calls, "the error path was not taken"
+    assert "Traceback" not in capsys.readouterr().err
+
+
 @pytest.fixture(autouse=True)
 def _no_context_left():
     yield
