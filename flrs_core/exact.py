@@ -336,18 +336,7 @@ def _weighted(data, weights):
     key = winv.tobytes()
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
-        model = kern.pack_model(
-            data.geo,
-            winv,
-            data.pnull,
-            CERTIFICATE_TOL,
-            WRENCH_RTOL,
-            CONE_ATOL,
-            data.bidirectional,
-            v.MAGNITUDE_LIMIT,
-            data.center,
-            data.length,
-        )
+        model = _repack(data, winv)
         w = data.weighted = (key, model, _new_page(model))
     return w
 
@@ -841,6 +830,23 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
     )
 
 
+def _repack(data, winv):
+    """The kernel model of the grasp behind ``data`` with inverse weights ``winv`` (m,):
+    the same tables, tolerances and frame, other weights."""
+    return kern.pack_model(
+        data.geo,
+        winv,
+        data.pnull,
+        CERTIFICATE_TOL,
+        WRENCH_RTOL,
+        CONE_ATOL,
+        data.bidirectional,
+        v.MAGNITUDE_LIMIT,
+        data.center,
+        data.length,
+    )
+
+
 def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     """An infeasibility proof from the same grasp with uniform weights, or None.
 
@@ -855,18 +861,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     if not np.any(on) or (weights is None and np.all(data.winv[on] == 1.0)):
         return None
     if data.uniform is None:
-        data.uniform = kern.pack_model(
-            data.geo,
-            on.astype(np.float64),
-            data.pnull,
-            CERTIFICATE_TOL,
-            WRENCH_RTOL,
-            CONE_ATOL,
-            data.bidirectional,
-            v.MAGNITUDE_LIMIT,
-            data.center,
-            data.length,
-        )
+        data.uniform = _repack(data, on.astype(np.float64))
     if data.upage is None:
         data.upage = _new_page(data.uniform)
     Q = np.ascontiguousarray(wrench, dtype=np.float64)
