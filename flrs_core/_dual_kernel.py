@@ -118,8 +118,13 @@ CODE_INFEASIBLE = 2
 CODE_FAILED = 3
 CODE_BAD_INPUT = 4
 
-#: Geometry table per contact: p (3) [m], n (3), mu, kind, engagement s.
-GEO_COLUMNS = 9
+#: Geometry table per contact: p (3) [m], n (3), mu, kind, engagement s, then the contact
+#: model (``docs/design.md``, "The contact model"): normal force bounds lo, hi [N],
+#: torsional friction gamma'' (a length, in the grasp's frame's unit L) and the flag
+#: "uses the model" (1.0 when lo > 0, hi < inf or gamma > 0: the kernel then takes the
+#: general projection, otherwise the plain cone's).
+GEO_COLUMNS = 13
+G_LO, G_HI, G_GAMMA, G_EXT = 9, 10, 11, 12
 
 #: Levenberg parameter of plain Newton: rho = hs * clip(LM_COEF ||grad|| / fscale).
 LM_COEF = 1e-4
@@ -148,11 +153,13 @@ GRAD_ONLY = 1e-6
 ROUNDING_FLOOR = 4.0
 EPS = 2.220446049250313e-16
 
-#: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo (m x 9),
-#: winv (m), kappa = 1 / (1 + mu^2) (m), bi-directional flag (m), then the kernel's
-#: scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.  The header ends with the
-#: grasp's frame: centre c (3) [m], length L [m] and 1 / L (:mod:`flrs_core.frame`);
-#: everything after it is in that frame.
+#: Packed model (float64, flat): header, pnull (6 x 6), M0 (6 x 6), b0 (6), geo
+#: (m x GEO_COLUMNS), winv (m), kappa = 1 / (1 + mu^2) (m), bi-directional flag (m), then
+#: the kernel's scratch matrix S (WORK_ROWS x 6).  See :func:`pack_model`.  The header
+#: holds the grasp's frame: centre c (3) [m], length L [m] and 1 / L
+#: (:mod:`flrs_core.frame`; everything after the header is in that frame), then the
+#: contact model's summary: the number of contacts that use it, the largest minimum
+#: normal force and the norm of the minimum forces [N] (engaged cone contacts).
 (
     O_M,
     O_RANKDEF,
@@ -167,8 +174,11 @@ EPS = 2.220446049250313e-16
     O_CZ,
     O_L,
     O_LINV,
-) = range(13)
-O_PNULL = 13
+    O_EXT,
+    O_LOMAX,
+    O_LONORM,
+) = range(16)
+O_PNULL = 16
 O_M0 = O_PNULL + 36
 O_B0 = O_M0 + 36
 O_GEO = O_B0 + 6
@@ -187,10 +197,13 @@ R_CL, R_C1, R_C2 = 30, 31, 32
 #: The dual that solve returned (object frame, unscaled): a warm start equal to it
 #: restarts from ``S[R_CL]``.
 R_CD = 33
-WORK_ROWS = 34
+#: ``S[R_BS, 0] = 1 / sigma``, the solve's force scale (:func:`_solve_one`): the normal
+#: force bounds of the model in the scaled problem are ``lo / sigma``, ``hi / sigma``.
+R_BS = 34
+WORK_ROWS = 35
 #: A paged model (:func:`paged`) continues after the scratch with (next free slot, number
-#: of slots), then the slots' forces (K x m x 3), margins (K x m), duals (K x 6) and
-#: certificates (K x 6): ``SLOT_EXTRA + 4 m`` doubles per slot.
+#: of slots), then the slots' forces (K x m x 3), margins (K x m), duals (K x 6),
+#: certificates (K x 6) and torques (K x m): ``SLOT_EXTRA + 5 m`` doubles per slot.
 PAGE_HEADER = 2
 SLOT_EXTRA = 12
 #: The slot :func:`dual_newton` reports when the page is full (nothing was solved).
@@ -460,19 +473,207 @@ def cone_projection(mu, nx, ny, nz, zx, zy, zz):
     return a * nx + b * vx, a * ny + b * vy, a * nz + b * vz, 2, s, r, vx, vy, vz
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
+    """Euclidean projection of ``(z, z_s)`` (R^3 x R) onto the contact model's set
+    ``C = {(f, s) : lo' <= f_n <= hi, ||f_t|| <= mu (f_n - c), |s| <= f_n}``, with
+    ``lo' = max(lo, c)`` (the torsion row only when ``soft``; ``docs/design.md``, "The
+    contact model").
+
+    For a fixed normal force ``t`` the rest separates: ``f_t`` is the projection of
+    ``v = z - z_n n`` onto the disk of radius ``mu (t - c)`` and ``s`` that of ``z_s``
+    onto ``[-t, t]``, so ``t`` minimizes the convex piecewise quadratic::
+
+        phi(t) = (t - z_n)^2 / 2 + max(0, r - mu (t - c))^2 / 2 + max(0, |z_s| - t)^2 / 2
+
+    (``r = ||v||``) over ``[lo', hi]``: the root of ``phi'`` on one of its (at most
+    three) pieces, ``t = (z_n + dd (mu r + mu^2 c) + di |z_s|) / (1 + dd mu^2 + di)``
+    with ``dd``, ``di`` the active flags of the disk and the interval, then clamped.
+
+    Generalized Jacobian (``jac``), in the basis ``n``, ``e = v / r``, ``e_p = n x e``,
+    ``e_s``: ``J = a w w^T + (1 - dd) (I - n n^T) + dd rho e_p e_p^T + (1 - di) e_s e_s^T``
+    with ``w = n + dd mu e + di sign(z_s) e_s``, ``a = 1 / (1 + dd mu^2 + di)`` for an
+    unclamped ``t`` (0 when a bound holds it) and ``rho = mu (t - c) / r``.
+
+    Returns ``(fx, fy, fz, s, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss)``: the
+    projected force (object frame) and scaled torsion, the force block of J (lower
+    triangle), its torsion column and torsion entry (zeros unless ``jac``).
+    """
+    zn = nx * zx + ny * zy + nz * zz
+    vx = zx - zn * nx
+    vy = zy - zn * ny
+    vz = zz - zn * nz
+    r = math.sqrt(vx * vx + vy * vy + vz * vz)
+    q = abs(zs)
+    t1 = c + r / mu  # the disk term of phi' vanishes above t1, the interval's above q
+    if soft:
+        # phi'(t) = t - z_n - mu max(0, r - mu (t - c)) - max(0, q - t), nondecreasing:
+        # its sign at the two breakpoints tells the piece of the root
+        b1 = min(t1, q)
+        b2 = max(t1, q)
+        d1 = b1 - zn - mu * max(0.0, r - mu * (b1 - c)) - max(0.0, q - b1)
+        if d1 >= 0.0:  # below both breakpoints: both terms active
+            dd = True
+            di = True
+        else:
+            d2 = b2 - zn - mu * max(0.0, r - mu * (b2 - c)) - max(0.0, q - b2)
+            dd = d2 >= 0.0 and t1 >= q
+            di = d2 >= 0.0 and t1 < q
+    else:
+        dd = t1 >= zn  # phi'(t1) = t1 - z_n
+        di = False
+    t = zn
+    if dd:
+        t += mu * r + mu * mu * c
+    if di:
+        t += q
+    t /= 1.0 + (mu * mu if dd else 0.0) + (1.0 if di else 0.0)
+    free = True
+    lop = max(lo, c)
+    if t < lop:
+        t = lop
+        free = False
+    elif t > hi:
+        t = hi
+        free = False
+    rad = mu * (t - c)
+    dd = r > rad
+    di = soft and q > t
+    fx = t * nx
+    fy = t * ny
+    fz = t * nz
+    rho = 1.0
+    ex = ey = ez = 0.0
+    if dd:
+        rho = rad / r
+        ex = vx / r
+        ey = vy / r
+        ez = vz / r
+    fx += rho * vx
+    fy += rho * vy
+    fz += rho * vz
+    sv = zs if soft else 0.0
+    if di:
+        sv = t if zs > 0.0 else -t
+    j00 = j10 = j11 = j20 = j21 = j22 = jf0 = jf1 = jf2 = jss = 0.0
+    if not jac:
+        return fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss
+    a = 0.0
+    if free:
+        a = 1.0 / (1.0 + (mu * mu if dd else 0.0) + (1.0 if di else 0.0))
+    gx = nx + (mu * ex if dd else 0.0)
+    gy = ny + (mu * ey if dd else 0.0)
+    gz = nz + (mu * ez if dd else 0.0)
+    if dd:  # rho e_p e_p^T, e_p = n x e
+        px = ny * ez - nz * ey
+        py = nz * ex - nx * ez
+        pz = nx * ey - ny * ex
+        j00 = rho * px * px
+        j10 = rho * py * px
+        j11 = rho * py * py
+        j20 = rho * pz * px
+        j21 = rho * pz * py
+        j22 = rho * pz * pz
+    else:  # I - n n^T
+        j00 = 1.0 - nx * nx
+        j10 = -ny * nx
+        j11 = 1.0 - ny * ny
+        j20 = -nz * nx
+        j21 = -nz * ny
+        j22 = 1.0 - nz * nz
+    j00 += a * gx * gx
+    j10 += a * gy * gx
+    j11 += a * gy * gy
+    j20 += a * gz * gx
+    j21 += a * gz * gy
+    j22 += a * gz * gz
+    if soft:
+        if di:
+            sg = a if zs > 0.0 else -a
+            jf0 = sg * gx
+            jf1 = sg * gy
+            jf2 = sg * gz
+            jss = a
+        else:
+            jss = 1.0
+    return fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ball_projection(hi, zx, zy, zz, jac):
+    """Projection of ``z`` onto the ball ``||f|| <= hi`` (a bi-directional contact with a
+    ceiling): ``z min(1, hi / ||z||)``; outside, ``J = (hi / ||z||) (I - e e^T)``,
+    ``e = z / ||z||`` (inside ``J = I``).  Returns ``(fx, fy, fz, inside, j00, j10, j11,
+    j20, j21, j22)`` (J's lower triangle, zeros when inside or not ``jac``)."""
+    r = math.sqrt(zx * zx + zy * zy + zz * zz)
+    j00 = j10 = j11 = j20 = j21 = j22 = 0.0
+    if r <= hi:
+        return zx, zy, zz, True, j00, j10, j11, j20, j21, j22
+    b = hi / r
+    if jac:
+        ex = zx / r
+        ey = zy / r
+        ez = zz / r
+        j00 = b * (1.0 - ex * ex)
+        j10 = -b * ey * ex
+        j11 = b * (1.0 - ey * ey)
+        j20 = -b * ez * ex
+        j21 = -b * ez * ey
+        j22 = b * (1.0 - ez * ez)
+    return b * zx, b * zy, b * zz, False, j00, j10, j11, j20, j21, j22
+
+
 @njit(cache=True, error_model="numpy")
-def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
+def model_projection(mu, c, lo, hi, gamma, n, z, zs):
+    """:func:`_model_projection` for arrays (tests, reference code): the projection of
+    ``(z (3,), zs)`` onto the set of a cone contact with friction ``mu``, apex shift
+    ``c`` [N], normal force bounds ``lo``, ``hi`` [N] and, when ``gamma > 0``, the
+    torsion variable ``s = tau / gamma`` with ``|s| <= f_n``.  Returns ``(f (3,), s,
+    J (4, 4))``, J the generalized Jacobian with respect to ``(z, zs)`` (the torsion
+    row and column are zero when ``gamma == 0``)."""
+    out = _model_projection(
+        mu, c, lo, hi, gamma > 0.0, n[0], n[1], n[2], z[0], z[1], z[2], zs, True
+    )
+    f = np.empty(3)
+    f[0], f[1], f[2] = out[0], out[1], out[2]
+    J = np.zeros((4, 4))
+    J[0, 0], J[1, 0], J[1, 1], J[2, 0], J[2, 1], J[2, 2] = out[4:10]
+    J[0, 1], J[0, 2], J[1, 2] = J[1, 0], J[2, 0], J[2, 1]
+    J[3, 0], J[3, 1], J[3, 2], J[3, 3] = out[10], out[11], out[12], out[13]
+    J[0, 3], J[1, 3], J[2, 3] = out[10], out[11], out[12]
+    return f, out[3], J
+
+
+@njit(cache=True, error_model="numpy")
+def ball_projection(hi, z):
+    """:func:`_ball_projection` for arrays: ``(f (3,), J (3, 3))``."""
+    out = _ball_projection(hi, z[0], z[1], z[2], True)
+    f = np.empty(3)
+    f[0], f[1], f[2] = out[0], out[1], out[2]
+    J = np.eye(3) if out[3] else np.zeros((3, 3))
+    if not out[3]:
+        J[0, 0], J[1, 0], J[1, 1], J[2, 0], J[2, 1], J[2, 2] = out[4:10]
+        J[0, 1], J[0, 2], J[1, 2] = J[1, 0], J[2, 0], J[2, 1]
+    return f, J
+
+
+@njit(cache=True, error_model="numpy")
+def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
     """Dual value, primal forces, gradient and generalized Hessian at ``l = S[rl]``.
 
-    Returns ``(g(l), ||F||^2, g(l) - l.Q)``; writes ``F(l)`` (m, 3), ``S[rg] = Q - W F(l)``
-    (Q = ``S[rq]``), ``S[rg + R_WOFF] = W F(l)`` and, if ``hess``, the lower triangle of
-    ``H = sum_i (1/w_i) W_i J_i W_i^T``
-    to rows ``rh..rh+5``, accumulated in registers: ``W_i J W_i^T = [[J, J P^T], [P J,
-    P J P^T]]`` with ``P = [p x]``.  (Without ``hess`` it costs about half: the Newton
-    iteration skips H where it expects the point to be the last one.)
+    Returns ``(g(l), ||F||^2, g(l) - l.Q)``; writes ``F(l)`` (m, 3), the scaled torsions
+    ``s_i(l)`` of the soft contacts to ``T`` (m,) (other entries untouched),
+    ``S[rg] = Q - W F(l)`` (Q = ``S[rq]``), ``S[rg + R_WOFF] = W F(l)`` and, if ``hess``,
+    the lower triangle of ``H = sum_i (1/w_i) G_i J_i G_i^T`` to rows ``rh..rh+5``,
+    accumulated in registers: ``W_i J W_i^T = [[J, J P^T], [P J, P J P^T]]`` with
+    ``P = [p x]``; a soft contact's torsion column ``(0, gamma'' n)`` of ``G_i`` adds
+    its terms to the moment blocks.  (Without ``hess`` it costs about half: the Newton
+    iteration skips H where it expects the point to be the last one.)  Contacts that
+    use the contact model (column ``G_EXT``) take :func:`_model_projection` or
+    :func:`_ball_projection`; the others the plain cone's closed form, as before.
     """
     m = int(model[O_M])
-    ow = O_GEO + 9 * m
+    ow = O_GEO + GEO_COLUMNS * m
     ok = ow + m
     l0 = S[rl, 0]
     l1 = S[rl, 1]
@@ -490,7 +691,7 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
     b00 = b01 = b02 = b10 = b11 = b12 = b20 = b21 = b22 = 0.0
     c00 = c10 = c11 = c20 = c21 = c22 = 0.0
     for i in range(m):
-        o = O_GEO + 9 * i
+        o = O_GEO + GEO_COLUMNS * i
         kind = model[o + 7]
         if kind == CONTACT_OFF:
             F[i, 0] = 0.0
@@ -507,7 +708,57 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
         w = model[ow + i]
         case = 0
         nx = ny = nz = mu = s = r = vx = vy = vz = ri = kap = 0.0
-        if kind == CONTACT_FREE:
+        j00 = j10 = j11 = j20 = j21 = j22 = 0.0
+        ext = model[o + G_EXT] != 0.0
+        soft = False
+        kg = sv = jf0 = jf1 = jf2 = jss = 0.0
+        if ext:
+            # the contact model: bounded (soft) cone or bounded bi-directional contact
+            bs = S[R_BS, 0]
+            inside = False
+            if kind == CONTACT_FREE:
+                fx, fy, fz, inside, j00, j10, j11, j20, j21, j22 = _ball_projection(
+                    model[o + G_HI] * bs, w * yx, w * yy, w * yz, hess
+                )
+            else:
+                nx = model[o + 3]
+                ny = model[o + 4]
+                nz = model[o + 5]
+                kg = model[o + G_GAMMA]
+                soft = kg > 0.0
+                ys = kg * (nx * l3 + ny * l4 + nz * l5) if soft else 0.0
+                (fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss) = (
+                    _model_projection(
+                        model[o + 6],
+                        shift * model[o + 8],
+                        model[o + G_LO] * bs,
+                        model[o + G_HI] * bs,
+                        soft,
+                        nx,
+                        ny,
+                        nz,
+                        w * yx,
+                        w * yy,
+                        w * yz,
+                        w * ys,
+                        hess,
+                    )
+                )
+                if soft:
+                    T[i] = sv
+                    gs += 0.5 * sv * sv / w - ys * sv
+                    e3 += kg * sv * nx
+                    e4 += kg * sv * ny
+                    e5 += kg * sv * nz
+            if not inside:
+                case = 3
+                j00 *= w
+                j10 *= w
+                j11 *= w
+                j20 *= w
+                j21 *= w
+                j22 *= w
+        elif kind == CONTACT_FREE:
             fx = w * yx
             fy = w * yy
             fz = w * yz
@@ -577,24 +828,25 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
             c20 -= w * pz * px
             c21 -= w * pz * py
             c22 += w * (pp - pz * pz)
-        elif case == 2:
-            tx = vx * ri
-            ty = vy * ri
-            tz = vz * ri
-            al = w * kap
-            be = al * mu * (s + mu * r) * ri
-            ux = nx + mu * tx
-            uy = ny + mu * ty
-            uz = nz + mu * tz
-            ex = ny * tz - nz * ty
-            ey = nz * tx - nx * tz
-            ez = nx * ty - ny * tx
-            j00 = al * ux * ux + be * ex * ex
-            j10 = al * uy * ux + be * ey * ex
-            j11 = al * uy * uy + be * ey * ey
-            j20 = al * uz * ux + be * ez * ex
-            j21 = al * uz * uy + be * ez * ey
-            j22 = al * uz * uz + be * ez * ez
+        elif case >= 2:
+            if case == 2:
+                tx = vx * ri
+                ty = vy * ri
+                tz = vz * ri
+                al = w * kap
+                be = al * mu * (s + mu * r) * ri
+                ux = nx + mu * tx
+                uy = ny + mu * ty
+                uz = nz + mu * tz
+                ex = ny * tz - nz * ty
+                ey = nz * tx - nx * tz
+                ez = nx * ty - ny * tx
+                j00 = al * ux * ux + be * ex * ex
+                j10 = al * uy * ux + be * ey * ex
+                j11 = al * uy * uy + be * ey * ey
+                j20 = al * uz * ux + be * ez * ex
+                j21 = al * uz * uy + be * ez * ey
+                j22 = al * uz * uz + be * ez * ez
             h00 += j00
             h10 += j10
             h11 += j11
@@ -628,6 +880,31 @@ def _evaluate(model, shift, S, rq, rl, F, rg, rh, hess):
             c20 += -pz * q21 + py * q22
             c21 += pz * q20 - px * q22
             c22 += -py * q20 + px * q21
+            if soft:
+                # the torsion column (0, k n) of G_i: B += k n jf^T, C += k (n (p x jf)^T +
+                # (p x jf) n^T) + k^2 jss n n^T, with jf, jss J's torsion column and entry
+                jf0 *= w
+                jf1 *= w
+                jf2 *= w
+                ks = kg * kg * w * jss
+                b00 += kg * nx * jf0
+                b01 += kg * nx * jf1
+                b02 += kg * nx * jf2
+                b10 += kg * ny * jf0
+                b11 += kg * ny * jf1
+                b12 += kg * ny * jf2
+                b20 += kg * nz * jf0
+                b21 += kg * nz * jf1
+                b22 += kg * nz * jf2
+                cx = py * jf2 - pz * jf1
+                cy = pz * jf0 - px * jf2
+                cz = px * jf1 - py * jf0
+                c00 += kg * 2.0 * nx * cx + ks * nx * nx
+                c10 += kg * (ny * cx + cy * nx) + ks * ny * nx
+                c11 += kg * 2.0 * ny * cy + ks * ny * ny
+                c20 += kg * (nz * cx + cz * nx) + ks * nz * nx
+                c21 += kg * (nz * cy + cz * ny) + ks * nz * ny
+                c22 += kg * 2.0 * nz * cz + ks * nz * nz
     rw = rg + R_WOFF
     S[rw, 0] = e0
     S[rw, 1] = e1
@@ -726,8 +1003,9 @@ def _remove_null(model, S, r):
 
 
 @njit(cache=True, error_model="numpy")
-def _certificate_quality(model, shift, S, rq, rd):
-    """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``.
+def _certificate_quality(model, shift, bs, S, rq, rd):
+    """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``, the model's force
+    bounds scaled by ``bs``.
 
     See :func:`certificate_quality`."""
     m = int(model[O_M])
@@ -740,7 +1018,7 @@ def _certificate_quality(model, shift, S, rq, rd):
     gamma = _dot6(S, rq, rd)
     v2 = 0.0
     for i in range(m):
-        o = O_GEO + 9 * i
+        o = O_GEO + GEO_COLUMNS * i
         kind = model[o + 7]
         if kind == CONTACT_OFF:
             continue
@@ -750,6 +1028,10 @@ def _certificate_quality(model, shift, S, rq, rd):
         yx = d0 + d4 * pz - d5 * py
         yy = d1 + d5 * px - d3 * pz
         yz = d2 + d3 * py - d4 * px
+        if model[o + G_EXT] != 0.0:
+            gamma -= _model_support(model, o, shift * model[o + 8], bs, d3, d4, d5, yx, yy, yz)
+            v2 += _model_support_violation(model, o, d3, d4, d5, yx, yy, yz)
+            continue
         if kind == CONTACT_FREE:
             v2 += yx * yx + yy * yy + yz * yz
             continue
@@ -759,6 +1041,71 @@ def _certificate_quality(model, shift, S, rq, rd):
         v2 += hx * hx + hy * hy + hz * hz
         gamma -= shift * model[o + 8] * s
     return gamma, math.sqrt(v2)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _recession_split(model, o, d3, d4, d5, yx, yy, yz):
+    """Moreau split of a contact's ``(y, y_s) = G_i^T d`` against the recession cone R of
+    its set: ``(h, h_s) = Pi_R(y, y_s)`` (R = ``{|s|, ||f_t|| / mu <= f_n}``, or the cone
+    without torsion; ``{0}`` with a ceiling, then ``h = 0``).  Returns ``(y_s, hx, hy,
+    hz, h_s)``."""
+    nx = model[o + 3]
+    ny = model[o + 4]
+    nz = model[o + 5]
+    kg = model[o + G_GAMMA]
+    soft = kg > 0.0
+    ys = kg * (nx * d3 + ny * d4 + nz * d5) if soft else 0.0
+    if model[o + G_HI] < math.inf:
+        return ys, 0.0, 0.0, 0.0, 0.0
+    h = _model_projection(model[o + 6], 0.0, 0.0, math.inf, soft, nx, ny, nz, yx, yy, yz, ys, False)
+    return ys, h[0], h[1], h[2], h[3]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _model_support(model, o, c, bs, d3, d4, d5, yx, yy, yz):
+    """The support term of a contact that uses the model (see :func:`certificate_quality`):
+    ``sigma_C(pi) + c n.h`` with ``(h, h_s)`` the part of ``G_i^T d`` in the recession
+    cone of ``C`` (:func:`_recession_split`), ``pi`` the rest and ``c n`` the apex.
+
+    Bi-directional contact with ceiling ``hi``: ``sigma = hi ||y||``.  Cone contact:
+    ``sigma_C(pi) = max(kappa lo', kappa hi) - mu c ||pi_t||`` with ``kappa = pi_n +
+    mu ||pi_t|| + |pi_s|`` (the largest ``pi.x`` over ``C`` is reached at ``f_n = lo'``
+    or ``hi``, with ``f_t`` and ``s`` on their limits); without a ceiling ``kappa <= 0``
+    (pi is in the polar of R), so ``sigma = kappa lo' - mu c ||pi_t||``.  Bounds scaled
+    by ``bs``."""
+    if model[o + 7] == CONTACT_FREE:
+        return model[o + G_HI] * bs * math.sqrt(yx * yx + yy * yy + yz * yz)
+    ys, hx, hy, hz, hs = _recession_split(model, o, d3, d4, d5, yx, yy, yz)
+    nx = model[o + 3]
+    ny = model[o + 4]
+    nz = model[o + 5]
+    mu = model[o + 6]
+    qx = yx - hx
+    qy = yy - hy
+    qz = yz - hz
+    qn = nx * qx + ny * qy + nz * qz
+    tx = qx - qn * nx
+    ty = qy - qn * ny
+    tz = qz - qn * nz
+    qt = math.sqrt(tx * tx + ty * ty + tz * tz)
+    kappa = qn + mu * qt + abs(ys - hs)
+    lop = max(model[o + G_LO] * bs, c)
+    hi = model[o + G_HI] * bs
+    top = kappa * lop
+    if hi < math.inf:
+        top = max(top, kappa * hi)
+    return top - mu * c * qt + c * (nx * hx + ny * hy + nz * hz)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _model_support_violation(model, o, d3, d4, d5, yx, yy, yz):
+    """``||(h, h_s)||^2`` of :func:`_recession_split` (0 for a bounded contact): the part
+    of ``G_i^T d`` the support function cannot bound (a bi-directional contact with a
+    ceiling is bounded)."""
+    if model[o + 7] == CONTACT_FREE:
+        return 0.0
+    _, hx, hy, hz, hs = _recession_split(model, o, d3, d4, d5, yx, yy, yz)
+    return hx * hx + hy * hy + hz * hz + hs * hs
 
 
 @njit(cache=True, error_model="numpy")
@@ -775,6 +1122,15 @@ def certificate_quality(model, shift, Q, d):
     ``d.Q = sum_i y_i.f_i <= sum_i c_i n_i.y_i + v ||F - C||`` (C the apex forces), so
     ``gamma > 0`` proves ``||F - C|| >= gamma / v`` for every admissible F (and that no
     admissible F exists when ``v = 0``: an exact Farkas certificate).
+
+    A contact that uses the contact model (bounds, torsion: ``G_i^T d = (y_i, y_s,i)``
+    with ``y_s = gamma n.d_m``) contributes its support term instead
+    (:func:`_model_support`): with ``(h_i, h_s,i)`` the part of ``G_i^T d`` in the
+    recession cone of ``C_i`` and ``pi_i`` the rest, ``y_i.x <= sigma_Ci(pi_i) +
+    c_i n_i.h_i + ||h_i|| ||x - x0_i||`` for every ``x`` in ``C_i`` (``x0_i = (c_i n_i,
+    0)``), so ``gamma = d.Q - sum_i (sigma_Ci(pi_i) + c_i n_i.h_i)`` and ``v`` sums
+    ``||h_i||^2``.  With a ceiling ``C_i`` is bounded: ``h_i = 0`` and ``sigma_Ci`` is
+    the exact support function.  A plain contact's term is the special case.
     """
     S = np.empty((2, 6))
     c = model[O_CX : O_CX + 3]
@@ -784,7 +1140,7 @@ def certificate_quality(model, shift, Q, d):
     dn = dual_to_frame(c, model[O_L], d)
     for k in range(6):
         S[1, k] = dn[k]
-    return _certificate_quality(model, shift, S, 0, 1)
+    return _certificate_quality(model, shift, 1.0, S, 0, 1)
 
 
 @njit(cache=True, error_model="numpy")
@@ -793,7 +1149,7 @@ def _is_certificate(model, shift, S, rd, fscale):
 
     On success writes ``d / ||d||`` to ``S[R_CERT]``.
     """
-    gamma, v = _certificate_quality(model, shift, S, R_Q, rd)
+    gamma, v = _certificate_quality(model, shift, S[R_BS, 0], S, R_Q, rd)
     if gamma > 0.0 and v * fscale <= model[O_CERT_TOL] * gamma:
         dn = _norm6(S, rd)
         if dn > 0.0:
@@ -804,7 +1160,7 @@ def _is_certificate(model, shift, S, rd, fscale):
 
 
 @njit(cache=True, error_model="numpy")
-def _final_check(model, S, F, margins, qbound):
+def _final_check(model, S, F, T, margins, qbound):
     """The criteria of :func:`flrs_core.result.certify`; returns ``(valid, residual)``.
 
     In the grasp's frame (``Q = S[R_Q]`` and the model's positions are there):
@@ -814,10 +1170,15 @@ def _final_check(model, S, F, margins, qbound):
     plus ``qbound``, that of Q's transformation (:func:`frame_wrench`).  Writes the
     friction margins ``mu n.f - ||f - (n.f) n||`` [N] (``inf`` for bi-directional
     contacts, engaged or not, as :func:`flrs_core.result.friction_margin`).  Disengaged
-    contacts carry exactly zero force here.
+    contacts carry exactly zero force here.  Engaged contacts that use the contact model
+    are also held to their bounds to the same standard: ``lo - cone_atol scale <= f_n
+    <= hi + cone_atol scale`` (cone contacts; the scaled bounds ``lo / sigma``, ``hi /
+    sigma`` with ``1 / sigma = S[R_BS, 0]``), ``||f|| <= hi + cone_atol scale``
+    (bi-directional) and ``|s_i| <= f_n + cone_atol scale`` for the scaled torsions
+    ``T`` (m,) of soft contacts (``|tau_i| <= gamma_i f_n`` in force units).
     """
     m = int(model[O_M])
-    obd = O_GEO + 11 * m
+    obd = O_GEO + (GEO_COLUMNS + 2) * m
     e0 = S[R_Q, 0]
     e1 = S[R_Q, 1]
     e2 = S[R_Q, 2]
@@ -827,7 +1188,7 @@ def _final_check(model, S, F, margins, qbound):
     ff = 0.0
     worst = math.inf  # smallest margin
     for i in range(m):
-        o = O_GEO + 9 * i
+        o = O_GEO + GEO_COLUMNS * i
         px = model[o]
         py = model[o + 1]
         pz = model[o + 2]
@@ -841,8 +1202,13 @@ def _final_check(model, S, F, margins, qbound):
         e4 -= pz * fx - px * fz
         e5 -= px * fy - py * fx
         ff += fx * fx + fy * fy + fz * fz
+        ext = model[o + G_EXT] != 0.0 and model[o + 7] != CONTACT_OFF
         if model[obd + i] != 0.0 or model[o + 7] == CONTACT_FREE:
             margins[i] = math.inf  # bi-directional, engaged or not: no cone (A.3)
+            if ext:  # the ceiling on the force's magnitude
+                mg = model[o + G_HI] * S[R_BS, 0] - math.sqrt(fx * fx + fy * fy + fz * fz)
+                if worst == worst and not mg >= worst:
+                    worst = mg
             continue
         nx = model[o + 3]
         ny = model[o + 4]
@@ -853,6 +1219,13 @@ def _final_check(model, S, F, margins, qbound):
         tz = fz - fn * nz
         mg = model[o + 6] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
         margins[i] = mg
+        if ext:  # the bounds and the torsion limit, each a margin in N
+            bs = S[R_BS, 0]
+            mg = min(mg, min(fn - model[o + G_LO] * bs, model[o + G_HI] * bs - fn))
+            if model[o + G_GAMMA] > 0.0:
+                mg = min(mg, fn - abs(T[i]))
+            if not (fn == fn and T[i] == T[i]):
+                mg = math.nan
         if worst == worst and not mg >= worst:  # a NaN margin stays the worst
             worst = mg
     res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
@@ -873,7 +1246,7 @@ def _final_check(model, S, F, margins, qbound):
             + abs(S[R_Q, 5])
         )
         for i in range(m):
-            o = O_GEO + 9 * i
+            o = O_GEO + GEO_COLUMNS * i
             pm = max(abs(model[o]), max(abs(model[o + 1]), abs(model[o + 2])))
             bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pm)
         bound = (2 * m + 4) * EPS * bound
@@ -883,7 +1256,7 @@ def _final_check(model, S, F, margins, qbound):
 
 
 @njit(cache=True, error_model="numpy")
-def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse):
+def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reuse):
     """Semismooth Newton ascent on ``phi(l) = g(l) - rho_t/2 ||l||^2`` from ``l = S[R_L]``.
 
     ``plain`` (``rho_t = 0``): Levenberg-regularized Newton on g itself.  Otherwise one
@@ -925,7 +1298,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
     else:
         rg = R_G1
         rh = R_H1
-        g, ff, gs = _evaluate(model, shift, S, R_QR, R_L, F, rg, rh, True)
+        g, ff, gs = _evaluate(model, shift, S, R_QR, R_L, F, T, rg, rh, True)
     rgt = R_G1 + R_G2 - rg
     rht = R_H1 + R_H2 - rh
     have_h = True  # S[rh] holds H at l (or, reusing, at a nearby point)
@@ -965,12 +1338,12 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
             code = CODE_NOT_CONVERGED
         if code >= 0:
             if stale:
-                _evaluate(model, shift, S, R_QR, R_L, F, rg, rht, False)
+                _evaluate(model, shift, S, R_QR, R_L, F, T, rg, rht, False)
             return code, it, gn
         gn_prev = gn
         it += 1
         if not have_h:
-            _evaluate(model, shift, S, R_QR, R_L, F, rg, rh, True)
+            _evaluate(model, shift, S, R_QR, R_L, F, T, rg, rh, True)
         if plain:
             rho = hs * max(LM_MIN, min(LM_MAX, LM_COEF * gn / fscale)) + rho_a
         else:
@@ -1008,7 +1381,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
         for _ in range(40):
             for k in range(6):
                 S[R_LTRY, k] = S[R_L, k] + t * S[R_DL, k]
-            gt, fft, gst = _evaluate(model, shift, S, R_QR, R_LTRY, F, rgt, rht, hess_t)
+            gt, fft, gst = _evaluate(model, shift, S, R_QR, R_LTRY, F, T, rgt, rht, hess_t)
             phit = gt
             dphi = 0.0
             s2 = 0.0
@@ -1029,7 +1402,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
             else:
                 t *= 0.5
         if not accepted:
-            _evaluate(model, shift, S, R_QR, R_L, F, rg, rht, False)
+            _evaluate(model, shift, S, R_QR, R_L, F, T, rg, rht, False)
             return CODE_NOT_CONVERGED, it, gn
         # Adaptive Levenberg term: a short step means that H (the curvature of the
         # current piece) underestimates the curvature along dl, typically where a
@@ -1052,7 +1425,7 @@ def _maximize(model, shift, S, F, rho_t, plain, max_it, tol, qn, fscale0, reuse)
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok):
+def _solve_one(model, shift, warm, max_iter, tol, F, T, margins, dual, S, reuse_ok):
     """One exact solve of ``Q = S[R_Q]``.  Returns ``(code, iterations, ||W F - Q||)``.
 
     0. Cold start (unless ``warm``, then ``S[R_L]`` holds the start): the dual of the
@@ -1089,12 +1462,22 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     for k in range(6):
         qmax = max(qmax, abs(S[R_Q, k]))
         finite = finite and math.isfinite(S[R_Q, k]) and math.isfinite(S[R_L, k])
+    n_ext = model[O_EXT]
+    if n_ext > 0.0:
+        # the contact model: torsions start at 0 (point contacts stay 0); an apex shift
+        # above a ceiling leaves a contact no admissible force (bad input)
+        for i in range(m):
+            T[i] = 0.0
+            o = O_GEO + GEO_COLUMNS * i
+            if model[o + 7] == CONTACT_CONE and not shift * model[o + 8] <= model[o + G_HI]:
+                finite = False
     if not (finite and qmax <= model[O_QLIMIT]):
         for i in range(m):
             F[i, 0] = 0.0
             F[i, 1] = 0.0
             F[i, 2] = 0.0
             margins[i] = 0.0
+            T[i] = 0.0
         for k in range(6):
             dual[k] = 0.0
         return CODE_BAD_INPUT, 0, math.nan
@@ -1116,8 +1499,9 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     # Solve it for a force scale of order 1 (no overflow or underflow of squared norms
     # for tiny or huge wrenches) and scale the answer back at the end.
     # sigma: the power of two just above max(|Q''|, shift), so that scaling is exact
-    smax = max(qmax, shift)
+    smax = max(qmax, shift, model[O_LOMAX])
     sigma = math.ldexp(1.0, min(math.frexp(smax)[1], 1023)) if smax > 0.0 else 1.0
+    S[R_BS, 0] = 1.0 / sigma
     # a warm start equal to the dual the last recorded solve returned restarts from that
     # solve's final point (see "Reuse" above); any other is taken to the grasp's frame
     reuse = (
@@ -1150,7 +1534,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     shift = shift / sigma
     qbound /= sigma
     qn = _norm6(S, R_Q)
-    fscale0 = max(qn, shift * math.sqrt(n_cone), 1e-300)
+    fscale0 = max(qn, shift * math.sqrt(n_cone), model[O_LONORM] / sigma, 1e-300)
     rank_deficient = model[O_RANKDEF] != 0.0
 
     null_cert = False
@@ -1175,7 +1559,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
     S[R_C1, 0] = 0.0  # the rows are about to be overwritten
     budget = max_iter
     code, it, gn = _maximize(
-        model, shift, S, F, 0.0, True, min(budget, PLAIN_ITERATIONS), tol, qn, fscale0, reuse
+        model, shift, S, F, T, 0.0, True, min(budget, PLAIN_ITERATIONS), tol, qn, fscale0, reuse
     )
     budget -= it
     if code == CODE_NOT_CONVERGED and budget > 0:
@@ -1195,6 +1579,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
                 shift,
                 S,
                 F,
+                T,
                 rho_t,
                 False,
                 min(budget, STAGE_ITERATIONS),
@@ -1212,7 +1597,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
                 break
         if code == CODE_NOT_CONVERGED and budget > 0:
             code, its, gn = _maximize(
-                model, shift, S, F, 0.0, True, budget, tol, qn, fscale0, False
+                model, shift, S, F, T, 0.0, True, budget, tol, qn, fscale0, False
             )
             it += its
 
@@ -1253,12 +1638,14 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
         dn = _norm6(S, R_CERT)
         for k in range(6):
             S[R_CERT, k] /= dn
-    valid, res = _final_check(model, S, F, margins, qbound)  # scale-invariant criteria
+    valid, res = _final_check(model, S, F, T, margins, qbound)  # scale-invariant criteria
     for i in range(m):
         F[i, 0] *= sigma
         F[i, 1] *= sigma
         F[i, 2] *= sigma
         margins[i] *= sigma
+        if n_ext > 0.0:  # tau = gamma s = (gamma'' L) s
+            T[i] *= sigma * (model[O_GEO + GEO_COLUMNS * i + G_GAMMA] * L)
         # the criteria hold for the scaled problem; the answer must also be measurable
         # (finite forces and margins) once scaled back, or it is no answer
         valid = valid and math.isfinite(F[i, 0] + F[i, 1] + F[i, 2]) and not math.isnan(margins[i])
@@ -1282,7 +1669,7 @@ def _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, reuse_ok)
 
 def model_size(m):
     """Length of the packed model of ``m`` contacts (:func:`pack_model`)."""
-    return O_GEO + 12 * m + 6 * WORK_ROWS
+    return O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS
 
 
 #: The smallest normal double.
@@ -1410,7 +1797,9 @@ GRAM_FULL_RANK = 1e-8
 def _weighted_gram(geo, w):
     """``H = sum_i w_i W_i W_i^T`` (6, 6) over the engaged contacts of ``geo`` (kind not
     ``CONTACT_OFF``), with ``W_i = [I; [p_i]x]`` (eq. 2.13): the blocks
-    ``[[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]]``.  ``w`` (m,)."""
+    ``[[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]]``.  ``w`` (m,).
+    A soft contact's torsion column ``(0, gamma'' n)`` (the contact model) adds
+    ``w gamma''^2 n n^T`` to the moment block: ``G_i G_i^T`` instead of ``W_i W_i^T``."""
     H = np.zeros((6, 6))
     sw = spx = spy = spz = spp = 0.0
     for i in range(geo.shape[0]):
@@ -1426,6 +1815,11 @@ def _weighted_gram(geo, w):
         for a in range(3):
             for b in range(3):
                 H[3 + a, 3 + b] -= wi * geo[i, a] * geo[i, b]
+        kg = geo[i, G_GAMMA]
+        if kg > 0.0:
+            for a in range(3):
+                for b in range(3):
+                    H[3 + a, 3 + b] += wi * kg * kg * geo[i, 3 + a] * geo[i, 3 + b]
     for a in range(3):
         H[a, a] = sw
         H[3 + a, 3 + a] += spp
@@ -1453,20 +1847,59 @@ def _full_rank_by_gram(geo):
 
 @njit(cache=True, error_model="numpy")
 def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit, size):
+    """:func:`model_tables` of point contacts without force bounds (today's model)."""
+    m = P.shape[0]
+    return model_tables(
+        P,
+        N,
+        mu,
+        s,
+        bidirectional,
+        np.zeros(m),
+        np.full(m, math.inf),
+        np.zeros(m),
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        wrench_limit,
+        size,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def model_tables(
+    P,
+    N,
+    mu,
+    s,
+    bidirectional,
+    lo,
+    hi,
+    gamma,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    wrench_limit,
+    size,
+):
     """Geometry table, default inverse weights, the range split of W and the packed model
     of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
 
     Parameters: ``P`` (m, 3) positions [m] and ``N`` (m, 3) unit inward normals (object
     frame), ``mu`` (m,) friction, ``s`` (m,) engagement, ``bidirectional`` (m,) bool;
-    the tolerances and wrench limit of :func:`pack_model`; ``size`` the grasp's size
+    the contact model (``docs/design.md``, "The contact model"): ``lo``, ``hi`` (m,)
+    normal force bounds [N] (for a bi-directional contact ``hi`` bounds ``||f||`` and
+    ``lo`` is ignored), ``gamma`` (m,) torsional friction [m] (cone contacts only); the
+    tolerances and wrench limit of :func:`pack_model`; ``size`` the grasp's size
     [m].  Everything is computed in the grasp's frame of :func:`frame_tables`: ``geo``
     holds the positions ``(p_i - c) / L``, the model the frame.
 
     Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
     ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
-    else ``CONTACT_CONE``; ``winv`` (m,) = :func:`inverse_weights` with unit weights;
+    else ``CONTACT_CONE``, and the model's columns (``gamma'' = gamma / L``); ``winv`` (m,) = :func:`inverse_weights` with unit weights;
     ``U`` (6, 6) the left singular vectors of the engaged contacts' grasp matrix ``W_e``
-    (eq. 2.13), or the identity when :func:`_full_rank_by_gram` proves rank 6 without
+    (eq. 2.13, with the torsion columns ``(0, gamma'' n_i)`` of soft contacts), or the
+    identity when :func:`_full_rank_by_gram` proves rank 6 without
     the SVD; ``rank`` the number of singular values above ``RANK_RTOL`` times the
     largest, and ``pnull = U_n U_n^T`` (6, 6) the projector onto the wrenches no force
     can produce (``U_n`` the last ``6 - rank`` columns); ``model`` =
@@ -1488,14 +1921,25 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
         geo[i, 7] = kind[i]
         geo[i, 8] = s[i]
         n += kind[i] != CONTACT_OFF
+        free = bidirectional[i]
+        geo[i, G_LO] = 0.0 if free else lo[i]
+        geo[i, G_HI] = hi[i]
+        geo[i, G_GAMMA] = 0.0 if free else gamma[i] / length
+        ext = hi[i] < math.inf or (not free and (lo[i] > 0.0 or gamma[i] > 0.0))
+        geo[i, G_EXT] = 1.0 if ext else 0.0
     winv = inverse_weights(s, np.ones(m), kind)
     rank = 0
     U = np.eye(6)
     if n > 0 and _full_rank_by_gram(geo):
         rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
     elif n > 0:
-        We = np.zeros((6, 3 * n))  # W_e = [I3 ...; [p_i]x ...], eq. (2.13)
+        n_soft = 0
+        for i in range(m):
+            n_soft += kind[i] != CONTACT_OFF and geo[i, G_GAMMA] > 0.0
+        # W_e = [I3 ...; [p_i]x ...], eq. (2.13), then the torsion columns (0, gamma'' n_i)
+        We = np.zeros((6, 3 * n + n_soft))
         j = 0
+        js = 3 * n
         for i in range(m):
             if kind[i] == CONTACT_OFF:
                 continue
@@ -1506,9 +1950,13 @@ def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, w
             We[4, c], We[4, c + 2] = pz, -px
             We[5, c], We[5, c + 1] = -py, px
             j += 1
+            if geo[i, G_GAMMA] > 0.0:
+                for k in range(3):
+                    We[3 + k, js] = geo[i, G_GAMMA] * N[i, k]
+                js += 1
         # U (6, 6) is all that is needed: the thin SVD skips the 3n x 3n right factor,
         # except for one contact (3n = 3 < 6), where the full one gives U's complement
-        U, sv, _ = np.linalg.svd(We, full_matrices=n < 2)
+        U, sv, _ = np.linalg.svd(We, full_matrices=We.shape[1] < 6)
         if sv[0] > 0.0:
             for k in range(sv.shape[0]):
                 rank += sv[k] > RANK_RTOL * sv[0]
@@ -1544,10 +1992,18 @@ def _pack_model(
     H0 = _weighted_gram(geo, winv)
     b0 = np.zeros(6)
     ncone = 0
+    n_ext = 0
+    lomax = 0.0
+    lo2 = 0.0
     for i in range(m):
+        if geo[i, 7] != CONTACT_OFF and geo[i, G_EXT] != 0.0:
+            n_ext += 1
         if geo[i, 7] != CONTACT_CONE:
             continue
         ncone += 1
+        if geo[i, G_EXT] != 0.0:
+            lomax = max(lomax, geo[i, G_LO])
+            lo2 += geo[i, G_LO] * geo[i, G_LO]
         c = geo[i, 8]
         px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
         nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
@@ -1562,7 +2018,7 @@ def _pack_model(
     lmax = 0.0
     for k in range(6):
         lmax = max(lmax, abs(lam[k]))
-    out = np.zeros(O_GEO + 12 * m + 6 * WORK_ROWS)  # model_size(m)
+    out = np.zeros(O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS)  # model_size(m)
     for a in range(6):
         for b in range(6):
             acc = 0.0
@@ -1588,14 +2044,17 @@ def _pack_model(
     out[O_CZ] = center[2]
     out[O_L] = length
     out[O_LINV] = 1.0 / length
+    out[O_EXT] = n_ext
+    out[O_LOMAX] = lomax
+    out[O_LONORM] = math.sqrt(lo2)
     for k in range(6):
         out[O_B0 + k] = b0[k]
     for i in range(m):
         for k in range(GEO_COLUMNS):
             out[O_GEO + GEO_COLUMNS * i + k] = geo[i, k]
-        out[O_GEO + 9 * m + i] = winv[i]
-        out[O_GEO + 10 * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
-        out[O_GEO + 11 * m + i] = 1.0 if bidirectional[i] else 0.0
+        out[O_GEO + GEO_COLUMNS * m + i] = winv[i]
+        out[O_GEO + (GEO_COLUMNS + 1) * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
+        out[O_GEO + (GEO_COLUMNS + 2) * m + i] = 1.0 if bidirectional[i] else 0.0
     return out
 
 
@@ -1615,9 +2074,10 @@ def pack_model(
 
     Parameters
     ----------
-    geo : (m, 9) per contact ``p`` (the grasp's frame, see ``center``), unit inward
-        ``n``, ``mu``, kind (``CONTACT_*``), engagement ``s`` (as :func:`grasp_tables`
-        builds it).
+    geo : (m, GEO_COLUMNS) per contact ``p`` (the grasp's frame, see ``center``), unit
+        inward ``n``, ``mu``, kind (``CONTACT_*``), engagement ``s`` and the contact
+        model's columns (as :func:`model_tables` builds it; a table of the first 9
+        columns only gets point contacts without bounds).
     winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
     pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
     cert_tol, wrench_rtol, cone_atol : certificate acceptance and
@@ -1636,6 +2096,11 @@ def pack_model(
     thread, and the scratch costs no extra argument per call.
     """
     geo = np.ascontiguousarray(geo, dtype=np.float64)
+    if geo.shape[1] < GEO_COLUMNS:  # the first 9 columns: point contacts, no bounds
+        full = np.zeros((geo.shape[0], GEO_COLUMNS))
+        full[:, : geo.shape[1]] = geo
+        full[:, G_HI] = math.inf
+        geo = full
     if bidirectional is None:
         bidirectional = geo[:, 7] == CONTACT_FREE
     return _pack_model(
@@ -1655,14 +2120,14 @@ def pack_model(
 def work(model):
     """The scratch matrix S (``WORK_ROWS`` x 6) of a packed model, paged or not (a view)."""
     m = int(model[O_M])
-    o = O_GEO + 12 * m
+    o = O_GEO + (GEO_COLUMNS + 3) * m
     return model[o : o + 6 * WORK_ROWS].reshape(WORK_ROWS, 6)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _work(model):
     m = int(model[O_M])
-    o = O_GEO + 12 * m
+    o = O_GEO + (GEO_COLUMNS + 3) * m
     return model[o : o + 6 * WORK_ROWS].reshape((WORK_ROWS, 6))
 
 
@@ -1684,15 +2149,17 @@ def _start(model, S, Q, l0):
 @njit(cache=True, error_model="numpy", inline="always")
 def _page_layout(m, n_slots):
     """Where a paged model of ``m`` contacts and ``n_slots`` slots keeps its page:
-    ``(header, forces, margins, duals, certificates, length)``.  Slot k's forces start
-    at ``forces + 3 m k``, its margins at ``margins + m k``, its dual and certificate at
-    ``duals + 6 k`` and ``certificates + 6 k``; ``length`` is the whole array's."""
-    o = O_GEO + 12 * m + 6 * WORK_ROWS  # = model_size(m)
+    ``(header, forces, margins, duals, certificates, torques, length)``.  Slot k's
+    forces start at ``forces + 3 m k``, its margins at ``margins + m k``, its dual and
+    certificate at ``duals + 6 k`` and ``certificates + 6 k``, its torques at
+    ``torques + m k``; ``length`` is the whole array's."""
+    o = O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS  # = model_size(m)
     forces = o + PAGE_HEADER
     margins = forces + 3 * m * n_slots
     duals = margins + m * n_slots
     certificates = duals + 6 * n_slots
-    return o, forces, margins, duals, certificates, certificates + 6 * n_slots
+    torques = certificates + 6 * n_slots
+    return o, forces, margins, duals, certificates, torques, torques + m * n_slots
 
 
 def _dual_newton(model, Q, l0, shift, max_iter, tol):
@@ -1708,8 +2175,8 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
 
     Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
-    ``margins`` (m,) [N], ``dual`` (6,) and the unit certificate (6,) (zeros unless
-    infeasible).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
+    ``margins`` (m,) [N], ``dual`` (6,), the unit certificate (6,) (zeros unless
+    infeasible) and the torques ``tau`` (m,) [N m] of soft contacts (0 for the others).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
     6, or a component of Q exceeds the model's wrench limit.  ``slot`` is ``NO_SLOT`` (and nothing
     is solved) when every slot of the page is taken, ``BAD_PAGE`` when the model's length does not
     match its page header.  The slot is claimed here, while the kernel holds the GIL, so that no two
@@ -1723,7 +2190,7 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
         return CODE_FAILED, 0, math.nan, BAD_PAGE
     k = int(model[o])
     n_slots = int(model[o + 1])
-    o, of, om, od, oc, total = _page_layout(m, n_slots)
+    o, of, om, od, oc, ot, total = _page_layout(m, n_slots)
     if n != total or k < 0:
         return CODE_FAILED, 0, math.nan, BAD_PAGE
     if k >= n_slots:
@@ -1733,12 +2200,14 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     om += m * k
     od += 6 * k
     oc += 6 * k
+    ot += m * k
     F = model[of : of + 3 * m].reshape((m, 3))
     margins = model[om : om + m]
     dual = model[od : od + 6]
+    T = model[ot : ot + m]
     S = _work(model)
     warm = _start(model, S, Q, l0)
-    code, it, res = _solve_one(model, shift, warm, max_iter, tol, F, margins, dual, S, True)
+    code, it, res = _solve_one(model, shift, warm, max_iter, tol, F, T, margins, dual, S, True)
     for a in range(6):
         model[oc + a] = S[R_CERT, a]
     return code, it, res, k
@@ -1790,7 +2259,7 @@ FIRST_PAGE_SLOTS = 16
 
 def page_slots(m):
     """Most result slots per page for ``m`` contacts: about 64 KB of results, at least 16."""
-    return max(16, 8192 // (4 * m + SLOT_EXTRA))
+    return max(16, 8192 // (5 * m + SLOT_EXTRA))
 
 
 def next_page_slots(model):
@@ -1803,8 +2272,8 @@ def next_page_slots(model):
 
 def paged(model, n_slots):
     """A copy of the packed ``model`` (with or without a page) followed by a fresh page of
-    ``n_slots`` result slots, each ``F`` (m, 3), ``margins`` (m,), ``dual`` (6,) and
-    ``certificate`` (6,).
+    ``n_slots`` result slots, each ``F`` (m, 3), ``margins`` (m,), ``dual`` (6,),
+    ``certificate`` (6,) and ``torques`` (m,) (zeros: only soft contacts write theirs).
 
     The single-wrench entry :func:`dual_newton` writes each solve into the next free slot,
     so that the caller can hand out views of it as results (no allocation per solve);
@@ -1812,25 +2281,27 @@ def paged(model, n_slots):
     the last solve's reuse record, is copied as it is: no kernel writes to a full page.
     """
     m = int(model[O_M])
-    head, *_, length = _page_layout(m, n_slots)
+    head, *_, ot, length = _page_layout(m, n_slots)
     out = np.empty(length)
     out[:head] = model[:head]
     out[head] = 0.0
     out[head + 1] = n_slots
+    out[ot:] = 0.0
     return out
 
 
 def slot_views(model):
-    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``
-    of a page's slots."""
+    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
+    torques (K, m))`` of a page's slots."""
     m = int(model[O_M])
     n = int(model[model_size(m) + 1])
-    _, f, g, d, c, end = _page_layout(m, n)
+    _, f, g, d, c, t, end = _page_layout(m, n)
     views = (
         model[f:g].reshape(n, m, 3),
         model[g:d].reshape(n, m),
         model[d:c].reshape(n, 6),
-        model[c:end].reshape(n, 6),
+        model[c:t].reshape(n, 6),
+        model[t:end].reshape(n, m),
     )
     for a in views:
         a.setflags(write=False)
@@ -1838,12 +2309,13 @@ def slot_views(model):
 
 
 @njit(cache=True, error_model="numpy")
-def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, certs, info):
+def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, certs, info, T):
     """:func:`_dual_newton` for ``k`` wrenches ``Q`` (k, 6), each from the same start ``l0``
     (empty: cold).
 
     Outputs ``F`` (k, m, 3), ``margins`` (k, m), ``duals`` (k, 6), ``certs`` (k, 6),
-    ``info`` (k, 3) = (code, iterations, residual); row j is exactly what
+    ``info`` (k, 3) = (code, iterations, residual), ``T`` (k, m) torques [N m] (zeros
+    in: only soft contacts write theirs); row j is exactly what
     :func:`dual_newton` returns for ``Q[j]`` when called k times in a row on the same
     model: same code path, and the same reuse of the previous solve's evaluation
     (:func:`_solve_one`), through the model's scratch, which the two entries share.
@@ -1853,7 +2325,7 @@ def dual_newton_batch(model, Q, l0, shift, max_iter, tol, F, margins, duals, cer
     for j in range(Q.shape[0]):
         warm = _start(model, S, Q[j], l0)
         code, it, res = _solve_one(
-            model, shift, warm, max_iter, tol, F[j], margins[j], duals[j], S, True
+            model, shift, warm, max_iter, tol, F[j], T[j], margins[j], duals[j], S, True
         )
         for a in range(6):
             certs[j, a] = S[R_CERT, a]

@@ -122,10 +122,11 @@ def optimal_rows(
                 model[O_L],
             )
         S = _work(solver)
+        T = np.zeros(P.shape[1])  # torques: point contacts only here (stay 0)
         for j in range(n):
             _start(solver, S, Q[i, j], empty)
             code, it, res = _solve_one(
-                solver, shift, False, max_iter, tol, F[i, j], margins[i, j], duals[i, j], S, True
+                solver, shift, False, max_iter, tol, F[i, j], T, margins[i, j], duals[i, j], S, True
             )
             for a in range(6):
                 certs[i, j, a] = S[R_CERT, a]

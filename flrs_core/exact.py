@@ -187,6 +187,8 @@ class _GraspData:
         "upage",
         "center",
         "length",
+        "lo_norm",
+        "uses_model",
         "__weakref__",
     )
     # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
@@ -209,6 +211,8 @@ class _GraspData:
     upage: np.ndarray | None
     center: np.ndarray
     length: float
+    lo_norm: float  # ||lo|| [N] over the engaged cone contacts (the contact model)
+    uses_model: bool  # some engaged contact has force bounds or torsional friction
 
 
 _CACHE: dict[int, _GraspData] = {}
@@ -249,6 +253,20 @@ def _forget(key, cache=_CACHE):
     return callback
 
 
+def _contact_model(grasp):
+    """The grasp's contact model ``(lo, hi, gamma)`` (m,) float64: normal force bounds
+    [N] and torsional friction [m] (``docs/design.md``, "The contact model")."""
+    m = grasp.m
+    lo = getattr(grasp, "min_normal_force", None)
+    hi = getattr(grasp, "max_normal_force", None)
+    gamma = getattr(grasp, "torsional_friction", None)
+    return (
+        np.zeros(m) if lo is None else np.ascontiguousarray(lo, dtype=np.float64),
+        np.full(m, math.inf) if hi is None else np.ascontiguousarray(hi, dtype=np.float64),
+        np.zeros(m) if gamma is None else np.ascontiguousarray(gamma, dtype=np.float64),
+    )
+
+
 def kernel_inputs(grasp: Grasp) -> _GraspData:
     """Per-grasp inputs of the kernel, cached per grasp object.
 
@@ -265,12 +283,16 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
         return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    geo, winv, pnull, U, rank, model = kern.grasp_tables(
+    lo, hi, gamma = _contact_model(grasp)
+    geo, winv, pnull, U, rank, model = kern.model_tables(
         grasp.positions,
         grasp.normals,
         grasp.friction,
         grasp.engagement,
         grasp.bidirectional,
+        lo,
+        hi,
+        gamma,
         CERTIFICATE_TOL,
         WRENCH_RTOL,
         CONE_ATOL,
@@ -290,6 +312,8 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.bidirectional = grasp.bidirectional  # (read-only bool)
     data.rank_deficient = rank < 6
     data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
+    data.lo_norm = float(model[kern.O_LONORM])
+    data.uses_model = model[kern.O_EXT] > 0.0
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
@@ -342,8 +366,8 @@ def _weighted(data, weights):
 
 
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
-    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``:
-    a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
+    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
+    torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
     views of them."""
     pm = kern.paged(model, n_slots)
     return (pm,) + kern.slot_views(pm)
@@ -386,6 +410,21 @@ def _check_warm(warm_start):
     if dual is None:
         return _COLD
     return v.real_array(dual, "warm_start", shape=(6,))
+
+
+def _check_shift_below_ceilings(data, c):
+    """FLRSInputError when the apex shift ``c s_i`` of an engaged cone contact exceeds its
+    ``max_normal_force``: that contact would have no admissible force at all."""
+    geo = data.geo
+    cone = geo[:, 7] == kern.CONTACT_CONE
+    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, kern.G_HI]))
+    if bad.size:
+        i = int(bad[0])
+        raise FLRSInputError(
+            "cone_shift",
+            f"cone_shift {c!r} N times the engagement of contact {i} ({geo[i, 8]!r}) exceeds "
+            f"its max_normal_force {geo[i, kern.G_HI]!r} N: no normal force is admissible",
+        )
 
 
 def _check_limits(max_iterations, tol):
@@ -435,16 +474,20 @@ OPTIMALITY_RTOL = 1e-8
 
 
 def _dual_forces(data, winv, c, ln):
-    """``(F(l), y)`` (m, 3) each, in the grasp's frame, for a multiplier ``ln`` (6,) there:
-    ``y_i = W_i^T l = l_f + l_m x q_i`` and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i - c s_i n_i)``
-    (``R^3`` for bi-directional contacts, 0 for disengaged ones): the minimizer of the
-    Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual")."""
+    """``(F(l), y, s(l), y_s)`` in the grasp's frame for a multiplier ``ln`` (6,) there:
+    ``y_i = W_i^T l = l_f + l_m x q_i`` (m, 3) and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i -
+    c s_i n_i)`` (``R^3`` for bi-directional contacts, 0 for disengaged ones): the
+    minimizer of the Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual").  Contacts that
+    use the contact model take the projection onto their set
+    (:func:`flrs_core._dual_kernel.model_projection`), with the scaled torsions ``s``
+    (m,) and their multipliers ``y_s = gamma'' n_i.l_m`` (m,) (0 for point contacts)."""
     geo = data.geo
     P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
     y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
     z = y * winv[:, None]
     F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
-    cone = kind == kern.CONTACT_CONE
+    ext = (geo[:, kern.G_EXT] != 0.0) & (kind != kern.CONTACT_OFF)
+    cone = (kind == kern.CONTACT_CONE) & ~ext
     if np.any(cone):
         apex = (c * s[cone])[:, None] * N[cone]
         zc = z[cone] - apex
@@ -459,22 +502,49 @@ def _dual_forces(data, winv, c, ln):
             edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
         proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
         F[cone] = apex + proj
-    return F, y
+    ys = geo[:, kern.G_GAMMA] * (N @ ln[3:])
+    sv = np.zeros(data.m)
+    for i in np.flatnonzero(ext):
+        if kind[i] == kern.CONTACT_FREE:
+            F[i] = kern.ball_projection(geo[i, kern.G_HI], np.ascontiguousarray(z[i]))[0]
+            continue
+        F[i], sv[i], _ = kern.model_projection(
+            mu[i],
+            c * s[i],
+            geo[i, kern.G_LO],
+            geo[i, kern.G_HI],
+            geo[i, kern.G_GAMMA],
+            np.ascontiguousarray(N[i]),
+            np.ascontiguousarray(z[i]),
+            ys[i] * winv[i],
+        )
+    return F, y, sv, ys
 
 
-def _gap(data, winv, c, Qn, F, ln):
-    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there)."""
+def _gap(data, winv, c, Qn, F, ln, torques=None):
+    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there);
+    ``torques`` (m,) [N m] of soft contacts (None: 0), in the objective as
+    ``(tau_i / gamma_i)^2``."""
     on = data.engaged
     w = np.zeros(data.m)
     w[on] = 1.0 / winv[on]
-    Fl, y = _dual_forces(data, winv, c, ln)
-    pt = 0.5 * w * np.sum(F * F, axis=1)
-    gt = 0.5 * w * np.sum(Fl * Fl, axis=1) - np.sum(y * Fl, axis=1)
+    Fl, y, sl, ys = _dual_forces(data, winv, c, ln)
+    st = np.zeros(data.m)
+    if torques is not None:
+        kg = data.geo[:, kern.G_GAMMA] * data.length  # gamma [m]
+        soft = kg > 0.0
+        st[soft] = np.asarray(torques, dtype=np.float64)[soft] / kg[soft]
+    pt = 0.5 * w * (np.sum(F * F, axis=1) + st * st)
+    gt = 0.5 * w * (np.sum(Fl * Fl, axis=1) + sl * sl) - np.sum(y * Fl, axis=1) - ys * sl
     lq = float(ln @ Qn)
     p = float(np.sum(pt))
     g = lq + float(np.sum(gt[on]))
     terms = (
-        abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(np.sum(np.abs(y * Fl)))
+        abs(lq)
+        + float(np.sum(pt))
+        + float(np.sum(np.abs(gt[on])))
+        + float(np.sum(np.abs(y * Fl)))
+        + float(np.sum(np.abs(ys * sl)))
     )
     return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
 
@@ -508,15 +578,15 @@ def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, 
     return _optimality(data, _inverse_weights(data, weights), c, Q, F, d)
 
 
-def _optimality(data, winv, c, Q, F, dual):
+def _optimality(data, winv, c, Q, F, dual, torques=None):
     """:func:`optimality_gap` for checked inputs; ``dual`` in the object frame (None:
-    nothing is shown)."""
+    nothing is shown); ``torques`` (m,) [N m] of soft contacts, None for 0."""
     if dual is None:
         return False, math.inf
     Qn = _in_frame(data, Q)
     ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
     with np.errstate(over="ignore", invalid="ignore"):
-        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln)
+        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln, torques)
     if not (math.isfinite(p) and math.isfinite(g)):
         return False, math.inf
     if p == 0.0:
@@ -531,10 +601,10 @@ def _in_frame(data, Q):
 
 
 def _force_scale(data, Q, c):
-    """``max(||Q''||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
-    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object frame
-    (``Q''`` in the grasp's) and shift c."""
-    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, 1e-300)
+    """``max(||Q''||, c sqrt(n_cone), ||lo||, 1e-300)``: the force scale of the certificate
+    and null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object
+    frame (``Q''`` in the grasp's), shift c and the minimum normal forces lo."""
+    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, data.lo_norm, 1e-300)
 
 
 def _certificate_verdict(data, Q, d, c):
@@ -723,6 +793,7 @@ def _finish_slow(
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
+        _check_shift_below_ceilings(data, cone_shift)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
     if code == kern.CODE_INFEASIBLE:
         # The kernel accepted the certificate; the same test again, from the certificate
@@ -931,10 +1002,13 @@ def solve_optimal_batch(
     duals = np.empty((k, 6))
     certs = np.empty((k, 6))
     info = np.empty((k, 3))
+    torques = np.zeros((k, m))
     # the single calls' model (its scratch carries their reuse record, see
     # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
     page = data.page if weights is None else _weighted(data, weights)[2]
-    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info)
+    kern.dual_newton_batch(
+        page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info, torques
+    )
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
     methods = np.full(k, "optimal", dtype=METHOD_DTYPE)

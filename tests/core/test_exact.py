@@ -273,7 +273,7 @@ def test_a_grasp_solved_once_costs_a_small_page():
         size = (
             kern.model_size(6)
             + kern.PAGE_HEADER
-            + kern.FIRST_PAGE_SLOTS * (4 * 6 + kern.SLOT_EXTRA)
+            + kern.FIRST_PAGE_SLOTS * (5 * 6 + kern.SLOT_EXTRA)
         )
         assert page[0].nbytes == 8 * size < 64 * 1024 / 4
 
@@ -887,10 +887,11 @@ def test_generalized_hessian_matches_finite_differences():
     model = exact.kernel_inputs(inst.grasp).model
     S = np.zeros((kern.WORK_ROWS, 6))
     F = np.zeros((5, 3))
+    T = np.zeros(5)
     S[kern.R_QR] = inst.wrench
     for _ in range(5):
         S[kern.R_L] = rng.normal(size=6)
-        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G1, kern.R_H1, True)
+        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, T, kern.R_G1, kern.R_H1, True)
         H = np.tril(S[kern.R_H1 : kern.R_H1 + 6])
         H = H + np.tril(H, -1).T
         l0, g0 = S[kern.R_L].copy(), S[kern.R_G1].copy()
@@ -898,7 +899,7 @@ def test_generalized_hessian_matches_finite_differences():
         for k in range(6):
             S[kern.R_L] = l0
             S[kern.R_L, k] += 1e-7
-            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, kern.R_G2, kern.R_H2, True)
+            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, T, kern.R_G2, kern.R_H2, True)
             J[:, k] = -(S[kern.R_G2] - g0) / 1e-7
         np.testing.assert_allclose(J, H, atol=1e-5)
 
