@@ -67,11 +67,17 @@ class GraspFrame(NamedTuple):
     length: float
     positions: np.ndarray
     size: float
+    torsional_friction: np.ndarray | None = None
+    """(m,) soft-finger coefficients gamma_i / L (a length, so in units of L), read-only:
+    a moment tau_i [N m] about a normal is tau_i / L [N] here, like every moment, and
+    ``|tau_i| <= gamma_i f_n,i`` reads the same in both frames.  None from callers that
+    build a frame without a grasp (treated as zeros)."""
 
 
-def make_frame(positions, engagement, size) -> GraspFrame:
+def make_frame(positions, engagement, size, torsional_friction=None) -> GraspFrame:
     """The frame of contacts ``positions`` (m, 3) [m] with ``engagement`` (m,); ``size``
-    [m] serves as ``d`` when at most one contact is engaged.  (Grasp.frame caches it.)"""
+    [m] serves as ``d`` when at most one contact is engaged; ``torsional_friction``
+    (m,) [m] or None (zeros).  (Grasp.frame caches it.)"""
     c, L, q, d = _kern.frame_tables(
         np.ascontiguousarray(positions, dtype=np.float64),
         np.ascontiguousarray(engagement, dtype=np.float64),
@@ -79,7 +85,12 @@ def make_frame(positions, engagement, size) -> GraspFrame:
     )
     c.setflags(write=False)
     q.setflags(write=False)
-    return GraspFrame(c, float(L), q, float(d))
+    if torsional_friction is None:
+        g = np.zeros(q.shape[0])
+    else:
+        g = np.array(torsional_friction, dtype=np.float64) / float(L)  # (L a power of two)
+    g.setflags(write=False)
+    return GraspFrame(c, float(L), q, float(d), g)
 
 
 def wrench_norm(frame: GraspFrame, wrench) -> float:

@@ -294,6 +294,76 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
     return P, N, mu.astype(np.float64), s, b, scale
 
 
+def _contact_values(value, name: str, m: int, *, allow_inf: bool = False) -> np.ndarray:
+    """``value`` (a real scalar or (m,) array_like) as a new (m,) float64 array, every
+    entry ``>= 0``, not NaN, and finite (or, with ``allow_inf``, ``+inf``) up to
+    ``MAGNITUDE_LIMIT``; else FLRSInputError naming ``name`` and the first bad contact."""
+    arr = v.real_array(value, name, finite=False)
+    if arr.shape == ():
+        arr = np.full(m, float(arr))
+    elif arr.shape != (m,):
+        raise FLRSInputError(name, f"expected a number or shape ({m},), got shape {arr.shape}")
+    big = arr > v.MAGNITUDE_LIMIT
+    if allow_inf:
+        big &= ~np.isposinf(arr)
+    bad = np.isnan(arr) | (arr < 0.0) | big
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        want = "a number >= 0 (inf for no ceiling)" if allow_inf else "a finite number >= 0"
+        raise FLRSInputError(
+            name,
+            f"contact {i} has {arr[i]!r}; expected {want}, at most {v.MAGNITUDE_LIMIT:g}",
+        )
+    return arr
+
+
+def _model_inputs(m, b, min_normal_force, max_normal_force, torsional_friction):
+    """The contact model's numbers (section "The contact model" of docs/design.md):
+    ``(lo, hi, gamma)`` (m,) float64 [N, N, m] with defaults 0, +inf, 0, or
+    FLRSInputError naming the field and the contact.  ``b`` (m,) bool: bi-directional
+    contacts take no minimum and no torsional friction."""
+    lo, hi, gamma = _default_model(m)
+    if min_normal_force is not None:
+        lo = _contact_values(min_normal_force, "min_normal_force", m)
+    if max_normal_force is not None:
+        hi = _contact_values(max_normal_force, "max_normal_force", m, allow_inf=True)
+    if torsional_friction is not None:
+        gamma = _contact_values(torsional_friction, "torsional_friction", m)
+    if np.any(lo > hi):
+        i = int(np.flatnonzero(lo > hi)[0])
+        raise FLRSInputError(
+            "min_normal_force",
+            f"contact {i} has minimum {lo[i]!r} N above its max_normal_force {hi[i]!r} N",
+        )
+    for name, values in (("min_normal_force", lo), ("torsional_friction", gamma)):
+        bad = b & (values != 0.0)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise FLRSInputError(
+                name,
+                f"contact {i} is bi-directional (no friction cone, appendix A.3) and takes "
+                f"no {name}; got {values[i]!r} (pass 0 there)",
+            )
+    return lo, hi, gamma
+
+
+#: Read-only defaults (no force bounds, point contacts) shared by every grasp of up to
+#: this many contacts: read-only views of read-only bases, which nobody can make
+#: writable, so that the default case allocates nothing.
+_SHARED_DEFAULTS = 64
+_ZEROS = np.zeros(_SHARED_DEFAULTS)
+_ZEROS.setflags(write=False)
+_INFS = np.full(_SHARED_DEFAULTS, np.inf)
+_INFS.setflags(write=False)
+
+
+def _default_model(m: int):
+    """``(0, +inf, 0)`` as (m,) arrays: the point-contact model without bounds."""
+    if m <= _SHARED_DEFAULTS:
+        return _ZEROS[:m], _INFS[:m], _ZEROS[:m]
+    return np.zeros(m), np.full(m, np.inf), np.zeros(m)
+
+
 def _float64_array(x, shape):
     """A C-contiguous float64 copy of ``x`` if it is a plain ndarray of float64 with this
     ``shape`` (``None`` entries free), else None (the caller takes the full checks)."""
@@ -361,10 +431,29 @@ class Grasp:
     bidirectional : (m,) array_like of bool, optional
         Appendix A.3: True for a contact that can push and pull (no friction
         constraint).  Default all False.
+    min_normal_force : float or (m,) array_like [N], optional
+        Smallest normal force ``f_n,i = n_i . f_i`` an engaged contact with a friction
+        cone must apply (the grip that holds an object at zero wrench); finite, >= 0,
+        default 0.  A bi-directional contact takes none: a nonzero minimum there is
+        refused (FLRSInputError), so pass an (m,) array with 0 at such contacts.
+    max_normal_force : float or (m,) array_like [N], optional
+        Largest normal force of an engaged contact with a friction cone, >= its minimum,
+        ``inf`` for no ceiling (the default).  For a bi-directional contact it bounds
+        the force magnitude ``||f_i||``.
+    torsional_friction : float or (m,) array_like [m], optional
+        Soft-finger coefficient gamma_i >= 0 (Murray, Li and Sastry 1994): contact i may
+        also apply a moment tau_i [N m] about its normal with
+        ``|tau_i| <= gamma_i f_n,i``, and the object's moment gains ``tau_i n_i``.
+        Default 0 (a point contact); refused (nonzero) on bi-directional contacts.
+        Bounds and soft fingers do not apply to a contact with engagement 0 (it
+        carries nothing).
 
     Attributes
     ----------
     positions, normals, friction, engagement, bidirectional : read-only arrays
+    min_normal_force, max_normal_force, torsional_friction : read-only (m,) arrays
+    has_force_bounds, has_soft_contacts : bool, whether any contact has a bound other
+        than (0, inf) or a torsional friction > 0
     m : int, number of contacts
     frames : (m, 3, 3) contact frames, columns ``(n_i, t1_i, t2_i)``
     grasp_matrix : (6, 3m) W, eq. (2.13)
@@ -394,6 +483,11 @@ class Grasp:
         "_friction",
         "_engagement",
         "_bidirectional",
+        "_min_fn",
+        "_max_fn",
+        "_gamma",
+        "_bounded",
+        "_soft",
         "_frames",
         "_W",
         "_pinv",
@@ -415,21 +509,52 @@ class Grasp:
     _e: np.ndarray | None
     _frame: GraspFrame | None
 
-    def __init__(self, positions, normals, friction=0.4, *, engagement=None, bidirectional=None):
+    def __init__(
+        self,
+        positions,
+        normals,
+        friction=0.4,
+        *,
+        engagement=None,
+        bidirectional=None,
+        min_normal_force=None,
+        max_normal_force=None,
+        torsional_friction=None,
+    ):
         checked = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
         if checked is None:
             checked = _checked_inputs(positions, normals, friction, engagement, bidirectional)
-        self._hold(*checked)
+        if min_normal_force is None and max_normal_force is None and torsional_friction is None:
+            self._hold(*checked)  # (today's model: nothing more to check)
+        else:
+            model = _model_inputs(
+                checked[0].shape[0],
+                checked[4],
+                min_normal_force,
+                max_normal_force,
+                torsional_friction,
+            )
+            self._hold(*checked, *model)
 
-    def _hold(self, P, N, mu, s, b, scale) -> None:
+    def _hold(self, P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> None:
         """Keep checked arrays (made read-only here: they must be the grasp's own) and the
-        size; build W.  Used by ``__init__`` and by unpickling."""
+        size; build W.  Used by ``__init__`` and by unpickling.  ``lo, hi, gamma`` None:
+        the default model (no bounds, point contacts), held as shared read-only views."""
         self._m = P.shape[0]
         self._positions = _readonly(P)
         self._normals = _readonly(N)
         self._friction = _readonly(mu)
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
+        if lo is None or hi is None or gamma is None:
+            self._min_fn, self._max_fn, self._gamma = _default_model(self._m)
+            self._bounded = self._soft = False
+        else:
+            self._min_fn = lo if not lo.flags.writeable else _readonly(lo)
+            self._max_fn = hi if not hi.flags.writeable else _readonly(hi)
+            self._gamma = gamma if not gamma.flags.writeable else _readonly(gamma)
+            self._bounded = bool(np.any(lo != 0.0) or np.any(hi != np.inf))
+            self._soft = bool(np.any(gamma != 0.0))
         self._W = _readonly(_grasp_matrix(P))
         self._scale = float(scale)
         # Computed on first use (a loop whose contacts move every tick and solves with
@@ -446,6 +571,27 @@ class Grasp:
     engagement = property(lambda self: self._engagement, doc="(m,) engagement s_i in [0, 1] (A.1)")
     bidirectional = property(
         lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)"
+    )
+    min_normal_force = property(
+        lambda self: self._min_fn,
+        doc="(m,) smallest normal force [N] of each engaged cone contact (default 0)",
+    )
+    max_normal_force = property(
+        lambda self: self._max_fn,
+        doc="(m,) largest normal force [N] (force magnitude for bi-directional contacts); "
+        "inf = no ceiling (default)",
+    )
+    torsional_friction = property(
+        lambda self: self._gamma,
+        doc="(m,) soft-finger coefficient gamma_i [m]: |tau_i| <= gamma_i f_n,i (0 = point "
+        "contact, the default)",
+    )
+    has_force_bounds = property(
+        lambda self: self._bounded,
+        doc="True if some contact has normal force bounds other than (0, inf)",
+    )
+    has_soft_contacts = property(
+        lambda self: self._soft, doc="True if some contact has torsional friction > 0"
     )
     grasp_matrix = property(lambda self: self._W, doc="(6, 3m) grasp matrix W, eq. (2.13)")
     scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
@@ -498,7 +644,7 @@ class Grasp:
         """The grasp's own frame (:mod:`flrs_core.frame`): centre [m], length [m] and
         the contact positions there, in which every solver and :func:`certify` work."""
         if self._frame is None:
-            self._frame = make_frame(self._positions, self._engagement, self._scale)
+            self._frame = make_frame(self._positions, self._engagement, self._scale, self._gamma)
         return self._frame
 
     @property
@@ -518,7 +664,20 @@ class Grasp:
             self._engagement,
             self._bidirectional,
             self._scale,
+            *((self._min_fn, self._max_fn, self._gamma) if self._bounded or self._soft else ()),
         )
+
+    def model_options(self) -> dict:
+        """The contact-model keywords of this grasp (``min_normal_force``,
+        ``max_normal_force``, ``torsional_friction``; empty for today's model), for
+        building a related grasp: ``Grasp(P, N, mu, **g.model_options())``."""
+        if not (self._bounded or self._soft):
+            return {}
+        return {
+            "min_normal_force": self._min_fn,
+            "max_normal_force": self._max_fn,
+            "torsional_friction": self._gamma,
+        }
 
     def with_engagement(self, engagement) -> Grasp:
         """The same contacts with another engagement vector (appendix A.1)."""
@@ -528,21 +687,32 @@ class Grasp:
             self._friction,
             engagement=engagement,
             bidirectional=self._bidirectional,
+            **self.model_options(),
         )
 
     def __repr__(self) -> str:
+        model = ""
+        if self._bounded:
+            model += (
+                f", min_normal_force={np.array2string(self._min_fn, precision=3)}"
+                f", max_normal_force={np.array2string(self._max_fn, precision=3)}"
+            )
+        if self._soft:
+            model += f", torsional_friction={np.array2string(self._gamma, precision=3)}"
         return (
             f"Grasp(m={self._m}, rank={self.rank}, "
             f"friction={np.array2string(self._friction, precision=3)}, "
             f"engagement={np.array2string(self._engagement, precision=3)}, "
-            f"bidirectional={np.array2string(self._bidirectional)})"
+            f"bidirectional={np.array2string(self._bidirectional)}{model})"
         )
 
 
-def _restore_grasp(P, N, mu, s, b, scale) -> Grasp:
-    """Unpickle a Grasp: copies of its checked arrays and its size (no check again)."""
+def _restore_grasp(P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> Grasp:
+    """Unpickle a Grasp: copies of its checked arrays and its size (no check again).
+    ``lo, hi, gamma`` (the contact model) are absent from pickles of older versions."""
     g = Grasp.__new__(Grasp)
-    g._hold(np.array(P), np.array(N), np.array(mu), np.array(s), np.array(b), scale)
+    model = () if lo is None else tuple(np.array(a, dtype=np.float64) for a in (lo, hi, gamma))
+    g._hold(np.array(P), np.array(N), np.array(mu), np.array(s), np.array(b), scale, *model)
     return g
 
 
