@@ -23,6 +23,7 @@ from .grasp import (
     sphere_positions,
 )
 from .many import ManyResult, solve_many
+from .model import support_function, wrench_capacity
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
 
 __version__ = "0.1.0"
@@ -49,7 +50,9 @@ __all__ = [
     "solve_many",
     "sphere_grasp",
     "sphere_positions",
+    "support_function",
     "warmup",
+    "wrench_capacity",
     "wrench_residual",
     "__version__",
 ]

@@ -466,8 +466,64 @@ def _history_bytes(n: int, m: int) -> int:
     return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
 
 
+def _refuse_model(grasp) -> None:
+    """FLRS (seed chapters IV-VI) knows point contacts with unbounded normal force only."""
+    what = []
+    if grasp.has_soft_contacts:
+        what.append("soft-finger contacts (torsional_friction > 0)")
+    if grasp.has_force_bounds:
+        what.append("normal force bounds (min_normal_force / max_normal_force)")
+    raise FLRSInputError(
+        "grasp",
+        f"method 'flrs' does not handle {' or '.join(what)}; use method='auto' or an exact "
+        "method ('optimal', 'clarabel'), which solve the full contact model",
+    )
+
+
+def _solve_model(grasp, wrench, method: str, options: dict) -> SolveResult:
+    """A grasp with bounds or soft fingers, for methods 'auto' and 'optimal': straight to
+    the exact solver of the full model.  (Until the dual Newton kernel handles the model,
+    that is Clarabel, :func:`flrs_core.model.solve_model_clarabel`.)"""
+    from .model import solve_model_clarabel
+
+    opts = dict(options)
+    if method == "auto":
+        fb = opts.pop("fallback_options", None) or {}
+        if not isinstance(fb, dict):
+            raise FLRSInputError(
+                "fallback_options", f"expected a dict of options for the exact solver, got {fb!r}"
+            )
+        # FLRS options do not apply to the exact solver; its own come in fallback_options.
+        bad = [k for k in opts if k not in FLRS_OPTIONS]
+        if bad:
+            raise FLRSInputError(str(bad[0]), f"unknown option {bad[0]!r} for method 'auto'")
+        opts = {k: x for k, x in fb.items() if k in ("cone_shift", "weights")}
+        why = "FLRS skipped: the grasp has bounds or soft fingers"
+    else:
+        _check_exact_options(solve_model_clarabel, {k: x for k, x in opts.items()}, method)
+        why = "the dual Newton kernel does not handle bounds or soft fingers yet"
+    r = solve_model_clarabel(grasp, wrench, **opts)
+    return r._replace(requested_method=method, message=f"{why}; answered by clarabel: {r.message}")
+
+
+def _with_capacity(grasp, wrench, method, options: dict) -> SolveResult:
+    """``solve(..., capacity=True)``: the solve, and :func:`flrs_core.wrench_capacity` of
+    its wrench (for the exact methods with their ``cone_shift``; FLRS: the true cones)."""
+    opts = dict(options)
+    want = v.boolean(opts.pop("capacity"), "capacity")
+    r = solve(grasp, wrench, method, **opts)
+    if not want:
+        return r
+    from .model import wrench_capacity
+
+    shift = opts.get("cone_shift", 0.0) if method in ("optimal", "clarabel") else 0.0
+    return r._replace(capacity=wrench_capacity(grasp, wrench, cone_shift=shift))
+
+
 def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     prep = _prepared(grasp)
+    if grasp._bounded or grasp._soft:
+        _refuse_model(grasp)
     if params.history:
         n = params.max_iterations
         m = prep.m
@@ -712,12 +768,17 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     >>> r.iterations, r.forces.round(3).ravel().tolist()
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
-    if options and type(options.get("convergence_offset")) is str:
-        options = _auto_offset(grasp, options)
+    if options:
+        if "capacity" in options:
+            return _with_capacity(grasp, wrench, method, options)
+        if type(options.get("convergence_offset")) is str:
+            options = _auto_offset(grasp, options)
     if type(method) is str and method == "flrs":
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
     if method == "auto":
+        if isinstance(grasp, Grasp) and (grasp._bounded or grasp._soft):
+            return _solve_model(grasp, wrench, "auto", options)
         flrs_opts, fb = _split_auto(grasp, options)
         Q = _wrench(wrench)
         r = _solve_flrs(grasp, Q, _params(flrs_opts), "auto")
@@ -726,6 +787,9 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
         return _fallback(grasp, Q, r, fb)
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    if grasp._bounded or grasp._soft:
+        if method == "optimal":
+            return _solve_model(grasp, wrench, "optimal", options)
     # The exact solvers check the wrench themselves (shape, finite, the 1e50 limit).
     exact = _exact()
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
@@ -792,6 +856,9 @@ def _batch_from_results(results, requested, m) -> BatchResult:
         _rows6(results, "certificate", 0.0),
         _rows6(results, "dual", np.nan),
         _readonly(np.array([bool(r.optimal_verified) for r in results], dtype=bool)),
+        None
+        if all(r.tau is None for r in results)
+        else _readonly(np.array([r.torques for r in results]).reshape(k, m)),
     )
 
 
@@ -862,6 +929,12 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     if options and type(options.get("convergence_offset")) is str:
         options = _auto_offset(grasp, options)
     k = Qs.shape[0]
+    if grasp._bounded or grasp._soft:
+        if method == "flrs":
+            _refuse_model(grasp)
+        if method in ("auto", "optimal"):
+            answers = [_solve_model(grasp, Qs[b], method, options) for b in range(k)]
+            return _batch_from_results(answers, method, grasp.m)
     if method in ("flrs", "auto"):
         if method == "auto":
             flrs_opts, fb = _split_auto(grasp, options)

@@ -1149,10 +1149,19 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
 
     Parameters and raises as :func:`solve_optimal` (no warm start: interior point).
 
+    A grasp with normal force bounds or soft fingers is solved as the full contact
+    model by :func:`flrs_core.model.solve_model_clarabel` (bounds and torsion as linear
+    rows, the objective ``sum_i w_i (||f_i||^2 + (tau_i / gamma_i)^2)``; certificates
+    checked against the support function of the admissible set).
+
     Returns
     -------
     OptimalResult with ``method`` "clarabel" and ``dual`` None.
     """
+    if isinstance(grasp, Grasp) and (grasp.has_force_bounds or grasp.has_soft_contacts):
+        from .model import solve_model_clarabel
+
+        return solve_model_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
 
     data = kernel_inputs(grasp)
     Q = _check_wrench(wrench)

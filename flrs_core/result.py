@@ -9,6 +9,7 @@ converged never makes the object slip.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Iterable
 from typing import Any, NamedTuple, Self
 
@@ -92,17 +93,37 @@ def _forces(grasp, forces, finite=True) -> np.ndarray:
     return F.reshape(grasp.m, 3)
 
 
-def friction_margin(grasp, forces) -> np.ndarray:
-    """Per-contact friction margin ``mu_i (n_i . f_i) - ||f_i - (n_i . f_i) n_i||`` [N].
+def _torques(grasp, torques, finite=True) -> np.ndarray | None:
+    """(m,) real torques [N m] as float64, None for None, or FLRSInputError."""
+    if torques is None:
+        return None
+    return v.real_array(torques, "torques", shape=(grasp.m,), finite=finite)
 
-    Non-negative inside the Coulomb cone of eq. (2.32) (``e_N . f >= beta ||f||`` with
-    ``beta = 1/sqrt(1 + mu^2)`` is the same set).  ``+inf`` for bi-directional contacts
-    (appendix A.3), which carry no friction constraint.
+
+def friction_margin(grasp, forces, torques=None) -> np.ndarray:
+    """Per-contact margin [N]: the smallest slack of the constraints contact i has.
+
+    * Coulomb cone, eq. (2.32): ``mu_i f_n,i - ||f_i - f_n,i n_i||`` with
+      ``f_n,i = n_i . f_i`` (``e_N . f >= beta ||f||``, ``beta = 1/sqrt(1 + mu^2)``, is the
+      same set) - the only one of today's point contacts;
+    * soft finger (``torsional_friction`` gamma_i > 0): ``f_n,i - |tau_i| / gamma_i``,
+      the normal force to spare for the moment tau_i [N m]; a point contact (gamma_i = 0)
+      with ``tau_i != 0`` has margin ``-inf``;
+    * normal force bounds (where set): ``f_n,i - min_normal_force_i`` and
+      ``max_normal_force_i - f_n,i``.
+
+    Every slack is a force [N], so the margin is non-negative exactly when the contact's
+    force is admissible and tells by how much it is; contacts without bounds or
+    torsion get today's cone margin unchanged.  Bi-directional contacts (appendix A.3)
+    have no cone: ``+inf``, or ``max_normal_force_i - ||f_i||`` under a ceiling.  Bounds
+    and torsion are not applied to disengaged contacts (engagement 0; :func:`certify`
+    requires that they carry nothing).
 
     Parameters
     ----------
     grasp : Grasp
     forces : (m, 3) (or (3m,)) contact forces [N], object frame.
+    torques : (m,) moments about the normals [N m], optional (default zeros).
 
     Returns
     -------
@@ -110,38 +131,69 @@ def friction_margin(grasp, forces) -> np.ndarray:
 
     Raises
     ------
-    FLRSInputError for a non-Grasp, or forces of the wrong shape, dtype or not finite.
+    FLRSInputError for a non-Grasp, or forces or torques of the wrong shape, dtype or not
+    finite.
     """
     forces = _forces(_grasp(grasp), forces)
-    return _friction_margin(grasp, forces)
+    return _friction_margin(grasp, forces, _torques(grasp, torques))
 
 
-def _friction_margin(grasp, forces: np.ndarray) -> np.ndarray:
+def _margin_terms(grasp, forces: np.ndarray, torques) -> dict:
+    """The slacks of :func:`friction_margin` by constraint, (m,) [N] each (``+inf`` where
+    a contact does not have that constraint)."""
     fn = np.einsum("ij,ij->i", forces, grasp.normals)
     ft = forces - fn[:, None] * grasp.normals
-    margin = grasp.friction * fn - _norms(ft)
-    return np.where(grasp.bidirectional, np.inf, margin)
+    uni = ~grasp.bidirectional
+    terms = {"friction cone": np.where(uni, grasp.friction * fn - _norms(ft), np.inf)}
+    if not (grasp.has_force_bounds or grasp.has_soft_contacts or torques is not None):
+        return terms
+    on = grasp.engagement != 0.0
+    gamma = grasp.torsional_friction
+    tau = np.zeros(grasp.m) if torques is None else torques
+    with np.errstate(divide="ignore", invalid="ignore"):
+        torsion = np.where(gamma > 0.0, fn - np.abs(tau) / np.where(gamma > 0.0, gamma, 1.0), 0)
+    torsion = np.where(gamma > 0.0, torsion, np.where(tau == 0.0, np.inf, -np.inf))
+    terms["torsion limit"] = np.where(on | (tau != 0.0), torsion, np.inf)
+    lo, hi = grasp.min_normal_force, grasp.max_normal_force
+    terms["min_normal_force"] = np.where(on & uni & (lo > 0.0), fn - lo, np.inf)
+    with np.errstate(invalid="ignore"):
+        top = np.where(uni, hi - fn, hi - _norms(forces))
+    terms["max_normal_force"] = np.where(on & (hi < np.inf), top, np.inf)
+    return terms
 
 
-def wrench_residual(grasp, forces, wrench) -> float:
-    """``||W F - Q||`` over force [N] and moment [N m] components, eq. (2.10).
+def _friction_margin(grasp, forces: np.ndarray, torques=None) -> np.ndarray:
+    terms = _margin_terms(grasp, forces, torques)
+    if len(terms) == 1:
+        return terms["friction cone"]
+    return np.minimum.reduce(list(terms.values()))
 
-    ``forces`` (m, 3) or (3m,) [N], ``wrench`` (6,); FLRSInputError when malformed.
+
+def wrench_residual(grasp, forces, wrench, torques=None) -> float:
+    """``||W F + sum_i tau_i n_i - Q||`` over force [N] and moment [N m] components,
+    eq. (2.10) (the soft-finger moments ``tau_i n_i`` [N m] only with ``torques``).
+
+    ``forces`` (m, 3) or (3m,) [N], ``wrench`` (6,), ``torques`` (m,) or None;
+    FLRSInputError when malformed.
     """
     forces = _forces(_grasp(grasp), forces)
     wrench = v.real_array(wrench, "wrench", shape=(6,))
-    return _wrench_residual(grasp, forces, wrench)
+    return _wrench_residual(grasp, forces, wrench, _torques(grasp, torques))
 
 
-def _wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray) -> float:
-    return _norm(grasp.grasp_matrix @ forces.reshape(-1) - wrench)
+def _wrench_residual(grasp, forces: np.ndarray, wrench: np.ndarray, torques=None) -> float:
+    r = grasp.grasp_matrix @ forces.reshape(-1) - wrench
+    if torques is not None:
+        r[3:] += torques @ grasp.normals
+    return _norm(r)
 
 
-def frame_residual(grasp, forces, wrench):
-    """``(r, bound, Q'')``: the wrench residual in the grasp's frame, ``r = ||W'' F - Q''||``
-    [N] (force, and moment about the engaged contacts' centroid in units of the grasp's
-    size: :mod:`flrs_core.frame`), the bound of :func:`residual_rounding_bound` and the
-    wrench there (6,).  ``forces`` (m, 3) float64, ``wrench`` (6,) float64, checked."""
+def frame_residual(grasp, forces, wrench, torques=None):
+    """``(r, bound, Q'')``: the wrench residual in the grasp's frame,
+    ``r = ||W'' F + sum_i (tau_i / L) n_i - Q''||`` [N] (force, and moment about the
+    engaged contacts' centroid in units of the grasp's size L: :mod:`flrs_core.frame`),
+    the bound of :func:`residual_rounding_bound` and the wrench there (6,).  ``forces``
+    (m, 3) float64, ``wrench`` (6,) float64, ``torques`` (m,) [N m] or None, checked."""
     fr = grasp.frame
     Qn, qbound = _kern.to_frame(fr.center, fr.length, np.array(wrench, dtype=np.float64))
     F = np.asarray(forces, dtype=np.float64).reshape(grasp.m, 3)
@@ -151,6 +203,10 @@ def frame_residual(grasp, forces, wrench):
         total = float(np.sum(np.abs(Qn))) + float(
             np.sum(np.sum(np.abs(F), axis=1) * (1.0 + 2.0 * np.max(np.abs(P), axis=1)))
         )
+        if torques is not None:
+            tn = np.asarray(torques, dtype=np.float64) / fr.length  # (L a power of two)
+            r[3:] += tn @ grasp.normals
+            total += 2.0 * float(np.sum(np.abs(tn)))
         bound = (2 * grasp.m + 4) * float(np.finfo(np.float64).eps) * total + float(qbound)
     return _norm(r), bound, Qn
 
@@ -183,8 +239,8 @@ def residual_rounding_bound(grasp, forces: np.ndarray, wrench: np.ndarray) -> fl
     return frame_residual(grasp, F, Q)[1]
 
 
-def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
-    """Check forces against the wrench and the cones.
+def certify(grasp, wrench: np.ndarray, forces: np.ndarray, torques=None):
+    """Check forces (and soft-finger torques) against the wrench, the cones and bounds.
 
     Everything is measured in the grasp's own frame (:mod:`flrs_core.frame`): the
     wrench ``Q'' = (Q_f, (Q_m - c x Q_f) / L)`` and the grasp matrix ``W''`` of the
@@ -196,29 +252,42 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
     * ``||W'' F - Q''|| + bound <= WRENCH_RTOL * scale`` - that is, ``W F = Q`` to 1e-9
       relative to ``max(||F||, ||Q''||)``, not to ``||Q''||`` alone; ``bound`` is the
       rounding bound of :func:`residual_rounding_bound` (about 1e-15 of the scale);
-    * every uni-directional engaged contact has margin
-      ``mu_i (n_i . f_i) - ||f_i,t|| >= -CONE_ATOL * scale`` (bi-directional ones have
-      ``+inf``);
+    * every engaged contact has :func:`friction_margin` ``>= -CONE_ATOL * scale``: its
+      cone ``mu_i (n_i . f_i) - ||f_i,t||`` (bi-directional ones: ``+inf``), and where
+      the grasp has them its normal force bounds and torsion limit ``|tau_i| <= gamma_i
+      f_n,i``, each slack in N (a point contact with a torque fails);
     * every contact with engagement 0 carries ``||f_i|| <= CONE_ATOL * scale``;
     * ``scale``, the residual and the margins are finite and not NaN.  Forces whose norm
       overflows (above about 1.8e308 N) are refused: they cannot be measured, and with an
       infinite scale every test above would pass.
 
+    With soft fingers ``torques`` (m,) [N m] are part of the answer: the moment of
+    ``W F`` gains ``sum_i tau_i n_i`` and ``||F||`` in the scale becomes
+    ``||(F, tau / L)||``; None means zeros.
+
     Returns ``(valid, residual, margins, reason)`` where ``reason`` is ``""`` when valid
     and ``residual`` is ``||W'' F - Q''||`` [N] (:func:`wrench_residual` gives the object
     frame's ``||W F - Q||``).
-    Forces (m, 3) or (3m,) that are not finite are reported as invalid (a solver's bad
-    answer); a malformed grasp, wrench (shape, dtype, not finite) or forces array raises
-    FLRSInputError.
+    Forces (m, 3) or (3m,) (and torques) that are not finite are reported as invalid (a
+    solver's bad answer); a malformed grasp, wrench (shape, dtype, not finite), forces
+    or torques array raises FLRSInputError.
     """
     forces = _forces(_grasp(grasp), forces, finite=False)
     wrench = v.real_array(wrench, "wrench", shape=(6,))
-    if not np.all(np.isfinite(forces)):
+    torques = _torques(grasp, torques, finite=False)
+    if not np.all(np.isfinite(forces)) or (
+        torques is not None and not np.all(np.isfinite(torques))
+    ):
         return False, float("inf"), np.full(grasp.m, -np.inf), "forces are not finite"
     with np.errstate(over="ignore", invalid="ignore"):
-        residual, bound, Qn = frame_residual(grasp, forces, wrench)
-        margins = _friction_margin(grasp, forces)
+        residual, bound, Qn = frame_residual(grasp, forces, wrench, torques)
+        terms = _margin_terms(grasp, forces, torques)
+        margins = (
+            terms["friction cone"] if len(terms) == 1 else np.minimum.reduce(list(terms.values()))
+        )
         fnorm = _norm(forces)
+        if torques is not None:
+            fnorm = math.hypot(fnorm, _norm(torques / grasp.frame.length))
         qnorm = _norm(Qn)
     scale = max(fnorm, qnorm, np.finfo(float).tiny)
     if not np.isfinite(scale):
@@ -245,22 +314,43 @@ def certify(grasp, wrench: np.ndarray, forces: np.ndarray):
                 f"rounding bound is {bound:.3g}"
             ),
         )
-    bad = np.flatnonzero(~(margins >= -CONE_ATOL * scale))  # NaN fails
-    if bad.size:
-        i = int(bad[0])
-        return (
-            False,
-            residual,
-            margins,
-            f"contact {i} outside its friction cone by {-margins[i]:.3g} N",
-        )
-    off = np.flatnonzero((grasp.engagement == 0.0) & ~(_norms(forces) <= CONE_ATOL * scale))
+    for what, slack in terms.items():
+        bad = np.flatnonzero(~(slack >= -CONE_ATOL * scale))  # NaN fails
+        if bad.size:
+            i = int(bad[0])
+            where = "outside its friction cone" if what == "friction cone" else f"beyond its {what}"
+            return False, residual, margins, f"contact {i} {where} by {-slack[i]:.3g} N"
+    carried = _norms(forces)
+    if torques is not None:
+        carried = np.hypot(carried, torques / grasp.frame.length)
+    off = np.flatnonzero((grasp.engagement == 0.0) & ~(carried <= CONE_ATOL * scale))
     if off.size:
         return False, residual, margins, f"disengaged contact {int(off[0])} carries force"
     return True, residual, margins, ""
 
 
-class SolveResult(NamedTuple):
+class _SolveFields(NamedTuple):
+    """The fields of :class:`SolveResult` (see there)."""
+
+    forces: np.ndarray
+    status: Status
+    message: str
+    method: str
+    iterations: int
+    residual: float
+    friction_margin: np.ndarray
+    requested_method: str = ""
+    certificate: np.ndarray | None = None
+    c_max: float | None = None
+    fallbacks: int = 0
+    history: dict | None = None
+    dual: np.ndarray | None = None
+    optimal_verified: bool = False
+    tau: np.ndarray | None = None
+    capacity: float = math.nan
+
+
+class SolveResult(_SolveFields):
     """Outcome of :func:`flrs_core.solve`, in the spirit of ``scipy.optimize.OptimizeResult``.
 
     Immutable (a named tuple, so that building one costs well under a microsecond in the
@@ -303,22 +393,27 @@ class SolveResult(NamedTuple):
         is within 5e-9 of the minimum.  A CONVERGED exact answer with False is valid
         (it passed :func:`certify`) but not shown optimal; the message says so.  Always
         False for FLRS (a heuristic) and for answers that are not CONVERGED.
+    torques : (m,) [N m] (read-only), the soft-finger moments tau_i about the contact
+        normals (the object's moment includes ``sum_i tau_i n_i``); zeros for point
+        contacts and for every solver's answer on a grasp without soft contacts.
+    tau : (m,) or None, the stored torques (None: all zero); read :attr:`torques`.
+    capacity : float, :func:`flrs_core.wrench_capacity` of the grasp and this wrench,
+        when the solve was asked for it (``capacity=True``); NaN otherwise.
+
+    (A subclass of a named tuple of these fields, so that solvers which build it
+    positionally need not know about ``tau``: read :attr:`torques`.)
     """
 
-    forces: np.ndarray
-    status: Status
-    message: str
-    method: str
-    iterations: int
-    residual: float
-    friction_margin: np.ndarray
-    requested_method: str = ""
-    certificate: np.ndarray | None = None
-    c_max: float | None = None
-    fallbacks: int = 0
-    history: dict | None = None
-    dual: np.ndarray | None = None
-    optimal_verified: bool = False
+    __slots__ = ()
+
+    @property
+    def torques(self) -> np.ndarray:
+        """(m,) moments about the contact normals [N m] (zeros for point contacts)."""
+        if self.tau is not None:
+            return self.tau
+        z = np.zeros(self.forces.shape[0])
+        z.setflags(write=False)
+        return z
 
     @property
     def converged(self) -> bool:
@@ -365,6 +460,7 @@ class _BatchFields(NamedTuple):
     certificates: np.ndarray | None = None
     duals: np.ndarray | None = None
     optimal_verified: np.ndarray | None = None
+    taus: np.ndarray | None = None
 
 
 class BatchResult(_BatchFields):
@@ -392,6 +488,8 @@ class BatchResult(_BatchFields):
     duals : (k, 6) or None; row b is the row's ``dual`` (usable as a ``warm_start``),
         nan where the row has none (FLRS).
     optimal_verified : (k,) bool or None; row b is the row's ``optimal_verified``.
+    torques : (k, m) [N m], row b the row's ``torques`` (zeros without soft contacts);
+        ``taus`` holds them as stored (None: all zero).
 
     ``len(batch)`` is k, the number of wrenches (not the number of fields, as for a
     plain named tuple); ``batch._replace(...)`` works as for any named tuple.
@@ -401,6 +499,15 @@ class BatchResult(_BatchFields):
 
     def __len__(self) -> int:
         return self.forces.shape[0]
+
+    @property
+    def torques(self) -> np.ndarray:
+        """(k, m) moments about the contact normals [N m] (zeros for point contacts)."""
+        if self.taus is not None:
+            return self.taus
+        z = np.zeros(self.forces.shape[:2])
+        z.setflags(write=False)
+        return z
 
     # typeshed types NamedTuple._make generically over the class (_NT); a subclass's
     # override cannot restate that signature, so mypy's override check is silenced here.
