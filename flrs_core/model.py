@@ -556,6 +556,17 @@ def wrench_capacity(grasp, wrench, *, cone_shift: float = 0.0) -> float:
     status = str(sol.status)
     if status in ("Solved", "AlmostSolved"):
         t = max(float(sol.x[-1]), 0.0)
+        if t <= CAPACITY_RTOL * sigma:
+            # Zero, or rounding of zero?  The multiplier of the wrench rows is a
+            # direction d (grasp's frame) with t <= sigma_A(d) / (d . Q''): an upper
+            # bound.  Report 0 exactly when it shows the capacity is zero to rounding.
+            z = np.asarray(sol.z, dtype=np.float64)[: mod.basis.shape[1]]
+            d = mod.basis @ z
+            dq = float(d @ Qn)
+            if dq < 0.0:
+                d, dq = -d, -dq
+            if dq > 0.0 and _support_in_frame(g, d, c) <= 1e-12 * sigma * np.linalg.norm(d):
+                return 0.0
         return t * sigma / qnorm
     if status in ("DualInfeasible", "AlmostDualInfeasible"):
         return math.inf

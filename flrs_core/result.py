@@ -400,11 +400,37 @@ class SolveResult(_SolveFields):
     capacity : float, :func:`flrs_core.wrench_capacity` of the grasp and this wrench,
         when the solve was asked for it (``capacity=True``); NaN otherwise.
 
-    (A subclass of a named tuple of these fields, so that solvers which build it
-    positionally need not know about ``tau``: read :attr:`torques`.)
+    (A subclass of a named tuple of these fields.  The exact kernel's fast path builds
+    its results with ``tuple.__new__`` from the first 14 fields; the trailing fields of
+    such a result read as their defaults, ``tau`` None and ``capacity`` NaN, and
+    ``_replace`` pads them: :data:`_TAIL`.)
     """
 
     __slots__ = ()
+
+    tau = property(
+        lambda self: tuple.__getitem__(self, 14) if tuple.__len__(self) > 14 else None,
+        doc="(m,) stored torques [N m] or None (all zero); read :attr:`torques`",
+    )
+    capacity = property(
+        lambda self: tuple.__getitem__(self, 15) if tuple.__len__(self) > 15 else math.nan,
+        doc="wrench capacity when asked for (``capacity=True``), else NaN",
+    )
+
+    @classmethod
+    def _make(cls, iterable: Iterable[Any]) -> Self:  # type: ignore[override]
+        items = tuple(iterable)
+        n = len(cls._fields)
+        if _N_LEADING <= len(items) < n:
+            items += _TAIL[len(items) - _N_LEADING :]
+        if len(items) != n:
+            raise TypeError(f"Expected {n} arguments, got {len(items)}")
+        return tuple.__new__(cls, items)
+
+    def _replace(self, /, **changes) -> Self:
+        n = tuple.__len__(self)
+        full = self if n == len(self._fields) else self._make(tuple.__iter__(self))
+        return _SolveFields._replace(full, **changes)
 
     @property
     def torques(self) -> np.ndarray:
@@ -437,6 +463,11 @@ class SolveResult(_SolveFields):
             f"force_norm={self.force_norm:.6g}, message={self.message!r})"
         )
 
+
+#: Results built positionally from the first _N_LEADING fields (the exact kernel's fast
+#: path, ``tuple.__new__``) get the trailing fields' defaults _TAIL (tau, capacity).
+_N_LEADING = 14
+_TAIL = (None, math.nan)
 
 #: dtypes of the per-row string columns of :class:`BatchResult`.
 STATUS_DTYPE = np.dtype("<U13")
