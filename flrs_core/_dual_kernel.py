@@ -476,19 +476,20 @@ def cone_projection(mu, nx, ny, nz, zx, zy, zz):
 @njit(cache=True, error_model="numpy", inline="always")
 def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     """Euclidean projection of ``(z, z_s)`` (R^3 x R) onto the contact model's set
-    ``C = {(f, s) : lo' <= f_n <= hi, ||f_t|| <= mu (f_n - c), |s| <= f_n}``, with
-    ``lo' = max(lo, c)`` (the torsion row only when ``soft``; ``docs/design.md``, "The
-    contact model").
+    ``C = {(f, s) : lo' <= f_n <= hi, ||f_t|| <= mu (f_n - c), |s| <= f_n - c}``, with
+    ``lo' = max(lo, c)`` (the torsion row only when ``soft``: ``s = tau / gamma``, so
+    ``|tau| <= gamma (f_n - c)``, the soft-finger set moving with the cone apex;
+    ``docs/design.md``, "The contact model in the dual kernel").
 
     For a fixed normal force ``t`` the rest separates: ``f_t`` is the projection of
     ``v = z - z_n n`` onto the disk of radius ``mu (t - c)`` and ``s`` that of ``z_s``
-    onto ``[-t, t]``, so ``t`` minimizes the convex piecewise quadratic::
+    onto ``[-(t - c), t - c]``, so ``t`` minimizes the convex piecewise quadratic::
 
-        phi(t) = (t - z_n)^2 / 2 + max(0, r - mu (t - c))^2 / 2 + max(0, |z_s| - t)^2 / 2
+        phi(t) = (t - z_n)^2/2 + max(0, r - mu (t - c))^2/2 + max(0, |z_s| + c - t)^2/2
 
     (``r = ||v||``) over ``[lo', hi]``: the root of ``phi'`` on one of its (at most
-    three) pieces, ``t = (z_n + dd (mu r + mu^2 c) + di |z_s|) / (1 + dd mu^2 + di)``
-    with ``dd``, ``di`` the active flags of the disk and the interval, then clamped.
+    three) pieces, ``t = (z_n + dd (mu r + mu^2 c) + di (|z_s| + c)) / (1 + dd mu^2 +
+    di)`` with ``dd``, ``di`` the active flags of the disk and the interval, clamped.
 
     Generalized Jacobian (``jac``), in the basis ``n``, ``e = v / r``, ``e_p = n x e``,
     ``e_s``: ``J = a w w^T + (1 - dd) (I - n n^T) + dd rho e_p e_p^T + (1 - di) e_s e_s^T``
@@ -504,7 +505,7 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     vy = zy - zn * ny
     vz = zz - zn * nz
     r = math.sqrt(vx * vx + vy * vy + vz * vz)
-    q = abs(zs)
+    q = abs(zs) + c
     t1 = c + r / mu  # the disk term of phi' vanishes above t1, the interval's above q
     if soft:
         # phi'(t) = t - z_n - mu max(0, r - mu (t - c)) - max(0, q - t), nondecreasing:
@@ -554,7 +555,7 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     fz += rho * vz
     sv = zs if soft else 0.0
     if di:
-        sv = t if zs > 0.0 else -t
+        sv = t - c if zs > 0.0 else c - t
     j00 = j10 = j11 = j20 = j21 = j22 = jf0 = jf1 = jf2 = jss = 0.0
     if not jac:
         return fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss
@@ -1068,11 +1069,11 @@ def _model_support(model, o, c, bs, d3, d4, d5, yx, yy, yz):
     cone of ``C`` (:func:`_recession_split`), ``pi`` the rest and ``c n`` the apex.
 
     Bi-directional contact with ceiling ``hi``: ``sigma = hi ||y||``.  Cone contact:
-    ``sigma_C(pi) = max(kappa lo', kappa hi) - mu c ||pi_t||`` with ``kappa = pi_n +
-    mu ||pi_t|| + |pi_s|`` (the largest ``pi.x`` over ``C`` is reached at ``f_n = lo'``
-    or ``hi``, with ``f_t`` and ``s`` on their limits); without a ceiling ``kappa <= 0``
-    (pi is in the polar of R), so ``sigma = kappa lo' - mu c ||pi_t||``.  Bounds scaled
-    by ``bs``."""
+    ``sigma_C(pi) = max(kappa lo', kappa hi) - c (mu ||pi_t|| + |pi_s|)`` with
+    ``kappa = pi_n + mu ||pi_t|| + |pi_s|`` (the largest ``pi.x`` over ``C`` is reached
+    at ``f_n = lo'`` or ``hi``, with ``f_t`` and ``s`` on their limits); without a
+    ceiling ``kappa <= 0`` (pi is in the polar of R), so only ``lo'`` counts.  Bounds
+    scaled by ``bs``."""
     if model[o + 7] == CONTACT_FREE:
         return model[o + G_HI] * bs * math.sqrt(yx * yx + yy * yy + yz * yz)
     ys, hx, hy, hz, hs = _recession_split(model, o, d3, d4, d5, yx, yy, yz)
@@ -1088,13 +1089,14 @@ def _model_support(model, o, c, bs, d3, d4, d5, yx, yy, yz):
     ty = qy - qn * ny
     tz = qz - qn * nz
     qt = math.sqrt(tx * tx + ty * ty + tz * tz)
-    kappa = qn + mu * qt + abs(ys - hs)
+    k = mu * qt + abs(ys - hs)
+    kappa = qn + k
     lop = max(model[o + G_LO] * bs, c)
     hi = model[o + G_HI] * bs
     top = kappa * lop
     if hi < math.inf:
         top = max(top, kappa * hi)
-    return top - mu * c * qt + c * (nx * hx + ny * hy + nz * hz)
+    return top - c * k + c * (nx * hx + ny * hy + nz * hz)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1175,7 +1177,10 @@ def _final_check(model, S, F, T, margins, qbound):
     <= hi + cone_atol scale`` (cone contacts; the scaled bounds ``lo / sigma``, ``hi /
     sigma`` with ``1 / sigma = S[R_BS, 0]``), ``||f|| <= hi + cone_atol scale``
     (bi-directional) and ``|s_i| <= f_n + cone_atol scale`` for the scaled torsions
-    ``T`` (m,) of soft contacts (``|tau_i| <= gamma_i f_n`` in force units).
+    ``T`` (m,) of soft contacts (``|tau_i| <= gamma_i f_n`` in force units); their
+    moments ``gamma''_i s_i n_i`` count in the residual and ``||(F, gamma'' s)||`` is
+    the force norm of the scale, as :func:`flrs_core.result.certify` measures them, and
+    the margins are :func:`flrs_core.result.friction_margin`'s (the smallest slack).
     """
     m = int(model[O_M])
     obd = O_GEO + (GEO_COLUMNS + 2) * m
@@ -1203,10 +1208,20 @@ def _final_check(model, S, F, T, margins, qbound):
         e5 -= px * fy - py * fx
         ff += fx * fx + fy * fy + fz * fz
         ext = model[o + G_EXT] != 0.0 and model[o + 7] != CONTACT_OFF
+        kg = 0.0
+        if ext:
+            kg = model[o + G_GAMMA]
+            if kg > 0.0:  # the soft finger's moment tau'' n = gamma'' s n
+                tq = kg * T[i]
+                e3 -= tq * model[o + 3]
+                e4 -= tq * model[o + 4]
+                e5 -= tq * model[o + 5]
+                ff += tq * tq
         if model[obd + i] != 0.0 or model[o + 7] == CONTACT_FREE:
             margins[i] = math.inf  # bi-directional, engaged or not: no cone (A.3)
             if ext:  # the ceiling on the force's magnitude
                 mg = model[o + G_HI] * S[R_BS, 0] - math.sqrt(fx * fx + fy * fy + fz * fz)
+                margins[i] = mg
                 if worst == worst and not mg >= worst:
                     worst = mg
             continue
@@ -1218,14 +1233,16 @@ def _final_check(model, S, F, T, margins, qbound):
         ty = fy - fn * ny
         tz = fz - fn * nz
         mg = model[o + 6] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
-        margins[i] = mg
-        if ext:  # the bounds and the torsion limit, each a margin in N
+        if ext:  # the bounds and the torsion limit, each a slack in N
             bs = S[R_BS, 0]
-            mg = min(mg, min(fn - model[o + G_LO] * bs, model[o + G_HI] * bs - fn))
-            if model[o + G_GAMMA] > 0.0:
+            if model[o + G_LO] > 0.0:
+                mg = min(mg, fn - model[o + G_LO] * bs)
+            mg = min(mg, model[o + G_HI] * bs - fn)
+            if kg > 0.0:
                 mg = min(mg, fn - abs(T[i]))
             if not (fn == fn and T[i] == T[i]):
                 mg = math.nan
+        margins[i] = mg
         if worst == worst and not mg >= worst:  # a NaN margin stays the worst
             worst = mg
     res = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5)
@@ -1236,7 +1253,7 @@ def _final_check(model, S, F, T, margins, qbound):
     # most (2m + 4) eps (sqrt 6 ||Q|| + 5 sqrt(3m) ||F||) - about 1e-13 of the scale.
     # Only a residual that close to the threshold pays for the exact bound (a second pass).
     bound = (2 * m + 4) * EPS * (2.45 + 8.67 * math.sqrt(m)) * scale
-    if not res + bound + qbound <= tol:
+    if not res + bound + qbound <= tol or model[O_EXT] > 0.0:
         bound = (
             abs(S[R_Q, 0])
             + abs(S[R_Q, 1])
@@ -1249,6 +1266,8 @@ def _final_check(model, S, F, T, margins, qbound):
             o = O_GEO + GEO_COLUMNS * i
             pm = max(abs(model[o]), max(abs(model[o + 1]), abs(model[o + 2])))
             bound += (abs(F[i, 0]) + abs(F[i, 1]) + abs(F[i, 2])) * (1.0 + 2.0 * pm)
+            if model[o + G_EXT] != 0.0 and model[o + G_GAMMA] > 0.0:
+                bound += 2.0 * abs(model[o + G_GAMMA] * T[i])
         bound = (2 * m + 4) * EPS * bound
     bound += qbound
     valid = math.isfinite(scale) and res + bound <= tol and (worst >= -model[O_CONE_ATOL] * scale)
@@ -1896,7 +1915,8 @@ def model_tables(
 
     Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
     ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
-    else ``CONTACT_CONE``, and the model's columns (``gamma'' = gamma / L``); ``winv`` (m,) = :func:`inverse_weights` with unit weights;
+    else ``CONTACT_CONE``, and the model's columns (``gamma'' = gamma / L``); ``winv``
+    (m,) = :func:`inverse_weights` with unit weights;
     ``U`` (6, 6) the left singular vectors of the engaged contacts' grasp matrix ``W_e``
     (eq. 2.13, with the torsion columns ``(0, gamma'' n_i)`` of soft contacts), or the
     identity when :func:`_full_rank_by_gram` proves rank 6 without
@@ -2176,7 +2196,8 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
 
     Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
     ``margins`` (m,) [N], ``dual`` (6,), the unit certificate (6,) (zeros unless
-    infeasible) and the torques ``tau`` (m,) [N m] of soft contacts (0 for the others).  ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
+    infeasible) and the torques ``tau`` (m,) [N m] of soft contacts (0 for the others).
+    ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
     6, or a component of Q exceeds the model's wrench limit.  ``slot`` is ``NO_SLOT`` (and nothing
     is solved) when every slot of the page is taken, ``BAD_PAGE`` when the model's length does not
     match its page header.  The slot is claimed here, while the kernel holds the GIL, so that no two

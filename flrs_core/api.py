@@ -480,30 +480,34 @@ def _refuse_model(grasp) -> None:
     )
 
 
-def _solve_model(grasp, wrench, method: str, options: dict) -> SolveResult:
-    """A grasp with bounds or soft fingers, for methods 'auto' and 'optimal': straight to
-    the exact solver of the full model.  (Until the dual Newton kernel handles the model,
-    that is Clarabel, :func:`flrs_core.model.solve_model_clarabel`.)"""
-    from .model import solve_model_clarabel
-
+def _model_fallback_options(options: dict) -> dict:
+    """``solve(..., method="auto")`` on a grasp with bounds or soft fingers: FLRS does not
+    apply, so the exact solver answers with ``fallback_options`` (checked as for
+    :func:`flrs_core.exact.solve_optimal`); FLRS's own options are checked and unused."""
     opts = dict(options)
-    if method == "auto":
-        fb = opts.pop("fallback_options", None) or {}
-        if not isinstance(fb, dict):
-            raise FLRSInputError(
-                "fallback_options", f"expected a dict of options for the exact solver, got {fb!r}"
-            )
-        # FLRS options do not apply to the exact solver; its own come in fallback_options.
-        bad = [k for k in opts if k not in FLRS_OPTIONS]
-        if bad:
-            raise FLRSInputError(str(bad[0]), f"unknown option {bad[0]!r} for method 'auto'")
-        opts = {k: x for k, x in fb.items() if k in ("cone_shift", "weights")}
-        why = "FLRS skipped: the grasp has bounds or soft fingers"
-    else:
-        _check_exact_options(solve_model_clarabel, {k: x for k, x in opts.items()}, method)
-        why = "the dual Newton kernel does not handle bounds or soft fingers yet"
-    r = solve_model_clarabel(grasp, wrench, **opts)
-    return r._replace(requested_method=method, message=f"{why}; answered by clarabel: {r.message}")
+    fb = opts.pop("fallback_options", None) or {}
+    if not isinstance(fb, dict):
+        raise FLRSInputError(
+            "fallback_options", f"expected a dict of options for the exact solver, got {fb!r}"
+        )
+    bad = [k for k in opts if k not in FLRS_OPTIONS]
+    if bad:
+        raise FLRSInputError(str(bad[0]), f"unknown option {bad[0]!r} for method 'auto'")
+    _check_exact_options(_exact().solve_optimal, fb, "optimal", "fallback_options")
+    return fb
+
+
+#: Why ``auto`` did not run FLRS on a grasp with the contact model (message prefix).
+_MODEL_SKIP = "FLRS skipped: the grasp has bounds or soft fingers"
+
+
+def _solve_model(grasp, wrench, options: dict) -> SolveResult:
+    """``solve(..., method="auto")`` on a grasp with bounds or soft fingers: straight to the
+    exact solver of the full model, :func:`flrs_core.exact.solve_optimal` (the dual
+    Newton kernel; Clarabel only as its fallback), saying so in ``message``."""
+    fb = _model_fallback_options(options)
+    r = _exact().solve_optimal(grasp, wrench, **fb)
+    return r._replace(requested_method="auto", message=f"{_MODEL_SKIP}; {r.message}")
 
 
 def _with_capacity(grasp, wrench, method, options: dict) -> SolveResult:
@@ -778,7 +782,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     _check_method(method)
     if method == "auto":
         if isinstance(grasp, Grasp) and (grasp._bounded or grasp._soft):
-            return _solve_model(grasp, wrench, "auto", options)
+            return _solve_model(grasp, wrench, options)
         flrs_opts, fb = _split_auto(grasp, options)
         Q = _wrench(wrench)
         r = _solve_flrs(grasp, Q, _params(flrs_opts), "auto")
@@ -787,9 +791,6 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
         return _fallback(grasp, Q, r, fb)
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    if grasp._bounded or grasp._soft:
-        if method == "optimal":
-            return _solve_model(grasp, wrench, "optimal", options)
     # The exact solvers check the wrench themselves (shape, finite, the 1e50 limit).
     exact = _exact()
     fn = exact.solve_optimal if method == "optimal" else exact.solve_clarabel
@@ -932,9 +933,13 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     if grasp._bounded or grasp._soft:
         if method == "flrs":
             _refuse_model(grasp)
-        if method in ("auto", "optimal"):
-            answers = [_solve_model(grasp, Qs[b], method, options) for b in range(k)]
-            return _batch_from_results(answers, method, grasp.m)
+        if method == "auto":  # the exact solver's batch, as solve does row by row
+            fb = _model_fallback_options(options)
+            out = _exact().solve_optimal_batch(grasp, Qs, **fb)
+            return out._replace(
+                requested_method="auto",
+                messages=tuple(f"{_MODEL_SKIP}; {msg}" for msg in out.messages),
+            )
     if method in ("flrs", "auto"):
         if method == "auto":
             flrs_opts, fb = _split_auto(grasp, options)

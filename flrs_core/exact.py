@@ -189,6 +189,7 @@ class _GraspData:
         "length",
         "lo_norm",
         "uses_model",
+        "soft",
         "__weakref__",
     )
     # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
@@ -213,6 +214,7 @@ class _GraspData:
     length: float
     lo_norm: float  # ||lo|| [N] over the engaged cone contacts (the contact model)
     uses_model: bool  # some engaged contact has force bounds or torsional friction
+    soft: bool  # some contact has torsional friction: results carry torques
 
 
 _CACHE: dict[int, _GraspData] = {}
@@ -255,15 +257,11 @@ def _forget(key, cache=_CACHE):
 
 def _contact_model(grasp):
     """The grasp's contact model ``(lo, hi, gamma)`` (m,) float64: normal force bounds
-    [N] and torsional friction [m] (``docs/design.md``, "The contact model")."""
-    m = grasp.m
-    lo = getattr(grasp, "min_normal_force", None)
-    hi = getattr(grasp, "max_normal_force", None)
-    gamma = getattr(grasp, "torsional_friction", None)
+    [N] and torsional friction [m] (:mod:`flrs_core.model`)."""
     return (
-        np.zeros(m) if lo is None else np.ascontiguousarray(lo, dtype=np.float64),
-        np.full(m, math.inf) if hi is None else np.ascontiguousarray(hi, dtype=np.float64),
-        np.zeros(m) if gamma is None else np.ascontiguousarray(gamma, dtype=np.float64),
+        np.ascontiguousarray(grasp.min_normal_force, dtype=np.float64),
+        np.ascontiguousarray(grasp.max_normal_force, dtype=np.float64),
+        np.ascontiguousarray(grasp.torsional_friction, dtype=np.float64),
     )
 
 
@@ -314,6 +312,7 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
     data.lo_norm = float(model[kern.O_LONORM])
     data.uses_model = model[kern.O_EXT] > 0.0
+    data.soft = bool(np.any(geo[:, kern.G_GAMMA] > 0.0))
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
@@ -367,8 +366,8 @@ def _weighted(data, weights):
 
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
     """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
-    torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
-    views of them."""
+    torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result
+    slots and read-only views of them."""
     pm = kern.paged(model, n_slots)
     return (pm,) + kern.slot_views(pm)
 
@@ -438,7 +437,13 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
     ``d`` proves that no forces ``f_i in C_i`` (shifted cones; ``R^3`` for bi-directional
     contacts, ``{0}`` for disengaged ones) produce ``Q`` when ``y_i = W_i^T d`` lies in
-    the polar of every cone and ``gamma = d.Q - sum_i c s_i n_i.y_i > 0``.
+    the polar of every cone and ``gamma = d.Q - sum_i c s_i n_i.y_i > 0``.  With the
+    contact model (force bounds, soft fingers) the admissible set is no longer a cone:
+    ``gamma = d.Q - sum_i sigma_i`` with ``sigma_i`` the support function of contact i's
+    set at ``G_i^T d`` (finite only where a ceiling bounds it; the part of ``G_i^T d``
+    in an unbounded set's recession cone counts in ``v`` instead), so ``gamma > 0`` with
+    ``v = 0`` is ``d.Q > sup {d.(W F + T tau) : admissible}`` (see
+    :func:`flrs_core._dual_kernel.certificate_quality` and :mod:`flrs_core.model`).
 
     Parameters
     ----------
@@ -748,7 +753,7 @@ def solve_optimal(
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
-    if code == 0:  # kern.CODE_CONVERGED
+    if code == 0 and not data.soft:  # kern.CODE_CONVERGED (point contacts: no torques)
         _last_dual = dual
         return _tuple_new(
             SolveResult,
@@ -783,13 +788,49 @@ def solve_optimal(
         page[4][k].copy(),
         it,
         res,
+        page[5][k],
     )
 
 
 def _finish_slow(
-    grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual, cert, it, res
+    grasp,
+    data,
+    wrench,
+    cone_shift,
+    weights,
+    warm_start,
+    code,
+    F,
+    margins,
+    dual,
+    cert,
+    it,
+    res,
+    torques=None,
 ):
-    """Infeasible answers, and the Clarabel fallback for kernel failures."""
+    """Converged answers with torques (soft contacts), infeasible answers, and the
+    Clarabel fallback for kernel failures.  ``torques`` (m,) the kernel's [N m]."""
+    global _last_dual
+    tau = _readonly(torques) if data.soft and torques is not None else None
+    if code == kern.CODE_CONVERGED:
+        _last_dual = dual
+        return SolveResult(
+            F,
+            _CONVERGED,
+            _MSG_CONVERGED,
+            "optimal",
+            it,
+            res,
+            margins,
+            "optimal",
+            None,
+            None,
+            0,
+            None,
+            dual,
+            True,
+            tau,
+        )
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
@@ -802,7 +843,7 @@ def _finish_slow(
         valid, gamma, viol, bound = _certificate_verdict(data, wrench, cert, cone_shift)
         if valid:
             msg = (
-                f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
+                f"{_MSG_INFEASIBLE} (d.Q - support terms = {gamma:.3g}; rules out every "
                 f"admissible assignment with ||F - C|| < {bound:.3g} N)"
             )
             return _tuple_new(
@@ -822,6 +863,7 @@ def _finish_slow(
                     None,
                     _readonly(dual),
                     False,
+                    tau,
                 ),
             )
         why = "its infeasibility certificate did not verify"
@@ -852,6 +894,7 @@ def _finish_slow(
         None,
         fb.dual,
         fb.optimal_verified,
+        fb.tau,
     )
 
 
@@ -898,6 +941,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
         None,
         page[3][k],
         True,
+        page[5][k] if data.soft else None,
     )
 
 
@@ -947,7 +991,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         return None
     msg = (
         f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
-        f"unchanged; d.Q - shift terms = {gamma:.3g}; rules out every admissible "
+        f"unchanged; d.Q - support terms = {gamma:.3g}; rules out every admissible "
         f"assignment with ||F - C|| < {bound:.3g} N)"
     )
     Fz = np.zeros(data.shape)
@@ -962,6 +1006,12 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         _readonly(np.asarray(marg, dtype=np.float64)),
         "optimal",
         _readonly(cert),
+        None,
+        0,
+        None,
+        None,
+        False,
+        _readonly(np.zeros(data.m)) if data.soft else None,
     )
 
 
@@ -994,6 +1044,8 @@ def solve_optimal_batch(
         raise FLRSInputError("wrenches", f"expected shape (k, 6), got {Q.shape}")
     Q = np.ascontiguousarray(Q)
     c = _check_shift(cone_shift)
+    if data.uses_model:
+        _check_shift_below_ceilings(data, c)
     l0 = _check_warm(warm_start)
     max_iterations, tol = _check_limits(max_iterations, tol)
     k, m = Q.shape[0], data.m
@@ -1032,7 +1084,9 @@ def solve_optimal_batch(
             certs[j].copy(),
             int(iterations[j]),
             float(residual[j]),
+            torques[j].copy(),
         )
+        torques[j] = 0.0 if r.tau is None else r.tau
         F[j], margins[j], status[j], methods[j] = (
             r.forces,
             r.friction_margin,
@@ -1051,7 +1105,7 @@ def solve_optimal_batch(
     converged = codes == kern.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
-    for a in arrays + (fallbacks, certs, duals, verified):
+    for a in arrays + (fallbacks, certs, duals, verified, torques):
         a.setflags(write=False)
     return BatchResult(
         *arrays,
@@ -1062,6 +1116,7 @@ def solve_optimal_batch(
         certs,
         duals,
         verified,
+        torques if data.soft else None,
     )
 
 

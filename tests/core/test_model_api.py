@@ -556,7 +556,7 @@ def test_flrs_refuses_soft_and_bounded_grasps_and_auto_routes_them():
         with pytest.raises(FLRSInputError, match=says):
             solve_batch(g, [Q, Q], method="flrs")
         r = solve(g, Q, method="auto")
-        assert r.converged and r.requested_method == "auto" and r.method == "clarabel"
+        assert r.converged and r.requested_method == "auto" and r.method == "optimal"
         assert "FLRS skipped" in r.message
         b = solve_batch(g, [Q, 2 * Q], method="auto")
         assert b.converged.all() and b.torques.shape == (2, 4)
