@@ -33,7 +33,6 @@ NOT met``, and exits 0 (``--strict``: 1 when a floor is missed).  Run:
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import sys
@@ -44,12 +43,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_exact import least_busy_cpu, per_call  # noqa: E402
+from bench_exact import least_busy_cpu, per_call
 
-import flrs_core  # noqa: E402
-from flrs_core import exact, model  # noqa: E402
-from flrs_core.result import Status  # noqa: E402
-from flrs_core.studies.common import cpu_model  # noqa: E402
+import flrs_core
+from flrs_core import exact, model
+from flrs_core.result import Status
+from flrs_core.studies.common import cpu_model
 
 FLOOR_AGREE = 1e-6  # relative, in norm, against Clarabel
 FLOOR_RESIDUAL = 1e-9  # W F = Q, relative
