@@ -474,7 +474,16 @@ def cone_projection(mu, nx, ny, nz, zx, zy, zz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
+def _piece_scale(mu, kap, dd, di):
+    """``1 / (1 + dd mu^2 + di)`` (``kap = 1 / (1 + mu^2)``: a division only when both
+    the disk and the interval are active)."""
+    if dd:
+        return 1.0 / (2.0 + mu * mu) if di else kap
+    return 0.5 if di else 1.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _model_projection(mu, kap, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     """Euclidean projection of ``(z, z_s)`` (R^3 x R) onto the contact model's set
     ``C = {(f, s) : lo' <= f_n <= hi, ||f_t|| <= mu (f_n - c), |s| <= f_n - c}``, with
     ``lo' = max(lo, c)`` (the torsion row only when ``soft``: ``s = tau / gamma``, so
@@ -506,10 +515,10 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     vz = zz - zn * nz
     r = math.sqrt(vx * vx + vy * vy + vz * vz)
     q = abs(zs) + c
-    t1 = c + r / mu  # the disk term of phi' vanishes above t1, the interval's above q
     if soft:
         # phi'(t) = t - z_n - mu max(0, r - mu (t - c)) - max(0, q - t), nondecreasing:
         # its sign at the two breakpoints tells the piece of the root
+        t1 = c + r / mu  # the disk term vanishes above t1, the interval's above q
         b1 = min(t1, q)
         b2 = max(t1, q)
         d1 = b1 - zn - mu * max(0.0, r - mu * (b1 - c)) - max(0.0, q - b1)
@@ -521,14 +530,14 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
             dd = d2 >= 0.0 and t1 >= q
             di = d2 >= 0.0 and t1 < q
     else:
-        dd = t1 >= zn  # phi'(t1) = t1 - z_n
+        dd = r >= mu * (zn - c)  # phi'(t1) = t1 - z_n >= 0, t1 = c + r / mu
         di = False
     t = zn
     if dd:
         t += mu * r + mu * mu * c
     if di:
         t += q
-    t /= 1.0 + (mu * mu if dd else 0.0) + (1.0 if di else 0.0)
+    t *= _piece_scale(mu, kap, dd, di)
     free = True
     lop = max(lo, c)
     if t < lop:
@@ -546,10 +555,11 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     rho = 1.0
     ex = ey = ez = 0.0
     if dd:
-        rho = rad / r
-        ex = vx / r
-        ey = vy / r
-        ez = vz / r
+        ri = 1.0 / r
+        rho = rad * ri
+        ex = vx * ri
+        ey = vy * ri
+        ez = vz * ri
     fx += rho * vx
     fy += rho * vy
     fz += rho * vz
@@ -559,9 +569,7 @@ def _model_projection(mu, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac):
     j00 = j10 = j11 = j20 = j21 = j22 = jf0 = jf1 = jf2 = jss = 0.0
     if not jac:
         return fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss
-    a = 0.0
-    if free:
-        a = 1.0 / (1.0 + (mu * mu if dd else 0.0) + (1.0 if di else 0.0))
+    a = _piece_scale(mu, kap, dd, di) if free else 0.0
     gx = nx + (mu * ex if dd else 0.0)
     gy = ny + (mu * ey if dd else 0.0)
     gz = nz + (mu * ez if dd else 0.0)
@@ -610,11 +618,12 @@ def _ball_projection(hi, zx, zy, zz, jac):
     j00 = j10 = j11 = j20 = j21 = j22 = 0.0
     if r <= hi:
         return zx, zy, zz, True, j00, j10, j11, j20, j21, j22
-    b = hi / r
+    ri = 1.0 / r
+    b = hi * ri
     if jac:
-        ex = zx / r
-        ey = zy / r
-        ez = zz / r
+        ex = zx * ri
+        ey = zy * ri
+        ez = zz * ri
         j00 = b * (1.0 - ex * ex)
         j10 = -b * ey * ex
         j11 = b * (1.0 - ey * ey)
@@ -632,8 +641,9 @@ def model_projection(mu, c, lo, hi, gamma, n, z, zs):
     torsion variable ``s = tau / gamma`` with ``|s| <= f_n``.  Returns ``(f (3,), s,
     J (4, 4))``, J the generalized Jacobian with respect to ``(z, zs)`` (the torsion
     row and column are zero when ``gamma == 0``)."""
+    kap = 1.0 / (1.0 + mu * mu)
     out = _model_projection(
-        mu, c, lo, hi, gamma > 0.0, n[0], n[1], n[2], z[0], z[1], z[2], zs, True
+        mu, kap, c, lo, hi, gamma > 0.0, n[0], n[1], n[2], z[0], z[1], z[2], zs, True
     )
     f = np.empty(3)
     f[0], f[1], f[2] = out[0], out[1], out[2]
@@ -731,6 +741,7 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
                 (fx, fy, fz, sv, j00, j10, j11, j20, j21, j22, jf0, jf1, jf2, jss) = (
                     _model_projection(
                         model[o + 6],
+                        model[ok + i],
                         shift * model[o + 8],
                         model[o + G_LO] * bs,
                         model[o + G_HI] * bs,
@@ -1058,7 +1069,10 @@ def _recession_split(model, o, d3, d4, d5, yx, yy, yz):
     ys = kg * (nx * d3 + ny * d4 + nz * d5) if soft else 0.0
     if model[o + G_HI] < math.inf:
         return ys, 0.0, 0.0, 0.0, 0.0
-    h = _model_projection(model[o + 6], 0.0, 0.0, math.inf, soft, nx, ny, nz, yx, yy, yz, ys, False)
+    mu = model[o + 6]
+    h = _model_projection(
+        mu, 1.0 / (1.0 + mu * mu), 0.0, 0.0, math.inf, soft, nx, ny, nz, yx, yy, yz, ys, False
+    )
     return ys, h[0], h[1], h[2], h[3]
 
 

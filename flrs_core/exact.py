@@ -753,8 +753,30 @@ def solve_optimal(
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
-    if code == 0 and not data.soft:  # kern.CODE_CONVERGED (point contacts: no torques)
+    if code == 0:  # kern.CODE_CONVERGED
         _last_dual = dual
+        if data.soft:  # the soft fingers' torques (read-only views of the slot)
+            return _tuple_new(
+                SolveResult,
+                (
+                    F,
+                    _CONVERGED,
+                    _MSG_CONVERGED,
+                    "optimal",
+                    it,
+                    res,
+                    margins,
+                    "optimal",
+                    None,
+                    None,
+                    0,
+                    None,
+                    dual,
+                    True,
+                    page[5][k],
+                    math.nan,
+                ),
+            )
         return _tuple_new(
             SolveResult,
             (
@@ -808,29 +830,9 @@ def _finish_slow(
     res,
     torques=None,
 ):
-    """Converged answers with torques (soft contacts), infeasible answers, and the
-    Clarabel fallback for kernel failures.  ``torques`` (m,) the kernel's [N m]."""
-    global _last_dual
+    """Infeasible answers, and the Clarabel fallback for kernel failures.  ``torques``
+    (m,) the kernel's [N m] (reported for soft contacts)."""
     tau = _readonly(torques) if data.soft and torques is not None else None
-    if code == kern.CODE_CONVERGED:
-        _last_dual = dual
-        return SolveResult(
-            F,
-            _CONVERGED,
-            _MSG_CONVERGED,
-            "optimal",
-            it,
-            res,
-            margins,
-            "optimal",
-            None,
-            None,
-            0,
-            None,
-            dual,
-            True,
-            tau,
-        )
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)

@@ -143,17 +143,17 @@ def reference_min_norm(g, Q, shift=0.0, weights=None):
     return str(sol.status), x[:, :3].copy(), x[:, 3] * g.torsional_friction
 
 
-def support(g, d, shift=0.0):
+def support(g, d, shift=0.0, ceiling=math.inf):
     """``sup {d.(W F + sum_i (0, tau_i n_i)) : (F, tau) admissible}`` in closed form
     (object frame): per cone contact, with ``y = W_i^T d`` and ``k = mu ||y_t|| + gamma
     |n.d_m|``, the largest ``f_n y_n + (f_n - c s) k`` over ``f_n in [lo', hi]``; a
-    bi-directional contact ``hi ||y||``."""
+    bi-directional contact ``hi ||y||``.  Infinite ceilings are replaced by ``ceiling``."""
     total = 0.0
     for i in range(g.m):
         if g.engagement[i] == 0.0:
             continue
         y = d[:3] + np.cross(d[3:], g.positions[i])
-        hi = g.max_normal_force[i]
+        hi = min(g.max_normal_force[i], ceiling)
         if g.bidirectional[i]:
             if np.linalg.norm(y) > 0:
                 total += hi * np.linalg.norm(y)  # inf without a ceiling
@@ -176,13 +176,14 @@ def assert_certified_infeasible(g, Q, r, shift=0.0):
     assert r.status is Status.INFEASIBLE, r.message
     d = np.asarray(r.certificate)
     assert np.isclose(np.linalg.norm(d), 1.0)
+    assert exact.certificate_quality(g, Q, d, shift)[0]
     sig = support(g, d, shift)
     if math.isinf(sig):
-        # an approximate certificate (d slightly outside the polar of an unbounded
-        # contact's recession cone): the kernel's own bound must then be tiny
-        valid, gamma, viol, bound = exact.certificate_quality(g, Q, d, shift)
-        assert valid and viol * max(np.linalg.norm(Q), 1.0) <= 1e-8 * gamma
-        return
+        # an approximate certificate, off the polar of an unbounded contact's recession
+        # cone by rounding: it must rule out every assignment whose normal forces stay
+        # below 1e8 times the force scale
+        scale = max(np.linalg.norm(Q), shift, np.max(g.min_normal_force), 1e-300)
+        sig = support(g, d, shift, ceiling=1e8 * scale)
     assert d @ Q > sig, (d @ Q, sig)
 
 
