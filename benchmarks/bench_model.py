@@ -20,7 +20,8 @@ Columns (per-call times in us, median / p99, Python call included):
 * ``agree`` -- the largest ``| ||(F, tau)|| - ||(F, tau)_clarabel|| | / ||(F, tau)_clarabel||``;
   ``diff`` the same for the vectors' difference, ``gap`` the largest duality gap
   ``(p(F) - g(l)) / p(F)`` of optimal's answer and dual (:func:`exact.optimality_gap`'s
-  measure, torques included); ``resid`` the largest ``||W F + T tau - Q|| / max(||(F, tau)||, ||Q||)`` (object frame);
+  measure, torques included); ``resid`` the largest
+  ``||W F + T tau - Q|| / max(||(F, tau)||, ||Q||)`` (object frame);
   ``viol`` the largest violation of a cone, bound or torsion limit relative to the same
   scale; ``fb`` fallbacks to Clarabel; ``inf`` = certified / strictly / infeasible
   instances met: certified when ``d.Q`` beats the support function of the admissible
