@@ -147,6 +147,13 @@ def certified(g, Q, r):
     return ok, ok and float(d @ Q) > support(g, d, np.inf)
 
 
+def objective(g, r):
+    """``1/2 sum_i ||f_i||^2 + (tau_i / gamma_i)^2`` of a result (unit weights)."""
+    gam = g.torsional_friction
+    s = np.where(gam > 0.0, r.torques / np.where(gam > 0.0, gam, 1.0), 0.0)
+    return 0.5 * float(np.sum(np.asarray(r.forces) ** 2) + np.sum(s * s))
+
+
 def clarabel_raw(g, Q):
     """Clarabel on the model's conic data (:mod:`flrs_core.model`), built beforehand;
     returns a per-call closure (``update(b)`` + ``solve()``)."""
@@ -179,7 +186,7 @@ def scan(m, count, seed):
     rng = np.random.default_rng([seed, m])
     feasible, infeasible = [], []
     agree = diff = resid = viol = gap = 0.0
-    fallbacks = n_cert = n_strict = mismatched = 0
+    fallbacks = n_cert = n_strict = mismatched = n_off = n_clar_worse = 0
     drawn = 0
     while len(feasible) < count and drawn < 50 * count:
         drawn += 1
@@ -194,7 +201,12 @@ def scan(m, count, seed):
             x = np.r_[r.forces.ravel(), r.torques]
             xc = np.r_[c.forces.ravel(), c.torques]
             nc = float(np.linalg.norm(xc))
-            agree = max(agree, abs(float(np.linalg.norm(x)) - nc) / nc)
+            a = abs(float(np.linalg.norm(x)) - nc) / nc
+            agree = max(agree, a)
+            if a > FLOOR_AGREE:
+                # who is off?  the objectives 1/2 ||(F, tau / gamma)||^2 (unit weights)
+                n_off += 1
+                n_clar_worse += objective(g, c) > objective(g, r)
             diff = max(diff, float(np.linalg.norm(x - xc)) / nc)
             data = exact.kernel_inputs(g)
             _, rel = exact._optimality(data, data.winv, 0.0, Q, r.forces, r.dual, r.torques)
@@ -210,7 +222,9 @@ def scan(m, count, seed):
             ok = ok and exact.certificate_quality(g, Q, r.certificate)[0]
             n_cert += ok
             n_strict += strict
-    acc = dict(agree=agree, diff=diff, resid=resid, viol=viol, gap=gap)
+    acc = dict(
+        agree=agree, diff=diff, resid=resid, viol=viol, gap=gap, off=n_off, worse=n_clar_worse
+    )
     return feasible, infeasible, acc, fallbacks, n_cert, n_strict, mismatched
 
 
@@ -248,9 +262,8 @@ def main(argv=None):
     )
     print(head)
     print("-" * len(head))
-    totals = dict(
-        agree=0.0, diff=0.0, gap=0.0, resid=0.0, viol=0.0, inf=0, cert=0, strict=0, fb=0, mismatch=0
-    )
+    totals = dict(agree=0.0, diff=0.0, gap=0.0, resid=0.0, viol=0.0, inf=0, cert=0, strict=0, fb=0)
+    totals.update(mismatch=0, off=0, worse=0)
     slow, ratios = [], []
     for m in range(2, 11):
         feas, infs, acc, fb, cert, strict, mism = scan(m, args.count, args.seed)
@@ -281,6 +294,8 @@ def main(argv=None):
         totals["inf"] += len(infs)
         totals["cert"] += cert
         totals["strict"] += strict
+        totals["off"] += acc["off"]
+        totals["worse"] += acc["worse"]
         totals["fb"] += fb
         totals["mismatch"] += mism
         print(
@@ -296,6 +311,11 @@ def main(argv=None):
         f"vectors (F, tau) from Clarabel's: {totals['diff']:.1e} (Clarabel stops at a "
         f"duality gap of 1e-10: its variables are accurate to about its square root); "
         f"largest duality gap of optimal's answers (p - g(l)) / p: {totals['gap']:.1e}"
+    )
+    print(
+        f"instances whose norms differ by more than {FLOOR_AGREE:g}: {totals['off']}; in "
+        f"{totals['worse']} of them Clarabel's objective is the larger (optimal's answer "
+        "is the lower one, with the duality gap above)"
     )
     print(
         f"infeasible: {totals['cert']} of {totals['inf']} certified (d.Q above the support "
