@@ -201,6 +201,26 @@ class _Model:
         M[:, :nf] = grasp_matrix(fr.positions).reshape(6, m, 3)[:, eng, :].reshape(6, nf)
         for j, i in enumerate(soft):
             M[3:, nf + j] = fr.torsional_friction[i] * grasp.normals[i]
+        self.grasp = grasp
+        self.n, self.nf = n, nf
+        self.engaged, self.soft = eng, soft
+        self.cone = cone
+        self.free = free
+        self.col = col
+        self.M = M
+        U, sv, _ = np.linalg.svd(M) if n else (np.eye(6), np.zeros(0), None)
+        rank = int(np.sum(sv > 1e-12 * max(float(sv[0]) if sv.size else 0.0, 1e-300)))
+        self.basis = np.ascontiguousarray(U[:, :rank])
+        self.tables: tuple | None = None  # the capacity kernel's, made on first use
+        self.G = np.zeros((0, n))  # the conic rows, made on first use (conic())
+        self.built = False
+
+    def conic(self) -> _Model:
+        """Build the inequality rows (Clarabel's data) if not yet built; returns self."""
+        if self.built:
+            return self
+        grasp, n, nf, col = self.grasp, self.n, self.nf, self.col
+        cone, free, soft = self.cone, self.free, self.soft
         nn_rows, nn_b = [], []  # (row, (kind, contact)) for b
         T = grasp.frames
         for j, i in enumerate(soft):  # |u| <= n.f - a
@@ -240,18 +260,13 @@ class _Model:
                 soc_rows.append(blk)
                 soc_b.append(("ball", int(i)))
                 soc_sizes.append(4)
-        self.grasp = grasp
-        self.n, self.nf = n, nf
-        self.engaged, self.soft = eng, soft
-        self.M = M
-        self.Mpinv = np.linalg.pinv(M) if n else np.zeros((0, 6))
-        U, sv, _ = np.linalg.svd(M) if n else (np.eye(6), np.zeros(0), None)
-        rank = int(np.sum(sv > 1e-12 * max(float(sv[0]) if sv.size else 0.0, 1e-300)))
-        self.basis = np.ascontiguousarray(U[:, :rank])
-        self.G = np.vstack(nn_rows + soc_rows) if (nn_rows or soc_rows) else np.zeros((0, n))
+        self.Mpinv = np.linalg.pinv(self.M) if n else np.zeros((0, 6))
         self.n_nonneg = len(nn_rows)
         self.soc_sizes = soc_sizes
         self.b_kinds = nn_b + soc_b
+        self.G = np.vstack(nn_rows + soc_rows) if (nn_rows or soc_rows) else np.zeros((0, n))
+        self.built = True
+        return self
 
     def rhs(self, sigma: float, c: float) -> np.ndarray:
         """``b`` of the inequality rows for forces in units of ``sigma`` [N], shift c."""
@@ -346,7 +361,7 @@ def solve_model_clarabel(grasp, wrench, *, cone_shift: float = 0.0, weights=None
     c = _shift(g, cone_shift)
     data = kernel_inputs(g)
     winv = _inverse_weights(data, weights)
-    mod = _model(g)
+    mod = _model(g).conic()
     fr = g.frame
     m = g.m
     Qn = kern.to_frame(fr.center, fr.length, np.array(Q, dtype=np.float64))[0]
@@ -484,7 +499,7 @@ def capacity_problem(grasp, wrench, cone_shift: float = 0.0):
     g = _grasp(grasp)
     Q = v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
     c = _shift(g, cone_shift)
-    mod = _model(g)
+    mod = _model(g).conic()
     fr = g.frame
     Qn = kern.to_frame(fr.center, fr.length, np.array(Q, dtype=np.float64))[0]
     qnorm = float(np.linalg.norm(Qn))
@@ -504,6 +519,59 @@ def capacity_problem(grasp, wrench, cone_shift: float = 0.0):
     q = np.zeros(n)
     q[-1] = -1.0
     return sp.csc_matrix((n, n)), q, sp.csc_matrix(A), b, cones, sigma, qnorm
+
+
+def _capacity_tables(grasp: Grasp, mod: _Model):
+    """The kernel's per-grasp arrays (:mod:`flrs_core._capacity_kernel`), or None when
+    some engaged contact has no ceiling (the kernel needs a compact admissible set)."""
+    if mod.tables is not None:
+        return mod.tables if mod.tables else None
+    on = grasp.engagement > 0.0
+    if not np.all(np.isfinite(grasp.max_normal_force[on])):
+        mod.tables = ()
+        return None
+    fr = grasp.frame
+    sigma = _force_scale(grasp, np.zeros(6), 0.0)
+    kind = np.where(on, np.where(grasp.bidirectional, 2, 1), 0).astype(np.int64)
+    B = np.ascontiguousarray(mod.basis)
+    mod.tables = (
+        np.ascontiguousarray(fr.positions, dtype=np.float64),
+        np.ascontiguousarray(grasp.normals, dtype=np.float64),
+        np.ascontiguousarray(grasp.friction, dtype=np.float64),
+        np.ascontiguousarray(fr.torsional_friction, dtype=np.float64),
+        np.ascontiguousarray(grasp.min_normal_force / sigma),
+        np.ascontiguousarray(np.where(on, grasp.max_normal_force, 0.0) / sigma),
+        kind,
+        B,
+        np.ascontiguousarray(B.T),
+        sigma,
+    )
+    return mod.tables
+
+
+def _capacity_fast(grasp: Grasp, mod: _Model, Qn: np.ndarray, c: float):
+    """The compiled capacity (smoothed Newton on the support function), or None when it
+    does not apply (a cone shift, a contact without ceiling) or does not certify its
+    answer to CAPACITY_RTOL (the caller then asks Clarabel)."""
+    if c != 0.0:
+        return None
+    tables = _capacity_tables(grasp, mod)
+    if tables is None:
+        return None
+    from . import _capacity_kernel as ck
+
+    *arrays, sigma = tables
+    qnorm = float(np.linalg.norm(Qn))
+    status, lower, upper, _ = ck.capacity_newton(*arrays, Qn / qnorm, CAPACITY_RTOL)
+    if status == ck.CAP_EMPTY:
+        return -math.inf
+    if status != ck.CAP_OK:
+        return None
+    if upper <= 1e-12:
+        # zero to rounding: admissible forces hold ~lower * q (status OK: residual and
+        # gap below CAPACITY_RTOL), and no multiple beyond ``upper`` is holdable
+        return 0.0
+    return max(min(lower, upper), 0.0) * sigma / qnorm
 
 
 def _holds_zero(grasp: Grasp, c: float) -> bool:
@@ -551,6 +619,9 @@ def wrench_capacity(grasp, wrench, *, cone_shift: float = 0.0) -> float:
     null = Qn - mod.basis @ (mod.basis.T @ Qn)
     if float(np.linalg.norm(null)) > _NULL_TOL * float(np.linalg.norm(Qn)):
         return 0.0 if _holds_zero(g, c) else -math.inf
+    fast = _capacity_fast(g, mod, Qn, c)
+    if fast is not None:
+        return fast
     P, q, A, b, cones, sigma, qnorm = capacity_problem(g, Q, c)
     sol = clarabel.DefaultSolver(P, q, A, b, cones, _settings()).solve()
     status = str(sol.status)

@@ -199,3 +199,13 @@ def test_bench_many_prints_its_table_and_floors():
     verdicts = _floor_verdicts(text)
     for name in BENCH_MANY_FLOORS:
         assert any(key.startswith(name) for key in verdicts), (name, verdicts)
+
+
+def test_bench_capacity_prints_its_table_and_floor():
+    out = _run("bench_capacity.py", "--instances", "3")
+    text = out.stdout
+    assert "Clarabel/seen" in text and "kernel share" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s*\d+ \|", line)]
+    assert [int(r.split("|")[0]) for r in rows] == [3, 4, 6, 8], text
+    assert all(r.strip().endswith("3/3") for r in rows), text  # every capacity agrees
+    assert "median wrench_capacity >= 5x faster than Clarabel direct" in _floor_verdicts(text)

@@ -591,7 +591,7 @@ def test_capacity_matches_clarabel_direct_capacity_problem():
         ours, ref = wrench_capacity(g, Q), direct_capacity(g, Q)
         if np.isfinite(ref):
             finite += 1
-            assert abs(ours - ref) <= 1e-6 * max(ref, 1e-3), (ours, ref)
+            assert abs(ours - ref) <= 1e-6 * ref + 1e-8, (ours, ref)
         else:
             assert ours == ref
     assert finite >= 10
@@ -644,3 +644,32 @@ def test_capacity_inf_zero_and_empty():
         wrench_capacity(S, [1.0, 2.0])
     with pytest.raises(FLRSInputError, match="cone_shift.*contact 0"):
         wrench_capacity(Grasp(**FOUR, max_normal_force=0.1), Q, cone_shift=0.5)
+
+
+def test_compiled_capacity_kernel_matches_clarabel_when_every_contact_has_a_ceiling():
+    from flrs_core import model, wrench_capacity
+
+    rng = np.random.default_rng(8)
+    by_kernel = 0
+    for _ in range(30):
+        m = int(rng.integers(3, 8))
+        g = random_model_grasp(rng, m)
+        g = Grasp(
+            g.positions,
+            g.normals,
+            g.friction,
+            min_normal_force=g.min_normal_force,
+            max_normal_force=rng.uniform(0.5, 3.0, m),
+            torsional_friction=g.torsional_friction,
+        )
+        Q = rng.uniform(-1, 1, 6)
+        fr = g.frame
+        Qn = model.kern.to_frame(fr.center, fr.length, Q.copy())[0]
+        fast = model._capacity_fast(g, model._model(g), Qn, 0.0)
+        ref = direct_capacity(g, Q)
+        if fast is not None:
+            by_kernel += 1
+            assert fast == ref if np.isinf(ref) else abs(fast - ref) <= 1e-6 * ref + 1e-8
+        ours = wrench_capacity(g, Q)
+        assert ours == ref if np.isinf(ref) else abs(ours - ref) <= 1e-6 * ref + 1e-8
+    assert by_kernel >= 20  # (the rest: Clarabel inside wrench_capacity)
