@@ -508,6 +508,9 @@ class Grasp:
     _rank: int | None
     _e: np.ndarray | None
     _frame: GraspFrame | None
+    _min_fn: np.ndarray | None
+    _max_fn: np.ndarray | None
+    _gamma: np.ndarray | None
 
     def __init__(
         self,
@@ -547,7 +550,8 @@ class Grasp:
         self._engagement = _readonly(s)
         self._bidirectional = _readonly(b)
         if lo is None or hi is None or gamma is None:
-            self._min_fn, self._max_fn, self._gamma = _default_model(self._m)
+            # today's model: the arrays are made on first access (read-only views)
+            self._min_fn = self._max_fn = self._gamma = None
             self._bounded = self._soft = False
         else:
             self._min_fn = lo if not lo.flags.writeable else _readonly(lo)
@@ -573,16 +577,16 @@ class Grasp:
         lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)"
     )
     min_normal_force = property(
-        lambda self: self._min_fn,
+        lambda self: _default_model(self._m)[0] if self._min_fn is None else self._min_fn,
         doc="(m,) smallest normal force [N] of each engaged cone contact (default 0)",
     )
     max_normal_force = property(
-        lambda self: self._max_fn,
+        lambda self: _default_model(self._m)[1] if self._max_fn is None else self._max_fn,
         doc="(m,) largest normal force [N] (force magnitude for bi-directional contacts); "
         "inf = no ceiling (default)",
     )
     torsional_friction = property(
-        lambda self: self._gamma,
+        lambda self: _default_model(self._m)[2] if self._gamma is None else self._gamma,
         doc="(m,) soft-finger coefficient gamma_i [m]: |tau_i| <= gamma_i f_n,i (0 = point "
         "contact, the default)",
     )
@@ -644,7 +648,9 @@ class Grasp:
         """The grasp's own frame (:mod:`flrs_core.frame`): centre [m], length [m] and
         the contact positions there, in which every solver and :func:`certify` work."""
         if self._frame is None:
-            self._frame = make_frame(self._positions, self._engagement, self._scale, self._gamma)
+            self._frame = make_frame(
+                self._positions, self._engagement, self._scale, self.torsional_friction
+            )
         return self._frame
 
     @property
@@ -674,9 +680,9 @@ class Grasp:
         if not (self._bounded or self._soft):
             return {}
         return {
-            "min_normal_force": self._min_fn,
-            "max_normal_force": self._max_fn,
-            "torsional_friction": self._gamma,
+            "min_normal_force": self.min_normal_force,
+            "max_normal_force": self.max_normal_force,
+            "torsional_friction": self.torsional_friction,
         }
 
     def with_engagement(self, engagement) -> Grasp:
@@ -694,11 +700,11 @@ class Grasp:
         model = ""
         if self._bounded:
             model += (
-                f", min_normal_force={np.array2string(self._min_fn, precision=3)}"
-                f", max_normal_force={np.array2string(self._max_fn, precision=3)}"
+                f", min_normal_force={np.array2string(self.min_normal_force, precision=3)}"
+                f", max_normal_force={np.array2string(self.max_normal_force, precision=3)}"
             )
         if self._soft:
-            model += f", torsional_friction={np.array2string(self._gamma, precision=3)}"
+            model += f", torsional_friction={np.array2string(self.torsional_friction, precision=3)}"
         return (
             f"Grasp(m={self._m}, rank={self.rank}, "
             f"friction={np.array2string(self._friction, precision=3)}, "
