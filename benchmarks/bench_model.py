@@ -197,6 +197,11 @@ def scan(m, count, seed):
         if r.status is Status.CONVERGED or c.status is Status.CONVERGED:
             if not (r.status is Status.CONVERGED and c.status is Status.CONVERGED):
                 mismatched += 1  # one solver finds forces, the other does not
+                who = "optimal" if r.status is Status.CONVERGED else "clarabel"
+                print(
+                    f"  m={m}: only {who} converged (optimal: {r.status.value}, "
+                    f"{r.message[:80]}; clarabel: {c.status.value}, {c.message[:80]})"
+                )
                 continue
             x = np.r_[r.forces.ravel(), r.torques]
             xc = np.r_[c.forces.ravel(), c.torques]
@@ -327,7 +332,7 @@ def main(argv=None):
     floors = [
         (
             f"agreement with Clarabel within {FLOOR_AGREE:g} relative in norm ||(F, tau)|| "
-            f"(worst {totals['agree']:.1e}; none converged by one solver only)",
+            f"(worst {totals['agree']:.1e}; converged by one solver only: {totals['mismatch']})",
             totals["agree"] <= FLOOR_AGREE and totals["mismatch"] == 0,
         ),
         (

@@ -281,22 +281,36 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
         return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    lo, hi, gamma = _contact_model(grasp)
-    geo, winv, pnull, U, rank, model = kern.model_tables(
-        grasp.positions,
-        grasp.normals,
-        grasp.friction,
-        grasp.engagement,
-        grasp.bidirectional,
-        lo,
-        hi,
-        gamma,
-        CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
-        v.MAGNITUDE_LIMIT,
-        grasp.scale,
-    )
+    if grasp.has_force_bounds or grasp.has_soft_contacts:
+        lo, hi, gamma = _contact_model(grasp)
+        geo, winv, pnull, U, rank, model = kern.model_tables(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            lo,
+            hi,
+            gamma,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            v.MAGNITUDE_LIMIT,
+            grasp.scale,
+        )
+    else:  # point contacts without bounds (the same tables, three arguments fewer)
+        geo, winv, pnull, U, rank, model = kern.grasp_tables(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            v.MAGNITUDE_LIMIT,
+            grasp.scale,
+        )
     m = grasp.m
     data = _GraspData()
     data.ref = weakref.ref(grasp, _forget(key))

@@ -209,3 +209,21 @@ def test_bench_capacity_prints_its_table_and_floor():
     assert [int(r.split("|")[0]) for r in rows] == [3, 4, 6, 8], text
     assert all(r.strip().endswith("3/3") for r in rows), text  # every capacity agrees
     assert "median wrench_capacity >= 5x faster than Clarabel direct" in _floor_verdicts(text)
+
+
+def test_bench_model_prints_its_table_and_floors():
+    out = _run("bench_model.py", "--count", "3", "--repeats", "1", timeout=600)
+    text = out.stdout
+    assert "optimal" in text and "clar raw" in text and "agree" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s*\d+\s+3\s", line)]
+    assert [int(r.split()[0]) for r in rows] == list(range(2, 11)), text
+    verdicts = _floor_verdicts(text)
+    for name in (
+        "agreement with Clarabel",
+        "W F = Q",
+        "every cone",
+        "every infeasible",
+        "optimal median with the model",
+        "optimal >= 5x faster",
+    ):
+        assert any(key.startswith(name) for key in verdicts), (name, verdicts)
