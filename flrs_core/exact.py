@@ -325,8 +325,8 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.rank_deficient = rank < 6
     data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
     data.lo_norm = float(model[kern.O_LONORM])
-    data.uses_model = model[kern.O_EXT] > 0.0
-    data.soft = bool(np.any(geo[:, kern.G_GAMMA] > 0.0))
+    data.uses_model = bool(model[kern.O_EXT] > 0.0)
+    data.soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
