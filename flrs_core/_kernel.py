@@ -24,7 +24,8 @@ the same in both frames.
     engagement s_i, ``[17]`` 1.0 if bi-directional, ``[18:36]`` rows 3i..3i+2 of the
     start map ``M = S (W''_s)#`` (3 x 6 row-major,
     :func:`~flrs_core.flrs.transitional_start_map`; zero for a disengaged contact),
-    ``[36 + 3j : 39 + 3j]`` e_ij.
+    ``[36]`` min normal force lo_i [N], ``[37]`` max normal force hi_i [N] (inf: none;
+    the force magnitude's for a bi-directional contact), ``[38 + 3j : 41 + 3j]`` e_ij.
 ``rng`` float64 (RG_SIZE,), the frame and the range test of
     :func:`~flrs_core.flrs.range_certificate`: ``[0]`` 1.0 if W_e has rank < 6,
     ``[1:4]`` c [m], ``[4]`` L [m], ``[5]`` 1 / L, ``[6:42]`` the projector onto the
@@ -58,7 +59,7 @@ from . import _numba_cache  # noqa: F401  (its cache locator, before the first @
 from ._dual_kernel import frame_wrench
 
 # layout of geo rows
-GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = (
+GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_LO, GEO_HI, GEO_E = (
     0,
     3,
     6,
@@ -67,6 +68,8 @@ GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = (
     17,
     18,
     36,
+    37,
+    38,
 )
 # layout of fpar
 FP_DX, FP_FC, FP_CENTERS, FP_SINGLETONS, FP_AREAS, FP_RULES, FP_SIZE = 0, 1, 2, 9, 16, 23, 72
@@ -305,7 +308,21 @@ def _flrs_core(
             err[i, 1] = 0.0
             err[i, 2] = 0.0
             s = geo[i, GEO_S]
-            if geo[i, GEO_BIDIR] != 0.0 or s == 0.0:
+            if s == 0.0:
+                continue
+            if geo[i, GEO_BIDIR] != 0.0:
+                if geo[i, GEO_HI] < math.inf and _bounded_bidir_error(F, geo, i, err, s * dX):
+                    any_out = True
+                    en = _norm3(err[i, 0], err[i, 1], err[i, 2])
+                    if en > emax:
+                        emax = en
+                continue
+            if geo[i, GEO_LO] != 0.0 or geo[i, GEO_HI] < math.inf:
+                if _bounded_error(F, geo, i, err, s * dX, s * fc):
+                    any_out = True
+                    en = _norm3(err[i, 0], err[i, 1], err[i, 2])
+                    if en > emax:
+                        emax = en
                 continue
             mu = geo[i, GEO_MU]
             nx = geo[i, GEO_NORMAL]
@@ -492,6 +509,94 @@ def _flrs_core(
     info[5] = outside
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _bounded_error(F, geo, i, err, margin, apex):
+    """Steps 2-3 for a cone contact with normal force bounds (flrs.contact_errors with
+    bound_violation, bounded_convergence_margin, admissible_region_error_local): writes
+    err[i] (object frame), returns True iff the contact is outside."""
+    mu = geo[i, GEO_MU]
+    nx = geo[i, GEO_NORMAL]
+    ny = geo[i, GEO_NORMAL + 1]
+    nz = geo[i, GEO_NORMAL + 2]
+    lo = geo[i, GEO_LO]
+    hi = geo[i, GEO_HI]
+    gx = F[i, 0] - apex * nx
+    gy = F[i, 1] - apex * ny
+    gz = F[i, 2] - apex * nz
+    eta = 1.0 / math.sqrt(1.0 + mu * mu)
+    check = -(nx * gx + ny * gy + nz * gz) + eta * _norm3(gx, gy, gz)
+    fn = nx * F[i, 0] + ny * F[i, 1] + nz * F[i, 2]
+    if not (check > 0.0 or max(lo - fn, fn - hi) > 0.0):
+        return False
+    u = max(0.0, min(margin, (hi - max(lo, apex)) * 0.25))
+    c = apex + u
+    floor = lo + u
+    ceiling = hi - u
+    fx = geo[i, GEO_FRAME + 0] * F[i, 0] + geo[i, GEO_FRAME + 3] * F[i, 1] + geo[i, GEO_FRAME + 6] * F[i, 2]
+    fy = geo[i, GEO_FRAME + 1] * F[i, 0] + geo[i, GEO_FRAME + 4] * F[i, 1] + geo[i, GEO_FRAME + 7] * F[i, 2]
+    fz = geo[i, GEO_FRAME + 2] * F[i, 0] + geo[i, GEO_FRAME + 5] * F[i, 1] + geo[i, GEO_FRAME + 8] * F[i, 2]
+    rho = _norm3(fy, fz, 0.0)
+    if rho > 0.0:
+        ct = fy / rho
+        st = fz / rho
+    else:
+        ct = 1.0
+        st = 0.0
+    x_lo = max(floor, c)
+    if not ceiling >= x_lo:  # empty region
+        xt = ceiling
+        rt = 0.0
+    elif x_lo <= fx and fx <= ceiling and rho <= mu * (fx - c):
+        xt = fx
+        rt = rho
+    else:
+        xs = min(max((fx + mu * rho + mu * mu * c) / (1.0 + mu * mu), x_lo), ceiling)
+        xt = xs
+        rt = mu * (xs - c)
+        best = (xt - fx) ** 2 + (rt - rho) ** 2
+        rl = min(rho, mu * (x_lo - c))
+        d = (x_lo - fx) ** 2 + (rl - rho) ** 2
+        if d < best:
+            xt = x_lo
+            rt = rl
+            best = d
+        if ceiling < math.inf:
+            rc = min(rho, mu * (ceiling - c))
+            d = (ceiling - fx) ** 2 + (rc - rho) ** 2
+            if d < best:
+                xt = ceiling
+                rt = rc
+    ex = xt - fx
+    ey = rt * ct - fy
+    ez = rt * st - fz
+    for r in range(3):
+        err[i, r] = (
+            geo[i, GEO_FRAME + 3 * r] * ex
+            + geo[i, GEO_FRAME + 3 * r + 1] * ey
+            + geo[i, GEO_FRAME + 3 * r + 2] * ez
+        )
+    return True
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _bounded_bidir_error(F, geo, i, err, margin):
+    """Steps 2-3 for a bi-directional contact with a ceiling (flrs.bounded_magnitude_error):
+    writes err[i], returns True iff ``||f_i|| > hi_i``."""
+    hi = geo[i, GEO_HI]
+    fnorm = _norm3(F[i, 0], F[i, 1], F[i, 2])
+    if not fnorm - hi > 0.0:
+        return False
+    u = max(0.0, min(margin, hi * 0.25))
+    ceiling = hi - u
+    if fnorm <= ceiling:
+        for r in range(3):
+            err[i, r] = 0.0
+        return True
+    for r in range(3):
+        err[i, r] = F[i, r] * (ceiling / fnorm) - F[i, r]
+    return True
+
+
 @njit(cache=True, error_model="numpy")
 def _certify(Q, geo, F, qn, residual, margin, qbound):
     """result.certify's criteria, for speed: fills ``margin`` (m,), returns validity.
@@ -500,8 +605,10 @@ def _certify(Q, geo, F, qn, residual, margin, qbound):
     ``scale = max(||F||, ||Q||, tiny)``; valid iff scale and residual are finite,
     ``residual + bound <= WRENCH_RTOL scale`` (``bound`` the rounding bound of
     :func:`flrs_core.result.residual_rounding_bound`, ``qbound`` that of Q's
-    transformation included), every margin ``>= -CONE_ATOL scale`` (NaN fails)
-    and every disengaged contact carries at most ``CONE_ATOL scale``.  A scale that
+    transformation included), every margin ``>= -CONE_ATOL scale`` (NaN fails),
+    every engaged contact's normal force within ``[lo_i, hi_i]`` to ``CONE_ATOL scale``
+    (its force magnitude below ``hi_i`` for a bi-directional one) and every disengaged
+    contact carries at most ``CONE_ATOL scale``.  A scale that
     overflows (``||F|| > 1.8e308``) is refused: with ``scale = inf`` every comparison
     would pass.
     """
@@ -537,6 +644,15 @@ def _certify(Q, geo, F, qn, residual, margin, qbound):
         if geo[i, GEO_S] == 0.0:
             if not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= CONE_ATOL * scale:
                 valid = False
+        else:  # normal force bounds (flrs.bound_violation), to the cone's standard
+            lo = geo[i, GEO_LO]
+            hi = geo[i, GEO_HI]
+            if geo[i, GEO_BIDIR] != 0.0:
+                if hi < math.inf and not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= hi + CONE_ATOL * scale:
+                    valid = False
+            elif lo != 0.0 or hi < math.inf:
+                if not (fn >= lo - CONE_ATOL * scale and fn <= hi + CONE_ATOL * scale):
+                    valid = False
     return valid
 
 

@@ -195,6 +195,7 @@ class _Prepared:
         geo[:, K.GEO_S] = grasp.engagement
         geo[:, K.GEO_BIDIR] = grasp.bidirectional
         geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_LO], geo[:, K.GEO_HI] = _flrs.normal_bounds(grasp)  # (0, inf): none
         geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)

@@ -99,6 +99,11 @@ __all__ = [
     "cone_violation",
     "is_outside",
     "convergence_cone_error_local",
+    "normal_bounds",
+    "bound_violation",
+    "bounded_convergence_margin",
+    "admissible_region_error_local",
+    "bounded_magnitude_error",
     "contact_errors",
     "error_dot_products",
     "normalize_error_dots",
@@ -269,11 +274,143 @@ def convergence_cone_error_local(force_local: np.ndarray, mu: float, offset: flo
     return target - force_local
 
 
+def normal_bounds(grasp, min_normal_force=None, max_normal_force=None):
+    """The normal force bounds ``(lo, hi)`` (m,) [N] FLRS works with.
+
+    Explicit arrays win; otherwise the grasp's ``min_normal_force`` /
+    ``max_normal_force`` (defaults 0 and +inf, today's model, when the grasp has none).
+    Not validated here (the public boundary, :class:`flrs_core.Grasp`, checks them).
+    """
+    m = grasp.m
+    if min_normal_force is None:
+        min_normal_force = getattr(grasp, "min_normal_force", None)
+    if max_normal_force is None:
+        max_normal_force = getattr(grasp, "max_normal_force", None)
+    lo = np.zeros(m) if min_normal_force is None else np.asarray(min_normal_force, dtype=float)
+    hi = np.full(m, math.inf) if max_normal_force is None else np.asarray(max_normal_force, dtype=float)
+    return np.broadcast_to(lo, (m,)), np.broadcast_to(hi, (m,))
+
+
+def bound_violation(
+    force: np.ndarray, normal: np.ndarray, lo: float, hi: float, bidirectional: bool = False
+) -> float:
+    """How far a contact force is outside its normal force bounds [N]; > 0 means outside.
+
+    Extension beyond the seed (its section 8.2 names force limits as the next step):
+    ``max(lo - f_n, f_n - hi)`` with ``f_n = n . f`` for a contact with a friction cone,
+    ``||f|| - hi`` for a bi-directional one (its ceiling bounds the force magnitude, its
+    minimum does not apply).  ``-inf`` when nothing bounds the contact.
+
+    Parameters
+    ----------
+    force : (3,) [N], object frame.  normal : (3,) inward unit normal.
+    lo, hi : [N], ``0 <= lo <= hi <= inf``.  bidirectional : A.3 contact.
+
+    >>> bound_violation(np.array([3.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), 0.5, 2.0)
+    1.0
+    """
+    if bidirectional:
+        return math.sqrt(_dot(force, force)) - hi if hi < math.inf else -math.inf
+    fn = _dot(normal, force)
+    return float(max(lo - fn, fn - hi))
+
+
+def bounded_convergence_margin(margin: float, apex: float, lo: float, hi: float) -> float:
+    """The convergence margin ``u_i`` [N] of a bounded contact: ``s_i dX`` made to fit.
+
+    The convergence region of a contact with bounds is the stop-test region (the cone
+    with apex ``apex = s_i f_c``, ``lo <= f_n <= hi``) moved inward by ``u_i`` on every
+    side: cone apex ``s_i f_c + u_i`` (the seed's convergence cone, eqs. 6.1-6.5, A.2),
+    floor ``lo + u_i``, ceiling ``hi - u_i``.  ``u_i = s_i dX`` unless the band of normal
+    forces ``[max(lo, s_i f_c), hi]`` is narrower than ``4 s_i dX``: then a quarter of
+    it, so that the target region keeps half the band (``docs/design.md``, "FLRS with
+    normal force bounds").  0 when the band is empty (``hi < s_i f_c``: no force can
+    pass the stop test, FLRS ends not converged).
+
+    >>> bounded_convergence_margin(0.05, 0.0, 0.0, 0.1)
+    0.025
+    """
+    quarter = (hi - max(lo, apex)) * 0.25
+    return max(0.0, min(margin, quarter))
+
+
+def admissible_region_error_local(
+    force_local: np.ndarray, mu: float, apex: float, floor: float, ceiling: float
+) -> np.ndarray:
+    """Vector from ``f`` to the closest point of the bounded convergence region, local frame.
+
+    The region ``{||f_t|| <= mu (f_x - apex), floor <= f_x <= ceiling}`` (x = inward
+    normal) is the seed's convergence cone (:func:`convergence_cone_error_local`, eqs.
+    4.1-4.3, 6.1-6.5) cut by the normal force bounds.  It is symmetric about the normal,
+    so the closest point lies in the half-plane of ``f`` and the axis, at angle
+    ``theta = atan2(f_z, f_y)`` (eq. 4.3); there, with ``rho = ||f_t||``, the region is
+    the polygon ``x in [x_lo, ceiling]``, ``0 <= r <= mu (x - apex)``,
+    ``x_lo = max(floor, apex)``, and the closest point is ``f`` itself (inside) or the
+    nearest of the closest points on its three edges: the cone's side (the seed's foot
+    point ``(f_x + mu rho + mu^2 apex) / (1 + mu^2)`` clamped to ``[x_lo, ceiling]``), the
+    floor ``x = x_lo`` and the ceiling ``x = ceiling`` (ties in that order).  Without
+    bounds (``floor <= apex``, ``ceiling = inf``) this is the seed's error.  An empty
+    region (``ceiling < x_lo``) targets ``(ceiling, 0)``.
+
+    Parameters
+    ----------
+    force_local : (3,) [N], local frame.  mu : friction coefficient.
+    apex : the convergence cone's offset [N].  floor, ceiling : [N] on ``f_x``.
+
+    Returns
+    -------
+    (3,) [N], local frame.
+
+    >>> admissible_region_error_local(np.array([3.0, 0.1, 0.0]), 0.4, 0.05, 0.05, 1.95)
+    array([-1.05,  0.  ,  0.  ])
+    """
+    fx, fy, fz = force_local
+    rho = math.sqrt(fy * fy + fz * fz)
+    if rho > 0.0:
+        ct, st = fy / rho, fz / rho
+    else:
+        ct, st = 1.0, 0.0
+    x_lo = max(floor, apex)
+    if not ceiling >= x_lo:  # empty region
+        xt, rt = ceiling, 0.0
+    elif x_lo <= fx <= ceiling and rho <= mu * (fx - apex):  # inside: no error
+        xt, rt = fx, rho
+    else:
+        # the cone's side, x in [x_lo, ceiling]
+        xs = min(max((fx + mu * rho + mu * mu * apex) / (1.0 + mu * mu), x_lo), ceiling)
+        xt, rt = xs, mu * (xs - apex)
+        best = (xt - fx) ** 2 + (rt - rho) ** 2
+        # the floor x = x_lo, 0 <= r <= mu (x_lo - apex)
+        rl = min(rho, mu * (x_lo - apex))
+        d = (x_lo - fx) ** 2 + (rl - rho) ** 2
+        if d < best:
+            xt, rt, best = x_lo, rl, d
+        # the ceiling x = ceiling, 0 <= r <= mu (ceiling - apex)
+        if ceiling < math.inf:
+            rc = min(rho, mu * (ceiling - apex))
+            d = (ceiling - fx) ** 2 + (rc - rho) ** 2
+            if d < best:
+                xt, rt = ceiling, rc
+    return np.array([xt - fx, rt * ct - fy, rt * st - fz])
+
+
+def bounded_magnitude_error(force: np.ndarray, ceiling: float) -> np.ndarray:
+    """Error of a bi-directional contact with a ceiling (A.3 cut by ``||f|| <= ceiling``):
+    ``f (ceiling / ||f|| - 1)`` [N], object frame, the vector to the closest point of the
+    ball; zero inside it."""
+    fnorm = math.sqrt(_dot(force, force))
+    if fnorm <= ceiling:
+        return np.zeros(3)
+    return force * (ceiling / fnorm) - force
+
+
 def contact_errors(
     grasp,
     forces: np.ndarray,
     convergence_offset: float = CONVERGENCE_OFFSET,
     stability_offset: float = 0.0,
+    min_normal_force=None,
+    max_normal_force=None,
 ):
     """Contact force errors ``er_f_i`` of all contacts (steps 2-3), object frame.
 
@@ -282,10 +419,19 @@ def contact_errors(
     ``s_i (dX + f_c)`` (eqs. 4.1-4.3, 6.1-6.5, A.1, A.2).  Bi-directional contacts
     (A.3) and disengaged ones (``s_i = 0``) have zero error and never count as outside.
 
+    With normal force bounds (extension beyond the seed, :func:`normal_bounds`): a
+    contact with bounds other than ``(0, inf)`` is also outside when
+    :func:`bound_violation` is positive, and its error points to the bounded convergence
+    region (:func:`admissible_region_error_local`, margin
+    :func:`bounded_convergence_margin`); a bi-directional contact with a ceiling is
+    outside when ``||f_i|| > hi`` and its error is :func:`bounded_magnitude_error` to
+    ``hi - u_i``.  Contacts without bounds follow the seed exactly.
+
     Parameters
     ----------
     grasp : Grasp.  forces : (m, 3) [N], object frame.
     convergence_offset : dX [N].  stability_offset : f_c [N] (eq. A.6).
+    min_normal_force, max_normal_force : (m,) [N], optional (the grasp's by default).
 
     Returns
     -------
@@ -293,22 +439,44 @@ def contact_errors(
     outside : (m,) bool.
     """
     m = grasp.m
+    lo, hi = normal_bounds(grasp, min_normal_force, max_normal_force)
     errors = np.zeros((m, 3))
     outside = np.zeros(m, dtype=bool)
     for i in range(m):
         s = grasp.engagement[i]
-        if grasp.bidirectional[i] or s == 0.0:
+        if s == 0.0:
+            continue
+        bounded = lo[i] != 0.0 or hi[i] != math.inf
+        if grasp.bidirectional[i]:
+            if bounded and bound_violation(forces[i], grasp.normals[i], 0.0, hi[i], True) > 0.0:
+                outside[i] = True
+                u = bounded_convergence_margin(s * convergence_offset, 0.0, 0.0, hi[i])
+                errors[i] = bounded_magnitude_error(forces[i], hi[i] - u)
             continue
         mu = grasp.friction[i]
-        if is_outside(forces[i], grasp.normals[i], mu, s * stability_offset):
+        if not bounded:
+            if is_outside(forces[i], grasp.normals[i], mu, s * stability_offset):
+                outside[i] = True
+                T = grasp.frames[i]
+                local = to_local(T, forces[i])
+                errors[i] = to_object(
+                    T,
+                    convergence_cone_error_local(
+                        local, mu, s * (convergence_offset + stability_offset)
+                    ),
+                )
+            continue
+        if (
+            is_outside(forces[i], grasp.normals[i], mu, s * stability_offset)
+            or bound_violation(forces[i], grasp.normals[i], lo[i], hi[i]) > 0.0
+        ):
             outside[i] = True
+            apex = s * stability_offset
+            u = bounded_convergence_margin(s * convergence_offset, apex, lo[i], hi[i])
             T = grasp.frames[i]
             local = to_local(T, forces[i])
             errors[i] = to_object(
-                T,
-                convergence_cone_error_local(
-                    local, mu, s * (convergence_offset + stability_offset)
-                ),
+                T, admissible_region_error_local(local, mu, apex + u, lo[i] + u, hi[i] - u)
             )
     return errors, outside
 
@@ -842,13 +1010,17 @@ def reference_iteration(
     output_areas=OUTPUT_AREAS,
     apply_c_max=False,
     relative_offset=False,
+    min_normal_force=None,
+    max_normal_force=None,
 ):
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
 
     ``relative_offset=True`` uses ``convergence_offset * ||Q''||`` as dX (``Q''`` the
     wrench in the grasp's frame with moments over its size,
     :func:`flrs_core.frame.wrench_norm`; not in the seed;
-    makes FLRS scale invariant, see :mod:`flrs_core.api`).
+    makes FLRS scale invariant, see :mod:`flrs_core.api`).  ``min_normal_force``,
+    ``max_normal_force`` (m,) [N] override the grasp's normal force bounds
+    (:func:`contact_errors`).
 
     Slow and unvalidated: the readable definition against which the compiled kernel is
     tested.  Returns a dict with ``forces`` (k+1, m, 3), ``errors`` (k+1, m, 3),
@@ -873,7 +1045,9 @@ def reference_iteration(
     t = 0
     outside_range = range_certificate(grasp, wrench)[0] is not None
     while not outside_range:
-        errors, outside = contact_errors(grasp, F, convergence_offset, stability_offset)
+        errors, outside = contact_errors(
+            grasp, F, convergence_offset, stability_offset, min_normal_force, max_normal_force
+        )
         hist["forces"].append(F.copy())
         hist["errors"].append(errors)
         if not outside.any():
