@@ -532,9 +532,21 @@ def _bounded_error(F, geo, i, err, margin, apex):
     c = apex + u
     floor = lo + u
     ceiling = hi - u
-    fx = geo[i, GEO_FRAME + 0] * F[i, 0] + geo[i, GEO_FRAME + 3] * F[i, 1] + geo[i, GEO_FRAME + 6] * F[i, 2]
-    fy = geo[i, GEO_FRAME + 1] * F[i, 0] + geo[i, GEO_FRAME + 4] * F[i, 1] + geo[i, GEO_FRAME + 7] * F[i, 2]
-    fz = geo[i, GEO_FRAME + 2] * F[i, 0] + geo[i, GEO_FRAME + 5] * F[i, 1] + geo[i, GEO_FRAME + 8] * F[i, 2]
+    fx = (
+        geo[i, GEO_FRAME + 0] * F[i, 0]
+        + geo[i, GEO_FRAME + 3] * F[i, 1]
+        + geo[i, GEO_FRAME + 6] * F[i, 2]
+    )
+    fy = (
+        geo[i, GEO_FRAME + 1] * F[i, 0]
+        + geo[i, GEO_FRAME + 4] * F[i, 1]
+        + geo[i, GEO_FRAME + 7] * F[i, 2]
+    )
+    fz = (
+        geo[i, GEO_FRAME + 2] * F[i, 0]
+        + geo[i, GEO_FRAME + 5] * F[i, 1]
+        + geo[i, GEO_FRAME + 8] * F[i, 2]
+    )
     rho = _norm3(fy, fz, 0.0)
     if rho > 0.0:
         ct = fy / rho
@@ -648,7 +660,10 @@ def _certify(Q, geo, F, qn, residual, margin, qbound):
             lo = geo[i, GEO_LO]
             hi = geo[i, GEO_HI]
             if geo[i, GEO_BIDIR] != 0.0:
-                if hi < math.inf and not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= hi + CONE_ATOL * scale:
+                if (
+                    hi < math.inf
+                    and not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= hi + CONE_ATOL * scale
+                ):
                     valid = False
             elif lo != 0.0 or hi < math.inf:
                 if not (fn >= lo - CONE_ATOL * scale and fn <= hi + CONE_ATOL * scale):

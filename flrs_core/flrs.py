@@ -287,7 +287,11 @@ def normal_bounds(grasp, min_normal_force=None, max_normal_force=None):
     if max_normal_force is None:
         max_normal_force = getattr(grasp, "max_normal_force", None)
     lo = np.zeros(m) if min_normal_force is None else np.asarray(min_normal_force, dtype=float)
-    hi = np.full(m, math.inf) if max_normal_force is None else np.asarray(max_normal_force, dtype=float)
+    hi = (
+        np.full(m, math.inf)
+        if max_normal_force is None
+        else np.asarray(max_normal_force, dtype=float)
+    )
     return np.broadcast_to(lo, (m,)), np.broadcast_to(hi, (m,))
 
 

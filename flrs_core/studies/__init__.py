@@ -17,6 +17,7 @@ subcommand           what                                                seed
 ``general``          random grasps m = 2..10, feasible and infeasible    (beyond the seed)
 ``peers``            time per solve vs other solvers, m = 3..10          (beyond the seed)
 ``offset-friction``  convergence offset dX against mu = 0.1..1.5         section 8.2 (open question)
+``bounds``           FLRS with normal force bounds (ceilings, grips)     section 8.2 (beyond)
 ``tuned``            seed vs tuned rule base on held-out grasps          section 8.2 (open question)
 ``tune``             the rule-base search (not part of ``all``)          section 8.2 (open question)
 ===================  ==================================================  ===========================
@@ -24,8 +25,9 @@ subcommand           what                                                seed
 Modules: :mod:`.common` (wrench sets, timing, CSV, plotting), :mod:`.baselines`
 (practical Nakamura by SLSQP, Yoshikawa-Nagai, QOCO and DAQP peers), :mod:`.planar`,
 :mod:`.sensitivity`, :mod:`.convergence`, :mod:`.transitions`, :mod:`.general`,
-:mod:`.peers`, :mod:`.offset_friction`, :mod:`.heldout`, :mod:`.tune`, :mod:`.cli`.  Pure
-numpy/scipy/matplotlib (matplotlib imported lazily, Agg backend); nothing here imports ROS.
+:mod:`.peers`, :mod:`.offset_friction`, :mod:`.bounds`, :mod:`.heldout`, :mod:`.tune`,
+:mod:`.cli`.  Pure numpy/scipy/matplotlib (matplotlib imported lazily, Agg backend);
+nothing here imports ROS.
 """
 
 from .cli import STUDIES, main, run_study

@@ -7,7 +7,7 @@ Usage::
     flrs-study tune --out DIR [--quick] [--resume] [--workers N] [--seed S] [--algorithm ga|de] ...
 
 STUDY is one of planar, random, offset, friction, two-contact, transitions, general,
-peers, offset-friction, tuned.  ``--quick`` is a reduced version (fewer timing repeats,
+peers, offset-friction, bounds, tuned.  ``--quick`` is a reduced version (fewer timing repeats,
 fewer random instances, a shorter offset sweep) for tests; the figures and files are the
 same.  A short text summary is
 printed; ``flrs-study all`` ends with the list of files written.  Without the
@@ -78,6 +78,11 @@ STUDIES = {
         "offset_friction",
         "run_offset_friction",
         "convergence offset dX against friction mu = 0.1..1.5, the 'auto' law (seed 8.2)",
+    ),
+    "bounds": (
+        "bounds",
+        "run_bounds",
+        "FLRS with normal force bounds: ceilings and minimum grips, seed spheres and random grasps",
     ),
     "tuned": (
         "heldout",

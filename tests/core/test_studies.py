@@ -54,6 +54,9 @@ EXPECTED = {
     "offset_friction.csv": 2 * 2 * 3 * 4,
     "offset_friction.png": None,
     "offset_friction_law.png": None,
+    "bounds.csv": 9 * 7,
+    "bounds_summary.csv": 2 * 7,
+    "bounds_planar.png": None,
     "tuned_heldout.csv": 8,
     "tuned_instances.csv": 8 * 10,
     "tuned_heldout.png": None,
@@ -97,6 +100,7 @@ def test_every_study_has_a_subcommand():
         "general",
         "peers",
         "offset-friction",
+        "bounds",
         "tuned",
     }
     with pytest.raises(SystemExit):
