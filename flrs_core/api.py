@@ -137,7 +137,7 @@ from . import _validation as v
 from . import flrs as _flrs
 from .errors import FLRSInputError
 from .grasp import Grasp
-from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status
+from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status, _friction_margin
 
 _F64 = np.dtype(np.float64)
 _SHAPE6 = (6,)
@@ -468,16 +468,14 @@ def _history_bytes(n: int, m: int) -> int:
 
 
 def _refuse_model(grasp) -> None:
-    """FLRS (seed chapters IV-VI) knows point contacts with unbounded normal force only."""
-    what = []
-    if grasp.has_soft_contacts:
-        what.append("soft-finger contacts (torsional_friction > 0)")
-    if grasp.has_force_bounds:
-        what.append("normal force bounds (min_normal_force / max_normal_force)")
+    """FLRS (seed chapters IV-VI) knows point contacts only; normal force bounds it handles
+    (docs/design.md, "FLRS with normal force bounds"), soft fingers not."""
+    i = int(np.flatnonzero(np.asarray(grasp.torsional_friction) > 0.0)[0])
     raise FLRSInputError(
         "grasp",
-        f"method 'flrs' does not handle {' or '.join(what)}; use method='auto' or an exact "
-        "method ('optimal', 'clarabel'), which solve the full contact model",
+        f"method 'flrs' does not handle soft-finger contacts (contact {i} has "
+        f"torsional_friction {grasp.torsional_friction[i]!r} > 0); use method='auto' or an "
+        "exact method ('optimal', 'clarabel'), which solve the full contact model",
     )
 
 
@@ -499,7 +497,7 @@ def _solve_model(grasp, wrench, method: str, options: dict) -> SolveResult:
         if bad:
             raise FLRSInputError(str(bad[0]), f"unknown option {bad[0]!r} for method 'auto'")
         opts = {k: x for k, x in fb.items() if k in ("cone_shift", "weights")}
-        why = "FLRS skipped: the grasp has bounds or soft fingers"
+        why = "FLRS skipped: it does not handle soft fingers (torsional_friction > 0)"
     else:
         _check_exact_options(solve_model_clarabel, {k: x for k, x in opts.items()}, method)
         why = "the dual Newton kernel does not handle bounds or soft fingers yet"
@@ -523,7 +521,7 @@ def _with_capacity(grasp, wrench, method, options: dict) -> SolveResult:
 
 def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     prep = _prepared(grasp)
-    if grasp._bounded or grasp._soft:
+    if grasp._soft:
         _refuse_model(grasp)
     if params.history:
         n = params.max_iterations
@@ -569,12 +567,16 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
             "extrapolated": _readonly(hS[:it, K.HS_EXTRAP] != 0.0),
             "weights": _readonly(hW[:it].copy()),
         }
+    if grasp._bounded:  # the margin over cone and bounds (result.friction_margin)
+        margin = _friction_margin(grasp, F)
     F.setflags(write=False)
     margin.setflags(write=False)
     if code == K.CONVERGED:
         msg = f"converged after {it} iterations"
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
+        if grasp._bounded:
+            msg = msg.replace("outside its cone by", "outside its cone or bounds by")
     return SolveResult(
         F,
         _STATUS_LIST[code],
@@ -638,8 +640,10 @@ def _check_method(method):
 
 
 def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> SolveResult:
-    exact = _exact()
-    r = exact.solve_optimal(grasp, Q, **fallback_options)
+    if grasp._bounded:  # the exact solver of the bounded model
+        r = _solve_model(grasp, Q, "optimal", fallback_options)
+    else:
+        r = _exact().solve_optimal(grasp, Q, **fallback_options)
     why = flrs_result.message
     return r._replace(
         requested_method="auto",
@@ -778,7 +782,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
     if method == "auto":
-        if isinstance(grasp, Grasp) and (grasp._bounded or grasp._soft):
+        if isinstance(grasp, Grasp) and grasp._soft:
             return _solve_model(grasp, wrench, "auto", options)
         flrs_opts, fb = _split_auto(grasp, options)
         Q = _wrench(wrench)
@@ -820,12 +824,18 @@ def _batch_flrs(grasp, Qs, params: _Params):
     if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     its = infos[:, 1].astype(np.int64)
+    if grasp._bounded:  # the margin over cone and bounds (result.friction_margin)
+        margins = np.array([_friction_margin(grasp, F) for F in Fs]).reshape(margins.shape)
     messages = tuple(
         f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
         for c, it, mg, res, out in zip(
             codes.tolist(), its.tolist(), margins, infos[:, 2].tolist(), infos[:, 5].tolist()
         )
     )
+    if grasp._bounded:
+        messages = tuple(
+            x.replace("outside its cone by", "outside its cone or bounds by") for x in messages
+        )
     return prep, Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
@@ -931,9 +941,9 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         options = _auto_offset(grasp, options)
     k = Qs.shape[0]
     if grasp._bounded or grasp._soft:
-        if method == "flrs":
+        if method == "flrs" and grasp._soft:
             _refuse_model(grasp)
-        if method in ("auto", "optimal"):
+        if method == "optimal" or (method == "auto" and grasp._soft):
             answers = [_solve_model(grasp, Qs[b], method, options) for b in range(k)]
             return _batch_from_results(answers, method, grasp.m)
     if method in ("flrs", "auto"):

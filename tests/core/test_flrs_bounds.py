@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from flrs_core import SEED_GRASPS, Grasp, Status, certify, solve, solve_batch
+from flrs_core import SEED_GRASPS, Grasp, Status, certify, friction_margin, solve, solve_batch
 from flrs_core import flrs as F
 from flrs_core.errors import FLRSInputError
 from flrs_core.random_grasps import random_instances
@@ -184,6 +184,24 @@ def test_default_bounds_are_the_seeds_model_bit_for_bit():
     b = solve_batch(gb, Qs, method="flrs")
     assert np.array_equal(a.forces, b.forces)
     assert np.array_equal(a.iterations, b.iterations)
+
+
+def test_batch_equals_solve_and_margins_cover_the_bounds():
+    g = bounded_grasp(SEED_GRASPS[3], 0.5, 1.2)
+    Qs = planar_wrenches()[::7]
+    b = solve_batch(g, Qs, method="flrs")
+    seen_bound_margin = False
+    for k, Q in enumerate(Qs):
+        r = solve(g, Q, method="flrs")
+        assert np.array_equal(r.forces, b.forces[k]) and r.status.value == b.status[k]
+        np.testing.assert_array_equal(r.friction_margin, b.friction_margin[k])
+        np.testing.assert_array_equal(r.friction_margin, friction_margin(g, r.forces))
+        fn = _fn(g, r.forces)
+        slack = np.minimum(fn - 0.5, 1.2 - fn)
+        seen_bound_margin |= bool(np.any(r.friction_margin == slack))
+        if not r.converged:
+            assert "outside its cone or bounds" in r.message or "stalled" in r.message
+    assert seen_bound_margin
 
 
 # --------------------------------------------------------------------------------------

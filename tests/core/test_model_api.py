@@ -544,25 +544,45 @@ def test_margin_is_the_smallest_slack_and_unchanged_without_the_model():
 # ----------------------------------------------------------------------------------
 # routing, torques, batches
 # ----------------------------------------------------------------------------------
-def test_flrs_refuses_soft_and_bounded_grasps_and_auto_routes_them():
+def test_flrs_refuses_soft_grasps_and_auto_routes_them():
     from flrs_core import solve, solve_batch
 
     soft = Grasp(**FOUR, torsional_friction=0.01)
-    bounded = Grasp(**FOUR, max_normal_force=5.0)
     Q = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.01])
-    for g, says in ((soft, "soft-finger"), (bounded, "normal force bounds")):
-        with pytest.raises(FLRSInputError, match=says):
-            solve(g, Q)
-        with pytest.raises(FLRSInputError, match=says):
-            solve_batch(g, [Q, Q], method="flrs")
-        r = solve(g, Q, method="auto")
-        assert r.converged and r.requested_method == "auto" and r.method == "clarabel"
-        assert "FLRS skipped" in r.message
-        b = solve_batch(g, [Q, 2 * Q], method="auto")
-        assert b.converged.all() and b.torques.shape == (2, 4)
-        np.testing.assert_allclose(b.torques[0], r.torques)
+    with pytest.raises(FLRSInputError, match="soft-finger contacts .contact 0 has torsional"):
+        solve(soft, Q)
+    with pytest.raises(FLRSInputError, match="soft-finger"):
+        solve_batch(soft, [Q, Q], method="flrs")
+    r = solve(soft, Q, method="auto")
+    assert r.converged and r.requested_method == "auto" and r.method == "clarabel"
+    assert "FLRS skipped" in r.message and "soft fingers" in r.message
+    b = solve_batch(soft, [Q, 2 * Q], method="auto")
+    assert b.converged.all() and b.torques.shape == (2, 4)
+    np.testing.assert_allclose(b.torques[0], r.torques)
     with pytest.raises(FLRSInputError, match="unknown option"):
         solve(soft, Q, method="auto", tol=1e-3)
+
+
+def test_flrs_solves_bounded_grasps_and_auto_falls_back_to_the_bounded_model():
+    """FLRS handles normal force bounds (tests/core/test_flrs_bounds.py); ``auto`` answers
+    by FLRS when it converges, by the exact solver of the bounded model otherwise."""
+    from flrs_core import Status, certify, solve, solve_batch
+
+    bounded = Grasp(**FOUR, max_normal_force=5.0)
+    Q = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.01])
+    r = solve(bounded, Q, method="flrs")
+    assert r.method == "flrs" and r.status in (Status.CONVERGED, Status.NOT_CONVERGED)
+    a = solve(bounded, Q, method="auto")
+    assert a.converged and a.requested_method == "auto"
+    assert a.method == ("flrs" if r.converged else "clarabel")
+    assert certify(bounded, Q, a.forces)[0]
+    b = solve_batch(bounded, [Q, 2 * Q], method="auto")
+    assert b.converged.all()
+    np.testing.assert_array_equal(b.forces[0], a.forces)
+    # a ceiling FLRS cannot meet: the exact model answers, and says FLRS did not converge
+    tight = Grasp(**FOUR, max_normal_force=1e-3)
+    t = solve(tight, Q, method="auto")
+    assert t.method != "flrs" and t.fallbacks == 1 and t.message.startswith("FLRS not converged")
 
 
 def test_point_contact_results_report_zero_torques_from_every_method():
