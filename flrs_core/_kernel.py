@@ -42,7 +42,8 @@ the same in both frames.
     ``[5]`` record history, ``[6]`` relative offset (dX is multiplied by ||Q''||, moments over d),
     ``[7]`` skip the range test (the caller found the wrench's certificate wanting).
 
-Outputs: forces (m, 3) [N], friction margins (m,) [N] (``inf`` for bi-directional, as
+Outputs: forces (m, 3) [N], margins (m,) [N] (the smallest slack of the cone and the
+normal force bounds, ``inf`` for a bi-directional contact without a ceiling, as
 :func:`flrs_core.result.friction_margin`), ``info`` (INFO_SIZE,):
 ``[status code, iterations, residual (the grasp's frame), last C_max, certified (0/1),
 fraction of the wrench outside range(W_e)]``.
@@ -656,18 +657,30 @@ def _certify(Q, geo, F, qn, residual, margin, qbound):
         if geo[i, GEO_S] == 0.0:
             if not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= CONE_ATOL * scale:
                 valid = False
-        else:  # normal force bounds (flrs.bound_violation), to the cone's standard
+        else:  # normal force bounds (flrs.bound_violation), to the cone's standard; the
+            # margin is result.friction_margin's: the smallest slack, cone or bound
             lo = geo[i, GEO_LO]
             hi = geo[i, GEO_HI]
             if geo[i, GEO_BIDIR] != 0.0:
-                if (
-                    hi < math.inf
-                    and not _norm3(F[i, 0], F[i, 1], F[i, 2]) <= hi + CONE_ATOL * scale
-                ):
-                    valid = False
-            elif lo != 0.0 or hi < math.inf:
-                if not (fn >= lo - CONE_ATOL * scale and fn <= hi + CONE_ATOL * scale):
-                    valid = False
+                if hi < math.inf:
+                    v = hi - _norm3(F[i, 0], F[i, 1], F[i, 2])
+                    if v < margin[i]:
+                        margin[i] = v
+                    if not v >= -CONE_ATOL * scale:
+                        valid = False
+            else:
+                if lo > 0.0:
+                    v = fn - lo
+                    if v < margin[i]:
+                        margin[i] = v
+                    if not v >= -CONE_ATOL * scale:
+                        valid = False
+                if hi < math.inf:
+                    v = hi - fn
+                    if v < margin[i]:
+                        margin[i] = v
+                    if not v >= -CONE_ATOL * scale:
+                        valid = False
     return valid
 
 

@@ -137,7 +137,7 @@ from . import _validation as v
 from . import flrs as _flrs
 from .errors import FLRSInputError
 from .grasp import Grasp
-from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status, _friction_margin
+from .result import METHOD_DTYPE, STATUS_DTYPE, BatchResult, SolveResult, Status
 
 _F64 = np.dtype(np.float64)
 _SHAPE6 = (6,)
@@ -567,8 +567,6 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
             "extrapolated": _readonly(hS[:it, K.HS_EXTRAP] != 0.0),
             "weights": _readonly(hW[:it].copy()),
         }
-    if grasp._bounded:  # the margin over cone and bounds (result.friction_margin)
-        margin = _friction_margin(grasp, F)
     F.setflags(write=False)
     margin.setflags(write=False)
     if code == K.CONVERGED:
@@ -824,8 +822,6 @@ def _batch_flrs(grasp, Qs, params: _Params):
     if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
         raise _bad_wrench(Qs, "wrenches")
     its = infos[:, 1].astype(np.int64)
-    if grasp._bounded:  # the margin over cone and bounds (result.friction_margin)
-        margins = np.array([_friction_margin(grasp, F) for F in Fs]).reshape(margins.shape)
     messages = tuple(
         f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
         for c, it, mg, res, out in zip(

@@ -195,10 +195,10 @@ def test_batch_equals_solve_and_margins_cover_the_bounds():
         r = solve(g, Q, method="flrs")
         assert np.array_equal(r.forces, b.forces[k]) and r.status.value == b.status[k]
         np.testing.assert_array_equal(r.friction_margin, b.friction_margin[k])
-        np.testing.assert_array_equal(r.friction_margin, friction_margin(g, r.forces))
+        np.testing.assert_allclose(r.friction_margin, friction_margin(g, r.forces), atol=1e-12)
         fn = _fn(g, r.forces)
         slack = np.minimum(fn - 0.5, 1.2 - fn)
-        seen_bound_margin |= bool(np.any(r.friction_margin == slack))
+        seen_bound_margin |= bool(np.any(np.abs(r.friction_margin - slack) <= 1e-12))
         if not r.converged:
             assert "outside its cone or bounds" in r.message or "stalled" in r.message
     assert seen_bound_margin
