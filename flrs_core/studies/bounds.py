@@ -7,6 +7,8 @@ random grasps (:mod:`flrs_core.random_grasps`, m = 3..8), each solved by FLRS
 * with a ceiling on every contact at ``factor`` times the largest normal force of the
   unbounded FLRS answer of the same instance, ``factor`` in :data:`CEILING_FACTORS`
   (1.5 and 3 rarely bind: the start may still cross them; 0.9 and 0.75 always bind);
+* with a ceiling half-way between the unbounded optimum's largest normal force and
+  FLRS's (feasible and binding by construction), at dX = 0.05 N and 0.02 N;
 * with a minimum grip :data:`MIN_GRIP` [N] on every contact (with and without the 1.5x
   ceiling), and at zero wrench (the grip that holds an object).
 
@@ -163,22 +165,25 @@ def bounds_hold(grasp: Grasp, forces, atol: float = 1e-9) -> bool:
     return bool(ok)
 
 
-def _timed_solve(grasp, Q, repeats):
-    r = solve(grasp, Q, method="flrs")
+def _timed_solve(grasp, Q, repeats, **options):
+    r = solve(grasp, Q, method="flrs", **options)
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        solve(grasp, Q, method="flrs")
+        solve(grasp, Q, method="flrs", **options)
         ts.append(time.perf_counter() - t0)
     return r, float(np.median(ts))
 
 
-def _cases(fmax: float):
-    """(name, lo, hi) of the bounded cases for an instance whose unbounded FLRS answer has
-    largest normal force ``fmax`` [N]."""
-    out = [(f"ceiling {f:g}x", 0.0, f * fmax) for f in CEILING_FACTORS]
-    out.append((f"grip {MIN_GRIP:g} N", MIN_GRIP, np.inf))
-    out.append((f"grip {MIN_GRIP:g} N, ceiling 1.5x", MIN_GRIP, max(1.5 * fmax, 2 * MIN_GRIP)))
+def _cases(fmax: float, fopt: float):
+    """(name, lo, hi, FLRS options) of the bounded cases for an instance whose unbounded
+    FLRS answer has largest normal force ``fmax`` [N], the unbounded optimum ``fopt``."""
+    out = [(f"ceiling {f:g}x", 0.0, f * fmax, {}) for f in CEILING_FACTORS]
+    mid = 0.5 * (fmax + fopt)
+    out.append(("ceiling half-way to optimum", 0.0, mid, {}))
+    out.append(("same, dX 0.02 N", 0.0, mid, {"convergence_offset": 0.02}))
+    out.append((f"grip {MIN_GRIP:g} N", MIN_GRIP, np.inf, {}))
+    out.append((f"grip {MIN_GRIP:g} N, ceiling 1.5x", MIN_GRIP, max(1.5 * fmax, 2 * MIN_GRIP), {}))
     return out
 
 
@@ -204,13 +209,15 @@ def run_bounds(out, quick=False) -> Report:
         if not r0.converged:
             continue  # no unbounded FLRS answer to set the ceilings from
         fmax = float(np.max(np.einsum("ij,ij->i", r0.forces, g.normals)))
+        _, Fo = bounded_socp(g, Q, np.zeros(g.m), np.full(g.m, np.inf))
+        fopt = float(np.max(np.einsum("ij,ij->i", Fo, g.normals))) if Fo is not None else fmax
         rows.append(
             [family, "unbounded", 0.0, np.inf, True, True, r0.iterations, t0, t0, r0.force_norm]
         )
-        for name, lo, hi in _cases(fmax):
+        for name, lo, hi, opts in _cases(fmax, fopt):
             gb = bounded_grasp(g, lo, hi)
             feasible, _ = bounded_socp(gb, Q, gb.min_normal_force, gb.max_normal_force)
-            r, t = _timed_solve(gb, Q, repeats)
+            r, t = _timed_solve(gb, Q, repeats, **opts)
             if r.converged and not bounds_hold(gb, r.forces):
                 raise AssertionError(f"{family} {name}: converged FLRS answer violates a bound")
             rows.append(
@@ -231,7 +238,7 @@ def run_bounds(out, quick=False) -> Report:
     rep.add(write_csv(out / "bounds.csv", header, rows))
 
     summary = []
-    cases = ["unbounded"] + [c[0] for c in _cases(1.0)]
+    cases = ["unbounded"] + [c[0] for c in _cases(1.0, 1.0)]
     for group in ("seed", "random"):
         for case in cases:
             sel = [r for r in rows if r[0].startswith(group) and r[1] == case]
