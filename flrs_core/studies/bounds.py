@@ -303,28 +303,50 @@ def run_bounds(out, quick=False) -> Report:
 
 
 def _plot_planar(out, rep, quick):
-    """Seed-count iterations and norm(F) over the 72 wrench directions, 3-contact sphere."""
+    """Seed-count iterations and norm(F) over the 72 wrench directions, 3-contact sphere:
+    no bounds, a uniform ceiling at 1.5x the largest unbounded normal force, per-direction
+    ceilings half-way between the optimum's and FLRS's largest normal force (binding and
+    feasible; dX = 0.05 and 0.02 N), and the minimum grip."""
     g = SEED_GRASPS[3]
     Qs = planar_wrenches()
     ang = np.degrees(planar_angles())
     base = [solve(g, Q, method="flrs") for Q in Qs]
-    fmax = max(float(np.max(np.einsum("ij,ij->i", r.forces, g.normals))) for r in base)
+    fn = [np.einsum("ij,ij->i", r.forces, g.normals) for r in base]
+    fmax = max(float(np.max(f)) for f in fn)
+    opt = [bounded_socp(g, Q, np.zeros(3), np.full(3, np.inf))[1] for Q in Qs]
+    mid = [
+        0.5 * (float(np.max(f)) + float(np.max(np.einsum("ij,ij->i", o, g.normals))))
+        for f, o in zip(fn, opt)
+    ]
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
-    series = [("no bounds", None, None, "k.-")]
-    series += [
-        (f"ceiling {f:g} x max f_n = {f * fmax:.2f} N", None, f * fmax, s)
-        for f, s in ((1.5, "b.-"), (0.75, "r.-"))
+    series = [
+        ("no bounds", [g] * 72, {}, "k.-"),
+        (f"ceiling 1.5 x {fmax:.2f} N", [bounded_grasp(g, None, 1.5 * fmax)] * 72, {}, "b.-"),
+        ("ceiling half-way to the optimum", [bounded_grasp(g, None, h) for h in mid], {}, "r.-"),
+        (
+            "same, dX = 0.02 N",
+            [bounded_grasp(g, None, h) for h in mid],
+            {"convergence_offset": 0.02},
+            "m.--",
+        ),
+        (f"min grip {MIN_GRIP:g} N", [bounded_grasp(g, MIN_GRIP, None)] * 72, {}, "g.-"),
     ]
-    series.append((f"min grip {MIN_GRIP:g} N", MIN_GRIP, None, "g.-"))
-    for label, lo, hi, style in series:
-        gb = g if lo is None and hi is None else bounded_grasp(g, lo, hi)
-        res = base if gb is g else [solve(gb, Q, method="flrs") for Q in Qs]
+    for label, grasps, opts, style in series:
+        res = [solve(gb, Q, method="flrs", **opts) for gb, Q in zip(grasps, Qs)]
         its = np.array([seed_iterations(r.iterations) if r.converged else np.nan for r in res])
         norms = np.array([r.force_norm if r.converged else np.nan for r in res])
         nconv = int(np.sum([r.converged for r in res]))
         a1.plot(ang, its, style, ms=3, lw=0.8, label=f"{label} ({nconv}/72 converged)")
         a2.plot(ang, norms, style, ms=3, lw=0.8, label=label)
+    a2.plot(
+        ang,
+        [float(np.linalg.norm(o)) for o in opt],
+        ":",
+        color="gray",
+        lw=1.2,
+        label="optimum, no bounds",
+    )
     a1.set_ylabel("iterations (seed count) [-]")
     a2.set_ylabel("norm(F) [N]")
     a2.set_xlabel("wrench direction t, Q = (cos t, sin t, 0, 0, 0, 0) [deg]")
@@ -332,8 +354,9 @@ def _plot_planar(out, rep, quick):
     for a in (a1, a2):
         a.grid(alpha=0.3)
     a1.legend(fontsize=7)
+    a2.legend(fontsize=7)
     rep.add(save_figure(fig, out / "bounds_planar.png"))
     rep.say(
-        f"planar figure: uniform ceilings from the largest unbounded normal force "
-        f"{fmax:.3f} N over the 72 wrenches"
+        f"planar figure: uniform ceiling from the largest unbounded normal force "
+        f"{fmax:.3f} N over the 72 wrenches; half-way ceilings per direction"
     )
