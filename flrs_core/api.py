@@ -195,6 +195,7 @@ class _Prepared:
         geo[:, K.GEO_S] = grasp.engagement
         geo[:, K.GEO_BIDIR] = grasp.bidirectional
         geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_LO], geo[:, K.GEO_HI] = _flrs.normal_bounds(grasp)  # (0, inf): none
         geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
@@ -467,16 +468,14 @@ def _history_bytes(n: int, m: int) -> int:
 
 
 def _refuse_model(grasp) -> None:
-    """FLRS (seed chapters IV-VI) knows point contacts with unbounded normal force only."""
-    what = []
-    if grasp.has_soft_contacts:
-        what.append("soft-finger contacts (torsional_friction > 0)")
-    if grasp.has_force_bounds:
-        what.append("normal force bounds (min_normal_force / max_normal_force)")
+    """FLRS (seed chapters IV-VI) knows point contacts only; normal force bounds it handles
+    (docs/design.md, "FLRS with normal force bounds"), soft fingers not."""
+    i = int(np.flatnonzero(np.asarray(grasp.torsional_friction) > 0.0)[0])
     raise FLRSInputError(
         "grasp",
-        f"method 'flrs' does not handle {' or '.join(what)}; use method='auto' or an exact "
-        "method ('optimal', 'clarabel'), which solve the full contact model",
+        f"method 'flrs' does not handle soft-finger contacts (contact {i} has "
+        f"torsional_friction {grasp.torsional_friction[i]!r} > 0); use method='auto' or an "
+        "exact method ('optimal', 'clarabel'), which solve the full contact model",
     )
 
 
@@ -498,11 +497,11 @@ def _model_fallback_options(options: dict) -> dict:
 
 
 #: Why ``auto`` did not run FLRS on a grasp with the contact model (message prefix).
-_MODEL_SKIP = "FLRS skipped: the grasp has bounds or soft fingers"
+_MODEL_SKIP = "FLRS skipped: it does not handle soft fingers (torsional_friction > 0)"
 
 
 def _solve_model(grasp, wrench, options: dict) -> SolveResult:
-    """``solve(..., method="auto")`` on a grasp with bounds or soft fingers: straight to the
+    """``solve(..., method="auto")`` on a grasp with soft fingers: straight to the
     exact solver of the full model, :func:`flrs_core.exact.solve_optimal` (the dual
     Newton kernel; Clarabel only as its fallback), saying so in ``message``."""
     fb = _model_fallback_options(options)
@@ -526,7 +525,7 @@ def _with_capacity(grasp, wrench, method, options: dict) -> SolveResult:
 
 def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
     prep = _prepared(grasp)
-    if grasp._bounded or grasp._soft:
+    if grasp._soft:
         _refuse_model(grasp)
     if params.history:
         n = params.max_iterations
@@ -578,6 +577,8 @@ def _solve_flrs(grasp, Q, params: _Params, requested: str) -> SolveResult:
         msg = f"converged after {it} iterations"
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
+        if grasp._bounded:
+            msg = msg.replace("outside its cone by", "outside its cone or bounds by")
     return SolveResult(
         F,
         _STATUS_LIST[code],
@@ -641,8 +642,7 @@ def _check_method(method):
 
 
 def _fallback(grasp, Q, flrs_result: SolveResult, fallback_options: dict) -> SolveResult:
-    exact = _exact()
-    r = exact.solve_optimal(grasp, Q, **fallback_options)
+    r = _exact().solve_optimal(grasp, Q, **fallback_options)  # the full model's kernel
     why = flrs_result.message
     return r._replace(
         requested_method="auto",
@@ -781,7 +781,7 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
         return _solve_flrs(grasp, _wrench(wrench), _params(options), "flrs")
     _check_method(method)
     if method == "auto":
-        if isinstance(grasp, Grasp) and (grasp._bounded or grasp._soft):
+        if isinstance(grasp, Grasp) and grasp._soft:
             return _solve_model(grasp, wrench, options)
         flrs_opts, fb = _split_auto(grasp, options)
         Q = _wrench(wrench)
@@ -826,6 +826,10 @@ def _batch_flrs(grasp, Qs, params: _Params):
             codes.tolist(), its.tolist(), margins, infos[:, 2].tolist(), infos[:, 5].tolist()
         )
     )
+    if grasp._bounded:
+        messages = tuple(
+            x.replace("outside its cone by", "outside its cone or bounds by") for x in messages
+        )
     return prep, Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
 
 
@@ -931,9 +935,9 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         options = _auto_offset(grasp, options)
     k = Qs.shape[0]
     if grasp._bounded or grasp._soft:
-        if method == "flrs":
+        if method == "flrs" and grasp._soft:
             _refuse_model(grasp)
-        if method == "auto":  # the exact solver's batch, as solve does row by row
+        if method == "auto" and grasp._soft:  # the exact solver's batch, as solve does row by row
             fb = _model_fallback_options(options)
             out = _exact().solve_optimal_batch(grasp, Qs, **fb)
             return out._replace(
