@@ -1015,7 +1015,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
 
 def warmup(progress=None) -> float:
     """Compile (first run of this source version) or load from the disk cache every kernel
-    a solve can reach: FLRS, the exact solver's and the grasp preparation's.
+    a solve can reach: FLRS, the exact solver's, the grasp preparation's and
+    :func:`flrs_core.wrench_capacity`'s.
 
     ``progress``, if given, is called with one line of text before the work starts.
     Returns the time taken [s].  Call it once at start-up, before the control loop: a
@@ -1066,4 +1067,9 @@ def warmup(progress=None) -> float:
     P = np.array([positions])
     solve_many(P, np.array([normals]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], Q]]))
     solve_many(P, np.array([normals]), 0.4, Q, weights=1.0)
+    # wrench_capacity's compiled kernel (flrs_core._capacity_kernel): every contact
+    # under a ceiling
+    from .model import wrench_capacity
+
+    wrench_capacity(Grasp(np.array(positions), np.array(normals), 0.4, max_normal_force=2.0), Q)
     return time.perf_counter() - t0

@@ -319,7 +319,8 @@ def _model(grasp: Grasp) -> _Model:
     if hit is not None and hit[0]() is grasp:
         return hit[1]
     mod = _Model(grasp)
-    _MODELS[key] = (weakref.ref(grasp, lambda _r, k=key: _MODELS.pop(k, None)), mod)
+    # (the dict bound as a default: module globals may be None when it dies at exit)
+    _MODELS[key] = (weakref.ref(grasp, lambda _r, k=key, c=_MODELS: c.pop(k, None)), mod)
     return mod
 
 

@@ -208,4 +208,5 @@ def test_bench_capacity_prints_its_table_and_floor():
     rows = [line for line in text.splitlines() if re.match(r"^\s*\d+ \|", line)]
     assert [int(r.split("|")[0]) for r in rows] == [3, 4, 6, 8], text
     assert all(r.strip().endswith("3/3") for r in rows), text  # every capacity agrees
-    assert "median wrench_capacity >= 5x faster than Clarabel direct" in _floor_verdicts(text)
+    floor = "median wrench_capacity >= 5x faster than Clarabel direct at every m"
+    assert floor in _floor_verdicts(text), text
