@@ -1,6 +1,8 @@
 # Contact forces that balance a commanded object wrench, with the solver's status.
 # Only STATUS_CONVERGED means the forces are valid: W F = Q holds and every
-# contact force lies in its friction cone. Any other status: do not apply them.
+# contact force lies in its friction cone, within its normal force bounds and (soft
+# fingers) with its torsional moment within |tau| <= gamma f_n.  Any other status:
+# do not apply them.
 
 # No status has been set (message default); the forces are not valid.
 uint8 STATUS_UNSET=0
@@ -8,7 +10,9 @@ uint8 STATUS_UNSET=0
 uint8 STATUS_CONVERGED=1
 # Iteration limit reached before all contacts were in their cones; forces not valid.
 uint8 STATUS_NOT_CONVERGED=2
-# No contact forces exist that balance the wrench inside the cones; forces not valid.
+# No contact forces exist that balance the wrench inside the cones (and the normal
+# force bounds: a wrench too large for the ceilings, a minimum grip that cannot be
+# balanced); forces not valid.
 uint8 STATUS_INFEASIBLE=3
 # The geometry or wrench was malformed (NaN, zero normal, friction <= 0, ...), or the
 # request was refused (the solve service of a node that is not active); message says
@@ -29,6 +33,17 @@ std_msgs/Header header
 # header.stamp of the WrenchStamped command this answers.
 builtin_interfaces/Time command_stamp
 
+# The geometry the forces were solved with: the header.stamp of its ContactGeometry
+# (the contact_geometry topic, or the geometry of a SolveGrasp request), or, when that
+# stamp is zero, and for the default geometry of the node's parameters, the node's
+# clock when the geometry was taken into use.  Zero when nothing was solved for a
+# geometry (STATUS_NO_GEOMETRY, a rejected geometry, a refused request).
+builtin_interfaces/Time geometry_stamp
+
+# The contacts' names (Contact.name; empty for an unnamed contact), same order as
+# forces; empty when forces is.
+string[] names
+
 # Contact forces in the object frame [N], one per contact, in the same order
 # as the contacts of the geometry.
 geometry_msgs/Vector3[] forces
@@ -36,7 +51,24 @@ geometry_msgs/Vector3[] forces
 # Per contact mu * f_n - |f_t| [N]; >= 0 inside the friction cone;
 # 1.7976931348623157e308 (the largest float64) for bidirectional contacts, which
 # have no cone. Same order as forces. No field of this message is ever NaN or inf.
+# For soft fingers it covers the torsional limit as well, as flrs_core's
+# SolveResult.friction_margin defines it (README, "The library").
 float64[] friction_margin
+
+# Moment of each contact about its unit normal n [N m] (soft fingers: the object
+# feels tau n at the contact besides the force), same order as forces; 0 for point
+# contacts (torsional_friction 0).
+float64[] torques
+
+# Capacity of the grasp along the commanded wrench Q: the largest t >= 0 such that
+# t Q can be held with admissible forces (1 = the command is exactly at the limit,
+# 2 = twice the command could be held).  Computed only when the solver node's
+# parameter report_capacity is true (it costs about one more solve); otherwise, and
+# when it could not be computed, CAPACITY_NOT_COMPUTED (-1).  Nothing bounds it
+# (e.g. no force ceilings): 1.7976931348623157e308, the largest float64, as for
+# friction_margin.
+float64 CAPACITY_NOT_COMPUTED=-1.0
+float64 capacity -1.0
 
 # True iff status == STATUS_CONVERGED.
 bool converged
