@@ -42,6 +42,10 @@
     max_contacts: 64
     # Arrow length per newton for contact_markers [m/N].
     marker_force_scale: 0.25
+    # Also compute ContactForces.capacity (the largest multiple of the command the grasp
+    # can hold) for every solve: about one more solve each.  false: capacity is -1
+    # (CAPACITY_NOT_COMPUTED).  A SolveGrasp request can ask for it on its own.
+    report_capacity: false
     # Default geometry: the seed's three-contact unit sphere, contacts at
     # (az, el) = (90, 0), (0, -90), (-90, 0) deg, inward normals, mu = 0.4.
     geometry:
@@ -51,6 +55,12 @@
       friction: [0.4]
       engagement: [1.0, 1.0, 1.0]
       bidirectional: [false, false, false]
+      # The contact model (Contact.msg): one value for every contact, or one per contact.
+      names: [""]                   # [""] = unnamed; else one unique name per contact
+      min_normal_force: [0.0]       # [N] grip each contact must apply (0 = none)
+      max_normal_force: [0.0]       # [N] ceiling; 0 = NO CEILING (YAML cannot be relied
+                                    # on to carry an infinity)
+      torsional_friction: [0.0]     # [m] soft finger |tau| <= gamma f_n; 0 = point contact
     # QoS overrides (read only; fully qualified topic names, namespace included), e.g. to
     # match a best-effort teleop:
     # qos_overrides:

@@ -6,10 +6,10 @@ themselves, and flrs_core never sees a message.
 
 Data flow::
 
-    ContactGeometry --geometry_to_grasp--> Grasp --.
-    WrenchStamped  --wrench_to_array----> (6,) --+--> flrs_core.solve --> SolveResult
-    SolveResult    --result_to_forces----> ContactForces
-    SolveResult    --result_to_markers---> MarkerArray
+    ContactGeometry --geometry_to_grasp--> ContactGrasp (a Grasp) --.
+    WrenchStamped  --wrench_to_array----> (6,) --------------------+--> flrs_core.solve
+    SolveResult    --result_to_forces----> ContactForces              --> SolveResult
+    SolveResult    --result_to_markers---> MarkerArray (flrs_ros.markers)
 
 Every conversion of an incoming message checks it and raises :class:`ConversionError`
 (a ``ValueError``) whose message names the offending field, what was received and what
@@ -30,8 +30,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 import flrs_core
 
+from . import markers as _markers
+
 __all__ = [
     "ConversionError",
+    "ContactGrasp",
+    "capacity_value",
+    "wrench_capacity",
     "STATUS_CODES",
     "status_code",
     "status_name",
@@ -53,6 +58,8 @@ __all__ = [
     "SUBNORMAL_BELOW",
     "FLOAT_MAX",
     "POSITION_LIMIT",
+    "MODEL_LIMIT",
+    "NO_CEILING",
 ]
 
 #: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
@@ -78,6 +85,15 @@ _INT_TRAP = (
 #: inside the range where flrs_core's answers are certified to 1e-9 (see the README's
 #: limits); a geometry beyond it is refused as invalid input, naming this limit.
 POSITION_LIMIT = 1e6
+
+#: Largest normal force bound [N] and torsional friction [m] a contact may have (the
+#: core's limit on such numbers, 1e50); beyond it a geometry is refused, naming this.
+MODEL_LIMIT = 1e50
+
+#: How a message or a parameter writes "no ceiling" in ``max_normal_force``: 0 (the
+#: field's default), because YAML, ROS parameters and many tools cannot write an
+#: infinity.  +inf is accepted as well and means the same; flrs_core's Grasp holds inf.
+NO_CEILING = 0.0
 
 #: flrs_core.Status -> ContactForces.STATUS_* constant.  A numerical failure of the
 #: solver (``FAILED``) is reported as ``STATUS_SOLVER_ERROR``.
@@ -113,6 +129,64 @@ class ConversionError(ValueError):
     def __init__(self, field: str, message: str):
         self.field = field
         super().__init__(f"{field}: {message}")
+
+
+class ContactGrasp(flrs_core.Grasp):
+    """A :class:`flrs_core.Grasp` built from a ContactGeometry message, which also keeps
+    what the message says beyond the mechanics.
+
+    Attributes
+    ----------
+    names : tuple of str
+        ``Contact.name`` per contact ("" = unnamed), in the contacts' order.
+    stamp_ns : int
+        The geometry's ``header.stamp`` [ns], or the ``received_ns`` given to
+        :func:`geometry_to_grasp` when that stamp is zero; ContactForces carries it as
+        ``geometry_stamp``.
+
+    Everything else is the Grasp's, and the solvers take it as one.  ``with_engagement``
+    and pickling give a plain Grasp (without names and stamp).
+    """
+
+    __slots__ = ("names", "stamp_ns")
+
+    def __init__(self, positions, normals, friction=0.4, *, names=(), stamp_ns=0, **model):
+        super().__init__(positions, normals, friction, **model)
+        self.names = tuple(names) if names else ("",) * self.m
+        self.stamp_ns = int(stamp_ns)
+
+    def label(self, i: int) -> str:
+        """``contact i`` or ``contact i 'name'``: how messages name a contact."""
+        return _contact_label(i, self.names[i])
+
+
+def _contact_label(i: int, name: str) -> str:
+    return f"contact {i} '{name}'" if name else f"contact {i}"
+
+
+def wrench_capacity(grasp: flrs_core.Grasp, wrench, result=None) -> float:
+    """The grasp's capacity along ``wrench`` (the largest t >= 0 such that t Q can be
+    held with admissible forces, +inf when nothing bounds it): ``result.capacity`` when
+    the solve that gave ``result`` computed it, else :func:`flrs_core.wrench_capacity`.
+    Raises what flrs_core raises."""
+    known = getattr(result, "capacity", None)
+    if known is not None:
+        return float(known)
+    return float(flrs_core.wrench_capacity(grasp, wrench))
+
+
+def capacity_value(capacity) -> float:
+    """ContactForces.capacity for a capacity from flrs_core (None: not computed).
+
+    None, NaN or a negative number -> ``CAPACITY_NOT_COMPUTED`` (-1); +inf (nothing
+    bounds the wrench) -> :data:`FLOAT_MAX`, as messages never hold inf.
+    """
+    if capacity is None:
+        return ContactForces.CAPACITY_NOT_COMPUTED
+    c = float(capacity)
+    if not c >= 0.0:
+        return ContactForces.CAPACITY_NOT_COMPUTED
+    return min(c, FLOAT_MAX)
 
 
 def status_code(status) -> int:
@@ -153,7 +227,9 @@ def set_time(stamp: Time, ns: int) -> Time:
 # --------------------------------------------------------------------------------------
 
 
-def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) -> flrs_core.Grasp:
+def geometry_to_grasp(
+    msg: ContactGeometry, *, max_contacts: int | None = None, received_ns: int | None = None
+) -> ContactGrasp:
     """Check a ContactGeometry message and build the :class:`flrs_core.Grasp`.
 
     Parameters
@@ -161,13 +237,29 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
     msg : flrs_interfaces/ContactGeometry, contacts in the frame ``msg.header.frame_id``.
     max_contacts : int, optional
         Refuse geometries with more contacts (checked before any array is built).
+    received_ns : int, optional
+        The geometry's stamp [ns] when its ``header.stamp`` is zero (the node passes
+        the instant it took the geometry); default 0.
+
+    Returns
+    -------
+    ContactGrasp
+        The Grasp, with the contacts' names and the geometry's stamp.  Normal force
+        bounds and torsional friction (Contact.msg) are passed to the Grasp only when a
+        contact has them (``max_normal_force`` 0 or +inf = no ceiling): a geometry
+        without them is today's model, built as before.
 
     Raises
     ------
     ConversionError
         Empty or too many contacts, non-finite numbers, a coordinate beyond
         :data:`POSITION_LIMIT` (1e6 m), zero normals, friction <= 0, engagement outside
-        [0, 1], coincident contacts.
+        [0, 1], coincident contacts, two contacts with the same non-empty name, a
+        negative force bound or torsional friction, a bound or torsional friction
+        beyond :data:`MODEL_LIMIT`, ``max_normal_force`` below ``min_normal_force``, a
+        minimum or a torsional friction on a bidirectional contact.  The field names
+        the contact (``geometry.contacts[2].max_normal_force``), and the message its
+        name when it has one.
     """
     contacts = msg.contacts
     m = len(contacts)
@@ -177,63 +269,173 @@ def geometry_to_grasp(msg: ContactGeometry, *, max_contacts: int | None = None) 
         raise ConversionError(
             "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}"
         )
+    names = tuple(c.name for c in contacts)
     positions = np.array([(c.position.x, c.position.y, c.position.z) for c in contacts])
     normals = np.array([(c.normal.x, c.normal.y, c.normal.z) for c in contacts])
     friction = np.array([c.friction for c in contacts])
     engagement = np.array([c.engagement for c in contacts])
     bidirectional = np.array([bool(c.bidirectional) for c in contacts], dtype=bool)
+    lo = np.array([c.min_normal_force for c in contacts])
+    hi = np.array([c.max_normal_force for c in contacts])
+    gamma = np.array([c.torsional_friction for c in contacts])
     for name, arr in (
         ("position", positions),
         ("normal", normals),
         ("friction", friction),
         ("engagement", engagement),
+        ("min_normal_force", lo),
+        ("max_normal_force", hi),
+        ("torsional_friction", gamma),
     ):
-        bad = ~np.isfinite(arr)
+        # (+inf is "no ceiling" in max_normal_force: checked by _contact_model)
+        bad = np.isnan(arr) if name == "max_normal_force" else ~np.isfinite(arr)
         if np.any(bad):
             i = int(np.argwhere(bad)[0][0])
             raise ConversionError(
                 f"geometry.contacts[{i}].{name}",
-                f"must be finite, got {np.array2string(np.atleast_1d(arr[i]))}",
+                f"{_named(names, i)}must be finite, got "
+                f"{np.array2string(np.atleast_1d(arr[i]))}"
+                + ("; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""),
             )
         tiny = (arr != 0.0) & (np.abs(arr) < SUBNORMAL_BELOW)
         if np.any(tiny):
             i = int(np.argwhere(tiny)[0][0])
             raise ConversionError(
                 f"geometry.contacts[{i}].{name}",
-                f"{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}",
+                f"{_named(names, i)}{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}",
             )
     far = np.max(np.abs(positions), axis=1) > POSITION_LIMIT
     if np.any(far):
         i = int(np.flatnonzero(far)[0])
         raise ConversionError(
             f"geometry.contacts[{i}].position",
-            f"coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g} m "
-            f"exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
+            f"{_named(names, i)}coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g}"
+            f" m exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
         )
+    _check_names(names)
+    model = _contact_model(names, bidirectional, lo, hi, gamma)
+    stamp = time_to_ns(msg.header.stamp)
+    if stamp == 0 and received_ns is not None:
+        stamp = int(received_ns)
     try:
-        return flrs_core.Grasp(
-            positions, normals, friction, engagement=engagement, bidirectional=bidirectional
+        return ContactGrasp(
+            positions,
+            normals,
+            friction,
+            engagement=engagement,
+            bidirectional=bidirectional,
+            names=names,
+            stamp_ns=stamp,
+            **model,
         )
     except flrs_core.FLRSInputError as exc:
         raise ConversionError(f"geometry.{exc.argument}", str(exc).split(": ", 1)[-1]) from None
 
 
+def _named(names, i: int) -> str:
+    """The start of an error message about contact ``i``: its name, if it has one."""
+    return f"contact '{names[i]}': " if names[i] else ""
+
+
+def _check_names(names) -> None:
+    """Non-empty names are unique (ContactForces.names must say which contact is which)."""
+    seen: dict = {}
+    for i, name in enumerate(names):
+        if not name:
+            continue
+        if name in seen:
+            raise ConversionError(
+                f"geometry.contacts[{i}].name",
+                f"'{name}' is also the name of contact {seen[name]}; names must be unique "
+                "(or empty)",
+            )
+        seen[name] = i
+
+
+def _contact_model(names, bidirectional, lo, hi, gamma) -> dict:
+    """The normal force bounds and soft-finger coefficients of Contact.msg, checked, as
+    keyword arguments of :class:`flrs_core.Grasp` (only those some contact uses: ``{}``
+    for today's model).  ``max_normal_force`` 0 or +inf becomes +inf (no ceiling)."""
+
+    def refuse(i, name, what):
+        raise ConversionError(f"geometry.contacts[{i}].{name}", f"{_named(names, i)}{what}")
+
+    for name, arr in (
+        ("min_normal_force", lo),
+        ("max_normal_force", hi),
+        ("torsional_friction", gamma),
+    ):
+        neg = arr < 0.0
+        if np.any(neg):
+            i = int(np.flatnonzero(neg)[0])
+            hint = "; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""
+            unit = "m" if name == "torsional_friction" else "N"
+            refuse(i, name, f"must be >= 0 [{unit}], got {arr[i]!r}{hint}")
+        big = np.isfinite(arr) & (arr > MODEL_LIMIT)
+        if np.any(big):
+            i = int(np.flatnonzero(big)[0])
+            refuse(i, name, f"{arr[i]:.3g} exceeds the limit MODEL_LIMIT = {MODEL_LIMIT:g}")
+    hi = np.where(hi == NO_CEILING, np.inf, hi)
+    below = lo > hi
+    if np.any(below):
+        i = int(np.flatnonzero(below)[0])
+        refuse(
+            i,
+            "max_normal_force",
+            f"{hi[i]!r} N is below min_normal_force {lo[i]!r} N of the same contact",
+        )
+    for name, arr in (("min_normal_force", lo), ("torsional_friction", gamma)):
+        both = bidirectional & (arr != 0.0)
+        if np.any(both):
+            i = int(np.flatnonzero(both)[0])
+            refuse(
+                i,
+                name,
+                f"must be 0 on a bidirectional contact (no friction cone, appendix A.3), "
+                f"got {arr[i]!r}",
+            )
+    model = {}
+    if np.any(lo != 0.0):
+        model["min_normal_force"] = lo
+    if np.any(hi != np.inf):
+        model["max_normal_force"] = hi
+    if np.any(gamma != 0.0):
+        model["torsional_friction"] = gamma
+    return model
+
+
 def geometry_from_lists(
-    positions, normals, friction, *, engagement=(), bidirectional=(), frame_id: str = ""
+    positions,
+    normals,
+    friction,
+    *,
+    engagement=(),
+    bidirectional=(),
+    frame_id: str = "",
+    names=(),
+    min_normal_force=(),
+    max_normal_force=(),
+    torsional_friction=(),
+    stamp_ns: int = 0,
 ) -> ContactGeometry:
     """ContactGeometry from flat parameter lists (as in ``config/solver_node.yaml``).
 
     ``positions`` and ``normals`` are flat ``[x0, y0, z0, x1, ...]`` lists; ``friction``
     holds one value for every contact or one per contact; ``engagement`` is empty (all
     1) or one per contact; ``bidirectional`` is empty (all False) or one per contact.
-    Raises :class:`ConversionError` on inconsistent lengths (the values themselves are
-    checked by :func:`geometry_to_grasp`).
+    ``min_normal_force``, ``max_normal_force`` [N] and ``torsional_friction`` [m] are
+    empty (the defaults 0, no ceiling, 0), one value for every contact, or one per
+    contact; ``max_normal_force`` 0 (or +inf) = no ceiling, as in Contact.msg.
+    ``names`` is empty or ``[""]`` (all unnamed), or one per contact.  ``stamp_ns``
+    becomes ``header.stamp``.  Raises :class:`ConversionError` on inconsistent lengths
+    (the values themselves are checked by :func:`geometry_to_grasp`).
     """
     positions = list(positions)
     normals = list(normals)
     friction = list(friction)
     engagement = list(engagement)
     bidirectional = list(bidirectional)
+    names = list(names)
     if len(positions) % 3:
         raise ConversionError(
             "geometry.positions", f"needs 3 numbers per contact, got {len(positions)} numbers"
@@ -262,10 +464,36 @@ def geometry_from_lists(
             "geometry.bidirectional",
             f"needs 0 or {m} values for {m} contacts, got {len(bidirectional)}",
         )
+    if not names or names == [""]:
+        names = [""] * m
+    if len(names) != m:
+        raise ConversionError(
+            "geometry.names",
+            f"needs one name per contact ({m}), or [''] for unnamed contacts; got {len(names)}",
+        )
+    model = {}
+    for field, values, default in (
+        ("min_normal_force", min_normal_force, 0.0),
+        ("max_normal_force", max_normal_force, NO_CEILING),
+        ("torsional_friction", torsional_friction, 0.0),
+    ):
+        values = list(values)
+        if not values:
+            values = [default]
+        if len(values) == 1:
+            values = values * m
+        if len(values) != m:
+            raise ConversionError(
+                f"geometry.{field}",
+                f"needs 1 value (every contact) or {m} (one per contact), got {len(values)}",
+            )
+        model[field] = values
     msg = ContactGeometry()
     msg.header.frame_id = frame_id
+    set_time(msg.header.stamp, stamp_ns)
     msg.contacts = [
         Contact(
+            name=str(names[i]),
             position=Point(
                 x=float(positions[3 * i]),
                 y=float(positions[3 * i + 1]),
@@ -277,6 +505,9 @@ def geometry_from_lists(
             friction=float(friction[i]),
             engagement=float(engagement[i]),
             bidirectional=bool(bidirectional[i]),
+            min_normal_force=float(model["min_normal_force"][i]),
+            max_normal_force=float(model["max_normal_force"][i]),
+            torsional_friction=float(model["torsional_friction"][i]),
         )
         for i in range(m)
     ]
@@ -284,23 +515,42 @@ def geometry_from_lists(
 
 
 def grasp_to_geometry(
-    grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | None = None
+    grasp: flrs_core.Grasp, frame_id: str = "", stamp: Time | None = None, names=None
 ) -> ContactGeometry:
-    """ContactGeometry message describing ``grasp`` in the frame ``frame_id``."""
+    """ContactGeometry message describing ``grasp`` in the frame ``frame_id``.
+
+    ``names`` (one per contact) default to a :class:`ContactGrasp`'s, else empty.  No
+    ceiling (+inf) is written 0, as Contact.msg says: the message holds no inf.
+    """
     msg = ContactGeometry()
     msg.header.frame_id = frame_id
     if stamp is not None:
         msg.header.stamp = stamp
+    if names is None:
+        names = getattr(grasp, "names", None) or ("",) * grasp.m
+    hi = np.where(np.isinf(grasp.max_normal_force), NO_CEILING, grasp.max_normal_force)
     msg.contacts = [
         Contact(
+            name=str(name),
             position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
             normal=Vector3(x=float(n[0]), y=float(n[1]), z=float(n[2])),
             friction=float(mu),
             engagement=float(s),
             bidirectional=bool(b),
+            min_normal_force=float(lo_i),
+            max_normal_force=float(hi_i),
+            torsional_friction=float(g),
         )
-        for p, n, mu, s, b in zip(
-            grasp.positions, grasp.normals, grasp.friction, grasp.engagement, grasp.bidirectional
+        for name, p, n, mu, s, b, lo_i, hi_i, g in zip(
+            names,
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            grasp.min_normal_force,
+            hi,
+            grasp.torsional_friction,
         )
     ]
     return msg
@@ -373,17 +623,22 @@ def result_to_forces(
     frame_id: str,
     command_stamp: Time | None = None,
     solve_time: float = 0.0,
+    grasp: flrs_core.Grasp | None = None,
+    capacity: float | None = None,
 ) -> ContactForces:
     """ContactForces message from a :class:`flrs_core.SolveResult`.
 
-    ``converged`` is true only when the status is ``CONVERGED``.  Forces are in the
-    object frame ``frame_id``, in the order of the geometry's contacts.
+    ``converged`` is true only when the status is ``CONVERGED``.  Forces and torques are
+    in the object frame ``frame_id``, in the order of the geometry's contacts.  See
+    :func:`fill_forces` for ``grasp`` and ``capacity``.
     """
     msg = ContactForces()
     msg.header.stamp = stamp
     if command_stamp is not None:
         msg.command_stamp = command_stamp
-    return fill_forces(msg, result, frame_id=frame_id, solve_time=solve_time)
+    return fill_forces(
+        msg, result, frame_id=frame_id, solve_time=solve_time, grasp=grasp, capacity=capacity
+    )
 
 
 def fill_forces(
@@ -394,13 +649,19 @@ def fill_forces(
     stamp_ns: int | None = None,
     command_stamp: Time | None = None,
     solve_time: float = 0.0,
+    grasp: flrs_core.Grasp | None = None,
+    capacity: float | None = None,
 ) -> ContactForces:
     """Write a :class:`flrs_core.SolveResult` into an existing ContactForces; returns it.
 
     The streaming node reuses one message (and its Vector3 objects) for every solve:
     building a fresh ContactForces with m Vector3 costs several times the solve itself
     in Python.  ``stamp_ns`` (when given) becomes ``header.stamp``; ``command_stamp``
-    (when given) is copied field by field.  Same content as :func:`result_to_forces`.
+    (when given) is copied field by field.  ``grasp``, the grasp solved (a
+    :class:`ContactGrasp`), gives ``names`` and ``geometry_stamp`` (None or a plain
+    Grasp: empty names, zero stamp); ``capacity`` from flrs_core (None: not computed)
+    becomes ``capacity`` by :func:`capacity_value`.  Every field is written, so a reused
+    message keeps nothing of an earlier solve.  Same content as :func:`result_to_forces`.
     """
     if stamp_ns is not None:
         set_time(msg.header.stamp, stamp_ns)
@@ -411,11 +672,12 @@ def fill_forces(
         cs.nanosec = command_stamp.nanosec
     flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
     margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1).tolist()
+    torques = np.asarray(result.torques, dtype=np.float64).reshape(-1).tolist()
     # hypot is NaN or inf iff some force is (or the norm overflows), and the sum of the
     # margins is finite unless one is inf (a bi-directional contact) or NaN: two checks
     # in pure Python (numpy's isfinite/clip on arrays this small cost ~10 us a message).
     norm = math.hypot(*flat) if flat else 0.0
-    bad = not norm <= FLOAT_MAX
+    bad = not (norm <= FLOAT_MAX and -FLOAT_MAX <= sum(torques) <= FLOAT_MAX)
     if not bad and not -FLOAT_MAX <= sum(margin) <= FLOAT_MAX:
         bad = any(x != x for x in margin)
         margin = [min(max(x, -FLOAT_MAX), FLOAT_MAX) for x in margin]
@@ -424,7 +686,7 @@ def fill_forces(
         cs = command_stamp if command_stamp is not None else msg.command_stamp
         out = status_forces(
             ContactForces.STATUS_SOLVER_ERROR,
-            f"the solver returned non-finite forces or margins (its status: "
+            f"the solver returned non-finite forces, torques or margins (its status: "
             f"{getattr(result.status, 'value', result.status)}, {result.message}); none "
             "are published",
             stamp=ns_to_time(time_to_ns(msg.header.stamp)),
@@ -444,6 +706,11 @@ def fill_forces(
         v.y = flat[3 * i + 1]
         v.z = flat[3 * i + 2]
     msg.friction_margin = array("d", margin)
+    msg.torques = array("d", torques)
+    names = getattr(grasp, "names", None)
+    msg.names = list(names) if names is not None and len(names) == m else [""] * m
+    set_time(msg.geometry_stamp, getattr(grasp, "stamp_ns", 0))
+    msg.capacity = capacity_value(capacity)
     status = STATUS_CODES.get(result.status)
     msg.status = status if status is not None else status_code(result.status)
     msg.converged = msg.status == ContactForces.STATUS_CONVERGED
@@ -527,14 +794,18 @@ def result_to_markers(
     cone_length: float | None = None,
     cone_segments: int = 16,
     previous_count: int = 0,
+    torques=None,
 ) -> MarkerArray:
-    """An arrow per contact force and a LINE_LIST friction cone per contact.
+    """An arrow per contact force and a LINE_LIST friction cone per contact, and the
+    contact model's markers (:mod:`flrs_ros.markers`): force bounds, torsional moments
+    (``torques`` (m,) [N m], the result's; None: none drawn), labels.
 
-    Namespaces ``contact_forces`` and ``friction_cones``, id = contact index (stable, so a
-    viewer replaces markers in place).  Arrows run from the contact point to
-    ``p + force_scale * f`` (``force_scale`` in m/N), green when ``converged``, red
-    otherwise; ``forces=None`` draws no arrows.  Bi-directional contacts get no cone.
-    Ids ``m .. previous_count-1`` left over from a larger earlier grasp are deleted.
+    Namespaces ``contact_forces`` and ``friction_cones`` (and those of
+    ``markers.MODEL_NAMESPACES``), id = contact index (stable, so a viewer replaces
+    markers in place).  Arrows run from the contact point to ``p + force_scale * f``
+    (``force_scale`` in m/N), green when ``converged``, red otherwise; ``forces=None``
+    draws no arrows (and no moments).  Bi-directional contacts get no cone.  Ids
+    ``m .. previous_count-1`` left over from a larger earlier grasp are deleted.
     """
     m = grasp.m
     size = grasp.scale if grasp.scale > 0 else 1.0
@@ -542,6 +813,14 @@ def result_to_markers(
     header = Header(stamp=stamp, frame_id=frame_id)
     markers = []
     forces = None if forces is None else np.asarray(forces, dtype=np.float64).reshape(-1, 3)
+    if forces is not None and forces.shape[0] != m:
+        forces = None
+    torques = None if torques is None else np.asarray(torques, dtype=np.float64).reshape(-1)
+    if forces is None or (torques is not None and torques.shape[0] != m):
+        torques = None
+    names = getattr(grasp, "names", ("",) * m)
+    lo, hi, gamma = grasp.min_normal_force, grasp.max_normal_force, grasp.torsional_friction
+    normal_forces = None if forces is None else np.sum(forces * grasp.normals, axis=1)
     for i in range(m):
         p = grasp.positions[i]
         arrow = Marker(header=header, ns=FORCE_NS, id=i)
@@ -568,9 +847,42 @@ def result_to_markers(
             cone.color = _CONE
             cone.pose.orientation.w = 1.0
         markers.append(cone)
+        frame = grasp.frames[i]
+        bidirectional = bool(grasp.bidirectional[i])
+        markers.append(
+            _markers.bound_marker(
+                header,
+                i,
+                p,
+                frame,
+                float(grasp.friction[i]),
+                float(lo[i]),
+                float(hi[i]),
+                bidirectional,
+                force_scale=force_scale,
+                line_width=0.005 * size,
+            )
+        )
+        fn = None if normal_forces is None else float(normal_forces[i])
+        tau = None if torques is None else float(torques[i])
+        limit = 0.0 if fn is None else float(gamma[i]) * max(fn, 0.0)
+        markers.extend(
+            _markers.torque_markers(
+                header, i, p, frame, tau, limit, radius=0.12 * size, line_width=0.005 * size
+            )
+        )
+        labelled = bool(names[i]) or lo[i] > 0.0 or math.isfinite(hi[i]) or gamma[i] > 0.0
+        text = None
+        if labelled:
+            text = _markers.label_text(
+                i, names[i], float(lo[i]), float(hi[i]), float(gamma[i]), bidirectional, fn, tau
+            )
+        markers.append(
+            _markers.label_marker(header, i, p, grasp.normals[i], text, height=0.05 * size)
+        )
     for i in range(m, previous_count):
-        markers.append(Marker(header=header, ns=FORCE_NS, id=i, action=Marker.DELETE))
-        markers.append(Marker(header=header, ns=CONE_NS, id=i, action=Marker.DELETE))
+        for ns in (FORCE_NS, CONE_NS, *_markers.MODEL_NAMESPACES):
+            markers.append(Marker(header=header, ns=ns, id=i, action=Marker.DELETE))
     return MarkerArray(markers=markers)
 
 

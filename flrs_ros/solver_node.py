@@ -216,6 +216,54 @@ _DESCRIPTORS = {
     ),
 }
 
+#: The contact model (issue 14; Contact.msg says what each number means): the default
+#: geometry's per-contact lists (one value = every contact; max_normal_force 0 = no
+#: ceiling), and the capacity report.
+_MODEL_PARAMETERS = {
+    "report_capacity": (
+        False,
+        describe(
+            "Compute ContactForces.capacity (the largest multiple of the command the grasp "
+            "can hold) for every solve; costs about one more solve. false: capacity is "
+            "CAPACITY_NOT_COMPUTED (-1)"
+        ),
+    ),
+    "geometry.names": (
+        [""],
+        describe(
+            "Default geometry: contact names, one per contact ('' = unnamed); [''] = all "
+            "unnamed",
+            constraints="[''] or one name per contact, non-empty names unique",
+        ),
+    ),
+    "geometry.min_normal_force": (
+        [0.0],
+        describe(
+            "Default geometry: smallest normal force [N] per contact (or one for every "
+            "contact), >= 0; 0 on bidirectional contacts",
+            constraints="one value or one per contact, each >= 0",
+        ),
+    ),
+    "geometry.max_normal_force": (
+        [0.0],
+        describe(
+            "Default geometry: largest normal force [N] per contact (or one for every "
+            "contact); 0 = no ceiling (+inf is accepted too)",
+            constraints="one value or one per contact, each 0 (no ceiling) or >= the minimum",
+        ),
+    ),
+    "geometry.torsional_friction": (
+        [0.0],
+        describe(
+            "Default geometry: soft-finger coefficient gamma [m] per contact (or one for "
+            "every contact), |tau| <= gamma f_n; 0 = point contact",
+            constraints="one value or one per contact, each >= 0; 0 on bidirectional contacts",
+        ),
+    ),
+}
+DEFAULTS.update({name: default for name, (default, _) in _MODEL_PARAMETERS.items()})
+_DESCRIPTORS.update({name: d for name, (_, d) in _MODEL_PARAMETERS.items()})
+
 #: flrs_core's FLRS option defaults (options equal to them are not passed per call).
 _FLRS_DEFAULTS = dict(
     getattr(flrs_core, "FLRS_OPTIONS", None)
@@ -230,6 +278,10 @@ _GEOMETRY_KEYS = (
     "geometry.engagement",
     "geometry.bidirectional",
     "geometry.frame_id",
+    "geometry.names",
+    "geometry.min_normal_force",
+    "geometry.max_normal_force",
+    "geometry.torsional_friction",
 )
 
 
@@ -631,6 +683,11 @@ class SolverNode(LifecycleNode):
             engagement=values["geometry.engagement"],
             bidirectional=values["geometry.bidirectional"],
             frame_id=values["geometry.frame_id"],
+            names=values["geometry.names"],
+            min_normal_force=values["geometry.min_normal_force"],
+            max_normal_force=values["geometry.max_normal_force"],
+            torsional_friction=values["geometry.torsional_friction"],
+            stamp_ns=self.get_clock().now().nanoseconds,  # ContactForces.geometry_stamp
         )
         return conv.geometry_to_grasp(msg, max_contacts=values["max_contacts"]), values[
             "geometry.frame_id"
@@ -790,9 +847,12 @@ class SolverNode(LifecycleNode):
         command_stamp,
         now_ns: int,
         out: ContactForces | None = None,
+        capacity: bool = False,
     ):
         """Solve and write the ContactForces message (into ``out`` if given, which the
-        stream reuses); never raises.  Returns ``(message, result or None)``."""
+        stream reuses); never raises.  Returns ``(message, result or None)``.  With
+        ``capacity`` or the ``report_capacity`` parameter, also the grasp's capacity
+        along ``wrench`` (conv.wrench_capacity)."""
         t0 = time.perf_counter()
         try:
             result = flrs_core.solve(
@@ -844,6 +904,9 @@ class SolverNode(LifecycleNode):
             w.errors += 1
         if out is None:
             out = ContactForces()
+        cap = None
+        if capacity or self._values["report_capacity"]:
+            cap = self._capacity(grasp, wrench, result)
         msg = conv.fill_forces(
             out,
             result,
@@ -851,6 +914,8 @@ class SolverNode(LifecycleNode):
             stamp_ns=now_ns,
             command_stamp=command_stamp,
             solve_time=dt,
+            grasp=grasp,
+            capacity=cap,
         )
         if msg is not out:  # non-finite forces: withheld, reported as a solver error
             if result.status is not flrs_core.Status.FAILED:
@@ -859,6 +924,17 @@ class SolverNode(LifecycleNode):
             self.get_logger().error(msg.message, throttle_duration_sec=THROTTLE_S)
             return msg, None
         return msg, result
+
+    def _capacity(self, grasp, wrench, result):
+        """The capacity of ``grasp`` along ``wrench`` (None if it could not be computed:
+        logged, throttled; the forces are still published)."""
+        try:
+            return conv.wrench_capacity(grasp, wrench, result)
+        except Exception as exc:  # noqa: BLE001 -- the forces do not depend on it
+            self.get_logger().warning(
+                f"capacity not computed: {exc!r}", throttle_duration_sec=THROTTLE_S
+            )
+            return None
 
     def _current_output(self, now_ns: int | None = None) -> ContactForces:
         """The message for this instant: cached, freshly solved, or a status."""
@@ -1016,7 +1092,11 @@ class SolverNode(LifecycleNode):
     @_guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
         try:
-            grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
+            grasp = conv.geometry_to_grasp(
+                msg,
+                max_contacts=self._values["max_contacts"],
+                received_ns=self._ros_clock.now().nanoseconds,
+            )
             if not msg.header.frame_id:
                 raise conv.ConversionError(
                     "geometry.header.frame_id",
@@ -1084,6 +1164,7 @@ class SolverNode(LifecycleNode):
             stamp=self.get_clock().now().to_msg(),
             force_scale=self._values["marker_force_scale"],
             previous_count=self._marker_count,
+            torques=None if result is None else result.torques,
         )
         self._marker_count = self._grasp.m
         self._marker_pub.publish(markers)
@@ -1133,7 +1214,7 @@ class SolverNode(LifecycleNode):
         if request.geometry.contacts:
             try:
                 grasp = conv.geometry_to_grasp(
-                    request.geometry, max_contacts=self._values["max_contacts"]
+                    request.geometry, max_contacts=self._values["max_contacts"], received_ns=now_ns
                 )
             except conv.ConversionError as exc:
                 return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
@@ -1152,7 +1233,9 @@ class SolverNode(LifecycleNode):
             q = conv.wrench_to_array(request.wrench)
         except conv.ConversionError as exc:
             return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
-        msg, _ = self._solve(grasp, frame, q, method, None, now_ns, response.result)
+        msg, _ = self._solve(
+            grasp, frame, q, method, None, now_ns, response.result, request.report_capacity
+        )
         response.result = msg
         response.success = msg.status == ContactForces.STATUS_CONVERGED
         response.message = msg.message
