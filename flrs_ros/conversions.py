@@ -672,7 +672,12 @@ def fill_forces(
         cs.nanosec = command_stamp.nanosec
     flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
     margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1).tolist()
-    torques = np.asarray(result.torques, dtype=np.float64).reshape(-1).tolist()
+    # (SolveResult.torques arrives with branch model-api's results; until then: zeros)
+    torques = getattr(result, "torques", None)
+    if torques is None:
+        torques = [0.0] * (len(flat) // 3)
+    else:
+        torques = np.asarray(torques, dtype=np.float64).reshape(-1).tolist()
     # hypot is NaN or inf iff some force is (or the norm overflows), and the sum of the
     # margins is finite unless one is inf (a bi-directional contact) or NaN: two checks
     # in pure Python (numpy's isfinite/clip on arrays this small cost ~10 us a message).

@@ -1164,7 +1164,7 @@ class SolverNode(LifecycleNode):
             stamp=self.get_clock().now().to_msg(),
             force_scale=self._values["marker_force_scale"],
             previous_count=self._marker_count,
-            torques=None if result is None else result.torques,
+            torques=None if result is None else getattr(result, "torques", None),
         )
         self._marker_count = self._grasp.m
         self._marker_pub.publish(markers)
