@@ -164,6 +164,39 @@ def _contact_label(i: int, name: str) -> str:
     return f"contact {i} '{name}'" if name else f"contact {i}"
 
 
+def wrench_capacity(grasp: flrs_core.Grasp, wrench, result=None, *, cone_shift=0.0) -> float:
+    """The grasp's capacity along ``wrench``: the largest t >= 0 such that t Q can be
+    held with admissible forces (+inf when nothing bounds it, -inf when not even t = 0
+    can), with the cones moved in by ``cone_shift`` [N].  ``result.capacity`` when the
+    solve that gave ``result`` computed it (not NaN), else
+    :func:`flrs_core.wrench_capacity`.  Raises what flrs_core raises."""
+    known = getattr(result, "capacity", math.nan)
+    if known is not None and not math.isnan(known):
+        return float(known)
+    return float(flrs_core.wrench_capacity(grasp, wrench, cone_shift=cone_shift))
+
+
+def capacity_value(capacity) -> float:
+    """ContactForces.capacity for a capacity from flrs_core (None: not computed).
+
+    None or NaN -> ``CAPACITY_NOT_COMPUTED`` (-1); +inf (nothing bounds the wrench) ->
+    :data:`FLOAT_MAX`; -inf (not even the zero multiple can be held) -> ``-FLOAT_MAX``:
+    messages never hold inf.  Any other negative number (none is a capacity) -> -1.
+    """
+    if capacity is None:
+        return ContactForces.CAPACITY_NOT_COMPUTED
+    c = float(capacity)
+    if c == -math.inf:
+        return -FLOAT_MAX
+    if not c >= 0.0:
+        return ContactForces.CAPACITY_NOT_COMPUTED
+    return min(c, FLOAT_MAX)
+
+
+def _contact_label(i: int, name: str) -> str:
+    return f"contact {i} '{name}'" if name else f"contact {i}"
+
+
 def wrench_capacity(grasp: flrs_core.Grasp, wrench, result=None) -> float:
     """The grasp's capacity along ``wrench`` (the largest t >= 0 such that t Q can be
     held with admissible forces, +inf when nothing bounds it): ``result.capacity`` when
@@ -672,12 +705,7 @@ def fill_forces(
         cs.nanosec = command_stamp.nanosec
     flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
     margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1).tolist()
-    # (SolveResult.torques arrives with branch model-api's results; until then: zeros)
-    torques = getattr(result, "torques", None)
-    if torques is None:
-        torques = [0.0] * (len(flat) // 3)
-    else:
-        torques = np.asarray(torques, dtype=np.float64).reshape(-1).tolist()
+    torques = np.asarray(result.torques, dtype=np.float64).reshape(-1).tolist()
     # hypot is NaN or inf iff some force is (or the norm overflows), and the sum of the
     # margins is finite unless one is inf (a bi-directional contact) or NaN: two checks
     # in pure Python (numpy's isfinite/clip on arrays this small cost ~10 us a message).

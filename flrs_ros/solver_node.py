@@ -928,8 +928,11 @@ class SolverNode(LifecycleNode):
     def _capacity(self, grasp, wrench, result):
         """The capacity of ``grasp`` along ``wrench`` (None if it could not be computed:
         logged, throttled; the forces are still published)."""
+        exact = result.method in ("optimal", "clarabel")  # the cones of who answered
         try:
-            return conv.wrench_capacity(grasp, wrench, result)
+            return conv.wrench_capacity(
+                grasp, wrench, result, cone_shift=self._values["exact.cone_shift"] if exact else 0.0
+            )
         except Exception as exc:  # noqa: BLE001 -- the forces do not depend on it
             self.get_logger().warning(
                 f"capacity not computed: {exc!r}", throttle_duration_sec=THROTTLE_S
@@ -1164,7 +1167,7 @@ class SolverNode(LifecycleNode):
             stamp=self.get_clock().now().to_msg(),
             force_scale=self._values["marker_force_scale"],
             previous_count=self._marker_count,
-            torques=None if result is None else getattr(result, "torques", None),
+            torques=None if result is None else result.torques,
         )
         self._marker_count = self._grasp.m
         self._marker_pub.publish(markers)

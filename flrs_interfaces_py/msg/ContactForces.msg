@@ -62,11 +62,13 @@ float64[] torques
 
 # Capacity of the grasp along the commanded wrench Q: the largest t >= 0 such that
 # t Q can be held with admissible forces (1 = the command is exactly at the limit,
-# 2 = twice the command could be held).  Computed only when the solver node's
-# parameter report_capacity is true (it costs about one more solve); otherwise, and
-# when it could not be computed, CAPACITY_NOT_COMPUTED (-1).  Nothing bounds it
-# (e.g. no force ceilings): 1.7976931348623157e308, the largest float64, as for
-# friction_margin.
+# 2 = twice the command could be held; flrs_core.wrench_capacity, with the cones of
+# the solver that answered: exact.cone_shift for "optimal" and "clarabel").  Computed
+# only when the solver node's parameter report_capacity is true or a SolveGrasp
+# request asks for it (it costs about one more solve); otherwise, and when it could
+# not be computed, CAPACITY_NOT_COMPUTED (-1).  Nothing bounds it (e.g. no force
+# ceilings): 1.7976931348623157e308, the largest float64, as for friction_margin; not
+# even t = 0 can be held (a minimum grip that nothing balances): -1.7976931348623157e308.
 float64 CAPACITY_NOT_COMPUTED=-1.0
 float64 capacity -1.0
 

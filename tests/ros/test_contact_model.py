@@ -127,13 +127,6 @@ def check_model(positions, normals, friction, lo, hi, gamma, forces, torques, q,
     return fn
 
 
-def _has_model_results() -> bool:
-    """Whether flrs_core's results carry torques (branch model-api's SolveResult)."""
-    return "torques" in getattr(flrs_core.SolveResult, "__slots__", ()) or hasattr(
-        flrs_core.SolveResult, "torques"
-    )
-
-
 # --------------------------------------------------------------------------------------
 # Conversions: every new field there and back
 # --------------------------------------------------------------------------------------
@@ -288,6 +281,8 @@ def test_capacity_values_in_the_message():
     assert conv.capacity_value(None) == ContactForces.CAPACITY_NOT_COMPUTED
     assert conv.capacity_value(float("nan")) == ContactForces.CAPACITY_NOT_COMPUTED
     assert conv.capacity_value(INF) == conv.FLOAT_MAX
+    assert conv.capacity_value(-INF) == -conv.FLOAT_MAX  # not even t = 0 holds
+    assert conv.capacity_value(-0.5) == ContactForces.CAPACITY_NOT_COMPUTED
     assert conv.capacity_value(2.5) == 2.5 and conv.capacity_value(0.0) == 0.0
 
 
@@ -425,13 +420,6 @@ def _request(q, geometry=None, method="optimal", capacity=False) -> SolveGrasp.R
     return req
 
 
-needs_model_solver = pytest.mark.skipif(
-    not _has_model_results(),
-    reason="flrs_core's SolveResult has no torques yet (branch model-api, model-kernel)",
-)
-
-
-@needs_model_solver
 def test_service_solves_with_bounds_and_torsion(solver_harness):
     h = solver_harness(command_timeout=0.0)
     geo = pinch_geometry(stamp=3_000_000_007)
@@ -464,7 +452,6 @@ def test_service_solves_with_bounds_and_torsion(solver_harness):
     assert h.call(_request(Q_TWIST, low)).result.status == ContactForces.STATUS_INFEASIBLE
 
 
-@needs_model_solver
 def test_service_with_a_minimum_grip(solver_harness):
     h = solver_harness()
     geo = seed_geometry(name=list(NAMES), min_normal_force=[0.5, 0.5, 0.5])
@@ -479,7 +466,6 @@ def test_service_with_a_minimum_grip(solver_harness):
     assert list(res.result.names) == list(NAMES)
 
 
-@needs_model_solver
 def test_service_reports_capacity_when_asked(solver_harness):
     h = solver_harness()
     res = h.call(_request(Q_TWIST, pinch_geometry(), capacity=True))
@@ -550,7 +536,6 @@ def test_geometry_stamp_is_carried_on_the_stream(solver_harness):
     assert stamp_ns(answer.geometry_stamp) == taken and list(answer.names) == ["", "", ""]
 
 
-@needs_model_solver
 def test_capacity_is_published_when_the_parameter_asks(solver_harness):
     h = solver_harness(**pinch_parameters(report_capacity=True))
     assert h.node.grasp.names == ("left", "right")
@@ -642,7 +627,6 @@ def test_config_file_has_the_model_parameters():
     assert packaged["geometry.max_normal_force"] == [conv.NO_CEILING]
 
 
-@needs_model_solver
 def test_markers_of_the_node_show_the_torsional_moments(solver_harness):
     h = solver_harness(**pinch_parameters())
     answer = h.answer(h.probe.send(Q_TWIST))
