@@ -155,14 +155,6 @@ class ContactGrasp(flrs_core.Grasp):
         self.names = tuple(names) if names else ("",) * self.m
         self.stamp_ns = int(stamp_ns)
 
-    def label(self, i: int) -> str:
-        """``contact i`` or ``contact i 'name'``: how messages name a contact."""
-        return _contact_label(i, self.names[i])
-
-
-def _contact_label(i: int, name: str) -> str:
-    return f"contact {i} '{name}'" if name else f"contact {i}"
-
 
 def wrench_capacity(grasp: flrs_core.Grasp, wrench, result=None, *, cone_shift=0.0) -> float:
     """The grasp's capacity along ``wrench``: the largest t >= 0 such that t Q can be
@@ -188,35 +180,6 @@ def capacity_value(capacity) -> float:
     c = float(capacity)
     if c == -math.inf:
         return -FLOAT_MAX
-    if not c >= 0.0:
-        return ContactForces.CAPACITY_NOT_COMPUTED
-    return min(c, FLOAT_MAX)
-
-
-def _contact_label(i: int, name: str) -> str:
-    return f"contact {i} '{name}'" if name else f"contact {i}"
-
-
-def wrench_capacity(grasp: flrs_core.Grasp, wrench, result=None) -> float:
-    """The grasp's capacity along ``wrench`` (the largest t >= 0 such that t Q can be
-    held with admissible forces, +inf when nothing bounds it): ``result.capacity`` when
-    the solve that gave ``result`` computed it, else :func:`flrs_core.wrench_capacity`.
-    Raises what flrs_core raises."""
-    known = getattr(result, "capacity", None)
-    if known is not None:
-        return float(known)
-    return float(flrs_core.wrench_capacity(grasp, wrench))
-
-
-def capacity_value(capacity) -> float:
-    """ContactForces.capacity for a capacity from flrs_core (None: not computed).
-
-    None, NaN or a negative number -> ``CAPACITY_NOT_COMPUTED`` (-1); +inf (nothing
-    bounds the wrench) -> :data:`FLOAT_MAX`, as messages never hold inf.
-    """
-    if capacity is None:
-        return ContactForces.CAPACITY_NOT_COMPUTED
-    c = float(capacity)
     if not c >= 0.0:
         return ContactForces.CAPACITY_NOT_COMPUTED
     return min(c, FLOAT_MAX)

@@ -145,7 +145,7 @@ def torque_markers(
     """
     if torque is None or (torque == 0.0 and limit <= 0.0):
         return _deleted(header, TORQUE_NS, i), _deleted(header, TORQUE_HEAD_NS, i)
-    n, t1, t2 = frame[:, 0], frame[:, 1], frame[:, 2]
+    t1, t2 = frame[:, 1], frame[:, 2]
     p = np.asarray(position, dtype=np.float64)
     share = torque / limit if limit > 0.0 else math.copysign(math.inf, torque)
     over = abs(share) > 1.0 + 1e-9

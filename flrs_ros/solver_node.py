@@ -231,8 +231,7 @@ _MODEL_PARAMETERS = {
     "geometry.names": (
         [""],
         describe(
-            "Default geometry: contact names, one per contact ('' = unnamed); [''] = all "
-            "unnamed",
+            "Default geometry: contact names, one per contact ('' = unnamed); [''] = all unnamed",
             constraints="[''] or one name per contact, non-empty names unique",
         ),
     ),

@@ -18,8 +18,8 @@ from conftest import WAIT_S, forces_array, stamp_ns
 from flrs_interfaces.msg import Contact, ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import Point, Vector3
-from std_msgs.msg import Header
 from rclpy.parameter import Parameter
+from std_msgs.msg import Header
 from visualization_msgs.msg import Marker
 
 import flrs_core
@@ -94,7 +94,7 @@ def pinch_parameters(**overrides) -> dict:
     """solver_harness parameters making the pinch the node's default geometry."""
     params = {
         "command_timeout": 0.0,
-        "method": "optimal",
+        "method": "auto",
         "geometry__positions": [float(x) for x in PINCH_P.ravel()],
         "geometry__normals": [float(x) for x in PINCH_N.ravel()],
         "geometry__friction": [PINCH_MU],
@@ -398,7 +398,15 @@ def test_torque_beyond_its_limit_is_drawn_red_and_clipped():
 
 def test_bidirectional_ceiling_is_a_sphere():
     m = mk.bound_marker(
-        Header(), 0, [0.0, 0.0, 0.0], np.eye(3), 0.5, 0.0, 2.0, True, force_scale=0.5,
+        Header(),
+        0,
+        [0.0, 0.0, 0.0],
+        np.eye(3),
+        0.5,
+        0.0,
+        2.0,
+        True,
+        force_scale=0.5,
         line_width=0.01,
     )
     pts = np.array([(q.x, q.y, q.z) for q in m.points])
@@ -410,7 +418,7 @@ def test_bidirectional_ceiling_is_a_sphere():
 # --------------------------------------------------------------------------------------
 
 
-def _request(q, geometry=None, method="optimal", capacity=False) -> SolveGrasp.Request:
+def _request(q, geometry=None, method="auto", capacity=False) -> SolveGrasp.Request:
     req = SolveGrasp.Request()
     req.wrench = conv.array_to_wrench(q)
     if geometry is not None:
@@ -459,8 +467,15 @@ def test_service_with_a_minimum_grip(solver_harness):
     res = h.call(_request(q, geo))
     assert res.success, res.message
     fn = check_model(
-        SEED_P, SEED_N, [0.4] * 3, [0.5] * 3, [INF] * 3, [0.0] * 3, forces_array(res.result),
-        list(res.result.torques), q,
+        SEED_P,
+        SEED_N,
+        [0.4] * 3,
+        [0.5] * 3,
+        [INF] * 3,
+        [0.0] * 3,
+        forces_array(res.result),
+        list(res.result.torques),
+        q,
     )
     assert np.all(fn >= 0.5 - 1e-9) and list(res.result.torques) == [0.0, 0.0, 0.0]
     assert list(res.result.names) == list(NAMES)
