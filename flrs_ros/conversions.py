@@ -668,12 +668,18 @@ def fill_forces(
         cs.nanosec = command_stamp.nanosec
     flat = np.asarray(result.forces, dtype=np.float64).reshape(-1).tolist()
     margin = np.asarray(result.friction_margin, dtype=np.float64).reshape(-1).tolist()
-    torques = np.asarray(result.torques, dtype=np.float64).reshape(-1).tolist()
+    # Point contacts only: every solver's torques are zero (SolveResult.torques), so
+    # they are not read (about 5 us a message).
+    torques = None
+    if grasp is None or grasp.has_soft_contacts:
+        torques = np.asarray(result.torques, dtype=np.float64).reshape(-1).tolist()
     # hypot is NaN or inf iff some force is (or the norm overflows), and the sum of the
     # margins is finite unless one is inf (a bi-directional contact) or NaN: two checks
     # in pure Python (numpy's isfinite/clip on arrays this small cost ~10 us a message).
     norm = math.hypot(*flat) if flat else 0.0
-    bad = not (norm <= FLOAT_MAX and -FLOAT_MAX <= sum(torques) <= FLOAT_MAX)
+    bad = not norm <= FLOAT_MAX or (
+        torques is not None and not -FLOAT_MAX <= sum(torques) <= FLOAT_MAX
+    )
     if not bad and not -FLOAT_MAX <= sum(margin) <= FLOAT_MAX:
         bad = any(x != x for x in margin)
         margin = [min(max(x, -FLOAT_MAX), FLOAT_MAX) for x in margin]
@@ -702,11 +708,14 @@ def fill_forces(
         v.y = flat[3 * i + 1]
         v.z = flat[3 * i + 2]
     msg.friction_margin = array("d", margin)
-    msg.torques = array("d", torques)
+    msg.torques = array("d", bytes(8 * m)) if torques is None else array("d", torques)
     names = getattr(grasp, "names", None)
     msg.names = list(names) if names is not None and len(names) == m else [""] * m
-    set_time(msg.geometry_stamp, getattr(grasp, "stamp_ns", 0))
-    msg.capacity = capacity_value(capacity)
+    gs = msg.geometry_stamp
+    gs.sec, gs.nanosec = divmod(getattr(grasp, "stamp_ns", 0), 1_000_000_000)
+    msg.capacity = (
+        ContactForces.CAPACITY_NOT_COMPUTED if capacity is None else (capacity_value(capacity))
+    )
     status = STATUS_CODES.get(result.status)
     msg.status = status if status is not None else status_code(result.status)
     msg.converged = msg.status == ContactForces.STATUS_CONVERGED

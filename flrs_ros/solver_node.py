@@ -781,6 +781,8 @@ class SolverNode(LifecycleNode):
         q = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
+            if method == "flrs" and (self._grasp.has_force_bounds or self._grasp.has_soft_contacts):
+                continue  # FLRS refuses the contact model (issue 14); auto skips it there
             try:
                 flrs_core.solve(
                     self._grasp, q, method=method, **self._options_for(method, self._grasp)
