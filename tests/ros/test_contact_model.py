@@ -301,7 +301,11 @@ class _Result:
 
 
 def test_fill_forces_writes_names_torques_capacity_and_geometry_stamp():
-    g = conv.geometry_to_grasp(seed_geometry(stamp_ns_=5_000_000_123, name=list(NAMES)))
+    g = conv.geometry_to_grasp(
+        seed_geometry(
+            stamp_ns_=5_000_000_123, name=list(NAMES), torsional_friction=[0.5, 0.0, 0.5]
+        )
+    )
     msg = ContactForces()
     conv.fill_forces(msg, _Result(3, [0.1, 0.0, -0.2]), frame_id="object", grasp=g, capacity=3.0)
     assert list(msg.names) == list(NAMES)
@@ -313,6 +317,10 @@ def test_fill_forces_writes_names_torques_capacity_and_geometry_stamp():
     assert list(msg.names) == ["", "", ""] and list(msg.torques) == [0.0] * 3
     assert msg.capacity == ContactForces.CAPACITY_NOT_COMPUTED
     assert stamp_ns(msg.geometry_stamp) == 0
+    # Point contacts: the torques are zero by flrs_core's contract, and not read.
+    assert not plain.has_soft_contacts
+    conv.fill_forces(msg, _Result(3, [0.0, 7.0, 0.0]), frame_id="object", grasp=plain)
+    assert list(msg.torques) == [0.0] * 3
     # Non-finite torques are a solver failure: nothing published but the status.
     out = conv.fill_forces(msg, _Result(3, [0.0, INF, 0.0]), frame_id="object", grasp=g)
     assert out.status == ContactForces.STATUS_SOLVER_ERROR and len(out.forces) == 0
