@@ -667,3 +667,33 @@ def test_markers_of_the_node_show_the_torsional_moments(solver_harness):
     assert all("<= 1 N" in m.text or "1] N" in m.text for m in labels)
     assert [m.action for m in _by_ns(last, mk.BOUNDS_NS)] == [Marker.ADD, Marker.ADD]
     assert [m.action for m in _by_ns(last, mk.TORQUE_NS)] == [Marker.ADD, Marker.ADD]
+
+
+def test_model_fields_cross_the_wire(solver_harness):
+    """A geometry with every new field, +inf for one ceiling, published on the topic."""
+    h = solver_harness(command_timeout=0.0)
+    geo = pinch_geometry(stamp=8_000_000_008)
+    geo.contacts[0].max_normal_force = INF
+    geo.contacts[1].min_normal_force = 0.25
+    h.probe.geometry_pub.publish(geo)
+    assert h.spin_until(lambda: h.node.grasp.stamp_ns == 8_000_000_008)
+    g = h.node.grasp
+    assert g.names == ("left", "right")
+    assert g.max_normal_force.tolist() == [INF, F_MAX]
+    assert g.min_normal_force.tolist() == [0.0, 0.25]
+    assert g.torsional_friction.tolist() == [GAMMA, GAMMA]
+    answer = h.answer(h.probe.send(Q_TWIST))
+    assert answer.converged, answer.message
+    assert list(answer.names) == ["left", "right"] and len(answer.torques) == 2
+    assert stamp_ns(answer.geometry_stamp) == 8_000_000_008
+    check_model(
+        PINCH_P,
+        PINCH_N,
+        [PINCH_MU] * 2,
+        [0.0, 0.25],
+        [INF, F_MAX],
+        [GAMMA, GAMMA],
+        forces_array(answer),
+        list(answer.torques),
+        Q_TWIST,
+    )
