@@ -302,9 +302,7 @@ class _Result:
 
 def test_fill_forces_writes_names_torques_capacity_and_geometry_stamp():
     g = conv.geometry_to_grasp(
-        seed_geometry(
-            stamp_ns_=5_000_000_123, name=list(NAMES), torsional_friction=[0.5, 0.0, 0.5]
-        )
+        seed_geometry(stamp_ns_=5_000_000_123, name=list(NAMES), torsional_friction=[0.5, 0.0, 0.5])
     )
     msg = ContactForces()
     conv.fill_forces(msg, _Result(3, [0.1, 0.0, -0.2]), frame_id="object", grasp=g, capacity=3.0)
