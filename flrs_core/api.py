@@ -938,8 +938,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         if method == "flrs" and grasp._soft:
             _refuse_model(grasp)
         if method == "auto" and grasp._soft:  # the exact solver's batch, as solve does row by row
-            fb = _model_fallback_options(options)
-            out = _exact().solve_optimal_batch(grasp, Qs, **fb)
+            exact_options = _model_fallback_options(options)
+            out = _exact().solve_optimal_batch(grasp, Qs, **exact_options)
             return out._replace(
                 requested_method="auto",
                 messages=tuple(f"{_MODEL_SKIP}; {msg}" for msg in out.messages),
