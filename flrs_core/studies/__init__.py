@@ -18,6 +18,7 @@ subcommand           what                                                seed
 ``peers``            time per solve vs other solvers, m = 3..10          (beyond the seed)
 ``offset-friction``  convergence offset dX against mu = 0.1..1.5         section 8.2 (open question)
 ``bounds``           FLRS with normal force bounds (ceilings, grips)     section 8.2 (beyond)
+``capacity``         wrench capacity over the direction, with ceilings   section 8.2 (beyond)
 ``tuned``            seed vs tuned rule base on held-out grasps          section 8.2 (open question)
 ``tune``             the rule-base search (not part of ``all``)          section 8.2 (open question)
 ===================  ==================================================  ===========================
@@ -25,8 +26,8 @@ subcommand           what                                                seed
 Modules: :mod:`.common` (wrench sets, timing, CSV, plotting), :mod:`.baselines`
 (practical Nakamura by SLSQP, Yoshikawa-Nagai, QOCO and DAQP peers), :mod:`.planar`,
 :mod:`.sensitivity`, :mod:`.convergence`, :mod:`.transitions`, :mod:`.general`,
-:mod:`.peers`, :mod:`.offset_friction`, :mod:`.bounds`, :mod:`.heldout`, :mod:`.tune`,
-:mod:`.cli`.  Pure numpy/scipy/matplotlib (matplotlib imported lazily, Agg backend);
+:mod:`.peers`, :mod:`.offset_friction`, :mod:`.bounds`, :mod:`.capacity`, :mod:`.heldout`,
+:mod:`.tune`, :mod:`.cli`.  Pure numpy/scipy/matplotlib (matplotlib imported lazily, Agg backend);
 nothing here imports ROS.
 """
 

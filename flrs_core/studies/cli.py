@@ -84,6 +84,11 @@ STUDIES = {
         "run_bounds",
         "FLRS with normal force bounds: ceilings and minimum grips, seed spheres and random grasps",
     ),
+    "capacity": (
+        "capacity",
+        "run_capacity",
+        "wrench capacity over the seed's planar directions, spheres with and without ceilings",
+    ),
     "tuned": (
         "heldout",
         "run_heldout",

@@ -57,6 +57,8 @@ EXPECTED = {
     "bounds.csv": 9 * 9,
     "bounds_summary.csv": 12,
     "bounds_planar.png": None,
+    "capacity.csv": 3 * 4 * 12,
+    "capacity_planar.png": None,
     "tuned_heldout.csv": 8,
     "tuned_instances.csv": 8 * 10,
     "tuned_heldout.png": None,
@@ -101,6 +103,7 @@ def test_every_study_has_a_subcommand():
         "peers",
         "offset-friction",
         "bounds",
+        "capacity",
         "tuned",
     }
     with pytest.raises(SystemExit):
@@ -197,3 +200,19 @@ def test_seed_wrenches():
     np.testing.assert_allclose(Q[-1], [1, 0, 0, 0, 0, 0], atol=1e-12)
     assert Q[8, 0] == pytest.approx(math.cos(9 * math.pi / 36))
     assert solve(SEED_GRASPS[3], Q[0]).converged
+
+
+def test_capacity_is_checked_by_the_exact_solver_and_ceilings_bound_it(quick_run):
+    rows = _rows(quick_run / "capacity.csv")
+    by = {}
+    for r in rows:
+        by.setdefault((r["m"], r["model"]), {})[r["direction"]] = float(r["capacity"])
+        if r["held_below"] != "":  # every finite capacity: held just below, refused above
+            assert r["held_below"] == "1" and r["refused_above"] == "1", r
+    for m in ("3", "4", "5"):
+        cones, two, one = (by[(m, k)] for k in ("cones", "ceiling 2 N", "ceiling 1 N"))
+        assert any(math.isinf(c) for c in cones.values())  # nothing bounds a cone
+        for d in two:
+            if math.isinf(cones[d]):  # holdable at all: the ceilings make it finite
+                assert 0.0 < one[d] < two[d] < math.inf, (m, d)
+                assert one[d] == pytest.approx(two[d] / 2, rel=1e-6)  # no grip: it scales
