@@ -934,8 +934,7 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
         if method == "flrs":
             _refuse_model(grasp)
         if method == "auto":  # the exact solver's batch, as solve does row by row
-            fb = _model_fallback_options(options)
-            out = _exact().solve_optimal_batch(grasp, Qs, **fb)
+            out = _exact().solve_optimal_batch(grasp, Qs, **_model_fallback_options(options))
             return out._replace(
                 requested_method="auto",
                 messages=tuple(f"{_MODEL_SKIP}; {msg}" for msg in out.messages),
