@@ -24,6 +24,7 @@ from .grasp import (
 )
 from .many import ManyResult, solve_many
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
+from .solver import Solver
 
 __version__ = "0.1.0"
 
@@ -34,6 +35,7 @@ __all__ = [
     "SEED_GRASPS",
     "SEED_SPHERE_ANGLES",
     "SolveResult",
+    "Solver",
     "Status",
     "METHODS",
     "certify",

@@ -81,8 +81,6 @@ The first call compiles the kernel (about 10 s) or loads numba's disk cache (abo
 from __future__ import annotations
 
 import math
-import weakref
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -113,6 +111,7 @@ __all__ = [
     "certificate_quality",
     "optimality_gap",
     "kernel_inputs",
+    "check_options",
     "clarabel_problem",
     "OPTIMALITY_RTOL",
     "DEFAULT_TOL",
@@ -168,7 +167,6 @@ OptimalResult = SolveResult
 # ----------------------------------------------------------------------------------
 class _GraspData:
     __slots__ = (
-        "ref",
         "m",
         "geo",
         "winv",
@@ -190,7 +188,6 @@ class _GraspData:
         "__weakref__",
     )
     # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
-    ref: Callable[[], object]  # weakref to the grasp (``object`` for _NO_DATA)
     m: int
     geo: np.ndarray
     winv: np.ndarray
@@ -211,18 +208,6 @@ class _GraspData:
     length: float
 
 
-_CACHE: dict[int, _GraspData] = {}
-#: The last grasp's data (a one-entry cache in front of ``_CACHE`` for the control loop;
-#: ``_forget`` resets it to ``_NO_DATA``, whose ``ref()`` is never a grasp).
-_NO_DATA = _GraspData()
-_NO_DATA.ref = object
-_last = _NO_DATA
-#: The dual of the last fast-path answer: the control loop passes it back as warm start.
-_last_dual = np.zeros(6)  # (a valid start, until the first answer replaces it)
-_last_dual.setflags(write=False)
-_NO_DUAL = _last_dual
-
-
 def _dual_newton(*args):
     """First call: load (or compile) the kernel, then let it answer every later call."""
     global _dual_newton
@@ -238,17 +223,6 @@ def _dual_newton_unchecked(*args):
     return _dual_newton_unchecked(*args)
 
 
-def _forget(key, cache=_CACHE):
-    def callback(_ref):
-        global _last, _last_dual
-        cache.pop(key, None)
-        if getattr(_last, "ref", None) is _ref:  # (module globals are None at exit)
-            _last = _NO_DATA
-        _last_dual = _NO_DUAL  # (it may hold the dead grasp's last page)
-
-    return callback
-
-
 def kernel_inputs(grasp: Grasp) -> _GraspData:
     """Per-grasp inputs of the kernel, cached per grasp object.
 
@@ -259,10 +233,14 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
     ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
-    key = id(grasp)
-    data = _CACHE.get(key)
-    if data is not None and data.ref() is grasp:
-        return data
+    try:
+        cache = grasp._cache  # (a Grasp's slot: these tables die with it)
+    except AttributeError:
+        cache = None
+    if cache is not None:
+        data = cache.get("exact_tables")
+        if data is not None:
+            return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     geo, winv, pnull, U, rank, model = kern.grasp_tables(
@@ -279,7 +257,6 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     )
     m = grasp.m
     data = _GraspData()
-    data.ref = weakref.ref(grasp, _forget(key))
     data.m = m
     data.shape = (m, 3)
     data.geo = geo
@@ -302,7 +279,9 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.upage = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
-    _CACHE[key] = data
+    if grasp._cache is None:
+        grasp._cache = {}
+    grasp._cache["exact_tables"] = data
     return data
 
 
@@ -392,6 +371,28 @@ def _check_limits(max_iterations, tol):
     it = v.integer(max_iterations, "max_iterations", low=0, high=_IT_MAX)
     t = v.real_scalar(tol, "tol", low=0.0, high=1e-3, low_inclusive=False)
     return it, t
+
+
+def check_options(
+    grasp: Grasp,
+    *,
+    cone_shift=_NO_SHIFT,
+    weights=None,
+    warm_start=None,
+    max_iterations=MAX_ITERATIONS,
+    tol=DEFAULT_TOL,
+    **others,
+) -> None:
+    """Check the option values of :func:`solve_optimal` / :func:`solve_clarabel` for
+    ``grasp`` once (a :class:`flrs_core.Solver` does, at set-up), as the solve checks
+    them: raises FLRSInputError naming the first bad one.  A bool ``warm_start`` (the
+    Solver's on/off) passes; ``others`` are left to the solve."""
+    data = kernel_inputs(grasp)
+    _check_shift(cone_shift)
+    _inverse_weights(data, weights)
+    if type(warm_start) is not bool:
+        _check_warm(warm_start)
+    _check_limits(max_iterations, tol)
 
 
 def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0.0):
@@ -618,13 +619,10 @@ def solve_optimal(
     # dtype object) and ndim 1 go to the kernel's entry without numba's dispatcher; others
     # to the dispatcher, which raises TypeError for another dtype or ndim, which sends
     # the inputs through the checks.
-    global _last, _last_dual
-    data = _last
-    if data.ref() is not grasp:
-        cached = _CACHE.get(id(grasp))
-        if cached is None or cached.ref() is not grasp:
-            cached = kernel_inputs(grasp)
-        _last = data = cached
+    try:
+        data = grasp._cache["exact_tables"]  # type: ignore[index]  # (None: built below)
+    except (AttributeError, TypeError, KeyError):
+        data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (
@@ -636,9 +634,9 @@ def solve_optimal(
         l0 = warm_start.dual
         if l0 is None:
             l0 = _COLD
-        elif l0 is not _last_dual and not (type(l0) is _ndarray and l0.size):
+        elif not (type(l0) is _ndarray and l0.size):
             l0 = v.real_array(l0, "warm_start", shape=(6,))
-    elif warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
+    elif type(warm_start) is _ndarray and warm_start.size:
         l0 = warm_start
     elif warm_start is None:
         l0 = _COLD
@@ -655,11 +653,7 @@ def solve_optimal(
     if (
         (wrench.dtype is _F64 or wrench.dtype == _F64)
         and wrench.ndim == 1
-        and (
-            l0 is _last_dual
-            or l0 is _COLD
-            or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64))
-        )
+        and (l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64)))
     ):
         code, it, res, k = _dual_newton_unchecked(
             page[0], wrench, l0, cone_shift, max_iterations, tol
@@ -679,7 +673,6 @@ def solve_optimal(
     margins = page[2][k]
     dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
-        _last_dual = dual
         return _tuple_new(
             SolveResult,
             (

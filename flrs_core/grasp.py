@@ -389,6 +389,7 @@ class Grasp:
     """
 
     __slots__ = (
+        "_cache",  # per-grasp solver data (flrs_core.solver, flrs_core.exact), or None
         "_positions",
         "_normals",
         "_friction",
@@ -436,6 +437,7 @@ class Grasp:
         # the exact method needs none of them): see the properties below.
         self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
         self._frame = None
+        self._cache: dict | None = None
 
     # read-only views ---------------------------------------------------------------
     positions = property(

@@ -6,6 +6,7 @@ import gc
 import math
 import sys
 import types
+import weakref
 
 import numpy as np
 import pytest
@@ -479,17 +480,25 @@ def test_auto_fallback_warm_started_from_results_is_validated_once(fake_exact):
 # caching and warm-up
 # --------------------------------------------------------------------------------------
 def test_grasp_cache_follows_the_grasp_object():
+    """The kernel inputs and the Solvers solve() keeps live on the grasp (its ``_cache``)
+    and die with it: no module holds a grasp, and nothing the cache holds refers back to
+    it (no reference cycle: the grasp is freed without the cycle collector)."""
     g = Grasp(G3.positions, G3.normals, 0.4)
     r1 = solve(g, Q)
-    assert id(g) in api._PREPARED
+    prep = api._prepared(g)
+    assert api._prepared(g) is prep and g._cache["flrs_inputs"] is prep
     g2 = Grasp(G3.positions, G3.normals, 0.8)  # different friction: different answer
     r2 = solve(g2, Q * 3)
     assert not np.allclose(solve(g, Q * 3).forces, r2.forces)
     np.testing.assert_array_equal(solve(g, Q).forces, r1.forces)
-    key = id(g)
-    del g, r1
-    gc.collect()
-    assert key not in api._PREPARED or api._PREPARED[key].ref() is not None
+    solve(g, Q, method="auto", max_iterations=0)  # the exact tables and a fallback too
+    alive = weakref.ref(g)
+    gc.disable()
+    try:
+        del g, r1, prep
+        assert alive() is None
+    finally:
+        gc.enable()
 
 
 def test_warmup_returns_time():

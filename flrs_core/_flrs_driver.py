@@ -1,0 +1,459 @@
+"""FLRS as a call: options checked and packed, per-grasp kernel inputs, one kernel call
+(:mod:`flrs_core._kernel`) per wrench or batch, its output made a result.
+
+Used by :class:`flrs_core.solver.Solver`; the options are those of
+:data:`FLRS_OPTIONS` (documented at :func:`flrs_core.solve`).  The range test, the
+start and the certification follow :mod:`flrs_core.flrs` (seed chapters IV-VI,
+appendix A); ``docs/design.md`` ("One Solver object") says what is cached where.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from . import _kernel as K
+from . import _validation as v
+from . import flrs as _flrs
+from .errors import FLRSInputError
+from .grasp import Grasp
+from .result import STATUS_DTYPE, SolveResult, Status
+
+_F64 = np.dtype(np.float64)
+_SHAPE6 = (6,)
+
+#: FLRS options and their seed defaults.
+FLRS_OPTIONS = {
+    "convergence_offset": _flrs.CONVERGENCE_OFFSET,
+    "relative_offset": False,
+    "stability_offset": 0.0,
+    "max_iterations": _flrs.MAX_ITERATIONS,
+    "extrapolate": True,
+    "weighting": "fuzzy",
+    "analytic_exponent": 1,
+    "rule_base": _flrs.RULE_BASE,
+    "input_centers": _flrs.INPUT_CENTERS,
+    "output_singletons": _flrs.OUTPUT_SINGLETONS,
+    "output_areas": _flrs.OUTPUT_AREAS,
+    "apply_c_max": False,
+    "history": False,
+}
+_AUTO_ONLY = ("fallback_options",)
+
+_STATUS_OF_CODE = {
+    K.CONVERGED: Status.CONVERGED,
+    K.MAX_ITERATIONS: Status.NOT_CONVERGED,
+    K.NO_ERROR_REDUCTION: Status.NOT_CONVERGED,
+    K.NO_CONTROLLING_CONTACT: Status.NOT_CONVERGED,
+    K.WRENCH_NOT_IN_RANGE: Status.INFEASIBLE,
+    K.NON_FINITE: Status.FAILED,
+    K.NOT_CERTIFIED: Status.NOT_CONVERGED,
+}
+_STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
+
+
+# --------------------------------------------------------------------------------------
+# per-grasp cache
+# --------------------------------------------------------------------------------------
+class _Prepared:
+    __slots__ = ("geo", "rng", "m", "dummies", "no_range")
+
+    def __init__(self, grasp: Grasp):
+        m = grasp.m
+        fr = grasp.frame
+        # F0 = M Q'', rows of s = 0 are zero
+        start = _flrs.transitional_start_map(grasp)
+        geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
+        geo[:, K.GEO_POS : K.GEO_POS + 3] = fr.positions  # the grasp's frame
+        geo[:, K.GEO_NORMAL : K.GEO_NORMAL + 3] = grasp.normals
+        geo[:, K.GEO_FRAME : K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
+        geo[:, K.GEO_MU] = grasp.friction
+        geo[:, K.GEO_S] = grasp.engagement
+        geo[:, K.GEO_BIDIR] = grasp.bidirectional
+        geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
+        geo.setflags(write=False)
+        rng = np.zeros(K.RG_SIZE)
+        rng[K.RG_CENTER : K.RG_CENTER + 3] = fr.center
+        rng[K.RG_L] = fr.length
+        rng[K.RG_LINV] = 1.0 / fr.length
+        rng[K.RG_MSCALE] = fr.length / fr.size
+        # the range test: the exact solver's projector, so that both make one decision
+        pnull = exact_module().kernel_inputs(grasp).pnull
+        rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0
+        rng[K.RG_PNULL : K.RG_PNULL + 36] = pnull.reshape(36)
+        rng.setflags(write=False)
+        self.geo = geo
+        self.rng = rng
+        self.m = m
+        self.dummies = (
+            np.zeros((1, m, 3)),
+            np.zeros((1, m, 3)),
+            np.zeros((1, m, m)),
+            np.zeros((1, 4)),
+        )
+        self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
+
+
+def prepared(grasp) -> _Prepared:
+    """The FLRS kernel inputs of ``grasp``, built on first use and kept with the grasp
+    (its ``_cache`` slot: they die with it)."""
+    try:
+        cache = grasp._cache
+    except AttributeError:
+        raise FLRSInputError(
+            "grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}"
+        ) from None
+    if cache is not None:
+        p = cache.get("flrs_inputs")
+        if p is not None:
+            return p
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    p = _Prepared(grasp)
+    if grasp._cache is None:
+        grasp._cache = {}
+    grasp._cache["flrs_inputs"] = p
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# options
+# --------------------------------------------------------------------------------------
+class _Params(NamedTuple):
+    fpar: np.ndarray
+    ipar: np.ndarray
+    history: bool
+    max_iterations: int
+
+
+def _pack(opts) -> _Params:
+    fpar = np.empty(K.FP_SIZE)
+    fpar[K.FP_DX] = opts["convergence_offset"]
+    fpar[K.FP_FC] = opts["stability_offset"]
+    fpar[K.FP_CENTERS : K.FP_CENTERS + 7] = opts["input_centers"]
+    fpar[K.FP_SINGLETONS : K.FP_SINGLETONS + 7] = opts["output_singletons"]
+    fpar[K.FP_AREAS : K.FP_AREAS + 7] = opts["output_areas"]
+    fpar[K.FP_RULES : K.FP_RULES + 49] = np.asarray(opts["rule_base"], dtype=np.float64).reshape(49)
+    ipar = np.zeros(K.IP_SIZE, dtype=np.int64)  # every slot defined, even a new one
+    ipar[K.IP_MAXIT] = opts["max_iterations"]
+    ipar[K.IP_EXTRAP] = int(opts["extrapolate"])
+    ipar[K.IP_WEIGHTING] = 0 if opts["weighting"] == "fuzzy" else 1
+    ipar[K.IP_EXPONENT] = opts["analytic_exponent"]
+    ipar[K.IP_CMAX] = int(opts["apply_c_max"])
+    ipar[K.IP_HISTORY] = int(opts["history"])
+    ipar[K.IP_RELATIVE] = int(opts["relative_offset"])
+    ipar[K.IP_NO_RANGE] = 0  # the range test on (see _without_range_test)
+    fpar.setflags(write=False)
+    ipar.setflags(write=False)
+    return _Params(fpar, ipar, bool(opts["history"]), int(opts["max_iterations"]))
+
+
+def _validate_flrs_options(options: dict, allowed_extra=()) -> dict:
+    opts = dict(FLRS_OPTIONS)
+    preset = options.get("rule_base")
+    if isinstance(preset, str):  # a named preset (rule_bases): its sets unless given explicitly
+        from .rule_bases import preset as _preset
+
+        p = _preset(preset)
+        options = {
+            "input_centers": p.input_centers,
+            "output_singletons": p.output_singletons,
+            **options,
+            "rule_base": p.rule_base,
+        }
+    for name, value in options.items():
+        if name not in FLRS_OPTIONS:
+            if name in allowed_extra:
+                continue
+            valid = ", ".join(list(FLRS_OPTIONS) + list(allowed_extra))
+            raise FLRSInputError(name, f"unknown option for method 'flrs'; valid options: {valid}")
+        if name == "convergence_offset" and isinstance(value, str):
+            raise FLRSInputError(name, f"expected a float >= 0 or 'auto', got {value!r}")
+        if name in ("convergence_offset", "stability_offset"):
+            value = v.real_scalar(value, name, low=0.0, high=v.MAGNITUDE_LIMIT)
+        elif name == "max_iterations":
+            value = v.integer(value, name, low=0, high=1_000_000)
+        elif name in ("extrapolate", "apply_c_max", "history", "relative_offset"):
+            value = v.boolean(value, name)
+        elif name == "weighting":
+            if not isinstance(value, str) or value not in ("fuzzy", "analytic"):
+                raise FLRSInputError(name, f"expected 'fuzzy' or 'analytic', got {value!r}")
+        elif name == "analytic_exponent":
+            value = v.integer(value, name, low=1, high=99)
+            if value % 2 == 0:
+                raise FLRSInputError(name, f"must be a positive odd integer (eq. A.7), got {value}")
+        elif name == "rule_base":
+            arr = v.real_array(value, name, shape=(7, 7))
+            if np.any(arr != np.round(arr)) or np.any((arr < 1) | (arr > 7)):
+                raise FLRSInputError(name, "expected integers 1..7 (output set numbers)")
+            value = arr.astype(np.int64)
+        elif name == "input_centers":
+            arr = v.real_array(value, name, shape=(7,))
+            if np.any(np.diff(arr) <= 0.0):
+                raise FLRSInputError(name, f"must be strictly increasing, got {arr}")
+            value = arr
+        elif name == "output_singletons":
+            value = v.real_array(value, name, shape=(7,))
+        elif name == "output_areas":
+            arr = v.real_array(value, name, shape=(7,))
+            if np.any(arr <= 0.0):
+                raise FLRSInputError(name, f"must be > 0, got {arr}")
+            value = arr
+        opts[name] = value
+    return opts
+
+
+DEFAULT_PARAMS = _pack(FLRS_OPTIONS)
+
+
+def params(options: dict) -> _Params:
+    """Checked and packed FLRS ``options`` (names of :data:`FLRS_OPTIONS`)."""
+    if not options:
+        return DEFAULT_PARAMS
+    return _pack(_validate_flrs_options(options))
+
+
+# --------------------------------------------------------------------------------------
+# wrench
+# --------------------------------------------------------------------------------------
+def checked_wrench(wrench) -> np.ndarray:
+    if (
+        type(wrench) is np.ndarray
+        and (wrench.dtype is _F64 or wrench.dtype == _F64)
+        and wrench.shape == _SHAPE6
+        and wrench.flags.c_contiguous
+        and wrench.flags.writeable
+    ):
+        return wrench  # finiteness and magnitude are checked by the kernel
+    return v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
+
+
+def checked_wrenches(wrenches) -> np.ndarray:
+    arr = v.real_array(wrenches, "wrenches", ndim=2, limit=v.MAGNITUDE_LIMIT)
+    if arr.shape[1] != 6:
+        raise FLRSInputError("wrenches", f"expected shape (k, 6), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def _bad_wrench(Q, name="wrench"):
+    bad = np.argwhere(~np.isfinite(Q))
+    if bad.size:
+        return FLRSInputError(
+            name, f"must be finite; non-finite value at index {tuple(int(b) for b in bad[0])}"
+        )
+    try:
+        v.check_limit(Q, name)
+    except FLRSInputError as exc:
+        return exc
+    return FLRSInputError(name, "rejected by the solver kernel")  # pragma: no cover
+
+
+def _good_wrench(Q) -> bool:
+    return bool(np.all(np.abs(Q) <= v.MAGNITUDE_LIMIT))  # False for NaN too
+
+
+# --------------------------------------------------------------------------------------
+# messages
+# --------------------------------------------------------------------------------------
+def _message(code: int, it: int, margins: np.ndarray, residual: float, outside: float = 0.0) -> str:
+    if code == K.CONVERGED:
+        return f"converged after {it} iterations"
+    worst = int(np.argmin(margins))
+    if code == K.MAX_ITERATIONS:
+        return (
+            f"not converged: iteration limit ({it}) reached; contact {worst} outside its "
+            f"cone by {-margins[worst]:.3g} N"
+            if margins[worst] < 0
+            else f"not converged: iteration limit ({it}) reached before the stop test passed"
+        )
+    if code == K.NO_ERROR_REDUCTION:
+        return (
+            f"not converged: stalled at iteration {it}, no internal force can reduce any contact "
+            f"error (all er_dot are zero)"
+        )
+    if code == K.NO_CONTROLLING_CONTACT:
+        return (
+            f"not converged: stalled at iteration {it}, no contact's error is reduced by the "
+            f"internal force increment (no positive dF . error)"
+        )
+    if code == K.WRENCH_NOT_IN_RANGE:
+        return (
+            f"infeasible: the wrench is outside the range of the engaged contacts' grasp "
+            f"matrix ({outside:.3g} of it, normalized); no contact forces can produce it"
+        )
+    if code == K.NON_FINITE:
+        return f"failed: the FLRS iteration overflowed at iteration {it}"
+    return (
+        f"not converged: stop test passed after {it} iterations but the forces fail the "
+        f"certification (residual {residual:.3g}, worst margin {margins[worst]:.3g} N)"
+    )
+
+
+def _readonly(a):
+    a.setflags(write=False)
+    return a
+
+
+def _range_verdict(grasp, Q):
+    """The one feasibility decision for a wrench the FLRS kernel found outside the range
+    of the engaged contacts' grasp matrix: the exact solver's, on the same range test
+    (its projector, in the grasp's frame) and the same certificate standard
+    (:func:`flrs_core.exact.certificate_quality`).  Returns its certificate (6,) when it
+    proves the wrench infeasible, else None (the wrench is within rounding of the range,
+    or no certificate passes: FLRS then iterates and certifies as usual, and never calls
+    infeasible what the exact solver solves)."""
+    r = exact_module().solve_optimal(grasp, Q)
+    return r.certificate if r.status is Status.INFEASIBLE else None
+
+
+def _without_range_test(prep, params: _Params) -> _Params:
+    key = params.ipar.tobytes()
+    p = prep.no_range.get(key)
+    if p is None:
+        ipar = params.ipar.copy()
+        ipar[K.IP_NO_RANGE] = 1
+        ipar.setflags(write=False)
+        p = prep.no_range[key] = params._replace(ipar=ipar)
+    return p
+
+
+# --------------------------------------------------------------------------------------
+# FLRS
+# --------------------------------------------------------------------------------------
+def _history_bytes(n: int, m: int) -> int:
+    """Memory [bytes] of the history arrays of n iterations at m contacts."""
+    return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
+
+
+def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> SolveResult:
+    """One FLRS solve of the checked wrench ``Q`` (float64 (6,); its finiteness and the
+    1e50 limit are checked by the kernel) on ``grasp`` with inputs ``prep``."""
+    if params.history:
+        n = params.max_iterations
+        m = prep.m
+        need = _history_bytes(n, m)
+        if need > v.HISTORY_BYTES_LIMIT:
+            raise FLRSInputError(
+                "history",
+                f"history=True with max_iterations={n} at {m} contacts needs "
+                f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
+                f"limit; lower max_iterations or drop history",
+            )
+        hF = np.zeros((n + 1, m, 3))
+        hE = np.zeros((n + 1, m, 3))
+        hW = np.zeros((max(n, 1), m, m))
+        hS = np.zeros((max(n, 1), 4))
+    else:
+        hF, hE, hW, hS = prep.dummies
+    F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS)
+    code = int(info[0])
+    if code == K.BAD_WRENCH:
+        raise _bad_wrench(Q)
+    cert = None
+    if code == K.WRENCH_NOT_IN_RANGE:
+        cert = _range_verdict(grasp, Q)
+        if cert is None:  # not proved infeasible: iterate after all
+            params = _without_range_test(prep, params)
+            F, margin, info = K.flrs_solve(
+                Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS
+            )
+            code = int(info[0])
+    it = int(info[1])
+    residual = float(info[2])
+    cmax = float(info[3])
+    history = None
+    if params.history:
+        history = {
+            "forces": _readonly(hF[: it + 1].copy()),
+            "errors": _readonly(hE[: it + 1].copy()),
+            "controlling": _readonly(hS[:it, K.HS_L].astype(np.int64)),
+            "steps": _readonly(hS[:it, K.HS_K].copy()),
+            "c_max": _readonly(hS[:it, K.HS_CMAX].copy()),
+            "extrapolated": _readonly(hS[:it, K.HS_EXTRAP] != 0.0),
+            "weights": _readonly(hW[:it].copy()),
+        }
+    F.setflags(write=False)
+    margin.setflags(write=False)
+    if code == K.CONVERGED:
+        msg = f"converged after {it} iterations"
+    else:
+        msg = _message(code, it, margin, residual, float(info[5]))
+    return SolveResult(
+        F,
+        _STATUS_LIST[code],
+        msg,
+        "flrs",
+        it,
+        residual,
+        margin,
+        requested,
+        cert if code == K.WRENCH_NOT_IN_RANGE else None,
+        None if cmax != cmax else cmax,
+        0,
+        history,
+    )
+
+
+def exact_module():
+    mod = sys.modules.get("flrs_core.exact")  # (a dict lookup; importlib costs ~0.5 us)
+    if mod is not None:
+        return mod
+    try:
+        mod = importlib.import_module("flrs_core.exact")
+    except ModuleNotFoundError as exc:  # pragma: no cover - depends on the other module
+        if exc.name != "flrs_core.exact":
+            raise
+        raise NotImplementedError(
+            "flrs_core.exact is not available; methods 'optimal', 'clarabel' "
+            "and the 'auto' fallback need it"
+        ) from None
+    return mod
+
+
+_KEYWORDS: dict = {}
+
+
+def auto_offset(grasp, options: dict) -> dict:
+    """``convergence_offset="auto"``: dX from the grasp's friction by the law fitted in
+    ``flrs-study offset-friction`` (:func:`flrs_core.rule_bases.auto_convergence_offset`)."""
+    if options["convergence_offset"] != "auto":
+        raise FLRSInputError(
+            "convergence_offset",
+            f"expected a float >= 0 or 'auto', got {options['convergence_offset']!r}",
+        )
+    if not isinstance(grasp, Grasp):
+        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+    from .rule_bases import auto_convergence_offset
+
+    relative = v.boolean(options.get("relative_offset", False), "relative_offset")
+    dx = auto_convergence_offset(grasp, options.get("rule_base", "seed"), relative)
+    return {**options, "convergence_offset": dx}
+
+
+_STATUS_STRINGS = np.array([s.value for s in _STATUS_LIST], dtype=STATUS_DTYPE)
+
+
+def batch_flrs(prep: _Prepared, Qs, params: _Params):
+    """The FLRS kernel over the checked wrenches ``Qs`` (k, 6): ``(Fs, codes, its,
+    residuals, margins, messages, c_max)``."""
+    if params.history:
+        raise FLRSInputError("history", "history=True is not supported by solve_batch; use solve")
+    hF, hE, hW, hS = prep.dummies
+    Fs, margins, infos = K.flrs_batch(
+        Qs, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS
+    )
+    codes = infos[:, 0].astype(np.int64)
+    if np.any(codes == K.BAD_WRENCH):  # pragma: no cover - _wrenches already checked
+        raise _bad_wrench(Qs, "wrenches")
+    its = infos[:, 1].astype(np.int64)
+    messages = tuple(
+        f"converged after {it} iterations" if c == 0 else _message(c, it, mg, res, out)
+        for c, it, mg, res, out in zip(
+            codes.tolist(), its.tolist(), margins, infos[:, 2].tolist(), infos[:, 5].tolist()
+        )
+    )
+    return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()
