@@ -463,9 +463,23 @@ def _key(method, options: dict):
     return tuple(parts)
 
 
+#: The Solvers of ``"optimal"`` and ``"clarabel"`` without options (grasp-independent).
+_EXACT_DEFAULTS: dict[str, Solver] = {}
+
+
 def cached_solver(grasp, method, options: dict) -> Solver:
     """The Solver :func:`flrs_core.solve` uses for ``(grasp, method, options)``, kept on
     the grasp (at most ``SOLVERS_PER_GRASP``): the options are checked once per set."""
+    if (not options and (method == "optimal" or method == "clarabel")) or (
+        method == "optimal" and len(options) == 1 and "warm_start" in options
+    ):
+        # Nothing of these depends on the grasp (the exact solver keeps its tables on the
+        # grasp itself): one Solver per method serves every grasp, so that contacts that
+        # move every tick (a new grasp per call) set nothing up.
+        s = _EXACT_DEFAULTS.get(method)
+        if s is None or s._mod is not sys.modules.get("flrs_core.exact"):
+            s = _EXACT_DEFAULTS[method] = Solver._shared(grasp, method, {})
+        return s
     try:
         cache = grasp._cache
     except AttributeError:

@@ -199,3 +199,18 @@ def test_bench_many_prints_its_table_and_floors():
     verdicts = _floor_verdicts(text)
     for name in BENCH_MANY_FLOORS:
         assert any(key.startswith(name) for key in verdicts), (name, verdicts)
+
+
+@pytest.mark.timeout(300)
+def test_bench_solver_prints_its_table():
+    text = _run("bench_solver.py", "--rounds", "1").stdout
+    rows = [
+        line
+        for line in text.splitlines()
+        if line.count("|") == 4 and line.split("|")[0].strip() in ("flrs", "auto", "optimal")
+    ]
+    assert len(rows) == 9, text
+    for line in rows:
+        # solve() med/p99, Solver.solve med/p99, ratio
+        assert len(NUMBER.findall(line.split("|", 2)[2])) == 5, line
+    assert list(_floor_verdicts(text)) == ["Solver.solve median <= 1.05 x solve() at every row"]

@@ -279,7 +279,7 @@ def test_solve_keeps_one_solver_per_option_set_on_the_grasp():
     for _ in range(3):
         solve(g, Q)
         solve(g, Q, max_iterations=5)
-        solve(g, Q, method="optimal", warm_start=np.zeros(6))
+        solve(g, Q, method="optimal", cone_shift=0.01, warm_start=np.zeros(6))
     solvers = [x for x in g._cache.values() if isinstance(x, Solver)]
     assert len(solvers) == 3
     for k in range(flrs_core.solver.SOLVERS_PER_GRASP + 5):
