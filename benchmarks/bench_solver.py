@@ -32,27 +32,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import flrs_core
 from flrs_core import SEED_GRASPS, Solver, solve
 from flrs_core.random_grasps import random_instances
-from flrs_core.studies.common import cpu_model
+from flrs_core.studies.common import cpu_model, planar_wrenches
+from flrs_core.studies.peers import pin_one_core
 
 ROUNDS = 5
 REPEATS = 20  # x 72 wrenches (flrs, auto) per round
 STEPS = 400  # warm chain length (optimal) per round
 FLOOR_RATIO = 1.05
-
-
-def pin_one_core() -> str:
-    try:
-        cpus = sorted(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpus[-1]})
-        return f"pinned to cpu {cpus[-1]}"
-    except (AttributeError, OSError) as exc:
-        return f"not pinned ({exc})"
-
-
-def planar_wrenches() -> np.ndarray:
-    return np.array(
-        [[math.cos(i * math.pi / 36), math.sin(i * math.pi / 36), 0, 0, 0, 0] for i in range(1, 73)]
-    )
 
 
 def rotating(Q0, steps) -> list[np.ndarray]:
@@ -121,7 +107,8 @@ def main(argv=None) -> int:
     ap.add_argument("--strict", action="store_true", help="exit 1 when the floor is missed")
     args = ap.parse_args(argv)
     rounds = max(1, args.rounds)
-    pin = pin_one_core()
+    before = pin_one_core()
+    pin = "not pinned" if before is None else f"pinned to cpu {max(before)}"
     warm = flrs_core.warmup()
     print(f"machine : {platform.platform()}, Python {platform.python_version()}")
     print(

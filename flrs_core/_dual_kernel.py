@@ -72,6 +72,8 @@ from numba import types as nb_types
 from numba.extending import intrinsic
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
+from .constants import RANGE_RTOL as NULL_TOL
+from .constants import RANK_RTOL
 
 __all__ = [
     "CONTACT_CONE",
@@ -138,8 +140,8 @@ STAGE_ITERATIONS = 8
 STAGE_TOL = 1e-9
 #: A residual counts as stalled (infeasibility suspected) unless it shrank by this.
 STALL_RATIO = 0.25
-#: Relative size above which a wrench component outside range(W) is not rounding.
-NULL_TOL = 1e-10
+# NULL_TOL (constants.RANGE_RTOL): relative size above which a wrench component outside
+# range(W) is not rounding.
 #: A trial point is evaluated without the Hessian when ||grad g|| <= GRAD_ONLY fscale at
 #: the current point (plain Newton): quadratic convergence makes it the last one.
 GRAD_ONLY = 1e-6
@@ -1287,8 +1289,8 @@ def model_size(m):
 
 #: The smallest normal double.
 TINY = float(np.finfo(np.float64).tiny)
-#: Relative singular value below which a direction of W counts as unreachable.
-RANK_RTOL = 1e-10
+# RANK_RTOL (flrs_core.constants): relative singular value below which a direction of W
+# counts as unreachable.
 
 
 @njit(cache=True, error_model="numpy")

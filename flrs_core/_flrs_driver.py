@@ -18,6 +18,7 @@ import numpy as np
 from . import _kernel as K
 from . import _validation as v
 from . import flrs as _flrs
+from ._grasp_cache import grasp_cache
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .result import STATUS_DTYPE, SolveResult, Status
@@ -101,22 +102,10 @@ class _Prepared:
 def prepared(grasp) -> _Prepared:
     """The FLRS kernel inputs of ``grasp``, built on first use and kept with the grasp
     (its ``_cache`` slot: they die with it)."""
-    try:
-        cache = grasp._cache
-    except AttributeError:
-        raise FLRSInputError(
-            "grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}"
-        ) from None
-    if cache is not None:
-        p = cache.get("flrs_inputs")
-        if p is not None:
-            return p
-    if not isinstance(grasp, Grasp):
-        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    p = _Prepared(grasp)
-    if grasp._cache is None:
-        grasp._cache = {}
-    grasp._cache["flrs_inputs"] = p
+    cache = grasp_cache(grasp)
+    p = cache.get("flrs_inputs")
+    if p is None:
+        p = cache["flrs_inputs"] = _Prepared(grasp)
     return p
 
 

@@ -11,7 +11,7 @@ inf/nan like numpy instead of raising ``ZeroDivisionError`` from inside the kern
 iteration then ends as ``NON_FINITE`` (or fails the final certification), never as a
 false ``CONVERGED``.
 
-Packed inputs (built once per grasp / per option set by :mod:`flrs_core.api`)
+Packed inputs (built once per grasp / per option set by :mod:`flrs_core._flrs_driver`)
 -------------------------------------------------------------------------------
 Positions and wrenches are those of the grasp's own frame (:mod:`flrs_core.frame`):
 the kernel takes the wrench in the object frame and moves it there first (moments about
@@ -56,6 +56,8 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._dual_kernel import frame_wrench
+from .constants import CONE_ATOL, ER_DOT_NOISE, RANGE_RTOL, WEIGHT_NOISE, WRENCH_RTOL
+from .constants import MAGNITUDE_LIMIT as WRENCH_LIMIT
 
 # layout of geo rows
 GEO_POS, GEO_NORMAL, GEO_FRAME, GEO_MU, GEO_S, GEO_BIDIR, GEO_START, GEO_E = (
@@ -98,18 +100,10 @@ NON_FINITE = 5  # the iteration overflowed
 NOT_CERTIFIED = 6  # stop test passed but the certify() criteria did not
 BAD_WRENCH = 7  # non-finite wrench (raised as FLRSInputError)
 
-#: result.WRENCH_RTOL and result.CONE_ATOL (kept equal; a test checks it)
-WRENCH_RTOL = 1e-9
-CONE_ATOL = 1e-9
-#: flrs.RANGE_RTOL and the exact solver's NULL_TOL (a test checks they agree)
-RANGE_RTOL = 1e-10
-#: _validation.MAGNITUDE_LIMIT: largest |Q_c| accepted (a test checks they agree)
-WRENCH_LIMIT = 1e50
+# WRENCH_RTOL, CONE_ATOL, RANGE_RTOL, WEIGHT_NOISE, ER_DOT_NOISE and WRENCH_LIMIT
+# (= MAGNITUDE_LIMIT, the largest |Q_c| accepted) come from flrs_core.constants.
 TINY = np.finfo(np.float64).tiny
 EPS = np.finfo(np.float64).eps
-#: flrs.WEIGHT_NOISE and flrs.ER_DOT_NOISE (a test checks they agree)
-WEIGHT_NOISE = 1e-12
-ER_DOT_NOISE = 1e-12
 #: Tie tolerance of the controlling contact (step 7): a contact replaces the best so far
 #: only if its ``dF_i . er_i`` exceeds the best's by more than TIE_RTOL relative, so that
 #: mirror contacts of a symmetric grasp, whose products tie up to rounding, go to the

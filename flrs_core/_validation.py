@@ -6,17 +6,9 @@ import numbers
 
 import numpy as np
 
+from .constants import HISTORY_BYTES_LIMIT as HISTORY_BYTES_LIMIT  # (re-exported)
+from .constants import MAGNITUDE_LIMIT
 from .errors import FLRSInputError
-
-#: Largest magnitude accepted for coordinates [m], wrench components [N, N m], friction
-#: coefficients and every option that is a force the solvers add to the answer
-#: (``cone_shift``, ``convergence_offset``, ``stability_offset`` [N]).  Far beyond
-#: anything physical; it keeps squared norms and cross products (about LIMIT**2 * 1e30 at
-#: worst) finite, so that no solver overflows.
-MAGNITUDE_LIMIT = 1e50
-#: Largest memory [bytes] an option may ask for (``history=True`` keeps every iterate:
-#: about ``8 (6 m + m^2)`` bytes per iteration for m contacts).
-HISTORY_BYTES_LIMIT = 256 * 2**20
 
 
 def _describe(value) -> str:

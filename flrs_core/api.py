@@ -119,7 +119,11 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
     s = cached_solver(grasp, method, options)
-    return s._run(s, grasp, wrench, _exact_start(method, options) if options else None)
+    if not options:
+        return s._run(s, grasp, wrench, None)
+    if method == "optimal":
+        return s._run(s, grasp, wrench, options.get("warm_start"))
+    return s._run(s, grasp, wrench, _exact_start(method, options))
 
 
 def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:

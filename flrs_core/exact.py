@@ -55,18 +55,18 @@ Warm start: every result of :func:`solve_optimal` answered by the kernel carries
 dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
 ``warm_start`` of the next solve.
 
-Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
-it); ndarray inputs go straight to the kernel, compiled for one signature (float64 1-d
-arrays of any layout, read-only or not), which checks their length and finiteness;
-anything else is checked and converted first.  A warm start equal to the dual of the
-previous solve on the same grasp (the control-loop case) reuses that solve's last
-evaluation, saving one pass over the contacts; the answer meets the same criteria.
-The kernel writes each answer into a result slot of its own in a per-grasp page
-(:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with each new page up
-to about 64 KB, so that a grasp solved a few times stays small), and the result's
-arrays are read-only views of that slot: no allocation per solve (but one per page).  A
-slot is never written again, so results stay valid for as long as they are kept; a
-kept result keeps its page alive.
+Speed: the per-grasp kernel inputs are kept with the grasp (its ``_cache`` slot; a
+:class:`flrs_core.Solver` has its own); ndarray inputs go straight to the kernel,
+compiled for one signature (float64 1-d arrays of any layout, read-only or not), which
+checks their length and finiteness; anything else is checked and converted first. A warm
+start equal to the dual of the previous solve on the same grasp (the control-loop case)
+reuses that solve's last evaluation, saving one pass over the contacts; the answer meets
+the same criteria. The kernel writes each answer into a result slot of its own in a
+per-grasp page (:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with
+each new page up to about 64 KB, so that a grasp solved a few times stays small), and
+the result's arrays are read-only views of that slot: no allocation per solve (but one
+per page). A slot is never written again, so results stay valid for as long as they are
+kept; a kept result keeps its page alive.
 The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
 0.2 s).
 
@@ -88,6 +88,10 @@ import scipy.sparse as sp
 
 from . import _dual_kernel as kern
 from . import _validation as v
+from . import constants as _constants
+from ._grasp_cache import grasp_cache
+from .constants import CERTIFICATE_TOL, DEFAULT_TOL
+from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .grasp import _grasp_matrix as grasp_matrix
@@ -119,17 +123,13 @@ __all__ = [
     "SEED_CONE_SHIFT",
 ]
 
-#: Relative dual-gradient target ``||W F - Q|| <= tol max(||Q||, ||F||)`` of the kernel.
-DEFAULT_TOL = 1e-12
-#: A certificate d is accepted when ``v * force_scale <= CERTIFICATE_TOL * gamma``
-#: (see :func:`certificate_quality`): any admissible assignment would need forces
-#: above ``force_scale / CERTIFICATE_TOL``.
-CERTIFICATE_TOL = 1e-9
+# DEFAULT_TOL (the kernel's relative dual-gradient target ``||W F - Q|| <= tol
+# max(||Q||, ||F||)``), CERTIFICATE_TOL (a certificate d is accepted when ``v *
+# force_scale <= CERTIFICATE_TOL * gamma``, :func:`certificate_quality`),
+# OPTIMALITY_RTOL (:func:`optimality_gap`) and NULL_TOL (= RANGE_RTOL: a wrench component
+# outside range(W) above it is not rounding) are those of flrs_core.constants.
 #: The seed's convergence offset dX [N] ("practical Nakamura").
 SEED_CONE_SHIFT = 0.05
-#: Relative tolerance below which a wrench component outside range(W) is rounding (the
-#: kernel's).
-NULL_TOL = kern.NULL_TOL
 #: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
 #: objective to entries >= 1 (beyond: entries <= 1, see there).
 CLARABEL_WEIGHT_SPAN = 1e4
@@ -224,7 +224,7 @@ def _dual_newton_unchecked(*args):
 
 
 def kernel_inputs(grasp: Grasp) -> _GraspData:
-    """Per-grasp inputs of the kernel, cached per grasp object.
+    """Per-grasp inputs of the kernel, built once and kept with the grasp (``_cache``).
 
     Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
     ``n``, ``mu``, kind, engagement ``s``), ``winv`` (m,) default inverse weights
@@ -233,14 +233,10 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
     ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
-    try:
-        cache = grasp._cache  # (a Grasp's slot: these tables die with it)
-    except AttributeError:
-        cache = None
-    if cache is not None:
-        data = cache.get("exact_tables")
-        if data is not None:
-            return data
+    cache = grasp_cache(grasp)  # (a Grasp's slot: these tables die with it)
+    data = cache.get("exact_tables")
+    if data is not None:
+        return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     geo, winv, pnull, U, rank, model = kern.grasp_tables(
@@ -279,9 +275,7 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.upage = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
-    if grasp._cache is None:
-        grasp._cache = {}
-    grasp._cache["exact_tables"] = data
+    cache["exact_tables"] = data
     return data
 
 
@@ -432,7 +426,7 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 #: ``p(F)`` (rounding of the comparison included): every admissible assignment has
 #: ``p >= g(l)`` (weak duality), so the weighted norm is then within OPTIMALITY_RTOL / 2
 #: of the minimum (relative).  See :func:`optimality_gap`.
-OPTIMALITY_RTOL = 1e-8
+OPTIMALITY_RTOL = _constants.OPTIMALITY_RTOL
 
 
 def _dual_forces(data, winv, c, ln):
@@ -1152,129 +1146,144 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     c = _check_shift(cone_shift)
     winv = _inverse_weights(data, weights)
     prob = clarabel_problem(grasp)
-    m = data.m
-    fscale0 = _force_scale(data, Q, c)
-    zero = np.zeros((m, 3))
-
-    def result(F, status, msg, it, cert=None, dual=None, verified=False):
-        F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
-        _, res, marg, _ = certify(grasp, Q, F)
-        return OptimalResult(
-            _readonly(F),
-            status,
-            msg,
-            "clarabel",
-            it,
-            float(res),
-            _readonly(np.asarray(marg, dtype=np.float64)),
-            "clarabel",
-            None if cert is None else _readonly(cert),
-            None,
-            0,
-            None,
-            None if dual is None else _readonly(dual),
-            bool(verified),
-        )
-
+    zero = np.zeros((data.m, 3))
     Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
-    null = Qn - prob.basis @ (prob.basis.T @ Qn)
-    nn = float(np.linalg.norm(null))
-    if nn > NULL_TOL * fscale0:
-        d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
-        d /= np.linalg.norm(d)
-        ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
-        if ok:
-            return result(
-                zero,
-                Status.INFEASIBLE,
-                f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
-                "range of the grasp matrix",
-                0,
-                d,
-            )
-    if prob.n == 0:
-        return result(
-            zero, Status.CONVERGED if not np.any(Q) else Status.FAILED, "no engaged contacts", 0
+    outside = _outside_range(grasp, data, prob, Q, Qn, c)
+    if outside is not None:
+        d, nn = outside
+        msg = (
+            f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the range of "
+            "the grasp matrix"
         )
+        return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, 0, d)
+    if prob.n == 0:
+        st = Status.CONVERGED if not np.any(Q) else Status.FAILED
+        return _clarabel_result(grasp, Q, zero, st, "no engaged contacts", 0)
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
     sigma = max(float(np.max(np.abs(Qn))), c)
     sigma = sigma if sigma > 0.0 else 1.0
-    b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
-    eng = prob.engaged_index
-    alpha = 1.0  # P = diag(w_i) / alpha
-    if weights is None and np.all(winv[eng] == 1.0):
-        if prob.solver is None:
-            prob.solver = _clarabel_solver(prob.P, prob)
-        solver = prob.solver
-        solver.update(b=b)
-    else:
-        # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
-        # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
-        # 1e24) P = diag(w_i) / max_i w_i, entries in (0, 1]: the heaviest contact sets the
-        # scale and the cheap ones get weights next to 0, rather than the heavy ones
-        # weights of up to 1e24, which stall the interior point (its KKT system and the
-        # multiplier of W F = Q grow with the largest entry of P).
-        pw = 1.0 / winv[eng]
-        span = float(np.max(pw) / np.min(pw))
-        alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
-        pw = pw / alpha
-        P = sp.diags(np.repeat(pw, 3), format="csc")
-        solver = _clarabel_solver(P, prob)
-        solver.update(b=b)
+    solver, alpha = _clarabel_objective(prob, winv, weights)
+    solver.update(b=_clarabel_b(prob, grasp, Qn / sigma, c / sigma))
     sol = solver.solve()
     status = str(sol.status)
     it = int(sol.iterations)
     if status in ("Solved", "AlmostSolved"):
-        x = sigma * np.asarray(sol.x)
-        F = np.zeros((m, 3))
-        Fe = x.reshape(-1, 3)
-        corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
-        dual = _clarabel_dual(data, prob, sol, alpha * sigma)
-        F[eng] = Fe + corr.reshape(-1, 3)
-        valid, _, _, reason = certify(grasp, Q, F)
-        if not valid:
-            # The polish may push a contact on the cone boundary out by rounding: try raw.
-            F[eng] = Fe
-            valid, _, _, _ = certify(grasp, Q, F)
-        if not valid:
-            return result(
-                F,
-                Status.NOT_CONVERGED,
-                f"clarabel: {status}, but the forces fail certification ({reason})",
-                it,
-                None,
-                dual,
-            )
-        verified, gap = _optimality(data, winv, c, Q, F, dual)
-        msg = (
-            f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
-            "(duality gap of its multiplier)"
-            if verified
-            else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
-            f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
-        )
-        return result(F, Status.CONVERGED, msg, it, None, dual, verified)
+        return _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
-        z = np.asarray(sol.z)
-        d = kern.dual_from_frame(
-            data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
-        )
-        dn = float(np.linalg.norm(d))
-        if dn > 0.0:
-            d = d / dn
-            ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
-            if ok:
-                return result(
-                    zero,
-                    Status.INFEASIBLE,
-                    f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
-                    f"admissible assignment with ||F - C|| < {bound:.3g} N)",
-                    it,
-                    d,
-                )
-        return result(
-            zero, Status.FAILED, f"clarabel: {status}, but its certificate does not verify", it
-        )
-    return result(zero, Status.FAILED, f"clarabel: {status}", it)
+        return _clarabel_infeasible(grasp, data, prob, Q, c, sol)
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, f"clarabel: {status}", it)
+
+
+def _clarabel_result(grasp, Q, F, status, msg, it, cert=None, dual=None, verified=False):
+    """The OptimalResult of a Clarabel answer: forces ``F`` (m, 3) [N], their residual and
+    margins for ``Q`` (:func:`flrs_core.result.certify`)."""
+    F = np.ascontiguousarray(F, dtype=np.float64).reshape(grasp.m, 3)
+    _, res, marg, _ = certify(grasp, Q, F)
+    return OptimalResult(
+        _readonly(F),
+        status,
+        msg,
+        "clarabel",
+        it,
+        float(res),
+        _readonly(np.asarray(marg, dtype=np.float64)),
+        "clarabel",
+        None if cert is None else _readonly(cert),
+        None,
+        0,
+        None,
+        None if dual is None else _readonly(dual),
+        bool(verified),
+    )
+
+
+def _outside_range(grasp, data, prob, Q, Qn, c):
+    """``(d, size)`` when the wrench ``Qn`` (grasp's frame) has a component of relative
+    size above ``NULL_TOL`` outside range(W_e) whose direction ``d`` (object frame, unit)
+    :func:`certificate_quality` accepts; else None."""
+    null = Qn - prob.basis @ (prob.basis.T @ Qn)
+    nn = float(np.linalg.norm(null))
+    if nn <= NULL_TOL * _force_scale(data, Q, c):
+        return None
+    d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+    d /= np.linalg.norm(d)
+    ok, _, _, _ = certificate_quality(grasp, Q, d, c)
+    return (d, nn) if ok else None
+
+
+def _clarabel_objective(prob, winv, weights):
+    """``(solver, alpha)``: a Clarabel solver of ``prob`` with the objective ``P =
+    diag(w_i) / alpha`` of the engaged contacts' weights (the cached solver for unit
+    weights, ``alpha = 1``).
+
+    ``alpha = min_i w_i`` (entries >= 1) while the weights span at most
+    ``CLARABEL_WEIGHT_SPAN``; beyond (engagement ratios below 1e-3, down to 1e-12: up to
+    1e24) ``alpha = max_i w_i``, entries in (0, 1]: the heaviest contact sets the scale and
+    the cheap ones get weights next to 0, rather than the heavy ones weights of up to
+    1e24, which stall the interior point (its KKT system and the multiplier of W F = Q
+    grow with the largest entry of P)."""
+    eng = prob.engaged_index
+    if weights is None and np.all(winv[eng] == 1.0):
+        if prob.solver is None:
+            prob.solver = _clarabel_solver(prob.P, prob)
+        return prob.solver, 1.0
+    pw = 1.0 / winv[eng]
+    span = float(np.max(pw) / np.min(pw))
+    alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+    pw = pw / alpha
+    return _clarabel_solver(sp.diags(np.repeat(pw, 3), format="csc"), prob), alpha
+
+
+def _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha):
+    """Clarabel's forces scaled back by ``sigma``, polished (the least-norm correction
+    ``W_e^+ (Q - W F)``, else raw when the polish pushes a contact on its cone boundary
+    out by rounding), certified, and shown optimal or not by its multiplier."""
+    status, it = str(sol.status), int(sol.iterations)
+    eng = prob.engaged_index
+    x = sigma * np.asarray(sol.x)
+    F = np.zeros((data.m, 3))
+    Fe = x.reshape(-1, 3)
+    corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
+    dual = _clarabel_dual(data, prob, sol, alpha * sigma)
+    F[eng] = Fe + corr.reshape(-1, 3)
+    valid, _, _, reason = certify(grasp, Q, F)
+    if not valid:
+        F[eng] = Fe
+        valid, _, _, _ = certify(grasp, Q, F)
+    if not valid:
+        msg = f"clarabel: {status}, but the forces fail certification ({reason})"
+        return _clarabel_result(grasp, Q, F, Status.NOT_CONVERGED, msg, it, None, dual)
+    verified, gap = _optimality(data, winv, c, Q, F, dual)
+    msg = (
+        f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+        "(duality gap of its multiplier)"
+        if verified
+        else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+        f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
+    )
+    return _clarabel_result(grasp, Q, F, Status.CONVERGED, msg, it, None, dual, verified)
+
+
+def _clarabel_infeasible(grasp, data, prob, Q, c, sol):
+    """INFEASIBLE with Clarabel's dual ray ``d = -B z_eq`` (object frame, unit) when
+    :func:`certificate_quality` accepts it, else FAILED."""
+    status, it = str(sol.status), int(sol.iterations)
+    zero = np.zeros((data.m, 3))
+    z = np.asarray(sol.z)
+    d = kern.dual_from_frame(
+        data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
+    )
+    dn = float(np.linalg.norm(d))
+    if dn > 0.0:
+        d = d / dn
+        ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
+        if ok:
+            msg = (
+                f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every admissible "
+                f"assignment with ||F - C|| < {bound:.3g} N)"
+            )
+            return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, it, d)
+    msg = f"clarabel: {status}, but its certificate does not verify"
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, msg, it)

@@ -83,6 +83,7 @@ import math
 import numpy as np
 
 from ._kernel import TIE_RTOL
+from .constants import ER_DOT_NOISE, RANGE_RTOL, RANK_RTOL, WEIGHT_NOISE
 from .frame import dual_from_frame, to_frame, wrench_norm
 from .grasp import _grasp_matrix
 
@@ -160,13 +161,11 @@ CONVERGENCE_OFFSET = 0.05
 MAX_ITERATIONS = 30
 
 
-#: Rounding-noise floor for pair weights: ``|w_ij| <= WEIGHT_NOISE`` counts as zero.
-#: Not in the seed: a membership grade of 1e-16 (er_dot = -1 + eps) gives a weight of
-#: 1e-16, which the scale-invariant step (5.54) would blow up into a full step.
-WEIGHT_NOISE = 1e-12
-#: Rounding-noise floor for er_dot: if ``max |er_dot| <= ER_DOT_NOISE * max ||er_i||``
-#: every er_dot counts as zero (errors orthogonal to all internal force directions).
-ER_DOT_NOISE = 1e-12
+# Rounding-noise floors (flrs_core.constants): ``|w_ij| <= WEIGHT_NOISE`` counts as zero
+# (not in the seed: a membership grade of 1e-16, er_dot = -1 + eps, gives a weight of
+# 1e-16, which the scale-invariant step (5.54) would blow up into a full step); if
+# ``max |er_dot| <= ER_DOT_NOISE * max ||er_i||`` every er_dot counts as zero (errors
+# orthogonal to all internal force directions).
 
 
 def _dot(a, b) -> float:
@@ -712,13 +711,10 @@ def engaged_wrench_space(grasp):
     return fr, Un @ Un.T
 
 
-#: Relative singular value below which a wrench direction counts as unreachable (the
-#: exact solver's ``_dual_kernel.RANK_RTOL``; a test checks they agree).
-RANK_RTOL = 1e-10
-#: A wrench is outside the range of the engaged contacts' grasp matrix when its
-#: component outside that range exceeds RANGE_RTOL of it, both in the grasp's frame (the
-#: kernel's ``_kernel.RANGE_RTOL``, and the exact solver's ``NULL_TOL``: one range test).
-RANGE_RTOL = 1e-10
+# RANK_RTOL (a relative singular value below which a wrench direction counts as
+# unreachable) and RANGE_RTOL (a wrench is outside the range of the engaged contacts'
+# grasp matrix when more than RANGE_RTOL of it lies outside, in the grasp's frame: one
+# range test for every solver) are those of flrs_core.constants.
 
 
 def range_certificate(grasp, wrench: np.ndarray, space=None):

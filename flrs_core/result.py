@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _dual_kernel as _kern
 from . import _validation as v
+from .constants import CONE_ATOL, WRENCH_RTOL
 from .errors import FLRSInputError
 from .grasp import Grasp
 
@@ -32,13 +33,8 @@ __all__ = [
     "CONE_ATOL",
 ]
 
-#: Tolerance on ``||W F - Q||``, relative to ``max(||F||, ||Q||, tiny)`` (not to ||Q||
-#: alone: forces that squeeze hard may leave a residual of 1e-9 of ||F||, which can be
-#: more than 1e-9 of ||Q||).
-WRENCH_RTOL = 1e-9
-#: Tolerance on the friction margin, relative to ``max(||F||, ||Q||, tiny)`` (a margin of
-#: -1e-12 ||F|| is rounding, not slip).
-CONE_ATOL = 1e-9
+# WRENCH_RTOL (on ``||W F - Q||``) and CONE_ATOL (on the friction margin), both relative
+# to ``max(||F||, ||Q''||, tiny)``: flrs_core.constants, re-exported here.
 
 
 class Status(str, enum.Enum):

@@ -7,7 +7,6 @@ one.  What a Solver holds, and why, is in ``docs/design.md`` ("One Solver object
 
 from __future__ import annotations
 
-import copy
 import functools
 import inspect
 import math
@@ -20,6 +19,7 @@ import numpy as np
 
 from . import _flrs_driver as D
 from . import _kernel as K
+from ._grasp_cache import grasp_cache
 from .constants import WARM_KEEP_ANGLE, WARM_KEEP_MOVE
 from .errors import FLRSInputError
 from .grasp import Grasp
@@ -100,7 +100,10 @@ class Solver:
     def __init__(self, grasp, method: str = "auto", **options):
         _check_method(method)
         self._method = method
-        self._options = MappingProxyType(dict(options))
+        fb = options.get("fallback_options")
+        if type(fb) is dict:  # (a copy: the caller's dict may change later)
+            options["fallback_options"] = dict(fb)
+        self._options = MappingProxyType(options)
         self._set_up(_checked_grasp(grasp), own=True)
 
     # -- read-only views -----------------------------------------------------------
@@ -138,10 +141,11 @@ class Solver:
         on this Solver as it is before the call (every row starts from the same warm
         start).  The last row's dual, if any, becomes the next start."""
         b = self._batch(self, self._target, D.checked_wrenches(wrenches), self._warm)
-        if self._follow:
-            ok = np.flatnonzero(np.all(np.isfinite(b.duals), axis=1))
+        duals = b.duals
+        if self._follow and duals is not None:
+            ok = np.flatnonzero(np.all(np.isfinite(duals), axis=1))
             if ok.size:
-                self._warm = b.duals[ok[-1]]
+                self._warm = duals[ok[-1]]
         return b
 
     def update(self, grasp) -> None:
@@ -181,9 +185,9 @@ class Solver:
         nothing before every check has passed."""
         options = dict(self._options)
         method = self._method
-        # A Solver of its own works on a private copy of the grasp (the same numbers):
-        # its kernel inputs, result pages and reuse record are then its own.
-        target = copy.copy(grasp) if own else grasp
+        # A Solver of its own works on a private copy of the grasp (the same arrays): its
+        # kernel inputs, result pages and reuse record are then its own.
+        target = _private_copy(grasp) if own else grasp
         params = prep = mod = fn = None
         kw: dict = {}
         warm: Any = None
@@ -234,8 +238,10 @@ class Solver:
         kw = self._kw
         if warm is None:
             r = self._fn(target, wrench, **kw) if kw else self._fn(target, wrench)
-        else:
+        elif kw:
             r = self._fn(target, wrench, warm_start=warm, **kw)
+        else:
+            r = self._fn(target, wrench, warm_start=warm)
         return r if r.requested_method else r._replace(requested_method="optimal")
 
     def _solve_clarabel(self, target, wrench, warm) -> SolveResult:
@@ -273,34 +279,32 @@ class Solver:
         todo = np.flatnonzero(
             (codes == K.WRENCH_NOT_IN_RANGE) | (~converged if method == "auto" else False)
         )
+        cols = {
+            "forces": Fs,
+            "status": status,
+            "converged": converged,
+            "iterations": its,
+            "residual": res,
+            "friction_margin": margins,
+            "method": methods,
+            "message": list(messages) if todo.size else messages,
+            "c_max": cmax,
+            "fallbacks": fallbacks,
+            "certificate": certs,
+            "dual": duals,
+            "optimal_verified": verified,
+        }
         if todo.size:
-            messages = list(messages)
-            status = status.copy()
-            rows = (
-                Fs,
-                status,
-                converged,
-                its,
-                res,
-                margins,
-                methods,
-                messages,
-                cmax,
-                fallbacks,
-                certs,
-                duals,
-                verified,
-            )
+            cols["status"] = status = status.copy()
             for b in todo.tolist():
                 r = None
                 if codes[b] == K.WRENCH_NOT_IN_RANGE:
                     r = D.solve_flrs(target, self._prep, Qs[b], self._params, method)
-                    _set_row(rows, b, r)
+                    _set_row(cols, b, r)
                 if method == "auto" and not converged[b]:
                     if r is None:
-                        r = _row_result(rows, b, method)
-                    _set_row(rows, b, self._fallback(target, Qs[b], r, warm))
-            messages = tuple(messages)
+                        r = _row_result(cols, b, method)
+                    _set_row(cols, b, self._fallback(target, Qs[b], r, warm))
         return BatchResult(
             _readonly(Fs),
             _readonly(status),
@@ -309,7 +313,7 @@ class Solver:
             _readonly(res),
             _readonly(margins),
             _readonly(methods),
-            messages,
+            tuple(cols["message"]),
             _readonly(cmax),
             _readonly(fallbacks),
             method,
@@ -404,6 +408,27 @@ def _fallback_options(mod, grasp, fb) -> dict:
     return dict(fb)
 
 
+def _private_copy(grasp: Grasp) -> Grasp:
+    """The same grasp as a new object: every slot shared (its arrays are read-only, the
+    derived ones computed once), but an empty ``_cache``, so that the kernel inputs,
+    result pages and reuse record kept there are the Solver's own.  (Generic over the
+    slots: a field added to Grasp is copied too.)"""
+    cls = type(grasp)
+    twin = cls.__new__(cls)
+    for klass in cls.__mro__:
+        for name in getattr(klass, "__slots__", ()):
+            if name in ("_cache", "__weakref__", "__dict__"):
+                continue
+            try:
+                setattr(twin, name, getattr(grasp, name))
+            except AttributeError:  # a slot never set
+                pass
+    if hasattr(grasp, "__dict__"):
+        twin.__dict__.update(grasp.__dict__)
+    twin._cache = None
+    return twin
+
+
 def _nearby(a: Grasp, b: Grasp) -> bool:
     """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
     if (
@@ -470,6 +495,8 @@ _EXACT_DEFAULTS: dict[str, Solver] = {}
 def cached_solver(grasp, method, options: dict) -> Solver:
     """The Solver :func:`flrs_core.solve` uses for ``(grasp, method, options)``, kept on
     the grasp (at most ``SOLVERS_PER_GRASP``): the options are checked once per set."""
+    if type(method) is not str:
+        _check_method(method)  # (before any comparison: an array's == is elementwise)
     if (not options and (method == "optimal" or method == "clarabel")) or (
         method == "optimal" and len(options) == 1 and "warm_start" in options
     ):
@@ -480,25 +507,15 @@ def cached_solver(grasp, method, options: dict) -> Solver:
         if s is None or s._mod is not sys.modules.get("flrs_core.exact"):
             s = _EXACT_DEFAULTS[method] = Solver._shared(grasp, method, {})
         return s
-    try:
-        cache = grasp._cache
-    except AttributeError:
-        raise FLRSInputError(
-            "grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}"
-        ) from None
-    if not isinstance(method, str):
-        _check_method(method)
+    cache = grasp_cache(grasp)
     key = _key(method, options) if options else method
-    if cache is not None and key is not None:
+    if key is not None:
         s = cache.get(key)
         # (an exact module replaced since, e.g. by a test's stand-in: set up again)
         if s is not None and (s._mod is None or s._mod is sys.modules.get("flrs_core.exact")):
             return s
     s = Solver._shared(grasp, method, options)
     if key is not None:
-        cache = grasp._cache
-        if cache is None:
-            cache = grasp._cache = {}
         if len(cache) >= SOLVERS_PER_GRASP:
             for k in [k for k, x in cache.items() if isinstance(x, Solver)]:
                 del cache[k]
@@ -545,51 +562,36 @@ def _batch_from_results(results, requested, m) -> BatchResult:
     )
 
 
-def _set_row(rows, b, r: SolveResult) -> None:
-    """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
-    (
-        Fs,
-        status,
-        converged,
-        its,
-        res,
-        margins,
-        methods,
-        messages,
-        cmax,
-        fallbacks,
-        certs,
-        duals,
-        verified,
-    ) = rows
-    Fs[b] = r.forces
-    status[b] = r.status.value
-    converged[b] = r.status is Status.CONVERGED
-    its[b] = r.iterations
-    res[b] = r.residual
-    margins[b] = r.friction_margin
-    methods[b] = r.method
-    messages[b] = r.message
-    cmax[b] = np.nan if r.c_max is None else r.c_max
-    fallbacks[b] = r.fallbacks
-    certs[b] = 0.0 if r.certificate is None else r.certificate
-    duals[b] = np.nan if r.dual is None else r.dual
-    verified[b] = r.optimal_verified
+def _set_row(cols: dict, b: int, r: SolveResult) -> None:
+    """Write result ``r`` into row ``b`` of the batch columns ``cols`` (by field name)."""
+    cols["forces"][b] = r.forces
+    cols["status"][b] = r.status.value
+    cols["converged"][b] = r.status is Status.CONVERGED
+    cols["iterations"][b] = r.iterations
+    cols["residual"][b] = r.residual
+    cols["friction_margin"][b] = r.friction_margin
+    cols["method"][b] = r.method
+    cols["message"][b] = r.message
+    cols["c_max"][b] = np.nan if r.c_max is None else r.c_max
+    cols["fallbacks"][b] = r.fallbacks
+    cols["certificate"][b] = 0.0 if r.certificate is None else r.certificate
+    cols["dual"][b] = np.nan if r.dual is None else r.dual
+    cols["optimal_verified"][b] = r.optimal_verified
 
 
-def _row_result(rows, b, requested) -> SolveResult:
+def _row_result(cols: dict, b: int, requested: str) -> SolveResult:
     """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
-    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks = rows[:10]
+    cmax = cols["c_max"][b]
     return SolveResult(
-        Fs[b],
-        Status(str(status[b])),
-        messages[b],
-        str(methods[b]),
-        int(its[b]),
-        float(res[b]),
-        margins[b],
+        cols["forces"][b],
+        Status(str(cols["status"][b])),
+        cols["message"][b],
+        str(cols["method"][b]),
+        int(cols["iterations"][b]),
+        float(cols["residual"][b]),
+        cols["friction_margin"][b],
         requested,
         None,
-        None if cmax[b] != cmax[b] else float(cmax[b]),
-        int(fallbacks[b]),
+        None if cmax != cmax else float(cmax),
+        int(cols["fallbacks"][b]),
     )

@@ -29,6 +29,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 import flrs_core
+from flrs_core.constants import MAGNITUDE_LIMIT
 
 __all__ = [
     "ConversionError",
@@ -58,7 +59,7 @@ __all__ = [
 #: Largest wrench component magnitude flrs_core.solve accepts (its documented limit,
 #: 1e50, keeps every squared norm finite); larger values are rejected here, at the
 #: boundary, like NaN.
-WRENCH_LIMIT = 1e50
+WRENCH_LIMIT = MAGNITUDE_LIMIT
 
 #: Smallest normal float64.  A nonzero number below it in magnitude (a subnormal) in an
 #: incoming message is almost always a Python int assigned to a float64 field by a

@@ -683,14 +683,31 @@ def test_start_satisfies_the_wrench_for_small_engagement():
         np.testing.assert_allclose(h["forces"][0], F0, rtol=0, atol=1e-12 * np.abs(F0).max())
 
 
-def test_noise_floors_agree_between_kernel_and_definition():
-    from flrs_core import _kernel, result
+def test_every_tolerance_and_limit_is_the_one_of_constants():
+    """Each module that uses a shared tolerance or limit holds the very object of
+    flrs_core.constants (no copy that could drift), under its documented name."""
+    from flrs_core import _dual_kernel, _kernel, _validation, constants, exact, result
 
-    assert _kernel.WEIGHT_NOISE == F.WEIGHT_NOISE
-    assert _kernel.ER_DOT_NOISE == F.ER_DOT_NOISE
-    assert _kernel.WRENCH_RTOL == result.WRENCH_RTOL
-    assert _kernel.CONE_ATOL == result.CONE_ATOL
-    assert _kernel.RANGE_RTOL == F.RANGE_RTOL
+    C = constants
+    uses = {
+        "WRENCH_RTOL": [_kernel, result, exact],
+        "CONE_ATOL": [_kernel, result, exact],
+        "RANGE_RTOL": [_kernel, F],
+        "RANK_RTOL": [F, _dual_kernel],
+        "WEIGHT_NOISE": [_kernel, F],
+        "ER_DOT_NOISE": [_kernel, F],
+        "MAGNITUDE_LIMIT": [_validation],
+        "HISTORY_BYTES_LIMIT": [_validation],
+        "CERTIFICATE_TOL": [exact],
+        "OPTIMALITY_RTOL": [exact],
+        "DEFAULT_TOL": [exact],
+    }
+    for name, modules in uses.items():
+        for mod in modules:
+            assert getattr(mod, name) is getattr(C, name), (mod.__name__, name)
+    # the same values under the names the kernels and the nodes use
+    assert _kernel.WRENCH_LIMIT is C.MAGNITUDE_LIMIT
+    assert exact.NULL_TOL is C.RANGE_RTOL and _dual_kernel.NULL_TOL is C.RANGE_RTOL
 
 
 def test_weight_noise_is_dropped():

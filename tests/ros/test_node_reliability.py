@@ -613,3 +613,10 @@ def test_burst_and_concurrent_service_clients(tmp_path, child_env, monkeypatch):
     assert growth_mb < 30.0, f"solver RSS grew by {growth_mb:.1f} MB"
     assert code == 0, solver.text()
     assert "Traceback" not in solver.text()
+
+
+def test_the_nodes_wrench_limit_is_the_cores():
+    """conversions refuses wrenches beyond flrs_core's own limit, the same object."""
+    from flrs_core import constants
+
+    assert conv.WRENCH_LIMIT is constants.MAGNITUDE_LIMIT
