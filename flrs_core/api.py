@@ -118,9 +118,15 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     >>> r.iterations, r.forces.round(3).ravel().tolist()
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
-    s = cached_solver(grasp, method, options)
     if not options:
+        cache = getattr(grasp, "_cache", None)  # (the FLRS Solver kept on the grasp, at once)
+        if cache is not None and type(method) is str:
+            s = cache.get(method)
+            if s is not None and s._mod is None:
+                return s._run(s, grasp, wrench, None)
+        s = cached_solver(grasp, method, options)
         return s._run(s, grasp, wrench, None)
+    s = cached_solver(grasp, method, options)
     if method == "optimal":
         return s._run(s, grasp, wrench, options.get("warm_start"))
     return s._run(s, grasp, wrench, _exact_start(method, options))

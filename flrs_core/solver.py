@@ -30,6 +30,8 @@ __all__ = ["METHODS", "Solver"]
 METHODS = ("flrs", "optimal", "clarabel", "auto")
 
 _CONVERGED = Status.CONVERGED
+_solve_flrs = D.solve_flrs
+_checked_wrench = D.checked_wrench
 _ZERO_WRENCH = np.zeros(6)
 _ZERO_WRENCH.setflags(write=False)
 #: Most Solvers kept per grasp for :func:`flrs_core.solve` (one per method and option set).
@@ -225,11 +227,11 @@ class Solver:
 
     # -- one solve per method (``warm``: the exact solver's start, None for cold) ------
     def _solve_flrs(self, target, wrench, warm) -> SolveResult:
-        return D.solve_flrs(target, self._prep, D.checked_wrench(wrench), self._params, "flrs")
+        return _solve_flrs(target, self._prep, _checked_wrench(wrench), self._params, "flrs")
 
     def _solve_auto(self, target, wrench, warm) -> SolveResult:
-        Q = D.checked_wrench(wrench)
-        r = D.solve_flrs(target, self._prep, Q, self._params, "auto")
+        Q = _checked_wrench(wrench)
+        r = _solve_flrs(target, self._prep, Q, self._params, "auto")
         if r.status is _CONVERGED:
             return r
         return self._fallback(target, Q, r, warm)
