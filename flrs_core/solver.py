@@ -68,7 +68,8 @@ class Solver:
     >>> import flrs_core
     >>> g = flrs_core.Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], 0.4)
     >>> s = flrs_core.Solver(g, "optimal")
-    >>> s.solve([1.0, 1, 0, 0, 0, 0]).forces.round(3).ravel().tolist()
+    >>> r = s.solve([1.0, 1, 0, 0, 0, 0])
+    >>> (r.forces.round(3) + 0.0).ravel().tolist()  # (+ 0.0: -0.0 prints as 0.0)
     [-1.25, 0.5, 0.0, 2.25, 0.5, 0.0]
     """
 
