@@ -25,6 +25,7 @@ from .grasp import (
 from .many import ManyResult, solve_many
 from .model import support_function, wrench_capacity
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
+from .solver import Solver
 
 __version__ = "0.1.0"
 
@@ -35,6 +36,7 @@ __all__ = [
     "SEED_GRASPS",
     "SEED_SPHERE_ANGLES",
     "SolveResult",
+    "Solver",
     "Status",
     "METHODS",
     "certify",

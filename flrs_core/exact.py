@@ -55,18 +55,18 @@ Warm start: every result of :func:`solve_optimal` answered by the kernel carries
 dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
 ``warm_start`` of the next solve.
 
-Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
-it); ndarray inputs go straight to the kernel, compiled for one signature (float64 1-d
-arrays of any layout, read-only or not), which checks their length and finiteness;
-anything else is checked and converted first.  A warm start equal to the dual of the
-previous solve on the same grasp (the control-loop case) reuses that solve's last
-evaluation, saving one pass over the contacts; the answer meets the same criteria.
-The kernel writes each answer into a result slot of its own in a per-grasp page
-(:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with each new page up
-to about 64 KB, so that a grasp solved a few times stays small), and the result's
-arrays are read-only views of that slot: no allocation per solve (but one per page).  A
-slot is never written again, so results stay valid for as long as they are kept; a
-kept result keeps its page alive.
+Speed: the per-grasp kernel inputs are kept with the grasp (its ``_cache`` slot; a
+:class:`flrs_core.Solver` has its own); ndarray inputs go straight to the kernel,
+compiled for one signature (float64 1-d arrays of any layout, read-only or not), which
+checks their length and finiteness; anything else is checked and converted first. A warm
+start equal to the dual of the previous solve on the same grasp (the control-loop case)
+reuses that solve's last evaluation, saving one pass over the contacts; the answer meets
+the same criteria. The kernel writes each answer into a result slot of its own in a
+per-grasp page (:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with
+each new page up to about 64 KB, so that a grasp solved a few times stays small), and
+the result's arrays are read-only views of that slot: no allocation per solve (but one
+per page). A slot is never written again, so results stay valid for as long as they are
+kept; a kept result keeps its page alive.
 The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
 0.2 s).
 
@@ -81,8 +81,6 @@ The first call compiles the kernel (about 10 s) or loads numba's disk cache (abo
 from __future__ import annotations
 
 import math
-import weakref
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -90,6 +88,10 @@ import scipy.sparse as sp
 
 from . import _dual_kernel as kern
 from . import _validation as v
+from . import constants as _constants
+from ._grasp_cache import grasp_cache
+from .constants import CERTIFICATE_TOL, DEFAULT_TOL
+from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .grasp import _grasp_matrix as grasp_matrix
@@ -113,6 +115,7 @@ __all__ = [
     "certificate_quality",
     "optimality_gap",
     "kernel_inputs",
+    "check_options",
     "clarabel_problem",
     "OPTIMALITY_RTOL",
     "DEFAULT_TOL",
@@ -120,17 +123,13 @@ __all__ = [
     "SEED_CONE_SHIFT",
 ]
 
-#: Relative dual-gradient target ``||W F - Q|| <= tol max(||Q||, ||F||)`` of the kernel.
-DEFAULT_TOL = 1e-12
-#: A certificate d is accepted when ``v * force_scale <= CERTIFICATE_TOL * gamma``
-#: (see :func:`certificate_quality`): any admissible assignment would need forces
-#: above ``force_scale / CERTIFICATE_TOL``.
-CERTIFICATE_TOL = 1e-9
+# DEFAULT_TOL (the kernel's relative dual-gradient target ``||W F - Q|| <= tol
+# max(||Q||, ||F||)``), CERTIFICATE_TOL (a certificate d is accepted when ``v *
+# force_scale <= CERTIFICATE_TOL * gamma``, :func:`certificate_quality`),
+# OPTIMALITY_RTOL (:func:`optimality_gap`) and NULL_TOL (= RANGE_RTOL: a wrench component
+# outside range(W) above it is not rounding) are those of flrs_core.constants.
 #: The seed's convergence offset dX [N] ("practical Nakamura").
 SEED_CONE_SHIFT = 0.05
-#: Relative tolerance below which a wrench component outside range(W) is rounding (the
-#: kernel's).
-NULL_TOL = kern.NULL_TOL
 #: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
 #: objective to entries >= 1 (beyond: entries <= 1, see there).
 CLARABEL_WEIGHT_SPAN = 1e4
@@ -168,7 +167,6 @@ OptimalResult = SolveResult
 # ----------------------------------------------------------------------------------
 class _GraspData:
     __slots__ = (
-        "ref",
         "m",
         "geo",
         "winv",
@@ -193,7 +191,6 @@ class _GraspData:
         "__weakref__",
     )
     # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
-    ref: Callable[[], object]  # weakref to the grasp (``object`` for _NO_DATA)
     m: int
     geo: np.ndarray
     winv: np.ndarray
@@ -217,18 +214,6 @@ class _GraspData:
     soft: bool  # some contact has torsional friction: results carry torques
 
 
-_CACHE: dict[int, _GraspData] = {}
-#: The last grasp's data (a one-entry cache in front of ``_CACHE`` for the control loop;
-#: ``_forget`` resets it to ``_NO_DATA``, whose ``ref()`` is never a grasp).
-_NO_DATA = _GraspData()
-_NO_DATA.ref = object
-_last = _NO_DATA
-#: The dual of the last fast-path answer: the control loop passes it back as warm start.
-_last_dual = np.zeros(6)  # (a valid start, until the first answer replaces it)
-_last_dual.setflags(write=False)
-_NO_DUAL = _last_dual
-
-
 def _dual_newton(*args):
     """First call: load (or compile) the kernel, then let it answer every later call."""
     global _dual_newton
@@ -244,17 +229,6 @@ def _dual_newton_unchecked(*args):
     return _dual_newton_unchecked(*args)
 
 
-def _forget(key, cache=_CACHE):
-    def callback(_ref):
-        global _last, _last_dual
-        cache.pop(key, None)
-        if getattr(_last, "ref", None) is _ref:  # (module globals are None at exit)
-            _last = _NO_DATA
-        _last_dual = _NO_DUAL  # (it may hold the dead grasp's last page)
-
-    return callback
-
-
 def _contact_model(grasp):
     """The grasp's contact model ``(lo, hi, gamma)`` (m,) float64: normal force bounds
     [N] and torsional friction [m] (:mod:`flrs_core.model`)."""
@@ -266,7 +240,7 @@ def _contact_model(grasp):
 
 
 def kernel_inputs(grasp: Grasp) -> _GraspData:
-    """Per-grasp inputs of the kernel, cached per grasp object.
+    """Per-grasp inputs of the kernel, built once and kept with the grasp (``_cache``).
 
     Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
     ``n``, ``mu``, kind, engagement ``s``), ``winv`` (m,) default inverse weights
@@ -275,9 +249,9 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
     ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
-    key = id(grasp)
-    data = _CACHE.get(key)
-    if data is not None and data.ref() is grasp:
+    cache = grasp_cache(grasp)  # (a Grasp's slot: these tables die with it)
+    data = cache.get("exact_tables")
+    if data is not None:
         return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
@@ -313,7 +287,6 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
         )
     m = grasp.m
     data = _GraspData()
-    data.ref = weakref.ref(grasp, _forget(key))
     data.m = m
     data.shape = (m, 3)
     data.geo = geo
@@ -339,7 +312,7 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.upage = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
-    _CACHE[key] = data
+    cache["exact_tables"] = data
     return data
 
 
@@ -446,6 +419,30 @@ def _check_limits(max_iterations, tol):
     return it, t
 
 
+def check_options(
+    grasp: Grasp,
+    *,
+    cone_shift=_NO_SHIFT,
+    weights=None,
+    warm_start=None,
+    max_iterations=MAX_ITERATIONS,
+    tol=DEFAULT_TOL,
+    **others,
+) -> None:
+    """Check the option values of :func:`solve_optimal` / :func:`solve_clarabel` for
+    ``grasp`` once (a :class:`flrs_core.Solver` does, at set-up), as the solve checks
+    them: raises FLRSInputError naming the first bad one.  A bool ``warm_start`` (the
+    Solver's on/off) passes; ``others`` are left to the solve."""
+    data = kernel_inputs(grasp)
+    c = _check_shift(cone_shift)
+    if data.uses_model:
+        _check_shift_below_ceilings(data, c)
+    _inverse_weights(data, weights)
+    if type(warm_start) is not bool:
+        _check_warm(warm_start)
+    _check_limits(max_iterations, tol)
+
+
 def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0.0):
     """Check a Farkas certificate of infeasibility.
 
@@ -489,7 +486,7 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 #: ``p(F)`` (rounding of the comparison included): every admissible assignment has
 #: ``p >= g(l)`` (weak duality), so the weighted norm is then within OPTIMALITY_RTOL / 2
 #: of the minimum (relative).  See :func:`optimality_gap`.
-OPTIMALITY_RTOL = 1e-8
+OPTIMALITY_RTOL = _constants.OPTIMALITY_RTOL
 
 
 def _dual_forces(data, winv, c, ln):
@@ -707,13 +704,10 @@ def solve_optimal(
     # dtype object) and ndim 1 go to the kernel's entry without numba's dispatcher; others
     # to the dispatcher, which raises TypeError for another dtype or ndim, which sends
     # the inputs through the checks.
-    global _last, _last_dual
-    data = _last
-    if data.ref() is not grasp:
-        cached = _CACHE.get(id(grasp))
-        if cached is None or cached.ref() is not grasp:
-            cached = kernel_inputs(grasp)
-        _last = data = cached
+    try:
+        data = grasp._cache["exact_tables"]  # type: ignore[index]  # (None: built below)
+    except (AttributeError, TypeError, KeyError):
+        data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
     if cone_shift is not _NO_SHIFT and (
@@ -725,9 +719,9 @@ def solve_optimal(
         l0 = warm_start.dual
         if l0 is None:
             l0 = _COLD
-        elif l0 is not _last_dual and not (type(l0) is _ndarray and l0.size):
+        elif not (type(l0) is _ndarray and l0.size):
             l0 = v.real_array(l0, "warm_start", shape=(6,))
-    elif warm_start is _last_dual or (type(warm_start) is _ndarray and warm_start.size):
+    elif type(warm_start) is _ndarray and warm_start.size:
         l0 = warm_start
     elif warm_start is None:
         l0 = _COLD
@@ -744,11 +738,7 @@ def solve_optimal(
     if (
         (wrench.dtype is _F64 or wrench.dtype == _F64)
         and wrench.ndim == 1
-        and (
-            l0 is _last_dual
-            or l0 is _COLD
-            or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64))
-        )
+        and (l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64)))
     ):
         code, it, res, k = _dual_newton_unchecked(
             page[0], wrench, l0, cone_shift, max_iterations, tol
@@ -768,7 +758,6 @@ def solve_optimal(
     margins = page[2][k]
     dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
-        _last_dual = dual
         if data.soft:  # the soft fingers' torques (read-only views of the slot)
             return _tuple_new(
                 SolveResult,
@@ -1313,129 +1302,144 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     c = _check_shift(cone_shift)
     winv = _inverse_weights(data, weights)
     prob = clarabel_problem(grasp)
-    m = data.m
-    fscale0 = _force_scale(data, Q, c)
-    zero = np.zeros((m, 3))
-
-    def result(F, status, msg, it, cert=None, dual=None, verified=False):
-        F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
-        _, res, marg, _ = certify(grasp, Q, F)
-        return OptimalResult(
-            _readonly(F),
-            status,
-            msg,
-            "clarabel",
-            it,
-            float(res),
-            _readonly(np.asarray(marg, dtype=np.float64)),
-            "clarabel",
-            None if cert is None else _readonly(cert),
-            None,
-            0,
-            None,
-            None if dual is None else _readonly(dual),
-            bool(verified),
-        )
-
+    zero = np.zeros((data.m, 3))
     Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
-    null = Qn - prob.basis @ (prob.basis.T @ Qn)
-    nn = float(np.linalg.norm(null))
-    if nn > NULL_TOL * fscale0:
-        d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
-        d /= np.linalg.norm(d)
-        ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
-        if ok:
-            return result(
-                zero,
-                Status.INFEASIBLE,
-                f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
-                "range of the grasp matrix",
-                0,
-                d,
-            )
-    if prob.n == 0:
-        return result(
-            zero, Status.CONVERGED if not np.any(Q) else Status.FAILED, "no engaged contacts", 0
+    outside = _outside_range(grasp, data, prob, Q, Qn, c)
+    if outside is not None:
+        d, nn = outside
+        msg = (
+            f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the range of "
+            "the grasp matrix"
         )
+        return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, 0, d)
+    if prob.n == 0:
+        st = Status.CONVERGED if not np.any(Q) else Status.FAILED
+        return _clarabel_result(grasp, Q, zero, st, "no engaged contacts", 0)
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
     sigma = max(float(np.max(np.abs(Qn))), c)
     sigma = sigma if sigma > 0.0 else 1.0
-    b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
-    eng = prob.engaged_index
-    alpha = 1.0  # P = diag(w_i) / alpha
-    if weights is None and np.all(winv[eng] == 1.0):
-        if prob.solver is None:
-            prob.solver = _clarabel_solver(prob.P, prob)
-        solver = prob.solver
-        solver.update(b=b)
-    else:
-        # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
-        # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
-        # 1e24) P = diag(w_i) / max_i w_i, entries in (0, 1]: the heaviest contact sets the
-        # scale and the cheap ones get weights next to 0, rather than the heavy ones
-        # weights of up to 1e24, which stall the interior point (its KKT system and the
-        # multiplier of W F = Q grow with the largest entry of P).
-        pw = 1.0 / winv[eng]
-        span = float(np.max(pw) / np.min(pw))
-        alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
-        pw = pw / alpha
-        P = sp.diags(np.repeat(pw, 3), format="csc")
-        solver = _clarabel_solver(P, prob)
-        solver.update(b=b)
+    solver, alpha = _clarabel_objective(prob, winv, weights)
+    solver.update(b=_clarabel_b(prob, grasp, Qn / sigma, c / sigma))
     sol = solver.solve()
     status = str(sol.status)
     it = int(sol.iterations)
     if status in ("Solved", "AlmostSolved"):
-        x = sigma * np.asarray(sol.x)
-        F = np.zeros((m, 3))
-        Fe = x.reshape(-1, 3)
-        corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
-        dual = _clarabel_dual(data, prob, sol, alpha * sigma)
-        F[eng] = Fe + corr.reshape(-1, 3)
-        valid, _, _, reason = certify(grasp, Q, F)
-        if not valid:
-            # The polish may push a contact on the cone boundary out by rounding: try raw.
-            F[eng] = Fe
-            valid, _, _, _ = certify(grasp, Q, F)
-        if not valid:
-            return result(
-                F,
-                Status.NOT_CONVERGED,
-                f"clarabel: {status}, but the forces fail certification ({reason})",
-                it,
-                None,
-                dual,
-            )
-        verified, gap = _optimality(data, winv, c, Q, F, dual)
-        msg = (
-            f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
-            "(duality gap of its multiplier)"
-            if verified
-            else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
-            f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
-        )
-        return result(F, Status.CONVERGED, msg, it, None, dual, verified)
+        return _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
-        z = np.asarray(sol.z)
-        d = kern.dual_from_frame(
-            data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
-        )
-        dn = float(np.linalg.norm(d))
-        if dn > 0.0:
-            d = d / dn
-            ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
-            if ok:
-                return result(
-                    zero,
-                    Status.INFEASIBLE,
-                    f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
-                    f"admissible assignment with ||F - C|| < {bound:.3g} N)",
-                    it,
-                    d,
-                )
-        return result(
-            zero, Status.FAILED, f"clarabel: {status}, but its certificate does not verify", it
-        )
-    return result(zero, Status.FAILED, f"clarabel: {status}", it)
+        return _clarabel_infeasible(grasp, data, prob, Q, c, sol)
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, f"clarabel: {status}", it)
+
+
+def _clarabel_result(grasp, Q, F, status, msg, it, cert=None, dual=None, verified=False):
+    """The OptimalResult of a Clarabel answer: forces ``F`` (m, 3) [N], their residual and
+    margins for ``Q`` (:func:`flrs_core.result.certify`)."""
+    F = np.ascontiguousarray(F, dtype=np.float64).reshape(grasp.m, 3)
+    _, res, marg, _ = certify(grasp, Q, F)
+    return OptimalResult(
+        _readonly(F),
+        status,
+        msg,
+        "clarabel",
+        it,
+        float(res),
+        _readonly(np.asarray(marg, dtype=np.float64)),
+        "clarabel",
+        None if cert is None else _readonly(cert),
+        None,
+        0,
+        None,
+        None if dual is None else _readonly(dual),
+        bool(verified),
+    )
+
+
+def _outside_range(grasp, data, prob, Q, Qn, c):
+    """``(d, size)`` when the wrench ``Qn`` (grasp's frame) has a component of relative
+    size above ``NULL_TOL`` outside range(W_e) whose direction ``d`` (object frame, unit)
+    :func:`certificate_quality` accepts; else None."""
+    null = Qn - prob.basis @ (prob.basis.T @ Qn)
+    nn = float(np.linalg.norm(null))
+    if nn <= NULL_TOL * _force_scale(data, Q, c):
+        return None
+    d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+    d /= np.linalg.norm(d)
+    ok, _, _, _ = certificate_quality(grasp, Q, d, c)
+    return (d, nn) if ok else None
+
+
+def _clarabel_objective(prob, winv, weights):
+    """``(solver, alpha)``: a Clarabel solver of ``prob`` with the objective ``P =
+    diag(w_i) / alpha`` of the engaged contacts' weights (the cached solver for unit
+    weights, ``alpha = 1``).
+
+    ``alpha = min_i w_i`` (entries >= 1) while the weights span at most
+    ``CLARABEL_WEIGHT_SPAN``; beyond (engagement ratios below 1e-3, down to 1e-12: up to
+    1e24) ``alpha = max_i w_i``, entries in (0, 1]: the heaviest contact sets the scale and
+    the cheap ones get weights next to 0, rather than the heavy ones weights of up to
+    1e24, which stall the interior point (its KKT system and the multiplier of W F = Q
+    grow with the largest entry of P)."""
+    eng = prob.engaged_index
+    if weights is None and np.all(winv[eng] == 1.0):
+        if prob.solver is None:
+            prob.solver = _clarabel_solver(prob.P, prob)
+        return prob.solver, 1.0
+    pw = 1.0 / winv[eng]
+    span = float(np.max(pw) / np.min(pw))
+    alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+    pw = pw / alpha
+    return _clarabel_solver(sp.diags(np.repeat(pw, 3), format="csc"), prob), alpha
+
+
+def _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha):
+    """Clarabel's forces scaled back by ``sigma``, polished (the least-norm correction
+    ``W_e^+ (Q - W F)``, else raw when the polish pushes a contact on its cone boundary
+    out by rounding), certified, and shown optimal or not by its multiplier."""
+    status, it = str(sol.status), int(sol.iterations)
+    eng = prob.engaged_index
+    x = sigma * np.asarray(sol.x)
+    F = np.zeros((data.m, 3))
+    Fe = x.reshape(-1, 3)
+    corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
+    dual = _clarabel_dual(data, prob, sol, alpha * sigma)
+    F[eng] = Fe + corr.reshape(-1, 3)
+    valid, _, _, reason = certify(grasp, Q, F)
+    if not valid:
+        F[eng] = Fe
+        valid, _, _, _ = certify(grasp, Q, F)
+    if not valid:
+        msg = f"clarabel: {status}, but the forces fail certification ({reason})"
+        return _clarabel_result(grasp, Q, F, Status.NOT_CONVERGED, msg, it, None, dual)
+    verified, gap = _optimality(data, winv, c, Q, F, dual)
+    msg = (
+        f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+        "(duality gap of its multiplier)"
+        if verified
+        else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+        f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
+    )
+    return _clarabel_result(grasp, Q, F, Status.CONVERGED, msg, it, None, dual, verified)
+
+
+def _clarabel_infeasible(grasp, data, prob, Q, c, sol):
+    """INFEASIBLE with Clarabel's dual ray ``d = -B z_eq`` (object frame, unit) when
+    :func:`certificate_quality` accepts it, else FAILED."""
+    status, it = str(sol.status), int(sol.iterations)
+    zero = np.zeros((data.m, 3))
+    z = np.asarray(sol.z)
+    d = kern.dual_from_frame(
+        data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
+    )
+    dn = float(np.linalg.norm(d))
+    if dn > 0.0:
+        d = d / dn
+        ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
+        if ok:
+            msg = (
+                f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every admissible "
+                f"assignment with ||F - C|| < {bound:.3g} N)"
+            )
+            return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, it, d)
+    msg = f"clarabel: {status}, but its certificate does not verify"
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, msg, it)
