@@ -16,6 +16,13 @@ from rclpy.executors import ExternalShutdownException
 
 __all__ = ["exit_now", "prepare_kernels", "spin_until_stopped"]
 
+#: True once an executor has been spun in this process: from then on a stop signal is
+#: rclpy's to handle (it shuts the context down, and spin returns), and the Python-level
+#: handler that :func:`prepare_kernels` leaves behind no longer raises KeyboardInterrupt
+#: (raised wherever the interpreter happens to be, e.g. in a Task's ``__del__`` during
+#: the teardown, it was printed as "Exception ignored ... Traceback").
+_spinning = False
+
 
 def spin_until_stopped(executor, future=None) -> bool:
     """Spin ``executor`` (until ``future`` is done, if given); True if stopped from outside.
@@ -23,6 +30,8 @@ def spin_until_stopped(executor, future=None) -> bool:
     Returns False when ``future`` completed, True when the context was shut down
     (a signal, ``rclpy.shutdown``) or the user pressed Ctrl-C.  Any other error is raised.
     """
+    global _spinning
+    _spinning = True
     try:
         if future is None:
             executor.spin()
@@ -47,8 +56,9 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
     (see :func:`exit_now`), since the compiling thread cannot be stopped.  numba writes
     each cache file whole (to a temporary name, then renamed), so an interrupted compile
     leaves no broken entry.  Afterwards SIGINT and SIGTERM raise ``KeyboardInterrupt``
-    until rclpy installs its own handlers.  Returns True when the kernels are ready; an
-    error of the warm-up itself is raised.
+    until an executor spins (:func:`spin_until_stopped`; rclpy's handlers, installed by
+    ``rclpy.init``, still run first and shut the context down).  Returns True when the
+    kernels are ready; an error of the warm-up itself is raised.
     """
     import signal
     import sys
@@ -93,7 +103,8 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
         return False
 
     def interrupt(signum, frame):
-        raise KeyboardInterrupt
+        if not _spinning:  # start-up: stop where it is (the mains handle it, exit 0)
+            raise KeyboardInterrupt
 
     for s in previous:
         signal.signal(s, interrupt)

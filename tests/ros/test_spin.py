@@ -103,3 +103,33 @@ def test_runtime_error_with_a_valid_context_is_raised(ros_context):
         assert ros_context.ok()
     finally:
         node.destroy_node()
+
+
+def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
+    """prepare_kernels leaves a Python handler that raises KeyboardInterrupt during
+    start-up; once an executor has spun, a signal is rclpy's to handle and the handler
+    must not raise (a KeyboardInterrupt landing in a Task's __del__ during teardown was
+    printed as a traceback: CI caught it on a SIGINT to solver_node)."""
+    import io
+    import signal
+
+    from flrs_ros import spin
+
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(spin, "_spinning", False)
+    try:
+        assert spin.prepare_kernels("test", stream=io.StringIO())
+        handler = signal.getsignal(signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, None)
+        context = rclpy.Context()
+        rclpy.init(context=context)
+        executor = SingleThreadedExecutor(context=context)
+        context.try_shutdown()
+        assert spin_until_stopped(executor) is True
+        assert spin._spinning
+        handler(signal.SIGINT, None)  # no KeyboardInterrupt now
+        signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
