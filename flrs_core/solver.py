@@ -175,7 +175,7 @@ class Solver:
         FLRSInputError the Solver is left as it was.
         """
         grasp = _checked_grasp(grasp)
-        warm = self._warm if self._warm is not None and _nearby(self._grasp, grasp) else None
+        warm = self._warm if self._warm is not None and nearby(self._grasp, grasp) else None
         self._set_up(grasp, own=True)
         self._warm = warm
 
@@ -495,7 +495,7 @@ def _private_copy(grasp: Grasp) -> Grasp:
     return twin
 
 
-def _nearby(a: Grasp, b: Grasp) -> bool:
+def nearby(a: Grasp, b: Grasp) -> bool:
     """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
     if (
         a.m != b.m

@@ -54,6 +54,7 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from visualization_msgs.msg import MarkerArray
 
 import flrs_core
+from flrs_core.solver import nearby  # the warm-start rule of Solver.update
 
 from . import conversions as conv
 from . import qos
@@ -93,14 +94,6 @@ THROTTLE_S = 1.0
 CLOCK_EPOCH_GAP = 86400.0
 #: Kinds of rejected input; each has its own warning throttle and last reason.
 REJECT_KINDS = ("wrench", "geometry", "request", "parameter")
-#: A new geometry keeps the previous exact solve's dual as its warm start when it has the
-#: same contacts (count, engagement pattern, bi-directional flags) in the same frame,
-#: each moved by at most this fraction of the grasp's size and each normal turned by at
-#: most WARM_KEEP_ANGLE [rad].  Measured on random grasps: moves of 1 % of the size take
-#: 3.8 Newton iterations warm against 7.4 cold, 10 % still 6.1 against 6.9; an unrelated
-#: grasp's dual takes more than a cold start and now and then exceeds the cap.
-WARM_KEEP_MOVE = 0.05
-WARM_KEEP_ANGLE = 0.05
 
 # The seed's three-contact unit sphere (used if config/solver_node.yaml is not found);
 # positions only, since building a Grasp at import would run a compiled check.
@@ -1004,7 +997,7 @@ class SolverNode(LifecycleNode):
 
     def _set_geometry(self, grasp, frame_id: str) -> None:
         old, dual = self._grasp, None
-        if old is not None and frame_id == self._frame_id and _nearby(old, grasp):
+        if old is not None and frame_id == self._frame_id and nearby(old, grasp):
             dual = self._warm_dual.get(id(old))  # contacts that move: keep the warm start
         self._grasp = grasp
         self._frame_id = frame_id
@@ -1404,19 +1397,6 @@ class SolverNode(LifecycleNode):
     def rejected(self) -> dict:
         """Rejected-input counts by kind (a copy)."""
         return dict(self._rejected)
-
-
-def _nearby(a, b) -> bool:
-    """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
-    if (
-        a.m != b.m
-        or not np.array_equal(a.bidirectional, b.bidirectional)
-        or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0)
-    ):
-        return False
-    moved = float(np.max(np.linalg.norm(a.positions - b.positions, axis=1)))
-    cos_turn = float(np.min(np.sum(a.normals * b.normals, axis=1)))
-    return moved <= WARM_KEEP_MOVE * max(a.scale, b.scale) and cos_turn >= math.cos(WARM_KEEP_ANGLE)
 
 
 def main(args=None) -> int:

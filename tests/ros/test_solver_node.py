@@ -31,6 +31,7 @@ from geometry_msgs.msg import Point, Vector3
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker
 
+from flrs_core.solver import nearby
 from flrs_ros import conversions as conv
 from flrs_ros.params import find_config, packaged_defaults
 from flrs_ros.solver_node import THROTTLE_S
@@ -553,7 +554,6 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
     the warm start (fewer Newton iterations than a cold start on the moved grasp); a
     jump, another contact count or another frame starts cold."""
     import flrs_core
-    from flrs_ros import solver_node as sn
 
     h = solver_harness(method="optimal", command_timeout=0.0)
     h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
@@ -586,7 +586,7 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
         assert h.spin_until(lambda: h.node.grasp is not old)
         assert not h.node._warm_dual
         assert h.answer(h.probe.send(q, frame_id=frame)).converged
-    assert not sn._nearby(h.node.grasp, flrs_core.Grasp(P[:3], N[:3], FOUR_FRICTION[:3]))
+    assert not nearby(h.node.grasp, flrs_core.Grasp(P[:3], N[:3], FOUR_FRICTION[:3]))
 
 
 def test_default_geometry_parameters_can_change_atomically(solver_harness):
