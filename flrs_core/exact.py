@@ -758,47 +758,25 @@ def solve_optimal(
     margins = page[2][k]
     dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
-        if data.soft:  # the soft fingers' torques (read-only views of the slot)
-            return _tuple_new(
-                SolveResult,
-                (
-                    F,
-                    _CONVERGED,
-                    _MSG_CONVERGED,
-                    "optimal",
-                    it,
-                    res,
-                    margins,
-                    "optimal",
-                    None,
-                    None,
-                    0,
-                    None,
-                    dual,
-                    True,
-                    page[5][k],
-                    math.nan,
-                ),
-            )
-        return _tuple_new(
-            SolveResult,
-            (
-                F,
-                _CONVERGED,
-                _MSG_CONVERGED,
-                "optimal",
-                it,
-                res,
-                margins,
-                "optimal",
-                None,
-                None,
-                0,
-                None,
-                dual,
-                True,
-            ),
+        fields: tuple = (
+            F,
+            _CONVERGED,
+            _MSG_CONVERGED,
+            "optimal",
+            it,
+            res,
+            margins,
+            "optimal",
+            None,
+            None,
+            0,
+            None,
+            dual,
+            True,
         )
+        if data.soft:  # the soft fingers' torques (read-only views of the slot)
+            fields += (page[5][k], math.nan)
+        return _tuple_new(SolveResult, fields)
     return _finish_slow(
         grasp,
         data,
