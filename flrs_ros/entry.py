@@ -4,23 +4,21 @@
 Each one imports its node module first (numba, scipy and rclpy: one to a few seconds on a
 busy machine) and then calls the module's ``main``.  A SIGINT or SIGTERM that arrives
 while the imports load ends the process with exit code 0 and no traceback, as one that
-arrives later does.
+arrives later does: :func:`flrs_ros.spin.on_stop_signal` is the Python-level handler of
+both signals from the start (it raises ``KeyboardInterrupt`` until an executor spins).
 """
 
 from __future__ import annotations
 
 import importlib
-import signal
+
+from .spin import install_stop_handlers
 
 __all__ = ["load_generator_node", "solver_node", "wrench_teleop_node"]
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def _run(module: str) -> int:
-    signal.signal(signal.SIGTERM, _interrupt)
+    install_stop_handlers()
     try:
         main = importlib.import_module(module).main
     except KeyboardInterrupt:

@@ -8,28 +8,68 @@ context is not valid ... rcl_shutdown() was called"), raised from ``WaitSet`` or
 ``publish`` in a callback.  That is a stop, not a failure: the nodes must exit with 0
 whichever instant the signal picks.  An ``RCLError`` while the context is still valid is
 a real failure and is raised.
+
+The Python-level handler for both signals is :func:`on_stop_signal` (installed by
+:func:`install_stop_handlers` before ``rclpy.init``, which chains rclpy's handlers in
+front of it).  Before the first spin it raises ``KeyboardInterrupt`` (start-up stops where
+it is); while and after an executor spins it only records the signal: a
+``KeyboardInterrupt`` raised wherever the interpreter happens to be is not a stop but a
+crash there (inside rclpy's conversion of a received message to Python it comes out of
+``spin`` as "RuntimeError: Unable to convert call argument '0' to Python object"; in a
+Task's ``__del__`` it is printed as a traceback).  A second signal raises it anyway: the
+user insists.
 """
 
 from __future__ import annotations
 
-from rclpy.executors import ExternalShutdownException
-
-__all__ = ["exit_now", "prepare_kernels", "spin_until_stopped"]
+__all__ = [
+    "exit_now",
+    "install_stop_handlers",
+    "on_stop_signal",
+    "prepare_kernels",
+    "spin_until_stopped",
+]
 
 #: True once an executor has been spun in this process: from then on a stop signal is
-#: rclpy's to handle (it shuts the context down, and spin returns), and the Python-level
-#: handler that :func:`prepare_kernels` leaves behind no longer raises KeyboardInterrupt
-#: (raised wherever the interpreter happens to be, e.g. in a Task's ``__del__`` during
-#: the teardown, it was printed as "Exception ignored ... Traceback").
+#: rclpy's to handle (it shuts the context down, and spin returns), and
+#: :func:`on_stop_signal` no longer raises KeyboardInterrupt for the first one.
 _spinning = False
+#: Stop signals (SIGINT, SIGTERM) seen by :func:`on_stop_signal` since the first spin.
+_stop_signals = 0
+
+
+def on_stop_signal(signum, frame):
+    """The Python-level SIGINT/SIGTERM handler (see the module docstring)."""
+    global _stop_signals
+    if not _spinning:
+        raise KeyboardInterrupt
+    _stop_signals += 1
+    if _stop_signals > 1:
+        raise KeyboardInterrupt
+
+
+def install_stop_handlers() -> None:
+    """Make :func:`on_stop_signal` the Python-level handler of SIGINT and SIGTERM.
+
+    Call it in the main thread before ``rclpy.init`` (rclpy's handlers, installed then,
+    run first and chain to it); installed after, it would replace them.
+    """
+    import signal
+
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_stop_signal)
 
 
 def spin_until_stopped(executor, future=None) -> bool:
     """Spin ``executor`` (until ``future`` is done, if given); True if stopped from outside.
 
     Returns False when ``future`` completed, True when the context was shut down
-    (a signal, ``rclpy.shutdown``) or the user pressed Ctrl-C.  Any other error is raised.
+    (a signal, ``rclpy.shutdown``) or the user pressed Ctrl-C.  A ``RuntimeError`` is a
+    stop when the context is down or a stop signal has been seen (rclpy's own handler
+    shuts the context down from its thread, a moment later); any other error is raised.
     """
+    from rclpy.executors import ExternalShutdownException
+
     global _spinning
     _spinning = True
     try:
@@ -40,7 +80,7 @@ def spin_until_stopped(executor, future=None) -> bool:
     except (KeyboardInterrupt, ExternalShutdownException):
         return True
     except RuntimeError:  # rclpy's RCLError derives from RuntimeError
-        if executor.context.ok():
+        if executor.context.ok() and not _stop_signals:
             raise
         return True
     return future is None or not future.done()
@@ -55,10 +95,10 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
     function then returns False at once, and the caller must leave with ``os._exit``
     (see :func:`exit_now`), since the compiling thread cannot be stopped.  numba writes
     each cache file whole (to a temporary name, then renamed), so an interrupted compile
-    leaves no broken entry.  Afterwards SIGINT and SIGTERM raise ``KeyboardInterrupt``
-    until an executor spins (:func:`spin_until_stopped`; rclpy's handlers, installed by
-    ``rclpy.init``, still run first and shut the context down).  Returns True when the
-    kernels are ready; an error of the warm-up itself is raised.
+    leaves no broken entry.  Afterwards :func:`on_stop_signal` handles SIGINT and SIGTERM
+    (call this before ``rclpy.init``, so that rclpy's handlers run first and shut the
+    context down).  Returns True when the kernels are ready; an error of the warm-up
+    itself is raised.
     """
     import signal
     import sys
@@ -87,7 +127,8 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
         finally:
             done.set()
 
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, on_signal)
     t0 = time.perf_counter()
     next_note = t0 + progress_every
     threading.Thread(target=work, name="flrs-kernels", daemon=True).start()
@@ -102,12 +143,7 @@ def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None)
     if stop.is_set():
         return False
 
-    def interrupt(signum, frame):
-        if not _spinning:  # start-up: stop where it is (the mains handle it, exit 0)
-            raise KeyboardInterrupt
-
-    for s in previous:
-        signal.signal(s, interrupt)
+    install_stop_handlers()
     if failure:
         raise failure[0]
     _, loaded, compiled = flrs_core.kernel_counts()

@@ -95,7 +95,10 @@ class _Fails(Node):
         raise RuntimeError("a genuine failure")
 
 
-def test_runtime_error_with_a_valid_context_is_raised(ros_context):
+def test_runtime_error_with_a_valid_context_is_raised(ros_context, monkeypatch):
+    from flrs_ros import spin
+
+    monkeypatch.setattr(spin, "_stop_signals", 0)  # no stop signal seen
     executor, node = _executor_with(_Fails, ros_context)
     try:
         with pytest.raises(RuntimeError, match="genuine"):
@@ -106,10 +109,11 @@ def test_runtime_error_with_a_valid_context_is_raised(ros_context):
 
 
 def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
-    """prepare_kernels leaves a Python handler that raises KeyboardInterrupt during
-    start-up; once an executor has spun, a signal is rclpy's to handle and the handler
-    must not raise (a KeyboardInterrupt landing in a Task's __del__ during teardown was
-    printed as a traceback: CI caught it on a SIGINT to solver_node)."""
+    """prepare_kernels leaves on_stop_signal as the Python handler: it raises
+    KeyboardInterrupt during start-up; once an executor has spun, a signal is rclpy's to
+    handle and the first one must not raise (a KeyboardInterrupt landing in a Task's
+    __del__ during teardown was printed as a traceback: CI caught it on a SIGINT to
+    solver_node); a second one raises (the user insists)."""
     import io
     import signal
 
@@ -117,9 +121,12 @@ def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
 
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     monkeypatch.setattr(spin, "_spinning", False)
+    monkeypatch.setattr(spin, "_stop_signals", 0)
     try:
         assert spin.prepare_kernels("test", stream=io.StringIO())
         handler = signal.getsignal(signal.SIGINT)
+        assert handler is spin.on_stop_signal
+        assert signal.getsignal(signal.SIGTERM) is spin.on_stop_signal
         with pytest.raises(KeyboardInterrupt):
             handler(signal.SIGINT, None)
         context = rclpy.Context()
@@ -128,8 +135,72 @@ def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
         context.try_shutdown()
         assert spin_until_stopped(executor) is True
         assert spin._spinning
-        handler(signal.SIGINT, None)  # no KeyboardInterrupt now
-        signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)
+        handler(signal.SIGTERM, None)  # no KeyboardInterrupt now
+        with pytest.raises(KeyboardInterrupt):
+            handler(signal.SIGINT, None)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def test_keyboard_interrupt_inside_message_conversion_escapes_as_runtime_error(ros_context):
+    """Why the handler must not raise while spinning: CI caught load_generator_node
+    exiting 1 on SIGINT with "RuntimeError: Unable to convert call argument '0' to Python
+    object" out of spin.  A KeyboardInterrupt raised while rclpy converts a received
+    message to Python (the message's field setters are Python code, where a Python-level
+    signal handler runs) comes out of the executor as that RuntimeError, and rclpy's
+    signal thread may not have shut the context down yet.  Here the setter raises it."""
+    from std_msgs.msg import String
+
+    node = Node("converts", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    got = []
+    pub = node.create_publisher(String, "spin_convert_test", 10)
+    node.create_subscription(String, "spin_convert_test", got.append, 10)
+    real = String.data
+
+    def interrupted(self, value):
+        raise KeyboardInterrupt
+
+    msg = String(data="x")
+    try:
+        String.data = real.setter(interrupted)
+        pub.publish(msg)  # publishing reads the fields; taking sets them
+        with pytest.raises(RuntimeError, match="Unable to convert"):
+            for _ in range(200):
+                executor.spin_once(timeout_sec=0.05)
+        assert ros_context.ok() and not got
+    finally:
+        String.data = real
+        node.destroy_node()
+
+
+class _FailsAfterASignal(Node):
+    """A stop signal seen by on_stop_signal, then rclpy failing before its own handler's
+    shutdown of the context has happened (the race above)."""
+
+    def __init__(self, context):
+        super().__init__("fails_after_signal", context=context)
+        self.timer = self.create_timer(0.001, self._tick)
+
+    def _tick(self):
+        import signal
+
+        from flrs_ros import spin
+
+        spin.on_stop_signal(signal.SIGINT, None)
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+def test_runtime_error_after_a_stop_signal_is_a_stop(ros_context, monkeypatch):
+    from flrs_ros import spin
+
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    executor, node = _executor_with(_FailsAfterASignal, ros_context)
+    try:
+        assert spin_until_stopped(executor) is True
+        assert ros_context.ok()  # the context was still valid: the signal decided
+        assert spin._stop_signals == 1
+    finally:
+        node.destroy_node()
