@@ -1,5 +1,5 @@
 """FLRS as a call: options checked and packed, per-grasp kernel inputs, one kernel call
-(:mod:`flrs_core._kernel`) per wrench or batch, its output made a result.
+(:mod:`flrs_core._flrs_kernel`) per wrench or batch, its output made a result.
 
 Used by :class:`flrs_core.solver.Solver`; the options are those of
 :data:`FLRS_OPTIONS` (documented at :func:`flrs_core.solve`).  The range test, the
@@ -15,7 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from . import _kernel as K
+from . import _flrs_kernel as K
 from . import _validation as v
 from . import flrs as _flrs
 from ._grasp_cache import grasp_cache
@@ -67,7 +67,7 @@ class _Prepared:
         fr = grasp.frame
         # F0 = M Q'', rows of s = 0 are zero
         start = _flrs.transitional_start_map(grasp)
-        geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _kernel
+        geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _flrs_kernel
         geo[:, K.GEO_POS : K.GEO_POS + 3] = fr.positions  # the grasp's frame
         geo[:, K.GEO_NORMAL : K.GEO_NORMAL + 3] = grasp.normals
         geo[:, K.GEO_FRAME : K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)

@@ -141,7 +141,7 @@ def dispatchers() -> list:
     from numba.core.dispatcher import Dispatcher
 
     found = []
-    for name in ("flrs_core._kernel", "flrs_core._dual_kernel", "flrs_core._many_kernel"):
+    for name in ("flrs_core._flrs_kernel", "flrs_core._dual_kernel", "flrs_core._many_kernel"):
         module = sys.modules.get(name)
         if module is None:
             continue

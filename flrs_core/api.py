@@ -5,7 +5,7 @@ wrappers over :class:`flrs_core.Solver` (the same results, bit for bit).
 
 ``"flrs"`` (default)
     Hunter's Fuzzy Logic Reactive System (:mod:`flrs_core.flrs`, compiled in
-    :mod:`flrs_core._kernel`): a heuristic, usually converges, not the minimum norm; it
+    :mod:`flrs_core._flrs_kernel`): a heuristic, usually converges, not the minimum norm; it
     may end ``NOT_CONVERGED``, never a false ``CONVERGED``.
 ``"optimal"``, ``"clarabel"``
     The exact solvers of :mod:`flrs_core.exact`, with their options.

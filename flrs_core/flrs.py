@@ -1,7 +1,7 @@
 """The FLRS iteration of Hunter (1996), one readable function per equation.
 
 This module is the *definition* of the Fuzzy Logic Reactive System (chapters IV-VI
-and appendix A of the seed).  The compiled kernel in :mod:`flrs_core._kernel` runs the
+and appendix A of the seed).  The compiled kernel in :mod:`flrs_core._flrs_kernel` runs the
 same arithmetic in one loop for speed; the tests compare the two step by step.
 Nothing here is fast, nothing here is validated: the public boundary is
 :func:`flrs_core.solve`.
@@ -82,7 +82,7 @@ import math
 
 import numpy as np
 
-from ._kernel import TIE_RTOL
+from ._flrs_kernel import TIE_RTOL
 from .constants import ER_DOT_NOISE, RANGE_RTOL, RANK_RTOL, WEIGHT_NOISE
 from .frame import dual_from_frame, to_frame, wrench_norm
 from .grasp import _grasp_matrix

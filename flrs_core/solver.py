@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from . import _flrs_driver as D
-from . import _kernel as K
+from . import _flrs_kernel as K
 from . import _validation as v
 from ._grasp_cache import grasp_cache
 from .constants import WARM_KEEP_ANGLE, WARM_KEEP_MOVE

@@ -26,7 +26,7 @@ from flrs_core import (
     solve,
     solve_batch,
 )
-from flrs_core import _kernel as K
+from flrs_core import _flrs_kernel as K
 from flrs_core.result import friction_margin, wrench_residual
 
 PLANAR = np.array(

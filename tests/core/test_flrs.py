@@ -686,16 +686,16 @@ def test_start_satisfies_the_wrench_for_small_engagement():
 def test_every_tolerance_and_limit_is_the_one_of_constants():
     """Each module that uses a shared tolerance or limit holds the very object of
     flrs_core.constants (no copy that could drift), under its documented name."""
-    from flrs_core import _dual_kernel, _kernel, _validation, constants, exact, result
+    from flrs_core import _dual_kernel, _flrs_kernel, _validation, constants, exact, result
 
     C = constants
     uses = {
-        "WRENCH_RTOL": [_kernel, result, exact],
-        "CONE_ATOL": [_kernel, result, exact],
-        "RANGE_RTOL": [_kernel, F],
+        "WRENCH_RTOL": [_flrs_kernel, result, exact],
+        "CONE_ATOL": [_flrs_kernel, result, exact],
+        "RANGE_RTOL": [_flrs_kernel, F],
         "RANK_RTOL": [F, _dual_kernel],
-        "WEIGHT_NOISE": [_kernel, F],
-        "ER_DOT_NOISE": [_kernel, F],
+        "WEIGHT_NOISE": [_flrs_kernel, F],
+        "ER_DOT_NOISE": [_flrs_kernel, F],
         "MAGNITUDE_LIMIT": [_validation],
         "HISTORY_BYTES_LIMIT": [_validation],
         "CERTIFICATE_TOL": [exact],
@@ -706,7 +706,7 @@ def test_every_tolerance_and_limit_is_the_one_of_constants():
         for mod in modules:
             assert getattr(mod, name) is getattr(C, name), (mod.__name__, name)
     # the same values under the names the kernels and the nodes use
-    assert _kernel.WRENCH_LIMIT is C.MAGNITUDE_LIMIT
+    assert _flrs_kernel.WRENCH_LIMIT is C.MAGNITUDE_LIMIT
     assert exact.NULL_TOL is C.RANGE_RTOL and _dual_kernel.NULL_TOL is C.RANGE_RTOL
 
 

@@ -162,7 +162,7 @@ def test_a_changed_source_file_gets_a_cache_folder_of_its_own(tmp_path):
         fh.write("\n# a file no kernel imports\n")
     assert _numba_cache.source_hash(tmp_path / "pkg") == _numba_cache.SOURCE_HASH
     (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 1.0\n", encoding="utf-8")
-    kernel = tmp_path / "pkg" / "_kernel.py"
+    kernel = tmp_path / "pkg" / "_flrs_kernel.py"
     kernel.write_text(
         kernel.read_text(encoding="utf-8").replace(
             "from numba import njit\n",
@@ -171,7 +171,8 @@ def test_a_changed_source_file_gets_a_cache_folder_of_its_own(tmp_path):
         ),
         encoding="utf-8",
     )
-    assert tmp_path / "pkg" / "_tolerances.py" in _numba_cache.kernel_sources(tmp_path / "pkg")
+    sources = _numba_cache.kernel_sources(tmp_path / "pkg")
+    assert kernel in sources and tmp_path / "pkg" / "_tolerances.py" in sources
     changed = _numba_cache.source_hash(tmp_path / "pkg")
     assert changed != _numba_cache.SOURCE_HASH
     (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 2.0\n", encoding="utf-8")

@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 import flrs_core
 import flrs_core.frame
 from flrs_core import METHODS, FLRSInputError, Grasp, Status, solve, solve_batch
-from flrs_core import _kernel as K
+from flrs_core import _flrs_kernel as K
 from flrs_core import _validation as V
 
 PROFILE = dict(

@@ -141,6 +141,22 @@ def _norm3(x, y, z):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _to_local(geo, i, F):
+    """Contact i's force in its own frame, ``T_i^T f_i`` (flrs.to_local): (f_n, f_t1, f_t2)."""
+    return (
+        geo[i, GEO_FRAME + 0] * F[i, 0]
+        + geo[i, GEO_FRAME + 3] * F[i, 1]
+        + geo[i, GEO_FRAME + 6] * F[i, 2],
+        geo[i, GEO_FRAME + 1] * F[i, 0]
+        + geo[i, GEO_FRAME + 4] * F[i, 1]
+        + geo[i, GEO_FRAME + 7] * F[i, 2],
+        geo[i, GEO_FRAME + 2] * F[i, 0]
+        + geo[i, GEO_FRAME + 5] * F[i, 1]
+        + geo[i, GEO_FRAME + 8] * F[i, 2],
+    )
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _membership(x, fpar):
     """triangular_membership (mem_edci.m): returns (set_a, set_b, grade_a, grade_b)."""
     k = -1
@@ -331,22 +347,7 @@ def _flrs_core(
             check = -(nx * gx + ny * gy + nz * gz) + eta * _norm3(gx, gy, gz)
             if check > 0.0:  # cone_violation > 0
                 any_out = True
-                # to_local: f_local = T.T f
-                fx = (
-                    geo[i, GEO_FRAME + 0] * F[i, 0]
-                    + geo[i, GEO_FRAME + 3] * F[i, 1]
-                    + geo[i, GEO_FRAME + 6] * F[i, 2]
-                )
-                fy = (
-                    geo[i, GEO_FRAME + 1] * F[i, 0]
-                    + geo[i, GEO_FRAME + 4] * F[i, 1]
-                    + geo[i, GEO_FRAME + 7] * F[i, 2]
-                )
-                fz = (
-                    geo[i, GEO_FRAME + 2] * F[i, 0]
-                    + geo[i, GEO_FRAME + 5] * F[i, 1]
-                    + geo[i, GEO_FRAME + 8] * F[i, 2]
-                )
+                fx, fy, fz = _to_local(geo, i, F)
                 # convergence_cone_error_local (eqs. 4.1-4.3, 6.1-6.5)
                 cdx = s * (dX + fc)
                 rho = _norm3(fy, fz, 0.0)
@@ -527,21 +528,7 @@ def _bounded_error(F, geo, i, err, margin, apex):
     c = apex + u
     floor = lo + u
     ceiling = hi - u
-    fx = (
-        geo[i, GEO_FRAME + 0] * F[i, 0]
-        + geo[i, GEO_FRAME + 3] * F[i, 1]
-        + geo[i, GEO_FRAME + 6] * F[i, 2]
-    )
-    fy = (
-        geo[i, GEO_FRAME + 1] * F[i, 0]
-        + geo[i, GEO_FRAME + 4] * F[i, 1]
-        + geo[i, GEO_FRAME + 7] * F[i, 2]
-    )
-    fz = (
-        geo[i, GEO_FRAME + 2] * F[i, 0]
-        + geo[i, GEO_FRAME + 5] * F[i, 1]
-        + geo[i, GEO_FRAME + 8] * F[i, 2]
-    )
+    fx, fy, fz = _to_local(geo, i, F)
     rho = _norm3(fy, fz, 0.0)
     if rho > 0.0:
         ct = fy / rho
