@@ -64,41 +64,57 @@ class _Prepared:
 
     def __init__(self, grasp: Grasp):
         m = grasp.m
-        fr = grasp.frame
-        # F0 = M Q'', rows of s = 0 are zero
-        start = _flrs.transitional_start_map(grasp)
-        geo = np.empty((m, K.GEO_E + 3 * m))  # one row per contact, see _flrs_kernel
-        geo[:, K.GEO_POS : K.GEO_POS + 3] = fr.positions  # the grasp's frame
-        geo[:, K.GEO_NORMAL : K.GEO_NORMAL + 3] = grasp.normals
-        geo[:, K.GEO_FRAME : K.GEO_FRAME + 9] = grasp.frames.reshape(m, 9)
-        geo[:, K.GEO_MU] = grasp.friction
-        geo[:, K.GEO_S] = grasp.engagement
-        geo[:, K.GEO_BIDIR] = grasp.bidirectional
-        geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
-        geo[:, K.GEO_LO], geo[:, K.GEO_HI] = _flrs.normal_bounds(grasp)  # (0, inf): none
-        geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
+        # geo and rng in one compiled call (frames, start map, range projector, e_ij)
+        lo, hi = _bounds(grasp)
+        geo, rng = K.flrs_tables(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            lo,
+            hi,
+            grasp.scale,
+        )
         geo.setflags(write=False)
-        rng = np.zeros(K.RG_SIZE)
-        rng[K.RG_CENTER : K.RG_CENTER + 3] = fr.center
-        rng[K.RG_L] = fr.length
-        rng[K.RG_LINV] = 1.0 / fr.length
-        rng[K.RG_MSCALE] = fr.length / fr.size
-        # the range test: the exact solver's projector, so that both make one decision
-        pnull = exact_module().kernel_inputs(grasp).pnull
-        rng[K.RG_K] = 1.0 if np.any(pnull) else 0.0
-        rng[K.RG_PNULL : K.RG_PNULL + 36] = pnull.reshape(36)
         rng.setflags(write=False)
         self.geo = geo
         self.rng = rng
         self.m = m
-        self.dummies = (
+        self.dummies = _dummies(m)
+        self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
+        self.bounded = grasp.has_force_bounds  # (messages name the bounds beside the cone)
+
+
+_UNBOUNDED: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+_DUMMIES: dict[int, tuple] = {}
+
+
+def _bounds(grasp: Grasp):
+    """``(lo, hi)`` (m,) of ``grasp`` (:func:`flrs_core.flrs.normal_bounds`) as read-only
+    C-contiguous float64, the one array type :func:`_flrs_kernel.flrs_tables` is compiled
+    for (:func:`flrs_core.warmup`)."""
+    m = grasp.m
+    if not grasp.has_force_bounds:
+        b = _UNBOUNDED.get(m)
+        if b is None:
+            b = _UNBOUNDED[m] = (_readonly(np.zeros(m)), _readonly(np.full(m, np.inf)))
+        return b
+    return tuple(_readonly(np.array(x, dtype=np.float64)) for x in _flrs.normal_bounds(grasp))
+
+
+def _dummies(m: int) -> tuple:
+    """The history arrays passed when no history is asked for (the kernel leaves them
+    untouched), shared by every grasp of m contacts."""
+    d = _DUMMIES.get(m)
+    if d is None:
+        d = _DUMMIES[m] = (
             np.zeros((1, m, 3)),
             np.zeros((1, m, 3)),
             np.zeros((1, m, m)),
             np.zeros((1, 4)),
         )
-        self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
-        self.bounded = grasp.has_force_bounds  # (messages name the bounds beside the cone)
+    return d
 
 
 def prepared(grasp) -> _Prepared:

@@ -57,8 +57,23 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._dual_kernel import frame_wrench
-from .constants import CONE_ATOL, ER_DOT_NOISE, RANGE_RTOL, WEIGHT_NOISE, WRENCH_RTOL
+from ._dual_kernel import (
+    CONTACT_CONE,
+    CONTACT_OFF,
+    GEO_COLUMNS,
+    _full_rank_by_gram,
+    frame_tables,
+    frame_wrench,
+    grasp_tables,
+)
+from .constants import (
+    CERTIFICATE_TOL,
+    CONE_ATOL,
+    ER_DOT_NOISE,
+    RANGE_RTOL,
+    WEIGHT_NOISE,
+    WRENCH_RTOL,
+)
 from .constants import MAGNITUDE_LIMIT as WRENCH_LIMIT
 
 # layout of geo rows
@@ -835,3 +850,149 @@ def flrs_batch(Qs, geo, rng, fpar, ipar, hF, hE, hW, hS):
             Qn,
         )
     return Fs, margins, infos
+
+
+# --------------------------------------------------------------------------------------
+# per-grasp set-up: geo and rng of one grasp in one compiled call
+# --------------------------------------------------------------------------------------
+@njit(cache=True, inline="always", error_model="numpy")
+def _contact_frame(nx, ny, nz):
+    """Frame ``T = [n t1 t2]`` of the unit normal n, as ``cf_ini.m``
+    (:func:`flrs_core.grasp.contact_frame`, the same arithmetic): ``t1 = n x e_a / |n x e_a|``
+    for the object axis a of the largest norm (the last one on ties within 1e-15),
+    ``t2 = t1 x n`` normalized.  Returns the 9 entries row-major."""
+    c0x, c0y, c0z = 0.0, nz, -ny  # n x e_x
+    c1x, c1y, c1z = -nz, 0.0, nx  # n x e_y
+    c2x, c2y, c2z = ny, -nx, 0.0  # n x e_z
+    r0 = math.sqrt(c0x * c0x + c0y * c0y + c0z * c0z)
+    r1 = math.sqrt(c1x * c1x + c1y * c1y + c1z * c1z)
+    r2 = math.sqrt(c2x * c2x + c2y * c2y + c2z * c2z)
+    near = max(r0, max(r1, r2)) - 1e-15
+    if r2 >= near:
+        ax, ay, az = c2x / r2, c2y / r2, c2z / r2
+    elif r1 >= near:
+        ax, ay, az = c1x / r1, c1y / r1, c1z / r1
+    else:
+        ax, ay, az = c0x / r0, c0y / r0, c0z / r0
+    bx = ay * nz - az * ny
+    by = az * nx - ax * nz
+    bz = ax * ny - ay * nx
+    rb = math.sqrt(bx * bx + by * by + bz * bz)
+    bx /= rb
+    by /= rb
+    bz /= rb
+    return nx, ax, bx, ny, ay, by, nz, az, bz
+
+
+@njit(cache=True, error_model="numpy")
+def _start_map(Pn, s):
+    """``M = S (W''_s)#`` (3m, 6), eq. A.1 (:func:`flrs_core.flrs.transitional_start_map`):
+    ``W''_s = W'' S`` the grasp matrix of the grasp's frame times ``S = diag(s_i I3)``, its
+    pseudoinverse by SVD with numpy's cut-off (singular values above 1e-15 of the
+    largest); rows of a disengaged contact exactly zero."""
+    m = Pn.shape[0]
+    M = np.zeros((3 * m, 6))
+    on = False
+    for i in range(m):
+        on = on or s[i] > 0.0
+    if not on:
+        return M
+    Ws = np.zeros((6, 3 * m))
+    for i in range(m):
+        si = s[i]
+        px, py, pz = Pn[i, 0], Pn[i, 1], Pn[i, 2]
+        c = 3 * i
+        Ws[0, c] = Ws[1, c + 1] = Ws[2, c + 2] = si
+        Ws[3, c + 1], Ws[3, c + 2] = -pz * si, py * si
+        Ws[4, c], Ws[4, c + 2] = pz * si, -px * si
+        Ws[5, c], Ws[5, c + 1] = -py * si, px * si
+    X = np.linalg.pinv(Ws)
+    for i in range(m):
+        si = s[i]
+        for r in range(3):
+            for c in range(6):
+                M[3 * i + r, c] = 0.0 if si == 0.0 else si * X[3 * i + r, c]
+    return M
+
+
+@njit(cache=True, error_model="numpy")
+def _range_projector(P, N, mu, s, bidirectional, Pn, size):
+    """The exact solver's projector onto the complement of ``range(W''_e)`` (6, 6): zero
+    when its Gram test proves rank 6, else its SVD's
+    (:func:`flrs_core._dual_kernel.grasp_tables`), so that both solvers make one range
+    decision (:func:`flrs_core.flrs.range_certificate`)."""
+    m = P.shape[0]
+    dgeo = np.zeros((m, GEO_COLUMNS))  # the exact kernel's layout: positions, kind
+    n = 0
+    for i in range(m):
+        dgeo[i, 0] = Pn[i, 0]
+        dgeo[i, 1] = Pn[i, 1]
+        dgeo[i, 2] = Pn[i, 2]
+        dgeo[i, 7] = CONTACT_OFF if s[i] == 0.0 else CONTACT_CONE
+        n += s[i] != 0.0
+    if n > 0 and _full_rank_by_gram(dgeo):
+        return np.zeros((6, 6))
+    return grasp_tables(
+        P, N, mu, s, bidirectional, CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, WRENCH_LIMIT, size
+    )[2]
+
+
+@njit(cache=True, error_model="numpy")
+def flrs_tables(P, N, mu, s, bidirectional, lo, hi, size):
+    """The FLRS kernel inputs of one grasp: ``(geo, rng)`` in the layout of this module.
+
+    ``P`` (m, 3) positions [m], ``N`` (m, 3) unit inward normals (object frame), ``mu``,
+    ``s`` (m,) friction and engagement, ``bidirectional`` (m,) bool, ``lo``, ``hi`` (m,)
+    normal force bounds [N] (0 and inf: none), ``size`` the grasp's size [m].  The
+    grasp's frame is :func:`flrs_core._dual_kernel.frame_tables`'s (:attr:`Grasp.frame`),
+    the contact frames ``cf_ini.m``'s, the pair directions ``e_ij = (p_j - p_i) / |p_j -
+    p_i|`` ``gf_ini.m``'s (eqs. 2.27-2.29), the start map eq. A.1's.
+    """
+    m = P.shape[0]
+    center, length, Pn, d = frame_tables(P, s, size)
+    M = _start_map(Pn, s)
+    pnull = _range_projector(P, N, mu, s, bidirectional, Pn, size)
+    geo = np.empty((m, GEO_E + 3 * m))
+    for i in range(m):
+        nx, ny, nz = N[i, 0], N[i, 1], N[i, 2]
+        for k in range(3):
+            geo[i, GEO_POS + k] = Pn[i, k]
+        geo[i, GEO_NORMAL] = nx
+        geo[i, GEO_NORMAL + 1] = ny
+        geo[i, GEO_NORMAL + 2] = nz
+        T = _contact_frame(nx, ny, nz)
+        for k in range(9):
+            geo[i, GEO_FRAME + k] = T[k]
+        geo[i, GEO_MU] = mu[i]
+        geo[i, GEO_S] = s[i]
+        geo[i, GEO_BIDIR] = 1.0 if bidirectional[i] else 0.0
+        for r in range(3):
+            for c in range(6):
+                geo[i, GEO_START + 6 * r + c] = M[3 * i + r, c]
+        geo[i, GEO_LO] = lo[i]
+        geo[i, GEO_HI] = hi[i]
+        for j in range(m):
+            b = GEO_E + 3 * j
+            if j == i:
+                geo[i, b] = geo[i, b + 1] = geo[i, b + 2] = 0.0
+                continue
+            dx = P[j, 0] - P[i, 0]
+            dy = P[j, 1] - P[i, 1]
+            dz = P[j, 2] - P[i, 2]
+            dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+            geo[i, b] = dx / dist
+            geo[i, b + 1] = dy / dist
+            geo[i, b + 2] = dz / dist
+    rng = np.zeros(RG_SIZE)
+    for k in range(3):
+        rng[RG_CENTER + k] = center[k]
+    rng[RG_L] = length
+    rng[RG_LINV] = 1.0 / length
+    rng[RG_MSCALE] = length / d
+    nonzero = False
+    for a in range(6):
+        for b in range(6):
+            rng[RG_PNULL + 6 * a + b] = pnull[a, b]
+            nonzero = nonzero or pnull[a, b] != 0.0
+    rng[RG_K] = 1.0 if nonzero else 0.0
+    return geo, rng

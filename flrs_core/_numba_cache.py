@@ -30,7 +30,15 @@ from numba.core import caching, config
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 
-_RELATIVE_IMPORT = re.compile(r"^\s*from \.(\w*) import ([\w, ]+)", re.MULTILINE)
+#: ``from .x import a, b`` and ``from .x import (a, b, ...)`` over several lines (the form
+#: ruff gives a long import); ``from . import a, b`` names modules.
+_RELATIVE_IMPORT = re.compile(r"^\s*from \.(\w*) import (\([^)]*\)|[\w, ]+)", re.MULTILINE)
+
+
+def _imported_names(text: str) -> list[str]:
+    """The names of one import's list (``(a, b as c,  # comment\n d)`` -> a, b, d)."""
+    text = re.sub(r"#[^\n]*", "", text).strip("()")
+    return [n.split()[0] for n in text.split(",") if n.strip()]
 
 
 def kernel_sources(package_dir: Path = PACKAGE_DIR) -> list[Path]:
@@ -45,7 +53,7 @@ def kernel_sources(package_dir: Path = PACKAGE_DIR) -> list[Path]:
             continue
         found.add(name)
         for module, names in _RELATIVE_IMPORT.findall(texts[name]):
-            todo.extend([module] if module else [n.strip() for n in names.split(",")])
+            todo.extend([module] if module else _imported_names(names))
     return sorted(package_dir / f"{name}.py" for name in found)
 
 

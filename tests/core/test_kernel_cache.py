@@ -199,3 +199,23 @@ def test_flrs_compile_says_what_it_did():
     )
     assert out.returncode == 0, out.stderr
     assert "kernels ready in" in out.stdout and str(_numba_cache.cache_dir()) in out.stdout
+
+
+def test_a_parenthesized_import_of_a_kernel_module_is_followed(tmp_path):
+    """``from .x import (a, b)`` over several lines (ruff's form of a long import) counts
+    like the one-line form: a change in x gives a new cache folder."""
+    shutil.copytree(PACKAGE, tmp_path / "pkg", ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 1.0\n", encoding="utf-8")
+    kernel = tmp_path / "pkg" / "_flrs_kernel.py"
+    kernel.write_text(
+        kernel.read_text(encoding="utf-8").replace(
+            "from numba import njit\n",
+            "from numba import njit\nfrom ._tolerances import (  # a comment\n    LIMIT,\n)\n",
+            1,
+        ),
+        encoding="utf-8",
+    )
+    assert tmp_path / "pkg" / "_tolerances.py" in _numba_cache.kernel_sources(tmp_path / "pkg")
+    before = _numba_cache.source_hash(tmp_path / "pkg")
+    (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 2.0\n", encoding="utf-8")
+    assert _numba_cache.source_hash(tmp_path / "pkg") != before
