@@ -155,6 +155,18 @@ def test_a_copy_of_the_package_elsewhere_loads_the_same_compiled_kernels(tmp_pat
     assert compiled == 0 and loaded > 0
 
 
+def _import_in_flrs_kernel(pkg, line: str):
+    """Add the import ``line`` to the copy's _flrs_kernel.py, after numba's; returns it."""
+    kernel = pkg / "_flrs_kernel.py"
+    kernel.write_text(
+        kernel.read_text(encoding="utf-8").replace(
+            "from numba import njit\n", "from numba import njit\n" + line, 1
+        ),
+        encoding="utf-8",
+    )
+    return kernel
+
+
 def test_a_changed_source_file_gets_a_cache_folder_of_its_own(tmp_path):
     shutil.copytree(PACKAGE, tmp_path / "pkg", ignore=shutil.ignore_patterns("__pycache__"))
     assert _numba_cache.source_hash(tmp_path / "pkg") == _numba_cache.SOURCE_HASH
@@ -162,15 +174,7 @@ def test_a_changed_source_file_gets_a_cache_folder_of_its_own(tmp_path):
         fh.write("\n# a file no kernel imports\n")
     assert _numba_cache.source_hash(tmp_path / "pkg") == _numba_cache.SOURCE_HASH
     (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 1.0\n", encoding="utf-8")
-    kernel = tmp_path / "pkg" / "_flrs_kernel.py"
-    kernel.write_text(
-        kernel.read_text(encoding="utf-8").replace(
-            "from numba import njit\n",
-            "from numba import njit\nfrom ._tolerances import LIMIT\n",
-            1,
-        ),
-        encoding="utf-8",
-    )
+    kernel = _import_in_flrs_kernel(tmp_path / "pkg", "from ._tolerances import LIMIT\n")
     sources = _numba_cache.kernel_sources(tmp_path / "pkg")
     assert kernel in sources and tmp_path / "pkg" / "_tolerances.py" in sources
     changed = _numba_cache.source_hash(tmp_path / "pkg")
@@ -206,14 +210,8 @@ def test_a_parenthesized_import_of_a_kernel_module_is_followed(tmp_path):
     like the one-line form: a change in x gives a new cache folder."""
     shutil.copytree(PACKAGE, tmp_path / "pkg", ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "pkg" / "_tolerances.py").write_text("LIMIT = 1.0\n", encoding="utf-8")
-    kernel = tmp_path / "pkg" / "_flrs_kernel.py"
-    kernel.write_text(
-        kernel.read_text(encoding="utf-8").replace(
-            "from numba import njit\n",
-            "from numba import njit\nfrom ._tolerances import (  # a comment\n    LIMIT,\n)\n",
-            1,
-        ),
-        encoding="utf-8",
+    _import_in_flrs_kernel(
+        tmp_path / "pkg", "from ._tolerances import (  # a comment\n    LIMIT,\n)\n"
     )
     assert tmp_path / "pkg" / "_tolerances.py" in _numba_cache.kernel_sources(tmp_path / "pkg")
     before = _numba_cache.source_hash(tmp_path / "pkg")
