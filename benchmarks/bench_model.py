@@ -17,8 +17,14 @@ Columns (per-call times in us, median / p99, Python call included):
   :func:`flrs_core.model.solve_model_clarabel`, polish and certify included).
 * ``clar raw`` -- Clarabel alone on the same conic data, built beforehand: ``update(b)``
   + ``solve()`` per call; ``ratio`` = clar raw / optimal.
-* ``agree`` -- the largest ``| ||(F, tau)|| - ||(F, tau)_clarabel|| | / ||(F, tau)_clarabel||``;
-  ``diff`` the same for the vectors' difference, ``gap`` the largest duality gap
+* ``agree`` -- the largest ``| ||(F, tau)|| - ||(F, tau)_ref|| | / ||(F, tau)_ref||`` against
+  the reference, Clarabel with its tolerances tightened to ``REFERENCE_TOL`` (1e-12:
+  :func:`clarabel_reference`); ``agree10`` the same against ``exact.solve_clarabel``
+  (the library's Clarabel, tolerances 1e-10), for information; ``excess`` the largest
+  ``(p(F_clarabel) - p(F_optimal)) / p(F_optimal)`` of ``solve_clarabel``'s answers
+  (objective ``p`` as :func:`objective`): how far its answer lies above optimal's, whose
+  distance from the minimum the duality gap bounds; ``diff`` the largest relative
+  ``||(F, tau) - (F, tau)_ref||``, ``gap`` the largest duality gap
   ``(p(F) - g(l)) / p(F)`` of optimal's answer and dual (:func:`exact.optimality_gap`'s
   measure, torques included); ``resid`` the largest
   ``||W F + T tau - Q|| / max(||(F, tau)||, ||Q||)`` (object frame);
@@ -59,6 +65,16 @@ FLOOR_RESIDUAL = 1e-9  # W F = Q, relative
 FLOOR_VIOLATION = 1e-9  # cones, bounds, torsion, relative
 FLOOR_SLOWDOWN = 2.0  # optimal with the model / without, medians
 FLOOR_RATIO = 5.0  # Clarabel / optimal, medians
+#: Clarabel's gap and feasibility tolerances for the agreement reference.  At the
+#: library's 1e-10 (``exact._clarabel_settings``) Clarabel's objective lies up to ~1e-9
+#: above the minimum (``excess``), which allows its vector (F, tau) to be off by up to
+#: the square root of that (the objective is strongly convex: ``||x - x*||^2 <= 2 (p(x) -
+#: p*)``), so norms of (F, tau) differed by up to 3.2e-6 from optimal's, whose duality gap
+#: is <= 2e-11.  At 1e-12 Clarabel mostly ends ``AlmostSolved`` (its reduced tolerances)
+#: but agrees to <= 4e-7 on every m (measured on 1,799 instances of seed 14: 1e-11 left
+#: 8e-7, 1e-13 and a tighter static regularization or step fraction made it worse, up to
+#: 1e-4; tighter iterative refinement or no equilibration changed little).
+REFERENCE_TOL = 1e-12
 
 
 def model_instance(rng, m):
@@ -154,6 +170,30 @@ def objective(g, r):
     return 0.5 * float(np.sum(np.asarray(r.forces) ** 2) + np.sum(s * s))
 
 
+def clarabel_reference(g, Q):
+    """``(status, F (m, 3), tau (m,))``: Clarabel on the model's conic data
+    (:mod:`flrs_core.model`, unit weights, no shift) with ``tol_feas``, ``tol_gap_abs`` and
+    ``tol_gap_rel`` at ``REFERENCE_TOL``, 400 iterations; the raw answer, scaled back."""
+    import clarabel
+    import scipy.sparse as sp
+
+    mod = model._model(g).conic()
+    fr = g.frame
+    Qn = flrs_core.frame.to_frame(fr, Q)
+    sigma = model._force_scale(g, Qn, 0.0)
+    r = mod.basis.shape[1]
+    A = sp.csc_matrix(np.vstack([mod.basis.T @ mod.M, mod.G]))
+    b = np.concatenate([mod.basis.T @ Qn / sigma, mod.rhs(sigma, 0.0)])
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.max_iter = 400
+    s.tol_feas = s.tol_gap_abs = s.tol_gap_rel = REFERENCE_TOL
+    P = sp.identity(mod.n, format="csc")
+    sol = clarabel.DefaultSolver(P, np.zeros(mod.n), A, b, mod.cones(r), s).solve()
+    F, tau = mod.unpack(sigma * np.asarray(sol.x, dtype=np.float64))
+    return str(sol.status), F, tau
+
+
 def clarabel_raw(g, Q):
     """Clarabel on the model's conic data (:mod:`flrs_core.model`), built beforehand;
     returns a per-call closure (``update(b)`` + ``solve()``)."""
@@ -185,8 +225,8 @@ def scan(m, count, seed):
     accuracy figures of every feasible one."""
     rng = np.random.default_rng([seed, m])
     feasible, infeasible = [], []
-    agree = diff = resid = viol = gap = 0.0
-    fallbacks = n_cert = n_strict = mismatched = n_off = n_clar_worse = 0
+    agree = agree10 = excess = diff = resid = viol = gap = 0.0
+    fallbacks = n_cert = n_strict = mismatched = n_off = n_clar_worse = ref_failed = 0
     drawn = 0
     while len(feasible) < count and drawn < 50 * count:
         drawn += 1
@@ -205,14 +245,24 @@ def scan(m, count, seed):
                 continue
             x = np.r_[r.forces.ravel(), r.torques]
             xc = np.r_[c.forces.ravel(), c.torques]
-            nc = float(np.linalg.norm(xc))
-            a = abs(float(np.linalg.norm(x)) - nc) / nc
+            st, Fr, taur = clarabel_reference(g, Q)
+            if st not in ("Solved", "AlmostSolved"):
+                ref_failed += 1
+                print(f"  m={m}: the tightened Clarabel reference ended {st}")
+            xr = np.r_[Fr.ravel(), taur]
+            nr = float(np.linalg.norm(xr))
+            a = abs(float(np.linalg.norm(x)) - nr) / nr
             agree = max(agree, a)
-            if a > FLOOR_AGREE:
+            nc = float(np.linalg.norm(xc))
+            a10 = abs(float(np.linalg.norm(x)) - nc) / nc
+            agree10 = max(agree10, a10)
+            po, pc = objective(g, r), objective(g, c)
+            excess = max(excess, (pc - po) / po if po > 0.0 else 0.0)
+            if a10 > FLOOR_AGREE:
                 # who is off?  the objectives 1/2 ||(F, tau / gamma)||^2 (unit weights)
                 n_off += 1
-                n_clar_worse += objective(g, c) > objective(g, r)
-            diff = max(diff, float(np.linalg.norm(x - xc)) / nc)
+                n_clar_worse += pc > po
+            diff = max(diff, float(np.linalg.norm(x - xr)) / nr)
             data = exact.kernel_inputs(g)
             _, rel = exact._optimality(data, data.winv, 0.0, Q, r.forces, r.dual, r.torques)
             gap = max(gap, rel)
@@ -227,9 +277,8 @@ def scan(m, count, seed):
             ok = ok and exact.certificate_quality(g, Q, r.certificate)[0]
             n_cert += ok
             n_strict += strict
-    acc = dict(
-        agree=agree, diff=diff, resid=resid, viol=viol, gap=gap, off=n_off, worse=n_clar_worse
-    )
+    acc = dict(agree=agree, agree10=agree10, excess=excess, diff=diff, resid=resid, viol=viol)
+    acc.update(gap=gap, off=n_off, worse=n_clar_worse, ref_failed=ref_failed)
     return feasible, infeasible, acc, fallbacks, n_cert, n_strict, mismatched
 
 
@@ -262,13 +311,14 @@ def main(argv=None):
     print("per-call times in us (median / p99); x = optimal / plain, ratio = clar raw / optimal")
     head = (
         f"{'m':>3} {'n':>4} {'optimal':>14} {'plain':>14} {'x':>5} {'clarabel':>16} "
-        f"{'clar raw':>16} {'ratio':>6} {'agree':>8} {'diff':>8} {'gap':>8} {'resid':>8} "
+        f"{'clar raw':>16} {'ratio':>6} {'agree':>8} {'agree10':>8} {'excess':>8} {'diff':>8} "
+        f"{'gap':>8} {'resid':>8} "
         f"{'viol':>8} {'fb':>3} {'inf':>13}"
     )
     print(head)
     print("-" * len(head))
-    totals = dict(agree=0.0, diff=0.0, gap=0.0, resid=0.0, viol=0.0, inf=0, cert=0, strict=0, fb=0)
-    totals.update(mismatch=0, off=0, worse=0)
+    totals = dict(agree=0.0, agree10=0.0, excess=0.0, diff=0.0, gap=0.0, resid=0.0, viol=0.0)
+    totals.update(inf=0, cert=0, strict=0, fb=0, mismatch=0, off=0, worse=0, ref_failed=0)
     slow, ratios = [], []
     for m in range(2, 11):
         feas, infs, acc, fb, cert, strict, mism = scan(m, args.count, args.seed)
@@ -294,33 +344,45 @@ def main(argv=None):
         ratio = med["r"] / med["o"]
         slow.append(x)
         ratios.append(ratio)
-        for key in ("agree", "diff", "gap", "resid", "viol"):
+        for key in ("agree", "agree10", "excess", "diff", "gap", "resid", "viol"):
             totals[key] = max(totals[key], acc[key])
         totals["inf"] += len(infs)
         totals["cert"] += cert
         totals["strict"] += strict
         totals["off"] += acc["off"]
         totals["worse"] += acc["worse"]
+        totals["ref_failed"] += acc["ref_failed"]
         totals["fb"] += fb
         totals["mismatch"] += mism
         print(
             f"{m:>3} {len(feas):>4} {med['o']:>6.1f} /{p99['o']:>6.1f} "
             f"{med['p']:>6.1f} /{p99['p']:>6.1f} {x:>5.2f} {med['c']:>7.0f} /{p99['c']:>7.0f} "
             f"{med['r']:>7.0f} /{p99['r']:>7.0f} {ratio:>6.1f} {acc['agree']:>8.1e} "
-            f"{acc['diff']:>8.1e} {acc['gap']:>8.1e} {acc['resid']:>8.1e} {acc['viol']:>8.1e} "
+            f"{acc['agree10']:>8.1e} {acc['excess']:>8.1e} {acc['diff']:>8.1e} "
+            f"{acc['gap']:>8.1e} {acc['resid']:>8.1e} {acc['viol']:>8.1e} "
             f"{fb:>3} {cert:>4}/{strict:>4}/{len(infs):<4}"
         )
     print(
         f"instances where one solver converged and the other did not: {totals['mismatch']}; "
         f"fallbacks to Clarabel: {totals['fb']}; largest relative difference of the "
-        f"vectors (F, tau) from Clarabel's: {totals['diff']:.1e} (Clarabel stops at a "
-        f"duality gap of 1e-10: its variables are accurate to about its square root); "
-        f"largest duality gap of optimal's answers (p - g(l)) / p: {totals['gap']:.1e}"
+        f"vectors (F, tau) from the reference's: {totals['diff']:.1e}; largest duality gap "
+        f"of optimal's answers (p - g(l)) / p: {totals['gap']:.1e}"
     )
     print(
-        f"instances whose norms differ by more than {FLOOR_AGREE:g}: {totals['off']}; in "
-        f"{totals['worse']} of them Clarabel's objective is the larger (optimal's answer "
-        "is the lower one, with the duality gap above)"
+        f"who is off: against exact.solve_clarabel (tolerances 1e-10) the norms differ by "
+        f"up to {totals['agree10']:.1e}, by more than {FLOOR_AGREE:g} on {totals['off']} "
+        f"instances, on {totals['worse']} of which Clarabel's objective is the larger; its "
+        f"objective lies up to {totals['excess']:.1e} (relative) above optimal's, which the "
+        f"duality gap puts within {totals['gap']:.1e} of the minimum: "
+        + (
+            "Clarabel's answer is the inaccurate one"
+            if totals["excess"] > totals["gap"]
+            else "optimal's answer is not shown to be the more accurate one"
+        )
+        + " (an objective excess e allows a vector off by sqrt(2 e) = "
+        f"{np.sqrt(2.0 * max(totals['excess'], 0.0)):.1e}); the floor is measured against "
+        f"Clarabel tightened to {REFERENCE_TOL:g} (reference not Solved/AlmostSolved: "
+        f"{totals['ref_failed']})"
     )
     print(
         f"infeasible: {totals['cert']} of {totals['inf']} certified (d.Q above the support "
@@ -332,8 +394,11 @@ def main(argv=None):
     floors = [
         (
             f"agreement with Clarabel within {FLOOR_AGREE:g} relative in norm ||(F, tau)|| "
-            f"(worst {totals['agree']:.1e}; converged by one solver only: {totals['mismatch']})",
-            totals["agree"] <= FLOOR_AGREE and totals["mismatch"] == 0,
+            f"(Clarabel at {REFERENCE_TOL:g}; worst {totals['agree']:.1e}; converged by one "
+            f"solver only: {totals['mismatch']})",
+            totals["agree"] <= FLOOR_AGREE
+            and totals["mismatch"] == 0
+            and totals["ref_failed"] == 0,
         ),
         (
             f"W F = Q to {FLOOR_RESIDUAL:g} (worst {totals['resid']:.1e})",
