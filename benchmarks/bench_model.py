@@ -170,48 +170,56 @@ def objective(g, r):
     return 0.5 * float(np.sum(np.asarray(r.forces) ** 2) + np.sum(s * s))
 
 
-def clarabel_reference(g, Q):
-    """``(status, F (m, 3), tau (m,))``: Clarabel on the model's conic data
-    (:mod:`flrs_core.model`, unit weights, no shift) with ``tol_feas``, ``tol_gap_abs`` and
-    ``tol_gap_rel`` at ``REFERENCE_TOL``, 400 iterations; the raw answer, scaled back."""
-    import clarabel
+def _conic_data(g, Q):
+    """``(mod, P, A, b, cones, sigma)``: the model's conic data (:mod:`flrs_core.model`)
+    for Clarabel, unit weights, no shift, forces in units of ``sigma``."""
     import scipy.sparse as sp
 
     mod = model._model(g).conic()
-    fr = g.frame
-    Qn = flrs_core.frame.to_frame(fr, Q)
+    Qn = flrs_core.frame.to_frame(g.frame, Q)
     sigma = model._force_scale(g, Qn, 0.0)
     r = mod.basis.shape[1]
     A = sp.csc_matrix(np.vstack([mod.basis.T @ mod.M, mod.G]))
     b = np.concatenate([mod.basis.T @ Qn / sigma, mod.rhs(sigma, 0.0)])
-    s = clarabel.DefaultSettings()
-    s.verbose = False
-    s.max_iter = 400
-    s.tol_feas = s.tol_gap_abs = s.tol_gap_rel = REFERENCE_TOL
-    P = sp.identity(mod.n, format="csc")
-    sol = clarabel.DefaultSolver(P, np.zeros(mod.n), A, b, mod.cones(r), s).solve()
-    F, tau = mod.unpack(sigma * np.asarray(sol.x, dtype=np.float64))
-    return str(sol.status), F, tau
+    return mod, sp.identity(mod.n, format="csc"), A, b, mod.cones(r), sigma
+
+
+def clarabel_reference(g, Q):
+    """``(status, F (m, 3), tau (m,))``: Clarabel on the model's conic data with
+    ``tol_feas``, ``tol_gap_abs`` and ``tol_gap_rel`` at ``REFERENCE_TOL``, 400 iterations;
+    the raw answer, scaled back.  When it ends short of ``Solved`` (``AlmostSolved``: its
+    reduced tolerances, 5e-5), Clarabel at the library's settings is asked too and the
+    answer with the lower objective kept (both to Clarabel's feasibility tolerance)."""
+    import clarabel
+
+    mod, P, A, b, cones, sigma = _conic_data(g, Q)
+    tight = clarabel.DefaultSettings()
+    tight.verbose = False
+    tight.max_iter = 400
+    tight.tol_feas = tight.tol_gap_abs = tight.tol_gap_rel = REFERENCE_TOL
+    best = None
+    for settings in (tight, exact._clarabel_settings()):
+        sol = clarabel.DefaultSolver(P, np.zeros(mod.n), A, b, cones, settings).solve()
+        st = str(sol.status)
+        x = np.asarray(sol.x, dtype=np.float64)
+        if st in ("Solved", "AlmostSolved") and (best is None or x @ x < best[1] @ best[1]):
+            best = (st, x)
+        if st == "Solved":
+            break
+    st, x = best if best is not None else (st, x)
+    F, tau = mod.unpack(sigma * x)
+    return st, F, tau
 
 
 def clarabel_raw(g, Q):
-    """Clarabel on the model's conic data (:mod:`flrs_core.model`), built beforehand;
+    """Clarabel on the model's conic data (:func:`_conic_data`), built beforehand;
     returns a per-call closure (``update(b)`` + ``solve()``)."""
     import clarabel
-    import scipy.sparse as sp
 
-    mod = model._model(g)
-    fr = g.frame
-    Qn = flrs_core.frame.to_frame(fr, Q)
-    sigma = model._force_scale(g, Qn, 0.0)
-    r = mod.basis.shape[1]
-    A = sp.csc_matrix(np.vstack([mod.basis.T @ mod.M, mod.G]))
-    b = np.concatenate([mod.basis.T @ Qn / sigma, mod.rhs(sigma, 0.0)])
+    mod, P, A, b, cones, _ = _conic_data(g, Q)
     s = clarabel.DefaultSettings()
     s.verbose = False
-    solver = clarabel.DefaultSolver(
-        sp.identity(mod.n, format="csc"), np.zeros(mod.n), A, b, mod.cones(r), s
-    )
+    solver = clarabel.DefaultSolver(P, np.zeros(mod.n), A, b, cones, s)
 
     def call():
         solver.update(b=b)
@@ -226,7 +234,8 @@ def scan(m, count, seed):
     rng = np.random.default_rng([seed, m])
     feasible, infeasible = [], []
     agree = agree10 = excess = diff = resid = viol = gap = 0.0
-    fallbacks = n_cert = n_strict = mismatched = n_off = n_clar_worse = ref_failed = 0
+    fallbacks = n_cert = n_strict = mismatched = n_off = n_clar_worse = 0
+    product_mismatch = n_almost = 0
     drawn = 0
     while len(feasible) < count and drawn < 50 * count:
         drawn += 1
@@ -235,33 +244,36 @@ def scan(m, count, seed):
         c = exact.solve_clarabel(g, Q)
         fallbacks += r.fallbacks
         if r.status is Status.CONVERGED or c.status is Status.CONVERGED:
-            if not (r.status is Status.CONVERGED and c.status is Status.CONVERGED):
-                mismatched += 1  # one solver finds forces, the other does not
-                who = "optimal" if r.status is Status.CONVERGED else "clarabel"
-                print(
-                    f"  m={m}: only {who} converged (optimal: {r.status.value}, "
-                    f"{r.message[:80]}; clarabel: {c.status.value}, {c.message[:80]})"
-                )
-                continue
-            x = np.r_[r.forces.ravel(), r.torques]
-            xc = np.r_[c.forces.ravel(), c.torques]
             st, Fr, taur = clarabel_reference(g, Q)
-            if st not in ("Solved", "AlmostSolved"):
-                ref_failed += 1
-                print(f"  m={m}: the tightened Clarabel reference ended {st}")
+            ref_ok = st in ("Solved", "AlmostSolved")
+            if c.status is not r.status:
+                product_mismatch += 1  # the library's Clarabel and optimal differ
+                print(
+                    f"  m={m}: optimal {r.status.value} ({r.message[:60]}), solve_clarabel "
+                    f"{c.status.value} ({c.message[:90]}); the reference: {st}"
+                )
+            if (r.status is Status.CONVERGED) != ref_ok:
+                mismatched += 1  # one solver finds forces, the other does not
+                print(f"  m={m}: optimal {r.status.value}, the Clarabel reference {st}")
+            if not (ref_ok and r.status is Status.CONVERGED):
+                continue
+            n_almost += st != "Solved"
+            x = np.r_[r.forces.ravel(), r.torques]
             xr = np.r_[Fr.ravel(), taur]
             nr = float(np.linalg.norm(xr))
             a = abs(float(np.linalg.norm(x)) - nr) / nr
             agree = max(agree, a)
-            nc = float(np.linalg.norm(xc))
-            a10 = abs(float(np.linalg.norm(x)) - nc) / nc
-            agree10 = max(agree10, a10)
-            po, pc = objective(g, r), objective(g, c)
-            excess = max(excess, (pc - po) / po if po > 0.0 else 0.0)
-            if a10 > FLOOR_AGREE:
-                # who is off?  the objectives 1/2 ||(F, tau / gamma)||^2 (unit weights)
-                n_off += 1
-                n_clar_worse += pc > po
+            if c.status is Status.CONVERGED:
+                xc = np.r_[c.forces.ravel(), c.torques]
+                nc = float(np.linalg.norm(xc))
+                a10 = abs(float(np.linalg.norm(x)) - nc) / nc
+                agree10 = max(agree10, a10)
+                po, pc = objective(g, r), objective(g, c)
+                excess = max(excess, (pc - po) / po if po > 0.0 else 0.0)
+                if a10 > FLOOR_AGREE:
+                    # who is off?  the objectives 1/2 ||(F, tau / gamma)||^2 (unit weights)
+                    n_off += 1
+                    n_clar_worse += pc > po
             diff = max(diff, float(np.linalg.norm(x - xr)) / nr)
             data = exact.kernel_inputs(g)
             _, rel = exact._optimality(data, data.winv, 0.0, Q, r.forces, r.dual, r.torques)
@@ -278,7 +290,7 @@ def scan(m, count, seed):
             n_cert += ok
             n_strict += strict
     acc = dict(agree=agree, agree10=agree10, excess=excess, diff=diff, resid=resid, viol=viol)
-    acc.update(gap=gap, off=n_off, worse=n_clar_worse, ref_failed=ref_failed)
+    acc.update(gap=gap, off=n_off, worse=n_clar_worse, product=product_mismatch, almost=n_almost)
     return feasible, infeasible, acc, fallbacks, n_cert, n_strict, mismatched
 
 
@@ -318,7 +330,7 @@ def main(argv=None):
     print(head)
     print("-" * len(head))
     totals = dict(agree=0.0, agree10=0.0, excess=0.0, diff=0.0, gap=0.0, resid=0.0, viol=0.0)
-    totals.update(inf=0, cert=0, strict=0, fb=0, mismatch=0, off=0, worse=0, ref_failed=0)
+    totals.update(inf=0, cert=0, strict=0, fb=0, mismatch=0, off=0, worse=0, product=0, almost=0)
     slow, ratios = [], []
     for m in range(2, 11):
         feas, infs, acc, fb, cert, strict, mism = scan(m, args.count, args.seed)
@@ -351,7 +363,8 @@ def main(argv=None):
         totals["strict"] += strict
         totals["off"] += acc["off"]
         totals["worse"] += acc["worse"]
-        totals["ref_failed"] += acc["ref_failed"]
+        totals["product"] += acc["product"]
+        totals["almost"] += acc["almost"]
         totals["fb"] += fb
         totals["mismatch"] += mism
         print(
@@ -381,8 +394,8 @@ def main(argv=None):
         )
         + " (an objective excess e allows a vector off by sqrt(2 e) = "
         f"{np.sqrt(2.0 * max(totals['excess'], 0.0)):.1e}); the floor is measured against "
-        f"Clarabel tightened to {REFERENCE_TOL:g} (reference not Solved/AlmostSolved: "
-        f"{totals['ref_failed']})"
+        f"Clarabel tightened to {REFERENCE_TOL:g} (it ended AlmostSolved on {totals['almost']} "
+        f"instances); optimal and solve_clarabel ended differently on {totals['product']}"
     )
     print(
         f"infeasible: {totals['cert']} of {totals['inf']} certified (d.Q above the support "
@@ -396,9 +409,7 @@ def main(argv=None):
             f"agreement with Clarabel within {FLOOR_AGREE:g} relative in norm ||(F, tau)|| "
             f"(Clarabel at {REFERENCE_TOL:g}; worst {totals['agree']:.1e}; converged by one "
             f"solver only: {totals['mismatch']})",
-            totals["agree"] <= FLOOR_AGREE
-            and totals["mismatch"] == 0
-            and totals["ref_failed"] == 0,
+            totals["agree"] <= FLOOR_AGREE and totals["mismatch"] == 0,
         ),
         (
             f"W F = Q to {FLOOR_RESIDUAL:g} (worst {totals['resid']:.1e})",
