@@ -17,8 +17,9 @@ inside wrench_capacity) and the agreement (1e-6 relative plus 1e-8, or equal
 infinities).  Same run,
 alternating per instance.
 
-Floor: median wrench_capacity (seen grasp) >= 5x faster than Clarabel direct, at every
-m.  Printed as ``floor ...: met`` / ``NOT met``; exit 0 either way unless ``--strict``.
+Floors: median wrench_capacity >= 5x faster than Clarabel direct at every m, on a grasp
+seen before and on a new grasp (two lines).  Printed as ``floor ...: met`` / ``NOT met``
+with the load average; exit 0 either way unless ``--strict``.
 Wrong answers (disagreement beyond 1e-6 relative) make the exit status 1.
 
 Run: ``python benchmarks/bench_capacity.py [--instances N] [--strict]`` (about 30 s).
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 
@@ -117,10 +119,9 @@ def clarabel_capacity(g, Q):
 
 def kernel_answers(g, Q) -> bool:
     """Whether the compiled kernel (not the Clarabel fallback) answers this instance."""
-    mod = _model._model(g)
     fr = g.frame
     Qn = _model.kern.to_frame(fr.center, fr.length, np.array(Q, dtype=np.float64))[0]
-    return _model._capacity_fast(g, mod, Qn, 0.0) is not None
+    return _model._capacity_fast(g, Qn, 0.0) is not None
 
 
 def agree(a, b) -> bool:
@@ -150,7 +151,7 @@ def main(argv=None) -> int:
         "Clarabel/seen | Clarabel/new | kernel share | agree"
     )
     wrong = 0
-    ratios = {}
+    ratios, ratios_new = {}, {}
     for m in MS:
         seen, new, ref_t, kernel, ok = [], [], [], 0, 0
         for _ in range(args.instances):
@@ -170,18 +171,22 @@ def main(argv=None) -> int:
         med = {k: float(np.median(v)) for k, v in (("s", seen), ("n", new), ("r", ref_t))}
         p99 = {k: float(np.percentile(v, 99)) for k, v in (("s", seen), ("r", ref_t))}
         ratios[m] = med["r"] / med["s"]
+        ratios_new[m] = med["r"] / med["n"]
         print(
             f"{m:2d} | {med['s']:16.0f} | {p99['s']:6.0f} | {med['n']:15.0f} | "
             f"{med['r']:15.0f} | {p99['r']:6.0f} | {ratios[m]:13.1f} | "
-            f"{med['r'] / med['n']:12.1f} | {kernel / args.instances:12.0%} | "
+            f"{ratios_new[m]:12.1f} | {kernel / args.instances:12.0%} | "
             f"{ok}/{args.instances}"
         )
-    met = all(r >= FLOOR for r in ratios.values())
-    worst = min(ratios.values())
-    print(
-        f"floor   : median wrench_capacity >= {FLOOR:g}x faster than Clarabel direct at every "
-        f"m: {'met' if met else 'NOT met'} (worst {worst:.1f}x)"
-    )
+    met = True
+    for label, got in (("seen", ratios), ("new", ratios_new)):
+        ok = all(r >= FLOOR for r in got.values())
+        met = met and ok
+        print(
+            f"floor   : median wrench_capacity >= {FLOOR:g}x faster than Clarabel direct at "
+            f"every m, {label} grasp: {'met' if ok else 'NOT met'} (worst "
+            f"{min(got.values()):.1f}x; load average {os.getloadavg()[0]:.1f})"
+        )
     if wrong:
         print(f"ERROR: {wrong} capacities disagree with Clarabel's")
         return 1

@@ -40,6 +40,8 @@ from . import _numba_cache  # noqa: F401  (its cache locator, before the first @
 CAP_OK = 0
 CAP_EMPTY = 1  # sigma(d) < 0 at some d with d . q = 1: no t >= 0 is holdable
 CAP_FAILED = 2
+CAP_ZERO = 3  # (capacity_of_wrench) the wrench is zero
+CAP_OUTSIDE = 4  # (capacity_of_wrench) a component outside the range of the wrench map
 
 E_START = 1e-1
 E_STOP = 1e-11
@@ -77,15 +79,48 @@ def _add_jt_h_j(J, H, scale, HJ, out):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _support_value(d, q, n, mu, gam, lo, hi, kind, e):
+    """sigma_e(d) (e > 0) or sigma(d) (e == 0) alone: the arithmetic of
+    :func:`smoothed_support` without its scratch arrays (the line search's many calls)."""
+    total = 0.0
+    for i in range(q.shape[0]):
+        if kind[i] == 0:
+            continue
+        # y = W_i^T d = d_f + d_m x q_i
+        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+        y0 = d[0] + (qz * d[4] + (-qy) * d[5])
+        y1 = d[1] + ((-qz) * d[3] + qx * d[5])
+        y2 = d[2] + (qy * d[3] + (-qx) * d[4])
+        if kind[i] == 2:  # bi-directional under a ceiling: hi ||y||
+            r2 = y0 * y0 + y1 * y1 + y2 * y2
+            total += hi[i] * (math.sqrt(r2) if e == 0.0 else math.sqrt(r2 + e * e))
+            continue
+        nx, ny, nz = n[i, 0], n[i, 1], n[i, 2]
+        yn = y0 * nx + y1 * ny + y2 * nz
+        t0, t1, t2 = y0 - yn * nx, y1 - yn * ny, y2 - yn * nz
+        tt = t0 * t0 + t1 * t1 + t2 * t2
+        ytau = nx * d[3] + ny * d[4] + nz * d[5]
+        if e == 0.0:
+            s = yn + mu[i] * math.sqrt(tt) + gam[i] * abs(ytau)
+            total += hi[i] * s if s > 0.0 else lo[i] * s
+            continue
+        s = yn + mu[i] * math.sqrt(tt + e * e) + gam[i] * math.sqrt(ytau * ytau + e * e)
+        sp, _, _ = _softplus(s, e)
+        total += lo[i] * s + (hi[i] - lo[i]) * sp
+    return total
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def smoothed_support(d, q, n, mu, gam, lo, hi, kind, e, grad, hess, want):
     """sigma_e(d) (e > 0) or sigma(d) (e == 0); with ``want`` (and e > 0) fills ``grad``
     (6,) and ``hess`` (6, 6) (the gradient is the wrench of the admissible forces of the
     smoothed maximizer)."""
+    if not (want and e > 0.0):
+        return _support_value(d, q, n, mu, gam, lo, hi, kind, e)
     m = q.shape[0]
     total = 0.0
-    if want:
-        grad[:] = 0.0
-        hess[:, :] = 0.0
+    grad[:] = 0.0
+    hess[:, :] = 0.0
     y = np.empty(3)
     yt = np.empty(3)
     gy = np.empty(3)
@@ -319,3 +354,99 @@ def capacity_newton(q, n, mu, gam, lo, hi, kind, B, Bt, qhat, rtol):
     if upper - lower <= rtol * max(upper, 1e-300) + 1e-14:
         return CAP_OK, lower, upper, its
     return CAP_FAILED, lower, upper, its
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def capacity_of_wrench(q, n, mu, gam, lo, hi, kind, B, Bt, Qn, rtol, null_tol):
+    """``(status, lower, upper, qnorm)`` for the wrench ``Qn`` (6,) of the grasp's frame:
+    CAP_ZERO for a zero wrench, CAP_OUTSIDE when its component outside range(B) exceeds
+    ``null_tol ||Qn||`` (the caller decides both), else :func:`capacity_newton` on
+    ``qhat = Qn / ||Qn||`` with ``qnorm = ||Qn||``: the one call into compiled code of
+    :func:`flrs_core.model.wrench_capacity` on a grasp whose tables are made."""
+    big = 0.0
+    for j in range(6):
+        big = max(big, abs(Qn[j]))
+    if big == 0.0:
+        return CAP_ZERO, 0.0, 0.0, 0.0
+    acc = 0.0
+    for j in range(6):
+        acc += (Qn[j] / big) ** 2
+    qnorm = big * math.sqrt(acc)
+    r = B.shape[1]
+    w = np.zeros(r)  # B^T Qn
+    for a in range(r):
+        for j in range(6):
+            w[a] += Bt[a, j] * Qn[j]
+    acc = 0.0  # ||Qn - B B^T Qn||^2 / big^2
+    for j in range(6):
+        x = Qn[j]
+        for a in range(r):
+            x -= B[j, a] * w[a]
+        acc += (x / big) ** 2
+    if big * math.sqrt(acc) > null_tol * qnorm:
+        return CAP_OUTSIDE, 0.0, 0.0, qnorm
+    qhat = np.empty(6)
+    for j in range(6):
+        qhat[j] = Qn[j] / qnorm
+    status, lower, upper, _ = capacity_newton(q, n, mu, gam, lo, hi, kind, B, Bt, qhat, rtol)
+    return status, lower, upper, qnorm
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def capacity_setup(q, n, gam, engagement, bidirectional, lo, hi):
+    """The per-grasp tables of :func:`capacity_of_wrench`, in one compiled call:
+    ``(ok, kind, lo / sigma, hi'' / sigma, B, Bt, sigma)`` for positions ``q`` (m, 3) and
+    ``gam`` (m,) of the grasp's frame, unit normals ``n``, ``engagement`` (m,),
+    ``bidirectional`` (m,) bool and the normal force bounds ``lo``, ``hi`` (m,) [N].
+    ``ok`` is False when an engaged contact has no finite ceiling (the kernel needs a
+    compact admissible set; the other outputs are then empty).  ``sigma`` [N] is the
+    force scale (the largest minimum or ceiling of an engaged contact, 1 if none),
+    ``hi''`` the ceilings with disengaged contacts at 0, and ``B`` (6, r) an orthonormal
+    basis of the range of the model's wrench map (columns ``W''_i`` (6, 3) per engaged
+    contact and ``gam_i (0, n_i)`` per soft cone contact, as
+    :func:`flrs_core.model._wrench_map`), from singular values above 1e-12 of the
+    largest; ``Bt`` its transpose, both C-contiguous."""
+    m = q.shape[0]
+    kind = np.zeros(m, dtype=np.int64)
+    sigma = 0.0
+    cols = 0
+    for i in range(m):
+        if not engagement[i] > 0.0:
+            continue
+        if not math.isfinite(hi[i]):
+            return False, kind, lo.copy(), hi.copy(), np.zeros((6, 0)), np.zeros((0, 6)), 1.0
+        kind[i] = 2 if bidirectional[i] else 1
+        sigma = max(sigma, lo[i], hi[i])
+        cols += 3 + (1 if kind[i] == 1 and gam[i] > 0.0 else 0)
+    sigma = sigma if sigma > 0.0 else 1.0
+    lo_s = lo / sigma
+    hi_s = np.zeros(m)
+    for i in range(m):
+        if kind[i] != 0:
+            hi_s[i] = hi[i] / sigma
+    if cols == 0:
+        return True, kind, lo_s, hi_s, np.zeros((6, 0)), np.zeros((0, 6)), sigma
+    M = np.zeros((6, cols))
+    k = 0
+    for i in range(m):
+        if kind[i] == 0:
+            continue
+        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+        for a in range(3):
+            M[a, k + a] = 1.0
+        # rows 3..5: [q_i]x
+        M[3, k + 1], M[3, k + 2] = -qz, qy
+        M[4, k], M[4, k + 2] = qz, -qx
+        M[5, k], M[5, k + 1] = -qy, qx
+        k += 3
+        if kind[i] == 1 and gam[i] > 0.0:
+            for a in range(3):
+                M[3 + a, k] = gam[i] * n[i, a]
+            k += 1
+    U, sv, _ = np.linalg.svd(M)
+    rank = 0
+    for j in range(sv.shape[0]):
+        if sv[j] > 1e-12 * max(sv[0], 1e-300):
+            rank += 1
+    B = np.ascontiguousarray(U[:, :rank])
+    return True, kind, lo_s, hi_s, B, np.ascontiguousarray(B.T), sigma

@@ -35,10 +35,11 @@ import scipy.sparse as sp
 
 from . import _dual_kernel as kern
 from . import _validation as v
+from ._grasp_cache import grasp_cache
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .grasp import _grasp_matrix as grasp_matrix
-from .result import SolveResult, Status, certify
+from .result import Status, certify
 
 __all__ = [
     "support_function",
@@ -181,6 +182,32 @@ def _verdict(grasp: Grasp, Q, d, c):
 # ----------------------------------------------------------------------------------
 # The conic data of the model in the grasp's frame
 # ----------------------------------------------------------------------------------
+def _wrench_map(grasp: Grasp):
+    """``(M, engaged, soft, cone, free)``: the model's wrench map ``M`` (6, n) in the
+    grasp's frame, ``M x = sum_i W''_i f_i + (0, gamma''_i u_i n_i)`` for the variables of
+    :class:`_Model` (three force components per engaged contact, then ``u_i = tau_i /
+    gamma_i`` per soft contact), and the index arrays of the engaged, soft, cone and
+    bi-directional contacts."""
+    fr = grasp.frame
+    cone, free = _contact_kinds(grasp)
+    eng = np.sort(np.concatenate([cone, free]))
+    soft = cone[grasp.torsional_friction[cone] > 0.0]
+    nf = 3 * eng.size
+    M = np.zeros((6, nf + soft.size))
+    M[:, :nf] = grasp_matrix(fr.positions).reshape(6, grasp.m, 3)[:, eng, :].reshape(6, nf)
+    for j, i in enumerate(soft):
+        M[3:, nf + j] = fr.torsional_friction[i] * grasp.normals[i]
+    return M, eng, soft, cone, free
+
+
+def _range_basis(M: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (6, rank) of range(M), C-contiguous (singular values above
+    1e-12 of the largest)."""
+    U, sv, _ = np.linalg.svd(M) if M.shape[1] else (np.eye(6), np.zeros(0), None)
+    rank = int(np.sum(sv > 1e-12 * max(float(sv[0]) if sv.size else 0.0, 1e-300)))
+    return np.ascontiguousarray(U[:, :rank])
+
+
 class _Model:
     """Variables ``x = (f_e (3 per engaged contact), u (one per soft contact))``,
     ``u_i = tau_i / gamma_i`` [N]; ``M x`` is the wrench in the grasp's frame.  Rows of
@@ -189,30 +216,16 @@ class _Model:
     ``sigma`` and the shift: :meth:`rhs`."""
 
     def __init__(self, grasp: Grasp):
-        fr = grasp.frame
-        m = grasp.m
-        cone, free = _contact_kinds(grasp)
-        eng = np.sort(np.concatenate([cone, free]))
-        col = {int(i): 3 * j for j, i in enumerate(eng)}
-        soft = cone[grasp.torsional_friction[cone] > 0.0]
-        nf = 3 * eng.size
-        n = nf + soft.size
-        M = np.zeros((6, n))
-        M[:, :nf] = grasp_matrix(fr.positions).reshape(6, m, 3)[:, eng, :].reshape(6, nf)
-        for j, i in enumerate(soft):
-            M[3:, nf + j] = fr.torsional_friction[i] * grasp.normals[i]
+        M, eng, soft, cone, free = _wrench_map(grasp)
         self.grasp = grasp
-        self.n, self.nf = n, nf
+        self.n, self.nf = M.shape[1], 3 * eng.size
         self.engaged, self.soft = eng, soft
         self.cone = cone
         self.free = free
-        self.col = col
+        self.col = {int(i): 3 * j for j, i in enumerate(eng)}
         self.M = M
-        U, sv, _ = np.linalg.svd(M) if n else (np.eye(6), np.zeros(0), None)
-        rank = int(np.sum(sv > 1e-12 * max(float(sv[0]) if sv.size else 0.0, 1e-300)))
-        self.basis = np.ascontiguousarray(U[:, :rank])
-        self.tables: tuple | None = None  # the capacity kernel's, made on first use
-        self.G = np.zeros((0, n))  # the conic rows, made on first use (conic())
+        self.basis = _range_basis(M)
+        self.G = np.zeros((0, self.n))  # the conic rows, made on first use (conic())
         self.built = False
 
     def conic(self) -> _Model:
@@ -330,12 +343,6 @@ def _settings():
     return _clarabel_settings()
 
 
-def _readonly(a):
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
-
-
 # ----------------------------------------------------------------------------------
 # Minimum-norm forces of the model (Clarabel)
 # ----------------------------------------------------------------------------------
@@ -355,7 +362,7 @@ def solve_model_clarabel(grasp, wrench, *, cone_shift: float = 0.0, weights=None
     Returns a :class:`~flrs_core.result.SolveResult` with ``method`` "clarabel" and
     ``torques`` filled.
     """
-    from .exact import _check_wrench, _inverse_weights, kernel_inputs
+    from .exact import _check_wrench, _clarabel_result, _inverse_weights, kernel_inputs
 
     g = _grasp(grasp)
     Q = _check_wrench(wrench)
@@ -369,24 +376,7 @@ def solve_model_clarabel(grasp, wrench, *, cone_shift: float = 0.0, weights=None
     zero = np.zeros((m, 3))
 
     def result(F, tau, status, msg, it, cert=None, dual=None):
-        _, res, marg, _ = certify(g, Q, F, tau)
-        return SolveResult(
-            _readonly(F),
-            status,
-            msg,
-            "clarabel",
-            it,
-            float(res),
-            _readonly(marg),
-            "clarabel",
-            None if cert is None else _readonly(cert),
-            None,
-            0,
-            None,
-            None if dual is None else _readonly(dual),
-            False,
-            _readonly(tau),
-        )
+        return _clarabel_result(g, Q, F, status, msg, it, cert, dual, False, tau)
 
     null = Qn - mod.basis @ (mod.basis.T @ Qn)
     nn = float(np.linalg.norm(null))
@@ -522,48 +512,53 @@ def capacity_problem(grasp, wrench, cone_shift: float = 0.0):
     return sp.csc_matrix((n, n)), q, sp.csc_matrix(A), b, cones, sigma, qnorm
 
 
-def _capacity_tables(grasp: Grasp, mod: _Model):
-    """The kernel's per-grasp arrays (:mod:`flrs_core._capacity_kernel`), or None when
-    some engaged contact has no ceiling (the kernel needs a compact admissible set)."""
-    if mod.tables is not None:
-        return mod.tables if mod.tables else None
-    on = grasp.engagement > 0.0
-    if not np.all(np.isfinite(grasp.max_normal_force[on])):
-        mod.tables = ()
-        return None
+def _capacity_tables(grasp: Grasp):
+    """The kernel's per-grasp arrays (:mod:`flrs_core._capacity_kernel`) and the force
+    scale, ``(q, n, mu, gam, lo, hi, kind, B, Bt, sigma)``, kept in the grasp's cache; ``()``
+    when some engaged contact has no ceiling (the kernel needs a compact admissible
+    set); made by one compiled call (:func:`flrs_core._capacity_kernel.capacity_setup`).
+    Its ``B`` spans the range of :class:`_Model`'s wrench map, from the same singular
+    value cut (a basis of the same range, to rounding)."""
+    cache = grasp_cache(grasp)
+    tables = cache.get("capacity_tables")
+    if tables is not None:
+        return tables
+    from . import _capacity_kernel as ck
+
     fr = grasp.frame
-    sigma = _force_scale(grasp, np.zeros(6), 0.0)
-    kind = np.where(on, np.where(grasp.bidirectional, 2, 1), 0).astype(np.int64)
-    B = np.ascontiguousarray(mod.basis)
-    mod.tables = (
-        np.ascontiguousarray(fr.positions, dtype=np.float64),
-        np.ascontiguousarray(grasp.normals, dtype=np.float64),
-        np.ascontiguousarray(grasp.friction, dtype=np.float64),
-        np.ascontiguousarray(fr.torsional_friction, dtype=np.float64),
-        np.ascontiguousarray(grasp.min_normal_force / sigma),
-        np.ascontiguousarray(np.where(on, grasp.max_normal_force, 0.0) / sigma),
-        kind,
-        B,
-        np.ascontiguousarray(B.T),
-        sigma,
+    ok, kind, lo, hi, B, Bt, sigma = ck.capacity_setup(
+        fr.positions,
+        grasp.normals,
+        fr.torsional_friction,
+        grasp.engagement,
+        grasp.bidirectional,
+        grasp.min_normal_force,
+        grasp.max_normal_force,
     )
-    return mod.tables
+    tables = (
+        (fr.positions, grasp.normals, grasp.friction, fr.torsional_friction)
+        + (lo, hi, kind, B, Bt, sigma)
+        if ok
+        else ()
+    )
+    cache["capacity_tables"] = tables
+    return tables
 
 
-def _capacity_fast(grasp: Grasp, mod: _Model, Qn: np.ndarray, c: float):
-    """The compiled capacity (smoothed Newton on the support function), or None when it
-    does not apply (a cone shift, a contact without ceiling) or does not certify its
-    answer to CAPACITY_RTOL (the caller then asks Clarabel)."""
+def _capacity_fast(grasp: Grasp, Qn: np.ndarray, c: float):
+    """The compiled capacity (smoothed Newton on the support function) of the wrench
+    ``Qn`` (6,) of the grasp's frame, or None when it does not apply (a cone shift, a
+    contact without ceiling, a zero wrench or one outside the range of the wrench map)
+    or does not certify its answer to CAPACITY_RTOL (the caller then asks Clarabel)."""
     if c != 0.0:
         return None
-    tables = _capacity_tables(grasp, mod)
-    if tables is None:
+    tables = _capacity_tables(grasp)
+    if not tables:
         return None
     from . import _capacity_kernel as ck
 
     *arrays, sigma = tables
-    qnorm = float(np.linalg.norm(Qn))
-    status, lower, upper, _ = ck.capacity_newton(*arrays, Qn / qnorm, CAPACITY_RTOL)
+    status, lower, upper, qnorm = ck.capacity_of_wrench(*arrays, Qn, CAPACITY_RTOL, _NULL_TOL)
     if status == ck.CAP_EMPTY:
         return -math.inf
     if status != ck.CAP_OK:
@@ -599,9 +594,12 @@ def wrench_capacity(grasp, wrench, *, cone_shift: float = 0.0) -> float:
         the wrench that balances it) - never a 0 that looks like "only zero holdable".
         Accurate to about ``CAPACITY_RTOL`` relative.
 
-    Current implementation: one Clarabel solve of the capacity problem
-    (:func:`capacity_problem`), on data cached per grasp; not yet the fast kernel-based
-    method (see docs/design.md).
+    When every engaged contact has a ceiling and there is no cone shift: one call into
+    the compiled kernel (:mod:`flrs_core._capacity_kernel`) on tables kept in the
+    grasp's cache, which answers when its lower and upper bounds agree to
+    CAPACITY_RTOL; otherwise, or when they do not, one Clarabel solve of the capacity
+    problem (:func:`capacity_problem`).  docs/design.md, "The contact model and wrench
+    capacity".
 
     Raises
     ------
@@ -610,19 +608,27 @@ def wrench_capacity(grasp, wrench, *, cone_shift: float = 0.0) -> float:
     import clarabel
 
     g = _grasp(grasp)
-    Q = v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
-    c = _shift(g, cone_shift)
+    if (
+        type(wrench) is np.ndarray
+        and wrench.shape == (6,)
+        and wrench.dtype == np.float64
+        and bool(np.all(np.abs(wrench) <= v.MAGNITUDE_LIMIT))  # (False for NaN)
+    ):
+        Q = wrench.copy()  # the common case, without the general checks
+    else:
+        Q = v.real_array(wrench, "wrench", shape=(6,), limit=v.MAGNITUDE_LIMIT)
+    c = 0.0 if (type(cone_shift) is float and cone_shift == 0.0) else _shift(g, cone_shift)
     fr = g.frame
-    Qn = kern.to_frame(fr.center, fr.length, np.array(Q, dtype=np.float64))[0]
+    Qn = kern.to_frame(fr.center, fr.length, Q)[0]
+    fast = _capacity_fast(g, Qn, c)  # (None for a zero wrench or one outside the range)
+    if fast is not None:
+        return fast
     if not np.any(Qn):
         return math.inf if _holds_zero(g, c) else -math.inf
     mod = _model(g)
     null = Qn - mod.basis @ (mod.basis.T @ Qn)
     if float(np.linalg.norm(null)) > _NULL_TOL * float(np.linalg.norm(Qn)):
         return 0.0 if _holds_zero(g, c) else -math.inf
-    fast = _capacity_fast(g, mod, Qn, c)
-    if fast is not None:
-        return fast
     P, q, A, b, cones, sigma, qnorm = capacity_problem(g, Q, c)
     sol = clarabel.DefaultSolver(P, q, A, b, cones, _settings()).solve()
     status = str(sol.status)

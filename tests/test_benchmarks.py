@@ -208,8 +208,11 @@ def test_bench_capacity_prints_its_table_and_floor():
     rows = [line for line in text.splitlines() if re.match(r"^\s*\d+ \|", line)]
     assert [int(r.split("|")[0]) for r in rows] == [3, 4, 6, 8], text
     assert all(r.strip().endswith("3/3") for r in rows), text  # every capacity agrees
-    floor = "median wrench_capacity >= 5x faster than Clarabel direct at every m"
-    assert floor in _floor_verdicts(text), text
+    for grasp in ("seen", "new"):
+        floor = (
+            f"median wrench_capacity >= 5x faster than Clarabel direct at every m, {grasp} grasp"
+        )
+        assert floor in _floor_verdicts(text), text
 
 
 def test_bench_model_prints_its_table_and_floors():

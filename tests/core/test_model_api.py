@@ -685,7 +685,7 @@ def test_compiled_capacity_kernel_matches_clarabel_when_every_contact_has_a_ceil
         Q = rng.uniform(-1, 1, 6)
         fr = g.frame
         Qn = model.kern.to_frame(fr.center, fr.length, Q.copy())[0]
-        fast = model._capacity_fast(g, model._model(g), Qn, 0.0)
+        fast = model._capacity_fast(g, Qn, 0.0)
         ref = direct_capacity(g, Q)
         if fast is not None:
             by_kernel += 1
@@ -693,3 +693,50 @@ def test_compiled_capacity_kernel_matches_clarabel_when_every_contact_has_a_ceil
         ours = wrench_capacity(g, Q)
         assert ours == ref if np.isinf(ref) else abs(ours - ref) <= 1e-6 * ref + 1e-8
     assert by_kernel >= 20  # (the rest: Clarabel inside wrench_capacity)
+
+
+def _ceilinged(rng, m):
+    g = random_model_grasp(rng, m)
+    return Grasp(
+        g.positions,
+        g.normals,
+        g.friction,
+        min_normal_force=g.min_normal_force,
+        max_normal_force=rng.uniform(0.5, 3.0, m),
+        torsional_friction=g.torsional_friction,
+    )
+
+
+def test_capacity_tables_span_the_model_range_and_need_every_ceiling():
+    from flrs_core import model
+
+    rng = np.random.default_rng(3)
+    for m in (2, 3, 5, 8):
+        g = _ceilinged(rng, m)
+        tables = model._capacity_tables(g)
+        B, Bm = tables[7], model._model(g).basis
+        assert B.shape == Bm.shape  # the same rank
+        np.testing.assert_allclose(B @ B.T, Bm @ Bm.T, atol=1e-12)  # the same range
+        np.testing.assert_allclose(tables[8], B.T)
+        assert model._capacity_tables(g) is tables  # kept in the grasp's cache
+    g = _ceilinged(rng, 4)
+    hi = g.max_normal_force.copy()
+    hi[2] = np.inf
+    g = Grasp(g.positions, g.normals, g.friction, max_normal_force=hi)
+    assert model._capacity_tables(g) == ()
+
+
+def test_capacity_kernel_value_path_equals_its_gradient_path():
+    from flrs_core import _capacity_kernel as ck
+    from flrs_core import model
+
+    rng = np.random.default_rng(4)
+    grad, hess = np.empty(6), np.empty((6, 6))
+    for m in (3, 6):
+        g = _ceilinged(rng, m)
+        arrays = model._capacity_tables(g)[:7]
+        for e in (1e-1, 1e-4, 0.0):
+            d = rng.normal(size=6)
+            value = ck._support_value(d, *arrays, e)
+            full = ck.smoothed_support(d, *arrays, e, grad, hess, True)
+            assert value == pytest.approx(full, rel=1e-14, abs=1e-300)
