@@ -1310,12 +1310,16 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
     return _clarabel_result(grasp, Q, zero, Status.FAILED, f"clarabel: {status}", it)
 
 
-def _clarabel_result(grasp, Q, F, status, msg, it, cert=None, dual=None, verified=False):
-    """The OptimalResult of a Clarabel answer: forces ``F`` (m, 3) [N], their residual and
-    margins for ``Q`` (:func:`flrs_core.result.certify`)."""
+def _clarabel_result(
+    grasp, Q, F, status, msg, it, cert=None, dual=None, verified=False, torques=None
+):
+    """The OptimalResult of a Clarabel answer (this module's and
+    :func:`flrs_core.model.solve_model_clarabel`'s): forces ``F`` (m, 3) [N] and, for the
+    contact model, ``torques`` (m,) [N m], with their residual and margins for ``Q``
+    (:func:`flrs_core.result.certify`)."""
     F = np.ascontiguousarray(F, dtype=np.float64).reshape(grasp.m, 3)
-    _, res, marg, _ = certify(grasp, Q, F)
-    return OptimalResult(
+    _, res, marg, _ = certify(grasp, Q, F, torques)
+    fields = (
         _readonly(F),
         status,
         msg,
@@ -1331,6 +1335,9 @@ def _clarabel_result(grasp, Q, F, status, msg, it, cert=None, dual=None, verifie
         None if dual is None else _readonly(dual),
         bool(verified),
     )
+    if torques is None:
+        return OptimalResult(*fields)
+    return OptimalResult(*fields, _readonly(np.ascontiguousarray(torques, dtype=np.float64)))
 
 
 def _outside_range(grasp, data, prob, Q, Qn, c):
