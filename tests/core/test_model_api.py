@@ -666,22 +666,26 @@ def test_capacity_inf_zero_and_empty():
         wrench_capacity(Grasp(**FOUR, max_normal_force=0.1), Q, cone_shift=0.5)
 
 
+def _ceilinged(rng, m):
+    """A random model grasp (random_model_grasp) with a ceiling on every contact."""
+    g = random_model_grasp(rng, m)
+    return Grasp(
+        g.positions,
+        g.normals,
+        g.friction,
+        min_normal_force=g.min_normal_force,
+        max_normal_force=rng.uniform(0.5, 3.0, m),
+        torsional_friction=g.torsional_friction,
+    )
+
+
 def test_compiled_capacity_kernel_matches_clarabel_when_every_contact_has_a_ceiling():
     from flrs_core import model, wrench_capacity
 
     rng = np.random.default_rng(8)
     by_kernel = 0
     for _ in range(30):
-        m = int(rng.integers(3, 8))
-        g = random_model_grasp(rng, m)
-        g = Grasp(
-            g.positions,
-            g.normals,
-            g.friction,
-            min_normal_force=g.min_normal_force,
-            max_normal_force=rng.uniform(0.5, 3.0, m),
-            torsional_friction=g.torsional_friction,
-        )
+        g = _ceilinged(rng, int(rng.integers(3, 8)))
         Q = rng.uniform(-1, 1, 6)
         fr = g.frame
         Qn = model.kern.to_frame(fr.center, fr.length, Q.copy())[0]
@@ -693,18 +697,6 @@ def test_compiled_capacity_kernel_matches_clarabel_when_every_contact_has_a_ceil
         ours = wrench_capacity(g, Q)
         assert ours == ref if np.isinf(ref) else abs(ours - ref) <= 1e-6 * ref + 1e-8
     assert by_kernel >= 20  # (the rest: Clarabel inside wrench_capacity)
-
-
-def _ceilinged(rng, m):
-    g = random_model_grasp(rng, m)
-    return Grasp(
-        g.positions,
-        g.normals,
-        g.friction,
-        min_normal_force=g.min_normal_force,
-        max_normal_force=rng.uniform(0.5, 3.0, m),
-        torsional_friction=g.torsional_friction,
-    )
 
 
 def test_capacity_tables_span_the_model_range_and_need_every_ceiling():
