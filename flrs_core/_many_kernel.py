@@ -23,6 +23,7 @@ from ._dual_kernel import (
     CODE_INFEASIBLE,
     O_CX,
     O_L,
+    O_LONORM,
     O_NCONE,
     R_CERT,
     _pack_model,
@@ -31,8 +32,8 @@ from ._dual_kernel import (
     _work,
     accept_grasp,
     certificate_quality,
-    grasp_tables,
     inverse_weights,
+    model_tables,
     to_frame,
 )
 
@@ -44,9 +45,10 @@ CODE_PYTHON = -1
 #: violation (:func:`_dual_kernel.certificate_quality`) and the wrench in the grasp's
 #: frame (6, :func:`_dual_kernel.to_frame`), the last two for infeasible rows only.
 INFO_COLUMNS = 11
-#: ``frames`` columns per grasp: the grasp frame's centre (3) [m], length L [m] and
-#: the number of cone contacts (for the certificate's force scale).
-FRAME_COLUMNS = 5
+#: ``frames`` columns per grasp: the grasp frame's centre (3) [m], length L [m], the
+#: number of cone contacts and ``||lo||`` [N] (the minimum normal forces; both for the
+#: certificate's force scale, :func:`flrs_core.exact._force_scale`).
+FRAME_COLUMNS = 6
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -60,6 +62,9 @@ def optimal_rows(
     bidir,
     weights,
     weighted,
+    fmin,
+    fmax,
+    tors,
     Q,
     shift,
     max_iter,
@@ -75,13 +80,18 @@ def optimal_rows(
     certs,
     info,
     frames,
+    torques,
 ):
     """The exact solver (:func:`flrs_core.exact.solve_optimal`, cold start) for grasps
     ``lo..hi-1``, each against its ``n`` wrenches.
 
     Inputs (C-contiguous float64 unless said): ``P`` (k, m, 3) positions [m], ``N``
     (k, m, 3) normals (any length), ``mu`` (k, m), ``s`` (k, m) engagement, ``bidir``
-    (k, m) bool, ``weights`` (k, m) norm weights (read when ``weighted``), ``Q``
+    (k, m) bool, ``weights`` (k, m) norm weights (read when ``weighted``), the contact
+    model ``fmin``, ``fmax`` [N] (normal force bounds) and ``tors`` [m] (torsional
+    friction),
+    each (k, m) or (1, m) (one row for every grasp; :func:`_dual_kernel.model_tables`),
+    ``Q``
     (k, n, 6) wrenches [N, N m], all in the object frame; ``shift`` the cone shift [N];
     ``max_iter``, ``tol`` the Newton budget and target; ``limit``, ``coincident_tol``
     :class:`flrs_core.Grasp`'s checks; ``cert_tol``, ``wrench_rtol``, ``cone_atol`` the
@@ -89,7 +99,8 @@ def optimal_rows(
 
     Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``duals``
     (k, n, 6), ``certs`` (k, n, 6) (the kernel's unit certificate), ``info`` (k, n,
-    ``INFO_COLUMNS``); per grasp ``frames`` (k, ``FRAME_COLUMNS``).  A grasp that the
+    ``INFO_COLUMNS``), ``torques`` (k, n, m) [N m] (zeros in: only soft contacts write
+    theirs); per grasp ``frames`` (k, ``FRAME_COLUMNS``).  A grasp that the
     acceptance pass refuses gets ``info[i, :, 0] = CODE_PYTHON`` and nothing else.
     """
     n = Q.shape[1]
@@ -100,12 +111,26 @@ def optimal_rows(
             for j in range(n):
                 info[i, j, 0] = CODE_PYTHON
             continue
-        geo, winv, pnull, _, _, model = grasp_tables(
-            P[i], U, mu[i], s[i], bidir[i], cert_tol, wrench_rtol, cone_atol, limit, scale
+        # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
+        geo, winv, pnull, _, _, model = model_tables(
+            P[i],
+            U,
+            mu[i],
+            s[i],
+            bidir[i],
+            fmin[i if fmin.shape[0] > 1 else 0],
+            fmax[i if fmax.shape[0] > 1 else 0],
+            tors[i if tors.shape[0] > 1 else 0],
+            cert_tol,
+            wrench_rtol,
+            cone_atol,
+            limit,
+            scale,
         )
         for a in range(4):
             frames[i, a] = model[O_CX + a] if a < 3 else model[O_L]
         frames[i, 4] = model[O_NCONE]
+        frames[i, 5] = model[O_LONORM]
         solver = model
         if weighted:
             winv = inverse_weights(s[i], weights[i], geo[:, 7])
@@ -122,11 +147,20 @@ def optimal_rows(
                 model[O_L],
             )
         S = _work(solver)
-        T = np.zeros(P.shape[1])  # torques: point contacts only here (stay 0)
         for j in range(n):
             _start(solver, S, Q[i, j], empty)
             code, it, res = _solve_one(
-                solver, shift, False, max_iter, tol, F[i, j], T, margins[i, j], duals[i, j], S, True
+                solver,
+                shift,
+                False,
+                max_iter,
+                tol,
+                F[i, j],
+                torques[i, j],
+                margins[i, j],
+                duals[i, j],
+                S,
+                True,
             )
             for a in range(6):
                 certs[i, j, a] = S[R_CERT, a]

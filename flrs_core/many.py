@@ -57,6 +57,10 @@ class ManyResult(NamedTuple):
     margins : (k, m) [N], friction margins (as ``SolveResult.friction_margin``).
     method : (k,) str, the solver that answered (``"clarabel"`` where the exact kernel
         fell back to it).
+    torques : (k, m) [N m], the soft contacts' torsional moments about their normals
+        (as ``SolveResult.torques``; zeros for point contacts).
+    capacity : (k,), :func:`flrs_core.wrench_capacity` of the grasp and the row's wrench
+        when asked for (``capacity=True``), else NaN.
     """
 
     forces: np.ndarray
@@ -66,6 +70,8 @@ class ManyResult(NamedTuple):
     residual: np.ndarray
     margins: np.ndarray
     method: np.ndarray
+    torques: np.ndarray
+    capacity: np.ndarray
 
 
 def default_workers() -> int:
@@ -107,6 +113,73 @@ def _per_contact(value, name, k, m, dtype=np.float64):
         if bad.any():
             raise _first_bad(out, bad, name, "must be finite")
     return out
+
+
+#: The contact model's keywords (as :class:`flrs_core.Grasp`'s) and their defaults.
+MODEL_FIELDS = (
+    ("min_normal_force", 0.0),
+    ("max_normal_force", math.inf),
+    ("torsional_friction", 0.0),
+)
+
+
+def _model_rows(value, name, k, m, default):
+    """A contact-model field (``min_normal_force`` [N], ``max_normal_force`` [N] or
+    ``torsional_friction`` [m]) as a C-contiguous float64 array of shape (1, m) (scalar or
+    (m,): every grasp the same; the compiled loop reads its one row) or (k, m); checked as
+    :class:`flrs_core.Grasp` checks it (>= 0, not NaN, at most 1e50; ``+inf`` allowed
+    for the ceiling only).  ``value`` None: the default, one row."""
+    if value is None:
+        return np.full((1, m), default)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+        out = _own(np.broadcast_to(arr, (1, m) if arr.ndim <= 1 else (k, m)))
+    except (TypeError, ValueError) as exc:
+        raise FLRSInputError(
+            name, f"expected a scalar or an array broadcastable to (k, m) = ({k}, {m}); {exc}"
+        ) from None
+    big = out > v.MAGNITUDE_LIMIT
+    if default == math.inf:
+        big &= ~np.isposinf(out)
+    bad = np.isnan(out) | (out < 0.0) | big
+    if bad.any():
+        want = (
+            "a number >= 0 (inf for no ceiling)" if default == math.inf else "a finite number >= 0"
+        )
+        raise _first_bad(
+            np.broadcast_to(out, (k, m)),
+            np.broadcast_to(bad, (k, m)),
+            name,
+            f"expected {want}, at most {v.MAGNITUDE_LIMIT:g}",
+        )
+    return out
+
+
+def _contact_model(k, m, b, given):
+    """``(lo, hi, gamma)`` of :func:`_model_rows` from the keywords ``given`` (name ->
+    value or None), with Grasp's two cross checks: minimum <= ceiling, and no minimum or
+    torsional friction on a bi-directional contact (``b`` (k, m) bool)."""
+    lo, hi, gamma = (_model_rows(given[f], f, k, m, d) for f, d in MODEL_FIELDS)
+    bad = lo > hi
+    if bad.any():
+        shape = np.broadcast_shapes(lo.shape, hi.shape)
+        i, j = (int(x) for x in np.argwhere(bad)[0])
+        raise FLRSInputError(
+            "min_normal_force",
+            f"grasp {i}, contact {j}: minimum {np.broadcast_to(lo, shape)[i, j].item()!r} N "
+            f"above its max_normal_force {np.broadcast_to(hi, shape)[i, j].item()!r} N",
+        )
+    for name, values in (("min_normal_force", lo), ("torsional_friction", gamma)):
+        bad = b & (values != 0.0)
+        if bad.any():
+            raise _first_bad(
+                np.broadcast_to(values, (k, m)),
+                bad,
+                name,
+                "a bi-directional contact (no friction cone, appendix A.3) takes none "
+                "(pass 0 there)",
+            )
+    return lo, hi, gamma
 
 
 def _geometry(positions, normals):
@@ -165,10 +238,16 @@ def _run(kernel, k, workers, *args):
             f.result()
 
 
-def _grasp(P, N, mu, s, b, i) -> Grasp:
-    """Grasp i, as the user's own loop would build it; its input errors name the row."""
+def _grasp(P, N, mu, s, b, i, model=None) -> Grasp:
+    """Grasp i, as the user's own loop would build it; its input errors name the row.
+    ``model`` the contact model's keywords as given (name -> None or the checked
+    (1, m) / (k, m) array of :func:`_contact_model`)."""
+    kw = {}
+    for name, arr in (model or {}).items():
+        if arr is not None:
+            kw[name] = arr[i if arr.shape[0] > 1 else 0]
     try:
-        return Grasp(P[i], N[i], mu[i], engagement=s[i], bidirectional=b[i])
+        return Grasp(P[i], N[i], mu[i], engagement=s[i], bidirectional=b[i], **kw)
     except FLRSInputError as exc:
         raise FLRSInputError(exc.argument, f"grasp {i}: {exc}") from None
 
@@ -198,7 +277,7 @@ def _exact_options(k, m, options):
     return shift, it, tol, weights is not None, W
 
 
-def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
+def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma):
     from . import exact
     from .api import solve
 
@@ -206,6 +285,7 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
     n = Q.shape[1]
     shift, max_it, tol, weighted, W = _exact_options(k, m, options)
     F = np.zeros((k, n, m, 3))
+    torques = np.zeros((k, n, m))
     margins = np.zeros((k, n, m))
     duals = np.zeros((k, n, 6))
     certs = np.zeros((k, n, 6))
@@ -222,6 +302,9 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
         b,
         W,
         weighted,
+        lo,
+        hi,
+        gamma,
         Q,
         shift,
         max_it,
@@ -237,6 +320,7 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
         certs,
         info,
         frames,
+        torques,
     )
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
@@ -249,7 +333,9 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
     ii, jj = np.nonzero(code == dk.CODE_INFEASIBLE)
     if ii.size:
         hyp = np.array([math.hypot(*q) for q in info[ii, jj, 5:11].tolist()])
-        fscale = np.maximum(np.maximum(hyp, shift * np.sqrt(frames[ii, 4])), 1e-300)
+        fscale = np.maximum(
+            np.maximum(np.maximum(hyp, shift * np.sqrt(frames[ii, 4])), frames[ii, 5]), 1e-300
+        )
         d = np.abs(certs[ii, jj, :3])
         rep = math.sqrt(3.0 * m) * dk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
         gamma, viol = info[ii, jj, 3], info[ii, jj, 4]
@@ -265,20 +351,22 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options):
     opts = {key: val for key, val in options.items() if key != "weights"}
     for i, j in rows.tolist():
         if i != grasp_i:
-            grasp_i, g = i, _grasp(P, N, mu, s, b, i)
+            grasp_i, g = i, _grasp(P, N, mu, s, b, i, model)
         if weighted:
             opts["weights"] = W[i]
         r = solve(g, Q[i, j], method="optimal", **opts)
         F[i, j] = r.forces
         margins[i, j] = r.friction_margin
+        torques[i, j] = r.torques
         status[i, j] = r.status.value
         method[i, j] = r.method
         info[i, j, 1] = r.iterations
         info[i, j, 2] = r.residual
-    return F, status, info[..., 1].astype(np.int64), info[..., 2].copy(), margins, method
+    its = info[..., 1].astype(np.int64)
+    return F, status, its, info[..., 2].copy(), margins, method, torques
 
 
-def _solve_flrs_many(P, N, mu, s, b, Q, options):
+def _solve_flrs_many(P, N, mu, s, b, Q, options, model):
     """FLRS grasp by grasp: ``solve_batch`` (one compiled call over the grasp's wrenches)
     after the Python per-grasp set-up of :func:`flrs_core.solve`."""
     from .api import solve_batch
@@ -291,11 +379,27 @@ def _solve_flrs_many(P, N, mu, s, b, Q, options):
     method = np.empty((k, n), dtype=METHOD_DTYPE)
     its = np.zeros((k, n), dtype=np.int64)
     res = np.zeros((k, n))
+    torques = np.zeros((k, n, m))
     for i in range(k):
-        r = solve_batch(_grasp(P, N, mu, s, b, i), Q[i], method="flrs", **options)
+        r = solve_batch(_grasp(P, N, mu, s, b, i, model), Q[i], method="flrs", **options)
         F[i], margins[i], status[i], method[i] = r.forces, r.friction_margin, r.status, r.method
-        its[i], res[i] = r.iterations, r.residual
-    return F, status, its, res, margins, method
+        its[i], res[i], torques[i] = r.iterations, r.residual, r.torques
+    return F, status, its, res, margins, method, torques
+
+
+def _capacities(P, N, mu, s, b, Q, model, shift):
+    """:func:`flrs_core.wrench_capacity` of every row (k, n), as ``solve(...,
+    capacity=True)`` reports it: grasp by grasp in Python (one Grasp per grasp; the
+    compiled capacity kernel or Clarabel per row), not in the compiled loop."""
+    from .model import wrench_capacity
+
+    k, n = Q.shape[:2]
+    cap = np.empty((k, n))
+    for i in range(k):
+        g = _grasp(P, N, mu, s, b, i, model)
+        for j in range(n):
+            cap[i, j] = wrench_capacity(g, Q[i, j], cone_shift=shift)
+    return cap
 
 
 def solve_many(
@@ -307,11 +411,16 @@ def solve_many(
     *,
     engagement=None,
     bidirectional=None,
+    min_normal_force=None,
+    max_normal_force=None,
+    torsional_friction=None,
+    capacity=False,
     workers=None,
     **options,
 ) -> ManyResult:
     """Contact forces for k grasps at once; row i is ``solve(Grasp(P[i], N[i], mu[i],
-    engagement=s[i], bidirectional=b[i]), Q[i], method=method, **options)``, bit for bit.
+    engagement=s[i], bidirectional=b[i], min_normal_force=lo[i], ...), Q[i],
+    method=method, capacity=capacity, **options)``, bit for bit.
 
     Parameters
     ----------
@@ -330,6 +439,16 @@ def solve_many(
         force); the padding must still pass :class:`~flrs_core.Grasp`'s checks
         (distinct points, nonzero normals), as in the single call.
     bidirectional : per-contact bool, broadcast to (k, m); default False.
+    min_normal_force, max_normal_force : per-contact normal force bounds [N] (the
+        ceiling may be ``inf``), broadcast to (k, m); default 0 and inf.
+    torsional_friction : per-contact soft-finger coefficient gamma [m] (``|tau| <=
+        gamma f_n``), broadcast to (k, m); default 0 (point contacts).  The three are
+        checked as :class:`~flrs_core.Grasp` checks them (the error names the grasp
+        and contact); ``"flrs"`` refuses soft fingers, as :func:`flrs_core.solve` does.
+    capacity : bool, also report :func:`flrs_core.wrench_capacity` of each row
+        (``ManyResult.capacity``; NaN when False).  Computed grasp by grasp in Python
+        (a Grasp per grasp and the capacity kernel or Clarabel per row): tens of
+        microseconds a row, far slower than the solve.
     workers : int >= 1, threads (default :func:`default_workers`, every core).  The
         results do not depend on it.
     **options : the method's options.  ``"optimal"``: ``cone_shift`` [N], ``weights``
@@ -374,13 +493,28 @@ def solve_many(
             raise FLRSInputError("bidirectional", f"expected booleans, got dtype {b.dtype}")
         b = b.astype(np.bool_)
     Q, squeeze = _wrench_rows(wrenches, k)
+    given = {
+        "min_normal_force": min_normal_force,
+        "max_normal_force": max_normal_force,
+        "torsional_friction": torsional_friction,
+    }
+    lo, hi, gamma = _contact_model(k, m, b, given)
+    model = {f: (None if given[f] is None else a) for f, a in zip(given, (lo, hi, gamma))}
+    capacity = v.boolean(capacity, "capacity")
     if method == "optimal":
-        F, status, its, res, margins, used = _solve_optimal_many(
-            P, N, mu, s, b, Q, workers, options
+        F, status, its, res, margins, used, tau = _solve_optimal_many(
+            P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma
         )
     else:
-        F, status, its, res, margins, used = _solve_flrs_many(P, N, mu, s, b, Q, options)
-    out = (F, status, status == Status.CONVERGED.value, its, res, margins, used)
+        F, status, its, res, margins, used, tau = _solve_flrs_many(
+            P, N, mu, s, b, Q, options, model
+        )
+    if capacity:
+        shift = float(options.get("cone_shift", 0.0)) if method == "optimal" else 0.0
+        cap = _capacities(P, N, mu, s, b, Q, model, shift)
+    else:
+        cap = np.full(Q.shape[:2], math.nan)
+    out = (F, status, status == Status.CONVERGED.value, its, res, margins, used, tau, cap)
     if squeeze:
         out = tuple(a[:, 0] for a in out)
     for a in out:

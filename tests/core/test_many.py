@@ -19,9 +19,13 @@ def _dataset(k, m, seed, one_sided_fraction=0.3):
     return P, N, mu, Q
 
 
+MODEL = ("min_normal_force", "max_normal_force", "torsional_friction")
+
+
 def _looped(P, N, mu, Q, method="optimal", engagement=None, bidirectional=None, **options):
     """The reference: one Grasp per grasp, one solve per wrench, results stacked."""
     k, m = P.shape[:2]
+    model = {f: np.broadcast_to(options.pop(f), (k, m)) for f in MODEL if f in options}
     s = np.ones((k, m)) if engagement is None else np.broadcast_to(engagement, (k, m))
     b = np.zeros((k, m), bool) if bidirectional is None else np.broadcast_to(bidirectional, (k, m))
     mu = np.broadcast_to(mu, (k, m))
@@ -30,7 +34,12 @@ def _looped(P, N, mu, Q, method="optimal", engagement=None, bidirectional=None, 
     rows = []
     for i in range(k):
         g = Grasp(
-            P[i], N[i], np.array(mu[i]), engagement=np.array(s[i]), bidirectional=np.array(b[i])
+            P[i],
+            N[i],
+            np.array(mu[i]),
+            engagement=np.array(s[i]),
+            bidirectional=np.array(b[i]),
+            **{f: np.array(a[i]) for f, a in model.items()},
         )
         opts = dict(options)
         if weights is not None:
@@ -50,6 +59,8 @@ def _assert_same(many, rows, squeeze):
             np.testing.assert_array_equal(many.forces[at], r.forces, err_msg=where)
             np.testing.assert_array_equal(many.margins[at], r.friction_margin, err_msg=where)
             np.testing.assert_array_equal(many.residual[at], r.residual, err_msg=where)
+            np.testing.assert_array_equal(many.torques[at], r.torques, err_msg=where)
+            np.testing.assert_array_equal(many.capacity[at], r.capacity, err_msg=where)
             assert many.converged[at] == (r.status is flrs_core.Status.CONVERGED)
 
 
@@ -176,3 +187,121 @@ def test_no_kernel_compiles_after_warmup():
     )
     solve_many(P, N, 0.5, np.ones((20, 2, 6)), bidirectional=np.zeros(5, bool), workers=2)
     assert flrs_core.kernel_counts()[0] == before
+
+
+def _statuses(many):
+    return set(np.asarray(many.status).ravel().tolist())
+
+
+def test_optimal_force_bounds_match_looped_solve():
+    # per-contact minimum (k, m), a ceiling for every grasp (m,) with an inf in it: rows
+    # that the minimum makes infeasible and rows the ceiling limits are both compared
+    P, N, mu, Q = _dataset(80, 4, seed=31)
+    rng = np.random.default_rng(2)
+    lo = rng.uniform(0.0, 0.3, size=(80, 4))
+    hi = np.array([2.0, np.inf, 1.5, 3.0])
+    many = solve_many(P, N, mu, Q, min_normal_force=lo, max_normal_force=hi)
+    _assert_same(many, _looped(P, N, mu, Q, min_normal_force=lo, max_normal_force=hi), True)
+    assert {"converged", "infeasible"} <= _statuses(many)
+    # the bounds hold where the row converged (normal force = f . n)
+    fn = np.einsum("kmi,kmi->km", many.forces, N / np.linalg.norm(N, axis=2, keepdims=True))
+    ok = many.converged
+    assert np.all(fn[ok] >= lo[ok] - 1e-9) and np.all(
+        fn[ok] <= np.broadcast_to(hi, fn.shape)[ok] + 1e-9
+    )
+    assert np.all(many.torques == 0.0)
+
+
+def test_optimal_soft_fingers_match_looped_solve_with_torques():
+    P, N, mu, _ = _dataset(50, 4, seed=17, one_sided_fraction=0.2)
+    rng = np.random.default_rng(4)
+    Q = rng.uniform(-1, 1, size=(50, 3, 6))
+    gamma = np.where(rng.uniform(size=(50, 4)) < 0.6, rng.uniform(0.01, 0.2, (50, 4)), 0.0)
+    opts = dict(torsional_friction=gamma, max_normal_force=4.0, cone_shift=0.02)
+    many = solve_many(P, N, mu, Q, **opts)
+    _assert_same(many, _looped(P, N, mu, Q, **opts), squeeze=False)
+    assert np.any(many.torques != 0.0) and "converged" in _statuses(many)
+    # |tau_i| <= gamma_i f_n,i on converged rows
+    U = N / np.linalg.norm(N, axis=2, keepdims=True)
+    fn = np.einsum("kjmi,kmi->kjm", many.forces, U)
+    ok = many.converged[..., None] & np.ones(fn.shape, bool)
+    assert np.all(np.abs(many.torques)[ok] <= (gamma[:, None, :] * fn)[ok] + 1e-9)
+
+
+def test_model_with_weights_padding_and_bidirectional():
+    P, N, mu, Q = _dataset(40, 5, seed=23)
+    s = np.ones((40, 5))
+    s[::2, 4] = 0.0
+    b = np.zeros((40, 5), bool)
+    b[1::4, 2] = True
+    lo = np.where(b, 0.0, 0.05)  # a bi-directional contact takes no minimum
+    gamma = np.where(b, 0.0, 0.03)
+    opts = dict(
+        min_normal_force=lo,
+        max_normal_force=5.0,
+        torsional_friction=gamma,
+        weights=np.linspace(1.0, 2.0, 5),
+    )
+    many = solve_many(P, N, mu, Q, engagement=s, bidirectional=b, **opts)
+    _assert_same(many, _looped(P, N, mu, Q, engagement=s, bidirectional=b, **opts), True)
+    assert np.all(many.forces[::2, 4] == 0.0)
+
+
+def test_capacity_matches_solve_with_capacity():
+    P, N, mu, Q = _dataset(12, 4, seed=5)
+    opts = dict(max_normal_force=np.array([1.0, 2.0, 1.5, 2.5]), torsional_friction=0.05)
+    many = solve_many(P, N, mu, Q, capacity=True, **opts)
+    _assert_same(many, _looped(P, N, mu, Q, capacity=True, **opts), squeeze=True)
+    assert np.all(np.isfinite(many.capacity) | np.isinf(many.capacity))
+    assert np.all(np.isnan(solve_many(P, N, mu, Q, **opts).capacity))
+
+
+def test_model_broadcasts_as_numpy_does():
+    P, N, mu, Q = _dataset(15, 4, seed=9)
+    a = solve_many(P, N, mu, Q, max_normal_force=3.0, torsional_friction=[0.0, 0.1, 0.0, 0.1])
+    b = solve_many(
+        P,
+        N,
+        mu,
+        Q,
+        max_normal_force=np.full((15, 1), 3.0),
+        torsional_friction=np.tile([0.0, 0.1, 0.0, 0.1], (15, 1)),
+    )
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_flrs_with_force_bounds_matches_and_refuses_soft_fingers():
+    P, N, mu, Q = _dataset(20, 4, seed=13)
+    opts = dict(max_normal_force=3.0, convergence_offset=0.02)
+    many = solve_many(P, N, mu, Q, method="flrs", **opts)
+    _assert_same(many, _looped(P, N, mu, Q, method="flrs", **opts), squeeze=True)
+    with pytest.raises(FLRSInputError, match="torsional_friction"):
+        solve_many(P, N, mu, Q, method="flrs", torsional_friction=0.1)
+
+
+def test_bad_model_inputs_name_grasp_and_contact():
+    P, N, mu, Q = _dataset(10, 4, seed=1)
+    lo = np.zeros((10, 4))
+    lo[6, 3] = -1.0
+    with pytest.raises(FLRSInputError, match=r"min_normal_force: grasp 6, contact 3: .*got -1.0$"):
+        solve_many(P, N, mu, Q, min_normal_force=lo)
+    hi = np.full((10, 4), np.inf)
+    hi[2, 1] = np.nan
+    with pytest.raises(FLRSInputError, match=r"max_normal_force: grasp 2, contact 1: .*nan"):
+        solve_many(P, N, mu, Q, max_normal_force=hi)
+    with pytest.raises(FLRSInputError, match=r"torsional_friction: grasp 0, contact 0: .*inf"):
+        solve_many(P, N, mu, Q, torsional_friction=np.inf)
+    hi[2, 1] = 0.5
+    lo[6, 3] = 0.0
+    lo[2, 1] = 1.0
+    with pytest.raises(FLRSInputError, match=r"min_normal_force: grasp 2, contact 1: minimum 1.0"):
+        solve_many(P, N, mu, Q, min_normal_force=lo, max_normal_force=hi)
+    b = np.zeros((10, 4), bool)
+    b[8, 2] = True
+    with pytest.raises(FLRSInputError, match=r"torsional_friction: grasp 8, contact 2: .*bi-dir"):
+        solve_many(P, N, mu, Q, bidirectional=b, torsional_friction=0.1)
+    with pytest.raises(FLRSInputError, match="capacity"):
+        solve_many(P, N, mu, Q, capacity="yes")
+    with pytest.raises(FLRSInputError, match="cone_shift"):  # above a ceiling: Grasp's path
+        solve_many(P, N, mu, Q, max_normal_force=0.01, cone_shift=1.0)
