@@ -94,6 +94,8 @@ __all__ = [
     "grasp_tables",
     "inverse_weights",
     "model_size",
+    "new_grasp_arrays",
+    "exact_tables",
     "work",
     "dual_newton",
     "dual_newton_batch",
@@ -1823,6 +1825,45 @@ def accept_grasp(P, N, mu, s, limit, coincident_tol):
     return True, U, scale
 
 
+@njit(cache=True, error_model="numpy")
+def new_grasp_arrays(P, N, mu, mu_all, s, limit, coincident_tol):
+    """:func:`accept_grasp` and the arrays a :class:`flrs_core.Grasp` holds, in one
+    compiled call (a grasp that changes every tick pays it each time):
+    ``(ok, P, U, mu, s, b, W, scale)``.
+
+    ``P`` (m, 3), ``N`` (m, 3) float64 C-contiguous as given; ``mu`` (m,) friction, or
+    empty for ``mu_all`` at every contact; ``s`` (m,) engagement, or empty for all 1.
+    Returns copies ``P`` (m, 3), the unit normals ``U`` (m, 3), ``mu`` (m,), ``s`` (m,),
+    ``b`` (m,) False (no contact bi-directional), the grasp matrix ``W`` (6, 3m) (eqs.
+    2.13-2.15, as :func:`flrs_core.grasp.grasp_matrix`) and the size; ``ok`` as
+    :func:`accept_grasp` (when False the caller runs the full checks).
+    """
+    m = P.shape[0]
+    Pc = P.copy()
+    if mu.shape[0] == 0:
+        muc = np.full(m, mu_all)
+    else:
+        muc = mu.copy()
+    if s.shape[0] == 0:
+        sc = np.ones(m)
+    else:
+        sc = s.copy()
+    b = np.zeros(m, dtype=np.bool_)
+    W = np.zeros((6, 3 * m))
+    if muc.shape[0] != m or sc.shape[0] != m:
+        return False, Pc, np.empty((m, 3)), muc, sc, b, W, 0.0
+    ok, U, scale = accept_grasp(Pc, N, muc, sc, limit, coincident_tol)
+    if ok:
+        for i in range(m):
+            c = 3 * i
+            px, py, pz = Pc[i, 0], Pc[i, 1], Pc[i, 2]
+            W[0, c] = W[1, c + 1] = W[2, c + 2] = 1.0
+            W[3, c + 1], W[3, c + 2] = -pz, py
+            W[4, c], W[4, c + 2] = pz, -px
+            W[5, c], W[5, c + 1] = -py, px
+    return ok, Pc, U, muc, sc, b, W, scale
+
+
 #: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue
 #: of ``W_e W_e^T`` exceeds this fraction of the largest (sigma_min / sigma_max > 1e-4).
 GRAM_FULL_RANK = 1e-8
@@ -2016,6 +2057,77 @@ def model_tables(
         length,
     )
     return geo, winv, pnull, U, rank, model
+
+
+@njit(cache=True, error_model="numpy")
+def exact_tables(
+    P,
+    N,
+    mu,
+    s,
+    bidirectional,
+    lo,
+    hi,
+    gamma,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    wrench_limit,
+    size,
+    n_slots,
+):
+    """:func:`model_tables` and the model with its first page of ``n_slots`` result slots
+    (:func:`paged`), in one compiled call: what :func:`flrs_core.exact.kernel_inputs`
+    needs of a new grasp.  Arguments as :func:`model_tables` (for point contacts without
+    bounds: ``lo`` 0, ``hi`` inf, ``gamma`` 0, which is :func:`grasp_tables`).
+
+    Returns ``(geo, winv, pnull, basis, rank, model, paged, F, margins, duals,
+    certificates, torques)``: the first three as :func:`model_tables`, ``basis`` (6, rank)
+    the first ``rank`` columns of its ``U`` (C-contiguous: an orthonormal basis of
+    range(W_e)), ``paged`` the paged model, ``model`` the view of its first
+    ``model_size(m)`` entries (the model without a page: the kernel's entry refuses it),
+    and the page's slots as views of it (:func:`slot_views`, writable here).
+    """
+    geo, winv, pnull, U, rank, model = model_tables(
+        P,
+        N,
+        mu,
+        s,
+        bidirectional,
+        lo,
+        hi,
+        gamma,
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        wrench_limit,
+        size,
+    )
+    basis = np.empty((6, rank))
+    for a in range(6):
+        for k in range(rank):
+            basis[a, k] = U[a, k]
+    m = P.shape[0]
+    head, f, g, d, c, t, length = _page_layout(m, n_slots)
+    pm = np.empty(length)
+    pm[:head] = model[:head]
+    pm[head] = 0.0
+    pm[head + 1] = n_slots
+    pm[t:] = 0.0
+    return (
+        geo,
+        winv,
+        pnull,
+        basis,
+        rank,
+        pm[:head],
+        pm,
+        pm[f:g].reshape((n_slots, m, 3)),
+        pm[g:d].reshape((n_slots, m)),
+        pm[d:c].reshape((n_slots, 6)),
+        pm[c:t].reshape((n_slots, 6)),
+        pm[t:length].reshape((n_slots, m)),
+    )
 
 
 @njit(cache=True, error_model="numpy")
@@ -2327,9 +2439,10 @@ def paged(model, n_slots):
     return out
 
 
-def slot_views(model):
+def slot_views(model, torques=True):
     """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
-    torques (K, m))`` of a page's slots."""
+    torques (K, m))`` of a page's slots; ``torques`` False: None for the last (a grasp
+    without soft contacts reports none, and its view need not be made)."""
     m = int(model[O_M])
     n = int(model[model_size(m) + 1])
     _, f, g, d, c, t, end = _page_layout(m, n)
@@ -2338,11 +2451,14 @@ def slot_views(model):
         model[g:d].reshape(n, m),
         model[d:c].reshape(n, 6),
         model[c:t].reshape(n, 6),
-        model[t:end].reshape(n, m),
     )
     for a in views:
         a.setflags(write=False)
-    return views
+    if not torques:
+        return views + (None,)
+    tv = model[t:end].reshape(n, m)
+    tv.setflags(write=False)
+    return views + (tv,)
 
 
 @njit(cache=True, error_model="numpy")

@@ -174,7 +174,6 @@ class _GraspData:
         "rank_deficient",
         "range_basis",
         "sqrt_ncone",
-        "engaged",
         "bidirectional",
         "model",
         "page",
@@ -198,10 +197,9 @@ class _GraspData:
     rank_deficient: bool
     range_basis: np.ndarray
     sqrt_ncone: float
-    engaged: np.ndarray
     bidirectional: np.ndarray
     model: np.ndarray
-    page: np.ndarray
+    page: tuple[Any, ...]  # (paged model, F, margins, duals, certificates, torques or None)
     weighted: tuple[Any, Any, Any]  # (weights key, model, page), or three Nones
     shape: tuple[int, int]
     clarabel: _ClarabelProblem | None
@@ -212,6 +210,12 @@ class _GraspData:
     lo_norm: float  # ||lo|| [N] over the engaged cone contacts (the contact model)
     uses_model: bool  # some engaged contact has force bounds or torsional friction
     soft: bool  # some contact has torsional friction: results carry torques
+
+    @property
+    def engaged(self) -> np.ndarray:
+        """(m,) bool, the contacts that carry force (kind not CONTACT_OFF); made when asked
+        (rarely: a new grasp need not pay for it)."""
+        return self.geo[:, 7] != kern.CONTACT_OFF
 
 
 def _dual_newton(*args):
@@ -227,16 +231,6 @@ def _dual_newton_unchecked(*args):
     global _dual_newton_unchecked
     _dual_newton_unchecked = kern.dual_newton_unchecked()
     return _dual_newton_unchecked(*args)
-
-
-def _contact_model(grasp):
-    """The grasp's contact model ``(lo, hi, gamma)`` (m,) float64: normal force bounds
-    [N] and torsional friction [m] (:mod:`flrs_core.model`)."""
-    return (
-        np.ascontiguousarray(grasp.min_normal_force, dtype=np.float64),
-        np.ascontiguousarray(grasp.max_normal_force, dtype=np.float64),
-        np.ascontiguousarray(grasp.torsional_friction, dtype=np.float64),
-    )
 
 
 def kernel_inputs(grasp: Grasp) -> _GraspData:
@@ -255,36 +249,25 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
         return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    if grasp.has_force_bounds or grasp.has_soft_contacts:
-        lo, hi, gamma = _contact_model(grasp)
-        geo, winv, pnull, U, rank, model = kern.model_tables(
-            grasp.positions,
-            grasp.normals,
-            grasp.friction,
-            grasp.engagement,
-            grasp.bidirectional,
-            lo,
-            hi,
-            gamma,
-            CERTIFICATE_TOL,
-            WRENCH_RTOL,
-            CONE_ATOL,
-            v.MAGNITUDE_LIMIT,
-            grasp.scale,
-        )
-    else:  # point contacts without bounds (the same tables, three arguments fewer)
-        geo, winv, pnull, U, rank, model = kern.grasp_tables(
-            grasp.positions,
-            grasp.normals,
-            grasp.friction,
-            grasp.engagement,
-            grasp.bidirectional,
-            CERTIFICATE_TOL,
-            WRENCH_RTOL,
-            CONE_ATOL,
-            v.MAGNITUDE_LIMIT,
-            grasp.scale,
-        )
+    # one compiled call: the tables and the model with its first page (point contacts
+    # without bounds pass the defaults, lo 0, hi inf, gamma 0: kern.grasp_tables)
+    soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
+    geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = kern.exact_tables(
+        grasp.positions,
+        grasp.normals,
+        grasp.friction,
+        grasp.engagement,
+        grasp.bidirectional,
+        grasp.min_normal_force,
+        grasp.max_normal_force,
+        grasp.torsional_friction,
+        CERTIFICATE_TOL,
+        WRENCH_RTOL,
+        CONE_ATOL,
+        v.MAGNITUDE_LIMIT,
+        grasp.scale,
+        kern.FIRST_PAGE_SLOTS,
+    )
     m = grasp.m
     data = _GraspData()
     data.m = m
@@ -299,19 +282,23 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
     data.lo_norm = float(model[kern.O_LONORM])
     data.uses_model = bool(model[kern.O_EXT] > 0.0)
-    data.soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
-    data.range_basis = np.ascontiguousarray(U[:, :rank])
-    data.engaged = geo[:, 7] != kern.CONTACT_OFF
+    data.soft = soft
+    data.range_basis = basis
+    # (the page's own first part: no kernel writes to a model without a page, which the
+    # kernel's entry refuses; certificate_quality only reads it)
     data.model = model
     data.center = model[kern.O_CX : kern.O_CX + 3]
     data.length = float(model[kern.O_L])
-    data.page = _new_page(data.model)
+    # the torques' view for soft contacts only: no other grasp reports torques
+    data.page = (pm, F, M, D, C, T if soft else None)
     data.weighted = (None, None, None)
     data.clarabel = None
     data.uniform = None
     data.upage = None
-    for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
+    for a in (geo, winv, pnull, basis, data.center, F, M, D, C):
         a.setflags(write=False)
+    if soft:
+        T.setflags(write=False)
     cache["exact_tables"] = data
     return data
 
@@ -347,21 +334,22 @@ def _weighted(data, weights):
     w = data.weighted  # read once: another thread may replace it
     if w[0] != key:
         model = _repack(data, winv)
-        w = data.weighted = (key, model, _new_page(model))
+        w = data.weighted = (key, model, _new_page(model, soft=data.soft))
     return w
 
 
-def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
+def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS, soft=True):
     """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
     torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result
-    slots and read-only views of them."""
+    slots and read-only views of them (torques None unless ``soft``: only soft contacts
+    report theirs)."""
     pm = kern.paged(model, n_slots)
-    return (pm,) + kern.slot_views(pm)
+    return (pm,) + kern.slot_views(pm, soft)
 
 
 def _renew(data, page):
     """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
-    new = _new_page(page[0], kern.next_page_slots(page[0]))
+    new = _new_page(page[0], kern.next_page_slots(page[0]), data.soft)
     w = data.weighted  # read once: another thread may replace it
     if data.page is page:
         data.page = new
@@ -791,7 +779,7 @@ def solve_optimal(
         page[4][k].copy(),
         it,
         res,
-        page[5][k],
+        page[5][k] if data.soft else None,
     )
 
 

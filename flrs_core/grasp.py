@@ -24,7 +24,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validation as v
-from ._dual_kernel import accept_grasp as _accept_grasp
+from ._dual_kernel import new_grasp_arrays as _new_grasp_arrays
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
 
@@ -361,25 +361,34 @@ def _default_model(m: int):
     """``(0, +inf, 0)`` as (m,) arrays: the point-contact model without bounds."""
     if m <= _SHARED_DEFAULTS:
         return _ZEROS[:m], _INFS[:m], _ZEROS[:m]
-    return np.zeros(m), np.full(m, np.inf), np.zeros(m)
+    # read-only like the shared ones (one array type for the compiled tables)
+    return _readonly(np.zeros(m)), _readonly(np.full(m, np.inf)), _readonly(np.zeros(m))
 
 
 def _float64_array(x, shape):
-    """A C-contiguous float64 copy of ``x`` if it is a plain ndarray of float64 with this
-    ``shape`` (``None`` entries free), else None (the caller takes the full checks)."""
+    """``x`` itself if it is a plain C-contiguous writable ndarray of float64 with this
+    ``shape`` (``None`` entries free), a C-contiguous copy of it if it is one of another
+    layout, else None (the caller takes the full checks).  (One array type: the compiled
+    pass that copies it has one signature.)"""
     if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != len(shape):
         return None
     if any(w is not None and w != a for w, a in zip(shape, x.shape)):
         return None
+    flags = x.flags
+    if flags.c_contiguous and flags.writeable:
+        return x
     return np.array(x, dtype=np.float64, order="C")
 
 
+_EMPTY = np.empty(0)
+
+
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
-    """The common case, checked by one compiled pass (``_dual_kernel.accept_grasp``):
-    float64 ndarrays, friction a float or a float64 array, engagement and bidirectional
-    omitted or arrays of the right types.  ``(P, unit N, mu, s, b, scale)``, or None
-    whenever anything is unusual or fails, so that :func:`_checked_inputs` decides and
-    names the problem."""
+    """The common case, checked by one compiled pass (``_dual_kernel.new_grasp_arrays``,
+    which also copies the arrays and builds W): float64 ndarrays, friction a float or a
+    float64 array, engagement and bidirectional omitted or arrays of the right types.
+    ``(P, unit N, mu, s, b, scale, W)``, or None whenever anything is unusual or fails,
+    so that :func:`_checked_inputs` decides and names the problem."""
     P = _float64_array(positions, (None, 3))
     if P is None:
         return None
@@ -387,30 +396,36 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     N = _float64_array(normals, (m, 3))
     if N is None:
         return None
+    mu_all = 0.0
     if type(friction) is float or type(friction) is np.float64:
-        mu = np.full(m, float(friction))
+        mu, mu_all = _EMPTY, float(friction)
     else:
         mu = _float64_array(friction, (m,))
         if mu is None:
             return None
     if engagement is None:
-        s = np.ones(m)
+        s = _EMPTY
     else:
         s = _float64_array(engagement, (m,))
         if s is None:
             return None
-    if bidirectional is None:
-        b = np.zeros(m, dtype=bool)
-    elif (
-        type(bidirectional) is np.ndarray
-        and bidirectional.dtype == np.bool_
-        and bidirectional.shape == (m,)
+    if not (
+        bidirectional is None
+        or (
+            type(bidirectional) is np.ndarray
+            and bidirectional.dtype == np.bool_
+            and bidirectional.shape == (m,)
+        )
     ):
-        b = bidirectional.copy()
-    else:
         return None
-    ok, U, scale = _accept_grasp(P, N, mu, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE)
-    return (P, U, mu, s, b, scale) if ok else None
+    ok, P, U, mu, s, b, W, scale = _new_grasp_arrays(
+        P, N, mu, mu_all, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE
+    )
+    if not ok:
+        return None
+    if bidirectional is not None:
+        b = bidirectional.copy()
+    return P, U, mu, s, b, scale, W
 
 
 class Grasp:
@@ -512,6 +527,7 @@ class Grasp:
     _min_fn: np.ndarray | None
     _max_fn: np.ndarray | None
     _gamma: np.ndarray | None
+    _cache: dict | None
 
     def __init__(
         self,
@@ -525,11 +541,18 @@ class Grasp:
         max_normal_force=None,
         torsional_friction=None,
     ):
-        checked = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
-        if checked is None:
-            checked = _checked_inputs(positions, normals, friction, engagement, bidirectional)
-        if min_normal_force is None and max_normal_force is None and torsional_friction is None:
-            self._hold(*checked)  # (today's model: nothing more to check)
+        fast = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
+        plain = min_normal_force is None and max_normal_force is None
+        if plain and torsional_friction is None and fast is not None:
+            self._hold_new(*fast)  # (today's model: nothing more to check)
+            return
+        checked = (
+            _checked_inputs(positions, normals, friction, engagement, bidirectional)
+            if fast is None
+            else fast[:6]
+        )
+        if plain and torsional_friction is None:
+            self._hold(*checked)
         else:
             model = _model_inputs(
                 checked[0].shape[0],
@@ -539,6 +562,25 @@ class Grasp:
                 torsional_friction,
             )
             self._hold(*checked, *model)
+
+    def _hold_new(self, P, N, mu, s, b, scale, W) -> None:
+        """:meth:`_hold` for the fast path's fresh arrays (the grasp's own, C-contiguous
+        float64 and bool) and their W, today's model."""
+        for a in (P, N, mu, s, b, W):
+            a.setflags(write=False)
+        self._m = P.shape[0]
+        self._positions = P
+        self._normals = N
+        self._friction = mu
+        self._engagement = s
+        self._bidirectional = b
+        self._min_fn = self._max_fn = self._gamma = None
+        self._bounded = self._soft = False
+        self._W = W
+        self._scale = float(scale)
+        self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
+        self._frame = None
+        self._cache = None
 
     def _hold(self, P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> None:
         """Keep checked arrays (made read-only here: they must be the grasp's own) and the
@@ -566,7 +608,7 @@ class Grasp:
         # the exact method needs none of them): see the properties below.
         self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
         self._frame = None
-        self._cache: dict | None = None
+        self._cache = None
 
     # read-only views ---------------------------------------------------------------
     positions = property(
