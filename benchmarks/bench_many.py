@@ -2,12 +2,16 @@
 
 Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unless said):
 
-* ``solve_many`` exact, m = 4, one wrench per grasp: grasps/s with 1 and 2 workers;
+* ``solve_many`` exact, m = 4, one wrench per grasp: grasps/s with 1 and 2 workers
+  (wall clock), and per grasp in CPU time of the process (what one core would do on
+  its own: the machine's other processes lower the wall-clock rate, not this one);
 * ``solve_many`` exact, m = 4, 16 wrenches per grasp: grasp-wrench pairs/s;
-* a new grasp plus an exact solve, per grasp, m = 3..10: ``solve_many`` (1 worker,
-  amortized), the looped public call ``solve(Grasp(P, N, mu), Q, method="optimal")``,
-  and Clarabel set up afresh per grasp (``exact.solve_clarabel`` on a new Grasp, which
-  builds its problem each time, as in ``benchmarks/bench_peers.py``);
+* ``solve_many`` exact, m = 4, with the contact model (force bounds, soft fingers);
+* a new grasp plus an exact solve, per grasp, m = 3..10: the looped public call
+  ``solve(Grasp(P, N, mu), Q, method="optimal")`` (median and p99 of single calls),
+  ``solve_many`` (1 worker, amortized), and Clarabel set up afresh per grasp
+  (``exact.solve_clarabel`` on a new Grasp, which builds its problem each time, as in
+  ``benchmarks/bench_peers.py``); the ratio is Clarabel's median over the public call's;
 * FLRS on a new grasp (``solve(Grasp(P, N, mu), Q)``), median per grasp.
 
 Prints each floor as ``floor ...: met`` or ``NOT met``; exits 0 (``--strict``: 1 when a
@@ -45,14 +49,30 @@ def _timed(fn):
     return time.perf_counter() - t0
 
 
-def _per_call_us(fn, items):
-    """Median time per item [us] of ``fn(item)``."""
+def _cpu_per_item_us(fn, count, repeats):
+    """Best of ``repeats`` CPU times of this process for ``fn()``, per item [us]."""
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return 1e6 * best / count
+
+
+def _per_call(fn, items):
+    """Median and p99 time per item [us] of ``fn(item)``."""
     times = []
     for item in items:
         t0 = time.perf_counter()
         fn(item)
         times.append(time.perf_counter() - t0)
-    return 1e6 * float(np.median(times))
+    t = 1e6 * np.array(times)
+    return float(np.median(t)), float(np.percentile(t, 99))
+
+
+def _per_call_us(fn, items):
+    """Median time per item [us] of ``fn(item)``."""
+    return _per_call(fn, items)[0]
 
 
 def main(argv=None) -> int:
@@ -65,7 +85,10 @@ def main(argv=None) -> int:
     samples = 60 if args.quick else 400
     flrs_core.warmup()
     cores = flrs_core.many.default_workers()
-    print(f"bench_many: {cores} cores available to this process, numpy {np.__version__}")
+    print(
+        f"bench_many: {cores} cores available to this process, numpy {np.__version__}, "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     floors = []
 
     d = synthetic_grasps(k, 4, seed=1)
@@ -74,6 +97,15 @@ def main(argv=None) -> int:
     )
     two = _best_rate(
         lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=2), k, reps
+    )
+    cpu = _cpu_per_item_us(
+        lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1), k, reps
+    )
+    model = dict(min_normal_force=0.05, max_normal_force=5.0, torsional_friction=0.02)
+    modelled = _best_rate(
+        lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1, **model),
+        k,
+        reps,
     )
     k16 = max(k // 16, 1)
     Q16 = np.random.default_rng(2).uniform(-1, 1, size=(k16, 16, 6))
@@ -86,16 +118,18 @@ def main(argv=None) -> int:
     print("solve_many, exact, m = 4          | rate")
     print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
     print(f"one wrench per grasp, 2 workers   | {two:12,.0f} grasps/s ({two / one:.2f}x)")
+    print(f"one wrench per grasp, CPU time    | {1e6 / cpu:12,.0f} grasps/s ({cpu:.2f} us)")
     print(f"16 wrenches per grasp, {cores} workers  | {pairs:12,.0f} pairs/s")
+    print(f"bounds + soft fingers, 1 worker   | {modelled:12,.0f} grasps/s")
     floors.append(("solve_many m=4 one core >= 200,000 grasps/s", one >= 200_000))
     floors.append(("solve_many m=4 two cores >= 1.8x one core", two >= 1.8 * one))
 
     print()
     print(
-        " m | solve_many us/grasp | solve(Grasp()) us | Clarabel us | Clarabel/many "
-        "| FLRS new grasp us"
+        " m | solve(Grasp()) us median  p99 | solve_many us/grasp | Clarabel us | "
+        "Clarabel/solve | FLRS new grasp us"
     )
-    worst_many, worst_ratio, worst_flrs = 0.0, np.inf, 0.0
+    worst_loop, worst_ratio, worst_flrs = 0.0, np.inf, 0.0
     for m in range(3, 11):
         e = synthetic_grasps(max(k // 4, samples), m, seed=m, one_sided_fraction=0.0)
         kk = e.positions.shape[0]
@@ -103,7 +137,7 @@ def main(argv=None) -> int:
             lambda: solve_many(e.positions, e.normals, e.friction, e.wrenches, workers=1), kk, reps
         )
         rows = range(samples)
-        loop_us = _per_call_us(
+        loop_us, loop_p99 = _per_call(
             lambda i: solve(
                 Grasp(e.positions[i], e.normals[i], e.friction[i]), e.wrenches[i], method="optimal"
             ),
@@ -119,14 +153,16 @@ def main(argv=None) -> int:
             lambda i: solve(Grasp(e.positions[i], e.normals[i], e.friction[i]), e.wrenches[i]), rows
         )
         print(
-            f"{m:2d} | {many_us:19.2f} | {loop_us:17.1f} | {clar_us:11.1f} | "
-            f"{clar_us / many_us:13.0f} | {flrs_us:17.1f}"
+            f"{m:2d} | {loop_us:21.1f} {loop_p99:5.0f} | {many_us:19.2f} | {clar_us:11.1f} | "
+            f"{clar_us / loop_us:14.1f} | {flrs_us:17.1f}"
         )
-        worst_many = max(worst_many, many_us)
-        worst_ratio = min(worst_ratio, clar_us / many_us)
+        worst_loop = max(worst_loop, loop_us)
+        worst_ratio = min(worst_ratio, clar_us / loop_us)
         worst_flrs = max(worst_flrs, flrs_us)
     print()
-    floors.append(("new grasp + exact solve (solve_many) <= 8 us, m <= 10", worst_many <= 8.0))
+    floors.append(
+        ("new grasp + exact solve, solve(Grasp()) median <= 8 us, m <= 10", worst_loop <= 8.0)
+    )
     floors.append(("new grasp + exact solve >= 10x faster than Clarabel", worst_ratio >= 10.0))
     floors.append(("FLRS on a new grasp (solve) <= 20 us", worst_flrs <= 20.0))
     missed = 0

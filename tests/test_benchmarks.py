@@ -179,7 +179,7 @@ def test_bench_lifecycle_prints_its_table_and_floor():
 BENCH_MANY_FLOORS = (
     "solve_many m=4 one core",
     "solve_many m=4 two cores",
-    "new grasp + exact solve (solve_many)",
+    "new grasp + exact solve, solve(Grasp())",
     "new grasp + exact solve >= 10x",
     "FLRS on a new grasp",
 )
@@ -195,7 +195,7 @@ def test_bench_many_prints_its_table_and_floors():
         if len(cells) == 6 and cells[0].isdigit():
             rows[int(cells[0])] = NUMBER.findall("|".join(cells[1:]))
     assert sorted(rows) == list(range(3, 11)), text
-    assert all(len(numbers) == 5 for numbers in rows.values()), rows
+    assert all(len(numbers) == 6 for numbers in rows.values()), rows
     verdicts = _floor_verdicts(text)
     for name in BENCH_MANY_FLOORS:
         assert any(key.startswith(name) for key in verdicts), (name, verdicts)
