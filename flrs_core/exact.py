@@ -93,7 +93,7 @@ from ._grasp_cache import grasp_cache
 from .constants import CERTIFICATE_TOL, DEFAULT_TOL
 from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
-from .grasp import Grasp
+from .grasp import Grasp, contact_model_arrays
 from .grasp import _grasp_matrix as grasp_matrix
 from .result import (
     CONE_ATOL,
@@ -252,15 +252,16 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     # one compiled call: the tables and the model with its first page (point contacts
     # without bounds pass the defaults, lo 0, hi inf, gamma 0: kern.grasp_tables)
     soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
+    lo, hi, gamma = contact_model_arrays(grasp)
     geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = kern.exact_tables(
         grasp.positions,
         grasp.normals,
         grasp.friction,
         grasp.engagement,
         grasp.bidirectional,
-        grasp.min_normal_force,
-        grasp.max_normal_force,
-        grasp.torsional_friction,
+        lo,
+        hi,
+        gamma,
         CERTIFICATE_TOL,
         WRENCH_RTOL,
         CONE_ATOL,

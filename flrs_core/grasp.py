@@ -357,22 +357,36 @@ _INFS = np.full(_SHARED_DEFAULTS, np.inf)
 _INFS.setflags(write=False)
 
 
+#: ``_default_model(m)`` for m up to _SHARED_DEFAULTS, made once (views of the above).
+_DEFAULT_VIEWS = [(_ZEROS[:m], _INFS[:m], _ZEROS[:m]) for m in range(_SHARED_DEFAULTS + 1)]
+
+
 def _default_model(m: int):
     """``(0, +inf, 0)`` as (m,) arrays: the point-contact model without bounds."""
     if m <= _SHARED_DEFAULTS:
-        return _ZEROS[:m], _INFS[:m], _ZEROS[:m]
+        return _DEFAULT_VIEWS[m]
     # read-only like the shared ones (one array type for the compiled tables)
     return _readonly(np.zeros(m)), _readonly(np.full(m, np.inf)), _readonly(np.zeros(m))
 
 
+def contact_model_arrays(grasp) -> tuple:
+    """``(min_normal_force, max_normal_force, torsional_friction)`` of ``grasp``, each
+    (m,) read-only float64: the three properties in one call (the exact solver's tables
+    read them for every new grasp)."""
+    if grasp._min_fn is None:
+        return _default_model(grasp._m)
+    return grasp._min_fn, grasp._max_fn, grasp._gamma
+
+
+_F64 = np.dtype(np.float64)
+
+
 def _float64_array(x, shape):
-    """``x`` itself if it is a plain C-contiguous writable ndarray of float64 with this
-    ``shape`` (``None`` entries free), a C-contiguous copy of it if it is one of another
-    layout, else None (the caller takes the full checks).  (One array type: the compiled
-    pass that copies it has one signature.)"""
-    if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != len(shape):
-        return None
-    if any(w is not None and w != a for w, a in zip(shape, x.shape)):
+    """``x`` itself if it is a plain C-contiguous writable ndarray of float64 of this
+    ``shape`` (a tuple), a C-contiguous copy of it if it is one of another layout, else
+    None (the caller takes the full checks).  (One array type: the compiled pass that
+    copies it has one signature.)"""
+    if type(x) is not np.ndarray or x.shape != shape or not (x.dtype is _F64 or x.dtype == _F64):
         return None
     flags = x.flags
     if flags.c_contiguous and flags.writeable:
@@ -389,10 +403,12 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     float64 array, engagement and bidirectional omitted or arrays of the right types.
     ``(P, unit N, mu, s, b, scale, W)``, or None whenever anything is unusual or fails,
     so that :func:`_checked_inputs` decides and names the problem."""
-    P = _float64_array(positions, (None, 3))
+    if type(positions) is not np.ndarray or positions.ndim != 2:
+        return None
+    m = positions.shape[0]
+    P = _float64_array(positions, (m, 3))
     if P is None:
         return None
-    m = P.shape[0]
     N = _float64_array(normals, (m, 3))
     if N is None:
         return None
