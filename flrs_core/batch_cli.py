@@ -2,31 +2,39 @@
 
 Input schema (one row per grasp; list columns for the contacts, m may differ by row)::
 
-    grasp_id    int64
-    positions   list<fixed_size_list<double, 3>> or list<list<double>>   m x 3 [m]
-    normals     the same                                                 m x 3, inward
-    friction    list<double>                                             m
-    wrench      list<double> or fixed_size_list<double, 6>               6 [N, N m]
-    engagement  list<double>, optional                                   m, in [0, 1]
+    grasp_id          int64
+    positions         list<fixed_size_list<double, 3>> or list<list<double>>  m x 3 [m]
+    normals           the same                                    m x 3, inward
+    friction          list<double>                                m, Coulomb mu > 0
+    wrench            list<double> or fixed_size_list<double, 6>  6 [N, N m]
+    engagement        list<double>, optional                      m, in [0, 1]
+    min_normal_force  list<double>, optional                      m [N], >= 0 (default 0)
+    max_normal_force  list<double>, optional                      m [N], >= min, inf: none
+    torsional_friction list<double>, optional                     m [m], >= 0 (default 0)
 
-all in the object frame.  Output (Parquet, the same row order)::
+all in the object frame; the last three are :class:`flrs_core.Grasp`'s contact model
+(keywords of the same names; an absent column means the defaults for every row).
+Output (Parquet, the same row order)::
 
     grasp_id, status (str), converged (bool), iterations (int64), residual (double),
     force_norm (double, ||F|| [N]), min_margin (double [N]), method (str),
     forces list<fixed_size_list<double, 3>>  (m x 3 [N])
+    torques list<double>  (m [N m], moments about the normals; only when the input
+                          has a torsional_friction column)
 
 Usage::
 
     flrs-batch solve IN.parquet OUT.parquet [--chunk N] [--method optimal|flrs] [--workers N]
                      [--scheduler local|ADDRESS [--dask-workers N]]
-    flrs-batch generate OUT.parquet --grasps K [--contacts M] [--seed S]
+    flrs-batch generate OUT.parquet --grasps K [--contacts M] [--seed S] [--model]
 
 Memory is bounded by the chunk (``--chunk`` rows are read, solved and written at a
-time).  A bad input (a missing column, a ragged row, a NaN, a grasp that
-:class:`flrs_core.Grasp` refuses) stops the run with a one-line error naming the row
-and exit code 2; the output is written to a temporary file that is renamed only when
-every chunk is done, so nothing is ever written half.  A progress line goes to stderr,
-a summary (counts by status, force-norm quantiles, time) to stdout.
+time) and the input's row groups.  A bad input (a missing column, a ragged row, a NaN, a
+contact-model value out of range, a grasp that :class:`flrs_core.Grasp` refuses) stops
+the run with a one-line error naming the row (and the contact) and exit code 2; the
+output is written to a temporary file that is renamed only when every chunk is done, so
+nothing is ever written half.  A progress line goes to stderr, a summary (counts by
+status, force-norm quantiles, where the time went) to stdout.
 """
 
 from __future__ import annotations
@@ -36,17 +44,35 @@ import os
 import re
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
+from .constants import MAGNITUDE_LIMIT
 from .errors import FLRSInputError
 
 # SCHEMA comes from the module __getattr__ below (pyarrow imported on first use).
-__all__ = ["main", "SCHEMA", "REQUIRED", "table_from_arrays", "BatchInputError"]  # noqa: F822
+__all__ = [
+    "main",
+    "SCHEMA",  # noqa: F822
+    "REQUIRED",
+    "OPTIONAL",
+    "MODEL_COLUMNS",
+    "Chunk",
+    "read_chunk",
+    "run_solve",
+    "table_from_arrays",
+    "BatchInputError",
+]
 
 #: Columns every input must have.
 REQUIRED = ("grasp_id", "positions", "normals", "friction", "wrench")
+#: The contact-model columns (one number per contact; absent: the defaults 0, inf, 0).
+MODEL_COLUMNS = ("min_normal_force", "max_normal_force", "torsional_friction")
+#: Optional columns.
+OPTIONAL = ("engagement",) + MODEL_COLUMNS
 
 
 def _pa():
@@ -82,9 +108,11 @@ def __getattr__(name):  # SCHEMA without importing pyarrow at import time
     raise AttributeError(name)
 
 
-def table_from_arrays(ids, positions, normals, friction, wrenches):
+def table_from_arrays(ids, positions, normals, friction, wrenches, **optional):
     """A pyarrow Table in the input schema from arrays: ``ids`` (k,), ``positions`` and
-    ``normals`` (k, m, 3), ``friction`` (k, m), ``wrenches`` (k, 6)."""
+    ``normals`` (k, m, 3), ``friction`` (k, m), ``wrenches`` (k, 6), and any of the
+    optional columns (``engagement``, ``min_normal_force``, ``max_normal_force``,
+    ``torsional_friction``) as (k, m) arrays, in that order after the required ones."""
     pa, _ = _pa()
     k, m = positions.shape[:2]
     offsets = pa.array(np.arange(0, k * m + 1, m, dtype=np.int32))
@@ -93,21 +121,67 @@ def table_from_arrays(ids, positions, normals, friction, wrenches):
         inner = pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1)), 3)
         return pa.ListArray.from_arrays(offsets, inner)
 
-    return pa.Table.from_arrays(
-        [
-            pa.array(ids, pa.int64()),
-            contacts(positions),
-            contacts(normals),
-            pa.ListArray.from_arrays(offsets, pa.array(friction.reshape(-1))),
-            pa.FixedSizeListArray.from_arrays(pa.array(wrenches.reshape(-1)), 6),
-        ],
-        schema=_schema(),
-    )
+    def per_contact(a):
+        return pa.ListArray.from_arrays(offsets, pa.array(np.asarray(a, np.float64).reshape(-1)))
+
+    unknown = sorted(set(optional) - set(OPTIONAL))
+    if unknown:
+        raise TypeError(f"table_from_arrays: unknown column {unknown[0]!r}")
+    schema = _schema()
+    arrays = [
+        pa.array(ids, pa.int64()),
+        contacts(positions),
+        contacts(normals),
+        per_contact(friction),
+        pa.FixedSizeListArray.from_arrays(pa.array(wrenches.reshape(-1)), 6),
+    ]
+    for name in OPTIONAL:
+        if optional.get(name) is not None:
+            arrays.append(per_contact(np.broadcast_to(optional[name], (k, m))))
+            schema = schema.append(pa.field(name, pa.list_(pa.float64())))
+    return pa.Table.from_arrays(arrays, schema=schema)
 
 
 # ----------------------------------------------------------------------------------
 # reading a chunk
 # ----------------------------------------------------------------------------------
+class Chunk(NamedTuple):
+    """One record batch as numpy arrays, c the batch's contacts (sum of ``m``):
+    ``ids`` (n,), ``m`` (n,) contacts per row, ``positions`` and ``normals`` (c, 3),
+    ``friction`` (c,), ``engagement`` (c,) or None, ``wrenches`` (n, 6), ``model`` the
+    contact-model columns present (name -> (c,) array; absent: the defaults)."""
+
+    ids: np.ndarray
+    m: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    friction: np.ndarray
+    engagement: np.ndarray | None
+    wrenches: np.ndarray
+    model: dict
+
+
+class _Where:
+    """Names the row (and contact) of a flat value index, for error messages only: the
+    index arithmetic runs when a value is bad, never on the hot path."""
+
+    def __init__(self, first_row, ids, m):
+        self.first_row, self.ids, self.m = first_row, ids, m
+
+    def row(self, r):
+        return _row_name(self.first_row, int(r), self.ids)
+
+    def value(self, i, width, per_contact=True):
+        """The row (and contact, when ``per_contact``) of value ``i`` of a column with
+        ``width`` values per contact (per row when not ``per_contact``)."""
+        if not per_contact:
+            return self.row(i // width)
+        ends = np.cumsum(self.m)
+        c = int(i) // width
+        r = int(np.searchsorted(ends, c, side="right"))
+        return f"{self.row(r)}, contact {c - (int(ends[r]) - int(self.m[r]))}"
+
+
 def _row_name(first_row, r, ids):
     return f"row {first_row + r} (grasp_id {ids[r]})"
 
@@ -122,8 +196,8 @@ def _lengths(col):
     return pc.list_value_length(col).to_numpy(zero_copy_only=False).astype(np.int64)
 
 
-def _values(col, name, first_row, ids):
-    """The flat float64 values of a list column, checked for nulls and NaN / inf."""
+def _list_column(col, name, where):
+    """``col`` checked to be a list column without nulls; its flattened values."""
     pa, _ = _pa()
     if not (
         pa.types.is_list(col.type)
@@ -133,99 +207,167 @@ def _values(col, name, first_row, ids):
         raise BatchInputError(f"column {name!r}: expected a list column, got {col.type}")
     if col.null_count:
         r = int(np.flatnonzero(col.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(f"{_row_name(first_row, r, ids)}: {name} is null")
-    flat = col.flatten()
-    return flat
+        raise BatchInputError(f"{where.row(r)}: {name} is null")
+    return col.flatten()
 
 
-def _float_values(flat, name, owner, first_row, ids):
-    """``flat`` (a float array) as numpy; ``owner`` (n,) maps each value to its row."""
+def _float_values(flat, name, where, width, per_contact=True):
+    """``flat`` (an Arrow float array) as float64 numpy, checked for nulls and NaN / inf
+    (``width`` values per contact, or per row when not ``per_contact``, for the name of
+    a bad value's row and contact)."""
+    pa, _ = _pa()
+    if not (pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)):
+        raise BatchInputError(f"column {name!r}: expected numbers, got lists of {flat.type}")
     if flat.null_count:
         i = int(np.flatnonzero(flat.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a null value"
-        )
+        raise BatchInputError(f"{where.value(i, width, per_contact)}: {name} has a null value")
     x = flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
-    bad = ~np.isfinite(x)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, int(owner[i]), ids)}: {name} is not finite ({x[i]})"
-        )
+    # A finite sum proves every value finite (inf and nan propagate) at a third of the
+    # cost of isfinite + any; a sum that overflows is checked value by value.
+    if not np.isfinite(np.sum(x)):
+        bad = ~np.isfinite(x)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise BatchInputError(
+                f"{where.value(i, width, per_contact)}: {name} is not finite ({x[i]})"
+            )
     return x
 
 
-def _contacts(col, name, m, first_row, ids):
-    """(n_contacts, 3) float64 of a per-contact vector column, rows checked: m contacts
-    each and 3 numbers per contact."""
-    outer = _values(col, name, first_row, ids)
-    n_len = _lengths(col)
-    bad = np.flatnonzero(n_len != m)
+def _check_rows(n_len, expected, text):
+    """BatchInputError for the first row whose list length differs from ``expected``."""
+    bad = np.flatnonzero(n_len != expected)
     if bad.size:
         r = int(bad[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
-            f"{n_len[r]} contacts, positions has {m[r]}"
+        want = expected if np.ndim(expected) == 0 else expected[r]
+        raise text(r, int(n_len[r]), int(want))
+
+
+def _contacts(col, name, m, where):
+    """(c, 3) float64 of a per-contact vector column, rows checked: m contacts each and
+    3 numbers per contact."""
+    outer = _list_column(col, name, where)
+
+    def ragged_row(r, got, want):
+        return BatchInputError(
+            f"{where.row(r)}: ragged row, {name} has {got} contacts, positions has {want}"
         )
-    owner = np.repeat(np.arange(len(m)), m)
-    inner_len = _lengths(outer) if len(outer) else np.zeros(0, np.int64)
-    bad = np.flatnonzero(inner_len != 3)
-    if bad.size:
-        r = int(owner[bad[0]])
-        raise BatchInputError(
-            f"{_row_name(first_row, r, ids)}: ragged row, {name} of "
-            f"contact {int(bad[0]) - int(np.sum(m[:r]))} has "
-            f"{inner_len[bad[0]]} numbers, expected 3"
+
+    _check_rows(_lengths(col), m, ragged_row)
+
+    def ragged_contact(i, got, want):
+        return BatchInputError(
+            f"{where.value(i, 1)}: ragged row, {name} has {got} numbers, expected {want}"
         )
+
+    if len(outer):
+        _check_rows(_lengths(outer), 3, ragged_contact)
     if outer.null_count:
         i = int(np.flatnonzero(outer.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, int(owner[i]), ids)}: {name} has a null contact"
+        raise BatchInputError(f"{where.value(i, 1)}: {name} has a null contact")
+    return _float_values(_list_column(outer, name, where), name, where, 3).reshape(-1, 3)
+
+
+def _per_contact(col, name, m, where):
+    """(c,) float64 of a column of one number per contact, rows checked: m values each."""
+    flat = _list_column(col, name, where)
+
+    def ragged_row(r, got, want):
+        return BatchInputError(
+            f"{where.row(r)}: ragged row, {name} has {got} values, positions has {want} contacts"
         )
-    x = _float_values(outer.flatten(), name, np.repeat(owner, 3), first_row, ids)
-    return x.reshape(-1, 3)
+
+    _check_rows(_lengths(col), m, ragged_row)
+    return _float_values(flat, name, where, 1)
 
 
-def _per_contact(col, name, m, first_row, ids):
-    flat = _values(col, name, first_row, ids)
-    n_len = _lengths(col)
-    bad = np.flatnonzero(n_len != m)
-    if bad.size:
-        r = int(bad[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, r, ids)}: ragged row, {name} has "
-            f"{n_len[r]} values, positions has {m[r]} contacts"
+def _model_values(name, x, where):
+    """BatchInputError naming the row and contact of the first value of contact-model
+    column ``name`` that :class:`flrs_core.Grasp` would refuse: below 0, above the
+    magnitude limit (``max_normal_force`` may be inf: no ceiling)."""
+    limit = MAGNITUDE_LIMIT
+    bad = ~((x >= 0.0) & ((x <= limit) | ((name == "max_normal_force") & (x == np.inf))))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        want = (
+            "a number >= 0 (inf for no ceiling)"
+            if name == "max_normal_force"
+            else ("a finite number >= 0")
         )
-    return _float_values(flat, name, np.repeat(np.arange(len(m)), m), first_row, ids)
+        raise BatchInputError(
+            f"{where.value(i, 1)}: {name} is {float(x[i])!r}; expected {want}, at most {limit:g}"
+        )
 
 
-def read_chunk(batch, first_row):
-    """Arrays of one record batch: ``(ids, m (n,), P (c, 3), N (c, 3), mu (c,), s (c,) or
-    None, Q (n, 6))``, c the chunk's contacts; BatchInputError naming the row."""
+def read_chunk(batch, first_row) -> Chunk:
+    """The arrays of one record batch (row ``first_row`` of the file is its first), every
+    value checked; BatchInputError naming the row (and contact) of the first bad one."""
     names = batch.schema.names
     ids = batch.column(names.index("grasp_id")).to_numpy(zero_copy_only=False)
     pos = batch.column(names.index("positions"))
-    _values(pos, "positions", first_row, ids)
+    where = _Where(first_row, ids, None)
+    _list_column(pos, "positions", where)
     m = _lengths(pos)
-    P = _contacts(pos, "positions", m, first_row, ids)
-    N = _contacts(batch.column(names.index("normals")), "normals", m, first_row, ids)
-    mu = _per_contact(batch.column(names.index("friction")), "friction", m, first_row, ids)
+    where.m = m
+    P = _contacts(pos, "positions", m, where)
+    N = _contacts(batch.column(names.index("normals")), "normals", m, where)
+    mu = _per_contact(batch.column(names.index("friction")), "friction", m, where)
     s = None
     if "engagement" in names:
-        s = _per_contact(batch.column(names.index("engagement")), "engagement", m, first_row, ids)
+        s = _per_contact(batch.column(names.index("engagement")), "engagement", m, where)
+    model = {}
+    for name in MODEL_COLUMNS:
+        if name in names:
+            if name == "max_normal_force":  # inf (no ceiling) is a value here
+                x = _per_contact_with_inf(batch.column(names.index(name)), name, m, where)
+            else:
+                x = _per_contact(batch.column(names.index(name)), name, m, where)
+            _model_values(name, x, where)
+            model[name] = x
+    if "min_normal_force" in model and "max_normal_force" in model:
+        lo, hi = model["min_normal_force"], model["max_normal_force"]
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            i = int(bad[0])
+            raise BatchInputError(
+                f"{where.value(i, 1)}: min_normal_force {float(lo[i])!r} N is above "
+                f"max_normal_force {float(hi[i])!r} N"
+            )
     wcol = batch.column(names.index("wrench"))
-    flat = _values(wcol, "wrench", first_row, ids)
-    wl = _lengths(wcol)
-    bad = np.flatnonzero(wl != 6)
-    if bad.size:
-        r = int(bad[0])
-        raise BatchInputError(
-            f"{_row_name(first_row, r, ids)}: ragged row, wrench has {wl[r]} values, expected 6"
+    flat = _list_column(wcol, "wrench", where)
+
+    def ragged_wrench(r, got, want):
+        return BatchInputError(
+            f"{where.row(r)}: ragged row, wrench has {got} values, expected {want}"
         )
-    Q = _float_values(flat, "wrench", np.repeat(np.arange(len(m)), 6), first_row, ids).reshape(
-        -1, 6
-    )
-    return ids, m, P, N, mu, s, Q
+
+    _check_rows(_lengths(wcol), 6, ragged_wrench)
+    Q = _float_values(flat, "wrench", where, 6, per_contact=False).reshape(-1, 6)
+    return Chunk(ids, m, P, N, mu, s, Q, model)
+
+
+def _per_contact_with_inf(col, name, m, where):
+    """:func:`_per_contact` for a column where +inf is a value (NaN and -inf are not)."""
+    flat = _list_column(col, name, where)
+
+    def ragged_row(r, got, want):
+        return BatchInputError(
+            f"{where.row(r)}: ragged row, {name} has {got} values, positions has {want} contacts"
+        )
+
+    _check_rows(_lengths(col), m, ragged_row)
+    pa, _ = _pa()
+    if not (pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)):
+        raise BatchInputError(f"column {name!r}: expected numbers, got lists of {flat.type}")
+    if flat.null_count:
+        i = int(np.flatnonzero(flat.is_null().to_numpy(zero_copy_only=False))[0])
+        raise BatchInputError(f"{where.value(i, 1)}: {name} has a null value")
+    x = flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+    bad = np.isnan(x) | (x == -np.inf)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise BatchInputError(f"{where.value(i, 1)}: {name} is not a number >= 0 ({x[i]})")
+    return x
 
 
 # ----------------------------------------------------------------------------------
@@ -234,13 +376,100 @@ def read_chunk(batch, first_row):
 _GRASP = re.compile(r"\bgrasp (\d+)")
 
 
-def solve_chunk(ids, m, P, N, mu, s, Q, first_row, method="optimal", workers=None, **options):
-    """solve_many on one chunk, rows grouped by their number of contacts.  Returns the
-    output columns (dict of numpy arrays; ``forces`` flat (c, 3))."""
+def _strings(values):
+    """(pyarrow string array, int32 codes, categories) of a numpy unicode array with few
+    distinct values: built from the codes, as ``pa.array`` on a unicode array converts
+    value by value."""
+    pa, _ = _pa()
+    codes = np.zeros(len(values), np.int32)
+    cats: list = []
+    todo = np.arange(len(values))
+    while todo.size:
+        hit = values[todo] == values[todo[0]]
+        codes[todo[hit]] = len(cats)
+        cats.append(str(values[todo[0]]))
+        todo = todo[~hit]
+    return pa.array(cats, pa.string()).take(pa.array(codes)), codes, cats
+
+
+def _row_min(a):
+    """The minimum of each row of ``a`` (k, m): column by column, as numpy's reduction
+    along a short last axis costs several times more."""
+    out = a[:, 0].copy()
+    for j in range(1, a.shape[1]):
+        np.minimum(out, a[:, j], out=out)
+    return out
+
+
+def _result_columns(r, soft):
+    """The output columns of one solve_many result ``r`` (k grasps of m contacts)."""
+    k, m = r.forces.shape[:2]
+    cols = {
+        "status": r.status,
+        "converged": r.converged,
+        "iterations": r.iterations.astype(np.int64, copy=False),
+        "residual": r.residual,
+        "force_norm": np.sqrt(np.einsum("kij,kij->k", r.forces, r.forces)),
+        "min_margin": _row_min(r.margins),
+        "method": r.method,
+        "forces": r.forces.reshape(k * m, 3),
+    }
+    if soft:
+        cols["torques"] = r.torques.reshape(k * m)
+    return cols
+
+
+def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **options):
+    """solve_many on one chunk, rows grouped by their number of contacts (one group, and
+    no gather or scatter, when every row has the same).  Returns the output columns (dict
+    of numpy arrays, one row per grasp; ``forces`` flat (c, 3), ``torques`` (c,) when
+    the chunk has a ``torsional_friction`` column)."""
     from .many import solve_many
 
+    ids, m = chunk.ids, chunk.m
     n = len(m)
+    soft = "torsional_friction" in chunk.model
+
+    def solve_rows(mm, rows, flat):
+        """solve_many on rows ``rows`` (a slice: all) of mm contacts, their contacts
+        ``flat`` (a slice: all)."""
+        count = n if isinstance(rows, slice) else len(rows)
+
+        def take(a, width=None):
+            return a[flat].reshape((count, mm) + (() if width is None else (width,)))
+
+        try:
+            if mm < 2:
+                raise FLRSInputError(
+                    "positions", f"grasp 0: a grasp needs at least 2 contacts, got {mm}"
+                )
+            r = solve_many(
+                take(chunk.positions, 3),
+                take(chunk.normals, 3),
+                take(chunk.friction),
+                chunk.wrenches[rows],
+                method=method,
+                engagement=None if chunk.engagement is None else take(chunk.engagement),
+                workers=workers,
+                **{name: take(x) for name, x in chunk.model.items()},
+                **options,
+            )
+        except FLRSInputError as exc:
+            grasps = np.arange(n)[rows]
+            text = _GRASP.sub(
+                lambda g: _row_name(first_row, int(grasps[int(g.group(1))]), ids),
+                str(exc),
+                count=1,
+            )
+            raise BatchInputError(text) from None
+        return _result_columns(r, soft)
+
+    if n == 0:
+        return _no_rows(soft)
+    if m.min() == m.max():  # every row: views of the chunk, the result's own arrays
+        return solve_rows(int(m[0]), slice(None), slice(None))
     starts = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
+    c = int(m.sum())
     out = {
         "status": np.empty(n, dtype="<U13"),
         "converged": np.zeros(n, bool),
@@ -249,53 +478,45 @@ def solve_chunk(ids, m, P, N, mu, s, Q, first_row, method="optimal", workers=Non
         "force_norm": np.zeros(n),
         "min_margin": np.zeros(n),
         "method": np.empty(n, dtype="<U16"),
-        "forces": np.zeros((int(m.sum()), 3)),
+        "forces": np.zeros((c, 3)),
     }
+    if soft:
+        out["torques"] = np.zeros(c)
     for mm in np.unique(m).tolist():
         rows = np.flatnonzero(m == mm)
-        idx = starts[rows][:, None] + np.arange(mm)[None, :]
-        eng = None if s is None else s[idx]
-        try:
-            if mm < 2:
-                raise FLRSInputError(
-                    "positions", f"grasp 0: a grasp needs at least 2 contacts, got {mm}"
-                )
-            r = solve_many(
-                P[idx],
-                N[idx],
-                mu[idx],
-                Q[rows],
-                method=method,
-                engagement=eng,
-                workers=workers,
-                **options,
-            )
-        except FLRSInputError as exc:
-            text = _GRASP.sub(
-                # called at once, inside this iteration
-                lambda g: _row_name(first_row, int(rows[int(g.group(1))]), ids),  # noqa: B023
-                str(exc),
-                count=1,
-            )
-            raise BatchInputError(text) from None
-        out["status"][rows] = r.status
-        out["converged"][rows] = r.converged
-        out["iterations"][rows] = r.iterations
-        out["residual"][rows] = r.residual
-        out["force_norm"][rows] = np.sqrt(np.sum(r.forces * r.forces, axis=(1, 2)))
-        out["min_margin"][rows] = r.margins.min(axis=1)
-        out["method"][rows] = r.method
-        out["forces"][idx.reshape(-1)] = r.forces.reshape(-1, 3)
+        flat = (starts[rows][:, None] + np.arange(mm)[None, :]).reshape(-1)
+        cols = solve_rows(mm, rows, flat)
+        for name, values in cols.items():
+            if name in ("forces", "torques"):
+                out[name][flat] = values
+            else:
+                out[name][rows] = values
+    return out
+
+
+def _no_rows(soft):
+    """The output columns of a chunk of no rows."""
+    out = {
+        "status": np.zeros(0, "<U13"),
+        "converged": np.zeros(0, bool),
+        "iterations": np.zeros(0, np.int64),
+        "residual": np.zeros(0),
+        "force_norm": np.zeros(0),
+        "min_margin": np.zeros(0),
+        "method": np.zeros(0, "<U16"),
+        "forces": np.zeros((0, 3)),
+    }
+    if soft:
+        out["torques"] = np.zeros(0)
     return out
 
 
 def _output_table(ids, m, out):
+    """The output Table of one chunk and its status counts ``{status: rows}``."""
     pa, _ = _pa()
     offsets = pa.array(np.concatenate([[0], np.cumsum(m)]).astype(np.int32))
-    forces = pa.ListArray.from_arrays(
-        offsets, pa.FixedSizeListArray.from_arrays(pa.array(out["forces"].reshape(-1)), 3)
-    )
     cols = {"grasp_id": pa.array(ids, pa.int64())}
+    counts = {}
     for name in (
         "status",
         "converged",
@@ -305,47 +526,73 @@ def _output_table(ids, m, out):
         "min_margin",
         "method",
     ):
-        cols[name] = pa.array(out[name])
-    cols["forces"] = forces
-    return pa.table(cols)
+        if out[name].dtype.kind == "U":
+            cols[name], codes, cats = _strings(out[name])
+            if name == "status":
+                counts = dict(zip(cats, np.bincount(codes, minlength=len(cats)).tolist()))
+        else:
+            cols[name] = pa.array(out[name])
+    cols["forces"] = pa.ListArray.from_arrays(
+        offsets, pa.FixedSizeListArray.from_arrays(pa.array(out["forces"].reshape(-1)), 3)
+    )
+    if "torques" in out:
+        cols["torques"] = pa.ListArray.from_arrays(offsets, pa.array(out["torques"]))
+    return pa.table(cols), counts
 
 
 # ----------------------------------------------------------------------------------
 # the command
 # ----------------------------------------------------------------------------------
-def _empty_output():
-    return _output_table(
-        np.zeros(0, np.int64),
-        np.zeros(0, np.int64),
-        {
-            "status": np.zeros(0, "<U13"),
-            "converged": np.zeros(0, bool),
-            "iterations": np.zeros(0, np.int64),
-            "residual": np.zeros(0),
-            "force_norm": np.zeros(0),
-            "min_margin": np.zeros(0),
-            "method": np.zeros(0, "<U16"),
-            "forces": np.zeros((0, 3)),
-        },
-    )
+def _empty_output(soft):
+    """The output table of no rows (``soft``: with the ``torques`` column)."""
+    return _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), _no_rows(soft))[0]
+
+
+def _ahead(items):
+    """The items of the iterator ``items``, each next one computed in a thread while the
+    caller works on the current one (Parquet decoding and solve_many both release the
+    GIL); one item ahead, so memory stays bounded by two chunks."""
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(next, items, None)
+        while True:
+            item = pending.result()
+            if item is None:
+                return
+            pending = pool.submit(next, items, None)
+            yield item
 
 
 def _group_chunks(src, group, first_row, chunk, columns, method, workers, options):
     """Solve row group ``group`` of ``src`` (its first row is ``first_row`` of the file),
     ``chunk`` rows at a time; yields ``(output table, status counts, norms of converged
-    rows, solve seconds)`` per chunk.  The single-process run and every Dask task cut
-    the file into the same chunks, so their outputs are the same tables."""
+    rows, seconds {"read", "solve", "convert"})`` per chunk ("read": the wait for the
+    chunk, read and checked one ahead in a thread).  The single-process run and every
+    Dask task cut the file into the same chunks, so their outputs are the same tables."""
     _, pq = _pa()
-    f = pq.ParquetFile(str(src))
-    done = first_row
-    for batch in f.iter_batches(batch_size=chunk, row_groups=[group], columns=columns):
-        ids, m, P, N, mu, s, Q = read_chunk(batch, done)
+
+    def chunks():
+        f = pq.ParquetFile(str(src), pre_buffer=True)
+        done = first_row
+        for batch in f.iter_batches(batch_size=chunk, row_groups=[group], columns=columns):
+            data = read_chunk(batch, done)
+            done += len(data.ids)
+            yield data, done - len(data.ids)
+
+    items = _ahead(chunks())
+    while True:
+        t0 = time.perf_counter()
+        item = next(items, None)
+        if item is None:
+            return
+        data, first = item
         t1 = time.perf_counter()
-        out = solve_chunk(ids, m, P, N, mu, s, Q, done, method, workers, **options)
-        dt = time.perf_counter() - t1
-        counts = {str(st): int(c) for st, c in zip(*np.unique(out["status"], return_counts=True))}
-        yield _output_table(ids, m, out), counts, out["force_norm"][out["converged"]], dt
-        done += len(ids)
+        out = solve_chunk(data, first, method, workers, **options)
+        t2 = time.perf_counter()
+        table, counts = _output_table(data.ids, data.m, out)
+        norms = out["force_norm"][out["converged"]]
+        del data, out, item
+        t3 = time.perf_counter()
+        yield table, counts, norms, {"read": t1 - t0, "solve": t2 - t1, "convert": t3 - t2}
 
 
 def _solve_group(src, group, first_row, chunk, columns, method, threads, options):
@@ -402,6 +649,12 @@ def _client(scheduler, n_workers):
     return Client(scheduler), None
 
 
+def _writer(pq, path, schema):
+    """The output's ParquetWriter: dictionary encoding only for the two string columns
+    (on float columns it is tried and abandoned chunk after chunk, a cost for nothing)."""
+    return pq.ParquetWriter(str(path), schema, use_dictionary=["status", "method"])
+
+
 def run_solve(
     src,
     dst,
@@ -426,9 +679,9 @@ def run_solve(
     if missing:
         raise BatchInputError(
             f"{src}: missing column {missing[0]!r} (expected columns: "
-            f"{', '.join(REQUIRED)}; optional: engagement)"
+            f"{', '.join(REQUIRED)}; optional: {', '.join(OPTIONAL)})"
         )
-    columns = list(REQUIRED) + (["engagement"] if "engagement" in names else [])
+    columns = list(REQUIRED) + [c for c in OPTIONAL if c in names]
     total = f.metadata.num_rows
     plan, first = [], 0
     for g in range(f.metadata.num_row_groups):
@@ -436,13 +689,16 @@ def run_solve(
         first += f.metadata.row_group(g).num_rows
     tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
     t0 = time.perf_counter()
-    solve_time = 0.0
+    seconds = {"read": 0.0, "solve": 0.0, "convert": 0.0, "write": 0.0}
     counts: dict = {}
     norms = []
     done = 0
     writer = None
     client = cluster = None
     peaks: list = []
+    # the writes run in a thread, each while the next chunk is solved
+    write_pool = ThreadPoolExecutor(1)
+    pending = None
     try:
         if scheduler is None:
             results = (
@@ -454,14 +710,20 @@ def run_solve(
             client, cluster = _client(scheduler, dask_workers)
             results = _dask_results(client, src, plan, chunk, columns, method, options)
         for table, chunk_counts, chunk_norms, dt in results:
-            solve_time += dt
+            for key, value in dt.items():
+                seconds[key] += value
+            tw = time.perf_counter()
+            if pending is not None:
+                pending.result()  # one write at a time, in order
             if writer is None:
-                writer = pq.ParquetWriter(str(tmp), table.schema)
-            writer.write_table(table)
+                writer = _writer(pq, tmp, table.schema)
+            done += table.num_rows
+            pending = write_pool.submit(writer.write_table, table)
+            del table
+            seconds["write"] += time.perf_counter() - tw
             for st, c in chunk_counts.items():
                 counts[st] = counts.get(st, 0) + c
             norms.append(chunk_norms)
-            done += table.num_rows
             if progress:
                 el = time.perf_counter() - t0
                 print(
@@ -471,9 +733,12 @@ def run_solve(
                     file=sys.stderr,
                     flush=True,
                 )
+        if pending is not None:
+            pending.result()
+            pending = None
         if writer is None:  # an empty dataset: an empty output with the output schema
-            empty = _empty_output()
-            writer = pq.ParquetWriter(str(tmp), empty.schema)
+            empty = _empty_output("torsional_friction" in columns)
+            writer = _writer(pq, tmp, empty.schema)
             writer.write_table(empty)
         writer.close()
         writer = None
@@ -483,6 +748,7 @@ def run_solve(
     finally:
         if progress:
             print(file=sys.stderr)
+        write_pool.shutdown(wait=True)  # a write under way ends before the file goes
         if writer is not None:
             writer.close()
         if tmp.exists():
@@ -500,13 +766,15 @@ def run_solve(
         "counts": counts,
         "norm_quantiles": q,
         "wall_s": wall,
-        "solve_s": solve_time,
+        "solve_s": seconds["solve"],
+        "seconds": seconds,
         "worker_peak_mb": peaks,
     }
     where = "this process" if scheduler is None else f"dask {scheduler}"
     print(
         f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
-        f"grasps/s; solve_many {solve_time:.2f} s; {where}) -> {dst}",
+        f"grasps/s; read {seconds['read']:.2f} s, solve_many {seconds['solve']:.2f} s, "
+        f"convert {seconds['convert']:.2f} s, write {seconds['write']:.2f} s; {where}) -> {dst}",
         file=stream,
     )
     print("status: " + ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items())), file=stream)
@@ -546,13 +814,20 @@ def main(argv=None) -> int:
     pg.add_argument("--grasps", type=int, required=True)
     pg.add_argument("--contacts", type=int, default=4)
     pg.add_argument("--seed", type=int, default=0)
+    pg.add_argument(
+        "--model",
+        action="store_true",
+        help="with the contact-model columns (force bounds, torsional friction)",
+    )
     args = p.parse_args(argv)
     try:
         if args.command == "generate":
             from .datasets import write_synthetic_parquet
 
             t0 = time.perf_counter()
-            n = write_synthetic_parquet(args.output, args.grasps, args.contacts, args.seed)
+            n = write_synthetic_parquet(
+                args.output, args.grasps, args.contacts, args.seed, model=args.model
+            )
             print(
                 f"flrs-batch: wrote {n:,} synthetic grasps of {args.contacts} contacts to "
                 f"{args.output} in {time.perf_counter() - t0:.1f} s"

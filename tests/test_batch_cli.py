@@ -9,9 +9,31 @@ import pytest
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
-from flrs_core import solve_many  # noqa: E402
-from flrs_core.batch_cli import main, read_chunk, table_from_arrays  # noqa: E402
-from flrs_core.datasets import synthetic_grasps  # noqa: E402
+import inspect  # noqa: E402
+import pathlib  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+from flrs_core import Grasp, solve, solve_many  # noqa: E402
+from flrs_core.batch_cli import MODEL_COLUMNS, main, read_chunk, table_from_arrays  # noqa: E402
+from flrs_core.datasets import synthetic_grasps, write_synthetic_parquet  # noqa: E402
+from flrs_core.many import ManyResult  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+#: solve_many takes the contact model (Grasp's keywords) and answers torques: the work of
+#: helper branch many-scale.  Until it is merged, the tests that solve a dataset with
+#: contact-model columns are expected to fail (strict: they must fail, so that the
+#: marker goes once the feature is there).
+MANY_HAS_MODEL = "torques" in ManyResult._fields and all(
+    name in inspect.signature(solve_many).parameters for name in MODEL_COLUMNS
+)
+needs_many_model = pytest.mark.xfail(
+    not MANY_HAS_MODEL,
+    reason="solve_many's contact-model keywords and ManyResult.torques are built on branch "
+    "many-scale (not merged here yet)",
+    strict=True,
+)
 
 
 def _table(k, m, seed, first_id=0):
@@ -34,8 +56,14 @@ def test_generate_then_solve_equals_solve_many_in_memory(tmp_path, capsys):
     summary = capsys.readouterr().out
     assert "700 grasps" in summary and "status:" in summary and "median" in summary
     table = pq.read_table(src)
-    ids, m, P, N, mu, s, Q = read_chunk(table.combine_chunks().to_batches()[0], 0)
-    ref = solve_many(P.reshape(-1, 4, 3), N.reshape(-1, 4, 3), mu.reshape(-1, 4), Q)
+    c = read_chunk(table.combine_chunks().to_batches()[0], 0)
+    assert c.engagement is None and c.model == {}
+    ref = solve_many(
+        c.positions.reshape(-1, 4, 3),
+        c.normals.reshape(-1, 4, 3),
+        c.friction.reshape(-1, 4),
+        c.wrenches,
+    )
     out = pq.read_table(dst)
     assert out.column("grasp_id").to_pylist() == list(range(700))
     assert out.column("status").to_pylist() == ref.status.tolist()
@@ -189,3 +217,175 @@ def test_method_and_cone_shift_reach_solve_many(tmp_path):
     np.testing.assert_array_equal(
         np.array(pq.read_table(dst).column("forces").to_pylist()), ref.forces
     )
+
+
+# ----------------------------------------------------------------------------------
+# the contact-model columns (min_normal_force, max_normal_force, torsional_friction)
+# ----------------------------------------------------------------------------------
+def _model_table(k, m, seed, **columns):
+    d = synthetic_grasps(k, m, seed=seed, model=True)
+    model = {name: getattr(d, name) for name in MODEL_COLUMNS}
+    model.update(columns)
+    model = {name: value for name, value in model.items() if value is not None}
+    ids = np.arange(k, dtype=np.int64)
+    return d, model, table_from_arrays(ids, d.positions, d.normals, d.friction, d.wrenches, **model)
+
+
+def _looped(d, model, i):
+    """``solve(Grasp(..., contact model of row i), Q[i])``: what row i must equal."""
+    kw = {name: value[i] for name, value in model.items()}
+    return solve(
+        Grasp(d.positions[i], d.normals[i], d.friction[i], **kw), d.wrenches[i], method="optimal"
+    )
+
+
+def test_model_columns_are_read_and_checked_per_contact():
+    d, model, t = _model_table(30, 4, seed=3)
+    c = read_chunk(t.combine_chunks().to_batches()[0], 0)
+    assert sorted(c.model) == sorted(MODEL_COLUMNS)
+    for name in MODEL_COLUMNS:
+        np.testing.assert_array_equal(c.model[name], model[name].reshape(-1))
+    assert np.isinf(c.model["max_normal_force"]).any()  # inf (no ceiling) is accepted
+    # only one of them present: the others are absent from the chunk (the defaults)
+    _, _, t1 = _model_table(10, 4, seed=3, min_normal_force=None, max_normal_force=None)
+    c1 = read_chunk(t1.combine_chunks().to_batches()[0], 0)
+    assert list(c1.model) == ["torsional_friction"]
+
+
+@pytest.mark.parametrize(
+    "name, value, words",
+    [
+        ("min_normal_force", -0.5, ["min_normal_force", "-0.5", ">= 0"]),
+        ("min_normal_force", float("nan"), ["min_normal_force", "not finite"]),
+        ("min_normal_force", float("inf"), ["min_normal_force", "not finite"]),
+        ("max_normal_force", float("nan"), ["max_normal_force", "nan"]),
+        ("max_normal_force", -1.0, ["max_normal_force", "-1.0"]),
+        ("max_normal_force", 0.01, ["min_normal_force", "above max_normal_force"]),
+        ("torsional_friction", -0.001, ["torsional_friction", "-0.001"]),
+        ("torsional_friction", float("inf"), ["torsional_friction", "not finite"]),
+    ],
+)
+def test_a_bad_model_value_names_row_and_contact_and_nothing_is_written(
+    tmp_path, capsys, name, value, words
+):
+    lo = np.full((300, 4), 0.1)
+    d, model, _ = _model_table(300, 4, seed=4, min_normal_force=lo)
+    arr = np.array(model[name], dtype=float)
+    arr[70, 2] = value  # in the first chunk: refused before anything is solved
+    model[name] = arr
+    t = table_from_arrays(np.arange(300), d.positions, d.normals, d.friction, d.wrenches, **model)
+    code, dst = _solve(tmp_path, t, "--chunk", "100")
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "row 70 (grasp_id 70), contact 2" in err, err
+    for w in words:
+        assert w in err, (w, err)
+    assert not dst.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.parquet"]
+
+
+@needs_many_model
+def test_a_bad_model_value_in_a_late_chunk_leaves_no_output(tmp_path, capsys):
+    d, model, _ = _model_table(300, 4, seed=4)
+    model["torsional_friction"][230, 1] = -1.0
+    t = table_from_arrays(np.arange(300), d.positions, d.normals, d.friction, d.wrenches, **model)
+    code, dst = _solve(tmp_path, t, "--chunk", "100")
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "row 230 (grasp_id 230), contact 1: torsional_friction" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.parquet"]
+
+
+def test_a_ragged_or_null_model_column_names_the_row(tmp_path, capsys):
+    _, _, t = _model_table(40, 4, seed=5)
+    values = t.column("torsional_friction").to_pylist()
+    values[11] = values[11][:2]
+    code, dst = _solve(tmp_path, _with_column(t, "torsional_friction", values))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "row 11 (grasp_id 11)" in err and "ragged" in err and "torsional_friction" in err
+    values = t.column("max_normal_force").to_pylist()
+    values[7][3] = None
+    code, dst = _solve(tmp_path, _with_column(t, "max_normal_force", values))
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "row 7 (grasp_id 7), contact 3" in err and "null" in err
+    assert not dst.exists()
+
+
+@needs_many_model
+def test_model_columns_give_the_looped_solve_answers_and_torques(tmp_path):
+    d, model, t = _model_table(120, 4, seed=6)
+    code, dst = _solve(tmp_path, t, "--chunk", "50")
+    assert code == 0
+    out = pq.read_table(dst)
+    assert "torques" in out.column_names
+    forces = np.array(out.column("forces").to_pylist())
+    torques = np.array(out.column("torques").to_pylist())
+    status = out.column("status").to_pylist()
+    assert len(set(status)) > 1 or status[0] == "converged"
+    soft_rows = 0
+    for i in range(120):
+        ref = _looped(d, model, i)
+        assert status[i] == str(ref.status), i
+        np.testing.assert_array_equal(forces[i], ref.forces)
+        np.testing.assert_array_equal(torques[i], ref.torques)
+        soft_rows += bool(np.any(ref.torques != 0.0))
+    assert soft_rows > 10  # the torsional friction did reach the solver
+    # bounds alone (no torsional_friction column): no torques column, the bounded answers
+    del model["torsional_friction"]
+    t2 = table_from_arrays(np.arange(120), d.positions, d.normals, d.friction, d.wrenches, **model)
+    code, dst2 = _solve(tmp_path, t2, "--chunk", "50")
+    assert code == 0
+    out2 = pq.read_table(dst2)
+    assert "torques" not in out2.column_names
+    f2 = np.array(out2.column("forces").to_pylist())
+    for i in range(0, 120, 7):
+        np.testing.assert_array_equal(f2[i], _looped(d, model, i).forces)
+
+
+@needs_many_model
+@pytest.mark.timeout(300)
+def test_dask_run_with_model_columns_gives_the_single_process_output(tmp_path):
+    pytest.importorskip("dask.distributed")
+    src = tmp_path / "g.parquet"
+    write_synthetic_parquet(src, 600, 4, seed=8, chunk=200, model=True)
+    one, dask = tmp_path / "one.parquet", tmp_path / "dask.parquet"
+    assert main(["solve", str(src), str(one), "--chunk", "90", "--quiet"]) == 0
+    args = ["solve", str(src), str(dask), "--chunk", "90", "--quiet", "--scheduler", "local"]
+    assert main(args) == 0
+    a, b = pq.read_table(one), pq.read_table(dask)
+    assert "torques" in a.column_names and a.equals(b)
+
+
+def test_generate_with_model_writes_the_model_columns(tmp_path):
+    src = tmp_path / "g.parquet"
+    assert main(["generate", str(src), "--grasps", "50", "--model"]) == 0
+    t = pq.read_table(src)
+    for name in MODEL_COLUMNS:
+        assert name in t.column_names
+    d = synthetic_grasps(50, 4, seed=0 * 1_000_003, model=True)
+    np.testing.assert_array_equal(
+        np.array(t.column("torsional_friction").to_pylist()), d.torsional_friction
+    )
+    # the model columns are drawn after the rest: the geometry does not change with them
+    plain = synthetic_grasps(50, 4, seed=0)
+    np.testing.assert_array_equal(plain.positions, d.positions)
+
+
+@pytest.mark.timeout(600)
+def test_bench_batch_prints_its_floors():
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_batch.py"), "--quick"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
+    floors = [line for line in out.stdout.splitlines() if line.startswith("floor ")]
+    assert len(floors) == 4, out.stdout
+    for key in ("end to end", "Dask local", "identical", "memory bounded"):
+        assert any(key in line and (": met" in line or ": NOT met" in line) for line in floors)
+    assert "identical to the single-process output: met" in out.stdout  # never a NOT here
+    assert "| flrs-batch, chunk 5,000 |" in out.stdout
