@@ -7,9 +7,10 @@ One run (same data, same workers):
   wall time (``run_solve``'s) against that: floor 1.5x;
 * the same with ``--scheduler local`` (a LocalCluster of two worker processes, one
   thread each) against the single-process run: floor 1.3x; peak memory per worker;
-* the single-process run's peak RSS at two chunk sizes (each its own child process):
-  memory bounded by the chunk, not the dataset (floor: the peak above the child's
-  import baseline, at the smaller chunk, under a quarter of the dataset's size in memory).
+* the single-process run's peak RSS at two chunk sizes (each its own child process:
+  the timed run and one at ``--memory-chunk``): memory bounded by the chunk, not the
+  dataset (floor: the peak above the child's import baseline, at the smaller chunk,
+  under a quarter of the dataset's size in memory).
 
 The dataset is written under ``--dir`` (default /tmp) and deleted at the end.  Each
 floor prints as ``floor ...: met`` or ``NOT met`` with its figures; exit 0 (``--strict``:
@@ -119,9 +120,10 @@ def main(argv=None) -> int:
     p.add_argument("--contacts", type=int, default=4)
     p.add_argument("--chunk", type=int, default=100_000, help="rows per chunk of the timed runs")
     p.add_argument(
-        "--memory-chunks",
-        default="25000,200000",
-        help="the two chunk sizes of the peak-RSS runs (comma-separated)",
+        "--memory-chunk",
+        type=int,
+        default=25_000,
+        help="the second chunk size of the peak-RSS runs (the first: --chunk)",
     )
     p.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     p.add_argument("--dir", default="/tmp", help="where the dataset is written (deleted after)")
@@ -142,9 +144,9 @@ def main(argv=None) -> int:
     from flrs_core.many import default_workers
 
     if args.quick:
-        args.grasps, args.chunk, args.memory_chunks = 20_000, 5_000, "2000,10000"
+        args.grasps, args.chunk, args.memory_chunk = 20_000, 5_000, 1_000
     workers = args.workers or default_workers()
-    small, large = (int(x) for x in args.memory_chunks.split(","))
+    small, large = sorted((args.memory_chunk, args.chunk))
     k = args.grasps
     flrs_core.warmup()
     print(
@@ -182,10 +184,10 @@ def main(argv=None) -> int:
             )
             os.unlink(os.path.join(tmp, "dask.parquet"))
         os.unlink(os.path.join(tmp, "one.parquet"))
-        rss = {}
-        for c in (small, large):
-            rss[c] = _run_child(src, os.path.join(tmp, f"m{c}.parquet"), c, workers)
-            os.unlink(os.path.join(tmp, f"m{c}.parquet"))
+        rss = {args.chunk: one}
+        other = args.memory_chunk
+        rss[other] = _run_child(src, os.path.join(tmp, "m.parquet"), other, workers)
+        os.unlink(os.path.join(tmp, "m.parquet"))
 
         print()
         print("| run | wall s | grasps/s | solve_many s | peak RSS MB | process s |")
@@ -199,11 +201,12 @@ def main(argv=None) -> int:
             )
 
         row(f"flrs-batch, chunk {args.chunk:,}", one)
+        where = ", ".join(f"{key} {value:.2f}" for key, value in one["seconds"].items())
         if dask:
             row("flrs-batch --scheduler local (2 procs), client", dask)
-        for c in (small, large):
-            row(f"flrs-batch, chunk {c:,} (memory)", rss[c])
+        row(f"flrs-batch, chunk {other:,} (memory)", rss[other])
         print()
+        print(f"single-process run, seconds (waits of the main thread): {where}")
         r1 = one["wall_s"] / mem_s
         ok &= _verdict(
             f"flrs-batch end to end <= {FLOOR_END_TO_END}x solve_many in memory",
