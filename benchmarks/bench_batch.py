@@ -49,10 +49,8 @@ def _load():
 def _child(args) -> int:
     """Run ``run_solve`` once in this (fresh) process; print one JSON line with its summary,
     the import baseline and the peak RSS [MB]."""
-    import resource
-
     import flrs_core
-    from flrs_core.batch_cli import run_solve
+    from flrs_core.batch_cli import _peak_rss_mb, run_solve
 
     flrs_core.warmup()
     import pyarrow.parquet  # noqa: F401  (part of the baseline, as in the command)
@@ -60,7 +58,7 @@ def _child(args) -> int:
     if args.scheduler:
         import dask.distributed  # noqa: F401
 
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    base = _peak_rss_mb()
     summary = run_solve(
         args.src,
         args.dst,
@@ -72,7 +70,7 @@ def _child(args) -> int:
         dask_workers=2,
     )
     summary["baseline_mb"] = base
-    summary["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    summary["peak_mb"] = _peak_rss_mb()
     print("RESULT " + json.dumps(summary))
     return 0
 

@@ -626,10 +626,19 @@ def _dask_results(client, src, plan, chunk, columns, method, options):
 
 
 def _peak_rss_mb():
-    """This process's peak resident memory [MB] (run on each Dask worker)."""
-    import resource
+    """This process's peak resident memory [MB] (run on each Dask worker): VmHWM of
+    /proc/self/status on Linux (``ru_maxrss`` survives exec there, so a child started by
+    a large process would report its parent's peak), else ``ru_maxrss``."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:  # pragma: no cover - not Linux
+        pass
+    import resource  # pragma: no cover
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # pragma: no cover
 
 
 def _client(scheduler, n_workers):
