@@ -3,37 +3,21 @@ and bad datasets refused with the row named and nothing written."""
 
 from __future__ import annotations
 
+import pathlib
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
-import inspect  # noqa: E402
-import pathlib  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-
 from flrs_core import Grasp, solve, solve_many  # noqa: E402
 from flrs_core.batch_cli import MODEL_COLUMNS, main, read_chunk, table_from_arrays  # noqa: E402
 from flrs_core.datasets import synthetic_grasps, write_synthetic_parquet  # noqa: E402
-from flrs_core.many import ManyResult  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-#: solve_many takes the contact model (Grasp's keywords) and answers torques: the work of
-#: helper branch many-scale.  Until it is merged, the tests that solve a dataset with
-#: contact-model columns are expected to fail (strict: they must fail, so that the
-#: marker goes once the feature is there).
-MANY_HAS_MODEL = "torques" in ManyResult._fields and all(
-    name in inspect.signature(solve_many).parameters for name in MODEL_COLUMNS
-)
-needs_many_model = pytest.mark.xfail(
-    not MANY_HAS_MODEL,
-    reason="solve_many's contact-model keywords and ManyResult.torques are built on branch "
-    "many-scale (not merged here yet)",
-    strict=True,
-)
 
 
 def _table(k, m, seed, first_id=0):
@@ -284,7 +268,6 @@ def test_a_bad_model_value_names_row_and_contact_and_nothing_is_written(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.parquet"]
 
 
-@needs_many_model
 def test_a_bad_model_value_in_a_late_chunk_leaves_no_output(tmp_path, capsys):
     d, model, _ = _model_table(300, 4, seed=4)
     model["torsional_friction"][230, 1] = -1.0
@@ -313,7 +296,6 @@ def test_a_ragged_or_null_model_column_names_the_row(tmp_path, capsys):
     assert not dst.exists()
 
 
-@needs_many_model
 def test_model_columns_give_the_looped_solve_answers_and_torques(tmp_path):
     d, model, t = _model_table(120, 4, seed=6)
     code, dst = _solve(tmp_path, t, "--chunk", "50")
@@ -344,7 +326,6 @@ def test_model_columns_give_the_looped_solve_answers_and_torques(tmp_path):
         np.testing.assert_array_equal(f2[i], _looped(d, model, i).forces)
 
 
-@needs_many_model
 @pytest.mark.timeout(300)
 def test_dask_run_with_model_columns_gives_the_single_process_output(tmp_path):
     pytest.importorskip("dask.distributed")
