@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(REPO / "tests" / "ros"))  # node_procs: the tests' process helpers
 
 from node_procs import keep_dds_on_loopback  # noqa: E402
 

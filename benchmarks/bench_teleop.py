@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+# node_procs: the process helpers the node tests use too.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "ros"))
 from node_procs import ChildProcess, child_env, keep_dds_on_loopback, node_command, ros_args
 
 keep_dds_on_loopback("flrs-bench-teleop-logs-")

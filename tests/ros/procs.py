@@ -1,10 +1,11 @@
 """Helpers for the tests that run the nodes as separate processes (loopback only).
 
-One implementation serves the tests, the node benchmarks and the soak:
-``benchmarks/node_procs.py`` (child processes stopped by their own PID, Fast DDS
-shared-memory checks).  This module adds what only tests need: skip when the nodes
-can be neither run as installed scripts nor imported, the deadlines of process tests,
-and a probe that watches the children's topics from the test process.
+One implementation serves the tests, the node benchmarks and the soak: ``node_procs.py``
+beside this file (child processes stopped by their own PID, Fast DDS shared-memory
+checks; no pytest, so that the benchmarks import it too).  This module adds what only
+tests need: skip when the nodes can be neither run as installed scripts nor imported,
+the deadlines of process tests, and a probe that watches the children's topics from the
+test process.
 """
 
 from __future__ import annotations
@@ -13,11 +14,8 @@ import bisect
 import importlib.util
 import sys
 import time
-from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 # Re-exported for the test modules (``from procs import ros_args, ...``).
 from node_procs import (  # noqa: F401

@@ -2,9 +2,9 @@
 
 Loopback-only DDS, the child environment, the node command line, a child process with
 its output in a log file (stopped by its own PID only), and the Fast DDS shared-memory
-checks that tell a leaked segment from one still in use.  Plain Python, no pytest:
-bench_nodes.py and soak_nodes.py import it as scripts (this folder is on sys.path), and
-tests/ros/procs.py puts this folder on sys.path to import it.
+checks that tell a leaked segment from one still in use.  Plain Python, no pytest, no
+rclpy: tests/ros/procs.py imports it beside itself, and the node benchmarks and the soak
+(``benchmarks/bench_nodes.py``, ``soak_nodes.py``, ...) put this folder on ``sys.path``.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SHM_PREFIX = "fastdds_"
 
 
