@@ -49,28 +49,23 @@ from __future__ import annotations
 import csv
 import math
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import WrenchStamped
 from lifecycle_msgs.msg import State
 from lifecycle_msgs.srv import GetState
 from rclpy.duration import Duration
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
 from . import bags, qos
 from . import conversions as conv
-from .params import describe, packaged_defaults
-from .spin import spin_until_stopped
+from .node_base import NodeBase, Param, declare_parameters, defaults, quiet_pub, quiet_sub, run
 
 __all__ = [
     "LoadGeneratorNode",
@@ -84,6 +79,8 @@ __all__ = [
 ]
 
 EXIT_OK, EXIT_NO_ANSWER, EXIT_SETUP = 0, 1, 2
+#: Errors of the constructor that are bad parameters or input files (exit EXIT_SETUP).
+SETUP_ERRORS = (ValueError, OSError)
 
 #: Commands and answers: reliable, and deep enough that neither the writer's nor the
 #: reader's history overflows at 1 kHz while the other side is briefly descheduled (with a
@@ -405,133 +402,110 @@ def write_csv(path: Path, records) -> None:
 # Node
 # --------------------------------------------------------------------------------------
 
-DEFAULTS = {
-    "rate": 100.0,
-    "sequence": "planar",
-    "count": 72,
-    "seed": 0,
-    "csv_path": "",
-    "mode": "topic",
-    "repeat": 1,
-    "duration": 0.0,
-    "output": "",
-    "frame_id": "",
-    "method": "",
-    "discovery_timeout": 600.0,
-    "answer_timeout": 2.0,
-    "start_delay": 0.2,
-    "qos_depth": 1000,
-    "gap_timeout": 0.5,
-    "bag_path": "",
-    "bag_wrench_topic": "",
-    "bag_geometry_topic": "",
-    "record": "",
-    "record_storage": "mcap",
-    "plot": True,
-}
-
 #: Seconds between the "still waiting for the solver" lines.
 PROGRESS_EVERY = 5.0
 
-_DESCRIPTORS = {
-    "rate": describe("Command rate [Hz]", read_only=True, floating=(0.1, 100000.0)),
-    "sequence": describe(
-        "planar (seed's 72), random, csv or bag",
-        read_only=True,
-        constraints="one of: planar, random, csv, bag",
-    ),
-    "count": describe("Number of random wrenches", read_only=True, integer=(1, 100000000)),
-    "seed": describe("Random seed", read_only=True, integer=(0, 2**31 - 1)),
-    "csv_path": describe(
-        "CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)", read_only=True
-    ),
-    "mode": describe(
-        "topic (publish wrench, read contact_forces) or service (call solve)",
-        read_only=True,
-        constraints="one of: topic, service",
-    ),
-    "repeat": describe("Send the sequence this many times", read_only=True, integer=(1, 1000000)),
-    "duration": describe(
-        "If > 0: cycle the sequence for this long [s] (overrides repeat)",
-        read_only=True,
-        floating=(0.0, 86400.0),
-    ),
-    "output": describe(
-        "Result CSV path; empty: results/load_<time>.csv in the cwd", read_only=True
-    ),
-    "frame_id": describe(
-        "frame_id of the wrench commands (empty: the geometry frame)", read_only=True
-    ),
-    "method": describe(
-        "Service mode: solver method (empty: the solver's parameter)", read_only=True
-    ),
-    "discovery_timeout": describe(
-        "Give up if no solver is found within this time [s]", read_only=True, floating=(0.1, 3600.0)
-    ),
-    "answer_timeout": describe(
-        "Wait this long for trailing answers after the last command [s]",
-        read_only=True,
-        floating=(0.0, 3600.0),
-    ),
-    "start_delay": describe(
-        "Pause between discovery and the first command [s]", read_only=True, floating=(0.0, 60.0)
-    ),
-    "qos_depth": describe(
-        "History depth of the reliable wrench publisher and the contact_forces subscription",
-        read_only=True,
-        integer=(1, 100000),
-    ),
-    "gap_timeout": describe(
-        "Unanswered commands between two answered ones sent more than this apart [s] are "
-        "lost in a gap (solver away), not superseded; keep it above the solver's publish "
-        "period",
-        read_only=True,
-        floating=(0.001, 3600.0),
-    ),
-    "bag_path": describe(
-        "rosbag2 folder to replay (sequence: bag; sqlite3 or MCAP)", read_only=True
-    ),
-    "bag_wrench_topic": describe(
-        "WrenchStamped topic of the bag to replay (empty: its only one)", read_only=True
-    ),
-    "bag_geometry_topic": describe(
-        "ContactGeometry topic of the bag to replay (empty: its only one, if any)", read_only=True
-    ),
-    "record": describe(
-        "New rosbag2 folder for the commands, geometries and answers (empty: no recording)",
-        read_only=True,
-    ),
-    "record_storage": describe(
-        "Storage of the recording",
-        read_only=True,
-        constraints="one of: " + ", ".join(bags.STORAGES),
-    ),
-    "plot": describe(
-        "Also write a PNG beside the CSV (latency histogram, forces and status "
-        "over time) when matplotlib is installed",
-        read_only=True,
-    ),
-}
+
+#: The parameters; all read only (a run's settings are fixed when it starts).
+PARAMETERS = tuple(
+    p._replace(read_only=True)
+    for p in (
+        Param("rate", 100.0, "Command rate [Hz]", range=(0.1, 100000.0)),
+        Param(
+            "sequence",
+            "planar",
+            "planar (seed's 72), random, csv or bag",
+            constraints="one of: planar, random, csv, bag",
+        ),
+        Param("count", 72, "Number of random wrenches", range=(1, 100000000)),
+        Param("seed", 0, "Random seed", range=(0, 2**31 - 1)),
+        Param("csv_path", "", "CSV with one wrench fx,fy,fz,tx,ty,tz per row (sequence: csv)"),
+        Param(
+            "mode",
+            "topic",
+            "topic (publish wrench, read contact_forces) or service (call solve)",
+            constraints="one of: topic, service",
+        ),
+        Param("repeat", 1, "Send the sequence this many times", range=(1, 1000000)),
+        Param(
+            "duration",
+            0.0,
+            "If > 0: cycle the sequence for this long [s] (overrides repeat)",
+            range=(0.0, 86400.0),
+        ),
+        Param("output", "", "Result CSV path; empty: results/load_<time>.csv in the cwd"),
+        Param("frame_id", "", "frame_id of the wrench commands (empty: the geometry frame)"),
+        Param("method", "", "Service mode: solver method (empty: the solver's parameter)"),
+        Param(
+            "discovery_timeout",
+            600.0,
+            "Give up if no solver is found within this time [s]",
+            range=(0.1, 3600.0),
+        ),
+        Param(
+            "answer_timeout",
+            2.0,
+            "Wait this long for trailing answers after the last command [s]",
+            range=(0.0, 3600.0),
+        ),
+        Param(
+            "start_delay",
+            0.2,
+            "Pause between discovery and the first command [s]",
+            range=(0.0, 60.0),
+        ),
+        Param(
+            "qos_depth",
+            1000,
+            "History depth of the reliable wrench publisher and the contact_forces subscription",
+            range=(1, 100000),
+        ),
+        Param(
+            "gap_timeout",
+            0.5,
+            "Unanswered commands between two answered ones sent more than this apart [s] are "
+            "lost in a gap (solver away), not superseded; keep it above the solver's publish "
+            "period",
+            range=(0.001, 3600.0),
+        ),
+        Param("bag_path", "", "rosbag2 folder to replay (sequence: bag; sqlite3 or MCAP)"),
+        Param(
+            "bag_wrench_topic", "", "WrenchStamped topic of the bag to replay (empty: its only one)"
+        ),
+        Param(
+            "bag_geometry_topic",
+            "",
+            "ContactGeometry topic of the bag to replay (empty: its only one, if any)",
+        ),
+        Param(
+            "record",
+            "",
+            "New rosbag2 folder for the commands, geometries and answers (empty: no recording)",
+        ),
+        Param(
+            "record_storage",
+            "mcap",
+            "Storage of the recording",
+            constraints="one of: " + ", ".join(bags.STORAGES),
+        ),
+        Param(
+            "plot",
+            True,
+            "Also write a PNG beside the CSV (latency histogram, forces and status "
+            "over time) when matplotlib is installed",
+        ),
+    )
+)
+#: Built-in defaults by name (the table's).
+DEFAULTS = defaults(PARAMETERS)
 
 
-class LoadGeneratorNode(Node):
+class LoadGeneratorNode(NodeBase, Node):
     """Sends wrench commands, records answers; ``done`` and ``exit_code`` when finished."""
-
-    def create_publisher(self, *args, **kwargs):
-        """``Node.create_publisher`` without QoS event handlers unless given (this also
-        covers the ``/parameter_events`` publisher that ``Node.__init__`` makes)."""
-        kwargs.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
-        return super().create_publisher(*args, **kwargs)
 
     def __init__(self, node_name: str = "load_generator_node", **kwargs):
         super().__init__(node_name, **kwargs)
-        defaults = dict(DEFAULTS)
-        defaults.update(
-            {k: v for k, v in packaged_defaults("load_generator_node").items() if k in DEFAULTS}
-        )
-        for name, value in defaults.items():
-            self.declare_parameter(name, value, _DESCRIPTORS[name])
-        p = {name: self.get_parameter(name).value for name in DEFAULTS}
+        p = declare_parameters(self, PARAMETERS, "load_generator_node")
         self.p = p
         self.done = False
         self.exit_code = EXIT_OK
@@ -589,19 +563,19 @@ class LoadGeneratorNode(Node):
 
         if p["mode"] == "topic":
             # No QoS event handlers: rclpy's executor visits each one on every wake-up,
-            # which costs more than a command at 1 kHz (see solver_node._quiet_pub).
+            # which costs more than a command at 1 kHz (see node_base.quiet_pub).
             self._pub = self.create_publisher(
                 WrenchStamped,
                 "wrench",
                 qos.with_depth(COMMAND_QOS, p["qos_depth"]),
-                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False),
+                event_callbacks=quiet_pub(),
             )
             self._sub = self.create_subscription(
                 ContactForces,
                 "contact_forces",
                 self._on_answer,
                 qos.with_depth(ANSWER_QOS, p["qos_depth"]),
-                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+                event_callbacks=quiet_sub(),
             )
             self._client = None
         else:
@@ -1010,10 +984,12 @@ class LoadGeneratorNode(Node):
         return super().destroy_node()
 
 
-def _finish_early(node) -> int:
+def _stopped(node) -> int:
     """Stopped from outside (SIGINT, SIGTERM): summarize what was sent (exit code as for
     a full run).  Stopped before the first command (waiting for the solver, say), there is
     nothing to report: the user's stop is not a failure, exit 0, and say so."""
+    if node is not None and node.done:
+        return node.exit_code
     if node is not None and node.records:
         node.finish()
         return node.exit_code
@@ -1022,35 +998,9 @@ def _finish_early(node) -> int:
 
 
 def main(args=None) -> int:
-    """Console entry point ``load_generator_node [--ros-args -p rate:=1000.0 ...]``."""
-    rclpy.init(args=args)
-    node = None
-    code = EXIT_OK
-    try:
-        executor = SingleThreadedExecutor()  # first: see solver_node.main
-        node = LoadGeneratorNode()
-        executor.add_node(node)
-        # Spin until the node is done (no timeout timer per spin: that costs more than a
-        # command at 1 kHz).
-        stopped = spin_until_stopped(executor, node.finished)
-        if stopped and not node.done:
-            code = _finish_early(node)
-        else:
-            code = node.exit_code
-    except KeyboardInterrupt:  # Ctrl-C during start-up
-        code = _finish_early(node)
-    except (ValueError, OSError) as exc:
-        print(f"load_generator_node: {exc}", file=sys.stderr, flush=True)
-        code = EXIT_SETUP
-    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-        if rclpy.ok():
-            raise
-        code = _finish_early(node)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Console entry point ``load_generator_node [--ros-args -p rate:=1000.0 ...]``
+    (exit codes: the module docstring; see :func:`flrs_ros.node_base.run`)."""
+    return run("load_generator_node", LoadGeneratorNode, args, SETUP_ERRORS, EXIT_SETUP, _stopped)
 
 
 if __name__ == "__main__":

@@ -34,31 +34,40 @@ escapes a callback.
 
 from __future__ import annotations
 
-import functools
+import inspect
 import math
-import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from visualization_msgs.msg import MarkerArray
 
 import flrs_core
+from flrs_core import exact
+from flrs_core.api import FLRS_OPTIONS
 
 from . import conversions as conv
-from . import qos
-from .params import describe, packaged_defaults
-from .spin import exit_now, prepare_kernels, spin_until_stopped
+from . import diagnostics, qos
+from .node_base import (
+    NodeBase,
+    Param,
+    declare_parameters,
+    defaults,
+    guarded,
+    plain,
+    quiet_pub,
+    quiet_sub,
+    run,
+)
+from .spin import exit_now, prepare_kernels
 
 __all__ = [
     "SolverNode",
@@ -92,7 +101,7 @@ THROTTLE_S = 1.0
 #: far below the 1.7e9 s between the two epochs.
 CLOCK_EPOCH_GAP = 86400.0
 #: Kinds of rejected input; each has its own warning throttle and last reason.
-REJECT_KINDS = ("wrench", "geometry", "request", "parameter")
+REJECT_KINDS = diagnostics.REJECT_KINDS
 #: A new geometry keeps the previous exact solve's dual as its warm start when it has the
 #: same contacts (count, engagement pattern, bi-directional flags) in the same frame,
 #: each moved by at most this fraction of the grasp's size and each normal turned by at
@@ -107,120 +116,154 @@ WARM_KEEP_ANGLE = 0.05
 _SEED_POSITIONS = flrs_core.sphere_positions(*zip(*flrs_core.SEED_SPHERE_ANGLES[:3]))
 _CONVERGED = flrs_core.Status.CONVERGED
 
-#: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
-#: both.
-DEFAULTS = {
-    "method": "auto",
-    "flrs.convergence_offset": 0.05,
-    "flrs.stability_offset": 0.0,
-    "flrs.max_iterations": 30,
-    "flrs.extrapolate": True,
-    "flrs.weighting": "fuzzy",
-    "flrs.analytic_exponent": 1,
-    "exact.cone_shift": 0.0,
-    "exact.weights": [0.0],
-    "exact.warm_start": True,
-    "exact.max_iterations": 50,
-    "publish_rate": 100.0,
-    "marker_rate": 10.0,
-    "diagnostics_rate": 1.0,
-    "command_timeout": 0.5,
-    "clock_tolerance": 0.1,
-    "answer_every_command": True,
-    "command_queue_depth": 100,
-    "max_contacts": 64,
-    "marker_force_scale": 0.25,
-    "geometry.frame_id": "object",
-    "geometry.positions": [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
-    "geometry.normals": [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
-    "geometry.friction": [0.4],
-    "geometry.engagement": [1.0, 1.0, 1.0],
-    "geometry.bidirectional": [False, False, False],
-    "autostart": True,
-}
+_OPTIMAL_DEFAULTS = inspect.signature(exact.solve_optimal).parameters
 
-_DESCRIPTORS = {
-    "method": describe(
+
+def _flrs(name: str, description: str, **kw) -> Param:
+    """An FLRS option as ``flrs.<name>``, its default flrs_core's (``FLRS_OPTIONS``)."""
+    return Param(f"flrs.{name}", FLRS_OPTIONS[name], description, **kw)
+
+
+def _optimal(name: str, description: str, **kw) -> Param:
+    """An exact-solver option as ``exact.<name>``, its default ``solve_optimal``'s."""
+    return Param(f"exact.{name}", _OPTIMAL_DEFAULTS[name].default, description, **kw)
+
+
+#: The node's parameters.  Solver option defaults are flrs_core's; config/solver_node.yaml
+#: overrides the defaults, the command line overrides both (tests/ros/test_solver_node.py
+#: checks that the file agrees with this table).
+PARAMETERS = (
+    Param(
+        "method",
+        "auto",
         "Solver: "
-        + ", ".join(getattr(flrs_core, "METHODS", ()))
-        + " ('auto': FLRS, then an exact solver if FLRS does not converge)"
+        + ", ".join(flrs_core.METHODS)
+        + " ('auto': FLRS, then an exact solver if FLRS does not converge)",
     ),
-    "flrs.convergence_offset": describe(
-        "FLRS convergence cone offset dX [N] (seed default 0.05)", floating=(0.0, 1.0e6)
+    _flrs(
+        "convergence_offset",
+        "FLRS convergence cone offset dX [N] (seed default 0.05)",
+        range=(0.0, 1.0e6),
     ),
-    "flrs.stability_offset": describe(
-        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)", floating=(0.0, 1.0e6)
+    _flrs(
+        "stability_offset",
+        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)",
+        range=(0.0, 1.0e6),
     ),
-    "flrs.max_iterations": describe(
-        "FLRS internal-force updates before giving up", integer=(0, 100000)
+    _flrs("max_iterations", "FLRS internal-force updates before giving up", range=(0, 100000)),
+    _flrs("extrapolate", "FLRS: extrapolate the internal-force update"),
+    _flrs(
+        "weighting",
+        "FLRS pair weighting: fuzzy or analytic",
+        constraints="one of: fuzzy, analytic",
     ),
-    "flrs.extrapolate": describe("FLRS: extrapolate the internal-force update"),
-    "flrs.weighting": describe(
-        "FLRS pair weighting: fuzzy or analytic", constraints="one of: fuzzy, analytic"
+    _flrs(
+        "analytic_exponent",
+        "FLRS analytic weighting exponent (odd)",
+        range=(1, 51),
+        constraints="odd",
     ),
-    "flrs.analytic_exponent": describe(
-        "FLRS analytic weighting exponent (odd)", integer=(1, 51), constraints="odd"
+    _optimal(
+        "cone_shift",
+        "Exact solvers: inward cone apex shift c [N] (a safety margin)",
+        range=(0.0, 1.0e6),
     ),
-    "exact.cone_shift": describe(
-        "Exact solvers: inward cone apex shift c [N] (a safety margin)", floating=(0.0, 1.0e6)
-    ),
-    "exact.weights": describe(
+    Param(
+        "exact.weights",
+        [0.0],
         "Exact solvers: per-contact weights of the force norm; [0.0] = solver default",
         constraints="[0.0] (default) or one positive value per contact",
     ),
-    "exact.warm_start": describe(
-        "optimal: warm-start each solve from the previous solution's dual multiplier"
+    Param(
+        "exact.warm_start",
+        True,
+        "optimal: warm-start each solve from the previous solution's dual multiplier",
     ),
-    "exact.max_iterations": describe("optimal: Newton iteration cap", integer=(1, 10000)),
-    "publish_rate": describe(
-        "contact_forces publish rate [Hz]", read_only=True, floating=(0.1, 10000.0)
+    _optimal("max_iterations", "optimal: Newton iteration cap", range=(1, 10000)),
+    Param(
+        "publish_rate",
+        100.0,
+        "contact_forces publish rate [Hz]",
+        range=(0.1, 10000.0),
+        read_only=True,
     ),
-    "marker_rate": describe(
-        "Maximum contact_markers rate [Hz]", read_only=True, floating=(0.1, 100.0)
+    Param(
+        "marker_rate",
+        10.0,
+        "Maximum contact_markers rate [Hz]",
+        range=(0.1, 100.0),
+        read_only=True,
     ),
-    "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True, floating=(0.1, 100.0)),
-    "command_timeout": describe(
+    Param("diagnostics_rate", 1.0, "/diagnostics rate [Hz]", range=(0.1, 100.0), read_only=True),
+    Param(
+        "command_timeout",
+        0.5,
         "A command older than this [s] by its header.stamp (a zero stamp: since it was "
         "received) is answered with STATUS_STALE_COMMAND; 0 = never",
-        floating=(0.0, 3600.0),
+        range=(0.0, 3600.0),
     ),
-    "clock_tolerance": describe(
+    Param(
+        "clock_tolerance",
+        0.1,
         "A command stamped more than this [s] ahead of the node's clock (clocks that "
         "disagree) is timed from its receipt instead, and the diagnostics say so",
-        floating=(0.0, 3600.0),
+        range=(0.0, 3600.0),
     ),
-    "answer_every_command": describe(
-        "Also answer every wrench command as it arrives, so none is superseded unanswered"
+    Param(
+        "answer_every_command",
+        True,
+        "Also answer every wrench command as it arrives, so none is superseded unanswered",
     ),
-    "command_queue_depth": describe(
+    Param(
+        "command_queue_depth",
+        100,
         "Depth of the reliable wrench subscription queue (commands waiting to be taken)",
+        range=(1, 10000),
         read_only=True,
-        integer=(1, 10000),
     ),
-    "max_contacts": describe("Geometries with more contacts are rejected", integer=(2, 100000)),
-    "marker_force_scale": describe(
-        "Arrow length per newton in contact_markers [m/N]", floating=(0.0, 1000.0)
+    Param("max_contacts", 64, "Geometries with more contacts are rejected", range=(2, 100000)),
+    Param(
+        "marker_force_scale",
+        0.25,
+        "Arrow length per newton in contact_markers [m/N]",
+        range=(0.0, 1000.0),
     ),
-    "geometry.frame_id": describe("Object frame of the default geometry"),
-    "geometry.positions": describe("Default geometry: contact points, flat x0 y0 z0 x1 ... [m]"),
-    "geometry.normals": describe("Default geometry: inward normals, flat, same order"),
-    "geometry.friction": describe(
-        "Default geometry: friction mu > 0, one value or one per contact"
+    Param("geometry.frame_id", "object", "Object frame of the default geometry"),
+    Param(
+        "geometry.positions",
+        [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
+        "Default geometry: contact points, flat x0 y0 z0 x1 ... [m]",
     ),
-    "geometry.engagement": describe("Default geometry: engagement in [0, 1] per contact"),
-    "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
-    "autostart": describe(
+    Param(
+        "geometry.normals",
+        [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
+        "Default geometry: inward normals, flat, same order",
+    ),
+    Param(
+        "geometry.friction",
+        [0.4],
+        "Default geometry: friction mu > 0, one value or one per contact",
+    ),
+    Param(
+        "geometry.engagement",
+        [1.0, 1.0, 1.0],
+        "Default geometry: engagement in [0, 1] per contact",
+    ),
+    Param(
+        "geometry.bidirectional",
+        [False, False, False],
+        "Default geometry: bi-directional flag per contact",
+    ),
+    Param(
+        "autostart",
+        True,
         "Configure and activate at start (an unmanaged node, as `ros2 run` starts it); "
         "false = wait in 'unconfigured' for a lifecycle manager",
         read_only=True,
     ),
-}
-
-#: flrs_core's FLRS option defaults (options equal to them are not passed per call).
-_FLRS_DEFAULTS = dict(
-    getattr(flrs_core, "FLRS_OPTIONS", None)
-    or getattr(getattr(flrs_core, "api", None), "FLRS_OPTIONS", {})
 )
+#: Built-in defaults by name (the table's).
+DEFAULTS = defaults(PARAMETERS)
 _NO_DEFAULT = object()
 
 _GEOMETRY_KEYS = (
@@ -231,37 +274,6 @@ _GEOMETRY_KEYS = (
     "geometry.bidirectional",
     "geometry.frame_id",
 )
-
-
-def _plain(value):
-    """Parameter value as plain Python (array.array and tuples become lists)."""
-    if value is None:
-        return []
-    if isinstance(value, (str, bool, int, float)):
-        return value
-    return list(value)
-
-
-def _guarded(kind: str):
-    """Wrap a callback so that no exception escapes into the executor; count it."""
-
-    def decorate(fn):
-        @functools.wraps(fn)
-        def wrapper(self, *args):
-            try:
-                return fn(self, *args)
-            except Exception as exc:  # noqa: BLE001 -- a callback must never raise
-                if not self.context.ok():
-                    return None  # shutting down (SIGINT/SIGTERM): publishing may fail
-                self._callback_errors += 1
-                self.get_logger().error(
-                    f"{kind} callback failed: {exc!r}", throttle_duration_sec=THROTTLE_S
-                )
-                return None
-
-        return wrapper
-
-    return decorate
 
 
 def _qos_overrides() -> QoSOverridingOptions:
@@ -278,117 +290,74 @@ def _qos_overrides() -> QoSOverridingOptions:
     )
 
 
-def _quiet_pub() -> PublisherEventCallbacks:
-    """No QoS event handlers.  rclpy's default handlers (a warning on incompatible QoS or
-    type) are waitables that its Python executor visits on every wake-up: measured in one
-    process, they added about 40 % to the CPU time of a command round trip.  The
-    diagnostics report unmatched peers instead (``_unmatched``)."""
-    return PublisherEventCallbacks(use_default_callbacks=False)
-
-
-def _quiet_sub() -> SubscriptionEventCallbacks:
-    """See :func:`_quiet_pub`."""
-    return SubscriptionEventCallbacks(use_default_callbacks=False)
-
-
+@dataclass(slots=True, eq=False)
 class _Command:
     """The latest wrench command.  ``origin_ns`` is the instant its age counts from (its
     header.stamp, or its receipt for a zero or future stamp); ``rejected`` is the reason
     it was refused, or "" (a rejected command is still the latest: it ends the validity
     of the one before)."""
 
-    __slots__ = ("wrench", "stamp", "frame_id", "received_ns", "origin_ns", "rejected")
-
-    def __init__(self, wrench, stamp, frame_id, received_ns, origin_ns, rejected=""):
-        self.wrench = wrench
-        self.stamp = stamp
-        self.frame_id = frame_id
-        self.received_ns = received_ns
-        self.origin_ns = origin_ns
-        self.rejected = rejected
+    wrench: np.ndarray | None
+    stamp: object
+    frame_id: str
+    received_ns: int
+    origin_ns: int
+    rejected: str = ""
 
 
-class _Window:
-    """Solver statistics between two diagnostics reports."""
-
-    __slots__ = (
-        "solves",
-        "converged",
-        "iterations_sum",
-        "iterations_max",
-        "time_sum",
-        "time_max",
-        "fallbacks",
-        "rejected",
-        "errors",
-    )
-
-    def __init__(self):
-        self.solves = self.converged = self.iterations_sum = self.iterations_max = 0
-        self.time_sum = self.time_max = 0.0
-        self.fallbacks = self.rejected = self.errors = 0
-
-
-class SolverNode(LifecycleNode):
+class SolverNode(NodeBase, LifecycleNode):
     """Contact-force solver node (see the module docstring)."""
-
-    def create_publisher(self, *args, **kwargs):
-        """``Node.create_publisher`` without QoS event handlers unless given (this also
-        covers the ``/parameter_events`` publisher that ``Node.__init__`` makes)."""
-        kwargs.setdefault("event_callbacks", _quiet_pub())
-        return super().create_publisher(*args, **kwargs)
 
     def __init__(self, node_name: str = "solver_node", **kwargs):
         super().__init__(node_name, **kwargs)
-        self._callback_errors = 0
-        self._solver_errors = 0
-        #: Wrench commands taken, in any state (valid or rejected): shows from outside
-        #: that a command arrived at an inactive node, which answers nothing.
-        self._commands_received = 0
-        self._rejected = {kind: 0 for kind in REJECT_KINDS}
-        #: The last reason per kind of rejected input, and when it was last logged
-        #: (per kind: a bad geometry right after a bad wrench is still warned about).
-        self._last_reason = {kind: "" for kind in REJECT_KINDS}
-        self._warned_at = {kind: -math.inf for kind in REJECT_KINDS}
-        self._unwarned = {kind: 0 for kind in REJECT_KINDS}
-        self._clock_notes = {"zero_stamp": 0, "future_stamp": 0, "past_stamp": 0}
-        self._last_clock_note = ""
-        self._solves = 0
-        self._fallbacks = 0
-        self._window = _Window()
+        self._init_counters()
         self._active = False
         self._configured = False
         self._transition_error = ""
         self._entities = []
         self._timers = []
         self._reset_state()
-
-        defaults = dict(DEFAULTS)
-        defaults.update(
-            {k: v for k, v in packaged_defaults("solver_node").items() if k in DEFAULTS}
-        )
-        for name, value in defaults.items():
-            self.declare_parameter(name, value, _DESCRIPTORS[name])
         # Parameters are declared (and can be set) in every lifecycle state; they are
         # checked and put to use by on_configure.
-        self._values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+        self._values = declare_parameters(self, PARAMETERS, "solver_node")
         self._answer_every = bool(self._values["answer_every_command"])
         self._ros_clock = self.get_clock()  # the same object every call; now() per callback
-
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-
         if self._values["autostart"]:
-            # What `ros2 run flrs_ros solver_node` always did: configure and activate now.
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(self._transition_error or "configure failed")
-            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                raise RuntimeError(self._transition_error or "activate failed")
+            self._autostart()
         else:
             self.get_logger().info(
                 "unconfigured; waiting for a lifecycle manager "
                 "(change_state: configure, then activate)"
             )
+
+    def _init_counters(self) -> None:
+        """The counters the diagnostics report; they run across lifecycle transitions."""
+        self.callback_errors = 0
+        self._solver_errors = 0
+        #: Wrench commands taken, in any state (valid or rejected): shows from outside
+        #: that a command arrived at an inactive node, which answers nothing.
+        self._commands_received = 0
+        self._rejected = dict.fromkeys(REJECT_KINDS, 0)
+        #: The last reason per kind of rejected input, and when it was last logged
+        #: (per kind: a bad geometry right after a bad wrench is still warned about).
+        self._last_reason = dict.fromkeys(REJECT_KINDS, "")
+        self._warned_at = dict.fromkeys(REJECT_KINDS, -math.inf)
+        self._unwarned = dict.fromkeys(REJECT_KINDS, 0)
+        self._clock_notes = {"zero_stamp": 0, "future_stamp": 0, "past_stamp": 0}
+        self._last_clock_note = ""
+        self._solves = 0
+        self._fallbacks = 0
+        self._window = diagnostics.Window()
+
+    def _autostart(self) -> None:
+        """What `ros2 run flrs_ros solver_node` always did: configure and activate now
+        (a failed configure raises ValueError, a failed activate RuntimeError)."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ValueError(self._transition_error or "configure failed")
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(self._transition_error or "activate failed")
 
     def _reset_state(self) -> None:
         """The solver's state as before on_configure (also after cleanup)."""
@@ -431,7 +400,7 @@ class SolverNode(LifecycleNode):
         timers.  Publishers stay disabled until on_activate."""
         t0 = time.perf_counter()
         try:
-            values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+            values = {name: plain(self.get_parameter(name).value) for name in DEFAULTS}
             self._reset_state()
             reason = self._check_values(values)
             if reason:
@@ -456,39 +425,27 @@ class SolverNode(LifecycleNode):
         return super().on_configure(state)
 
     def _create_entities(self, values: dict) -> None:
-        # No QoS event handlers on these (see _quiet_pub): the diagnostics report peers
+        # No QoS event handlers on these (see node_base.quiet_pub): the diagnostics report peers
         # whose QoS or type does not match instead.  contact_forces and contact_markers
         # are lifecycle publishers: they publish only while the node is active.
         self._forces_pub = self.create_lifecycle_publisher(
             ContactForces,
             "contact_forces",
             FORCES_QOS,
-            event_callbacks=_quiet_pub(),
+            event_callbacks=quiet_pub(),
             qos_overriding_options=_qos_overrides(),
         )
         self._marker_pub = self.create_lifecycle_publisher(
-            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=_quiet_pub()
+            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=quiet_pub()
         )
         # Diagnostics also report an inactive node.
         self._diag_pub = self.create_publisher(
-            DiagnosticArray, "/diagnostics", 10, event_callbacks=_quiet_pub()
+            DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_pub()
         )
         wrench_qos = qos.with_depth(WRENCH_QOS, values["command_queue_depth"])
-        self._wrench_sub = self.create_subscription(
-            WrenchStamped,
-            "wrench",
-            self._on_wrench,
-            wrench_qos,
-            event_callbacks=_quiet_sub(),
-            qos_overriding_options=_qos_overrides(),
-        )
-        self._geometry_sub = self.create_subscription(
-            ContactGeometry,
-            "contact_geometry",
-            self._on_geometry,
-            GEOMETRY_QOS,
-            event_callbacks=_quiet_sub(),
-            qos_overriding_options=_qos_overrides(),
+        self._wrench_sub = self._subscription(WrenchStamped, "wrench", self._on_wrench, wrench_qos)
+        self._geometry_sub = self._subscription(
+            ContactGeometry, "contact_geometry", self._on_geometry, GEOMETRY_QOS
         )
         self._solve_srv = self.create_service(
             SolveGrasp, "solve", self._on_solve, qos_profile=SERVICE_QOS
@@ -508,6 +465,17 @@ class SolverNode(LifecycleNode):
         self._marker_timer.cancel()
         self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"], self._on_diagnostics)
         self._timers = [self._publish_timer, self._marker_timer, self._diag_timer]
+
+    def _subscription(self, msg_type, topic: str, callback, qos_profile):
+        """A subscription without QoS event handlers, its QoS overridable at start."""
+        return self.create_subscription(
+            msg_type,
+            topic,
+            callback,
+            qos_profile,
+            event_callbacks=quiet_sub(),
+            qos_overriding_options=_qos_overrides(),
+        )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Enable the publishers and start the stream: the latest command (one taken
@@ -597,7 +565,7 @@ class SolverNode(LifecycleNode):
 
     def _check_values(self, values: dict) -> str:
         """Reason why a full set of parameter values is invalid, or ``""``."""
-        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
+        methods = flrs_core.METHODS
         if values["method"] not in methods:
             return f"method '{values['method']}' is not one of {', '.join(methods)}"
         if values["flrs.analytic_exponent"] % 2 != 1:
@@ -653,7 +621,7 @@ class SolverNode(LifecycleNode):
             "analytic_exponent",
         ):
             value = values[f"flrs.{name}"]
-            default = _FLRS_DEFAULTS.get(name, _NO_DEFAULT)
+            default = FLRS_OPTIONS.get(name, _NO_DEFAULT)
             if type(value) is not type(default) or value != default:
                 flrs[name] = value
         weights = list(values["exact.weights"])
@@ -674,7 +642,7 @@ class SolverNode(LifecycleNode):
             for p in parameters:
                 if p.name not in values:
                     continue
-                values[p.name] = _plain(p.value)
+                values[p.name] = plain(p.value)
             reason = self._check_values(values)
             if reason:
                 self._reject("parameter", reason)
@@ -687,14 +655,14 @@ class SolverNode(LifecycleNode):
                 self._pending_grasp = self._grasp_from_values(values)
             return SetParametersResult(successful=True)
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             return SetParametersResult(successful=False, reason=f"could not check: {exc!r}")
 
     def _after_set_parameters(self, parameters) -> None:
         try:
             for p in parameters:
                 if p.name in self._values:
-                    self._values[p.name] = _plain(p.value)
+                    self._values[p.name] = plain(p.value)
             self._options = self._solver_options(self._values)
             self._answer_every = bool(self._values["answer_every_command"])
             self._kwargs = {}
@@ -709,7 +677,7 @@ class SolverNode(LifecycleNode):
                 )
             self._dirty = True
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             self.get_logger().error(f"applying parameters failed: {exc!r}")
 
     # ----------------------------------------------------------------------------------
@@ -825,20 +793,10 @@ class SolverNode(LifecycleNode):
         if dual is not None and self._options["warm_start"] and grasp is self._grasp:
             self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
         w = self._window
-        iterations = int(result.iterations)
-        w.solves += 1
-        if result.status is _CONVERGED:
-            w.converged += 1
-        w.iterations_sum += iterations
-        if iterations > w.iterations_max:
-            w.iterations_max = iterations
-        w.time_sum += dt
-        if dt > w.time_max:
-            w.time_max = dt
+        fallbacks = int(result.fallbacks)
+        w.record(result.status is _CONVERGED, int(result.iterations), dt, fallbacks)
         self._solves += 1
-        if result.fallbacks:
-            w.fallbacks += int(result.fallbacks)
-            self._fallbacks += int(result.fallbacks)
+        self._fallbacks += fallbacks
         if result.status is flrs_core.Status.FAILED:
             self._solver_errors += 1
             w.errors += 1
@@ -987,7 +945,7 @@ class SolverNode(LifecycleNode):
     # Callbacks
     # ----------------------------------------------------------------------------------
 
-    @_guarded("wrench")
+    @guarded("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._ros_clock.now().nanoseconds
         self._commands_received += 1
@@ -1013,7 +971,7 @@ class SolverNode(LifecycleNode):
         if self._answer_every and self._active:
             self._forces_pub.publish(self._current_output(now_ns))
 
-    @_guarded("contact_geometry")
+    @guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
         try:
             grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
@@ -1041,7 +999,7 @@ class SolverNode(LifecycleNode):
         self._geometry_from_topic = True
         self._set_geometry(grasp, msg.header.frame_id)
 
-    @_guarded("publish timer")
+    @guarded("publish timer")
     def _on_publish(self) -> None:
         """One message per tick, and the ticks a late executor missed.
 
@@ -1068,7 +1026,7 @@ class SolverNode(LifecycleNode):
             self._ticks_made_up += behind - 1
         self._ticks += max(behind, 1)
 
-    @_guarded("marker timer")
+    @guarded("marker timer")
     def _on_markers(self) -> None:
         if not self._active or not self._marker_dirty or self._grasp is None:
             return
@@ -1092,7 +1050,7 @@ class SolverNode(LifecycleNode):
         try:
             return self._serve(request, response)
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             self.get_logger().error(
                 f"solve service failed: {exc!r}", throttle_duration_sec=THROTTLE_S
             )
@@ -1124,7 +1082,7 @@ class SolverNode(LifecycleNode):
                 "active; activate it (lifecycle change_state) first",
             )
         method = request.method or self._values["method"]
-        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
+        methods = flrs_core.METHODS
         if method not in methods:
             return refuse(
                 ContactForces.STATUS_INVALID_INPUT,
@@ -1158,133 +1116,60 @@ class SolverNode(LifecycleNode):
         response.message = msg.message
         return response
 
-    @_guarded("diagnostics timer")
+    @guarded("diagnostics timer")
     def _on_diagnostics(self) -> None:
         now = self.get_clock().now()
-        w, self._window = self._window, _Window()
-        cmd = self._command
-        timeout = self._values["command_timeout"]
-        cmd_age = None if cmd is None else (now.nanoseconds - cmd.origin_ns) * 1e-9
-        geo_age = (
-            None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
-        )
-        last = self._output
-        share = w.converged / w.solves if w.solves else None
-
-        if (
-            w.errors
-            or self._grasp is None
-            or (last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR)
-        ):
-            level, text = (
-                DiagnosticStatus.ERROR,
-                ("no geometry" if self._grasp is None else f"{w.errors} solver errors"),
-            )
-        elif not self._active:
-            level, text = (
-                DiagnosticStatus.OK,
-                (f"{self.lifecycle_state}: not publishing contact forces"),
-            )
-        elif cmd is None:
-            # Idle, not stale: a hand that has not been commanded yet is fine.
-            level, text = DiagnosticStatus.OK, "idle: no wrench command yet"
-        elif timeout > 0.0 and cmd_age > timeout:
-            level, text = DiagnosticStatus.STALE, f"command {cmd_age:.2f} s old"
-        elif (
-            (share is not None and share < 1.0)
-            or w.rejected
-            or cmd.rejected
-            or (last is not None and not last.converged)
-        ):
-            parts = []
-            if share is not None and share < 1.0:
-                parts.append(f"converged {share:.0%} of {w.solves} solves")
-            elif last is not None and not last.converged:
-                parts.append(f"last result {conv.status_name(last.status)}")
-            if w.rejected:
-                parts.append(f"{w.rejected} inputs rejected")
-            if cmd is not None and cmd.rejected:
-                parts.append("latest command rejected")
-            level, text = DiagnosticStatus.WARN, "; ".join(parts)
-        else:
-            level, text = DiagnosticStatus.OK, f"{w.solves} solves, all converged"
-
-        unmatched = self._unmatched()
-        if unmatched and level == DiagnosticStatus.OK:
-            level = DiagnosticStatus.WARN
-        if unmatched:
-            text = "; ".join(
-                [text]
-                + [
-                    f"{n} {what} not matched (incompatible QoS or type?)"
-                    for what, n in unmatched.items()
-                ]
-            )
-
-        def fmt(x, spec=".6g"):
-            return "n/a" if x is None else format(x, spec)
-
-        values = [
-            ("method", self._values["method"]),
-            ("contacts", "0" if self._grasp is None else str(self._grasp.m)),
-            ("frame_id", self._frame_id),
-            ("solves", str(w.solves)),
-            ("converged_share", fmt(share, ".4f")),
-            ("iterations_mean", fmt(w.iterations_sum / w.solves if w.solves else None, ".3g")),
-            ("iterations_max", str(w.iterations_max)),
-            ("solve_time_mean_ms", fmt(w.time_sum / w.solves * 1e3 if w.solves else None, ".4g")),
-            ("solve_time_max_ms", fmt(w.time_max * 1e3 if w.solves else None, ".4g")),
-            ("fallbacks", str(w.fallbacks)),
-            ("fallbacks_total", str(self._fallbacks)),
-            ("solves_total", str(self._solves)),
-            ("commands_received", str(self._commands_received)),
-            ("rejected_wrench", str(self._rejected["wrench"])),
-            ("rejected_geometry", str(self._rejected["geometry"])),
-            ("rejected_request", str(self._rejected["request"])),
-            ("rejected_parameter", str(self._rejected["parameter"])),
-            ("rejected_inputs", str(sum(self._rejected.values()))),
-            ("last_rejected_wrench", self._last_reason["wrench"]),
-            ("last_rejected_geometry", self._last_reason["geometry"]),
-            ("last_rejected_request", self._last_reason["request"]),
-            ("last_rejected_parameter", self._last_reason["parameter"]),
-            ("lifecycle_state", self.lifecycle_state),
-            (
-                "command_age_from",
-                "none"
-                if cmd is None
-                else ("receipt" if cmd.origin_ns == cmd.received_ns else "header.stamp"),
-            ),
-            ("commands_with_zero_stamp", str(self._clock_notes["zero_stamp"])),
-            ("commands_stamped_in_future", str(self._clock_notes["future_stamp"])),
-            ("commands_stamped_by_another_clock", str(self._clock_notes["past_stamp"])),
-            ("clock_note", self._last_clock_note),
-            ("solver_errors", str(self._solver_errors)),
-            ("stream_ticks_made_up", str(self._ticks_made_up)),
-            ("callback_errors", str(self._callback_errors)),
-            ("command_age_s", fmt(cmd_age, ".4f")),
-            ("geometry_age_s", fmt(geo_age, ".4f")),
-            ("last_status", "none" if last is None else conv.status_name(last.status)),
-            ("unmatched_wrench_publishers", str(unmatched.get("wrench publishers", 0))),
-            ("unmatched_forces_subscribers", str(unmatched.get("contact_forces subscribers", 0))),
-        ]
+        state = self._diagnostics_state(now.nanoseconds)
+        self._window = diagnostics.Window()
+        level, text, values = diagnostics.report(state)
+        name = self.get_fully_qualified_name()
         status = DiagnosticStatus(
             level=level,
-            name=f"{self.get_fully_qualified_name()}: contact force solver",
+            name=f"{name}: contact force solver",
             message=text,
-            hardware_id=self.get_fully_qualified_name(),
+            hardware_id=name,
             values=[KeyValue(key=k, value=v) for k, v in values],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = now.to_msg()
         self._diag_pub.publish(array)
 
+    def _diagnostics_state(self, now_ns: int) -> diagnostics.SolverState:
+        """What the diagnostics report is made of (the current window included)."""
+        last = self._output
+        return diagnostics.SolverState(
+            now_ns=now_ns,
+            window=self._window,
+            method=self._values["method"],
+            lifecycle_state=self.lifecycle_state,
+            active=self._active,
+            contacts=None if self._grasp is None else self._grasp.m,
+            frame_id=self._frame_id,
+            geometry_ns=self._geometry_ns,
+            command=self._command,
+            command_timeout=self._values["command_timeout"],
+            last_status=None if last is None else conv.status_name(last.status),
+            last_converged=last is not None and last.converged,
+            unmatched=self._unmatched(),
+            solves_total=self._solves,
+            fallbacks_total=self._fallbacks,
+            commands_received=self._commands_received,
+            solver_errors=self._solver_errors,
+            ticks_made_up=self._ticks_made_up,
+            callback_errors=self.callback_errors,
+            rejected=self._rejected,
+            last_reason=self._last_reason,
+            clock_notes=self._clock_notes,
+            clock_note=self._last_clock_note,
+        )
+
     def _unmatched(self) -> dict:
         """Peers on the graph that DDS did not match with this node (QoS or type mismatch).
 
-        Replaces rclpy's per-entity QoS event handlers (see :func:`_quiet_pub`): compares
-        the graph's publisher/subscriber counts with the matched counts, and reports a
-        difference only when two reports in a row see it (discovery is not atomic), with a
-        throttled warning.
+        Replaces rclpy's per-entity QoS event handlers (see
+        :func:`~flrs_ros.node_base.quiet_pub`): compares the graph's publisher/subscriber
+        counts with the matched counts, and reports a difference only when two reports in
+        a row see it (discovery is not atomic), with a throttled warning.
         """
         counts = {
             "wrench publishers": self.count_publishers("wrench")
@@ -1333,55 +1218,21 @@ def _nearby(a, b) -> bool:
 
 
 def main(args=None) -> int:
-    """Console entry point ``solver_node [--ros-args ...]``.
+    """Console entry point ``solver_node [--ros-args ...]``: the kernels, then
+    :func:`flrs_ros.node_base.run` (exit 0 when stopped, 1 with the reason for bad
+    parameters).
 
-    Spins a SingleThreadedExecutor with ``spin()`` (a ``spin_once(timeout_sec=...)`` loop
-    creates a timeout timer per call: measured 30 to 70 us more per command).  rclpy's
-    experimental EventsExecutor answers an in-process service call about 2.5x faster,
-    but with the Kilted wheels its ``spin()`` holds the GIL while it polls (about 90 % of
-    a core when idle), so neither rclpy's signal handling nor a Python handler that would
-    call ``executor.shutdown()`` from another thread ever runs: SIGINT and SIGTERM do not
-    stop it.  It is not used.  SIGINT and SIGTERM shut the context down (rclpy's signal
-    handlers), ``spin`` stops (see ``flrs_ros.spin``: also when the signal lands in the
-    middle of an rcl call), and the node is destroyed cleanly (exit code 0).
+    A SingleThreadedExecutor: rclpy's experimental EventsExecutor answers an in-process
+    service call about 2.5x faster, but with the Kilted wheels its ``spin()`` holds the
+    GIL while it polls (about 90 % of a core when idle), so neither rclpy's signal
+    handling nor a Python handler that would call ``executor.shutdown()`` from another
+    thread ever runs: SIGINT and SIGTERM do not stop it.
     """
     # The kernels before rclpy: a first start compiles for about a minute, and says so;
     # a signal meanwhile stops the process at once (exit 0) instead of after the compile.
     if not prepare_kernels("solver_node"):
         exit_now(0)
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            # The executor first: a signal that lands while the node starts (after
-            # "ready" is logged, say) then finds every rcl object in place to be shut down.
-            executor = SingleThreadedExecutor()
-            node = SolverNode()
-            executor.add_node(node)
-            spin_until_stopped(executor)
-        except ValueError as exc:
-            # A configure that failed because a signal shut the context down meanwhile
-            # is a stop (exit 0), not a bad parameter.
-            if rclpy.ok():
-                print(f"solver_node: {exc}", file=sys.stderr, flush=True)
-                code = 1
-        except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-            if rclpy.ok():
-                raise
-    except KeyboardInterrupt:
-        # Ctrl-C during start-up, also one that lands while an error above is handled
-        # (rclpy's handler shuts the context down first, so an rcl call fails, then
-        # Python's raises KeyboardInterrupt wherever the handling has got to).
-        code = 0
-    finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except (KeyboardInterrupt, RuntimeError):  # a second signal, or rcl already gone
-            pass
-    return code
+    return run("solver_node", SolverNode, args)
 
 
 if __name__ == "__main__":

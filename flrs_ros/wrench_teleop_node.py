@@ -36,24 +36,21 @@ run time (``ros2 param set`` gets the reason).
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import select
 import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.task import Future
 
 from . import conversions as conv
 from . import qos
-from .params import describe, packaged_defaults
-from .spin import spin_until_stopped
+from .node_base import NodeBase, Param, declare_parameters, defaults, guarded, plain, run
 
 __all__ = [
     "WrenchTeleopNode",
@@ -68,6 +65,8 @@ __all__ = [
 ]
 
 EXIT_OK, EXIT_SETUP = 0, 2
+#: Errors of the constructor that are bad parameters (exit EXIT_SETUP with the reason).
+SETUP_ERRORS = (ValueError, ParameterException)
 
 WRENCH_QOS = qos.reliable(10)
 JOY_QOS = qos.reliable(10)
@@ -82,21 +81,9 @@ AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
 #: Seconds between two log lines about the same kind of trouble in a callback.
 THROTTLE_S = 5.0
 
-#: key -> (component index, sign)
-KEYS = {
-    "q": (0, +1.0),
-    "a": (0, -1.0),
-    "w": (1, +1.0),
-    "s": (1, -1.0),
-    "e": (2, +1.0),
-    "d": (2, -1.0),
-    "u": (3, +1.0),
-    "j": (3, -1.0),
-    "i": (4, +1.0),
-    "k": (4, -1.0),
-    "o": (5, +1.0),
-    "l": (5, -1.0),
-}
+#: key -> (component index, sign): q/a, w/s, e/d move force x, y, z and u/j, i/k, o/l
+#: torque x, y, z, the first key of each pair up (+1), the second down (-1).
+KEYS = {key: (i // 2, -1.0 if i % 2 else +1.0) for i, key in enumerate("qawsedujikol")}
 STEP_UP, STEP_DOWN = ("+", "="), ("-", "_")
 ZERO = (" ", "0")
 QUIT = ("x", "X", "\x04")  # x, or Ctrl-D
@@ -109,62 +96,83 @@ wrench_teleop_node: keyboard mode, publishing WrenchStamped on '{topic}' at {rat
   space or 0     zero wrench
   x or Ctrl-C    quit"""
 
-DEFAULTS = {
-    "mode": "keyboard",
-    "rate": 50.0,
-    "frame_id": "",
-    "force_step": 0.1,
-    "torque_step": 0.01,
-    "step_factor": 2.0,
-    "max_force": 10.0,
-    "max_torque": 1.0,
-    "joy.axes": [1, 0, 4, -1, -1, 3],
-    "joy.scales": [5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
-    "joy.deadman_button": 4,
-    "joy.timeout": 0.5,
-}
-
-_DESCRIPTORS = {
-    "mode": describe(
+PARAMETERS = (
+    Param(
+        "mode",
+        "keyboard",
         "keyboard (keys in this terminal) or joy (sensor_msgs/Joy on 'joy')",
         read_only=True,
         constraints="one of: keyboard, joy",
     ),
-    "rate": describe("WrenchStamped publish rate [Hz]", read_only=True, floating=(0.1, 1000.0)),
-    "frame_id": describe(
-        "header.frame_id of the wrench (empty: the solver's geometry frame)", read_only=True
+    Param("rate", 50.0, "WrenchStamped publish rate [Hz]", range=(0.1, 1000.0), read_only=True),
+    Param(
+        "frame_id",
+        "",
+        "header.frame_id of the wrench (empty: the solver's geometry frame)",
+        read_only=True,
     ),
-    "force_step": describe(
-        "Keyboard: force change per key [N]", floating=(0.0, 1.0e6), constraints="> 0"
+    Param(
+        "force_step",
+        0.1,
+        "Keyboard: force change per key [N]",
+        range=(0.0, 1.0e6),
+        constraints="> 0",
     ),
-    "torque_step": describe(
-        "Keyboard: torque change per key [N m]", floating=(0.0, 1.0e6), constraints="> 0"
+    Param(
+        "torque_step",
+        0.01,
+        "Keyboard: torque change per key [N m]",
+        range=(0.0, 1.0e6),
+        constraints="> 0",
     ),
-    "step_factor": describe(
+    Param(
+        "step_factor",
+        2.0,
         "Keyboard: '+' multiplies both steps by this, '-' divides",
-        floating=(1.0, 100.0),
+        range=(1.0, 100.0),
         constraints="> 1",
     ),
-    "max_force": describe(
-        "Limit of each force component [N]", floating=(0.0, 1.0e6), constraints="> 0"
+    Param(
+        "max_force",
+        10.0,
+        "Limit of each force component [N]",
+        range=(0.0, 1.0e6),
+        constraints="> 0",
     ),
-    "max_torque": describe(
-        "Limit of each torque component [N m]", floating=(0.0, 1.0e6), constraints="> 0"
+    Param(
+        "max_torque",
+        1.0,
+        "Limit of each torque component [N m]",
+        range=(0.0, 1.0e6),
+        constraints="> 0",
     ),
-    "joy.axes": describe(
+    Param(
+        "joy.axes",
+        [1, 0, 4, -1, -1, 3],
         "Joy: axis index for fx, fy, fz, tx, ty, tz (-1: not mapped)",
         constraints="6 integers >= -1",
     ),
-    "joy.scales": describe(
-        "Joy: full deflection of each mapped axis, fx..tz [N, N m]", constraints="6 finite numbers"
+    Param(
+        "joy.scales",
+        [5.0, 5.0, 5.0, 0.5, 0.5, 0.5],
+        "Joy: full deflection of each mapped axis, fx..tz [N, N m]",
+        constraints="6 finite numbers",
     ),
-    "joy.deadman_button": describe(
-        "Joy: button that must be held for a non-zero wrench", integer=(0, 255)
+    Param(
+        "joy.deadman_button",
+        4,
+        "Joy: button that must be held for a non-zero wrench",
+        range=(0, 255),
     ),
-    "joy.timeout": describe(
-        "Joy: zero wrench when no Joy message came for this long [s]", floating=(0.001, 3600.0)
+    Param(
+        "joy.timeout",
+        0.5,
+        "Joy: zero wrench when no Joy message came for this long [s]",
+        range=(0.001, 3600.0),
     ),
-}
+)
+#: Built-in defaults by name (the table's).
+DEFAULTS = defaults(PARAMETERS)
 
 
 # --------------------------------------------------------------------------------------
@@ -344,35 +352,7 @@ class _Terminal:
 # --------------------------------------------------------------------------------------
 
 
-def _guarded(kind: str):
-    """Wrap a callback so that no exception escapes into the executor (as solver_node's
-    callbacks are): count it, log it (throttled), and make the wrench zero until a
-    callback succeeds again; the fixed-rate stream goes on."""
-
-    def decorate(fn):
-        @functools.wraps(fn)
-        def wrapper(self, *args):
-            try:
-                return fn(self, *args)
-            except Exception as exc:  # noqa: BLE001 -- a callback must never raise
-                if not self.context.ok():
-                    return None  # shutting down (SIGINT/SIGTERM): publishing may fail
-                self.callback_errors += 1
-                self._wrench = [0.0] * 6
-                if self._keyboard is not None:
-                    self._keyboard.wrench = [0.0] * 6
-                self.get_logger().error(
-                    f"{kind} callback failed, publishing a zero wrench: {exc!r}",
-                    throttle_duration_sec=THROTTLE_S,
-                )
-                return None
-
-        return wrapper
-
-    return decorate
-
-
-class WrenchTeleopNode(Node):
+class WrenchTeleopNode(NodeBase, Node):
     """Publishes the keyboard's or the joystick's wrench at ``rate``; ``finished`` is
     done when the user quits (keyboard)."""
 
@@ -385,20 +365,14 @@ class WrenchTeleopNode(Node):
         **kwargs,
     ):
         super().__init__(node_name, **kwargs)
-        defaults = dict(DEFAULTS)
-        defaults.update(
-            {k: v for k, v in packaged_defaults("wrench_teleop_node").items() if k in DEFAULTS}
-        )
-        for name, value in defaults.items():
-            self.declare_parameter(name, value, _DESCRIPTORS[name])
-        p = {name: self._value(name) for name in DEFAULTS}
+        p = declare_parameters(self, PARAMETERS, "wrench_teleop_node")
         reason = check_parameters(p)
         if reason is not None:
             raise ValueError(reason)
         self.p = p
         self.finished = Future()
         self.published = 0
-        self.callback_errors = 0  # exceptions caught by _guarded
+        self.callback_errors = 0  # exceptions caught by guarded callbacks
         self._out = stdout if stdout is not None else sys.stdout
         self._wrench = [0.0] * 6
         self._pub = self.create_publisher(WrenchStamped, "wrench", WRENCH_QOS)
@@ -441,9 +415,18 @@ class WrenchTeleopNode(Node):
             )
         )
 
-    def _value(self, name):
-        v = self.get_parameter(name).value
-        return list(v) if isinstance(v, (list, tuple)) or hasattr(v, "tolist") else v
+    def _callback_failed(self, kind: str, exc: Exception) -> None:
+        """A callback raised (see :func:`~flrs_ros.node_base.guarded`): count it, log it
+        (throttled), and make the wrench zero until a callback succeeds again; the
+        fixed-rate stream goes on."""
+        self.callback_errors += 1
+        self._wrench = [0.0] * 6
+        if self._keyboard is not None:
+            self._keyboard.wrench = [0.0] * 6
+        self.get_logger().error(
+            f"{kind} callback failed, publishing a zero wrench: {exc!r}",
+            throttle_duration_sec=THROTTLE_S,
+        )
 
     @property
     def wrench(self) -> list:
@@ -456,10 +439,7 @@ class WrenchTeleopNode(Node):
         values = dict(self.p)
         for param in params:
             if param.name in values:
-                v = param.value
-                values[param.name] = (
-                    list(v) if hasattr(v, "__len__") and not isinstance(v, str) else v
-                )
+                values[param.name] = plain(param.value)
         reason = check_parameters(values)
         if reason is not None:
             return SetParametersResult(successful=False, reason=reason)
@@ -476,7 +456,7 @@ class WrenchTeleopNode(Node):
     def _say(self, text: str) -> None:
         print(text, file=self._out, flush=True)
 
-    @_guarded("keyboard")
+    @guarded("keyboard")
     def _on_keys(self) -> None:
         keys = self._terminal.read()
         if keys is None:  # stdin closed: as if the user quit
@@ -499,7 +479,7 @@ class WrenchTeleopNode(Node):
 
     # joystick ----------------------------------------------------------------------------
 
-    @_guarded("joy")
+    @guarded("joy")
     def _on_joy(self, msg) -> None:
         self._last_joy = time.monotonic()
         wrench, problem = joy_wrench(
@@ -553,7 +533,7 @@ class WrenchTeleopNode(Node):
 
     # publishing --------------------------------------------------------------------------
 
-    @_guarded("publish timer")
+    @guarded("publish timer")
     def _on_tick(self) -> None:
         """One message per period, and the periods a late tick missed (at most
         MAX_CATCH_UP more), so that the stream keeps its rate on a busy machine."""
@@ -587,33 +567,16 @@ class WrenchTeleopNode(Node):
         if self._terminal is not None:
             self._terminal.restore()
 
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
+
 
 def main(args=None) -> int:
-    """Console entry point ``wrench_teleop_node [--ros-args -p mode:=joy ...]``."""
-    from rclpy.exceptions import ParameterException
-
-    rclpy.init(args=args)
-    node = None
-    code = EXIT_OK
-    try:
-        executor = SingleThreadedExecutor()
-        node = WrenchTeleopNode()
-        executor.add_node(node)
-        spin_until_stopped(executor, node.finished)
-    except KeyboardInterrupt:
-        pass
-    except (ValueError, ParameterException) as exc:
-        print(f"wrench_teleop_node: {exc}", file=sys.stderr, flush=True)
-        code = EXIT_SETUP
-    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Console entry point ``wrench_teleop_node [--ros-args -p mode:=joy ...]``: exit 0
+    when the user quits or the process is stopped, 2 with the reason for bad parameters
+    (see :func:`flrs_ros.node_base.run`)."""
+    return run("wrench_teleop_node", WrenchTeleopNode, args, SETUP_ERRORS, EXIT_SETUP)
 
 
 if __name__ == "__main__":

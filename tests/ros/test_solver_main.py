@@ -59,7 +59,7 @@ def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(monkeypat
             raise KeyboardInterrupt
         return real_ok(*args, **kwargs)
 
-    monkeypatch.setattr(sn.rclpy, "ok", ok_interrupted)
+    monkeypatch.setattr(rclpy, "ok", ok_interrupted)
     assert sn.main(args=[]) == 0
     assert calls, "the error path was not taken"
     assert "Traceback" not in capsys.readouterr().err

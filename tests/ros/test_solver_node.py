@@ -656,8 +656,9 @@ def test_parameter_service_refuses_with_reason(solver_harness):
 
 
 def test_descriptors_have_ranges_and_read_only():
-    from flrs_ros.solver_node import _DESCRIPTORS
+    from flrs_ros.solver_node import PARAMETERS
 
+    _DESCRIPTORS = {p.name: p.descriptor() for p in PARAMETERS}
     assert all(d.description for d in _DESCRIPTORS.values())
     for name in ("publish_rate", "marker_rate", "diagnostics_rate", "command_queue_depth"):
         assert _DESCRIPTORS[name].read_only

@@ -1,0 +1,102 @@
+"""The console entry points of load_generator_node and wrench_teleop_node (one
+``flrs_ros.node_base.run`` with solver_node's): how they end when start-up fails or
+meets a stop signal.  solver_node's own: test_solver_main.py."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+
+from flrs_ros import load_generator_node as lg
+from flrs_ros import wrench_teleop_node as wt
+
+NODES = [
+    pytest.param(lg, "LoadGeneratorNode", "load_generator_node", id="load_generator"),
+    pytest.param(wt, "WrenchTeleopNode", "wrench_teleop_node", id="wrench_teleop"),
+]
+
+
+class _ContextGone:
+    def __init__(self, *args, **kwargs):
+        raise RuntimeError("Failed to create node: context is invalid")
+
+
+class _StoppedWhileChecking:
+    """A SIGINT while the constructor runs: rclpy's handler shuts the context down and
+    the constructor then fails on an rcl call, here reported as ValueError."""
+
+    def __init__(self, *args, **kwargs):
+        rclpy.shutdown()
+        raise ValueError("the given context is not valid")
+
+
+class _BadParameters:
+    def __init__(self, *args, **kwargs):
+        raise ValueError("rate must be a finite number > 0, got -1.0")
+
+
+def _interrupt_first_ok(monkeypatch):
+    """rclpy.ok raises KeyboardInterrupt once: Python's SIGINT handler running inside the
+    ``except`` clause that handles the start-up error."""
+    real_ok = rclpy.ok
+    calls = []
+
+    def ok_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_ok(*args, **kwargs)
+
+    monkeypatch.setattr(rclpy, "ok", ok_interrupted)
+    return calls
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(
+    module, cls, name, monkeypatch, capsys
+):
+    monkeypatch.setattr(module, cls, _ContextGone)
+    calls = _interrupt_first_ok(monkeypatch)
+    assert module.main(args=[]) == 0
+    assert calls, "the error path was not taken"
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and f"{name}:" not in err
+    assert not rclpy.ok()
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_stop_during_start_up_is_not_a_setup_error(module, cls, name, monkeypatch, capsys):
+    monkeypatch.setattr(module, cls, _StoppedWhileChecking)
+    assert module.main(args=[]) == 0
+    assert f"{name}:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_bad_parameters_exit_two_with_the_reason(module, cls, name, monkeypatch, capsys):
+    monkeypatch.setattr(module, cls, _BadParameters)
+    assert module.main(args=[]) == module.EXIT_SETUP == 2
+    assert f"{name}: rate must be a finite number > 0" in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+def test_the_load_generator_stopped_before_sending_says_so(monkeypatch, capsys):
+    monkeypatch.setattr(lg, "LoadGeneratorNode", _ContextGone)
+    _interrupt_first_ok(monkeypatch)
+    assert lg.main(args=[]) == 0
+    assert "stopped before any command was sent" in capsys.readouterr().out
+
+
+def test_a_second_signal_while_the_stop_is_reported_exits_zero(monkeypatch):
+    monkeypatch.setattr(lg, "LoadGeneratorNode", _StoppedWhileChecking)
+
+    def interrupted(node):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lg, "_stopped", interrupted)
+    assert lg.main(args=[]) == 0
+
+
+@pytest.fixture(autouse=True)
+def _no_context_left():
+    yield
+    rclpy.try_shutdown()
