@@ -157,7 +157,34 @@ def bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped):
     return wrenches, geometries, requests
 
 
-def main(argv=None) -> int:
+#: Solver parameters of the soak.
+SOLVER_PARAMS = [
+    "answer_every_command:=true",
+    "command_timeout:=0.5",
+    "diagnostics_rate:=4.0",
+    "max_contacts:=64",
+]
+#: Counters of what the soak tried and what went wrong (printed in the summary).
+STATS = (
+    "bad_wrenches",
+    "bad_geometries",
+    "bad_requests",
+    "bad_requests_refused",
+    "geometry_changes",
+    "service_calls",
+    "service_answers",
+    "service_invalid",
+    "service_unanswered",
+    "reject_count_mismatch",
+    "callback_errors",
+    "restarts",
+    "unclean_exits",
+    "shm_left",
+    "service_in_fault",
+)
+
+
+def parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the soak [s]")
     ap.add_argument("--rate", type=float, default=500.0, help="command rate [Hz]")
@@ -170,93 +197,12 @@ def main(argv=None) -> int:
     opts = ap.parse_args(argv)
     if not 15.0 <= opts.seconds <= 3600.0:
         ap.error("--seconds must be in [15, 3600]")
+    return opts
 
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from flrs_interfaces.msg import ContactGeometry
-    from flrs_interfaces.srv import SolveGrasp
-    from geometry_msgs.msg import WrenchStamped
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-    from flrs_ros import conversions as conv
-
-    tmp = Path(tempfile.mkdtemp(prefix="flrs-soak-"))
-    print(
-        f"soak: {opts.seconds:g} s, {opts.rate:g} Hz commands; "
-        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; logs in {tmp}",
-        flush=True,
-    )
-    params = [
-        "answer_every_command:=true",
-        "command_timeout:=0.5",
-        "diagnostics_rate:=4.0",
-        "max_contacts:=64",
-    ]
-    wrenches, geometries, requests = bad_inputs(conv, ContactGeometry, SolveGrasp, WrenchStamped)
-    solvers = [start_solver(tmp / "solver0.log", params)]
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("soak", context=ctx)
-    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
-    wrench_pub = node.create_publisher(WrenchStamped, "wrench", reliable)
-    geometry_pub = node.create_publisher(ContactGeometry, "contact_geometry", latched)
-    diags = []
-    node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, reliable)
-    clients = [node.create_client(SolveGrasp, "solve") for _ in range(2)]
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-
-    def spin_until(predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not predicate():
-            executor.spin_once(timeout_sec=0.005)
-        return predicate()
-
-    def connected():
-        return wrench_pub.get_subscription_count() > 0 and all(
-            c.service_is_ready() for c in clients
-        )
-
-    if not spin_until(connected, 30.0):
-        raise SystemExit("soak: the solver was not discovered")
-
-    stats = {
-        "bad_wrenches": 0,
-        "bad_geometries": 0,
-        "bad_requests": 0,
-        "bad_requests_refused": 0,
-        "geometry_changes": 0,
-        "service_calls": 0,
-        "service_answers": 0,
-        "service_invalid": 0,
-        "service_unanswered": 0,
-        "reject_count_mismatch": 0,
-        "callback_errors": 0,
-        "restarts": 0,
-        "unclean_exits": 0,
-        "shm_left": 0,
-        "service_in_fault": 0,
-    }
-    sent_bad = {"wrench": 0, "geometry": 0, "request": 0}  # to the current instance
-    current_m = 3
-    geometry_pub.publish(
-        conv.geometry_from_lists(
-            GEOMETRIES[3][0].ravel().tolist(),
-            GEOMETRIES[3][1].ravel().tolist(),
-            [0.4],
-            frame_id="object",
-        )
-    )
-
-    load_csv = tmp / "load.csv"
-    load_duration = opts.seconds - 6.0
-    load = subprocess.Popen(
+def start_load(opts, load_csv: Path, load_duration: float) -> subprocess.Popen:
+    """The load_generator_node process (``duration`` mode, random wrenches)."""
+    return subprocess.Popen(
         ros_args(
             node_command("load_generator_node", "flrs_ros.load_generator_node"),
             [
@@ -276,177 +222,253 @@ def main(argv=None) -> int:
         text=True,
     )
 
-    rng = np.random.default_rng(0)
-    pending = {}  # client index -> (future, wrench, m at call time, started)
-    next_call = [0.0, 0.0]
-    t0 = time.monotonic()
-    faults = [(0.40 * load_duration, signal.SIGINT), (0.70 * load_duration, signal.SIGTERM)]
-    next_bad, next_geometry = t0 + 1.0, t0 + 4.0
-    bad_i = 0
 
-    def check_rejects(timeout=4.0):
-        """The current instance's diagnostics count exactly what was sent to it."""
-        start = len(diags)
+class Soak:
+    """This process's side of the soak: an rclpy node with the wrench and geometry
+    publishers, the diagnostics subscription and two ``solve`` clients, the solver
+    instances started so far, and the counters (``stats``)."""
 
-        def matched():
-            for arr in diags[start:]:
-                values = {kv.key: kv.value for kv in arr.status[0].values}
-                if (
-                    int(values["rejected_wrench"]) == sent_bad["wrench"]
-                    and int(values["rejected_geometry"]) == sent_bad["geometry"]
-                    and int(values["rejected_request"]) == sent_bad["request"]
-                ):
-                    return values
-            return None
+    def __init__(self, opts, tmp: Path):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from flrs_interfaces.msg import ContactGeometry
+        from flrs_interfaces.srv import SolveGrasp
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-        spin_until(lambda: matched() is not None, timeout)
-        values = matched()
-        if values is None:
-            stats["reject_count_mismatch"] += 1
-            last = (
-                {}
-                if not diags
-                else {
-                    kv.key: kv.value
-                    for kv in diags[-1].status[0].values
-                    if kv.key.startswith("rejected")
-                }
+        from flrs_ros import conversions as conv
+
+        self.rclpy, self.conv, self.SolveGrasp, self.WrenchStamped = (
+            rclpy,
+            conv,
+            SolveGrasp,
+            WrenchStamped,
+        )
+        self.opts, self.tmp = opts, tmp
+        self.wrenches, self.geometries, self.requests = bad_inputs(
+            conv, ContactGeometry, SolveGrasp, WrenchStamped
+        )
+        self.solvers = [start_solver(tmp / "solver0.log", SOLVER_PARAMS)]
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("soak", context=self.ctx)
+        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.wrench_pub = self.node.create_publisher(WrenchStamped, "wrench", reliable)
+        self.geometry_pub = self.node.create_publisher(ContactGeometry, "contact_geometry", latched)
+        self.diags = []
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, reliable)
+        self.clients = [self.node.create_client(SolveGrasp, "solve") for _ in range(2)]
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.stats = dict.fromkeys(STATS, 0)
+        self.sent_bad = {"wrench": 0, "geometry": 0, "request": 0}  # to the current instance
+        self.current_m = 3
+        self.rng = np.random.default_rng(0)
+        self.pending = {}  # client index -> (future, wrench, m at call time, started)
+        self.next_call = [0.0, 0.0]
+        self.bad_i = 0
+
+    def spin_until(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not predicate():
+            self.executor.spin_once(timeout_sec=0.005)
+        return predicate()
+
+    def connected(self):
+        return self.wrench_pub.get_subscription_count() > 0 and all(
+            c.service_is_ready() for c in self.clients
+        )
+
+    def publish_geometry(self, m: int) -> None:
+        """The valid geometry with ``m`` contacts, on the latched topic."""
+        P, N, mu = GEOMETRIES[m]
+        self.geometry_pub.publish(
+            self.conv.geometry_from_lists(
+                P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"
             )
-            print(f"soak: reject counts do not match {sent_bad}: {last}", flush=True)
-        else:
-            stats["callback_errors"] += int(values["callback_errors"])
+        )
 
-    while load.poll() is None and time.monotonic() - t0 < opts.seconds + 60.0:
-        now = time.monotonic()
-        executor.spin_once(timeout_sec=0.002)
-        # Service clients: one call in flight each, every answer checked.
-        for c, client in enumerate(clients):
-            entry = pending.get(c)
+    def _rejects_seen(self, start: int):
+        """The first diagnostics values since report ``start`` that count exactly the
+        malformed inputs sent to the current instance, or None."""
+        sent = self.sent_bad
+        for arr in self.diags[start:]:
+            values = {kv.key: kv.value for kv in arr.status[0].values}
+            if all(int(values[f"rejected_{kind}"]) == n for kind, n in sent.items()):
+                return values
+        return None
+
+    def check_rejects(self, timeout=4.0):
+        """The current instance's diagnostics count exactly what was sent to it."""
+        start = len(self.diags)
+        self.spin_until(lambda: self._rejects_seen(start) is not None, timeout)
+        values = self._rejects_seen(start)
+        if values is not None:
+            self.stats["callback_errors"] += int(values["callback_errors"])
+            return
+        self.stats["reject_count_mismatch"] += 1
+        last = {}
+        if self.diags:
+            last = {
+                kv.key: kv.value
+                for kv in self.diags[-1].status[0].values
+                if kv.key.startswith("rejected")
+            }
+        print(f"soak: reject counts do not match {self.sent_bad}: {last}", flush=True)
+
+    def service_step(self, now: float) -> None:
+        """Service clients: one call in flight each, every answer checked."""
+        stats = self.stats
+        for c, client in enumerate(self.clients):
+            entry = self.pending.get(c)
             if entry is not None:
-                future, q, m, started = entry
+                future, q, _m, started = entry
                 if future.done():
-                    del pending[c]
+                    del self.pending[c]
                     response = future.result()
                     stats["service_answers"] += 1
-                    n = len(response.result.forces)
-                    if not (
-                        response.success
-                        and n in GEOMETRIES
-                        and balances(n, [(f.x, f.y, f.z) for f in response.result.forces], q)
-                    ):
+                    forces = [(f.x, f.y, f.z) for f in response.result.forces]
+                    n = len(forces)
+                    if not (response.success and n in GEOMETRIES and balances(n, forces, q)):
                         stats["service_invalid"] += 1
                 elif now - started > 5.0:
-                    del pending[c]  # its solver instance went away; counted below
+                    del self.pending[c]  # its solver instance went away; counted below
                     stats["service_unanswered"] += 1
-            if c not in pending and now >= next_call[c] and client.service_is_ready():
-                next_call[c] = now + 1.0 / opts.service_rate
-                q = rng.uniform(-1.0, 1.0, 6)
-                req = SolveGrasp.Request()
-                req.wrench = conv.array_to_wrench(q)
-                pending[c] = (client.call_async(req), q, current_m, now)
+            if c not in self.pending and now >= self.next_call[c] and client.service_is_ready():
+                self.next_call[c] = now + 1.0 / self.opts.service_rate
+                q = self.rng.uniform(-1.0, 1.0, 6)
+                req = self.SolveGrasp.Request()
+                req.wrench = self.conv.array_to_wrench(q)
+                self.pending[c] = (client.call_async(req), q, self.current_m, now)
                 stats["service_calls"] += 1
-        # Malformed input, a few per second.
-        if now >= next_bad and connected():
-            next_bad = now + 0.25
-            kind = bad_i % 3
-            if kind == 0:
-                q, frame = wrenches[(bad_i // 3) % len(wrenches)]
-                msg = WrenchStamped()
-                msg.header.frame_id = frame
-                msg.header.stamp = conv.ns_to_time(time.time_ns())
-                w = msg.wrench
-                w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z = q
-                wrench_pub.publish(msg)
-                sent_bad["wrench"] += 1
-                stats["bad_wrenches"] += 1
-            elif kind == 1:
-                diag_start = len(diags)
-                geometry_pub.publish(geometries[(bad_i // 3) % len(geometries)])
-                # The latched topic keeps one sample: restore the valid geometry next,
-                # after the solver has taken the bad one.
-                sent_bad["geometry"] += 1
-                stats["bad_geometries"] += 1
-                count = sent_bad["geometry"]
 
-                def taken():
-                    for arr in diags[diag_start:]:
-                        v = {kv.key: kv.value for kv in arr.status[0].values}
-                        if int(v["rejected_geometry"]) >= count:
-                            return True
-                    return False
-
-                spin_until(taken, 2.0)
-                P, N, mu = GEOMETRIES[current_m]
-                geometry_pub.publish(
-                    conv.geometry_from_lists(
-                        P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"
-                    )
-                )
-            else:
-                req = requests[(bad_i // 3) % len(requests)]
-                future = clients[0].call_async(req)
-                spin_until(future.done, 5.0)
-                sent_bad["request"] += 1
-                stats["bad_requests"] += 1
-                if future.done() and not future.result().success:
-                    stats["bad_requests_refused"] += 1
-            bad_i += 1
-        # Geometry changes.
-        if now >= next_geometry:
-            next_geometry = now + 5.0
-            current_m = 4 if current_m == 3 else 3
-            P, N, mu = GEOMETRIES[current_m]
-            geometry_pub.publish(
-                conv.geometry_from_lists(
-                    P.ravel().tolist(), N.ravel().tolist(), mu.tolist(), frame_id="object"
-                )
-            )
-            stats["geometry_changes"] += 1
-        # Faults: stop the solver, restart it.
-        if faults and now - t0 >= faults[0][0]:
-            _, sig = faults.pop(0)
-            check_rejects()
-            for c in list(pending):  # calls in flight when the solver goes away
-                future, q, m, started = pending.pop(c)
-                spin_until(future.done, 1.0)
-                if future.done():
-                    stats["service_answers"] += 1
-                else:
-                    stats["service_in_fault"] += 1
-            code, left, traceback = stop_solver(solvers[-1], sig)
-            stats["unclean_exits"] += int(code != 0 or traceback)
-            stats["shm_left"] += len(left)
-            print(
-                f"soak: solver stopped by {signal.Signals(sig).name}: exit {code}, shm left {left}",
-                flush=True,
-            )
-            stamp = time.monotonic()
-            while time.monotonic() - stamp < 0.5:
-                executor.spin_once(timeout_sec=0.01)
-            solvers.append(start_solver(tmp / f"solver{len(solvers)}.log", params))
-            sent_bad = {"wrench": 0, "geometry": 0, "request": 0}
-            stats["restarts"] += 1
-            spin_until(connected, 30.0)
-    load_text = load.communicate(timeout=30)[0] if load.poll() is None else load.stdout.read()
-    for future, _q, _m, _started in pending.values():
-        spin_until(future.done, 5.0)
-        if future.done():
-            stats["service_answers"] += 1
+    def send_bad(self) -> None:
+        """One malformed input: a wrench, a geometry or a request, in turn."""
+        kind, k = self.bad_i % 3, self.bad_i // 3
+        self.bad_i += 1
+        if kind == 0:
+            self._bad_wrench(*self.wrenches[k % len(self.wrenches)])
+        elif kind == 1:
+            self._bad_geometry(self.geometries[k % len(self.geometries)])
         else:
-            stats["service_unanswered"] += 1
-    check_rejects()
-    code, left, traceback = stop_solver(solvers[-1], signal.SIGINT)
-    stats["unclean_exits"] += int(code != 0 or traceback)
-    stats["shm_left"] += len(left)
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+            self._bad_request(self.requests[k % len(self.requests)])
 
-    # The load generator's record: answered, lost in gaps (the restarts), lost elsewhere.
+    def _bad_wrench(self, q, frame: str) -> None:
+        msg = self.WrenchStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp = self.conv.ns_to_time(time.time_ns())
+        w = msg.wrench
+        w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z = q
+        self.wrench_pub.publish(msg)
+        self.sent_bad["wrench"] += 1
+        self.stats["bad_wrenches"] += 1
+
+    def _bad_geometry(self, geometry) -> None:
+        diag_start = len(self.diags)
+        self.geometry_pub.publish(geometry)
+        # The latched topic keeps one sample: restore the valid geometry next, after the
+        # solver has taken the bad one.
+        self.sent_bad["geometry"] += 1
+        self.stats["bad_geometries"] += 1
+        count = self.sent_bad["geometry"]
+
+        def taken():
+            for arr in self.diags[diag_start:]:
+                v = {kv.key: kv.value for kv in arr.status[0].values}
+                if int(v["rejected_geometry"]) >= count:
+                    return True
+            return False
+
+        self.spin_until(taken, 2.0)
+        self.publish_geometry(self.current_m)
+
+    def _bad_request(self, req) -> None:
+        future = self.clients[0].call_async(req)
+        self.spin_until(future.done, 5.0)
+        self.sent_bad["request"] += 1
+        self.stats["bad_requests"] += 1
+        if future.done() and not future.result().success:
+            self.stats["bad_requests_refused"] += 1
+
+    def change_geometry(self) -> None:
+        """Seed three-contact sphere <-> the four-contact grasp."""
+        self.current_m = 4 if self.current_m == 3 else 3
+        self.publish_geometry(self.current_m)
+        self.stats["geometry_changes"] += 1
+
+    def _settle_pending(self, answered: str, unanswered: str, timeout: float) -> None:
+        """Wait for the calls in flight; count each as ``answered`` or ``unanswered``."""
+        for c in list(self.pending):
+            future = self.pending.pop(c)[0]
+            self.spin_until(future.done, timeout)
+            self.stats[answered if future.done() else unanswered] += 1
+
+    def _stop_solver(self, sig) -> tuple:
+        code, left, traceback = stop_solver(self.solvers[-1], sig)
+        self.stats["unclean_exits"] += int(code != 0 or traceback)
+        self.stats["shm_left"] += len(left)
+        return code, left
+
+    def fault(self, sig) -> None:
+        """Stop the solver by ``sig`` (reject counts checked first), restart it."""
+        self.check_rejects()
+        self._settle_pending("service_answers", "service_in_fault", 1.0)
+        code, left = self._stop_solver(sig)
+        print(
+            f"soak: solver stopped by {signal.Signals(sig).name}: exit {code}, shm left {left}",
+            flush=True,
+        )
+        stamp = time.monotonic()
+        while time.monotonic() - stamp < 0.5:
+            self.executor.spin_once(timeout_sec=0.01)
+        log = self.tmp / f"solver{len(self.solvers)}.log"
+        self.solvers.append(start_solver(log, SOLVER_PARAMS))
+        self.sent_bad = {"wrench": 0, "geometry": 0, "request": 0}
+        self.stats["restarts"] += 1
+        self.spin_until(self.connected, 30.0)
+
+    def run(self, load: subprocess.Popen, load_duration: float) -> str:
+        """Drive everything until the load generator exits; returns its output."""
+        t0 = time.monotonic()
+        faults = [(0.40 * load_duration, signal.SIGINT), (0.70 * load_duration, signal.SIGTERM)]
+        next_bad, next_geometry = t0 + 1.0, t0 + 4.0
+        while load.poll() is None and time.monotonic() - t0 < self.opts.seconds + 60.0:
+            now = time.monotonic()
+            self.executor.spin_once(timeout_sec=0.002)
+            self.service_step(now)
+            if now >= next_bad and self.connected():  # malformed input, a few per second
+                next_bad = now + 0.25
+                self.send_bad()
+            if now >= next_geometry:
+                next_geometry = now + 5.0
+                self.change_geometry()
+            if faults and now - t0 >= faults[0][0]:
+                self.fault(faults.pop(0)[1])
+        return load.communicate(timeout=30)[0] if load.poll() is None else load.stdout.read()
+
+    def close(self) -> None:
+        """Settle the last calls, check the last instance's counts, stop everything."""
+        self._settle_pending("service_answers", "service_unanswered", 5.0)
+        self.check_rejects()
+        self._stop_solver(signal.SIGINT)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+def load_record(load_csv: Path, load_text: str) -> dict:
+    """The load generator's record: commands, answered, answers that do not balance,
+    lost in the restart gaps and elsewhere, superseded; and its ``gaps`` summary line."""
     with open(load_csv, newline="") as fh:
         rows = list(csv.DictReader(fh))
     outcomes = [r["outcome"] for r in rows]
-    answered = outcomes.count("answered")
     invalid = 0
     for r in rows:
         if r["outcome"] != "answered":
@@ -457,14 +479,23 @@ def main(argv=None) -> int:
         if r["converged"] != "1" or m not in GEOMETRIES or not balances(m, F, q):
             invalid += 1
     gap_lines = [line for line in load_text.splitlines() if line.startswith("gaps")]
-    lost_total = outcomes.count("lost")
     gap_commands = 0
     for line in gap_lines:
         if "commands lost" in line:
             gap_commands = int(line.split(",")[1].split()[0])
-    lost_outside = lost_total - gap_commands
-    superseded = outcomes.count("superseded")
+    return {
+        "commands": len(rows),
+        "answered": outcomes.count("answered"),
+        "invalid": invalid,
+        "gap_commands": gap_commands,
+        "lost_outside": outcomes.count("lost") - gap_commands,
+        "superseded": outcomes.count("superseded"),
+        "gap_line": gap_lines[0] if gap_lines else "gaps: none reported",
+    }
 
+
+def summarize(stats: dict, record: dict, rate: float) -> bool:
+    """Print the summary; True if nothing was lost and every exit was clean."""
     print("\nsoak summary")
     print("------------")
     print(
@@ -474,19 +505,19 @@ def main(argv=None) -> int:
         f"{stats['geometry_changes']} geometry changes, {stats['service_calls']} service calls"
     )
     print(
-        f"load held        {len(rows)} commands at {opts.rate:g} Hz, {answered} answered, "
-        f"{invalid} invalid answers; {stats['service_answers']} service answers, "
-        f"{stats['service_invalid']} invalid"
+        f"load held        {record['commands']} commands at {rate:g} Hz, "
+        f"{record['answered']} answered, {record['invalid']} invalid answers; "
+        f"{stats['service_answers']} service answers, {stats['service_invalid']} invalid"
     )
     print(
         f"faults survived  {stats['restarts']} restarts (SIGINT, SIGTERM), "
         f"{stats['unclean_exits']} unclean exits, {stats['shm_left']} shm files left; "
-        f"{gap_lines[0] if gap_lines else 'gaps: none reported'}"
+        f"{record['gap_line']}"
     )
     lost = {
-        "commands lost outside restart gaps": lost_outside,
-        "commands superseded (answer_every_command: must be 0)": superseded,
-        "invalid command answers": invalid,
+        "commands lost outside restart gaps": record["lost_outside"],
+        "commands superseded (answer_every_command: must be 0)": record["superseded"],
+        "invalid command answers": record["invalid"],
         "service calls unanswered": stats["service_unanswered"],
         "invalid service answers": stats["service_invalid"],
         "malformed requests not refused": stats["bad_requests"] - stats["bad_requests_refused"],
@@ -499,11 +530,29 @@ def main(argv=None) -> int:
         + ("nothing" if not bad else "; ".join(f"{k}: {v}" for k, v in bad.items()))
     )
     print(
-        f"(in restart gaps, by design: {gap_commands} commands, "
+        f"(in restart gaps, by design: {record['gap_commands']} commands, "
         f"{stats['service_in_fault']} service calls in flight at a stop)"
     )
-    ok = not bad and stats["unclean_exits"] == 0 and stats["shm_left"] == 0
-    return 0 if ok else 1
+    return not bad and stats["unclean_exits"] == 0 and stats["shm_left"] == 0
+
+
+def main(argv=None) -> int:
+    opts = parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="flrs-soak-"))
+    print(
+        f"soak: {opts.seconds:g} s, {opts.rate:g} Hz commands; "
+        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}; logs in {tmp}",
+        flush=True,
+    )
+    soak = Soak(opts, tmp)
+    if not soak.spin_until(soak.connected, 30.0):
+        raise SystemExit("soak: the solver was not discovered")
+    soak.publish_geometry(3)
+    load_csv, load_duration = tmp / "load.csv", opts.seconds - 6.0
+    load = start_load(opts, load_csv, load_duration)
+    load_text = soak.run(load, load_duration)
+    soak.close()
+    return 0 if summarize(soak.stats, load_record(load_csv, load_text), opts.rate) else 1
 
 
 if __name__ == "__main__":
