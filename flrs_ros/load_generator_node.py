@@ -74,6 +74,7 @@ __all__ = [
     "random_wrenches",
     "read_wrench_csv",
     "replay_sequence",
+    "load_sequence",
     "summarize",
     "percentile",
 ]
@@ -398,6 +399,30 @@ def write_csv(path: Path, records) -> None:
             out.writerow(row)
 
 
+def load_sequence(p: dict) -> tuple:
+    """The wrenches (k, 6) of the ``sequence`` parameter and, for a bag, the geometries to
+    publish before each (``{sequence index: [ContactGeometry, ...]}``; else empty)."""
+    sequence = p["sequence"]
+    if sequence == "planar":
+        return planar_wrenches(), {}
+    if sequence == "random":
+        return random_wrenches(p["count"], p["seed"]), {}
+    if sequence == "csv":
+        if not p["csv_path"]:
+            raise ValueError("sequence 'csv' needs the csv_path parameter")
+        return read_wrench_csv(p["csv_path"]), {}
+    if sequence == "bag":
+        if not p["bag_path"]:
+            raise ValueError("sequence 'bag' needs the bag_path parameter")
+        replay = bags.read_replay(
+            p["bag_path"],
+            wrench_topic=p["bag_wrench_topic"],
+            geometry_topic=p["bag_geometry_topic"],
+        )
+        return replay_sequence(replay, p["bag_path"])
+    raise ValueError(f"sequence '{sequence}' is not one of planar, random, csv, bag")
+
+
 # --------------------------------------------------------------------------------------
 # Node
 # --------------------------------------------------------------------------------------
@@ -505,8 +530,38 @@ class LoadGeneratorNode(NodeBase, Node):
 
     def __init__(self, node_name: str = "load_generator_node", **kwargs):
         super().__init__(node_name, **kwargs)
-        p = declare_parameters(self, PARAMETERS, "load_generator_node")
-        self.p = p
+        p = self.p = declare_parameters(self, PARAMETERS, "load_generator_node")
+        self._init_state()
+        if p["mode"] not in ("topic", "service"):
+            raise ValueError(f"mode '{p['mode']}' is not one of topic, service")
+        self.wrenches, self._geometry_before = load_sequence(p)
+        if p["record_storage"] not in bags.STORAGES:
+            raise ValueError(
+                f"record_storage '{p['record_storage']}' is not one of " + ", ".join(bags.STORAGES)
+            )
+        self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
+        self._rows = self.wrenches.tolist()  # Python floats for the 1 kHz send path
+        self._msg = WrenchStamped()  # reused: publish() serializes it at once
+        self._msg.header.frame_id = p["frame_id"]
+        self._clock = self.get_clock()
+        self.finished = Future()
+        out = p["output"] or os.path.join(
+            "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime())
+        )
+        self.output_path = Path(out).resolve()
+        self._create_endpoints(p)
+        if p["record"]:  # last: a bad parameter above must not leave an empty bag behind
+            self.recorder = bags.BagRecorder(p["record"], p["record_storage"])
+            self._recording = True
+        self._t_created = time.perf_counter()
+        self._next_note = self._t_created + PROGRESS_EVERY
+        self._discovery_timer = self.create_timer(0.05, self._on_discovery)
+        self.get_logger().info(
+            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)"
+        )
+
+    def _init_state(self) -> None:
+        """The run's state before discovery: nothing sent, nothing received."""
         self.done = False
         self.exit_code = EXIT_OK
         self.summary = None
@@ -522,45 +577,21 @@ class LoadGeneratorNode(NodeBase, Node):
         self.recorder = None
         self._recording = False  # a recorder that has not failed
         self.recording_error = None  # why the recording stopped (repr of the error)
+        self._geometry_pub = None
+        self._first_geometry_sent = False
+        self._geometry_now = None  # the latest geometry replayed (service requests)
+        self._t_start = None
+        self._t_last_send = None
+        self._sent = 0
+        self._send_timer = None
+        self._lifecycle_clients = {}  # get_state service name -> client
+        self._lifecycle_pending = None  # (service name, future) of the query in flight
+        self._lifecycle_said = {}  # get_state service name -> last state label logged
 
-        if p["mode"] not in ("topic", "service"):
-            raise ValueError(f"mode '{p['mode']}' is not one of topic, service")
-        if p["sequence"] == "planar":
-            self.wrenches = planar_wrenches()
-        elif p["sequence"] == "random":
-            self.wrenches = random_wrenches(p["count"], p["seed"])
-        elif p["sequence"] == "csv":
-            if not p["csv_path"]:
-                raise ValueError("sequence 'csv' needs the csv_path parameter")
-            self.wrenches = read_wrench_csv(p["csv_path"])
-        elif p["sequence"] == "bag":
-            if not p["bag_path"]:
-                raise ValueError("sequence 'bag' needs the bag_path parameter")
-            self.wrenches, self._geometry_before = replay_sequence(
-                bags.read_replay(
-                    p["bag_path"],
-                    wrench_topic=p["bag_wrench_topic"],
-                    geometry_topic=p["bag_geometry_topic"],
-                ),
-                p["bag_path"],
-            )
-        else:
-            raise ValueError(f"sequence '{p['sequence']}' is not one of planar, random, csv, bag")
-        if p["record_storage"] not in bags.STORAGES:
-            raise ValueError(
-                f"record_storage '{p['record_storage']}' is not one of " + ", ".join(bags.STORAGES)
-            )
-        self.total = None if p["duration"] > 0.0 else len(self.wrenches) * p["repeat"]
-        self._rows = self.wrenches.tolist()  # Python floats for the 1 kHz send path
-        self._msg = WrenchStamped()  # reused: publish() serializes it at once
-        self._msg.header.frame_id = p["frame_id"]
-        self._clock = self.get_clock()
-        self.finished = Future()
-        out = p["output"] or os.path.join(
-            "results", time.strftime("load_%Y%m%d-%H%M%S.csv", time.localtime())
-        )
-        self.output_path = Path(out).resolve()
-
+    def _create_endpoints(self, p: dict) -> None:
+        """Topic mode: the wrench publisher and the contact_forces subscription; service
+        mode: the solve client.  A replayed bag with geometries in topic mode: the latched
+        contact_geometry publisher."""
         if p["mode"] == "topic":
             # No QoS event handlers: rclpy's executor visits each one on every wake-up,
             # which costs more than a command at 1 kHz (see node_base.quiet_pub).
@@ -581,34 +612,13 @@ class LoadGeneratorNode(NodeBase, Node):
         else:
             self._pub = self._sub = None
             self._client = self.create_client(SolveGrasp, "solve", qos_profile=qos.SOLVE_SERVICE)
-        self._geometry_pub = None
-        self._first_geometry_sent = False
-        self._geometry_now = None  # the latest geometry replayed (service requests)
         if self._geometry_before and self._client is None:
             self._geometry_pub = self.create_publisher(
                 ContactGeometry, "contact_geometry", GEOMETRY_QOS
             )
         self._geometry_topic = self.resolve_topic_name("contact_geometry")
-        if p["record"]:
-            # Last: a bad parameter above must not leave an empty bag behind.
-            self.recorder = bags.BagRecorder(p["record"], p["record_storage"])
-            self._recording = True
-            self._wrench_topic = self.resolve_topic_name("wrench")
-            self._forces_topic = self.resolve_topic_name("contact_forces")
-
-        self._t_created = time.perf_counter()
-        self._t_start = None
-        self._t_last_send = None
-        self._sent = 0
-        self._send_timer = None
-        self._next_note = self._t_created + PROGRESS_EVERY
-        self._lifecycle_clients = {}  # get_state service name -> client
-        self._lifecycle_pending = None  # (service name, future) of the query in flight
-        self._lifecycle_said = {}  # get_state service name -> last state label logged
-        self._discovery_timer = self.create_timer(0.05, self._on_discovery)
-        self.get_logger().info(
-            f"waiting for the solver ({p['mode']} mode, up to {p['discovery_timeout']:g} s)"
-        )
+        self._wrench_topic = self.resolve_topic_name("wrench")
+        self._forces_topic = self.resolve_topic_name("contact_forces")
 
     # discovery ---------------------------------------------------------------------------
 

@@ -768,55 +768,54 @@ class SolverNode(NodeBase, LifecycleNode):
             )
         except flrs_core.FLRSInputError as exc:
             self._window.rejected += 1
-            return conv.status_forces(
-                ContactForces.STATUS_INVALID_INPUT,
-                str(exc),
-                stamp=conv.ns_to_time(now_ns),
-                frame_id=frame_id,
-                command_stamp=command_stamp,
-                method=method,
-            ), None
+            status, text = ContactForces.STATUS_INVALID_INPUT, str(exc)
         except Exception as exc:  # noqa: BLE001 -- a solver bug must not stop the node
-            self._solver_errors += 1
-            self._window.errors += 1
+            self._count_solver_error()
             self.get_logger().error(f"solver raised {exc!r}", throttle_duration_sec=THROTTLE_S)
-            return conv.status_forces(
-                ContactForces.STATUS_SOLVER_ERROR,
-                f"solver raised {type(exc).__name__}: {exc}",
-                stamp=conv.ns_to_time(now_ns),
+            status = ContactForces.STATUS_SOLVER_ERROR
+            text = f"solver raised {type(exc).__name__}: {exc}"
+        else:
+            dt = time.perf_counter() - t0
+            self._count(grasp, result, dt)
+            if out is None:
+                out = ContactForces()
+            msg = conv.fill_forces(
+                out,
+                result,
                 frame_id=frame_id,
+                stamp_ns=now_ns,
                 command_stamp=command_stamp,
-                method=method,
-            ), None
-        dt = time.perf_counter() - t0
+                solve_time=dt,
+            )
+            if msg is out:
+                return msg, result
+            # Non-finite forces: withheld, reported as a solver error.
+            if result.status is not flrs_core.Status.FAILED:
+                self._count_solver_error()
+            self.get_logger().error(msg.message, throttle_duration_sec=THROTTLE_S)
+            return msg, None
+        stamp = conv.ns_to_time(now_ns)
+        msg = conv.status_forces(
+            status, text, stamp=stamp, frame_id=frame_id, command_stamp=command_stamp, method=method
+        )
+        return msg, None
+
+    def _count(self, grasp, result, seconds: float) -> None:
+        """Account for a solve that returned ``result``: the warm start, the window, the
+        totals (a FAILED result is a solver error)."""
         dual = result.dual if hasattr(result, "dual") else None
         if dual is not None and self._options["warm_start"] and grasp is self._grasp:
             self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
-        w = self._window
         fallbacks = int(result.fallbacks)
-        w.record(result.status is _CONVERGED, int(result.iterations), dt, fallbacks)
+        self._window.record(result.status is _CONVERGED, int(result.iterations), seconds, fallbacks)
         self._solves += 1
         self._fallbacks += fallbacks
         if result.status is flrs_core.Status.FAILED:
-            self._solver_errors += 1
-            w.errors += 1
-        if out is None:
-            out = ContactForces()
-        msg = conv.fill_forces(
-            out,
-            result,
-            frame_id=frame_id,
-            stamp_ns=now_ns,
-            command_stamp=command_stamp,
-            solve_time=dt,
-        )
-        if msg is not out:  # non-finite forces: withheld, reported as a solver error
-            if result.status is not flrs_core.Status.FAILED:
-                self._solver_errors += 1
-                w.errors += 1
-            self.get_logger().error(msg.message, throttle_duration_sec=THROTTLE_S)
-            return msg, None
-        return msg, result
+            self._count_solver_error()
+
+    def _count_solver_error(self) -> None:
+        self._solver_errors += 1
+        self._window.errors += 1
 
     def _current_output(self, now_ns: int | None = None) -> ContactForces:
         """The message for this instant: cached, freshly solved, or a status."""

@@ -384,15 +384,7 @@ class WrenchTeleopNode(NodeBase, Node):
         self._held = False  # the deadman button, as of the last Joy message
         self._joy_warned = {}  # problem -> monotonic time of its last warning
         if p["mode"] == "keyboard":
-            self._keyboard = KeyboardTeleop(
-                p["force_step"], p["torque_step"], p["step_factor"], p["max_force"], p["max_torque"]
-            )
-            self._terminal = _Terminal(sys.stdin.fileno() if stdin_fd is None else stdin_fd)
-            self._say(
-                HELP.format(topic=self._pub.topic_name, rate=p["rate"], factor=p["step_factor"])
-            )
-            self._say(self._keyboard.line())
-            self._key_timer = self.create_timer(KEY_POLL_S, self._on_keys)
+            self._start_keyboard(p, sys.stdin.fileno() if stdin_fd is None else stdin_fd)
         else:
             from sensor_msgs.msg import Joy
 
@@ -404,16 +396,27 @@ class WrenchTeleopNode(NodeBase, Node):
         self.ticks_made_up = 0
         self._last_stamp_ns = 0
         self._timer = self.create_timer(1.0 / p["rate"], self._on_tick)
-        self.get_logger().info(
-            f"{p['mode']} mode: publishing {self._pub.topic_name} at {p['rate']:g} Hz, "
-            f"frame '{p['frame_id']}'"
-            + (
+        joy = ""
+        if self._joy_sub is not None:
+            joy = (
                 f"; Joy on {self._joy_sub.topic_name}, deadman button "
                 f"{p['joy.deadman_button']}, timeout {p['joy.timeout']:g} s"
-                if self._joy_sub is not None
-                else ""
             )
+        self.get_logger().info(
+            f"{p['mode']} mode: publishing {self._pub.topic_name} at {p['rate']:g} Hz, "
+            f"frame '{p['frame_id']}'{joy}"
         )
+
+    def _start_keyboard(self, p: dict, fd: int) -> None:
+        """Keyboard mode: the key state, the terminal in cbreak mode, the help text and
+        the timer that reads the keys."""
+        self._keyboard = KeyboardTeleop(
+            p["force_step"], p["torque_step"], p["step_factor"], p["max_force"], p["max_torque"]
+        )
+        self._terminal = _Terminal(fd)
+        self._say(HELP.format(topic=self._pub.topic_name, rate=p["rate"], factor=p["step_factor"]))
+        self._say(self._keyboard.line())
+        self._key_timer = self.create_timer(KEY_POLL_S, self._on_keys)
 
     def _callback_failed(self, kind: str, exc: Exception) -> None:
         """A callback raised (see :func:`~flrs_ros.node_base.guarded`): count it, log it
