@@ -165,51 +165,58 @@ def run(
     ``stopped_code(node)`` (``node`` None if it was not built yet; default 0) when
     SIGINT, SIGTERM or ``rclpy.shutdown`` stopped it, and ``setup_code`` when
     ``make_node`` raised one of ``setup_errors`` (bad parameters: the reason is printed
-    as ``name: reason`` on stderr).  A stop always wins: a setup
-    error or an rcl ``RuntimeError`` while the context is already shut down (a signal in
-    the middle of start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands,
-    also inside the handling of another error and during the teardown.  An rcl error with
-    the context still valid is raised.
+    as ``name: reason`` on stderr).  A stop always wins: a setup error or an rcl
+    ``RuntimeError`` while the context is already shut down (a signal in the middle of
+    start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands, also inside
+    the handling of another error and during the teardown.  Any other error (an rcl error
+    with the context still valid) is raised, after the teardown.
 
     ``spin()`` rather than a ``spin_once(timeout_sec=...)`` loop: the latter creates a
     timeout timer per call (measured 30 to 70 us more per command).
     """
     rclpy.init(args=args)
-    node = None
-    code = None  # None: stopped
+    started: list = []  # the node, once built: the teardown needs it whatever happens
     try:
         try:
-            # The executor first: a signal that lands while the node starts (after
-            # "ready" is logged, say) then finds every rcl object in place to be shut down.
-            executor = SingleThreadedExecutor()
-            node = make_node()
-            executor.add_node(node)
-            if not spin_until_stopped(executor, getattr(node, "finished", None)):
-                code = node.finished.result()
-        except setup_errors as exc:
-            # A start-up that failed because a signal shut the context down meanwhile is
-            # a stop, not a bad parameter.
-            if rclpy.ok():
-                print(f"{name}: {exc}", file=sys.stderr, flush=True)
-                code = setup_code
-        except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-            if rclpy.ok():
-                raise
-    except KeyboardInterrupt:
-        # Ctrl-C during start-up, also one that lands while an error above is handled
-        # (rclpy's handler shuts the context down first, so an rcl call fails, then
-        # Python's raises KeyboardInterrupt wherever the handling has got to).
-        pass
-    try:
+            code = _start_and_spin(name, make_node, started, setup_errors, setup_code)
+        except KeyboardInterrupt:
+            # Ctrl-C during start-up, also one that lands while an error is handled
+            # (rclpy's handler shuts the context down first, so an rcl call fails, then
+            # Python's raises KeyboardInterrupt wherever the handling has got to).
+            code = None
         if code is None:
-            code = stopped_code(node)
+            code = stopped_code(started[0] if started else None)
     except KeyboardInterrupt:  # a second signal while the stop is being reported
         code = 0
     finally:
         try:
-            if node is not None:
-                node.destroy_node()
+            if started:
+                started[0].destroy_node()
             rclpy.try_shutdown()
         except (KeyboardInterrupt, RuntimeError):  # a second signal, or rcl already gone
             pass
     return code
+
+
+def _start_and_spin(name, make_node, started: list, setup_errors, setup_code) -> int | None:
+    """The part of :func:`run` between ``rclpy.init`` and the teardown: the node's exit
+    code, ``setup_code``, or None when the process was stopped."""
+    try:
+        # The executor first: a signal that lands while the node starts (after "ready"
+        # is logged, say) then finds every rcl object in place to be shut down.
+        executor = SingleThreadedExecutor()
+        node = make_node()
+        started.append(node)
+        executor.add_node(node)
+        if not spin_until_stopped(executor, getattr(node, "finished", None)):
+            return node.finished.result()
+    except setup_errors as exc:
+        # A start-up that failed because a signal shut the context down meanwhile is a
+        # stop, not a bad parameter.
+        if rclpy.ok():
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            return setup_code
+    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
+        if rclpy.ok():
+            raise
+    return None

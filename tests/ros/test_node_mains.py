@@ -96,6 +96,16 @@ def test_a_second_signal_while_the_stop_is_reported_exits_zero(monkeypatch):
     assert lg.main(args=[]) == 0
 
 
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_an_rcl_error_with_the_context_valid_is_raised_after_the_teardown(
+    module, cls, name, monkeypatch
+):
+    monkeypatch.setattr(module, cls, _ContextGone)
+    with pytest.raises(RuntimeError, match="context is invalid"):
+        module.main(args=[])
+    assert not rclpy.ok(), "rclpy was left initialized"
+
+
 @pytest.fixture(autouse=True)
 def _no_context_left():
     yield
