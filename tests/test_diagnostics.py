@@ -119,24 +119,29 @@ def test_values_report_the_window_and_the_totals():
         callback_errors=6,
     )
     values = dict(d.values(s))
-    assert values["contacts"] == "3"
-    assert values["solves"] == "4"
-    assert values["converged_share"] == "0.7500"
-    assert values["iterations_mean"] == "2.5"
-    assert values["iterations_max"] == "5"
-    assert values["solve_time_mean_ms"] == "0.5"
-    assert values["solve_time_max_ms"] == "1"
-    assert values["fallbacks"] == "1" and values["fallbacks_total"] == "2"
-    assert values["solves_total"] == "40"
-    assert values["rejected_geometry"] == "2" and values["rejected_inputs"] == "3"
-    assert values["last_rejected_wrench"] == "NaN"
-    assert values["command_age_from"] == "header.stamp"
-    assert values["command_age_s"] == "0.5000"
-    assert values["geometry_age_s"] == "5.0000"
-    assert values["commands_stamped_by_another_clock"] == "3"
-    assert values["callback_errors"] == "6"
-    assert values["unmatched_forces_subscribers"] == "4"
-    assert values["unmatched_wrench_publishers"] == "0"
+    expected = {
+        "contacts": "3",
+        "solves": "4",
+        "converged_share": "0.7500",
+        "iterations_mean": "2.5",
+        "iterations_max": "5",
+        "solve_time_mean_ms": "0.5",
+        "solve_time_max_ms": "1",
+        "fallbacks": "1",
+        "fallbacks_total": "2",
+        "solves_total": "40",
+        "rejected_geometry": "2",
+        "rejected_inputs": "3",
+        "last_rejected_wrench": "NaN",
+        "command_age_from": "header.stamp",
+        "command_age_s": "0.5000",
+        "geometry_age_s": "5.0000",
+        "commands_stamped_by_another_clock": "3",
+        "callback_errors": "6",
+        "unmatched_forces_subscribers": "4",
+        "unmatched_wrench_publishers": "0",
+    }
+    assert {k: values[k] for k in expected} == expected
 
 
 def test_values_without_solves_geometry_or_command_say_so():

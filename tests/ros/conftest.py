@@ -368,6 +368,24 @@ SEED_FRICTION = np.full(3, 0.4)
 
 
 @pytest.fixture
+def ok_interrupted_once(monkeypatch):
+    """``rclpy.ok`` raises KeyboardInterrupt on its first call: Python's SIGINT handler
+    running inside the ``except`` clause of a node's main that handles a start-up error
+    (rclpy's own handler has shut the context down first).  Yields the list of calls."""
+    real_ok = rclpy.ok
+    calls = []
+
+    def ok_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real_ok(*args, **kwargs)
+
+    monkeypatch.setattr(rclpy, "ok", ok_interrupted)
+    return calls
+
+
+@pytest.fixture
 def child_env(tmp_path):
     """Environment for node processes: loopback discovery, a fresh random domain."""
     env = dict(os.environ)

@@ -35,30 +35,13 @@ class _BadParameters:
         raise ValueError("rate must be a finite number > 0, got -1.0")
 
 
-def _interrupt_first_ok(monkeypatch):
-    """rclpy.ok raises KeyboardInterrupt once: Python's SIGINT handler running inside the
-    ``except`` clause that handles the start-up error."""
-    real_ok = rclpy.ok
-    calls = []
-
-    def ok_interrupted(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 1:
-            raise KeyboardInterrupt
-        return real_ok(*args, **kwargs)
-
-    monkeypatch.setattr(rclpy, "ok", ok_interrupted)
-    return calls
-
-
 @pytest.mark.parametrize("module, cls, name", NODES)
 def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(
-    module, cls, name, monkeypatch, capsys
+    module, cls, name, monkeypatch, capsys, ok_interrupted_once
 ):
     monkeypatch.setattr(module, cls, _ContextGone)
-    calls = _interrupt_first_ok(monkeypatch)
     assert module.main(args=[]) == 0
-    assert calls, "the error path was not taken"
+    assert ok_interrupted_once, "the error path was not taken"
     out, err = capsys.readouterr()
     assert "Traceback" not in err and f"{name}:" not in err
     assert not rclpy.ok()
@@ -79,9 +62,10 @@ def test_bad_parameters_exit_two_with_the_reason(module, cls, name, monkeypatch,
     assert not rclpy.ok()
 
 
-def test_the_load_generator_stopped_before_sending_says_so(monkeypatch, capsys):
+def test_the_load_generator_stopped_before_sending_says_so(
+    monkeypatch, capsys, ok_interrupted_once
+):
     monkeypatch.setattr(lg, "LoadGeneratorNode", _ContextGone)
-    _interrupt_first_ok(monkeypatch)
     assert lg.main(args=[]) == 0
     assert "stopped before any command was sent" in capsys.readouterr().out
 

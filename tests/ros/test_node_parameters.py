@@ -64,14 +64,9 @@ def test_the_solver_yaml_sets_every_solver_option():
 
 def test_solver_option_defaults_are_flrs_cores():
     d = solver_node.DEFAULTS
-    for name in (
-        "convergence_offset",
-        "stability_offset",
-        "max_iterations",
-        "extrapolate",
-        "weighting",
-        "analytic_exponent",
-    ):
+    flrs = [name.removeprefix("flrs.") for name in d if name.startswith("flrs.")]
+    assert len(flrs) == 6
+    for name in flrs:
         assert d[f"flrs.{name}"] == FLRS_OPTIONS[name], name
         assert type(d[f"flrs.{name}"]) is type(FLRS_OPTIONS[name]), name
     optimal = inspect.signature(exact.solve_optimal).parameters

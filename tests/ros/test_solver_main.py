@@ -44,24 +44,16 @@ class _ContextGone:
         raise RuntimeError("Failed to create lifecycle state machine: context is invalid")
 
 
-def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(monkeypatch, capsys):
+def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(
+    monkeypatch, capsys, ok_interrupted_once
+):
     """Seen in CI: SIGINT in the LifecycleNode constructor; rclpy's handler shut the
     context down (RCLError), and Python's KeyboardInterrupt then landed inside the
     ``except RuntimeError`` clause, which let it out as a traceback (exit -2)."""
     monkeypatch.setattr(sn, "prepare_kernels", lambda name: True)
     monkeypatch.setattr(sn, "SolverNode", _ContextGone)
-    real_ok = rclpy.ok
-    calls = []
-
-    def ok_interrupted(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 1:
-            raise KeyboardInterrupt
-        return real_ok(*args, **kwargs)
-
-    monkeypatch.setattr(rclpy, "ok", ok_interrupted)
     assert sn.main(args=[]) == 0
-    assert calls, "the error path was not taken"
+    assert ok_interrupted_once, "the error path was not taken"
     assert "Traceback" not in capsys.readouterr().err
 
 
