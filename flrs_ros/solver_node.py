@@ -290,6 +290,14 @@ def _qos_overrides() -> QoSOverridingOptions:
     )
 
 
+class _Refused(Exception):
+    """A solve request answered with ``status`` and ``reason`` instead of a solve."""
+
+    def __init__(self, status: int, reason: str):
+        super().__init__(reason)
+        self.status, self.reason = status, reason
+
+
 @dataclass(slots=True, eq=False)
 class _Command:
     """The latest wrench command.  ``origin_ns`` is the instant its age counts from (its
@@ -822,62 +830,80 @@ class SolverNode(NodeBase, LifecycleNode):
         if now_ns is None:
             now_ns = self._ros_clock.now().nanoseconds
         cmd = self._command
+        if self._grasp is None or cmd is None:
+            return self._not_yet(now_ns)
+        stale = self._stale(cmd, now_ns)
+        if stale is not None:
+            return stale
+        if self._dirty or self._output is None:
+            self._dirty = False
+            self._output, self._last_result = self._answer(cmd, now_ns)
+            self._marker_dirty = True
+        return self._output
+
+    def _not_yet(self, now_ns: int) -> ContactForces:
+        """NO_GEOMETRY, or NO_COMMAND: nothing to solve yet."""
         if self._grasp is None:
             return conv.status_forces(
                 ContactForces.STATUS_NO_GEOMETRY,
                 "no contact geometry yet",
                 stamp=conv.ns_to_time(now_ns),
             )
-        if cmd is None:
-            return conv.status_forces(
-                ContactForces.STATUS_NO_COMMAND,
-                "no wrench command yet",
+        return conv.status_forces(
+            ContactForces.STATUS_NO_COMMAND,
+            "no wrench command yet",
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=self._frame_id,
+        )
+
+    def _stale(self, cmd: _Command, now_ns: int) -> ContactForces | None:
+        """STALE_COMMAND when ``cmd`` is older than ``command_timeout`` (> 0), else None.
+        The forces of a stale command are dropped (the markers too) and the next command
+        is solved afresh."""
+        timeout = self._values["command_timeout"]
+        if timeout <= 0.0:
+            return None
+        age = (now_ns - cmd.origin_ns) * 1e-9
+        if age <= timeout:
+            return None
+        if self._last_result is not None:
+            self._last_result = None
+            self._marker_dirty = True
+            self._dirty = True
+        since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
+        return conv.status_forces(
+            ContactForces.STATUS_STALE_COMMAND,
+            f"latest command is {age:.3f} s old, {since} (command_timeout {timeout} s)",
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=self._frame_id,
+            command_stamp=cmd.stamp,
+        )
+
+    def _answer(self, cmd: _Command, now_ns: int):
+        """``(message, result or None)`` for the latest command: INVALID_INPUT for a
+        rejected one or one in another frame, else the solve (into the stream's
+        message)."""
+        if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
+            reason = cmd.rejected or (
+                f"command frame '{cmd.frame_id}' differs from geometry frame '{self._frame_id}'"
+            )
+            msg = conv.status_forces(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"command rejected: {reason}",
                 stamp=conv.ns_to_time(now_ns),
                 frame_id=self._frame_id,
+                command_stamp=cmd.stamp,
             )
-        timeout = self._values["command_timeout"]
-        if timeout > 0.0:
-            age = (now_ns - cmd.origin_ns) * 1e-9
-            if age > timeout:
-                if self._last_result is not None:
-                    # markers must not keep showing forces that are no longer commanded
-                    self._last_result = None
-                    self._marker_dirty = True
-                    self._dirty = True  # a fresh command re-solves
-                since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
-                return conv.status_forces(
-                    ContactForces.STATUS_STALE_COMMAND,
-                    f"latest command is {age:.3f} s old, {since} (command_timeout {timeout} s)",
-                    stamp=conv.ns_to_time(now_ns),
-                    frame_id=self._frame_id,
-                    command_stamp=cmd.stamp,
-                )
-        if self._dirty or self._output is None:
-            self._dirty = False
-            if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
-                reason = cmd.rejected or (
-                    f"command frame '{cmd.frame_id}' differs from geometry frame '{self._frame_id}'"
-                )
-                self._output = conv.status_forces(
-                    ContactForces.STATUS_INVALID_INPUT,
-                    f"command rejected: {reason}",
-                    stamp=conv.ns_to_time(now_ns),
-                    frame_id=self._frame_id,
-                    command_stamp=cmd.stamp,
-                )
-                self._last_result = None
-            else:
-                self._output, self._last_result = self._solve(
-                    self._grasp,
-                    self._frame_id,
-                    cmd.wrench,
-                    self._values["method"],
-                    cmd.stamp,
-                    now_ns,
-                    self._stream_msg,
-                )
-            self._marker_dirty = True
-        return self._output
+            return msg, None
+        return self._solve(
+            self._grasp,
+            self._frame_id,
+            cmd.wrench,
+            self._values["method"],
+            cmd.stamp,
+            now_ns,
+            self._stream_msg,
+        )
 
     def _set_geometry(self, grasp, frame_id: str) -> None:
         old, dual = self._grasp, None
@@ -1061,58 +1087,69 @@ class SolverNode(NodeBase, LifecycleNode):
 
     def _serve(self, request, response):
         now_ns = self._ros_clock.now().nanoseconds
-        now = conv.ns_to_time(now_ns)
+        invalid = ContactForces.STATUS_INVALID_INPUT
+        try:
+            method = self._request_method(request)
+            grasp, frame = self._request_grasp(request)
+            q = conv.wrench_to_array(request.wrench)
+        except _Refused as exc:
+            return self._refuse(request, response, exc.status, exc.reason, now_ns)
+        except conv.ConversionError as exc:
+            return self._refuse(request, response, invalid, str(exc), now_ns)
+        msg, _ = self._solve(grasp, frame, q, method, None, now_ns, response.result)
+        response.result = msg
+        response.success = msg.status == ContactForces.STATUS_CONVERGED
+        response.message = msg.message
+        return response
 
-        def refuse(status, reason):
-            self._reject("request", reason)
-            response.result = conv.status_forces(
-                status, reason, stamp=now, frame_id=request.geometry.header.frame_id
-            )
-            response.success = False
-            response.message = reason
-            return response
-
+    def _request_method(self, request) -> str:
+        """The method a request is solved with; _Refused when the node is not active
+        (refused, not "unset": a client that checks only the status must see that nothing
+        was solved and why) or the method is unknown."""
         if not self._active:
-            # Refused, not "unset": a client that checks only the status must see that
-            # nothing was solved and why (ContactForces.msg documents this use).
-            return refuse(
+            raise _Refused(
                 ContactForces.STATUS_INVALID_INPUT,
                 f"request refused: solver_node is {self.lifecycle_state}, not "
                 "active; activate it (lifecycle change_state) first",
             )
         method = request.method or self._values["method"]
-        methods = flrs_core.METHODS
-        if method not in methods:
-            return refuse(
+        if method not in flrs_core.METHODS:
+            raise _Refused(
                 ContactForces.STATUS_INVALID_INPUT,
-                f"method '{method}' is not one of {', '.join(methods)}",
+                f"method '{method}' is not one of {', '.join(flrs_core.METHODS)}",
             )
-        if request.geometry.contacts:
-            try:
-                grasp = conv.geometry_to_grasp(
-                    request.geometry, max_contacts=self._values["max_contacts"]
+        return method
+
+    def _request_grasp(self, request) -> tuple:
+        """``(grasp, frame_id)`` of a request: its geometry, or the current one when it
+        has no contacts.  ConversionError for a bad geometry, _Refused for one without a
+        frame or for no geometry at all."""
+        if not request.geometry.contacts:
+            if self._grasp is None:
+                raise _Refused(
+                    ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current"
                 )
-            except conv.ConversionError as exc:
-                return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
-            frame = request.geometry.header.frame_id
-            if not frame:  # as the contact_geometry topic: a geometry names its frame
-                return refuse(
-                    ContactForces.STATUS_INVALID_INPUT,
-                    "geometry.header.frame_id is empty; name the object frame the "
-                    "contacts are given in",
-                )
-        elif self._grasp is None:
-            return refuse(ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current")
-        else:
-            grasp, frame = self._grasp, self._frame_id
-        try:
-            q = conv.wrench_to_array(request.wrench)
-        except conv.ConversionError as exc:
-            return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
-        msg, _ = self._solve(grasp, frame, q, method, None, now_ns, response.result)
-        response.result = msg
-        response.success = msg.status == ContactForces.STATUS_CONVERGED
-        response.message = msg.message
+            return self._grasp, self._frame_id
+        grasp = conv.geometry_to_grasp(request.geometry, max_contacts=self._values["max_contacts"])
+        if not request.geometry.header.frame_id:  # as the topic: a geometry names its frame
+            raise _Refused(
+                ContactForces.STATUS_INVALID_INPUT,
+                "geometry.header.frame_id is empty; name the object frame the "
+                "contacts are given in",
+            )
+        return grasp, request.geometry.header.frame_id
+
+    def _refuse(self, request, response, status: int, reason: str, now_ns: int):
+        """Answer a request with ``status`` and ``reason`` (counted as a rejected request)."""
+        self._reject("request", reason)
+        response.result = conv.status_forces(
+            status,
+            reason,
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=request.geometry.header.frame_id,
+        )
+        response.success = False
+        response.message = reason
         return response
 
     @guarded("diagnostics timer")
