@@ -102,14 +102,6 @@ THROTTLE_S = 1.0
 CLOCK_EPOCH_GAP = 86400.0
 #: Kinds of rejected input; each has its own warning throttle and last reason.
 REJECT_KINDS = diagnostics.REJECT_KINDS
-#: A new geometry keeps the previous exact solve's dual as its warm start when it has the
-#: same contacts (count, engagement pattern, bi-directional flags) in the same frame,
-#: each moved by at most this fraction of the grasp's size and each normal turned by at
-#: most WARM_KEEP_ANGLE [rad].  Measured on random grasps: moves of 1 % of the size take
-#: 3.8 Newton iterations warm against 7.4 cold, 10 % still 6.1 against 6.9; an unrelated
-#: grasp's dual takes more than a cold start and now and then exceeds the cap.
-WARM_KEEP_MOVE = 0.05
-WARM_KEEP_ANGLE = 0.05
 
 # The seed's three-contact unit sphere (used if config/solver_node.yaml is not found);
 # positions only, since building a Grasp at import would run a compiled check.
@@ -264,7 +256,6 @@ PARAMETERS = (
 )
 #: Built-in defaults by name (the table's).
 DEFAULTS = defaults(PARAMETERS)
-_NO_DEFAULT = object()
 
 _GEOMETRY_KEYS = (
     "geometry.positions",
@@ -371,7 +362,9 @@ class SolverNode(NodeBase, LifecycleNode):
         """The solver's state as before on_configure (also after cleanup)."""
         self._stream_msg = ContactForces()  # reused by the stream (see conv.fill_forces)
         self._options = {}
-        self._kwargs = {}
+        #: One flrs_core.Solver per method for the current geometry (made on first use;
+        #: each holds its own warm start).
+        self._solvers = {}
         self._grasp = None
         self._frame_id = ""
         self._geometry_ns = None
@@ -380,7 +373,6 @@ class SolverNode(NodeBase, LifecycleNode):
         #: in use (the topic is latched: a controller would not resend it).
         self._geometry_from_topic = False
         self._pending_grasp = None
-        self._warm_dual = {}
         self._command = None
         self._dirty = True
         self._output = None
@@ -614,24 +606,13 @@ class SolverNode(NodeBase, LifecycleNode):
 
     @staticmethod
     def _solver_options(values: dict) -> dict:
-        """flrs_core.solve keyword arguments per method family.
-
-        FLRS options equal to flrs_core's defaults are left out: a call without options
-        takes flrs_core's pre-packed defaults instead of looking the options up per call.
-        """
-        flrs = {}
-        for name in (
-            "convergence_offset",
-            "stability_offset",
-            "max_iterations",
-            "extrapolate",
-            "weighting",
-            "analytic_exponent",
-        ):
-            value = values[f"flrs.{name}"]
-            default = FLRS_OPTIONS.get(name, _NO_DEFAULT)
-            if type(value) is not type(default) or value != default:
-                flrs[name] = value
+        """The solver options of the parameters, per method family: ``flrs``, ``exact``
+        (both exact solvers), ``optimal`` (its own), ``warm_start``."""
+        flrs = {
+            name.removeprefix("flrs."): value
+            for name, value in values.items()
+            if name.startswith("flrs.")
+        }
         weights = list(values["exact.weights"])
         exact = {"cone_shift": values["exact.cone_shift"]}
         optimal = {"max_iterations": values["exact.max_iterations"]}
@@ -673,7 +654,7 @@ class SolverNode(NodeBase, LifecycleNode):
                     self._values[p.name] = plain(p.value)
             self._options = self._solver_options(self._values)
             self._answer_every = bool(self._values["answer_every_command"])
-            self._kwargs = {}
+            self._solvers = {}  # new options: new Solvers (cold)
             if self._pending_grasp is not None:
                 grasp, frame = self._pending_grasp
                 self._pending_grasp = None
@@ -702,59 +683,45 @@ class SolverNode(NodeBase, LifecycleNode):
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
             try:
-                flrs_core.solve(
-                    self._grasp, q, method=method, **self._options_for(method, self._grasp)
-                )
+                self._solver(method, self._grasp).solve(q)
             except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
                 self.get_logger().warning(f"warm-up solve with method={method} failed: {exc!r}")
         self._warmup_s = time.perf_counter() - t0
 
-    def _options_for(self, method: str, grasp) -> dict:
-        """Keyword arguments of flrs_core.solve for ``method`` (``auto``: FLRS options plus
-        the exact solver's as ``fallback_options``).
+    def _solver(self, method: str, grasp) -> flrs_core.Solver:
+        """The Solver of ``method``: the one kept for the current grasp (made on first
+        use), a new one for another grasp (a service request's geometry)."""
+        if grasp is not self._grasp:
+            return flrs_core.Solver(grasp, method, **self._method_options(method, grasp.m))
+        solver = self._solvers.get(method)
+        if solver is None:
+            solver = flrs_core.Solver(grasp, method, **self._method_options(method, grasp.m))
+            self._solvers[method] = solver
+        return solver
 
-        Cached per method for the current grasp (the cache is emptied when a parameter or
-        the geometry changes); only a warm start, which changes with every exact solve,
-        makes a fresh dict.
-        """
-        current = grasp is self._grasp
-        kwargs = self._kwargs.get(method) if current else None
-        if kwargs is None:
-            kwargs = self._build_options(method, grasp)
-            if current:
-                self._kwargs[method] = kwargs
-        if (
-            method != "flrs"
-            and method != "clarabel"
-            and self._options["warm_start"]
-            and current
-            and self._warm_dual
-        ):
-            dual = self._warm_dual.get(id(grasp))
-            if dual is not None:
-                if method == "auto":
-                    fallback = dict(kwargs["fallback_options"], warm_start=dual)
-                    return dict(kwargs, fallback_options=fallback)
-                return dict(kwargs, warm_start=dual)
-        return kwargs
-
-    def _build_options(self, method: str, grasp) -> dict:
+    def _method_options(self, method: str, m: int) -> dict:
+        """Options of a Solver of ``method`` for ``m`` contacts (``auto``: the FLRS
+        options, the exact solver's as ``fallback_options``).  ``exact.weights`` for
+        another number of contacts are left out (solver defaults), with a warning."""
+        options = self._options
         if method == "flrs":
-            return self._options["flrs"]
-        exact = dict(self._options["exact"])
+            return dict(options["flrs"])
+        exact = dict(options["exact"])
         w = exact.get("weights")
-        if w is not None and w.shape[0] != grasp.m:
-            exact.pop("weights")  # weights for another number of contacts: defaults
+        if w is not None and w.shape[0] != m:
+            exact.pop("weights")
             self.get_logger().warning(
-                f"exact.weights has {w.shape[0]} values but the grasp {grasp.m} contacts; "
+                f"exact.weights has {w.shape[0]} values but the grasp {m} contacts; "
                 "using default weights",
                 throttle_duration_sec=THROTTLE_S,
             )
         if method == "clarabel":
             return exact
-        exact.update(self._options["optimal"])
+        exact.update(options["optimal"])
+        if not options["warm_start"]:
+            exact["warm_start"] = False  # every solve cold
         if method == "auto":
-            return dict(self._options["flrs"], fallback_options=exact)
+            return dict(options["flrs"], fallback_options=exact)
         return exact
 
     def _solve(
@@ -771,9 +738,7 @@ class SolverNode(NodeBase, LifecycleNode):
         stream reuses); never raises.  Returns ``(message, result or None)``."""
         t0 = time.perf_counter()
         try:
-            result = flrs_core.solve(
-                grasp, wrench, method=method, **self._options_for(method, grasp)
-            )
+            result = self._solver(method, grasp).solve(wrench)
         except flrs_core.FLRSInputError as exc:
             self._window.rejected += 1
             status, text = ContactForces.STATUS_INVALID_INPUT, str(exc)
@@ -784,7 +749,7 @@ class SolverNode(NodeBase, LifecycleNode):
             text = f"solver raised {type(exc).__name__}: {exc}"
         else:
             dt = time.perf_counter() - t0
-            self._count(grasp, result, dt)
+            self._count(result, dt)
             if out is None:
                 out = ContactForces()
             msg = conv.fill_forces(
@@ -808,12 +773,9 @@ class SolverNode(NodeBase, LifecycleNode):
         )
         return msg, None
 
-    def _count(self, grasp, result, seconds: float) -> None:
-        """Account for a solve that returned ``result``: the warm start, the window, the
-        totals (a FAILED result is a solver error)."""
-        dual = result.dual if hasattr(result, "dual") else None
-        if dual is not None and self._options["warm_start"] and grasp is self._grasp:
-            self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
+    def _count(self, result, seconds: float) -> None:
+        """Account for a solve that returned ``result``: the window, the totals (a
+        FAILED result is a solver error)."""
         fallbacks = int(result.fallbacks)
         self._window.record(result.status is _CONVERGED, int(result.iterations), seconds, fallbacks)
         self._solves += 1
@@ -906,17 +868,26 @@ class SolverNode(NodeBase, LifecycleNode):
         )
 
     def _set_geometry(self, grasp, frame_id: str) -> None:
-        old, dual = self._grasp, None
-        if old is not None and frame_id == self._frame_id and _nearby(old, grasp):
-            dual = self._warm_dual.get(id(old))  # contacts that move: keep the warm start
+        old = self._grasp
+        if old is not None and frame_id == self._frame_id and grasp.m == old.m:
+            self._update_solvers(grasp)  # each keeps its warm start if the contacts moved little
+        else:
+            self._solvers = {}
         self._grasp = grasp
         self._frame_id = frame_id
         self._geometry_ns = self.get_clock().now().nanoseconds
-        self._warm_dual = {} if dual is None else {id(grasp): dual}
-        self._kwargs = {}
         self._dirty = True
         self._marker_dirty = True
         self._last_result = None
+
+    def _update_solvers(self, grasp) -> None:
+        """``Solver.update(grasp)`` for each Solver kept (one that refuses the new grasp
+        is dropped: the next solve makes a new one and says why)."""
+        for method, solver in list(self._solvers.items()):
+            try:
+                solver.update(grasp)
+            except flrs_core.FLRSInputError:
+                del self._solvers[method]
 
     def _reject(self, kind: str, reason: str) -> None:
         """Count a rejected input, keep its reason, warn (throttled per kind)."""
@@ -1238,19 +1209,6 @@ class SolverNode(NodeBase, LifecycleNode):
     def rejected(self) -> dict:
         """Rejected-input counts by kind (a copy)."""
         return dict(self._rejected)
-
-
-def _nearby(a, b) -> bool:
-    """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
-    if (
-        a.m != b.m
-        or not np.array_equal(a.bidirectional, b.bidirectional)
-        or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0)
-    ):
-        return False
-    moved = float(np.max(np.linalg.norm(a.positions - b.positions, axis=1)))
-    cos_turn = float(np.min(np.sum(a.normals * b.normals, axis=1)))
-    return moved <= WARM_KEEP_MOVE * max(a.scale, b.scale) and cos_turn >= math.cos(WARM_KEEP_ANGLE)
 
 
 def main(args=None) -> int:

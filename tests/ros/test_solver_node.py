@@ -363,7 +363,7 @@ def test_solver_exception_is_counted_not_raised(solver_harness, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("kernel exploded")
 
-    monkeypatch.setattr(flrs_core, "solve", broken)
+    monkeypatch.setattr(flrs_core.Solver, "solve", broken)  # the node's Solvers
     msg = h.answer(h.probe.send(Q1))
     assert msg.status == ContactForces.STATUS_SOLVER_ERROR and not msg.converged
     assert "kernel exploded" in msg.message
@@ -531,7 +531,11 @@ def test_exact_options_reach_the_solver(solver_harness):
     h = solver_harness(method="optimal", command_timeout=0.0)
     plain = h.answer(h.probe.send(Q2))
     assert plain.method == "optimal" and plain.converged
-    assert h.node._warm_dual, "the dual of an optimal solve is kept as the next warm start"
+    again = h.answer(h.probe.send(Q2))
+    assert again.converged
+    # The dual of an optimal solve is the next warm start: the same wrench again takes
+    # fewer Newton iterations.
+    assert again.iterations < plain.iterations, (again.iterations, plain.iterations)
     res = h.node.set_parameters(
         [
             Parameter("exact.cone_shift", value=0.05),
@@ -551,9 +555,9 @@ def test_exact_options_reach_the_solver(solver_harness):
 def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
     """A geometry update that moves the same contacts a little keeps the previous dual as
     the warm start (fewer Newton iterations than a cold start on the moved grasp); a
-    jump, another contact count or another frame starts cold."""
+    jump, another contact count or another frame starts cold (as many iterations as a
+    cold solve)."""
     import flrs_core
-    from flrs_ros import solver_node as sn
 
     h = solver_harness(method="optimal", command_timeout=0.0)
     h.probe.geometry_pub.publish(geometry(FOUR_POSITIONS, FOUR_NORMALS, FOUR_FRICTION, "cup"))
@@ -570,7 +574,6 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
         old = h.node.grasp
         h.probe.geometry_pub.publish(geometry(P, N, FOUR_FRICTION, "cup"))
         assert h.spin_until(lambda: h.node.grasp is not old)
-        assert h.node._warm_dual, "a small move keeps the warm start"
         msg = h.answer(h.probe.send(q, frame_id="cup"))
         assert msg.converged
         assert_balances(P, N, FOUR_FRICTION, forces_array(msg), q)
@@ -580,13 +583,23 @@ def test_contacts_that_move_a_little_keep_the_warm_start(solver_harness):
         cold_its.append(cold.iterations)
     assert sum(warm_its) < sum(cold_its), (warm_its, cold_its)
 
-    for P2, frame in ((P + 0.2 * 0.05, "cup"), (P, "other")):  # a jump; another frame
+    # A jump; another frame; another contact count (the first three contacts).
+    for P2, N2, mu, frame in (
+        (P + 0.2 * 0.05, N, FOUR_FRICTION, "cup"),
+        (P, N, FOUR_FRICTION, "other"),
+        (P[:3], N[:3], FOUR_FRICTION[:3], "other"),
+    ):
+        # A command the node rejects first, so that the stream does not re-solve the
+        # previous one on the new geometry before q arrives.
+        rejected = h.answer(h.probe.send(q, frame_id="nowhere"))
+        assert rejected.status == ContactForces.STATUS_INVALID_INPUT
         old = h.node.grasp
-        h.probe.geometry_pub.publish(geometry(P2, N, FOUR_FRICTION, frame))
+        h.probe.geometry_pub.publish(geometry(P2, N2, mu, frame))
         assert h.spin_until(lambda: h.node.grasp is not old)
-        assert not h.node._warm_dual
-        assert h.answer(h.probe.send(q, frame_id=frame)).converged
-    assert not sn._nearby(h.node.grasp, flrs_core.Grasp(P[:3], N[:3], FOUR_FRICTION[:3]))
+        msg = h.answer(h.probe.send(q, frame_id=frame))
+        cold = flrs_core.solve(flrs_core.Grasp(P2, N2, mu), q, method="optimal")
+        assert msg.status == conv.status_code(cold.status)
+        assert msg.iterations == cold.iterations, ("not a cold start", frame, len(P2))
 
 
 def test_default_geometry_parameters_can_change_atomically(solver_harness):
@@ -870,15 +883,15 @@ def test_non_finite_solver_output_is_never_published(solver_harness, monkeypatch
     import flrs_core
 
     h = solver_harness(command_timeout=0.0, method="flrs", diagnostics_rate=5.0)
-    real = flrs_core.solve
+    real = flrs_core.Solver.solve
 
-    def nan_forces(*args, **kwargs):
-        result = real(*args, **kwargs)
+    def nan_forces(solver, wrench):
+        result = real(solver, wrench)
         return result._replace(
             forces=np.full_like(result.forces, np.nan), status=flrs_core.Status.NOT_CONVERGED
         )
 
-    monkeypatch.setattr(flrs_core, "solve", nan_forces)
+    monkeypatch.setattr(flrs_core.Solver, "solve", nan_forces)  # the node's Solvers
     msg = h.answer(h.probe.send(Q1))
     assert msg.status == ContactForces.STATUS_SOLVER_ERROR and len(msg.forces) == 0
     assert "non-finite" in msg.message
