@@ -36,15 +36,27 @@ def test_node_defaults_agree_with_the_api():
     n = api.FLRS_OPTIONS["analytic_exponent"]
     cfg = yaml.safe_load((ROOT / "config" / "solver_node.yaml").read_text())
     assert cfg["/**"]["ros__parameters"]["flrs"]["analytic_exponent"] == n
-    # solver_node imports rclpy, which tests/core does not: read its DEFAULTS literal
+    # solver_node imports rclpy, which tests/core does not: read its source.  Its FLRS
+    # parameters take their defaults from api.FLRS_OPTIONS (_flrs(name, ...)), so no
+    # literal may give flrs.analytic_exponent another one.
     tree = ast.parse((ROOT / "flrs_ros" / "solver_node.py").read_text())
-    found = [
-        v.value
+    derived = [
+        node
         for node in ast.walk(tree)
-        if isinstance(node, ast.Dict)
-        for k, v in zip(node.keys, node.values)
-        if isinstance(k, ast.Constant)
-        and k.value == "flrs.analytic_exponent"
-        and isinstance(v, ast.Constant)
+        if isinstance(node, ast.Call)
+        and getattr(node.func, "id", None) == "_flrs"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+        and node.args[0].value == "analytic_exponent"
     ]
-    assert found == [n]
+    assert len(derived) == 1
+    literals = [
+        node
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        and getattr(node.func, "id", None) == "Param"
+        and node.args
+        and isinstance(node.args[0], ast.Constant)
+        and node.args[0].value == "flrs.analytic_exponent"
+    ]
+    assert not literals, "flrs.analytic_exponent with a default of its own"
