@@ -23,6 +23,7 @@ from .grasp import (
     sphere_positions,
 )
 from .many import ManyResult, solve_many
+from .model import support_function, wrench_capacity
 from .result import SolveResult, Status, certify, friction_margin, wrench_residual
 from .solver import Solver
 
@@ -51,7 +52,9 @@ __all__ = [
     "solve_many",
     "sphere_grasp",
     "sphere_positions",
+    "support_function",
     "warmup",
+    "wrench_capacity",
     "wrench_residual",
     "__version__",
 ]

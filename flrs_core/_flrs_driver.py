@@ -18,6 +18,7 @@ import numpy as np
 from . import _kernel as K
 from . import _validation as v
 from . import flrs as _flrs
+from ._grasp_cache import grasp_cache
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .result import STATUS_DTYPE, SolveResult, Status
@@ -59,7 +60,7 @@ _STATUS_LIST = [_STATUS_OF_CODE[c] for c in range(7)]
 # per-grasp cache
 # --------------------------------------------------------------------------------------
 class _Prepared:
-    __slots__ = ("geo", "rng", "m", "dummies", "no_range")
+    __slots__ = ("geo", "rng", "m", "dummies", "no_range", "bounded")
 
     def __init__(self, grasp: Grasp):
         m = grasp.m
@@ -74,6 +75,7 @@ class _Prepared:
         geo[:, K.GEO_S] = grasp.engagement
         geo[:, K.GEO_BIDIR] = grasp.bidirectional
         geo[:, K.GEO_START : K.GEO_START + 18] = start.reshape(m, 18)
+        geo[:, K.GEO_LO], geo[:, K.GEO_HI] = _flrs.normal_bounds(grasp)  # (0, inf): none
         geo[:, K.GEO_E :] = grasp.internal_directions.reshape(m, 3 * m)
         geo.setflags(write=False)
         rng = np.zeros(K.RG_SIZE)
@@ -96,27 +98,16 @@ class _Prepared:
             np.zeros((1, 4)),
         )
         self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
+        self.bounded = grasp.has_force_bounds  # (messages name the bounds beside the cone)
 
 
 def prepared(grasp) -> _Prepared:
     """The FLRS kernel inputs of ``grasp``, built on first use and kept with the grasp
     (its ``_cache`` slot: they die with it)."""
-    try:
-        cache = grasp._cache
-    except AttributeError:
-        raise FLRSInputError(
-            "grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}"
-        ) from None
-    if cache is not None:
-        p = cache.get("flrs_inputs")
-        if p is not None:
-            return p
-    if not isinstance(grasp, Grasp):
-        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    p = _Prepared(grasp)
-    if grasp._cache is None:
-        grasp._cache = {}
-    grasp._cache["flrs_inputs"] = p
+    cache = grasp_cache(grasp)
+    p = cache.get("flrs_inputs")
+    if p is None:
+        p = cache["flrs_inputs"] = _Prepared(grasp)
     return p
 
 
@@ -324,6 +315,28 @@ def _without_range_test(prep, params: _Params) -> _Params:
 # --------------------------------------------------------------------------------------
 # FLRS
 # --------------------------------------------------------------------------------------
+#: A margin message of a grasp with normal force bounds names them (the margins of such
+#: grasps are the smallest slack of cone and bounds, docs/design.md "FLRS with normal
+#: force bounds").
+_CONE_BY = "outside its cone by"
+_BOUNDS_BY = "outside its cone or bounds by"
+#: Why ``auto`` did not run FLRS on a grasp with soft fingers (message prefix).
+MODEL_SKIP = "FLRS skipped: it does not handle soft fingers (torsional_friction > 0)"
+
+
+def refuse_model(grasp) -> None:
+    """FLRSInputError for a grasp with soft fingers: FLRS (seed chapters IV-VI) knows
+    point contacts; normal force bounds it handles (docs/design.md, "FLRS with normal
+    force bounds"), torsional friction not.  Names the first soft contact."""
+    i = int(np.flatnonzero(np.asarray(grasp.torsional_friction) > 0.0)[0])
+    raise FLRSInputError(
+        "grasp",
+        f"method 'flrs' does not handle soft-finger contacts (contact {i} has "
+        f"torsional_friction {grasp.torsional_friction[i]!r} > 0); use method='auto' or an "
+        "exact method ('optimal', 'clarabel'), which solve the full contact model",
+    )
+
+
 def _history_bytes(n: int, m: int) -> int:
     """Memory [bytes] of the history arrays of n iterations at m contacts."""
     return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
@@ -382,6 +395,8 @@ def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> So
         msg = f"converged after {it} iterations"
     else:
         msg = _message(code, it, margin, residual, float(info[5]))
+        if prep.bounded:
+            msg = msg.replace(_CONE_BY, _BOUNDS_BY)
     return SolveResult(
         F,
         _STATUS_LIST[code],
@@ -456,4 +471,6 @@ def batch_flrs(prep: _Prepared, Qs, params: _Params):
             codes.tolist(), its.tolist(), margins, infos[:, 2].tolist(), infos[:, 5].tolist()
         )
     )
+    if prep.bounded:
+        messages = tuple(x.replace(_CONE_BY, _BOUNDS_BY) for x in messages)
     return Fs, codes, its, infos[:, 2].copy(), margins, messages, infos[:, 3].copy()

@@ -11,7 +11,15 @@ wrappers over :class:`flrs_core.Solver` (the same results, bit for bit).
     The exact solvers of :mod:`flrs_core.exact`, with their options.
 ``"auto"``
     FLRS; when it does not converge :func:`exact.solve_optimal` answers (``method`` says
-    which did, ``fallbacks == 1``, the message says why).
+    which did, ``fallbacks == 1``, the message says why).  A grasp with soft fingers
+    (``torsional_friction > 0``), which FLRS does not handle, goes straight to
+    :func:`exact.solve_optimal` (the message starts "FLRS skipped"); normal force bounds
+    FLRS handles, and the exact fallback solves the whole contact model.
+
+``"flrs"`` refuses grasps with soft fingers (FLRSInputError naming the contact).
+``capacity=True`` (any method, :func:`solve` only) adds
+:func:`flrs_core.wrench_capacity` of the wrench as ``result.capacity`` (the exact
+methods with their ``cone_shift``).
 
 FLRS options (seed defaults)
 ----------------------------
@@ -118,8 +126,18 @@ def solve(grasp, wrench, method="flrs", **options) -> SolveResult:
     >>> r.iterations, r.forces.round(3).ravel().tolist()
     (4, [-1.3, 0.5, 0.0, 2.3, 0.5, 0.0])
     """
+    if not options:
+        cache = getattr(grasp, "_cache", None)  # (the FLRS Solver kept on the grasp, at once)
+        if cache is not None and type(method) is str:
+            s = cache.get(method)
+            if s is not None and s._mod is None:
+                return s._run(s, grasp, wrench, None)
+        s = cached_solver(grasp, method, options)
+        return s._run(s, grasp, wrench, None)
     s = cached_solver(grasp, method, options)
-    return s._run(s, grasp, wrench, _exact_start(method, options) if options else None)
+    if method == "optimal":
+        return s._run(s, grasp, wrench, options.get("warm_start"))
+    return s._run(s, grasp, wrench, _exact_start(method, options))
 
 
 def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
@@ -140,7 +158,8 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
 
 def warmup(progress=None) -> float:
     """Compile (first run of this source version) or load from the disk cache every kernel
-    a solve can reach: FLRS, the exact solver's and the grasp preparation's.
+    a solve can reach: FLRS, the exact solver's, the grasp preparation's and
+    :func:`flrs_core.wrench_capacity`'s.
 
     ``progress``, if given, is called with one line of text before the work starts.
     Returns the time taken [s].  Call it once at start-up, before the control loop: a
@@ -191,4 +210,9 @@ def warmup(progress=None) -> float:
     P = np.array([positions])
     solve_many(P, np.array([normals]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], Q]]))
     solve_many(P, np.array([normals]), 0.4, Q, weights=1.0)
+    # wrench_capacity's compiled kernel (flrs_core._capacity_kernel): every contact
+    # under a ceiling
+    from .model import wrench_capacity
+
+    wrench_capacity(Grasp(np.array(positions), np.array(normals), 0.4, max_normal_force=2.0), Q)
     return time.perf_counter() - t0

@@ -55,18 +55,18 @@ Warm start: every result of :func:`solve_optimal` answered by the kernel carries
 dual multiplier ``result.dual`` (6,, read-only); pass it (or the result) as
 ``warm_start`` of the next solve.
 
-Speed: the per-grasp kernel inputs are cached (keyed by the Grasp object, dropped with
-it); ndarray inputs go straight to the kernel, compiled for one signature (float64 1-d
-arrays of any layout, read-only or not), which checks their length and finiteness;
-anything else is checked and converted first.  A warm start equal to the dual of the
-previous solve on the same grasp (the control-loop case) reuses that solve's last
-evaluation, saving one pass over the contacts; the answer meets the same criteria.
-The kernel writes each answer into a result slot of its own in a per-grasp page
-(:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with each new page up
-to about 64 KB, so that a grasp solved a few times stays small), and the result's
-arrays are read-only views of that slot: no allocation per solve (but one per page).  A
-slot is never written again, so results stay valid for as long as they are kept; a
-kept result keeps its page alive.
+Speed: the per-grasp kernel inputs are kept with the grasp (its ``_cache`` slot; a
+:class:`flrs_core.Solver` has its own); ndarray inputs go straight to the kernel,
+compiled for one signature (float64 1-d arrays of any layout, read-only or not), which
+checks their length and finiteness; anything else is checked and converted first. A warm
+start equal to the dual of the previous solve on the same grasp (the control-loop case)
+reuses that solve's last evaluation, saving one pass over the contacts; the answer meets
+the same criteria. The kernel writes each answer into a result slot of its own in a
+per-grasp page (:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with
+each new page up to about 64 KB, so that a grasp solved a few times stays small), and
+the result's arrays are read-only views of that slot: no allocation per solve (but one
+per page). A slot is never written again, so results stay valid for as long as they are
+kept; a kept result keeps its page alive.
 The first call compiles the kernel (about 10 s) or loads numba's disk cache (about
 0.2 s).
 
@@ -88,6 +88,10 @@ import scipy.sparse as sp
 
 from . import _dual_kernel as kern
 from . import _validation as v
+from . import constants as _constants
+from ._grasp_cache import grasp_cache
+from .constants import CERTIFICATE_TOL, DEFAULT_TOL
+from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .grasp import _grasp_matrix as grasp_matrix
@@ -119,17 +123,13 @@ __all__ = [
     "SEED_CONE_SHIFT",
 ]
 
-#: Relative dual-gradient target ``||W F - Q|| <= tol max(||Q||, ||F||)`` of the kernel.
-DEFAULT_TOL = 1e-12
-#: A certificate d is accepted when ``v * force_scale <= CERTIFICATE_TOL * gamma``
-#: (see :func:`certificate_quality`): any admissible assignment would need forces
-#: above ``force_scale / CERTIFICATE_TOL``.
-CERTIFICATE_TOL = 1e-9
+# DEFAULT_TOL (the kernel's relative dual-gradient target ``||W F - Q|| <= tol
+# max(||Q||, ||F||)``), CERTIFICATE_TOL (a certificate d is accepted when ``v *
+# force_scale <= CERTIFICATE_TOL * gamma``, :func:`certificate_quality`),
+# OPTIMALITY_RTOL (:func:`optimality_gap`) and NULL_TOL (= RANGE_RTOL: a wrench component
+# outside range(W) above it is not rounding) are those of flrs_core.constants.
 #: The seed's convergence offset dX [N] ("practical Nakamura").
 SEED_CONE_SHIFT = 0.05
-#: Relative tolerance below which a wrench component outside range(W) is rounding (the
-#: kernel's).
-NULL_TOL = kern.NULL_TOL
 #: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
 #: objective to entries >= 1 (beyond: entries <= 1, see there).
 CLARABEL_WEIGHT_SPAN = 1e4
@@ -185,6 +185,9 @@ class _GraspData:
         "upage",
         "center",
         "length",
+        "lo_norm",
+        "uses_model",
+        "soft",
         "__weakref__",
     )
     # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
@@ -206,6 +209,9 @@ class _GraspData:
     upage: np.ndarray | None
     center: np.ndarray
     length: float
+    lo_norm: float  # ||lo|| [N] over the engaged cone contacts (the contact model)
+    uses_model: bool  # some engaged contact has force bounds or torsional friction
+    soft: bool  # some contact has torsional friction: results carry torques
 
 
 def _dual_newton(*args):
@@ -223,8 +229,18 @@ def _dual_newton_unchecked(*args):
     return _dual_newton_unchecked(*args)
 
 
+def _contact_model(grasp):
+    """The grasp's contact model ``(lo, hi, gamma)`` (m,) float64: normal force bounds
+    [N] and torsional friction [m] (:mod:`flrs_core.model`)."""
+    return (
+        np.ascontiguousarray(grasp.min_normal_force, dtype=np.float64),
+        np.ascontiguousarray(grasp.max_normal_force, dtype=np.float64),
+        np.ascontiguousarray(grasp.torsional_friction, dtype=np.float64),
+    )
+
+
 def kernel_inputs(grasp: Grasp) -> _GraspData:
-    """Per-grasp inputs of the kernel, cached per grasp object.
+    """Per-grasp inputs of the kernel, built once and kept with the grasp (``_cache``).
 
     Returns an object with ``geo`` (m, 9) (``p`` in the grasp's frame, unit inward
     ``n``, ``mu``, kind, engagement ``s``), ``winv`` (m,) default inverse weights
@@ -233,28 +249,42 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     (6, r), an orthonormal basis of range(W_e), and the frame's ``center`` (3,) [m] and
     ``length`` [m]: every table is in the grasp's frame (:mod:`flrs_core.frame`).
     """
-    try:
-        cache = grasp._cache  # (a Grasp's slot: these tables die with it)
-    except AttributeError:
-        cache = None
-    if cache is not None:
-        data = cache.get("exact_tables")
-        if data is not None:
-            return data
+    cache = grasp_cache(grasp)  # (a Grasp's slot: these tables die with it)
+    data = cache.get("exact_tables")
+    if data is not None:
+        return data
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    geo, winv, pnull, U, rank, model = kern.grasp_tables(
-        grasp.positions,
-        grasp.normals,
-        grasp.friction,
-        grasp.engagement,
-        grasp.bidirectional,
-        CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
-        v.MAGNITUDE_LIMIT,
-        grasp.scale,
-    )
+    if grasp.has_force_bounds or grasp.has_soft_contacts:
+        lo, hi, gamma = _contact_model(grasp)
+        geo, winv, pnull, U, rank, model = kern.model_tables(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            lo,
+            hi,
+            gamma,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            v.MAGNITUDE_LIMIT,
+            grasp.scale,
+        )
+    else:  # point contacts without bounds (the same tables, three arguments fewer)
+        geo, winv, pnull, U, rank, model = kern.grasp_tables(
+            grasp.positions,
+            grasp.normals,
+            grasp.friction,
+            grasp.engagement,
+            grasp.bidirectional,
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            v.MAGNITUDE_LIMIT,
+            grasp.scale,
+        )
     m = grasp.m
     data = _GraspData()
     data.m = m
@@ -267,6 +297,9 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.bidirectional = grasp.bidirectional  # (read-only bool)
     data.rank_deficient = rank < 6
     data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
+    data.lo_norm = float(model[kern.O_LONORM])
+    data.uses_model = bool(model[kern.O_EXT] > 0.0)
+    data.soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
     data.range_basis = np.ascontiguousarray(U[:, :rank])
     data.engaged = geo[:, 7] != kern.CONTACT_OFF
     data.model = model
@@ -279,9 +312,7 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     data.upage = None
     for a in (data.geo, data.winv, data.pnull, data.range_basis, data.center):
         a.setflags(write=False)
-    if grasp._cache is None:
-        grasp._cache = {}
-    grasp._cache["exact_tables"] = data
+    cache["exact_tables"] = data
     return data
 
 
@@ -321,9 +352,9 @@ def _weighted(data, weights):
 
 
 def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS):
-    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6))``:
-    a copy of ``model`` with a fresh page of K = ``n_slots`` result slots and read-only
-    views of them."""
+    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
+    torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result
+    slots and read-only views of them."""
     pm = kern.paged(model, n_slots)
     return (pm,) + kern.slot_views(pm)
 
@@ -367,6 +398,21 @@ def _check_warm(warm_start):
     return v.real_array(dual, "warm_start", shape=(6,))
 
 
+def _check_shift_below_ceilings(data, c):
+    """FLRSInputError when the apex shift ``c s_i`` of an engaged cone contact exceeds its
+    ``max_normal_force``: that contact would have no admissible force at all."""
+    geo = data.geo
+    cone = geo[:, 7] == kern.CONTACT_CONE
+    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, kern.G_HI]))
+    if bad.size:
+        i = int(bad[0])
+        raise FLRSInputError(
+            "cone_shift",
+            f"cone_shift {c!r} N times the engagement of contact {i} ({geo[i, 8]!r}) exceeds "
+            f"its max_normal_force {geo[i, kern.G_HI]!r} N: no normal force is admissible",
+        )
+
+
 def _check_limits(max_iterations, tol):
     it = v.integer(max_iterations, "max_iterations", low=0, high=_IT_MAX)
     t = v.real_scalar(tol, "tol", low=0.0, high=1e-3, low_inclusive=False)
@@ -388,7 +434,9 @@ def check_options(
     them: raises FLRSInputError naming the first bad one.  A bool ``warm_start`` (the
     Solver's on/off) passes; ``others`` are left to the solve."""
     data = kernel_inputs(grasp)
-    _check_shift(cone_shift)
+    c = _check_shift(cone_shift)
+    if data.uses_model:
+        _check_shift_below_ceilings(data, c)
     _inverse_weights(data, weights)
     if type(warm_start) is not bool:
         _check_warm(warm_start)
@@ -400,7 +448,13 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 
     ``d`` proves that no forces ``f_i in C_i`` (shifted cones; ``R^3`` for bi-directional
     contacts, ``{0}`` for disengaged ones) produce ``Q`` when ``y_i = W_i^T d`` lies in
-    the polar of every cone and ``gamma = d.Q - sum_i c s_i n_i.y_i > 0``.
+    the polar of every cone and ``gamma = d.Q - sum_i c s_i n_i.y_i > 0``.  With the
+    contact model (force bounds, soft fingers) the admissible set is no longer a cone:
+    ``gamma = d.Q - sum_i sigma_i`` with ``sigma_i`` the support function of contact i's
+    set at ``G_i^T d`` (finite only where a ceiling bounds it; the part of ``G_i^T d``
+    in an unbounded set's recession cone counts in ``v`` instead), so ``gamma > 0`` with
+    ``v = 0`` is ``d.Q > sup {d.(W F + T tau) : admissible}`` (see
+    :func:`flrs_core._dual_kernel.certificate_quality` and :mod:`flrs_core.model`).
 
     Parameters
     ----------
@@ -432,20 +486,24 @@ def certificate_quality(grasp: Grasp, wrench, certificate, cone_shift: float = 0
 #: ``p(F)`` (rounding of the comparison included): every admissible assignment has
 #: ``p >= g(l)`` (weak duality), so the weighted norm is then within OPTIMALITY_RTOL / 2
 #: of the minimum (relative).  See :func:`optimality_gap`.
-OPTIMALITY_RTOL = 1e-8
+OPTIMALITY_RTOL = _constants.OPTIMALITY_RTOL
 
 
 def _dual_forces(data, winv, c, ln):
-    """``(F(l), y)`` (m, 3) each, in the grasp's frame, for a multiplier ``ln`` (6,) there:
-    ``y_i = W_i^T l = l_f + l_m x q_i`` and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i - c s_i n_i)``
-    (``R^3`` for bi-directional contacts, 0 for disengaged ones): the minimizer of the
-    Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual")."""
+    """``(F(l), y, s(l), y_s)`` in the grasp's frame for a multiplier ``ln`` (6,) there:
+    ``y_i = W_i^T l = l_f + l_m x q_i`` (m, 3) and ``f_i(l) = c s_i n_i + Pi_K(y_i / w_i -
+    c s_i n_i)`` (``R^3`` for bi-directional contacts, 0 for disengaged ones): the
+    minimizer of the Lagrangian (:mod:`flrs_core._dual_kernel`, "Dual").  Contacts that
+    use the contact model take the projection onto their set
+    (:func:`flrs_core._dual_kernel.model_projection`), with the scaled torsions ``s``
+    (m,) and their multipliers ``y_s = gamma'' n_i.l_m`` (m,) (0 for point contacts)."""
     geo = data.geo
     P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
     y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
     z = y * winv[:, None]
     F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
-    cone = kind == kern.CONTACT_CONE
+    ext = (geo[:, kern.G_EXT] != 0.0) & (kind != kern.CONTACT_OFF)
+    cone = (kind == kern.CONTACT_CONE) & ~ext
     if np.any(cone):
         apex = (c * s[cone])[:, None] * N[cone]
         zc = z[cone] - apex
@@ -460,22 +518,49 @@ def _dual_forces(data, winv, c, ln):
             edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
         proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
         F[cone] = apex + proj
-    return F, y
+    ys = geo[:, kern.G_GAMMA] * (N @ ln[3:])
+    sv = np.zeros(data.m)
+    for i in np.flatnonzero(ext):
+        if kind[i] == kern.CONTACT_FREE:
+            F[i] = kern.ball_projection(geo[i, kern.G_HI], np.ascontiguousarray(z[i]))[0]
+            continue
+        F[i], sv[i], _ = kern.model_projection(
+            mu[i],
+            c * s[i],
+            geo[i, kern.G_LO],
+            geo[i, kern.G_HI],
+            geo[i, kern.G_GAMMA],
+            np.ascontiguousarray(N[i]),
+            np.ascontiguousarray(z[i]),
+            ys[i] * winv[i],
+        )
+    return F, y, sv, ys
 
 
-def _gap(data, winv, c, Qn, F, ln):
-    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there)."""
+def _gap(data, winv, c, Qn, F, ln, torques=None):
+    """``(p(F), g(l), rounding bound of p - g)`` in the grasp's frame (Qn, ln there);
+    ``torques`` (m,) [N m] of soft contacts (None: 0), in the objective as
+    ``(tau_i / gamma_i)^2``."""
     on = data.engaged
     w = np.zeros(data.m)
     w[on] = 1.0 / winv[on]
-    Fl, y = _dual_forces(data, winv, c, ln)
-    pt = 0.5 * w * np.sum(F * F, axis=1)
-    gt = 0.5 * w * np.sum(Fl * Fl, axis=1) - np.sum(y * Fl, axis=1)
+    Fl, y, sl, ys = _dual_forces(data, winv, c, ln)
+    st = np.zeros(data.m)
+    if torques is not None:
+        kg = data.geo[:, kern.G_GAMMA] * data.length  # gamma [m]
+        soft = kg > 0.0
+        st[soft] = np.asarray(torques, dtype=np.float64)[soft] / kg[soft]
+    pt = 0.5 * w * (np.sum(F * F, axis=1) + st * st)
+    gt = 0.5 * w * (np.sum(Fl * Fl, axis=1) + sl * sl) - np.sum(y * Fl, axis=1) - ys * sl
     lq = float(ln @ Qn)
     p = float(np.sum(pt))
     g = lq + float(np.sum(gt[on]))
     terms = (
-        abs(lq) + float(np.sum(pt)) + float(np.sum(np.abs(gt[on]))) + float(np.sum(np.abs(y * Fl)))
+        abs(lq)
+        + float(np.sum(pt))
+        + float(np.sum(np.abs(gt[on])))
+        + float(np.sum(np.abs(y * Fl)))
+        + float(np.sum(np.abs(ys * sl)))
     )
     return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
 
@@ -509,15 +594,15 @@ def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, 
     return _optimality(data, _inverse_weights(data, weights), c, Q, F, d)
 
 
-def _optimality(data, winv, c, Q, F, dual):
+def _optimality(data, winv, c, Q, F, dual, torques=None):
     """:func:`optimality_gap` for checked inputs; ``dual`` in the object frame (None:
-    nothing is shown)."""
+    nothing is shown); ``torques`` (m,) [N m] of soft contacts, None for 0."""
     if dual is None:
         return False, math.inf
     Qn = _in_frame(data, Q)
     ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
     with np.errstate(over="ignore", invalid="ignore"):
-        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln)
+        p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln, torques)
     if not (math.isfinite(p) and math.isfinite(g)):
         return False, math.inf
     if p == 0.0:
@@ -532,10 +617,10 @@ def _in_frame(data, Q):
 
 
 def _force_scale(data, Q, c):
-    """``max(||Q''||, c sqrt(n_cone), 1e-300)``: the force scale of the certificate and
-    null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object frame
-    (``Q''`` in the grasp's) and shift c."""
-    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, 1e-300)
+    """``max(||Q''||, c sqrt(n_cone), ||lo||, 1e-300)``: the force scale of the certificate
+    and null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object
+    frame (``Q''`` in the grasp's), shift c and the minimum normal forces lo."""
+    return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, data.lo_norm, 1e-300)
 
 
 def _certificate_verdict(data, Q, d, c):
@@ -673,25 +758,25 @@ def solve_optimal(
     margins = page[2][k]
     dual = page[3][k]
     if code == 0:  # kern.CODE_CONVERGED
-        return _tuple_new(
-            SolveResult,
-            (
-                F,
-                _CONVERGED,
-                _MSG_CONVERGED,
-                "optimal",
-                it,
-                res,
-                margins,
-                "optimal",
-                None,
-                None,
-                0,
-                None,
-                dual,
-                True,
-            ),
+        fields: tuple = (
+            F,
+            _CONVERGED,
+            _MSG_CONVERGED,
+            "optimal",
+            it,
+            res,
+            margins,
+            "optimal",
+            None,
+            None,
+            0,
+            None,
+            dual,
+            True,
         )
+        if data.soft:  # the soft fingers' torques (read-only views of the slot)
+            fields += (page[5][k], math.nan)
+        return _tuple_new(SolveResult, fields)
     return _finish_slow(
         grasp,
         data,
@@ -706,16 +791,33 @@ def solve_optimal(
         page[4][k].copy(),
         it,
         res,
+        page[5][k],
     )
 
 
 def _finish_slow(
-    grasp, data, wrench, cone_shift, weights, warm_start, code, F, margins, dual, cert, it, res
+    grasp,
+    data,
+    wrench,
+    cone_shift,
+    weights,
+    warm_start,
+    code,
+    F,
+    margins,
+    dual,
+    cert,
+    it,
+    res,
+    torques=None,
 ):
-    """Infeasible answers, and the Clarabel fallback for kernel failures."""
+    """Infeasible answers, and the Clarabel fallback for kernel failures.  ``torques``
+    (m,) the kernel's [N m] (reported for soft contacts)."""
+    tau = _readonly(torques) if data.soft and torques is not None else None
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
+        _check_shift_below_ceilings(data, cone_shift)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
     if code == kern.CODE_INFEASIBLE:
         # The kernel accepted the certificate; the same test again, from the certificate
@@ -724,7 +826,7 @@ def _finish_slow(
         valid, gamma, viol, bound = _certificate_verdict(data, wrench, cert, cone_shift)
         if valid:
             msg = (
-                f"{_MSG_INFEASIBLE} (d.Q - shift terms = {gamma:.3g}; rules out every "
+                f"{_MSG_INFEASIBLE} (d.Q - support terms = {gamma:.3g}; rules out every "
                 f"admissible assignment with ||F - C|| < {bound:.3g} N)"
             )
             return _tuple_new(
@@ -744,6 +846,7 @@ def _finish_slow(
                     None,
                     _readonly(dual),
                     False,
+                    tau,
                 ),
             )
         why = "its infeasibility certificate did not verify"
@@ -774,6 +877,7 @@ def _finish_slow(
         None,
         fb.dual,
         fb.optimal_verified,
+        fb.tau,
     )
 
 
@@ -820,6 +924,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
         None,
         page[3][k],
         True,
+        page[5][k] if data.soft else None,
     )
 
 
@@ -869,7 +974,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         return None
     msg = (
         f"{_MSG_INFEASIBLE} (found with uniform weights, which leave feasibility "
-        f"unchanged; d.Q - shift terms = {gamma:.3g}; rules out every admissible "
+        f"unchanged; d.Q - support terms = {gamma:.3g}; rules out every admissible "
         f"assignment with ||F - C|| < {bound:.3g} N)"
     )
     Fz = np.zeros(data.shape)
@@ -884,6 +989,12 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
         _readonly(np.asarray(marg, dtype=np.float64)),
         "optimal",
         _readonly(cert),
+        None,
+        0,
+        None,
+        None,
+        False,
+        _readonly(np.zeros(data.m)) if data.soft else None,
     )
 
 
@@ -916,6 +1027,8 @@ def solve_optimal_batch(
         raise FLRSInputError("wrenches", f"expected shape (k, 6), got {Q.shape}")
     Q = np.ascontiguousarray(Q)
     c = _check_shift(cone_shift)
+    if data.uses_model:
+        _check_shift_below_ceilings(data, c)
     l0 = _check_warm(warm_start)
     max_iterations, tol = _check_limits(max_iterations, tol)
     k, m = Q.shape[0], data.m
@@ -924,10 +1037,13 @@ def solve_optimal_batch(
     duals = np.empty((k, 6))
     certs = np.empty((k, 6))
     info = np.empty((k, 3))
+    torques = np.zeros((k, m))
     # the single calls' model (its scratch carries their reuse record, see
     # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
     page = data.page if weights is None else _weighted(data, weights)[2]
-    kern.dual_newton_batch(page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info)
+    kern.dual_newton_batch(
+        page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info, torques
+    )
     codes = info[:, 0].astype(np.int64)
     status = _STATUS_VALUES[codes]
     methods = np.full(k, "optimal", dtype=METHOD_DTYPE)
@@ -951,7 +1067,9 @@ def solve_optimal_batch(
             certs[j].copy(),
             int(iterations[j]),
             float(residual[j]),
+            torques[j].copy(),
         )
+        torques[j] = 0.0 if r.tau is None else r.tau
         F[j], margins[j], status[j], methods[j] = (
             r.forces,
             r.friction_margin,
@@ -970,7 +1088,7 @@ def solve_optimal_batch(
     converged = codes == kern.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
-    for a in arrays + (fallbacks, certs, duals, verified):
+    for a in arrays + (fallbacks, certs, duals, verified, torques):
         a.setflags(write=False)
     return BatchResult(
         *arrays,
@@ -981,6 +1099,7 @@ def solve_optimal_batch(
         certs,
         duals,
         verified,
+        torques if data.soft else None,
     )
 
 
@@ -1142,139 +1261,163 @@ def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=Non
 
     Parameters and raises as :func:`solve_optimal` (no warm start: interior point).
 
+    A grasp with normal force bounds or soft fingers is solved as the full contact
+    model by :func:`flrs_core.model.solve_model_clarabel` (bounds and torsion as linear
+    rows, the objective ``sum_i w_i (||f_i||^2 + (tau_i / gamma_i)^2)``; certificates
+    checked against the support function of the admissible set).
+
     Returns
     -------
     OptimalResult with ``method`` "clarabel" and ``dual`` None.
     """
+    if isinstance(grasp, Grasp) and (grasp.has_force_bounds or grasp.has_soft_contacts):
+        from .model import solve_model_clarabel
+
+        return solve_model_clarabel(grasp, wrench, cone_shift=cone_shift, weights=weights)
 
     data = kernel_inputs(grasp)
     Q = _check_wrench(wrench)
     c = _check_shift(cone_shift)
     winv = _inverse_weights(data, weights)
     prob = clarabel_problem(grasp)
-    m = data.m
-    fscale0 = _force_scale(data, Q, c)
-    zero = np.zeros((m, 3))
-
-    def result(F, status, msg, it, cert=None, dual=None, verified=False):
-        F = np.ascontiguousarray(F, dtype=np.float64).reshape(m, 3)
-        _, res, marg, _ = certify(grasp, Q, F)
-        return OptimalResult(
-            _readonly(F),
-            status,
-            msg,
-            "clarabel",
-            it,
-            float(res),
-            _readonly(np.asarray(marg, dtype=np.float64)),
-            "clarabel",
-            None if cert is None else _readonly(cert),
-            None,
-            0,
-            None,
-            None if dual is None else _readonly(dual),
-            bool(verified),
-        )
-
+    zero = np.zeros((data.m, 3))
     Qn = _in_frame(data, Q)  # the grasp's frame: moments about its centre, lengths in L
-    null = Qn - prob.basis @ (prob.basis.T @ Qn)
-    nn = float(np.linalg.norm(null))
-    if nn > NULL_TOL * fscale0:
-        d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
-        d /= np.linalg.norm(d)
-        ok, gamma, _, _ = certificate_quality(grasp, Q, d, c)
-        if ok:
-            return result(
-                zero,
-                Status.INFEASIBLE,
-                f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the "
-                "range of the grasp matrix",
-                0,
-                d,
-            )
-    if prob.n == 0:
-        return result(
-            zero, Status.CONVERGED if not np.any(Q) else Status.FAILED, "no engaged contacts", 0
+    outside = _outside_range(grasp, data, prob, Q, Qn, c)
+    if outside is not None:
+        d, nn = outside
+        msg = (
+            f"{_MSG_INFEASIBLE}: the wrench has a component {nn:.3g} outside the range of "
+            "the grasp matrix"
         )
+        return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, 0, d)
+    if prob.n == 0:
+        st = Status.CONVERGED if not np.any(Q) else Status.FAILED
+        return _clarabel_result(grasp, Q, zero, st, "no engaged contacts", 0)
 
     # Homogeneity: solve for (Q, c) / sigma, a force scale of order 1, so that Clarabel's
     # absolute tolerances mean the same at every wrench size; scale the forces back.
     sigma = max(float(np.max(np.abs(Qn))), c)
     sigma = sigma if sigma > 0.0 else 1.0
-    b = _clarabel_b(prob, grasp, Qn / sigma, c / sigma)
-    eng = prob.engaged_index
-    alpha = 1.0  # P = diag(w_i) / alpha
-    if weights is None and np.all(winv[eng] == 1.0):
-        if prob.solver is None:
-            prob.solver = _clarabel_solver(prob.P, prob)
-        solver = prob.solver
-        solver.update(b=b)
-    else:
-        # P = diag(w_i) / min_i w_i (entries >= 1) while the weights span at most
-        # CLARABEL_WEIGHT_SPAN; beyond (engagement ratios below 1e-3, down to 1e-12: up to
-        # 1e24) P = diag(w_i) / max_i w_i, entries in (0, 1]: the heaviest contact sets the
-        # scale and the cheap ones get weights next to 0, rather than the heavy ones
-        # weights of up to 1e24, which stall the interior point (its KKT system and the
-        # multiplier of W F = Q grow with the largest entry of P).
-        pw = 1.0 / winv[eng]
-        span = float(np.max(pw) / np.min(pw))
-        alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
-        pw = pw / alpha
-        P = sp.diags(np.repeat(pw, 3), format="csc")
-        solver = _clarabel_solver(P, prob)
-        solver.update(b=b)
+    solver, alpha = _clarabel_objective(prob, winv, weights)
+    solver.update(b=_clarabel_b(prob, grasp, Qn / sigma, c / sigma))
     sol = solver.solve()
     status = str(sol.status)
     it = int(sol.iterations)
     if status in ("Solved", "AlmostSolved"):
-        x = sigma * np.asarray(sol.x)
-        F = np.zeros((m, 3))
-        Fe = x.reshape(-1, 3)
-        corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
-        dual = _clarabel_dual(data, prob, sol, alpha * sigma)
-        F[eng] = Fe + corr.reshape(-1, 3)
-        valid, _, _, reason = certify(grasp, Q, F)
-        if not valid:
-            # The polish may push a contact on the cone boundary out by rounding: try raw.
-            F[eng] = Fe
-            valid, _, _, _ = certify(grasp, Q, F)
-        if not valid:
-            return result(
-                F,
-                Status.NOT_CONVERGED,
-                f"clarabel: {status}, but the forces fail certification ({reason})",
-                it,
-                None,
-                dual,
-            )
-        verified, gap = _optimality(data, winv, c, Q, F, dual)
-        msg = (
-            f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
-            "(duality gap of its multiplier)"
-            if verified
-            else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
-            f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
-        )
-        return result(F, Status.CONVERGED, msg, it, None, dual, verified)
+        return _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha)
     if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
-        z = np.asarray(sol.z)
-        d = kern.dual_from_frame(
-            data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
-        )
-        dn = float(np.linalg.norm(d))
-        if dn > 0.0:
-            d = d / dn
-            ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
-            if ok:
-                return result(
-                    zero,
-                    Status.INFEASIBLE,
-                    f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every "
-                    f"admissible assignment with ||F - C|| < {bound:.3g} N)",
-                    it,
-                    d,
-                )
-        return result(
-            zero, Status.FAILED, f"clarabel: {status}, but its certificate does not verify", it
-        )
-    return result(zero, Status.FAILED, f"clarabel: {status}", it)
+        return _clarabel_infeasible(grasp, data, prob, Q, c, sol)
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, f"clarabel: {status}", it)
+
+
+def _clarabel_result(grasp, Q, F, status, msg, it, cert=None, dual=None, verified=False):
+    """The OptimalResult of a Clarabel answer: forces ``F`` (m, 3) [N], their residual and
+    margins for ``Q`` (:func:`flrs_core.result.certify`)."""
+    F = np.ascontiguousarray(F, dtype=np.float64).reshape(grasp.m, 3)
+    _, res, marg, _ = certify(grasp, Q, F)
+    return OptimalResult(
+        _readonly(F),
+        status,
+        msg,
+        "clarabel",
+        it,
+        float(res),
+        _readonly(np.asarray(marg, dtype=np.float64)),
+        "clarabel",
+        None if cert is None else _readonly(cert),
+        None,
+        0,
+        None,
+        None if dual is None else _readonly(dual),
+        bool(verified),
+    )
+
+
+def _outside_range(grasp, data, prob, Q, Qn, c):
+    """``(d, size)`` when the wrench ``Qn`` (grasp's frame) has a component of relative
+    size above ``NULL_TOL`` outside range(W_e) whose direction ``d`` (object frame, unit)
+    :func:`certificate_quality` accepts; else None."""
+    null = Qn - prob.basis @ (prob.basis.T @ Qn)
+    nn = float(np.linalg.norm(null))
+    if nn <= NULL_TOL * _force_scale(data, Q, c):
+        return None
+    d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+    d /= np.linalg.norm(d)
+    ok, _, _, _ = certificate_quality(grasp, Q, d, c)
+    return (d, nn) if ok else None
+
+
+def _clarabel_objective(prob, winv, weights):
+    """``(solver, alpha)``: a Clarabel solver of ``prob`` with the objective ``P =
+    diag(w_i) / alpha`` of the engaged contacts' weights (the cached solver for unit
+    weights, ``alpha = 1``).
+
+    ``alpha = min_i w_i`` (entries >= 1) while the weights span at most
+    ``CLARABEL_WEIGHT_SPAN``; beyond (engagement ratios below 1e-3, down to 1e-12: up to
+    1e24) ``alpha = max_i w_i``, entries in (0, 1]: the heaviest contact sets the scale and
+    the cheap ones get weights next to 0, rather than the heavy ones weights of up to
+    1e24, which stall the interior point (its KKT system and the multiplier of W F = Q
+    grow with the largest entry of P)."""
+    eng = prob.engaged_index
+    if weights is None and np.all(winv[eng] == 1.0):
+        if prob.solver is None:
+            prob.solver = _clarabel_solver(prob.P, prob)
+        return prob.solver, 1.0
+    pw = 1.0 / winv[eng]
+    span = float(np.max(pw) / np.min(pw))
+    alpha = float(np.min(pw) if span <= CLARABEL_WEIGHT_SPAN else np.max(pw))
+    pw = pw / alpha
+    return _clarabel_solver(sp.diags(np.repeat(pw, 3), format="csc"), prob), alpha
+
+
+def _clarabel_solved(grasp, data, prob, winv, c, Q, Qn, sol, sigma, alpha):
+    """Clarabel's forces scaled back by ``sigma``, polished (the least-norm correction
+    ``W_e^+ (Q - W F)``, else raw when the polish pushes a contact on its cone boundary
+    out by rounding), certified, and shown optimal or not by its multiplier."""
+    status, it = str(sol.status), int(sol.iterations)
+    eng = prob.engaged_index
+    x = sigma * np.asarray(sol.x)
+    F = np.zeros((data.m, 3))
+    Fe = x.reshape(-1, 3)
+    corr = prob.Wpinv @ (Qn - prob.W @ x)  # least-norm polish of W F = Q
+    dual = _clarabel_dual(data, prob, sol, alpha * sigma)
+    F[eng] = Fe + corr.reshape(-1, 3)
+    valid, _, _, reason = certify(grasp, Q, F)
+    if not valid:
+        F[eng] = Fe
+        valid, _, _, _ = certify(grasp, Q, F)
+    if not valid:
+        msg = f"clarabel: {status}, but the forces fail certification ({reason})"
+        return _clarabel_result(grasp, Q, F, Status.NOT_CONVERGED, msg, it, None, dual)
+    verified, gap = _optimality(data, winv, c, Q, F, dual)
+    msg = (
+        f"clarabel: {status}; certified; optimal to {max(gap, 0.0):.1g} of the objective "
+        "(duality gap of its multiplier)"
+        if verified
+        else f"clarabel: {status}; certified, but NOT shown optimal: the duality gap of its "
+        f"multiplier is {gap:.3g} of the objective (above {OPTIMALITY_RTOL:g})"
+    )
+    return _clarabel_result(grasp, Q, F, Status.CONVERGED, msg, it, None, dual, verified)
+
+
+def _clarabel_infeasible(grasp, data, prob, Q, c, sol):
+    """INFEASIBLE with Clarabel's dual ray ``d = -B z_eq`` (object frame, unit) when
+    :func:`certificate_quality` accepts it, else FAILED."""
+    status, it = str(sol.status), int(sol.iterations)
+    zero = np.zeros((data.m, 3))
+    z = np.asarray(sol.z)
+    d = kern.dual_from_frame(
+        data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
+    )
+    dn = float(np.linalg.norm(d))
+    if dn > 0.0:
+        d = d / dn
+        ok, gamma, viol, bound = certificate_quality(grasp, Q, d, c)
+        if ok:
+            msg = (
+                f"{_MSG_INFEASIBLE} (clarabel: {status}; rules out every admissible "
+                f"assignment with ||F - C|| < {bound:.3g} N)"
+            )
+            return _clarabel_result(grasp, Q, zero, Status.INFEASIBLE, msg, it, d)
+    msg = f"clarabel: {status}, but its certificate does not verify"
+    return _clarabel_result(grasp, Q, zero, Status.FAILED, msg, it)

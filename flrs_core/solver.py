@@ -7,7 +7,6 @@ one.  What a Solver holds, and why, is in ``docs/design.md`` ("One Solver object
 
 from __future__ import annotations
 
-import copy
 import functools
 import inspect
 import math
@@ -20,6 +19,8 @@ import numpy as np
 
 from . import _flrs_driver as D
 from . import _kernel as K
+from . import _validation as v
+from ._grasp_cache import grasp_cache
 from .constants import WARM_KEEP_ANGLE, WARM_KEEP_MOVE
 from .errors import FLRSInputError
 from .grasp import Grasp
@@ -30,6 +31,8 @@ __all__ = ["METHODS", "Solver"]
 METHODS = ("flrs", "optimal", "clarabel", "auto")
 
 _CONVERGED = Status.CONVERGED
+_solve_flrs = D.solve_flrs
+_checked_wrench = D.checked_wrench
 _ZERO_WRENCH = np.zeros(6)
 _ZERO_WRENCH.setflags(write=False)
 #: Most Solvers kept per grasp for :func:`flrs_core.solve` (one per method and option set).
@@ -46,7 +49,14 @@ class Solver:
         whenever FLRS does not converge).
     **options : the options of ``method``, as :func:`flrs_core.solve` takes them (FLRS
         options; :func:`flrs_core.exact.solve_optimal`'s or ``solve_clarabel``'s;
-        ``"auto"``: FLRS options and ``fallback_options``), checked here, once.
+        ``"auto"``: FLRS options and ``fallback_options``), checked here, once;
+        ``capacity=True`` adds :func:`flrs_core.wrench_capacity` to each result of
+        :meth:`solve` (refused by :meth:`solve_batch`).
+
+    Contact model (issue #14): ``"flrs"`` refuses soft fingers (naming the contact) and
+    handles normal force bounds; ``"auto"`` sends a grasp with soft fingers straight to
+    :func:`flrs_core.exact.solve_optimal` (the message says "FLRS skipped"), and a
+    bounded one to FLRS first, falling back to the exact solver of the whole model.
 
     Warm start (``"optimal"``, and ``"auto"``'s fallback): each solve starts from the
     dual multiplier of the last answer that carried one.  ``warm_start`` (for ``"auto"``
@@ -66,7 +76,8 @@ class Solver:
     >>> import flrs_core
     >>> g = flrs_core.Grasp([[1, 0, 0], [-1, 0, 0]], [[-1, 0, 0], [1, 0, 0]], 0.4)
     >>> s = flrs_core.Solver(g, "optimal")
-    >>> s.solve([1.0, 1, 0, 0, 0, 0]).forces.round(3).ravel().tolist()
+    >>> r = s.solve([1.0, 1, 0, 0, 0, 0])
+    >>> (r.forces.round(3) + 0.0).ravel().tolist()  # (+ 0.0: -0.0 prints as 0.0)
     [-1.25, 0.5, 0.0, 2.25, 0.5, 0.0]
     """
 
@@ -84,6 +95,8 @@ class Solver:
         "_kw",
         "_warm",
         "_follow",
+        "_inner",
+        "_shift",
     )
     _grasp: Grasp
     _target: Grasp
@@ -96,11 +109,16 @@ class Solver:
     _kw: dict
     _warm: Any
     _follow: bool
+    _inner: Any
+    _shift: float
 
     def __init__(self, grasp, method: str = "auto", **options):
         _check_method(method)
         self._method = method
-        self._options = MappingProxyType(dict(options))
+        fb = options.get("fallback_options")
+        if type(fb) is dict:  # (a copy: the caller's dict may change later)
+            options["fallback_options"] = dict(fb)
+        self._options = MappingProxyType(options)
         self._set_up(_checked_grasp(grasp), own=True)
 
     # -- read-only views -----------------------------------------------------------
@@ -138,10 +156,11 @@ class Solver:
         on this Solver as it is before the call (every row starts from the same warm
         start).  The last row's dual, if any, becomes the next start."""
         b = self._batch(self, self._target, D.checked_wrenches(wrenches), self._warm)
-        if self._follow:
-            ok = np.flatnonzero(np.all(np.isfinite(b.duals), axis=1))
+        duals = b.duals
+        if self._follow and duals is not None:
+            ok = np.flatnonzero(np.all(np.isfinite(duals), axis=1))
             if ok.size:
-                self._warm = b.duals[ok[-1]]
+                self._warm = duals[ok[-1]]
         return b
 
     def update(self, grasp) -> None:
@@ -156,7 +175,7 @@ class Solver:
         FLRSInputError the Solver is left as it was.
         """
         grasp = _checked_grasp(grasp)
-        warm = self._warm if self._warm is not None and _nearby(self._grasp, grasp) else None
+        warm = self._warm if self._warm is not None and nearby(self._grasp, grasp) else None
         self._set_up(grasp, own=True)
         self._warm = warm
 
@@ -181,12 +200,14 @@ class Solver:
         nothing before every check has passed."""
         options = dict(self._options)
         method = self._method
-        # A Solver of its own works on a private copy of the grasp (the same numbers):
-        # its kernel inputs, result pages and reuse record are then its own.
-        target = copy.copy(grasp) if own else grasp
+        capacity = "capacity" in options and v.boolean(options.pop("capacity"), "capacity")
+        # A Solver of its own works on a private copy of the grasp (the same arrays): its
+        # kernel inputs, result pages and reuse record are then its own.
+        target = _private_copy(grasp) if own else grasp
         params = prep = mod = fn = None
         kw: dict = {}
         warm: Any = None
+        run = method
         if method in ("flrs", "auto"):
             fb = options.pop("fallback_options", None) if method == "auto" else None
             if type(options.get("convergence_offset")) is str:
@@ -195,7 +216,12 @@ class Solver:
             if method == "auto":
                 mod = D.exact_module()
                 kw = _fallback_options(mod, target, fb)
-            prep = D.prepared(target)
+            if grasp.has_soft_contacts:  # FLRS knows point contacts (and normal force bounds)
+                if method == "flrs":
+                    D.refuse_model(grasp)
+                run = "auto-model"  # the exact solver of the whole model, straight away
+            else:
+                prep = D.prepared(target)
         else:
             mod = D.exact_module()
             fn = mod.solve_optimal if method == "optimal" else mod.solve_clarabel
@@ -217,15 +243,22 @@ class Solver:
         self._kw = kw
         self._follow = warm is not False and method in ("optimal", "auto")
         self._warm = None if warm is False or warm is True else warm
-        self._run, self._batch = _RUNS[method]
+        self._run, self._batch = _RUNS[run]
+        self._inner = None
+        self._shift = 0.0
+        if capacity:  # (a wrapper: solves without capacity pay nothing for it)
+            self._inner = self._run
+            self._shift = float(options.get("cone_shift", 0.0)) if fn is not None else 0.0
+            self._run = Solver._solve_capacity
+            self._batch = Solver._batch_capacity
 
     # -- one solve per method (``warm``: the exact solver's start, None for cold) ------
     def _solve_flrs(self, target, wrench, warm) -> SolveResult:
-        return D.solve_flrs(target, self._prep, D.checked_wrench(wrench), self._params, "flrs")
+        return _solve_flrs(target, self._prep, _checked_wrench(wrench), self._params, "flrs")
 
     def _solve_auto(self, target, wrench, warm) -> SolveResult:
-        Q = D.checked_wrench(wrench)
-        r = D.solve_flrs(target, self._prep, Q, self._params, "auto")
+        Q = _checked_wrench(wrench)
+        r = _solve_flrs(target, self._prep, Q, self._params, "auto")
         if r.status is _CONVERGED:
             return r
         return self._fallback(target, Q, r, warm)
@@ -234,13 +267,34 @@ class Solver:
         kw = self._kw
         if warm is None:
             r = self._fn(target, wrench, **kw) if kw else self._fn(target, wrench)
-        else:
+        elif kw:
             r = self._fn(target, wrench, warm_start=warm, **kw)
+        else:
+            r = self._fn(target, wrench, warm_start=warm)
         return r if r.requested_method else r._replace(requested_method="optimal")
 
     def _solve_clarabel(self, target, wrench, warm) -> SolveResult:
         r = self._fn(target, wrench, **self._kw)
         return r if r.requested_method else r._replace(requested_method="clarabel")
+
+    def _solve_model(self, target, wrench, warm) -> SolveResult:
+        """``"auto"`` on a grasp with soft fingers, which FLRS does not handle: straight to
+        :func:`flrs_core.exact.solve_optimal` (the dual Newton kernel solves the whole
+        contact model; Clarabel only as its fallback), saying so in ``message``."""
+        fn = self._mod.solve_optimal
+        if warm is None:
+            r = fn(target, wrench, **self._kw)
+        else:
+            r = fn(target, wrench, warm_start=warm, **self._kw)
+        return r._replace(requested_method="auto", message=f"{D.MODEL_SKIP}; {r.message}")
+
+    def _solve_capacity(self, target, wrench, warm) -> SolveResult:
+        """The solve, and :func:`flrs_core.wrench_capacity` of its wrench (``capacity=True``;
+        the exact methods with their ``cone_shift``, FLRS and ``"auto"``: the true cones)."""
+        from .model import wrench_capacity
+
+        r = self._inner(self, target, wrench, warm)
+        return r._replace(capacity=wrench_capacity(target, wrench, cone_shift=self._shift))
 
     def _fallback(self, target, Q, flrs_result: SolveResult, warm) -> SolveResult:
         """``exact.solve_optimal`` for a wrench FLRS did not solve (``"auto"``)."""
@@ -273,34 +327,32 @@ class Solver:
         todo = np.flatnonzero(
             (codes == K.WRENCH_NOT_IN_RANGE) | (~converged if method == "auto" else False)
         )
+        cols = {
+            "forces": Fs,
+            "status": status,
+            "converged": converged,
+            "iterations": its,
+            "residual": res,
+            "friction_margin": margins,
+            "method": methods,
+            "message": list(messages) if todo.size else messages,
+            "c_max": cmax,
+            "fallbacks": fallbacks,
+            "certificate": certs,
+            "dual": duals,
+            "optimal_verified": verified,
+        }
         if todo.size:
-            messages = list(messages)
-            status = status.copy()
-            rows = (
-                Fs,
-                status,
-                converged,
-                its,
-                res,
-                margins,
-                methods,
-                messages,
-                cmax,
-                fallbacks,
-                certs,
-                duals,
-                verified,
-            )
+            cols["status"] = status = status.copy()
             for b in todo.tolist():
                 r = None
                 if codes[b] == K.WRENCH_NOT_IN_RANGE:
                     r = D.solve_flrs(target, self._prep, Qs[b], self._params, method)
-                    _set_row(rows, b, r)
+                    _set_row(cols, b, r)
                 if method == "auto" and not converged[b]:
                     if r is None:
-                        r = _row_result(rows, b, method)
-                    _set_row(rows, b, self._fallback(target, Qs[b], r, warm))
-            messages = tuple(messages)
+                        r = _row_result(cols, b, method)
+                    _set_row(cols, b, self._fallback(target, Qs[b], r, warm))
         return BatchResult(
             _readonly(Fs),
             _readonly(status),
@@ -309,13 +361,30 @@ class Solver:
             _readonly(res),
             _readonly(margins),
             _readonly(methods),
-            messages,
+            tuple(cols["message"]),
             _readonly(cmax),
             _readonly(fallbacks),
             method,
             _readonly(certs),
             _readonly(duals),
             _readonly(verified),
+        )
+
+    def _batch_model(self, target, Qs, warm) -> BatchResult:
+        """``"auto"`` on a grasp with soft fingers: the exact solver's batch, as
+        :meth:`_solve_model` row by row."""
+        kw = self._kw if warm is None else dict(self._kw, warm_start=warm)
+        out = self._mod.solve_optimal_batch(target, Qs, **kw)
+        return out._replace(
+            requested_method="auto",
+            messages=tuple(f"{D.MODEL_SKIP}; {msg}" for msg in out.messages),
+        )
+
+    def _batch_capacity(self, target, Qs, warm) -> BatchResult:
+        raise FLRSInputError(
+            "capacity",
+            "capacity=True is not supported by solve_batch (BatchResult has no "
+            "capacity column); use solve, or flrs_core.wrench_capacity per wrench",
         )
 
     def _batch_exact(self, target, Qs, warm) -> BatchResult:
@@ -339,6 +408,7 @@ _RUNS = {
     "auto": (Solver._solve_auto, Solver._batch_flrs),
     "optimal": (Solver._solve_optimal, Solver._batch_exact),
     "clarabel": (Solver._solve_clarabel, Solver._batch_exact),
+    "auto-model": (Solver._solve_model, Solver._batch_model),  # "auto", soft fingers
 }
 
 
@@ -404,7 +474,28 @@ def _fallback_options(mod, grasp, fb) -> dict:
     return dict(fb)
 
 
-def _nearby(a: Grasp, b: Grasp) -> bool:
+def _private_copy(grasp: Grasp) -> Grasp:
+    """The same grasp as a new object: every slot shared (its arrays are read-only, the
+    derived ones computed once), but an empty ``_cache``, so that the kernel inputs,
+    result pages and reuse record kept there are the Solver's own.  (Generic over the
+    slots: a field added to Grasp is copied too.)"""
+    cls = type(grasp)
+    twin = cls.__new__(cls)
+    for klass in cls.__mro__:
+        for name in getattr(klass, "__slots__", ()):
+            if name in ("_cache", "__weakref__", "__dict__"):
+                continue
+            try:
+                setattr(twin, name, getattr(grasp, name))
+            except AttributeError:  # a slot never set
+                pass
+    if hasattr(grasp, "__dict__"):
+        twin.__dict__.update(grasp.__dict__)
+    twin._cache = None
+    return twin
+
+
+def nearby(a: Grasp, b: Grasp) -> bool:
     """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
     if (
         a.m != b.m
@@ -463,28 +554,34 @@ def _key(method, options: dict):
     return tuple(parts)
 
 
+#: The Solvers of ``"optimal"`` and ``"clarabel"`` without options (grasp-independent).
+_EXACT_DEFAULTS: dict[str, Solver] = {}
+
+
 def cached_solver(grasp, method, options: dict) -> Solver:
     """The Solver :func:`flrs_core.solve` uses for ``(grasp, method, options)``, kept on
     the grasp (at most ``SOLVERS_PER_GRASP``): the options are checked once per set."""
-    try:
-        cache = grasp._cache
-    except AttributeError:
-        raise FLRSInputError(
-            "grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}"
-        ) from None
-    if not isinstance(method, str):
-        _check_method(method)
+    if type(method) is not str:
+        _check_method(method)  # (before any comparison: an array's == is elementwise)
+    if (not options and (method == "optimal" or method == "clarabel")) or (
+        method == "optimal" and len(options) == 1 and "warm_start" in options
+    ):
+        # Nothing of these depends on the grasp (the exact solver keeps its tables on the
+        # grasp itself): one Solver per method serves every grasp, so that contacts that
+        # move every tick (a new grasp per call) set nothing up.
+        s = _EXACT_DEFAULTS.get(method)
+        if s is None or s._mod is not sys.modules.get("flrs_core.exact"):
+            s = _EXACT_DEFAULTS[method] = Solver._shared(grasp, method, {})
+        return s
+    cache = grasp_cache(grasp)
     key = _key(method, options) if options else method
-    if cache is not None and key is not None:
+    if key is not None:
         s = cache.get(key)
         # (an exact module replaced since, e.g. by a test's stand-in: set up again)
         if s is not None and (s._mod is None or s._mod is sys.modules.get("flrs_core.exact")):
             return s
     s = Solver._shared(grasp, method, options)
     if key is not None:
-        cache = grasp._cache
-        if cache is None:
-            cache = grasp._cache = {}
         if len(cache) >= SOLVERS_PER_GRASP:
             for k in [k for k, x in cache.items() if isinstance(x, Solver)]:
                 del cache[k]
@@ -528,54 +625,42 @@ def _batch_from_results(results, requested, m) -> BatchResult:
         _rows6(results, "certificate", 0.0),
         _rows6(results, "dual", np.nan),
         _readonly(np.array([bool(r.optimal_verified) for r in results], dtype=bool)),
+        None
+        if all(r.tau is None for r in results)
+        else _readonly(np.array([r.torques for r in results]).reshape(k, m)),
     )
 
 
-def _set_row(rows, b, r: SolveResult) -> None:
-    """Write result ``r`` into row ``b`` of the batch columns ``rows``."""
-    (
-        Fs,
-        status,
-        converged,
-        its,
-        res,
-        margins,
-        methods,
-        messages,
-        cmax,
-        fallbacks,
-        certs,
-        duals,
-        verified,
-    ) = rows
-    Fs[b] = r.forces
-    status[b] = r.status.value
-    converged[b] = r.status is Status.CONVERGED
-    its[b] = r.iterations
-    res[b] = r.residual
-    margins[b] = r.friction_margin
-    methods[b] = r.method
-    messages[b] = r.message
-    cmax[b] = np.nan if r.c_max is None else r.c_max
-    fallbacks[b] = r.fallbacks
-    certs[b] = 0.0 if r.certificate is None else r.certificate
-    duals[b] = np.nan if r.dual is None else r.dual
-    verified[b] = r.optimal_verified
+def _set_row(cols: dict, b: int, r: SolveResult) -> None:
+    """Write result ``r`` into row ``b`` of the batch columns ``cols`` (by field name)."""
+    cols["forces"][b] = r.forces
+    cols["status"][b] = r.status.value
+    cols["converged"][b] = r.status is Status.CONVERGED
+    cols["iterations"][b] = r.iterations
+    cols["residual"][b] = r.residual
+    cols["friction_margin"][b] = r.friction_margin
+    cols["method"][b] = r.method
+    cols["message"][b] = r.message
+    cols["c_max"][b] = np.nan if r.c_max is None else r.c_max
+    cols["fallbacks"][b] = r.fallbacks
+    cols["certificate"][b] = 0.0 if r.certificate is None else r.certificate
+    cols["dual"][b] = np.nan if r.dual is None else r.dual
+    cols["optimal_verified"][b] = r.optimal_verified
 
 
-def _row_result(rows, b, requested) -> SolveResult:
+def _row_result(cols: dict, b: int, requested: str) -> SolveResult:
     """Row ``b`` of the batch columns as the SolveResult solve returns (FLRS rows)."""
-    Fs, status, converged, its, res, margins, methods, messages, cmax, fallbacks = rows[:10]
+    cmax = cols["c_max"][b]
     return SolveResult(
-        Fs[b],
-        Status(str(status[b])),
-        messages[b],
-        str(methods[b]),
-        int(its[b]),
-        float(res[b]),
-        margins[b],
+        cols["forces"][b],
+        Status(str(cols["status"][b])),
+        cols["message"][b],
+        str(cols["method"][b]),
+        int(cols["iterations"][b]),
+        float(cols["residual"][b]),
+        cols["friction_margin"][b],
         requested,
         None,
-        None if cmax[b] != cmax[b] else float(cmax[b]),
-        int(fallbacks[b]),
+        None if cmax != cmax else float(cmax),
+        int(cols["fallbacks"][b]),
     )

@@ -253,6 +253,42 @@ PARAMETERS = (
         "false = wait in 'unconfigured' for a lifecycle manager",
         read_only=True,
     ),
+    Param(
+        "report_capacity",
+        False,
+        "Compute ContactForces.capacity (the largest multiple of the command the grasp "
+        "can hold) for every solve; costs about one more solve. false: capacity is "
+        "CAPACITY_NOT_COMPUTED (-1)",
+    ),
+    # The contact model (issue 14; Contact.msg says what each number means): the default
+    # geometry's per-contact lists (one value = every contact).
+    Param(
+        "geometry.names",
+        [""],
+        "Default geometry: contact names, one per contact ('' = unnamed); [''] = all unnamed",
+        constraints="[''] or one name per contact, non-empty names unique",
+    ),
+    Param(
+        "geometry.min_normal_force",
+        [0.0],
+        "Default geometry: smallest normal force [N] per contact (or one for every "
+        "contact), >= 0; 0 on bidirectional contacts",
+        constraints="one value or one per contact, each >= 0",
+    ),
+    Param(
+        "geometry.max_normal_force",
+        [0.0],
+        "Default geometry: largest normal force [N] per contact (or one for every "
+        "contact); 0 = no ceiling (+inf is accepted too)",
+        constraints="one value or one per contact, each 0 (no ceiling) or >= the minimum",
+    ),
+    Param(
+        "geometry.torsional_friction",
+        [0.0],
+        "Default geometry: soft-finger coefficient gamma [m] per contact (or one for "
+        "every contact), |tau| <= gamma f_n; 0 = point contact",
+        constraints="one value or one per contact, each >= 0; 0 on bidirectional contacts",
+    ),
 )
 #: Built-in defaults by name (the table's).
 DEFAULTS = defaults(PARAMETERS)
@@ -264,6 +300,10 @@ _GEOMETRY_KEYS = (
     "geometry.engagement",
     "geometry.bidirectional",
     "geometry.frame_id",
+    "geometry.names",
+    "geometry.min_normal_force",
+    "geometry.max_normal_force",
+    "geometry.torsional_friction",
 )
 
 
@@ -599,6 +639,11 @@ class SolverNode(NodeBase, LifecycleNode):
             engagement=values["geometry.engagement"],
             bidirectional=values["geometry.bidirectional"],
             frame_id=values["geometry.frame_id"],
+            names=values["geometry.names"],
+            min_normal_force=values["geometry.min_normal_force"],
+            max_normal_force=values["geometry.max_normal_force"],
+            torsional_friction=values["geometry.torsional_friction"],
+            stamp_ns=self.get_clock().now().nanoseconds,  # ContactForces.geometry_stamp
         )
         return conv.geometry_to_grasp(msg, max_contacts=values["max_contacts"]), values[
             "geometry.frame_id"
@@ -682,6 +727,8 @@ class SolverNode(NodeBase, LifecycleNode):
         q = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         # flrs_core.warmup() covers FLRS; "optimal" (auto's fallback) has its own kernel.
         for method in dict.fromkeys(("flrs", "optimal", self._values["method"])):
+            if method == "flrs" and (self._grasp.has_force_bounds or self._grasp.has_soft_contacts):
+                continue  # FLRS refuses the contact model (issue 14); auto skips it there
             try:
                 self._solver(method, self._grasp).solve(q)
             except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
@@ -733,9 +780,12 @@ class SolverNode(NodeBase, LifecycleNode):
         command_stamp,
         now_ns: int,
         out: ContactForces | None = None,
+        capacity: bool = False,
     ):
         """Solve and write the ContactForces message (into ``out`` if given, which the
-        stream reuses); never raises.  Returns ``(message, result or None)``."""
+        stream reuses); never raises.  Returns ``(message, result or None)``.  With
+        ``capacity`` or the ``report_capacity`` parameter, also the grasp's capacity
+        along ``wrench`` (conv.wrench_capacity)."""
         t0 = time.perf_counter()
         try:
             result = self._solver(method, grasp).solve(wrench)
@@ -752,6 +802,9 @@ class SolverNode(NodeBase, LifecycleNode):
             self._count(result, dt)
             if out is None:
                 out = ContactForces()
+            cap = None
+            if capacity or self._values["report_capacity"]:
+                cap = self._capacity(grasp, wrench, result)
             msg = conv.fill_forces(
                 out,
                 result,
@@ -759,6 +812,8 @@ class SolverNode(NodeBase, LifecycleNode):
                 stamp_ns=now_ns,
                 command_stamp=command_stamp,
                 solve_time=dt,
+                grasp=grasp,
+                capacity=cap,
             )
             if msg is out:
                 return msg, result
@@ -786,6 +841,20 @@ class SolverNode(NodeBase, LifecycleNode):
     def _count_solver_error(self) -> None:
         self._solver_errors += 1
         self._window.errors += 1
+
+    def _capacity(self, grasp, wrench, result):
+        """The capacity of ``grasp`` along ``wrench`` (None if it could not be computed:
+        logged, throttled; the forces are still published)."""
+        exact = result.method in ("optimal", "clarabel")  # the cones of who answered
+        try:
+            return conv.wrench_capacity(
+                grasp, wrench, result, cone_shift=self._values["exact.cone_shift"] if exact else 0.0
+            )
+        except Exception as exc:  # noqa: BLE001 -- the forces do not depend on it
+            self.get_logger().warning(
+                f"capacity not computed: {exc!r}", throttle_duration_sec=THROTTLE_S
+            )
+            return None
 
     def _current_output(self, now_ns: int | None = None) -> ContactForces:
         """The message for this instant: cached, freshly solved, or a status."""
@@ -970,7 +1039,11 @@ class SolverNode(NodeBase, LifecycleNode):
     @guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
         try:
-            grasp = conv.geometry_to_grasp(msg, max_contacts=self._values["max_contacts"])
+            grasp = conv.geometry_to_grasp(
+                msg,
+                max_contacts=self._values["max_contacts"],
+                received_ns=self._ros_clock.now().nanoseconds,
+            )
             if not msg.header.frame_id:
                 raise conv.ConversionError(
                     "geometry.header.frame_id",
@@ -1038,6 +1111,7 @@ class SolverNode(NodeBase, LifecycleNode):
             stamp=self.get_clock().now().to_msg(),
             force_scale=self._values["marker_force_scale"],
             previous_count=self._marker_count,
+            torques=None if result is None else result.torques,
         )
         self._marker_count = self._grasp.m
         self._marker_pub.publish(markers)
@@ -1061,13 +1135,15 @@ class SolverNode(NodeBase, LifecycleNode):
         invalid = ContactForces.STATUS_INVALID_INPUT
         try:
             method = self._request_method(request)
-            grasp, frame = self._request_grasp(request)
+            grasp, frame = self._request_grasp(request, now_ns)
             q = conv.wrench_to_array(request.wrench)
         except _Refused as exc:
             return self._refuse(request, response, exc.status, exc.reason, now_ns)
         except conv.ConversionError as exc:
             return self._refuse(request, response, invalid, str(exc), now_ns)
-        msg, _ = self._solve(grasp, frame, q, method, None, now_ns, response.result)
+        msg, _ = self._solve(
+            grasp, frame, q, method, None, now_ns, response.result, request.report_capacity
+        )
         response.result = msg
         response.success = msg.status == ContactForces.STATUS_CONVERGED
         response.message = msg.message
@@ -1091,7 +1167,7 @@ class SolverNode(NodeBase, LifecycleNode):
             )
         return method
 
-    def _request_grasp(self, request) -> tuple:
+    def _request_grasp(self, request, now_ns: int) -> tuple:
         """``(grasp, frame_id)`` of a request: its geometry, or the current one when it
         has no contacts.  ConversionError for a bad geometry, _Refused for one without a
         frame or for no geometry at all."""
@@ -1101,7 +1177,9 @@ class SolverNode(NodeBase, LifecycleNode):
                     ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current"
                 )
             return self._grasp, self._frame_id
-        grasp = conv.geometry_to_grasp(request.geometry, max_contacts=self._values["max_contacts"])
+        grasp = conv.geometry_to_grasp(
+            request.geometry, max_contacts=self._values["max_contacts"], received_ns=now_ns
+        )
         if not request.geometry.header.frame_id:  # as the topic: a geometry names its frame
             raise _Refused(
                 ContactForces.STATUS_INVALID_INPUT,

@@ -199,3 +199,47 @@ def test_bench_many_prints_its_table_and_floors():
     verdicts = _floor_verdicts(text)
     for name in BENCH_MANY_FLOORS:
         assert any(key.startswith(name) for key in verdicts), (name, verdicts)
+
+
+def test_bench_capacity_prints_its_table_and_floor():
+    out = _run("bench_capacity.py", "--instances", "3")
+    text = out.stdout
+    assert "Clarabel/seen" in text and "kernel share" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s*\d+ \|", line)]
+    assert [int(r.split("|")[0]) for r in rows] == [3, 4, 6, 8], text
+    assert all(r.strip().endswith("3/3") for r in rows), text  # every capacity agrees
+    floor = "median wrench_capacity >= 5x faster than Clarabel direct at every m"
+    assert floor in _floor_verdicts(text), text
+
+
+def test_bench_model_prints_its_table_and_floors():
+    out = _run("bench_model.py", "--count", "3", "--repeats", "1", timeout=600)
+    text = out.stdout
+    assert "optimal" in text and "clar raw" in text and "agree" in text, text
+    rows = [line for line in text.splitlines() if re.match(r"^\s*\d+\s+3\s", line)]
+    assert [int(r.split()[0]) for r in rows] == list(range(2, 11)), text
+    verdicts = _floor_verdicts(text)
+    for name in (
+        "agreement with Clarabel",
+        "W F = Q",
+        "every cone",
+        "every infeasible",
+        "optimal median with the model",
+        "optimal >= 5x faster",
+    ):
+        assert any(key.startswith(name) for key in verdicts), (name, verdicts)
+
+
+@pytest.mark.timeout(300)
+def test_bench_solver_prints_its_table():
+    text = _run("bench_solver.py", "--rounds", "1").stdout
+    rows = [
+        line
+        for line in text.splitlines()
+        if line.count("|") == 4 and line.split("|")[0].strip() in ("flrs", "auto", "optimal")
+    ]
+    assert len(rows) == 9, text
+    for line in rows:
+        # solve() med/p99, Solver.solve med/p99, ratio
+        assert len(NUMBER.findall(line.split("|", 2)[2])) == 5, line
+    assert list(_floor_verdicts(text)) == ["Solver.solve median <= 1.05 x solve() at every row"]
