@@ -254,7 +254,13 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     """Commands keep flowing (up to IN_FLIGHT unanswered) while a new geometry arrives:
     every answer is valid for the geometry it reports, no answer for the old geometry
     comes after one for the new, and the stream switches with the answers."""
-    h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=200.0)
+    # The stream well below the executor's rate under load: the probe shares the node's
+    # executor and takes one message per round, while a late stream tick publishes up to
+    # MAX_CATCH_UP + 1.  At 200 Hz, once a round took more than 5 ms (load 7: ~100
+    # rounds/s), every tick published two or more and the probe's queue grew without
+    # bound (6,400 messages behind after 80 s, main and this branch alike), so answers
+    # arrived after WAIT_S.  The answers themselves are one per command either way.
+    h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=20.0)
     probe, node = h.probe, h.node
     qs = _random_wrenches(3000, seed=7, scale=0.5)
     sent = []
