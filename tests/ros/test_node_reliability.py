@@ -254,13 +254,14 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     """Commands keep flowing (up to IN_FLIGHT unanswered) while a new geometry arrives:
     every answer is valid for the geometry it reports, no answer for the old geometry
     comes after one for the new, and the stream switches with the answers."""
-    # The stream well below the executor's rate under load: the probe shares the node's
+    # The stream far below the executor's rate under load.  The probe shares the node's
     # executor and takes one message per round, while a late stream tick publishes up to
-    # MAX_CATCH_UP + 1.  At 200 Hz, once a round took more than 5 ms (load 7: ~100
-    # rounds/s), every tick published two or more and the probe's queue grew without
-    # bound (6,400 messages behind after 80 s, main and this branch alike), so answers
-    # arrived after WAIT_S.  The answers themselves are one per command either way.
-    h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=20.0)
+    # MAX_CATCH_UP + 1: at 200 Hz, once the rounds fell below 200/s (load 11-12 here: 30
+    # to 40 rounds/s), the probe's queue grew without bound (4,500 to 6,400 messages
+    # behind, on main and on this branch alike) and answers came after WAIT_S.  At 5 Hz
+    # it stayed empty at the same load.  The answers are one per command either way, and
+    # the stream still publishes between them (checked below and in phase 3).
+    h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=5.0)
     probe, node = h.probe, h.node
     qs = _random_wrenches(3000, seed=7, scale=0.5)
     sent = []
