@@ -259,9 +259,10 @@ def test_geometry_change_mid_stream_is_never_mixed(solver_harness):
     # MAX_CATCH_UP + 1: at 200 Hz, with the rounds below 200/s (load 10-14 here), the
     # probe's queue grew without bound (1,800 to 6,400 messages behind after 100 s, on
     # main and on ros-base alike: 0 of 5 passed each) and answers came after WAIT_S.  At
-    # 5 Hz it stayed within 3 messages at the same load (all runs passed).  The answers
-    # are one per command either way; the stream still publishes between them (checked
-    # below and in phase 3).
+    # 5 Hz it stayed within 46 messages at the same load (9 of 12 passed; the 3 failures,
+    # at load 11-14, ran out of a phase's WAIT_S with the node starved of CPU).  The
+    # answers are one per command either way; the stream still publishes between them
+    # (checked below and in phase 3).
     h = solver_harness(answer_every_command=True, command_timeout=0.0, publish_rate=5.0)
     probe, node = h.probe, h.node
     qs = _random_wrenches(3000, seed=7, scale=0.5)
