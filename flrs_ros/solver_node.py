@@ -34,32 +34,40 @@ escapes a callback.
 
 from __future__ import annotations
 
-import functools
+import inspect
 import math
-import sys
 import time
+from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from flrs_interfaces.msg import ContactForces, ContactGeometry
 from flrs_interfaces.srv import SolveGrasp
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from visualization_msgs.msg import MarkerArray
 
 import flrs_core
-from flrs_core.solver import nearby  # the warm-start rule of Solver.update
+from flrs_core import exact
+from flrs_core.api import FLRS_OPTIONS
 
 from . import conversions as conv
-from . import qos
-from .params import describe, packaged_defaults
-from .spin import exit_now, prepare_kernels, spin_until_stopped
+from . import diagnostics, qos
+from .node_base import (
+    NodeBase,
+    Param,
+    declare_parameters,
+    defaults,
+    guarded,
+    plain,
+    quiet_pub,
+    quiet_sub,
+    run,
+)
+from .spin import exit_now, prepare_kernels
 
 __all__ = [
     "SolverNode",
@@ -93,175 +101,197 @@ THROTTLE_S = 1.0
 #: far below the 1.7e9 s between the two epochs.
 CLOCK_EPOCH_GAP = 86400.0
 #: Kinds of rejected input; each has its own warning throttle and last reason.
-REJECT_KINDS = ("wrench", "geometry", "request", "parameter")
+REJECT_KINDS = diagnostics.REJECT_KINDS
 
 # The seed's three-contact unit sphere (used if config/solver_node.yaml is not found);
 # positions only, since building a Grasp at import would run a compiled check.
 _SEED_POSITIONS = flrs_core.sphere_positions(*zip(*flrs_core.SEED_SPHERE_ANGLES[:3]))
 _CONVERGED = flrs_core.Status.CONVERGED
 
-#: Built-in defaults; config/solver_node.yaml overrides them, the command line overrides
-#: both.
-DEFAULTS = {
-    "method": "auto",
-    "flrs.convergence_offset": 0.05,
-    "flrs.stability_offset": 0.0,
-    "flrs.max_iterations": 30,
-    "flrs.extrapolate": True,
-    "flrs.weighting": "fuzzy",
-    "flrs.analytic_exponent": 1,
-    "exact.cone_shift": 0.0,
-    "exact.weights": [0.0],
-    "exact.warm_start": True,
-    "exact.max_iterations": 50,
-    "publish_rate": 100.0,
-    "marker_rate": 10.0,
-    "diagnostics_rate": 1.0,
-    "command_timeout": 0.5,
-    "clock_tolerance": 0.1,
-    "answer_every_command": True,
-    "command_queue_depth": 100,
-    "max_contacts": 64,
-    "marker_force_scale": 0.25,
-    "geometry.frame_id": "object",
-    "geometry.positions": [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
-    "geometry.normals": [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
-    "geometry.friction": [0.4],
-    "geometry.engagement": [1.0, 1.0, 1.0],
-    "geometry.bidirectional": [False, False, False],
-    "autostart": True,
-}
+_OPTIMAL_DEFAULTS = inspect.signature(exact.solve_optimal).parameters
 
-_DESCRIPTORS = {
-    "method": describe(
+
+def _flrs(name: str, description: str, **kw) -> Param:
+    """An FLRS option as ``flrs.<name>``, its default flrs_core's (``FLRS_OPTIONS``)."""
+    return Param(f"flrs.{name}", FLRS_OPTIONS[name], description, **kw)
+
+
+def _optimal(name: str, description: str, **kw) -> Param:
+    """An exact-solver option as ``exact.<name>``, its default ``solve_optimal``'s."""
+    return Param(f"exact.{name}", _OPTIMAL_DEFAULTS[name].default, description, **kw)
+
+
+#: The node's parameters.  Solver option defaults are flrs_core's; config/solver_node.yaml
+#: overrides the defaults, the command line overrides both (tests/ros/test_solver_node.py
+#: checks that the file agrees with this table).
+PARAMETERS = (
+    Param(
+        "method",
+        "auto",
         "Solver: "
-        + ", ".join(getattr(flrs_core, "METHODS", ()))
-        + " ('auto': FLRS, then an exact solver if FLRS does not converge)"
+        + ", ".join(flrs_core.METHODS)
+        + " ('auto': FLRS, then an exact solver if FLRS does not converge)",
     ),
-    "flrs.convergence_offset": describe(
-        "FLRS convergence cone offset dX [N] (seed default 0.05)", floating=(0.0, 1.0e6)
+    _flrs(
+        "convergence_offset",
+        "FLRS convergence cone offset dX [N] (seed default 0.05)",
+        range=(0.0, 1.0e6),
     ),
-    "flrs.stability_offset": describe(
-        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)", floating=(0.0, 1.0e6)
+    _flrs(
+        "stability_offset",
+        "FLRS contact-stability cone offset f_c [N] (seed default 0.0)",
+        range=(0.0, 1.0e6),
     ),
-    "flrs.max_iterations": describe(
-        "FLRS internal-force updates before giving up", integer=(0, 100000)
+    _flrs("max_iterations", "FLRS internal-force updates before giving up", range=(0, 100000)),
+    _flrs("extrapolate", "FLRS: extrapolate the internal-force update"),
+    _flrs(
+        "weighting",
+        "FLRS pair weighting: fuzzy or analytic",
+        constraints="one of: fuzzy, analytic",
     ),
-    "flrs.extrapolate": describe("FLRS: extrapolate the internal-force update"),
-    "flrs.weighting": describe(
-        "FLRS pair weighting: fuzzy or analytic", constraints="one of: fuzzy, analytic"
+    _flrs(
+        "analytic_exponent",
+        "FLRS analytic weighting exponent (odd)",
+        range=(1, 51),
+        constraints="odd",
     ),
-    "flrs.analytic_exponent": describe(
-        "FLRS analytic weighting exponent (odd)", integer=(1, 51), constraints="odd"
+    _optimal(
+        "cone_shift",
+        "Exact solvers: inward cone apex shift c [N] (a safety margin)",
+        range=(0.0, 1.0e6),
     ),
-    "exact.cone_shift": describe(
-        "Exact solvers: inward cone apex shift c [N] (a safety margin)", floating=(0.0, 1.0e6)
-    ),
-    "exact.weights": describe(
+    Param(
+        "exact.weights",
+        [0.0],
         "Exact solvers: per-contact weights of the force norm; [0.0] = solver default",
         constraints="[0.0] (default) or one positive value per contact",
     ),
-    "exact.warm_start": describe(
-        "optimal: warm-start each solve from the previous solution's dual multiplier"
+    Param(
+        "exact.warm_start",
+        True,
+        "optimal: warm-start each solve from the previous solution's dual multiplier",
     ),
-    "exact.max_iterations": describe("optimal: Newton iteration cap", integer=(1, 10000)),
-    "publish_rate": describe(
-        "contact_forces publish rate [Hz]", read_only=True, floating=(0.1, 10000.0)
+    _optimal("max_iterations", "optimal: Newton iteration cap", range=(1, 10000)),
+    Param(
+        "publish_rate",
+        100.0,
+        "contact_forces publish rate [Hz]",
+        range=(0.1, 10000.0),
+        read_only=True,
     ),
-    "marker_rate": describe(
-        "Maximum contact_markers rate [Hz]", read_only=True, floating=(0.1, 100.0)
+    Param(
+        "marker_rate",
+        10.0,
+        "Maximum contact_markers rate [Hz]",
+        range=(0.1, 100.0),
+        read_only=True,
     ),
-    "diagnostics_rate": describe("/diagnostics rate [Hz]", read_only=True, floating=(0.1, 100.0)),
-    "command_timeout": describe(
+    Param("diagnostics_rate", 1.0, "/diagnostics rate [Hz]", range=(0.1, 100.0), read_only=True),
+    Param(
+        "command_timeout",
+        0.5,
         "A command older than this [s] by its header.stamp (a zero stamp: since it was "
         "received) is answered with STATUS_STALE_COMMAND; 0 = never",
-        floating=(0.0, 3600.0),
+        range=(0.0, 3600.0),
     ),
-    "clock_tolerance": describe(
+    Param(
+        "clock_tolerance",
+        0.1,
         "A command stamped more than this [s] ahead of the node's clock (clocks that "
         "disagree) is timed from its receipt instead, and the diagnostics say so",
-        floating=(0.0, 3600.0),
+        range=(0.0, 3600.0),
     ),
-    "answer_every_command": describe(
-        "Also answer every wrench command as it arrives, so none is superseded unanswered"
+    Param(
+        "answer_every_command",
+        True,
+        "Also answer every wrench command as it arrives, so none is superseded unanswered",
     ),
-    "command_queue_depth": describe(
+    Param(
+        "command_queue_depth",
+        100,
         "Depth of the reliable wrench subscription queue (commands waiting to be taken)",
+        range=(1, 10000),
         read_only=True,
-        integer=(1, 10000),
     ),
-    "max_contacts": describe("Geometries with more contacts are rejected", integer=(2, 100000)),
-    "marker_force_scale": describe(
-        "Arrow length per newton in contact_markers [m/N]", floating=(0.0, 1000.0)
+    Param("max_contacts", 64, "Geometries with more contacts are rejected", range=(2, 100000)),
+    Param(
+        "marker_force_scale",
+        0.25,
+        "Arrow length per newton in contact_markers [m/N]",
+        range=(0.0, 1000.0),
     ),
-    "geometry.frame_id": describe("Object frame of the default geometry"),
-    "geometry.positions": describe("Default geometry: contact points, flat x0 y0 z0 x1 ... [m]"),
-    "geometry.normals": describe("Default geometry: inward normals, flat, same order"),
-    "geometry.friction": describe(
-        "Default geometry: friction mu > 0, one value or one per contact"
+    Param("geometry.frame_id", "object", "Object frame of the default geometry"),
+    Param(
+        "geometry.positions",
+        [float(x) for x in np.round(_SEED_POSITIONS, 12).ravel()],
+        "Default geometry: contact points, flat x0 y0 z0 x1 ... [m]",
     ),
-    "geometry.engagement": describe("Default geometry: engagement in [0, 1] per contact"),
-    "geometry.bidirectional": describe("Default geometry: bi-directional flag per contact"),
-    "autostart": describe(
+    Param(
+        "geometry.normals",
+        [float(x) + 0.0 for x in np.round(-_SEED_POSITIONS, 12).ravel()],
+        "Default geometry: inward normals, flat, same order",
+    ),
+    Param(
+        "geometry.friction",
+        [0.4],
+        "Default geometry: friction mu > 0, one value or one per contact",
+    ),
+    Param(
+        "geometry.engagement",
+        [1.0, 1.0, 1.0],
+        "Default geometry: engagement in [0, 1] per contact",
+    ),
+    Param(
+        "geometry.bidirectional",
+        [False, False, False],
+        "Default geometry: bi-directional flag per contact",
+    ),
+    Param(
+        "autostart",
+        True,
         "Configure and activate at start (an unmanaged node, as `ros2 run` starts it); "
         "false = wait in 'unconfigured' for a lifecycle manager",
         read_only=True,
     ),
-}
-
-#: The contact model (issue 14; Contact.msg says what each number means): the default
-#: geometry's per-contact lists (one value = every contact; max_normal_force 0 = no
-#: ceiling), and the capacity report.
-_MODEL_PARAMETERS = {
-    "report_capacity": (
+    Param(
+        "report_capacity",
         False,
-        describe(
-            "Compute ContactForces.capacity (the largest multiple of the command the grasp "
-            "can hold) for every solve; costs about one more solve. false: capacity is "
-            "CAPACITY_NOT_COMPUTED (-1)"
-        ),
+        "Compute ContactForces.capacity (the largest multiple of the command the grasp "
+        "can hold) for every solve; costs about one more solve. false: capacity is "
+        "CAPACITY_NOT_COMPUTED (-1)",
     ),
-    "geometry.names": (
+    # The contact model (issue 14; Contact.msg says what each number means): the default
+    # geometry's per-contact lists (one value = every contact).
+    Param(
+        "geometry.names",
         [""],
-        describe(
-            "Default geometry: contact names, one per contact ('' = unnamed); [''] = all unnamed",
-            constraints="[''] or one name per contact, non-empty names unique",
-        ),
+        "Default geometry: contact names, one per contact ('' = unnamed); [''] = all unnamed",
+        constraints="[''] or one name per contact, non-empty names unique",
     ),
-    "geometry.min_normal_force": (
+    Param(
+        "geometry.min_normal_force",
         [0.0],
-        describe(
-            "Default geometry: smallest normal force [N] per contact (or one for every "
-            "contact), >= 0; 0 on bidirectional contacts",
-            constraints="one value or one per contact, each >= 0",
-        ),
+        "Default geometry: smallest normal force [N] per contact (or one for every "
+        "contact), >= 0; 0 on bidirectional contacts",
+        constraints="one value or one per contact, each >= 0",
     ),
-    "geometry.max_normal_force": (
+    Param(
+        "geometry.max_normal_force",
         [0.0],
-        describe(
-            "Default geometry: largest normal force [N] per contact (or one for every "
-            "contact); 0 = no ceiling (+inf is accepted too)",
-            constraints="one value or one per contact, each 0 (no ceiling) or >= the minimum",
-        ),
+        "Default geometry: largest normal force [N] per contact (or one for every "
+        "contact); 0 = no ceiling (+inf is accepted too)",
+        constraints="one value or one per contact, each 0 (no ceiling) or >= the minimum",
     ),
-    "geometry.torsional_friction": (
+    Param(
+        "geometry.torsional_friction",
         [0.0],
-        describe(
-            "Default geometry: soft-finger coefficient gamma [m] per contact (or one for "
-            "every contact), |tau| <= gamma f_n; 0 = point contact",
-            constraints="one value or one per contact, each >= 0; 0 on bidirectional contacts",
-        ),
+        "Default geometry: soft-finger coefficient gamma [m] per contact (or one for "
+        "every contact), |tau| <= gamma f_n; 0 = point contact",
+        constraints="one value or one per contact, each >= 0; 0 on bidirectional contacts",
     ),
-}
-DEFAULTS.update({name: default for name, (default, _) in _MODEL_PARAMETERS.items()})
-_DESCRIPTORS.update({name: d for name, (_, d) in _MODEL_PARAMETERS.items()})
-
-#: flrs_core's FLRS option defaults (options equal to them are not passed per call).
-_FLRS_DEFAULTS = dict(
-    getattr(flrs_core, "FLRS_OPTIONS", None)
-    or getattr(getattr(flrs_core, "api", None), "FLRS_OPTIONS", {})
 )
-_NO_DEFAULT = object()
+#: Built-in defaults by name (the table's).
+DEFAULTS = defaults(PARAMETERS)
 
 _GEOMETRY_KEYS = (
     "geometry.positions",
@@ -275,37 +305,6 @@ _GEOMETRY_KEYS = (
     "geometry.max_normal_force",
     "geometry.torsional_friction",
 )
-
-
-def _plain(value):
-    """Parameter value as plain Python (array.array and tuples become lists)."""
-    if value is None:
-        return []
-    if isinstance(value, (str, bool, int, float)):
-        return value
-    return list(value)
-
-
-def _guarded(kind: str):
-    """Wrap a callback so that no exception escapes into the executor; count it."""
-
-    def decorate(fn):
-        @functools.wraps(fn)
-        def wrapper(self, *args):
-            try:
-                return fn(self, *args)
-            except Exception as exc:  # noqa: BLE001 -- a callback must never raise
-                if not self.context.ok():
-                    return None  # shutting down (SIGINT/SIGTERM): publishing may fail
-                self._callback_errors += 1
-                self.get_logger().error(
-                    f"{kind} callback failed: {exc!r}", throttle_duration_sec=THROTTLE_S
-                )
-                return None
-
-        return wrapper
-
-    return decorate
 
 
 def _qos_overrides() -> QoSOverridingOptions:
@@ -322,123 +321,90 @@ def _qos_overrides() -> QoSOverridingOptions:
     )
 
 
-def _quiet_pub() -> PublisherEventCallbacks:
-    """No QoS event handlers.  rclpy's default handlers (a warning on incompatible QoS or
-    type) are waitables that its Python executor visits on every wake-up: measured in one
-    process, they added about 40 % to the CPU time of a command round trip.  The
-    diagnostics report unmatched peers instead (``_unmatched``)."""
-    return PublisherEventCallbacks(use_default_callbacks=False)
+class _Refused(Exception):
+    """A solve request answered with ``status`` and ``reason`` instead of a solve."""
+
+    def __init__(self, status: int, reason: str):
+        super().__init__(reason)
+        self.status, self.reason = status, reason
 
 
-def _quiet_sub() -> SubscriptionEventCallbacks:
-    """See :func:`_quiet_pub`."""
-    return SubscriptionEventCallbacks(use_default_callbacks=False)
-
-
+@dataclass(slots=True, eq=False)
 class _Command:
     """The latest wrench command.  ``origin_ns`` is the instant its age counts from (its
     header.stamp, or its receipt for a zero or future stamp); ``rejected`` is the reason
     it was refused, or "" (a rejected command is still the latest: it ends the validity
     of the one before)."""
 
-    __slots__ = ("wrench", "stamp", "frame_id", "received_ns", "origin_ns", "rejected")
-
-    def __init__(self, wrench, stamp, frame_id, received_ns, origin_ns, rejected=""):
-        self.wrench = wrench
-        self.stamp = stamp
-        self.frame_id = frame_id
-        self.received_ns = received_ns
-        self.origin_ns = origin_ns
-        self.rejected = rejected
+    wrench: np.ndarray | None
+    stamp: object
+    frame_id: str
+    received_ns: int
+    origin_ns: int
+    rejected: str = ""
 
 
-class _Window:
-    """Solver statistics between two diagnostics reports."""
-
-    __slots__ = (
-        "solves",
-        "converged",
-        "iterations_sum",
-        "iterations_max",
-        "time_sum",
-        "time_max",
-        "fallbacks",
-        "rejected",
-        "errors",
-    )
-
-    def __init__(self):
-        self.solves = self.converged = self.iterations_sum = self.iterations_max = 0
-        self.time_sum = self.time_max = 0.0
-        self.fallbacks = self.rejected = self.errors = 0
-
-
-class SolverNode(LifecycleNode):
+class SolverNode(NodeBase, LifecycleNode):
     """Contact-force solver node (see the module docstring)."""
-
-    def create_publisher(self, *args, **kwargs):
-        """``Node.create_publisher`` without QoS event handlers unless given (this also
-        covers the ``/parameter_events`` publisher that ``Node.__init__`` makes)."""
-        kwargs.setdefault("event_callbacks", _quiet_pub())
-        return super().create_publisher(*args, **kwargs)
 
     def __init__(self, node_name: str = "solver_node", **kwargs):
         super().__init__(node_name, **kwargs)
-        self._callback_errors = 0
-        self._solver_errors = 0
-        #: Wrench commands taken, in any state (valid or rejected): shows from outside
-        #: that a command arrived at an inactive node, which answers nothing.
-        self._commands_received = 0
-        self._rejected = {kind: 0 for kind in REJECT_KINDS}
-        #: The last reason per kind of rejected input, and when it was last logged
-        #: (per kind: a bad geometry right after a bad wrench is still warned about).
-        self._last_reason = {kind: "" for kind in REJECT_KINDS}
-        self._warned_at = {kind: -math.inf for kind in REJECT_KINDS}
-        self._unwarned = {kind: 0 for kind in REJECT_KINDS}
-        self._clock_notes = {"zero_stamp": 0, "future_stamp": 0, "past_stamp": 0}
-        self._last_clock_note = ""
-        self._solves = 0
-        self._fallbacks = 0
-        self._window = _Window()
+        self._init_counters()
         self._active = False
         self._configured = False
         self._transition_error = ""
         self._entities = []
         self._timers = []
         self._reset_state()
-
-        defaults = dict(DEFAULTS)
-        defaults.update(
-            {k: v for k, v in packaged_defaults("solver_node").items() if k in DEFAULTS}
-        )
-        for name, value in defaults.items():
-            self.declare_parameter(name, value, _DESCRIPTORS[name])
         # Parameters are declared (and can be set) in every lifecycle state; they are
         # checked and put to use by on_configure.
-        self._values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+        self._values = declare_parameters(self, PARAMETERS, "solver_node")
         self._answer_every = bool(self._values["answer_every_command"])
         self._ros_clock = self.get_clock()  # the same object every call; now() per callback
-
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
-
         if self._values["autostart"]:
-            # What `ros2 run flrs_ros solver_node` always did: configure and activate now.
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise ValueError(self._transition_error or "configure failed")
-            if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                raise RuntimeError(self._transition_error or "activate failed")
+            self._autostart()
         else:
             self.get_logger().info(
                 "unconfigured; waiting for a lifecycle manager "
                 "(change_state: configure, then activate)"
             )
 
+    def _init_counters(self) -> None:
+        """The counters the diagnostics report; they run across lifecycle transitions."""
+        self.callback_errors = 0
+        self._solver_errors = 0
+        #: Wrench commands taken, in any state (valid or rejected): shows from outside
+        #: that a command arrived at an inactive node, which answers nothing.
+        self._commands_received = 0
+        self._rejected = dict.fromkeys(REJECT_KINDS, 0)
+        #: The last reason per kind of rejected input, and when it was last logged
+        #: (per kind: a bad geometry right after a bad wrench is still warned about).
+        self._last_reason = dict.fromkeys(REJECT_KINDS, "")
+        self._warned_at = dict.fromkeys(REJECT_KINDS, -math.inf)
+        self._unwarned = dict.fromkeys(REJECT_KINDS, 0)
+        self._clock_notes = {"zero_stamp": 0, "future_stamp": 0, "past_stamp": 0}
+        self._last_clock_note = ""
+        self._solves = 0
+        self._fallbacks = 0
+        self._window = diagnostics.Window()
+
+    def _autostart(self) -> None:
+        """What `ros2 run flrs_ros solver_node` always did: configure and activate now
+        (a failed configure raises ValueError, a failed activate RuntimeError)."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            raise ValueError(self._transition_error or "configure failed")
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            raise RuntimeError(self._transition_error or "activate failed")
+
     def _reset_state(self) -> None:
         """The solver's state as before on_configure (also after cleanup)."""
         self._stream_msg = ContactForces()  # reused by the stream (see conv.fill_forces)
         self._options = {}
-        self._kwargs = {}
+        #: One flrs_core.Solver per method for the current geometry (made on first use;
+        #: each holds its own warm start).
+        self._solvers = {}
         self._grasp = None
         self._frame_id = ""
         self._geometry_ns = None
@@ -447,7 +413,6 @@ class SolverNode(LifecycleNode):
         #: in use (the topic is latched: a controller would not resend it).
         self._geometry_from_topic = False
         self._pending_grasp = None
-        self._warm_dual = {}
         self._command = None
         self._dirty = True
         self._output = None
@@ -475,7 +440,7 @@ class SolverNode(LifecycleNode):
         timers.  Publishers stay disabled until on_activate."""
         t0 = time.perf_counter()
         try:
-            values = {name: _plain(self.get_parameter(name).value) for name in DEFAULTS}
+            values = {name: plain(self.get_parameter(name).value) for name in DEFAULTS}
             self._reset_state()
             reason = self._check_values(values)
             if reason:
@@ -500,39 +465,27 @@ class SolverNode(LifecycleNode):
         return super().on_configure(state)
 
     def _create_entities(self, values: dict) -> None:
-        # No QoS event handlers on these (see _quiet_pub): the diagnostics report peers
+        # No QoS event handlers on these (see node_base.quiet_pub): the diagnostics report peers
         # whose QoS or type does not match instead.  contact_forces and contact_markers
         # are lifecycle publishers: they publish only while the node is active.
         self._forces_pub = self.create_lifecycle_publisher(
             ContactForces,
             "contact_forces",
             FORCES_QOS,
-            event_callbacks=_quiet_pub(),
+            event_callbacks=quiet_pub(),
             qos_overriding_options=_qos_overrides(),
         )
         self._marker_pub = self.create_lifecycle_publisher(
-            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=_quiet_pub()
+            MarkerArray, "contact_markers", MARKER_QOS, event_callbacks=quiet_pub()
         )
         # Diagnostics also report an inactive node.
         self._diag_pub = self.create_publisher(
-            DiagnosticArray, "/diagnostics", 10, event_callbacks=_quiet_pub()
+            DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_pub()
         )
         wrench_qos = qos.with_depth(WRENCH_QOS, values["command_queue_depth"])
-        self._wrench_sub = self.create_subscription(
-            WrenchStamped,
-            "wrench",
-            self._on_wrench,
-            wrench_qos,
-            event_callbacks=_quiet_sub(),
-            qos_overriding_options=_qos_overrides(),
-        )
-        self._geometry_sub = self.create_subscription(
-            ContactGeometry,
-            "contact_geometry",
-            self._on_geometry,
-            GEOMETRY_QOS,
-            event_callbacks=_quiet_sub(),
-            qos_overriding_options=_qos_overrides(),
+        self._wrench_sub = self._subscription(WrenchStamped, "wrench", self._on_wrench, wrench_qos)
+        self._geometry_sub = self._subscription(
+            ContactGeometry, "contact_geometry", self._on_geometry, GEOMETRY_QOS
         )
         self._solve_srv = self.create_service(
             SolveGrasp, "solve", self._on_solve, qos_profile=SERVICE_QOS
@@ -552,6 +505,17 @@ class SolverNode(LifecycleNode):
         self._marker_timer.cancel()
         self._diag_timer = self.create_timer(1.0 / values["diagnostics_rate"], self._on_diagnostics)
         self._timers = [self._publish_timer, self._marker_timer, self._diag_timer]
+
+    def _subscription(self, msg_type, topic: str, callback, qos_profile):
+        """A subscription without QoS event handlers, its QoS overridable at start."""
+        return self.create_subscription(
+            msg_type,
+            topic,
+            callback,
+            qos_profile,
+            event_callbacks=quiet_sub(),
+            qos_overriding_options=_qos_overrides(),
+        )
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Enable the publishers and start the stream: the latest command (one taken
@@ -641,7 +605,7 @@ class SolverNode(LifecycleNode):
 
     def _check_values(self, values: dict) -> str:
         """Reason why a full set of parameter values is invalid, or ``""``."""
-        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
+        methods = flrs_core.METHODS
         if values["method"] not in methods:
             return f"method '{values['method']}' is not one of {', '.join(methods)}"
         if values["flrs.analytic_exponent"] % 2 != 1:
@@ -687,24 +651,13 @@ class SolverNode(LifecycleNode):
 
     @staticmethod
     def _solver_options(values: dict) -> dict:
-        """flrs_core.solve keyword arguments per method family.
-
-        FLRS options equal to flrs_core's defaults are left out: a call without options
-        takes flrs_core's pre-packed defaults instead of looking the options up per call.
-        """
-        flrs = {}
-        for name in (
-            "convergence_offset",
-            "stability_offset",
-            "max_iterations",
-            "extrapolate",
-            "weighting",
-            "analytic_exponent",
-        ):
-            value = values[f"flrs.{name}"]
-            default = _FLRS_DEFAULTS.get(name, _NO_DEFAULT)
-            if type(value) is not type(default) or value != default:
-                flrs[name] = value
+        """The solver options of the parameters, per method family: ``flrs``, ``exact``
+        (both exact solvers), ``optimal`` (its own), ``warm_start``."""
+        flrs = {
+            name.removeprefix("flrs."): value
+            for name, value in values.items()
+            if name.startswith("flrs.")
+        }
         weights = list(values["exact.weights"])
         exact = {"cone_shift": values["exact.cone_shift"]}
         optimal = {"max_iterations": values["exact.max_iterations"]}
@@ -723,7 +676,7 @@ class SolverNode(LifecycleNode):
             for p in parameters:
                 if p.name not in values:
                     continue
-                values[p.name] = _plain(p.value)
+                values[p.name] = plain(p.value)
             reason = self._check_values(values)
             if reason:
                 self._reject("parameter", reason)
@@ -736,17 +689,17 @@ class SolverNode(LifecycleNode):
                 self._pending_grasp = self._grasp_from_values(values)
             return SetParametersResult(successful=True)
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             return SetParametersResult(successful=False, reason=f"could not check: {exc!r}")
 
     def _after_set_parameters(self, parameters) -> None:
         try:
             for p in parameters:
                 if p.name in self._values:
-                    self._values[p.name] = _plain(p.value)
+                    self._values[p.name] = plain(p.value)
             self._options = self._solver_options(self._values)
             self._answer_every = bool(self._values["answer_every_command"])
-            self._kwargs = {}
+            self._solvers = {}  # new options: new Solvers (cold)
             if self._pending_grasp is not None:
                 grasp, frame = self._pending_grasp
                 self._pending_grasp = None
@@ -758,7 +711,7 @@ class SolverNode(LifecycleNode):
                 )
             self._dirty = True
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             self.get_logger().error(f"applying parameters failed: {exc!r}")
 
     # ----------------------------------------------------------------------------------
@@ -777,59 +730,45 @@ class SolverNode(LifecycleNode):
             if method == "flrs" and (self._grasp.has_force_bounds or self._grasp.has_soft_contacts):
                 continue  # FLRS refuses the contact model (issue 14); auto skips it there
             try:
-                flrs_core.solve(
-                    self._grasp, q, method=method, **self._options_for(method, self._grasp)
-                )
+                self._solver(method, self._grasp).solve(q)
             except Exception as exc:  # noqa: BLE001 -- reported, the node still starts
                 self.get_logger().warning(f"warm-up solve with method={method} failed: {exc!r}")
         self._warmup_s = time.perf_counter() - t0
 
-    def _options_for(self, method: str, grasp) -> dict:
-        """Keyword arguments of flrs_core.solve for ``method`` (``auto``: FLRS options plus
-        the exact solver's as ``fallback_options``).
+    def _solver(self, method: str, grasp) -> flrs_core.Solver:
+        """The Solver of ``method``: the one kept for the current grasp (made on first
+        use), a new one for another grasp (a service request's geometry)."""
+        if grasp is not self._grasp:
+            return flrs_core.Solver(grasp, method, **self._method_options(method, grasp.m))
+        solver = self._solvers.get(method)
+        if solver is None:
+            solver = flrs_core.Solver(grasp, method, **self._method_options(method, grasp.m))
+            self._solvers[method] = solver
+        return solver
 
-        Cached per method for the current grasp (the cache is emptied when a parameter or
-        the geometry changes); only a warm start, which changes with every exact solve,
-        makes a fresh dict.
-        """
-        current = grasp is self._grasp
-        kwargs = self._kwargs.get(method) if current else None
-        if kwargs is None:
-            kwargs = self._build_options(method, grasp)
-            if current:
-                self._kwargs[method] = kwargs
-        if (
-            method != "flrs"
-            and method != "clarabel"
-            and self._options["warm_start"]
-            and current
-            and self._warm_dual
-        ):
-            dual = self._warm_dual.get(id(grasp))
-            if dual is not None:
-                if method == "auto":
-                    fallback = dict(kwargs["fallback_options"], warm_start=dual)
-                    return dict(kwargs, fallback_options=fallback)
-                return dict(kwargs, warm_start=dual)
-        return kwargs
-
-    def _build_options(self, method: str, grasp) -> dict:
+    def _method_options(self, method: str, m: int) -> dict:
+        """Options of a Solver of ``method`` for ``m`` contacts (``auto``: the FLRS
+        options, the exact solver's as ``fallback_options``).  ``exact.weights`` for
+        another number of contacts are left out (solver defaults), with a warning."""
+        options = self._options
         if method == "flrs":
-            return self._options["flrs"]
-        exact = dict(self._options["exact"])
+            return dict(options["flrs"])
+        exact = dict(options["exact"])
         w = exact.get("weights")
-        if w is not None and w.shape[0] != grasp.m:
-            exact.pop("weights")  # weights for another number of contacts: defaults
+        if w is not None and w.shape[0] != m:
+            exact.pop("weights")
             self.get_logger().warning(
-                f"exact.weights has {w.shape[0]} values but the grasp {grasp.m} contacts; "
+                f"exact.weights has {w.shape[0]} values but the grasp {m} contacts; "
                 "using default weights",
                 throttle_duration_sec=THROTTLE_S,
             )
         if method == "clarabel":
             return exact
-        exact.update(self._options["optimal"])
+        exact.update(options["optimal"])
+        if not options["warm_start"]:
+            exact["warm_start"] = False  # every solve cold
         if method == "auto":
-            return dict(self._options["flrs"], fallback_options=exact)
+            return dict(options["flrs"], fallback_options=exact)
         return exact
 
     def _solve(
@@ -849,75 +788,59 @@ class SolverNode(LifecycleNode):
         along ``wrench`` (conv.wrench_capacity)."""
         t0 = time.perf_counter()
         try:
-            result = flrs_core.solve(
-                grasp, wrench, method=method, **self._options_for(method, grasp)
-            )
+            result = self._solver(method, grasp).solve(wrench)
         except flrs_core.FLRSInputError as exc:
             self._window.rejected += 1
-            return conv.status_forces(
-                ContactForces.STATUS_INVALID_INPUT,
-                str(exc),
-                stamp=conv.ns_to_time(now_ns),
-                frame_id=frame_id,
-                command_stamp=command_stamp,
-                method=method,
-            ), None
+            status, text = ContactForces.STATUS_INVALID_INPUT, str(exc)
         except Exception as exc:  # noqa: BLE001 -- a solver bug must not stop the node
-            self._solver_errors += 1
-            self._window.errors += 1
+            self._count_solver_error()
             self.get_logger().error(f"solver raised {exc!r}", throttle_duration_sec=THROTTLE_S)
-            return conv.status_forces(
-                ContactForces.STATUS_SOLVER_ERROR,
-                f"solver raised {type(exc).__name__}: {exc}",
-                stamp=conv.ns_to_time(now_ns),
+            status = ContactForces.STATUS_SOLVER_ERROR
+            text = f"solver raised {type(exc).__name__}: {exc}"
+        else:
+            dt = time.perf_counter() - t0
+            self._count(result, dt)
+            if out is None:
+                out = ContactForces()
+            cap = None
+            if capacity or self._values["report_capacity"]:
+                cap = self._capacity(grasp, wrench, result)
+            msg = conv.fill_forces(
+                out,
+                result,
                 frame_id=frame_id,
+                stamp_ns=now_ns,
                 command_stamp=command_stamp,
-                method=method,
-            ), None
-        dt = time.perf_counter() - t0
-        dual = result.dual if hasattr(result, "dual") else None
-        if dual is not None and self._options["warm_start"] and grasp is self._grasp:
-            self._warm_dual = {id(grasp): np.array(dual, dtype=np.float64).reshape(6)}
-        w = self._window
-        iterations = int(result.iterations)
-        w.solves += 1
-        if result.status is _CONVERGED:
-            w.converged += 1
-        w.iterations_sum += iterations
-        if iterations > w.iterations_max:
-            w.iterations_max = iterations
-        w.time_sum += dt
-        if dt > w.time_max:
-            w.time_max = dt
-        self._solves += 1
-        if result.fallbacks:
-            w.fallbacks += int(result.fallbacks)
-            self._fallbacks += int(result.fallbacks)
-        if result.status is flrs_core.Status.FAILED:
-            self._solver_errors += 1
-            w.errors += 1
-        if out is None:
-            out = ContactForces()
-        cap = None
-        if capacity or self._values["report_capacity"]:
-            cap = self._capacity(grasp, wrench, result)
-        msg = conv.fill_forces(
-            out,
-            result,
-            frame_id=frame_id,
-            stamp_ns=now_ns,
-            command_stamp=command_stamp,
-            solve_time=dt,
-            grasp=grasp,
-            capacity=cap,
-        )
-        if msg is not out:  # non-finite forces: withheld, reported as a solver error
+                solve_time=dt,
+                grasp=grasp,
+                capacity=cap,
+            )
+            if msg is out:
+                return msg, result
+            # Non-finite forces: withheld, reported as a solver error.
             if result.status is not flrs_core.Status.FAILED:
-                self._solver_errors += 1
-                w.errors += 1
+                self._count_solver_error()
             self.get_logger().error(msg.message, throttle_duration_sec=THROTTLE_S)
             return msg, None
-        return msg, result
+        stamp = conv.ns_to_time(now_ns)
+        msg = conv.status_forces(
+            status, text, stamp=stamp, frame_id=frame_id, command_stamp=command_stamp, method=method
+        )
+        return msg, None
+
+    def _count(self, result, seconds: float) -> None:
+        """Account for a solve that returned ``result``: the window, the totals (a
+        FAILED result is a solver error)."""
+        fallbacks = int(result.fallbacks)
+        self._window.record(result.status is _CONVERGED, int(result.iterations), seconds, fallbacks)
+        self._solves += 1
+        self._fallbacks += fallbacks
+        if result.status is flrs_core.Status.FAILED:
+            self._count_solver_error()
+
+    def _count_solver_error(self) -> None:
+        self._solver_errors += 1
+        self._window.errors += 1
 
     def _capacity(self, grasp, wrench, result):
         """The capacity of ``grasp`` along ``wrench`` (None if it could not be computed:
@@ -938,75 +861,102 @@ class SolverNode(LifecycleNode):
         if now_ns is None:
             now_ns = self._ros_clock.now().nanoseconds
         cmd = self._command
+        if self._grasp is None or cmd is None:
+            return self._not_yet(now_ns)
+        stale = self._stale(cmd, now_ns)
+        if stale is not None:
+            return stale
+        if self._dirty or self._output is None:
+            self._dirty = False
+            self._output, self._last_result = self._answer(cmd, now_ns)
+            self._marker_dirty = True
+        return self._output
+
+    def _not_yet(self, now_ns: int) -> ContactForces:
+        """NO_GEOMETRY, or NO_COMMAND: nothing to solve yet."""
         if self._grasp is None:
             return conv.status_forces(
                 ContactForces.STATUS_NO_GEOMETRY,
                 "no contact geometry yet",
                 stamp=conv.ns_to_time(now_ns),
             )
-        if cmd is None:
-            return conv.status_forces(
-                ContactForces.STATUS_NO_COMMAND,
-                "no wrench command yet",
+        return conv.status_forces(
+            ContactForces.STATUS_NO_COMMAND,
+            "no wrench command yet",
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=self._frame_id,
+        )
+
+    def _stale(self, cmd: _Command, now_ns: int) -> ContactForces | None:
+        """STALE_COMMAND when ``cmd`` is older than ``command_timeout`` (> 0), else None.
+        The forces of a stale command are dropped (the markers too) and the next command
+        is solved afresh."""
+        timeout = self._values["command_timeout"]
+        if timeout <= 0.0:
+            return None
+        age = (now_ns - cmd.origin_ns) * 1e-9
+        if age <= timeout:
+            return None
+        if self._last_result is not None:
+            self._last_result = None
+            self._marker_dirty = True
+            self._dirty = True
+        since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
+        return conv.status_forces(
+            ContactForces.STATUS_STALE_COMMAND,
+            f"latest command is {age:.3f} s old, {since} (command_timeout {timeout} s)",
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=self._frame_id,
+            command_stamp=cmd.stamp,
+        )
+
+    def _answer(self, cmd: _Command, now_ns: int):
+        """``(message, result or None)`` for the latest command: INVALID_INPUT for a
+        rejected one or one in another frame, else the solve (into the stream's
+        message)."""
+        if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
+            reason = cmd.rejected or (
+                f"command frame '{cmd.frame_id}' differs from geometry frame '{self._frame_id}'"
+            )
+            msg = conv.status_forces(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"command rejected: {reason}",
                 stamp=conv.ns_to_time(now_ns),
                 frame_id=self._frame_id,
+                command_stamp=cmd.stamp,
             )
-        timeout = self._values["command_timeout"]
-        if timeout > 0.0:
-            age = (now_ns - cmd.origin_ns) * 1e-9
-            if age > timeout:
-                if self._last_result is not None:
-                    # markers must not keep showing forces that are no longer commanded
-                    self._last_result = None
-                    self._marker_dirty = True
-                    self._dirty = True  # a fresh command re-solves
-                since = "received" if cmd.origin_ns == cmd.received_ns else "stamped"
-                return conv.status_forces(
-                    ContactForces.STATUS_STALE_COMMAND,
-                    f"latest command is {age:.3f} s old, {since} (command_timeout {timeout} s)",
-                    stamp=conv.ns_to_time(now_ns),
-                    frame_id=self._frame_id,
-                    command_stamp=cmd.stamp,
-                )
-        if self._dirty or self._output is None:
-            self._dirty = False
-            if cmd.rejected or (cmd.frame_id and cmd.frame_id != self._frame_id):
-                reason = cmd.rejected or (
-                    f"command frame '{cmd.frame_id}' differs from geometry frame '{self._frame_id}'"
-                )
-                self._output = conv.status_forces(
-                    ContactForces.STATUS_INVALID_INPUT,
-                    f"command rejected: {reason}",
-                    stamp=conv.ns_to_time(now_ns),
-                    frame_id=self._frame_id,
-                    command_stamp=cmd.stamp,
-                )
-                self._last_result = None
-            else:
-                self._output, self._last_result = self._solve(
-                    self._grasp,
-                    self._frame_id,
-                    cmd.wrench,
-                    self._values["method"],
-                    cmd.stamp,
-                    now_ns,
-                    self._stream_msg,
-                )
-            self._marker_dirty = True
-        return self._output
+            return msg, None
+        return self._solve(
+            self._grasp,
+            self._frame_id,
+            cmd.wrench,
+            self._values["method"],
+            cmd.stamp,
+            now_ns,
+            self._stream_msg,
+        )
 
     def _set_geometry(self, grasp, frame_id: str) -> None:
-        old, dual = self._grasp, None
-        if old is not None and frame_id == self._frame_id and nearby(old, grasp):
-            dual = self._warm_dual.get(id(old))  # contacts that move: keep the warm start
+        old = self._grasp
+        if old is not None and frame_id == self._frame_id and grasp.m == old.m:
+            self._update_solvers(grasp)  # each keeps its warm start if the contacts moved little
+        else:
+            self._solvers = {}
         self._grasp = grasp
         self._frame_id = frame_id
         self._geometry_ns = self.get_clock().now().nanoseconds
-        self._warm_dual = {} if dual is None else {id(grasp): dual}
-        self._kwargs = {}
         self._dirty = True
         self._marker_dirty = True
         self._last_result = None
+
+    def _update_solvers(self, grasp) -> None:
+        """``Solver.update(grasp)`` for each Solver kept (one that refuses the new grasp
+        is dropped: the next solve makes a new one and says why)."""
+        for method, solver in list(self._solvers.items()):
+            try:
+                solver.update(grasp)
+            except flrs_core.FLRSInputError:
+                del self._solvers[method]
 
     def _reject(self, kind: str, reason: str) -> None:
         """Count a rejected input, keep its reason, warn (throttled per kind)."""
@@ -1060,7 +1010,7 @@ class SolverNode(LifecycleNode):
     # Callbacks
     # ----------------------------------------------------------------------------------
 
-    @_guarded("wrench")
+    @guarded("wrench")
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._ros_clock.now().nanoseconds
         self._commands_received += 1
@@ -1086,7 +1036,7 @@ class SolverNode(LifecycleNode):
         if self._answer_every and self._active:
             self._forces_pub.publish(self._current_output(now_ns))
 
-    @_guarded("contact_geometry")
+    @guarded("contact_geometry")
     def _on_geometry(self, msg: ContactGeometry) -> None:
         try:
             grasp = conv.geometry_to_grasp(
@@ -1118,7 +1068,7 @@ class SolverNode(LifecycleNode):
         self._geometry_from_topic = True
         self._set_geometry(grasp, msg.header.frame_id)
 
-    @_guarded("publish timer")
+    @guarded("publish timer")
     def _on_publish(self) -> None:
         """One message per tick, and the ticks a late executor missed.
 
@@ -1145,7 +1095,7 @@ class SolverNode(LifecycleNode):
             self._ticks_made_up += behind - 1
         self._ticks += max(behind, 1)
 
-    @_guarded("marker timer")
+    @guarded("marker timer")
     def _on_markers(self) -> None:
         if not self._active or not self._marker_dirty or self._grasp is None:
             return
@@ -1170,7 +1120,7 @@ class SolverNode(LifecycleNode):
         try:
             return self._serve(request, response)
         except Exception as exc:  # noqa: BLE001
-            self._callback_errors += 1
+            self.callback_errors += 1
             self.get_logger().error(
                 f"solve service failed: {exc!r}", throttle_duration_sec=THROTTLE_S
             )
@@ -1182,54 +1132,15 @@ class SolverNode(LifecycleNode):
 
     def _serve(self, request, response):
         now_ns = self._ros_clock.now().nanoseconds
-        now = conv.ns_to_time(now_ns)
-
-        def refuse(status, reason):
-            self._reject("request", reason)
-            response.result = conv.status_forces(
-                status, reason, stamp=now, frame_id=request.geometry.header.frame_id
-            )
-            response.success = False
-            response.message = reason
-            return response
-
-        if not self._active:
-            # Refused, not "unset": a client that checks only the status must see that
-            # nothing was solved and why (ContactForces.msg documents this use).
-            return refuse(
-                ContactForces.STATUS_INVALID_INPUT,
-                f"request refused: solver_node is {self.lifecycle_state}, not "
-                "active; activate it (lifecycle change_state) first",
-            )
-        method = request.method or self._values["method"]
-        methods = getattr(flrs_core, "METHODS", ("flrs", "optimal", "clarabel", "auto"))
-        if method not in methods:
-            return refuse(
-                ContactForces.STATUS_INVALID_INPUT,
-                f"method '{method}' is not one of {', '.join(methods)}",
-            )
-        if request.geometry.contacts:
-            try:
-                grasp = conv.geometry_to_grasp(
-                    request.geometry, max_contacts=self._values["max_contacts"], received_ns=now_ns
-                )
-            except conv.ConversionError as exc:
-                return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
-            frame = request.geometry.header.frame_id
-            if not frame:  # as the contact_geometry topic: a geometry names its frame
-                return refuse(
-                    ContactForces.STATUS_INVALID_INPUT,
-                    "geometry.header.frame_id is empty; name the object frame the "
-                    "contacts are given in",
-                )
-        elif self._grasp is None:
-            return refuse(ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current")
-        else:
-            grasp, frame = self._grasp, self._frame_id
+        invalid = ContactForces.STATUS_INVALID_INPUT
         try:
+            method = self._request_method(request)
+            grasp, frame = self._request_grasp(request, now_ns)
             q = conv.wrench_to_array(request.wrench)
+        except _Refused as exc:
+            return self._refuse(request, response, exc.status, exc.reason, now_ns)
         except conv.ConversionError as exc:
-            return refuse(ContactForces.STATUS_INVALID_INPUT, str(exc))
+            return self._refuse(request, response, invalid, str(exc), now_ns)
         msg, _ = self._solve(
             grasp, frame, q, method, None, now_ns, response.result, request.report_capacity
         )
@@ -1238,133 +1149,112 @@ class SolverNode(LifecycleNode):
         response.message = msg.message
         return response
 
-    @_guarded("diagnostics timer")
+    def _request_method(self, request) -> str:
+        """The method a request is solved with; _Refused when the node is not active
+        (refused, not "unset": a client that checks only the status must see that nothing
+        was solved and why) or the method is unknown."""
+        if not self._active:
+            raise _Refused(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"request refused: solver_node is {self.lifecycle_state}, not "
+                "active; activate it (lifecycle change_state) first",
+            )
+        method = request.method or self._values["method"]
+        if method not in flrs_core.METHODS:
+            raise _Refused(
+                ContactForces.STATUS_INVALID_INPUT,
+                f"method '{method}' is not one of {', '.join(flrs_core.METHODS)}",
+            )
+        return method
+
+    def _request_grasp(self, request, now_ns: int) -> tuple:
+        """``(grasp, frame_id)`` of a request: its geometry, or the current one when it
+        has no contacts.  ConversionError for a bad geometry, _Refused for one without a
+        frame or for no geometry at all."""
+        if not request.geometry.contacts:
+            if self._grasp is None:
+                raise _Refused(
+                    ContactForces.STATUS_NO_GEOMETRY, "no geometry given and none current"
+                )
+            return self._grasp, self._frame_id
+        grasp = conv.geometry_to_grasp(
+            request.geometry, max_contacts=self._values["max_contacts"], received_ns=now_ns
+        )
+        if not request.geometry.header.frame_id:  # as the topic: a geometry names its frame
+            raise _Refused(
+                ContactForces.STATUS_INVALID_INPUT,
+                "geometry.header.frame_id is empty; name the object frame the "
+                "contacts are given in",
+            )
+        return grasp, request.geometry.header.frame_id
+
+    def _refuse(self, request, response, status: int, reason: str, now_ns: int):
+        """Answer a request with ``status`` and ``reason`` (counted as a rejected request)."""
+        self._reject("request", reason)
+        response.result = conv.status_forces(
+            status,
+            reason,
+            stamp=conv.ns_to_time(now_ns),
+            frame_id=request.geometry.header.frame_id,
+        )
+        response.success = False
+        response.message = reason
+        return response
+
+    @guarded("diagnostics timer")
     def _on_diagnostics(self) -> None:
         now = self.get_clock().now()
-        w, self._window = self._window, _Window()
-        cmd = self._command
-        timeout = self._values["command_timeout"]
-        cmd_age = None if cmd is None else (now.nanoseconds - cmd.origin_ns) * 1e-9
-        geo_age = (
-            None if self._geometry_ns is None else (now.nanoseconds - self._geometry_ns) * 1e-9
-        )
-        last = self._output
-        share = w.converged / w.solves if w.solves else None
-
-        if (
-            w.errors
-            or self._grasp is None
-            or (last is not None and last.status == ContactForces.STATUS_SOLVER_ERROR)
-        ):
-            level, text = (
-                DiagnosticStatus.ERROR,
-                ("no geometry" if self._grasp is None else f"{w.errors} solver errors"),
-            )
-        elif not self._active:
-            level, text = (
-                DiagnosticStatus.OK,
-                (f"{self.lifecycle_state}: not publishing contact forces"),
-            )
-        elif cmd is None:
-            # Idle, not stale: a hand that has not been commanded yet is fine.
-            level, text = DiagnosticStatus.OK, "idle: no wrench command yet"
-        elif timeout > 0.0 and cmd_age > timeout:
-            level, text = DiagnosticStatus.STALE, f"command {cmd_age:.2f} s old"
-        elif (
-            (share is not None and share < 1.0)
-            or w.rejected
-            or cmd.rejected
-            or (last is not None and not last.converged)
-        ):
-            parts = []
-            if share is not None and share < 1.0:
-                parts.append(f"converged {share:.0%} of {w.solves} solves")
-            elif last is not None and not last.converged:
-                parts.append(f"last result {conv.status_name(last.status)}")
-            if w.rejected:
-                parts.append(f"{w.rejected} inputs rejected")
-            if cmd is not None and cmd.rejected:
-                parts.append("latest command rejected")
-            level, text = DiagnosticStatus.WARN, "; ".join(parts)
-        else:
-            level, text = DiagnosticStatus.OK, f"{w.solves} solves, all converged"
-
-        unmatched = self._unmatched()
-        if unmatched and level == DiagnosticStatus.OK:
-            level = DiagnosticStatus.WARN
-        if unmatched:
-            text = "; ".join(
-                [text]
-                + [
-                    f"{n} {what} not matched (incompatible QoS or type?)"
-                    for what, n in unmatched.items()
-                ]
-            )
-
-        def fmt(x, spec=".6g"):
-            return "n/a" if x is None else format(x, spec)
-
-        values = [
-            ("method", self._values["method"]),
-            ("contacts", "0" if self._grasp is None else str(self._grasp.m)),
-            ("frame_id", self._frame_id),
-            ("solves", str(w.solves)),
-            ("converged_share", fmt(share, ".4f")),
-            ("iterations_mean", fmt(w.iterations_sum / w.solves if w.solves else None, ".3g")),
-            ("iterations_max", str(w.iterations_max)),
-            ("solve_time_mean_ms", fmt(w.time_sum / w.solves * 1e3 if w.solves else None, ".4g")),
-            ("solve_time_max_ms", fmt(w.time_max * 1e3 if w.solves else None, ".4g")),
-            ("fallbacks", str(w.fallbacks)),
-            ("fallbacks_total", str(self._fallbacks)),
-            ("solves_total", str(self._solves)),
-            ("commands_received", str(self._commands_received)),
-            ("rejected_wrench", str(self._rejected["wrench"])),
-            ("rejected_geometry", str(self._rejected["geometry"])),
-            ("rejected_request", str(self._rejected["request"])),
-            ("rejected_parameter", str(self._rejected["parameter"])),
-            ("rejected_inputs", str(sum(self._rejected.values()))),
-            ("last_rejected_wrench", self._last_reason["wrench"]),
-            ("last_rejected_geometry", self._last_reason["geometry"]),
-            ("last_rejected_request", self._last_reason["request"]),
-            ("last_rejected_parameter", self._last_reason["parameter"]),
-            ("lifecycle_state", self.lifecycle_state),
-            (
-                "command_age_from",
-                "none"
-                if cmd is None
-                else ("receipt" if cmd.origin_ns == cmd.received_ns else "header.stamp"),
-            ),
-            ("commands_with_zero_stamp", str(self._clock_notes["zero_stamp"])),
-            ("commands_stamped_in_future", str(self._clock_notes["future_stamp"])),
-            ("commands_stamped_by_another_clock", str(self._clock_notes["past_stamp"])),
-            ("clock_note", self._last_clock_note),
-            ("solver_errors", str(self._solver_errors)),
-            ("stream_ticks_made_up", str(self._ticks_made_up)),
-            ("callback_errors", str(self._callback_errors)),
-            ("command_age_s", fmt(cmd_age, ".4f")),
-            ("geometry_age_s", fmt(geo_age, ".4f")),
-            ("last_status", "none" if last is None else conv.status_name(last.status)),
-            ("unmatched_wrench_publishers", str(unmatched.get("wrench publishers", 0))),
-            ("unmatched_forces_subscribers", str(unmatched.get("contact_forces subscribers", 0))),
-        ]
+        state = self._diagnostics_state(now.nanoseconds)
+        self._window = diagnostics.Window()
+        level, text, values = diagnostics.report(state)
+        name = self.get_fully_qualified_name()
         status = DiagnosticStatus(
             level=level,
-            name=f"{self.get_fully_qualified_name()}: contact force solver",
+            name=f"{name}: contact force solver",
             message=text,
-            hardware_id=self.get_fully_qualified_name(),
+            hardware_id=name,
             values=[KeyValue(key=k, value=v) for k, v in values],
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = now.to_msg()
         self._diag_pub.publish(array)
 
+    def _diagnostics_state(self, now_ns: int) -> diagnostics.SolverState:
+        """What the diagnostics report is made of (the current window included)."""
+        last = self._output
+        return diagnostics.SolverState(
+            now_ns=now_ns,
+            window=self._window,
+            method=self._values["method"],
+            lifecycle_state=self.lifecycle_state,
+            active=self._active,
+            contacts=None if self._grasp is None else self._grasp.m,
+            frame_id=self._frame_id,
+            geometry_ns=self._geometry_ns,
+            command=self._command,
+            command_timeout=self._values["command_timeout"],
+            last_status=None if last is None else conv.status_name(last.status),
+            last_converged=last is not None and last.converged,
+            unmatched=self._unmatched(),
+            solves_total=self._solves,
+            fallbacks_total=self._fallbacks,
+            commands_received=self._commands_received,
+            solver_errors=self._solver_errors,
+            ticks_made_up=self._ticks_made_up,
+            callback_errors=self.callback_errors,
+            rejected=self._rejected,
+            last_reason=self._last_reason,
+            clock_notes=self._clock_notes,
+            clock_note=self._last_clock_note,
+        )
+
     def _unmatched(self) -> dict:
         """Peers on the graph that DDS did not match with this node (QoS or type mismatch).
 
-        Replaces rclpy's per-entity QoS event handlers (see :func:`_quiet_pub`): compares
-        the graph's publisher/subscriber counts with the matched counts, and reports a
-        difference only when two reports in a row see it (discovery is not atomic), with a
-        throttled warning.
+        Replaces rclpy's per-entity QoS event handlers (see
+        :func:`~flrs_ros.node_base.quiet_pub`): compares the graph's publisher/subscriber
+        counts with the matched counts, and reports a difference only when two reports in
+        a row see it (discovery is not atomic), with a throttled warning.
         """
         counts = {
             "wrench publishers": self.count_publishers("wrench")
@@ -1400,55 +1290,21 @@ class SolverNode(LifecycleNode):
 
 
 def main(args=None) -> int:
-    """Console entry point ``solver_node [--ros-args ...]``.
+    """Console entry point ``solver_node [--ros-args ...]``: the kernels, then
+    :func:`flrs_ros.node_base.run` (exit 0 when stopped, 1 with the reason for bad
+    parameters).
 
-    Spins a SingleThreadedExecutor with ``spin()`` (a ``spin_once(timeout_sec=...)`` loop
-    creates a timeout timer per call: measured 30 to 70 us more per command).  rclpy's
-    experimental EventsExecutor answers an in-process service call about 2.5x faster,
-    but with the Kilted wheels its ``spin()`` holds the GIL while it polls (about 90 % of
-    a core when idle), so neither rclpy's signal handling nor a Python handler that would
-    call ``executor.shutdown()`` from another thread ever runs: SIGINT and SIGTERM do not
-    stop it.  It is not used.  SIGINT and SIGTERM shut the context down (rclpy's signal
-    handlers), ``spin`` stops (see ``flrs_ros.spin``: also when the signal lands in the
-    middle of an rcl call), and the node is destroyed cleanly (exit code 0).
+    A SingleThreadedExecutor: rclpy's experimental EventsExecutor answers an in-process
+    service call about 2.5x faster, but with the Kilted wheels its ``spin()`` holds the
+    GIL while it polls (about 90 % of a core when idle), so neither rclpy's signal
+    handling nor a Python handler that would call ``executor.shutdown()`` from another
+    thread ever runs: SIGINT and SIGTERM do not stop it.
     """
     # The kernels before rclpy: a first start compiles for about a minute, and says so;
     # a signal meanwhile stops the process at once (exit 0) instead of after the compile.
     if not prepare_kernels("solver_node"):
         exit_now(0)
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            # The executor first: a signal that lands while the node starts (after
-            # "ready" is logged, say) then finds every rcl object in place to be shut down.
-            executor = SingleThreadedExecutor()
-            node = SolverNode()
-            executor.add_node(node)
-            spin_until_stopped(executor)
-        except ValueError as exc:
-            # A configure that failed because a signal shut the context down meanwhile
-            # is a stop (exit 0), not a bad parameter.
-            if rclpy.ok():
-                print(f"solver_node: {exc}", file=sys.stderr, flush=True)
-                code = 1
-        except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-            if rclpy.ok():
-                raise
-    except KeyboardInterrupt:
-        # Ctrl-C during start-up, also one that lands while an error above is handled
-        # (rclpy's handler shuts the context down first, so an rcl call fails, then
-        # Python's raises KeyboardInterrupt wherever the handling has got to).
-        code = 0
-    finally:
-        try:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-        except (KeyboardInterrupt, RuntimeError):  # a second signal, or rcl already gone
-            pass
-    return code
+    return run("solver_node", SolverNode, args)
 
 
 if __name__ == "__main__":

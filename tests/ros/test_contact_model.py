@@ -633,8 +633,9 @@ def test_default_geometry_parameters_carry_the_model(solver_harness):
 
 
 def test_config_file_has_the_model_parameters():
-    from flrs_ros.solver_node import _DESCRIPTORS, DEFAULTS
+    from flrs_ros.solver_node import DEFAULTS, PARAMETERS
 
+    descriptions = {p.name: p.description for p in PARAMETERS}
     packaged = packaged_defaults("solver_node")
     for name in (
         "report_capacity",
@@ -644,7 +645,7 @@ def test_config_file_has_the_model_parameters():
         "geometry.torsional_friction",
     ):
         assert packaged[name] == DEFAULTS[name], name
-        assert _DESCRIPTORS[name].description
+        assert descriptions[name], name
     assert packaged["geometry.max_normal_force"] == [conv.NO_CEILING]
 
 

@@ -1,0 +1,96 @@
+"""The console entry points of load_generator_node and wrench_teleop_node (one
+``flrs_ros.node_base.run`` with solver_node's): how they end when start-up fails or
+meets a stop signal.  solver_node's own: test_solver_main.py."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+
+from flrs_ros import load_generator_node as lg
+from flrs_ros import wrench_teleop_node as wt
+
+NODES = [
+    pytest.param(lg, "LoadGeneratorNode", "load_generator_node", id="load_generator"),
+    pytest.param(wt, "WrenchTeleopNode", "wrench_teleop_node", id="wrench_teleop"),
+]
+
+
+class _ContextGone:
+    def __init__(self, *args, **kwargs):
+        raise RuntimeError("Failed to create node: context is invalid")
+
+
+class _StoppedWhileChecking:
+    """A SIGINT while the constructor runs: rclpy's handler shuts the context down and
+    the constructor then fails on an rcl call, here reported as ValueError."""
+
+    def __init__(self, *args, **kwargs):
+        rclpy.shutdown()
+        raise ValueError("the given context is not valid")
+
+
+class _BadParameters:
+    def __init__(self, *args, **kwargs):
+        raise ValueError("rate must be a finite number > 0, got -1.0")
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(
+    module, cls, name, monkeypatch, capsys, ok_interrupted_once
+):
+    monkeypatch.setattr(module, cls, _ContextGone)
+    assert module.main(args=[]) == 0
+    assert ok_interrupted_once, "the error path was not taken"
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and f"{name}:" not in err
+    assert not rclpy.ok()
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_stop_during_start_up_is_not_a_setup_error(module, cls, name, monkeypatch, capsys):
+    monkeypatch.setattr(module, cls, _StoppedWhileChecking)
+    assert module.main(args=[]) == 0
+    assert f"{name}:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_bad_parameters_exit_two_with_the_reason(module, cls, name, monkeypatch, capsys):
+    monkeypatch.setattr(module, cls, _BadParameters)
+    assert module.main(args=[]) == module.EXIT_SETUP == 2
+    assert f"{name}: rate must be a finite number > 0" in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+def test_the_load_generator_stopped_before_sending_says_so(
+    monkeypatch, capsys, ok_interrupted_once
+):
+    monkeypatch.setattr(lg, "LoadGeneratorNode", _ContextGone)
+    assert lg.main(args=[]) == 0
+    assert "stopped before any command was sent" in capsys.readouterr().out
+
+
+def test_a_second_signal_while_the_stop_is_reported_exits_zero(monkeypatch):
+    monkeypatch.setattr(lg, "LoadGeneratorNode", _StoppedWhileChecking)
+
+    def interrupted(node):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(lg, "_stopped", interrupted)
+    assert lg.main(args=[]) == 0
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_an_rcl_error_with_the_context_valid_is_raised_after_the_teardown(
+    module, cls, name, monkeypatch
+):
+    monkeypatch.setattr(module, cls, _ContextGone)
+    with pytest.raises(RuntimeError, match="context is invalid"):
+        module.main(args=[])
+    assert not rclpy.ok(), "rclpy was left initialized"
+
+
+@pytest.fixture(autouse=True)
+def _no_context_left():
+    yield
+    rclpy.try_shutdown()
