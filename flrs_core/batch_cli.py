@@ -268,8 +268,9 @@ def _contacts(col, name, m, where):
     return _float_values(_list_column(outer, name, where), name, where, 3).reshape(-1, 3)
 
 
-def _per_contact(col, name, m, where):
-    """(c,) float64 of a column of one number per contact, rows checked: m values each."""
+def _per_contact_list(col, name, m, where):
+    """The flat values of a column of one number per contact, after checking that every
+    row has m of them (a ragged row names its row)."""
     flat = _list_column(col, name, where)
 
     def ragged_row(r, got, want):
@@ -278,7 +279,12 @@ def _per_contact(col, name, m, where):
         )
 
     _check_rows(_lengths(col), m, ragged_row)
-    return _float_values(flat, name, where, 1)
+    return flat
+
+
+def _per_contact(col, name, m, where):
+    """(c,) float64 of a column of one number per contact, rows checked: m values each."""
+    return _float_values(_per_contact_list(col, name, m, where), name, where, 1)
 
 
 def _model_values(name, x, where):
@@ -348,14 +354,7 @@ def read_chunk(batch, first_row) -> Chunk:
 
 def _per_contact_with_inf(col, name, m, where):
     """:func:`_per_contact` for a column where +inf is a value (NaN and -inf are not)."""
-    flat = _list_column(col, name, where)
-
-    def ragged_row(r, got, want):
-        return BatchInputError(
-            f"{where.row(r)}: ragged row, {name} has {got} values, positions has {want} contacts"
-        )
-
-    _check_rows(_lengths(col), m, ragged_row)
+    flat = _per_contact_list(col, name, m, where)
     pa, _ = _pa()
     if not (pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)):
         raise BatchInputError(f"column {name!r}: expected numbers, got lists of {flat.type}")
