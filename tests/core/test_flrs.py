@@ -7,6 +7,7 @@ import math
 import _reliability_helpers as H
 import numpy as np
 import pytest
+from _flrs_compare import compare_with_reference as _compare
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -286,28 +287,6 @@ def test_transitional_start_forces():
 # --------------------------------------------------------------------------------------
 # kernel == readable definition, step by step
 # --------------------------------------------------------------------------------------
-def _compare(grasp, Q, **opts):
-    ref = F.reference_iteration(grasp, Q, **opts)
-    r = solve(grasp, Q, history=True, **opts)
-    h = r.history
-    assert r.iterations == ref["iterations"]
-    assert h["controlling"].tolist() == ref["controlling"].tolist()
-    assert h["extrapolated"].tolist() == ref["extrapolated"].tolist()
-    scale = max(1.0, np.abs(ref["forces"]).max())
-    np.testing.assert_allclose(h["forces"], ref["forces"], rtol=0, atol=1e-10 * scale)
-    np.testing.assert_allclose(h["errors"], ref["errors"], rtol=0, atol=1e-10 * scale)
-    np.testing.assert_allclose(h["weights"], ref["weights"], rtol=0, atol=1e-10)
-    np.testing.assert_allclose(h["steps"], ref["steps"], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(h["c_max"], ref["c_max"], rtol=1e-9, atol=1e-12)
-    expected_status = {
-        "converged": Status.CONVERGED,
-        "max_iterations": Status.NOT_CONVERGED,
-        "no_error_reduction": Status.NOT_CONVERGED,
-        "no_controlling_contact": Status.NOT_CONVERGED,
-    }[ref["reason"]]
-    assert r.status is expected_status, (r.message, ref["reason"])
-    np.testing.assert_allclose(r.forces, ref["forces"][-1], atol=1e-10 * scale)
-    return r, ref
 
 
 OPTION_SETS = [

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from _flrs_compare import compare_with_reference
 
 from flrs_core import SEED_GRASPS, Grasp, Status, certify, friction_margin, solve, solve_batch
 from flrs_core import flrs as F
@@ -236,19 +237,7 @@ def test_flrs_with_bounds_agrees_in_feasibility_with_an_exact_socp():
 # compiled kernel == readable definition on bounded grasps
 # --------------------------------------------------------------------------------------
 def _compare(grasp, Q, **opts):
-    ref = F.reference_iteration(grasp, Q, **opts)
-    r = solve(grasp, Q, method="flrs", history=True, **opts)
-    h = r.history
-    assert r.iterations == ref["iterations"]
-    assert h["controlling"].tolist() == ref["controlling"].tolist()
-    assert h["extrapolated"].tolist() == ref["extrapolated"].tolist()
-    scale = max(1.0, np.abs(ref["forces"]).max())
-    np.testing.assert_allclose(h["forces"], ref["forces"], rtol=0, atol=1e-10 * scale)
-    np.testing.assert_allclose(h["errors"], ref["errors"], rtol=0, atol=1e-10 * scale)
-    np.testing.assert_allclose(h["weights"], ref["weights"], rtol=0, atol=1e-10)
-    np.testing.assert_allclose(h["steps"], ref["steps"], rtol=1e-9, atol=1e-12)
-    assert r.converged == (ref["reason"] == "converged")
-    return ref
+    return compare_with_reference(grasp, Q, **opts)[1]
 
 
 @pytest.mark.parametrize(
