@@ -1,9 +1,9 @@
-"""RViz markers of the contact model (issue 14): force bounds, torsional moments, labels.
+"""RViz markers of a solve: force arrows, friction cones and the contact model.
 
-:func:`flrs_ros.conversions.result_to_markers` draws, per contact, the force arrow and
-the friction cone, and adds the markers built here (id = contact index in each
-namespace, so a viewer replaces them in place; a contact without the feature gets a
-``DELETE`` in that namespace, so nothing of an earlier geometry stays on screen):
+:func:`result_to_markers` draws, per contact, the force arrow and the friction cone, and
+the contact model's markers (issue 14; id = contact index in each namespace, so a viewer
+replaces them in place; a contact without the feature gets a ``DELETE`` in that
+namespace, so nothing of an earlier geometry stays on screen):
 
 * ``force_bounds`` -- the normal force bounds, in the force arrows' own scale
   (``force_scale`` [m/N] from the contact point): the circles where the friction cone
@@ -19,7 +19,8 @@ namespace, so a viewer replaces them in place; a contact without the feature get
 * ``contact_labels`` -- a text beside each named, bounded or soft contact: its name, the
   normal force and its bounds, the moment and its limit.
 
-Pure functions of numbers and ``std_msgs/Header``: no rclpy, no node.
+:func:`clear_markers` empties the topic.  Pure functions of numbers, a
+:class:`flrs_core.Grasp` and ``std_msgs/Header``: no rclpy, no node.
 """
 
 from __future__ import annotations
@@ -27,11 +28,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Vector3
-from std_msgs.msg import ColorRGBA
-from visualization_msgs.msg import Marker
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from flrs_core import Grasp
 
 __all__ = [
+    "FORCE_NS",
+    "CONE_NS",
+    "result_to_markers",
+    "clear_markers",
     "BOUNDS_NS",
     "TORQUE_NS",
     "TORQUE_HEAD_NS",
@@ -44,16 +52,21 @@ __all__ = [
     "label_text",
 ]
 
+FORCE_NS = "contact_forces"
+CONE_NS = "friction_cones"
 BOUNDS_NS = "force_bounds"
 TORQUE_NS = "contact_torques"
 TORQUE_HEAD_NS = "contact_torque_heads"
 LABEL_NS = "contact_labels"
-#: Every namespace this module draws in (result_to_markers deletes left-over ids there).
+#: The contact model's namespaces (result_to_markers deletes left-over ids there too).
 MODEL_NAMESPACES = (BOUNDS_NS, TORQUE_NS, TORQUE_HEAD_NS, LABEL_NS)
 
 #: Sweep [rad] of the torque arc when |tau| is at its limit gamma f_n.
 TORQUE_SWEEP = 1.5 * math.pi
 
+_GREEN = ColorRGBA(r=0.1, g=0.8, b=0.2, a=1.0)
+_RED = ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0)
+_CONE = ColorRGBA(r=0.2, g=0.4, b=1.0, a=0.6)
 _BOUND = ColorRGBA(r=0.95, g=0.6, b=0.1, a=0.9)
 _TORQUE = ColorRGBA(r=0.8, g=0.2, b=0.8, a=1.0)
 _TORQUE_OVER = ColorRGBA(r=0.9, g=0.1, b=0.1, a=1.0)
@@ -229,3 +242,133 @@ def label_marker(header, i: int, position, normal, text: str | None, *, height: 
     marker.color = _TEXT
     marker.text = text
     return marker
+
+
+def _cone_lines(apex, frame, mu, length, segments) -> list:
+    """LINE_LIST points of a friction cone: generators from the apex and the rim circle.
+
+    The cone opens along the inward normal ``frame[:, 0]`` with half-angle atan(mu);
+    its axis has length ``length``.
+    """
+    n, t1, t2 = frame[:, 0], frame[:, 1], frame[:, 2]
+    radius = mu * length
+    angles = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    rim = [apex + length * n + radius * (math.cos(a) * t1 + math.sin(a) * t2) for a in angles]
+    pts = []
+    for k in range(segments):
+        pts += [_point(apex), _point(rim[k])]
+        pts += [_point(rim[k]), _point(rim[(k + 1) % segments])]
+    return pts
+
+
+def result_to_markers(
+    grasp: Grasp,
+    forces,
+    converged: bool,
+    *,
+    frame_id: str,
+    stamp: Time,
+    force_scale: float = 0.25,
+    cone_length: float | None = None,
+    cone_segments: int = 16,
+    previous_count: int = 0,
+    torques=None,
+) -> MarkerArray:
+    """An arrow per contact force and a LINE_LIST friction cone per contact, and the
+    contact model's markers (:mod:`flrs_ros.markers`): force bounds, torsional moments
+    (``torques`` (m,) [N m], the result's; None: none drawn), labels.
+
+    Namespaces ``contact_forces`` and ``friction_cones`` (and those of
+    ``markers.MODEL_NAMESPACES``), id = contact index (stable, so a viewer replaces
+    markers in place).  Arrows run from the contact point to ``p + force_scale * f``
+    (``force_scale`` in m/N), green when ``converged``, red otherwise; ``forces=None``
+    draws no arrows (and no moments).  Bi-directional contacts get no cone.  Ids
+    ``m .. previous_count-1`` left over from a larger earlier grasp are deleted.
+    """
+    m = grasp.m
+    size = grasp.scale if grasp.scale > 0 else 1.0
+    length = 0.3 * size if cone_length is None else cone_length
+    header = Header(stamp=stamp, frame_id=frame_id)
+    markers = []
+    forces = None if forces is None else np.asarray(forces, dtype=np.float64).reshape(-1, 3)
+    if forces is not None and forces.shape[0] != m:
+        forces = None
+    torques = None if torques is None else np.asarray(torques, dtype=np.float64).reshape(-1)
+    if forces is None or (torques is not None and torques.shape[0] != m):
+        torques = None
+    names = getattr(grasp, "names", ("",) * m)
+    lo, hi, gamma = grasp.min_normal_force, grasp.max_normal_force, grasp.torsional_friction
+    normal_forces = None if forces is None else np.sum(forces * grasp.normals, axis=1)
+    for i in range(m):
+        p = grasp.positions[i]
+        arrow = Marker(header=header, ns=FORCE_NS, id=i)
+        if forces is None or forces.shape[0] != m:
+            arrow.action = Marker.DELETE
+        else:
+            arrow.type = Marker.ARROW
+            arrow.action = Marker.ADD
+            arrow.points = [_point(p), _point(p + force_scale * forces[i])]
+            arrow.scale = Vector3(x=0.02 * size, y=0.04 * size, z=0.06 * size)
+            arrow.color = _GREEN if converged else _RED
+            arrow.pose.orientation.w = 1.0
+        markers.append(arrow)
+        cone = Marker(header=header, ns=CONE_NS, id=i)
+        if grasp.bidirectional[i]:
+            cone.action = Marker.DELETE
+        else:
+            cone.type = Marker.LINE_LIST
+            cone.action = Marker.ADD
+            cone.points = _cone_lines(
+                p, grasp.frames[i], float(grasp.friction[i]), length, cone_segments
+            )
+            cone.scale.x = 0.005 * size
+            cone.color = _CONE
+            cone.pose.orientation.w = 1.0
+        markers.append(cone)
+        frame = grasp.frames[i]
+        bidirectional = bool(grasp.bidirectional[i])
+        markers.append(
+            bound_marker(
+                header,
+                i,
+                p,
+                frame,
+                float(grasp.friction[i]),
+                float(lo[i]),
+                float(hi[i]),
+                bidirectional,
+                force_scale=force_scale,
+                line_width=0.005 * size,
+            )
+        )
+        fn = None if normal_forces is None else float(normal_forces[i])
+        tau = None if torques is None else float(torques[i])
+        limit = 0.0 if fn is None else float(gamma[i]) * max(fn, 0.0)
+        markers.extend(
+            torque_markers(
+                header, i, p, frame, tau, limit, radius=0.12 * size, line_width=0.005 * size
+            )
+        )
+        labelled = bool(names[i]) or lo[i] > 0.0 or math.isfinite(hi[i]) or gamma[i] > 0.0
+        text = None
+        if labelled:
+            text = label_text(
+                i, names[i], float(lo[i]), float(hi[i]), float(gamma[i]), bidirectional, fn, tau
+            )
+        markers.append(label_marker(header, i, p, grasp.normals[i], text, height=0.05 * size))
+    for i in range(m, previous_count):
+        for ns in (FORCE_NS, CONE_NS, *MODEL_NAMESPACES):
+            markers.append(Marker(header=header, ns=ns, id=i, action=Marker.DELETE))
+    return MarkerArray(markers=markers)
+
+
+def clear_markers(*, frame_id: str, stamp: Time) -> MarkerArray:
+    """One ``DELETEALL`` marker (empty ``ns``: every namespace of this topic).
+
+    Sent when the node stops showing forces (deactivate, shutdown): ``contact_markers``
+    is latched, so without it a viewer, or one that subscribes later, keeps showing the
+    last forces of a node that no longer answers.
+    """
+    return MarkerArray(
+        markers=[Marker(header=Header(stamp=stamp, frame_id=frame_id), action=Marker.DELETEALL)]
+    )

@@ -55,7 +55,7 @@ from flrs_core import exact
 from flrs_core.api import FLRS_OPTIONS
 
 from . import conversions as conv
-from . import diagnostics, qos
+from . import diagnostics, markers, qos
 from .node_base import (
     NodeBase,
     Param,
@@ -565,11 +565,11 @@ class SolverNode(NodeBase, LifecycleNode):
         return TransitionCallbackReturn.SUCCESS  # back to unconfigured
 
     def _clear_markers(self) -> None:
-        """Replace the latched markers with a DELETEALL (see conv.clear_markers); the
+        """Replace the latched markers with a DELETEALL (see markers.clear_markers); the
         next activation draws them again."""
         try:
             self._marker_pub.publish(
-                conv.clear_markers(frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg())
+                markers.clear_markers(frame_id=self._frame_id, stamp=self._ros_clock.now().to_msg())
             )
         except Exception as exc:  # noqa: BLE001 -- a transition must not fail on it
             self.get_logger().warning(f"could not clear contact_markers: {exc!r}")
@@ -1103,7 +1103,7 @@ class SolverNode(NodeBase, LifecycleNode):
         result = self._last_result
         forces = None if result is None else result.forces
         converged = bool(result is not None and result.converged)
-        markers = conv.result_to_markers(
+        array = markers.result_to_markers(
             self._grasp,
             forces,
             converged,
@@ -1114,7 +1114,7 @@ class SolverNode(NodeBase, LifecycleNode):
             torques=None if result is None else result.torques,
         )
         self._marker_count = self._grasp.m
-        self._marker_pub.publish(markers)
+        self._marker_pub.publish(array)
 
     def _on_solve(self, request: SolveGrasp.Request, response: SolveGrasp.Response):
         try:

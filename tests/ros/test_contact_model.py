@@ -346,7 +346,7 @@ def test_markers_show_bounds_torques_and_labels():
     forces = np.array([[-fn0, 0.1, 0.0], [0.0, 0.3, 0.0], [0.4, 0.0, 0.0]])
     torques = np.array([0.05, 0.0, 0.0])  # half of contact 0's limit gamma f_n = 0.1
     scale = 0.5
-    out = conv.result_to_markers(
+    out = mk.result_to_markers(
         g,
         forces,
         True,
@@ -379,13 +379,13 @@ def test_markers_show_bounds_torques_and_labels():
     assert "thumb" in labels[0].text and "in [0.5, 2] N" in labels[0].text
     assert "tau 0.05 N m" in labels[0].text and "0.1 m x f_n = 0.1 N m" in labels[0].text
     # Without forces (a stale command): bounds and labels stay, no moments.
-    bare = conv.result_to_markers(g, None, False, frame_id="object", stamp=conv.ns_to_time(2))
+    bare = mk.result_to_markers(g, None, False, frame_id="object", stamp=conv.ns_to_time(2))
     assert _by_ns(bare, mk.BOUNDS_NS)[0].action == Marker.ADD
     assert all(m.action == Marker.DELETE for m in _by_ns(bare, mk.TORQUE_NS))
     assert "|tau| <= 0.1 m x f_n" in _by_ns(bare, mk.LABEL_NS)[0].text
     # A smaller grasp afterwards deletes the extra ids in every namespace.
     two = conv.geometry_to_grasp(pinch_geometry())
-    later = conv.result_to_markers(
+    later = mk.result_to_markers(
         two, None, False, frame_id="object", stamp=conv.ns_to_time(3), previous_count=3
     )
     for ns in ("contact_forces", "friction_cones", *mk.MODEL_NAMESPACES):
