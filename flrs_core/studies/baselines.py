@@ -110,17 +110,29 @@ class _ConeSQP:
     Extra linear constraints ``y >= 0`` when ``nonnegative``.
     """
 
+    #: The cone shift dX [N] when none is given (each problem has the seed's).
+    DEFAULT_SHIFT = 0.0
+    #: True: the extra constraints ``y >= 0``.
+    NONNEGATIVE = False
+
+    def basis(self, grasp: Grasp) -> np.ndarray:
+        """The basis ``A`` (3m, b) of the problem for ``grasp``."""
+        raise NotImplementedError
+
     def __init__(
         self,
         grasp: Grasp,
-        A: np.ndarray,
-        cone_shift: float,
-        nonnegative: bool,
-        gradients: str,
-        ftol: float,
-        maxiter: int,
+        cone_shift: float | None = None,
+        *,
+        gradients: str = "analytic",
+        ftol: float = 1e-10,
+        maxiter: int = 200,
         form: str = "cone",
     ):
+        if cone_shift is None:
+            cone_shift = self.DEFAULT_SHIFT
+        nonnegative = self.NONNEGATIVE
+        A = self.basis(grasp)
         if gradients not in ("numeric", "analytic"):
             raise ValueError(f"gradients must be 'numeric' or 'analytic', got {gradients!r}")
         if form not in ("cone", "quadratic"):
@@ -232,25 +244,15 @@ class NakamuraSQP(_ConeSQP):
     True
     """
 
-    def __init__(
-        self,
-        grasp: Grasp,
-        cone_shift: float = 0.05,
-        *,
-        gradients: str = "analytic",
-        ftol: float = 1e-10,
-        maxiter: int = 200,
-        form: str = "cone",
-    ):
-        W = grasp.grasp_matrix
-        super().__init__(
-            grasp, scipy.linalg.null_space(W), cone_shift, False, gradients, ftol, maxiter, form
-        )
-        self.pinv = grasp.pinv
+    DEFAULT_SHIFT = 0.05
+
+    def basis(self, grasp: Grasp) -> np.ndarray:
+        """The null space of W (eq. 2.15): the internal forces."""
+        return scipy.linalg.null_space(grasp.grasp_matrix)
 
     def solve(self, wrench, y0=None) -> SQPResult:
         """Forces for ``wrench`` (6,); ``y0`` the start (default ``ones(b)/b`` as main_fnl)."""
-        return self._solve(self.pinv @ np.asarray(wrench, dtype=float), y0)
+        return self._solve(self.grasp.pinv @ np.asarray(wrench, dtype=float), y0)
 
 
 def nakamura_sqp(grasp: Grasp, wrench, cone_shift: float = 0.05, **kwargs) -> SQPResult:
@@ -343,19 +345,11 @@ class YoshikawaSQP(_ConeSQP):
     ``CONSTR`` and the same tolerances as its Nakamura runs).
     """
 
-    def __init__(
-        self,
-        grasp: Grasp,
-        cone_shift: float = 0.0,
-        *,
-        gradients: str = "analytic",
-        ftol: float = 1e-10,
-        maxiter: int = 200,
-        form: str = "cone",
-    ):
-        super().__init__(
-            grasp, yoshikawa_grasping_basis(grasp), cone_shift, True, gradients, ftol, maxiter, form
-        )
+    NONNEGATIVE = True
+
+    def basis(self, grasp: Grasp) -> np.ndarray:
+        """The grasping forces' basis B_g (:func:`yoshikawa_grasping_basis`)."""
+        return yoshikawa_grasping_basis(grasp)
 
     def solve(self, wrench) -> SQPResult:
         Fm, _, _ = yoshikawa_manipulating_forces(self.grasp, wrench)

@@ -78,22 +78,13 @@ def run_two_contact(out, quick=False) -> Report:
             )
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         for i, ax in enumerate(axes):
-            ax.plot(its, H[:, i, 0], "ro-", ms=4, label=f"F{i + 1}x")
-            ax.plot(its, H[:, i, 1], "g*-", ms=6, label=f"F{i + 1}y")
-            ax.axhline(
-                NAKAMURA_TWO_CONTACT[i, 0],
-                color="r",
-                ls=":",
-                lw=1,
-                label=f"Nakamura F{i + 1}x = {NAKAMURA_TWO_CONTACT[i, 0]}",
-            )
-            ax.axhline(
-                NAKAMURA_TWO_CONTACT[i, 1],
-                color="g",
-                ls=":",
-                lw=1,
-                label=f"Nakamura F{i + 1}y = {NAKAMURA_TWO_CONTACT[i, 1]}",
-            )
+            for k, (axis, colour, style, size) in enumerate(
+                (("x", "r", "o-", 4), ("y", "g", "*-", 6))
+            ):
+                ax.plot(its, H[:, i, k], colour + style, ms=size, label=f"F{i + 1}{axis}")
+                value = NAKAMURA_TWO_CONTACT[i, k]
+                label = f"Nakamura F{i + 1}{axis} = {value}"
+                ax.axhline(value, color=colour, ls=":", lw=1, label=label)
             ax.set_xlabel("iteration (seed count: the pseudoinverse start is 1) [-]")
             ax.set_ylabel(f"contact {i + 1} force [N]")
             ax.grid(alpha=0.3)
