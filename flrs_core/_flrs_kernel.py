@@ -57,15 +57,9 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._dual_kernel import (
-    CONTACT_CONE,
-    CONTACT_OFF,
-    GEO_COLUMNS,
-    _full_rank_by_gram,
-    frame_tables,
-    frame_wrench,
-    grasp_tables,
-)
+from ._frame_kernel import frame_tables, frame_wrench
+from ._grasp_kernel import _full_rank_by_gram, grasp_tables
+from ._model_layout import CONTACT_CONE, CONTACT_OFF, GEO_COLUMNS
 from .constants import (
     CERTIFICATE_TOL,
     CONE_ATOL,
@@ -919,7 +913,7 @@ def _start_map(Pn, s):
 def _range_projector(P, N, mu, s, bidirectional, Pn, size):
     """The exact solver's projector onto the complement of ``range(W''_e)`` (6, 6): zero
     when its Gram test proves rank 6, else its SVD's
-    (:func:`flrs_core._dual_kernel.grasp_tables`), so that both solvers make one range
+    (:func:`flrs_core._grasp_kernel.grasp_tables`), so that both solvers make one range
     decision (:func:`flrs_core.flrs.range_certificate`)."""
     m = P.shape[0]
     dgeo = np.zeros((m, GEO_COLUMNS))  # the exact kernel's layout: positions, kind
@@ -944,7 +938,7 @@ def flrs_tables(P, N, mu, s, bidirectional, lo, hi, size):
     ``P`` (m, 3) positions [m], ``N`` (m, 3) unit inward normals (object frame), ``mu``,
     ``s`` (m,) friction and engagement, ``bidirectional`` (m,) bool, ``lo``, ``hi`` (m,)
     normal force bounds [N] (0 and inf: none), ``size`` the grasp's size [m].  The
-    grasp's frame is :func:`flrs_core._dual_kernel.frame_tables`'s (:attr:`Grasp.frame`),
+    grasp's frame is :func:`flrs_core._frame_kernel.frame_tables`'s (:attr:`Grasp.frame`),
     the contact frames ``cf_ini.m``'s, the pair directions ``e_ij = (p_j - p_i) / |p_j -
     p_i|`` ``gf_ini.m``'s (eqs. 2.27-2.29), the start map eq. A.1's.
     """

@@ -2,7 +2,7 @@
 
 Each loop takes a block of grasps ``[lo, hi)`` and, for every grasp, does in compiled
 code what ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does in Python:
-the acceptance pass of :class:`flrs_core.Grasp` (:func:`_dual_kernel.accept_grasp`),
+the acceptance pass of :class:`flrs_core.Grasp` (:func:`_grasp_kernel.accept_grasp`),
 the solver's per-grasp tables, and the solves.  The helpers are the very functions the
 single-grasp path calls, so that a row here is the single solve, bit for bit.  The loops
 release the GIL (``nogil``): :mod:`flrs_core.many` runs one block per worker thread.
@@ -19,23 +19,11 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._dual_kernel import (
-    CODE_INFEASIBLE,
-    O_CX,
-    O_L,
-    O_LONORM,
-    O_NCONE,
-    R_CERT,
-    _pack_model,
-    _solve_one,
-    _start,
-    _work,
-    accept_grasp,
-    certificate_quality,
-    inverse_weights,
-    model_tables,
-    to_frame,
-)
+from ._dual_kernel import _solve_one, certificate_quality
+from ._frame_kernel import to_frame
+from ._grasp_kernel import _pack_model, accept_grasp, inverse_weights, model_tables
+from ._model_layout import CODE_INFEASIBLE, O_CX, O_L, O_LONORM, O_NCONE, R_CERT, _work
+from ._result_pages import _start
 
 __all__ = ["CODE_PYTHON", "FRAME_COLUMNS", "INFO_COLUMNS", "optimal_rows"]
 
@@ -43,7 +31,7 @@ __all__ = ["CODE_PYTHON", "FRAME_COLUMNS", "INFO_COLUMNS", "optimal_rows"]
 CODE_PYTHON = -1
 #: ``info`` columns per row: kernel code, iterations, residual, certificate gamma and
 #: violation (:func:`_dual_kernel.certificate_quality`) and the wrench in the grasp's
-#: frame (6, :func:`_dual_kernel.to_frame`), the last two for infeasible rows only.
+#: frame (6, :func:`_frame_kernel.to_frame`), the last two for infeasible rows only.
 INFO_COLUMNS = 11
 #: ``frames`` columns per grasp: the grasp frame's centre (3) [m], length L [m], the
 #: number of cone contacts and ``||lo||`` [N] (the minimum normal forces; both for the
@@ -90,7 +78,7 @@ def optimal_rows(
     (k, m) bool, ``weights`` (k, m) norm weights (read when ``weighted``), the contact
     model ``fmin``, ``fmax`` [N] (normal force bounds) and ``tors`` [m] (torsional
     friction),
-    each (k, m) or (1, m) (one row for every grasp; :func:`_dual_kernel.model_tables`),
+    each (k, m) or (1, m) (one row for every grasp; :func:`_grasp_kernel.model_tables`),
     ``Q``
     (k, n, 6) wrenches [N, N m], all in the object frame; ``shift`` the cone shift [N];
     ``max_iter``, ``tol`` the Newton budget and target; ``limit``, ``coincident_tol``

@@ -143,14 +143,27 @@ def install() -> bool:
 INSTALLED = install()
 
 
+#: The modules whose compiled functions :func:`dispatchers` lists (the exact solver's
+#: kernel is five files: layout, frame arithmetic, per-grasp tables, Newton, entries).
+KERNEL_MODULES = (
+    "_flrs_kernel",
+    "_model_layout",
+    "_frame_kernel",
+    "_grasp_kernel",
+    "_dual_kernel",
+    "_result_pages",
+    "_many_kernel",
+)
+
+
 def dispatchers() -> list:
     """Every compiled function of the kernel modules that are imported (numba
     dispatchers), the explicitly typed dual Newton entry included."""
     from numba.core.dispatcher import Dispatcher
 
     found = []
-    for name in ("flrs_core._flrs_kernel", "flrs_core._dual_kernel", "flrs_core._many_kernel"):
-        module = sys.modules.get(name)
+    for name in KERNEL_MODULES:
+        module = sys.modules.get(f"flrs_core.{name}")
         if module is None:
             continue
         for value in list(vars(module).values()) + list(getattr(module, "_COMPILED", [])):

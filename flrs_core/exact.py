@@ -62,7 +62,7 @@ checks their length and finiteness; anything else is checked and converted first
 start equal to the dual of the previous solve on the same grasp (the control-loop case)
 reuses that solve's last evaluation, saving one pass over the contacts; the answer meets
 the same criteria. The kernel writes each answer into a result slot of its own in a
-per-grasp page (:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with
+per-grasp page (:func:`flrs_core._result_pages.paged`: 16 slots at first, doubling with
 each new page up to about 64 KB, so that a grasp solved a few times stays small), and
 the result's arrays are read-only views of that slot: no allocation per solve (but one
 per page). A slot is never written again, so results stay valid for as long as they are
@@ -87,6 +87,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _dual_kernel as kern
+from . import _frame_kernel as frame_kernel
+from . import _grasp_kernel as tables
+from . import _model_layout as layout
+from . import _result_pages as pages
 from . import _validation as v
 from . import constants as _constants
 from ._grasp_cache import grasp_cache
@@ -215,21 +219,21 @@ class _GraspData:
     def engaged(self) -> np.ndarray:
         """(m,) bool, the contacts that carry force (kind not CONTACT_OFF); made when asked
         (rarely: a new grasp need not pay for it)."""
-        return self.geo[:, 7] != kern.CONTACT_OFF
+        return self.geo[:, 7] != layout.CONTACT_OFF
 
 
 def _dual_newton(*args):
     """First call: load (or compile) the kernel, then let it answer every later call."""
     global _dual_newton
-    _dual_newton = kern.dual_newton()
+    _dual_newton = pages.dual_newton()
     return _dual_newton(*args)
 
 
 def _dual_newton_unchecked(*args):
-    """The same kernel without numba's type dispatch (:func:`kern.dual_newton_unchecked`):
+    """The same kernel without numba's type dispatch (:func:`pages.dual_newton_unchecked`):
     only for arguments of exactly the kernel's types (see :func:`solve_optimal`)."""
     global _dual_newton_unchecked
-    _dual_newton_unchecked = kern.dual_newton_unchecked()
+    _dual_newton_unchecked = pages.dual_newton_unchecked()
     return _dual_newton_unchecked(*args)
 
 
@@ -250,10 +254,10 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     if not isinstance(grasp, Grasp):
         raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
     # one compiled call: the tables and the model with its first page (point contacts
-    # without bounds pass the defaults, lo 0, hi inf, gamma 0: kern.grasp_tables)
+    # without bounds pass the defaults, lo 0, hi inf, gamma 0: tables.grasp_tables)
     soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
     lo, hi, gamma = contact_model_arrays(grasp)
-    geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = kern.exact_tables(
+    geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = tables.exact_tables(
         grasp.positions,
         grasp.normals,
         grasp.friction,
@@ -267,7 +271,7 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
         CONE_ATOL,
         v.MAGNITUDE_LIMIT,
         grasp.scale,
-        kern.FIRST_PAGE_SLOTS,
+        pages.FIRST_PAGE_SLOTS,
     )
     m = grasp.m
     data = _GraspData()
@@ -280,16 +284,16 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     # friction_margin() they report +inf (no cone, A.3): the model flags them.
     data.bidirectional = grasp.bidirectional  # (read-only bool)
     data.rank_deficient = rank < 6
-    data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
-    data.lo_norm = float(model[kern.O_LONORM])
-    data.uses_model = bool(model[kern.O_EXT] > 0.0)
+    data.sqrt_ncone = math.sqrt(model[layout.O_NCONE])
+    data.lo_norm = float(model[layout.O_LONORM])
+    data.uses_model = bool(model[layout.O_EXT] > 0.0)
     data.soft = soft
     data.range_basis = basis
     # (the page's own first part: no kernel writes to a model without a page, which the
     # kernel's entry refuses; certificate_quality only reads it)
     data.model = model
-    data.center = model[kern.O_CX : kern.O_CX + 3]
-    data.length = float(model[kern.O_L])
+    data.center = model[layout.O_CX : layout.O_CX + 3]
+    data.length = float(model[layout.O_L])
     # the torques' view for soft contacts only: no other grasp reports torques
     data.page = (pm, F, M, D, C, T if soft else None)
     data.weighted = (None, None, None)
@@ -325,7 +329,7 @@ def _inverse_weights(data, weights):
     if np.any(wt <= 0.0):
         i = int(np.flatnonzero(wt <= 0.0)[0])
         raise FLRSInputError("weights", f"must be > 0 for every contact; contact {i} has {wt[i]}")
-    return kern.inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
+    return tables.inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
 
 
 def _weighted(data, weights):
@@ -339,18 +343,18 @@ def _weighted(data, weights):
     return w
 
 
-def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS, soft=True):
+def _new_page(model, n_slots=pages.FIRST_PAGE_SLOTS, soft=True):
     """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
     torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result
     slots and read-only views of them (torques None unless ``soft``: only soft contacts
     report theirs)."""
-    pm = kern.paged(model, n_slots)
-    return (pm,) + kern.slot_views(pm, soft)
+    pm = pages.paged(model, n_slots)
+    return (pm,) + pages.slot_views(pm, soft)
 
 
 def _renew(data, page):
     """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
-    new = _new_page(page[0], kern.next_page_slots(page[0]), data.soft)
+    new = _new_page(page[0], pages.next_page_slots(page[0]), data.soft)
     w = data.weighted  # read once: another thread may replace it
     if data.page is page:
         data.page = new
@@ -364,7 +368,7 @@ def _renew(data, page):
 def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol):
     """The kernel on ``page``, renewed when full: ``(page, code, it, res, slot)``."""
     code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
-    if k == kern.NO_SLOT:
+    if k == layout.NO_SLOT:
         page = _renew(data, page)
         code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
     if k < 0:  # pragma: no cover - a fresh page always has a slot
@@ -391,14 +395,14 @@ def _check_shift_below_ceilings(data, c):
     """FLRSInputError when the apex shift ``c s_i`` of an engaged cone contact exceeds its
     ``max_normal_force``: that contact would have no admissible force at all."""
     geo = data.geo
-    cone = geo[:, 7] == kern.CONTACT_CONE
-    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, kern.G_HI]))
+    cone = geo[:, 7] == layout.CONTACT_CONE
+    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, layout.G_HI]))
     if bad.size:
         i = int(bad[0])
         raise FLRSInputError(
             "cone_shift",
             f"cone_shift {c!r} N times the engagement of contact {i} ({geo[i, 8]!r}) exceeds "
-            f"its max_normal_force {geo[i, kern.G_HI]!r} N: no normal force is admissible",
+            f"its max_normal_force {geo[i, layout.G_HI]!r} N: no normal force is admissible",
         )
 
 
@@ -490,9 +494,9 @@ def _dual_forces(data, winv, c, ln):
     P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
     y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
     z = y * winv[:, None]
-    F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
-    ext = (geo[:, kern.G_EXT] != 0.0) & (kind != kern.CONTACT_OFF)
-    cone = (kind == kern.CONTACT_CONE) & ~ext
+    F = np.where((kind == layout.CONTACT_FREE)[:, None], z, 0.0)
+    ext = (geo[:, layout.G_EXT] != 0.0) & (kind != layout.CONTACT_OFF)
+    cone = (kind == layout.CONTACT_CONE) & ~ext
     if np.any(cone):
         apex = (c * s[cone])[:, None] * N[cone]
         zc = z[cone] - apex
@@ -507,18 +511,18 @@ def _dual_forces(data, winv, c, ln):
             edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
         proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
         F[cone] = apex + proj
-    ys = geo[:, kern.G_GAMMA] * (N @ ln[3:])
+    ys = geo[:, layout.G_GAMMA] * (N @ ln[3:])
     sv = np.zeros(data.m)
     for i in np.flatnonzero(ext):
-        if kind[i] == kern.CONTACT_FREE:
-            F[i] = kern.ball_projection(geo[i, kern.G_HI], np.ascontiguousarray(z[i]))[0]
+        if kind[i] == layout.CONTACT_FREE:
+            F[i] = kern.ball_projection(geo[i, layout.G_HI], np.ascontiguousarray(z[i]))[0]
             continue
         F[i], sv[i], _ = kern.model_projection(
             mu[i],
             c * s[i],
-            geo[i, kern.G_LO],
-            geo[i, kern.G_HI],
-            geo[i, kern.G_GAMMA],
+            geo[i, layout.G_LO],
+            geo[i, layout.G_HI],
+            geo[i, layout.G_GAMMA],
             np.ascontiguousarray(N[i]),
             np.ascontiguousarray(z[i]),
             ys[i] * winv[i],
@@ -536,7 +540,7 @@ def _gap(data, winv, c, Qn, F, ln, torques=None):
     Fl, y, sl, ys = _dual_forces(data, winv, c, ln)
     st = np.zeros(data.m)
     if torques is not None:
-        kg = data.geo[:, kern.G_GAMMA] * data.length  # gamma [m]
+        kg = data.geo[:, layout.G_GAMMA] * data.length  # gamma [m]
         soft = kg > 0.0
         st[soft] = np.asarray(torques, dtype=np.float64)[soft] / kg[soft]
     pt = 0.5 * w * (np.sum(F * F, axis=1) + st * st)
@@ -551,7 +555,7 @@ def _gap(data, winv, c, Qn, F, ln, torques=None):
         + float(np.sum(np.abs(y * Fl)))
         + float(np.sum(np.abs(ys * sl)))
     )
-    return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
+    return p, g, 4.0 * (data.m + 6) * frame_kernel.EPS * terms
 
 
 def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, weights=None):
@@ -589,7 +593,7 @@ def _optimality(data, winv, c, Q, F, dual, torques=None):
     if dual is None:
         return False, math.inf
     Qn = _in_frame(data, Q)
-    ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
+    ln = frame_kernel.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
     with np.errstate(over="ignore", invalid="ignore"):
         p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln, torques)
     if not (math.isfinite(p) and math.isfinite(g)):
@@ -602,7 +606,7 @@ def _optimality(data, winv, c, Q, F, dual, torques=None):
 
 def _in_frame(data, Q):
     """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
-    return kern.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
+    return frame_kernel.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
 
 
 def _force_scale(data, Q, c):
@@ -623,7 +627,7 @@ def _certificate_verdict(data, Q, d, c):
     # which for a grasp far from the origin is mostly c x d_m: each y_i = W_i^T d is off
     # by up to sqrt(3) eps |d_f|_inf.  The test accepts d when the certificate it rounds
     # (the one the kernel verified in the grasp's frame) can pass: violation minus that.
-    rep = math.sqrt(3.0 * data.m) * kern.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
+    rep = math.sqrt(3.0 * data.m) * frame_kernel.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
     valid = gamma > 0.0 and max(viol - rep, 0.0) * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
@@ -746,7 +750,7 @@ def solve_optimal(
     F = page[1][k]
     margins = page[2][k]
     dual = page[3][k]
-    if code == 0:  # kern.CODE_CONVERGED
+    if code == 0:  # layout.CODE_CONVERGED
         fields: tuple = (
             F,
             _CONVERGED,
@@ -803,12 +807,12 @@ def _finish_slow(
     """Infeasible answers, and the Clarabel fallback for kernel failures.  ``torques``
     (m,) the kernel's [N m] (reported for soft contacts)."""
     tau = _readonly(torques) if data.soft and torques is not None else None
-    if code == kern.CODE_BAD_INPUT:
+    if code == layout.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
         _check_shift_below_ceilings(data, cone_shift)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
-    if code == kern.CODE_INFEASIBLE:
+    if code == layout.CODE_INFEASIBLE:
         # The kernel accepted the certificate; the same test again, from the certificate
         # alone, on the default model (weights do not change feasibility).  The inputs
         # are the kernel's own: float64 (6,) wrench and certificate, float shift.
@@ -839,7 +843,7 @@ def _finish_slow(
                 ),
             )
         why = "its infeasibility certificate did not verify"
-    elif code == kern.CODE_NOT_CONVERGED:
+    elif code == layout.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
     else:
         why = f"numerical failure after {it} iterations"
@@ -892,7 +896,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
         REFINE_ITERATIONS,
         DEFAULT_TOL,
     )
-    if code != kern.CODE_CONVERGED or k < 0:
+    if code != layout.CODE_CONVERGED or k < 0:
         return None
     msg = (
         f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
@@ -920,7 +924,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
 def _repack(data, winv):
     """The kernel model of the grasp behind ``data`` with inverse weights ``winv`` (m,):
     the same tables, tolerances and frame, other weights."""
-    return kern.pack_model(
+    return tables.pack_model(
         data.geo,
         winv,
         data.pnull,
@@ -955,7 +959,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     page, code, it, res, k = _solve_paged(
         data, data.upage, Q, _COLD, float(cone_shift), MAX_ITERATIONS, DEFAULT_TOL
     )
-    if code != kern.CODE_INFEASIBLE:
+    if code != layout.CODE_INFEASIBLE:
         return None
     cert = page[4][k].copy()
     valid, gamma, viol, bound = _certificate_verdict(data, Q, cert, float(cone_shift))
@@ -1030,7 +1034,7 @@ def solve_optimal_batch(
     # the single calls' model (its scratch carries their reuse record, see
     # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
     page = data.page if weights is None else _weighted(data, weights)[2]
-    kern.dual_newton_batch(
+    pages.dual_newton_batch(
         page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info, torques
     )
     codes = info[:, 0].astype(np.int64)
@@ -1040,8 +1044,8 @@ def solve_optimal_batch(
     iterations = info[:, 1].astype(np.int64)
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
-    verified = codes == kern.CODE_CONVERGED
-    for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
+    verified = codes == layout.CODE_CONVERGED
+    for j in np.flatnonzero(codes != layout.CODE_CONVERGED):
         r = _finish_slow(
             grasp,
             data,
@@ -1074,7 +1078,7 @@ def solve_optimal_batch(
         certs[j] = 0.0 if r.certificate is None else r.certificate
         duals[j] = np.nan if r.dual is None else r.dual
         verified[j] = r.optimal_verified
-    converged = codes == kern.CODE_CONVERGED
+    converged = codes == layout.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
     for a in arrays + (fallbacks, certs, duals, verified, torques):
@@ -1159,8 +1163,8 @@ def clarabel_problem(grasp: Grasp):
         return data.clarabel
     m = data.m
     kind = data.geo[:, 7]
-    engaged_index = np.flatnonzero(kind != kern.CONTACT_OFF)
-    cone_index = np.flatnonzero(kind == kern.CONTACT_CONE)
+    engaged_index = np.flatnonzero(kind != layout.CONTACT_OFF)
+    cone_index = np.flatnonzero(kind == layout.CONTACT_CONE)
     n = 3 * engaged_index.size
     # the grasp matrix in the grasp's frame (the kernel's positions)
     W = grasp_matrix(data.geo[:, :3]).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
@@ -1233,7 +1237,7 @@ def _clarabel_dual(data, prob, sol, scale):
     ln = -scale * (prob.basis @ z[: prob.r]) if prob.r else np.zeros(6)
     if not np.all(np.isfinite(ln)):
         return None
-    return kern.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
+    return frame_kernel.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
 
 
 def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
@@ -1337,7 +1341,7 @@ def _outside_range(grasp, data, prob, Q, Qn, c):
     nn = float(np.linalg.norm(null))
     if nn <= NULL_TOL * _force_scale(data, Q, c):
         return None
-    d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+    d = frame_kernel.dual_from_frame(data.center, data.length, np.array(null / nn))
     d /= np.linalg.norm(d)
     ok, _, _, _ = certificate_quality(grasp, Q, d, c)
     return (d, nn) if ok else None
@@ -1402,7 +1406,7 @@ def _clarabel_infeasible(grasp, data, prob, Q, c, sol):
     status, it = str(sol.status), int(sol.iterations)
     zero = np.zeros((data.m, 3))
     z = np.asarray(sol.z)
-    d = kern.dual_from_frame(
+    d = frame_kernel.dual_from_frame(
         data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
     )
     dn = float(np.linalg.norm(d))

@@ -16,7 +16,7 @@ unit.  So flrs_core works in a frame of the grasp's own:
 There, a contact is at ``q_i = (p_i - c) / L`` (entries of order one) and a wrench
 ``Q = (Q_f, Q_m)`` is ``Q'' = A Q = (Q_f, (Q_m - c x Q_f) / L)``: force [N] and moment
 about the centroid in units of the grasp's size [N].  The moment about ``c`` is computed
-with error-free products (:func:`flrs_core._dual_kernel.minus_cross`), so its rounding
+with error-free products (:func:`flrs_core._frame_kernel.minus_cross`), so its rounding
 does not grow with ``|c| / L``.  Forces do not change.  A multiplier or certificate
 ``d''`` of the normalized problem is ``d = A^T d''`` in the object frame
 (``d . Q = d'' . Q''`` and ``W_i^T d = W''_i^T d''``: the same force per contact).
@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import _dual_kernel as _kern
+from . import _frame_kernel as _kern
 
 __all__ = [
     "GraspFrame",

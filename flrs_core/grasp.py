@@ -24,7 +24,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validation as v
-from ._dual_kernel import new_grasp_arrays as _new_grasp_arrays
+from ._grasp_kernel import new_grasp_arrays as _new_grasp_arrays
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
 
@@ -97,7 +97,7 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     bad = big == 0.0
     safe = np.where(bad, 1.0, big)
     U = N / safe[:, None]
-    # |u|^2 summed x, y, z in this order (as _dual_kernel.accept_grasp does: the same
+    # |u|^2 summed x, y, z in this order (as _grasp_kernel.accept_grasp does: the same
     # grasp from lists or from arrays gets the same normals, bit for bit)
     lengths = np.where(
         bad, 1.0, np.sqrt(U[:, 0] * U[:, 0] + U[:, 1] * U[:, 1] + U[:, 2] * U[:, 2])
@@ -398,7 +398,7 @@ _EMPTY = np.empty(0)
 
 
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
-    """The common case, checked by one compiled pass (``_dual_kernel.new_grasp_arrays``,
+    """The common case, checked by one compiled pass (``_grasp_kernel.new_grasp_arrays``,
     which also copies the arrays and builds W): float64 ndarrays, friction a float or a
     float64 array, engagement and bidirectional omitted or arrays of the right types.
     ``(P, unit N, mu, s, b, scale, W)``, or None whenever anything is unusual or fails,

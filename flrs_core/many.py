@@ -25,8 +25,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import _dual_kernel as dk
+from . import _frame_kernel as fk
 from . import _many_kernel as mk
+from . import _model_layout as dk
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import COINCIDENT_TOLERANCE, Grasp
@@ -337,7 +338,7 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
             np.maximum(np.maximum(hyp, shift * np.sqrt(frames[ii, 4])), frames[ii, 5]), 1e-300
         )
         d = np.abs(certs[ii, jj, :3])
-        rep = math.sqrt(3.0 * m) * dk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
+        rep = math.sqrt(3.0 * m) * fk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
         gamma, viol = info[ii, jj, 3], info[ii, jj, 4]
         valid = (gamma > 0.0) & (
             np.maximum(viol - rep, 0.0) * fscale <= exact.CERTIFICATE_TOL * gamma

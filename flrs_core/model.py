@@ -33,7 +33,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from . import _dual_kernel as kern
+from . import _frame_kernel as kern
 from . import _validation as v
 from ._grasp_cache import grasp_cache
 from .errors import FLRSInputError

@@ -15,7 +15,7 @@ from typing import Any, NamedTuple, Self
 
 import numpy as np
 
-from . import _dual_kernel as _kern
+from . import _frame_kernel as _kern
 from . import _validation as v
 from .constants import CONE_ATOL, WRENCH_RTOL
 from .errors import FLRSInputError

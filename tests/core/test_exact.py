@@ -15,6 +15,9 @@ import pytest
 
 import flrs_core
 from flrs_core import _dual_kernel as kern
+from flrs_core import _grasp_kernel as tables
+from flrs_core import _model_layout as layout
+from flrs_core import _result_pages as pages
 from flrs_core import exact
 from flrs_core.api import solve, solve_batch
 from flrs_core.errors import FLRSInputError
@@ -210,12 +213,12 @@ def test_warm_chain_reuses_the_last_evaluation_and_matches_fresh_solves():
         a = 1e-3 * k
         R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
         Q = np.concatenate([R @ Q0[:3], R @ Q0[3:]])
-        S = kern.work(exact.kernel_inputs(g).page[0])  # (the page in use: it is renewed)
-        assert S[kern.R_C1, 0] == 1.0  # the previous converged solve left its evaluation
+        S = layout.work(exact.kernel_inputs(g).page[0])  # (the page in use: it is renewed)
+        assert S[layout.R_C1, 0] == 1.0  # the previous converged solve left its evaluation
         l0 = r.dual
         r = exact.solve_optimal(g, Q, warm_start=l0)  # reuses it
         assert r.converged and certify(g, Q, r.forces)[0]
-        S[kern.R_C1, 0] = 0.0  # forget it: the same solve, evaluated afresh
+        S[layout.R_C1, 0] = 0.0  # forget it: the same solve, evaluated afresh
         fresh = exact.solve_optimal(g, Q, warm_start=l0)
         assert fresh.converged
         np.testing.assert_allclose(r.forces, fresh.forces, atol=1e-9 * np.abs(Q).max())
@@ -238,18 +241,18 @@ def test_results_outlive_their_page_and_are_never_overwritten():
         if exact.solve_optimal(i.grasp, i.wrench).converged
     )
     g, Q0 = inst.grasp, inst.wrench
-    steps = 4 * kern.page_slots(g.m) + 7
+    steps = 4 * pages.page_slots(g.m) + 7
     Qs = [_rotated(Q0, 1e-3 * k) for k in range(steps)]
-    kept, pages = [], set()
+    kept, seen = [], set()
     r = exact.solve_optimal(g, Qs[0])
     for Q in Qs:
         r = exact.solve_optimal(g, Q, warm_start=r.dual)
         kept.append(r)
-        pages.add(id(exact.kernel_inputs(g).page[0]))
-    assert len(pages) >= 3  # the chain crossed at least two renewals
+        seen.add(id(exact.kernel_inputs(g).page[0]))
+    assert len(seen) >= 3  # the chain crossed at least two renewals
     # pages grow from FIRST_PAGE_SLOTS to page_slots(m) and then stay there
     page = exact.kernel_inputs(g).page
-    assert page[1].shape[0] == kern.page_slots(g.m) and page[1].shape[1:] == (g.m, 3)
+    assert page[1].shape[0] == pages.page_slots(g.m) and page[1].shape[1:] == (g.m, 3)
     fresh = exact.solve_optimal_batch(g, np.array(Qs))  # separate arrays, no slots
     for j, (Q, r) in enumerate(zip(Qs, kept)):
         assert r.converged and certify(g, Q, r.forces)[0], j
@@ -269,11 +272,11 @@ def test_a_grasp_solved_once_costs_a_small_page():
         exact.solve_optimal(i.grasp, i.wrench)
     for i in insts:
         page = exact.kernel_inputs(i.grasp).page
-        assert page[1].shape[0] == kern.FIRST_PAGE_SLOTS
+        assert page[1].shape[0] == pages.FIRST_PAGE_SLOTS
         size = (
-            kern.model_size(6)
-            + kern.PAGE_HEADER
-            + kern.FIRST_PAGE_SLOTS * (5 * 6 + kern.SLOT_EXTRA)
+            layout.model_size(6)
+            + layout.PAGE_HEADER
+            + pages.FIRST_PAGE_SLOTS * (5 * 6 + layout.SLOT_EXTRA)
         )
         assert page[0].nbytes == 8 * size < 64 * 1024 / 4
 
@@ -322,13 +325,13 @@ def test_kernel_refuses_a_model_without_a_valid_page():
     Q = np.array([0.0, -1.0, 0, 0, 0, 0])
     exact.solve_optimal(g, Q)
     data = exact.kernel_inputs(g)
-    dn = kern.dual_newton()
+    dn = pages.dual_newton()
     code, _, _, slot = dn(data.model, Q, exact._COLD, 0.0, 50, 1e-12)  # no page at all
-    assert slot == kern.BAD_PAGE and code == kern.CODE_FAILED
+    assert slot == layout.BAD_PAGE and code == layout.CODE_FAILED
     bad = data.page[0].copy()
-    bad[kern.model_size(g.m) + 1] *= 1000  # a header claiming more slots than exist
+    bad[layout.model_size(g.m) + 1] *= 1000  # a header claiming more slots than exist
     code, _, _, slot = dn(bad, Q, exact._COLD, 0.0, 50, 1e-12)
-    assert slot == kern.BAD_PAGE
+    assert slot == layout.BAD_PAGE
     assert exact.solve_optimal(g, Q).converged  # and the real page still works
 
 
@@ -407,7 +410,7 @@ def test_unusual_arrays_never_reach_the_unchecked_kernel_entry(make, where, monk
     """Arrays whose dtype is not float64 or whose ndim is not 1 must take the checked
     path: converted when their values are a valid input, refused otherwise - never
     read as raw float64 memory (the unchecked entry only compares item sizes)."""
-    entry = kern.dual_newton_unchecked()
+    entry = pages.dual_newton_unchecked()
     seen = []
 
     def recording_entry(model, Q, l0, *rest):
@@ -717,25 +720,27 @@ def test_packed_cold_start_data_match_their_definitions():
             W = np.asarray(flrs_core.grasp_matrix(inst.grasp.frame.positions)).reshape(6, m, 3)
             kind, s = d.geo[:, 7], d.geo[:, 8]
             H0 = sum(
-                d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != kern.CONTACT_OFF
+                d.winv[i] * W[:, i] @ W[:, i].T for i in range(m) if kind[i] != layout.CONTACT_OFF
             )
             b0 = sum(
-                s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == kern.CONTACT_CONE
+                s[i] * W[:, i] @ d.geo[i, 3:6] for i in range(m) if kind[i] == layout.CONTACT_CONE
             )
             model = d.model
-            M0 = model[kern.O_M0 : kern.O_B0].reshape(6, 6)
+            M0 = model[layout.O_M0 : layout.O_B0].reshape(6, 6)
             np.testing.assert_allclose(
                 M0, np.linalg.pinv(H0, rcond=1e-12, hermitian=True), atol=1e-10 * np.abs(M0).max()
             )
-            np.testing.assert_allclose(model[kern.O_B0 : kern.O_GEO], b0, atol=1e-13)
-            assert model[kern.O_HS] == pytest.approx(np.trace(H0) / 6, rel=1e-14)
+            np.testing.assert_allclose(model[layout.O_B0 : layout.O_GEO], b0, atol=1e-13)
+            assert model[layout.O_HS] == pytest.approx(np.trace(H0) / 6, rel=1e-14)
 
 
 def _tables_by_definition(grasp):
     """kind, default inverse weights, rank and null projector, by numpy from the definitions."""
     s, b = grasp.engagement, grasp.bidirectional
-    kind = np.where(s == 0, kern.CONTACT_OFF, np.where(b, kern.CONTACT_FREE, kern.CONTACT_CONE))
-    on = kind != kern.CONTACT_OFF
+    kind = np.where(
+        s == 0, layout.CONTACT_OFF, np.where(b, layout.CONTACT_FREE, layout.CONTACT_CONE)
+    )
+    on = kind != layout.CONTACT_OFF
     winv = np.zeros(grasp.m)
     if on.any():
         winv[on] = (s[on] / s[on].max()) ** 2
@@ -772,7 +777,7 @@ def test_grasp_tables_match_their_definitions(case):
         elif case == "tiny engagement":
             s[0] = 1e-300
         g = Grasp(P, N, rng.uniform(0.2, 1.0, size=m), engagement=s, bidirectional=b)
-        geo, winv, pnull, U, rank, model = kern.grasp_tables(
+        geo, winv, pnull, U, rank, model = tables.grasp_tables(
             g.positions,
             g.normals,
             g.friction,
@@ -787,7 +792,7 @@ def test_grasp_tables_match_their_definitions(case):
         fr = g.frame
         np.testing.assert_array_equal(
             model,
-            kern.pack_model(
+            tables.pack_model(
                 geo,
                 winv,
                 pnull,
@@ -814,7 +819,7 @@ def test_grasp_tables_match_their_definitions(case):
         np.testing.assert_array_equal(geo[:, 8], g.engagement)
         np.testing.assert_allclose(
             winv,
-            np.maximum(winv_ref, np.where(kind != kern.CONTACT_OFF, np.finfo(float).tiny, 0.0)),
+            np.maximum(winv_ref, np.where(kind != layout.CONTACT_OFF, np.finfo(float).tiny, 0.0)),
             rtol=1e-15,
         )
         assert rank == rank_ref
@@ -841,15 +846,15 @@ def test_gram_test_only_claims_full_rank_where_the_svd_finds_it():
             P += rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-13, -1) * np.linalg.norm(d)
         else:
             P = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-3, 3)
-        kind = np.where(rng.random(m) < 0.15, kern.CONTACT_OFF, kern.CONTACT_CONE).astype(float)
-        on = kind != kern.CONTACT_OFF
+        kind = np.where(rng.random(m) < 0.15, layout.CONTACT_OFF, layout.CONTACT_CONE).astype(float)
+        on = kind != layout.CONTACT_OFF
         W = np.asarray(Grasp(P, -P + 1e-3, 0.5).grasp_matrix).reshape(6, m, 3)[:, on, :]
         W = W.reshape(6, -1)
         sv = np.linalg.svd(W, compute_uv=False) if W.shape[1] else np.zeros(1)
         svd_rank = int(np.sum(sv > 1e-10 * sv[0])) if sv[0] > 0 else 0
-        geo = np.zeros((m, kern.GEO_COLUMNS))
+        geo = np.zeros((m, layout.GEO_COLUMNS))
         geo[:, 0:3], geo[:, 7] = P, kind  # (the test holds in any frame: raw positions)
-        if on.any() and kern._full_rank_by_gram(geo):
+        if on.any() and tables._full_rank_by_gram(geo):
             claimed += 1
             assert svd_rank == 6, (P, sv)
     assert claimed > 200
@@ -860,15 +865,15 @@ def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
     weights = np.array([2.0, 1.0, 3.0, 4.0, 1.0])
     kind = np.array(
         [
-            kern.CONTACT_CONE,
-            kern.CONTACT_FREE,
-            kern.CONTACT_OFF,
-            kern.CONTACT_CONE,
-            kern.CONTACT_CONE,
+            layout.CONTACT_CONE,
+            layout.CONTACT_FREE,
+            layout.CONTACT_OFF,
+            layout.CONTACT_CONE,
+            layout.CONTACT_CONE,
         ],
         dtype=float,
     )
-    winv = kern.inverse_weights(s, weights, kind)
+    winv = tables.inverse_weights(s, weights, kind)
     r = np.array([1.0 / 2.0, 0.25 / 1.0, 0.0, 0.0625 / 4.0, 0.0])
     np.testing.assert_allclose(winv[:4], r[:4] / r.max(), rtol=1e-15)
     assert winv[2] == 0.0
@@ -876,7 +881,7 @@ def test_inverse_weights_follow_the_ratio_of_engagement_squared_to_weight():
     # every ratio underflows (s ~ 1e-200, weights spanning 1e310): the ratios still hold
     s = np.array([1.0, 1e-200, 1e-200])
     weights = np.array([1e300, 1e-10, 1e-10])
-    winv = kern.inverse_weights(s, weights, np.zeros(3))
+    winv = tables.inverse_weights(s, weights, np.zeros(3))
     assert np.all(np.isfinite(winv))
     np.testing.assert_allclose(winv, [1.0, 1e-90, 1e-90], rtol=1e-12)
 
@@ -885,22 +890,24 @@ def test_generalized_hessian_matches_finite_differences():
     rng = np.random.default_rng(0)
     inst = random_instances(seed=2, m=5, count=1)[0]
     model = exact.kernel_inputs(inst.grasp).model
-    S = np.zeros((kern.WORK_ROWS, 6))
+    S = np.zeros((layout.WORK_ROWS, 6))
     F = np.zeros((5, 3))
     T = np.zeros(5)
-    S[kern.R_QR] = inst.wrench
+    S[layout.R_QR] = inst.wrench
     for _ in range(5):
-        S[kern.R_L] = rng.normal(size=6)
-        kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, T, kern.R_G1, kern.R_H1, True)
-        H = np.tril(S[kern.R_H1 : kern.R_H1 + 6])
+        S[layout.R_L] = rng.normal(size=6)
+        kern._evaluate(model, 0.0, S, layout.R_QR, layout.R_L, F, T, layout.R_G1, layout.R_H1, True)
+        H = np.tril(S[layout.R_H1 : layout.R_H1 + 6])
         H = H + np.tril(H, -1).T
-        l0, g0 = S[kern.R_L].copy(), S[kern.R_G1].copy()
+        l0, g0 = S[layout.R_L].copy(), S[layout.R_G1].copy()
         J = np.zeros((6, 6))
         for k in range(6):
-            S[kern.R_L] = l0
-            S[kern.R_L, k] += 1e-7
-            kern._evaluate(model, 0.0, S, kern.R_QR, kern.R_L, F, T, kern.R_G2, kern.R_H2, True)
-            J[:, k] = -(S[kern.R_G2] - g0) / 1e-7
+            S[layout.R_L] = l0
+            S[layout.R_L, k] += 1e-7
+            kern._evaluate(
+                model, 0.0, S, layout.R_QR, layout.R_L, F, T, layout.R_G2, layout.R_H2, True
+            )
+            J[:, k] = -(S[layout.R_G2] - g0) / 1e-7
         np.testing.assert_allclose(J, H, atol=1e-5)
 
 

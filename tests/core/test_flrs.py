@@ -665,14 +665,22 @@ def test_start_satisfies_the_wrench_for_small_engagement():
 def test_every_tolerance_and_limit_is_the_one_of_constants():
     """Each module that uses a shared tolerance or limit holds the very object of
     flrs_core.constants (no copy that could drift), under its documented name."""
-    from flrs_core import _dual_kernel, _flrs_kernel, _validation, constants, exact, result
+    from flrs_core import (
+        _dual_kernel,
+        _flrs_kernel,
+        _grasp_kernel,
+        _validation,
+        constants,
+        exact,
+        result,
+    )
 
     C = constants
     uses = {
         "WRENCH_RTOL": [_flrs_kernel, result, exact],
         "CONE_ATOL": [_flrs_kernel, result, exact],
         "RANGE_RTOL": [_flrs_kernel, F],
-        "RANK_RTOL": [F, _dual_kernel],
+        "RANK_RTOL": [F, _grasp_kernel],
         "WEIGHT_NOISE": [_flrs_kernel, F],
         "ER_DOT_NOISE": [_flrs_kernel, F],
         "MAGNITUDE_LIMIT": [_validation],

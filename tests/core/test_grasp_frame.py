@@ -332,7 +332,7 @@ def test_moment_about_the_centroid_is_accurate_near_and_far():
     the moment arm away (error-free products)."""
     from fractions import Fraction
 
-    from flrs_core import _dual_kernel as kern
+    from flrs_core import _frame_kernel as frame_kernel
 
     rng = np.random.default_rng(4)
     for k in range(400):
@@ -342,7 +342,7 @@ def test_moment_about_the_centroid_is_accurate_near_and_far():
         arm = rng.normal(size=3)
         m = np.cross(c + arm, f)  # a moment about the origin of a force near c
         L = 2.0 ** int(rng.integers(-20, 20))
-        Qn, bound = kern.to_frame(np.array(c), L, np.concatenate([f, m]))
+        Qn, bound = frame_kernel.to_frame(np.array(c), L, np.concatenate([f, m]))
         C = [Fraction(x) for x in c]
         F = [Fraction(x) for x in f]
         M = [Fraction(x) for x in m]

@@ -16,6 +16,7 @@ import pytest
 
 import flrs_core
 from flrs_core import _dual_kernel as kern
+from flrs_core import _model_layout as layout
 from flrs_core import exact
 from flrs_core.api import solve, solve_batch
 from flrs_core.errors import FLRSInputError
@@ -381,28 +382,37 @@ def test_dual_hessian_with_torsion_columns_matches_finite_differences():
     for trial in range(6):
         g = random_model_grasp(rng, 5)
         model = exact.kernel_inputs(g).model
-        S = np.zeros((kern.WORK_ROWS, 6))
-        S[kern.R_BS, 0] = 1.0
+        S = np.zeros((layout.WORK_ROWS, 6))
+        S[layout.R_BS, 0] = 1.0
         F = np.zeros((5, 3))
         T = np.zeros(5)
-        S[kern.R_QR] = rng.uniform(-1, 1, 6)
+        S[layout.R_QR] = rng.uniform(-1, 1, 6)
         for _ in range(4):
             l0 = rng.normal(size=6)
-            S[kern.R_L] = l0
+            S[layout.R_L] = l0
             kern._evaluate(
-                model, 0.1 * trial, S, kern.R_QR, kern.R_L, F, T, kern.R_G1, kern.R_H1, True
+                model, 0.1 * trial, S, layout.R_QR, layout.R_L, F, T, layout.R_G1, layout.R_H1, True
             )
-            H = np.tril(S[kern.R_H1 : kern.R_H1 + 6])
+            H = np.tril(S[layout.R_H1 : layout.R_H1 + 6])
             H = H + np.tril(H, -1).T
-            g0 = S[kern.R_G1].copy()
+            g0 = S[layout.R_G1].copy()
             Jfd = np.zeros((6, 6))
             for k in range(6):
-                S[kern.R_L] = l0
-                S[kern.R_L, k] += 1e-7
+                S[layout.R_L] = l0
+                S[layout.R_L, k] += 1e-7
                 kern._evaluate(
-                    model, 0.1 * trial, S, kern.R_QR, kern.R_L, F, T, kern.R_G2, kern.R_H2, True
+                    model,
+                    0.1 * trial,
+                    S,
+                    layout.R_QR,
+                    layout.R_L,
+                    F,
+                    T,
+                    layout.R_G2,
+                    layout.R_H2,
+                    True,
                 )
-                Jfd[:, k] = -(S[kern.R_G2] - g0) / 1e-7
+                Jfd[:, k] = -(S[layout.R_G2] - g0) / 1e-7
             np.testing.assert_allclose(Jfd, H, atol=2e-5)
 
 

@@ -75,13 +75,14 @@ def test_every_converged_answer_passes_certify_up_to_the_shift_limit(shift):
 def test_kernel_never_reports_forces_that_overflow_as_converged():
     """Past the Python checks (the kernel called directly with a 1e308 shift): the
     scaled problem is solved, but forces that overflow when scaled back are no answer."""
-    from flrs_core import _dual_kernel as kern
+    from flrs_core import _model_layout as layout
+    from flrs_core import _result_pages as pages
 
     g = SEED_GRASPS[3]
     data = exact.kernel_inputs(g)
     page = exact._new_page(data.model)
-    code, it, res, k = kern.dual_newton()(page[0], Q1.copy(), np.empty(0), 1e308, 50, 1e-12)
-    assert code != kern.CODE_CONVERGED
+    code, it, res, k = pages.dual_newton()(page[0], Q1.copy(), np.empty(0), 1e308, 50, 1e-12)
+    assert code != layout.CODE_CONVERGED
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,621 @@
+"""The exact solver's compiled per-grasp preparation, so that contacts that move every
+tick cost tens of microseconds, not hundreds.
+
+- :func:`accept_grasp`, :func:`new_grasp_arrays`: the fast acceptance pass of
+  :class:`flrs_core.Grasp` and the arrays a grasp holds.
+- :func:`model_tables` (:func:`grasp_tables` for point contacts without bounds): the
+  geometry table, the inverse weights (:func:`inverse_weights`), the range split of W
+  (with the rank-6 proof :func:`_full_rank_by_gram`) and the packed model
+  (:func:`pack_model`, laid out as :mod:`flrs_core._model_layout` says) of one grasp.
+- :func:`exact_tables`: the same with the model's first page of result slots, what
+  :func:`flrs_core.exact.kernel_inputs` needs of a new grasp.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
+from ._frame_kernel import frame_tables
+from ._model_layout import (
+    CONTACT_CONE,
+    CONTACT_FREE,
+    CONTACT_OFF,
+    G_EXT,
+    G_GAMMA,
+    G_HI,
+    G_LO,
+    GEO_COLUMNS,
+    O_B0,
+    O_CERT_TOL,
+    O_CONE_ATOL,
+    O_CX,
+    O_CY,
+    O_CZ,
+    O_EXT,
+    O_GEO,
+    O_HS,
+    O_L,
+    O_LINV,
+    O_LOMAX,
+    O_LONORM,
+    O_M,
+    O_M0,
+    O_NCONE,
+    O_PNULL,
+    O_QLIMIT,
+    O_RANKDEF,
+    O_WRENCH_RTOL,
+    WORK_ROWS,
+    _page_layout,
+)
+from .constants import RANK_RTOL
+
+__all__ = [
+    "accept_grasp",
+    "new_grasp_arrays",
+    "inverse_weights",
+    "grasp_tables",
+    "model_tables",
+    "exact_tables",
+    "pack_model",
+]
+
+
+#: The smallest normal double.
+TINY = float(np.finfo(np.float64).tiny)
+# RANK_RTOL (flrs_core.constants): relative singular value below which a direction of W
+# counts as unreachable.
+
+
+@njit(cache=True, error_model="numpy")
+def inverse_weights(s, weights, kind):
+    """Kernel inverse weights ``1/w_i`` (m,), proportional to ``s_i^2 / weights_i``.
+
+    ``s`` engagement (A.1), ``weights`` (m,) positive norm weights, ``kind`` the
+    ``CONTACT_*`` codes.  Only the ratios of the weights matter for the optimum; the
+    largest is scaled to 1, so that tiny engagements (s ~ 1e-300) do not underflow.  An
+    engaged contact whose ratio still underflows gets the smallest normal double (an
+    astronomically heavy weight: it stays a cone contact, carrying next to no force).
+    Disengaged contacts get 0 (unused).
+    """
+    m = s.shape[0]
+    winv = np.zeros(m)
+    smax = 0.0
+    wmin = math.inf
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            smax = max(smax, s[i])
+            wmin = min(wmin, weights[i])
+    if smax == 0.0:
+        return winv
+    rmax = 0.0
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = (s[i] / smax) ** 2 / (weights[i] / wmin)
+            rmax = max(rmax, winv[i])
+    if rmax >= TINY:
+        for i in range(m):
+            if kind[i] != CONTACT_OFF:
+                winv[i] = max(winv[i] / rmax, TINY)
+        return winv
+    # Every ratio underflowed (engagements ~1e-200 with weights spanning 1e300): the
+    # same ratios from their logarithms, the largest again scaled to 1.
+    lmax = -math.inf
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = 2.0 * (math.log(s[i]) - math.log(smax)) - (
+                math.log(weights[i]) - math.log(wmin)
+            )
+            lmax = max(lmax, winv[i])
+    for i in range(m):
+        if kind[i] != CONTACT_OFF:
+            winv[i] = max(math.exp(winv[i] - lmax), TINY)
+    return winv
+
+
+#: accept_grasp is stricter than Grasp's checks by this relative margin on its two
+#: tolerance tests, so that rounding can never make it accept what they refuse.
+ACCEPT_MARGIN = 1e-6
+
+
+@njit(cache=True, error_model="numpy")
+def accept_grasp(P, N, mu, s, limit, coincident_tol):
+    """Fast acceptance of a grasp's numbers: ``(ok, unit normals (m, 3), scale [m])``.
+
+    ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), ``mu`` (m,) friction,
+    ``s`` (m,) engagement, all float64, object frame.  ``ok`` is True only when every
+    numeric check of :class:`flrs_core.Grasp` passes (finite values, ``|p| <= limit``,
+    nonzero normals, ``0 < mu <= limit``, ``0 <= s <= 1``, a finite nonzero size, no two
+    contacts within ``coincident_tol`` times the size), with ``ACCEPT_MARGIN`` to spare
+    on the two relative tests.  When it is False the caller runs the full checks, which
+    name the problem; so this function decides nothing on its own.  The unit normals
+    are computed as :func:`flrs_core.grasp._unit_rows` computes them.
+    """
+    m = P.shape[0]
+    U = np.empty((m, 3))
+    if m < 2:
+        return False, U, 0.0
+    big = np.empty(m)  # max |n_i| per row
+    big_all = 0.0
+    cx = cy = cz = 0.0
+    for i in range(m):
+        big[i] = 0.0
+        for k in range(3):
+            if not (abs(P[i, k]) <= limit and math.isfinite(N[i, k])):  # (False for NaN)
+                return False, U, 0.0
+            big[i] = max(big[i], abs(N[i, k]))
+        if not (0.0 < mu[i] <= limit and 0.0 <= s[i] <= 1.0) or big[i] == 0.0:
+            return False, U, 0.0
+        big_all = max(big_all, big[i])
+        cx += P[i, 0]
+        cy += P[i, 1]
+        cz += P[i, 2]
+    # _unit_rows: rows scaled by their largest entry, then by their length; a row with
+    # max |n_i| <= 1e-12 max(1, max_i |n_i|) / length counts as zero
+    floor = 1e-12 * max(1.0, big_all) * (1.0 + ACCEPT_MARGIN)
+    for i in range(m):
+        ux, uy, uz = N[i, 0] / big[i], N[i, 1] / big[i], N[i, 2] / big[i]
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if big[i] <= floor / length:
+            return False, U, 0.0
+        U[i, 0], U[i, 1], U[i, 2] = ux / length, uy / length, uz / length
+    cx /= m
+    cy /= m
+    cz /= m
+    scale = 0.0
+    for i in range(m):
+        dx, dy, dz = P[i, 0] - cx, P[i, 1] - cy, P[i, 2] - cz
+        scale = max(scale, math.sqrt(dx * dx + dy * dy + dz * dz))
+    if not (0.0 < scale < math.inf):
+        return False, U, 0.0
+    dmin = coincident_tol * scale * (1.0 + ACCEPT_MARGIN)
+    for i in range(m):
+        for j in range(i + 1, m):
+            dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
+            if not (math.sqrt(dx * dx + dy * dy + dz * dz) > dmin):
+                return False, U, 0.0
+    return True, U, scale
+
+
+@njit(cache=True, error_model="numpy")
+def new_grasp_arrays(P, N, mu, mu_all, s, limit, coincident_tol):
+    """:func:`accept_grasp` and the arrays a :class:`flrs_core.Grasp` holds, in one
+    compiled call (a grasp that changes every tick pays it each time):
+    ``(ok, P, U, mu, s, b, W, scale)``.
+
+    ``P`` (m, 3), ``N`` (m, 3) float64 C-contiguous as given; ``mu`` (m,) friction, or
+    empty for ``mu_all`` at every contact; ``s`` (m,) engagement, or empty for all 1.
+    Returns copies ``P`` (m, 3), the unit normals ``U`` (m, 3), ``mu`` (m,), ``s`` (m,),
+    ``b`` (m,) False (no contact bi-directional), the grasp matrix ``W`` (6, 3m) (eqs.
+    2.13-2.15, as :func:`flrs_core.grasp.grasp_matrix`) and the size; ``ok`` as
+    :func:`accept_grasp` (when False the caller runs the full checks).
+    """
+    m = P.shape[0]
+    Pc = P.copy()
+    if mu.shape[0] == 0:
+        muc = np.full(m, mu_all)
+    else:
+        muc = mu.copy()
+    if s.shape[0] == 0:
+        sc = np.ones(m)
+    else:
+        sc = s.copy()
+    b = np.zeros(m, dtype=np.bool_)
+    W = np.zeros((6, 3 * m))
+    if muc.shape[0] != m or sc.shape[0] != m:
+        return False, Pc, np.empty((m, 3)), muc, sc, b, W, 0.0
+    ok, U, scale = accept_grasp(Pc, N, muc, sc, limit, coincident_tol)
+    if ok:
+        for i in range(m):
+            c = 3 * i
+            px, py, pz = Pc[i, 0], Pc[i, 1], Pc[i, 2]
+            W[0, c] = W[1, c + 1] = W[2, c + 2] = 1.0
+            W[3, c + 1], W[3, c + 2] = -pz, py
+            W[4, c], W[4, c + 2] = pz, -px
+            W[5, c], W[5, c + 1] = -py, px
+    return ok, Pc, U, muc, sc, b, W, scale
+
+
+#: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue
+#: of ``W_e W_e^T`` exceeds this fraction of the largest (sigma_min / sigma_max > 1e-4).
+GRAM_FULL_RANK = 1e-8
+
+
+@njit(cache=True, error_model="numpy")
+def _weighted_gram(geo, w):
+    """``H = sum_i w_i W_i W_i^T`` (6, 6) over the engaged contacts of ``geo`` (kind not
+    ``CONTACT_OFF``), with ``W_i = [I; [p_i]x]`` (eq. 2.13): the blocks
+    ``[[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]]``.  ``w`` (m,).
+    A soft contact's torsion column ``(0, gamma'' n)`` (the contact model) adds
+    ``w gamma''^2 n n^T`` to the moment block: ``G_i G_i^T`` instead of ``W_i W_i^T``."""
+    H = np.zeros((6, 6))
+    sw = spx = spy = spz = spp = 0.0
+    for i in range(geo.shape[0]):
+        if geo[i, 7] == CONTACT_OFF:
+            continue
+        wi = w[i]
+        px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
+        sw += wi
+        spx += wi * px
+        spy += wi * py
+        spz += wi * pz
+        spp += wi * (px * px + py * py + pz * pz)
+        for a in range(3):
+            for b in range(3):
+                H[3 + a, 3 + b] -= wi * geo[i, a] * geo[i, b]
+        kg = geo[i, G_GAMMA]
+        if kg > 0.0:
+            for a in range(3):
+                for b in range(3):
+                    H[3 + a, 3 + b] += wi * kg * kg * geo[i, 3 + a] * geo[i, 3 + b]
+    for a in range(3):
+        H[a, a] = sw
+        H[3 + a, 3 + a] += spp
+    # [sum w p]x in the bottom-left block, its transpose (= -[.]x) top-right
+    H[3, 1], H[3, 2], H[4, 0], H[4, 2], H[5, 0], H[5, 1] = -spz, spy, spz, -spx, -spy, spx
+    for a in range(3):
+        for b in range(3):
+            H[a, 3 + b] = H[3 + b, a]
+    return H
+
+
+@njit(cache=True, error_model="numpy")
+def _full_rank_by_gram(geo):
+    """True when ``W_e`` (eq. 2.13, the engaged contacts of ``geo``) certainly has rank 6.
+
+    The eigenvalues of ``G = W_e W_e^T`` (:func:`_weighted_gram` at unit weights) are
+    the squared singular values of ``W_e``, computed to about ``eps lambda_max``, so
+    ``lambda_min > GRAM_FULL_RANK lambda_max`` proves ``sigma_min > 1e-4 sigma_max``, far
+    above the SVD's ``RANK_RTOL``; the SVD then has nothing to decide.  False means "not
+    proved" (the caller runs the SVD).
+    """
+    lam = np.linalg.eigvalsh(_weighted_gram(geo, np.ones(geo.shape[0])))
+    return lam[0] > GRAM_FULL_RANK * lam[5]
+
+
+@njit(cache=True, error_model="numpy")
+def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit, size):
+    """:func:`model_tables` of point contacts without force bounds (today's model)."""
+    m = P.shape[0]
+    return model_tables(
+        P,
+        N,
+        mu,
+        s,
+        bidirectional,
+        np.zeros(m),
+        np.full(m, math.inf),
+        np.zeros(m),
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        wrench_limit,
+        size,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def model_tables(
+    P,
+    N,
+    mu,
+    s,
+    bidirectional,
+    lo,
+    hi,
+    gamma,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    wrench_limit,
+    size,
+):
+    """Geometry table, default inverse weights, the range split of W and the packed model
+    of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
+
+    Parameters: ``P`` (m, 3) positions [m] and ``N`` (m, 3) unit inward normals (object
+    frame), ``mu`` (m,) friction, ``s`` (m,) engagement, ``bidirectional`` (m,) bool;
+    the contact model (``docs/design.md``, "The contact model"): ``lo``, ``hi`` (m,)
+    normal force bounds [N] (for a bi-directional contact ``hi`` bounds ``||f||`` and
+    ``lo`` is ignored), ``gamma`` (m,) torsional friction [m] (cone contacts only); the
+    tolerances and wrench limit of :func:`pack_model`; ``size`` the grasp's size
+    [m].  Everything is computed in the grasp's frame of :func:`frame_tables`: ``geo``
+    holds the positions ``(p_i - c) / L``, the model the frame.
+
+    Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
+    ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
+    else ``CONTACT_CONE``, and the model's columns (``gamma'' = gamma / L``); ``winv``
+    (m,) = :func:`inverse_weights` with unit weights;
+    ``U`` (6, 6) the left singular vectors of the engaged contacts' grasp matrix ``W_e``
+    (eq. 2.13, with the torsion columns ``(0, gamma'' n_i)`` of soft contacts), or the
+    identity when :func:`_full_rank_by_gram` proves rank 6 without
+    the SVD; ``rank`` the number of singular values above ``RANK_RTOL`` times the
+    largest, and ``pnull = U_n U_n^T`` (6, 6) the projector onto the wrenches no force
+    can produce (``U_n`` the last ``6 - rank`` columns); ``model`` =
+    :func:`pack_model` of them.
+    """
+    m = P.shape[0]
+    center, length, Pn, _ = frame_tables(P, s, size)
+    geo = np.empty((m, GEO_COLUMNS))
+    kind = np.empty(m)
+    n = 0
+    for i in range(m):
+        for k in range(3):
+            geo[i, k] = Pn[i, k]
+            geo[i, 3 + k] = N[i, k]
+        geo[i, 6] = mu[i]
+        kind[i] = (
+            CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i] else CONTACT_CONE)
+        )
+        geo[i, 7] = kind[i]
+        geo[i, 8] = s[i]
+        n += kind[i] != CONTACT_OFF
+        free = bidirectional[i]
+        geo[i, G_LO] = 0.0 if free else lo[i]
+        geo[i, G_HI] = hi[i]
+        geo[i, G_GAMMA] = 0.0 if free else gamma[i] / length
+        ext = hi[i] < math.inf or (not free and (lo[i] > 0.0 or gamma[i] > 0.0))
+        geo[i, G_EXT] = 1.0 if ext else 0.0
+    winv = inverse_weights(s, np.ones(m), kind)
+    rank = 0
+    U = np.eye(6)
+    if n > 0 and _full_rank_by_gram(geo):
+        rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
+    elif n > 0:
+        n_soft = 0
+        for i in range(m):
+            n_soft += kind[i] != CONTACT_OFF and geo[i, G_GAMMA] > 0.0
+        # W_e = [I3 ...; [p_i]x ...], eq. (2.13), then the torsion columns (0, gamma'' n_i)
+        We = np.zeros((6, 3 * n + n_soft))
+        j = 0
+        js = 3 * n
+        for i in range(m):
+            if kind[i] == CONTACT_OFF:
+                continue
+            px, py, pz = Pn[i, 0], Pn[i, 1], Pn[i, 2]
+            c = 3 * j
+            We[0, c] = We[1, c + 1] = We[2, c + 2] = 1.0
+            We[3, c + 1], We[3, c + 2] = -pz, py
+            We[4, c], We[4, c + 2] = pz, -px
+            We[5, c], We[5, c + 1] = -py, px
+            j += 1
+            if geo[i, G_GAMMA] > 0.0:
+                for k in range(3):
+                    We[3 + k, js] = geo[i, G_GAMMA] * N[i, k]
+                js += 1
+        # U (6, 6) is all that is needed: the thin SVD skips the 3n x 3n right factor,
+        # except for one contact (3n = 3 < 6), where the full one gives U's complement
+        U, sv, _ = np.linalg.svd(We, full_matrices=We.shape[1] < 6)
+        if sv[0] > 0.0:
+            for k in range(sv.shape[0]):
+                rank += sv[k] > RANK_RTOL * sv[0]
+    pnull = np.zeros((6, 6))
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(rank, 6):
+                acc += U[a, k] * U[b, k]
+            pnull[a, b] = acc
+    model = _pack_model(
+        geo,
+        winv,
+        pnull,
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        bidirectional,
+        wrench_limit,
+        center,
+        length,
+    )
+    return geo, winv, pnull, U, rank, model
+
+
+@njit(cache=True, error_model="numpy")
+def exact_tables(
+    P,
+    N,
+    mu,
+    s,
+    bidirectional,
+    lo,
+    hi,
+    gamma,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    wrench_limit,
+    size,
+    n_slots,
+):
+    """:func:`model_tables` and the model with its first page of ``n_slots`` result slots
+    (:func:`paged`), in one compiled call: what :func:`flrs_core.exact.kernel_inputs`
+    needs of a new grasp.  Arguments as :func:`model_tables` (for point contacts without
+    bounds: ``lo`` 0, ``hi`` inf, ``gamma`` 0, which is :func:`grasp_tables`).
+
+    Returns ``(geo, winv, pnull, basis, rank, model, paged, F, margins, duals,
+    certificates, torques)``: the first three as :func:`model_tables`, ``basis`` (6, rank)
+    the first ``rank`` columns of its ``U`` (C-contiguous: an orthonormal basis of
+    range(W_e)), ``paged`` the paged model, ``model`` the view of its first
+    ``model_size(m)`` entries (the model without a page: the kernel's entry refuses it),
+    and the page's slots as views of it (:func:`slot_views`, writable here).
+    """
+    geo, winv, pnull, U, rank, model = model_tables(
+        P,
+        N,
+        mu,
+        s,
+        bidirectional,
+        lo,
+        hi,
+        gamma,
+        cert_tol,
+        wrench_rtol,
+        cone_atol,
+        wrench_limit,
+        size,
+    )
+    basis = np.empty((6, rank))
+    for a in range(6):
+        for k in range(rank):
+            basis[a, k] = U[a, k]
+    m = P.shape[0]
+    head, f, g, d, c, t, length = _page_layout(m, n_slots)
+    pm = np.empty(length)
+    pm[:head] = model[:head]
+    pm[head] = 0.0
+    pm[head + 1] = n_slots
+    pm[t:] = 0.0
+    return (
+        geo,
+        winv,
+        pnull,
+        basis,
+        rank,
+        pm[:head],
+        pm,
+        pm[f:g].reshape((n_slots, m, 3)),
+        pm[g:d].reshape((n_slots, m)),
+        pm[d:c].reshape((n_slots, 6)),
+        pm[c:t].reshape((n_slots, 6)),
+        pm[t:length].reshape((n_slots, m)),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def _pack_model(
+    geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional, wrench_limit, center, length
+):
+    m = geo.shape[0]
+    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts (eq. 2.13);
+    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
+    H0 = _weighted_gram(geo, winv)
+    b0 = np.zeros(6)
+    ncone = 0
+    n_ext = 0
+    lomax = 0.0
+    lo2 = 0.0
+    for i in range(m):
+        if geo[i, 7] != CONTACT_OFF and geo[i, G_EXT] != 0.0:
+            n_ext += 1
+        if geo[i, 7] != CONTACT_CONE:
+            continue
+        ncone += 1
+        if geo[i, G_EXT] != 0.0:
+            lomax = max(lomax, geo[i, G_LO])
+            lo2 += geo[i, G_LO] * geo[i, G_LO]
+        c = geo[i, 8]
+        px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
+        nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
+        b0[0] += c * nx
+        b0[1] += c * ny
+        b0[2] += c * nz
+        b0[3] += c * (py * nz - pz * ny)
+        b0[4] += c * (pz * nx - px * nz)
+        b0[5] += c * (px * ny - py * nx)
+    # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
+    lam, V = np.linalg.eigh(H0)
+    lmax = 0.0
+    for k in range(6):
+        lmax = max(lmax, abs(lam[k]))
+    out = np.zeros(O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS)  # model_size(m)
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(6):
+                if abs(lam[k]) > 1e-12 * lmax:
+                    acc += V[a, k] * V[b, k] / lam[k]
+            out[O_M0 + 6 * a + b] = acc
+            out[O_PNULL + 6 * a + b] = pnull[a, b]
+    rankdef = False
+    for a in range(6):
+        for b in range(6):
+            rankdef = rankdef or pnull[a, b] != 0.0
+    out[O_M] = m
+    out[O_RANKDEF] = 1.0 if rankdef else 0.0
+    out[O_CERT_TOL] = cert_tol
+    out[O_WRENCH_RTOL] = wrench_rtol
+    out[O_CONE_ATOL] = cone_atol
+    out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
+    out[O_NCONE] = ncone
+    out[O_QLIMIT] = wrench_limit
+    out[O_CX] = center[0]
+    out[O_CY] = center[1]
+    out[O_CZ] = center[2]
+    out[O_L] = length
+    out[O_LINV] = 1.0 / length
+    out[O_EXT] = n_ext
+    out[O_LOMAX] = lomax
+    out[O_LONORM] = math.sqrt(lo2)
+    for k in range(6):
+        out[O_B0 + k] = b0[k]
+    for i in range(m):
+        for k in range(GEO_COLUMNS):
+            out[O_GEO + GEO_COLUMNS * i + k] = geo[i, k]
+        out[O_GEO + GEO_COLUMNS * m + i] = winv[i]
+        out[O_GEO + (GEO_COLUMNS + 1) * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
+        out[O_GEO + (GEO_COLUMNS + 2) * m + i] = 1.0 if bidirectional[i] else 0.0
+    return out
+
+
+def pack_model(
+    geo,
+    winv,
+    pnull,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    bidirectional=None,
+    wrench_limit=math.inf,
+    center=(0.0, 0.0, 0.0),
+    length=1.0,
+):
+    """Pack the per-grasp kernel inputs into one flat float64 array (compiled).
+
+    Parameters
+    ----------
+    geo : (m, GEO_COLUMNS) per contact ``p`` (the grasp's frame, see ``center``), unit
+        inward ``n``, ``mu``, kind (``CONTACT_*``), engagement ``s`` and the contact
+        model's columns (as :func:`model_tables` builds it; a table of the first 9
+        columns only gets point contacts without bounds).
+    winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
+    pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
+    cert_tol, wrench_rtol, cone_atol : certificate acceptance and
+        :func:`flrs_core.result.certify`'s tolerances.
+    bidirectional : (m,) bool, optional; such contacts report margin ``inf`` even when
+        disengaged (kind ``CONTACT_OFF``).  Default: the ``CONTACT_FREE`` ones.
+    wrench_limit : float, largest ``|Q_k|`` the kernel accepts (above: ``CODE_BAD_INPUT``).
+    center, length : the grasp's frame (:mod:`flrs_core.frame`) in which ``geo``'s
+        positions are given: c (3,) [m] and L [m], a power of two.  Wrenches, warm starts,
+        duals and certificates cross the kernel's boundary in the object frame.
+
+    The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
+    as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
+    ``hs = trace(W D^-1 W^T) / 6`` are computed here.  The array ends with the kernel's
+    scratch rows (:func:`work`): the kernel holds the GIL, so one model serves every
+    thread, and the scratch costs no extra argument per call.
+    """
+    geo = np.ascontiguousarray(geo, dtype=np.float64)
+    if geo.shape[1] < GEO_COLUMNS:  # the first 9 columns: point contacts, no bounds
+        full = np.zeros((geo.shape[0], GEO_COLUMNS))
+        full[:, : geo.shape[1]] = geo
+        full[:, G_HI] = math.inf
+        geo = full
+    if bidirectional is None:
+        bidirectional = geo[:, 7] == CONTACT_FREE
+    return _pack_model(
+        geo,
+        np.ascontiguousarray(winv, dtype=np.float64),
+        np.ascontiguousarray(pnull, dtype=np.float64),
+        float(cert_tol),
+        float(wrench_rtol),
+        float(cone_atol),
+        np.ascontiguousarray(bidirectional, dtype=np.bool_),
+        float(wrench_limit),
+        np.ascontiguousarray(center, dtype=np.float64),
+        float(length),
+    )
