@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._frame_kernel import frame_tables
+from ._frame_kernel import EPS, frame_tables
 from ._model_layout import (
     CONTACT_CONE,
     CONTACT_FREE,
@@ -264,17 +264,126 @@ def _weighted_gram(geo, w):
 
 
 @njit(cache=True, error_model="numpy")
+def _cholesky6(A, shift, L):
+    """Lower Cholesky factor of ``A - shift I`` (``A`` (6, 6) symmetric, its lower
+    triangle read) into the lower triangle of ``L`` (6, 6); False as soon as a pivot is
+    not positive (or NaN): then ``L`` is unfinished."""
+    for j in range(6):
+        d = A[j, j] - shift
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            return False
+        r = math.sqrt(d)
+        L[j, j] = r
+        for i in range(j + 1, 6):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / r
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _eigenvalue_floor_proved(G, ratio, m, L):
+    """True only when ``lambda_min(G*) >= ratio * lambda_max(G*)`` is proved, rounding
+    included, for the exact Gram matrix ``G*`` of which ``G`` (6, 6) is the value that
+    :func:`_weighted_gram` computed over ``m`` contacts (largest weight 1).
+
+    The proof (``docs/design.md``, "Per-grasp tables without LAPACK"): ``err`` bounds
+    the rounding of ``G`` and of the factorization in the 2-norm, ``||G||_F + err``
+    bounds ``lambda_max(G*)``, and a Cholesky factorization of ``G - s I`` that runs to
+    completion with ``s = ratio (||G||_F + err) + err`` shows ``lambda_min(G*) >=
+    s - err``.  False means "not proved" (the caller takes the LAPACK path); ``L`` (6, 6)
+    is scratch.
+    """
+    tr = 0.0
+    fro = 0.0
+    for a in range(6):
+        tr += G[a, a]
+        for b in range(6):
+            fro += G[a, b] * G[a, b]
+    if not (tr > 0.0 and fro < math.inf):
+        return False
+    err = (16.0 * m + 64.0) * EPS * tr
+    lam_max = math.sqrt(fro) * (1.0 + 64.0 * EPS) + err
+    return _cholesky6(G, ratio * lam_max + err, L)
+
+
+@njit(cache=True, error_model="numpy")
 def _full_rank_by_gram(geo):
     """True when ``W_e`` (eq. 2.13, the engaged contacts of ``geo``) certainly has rank 6.
 
-    The eigenvalues of ``G = W_e W_e^T`` (:func:`_weighted_gram` at unit weights) are
-    the squared singular values of ``W_e``, computed to about ``eps lambda_max``, so
-    ``lambda_min > GRAM_FULL_RANK lambda_max`` proves ``sigma_min > 1e-4 sigma_max``, far
-    above the SVD's ``RANK_RTOL``; the SVD then has nothing to decide.  False means "not
+    ``G = W_e W_e^T`` (:func:`_weighted_gram` at unit weights) has the squared singular
+    values of ``W_e`` as its eigenvalues, so ``lambda_min > GRAM_FULL_RANK lambda_max``
+    proves ``sigma_min > 1e-4 sigma_max``, far above the SVD's ``RANK_RTOL``; the SVD
+    then has nothing to decide.  First the proof of :func:`_eigenvalue_floor_proved` (a
+    Cholesky factor, no LAPACK); where it does not prove it, the eigenvalues (eigvalsh,
+    computed to about ``eps lambda_max``) decide, as they always did.  False means "not
     proved" (the caller runs the SVD).
     """
-    lam = np.linalg.eigvalsh(_weighted_gram(geo, np.ones(geo.shape[0])))
+    G = _weighted_gram(geo, np.ones(geo.shape[0]))
+    if _eigenvalue_floor_proved(G, GRAM_FULL_RANK, geo.shape[0], np.empty((6, 6))):
+        return True
+    lam = np.linalg.eigvalsh(G)
     return lam[0] > GRAM_FULL_RANK * lam[5]
+
+
+#: ``M0 = H0^-1`` comes from a Cholesky factor of ``H0`` when ``lambda_min(H0) >=
+#: M0_DIRECT lambda_max(H0)`` is proved (:func:`_eigenvalue_floor_proved`): no eigenvalue
+#: is then anywhere near the pseudo-inverse's cutoff (1e-12 lambda_max), and the two
+#: ways agree to about ``cond(H0) eps <= 1e4 eps``.  Otherwise the eigen-decomposition.
+M0_DIRECT = 1e-4
+#: The pseudo-inverse's relative eigenvalue cutoff (:func:`_cold_start_inverse`).
+M0_CUTOFF = 1e-12
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_from_cholesky(L, M):
+    """``M = (L L^T)^-1 = L^-T L^-1`` (6, 6), exactly symmetric, for the lower Cholesky
+    factor ``L``; ``L``'s upper triangle is overwritten by ``L^-1`` transposed."""
+    # X = L^-1 (lower), stored transposed in L's strict upper triangle and in d
+    d = np.empty(6)
+    for j in range(6):
+        d[j] = 1.0 / L[j, j]
+        for i in range(j + 1, 6):
+            t = 0.0
+            for k in range(j, i):
+                t += L[i, k] * (d[j] if k == j else L[j, k])
+            L[j, i] = -t / L[i, i]
+    # M = X^T X: M[a, b] = sum_{k >= max(a, b)} X[k, a] X[k, b]
+    for a in range(6):
+        for b in range(a + 1):
+            t = 0.0
+            for k in range(a, 6):
+                xa = d[a] if k == a else L[a, k]
+                xb = d[b] if k == b else L[b, k]
+                t += xa * xb
+            M[a, b] = t
+            M[b, a] = t
+
+
+@njit(cache=True, error_model="numpy")
+def _cold_start_inverse(H0, m, M):
+    """``M = H0^+`` (6, 6), the cold start's inverse (:func:`pack_model`): ``H0^-1`` from
+    a Cholesky factor where :data:`M0_DIRECT` is proved, else the pseudo-inverse from
+    the eigen-decomposition with eigenvalues under ``M0_CUTOFF`` times the largest
+    dropped.  ``m`` contacts (the rounding bound of :func:`_eigenvalue_floor_proved`)."""
+    L = np.empty((6, 6))
+    if _eigenvalue_floor_proved(H0, M0_DIRECT, m, L) and _cholesky6(H0, 0.0, L):
+        _inverse_from_cholesky(L, M)
+        return
+    lam, V = np.linalg.eigh(H0)
+    lmax = 0.0
+    for k in range(6):
+        lmax = max(lmax, abs(lam[k]))
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(6):
+                if abs(lam[k]) > M0_CUTOFF * lmax:
+                    acc += V[a, k] * V[b, k] / lam[k]
+            M[a, b] = acc
 
 
 @njit(cache=True, error_model="numpy")
@@ -517,19 +626,11 @@ def _pack_model(
         b0[3] += c * (py * nz - pz * ny)
         b0[4] += c * (pz * nx - px * nz)
         b0[5] += c * (px * ny - py * nx)
-    # M0 = H0^+ (symmetric: from its eigen-decomposition, relative cutoff 1e-12)
-    lam, V = np.linalg.eigh(H0)
-    lmax = 0.0
-    for k in range(6):
-        lmax = max(lmax, abs(lam[k]))
     out = np.zeros(O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS)  # model_size(m)
+    M0 = out[O_M0 : O_M0 + 36].reshape((6, 6))
+    _cold_start_inverse(H0, m, M0)
     for a in range(6):
         for b in range(6):
-            acc = 0.0
-            for k in range(6):
-                if abs(lam[k]) > 1e-12 * lmax:
-                    acc += V[a, k] * V[b, k] / lam[k]
-            out[O_M0 + 6 * a + b] = acc
             out[O_PNULL + 6 * a + b] = pnull[a, b]
     rankdef = False
     for a in range(6):
