@@ -5,6 +5,8 @@ Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unle
 * ``solve_many`` exact, m = 4, one wrench per grasp: grasps/s with 1 and 2 workers
   (wall clock), and per grasp in CPU time of the process (what one core would do on
   its own: the machine's other processes lower the wall-clock rate, not this one);
+* ``solve_many`` exact, m = 4: how many rows the compiled loop hands to the Python path
+  (the exact kernel did not settle them; Clarabel answers) and their share of the time;
 * ``solve_many`` exact, m = 4, 16 wrenches per grasp: grasp-wrench pairs/s;
 * ``solve_many`` exact, m = 4, with the contact model (force bounds, soft fingers);
 * a new grasp plus an exact solve, per grasp, m = 3..10: the looped public call
@@ -101,6 +103,16 @@ def main(argv=None) -> int:
     cpu = _cpu_per_item_us(
         lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1), k, reps
     )
+    r = solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1)
+    handed = np.flatnonzero(r.method != "optimal")
+    t_handed = _timed(
+        lambda: [
+            solve(
+                Grasp(d.positions[i], d.normals[i], d.friction[i]), d.wrenches[i], method="optimal"
+            )
+            for i in handed
+        ]
+    )
     model = dict(min_normal_force=0.05, max_normal_force=5.0, torsional_friction=0.02)
     modelled = _best_rate(
         lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1, **model),
@@ -119,6 +131,10 @@ def main(argv=None) -> int:
     print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
     print(f"one wrench per grasp, 2 workers   | {two:12,.0f} grasps/s ({two / one:.2f}x)")
     print(f"one wrench per grasp, CPU time    | {1e6 / cpu:12,.0f} grasps/s ({cpu:.2f} us)")
+    print(
+        f"rows to the Python path           | {handed.size:12,d} of {k:,} "
+        f"({t_handed:.3f} s of {k / one:.3f} s, 1 worker)"
+    )
     print(f"16 wrenches per grasp, {cores} workers  | {pairs:12,.0f} pairs/s")
     print(f"bounds + soft fingers, 1 worker   | {modelled:12,.0f} grasps/s")
     floors.append(("solve_many m=4 one core >= 200,000 grasps/s", one >= 200_000))
