@@ -18,7 +18,7 @@
       cone_shift: 0.0           # [N] inward cone apex shift
       weights: [0.0]            # [0.0] = solver default; else one weight > 0 per contact
       warm_start: true          # optimal: start from the previous solve's dual multiplier
-      max_iterations: 50        # optimal: Newton iteration cap
+      max_iterations: 100       # optimal: Newton iteration cap
     # Output stream [Hz]; read only.
     publish_rate: 100.0
     marker_rate: 10.0

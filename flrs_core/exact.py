@@ -137,8 +137,10 @@ SEED_CONE_SHIFT = 0.05
 #: Largest weight ratio max w / min w for which :func:`solve_clarabel` scales its
 #: objective to entries >= 1 (beyond: entries <= 1, see there).
 CLARABEL_WEIGHT_SPAN = 1e4
-#: Default Newton iteration budget of :func:`solve_optimal`.
-MAX_ITERATIONS = 50
+#: Default Newton iteration budget of :func:`solve_optimal`: the plain phase and the
+#: continuation take at most 15 + 4 x 8, and the final plain phase the rest (53; with
+#: 50 it had 3).  See docs/design.md, "solve_many's hand-offs to Python".
+MAX_ITERATIONS = 100
 #: Default cone shift [N] (the object itself is the default: an identity test spares the
 #: range check on the fast path).
 _NO_SHIFT = 0.0
