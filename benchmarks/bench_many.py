@@ -12,6 +12,8 @@ Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unle
   ``solve_many`` (1 worker, amortized), and Clarabel set up afresh per grasp
   (``exact.solve_clarabel`` on a new Grasp, which builds its problem each time, as in
   ``benchmarks/bench_peers.py``); the ratio is Clarabel's median over the public call's;
+* ``solve_many(method="flrs")``, m = 4, one wrench per grasp: grasps/s with 1 and 2
+  workers and in CPU time;
 * FLRS on a new grasp (``solve(Grasp(P, N, mu), Q)``), median per grasp.
 
 Prints each floor as ``floor ...: met`` or ``NOT met``; exits 0 (``--strict``: 1 when a
@@ -75,6 +77,26 @@ def _per_call_us(fn, items):
     return _per_call(fn, items)[0]
 
 
+def _flrs_many_rows(k, reps):
+    """``solve_many(method="flrs")``, m = 4, one wrench per grasp: grasps/s with 1 and 2
+    workers (wall clock) and in CPU time; printed as rows of their own."""
+    d = synthetic_grasps(k, 4, seed=1)
+
+    def run(workers):
+        return lambda: solve_many(
+            d.positions, d.normals, d.friction, d.wrenches, method="flrs", workers=workers
+        )
+
+    one = _best_rate(run(1), k, reps)
+    two = _best_rate(run(2), k, reps)
+    cpu = _cpu_per_item_us(run(1), k, reps)
+    print()
+    print("solve_many, FLRS, m = 4           | rate")
+    print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
+    print(f"one wrench per grasp, 2 workers   | {two:12,.0f} grasps/s ({two / one:.2f}x)")
+    print(f"one wrench per grasp, CPU time    | {1e6 / cpu:12,.0f} grasps/s ({cpu:.2f} us)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="small sizes (seconds; for tests)")
@@ -123,6 +145,8 @@ def main(argv=None) -> int:
     print(f"bounds + soft fingers, 1 worker   | {modelled:12,.0f} grasps/s")
     floors.append(("solve_many m=4 one core >= 200,000 grasps/s", one >= 200_000))
     floors.append(("solve_many m=4 two cores >= 1.8x one core", two >= 1.8 * one))
+
+    _flrs_many_rows(max(k // 4, 1_000), reps)
 
     print()
     print(

@@ -85,6 +85,21 @@ class _Prepared:
         self.no_range: dict[bytes, Any] = {}  # ipar (by bytes) -> the same with the range test off
         self.bounded = grasp.has_force_bounds  # (messages name the bounds beside the cone)
 
+    @classmethod
+    def of(cls, grasp: Grasp, geo, rng, dummies) -> _Prepared:
+        """The inputs of ``grasp`` from its tables ``geo``, ``rng`` made elsewhere
+        (:func:`_flrs_kernel.flrs_new_grasp`), as ``_Prepared(grasp)`` would hold them."""
+        geo.setflags(write=False)
+        rng.setflags(write=False)
+        self = cls.__new__(cls)
+        self.geo = geo
+        self.rng = rng
+        self.m = grasp.m
+        self.dummies = dummies
+        self.no_range = {}
+        self.bounded = grasp.has_force_bounds
+        return self
+
 
 _UNBOUNDED: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 _DUMMIES: dict[int, tuple] = {}
@@ -358,28 +373,70 @@ def _history_bytes(n: int, m: int) -> int:
     return 8 * (2 * (n + 1) * m * 3 + max(n, 1) * (m * m + 4))
 
 
+def _history_arrays(prep: _Prepared, params: _Params) -> tuple:
+    """The arrays the kernel writes the history into (``params.history``; refused above
+    ``HISTORY_BYTES_LIMIT``), else the shared dummies it leaves untouched."""
+    if not params.history:
+        return prep.dummies
+    n = params.max_iterations
+    m = prep.m
+    need = _history_bytes(n, m)
+    if need > v.HISTORY_BYTES_LIMIT:
+        raise FLRSInputError(
+            "history",
+            f"history=True with max_iterations={n} at {m} contacts needs "
+            f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
+            f"limit; lower max_iterations or drop history",
+        )
+    return (
+        np.zeros((n + 1, m, 3)),
+        np.zeros((n + 1, m, 3)),
+        np.zeros((max(n, 1), m, m)),
+        np.zeros((max(n, 1), 4)),
+    )
+
+
 def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> SolveResult:
     """One FLRS solve of the checked wrench ``Q`` (float64 (6,); its finiteness and the
     1e50 limit are checked by the kernel) on ``grasp`` with inputs ``prep``."""
-    if params.history:
-        n = params.max_iterations
-        m = prep.m
-        need = _history_bytes(n, m)
-        if need > v.HISTORY_BYTES_LIMIT:
-            raise FLRSInputError(
-                "history",
-                f"history=True with max_iterations={n} at {m} contacts needs "
-                f"{need / 2**20:.1f} MiB, more than the {v.HISTORY_BYTES_LIMIT / 2**20:.0f} MiB "
-                f"limit; lower max_iterations or drop history",
-            )
-        hF = np.zeros((n + 1, m, 3))
-        hE = np.zeros((n + 1, m, 3))
-        hW = np.zeros((max(n, 1), m, m))
-        hS = np.zeros((max(n, 1), 4))
-    else:
-        hF, hE, hW, hS = prep.dummies
-    F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS)
-    code = int(info[0])
+    hist = _history_arrays(prep, params)
+    F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, *hist)
+    return _result(grasp, prep, Q, params, requested, F, margin, info, hist)
+
+
+def solve_flrs_new(grasp, cache: dict, Q, requested: str) -> SolveResult:
+    """:func:`solve_flrs` of the checked wrench ``Q`` with the default options on a
+    grasp without FLRS inputs yet (``cache``, its cache, has no ``"flrs_inputs"``): the
+    inputs and the solve in one compiled call (:func:`_flrs_kernel.flrs_new_grasp`, bit
+    for bit the two calls), the inputs then kept in ``cache``.  Contacts that move every
+    tick (a new grasp per solve) take this path."""
+    m = grasp.m
+    lo, hi = _bounds(grasp)
+    dummies = _dummies(m)
+    params = DEFAULT_PARAMS
+    geo, rng, F, margin, info = K.flrs_new_grasp(
+        grasp.positions,
+        grasp.normals,
+        grasp.friction,
+        grasp.engagement,
+        grasp.bidirectional,
+        lo,
+        hi,
+        grasp.scale,
+        Q,
+        params.fpar,
+        params.ipar,
+        *dummies,
+    )
+    prep = cache["flrs_inputs"] = _Prepared.of(grasp, geo, rng, dummies)
+    return _result(grasp, prep, Q, params, requested, F, margin, info, dummies)
+
+
+def _result(grasp, prep, Q, params, requested, F, margin, info, hist) -> SolveResult:
+    """The SolveResult of a kernel run (``F``, ``margin``, ``info`` and the history
+    arrays ``hist``): a wrench outside the range gets the exact solver's verdict (and,
+    not proved infeasible, the iteration without the range test), then the message."""
+    code, it, residual, cmax, _, outside = info.tolist()
     if code == K.BAD_WRENCH:
         raise _bad_wrench(Q)
     cert = None
@@ -387,15 +444,13 @@ def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> So
         cert = _range_verdict(grasp, Q)
         if cert is None:  # not proved infeasible: iterate after all
             params = _without_range_test(prep, params)
-            F, margin, info = K.flrs_solve(
-                Q, prep.geo, prep.rng, params.fpar, params.ipar, hF, hE, hW, hS
-            )
-            code = int(info[0])
-    it = int(info[1])
-    residual = float(info[2])
-    cmax = float(info[3])
+            F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, *hist)
+            code, it, residual, cmax, _, outside = info.tolist()
+    code = int(code)
+    it = int(it)
     history = None
     if params.history:
+        hF, hE, hW, hS = hist
         history = {
             "forces": _readonly(hF[: it + 1].copy()),
             "errors": _readonly(hE[: it + 1].copy()),
@@ -410,7 +465,7 @@ def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> So
     if code == K.CONVERGED:
         msg = f"converged after {it} iterations"
     else:
-        msg = _message(code, it, margin, residual, float(info[5]))
+        msg = _message(code, it, margin, residual, outside)
         if prep.bounded:
             msg = msg.replace(_CONE_BY, _BOUNDS_BY)
     return SolveResult(

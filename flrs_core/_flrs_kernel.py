@@ -996,3 +996,17 @@ def flrs_tables(P, N, mu, s, bidirectional, lo, hi, size):
             nonzero = nonzero or pnull[a, b] != 0.0
     rng[RG_K] = 1.0 if nonzero else 0.0
     return geo, rng
+
+
+@njit(cache=True, error_model="numpy")
+def flrs_new_grasp(P, N, mu, s, bidirectional, lo, hi, size, Q, fpar, ipar, hF, hE, hW, hS):
+    """A new grasp's first solve in one compiled call: :func:`flrs_tables` then
+    :func:`flrs_solve` of the wrench ``Q`` (6,) (object frame), the very functions the
+    two-call path runs, so the answer is theirs bit for bit.  Inputs as theirs.
+
+    Returns ``(geo, rng, forces (m, 3), margins (m,), info (INFO_SIZE,))``: the grasp's
+    kernel inputs (kept for its later solves) and the solve's outputs.
+    """
+    geo, rng = flrs_tables(P, N, mu, s, bidirectional, lo, hi, size)
+    F, margin, info = flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS)
+    return geo, rng, F, margin, info

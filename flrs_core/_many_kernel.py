@@ -36,8 +36,16 @@ from ._dual_kernel import (
     model_tables,
     to_frame,
 )
+from ._flrs_kernel import BAD_WRENCH, INFO_SIZE, WRENCH_NOT_IN_RANGE, _flrs_core, flrs_tables
 
-__all__ = ["CODE_PYTHON", "FRAME_COLUMNS", "INFO_COLUMNS", "optimal_rows"]
+__all__ = [
+    "CODE_PYTHON",
+    "FLRS_INFO_COLUMNS",
+    "FRAME_COLUMNS",
+    "INFO_COLUMNS",
+    "flrs_rows",
+    "optimal_rows",
+]
 
 #: Row code: the compiled loop did not answer this row; the Python path must.
 CODE_PYTHON = -1
@@ -175,3 +183,93 @@ def optimal_rows(
                 qn = to_frame(model[O_CX : O_CX + 3], model[O_L], Q[i, j].copy())[0]
                 for a in range(6):
                     info[i, j, 5 + a] = qn[a]
+
+
+# --------------------------------------------------------------------------------------
+# FLRS (solve_many(method="flrs"))
+# --------------------------------------------------------------------------------------
+#: ``info`` columns per FLRS row: the FLRS kernel's ``info``
+#: (:data:`flrs_core._flrs_kernel.INFO_SIZE`: code, iterations, residual, C_max,
+#: certified, fraction outside the range), the code ``CODE_PYTHON`` for rows left to
+#: Python.
+FLRS_INFO_COLUMNS = INFO_SIZE
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def flrs_rows(
+    lo, hi, P, N, mu, s, bidir, fmin, fmax, Q, limit, coincident_tol, fpar, ipar, F, margins, info
+):
+    """FLRS (:func:`flrs_core.solve`, ``method="flrs"``) for grasps ``lo..hi-1``, each
+    against its ``n`` wrenches, as ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j],
+    method="flrs", ...)`` runs it: the acceptance pass of :class:`flrs_core.Grasp`
+    (:func:`_dual_kernel.accept_grasp`, whose unit normals and size the grasp holds),
+    the grasp's FLRS tables (:func:`_flrs_kernel.flrs_tables`, with the default bounds
+    0 and inf when the grasp has none, as :func:`flrs_core._flrs_driver._bounds` passes
+    them) and the FLRS iteration (:func:`_flrs_kernel._flrs_core`, seed chapters IV-VI)
+    per wrench, with scratch shared as :func:`_flrs_kernel.flrs_batch` shares it.
+
+    Inputs (C-contiguous float64 unless said): ``P`` (k, m, 3) positions [m], ``N``
+    (k, m, 3) normals (any length), ``mu``, ``s`` (k, m) friction and engagement,
+    ``bidir`` (k, m) bool, ``fmin``, ``fmax`` (k, m) or (1, m) normal force bounds [N],
+    ``Q`` (k, n, 6) wrenches [N, N m], object frame; ``limit``, ``coincident_tol``
+    :class:`flrs_core.Grasp`'s checks; ``fpar``, ``ipar`` the packed options
+    (:func:`flrs_core._flrs_driver.params`, no history).
+
+    Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``info``
+    (k, n, ``FLRS_INFO_COLUMNS``).  Rows the caller must finish in Python get
+    ``info[i, j, 0] = CODE_PYTHON``: every row of a grasp the acceptance pass refuses,
+    and a wrench outside the engaged contacts' range (the single path asks the exact
+    solver for its verdict) or one the kernel refuses.
+    """
+    n = Q.shape[1]
+    m = P.shape[1]
+    zeros = np.zeros(m)
+    infs = np.full(m, np.inf)
+    hF = np.zeros((1, m, 3))
+    hE = np.zeros((1, m, 3))
+    hW = np.zeros((1, m, m))
+    hS = np.zeros((1, 4))
+    err = np.empty((m, 3))
+    dF = np.empty((m, 3))
+    erd = np.empty((m, m))
+    w = np.empty((m, m))
+    strength = np.empty(7)
+    Qn = np.empty(6)
+    for i in range(lo, hi):
+        ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i], limit, coincident_tol)
+        if not ok:
+            for j in range(n):
+                info[i, j, 0] = CODE_PYTHON
+            continue
+        a = fmin[i if fmin.shape[0] > 1 else 0]
+        b = fmax[i if fmax.shape[0] > 1 else 0]
+        bounded = False
+        for c in range(m):
+            bounded = bounded or a[c] != 0.0 or b[c] != np.inf
+        if not bounded:
+            a, b = zeros, infs
+        geo, rng = flrs_tables(P[i], U, mu[i], s[i], bidir[i], a, b, scale)
+        for j in range(n):
+            _flrs_core(
+                Q[i, j],
+                geo,
+                rng,
+                fpar,
+                ipar,
+                F[i, j],
+                err,
+                dF,
+                erd,
+                w,
+                strength,
+                margins[i, j],
+                info[i, j],
+                hF,
+                hE,
+                hW,
+                hS,
+                Qn,
+            )
+            code = info[i, j, 0]
+            if code == WRENCH_NOT_IN_RANGE or code == BAD_WRENCH:
+                info[i, j, 0] = CODE_PYTHON

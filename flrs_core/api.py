@@ -191,8 +191,10 @@ def warmup(progress=None) -> float:
     Grasp(positions, normals, 0.4)
     g = Grasp(np.array(positions), np.array(normals), np.array([0.4, 0.4, 0.4]))
     Q = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-    solve(g, Q)
+    solve(g, Q)  # (a new grasp: its FLRS inputs and the solve in one compiled call)
     solve(g, Q, history=True)
+    # a new grasp's FLRS inputs on their own (a Solver of its own, options)
+    solve(Grasp(np.array(positions), np.array(normals), 0.4), Q, max_iterations=30)
     solve_batch(g, Q[None, :])
     r = solve(g, Q, method="optimal")
     solve(g, Q, method="optimal", warm_start=r)
@@ -210,6 +212,7 @@ def warmup(progress=None) -> float:
     P = np.array([positions])
     solve_many(P, np.array([normals]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], Q]]))
     solve_many(P, np.array([normals]), 0.4, Q, weights=1.0)
+    solve_many(P, np.array([normals]), 0.4, Q, method="flrs")
     # wrench_capacity's compiled kernel (flrs_core._capacity_kernel): every contact
     # under a ceiling
     from .model import wrench_capacity

@@ -34,8 +34,7 @@ from .result import CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, Status
 
 __all__ = ["ManyResult", "solve_many", "MANY_METHODS", "default_workers"]
 
-#: Methods of :func:`solve_many` ("optimal" in one compiled loop; "flrs" grasp by grasp,
-#: see there).
+#: Methods of :func:`solve_many` (each in one compiled loop).
 MANY_METHODS = ("optimal", "flrs")
 #: Fewest grasps per worker thread (below, fewer threads are used).
 MIN_BLOCK = 256
@@ -366,7 +365,68 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
     return F, status, its, info[..., 2].copy(), margins, method, torques
 
 
-def _solve_flrs_many(P, N, mu, s, b, Q, options, model):
+def _solve_flrs_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma):
+    """FLRS in the compiled loop (:func:`_many_kernel.flrs_rows`); rows it leaves
+    (``CODE_PYTHON``) are re-solved by ``solve`` itself.  Options that the loop cannot
+    take - ``convergence_offset="auto"`` (dX from each grasp's friction) - and soft
+    fingers (refused, with the error the looped call gives) go grasp by grasp:
+    :func:`_solve_flrs_looped`."""
+    from . import _flrs_driver as D
+    from .api import solve
+
+    if isinstance(options.get("convergence_offset"), str) or bool(np.any(gamma != 0.0)):
+        return _solve_flrs_looped(P, N, mu, s, b, Q, options, model)
+    params = D.params(options)
+    if params.history:
+        raise FLRSInputError(
+            "history", "history=True is not supported by solve_many (no history column); use solve"
+        )
+    k, m = P.shape[:2]
+    n = Q.shape[1]
+    F = np.zeros((k, n, m, 3))
+    margins = np.zeros((k, n, m))
+    info = np.zeros((k, n, mk.FLRS_INFO_COLUMNS))
+    _run(
+        mk.flrs_rows,
+        k,
+        workers,
+        P,
+        N,
+        mu,
+        s,
+        b,
+        lo,
+        hi,
+        Q,
+        v.MAGNITUDE_LIMIT,
+        COINCIDENT_TOLERANCE,
+        params.fpar,
+        params.ipar,
+        F,
+        margins,
+        info,
+    )
+    code = info[..., 0].astype(np.int64)
+    python = code == mk.CODE_PYTHON
+    status = D._STATUS_STRINGS[np.where(python, 0, code)]
+    method = np.full((k, n), "flrs", dtype=METHOD_DTYPE)
+    torques = np.zeros((k, n, m))
+    grasp_i, g = -1, None
+    for i, j in np.argwhere(python).tolist():
+        if i != grasp_i:
+            grasp_i, g = i, _grasp(P, N, mu, s, b, i, model)
+        r = solve(g, Q[i, j], method="flrs", **options)
+        F[i, j] = r.forces
+        margins[i, j] = r.friction_margin
+        torques[i, j] = r.torques
+        status[i, j] = r.status.value
+        method[i, j] = r.method
+        info[i, j, 1] = r.iterations
+        info[i, j, 2] = r.residual
+    return F, status, info[..., 1].astype(np.int64), info[..., 2].copy(), margins, method, torques
+
+
+def _solve_flrs_looped(P, N, mu, s, b, Q, options, model):
     """FLRS grasp by grasp: ``solve_batch`` (one compiled call over the grasp's wrenches)
     after the Python per-grasp set-up of :func:`flrs_core.solve`."""
     from .api import solve_batch
@@ -431,9 +491,10 @@ def solve_many(
     wrenches : (6,) one wrench for every grasp, (k, 6) one per grasp, or (k, n, 6) n per
         grasp; ``(force [N], moment [N m])`` at the object origin, finite, magnitude <=
         1e50.
-    method : ``"optimal"`` (the exact minimum-norm solver, cold start), in one compiled
-        loop; or ``"flrs"``, for now grasp by grasp through Python (the per-grasp set-up
-        of FLRS is not compiled yet: about 0.2 ms a grasp; ``workers`` is ignored).
+    method : ``"optimal"`` (the exact minimum-norm solver, cold start) or ``"flrs"``
+        (:func:`flrs_core.solve`'s default), each in one compiled loop.  ``"flrs"`` with
+        ``convergence_offset="auto"`` (dX from each grasp's friction) runs grasp by
+        grasp through Python instead (about 0.1-0.2 ms a grasp; ``workers`` ignored).
     engagement : per-contact s in [0, 1], broadcast to (k, m); default 1.  Grasps with
         fewer contacts than m are padded with contacts of engagement 0 (which carry no
         force); the padding must still pass :class:`~flrs_core.Grasp`'s checks
@@ -466,11 +527,14 @@ def solve_many(
 
     Notes
     -----
-    The compiled loop answers converged rows and infeasible rows whose certificate
-    passes the single path's second test.  Every other row (a grasp the compiled
-    acceptance pass does not accept outright, no convergence, a numerical failure that
-    sends the single path to Clarabel) is re-solved by ``solve`` itself, in Python -
-    rare on real grasps, but at Python speed.
+    ``"optimal"``: the compiled loop answers converged rows and infeasible rows whose
+    certificate passes the single path's second test.  Every other row (a grasp the
+    compiled acceptance pass does not accept outright, no convergence, a numerical
+    failure that sends the single path to Clarabel) is re-solved by ``solve`` itself,
+    in Python - rare on real grasps, but at Python speed.  ``"flrs"``: the compiled loop
+    answers every row but those of a grasp the acceptance pass refuses and wrenches
+    outside the engaged contacts' range (the single path's verdict there is the exact
+    solver's), which ``solve`` re-solves.
     """
     if not isinstance(method, str) or method not in MANY_METHODS:
         raise FLRSInputError("method", f"expected one of {MANY_METHODS}, got {method!r}")
@@ -507,7 +571,7 @@ def solve_many(
         )
     else:
         F, status, its, res, margins, used, tau = _solve_flrs_many(
-            P, N, mu, s, b, Q, options, model
+            P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma
         )
     if capacity:
         shift = float(options.get("cone_shift", 0.0)) if method == "optimal" else 0.0

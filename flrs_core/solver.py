@@ -309,11 +309,58 @@ class Solver:
             message=f"FLRS {flrs_result.message}; answered by {r.method}: {r.message}",
         )
 
+    # -- the default FLRS Solvers (no options; one per method serves every grasp) -----
+    def _solve_flrs_any(self, target, wrench, warm) -> SolveResult:
+        """``"flrs"`` without options on any grasp: its FLRS inputs from its cache, or,
+        on a grasp's first solve, made with the solve in one compiled call
+        (:func:`_flrs_driver.solve_flrs_new`)."""
+        if target.has_soft_contacts:
+            D.refuse_model(target)
+        cache = target._cache
+        prep = None if cache is None else cache.get("flrs_inputs")
+        if prep is not None:
+            return _solve_flrs(target, prep, _checked_wrench(wrench), D.DEFAULT_PARAMS, "flrs")
+        if cache is None:
+            cache = target._cache = {}
+        cache["flrs"] = self  # (flrs_core.solve then finds it at once)
+        return D.solve_flrs_new(target, cache, _checked_wrench(wrench), "flrs")
+
+    def _solve_auto_any(self, target, wrench, warm) -> SolveResult:
+        """``"auto"`` without options on any grasp: :meth:`_solve_auto` with the grasp's
+        FLRS inputs as :meth:`_solve_flrs_any` finds or makes them (soft fingers:
+        :meth:`_solve_model`)."""
+        if target.has_soft_contacts:
+            return self._solve_model(target, wrench, warm)
+        Q = _checked_wrench(wrench)
+        cache = target._cache
+        prep = None if cache is None else cache.get("flrs_inputs")
+        if prep is not None:
+            r = _solve_flrs(target, prep, Q, D.DEFAULT_PARAMS, "auto")
+        else:
+            if cache is None:
+                cache = target._cache = {}
+            r = D.solve_flrs_new(target, cache, Q, "auto")
+        if r.status is _CONVERGED:
+            return r
+        return self._fallback(target, Q, r, warm)
+
+    def _batch_flrs_any(self, target, Qs, warm) -> BatchResult:
+        """:meth:`_batch_flrs` of the default FLRS Solvers, on the grasp's own inputs."""
+        if target.has_soft_contacts:
+            if self._method == "flrs":
+                D.refuse_model(target)
+            return self._batch_model(target, Qs, warm)
+        return self._batch_flrs_on(target, D.prepared(target), Qs, warm)
+
     # -- batches -------------------------------------------------------------------
     def _batch_flrs(self, target, Qs, warm) -> BatchResult:
+        return self._batch_flrs_on(target, self._prep, Qs, warm)
+
+    def _batch_flrs_on(self, target, prep, Qs, warm) -> BatchResult:
+        """FLRS over the wrenches ``Qs`` on ``target`` with its inputs ``prep``."""
         method = self._method
         k = Qs.shape[0]
-        Fs, codes, its, res, margins, messages, cmax = D.batch_flrs(self._prep, Qs, self._params)
+        Fs, codes, its, res, margins, messages, cmax = D.batch_flrs(prep, Qs, self._params)
         methods = np.full(k, "flrs", dtype=METHOD_DTYPE)
         fallbacks = np.zeros(k, dtype=np.int64)
         status = D._STATUS_STRINGS[codes]
@@ -347,7 +394,7 @@ class Solver:
             for b in todo.tolist():
                 r = None
                 if codes[b] == K.WRENCH_NOT_IN_RANGE:
-                    r = D.solve_flrs(target, self._prep, Qs[b], self._params, method)
+                    r = D.solve_flrs(target, prep, Qs[b], self._params, method)
                     _set_row(cols, b, r)
                 if method == "auto" and not converged[b]:
                     if r is None:
@@ -556,6 +603,36 @@ def _key(method, options: dict):
 
 #: The Solvers of ``"optimal"`` and ``"clarabel"`` without options (grasp-independent).
 _EXACT_DEFAULTS: dict[str, Solver] = {}
+#: The Solvers of ``"flrs"`` and ``"auto"`` without options: grasp-independent too
+#: (their per-call methods take the grasp's FLRS inputs from its cache).
+_FLRS_DEFAULTS: dict[str, Solver] = {}
+
+
+def _flrs_default(method: str) -> Solver:
+    """The Solver of ``method`` ("flrs" or "auto") without options, for every grasp: what
+    :meth:`Solver._set_up` holds for no options, without a grasp's inputs (``_prep``
+    None: :meth:`Solver._solve_flrs_any` reads them per call).  A new grasp then costs
+    no set-up in Python, only its FLRS inputs, made with its first solve."""
+    s = _FLRS_DEFAULTS.get(method)
+    if s is not None and (s._mod is None or s._mod is sys.modules.get("flrs_core.exact")):
+        return s
+    s = Solver.__new__(Solver)
+    s._method = method
+    s._options = MappingProxyType({})
+    s._grasp = s._target = None  # type: ignore[assignment]
+    s._params = D.DEFAULT_PARAMS
+    s._prep = None
+    s._mod = D.exact_module() if method == "auto" else None
+    s._fn = None
+    s._kw = {}
+    s._follow = method == "auto"
+    s._warm = None
+    s._inner = None
+    s._shift = 0.0
+    s._run = Solver._solve_flrs_any if method == "flrs" else Solver._solve_auto_any
+    s._batch = Solver._batch_flrs_any
+    _FLRS_DEFAULTS[method] = s
+    return s
 
 
 def cached_solver(grasp, method, options: dict) -> Solver:
@@ -573,6 +650,10 @@ def cached_solver(grasp, method, options: dict) -> Solver:
         if s is None or s._mod is not sys.modules.get("flrs_core.exact"):
             s = _EXACT_DEFAULTS[method] = Solver._shared(grasp, method, {})
         return s
+    if not options and (method == "flrs" or method == "auto"):
+        if not isinstance(grasp, Grasp):
+            _checked_grasp(grasp)
+        return _flrs_default(method)
     cache = grasp_cache(grasp)
     key = _key(method, options) if options else method
     if key is not None:

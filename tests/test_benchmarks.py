@@ -189,6 +189,7 @@ BENCH_MANY_FLOORS = (
 def test_bench_many_prints_its_table_and_floors():
     text = _run("bench_many.py", "--quick").stdout
     assert "grasps/s" in text and "pairs/s" in text, text
+    assert "solve_many, FLRS, m = 4" in text, text
     rows = {}
     for line in text.splitlines():
         cells = [c.strip() for c in line.split("|")]
