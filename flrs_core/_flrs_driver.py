@@ -399,7 +399,7 @@ def _history_arrays(prep: _Prepared, params: _Params) -> tuple:
 def solve_flrs(grasp, prep: _Prepared, Q, params: _Params, requested: str) -> SolveResult:
     """One FLRS solve of the checked wrench ``Q`` (float64 (6,); its finiteness and the
     1e50 limit are checked by the kernel) on ``grasp`` with inputs ``prep``."""
-    hist = _history_arrays(prep, params)
+    hist = _history_arrays(prep, params) if params.history else prep.dummies
     F, margin, info = K.flrs_solve(Q, prep.geo, prep.rng, params.fpar, params.ipar, *hist)
     return _result(grasp, prep, Q, params, requested, F, margin, info, hist)
 

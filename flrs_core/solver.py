@@ -314,12 +314,12 @@ class Solver:
         """``"flrs"`` without options on any grasp: its FLRS inputs from its cache, or,
         on a grasp's first solve, made with the solve in one compiled call
         (:func:`_flrs_driver.solve_flrs_new`)."""
-        if target.has_soft_contacts:
-            D.refuse_model(target)
         cache = target._cache
         prep = None if cache is None else cache.get("flrs_inputs")
-        if prep is not None:
+        if prep is not None:  # (only made for grasps without soft fingers)
             return _solve_flrs(target, prep, _checked_wrench(wrench), D.DEFAULT_PARAMS, "flrs")
+        if target.has_soft_contacts:
+            D.refuse_model(target)
         if cache is None:
             cache = target._cache = {}
         cache["flrs"] = self  # (flrs_core.solve then finds it at once)
