@@ -149,7 +149,8 @@ def dispatchers() -> list:
     from numba.core.dispatcher import Dispatcher
 
     found = []
-    for name in ("flrs_core._flrs_kernel", "flrs_core._dual_kernel", "flrs_core._many_kernel"):
+    modules = ("_flrs_kernel", "_dual_kernel", "_many_kernel", "_setup_kernel")
+    for name in (f"flrs_core.{module}" for module in modules):
         module = sys.modules.get(name)
         if module is None:
             continue

@@ -198,6 +198,9 @@ def warmup(progress=None) -> float:
     solve(g, Q, method="optimal", warm_start=r)
     solve(g, Q, method="optimal", weights=[1.0, 2.0, 3.0])
     solve_batch(g, Q[None, :], method="optimal")
+    from . import exact
+
+    _ = exact.kernel_inputs(g).range_basis  # (the tables' own call, for Clarabel)
     # the grasp's frame (flrs_core.frame), used by certify, the range verdict and Clarabel
     from . import frame as _frame
     from .result import certify

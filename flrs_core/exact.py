@@ -90,6 +90,7 @@ from . import _dual_kernel as kern
 from . import _validation as v
 from . import constants as _constants
 from ._grasp_cache import grasp_cache
+from ._setup_kernel import exact_setup as _exact_setup
 from .constants import CERTIFICATE_TOL, DEFAULT_TOL
 from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
@@ -166,55 +167,139 @@ OptimalResult = SolveResult
 # Per-grasp data, computed once and cached (weakly: it dies with the grasp).
 # ----------------------------------------------------------------------------------
 class _GraspData:
+    """The exact solver's per-grasp inputs (:func:`kernel_inputs`): the paged model of
+    :func:`flrs_core._setup_kernel.exact_setup` and what is kept beside it.  The tables
+    are read-only views of the model, made when first asked for (a grasp that is new
+    every tick asks for none of them)."""
+
     __slots__ = (
         "m",
-        "geo",
-        "winv",
-        "pnull",
         "rank_deficient",
-        "range_basis",
-        "sqrt_ncone",
-        "bidirectional",
-        "model",
+        "soft",
         "page",
         "weighted",
-        "shape",
         "clarabel",
         "uniform",
         "upage",
-        "center",
-        "length",
-        "lo_norm",
-        "uses_model",
-        "soft",
+        "_first",
+        "_static",
+        "_inputs",
+        "_basis",
         "__weakref__",
     )
-    # Filled in by kernel_inputs (declared here for the type checker; __slots__ holds them).
     m: int
-    geo: np.ndarray
-    winv: np.ndarray
-    pnull: np.ndarray
     rank_deficient: bool
-    range_basis: np.ndarray
-    sqrt_ncone: float
-    bidirectional: np.ndarray
-    model: np.ndarray
-    page: tuple[Any, ...]  # (paged model, F, margins, duals, certificates, torques or None)
+    soft: bool  # some contact has torsional friction: results carry torques
+    page: _Page  # the paged model of the default weights and its result slots
     weighted: tuple[Any, Any, Any]  # (weights key, model, page), or three Nones
-    shape: tuple[int, int]
     clarabel: _ClarabelProblem | None
     uniform: np.ndarray | None
-    upage: np.ndarray | None
-    center: np.ndarray
-    length: float
-    lo_norm: float  # ||lo|| [N] over the engaged cone contacts (the contact model)
-    uses_model: bool  # some engaged contact has force bounds or torsional friction
-    soft: bool  # some contact has torsional friction: results carry torques
+    upage: _Page | None
+    _first: np.ndarray  # the first paged model (its head: the model, see ``model``)
+    _static: np.ndarray | None  # read-only view of that head
+    _inputs: tuple  # (grasp buffer, bidirectional, lo, hi, gamma, size): for range_basis
+    _basis: np.ndarray | None
+
+    def _table(self, start: int, stop: int) -> np.ndarray:
+        """Read-only view of the model's entries ``[start, stop)``."""
+        ro = self._static
+        if ro is None:
+            ro = self._first[: kern.model_size(self.m)]
+            ro.flags.writeable = False
+            self._static = ro
+        return ro[start:stop]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(m, 3)``, the forces' shape."""
+        return (self.m, 3)
+
+    @property
+    def model(self) -> np.ndarray:
+        """The packed model (:func:`flrs_core._dual_kernel.pack_model`): the head of the
+        first paged model, without a page (the kernel's entry refuses it)."""
+        return self._first[: kern.model_size(self.m)]
+
+    @property
+    def geo(self) -> np.ndarray:
+        """(m, ``GEO_COLUMNS``) the geometry table (``p`` in the grasp's frame, unit inward
+        ``n``, ``mu``, kind, engagement ``s``, the contact model's columns)."""
+        m = self.m
+        return self._table(kern.O_GEO, kern.O_GEO + kern.GEO_COLUMNS * m).reshape(m, -1)
+
+    @property
+    def winv(self) -> np.ndarray:
+        """(m,) default inverse weights ``(s_i / max s)^2``."""
+        o = kern.O_GEO + kern.GEO_COLUMNS * self.m
+        return self._table(o, o + self.m)
+
+    @property
+    def pnull(self) -> np.ndarray:
+        """(6, 6) projector onto the wrenches the engaged contacts cannot produce."""
+        return self._table(kern.O_PNULL, kern.O_PNULL + 36).reshape(6, 6)
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) [m] the centre of the grasp's frame (:mod:`flrs_core.frame`)."""
+        return self._table(kern.O_CX, kern.O_CX + 3)
+
+    @property
+    def length(self) -> float:
+        """[m] the length of the grasp's frame."""
+        return float(self._first[kern.O_L])
+
+    @property
+    def sqrt_ncone(self) -> float:
+        """The square root of the number of engaged cone contacts."""
+        return math.sqrt(self._first[kern.O_NCONE])
+
+    @property
+    def lo_norm(self) -> float:
+        """``||lo||`` [N] over the engaged cone contacts (the contact model)."""
+        return float(self._first[kern.O_LONORM])
+
+    @property
+    def uses_model(self) -> bool:
+        """Whether some engaged contact has force bounds or torsional friction."""
+        return bool(self._first[kern.O_EXT] > 0.0)
+
+    @property
+    def bidirectional(self) -> np.ndarray:
+        """(m,) read-only bool, the grasp's bi-directional flags (disengaged ones are
+        CONTACT_OFF in the kernel; like friction_margin() they report +inf)."""
+        return self._inputs[1]
+
+    @property
+    def range_basis(self) -> np.ndarray:
+        """(6, rank) orthonormal basis of range(W_e), the engaged contacts' grasp matrix in
+        the grasp's frame: the first columns of :func:`flrs_core._dual_kernel.model_tables`'s
+        ``U`` (made on first use, for Clarabel, by the tables' own call)."""
+        if self._basis is None:
+            buf, b, lo, hi, gamma, size = self._inputs
+            m = self.m
+            basis = kern.exact_tables(
+                buf[: 3 * m].reshape(m, 3),
+                buf[3 * m : 6 * m].reshape(m, 3),
+                buf[6 * m : 7 * m],
+                buf[7 * m :],
+                b,
+                lo,
+                hi,
+                gamma,
+                CERTIFICATE_TOL,
+                WRENCH_RTOL,
+                CONE_ATOL,
+                v.MAGNITUDE_LIMIT,
+                size,
+                1,
+            )[3]
+            basis.setflags(write=False)
+            self._basis = basis
+        return self._basis
 
     @property
     def engaged(self) -> np.ndarray:
-        """(m,) bool, the contacts that carry force (kind not CONTACT_OFF); made when asked
-        (rarely: a new grasp need not pay for it)."""
+        """(m,) bool, the contacts that carry force (kind not CONTACT_OFF)."""
         return self.geo[:, 7] != kern.CONTACT_OFF
 
 
@@ -245,63 +330,77 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
     """
     cache = grasp_cache(grasp)  # (a Grasp's slot: these tables die with it)
     data = cache.get("exact_tables")
-    if data is not None:
-        return data
-    if not isinstance(grasp, Grasp):
-        raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
-    # one compiled call: the tables and the model with its first page (point contacts
-    # without bounds pass the defaults, lo 0, hi inf, gamma 0: kern.grasp_tables)
-    soft = grasp.has_soft_contacts  # (bi-directional contacts take no torsion)
-    lo, hi, gamma = contact_model_arrays(grasp)
-    geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = kern.exact_tables(
-        grasp.positions,
-        grasp.normals,
-        grasp.friction,
-        grasp.engagement,
-        grasp.bidirectional,
-        lo,
-        hi,
-        gamma,
-        CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
-        v.MAGNITUDE_LIMIT,
-        grasp.scale,
-        kern.FIRST_PAGE_SLOTS,
-    )
-    m = grasp.m
-    data = _GraspData()
-    data.m = m
-    data.shape = (m, 3)
-    data.geo = geo
-    data.winv = winv
-    data.pnull = pnull
-    # Disengaged bi-directional contacts are CONTACT_OFF in the kernel (no force); like
-    # friction_margin() they report +inf (no cone, A.3): the model flags them.
-    data.bidirectional = grasp.bidirectional  # (read-only bool)
-    data.rank_deficient = rank < 6
-    data.sqrt_ncone = math.sqrt(model[kern.O_NCONE])
-    data.lo_norm = float(model[kern.O_LONORM])
-    data.uses_model = bool(model[kern.O_EXT] > 0.0)
-    data.soft = soft
-    data.range_basis = basis
-    # (the page's own first part: no kernel writes to a model without a page, which the
-    # kernel's entry refuses; certificate_quality only reads it)
-    data.model = model
-    data.center = model[kern.O_CX : kern.O_CX + 3]
-    data.length = float(model[kern.O_L])
-    # the torques' view for soft contacts only: no other grasp reports torques
-    data.page = (pm, F, M, D, C, T if soft else None)
-    data.weighted = (None, None, None)
-    data.clarabel = None
-    data.uniform = None
-    data.upage = None
-    for a in (geo, winv, pnull, basis, data.center, F, M, D, C):
-        a.setflags(write=False)
-    if soft:
-        T.setflags(write=False)
-    cache["exact_tables"] = data
+    if data is None:
+        if not isinstance(grasp, Grasp):
+            raise FLRSInputError("grasp", f"expected a flrs_core.Grasp, got {type(grasp).__name__}")
+        data = cache["exact_tables"] = _new_grasp_data(grasp)
     return data
+
+
+def _new_grasp_data(grasp: Grasp) -> _GraspData:
+    """One compiled call (:func:`flrs_core._setup_kernel.exact_setup`) on the grasp's own
+    buffer; point contacts without bounds pass the defaults lo 0, hi inf, gamma 0."""
+    inputs = (grasp._buf, grasp._bidirectional, *contact_model_arrays(grasp), grasp._scale)
+    pm, rank = _exact_setup(*inputs, kern.FIRST_PAGE_SLOTS)
+    data = _GraspData()
+    data.m = m = grasp._m
+    data.soft = soft = grasp._soft  # (the torques' view for soft contacts only)
+    data.rank_deficient = rank < 6
+    data.page = _Page(pm, m, kern.FIRST_PAGE_SLOTS, soft)
+    data.weighted = (None, None, None)
+    data.clarabel = data.uniform = data.upage = data._static = data._basis = None
+    data._first = pm
+    data._inputs = inputs
+    return data
+
+
+class _Page:
+    """A paged model (:func:`flrs_core._dual_kernel.paged`) and its result slots.
+
+    ``page[0]`` is the model the kernel writes into; ``page[1]`` .. ``page[5]`` are
+    read-only views of all its slots' forces (n, m, 3), margins (n, m), duals (n, 6),
+    certificates (n, 6) and torques (n, m) (None unless ``soft``: only soft contacts
+    report theirs), made when first indexed (the layout of
+    :func:`flrs_core._dual_kernel.slot_views`).  :meth:`answer` takes one slot's views
+    straight from one read-only view of the page: a grasp that is new every tick makes
+    those and no others."""
+
+    __slots__ = ("model", "m", "n", "soft", "_ro", "_views")
+
+    def __init__(self, model: np.ndarray, m: int, n: int, soft: bool):
+        self.model = model
+        self.m = m
+        self.n = n
+        self.soft = soft
+        ro = model[kern.model_size(m) + kern.PAGE_HEADER :]
+        ro.flags.writeable = False
+        self._ro = ro
+        self._views: tuple | None = None
+
+    def answer(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Read-only views of slot ``k``'s forces (m, 3), margins (m,) and dual (6,)."""
+        ro, m = self._ro, self.m
+        o = 3 * m * k
+        f = m * (3 * self.n + k)
+        d = 4 * m * self.n + 6 * k
+        return ro[o : o + 3 * m].reshape(m, 3), ro[f : f + m], ro[d : d + 6]
+
+    def __getitem__(self, i: int):
+        if i == 0:
+            return self.model
+        views = self._views
+        if views is None:
+            ro, m, n = self._ro, self.m, self.n
+            g, d = 3 * m * n, 4 * m * n
+            c, t = d + 6 * n, d + 12 * n
+            views = self._views = (
+                ro[:g].reshape(n, m, 3),
+                ro[g:d].reshape(n, m),
+                ro[d:c].reshape(n, 6),
+                ro[c:t].reshape(n, 6),
+                ro[t:].reshape(n, m) if self.soft else None,
+            )
+        return views[i - 1]
 
 
 # ----------------------------------------------------------------------------------
@@ -339,13 +438,10 @@ def _weighted(data, weights):
     return w
 
 
-def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS, soft=True):
-    """``(paged model, F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
-    torques (K, m))``: a copy of ``model`` with a fresh page of K = ``n_slots`` result
-    slots and read-only views of them (torques None unless ``soft``: only soft contacts
-    report theirs)."""
-    pm = kern.paged(model, n_slots)
-    return (pm,) + kern.slot_views(pm, soft)
+def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS, soft=True) -> _Page:
+    """A copy of ``model`` with a fresh page of ``n_slots`` result slots (torques None
+    unless ``soft``: only soft contacts report theirs)."""
+    return _Page(kern.paged(model, n_slots), int(model[kern.O_M]), n_slots, soft)
 
 
 def _renew(data, page):
@@ -685,124 +781,112 @@ def solve_optimal(
     >>> r.status.value, r.method
     ('converged', 'optimal')
     """
-    # Fast path: every test below is an identity or type test on the common case (cached
-    # grasp, ndarray inputs, default options); anything else takes the full checks.  The
-    # kernel has one signature (any float64 1-d arrays): it checks the wrench's and warm
-    # start's length and finiteness (CODE_BAD_INPUT).  Arrays whose dtype is float64 in
-    # native byte order (by identity, else equality: an unpickled array has its own
-    # dtype object) and ndim 1 go to the kernel's entry without numba's dispatcher; others
-    # to the dispatcher, which raises TypeError for another dtype or ndim, which sends
-    # the inputs through the checks.
-    try:
-        data = grasp._cache["exact_tables"]  # type: ignore[index]  # (None: built below)
+    try:  # (the grasp's tables, when it has them: the common case)
+        data = grasp._cache["exact_tables"]  # type: ignore[index]
     except (AttributeError, TypeError, KeyError):
         data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
-    if cone_shift is not _NO_SHIFT and (
-        type(cone_shift) is not float or not 0.0 <= cone_shift <= SHIFT_LIMIT
+    if cone_shift is not _NO_SHIFT and not (
+        type(cone_shift) is float and 0.0 <= cone_shift <= SHIFT_LIMIT
     ):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
+    l0 = _COLD if warm_start is None else _warm_dual(warm_start)
+    if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and not (
+        type(max_iterations) is int
+        and type(tol) is float
+        and 0 <= max_iterations <= _IT_MAX
+        and 0.0 < tol <= 1e-3
+    ):
+        max_iterations, tol = _check_limits(max_iterations, tol)
+    wrench, l0, code, it, res, k = _kernel_solve(
+        page[0], wrench, l0, warm_start, cone_shift, max_iterations, tol
+    )
+    if k < 0:  # the page is full: once per page, the checked call renews it
+        page, code, it, res, k = _solve_paged(
+            data, page, wrench, l0, cone_shift, max_iterations, tol
+        )
+    if code == 0:  # kern.CODE_CONVERGED
+        return _converged(data, page, k, it, res)
+    return _finish_slow(
+        grasp, data, wrench, cone_shift, weights, warm_start, code, it, res, page, k
+    )
+
+
+def _warm_dual(warm_start):
+    """The kernel's start from ``warm_start`` (not None): an ndarray as it is (the kernel
+    checks its length and finiteness), a result's dual, else :func:`_check_warm`."""
     if type(warm_start) is SolveResult:  # a previous result: start from its dual
         l0 = warm_start.dual
         if l0 is None:
-            l0 = _COLD
-        elif not (type(l0) is _ndarray and l0.size):
-            l0 = v.real_array(l0, "warm_start", shape=(6,))
-    elif type(warm_start) is _ndarray and warm_start.size:
-        l0 = warm_start
-    elif warm_start is None:
-        l0 = _COLD
-    else:
-        l0 = _check_warm(warm_start)
-    if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and (
-        type(max_iterations) is not int
-        or type(tol) is not float
-        or not 0 <= max_iterations <= _IT_MAX
-        or not 0.0 < tol <= 1e-3
-    ):
-        max_iterations, tol = _check_limits(max_iterations, tol)
+            return _COLD
+        if type(l0) is _ndarray and l0.size:
+            return l0
+        return v.real_array(l0, "warm_start", shape=(6,))
+    if type(warm_start) is _ndarray and warm_start.size:
+        return warm_start
+    return _check_warm(warm_start)
 
+
+def _kernel_solve(model, wrench, l0, warm_start, cone_shift, max_iterations, tol):
+    """One kernel call on the paged ``model``: ``(wrench, l0, code, it, res, slot)``.
+
+    The kernel has one signature (any float64 1-d arrays) and checks the wrench's and
+    warm start's length and finiteness itself (``CODE_BAD_INPUT``).  Arrays whose dtype
+    is float64 in native byte order (by identity, else equality: an unpickled array has
+    its own dtype object) and ndim 1 go to its entry without numba's dispatcher
+    (:func:`flrs_core._dual_kernel.dual_newton_unchecked`); others to the dispatcher,
+    which raises TypeError for another dtype or ndim: then the inputs are checked and
+    converted (and returned, for the callers that go on with them)."""
     if (
         (wrench.dtype is _F64 or wrench.dtype == _F64)
         and wrench.ndim == 1
         and (l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64)))
     ):
-        code, it, res, k = _dual_newton_unchecked(
-            page[0], wrench, l0, cone_shift, max_iterations, tol
-        )
-    else:
-        try:
-            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
-        except TypeError:  # another dtype or ndim
-            wrench = _check_wrench(wrench)
-            l0 = _check_warm(warm_start)
-            code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
-    if k < 0:  # the page is full: once per page, the checked call renews it
-        page, code, it, res, k = _solve_paged(
-            data, page, wrench, l0, cone_shift, max_iterations, tol
-        )
-    F = page[1][k]
-    margins = page[2][k]
-    dual = page[3][k]
-    if code == 0:  # kern.CODE_CONVERGED
-        fields: tuple = (
-            F,
-            _CONVERGED,
-            _MSG_CONVERGED,
-            "optimal",
-            it,
-            res,
-            margins,
-            "optimal",
-            None,
-            None,
-            0,
-            None,
-            dual,
-            True,
-        )
-        if data.soft:  # the soft fingers' torques (read-only views of the slot)
-            fields += (page[5][k], math.nan)
-        return _tuple_new(SolveResult, fields)
-    return _finish_slow(
-        grasp,
-        data,
-        wrench,
-        cone_shift,
-        weights,
-        warm_start,
-        code,
+        out = _dual_newton_unchecked(model, wrench, l0, cone_shift, max_iterations, tol)
+        return (wrench, l0, *out)
+    try:
+        out = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol)
+    except TypeError:  # another dtype or ndim
+        wrench = _check_wrench(wrench)
+        l0 = _check_warm(warm_start)
+        out = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol)
+    return (wrench, l0, *out)
+
+
+def _converged(data, page, k, it, res) -> SolveResult:
+    """The result of a converged kernel solve in slot ``k`` of ``page``: read-only views
+    of the slot (the soft fingers' torques too when the grasp has them)."""
+    F, margins, dual = page.answer(k)
+    fields: tuple = (
         F,
-        margins,
-        dual,
-        page[4][k].copy(),
+        _CONVERGED,
+        _MSG_CONVERGED,
+        "optimal",
         it,
         res,
-        page[5][k] if data.soft else None,
+        margins,
+        "optimal",
+        None,
+        None,
+        0,
+        None,
+        dual,
+        True,
     )
+    if data.soft:
+        fields += (page[5][k], math.nan)
+    return _tuple_new(SolveResult, fields)
 
 
-def _finish_slow(
-    grasp,
-    data,
-    wrench,
-    cone_shift,
-    weights,
-    warm_start,
-    code,
-    F,
-    margins,
-    dual,
-    cert,
-    it,
-    res,
-    torques=None,
-):
-    """Infeasible answers, and the Clarabel fallback for kernel failures.  ``torques``
-    (m,) the kernel's [N m] (reported for soft contacts)."""
-    tau = _readonly(torques) if data.soft and torques is not None else None
+def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, it, res, page, k):
+    """Infeasible answers, and the Clarabel fallback for kernel failures, from the
+    kernel's answer in slot ``k`` of ``page`` (code, iterations, residual): its forces,
+    margins, dual, certificate and torques (reported for soft contacts)."""
+    F, margins, dual = page[1][k], page[2][k], page[3][k]
+    cert = page[4][k].copy()
+    tau = page[5][k] if data.soft else None
     if code == kern.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
@@ -1041,23 +1125,10 @@ def solve_optimal_batch(
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
     verified = codes == kern.CODE_CONVERGED
+    rows = (None, F, margins, duals, certs, torques)  # (as a page's views: _finish_slow)
     for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
-        r = _finish_slow(
-            grasp,
-            data,
-            Q[j],
-            c,
-            weights,
-            warm_start,
-            int(codes[j]),
-            F[j].copy(),
-            margins[j].copy(),
-            duals[j].copy(),
-            certs[j].copy(),
-            int(iterations[j]),
-            float(residual[j]),
-            torques[j].copy(),
-        )
+        code, it, res = int(codes[j]), int(iterations[j]), float(residual[j])
+        r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, code, it, res, rows, j)
         torques[j] = 0.0 if r.tau is None else r.tau
         F[j], margins[j], status[j], methods[j] = (
             r.forces,

@@ -24,7 +24,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validation as v
-from ._dual_kernel import new_grasp_arrays as _new_grasp_arrays
+from ._setup_kernel import BUF_MU, BUF_N, BUF_S
+from ._setup_kernel import grasp_buffer as _grasp_buffer
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
 
@@ -359,6 +360,15 @@ _INFS.setflags(write=False)
 
 #: ``_default_model(m)`` for m up to _SHARED_DEFAULTS, made once (views of the above).
 _DEFAULT_VIEWS = [(_ZEROS[:m], _INFS[:m], _ZEROS[:m]) for m in range(_SHARED_DEFAULTS + 1)]
+_FALSE = np.zeros(_SHARED_DEFAULTS, dtype=bool)
+_FALSE.setflags(write=False)
+#: No contact bi-directional (the default), for m up to _SHARED_DEFAULTS (views).
+_NO_FLAGS = [_FALSE[:m] for m in range(_SHARED_DEFAULTS + 1)]
+
+
+def _no_flags(m: int) -> np.ndarray:
+    """(m,) read-only False: no contact bi-directional."""
+    return _NO_FLAGS[m] if m <= _SHARED_DEFAULTS else _readonly(np.zeros(m, dtype=bool))
 
 
 def _default_model(m: int):
@@ -398,11 +408,12 @@ _EMPTY = np.empty(0)
 
 
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
-    """The common case, checked by one compiled pass (``_dual_kernel.new_grasp_arrays``,
-    which also copies the arrays and builds W): float64 ndarrays, friction a float or a
-    float64 array, engagement and bidirectional omitted or arrays of the right types.
-    ``(P, unit N, mu, s, b, scale, W)``, or None whenever anything is unusual or fails,
-    so that :func:`_checked_inputs` decides and names the problem."""
+    """The common case, checked by one compiled pass (``_setup_kernel.grasp_buffer``,
+    which also copies the numbers into the grasp's one array): float64 ndarrays,
+    friction a float or a float64 array, engagement and bidirectional omitted or arrays
+    of the right types.  ``(buffer, b, scale)`` (both arrays the grasp's own, read-only),
+    or None whenever anything is unusual or fails, so that :func:`_checked_inputs`
+    decides and names the problem."""
     if type(positions) is not np.ndarray or positions.ndim != 2:
         return None
     m = positions.shape[0]
@@ -425,23 +436,30 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
         s = _float64_array(engagement, (m,))
         if s is None:
             return None
-    if not (
-        bidirectional is None
-        or (
-            type(bidirectional) is np.ndarray
-            and bidirectional.dtype == np.bool_
-            and bidirectional.shape == (m,)
-        )
+    if bidirectional is None:
+        b = _no_flags(m)
+    elif (
+        type(bidirectional) is np.ndarray
+        and bidirectional.dtype == np.bool_
+        and bidirectional.shape == (m,)
     ):
+        b = bidirectional.copy()
+        b.setflags(write=False)
+    else:
         return None
-    ok, P, U, mu, s, b, W, scale = _new_grasp_arrays(
-        P, N, mu, mu_all, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE
-    )
+    ok, buf, scale = _grasp_buffer(P, N, mu, mu_all, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE)
     if not ok:
         return None
-    if bidirectional is not None:
-        b = bidirectional.copy()
-    return P, U, mu, s, b, scale, W
+    buf.setflags(write=False)
+    return buf, b, scale
+
+
+def _buffer(P, N, mu, s) -> np.ndarray:
+    """The grasp's one read-only array ``[P | N | mu | s]`` (8 m,), the layout of
+    :func:`flrs_core._setup_kernel.grasp_buffer`, from checked arrays."""
+    buf = np.concatenate((P.ravel(), N.ravel(), mu, s)).astype(np.float64, copy=False)
+    buf.setflags(write=False)
+    return buf
 
 
 class Grasp:
@@ -510,6 +528,7 @@ class Grasp:
 
     __slots__ = (
         "_cache",  # per-grasp solver data (flrs_core.solver, flrs_core.exact), or None
+        "_buf",  # read-only (8m,): positions, unit normals, friction, engagement
         "_positions",
         "_normals",
         "_friction",
@@ -533,6 +552,12 @@ class Grasp:
         "__weakref__",
     )
     # Derived on first use (None until then); declared for the type checker.
+    _buf: np.ndarray
+    _positions: np.ndarray | None
+    _normals: np.ndarray | None
+    _friction: np.ndarray | None
+    _engagement: np.ndarray | None
+    _W: np.ndarray | None
     _frames: np.ndarray | None
     _pinv: np.ndarray | None
     _Ws: np.ndarray | None
@@ -557,57 +582,30 @@ class Grasp:
         max_normal_force=None,
         torsional_friction=None,
     ):
-        fast = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
-        plain = min_normal_force is None and max_normal_force is None
-        if plain and torsional_friction is None and fast is not None:
-            self._hold_new(*fast)  # (today's model: nothing more to check)
-            return
-        checked = (
-            _checked_inputs(positions, normals, friction, engagement, bidirectional)
-            if fast is None
-            else fast[:6]
-        )
-        if plain and torsional_friction is None:
-            self._hold(*checked)
-        else:
-            model = _model_inputs(
-                checked[0].shape[0],
-                checked[4],
-                min_normal_force,
-                max_normal_force,
-                torsional_friction,
+        held = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
+        if held is None:  # (every check, naming the problem)
+            P, N, mu, s, b, scale = _checked_inputs(
+                positions, normals, friction, engagement, bidirectional
             )
-            self._hold(*checked, *model)
+            held = _buffer(P, N, mu, s), _readonly(b), scale
+        if min_normal_force is None and max_normal_force is None and torsional_friction is None:
+            self._hold(*held)  # (today's model: nothing more to check)
+            return
+        model = _model_inputs(
+            held[1].shape[0], held[1], min_normal_force, max_normal_force, torsional_friction
+        )
+        self._hold(*held, *model)
 
-    def _hold_new(self, P, N, mu, s, b, scale, W) -> None:
-        """:meth:`_hold` for the fast path's fresh arrays (the grasp's own, C-contiguous
-        float64 and bool) and their W, today's model."""
-        for a in (P, N, mu, s, b, W):
-            a.setflags(write=False)
-        self._m = P.shape[0]
-        self._positions = P
-        self._normals = N
-        self._friction = mu
-        self._engagement = s
+    def _hold(self, buf, b, scale, lo=None, hi=None, gamma=None) -> None:
+        """Keep the grasp's read-only arrays - ``buf`` (8m,) ``[P | N | mu | s]``
+        (:func:`_buffer`), ``b`` (m,) bool - and its size; every other array is a view
+        or a derived table made on first use.  Used by ``__init__`` and by unpickling.
+        ``lo, hi, gamma`` None: the default model (no bounds, point contacts), held as
+        shared read-only views."""
+        self._buf = buf
+        self._m = b.shape[0]
         self._bidirectional = b
-        self._min_fn = self._max_fn = self._gamma = None
-        self._bounded = self._soft = False
-        self._W = W
         self._scale = float(scale)
-        self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
-        self._frame = None
-        self._cache = None
-
-    def _hold(self, P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> None:
-        """Keep checked arrays (made read-only here: they must be the grasp's own) and the
-        size; build W.  Used by ``__init__`` and by unpickling.  ``lo, hi, gamma`` None:
-        the default model (no bounds, point contacts), held as shared read-only views."""
-        self._m = P.shape[0]
-        self._positions = _readonly(P)
-        self._normals = _readonly(N)
-        self._friction = _readonly(mu)
-        self._engagement = _readonly(s)
-        self._bidirectional = _readonly(b)
         if lo is None or hi is None or gamma is None:
             # today's model: the arrays are made on first access (read-only views)
             self._min_fn = self._max_fn = self._gamma = None
@@ -618,21 +616,51 @@ class Grasp:
             self._gamma = gamma if not gamma.flags.writeable else _readonly(gamma)
             self._bounded = bool(np.any(lo != 0.0) or np.any(hi != np.inf))
             self._soft = bool(np.any(gamma != 0.0))
-        self._W = _readonly(_grasp_matrix(P))
-        self._scale = float(scale)
-        # Computed on first use (a loop whose contacts move every tick and solves with
-        # the exact method needs none of them): see the properties below.
-        self._frames = self._pinv = self._Ws = self._pinv_s = self._rank = self._e = None
+        # Views and tables made on first use (a loop whose contacts move every tick and
+        # solves with the exact method needs none of them): see the properties below.
+        self._positions = self._normals = self._friction = self._engagement = None
+        self._W = self._frames = self._pinv = self._Ws = self._pinv_s = self._e = None
+        self._rank = None
         self._frame = None
         self._cache = None
 
     # read-only views ---------------------------------------------------------------
-    positions = property(
-        lambda self: self._positions, doc="(m, 3) contact points [m], object frame"
-    )
-    normals = property(lambda self: self._normals, doc="(m, 3) inward unit normals, object frame")
-    friction = property(lambda self: self._friction, doc="(m,) Coulomb friction coefficients")
-    engagement = property(lambda self: self._engagement, doc="(m,) engagement s_i in [0, 1] (A.1)")
+    # (views of the one buffer, made on first access)
+    @property
+    def positions(self) -> np.ndarray:
+        """(m, 3) contact points [m], object frame."""
+        a = self._positions
+        if a is None:
+            m = self._m
+            a = self._positions = self._buf[: 3 * m].reshape(m, 3)
+        return a
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(m, 3) inward unit normals, object frame."""
+        a = self._normals
+        if a is None:
+            m = self._m
+            a = self._normals = self._buf[BUF_N * m : BUF_MU * m].reshape(m, 3)
+        return a
+
+    @property
+    def friction(self) -> np.ndarray:
+        """(m,) Coulomb friction coefficients."""
+        a = self._friction
+        if a is None:
+            m = self._m
+            a = self._friction = self._buf[BUF_MU * m : BUF_S * m]
+        return a
+
+    @property
+    def engagement(self) -> np.ndarray:
+        """(m,) engagement s_i in [0, 1] (A.1)."""
+        a = self._engagement
+        if a is None:
+            a = self._engagement = self._buf[BUF_S * self._m :]
+        return a
+
     bidirectional = property(
         lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)"
     )
@@ -657,30 +685,36 @@ class Grasp:
     has_soft_contacts = property(
         lambda self: self._soft, doc="True if some contact has torsional friction > 0"
     )
-    grasp_matrix = property(lambda self: self._W, doc="(6, 3m) grasp matrix W, eq. (2.13)")
     scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
     m = property(lambda self: self._m, doc="number of contacts")
 
     # derived on first use (idempotent: two threads may both compute, either result stands)
     @property
+    def grasp_matrix(self) -> np.ndarray:
+        """(6, 3m) grasp matrix W, eq. (2.13)."""
+        if self._W is None:
+            self._W = _readonly(_grasp_matrix(self.positions))
+        return self._W
+
+    @property
     def frames(self) -> np.ndarray:
         """(m, 3, 3) contact frames, columns (n, t1, t2) (``cf_ini.m``)."""
         if self._frames is None:
-            self._frames = _readonly(_contact_frames(self._normals))
+            self._frames = _readonly(_contact_frames(self.normals))
         return self._frames
 
     @property
     def pinv(self) -> np.ndarray:
         """(3m, 6) pseudoinverse W#, eq. (2.25)."""
         if self._pinv is None:
-            self._pinv = _readonly(np.linalg.pinv(self._W))
+            self._pinv = _readonly(np.linalg.pinv(self.grasp_matrix))
         return self._pinv
 
     @property
     def weighted_grasp_matrix(self) -> np.ndarray:
         """(6, 3m) W diag(s_i I3), appendix A.1."""
         if self._Ws is None:
-            self._Ws = _readonly(self._W * np.repeat(self._engagement, 3)[None, :])
+            self._Ws = _readonly(self.grasp_matrix * np.repeat(self.engagement, 3)[None, :])
         return self._Ws
 
     @property
@@ -690,7 +724,7 @@ class Grasp:
             # (the weighted W is W itself, bit for bit, when every engagement is 1)
             self._pinv_s = (
                 self.pinv
-                if np.all(self._engagement == 1.0)
+                if np.all(self.engagement == 1.0)
                 else _readonly(np.linalg.pinv(self.weighted_grasp_matrix))
             )
         return self._pinv_s
@@ -700,7 +734,7 @@ class Grasp:
         """Rank of W (6 for a grasp that can resist every wrench direction, 5 for two
         contacts)."""
         if self._rank is None:
-            self._rank = int(np.linalg.matrix_rank(self._W))
+            self._rank = int(np.linalg.matrix_rank(self.grasp_matrix))
         return self._rank
 
     @property
@@ -709,7 +743,7 @@ class Grasp:
         the contact positions there, in which every solver and :func:`certify` work."""
         if self._frame is None:
             self._frame = make_frame(
-                self._positions, self._engagement, self._scale, self.torsional_friction
+                self.positions, self.engagement, self._scale, self.torsional_friction
             )
         return self._frame
 
@@ -717,17 +751,17 @@ class Grasp:
     def internal_directions(self) -> np.ndarray:
         """(m, m, 3) unit vectors e_ij from p_i towards p_j (``gf_ini.m``)."""
         if self._e is None:
-            self._e = _readonly(_internal_force_directions(self._positions))
+            self._e = _readonly(_internal_force_directions(self.positions))
         return self._e
 
     def __reduce__(self):
         # Rebuilt read-only and bit for bit (no second normalization); the derived
         # arrays are computed again on first use, from the same numbers.
         return _restore_grasp, (
-            self._positions,
-            self._normals,
-            self._friction,
-            self._engagement,
+            self.positions,
+            self.normals,
+            self.friction,
+            self.engagement,
             self._bidirectional,
             self._scale,
             *((self._min_fn, self._max_fn, self._gamma) if self._bounded or self._soft else ()),
@@ -748,9 +782,9 @@ class Grasp:
     def with_engagement(self, engagement) -> Grasp:
         """The same contacts with another engagement vector (appendix A.1)."""
         return Grasp(
-            self._positions,
-            self._normals,
-            self._friction,
+            self.positions,
+            self.normals,
+            self.friction,
             engagement=engagement,
             bidirectional=self._bidirectional,
             **self.model_options(),
@@ -767,8 +801,8 @@ class Grasp:
             model += f", torsional_friction={np.array2string(self.torsional_friction, precision=3)}"
         return (
             f"Grasp(m={self._m}, rank={self.rank}, "
-            f"friction={np.array2string(self._friction, precision=3)}, "
-            f"engagement={np.array2string(self._engagement, precision=3)}, "
+            f"friction={np.array2string(self.friction, precision=3)}, "
+            f"engagement={np.array2string(self.engagement, precision=3)}, "
             f"bidirectional={np.array2string(self._bidirectional)}{model})"
         )
 
@@ -778,7 +812,8 @@ def _restore_grasp(P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> Grasp
     ``lo, hi, gamma`` (the contact model) are absent from pickles of older versions."""
     g = Grasp.__new__(Grasp)
     model = () if lo is None else tuple(np.array(a, dtype=np.float64) for a in (lo, hi, gamma))
-    g._hold(np.array(P), np.array(N), np.array(mu), np.array(s), np.array(b), scale, *model)
+    buf = _buffer(np.asarray(P), np.asarray(N), np.asarray(mu), np.asarray(s))
+    g._hold(buf, _readonly(np.array(b, dtype=bool)), scale, *model)
     return g
 
 

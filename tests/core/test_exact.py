@@ -1103,3 +1103,105 @@ def test_clarabel_is_well_scaled_for_tiny_engagements():
         rc = exact.solve_clarabel(g, REPRO_Q)
         assert rc.status is Status.CONVERGED, (s0, rc.message)
         _check_valid(g, REPRO_Q, rc)
+
+
+def _random_model_grasp(rng, m, trial):
+    """A random grasp: graded and zero engagement, bi-directional contacts, and on every
+    other trial force bounds and soft fingers (0 on the bi-directional contacts)."""
+    P = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-2, 2) + rng.normal(size=3) * 5.0
+    N = rng.normal(size=(m, 3))
+    mu = rng.uniform(0.1, 1.5, size=m)
+    s = np.where(rng.random(m) < 0.2, 0.0, rng.uniform(0.3, 1.0, size=m))
+    b = rng.random(m) < 0.2
+    model = {}
+    if trial % 2:
+        model = dict(
+            min_normal_force=np.where(b, 0.0, rng.uniform(0, 0.2, size=m)),
+            max_normal_force=np.where(rng.random(m) < 0.3, np.inf, rng.uniform(2, 9, size=m)),
+            torsional_friction=np.where(b, 0.0, rng.uniform(0, 0.05, size=m)),
+        )
+    return Grasp(P, N, mu, engagement=s, bidirectional=b, **model)
+
+
+def test_new_grasp_set_up_equals_the_tables_call_bit_for_bit():
+    """``kernel_inputs`` (one compiled call on the grasp's buffer, ``_setup_kernel.
+    exact_setup``, and views of its model) against ``_dual_kernel.exact_tables`` on the
+    grasp's arrays (the set-up it replaces): the same tables, model and rank, and the same
+    answers from both pages, bit for bit."""
+    from flrs_core.constants import CERTIFICATE_TOL, CONE_ATOL, MAGNITUDE_LIMIT, WRENCH_RTOL
+    from flrs_core.grasp import contact_model_arrays
+
+    rng = np.random.default_rng(29)
+    solve_page = kern.dual_newton()
+    for trial in range(80):
+        g = _random_model_grasp(rng, int(rng.integers(2, 11)), trial)
+        geo, winv, pnull, basis, rank, model, pm, F, M, D, C, T = kern.exact_tables(
+            g.positions,
+            g.normals,
+            g.friction,
+            g.engagement,
+            g.bidirectional,
+            *contact_model_arrays(g),
+            CERTIFICATE_TOL,
+            WRENCH_RTOL,
+            CONE_ATOL,
+            MAGNITUDE_LIMIT,
+            g.scale,
+            kern.FIRST_PAGE_SLOTS,
+        )
+        data = exact.kernel_inputs(g)
+        for got, want in (
+            (data.model, model),
+            (data.geo, geo),
+            (data.winv, winv),
+            (data.pnull, pnull),
+            (data.range_basis, basis),
+            (data.center, model[kern.O_CX : kern.O_CX + 3]),
+        ):
+            assert got.shape == want.shape
+            np.testing.assert_array_equal(got, want)
+            assert not got.flags.writeable or want is model  # (the model: the kernel's)
+        assert data.rank_deficient == (rank < 6)
+        assert data.length == model[kern.O_L] and data.soft == g.has_soft_contacts
+        assert data.uses_model == (model[kern.O_EXT] > 0.0)
+        assert data.bidirectional is g.bidirectional
+        np.testing.assert_array_equal(data.page[0][len(model) :][:2], pm[len(model) :][:2])
+        for _ in range(3):
+            Q = rng.normal(size=6) * rng.uniform(0.1, 10.0)
+            r = exact.solve_optimal(g, Q)
+            code, it, res, k = solve_page(pm, Q, exact._COLD, 0.0, exact.MAX_ITERATIONS, 1e-12)
+            if r.method != "optimal" or r.dual is None:
+                continue  # (Clarabel or the uniform-weight certificate answered)
+            assert r.iterations == it and (r.residual == res or math.isnan(res))
+            np.testing.assert_array_equal(r.forces, F[k])
+            np.testing.assert_array_equal(r.friction_margin, M[k])
+            np.testing.assert_array_equal(r.dual, D[k])
+            if g.has_soft_contacts:
+                np.testing.assert_array_equal(r.torques, T[k])
+            assert not r.forces.flags.writeable and not r.dual.flags.writeable
+
+
+def test_solve_optimal_errors_name_the_argument_in_the_same_order():
+    """The first bad argument is named, in the order wrench, cone_shift, weights,
+    warm_start, max_iterations / tol, whichever path (new grasp or prepared) it takes."""
+    g = SEED_GRASPS[4]
+    Q = np.array([0.0, -1.0, 0, 0, 0, 0])
+    cases = [
+        (dict(wrench=[1, 2]), "wrench"),
+        (dict(wrench=np.array([np.nan, 0, 0, 0, 0, 0]), cone_shift=-1.0), "cone_shift"),
+        (dict(cone_shift=-1.0, weights=[1, 1]), "cone_shift"),
+        (dict(weights=[1, 1], warm_start=[1.0]), "weights"),
+        (dict(warm_start=[1.0], max_iterations=-1), "warm_start"),
+        (dict(max_iterations=-1), "max_iterations"),
+        (dict(tol=1.0), "tol"),
+        (dict(wrench=np.array([np.nan, 0, 0, 0, 0, 0])), "wrench"),
+        (dict(warm_start=np.array([np.inf, 0, 0, 0, 0, 0])), "warm_start"),
+    ]
+    for fresh in (False, True):
+        for kw, argument in cases:
+            kw = dict(kw)
+            wrench = kw.pop("wrench", Q)
+            grasp = Grasp(g.positions, g.normals, g.friction) if fresh else g
+            with pytest.raises(FLRSInputError) as info:
+                exact.solve_optimal(grasp, wrench, **kw)
+            assert info.value.argument == argument, (kw, info.value)

@@ -370,8 +370,15 @@ def test_accepted_inputs_equal_the_full_checks_on_random_grasps():
         assert full is not None
         assert fast is not None, (P, N)
         accepted += 1
-        for a, c in zip(fast, full):  # the same formulas, in the same order
-            np.testing.assert_array_equal(a, c)
+        # the same formulas, in the same order: the one buffer [P | N | mu | s], b, size
+        P_full, N_full, mu_full, s_full, b_full, scale_full = full
+        buf, b_fast, scale_fast = fast
+        np.testing.assert_array_equal(
+            buf, np.concatenate((P_full.ravel(), N_full.ravel(), mu_full, s_full))
+        )
+        np.testing.assert_array_equal(b_fast, b_full)
+        assert scale_fast == scale_full
+        assert not buf.flags.writeable and not b_fast.flags.writeable
     assert accepted == 400
 
 
@@ -476,3 +483,44 @@ def test_pickled_grasp_comes_back_read_only_and_bit_for_bit():
         with pytest.raises(ValueError):
             b[0] = 0  # read-only again: derived arrays stay consistent with W
     assert (h.m, h.rank, h.scale) == (g.m, g.rank, g.scale)
+
+
+def test_a_grasp_holds_one_read_only_buffer_and_views_it_when_asked():
+    """The arrays of a Grasp are read-only C-contiguous views of its one buffer (made on
+    first access, then the same object), whatever path built it; W is made when asked
+    and equals grasp_matrix(positions) bit for bit."""
+    from flrs_core.grasp import grasp_matrix
+
+    rng = np.random.default_rng(3)
+    P = rng.normal(size=(5, 3))
+    N = rng.normal(size=(5, 3))
+    mu = rng.uniform(0.2, 1.0, size=5)
+    s = rng.uniform(0.1, 1.0, size=5)
+    fast = Grasp(P, N, mu, engagement=s)
+    lists = Grasp(P.tolist(), N.tolist(), mu.tolist(), engagement=s.tolist())
+    for g in (fast, lists):
+        assert g._positions is None and g._W is None  # nothing made before it is asked for
+        views = (g.positions, g.normals, g.friction, g.engagement)
+        for a in views:
+            assert np.shares_memory(a, g._buf)
+            assert a.flags.c_contiguous and not a.flags.writeable and a.dtype == np.float64
+        assert all(
+            getattr(g, name) is a
+            for name, a in zip(("positions", "normals", "friction", "engagement"), views)
+        )
+        np.testing.assert_array_equal(g.positions, P)
+        np.testing.assert_array_equal(g.friction, mu)
+        np.testing.assert_array_equal(g.engagement, s)
+        np.testing.assert_array_equal(g.grasp_matrix, grasp_matrix(P))
+        assert not g.grasp_matrix.flags.writeable
+        assert not g.bidirectional.flags.writeable and not g.bidirectional.any()
+        with pytest.raises(ValueError):
+            g._buf[0] = 1.0
+    np.testing.assert_array_equal(fast._buf, lists._buf)
+    assert fast.scale == lists.scale
+    # the caller's arrays are copied, never frozen or shared
+    b = np.array([True, False, False, False, False])
+    g = Grasp(P, N, mu, bidirectional=b)
+    assert P.flags.writeable and b.flags.writeable and not np.shares_memory(g._buf, P)
+    b[1] = True
+    assert not g.bidirectional[1]
