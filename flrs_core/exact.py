@@ -801,7 +801,7 @@ def solve_optimal(
     ):
         max_iterations, tol = _check_limits(max_iterations, tol)
     wrench, l0, code, it, res, k = _kernel_solve(
-        page[0], wrench, l0, warm_start, cone_shift, max_iterations, tol
+        page.model, wrench, l0, warm_start, cone_shift, max_iterations, tol
     )
     if k < 0:  # the page is full: once per page, the checked call renews it
         page, code, it, res, k = _solve_paged(
