@@ -62,7 +62,7 @@ checks their length and finiteness; anything else is checked and converted first
 start equal to the dual of the previous solve on the same grasp (the control-loop case)
 reuses that solve's last evaluation, saving one pass over the contacts; the answer meets
 the same criteria. The kernel writes each answer into a result slot of its own in a
-per-grasp page (:func:`flrs_core._dual_kernel.paged`: 16 slots at first, doubling with
+per-grasp page (:func:`flrs_core._result_pages.paged`: 16 slots at first, doubling with
 each new page up to about 64 KB, so that a grasp solved a few times stays small), and
 the result's arrays are read-only views of that slot: no allocation per solve (but one
 per page). A slot is never written again, so results stay valid for as long as they are
@@ -87,10 +87,14 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _dual_kernel as kern
+from . import _frame_kernel as frame_kernel
+from . import _grasp_kernel as tables
+from . import _model_layout as layout
+from . import _result_pages as pages
 from . import _validation as v
 from . import constants as _constants
 from ._grasp_cache import grasp_cache
-from ._setup_kernel import exact_setup as _exact_setup
+from ._grasp_kernel import exact_setup as _exact_setup
 from .constants import CERTIFICATE_TOL, DEFAULT_TOL
 from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
@@ -168,7 +172,7 @@ OptimalResult = SolveResult
 # ----------------------------------------------------------------------------------
 class _GraspData:
     """The exact solver's per-grasp inputs (:func:`kernel_inputs`): the paged model of
-    :func:`flrs_core._setup_kernel.exact_setup` and what is kept beside it.  The tables
+    :func:`flrs_core._grasp_kernel.exact_setup` and what is kept beside it.  The tables
     are read-only views of the model, made when first asked for (a grasp that is new
     every tick asks for none of them)."""
 
@@ -204,7 +208,7 @@ class _GraspData:
         """Read-only view of the model's entries ``[start, stop)``."""
         ro = self._static
         if ro is None:
-            ro = self._first[: kern.model_size(self.m)]
+            ro = self._first[: layout.model_size(self.m)]
             ro.flags.writeable = False
             self._static = ro
         return ro[start:stop]
@@ -216,52 +220,52 @@ class _GraspData:
 
     @property
     def model(self) -> np.ndarray:
-        """The packed model (:func:`flrs_core._dual_kernel.pack_model`): the head of the
+        """The packed model (:func:`flrs_core._grasp_kernel.pack_model`): the head of the
         first paged model, without a page (the kernel's entry refuses it)."""
-        return self._first[: kern.model_size(self.m)]
+        return self._first[: layout.model_size(self.m)]
 
     @property
     def geo(self) -> np.ndarray:
         """(m, ``GEO_COLUMNS``) the geometry table (``p`` in the grasp's frame, unit inward
         ``n``, ``mu``, kind, engagement ``s``, the contact model's columns)."""
         m = self.m
-        return self._table(kern.O_GEO, kern.O_GEO + kern.GEO_COLUMNS * m).reshape(m, -1)
+        return self._table(layout.O_GEO, layout.O_GEO + layout.GEO_COLUMNS * m).reshape(m, -1)
 
     @property
     def winv(self) -> np.ndarray:
         """(m,) default inverse weights ``(s_i / max s)^2``."""
-        o = kern.O_GEO + kern.GEO_COLUMNS * self.m
+        o = layout.O_GEO + layout.GEO_COLUMNS * self.m
         return self._table(o, o + self.m)
 
     @property
     def pnull(self) -> np.ndarray:
         """(6, 6) projector onto the wrenches the engaged contacts cannot produce."""
-        return self._table(kern.O_PNULL, kern.O_PNULL + 36).reshape(6, 6)
+        return self._table(layout.O_PNULL, layout.O_PNULL + 36).reshape(6, 6)
 
     @property
     def center(self) -> np.ndarray:
         """(3,) [m] the centre of the grasp's frame (:mod:`flrs_core.frame`)."""
-        return self._table(kern.O_CX, kern.O_CX + 3)
+        return self._table(layout.O_CX, layout.O_CX + 3)
 
     @property
     def length(self) -> float:
         """[m] the length of the grasp's frame."""
-        return float(self._first[kern.O_L])
+        return float(self._first[layout.O_L])
 
     @property
     def sqrt_ncone(self) -> float:
         """The square root of the number of engaged cone contacts."""
-        return math.sqrt(self._first[kern.O_NCONE])
+        return math.sqrt(self._first[layout.O_NCONE])
 
     @property
     def lo_norm(self) -> float:
         """``||lo||`` [N] over the engaged cone contacts (the contact model)."""
-        return float(self._first[kern.O_LONORM])
+        return float(self._first[layout.O_LONORM])
 
     @property
     def uses_model(self) -> bool:
         """Whether some engaged contact has force bounds or torsional friction."""
-        return bool(self._first[kern.O_EXT] > 0.0)
+        return bool(self._first[layout.O_EXT] > 0.0)
 
     @property
     def bidirectional(self) -> np.ndarray:
@@ -272,12 +276,12 @@ class _GraspData:
     @property
     def range_basis(self) -> np.ndarray:
         """(6, rank) orthonormal basis of range(W_e), the engaged contacts' grasp matrix in
-        the grasp's frame: the first columns of :func:`flrs_core._dual_kernel.model_tables`'s
+        the grasp's frame: the first columns of :func:`flrs_core._grasp_kernel.model_tables`'s
         ``U`` (made on first use, for Clarabel, by the tables' own call)."""
         if self._basis is None:
             buf, b, lo, hi, gamma, size = self._inputs
             m = self.m
-            basis = kern.exact_tables(
+            basis = tables.exact_tables(
                 buf[: 3 * m].reshape(m, 3),
                 buf[3 * m : 6 * m].reshape(m, 3),
                 buf[6 * m : 7 * m],
@@ -300,21 +304,21 @@ class _GraspData:
     @property
     def engaged(self) -> np.ndarray:
         """(m,) bool, the contacts that carry force (kind not CONTACT_OFF)."""
-        return self.geo[:, 7] != kern.CONTACT_OFF
+        return self.geo[:, 7] != layout.CONTACT_OFF
 
 
 def _dual_newton(*args):
     """First call: load (or compile) the kernel, then let it answer every later call."""
     global _dual_newton
-    _dual_newton = kern.dual_newton()
+    _dual_newton = pages.dual_newton()
     return _dual_newton(*args)
 
 
 def _dual_newton_unchecked(*args):
-    """The same kernel without numba's type dispatch (:func:`kern.dual_newton_unchecked`):
+    """The same kernel without numba's type dispatch (:func:`pages.dual_newton_unchecked`):
     only for arguments of exactly the kernel's types (see :func:`solve_optimal`)."""
     global _dual_newton_unchecked
-    _dual_newton_unchecked = kern.dual_newton_unchecked()
+    _dual_newton_unchecked = pages.dual_newton_unchecked()
     return _dual_newton_unchecked(*args)
 
 
@@ -338,15 +342,15 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
 
 
 def _new_grasp_data(grasp: Grasp) -> _GraspData:
-    """One compiled call (:func:`flrs_core._setup_kernel.exact_setup`) on the grasp's own
+    """One compiled call (:func:`flrs_core._grasp_kernel.exact_setup`) on the grasp's own
     buffer; point contacts without bounds pass the defaults lo 0, hi inf, gamma 0."""
     inputs = (grasp._buf, grasp._bidirectional, *contact_model_arrays(grasp), grasp._scale)
-    pm, rank = _exact_setup(*inputs, kern.FIRST_PAGE_SLOTS)
+    pm, rank = _exact_setup(*inputs, pages.FIRST_PAGE_SLOTS)
     data = _GraspData()
     data.m = m = grasp._m
     data.soft = soft = grasp._soft  # (the torques' view for soft contacts only)
     data.rank_deficient = rank < 6
-    data.page = _Page(pm, m, kern.FIRST_PAGE_SLOTS, soft)
+    data.page = _Page(pm, m, pages.FIRST_PAGE_SLOTS, soft)
     data.weighted = (None, None, None)
     data.clarabel = data.uniform = data.upage = data._static = data._basis = None
     data._first = pm
@@ -355,13 +359,13 @@ def _new_grasp_data(grasp: Grasp) -> _GraspData:
 
 
 class _Page:
-    """A paged model (:func:`flrs_core._dual_kernel.paged`) and its result slots.
+    """A paged model (:func:`flrs_core._result_pages.paged`) and its result slots.
 
     ``page[0]`` is the model the kernel writes into; ``page[1]`` .. ``page[5]`` are
     read-only views of all its slots' forces (n, m, 3), margins (n, m), duals (n, 6),
     certificates (n, 6) and torques (n, m) (None unless ``soft``: only soft contacts
     report theirs), made when first indexed (the layout of
-    :func:`flrs_core._dual_kernel.slot_views`).  :meth:`answer` takes one slot's views
+    :func:`flrs_core._result_pages.slot_views`).  :meth:`answer` takes one slot's views
     straight from one read-only view of the page: a grasp that is new every tick makes
     those and no others."""
 
@@ -372,7 +376,7 @@ class _Page:
         self.m = m
         self.n = n
         self.soft = soft
-        ro = model[kern.model_size(m) + kern.PAGE_HEADER :]
+        ro = model[layout.model_size(m) + layout.PAGE_HEADER :]
         ro.flags.writeable = False
         self._ro = ro
         self._views: tuple | None = None
@@ -424,7 +428,7 @@ def _inverse_weights(data, weights):
     if np.any(wt <= 0.0):
         i = int(np.flatnonzero(wt <= 0.0)[0])
         raise FLRSInputError("weights", f"must be > 0 for every contact; contact {i} has {wt[i]}")
-    return kern.inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
+    return tables.inverse_weights(data.geo[:, 8], wt, data.geo[:, 7])
 
 
 def _weighted(data, weights):
@@ -438,15 +442,15 @@ def _weighted(data, weights):
     return w
 
 
-def _new_page(model, n_slots=kern.FIRST_PAGE_SLOTS, soft=True) -> _Page:
+def _new_page(model, n_slots=pages.FIRST_PAGE_SLOTS, soft=True) -> _Page:
     """A copy of ``model`` with a fresh page of ``n_slots`` result slots (torques None
     unless ``soft``: only soft contacts report theirs)."""
-    return _Page(kern.paged(model, n_slots), int(model[kern.O_M]), n_slots, soft)
+    return _Page(pages.paged(model, n_slots), int(model[layout.O_M]), n_slots, soft)
 
 
 def _renew(data, page):
     """Replace the full ``page`` of ``data`` with a fresh one (scratch kept), and return it."""
-    new = _new_page(page[0], kern.next_page_slots(page[0]), data.soft)
+    new = _new_page(page[0], pages.next_page_slots(page[0]), data.soft)
     w = data.weighted  # read once: another thread may replace it
     if data.page is page:
         data.page = new
@@ -460,7 +464,7 @@ def _renew(data, page):
 def _solve_paged(data, page, wrench, l0, cone_shift, max_iterations, tol):
     """The kernel on ``page``, renewed when full: ``(page, code, it, res, slot)``."""
     code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
-    if k == kern.NO_SLOT:
+    if k == layout.NO_SLOT:
         page = _renew(data, page)
         code, it, res, k = _dual_newton(page[0], wrench, l0, cone_shift, max_iterations, tol)
     if k < 0:  # pragma: no cover - a fresh page always has a slot
@@ -487,14 +491,14 @@ def _check_shift_below_ceilings(data, c):
     """FLRSInputError when the apex shift ``c s_i`` of an engaged cone contact exceeds its
     ``max_normal_force``: that contact would have no admissible force at all."""
     geo = data.geo
-    cone = geo[:, 7] == kern.CONTACT_CONE
-    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, kern.G_HI]))
+    cone = geo[:, 7] == layout.CONTACT_CONE
+    bad = np.flatnonzero(cone & ~(c * geo[:, 8] <= geo[:, layout.G_HI]))
     if bad.size:
         i = int(bad[0])
         raise FLRSInputError(
             "cone_shift",
             f"cone_shift {c!r} N times the engagement of contact {i} ({geo[i, 8]!r}) exceeds "
-            f"its max_normal_force {geo[i, kern.G_HI]!r} N: no normal force is admissible",
+            f"its max_normal_force {geo[i, layout.G_HI]!r} N: no normal force is admissible",
         )
 
 
@@ -586,9 +590,9 @@ def _dual_forces(data, winv, c, ln):
     P, N, mu, kind, s = geo[:, 0:3], geo[:, 3:6], geo[:, 6], geo[:, 7], geo[:, 8]
     y = ln[:3][None, :] + np.cross(ln[3:][None, :], P)
     z = y * winv[:, None]
-    F = np.where((kind == kern.CONTACT_FREE)[:, None], z, 0.0)
-    ext = (geo[:, kern.G_EXT] != 0.0) & (kind != kern.CONTACT_OFF)
-    cone = (kind == kern.CONTACT_CONE) & ~ext
+    F = np.where((kind == layout.CONTACT_FREE)[:, None], z, 0.0)
+    ext = (geo[:, layout.G_EXT] != 0.0) & (kind != layout.CONTACT_OFF)
+    cone = (kind == layout.CONTACT_CONE) & ~ext
     if np.any(cone):
         apex = (c * s[cone])[:, None] * N[cone]
         zc = z[cone] - apex
@@ -603,18 +607,18 @@ def _dual_forces(data, winv, c, ln):
             edge = a[:, None] * N[cone] + (a * m_ / np.where(t > 0.0, t, 1.0))[:, None] * zt
         proj = np.where(inside[:, None], zc, np.where(polar[:, None], 0.0, edge))
         F[cone] = apex + proj
-    ys = geo[:, kern.G_GAMMA] * (N @ ln[3:])
+    ys = geo[:, layout.G_GAMMA] * (N @ ln[3:])
     sv = np.zeros(data.m)
     for i in np.flatnonzero(ext):
-        if kind[i] == kern.CONTACT_FREE:
-            F[i] = kern.ball_projection(geo[i, kern.G_HI], np.ascontiguousarray(z[i]))[0]
+        if kind[i] == layout.CONTACT_FREE:
+            F[i] = kern.ball_projection(geo[i, layout.G_HI], np.ascontiguousarray(z[i]))[0]
             continue
         F[i], sv[i], _ = kern.model_projection(
             mu[i],
             c * s[i],
-            geo[i, kern.G_LO],
-            geo[i, kern.G_HI],
-            geo[i, kern.G_GAMMA],
+            geo[i, layout.G_LO],
+            geo[i, layout.G_HI],
+            geo[i, layout.G_GAMMA],
             np.ascontiguousarray(N[i]),
             np.ascontiguousarray(z[i]),
             ys[i] * winv[i],
@@ -632,7 +636,7 @@ def _gap(data, winv, c, Qn, F, ln, torques=None):
     Fl, y, sl, ys = _dual_forces(data, winv, c, ln)
     st = np.zeros(data.m)
     if torques is not None:
-        kg = data.geo[:, kern.G_GAMMA] * data.length  # gamma [m]
+        kg = data.geo[:, layout.G_GAMMA] * data.length  # gamma [m]
         soft = kg > 0.0
         st[soft] = np.asarray(torques, dtype=np.float64)[soft] / kg[soft]
     pt = 0.5 * w * (np.sum(F * F, axis=1) + st * st)
@@ -647,7 +651,7 @@ def _gap(data, winv, c, Qn, F, ln, torques=None):
         + float(np.sum(np.abs(y * Fl)))
         + float(np.sum(np.abs(ys * sl)))
     )
-    return p, g, 4.0 * (data.m + 6) * kern.EPS * terms
+    return p, g, 4.0 * (data.m + 6) * frame_kernel.EPS * terms
 
 
 def optimality_gap(grasp: Grasp, wrench, forces, dual, cone_shift: float = 0.0, weights=None):
@@ -685,7 +689,7 @@ def _optimality(data, winv, c, Q, F, dual, torques=None):
     if dual is None:
         return False, math.inf
     Qn = _in_frame(data, Q)
-    ln = kern.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
+    ln = frame_kernel.dual_to_frame(data.center, data.length, np.array(dual, dtype=np.float64))
     with np.errstate(over="ignore", invalid="ignore"):
         p, g, err = _gap(data, winv, c, Qn, np.asarray(F, dtype=np.float64), ln, torques)
     if not (math.isfinite(p) and math.isfinite(g)):
@@ -698,7 +702,7 @@ def _optimality(data, winv, c, Q, F, dual, torques=None):
 
 def _in_frame(data, Q):
     """The wrench Q (6,) in the grasp's frame (:mod:`flrs_core.frame`)."""
-    return kern.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
+    return frame_kernel.to_frame(data.center, data.length, np.array(Q, dtype=np.float64))[0]
 
 
 def _force_scale(data, Q, c):
@@ -719,7 +723,7 @@ def _certificate_verdict(data, Q, d, c):
     # which for a grasp far from the origin is mostly c x d_m: each y_i = W_i^T d is off
     # by up to sqrt(3) eps |d_f|_inf.  The test accepts d when the certificate it rounds
     # (the one the kernel verified in the grasp's frame) can pass: violation minus that.
-    rep = math.sqrt(3.0 * data.m) * kern.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
+    rep = math.sqrt(3.0 * data.m) * frame_kernel.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
     valid = gamma > 0.0 and max(viol - rep, 0.0) * fscale <= CERTIFICATE_TOL * gamma
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
@@ -807,7 +811,7 @@ def solve_optimal(
         page, code, it, res, k = _solve_paged(
             data, page, wrench, l0, cone_shift, max_iterations, tol
         )
-    if code == 0:  # kern.CODE_CONVERGED
+    if code == 0:  # layout.CODE_CONVERGED
         return _converged(data, page, k, it, res)
     return _finish_slow(
         grasp, data, wrench, cone_shift, weights, warm_start, code, it, res, page, k
@@ -836,7 +840,7 @@ def _kernel_solve(model, wrench, l0, warm_start, cone_shift, max_iterations, tol
     warm start's length and finiteness itself (``CODE_BAD_INPUT``).  Arrays whose dtype
     is float64 in native byte order (by identity, else equality: an unpickled array has
     its own dtype object) and ndim 1 go to its entry without numba's dispatcher
-    (:func:`flrs_core._dual_kernel.dual_newton_unchecked`); others to the dispatcher,
+    (:func:`flrs_core._result_pages.dual_newton_unchecked`); others to the dispatcher,
     which raises TypeError for another dtype or ndim: then the inputs are checked and
     converted (and returned, for the callers that go on with them)."""
     if (
@@ -887,12 +891,12 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, it,
     F, margins, dual = page[1][k], page[2][k], page[3][k]
     cert = page[4][k].copy()
     tau = page[5][k] if data.soft else None
-    if code == kern.CODE_BAD_INPUT:
+    if code == layout.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
         _check_shift_below_ceilings(data, cone_shift)
         raise FLRSInputError("wrench", f"must be finite, got {wrench!r}")  # pragma: no cover
-    if code == kern.CODE_INFEASIBLE:
+    if code == layout.CODE_INFEASIBLE:
         # The kernel accepted the certificate; the same test again, from the certificate
         # alone, on the default model (weights do not change feasibility).  The inputs
         # are the kernel's own: float64 (6,) wrench and certificate, float shift.
@@ -923,7 +927,7 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, it,
                 ),
             )
         why = "its infeasibility certificate did not verify"
-    elif code == kern.CODE_NOT_CONVERGED:
+    elif code == layout.CODE_NOT_CONVERGED:
         why = f"no convergence in {it} iterations (residual {res:.3g})"
     else:
         why = f"numerical failure after {it} iterations"
@@ -976,7 +980,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
         REFINE_ITERATIONS,
         DEFAULT_TOL,
     )
-    if code != kern.CODE_CONVERGED or k < 0:
+    if code != layout.CODE_CONVERGED or k < 0:
         return None
     msg = (
         f"optimal kernel: {why}; answered by clarabel ({fb.message.split(';')[0]}), refined "
@@ -1004,7 +1008,7 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
 def _repack(data, winv):
     """The kernel model of the grasp behind ``data`` with inverse weights ``winv`` (m,):
     the same tables, tolerances and frame, other weights."""
-    return kern.pack_model(
+    return tables.pack_model(
         data.geo,
         winv,
         data.pnull,
@@ -1039,7 +1043,7 @@ def _uniform_certificate(grasp, data, wrench, cone_shift, weights):
     page, code, it, res, k = _solve_paged(
         data, data.upage, Q, _COLD, float(cone_shift), MAX_ITERATIONS, DEFAULT_TOL
     )
-    if code != kern.CODE_INFEASIBLE:
+    if code != layout.CODE_INFEASIBLE:
         return None
     cert = page[4][k].copy()
     valid, gamma, viol, bound = _certificate_verdict(data, Q, cert, float(cone_shift))
@@ -1114,7 +1118,7 @@ def solve_optimal_batch(
     # the single calls' model (its scratch carries their reuse record, see
     # _dual_kernel._solve_one): row j is then what the j-th of k single calls returns
     page = data.page if weights is None else _weighted(data, weights)[2]
-    kern.dual_newton_batch(
+    pages.dual_newton_batch(
         page[0], Q, l0, c, max_iterations, tol, F, margins, duals, certs, info, torques
     )
     codes = info[:, 0].astype(np.int64)
@@ -1124,9 +1128,9 @@ def solve_optimal_batch(
     iterations = info[:, 1].astype(np.int64)
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
-    verified = codes == kern.CODE_CONVERGED
+    verified = codes == layout.CODE_CONVERGED
     rows = (None, F, margins, duals, certs, torques)  # (as a page's views: _finish_slow)
-    for j in np.flatnonzero(codes != kern.CODE_CONVERGED):
+    for j in np.flatnonzero(codes != layout.CODE_CONVERGED):
         code, it, res = int(codes[j]), int(iterations[j]), float(residual[j])
         r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, code, it, res, rows, j)
         torques[j] = 0.0 if r.tau is None else r.tau
@@ -1145,7 +1149,7 @@ def solve_optimal_batch(
         certs[j] = 0.0 if r.certificate is None else r.certificate
         duals[j] = np.nan if r.dual is None else r.dual
         verified[j] = r.optimal_verified
-    converged = codes == kern.CODE_CONVERGED
+    converged = codes == layout.CODE_CONVERGED
     converged[fallbacks != 0] = status[fallbacks != 0] == Status.CONVERGED.value
     arrays = (F, status, converged, iterations, residual, margins, methods)
     for a in arrays + (fallbacks, certs, duals, verified, torques):
@@ -1230,8 +1234,8 @@ def clarabel_problem(grasp: Grasp):
         return data.clarabel
     m = data.m
     kind = data.geo[:, 7]
-    engaged_index = np.flatnonzero(kind != kern.CONTACT_OFF)
-    cone_index = np.flatnonzero(kind == kern.CONTACT_CONE)
+    engaged_index = np.flatnonzero(kind != layout.CONTACT_OFF)
+    cone_index = np.flatnonzero(kind == layout.CONTACT_CONE)
     n = 3 * engaged_index.size
     # the grasp matrix in the grasp's frame (the kernel's positions)
     W = grasp_matrix(data.geo[:, :3]).reshape(6, m, 3)[:, engaged_index, :].reshape(6, n)
@@ -1304,7 +1308,7 @@ def _clarabel_dual(data, prob, sol, scale):
     ln = -scale * (prob.basis @ z[: prob.r]) if prob.r else np.zeros(6)
     if not np.all(np.isfinite(ln)):
         return None
-    return kern.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
+    return frame_kernel.dual_from_frame(data.center, data.length, np.array(ln, dtype=np.float64))
 
 
 def solve_clarabel(grasp: Grasp, wrench, *, cone_shift: float = 0.0, weights=None):
@@ -1408,7 +1412,7 @@ def _outside_range(grasp, data, prob, Q, Qn, c):
     nn = float(np.linalg.norm(null))
     if nn <= NULL_TOL * _force_scale(data, Q, c):
         return None
-    d = kern.dual_from_frame(data.center, data.length, np.array(null / nn))
+    d = frame_kernel.dual_from_frame(data.center, data.length, np.array(null / nn))
     d /= np.linalg.norm(d)
     ok, _, _, _ = certificate_quality(grasp, Q, d, c)
     return (d, nn) if ok else None
@@ -1473,7 +1477,7 @@ def _clarabel_infeasible(grasp, data, prob, Q, c, sol):
     status, it = str(sol.status), int(sol.iterations)
     zero = np.zeros((data.m, 3))
     z = np.asarray(sol.z)
-    d = kern.dual_from_frame(
+    d = frame_kernel.dual_from_frame(
         data.center, data.length, np.array(-(prob.basis @ z[: prob.r]), dtype=np.float64)
     )
     dn = float(np.linalg.norm(d))

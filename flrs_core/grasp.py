@@ -24,8 +24,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from . import _validation as v
-from ._setup_kernel import BUF_MU, BUF_N, BUF_S
-from ._setup_kernel import grasp_buffer as _grasp_buffer
+from ._grasp_kernel import BUF_MU, BUF_N, BUF_S
+from ._grasp_kernel import grasp_buffer as _grasp_buffer
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
 
@@ -98,7 +98,7 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     bad = big == 0.0
     safe = np.where(bad, 1.0, big)
     U = N / safe[:, None]
-    # |u|^2 summed x, y, z in this order (as _dual_kernel.accept_grasp does: the same
+    # |u|^2 summed x, y, z in this order (as _grasp_kernel.accept_grasp does: the same
     # grasp from lists or from arrays gets the same normals, bit for bit)
     lengths = np.where(
         bad, 1.0, np.sqrt(U[:, 0] * U[:, 0] + U[:, 1] * U[:, 1] + U[:, 2] * U[:, 2])
@@ -408,7 +408,7 @@ _EMPTY = np.empty(0)
 
 
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
-    """The common case, checked by one compiled pass (``_setup_kernel.grasp_buffer``,
+    """The common case, checked by one compiled pass (``_grasp_kernel.grasp_buffer``,
     which also copies the numbers into the grasp's one array): float64 ndarrays,
     friction a float or a float64 array, engagement and bidirectional omitted or arrays
     of the right types.  ``(buffer, b, scale)`` (both arrays the grasp's own, read-only),
@@ -456,7 +456,7 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
 
 def _buffer(P, N, mu, s) -> np.ndarray:
     """The grasp's one read-only array ``[P | N | mu | s]`` (8 m,), the layout of
-    :func:`flrs_core._setup_kernel.grasp_buffer`, from checked arrays."""
+    :func:`flrs_core._grasp_kernel.grasp_buffer`, from checked arrays."""
     buf = np.concatenate((P.ravel(), N.ravel(), mu, s)).astype(np.float64, copy=False)
     buf.setflags(write=False)
     return buf
