@@ -785,9 +785,9 @@ def solve_optimal(
     >>> r.status.value, r.method
     ('converged', 'optimal')
     """
-    try:  # (the grasp's tables, when it has them: the common case)
-        data = grasp._cache["exact_tables"]  # type: ignore[index]
-    except (AttributeError, TypeError, KeyError):
+    cache = getattr(grasp, "_cache", None)  # (the grasp's tables, when it has them)
+    data = cache.get("exact_tables") if type(cache) is dict else None
+    if data is None:
         data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
