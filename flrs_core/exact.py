@@ -94,7 +94,6 @@ from . import _result_pages as pages
 from . import _validation as v
 from . import constants as _constants
 from ._grasp_cache import grasp_cache
-from ._grasp_kernel import exact_setup as _exact_setup
 from .constants import CERTIFICATE_TOL, DEFAULT_TOL
 from .constants import RANGE_RTOL as NULL_TOL
 from .errors import FLRSInputError
@@ -344,8 +343,9 @@ def kernel_inputs(grasp: Grasp) -> _GraspData:
 def _new_grasp_data(grasp: Grasp) -> _GraspData:
     """One compiled call (:func:`flrs_core._grasp_kernel.exact_setup`) on the grasp's own
     buffer; point contacts without bounds pass the defaults lo 0, hi inf, gamma 0."""
-    inputs = (grasp._buf, grasp._bidirectional, *contact_model_arrays(grasp), grasp._scale)
-    pm, rank = _exact_setup(*inputs, pages.FIRST_PAGE_SLOTS)
+    buf, b, scale = grasp._buf, grasp._bidirectional, grasp._scale
+    lo, hi, gamma = contact_model_arrays(grasp)
+    pm, rank = tables.exact_setup(buf, b, lo, hi, gamma, scale, pages.FIRST_PAGE_SLOTS)
     data = _GraspData()
     data.m = m = grasp._m
     data.soft = soft = grasp._soft  # (the torques' view for soft contacts only)
@@ -354,7 +354,7 @@ def _new_grasp_data(grasp: Grasp) -> _GraspData:
     data.weighted = (None, None, None)
     data.clarabel = data.uniform = data.upage = data._static = data._basis = None
     data._first = pm
-    data._inputs = inputs
+    data._inputs = (buf, b, lo, hi, gamma, scale)
     return data
 
 
