@@ -280,22 +280,10 @@ class _GraspData:
         if self._basis is None:
             buf, b, lo, hi, gamma, size = self._inputs
             m = self.m
-            basis = tables.exact_tables(
-                buf[: 3 * m].reshape(m, 3),
-                buf[3 * m : 6 * m].reshape(m, 3),
-                buf[6 * m : 7 * m],
-                buf[7 * m :],
-                b,
-                lo,
-                hi,
-                gamma,
-                CERTIFICATE_TOL,
-                WRENCH_RTOL,
-                CONE_ATOL,
-                v.MAGNITUDE_LIMIT,
-                size,
-                1,
-            )[3]
+            P, N = buf[: 3 * m].reshape(m, 3), buf[3 * m : 6 * m].reshape(m, 3)
+            limits = (CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT)
+            mu, s = buf[6 * m : 7 * m], buf[7 * m :]
+            basis = tables.exact_tables(P, N, mu, s, b, lo, hi, gamma, *limits, size, 1)[3]
             basis.setflags(write=False)
             self._basis = basis
         return self._basis

@@ -462,6 +462,18 @@ def _buffer(P, N, mu, s) -> np.ndarray:
     return buf
 
 
+def _buffer_view(k: int, doc: str) -> property:
+    """Grasp's property for view ``k`` of :meth:`Grasp._views` (positions, normals,
+    friction, engagement): the view kept in its slot, made on first access."""
+    name = ("_positions", "_normals", "_friction", "_engagement")[k]
+
+    def get(self) -> np.ndarray:
+        a = getattr(self, name)
+        return self._views()[k] if a is None else a
+
+    return property(get, doc=doc)
+
+
 class Grasp:
     """m frictional point contacts on a rigid object, in the object frame.
 
@@ -625,42 +637,20 @@ class Grasp:
         self._cache = None
 
     # read-only views ---------------------------------------------------------------
-    # (views of the one buffer, made on first access)
-    @property
-    def positions(self) -> np.ndarray:
-        """(m, 3) contact points [m], object frame."""
-        a = self._positions
-        if a is None:
-            m = self._m
-            a = self._positions = self._buf[: 3 * m].reshape(m, 3)
-        return a
+    def _views(self) -> tuple:
+        """The views of the buffer ``(positions, normals, friction, engagement)``, made
+        at once on the first access to any of them (read-only, C-contiguous)."""
+        m, buf = self._m, self._buf
+        self._positions = P = buf[: 3 * m].reshape(m, 3)
+        self._normals = N = buf[BUF_N * m : BUF_MU * m].reshape(m, 3)
+        self._friction = mu = buf[BUF_MU * m : BUF_S * m]
+        self._engagement = s = buf[BUF_S * m :]
+        return P, N, mu, s
 
-    @property
-    def normals(self) -> np.ndarray:
-        """(m, 3) inward unit normals, object frame."""
-        a = self._normals
-        if a is None:
-            m = self._m
-            a = self._normals = self._buf[BUF_N * m : BUF_MU * m].reshape(m, 3)
-        return a
-
-    @property
-    def friction(self) -> np.ndarray:
-        """(m,) Coulomb friction coefficients."""
-        a = self._friction
-        if a is None:
-            m = self._m
-            a = self._friction = self._buf[BUF_MU * m : BUF_S * m]
-        return a
-
-    @property
-    def engagement(self) -> np.ndarray:
-        """(m,) engagement s_i in [0, 1] (A.1)."""
-        a = self._engagement
-        if a is None:
-            a = self._engagement = self._buf[BUF_S * self._m :]
-        return a
-
+    positions = _buffer_view(0, "(m, 3) contact points [m], object frame")
+    normals = _buffer_view(1, "(m, 3) inward unit normals, object frame")
+    friction = _buffer_view(2, "(m,) Coulomb friction coefficients")
+    engagement = _buffer_view(3, "(m,) engagement s_i in [0, 1] (A.1)")
     bidirectional = property(
         lambda self: self._bidirectional, doc="(m,) bi-directional flags (A.3)"
     )
