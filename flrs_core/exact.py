@@ -377,6 +377,13 @@ class _Page:
         d = 4 * m * self.n + 6 * k
         return ro[o : o + 3 * m].reshape(m, 3), ro[f : f + m], ro[d : d + 6]
 
+    def slot(self, k: int) -> tuple:
+        """Slot ``k``'s ``(forces, margins, dual, certificate, torques or None)``, views."""
+        ro, m, n = self._ro, self.m, self.n
+        c = 4 * m * n + 6 * (n + k)
+        t = 4 * m * n + 12 * n + m * k
+        return (*self.answer(k), ro[c : c + 6], ro[t : t + m] if self.soft else None)
+
     def __getitem__(self, i: int):
         if i == 0:
             return self.model
@@ -428,6 +435,18 @@ def _weighted(data, weights):
         model = _repack(data, winv)
         w = data.weighted = (key, model, _new_page(model, soft=data.soft))
     return w
+
+
+class _Rows:
+    """A batch's output rows in the role of a page's slots (:meth:`_Page.slot`)."""
+
+    __slots__ = ("arrays",)
+
+    def __init__(self, *arrays):
+        self.arrays = arrays  # forces (k, m, 3), margins, duals, certificates, torques
+
+    def slot(self, j: int) -> tuple:
+        return tuple(a[j] for a in self.arrays)
 
 
 def _new_page(model, n_slots=pages.FIRST_PAGE_SLOTS, soft=True) -> _Page:
@@ -876,9 +895,9 @@ def _finish_slow(grasp, data, wrench, cone_shift, weights, warm_start, code, it,
     """Infeasible answers, and the Clarabel fallback for kernel failures, from the
     kernel's answer in slot ``k`` of ``page`` (code, iterations, residual): its forces,
     margins, dual, certificate and torques (reported for soft contacts)."""
-    F, margins, dual = page[1][k], page[2][k], page[3][k]
-    cert = page[4][k].copy()
-    tau = page[5][k] if data.soft else None
+    F, margins, dual, cert, tau = page.slot(k)
+    cert = cert.copy()
+    tau = tau if data.soft else None
     if code == layout.CODE_BAD_INPUT:
         _check_wrench(wrench)  # raise, naming the argument that is not finite or too large
         _check_warm(warm_start)
@@ -1117,7 +1136,7 @@ def solve_optimal_batch(
     residual = info[:, 2].copy()
     fallbacks = np.zeros(k, dtype=np.int64)
     verified = codes == layout.CODE_CONVERGED
-    rows = (None, F, margins, duals, certs, torques)  # (as a page's views: _finish_slow)
+    rows = _Rows(F, margins, duals, certs, torques)  # (a page's slots, for _finish_slow)
     for j in np.flatnonzero(codes != layout.CODE_CONVERGED):
         code, it, res = int(codes[j]), int(iterations[j]), float(residual[j])
         r = _finish_slow(grasp, data, Q[j], c, weights, warm_start, code, it, res, rows, j)
