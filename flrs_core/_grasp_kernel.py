@@ -1,14 +1,18 @@
 """The exact solver's compiled per-grasp preparation, so that contacts that move every
 tick cost tens of microseconds, not hundreds.
 
-- :func:`accept_grasp`, :func:`new_grasp_arrays`: the fast acceptance pass of
-  :class:`flrs_core.Grasp` and the arrays a grasp holds.
+- :func:`accept_grasp`, :func:`grasp_buffer`: the fast acceptance pass of
+  :class:`flrs_core.Grasp` and the one array a grasp holds.
 - :func:`model_tables` (:func:`grasp_tables` for point contacts without bounds): the
   geometry table, the inverse weights (:func:`inverse_weights`), the range split of W
   (with the rank-6 proof :func:`_full_rank_by_gram`) and the packed model
   (:func:`pack_model`, laid out as :mod:`flrs_core._model_layout` says) of one grasp.
-- :func:`exact_tables`: the same with the model's first page of result slots, what
-  :func:`flrs_core.exact.kernel_inputs` needs of a new grasp.
+- :func:`exact_setup`: the packed model and its first page of result slots from a
+  grasp's array, what :func:`flrs_core.exact.kernel_inputs` needs of a new grasp (one
+  array back: numba boxes every returned array, about a microsecond each, so both
+  set-ups of a new grasp return one; ``docs/design.md``, "A new grasp in one array");
+  :func:`exact_tables`, the same with every table as its own array (the range basis
+  for Clarabel).
 """
 
 from __future__ import annotations
@@ -52,15 +56,16 @@ from ._model_layout import (
     WORK_ROWS,
     _page_layout,
 )
-from .constants import RANK_RTOL
+from .constants import CERTIFICATE_TOL, CONE_ATOL, MAGNITUDE_LIMIT, RANK_RTOL, WRENCH_RTOL
 
 __all__ = [
     "accept_grasp",
-    "new_grasp_arrays",
+    "grasp_buffer",
     "inverse_weights",
     "grasp_tables",
     "model_tables",
     "exact_tables",
+    "exact_setup",
     "pack_model",
 ]
 
@@ -181,43 +186,41 @@ def accept_grasp(P, N, mu, s, limit, coincident_tol):
     return True, U, scale
 
 
-@njit(cache=True, error_model="numpy")
-def new_grasp_arrays(P, N, mu, mu_all, s, limit, coincident_tol):
-    """:func:`accept_grasp` and the arrays a :class:`flrs_core.Grasp` holds, in one
-    compiled call (a grasp that changes every tick pays it each time):
-    ``(ok, P, U, mu, s, b, W, scale)``.
+#: Where a grasp buffer (8 m,) keeps its parts: positions [0, 3m), unit normals
+#: [3m, 6m), friction [6m, 7m), engagement [7m, 8m) (multiples of m).
+BUF_P, BUF_N, BUF_MU, BUF_S, BUF_LEN = 0, 3, 6, 7, 8
 
-    ``P`` (m, 3), ``N`` (m, 3) float64 C-contiguous as given; ``mu`` (m,) friction, or
-    empty for ``mu_all`` at every contact; ``s`` (m,) engagement, or empty for all 1.
-    Returns copies ``P`` (m, 3), the unit normals ``U`` (m, 3), ``mu`` (m,), ``s`` (m,),
-    ``b`` (m,) False (no contact bi-directional), the grasp matrix ``W`` (6, 3m) (eqs.
-    2.13-2.15, as :func:`flrs_core.grasp.grasp_matrix`) and the size; ``ok`` as
-    :func:`accept_grasp` (when False the caller runs the full checks).
+
+@njit(cache=True, error_model="numpy")
+def grasp_buffer(P, N, mu, mu_all, s, limit, coincident_tol):
+    """:func:`accept_grasp` and a grasp's numbers in one array:
+    ``(ok, buf, scale)``.
+
+    ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), object frame, float64
+    C-contiguous; ``mu`` (m,) friction, or empty for ``mu_all`` at every contact; ``s``
+    (m,) engagement, or empty for all 1.  ``buf`` (8 m,) holds copies of ``P``, the unit
+    normals, ``mu`` and ``s`` at the offsets ``BUF_*`` times m; ``scale`` [m] the
+    grasp's size.  ``ok`` as :func:`accept_grasp`: when False, the caller runs the full
+    checks, which name the problem.
     """
     m = P.shape[0]
-    Pc = P.copy()
-    if mu.shape[0] == 0:
-        muc = np.full(m, mu_all)
-    else:
-        muc = mu.copy()
-    if s.shape[0] == 0:
-        sc = np.ones(m)
-    else:
-        sc = s.copy()
-    b = np.zeros(m, dtype=np.bool_)
-    W = np.zeros((6, 3 * m))
-    if muc.shape[0] != m or sc.shape[0] != m:
-        return False, Pc, np.empty((m, 3)), muc, sc, b, W, 0.0
-    ok, U, scale = accept_grasp(Pc, N, muc, sc, limit, coincident_tol)
+    buf = np.empty(BUF_LEN * m)
+    if not ((mu.shape[0] == 0 or mu.shape[0] == m) and (s.shape[0] == 0 or s.shape[0] == m)):
+        return False, buf, 0.0
+    for i in range(m):
+        for k in range(3):
+            buf[3 * i + k] = P[i, k]
+        buf[BUF_MU * m + i] = mu_all if mu.shape[0] == 0 else mu[i]
+        buf[BUF_S * m + i] = 1.0 if s.shape[0] == 0 else s[i]
+    Pc = buf[: 3 * m].reshape((m, 3))
+    ok, U, scale = accept_grasp(
+        Pc, N, buf[BUF_MU * m : BUF_S * m], buf[BUF_S * m :], limit, coincident_tol
+    )
     if ok:
         for i in range(m):
-            c = 3 * i
-            px, py, pz = Pc[i, 0], Pc[i, 1], Pc[i, 2]
-            W[0, c] = W[1, c + 1] = W[2, c + 2] = 1.0
-            W[3, c + 1], W[3, c + 2] = -pz, py
-            W[4, c], W[4, c + 2] = pz, -px
-            W[5, c], W[5, c + 1] = -py, px
-    return ok, Pc, U, muc, sc, b, W, scale
+            for k in range(3):
+                buf[BUF_N * m + 3 * i + k] = U[i, k]
+    return ok, buf, scale
 
 
 #: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue
@@ -593,6 +596,49 @@ def exact_tables(
         pm[c:t].reshape((n_slots, 6)),
         pm[t:length].reshape((n_slots, m)),
     )
+
+
+@njit(cache=True, error_model="numpy")
+def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
+    """The exact solver's inputs of one grasp: ``(paged model, rank)``.
+
+    ``buf`` (8 m,) a grasp buffer (:func:`grasp_buffer`), ``bidirectional`` (m,) bool,
+    the contact model ``lo``, ``hi``, ``gamma`` (m,) and ``size`` [m] as
+    :func:`model_tables` takes them (point contacts without
+    bounds: 0, inf, 0), with the tolerances and wrench limit of
+    :mod:`flrs_core.constants`.  Returns the packed model followed by a fresh page of
+    ``n_slots`` result slots (:func:`flrs_core._result_pages.paged`) and the rank of the
+    engaged contacts' grasp matrix.  The geometry table, inverse weights and null-space
+    projector are the model's own entries; the range basis is not kept (only Clarabel
+    asks for it, from :func:`exact_tables`).
+    """
+    m = bidirectional.shape[0]
+    P = buf[: 3 * m].reshape((m, 3))
+    N = buf[BUF_N * m : BUF_MU * m].reshape((m, 3))
+    mu = buf[BUF_MU * m : BUF_S * m]
+    s = buf[BUF_S * m :]
+    _, _, _, _, rank, model = model_tables(
+        P,
+        N,
+        mu,
+        s,
+        bidirectional,
+        lo,
+        hi,
+        gamma,
+        CERTIFICATE_TOL,
+        WRENCH_RTOL,
+        CONE_ATOL,
+        MAGNITUDE_LIMIT,
+        size,
+    )
+    head, _, _, _, _, t, length = _page_layout(m, n_slots)
+    pm = np.empty(length)
+    pm[:head] = model[:head]
+    pm[head] = 0.0
+    pm[head + 1] = n_slots
+    pm[t:] = 0.0
+    return pm, rank
 
 
 @njit(cache=True, error_model="numpy")
