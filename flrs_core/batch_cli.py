@@ -211,17 +211,23 @@ def _list_column(col, name, where):
     return col.flatten()
 
 
-def _float_values(flat, name, where, width, per_contact=True):
-    """``flat`` (an Arrow float array) as float64 numpy, checked for nulls and NaN / inf
-    (``width`` values per contact, or per row when not ``per_contact``, for the name of
-    a bad value's row and contact)."""
+def _numbers(flat, name, where, width=1, per_contact=True):
+    """``flat`` (an Arrow array of numbers) as float64 numpy, checked for its type and for
+    nulls (``width`` and ``per_contact`` as in :func:`_float_values`); no value check."""
     pa, _ = _pa()
     if not (pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)):
         raise BatchInputError(f"column {name!r}: expected numbers, got lists of {flat.type}")
     if flat.null_count:
         i = int(np.flatnonzero(flat.is_null().to_numpy(zero_copy_only=False))[0])
         raise BatchInputError(f"{where.value(i, width, per_contact)}: {name} has a null value")
-    x = flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+    return flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+
+
+def _float_values(flat, name, where, width, per_contact=True):
+    """``flat`` (an Arrow float array) as float64 numpy, checked for nulls and NaN / inf
+    (``width`` values per contact, or per row when not ``per_contact``, for the name of
+    a bad value's row and contact)."""
+    x = _numbers(flat, name, where, width, per_contact)
     # A finite sum proves every value finite (inf and nan propagate) at a third of the
     # cost of isfinite + any; a sum that overflows is checked value by value.
     if not np.isfinite(np.sum(x)):
@@ -354,14 +360,7 @@ def read_chunk(batch, first_row) -> Chunk:
 
 def _per_contact_with_inf(col, name, m, where):
     """:func:`_per_contact` for a column where +inf is a value (NaN and -inf are not)."""
-    flat = _per_contact_list(col, name, m, where)
-    pa, _ = _pa()
-    if not (pa.types.is_floating(flat.type) or pa.types.is_integer(flat.type)):
-        raise BatchInputError(f"column {name!r}: expected numbers, got lists of {flat.type}")
-    if flat.null_count:
-        i = int(np.flatnonzero(flat.is_null().to_numpy(zero_copy_only=False))[0])
-        raise BatchInputError(f"{where.value(i, 1)}: {name} has a null value")
-    x = flat.to_numpy(zero_copy_only=False).astype(np.float64, copy=False)
+    x = _numbers(_per_contact_list(col, name, m, where), name, where)
     bad = np.isnan(x) | (x == -np.inf)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
