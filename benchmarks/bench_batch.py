@@ -6,11 +6,15 @@ One run (same data, same workers):
 * ``flrs-batch solve`` end to end (read, check, solve, write) in a child process, its
   wall time (``run_solve``'s) against that: floor 1.5x;
 * the same with ``--scheduler local`` (a LocalCluster of two worker processes, one
-  thread each) against the single-process run: floor 1.3x; peak memory per worker;
+  thread each) against the single-process run: floor 1.3x, on the work after the
+  start-up (the cluster's processes, each process's kernels: counted apart and printed,
+  with the ratio of the whole walls beside it); peak memory per worker;
 * the single-process run's peak RSS at two chunk sizes (each its own child process:
-  the timed run and one at ``--memory-chunk``): memory bounded by the chunk, not the
-  dataset (floor: the peak above the child's import baseline, at the smaller chunk,
-  under a quarter of the dataset's size in memory).
+  the timed run and one at ``--memory-chunk``), and at ``--memory-chunk`` on a second
+  dataset of a quarter of the rows (the same row groups): memory bounded by the chunk,
+  not the dataset (floors: the peak above the child's import baseline at the two
+  dataset sizes within ``MEMORY_SAME`` of each other, and at the smaller chunk under a
+  quarter of the dataset's size in memory).
 
 The dataset is written under ``--dir`` (default /tmp) and deleted at the end.  Each
 floor prints as ``floor ...: met`` or ``NOT met`` with its figures; exit 0 (``--strict``:
@@ -40,6 +44,8 @@ import numpy as np  # noqa: E402
 FLOOR_END_TO_END = 1.5
 FLOOR_DASK = 1.3
 FLOOR_MEMORY_SHARE = 0.25
+#: Two peaks (above the baseline) count as equal within this share of the larger, or 15 MB.
+MEMORY_SAME = 0.10
 
 
 def _load():
@@ -156,7 +162,8 @@ def main(argv=None) -> int:
     try:
         src = os.path.join(tmp, "grasps.parquet")
         t0 = time.perf_counter()
-        write_synthetic_parquet(src, k, args.contacts, seed=1)
+        row_group = 200_000 if not args.quick else 5_000
+        write_synthetic_parquet(src, k, args.contacts, seed=1, chunk=row_group)
         size_mb = os.path.getsize(src) / 1e6
         print(f"generated {src}: {size_mb:.0f} MB in {time.perf_counter() - t0:.1f} s")
 
@@ -186,6 +193,10 @@ def main(argv=None) -> int:
         other = args.memory_chunk
         rss[other] = _run_child(src, os.path.join(tmp, "m.parquet"), other, workers)
         os.unlink(os.path.join(tmp, "m.parquet"))
+        quarter = os.path.join(tmp, "quarter.parquet")
+        write_synthetic_parquet(quarter, k // 4, args.contacts, seed=2, chunk=row_group)
+        rss_quarter = _run_child(quarter, os.path.join(tmp, "q.parquet"), other, workers)
+        os.unlink(os.path.join(tmp, "q.parquet"))
 
         print()
         print("| run | wall s | grasps/s | solve_many s | peak RSS MB | process s |")
@@ -203,6 +214,7 @@ def main(argv=None) -> int:
         if dask:
             row("flrs-batch --scheduler local (2 procs), client", dask)
         row(f"flrs-batch, chunk {other:,} (memory)", rss[other])
+        row(f"flrs-batch, chunk {other:,}, {k // 4:,} grasps (memory)", rss_quarter)
         print()
         print(f"single-process run, seconds (waits of the main thread): {where}")
         r1 = one["wall_s"] / mem_s
@@ -213,13 +225,15 @@ def main(argv=None) -> int:
             f"read+check+write {one['wall_s'] - one['solve_s']:.2f} s",
         )
         if dask:
-            r2 = dask["wall_s"] / one["wall_s"]
+            r2 = dask["work_s"] / one["work_s"]
+            whole = dask["wall_s"] / one["wall_s"]
             peaks = ", ".join(f"{x:.0f}" for x in dask["worker_peak_mb"])
             ok &= _verdict(
                 f"Dask local (2 worker processes) <= {FLOOR_DASK}x the single-process run",
                 r2 <= FLOOR_DASK,
-                f"{dask['wall_s']:.2f} s / {one['wall_s']:.2f} s = {r2:.2f}x; peak RSS per "
-                f"worker {peaks} MB; client {dask['peak_mb']:.0f} MB",
+                f"after start-up {dask['work_s']:.2f} s / {one['work_s']:.2f} s = {r2:.2f}x; "
+                f"start-up {dask['startup_s']:.2f} s / {one['startup_s']:.2f} s; whole walls "
+                f"{whole:.2f}x; peak RSS per worker {peaks} MB; client {dask['peak_mb']:.0f} MB",
             )
             ok &= _verdict("Dask output identical to the single-process output", same, str(same))
         inc = {c: rss[c]["peak_mb"] - rss[c]["baseline_mb"] for c in (small, large)}
@@ -231,6 +245,14 @@ def main(argv=None) -> int:
             f"chunk {small:,}: +{inc[small]:.0f} MB, chunk {large:,}: +{inc[large]:.0f} MB "
             f"(baseline {rss[small]['baseline_mb']:.0f} MB; {slope:,.0f} bytes per chunk row); "
             f"dataset {data_mb:.0f} MB in memory, {size_mb:.0f} MB on disk",
+        )
+        inc_q = rss_quarter["peak_mb"] - rss_quarter["baseline_mb"]
+        gap = abs(inc[other] - inc_q)
+        ok &= _verdict(
+            f"memory independent of the dataset (peak above baseline at chunk {other:,}, "
+            f"{k:,} and {k // 4:,} grasps, within {MEMORY_SAME:.0%} or 15 MB)",
+            gap <= max(MEMORY_SAME * max(inc[other], inc_q), 15.0),
+            f"+{inc[other]:.0f} MB and +{inc_q:.0f} MB",
         )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

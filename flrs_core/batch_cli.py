@@ -417,11 +417,19 @@ def _result_columns(r, soft):
     return cols
 
 
+#: Rows per :func:`solve_many` call within a chunk: its work arrays (about 700 bytes a
+#: row at m = 4: the duals, certificates, information and frame pages beside the
+#: answers) are bounded by this, not by the chunk; a block is 0.1-1 s of solving, so the
+#: calls' fixed cost (~1 ms) does not show.
+SOLVE_BLOCK = 32_768
+
+
 def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **options):
-    """solve_many on one chunk, rows grouped by their number of contacts (one group, and
-    no gather or scatter, when every row has the same).  Returns the output columns (dict
-    of numpy arrays, one row per grasp; ``forces`` flat (c, 3), ``torques`` (c,) when
-    the chunk has a ``torsional_friction`` column)."""
+    """solve_many on one chunk, rows grouped by their number of contacts and cut into
+    blocks of at most :data:`SOLVE_BLOCK` rows (a chunk of one m and one block: views of
+    the chunk, the result's own arrays).  Returns the output columns (dict of numpy
+    arrays, one row per grasp; ``forces`` flat (c, 3), ``torques`` (c,) when the chunk has
+    a ``torsional_friction`` column).  Rows are independent, so the blocks change no bit."""
     from .many import solve_many
 
     ids, m = chunk.ids, chunk.m
@@ -429,9 +437,9 @@ def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **optio
     soft = "torsional_friction" in chunk.model
 
     def solve_rows(mm, rows, flat):
-        """solve_many on rows ``rows`` (a slice: all) of mm contacts, their contacts
-        ``flat`` (a slice: all)."""
-        count = n if isinstance(rows, slice) else len(rows)
+        """solve_many on rows ``rows`` (a slice or indices) of mm contacts, their contacts
+        ``flat`` (the same kind)."""
+        count = len(range(n)[rows]) if isinstance(rows, slice) else len(rows)
 
         def take(a, width=None):
             return a[flat].reshape((count, mm) + (() if width is None else (width,)))
@@ -464,48 +472,51 @@ def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **optio
 
     if n == 0:
         return _no_rows(soft)
-    if m.min() == m.max():  # every row: views of the chunk, the result's own arrays
+    uniform = bool(m.min() == m.max())
+    if uniform and n <= SOLVE_BLOCK:
         return solve_rows(int(m[0]), slice(None), slice(None))
-    starts = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
-    c = int(m.sum())
-    out = {
-        "status": np.empty(n, dtype="<U13"),
-        "converged": np.zeros(n, bool),
-        "iterations": np.zeros(n, np.int64),
-        "residual": np.zeros(n),
-        "force_norm": np.zeros(n),
-        "min_margin": np.zeros(n),
-        "method": np.empty(n, dtype="<U16"),
-        "forces": np.zeros((c, 3)),
-    }
-    if soft:
-        out["torques"] = np.zeros(c)
-    for mm in np.unique(m).tolist():
-        rows = np.flatnonzero(m == mm)
-        flat = (starts[rows][:, None] + np.arange(mm)[None, :]).reshape(-1)
+    out = _no_rows(soft, n, int(m.sum()))
+    if uniform:
+        mm = int(m[0])
+        parts = [
+            (mm, slice(lo, min(n, lo + SOLVE_BLOCK)), slice(lo * mm, min(n, lo + SOLVE_BLOCK) * mm))
+            for lo in range(0, n, SOLVE_BLOCK)
+        ]
+    else:
+        starts = np.concatenate([[0], np.cumsum(m)[:-1]]).astype(np.int64)
+        parts = []
+        for mm in np.unique(m).tolist():
+            rows_mm = np.flatnonzero(m == mm)
+            for lo in range(0, len(rows_mm), SOLVE_BLOCK):
+                rows = rows_mm[lo : lo + SOLVE_BLOCK]
+                flat = (starts[rows][:, None] + np.arange(mm)[None, :]).reshape(-1)
+                parts.append((mm, rows, flat))
+    for mm, rows, flat in parts:
         cols = solve_rows(mm, rows, flat)
         for name, values in cols.items():
             if name in ("forces", "torques"):
                 out[name][flat] = values
             else:
                 out[name][rows] = values
+        del cols
     return out
 
 
-def _no_rows(soft):
-    """The output columns of a chunk of no rows."""
+def _no_rows(soft, n=0, c=0):
+    """The output columns of a chunk, zeros, for n rows of c contacts in all (the
+    default: a chunk of no rows)."""
     out = {
-        "status": np.zeros(0, "<U13"),
-        "converged": np.zeros(0, bool),
-        "iterations": np.zeros(0, np.int64),
-        "residual": np.zeros(0),
-        "force_norm": np.zeros(0),
-        "min_margin": np.zeros(0),
-        "method": np.zeros(0, "<U16"),
-        "forces": np.zeros((0, 3)),
+        "status": np.zeros(n, "<U13"),
+        "converged": np.zeros(n, bool),
+        "iterations": np.zeros(n, np.int64),
+        "residual": np.zeros(n),
+        "force_norm": np.zeros(n),
+        "min_margin": np.zeros(n),
+        "method": np.zeros(n, "<U16"),
+        "forces": np.zeros((c, 3)),
     }
     if soft:
-        out["torques"] = np.zeros(0)
+        out["torques"] = np.zeros(c)
     return out
 
 
@@ -599,28 +610,36 @@ def _solve_group(src, group, first_row, chunk, columns, method, threads, options
     return list(_group_chunks(src, group, first_row, chunk, columns, method, threads, options))
 
 
-def _dask_results(client, src, plan, chunk, columns, method, options):
+def _dask_results(client, src, plan, chunk, columns, method, options, n_workers):
     """The chunks of every row group, in file order, solved on the Dask ``client`` (one
     task per row group, ``workers=1`` inside each: the cluster's processes are the
-    parallelism)."""
-    futures = client.map(
-        _solve_group,
-        [str(src)] * len(plan),
-        [g for g, _ in plan],
-        [r for _, r in plan],
-        chunk=chunk,
-        columns=columns,
-        method=method,
-        threads=1,
-        options=options,
-        pure=False,
-    )
+    parallelism).  At most two tasks a worker are submitted ahead of the one the caller
+    waits for, so the results waiting on the workers are bounded by that, not the file."""
+    from collections import deque
+
+    window = 2 * max(1, n_workers) + 1
+    todo = iter(plan)
+    pending: deque = deque()
+
+    def submit():
+        for g, r in todo:
+            pending.append(
+                client.submit(
+                    _solve_group, str(src), g, r, chunk, columns, method, 1, options, pure=False
+                )
+            )
+            return
+
     try:
-        for fut in futures:
+        for _ in range(window):
+            submit()
+        while pending:
+            fut = pending.popleft()
+            submit()
             yield from fut.result()
             fut.release()
     finally:
-        client.cancel(futures)
+        client.cancel(list(pending))
 
 
 def _peak_rss_mb():
@@ -639,21 +658,54 @@ def _peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # pragma: no cover
 
 
+#: Dask settings for the LocalCluster that ``--scheduler local`` starts (docs/design.md,
+#: "flrs-batch on Dask"): the Nanny's MALLOC_TRIM_THRESHOLD_ is not passed to the
+#: workers (set, it fixes glibc's mmap threshold, so every large array of a chunk is
+#: mapped and faulted in afresh: 8-12 % more CPU per chunk), and the housekeeping that
+#: polls many times a second (the statistical profiler every 10 ms, the event-loop tick
+#: every 20 ms, the system and memory monitors) runs rarely or not at all: idle, it took
+#: 0.14 of a core for two workers and the scheduler, a quarter of this job's share of a
+#: busy 2-core machine.  OMP / MKL / OPENBLAS_NUM_THREADS=1 stay (one thread a worker).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 def _client(scheduler, n_workers):
     """A dask.distributed Client: ``"local"`` starts a LocalCluster of ``n_workers``
-    processes (one thread each); anything else is a scheduler address."""
+    processes (one thread each, :data:`LOCAL_CLUSTER_CONFIG`); anything else is a
+    scheduler address."""
     try:
+        import dask
         from dask.distributed import Client, LocalCluster
     except ModuleNotFoundError:  # pragma: no cover - depends on the install
         raise BatchInputError(
             "--scheduler needs dask.distributed; pip install 'flrs[dataset]'"
         ) from None
     if scheduler == "local":
-        cluster = LocalCluster(
-            n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
-        )
-        return Client(cluster), cluster
+        with dask.config.set(LOCAL_CLUSTER_CONFIG):
+            cluster = LocalCluster(
+                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+            return Client(cluster), cluster
     return Client(scheduler), None
+
+
+def _warm_worker():
+    """Run on each Dask worker before its first task: pyarrow imported and the kernels
+    loaded (or compiled), so that the start-up is counted apart from the work.  Returns
+    its seconds."""
+    from .api import warmup
+
+    t0 = time.perf_counter()
+    _pa()
+    warmup()
+    return time.perf_counter() - t0
 
 
 def _writer(pq, path, schema):
@@ -707,6 +759,15 @@ def run_solve(
     write_pool = ThreadPoolExecutor(1)
     pending = None
     try:
+        # start-up, counted apart: the cluster's processes and every process's kernels
+        if scheduler is None:
+            from .api import warmup
+
+            warmup()
+        else:
+            client, cluster = _client(scheduler, dask_workers)
+            client.run(_warm_worker)
+        startup = time.perf_counter() - t0
         if scheduler is None:
             results = (
                 item
@@ -714,8 +775,12 @@ def run_solve(
                 for item in _group_chunks(src, g, r, chunk, columns, method, workers, options)
             )
         else:
-            client, cluster = _client(scheduler, dask_workers)
-            results = _dask_results(client, src, plan, chunk, columns, method, options)
+            n = (
+                len(client.scheduler_info(n_workers=-1)["workers"])
+                if cluster is None
+                else dask_workers
+            )
+            results = _dask_results(client, src, plan, chunk, columns, method, options, n)
         for table, chunk_counts, chunk_norms, dt in results:
             for key, value in dt.items():
                 seconds[key] += value
@@ -773,6 +838,8 @@ def run_solve(
         "counts": counts,
         "norm_quantiles": q,
         "wall_s": wall,
+        "startup_s": startup,
+        "work_s": wall - startup,
         "solve_s": seconds["solve"],
         "seconds": seconds,
         "worker_peak_mb": peaks,
@@ -780,7 +847,8 @@ def run_solve(
     where = "this process" if scheduler is None else f"dask {scheduler}"
     print(
         f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
-        f"grasps/s; read {seconds['read']:.2f} s, solve_many {seconds['solve']:.2f} s, "
+        f"grasps/s; start-up {startup:.2f} s, then read {seconds['read']:.2f} s, "
+        f"solve_many {seconds['solve']:.2f} s, "
         f"convert {seconds['convert']:.2f} s, write {seconds['write']:.2f} s; {where}) -> {dst}",
         file=stream,
     )

@@ -365,8 +365,38 @@ def test_bench_batch_prints_its_floors():
     )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
     floors = [line for line in out.stdout.splitlines() if line.startswith("floor ")]
-    assert len(floors) == 4, out.stdout
-    for key in ("end to end", "Dask local", "identical", "memory bounded"):
+    assert len(floors) == 5, out.stdout
+    for key in ("end to end", "Dask local", "identical", "memory bounded", "independent of"):
         assert any(key in line and (": met" in line or ": NOT met" in line) for line in floors)
     assert "identical to the single-process output: met" in out.stdout  # never a NOT here
     assert "| flrs-batch, chunk 5,000 |" in out.stdout
+
+
+@pytest.mark.parametrize("mixed", [False, True])
+def test_blocks_within_a_chunk_change_no_bit(tmp_path, monkeypatch, mixed):
+    """solve_chunk cuts a chunk into SOLVE_BLOCK-row solve_many calls (memory bounded by
+    the block): the output is the one of a single call per chunk, bit for bit."""
+    import flrs_core.batch_cli as bc
+
+    if mixed:
+        _, t3 = _table(45, 3, seed=4)
+        _, t5 = _table(38, 5, seed=5, first_id=45)
+        table = pa.concat_tables([t3, t5])
+    else:
+        table = _table(83, 4, seed=6)[1]
+    src = tmp_path / "in.parquet"
+    pq.write_table(table, src)
+    whole, blocked = tmp_path / "whole.parquet", tmp_path / "blocked.parquet"
+    assert main(["solve", str(src), str(whole), "--chunk", "100", "--quiet"]) == 0
+    calls = []
+    real = bc.solve_chunk.__globals__["_result_columns"]
+
+    def counting(r, soft):
+        calls.append(r.forces.shape[0])
+        return real(r, soft)
+
+    monkeypatch.setattr(bc, "SOLVE_BLOCK", 10)
+    monkeypatch.setattr(bc, "_result_columns", counting)
+    assert main(["solve", str(src), str(blocked), "--chunk", "100", "--quiet"]) == 0
+    assert max(calls) == 10 and sum(calls) == table.num_rows and len(calls) >= 9
+    assert pq.read_table(blocked).equals(pq.read_table(whole))
