@@ -417,6 +417,8 @@ def _result_columns(r, soft):
     return cols
 
 
+#: Bytes a column's Parquet stream reads at a time.
+READ_BUFFER = 1 << 22
 #: Rows per :func:`solve_many` call within a chunk: its work arrays (about 700 bytes a
 #: row at m = 4: the duals, certificates, information and frame pages beside the
 #: answers) are bounded by this, not by the chunk; a block is 0.1-1 s of solving, so the
@@ -580,7 +582,9 @@ def _group_chunks(src, group, first_row, chunk, columns, method, workers, option
     _, pq = _pa()
 
     def chunks():
-        f = pq.ParquetFile(str(src), pre_buffer=True)
+        # a buffered stream, not pre_buffer (which holds the row group's compressed bytes:
+        # 30-45 MB more at row groups of 200,000, and no faster; docs/design.md)
+        f = pq.ParquetFile(str(src), pre_buffer=False, buffer_size=READ_BUFFER)
         done = first_row
         for batch in f.iter_batches(batch_size=chunk, row_groups=[group], columns=columns):
             data = read_chunk(batch, done)
