@@ -400,3 +400,35 @@ def test_blocks_within_a_chunk_change_no_bit(tmp_path, monkeypatch, mixed):
     assert main(["solve", str(src), str(blocked), "--chunk", "100", "--quiet"]) == 0
     assert max(calls) == 10 and sum(calls) == table.num_rows and len(calls) >= 9
     assert pq.read_table(blocked).equals(pq.read_table(whole))
+
+
+def _worker_settings():
+    import os
+
+    import dask
+
+    return (
+        os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+        os.environ.get("OMP_NUM_THREADS"),
+        dask.config.get("distributed.worker.profile.enabled"),
+        dask.config.get("distributed.admin.tick.interval"),
+    )
+
+
+def test_local_cluster_workers_get_no_malloc_trim_and_no_profiler():
+    """The LocalCluster flrs-batch starts: the Nanny adds no MALLOC_TRIM_THRESHOLD_ to the
+    workers' environment (it cost 6-17 % CPU per chunk), keeps one BLAS thread, and the
+    workers' profiler is off (design.md, flrs-batch on Dask)."""
+    pytest.importorskip("dask.distributed")
+    import os
+
+    from flrs_core.batch_cli import _client
+
+    before = os.environ.get("MALLOC_TRIM_THRESHOLD_")
+    client, cluster = _client("local", 1)
+    try:
+        (settings,) = client.run(_worker_settings).values()
+    finally:
+        client.close()
+        cluster.close()
+    assert settings == (before, "1", False, "500ms")
