@@ -58,7 +58,7 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._frame_kernel import frame_tables, frame_wrench
-from ._grasp_kernel import _full_rank_by_gram, grasp_tables
+from ._grasp_kernel import _full_rank_by_gram, _inverse_where_proved, _weighted_gram, grasp_tables
 from ._model_layout import CONTACT_CONE, CONTACT_OFF, GEO_COLUMNS
 from .constants import (
     CERTIFICATE_TOL,
@@ -878,19 +878,76 @@ def _contact_frame(nx, ny, nz):
     return nx, ax, bx, ny, ay, by, nz, az, bz
 
 
+#: The start map comes from a Cholesky factor of ``G = W''_w W''_w^T`` where
+#: ``lambda_min(G) >= START_DIRECT lambda_max(G)`` is proved (``cond(G) <= 100``), so that
+#: the normal equations' error, about ``cond(G) eps``, stays near 1e-14 of the map
+#: (``docs/design.md``, "FLRS on a new grasp": the bound and the measurements).  Otherwise
+#: the SVD pseudoinverse, as before.
+START_DIRECT = 1e-2
+
+
 @njit(cache=True, error_model="numpy")
-def _start_map(Pn, s):
-    """``M = S (W''_s)#`` (3m, 6), eq. A.1 (:func:`flrs_core.flrs.transitional_start_map`):
-    ``W''_s = W'' S`` the grasp matrix of the grasp's frame times ``S = diag(s_i I3)``, its
-    pseudoinverse by SVD with numpy's cut-off (singular values above 1e-15 of the
-    largest); rows of a disengaged contact exactly zero."""
+def _gram_geo(Pn, s):
+    """The exact kernel's geometry layout (``GEO_COLUMNS``) of point contacts at the
+    positions ``Pn`` (m, 3) of the grasp's frame: what :func:`_weighted_gram` and the
+    range test read (positions; kind ``CONTACT_OFF`` where ``s_i = 0``, else
+    ``CONTACT_CONE``; no torsion).  Returns ``(geo, n)``, ``n`` the engaged contacts."""
     m = Pn.shape[0]
-    M = np.zeros((3 * m, 6))
-    on = False
+    geo = np.zeros((m, GEO_COLUMNS))
+    n = 0
     for i in range(m):
-        on = on or s[i] > 0.0
-    if not on:
-        return M
+        geo[i, 0] = Pn[i, 0]
+        geo[i, 1] = Pn[i, 1]
+        geo[i, 2] = Pn[i, 2]
+        geo[i, 7] = CONTACT_OFF if s[i] == 0.0 else CONTACT_CONE
+        n += s[i] != 0.0
+    return geo, n
+
+
+@njit(cache=True, error_model="numpy")
+def _start_map_by_cholesky(Pn, s, M):
+    """Eq. A.1's ``M = S (W''_s)#`` (3m, 6) into ``M`` (zeros on entry) through the
+    normal equations, where they are proved accurate; False (``M`` untouched) elsewhere.
+
+    With ``w_i = (s_i / s_max)^2`` and ``G = sum_i w_i W''_i W''_i^T`` (6, 6,
+    :func:`_weighted_gram`), ``W''_s W''_s^T = s_max^2 G``; when ``W''_s`` has rank 6,
+    ``(W''_s)# = W''_s^T (W''_s W''_s^T)^-1``, so contact i's rows are ``w_i W''_i^T
+    G^-1`` (``W''_i^T = [I, -[p_i]x]``, eq. 2.13).  ``G^-1`` comes from a Cholesky
+    factor (:func:`_inverse_where_proved`), only where ``cond(G) <= 1 / START_DIRECT``
+    is proved; a disengaged contact's rows stay exactly zero.
+    """
+    m = Pn.shape[0]
+    smax = 0.0
+    for i in range(m):
+        smax = max(smax, s[i])
+    geo, _ = _gram_geo(Pn, s)
+    w = np.zeros(m)
+    for i in range(m):
+        w[i] = (s[i] / smax) ** 2
+    H = np.empty((6, 6))
+    if not _inverse_where_proved(_weighted_gram(geo, w), START_DIRECT, m, H):
+        return False
+    for i in range(m):
+        wi = w[i]
+        if s[i] == 0.0:
+            continue
+        px, py, pz = Pn[i, 0], Pn[i, 1], Pn[i, 2]
+        r = 3 * i
+        for c in range(6):
+            # rows of W''_i^T G^-1: G^-1[0:3] + G^-1[3:6] x p_i
+            h0, h1, h2 = H[3, c], H[4, c], H[5, c]
+            M[r, c] = wi * (H[0, c] + (h1 * pz - h2 * py))
+            M[r + 1, c] = wi * (H[1, c] + (h2 * px - h0 * pz))
+            M[r + 2, c] = wi * (H[2, c] + (h0 * py - h1 * px))
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _start_map_by_svd(Pn, s, M):
+    """Eq. A.1's ``M = S (W''_s)#`` (3m, 6) into ``M`` (zeros on entry) by the SVD
+    pseudoinverse, with numpy's cut-off (singular values above 1e-15 of the largest):
+    every grasp, rank-deficient ones included; a disengaged contact's rows stay zero."""
+    m = Pn.shape[0]
     Ws = np.zeros((6, 3 * m))
     for i in range(m):
         si = s[i]
@@ -906,6 +963,21 @@ def _start_map(Pn, s):
         for r in range(3):
             for c in range(6):
                 M[3 * i + r, c] = 0.0 if si == 0.0 else si * X[3 * i + r, c]
+
+
+@njit(cache=True, error_model="numpy")
+def _start_map(Pn, s):
+    """``M = S (W''_s)#`` (3m, 6), eq. A.1 (:func:`flrs_core.flrs.transitional_start_map`):
+    ``W''_s = W'' S`` the grasp matrix of the grasp's frame times ``S = diag(s_i I3)``;
+    :func:`_start_map_by_cholesky` where it is proved accurate, else
+    :func:`_start_map_by_svd`.  Rows of a disengaged contact exactly zero."""
+    m = Pn.shape[0]
+    M = np.zeros((3 * m, 6))
+    on = False
+    for i in range(m):
+        on = on or s[i] > 0.0
+    if on and not _start_map_by_cholesky(Pn, s, M):
+        _start_map_by_svd(Pn, s, M)
     return M
 
 
@@ -915,15 +987,7 @@ def _range_projector(P, N, mu, s, bidirectional, Pn, size):
     when its Gram test proves rank 6, else its SVD's
     (:func:`flrs_core._grasp_kernel.grasp_tables`), so that both solvers make one range
     decision (:func:`flrs_core.flrs.range_certificate`)."""
-    m = P.shape[0]
-    dgeo = np.zeros((m, GEO_COLUMNS))  # the exact kernel's layout: positions, kind
-    n = 0
-    for i in range(m):
-        dgeo[i, 0] = Pn[i, 0]
-        dgeo[i, 1] = Pn[i, 1]
-        dgeo[i, 2] = Pn[i, 2]
-        dgeo[i, 7] = CONTACT_OFF if s[i] == 0.0 else CONTACT_CONE
-        n += s[i] != 0.0
+    dgeo, n = _gram_geo(Pn, s)
     if n > 0 and _full_rank_by_gram(dgeo):
         return np.zeros((6, 6))
     return grasp_tables(

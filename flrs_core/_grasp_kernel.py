@@ -364,14 +364,25 @@ def _inverse_from_cholesky(L, M):
 
 
 @njit(cache=True, error_model="numpy")
+def _inverse_where_proved(G, ratio, m, M):
+    """``M = G^-1`` (6, 6) from a Cholesky factor of ``G`` (6, 6, a Gram matrix of
+    :func:`_weighted_gram` over ``m`` contacts, largest weight 1), done only where
+    :func:`_eigenvalue_floor_proved` proves ``lambda_min >= ratio lambda_max``: then
+    True.  False when not proved (``M`` untouched; the caller takes its LAPACK path)."""
+    L = np.empty((6, 6))
+    if _eigenvalue_floor_proved(G, ratio, m, L) and _cholesky6(G, 0.0, L):
+        _inverse_from_cholesky(L, M)
+        return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _cold_start_inverse(H0, m, M):
     """``M = H0^+`` (6, 6), the cold start's inverse (:func:`pack_model`): ``H0^-1`` from
     a Cholesky factor where :data:`M0_DIRECT` is proved, else the pseudo-inverse from
     the eigen-decomposition with eigenvalues under ``M0_CUTOFF`` times the largest
     dropped.  ``m`` contacts (the rounding bound of :func:`_eigenvalue_floor_proved`)."""
-    L = np.empty((6, 6))
-    if _eigenvalue_floor_proved(H0, M0_DIRECT, m, L) and _cholesky6(H0, 0.0, L):
-        _inverse_from_cholesky(L, M)
+    if _inverse_where_proved(H0, M0_DIRECT, m, M):
         return
     lam, V = np.linalg.eigh(H0)
     lmax = 0.0
