@@ -4,9 +4,11 @@ numpy definitions it replaces (issue #15).
 Bit for bit: the grasp's frame (positions, centre, length, size), normals, contact
 frames (``cf_ini.m``), friction, engagement, flags, bounds, the pair directions e_ij
 (``gf_ini.m``) and the range projector (the exact solver's).  To 1e-12 only: the start
-map ``M = S (W''_s)#`` (eq. A.1), whose SVD and products run in numba's LAPACK/BLAS
-instead of numpy's (other summation orders); and therefore the forces FLRS reaches from
-it, compared here on random grasps.
+map ``M = S (W''_s)#`` (eq. A.1), which the kernel takes from a Cholesky factor of the
+weighted Gram matrix where its condition is proved small, else from numba's SVD (numpy's
+reference uses numpy's SVD); and therefore the forces FLRS reaches from it, compared here
+on random grasps.  The two ways of the start map against each other (1e-13 relative), on
+random and near-degenerate grasps: the tests at the end.
 """
 
 from __future__ import annotations
@@ -141,3 +143,107 @@ def test_public_solve_on_a_new_grasp_uses_the_compiled_set_up(monkeypatch):
     g = Grasp(seed.positions, seed.normals, seed.friction)
     r = solve(g, np.array([0.1, 0.2, -0.3, 0.0, 0.0, 0.01]), method="flrs")
     assert calls == [] and r.forces.shape == (g.m, 3)
+
+
+# --------------------------------------------------------------------------------------
+# the start map's two ways: the Cholesky factor where proved, else the SVD
+# --------------------------------------------------------------------------------------
+#: The agreement the Cholesky way must keep with the SVD pseudoinverse, relative to the
+#: map's 2-norm (docs/design.md, "FLRS on a new grasp": about cond(G) eps <= 1e-14).
+START_RTOL = 1e-13
+
+
+def _weighted_gram_numpy(Pn: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``G = sum_i (s_i / s_max)^2 W''_i W''_i^T`` in numpy (eq. 2.13)."""
+    m = Pn.shape[0]
+    W = np.zeros((6, 3 * m))
+    for i, (px, py, pz) in enumerate(Pn):
+        W[:3, 3 * i : 3 * i + 3] = np.eye(3)
+        W[3:, 3 * i : 3 * i + 3] = [[0, -pz, py], [pz, 0, -px], [-py, px, 0]]
+    w = np.repeat((s / s.max()) ** 2, 3)
+    return (W * w) @ W.T
+
+
+def _both_ways(g: Grasp):
+    """``(proved, cond(G), M by Cholesky, M by SVD, M of _start_map)`` of one grasp."""
+    Pn = np.ascontiguousarray(g.frame.positions)
+    s = np.asarray(g.engagement, dtype=np.float64)
+    M_chol = np.zeros((3 * g.m, 6))
+    proved = K._start_map_by_cholesky(Pn, s, M_chol)
+    M_svd = np.zeros((3 * g.m, 6))
+    K._start_map_by_svd(Pn, s, M_svd)
+    lam = np.linalg.eigvalsh(_weighted_gram_numpy(Pn, s))
+    cond = lam[-1] / lam[0] if lam[0] > 0.0 else np.inf
+    return bool(proved), cond, M_chol, M_svd, K._start_map(Pn, s)
+
+
+def _check_start_map(g: Grasp) -> tuple[bool, float]:
+    """Assert the start map's contract on one grasp; returns ``(proved, cond(G))``."""
+    proved, cond, M_chol, M_svd, M = _both_ways(g)
+    if proved:
+        assert cond <= 1.01 / K.START_DIRECT, cond  # the proof never claims more
+        err = np.linalg.norm(M_chol - M_svd, 2) / np.linalg.norm(M_svd, 2)
+        assert err <= START_RTOL, (err, cond)
+        np.testing.assert_array_equal(M, M_chol)  # _start_map takes this way
+        off = np.asarray(g.engagement) == 0.0
+        assert not M_chol[np.repeat(off, 3)].any()  # disengaged rows exactly zero
+    else:
+        assert not M_chol.any()  # not proved: nothing written
+        np.testing.assert_array_equal(M, M_svd)  # _start_map falls back to the SVD
+    return proved, cond
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_start_map_by_cholesky_agrees_with_the_svd_on_random_grasps(seed):
+    """This file's random grasps (m = 1..12, far origins, graded and zero engagement,
+    collinear contacts): where the Cholesky way is proved it agrees with the SVD to
+    1e-13 and _start_map takes it; elsewhere _start_map is the SVD's bit for bit.  The
+    SVD is left for rank-deficient grasps and for full-rank ones of large condition
+    (graded engagement: the weights s_i^2 span 1e-12)."""
+    proved = rank_deficient = ill_conditioned = 0
+    for g in _grasps(20 + seed, 150):
+        ok, cond = _check_start_map(g)
+        proved += ok
+        rank_deficient += not ok and (cond == np.inf or cond > 1e15)
+        ill_conditioned += not ok and 1e3 < cond < 1e15
+    assert proved >= 50 and rank_deficient >= 10 and ill_conditioned >= 5
+
+
+def test_start_map_by_cholesky_agrees_with_the_svd_on_sphere_grasps():
+    """The benchmark's grasps (synthetic_grasps, m = 3..10): nearly all proved, each
+    within 1e-13 of the SVD."""
+    from flrs_core.datasets import synthetic_grasps
+
+    for m in range(3, 11):
+        e = synthetic_grasps(60, m, seed=m)
+        proved = sum(
+            _check_start_map(Grasp(e.positions[i], e.normals[i], e.friction[i]))[0]
+            for i in range(60)
+        )
+        assert proved >= (45 if m == 3 else 55), (m, proved)
+
+
+def test_start_map_near_degenerate_grasps_take_both_ways():
+    """Four contacts flattened onto a plane (height t, cond(G) ~ 1/t^2) and six pulled
+    onto a line: the proof accepts every grasp of cond <= 30 (its slack is a factor of
+    about 2.5 on the ratio), refuses every one above 100, and the SVD takes over."""
+    rng = np.random.default_rng(7)
+    seen = {"proved": 0, "svd": 0}
+    for trial in range(40):
+        base = sphere_positions(rng.uniform(-180, 180, 4), rng.uniform(-60, 60, 4))
+        for t in (1.0, 0.5, 0.2, 0.1, 0.05, 0.02, 1e-3, 1e-6, 0.0):
+            P = base * np.array([1.0, 1.0, t])
+            if trial % 2:  # six contacts nearly on a line instead
+                P = np.stack(
+                    [np.linspace(-1, 1, 6), t * rng.normal(size=6), t * rng.normal(size=6)], 1
+                )
+            N = -(P - P.mean(axis=0)) + 0.3 * rng.normal(size=P.shape)
+            try:
+                g = Grasp(P, N, 0.5)
+            except Exception:  # noqa: BLE001 - a draw Grasp refuses (coincident points)
+                continue
+            ok, cond = _check_start_map(g)
+            if cond <= 30.0:
+                assert ok, cond
+            seen["proved" if ok else "svd"] += 1
+    assert seen["proved"] >= 40 and seen["svd"] >= 40, seen
