@@ -113,12 +113,20 @@ def test_compiled_tables_equal_the_numpy_definitions(seed):
     assert seen_rank_deficient >= 10 and seen_disengaged >= 5  # both branches covered
 
 
+#: Forces of runs that stop at the iteration limit, relative to their size.  There the
+#: iteration does not contract: the start map's 1e-15 difference (Cholesky against
+#: numpy's SVD) grew to at most 4e-10 in 30 steps on these 360 pairs.  A wrong table
+#: entry moves the forces by O(1).
+LIMIT_RUN_RTOL = 1e-8
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_forces_from_the_compiled_set_up_equal_the_numpy_set_up(seed):
     """FLRS from the compiled tables against FLRS from the numpy ones (the same kernel):
-    the same status and iterations, forces to 1e-12 relative to their size."""
+    the same status and iterations; forces to 1e-12 relative to their size where FLRS
+    converges, to LIMIT_RUN_RTOL where it stops at the iteration limit."""
     wr = np.random.default_rng(100 + seed)
-    iterations = 0
+    iterations = converged = 0
     for g in _grasps(10 + seed, 120):
         Q = wr.uniform(-1, 1, 6)
         prep = D.prepared(g)
@@ -128,9 +136,11 @@ def test_forces_from_the_compiled_set_up_equal_the_numpy_set_up(seed):
         F2, m2, i2 = K.flrs_solve(Q, ref_geo, ref_rng, p.fpar, p.ipar, *prep.dummies)
         assert i1[0] == i2[0] and i1[1] == i2[1], (g, Q)
         scale = max(1.0, float(np.max(np.abs(F2))))
-        np.testing.assert_allclose(F1, F2, rtol=0, atol=1e-12 * scale)
+        rtol = LIMIT_RUN_RTOL if i1[0] == K.MAX_ITERATIONS else 1e-12
+        np.testing.assert_allclose(F1, F2, rtol=0, atol=rtol * scale)
         iterations += int(i1[1])
-    assert iterations > 200  # real iterations were compared
+        converged += i1[0] == K.CONVERGED
+    assert iterations > 200 and converged >= 30  # real iterations, both kinds of run
 
 
 def test_public_solve_on_a_new_grasp_uses_the_compiled_set_up(monkeypatch):
@@ -172,8 +182,10 @@ def _both_ways(g: Grasp):
     proved = K._start_map_by_cholesky(Pn, s, M_chol)
     M_svd = np.zeros((3 * g.m, 6))
     K._start_map_by_svd(Pn, s, M_svd)
-    lam = np.linalg.eigvalsh(_weighted_gram_numpy(Pn, s))
-    cond = lam[-1] / lam[0] if lam[0] > 0.0 else np.inf
+    cond = np.inf  # no engaged contact: no Gram matrix, the map is zero
+    if s.max() > 0.0:
+        lam = np.linalg.eigvalsh(_weighted_gram_numpy(Pn, s))
+        cond = lam[-1] / lam[0] if lam[0] > 0.0 else np.inf
     return bool(proved), cond, M_chol, M_svd, K._start_map(Pn, s)
 
 
