@@ -372,12 +372,20 @@ class _Page:
         self._views: tuple | None = None
 
     def answer(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Read-only views of slot ``k``'s forces (m, 3), margins (m,) and dual (6,)."""
-        ro, m = self._ro, self.m
-        o = 3 * m * k
-        f = m * (3 * self.n + k)
-        d = 4 * m * self.n + 6 * k
-        return ro[o : o + 3 * m].reshape(m, 3), ro[f : f + m], ro[d : d + 6]
+        """Read-only views of slot ``k``'s forces (m, 3), margins (m,) and dual (6,).
+
+        Slot 0 (the only one a grasp that is new every tick uses) is sliced straight from
+        the page; a later slot indexes the page-wide views, made once per page."""
+        views = self._views
+        if views is None:
+            if k != 0:
+                return self[1][k], self[2][k], self[3][k]
+            m = self.m
+            ro = self._ro
+            f = 3 * m * self.n
+            d = 4 * m * self.n
+            return ro[: 3 * m].reshape(m, 3), ro[f : f + m], ro[d : d + 6]
+        return views[0][k], views[1][k], views[2][k]
 
     def slot(self, k: int) -> tuple:
         """Slot ``k``'s ``(forces, margins, dual, certificate, torques or None)``, views."""
@@ -813,9 +821,18 @@ def solve_optimal(
         and 0.0 < tol <= 1e-3
     ):
         max_iterations, tol = _check_limits(max_iterations, tol)
-    wrench, l0, code, it, res, k = _kernel_solve(
-        page.model, wrench, l0, warm_start, cone_shift, max_iterations, tol
-    )
+    if (
+        (wrench.dtype is _F64 or wrench.dtype == _F64)
+        and wrench.ndim == 1
+        and (l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64)))
+    ):  # float64 1-d (by identity, else equality: an unpickled array has its own dtype)
+        code, it, res, k = _dual_newton_unchecked(
+            page.model, wrench, l0, cone_shift, max_iterations, tol
+        )
+    else:
+        wrench, l0, code, it, res, k = _kernel_solve(
+            page.model, wrench, l0, warm_start, cone_shift, max_iterations, tol
+        )
     if k < 0:  # the page is full: once per page, the checked call renews it
         page, code, it, res, k = _solve_paged(
             data, page, wrench, l0, cone_shift, max_iterations, tol
@@ -843,22 +860,12 @@ def _warm_dual(warm_start):
 
 
 def _kernel_solve(model, wrench, l0, warm_start, cone_shift, max_iterations, tol):
-    """One kernel call on the paged ``model``: ``(wrench, l0, code, it, res, slot)``.
-
-    The kernel has one signature (any float64 1-d arrays) and checks the wrench's and
-    warm start's length and finiteness itself (``CODE_BAD_INPUT``).  Arrays whose dtype
-    is float64 in native byte order (by identity, else equality: an unpickled array has
-    its own dtype object) and ndim 1 go to its entry without numba's dispatcher
-    (:func:`flrs_core._result_pages.dual_newton_unchecked`); others to the dispatcher,
-    which raises TypeError for another dtype or ndim: then the inputs are checked and
-    converted (and returned, for the callers that go on with them)."""
-    if (
-        (wrench.dtype is _F64 or wrench.dtype == _F64)
-        and wrench.ndim == 1
-        and (l0 is _COLD or (l0.ndim == 1 and (l0.dtype is _F64 or l0.dtype == _F64)))
-    ):
-        out = _dual_newton_unchecked(model, wrench, l0, cone_shift, max_iterations, tol)
-        return (wrench, l0, *out)
+    """The kernel call through numba's dispatcher, for inputs that are not float64 1-d
+    arrays (the common case calls the entry directly, in :func:`solve_optimal`):
+    ``(wrench, l0, code, it, res, slot)``.  The dispatcher raises TypeError for another
+    dtype or ndim; then the inputs are checked and converted (and returned, for the
+    callers that go on with them).  The kernel checks the wrench's and warm start's
+    length and finiteness itself (``CODE_BAD_INPUT``)."""
     try:
         out = _dual_newton(model, wrench, l0, cone_shift, max_iterations, tol)
     except TypeError:  # another dtype or ndim
