@@ -144,9 +144,11 @@ INSTALLED = install()
 
 
 #: The modules whose compiled functions :func:`dispatchers` lists (the exact solver's
-#: kernel is five files: layout, frame arithmetic, per-grasp tables, Newton, entries).
+#: kernel is five files: layout, frame arithmetic, per-grasp tables, Newton, entries;
+#: wrench_capacity's is one).
 KERNEL_MODULES = (
     "_flrs_kernel",
+    "_capacity_kernel",
     "_model_layout",
     "_frame_kernel",
     "_grasp_kernel",

@@ -111,6 +111,10 @@ for m in (3, 4, 5):
     flrs_core.solve(flrs_core.SEED_GRASPS[m], Q)
     flrs_core.solve(flrs_core.SEED_GRASPS[m], Q, method="optimal")
     check(f"seed sphere {m}")
+gc = flrs_core.Grasp(P, N, 0.4, max_normal_force=2.0)
+for kq, q in layouts(Q).items():
+    flrs_core.wrench_capacity(gc, q)
+    check(f"wrench_capacity {kq}")
 print(json.dumps({"added": added, "counts": c.kernel_counts()}))
 """
 
