@@ -163,7 +163,7 @@ def warmup(progress=None) -> float:
 
     ``progress``, if given, is called with one line of text before the work starts.
     Returns the time taken [s].  Call it once at start-up, before the control loop: a
-    first compile takes about a minute on two cores (longer on a busy machine), a later
+    first compile takes two to three minutes on two cores (longer on a busy machine), a later
     process loads the cached machine code in about a second.  The cache folder is
     :func:`flrs_core.kernel_cache_dir`; ``python -m flrs_core.compile`` fills it ahead
     of time.  After this returns, no call of the public API compiles or loads a kernel,
@@ -178,7 +178,7 @@ def warmup(progress=None) -> float:
         if _numba_cache.cached_index_count() == 0:
             progress(
                 f"compiling the numba kernels into {where} (the first start of this "
-                "version: about a minute on two cores, longer when they are busy)"
+                "version: two to three minutes on two cores, longer when they are busy)"
             )
         else:
             progress(f"loading the compiled numba kernels from {where}")
