@@ -21,11 +21,13 @@ Output (Parquet, the same row order)::
     forces list<fixed_size_list<double, 3>>  (m x 3 [N])
     torques list<double>  (m [N m], moments about the normals; only when the input
                           has a torsional_friction column)
+    capacity (double, only with --capacity: flrs_core.wrench_capacity of the grasp and
+              its wrench, the largest multiple of the wrench it holds; inf: any)
 
 Usage::
 
     flrs-batch solve IN.parquet OUT.parquet [--chunk N] [--method optimal|flrs] [--workers N]
-                     [--scheduler local|ADDRESS [--dask-workers N]]
+                     [--capacity] [--scheduler local|ADDRESS [--dask-workers N]]
     flrs-batch generate OUT.parquet --grasps K [--contacts M] [--seed S] [--model]
 
 Memory is bounded by the chunk (``--chunk`` rows are read, solved and written at a
@@ -34,12 +36,15 @@ contact-model value out of range, a grasp that :class:`flrs_core.Grasp` refuses)
 the run with a one-line error naming the row (and the contact) and exit code 2; the
 output is written to a temporary file that is renamed only when every chunk is done, so
 nothing is ever written half.  A progress line goes to stderr, a summary (counts by
-status, force-norm quantiles, where the time went) to stdout.
+status, force-norm and capacity quantiles, where the time went) to stdout; the
+quantiles are kept in memory bounded by the spread of the values, not their count
+(:class:`QuantileSketch`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import sys
@@ -65,6 +70,7 @@ __all__ = [
     "run_solve",
     "table_from_arrays",
     "BatchInputError",
+    "QuantileSketch",
 ]
 
 #: Columns every input must have.
@@ -399,7 +405,89 @@ def _row_min(a):
     return out
 
 
-def _result_columns(r, soft):
+#: The quantiles of the summary: p5, median, p95.
+SUMMARY_QUANTILES = (0.05, 0.5, 0.95)
+#: Mantissa bits a :class:`QuantileSketch` bucket keeps: the values in one bucket agree
+#: to a relative 2**-13 (1.2e-4), finer than the summary's four printed digits.
+SKETCH_BITS = 13
+
+
+class QuantileSketch:
+    """Quantiles of a stream of numbers >= 0, ``inf`` and ``-inf`` (a capacity's values;
+    NaN is left out) in memory bounded by their spread, not their count.
+
+    Each value is counted in the bucket of its float64 bit pattern's sign, exponent and
+    top :data:`SKETCH_BITS` mantissa bits, an order-preserving key for values >= 0 (-inf
+    has the key -1); a bucket stands for the middle of its range (0 for the bucket of 0,
+    inf for inf), so a quantile is within a relative ``2**-SKETCH_BITS`` of numpy's
+    linear one on the same values (between an infinite and another order statistic:
+    the nearer of the two).  At most ``2**SKETCH_BITS`` buckets a power of two are used
+    (16 bytes each: at most 4.4 MB for values spread over ten decades).  Counts add
+    exactly, so chunks added in any order (the Dask run's) give the same quantiles.
+    Other negative values raise ValueError."""
+
+    _SHIFT = 52 - SKETCH_BITS
+
+    def __init__(self):
+        self.keys = np.zeros(0, np.int64)
+        self.counts = np.zeros(0, np.int64)
+
+    def add(self, values) -> None:
+        """Count ``values`` (any shape; NaN left out)."""
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        v = v[~np.isnan(v)]
+        if v.size == 0:
+            return
+        low = v == -np.inf
+        v = v[~low]
+        if v.size and v.min() < 0.0:
+            raise ValueError(f"QuantileSketch counts values >= 0 and -inf, got {v.min()!r}")
+        v = v + 0.0  # (-0.0 is 0.0)
+        keys = np.concatenate([np.full(int(low.sum()), -1, np.int64), v.view(np.int64)])
+        keys[keys > 0] >>= self._SHIFT
+        keys, counts = np.unique(keys, return_counts=True)
+        keys = np.concatenate([self.keys, keys])
+        counts = np.concatenate([self.counts, counts])
+        self.keys, where = np.unique(keys, return_inverse=True)
+        # (float64 sums of counts are exact below 2**53)
+        self.counts = np.bincount(where, weights=counts, minlength=len(self.keys)).astype(np.int64)
+
+    @property
+    def count(self) -> int:
+        """How many values were counted."""
+        return int(self.counts.sum())
+
+    def _value(self, key):
+        """The value a bucket stands for."""
+        if key <= 0:
+            return -math.inf if key < 0 else 0.0
+        mid = np.int64((int(key) << self._SHIFT) | (1 << (self._SHIFT - 1)))
+        inf_key = np.array(np.inf).view(np.int64) >> self._SHIFT
+        return math.inf if key >= inf_key else float(mid.view(np.float64))
+
+    def quantiles(self, qs) -> list:
+        """The ``qs`` quantiles (each in [0, 1]; numpy's linear definition on the
+        buckets' values); NaN for each when nothing was counted."""
+        n = self.count
+        if n == 0:
+            return [math.nan] * len(qs)
+        cum = np.cumsum(self.counts)
+        out = []
+        for q in qs:
+            r = float(q) * (n - 1)
+            lo = math.floor(r)
+            a = self._value(self.keys[np.searchsorted(cum, lo, side="right")])
+            b = self._value(self.keys[np.searchsorted(cum, min(lo + 1, n - 1), side="right")])
+            if r == lo or a == b:
+                out.append(a)
+            elif math.isinf(a) or math.isinf(b):
+                out.append(a if r - lo < 0.5 else b)
+            else:
+                out.append(a + (r - lo) * (b - a))
+        return out
+
+
+def _result_columns(r, soft, capacity=False):
     """The output columns of one solve_many result ``r`` (k grasps of m contacts)."""
     k, m = r.forces.shape[:2]
     cols = {
@@ -414,6 +502,8 @@ def _result_columns(r, soft):
     }
     if soft:
         cols["torques"] = r.torques.reshape(k * m)
+    if capacity:
+        cols["capacity"] = r.capacity
     return cols
 
 
@@ -437,6 +527,7 @@ def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **optio
     ids, m = chunk.ids, chunk.m
     n = len(m)
     soft = "torsional_friction" in chunk.model
+    capacity = bool(options.get("capacity", False))
 
     def solve_rows(mm, rows, flat):
         """solve_many on rows ``rows`` (a slice or indices) of mm contacts, their contacts
@@ -470,14 +561,14 @@ def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **optio
                 count=1,
             )
             raise BatchInputError(text) from None
-        return _result_columns(r, soft)
+        return _result_columns(r, soft, capacity)
 
     if n == 0:
-        return _no_rows(soft)
+        return _no_rows(soft, capacity=capacity)
     uniform = bool(m.min() == m.max())
     if uniform and n <= SOLVE_BLOCK:
         return solve_rows(int(m[0]), slice(None), slice(None))
-    out = _no_rows(soft, n, int(m.sum()))
+    out = _no_rows(soft, n, int(m.sum()), capacity)
     if uniform:
         mm = int(m[0])
         parts = [
@@ -504,7 +595,7 @@ def solve_chunk(chunk: Chunk, first_row, method="optimal", workers=None, **optio
     return out
 
 
-def _no_rows(soft, n=0, c=0):
+def _no_rows(soft, n=0, c=0, capacity=False):
     """The output columns of a chunk, zeros, for n rows of c contacts in all (the
     default: a chunk of no rows)."""
     out = {
@@ -519,6 +610,8 @@ def _no_rows(soft, n=0, c=0):
     }
     if soft:
         out["torques"] = np.zeros(c)
+    if capacity:
+        out["capacity"] = np.zeros(n)
     return out
 
 
@@ -548,15 +641,19 @@ def _output_table(ids, m, out):
     )
     if "torques" in out:
         cols["torques"] = pa.ListArray.from_arrays(offsets, pa.array(out["torques"]))
+    if "capacity" in out:
+        cols["capacity"] = pa.array(out["capacity"])
     return pa.table(cols), counts
 
 
 # ----------------------------------------------------------------------------------
 # the command
 # ----------------------------------------------------------------------------------
-def _empty_output(soft):
-    """The output table of no rows (``soft``: with the ``torques`` column)."""
-    return _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), _no_rows(soft))[0]
+def _empty_output(soft, capacity=False):
+    """The output table of no rows (``soft``: with the ``torques`` column, ``capacity``:
+    with the ``capacity`` column)."""
+    no_rows = _no_rows(soft, capacity=capacity)
+    return _output_table(np.zeros(0, np.int64), np.zeros(0, np.int64), no_rows)[0]
 
 
 def _ahead(items):
@@ -575,8 +672,9 @@ def _ahead(items):
 
 def _group_chunks(src, group, first_row, chunk, columns, method, workers, options):
     """Solve row group ``group`` of ``src`` (its first row is ``first_row`` of the file),
-    ``chunk`` rows at a time; yields ``(output table, status counts, norms of converged
-    rows, seconds {"read", "solve", "convert"})`` per chunk ("read": the wait for the
+    ``chunk`` rows at a time; yields ``(output table, status counts, summary values
+    {"force_norm": of the converged rows, "capacity": of every row when asked}, seconds
+    {"read", "solve", "convert"})`` per chunk ("read": the wait for the
     chunk, read and checked one ahead in a thread).  The single-process run and every
     Dask task cut the file into the same chunks, so their outputs are the same tables."""
     _, pq = _pa()
@@ -602,10 +700,12 @@ def _group_chunks(src, group, first_row, chunk, columns, method, workers, option
         out = solve_chunk(data, first, method, workers, **options)
         t2 = time.perf_counter()
         table, counts = _output_table(data.ids, data.m, out)
-        norms = out["force_norm"][out["converged"]]
+        values = {"force_norm": out["force_norm"][out["converged"]]}
+        if "capacity" in out:
+            values["capacity"] = out["capacity"]
         del data, out, item
         t3 = time.perf_counter()
-        yield table, counts, norms, {"read": t1 - t0, "solve": t2 - t1, "convert": t3 - t2}
+        yield table, counts, values, {"read": t1 - t0, "solve": t2 - t1, "convert": t3 - t2}
 
 
 def _solve_group(src, group, first_row, chunk, columns, method, threads, options):
@@ -754,7 +854,9 @@ def run_solve(
     t0 = time.perf_counter()
     seconds = {"read": 0.0, "solve": 0.0, "convert": 0.0, "write": 0.0}
     counts: dict = {}
-    norms = []
+    sketches = {"force_norm": QuantileSketch()}
+    if options.get("capacity", False):
+        sketches["capacity"] = QuantileSketch()
     done = 0
     writer = None
     client = cluster = None
@@ -785,7 +887,7 @@ def run_solve(
                 else dask_workers
             )
             results = _dask_results(client, src, plan, chunk, columns, method, options, n)
-        for table, chunk_counts, chunk_norms, dt in results:
+        for table, chunk_counts, values, dt in results:
             for key, value in dt.items():
                 seconds[key] += value
             tw = time.perf_counter()
@@ -799,7 +901,8 @@ def run_solve(
             seconds["write"] += time.perf_counter() - tw
             for st, c in chunk_counts.items():
                 counts[st] = counts.get(st, 0) + c
-            norms.append(chunk_norms)
+            for name, sketch in sketches.items():
+                sketch.add(values[name])
             if progress:
                 el = time.perf_counter() - t0
                 print(
@@ -813,7 +916,7 @@ def run_solve(
             pending.result()
             pending = None
         if writer is None:  # an empty dataset: an empty output with the output schema
-            empty = _empty_output("torsional_friction" in columns)
+            empty = _empty_output("torsional_friction" in columns, "capacity" in sketches)
             writer = _writer(pq, tmp, empty.schema)
             writer.write_table(empty)
         writer.close()
@@ -835,8 +938,7 @@ def run_solve(
             cluster.close()
     stream = sys.stdout if stream is None else stream
     wall = time.perf_counter() - t0
-    allnorms = np.concatenate(norms) if norms else np.zeros(0)
-    q = np.quantile(allnorms, [0.05, 0.5, 0.95]).tolist() if allnorms.size else [float("nan")] * 3
+    q = sketches["force_norm"].quantiles(SUMMARY_QUANTILES)
     summary = {
         "grasps": done,
         "counts": counts,
@@ -848,6 +950,8 @@ def run_solve(
         "seconds": seconds,
         "worker_peak_mb": peaks,
     }
+    if "capacity" in sketches:
+        summary["capacity_quantiles"] = sketches["capacity"].quantiles(SUMMARY_QUANTILES)
     where = "this process" if scheduler is None else f"dask {scheduler}"
     print(
         f"flrs-batch: {done:,} grasps in {wall:.2f} s ({done / max(wall, 1e-9):,.0f} "
@@ -861,6 +965,13 @@ def run_solve(
         f"force norm [N] of converged rows: p5 {q[0]:.4g}, median {q[1]:.4g}, p95 {q[2]:.4g}",
         file=stream,
     )
+    if "capacity" in sketches:
+        c = summary["capacity_quantiles"]
+        print(
+            f"capacity (multiple of the row's wrench held) of every row: p5 {c[0]:.4g}, "
+            f"median {c[1]:.4g}, p95 {c[2]:.4g}",
+            file=stream,
+        )
     if peaks:
         print(
             "peak memory per Dask worker [MB]: " + ", ".join(f"{p:.0f}" for p in peaks), file=stream
@@ -879,6 +990,12 @@ def main(argv=None) -> int:
     ps.add_argument("--workers", type=int, default=None, help="threads (default: all cores)")
     ps.add_argument("--cone-shift", type=float, default=None, help="exact solver's shift [N]")
     ps.add_argument("--quiet", action="store_true", help="no progress line")
+    ps.add_argument(
+        "--capacity",
+        action="store_true",
+        help="also the wrench capacity of every row (a column and its quantiles; "
+        "computed grasp by grasp: far slower than the solve without force ceilings)",
+    )
     ps.add_argument(
         "--scheduler",
         default=None,
@@ -914,7 +1031,9 @@ def main(argv=None) -> int:
             return 0
         if args.chunk < 1:
             raise BatchInputError(f"--chunk must be >= 1, got {args.chunk}")
-        opts = {} if args.cone_shift is None else {"cone_shift": args.cone_shift}
+        opts: dict = {} if args.cone_shift is None else {"cone_shift": args.cone_shift}
+        if args.capacity:
+            opts["capacity"] = True
         run_solve(
             args.input,
             args.output,

@@ -3,6 +3,7 @@ and bad datasets refused with the row named and nothing written."""
 
 from __future__ import annotations
 
+import io
 import pathlib
 import subprocess
 import sys
@@ -14,7 +15,15 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from flrs_core import Grasp, solve, solve_many  # noqa: E402
-from flrs_core.batch_cli import MODEL_COLUMNS, main, read_chunk, table_from_arrays  # noqa: E402
+from flrs_core.batch_cli import (  # noqa: E402
+    MODEL_COLUMNS,
+    SKETCH_BITS,
+    QuantileSketch,
+    main,
+    read_chunk,
+    run_solve,
+    table_from_arrays,
+)
 from flrs_core.datasets import synthetic_grasps, write_synthetic_parquet  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -156,6 +165,8 @@ def test_dask_local_cluster_gives_the_single_process_output(tmp_path, capsys):
     )
     text = capsys.readouterr().out
     assert "dask local" in text and "peak memory per Dask worker" in text
+    norm_lines = [line for line in text.splitlines() if line.startswith("force norm")]
+    assert len(norm_lines) == 2 and norm_lines[0] == norm_lines[1]  # the same quantiles
     a, b = pq.read_table(one), pq.read_table(dask)
     assert a.num_rows == 900 and a.equals(b)
     assert (
@@ -391,9 +402,9 @@ def test_blocks_within_a_chunk_change_no_bit(tmp_path, monkeypatch, mixed):
     calls = []
     real = bc.solve_chunk.__globals__["_result_columns"]
 
-    def counting(r, soft):
+    def counting(r, soft, capacity=False):
         calls.append(r.forces.shape[0])
-        return real(r, soft)
+        return real(r, soft, capacity)
 
     monkeypatch.setattr(bc, "SOLVE_BLOCK", 10)
     monkeypatch.setattr(bc, "_result_columns", counting)
@@ -432,3 +443,74 @@ def test_local_cluster_workers_get_no_malloc_trim_and_no_profiler():
         client.close()
         cluster.close()
     assert settings == (before, "1", False, "500ms")
+
+
+def test_quantile_sketch_is_within_its_resolution_of_numpy_and_bounded():
+    rng = np.random.default_rng(11)
+    values = np.exp(rng.normal(0.0, 2.0, 20_000))
+    values[:5] = 0.0
+    sketch = QuantileSketch()
+    for part in np.array_split(values, 9):
+        sketch.add(part)
+    qs = (0.0, 0.05, 0.5, 0.95, 1.0)
+    got, want = np.array(sketch.quantiles(qs)), np.quantile(values, qs)
+    assert sketch.count == values.size
+    np.testing.assert_allclose(got, want, rtol=2.0**-SKETCH_BITS, atol=0.0)
+    # chunks in another order: the same buckets, the same quantiles
+    other = QuantileSketch()
+    for part in np.array_split(rng.permutation(values), 4):
+        other.add(part)
+    np.testing.assert_array_equal(other.keys, sketch.keys)
+    np.testing.assert_array_equal(other.counts, sketch.counts)
+    assert other.quantiles(qs) == sketch.quantiles(qs)
+    # memory: a million values in one power of two use at most 2**SKETCH_BITS buckets
+    one = QuantileSketch()
+    for _ in range(10):
+        one.add(1.0 + rng.random(100_000))
+    assert one.count == 1_000_000 and len(one.keys) <= 2**SKETCH_BITS
+    # NaN left out, inf kept, negative refused, nothing counted: NaN
+    s = QuantileSketch()
+    s.add([1.0, np.inf, np.inf, np.nan])
+    assert s.count == 3 and s.quantiles((0.5, 1.0)) == [np.inf, np.inf]
+    assert abs(s.quantiles((0.0,))[0] - 1.0) <= 2.0**-SKETCH_BITS
+    s.add([-np.inf])  # (a capacity: no multiple of the wrench can be held)
+    assert s.count == 4 and s.quantiles((0.0, 1.0)) == [-np.inf, np.inf]
+    with pytest.raises(ValueError, match=">= 0"):
+        s.add([-1.0])
+    assert np.isnan(QuantileSketch().quantiles((0.5,))).all()
+
+
+def test_summary_quantiles_match_the_output_file(tmp_path):
+    src, dst = tmp_path / "g.parquet", tmp_path / "r.parquet"
+    write_synthetic_parquet(src, 600, 4, seed=8)
+    summary = run_solve(src, dst, chunk=97, progress=False, stream=io.StringIO())
+    out = pq.read_table(dst)
+    norms = out.column("force_norm").to_numpy()[out.column("converged").to_numpy()]
+    want = np.quantile(norms, [0.05, 0.5, 0.95])
+    np.testing.assert_allclose(summary["norm_quantiles"], want, rtol=2.0**-SKETCH_BITS)
+    assert "capacity" not in out.column_names and "capacity_quantiles" not in summary
+
+
+def test_capacity_column_equals_solve_many_and_is_summarized(tmp_path, capsys):
+    k, m = 60, 4
+    ceilings = np.random.default_rng(9).uniform(5.0, 40.0, (k, m))  # every contact: finite
+    d, model, table = _model_table(k, m, seed=9, max_normal_force=ceilings)
+    model.pop("torsional_friction")
+    table = table.drop(["torsional_friction"])
+    code, dst = _solve(tmp_path, table, "--capacity", "--chunk", "25")
+    assert code == 0
+    text = capsys.readouterr().out
+    out = pq.read_table(dst)
+    ref = solve_many(d.positions, d.normals, d.friction, d.wrenches, capacity=True, **model)
+    np.testing.assert_array_equal(out.column("capacity").to_numpy(), ref.capacity)
+    # ceilings on every contact: finite capacities, or -inf where a minimum grip cannot
+    # be balanced (the sketch counts those too)
+    assert not np.isnan(ref.capacity).any() and (ref.capacity == -np.inf).any()
+    assert not (ref.capacity == np.inf).any()
+    median = np.quantile(ref.capacity, 0.5)
+    assert np.isfinite(median)
+    line = next(x for x in text.splitlines() if x.startswith("capacity"))
+    assert (
+        f"median {median:.4g}" in line
+        or abs(float(line.split("median ")[1].split(",")[0]) - median) <= 2.0**-SKETCH_BITS * median
+    )
