@@ -792,9 +792,15 @@ def _client(scheduler, n_workers):
             "--scheduler needs dask.distributed; pip install 'flrs[dataset]'"
         ) from None
     if scheduler == "local":
+        # The scheduler's HTTP server (health and metrics routes) starts even without a
+        # dashboard, on port 8787 unless told: on any free loopback port instead, so a
+        # second cluster on the machine (another run, a notebook's) is no conflict.
         with dask.config.set(LOCAL_CLUSTER_CONFIG):
             cluster = LocalCluster(
-                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=n_workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address="127.0.0.1:0",
             )
             return Client(cluster), cluster
     return Client(scheduler), None

@@ -429,19 +429,31 @@ def _worker_settings():
 def test_local_cluster_workers_get_no_malloc_trim_and_no_profiler():
     """The LocalCluster flrs-batch starts: the Nanny adds no MALLOC_TRIM_THRESHOLD_ to the
     workers' environment (it cost 6-17 % CPU per chunk), keeps one BLAS thread, and the
-    workers' profiler is off (design.md, flrs-batch on Dask)."""
+    workers' profiler is off (design.md, flrs-batch on Dask); it starts while port 8787,
+    Dask's default for the scheduler's HTTP server, is taken."""
     pytest.importorskip("dask.distributed")
     import os
+    import socket
 
     from flrs_core.batch_cli import _client
 
     before = os.environ.get("MALLOC_TRIM_THRESHOLD_")
-    client, cluster = _client("local", 1)
+    # Dask's default HTTP port taken (by another cluster on the machine): no conflict
+    held = socket.socket()
     try:
-        (settings,) = client.run(_worker_settings).values()
+        held.bind(("127.0.0.1", 8787))
+        held.listen()
+    except OSError:
+        pass  # (taken already)
+    try:
+        client, cluster = _client("local", 1)
+        try:
+            (settings,) = client.run(_worker_settings).values()
+        finally:
+            client.close()
+            cluster.close()
     finally:
-        client.close()
-        cluster.close()
+        held.close()
     assert settings == (before, "1", False, "500ms")
 
 
