@@ -62,7 +62,14 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._frame_kernel import EPS, dual_to_frame, frame_wrench, minus_cross
+from ._frame_kernel import (
+    EPS,
+    add_contact_wrench,
+    dual_to_frame,
+    frame_wrench,
+    minus_cross,
+    sub_contact_wrench,
+)
 from ._model_layout import (
     CODE_BAD_INPUT,
     CODE_CONVERGED,
@@ -155,19 +162,8 @@ ROUNDING_FLOOR = 4.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _norm6(S, r):
-    return math.sqrt(
-        S[r, 0] * S[r, 0]
-        + S[r, 1] * S[r, 1]
-        + S[r, 2] * S[r, 2]
-        + S[r, 3] * S[r, 3]
-        + S[r, 4] * S[r, 4]
-        + S[r, 5] * S[r, 5]
-    )
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _dot6(S, r, q):
+    """``S[r] . S[q]``, the dot product of two rows (6,) of the scratch."""
     return (
         S[r, 0] * S[q, 0]
         + S[r, 1] * S[q, 1]
@@ -176,6 +172,68 @@ def _dot6(S, r, q):
         + S[r, 4] * S[q, 4]
         + S[r, 5] * S[q, 5]
     )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _norm6(S, r):
+    """``||S[r]||``, the Euclidean norm of a row (6,) of the scratch."""
+    return math.sqrt(_dot6(S, r, r))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _row6(S, r):
+    """Row ``r`` of the scratch ``S`` as six numbers (a wrench or multiplier, (6,))."""
+    return S[r, 0], S[r, 1], S[r, 2], S[r, 3], S[r, 4], S[r, 5]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _position(model, o):
+    """The position ``p_i`` (3,) [L, grasp frame] of the contact whose geometry row
+    starts at ``o``."""
+    return model[o], model[o + 1], model[o + 2]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _normal(model, o):
+    """The unit inward normal ``n_i`` (3,) of the contact whose geometry row starts at
+    ``o``."""
+    return model[o + 3], model[o + 4], model[o + 5]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _transpose_map(l0, l1, l2, l3, l4, l5, px, py, pz):
+    """``y = W_i^T l = l_f + l_m x p_i`` (3,) of a multiplier ``l`` (6,), ``p_i`` (3,)."""
+    return l0 + l4 * pz - l5 * py, l1 + l5 * px - l3 * pz, l2 + l3 * py - l4 * px
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _outer3(a, x, y, z):
+    """The lower triangle ``(00, 10, 11, 20, 21, 22)`` of ``a x x^T`` (3 x 3), ``x`` (3,)."""
+    return a * x * x, a * y * x, a * y * y, a * z * x, a * z * y, a * z * z
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_outer3(j00, j10, j11, j20, j21, j22, a, x, y, z):
+    """``J + a x x^T`` on lower triangles (6 numbers, as :func:`_outer3`)."""
+    t00, t10, t11, t20, t21, t22 = _outer3(a, x, y, z)
+    return j00 + t00, j10 + t10, j11 + t11, j20 + t20, j21 + t21, j22 + t22
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_lower3(h00, h10, h11, h20, h21, h22, j00, j10, j11, j20, j21, j22):
+    """``H + J`` on lower triangles of 3 x 3 matrices (6 numbers each, as :func:`_outer3`)."""
+    return h00 + j00, h10 + j10, h11 + j11, h20 + j20, h21 + j21, h22 + j22
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _normal_split(nx, ny, nz, zx, zy, zz):
+    """``(s, vx, vy, vz, r)``: the normal component ``s = n.z`` of ``z`` (3,) along the
+    unit ``n`` (3,), its tangential part ``v = z - s n`` (3,) and ``r = ||v||``."""
+    s = nx * zx + ny * zy + nz * zz
+    vx = zx - s * nx
+    vy = zy - s * ny
+    vz = zz - s * nz
+    return s, vx, vy, vz, math.sqrt(vx * vx + vy * vy + vz * vz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -194,11 +252,7 @@ def cone_projection(mu, nx, ny, nz, zx, zy, zz):
     Returns ``(hx, hy, hz, case, s, r, vx, vy, vz)``, case 0 inside, 1 polar,
     2 boundary, ``v`` the tangential part of ``z`` (object frame).
     """
-    s = nx * zx + ny * zy + nz * zz
-    vx = zx - s * nx
-    vy = zy - s * ny
-    vz = zz - s * nz
-    r = math.sqrt(vx * vx + vy * vy + vz * vz)
+    s, vx, vy, vz, r = _normal_split(nx, ny, nz, zx, zy, zz)
     if r <= mu * s:
         return zx, zy, zz, 0, s, r, vx, vy, vz
     if mu * r <= -s:
@@ -244,11 +298,7 @@ def _model_projection(mu, kap, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac)
     projected force (object frame) and scaled torsion, the force block of J (lower
     triangle), its torsion column and torsion entry (zeros unless ``jac``).
     """
-    zn = nx * zx + ny * zy + nz * zz
-    vx = zx - zn * nx
-    vy = zy - zn * ny
-    vz = zz - zn * nz
-    r = math.sqrt(vx * vx + vy * vy + vz * vz)
+    zn, vx, vy, vz, r = _normal_split(nx, ny, nz, zx, zy, zz)
     q = abs(zs) + c
     if soft:
         # phi'(t) = t - z_n - mu max(0, r - mu (t - c)) - max(0, q - t), nondecreasing:
@@ -312,12 +362,7 @@ def _model_projection(mu, kap, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac)
         px = ny * ez - nz * ey
         py = nz * ex - nx * ez
         pz = nx * ey - ny * ex
-        j00 = rho * px * px
-        j10 = rho * py * px
-        j11 = rho * py * py
-        j20 = rho * pz * px
-        j21 = rho * pz * py
-        j22 = rho * pz * pz
+        j00, j10, j11, j20, j21, j22 = _outer3(rho, px, py, pz)
     else:  # I - n n^T
         j00 = 1.0 - nx * nx
         j10 = -ny * nx
@@ -325,12 +370,7 @@ def _model_projection(mu, kap, c, lo, hi, soft, nx, ny, nz, zx, zy, zz, zs, jac)
         j20 = -nz * nx
         j21 = -nz * ny
         j22 = 1.0 - nz * nz
-    j00 += a * gx * gx
-    j10 += a * gy * gx
-    j11 += a * gy * gy
-    j20 += a * gz * gx
-    j21 += a * gz * gy
-    j22 += a * gz * gz
+    j00, j10, j11, j20, j21, j22 = _add_outer3(j00, j10, j11, j20, j21, j22, a, gx, gy, gz)
     if soft:
         if di:
             sg = a if zs > 0.0 else -a
@@ -421,12 +461,7 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
     m = int(model[O_M])
     ow = O_GEO + GEO_COLUMNS * m
     ok = ow + m
-    l0 = S[rl, 0]
-    l1 = S[rl, 1]
-    l2 = S[rl, 2]
-    l3 = S[rl, 3]
-    l4 = S[rl, 4]
-    l5 = S[rl, 5]
+    l0, l1, l2, l3, l4, l5 = _row6(S, rl)
     # e accumulates W F, gs the sum term of g: both independent of Q, so that a stored
     # evaluation serves another wrench (see _solve_one)
     e0 = e1 = e2 = e3 = e4 = e5 = 0.0
@@ -444,13 +479,8 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
             F[i, 1] = 0.0
             F[i, 2] = 0.0
             continue
-        px = model[o]
-        py = model[o + 1]
-        pz = model[o + 2]
-        # y = W_i^T l = l_f + l_m x p
-        yx = l0 + l4 * pz - l5 * py
-        yy = l1 + l5 * px - l3 * pz
-        yz = l2 + l3 * py - l4 * px
+        px, py, pz = _position(model, o)
+        yx, yy, yz = _transpose_map(l0, l1, l2, l3, l4, l5, px, py, pz)
         w = model[ow + i]
         case = 0
         nx = ny = nz = mu = s = r = vx = vy = vz = ri = kap = 0.0
@@ -467,9 +497,7 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
                     model[o + G_HI] * bs, w * yx, w * yy, w * yz, hess
                 )
             else:
-                nx = model[o + 3]
-                ny = model[o + 4]
-                nz = model[o + 5]
+                nx, ny, nz = _normal(model, o)
                 kg = model[o + G_GAMMA]
                 soft = kg > 0.0
                 ys = kg * (nx * l3 + ny * l4 + nz * l5) if soft else 0.0
@@ -512,19 +540,13 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
         else:
             # cone_projection(mu, n, w y - c n) + c n, written out so that the boundary
             # case costs one division (1/r; kappa = 1/(1 + mu^2) is precomputed)
-            nx = model[o + 3]
-            ny = model[o + 4]
-            nz = model[o + 5]
+            nx, ny, nz = _normal(model, o)
             mu = model[o + 6]
             c = shift * model[o + 8]
             zx = w * yx - c * nx
             zy = w * yy - c * ny
             zz = w * yz - c * nz
-            s = nx * zx + ny * zy + nz * zz
-            vx = zx - s * nx
-            vy = zy - s * ny
-            vz = zz - s * nz
-            r = math.sqrt(vx * vx + vy * vy + vz * vz)
+            s, vx, vy, vz, r = _normal_split(nx, ny, nz, zx, zy, zz)
             if r <= mu * s:
                 fx = c * nx + zx
                 fy = c * ny + zy
@@ -549,12 +571,7 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
         f2 = fx * fx + fy * fy + fz * fz
         ff += f2
         gs += 0.5 * f2 / w - (yx * fx + yy * fy + yz * fz)
-        e0 += fx
-        e1 += fy
-        e2 += fz
-        e3 += py * fz - pz * fy
-        e4 += pz * fx - px * fz
-        e5 += px * fy - py * fx
+        e0, e1, e2, e3, e4, e5 = add_contact_wrench(e0, e1, e2, e3, e4, e5, px, py, pz, fx, fy, fz)
         if not hess:
             continue
         if case == 0:
@@ -588,18 +605,14 @@ def _evaluate(model, shift, S, rq, rl, F, T, rg, rh, hess):
                 ex = ny * tz - nz * ty
                 ey = nz * tx - nx * tz
                 ez = nx * ty - ny * tx
-                j00 = al * ux * ux + be * ex * ex
-                j10 = al * uy * ux + be * ey * ex
-                j11 = al * uy * uy + be * ey * ey
-                j20 = al * uz * ux + be * ez * ex
-                j21 = al * uz * uy + be * ez * ey
-                j22 = al * uz * uz + be * ez * ez
-            h00 += j00
-            h10 += j10
-            h11 += j11
-            h20 += j20
-            h21 += j21
-            h22 += j22
+                # J = al u u^T + be e e^T
+                j00, j10, j11, j20, j21, j22 = _outer3(al, ux, uy, uz)
+                j00, j10, j11, j20, j21, j22 = _add_outer3(
+                    j00, j10, j11, j20, j21, j22, be, ex, ey, ez
+                )
+            h00, h10, h11, h20, h21, h22 = _add_lower3(
+                h00, h10, h11, h20, h21, h22, j00, j10, j11, j20, j21, j22
+            )
             # B = P J, rows of P: (0, -pz, py), (pz, 0, -px), (-py, px, 0)
             q00 = -pz * j10 + py * j20
             q01 = -pz * j11 + py * j21
@@ -756,12 +769,7 @@ def _certificate_quality(model, shift, bs, S, rq, rd):
 
     See :func:`certificate_quality`."""
     m = int(model[O_M])
-    d0 = S[rd, 0]
-    d1 = S[rd, 1]
-    d2 = S[rd, 2]
-    d3 = S[rd, 3]
-    d4 = S[rd, 4]
-    d5 = S[rd, 5]
+    d0, d1, d2, d3, d4, d5 = _row6(S, rd)
     gamma = _dot6(S, rq, rd)
     v2 = 0.0
     for i in range(m):
@@ -769,12 +777,8 @@ def _certificate_quality(model, shift, bs, S, rq, rd):
         kind = model[o + 7]
         if kind == CONTACT_OFF:
             continue
-        px = model[o]
-        py = model[o + 1]
-        pz = model[o + 2]
-        yx = d0 + d4 * pz - d5 * py
-        yy = d1 + d5 * px - d3 * pz
-        yz = d2 + d3 * py - d4 * px
+        px, py, pz = _position(model, o)
+        yx, yy, yz = _transpose_map(d0, d1, d2, d3, d4, d5, px, py, pz)
         if model[o + G_EXT] != 0.0:
             gamma -= _model_support(model, o, shift * model[o + 8], bs, d3, d4, d5, yx, yy, yz)
             v2 += _model_support_violation(model, o, d3, d4, d5, yx, yy, yz)
@@ -796,9 +800,7 @@ def _recession_split(model, o, d3, d4, d5, yx, yy, yz):
     its set: ``(h, h_s) = Pi_R(y, y_s)`` (R = ``{|s|, ||f_t|| / mu <= f_n}``, or the cone
     without torsion; ``{0}`` with a ceiling, then ``h = 0``).  Returns ``(y_s, hx, hy,
     hz, h_s)``."""
-    nx = model[o + 3]
-    ny = model[o + 4]
-    nz = model[o + 5]
+    nx, ny, nz = _normal(model, o)
     kg = model[o + G_GAMMA]
     soft = kg > 0.0
     ys = kg * (nx * d3 + ny * d4 + nz * d5) if soft else 0.0
@@ -826,18 +828,12 @@ def _model_support(model, o, c, bs, d3, d4, d5, yx, yy, yz):
     if model[o + 7] == CONTACT_FREE:
         return model[o + G_HI] * bs * math.sqrt(yx * yx + yy * yy + yz * yz)
     ys, hx, hy, hz, hs = _recession_split(model, o, d3, d4, d5, yx, yy, yz)
-    nx = model[o + 3]
-    ny = model[o + 4]
-    nz = model[o + 5]
+    nx, ny, nz = _normal(model, o)
     mu = model[o + 6]
     qx = yx - hx
     qy = yy - hy
     qz = yz - hz
-    qn = nx * qx + ny * qy + nz * qz
-    tx = qx - qn * nx
-    ty = qy - qn * ny
-    tz = qz - qn * nz
-    qt = math.sqrt(tx * tx + ty * ty + tz * tz)
+    qn, _, _, _, qt = _normal_split(nx, ny, nz, qx, qy, qz)
     k = mu * qt + abs(ys - hs)
     kappa = qn + k
     lop = max(model[o + G_LO] * bs, c)
@@ -933,28 +929,16 @@ def _final_check(model, S, F, T, margins, qbound):
     """
     m = int(model[O_M])
     obd = O_GEO + (GEO_COLUMNS + 2) * m
-    e0 = S[R_Q, 0]
-    e1 = S[R_Q, 1]
-    e2 = S[R_Q, 2]
-    e3 = S[R_Q, 3]
-    e4 = S[R_Q, 4]
-    e5 = S[R_Q, 5]
+    e0, e1, e2, e3, e4, e5 = _row6(S, R_Q)
     ff = 0.0
     worst = math.inf  # smallest margin
     for i in range(m):
         o = O_GEO + GEO_COLUMNS * i
-        px = model[o]
-        py = model[o + 1]
-        pz = model[o + 2]
+        px, py, pz = _position(model, o)
         fx = F[i, 0]
         fy = F[i, 1]
         fz = F[i, 2]
-        e0 -= fx
-        e1 -= fy
-        e2 -= fz
-        e3 -= py * fz - pz * fy
-        e4 -= pz * fx - px * fz
-        e5 -= px * fy - py * fx
+        e0, e1, e2, e3, e4, e5 = sub_contact_wrench(e0, e1, e2, e3, e4, e5, px, py, pz, fx, fy, fz)
         ff += fx * fx + fy * fy + fz * fz
         ext = model[o + G_EXT] != 0.0 and model[o + 7] != CONTACT_OFF
         kg = 0.0
@@ -974,14 +958,9 @@ def _final_check(model, S, F, T, margins, qbound):
                 if worst == worst and not mg >= worst:
                     worst = mg
             continue
-        nx = model[o + 3]
-        ny = model[o + 4]
-        nz = model[o + 5]
-        fn = fx * nx + fy * ny + fz * nz
-        tx = fx - fn * nx
-        ty = fy - fn * ny
-        tz = fz - fn * nz
-        mg = model[o + 6] * fn - math.sqrt(tx * tx + ty * ty + tz * tz)
+        nx, ny, nz = _normal(model, o)
+        fn, _, _, _, ft = _normal_split(nx, ny, nz, fx, fy, fz)
+        mg = model[o + 6] * fn - ft
         if ext:  # the bounds and the torsion limit, each a slack in N
             bs = S[R_BS, 0]
             if model[o + G_LO] > 0.0:

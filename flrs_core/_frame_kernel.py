@@ -3,7 +3,8 @@ frame is (:func:`frame_tables`), and wrenches, multipliers and certificates carr
 between it and the object frame (:func:`frame_wrench`, :func:`to_frame`,
 :func:`dual_from_frame`, :func:`dual_to_frame`), with error-free products where the
 moment about a far centre cancels (:func:`minus_cross`; ``docs/design.md``, "The
-grasp's frame").
+grasp's frame"), and a contact force's wrench added to or taken from a sum
+(:func:`add_contact_wrench`, :func:`sub_contact_wrench`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from . import _numba_cache  # noqa: F401  (its cache locator, before the first @
 __all__ = [
     "EPS",
     "minus_cross",
+    "add_contact_wrench",
+    "sub_contact_wrench",
     "frame_wrench",
     "to_frame",
     "dual_from_frame",
@@ -96,6 +99,34 @@ def minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2):
     products (Dekker, Knuth) where much does.  Exact (``a`` itself) when ``c = 0``."""
     r0, r1, r2, _ = _minus_cross(cx, cy, cz, a0, a1, a2, b0, b1, b2)
     return r0, r1, r2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def add_contact_wrench(e0, e1, e2, e3, e4, e5, px, py, pz, fx, fy, fz):
+    """``e + W_i f = (e_f + f, e_m + p x f)`` (6 numbers): the wrench ``e`` plus that of
+    the force ``f`` (3,) at ``p`` (3,) (eq. 2.13; plain arithmetic)."""
+    return (
+        e0 + fx,
+        e1 + fy,
+        e2 + fz,
+        e3 + (py * fz - pz * fy),
+        e4 + (pz * fx - px * fz),
+        e5 + (px * fy - py * fx),
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def sub_contact_wrench(e0, e1, e2, e3, e4, e5, px, py, pz, fx, fy, fz):
+    """``e - W_i f = (e_f - f, e_m - p x f)`` (6 numbers): :func:`add_contact_wrench`
+    with the force taken away."""
+    return (
+        e0 - fx,
+        e1 - fy,
+        e2 - fz,
+        e3 - (py * fz - pz * fy),
+        e4 - (pz * fx - px * fz),
+        e5 - (px * fy - py * fx),
+    )
 
 
 @njit(cache=True, error_model="numpy", inline="always")
