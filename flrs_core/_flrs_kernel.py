@@ -57,7 +57,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._frame_kernel import frame_tables, frame_wrench
+from ._frame_kernel import add_contact_wrench, frame_tables, frame_wrench, sub_contact_wrench
 from ._grasp_kernel import _full_rank_by_gram, _inverse_where_proved, _weighted_gram, grasp_tables
 from ._model_layout import CONTACT_CONE, CONTACT_OFF, GEO_COLUMNS
 from .constants import (
@@ -273,18 +273,10 @@ def _flrs_core(
     r4 = Q[4]
     r5 = Q[5]
     for i in range(m):
-        fx = F[i, 0]
-        fy = F[i, 1]
-        fz = F[i, 2]
-        px = geo[i, GEO_POS]
-        py = geo[i, GEO_POS + 1]
-        pz = geo[i, GEO_POS + 2]
-        r0 -= fx
-        r1 -= fy
-        r2 -= fz
-        r3 -= py * fz - pz * fy
-        r4 -= pz * fx - px * fz
-        r5 -= px * fy - py * fx
+        px, py, pz = _position(geo, i)
+        r0, r1, r2, r3, r4, r5 = sub_contact_wrench(
+            r0, r1, r2, r3, r4, r5, px, py, pz, F[i, 0], F[i, 1], F[i, 2]
+        )
     for i in range(m):
         for r in range(3):
             b = GEO_START + 6 * r
@@ -700,6 +692,12 @@ def _outside_fraction(Q, rng):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _position(geo, i):
+    """The position ``p_i`` (3,) [m, object frame] of contact ``i`` of ``geo``."""
+    return geo[i, GEO_POS], geo[i, GEO_POS + 1], geo[i, GEO_POS + 2]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _residual(Q, geo, F):
     """||W F - Q|| with W F = (sum f_i, sum p_i x f_i)   (result.wrench_residual)."""
     m = geo.shape[0]
@@ -710,18 +708,10 @@ def _residual(Q, geo, F):
     r4 = -Q[4]
     r5 = -Q[5]
     for i in range(m):
-        px = geo[i, GEO_POS]
-        py = geo[i, GEO_POS + 1]
-        pz = geo[i, GEO_POS + 2]
-        fx = F[i, 0]
-        fy = F[i, 1]
-        fz = F[i, 2]
-        r0 += fx
-        r1 += fy
-        r2 += fz
-        r3 += py * fz - pz * fy
-        r4 += pz * fx - px * fz
-        r5 += px * fy - py * fx
+        px, py, pz = _position(geo, i)
+        r0, r1, r2, r3, r4, r5 = add_contact_wrench(
+            r0, r1, r2, r3, r4, r5, px, py, pz, F[i, 0], F[i, 1], F[i, 2]
+        )
     return _norm6(r0, r1, r2, r3, r4, r5)
 
 
@@ -765,6 +755,20 @@ def _norm_forces(F):
     return a * math.sqrt(acc)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def flrs_scratch(m):
+    """The scratch arrays of :func:`_flrs_core` for ``m`` contacts: ``(err (m, 3), dF
+    (m, 3), erd (m, m), w (m, m), strength (7,), Q (6,))``."""
+    return (
+        np.empty((m, 3)),
+        np.empty((m, 3)),
+        np.empty((m, m)),
+        np.empty((m, m)),
+        np.empty(7),
+        np.empty(6),
+    )
+
+
 @njit(cache=True, error_model="numpy")
 def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
     """One wrench: returns (forces (m, 3), margins (m,), info (INFO_SIZE,)).
@@ -774,11 +778,7 @@ def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
     """
     m = geo.shape[0]
     F = np.empty((m, 3))
-    err = np.empty((m, 3))
-    dF = np.empty((m, 3))
-    erd = np.empty((m, m))
-    w = np.empty((m, m))
-    strength = np.empty(7)
+    err, dF, erd, w, strength, Qn = flrs_scratch(m)
     margin = np.empty(m)
     info = np.empty(INFO_SIZE)
     _flrs_core(
@@ -799,7 +799,7 @@ def flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS):
         hE,
         hW,
         hS,
-        np.empty(6),
+        Qn,
     )
     return F, margin, info
 
@@ -816,12 +816,7 @@ def flrs_batch(Qs, geo, rng, fpar, ipar, hF, hE, hW, hS):
     Fs = np.empty((k, m, 3))
     margins = np.empty((k, m))
     infos = np.empty((k, INFO_SIZE))
-    err = np.empty((m, 3))
-    dF = np.empty((m, 3))
-    erd = np.empty((m, m))
-    w = np.empty((m, m))
-    strength = np.empty(7)
-    Qn = np.empty(6)
+    err, dF, erd, w, strength, Qn = flrs_scratch(m)
     for b in range(k):
         _flrs_core(
             Qs[b],
