@@ -22,40 +22,9 @@ import math
 import numpy as np
 from numba import njit
 
+from . import _model_layout as layout
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._frame_kernel import EPS, frame_tables
-from ._model_layout import (
-    CONTACT_CONE,
-    CONTACT_FREE,
-    CONTACT_OFF,
-    G_EXT,
-    G_GAMMA,
-    G_HI,
-    G_LO,
-    GEO_COLUMNS,
-    O_B0,
-    O_CERT_TOL,
-    O_CONE_ATOL,
-    O_CX,
-    O_CY,
-    O_CZ,
-    O_EXT,
-    O_GEO,
-    O_HS,
-    O_L,
-    O_LINV,
-    O_LOMAX,
-    O_LONORM,
-    O_M,
-    O_M0,
-    O_NCONE,
-    O_PNULL,
-    O_QLIMIT,
-    O_RANKDEF,
-    O_WRENCH_RTOL,
-    WORK_ROWS,
-    _page_layout,
-)
 from .constants import CERTIFICATE_TOL, CONE_ATOL, MAGNITUDE_LIMIT, RANK_RTOL, WRENCH_RTOL
 
 __all__ = [
@@ -92,32 +61,32 @@ def inverse_weights(s, weights, kind):
     smax = 0.0
     wmin = math.inf
     for i in range(m):
-        if kind[i] != CONTACT_OFF:
+        if kind[i] != layout.CONTACT_OFF:
             smax = max(smax, s[i])
             wmin = min(wmin, weights[i])
     if smax == 0.0:
         return winv
     rmax = 0.0
     for i in range(m):
-        if kind[i] != CONTACT_OFF:
+        if kind[i] != layout.CONTACT_OFF:
             winv[i] = (s[i] / smax) ** 2 / (weights[i] / wmin)
             rmax = max(rmax, winv[i])
     if rmax >= TINY:
         for i in range(m):
-            if kind[i] != CONTACT_OFF:
+            if kind[i] != layout.CONTACT_OFF:
                 winv[i] = max(winv[i] / rmax, TINY)
         return winv
     # Every ratio underflowed (engagements ~1e-200 with weights spanning 1e300): the
     # same ratios from their logarithms, the largest again scaled to 1.
     lmax = -math.inf
     for i in range(m):
-        if kind[i] != CONTACT_OFF:
+        if kind[i] != layout.CONTACT_OFF:
             winv[i] = 2.0 * (math.log(s[i]) - math.log(smax)) - (
                 math.log(weights[i]) - math.log(wmin)
             )
             lmax = max(lmax, winv[i])
     for i in range(m):
-        if kind[i] != CONTACT_OFF:
+        if kind[i] != layout.CONTACT_OFF:
             winv[i] = max(math.exp(winv[i] - lmax), TINY)
     return winv
 
@@ -238,7 +207,7 @@ def _weighted_gram(geo, w):
     H = np.zeros((6, 6))
     sw = spx = spy = spz = spp = 0.0
     for i in range(geo.shape[0]):
-        if geo[i, 7] == CONTACT_OFF:
+        if geo[i, 7] == layout.CONTACT_OFF:
             continue
         wi = w[i]
         px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
@@ -250,7 +219,7 @@ def _weighted_gram(geo, w):
         for a in range(3):
             for b in range(3):
                 H[3 + a, 3 + b] -= wi * geo[i, a] * geo[i, b]
-        kg = geo[i, G_GAMMA]
+        kg = geo[i, layout.G_GAMMA]
         if kg > 0.0:
             for a in range(3):
                 for b in range(3):
@@ -463,7 +432,7 @@ def model_tables(
     """
     m = P.shape[0]
     center, length, Pn, _ = frame_tables(P, s, size)
-    geo = np.empty((m, GEO_COLUMNS))
+    geo = np.empty((m, layout.GEO_COLUMNS))
     kind = np.empty(m)
     n = 0
     for i in range(m):
@@ -472,17 +441,19 @@ def model_tables(
             geo[i, 3 + k] = N[i, k]
         geo[i, 6] = mu[i]
         kind[i] = (
-            CONTACT_OFF if s[i] == 0.0 else (CONTACT_FREE if bidirectional[i] else CONTACT_CONE)
+            layout.CONTACT_OFF
+            if s[i] == 0.0
+            else (layout.CONTACT_FREE if bidirectional[i] else layout.CONTACT_CONE)
         )
         geo[i, 7] = kind[i]
         geo[i, 8] = s[i]
-        n += kind[i] != CONTACT_OFF
+        n += kind[i] != layout.CONTACT_OFF
         free = bidirectional[i]
-        geo[i, G_LO] = 0.0 if free else lo[i]
-        geo[i, G_HI] = hi[i]
-        geo[i, G_GAMMA] = 0.0 if free else gamma[i] / length
+        geo[i, layout.G_LO] = 0.0 if free else lo[i]
+        geo[i, layout.G_HI] = hi[i]
+        geo[i, layout.G_GAMMA] = 0.0 if free else gamma[i] / length
         ext = hi[i] < math.inf or (not free and (lo[i] > 0.0 or gamma[i] > 0.0))
-        geo[i, G_EXT] = 1.0 if ext else 0.0
+        geo[i, layout.G_EXT] = 1.0 if ext else 0.0
     winv = inverse_weights(s, np.ones(m), kind)
     rank = 0
     U = np.eye(6)
@@ -491,13 +462,13 @@ def model_tables(
     elif n > 0:
         n_soft = 0
         for i in range(m):
-            n_soft += kind[i] != CONTACT_OFF and geo[i, G_GAMMA] > 0.0
+            n_soft += kind[i] != layout.CONTACT_OFF and geo[i, layout.G_GAMMA] > 0.0
         # W_e = [I3 ...; [p_i]x ...], eq. (2.13), then the torsion columns (0, gamma'' n_i)
         We = np.zeros((6, 3 * n + n_soft))
         j = 0
         js = 3 * n
         for i in range(m):
-            if kind[i] == CONTACT_OFF:
+            if kind[i] == layout.CONTACT_OFF:
                 continue
             px, py, pz = Pn[i, 0], Pn[i, 1], Pn[i, 2]
             c = 3 * j
@@ -506,9 +477,9 @@ def model_tables(
             We[4, c], We[4, c + 2] = pz, -px
             We[5, c], We[5, c + 1] = -py, px
             j += 1
-            if geo[i, G_GAMMA] > 0.0:
+            if geo[i, layout.G_GAMMA] > 0.0:
                 for k in range(3):
-                    We[3 + k, js] = geo[i, G_GAMMA] * N[i, k]
+                    We[3 + k, js] = geo[i, layout.G_GAMMA] * N[i, k]
                 js += 1
         # U (6, 6) is all that is needed: the thin SVD skips the 3n x 3n right factor,
         # except for one contact (3n = 3 < 6), where the full one gives U's complement
@@ -587,7 +558,7 @@ def exact_tables(
         for k in range(rank):
             basis[a, k] = U[a, k]
     m = P.shape[0]
-    head, f, g, d, c, t, length = _page_layout(m, n_slots)
+    head, f, g, d, c, t, length = layout._page_layout(m, n_slots)
     pm = np.empty(length)
     pm[:head] = model[:head]
     pm[head] = 0.0
@@ -643,7 +614,7 @@ def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
         MAGNITUDE_LIMIT,
         size,
     )
-    head, _, _, _, _, t, length = _page_layout(m, n_slots)
+    head, _, _, _, _, t, length = layout._page_layout(m, n_slots)
     pm = np.empty(length)
     pm[:head] = model[:head]
     pm[head] = 0.0
@@ -666,14 +637,14 @@ def _pack_model(
     lomax = 0.0
     lo2 = 0.0
     for i in range(m):
-        if geo[i, 7] != CONTACT_OFF and geo[i, G_EXT] != 0.0:
+        if geo[i, 7] != layout.CONTACT_OFF and geo[i, layout.G_EXT] != 0.0:
             n_ext += 1
-        if geo[i, 7] != CONTACT_CONE:
+        if geo[i, 7] != layout.CONTACT_CONE:
             continue
         ncone += 1
-        if geo[i, G_EXT] != 0.0:
-            lomax = max(lomax, geo[i, G_LO])
-            lo2 += geo[i, G_LO] * geo[i, G_LO]
+        if geo[i, layout.G_EXT] != 0.0:
+            lomax = max(lomax, geo[i, layout.G_LO])
+            lo2 += geo[i, layout.G_LO] * geo[i, layout.G_LO]
         c = geo[i, 8]
         px, py, pz = geo[i, 0], geo[i, 1], geo[i, 2]
         nx, ny, nz = geo[i, 3], geo[i, 4], geo[i, 5]
@@ -683,41 +654,62 @@ def _pack_model(
         b0[3] += c * (py * nz - pz * ny)
         b0[4] += c * (pz * nx - px * nz)
         b0[5] += c * (px * ny - py * nx)
-    out = np.zeros(O_GEO + (GEO_COLUMNS + 3) * m + 6 * WORK_ROWS)  # model_size(m)
-    M0 = out[O_M0 : O_M0 + 36].reshape((6, 6))
+    out = np.zeros(
+        layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS
+    )  # model_size(m)
+    M0 = out[layout.O_M0 : layout.O_M0 + 36].reshape((6, 6))
     _cold_start_inverse(H0, m, M0)
     for a in range(6):
         for b in range(6):
-            out[O_PNULL + 6 * a + b] = pnull[a, b]
+            out[layout.O_PNULL + 6 * a + b] = pnull[a, b]
     rankdef = False
     for a in range(6):
         for b in range(6):
             rankdef = rankdef or pnull[a, b] != 0.0
-    out[O_M] = m
-    out[O_RANKDEF] = 1.0 if rankdef else 0.0
-    out[O_CERT_TOL] = cert_tol
-    out[O_WRENCH_RTOL] = wrench_rtol
-    out[O_CONE_ATOL] = cone_atol
-    out[O_HS] = max(np.trace(H0) / 6.0, 1e-300)
-    out[O_NCONE] = ncone
-    out[O_QLIMIT] = wrench_limit
-    out[O_CX] = center[0]
-    out[O_CY] = center[1]
-    out[O_CZ] = center[2]
-    out[O_L] = length
-    out[O_LINV] = 1.0 / length
-    out[O_EXT] = n_ext
-    out[O_LOMAX] = lomax
-    out[O_LONORM] = math.sqrt(lo2)
+    out[layout.O_M] = m
+    out[layout.O_RANKDEF] = 1.0 if rankdef else 0.0
+    out[layout.O_CERT_TOL] = cert_tol
+    out[layout.O_WRENCH_RTOL] = wrench_rtol
+    out[layout.O_CONE_ATOL] = cone_atol
+    out[layout.O_HS] = max(np.trace(H0) / 6.0, 1e-300)
+    out[layout.O_NCONE] = ncone
+    out[layout.O_QLIMIT] = wrench_limit
+    out[layout.O_CX] = center[0]
+    out[layout.O_CY] = center[1]
+    out[layout.O_CZ] = center[2]
+    out[layout.O_L] = length
+    out[layout.O_LINV] = 1.0 / length
+    out[layout.O_EXT] = n_ext
+    out[layout.O_LOMAX] = lomax
+    out[layout.O_LONORM] = math.sqrt(lo2)
     for k in range(6):
-        out[O_B0 + k] = b0[k]
+        out[layout.O_B0 + k] = b0[k]
     for i in range(m):
-        for k in range(GEO_COLUMNS):
-            out[O_GEO + GEO_COLUMNS * i + k] = geo[i, k]
-        out[O_GEO + GEO_COLUMNS * m + i] = winv[i]
-        out[O_GEO + (GEO_COLUMNS + 1) * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
-        out[O_GEO + (GEO_COLUMNS + 2) * m + i] = 1.0 if bidirectional[i] else 0.0
+        for k in range(layout.GEO_COLUMNS):
+            out[layout.O_GEO + layout.GEO_COLUMNS * i + k] = geo[i, k]
+        out[layout.O_GEO + layout.GEO_COLUMNS * m + i] = winv[i]
+        out[layout.O_GEO + (layout.GEO_COLUMNS + 1) * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
+        out[layout.O_GEO + (layout.GEO_COLUMNS + 2) * m + i] = 1.0 if bidirectional[i] else 0.0
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _reweighted_model(model, geo, winv, pnull, bidirectional):
+    """The packed model of ``model``'s grasp with the inverse weights ``winv`` (m,)
+    instead of its own: :func:`_pack_model` of ``geo``, ``pnull`` and ``bidirectional``
+    (m,) with the tolerances, wrench limit and frame that ``model``'s header holds."""
+    return _pack_model(
+        geo,
+        winv,
+        pnull,
+        model[layout.O_CERT_TOL],
+        model[layout.O_WRENCH_RTOL],
+        model[layout.O_CONE_ATOL],
+        bidirectional,
+        model[layout.O_QLIMIT],
+        model[layout.O_CX : layout.O_CX + 3],
+        model[layout.O_L],
+    )
 
 
 def pack_model(
@@ -758,13 +750,13 @@ def pack_model(
     thread, and the scratch costs no extra argument per call.
     """
     geo = np.ascontiguousarray(geo, dtype=np.float64)
-    if geo.shape[1] < GEO_COLUMNS:  # the first 9 columns: point contacts, no bounds
-        full = np.zeros((geo.shape[0], GEO_COLUMNS))
+    if geo.shape[1] < layout.GEO_COLUMNS:  # the first 9 columns: point contacts, no bounds
+        full = np.zeros((geo.shape[0], layout.GEO_COLUMNS))
         full[:, : geo.shape[1]] = geo
-        full[:, G_HI] = math.inf
+        full[:, layout.G_HI] = math.inf
         geo = full
     if bidirectional is None:
-        bidirectional = geo[:, 7] == CONTACT_FREE
+        bidirectional = geo[:, 7] == layout.CONTACT_FREE
     return _pack_model(
         geo,
         np.ascontiguousarray(winv, dtype=np.float64),

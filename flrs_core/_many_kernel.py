@@ -20,9 +20,16 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._dual_kernel import _solve_one, certificate_quality
-from ._flrs_kernel import BAD_WRENCH, INFO_SIZE, WRENCH_NOT_IN_RANGE, _flrs_core, flrs_tables
+from ._flrs_kernel import (
+    BAD_WRENCH,
+    INFO_SIZE,
+    WRENCH_NOT_IN_RANGE,
+    _flrs_core,
+    flrs_scratch,
+    flrs_tables,
+)
 from ._frame_kernel import to_frame
-from ._grasp_kernel import _pack_model, accept_grasp, inverse_weights, model_tables
+from ._grasp_kernel import _reweighted_model, accept_grasp, inverse_weights, model_tables
 from ._model_layout import CODE_INFEASIBLE, O_CX, O_L, O_LONORM, O_NCONE, R_CERT, _work
 from ._result_pages import _start
 
@@ -45,6 +52,24 @@ INFO_COLUMNS = 11
 #: number of cone contacts and ``||lo||`` [N] (the minimum normal forces; both for the
 #: certificate's force scale, :func:`flrs_core.exact._force_scale`).
 FRAME_COLUMNS = 6
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info):
+    """:func:`_grasp_kernel.accept_grasp` of grasp ``i``: ``(ok, unit normals (m, 3),
+    size [m])``; a grasp it refuses gets ``info[i, :, 0] = CODE_PYTHON``."""
+    ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i], limit, coincident_tol)
+    if not ok:
+        for j in range(info.shape[1]):
+            info[i, j, 0] = CODE_PYTHON
+    return ok, U, scale
+
+
+@njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _grasp_row(a, i):
+    """Grasp ``i``'s row (m,) of a per-contact input given as (k, m) or as one row (1, m)
+    for every grasp."""
+    return a[i if a.shape[0] > 1 else 0]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -102,10 +127,8 @@ def optimal_rows(
     n = Q.shape[1]
     empty = np.empty(0)
     for i in range(lo, hi):
-        ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i], limit, coincident_tol)
+        ok, U, scale = _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info)
         if not ok:
-            for j in range(n):
-                info[i, j, 0] = CODE_PYTHON
             continue
         # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
         geo, winv, pnull, _, _, model = model_tables(
@@ -114,9 +137,9 @@ def optimal_rows(
             mu[i],
             s[i],
             bidir[i],
-            fmin[i if fmin.shape[0] > 1 else 0],
-            fmax[i if fmax.shape[0] > 1 else 0],
-            tors[i if tors.shape[0] > 1 else 0],
+            _grasp_row(fmin, i),
+            _grasp_row(fmax, i),
+            _grasp_row(tors, i),
             cert_tol,
             wrench_rtol,
             cone_atol,
@@ -130,18 +153,7 @@ def optimal_rows(
         solver = model
         if weighted:
             winv = inverse_weights(s[i], weights[i], geo[:, 7])
-            solver = _pack_model(
-                geo,
-                winv,
-                pnull,
-                cert_tol,
-                wrench_rtol,
-                cone_atol,
-                bidir[i],
-                limit,
-                model[O_CX : O_CX + 3],
-                model[O_L],
-            )
+            solver = _reweighted_model(model, geo, winv, pnull, bidir[i])
         S = _work(solver)
         for j in range(n):
             _start(solver, S, Q[i, j], empty)
@@ -217,20 +229,13 @@ def flrs_rows(
     hE = np.zeros((1, m, 3))
     hW = np.zeros((1, m, m))
     hS = np.zeros((1, 4))
-    err = np.empty((m, 3))
-    dF = np.empty((m, 3))
-    erd = np.empty((m, m))
-    w = np.empty((m, m))
-    strength = np.empty(7)
-    Qn = np.empty(6)
+    err, dF, erd, w, strength, Qn = flrs_scratch(m)
     for i in range(lo, hi):
-        ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i], limit, coincident_tol)
+        ok, U, scale = _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info)
         if not ok:
-            for j in range(n):
-                info[i, j, 0] = CODE_PYTHON
             continue
-        a = fmin[i if fmin.shape[0] > 1 else 0]
-        b = fmax[i if fmax.shape[0] > 1 else 0]
+        a = _grasp_row(fmin, i)
+        b = _grasp_row(fmax, i)
         bounded = False
         for c in range(m):
             bounded = bounded or a[c] != 0.0 or b[c] != np.inf
