@@ -65,17 +65,7 @@ class _Prepared:
     def __init__(self, grasp: Grasp):
         m = grasp.m
         # geo and rng in one compiled call (frames, start map, range projector, e_ij)
-        lo, hi = _bounds(grasp)
-        geo, rng = K.flrs_tables(
-            grasp.positions,
-            grasp.normals,
-            grasp.friction,
-            grasp.engagement,
-            grasp.bidirectional,
-            lo,
-            hi,
-            grasp.scale,
-        )
+        geo, rng = K.flrs_tables(*_table_inputs(grasp))
         geo.setflags(write=False)
         rng.setflags(write=False)
         self.geo = geo
@@ -116,6 +106,23 @@ def _bounds(grasp: Grasp):
             b = _UNBOUNDED[m] = (_readonly(np.zeros(m)), _readonly(np.full(m, np.inf)))
         return b
     return tuple(_readonly(np.array(x, dtype=np.float64)) for x in _flrs.normal_bounds(grasp))
+
+
+def _table_inputs(grasp: Grasp) -> tuple:
+    """The arguments of :func:`_flrs_kernel.flrs_tables` for ``grasp``: positions,
+    normals, friction, engagement, bidirectional (m, 3 / m,), the normal force bounds
+    ``lo``, ``hi`` (m,) of :func:`_bounds` [N] and the grasp's size [m]."""
+    lo, hi = _bounds(grasp)
+    return (
+        grasp.positions,
+        grasp.normals,
+        grasp.friction,
+        grasp.engagement,
+        grasp.bidirectional,
+        lo,
+        hi,
+        grasp.scale,
+    )
 
 
 def _dummies(m: int) -> tuple:
@@ -410,23 +417,10 @@ def solve_flrs_new(grasp, cache: dict, Q, requested: str) -> SolveResult:
     inputs and the solve in one compiled call (:func:`_flrs_kernel.flrs_new_grasp`, bit
     for bit the two calls), the inputs then kept in ``cache``.  Contacts that move every
     tick (a new grasp per solve) take this path."""
-    m = grasp.m
-    lo, hi = _bounds(grasp)
-    dummies = _dummies(m)
+    dummies = _dummies(grasp.m)
     params = DEFAULT_PARAMS
     geo, rng, F, margin, info = K.flrs_new_grasp(
-        grasp.positions,
-        grasp.normals,
-        grasp.friction,
-        grasp.engagement,
-        grasp.bidirectional,
-        lo,
-        hi,
-        grasp.scale,
-        Q,
-        params.fpar,
-        params.ipar,
-        *dummies,
+        *_table_inputs(grasp), Q, params.fpar, params.ipar, *dummies
     )
     prep = cache["flrs_inputs"] = _Prepared.of(grasp, geo, rng, dummies)
     return _result(grasp, prep, Q, params, requested, F, margin, info, dummies)

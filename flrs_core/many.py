@@ -252,6 +252,19 @@ def _grasp(P, N, mu, s, b, i, model=None) -> Grasp:
         raise FLRSInputError(exc.argument, f"grasp {i}: {exc}") from None
 
 
+def _store_row(r, i, j, F, margins, torques, status, method, info) -> None:
+    """Row ``(i, j)`` of the outputs from ``r``, the single path's result for a row the
+    compiled loop left to Python: forces (m, 3) [N], margins (m,) [N], torques (m,)
+    [N m], status, method, iterations and residual (``info[i, j, 1:3]``)."""
+    F[i, j] = r.forces
+    margins[i, j] = r.friction_margin
+    torques[i, j] = r.torques
+    status[i, j] = r.status.value
+    method[i, j] = r.method
+    info[i, j, 1] = r.iterations
+    info[i, j, 2] = r.residual
+
+
 def _exact_options(k, m, options):
     from . import exact
 
@@ -355,13 +368,7 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
         if weighted:
             opts["weights"] = W[i]
         r = solve(g, Q[i, j], method="optimal", **opts)
-        F[i, j] = r.forces
-        margins[i, j] = r.friction_margin
-        torques[i, j] = r.torques
-        status[i, j] = r.status.value
-        method[i, j] = r.method
-        info[i, j, 1] = r.iterations
-        info[i, j, 2] = r.residual
+        _store_row(r, i, j, F, margins, torques, status, method, info)
     its = info[..., 1].astype(np.int64)
     return F, status, its, info[..., 2].copy(), margins, method, torques
 
@@ -417,13 +424,7 @@ def _solve_flrs_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma):
         if i != grasp_i:
             grasp_i, g = i, _grasp(P, N, mu, s, b, i, model)
         r = solve(g, Q[i, j], method="flrs", **options)
-        F[i, j] = r.forces
-        margins[i, j] = r.friction_margin
-        torques[i, j] = r.torques
-        status[i, j] = r.status.value
-        method[i, j] = r.method
-        info[i, j, 1] = r.iterations
-        info[i, j, 2] = r.residual
+        _store_row(r, i, j, F, margins, torques, status, method, info)
     return F, status, info[..., 1].astype(np.int64), info[..., 2].copy(), margins, method, torques
 
 
