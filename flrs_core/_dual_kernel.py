@@ -213,16 +213,16 @@ def _outer3(a, x, y, z):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _add_outer3(j00, j10, j11, j20, j21, j22, a, x, y, z):
-    """``J + a x x^T`` on lower triangles (6 numbers, as :func:`_outer3`)."""
-    t00, t10, t11, t20, t21, t22 = _outer3(a, x, y, z)
-    return j00 + t00, j10 + t10, j11 + t11, j20 + t20, j21 + t21, j22 + t22
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _add_lower3(h00, h10, h11, h20, h21, h22, j00, j10, j11, j20, j21, j22):
     """``H + J`` on lower triangles of 3 x 3 matrices (6 numbers each, as :func:`_outer3`)."""
     return h00 + j00, h10 + j10, h11 + j11, h20 + j20, h21 + j21, h22 + j22
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_outer3(j00, j10, j11, j20, j21, j22, a, x, y, z):
+    """``J + a x x^T`` on lower triangles (6 numbers, as :func:`_outer3`)."""
+    t00, t10, t11, t20, t21, t22 = _outer3(a, x, y, z)
+    return _add_lower3(j00, j10, j11, j20, j21, j22, t00, t10, t11, t20, t21, t22)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

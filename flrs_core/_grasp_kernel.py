@@ -654,9 +654,8 @@ def _pack_model(
         b0[3] += c * (py * nz - pz * ny)
         b0[4] += c * (pz * nx - px * nz)
         b0[5] += c * (px * ny - py * nx)
-    out = np.zeros(
-        layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS
-    )  # model_size(m)
+    # model_size(m) doubles
+    out = np.zeros(layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS)
     M0 = out[layout.O_M0 : layout.O_M0 + 36].reshape((6, 6))
     _cold_start_inverse(H0, m, M0)
     for a in range(6):
