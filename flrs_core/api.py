@@ -156,18 +156,20 @@ def solve_batch(grasp, wrenches, method="flrs", **options) -> BatchResult:
     return s._batch(s, grasp, Qs, _exact_start(method, options) if options else None)
 
 
-def warmup(progress=None) -> float:
+def warmup(progress=None, *, part=None) -> float:
     """Compile (first run of this source version) or load from the disk cache every kernel
     a solve can reach: FLRS, the exact solver's, the grasp preparation's and
     :func:`flrs_core.wrench_capacity`'s.
 
     ``progress``, if given, is called with one line of text before the work starts.
     Returns the time taken [s].  Call it once at start-up, before the control loop: a
-    first compile takes two to three minutes on two cores (longer on a busy machine), a later
+    first compile takes four to five minutes on two cores (longer on a busy machine;
+    ``python -m flrs_core.compile`` runs its two halves in two processes), a later
     process loads the cached machine code in about a second.  The cache folder is
-    :func:`flrs_core.kernel_cache_dir`; ``python -m flrs_core.compile`` fills it ahead
-    of time.  After this returns, no call of the public API compiles or loads a kernel,
-    whatever the layout of its array arguments (read-only, strided, float32, int).
+    :func:`flrs_core.kernel_cache_dir`.  After this returns, no call of the public API
+    compiles or loads a kernel, whatever the layout of its array arguments (read-only,
+    strided, float32, int).  ``part`` 0 or 1: only that half of the calls (what
+    ``flrs_core.compile`` gives each process).
     """
     import time
 
@@ -178,47 +180,60 @@ def warmup(progress=None) -> float:
         if _numba_cache.cached_index_count() == 0:
             progress(
                 f"compiling the numba kernels into {where} (the first start of this "
-                "version: two to three minutes on two cores, longer when they are busy)"
+                "version: four to five minutes on two cores, longer when they are busy)"
             )
         else:
             progress(f"loading the compiled numba kernels from {where}")
     t0 = time.perf_counter()
-    # Every kernel signature a public call can reach (tests/core/test_warmup.py checks
-    # that none is added later): a Grasp from lists and from float64 arrays, each solver
-    # with and without its options that change the kernel's argument types.
-    positions = [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]]
-    normals = [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]]
-    Grasp(positions, normals, 0.4)
-    g = Grasp(np.array(positions), np.array(normals), np.array([0.4, 0.4, 0.4]))
-    Q = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
-    solve(g, Q)  # (a new grasp: its FLRS inputs and the solve in one compiled call)
-    solve(g, Q, history=True)
-    # a new grasp's FLRS inputs on their own (a Solver of its own, options)
-    solve(Grasp(np.array(positions), np.array(normals), 0.4), Q, max_iterations=30)
-    solve_batch(g, Q[None, :])
-    r = solve(g, Q, method="optimal")
-    solve(g, Q, method="optimal", warm_start=r)
-    solve(g, Q, method="optimal", weights=[1.0, 2.0, 3.0])
-    solve_batch(g, Q[None, :], method="optimal")
-    from . import exact
+    # Every kernel signature a public call can reach (tests/core/test_kernel_cache.py
+    # checks that none is added later), in two halves of about equal compile time.
+    halves = (_warm_flrs, _warm_exact) if part is None else ((_warm_flrs, _warm_exact)[part],)
+    for half in halves:
+        half()
+    return time.perf_counter() - t0
 
-    _ = exact.kernel_inputs(g).range_basis  # (the tables' own call, for Clarabel)
-    # the grasp's frame (flrs_core.frame), used by certify, the range verdict and Clarabel
-    from . import frame as _frame
-    from .result import certify
 
-    certify(g, Q, r.forces)
-    _frame.dual_to_frame(g.frame, _frame.dual_from_frame(g.frame, Q))
-    # solve_many's compiled loops (flrs_core.many), an infeasible row included
+_P = [[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]]
+_N = [[-1.0, 0, 0], [1.0, 0, 0], [0, -1.0, 0]]
+_Q = np.array([1.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def _warm_flrs() -> None:
+    """Warm-up, first half: a Grasp from lists and from float64 arrays, FLRS with and
+    without its options that change the kernel's argument types, solve_many's FLRS loop."""
     from .many import solve_many
 
-    P = np.array([positions])
-    solve_many(P, np.array([normals]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], Q]]))
-    solve_many(P, np.array([normals]), 0.4, Q, weights=1.0)
-    solve_many(P, np.array([normals]), 0.4, Q, method="flrs")
-    # wrench_capacity's compiled kernel (flrs_core._capacity_kernel): every contact
-    # under a ceiling
-    from .model import wrench_capacity
+    Grasp(_P, _N, 0.4)
+    g = Grasp(np.array(_P), np.array(_N), np.array([0.4, 0.4, 0.4]))
+    solve(g, _Q)  # (a new grasp: its FLRS inputs and the solve in one compiled call)
+    solve(g, _Q, history=True)
+    # a new grasp's FLRS inputs on their own (a Solver of its own, options)
+    solve(Grasp(np.array(_P), np.array(_N), 0.4), _Q, max_iterations=30)
+    solve_batch(g, _Q[None, :])
+    solve_many(np.array([_P]), np.array([_N]), 0.4, _Q, method="flrs")
 
-    wrench_capacity(Grasp(np.array(positions), np.array(normals), 0.4, max_normal_force=2.0), Q)
-    return time.perf_counter() - t0
+
+def _warm_exact() -> None:
+    """Warm-up, second half: the exact solver (cold, warm, weighted, batch), its tables'
+    own call, the grasp's frame, certify, solve_many's exact loops (an infeasible row
+    included) and wrench_capacity's compiled kernel."""
+    from . import exact
+    from . import frame as _frame
+    from .many import solve_many
+    from .model import wrench_capacity
+    from .result import certify
+
+    g = Grasp(np.array(_P), np.array(_N), np.array([0.4, 0.4, 0.4]))
+    r = solve(g, _Q, method="optimal")
+    solve(g, _Q, method="optimal", warm_start=r)
+    solve(g, _Q, method="optimal", weights=[1.0, 2.0, 3.0])
+    solve_batch(g, _Q[None, :], method="optimal")
+    _ = exact.kernel_inputs(g).range_basis  # (the tables' own call, for Clarabel)
+    # the grasp's frame (flrs_core.frame), used by certify, the range verdict and Clarabel
+    certify(g, _Q, r.forces)
+    _frame.dual_to_frame(g.frame, _frame.dual_from_frame(g.frame, _Q))
+    P = np.array([_P])
+    solve_many(P, np.array([_N]), 0.4, np.array([[[0.0, 0, 0, 0, 0, 1.0], _Q]]))
+    solve_many(P, np.array([_N]), 0.4, _Q, weights=1.0)
+    # every contact under a ceiling: the capacity kernel
+    wrench_capacity(Grasp(np.array(_P), np.array(_N), 0.4, max_normal_force=2.0), _Q)

@@ -733,7 +733,7 @@ class LoadGeneratorNode(NodeBase, Node):
             self.get_logger().info(
                 f"still waiting for the solver ({waited:.0f} s of up to "
                 f"{self.p['discovery_timeout']:g} s; the first start after an install "
-                "compiles its kernels, two to three minutes on two cores)"
+                "compiles its kernels, four to five minutes on two cores)"
             )
         if waited > self.p["discovery_timeout"]:
             what = (

@@ -1300,7 +1300,7 @@ def main(args=None) -> int:
     handling nor a Python handler that would call ``executor.shutdown()`` from another
     thread ever runs: SIGINT and SIGTERM do not stop it.
     """
-    # The kernels before rclpy: a first start compiles for two to three minutes, and says so;
+    # The kernels before rclpy: a first start compiles for four to five minutes, and says so;
     # a signal meanwhile stops the process at once (exit 0) instead of after the compile.
     if not prepare_kernels("solver_node"):
         exit_now(0)
