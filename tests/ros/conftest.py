@@ -397,4 +397,5 @@ def child_env(tmp_path):
         [repo] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     )
     env["PYTHONUNBUFFERED"] = "1"
+    env["PYTHONFAULTHANDLER"] = "1"  # a crash or a hang's SIGABRT logs the Python stacks
     return env

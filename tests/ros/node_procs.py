@@ -160,8 +160,9 @@ def cpu_seconds(pid: int) -> float:
 class ChildProcess:
     """A child process with its output in a log file; stopped by its own PID only.
 
-    ``stop(sig)`` sends ``sig`` and waits; a child that does not exit is terminated
-    (SIGTERM, then SIGKILL, by its PID) and ``stop`` returns None: a hang is a failure.
+    ``stop(sig)`` sends ``sig`` and waits; a child that does not exit is stopped (SIGABRT,
+    which makes faulthandler log its threads' stacks, then SIGKILL, by its PID) and
+    ``stop`` returns None: a hang is a failure, with the stacks in the log.
     ``seen_shm`` gathers the Fast DDS segments the child had mapped (noted before stop).
     """
 
@@ -214,8 +215,10 @@ class ChildProcess:
             self.close()
 
     def close(self) -> None:
-        if self.proc.poll() is None:  # a hung child: SIGTERM, then SIGKILL, by its PID
-            self.proc.terminate()
+        if self.proc.poll() is None:
+            # A hung child, by its PID: SIGABRT first, so that faulthandler (on in
+            # child_env) writes every thread's Python stack into the log; then SIGKILL.
+            self.proc.send_signal(signal.SIGABRT)
             try:
                 self.proc.wait(timeout=5)
             except subprocess.TimeoutExpired:

@@ -266,3 +266,26 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
+
+
+def test_a_hung_child_is_stopped_with_its_python_stacks_in_the_log(tmp_path, child_env):
+    """The harness's answer to a child that ignores its stop signal: None from ``stop``,
+    the child gone, and its Python stacks in its log (faulthandler, on in child_env), so
+    that a hang in CI says where it hung."""
+    import sys
+
+    code = (
+        "import signal, time\n"
+        "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+        "print('ready', flush=True)\n"
+        "def stuck_here():\n"
+        "    while True:\n"
+        "        time.sleep(0.05)\n"
+        "stuck_here()\n"
+    )
+    child = ChildProcess([sys.executable, "-c", code], child_env, tmp_path / "hung.log")
+    assert child.wait_for("ready", WAIT_S), child.text()
+    assert child.stop(signal.SIGINT, timeout=1.0) is None
+    assert child.proc.poll() is not None
+    text = child.text()
+    assert "Fatal Python error: Aborted" in text and "stuck_here" in text, text
