@@ -802,9 +802,9 @@ def solve_optimal(
     >>> r.status.value, r.method
     ('converged', 'optimal')
     """
-    cache = getattr(grasp, "_cache", None)  # (the grasp's tables, when it has them)
-    data = cache.get("exact_tables") if type(cache) is dict else None
-    if data is None:
+    try:  # the grasp's tables, when it has them (its _cache is None until first used)
+        data = grasp._cache["exact_tables"]  # type: ignore[index]
+    except (AttributeError, TypeError, KeyError):
         data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)
@@ -813,7 +813,12 @@ def solve_optimal(
     ):
         cone_shift = _check_shift(cone_shift)
     page = data.page if weights is None else _weighted(data, weights)[2]
-    l0 = _COLD if warm_start is None else _warm_dual(warm_start)
+    if warm_start is None:
+        l0 = _COLD
+    elif type(warm_start) is SolveResult and type(d := warm_start.dual) is _ndarray and d.size:
+        l0 = d  # a previous result's dual, as it is (the kernel checks it)
+    else:
+        l0 = _warm_dual(warm_start)
     if (max_iterations is not MAX_ITERATIONS or tol is not DEFAULT_TOL) and not (
         type(max_iterations) is int
         and type(tol) is float
@@ -878,7 +883,8 @@ def _kernel_solve(model, wrench, l0, warm_start, cone_shift, max_iterations, tol
 def _converged(data, page, k, it, res) -> SolveResult:
     """The result of a converged kernel solve in slot ``k`` of ``page``: read-only views
     of the slot (the soft fingers' torques too when the grasp has them)."""
-    F, margins, dual = page.answer(k)
+    views = page._views  # (the page-wide views once made, else the slot's own slices)
+    F, margins, dual = page.answer(k) if views is None else (views[0][k], views[1][k], views[2][k])
     fields: tuple = (
         F,
         _CONVERGED,
