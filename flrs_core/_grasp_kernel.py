@@ -536,7 +536,8 @@ def exact_tables(
     the first ``rank`` columns of its ``U`` (C-contiguous: an orthonormal basis of
     range(W_e)), ``paged`` the paged model, ``model`` the view of its first
     ``model_size(m)`` entries (the model without a page: the kernel's entry refuses it),
-    and the page's slots as views of it (:func:`slot_views`, writable here).
+    and the page's slots as views of it (at the offsets of :func:`_page_layout`,
+    writable here).
     """
     geo, winv, pnull, U, rank, model = model_tables(
         P,

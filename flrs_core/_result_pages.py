@@ -2,7 +2,7 @@
 
 :func:`dual_newton` (one wrench; returns the function compiled for a single signature)
 writes each solve into the next free slot of the model's page (:func:`paged`), which
-the caller hands out as read-only views (:func:`slot_views`), so a solve allocates
+the caller hands out as read-only views (``flrs_core.exact._Page``), so a solve allocates
 nothing; :func:`dual_newton_batch` solves k wrenches into output arrays.  Both are thin
 loops over the same :func:`flrs_core._dual_kernel._solve_one` on the same scratch, so a
 batch row is bit for bit the single call.  The entries read the model through a view
@@ -43,7 +43,6 @@ __all__ = [
     "paged",
     "page_slots",
     "next_page_slots",
-    "slot_views",
     "FIRST_PAGE_SLOTS",
 ]
 
@@ -102,7 +101,8 @@ def _dual_newton(model, Q, l0, shift, max_iter, tol):
     shift : float [N], cone apex shift ``c``; contact i uses ``c s_i``.
     max_iter : int, Newton iterations; tol : relative ``||W F - Q||`` target.
 
-    Outputs (written to slot ``slot``, see :func:`slot_views`): ``F`` (m, 3) [N],
+    Outputs (written to slot ``slot``, at the offsets of
+    :func:`flrs_core._model_layout._page_layout`): ``F`` (m, 3) [N],
     ``margins`` (m,) [N], ``dual`` (6,), the unit certificate (6,) (zeros unless
     infeasible) and the torques ``tau`` (m,) [N m] of soft contacts (0 for the others).
     ``CODE_BAD_INPUT``: Q or the warm start is not finite or not of length
@@ -217,28 +217,6 @@ def paged(model, n_slots):
     out[head + 1] = n_slots
     out[ot:] = 0.0
     return out
-
-
-def slot_views(model, torques=True):
-    """Read-only views ``(F (K, m, 3), margins (K, m), duals (K, 6), certificates (K, 6),
-    torques (K, m))`` of a page's slots; ``torques`` False: None for the last (a grasp
-    without soft contacts reports none, and its view need not be made)."""
-    m = int(model[O_M])
-    n = int(model[model_size(m) + 1])
-    _, f, g, d, c, t, end = _page_layout(m, n)
-    views = (
-        model[f:g].reshape(n, m, 3),
-        model[g:d].reshape(n, m),
-        model[d:c].reshape(n, 6),
-        model[c:t].reshape(n, 6),
-    )
-    for a in views:
-        a.setflags(write=False)
-    if not torques:
-        return views + (None,)
-    tv = model[t:end].reshape(n, m)
-    tv.setflags(write=False)
-    return views + (tv,)
 
 
 @njit(cache=True, error_model="numpy")

@@ -354,10 +354,10 @@ class _Page:
     ``page[0]`` is the model the kernel writes into; ``page[1]`` .. ``page[5]`` are
     read-only views of all its slots' forces (n, m, 3), margins (n, m), duals (n, 6),
     certificates (n, 6) and torques (n, m) (None unless ``soft``: only soft contacts
-    report theirs), made when first indexed (the layout of
-    :func:`flrs_core._result_pages.slot_views`).  :meth:`answer` takes one slot's views
-    straight from one read-only view of the page: a grasp that is new every tick makes
-    those and no others."""
+    report theirs), made when first indexed (the offsets of
+    :func:`flrs_core._model_layout._page_layout`, relative to the page's slots).
+    :meth:`answer` takes one slot's views straight from one read-only view of the page:
+    a grasp that is new every tick makes those and no others."""
 
     __slots__ = ("model", "m", "n", "soft", "_ro", "_views")
 
