@@ -427,6 +427,7 @@ class QuantileSketch:
     Other negative values raise ValueError."""
 
     _SHIFT = 52 - SKETCH_BITS
+    _INF_KEY = int(np.array(np.inf).view(np.int64)) >> _SHIFT  # (the bucket of inf)
 
     def __init__(self):
         self.keys = np.zeros(0, np.int64)
@@ -461,9 +462,10 @@ class QuantileSketch:
         """The value a bucket stands for."""
         if key <= 0:
             return -math.inf if key < 0 else 0.0
+        if key >= self._INF_KEY:
+            return math.inf
         mid = np.int64((int(key) << self._SHIFT) | (1 << (self._SHIFT - 1)))
-        inf_key = np.array(np.inf).view(np.int64) >> self._SHIFT
-        return math.inf if key >= inf_key else float(mid.view(np.float64))
+        return float(mid.view(np.float64))
 
     def quantiles(self, qs) -> list:
         """The ``qs`` quantiles (each in [0, 1]; numpy's linear definition on the

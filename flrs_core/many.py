@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _frame_kernel as fk
 from . import _many_kernel as mk
-from . import _model_layout as dk
+from . import _model_layout as layout
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import COINCIDENT_TOLERANCE, Grasp
@@ -338,12 +338,12 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
     method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
-    python = (code != dk.CODE_CONVERGED) & (code != dk.CODE_INFEASIBLE)
+    python = (code != layout.CODE_CONVERGED) & (code != layout.CODE_INFEASIBLE)
     # Infeasible rows: the single path's second test of the certificate
     # (exact._certificate_verdict), from the kernel's gamma, violation and wrench in the
     # grasp's frame; the same operations in the same order, vectorized but for
     # Python's 6-argument math.hypot (numba has none).
-    ii, jj = np.nonzero(code == dk.CODE_INFEASIBLE)
+    ii, jj = np.nonzero(code == layout.CODE_INFEASIBLE)
     if ii.size:
         hyp = np.array([math.hypot(*q) for q in info[ii, jj, 5:11].tolist()])
         fscale = np.maximum(
