@@ -7,6 +7,8 @@ close them.  The frame-invariance property tests and the independent checker liv
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -152,17 +154,7 @@ def test_masked_arrays_are_refused_for_wrenches_and_options():
 # --------------------------------------------------------------------------------------
 def _twins(grasp):
     """Two new grasps with the same numbers (each has its own caches and solver state)."""
-
-    def make():
-        return Grasp(
-            grasp.positions,
-            grasp.normals,
-            grasp.friction,
-            engagement=grasp.engagement,
-            bidirectional=grasp.bidirectional,
-        )
-
-    return make(), make()
+    return copy.deepcopy(grasp), copy.deepcopy(grasp)
 
 
 def _assert_rows_equal(b, results):

@@ -108,28 +108,13 @@ def test_every_result_is_valid_or_says_it_is_not(case):
 def test_flrs_options_never_give_an_invalid_converged(case, dX, fc, extrapolate, weighting):
     seed, m, kind, exponent, eng, bidir = case
     g, Q = instance(seed, m, kind, exponent, eng, bidir)
+    options = dict(
+        convergence_offset=dX, stability_offset=fc, extrapolate=extrapolate, weighting=weighting
+    )
     for rel in (False, True):
-        r = solve(
-            g,
-            Q,
-            convergence_offset=dX,
-            stability_offset=fc,
-            extrapolate=extrapolate,
-            weighting=weighting,
-            relative_offset=rel,
-        )
-        check_result(g, Q, r, "flrs")
-        a = solve(
-            g,
-            Q,
-            method="auto",
-            convergence_offset=dX,
-            stability_offset=fc,
-            extrapolate=extrapolate,
-            weighting=weighting,
-            relative_offset=rel,
-        )
-        check_result(g, Q, a, "auto")
+        for method in ("flrs", "auto"):
+            r = solve(g, Q, method=method, relative_offset=rel, **options)
+            check_result(g, Q, r, method)
 
 
 def test_auto_is_valid_on_every_feasible_instance_of_a_fixed_study():
