@@ -50,6 +50,7 @@ import csv
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -185,45 +186,28 @@ def percentile(values, q: float) -> float:
 # --------------------------------------------------------------------------------------
 
 
+@dataclass(slots=True, eq=False)
 class _Record:
-    __slots__ = (
-        "index",
-        "seq_index",
-        "wrench",
-        "stamp_ns",
-        "sent",
-        "received",
-        "status",
-        "converged",
-        "method",
-        "iterations",
-        "solve_time",
-        "residual",
-        "force_norm",
-        "_flat",
-        "message",
-        "outcome",
-        "solved_ns",
-    )
+    """One command sent (index in the run, index in the sequence, wrench, header stamp
+    [ns], ``perf_counter`` time sent [s]) and its answer, which :meth:`fill` writes."""
 
-    def __init__(self, index, seq_index, wrench, stamp_ns, sent):
-        self.index = index
-        self.seq_index = seq_index
-        self.wrench = wrench
-        self.stamp_ns = stamp_ns
-        self.sent = sent
-        self.received = None
-        self.status = None
-        self.converged = False
-        self.method = ""
-        self.iterations = 0
-        self.solve_time = float("nan")
-        self.residual = float("nan")
-        self.force_norm = float("nan")
-        self._flat = None
-        self.message = ""
-        self.outcome = "lost"
-        self.solved_ns = 0
+    index: int
+    seq_index: int
+    wrench: np.ndarray
+    stamp_ns: int
+    sent: float
+    received: float | None = None
+    status: int | None = None
+    converged: bool = False
+    method: str = ""
+    iterations: int = 0
+    solve_time: float = math.nan
+    residual: float = math.nan
+    force_norm: float = math.nan
+    _flat: list | None = None
+    message: str = ""
+    outcome: str = "lost"
+    solved_ns: int = 0
 
     @property
     def forces(self):
