@@ -159,35 +159,29 @@ def _latency_figures(rows, duration):
     }
 
 
-def bench_answer_every(duration, rate, tmp, tag):
-    proc = _start_solver(SOLVER_EVERY, tmp / f"solver-{tag}.log")
+def _measure(proc, role, duration, rate, out):
+    """Drive ``proc`` (``role``: "solver" or "echo") with the load generator, its rows
+    into ``out``, then stop it.  Returns ``(figures, summary)``: the latency figures
+    with the CPU shares [%] of the process and the load generator, the process's peak
+    RSS and anonymous RSS [MB] and its exit code; the load generator's printed summary."""
     try:
-        out = tmp / f"every-{tag}.csv"
         text, cpu, load_cpu, rss, anon = _drive(proc, duration, rate, out)
     finally:
         code = _stop(proc)
     r = _latency_figures(_rows(out), duration)
-    r.update(
-        solver_cpu_pct=cpu,
-        load_cpu_pct=load_cpu,
-        solver_rss_mb=rss,
-        solver_rss_anon_mb=anon,
-        solver_exit=code,
-        summary=text,
-    )
-    return r
+    r[f"{role}_cpu_pct"], r["load_cpu_pct"] = cpu, load_cpu
+    r[f"{role}_rss_mb"], r[f"{role}_rss_anon_mb"], r[f"{role}_exit"] = rss, anon, code
+    return r, text
+
+
+def bench_answer_every(duration, rate, tmp, tag):
+    proc = _start_solver(SOLVER_EVERY, tmp / f"solver-{tag}.log")
+    return _measure(proc, "solver", duration, rate, tmp / f"every-{tag}.csv")
 
 
 def bench_echo(duration, rate, tmp, tag):
     proc = _start_echo(tmp / f"echo-{tag}.log")
-    try:
-        out = tmp / f"echo-{tag}.csv"
-        _, cpu, load_cpu, rss, _ = _drive(proc, duration, rate, out)
-    finally:
-        code = _stop(proc)
-    r = _latency_figures(_rows(out), duration)
-    r.update(echo_cpu_pct=cpu, load_cpu_pct=load_cpu, echo_rss_mb=rss, echo_exit=code)
-    return r
+    return _measure(proc, "echo", duration, rate, tmp / f"echo-{tag}.csv")
 
 
 def bench_timer_output(duration, tmp, tag):
@@ -363,14 +357,13 @@ def main(argv=None):
     every, echo, timer = [], [], []
     for run in range(opts.runs):
         if "every" not in opts.skip:
-            r = bench_answer_every(opts.duration, opts.rate, tmp, run)
-            summary = r.pop("summary")
+            r, summary = bench_answer_every(opts.duration, opts.rate, tmp, run)
             if run == 0:
                 print(summary)
             every.append(r)
             print(f"run {run} answer_every_command:", _fmt(r), flush=True)
         if "echo" not in opts.skip:
-            r = bench_echo(opts.duration, opts.rate, tmp, run)
+            r, _ = bench_echo(opts.duration, opts.rate, tmp, run)
             echo.append(r)
             print(f"run {run} echo peer:", _fmt(r), flush=True)
         if "timer" not in opts.skip:
