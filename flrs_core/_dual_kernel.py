@@ -763,16 +763,26 @@ def _remove_null(model, S, r):
 
 
 @njit(cache=True, error_model="numpy")
-def _certificate_quality(model, shift, bs, S, rq, rd):
+def _certificate_quality(model, shift, bs, S, rq, rd, fscale):
     """``(gamma, v)`` of the candidate ``d = S[rd]`` for ``Q = S[rq]``, the model's force
     bounds scaled by ``bs``.
 
-    See :func:`certificate_quality`."""
+    See :func:`certificate_quality`.  ``fscale > 0``: only the test of
+    :func:`_is_certificate` matters, ``v fscale <= cert_tol gamma``; where gamma cannot
+    change (no cone shift, no contact model) the sum stops at the first contact that
+    fails it, and the ``v`` returned is then a lower bound (see docs/design.md,
+    "Certificate tests that stop early")."""
     m = int(model[O_M])
     d0, d1, d2, d3, d4, d5 = _row6(S, rd)
     gamma = _dot6(S, rq, rd)
     v2 = 0.0
+    early = fscale > 0.0 and shift == 0.0 and model[O_EXT] == 0.0
+    if early and not gamma > 0.0:
+        return gamma, math.inf
+    allowed = model[O_CERT_TOL] * gamma
     for i in range(m):
+        if early and math.sqrt(v2) * fscale > allowed:
+            break
         o = O_GEO + GEO_COLUMNS * i
         kind = model[o + 7]
         if kind == CONTACT_OFF:
@@ -887,7 +897,7 @@ def certificate_quality(model, shift, Q, d):
     dn = dual_to_frame(c, model[O_L], d)
     for k in range(6):
         S[1, k] = dn[k]
-    return _certificate_quality(model, shift, 1.0, S, 0, 1)
+    return _certificate_quality(model, shift, 1.0, S, 0, 1, 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -896,7 +906,7 @@ def _is_certificate(model, shift, S, rd, fscale):
 
     On success writes ``d / ||d||`` to ``S[R_CERT]``.
     """
-    gamma, v = _certificate_quality(model, shift, S[R_BS, 0], S, R_Q, rd)
+    gamma, v = _certificate_quality(model, shift, S[R_BS, 0], S, R_Q, rd, fscale)
     if gamma > 0.0 and v * fscale <= model[O_CERT_TOL] * gamma:
         dn = _norm6(S, rd)
         if dn > 0.0:

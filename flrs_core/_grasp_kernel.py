@@ -294,8 +294,13 @@ def _full_rank_by_gram(geo):
     computed to about ``eps lambda_max``) decide, as they always did.  False means "not
     proved" (the caller runs the SVD).
     """
-    G = _weighted_gram(geo, np.ones(geo.shape[0]))
-    if _eigenvalue_floor_proved(G, GRAM_FULL_RANK, geo.shape[0], np.empty((6, 6))):
+    return _gram_full_rank(_weighted_gram(geo, np.ones(geo.shape[0])), geo.shape[0])
+
+
+@njit(cache=True, error_model="numpy")
+def _gram_full_rank(G, m):
+    """:func:`_full_rank_by_gram` from ``G = W_e W_e^T`` (6, 6) over ``m`` contacts."""
+    if _eigenvalue_floor_proved(G, GRAM_FULL_RANK, m, np.empty((6, 6))):
         return True
     lam = np.linalg.eigvalsh(G)
     return lam[0] > GRAM_FULL_RANK * lam[5]
@@ -354,8 +359,14 @@ def _cold_start_inverse(H0, m, M):
     a Cholesky factor where :data:`M0_DIRECT` is proved, else the pseudo-inverse from
     the eigen-decomposition with eigenvalues under ``M0_CUTOFF`` times the largest
     dropped.  ``m`` contacts (the rounding bound of :func:`_eigenvalue_floor_proved`)."""
-    if _inverse_where_proved(H0, M0_DIRECT, m, M):
-        return
+    if not _inverse_where_proved(H0, M0_DIRECT, m, M):
+        _pseudo_inverse(H0, M)
+
+
+@njit(cache=True, error_model="numpy")
+def _pseudo_inverse(H0, M):
+    """``M = H0^+`` (6, 6) from the eigen-decomposition of ``H0`` (6, 6, symmetric), the
+    eigenvalues under ``M0_CUTOFF`` times the largest dropped."""
     lam, V = np.linalg.eigh(H0)
     lmax = 0.0
     for k in range(6):
@@ -455,9 +466,20 @@ def model_tables(
         ext = hi[i] < math.inf or (not free and (lo[i] > 0.0 or gamma[i] > 0.0))
         geo[i, layout.G_EXT] = 1.0 if ext else 0.0
     winv = inverse_weights(s, np.ones(m), kind)
+    # H0 = W D^-1 W^T (eq. 2.13) and its inverse M0 (the cold start); where every engaged
+    # contact's inverse weight is 1, H0 is also the Gram matrix G = W_e W_e^T of the rank
+    # test, and M0's proof (lambda_min >= M0_DIRECT lambda_max) proves rank 6 as well
+    unit = True
+    for i in range(m):
+        unit = unit and (kind[i] == layout.CONTACT_OFF or winv[i] == 1.0)
+    H0 = _weighted_gram(geo, winv)
+    M0 = np.empty((6, 6))
+    direct = _inverse_where_proved(H0, M0_DIRECT, m, M0)
     rank = 0
     U = np.eye(6)
-    if n > 0 and _full_rank_by_gram(geo):
+    if n > 0 and (
+        (unit and direct) or _gram_full_rank(H0 if unit else _weighted_gram(geo, np.ones(m)), m)
+    ):
         rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
     elif n > 0:
         n_soft = 0
@@ -494,6 +516,8 @@ def model_tables(
             for k in range(rank, 6):
                 acc += U[a, k] * U[b, k]
             pnull[a, b] = acc
+    if not direct:
+        _pseudo_inverse(H0, M0)
     model = _pack_model(
         geo,
         winv,
@@ -505,6 +529,8 @@ def model_tables(
         wrench_limit,
         center,
         length,
+        H0,
+        M0,
     )
     return geo, winv, pnull, U, rank, model
 
@@ -626,12 +652,24 @@ def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
 
 @njit(cache=True, error_model="numpy")
 def _pack_model(
-    geo, winv, pnull, cert_tol, wrench_rtol, cone_atol, bidirectional, wrench_limit, center, length
+    geo,
+    winv,
+    pnull,
+    cert_tol,
+    wrench_rtol,
+    cone_atol,
+    bidirectional,
+    wrench_limit,
+    center,
+    length,
+    H0,
+    M0,
 ):
+    """:func:`pack_model` with ``H0 = sum_i (1/w_i) W_i W_i^T`` over the engaged contacts
+    (eq. 2.13, :func:`_weighted_gram`) and ``M0`` = :func:`_cold_start_inverse` of it,
+    both (6, 6), computed by the caller."""
     m = geo.shape[0]
-    # H0 = sum_i (1/w_i) W_i W_i^T over engaged contacts (eq. 2.13);
     # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
-    H0 = _weighted_gram(geo, winv)
     b0 = np.zeros(6)
     ncone = 0
     n_ext = 0
@@ -657,10 +695,9 @@ def _pack_model(
         b0[5] += c * (px * ny - py * nx)
     # model_size(m) doubles
     out = np.zeros(layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS)
-    M0 = out[layout.O_M0 : layout.O_M0 + 36].reshape((6, 6))
-    _cold_start_inverse(H0, m, M0)
     for a in range(6):
         for b in range(6):
+            out[layout.O_M0 + 6 * a + b] = M0[a, b]
             out[layout.O_PNULL + 6 * a + b] = pnull[a, b]
     rankdef = False
     for a in range(6):
@@ -698,6 +735,9 @@ def _reweighted_model(model, geo, winv, pnull, bidirectional):
     """The packed model of ``model``'s grasp with the inverse weights ``winv`` (m,)
     instead of its own: :func:`_pack_model` of ``geo``, ``pnull`` and ``bidirectional``
     (m,) with the tolerances, wrench limit and frame that ``model``'s header holds."""
+    H0 = _weighted_gram(geo, winv)
+    M0 = np.empty((6, 6))
+    _cold_start_inverse(H0, geo.shape[0], M0)
     return _pack_model(
         geo,
         winv,
@@ -709,6 +749,8 @@ def _reweighted_model(model, geo, winv, pnull, bidirectional):
         model[layout.O_QLIMIT],
         model[layout.O_CX : layout.O_CX + 3],
         model[layout.O_L],
+        H0,
+        M0,
     )
 
 
@@ -757,9 +799,13 @@ def pack_model(
         geo = full
     if bidirectional is None:
         bidirectional = geo[:, 7] == layout.CONTACT_FREE
+    winv = np.ascontiguousarray(winv, dtype=np.float64)
+    H0 = _weighted_gram(geo, winv)
+    M0 = np.empty((6, 6))
+    _cold_start_inverse(H0, geo.shape[0], M0)
     return _pack_model(
         geo,
-        np.ascontiguousarray(winv, dtype=np.float64),
+        winv,
         np.ascontiguousarray(pnull, dtype=np.float64),
         float(cert_tol),
         float(wrench_rtol),
@@ -768,4 +814,6 @@ def pack_model(
         float(wrench_limit),
         np.ascontiguousarray(center, dtype=np.float64),
         float(length),
+        H0,
+        M0,
     )

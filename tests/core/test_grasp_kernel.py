@@ -188,3 +188,28 @@ def test_packed_model_carries_the_cold_start_inverse():
         M = np.zeros((6, 6))
         tables._cold_start_inverse(tables._weighted_gram(geo, winv), m, M)
         np.testing.assert_array_equal(model[layout.O_M0 : layout.O_M0 + 36].reshape(6, 6), M)
+
+
+def test_unit_weights_share_one_gram_matrix_and_one_proof():
+    """With unit weights (every engaged contact fully engaged) model_tables proves M0's
+    eigenvalue floor on H0 = G and takes rank 6 from it (docs/design.md, "One Gram matrix
+    where the weights are unit"): wherever that proof holds, the rank test alone says
+    rank 6 too, and the exact solver's rank verdict is the rank test's on every grasp."""
+    rng = np.random.default_rng(17)
+    L = np.empty((6, 6))
+    proved = 0
+    for g in _grasps(rng, 600):
+        on = g.engagement > 0
+        if on.sum() < 2:
+            continue
+        g = Grasp(g.positions[on], g.normals[on], g.friction[on])
+        geo = _geo(g)
+        G = tables._weighted_gram(geo, np.ones(g.m))
+        full = tables._full_rank_by_gram(geo)
+        assert full == _old_full_rank(geo)
+        if tables._eigenvalue_floor_proved(G, tables.M0_DIRECT, g.m, L):
+            proved += 1
+            assert full, g
+        if full:
+            assert not exact.kernel_inputs(g).rank_deficient, g
+    assert proved > 150, proved
