@@ -69,6 +69,7 @@ from ._frame_kernel import (
     frame_wrench,
     minus_cross,
     sub_contact_wrench,
+    to_frame,
 )
 from ._model_layout import (
     CODE_BAD_INPUT,
@@ -131,6 +132,7 @@ __all__ = [
     "model_projection",
     "ball_projection",
     "certificate_quality",
+    "certificate_verdict",
 ]
 
 
@@ -898,6 +900,39 @@ def certificate_quality(model, shift, Q, d):
     for k in range(6):
         S[1, k] = dn[k]
     return _certificate_quality(model, shift, 1.0, S, 0, 1, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _norm(q):
+    """``||q||`` (6,) without overflow or underflow of the squares (scaled by the largest
+    ``|q_k|``): the force scale's norm, one rounding or two from the exact value."""
+    s = 0.0
+    for k in range(6):
+        s = max(s, abs(q[k]))
+    if not (0.0 < s < math.inf):
+        return s
+    t = 0.0
+    for k in range(6):
+        t += (q[k] / s) * (q[k] / s)
+    return s * math.sqrt(t)
+
+
+@njit(cache=True, error_model="numpy")
+def certificate_verdict(model, shift, Q, d):
+    """The exact solver's acceptance of ``d`` (6,) as a proof that no admissible forces
+    produce ``Q`` (6,), both in the object frame, with cone shift ``shift`` [N]:
+    ``(valid, gamma, v)``, ``(gamma, v)`` of :func:`certificate_quality` and ``valid =
+    gamma > 0 and max(v - r, 0) fscale <= cert_tol gamma``, where ``r = sqrt(3 m) eps
+    |d_f|_inf`` is the rounding of ``d``'s force part in the object frame and ``fscale =
+    max(||Q''||, shift sqrt(n_cone), ||lo||, 1e-300)`` the kernel's force scale
+    (``Q''`` in the grasp's frame, ``n_cone`` cone contacts, ``lo`` their minimum normal
+    forces).  The one test of the single path and of ``solve_many``'s loop."""
+    gamma, v = certificate_quality(model, shift, Q, d)
+    qn = to_frame(model[O_CX : O_CX + 3], model[O_L], Q)[0]
+    fscale = max(max(_norm(qn), shift * math.sqrt(model[O_NCONE])), max(model[O_LONORM], 1e-300))
+    rep = math.sqrt(3.0 * model[O_M]) * EPS * max(abs(d[0]), max(abs(d[1]), abs(d[2])))
+    valid = gamma > 0.0 and max(v - rep, 0.0) * fscale <= model[O_CERT_TOL] * gamma
+    return valid, gamma, v
 
 
 @njit(cache=True, error_model="numpy")

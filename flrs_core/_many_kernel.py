@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._dual_kernel import _solve_one, certificate_quality
+from ._dual_kernel import _solve_one, certificate_verdict
 from ._flrs_kernel import (
     BAD_WRENCH,
     INFO_SIZE,
@@ -28,15 +28,13 @@ from ._flrs_kernel import (
     flrs_scratch,
     flrs_tables,
 )
-from ._frame_kernel import to_frame
 from ._grasp_kernel import _reweighted_model, accept_grasp, inverse_weights, model_tables
-from ._model_layout import CODE_INFEASIBLE, O_CX, O_L, O_LONORM, O_NCONE, R_CERT, _work
+from ._model_layout import CODE_INFEASIBLE, R_CERT, _work
 from ._result_pages import _start
 
 __all__ = [
     "CODE_PYTHON",
     "FLRS_INFO_COLUMNS",
-    "FRAME_COLUMNS",
     "INFO_COLUMNS",
     "flrs_rows",
     "optimal_rows",
@@ -44,14 +42,8 @@ __all__ = [
 
 #: Row code: the compiled loop did not answer this row; the Python path must.
 CODE_PYTHON = -1
-#: ``info`` columns per row: kernel code, iterations, residual, certificate gamma and
-#: violation (:func:`_dual_kernel.certificate_quality`) and the wrench in the grasp's
-#: frame (6, :func:`_frame_kernel.to_frame`), the last two for infeasible rows only.
-INFO_COLUMNS = 11
-#: ``frames`` columns per grasp: the grasp frame's centre (3) [m], length L [m], the
-#: number of cone contacts and ``||lo||`` [N] (the minimum normal forces; both for the
-#: certificate's force scale, :func:`flrs_core.exact._force_scale`).
-FRAME_COLUMNS = 6
+#: ``info`` columns per row: kernel code, iterations, residual.
+INFO_COLUMNS = 3
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -97,10 +89,7 @@ def optimal_rows(
     cone_atol,
     F,
     margins,
-    duals,
-    certs,
     info,
-    frames,
     torques,
 ):
     """The exact solver (:func:`flrs_core.exact.solve_optimal`, cold start) for grasps
@@ -118,14 +107,16 @@ def optimal_rows(
     :class:`flrs_core.Grasp`'s checks; ``cert_tol``, ``wrench_rtol``, ``cone_atol`` the
     exact solver's acceptance tolerances.
 
-    Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``duals``
-    (k, n, 6), ``certs`` (k, n, 6) (the kernel's unit certificate), ``info`` (k, n,
-    ``INFO_COLUMNS``), ``torques`` (k, n, m) [N m] (zeros in: only soft contacts write
-    theirs); per grasp ``frames`` (k, ``FRAME_COLUMNS``).  A grasp that the
-    acceptance pass refuses gets ``info[i, :, 0] = CODE_PYTHON`` and nothing else.
+    Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``info``
+    (k, n, ``INFO_COLUMNS``), ``torques`` (k, n, m) [N m] (zeros in: only soft contacts
+    write theirs).  Rows left to Python get ``info[i, j, 0] = CODE_PYTHON``: every row of
+    a grasp that the acceptance pass refuses, and an infeasible row whose certificate
+    fails the single path's second test (:func:`_dual_kernel.certificate_verdict`, on
+    the default, unweighted model).
     """
     n = Q.shape[1]
     empty = np.empty(0)
+    dual = np.empty(6)
     for i in range(lo, hi):
         ok, U, scale = _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info)
         if not ok:
@@ -146,10 +137,6 @@ def optimal_rows(
             limit,
             scale,
         )
-        for a in range(4):
-            frames[i, a] = model[O_CX + a] if a < 3 else model[O_L]
-        frames[i, 4] = model[O_NCONE]
-        frames[i, 5] = model[O_LONORM]
         solver = model
         if weighted:
             winv = inverse_weights(s[i], weights[i], geo[:, 7])
@@ -166,23 +153,18 @@ def optimal_rows(
                 F[i, j],
                 torques[i, j],
                 margins[i, j],
-                duals[i, j],
+                dual,
                 S,
                 True,
             )
-            for a in range(6):
-                certs[i, j, a] = S[R_CERT, a]
+            if code == CODE_INFEASIBLE:
+                # the single path re-verifies with the default (unweighted) model
+                valid = certificate_verdict(model, shift, Q[i, j].copy(), S[R_CERT, :6].copy())[0]
+                if not valid:
+                    code = CODE_PYTHON
             info[i, j, 0] = code
             info[i, j, 1] = it
             info[i, j, 2] = res
-            if code == CODE_INFEASIBLE:
-                # the single path re-verifies with the default (unweighted) model
-                gamma, viol = certificate_quality(model, shift, Q[i, j].copy(), certs[i, j].copy())
-                info[i, j, 3] = gamma
-                info[i, j, 4] = viol
-                qn = to_frame(model[O_CX : O_CX + 3], model[O_L], Q[i, j].copy())[0]
-                for a in range(6):
-                    info[i, j, 5 + a] = qn[a]
 
 
 # --------------------------------------------------------------------------------------

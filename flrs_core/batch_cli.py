@@ -511,9 +511,9 @@ def _result_columns(r, soft, capacity=False):
 
 #: Bytes a column's Parquet stream reads at a time.
 READ_BUFFER = 1 << 22
-#: Rows per :func:`solve_many` call within a chunk: its work arrays (about 700 bytes a
-#: row at m = 4: the duals, certificates, information and frame pages beside the
-#: answers) are bounded by this, not by the chunk; a block is 0.1-1 s of solving, so the
+#: Rows per :func:`solve_many` call within a chunk: its work arrays (about 190 bytes a
+#: row at m = 4: forces, margins, torques and three info columns) are bounded by this,
+#: not by the chunk; a block is 0.1-1 s of solving, so the
 #: calls' fixed cost (~1 ms) does not show.
 SOLVE_BLOCK = 32_768
 

@@ -731,17 +731,13 @@ def _force_scale(data, Q, c):
 
 def _certificate_verdict(data, Q, d, c):
     """:func:`certificate_quality` for checked inputs: ``Q``, ``d`` float64 (6,), ``c`` float."""
-    # fresh C-contiguous copies: one compiled version of the test serves every layout
-    Q = np.array(Q, dtype=np.float64)
-    d = np.array(d, dtype=np.float64)
-    gamma, viol = kern.certificate_quality(data.model, c, Q, d)
-    fscale = _force_scale(data, Q, c)
-    # d in the object frame carries the rounding of its force part, d_f = d''_f + c x d_m,
-    # which for a grasp far from the origin is mostly c x d_m: each y_i = W_i^T d is off
-    # by up to sqrt(3) eps |d_f|_inf.  The test accepts d when the certificate it rounds
-    # (the one the kernel verified in the grasp's frame) can pass: violation minus that.
-    rep = math.sqrt(3.0 * data.m) * frame_kernel.EPS * max(abs(d[0]), abs(d[1]), abs(d[2]))
-    valid = gamma > 0.0 and max(viol - rep, 0.0) * fscale <= CERTIFICATE_TOL * gamma
+    # fresh C-contiguous copies: one compiled version of the test serves every layout.
+    # d in the object frame carries the rounding of its force part, d_f = d''_f + c x d_m
+    # (for a grasp far from the origin mostly c x d_m): the test accepts d when the
+    # certificate it rounds (the one the kernel verified in the grasp's frame) can pass.
+    valid, gamma, viol = kern.certificate_verdict(
+        data.model, c, np.array(Q, dtype=np.float64), np.array(d, dtype=np.float64)
+    )
     bound = math.inf if viol == 0.0 else gamma / viol
     return bool(valid), float(gamma), float(viol), float(bound)
 

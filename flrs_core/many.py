@@ -25,7 +25,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import _frame_kernel as fk
 from . import _many_kernel as mk
 from . import _model_layout as layout
 from . import _validation as v
@@ -300,10 +299,7 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
     F = np.zeros((k, n, m, 3))
     torques = np.zeros((k, n, m))
     margins = np.zeros((k, n, m))
-    duals = np.zeros((k, n, 6))
-    certs = np.zeros((k, n, 6))
     info = np.zeros((k, n, mk.INFO_COLUMNS))
-    frames = np.zeros((k, mk.FRAME_COLUMNS))
     _run(
         mk.optimal_rows,
         k,
@@ -329,34 +325,16 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
         CONE_ATOL,
         F,
         margins,
-        duals,
-        certs,
         info,
-        frames,
         torques,
     )
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
     method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
+    # infeasible rows come back only when their certificate passed the single path's
+    # second test (_dual_kernel.certificate_verdict, in the loop); the rest go to Python
+    status[code == layout.CODE_INFEASIBLE] = Status.INFEASIBLE.value
     python = (code != layout.CODE_CONVERGED) & (code != layout.CODE_INFEASIBLE)
-    # Infeasible rows: the single path's second test of the certificate
-    # (exact._certificate_verdict), from the kernel's gamma, violation and wrench in the
-    # grasp's frame; the same operations in the same order, vectorized but for
-    # Python's 6-argument math.hypot (numba has none).
-    ii, jj = np.nonzero(code == layout.CODE_INFEASIBLE)
-    if ii.size:
-        hyp = np.array([math.hypot(*q) for q in info[ii, jj, 5:11].tolist()])
-        fscale = np.maximum(
-            np.maximum(np.maximum(hyp, shift * np.sqrt(frames[ii, 4])), frames[ii, 5]), 1e-300
-        )
-        d = np.abs(certs[ii, jj, :3])
-        rep = math.sqrt(3.0 * m) * fk.EPS * np.maximum(np.maximum(d[:, 0], d[:, 1]), d[:, 2])
-        gamma, viol = info[ii, jj, 3], info[ii, jj, 4]
-        valid = (gamma > 0.0) & (
-            np.maximum(viol - rep, 0.0) * fscale <= exact.CERTIFICATE_TOL * gamma
-        )
-        status[ii[valid], jj[valid]] = Status.INFEASIBLE.value
-        python[ii[~valid], jj[~valid]] = True
     # Everything else: the public single-grasp call itself (Grasp checks that name the
     # problem, the exact solver's fallbacks), so that every row is what it returns.
     rows = np.argwhere(python)
