@@ -61,7 +61,6 @@ from ._frame_kernel import add_contact_wrench, frame_tables, frame_wrench, sub_c
 from ._grasp_kernel import _full_rank_by_gram, _inverse_where_proved, _weighted_gram, grasp_tables
 from ._model_layout import CONTACT_CONE, CONTACT_OFF, GEO_COLUMNS
 from .constants import (
-    CERTIFICATE_TOL,
     CONE_ATOL,
     ER_DOT_NOISE,
     RANGE_RTOL,
@@ -985,9 +984,7 @@ def _range_projector(P, N, mu, s, bidirectional, Pn, size):
     dgeo, n = _gram_geo(Pn, s)
     if n > 0 and _full_rank_by_gram(dgeo):
         return np.zeros((6, 6))
-    return grasp_tables(
-        P, N, mu, s, bidirectional, CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, WRENCH_LIMIT, size
-    )[2]
+    return grasp_tables(P, N, mu, s, bidirectional, size)[2]
 
 
 @njit(cache=True, error_model="numpy")

@@ -381,42 +381,16 @@ def _pseudo_inverse(H0, M):
 
 
 @njit(cache=True, error_model="numpy")
-def grasp_tables(P, N, mu, s, bidirectional, cert_tol, wrench_rtol, cone_atol, wrench_limit, size):
+def grasp_tables(P, N, mu, s, bidirectional, size):
     """:func:`model_tables` of point contacts without force bounds (today's model)."""
     m = P.shape[0]
     return model_tables(
-        P,
-        N,
-        mu,
-        s,
-        bidirectional,
-        np.zeros(m),
-        np.full(m, math.inf),
-        np.zeros(m),
-        cert_tol,
-        wrench_rtol,
-        cone_atol,
-        wrench_limit,
-        size,
+        P, N, mu, s, bidirectional, np.zeros(m), np.full(m, math.inf), np.zeros(m), size
     )
 
 
 @njit(cache=True, error_model="numpy")
-def model_tables(
-    P,
-    N,
-    mu,
-    s,
-    bidirectional,
-    lo,
-    hi,
-    gamma,
-    cert_tol,
-    wrench_rtol,
-    cone_atol,
-    wrench_limit,
-    size,
-):
+def model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size):
     """Geometry table, default inverse weights, the range split of W and the packed model
     of one grasp, in one compiled call (a grasp that changes every tick pays it each time).
 
@@ -424,10 +398,10 @@ def model_tables(
     frame), ``mu`` (m,) friction, ``s`` (m,) engagement, ``bidirectional`` (m,) bool;
     the contact model (``docs/design.md``, "The contact model"): ``lo``, ``hi`` (m,)
     normal force bounds [N] (for a bi-directional contact ``hi`` bounds ``||f||`` and
-    ``lo`` is ignored), ``gamma`` (m,) torsional friction [m] (cone contacts only); the
-    tolerances and wrench limit of :func:`pack_model`; ``size`` the grasp's size
-    [m].  Everything is computed in the grasp's frame of :func:`frame_tables`: ``geo``
-    holds the positions ``(p_i - c) / L``, the model the frame.
+    ``lo`` is ignored), ``gamma`` (m,) torsional friction [m] (cone contacts only);
+    ``size`` the grasp's size [m].  Everything is computed in the grasp's frame of
+    :func:`frame_tables`: ``geo`` holds the positions ``(p_i - c) / L``, the model the
+    frame.
 
     Returns ``(geo, winv, pnull, U, rank, model)``: ``geo`` (m, ``GEO_COLUMNS``) with kind
     ``CONTACT_OFF`` where ``s = 0``, else ``CONTACT_FREE`` for bi-directional contacts,
@@ -518,40 +492,12 @@ def model_tables(
             pnull[a, b] = acc
     if not direct:
         _pseudo_inverse(H0, M0)
-    model = _pack_model(
-        geo,
-        winv,
-        pnull,
-        cert_tol,
-        wrench_rtol,
-        cone_atol,
-        bidirectional,
-        wrench_limit,
-        center,
-        length,
-        H0,
-        M0,
-    )
+    model = _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0)
     return geo, winv, pnull, U, rank, model
 
 
 @njit(cache=True, error_model="numpy")
-def exact_tables(
-    P,
-    N,
-    mu,
-    s,
-    bidirectional,
-    lo,
-    hi,
-    gamma,
-    cert_tol,
-    wrench_rtol,
-    cone_atol,
-    wrench_limit,
-    size,
-    n_slots,
-):
+def exact_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size, n_slots):
     """:func:`model_tables` and the model with its first page of ``n_slots`` result slots
     (:func:`paged`), in one compiled call: what :func:`flrs_core.exact.kernel_inputs`
     needs of a new grasp.  Arguments as :func:`model_tables` (for point contacts without
@@ -565,32 +511,14 @@ def exact_tables(
     and the page's slots as views of it (at the offsets of :func:`_page_layout`,
     writable here).
     """
-    geo, winv, pnull, U, rank, model = model_tables(
-        P,
-        N,
-        mu,
-        s,
-        bidirectional,
-        lo,
-        hi,
-        gamma,
-        cert_tol,
-        wrench_rtol,
-        cone_atol,
-        wrench_limit,
-        size,
-    )
+    geo, winv, pnull, U, rank, model = model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size)
     basis = np.empty((6, rank))
     for a in range(6):
         for k in range(rank):
             basis[a, k] = U[a, k]
     m = P.shape[0]
+    pm = _first_page(model, m, n_slots)
     head, f, g, d, c, t, length = layout._page_layout(m, n_slots)
-    pm = np.empty(length)
-    pm[:head] = model[:head]
-    pm[head] = 0.0
-    pm[head + 1] = n_slots
-    pm[t:] = 0.0
     return (
         geo,
         winv,
@@ -626,45 +554,26 @@ def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
     N = buf[BUF_N * m : BUF_MU * m].reshape((m, 3))
     mu = buf[BUF_MU * m : BUF_S * m]
     s = buf[BUF_S * m :]
-    _, _, _, _, rank, model = model_tables(
-        P,
-        N,
-        mu,
-        s,
-        bidirectional,
-        lo,
-        hi,
-        gamma,
-        CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
-        MAGNITUDE_LIMIT,
-        size,
-    )
+    _, _, _, _, rank, model = model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size)
+    return _first_page(model, m, n_slots), rank
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _first_page(model, m, n_slots):
+    """The packed ``model`` of ``m`` contacts followed by a fresh page of ``n_slots``
+    result slots (:func:`flrs_core._model_layout._page_layout`): page index 0, the slot
+    count, zero torques; the other slots are written by every solve."""
     head, _, _, _, _, t, length = layout._page_layout(m, n_slots)
     pm = np.empty(length)
     pm[:head] = model[:head]
     pm[head] = 0.0
     pm[head + 1] = n_slots
     pm[t:] = 0.0
-    return pm, rank
+    return pm
 
 
 @njit(cache=True, error_model="numpy")
-def _pack_model(
-    geo,
-    winv,
-    pnull,
-    cert_tol,
-    wrench_rtol,
-    cone_atol,
-    bidirectional,
-    wrench_limit,
-    center,
-    length,
-    H0,
-    M0,
-):
+def _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0):
     """:func:`pack_model` with ``H0 = sum_i (1/w_i) W_i W_i^T`` over the engaged contacts
     (eq. 2.13, :func:`_weighted_gram`) and ``M0`` = :func:`_cold_start_inverse` of it,
     both (6, 6), computed by the caller."""
@@ -705,12 +614,12 @@ def _pack_model(
             rankdef = rankdef or pnull[a, b] != 0.0
     out[layout.O_M] = m
     out[layout.O_RANKDEF] = 1.0 if rankdef else 0.0
-    out[layout.O_CERT_TOL] = cert_tol
-    out[layout.O_WRENCH_RTOL] = wrench_rtol
-    out[layout.O_CONE_ATOL] = cone_atol
+    out[layout.O_CERT_TOL] = CERTIFICATE_TOL
+    out[layout.O_WRENCH_RTOL] = WRENCH_RTOL
+    out[layout.O_CONE_ATOL] = CONE_ATOL
     out[layout.O_HS] = max(np.trace(H0) / 6.0, 1e-300)
     out[layout.O_NCONE] = ncone
-    out[layout.O_QLIMIT] = wrench_limit
+    out[layout.O_QLIMIT] = MAGNITUDE_LIMIT
     out[layout.O_CX] = center[0]
     out[layout.O_CY] = center[1]
     out[layout.O_CZ] = center[2]
@@ -734,7 +643,7 @@ def _pack_model(
 def _reweighted_model(model, geo, winv, pnull, bidirectional):
     """The packed model of ``model``'s grasp with the inverse weights ``winv`` (m,)
     instead of its own: :func:`_pack_model` of ``geo``, ``pnull`` and ``bidirectional``
-    (m,) with the tolerances, wrench limit and frame that ``model``'s header holds."""
+    (m,) with the frame that ``model``'s header holds."""
     H0 = _weighted_gram(geo, winv)
     M0 = np.empty((6, 6))
     _cold_start_inverse(H0, geo.shape[0], M0)
@@ -742,11 +651,7 @@ def _reweighted_model(model, geo, winv, pnull, bidirectional):
         geo,
         winv,
         pnull,
-        model[layout.O_CERT_TOL],
-        model[layout.O_WRENCH_RTOL],
-        model[layout.O_CONE_ATOL],
         bidirectional,
-        model[layout.O_QLIMIT],
         model[layout.O_CX : layout.O_CX + 3],
         model[layout.O_L],
         H0,
@@ -754,18 +659,7 @@ def _reweighted_model(model, geo, winv, pnull, bidirectional):
     )
 
 
-def pack_model(
-    geo,
-    winv,
-    pnull,
-    cert_tol,
-    wrench_rtol,
-    cone_atol,
-    bidirectional=None,
-    wrench_limit=math.inf,
-    center=(0.0, 0.0, 0.0),
-    length=1.0,
-):
+def pack_model(geo, winv, pnull, bidirectional=None, center=(0.0, 0.0, 0.0), length=1.0):
     """Pack the per-grasp kernel inputs into one flat float64 array (compiled).
 
     Parameters
@@ -776,18 +670,16 @@ def pack_model(
         columns only gets point contacts without bounds).
     winv : (m,) inverse norm weights ``1/w_i`` (> 0 for engaged contacts).
     pnull : (6, 6) projector ``N N^T`` onto the wrenches no force can produce.
-    cert_tol, wrench_rtol, cone_atol : certificate acceptance and
-        :func:`flrs_core.result.certify`'s tolerances.
     bidirectional : (m,) bool, optional; such contacts report margin ``inf`` even when
         disengaged (kind ``CONTACT_OFF``).  Default: the ``CONTACT_FREE`` ones.
-    wrench_limit : float, largest ``|Q_k|`` the kernel accepts (above: ``CODE_BAD_INPUT``).
     center, length : the grasp's frame (:mod:`flrs_core.frame`) in which ``geo``'s
         positions are given: c (3,) [m] and L [m], a power of two.  Wrenches, warm starts,
         duals and certificates cross the kernel's boundary in the object frame.
 
     The cold-start data ``M0 = (W D^-1 W^T)^+`` (engaged contacts, every cone treated
     as inactive), ``b0 = sum_i s_i W_i n_i`` (cone contacts) and the Hessian scale
-    ``hs = trace(W D^-1 W^T) / 6`` are computed here.  The array ends with the kernel's
+    ``hs = trace(W D^-1 W^T) / 6`` are computed here; the header's tolerances and wrench
+    limit are those of :mod:`flrs_core.constants`.  The array ends with the kernel's
     scratch rows (:func:`work`): the kernel holds the GIL, so one model serves every
     thread, and the scratch costs no extra argument per call.
     """
@@ -803,17 +695,7 @@ def pack_model(
     H0 = _weighted_gram(geo, winv)
     M0 = np.empty((6, 6))
     _cold_start_inverse(H0, geo.shape[0], M0)
-    return _pack_model(
-        geo,
-        winv,
-        np.ascontiguousarray(pnull, dtype=np.float64),
-        float(cert_tol),
-        float(wrench_rtol),
-        float(cone_atol),
-        np.ascontiguousarray(bidirectional, dtype=np.bool_),
-        float(wrench_limit),
-        np.ascontiguousarray(center, dtype=np.float64),
-        float(length),
-        H0,
-        M0,
-    )
+    pnull = np.ascontiguousarray(pnull, dtype=np.float64)
+    bidirectional = np.ascontiguousarray(bidirectional, dtype=np.bool_)
+    center = np.ascontiguousarray(center, dtype=np.float64)
+    return _pack_model(geo, winv, pnull, bidirectional, center, float(length), H0, M0)

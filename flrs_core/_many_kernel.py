@@ -84,9 +84,6 @@ def optimal_rows(
     tol,
     limit,
     coincident_tol,
-    cert_tol,
-    wrench_rtol,
-    cone_atol,
     F,
     margins,
     info,
@@ -104,8 +101,7 @@ def optimal_rows(
     ``Q``
     (k, n, 6) wrenches [N, N m], all in the object frame; ``shift`` the cone shift [N];
     ``max_iter``, ``tol`` the Newton budget and target; ``limit``, ``coincident_tol``
-    :class:`flrs_core.Grasp`'s checks; ``cert_tol``, ``wrench_rtol``, ``cone_atol`` the
-    exact solver's acceptance tolerances.
+    :class:`flrs_core.Grasp`'s checks.
 
     Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``info``
     (k, n, ``INFO_COLUMNS``), ``torques`` (k, n, m) [N m] (zeros in: only soft contacts
@@ -122,20 +118,9 @@ def optimal_rows(
         if not ok:
             continue
         # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
+        lo, hi, gamma = _grasp_row(fmin, i), _grasp_row(fmax, i), _grasp_row(tors, i)
         geo, winv, pnull, _, _, model = model_tables(
-            P[i],
-            U,
-            mu[i],
-            s[i],
-            bidir[i],
-            _grasp_row(fmin, i),
-            _grasp_row(fmax, i),
-            _grasp_row(tors, i),
-            cert_tol,
-            wrench_rtol,
-            cone_atol,
-            limit,
-            scale,
+            P[i], U, mu[i], s[i], bidir[i], lo, hi, gamma, scale
         )
         solver = model
         if weighted:

@@ -100,10 +100,8 @@ from .errors import FLRSInputError
 from .grasp import Grasp, contact_model_arrays
 from .grasp import _grasp_matrix as grasp_matrix
 from .result import (
-    CONE_ATOL,
     METHOD_DTYPE,
     STATUS_DTYPE,
-    WRENCH_RTOL,
     BatchResult,
     SolveResult,
     Status,
@@ -283,9 +281,8 @@ class _GraspData:
             buf, b, lo, hi, gamma, size = self._inputs
             m = self.m
             P, N = buf[: 3 * m].reshape(m, 3), buf[3 * m : 6 * m].reshape(m, 3)
-            limits = (CERTIFICATE_TOL, WRENCH_RTOL, CONE_ATOL, v.MAGNITUDE_LIMIT)
             mu, s = buf[6 * m : 7 * m], buf[7 * m :]
-            basis = tables.exact_tables(P, N, mu, s, b, lo, hi, gamma, *limits, size, 1)[3]
+            basis = tables.exact_tables(P, N, mu, s, b, lo, hi, gamma, size, 1)[3]
             basis.setflags(write=False)
             self._basis = basis
         return self._basis
@@ -1027,16 +1024,7 @@ def _repack(data, winv):
     """The kernel model of the grasp behind ``data`` with inverse weights ``winv`` (m,):
     the same tables, tolerances and frame, other weights."""
     return tables.pack_model(
-        data.geo,
-        winv,
-        data.pnull,
-        CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
-        data.bidirectional,
-        v.MAGNITUDE_LIMIT,
-        data.center,
-        data.length,
+        data.geo, winv, data.pnull, data.bidirectional, data.center, data.length
     )
 
 

@@ -30,7 +30,7 @@ from . import _model_layout as layout
 from . import _validation as v
 from .errors import FLRSInputError
 from .grasp import COINCIDENT_TOLERANCE, Grasp
-from .result import CONE_ATOL, METHOD_DTYPE, STATUS_DTYPE, WRENCH_RTOL, Status
+from .result import METHOD_DTYPE, STATUS_DTYPE, Status
 
 __all__ = ["ManyResult", "solve_many", "MANY_METHODS", "default_workers"]
 
@@ -290,7 +290,6 @@ def _exact_options(k, m, options):
 
 
 def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma):
-    from . import exact
     from .api import solve
 
     k, m = P.shape[:2]
@@ -320,9 +319,6 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
         tol,
         v.MAGNITUDE_LIMIT,
         COINCIDENT_TOLERANCE,
-        exact.CERTIFICATE_TOL,
-        WRENCH_RTOL,
-        CONE_ATOL,
         F,
         margins,
         info,

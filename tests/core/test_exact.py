@@ -783,10 +783,6 @@ def test_grasp_tables_match_their_definitions(case):
             g.friction,
             g.engagement,
             g.bidirectional,
-            exact.CERTIFICATE_TOL,
-            exact.WRENCH_RTOL,
-            exact.CONE_ATOL,
-            1e50,
             g.scale,
         )
         fr = g.frame
@@ -796,11 +792,7 @@ def test_grasp_tables_match_their_definitions(case):
                 geo,
                 winv,
                 pnull,
-                exact.CERTIFICATE_TOL,
-                exact.WRENCH_RTOL,
-                exact.CONE_ATOL,
                 g.bidirectional,
-                1e50,
                 fr.center,
                 fr.length,
             ),
@@ -1135,7 +1127,6 @@ def test_new_grasp_set_up_equals_the_tables_call_bit_for_bit():
     exact_setup``, and views of its model) against ``_grasp_kernel.exact_tables`` on the
     grasp's arrays (the set-up it replaces): the same tables, model and rank, and the same
     answers from both pages, bit for bit."""
-    from flrs_core.constants import CERTIFICATE_TOL, CONE_ATOL, MAGNITUDE_LIMIT, WRENCH_RTOL
     from flrs_core.grasp import contact_model_arrays
 
     rng = np.random.default_rng(29)
@@ -1149,10 +1140,6 @@ def test_new_grasp_set_up_equals_the_tables_call_bit_for_bit():
             g.engagement,
             g.bidirectional,
             *contact_model_arrays(g),
-            CERTIFICATE_TOL,
-            WRENCH_RTOL,
-            CONE_ATOL,
-            MAGNITUDE_LIMIT,
             g.scale,
             pages.FIRST_PAGE_SLOTS,
         )

@@ -677,15 +677,15 @@ def test_every_tolerance_and_limit_is_the_one_of_constants():
 
     C = constants
     uses = {
-        "WRENCH_RTOL": [_flrs_kernel, result, exact],
-        "CONE_ATOL": [_flrs_kernel, result, exact],
+        "WRENCH_RTOL": [_flrs_kernel, result, _grasp_kernel],
+        "CONE_ATOL": [_flrs_kernel, result, _grasp_kernel],
         "RANGE_RTOL": [_flrs_kernel, F],
         "RANK_RTOL": [F, _grasp_kernel],
         "WEIGHT_NOISE": [_flrs_kernel, F],
         "ER_DOT_NOISE": [_flrs_kernel, F],
-        "MAGNITUDE_LIMIT": [_validation],
+        "MAGNITUDE_LIMIT": [_validation, _grasp_kernel],
         "HISTORY_BYTES_LIMIT": [_validation],
-        "CERTIFICATE_TOL": [exact],
+        "CERTIFICATE_TOL": [exact, _grasp_kernel],
         "OPTIMALITY_RTOL": [exact],
         "DEFAULT_TOL": [exact],
     }
