@@ -772,8 +772,8 @@ def _certificate_quality(model, shift, bs, S, rq, rd, fscale):
     See :func:`certificate_quality`.  ``fscale > 0``: only the test of
     :func:`_is_certificate` matters, ``v fscale <= cert_tol gamma``; where gamma cannot
     change (no cone shift, no contact model) the sum stops at the first contact that
-    fails it, and the ``v`` returned is then a lower bound (see docs/design.md,
-    "Certificate tests that stop early")."""
+    fails it, and the ``v`` returned is then only a lower bound (``inf`` for ``gamma <=
+    0``; see docs/design.md, "Certificate tests that stop early")."""
     m = int(model[O_M])
     d0, d1, d2, d3, d4, d5 = _row6(S, rd)
     gamma = _dot6(S, rq, rd)

@@ -118,9 +118,9 @@ def optimal_rows(
         if not ok:
             continue
         # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
-        lo, hi, gamma = _grasp_row(fmin, i), _grasp_row(fmax, i), _grasp_row(tors, i)
+        f_lo, f_hi, tau = _grasp_row(fmin, i), _grasp_row(fmax, i), _grasp_row(tors, i)
         geo, winv, pnull, _, _, model = model_tables(
-            P[i], U, mu[i], s[i], bidir[i], lo, hi, gamma, scale
+            P[i], U, mu[i], s[i], bidir[i], f_lo, f_hi, tau, scale
         )
         solver = model
         if weighted:

@@ -720,9 +720,10 @@ def _in_frame(data, Q):
 
 
 def _force_scale(data, Q, c):
-    """``max(||Q''||, c sqrt(n_cone), ||lo||, 1e-300)``: the force scale of the certificate
-    and null-space tests (the kernel's ``fscale0``), for Q float64 (6,) in the object
-    frame (``Q''`` in the grasp's), shift c and the minimum normal forces lo."""
+    """``max(||Q''||, c sqrt(n_cone), ||lo||, 1e-300)``: the force scale of the null-space
+    test (the kernel's ``fscale0``), for Q float64 (6,) in the object frame (``Q''`` in the
+    grasp's), shift c and the minimum normal forces lo.  (The certificate test's is
+    :func:`_dual_kernel.certificate_verdict`'s, whose norm may differ in the last bit.)"""
     return max(math.hypot(*_in_frame(data, Q).tolist()), c * data.sqrt_ncone, data.lo_norm, 1e-300)
 
 

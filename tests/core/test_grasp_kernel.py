@@ -191,25 +191,43 @@ def test_packed_model_carries_the_cold_start_inverse():
 
 
 def test_unit_weights_share_one_gram_matrix_and_one_proof():
-    """With unit weights (every engaged contact fully engaged) model_tables proves M0's
-    eigenvalue floor on H0 = G and takes rank 6 from it (docs/design.md, "One Gram matrix
-    where the weights are unit"): wherever that proof holds, the rank test alone says
-    rank 6 too, and the exact solver's rank verdict is the rank test's on every grasp."""
+    """model_tables builds H0 = W D^-1 W^T once and, where every engaged contact's weight
+    is 1, proves M0's eigenvalue floor on it as the rank test's G (docs/design.md, "One
+    Gram matrix where the weights are unit").  On unit and partial engagements, soft
+    contacts among them: the packed M0 is the old _cold_start_inverse of the model's own
+    H0, bit for bit; with unit weights H0 is G bit for bit, and wherever M0's proof holds
+    the rank test alone says rank 6 too (and the solver takes W_e as full rank)."""
     rng = np.random.default_rng(17)
     L = np.empty((6, 6))
-    proved = 0
-    for g in _grasps(rng, 600):
+    proved = unit_count = 0
+    for trial, g in enumerate(_grasps(rng, 600)):
         on = g.engagement > 0
-        if on.sum() < 2:
+        if trial % 2 and on.sum() >= 2:  # the same contacts, fully engaged
+            g = Grasp(g.positions[on], g.normals[on], g.friction[on])
+        if trial % 3 == 0:  # soft fingers: the torsion column enters the Gram matrix
+            g = Grasp(
+                g.positions,
+                g.normals,
+                g.friction,
+                engagement=g.engagement,
+                torsional_friction=rng.uniform(0.0, 0.02, size=g.m),
+            )
+        data = exact.kernel_inputs(g)
+        model, m = np.asarray(data.model), g.m
+        geo = model[layout.O_GEO : layout.O_GEO + layout.GEO_COLUMNS * m].reshape(m, -1)
+        winv = model[layout.O_GEO + layout.GEO_COLUMNS * m : layout.O_GEO + 14 * m]
+        H0 = tables._weighted_gram(geo, winv)
+        M = np.zeros((6, 6))
+        tables._cold_start_inverse(H0, m, M)
+        np.testing.assert_array_equal(model[layout.O_M0 : layout.O_M0 + 36].reshape(6, 6), M)
+        engaged = geo[:, 7] != layout.CONTACT_OFF
+        if not (engaged.any() and np.all(winv[engaged] == 1.0)):
             continue
-        g = Grasp(g.positions[on], g.normals[on], g.friction[on])
-        geo = _geo(g)
-        G = tables._weighted_gram(geo, np.ones(g.m))
-        full = tables._full_rank_by_gram(geo)
-        assert full == _old_full_rank(geo)
-        if tables._eigenvalue_floor_proved(G, tables.M0_DIRECT, g.m, L):
+        unit_count += 1
+        G = tables._weighted_gram(geo, np.ones(m))
+        np.testing.assert_array_equal(G, H0)
+        if tables._eigenvalue_floor_proved(G, tables.M0_DIRECT, m, L):
             proved += 1
-            assert full, g
-        if full:
-            assert not exact.kernel_inputs(g).rank_deficient, g
-    assert proved > 150, proved
+            assert tables._full_rank_by_gram(geo), g
+            assert not data.rank_deficient, g
+    assert unit_count > 250 and proved > 150, (unit_count, proved)
