@@ -1160,6 +1160,13 @@ def test_new_grasp_set_up_equals_the_tables_call_bit_for_bit():
         assert data.uses_model == (model[layout.O_EXT] > 0.0)
         assert data.bidirectional is g.bidirectional
         np.testing.assert_array_equal(data.page[0][len(model) :][:2], pm[len(model) :][:2])
+        # the compiled page (exact_tables, exact_setup) is the Python one (pages.paged):
+        # model, page header and zero torques (the other slots are written by each solve)
+        py = pages.paged(model, pages.FIRST_PAGE_SLOTS)
+        t = layout._page_layout(g.m, pages.FIRST_PAGE_SLOTS)[5]
+        assert py.shape == pm.shape
+        np.testing.assert_array_equal(py[: len(model) + 2], pm[: len(model) + 2])
+        np.testing.assert_array_equal(py[t:], pm[t:])
         for _ in range(3):
             Q = rng.normal(size=6) * rng.uniform(0.1, 10.0)
             r = exact.solve_optimal(g, Q)
