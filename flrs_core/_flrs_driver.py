@@ -419,9 +419,11 @@ def solve_flrs_new(grasp, cache: dict, Q, requested: str) -> SolveResult:
     tick (a new grasp per solve) take this path."""
     dummies = _dummies(grasp.m)
     params = DEFAULT_PARAMS
-    geo, rng, F, margin, info = K.flrs_new_grasp(
-        *_table_inputs(grasp), Q, params.fpar, params.ipar, *dummies
+    lo, hi = _bounds(grasp)
+    out = K.flrs_new_grasp(
+        grasp._buf, grasp.bidirectional, lo, hi, grasp.scale, Q, params.fpar, params.ipar, *dummies
     )
+    geo, rng, F, margin, info = K.new_grasp_parts(out, grasp.m)
     prep = cache["flrs_inputs"] = _Prepared.of(grasp, geo, rng, dummies)
     return _result(grasp, prep, Q, params, requested, F, margin, info, dummies)
 

@@ -1049,14 +1049,50 @@ def flrs_tables(P, N, mu, s, bidirectional, lo, hi, size):
 
 
 @njit(cache=True, error_model="numpy")
-def flrs_new_grasp(P, N, mu, s, bidirectional, lo, hi, size, Q, fpar, ipar, hF, hE, hW, hS):
+def flrs_new_grasp(buf, bidirectional, lo, hi, size, Q, fpar, ipar, hF, hE, hW, hS):
     """A new grasp's first solve in one compiled call: :func:`flrs_tables` then
     :func:`flrs_solve` of the wrench ``Q`` (6,) (object frame), the very functions the
-    two-call path runs, so the answer is theirs bit for bit.  Inputs as theirs.
+    two-call path runs, so the answer is theirs bit for bit.  ``buf`` (8 m,) the grasp's
+    one array (:func:`flrs_core._grasp_kernel.grasp_buffer`: positions, unit normals,
+    friction, engagement), the other inputs as theirs.
 
-    Returns ``(geo, rng, forces (m, 3), margins (m,), info (INFO_SIZE,))``: the grasp's
-    kernel inputs (kept for its later solves) and the solve's outputs.
+    Returns one array (numba boxes each returned array, about a microsecond each), laid
+    out as :func:`new_grasp_parts` reads it: the grasp's kernel inputs ``geo``, ``rng``
+    (kept for its later solves), then the solve's forces (m, 3), margins (m,) and info
+    (INFO_SIZE,).
     """
-    geo, rng = flrs_tables(P, N, mu, s, bidirectional, lo, hi, size)
+    m = bidirectional.shape[0]
+    P = buf[: 3 * m].reshape((m, 3))
+    N = buf[3 * m : 6 * m].reshape((m, 3))
+    geo, rng = flrs_tables(P, N, buf[6 * m : 7 * m], buf[7 * m :], bidirectional, lo, hi, size)
     F, margin, info = flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS)
-    return geo, rng, F, margin, info
+    a, b, c, d, e = _new_grasp_offsets(m)
+    out = np.empty(e + INFO_SIZE)
+    out[:a] = geo.ravel()
+    out[a:b] = rng
+    out[b:c] = F.ravel()
+    out[c:d] = margin
+    out[d:] = info
+    return out
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _new_grasp_offsets(m):
+    """Where :func:`flrs_new_grasp`'s array keeps ``rng``, forces, margins and info: the
+    ends of ``geo`` (m (GEO_E + 3 m)), ``rng``, forces and margins.  (Python reads it as
+    ``_new_grasp_offsets.py_func``: the same function, no compiled call.)"""
+    a = m * (GEO_E + 3 * m)
+    return a, a + RG_SIZE, a + RG_SIZE + 3 * m, a + RG_SIZE + 4 * m, a + RG_SIZE + 4 * m
+
+
+def new_grasp_parts(out, m):
+    """``(geo, rng, forces, margins, info)``: views of :func:`flrs_new_grasp`'s array for
+    ``m`` contacts, shaped as :func:`flrs_tables` and :func:`flrs_solve` return them."""
+    a, b, c, d, _ = _new_grasp_offsets.py_func(m)
+    return (
+        out[:a].reshape(m, GEO_E + 3 * m),
+        out[a:b],
+        out[b:c].reshape(m, 3),
+        out[c:d],
+        out[d:],
+    )
