@@ -69,7 +69,6 @@ from ._frame_kernel import (
     frame_wrench,
     minus_cross,
     sub_contact_wrench,
-    to_frame,
 )
 from ._model_layout import (
     CODE_BAD_INPUT,
@@ -891,6 +890,14 @@ def certificate_quality(model, shift, Q, d):
     ``||h_i||^2``.  With a ceiling ``C_i`` is bounded: ``h_i = 0`` and ``sigma_Ci`` is
     the exact support function.  A plain contact's term is the special case.
     """
+    return _certificate_quality(model, shift, 1.0, _in_grasp_frame(model, Q, d), 0, 1, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _in_grasp_frame(model, Q, d):
+    """``Q''`` and ``d''`` (rows 0 and 1 of a (2, 6) array): a wrench ``Q`` and a
+    multiplier or certificate ``d`` (6,) of the object frame in ``model``'s grasp frame
+    (:func:`frame_wrench`, :func:`dual_to_frame`)."""
     S = np.empty((2, 6))
     c = model[O_CX : O_CX + 3]
     S[0, 0], S[0, 1], S[0, 2], S[0, 3], S[0, 4], S[0, 5], _ = frame_wrench(
@@ -899,7 +906,7 @@ def certificate_quality(model, shift, Q, d):
     dn = dual_to_frame(c, model[O_L], d)
     for k in range(6):
         S[1, k] = dn[k]
-    return _certificate_quality(model, shift, 1.0, S, 0, 1, 0.0)
+    return S
 
 
 @njit(cache=True, error_model="numpy")
@@ -927,9 +934,9 @@ def certificate_verdict(model, shift, Q, d):
     max(||Q''||, shift sqrt(n_cone), ||lo||, 1e-300)`` the kernel's force scale
     (``Q''`` in the grasp's frame, ``n_cone`` cone contacts, ``lo`` their minimum normal
     forces).  The one test of the single path and of ``solve_many``'s loop."""
-    gamma, v = certificate_quality(model, shift, Q, d)
-    qn = to_frame(model[O_CX : O_CX + 3], model[O_L], Q)[0]
-    fscale = max(max(_norm(qn), shift * math.sqrt(model[O_NCONE])), max(model[O_LONORM], 1e-300))
+    S = _in_grasp_frame(model, Q, d)
+    gamma, v = _certificate_quality(model, shift, 1.0, S, 0, 1, 0.0)
+    fscale = max(max(_norm(S[0]), shift * math.sqrt(model[O_NCONE])), max(model[O_LONORM], 1e-300))
     rep = math.sqrt(3.0 * model[O_M]) * EPS * max(abs(d[0]), max(abs(d[1]), abs(d[2])))
     valid = gamma > 0.0 and max(v - rep, 0.0) * fscale <= model[O_CERT_TOL] * gamma
     return valid, gamma, v
