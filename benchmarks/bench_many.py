@@ -5,6 +5,8 @@ Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unle
 * ``solve_many`` exact, m = 4, one wrench per grasp: grasps/s with 1 and 2 workers
   (wall clock), and per grasp in CPU time of the process (what one core would do on
   its own: the machine's other processes lower the wall-clock rate, not this one);
+* the same with the grasps ordered by their Newton iterations (hard ones together), 2
+  workers against 1;
 * ``solve_many`` exact, m = 4: how many rows the compiled loop hands to the Python path
   (the exact kernel did not settle them; Clarabel answers) and their share of the time;
 * ``solve_many`` exact, m = 4, 16 wrenches per grasp: grasp-wrench pairs/s;
@@ -126,6 +128,12 @@ def main(argv=None) -> int:
         lambda: solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1), k, reps
     )
     r = solve_many(d.positions, d.normals, d.friction, d.wrenches, workers=1)
+    # the same grasps ordered by their Newton iterations (a dataset whose hard grasps come
+    # together): the threads share the blocks as they finish them
+    o = np.argsort(r.iterations, kind="stable")
+    ds = [np.ascontiguousarray(a[o]) for a in (d.positions, d.normals, d.friction, d.wrenches)]
+    one_sorted = _best_rate(lambda: solve_many(*ds, workers=1), k, reps)
+    two_sorted = _best_rate(lambda: solve_many(*ds, workers=2), k, reps)
     handed = np.flatnonzero(r.method != "optimal")
     t_handed = _timed(
         lambda: [
@@ -153,6 +161,10 @@ def main(argv=None) -> int:
     print(f"one wrench per grasp, 1 worker    | {one:12,.0f} grasps/s")
     print(f"one wrench per grasp, 2 workers   | {two:12,.0f} grasps/s ({two / one:.2f}x)")
     print(f"one wrench per grasp, CPU time    | {1e6 / cpu:12,.0f} grasps/s ({cpu:.2f} us)")
+    print(
+        f"rows by difficulty, 2 workers     | {two_sorted:12,.0f} grasps/s "
+        f"({two_sorted / one_sorted:.2f}x their 1 worker)"
+    )
     print(
         f"rows to the Python path           | {handed.size:12,d} of {k:,} "
         f"({t_handed:.3f} s of {k / one:.3f} s, 1 worker)"

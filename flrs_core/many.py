@@ -36,8 +36,11 @@ __all__ = ["ManyResult", "solve_many", "MANY_METHODS", "default_workers"]
 
 #: Methods of :func:`solve_many` (each in one compiled loop).
 MANY_METHODS = ("optimal", "flrs")
-#: Fewest grasps per worker thread (below, fewer threads are used).
+#: Fewest grasps per block of the compiled loop (below, fewer threads are used).
 MIN_BLOCK = 256
+#: Blocks per worker thread when there are several: each thread takes the next block
+#: when it finishes one, so a slow core or a run of hard grasps does not hold the rest.
+BLOCKS_PER_WORKER = 16
 
 
 class ManyResult(NamedTuple):
@@ -221,18 +224,22 @@ def _wrench_rows(wrenches, k):
 
 
 def _blocks(k: int, workers: int):
-    """Contiguous ``(lo, hi)`` blocks of the k grasps, one per thread used."""
-    n = max(1, min(workers, k // MIN_BLOCK))
+    """Contiguous ``(lo, hi)`` blocks of the k grasps, in order: one for one worker,
+    else ``BLOCKS_PER_WORKER`` per worker, each of at least ``MIN_BLOCK`` grasps."""
+    n = 1 if workers == 1 else max(1, min(workers * BLOCKS_PER_WORKER, k // MIN_BLOCK))
     edges = [round(k * b / n) for b in range(n + 1)]
     return [(edges[b], edges[b + 1]) for b in range(n)]
 
 
 def _run(kernel, k, workers, *args):
+    """``kernel(lo, hi, *args)`` over the blocks of :func:`_blocks`, on ``workers``
+    threads that each take the next block when done (the kernels release the GIL; every
+    row is written by its block alone, so the result does not depend on the order)."""
     blocks = _blocks(k, workers)
     if len(blocks) == 1:
         kernel(0, k, *args)
         return
-    with ThreadPoolExecutor(max_workers=len(blocks)) as pool:
+    with ThreadPoolExecutor(max_workers=min(workers, len(blocks))) as pool:
         for f in [pool.submit(kernel, lo, hi, *args) for lo, hi in blocks]:
             f.result()
 

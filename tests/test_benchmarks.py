@@ -190,6 +190,7 @@ def test_bench_many_prints_its_table_and_floors():
     text = _run("bench_many.py", "--quick").stdout
     assert "grasps/s" in text and "pairs/s" in text, text
     assert "solve_many, FLRS, m = 4" in text, text
+    assert re.search(r"rows by difficulty, 2 workers +\| +[\d,]+ grasps/s \([\d.]+x", text), text
     rows = {}
     for line in text.splitlines():
         cells = [c.strip() for c in line.split("|")]

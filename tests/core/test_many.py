@@ -112,10 +112,26 @@ def test_rows_the_kernel_cannot_finish_go_through_solve():
 def test_workers_do_not_change_the_results():
     P, N, mu, Q = _dataset(1200, 4, seed=21)
     one = solve_many(P, N, mu, Q, workers=1)
-    two = solve_many(P, N, mu, Q, workers=2)
-    for a, b in zip(one, two):
-        np.testing.assert_array_equal(a, b)
+    for workers in (2, 3):  # 4 blocks: on 3 threads, one thread takes a second block
+        other = solve_many(P, N, mu, Q, workers=workers)
+        for a, b in zip(one, other):
+            np.testing.assert_array_equal(a, b)
     assert not one.forces.flags.writeable
+
+
+@pytest.mark.parametrize("k", [1, 255, 256, 1200, 100_000])
+@pytest.mark.parametrize("workers", [1, 2, 7])
+def test_blocks_cover_every_grasp_once_in_order(k, workers):
+    from flrs_core.many import BLOCKS_PER_WORKER, MIN_BLOCK, _blocks
+
+    blocks = _blocks(k, workers)
+    assert blocks[0][0] == 0 and blocks[-1][1] == k
+    assert all(a[1] == b[0] for a, b in zip(blocks, blocks[1:]))
+    if workers == 1:
+        assert len(blocks) == 1
+    else:  # several blocks per thread where the grasps allow, none below MIN_BLOCK
+        assert len(blocks) == max(1, min(workers * BLOCKS_PER_WORKER, k // MIN_BLOCK))
+        assert len(blocks) == 1 or min(hi - lo for lo, hi in blocks) >= MIN_BLOCK
 
 
 def test_friction_broadcasts():
