@@ -136,7 +136,7 @@ __all__ = [
 
 
 #: Levenberg parameter of plain Newton: rho = hs * clip(LM_COEF ||grad|| / fscale).
-LM_COEF = 1e-4
+LM_COEF = 1e-8
 LM_MIN = 1e-14
 LM_MAX = 1e-3
 #: Plain Newton iterations before the Tikhonov continuation starts.
