@@ -25,7 +25,14 @@ from numba import njit
 from . import _model_layout as layout
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._frame_kernel import EPS, frame_tables
-from .constants import CERTIFICATE_TOL, CONE_ATOL, MAGNITUDE_LIMIT, RANK_RTOL, WRENCH_RTOL
+from .constants import (
+    CERTIFICATE_TOL,
+    COINCIDENT_TOLERANCE,
+    CONE_ATOL,
+    MAGNITUDE_LIMIT,
+    RANK_RTOL,
+    WRENCH_RTOL,
+)
 
 __all__ = [
     "accept_grasp",
@@ -97,14 +104,15 @@ ACCEPT_MARGIN = 1e-6
 
 
 @njit(cache=True, error_model="numpy")
-def accept_grasp(P, N, mu, s, limit, coincident_tol):
+def accept_grasp(P, N, mu, s):
     """Fast acceptance of a grasp's numbers: ``(ok, unit normals (m, 3), scale [m])``.
 
     ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), ``mu`` (m,) friction,
     ``s`` (m,) engagement, all float64, object frame.  ``ok`` is True only when every
     numeric check of :class:`flrs_core.Grasp` passes (finite values, ``|p| <= limit``,
     nonzero normals, ``0 < mu <= limit``, ``0 <= s <= 1``, a finite nonzero size, no two
-    contacts within ``coincident_tol`` times the size), with ``ACCEPT_MARGIN`` to spare
+    contacts within ``COINCIDENT_TOLERANCE`` times the size; ``limit`` is
+    ``MAGNITUDE_LIMIT``, both of :mod:`flrs_core.constants`), with ``ACCEPT_MARGIN`` to spare
     on the two relative tests.  When it is False the caller runs the full checks, which
     name the problem; so this function decides nothing on its own.  The unit normals
     are computed as :func:`flrs_core.grasp._unit_rows` computes them.
@@ -119,10 +127,10 @@ def accept_grasp(P, N, mu, s, limit, coincident_tol):
     for i in range(m):
         big[i] = 0.0
         for k in range(3):
-            if not (abs(P[i, k]) <= limit and math.isfinite(N[i, k])):  # (False for NaN)
+            if not (abs(P[i, k]) <= MAGNITUDE_LIMIT and math.isfinite(N[i, k])):  # (NaN: False)
                 return False, U, 0.0
             big[i] = max(big[i], abs(N[i, k]))
-        if not (0.0 < mu[i] <= limit and 0.0 <= s[i] <= 1.0) or big[i] == 0.0:
+        if not (0.0 < mu[i] <= MAGNITUDE_LIMIT and 0.0 <= s[i] <= 1.0) or big[i] == 0.0:
             return False, U, 0.0
         big_all = max(big_all, big[i])
         cx += P[i, 0]
@@ -146,7 +154,7 @@ def accept_grasp(P, N, mu, s, limit, coincident_tol):
         scale = max(scale, math.sqrt(dx * dx + dy * dy + dz * dz))
     if not (0.0 < scale < math.inf):
         return False, U, 0.0
-    dmin = coincident_tol * scale * (1.0 + ACCEPT_MARGIN)
+    dmin = COINCIDENT_TOLERANCE * scale * (1.0 + ACCEPT_MARGIN)
     for i in range(m):
         for j in range(i + 1, m):
             dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
@@ -161,7 +169,7 @@ BUF_P, BUF_N, BUF_MU, BUF_S, BUF_LEN = 0, 3, 6, 7, 8
 
 
 @njit(cache=True, error_model="numpy")
-def grasp_buffer(P, N, mu, mu_all, s, limit, coincident_tol):
+def grasp_buffer(P, N, mu, mu_all, s):
     """:func:`accept_grasp` and a grasp's numbers in one array:
     ``(ok, buf, scale)``.
 
@@ -182,9 +190,7 @@ def grasp_buffer(P, N, mu, mu_all, s, limit, coincident_tol):
         buf[BUF_MU * m + i] = mu_all if mu.shape[0] == 0 else mu[i]
         buf[BUF_S * m + i] = 1.0 if s.shape[0] == 0 else s[i]
     Pc = buf[: 3 * m].reshape((m, 3))
-    ok, U, scale = accept_grasp(
-        Pc, N, buf[BUF_MU * m : BUF_S * m], buf[BUF_S * m :], limit, coincident_tol
-    )
+    ok, U, scale = accept_grasp(Pc, N, buf[BUF_MU * m : BUF_S * m], buf[BUF_S * m :])
     if ok:
         for i in range(m):
             for k in range(3):

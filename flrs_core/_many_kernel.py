@@ -47,10 +47,10 @@ INFO_COLUMNS = 3
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info):
+def _accept_or_flag(P, N, mu, s, i, info):
     """:func:`_grasp_kernel.accept_grasp` of grasp ``i``: ``(ok, unit normals (m, 3),
     size [m])``; a grasp it refuses gets ``info[i, :, 0] = CODE_PYTHON``."""
-    ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i], limit, coincident_tol)
+    ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i])
     if not ok:
         for j in range(info.shape[1]):
             info[i, j, 0] = CODE_PYTHON
@@ -82,8 +82,6 @@ def optimal_rows(
     shift,
     max_iter,
     tol,
-    limit,
-    coincident_tol,
     F,
     margins,
     info,
@@ -96,12 +94,11 @@ def optimal_rows(
     (k, m, 3) normals (any length), ``mu`` (k, m), ``s`` (k, m) engagement, ``bidir``
     (k, m) bool, ``weights`` (k, m) norm weights (read when ``weighted``), the contact
     model ``fmin``, ``fmax`` [N] (normal force bounds) and ``tors`` [m] (torsional
-    friction),
-    each (k, m) or (1, m) (one row for every grasp; :func:`_grasp_kernel.model_tables`),
-    ``Q``
-    (k, n, 6) wrenches [N, N m], all in the object frame; ``shift`` the cone shift [N];
-    ``max_iter``, ``tol`` the Newton budget and target; ``limit``, ``coincident_tol``
-    :class:`flrs_core.Grasp`'s checks.
+    friction), each (k, m) or (1, m) (one row for every grasp;
+    :func:`_grasp_kernel.model_tables`), ``Q`` (k, n, 6) wrenches [N, N m], all in the
+    object frame; ``shift`` the cone shift [N]; ``max_iter``, ``tol`` the Newton budget
+    and target.  :class:`flrs_core.Grasp`'s checks take their limits from
+    :mod:`flrs_core.constants`.
 
     Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``info``
     (k, n, ``INFO_COLUMNS``), ``torques`` (k, n, m) [N m] (zeros in: only soft contacts
@@ -114,7 +111,7 @@ def optimal_rows(
     empty = np.empty(0)
     dual = np.empty(6)
     for i in range(lo, hi):
-        ok, U, scale = _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info)
+        ok, U, scale = _accept_or_flag(P, N, mu, s, i, info)
         if not ok:
             continue
         # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
@@ -163,9 +160,7 @@ FLRS_INFO_COLUMNS = INFO_SIZE
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def flrs_rows(
-    lo, hi, P, N, mu, s, bidir, fmin, fmax, Q, limit, coincident_tol, fpar, ipar, F, margins, info
-):
+def flrs_rows(lo, hi, P, N, mu, s, bidir, fmin, fmax, Q, fpar, ipar, F, margins, info):
     """FLRS (:func:`flrs_core.solve`, ``method="flrs"``) for grasps ``lo..hi-1``, each
     against its ``n`` wrenches, as ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j],
     method="flrs", ...)`` runs it: the acceptance pass of :class:`flrs_core.Grasp`
@@ -178,8 +173,7 @@ def flrs_rows(
     Inputs (C-contiguous float64 unless said): ``P`` (k, m, 3) positions [m], ``N``
     (k, m, 3) normals (any length), ``mu``, ``s`` (k, m) friction and engagement,
     ``bidir`` (k, m) bool, ``fmin``, ``fmax`` (k, m) or (1, m) normal force bounds [N],
-    ``Q`` (k, n, 6) wrenches [N, N m], object frame; ``limit``, ``coincident_tol``
-    :class:`flrs_core.Grasp`'s checks; ``fpar``, ``ipar`` the packed options
+    ``Q`` (k, n, 6) wrenches [N, N m], object frame; ``fpar``, ``ipar`` the packed options
     (:func:`flrs_core._flrs_driver.params`, no history).
 
     Outputs per row (i, j): ``F`` (k, n, m, 3) [N], ``margins`` (k, n, m) [N], ``info``
@@ -198,7 +192,7 @@ def flrs_rows(
     hS = np.zeros((1, 4))
     err, dF, erd, w, strength, Qn = flrs_scratch(m)
     for i in range(lo, hi):
-        ok, U, scale = _accept_or_flag(P, N, mu, s, i, limit, coincident_tol, info)
+        ok, U, scale = _accept_or_flag(P, N, mu, s, i, info)
         if not ok:
             continue
         a = _grasp_row(fmin, i)

@@ -13,6 +13,9 @@ from __future__ import annotations
 #: (``cone_shift``, ``convergence_offset``, ``stability_offset`` [N]).  It keeps squared
 #: norms and cross products (about LIMIT**2 * 1e30 at worst) finite.
 MAGNITUDE_LIMIT = 1e50
+#: Two contacts closer than COINCIDENT_TOLERANCE times the grasp's size are one contact
+#: (:class:`flrs_core.Grasp` refuses them).
+COINCIDENT_TOLERANCE = 1e-9
 #: Largest memory [bytes] an option may ask for (``history=True`` keeps every iterate:
 #: about ``8 (6 m + m^2)`` bytes per iteration for m contacts).
 HISTORY_BYTES_LIMIT = 256 * 2**20

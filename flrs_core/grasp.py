@@ -26,6 +26,7 @@ import numpy as np
 from . import _validation as v
 from ._grasp_kernel import BUF_MU, BUF_N, BUF_S
 from ._grasp_kernel import grasp_buffer as _grasp_buffer
+from .constants import COINCIDENT_TOLERANCE
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
 
@@ -40,9 +41,6 @@ __all__ = [
     "SEED_GRASPS",
     "SEED_SPHERE_ANGLES",
 ]
-
-#: Coincidence tolerance for contact positions, relative to the grasp's size.
-COINCIDENT_TOLERANCE = 1e-9
 
 
 def _cross_product_matrix(p: np.ndarray) -> np.ndarray:
@@ -447,7 +445,7 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
         b.setflags(write=False)
     else:
         return None
-    ok, buf, scale = _grasp_buffer(P, N, mu, mu_all, s, v.MAGNITUDE_LIMIT, COINCIDENT_TOLERANCE)
+    ok, buf, scale = _grasp_buffer(P, N, mu, mu_all, s)
     if not ok:
         return None
     buf.setflags(write=False)
@@ -472,6 +470,23 @@ def _buffer_view(k: int, doc: str) -> property:
         return self._views()[k] if a is None else a
 
     return property(get, doc=doc)
+
+
+def _derived(slot: str):
+    """Decorator: a Grasp property whose value is computed on first use and kept in
+    ``slot`` (idempotent: two threads may both compute it, either result stands)."""
+
+    def wrap(make) -> property:
+        def get(self):
+            value = getattr(self, slot)
+            if value is None:
+                value = make(self)
+                setattr(self, slot, value)
+            return value
+
+        return property(get, doc=make.__doc__)
+
+    return wrap
 
 
 class Grasp:
@@ -678,71 +693,50 @@ class Grasp:
     scale = property(lambda self: self._scale, doc="grasp size [m] (max distance from centroid)")
     m = property(lambda self: self._m, doc="number of contacts")
 
-    # derived on first use (idempotent: two threads may both compute, either result stands)
-    @property
+    # derived on first use (_derived)
+    @_derived("_W")
     def grasp_matrix(self) -> np.ndarray:
         """(6, 3m) grasp matrix W, eq. (2.13)."""
-        if self._W is None:
-            self._W = _readonly(_grasp_matrix(self.positions))
-        return self._W
+        return _readonly(_grasp_matrix(self.positions))
 
-    @property
+    @_derived("_frames")
     def frames(self) -> np.ndarray:
         """(m, 3, 3) contact frames, columns (n, t1, t2) (``cf_ini.m``)."""
-        if self._frames is None:
-            self._frames = _readonly(_contact_frames(self.normals))
-        return self._frames
+        return _readonly(_contact_frames(self.normals))
 
-    @property
+    @_derived("_pinv")
     def pinv(self) -> np.ndarray:
         """(3m, 6) pseudoinverse W#, eq. (2.25)."""
-        if self._pinv is None:
-            self._pinv = _readonly(np.linalg.pinv(self.grasp_matrix))
-        return self._pinv
+        return _readonly(np.linalg.pinv(self.grasp_matrix))
 
-    @property
+    @_derived("_Ws")
     def weighted_grasp_matrix(self) -> np.ndarray:
         """(6, 3m) W diag(s_i I3), appendix A.1."""
-        if self._Ws is None:
-            self._Ws = _readonly(self.grasp_matrix * np.repeat(self.engagement, 3)[None, :])
-        return self._Ws
+        return _readonly(self.grasp_matrix * np.repeat(self.engagement, 3)[None, :])
 
-    @property
+    @_derived("_pinv_s")
     def weighted_pinv(self) -> np.ndarray:
         """(3m, 6) pseudoinverse of the weighted W (A.1)."""
-        if self._pinv_s is None:
-            # (the weighted W is W itself, bit for bit, when every engagement is 1)
-            self._pinv_s = (
-                self.pinv
-                if np.all(self.engagement == 1.0)
-                else _readonly(np.linalg.pinv(self.weighted_grasp_matrix))
-            )
-        return self._pinv_s
+        if np.all(self.engagement == 1.0):  # the weighted W is W itself, bit for bit
+            return self.pinv
+        return _readonly(np.linalg.pinv(self.weighted_grasp_matrix))
 
-    @property
+    @_derived("_rank")
     def rank(self) -> int:
         """Rank of W (6 for a grasp that can resist every wrench direction, 5 for two
         contacts)."""
-        if self._rank is None:
-            self._rank = int(np.linalg.matrix_rank(self.grasp_matrix))
-        return self._rank
+        return int(np.linalg.matrix_rank(self.grasp_matrix))
 
-    @property
+    @_derived("_frame")
     def frame(self) -> GraspFrame:
         """The grasp's own frame (:mod:`flrs_core.frame`): centre [m], length [m] and
         the contact positions there, in which every solver and :func:`certify` work."""
-        if self._frame is None:
-            self._frame = make_frame(
-                self.positions, self.engagement, self._scale, self.torsional_friction
-            )
-        return self._frame
+        return make_frame(self.positions, self.engagement, self._scale, self.torsional_friction)
 
-    @property
+    @_derived("_e")
     def internal_directions(self) -> np.ndarray:
         """(m, m, 3) unit vectors e_ij from p_i towards p_j (``gf_ini.m``)."""
-        if self._e is None:
-            self._e = _readonly(_internal_force_directions(self.positions))
-        return self._e
+        return _readonly(_internal_force_directions(self.positions))
 
     def __reduce__(self):
         # Rebuilt read-only and bit for bit (no second normalization); the derived

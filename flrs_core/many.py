@@ -29,7 +29,7 @@ from . import _many_kernel as mk
 from . import _model_layout as layout
 from . import _validation as v
 from .errors import FLRSInputError
-from .grasp import COINCIDENT_TOLERANCE, Grasp
+from .grasp import Grasp
 from .result import METHOD_DTYPE, STATUS_DTYPE, Status
 
 __all__ = ["ManyResult", "solve_many", "MANY_METHODS", "default_workers"]
@@ -306,31 +306,8 @@ def _solve_optimal_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamm
     torques = np.zeros((k, n, m))
     margins = np.zeros((k, n, m))
     info = np.zeros((k, n, mk.INFO_COLUMNS))
-    _run(
-        mk.optimal_rows,
-        k,
-        workers,
-        P,
-        N,
-        mu,
-        s,
-        b,
-        W,
-        weighted,
-        lo,
-        hi,
-        gamma,
-        Q,
-        shift,
-        max_it,
-        tol,
-        v.MAGNITUDE_LIMIT,
-        COINCIDENT_TOLERANCE,
-        F,
-        margins,
-        info,
-        torques,
-    )
+    inputs = (P, N, mu, s, b, W, weighted, lo, hi, gamma, Q, shift, max_it, tol)
+    _run(mk.optimal_rows, k, workers, *inputs, F, margins, info, torques)
     code = info[..., 0].astype(np.int64)
     status = np.full((k, n), Status.CONVERGED.value, dtype=STATUS_DTYPE)
     method = np.full((k, n), "optimal", dtype=METHOD_DTYPE)
@@ -375,26 +352,8 @@ def _solve_flrs_many(P, N, mu, s, b, Q, workers, options, model, lo, hi, gamma):
     F = np.zeros((k, n, m, 3))
     margins = np.zeros((k, n, m))
     info = np.zeros((k, n, mk.FLRS_INFO_COLUMNS))
-    _run(
-        mk.flrs_rows,
-        k,
-        workers,
-        P,
-        N,
-        mu,
-        s,
-        b,
-        lo,
-        hi,
-        Q,
-        v.MAGNITUDE_LIMIT,
-        COINCIDENT_TOLERANCE,
-        params.fpar,
-        params.ipar,
-        F,
-        margins,
-        info,
-    )
+    inputs = (P, N, mu, s, b, lo, hi, Q, params.fpar, params.ipar)
+    _run(mk.flrs_rows, k, workers, *inputs, F, margins, info)
     code = info[..., 0].astype(np.int64)
     python = code == mk.CODE_PYTHON
     status = D._STATUS_STRINGS[np.where(python, 0, code)]
