@@ -5,7 +5,7 @@ code what ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does in 
 the acceptance pass of :class:`flrs_core.Grasp` (:func:`_grasp_kernel.accept_grasp`),
 the solver's per-grasp tables, and the solves.  The helpers are the very functions the
 single-grasp path calls, so that a row here is the single solve, bit for bit.  The loops
-release the GIL (``nogil``): :mod:`flrs_core.many` runs one block per worker thread.
+release the GIL (``nogil``): :mod:`flrs_core.many` hands blocks to worker threads.
 
 Rows the loops cannot finish alone (a grasp the acceptance pass does not accept, a
 kernel exit that the single path hands to Python: an unverified certificate, no
@@ -164,7 +164,7 @@ def flrs_rows(lo, hi, P, N, mu, s, bidir, fmin, fmax, Q, fpar, ipar, F, margins,
     """FLRS (:func:`flrs_core.solve`, ``method="flrs"``) for grasps ``lo..hi-1``, each
     against its ``n`` wrenches, as ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j],
     method="flrs", ...)`` runs it: the acceptance pass of :class:`flrs_core.Grasp`
-    (:func:`_dual_kernel.accept_grasp`, whose unit normals and size the grasp holds),
+    (:func:`_grasp_kernel.accept_grasp`, whose unit normals and size the grasp holds),
     the grasp's FLRS tables (:func:`_flrs_kernel.flrs_tables`, with the default bounds
     0 and inf when the grasp has none, as :func:`flrs_core._flrs_driver._bounds` passes
     them) and the FLRS iteration (:func:`_flrs_kernel._flrs_core`, seed chapters IV-VI)

@@ -19,6 +19,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 
 import numpy as np
@@ -477,6 +478,7 @@ def _derived(slot: str):
     ``slot`` (idempotent: two threads may both compute it, either result stands)."""
 
     def wrap(make) -> property:
+        @functools.wraps(make)
         def get(self):
             value = getattr(self, slot)
             if value is None:
@@ -484,7 +486,7 @@ def _derived(slot: str):
                 setattr(self, slot, value)
             return value
 
-        return property(get, doc=make.__doc__)
+        return property(get)
 
     return wrap
 

@@ -4,8 +4,8 @@ For grasp planners and dataset builders, who evaluate millions of candidate gras
 each against one wrench or a set of them.  One compiled loop
 (:mod:`flrs_core._many_kernel`) does, per grasp, what
 ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does through Python - the
-grasp's checks, the solver's per-grasp tables and the solve - without the GIL, one block
-of grasps per worker thread.  Row (i, j) of the answer is that call's result, bit for
+grasp's checks, the solver's per-grasp tables and the solve - without the GIL, on worker
+threads that take blocks of grasps in turn.  Row (i, j) of the answer is that call's result, bit for
 bit; rows the compiled loop cannot finish are re-solved by that very call (see
 :func:`solve_many`).
 
@@ -225,7 +225,8 @@ def _wrench_rows(wrenches, k):
 
 def _blocks(k: int, workers: int):
     """Contiguous ``(lo, hi)`` blocks of the k grasps, in order: one for one worker,
-    else ``BLOCKS_PER_WORKER`` per worker, each of at least ``MIN_BLOCK`` grasps."""
+    else up to ``BLOCKS_PER_WORKER`` per worker, each of at least ``MIN_BLOCK`` grasps
+    (one block when k is smaller)."""
     n = 1 if workers == 1 else max(1, min(workers * BLOCKS_PER_WORKER, k // MIN_BLOCK))
     edges = [round(k * b / n) for b in range(n + 1)]
     return [(edges[b], edges[b + 1]) for b in range(n)]
@@ -240,8 +241,13 @@ def _run(kernel, k, workers, *args):
         kernel(0, k, *args)
         return
     with ThreadPoolExecutor(max_workers=min(workers, len(blocks))) as pool:
-        for f in [pool.submit(kernel, lo, hi, *args) for lo, hi in blocks]:
-            f.result()
+        futures = [pool.submit(kernel, lo, hi, *args) for lo, hi in blocks]
+        try:
+            for f in futures:
+                f.result()
+        except BaseException:  # (an error, or Ctrl-C: the blocks not started are dropped)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 def _grasp(P, N, mu, s, b, i, model=None) -> Grasp:

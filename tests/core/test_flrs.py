@@ -672,6 +672,7 @@ def test_every_tolerance_and_limit_is_the_one_of_constants():
         _validation,
         constants,
         exact,
+        grasp,
         result,
     )
 
@@ -684,6 +685,7 @@ def test_every_tolerance_and_limit_is_the_one_of_constants():
         "WEIGHT_NOISE": [_flrs_kernel, F],
         "ER_DOT_NOISE": [_flrs_kernel, F],
         "MAGNITUDE_LIMIT": [_validation, _grasp_kernel],
+        "COINCIDENT_TOLERANCE": [grasp, _grasp_kernel],
         "HISTORY_BYTES_LIMIT": [_validation],
         "CERTIFICATE_TOL": [exact, _grasp_kernel],
         "OPTIMALITY_RTOL": [exact],

@@ -119,7 +119,25 @@ def test_workers_do_not_change_the_results():
     assert not one.forces.flags.writeable
 
 
-@pytest.mark.parametrize("k", [1, 255, 256, 1200, 100_000])
+def test_a_failing_block_raises_and_drops_the_blocks_not_started():
+    import time
+
+    from flrs_core.many import _run
+
+    ran = []
+
+    def kernel(lo, hi, tag):
+        ran.append(lo)
+        if lo == 0:
+            raise RuntimeError(f"block {lo}-{hi} failed ({tag})")
+        time.sleep(0.01)
+
+    with pytest.raises(RuntimeError, match=r"block 0-\d+ failed \(x\)"):
+        _run(kernel, 100_000, 2, "x")  # 32 blocks on 2 threads
+    assert 1 <= len(ran) < 32
+
+
+@pytest.mark.parametrize("k", [0, 1, 255, 256, 1200, 100_000])
 @pytest.mark.parametrize("workers", [1, 2, 7])
 def test_blocks_cover_every_grasp_once_in_order(k, workers):
     from flrs_core.many import BLOCKS_PER_WORKER, MIN_BLOCK, _blocks
