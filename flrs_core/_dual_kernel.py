@@ -708,47 +708,154 @@ def _factor(S, rh, rho):
     hold the unit lower triangle L below the diagonal and D on it.
 
     Square-root free (a Cholesky factor would put six square roots and six divisions
-    on the critical path; this has six divisions); row ``R_TMP`` is scratch.  Returns
-    False when a pivot is not positive (H + rho I not numerically positive definite;
-    the caller raises ``rho``).
+    on the critical path; this has six divisions).  Column j: ``w_k = L_jk d_k``,
+    ``d_j = a_jj - sum_k L_jk w_k``, ``L_ij = (a_ij - sum_k L_ik w_k) (1 / d_j)`` (k < j,
+    summed in order), written out on scalars so that the 21 entries stay in registers;
+    ``tests/core/test_dual_kernel.py`` holds the loop form it equals bit for bit.
+    Returns False when a pivot is not positive (H + rho I not numerically positive
+    definite; the caller raises ``rho``).
     """
-    for i in range(6):
-        for j in range(i + 1):
-            S[R_A + i, j] = S[rh + i, j]
-        S[R_A + i, i] += rho
-    for j in range(6):
-        d = S[R_A + j, j]
-        for k in range(j):
-            w = S[R_A + j, k] * S[R_A + k, k]  # L_jk d_k
-            S[R_TMP, k] = w
-            d -= S[R_A + j, k] * w
-        if not d > 0.0:
-            return False
-        S[R_A + j, j] = d
-        r = 1.0 / d
-        for i in range(j + 1, 6):
-            t = S[R_A + i, j]
-            for k in range(j):
-                t -= S[R_A + i, k] * S[R_TMP, k]
-            S[R_A + i, j] = t * r
+    a00 = S[rh, 0] + rho
+    a10 = S[rh + 1, 0]
+    a11 = S[rh + 1, 1] + rho
+    a20 = S[rh + 2, 0]
+    a21 = S[rh + 2, 1]
+    a22 = S[rh + 2, 2] + rho
+    a30 = S[rh + 3, 0]
+    a31 = S[rh + 3, 1]
+    a32 = S[rh + 3, 2]
+    a33 = S[rh + 3, 3] + rho
+    a40 = S[rh + 4, 0]
+    a41 = S[rh + 4, 1]
+    a42 = S[rh + 4, 2]
+    a43 = S[rh + 4, 3]
+    a44 = S[rh + 4, 4] + rho
+    a50 = S[rh + 5, 0]
+    a51 = S[rh + 5, 1]
+    a52 = S[rh + 5, 2]
+    a53 = S[rh + 5, 3]
+    a54 = S[rh + 5, 4]
+    a55 = S[rh + 5, 5] + rho
+    d0 = a00
+    if not d0 > 0.0:
+        return False
+    r = 1.0 / d0
+    l10 = a10 * r
+    l20 = a20 * r
+    l30 = a30 * r
+    l40 = a40 * r
+    l50 = a50 * r
+    w0 = l10 * d0
+    d1 = a11 - l10 * w0
+    if not d1 > 0.0:
+        return False
+    r = 1.0 / d1
+    l21 = (a21 - l20 * w0) * r
+    l31 = (a31 - l30 * w0) * r
+    l41 = (a41 - l40 * w0) * r
+    l51 = (a51 - l50 * w0) * r
+    w0 = l20 * d0
+    w1 = l21 * d1
+    d2 = a22 - l20 * w0 - l21 * w1
+    if not d2 > 0.0:
+        return False
+    r = 1.0 / d2
+    l32 = (a32 - l30 * w0 - l31 * w1) * r
+    l42 = (a42 - l40 * w0 - l41 * w1) * r
+    l52 = (a52 - l50 * w0 - l51 * w1) * r
+    w0 = l30 * d0
+    w1 = l31 * d1
+    w2 = l32 * d2
+    d3 = a33 - l30 * w0 - l31 * w1 - l32 * w2
+    if not d3 > 0.0:
+        return False
+    r = 1.0 / d3
+    l43 = (a43 - l40 * w0 - l41 * w1 - l42 * w2) * r
+    l53 = (a53 - l50 * w0 - l51 * w1 - l52 * w2) * r
+    w0 = l40 * d0
+    w1 = l41 * d1
+    w2 = l42 * d2
+    w3 = l43 * d3
+    d4 = a44 - l40 * w0 - l41 * w1 - l42 * w2 - l43 * w3
+    if not d4 > 0.0:
+        return False
+    r = 1.0 / d4
+    l54 = (a54 - l50 * w0 - l51 * w1 - l52 * w2 - l53 * w3) * r
+    w0 = l50 * d0
+    w1 = l51 * d1
+    w2 = l52 * d2
+    w3 = l53 * d3
+    w4 = l54 * d4
+    d5 = a55 - l50 * w0 - l51 * w1 - l52 * w2 - l53 * w3 - l54 * w4
+    if not d5 > 0.0:
+        return False
+    S[R_A, 0] = d0
+    S[R_A + 1, 0] = l10
+    S[R_A + 1, 1] = d1
+    S[R_A + 2, 0] = l20
+    S[R_A + 2, 1] = l21
+    S[R_A + 2, 2] = d2
+    S[R_A + 3, 0] = l30
+    S[R_A + 3, 1] = l31
+    S[R_A + 3, 2] = l32
+    S[R_A + 3, 3] = d3
+    S[R_A + 4, 0] = l40
+    S[R_A + 4, 1] = l41
+    S[R_A + 4, 2] = l42
+    S[R_A + 4, 3] = l43
+    S[R_A + 4, 4] = d4
+    S[R_A + 5, 0] = l50
+    S[R_A + 5, 1] = l51
+    S[R_A + 5, 2] = l52
+    S[R_A + 5, 3] = l53
+    S[R_A + 5, 4] = l54
+    S[R_A + 5, 5] = d5
     return True
 
 
 @njit(cache=True, error_model="numpy")
 def _solve_factored(S, rb, rx):
-    """``S[rx] = (L D L^T)^-1 S[rb]`` with the factor of :func:`_factor` (``rx != rb``)."""
-    for i in range(6):
-        t = S[rb, i]
-        for k in range(i):
-            t -= S[R_A + i, k] * S[rx, k]
-        S[rx, i] = t
-    for i in range(6):
-        S[rx, i] /= S[R_A + i, i]
-    for i in range(5, -1, -1):
-        t = S[rx, i]
-        for k in range(i + 1, 6):
-            t -= S[R_A + k, i] * S[rx, k]
-        S[rx, i] = t
+    """``S[rx] = (L D L^T)^-1 S[rb]`` with the factor of :func:`_factor` (``rx != rb``):
+    forward substitution with L, division by D, back substitution with L^T, on scalars
+    (the loop form: ``tests/core/test_dual_kernel.py``)."""
+    l10 = S[R_A + 1, 0]
+    l20 = S[R_A + 2, 0]
+    l21 = S[R_A + 2, 1]
+    l30 = S[R_A + 3, 0]
+    l31 = S[R_A + 3, 1]
+    l32 = S[R_A + 3, 2]
+    l40 = S[R_A + 4, 0]
+    l41 = S[R_A + 4, 1]
+    l42 = S[R_A + 4, 2]
+    l43 = S[R_A + 4, 3]
+    l50 = S[R_A + 5, 0]
+    l51 = S[R_A + 5, 1]
+    l52 = S[R_A + 5, 2]
+    l53 = S[R_A + 5, 3]
+    l54 = S[R_A + 5, 4]
+    y0 = S[rb, 0]
+    y1 = S[rb, 1] - l10 * y0
+    y2 = S[rb, 2] - l20 * y0 - l21 * y1
+    y3 = S[rb, 3] - l30 * y0 - l31 * y1 - l32 * y2
+    y4 = S[rb, 4] - l40 * y0 - l41 * y1 - l42 * y2 - l43 * y3
+    y5 = S[rb, 5] - l50 * y0 - l51 * y1 - l52 * y2 - l53 * y3 - l54 * y4
+    x0 = y0 / S[R_A, 0]
+    x1 = y1 / S[R_A + 1, 1]
+    x2 = y2 / S[R_A + 2, 2]
+    x3 = y3 / S[R_A + 3, 3]
+    x4 = y4 / S[R_A + 4, 4]
+    x5 = y5 / S[R_A + 5, 5]
+    x4 = x4 - l54 * x5
+    x3 = x3 - l43 * x4 - l53 * x5
+    x2 = x2 - l32 * x3 - l42 * x4 - l52 * x5
+    x1 = x1 - l21 * x2 - l31 * x3 - l41 * x4 - l51 * x5
+    x0 = x0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4 - l50 * x5
+    S[rx, 0] = x0
+    S[rx, 1] = x1
+    S[rx, 2] = x2
+    S[rx, 3] = x3
+    S[rx, 4] = x4
+    S[rx, 5] = x5
 
 
 @njit(cache=True, error_model="numpy")

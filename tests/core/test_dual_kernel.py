@@ -54,3 +54,76 @@ def test_early_stop_gives_the_full_pass_verdict():
                     accepted += full
                     rejected += not full
     assert accepted > 100 and rejected > 1000, (accepted, rejected)
+
+
+def _factor_loops(S, rh, rho):
+    """The loop form of _dual_kernel._factor (the same operations in the same order)."""
+    A = layout.R_A
+    for i in range(6):
+        for j in range(i + 1):
+            S[A + i, j] = S[rh + i, j]
+        S[A + i, i] += rho
+    w = np.zeros(6)
+    for j in range(6):
+        d = S[A + j, j]
+        for k in range(j):
+            w[k] = S[A + j, k] * S[A + k, k]  # L_jk d_k
+            d -= S[A + j, k] * w[k]
+        if not d > 0.0:
+            return False
+        S[A + j, j] = d
+        r = 1.0 / d
+        for i in range(j + 1, 6):
+            t = S[A + i, j]
+            for k in range(j):
+                t -= S[A + i, k] * w[k]
+            S[A + i, j] = t * r
+    return True
+
+
+def _solve_factored_loops(S, rb, rx):
+    """The loop form of _dual_kernel._solve_factored."""
+    A = layout.R_A
+    for i in range(6):
+        t = S[rb, i]
+        for k in range(i):
+            t -= S[A + i, k] * S[rx, k]
+        S[rx, i] = t
+    for i in range(6):
+        S[rx, i] /= S[A + i, i]
+    for i in range(5, -1, -1):
+        t = S[rx, i]
+        for k in range(i + 1, 6):
+            t -= S[A + k, i] * S[rx, k]
+        S[rx, i] = t
+
+
+def test_the_written_out_factor_and_solve_equal_their_loop_forms_bit_for_bit():
+    """_factor / _solve_factored (scalars, for registers) against the loops they unroll:
+    the same pivot verdict, factor and solution bit for bit, on H + rho I with condition
+    numbers up to ~1e12, and on matrices that are not positive definite."""
+    rng = np.random.default_rng(7)
+    rows = layout.R_A + 6
+    refused = solved = 0
+    for t in range(3000):
+        B = rng.normal(size=(6, 6)) * 10.0 ** rng.uniform(-3, 3, size=(6, 1))
+        H = B @ B.T
+        if t % 5 == 0:
+            H[t % 6, t % 6] = -abs(H[t % 6, t % 6]) - 1.0
+        rho = 10.0 ** rng.uniform(-14, -2)
+        mine, ref = np.zeros((rows, 6)), np.zeros((rows, 6))
+        for S in (mine, ref):
+            S[layout.R_H1 : layout.R_H1 + 6] = np.tril(H)
+            S[layout.R_GPHI] = rng.normal(size=6) if S is mine else mine[layout.R_GPHI]
+        ok = kern._factor(mine, layout.R_H1, rho)
+        assert ok == _factor_loops(ref, layout.R_H1, rho)
+        if not ok:
+            refused += 1
+            continue
+        solved += 1
+        kern._solve_factored(mine, layout.R_GPHI, layout.R_DL)
+        _solve_factored_loops(ref, layout.R_GPHI, layout.R_DL)
+        A = slice(layout.R_A, layout.R_A + 6)
+        np.testing.assert_array_equal(np.tril(mine[A]), np.tril(ref[A]))
+        np.testing.assert_array_equal(mine[layout.R_DL], ref[layout.R_DL])
+    assert refused > 300 and solved > 2000, (refused, solved)
