@@ -715,27 +715,18 @@ def _factor(S, rh, rho):
     Returns False when a pivot is not positive (H + rho I not numerically positive
     definite; the caller raises ``rho``).
     """
-    a00 = S[rh, 0] + rho
-    a10 = S[rh + 1, 0]
-    a11 = S[rh + 1, 1] + rho
-    a20 = S[rh + 2, 0]
-    a21 = S[rh + 2, 1]
-    a22 = S[rh + 2, 2] + rho
-    a30 = S[rh + 3, 0]
-    a31 = S[rh + 3, 1]
-    a32 = S[rh + 3, 2]
-    a33 = S[rh + 3, 3] + rho
-    a40 = S[rh + 4, 0]
-    a41 = S[rh + 4, 1]
-    a42 = S[rh + 4, 2]
-    a43 = S[rh + 4, 3]
-    a44 = S[rh + 4, 4] + rho
-    a50 = S[rh + 5, 0]
-    a51 = S[rh + 5, 1]
-    a52 = S[rh + 5, 2]
-    a53 = S[rh + 5, 3]
-    a54 = S[rh + 5, 4]
-    a55 = S[rh + 5, 5] + rho
+    h = S[rh]
+    a00 = h[0] + rho
+    h = S[rh + 1]
+    a10, a11 = h[0], h[1] + rho
+    h = S[rh + 2]
+    a20, a21, a22 = h[0], h[1], h[2] + rho
+    h = S[rh + 3]
+    a30, a31, a32, a33 = h[0], h[1], h[2], h[3] + rho
+    h = S[rh + 4]
+    a40, a41, a42, a43, a44 = h[0], h[1], h[2], h[3], h[4] + rho
+    h = S[rh + 5]
+    a50, a51, a52, a53, a54, a55 = h[0], h[1], h[2], h[3], h[4], h[5] + rho
     d0 = a00
     if not d0 > 0.0:
         return False
@@ -754,8 +745,7 @@ def _factor(S, rh, rho):
     l31 = (a31 - l30 * w0) * r
     l41 = (a41 - l40 * w0) * r
     l51 = (a51 - l50 * w0) * r
-    w0 = l20 * d0
-    w1 = l21 * d1
+    w0, w1 = l20 * d0, l21 * d1
     d2 = a22 - l20 * w0 - l21 * w1
     if not d2 > 0.0:
         return False
@@ -763,53 +753,35 @@ def _factor(S, rh, rho):
     l32 = (a32 - l30 * w0 - l31 * w1) * r
     l42 = (a42 - l40 * w0 - l41 * w1) * r
     l52 = (a52 - l50 * w0 - l51 * w1) * r
-    w0 = l30 * d0
-    w1 = l31 * d1
-    w2 = l32 * d2
+    w0, w1, w2 = l30 * d0, l31 * d1, l32 * d2
     d3 = a33 - l30 * w0 - l31 * w1 - l32 * w2
     if not d3 > 0.0:
         return False
     r = 1.0 / d3
     l43 = (a43 - l40 * w0 - l41 * w1 - l42 * w2) * r
     l53 = (a53 - l50 * w0 - l51 * w1 - l52 * w2) * r
-    w0 = l40 * d0
-    w1 = l41 * d1
-    w2 = l42 * d2
-    w3 = l43 * d3
+    w0, w1, w2, w3 = l40 * d0, l41 * d1, l42 * d2, l43 * d3
     d4 = a44 - l40 * w0 - l41 * w1 - l42 * w2 - l43 * w3
     if not d4 > 0.0:
         return False
     r = 1.0 / d4
     l54 = (a54 - l50 * w0 - l51 * w1 - l52 * w2 - l53 * w3) * r
-    w0 = l50 * d0
-    w1 = l51 * d1
-    w2 = l52 * d2
-    w3 = l53 * d3
-    w4 = l54 * d4
+    w0, w1, w2, w3, w4 = l50 * d0, l51 * d1, l52 * d2, l53 * d3, l54 * d4
     d5 = a55 - l50 * w0 - l51 * w1 - l52 * w2 - l53 * w3 - l54 * w4
     if not d5 > 0.0:
         return False
-    S[R_A, 0] = d0
-    S[R_A + 1, 0] = l10
-    S[R_A + 1, 1] = d1
-    S[R_A + 2, 0] = l20
-    S[R_A + 2, 1] = l21
-    S[R_A + 2, 2] = d2
-    S[R_A + 3, 0] = l30
-    S[R_A + 3, 1] = l31
-    S[R_A + 3, 2] = l32
-    S[R_A + 3, 3] = d3
-    S[R_A + 4, 0] = l40
-    S[R_A + 4, 1] = l41
-    S[R_A + 4, 2] = l42
-    S[R_A + 4, 3] = l43
-    S[R_A + 4, 4] = d4
-    S[R_A + 5, 0] = l50
-    S[R_A + 5, 1] = l51
-    S[R_A + 5, 2] = l52
-    S[R_A + 5, 3] = l53
-    S[R_A + 5, 4] = l54
-    S[R_A + 5, 5] = d5
+    f = S[R_A]
+    f[0] = d0
+    f = S[R_A + 1]
+    f[0], f[1] = l10, d1
+    f = S[R_A + 2]
+    f[0], f[1], f[2] = l20, l21, d2
+    f = S[R_A + 3]
+    f[0], f[1], f[2], f[3] = l30, l31, l32, d3
+    f = S[R_A + 4]
+    f[0], f[1], f[2], f[3], f[4] = l40, l41, l42, l43, d4
+    f = S[R_A + 5]
+    f[0], f[1], f[2], f[3], f[4], f[5] = l50, l51, l52, l53, l54, d5
     return True
 
 
@@ -818,27 +790,23 @@ def _solve_factored(S, rb, rx):
     """``S[rx] = (L D L^T)^-1 S[rb]`` with the factor of :func:`_factor` (``rx != rb``):
     forward substitution with L, division by D, back substitution with L^T, on scalars
     (the loop form: ``tests/core/test_dual_kernel.py``)."""
-    l10 = S[R_A + 1, 0]
-    l20 = S[R_A + 2, 0]
-    l21 = S[R_A + 2, 1]
-    l30 = S[R_A + 3, 0]
-    l31 = S[R_A + 3, 1]
-    l32 = S[R_A + 3, 2]
-    l40 = S[R_A + 4, 0]
-    l41 = S[R_A + 4, 1]
-    l42 = S[R_A + 4, 2]
-    l43 = S[R_A + 4, 3]
-    l50 = S[R_A + 5, 0]
-    l51 = S[R_A + 5, 1]
-    l52 = S[R_A + 5, 2]
-    l53 = S[R_A + 5, 3]
-    l54 = S[R_A + 5, 4]
-    y0 = S[rb, 0]
-    y1 = S[rb, 1] - l10 * y0
-    y2 = S[rb, 2] - l20 * y0 - l21 * y1
-    y3 = S[rb, 3] - l30 * y0 - l31 * y1 - l32 * y2
-    y4 = S[rb, 4] - l40 * y0 - l41 * y1 - l42 * y2 - l43 * y3
-    y5 = S[rb, 5] - l50 * y0 - l51 * y1 - l52 * y2 - l53 * y3 - l54 * y4
+    f = S[R_A + 1]
+    l10 = f[0]
+    f = S[R_A + 2]
+    l20, l21 = f[0], f[1]
+    f = S[R_A + 3]
+    l30, l31, l32 = f[0], f[1], f[2]
+    f = S[R_A + 4]
+    l40, l41, l42, l43 = f[0], f[1], f[2], f[3]
+    f = S[R_A + 5]
+    l50, l51, l52, l53, l54 = f[0], f[1], f[2], f[3], f[4]
+    b = S[rb]
+    y0 = b[0]
+    y1 = b[1] - l10 * y0
+    y2 = b[2] - l20 * y0 - l21 * y1
+    y3 = b[3] - l30 * y0 - l31 * y1 - l32 * y2
+    y4 = b[4] - l40 * y0 - l41 * y1 - l42 * y2 - l43 * y3
+    y5 = b[5] - l50 * y0 - l51 * y1 - l52 * y2 - l53 * y3 - l54 * y4
     x0 = y0 / S[R_A, 0]
     x1 = y1 / S[R_A + 1, 1]
     x2 = y2 / S[R_A + 2, 2]
@@ -850,12 +818,8 @@ def _solve_factored(S, rb, rx):
     x2 = x2 - l32 * x3 - l42 * x4 - l52 * x5
     x1 = x1 - l21 * x2 - l31 * x3 - l41 * x4 - l51 * x5
     x0 = x0 - l10 * x1 - l20 * x2 - l30 * x3 - l40 * x4 - l50 * x5
-    S[rx, 0] = x0
-    S[rx, 1] = x1
-    S[rx, 2] = x2
-    S[rx, 3] = x3
-    S[rx, 4] = x4
-    S[rx, 5] = x5
+    x = S[rx]
+    x[0], x[1], x[2], x[3], x[4], x[5] = x0, x1, x2, x3, x4, x5
 
 
 @njit(cache=True, error_model="numpy")
