@@ -30,6 +30,9 @@ __all__ = [
     "spin_until_stopped",
 ]
 
+#: While an executor spins, a steady-clock timer checks this often [s] whether a stop
+#: signal was seen (:func:`spin_until_stopped`).
+STOP_CHECK_S = 0.25
 #: True once an executor has been spun in this process: from then on a stop signal is
 #: rclpy's to handle (it shuts the context down, and spin returns), and
 #: :func:`on_stop_signal` no longer raises KeyboardInterrupt for the first one.
@@ -67,11 +70,14 @@ def spin_until_stopped(executor, future=None) -> bool:
     (a signal, ``rclpy.shutdown``) or the user pressed Ctrl-C.  A ``RuntimeError`` is a
     stop when the context is down or a stop signal has been seen (rclpy's own handler
     shuts the context down from its thread, a moment later); any other error is raised.
+    While it spins, a timer (:func:`_stop_watch`) ends the spin within ``STOP_CHECK_S``
+    of a stop signal even when rclpy's wake-up of the executor's wait does not come.
     """
     from rclpy.executors import ExternalShutdownException
 
     global _spinning
     _spinning = True
+    watch = _stop_watch(executor)
     try:
         if future is None:
             executor.spin()
@@ -83,7 +89,41 @@ def spin_until_stopped(executor, future=None) -> bool:
         if executor.context.ok() and not _stop_signals:
             raise
         return True
+    finally:
+        if watch is not None:
+            try:
+                watch[0].destroy_timer(watch[1])
+            except (RuntimeError, KeyboardInterrupt):  # the context is gone already
+                pass
     return future is None or not future.done()
+
+
+def _check_stop() -> None:
+    """The stop watch's callback: a stop signal seen by :func:`on_stop_signal` ends the
+    spin (as ``KeyboardInterrupt``, which :func:`spin_until_stopped` takes as a stop)."""
+    if _stop_signals:
+        raise KeyboardInterrupt
+
+
+def _stop_watch(executor):
+    """``(node, timer)``: a steady-clock timer of ``STOP_CHECK_S`` on the executor's first
+    node, or None when it has none.
+
+    Its wake-ups make the executor's wait return: rclpy's own check after a wait then
+    sees a context that a signal shut down, and :func:`_check_stop` a signal that only
+    the Python-level handler saw.  Without it a stop relied on rclpy's wake-up of the
+    wait alone, and once, in CI, a solver left unconfigured (no timer of its own) went
+    on waiting 30 s after its SIGINT.  (A steady clock: a simulated one that stands
+    still would never fire it.)"""
+    from rclpy.clock import Clock, ClockType
+
+    nodes = executor.get_nodes()
+    if not nodes:
+        return None
+    node = nodes[0]
+    return node, node.create_timer(
+        STOP_CHECK_S, _check_stop, clock=Clock(clock_type=ClockType.STEADY_TIME)
+    )
 
 
 def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None) -> bool:

@@ -204,3 +204,36 @@ def test_runtime_error_after_a_stop_signal_is_a_stop(ros_context, monkeypatch):
         assert spin._stop_signals == 1
     finally:
         node.destroy_node()
+
+
+def _raise(error):
+    raise error
+
+
+def test_a_stop_signal_ends_a_spin_that_nothing_else_wakes(ros_context, monkeypatch):
+    """The stop watch: a signal that only the Python-level handler saw (rclpy's wake-up of
+    the wait lost; CI once saw an unconfigured solver wait 30 s after SIGINT) ends a spin
+    on a node without timers of its own within a few STOP_CHECK_S, with the context still
+    valid; the watch's timer is destroyed afterwards.  A spin without a signal goes on."""
+    import time
+
+    from flrs_ros import spin
+
+    node = Node("idle", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    late = node.create_timer(10.0, lambda: _raise(AssertionError("the watch did not stop")))
+    try:
+        monkeypatch.setattr(spin, "_stop_signals", 0)
+        done = Future()
+        node.create_timer(3 * spin.STOP_CHECK_S, lambda: done.set_result(1))
+        assert spin_until_stopped(executor, done) is False  # no signal: the ticks pass
+        monkeypatch.setattr(spin, "_stop_signals", 1)
+        t0 = time.monotonic()
+        assert spin_until_stopped(executor) is True
+        assert time.monotonic() - t0 < 8 * spin.STOP_CHECK_S
+        assert ros_context.ok()
+        assert len(list(node.timers)) == 2  # the test's two; no watch left behind
+        node.destroy_timer(late)
+    finally:
+        node.destroy_node()
