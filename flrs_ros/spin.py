@@ -77,8 +77,9 @@ def spin_until_stopped(executor, future=None) -> bool:
 
     global _spinning
     _spinning = True
-    watch = _stop_watch(executor)
+    watch = None
     try:
+        watch = _stop_watch(executor)  # (in the try: a context shut down already is a stop)
         if future is None:
             executor.spin()
         else:

@@ -237,3 +237,17 @@ def test_a_stop_signal_ends_a_spin_that_nothing_else_wakes(ros_context, monkeypa
         node.destroy_timer(late)
     finally:
         node.destroy_node()
+
+
+def test_a_context_shut_down_before_the_spin_is_a_stop_with_a_node():
+    """The stop watch's timer cannot be made once the context is down: still a stop."""
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    node = Node("late", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        context.try_shutdown()
+        assert spin_until_stopped(executor) is True
+    finally:
+        rclpy.try_shutdown(context=context)
