@@ -71,7 +71,9 @@ def spin_until_stopped(executor, future=None) -> bool:
     stop when the context is down or a stop signal has been seen (rclpy's own handler
     shuts the context down from its thread, a moment later); any other error is raised.
     While it spins, a timer (:func:`_stop_watch`) ends the spin within ``STOP_CHECK_S``
-    of a stop signal even when rclpy's wake-up of the executor's wait does not come.
+    of a stop signal even when rclpy's wake-up of the executor's wait comes too early
+    (before its shutdown of the context).  A stop signal seen once stays seen: a later
+    spin in the process ends at the first tick.
     """
     from rclpy.executors import ExternalShutdownException
 
@@ -101,30 +103,41 @@ def spin_until_stopped(executor, future=None) -> bool:
 
 def _check_stop() -> None:
     """The stop watch's callback: a stop signal seen by :func:`on_stop_signal` ends the
-    spin (as ``KeyboardInterrupt``, which :func:`spin_until_stopped` takes as a stop)."""
+    spin, as rclpy's ``ExternalShutdownException`` (an ``Exception``: rclpy's task keeps
+    it and the executor re-raises it, where a ``KeyboardInterrupt`` would leave the task
+    unfinished in the executor)."""
     if _stop_signals:
-        raise KeyboardInterrupt
+        from rclpy.executors import ExternalShutdownException
+
+        raise ExternalShutdownException()
 
 
 def _stop_watch(executor):
     """``(node, timer)``: a steady-clock timer of ``STOP_CHECK_S`` on the executor's first
-    node, or None when it has none.
+    node, in a callback group of its own, or None when the executor has no node.
 
-    Its wake-ups make the executor's wait return: rclpy's own check after a wait then
-    sees a context that a signal shut down, and :func:`_check_stop` a signal that only
-    the Python-level handler saw.  Without it a stop relied on rclpy's wake-up of the
-    wait alone, and once, in CI, a solver left unconfigured (no timer of its own) went
-    on waiting 30 s after its SIGINT.  (A steady clock: a simulated one that stands
-    still would never fire it.)"""
+    rclpy's signal thread triggers the executors' SIGINT guard conditions and then shuts
+    the contexts down; an executor woken by the guard before the shutdown lands finds the
+    context still valid, builds its next wait set and waits again, and the shutdown wakes
+    nothing.  A node with timers of its own is woken by them; a solver left unconfigured
+    has none, and in CI one went on waiting 30 s after its SIGINT.  This timer's ticks
+    make the wait return, so that rclpy's own check after a wait sees the shut-down
+    context, and :func:`_check_stop` a signal that only the Python-level handler saw.
+    (A steady clock: a simulated one that stands still would never fire it.)"""
+    from rclpy.callback_groups import ReentrantCallbackGroup
     from rclpy.clock import Clock, ClockType
 
     nodes = executor.get_nodes()
     if not nodes:
         return None
     node = nodes[0]
-    return node, node.create_timer(
-        STOP_CHECK_S, _check_stop, clock=Clock(clock_type=ClockType.STEADY_TIME)
+    timer = node.create_timer(
+        STOP_CHECK_S,
+        _check_stop,
+        callback_group=ReentrantCallbackGroup(),
+        clock=Clock(clock_type=ClockType.STEADY_TIME),
     )
+    return node, timer
 
 
 def prepare_kernels(node_name: str, *, progress_every: float = 5.0, stream=None) -> bool:

@@ -251,3 +251,22 @@ def test_a_context_shut_down_before_the_spin_is_a_stop_with_a_node():
         assert spin_until_stopped(executor) is True
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_stop_watch_leaves_no_task_behind(ros_context, monkeypatch):
+    """The watch ends a spin with an Exception rclpy's task keeps (not a KeyboardInterrupt,
+    which would leave the task pending in the executor); a later spin of the same
+    executor finds no leftover task and its watch ends it again."""
+    from flrs_ros import spin
+
+    node = Node("twice", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        monkeypatch.setattr(spin, "_stop_signals", 1)
+        for _ in range(2):
+            assert spin_until_stopped(executor) is True
+            assert not [t for t in executor._tasks if not t[0].done()]
+        assert list(node.timers) == []
+    finally:
+        node.destroy_node()
