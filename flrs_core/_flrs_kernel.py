@@ -58,7 +58,13 @@ from numba import njit
 
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
 from ._frame_kernel import add_contact_wrench, frame_tables, frame_wrench, sub_contact_wrench
-from ._grasp_kernel import _full_rank_by_gram, _inverse_where_proved, _weighted_gram, grasp_tables
+from ._grasp_kernel import (
+    _full_rank_by_gram,
+    _inverse_where_proved,
+    _weighted_gram,
+    buffer_parts,
+    grasp_tables,
+)
 from ._model_layout import CONTACT_CONE, CONTACT_OFF, GEO_COLUMNS
 from .constants import (
     CONE_ATOL,
@@ -1062,12 +1068,11 @@ def flrs_new_grasp(buf, bidirectional, lo, hi, size, Q, fpar, ipar, hF, hE, hW, 
     (INFO_SIZE,).
     """
     m = bidirectional.shape[0]
-    P = buf[: 3 * m].reshape((m, 3))
-    N = buf[3 * m : 6 * m].reshape((m, 3))
-    geo, rng = flrs_tables(P, N, buf[6 * m : 7 * m], buf[7 * m :], bidirectional, lo, hi, size)
+    P, N, mu, s = buffer_parts(buf, m)
+    geo, rng = flrs_tables(P, N, mu, s, bidirectional, lo, hi, size)
     F, margin, info = flrs_solve(Q, geo, rng, fpar, ipar, hF, hE, hW, hS)
-    a, b, c, d, e = _new_grasp_offsets(m)
-    out = np.empty(e + INFO_SIZE)
+    a, b, c, d = _new_grasp_offsets(m)
+    out = np.empty(d + INFO_SIZE)
     out[:a] = geo.ravel()
     out[a:b] = rng
     out[b:c] = F.ravel()
@@ -1082,13 +1087,13 @@ def _new_grasp_offsets(m):
     ends of ``geo`` (m (GEO_E + 3 m)), ``rng``, forces and margins.  (Python reads it as
     ``_new_grasp_offsets.py_func``: the same function, no compiled call.)"""
     a = m * (GEO_E + 3 * m)
-    return a, a + RG_SIZE, a + RG_SIZE + 3 * m, a + RG_SIZE + 4 * m, a + RG_SIZE + 4 * m
+    return a, a + RG_SIZE, a + RG_SIZE + 3 * m, a + RG_SIZE + 4 * m
 
 
 def new_grasp_parts(out, m):
     """``(geo, rng, forces, margins, info)``: views of :func:`flrs_new_grasp`'s array for
     ``m`` contacts, shaped as :func:`flrs_tables` and :func:`flrs_solve` return them."""
-    a, b, c, d, _ = _new_grasp_offsets.py_func(m)
+    a, b, c, d = _new_grasp_offsets.py_func(m)
     return (
         out[:a].reshape(m, GEO_E + 3 * m),
         out[a:b],

@@ -541,6 +541,15 @@ def exact_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size, n_slots):
     )
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def buffer_parts(buf, m):
+    """``(P (m, 3), N (m, 3), mu (m,), s (m,))``: views of a grasp buffer (8 m,) of
+    :func:`grasp_buffer` (positions, unit normals, friction, engagement)."""
+    P = buf[BUF_P * m : BUF_N * m].reshape((m, 3))
+    N = buf[BUF_N * m : BUF_MU * m].reshape((m, 3))
+    return P, N, buf[BUF_MU * m : BUF_S * m], buf[BUF_S * m : BUF_LEN * m]
+
+
 @njit(cache=True, error_model="numpy")
 def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
     """The exact solver's inputs of one grasp: ``(paged model, rank)``.
@@ -556,10 +565,7 @@ def exact_setup(buf, bidirectional, lo, hi, gamma, size, n_slots):
     asks for it, from :func:`exact_tables`).
     """
     m = bidirectional.shape[0]
-    P = buf[: 3 * m].reshape((m, 3))
-    N = buf[BUF_N * m : BUF_MU * m].reshape((m, 3))
-    mu = buf[BUF_MU * m : BUF_S * m]
-    s = buf[BUF_S * m :]
+    P, N, mu, s = buffer_parts(buf, m)
     _, _, _, _, rank, model = model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size)
     return _first_page(model, m, n_slots), rank
 
