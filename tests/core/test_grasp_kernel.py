@@ -184,7 +184,9 @@ def test_packed_model_carries_the_cold_start_inverse():
         model = np.asarray(data.model)
         m = g.m
         geo = model[layout.O_GEO : layout.O_GEO + layout.GEO_COLUMNS * m].reshape(m, -1)
-        winv = model[layout.O_GEO + layout.GEO_COLUMNS * m : layout.O_GEO + 14 * m]
+        winv = model[
+            layout.O_GEO + layout.GEO_COLUMNS * m : layout.O_GEO + (layout.GEO_COLUMNS + 1) * m
+        ]
         M = np.zeros((6, 6))
         tables._cold_start_inverse(tables._weighted_gram(geo, winv), m, M)
         np.testing.assert_array_equal(model[layout.O_M0 : layout.O_M0 + 36].reshape(6, 6), M)
@@ -215,7 +217,9 @@ def test_unit_weights_share_one_gram_matrix_and_one_proof():
         data = exact.kernel_inputs(g)
         model, m = np.asarray(data.model), g.m
         geo = model[layout.O_GEO : layout.O_GEO + layout.GEO_COLUMNS * m].reshape(m, -1)
-        winv = model[layout.O_GEO + layout.GEO_COLUMNS * m : layout.O_GEO + 14 * m]
+        winv = model[
+            layout.O_GEO + layout.GEO_COLUMNS * m : layout.O_GEO + (layout.GEO_COLUMNS + 1) * m
+        ]
         H0 = tables._weighted_gram(geo, winv)
         M = np.zeros((6, 6))
         tables._cold_start_inverse(H0, m, M)
