@@ -5,9 +5,9 @@ each against one wrench or a set of them.  One compiled loop
 (:mod:`flrs_core._many_kernel`) does, per grasp, what
 ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does through Python - the
 grasp's checks, the solver's per-grasp tables and the solve - without the GIL, on worker
-threads that take blocks of grasps in turn.  Row (i, j) of the answer is that call's result, bit for
-bit; rows the compiled loop cannot finish are re-solved by that very call (see
-:func:`solve_many`).
+threads that take blocks of grasps in turn.  Row (i, j) of the answer is that call's
+result, bit for bit; rows the compiled loop cannot finish are re-solved by that very call
+(see :func:`solve_many`).
 
 >>> import numpy as np
 >>> P = np.array([[[1.0, 0, 0], [-1, 0, 0], [0, 1, 0]]])

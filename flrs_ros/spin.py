@@ -114,16 +114,11 @@ def _check_stop() -> None:
 
 def _stop_watch(executor):
     """``(node, timer)``: a steady-clock timer of ``STOP_CHECK_S`` on the executor's first
-    node, in a callback group of its own, or None when the executor has no node.
-
-    rclpy's signal thread triggers the executors' SIGINT guard conditions and then shuts
-    the contexts down; an executor woken by the guard before the shutdown lands finds the
-    context still valid, builds its next wait set and waits again, and the shutdown wakes
-    nothing.  A node with timers of its own is woken by them; a solver left unconfigured
-    has none, and in CI one went on waiting 30 s after its SIGINT.  This timer's ticks
-    make the wait return, so that rclpy's own check after a wait sees the shut-down
-    context, and :func:`_check_stop` a signal that only the Python-level handler saw.
-    (A steady clock: a simulated one that stands still would never fire it.)"""
+    node, in a callback group of its own, or None when the executor has no node.  Its
+    ticks make the executor's wait return, so that rclpy's own check after a wait sees a
+    context a signal shut down, and :func:`_check_stop` a signal that only the
+    Python-level handler saw (why a wait can miss the stop: docs/design.md, "solver_node:
+    a lifecycle node with honest streams")."""
     from rclpy.callback_groups import ReentrantCallbackGroup
     from rclpy.clock import Clock, ClockType
 
