@@ -7,9 +7,16 @@ Rows, each timed call by call in ``ROUNDS`` rounds that alternate the two front 
 * ``optimal`` -- feasible random grasps (m = 3, 5, 10) along a wrench that rotates
   1 mrad per step, warm-started: ``solve(g, Q, method="optimal", warm_start=previous
   result)`` against ``Solver(g, "optimal").solve(Q)`` (which holds the warm start).
+* ``moving`` -- the same grasps and wrench with the whole scene turning 1 mrad per step,
+  so that every solve is on new contacts (in-hand manipulation):
+  ``solve(Grasp(P, N, mu), Q, method="optimal", warm_start=previous result)`` against
+  ``s.update(Grasp(P, N, mu)); s.solve(Q)`` (``Solver.update`` keeps the warm start of
+  contacts that moved a little).
 
 Medians are medians of the rounds' medians, p99 over every call.  Floor: Solver.solve's
-median at most ``FLOOR_RATIO`` (1.05: timing noise) times solve()'s at every row; printed
+median at most ``FLOOR_RATIO`` (1.05: timing noise) times solve()'s at every row but the
+moving ones (whose ratio is printed on a line of its own: ``update`` does more than
+``solve()`` there, it decides whether the warm start still helps); printed
 as ``floor ...: met`` or ``NOT met``, exit status 0 either way unless ``--strict``.
 
 Run: ``python benchmarks/bench_solver.py [--rounds N] [--strict]`` (about 20 s).
@@ -30,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import flrs_core
-from flrs_core import SEED_GRASPS, Solver, solve
+from flrs_core import SEED_GRASPS, Grasp, Solver, solve
 from flrs_core.random_grasps import random_instances
 from flrs_core.studies.common import cpu_model, planar_wrenches
 from flrs_core.studies.peers import pin_one_core
@@ -47,6 +54,23 @@ def rotating(Q0, steps) -> list[np.ndarray]:
         a = 1e-3 * k
         R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1.0]])
         out.append(np.concatenate([R @ Q0[:3], R @ Q0[3:]]))
+    return out
+
+
+def turned(R, a) -> np.ndarray:
+    """Rows of ``a`` (k, 3) turned by the rotation R (3, 3)."""
+    return a @ R.T
+
+
+def moving(g, Q0, steps) -> list[tuple]:
+    """``(P, N, mu, Q)`` per step: grasp ``g`` and wrench ``Q0`` turned about z by 1 mrad
+    a step (the same problem in a turning frame: each step's contacts are new)."""
+    out = []
+    for k in range(steps):
+        a = 1e-3 * k
+        R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1.0]])
+        P, N = turned(R, g.positions), turned(R, g.normals)
+        out.append((P, N, np.array(g.friction), np.concatenate([R @ Q0[:3], R @ Q0[3:]])))
     return out
 
 
@@ -98,6 +122,20 @@ def cases():
                 Solver(g, "optimal").solve,
             )
         )
+        last_new = {"r": None}
+
+        def new_front(step, last=last_new):
+            P, N, mu, Q = step
+            last["r"] = solve(Grasp(P, N, mu), Q, method="optimal", warm_start=last["r"])
+
+        s = Solver(g, "optimal")
+
+        def new_obj(step, s=s):
+            P, N, mu, Q = step
+            s.update(Grasp(P, N, mu))
+            s.solve(Q)
+
+        out.append(("moving", f"random m={m}", moving(g, inst.wrench, STEPS), new_front, new_obj))
     return out
 
 
@@ -134,11 +172,15 @@ def main(argv=None) -> int:
     print(header)
     print("-" * len(header))
     worst = 0.0
+    moving_ratios: list[float] = []
     for (method, label, _, _, _), t in zip(rows, times):
         med = {n: float(np.median([np.median(x) for x in t[n]])) for n in t}
         p99 = {n: float(np.percentile(np.concatenate(t[n]), 99)) for n in t}
         ratio = med["Solver"] / med["solve"]
-        worst = max(worst, ratio)
+        if method == "moving":
+            moving_ratios.append(ratio)
+        else:
+            worst = max(worst, ratio)
         print(
             f"{method:>8} | {label:>12} | {med['solve']:14.2f} {p99['solve']:7.2f} | "
             f"{med['Solver']:19.2f} {p99['Solver']:7.2f} | {ratio:5.2f}"
@@ -147,7 +189,12 @@ def main(argv=None) -> int:
     print()
     print(
         f"floor   : Solver.solve median <= {FLOOR_RATIO:g} x solve() at every row: "
-        f"{'met' if met else 'NOT met'} (largest ratio {worst:.2f})"
+        f"{'met' if met else 'NOT met'} (largest ratio {worst:.2f}; the moving rows apart)"
+    )
+    print(
+        f"moving  : Solver.update + solve / solve(new Grasp, warm_start) "
+        f"{min(moving_ratios):.2f}-{max(moving_ratios):.2f} (update also decides whether "
+        "the warm start carries over, solve() takes the one it is given)"
     )
     return 1 if args.strict and not met else 0
 

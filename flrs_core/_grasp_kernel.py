@@ -13,6 +13,8 @@ tick cost tens of microseconds, not hundreds.
   set-ups of a new grasp return one; ``docs/design.md``, "A new grasp in one array");
   :func:`exact_tables`, the same with every table as its own array (the range basis
   for Clarabel).
+- :func:`nearby_grasp`: whether a Solver's warm start carries over to a new grasp
+  (:meth:`flrs_core.Solver.update`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from .constants import (
     CONE_ATOL,
     MAGNITUDE_LIMIT,
     RANK_RTOL,
+    WARM_KEEP_ANGLE,
+    WARM_KEEP_MOVE,
     WRENCH_RTOL,
 )
 
@@ -43,6 +47,7 @@ __all__ = [
     "exact_tables",
     "exact_setup",
     "pack_model",
+    "nearby_grasp",
 ]
 
 
@@ -548,6 +553,29 @@ def buffer_parts(buf, m):
     P = buf[BUF_P * m : BUF_N * m].reshape((m, 3))
     N = buf[BUF_N * m : BUF_MU * m].reshape((m, 3))
     return P, N, buf[BUF_MU * m : BUF_S * m], buf[BUF_S * m : BUF_LEN * m]
+
+
+@njit(cache=True, error_model="numpy")
+def nearby_grasp(buf_a, bidirectional_a, buf_b, bidirectional_b, size):
+    """Is grasp b grasp a with its contacts moved a little: the same bi-directional flags
+    and disengaged contacts (``s_i = 0``), every contact moved by at most
+    ``WARM_KEEP_MOVE * size`` [m] and every unit normal turned by at most
+    ``WARM_KEEP_ANGLE`` [rad]?  ``buf_a``, ``buf_b`` (8 m,) grasp buffers
+    (:func:`grasp_buffer`) of the same m, ``bidirectional_*`` (m,) bool, object frame."""
+    m = bidirectional_a.shape[0]
+    Pa, Na, _, sa = buffer_parts(buf_a, m)
+    Pb, Nb, _, sb = buffer_parts(buf_b, m)
+    reach = WARM_KEEP_MOVE * size
+    cos_turn = math.cos(WARM_KEEP_ANGLE)
+    for i in range(m):
+        if bidirectional_a[i] != bidirectional_b[i] or (sa[i] == 0.0) != (sb[i] == 0.0):
+            return False
+        dx, dy, dz = Pa[i, 0] - Pb[i, 0], Pa[i, 1] - Pb[i, 1], Pa[i, 2] - Pb[i, 2]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) > reach:
+            return False
+        if Na[i, 0] * Nb[i, 0] + Na[i, 1] * Nb[i, 1] + Na[i, 2] * Nb[i, 2] < cos_turn:
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")

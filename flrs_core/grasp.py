@@ -740,6 +740,29 @@ class Grasp:
         """(m, m, 3) unit vectors e_ij from p_i towards p_j (``gf_ini.m``)."""
         return _readonly(_internal_force_directions(self.positions))
 
+    def _shared_copy(self) -> Grasp:
+        """This grasp as a new object of its class that shares every array and derived
+        table but has an empty ``_cache`` (a :class:`flrs_core.Solver`'s own kernel
+        inputs and result pages).  A subclass's own slots are shared too."""
+        cls = type(self)
+        t = cls.__new__(cls)
+        t._cache = None
+        t._buf, t._m, t._scale = self._buf, self._m, self._scale
+        t._bidirectional, t._bounded, t._soft = self._bidirectional, self._bounded, self._soft
+        t._min_fn, t._max_fn, t._gamma = self._min_fn, self._max_fn, self._gamma
+        t._positions, t._normals = self._positions, self._normals
+        t._friction, t._engagement = self._friction, self._engagement
+        t._W, t._frames, t._pinv = self._W, self._frames, self._pinv
+        t._Ws, t._pinv_s, t._rank = self._Ws, self._pinv_s, self._rank
+        t._e, t._frame = self._e, self._frame
+        if cls is not Grasp:  # a subclass's own fields
+            for name in _subclass_slots(cls):
+                if hasattr(self, name):
+                    setattr(t, name, getattr(self, name))
+            if hasattr(self, "__dict__"):
+                t.__dict__.update(self.__dict__)
+        return t
+
     def __reduce__(self):
         # Rebuilt read-only and bit for bit (no second normalization); the derived
         # arrays are computed again on first use, from the same numbers.
@@ -791,6 +814,20 @@ class Grasp:
             f"engagement={np.array2string(self.engagement, precision=3)}, "
             f"bidirectional={np.array2string(self._bidirectional)}{model})"
         )
+
+
+_SUBCLASS_SLOTS: dict[type, tuple[str, ...]] = {}
+
+
+def _subclass_slots(cls: type) -> tuple[str, ...]:
+    """The slots that the subclasses of Grasp in ``cls.__mro__`` add (kept per class)."""
+    names = _SUBCLASS_SLOTS.get(cls)
+    if names is None:
+        added = (k for k in cls.__mro__ if k is not Grasp and issubclass(k, Grasp))
+        skip = ("__weakref__", "__dict__")
+        names = tuple(n for k in added for n in getattr(k, "__slots__", ()) if n not in skip)
+        _SUBCLASS_SLOTS[cls] = names
+    return names
 
 
 def _restore_grasp(P, N, mu, s, b, scale, lo=None, hi=None, gamma=None) -> Grasp:

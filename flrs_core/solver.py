@@ -21,7 +21,7 @@ from . import _flrs_driver as D
 from . import _flrs_kernel as K
 from . import _validation as v
 from ._grasp_cache import grasp_cache
-from .constants import WARM_KEEP_ANGLE, WARM_KEEP_MOVE
+from ._grasp_kernel import nearby_grasp
 from .errors import FLRSInputError
 from .grasp import Grasp
 from .result import METHOD_DTYPE, BatchResult, SolveResult, Status
@@ -95,6 +95,7 @@ class Solver:
         "_kw",
         "_warm",
         "_follow",
+        "_grasp_free",
         "_inner",
         "_shift",
     )
@@ -109,6 +110,7 @@ class Solver:
     _kw: dict
     _warm: Any
     _follow: bool
+    _grasp_free: bool
     _inner: Any
     _shift: float
 
@@ -176,7 +178,13 @@ class Solver:
         """
         grasp = _checked_grasp(grasp)
         warm = self._warm if self._warm is not None and nearby(self._grasp, grasp) else None
-        self._set_up(grasp, own=True)
+        if self._grasp_free and grasp.has_soft_contacts is self._grasp.has_soft_contacts:
+            # Nothing to check again: only the grasp's own inputs change.
+            target = grasp._shared_copy()
+            self._prep = None if self._prep is None else D.prepared(target)
+            self._grasp, self._target = grasp, target
+        else:
+            self._set_up(grasp, own=True)
         self._warm = warm
 
     # -- set-up --------------------------------------------------------------------
@@ -203,7 +211,7 @@ class Solver:
         capacity = "capacity" in options and v.boolean(options.pop("capacity"), "capacity")
         # A Solver of its own works on a private copy of the grasp (the same arrays): its
         # kernel inputs, result pages and reuse record are then its own.
-        target = _private_copy(grasp) if own else grasp
+        target = grasp._shared_copy() if own else grasp
         params = prep = mod = fn = None
         kw: dict = {}
         warm: Any = None
@@ -242,6 +250,8 @@ class Solver:
         self._fn = fn
         self._kw = kw
         self._follow = warm is not False and method in ("optimal", "auto")
+        # No option is checked against the grasp (update then only swaps the grasp).
+        self._grasp_free = set(self._options) <= {"capacity", "warm_start"}
         self._warm = None if warm is False or warm is True else warm
         self._run, self._batch = _RUNS[run]
         self._inner = None
@@ -521,38 +531,12 @@ def _fallback_options(mod, grasp, fb) -> dict:
     return dict(fb)
 
 
-def _private_copy(grasp: Grasp) -> Grasp:
-    """The same grasp as a new object: every slot shared (its arrays are read-only, the
-    derived ones computed once), but an empty ``_cache``, so that the kernel inputs,
-    result pages and reuse record kept there are the Solver's own.  (Generic over the
-    slots: a field added to Grasp is copied too.)"""
-    cls = type(grasp)
-    twin = cls.__new__(cls)
-    for klass in cls.__mro__:
-        for name in getattr(klass, "__slots__", ()):
-            if name in ("_cache", "__weakref__", "__dict__"):
-                continue
-            try:
-                setattr(twin, name, getattr(grasp, name))
-            except AttributeError:  # a slot never set
-                pass
-    if hasattr(grasp, "__dict__"):
-        twin.__dict__.update(grasp.__dict__)
-    twin._cache = None
-    return twin
-
-
 def nearby(a: Grasp, b: Grasp) -> bool:
-    """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``)?"""
-    if (
-        a.m != b.m
-        or not np.array_equal(a.bidirectional, b.bidirectional)
-        or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0)
-    ):
-        return False
-    moved = float(np.max(np.linalg.norm(a.positions - b.positions, axis=1)))
-    cos_turn = float(np.min(np.sum(a.normals * b.normals, axis=1)))
-    return moved <= WARM_KEEP_MOVE * max(a.scale, b.scale) and cos_turn >= math.cos(WARM_KEEP_ANGLE)
+    """Is grasp ``b`` grasp ``a`` with its contacts moved a little (``WARM_KEEP_*``,
+    :func:`flrs_core._grasp_kernel.nearby_grasp`)?"""
+    return a.m == b.m and nearby_grasp(
+        a._buf, a._bidirectional, b._buf, b._bidirectional, max(a.scale, b.scale)
+    )
 
 
 # --------------------------------------------------------------------------------------

@@ -241,10 +241,13 @@ def test_bench_solver_prints_its_table():
     rows = [
         line
         for line in text.splitlines()
-        if line.count("|") == 4 and line.split("|")[0].strip() in ("flrs", "auto", "optimal")
+        if line.count("|") == 4
+        and line.split("|")[0].strip() in ("flrs", "auto", "optimal", "moving")
     ]
-    assert len(rows) == 9, text
+    assert len(rows) == 12, text
+    assert sum(line.split("|")[0].strip() == "moving" for line in rows) == 3, text
     for line in rows:
         # solve() med/p99, Solver.solve med/p99, ratio
         assert len(NUMBER.findall(line.split("|", 2)[2])) == 5, line
     assert list(_floor_verdicts(text)) == ["Solver.solve median <= 1.05 x solve() at every row"]
+    assert re.search(r"^moving  : Solver.update \+ solve .* \d+\.\d\d-\d+\.\d\d ", text, re.M)

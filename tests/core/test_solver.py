@@ -10,7 +10,9 @@ import pytest
 
 import flrs_core
 from flrs_core import SEED_GRASPS, FLRSInputError, Grasp, Solver, Status, exact, solve, solve_batch
+from flrs_core.constants import WARM_KEEP_ANGLE, WARM_KEEP_MOVE
 from flrs_core.random_grasps import random_instances
+from flrs_core.solver import nearby
 
 G3 = SEED_GRASPS[3]
 Q = np.array([1.0, 0.5, 0.0, 0.0, 0.0, 0.0])
@@ -223,6 +225,83 @@ def _moved(g: Grasp, d: float, seed=0) -> Grasp:
         engagement=g.engagement,
         bidirectional=g.bidirectional,
     )
+
+
+class _Named(Grasp):
+    __slots__ = ("name",)
+
+
+class _Loose(_Named):  # no __slots__: instances have a __dict__
+    pass
+
+
+def _every_slot(cls):
+    return [n for k in cls.__mro__ for n in getattr(k, "__slots__", ()) if n != "__weakref__"]
+
+
+@pytest.mark.parametrize("cls", [Grasp, _Named, _Loose])
+def test_a_solvers_copy_of_the_grasp_shares_every_field_but_the_cache(cls):
+    g = cls(G3.positions, G3.normals, 0.7, min_normal_force=0.1, torsional_friction=0.01)
+    if cls is not Grasp:
+        g.name = "thumb"
+    if cls is _Loose:
+        g.note = "loose"
+    _ = (g.rank, g.frame, g.internal_directions)  # some derived tables made, some not
+    solve(g, Q, method="optimal")  # a cache of its own
+    t = g._shared_copy()
+    assert type(t) is cls and t._cache is None and g._cache is not None
+    for name in _every_slot(cls):
+        if name not in ("_cache", "__dict__"):
+            assert getattr(t, name) is getattr(g, name), name
+    if cls is _Loose:
+        assert t.note == "loose"
+    assert_same(Solver(t, "optimal").solve(Q), solve(g, Q, method="optimal"))
+
+
+def _nearby_by_definition(a: Grasp, b: Grasp) -> bool:
+    """The warm-keep rule of Solver.update written out in numpy (constants.WARM_KEEP_*)."""
+    if (
+        a.m != b.m
+        or not np.array_equal(a.bidirectional, b.bidirectional)
+        or not np.array_equal(a.engagement == 0.0, b.engagement == 0.0)
+    ):
+        return False
+    moved = np.max(np.linalg.norm(a.positions - b.positions, axis=1))
+    cos_turn = np.min(np.sum(a.normals * b.normals, axis=1))
+    reach = WARM_KEEP_MOVE * max(a.scale, b.scale)
+    return bool(moved <= reach and cos_turn >= np.cos(WARM_KEEP_ANGLE))
+
+
+def _turned(N, angle, rng):
+    """Each unit normal of N turned by ``angle`` [rad] about a random perpendicular axis."""
+    axis = np.cross(N, rng.normal(size=N.shape))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    return np.cos(angle) * N + np.sin(angle) * np.cross(axis, N)
+
+
+def test_nearby_follows_the_warm_keep_rule_on_both_sides_of_each_limit():
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    for inst in random_instances(seed=11, m=4, count=60):
+        g = inst.grasp
+        P, N = g.positions, g.normals
+        f = rng.uniform(0.8, 1.2)  # around the limits: 0.8 - 1.2 of WARM_KEEP_*
+        kind = rng.integers(5)
+        s, b = g.engagement.copy(), g.bidirectional.copy()
+        if kind == 0:  # moved
+            P = P + f * WARM_KEEP_MOVE * g.scale * _turned(N, np.pi / 2, rng)
+        elif kind == 1:  # turned
+            N = _turned(N, f * WARM_KEEP_ANGLE, rng)
+        elif kind == 2:  # one contact disengaged
+            s[rng.integers(4)] = 0.0
+        elif kind == 3:  # one contact bi-directional
+            b[rng.integers(4)] = True
+        h = Grasp(P, N, g.friction, engagement=s, bidirectional=b)
+        want = _nearby_by_definition(g, h)
+        assert nearby(g, h) is want and nearby(h, g) is _nearby_by_definition(h, g)
+        seen[want] += 1
+    assert nearby(G3, SEED_GRASPS[4]) is False  # another number of contacts
+    assert min(seen.values()) >= 10
 
 
 @pytest.mark.parametrize("method", ["flrs", "auto", "optimal", "clarabel"])
