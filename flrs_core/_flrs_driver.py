@@ -370,7 +370,7 @@ def refuse_model(grasp) -> None:
     raise FLRSInputError(
         "grasp",
         f"method 'flrs' does not handle soft-finger contacts (contact {i} has "
-        f"torsional_friction {grasp.torsional_friction[i]!r} > 0); use method='auto' or an "
+        f"torsional_friction {float(grasp.torsional_friction[i])!r} > 0); use method='auto' or an "
         "exact method ('optimal', 'clarabel'), which solve the full contact model",
     )
 

@@ -19,8 +19,16 @@ class FLRSInputError(ValueError):
     ----------
     argument : str
         Name of the offending argument (``"positions"``, ``"wrench"``, ...).
+    contact : int or None
+        Index of the offending contact when the problem is one contact's (a zero normal,
+        friction <= 0, a bound below another, ...), else None.
     """
 
-    def __init__(self, argument: str, message: str):
+    def __init__(self, argument: str, message: str, contact: int | None = None):
         self.argument = argument
+        self.contact = contact
+        self._message = message
         super().__init__(f"{argument}: {message}")
+
+    def __reduce__(self):  # (pickled whole: a worker process's error reaches its caller)
+        return type(self), (self.argument, self._message, self.contact)

@@ -107,7 +107,9 @@ def _unit_rows(N: np.ndarray, name: str) -> np.ndarray:
     if np.any(tiny):
         i = int(np.flatnonzero(tiny)[0])
         raise FLRSInputError(
-            name, f"normal of contact {i} has zero length; expected a nonzero inward normal"
+            name,
+            f"normal of contact {i} has zero length; expected a nonzero inward normal",
+            contact=i,
         )
     return U / lengths[:, None]
 
@@ -243,7 +245,7 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         if np.any(mu <= 0.0):
             i = int(np.flatnonzero(mu <= 0.0)[0])
             raise FLRSInputError(
-                "friction", f"must be > 0 for every contact; contact {i} has {mu[i]}"
+                "friction", f"must be > 0 for every contact; contact {i} has {mu[i]}", contact=i
             )
 
     if engagement is None:
@@ -252,7 +254,9 @@ def _checked_inputs(positions, normals, friction, engagement, bidirectional):
         s = v.real_array(engagement, "engagement", shape=(m,))
         if np.any((s < 0.0) | (s > 1.0)):
             i = int(np.flatnonzero((s < 0.0) | (s > 1.0))[0])
-            raise FLRSInputError("engagement", f"must lie in [0, 1]; contact {i} has {s[i]}")
+            raise FLRSInputError(
+                "engagement", f"must lie in [0, 1]; contact {i} has {s[i]}", contact=i
+            )
     if bidirectional is None:
         b = np.zeros(m, dtype=bool)
     else:
@@ -312,7 +316,8 @@ def _contact_values(value, name: str, m: int, *, allow_inf: bool = False) -> np.
         want = "a number >= 0 (inf for no ceiling)" if allow_inf else "a finite number >= 0"
         raise FLRSInputError(
             name,
-            f"contact {i} has {arr[i]!r}; expected {want}, at most {v.MAGNITUDE_LIMIT:g}",
+            f"contact {i} has {float(arr[i])!r}; expected {want}, at most {v.MAGNITUDE_LIMIT:g}",
+            contact=i,
         )
     return arr
 
@@ -333,7 +338,9 @@ def _model_inputs(m, b, min_normal_force, max_normal_force, torsional_friction):
         i = int(np.flatnonzero(lo > hi)[0])
         raise FLRSInputError(
             "min_normal_force",
-            f"contact {i} has minimum {lo[i]!r} N above its max_normal_force {hi[i]!r} N",
+            f"contact {i} has minimum {float(lo[i])!r} N above its max_normal_force "
+            f"{float(hi[i])!r} N",
+            contact=i,
         )
     for name, values in (("min_normal_force", lo), ("torsional_friction", gamma)):
         bad = b & (values != 0.0)
@@ -342,7 +349,8 @@ def _model_inputs(m, b, min_normal_force, max_normal_force, torsional_friction):
             raise FLRSInputError(
                 name,
                 f"contact {i} is bi-directional (no friction cone, appendix A.3) and takes "
-                f"no {name}; got {values[i]!r} (pass 0 there)",
+                f"no {name}; got {float(values[i])!r} (pass 0 there)",
+                contact=i,
             )
     return lo, hi, gamma
 

@@ -123,7 +123,11 @@ class ConversionError(ValueError):
 
     def __init__(self, field: str, message: str):
         self.field = field
+        self._message = message
         super().__init__(f"{field}: {message}")
+
+    def __reduce__(self):
+        return type(self), (self.field, self._message)
 
 
 class ContactGrasp(flrs_core.Grasp):
@@ -304,7 +308,7 @@ def geometry_to_grasp(
             f" m exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
         )
     _check_names(names)
-    model = _contact_model(names, bidirectional, lo, hi, gamma)
+    model = _contact_model(names, lo, hi, gamma)
     stamp = time_to_ns(msg.header.stamp)
     if stamp == 0 and received_ns is not None:
         stamp = int(received_ns)
@@ -320,7 +324,24 @@ def geometry_to_grasp(
             **model,
         )
     except flrs_core.FLRSInputError as exc:
-        raise ConversionError(f"geometry.{exc.argument}", str(exc).split(": ", 1)[-1]) from None
+        raise _geometry_error(exc, names) from None
+
+
+#: The Contact.msg field of each per-contact argument of flrs_core.Grasp.
+_CONTACT_FIELDS = {"positions": "position", "normals": "normal"}
+
+
+def _geometry_error(exc: flrs_core.FLRSInputError, names) -> ConversionError:
+    """The ConversionError of a Grasp's refusal: about one contact, the field names it
+    (``geometry.contacts[2].min_normal_force``) and the message its name, if it has one."""
+    text = str(exc).split(": ", 1)[-1]
+    i = exc.contact
+    if i is None:
+        return ConversionError(f"geometry.{exc.argument}", text)
+    if names[i]:
+        text = text.replace(f"contact {i}", f"contact {i} ('{names[i]}')", 1)
+    field = _CONTACT_FIELDS.get(exc.argument, exc.argument)
+    return ConversionError(f"geometry.contacts[{i}].{field}", text)
 
 
 def _named(names, i: int) -> str:
@@ -343,7 +364,7 @@ def _check_names(names) -> None:
         seen[name] = i
 
 
-def _contact_model(names, bidirectional, lo, hi, gamma) -> dict:
+def _contact_model(names, lo, hi, gamma) -> dict:
     """The normal force bounds and soft-finger coefficients of Contact.msg, checked, as
     keyword arguments of :class:`flrs_core.Grasp` (only those some contact uses: ``{}``
     for today's model).  ``max_normal_force`` 0 or +inf becomes +inf (no ceiling)."""
@@ -361,30 +382,14 @@ def _contact_model(names, bidirectional, lo, hi, gamma) -> dict:
             i = int(np.flatnonzero(neg)[0])
             hint = "; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""
             unit = "m" if name == "torsional_friction" else "N"
-            refuse(i, name, f"must be >= 0 [{unit}], got {arr[i]!r}{hint}")
+            refuse(i, name, f"must be >= 0 [{unit}], got {float(arr[i])!r}{hint}")
         big = np.isfinite(arr) & (arr > MODEL_LIMIT)
         if np.any(big):
             i = int(np.flatnonzero(big)[0])
             refuse(i, name, f"{arr[i]:.3g} exceeds the limit MODEL_LIMIT = {MODEL_LIMIT:g}")
     hi = np.where(hi == NO_CEILING, np.inf, hi)
-    below = lo > hi
-    if np.any(below):
-        i = int(np.flatnonzero(below)[0])
-        refuse(
-            i,
-            "max_normal_force",
-            f"{hi[i]!r} N is below min_normal_force {lo[i]!r} N of the same contact",
-        )
-    for name, arr in (("min_normal_force", lo), ("torsional_friction", gamma)):
-        both = bidirectional & (arr != 0.0)
-        if np.any(both):
-            i = int(np.flatnonzero(both)[0])
-            refuse(
-                i,
-                name,
-                f"must be 0 on a bidirectional contact (no friction cone, appendix A.3), "
-                f"got {arr[i]!r}",
-            )
+    # (a minimum above the ceiling, a minimum or torsion on a bidirectional contact: the
+    # Grasp refuses them, naming the contact)
     model = {}
     if np.any(lo != 0.0):
         model["min_normal_force"] = lo

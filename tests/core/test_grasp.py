@@ -1,5 +1,7 @@
 """Grasp geometry (seed section 2.2, cf_ini.m, gf_ini.m, eq. 7.1) and its input checks."""
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -524,3 +526,37 @@ def test_a_grasp_holds_one_read_only_buffer_and_views_it_when_asked():
     assert P.flags.writeable and b.flags.writeable and not np.shares_memory(g._buf, P)
     b[1] = True
     assert not g.bidirectional[1]
+
+
+_P3, _N3 = SEED_GRASPS[3].positions, SEED_GRASPS[3].normals
+
+
+@pytest.mark.parametrize(
+    "kw, argument, contact",
+    [
+        ({"normals": np.vstack([_N3[:2], [0.0, 0.0, 0.0]])}, "normals", 2),
+        ({"friction": [0.4, -1.0, 0.4]}, "friction", 1),
+        ({"engagement": [2.0, 1.0, 1.0]}, "engagement", 0),
+        ({"min_normal_force": [0.0, -1.0, 0.0]}, "min_normal_force", 1),
+        ({"max_normal_force": [1.0, 1.0, np.nan]}, "max_normal_force", 2),
+        ({"min_normal_force": [0, 0, 2.0], "max_normal_force": 1.0}, "min_normal_force", 2),
+        (
+            {"bidirectional": [False, True, False], "torsional_friction": [0.0, 0.01, 0.0]},
+            "torsional_friction",
+            1,
+        ),
+        ({"positions": np.vstack([_P3[:2], _P3[:1]])}, "positions", None),  # two coincide
+        ({"friction": [0.4, 0.4]}, "friction", None),  # a shape, not one contact
+    ],
+)
+def test_a_refusal_names_the_contact_and_survives_pickling(kw, argument, contact):
+    args = {"positions": _P3, "normals": _N3, "friction": 0.4, **kw}
+    with pytest.raises(FLRSInputError) as info:
+        Grasp(**args)
+    err = info.value
+    assert (err.argument, err.contact) == (argument, contact), str(err)
+    if contact is not None:
+        assert f"contact {contact}" in str(err) and "np." not in str(err), str(err)
+    back = pickle.loads(pickle.dumps(err))  # (a Dask worker's error reaches its caller)
+    assert type(back) is FLRSInputError and str(back) == str(err)
+    assert (back.argument, back.contact) == (argument, contact)

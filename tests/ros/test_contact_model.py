@@ -11,6 +11,7 @@ grasp whose capacity is known in closed form.
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -225,7 +226,7 @@ def test_geometry_from_lists_takes_one_value_or_one_per_contact():
         ("max_normal_force", float("nan"), "no ceiling"),
         ("max_normal_force", 1e-320, "subnormal"),
         ("max_normal_force", 1e60, "MODEL_LIMIT"),
-        ("max_normal_force", 0.1, "below min_normal_force"),  # the minimum is 0.5 there
+        ("max_normal_force", 0.1, "above its max_normal_force"),  # the minimum is 0.5 there
         ("torsional_friction", -0.01, ">= 0"),
         ("torsional_friction", INF, "finite"),
         ("torsional_friction", float("nan"), "finite"),
@@ -241,9 +242,13 @@ def test_bad_model_values_are_refused_naming_the_contact(field, value, words):
     values[field][1] = value
     with pytest.raises(conv.ConversionError) as err:
         conv.geometry_to_grasp(seed_geometry(**values))
-    assert err.value.field == f"geometry.contacts[1].{field}"
+    # (a ceiling below the minimum: the Grasp names the minimum)
+    named = "min_normal_force" if words.startswith("above") else field
+    assert err.value.field == f"geometry.contacts[1].{named}"
     text = str(err.value)
     assert "'index'" in text and words in text, text
+    back = pickle.loads(pickle.dumps(err.value))  # (whole, as flrs_core's errors)
+    assert type(back) is conv.ConversionError and (back.field, str(back)) == (err.value.field, text)
 
 
 @pytest.mark.parametrize("field", ["min_normal_force", "torsional_friction"])
@@ -254,7 +259,7 @@ def test_bidirectional_contact_takes_no_minimum_and_no_torsion(field):
     with pytest.raises(conv.ConversionError) as err:
         conv.geometry_to_grasp(msg)
     assert err.value.field == f"geometry.contacts[2].{field}"
-    assert "'middle'" in str(err.value) and "bidirectional" in str(err.value)
+    assert "contact 2 ('middle')" in str(err.value) and "bi-directional" in str(err.value)
     # A ceiling is fine there: it bounds the force magnitude.
     setattr(msg.contacts[2], field, 0.0)
     msg.contacts[2].max_normal_force = 3.0
@@ -501,7 +506,7 @@ def test_service_reports_capacity_when_asked(solver_harness):
     [
         ("max_normal_force", -1.0, "contacts[1].max_normal_force"),
         ("torsional_friction", float("nan"), "contacts[1].torsional_friction"),
-        ("min_normal_force", 9.0, "contacts[1].max_normal_force"),  # above the ceiling 1
+        ("min_normal_force", 9.0, "contacts[1].min_normal_force"),  # above the ceiling 1
     ],
 )
 def test_bad_request_geometry_is_refused_and_the_node_keeps_running(
@@ -514,6 +519,7 @@ def test_bad_request_geometry_is_refused_and_the_node_keeps_running(
     assert not res.success
     assert res.result.status == ContactForces.STATUS_INVALID_INPUT
     assert contact_words in res.message and "'right'" in res.message, res.message
+    assert "np." not in res.message, res.message  # plain numbers, not numpy reprs
     assert h.node.rejected["request"] == 1
     # Still answering: the stream and the service.
     assert h.answer(h.probe.send([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])).converged
@@ -593,7 +599,7 @@ def test_no_ceiling_in_parameters_both_ways(solver_harness, no_ceiling):
     "name, value, words",
     [
         ("geometry.max_normal_force", [1.0, -2.0], "contacts[1].max_normal_force"),
-        ("geometry.min_normal_force", [0.0, 2.0], "contacts[1].max_normal_force"),
+        ("geometry.min_normal_force", [0.0, 2.0], "contacts[1].min_normal_force"),
         ("geometry.torsional_friction", [-0.1], "contacts[0].torsional_friction"),
         ("geometry.names", ["same", "same"], "contacts[1].name"),
         ("geometry.names", ["a", "b", "c"], "geometry.names"),
