@@ -85,6 +85,7 @@ from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
+from numpy.typing import ArrayLike
 
 from . import _dual_kernel as kern
 from . import _frame_kernel as frame_kernel
@@ -525,12 +526,12 @@ def _check_limits(max_iterations, tol):
 def check_options(
     grasp: Grasp,
     *,
-    cone_shift=_NO_SHIFT,
-    weights=None,
-    warm_start=None,
-    max_iterations=MAX_ITERATIONS,
-    tol=DEFAULT_TOL,
-    **others,
+    cone_shift: float = _NO_SHIFT,
+    weights: ArrayLike | None = None,
+    warm_start: Any = None,
+    max_iterations: int = MAX_ITERATIONS,
+    tol: float = DEFAULT_TOL,
+    **others: Any,
 ) -> None:
     """Check the option values of :func:`solve_optimal` / :func:`solve_clarabel` for
     ``grasp`` once (a :class:`flrs_core.Solver` does, at set-up), as the solve checks

@@ -81,11 +81,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._flrs_kernel import TIE_RTOL
 from .constants import ER_DOT_NOISE, RANGE_RTOL, RANK_RTOL, WEIGHT_NOISE
 from .frame import dual_from_frame, to_frame, wrench_norm
-from .grasp import _grasp_matrix
+from .grasp import Grasp, _grasp_matrix
 
 __all__ = [
     "RULE_BASE",
@@ -273,25 +274,15 @@ def convergence_cone_error_local(force_local: np.ndarray, mu: float, offset: flo
     return target - force_local
 
 
-def normal_bounds(grasp, min_normal_force=None, max_normal_force=None):
-    """The normal force bounds ``(lo, hi)`` (m,) [N] FLRS works with.
-
-    Explicit arrays win; otherwise the grasp's ``min_normal_force`` /
-    ``max_normal_force`` (defaults 0 and +inf, today's model, when the grasp has none).
-    Not validated here (the public boundary, :class:`flrs_core.Grasp`, checks them).
+def normal_bounds(grasp):
+    """The normal force bounds ``(lo, hi)`` (m,) [N] FLRS works with: the grasp's
+    ``min_normal_force`` / ``max_normal_force`` (0 and +inf, today's model, when it has
+    none).  Not validated here (the public boundary, :class:`flrs_core.Grasp`, checks them).
     """
-    m = grasp.m
-    if min_normal_force is None:
-        min_normal_force = getattr(grasp, "min_normal_force", None)
-    if max_normal_force is None:
-        max_normal_force = getattr(grasp, "max_normal_force", None)
-    lo = np.zeros(m) if min_normal_force is None else np.asarray(min_normal_force, dtype=float)
-    hi = (
-        np.full(m, math.inf)
-        if max_normal_force is None
-        else np.asarray(max_normal_force, dtype=float)
+    return (
+        np.asarray(grasp.min_normal_force, dtype=float),
+        np.asarray(grasp.max_normal_force, dtype=float),
     )
-    return np.broadcast_to(lo, (m,)), np.broadcast_to(hi, (m,))
 
 
 def bound_violation(
@@ -412,8 +403,6 @@ def contact_errors(
     forces: np.ndarray,
     convergence_offset: float = CONVERGENCE_OFFSET,
     stability_offset: float = 0.0,
-    min_normal_force=None,
-    max_normal_force=None,
 ):
     """Contact force errors ``er_f_i`` of all contacts (steps 2-3), object frame.
 
@@ -434,7 +423,6 @@ def contact_errors(
     ----------
     grasp : Grasp.  forces : (m, 3) [N], object frame.
     convergence_offset : dX [N].  stability_offset : f_c [N] (eq. A.6).
-    min_normal_force, max_normal_force : (m,) [N], optional (the grasp's by default).
 
     Returns
     -------
@@ -442,7 +430,7 @@ def contact_errors(
     outside : (m,) bool.
     """
     m = grasp.m
-    lo, hi = normal_bounds(grasp, min_normal_force, max_normal_force)
+    lo, hi = normal_bounds(grasp)
     errors = np.zeros((m, 3))
     outside = np.zeros(m, dtype=bool)
     for i in range(m):
@@ -995,32 +983,29 @@ def transitional_start_forces(grasp, wrench: np.ndarray, start_map=None) -> np.n
 
 
 def reference_iteration(
-    grasp,
-    wrench,
+    grasp: Grasp,
+    wrench: ArrayLike,
     *,
-    convergence_offset=CONVERGENCE_OFFSET,
-    stability_offset=0.0,
-    max_iterations=MAX_ITERATIONS,
-    extrapolate=True,
-    weighting="fuzzy",
-    analytic_exponent=1,
-    rule_base=RULE_BASE,
-    input_centers=INPUT_CENTERS,
-    output_singletons=OUTPUT_SINGLETONS,
-    output_areas=OUTPUT_AREAS,
-    apply_c_max=False,
-    relative_offset=False,
-    min_normal_force=None,
-    max_normal_force=None,
-):
+    convergence_offset: float = CONVERGENCE_OFFSET,
+    stability_offset: float = 0.0,
+    max_iterations: int = MAX_ITERATIONS,
+    extrapolate: bool = True,
+    weighting: str = "fuzzy",
+    analytic_exponent: int = 1,
+    rule_base: ArrayLike = RULE_BASE,
+    input_centers: ArrayLike = INPUT_CENTERS,
+    output_singletons: ArrayLike = OUTPUT_SINGLETONS,
+    output_areas: ArrayLike = OUTPUT_AREAS,
+    apply_c_max: bool = False,
+    relative_offset: bool = False,
+) -> dict:
     """The whole FLRS iteration (Figure 4.1, steps 1-8) from the functions above.
 
     ``relative_offset=True`` uses ``convergence_offset * ||Q''||`` as dX (``Q''`` the
     wrench in the grasp's frame with moments over its size,
     :func:`flrs_core.frame.wrench_norm`; not in the seed;
-    makes FLRS scale invariant, see :mod:`flrs_core.api`).  ``min_normal_force``,
-    ``max_normal_force`` (m,) [N] override the grasp's normal force bounds
-    (:func:`contact_errors`).
+    makes FLRS scale invariant, see :mod:`flrs_core.api`).  The grasp's normal force
+    bounds apply (:func:`contact_errors`).
 
     Slow and unvalidated: the readable definition against which the compiled kernel is
     tested.  Returns a dict with ``forces`` (k+1, m, 3), ``errors`` (k+1, m, 3),
@@ -1035,7 +1020,7 @@ def reference_iteration(
     if relative_offset:
         convergence_offset = convergence_offset * wrench_norm(grasp.frame, wrench)
     F = transitional_start_forces(grasp, wrench)
-    hist = {
+    hist: dict[str, list] = {
         k: []
         for k in ("forces", "errors", "controlling", "steps", "c_max", "extrapolated", "weights")
     }
@@ -1045,9 +1030,7 @@ def reference_iteration(
     t = 0
     outside_range = range_certificate(grasp, wrench)[0] is not None
     while not outside_range:
-        errors, outside = contact_errors(
-            grasp, F, convergence_offset, stability_offset, min_normal_force, max_normal_force
-        )
+        errors, outside = contact_errors(grasp, F, convergence_offset, stability_offset)
         hist["forces"].append(F.copy())
         hist["errors"].append(errors)
         if not outside.any():

@@ -23,6 +23,7 @@ import functools
 from collections.abc import Mapping
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _validation as v
 from ._grasp_kernel import BUF_MU, BUF_N, BUF_S
@@ -609,16 +610,16 @@ class Grasp:
 
     def __init__(
         self,
-        positions,
-        normals,
-        friction=0.4,
+        positions: ArrayLike,
+        normals: ArrayLike,
+        friction: ArrayLike = 0.4,
         *,
-        engagement=None,
-        bidirectional=None,
-        min_normal_force=None,
-        max_normal_force=None,
-        torsional_friction=None,
-    ):
+        engagement: ArrayLike | None = None,
+        bidirectional: ArrayLike | None = None,
+        min_normal_force: ArrayLike | None = None,
+        max_normal_force: ArrayLike | None = None,
+        torsional_friction: ArrayLike | None = None,
+    ) -> None:
         held = _accepted_inputs(positions, normals, friction, engagement, bidirectional)
         if held is None:  # (every check, naming the problem)
             P, N, mu, s, b, scale = _checked_inputs(

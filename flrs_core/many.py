@@ -21,9 +21,10 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _many_kernel as mk
 from . import _model_layout as layout
@@ -411,20 +412,20 @@ def _capacities(P, N, mu, s, b, Q, model, shift):
 
 
 def solve_many(
-    positions,
-    normals,
-    friction,
-    wrenches,
-    method="optimal",
+    positions: ArrayLike,
+    normals: ArrayLike,
+    friction: ArrayLike,
+    wrenches: ArrayLike,
+    method: str = "optimal",
     *,
-    engagement=None,
-    bidirectional=None,
-    min_normal_force=None,
-    max_normal_force=None,
-    torsional_friction=None,
-    capacity=False,
-    workers=None,
-    **options,
+    engagement: ArrayLike | None = None,
+    bidirectional: ArrayLike | None = None,
+    min_normal_force: ArrayLike | None = None,
+    max_normal_force: ArrayLike | None = None,
+    torsional_friction: ArrayLike | None = None,
+    capacity: bool = False,
+    workers: int | None = None,
+    **options: Any,
 ) -> ManyResult:
     """Contact forces for k grasps at once; row i is ``solve(Grasp(P[i], N[i], mu[i],
     engagement=s[i], bidirectional=b[i], min_normal_force=lo[i], ...), Q[i],

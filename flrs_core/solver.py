@@ -242,13 +242,9 @@ class Solver:
             warm = self._options.get("warm_start")
         elif method == "auto":
             warm = kw.pop("warm_start", None)
-        self._grasp = grasp
-        self._target = target
-        self._params = params
-        self._prep = prep
-        self._mod = mod
-        self._fn = fn
-        self._kw = kw
+        self._grasp, self._target = grasp, target
+        self._params, self._prep = params, prep  # (FLRS)
+        self._mod, self._fn, self._kw = mod, fn, kw  # (the exact solver's)
         self._follow = warm is not False and method in ("optimal", "auto")
         # No option is checked against the grasp (update then only swaps the grasp).
         self._grasp_free = set(self._options) <= {"capacity", "warm_start"}

@@ -255,14 +255,6 @@ def test_kernel_matches_reference_on_bounded_grasps(opts):
     assert "converged" in reasons
 
 
-def test_explicit_bounds_in_the_reference_equal_the_grasps():
-    g = SEED_GRASPS[3]
-    Q = planar_wrenches()[5]
-    a = F.reference_iteration(g, Q, min_normal_force=[0.3] * 3, max_normal_force=[1.2] * 3)
-    b = F.reference_iteration(bounded_grasp(g, 0.3, 1.2), Q)
-    np.testing.assert_array_equal(a["forces"], b["forces"])
-
-
 # --------------------------------------------------------------------------------------
 # refusals
 # --------------------------------------------------------------------------------------
