@@ -265,59 +265,21 @@ def geometry_to_grasp(
             "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}"
         )
     names = tuple(c.name for c in contacts)
-    positions = np.array([(c.position.x, c.position.y, c.position.z) for c in contacts])
-    normals = np.array([(c.normal.x, c.normal.y, c.normal.z) for c in contacts])
-    friction = np.array([c.friction for c in contacts])
-    engagement = np.array([c.engagement for c in contacts])
+    table = _contact_table(contacts)
+    _check_numbers(table, names)
     bidirectional = np.array([bool(c.bidirectional) for c in contacts], dtype=bool)
-    lo = np.array([c.min_normal_force for c in contacts])
-    hi = np.array([c.max_normal_force for c in contacts])
-    gamma = np.array([c.torsional_friction for c in contacts])
-    for name, arr in (
-        ("position", positions),
-        ("normal", normals),
-        ("friction", friction),
-        ("engagement", engagement),
-        ("min_normal_force", lo),
-        ("max_normal_force", hi),
-        ("torsional_friction", gamma),
-    ):
-        # (+inf is "no ceiling" in max_normal_force: checked by _contact_model)
-        bad = np.isnan(arr) if name == "max_normal_force" else ~np.isfinite(arr)
-        if np.any(bad):
-            i = int(np.argwhere(bad)[0][0])
-            raise ConversionError(
-                f"geometry.contacts[{i}].{name}",
-                f"{_named(names, i)}must be finite, got "
-                f"{np.array2string(np.atleast_1d(arr[i]))}"
-                + ("; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""),
-            )
-        tiny = (arr != 0.0) & (np.abs(arr) < SUBNORMAL_BELOW)
-        if np.any(tiny):
-            i = int(np.argwhere(tiny)[0][0])
-            raise ConversionError(
-                f"geometry.contacts[{i}].{name}",
-                f"{_named(names, i)}{np.array2string(np.atleast_1d(arr[i]))} {_INT_TRAP}",
-            )
-    far = np.max(np.abs(positions), axis=1) > POSITION_LIMIT
-    if np.any(far):
-        i = int(np.flatnonzero(far)[0])
-        raise ConversionError(
-            f"geometry.contacts[{i}].position",
-            f"{_named(names, i)}coordinate magnitude {float(np.max(np.abs(positions[i]))):.3g}"
-            f" m exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
-        )
     _check_names(names)
-    model = _contact_model(names, lo, hi, gamma)
+    _check_model(table, names)
+    model = _contact_model(table)
     stamp = time_to_ns(msg.header.stamp)
     if stamp == 0 and received_ns is not None:
         stamp = int(received_ns)
     try:
         return ContactGrasp(
-            positions,
-            normals,
-            friction,
-            engagement=engagement,
+            table[:, _POSITION],
+            table[:, _NORMAL],
+            table[:, _FRICTION],
+            engagement=table[:, _ENGAGEMENT],
             bidirectional=bidirectional,
             names=names,
             stamp_ns=stamp,
@@ -364,39 +326,135 @@ def _check_names(names) -> None:
         seen[name] = i
 
 
-def _contact_model(names, lo, hi, gamma) -> dict:
-    """The normal force bounds and soft-finger coefficients of Contact.msg, checked, as
-    keyword arguments of :class:`flrs_core.Grasp` (only those some contact uses: ``{}``
-    for today's model).  ``max_normal_force`` 0 or +inf becomes +inf (no ceiling)."""
+#: The columns of :func:`_contact_table`, and the numeric fields of Contact.msg in the
+#: order :func:`geometry_to_grasp` checks them.
+_POSITION, _NORMAL, _FRICTION, _ENGAGEMENT = slice(0, 3), slice(3, 6), 6, 7
+_LO, _HI, _GAMMA = 8, 9, 10
+_FIELDS = (
+    ("position", slice(0, 3)),
+    ("normal", slice(3, 6)),
+    ("friction", slice(6, 7)),
+    ("engagement", slice(7, 8)),
+    ("min_normal_force", slice(8, 9)),
+    ("max_normal_force", slice(9, 10)),
+    ("torsional_friction", slice(10, 11)),
+)
+_MODEL_FIELDS = _FIELDS[4:]
 
-    def refuse(i, name, what):
-        raise ConversionError(f"geometry.contacts[{i}].{name}", f"{_named(names, i)}{what}")
 
-    for name, arr in (
-        ("min_normal_force", lo),
-        ("max_normal_force", hi),
-        ("torsional_friction", gamma),
-    ):
-        neg = arr < 0.0
-        if np.any(neg):
-            i = int(np.flatnonzero(neg)[0])
-            hint = "; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""
-            unit = "m" if name == "torsional_friction" else "N"
-            refuse(i, name, f"must be >= 0 [{unit}], got {float(arr[i])!r}{hint}")
-        big = np.isfinite(arr) & (arr > MODEL_LIMIT)
-        if np.any(big):
-            i = int(np.flatnonzero(big)[0])
-            refuse(i, name, f"{arr[i]:.3g} exceeds the limit MODEL_LIMIT = {MODEL_LIMIT:g}")
-    hi = np.where(hi == NO_CEILING, np.inf, hi)
-    # (a minimum above the ceiling, a minimum or torsion on a bidirectional contact: the
-    # Grasp refuses them, naming the contact)
+def _contact_table(contacts) -> np.ndarray:
+    """(m, 11) float64, a row per contact: position (3) [m], normal (3), friction,
+    engagement, min_normal_force [N], max_normal_force [N], torsional_friction [m]."""
+    return np.array(
+        [
+            (
+                c.position.x,
+                c.position.y,
+                c.position.z,
+                c.normal.x,
+                c.normal.y,
+                c.normal.z,
+                c.friction,
+                c.engagement,
+                c.min_normal_force,
+                c.max_normal_force,
+                c.torsional_friction,
+            )
+            for c in contacts
+        ],
+        dtype=np.float64,
+    )
+
+
+def _first(bad: np.ndarray, names, fields, message) -> None:
+    """Raise for the first of ``fields`` (``(name, columns)``) in which ``bad`` (m, 11) is
+    True, at its first contact ``i``: ``message(name, i)``."""
+    for name, cols in fields:
+        rows = np.flatnonzero(bad[:, cols].any(axis=1))
+        if rows.size:
+            i = int(rows[0])
+            raise ConversionError(
+                f"geometry.contacts[{i}].{name}", f"{_named(names, i)}{message(name, i)}"
+            )
+
+
+def _check_numbers(table: np.ndarray, names) -> None:
+    """The checks of every number of a ContactGeometry (:func:`_contact_table`), field by
+    field in Contact.msg's order: finite (``max_normal_force`` may be +inf, "no
+    ceiling"), not subnormal, positions within :data:`POSITION_LIMIT`.  A few whole-table
+    tests when all is well."""
+    finite = np.isfinite(table)
+    nonfinite = ~finite
+    nonfinite[:, _HI] = np.isnan(table[:, _HI])
+    tiny = (table != 0.0) & (np.abs(table) < SUBNORMAL_BELOW)
+    if nonfinite.any() or tiny.any():
+        for field in _FIELDS:  # (each field's non-finite numbers first, then its subnormal)
+            _first(nonfinite, names, (field,), lambda name, i: _not_finite(name, table[i]))
+            _first(tiny, names, (field,), lambda name, i: f"{_shown(name, table[i])} {_INT_TRAP}")
+    far = np.abs(table[:, _POSITION]).max(axis=1) > POSITION_LIMIT
+    if far.any():
+        i = int(np.flatnonzero(far)[0])
+        raise ConversionError(
+            f"geometry.contacts[{i}].position",
+            f"{_named(names, i)}coordinate magnitude "
+            f"{float(np.abs(table[i, _POSITION]).max()):.3g}"
+            f" m exceeds the limit POSITION_LIMIT = {POSITION_LIMIT:g} m",
+        )
+
+
+def _check_model(table: np.ndarray, names) -> None:
+    """The contact model's numbers of a table of finite numbers (:func:`_check_numbers`)
+    are >= 0 and, but for +inf ceilings, within :data:`MODEL_LIMIT`."""
+    negative = table < 0.0
+    big = np.isfinite(table) & (table > MODEL_LIMIT)
+    if (negative[:, _LO:] | big[:, _LO:]).any():
+        for field in _MODEL_FIELDS:  # (each field's negative numbers first, then too big)
+            _first(negative, names, (field,), lambda name, i: _negative(name, table[i]))
+            _first(
+                big,
+                names,
+                (field,),
+                lambda name, i: (
+                    f"{table[i, _column(name)]:.3g} exceeds the limit MODEL_LIMIT = {MODEL_LIMIT:g}"
+                ),
+            )
+
+
+def _column(name: str) -> int:
+    return dict(_FIELDS)[name].start
+
+
+def _shown(name: str, row: np.ndarray) -> str:
+    """The field ``name`` of a table row as a message shows it (``[nan]``, ``[1. 0. 0.]``)."""
+    return np.array2string(np.atleast_1d(row[dict(_FIELDS)[name]]))
+
+
+def _not_finite(name: str, row: np.ndarray) -> str:
+    hint = "; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""
+    return f"must be finite, got {_shown(name, row)}{hint}"
+
+
+def _negative(name: str, row: np.ndarray) -> str:
+    hint = "; write 0 (or +inf) for no ceiling" if name == "max_normal_force" else ""
+    unit = "m" if name == "torsional_friction" else "N"
+    return f"must be >= 0 [{unit}], got {float(row[_column(name)])!r}{hint}"
+
+
+def _contact_model(table: np.ndarray) -> dict:
+    """The normal force bounds and soft-finger coefficients of a checked contact table
+    (:func:`_contact_table`) as keyword arguments of :class:`flrs_core.Grasp`, only those
+    some contact uses (``{}`` for today's model); ``max_normal_force`` 0 or +inf becomes
+    +inf (no ceiling).  (A minimum above the ceiling, a minimum or torsion on a
+    bidirectional contact: the Grasp refuses them, naming the contact.)"""
+    lo, hi, gamma = table[:, _LO], table[:, _HI], table[:, _GAMMA]
     model = {}
-    if np.any(lo != 0.0):
-        model["min_normal_force"] = lo
-    if np.any(hi != np.inf):
-        model["max_normal_force"] = hi
-    if np.any(gamma != 0.0):
-        model["torsional_friction"] = gamma
+    if lo.any():
+        model["min_normal_force"] = lo.copy()
+    ceiling = (hi != NO_CEILING) & (hi != np.inf)
+    if ceiling.any():
+        model["max_normal_force"] = np.where(ceiling, hi, np.inf)
+    if gamma.any():
+        model["torsional_friction"] = gamma.copy()
     return model
 
 

@@ -251,6 +251,39 @@ def test_bad_model_values_are_refused_naming_the_contact(field, value, words):
     assert type(back) is conv.ConversionError and (back.field, str(back)) == (err.value.field, text)
 
 
+def _set(msg, i, path, value):
+    obj = msg.contacts[i]
+    *parents, leaf = path.split(".")
+    for name in parents:
+        obj = getattr(obj, name)
+    setattr(obj, leaf, value)
+
+
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        # fields in Contact.msg's order: the normal's subnormal before the friction's NaN
+        ([(2, "friction", float("nan")), (0, "normal.x", 5e-324)], "contacts[0].normal"),
+        # within a field, a non-finite number before a subnormal one
+        ([(0, "position.x", 5e-324), (1, "position.y", INF)], "contacts[1].position"),
+        # every finite / subnormal test before the position limit
+        ([(0, "position.x", 2e6), (1, "friction", 5e-324)], "contacts[1].friction"),
+        # the names before the contact model's numbers
+        ([(0, "min_normal_force", -1.0), (1, "name", "thumb")], "contacts[1].name"),
+        # the model's fields in order, and in each a negative number before a huge one
+        ([(2, "max_normal_force", -1.0), (1, "min_normal_force", 1e60)], "contacts[1].min"),
+        ([(0, "torsional_friction", 1e60), (1, "torsional_friction", -0.1)], "contacts[1].tor"),
+    ],
+)
+def test_a_geometry_with_several_problems_reports_the_first_in_field_order(bad, field):
+    msg = seed_geometry(name=list(NAMES))
+    for i, path, value in bad:
+        _set(msg, i, path, value)
+    with pytest.raises(conv.ConversionError) as err:
+        conv.geometry_to_grasp(msg)
+    assert err.value.field.startswith(f"geometry.{field}"), str(err.value)
+
+
 @pytest.mark.parametrize("field", ["min_normal_force", "torsional_friction"])
 def test_bidirectional_contact_takes_no_minimum_and_no_torsion(field):
     msg = seed_geometry(name=list(NAMES))

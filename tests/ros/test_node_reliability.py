@@ -45,6 +45,7 @@ from procs import (
     STOP_S,
     ChildProcess,
     LoopbackProbe,
+    fastdds_shm,
     leaked_shm,
     memory_mb,
     node_command,
@@ -496,6 +497,7 @@ def test_solver_restart_under_load_gap_reported_and_answers_resume(
 @pytest.mark.timeout(START_S + WAIT_S + STOP_S + 60)
 @pytest.mark.parametrize("stop_signal", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
 def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, stop_signal):
+    shm_before = fastdds_shm()
     solver = _solver(child_env, tmp_path / "solver.log")
     try:
         deadline = time.monotonic() + WAIT_S
@@ -511,8 +513,10 @@ def test_stop_signal_exits_cleanly_without_shm_leftovers(tmp_path, child_env, st
     assert code == 0, log
     assert "Traceback" not in log, log
     # Its own segments are gone; port files shared with other participants may stay
-    # while another process still uses them.
-    left = leaked_shm(own)
+    # while another process still uses them, and files that were there before the test
+    # are not the solver's (a solver killed by an earlier run left a port file that this
+    # one reused and left again: seen once in CI).
+    left = sorted(set(leaked_shm(own)) - shm_before)
     assert not left, f"shared-memory files left behind by pid {solver.pid}: {left}"
 
 
