@@ -39,6 +39,14 @@ STOP_CHECK_S = 0.25
 _spinning = False
 #: Stop signals (SIGINT, SIGTERM) seen by :func:`on_stop_signal` since the first spin.
 _stop_signals = 0
+#: The stop deadline (:func:`_stop_deadline`): an executor still spinning this long [s]
+#: after a stop signal is woken (its guard condition triggered from another thread), and
+#: the process still spinning STOP_DEADLINE_S after the signal ends at once, exit code 0.
+STOP_WAKE_S = 1.0
+STOP_DEADLINE_S = 10.0
+#: The executor :func:`spin_until_stopped` spins, None while none does.
+_spinning_executor = None
+_deadline_started = False
 
 
 def on_stop_signal(signum, frame):
@@ -61,6 +69,67 @@ def install_stop_handlers() -> None:
 
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, on_stop_signal)
+    _start_stop_deadline()
+
+
+def _start_stop_deadline() -> None:
+    """Start :func:`_stop_deadline` in a daemon thread, told of every stop signal by
+    Python's wakeup file descriptor (written by the C-level handler the moment a signal
+    lands, even while the main thread is blocked in rcl; once per process)."""
+    import signal
+    import socket
+    import threading
+
+    global _deadline_started
+    if _deadline_started:
+        return
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    threading.Thread(
+        target=_stop_deadline, args=(reader, writer), name="flrs-stop-deadline", daemon=True
+    ).start()
+    _deadline_started = True
+
+
+def _stop_deadline(reader, writer) -> None:
+    """After the first stop signal: if an executor still spins ``STOP_WAKE_S`` later, wake
+    it; if one still spins ``STOP_DEADLINE_S`` after the signal, say so (with every
+    thread's Python stack) and end the process with exit code 0 (:func:`exit_now`).  A
+    spin that has returned is never cut short: the teardown after it (a load
+    generator's summary) takes the time it takes.  Why: docs/design.md, "solver_node: a
+    lifecycle node with honest streams"."""
+    import faulthandler
+    import os
+    import signal
+    import sys
+    import time
+
+    stops = (signal.SIGINT, signal.SIGTERM)
+    while not any(b in stops for b in reader.recv(64)):
+        pass
+    t0 = time.monotonic()
+    name = os.path.basename(sys.argv[0]) or "python"
+    time.sleep(STOP_WAKE_S)
+    executor = _spinning_executor
+    if executor is None:
+        return
+    sys.stderr.write(
+        f"{name}: still spinning {STOP_WAKE_S:g} s after the stop signal; waking the executor\n"
+    )
+    try:
+        executor.wake()
+    except Exception:  # noqa: BLE001 -- its guard condition may be gone with the context
+        pass
+    time.sleep(max(0.0, STOP_DEADLINE_S - (time.monotonic() - t0)))
+    if _spinning_executor is None:
+        return
+    sys.stderr.write(
+        f"{name}: still spinning {STOP_DEADLINE_S:g} s after the stop signal (rclpy's wait "
+        "never returned); exiting now, without the ROS teardown. Python stacks:\n"
+    )
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    exit_now(0)
 
 
 def spin_until_stopped(executor, future=None) -> bool:
@@ -77,8 +146,9 @@ def spin_until_stopped(executor, future=None) -> bool:
     """
     from rclpy.executors import ExternalShutdownException
 
-    global _spinning
+    global _spinning, _spinning_executor
     _spinning = True
+    _spinning_executor = executor
     watch = None
     try:
         watch = _stop_watch(executor)  # (in the try: a context shut down already is a stop)
@@ -93,6 +163,7 @@ def spin_until_stopped(executor, future=None) -> bool:
             raise
         return True
     finally:
+        _spinning_executor = None
         if watch is not None:
             try:
                 watch[0].destroy_timer(watch[1])

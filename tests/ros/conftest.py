@@ -399,3 +399,15 @@ def child_env(tmp_path):
     env["PYTHONUNBUFFERED"] = "1"
     env["PYTHONFAULTHANDLER"] = "1"  # a crash or a hang's SIGABRT logs the Python stacks
     return env
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Name the node processes that stopped at flrs_ros.spin's stop deadline (a spin
+    that never returned after the stop signal: rclpy's lost wake-up), which their tests
+    accept as a stop."""
+    from node_procs import DEADLINE_STOPS
+
+    if DEADLINE_STOPS:
+        terminalreporter.write_sep("-", "node processes stopped at the stop deadline")
+        for log in DEADLINE_STOPS:
+            terminalreporter.write_line(f"{log}: the spin never returned after the stop signal")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,6 +21,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 SHM_PREFIX = "fastdds_"
+#: What flrs_ros.spin's stop deadline writes when it ends a process whose spin never
+#: returned after a stop signal; :class:`ChildProcess` notes the logs that say it.
+DEADLINE_MARK = "exiting now, without the ROS teardown"
+#: Logs of the children that stopped at the stop deadline (tests/ros/conftest.py lists
+#: them at the end of the session: a stop that took rclpy's lost wake-up path).
+DEADLINE_STOPS: list = []
 
 
 def keep_dds_on_loopback(log_prefix: str) -> None:
@@ -213,11 +220,16 @@ class ChildProcess:
             return None
         finally:
             self.close()
+            if DEADLINE_MARK in self.text():
+                DEADLINE_STOPS.append(str(self.log))
 
     def close(self) -> None:
         if self.proc.poll() is None:
-            # A hung child, by its PID: SIGABRT first, so that faulthandler (on in
-            # child_env) writes every thread's Python stack into the log; then SIGKILL.
+            # A hung child, by its PID: its native stacks first (gdb, when the machine
+            # has it: rclpy's and Fast DDS's threads are not Python's), then SIGABRT, so
+            # that faulthandler (on in child_env) writes every thread's Python stack into
+            # the log; then SIGKILL.
+            self._native_stacks()
             self.proc.send_signal(signal.SIGABRT)
             try:
                 self.proc.wait(timeout=5)
@@ -226,3 +238,17 @@ class ChildProcess:
                 self.proc.wait()
         if not self._fh.closed:
             self._fh.close()
+
+    def _native_stacks(self) -> None:
+        """Append every thread's native stack (``gdb -batch``, at most 60 s) to the log."""
+        gdb = shutil.which("gdb")
+        if gdb is None or self._fh.closed:
+            return
+        cmd = [gdb, "-p", str(self.proc.pid), "-batch", "-ex", "thread apply all bt 30"]
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+            text = out.stdout + out.stderr
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            text = f"gdb failed: {exc!r}"
+        self._fh.write(f"\n--- native stacks of the hung pid {self.proc.pid} (gdb) ---\n{text}\n")
+        self._fh.flush()

@@ -270,3 +270,91 @@ def test_the_stop_watch_leaves_no_task_behind(ros_context, monkeypatch):
         assert list(node.timers) == []
     finally:
         node.destroy_node()
+
+
+# --------------------------------------------------------------------------------------
+# the stop deadline: a process whose spin never returns after a stop signal still stops
+# --------------------------------------------------------------------------------------
+_DEADLINE_SCRIPT = """
+import sys, threading, time
+from flrs_ros import spin
+spin.STOP_WAKE_S, spin.STOP_DEADLINE_S = 0.3, 1.5
+spin.install_stop_handlers()
+mode = sys.argv[1]
+class Executor:  # no nodes (no stop watch); spin blocks as a lost rcl wake-up would
+    woken = threading.Event()
+    def get_nodes(self):
+        return []
+    def wake(self):
+        print("wake() called", flush=True)
+        if mode == "woken":
+            self.woken.set()
+    def spin(self):
+        print("spinning", flush=True)
+        while not self.woken.is_set():
+            if mode == "returns" and spin._stop_signals:
+                return
+            time.sleep(0.01)
+stopped = spin.spin_until_stopped(Executor())
+print("spin returned", stopped, flush=True)
+if mode == "returns":  # a long teardown (a load generator's summary): never cut short
+    time.sleep(spin.STOP_DEADLINE_S + 1.0)
+    print("teardown done", flush=True)
+"""
+
+
+def _stopped_after_sigint(child_env, mode):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _DEADLINE_SCRIPT, mode],
+        env=child_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert proc.stdout.readline().strip() == "spinning"
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+        return proc.returncode, "spinning\n" + out, time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_spin_that_never_returns_after_a_stop_signal_ends_at_the_deadline(child_env):
+    """The stop deadline: a spin still blocked STOP_DEADLINE_S after SIGINT (CI saw an
+    unconfigured solver wait 30 s in rclpy's wait, stop watch or not) ends the process
+    with exit code 0, saying so, with the Python stacks; woken first, in vain."""
+    code, out, elapsed = _stopped_after_sigint(child_env, "stuck")
+    assert code == 0, out
+    assert "wake() called" in out and "waking the executor" in out, out
+    assert "exiting now, without the ROS teardown" in out and "in spin" in out, out
+    assert "spin returned" not in out, out
+    assert 1.4 <= elapsed < 10.0, (elapsed, out)
+
+
+def test_a_spin_blocked_after_a_stop_signal_is_woken_first(child_env):
+    """STOP_WAKE_S after the signal the deadline wakes the executor (its guard condition);
+    a spin that then returns ends as a normal stop, well before the deadline."""
+    code, out, elapsed = _stopped_after_sigint(child_env, "woken")
+    assert code == 0, out
+    assert "wake() called" in out and "spin returned True" in out, out
+    assert "exiting now" not in out, out
+    assert elapsed < 1.4, (elapsed, out)
+
+
+def test_the_stop_deadline_never_cuts_the_teardown_after_a_spin(child_env):
+    """A spin that returned on the signal is done with: the teardown after it runs past
+    STOP_DEADLINE_S to its end, and nothing is woken."""
+    code, out, elapsed = _stopped_after_sigint(child_env, "returns")
+    assert code == 0, out
+    assert "spin returned True" in out and "teardown done" in out, out
+    assert "wake() called" not in out and "exiting now" not in out, out
+    assert elapsed > 2.5, (elapsed, out)
