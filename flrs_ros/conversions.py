@@ -366,16 +366,16 @@ def _contact_table(contacts) -> np.ndarray:
     )
 
 
-def _first(bad: np.ndarray, names, fields, message) -> None:
-    """Raise for the first of ``fields`` (``(name, columns)``) in which ``bad`` (m, 11) is
-    True, at its first contact ``i``: ``message(name, i)``."""
-    for name, cols in fields:
-        rows = np.flatnonzero(bad[:, cols].any(axis=1))
-        if rows.size:
-            i = int(rows[0])
-            raise ConversionError(
-                f"geometry.contacts[{i}].{name}", f"{_named(names, i)}{message(name, i)}"
-            )
+def _first(bad: np.ndarray, names, field, message) -> None:
+    """Raise for the first contact ``i`` at which ``bad`` (m, 11) is True in ``field``
+    (``(name, columns)`` of :data:`_FIELDS`), if any: ``message(name, i)``."""
+    name, cols = field
+    rows = np.flatnonzero(bad[:, cols].any(axis=1))
+    if rows.size:
+        i = int(rows[0])
+        raise ConversionError(
+            f"geometry.contacts[{i}].{name}", f"{_named(names, i)}{message(name, i)}"
+        )
 
 
 def _check_numbers(table: np.ndarray, names) -> None:
@@ -389,8 +389,8 @@ def _check_numbers(table: np.ndarray, names) -> None:
     tiny = (table != 0.0) & (np.abs(table) < SUBNORMAL_BELOW)
     if nonfinite.any() or tiny.any():
         for field in _FIELDS:  # (each field's non-finite numbers first, then its subnormal)
-            _first(nonfinite, names, (field,), lambda name, i: _not_finite(name, table[i]))
-            _first(tiny, names, (field,), lambda name, i: f"{_shown(name, table[i])} {_INT_TRAP}")
+            _first(nonfinite, names, field, lambda name, i: _not_finite(name, table[i]))
+            _first(tiny, names, field, lambda name, i: f"{_shown(name, table[i])} {_INT_TRAP}")
     far = np.abs(table[:, _POSITION]).max(axis=1) > POSITION_LIMIT
     if far.any():
         i = int(np.flatnonzero(far)[0])
@@ -409,11 +409,11 @@ def _check_model(table: np.ndarray, names) -> None:
     big = np.isfinite(table) & (table > MODEL_LIMIT)
     if (negative[:, _LO:] | big[:, _LO:]).any():
         for field in _MODEL_FIELDS:  # (each field's negative numbers first, then too big)
-            _first(negative, names, (field,), lambda name, i: _negative(name, table[i]))
+            _first(negative, names, field, lambda name, i: _negative(name, table[i]))
             _first(
                 big,
                 names,
-                (field,),
+                field,
                 lambda name, i: (
                     f"{table[i, _column(name)]:.3g} exceeds the limit MODEL_LIMIT = {MODEL_LIMIT:g}"
                 ),

@@ -86,7 +86,7 @@ def _start_stop_deadline() -> None:
     reader, writer = socket.socketpair()
     writer.setblocking(False)
     signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
-    threading.Thread(
+    threading.Thread(  # (it holds the writer too: the wakeup fd must stay open)
         target=_stop_deadline, args=(reader, writer), name="flrs-stop-deadline", daemon=True
     ).start()
     _deadline_started = True
@@ -106,8 +106,12 @@ def _stop_deadline(reader, writer) -> None:
     import time
 
     stops = (signal.SIGINT, signal.SIGTERM)
-    while not any(b in stops for b in reader.recv(64)):
-        pass
+    while True:
+        data = reader.recv(64)  # one byte per signal caught, its number
+        if not data:  # (closed: no more signals to learn of)
+            return
+        if any(b in stops for b in data):
+            break
     t0 = time.monotonic()
     name = os.path.basename(sys.argv[0]) or "python"
     time.sleep(STOP_WAKE_S)
