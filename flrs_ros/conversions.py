@@ -383,8 +383,7 @@ def _check_numbers(table: np.ndarray, names) -> None:
     field in Contact.msg's order: finite (``max_normal_force`` may be +inf, "no
     ceiling"), not subnormal, positions within :data:`POSITION_LIMIT`.  A few whole-table
     tests when all is well."""
-    finite = np.isfinite(table)
-    nonfinite = ~finite
+    nonfinite = ~np.isfinite(table)
     nonfinite[:, _HI] = np.isnan(table[:, _HI])
     tiny = (table != 0.0) & (np.abs(table) < SUBNORMAL_BELOW)
     if nonfinite.any() or tiny.any():

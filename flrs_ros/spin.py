@@ -44,6 +44,8 @@ _stop_signals = 0
 #: the process still spinning STOP_DEADLINE_S after the signal ends at once, exit code 0.
 STOP_WAKE_S = 1.0
 STOP_DEADLINE_S = 10.0
+#: What the stop deadline writes when it ends a process (the tests look for it).
+DEADLINE_EXIT = "exiting now, without the ROS teardown"
 #: The executor :func:`spin_until_stopped` spins, None while none does.
 _spinning_executor = None
 _deadline_started = False
@@ -130,7 +132,7 @@ def _stop_deadline(reader, writer) -> None:
         return
     sys.stderr.write(
         f"{name}: still spinning {STOP_DEADLINE_S:g} s after the stop signal (rclpy's wait "
-        "never returned); exiting now, without the ROS teardown. Python stacks:\n"
+        f"never returned); {DEADLINE_EXIT}. Python stacks:\n"
     )
     faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
     exit_now(0)

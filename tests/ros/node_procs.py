@@ -19,11 +19,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from flrs_ros.spin import DEADLINE_EXIT  # (plain Python: rclpy is imported in its functions)
+
 REPO = Path(__file__).resolve().parents[2]
 SHM_PREFIX = "fastdds_"
 #: What flrs_ros.spin's stop deadline writes when it ends a process whose spin never
-#: returned after a stop signal; :class:`ChildProcess` notes the logs that say it.
-DEADLINE_MARK = "exiting now, without the ROS teardown"
+#: returned after a stop signal (:data:`flrs_ros.spin.DEADLINE_EXIT`); :class:`ChildProcess`
+#: notes the logs that say it.
+DEADLINE_MARK = DEADLINE_EXIT
 #: Logs of the children that stopped at the stop deadline (tests/ros/conftest.py lists
 #: them at the end of the session: a stop that took rclpy's lost wake-up path).
 DEADLINE_STOPS: list = []
