@@ -160,6 +160,10 @@ GRAD_ONLY = 1e-6
 #: Rounding floor of the dual gradient: ||grad g|| <= ROUNDING_FLOOR * eps * hs * ||l||
 #: counts as converged (see :func:`_maximize`).
 ROUNDING_FLOOR = 4.0
+#: The first Newton step of a phase, if longer than STEP_BOUND * max(||l||, fscale), is
+#: shortened to that length (its direction kept) before the line search (see
+#: :func:`_maximize`).
+STEP_BOUND = 20.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -1145,6 +1149,9 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
     10^4 times the wrench); the kernel's :func:`_final_check` (the certify criteria)
     still decides whether the answer is CONVERGED.
 
+    The first step, if longer than ``STEP_BOUND max(||l||, fscale)``, is shortened to that
+    length before the line search (an ascent direction still).
+
     ``reuse``: ``l`` is the final point of the previous solve (:func:`_solve_one`), whose
     evaluation is still in ``S``: ``W F(l)`` and the sum term of g are exact (they do not
     depend on Q), and the Hessian of its last full evaluation (a nearby iterate) serves
@@ -1238,6 +1245,18 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
                 return CODE_INFEASIBLE, it, gn
             if _is_certificate(model, shift, S, R_DL, fscale0):
                 return CODE_INFEASIBLE, it, gn
+        # The step bound, on the first step from a start: where H is singular along a
+        # direction in which g is curved (a contact in its polar cone, J = 0, about to
+        # carry force), the step is about ||grad|| / rho there, far too long for the
+        # line search to start from.  (Later steps are not bounded: a near-degenerate
+        # grasp's dual must grow by 10^3 or more.)
+        if it == 1:
+            dn = _norm6(S, R_DL)
+            bound = STEP_BOUND * max(_norm6(S, R_L), fscale)
+            if dn > bound:
+                c = bound / dn
+                for k in range(6):
+                    S[R_DL, k] *= c
         slope = _dot6(S, R_GPHI, R_DL)
         # Armijo line search on phi (concave).  A rejected step t is shortened to the
         # secant zero of phi'(t) = grad phi(l + t dl).dl between 0 and t, safeguarded

@@ -4,6 +4,11 @@ pass over the contacts early only where the full pass must reject (docs/design.m
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 
 from flrs_core import _dual_kernel as kern
@@ -127,3 +132,55 @@ def test_the_written_out_factor_and_solve_equal_their_loop_forms_bit_for_bit():
         np.testing.assert_array_equal(np.tril(mine[A]), np.tril(ref[A]))
         np.testing.assert_array_equal(mine[layout.R_DL], ref[layout.R_DL])
     assert refused > 300 and solved > 2000, (refused, solved)
+
+
+_STEP_BOUND_RUN = """
+import json, math, sys
+import numpy as np
+from flrs_core import _dual_kernel as kern, _many_kernel as mk
+from flrs_core.datasets import synthetic_grasps
+
+d = synthetic_grasps(300, 3, seed=3)
+k, m = d.positions.shape[:2]
+mu = np.ascontiguousarray(np.broadcast_to(d.friction, (k, m)))
+out = {}
+for bound in (kern.STEP_BOUND, math.inf):
+    kern.STEP_BOUND = bound  # (read at run time: the kernels run as Python here)
+    F = np.zeros((k, 1, m, 3))
+    info = np.zeros((k, 1, 3))
+    mk.optimal_rows(
+        0, k, d.positions, d.normals, mu, np.ones((k, m)), np.zeros((k, m), bool),
+        np.ones((k, m)), False, np.zeros((1, m)), np.full((1, m), np.inf), np.zeros((1, m)),
+        d.wrenches.reshape(k, 1, 6), 0.0, 100, 1e-12, F, np.zeros((k, 1, m)), info,
+        np.zeros((k, 1, m)),
+    )
+    out["bounded" if bound < math.inf else "unbounded"] = (info[:, 0].tolist(), F.tolist())
+json.dump(out, sys.stdout)
+"""
+
+
+def test_the_step_bound_saves_newton_iterations_and_changes_no_verdict():
+    """The exact kernel run as plain Python (NUMBA_DISABLE_JIT, where STEP_BOUND is read at
+    run time) on 300 cold m = 3 solves, with the bound and without it: the same
+    statuses, converged forces equal to the solver's tolerance, and at least 3 % fewer
+    Newton iterations with it (5.7 % on these; docs/design.md, "A bound on the first
+    Newton step")."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    run = subprocess.run(
+        [sys.executable, "-c", _STEP_BOUND_RUN],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    out = json.loads(run.stdout)
+    (info_b, F_b), (info_u, F_u) = out["bounded"], out["unbounded"]
+    info_b, info_u = np.array(info_b), np.array(info_u)
+    F_b, F_u = np.array(F_b), np.array(F_u)
+    np.testing.assert_array_equal(info_b[:, 0], info_u[:, 0])
+    conv = info_b[:, 0] == layout.CODE_CONVERGED
+    assert conv.sum() >= 100
+    scale = np.abs(F_u[conv]).max(axis=(1, 2, 3), keepdims=True)
+    assert np.all(np.abs(F_b[conv] - F_u[conv]) <= 1e-7 * scale)
+    assert info_b[:, 1].sum() <= 0.97 * info_u[:, 1].sum(), (info_b[:, 1].sum(), info_u[:, 1].sum())
