@@ -9,6 +9,8 @@ Rows (synthetic sphere grasps of :mod:`flrs_core.datasets`, one wrench each unle
   workers against 1;
 * ``solve_many`` exact, m = 4: how many rows the compiled loop hands to the Python path
   (the exact kernel did not settle them; Clarabel answers) and their share of the time;
+* ``solve_many`` exact, m = 4: the mean Newton iterations a grasp (a count, which the
+  machine's load does not move);
 * ``solve_many`` exact, m = 4, 16 wrenches per grasp: grasp-wrench pairs/s;
 * ``solve_many`` exact, m = 4, with the contact model (force bounds, soft fingers);
 * a new grasp plus an exact solve, per grasp, m = 3..10: the looped public call
@@ -169,6 +171,8 @@ def main(argv=None) -> int:
         f"rows to the Python path           | {handed.size:12,d} of {k:,} "
         f"({t_handed:.3f} s of {k / one:.3f} s, 1 worker)"
     )
+    # (deterministic: the lever of the one-core rate, which the host's load moves)
+    print(f"Newton iterations, mean a grasp   | {r.iterations.mean():12.2f}")
     print(f"16 wrenches per grasp, {cores} workers  | {pairs:12,.0f} pairs/s")
     print(f"bounds + soft fingers, 1 worker   | {modelled:12,.0f} grasps/s")
     floors.append(("solve_many m=4 one core >= 200,000 grasps/s", one >= 200_000))

@@ -1250,11 +1250,13 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
         # carry force), the step is about ||grad|| / rho there, far too long for the
         # line search to start from.  (Later steps are not bounded: a near-degenerate
         # grasp's dual must grow by 10^3 or more.)
+        # (Compared squared: the warm-start loop of a controller, whose first step is
+        # never this long, pays no square root for it.)
         if it == 1:
-            dn = _norm6(S, R_DL)
-            bound = STEP_BOUND * max(_norm6(S, R_L), fscale)
-            if dn > bound:
-                c = bound / dn
+            dn2 = _dot6(S, R_DL, R_DL)
+            ln2 = max(_dot6(S, R_L, R_L), fscale * fscale)
+            if dn2 > STEP_BOUND * STEP_BOUND * ln2:
+                c = STEP_BOUND * math.sqrt(ln2) / math.sqrt(dn2)
                 for k in range(6):
                     S[R_DL, k] *= c
         slope = _dot6(S, R_GPHI, R_DL)

@@ -191,6 +191,7 @@ def test_bench_many_prints_its_table_and_floors():
     assert "grasps/s" in text and "pairs/s" in text, text
     assert "solve_many, FLRS, m = 4" in text, text
     assert re.search(r"rows by difficulty, 2 workers +\| +[\d,]+ grasps/s \([\d.]+x", text), text
+    assert re.search(r"Newton iterations, mean a grasp +\| +\d+\.\d\d$", text, re.M), text
     rows = {}
     for line in text.splitlines():
         cells = [c.strip() for c in line.split("|")]
