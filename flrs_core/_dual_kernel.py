@@ -1245,14 +1245,10 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
                 return CODE_INFEASIBLE, it, gn
             if _is_certificate(model, shift, S, R_DL, fscale0):
                 return CODE_INFEASIBLE, it, gn
-        # The step bound, on the first step from a start: where H is singular along a
-        # direction in which g is curved (a contact in its polar cone, J = 0, about to
-        # carry force), the step is about ||grad|| / rho there, far too long for the
-        # line search to start from.  (Later steps are not bounded: a near-degenerate
-        # grasp's dual must grow by 10^3 or more.)
-        # (Compared squared: the warm-start loop of a controller, whose first step is
-        # never this long, pays no square root for it.)
-        if it == 1:
+        # The first step from a start is bounded (design.md, "A bound on the first Newton
+        # step"): where H is singular along a direction in which g is curved (a contact
+        # in its polar cone about to carry force) it is about ||grad|| / rho long.
+        if it == 1:  # (squared lengths: no square root unless the bound applies)
             dn2 = _dot6(S, R_DL, R_DL)
             ln2 = max(_dot6(S, R_L, R_L), fscale * fscale)
             if dn2 > STEP_BOUND * STEP_BOUND * ln2:
