@@ -1,6 +1,8 @@
-"""The exact kernel's certificate test (flrs_core._dual_kernel._is_certificate) stops its
-pass over the contacts early only where the full pass must reject (docs/design.md,
-"Certificate tests that stop early")."""
+"""Inside the exact kernel (flrs_core._dual_kernel): the certificate test
+(``_is_certificate``) stops its pass over the contacts early only where the full pass
+must reject (docs/design.md, "Certificate tests that stop early"); the written-out
+factor and solve equal their loop forms; the bound on the first Newton step saves
+iterations and changes no verdict ("A bound on the first Newton step")."""
 
 from __future__ import annotations
 
@@ -138,7 +140,9 @@ _STEP_BOUND_RUN = """
 import json, math, sys
 import numpy as np
 from flrs_core import _dual_kernel as kern, _many_kernel as mk
+from flrs_core.constants import DEFAULT_TOL
 from flrs_core.datasets import synthetic_grasps
+from flrs_core.exact import MAX_ITERATIONS
 
 d = synthetic_grasps(300, 3, seed=3)
 k, m = d.positions.shape[:2]
@@ -151,7 +155,7 @@ for bound in (kern.STEP_BOUND, math.inf):
     mk.optimal_rows(
         0, k, d.positions, d.normals, mu, np.ones((k, m)), np.zeros((k, m), bool),
         np.ones((k, m)), False, np.zeros((1, m)), np.full((1, m), np.inf), np.zeros((1, m)),
-        d.wrenches.reshape(k, 1, 6), 0.0, 100, 1e-12, F, np.zeros((k, 1, m)), info,
+        d.wrenches.reshape(k, 1, 6), 0.0, MAX_ITERATIONS, DEFAULT_TOL, F, np.zeros((k, 1, m)), info,
         np.zeros((k, 1, m)),
     )
     out["bounded" if bound < math.inf else "unbounded"] = (info[:, 0].tolist(), F.tolist())
