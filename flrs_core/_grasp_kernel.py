@@ -174,21 +174,25 @@ BUF_P, BUF_N, BUF_MU, BUF_S, BUF_LEN = 0, 3, 6, 7, 8
 
 
 @njit(cache=True, error_model="numpy")
-def grasp_buffer(P, N, mu, mu_all, s):
-    """:func:`accept_grasp` and a grasp's numbers in one array:
-    ``(ok, buf, scale)``.
+def grasp_buffer(P, N, mu, mu_all, s, buf):
+    """:func:`accept_grasp`, writing a grasp's numbers into one array ``buf``:
+    ``(ok, scale)``.
 
     ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), object frame, float64
     C-contiguous; ``mu`` (m,) friction, or empty for ``mu_all`` at every contact; ``s``
-    (m,) engagement, or empty for all 1.  ``buf`` (8 m,) holds copies of ``P``, the unit
-    normals, ``mu`` and ``s`` at the offsets ``BUF_*`` times m; ``scale`` [m] the
-    grasp's size.  ``ok`` as :func:`accept_grasp`: when False, the caller runs the full
-    checks, which name the problem.
+    (m,) engagement, or empty for all 1.  ``buf`` (8 m,), the caller's, receives copies
+    of ``P``, the unit normals, ``mu`` and ``s`` at the offsets ``BUF_*`` times m;
+    ``scale`` [m] the grasp's size.  ``ok`` as :func:`accept_grasp` (False too for a
+    ``buf`` of another length): when False, the caller runs the full checks, which name
+    the problem.
     """
     m = P.shape[0]
-    buf = np.empty(BUF_LEN * m)
-    if not ((mu.shape[0] == 0 or mu.shape[0] == m) and (s.shape[0] == 0 or s.shape[0] == m)):
-        return False, buf, 0.0
+    if not (
+        (mu.shape[0] == 0 or mu.shape[0] == m)
+        and (s.shape[0] == 0 or s.shape[0] == m)
+        and buf.shape[0] == BUF_LEN * m
+    ):
+        return False, 0.0
     for i in range(m):
         for k in range(3):
             buf[3 * i + k] = P[i, k]
@@ -200,7 +204,7 @@ def grasp_buffer(P, N, mu, mu_all, s):
         for i in range(m):
             for k in range(3):
                 buf[BUF_N * m + 3 * i + k] = U[i, k]
-    return ok, buf, scale
+    return ok, scale
 
 
 #: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from . import _validation as v
-from ._grasp_kernel import BUF_MU, BUF_N, BUF_S
+from ._grasp_kernel import BUF_LEN, BUF_MU, BUF_N, BUF_S
 from ._grasp_kernel import grasp_buffer as _grasp_buffer
 from .constants import COINCIDENT_TOLERANCE
 from .errors import FLRSInputError
@@ -455,7 +455,8 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
         b.setflags(write=False)
     else:
         return None
-    ok, buf, scale = _grasp_buffer(P, N, mu, mu_all, s)
+    buf = np.empty(BUF_LEN * m)  # (made here: an array returned by a kernel costs more)
+    ok, scale = _grasp_buffer(P, N, mu, mu_all, s, buf)
     if not ok:
         return None
     buf.setflags(write=False)
