@@ -23,12 +23,9 @@ from flrs_ros.spin import DEADLINE_EXIT  # (plain Python: rclpy is imported in i
 
 REPO = Path(__file__).resolve().parents[2]
 SHM_PREFIX = "fastdds_"
-#: What flrs_ros.spin's stop deadline writes when it ends a process whose spin never
-#: returned after a stop signal (:data:`flrs_ros.spin.DEADLINE_EXIT`); :class:`ChildProcess`
-#: notes the logs that say it.
-DEADLINE_MARK = DEADLINE_EXIT
-#: Logs of the children that stopped at the stop deadline (tests/ros/conftest.py lists
-#: them at the end of the session: a stop that took rclpy's lost wake-up path).
+#: Logs of the children that stopped at the stop deadline (their log says
+#: :data:`flrs_ros.spin.DEADLINE_EXIT`; tests/ros/conftest.py lists them at the end of the
+#: session: a stop that took rclpy's lost wake-up path).
 DEADLINE_STOPS: list = []
 
 
@@ -223,7 +220,7 @@ class ChildProcess:
             return None
         finally:
             self.close()
-            if DEADLINE_MARK in self.text():
+            if DEADLINE_EXIT in self.text():
                 DEADLINE_STOPS.append(str(self.log))
 
     def close(self) -> None:

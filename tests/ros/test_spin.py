@@ -8,6 +8,11 @@ solver's timer does), deterministically, with a real rclpy context.
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -15,7 +20,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Empty
 
-from flrs_ros.spin import spin_until_stopped
+from flrs_ros.spin import DEADLINE_EXIT, spin_until_stopped
 
 
 class _ShutdownThenPublish(Node):
@@ -115,7 +120,6 @@ def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
     __del__ during teardown was printed as a traceback: CI caught it on a SIGINT to
     solver_node); a second one raises (the user insists)."""
     import io
-    import signal
 
     from flrs_ros import spin
 
@@ -185,8 +189,6 @@ class _FailsAfterASignal(Node):
         self.timer = self.create_timer(0.001, self._tick)
 
     def _tick(self):
-        import signal
-
         from flrs_ros import spin
 
         spin.on_stop_signal(signal.SIGINT, None)
@@ -215,8 +217,6 @@ def test_a_stop_signal_ends_a_spin_that_nothing_else_wakes(ros_context, monkeypa
     the wait lost; CI once saw an unconfigured solver wait 30 s after SIGINT) ends a spin
     on a node without timers of its own within a few STOP_CHECK_S, with the context still
     valid; the watch's timer is destroyed afterwards.  A spin without a signal goes on."""
-    import time
-
     from flrs_ros import spin
 
     node = Node("idle", context=ros_context)
@@ -304,11 +304,6 @@ if mode == "returns":  # a long teardown (a load generator's summary): never cut
 
 
 def _stopped_after_sigint(child_env, mode):
-    import signal
-    import subprocess
-    import sys
-    import time
-
     proc = subprocess.Popen(
         [sys.executable, "-c", _DEADLINE_SCRIPT, mode],
         env=child_env,
@@ -335,7 +330,7 @@ def test_a_spin_that_never_returns_after_a_stop_signal_ends_at_the_deadline(chil
     code, out, elapsed = _stopped_after_sigint(child_env, "stuck")
     assert code == 0, out
     assert "wake() called" in out and "waking the executor" in out, out
-    assert "exiting now, without the ROS teardown" in out and "in spin" in out, out
+    assert DEADLINE_EXIT in out and "in spin" in out, out
     assert "spin returned" not in out, out
     assert 1.4 <= elapsed < 10.0, (elapsed, out)
 
