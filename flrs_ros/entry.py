@@ -5,7 +5,7 @@ Each one imports its node module first (numba, scipy and rclpy: one to a few sec
 busy machine) and then calls the module's ``main``.  A SIGINT or SIGTERM that arrives
 while the imports load ends the process with exit code 0 and no traceback, as one that
 arrives later does: :func:`flrs_ros.spin.on_stop_signal` is the Python-level handler of
-both signals from the start (it raises ``KeyboardInterrupt`` until an executor spins).
+both signals from the start (it raises ``KeyboardInterrupt`` until ROS starts).
 """
 
 from __future__ import annotations

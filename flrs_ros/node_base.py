@@ -25,7 +25,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.executors import SingleThreadedExecutor
 
 from .params import describe, packaged_defaults
-from .spin import spin_until_stopped
+from .spin import enter_ros, spin_until_stopped
 
 __all__ = [
     "NodeBase",
@@ -167,22 +167,25 @@ def run(
     ``make_node`` raised one of ``setup_errors`` (bad parameters: the reason is printed
     as ``name: reason`` on stderr).  A stop always wins: a setup error or an rcl
     ``RuntimeError`` while the context is already shut down (a signal in the middle of
-    start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands, also inside
-    the handling of another error and during the teardown.  Any other error (an rcl error
+    start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands (a second
+    signal: the first one only shuts the context down, see :mod:`flrs_ros.spin`), also
+    inside the handling of another error and during the teardown.  Any other error (an rcl error
     with the context still valid) is raised, after the teardown.
 
     ``spin()`` rather than a ``spin_once(timeout_sec=...)`` loop: the latter creates a
     timeout timer per call (measured 30 to 70 us more per command).
     """
+    enter_ros()  # a stop signal from here on is recorded, not raised mid-start-up
     rclpy.init(args=args)
     started: list = []  # the node, once built: the teardown needs it whatever happens
     try:
         try:
             code = _start_and_spin(name, make_node, started, setup_errors, setup_code)
         except KeyboardInterrupt:
-            # Ctrl-C during start-up, also one that lands while an error is handled
-            # (rclpy's handler shuts the context down first, so an rcl call fails, then
-            # Python's raises KeyboardInterrupt wherever the handling has got to).
+            # A second Ctrl-C during start-up (or a first one where on_stop_signal is not
+            # the Python handler), also one that lands while an error is handled (rclpy's
+            # handler shuts the context down first, so an rcl call fails, then Python's
+            # raises KeyboardInterrupt wherever the handling has got to).
             code = None
         if code is None:
             code = stopped_code(started[0] if started else None)

@@ -11,18 +11,22 @@ a real failure and is raised.
 
 The Python-level handler for both signals is :func:`on_stop_signal` (installed by
 :func:`install_stop_handlers` before ``rclpy.init``, which chains rclpy's handlers in
-front of it).  Before the first spin it raises ``KeyboardInterrupt`` (start-up stops where
-it is); while and after an executor spins it only records the signal: a
-``KeyboardInterrupt`` raised wherever the interpreter happens to be is not a stop but a
-crash there (inside rclpy's conversion of a received message to Python it comes out of
-``spin`` as "RuntimeError: Unable to convert call argument '0' to Python object"; in a
-Task's ``__del__`` it is printed as a traceback).  A second signal raises it anyway: the
-user insists.
+front of it).  Until ROS starts (:func:`enter_ros`, called just before ``rclpy.init``) it
+raises ``KeyboardInterrupt``: the imports and the kernels stop where they are.  From then
+on it only records the signal: a ``KeyboardInterrupt`` raised wherever the interpreter
+happens to be is not a stop but a crash there (inside rclpy's conversion of a received
+message to Python it comes out of ``spin`` as "RuntimeError: Unable to convert call
+argument '0' to Python object"; in a Task's ``__del__`` or halfway through an rclpy
+logger's ``__init__`` while the node is built, it is printed as a traceback).  rclpy's
+handler has shut the context down by then, so the start-up's next rcl call fails (a stop)
+or the spin that follows ends at once.  A second signal raises it anyway: the user
+insists.
 """
 
 from __future__ import annotations
 
 __all__ = [
+    "enter_ros",
     "exit_now",
     "install_stop_handlers",
     "on_stop_signal",
@@ -33,11 +37,11 @@ __all__ = [
 #: While an executor spins, a steady-clock timer checks this often [s] whether a stop
 #: signal was seen (:func:`spin_until_stopped`).
 STOP_CHECK_S = 0.25
-#: True once an executor has been spun in this process: from then on a stop signal is
-#: rclpy's to handle (it shuts the context down, and spin returns), and
-#: :func:`on_stop_signal` no longer raises KeyboardInterrupt for the first one.
-_spinning = False
-#: Stop signals (SIGINT, SIGTERM) seen by :func:`on_stop_signal` since the first spin.
+#: True once ROS is starting in this process (:func:`enter_ros`, or a first spin): from
+#: then on a stop signal is rclpy's to handle (it shuts the context down, and spin
+#: returns), and :func:`on_stop_signal` no longer raises KeyboardInterrupt for the first one.
+_ros_started = False
+#: Stop signals (SIGINT, SIGTERM) seen by :func:`on_stop_signal` since ROS started.
 _stop_signals = 0
 #: The stop deadline (:func:`_stop_deadline`): an executor still spinning this long [s]
 #: after a stop signal is woken (its guard condition triggered from another thread), and
@@ -54,11 +58,18 @@ _deadline_started = False
 def on_stop_signal(signum, frame):
     """The Python-level SIGINT/SIGTERM handler (see the module docstring)."""
     global _stop_signals
-    if not _spinning:
+    if not _ros_started:
         raise KeyboardInterrupt
     _stop_signals += 1
     if _stop_signals > 1:
         raise KeyboardInterrupt
+
+
+def enter_ros() -> None:
+    """From now on :func:`on_stop_signal` records a first stop signal instead of raising
+    ``KeyboardInterrupt``: call it just before ``rclpy.init`` (see the module docstring)."""
+    global _ros_started
+    _ros_started = True
 
 
 def install_stop_handlers() -> None:
@@ -152,8 +163,8 @@ def spin_until_stopped(executor, future=None) -> bool:
     """
     from rclpy.executors import ExternalShutdownException
 
-    global _spinning, _spinning_executor
-    _spinning = True
+    global _ros_started, _spinning_executor
+    _ros_started = True
     _spinning_executor = executor
     watch = None
     try:

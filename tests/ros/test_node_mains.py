@@ -4,10 +4,15 @@ meets a stop signal.  solver_node's own: test_solver_main.py."""
 
 from __future__ import annotations
 
+import signal
+import time
+
 import pytest
 import rclpy
+from rclpy.node import Node
 
 from flrs_ros import load_generator_node as lg
+from flrs_ros import spin
 from flrs_ros import wrench_teleop_node as wt
 
 NODES = [
@@ -28,6 +33,23 @@ class _StoppedWhileChecking:
     def __init__(self, *args, **kwargs):
         rclpy.shutdown()
         raise ValueError("the given context is not valid")
+
+
+class _SignalledWhileBuilt(Node):
+    """A SIGINT that lands while the node is being built, after rclpy.init: the
+    Python-level handler runs in the middle of the constructor (here it is called there,
+    without rclpy's handler, so the context stays valid and only the record stops the
+    spin).  ``built`` says whether the constructor ran to its end."""
+
+    built: list = []
+    done = False
+    records: list = []
+
+    def __init__(self, *args, **kwargs):
+        super().__init__("signalled_while_built")
+        spin.on_stop_signal(signal.SIGINT, None)
+        self.get_logger().get_child("after_the_signal")  # rclpy Python code, as in CI
+        _SignalledWhileBuilt.built.append(True)
 
 
 class _BadParameters:
@@ -52,6 +74,26 @@ def test_a_stop_during_start_up_is_not_a_setup_error(module, cls, name, monkeypa
     monkeypatch.setattr(module, cls, _StoppedWhileChecking)
     assert module.main(args=[]) == 0
     assert f"{name}:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_first_signal_while_the_node_is_built_lets_the_start_up_finish(
+    module, cls, name, monkeypatch, capsys
+):
+    """The first stop signal after rclpy.init does not raise into the start-up: the node
+    is built to its end, the spin that follows ends at the stop watch's first tick, and
+    the process exits 0 without a traceback."""
+    monkeypatch.setattr(spin, "_ros_started", False)
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    monkeypatch.setattr(module, cls, _SignalledWhileBuilt)
+    monkeypatch.setattr(_SignalledWhileBuilt, "built", [])
+    t0 = time.monotonic()
+    assert module.main(args=[]) == 0
+    assert _SignalledWhileBuilt.built == [True], "the signal raised into the start-up"
+    assert spin._stop_signals == 1
+    assert time.monotonic() - t0 < 10 * spin.STOP_CHECK_S
+    assert "Traceback" not in capsys.readouterr().err
+    assert not rclpy.ok()
 
 
 @pytest.mark.parametrize("module, cls, name", NODES)

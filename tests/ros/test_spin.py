@@ -124,7 +124,7 @@ def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
     from flrs_ros import spin
 
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    monkeypatch.setattr(spin, "_spinning", False)
+    monkeypatch.setattr(spin, "_ros_started", False)
     monkeypatch.setattr(spin, "_stop_signals", 0)
     try:
         assert spin.prepare_kernels("test", stream=io.StringIO())
@@ -138,7 +138,7 @@ def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
         executor = SingleThreadedExecutor(context=context)
         context.try_shutdown()
         assert spin_until_stopped(executor) is True
-        assert spin._spinning
+        assert spin._ros_started
         handler(signal.SIGTERM, None)  # no KeyboardInterrupt now
         with pytest.raises(KeyboardInterrupt):
             handler(signal.SIGINT, None)
@@ -193,6 +193,24 @@ class _FailsAfterASignal(Node):
 
         spin.on_stop_signal(signal.SIGINT, None)
         raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+
+def test_a_stop_signal_after_enter_ros_is_recorded_not_raised(monkeypatch):
+    """node_base.run calls enter_ros before rclpy.init: a first signal while the node is
+    built is then recorded (CI caught a SIGINT landing halfway through an rclpy logger's
+    __init__, whose __del__ then printed a traceback); before it, it raises."""
+    from flrs_ros import spin
+
+    monkeypatch.setattr(spin, "_ros_started", False)
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    with pytest.raises(KeyboardInterrupt):
+        spin.on_stop_signal(signal.SIGINT, None)
+    assert spin._stop_signals == 0
+    spin.enter_ros()
+    spin.on_stop_signal(signal.SIGTERM, None)
+    assert spin._stop_signals == 1
+    with pytest.raises(KeyboardInterrupt):
+        spin.on_stop_signal(signal.SIGINT, None)
 
 
 def test_runtime_error_after_a_stop_signal_is_a_stop(ros_context, monkeypatch):
