@@ -5,7 +5,8 @@ Each one imports its node module first (numba, scipy and rclpy: one to a few sec
 busy machine) and then calls the module's ``main``.  A SIGINT or SIGTERM that arrives
 while the imports load ends the process with exit code 0 and no traceback, as one that
 arrives later does: :func:`flrs_ros.spin.on_stop_signal` is the Python-level handler of
-both signals from the start (it raises ``KeyboardInterrupt`` until ROS starts).
+both signals from the start (it raises ``KeyboardInterrupt`` until ROS starts, and a
+``KeyboardInterrupt`` out of ``main`` is a stop too).
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ def _run(module: str) -> int:
     install_stop_handlers()
     try:
         main = importlib.import_module(module).main
+        # (main too: a signal between its kernels and rclpy.init raises there, outside
+        # node_base.run's handling)
+        return main()
     except KeyboardInterrupt:
         return 0
-    return main()
 
 
 def solver_node() -> int:

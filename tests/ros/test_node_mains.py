@@ -132,6 +132,29 @@ def test_an_rcl_error_with_the_context_valid_is_raised_after_the_teardown(
     assert not rclpy.ok(), "rclpy was left initialized"
 
 
+def test_a_signal_in_main_outside_run_exits_zero(monkeypatch):
+    """The console entry catches a KeyboardInterrupt out of ``main`` itself too: one that
+    lands between the kernels' preparation and node_base.run's ``enter_ros`` (the
+    handler still raises there) is a stop, exit 0, not a traceback."""
+    import sys
+    import types
+
+    from flrs_ros import entry
+
+    def main():
+        raise KeyboardInterrupt
+
+    fake = types.ModuleType("flrs_fake_node")
+    fake.main = main
+    monkeypatch.setitem(sys.modules, "flrs_fake_node", fake)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        assert entry._run("flrs_fake_node") == 0
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 @pytest.fixture(autouse=True)
 def _no_context_left():
     yield
