@@ -160,6 +160,11 @@ GRAD_ONLY = 1e-6
 #: Rounding floor of the dual gradient: ||grad g|| <= ROUNDING_FLOOR * eps * hs * ||l||
 #: counts as converged (see :func:`_maximize`).
 ROUNDING_FLOOR = 4.0
+#: Plain Newton whose ||grad g|| is within the certify residual and within
+#: FLOOR_STALL * eps * hs * ||l||, and has not reached a new minimum for FLOOR_PATIENCE
+#: iterations, is at its rounding floor: converged (see :func:`_maximize`).
+FLOOR_PATIENCE = 4
+FLOOR_STALL = 1024.0
 #: The first Newton step of a phase, if longer than STEP_BOUND * max(||l||, fscale), is
 #: shortened to that length (its direction kept) before the line search (see
 #: :func:`_maximize`).
@@ -1146,8 +1151,12 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
     rounding ``eps ||l||`` moves ``grad g = Q - W F(l)`` by up to ``||H|| eps ||l||``
     (``||H|| <= trace H = 6 hs``), so no iteration can resolve it better.  It only
     matters for near-degenerate grasps whose optimum needs a huge dual (forces 10^3 to
-    10^4 times the wrench); the kernel's :func:`_final_check` (the certify criteria)
-    still decides whether the answer is CONVERGED.
+    10^4 times the wrench).  On those the gradient's rounding (of ``W^T l`` and of the
+    projections) can stall it above that floor, so plain Newton also converges when
+    ``||grad g||`` is within the certify residual and within ``FLOOR_STALL eps hs ||l||``
+    and has reached no new minimum for ``FLOOR_PATIENCE`` iterations.  The kernel's
+    :func:`_final_check` (the certify criteria) still decides whether the answer is
+    CONVERGED.
 
     The first step, if longer than ``STEP_BOUND max(||l||, fscale)``, is shortened to that
     length before the line search (an ascent direction still).
@@ -1182,6 +1191,8 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
     stale = reuse  # F not yet written for l
     it = 0
     gn_prev = math.inf
+    gn_best = math.inf
+    it_best = 0
     rho_a = 0.0
     while True:
         phi = g
@@ -1197,10 +1208,21 @@ def _maximize(model, shift, S, F, T, rho_t, plain, max_it, tol, qn, fscale0, reu
         fscale = max(qn, math.sqrt(ff), 1e-300)
         code = -1
         stalled = gn > STALL_RATIO * gn_prev
+        if gn < gn_best:
+            gn_best = gn
+            it_best = it
         if not (math.isfinite(gn) and math.isfinite(phi)):
             code = CODE_FAILED
         elif gn <= tol * fscale or (
-            gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L) and gn <= model[O_WRENCH_RTOL] * fscale
+            gn <= model[O_WRENCH_RTOL] * fscale
+            and (
+                gn <= ROUNDING_FLOOR * EPS * hs * _norm6(S, R_L)
+                or (
+                    plain
+                    and it - it_best >= FLOOR_PATIENCE
+                    and gn <= FLOOR_STALL * EPS * hs * _norm6(S, R_L)
+                )
+            )
         ):
             code = CODE_CONVERGED
             if plain:

@@ -2,7 +2,9 @@
 (``_is_certificate``) stops its pass over the contacts early only where the full pass
 must reject (docs/design.md, "Certificate tests that stop early"); the written-out
 factor and solve equal their loop forms; the bound on the first Newton step saves
-iterations and changes no verdict ("A bound on the first Newton step")."""
+iterations and changes no verdict ("A bound on the first Newton step"); a gradient
+stalled at its rounding floor is answered by the kernel ("A gradient stalled at its
+rounding floor")."""
 
 from __future__ import annotations
 
@@ -188,3 +190,35 @@ def test_the_step_bound_saves_newton_iterations_and_changes_no_verdict():
     scale = np.abs(F_u[conv]).max(axis=(1, 2, 3), keepdims=True)
     assert np.all(np.abs(F_b[conv] - F_u[conv]) <= 1e-7 * scale)
     assert info_b[:, 1].sum() <= 0.97 * info_u[:, 1].sum(), (info_b[:, 1].sum(), info_u[:, 1].sum())
+
+
+#: Grasps of synthetic_grasps(100000, 4, seed=1) (bench_many's set) whose optimal dual is
+#: 1e5-1e7 times the wrench and whose gradient stalls above ROUNDING_FLOOR's estimate
+#: (1.6-28 times it): before FLOOR_PATIENCE they ran out of the budget there and went to
+#: Clarabel.
+_STALLED_ROWS = (61537, 64952, 76924, 77853)
+
+
+def test_a_gradient_stalled_at_its_rounding_floor_is_answered_by_the_kernel():
+    """Each stalled row is CONVERGED by the kernel itself (method "optimal", well inside
+    the budget), its forces pass ``certify`` and agree with Clarabel's to 1e-5 of their
+    size; solve_many gives the same rows bit for bit (docs/design.md, "A gradient stalled
+    at its rounding floor")."""
+    from flrs_core import certify, solve_many
+
+    d = synthetic_grasps(100_000, 4, seed=1)
+    rows = list(_STALLED_ROWS)
+    many = solve_many(d.positions[rows], d.normals[rows], d.friction[rows], d.wrenches[rows])
+    for j, i in enumerate(rows):
+        g = Grasp(d.positions[i], d.normals[i], d.friction[i])
+        r = solve(g, d.wrenches[i], method="optimal")
+        assert r.status.value == "converged" and r.method == "optimal", (i, r.message)
+        assert r.iterations < exact.MAX_ITERATIONS, (i, r.iterations)
+        valid, _, _, reason = certify(g, d.wrenches[i], r.forces)
+        assert valid, (i, reason)
+        c = solve(g, d.wrenches[i], method="clarabel")
+        size = np.abs(c.forces).max()
+        assert np.abs(r.dual).max() > 1e5 * np.linalg.norm(d.wrenches[i])  # (near-degenerate)
+        assert np.abs(r.forces - c.forces).max() <= 1e-5 * size, i
+        np.testing.assert_array_equal(many.forces[j], r.forces)
+        assert many.method[j] == "optimal"
