@@ -25,7 +25,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.executors import SingleThreadedExecutor
 
 from .params import describe, packaged_defaults
-from .spin import enter_ros, spin_until_stopped
+from .spin import enter_ros, spin_until_stopped, stop_seen
 
 __all__ = [
     "NodeBase",
@@ -165,12 +165,12 @@ def run(
     ``stopped_code(node)`` (``node`` None if it was not built yet; default 0) when
     SIGINT, SIGTERM or ``rclpy.shutdown`` stopped it, and ``setup_code`` when
     ``make_node`` raised one of ``setup_errors`` (bad parameters: the reason is printed
-    as ``name: reason`` on stderr).  A stop always wins: a setup error or an rcl
-    ``RuntimeError`` while the context is already shut down (a signal in the middle of
-    start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands (a second
+    as ``name: reason`` on stderr).  A stop always wins: any start-up error while the
+    context is already shut down or after a stop signal was seen (a signal in the middle
+    of start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands (a second
     signal: the first one only shuts the context down, see :mod:`flrs_ros.spin`), also
-    inside the handling of another error and during the teardown.  Any other error (an rcl error
-    with the context still valid) is raised, after the teardown.
+    inside the handling of another error and during the teardown.  Any other error (the
+    context still valid, no stop signal seen) is raised, after the teardown.
 
     ``spin()`` rather than a ``spin_once(timeout_sec=...)`` loop: the latter creates a
     timeout timer per call (measured 30 to 70 us more per command).
@@ -215,11 +215,14 @@ def _start_and_spin(name, make_node, started: list, setup_errors, setup_code) ->
             return node.finished.result()
     except setup_errors as exc:
         # A start-up that failed because a signal shut the context down meanwhile is a
-        # stop, not a bad parameter.
-        if rclpy.ok():
+        # stop, not a bad parameter; so is one that failed after a stop signal was seen
+        # (rclpy's thread may not have shut the context down yet).
+        if rclpy.ok() and not stop_seen():
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return setup_code
-    except RuntimeError:  # rcl refused a call during start-up: a stop, if a signal came
-        if rclpy.ok():
+    except Exception:
+        # rcl refused a call during start-up (RCLError, or rclpy's NotInitializedException
+        # from a node's constructor once the context is down): a stop, if a signal came
+        if rclpy.ok() and not stop_seen():
             raise
     return None

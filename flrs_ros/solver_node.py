@@ -67,7 +67,7 @@ from .node_base import (
     quiet_sub,
     run,
 )
-from .spin import exit_now, prepare_kernels
+from .spin import exit_now, prepare_kernels, stop_seen
 
 __all__ = [
     "SolverNode",
@@ -431,7 +431,11 @@ class SolverNode(NodeBase, LifecycleNode):
 
     def _failed(self, transition: str, reason: str) -> TransitionCallbackReturn:
         self._transition_error = f"{transition} failed: {reason}"
-        self.get_logger().error(self._transition_error)
+        if stop_seen() or not self.context.ok():
+            # a stop signal landed meanwhile: its rcl errors are the stop, not a failure
+            self.get_logger().info(f"{transition} interrupted: the process is stopping")
+        else:
+            self.get_logger().error(self._transition_error)
         return TransitionCallbackReturn.FAILURE
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:

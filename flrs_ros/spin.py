@@ -18,9 +18,11 @@ happens to be is not a stop but a crash there (inside rclpy's conversion of a re
 message to Python it comes out of ``spin`` as "RuntimeError: Unable to convert call
 argument '0' to Python object"; in a Task's ``__del__`` or halfway through an rclpy
 logger's ``__init__`` while the node is built, it is printed as a traceback).  rclpy's
-handler has shut the context down by then, so the start-up's next rcl call fails (a stop)
-or the spin that follows ends at once.  A second signal raises it anyway: the user
-insists.
+handler shuts the context down (from its own thread, a moment later), so the start-up's
+next rcl call fails (``RCLError``, or rclpy's ``NotInitializedException`` from a node's
+constructor), which :func:`flrs_ros.node_base.run` takes as a stop, as it takes any
+start-up error once a stop signal is seen; or the spin that follows ends at once.  A
+second signal raises it anyway: the user insists.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ __all__ = [
     "on_stop_signal",
     "prepare_kernels",
     "spin_until_stopped",
+    "stop_seen",
 ]
 
 #: While an executor spins, a steady-clock timer checks this often [s] whether a stop
@@ -52,6 +55,8 @@ STOP_DEADLINE_S = 10.0
 DEADLINE_EXIT = "exiting now, without the ROS teardown"
 #: The executor :func:`spin_until_stopped` spins, None while none does.
 _spinning_executor = None
+#: How many spins :func:`spin_until_stopped` has begun in this process.
+_spins_started = 0
 _deadline_started = False
 
 
@@ -63,6 +68,11 @@ def on_stop_signal(signum, frame):
     _stop_signals += 1
     if _stop_signals > 1:
         raise KeyboardInterrupt
+
+
+def stop_seen() -> bool:
+    """True once :func:`on_stop_signal` has recorded a stop signal in this process."""
+    return _stop_signals > 0
 
 
 def enter_ros() -> None:
@@ -110,8 +120,10 @@ def _stop_deadline(reader, writer) -> None:
     it; if one still spins ``STOP_DEADLINE_S`` after the signal, say so (with every
     thread's Python stack) and end the process with exit code 0 (:func:`exit_now`).  A
     spin that has returned is never cut short: the teardown after it (a load
-    generator's summary) takes the time it takes.  Why: docs/design.md, "solver_node: a
-    lifecycle node with honest streams"."""
+    generator's summary) takes the time it takes.  A signal before the first spin (during
+    start-up, where :func:`on_stop_signal` only records it) is timed from the moment that
+    spin begins.  Why: docs/design.md, "solver_node: a lifecycle node with honest
+    streams"."""
     import faulthandler
     import os
     import signal
@@ -125,6 +137,9 @@ def _stop_deadline(reader, writer) -> None:
             return
         if any(b in stops for b in data):
             break
+    if _spinning_executor is None and _spins_started == 0:
+        while _spins_started == 0:  # start-up: the spin that follows is the one to watch
+            time.sleep(0.05)
     t0 = time.monotonic()
     name = os.path.basename(sys.argv[0]) or "python"
     time.sleep(STOP_WAKE_S)
@@ -163,9 +178,10 @@ def spin_until_stopped(executor, future=None) -> bool:
     """
     from rclpy.executors import ExternalShutdownException
 
-    global _ros_started, _spinning_executor
+    global _ros_started, _spinning_executor, _spins_started
     _ros_started = True
     _spinning_executor = executor
+    _spins_started += 1
     watch = None
     try:
         watch = _stop_watch(executor)  # (in the try: a context shut down already is a stop)

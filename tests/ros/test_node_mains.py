@@ -52,6 +52,30 @@ class _SignalledWhileBuilt(Node):
         _SignalledWhileBuilt.built.append(True)
 
 
+class _ShutDownBeforeTheNode(Node):
+    """rclpy's signal thread shut the context down before the node's constructor ran:
+    rclpy's Node raises NotInitializedException (an Exception, not a RuntimeError)."""
+
+    def __init__(self, *args, **kwargs):
+        rclpy.shutdown()
+        super().__init__("too_late")
+
+
+class _SignalledThenBadParameters:
+    """A stop signal recorded while the context is still valid (rclpy's thread has not
+    shut it down yet), then the constructor's parameter check fails."""
+
+    def __init__(self, *args, **kwargs):
+        spin.on_stop_signal(signal.SIGINT, None)
+        raise ValueError("rate must be a finite number > 0, got -1.0")
+
+
+class _SignalledThenRclError:
+    def __init__(self, *args, **kwargs):
+        spin.on_stop_signal(signal.SIGTERM, None)
+        raise RuntimeError("the given context is not valid")
+
+
 class _BadParameters:
     def __init__(self, *args, **kwargs):
         raise ValueError("rate must be a finite number > 0, got -1.0")
@@ -91,8 +115,25 @@ def test_a_first_signal_while_the_node_is_built_lets_the_start_up_finish(
     assert module.main(args=[]) == 0
     assert _SignalledWhileBuilt.built == [True], "the signal raised into the start-up"
     assert spin._stop_signals == 1
-    assert time.monotonic() - t0 < 10 * spin.STOP_CHECK_S
+    assert time.monotonic() - t0 < 60.0  # (the stop watch's first ticks; a miss hangs)
     assert "Traceback" not in capsys.readouterr().err
+    assert not rclpy.ok()
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+@pytest.mark.parametrize(
+    "make", [_ShutDownBeforeTheNode, _SignalledThenBadParameters, _SignalledThenRclError]
+)
+def test_any_start_up_error_after_a_stop_is_a_stop(module, cls, name, make, monkeypatch, capsys):
+    """A stop always wins: rclpy's NotInitializedException from a node made after the
+    context went down, and a bad parameter or an rcl error after a stop signal was
+    recorded (the context still valid), each exit 0 without the setup error's message."""
+    monkeypatch.setattr(spin, "_ros_started", False)
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    monkeypatch.setattr(module, cls, make)
+    assert module.main(args=[]) == 0
+    err = capsys.readouterr().err
+    assert f"{name}:" not in err and "Traceback" not in err
     assert not rclpy.ok()
 
 
@@ -147,12 +188,8 @@ def test_a_signal_in_main_outside_run_exits_zero(monkeypatch):
     fake = types.ModuleType("flrs_fake_node")
     fake.main = main
     monkeypatch.setitem(sys.modules, "flrs_fake_node", fake)
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        assert entry._run("flrs_fake_node") == 0
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+    monkeypatch.setattr(entry, "install_stop_handlers", lambda: None)  # (process-wide)
+    assert entry._run("flrs_fake_node") == 0
 
 
 @pytest.fixture(autouse=True)

@@ -57,6 +57,38 @@ def test_a_signal_landing_while_a_start_up_error_is_handled_exits_zero(
     assert "Traceback" not in capsys.readouterr().err
 
 
+class _Log:
+    def __init__(self):
+        self.lines = []
+
+    def info(self, text):
+        self.lines.append(("info", text))
+
+    def error(self, text):
+        self.lines.append(("error", text))
+
+
+def test_a_transition_failing_after_a_stop_signal_is_not_logged_as_an_error(solver, monkeypatch):
+    """A first stop signal no longer raises into on_configure: its rcl errors reach
+    ``_failed``, which must say the process is stopping, not report a failure; without a
+    stop the same call is an ERROR."""
+    from flrs_ros import spin
+
+    node = solver()
+    log = _Log()
+    monkeypatch.setattr(node, "get_logger", lambda: log)
+    monkeypatch.setattr(spin, "_stop_signals", 1)
+    node._failed("configure", "RCLError('the given context is not valid')")
+    assert log.lines == [("info", "configure interrupted: the process is stopping")]
+    assert "configure failed" in node._transition_error
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    node._failed("configure", "invalid parameters: publish_rate must be > 0")
+    assert log.lines[-1] == (
+        "error",
+        "configure failed: invalid parameters: publish_rate must be > 0",
+    )
+
+
 @pytest.fixture(autouse=True)
 def _no_context_left():
     yield

@@ -113,12 +113,13 @@ def test_runtime_error_with_a_valid_context_is_raised(ros_context, monkeypatch):
         node.destroy_node()
 
 
-def test_stop_signal_raises_only_before_the_first_spin(monkeypatch):
+def test_stop_signal_raises_only_before_ros_starts(monkeypatch):
     """prepare_kernels leaves on_stop_signal as the Python handler: it raises
-    KeyboardInterrupt during start-up; once an executor has spun, a signal is rclpy's to
-    handle and the first one must not raise (a KeyboardInterrupt landing in a Task's
-    __del__ during teardown was printed as a traceback: CI caught it on a SIGINT to
-    solver_node); a second one raises (the user insists)."""
+    KeyboardInterrupt before ROS starts (here no enter_ros: a spin starts it too); once
+    an executor has spun, a signal is rclpy's to handle and the first one must not
+    raise (a KeyboardInterrupt landing in a Task's __del__ during teardown was printed
+    as a traceback: CI caught it on a SIGINT to solver_node); a second one raises (the
+    user insists)."""
     import io
 
     from flrs_ros import spin
@@ -299,6 +300,13 @@ from flrs_ros import spin
 spin.STOP_WAKE_S, spin.STOP_DEADLINE_S = 0.3, 1.5
 spin.install_stop_handlers()
 mode = sys.argv[1]
+if mode == "late":  # the signal lands during start-up, which goes on past STOP_WAKE_S
+    spin.enter_ros()
+    print("spinning", flush=True)  # (the line the test waits for before signalling)
+    while not spin._stop_signals:
+        time.sleep(0.01)
+    time.sleep(3 * spin.STOP_WAKE_S)
+    mode = "stuck"
 class Executor:  # no nodes (no stop watch); spin blocks as a lost rcl wake-up would
     woken = threading.Event()
     def get_nodes(self):
@@ -351,6 +359,18 @@ def test_a_spin_that_never_returns_after_a_stop_signal_ends_at_the_deadline(chil
     assert DEADLINE_EXIT in out and "in spin" in out, out
     assert "spin returned" not in out, out
     assert 1.4 <= elapsed < 10.0, (elapsed, out)
+
+
+def test_a_stop_signal_during_start_up_times_the_spin_that_follows(child_env):
+    """A signal recorded during start-up (after enter_ros) that lasts past STOP_WAKE_S:
+    the deadline watches the spin that begins afterwards, wakes it and ends the process
+    at STOP_DEADLINE_S after its start (it used to find no executor and give up, leaving
+    a blocked spin without a deadline)."""
+    code, out, elapsed = _stopped_after_sigint(child_env, "late")
+    assert code == 0, out
+    assert "wake() called" in out and DEADLINE_EXIT in out, out
+    assert "spin returned" not in out, out
+    assert 0.9 + 1.4 <= elapsed < 15.0, (elapsed, out)
 
 
 def test_a_spin_blocked_after_a_stop_signal_is_woken_first(child_env):
