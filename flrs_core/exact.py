@@ -983,10 +983,11 @@ def _refine(data, wrench, cone_shift, weights, fb, why):
     """The dual kernel again, started from Clarabel's multiplier ``fb.dual``: from a point
     that close to the optimum semismooth Newton converges in a few steps where it could
     not from its own start, and its answer meets the kernel's criteria (certified, and
-    the dual gradient ``W F(l) - Q`` within ``DEFAULT_TOL``: the KKT conditions, so the
-    minimum norm).  Run on a copy of the model, so that the reuse record of the next
-    solve (:mod:`flrs_core._dual_kernel`, "Reuse") is what it would be without the
-    fallback (``solve_batch`` equals looped ``solve``).  None if it does not converge."""
+    the dual gradient ``W F(l) - Q`` within ``DEFAULT_TOL``, or within the certify
+    residual at its rounding floor: the KKT conditions, so the minimum norm).  Run on a
+    copy of the model, so that the reuse record of the next solve
+    (:mod:`flrs_core._dual_kernel`, "Reuse") is what it would be without the fallback
+    (``solve_batch`` equals looped ``solve``).  None if it does not converge."""
     model = data.page[0] if weights is None else _weighted(data, weights)[1]
     page = _new_page(model, 1)
     code, it, res, k = _dual_newton(

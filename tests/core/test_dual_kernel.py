@@ -201,9 +201,9 @@ _STALLED_ROWS = (61537, 64952, 76924, 77853)
 
 def test_a_gradient_stalled_at_its_rounding_floor_is_answered_by_the_kernel():
     """Each stalled row is CONVERGED by the kernel itself (method "optimal", well inside
-    the budget), its forces pass ``certify`` and agree with Clarabel's to 1e-5 of their
-    size; solve_many gives the same rows bit for bit (docs/design.md, "A gradient stalled
-    at its rounding floor")."""
+    the budget), its forces pass ``certify``, weak duality shows them optimal, and they
+    agree with Clarabel's to 1e-6 of their size; solve_many gives the same rows bit for
+    bit (docs/design.md, "A gradient stalled at its rounding floor")."""
     from flrs_core import certify, solve_many
 
     d = synthetic_grasps(100_000, 4, seed=1)
@@ -216,9 +216,11 @@ def test_a_gradient_stalled_at_its_rounding_floor_is_answered_by_the_kernel():
         assert r.iterations < exact.MAX_ITERATIONS, (i, r.iterations)
         valid, _, _, reason = certify(g, d.wrenches[i], r.forces)
         assert valid, (i, reason)
+        shown, gap = exact.optimality_gap(g, d.wrenches[i], r.forces, r.dual)
+        assert shown and r.optimal_verified, (i, gap)
         c = solve(g, d.wrenches[i], method="clarabel")
         size = np.abs(c.forces).max()
         assert np.abs(r.dual).max() > 1e5 * np.linalg.norm(d.wrenches[i])  # (near-degenerate)
-        assert np.abs(r.forces - c.forces).max() <= 1e-5 * size, i
+        assert np.abs(r.forces - c.forces).max() <= 1e-6 * size, i
         np.testing.assert_array_equal(many.forces[j], r.forces)
         assert many.method[j] == "optimal"
