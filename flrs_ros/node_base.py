@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import NotInitializedException
 from rclpy.executors import SingleThreadedExecutor
 
 from .params import describe, packaged_defaults
@@ -165,9 +166,10 @@ def run(
     ``stopped_code(node)`` (``node`` None if it was not built yet; default 0) when
     SIGINT, SIGTERM or ``rclpy.shutdown`` stopped it, and ``setup_code`` when
     ``make_node`` raised one of ``setup_errors`` (bad parameters: the reason is printed
-    as ``name: reason`` on stderr).  A stop always wins: any start-up error while the
-    context is already shut down or after a stop signal was seen (a signal in the middle
-    of start-up) is a stop, and so is a ``KeyboardInterrupt`` wherever it lands (a second
+    as ``name: reason`` on stderr).  A stop always wins: a setup error, an rcl
+    ``RuntimeError`` or rclpy's ``NotInitializedException`` while the context is already
+    shut down or after a stop signal was seen (a signal in the middle of start-up) is a
+    stop, and so is a ``KeyboardInterrupt`` wherever it lands (a second
     signal: the first one only shuts the context down, see :mod:`flrs_ros.spin`), also
     inside the handling of another error and during the teardown.  Any other error (the
     context still valid, no stop signal seen) is raised, after the teardown.
@@ -220,7 +222,7 @@ def _start_and_spin(name, make_node, started: list, setup_errors, setup_code) ->
         if rclpy.ok() and not stop_seen():
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return setup_code
-    except Exception:
+    except (RuntimeError, NotInitializedException):
         # rcl refused a call during start-up (RCLError, or rclpy's NotInitializedException
         # from a node's constructor once the context is down): a stop, if a signal came
         if rclpy.ok() and not stop_seen():

@@ -433,7 +433,7 @@ class SolverNode(NodeBase, LifecycleNode):
         self._transition_error = f"{transition} failed: {reason}"
         if stop_seen() or not self.context.ok():
             # a stop signal landed meanwhile: its rcl errors are the stop, not a failure
-            self.get_logger().info(f"{transition} interrupted: the process is stopping")
+            self.get_logger().info(f"{transition} interrupted ({reason}): the process is stopping")
         else:
             self.get_logger().error(self._transition_error)
         return TransitionCallbackReturn.FAILURE

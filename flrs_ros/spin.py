@@ -20,8 +20,8 @@ argument '0' to Python object"; in a Task's ``__del__`` or halfway through an rc
 logger's ``__init__`` while the node is built, it is printed as a traceback).  rclpy's
 handler shuts the context down (from its own thread, a moment later), so the start-up's
 next rcl call fails (``RCLError``, or rclpy's ``NotInitializedException`` from a node's
-constructor), which :func:`flrs_ros.node_base.run` takes as a stop, as it takes any
-start-up error once a stop signal is seen; or the spin that follows ends at once.  A
+constructor), which :func:`flrs_ros.node_base.run` takes as a stop, as it takes a setup
+error once a stop signal is seen; or the spin that follows ends at once.  A
 second signal raises it anyway: the user insists.
 """
 
@@ -140,6 +140,8 @@ def _stop_deadline(reader, writer) -> None:
     if _spinning_executor is None and _spins_started == 0:
         while _spins_started == 0:  # start-up: the spin that follows is the one to watch
             time.sleep(0.05)
+        if not stop_seen():  # (a signal before enter_ros: raised, not a recorded stop)
+            return
     t0 = time.monotonic()
     name = os.path.basename(sys.argv[0]) or "python"
     time.sleep(STOP_WAKE_S)

@@ -265,6 +265,18 @@ def _kernels_loaded():
     flrs_core.warmup()
 
 
+@pytest.fixture(autouse=True)
+def _stop_state_per_test(monkeypatch):
+    """Each test starts with no stop signal seen, and what it does to flrs_ros.spin's
+    process-wide stop state (signals seen, ROS started, spins begun) is undone after it:
+    a test that expects a start-up error to be raised must not see another's signal."""
+    from flrs_ros import spin
+
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    monkeypatch.setattr(spin, "_ros_started", spin._ros_started)
+    monkeypatch.setattr(spin, "_spins_started", spin._spins_started)
+
+
 @pytest.fixture
 def ros_context():
     """A fresh, initialized rclpy Context; shut down afterwards."""

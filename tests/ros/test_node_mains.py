@@ -115,7 +115,7 @@ def test_a_first_signal_while_the_node_is_built_lets_the_start_up_finish(
     assert module.main(args=[]) == 0
     assert _SignalledWhileBuilt.built == [True], "the signal raised into the start-up"
     assert spin._stop_signals == 1
-    assert time.monotonic() - t0 < 60.0  # (the stop watch's first ticks; a miss hangs)
+    assert time.monotonic() - t0 < 20.0  # (the stop watch's first ticks; a miss hangs)
     assert "Traceback" not in capsys.readouterr().err
     assert not rclpy.ok()
 

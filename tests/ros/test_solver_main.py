@@ -79,7 +79,8 @@ def test_a_transition_failing_after_a_stop_signal_is_not_logged_as_an_error(solv
     monkeypatch.setattr(node, "get_logger", lambda: log)
     monkeypatch.setattr(spin, "_stop_signals", 1)
     node._failed("configure", "RCLError('the given context is not valid')")
-    assert log.lines == [("info", "configure interrupted: the process is stopping")]
+    why = "RCLError('the given context is not valid')"
+    assert log.lines == [("info", f"configure interrupted ({why}): the process is stopping")]
     assert "configure failed" in node._transition_error
     monkeypatch.setattr(spin, "_stop_signals", 0)
     node._failed("configure", "invalid parameters: publish_rate must be > 0")

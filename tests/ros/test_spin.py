@@ -127,6 +127,8 @@ def test_stop_signal_raises_only_before_ros_starts(monkeypatch):
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     monkeypatch.setattr(spin, "_ros_started", False)
     monkeypatch.setattr(spin, "_stop_signals", 0)
+    # (not the stop deadline's thread and wakeup fd: they would outlive the test)
+    monkeypatch.setattr(spin, "_start_stop_deadline", lambda: None)
     try:
         assert spin.prepare_kernels("test", stream=io.StringIO())
         handler = signal.getsignal(signal.SIGINT)
