@@ -137,7 +137,7 @@ def _stop_deadline(reader, writer) -> None:
             return
         if any(b in stops for b in data):
             break
-    if _spinning_executor is None and _spins_started == 0:
+    if _spins_started == 0:
         while _spins_started == 0:  # start-up: the spin that follows is the one to watch
             time.sleep(0.05)
         if not stop_seen():  # (a signal before enter_ros: raised, not a recorded stop)

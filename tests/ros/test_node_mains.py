@@ -107,8 +107,7 @@ def test_a_first_signal_while_the_node_is_built_lets_the_start_up_finish(
     """The first stop signal after rclpy.init does not raise into the start-up: the node
     is built to its end, the spin that follows ends at the stop watch's first tick, and
     the process exits 0 without a traceback."""
-    monkeypatch.setattr(spin, "_ros_started", False)
-    monkeypatch.setattr(spin, "_stop_signals", 0)
+    monkeypatch.setattr(spin, "_ros_started", False)  # (no signal seen: conftest)
     monkeypatch.setattr(module, cls, _SignalledWhileBuilt)
     monkeypatch.setattr(_SignalledWhileBuilt, "built", [])
     t0 = time.monotonic()
@@ -128,8 +127,7 @@ def test_any_start_up_error_after_a_stop_is_a_stop(module, cls, name, make, monk
     """A stop always wins: rclpy's NotInitializedException from a node made after the
     context went down, and a bad parameter or an rcl error after a stop signal was
     recorded (the context still valid), each exit 0 without the setup error's message."""
-    monkeypatch.setattr(spin, "_ros_started", False)
-    monkeypatch.setattr(spin, "_stop_signals", 0)
+    monkeypatch.setattr(spin, "_ros_started", False)  # (no signal seen: conftest)
     monkeypatch.setattr(module, cls, make)
     assert module.main(args=[]) == 0
     err = capsys.readouterr().err

@@ -78,8 +78,8 @@ def test_a_transition_failing_after_a_stop_signal_is_not_logged_as_an_error(solv
     log = _Log()
     monkeypatch.setattr(node, "get_logger", lambda: log)
     monkeypatch.setattr(spin, "_stop_signals", 1)
-    node._failed("configure", "RCLError('the given context is not valid')")
     why = "RCLError('the given context is not valid')"
+    node._failed("configure", why)
     assert log.lines == [("info", f"configure interrupted ({why}): the process is stopping")]
     assert "configure failed" in node._transition_error
     monkeypatch.setattr(spin, "_stop_signals", 0)

@@ -205,7 +205,6 @@ def test_a_stop_signal_after_enter_ros_is_recorded_not_raised(monkeypatch):
     from flrs_ros import spin
 
     monkeypatch.setattr(spin, "_ros_started", False)
-    monkeypatch.setattr(spin, "_stop_signals", 0)
     with pytest.raises(KeyboardInterrupt):
         spin.on_stop_signal(signal.SIGINT, None)
     assert spin._stop_signals == 0
