@@ -26,6 +26,7 @@ __all__ = [
     "dual_from_frame",
     "dual_to_frame",
     "frame_tables",
+    "frame_tables_into",
 ]
 
 
@@ -202,6 +203,17 @@ def frame_tables(P, s, size):
     result), the division is exact.
     """
     m = P.shape[0]
+    Q = np.empty((m, 3))
+    center = np.empty(3)
+    length, d = frame_tables_into(P, s, size, Q, center)
+    return center, length, Q, d
+
+
+@njit(cache=True, error_model="numpy")
+def frame_tables_into(P, s, size, Q, center):
+    """:func:`frame_tables` writing the positions into ``Q`` (m, 3) and the centre into
+    ``center`` (3,): ``(length, size)``."""
+    m = P.shape[0]
     n = 0
     cx = cy = cz = 0.0
     for i in range(m):
@@ -228,13 +240,11 @@ def frame_tables(P, s, size):
         d = size if size > 0.0 else 1.0
     length = math.ldexp(1.0, math.frexp(d)[1] - 1)
     linv = 1.0 / length
-    Q = np.empty((m, 3))
     for i in range(m):
         Q[i, 0] = (P[i, 0] - cx) * linv
         Q[i, 1] = (P[i, 1] - cy) * linv
         Q[i, 2] = (P[i, 2] - cz) * linv
-    center = np.empty(3)
     center[0] = cx
     center[1] = cy
     center[2] = cz
-    return center, length, Q, d
+    return length, d

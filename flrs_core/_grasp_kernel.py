@@ -26,7 +26,7 @@ from numba import njit
 
 from . import _model_layout as layout
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
-from ._frame_kernel import EPS, frame_tables
+from ._frame_kernel import EPS, frame_tables_into
 from .constants import (
     CERTIFICATE_TOL,
     COINCIDENT_TOLERANCE,
@@ -68,8 +68,16 @@ def inverse_weights(s, weights, kind):
     astronomically heavy weight: it stays a cone contact, carrying next to no force).
     Disengaged contacts get 0 (unused).
     """
+    winv = np.empty(s.shape[0])
+    inverse_weights_into(s, weights, kind, winv)
+    return winv
+
+
+@njit(cache=True, error_model="numpy")
+def inverse_weights_into(s, weights, kind, winv):
+    """:func:`inverse_weights` written into ``winv`` (m,)."""
     m = s.shape[0]
-    winv = np.zeros(m)
+    winv[:] = 0.0
     smax = 0.0
     wmin = math.inf
     for i in range(m):
@@ -77,7 +85,7 @@ def inverse_weights(s, weights, kind):
             smax = max(smax, s[i])
             wmin = min(wmin, weights[i])
     if smax == 0.0:
-        return winv
+        return
     rmax = 0.0
     for i in range(m):
         if kind[i] != layout.CONTACT_OFF:
@@ -87,7 +95,7 @@ def inverse_weights(s, weights, kind):
         for i in range(m):
             if kind[i] != layout.CONTACT_OFF:
                 winv[i] = max(winv[i] / rmax, TINY)
-        return winv
+        return
     # Every ratio underflowed (engagements ~1e-200 with weights spanning 1e300): the
     # same ratios from their logarithms, the largest again scaled to 1.
     lmax = -math.inf
@@ -100,7 +108,7 @@ def inverse_weights(s, weights, kind):
     for i in range(m):
         if kind[i] != layout.CONTACT_OFF:
             winv[i] = max(math.exp(winv[i] - lmax), TINY)
-    return winv
+    return
 
 
 #: accept_grasp is stricter than Grasp's checks by this relative margin on its two
@@ -124,19 +132,27 @@ def accept_grasp(P, N, mu, s):
     """
     m = P.shape[0]
     U = np.empty((m, 3))
+    ok, scale = accept_grasp_into(P, N, mu, s, U, np.empty(m))
+    return ok, U, scale
+
+
+@njit(cache=True, error_model="numpy")
+def accept_grasp_into(P, N, mu, s, U, big):
+    """:func:`accept_grasp` writing the unit normals into ``U`` (m, 3), with ``big``
+    (m,) as scratch: ``(ok, scale [m])`` (``U`` is complete only when ``ok``)."""
+    m = P.shape[0]
     if m < 2:
-        return False, U, 0.0
-    big = np.empty(m)  # max |n_i| per row
+        return False, 0.0
     big_all = 0.0
     cx = cy = cz = 0.0
     for i in range(m):
         big[i] = 0.0
         for k in range(3):
             if not (abs(P[i, k]) <= MAGNITUDE_LIMIT and math.isfinite(N[i, k])):  # (NaN: False)
-                return False, U, 0.0
+                return False, 0.0
             big[i] = max(big[i], abs(N[i, k]))
         if not (0.0 < mu[i] <= MAGNITUDE_LIMIT and 0.0 <= s[i] <= 1.0) or big[i] == 0.0:
-            return False, U, 0.0
+            return False, 0.0
         big_all = max(big_all, big[i])
         cx += P[i, 0]
         cy += P[i, 1]
@@ -148,7 +164,7 @@ def accept_grasp(P, N, mu, s):
         ux, uy, uz = N[i, 0] / big[i], N[i, 1] / big[i], N[i, 2] / big[i]
         length = math.sqrt(ux * ux + uy * uy + uz * uz)
         if big[i] <= floor / length:
-            return False, U, 0.0
+            return False, 0.0
         U[i, 0], U[i, 1], U[i, 2] = ux / length, uy / length, uz / length
     cx /= m
     cy /= m
@@ -158,14 +174,14 @@ def accept_grasp(P, N, mu, s):
         dx, dy, dz = P[i, 0] - cx, P[i, 1] - cy, P[i, 2] - cz
         scale = max(scale, math.sqrt(dx * dx + dy * dy + dz * dz))
     if not (0.0 < scale < math.inf):
-        return False, U, 0.0
+        return False, 0.0
     dmin = COINCIDENT_TOLERANCE * scale * (1.0 + ACCEPT_MARGIN)
     for i in range(m):
         for j in range(i + 1, m):
             dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
             if not (math.sqrt(dx * dx + dy * dy + dz * dz) > dmin):
-                return False, U, 0.0
-    return True, U, scale
+                return False, 0.0
+    return True, scale
 
 
 #: Where a grasp buffer (8 m,) keeps its parts: positions [0, 3m), unit normals
@@ -219,7 +235,15 @@ def _weighted_gram(geo, w):
     ``[[sum w I, -[sum w p]x], [[sum w p]x, sum w (|p|^2 I - p p^T)]]``.  ``w`` (m,).
     A soft contact's torsion column ``(0, gamma'' n)`` (the contact model) adds
     ``w gamma''^2 n n^T`` to the moment block: ``G_i G_i^T`` instead of ``W_i W_i^T``."""
-    H = np.zeros((6, 6))
+    H = np.empty((6, 6))
+    _weighted_gram_into(geo, w, H)
+    return H
+
+
+@njit(cache=True, error_model="numpy")
+def _weighted_gram_into(geo, w, H):
+    """:func:`_weighted_gram` written into ``H`` (6, 6)."""
+    H[:, :] = 0.0
     sw = spx = spy = spz = spp = 0.0
     for i in range(geo.shape[0]):
         if geo[i, 7] == layout.CONTACT_OFF:
@@ -247,7 +271,6 @@ def _weighted_gram(geo, w):
     for a in range(3):
         for b in range(3):
             H[a, 3 + b] = H[3 + b, a]
-    return H
 
 
 @njit(cache=True, error_model="numpy")
@@ -309,13 +332,16 @@ def _full_rank_by_gram(geo):
     computed to about ``eps lambda_max``) decide, as they always did.  False means "not
     proved" (the caller runs the SVD).
     """
-    return _gram_full_rank(_weighted_gram(geo, np.ones(geo.shape[0])), geo.shape[0])
+    return _gram_full_rank(
+        _weighted_gram(geo, np.ones(geo.shape[0])), geo.shape[0], np.empty((6, 6))
+    )
 
 
 @njit(cache=True, error_model="numpy")
-def _gram_full_rank(G, m):
-    """:func:`_full_rank_by_gram` from ``G = W_e W_e^T`` (6, 6) over ``m`` contacts."""
-    if _eigenvalue_floor_proved(G, GRAM_FULL_RANK, m, np.empty((6, 6))):
+def _gram_full_rank(G, m, L):
+    """:func:`_full_rank_by_gram` from ``G = W_e W_e^T`` (6, 6) over ``m`` contacts;
+    ``L`` (6, 6) scratch."""
+    if _eigenvalue_floor_proved(G, GRAM_FULL_RANK, m, L):
         return True
     lam = np.linalg.eigvalsh(G)
     return lam[0] > GRAM_FULL_RANK * lam[5]
@@ -361,7 +387,12 @@ def _inverse_where_proved(G, ratio, m, M):
     :func:`_weighted_gram` over ``m`` contacts, largest weight 1), done only where
     :func:`_eigenvalue_floor_proved` proves ``lambda_min >= ratio lambda_max``: then
     True.  False when not proved (``M`` untouched; the caller takes its LAPACK path)."""
-    L = np.empty((6, 6))
+    return _inverse_where_proved_into(G, ratio, m, M, np.empty((6, 6)))
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_where_proved_into(G, ratio, m, M, L):
+    """:func:`_inverse_where_proved` with ``L`` (6, 6) as scratch."""
     if _eigenvalue_floor_proved(G, ratio, m, L) and _cholesky6(G, 0.0, L):
         _inverse_from_cholesky(L, M)
         return True
@@ -430,10 +461,50 @@ def model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size):
     can produce (``U_n`` the last ``6 - rank`` columns); ``model`` =
     :func:`pack_model` of them.
     """
+    geo, kind, winv, ones, Pn, center, H0, M0, L, eye, pnull, model = tables_workspace(P.shape[0])
+    rank, U = model_tables_into(
+        P, N, mu, s, bidirectional, lo, hi, gamma, size,
+        geo, kind, winv, ones, Pn, center, H0, M0, L, eye, pnull, model,
+    )  # fmt: skip
+    return geo, winv, pnull, U, rank, model
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def tables_workspace(m):
+    """The arrays :func:`model_tables_into` writes, for grasps of ``m`` contacts:
+    ``(geo (m, GEO_COLUMNS), kind (m,), winv (m,), ones (m,), positions (m, 3),
+    center (3,), H0, M0, L, eye, pnull (6, 6 each), model (model_size(m),))``.  One
+    workspace serves one grasp at a time; a loop over grasps reuses it (a compiled
+    allocation is a malloc and a free, about 17 ns, and a grasp's tables took fourteen;
+    docs/design.md, "One workspace for a loop's tables")."""
+    return (
+        np.empty((m, layout.GEO_COLUMNS)),
+        np.empty(m),
+        np.empty(m),
+        np.ones(m),
+        np.empty((m, 3)),
+        np.empty(3),
+        np.empty((6, 6)),
+        np.empty((6, 6)),
+        np.empty((6, 6)),
+        np.empty((6, 6)),
+        np.empty((6, 6)),
+        np.empty(layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def model_tables_into(
+    P, N, mu, s, bidirectional, lo, hi, gamma, size,
+    geo, kind, winv, ones, Pn, center, H0, M0, L, U, pnull, model,
+):  # fmt: skip
+    """:func:`model_tables` into the arrays of :func:`tables_workspace` (for the grasp's
+    m, passed one by one: a tuple unpacked here would cost two reference-count updates
+    per array and call): ``geo``, ``winv``, ``pnull`` and ``model`` are the results,
+    the rest scratch (``ones`` must hold ones).  Returns ``(rank, U)``: ``U`` is the
+    ``eye`` passed, set to the identity, unless the SVD ran."""
     m = P.shape[0]
-    center, length, Pn, _ = frame_tables(P, s, size)
-    geo = np.empty((m, layout.GEO_COLUMNS))
-    kind = np.empty(m)
+    length, _ = frame_tables_into(P, s, size, Pn, center)
     n = 0
     for i in range(m):
         for k in range(3):
@@ -454,20 +525,21 @@ def model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size):
         geo[i, layout.G_GAMMA] = 0.0 if free else gamma[i] / length
         ext = hi[i] < math.inf or (not free and (lo[i] > 0.0 or gamma[i] > 0.0))
         geo[i, layout.G_EXT] = 1.0 if ext else 0.0
-    winv = inverse_weights(s, np.ones(m), kind)
+    inverse_weights_into(s, ones, kind, winv)
     # H0 = W D^-1 W^T (eq. 2.13) and its inverse M0 (the cold start); where every engaged
     # contact's inverse weight is 1, H0 is also the Gram matrix G = W_e W_e^T of the rank
     # test, and M0's proof (lambda_min >= M0_DIRECT lambda_max) proves rank 6 as well
     unit = True
     for i in range(m):
         unit = unit and (kind[i] == layout.CONTACT_OFF or winv[i] == 1.0)
-    H0 = _weighted_gram(geo, winv)
-    M0 = np.empty((6, 6))
-    direct = _inverse_where_proved(H0, M0_DIRECT, m, M0)
+    _weighted_gram_into(geo, winv, H0)
+    direct = _inverse_where_proved_into(H0, M0_DIRECT, m, M0, L)
     rank = 0
-    U = np.eye(6)
+    U[:, :] = 0.0
+    for a in range(6):
+        U[a, a] = 1.0
     if n > 0 and (
-        (unit and direct) or _gram_full_rank(H0 if unit else _weighted_gram(geo, np.ones(m)), m)
+        (unit and direct) or _gram_full_rank(H0 if unit else _weighted_gram(geo, ones), m, L)
     ):
         rank = 6  # range(W_e) is all of R^6: any orthonormal basis will do
     elif n > 0:
@@ -498,7 +570,6 @@ def model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size):
         if sv[0] > 0.0:
             for k in range(sv.shape[0]):
                 rank += sv[k] > RANK_RTOL * sv[0]
-    pnull = np.zeros((6, 6))
     for a in range(6):
         for b in range(6):
             acc = 0.0
@@ -507,8 +578,8 @@ def model_tables(P, N, mu, s, bidirectional, lo, hi, gamma, size):
             pnull[a, b] = acc
     if not direct:
         _pseudo_inverse(H0, M0)
-    model = _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0)
-    return geo, winv, pnull, U, rank, model
+    _pack_model_into(geo, winv, pnull, bidirectional, center, length, H0, M0, model)
+    return rank, U
 
 
 @njit(cache=True, error_model="numpy")
@@ -622,8 +693,19 @@ def _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0):
     (eq. 2.13, :func:`_weighted_gram`) and ``M0`` = :func:`_cold_start_inverse` of it,
     both (6, 6), computed by the caller."""
     m = geo.shape[0]
-    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n).
-    b0 = np.zeros(6)
+    # model_size(m) doubles
+    out = np.empty(layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS)
+    _pack_model_into(geo, winv, pnull, bidirectional, center, length, H0, M0, out)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _pack_model_into(geo, winv, pnull, bidirectional, center, length, H0, M0, out):
+    """:func:`_pack_model` written into ``out`` (``model_size(m)`` doubles)."""
+    m = geo.shape[0]
+    out[:] = 0.0
+    # b0 = sum_i s_i W_i n_i over cone contacts = (sum s n, sum s p x n), summed in place
+    b0 = out[layout.O_B0 : layout.O_B0 + 6]
     ncone = 0
     n_ext = 0
     lomax = 0.0
@@ -646,8 +728,6 @@ def _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0):
         b0[3] += c * (py * nz - pz * ny)
         b0[4] += c * (pz * nx - px * nz)
         b0[5] += c * (px * ny - py * nx)
-    # model_size(m) doubles
-    out = np.zeros(layout.O_GEO + (layout.GEO_COLUMNS + 3) * m + 6 * layout.WORK_ROWS)
     for a in range(6):
         for b in range(6):
             out[layout.O_M0 + 6 * a + b] = M0[a, b]
@@ -672,15 +752,12 @@ def _pack_model(geo, winv, pnull, bidirectional, center, length, H0, M0):
     out[layout.O_EXT] = n_ext
     out[layout.O_LOMAX] = lomax
     out[layout.O_LONORM] = math.sqrt(lo2)
-    for k in range(6):
-        out[layout.O_B0 + k] = b0[k]
     for i in range(m):
         for k in range(layout.GEO_COLUMNS):
             out[layout.O_GEO + layout.GEO_COLUMNS * i + k] = geo[i, k]
         out[layout.O_GEO + layout.GEO_COLUMNS * m + i] = winv[i]
         out[layout.O_GEO + (layout.GEO_COLUMNS + 1) * m + i] = 1.0 / (1.0 + geo[i, 6] ** 2)
         out[layout.O_GEO + (layout.GEO_COLUMNS + 2) * m + i] = 1.0 if bidirectional[i] else 0.0
-    return out
 
 
 @njit(cache=True, error_model="numpy")

@@ -2,7 +2,7 @@
 
 Each loop takes a block of grasps ``[lo, hi)`` and, for every grasp, does in compiled
 code what ``solve(Grasp(P[i], N[i], mu[i], ...), Q[i, j], method=...)`` does in Python:
-the acceptance pass of :class:`flrs_core.Grasp` (:func:`_grasp_kernel.accept_grasp`),
+the acceptance pass of :class:`flrs_core.Grasp` (:func:`_grasp_kernel.accept_grasp_into`),
 the solver's per-grasp tables, and the solves.  The helpers are the very functions the
 single-grasp path calls, so that a row here is the single solve, bit for bit.  The loops
 release the GIL (``nogil``): :mod:`flrs_core.many` hands blocks to worker threads.
@@ -28,7 +28,13 @@ from ._flrs_kernel import (
     flrs_scratch,
     flrs_tables,
 )
-from ._grasp_kernel import _reweighted_model, accept_grasp, inverse_weights, model_tables
+from ._grasp_kernel import (
+    _reweighted_model,
+    accept_grasp_into,
+    inverse_weights,
+    model_tables_into,
+    tables_workspace,
+)
 from ._model_layout import CODE_INFEASIBLE, R_CERT, _work
 from ._result_pages import _start
 
@@ -47,14 +53,15 @@ INFO_COLUMNS = 3
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _accept_or_flag(P, N, mu, s, i, info):
-    """:func:`_grasp_kernel.accept_grasp` of grasp ``i``: ``(ok, unit normals (m, 3),
-    size [m])``; a grasp it refuses gets ``info[i, :, 0] = CODE_PYTHON``."""
-    ok, U, scale = accept_grasp(P[i], N[i], mu[i], s[i])
+def _accept_or_flag(P, N, mu, s, i, info, U, big):
+    """:func:`_grasp_kernel.accept_grasp_into` of grasp ``i`` (unit normals into ``U``
+    (m, 3), ``big`` (m,) scratch): ``(ok, size [m])``; a grasp it refuses gets
+    ``info[i, :, 0] = CODE_PYTHON``."""
+    ok, scale = accept_grasp_into(P[i], N[i], mu[i], s[i], U, big)
     if not ok:
         for j in range(info.shape[1]):
             info[i, j, 0] = CODE_PYTHON
-    return ok, U, scale
+    return ok, scale
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -107,22 +114,27 @@ def optimal_rows(
     fails the single path's second test (:func:`_dual_kernel.certificate_verdict`, on
     the default, unweighted model).
     """
-    n = Q.shape[1]
+    n, m = Q.shape[1], P.shape[1]
     empty = np.empty(0)
     dual = np.empty(6)
+    # one workspace for the block's grasps (the single path allocates its tables)
+    U, big = np.empty((m, 3)), np.empty(m)
+    geo, kind, winv, ones, Pn, center, H0, M0, L, eye, pnull, model = tables_workspace(m)
     for i in range(lo, hi):
-        ok, U, scale = _accept_or_flag(P, N, mu, s, i, info)
+        ok, scale = _accept_or_flag(P, N, mu, s, i, info, U, big)
         if not ok:
             continue
         # (the single path's grasp_tables is model_tables at lo 0, hi inf, gamma 0)
         f_lo, f_hi, tau = _grasp_row(fmin, i), _grasp_row(fmax, i), _grasp_row(tors, i)
-        geo, winv, pnull, _, _, model = model_tables(
-            P[i], U, mu[i], s[i], bidir[i], f_lo, f_hi, tau, scale
-        )
+        model_tables_into(
+            P[i], U, mu[i], s[i], bidir[i], f_lo, f_hi, tau, scale,
+            geo, kind, winv, ones, Pn, center, H0, M0, L, eye, pnull, model,
+        )  # fmt: skip
         solver = model
         if weighted:
-            winv = inverse_weights(s[i], weights[i], geo[:, 7])
-            solver = _reweighted_model(model, geo, winv, pnull, bidir[i])
+            solver = _reweighted_model(
+                model, geo, inverse_weights(s[i], weights[i], geo[:, 7]), pnull, bidir[i]
+            )
         S = _work(solver)
         for j in range(n):
             _start(solver, S, Q[i, j], empty)
@@ -191,8 +203,9 @@ def flrs_rows(lo, hi, P, N, mu, s, bidir, fmin, fmax, Q, fpar, ipar, F, margins,
     hW = np.zeros((1, m, m))
     hS = np.zeros((1, 4))
     err, dF, erd, w, strength, Qn = flrs_scratch(m)
+    U, big = np.empty((m, 3)), np.empty(m)
     for i in range(lo, hi):
-        ok, U, scale = _accept_or_flag(P, N, mu, s, i, info)
+        ok, scale = _accept_or_flag(P, N, mu, s, i, info, U, big)
         if not ok:
             continue
         a = _grasp_row(fmin, i)

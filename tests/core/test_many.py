@@ -281,6 +281,72 @@ def test_model_with_weights_padding_and_bidirectional():
     assert np.all(many.forces[::2, 4] == 0.0)
 
 
+def _mixed_block(k=48, m=5, seed=41):
+    """k grasps of m contacts that take every branch of the per-grasp tables, mixed: full
+    rank, collinear contacts (rank 5: the SVD and a null-space projector), two engaged
+    contacts (rank 5, the rest padded by engagement 0), engagement below 1 (non-unit
+    weights: the rank test's own Gram matrix), a bi-directional contact, force bounds on
+    some grasps and soft fingers on others."""
+    P, N, mu, Q = _dataset(k, m, seed=seed)
+    rng = np.random.default_rng(seed)
+    s = np.ones((k, m))
+    b = np.zeros((k, m), bool)
+    lo = np.zeros((k, m))
+    hi = np.full((k, m), np.inf)
+    gamma = np.zeros((k, m))
+    for i in range(k):
+        kind = i % 6
+        if kind == 1:  # collinear contacts on the x axis, normals across it
+            P[i] = np.c_[np.linspace(-1.0, 1.0, m), np.zeros(m), np.zeros(m)]
+            N[i] = np.c_[np.zeros(m), np.cos(np.arange(m)), np.sin(np.arange(m))]
+        elif kind == 2:
+            s[i, 2:] = 0.0
+        elif kind == 3:
+            s[i] = rng.uniform(0.2, 1.0, m)
+            b[i, 0] = True
+        elif kind == 4:
+            lo[i] = 0.05
+            hi[i] = 4.0
+        elif kind == 5:
+            gamma[i] = 0.05
+    opts = dict(
+        engagement=s, bidirectional=b, min_normal_force=lo, max_normal_force=hi,
+        torsional_friction=gamma,
+    )  # fmt: skip
+    return P, N, mu, Q, opts
+
+
+@pytest.mark.parametrize("method", ["optimal", "flrs"])
+def test_a_row_does_not_depend_on_the_grasps_before_it(method):
+    # solve_many reuses one set of table arrays for the grasps of a block: a row must come
+    # out bit for bit the same whichever grasps the block solved before it (here: the
+    # block in reverse order, and the row alone), and equal to the single path's
+    P, N, mu, Q, opts = _mixed_block()
+    if method == "flrs":  # (FLRS refuses soft fingers)
+        opts["torsional_friction"] = np.zeros_like(opts["torsional_friction"])
+    k = P.shape[0]
+    fwd = solve_many(P, N, mu, Q, method=method, workers=1, **opts)
+    rev = np.arange(k)[::-1]
+    back = solve_many(
+        P[rev], N[rev], mu[rev], Q[rev], method=method, workers=1,
+        **{f: (a[rev] if np.ndim(a) == 2 else a) for f, a in opts.items()},
+    )  # fmt: skip
+    for a, c in zip(fwd, back):
+        np.testing.assert_array_equal(a, c[rev])
+    for i in (0, 7, k - 1):
+        alone = solve_many(
+            P[i : i + 1], N[i : i + 1], mu[i : i + 1], Q[i : i + 1], method=method,
+            **{f: a[i : i + 1] for f, a in opts.items()},
+        )  # fmt: skip
+        for a, c in zip(fwd, alone):
+            np.testing.assert_array_equal(a[i], c[0])
+    looped = _looped(P, N, mu, Q, method=method, **opts)
+    _assert_same(fwd, looped, squeeze=True)
+    if method == "optimal":  # every branch was taken, and answered
+        assert {"converged", "infeasible"} <= _statuses(fwd)
+        assert np.any(fwd.torques != 0.0)
+
+
 def test_capacity_matches_solve_with_capacity():
     P, N, mu, Q = _dataset(12, 4, seed=5)
     opts = dict(max_normal_force=np.array([1.0, 2.0, 1.5, 2.5]), torsional_friction=0.05)
