@@ -194,13 +194,23 @@ def run(
     except KeyboardInterrupt:  # a second signal while the stop is being reported
         code = 0
     finally:
-        try:
-            if started:
-                started[0].destroy_node()
-            rclpy.try_shutdown()
-        except (KeyboardInterrupt, RuntimeError):  # a second signal, or rcl already gone
-            pass
+        _teardown(name, started[0] if started else None)
     return code
+
+
+def _teardown(name: str, node) -> None:
+    """Destroy ``node`` (if any), then shut rclpy down, each step whatever the other
+    did: a node that fails to go still leaves the context shut down.  A second signal
+    ends a step silently; an rcl error is reported on stderr as ``name: ...``."""
+    steps = [("destroying the node", node.destroy_node)] if node is not None else []
+    steps.append(("shutting rclpy down", rclpy.try_shutdown))
+    for what, step in steps:
+        try:
+            step()
+        except KeyboardInterrupt:  # a second signal during the teardown
+            pass
+        except RuntimeError as exc:  # (rclpy's RCLError derives from RuntimeError)
+            print(f"{name}: {what} failed: {exc}", file=sys.stderr, flush=True)
 
 
 def _start_and_spin(name, make_node, started: list, setup_errors, setup_code) -> int | None:

@@ -190,6 +190,41 @@ def test_a_signal_in_main_outside_run_exits_zero(monkeypatch):
     assert entry._run("flrs_fake_node") == 0
 
 
+class _FailsToGo(_SignalledWhileBuilt):
+    """A node stopped at once (a signal recorded while it was built) whose destroy_node
+    raises an rcl error where rclpy's would if rcl could not destroy an entity: after it
+    untracked the node from its context."""
+
+    made: list = []
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        _FailsToGo.made.append(self)
+
+    def destroy_node(self):
+        self.context.untrack_node(self)
+        raise RuntimeError("Failed to destroy the node's publisher")
+
+
+@pytest.mark.parametrize("module, cls, name", NODES)
+def test_a_node_that_fails_to_go_still_leaves_rclpy_shut_down(
+    module, cls, name, monkeypatch, capsys
+):
+    monkeypatch.setattr(spin, "_ros_started", False)  # (no signal seen: conftest)
+    monkeypatch.setattr(module, cls, _FailsToGo)
+    monkeypatch.setattr(_FailsToGo, "made", [])
+    monkeypatch.setattr(_SignalledWhileBuilt, "built", [])
+    try:
+        assert module.main(args=[]) == 0
+        assert not rclpy.ok(), "the node's failed teardown left rclpy initialized"
+        err = capsys.readouterr().err
+        assert f"{name}: destroying the node failed: Failed to destroy" in err, err
+        assert "Traceback" not in err
+    finally:
+        for node in _FailsToGo.made:
+            Node.destroy_node(node)
+
+
 @pytest.fixture(autouse=True)
 def _no_context_left():
     yield
