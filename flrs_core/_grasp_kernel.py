@@ -40,10 +40,14 @@ from .constants import (
 
 __all__ = [
     "accept_grasp",
+    "accept_grasp_into",
     "grasp_buffer",
     "inverse_weights",
+    "inverse_weights_into",
     "grasp_tables",
     "model_tables",
+    "model_tables_into",
+    "tables_workspace",
     "exact_tables",
     "exact_setup",
     "pack_model",
@@ -475,7 +479,7 @@ def tables_workspace(m):
     ``(geo (m, GEO_COLUMNS), kind (m,), winv (m,), ones (m,), positions (m, 3),
     center (3,), H0, M0, L, eye, pnull (6, 6 each), model (model_size(m),))``.  One
     workspace serves one grasp at a time; a loop over grasps reuses it (a compiled
-    allocation is a malloc and a free, about 17 ns, and a grasp's tables took fourteen;
+    allocation is a malloc and a free, about 17 ns, and a grasp's tables took fifteen;
     docs/design.md, "One workspace for a loop's tables")."""
     return (
         np.empty((m, layout.GEO_COLUMNS)),

@@ -200,8 +200,9 @@ def run(
 
 def _teardown(name: str, node) -> None:
     """Destroy ``node`` (if any), then shut rclpy down, each step whatever the other
-    did: a node that fails to go still leaves the context shut down.  A second signal
-    ends a step silently; an rcl error is reported on stderr as ``name: ...``."""
+    did: a node whose ``destroy_node`` fails after rclpy untracked it (its first step)
+    still leaves the context shut down.  A second signal ends a step silently; an rcl
+    error is reported on stderr as ``name: ...``."""
     steps = [("destroying the node", node.destroy_node)] if node is not None else []
     steps.append(("shutting rclpy down", rclpy.try_shutdown))
     for what, step in steps:

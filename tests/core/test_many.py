@@ -282,11 +282,11 @@ def test_model_with_weights_padding_and_bidirectional():
 
 
 def _mixed_block(k=48, m=5, seed=41):
-    """k grasps of m contacts that take every branch of the per-grasp tables, mixed: full
+    """k grasps of m contacts that take the branches of the per-grasp tables, mixed: full
     rank, collinear contacts (rank 5: the SVD and a null-space projector), two engaged
-    contacts (rank 5, the rest padded by engagement 0), engagement below 1 (non-unit
-    weights: the rank test's own Gram matrix), a bi-directional contact, force bounds on
-    some grasps and soft fingers on others."""
+    contacts (rank 5, the rest padded by engagement 0), one engaged contact (the full
+    SVD), engagement below 1 (non-unit weights: the rank test's own Gram matrix), a
+    bi-directional contact, force bounds on some grasps and soft fingers on others."""
     P, N, mu, Q = _dataset(k, m, seed=seed)
     rng = np.random.default_rng(seed)
     s = np.ones((k, m))
@@ -295,7 +295,7 @@ def _mixed_block(k=48, m=5, seed=41):
     hi = np.full((k, m), np.inf)
     gamma = np.zeros((k, m))
     for i in range(k):
-        kind = i % 6
+        kind = i % 7
         if kind == 1:  # collinear contacts on the x axis, normals across it
             P[i] = np.c_[np.linspace(-1.0, 1.0, m), np.zeros(m), np.zeros(m)]
             N[i] = np.c_[np.zeros(m), np.cos(np.arange(m)), np.sin(np.arange(m))]
@@ -309,6 +309,8 @@ def _mixed_block(k=48, m=5, seed=41):
             hi[i] = 4.0
         elif kind == 5:
             gamma[i] = 0.05
+        elif kind == 6:
+            s[i, 1:] = 0.0
     opts = dict(
         engagement=s, bidirectional=b, min_normal_force=lo, max_normal_force=hi,
         torsional_friction=gamma,
@@ -324,6 +326,8 @@ def test_a_row_does_not_depend_on_the_grasps_before_it(method):
     P, N, mu, Q, opts = _mixed_block()
     if method == "flrs":  # (FLRS refuses soft fingers)
         opts["torsional_friction"] = np.zeros_like(opts["torsional_friction"])
+    else:  # per-grasp norm weights: the reweighted model on top of the tables
+        opts["weights"] = np.random.default_rng(3).uniform(0.5, 2.0, P.shape[:2])
     k = P.shape[0]
     fwd = solve_many(P, N, mu, Q, method=method, workers=1, **opts)
     rev = np.arange(k)[::-1]
