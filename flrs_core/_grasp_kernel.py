@@ -503,8 +503,8 @@ def model_tables_into(
     geo, kind, winv, ones, Pn, center, H0, M0, L, U, pnull, model,
 ):  # fmt: skip
     """:func:`model_tables` into the arrays of :func:`tables_workspace` (for the grasp's
-    m, passed one by one: a tuple unpacked here would cost two reference-count updates
-    per array and call): ``geo``, ``winv``, ``pnull`` and ``model`` are the results,
+    m, passed one by one rather than as a tuple unpacked on every call):
+    ``geo``, ``winv``, ``pnull`` and ``model`` are the results,
     the rest scratch (``ones`` must hold ones).  Returns ``(rank, U)``: ``U`` is the
     ``eye`` passed, set to the identity, unless the SVD ran."""
     m = P.shape[0]
