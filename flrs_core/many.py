@@ -94,6 +94,14 @@ def _first_bad(arr: np.ndarray, bad: np.ndarray, name: str, what: str, second="c
     return FLRSInputError(name, f"{where}: {what}, got {arr[idx].item()!r}")
 
 
+def _finite(a: np.ndarray) -> bool:
+    """Every entry of the float array ``a`` finite, read from its smallest and largest
+    (a NaN makes both NaN, an infinity one of them): two passes and no temporary arrays,
+    where ``np.isfinite(a).all()`` makes two of ``a``'s size.  The slow test runs only
+    to name the bad entry."""
+    return a.size == 0 or bool(np.isfinite(a.min()) and np.isfinite(a.max()))
+
+
 def _own(a: np.ndarray) -> np.ndarray:
     """``a`` as a writable C-contiguous array (a copy unless it is one already): the
     compiled loop has one signature, and read-only arrays would be another."""
@@ -111,10 +119,8 @@ def _per_contact(value, name, k, m, dtype=np.float64):
         raise FLRSInputError(
             name, f"expected a scalar or an array broadcastable to (k, m) = ({k}, {m}); {exc}"
         ) from None
-    if dtype is np.float64:
-        bad = ~np.isfinite(out)
-        if bad.any():
-            raise _first_bad(out, bad, name, "must be finite")
+    if dtype is np.float64 and not _finite(out):
+        raise _first_bad(out, ~np.isfinite(out), name, "must be finite")
     return out
 
 
@@ -197,9 +203,8 @@ def _geometry(positions, normals):
     P = _own(P)
     N = _own(N)
     for arr, name in ((P, "positions"), (N, "normals")):
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            raise _first_bad(arr, bad, name, "must be finite")
+        if not _finite(arr):
+            raise _first_bad(arr, ~np.isfinite(arr), name, "must be finite")
     return P, N, k, m
 
 
@@ -211,12 +216,14 @@ def _wrench_rows(wrenches, k):
         )
     squeeze = Q.ndim < 3
     Q3 = Q.reshape((1, 1, 6)) if Q.ndim == 1 else (Q[:, None, :] if Q.ndim == 2 else Q)
-    Q3 = _own(np.broadcast_to(Q3, (k,) + Q3.shape[1:]))
-    bad = ~(np.abs(Q3) <= v.MAGNITUDE_LIMIT)
-    if bad.any():
+    if Q3.shape[0] != k:  # (else a view of real_array's own copy: _own copies no more)
+        Q3 = np.broadcast_to(Q3, (k,) + Q3.shape[1:])
+    Q3 = _own(Q3)
+    lim = v.MAGNITUDE_LIMIT
+    if not (Q3.size == 0 or (-lim <= Q3.min() and Q3.max() <= lim)):  # (NaN: False)
         raise _first_bad(
             Q3,
-            bad,
+            ~(np.abs(Q3) <= lim),
             "wrenches",
             f"must be finite and of magnitude <= {v.MAGNITUDE_LIMIT:g}",
             "wrench",

@@ -189,6 +189,52 @@ def test_bad_inputs_name_the_row():
         solve_many(P, N, mu, Q, warm_start=np.zeros(6))
 
 
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize(
+    "name, at", [("positions", (6, 1, 2)), ("normals", (2, 3, 0)), ("friction", (9, 1))]
+)
+def test_a_non_finite_entry_is_named_wherever_it_is(name, at, value):
+    # the finiteness checks read an array's smallest and largest entries first: a NaN
+    # or an infinity of either sign must still be found and named, at any place
+    P, N, mu, Q = _dataset(10, 4, seed=1)
+    arrays = {"positions": P, "normals": N, "friction": mu}
+    arrays[name] = arrays[name].copy()
+    arrays[name][at] = value
+    where = f"grasp {at[0]}, contact {at[1]}"
+    with pytest.raises(FLRSInputError, match=rf"^{name}: {where}: must be finite, got"):
+        solve_many(arrays["positions"], arrays["normals"], arrays["friction"], Q)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 2e50, -2e50])
+@pytest.mark.parametrize("shape", ["(6,)", "(k, 6)", "(k, n, 6)"])
+def test_a_bad_wrench_is_named_in_every_shape(shape, value):
+    P, N, mu, Q = _dataset(10, 4, seed=1)
+    Q, at, where = {
+        "(6,)": (Q[0].copy(), (4,), "grasp 0"),
+        "(k, 6)": (Q.copy(), (5, 4), "grasp 5"),
+        "(k, n, 6)": (np.stack([Q, Q], axis=1), (5, 1, 4), "grasp 5, wrench 1"),
+    }[shape]
+    Q[at] = value
+    with pytest.raises(FLRSInputError, match=rf"^wrenches: {where}: must be finite"):
+        solve_many(P, N, mu, Q)
+
+
+def test_inputs_in_any_memory_layout_give_the_same_rows():
+    # Fortran-ordered and strided inputs: copied into the compiled loop's C layout
+    P, N, mu, Q = _dataset(40, 4, seed=6)
+    ref = solve_many(P, N, mu, Q)
+    wide = np.zeros((40, 12))
+    wide[:, ::2] = Q  # a strided view of every other column
+    for args in (
+        (np.asfortranarray(P), np.asfortranarray(N), np.asfortranarray(mu), np.asfortranarray(Q)),
+        (P, N, mu, wide[:, ::2]),
+        (P[::-1][::-1], N, mu[:, ::-1][:, ::-1], Q.T.copy().T),
+    ):
+        other = solve_many(*args)
+        for a, b in zip(ref, other):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_flrs_matches_looped_solve():
     P, N, mu, _ = _dataset(30, 4, seed=6)
     rng = np.random.default_rng(9)
