@@ -220,15 +220,20 @@ def test_a_bad_wrench_is_named_in_every_shape(shape, value):
 
 
 def test_inputs_in_any_memory_layout_give_the_same_rows():
-    # Fortran-ordered and strided inputs: copied into the compiled loop's C layout
+    # Fortran-ordered, strided and negatively strided inputs: copied into the compiled
+    # loop's C layout
     P, N, mu, Q = _dataset(40, 4, seed=6)
     ref = solve_many(P, N, mu, Q)
     wide = np.zeros((40, 12))
     wide[:, ::2] = Q  # a strided view of every other column
+
+    def backwards(a):  # the same values, read through negative strides
+        return np.ascontiguousarray(a[::-1])[::-1]
+
     for args in (
         (np.asfortranarray(P), np.asfortranarray(N), np.asfortranarray(mu), np.asfortranarray(Q)),
         (P, N, mu, wide[:, ::2]),
-        (P[::-1][::-1], N, mu[:, ::-1][:, ::-1], Q.T.copy().T),
+        (backwards(P), backwards(N), backwards(mu), backwards(Q)),
     ):
         other = solve_many(*args)
         for a, b in zip(ref, other):
@@ -392,7 +397,7 @@ def test_a_row_does_not_depend_on_the_grasps_before_it(method):
             np.testing.assert_array_equal(a[i], c[0])
     looped = _looped(P, N, mu, Q, method=method, **opts)
     _assert_same(fwd, looped, squeeze=True)
-    if method == "optimal":  # every branch was taken, and answered
+    if method == "optimal":  # both kinds of answer, and soft fingers' torques, came out
         assert {"converged", "infeasible"} <= _statuses(fwd)
         assert np.any(fwd.torques != 0.0)
 
