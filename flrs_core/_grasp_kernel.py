@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba import types as nb_types
 
 from . import _model_layout as layout
 from . import _numba_cache  # noqa: F401  (its cache locator, before the first @njit)
@@ -193,22 +194,24 @@ def accept_grasp_into(P, N, mu, s, U, big):
 BUF_P, BUF_N, BUF_MU, BUF_S, BUF_LEN = 0, 3, 6, 7, 8
 
 
-@njit(cache=True, error_model="numpy")
-def grasp_buffer(P, N, mu, mu_all, s, buf):
+def _grasp_buffer(P, N, mu, mu_all, s, buf):
     """:func:`accept_grasp`, writing a grasp's numbers into one array ``buf``:
-    ``(ok, scale)``.
+    ``(ok, scale)``.  Compiled for one signature by :func:`grasp_buffer`.
 
     ``P`` (m, 3) positions [m], ``N`` (m, 3) normals (any length), object frame, float64
-    C-contiguous; ``mu`` (m,) friction, or empty for ``mu_all`` at every contact; ``s``
+    of any layout; ``mu`` (m,) friction, or empty for ``mu_all`` at every contact; ``s``
     (m,) engagement, or empty for all 1.  ``buf`` (8 m,), the caller's, receives copies
     of ``P``, the unit normals, ``mu`` and ``s`` at the offsets ``BUF_*`` times m;
-    ``scale`` [m] the grasp's size.  ``ok`` as :func:`accept_grasp` (False too for a
-    ``buf`` of another length): when False, the caller runs the full checks, which name
-    the problem.
+    ``scale`` [m] the grasp's size.  ``ok`` as :func:`accept_grasp` (False too for an
+    array of another shape, ``buf`` included): when False, the caller runs the full
+    checks, which name the problem.
     """
     m = P.shape[0]
     if not (
-        (mu.shape[0] == 0 or mu.shape[0] == m)
+        P.shape[1] == 3
+        and N.shape[0] == m
+        and N.shape[1] == 3
+        and (mu.shape[0] == 0 or mu.shape[0] == m)
         and (s.shape[0] == 0 or s.shape[0] == m)
         and buf.shape[0] == BUF_LEN * m
     ):
@@ -225,6 +228,32 @@ def grasp_buffer(P, N, mu, mu_all, s, buf):
             for k in range(3):
                 buf[BUF_N * m + 3 * i + k] = U[i, k]
     return ok, scale
+
+
+def _grasp_buffer_signature():
+    """The one signature of :func:`grasp_buffer`: float64 arrays of any layout, read-only
+    or not, for ``P``, ``N``, ``mu`` and ``s``, a float, and a writable C-contiguous
+    ``buf``.  Any other dtype, ndim, byte order or alignment raises TypeError in numba's
+    dispatcher, before the call (the caller then takes the full checks)."""
+    f2 = nb_types.Array(nb_types.float64, 2, "A", readonly=True)
+    f1 = nb_types.Array(nb_types.float64, 1, "A", readonly=True)
+    out = nb_types.Array(nb_types.float64, 1, "C")
+    ret = nb_types.Tuple((nb_types.boolean, nb_types.float64))
+    return ret(f2, f2, f1, nb_types.float64, f1, out)
+
+
+#: The explicitly typed entries of this module (listed by ``_numba_cache.dispatchers``).
+_COMPILED: list = []
+
+
+def grasp_buffer():
+    """:func:`_grasp_buffer` compiled for :func:`_grasp_buffer_signature` (or loaded from
+    numba's disk cache) on the first call of this function, which returns it."""
+    if not _COMPILED:
+        _COMPILED.append(
+            njit(_grasp_buffer_signature(), cache=True, error_model="numpy")(_grasp_buffer)
+        )
+    return _COMPILED[0]
 
 
 #: The Gram test of :func:`_full_rank_by_gram` proves rank 6 when the smallest eigenvalue

@@ -797,9 +797,11 @@ def solve_optimal(
     >>> r.status.value, r.method
     ('converged', 'optimal')
     """
-    try:  # the grasp's tables, when it has them (its _cache is None until first used)
-        data = grasp._cache["exact_tables"]  # type: ignore[index]
-    except (AttributeError, TypeError, KeyError):
+    # the grasp's tables, when it has them (its _cache is None until first used; a
+    # test, not a caught exception: a new grasp every tick is the common case)
+    cache = getattr(grasp, "_cache", None)
+    data = None if cache is None else cache.get("exact_tables")
+    if data is None:
         data = kernel_inputs(grasp)
     if type(wrench) is not _ndarray:
         wrench = _check_wrench(wrench)

@@ -25,9 +25,9 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import _grasp_kernel as _tables
 from . import _validation as v
 from ._grasp_kernel import BUF_LEN, BUF_MU, BUF_N, BUF_S
-from ._grasp_kernel import grasp_buffer as _grasp_buffer
 from .constants import COINCIDENT_TOLERANCE
 from .errors import FLRSInputError
 from .frame import GraspFrame, make_frame
@@ -396,54 +396,42 @@ def contact_model_arrays(grasp) -> tuple:
     return grasp._min_fn, grasp._max_fn, grasp._gamma
 
 
-_F64 = np.dtype(np.float64)
-
-
-def _float64_array(x, shape):
-    """``x`` itself if it is a plain C-contiguous writable ndarray of float64 of this
-    ``shape`` (a tuple), a C-contiguous copy of it if it is one of another layout, else
-    None (the caller takes the full checks).  (One array type: the compiled pass that
-    copies it has one signature.)"""
-    if type(x) is not np.ndarray or x.shape != shape or not (x.dtype is _F64 or x.dtype == _F64):
-        return None
-    flags = x.flags
-    if flags.c_contiguous and flags.writeable:
-        return x
-    return np.array(x, dtype=np.float64, order="C")
-
-
 _EMPTY = np.empty(0)
+
+
+def _grasp_buffer(*args):
+    """:func:`flrs_core._grasp_kernel.grasp_buffer`'s compiled entry (typed: a wrong
+    dtype, ndim, byte order or alignment raises TypeError), bound on first use."""
+    global _grasp_buffer
+    _grasp_buffer = _tables.grasp_buffer()
+    return _grasp_buffer(*args)
 
 
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     """The common case, checked by one compiled pass (``_grasp_kernel.grasp_buffer``,
-    which also copies the numbers into the grasp's one array): float64 ndarrays,
-    friction a float or a float64 array, engagement and bidirectional omitted or arrays
-    of the right types.  ``(buffer, b, scale)`` (both arrays the grasp's own, read-only),
-    or None whenever anything is unusual or fails, so that :func:`_checked_inputs`
-    decides and names the problem."""
-    if type(positions) is not np.ndarray or positions.ndim != 2:
+    which also copies the numbers into the grasp's one array): float64 ndarrays of any
+    layout (numba's dispatcher checks dtype, ndim, byte order and alignment; the pass
+    checks the shapes), friction a float or a float64 array, engagement and
+    bidirectional omitted or arrays of the right types.  ``(buffer, b, scale)`` (both
+    arrays the grasp's own, read-only), or None whenever anything is unusual or fails,
+    so that :func:`_checked_inputs` decides and names the problem."""
+    if type(positions) is not np.ndarray or type(normals) is not np.ndarray:
+        return None
+    if positions.ndim != 2:
         return None
     m = positions.shape[0]
-    P = _float64_array(positions, (m, 3))
-    if P is None:
-        return None
-    N = _float64_array(normals, (m, 3))
-    if N is None:
-        return None
-    mu_all = 0.0
     if type(friction) is float or type(friction) is np.float64:
         mu, mu_all = _EMPTY, float(friction)
+    elif type(friction) is np.ndarray and friction.shape == (m,):
+        mu, mu_all = friction, 0.0
     else:
-        mu = _float64_array(friction, (m,))
-        if mu is None:
-            return None
+        return None
     if engagement is None:
         s = _EMPTY
+    elif type(engagement) is np.ndarray and engagement.shape == (m,):
+        s = engagement
     else:
-        s = _float64_array(engagement, (m,))
-        if s is None:
-            return None
+        return None
     if bidirectional is None:
         b = _no_flags(m)
     elif (
@@ -456,7 +444,10 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     else:
         return None
     buf = np.empty(BUF_LEN * m)  # (made here: an array returned by a kernel costs more)
-    ok, scale = _grasp_buffer(P, N, mu, mu_all, s, buf)
+    try:
+        ok, scale = _grasp_buffer(positions, normals, mu, mu_all, s, buf)
+    except TypeError:  # another dtype, ndim, byte order or alignment
+        return None
     if not ok:
         return None
     buf.setflags(write=False)

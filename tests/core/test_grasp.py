@@ -384,6 +384,101 @@ def test_accepted_inputs_equal_the_full_checks_on_random_grasps():
     assert accepted == 400
 
 
+def _layouts(a):
+    """``a`` (float64) as C, Fortran-ordered, strided and read-only arrays."""
+    f = np.asfortranarray(a)
+    wide = np.zeros(a.shape[:-1] + (2 * a.shape[-1],))
+    wide[..., ::2] = a
+    ro = a.copy()
+    ro.setflags(write=False)
+    return {"C": a, "F": f, "strided": wide[..., ::2], "read-only": ro}
+
+
+def test_the_compiled_pass_takes_float64_arrays_of_every_layout_as_the_c_ones():
+    """Fortran-ordered, strided and read-only float64 inputs are taken by the compiled
+    pass itself (not the full checks), into the same buffer bit for bit."""
+    rng = np.random.default_rng(21)
+    m = 5
+    P = rng.normal(size=(m, 3))
+    N = -P * rng.uniform(0.5, 2.0, size=(m, 1))
+    mu = rng.uniform(0.2, 1.0, size=m)
+    s = rng.uniform(0.1, 1.0, size=m)
+    want, b_want, scale_want = grasp_module._accepted_inputs(P, N, mu, s, None)
+    for name in ("F", "strided", "read-only"):
+        got = grasp_module._accepted_inputs(
+            _layouts(P)[name],
+            _layouts(N)[name],
+            _layouts(mu[:, None])[name][:, 0],
+            _layouts(s[:, None])[name][:, 0],
+            None,
+        )
+        assert got is not None, name
+        np.testing.assert_array_equal(got[0], want, err_msg=name)
+        assert got[2] == scale_want and not got[0].flags.writeable
+        g = Grasp(_layouts(P)[name], _layouts(N)[name], mu)
+        np.testing.assert_array_equal(g._buf, Grasp(P, N, mu)._buf, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        "positions (m, 4)",
+        "normals (m + 1, 3)",
+        "normals (m, 2)",
+        "friction (m + 1,)",
+        "friction (0,)",
+        "engagement (0,)",
+        "engagement (m - 1,)",
+        "positions float32",
+        "normals int",
+        "positions big-endian",
+        "normals 3-d",
+        "friction 2-d",
+    ],
+)
+def test_inputs_of_another_shape_or_type_leave_the_compiled_pass_to_the_full_checks(change):
+    """A wrong shape (checked in the compiled pass) or dtype, ndim or byte order (numba's
+    dispatcher refuses the call) gives None, and Grasp() then converts what converts and
+    names what does not, as the full checks alone do."""
+    m = 4
+    rng = np.random.default_rng(3)
+    P = rng.normal(size=(m, 3))
+    kw = dict(positions=P, normals=-P, friction=np.full(m, 0.5), engagement=None)
+    what, layout = change.split(" ", 1)
+    a = kw[what] if kw[what] is not None else np.ones(m)
+    kw[what] = {
+        "(m, 4)": np.hstack((P, np.ones((m, 1)))),
+        "(m + 1, 3)": np.ones((m + 1, 3)),
+        "(m, 2)": np.ones((m, 2)),
+        "(m + 1,)": np.full(m + 1, 0.5),
+        "(0,)": np.empty(0),
+        "(m - 1,)": np.ones(m - 1),
+        "float32": a.astype(np.float32),
+        "int": a.round().astype(np.int64),
+        "big-endian": a.astype(">f8"),
+        "3-d": a[None],
+        "2-d": a[None],
+    }[layout]
+    assert (
+        grasp_module._accepted_inputs(
+            kw["positions"], kw["normals"], kw["friction"], kw["engagement"], None
+        )
+        is None
+    )
+    try:
+        full = grasp_module._checked_inputs(
+            kw["positions"], kw["normals"], kw["friction"], kw["engagement"], None
+        )
+    except FLRSInputError as exc:
+        with pytest.raises(FLRSInputError) as info:
+            Grasp(**kw)
+        assert info.value.argument == exc.argument == what and str(info.value) == str(exc)
+    else:  # (a dtype or byte order that converts: the same grasp as from float64)
+        g = Grasp(**kw)
+        np.testing.assert_array_equal(g.positions, full[0])
+        np.testing.assert_array_equal(g.normals, full[1])
+
+
 def test_accepted_inputs_never_accept_what_the_full_checks_refuse_at_the_boundaries():
     """Near-coincident contacts and near-zero normals, within rounding of the tolerances:
     the compiled pass may refuse what is fine (the full checks then accept it), never the

@@ -246,11 +246,11 @@ def test_grasp_buffer_fills_the_callers_array_and_refuses_one_of_another_length(
     P = rng.normal(size=(m, 3))
     N = -P * rng.uniform(0.5, 2.0, size=(m, 1))  # (not unit: the buffer holds unit normals)
     buf = np.full(tables.BUF_LEN * m, np.nan)
-    ok, scale = tables.grasp_buffer(P, N, np.empty(0), 0.6, np.empty(0), buf)
+    ok, scale = tables.grasp_buffer()(P, N, np.empty(0), 0.6, np.empty(0), buf)
     assert ok and scale == Grasp(P, N, 0.6).scale
     np.testing.assert_array_equal(buf, Grasp(P, N, 0.6)._buf)
     np.testing.assert_allclose(np.linalg.norm(buf[3 * m : 6 * m].reshape(m, 3), axis=1), 1.0)
     for length in (tables.BUF_LEN * m - 1, tables.BUF_LEN * m + 1, 0):
         short = np.full(length, 7.0)
-        ok, _ = tables.grasp_buffer(P, N, np.empty(0), 0.6, np.empty(0), short)
+        ok, _ = tables.grasp_buffer()(P, N, np.empty(0), 0.6, np.empty(0), short)
         assert not ok and np.all(short == 7.0), length
