@@ -26,7 +26,7 @@ from rclpy.exceptions import NotInitializedException
 from rclpy.executors import SingleThreadedExecutor
 
 from .params import describe, packaged_defaults
-from .spin import enter_ros, spin_until_stopped, stop_seen
+from .spin import enter_ros, spin_until_stopped, stopping
 
 __all__ = [
     "NodeBase",
@@ -230,12 +230,12 @@ def _start_and_spin(name, make_node, started: list, setup_errors, setup_code) ->
         # A start-up that failed because a signal shut the context down meanwhile is a
         # stop, not a bad parameter; so is one that failed after a stop signal was seen
         # (rclpy's thread may not have shut the context down yet).
-        if rclpy.ok() and not stop_seen():
+        if not stopping():
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return setup_code
     except (RuntimeError, NotInitializedException):
         # rcl refused a call during start-up (RCLError, or rclpy's NotInitializedException
         # from a node's constructor once the context is down): a stop, if a signal came
-        if rclpy.ok() and not stop_seen():
+        if not stopping():
             raise
     return None

@@ -67,7 +67,7 @@ from .node_base import (
     quiet_sub,
     run,
 )
-from .spin import exit_now, prepare_kernels, stop_seen
+from .spin import exit_now, prepare_kernels, stopping
 
 __all__ = [
     "SolverNode",
@@ -431,7 +431,7 @@ class SolverNode(NodeBase, LifecycleNode):
 
     def _failed(self, transition: str, reason: str) -> TransitionCallbackReturn:
         self._transition_error = f"{transition} failed: {reason}"
-        if stop_seen() or not self.context.ok():
+        if stopping(self.context):
             # a stop signal landed meanwhile: its rcl errors are the stop, not a failure
             self.get_logger().info(f"{transition} interrupted ({reason}): the process is stopping")
         else:

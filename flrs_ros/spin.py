@@ -35,6 +35,7 @@ __all__ = [
     "prepare_kernels",
     "spin_until_stopped",
     "stop_seen",
+    "stopping",
 ]
 
 #: While an executor spins, a steady-clock timer checks this often [s] whether a stop
@@ -73,6 +74,20 @@ def on_stop_signal(signum, frame):
 def stop_seen() -> bool:
     """True once :func:`on_stop_signal` has recorded a stop signal in this process."""
     return _stop_signals > 0
+
+
+def stopping(context=None) -> bool:
+    """True once a stop is under way in this process: a stop signal recorded
+    (:func:`stop_seen`), or ``context`` shut down (rclpy's default context when None;
+    rclpy's handler shuts it down from its own thread, a moment after the signal).  The
+    one test of "a stop, not a failure" for the start-up, the spin and the transitions."""
+    if _stop_signals:
+        return True
+    if context is None:
+        import rclpy
+
+        return not rclpy.ok()
+    return not context.ok()
 
 
 def enter_ros() -> None:
@@ -194,7 +209,7 @@ def spin_until_stopped(executor, future=None) -> bool:
     except (KeyboardInterrupt, ExternalShutdownException):
         return True
     except RuntimeError:  # rclpy's RCLError derives from RuntimeError
-        if executor.context.ok() and not _stop_signals:
+        if not stopping(executor.context):
             raise
         return True
     finally:

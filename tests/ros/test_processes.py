@@ -76,6 +76,9 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
+    # a normal stop tears both nodes down without an rcl error (node_base._teardown
+    # prints one as "<name>: destroying the node failed: ...")
+    assert "destroying the node failed" not in log + summary, log + summary
     # What the two children mapped and nobody maps any more.  Only theirs: other Fast DDS
     # users on this machine (and files leaked before the test) are not this test's.
     mapped = solver.seen_shm | (load.seen_shm if load is not None else set())
@@ -186,6 +189,7 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
 
     from flrs_ros import qos
 
+    shm_before = fastdds_shm()
     probe = LoopbackProbe(child_env, monkeypatch, commands=False)
     node = probe.node
     change = node.create_client(ChangeState, "/solver_node/change_state")
@@ -259,6 +263,7 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
         assert quiet not in probe.answered
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         assert quiet not in probe.answered
+        solver.note_shm()  # (the leak check below)
         code = solver.stop(signal.SIGINT, timeout=STOP_S)
     finally:
         solver.close()
@@ -266,6 +271,12 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
+    assert "destroying the node failed" not in log, log
+    # A landing CI run once left this child's Fast DDS segment and ports in /dev/shm
+    # (stop 25; not reproduced since): what it mapped and nobody maps any more.
+    assert solver.seen_shm, "the child mapped no Fast DDS segment: the check would prove nothing"
+    leaked = set(leaked_shm(solver.seen_shm)) - shm_before
+    assert not leaked, f"shared-memory files left behind: {sorted(leaked)}"
 
 
 def test_a_hung_child_is_stopped_with_its_python_stacks_in_the_log(tmp_path, child_env):

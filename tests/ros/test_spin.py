@@ -392,3 +392,23 @@ def test_the_stop_deadline_never_cuts_the_teardown_after_a_spin(child_env):
     assert "spin returned True" in out and "teardown done" in out, out
     assert "wake() called" not in out and "exiting now" not in out, out
     assert elapsed > 2.5, (elapsed, out)
+
+
+def test_stopping_is_a_recorded_signal_or_a_context_shut_down(ros_context, monkeypatch):
+    """``spin.stopping``: the one test of "a stop is under way" (start-up, spin and the
+    solver's transitions): False on a live context with no signal; True once a signal
+    is recorded, the context still up (rclpy's handler shuts it down a moment later);
+    True on a context shut down without a signal; with no context, rclpy's default."""
+    from flrs_ros import spin
+
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    assert spin.stopping(ros_context) is False
+    monkeypatch.setattr(spin, "_stop_signals", 1)
+    assert spin.stopping(ros_context) is True and ros_context.ok()
+    monkeypatch.setattr(spin, "_stop_signals", 0)
+    ros_context.try_shutdown()
+    assert spin.stopping(ros_context) is True
+    monkeypatch.setattr(rclpy, "ok", lambda: True)
+    assert spin.stopping() is False  # (None: the default context, up)
+    monkeypatch.setattr(rclpy, "ok", lambda: False)
+    assert spin.stopping() is True
