@@ -203,8 +203,8 @@ def _grasp_buffer(P, N, mu, mu_all, s, buf):
     (m,) engagement, or empty for all 1.  ``buf`` (8 m,), the caller's, receives copies
     of ``P``, the unit normals, ``mu`` and ``s`` at the offsets ``BUF_*`` times m;
     ``scale`` [m] the grasp's size.  ``ok`` as :func:`accept_grasp` (False too for an
-    array of another shape, ``buf`` included): when False, the caller runs the full
-    checks, which name the problem.
+    array of another shape, ``buf`` included, or one not 8-byte aligned): when False,
+    the caller runs the full checks, which name the problem.
     """
     m = P.shape[0]
     if not (
@@ -214,6 +214,10 @@ def _grasp_buffer(P, N, mu, mu_all, s, buf):
         and (mu.shape[0] == 0 or mu.shape[0] == m)
         and (s.shape[0] == 0 or s.shape[0] == m)
         and buf.shape[0] == BUF_LEN * m
+        and _aligned(P)
+        and _aligned(N)
+        and _aligned(mu)
+        and _aligned(s)
     ):
         return False, 0.0
     for i in range(m):
@@ -230,11 +234,23 @@ def _grasp_buffer(P, N, mu, mu_all, s, buf):
     return ok, scale
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _aligned(a):
+    """Every element of ``a`` (float64, any layout) on an 8-byte boundary: its start and
+    its strides (numba's dispatcher types an unaligned array like an aligned one, and the
+    compiled loads assume the alignment)."""
+    x = np.int64(a.ctypes.data)
+    for k in range(a.ndim):
+        x |= a.strides[k]
+    return x % 8 == 0
+
+
 def _grasp_buffer_signature():
     """The one signature of :func:`grasp_buffer`: float64 arrays of any layout, read-only
     or not, for ``P``, ``N``, ``mu`` and ``s``, a float, and a writable C-contiguous
-    ``buf``.  Any other dtype, ndim, byte order or alignment raises TypeError in numba's
-    dispatcher, before the call (the caller then takes the full checks)."""
+    ``buf``.  Any other dtype, ndim or byte order raises TypeError in numba's dispatcher,
+    before the call (the caller then takes the full checks); an unaligned array is typed
+    as an aligned one, and refused by the pass itself."""
     f2 = nb_types.Array(nb_types.float64, 2, "A", readonly=True)
     f1 = nb_types.Array(nb_types.float64, 1, "A", readonly=True)
     out = nb_types.Array(nb_types.float64, 1, "C")

@@ -399,20 +399,23 @@ def contact_model_arrays(grasp) -> tuple:
 _EMPTY = np.empty(0)
 
 
-def _grasp_buffer(*args):
-    """:func:`flrs_core._grasp_kernel.grasp_buffer`'s compiled entry (typed: a wrong
-    dtype, ndim, byte order or alignment raises TypeError), bound on first use."""
-    global _grasp_buffer
-    _grasp_buffer = _tables.grasp_buffer()
-    return _grasp_buffer(*args)
+#: :func:`flrs_core._grasp_kernel.grasp_buffer`'s compiled entry (typed: a wrong dtype,
+#: ndim or byte order raises TypeError), bound on the first Grasp.
+_GRASP_BUFFER = None
+
+
+def _bind_grasp_buffer():
+    global _GRASP_BUFFER
+    _GRASP_BUFFER = _tables.grasp_buffer()
+    return _GRASP_BUFFER
 
 
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     """The common case, checked by one compiled pass (``_grasp_kernel.grasp_buffer``,
     which also copies the numbers into the grasp's one array): float64 ndarrays of any
-    layout (numba's dispatcher checks dtype, ndim, byte order and alignment; the pass
-    checks the shapes), friction a float or a float64 array, engagement and
-    bidirectional omitted or arrays of the right types.  ``(buffer, b, scale)`` (both
+    layout (numba's dispatcher checks dtype, ndim and byte order; the pass checks the
+    shapes and the alignment), friction a float or a float64 (m,) array, engagement and
+    bidirectional omitted or (m,) arrays of the right types.  ``(buffer, b, scale)`` (both
     arrays the grasp's own, read-only), or None whenever anything is unusual or fails,
     so that :func:`_checked_inputs` decides and names the problem."""
     if type(positions) is not np.ndarray or type(normals) is not np.ndarray:
@@ -443,10 +446,13 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
         b.setflags(write=False)
     else:
         return None
+    fill = _GRASP_BUFFER
+    if fill is None:  # (compiled or loaded once, outside the try below)
+        fill = _bind_grasp_buffer()
     buf = np.empty(BUF_LEN * m)  # (made here: an array returned by a kernel costs more)
     try:
-        ok, scale = _grasp_buffer(positions, normals, mu, mu_all, s, buf)
-    except TypeError:  # another dtype, ndim, byte order or alignment
+        ok, scale = fill(positions, normals, mu, mu_all, s, buf)
+    except TypeError:  # numba's dispatcher: another dtype, ndim or byte order
         return None
     if not ok:
         return None

@@ -394,6 +394,15 @@ def _layouts(a):
     return {"C": a, "F": f, "strided": wide[..., ::2], "read-only": ro}
 
 
+def _unaligned(a):
+    """A read-only float64 copy of ``a`` whose data starts one byte off an 8-byte boundary
+    (as ``np.frombuffer`` at an odd offset gives)."""
+    raw = np.frombuffer(b"\0" + np.ascontiguousarray(a, dtype=np.float64).tobytes(), np.uint8)
+    out = np.frombuffer(raw, dtype=np.float64, count=a.size, offset=1).reshape(a.shape)
+    assert not out.flags.aligned
+    return out
+
+
 def test_the_compiled_pass_takes_float64_arrays_of_every_layout_as_the_c_ones():
     """Fortran-ordered, strided and read-only float64 inputs are taken by the compiled
     pass itself (not the full checks), into the same buffer bit for bit."""
@@ -434,6 +443,11 @@ def test_the_compiled_pass_takes_float64_arrays_of_every_layout_as_the_c_ones():
         "positions big-endian",
         "normals 3-d",
         "friction 2-d",
+        "friction float32",
+        "engagement big-endian",
+        "positions unaligned",
+        "normals unaligned",
+        "friction unaligned",
     ],
 )
 def test_inputs_of_another_shape_or_type_leave_the_compiled_pass_to_the_full_checks(change):
@@ -458,6 +472,7 @@ def test_inputs_of_another_shape_or_type_leave_the_compiled_pass_to_the_full_che
         "big-endian": a.astype(">f8"),
         "3-d": a[None],
         "2-d": a[None],
+        "unaligned": _unaligned(a),
     }[layout]
     assert (
         grasp_module._accepted_inputs(

@@ -77,8 +77,9 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     assert code == 0, log
     assert "Traceback" not in log, log
     # a normal stop tears both nodes down without an rcl error (node_base._teardown
-    # prints one as "<name>: destroying the node failed: ...")
-    assert "destroying the node failed" not in log + summary, log + summary
+    # prints one as "<name>: destroying the node failed: ..." or "... rclpy down failed")
+    for step in ("destroying the node failed", "shutting rclpy down failed"):
+        assert step not in log + summary, log + summary
     # What the two children mapped and nobody maps any more.  Only theirs: other Fast DDS
     # users on this machine (and files leaked before the test) are not this test's.
     mapped = solver.seen_shm | (load.seen_shm if load is not None else set())
@@ -263,15 +264,15 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
         assert quiet not in probe.answered
         assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
         assert quiet not in probe.answered
-        solver.note_shm()  # (the leak check below)
-        code = solver.stop(signal.SIGINT, timeout=STOP_S)
+        code = solver.stop(signal.SIGINT, timeout=STOP_S)  # (notes its segments first)
     finally:
         solver.close()
         probe.close()
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
-    assert "destroying the node failed" not in log, log
+    for step in ("destroying the node failed", "shutting rclpy down failed"):
+        assert step not in log, log
     # A landing CI run once left this child's Fast DDS segment and ports in /dev/shm
     # (stop 25; not reproduced since): what it mapped and nobody maps any more.
     assert solver.seen_shm, "the child mapped no Fast DDS segment: the check would prove nothing"
