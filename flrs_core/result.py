@@ -423,10 +423,19 @@ class SolveResult(_SolveFields):
             raise TypeError(f"Expected {n} arguments, got {len(items)}")
         return tuple.__new__(cls, items)
 
+    def _full(self) -> Self:
+        """This result with every field: one built from the leading fields (the exact
+        kernel's fast path) padded with the trailing defaults."""
+        if tuple.__len__(self) == len(self._fields):
+            return self
+        return self._make(tuple.__iter__(self))
+
     def _replace(self, /, **changes) -> Self:
-        n = tuple.__len__(self)
-        full = self if n == len(self._fields) else self._make(tuple.__iter__(self))
-        return _SolveFields._replace(full, **changes)
+        return _SolveFields._replace(self._full(), **changes)
+
+    def _asdict(self) -> dict[str, Any]:
+        """Every field by name, as for any result (the trailing defaults included)."""
+        return dict(zip(self._fields, tuple.__iter__(self._full()), strict=True))
 
     @property
     def torques(self) -> np.ndarray:

@@ -37,3 +37,21 @@ def test_batch_make_still_checks_field_count():
         BatchResult._make(list(b)[:2])
     with pytest.raises(ValueError, match="no_such_field"):
         b._replace(no_such_field=1)
+
+
+@pytest.mark.parametrize("method", ["flrs", "optimal", "clarabel"])
+def test_a_solve_result_names_every_field_whichever_solver_built_it(method):
+    """The exact kernel builds its results from the leading fields only (a shorter
+    tuple); ``_asdict`` and ``_replace`` still give every field, with the defaults of
+    the trailing ones (torques None, capacity NaN), as a result built in full does."""
+    from flrs_core import solve
+    from flrs_core.result import SolveResult
+
+    r = solve(SEED_GRASPS[3], np.array([0.0, -1.0, 0, 0, 0, 0]), method=method)
+    d = r._asdict()
+    assert list(d) == list(SolveResult._fields)
+    assert d["tau"] is None and np.isnan(d["capacity"])
+    assert all(d[f] is getattr(r, f) for f in SolveResult._fields if f != "capacity")
+    full = r._replace(message="x")
+    assert tuple.__len__(full) == len(SolveResult._fields) and full.message == "x"
+    assert pickle.loads(pickle.dumps(r))._asdict().keys() == d.keys()
