@@ -264,13 +264,16 @@ def geometry_to_grasp(
         raise ConversionError(
             "geometry.contacts", f"has {m} contacts, more than max_contacts={max_contacts}"
         )
-    names = tuple(c.name for c in contacts)
-    table = _contact_table(contacts)
-    _check_numbers(table, names)
-    bidirectional = np.array([bool(c.bidirectional) for c in contacts], dtype=bool)
+    rows, names, flags = _contact_rows(contacts)
+    table = np.array(rows, dtype=np.float64)
+    plain = _plain_numbers(rows)
+    if plain is None:  # some number fails (or may fail) a check: the checks name it
+        _check_numbers(table, names)
+    bidirectional = np.array(flags, dtype=bool)
     _check_names(names)
-    _check_model(table, names)
-    model = _contact_model(table)
+    if plain is None:
+        _check_model(table, names)
+    model = _contact_model(table) if plain is None or any(plain) else {}
     stamp = time_to_ns(msg.header.stamp)
     if stamp == 0 and received_ns is not None:
         stamp = int(received_ns)
@@ -326,7 +329,7 @@ def _check_names(names) -> None:
         seen[name] = i
 
 
-#: The columns of :func:`_contact_table`, and the numeric fields of Contact.msg in the
+#: The columns of :func:`_contact_rows`, and the numeric fields of Contact.msg in the
 #: order :func:`geometry_to_grasp` checks them.
 _POSITION, _NORMAL, _FRICTION, _ENGAGEMENT = slice(0, 3), slice(3, 6), 6, 7
 _LO, _HI, _GAMMA = 8, 9, 10
@@ -342,28 +345,62 @@ _FIELDS = (
 _MODEL_FIELDS = _FIELDS[4:]
 
 
-def _contact_table(contacts) -> np.ndarray:
-    """(m, 11) float64, a row per contact: position (3) [m], normal (3), friction,
-    engagement, min_normal_force [N], max_normal_force [N], torsional_friction [m]."""
-    return np.array(
-        [
+def _contact_rows(contacts) -> tuple[list, tuple, list]:
+    """The contact table's rows, the contacts' names and their bidirectional flags, read
+    in one pass over the messages (each field of an rclpy message is a Python property:
+    the position and normal are read once each).  A row is 11 floats: position (3) [m],
+    normal (3), friction, engagement, min_normal_force [N], max_normal_force [N],
+    torsional_friction [m]; the table is their (m, 11) float64 array."""
+    rows, names, flags = [], [], []
+    for c in contacts:
+        p, n = c.position, c.normal
+        rows.append(
             (
-                c.position.x,
-                c.position.y,
-                c.position.z,
-                c.normal.x,
-                c.normal.y,
-                c.normal.z,
+                p.x,
+                p.y,
+                p.z,
+                n.x,
+                n.y,
+                n.z,
                 c.friction,
                 c.engagement,
                 c.min_normal_force,
                 c.max_normal_force,
                 c.torsional_friction,
             )
-            for c in contacts
-        ],
-        dtype=np.float64,
-    )
+        )
+        names.append(c.name)
+        flags.append(bool(c.bidirectional))
+    return rows, tuple(names), flags
+
+
+def _plain_numbers(rows):
+    """Do :func:`_check_numbers` and :func:`_check_model` pass every row of
+    :func:`_contact_rows`?  ``(has_min, has_ceiling, has_torsion)`` (does some contact
+    have a force minimum, a ceiling other than 0 or +inf, torsional friction) when they
+    do, None when they would raise.  The same tests on Python floats, which is several
+    times faster than numpy's on a table this small; a test checks both verdicts agree."""
+    has_lo = has_hi = has_gamma = False
+    for px, py, pz, nx, ny, nz, mu, s, lo, hi, gamma in rows:
+        # (NaN fails every comparison; a finite sum proves its terms finite, and a sum
+        # of finite terms that overflows leaves the verdict to the checks themselves)
+        if not (
+            abs(px) <= POSITION_LIMIT
+            and abs(py) <= POSITION_LIMIT
+            and abs(pz) <= POSITION_LIMIT
+            and math.isfinite(nx + ny + nz + mu + s)
+            and 0.0 <= lo <= MODEL_LIMIT
+            and 0.0 <= gamma <= MODEL_LIMIT
+            and (0.0 <= hi <= MODEL_LIMIT or hi == math.inf)
+        ):
+            return None
+        for x in (px, py, pz, nx, ny, nz, mu, s, lo, hi, gamma):
+            if x != 0.0 and -SUBNORMAL_BELOW < x < SUBNORMAL_BELOW:
+                return None
+        has_lo = has_lo or lo != 0.0
+        has_hi = has_hi or (hi != NO_CEILING and hi != math.inf)
+        has_gamma = has_gamma or gamma != 0.0
+    return has_lo, has_hi, has_gamma
 
 
 def _first(bad: np.ndarray, names, field, message) -> None:
@@ -379,7 +416,7 @@ def _first(bad: np.ndarray, names, field, message) -> None:
 
 
 def _check_numbers(table: np.ndarray, names) -> None:
-    """The checks of every number of a ContactGeometry (:func:`_contact_table`), field by
+    """The checks of every number of a ContactGeometry (:func:`_contact_rows`), field by
     field in Contact.msg's order: finite (``max_normal_force`` may be +inf, "no
     ceiling"), not subnormal, positions within :data:`POSITION_LIMIT`.  A few whole-table
     tests when all is well."""
@@ -441,7 +478,7 @@ def _negative(name: str, row: np.ndarray) -> str:
 
 def _contact_model(table: np.ndarray) -> dict:
     """The normal force bounds and soft-finger coefficients of a checked contact table
-    (:func:`_contact_table`) as keyword arguments of :class:`flrs_core.Grasp`, only those
+    (:func:`_contact_rows`) as keyword arguments of :class:`flrs_core.Grasp`, only those
     some contact uses (``{}`` for today's model); ``max_normal_force`` 0 or +inf becomes
     +inf (no ceiling).  (A minimum above the ceiling, a minimum or torsion on a
     bidirectional contact: the Grasp refuses them, naming the contact.)"""

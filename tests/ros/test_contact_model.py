@@ -735,3 +735,76 @@ def test_model_fields_cross_the_wire(solver_harness):
         list(answer.torques),
         Q_TWIST,
     )
+
+
+def _special_rows(rng, m):
+    """Contact-table rows whose numbers are drawn from the boundaries of every check:
+    zeros of both signs, subnormals and the smallest normal number, the position and
+    model limits and just beyond, infinities, NaN, and values whose sum overflows."""
+    specials = [
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        0.5,
+        1e-310,
+        -1e-310,
+        conv.SUBNORMAL_BELOW,
+        conv.POSITION_LIMIT,
+        -conv.POSITION_LIMIT,
+        np.nextafter(conv.POSITION_LIMIT, np.inf),
+        conv.MODEL_LIMIT,
+        np.nextafter(conv.MODEL_LIMIT, np.inf),
+        math.inf,
+        -math.inf,
+        math.nan,
+        1e308,
+    ]
+    rows = []
+    for _ in range(m):
+        row = list(rng.normal(size=11))
+        row[8] = row[9] = row[10] = 0.0  # (today's model, unless a special lands there)
+        for k in rng.choice(11, size=int(rng.integers(0, 3)), replace=False):
+            row[k] = float(specials[rng.integers(len(specials))])
+        rows.append(tuple(float(x) for x in row))
+    return rows
+
+
+def _finite_but_overflows(values):
+    return all(map(math.isfinite, values)) and not math.isfinite(sum(values))
+
+
+def test_the_fast_verdict_on_a_geometry_s_numbers_is_the_full_checks_one():
+    """``_plain_numbers`` (Python floats) passes a table exactly when ``_check_numbers``
+    and ``_check_model`` (numpy, naming the first bad number) both pass it, and then
+    says which parts of the contact model are in use as ``_contact_model`` finds them."""
+    rng = np.random.default_rng(8)
+    verdicts = {"plain": 0, "refused": 0}
+    for _ in range(4000):
+        m = int(rng.integers(1, 6))
+        rows = _special_rows(rng, m)
+        table = np.array(rows, dtype=np.float64)
+        names = ("",) * m
+        try:
+            conv._check_numbers(table, names)
+            conv._check_model(table, names)
+        except conv.ConversionError:
+            passed = False
+        else:
+            passed = True
+        plain = conv._plain_numbers(rows)
+        if any(_finite_but_overflows(r[3:8]) for r in rows):
+            assert plain is None  # (its test is a finite sum: the checks decide)
+            verdicts["deferred"] = verdicts.get("deferred", 0) + 1
+            continue
+        assert (plain is not None) == passed, rows
+        verdicts["plain" if passed else "refused"] += 1
+        if passed:
+            model = conv._contact_model(table)
+            assert plain == (
+                "min_normal_force" in model,
+                "max_normal_force" in model,
+                "torsional_friction" in model,
+            ), rows
+    assert verdicts["plain"] > 500 and verdicts["refused"] > 500, verdicts
+    assert "deferred" in verdicts, verdicts
