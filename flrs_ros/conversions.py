@@ -378,8 +378,10 @@ def _plain_numbers(rows):
     """Do :func:`_check_numbers` and :func:`_check_model` pass every row of
     :func:`_contact_rows`?  ``(has_min, has_ceiling, has_torsion)`` (does some contact
     have a force minimum, a ceiling other than 0 or +inf, torsional friction) when they
-    do, None when they would raise.  The same tests on Python floats, which is several
-    times faster than numpy's on a table this small; a test checks both verdicts agree."""
+    do; None when they would raise, and for the rare valid row whose normal, friction
+    and engagement sum beyond the largest float (the checks then decide).  The same
+    tests on Python floats, several times faster than numpy's on a table this small; a
+    test checks that both verdicts agree."""
     has_lo = has_hi = has_gamma = False
     for px, py, pz, nx, ny, nz, mu, s, lo, hi, gamma in rows:
         # (NaN fails every comparison; a finite sum proves its terms finite, and a sum

@@ -270,6 +270,9 @@ def _set(msg, i, path, value):
         ([(0, "position.x", 2e6), (1, "friction", 5e-324)], "contacts[1].friction"),
         # the names before the contact model's numbers
         ([(0, "min_normal_force", -1.0), (1, "name", "thumb")], "contacts[1].name"),
+        # but every finite / subnormal / position test before the names
+        ([(1, "name", "thumb"), (2, "position.z", float("nan"))], "contacts[2].position"),
+        ([(1, "name", "thumb"), (2, "position.z", 2e6)], "contacts[2].position"),
         # the model's fields in order, and in each a negative number before a huge one
         ([(2, "max_normal_force", -1.0), (1, "min_normal_force", 1e60)], "contacts[1].min"),
         ([(0, "torsional_friction", 1e60), (1, "torsional_friction", -0.1)], "contacts[1].tor"),
@@ -749,12 +752,17 @@ def _special_rows(rng, m):
         0.5,
         1e-310,
         -1e-310,
+        5e-324,
         conv.SUBNORMAL_BELOW,
+        -conv.SUBNORMAL_BELOW,
+        float(np.nextafter(conv.SUBNORMAL_BELOW, 0.0)),
+        -float(np.nextafter(conv.SUBNORMAL_BELOW, 0.0)),
         conv.POSITION_LIMIT,
         -conv.POSITION_LIMIT,
-        np.nextafter(conv.POSITION_LIMIT, np.inf),
+        float(np.nextafter(conv.POSITION_LIMIT, np.inf)),
+        -float(np.nextafter(conv.POSITION_LIMIT, np.inf)),
         conv.MODEL_LIMIT,
-        np.nextafter(conv.MODEL_LIMIT, np.inf),
+        float(np.nextafter(conv.MODEL_LIMIT, np.inf)),
         math.inf,
         -math.inf,
         math.nan,
@@ -807,4 +815,7 @@ def test_the_fast_verdict_on_a_geometry_s_numbers_is_the_full_checks_one():
                 "torsional_friction" in model,
             ), rows
     assert verdicts["plain"] > 500 and verdicts["refused"] > 500, verdicts
-    assert "deferred" in verdicts, verdicts
+    # finite numbers whose sum overflows: valid, but the fast test defers to the checks
+    rows = [(0.0, 0.0, 0.0, 1e308, 1e308, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0)]
+    conv._check_numbers(np.array(rows), ("",))
+    assert conv._plain_numbers(rows) is None
