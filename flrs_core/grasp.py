@@ -399,17 +399,6 @@ def contact_model_arrays(grasp) -> tuple:
 _EMPTY = np.empty(0)
 
 
-#: :func:`flrs_core._grasp_kernel.grasp_buffer`'s compiled entry (typed: a wrong dtype,
-#: ndim or byte order raises TypeError), bound on the first Grasp.
-_GRASP_BUFFER = None
-
-
-def _bind_grasp_buffer():
-    global _GRASP_BUFFER
-    _GRASP_BUFFER = _tables.grasp_buffer()
-    return _GRASP_BUFFER
-
-
 def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
     """The common case, checked by one compiled pass (``_grasp_kernel.grasp_buffer``,
     which also copies the numbers into the grasp's one array): float64 ndarrays of any
@@ -446,9 +435,7 @@ def _accepted_inputs(positions, normals, friction, engagement, bidirectional):
         b.setflags(write=False)
     else:
         return None
-    fill = _GRASP_BUFFER
-    if fill is None:  # (compiled or loaded once, outside the try below)
-        fill = _bind_grasp_buffer()
+    fill = _tables.grasp_buffer()  # (compiled or loaded once: outside the try below)
     buf = np.empty(BUF_LEN * m)  # (made here: an array returned by a kernel costs more)
     try:
         ok, scale = fill(positions, normals, mu, mu_all, s, buf)
