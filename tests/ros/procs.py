@@ -37,6 +37,19 @@ START_S = 90.0
 STOP_S = 30.0
 
 
+def assert_no_shm_left(mapped, before, who="the children") -> None:
+    """Of the Fast DDS files ``mapped`` (noted while the children ran), none is left with
+    no process mapping or holding it, but those in ``before`` (not the test's: other
+    users on this machine, or files leaked before it)."""
+    assert mapped, f"{who} mapped no Fast DDS segment: the check would prove nothing"
+    left = sorted(set(leaked_shm(mapped)) - before)
+    assert not left, f"shared-memory files left behind by {who}: {left}"
+
+
+#: What ``flrs_ros.node_base._teardown`` prints when a step of a node's teardown fails.
+TEARDOWN_FAILURES = ("destroying the node failed", "shutting rclpy down failed")
+
+
 def node_command(script: str, module: str) -> list:
     """The installed console script, or ``python -m module``; skip if neither can run."""
     exe = installed_script(script)

@@ -21,10 +21,11 @@ from conftest import WAIT_S
 from procs import (
     START_S,
     STOP_S,
+    TEARDOWN_FAILURES,
     ChildProcess,
     LoopbackProbe,
+    assert_no_shm_left,
     fastdds_shm,
-    leaked_shm,
     node_command,
     ros_args,
 )
@@ -76,16 +77,11 @@ def test_solver_and_load_generator_processes(tmp_path, child_env, stop_signal):
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
-    # a normal stop tears both nodes down without an rcl error (node_base._teardown
-    # prints one as "<name>: destroying the node failed: ..." or "... rclpy down failed")
-    for step in ("destroying the node failed", "shutting rclpy down failed"):
+    # a normal stop tears both nodes down without an rcl error
+    for step in TEARDOWN_FAILURES:
         assert step not in log + summary, log + summary
-    # What the two children mapped and nobody maps any more.  Only theirs: other Fast DDS
-    # users on this machine (and files leaked before the test) are not this test's.
-    mapped = solver.seen_shm | (load.seen_shm if load is not None else set())
-    assert mapped, "the children mapped no Fast DDS segment: the check would prove nothing"
-    leaked = set(leaked_shm(mapped)) - shm_before
-    assert not leaked, f"shared-memory files left behind: {sorted(leaked)}"
+    # What the two children mapped and nobody maps any more.
+    assert_no_shm_left(solver.seen_shm | (load.seen_shm if load is not None else set()), shm_before)
 
 
 def test_load_generator_without_solver_fails_clearly(tmp_path, child_env):
@@ -271,13 +267,11 @@ def test_a_managed_solver_process_is_driven_through_its_lifecycle_services(
     log = solver.text()
     assert code == 0, log
     assert "Traceback" not in log, log
-    for step in ("destroying the node failed", "shutting rclpy down failed"):
+    for step in TEARDOWN_FAILURES:
         assert step not in log, log
     # A landing CI run once left this child's Fast DDS segment and ports in /dev/shm
     # (stop 25; not reproduced since): what it mapped and nobody maps any more.
-    assert solver.seen_shm, "the child mapped no Fast DDS segment: the check would prove nothing"
-    leaked = set(leaked_shm(solver.seen_shm)) - shm_before
-    assert not leaked, f"shared-memory files left behind: {sorted(leaked)}"
+    assert_no_shm_left(solver.seen_shm, shm_before, "the child")
 
 
 def test_a_hung_child_is_stopped_with_its_python_stacks_in_the_log(tmp_path, child_env):
